@@ -1,0 +1,123 @@
+//! CSV with a prescribed header, read with line numbers and written in round-trip form.
+
+use std::fs::File;
+use std::path::Path;
+
+use crate::error::{Error, ErrorKind};
+
+/// One data row with its location, for error messages that name file, line and field.
+pub(crate) struct Row<'a> {
+    pub path: &'a Path,
+    pub line: u64,
+    columns: &'a [&'a str],
+    record: csv::StringRecord,
+}
+
+impl Row<'_> {
+    fn field(&self, i: usize) -> &str {
+        self.record.get(i).unwrap_or("")
+    }
+
+    fn column_name(&self, i: usize) -> &str {
+        self.columns[i].trim_start_matches('#')
+    }
+
+    pub fn error(&self, kind: ErrorKind, message: impl Into<String>) -> Error {
+        Error::new(kind, self.path, Some(self.line), message)
+    }
+
+    /// An integer timestamp in nanoseconds.
+    pub fn ns(&self, i: usize) -> Result<i64, Error> {
+        self.field(i).parse::<i64>().map_err(|_| {
+            let msg = format!("field `{}`: cannot read {:?} as integer nanoseconds", self.column_name(i), self.field(i));
+            self.error(ErrorKind::Parse, msg)
+        })
+    }
+
+    /// A finite float.
+    pub fn f64(&self, i: usize) -> Result<f64, Error> {
+        let value = self.field(i).parse::<f64>().map_err(|_| {
+            let msg = format!("field `{}`: cannot read {:?} as a number", self.column_name(i), self.field(i));
+            self.error(ErrorKind::Parse, msg)
+        })?;
+        if !value.is_finite() {
+            let msg = format!("field `{}` is {}; a finite value is required", self.column_name(i), self.field(i));
+            return Err(self.error(ErrorKind::NotFinite, msg));
+        }
+        Ok(value)
+    }
+
+    /// Three consecutive finite floats starting at column `i`.
+    pub fn vec3(&self, i: usize) -> Result<nalgebra::Vector3<f64>, Error> {
+        Ok(nalgebra::Vector3::new(self.f64(i)?, self.f64(i + 1)?, self.f64(i + 2)?))
+    }
+
+    /// A non-empty text field.
+    pub fn text(&self, i: usize) -> Result<String, Error> {
+        let s = self.field(i);
+        if s.is_empty() {
+            let msg = format!("field `{}` is empty", self.column_name(i));
+            return Err(self.error(ErrorKind::Parse, msg));
+        }
+        Ok(s.to_string())
+    }
+}
+
+/// Read every data row of `path`, whose first line must be `columns` (compared field by field,
+/// spaces around commas ignored), calling `on_row` for each.
+pub(crate) fn read_rows(
+    path: &Path,
+    columns: &[&str],
+    mut on_row: impl FnMut(Row<'_>) -> Result<(), Error>,
+) -> Result<(), Error> {
+    let file = File::open(path).map_err(|e| Error::io(path, e))?;
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .flexible(true)
+        .trim(csv::Trim::All)
+        .from_reader(file);
+    let mut records = reader.records();
+    let header = match records.next() {
+        Some(record) => record.map_err(|e| csv_error(path, e))?,
+        None => return Err(Error::new(ErrorKind::Header, path, Some(1), format!("file is empty; expected the header `{}`", columns.join(",")))),
+    };
+    if header.iter().ne(columns.iter().copied()) {
+        let got: Vec<&str> = header.iter().collect();
+        let msg = format!("wrong header: expected `{}`, got `{}`", columns.join(","), got.join(","));
+        return Err(Error::new(ErrorKind::Header, path, Some(1), msg));
+    }
+    for record in records {
+        let record = record.map_err(|e| csv_error(path, e))?;
+        let line = record.position().map_or(0, |p| p.line());
+        if record.len() == 1 && record.get(0) == Some("") {
+            continue;
+        }
+        if record.len() != columns.len() {
+            let msg = format!("expected {} fields, got {}", columns.len(), record.len());
+            return Err(Error::new(ErrorKind::Parse, path, Some(line), msg));
+        }
+        on_row(Row { path, line, columns, record })?;
+    }
+    Ok(())
+}
+
+fn csv_error(path: &Path, err: csv::Error) -> Error {
+    let line = err.position().map(|p| p.line());
+    Error::new(ErrorKind::Parse, path, line, err.to_string())
+}
+
+/// Format a float so that parsing it gives back the same bits.
+pub(crate) fn f(value: f64) -> String {
+    format!("{value:?}")
+}
+
+/// Write a CSV file (header plus rows) atomically.
+pub(crate) fn write_csv(path: &Path, columns: &[&str], rows: impl Iterator<Item = String>) -> Result<(), Error> {
+    let mut text = columns.join(",");
+    text.push('\n');
+    for row in rows {
+        text.push_str(&row);
+        text.push('\n');
+    }
+    crate::write_atomically(path, text.as_bytes())
+}

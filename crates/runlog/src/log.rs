@@ -1,0 +1,117 @@
+//! A whole run-log folder.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, ErrorKind};
+use crate::run_toml::RunToml;
+use crate::sensors::{CameraSensor, ImuSensor};
+use crate::streams::{self, CameraStream, ImuStream, Truth};
+
+/// Something wrong with a log that does not stop it being used, with its location.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Problem {
+    /// The file.
+    pub path: PathBuf,
+    /// The 1-based line, where the problem is on one line.
+    pub line: Option<u64>,
+    /// What is wrong and what is done about it.
+    pub message: String,
+}
+
+impl Problem {
+    pub(crate) fn at(path: &Path, line: u64, message: impl Into<String>) -> Self {
+        Self { path: path.to_path_buf(), line: Some(line), message: message.into() }
+    }
+
+    pub(crate) fn file(path: &Path, message: impl Into<String>) -> Self {
+        Self { path: path.to_path_buf(), line: None, message: message.into() }
+    }
+}
+
+impl fmt::Display for Problem {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.line {
+            Some(line) => write!(f, "{}:{}: {}", self.path.display(), line, self.message),
+            None => write!(f, "{}: {}", self.path.display(), self.message),
+        }
+    }
+}
+
+/// A validated run log.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RunLog {
+    /// The folder it was read from.
+    pub dir: PathBuf,
+    /// `run.toml`.
+    pub run: RunToml,
+    /// `imu0/`.
+    pub imu: ImuStream,
+    /// `cam0/`, when the log has a camera.
+    pub camera: Option<CameraStream>,
+    /// `truth/`, when present.
+    pub truth: Option<Truth>,
+    /// Problems found while reading that did not stop it.
+    pub problems: Vec<Problem>,
+}
+
+impl RunLog {
+    /// Read and validate the log in `dir`. `run.toml` and `imu0/` are required; `cam0/` and
+    /// `truth/` are optional, but a `cam0/data.csv` needs its `cam0/sensor.yaml`.
+    pub fn read(dir: &Path) -> Result<Self, Error> {
+        if !dir.is_dir() {
+            return Err(Error::new(ErrorKind::MissingFile, dir, None, "run-log folder not found"));
+        }
+        let mut problems = Vec::new();
+        let run = RunToml::read(&dir.join("run.toml"))?;
+        let imu_sensor = ImuSensor::read(&dir.join("imu0/sensor.yaml"))?;
+        let imu = streams::read_imu(&dir.join("imu0/data.csv"), imu_sensor, run.init.timestamp_ns, &mut problems)?;
+        let camera = read_camera(dir, &mut problems)?;
+        let truth = read_truth(dir)?;
+        Ok(Self { dir: dir.to_path_buf(), run, imu, camera, truth, problems })
+    }
+
+    /// Write this log's files into `dir` (frames' image files are the writer's business).
+    pub fn write(&self, dir: &Path) -> Result<(), Error> {
+        self.run.write(&dir.join("run.toml"))?;
+        self.imu.sensor.write(&dir.join("imu0/sensor.yaml"))?;
+        streams::write_imu(&dir.join("imu0/data.csv"), &self.imu.samples)?;
+        if let Some(camera) = &self.camera {
+            camera.sensor.write(&dir.join("cam0/sensor.yaml"))?;
+            streams::write_frames(&dir.join("cam0/data.csv"), &camera.frames)?;
+            std::fs::create_dir_all(dir.join("cam0/data")).map_err(|e| Error::io(&dir.join("cam0/data"), e))?;
+            if let Some(landmarks) = &camera.landmarks {
+                streams::write_landmarks(&dir.join("cam0/landmarks.csv"), landmarks)?;
+            }
+        }
+        if let Some(truth) = &self.truth {
+            streams::write_tspi(&dir.join("truth/tspi.csv"), &truth.tspi)?;
+            if let Some(errors) = &truth.imu_errors {
+                streams::write_imu_errors(&dir.join("truth/imu_errors.csv"), errors)?;
+            }
+        }
+        Ok(())
+    }
+}
+
+fn read_camera(dir: &Path, problems: &mut Vec<crate::log::Problem>) -> Result<Option<CameraStream>, Error> {
+    let index = dir.join("cam0/data.csv");
+    if !index.exists() {
+        return Ok(None);
+    }
+    let sensor = CameraSensor::read(&dir.join("cam0/sensor.yaml"))?;
+    let frames = streams::read_frames(&index, problems)?;
+    let landmarks_path = dir.join("cam0/landmarks.csv");
+    let landmarks = if landmarks_path.exists() { Some(streams::read_landmarks(&landmarks_path)?) } else { None };
+    Ok(Some(CameraStream { sensor, frames, landmarks }))
+}
+
+fn read_truth(dir: &Path) -> Result<Option<Truth>, Error> {
+    let tspi = dir.join("truth/tspi.csv");
+    if !tspi.exists() {
+        return Ok(None);
+    }
+    let errors = dir.join("truth/imu_errors.csv");
+    let imu_errors = if errors.exists() { Some(streams::read_imu_errors(&errors)?) } else { None };
+    Ok(Some(Truth { tspi: streams::read_tspi(&tspi)?, imu_errors }))
+}

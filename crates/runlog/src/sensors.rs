@@ -1,0 +1,340 @@
+//! `imu0/sensor.yaml` and `cam0/sensor.yaml` in the EuRoC / Kalibr form.
+
+use std::path::Path;
+
+use nalgebra::{Matrix3, Matrix4, Vector3};
+use serde::Deserialize;
+
+use crate::error::{Error, ErrorKind};
+
+/// A sensor's mounting: p_B = R p_S + t, from EuRoC's `T_BS`.
+///
+/// # Units
+/// `translation_m` is the sensor's lever arm in the body frame, metres.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RigidTransform {
+    /// Rotation from the sensor frame to the body frame, C_s^b.
+    pub rot_s_to_b: Matrix3<f64>,
+    /// Position of the sensor's origin in the body frame.
+    pub translation_m: Vector3<f64>,
+}
+
+impl RigidTransform {
+    /// The identity mounting.
+    pub fn identity() -> Self {
+        Self { rot_s_to_b: Matrix3::identity(), translation_m: Vector3::zeros() }
+    }
+
+    /// Validate a 4x4 homogeneous matrix as a rigid transform: orthonormal rotation with
+    /// determinant +1 (to 1e-6) and a last row of 0 0 0 1.
+    pub fn from_matrix(m: &Matrix4<f64>) -> Result<Self, String> {
+        if m.iter().any(|v| !v.is_finite()) {
+            return Err("T_BS holds a NaN or infinite value".into());
+        }
+        let last_row_ok = (m[(3, 0)].abs() + m[(3, 1)].abs() + m[(3, 2)].abs() + (m[(3, 3)] - 1.0).abs()) < 1e-9;
+        if !last_row_ok {
+            return Err("T_BS's last row must be 0 0 0 1".into());
+        }
+        let rot: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0).into_owned();
+        let orthogonality = (rot.transpose() * rot - Matrix3::identity()).abs().max();
+        if orthogonality > 1e-6 || (rot.determinant() - 1.0).abs() > 1e-6 {
+            return Err(format!(
+                "T_BS's rotation is not a proper rotation (|R^T R - I| = {orthogonality:.2e}, det = {:.6})",
+                rot.determinant()
+            ));
+        }
+        Ok(Self { rot_s_to_b: rot, translation_m: m.fixed_view::<3, 1>(0, 3).into_owned() })
+    }
+
+    /// The 4x4 homogeneous matrix.
+    pub fn to_matrix(&self) -> Matrix4<f64> {
+        let mut m = Matrix4::identity();
+        m.fixed_view_mut::<3, 3>(0, 0).copy_from(&self.rot_s_to_b);
+        m.fixed_view_mut::<3, 1>(0, 3).copy_from(&self.translation_m);
+        m
+    }
+
+    /// Whether the mounting is exactly the identity.
+    pub fn is_identity(&self) -> bool {
+        *self == Self::identity()
+    }
+
+    fn to_yaml(self) -> String {
+        let m = self.to_matrix();
+        let rows: Vec<String> = (0..4)
+            .map(|r| (0..4).map(|c| crate::csvio::f(m[(r, c)])).collect::<Vec<_>>().join(", "))
+            .collect();
+        format!("T_BS:\n  cols: 4\n  rows: 4\n  data: [{}]\n", rows.join(",\n         "))
+    }
+}
+
+/// EuRoC writes `T_BS` as `{cols, rows, data}`; Kalibr-style files write a list of rows.
+#[derive(Deserialize)]
+#[serde(untagged)]
+enum RawTransform {
+    Euroc { cols: usize, rows: usize, data: Vec<f64> },
+    Rows(Vec<Vec<f64>>),
+}
+
+impl RawTransform {
+    fn into_transform(self) -> Result<RigidTransform, String> {
+        let data: Vec<f64> = match self {
+            RawTransform::Euroc { cols: 4, rows: 4, data } if data.len() == 16 => data,
+            RawTransform::Euroc { cols, rows, data } => {
+                return Err(format!("T_BS must be 4x4 with 16 values, got {rows}x{cols} with {}", data.len()))
+            }
+            RawTransform::Rows(rows) if rows.len() == 4 && rows.iter().all(|r| r.len() == 4) => rows.concat(),
+            RawTransform::Rows(_) => return Err("T_BS must be a list of 4 rows of 4 values".into()),
+        };
+        RigidTransform::from_matrix(&Matrix4::from_row_slice(&data))
+    }
+}
+
+/// `imu0/sensor.yaml`: the IMU's rate, mounting and noise model.
+///
+/// # Units
+/// As the spec: noise densities per sqrt(Hz), biases in rad/s and m/s^2, times in seconds.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ImuSensor {
+    /// Nominal sample rate.
+    pub rate_hz: f64,
+    /// Mounting of the IMU in the body frame.
+    pub t_bs: RigidTransform,
+    /// Gyro white noise (angle random walk), rad/s/sqrt(Hz).
+    pub gyroscope_noise_density: f64,
+    /// Gyro bias random walk, rad/s^2/sqrt(Hz).
+    pub gyroscope_random_walk: f64,
+    /// Accelerometer white noise (velocity random walk), m/s^2/sqrt(Hz).
+    pub accelerometer_noise_density: f64,
+    /// Accelerometer bias random walk, m/s^3/sqrt(Hz).
+    pub accelerometer_random_walk: f64,
+    /// Gauss-Markov gyro bias sigma, rad/s (absent in plain EuRoC files).
+    pub gyroscope_bias_sigma: Option<f64>,
+    /// Gauss-Markov gyro bias time constant, s.
+    pub gyroscope_bias_tau: Option<f64>,
+    /// Gauss-Markov accelerometer bias sigma, m/s^2.
+    pub accelerometer_bias_sigma: Option<f64>,
+    /// Gauss-Markov accelerometer bias time constant, s.
+    pub accelerometer_bias_tau: Option<f64>,
+    /// Gyro scale-factor sigma, ppm.
+    pub gyroscope_scale_factor_ppm: Option<f64>,
+    /// Accelerometer scale-factor sigma, ppm.
+    pub accelerometer_scale_factor_ppm: Option<f64>,
+}
+
+#[derive(Deserialize)]
+struct RawImu {
+    sensor_type: String,
+    rate_hz: f64,
+    #[serde(rename = "T_BS")]
+    t_bs: RawTransform,
+    gyroscope_noise_density: f64,
+    gyroscope_random_walk: f64,
+    accelerometer_noise_density: f64,
+    accelerometer_random_walk: f64,
+    gyroscope_bias_sigma: Option<f64>,
+    gyroscope_bias_tau: Option<f64>,
+    accelerometer_bias_sigma: Option<f64>,
+    accelerometer_bias_tau: Option<f64>,
+    gyroscope_scale_factor_ppm: Option<f64>,
+    accelerometer_scale_factor_ppm: Option<f64>,
+}
+
+impl ImuSensor {
+    /// Read and validate an IMU `sensor.yaml`.
+    pub fn read(path: &Path) -> Result<Self, Error> {
+        let raw: RawImu = read_yaml(path)?;
+        let invalid = |msg: String| Error::new(ErrorKind::Invalid, path, None, msg);
+        if raw.sensor_type != "imu" {
+            return Err(invalid(format!("sensor_type is {:?}, expected \"imu\"", raw.sensor_type)));
+        }
+        let t_bs = raw.t_bs.into_transform().map_err(invalid)?;
+        let sensor = ImuSensor {
+            rate_hz: raw.rate_hz,
+            t_bs,
+            gyroscope_noise_density: raw.gyroscope_noise_density,
+            gyroscope_random_walk: raw.gyroscope_random_walk,
+            accelerometer_noise_density: raw.accelerometer_noise_density,
+            accelerometer_random_walk: raw.accelerometer_random_walk,
+            gyroscope_bias_sigma: raw.gyroscope_bias_sigma,
+            gyroscope_bias_tau: raw.gyroscope_bias_tau,
+            accelerometer_bias_sigma: raw.accelerometer_bias_sigma,
+            accelerometer_bias_tau: raw.accelerometer_bias_tau,
+            gyroscope_scale_factor_ppm: raw.gyroscope_scale_factor_ppm,
+            accelerometer_scale_factor_ppm: raw.accelerometer_scale_factor_ppm,
+        };
+        let required = [
+            ("rate_hz", sensor.rate_hz),
+            ("gyroscope_noise_density", sensor.gyroscope_noise_density),
+            ("gyroscope_random_walk", sensor.gyroscope_random_walk),
+            ("accelerometer_noise_density", sensor.accelerometer_noise_density),
+            ("accelerometer_random_walk", sensor.accelerometer_random_walk),
+        ];
+        let optional = [
+            ("gyroscope_bias_sigma", sensor.gyroscope_bias_sigma),
+            ("gyroscope_bias_tau", sensor.gyroscope_bias_tau),
+            ("accelerometer_bias_sigma", sensor.accelerometer_bias_sigma),
+            ("accelerometer_bias_tau", sensor.accelerometer_bias_tau),
+            ("gyroscope_scale_factor_ppm", sensor.gyroscope_scale_factor_ppm),
+            ("accelerometer_scale_factor_ppm", sensor.accelerometer_scale_factor_ppm),
+        ];
+        let values = required.iter().map(|(n, v)| (*n, Some(*v))).chain(optional);
+        for (name, value) in values {
+            if let Some(v) = value {
+                if !v.is_finite() || v < 0.0 {
+                    return Err(invalid(format!("{name} must be finite and non-negative, got {v}")));
+                }
+            }
+        }
+        if sensor.rate_hz <= 0.0 {
+            return Err(invalid("rate_hz must be positive".into()));
+        }
+        Ok(sensor)
+    }
+
+    /// Write the sensor file atomically in EuRoC layout.
+    pub fn write(&self, path: &Path) -> Result<(), Error> {
+        use crate::csvio::f;
+        let mut text = format!("sensor_type: imu\nrate_hz: {}\n{}", f(self.rate_hz), self.t_bs.to_yaml());
+        let fields = [
+            ("gyroscope_noise_density", Some(self.gyroscope_noise_density)),
+            ("gyroscope_random_walk", Some(self.gyroscope_random_walk)),
+            ("accelerometer_noise_density", Some(self.accelerometer_noise_density)),
+            ("accelerometer_random_walk", Some(self.accelerometer_random_walk)),
+            ("gyroscope_bias_sigma", self.gyroscope_bias_sigma),
+            ("gyroscope_bias_tau", self.gyroscope_bias_tau),
+            ("accelerometer_bias_sigma", self.accelerometer_bias_sigma),
+            ("accelerometer_bias_tau", self.accelerometer_bias_tau),
+            ("gyroscope_scale_factor_ppm", self.gyroscope_scale_factor_ppm),
+            ("accelerometer_scale_factor_ppm", self.accelerometer_scale_factor_ppm),
+        ];
+        for (name, value) in fields {
+            if let Some(v) = value {
+                text.push_str(&format!("{name}: {}\n", f(v)));
+            }
+        }
+        crate::write_atomically(path, text.as_bytes())
+    }
+}
+
+/// `cam0/sensor.yaml`: a pinhole camera with radial-tangential distortion.
+///
+/// # Units
+/// `intrinsics` [fu, fv, cu, cv] in pixels; `timeshift_cam_imu_s` in seconds with Kalibr's
+/// sign (t_imu = t_cam + timeshift).
+#[derive(Clone, Debug, PartialEq)]
+pub struct CameraSensor {
+    /// Nominal frame rate.
+    pub rate_hz: f64,
+    /// Image width and height, pixels.
+    pub resolution: [u32; 2],
+    /// fu, fv, cu, cv.
+    pub intrinsics: [f64; 4],
+    /// k1 k2 p1 p2 [k3] (radtan, OpenCV order).
+    pub distortion_coefficients: Vec<f64>,
+    /// Mounting of the camera (OpenCV frame) in the body frame.
+    pub t_bs: RigidTransform,
+    /// Prior for the frame time-stamp offset, when known.
+    pub timeshift_cam_imu_s: Option<f64>,
+}
+
+#[derive(Deserialize)]
+struct RawCamera {
+    sensor_type: String,
+    rate_hz: f64,
+    resolution: [u32; 2],
+    camera_model: String,
+    intrinsics: [f64; 4],
+    distortion_model: String,
+    distortion_coefficients: Vec<f64>,
+    #[serde(rename = "T_BS")]
+    t_bs: RawTransform,
+    timeshift_cam_imu: Option<f64>,
+}
+
+impl CameraSensor {
+    /// Read and validate a camera `sensor.yaml`.
+    pub fn read(path: &Path) -> Result<Self, Error> {
+        let raw: RawCamera = read_yaml(path)?;
+        let invalid = |msg: String| Error::new(ErrorKind::Invalid, path, None, msg);
+        if raw.sensor_type != "camera" {
+            return Err(invalid(format!("sensor_type is {:?}, expected \"camera\"", raw.sensor_type)));
+        }
+        if raw.camera_model != "pinhole" || raw.distortion_model != "radtan" {
+            return Err(invalid(format!(
+                "camera_model {:?} with distortion_model {:?} is not supported; use pinhole with radtan",
+                raw.camera_model, raw.distortion_model
+            )));
+        }
+        if !matches!(raw.distortion_coefficients.len(), 4 | 5) {
+            return Err(invalid(format!(
+                "distortion_coefficients must be [k1, k2, p1, p2] or [k1, k2, p1, p2, k3], got {} values",
+                raw.distortion_coefficients.len()
+            )));
+        }
+        let [fu, fv, _, _] = raw.intrinsics;
+        let all_finite = raw.intrinsics.iter().chain(&raw.distortion_coefficients).all(|v| v.is_finite());
+        if !all_finite || fu <= 0.0 || fv <= 0.0 || raw.resolution.contains(&0) || raw.rate_hz <= 0.0 {
+            return Err(invalid("intrinsics, resolution and rate_hz must be finite and positive".into()));
+        }
+        Ok(CameraSensor {
+            rate_hz: raw.rate_hz,
+            resolution: raw.resolution,
+            intrinsics: raw.intrinsics,
+            distortion_coefficients: raw.distortion_coefficients,
+            t_bs: raw.t_bs.into_transform().map_err(invalid)?,
+            timeshift_cam_imu_s: raw.timeshift_cam_imu.filter(|t| t.is_finite()),
+        })
+    }
+
+    /// Write the sensor file atomically in EuRoC layout.
+    pub fn write(&self, path: &Path) -> Result<(), Error> {
+        use crate::csvio::f;
+        let list = |v: &[f64]| v.iter().map(|x| f(*x)).collect::<Vec<_>>().join(", ");
+        let mut text = format!(
+            "sensor_type: camera\nrate_hz: {}\nresolution: [{}, {}]\ncamera_model: pinhole\nintrinsics: [{}]\ndistortion_model: radtan\ndistortion_coefficients: [{}]\n{}",
+            f(self.rate_hz),
+            self.resolution[0],
+            self.resolution[1],
+            list(&self.intrinsics),
+            list(&self.distortion_coefficients),
+            self.t_bs.to_yaml()
+        );
+        if let Some(t) = self.timeshift_cam_imu_s {
+            text.push_str(&format!("timeshift_cam_imu: {}\n", f(t)));
+        }
+        crate::write_atomically(path, text.as_bytes())
+    }
+}
+
+/// Parse YAML, skipping the `%YAML:1.0` directive OpenCV-written files begin with.
+fn read_yaml<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, Error> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let body: String = text
+        .lines()
+        .map(|l| if l.starts_with("%YAML") { "" } else { l })
+        .collect::<Vec<_>>()
+        .join("\n");
+    serde_yaml::from_str(&body).map_err(|e| {
+        let line = e.location().map(|l| l.line() as u64);
+        Error::new(ErrorKind::Parse, path, line, e.to_string())
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rigid_transform_rejects_scaled_or_reflected_rotations() {
+        let mut m = Matrix4::identity();
+        m[(0, 0)] = 1.01;
+        assert!(RigidTransform::from_matrix(&m).unwrap_err().contains("proper rotation"));
+        let mut m = Matrix4::identity();
+        m[(2, 2)] = -1.0;
+        assert!(RigidTransform::from_matrix(&m).is_err());
+        let mut m = Matrix4::identity();
+        m[(3, 0)] = 0.5;
+        assert!(RigidTransform::from_matrix(&m).unwrap_err().contains("last row"));
+    }
+}

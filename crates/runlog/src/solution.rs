@@ -1,0 +1,108 @@
+//! The solution files `vanspr fly` writes: `nav.csv`, `states.csv`, `summary.json` and
+//! `trajectory.tum`, each written atomically.
+
+use std::path::Path;
+
+use nalgebra::{UnitQuaternion, Vector3};
+
+use crate::csvio::{f, read_rows, write_csv};
+use crate::error::{Error, ErrorKind};
+use crate::streams::{tspi_fields, TruthSample, TSPI_COLUMNS};
+
+const NAV_SIGMA_COLUMNS: [&str; 3] = ["sigma_n [m]", "sigma_e [m]", "sigma_d [m]"];
+
+/// One row of `nav.csv`: the pose and velocity estimate and its 1-sigma position uncertainty.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct NavRow {
+    /// The estimate, in the columns of `truth/tspi.csv`.
+    pub pose: TruthSample,
+    /// 1-sigma position uncertainty north, east, down, metres.
+    pub sigma_ned_m: Vector3<f64>,
+}
+
+fn nav_columns() -> Vec<&'static str> {
+    TSPI_COLUMNS.iter().chain(&NAV_SIGMA_COLUMNS).copied().collect()
+}
+
+/// Write `nav.csv`.
+pub fn write_nav(path: &Path, rows: &[NavRow]) -> Result<(), Error> {
+    let lines = rows.iter().map(|r| {
+        let s = r.sigma_ned_m;
+        format!("{},{},{},{},{}", r.pose.t_ns, tspi_fields(&r.pose), f(s.x), f(s.y), f(s.z))
+    });
+    write_csv(path, &nav_columns(), lines)
+}
+
+/// Read `nav.csv` (for reports and comparisons).
+pub fn read_nav(path: &Path) -> Result<Vec<NavRow>, Error> {
+    let mut rows = Vec::new();
+    read_rows(path, &nav_columns(), |row| {
+        let pose = TruthSample {
+            t_ns: row.ns(0)?,
+            lat_deg: row.f64(1)?,
+            lon_deg: row.f64(2)?,
+            h_m: row.f64(3)?,
+            v_ned_mps: row.vec3(4)?,
+            rpy_deg: row.vec3(7)?,
+        };
+        rows.push(NavRow { pose, sigma_ned_m: row.vec3(10)? });
+        Ok(())
+    })?;
+    Ok(rows)
+}
+
+/// `states.csv`: named columns (each with its unit, e.g. `bg_x [deg h^-1]`) after the
+/// timestamp, and one row of values per output time.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct StatesTable {
+    /// Column names with units, not counting the timestamp.
+    pub columns: Vec<String>,
+    /// (time, values), values in the order of `columns`.
+    pub rows: Vec<(i64, Vec<f64>)>,
+}
+
+impl StatesTable {
+    /// Write the table, checking that every row has one value per column.
+    pub fn write(&self, path: &Path) -> Result<(), Error> {
+        if let Some((t, bad)) = self.rows.iter().find(|(_, v)| v.len() != self.columns.len()) {
+            let msg = format!("row at {t} ns has {} values for {} columns", bad.len(), self.columns.len());
+            return Err(Error::new(ErrorKind::Invalid, path, None, msg));
+        }
+        let columns: Vec<&str> = std::iter::once("#timestamp [ns]").chain(self.columns.iter().map(String::as_str)).collect();
+        let lines = self.rows.iter().map(|(t, values)| {
+            std::iter::once(t.to_string()).chain(values.iter().map(|v| f(*v))).collect::<Vec<_>>().join(",")
+        });
+        write_csv(path, &columns, lines)
+    }
+}
+
+/// Write `summary.json` (pretty-printed, keys in the order given).
+pub fn write_summary(path: &Path, summary: &serde_json::Value) -> Result<(), Error> {
+    let mut text = serde_json::to_string_pretty(summary).map_err(|e| Error::new(ErrorKind::Invalid, path, None, e.to_string()))?;
+    text.push('\n');
+    crate::write_atomically(path, text.as_bytes())
+}
+
+/// One pose of a TUM trajectory: time, the body's position in a local East-North-Up frame at
+/// the start, and the body-to-ENU rotation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TumPose {
+    /// Time, ns (written as seconds).
+    pub t_ns: i64,
+    /// Position east, north, up, metres.
+    pub p_enu_m: Vector3<f64>,
+    /// Rotation from body to ENU.
+    pub q_b_to_enu: UnitQuaternion<f64>,
+}
+
+/// Write `trajectory.tum`: `timestamp tx ty tz qx qy qz qw`, seconds and metres, space-separated.
+pub fn write_tum(path: &Path, poses: &[TumPose]) -> Result<(), Error> {
+    let mut text = String::from("# timestamp tx ty tz qx qy qz qw (local ENU at the start; body to ENU)\n");
+    for p in poses {
+        let q = p.q_b_to_enu.as_ref().coords;
+        let secs = format!("{}.{:09}", p.t_ns.div_euclid(1_000_000_000), p.t_ns.rem_euclid(1_000_000_000));
+        let fields = [p.p_enu_m.x, p.p_enu_m.y, p.p_enu_m.z, q.x, q.y, q.z, q.w].map(f).join(" ");
+        text.push_str(&format!("{secs} {fields}\n"));
+    }
+    crate::write_atomically(path, text.as_bytes())
+}

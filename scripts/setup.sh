@@ -1,0 +1,39 @@
+#!/usr/bin/env bash
+# Install the system packages VANSPR builds and tests against, when they are missing.
+# On a machine that has them all it does nothing (and needs no network).
+#
+#   OpenCV    only the modules the `opencv` crate links: core, imgproc, features2d, calib3d, flann
+#   clang     libclang, which the opencv crate's binding generator needs
+#   GDAL/PROJ raster and CRS I/O for vworld; proj-data carries the geoid grids (EGM96, EGM2008)
+#   Vulkan    Mesa's software driver (lavapipe), so headless rendering runs without a GPU
+set -euo pipefail
+
+packages=(
+  pkg-config clang libclang-dev
+  libopencv-core-dev libopencv-imgproc-dev libopencv-features2d-dev libopencv-calib3d-dev libopencv-flann-dev
+  libgdal-dev gdal-bin libproj-dev proj-data proj-bin
+  mesa-vulkan-drivers libvulkan1 vulkan-tools
+)
+
+missing=()
+for p in "${packages[@]}"; do
+  if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed"; then
+    missing+=("$p")
+  fi
+done
+
+if ! command -v cargo >/dev/null 2>&1; then
+  echo "setup: cargo not found; install the Rust toolchain (rustup) first" >&2
+  exit 1
+fi
+
+if [ ${#missing[@]} -eq 0 ]; then
+  exit 0
+fi
+
+echo "setup: installing ${missing[*]}"
+sudo=""
+if [ "$(id -u)" -ne 0 ]; then sudo="sudo"; fi
+export DEBIAN_FRONTEND=noninteractive
+$sudo apt-get update -qq
+$sudo apt-get install -y -qq --no-install-recommends "${missing[@]}"

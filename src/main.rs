@@ -1,0 +1,34 @@
+//! `vanspr`: the VANSPR runtime. Parses the command line, runs one command, prints its one
+//! error with the whole cause chain, and sets the exit status (0 ok, 2 error).
+//!
+//! Conventions (frames, units, heights, time) are stated once in `docs/conventions.md`.
+
+mod check_log;
+mod flags;
+
+use std::io::Write;
+use std::process::ExitCode;
+
+use clap::Parser;
+
+fn main() -> ExitCode {
+    let cli = flags::Cli::parse();
+    let result = match cli.command {
+        flags::Command::CheckLog(args) => check_log::run(&args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(err) => {
+            // A closed pipe (`vanspr check-log run7 | head`) is not an error.
+            if err.chain().any(|c| c.downcast_ref::<std::io::Error>().is_some_and(|e| e.kind() == std::io::ErrorKind::BrokenPipe)) {
+                return ExitCode::SUCCESS;
+            }
+            let mut stderr = std::io::stderr().lock();
+            let _ = writeln!(stderr, "vanspr: error: {err}");
+            for cause in err.chain().skip(1) {
+                let _ = writeln!(stderr, "  cause: {cause}");
+            }
+            ExitCode::from(2)
+        }
+    }
+}

@@ -1,0 +1,4 @@
+//! Integration tests of the `vanspr` binary, one module per topic.
+
+mod check_log;
+mod util;
