@@ -186,11 +186,7 @@ pub(crate) fn read_imu(path: &Path, sensor: ImuSensor, handoff_ns: i64, problems
 }
 
 pub(crate) fn write_imu(path: &Path, samples: &[ImuSample]) -> Result<(), Error> {
-    let rows = samples.iter().map(|s| {
-        let (w, a) = (s.w_radps, s.f_mps2);
-        format!("{},{},{},{},{},{},{}", s.t_ns, f(w.x), f(w.y), f(w.z), f(a.x), f(a.y), f(a.z))
-    });
-    write_csv(path, &IMU_COLUMNS, rows)
+    write_csv(path, &IMU_COLUMNS, samples.iter().map(|s| two_vectors_row(s.t_ns, &s.w_radps, &s.f_mps2)))
 }
 
 /// Read `cam0/data.csv`. A repeated row is dropped; a repeated stamp with another file, or a
@@ -312,9 +308,10 @@ pub(crate) fn read_imu_errors(path: &Path) -> Result<Vec<ImuErrorSample>, Error>
 }
 
 pub(crate) fn write_imu_errors(path: &Path, samples: &[ImuErrorSample]) -> Result<(), Error> {
-    let rows = samples.iter().map(|s| {
-        let (g, a) = (s.bg_radps, s.ba_mps2);
-        format!("{},{},{},{},{},{},{}", s.t_ns, f(g.x), f(g.y), f(g.z), f(a.x), f(a.y), f(a.z))
-    });
-    write_csv(path, &IMU_ERROR_COLUMNS, rows)
+    write_csv(path, &IMU_ERROR_COLUMNS, samples.iter().map(|s| two_vectors_row(s.t_ns, &s.bg_radps, &s.ba_mps2)))
+}
+
+/// `t,a_x,a_y,a_z,b_x,b_y,b_z`: the row shape of the IMU and IMU-error files.
+fn two_vectors_row(t_ns: i64, a: &Vector3<f64>, b: &Vector3<f64>) -> String {
+    format!("{t_ns},{}", a.iter().chain(b.iter()).map(|v| f(*v)).collect::<Vec<_>>().join(","))
 }
