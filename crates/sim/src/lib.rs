@@ -1,0 +1,32 @@
+//! Synthesis of inertial run logs: the physics a simulated flight obeys, written independently
+//! of the mechanization that navigates it.
+//!
+//! - [`FlightProfile`]: smooth trajectories like the thesis's 4.3 profiles
+//!   ([`FlightProfile::approach`], [`FlightProfile::cruise`], [`FlightProfile::stationary`]),
+//!   with exact position, velocity, acceleration, attitude and body rate at any time
+//!   ([`Kinematics`]).
+//! - [`synthesize_imu`]: exact sensor-frame angular rate and specific force (increments over
+//!   each interval, by Gauss-Legendre quadrature) from the trajectory in ECEF, through a
+//!   mounting `T_BS` with lever arm; then [`ImuErrorRealization`] seeds the sensor errors.
+//! - [`HandoffSigmas`] and [`draw_handoff`]: the handoff with honest errors.
+//! - [`simulate_inertial_run`]: a whole IMU-plus-truth run log.
+//!
+//! The simulator shares with the mechanization only the WGS-84 conversions and normal gravity
+//! of `vanspr-geodesy`, each pinned there to published values, so a shared mistake cannot
+//! cancel out. Its equations of motion are in ECEF; the mechanization's are in NED.
+#![deny(missing_docs)]
+
+mod handoff;
+mod imu_synth;
+mod profile;
+mod run;
+
+pub use handoff::{draw_handoff, HandoffSigmas};
+pub use imu_synth::{imu_mount, synthesize_imu, ImuErrorRealization, TrueImuSample};
+pub use profile::{true_airspeed_mps, Descent, FlightProfile, Kinematics, Oscillation};
+pub use run::{simulate_inertial_run, truth_at, InertialRunSpec};
+
+/// One standard normal draw.
+pub(crate) fn standard_normal(rng: &mut rand_chacha::ChaCha8Rng) -> f64 {
+    rand_distr::Distribution::<f64>::sample(&rand_distr::StandardNormal, rng)
+}

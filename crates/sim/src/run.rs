@@ -1,0 +1,151 @@
+//! A whole inertial run log: run.toml, imu0/ and truth/.
+
+use rand_chacha::rand_core::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use vanspr_geodesy::{rot_ecef_to_ned, Geodetic};
+use vanspr_inertial::attitude::rpy_deg_from_quat;
+use vanspr_inertial::ImuErrorModel;
+use vanspr_runlog::{Epoch, ImuSensor, ImuStream, RigidTransform, RunLog, RunToml, Truth, TruthSample, RUN_FORMAT};
+
+use crate::handoff::{draw_handoff, HandoffSigmas};
+use crate::imu_synth::{synthesize_imu, ImuErrorRealization};
+use crate::profile::FlightProfile;
+
+/// What to simulate.
+#[derive(Clone, Debug)]
+pub struct InertialRunSpec {
+    /// Run name for `run.toml`.
+    pub name: String,
+    /// The trajectory.
+    pub profile: FlightProfile,
+    /// The IMU's error model; `None` for a perfect IMU.
+    pub imu_errors: Option<ImuErrorModel>,
+    /// The IMU's mounting in the body.
+    pub imu_mount: RigidTransform,
+    /// IMU rate.
+    pub imu_rate_hz: f64,
+    /// Handoff time (the profile's time zero), ns.
+    pub t0_ns: i64,
+    /// Handoff error sigmas; zero sigmas are not allowed by `run.toml`, so a perfect handoff
+    /// is `exact_handoff` instead.
+    pub handoff: HandoffSigmas,
+    /// Hand off the exact truth (still stating `handoff`'s sigmas).
+    pub exact_handoff: bool,
+    /// Truth output rate.
+    pub truth_rate_hz: f64,
+    /// Seed of every random draw.
+    pub seed: u64,
+}
+
+impl InertialRunSpec {
+    /// An HG1700 run with default handoff errors, 100 Hz IMU and truth.
+    pub fn hg1700(name: &str, profile: FlightProfile, seed: u64) -> Self {
+        Self {
+            name: name.into(),
+            profile,
+            imu_errors: Some(ImuErrorModel::hg1700()),
+            imu_mount: RigidTransform::identity(),
+            imu_rate_hz: 100.0,
+            t0_ns: 1_000_000_000,
+            handoff: HandoffSigmas::default(),
+            exact_handoff: false,
+            truth_rate_hz: 100.0,
+            seed,
+        }
+    }
+}
+
+/// The true pose of the body at `t_s` after the start.
+pub fn truth_at(profile: &FlightProfile, t0_ns: i64, t_s: f64) -> TruthSample {
+    let k = profile.kinematics(t_s);
+    let pos = Geodetic::from_ecef(&k.p_b_in_e);
+    let rot_e_to_n = rot_ecef_to_ned(pos.lat_rad, pos.lon_rad);
+    let q_b_to_n = nalgebra::UnitQuaternion::from_matrix(&rot_e_to_n) * k.q_b_to_e;
+    TruthSample {
+        t_ns: t0_ns + (t_s * 1e9).round() as i64,
+        lat_deg: pos.lat_deg(),
+        lon_deg: pos.lon_deg(),
+        h_m: pos.h_m,
+        v_ned_mps: rot_e_to_n * k.v_b_in_e,
+        rpy_deg: rpy_deg_from_quat(&q_b_to_n),
+    }
+}
+
+fn sensor_yaml(model: Option<&ImuErrorModel>, rate_hz: f64, mount: RigidTransform) -> ImuSensor {
+    let m = model.copied().unwrap_or(ImuErrorModel {
+        gyro_noise_density: 0.0,
+        accel_noise_density: 0.0,
+        gyro_bias_sigma_radps: 0.0,
+        accel_bias_sigma_mps2: 0.0,
+        gyro_scale_factor_sigma: 0.0,
+        accel_scale_factor_sigma: 0.0,
+        ..ImuErrorModel::hg1700()
+    });
+    ImuSensor {
+        rate_hz,
+        t_bs: mount,
+        gyroscope_noise_density: m.gyro_noise_density,
+        gyroscope_random_walk: 0.0,
+        accelerometer_noise_density: m.accel_noise_density,
+        accelerometer_random_walk: 0.0,
+        gyroscope_bias_sigma: Some(m.gyro_bias_sigma_radps),
+        gyroscope_bias_tau: Some(m.gyro_bias_tau_s),
+        accelerometer_bias_sigma: Some(m.accel_bias_sigma_mps2),
+        accelerometer_bias_tau: Some(m.accel_bias_tau_s),
+        gyroscope_scale_factor_ppm: Some(m.gyro_scale_factor_sigma * 1e6),
+        accelerometer_scale_factor_ppm: Some(m.accel_scale_factor_sigma * 1e6),
+    }
+}
+
+/// Simulate the run: exact IMU, seeded errors, truth, handoff. Deterministic per seed.
+pub fn simulate_inertial_run(spec: &InertialRunSpec) -> RunLog {
+    let true_rows = synthesize_imu(&spec.profile, &spec.imu_mount, spec.t0_ns, spec.imu_rate_hz);
+    let (rows, imu_errors) = match spec.imu_errors {
+        Some(model) => {
+            let (rows, biases) = ImuErrorRealization::new(model, spec.seed).corrupt(&true_rows);
+            (rows, Some(biases))
+        }
+        None => (true_rows, None),
+    };
+    let truth_period_s = 1.0 / spec.truth_rate_hz;
+    let truth_count = (spec.profile.duration_s / truth_period_s).floor() as usize;
+    let tspi: Vec<TruthSample> = (0..=truth_count).map(|k| truth_at(&spec.profile, spec.t0_ns, k as f64 * truth_period_s)).collect();
+    let mut rng = ChaCha8Rng::seed_from_u64(spec.seed ^ 0x4A4E_D0FF);
+    let mut init = draw_handoff(&tspi[0], &spec.handoff, &mut rng);
+    if spec.exact_handoff {
+        let t = &tspi[0];
+        init = vanspr_runlog::Handoff {
+            lat_deg: t.lat_deg,
+            lon_deg: t.lon_deg,
+            h_m: t.h_m,
+            vel_ned_mps: t.v_ned_mps.into(),
+            rpy_deg: t.rpy_deg.into(),
+            ..init
+        };
+    }
+    RunLog {
+        dir: std::path::PathBuf::new(),
+        run: RunToml { format: RUN_FORMAT.into(), name: spec.name.clone(), epoch: Epoch::Relative, init },
+        imu: ImuStream { sensor: sensor_yaml(spec.imu_errors.as_ref(), spec.imu_rate_hz, spec.imu_mount), samples: rows, gaps: vec![] },
+        camera: None,
+        truth: Some(Truth { tspi, imu_errors }),
+        problems: vec![],
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Vector3;
+
+    #[test]
+    fn truth_velocity_is_ned_and_matches_the_track() {
+        let p = FlightProfile::cruise(35.0, -117.0, 700.0, 500.0, 90.0, 10.0);
+        let t = truth_at(&p, 0, 5.0);
+        // A straight line in the start's tangent plane turns against the local NED by meridian
+        // convergence and Earth curvature: 320 m east at 35 N is 3.5e-5 rad, 2 mm/s here.
+        assert!(t.v_ned_mps.x.abs() < 5e-3 && t.v_ned_mps.y > 60.0, "{}", t.v_ned_mps);
+        assert!((t.rpy_deg.z - 90.0).abs() < 0.01, "{}", t.rpy_deg);
+        assert!(Vector3::new(t.rpy_deg.x, 0.0, 0.0).norm() < 1e-9);
+    }
+}
