@@ -104,6 +104,14 @@ impl Strapdown {
         Self { state: initial, mount, corrections, previous_row: None, previous_increment: None }
     }
 
+    /// Start at `initial` as if `previous_row` had just been processed, so the coning,
+    /// sculling and lever-arm terms of the next row are complete (the filter restarts its
+    /// sigma points every step).
+    pub fn resume(initial: NavState, mount: vanspr_runlog::RigidTransform, corrections: crate::ImuCorrections, previous_row: Option<vanspr_runlog::ImuSample>) -> Self {
+        let previous_increment = previous_row.map(|row| crate::compensate(&row, None, &corrections, &mount));
+        Self { state: initial, mount, corrections, previous_row, previous_increment }
+    }
+
     /// The current solution.
     pub fn state(&self) -> &NavState {
         &self.state

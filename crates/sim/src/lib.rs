@@ -24,7 +24,7 @@ mod run;
 pub use handoff::{draw_handoff, HandoffSigmas};
 pub use imu_synth::{imu_mount, synthesize_imu, ImuErrorRealization, TrueImuSample};
 pub use profile::{true_airspeed_mps, Descent, FlightProfile, Kinematics, Oscillation};
-pub use run::{simulate_inertial_run, truth_at, InertialRunSpec};
+pub use run::{simulate_inertial_run, truth_at, InertialRunSpec, SimulatedRun};
 
 /// One standard normal draw.
 pub(crate) fn standard_normal(rng: &mut rand_chacha::ChaCha8Rng) -> f64 {

@@ -2,6 +2,7 @@
 
 use rand_chacha::rand_core::SeedableRng;
 use rand_chacha::ChaCha8Rng;
+use nalgebra::Vector3;
 use vanspr_geodesy::{rot_ecef_to_ned, Geodetic};
 use vanspr_inertial::attitude::rpy_deg_from_quat;
 use vanspr_inertial::ImuErrorModel;
@@ -97,15 +98,27 @@ fn sensor_yaml(model: Option<&ImuErrorModel>, rate_hz: f64, mount: RigidTransfor
     }
 }
 
+/// A simulated run: the log, and the truths its files have no column for.
+#[derive(Clone, Debug)]
+pub struct SimulatedRun {
+    /// The run log (IMU, handoff, truth).
+    pub log: RunLog,
+    /// The gyro scale-factor errors drawn (ratios, sensor axes); zero for a perfect IMU.
+    pub gyro_scale_factor: Vector3<f64>,
+    /// The accelerometer scale-factor errors drawn.
+    pub accel_scale_factor: Vector3<f64>,
+}
+
 /// Simulate the run: exact IMU, seeded errors, truth, handoff. Deterministic per seed.
-pub fn simulate_inertial_run(spec: &InertialRunSpec) -> RunLog {
+pub fn simulate_inertial_run(spec: &InertialRunSpec) -> SimulatedRun {
     let true_rows = synthesize_imu(&spec.profile, &spec.imu_mount, spec.t0_ns, spec.imu_rate_hz);
-    let (rows, imu_errors) = match spec.imu_errors {
+    let (rows, imu_errors, (gyro_scale_factor, accel_scale_factor)) = match spec.imu_errors {
         Some(model) => {
-            let (rows, biases) = ImuErrorRealization::new(model, spec.seed).corrupt(&true_rows);
-            (rows, Some(biases))
+            let mut realization = ImuErrorRealization::new(model, spec.seed);
+            let (rows, biases) = realization.corrupt(&true_rows);
+            (rows, Some(biases), realization.scale_factors())
         }
-        None => (true_rows, None),
+        None => (true_rows, None, (Vector3::zeros(), Vector3::zeros())),
     };
     let truth_period_s = 1.0 / spec.truth_rate_hz;
     let truth_count = (spec.profile.duration_s / truth_period_s).floor() as usize;
@@ -123,20 +136,20 @@ pub fn simulate_inertial_run(spec: &InertialRunSpec) -> RunLog {
             ..init
         };
     }
-    RunLog {
+    let log = RunLog {
         dir: std::path::PathBuf::new(),
         run: RunToml { format: RUN_FORMAT.into(), name: spec.name.clone(), epoch: Epoch::Relative, init },
         imu: ImuStream { sensor: sensor_yaml(spec.imu_errors.as_ref(), spec.imu_rate_hz, spec.imu_mount), samples: rows, gaps: vec![] },
         camera: None,
         truth: Some(Truth { tspi, imu_errors }),
         problems: vec![],
-    }
+    };
+    SimulatedRun { log, gyro_scale_factor, accel_scale_factor }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::Vector3;
 
     #[test]
     fn truth_velocity_is_ned_and_matches_the_track() {

@@ -1,0 +1,71 @@
+//! The filter's starting point: the handoff and the sensors' priors.
+
+use nalgebra::{DMatrix, DVector, Vector3};
+use vanspr_geodesy::Geodetic;
+use vanspr_inertial::attitude::quat_from_rpy;
+use vanspr_inertial::{ImuCorrections, ImuErrorModel, NavState};
+use vanspr_runlog::Handoff;
+
+use crate::layout::StateLayout;
+use crate::state::FilterState;
+
+/// Priors of the augmented states that the handoff does not give.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AugmentedPriors {
+    /// Time offset: prior mean and sigma, seconds.
+    pub time_offset_s: (f64, f64),
+    /// Mount rotation sigma per axis, radians (prior mean zero: `T_BS` is the best guess).
+    pub mount_sigma_rad: f64,
+    /// Consider states: prior mean and sigma each, in the layout's order.
+    pub consider: Vec<(f64, f64)>,
+}
+
+impl Default for AugmentedPriors {
+    fn default() -> Self {
+        Self { time_offset_s: (0.0, 0.05), mount_sigma_rad: 1f64.to_radians(), consider: vec![] }
+    }
+}
+
+/// The mean state and covariance at the handoff: position, velocity and attitude from
+/// `run.toml` with its sigmas, zero sensor-error estimates with the model's sigmas.
+pub fn initial_estimate(handoff: &Handoff, model: &ImuErrorModel, layout: &StateLayout, priors: &AugmentedPriors) -> Result<(FilterState, DMatrix<f64>), String> {
+    if priors.consider.len() != layout.consider.len() {
+        return Err(format!("{} consider states but {} priors", layout.consider.len(), priors.consider.len()));
+    }
+    let rpy = Vector3::from(handoff.rpy_deg).map(f64::to_radians);
+    let nav = NavState {
+        t_ns: handoff.timestamp_ns,
+        pos: Geodetic::from_degrees(handoff.lat_deg, handoff.lon_deg, handoff.h_m),
+        v_ned_mps: Vector3::from(handoff.vel_ned_mps),
+        q_b_to_n: quat_from_rpy(rpy.x, rpy.y, rpy.z),
+    };
+    let mut extra = Vec::new();
+    let mut sigmas: Vec<f64> = Vec::new();
+    sigmas.extend(handoff.sigma_pos_ned_m);
+    sigmas.extend(handoff.sigma_vel_ned_mps);
+    sigmas.extend(handoff.sigma_rpy_deg.map(f64::to_radians));
+    sigmas.extend([model.accel_bias_sigma_mps2; 3]);
+    sigmas.extend([model.gyro_bias_sigma_radps; 3]);
+    if layout.scale_factors {
+        sigmas.extend([model.accel_scale_factor_sigma; 3]);
+        sigmas.extend([model.gyro_scale_factor_sigma; 3]);
+    }
+    if layout.time_offset {
+        extra.push(priors.time_offset_s.0);
+        sigmas.push(priors.time_offset_s.1);
+    }
+    if layout.mount_rotation {
+        extra.extend([0.0; 3]);
+        sigmas.extend([priors.mount_sigma_rad; 3]);
+    }
+    for (mean, sigma) in &priors.consider {
+        extra.push(*mean);
+        sigmas.push(*sigma);
+    }
+    // A zero sigma (a perfect simulated IMU) is allowed: the Cholesky fallback floors it.
+    if let Some(bad) = sigmas.iter().position(|s| !s.is_finite() || *s < 0.0) {
+        return Err(format!("prior sigma of state {bad} is {}; prior sigmas must be finite and non-negative", sigmas[bad]));
+    }
+    let cov = DMatrix::from_diagonal(&DVector::from_iterator(sigmas.len(), sigmas.iter().map(|s| s * s)));
+    Ok((FilterState { nav, imu: ImuCorrections::default(), extra: DVector::from_vec(extra) }, cov))
+}

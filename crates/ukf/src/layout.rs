@@ -1,0 +1,114 @@
+//! Which error states the filter carries, and where.
+
+use vanspr_inertial::error_dynamics::{ACCEL_BIAS, ATT, CORE_STATES, GYRO_BIAS, POS, VEL};
+
+/// The error-state layout: the 15 core states first, then the optional blocks in a fixed
+/// order (scale factors, time offset, mount rotation, consider states).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct StateLayout {
+    /// Carry accelerometer and gyro scale-factor errors (6).
+    pub scale_factors: bool,
+    /// Carry the camera-IMU time offset (1).
+    pub time_offset: bool,
+    /// Carry the camera mount rotation (3).
+    pub mount_rotation: bool,
+    /// Names of consider (Schmidt) states: their uncertainty enters updates, but they are
+    /// never corrected.
+    pub consider: Vec<String>,
+}
+
+impl StateLayout {
+    /// The 15 core states only.
+    pub fn core() -> Self {
+        Self { scale_factors: false, time_offset: false, mount_rotation: false, consider: vec![] }
+    }
+
+    /// Index of δp (NED, m).
+    pub const POS: usize = POS;
+    /// Index of δv (NED, m/s).
+    pub const VEL: usize = VEL;
+    /// Index of ψ (NED rotation vector, rad).
+    pub const ATT: usize = ATT;
+    /// Index of δb_a (sensor frame, m/s^2).
+    pub const ACCEL_BIAS: usize = ACCEL_BIAS;
+    /// Index of δb_g (sensor frame, rad/s).
+    pub const GYRO_BIAS: usize = GYRO_BIAS;
+
+    /// Index of the accelerometer scale factors (then the gyro's at +3).
+    pub fn scale_factor_index(&self) -> Option<usize> {
+        self.scale_factors.then_some(CORE_STATES)
+    }
+
+    /// Index of the time offset.
+    pub fn time_offset_index(&self) -> Option<usize> {
+        self.time_offset.then_some(CORE_STATES + 6 * self.scale_factors as usize)
+    }
+
+    /// Index of the mount rotation.
+    pub fn mount_index(&self) -> Option<usize> {
+        self.mount_rotation.then_some(CORE_STATES + 6 * self.scale_factors as usize + self.time_offset as usize)
+    }
+
+    /// Index of the first consider state.
+    pub fn consider_index(&self) -> usize {
+        CORE_STATES + 6 * self.scale_factors as usize + self.time_offset as usize + 3 * self.mount_rotation as usize
+    }
+
+    /// Number of states beyond the core and the scale factors (the filter's `extra` vector).
+    pub fn extra_len(&self) -> usize {
+        self.time_offset as usize + 3 * self.mount_rotation as usize + self.consider.len()
+    }
+
+    /// Size of the error state.
+    pub fn dim(&self) -> usize {
+        self.consider_index() + self.consider.len()
+    }
+
+    /// Whether state `i` is a consider state.
+    pub fn is_consider(&self, i: usize) -> bool {
+        i >= self.consider_index()
+    }
+
+    /// Column names with units for `states.csv`, in error-state order, except position
+    /// (which `nav.csv` carries). Values are written in the units named.
+    pub fn column_names(&self) -> Vec<String> {
+        let axes = ["x", "y", "z"];
+        let ned = ["n", "e", "d"];
+        let mut names: Vec<String> = Vec::new();
+        names.extend(ned.iter().map(|a| format!("v_{a} [m s^-1]")));
+        names.extend(ned.iter().map(|a| format!("att_{a} [deg]")));
+        names.extend(axes.iter().map(|a| format!("ba_{a} [m s^-2]")));
+        names.extend(axes.iter().map(|a| format!("bg_{a} [rad s^-1]")));
+        if self.scale_factors {
+            names.extend(axes.iter().map(|a| format!("sa_{a} [ppm]")));
+            names.extend(axes.iter().map(|a| format!("sg_{a} [ppm]")));
+        }
+        if self.time_offset {
+            names.push("time_offset [s]".into());
+        }
+        if self.mount_rotation {
+            names.extend(axes.iter().map(|a| format!("mount_{a} [deg]")));
+        }
+        names.extend(self.consider.iter().cloned());
+        names
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn blocks_follow_each_other_without_gaps() {
+        let layout = StateLayout { scale_factors: true, time_offset: true, mount_rotation: true, consider: vec!["map_n [m]".into(), "map_e [m]".into()] };
+        assert_eq!(layout.scale_factor_index(), Some(15));
+        assert_eq!(layout.time_offset_index(), Some(21));
+        assert_eq!(layout.mount_index(), Some(22));
+        assert_eq!(layout.consider_index(), 25);
+        assert_eq!(layout.dim(), 27);
+        assert_eq!(layout.extra_len(), 6);
+        assert!(layout.is_consider(26) && !layout.is_consider(24));
+        assert_eq!(layout.column_names().len(), layout.dim() - 3);
+        assert_eq!(StateLayout::core().dim(), 15);
+    }
+}
