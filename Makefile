@@ -19,8 +19,12 @@ build: setup
 test: build
 	$(CARGO) test $(BUILD) --workspace
 
+# Until the vision loop exists, the deepest end-to-end path: simulate an approach run,
+# validate it, and fly it free-inertial with the UKF propagating its covariance.
 demo: build
-	$(VANSPR) check-log tests/fixtures/stationary-2s
+	$(VANSPR) sim scenarios/demo-approach.toml --out $(DEMO)/run
+	$(VANSPR) check-log $(DEMO)/run
+	$(VANSPR) fly --log $(DEMO)/run --mode ins --out $(DEMO)/ins
 
 clean:
 	$(CARGO) clean

@@ -17,6 +17,11 @@ pub enum Command {
     /// Validate a run log and report what it holds: spans, rates, gaps, frames, mountings
     /// and every problem found. Run it before anything else.
     CheckLog(CheckLogArgs),
+    /// Fly a logged run: propagate the handoff through the IMU stream with the UKF and write
+    /// the solution (nav.csv, states.csv, summary.json, trajectory.tum).
+    Fly(FlyArgs),
+    /// Simulate a run log from a scenario: trajectory, IMU with seeded errors, handoff, truth.
+    Sim(SimArgs),
 }
 
 #[derive(Args, Debug)]
@@ -29,4 +34,45 @@ pub struct CheckLogArgs {
     /// Fail (exit status 2) when the log has problems that do not stop it being used.
     #[arg(long)]
     pub strict: bool,
+}
+
+/// How `vanspr fly` aids the inertial solution.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Mode {
+    /// Free inertial: the UKF propagates the handoff and its covariance with no aiding.
+    Ins,
+}
+
+#[derive(Args, Debug)]
+pub struct FlyArgs {
+    /// The run-log folder.
+    #[arg(long)]
+    pub log: PathBuf,
+    /// Aiding mode.
+    #[arg(long, value_enum, default_value = "ins")]
+    pub mode: Mode,
+    /// Output folder (created; files are replaced atomically). Default: `out/<run name>`.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Filter steps per second: sigma points are redrawn and the output written this often.
+    #[arg(long, default_value_t = 10.0)]
+    pub filter_hz: f64,
+    /// Print nothing but errors.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct SimArgs {
+    /// The scenario (TOML, `docs/scenario.md`).
+    pub scenario: PathBuf,
+    /// Output run-log folder.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Override the scenario's seed.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Print nothing but errors.
+    #[arg(long)]
+    pub quiet: bool,
 }

@@ -5,6 +5,9 @@
 
 mod check_log;
 mod flags;
+mod fly;
+mod sim;
+mod solution;
 
 use std::io::Write;
 use std::process::ExitCode;
@@ -15,6 +18,8 @@ fn main() -> ExitCode {
     let cli = flags::Cli::parse();
     let result = match cli.command {
         flags::Command::CheckLog(args) => check_log::run(&args),
+        flags::Command::Fly(args) => fly::run(&args),
+        flags::Command::Sim(args) => sim::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

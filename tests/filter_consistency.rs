@@ -32,8 +32,7 @@ fn true_state(run: &SimulatedRun, row: usize) -> FilterState {
     }
 }
 
-/// Per 1 Hz epoch: (NEES, horizontal error m, vertical error m).
-fn fly(run: &SimulatedRun, seed: u64, fixes: bool) -> Vec<(f64, f64, f64)> {
+fn fly(run: &SimulatedRun, seed: u64, fixes: bool) -> Epochs {
     let log = &run.log;
     let layout = StateLayout { scale_factors: true, ..StateLayout::core() };
     let model = ImuErrorModel::from_sensor(&log.imu.sensor);
@@ -64,8 +63,11 @@ fn fly(run: &SimulatedRun, seed: u64, fixes: bool) -> Vec<(f64, f64, f64)> {
     epochs
 }
 
-/// Run `flights` over seeds `0..runs` on both cores.
-fn monte_carlo(runs: u64) -> Vec<(Vec<(f64, f64, f64)>, Vec<(f64, f64, f64)>)> {
+/// Per 1 Hz epoch of one flight: (NEES, horizontal error m, vertical error m).
+type Epochs = Vec<(f64, f64, f64)>;
+
+/// Fly seeds `0..runs` with and without fixes, on both cores.
+fn monte_carlo(runs: u64) -> Vec<(Epochs, Epochs)> {
     let seeds: Vec<u64> = (0..runs).collect();
     std::thread::scope(|scope| {
         let handles: Vec<_> = seeds
@@ -76,7 +78,7 @@ fn monte_carlo(runs: u64) -> Vec<(Vec<(f64, f64, f64)>, Vec<(f64, f64, f64)>)> {
     })
 }
 
-fn anees_by_epoch(runs: &[&Vec<(f64, f64, f64)>]) -> Vec<f64> {
+fn anees_by_epoch(runs: &[&Epochs]) -> Vec<f64> {
     (0..runs[0].len()).map(|k| runs.iter().map(|r| r[k].0).sum::<f64>() / runs.len() as f64).collect()
 }
 
@@ -99,7 +101,7 @@ fn hg1700_ukf_covariance_covers_its_errors_by_anees() {
     const DIM: usize = 21;
     let results = monte_carlo(RUNS);
     for (label, pick) in [("position fixes", 0usize), ("free inertial", 1)] {
-        let flights: Vec<&Vec<(f64, f64, f64)>> = results.iter().map(|r| if pick == 0 { &r.0 } else { &r.1 }).collect();
+        let flights: Vec<&Epochs> = results.iter().map(|r| if pick == 0 { &r.0 } else { &r.1 }).collect();
         for block in flights.chunks(50) {
             let a = anees_by_epoch(block);
             let band50 = anees_band_95(DIM, 50);

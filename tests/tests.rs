@@ -2,5 +2,6 @@
 
 mod check_log;
 mod filter_consistency;
+mod fly;
 mod inertial;
 mod util;

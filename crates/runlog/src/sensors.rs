@@ -329,12 +329,12 @@ mod tests {
     fn rigid_transform_rejects_scaled_or_reflected_rotations() {
         let mut m = Matrix4::identity();
         m[(0, 0)] = 1.01;
-        assert!(RigidTransform::from_matrix(&m).unwrap_err().contains("proper rotation"));
+        assert!(RigidTransform::from_matrix(&m).expect_err("should be rejected").contains("proper rotation"));
         let mut m = Matrix4::identity();
         m[(2, 2)] = -1.0;
         assert!(RigidTransform::from_matrix(&m).is_err());
         let mut m = Matrix4::identity();
         m[(3, 0)] = 0.5;
-        assert!(RigidTransform::from_matrix(&m).unwrap_err().contains("last row"));
+        assert!(RigidTransform::from_matrix(&m).expect_err("should be rejected").contains("last row"));
     }
 }

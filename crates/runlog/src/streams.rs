@@ -315,3 +315,34 @@ pub(crate) fn write_imu_errors(path: &Path, samples: &[ImuErrorSample]) -> Resul
 fn two_vectors_row(t_ns: i64, a: &Vector3<f64>, b: &Vector3<f64>) -> String {
     format!("{t_ns},{}", a.iter().chain(b.iter()).map(|v| f(*v)).collect::<Vec<_>>().join(","))
 }
+
+impl Truth {
+    /// The reference pose at `t_ns`, linearly interpolated between samples (angles along the
+    /// shorter way round); None outside the reference's span.
+    pub fn at(&self, t_ns: i64) -> Option<TruthSample> {
+        let i = self.tspi.partition_point(|s| s.t_ns <= t_ns);
+        let before = self.tspi.get(i.checked_sub(1)?)?;
+        if before.t_ns == t_ns {
+            return Some(*before);
+        }
+        let after = self.tspi.get(i)?;
+        let w = (t_ns - before.t_ns) as f64 / (after.t_ns - before.t_ns) as f64;
+        let lerp = |a: f64, b: f64| a + (b - a) * w;
+        let angle = |a: f64, b: f64| a + ((b - a + 540.0).rem_euclid(360.0) - 180.0) * w;
+        Some(TruthSample {
+            t_ns,
+            lat_deg: lerp(before.lat_deg, after.lat_deg),
+            lon_deg: lerp(before.lon_deg, after.lon_deg),
+            h_m: lerp(before.h_m, after.h_m),
+            v_ned_mps: before.v_ned_mps.lerp(&after.v_ned_mps, w),
+            rpy_deg: Vector3::new(angle(before.rpy_deg.x, after.rpy_deg.x), lerp(before.rpy_deg.y, after.rpy_deg.y), angle(before.rpy_deg.z, after.rpy_deg.z)),
+        })
+    }
+
+    /// The true sensor biases in force at `t_ns`: those of the first IMU row ending at or
+    /// after it.
+    pub fn imu_errors_at(&self, t_ns: i64) -> Option<ImuErrorSample> {
+        let errors = self.imu_errors.as_ref()?;
+        errors.get(errors.partition_point(|e| e.t_ns < t_ns)).copied()
+    }
+}

@@ -298,3 +298,13 @@ fn solution_files_round_trip() {
     let err = table.write(&dir.path().join("states.csv")).expect_err("mismatched row");
     assert_eq!(err.kind(), ErrorKind::Invalid);
 }
+
+#[test]
+fn truth_interpolates_across_the_yaw_wrap() {
+    let sample = |t_ns, yaw| TruthSample { t_ns, lat_deg: 0.0, lon_deg: 0.0, h_m: 0.0, v_ned_mps: Vector3::zeros(), rpy_deg: Vector3::new(0.0, 0.0, yaw) };
+    let truth = Truth { tspi: vec![sample(0, 359.0), sample(10, 3.0)], imu_errors: None };
+    let mid = truth.at(5).expect("inside");
+    assert!((mid.rpy_deg.z - 361.0).abs() < 1e-12, "{}", mid.rpy_deg.z);
+    assert!(truth.at(11).is_none() && truth.at(-1).is_none());
+    assert_eq!(truth.at(10).expect("end").rpy_deg.z, 3.0);
+}

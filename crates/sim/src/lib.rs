@@ -9,7 +9,8 @@
 //!   each interval, by Gauss-Legendre quadrature) from the trajectory in ECEF, through a
 //!   mounting `T_BS` with lever arm; then [`ImuErrorRealization`] seeds the sensor errors.
 //! - [`HandoffSigmas`] and [`draw_handoff`]: the handoff with honest errors.
-//! - [`simulate_inertial_run`]: a whole IMU-plus-truth run log.
+//! - [`simulate_inertial_run`]: a whole IMU-plus-truth run log; [`Scenario`] reads the
+//!   TOML that `vanspr sim` takes.
 //!
 //! The simulator shares with the mechanization only the WGS-84 conversions and normal gravity
 //! of `vanspr-geodesy`, each pinned there to published values, so a shared mistake cannot
@@ -20,11 +21,13 @@ mod handoff;
 mod imu_synth;
 mod profile;
 mod run;
+mod scenario;
 
 pub use handoff::{draw_handoff, HandoffSigmas};
 pub use imu_synth::{imu_mount, synthesize_imu, ImuErrorRealization, TrueImuSample};
 pub use profile::{true_airspeed_mps, Descent, FlightProfile, Kinematics, Oscillation};
 pub use run::{simulate_inertial_run, truth_at, InertialRunSpec, SimulatedRun};
+pub use scenario::{Scenario, SCENARIO_FORMAT};
 
 /// One standard normal draw.
 pub(crate) fn standard_normal(rng: &mut rand_chacha::ChaCha8Rng) -> f64 {

@@ -69,28 +69,56 @@ impl StateLayout {
         i >= self.consider_index()
     }
 
-    /// Column names with units for `states.csv`, in error-state order, except position
-    /// (which `nav.csv` carries). Values are written in the units named.
-    pub fn column_names(&self) -> Vec<String> {
-        let axes = ["x", "y", "z"];
-        let ned = ["n", "e", "d"];
-        let mut names: Vec<String> = Vec::new();
-        names.extend(ned.iter().map(|a| format!("v_{a} [m s^-1]")));
-        names.extend(ned.iter().map(|a| format!("att_{a} [deg]")));
-        names.extend(axes.iter().map(|a| format!("ba_{a} [m s^-2]")));
-        names.extend(axes.iter().map(|a| format!("bg_{a} [rad s^-1]")));
+    /// The name, unit and scale (SI value x scale = value in that unit) of each error state,
+    /// as `states.csv` names its columns.
+    pub fn describe(&self) -> Vec<StateDescription> {
+        let deg = 180.0 / std::f64::consts::PI;
+        let mut out = Vec::with_capacity(self.dim());
+        let mut triad = |prefix: &str, axes: [&str; 3], unit: &str, scale: f64| {
+            for a in axes {
+                out.push(StateDescription { name: format!("{prefix}_{a}"), unit: unit.into(), scale });
+            }
+        };
+        let (ned, xyz) = (["n", "e", "d"], ["x", "y", "z"]);
+        triad("p", ned, "m", 1.0);
+        triad("v", ned, "m s^-1", 1.0);
+        triad("att", ned, "deg", deg);
+        triad("ba", xyz, "m s^-2", 1.0);
+        triad("bg", xyz, "rad s^-1", 1.0);
         if self.scale_factors {
-            names.extend(axes.iter().map(|a| format!("sa_{a} [ppm]")));
-            names.extend(axes.iter().map(|a| format!("sg_{a} [ppm]")));
+            triad("sa", xyz, "ppm", 1e6);
+            triad("sg", xyz, "ppm", 1e6);
         }
         if self.time_offset {
-            names.push("time_offset [s]".into());
+            out.push(StateDescription { name: "time_offset".into(), unit: "s".into(), scale: 1.0 });
         }
         if self.mount_rotation {
-            names.extend(axes.iter().map(|a| format!("mount_{a} [deg]")));
+            for a in xyz {
+                out.push(StateDescription { name: format!("mount_{a}"), unit: "deg".into(), scale: deg });
+            }
         }
-        names.extend(self.consider.iter().cloned());
-        names
+        for c in &self.consider {
+            out.push(StateDescription { name: c.clone(), unit: String::new(), scale: 1.0 });
+        }
+        out
+    }
+}
+
+/// How one error state is named and reported.
+#[derive(Clone, Debug, PartialEq)]
+pub struct StateDescription {
+    /// Column stem, e.g. `bg_x`.
+    pub name: String,
+    /// Unit in reports, e.g. `rad s^-1` (empty when the name carries it).
+    pub unit: String,
+    /// Factor from SI to that unit.
+    pub scale: f64,
+}
+
+impl StateDescription {
+    /// `name [unit]`, or the bare name when it has no separate unit.
+    pub fn column(&self, prefix: &str) -> String {
+        if self.unit.is_empty() { format!("{prefix}{}", self.name) } else { format!("{prefix}{} [{}]", self.name, self.unit) }
     }
 }
 
@@ -108,7 +136,8 @@ mod tests {
         assert_eq!(layout.dim(), 27);
         assert_eq!(layout.extra_len(), 6);
         assert!(layout.is_consider(26) && !layout.is_consider(24));
-        assert_eq!(layout.column_names().len(), layout.dim() - 3);
+        assert_eq!(layout.describe().len(), layout.dim());
+        assert_eq!(layout.describe()[20].column("sigma_"), "sigma_sg_z [ppm]");
         assert_eq!(StateLayout::core().dim(), 15);
     }
 }

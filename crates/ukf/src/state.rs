@@ -42,6 +42,22 @@ impl FilterState {
         out
     }
 
+    /// The estimate of error state `index` as a value (SI): velocity, biases, scale factors
+    /// and augmented states have one; position and attitude live in `nav` as coordinates and
+    /// a quaternion, so they have none.
+    pub fn value_of(&self, layout: &StateLayout, index: usize) -> Option<f64> {
+        let first_extra = layout.dim() - layout.extra_len();
+        match index {
+            i if (StateLayout::VEL..StateLayout::VEL + 3).contains(&i) => Some(self.nav.v_ned_mps[i - StateLayout::VEL]),
+            i if (StateLayout::ACCEL_BIAS..StateLayout::ACCEL_BIAS + 3).contains(&i) => Some(self.imu.accel_bias_mps2[i - StateLayout::ACCEL_BIAS]),
+            i if (StateLayout::GYRO_BIAS..StateLayout::GYRO_BIAS + 3).contains(&i) => Some(self.imu.gyro_bias_radps[i - StateLayout::GYRO_BIAS]),
+            i if layout.scale_factor_index().is_some_and(|s| (s..s + 3).contains(&i)) => Some(self.imu.accel_scale_factor[i - StateLayout::GYRO_BIAS - 3]),
+            i if layout.scale_factor_index().is_some_and(|s| (s + 3..s + 6).contains(&i)) => Some(self.imu.gyro_scale_factor[i - StateLayout::GYRO_BIAS - 6]),
+            i if i >= first_extra && i < layout.dim() => Some(self.extra[i - first_extra]),
+            _ => None,
+        }
+    }
+
     /// `self ⊟ other`: the error vector e with self = other ⊞ e (position in NED at `other`).
     pub fn boxminus(&self, layout: &StateLayout, other: &FilterState) -> DVector<f64> {
         let mut dx = DVector::zeros(layout.dim());

@@ -1,0 +1,234 @@
+//! Scenario files (`vanspr sim SCENARIO.toml`): what to fly, with which IMU, from which seed.
+//! Documented in `docs/scenario.md`.
+
+use serde::Deserialize;
+use vanspr_inertial::ImuErrorModel;
+
+use crate::handoff::HandoffSigmas;
+use crate::profile::{FlightProfile, Oscillation};
+use crate::run::InertialRunSpec;
+
+/// The `format` string of the scenarios this crate reads.
+pub const SCENARIO_FORMAT: &str = "vanspr-scenario/1";
+
+/// A scenario as written in TOML.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// Always [`SCENARIO_FORMAT`].
+    pub format: String,
+    /// Run name written into `run.toml`.
+    pub name: String,
+    /// Seed of every random draw.
+    pub seed: u64,
+    /// The trajectory.
+    pub profile: ProfileSpec,
+    /// The IMU.
+    #[serde(default)]
+    pub imu: ImuSpec,
+    /// Handoff sigmas (defaults: [`HandoffSigmas::default`]).
+    #[serde(default)]
+    pub handoff: Option<HandoffSpec>,
+}
+
+/// Which profile of the thesis's 4.3, and where.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ProfileSpec {
+    /// `approach` or `cruise`.
+    pub kind: ProfileKind,
+    /// Start latitude, degrees.
+    pub lat_deg: f64,
+    /// Start longitude, degrees.
+    pub lon_deg: f64,
+    /// WGS-84 ellipsoidal height of the ground under the run, metres.
+    pub ground_h_m: f64,
+    /// Course over the ground, degrees.
+    pub track_deg: f64,
+    /// Approach: descent angle, degrees (thesis: 6 to 10).
+    #[serde(default = "default_descent")]
+    pub descent_deg: f64,
+    /// Approach: level flight before the push-over, seconds.
+    #[serde(default = "default_level")]
+    pub level_s: f64,
+    /// Cruise: height above the ground, feet (thesis: 200, 500 or 2,000).
+    #[serde(default = "default_agl")]
+    pub agl_ft: f64,
+    /// Length: required for cruise; for an approach it caps the profile's own length.
+    pub duration_s: Option<f64>,
+    /// Wing rock at the start (4.3.3).
+    pub wing_rock: Option<OscillationSpec>,
+    /// Pitch raps at the start (4.3.3).
+    pub pitch_rap: Option<OscillationSpec>,
+}
+
+fn default_descent() -> f64 {
+    8.0
+}
+fn default_level() -> f64 {
+    10.0
+}
+fn default_agl() -> f64 {
+    500.0
+}
+
+/// The profile families.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ProfileKind {
+    /// Level at 4,100 ft AGL and 160 KIAS, push-over, descent to 500 ft AGL.
+    Approach,
+    /// Level at `agl_ft` and 120 KIAS.
+    Cruise,
+}
+
+/// A wing rock or pitch rap.
+#[derive(Clone, Copy, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OscillationSpec {
+    /// Peak angle, degrees.
+    pub amplitude_deg: f64,
+    /// Period, seconds.
+    pub period_s: f64,
+    /// Cycles before the fade.
+    pub cycles: f64,
+}
+
+/// The IMU of the scenario.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ImuSpec {
+    /// `hg1700` (thesis table 3.1) or `perfect`.
+    #[serde(default = "default_grade")]
+    pub grade: String,
+    /// Sample rate, Hz.
+    #[serde(default = "default_rate")]
+    pub rate_hz: f64,
+}
+
+fn default_grade() -> String {
+    "hg1700".into()
+}
+fn default_rate() -> f64 {
+    100.0
+}
+
+impl Default for ImuSpec {
+    fn default() -> Self {
+        Self { grade: default_grade(), rate_hz: default_rate() }
+    }
+}
+
+/// Handoff errors as written in the scenario; each absent sigma keeps its default.
+#[derive(Clone, Copy, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HandoffSpec {
+    /// Position, north east down, metres.
+    pub sigma_pos_ned_m: Option<[f64; 3]>,
+    /// Velocity, m/s.
+    pub sigma_vel_ned_mps: Option<[f64; 3]>,
+    /// Tilt north, tilt east, heading, degrees.
+    pub sigma_rpy_deg: Option<[f64; 3]>,
+    /// Hand off the exact truth (the sigmas are still stated in `run.toml`): for checking
+    /// that a perfect IMU replays to truth.
+    #[serde(default)]
+    pub exact: bool,
+}
+
+impl Scenario {
+    /// Parse and check a scenario; errors say which field is wrong.
+    pub fn from_toml(text: &str) -> Result<Self, String> {
+        let scenario: Scenario = toml::from_str(text).map_err(|e| e.to_string())?;
+        if scenario.format != SCENARIO_FORMAT {
+            return Err(format!("format is {:?}; this vanspr reads {SCENARIO_FORMAT:?}", scenario.format));
+        }
+        let p = &scenario.profile;
+        if p.lat_deg.abs() > 85.0 || p.lon_deg.abs() > 180.0 {
+            return Err(format!("profile lat_deg {} / lon_deg {} out of range (|lat| <= 85)", p.lat_deg, p.lon_deg));
+        }
+        if p.kind == ProfileKind::Cruise && p.duration_s.is_none() {
+            return Err("a cruise profile needs duration_s".into());
+        }
+        if p.duration_s.is_some_and(|d| !(d > 0.0 && d <= 4.0 * 3600.0)) {
+            return Err("duration_s must be positive and at most 4 hours".into());
+        }
+        if !(scenario.imu.rate_hz >= 10.0 && scenario.imu.rate_hz <= 2000.0) {
+            return Err(format!("imu.rate_hz {} must be between 10 and 2000", scenario.imu.rate_hz));
+        }
+        scenario.imu_model()?;
+        Ok(scenario)
+    }
+
+    fn imu_model(&self) -> Result<Option<ImuErrorModel>, String> {
+        match self.imu.grade.as_str() {
+            "hg1700" => Ok(Some(ImuErrorModel::hg1700())),
+            "perfect" => Ok(None),
+            other => Err(format!("imu.grade {other:?} is not known; use \"hg1700\" or \"perfect\"")),
+        }
+    }
+
+    /// The run this scenario describes.
+    pub fn run_spec(&self) -> Result<InertialRunSpec, String> {
+        let p = &self.profile;
+        let mut profile = match p.kind {
+            ProfileKind::Approach => FlightProfile::approach(p.lat_deg, p.lon_deg, p.ground_h_m, p.track_deg, p.descent_deg, p.level_s),
+            ProfileKind::Cruise => FlightProfile::cruise(p.lat_deg, p.lon_deg, p.ground_h_m, p.agl_ft, p.track_deg, p.duration_s.unwrap_or(60.0)),
+        };
+        if let Some(cap) = p.duration_s {
+            profile.duration_s = profile.duration_s.min(cap);
+        }
+        let oscillation = |o: &OscillationSpec| Oscillation { amplitude_deg: o.amplitude_deg, period_s: o.period_s, cycles: o.cycles };
+        profile.wing_rock = p.wing_rock.as_ref().map(oscillation);
+        profile.pitch_rap = p.pitch_rap.as_ref().map(oscillation);
+        profile.rebuild();
+        let mut spec = InertialRunSpec::hg1700(&self.name, profile, self.seed);
+        spec.imu_errors = self.imu_model()?;
+        spec.imu_rate_hz = self.imu.rate_hz;
+        if let Some(h) = self.handoff {
+            let d = HandoffSigmas::default();
+            spec.handoff = HandoffSigmas {
+                pos_ned_m: h.sigma_pos_ned_m.unwrap_or(d.pos_ned_m),
+                vel_ned_mps: h.sigma_vel_ned_mps.unwrap_or(d.vel_ned_mps),
+                att_ned_deg: h.sigma_rpy_deg.unwrap_or(d.att_ned_deg),
+            };
+            spec.exact_handoff = h.exact;
+        }
+        Ok(spec)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const APPROACH: &str = r#"
+format = "vanspr-scenario/1"
+name = "t"
+seed = 3
+[profile]
+kind = "approach"
+lat_deg = 35.0
+lon_deg = -117.0
+ground_h_m = 700.0
+track_deg = 30.0
+"#;
+
+    #[test]
+    fn a_minimal_approach_reads_with_thesis_defaults() {
+        let s = Scenario::from_toml(APPROACH).expect("valid");
+        let spec = s.run_spec().expect("spec");
+        assert_eq!(spec.imu_rate_hz, 100.0);
+        assert!(spec.imu_errors.is_some());
+        assert_eq!(spec.profile.descent.map(|d| d.angle_deg), Some(8.0));
+    }
+
+    #[test]
+    fn typos_and_bad_values_are_named() {
+        let typo = APPROACH.replace("track_deg", "track");
+        assert!(Scenario::from_toml(&typo).expect_err("should be rejected").contains("track"));
+        let grade = format!("{APPROACH}[imu]\ngrade = \"mems\"\n");
+        assert!(Scenario::from_toml(&grade).expect_err("should be rejected").contains("mems"));
+        let cruise = APPROACH.replace("\"approach\"", "\"cruise\"");
+        assert!(Scenario::from_toml(&cruise).expect_err("should be rejected").contains("duration_s"));
+    }
+}

@@ -1,0 +1,113 @@
+//! Collects the filter's output at each step and writes the solution files of
+//! `docs/run-log.md`: nav.csv, states.csv, summary.json and trajectory.tum.
+
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use nalgebra::{Matrix3, UnitQuaternion, Vector3};
+use serde_json::json;
+use vanspr_geodesy::{rot_ecef_to_ned, Geodetic, LocalTangentFrame};
+use vanspr_inertial::attitude::rpy_deg_from_quat;
+use vanspr_runlog::solution::{self, NavRow, StatesTable, TumPose};
+use vanspr_runlog::{Truth, TruthSample};
+use vanspr_ukf::{StateLayout, Ukf};
+
+/// The solution as it grows, one entry per filter step.
+pub struct SolutionRecorder {
+    layout: StateLayout,
+    start: LocalTangentFrame,
+    nav: Vec<NavRow>,
+    states: StatesTable,
+    tum: Vec<TumPose>,
+}
+
+/// Endgame error against truth, metres.
+#[derive(Clone, Copy, Debug)]
+pub struct Endgame {
+    pub horizontal_m: f64,
+    pub vertical_m: f64,
+    pub spherical_m: f64,
+}
+
+impl Endgame {
+    fn json(&self) -> serde_json::Value {
+        json!({ "horizontal_m": self.horizontal_m, "vertical_m": self.vertical_m, "spherical_m": self.spherical_m })
+    }
+}
+
+/// Error of one solution row against the reference at the same time.
+pub fn endgame_error(row: &NavRow, truth: &Truth) -> Option<Endgame> {
+    let reference: TruthSample = truth.at(row.pose.t_ns)?;
+    let frame = LocalTangentFrame::new(Geodetic::from_degrees(reference.lat_deg, reference.lon_deg, reference.h_m));
+    let e = frame.ned_of(&Geodetic::from_degrees(row.pose.lat_deg, row.pose.lon_deg, row.pose.h_m));
+    Some(Endgame { horizontal_m: e.xy().norm(), vertical_m: e.z.abs(), spherical_m: e.norm() })
+}
+
+/// ENU axes from NED axes.
+fn rot_ned_to_enu() -> Matrix3<f64> {
+    Matrix3::new(0.0, 1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, -1.0)
+}
+
+impl SolutionRecorder {
+    /// A recorder whose TUM frame is ENU at `start`.
+    pub fn new(layout: &StateLayout, start: Geodetic) -> Self {
+        let describe = layout.describe();
+        let mut columns: Vec<String> = Vec::new();
+        for (i, d) in describe.iter().enumerate() {
+            if !(StateLayout::POS..StateLayout::POS + 3).contains(&i) && !(StateLayout::ATT..StateLayout::ATT + 3).contains(&i) {
+                columns.push(d.column(""));
+            }
+        }
+        columns.extend(describe.iter().skip(3).map(|d| d.column("sigma_")));
+        Self { layout: layout.clone(), start: LocalTangentFrame::new(start), nav: vec![], states: StatesTable { columns, rows: vec![] }, tum: vec![] }
+    }
+
+    /// Record the filter's current estimate.
+    pub fn record(&mut self, ukf: &Ukf) {
+        let mean = ukf.mean();
+        let cov = ukf.covariance();
+        let nav = &mean.nav;
+        let sigma = |i: usize| cov[(i, i)].max(0.0).sqrt();
+        let pose = TruthSample {
+            t_ns: nav.t_ns,
+            lat_deg: nav.pos.lat_deg(),
+            lon_deg: nav.pos.lon_deg(),
+            h_m: nav.pos.h_m,
+            v_ned_mps: nav.v_ned_mps,
+            rpy_deg: rpy_deg_from_quat(&nav.q_b_to_n),
+        };
+        self.nav.push(NavRow { pose, sigma_ned_m: Vector3::new(sigma(0), sigma(1), sigma(2)) });
+
+        let describe = self.layout.describe();
+        let values = (0..self.layout.dim()).filter_map(|i| mean.value_of(&self.layout, i).map(|v| v * describe[i].scale));
+        let sigmas = (3..self.layout.dim()).map(|i| sigma(i) * describe[i].scale);
+        self.states.rows.push((nav.t_ns, values.chain(sigmas).collect()));
+
+        let rot_n_to_start = self.start.rot_ecef_to_ned() * rot_ecef_to_ned(nav.pos.lat_rad, nav.pos.lon_rad).transpose();
+        let rot_b_to_enu = rot_ned_to_enu() * rot_n_to_start * nav.q_b_to_n.to_rotation_matrix().matrix();
+        self.tum.push(TumPose {
+            t_ns: nav.t_ns,
+            p_enu_m: rot_ned_to_enu() * self.start.ned_of(&nav.pos),
+            q_b_to_enu: UnitQuaternion::from_matrix(&rot_b_to_enu),
+        });
+    }
+
+    /// The last row recorded.
+    pub fn last(&self) -> Option<&NavRow> {
+        self.nav.last()
+    }
+
+    /// Write every file into `out`; `summary` gets the endgame errors added when truth exists.
+    pub fn write(&self, out: &Path, truth: Option<&Truth>, mut summary: serde_json::Value) -> Result<Option<Endgame>> {
+        std::fs::create_dir_all(out).with_context(|| format!("cannot create the output folder {}", out.display()))?;
+        solution::write_nav(&out.join("nav.csv"), &self.nav)?;
+        self.states.write(&out.join("states.csv"))?;
+        solution::write_tum(&out.join("trajectory.tum"), &self.tum)?;
+        let endgame = truth.zip(self.last()).and_then(|(t, row)| endgame_error(row, t));
+        if let Some(e) = endgame {
+            summary["endgame"] = e.json();
+        }
+        solution::write_summary(&out.join("summary.json"), &summary)?;
+        Ok(endgame)
+    }
+}

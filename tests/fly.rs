@@ -1,0 +1,60 @@
+//! `vanspr sim` and `vanspr fly --mode ins` through their files.
+
+use crate::util::*;
+
+fn scenario(dir: &std::path::Path, extra: &str) -> std::path::PathBuf {
+    let path = dir.join("scenario.toml");
+    let text = format!(
+        "format = \"vanspr-scenario/1\"\nname = \"cli\"\nseed = 11\n[profile]\nkind = \"cruise\"\nlat_deg = -33.9\nlon_deg = 151.2\nground_h_m = 20.0\nagl_ft = 2000.0\ntrack_deg = 300.0\nduration_s = 40.0\nwing_rock = {{ amplitude_deg = 8.0, period_s = 4.0, cycles = 2.0 }}\n{extra}"
+    );
+    std::fs::write(&path, text).expect("scenario");
+    path
+}
+
+fn sim_and_fly(extra: &str) -> (tempfile::TempDir, serde_json::Value) {
+    let dir = tempfile::tempdir().expect("dir");
+    let log = dir.path().join("run");
+    let out = dir.path().join("out");
+    let sim = vanspr(&["sim", scenario(dir.path(), extra).to_str().expect("utf-8"), "--out", log.to_str().expect("utf-8"), "--quiet"]);
+    assert!(sim.status.success(), "{}", stderr(&sim));
+    let fly = vanspr(&["fly", "--log", log.to_str().expect("utf-8"), "--out", out.to_str().expect("utf-8"), "--quiet"]);
+    assert!(fly.status.success(), "{}", stderr(&fly));
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary")).expect("json");
+    (dir, summary)
+}
+
+// The simulator writes the files, the runtime reads them, and the conventions of both
+// (frames, units, time, T_BS, heights) must agree for a perfect IMU to replay onto truth.
+#[test]
+fn a_perfect_imu_with_an_exact_handoff_replays_to_truth_through_the_files() {
+    let (_dir, summary) = sim_and_fly("[imu]\ngrade = \"perfect\"\n[handoff]\nexact = true\n");
+    let spherical = summary["endgame"]["spherical_m"].as_f64().expect("endgame");
+    assert!(spherical < 0.05, "{spherical} m after 40 s");
+}
+
+#[test]
+fn hg1700_free_inertial_writes_every_output_and_is_deterministic() {
+    let (dir, summary) = sim_and_fly("");
+    let out = dir.path().join("out");
+    for file in ["nav.csv", "states.csv", "summary.json", "trajectory.tum"] {
+        assert!(out.join(file).is_file(), "{file} missing");
+    }
+    assert_eq!(summary["options"]["mode"], "ins");
+    let rows = vanspr_runlog::solution::read_nav(&out.join("nav.csv")).expect("nav.csv reads back");
+    assert_eq!(rows.len(), 401, "10 Hz over 40 s plus the handoff");
+    // The filter's sigma grows from the handoff's 3 m.
+    assert!(rows.last().expect("rows").sigma_ned_m.x > 3.0);
+    let first = std::fs::read(out.join("nav.csv")).expect("nav");
+    let again = dir.path().join("again");
+    let fly = vanspr(&["fly", "--log", dir.path().join("run").to_str().expect("utf-8"), "--out", again.to_str().expect("utf-8"), "--quiet"]);
+    assert!(fly.status.success());
+    assert_eq!(first, std::fs::read(again.join("nav.csv")).expect("nav"), "same inputs, same nav.csv");
+}
+
+#[test]
+fn fly_refuses_a_broken_log_with_the_file_named() {
+    let dir = tempfile::tempdir().expect("dir");
+    let out = vanspr(&["fly", "--log", dir.path().to_str().expect("utf-8")]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(stderr(&out).contains("run.toml: file not found"), "{}", stderr(&out));
+}
