@@ -8,7 +8,7 @@ BUILD  := --release
 VANSPR := target/release/vanspr
 DEMO   := build/demo
 
-.PHONY: setup build test demo clean
+.PHONY: setup build test demo bench clean
 
 setup:
 	@bash scripts/setup.sh
@@ -29,3 +29,6 @@ demo: build
 clean:
 	$(CARGO) clean
 	rm -rf build
+
+bench: build
+	$(CARGO) run $(BUILD) -q -p vanspr-bench

@@ -27,3 +27,6 @@ pub use init::{initial_estimate, AugmentedPriors};
 pub use layout::{StateDescription, StateLayout};
 pub use sigma::{robust_cholesky, SigmaWeights};
 pub use state::FilterState;
+
+#[cfg(test)]
+mod tests;

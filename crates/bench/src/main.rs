@@ -1,0 +1,103 @@
+//! `make bench`: speed figures for VANSPR, each the median of interleaved repetitions so that
+//! ratios come from one run on this shared machine. Writes `bench/results.json`.
+
+use std::time::Instant;
+
+use serde_json::json;
+use vanspr_inertial::attitude::quat_from_rpy;
+use vanspr_inertial::{ImuCorrections, ImuErrorModel, NavState, Strapdown};
+use vanspr_runlog::{ImuSample, RunLog};
+use vanspr_sim::{simulate_inertial_run, FlightProfile, InertialRunSpec, SimulatedRun};
+use vanspr_ukf::{initial_estimate, AugmentedPriors, StateLayout, Ukf, UkfOptions};
+
+const REPETITIONS: usize = 7;
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn start_state(log: &RunLog) -> NavState {
+    let h = &log.run.init;
+    NavState {
+        t_ns: h.timestamp_ns,
+        pos: vanspr_geodesy::Geodetic::from_degrees(h.lat_deg, h.lon_deg, h.h_m),
+        v_ned_mps: h.vel_ned_mps.into(),
+        q_b_to_n: quat_from_rpy(h.rpy_deg[0].to_radians(), h.rpy_deg[1].to_radians(), h.rpy_deg[2].to_radians()),
+    }
+}
+
+fn mechanize(log: &RunLog) -> f64 {
+    let started = Instant::now();
+    let mut ins = Strapdown::new(start_state(log), log.imu.sensor.t_bs, ImuCorrections::default());
+    for row in &log.imu.samples {
+        ins.step(row);
+    }
+    std::hint::black_box(ins.state());
+    started.elapsed().as_secs_f64()
+}
+
+fn ukf_propagation(log: &RunLog, layout: &StateLayout, rows_per_step: usize) -> f64 {
+    let model = ImuErrorModel::from_sensor(&log.imu.sensor);
+    let (mean, cov) = initial_estimate(&log.run.init, &model, layout, &AugmentedPriors::default()).expect("priors");
+    let mut ukf = Ukf::new(mean, cov, UkfOptions { weights: Default::default(), layout: layout.clone() }, model, log.imu.sensor.t_bs).expect("filter");
+    let started = Instant::now();
+    for step in log.imu.samples.chunks(rows_per_step) {
+        ukf.propagate(step);
+    }
+    std::hint::black_box(ukf.mean());
+    started.elapsed().as_secs_f64()
+}
+
+fn simulate(spec: &InertialRunSpec) -> (f64, SimulatedRun) {
+    let started = Instant::now();
+    let run = simulate_inertial_run(spec);
+    (started.elapsed().as_secs_f64(), run)
+}
+
+fn main() {
+    let mut profile = FlightProfile::approach(35.68, -120.75, 250.0, 30.0, 8.0, 10.0);
+    profile.duration_s = 90.0;
+    profile.rebuild();
+    let spec = InertialRunSpec::hg1700("bench", profile, 1);
+    let (_, run) = simulate(&spec);
+    let log = run.log;
+    let rows: &[ImuSample] = &log.imu.samples;
+    let log_s = rows.len() as f64 / log.imu.sensor.rate_hz;
+    let core = StateLayout::core();
+    let with_scale = StateLayout { scale_factors: true, ..StateLayout::core() };
+
+    let (mut t_mech, mut t_ukf15, mut t_ukf21, mut t_ukf21_1hz, mut t_sim) = (vec![], vec![], vec![], vec![], vec![]);
+    for _ in 0..REPETITIONS {
+        t_mech.push(mechanize(&log));
+        t_ukf15.push(ukf_propagation(&log, &core, 10));
+        t_ukf21.push(ukf_propagation(&log, &with_scale, 10));
+        t_ukf21_1hz.push(ukf_propagation(&log, &with_scale, 100));
+        t_sim.push(simulate(&spec).0);
+    }
+    let (mech, ukf15, ukf21, ukf21_1hz, sim) = (median(t_mech), median(t_ukf15), median(t_ukf21), median(t_ukf21_1hz), median(t_sim));
+    println!("VANSPR bench: 90 s HG1700 approach at 100 Hz ({} IMU rows), median of {REPETITIONS}", rows.len());
+    println!("  {:<52} {:>10} {:>14}", "step", "wall [ms]", "x real time");
+    let line = |name: &str, t: f64| println!("  {name:<52} {:>10.1} {:>14.0}", t * 1e3, log_s / t);
+    line("strapdown mechanization alone", mech);
+    line("UKF propagation, 15 states, 10 Hz steps (31 points)", ukf15);
+    line("UKF propagation, 21 states, 10 Hz steps (43 points)", ukf21);
+    line("UKF propagation, 21 states, 1 Hz steps", ukf21_1hz);
+    line("IMU and truth synthesis (vanspr sim)", sim);
+    println!("  mechanization: {:.2} M steps/s; UKF (21 states, 10 Hz) costs {:.0}x one mechanization", rows.len() as f64 / mech / 1e6, ukf21 / mech);
+
+    let results = json!({
+        "bench": "inertial",
+        "log_s": log_s,
+        "imu_rows": rows.len(),
+        "repetitions": REPETITIONS,
+        "wall_s": { "mechanization": mech, "ukf15_10hz": ukf15, "ukf21_10hz": ukf21, "ukf21_1hz": ukf21_1hz, "simulation": sim },
+        "real_time_factor": { "mechanization": log_s / mech, "ukf15_10hz": log_s / ukf15, "ukf21_10hz": log_s / ukf21, "ukf21_1hz": log_s / ukf21_1hz },
+    });
+    let path = std::path::Path::new("bench/results.json");
+    let text = serde_json::to_string_pretty(&results).expect("json") + "\n";
+    match vanspr_runlog::write_atomically(path, text.as_bytes()) {
+        Ok(()) => println!("results written to {}", path.display()),
+        Err(e) => eprintln!("vanspr-bench: cannot write results: {e}"),
+    }
+}

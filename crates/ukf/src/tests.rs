@@ -1,0 +1,57 @@
+//! The updater on problems with closed-form answers.
+
+use nalgebra::{DMatrix, DVector, UnitQuaternion, Vector3};
+use vanspr_geodesy::{Geodetic, LocalTangentFrame};
+use vanspr_inertial::{ImuCorrections, ImuErrorModel, NavState};
+use vanspr_runlog::RigidTransform;
+
+use crate::*;
+
+fn filter_with_one_consider_state(p_north: f64, p_consider: f64) -> Ukf {
+    let layout = StateLayout { consider: vec!["map_n [m]".into()], ..StateLayout::core() };
+    let mean = FilterState {
+        nav: NavState { t_ns: 0, pos: Geodetic::from_degrees(10.0, 20.0, 100.0), v_ned_mps: Vector3::zeros(), q_b_to_n: UnitQuaternion::identity() },
+        imu: ImuCorrections::default(),
+        extra: DVector::from_vec(vec![0.0]),
+    };
+    let mut cov = DMatrix::identity(16, 16) * 1e-4;
+    cov[(0, 0)] = p_north;
+    cov[(15, 15)] = p_consider;
+    Ukf::new(mean, cov, UkfOptions { weights: SigmaWeights::default(), layout }, ImuErrorModel::hg1700(), RigidTransform::identity()).expect("filter")
+}
+
+// z = north position + map offset + v: the Schmidt update must leave the consider state and
+// its variance alone, and give north the variance of an update that knows the map offset is
+// uncertain: P (P_c + R) / (P + P_c + R).
+#[test]
+fn a_consider_state_inflates_the_update_but_is_never_corrected() {
+    let (p, pc, r) = (100.0, 25.0, 16.0);
+    let mut ukf = filter_with_one_consider_state(p, pc);
+    let frame = LocalTangentFrame::new(ukf.mean().nav.pos);
+    let h = |x: &FilterState| Some(DVector::from_vec(vec![frame.ned_of(&x.nav.pos).x + x.extra[0]]));
+    let outcome = ukf.update(&Measurement { z: DVector::from_vec(vec![12.0]), r: DMatrix::from_element(1, 1, r), h: &h, nis_gate: None });
+    assert!(outcome.accepted);
+    assert!((outcome.nis - 144.0 / (p + pc + r)).abs() < 1e-9, "{}", outcome.nis);
+    let cov = ukf.covariance();
+    assert!((cov[(0, 0)] - p * (pc + r) / (p + pc + r)).abs() < 1e-6, "{}", cov[(0, 0)]);
+    assert!((cov[(15, 15)] - pc).abs() < 1e-9, "consider variance changed: {}", cov[(15, 15)]);
+    assert!((cov[(0, 15)] + p / (p + pc + r) * pc).abs() < 1e-6, "cross-covariance {}", cov[(0, 15)]);
+    assert_eq!(ukf.mean().extra[0], 0.0);
+    let north = LocalTangentFrame::new(Geodetic::from_degrees(10.0, 20.0, 100.0)).ned_of(&ukf.mean().nav.pos).x;
+    assert!((north - 12.0 * p / (p + pc + r)).abs() < 1e-6, "{north}");
+}
+
+#[test]
+fn the_nis_gate_rejects_without_touching_the_state() {
+    let mut ukf = filter_with_one_consider_state(1.0, 1.0);
+    let before = ukf.covariance().clone();
+    let frame = LocalTangentFrame::new(ukf.mean().nav.pos);
+    let h = |x: &FilterState| Some(DVector::from_vec(vec![frame.ned_of(&x.nav.pos).x]));
+    let outcome = ukf.update(&Measurement { z: DVector::from_vec(vec![100.0]), r: DMatrix::from_element(1, 1, 1.0), h: &h, nis_gate: Some(chi_square_quantile(0.99, 1.0)) });
+    assert!(!outcome.accepted);
+    assert!(outcome.rejection.expect("reason").contains("above the gate"));
+    assert_eq!(ukf.covariance(), &before);
+    let undefined = |_: &FilterState| None;
+    let outcome = ukf.update(&Measurement { z: DVector::from_vec(vec![0.0]), r: DMatrix::from_element(1, 1, 1.0), h: &undefined, nis_gate: None });
+    assert!(!outcome.accepted);
+}
