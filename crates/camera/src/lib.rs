@@ -77,22 +77,22 @@ impl Camera {
         )
     }
 
-    fn to_pixel(&self, xn: &Vector2<f64>) -> Vector2<f64> {
+    fn pixel_of(&self, xn: &Vector2<f64>) -> Vector2<f64> {
         Vector2::new(self.fu * xn.x + self.cu, self.fv * xn.y + self.cv)
     }
 
-    fn to_normalized(&self, px: &Vector2<f64>) -> Vector2<f64> {
+    fn normalized_of(&self, px: &Vector2<f64>) -> Vector2<f64> {
         Vector2::new((px.x - self.cu) / self.fu, (px.y - self.cv) / self.fv)
     }
 
     /// The distorted pixel of a point in the camera frame; None behind the camera.
     pub fn project(&self, p_in_c: &Vector3<f64>) -> Option<Vector2<f64>> {
-        (p_in_c.z > 0.0).then(|| self.to_pixel(&self.distort_normalized(&(p_in_c.xy() / p_in_c.z))))
+        (p_in_c.z > 0.0).then(|| self.pixel_of(&self.distort_normalized(&(p_in_c.xy() / p_in_c.z))))
     }
 
     /// The ideal (undistorted) pixel of a point in the camera frame; None behind the camera.
     pub fn project_ideal(&self, p_in_c: &Vector3<f64>) -> Option<Vector2<f64>> {
-        (p_in_c.z > 0.0).then(|| self.to_pixel(&(p_in_c.xy() / p_in_c.z)))
+        (p_in_c.z > 0.0).then(|| self.pixel_of(&(p_in_c.xy() / p_in_c.z)))
     }
 
     /// d(ideal pixel) / d(point in the camera frame), 2x3, for projecting a point's position
@@ -106,12 +106,12 @@ impl Camera {
     /// distortion, converged to 1e-12 in normalized coordinates (about 1e-9 px). None when it
     /// does not converge (far outside the calibrated field).
     pub fn undistort(&self, distorted_px: &Vector2<f64>) -> Option<Vector2<f64>> {
-        let target = self.to_normalized(distorted_px);
+        let target = self.normalized_of(distorted_px);
         let mut xn = target;
         for _ in 0..30 {
             let residual = self.distort_normalized(&xn) - target;
             if residual.norm() < 1e-12 {
-                return Some(self.to_pixel(&xn));
+                return Some(self.pixel_of(&xn));
             }
             xn -= self.distortion_jacobian(&xn).try_inverse()? * residual;
         }
@@ -120,7 +120,7 @@ impl Camera {
 
     /// The unit viewing direction, camera frame, of a distorted pixel.
     pub fn ray(&self, distorted_px: &Vector2<f64>) -> Option<Vector3<f64>> {
-        let ideal = self.to_normalized(&self.undistort(distorted_px)?);
+        let ideal = self.normalized_of(&self.undistort(distorted_px)?);
         Some(Vector3::new(ideal.x, ideal.y, 1.0).normalize())
     }
 

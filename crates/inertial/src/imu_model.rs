@@ -102,18 +102,54 @@ impl ImuCorrections {
     }
 }
 
+/// The raw rows just before the one being compensated, for the lever arm's angular
+/// acceleration: `last` is the row before it, `before_last` the one before that.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct RowHistory {
+    /// The previous row.
+    pub last: Option<ImuSample>,
+    /// The row before the previous one.
+    pub before_last: Option<ImuSample>,
+}
+
+impl RowHistory {
+    /// The history after `row` has been processed.
+    pub fn push(&self, row: ImuSample) -> Self {
+        Self { last: Some(row), before_last: self.last }
+    }
+}
+
+/// The mean angular acceleration over `row`'s interval from the mean rates of the rows.
+///
+/// For a rate that is quadratic in time, the mean rates of consecutive equal intervals are a
+/// quadratic of the interval centres, so the second-order backward difference
+/// (3 ω_k − 4 ω_{k−1} + ω_{k−2}) / 2Δt is exact for the mean angular acceleration of interval k.
+/// Unequal intervals (gaps) fall back to the first-order difference between centres.
+fn angular_acceleration(w_b: &Vector3<f64>, row: &ImuSample, history: &RowHistory, corrections: &ImuCorrections, mount: &RigidTransform) -> Vector3<f64> {
+    let Some(last) = history.last else { return Vector3::zeros() };
+    let w_last = corrections.angular_rate_in_body(&last, mount);
+    let (dt, dt_last) = (row.dt_s(), last.dt_s());
+    match history.before_last {
+        Some(before) if (dt - dt_last).abs() < 1e-9 && (before.dt_s() - dt).abs() < 1e-9 => {
+            let w_before = corrections.angular_rate_in_body(&before, mount);
+            (3.0 * w_b - 4.0 * w_last + w_before) / (2.0 * dt)
+        }
+        _ => (w_b - w_last) / (0.5 * (dt + dt_last)),
+    }
+}
+
 /// Compensated body-frame increments for `row`: biases and scale factors removed, rotated from
 /// the sensor into the body frame through `T_BS`, and the specific force moved from the
 /// sensor's position to the body origin (the lever arm's tangential and centripetal terms,
-/// with the angular acceleration from the `previous` row).
-pub fn compensate(row: &ImuSample, previous: Option<&ImuSample>, corrections: &ImuCorrections, mount: &RigidTransform) -> ImuIncrement {
+/// with the angular acceleration from the rows in `history`).
+pub fn compensate(row: &ImuSample, history: &RowHistory, corrections: &ImuCorrections, mount: &RigidTransform) -> ImuIncrement {
     let dt_s = row.dt_s();
     let w_b = corrections.angular_rate_in_body(row, mount);
     let f_s = (row.f_mps2 - corrections.accel_bias_mps2).component_div(&corrections.accel_scale_factor.add_scalar(1.0));
     let mut f_b = mount.rot_s_to_b * f_s;
     let lever_m = mount.translation_m;
     if lever_m != Vector3::zeros() {
-        let alpha = previous.map_or(Vector3::zeros(), |p| (w_b - corrections.angular_rate_in_body(p, mount)) / dt_s);
+        let alpha = angular_acceleration(&w_b, row, history, corrections, mount);
         f_b -= alpha.cross(&lever_m) + w_b.cross(&w_b.cross(&lever_m));
     }
     ImuIncrement { t_ns: row.t_ns, dt_s, dtheta_rad: w_b * dt_s, dv_mps: f_b * dt_s }
@@ -148,7 +184,7 @@ mod tests {
             accel_scale_factor: Vector3::zeros(),
         };
         let row = ImuSample { t_ns: 10_000_000, interval_start_ns: 0, w_radps: Vector3::new(1.5e-3 + 1e-3, 0.0, 0.0), f_mps2: Vector3::new(0.0, 2.1, 0.0) };
-        let inc = compensate(&row, None, &corr, &mount);
+        let inc = compensate(&row, &RowHistory::default(), &corr, &mount);
         // Sensor x is body y after a 90-degree yaw of the mount; sensor y is body -x.
         assert!((inc.dtheta_rad - Vector3::new(0.0, 1e-3 * 0.01, 0.0)).norm() < 1e-15);
         assert!((inc.dv_mps - Vector3::new(-2.0 * 0.01, 0.0, 0.0)).norm() < 1e-15);
@@ -160,7 +196,7 @@ mod tests {
         // 1 m/s^2 towards the axis (-x), the origin feels nothing.
         let mount = RigidTransform { rot_s_to_b: nalgebra::Matrix3::identity(), translation_m: Vector3::new(1.0, 0.0, 0.0) };
         let row = ImuSample { t_ns: 10_000_000, interval_start_ns: 0, w_radps: Vector3::new(0.0, 0.0, 1.0), f_mps2: Vector3::new(-1.0, 0.0, 0.0) };
-        let inc = compensate(&row, Some(&row), &ImuCorrections::default(), &mount);
+        let inc = compensate(&row, &RowHistory::default().push(row), &ImuCorrections::default(), &mount);
         assert!(inc.dv_mps.norm() < 1e-15, "{}", inc.dv_mps);
     }
 }

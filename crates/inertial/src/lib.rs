@@ -21,5 +21,5 @@ mod imu_model;
 mod strapdown;
 
 pub use baro::BaroLoop;
-pub use imu_model::{compensate, ImuCorrections, ImuErrorModel};
+pub use imu_model::{compensate, ImuCorrections, ImuErrorModel, RowHistory};
 pub use strapdown::{propagate, ImuIncrement, NavState, Strapdown};

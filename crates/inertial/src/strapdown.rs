@@ -94,22 +94,28 @@ pub struct Strapdown {
     state: NavState,
     mount: vanspr_runlog::RigidTransform,
     corrections: crate::ImuCorrections,
-    previous_row: Option<vanspr_runlog::ImuSample>,
+    history: crate::RowHistory,
     previous_increment: Option<ImuIncrement>,
 }
 
 impl Strapdown {
     /// Start at `initial` with an IMU mounted by `mount` and the given sensor corrections.
     pub fn new(initial: NavState, mount: vanspr_runlog::RigidTransform, corrections: crate::ImuCorrections) -> Self {
-        Self { state: initial, mount, corrections, previous_row: None, previous_increment: None }
+        Self { state: initial, mount, corrections, history: crate::RowHistory::default(), previous_increment: None }
     }
 
-    /// Start at `initial` as if `previous_row` had just been processed, so the coning,
+    /// Start at `initial` as if the rows of `history` had just been processed, so the coning,
     /// sculling and lever-arm terms of the next row are complete (the filter restarts its
     /// sigma points every step).
-    pub fn resume(initial: NavState, mount: vanspr_runlog::RigidTransform, corrections: crate::ImuCorrections, previous_row: Option<vanspr_runlog::ImuSample>) -> Self {
-        let previous_increment = previous_row.map(|row| crate::compensate(&row, None, &corrections, &mount));
-        Self { state: initial, mount, corrections, previous_row, previous_increment }
+    pub fn resume(initial: NavState, mount: vanspr_runlog::RigidTransform, corrections: crate::ImuCorrections, history: crate::RowHistory) -> Self {
+        let earlier = crate::RowHistory { last: history.before_last, before_last: None };
+        let previous_increment = history.last.map(|row| crate::compensate(&row, &earlier, &corrections, &mount));
+        Self { state: initial, mount, corrections, history, previous_increment }
+    }
+
+    /// The raw rows the next step will use as history.
+    pub fn history(&self) -> crate::RowHistory {
+        self.history
     }
 
     /// The current solution.
@@ -141,10 +147,10 @@ impl Strapdown {
 
     /// Advance over one raw row.
     pub fn step(&mut self, row: &vanspr_runlog::ImuSample) -> &NavState {
-        let mut increment = crate::compensate(row, self.previous_row.as_ref(), &self.corrections, &self.mount);
+        let mut increment = crate::compensate(row, &self.history, &self.corrections, &self.mount);
         increment.dv_mps += self.gravity_difference_at_sensor() * increment.dt_s;
         self.state = propagate(&self.state, self.previous_increment.as_ref(), &increment);
-        self.previous_row = Some(*row);
+        self.history = self.history.push(*row);
         self.previous_increment = Some(increment);
         &self.state
     }

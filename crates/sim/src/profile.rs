@@ -1,11 +1,14 @@
 //! Smooth flight profiles with analytic derivatives.
 //!
 //! The profile is flown in the Earth-fixed tangent frame n' at its start point (thesis 2.2.5):
-//! a straight track at constant ground speed whose flight-path angle eases from level into a
-//! descent with a quintic smoothstep (continuous acceleration and jerk), with optional wing
-//! rock and pitch raps (4.3.3). Velocity and acceleration are analytic; position is the
-//! integral of velocity by 8-point Gauss-Legendre quadrature between knots placed at every
-//! second and every breakpoint, so it agrees with the velocity to rounding.
+//! a track at constant ground speed whose flight-path angle eases from level into a descent
+//! with a quintic smoothstep (continuous acceleration and jerk), with optional wing rock and
+//! pitch raps (4.3.3). Wing rock is flown coordinated: a bank φ turns the track at
+//! g tan φ / V, so it brings the lateral accelerations that make heading observable, as it does
+//! in a real transfer alignment. Velocity and acceleration are analytic in the track and
+//! flight-path angles; the track and the position are integrals (8-point Gauss-Legendre
+//! between knots at every second and every breakpoint), so they agree with their rates to
+//! rounding.
 
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 use vanspr_geodesy::{rot_ecef_to_ned, Geodetic};
@@ -54,6 +57,7 @@ pub struct FlightProfile {
     pub wing_rock: Option<Oscillation>,
     /// Optional pitch raps.
     pub pitch_rap: Option<Oscillation>,
+    track_knots: Vec<(f64, f64)>,
     knots: Vec<(f64, Vector3<f64>)>,
 }
 
@@ -121,11 +125,33 @@ pub fn true_airspeed_mps(indicated_kt: f64, pressure_altitude_m: f64) -> f64 {
 
 const FEET_M: f64 = 0.3048;
 
+/// Standard gravity, which sets the turn rate of a coordinated bank (the exact local gravity
+/// only changes the sideslip, and the IMU synthesis takes the motion as given).
+const STANDARD_GRAVITY_MPS2: f64 = 9.806_65;
+
+const GAUSS_LEGENDRE_8: [(f64, f64); 8] = [
+    (-0.960_289_856_497_536_3, 0.101_228_536_290_376_26),
+    (-0.796_666_477_413_626_7, 0.222_381_034_453_374_47),
+    (-0.525_532_409_916_329, 0.313_706_645_877_887_3),
+    (-0.183_434_642_495_649_8, 0.362_683_783_378_362),
+    (0.183_434_642_495_649_8, 0.362_683_783_378_362),
+    (0.525_532_409_916_329, 0.313_706_645_877_887_3),
+    (0.796_666_477_413_626_7, 0.222_381_034_453_374_47),
+    (0.960_289_856_497_536_3, 0.101_228_536_290_376_26),
+];
+
+/// ∫ f over [from, to] by 8-point Gauss-Legendre.
+fn gauss_legendre_8(from: f64, to: f64, f: impl Fn(f64) -> f64) -> f64 {
+    let half = 0.5 * (to - from);
+    let mid = 0.5 * (to + from);
+    GAUSS_LEGENDRE_8.iter().map(|(x, w)| f(mid + half * x) * (w * half)).sum()
+}
+
 impl FlightProfile {
     /// A profile from its parts; call after setting every field by hand too.
     #[allow(clippy::too_many_arguments)]
     pub fn new(start: Geodetic, track_deg: f64, ground_speed_mps: f64, duration_s: f64, descent: Option<Descent>) -> Self {
-        let mut p = Self { start, track_deg, ground_speed_mps, duration_s, descent, aoa_deg: 2.0, crab_deg: 0.0, wing_rock: None, pitch_rap: None, knots: vec![] };
+        let mut p = Self { start, track_deg, ground_speed_mps, duration_s, descent, aoa_deg: 2.0, crab_deg: 0.0, wing_rock: None, pitch_rap: None, track_knots: vec![], knots: vec![] };
         p.rebuild();
         p
     }
@@ -167,18 +193,42 @@ impl FlightProfile {
     /// Recompute the position knots after changing fields.
     pub fn rebuild(&mut self) {
         let mut times: Vec<f64> = (0..=self.duration_s.ceil() as usize + 1).map(|s| s as f64).collect();
-        if let Some(d) = self.descent {
-            times.extend([d.start_s, d.start_s + d.transition_s]);
-        }
+        times.extend(self.breakpoints());
         times.retain(|t| *t >= 0.0);
         times.sort_by(f64::total_cmp);
         times.dedup();
-        let mut knots = vec![(0.0, Vector3::zeros())];
+        self.track_knots = vec![(0.0, self.track_deg.to_radians())];
         for pair in times.windows(2) {
-            let last = knots.last().map_or(Vector3::zeros(), |k| k.1);
-            knots.push((pair[1], last + self.integrate_velocity(pair[0], pair[1])));
+            let last = self.track_knots.last().map_or(0.0, |k| k.1);
+            let turned = gauss_legendre_8(pair[0], pair[1], |t| self.turn_rate(t));
+            self.track_knots.push((pair[1], last + turned));
         }
-        self.knots = knots;
+        self.knots = vec![(0.0, Vector3::zeros())];
+        for pair in times.windows(2) {
+            let last = self.knots.last().map_or(Vector3::zeros(), |k| k.1);
+            let moved = self.integrate_velocity(pair[0], pair[1]);
+            self.knots.push((pair[1], last + moved));
+        }
+    }
+
+    /// Bank angle (wing rock) with its rate.
+    fn roll(&self, t: f64) -> Smooth {
+        self.wing_rock.map_or(Smooth { value: 0.0, rate: 0.0 }, |o| o.at(t))
+    }
+
+    /// Rate of change of the track in a coordinated bank, rad/s.
+    fn turn_rate(&self, t: f64) -> f64 {
+        if self.ground_speed_mps < 1.0 {
+            return 0.0;
+        }
+        STANDARD_GRAVITY_MPS2 * self.roll(t).value.tan() / self.ground_speed_mps
+    }
+
+    /// Track angle at `t`, radians.
+    fn track(&self, t: f64) -> f64 {
+        let i = self.track_knots.partition_point(|k| k.0 <= t).saturating_sub(1);
+        let (t0, chi0) = self.track_knots[i];
+        chi0 + gauss_legendre_8(t0, t, |s| self.turn_rate(s))
     }
 
     fn flight_path_angle(&self, t: f64) -> Smooth {
@@ -195,31 +245,23 @@ impl FlightProfile {
     /// Velocity in n' (NED at the start).
     fn velocity_np(&self, t: f64) -> Vector3<f64> {
         let gamma = self.flight_path_angle(t).value;
-        let chi = self.track_deg.to_radians();
+        let chi = self.track(t);
         self.ground_speed_mps * Vector3::new(gamma.cos() * chi.cos(), gamma.cos() * chi.sin(), -gamma.sin())
     }
 
     fn acceleration_np(&self, t: f64) -> Vector3<f64> {
         let gamma = self.flight_path_angle(t);
-        let chi = self.track_deg.to_radians();
-        let (s, c) = gamma.value.sin_cos();
-        self.ground_speed_mps * gamma.rate * Vector3::new(-s * chi.cos(), -s * chi.sin(), -c)
+        let (chi, chi_rate) = (self.track(t), self.turn_rate(t));
+        let (sg, cg) = gamma.value.sin_cos();
+        let (sc, cc) = chi.sin_cos();
+        self.ground_speed_mps
+            * Vector3::new(-sg * gamma.rate * cc - cg * sc * chi_rate, -sg * gamma.rate * sc + cg * cc * chi_rate, -cg * gamma.rate)
     }
 
     fn integrate_velocity(&self, from: f64, to: f64) -> Vector3<f64> {
-        const NODES: [(f64, f64); 8] = [
-            (-0.960_289_856_497_536_3, 0.101_228_536_290_376_26),
-            (-0.796_666_477_413_626_7, 0.222_381_034_453_374_47),
-            (-0.525_532_409_916_329, 0.313_706_645_877_887_3),
-            (-0.183_434_642_495_649_8, 0.362_683_783_378_362),
-            (0.183_434_642_495_649_8, 0.362_683_783_378_362),
-            (0.525_532_409_916_329, 0.313_706_645_877_887_3),
-            (0.796_666_477_413_626_7, 0.222_381_034_453_374_47),
-            (0.960_289_856_497_536_3, 0.101_228_536_290_376_26),
-        ];
         let half = 0.5 * (to - from);
         let mid = 0.5 * (to + from);
-        NODES.iter().map(|(x, w)| self.velocity_np(mid + half * x) * (w * half)).sum()
+        GAUSS_LEGENDRE_8.iter().map(|(x, w)| self.velocity_np(mid + half * x) * (w * half)).sum()
     }
 
     fn position_np(&self, t: f64) -> Vector3<f64> {
@@ -230,11 +272,11 @@ impl FlightProfile {
 
     fn attitude_np(&self, t: f64) -> (Vector3<f64>, Vector3<f64>) {
         let gamma = self.flight_path_angle(t);
-        let roll = self.wing_rock.map_or(Smooth { value: 0.0, rate: 0.0 }, |o| o.at(t));
+        let roll = self.roll(t);
         let rap = self.pitch_rap.map_or(Smooth { value: 0.0, rate: 0.0 }, |o| o.at(t));
-        let yaw = (self.track_deg + self.crab_deg).to_radians();
+        let yaw = self.track(t) + self.crab_deg.to_radians();
         let rpy = Vector3::new(roll.value, gamma.value + self.aoa_deg.to_radians() + rap.value, yaw);
-        (rpy, Vector3::new(roll.rate, gamma.rate + rap.rate, 0.0))
+        (rpy, Vector3::new(roll.rate, gamma.rate + rap.rate, self.turn_rate(t)))
     }
 
     fn rot_np_to_e(&self) -> Matrix3<f64> {
@@ -312,5 +354,25 @@ mod tests {
             let w = dq.scaled_axis() / (2.0 * h);
             assert!((w - k.w_eb_in_b).norm() < 1e-6, "t {t}: {w} vs {}", k.w_eb_in_b);
         }
+    }
+}
+
+#[cfg(test)]
+mod coordinated_tests {
+    use super::*;
+
+    #[test]
+    fn wing_rock_is_flown_as_coordinated_turns() {
+        let mut p = FlightProfile::cruise(35.0, -117.0, 0.0, 500.0, 0.0, 30.0);
+        p.wing_rock = Some(Oscillation { amplitude_deg: 15.0, period_s: 8.0, cycles: 2.0 });
+        p.rebuild();
+        // A quarter period in, the bank has turned the track right (east of north).
+        let k = p.kinematics(4.0);
+        let frame = rot_ecef_to_ned(p.start.lat_rad, p.start.lon_rad);
+        let v = frame * k.v_b_in_e;
+        assert!(v.y > 1.0, "track did not turn: {v}");
+        // The lateral acceleration is g tan(bank) at the peak bank (t = 2 s).
+        let a = frame * p.kinematics(2.0).a_b_in_e;
+        assert!((a.xy().norm() - 9.806_65 * 15f64.to_radians().tan()).abs() < 0.01, "{a}");
     }
 }

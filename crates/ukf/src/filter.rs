@@ -3,7 +3,7 @@
 use nalgebra::{DMatrix, DVector, Matrix3};
 use vanspr_geodesy::{earth_rate_ned_radps, meridian_radius_m, normal_gravity_mps2, prime_vertical_radius_m, transport_rate_ned_radps};
 use vanspr_inertial::error_dynamics::{self, Linearization};
-use vanspr_inertial::{ImuErrorModel, Strapdown};
+use vanspr_inertial::{ImuErrorModel, RowHistory, Strapdown};
 use vanspr_runlog::{ImuSample, RigidTransform};
 
 use crate::layout::StateLayout;
@@ -55,7 +55,7 @@ pub struct Ukf {
     options: UkfOptions,
     model: ImuErrorModel,
     mount: RigidTransform,
-    previous_row: Option<ImuSample>,
+    history: RowHistory,
     cholesky_fallbacks: usize,
 }
 
@@ -70,7 +70,7 @@ impl Ukf {
         if cov.iter().any(|v| !v.is_finite()) {
             return Err("initial covariance holds NaN or infinite values".into());
         }
-        Ok(Self { mean, cov, options, model, mount, previous_row: None, cholesky_fallbacks: 0 })
+        Ok(Self { mean, cov, options, model, mount, history: RowHistory::default(), cholesky_fallbacks: 0 })
     }
 
     /// The current estimate.
@@ -133,7 +133,7 @@ impl Ukf {
         let decay_g = bias_decay(self.model.gyro_bias_tau_s, dt_s);
         let mut points = self.sigma_points();
         for point in &mut points {
-            let mut ins = Strapdown::resume(point.nav, self.mount, point.imu, self.previous_row);
+            let mut ins = Strapdown::resume(point.nav, self.mount, point.imu, self.history);
             for row in rows {
                 ins.step(row);
             }
@@ -145,7 +145,7 @@ impl Ukf {
         let qd = self.process_noise(rows, dt_s);
         self.mean = mean;
         self.cov = symmetrize(cov + qd);
-        self.previous_row = Some(*last);
+        self.history = rows.iter().fold(self.history, |h, row| h.push(*row));
     }
 
     fn process_noise(&self, rows: &[ImuSample], dt_s: f64) -> DMatrix<f64> {
