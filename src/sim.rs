@@ -1,7 +1,7 @@
 //! `vanspr sim SCENARIO.toml --out DIR`.
 
 use anyhow::{Context, Result};
-use vanspr_sim::{simulate_inertial_run, Scenario};
+use vanspr_sim::{simulate_run, Scenario};
 
 use crate::flags::SimArgs;
 
@@ -12,7 +12,7 @@ pub fn run(args: &SimArgs) -> Result<()> {
         scenario.seed = seed;
     }
     let spec = scenario.run_spec().map_err(anyhow::Error::msg)?;
-    let run = simulate_inertial_run(&spec);
+    let run = simulate_run(&spec);
     run.log.write(&args.out).with_context(|| format!("cannot write the run log to {}", args.out.display()))?;
     if !args.quiet {
         let duration = spec.profile.duration_s;

@@ -8,7 +8,7 @@ use rand_distr::{Distribution, StandardNormal};
 use vanspr_geodesy::{Geodetic, LocalTangentFrame};
 use vanspr_inertial::attitude::quat_from_rpy;
 use vanspr_inertial::{ImuCorrections, ImuErrorModel, NavState};
-use vanspr_sim::{simulate_inertial_run, FlightProfile, InertialRunSpec, SimulatedRun};
+use vanspr_sim::{simulate_run, FlightProfile, RunSpec, SimulatedRun};
 use vanspr_ukf::{anees_band_95, initial_estimate, nees, AugmentedPriors, FilterState, Measurement, StateLayout, Ukf, UkfOptions};
 
 const FIX_SIGMA_M: f64 = 10.0;
@@ -17,7 +17,7 @@ fn approach_run(seed: u64) -> SimulatedRun {
     let mut profile = FlightProfile::approach(35.0, -117.5, 700.0, (seed * 37 % 360) as f64, 6.0 + (seed % 5) as f64, 8.0);
     profile.duration_s = 90.0;
     profile.rebuild();
-    simulate_inertial_run(&InertialRunSpec::hg1700("mc", profile, seed))
+    simulate_run(&RunSpec::hg1700("mc", profile, seed))
 }
 
 fn true_state(run: &SimulatedRun, row: usize) -> FilterState {

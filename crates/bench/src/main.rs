@@ -7,7 +7,7 @@ use serde_json::json;
 use vanspr_inertial::attitude::quat_from_rpy;
 use vanspr_inertial::{ImuCorrections, ImuErrorModel, NavState, Strapdown};
 use vanspr_runlog::{ImuSample, RunLog};
-use vanspr_sim::{simulate_inertial_run, FlightProfile, InertialRunSpec, SimulatedRun};
+use vanspr_sim::{simulate_run, FlightProfile, RunSpec, SimulatedRun};
 use vanspr_ukf::{initial_estimate, AugmentedPriors, StateLayout, Ukf, UkfOptions};
 
 const REPETITIONS: usize = 7;
@@ -49,9 +49,9 @@ fn ukf_propagation(log: &RunLog, layout: &StateLayout, rows_per_step: usize) -> 
     started.elapsed().as_secs_f64()
 }
 
-fn simulate(spec: &InertialRunSpec) -> (f64, SimulatedRun) {
+fn simulate(spec: &RunSpec) -> (f64, SimulatedRun) {
     let started = Instant::now();
-    let run = simulate_inertial_run(spec);
+    let run = simulate_run(spec);
     (started.elapsed().as_secs_f64(), run)
 }
 
@@ -59,7 +59,7 @@ fn main() {
     let mut profile = FlightProfile::approach(35.68, -120.75, 250.0, 30.0, 8.0, 10.0);
     profile.duration_s = 90.0;
     profile.rebuild();
-    let spec = InertialRunSpec::hg1700("bench", profile, 1);
+    let spec = RunSpec::hg1700("bench", profile, 1);
     let (_, run) = simulate(&spec);
     let log = run.log;
     let rows: &[ImuSample] = &log.imu.samples;

@@ -25,10 +25,10 @@ mod streams;
 pub use error::{Error, ErrorKind};
 pub use log::{Problem, RunLog};
 pub use run_toml::{Epoch, Handoff, RunToml, RUN_FORMAT};
-pub use sensors::{CameraSensor, ImuSensor, RigidTransform};
+pub use sensors::{CameraSensor, ImuSensor, LandmarkAccuracy, RigidTransform};
 pub use streams::{
     CameraStream, FrameRef, ImuErrorSample, ImuSample, ImuStream, LandmarkObservation, Truth,
-    TruthSample,
+    TruthCalibration, TruthSample,
 };
 
 /// Write `contents` to `path` atomically: a temporary file in the same folder, then a rename,

@@ -83,11 +83,19 @@ impl RunLog {
             if let Some(landmarks) = &camera.landmarks {
                 streams::write_landmarks(&dir.join("cam0/landmarks.csv"), landmarks)?;
             }
+            if let Some(accuracy) = &camera.landmark_accuracy {
+                accuracy.write(&dir.join("cam0/landmarks.yaml"))?;
+            }
         }
         if let Some(truth) = &self.truth {
             streams::write_tspi(&dir.join("truth/tspi.csv"), &truth.tspi)?;
             if let Some(errors) = &truth.imu_errors {
                 streams::write_imu_errors(&dir.join("truth/imu_errors.csv"), errors)?;
+            }
+            if let Some(calibration) = &truth.calibration {
+                let path = dir.join("truth/calibration.toml");
+                let text = toml::to_string(calibration).map_err(|e| Error::new(ErrorKind::Invalid, &path, None, e.to_string()))?;
+                crate::write_atomically(&path, text.as_bytes())?;
             }
         }
         Ok(())
@@ -100,10 +108,12 @@ fn read_camera(dir: &Path, problems: &mut Vec<crate::log::Problem>) -> Result<Op
         return Ok(None);
     }
     let sensor = CameraSensor::read(&dir.join("cam0/sensor.yaml"))?;
-    let frames = streams::read_frames(&index, problems)?;
     let landmarks_path = dir.join("cam0/landmarks.csv");
     let landmarks = if landmarks_path.exists() { Some(streams::read_landmarks(&landmarks_path)?) } else { None };
-    Ok(Some(CameraStream { sensor, frames, landmarks }))
+    let frames = streams::read_frames(&index, landmarks.is_some(), problems)?;
+    let accuracy_path = dir.join("cam0/landmarks.yaml");
+    let landmark_accuracy = if accuracy_path.exists() { Some(crate::LandmarkAccuracy::read(&accuracy_path)?) } else { None };
+    Ok(Some(CameraStream { sensor, frames, landmarks, landmark_accuracy }))
 }
 
 fn read_truth(dir: &Path) -> Result<Option<Truth>, Error> {
@@ -113,5 +123,12 @@ fn read_truth(dir: &Path) -> Result<Option<Truth>, Error> {
     }
     let errors = dir.join("truth/imu_errors.csv");
     let imu_errors = if errors.exists() { Some(streams::read_imu_errors(&errors)?) } else { None };
-    Ok(Some(Truth { tspi: streams::read_tspi(&tspi)?, imu_errors }))
+    let calibration_path = dir.join("truth/calibration.toml");
+    let calibration = if calibration_path.exists() {
+        let text = std::fs::read_to_string(&calibration_path).map_err(|e| Error::io(&calibration_path, e))?;
+        Some(toml::from_str(&text).map_err(|e: toml::de::Error| Error::new(ErrorKind::Parse, &calibration_path, None, e.message().to_string()))?)
+    } else {
+        None
+    };
+    Ok(Some(Truth { tspi: streams::read_tspi(&tspi)?, imu_errors, calibration }))
 }

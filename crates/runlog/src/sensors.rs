@@ -236,6 +236,9 @@ pub struct CameraSensor {
     pub t_bs: RigidTransform,
     /// Prior for the frame time-stamp offset, when known.
     pub timeshift_cam_imu_s: Option<f64>,
+    /// Standard deviation of each frame's stamp about that offset (VANSPR extension key
+    /// `timestamp_jitter_s`), when known.
+    pub timestamp_jitter_s: Option<f64>,
 }
 
 #[derive(Deserialize)]
@@ -250,6 +253,7 @@ struct RawCamera {
     #[serde(rename = "T_BS")]
     t_bs: RawTransform,
     timeshift_cam_imu: Option<f64>,
+    timestamp_jitter_s: Option<f64>,
 }
 
 impl CameraSensor {
@@ -284,6 +288,10 @@ impl CameraSensor {
             distortion_coefficients: raw.distortion_coefficients,
             t_bs: raw.t_bs.into_transform().map_err(invalid)?,
             timeshift_cam_imu_s: raw.timeshift_cam_imu.filter(|t| t.is_finite()),
+            timestamp_jitter_s: match raw.timestamp_jitter_s {
+                Some(j) if !(j.is_finite() && j >= 0.0) => return Err(invalid(format!("timestamp_jitter_s must be finite and non-negative, got {j}"))),
+                j => j,
+            },
         })
     }
 
@@ -303,6 +311,57 @@ impl CameraSensor {
         if let Some(t) = self.timeshift_cam_imu_s {
             text.push_str(&format!("timeshift_cam_imu: {}\n", f(t)));
         }
+        if let Some(j) = self.timestamp_jitter_s {
+            text.push_str(&format!("timestamp_jitter_s: {}\n", f(j)));
+        }
+        crate::write_atomically(path, text.as_bytes())
+    }
+}
+
+/// `cam0/landmarks.yaml` (VANSPR extension): the stated accuracy of the landmark positions
+/// and pixels in `cam0/landmarks.csv`. Errors shared by many points (a registration shift of
+/// the whole site, a smooth vertical bias of the elevation source) are listed apart from each
+/// point's own error, because a filter must not average them away.
+///
+/// # Units
+/// metres and pixels, 1-sigma.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LandmarkAccuracy {
+    /// Pixel noise of each observation (undistorted image).
+    pub pixel_sigma_px: f64,
+    /// Horizontal shift of the whole map (orthoimage registration), per axis.
+    pub horizontal_shift_sigma_m: f64,
+    /// Vertical bias of the elevation source.
+    pub vertical_bias_sigma_m: f64,
+    /// Distance over which that vertical bias stays correlated.
+    pub vertical_bias_correlation_m: f64,
+    /// Each point's own position error, per axis.
+    pub point_sigma_m: f64,
+}
+
+impl Default for LandmarkAccuracy {
+    /// Used when a log has no `landmarks.yaml`: a 1 px front end on a map of about 1:10,000
+    /// accuracy (2 m shift, 3 m vertical bias over 500 m, 0.5 m per point).
+    fn default() -> Self {
+        Self { pixel_sigma_px: 1.0, horizontal_shift_sigma_m: 2.0, vertical_bias_sigma_m: 3.0, vertical_bias_correlation_m: 500.0, point_sigma_m: 0.5 }
+    }
+}
+
+impl LandmarkAccuracy {
+    /// Read and validate `landmarks.yaml`.
+    pub fn read(path: &Path) -> Result<Self, Error> {
+        let acc: LandmarkAccuracy = read_yaml(path)?;
+        let values = [acc.pixel_sigma_px, acc.horizontal_shift_sigma_m, acc.vertical_bias_sigma_m, acc.vertical_bias_correlation_m, acc.point_sigma_m];
+        if !values.iter().all(|v| v.is_finite() && *v >= 0.0) || acc.pixel_sigma_px <= 0.0 {
+            return Err(Error::new(ErrorKind::Invalid, path, None, "every accuracy must be finite and non-negative, and pixel_sigma_px positive"));
+        }
+        Ok(acc)
+    }
+
+    /// Write `landmarks.yaml` atomically.
+    pub fn write(&self, path: &Path) -> Result<(), Error> {
+        let text = serde_yaml::to_string(self).map_err(|e| Error::new(ErrorKind::Invalid, path, None, e.to_string()))?;
         crate::write_atomically(path, text.as_bytes())
     }
 }

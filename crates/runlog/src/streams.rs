@@ -75,6 +75,8 @@ pub struct CameraStream {
     pub frames: Vec<FrameRef>,
     /// Observations of known points, from `cam0/landmarks.csv` when present.
     pub landmarks: Option<Vec<LandmarkObservation>>,
+    /// Their stated accuracy, from `cam0/landmarks.yaml` when present.
+    pub landmark_accuracy: Option<crate::LandmarkAccuracy>,
 }
 
 /// A known world point observed at a (distorted) pixel in a frame.
@@ -131,6 +133,29 @@ pub struct Truth {
     pub tspi: Vec<TruthSample>,
     /// `truth/imu_errors.csv`, when present.
     pub imu_errors: Option<Vec<ImuErrorSample>>,
+    /// `truth/calibration.toml`, when present.
+    pub calibration: Option<TruthCalibration>,
+}
+
+/// `truth/calibration.toml` (VANSPR extension): the true values of the states a log's files
+/// have no column for, so that every filter state can be scored.
+///
+/// # Units
+/// As the field names say; rotations are rotation vectors in the body frame with
+/// R_true = Exp(r) R_nominal.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TruthCalibration {
+    /// The true mean camera-IMU time shift (Kalibr's sign: t_imu = t_cam + shift).
+    pub timeshift_cam_imu_s: Option<f64>,
+    /// The true camera mount correction to `T_BS`'s rotation, degrees.
+    pub camera_mount_rotation_deg: Option<[f64; 3]>,
+    /// The true horizontal shift of the landmark map, north and east, metres (true = map + shift).
+    pub map_shift_ne_m: Option<[f64; 2]>,
+    /// The true IMU scale-factor errors (ratios), gyro then accelerometer, sensor axes.
+    pub gyro_scale_factor: Option<[f64; 3]>,
+    /// See `gyro_scale_factor`.
+    pub accel_scale_factor: Option<[f64; 3]>,
 }
 
 /// Read `imu0/data.csv` against the handoff time. Rows at or before the handoff are skipped
@@ -191,8 +216,9 @@ pub(crate) fn write_imu(path: &Path, samples: &[ImuSample]) -> Result<(), Error>
 
 /// Read `cam0/data.csv`. A repeated row is dropped; a repeated stamp with another file, or a
 /// stamp that goes backwards, is an error; a listed file that does not exist is a problem (the
-/// runtime treats it as a dropped frame).
-pub(crate) fn read_frames(path: &Path, problems: &mut Vec<Problem>) -> Result<Vec<FrameRef>, Error> {
+/// runtime treats it as a dropped frame), except in a landmark-only log (`landmarks_only`:
+/// `landmarks.csv` is present and no listed image exists), where frames are just stamps.
+pub(crate) fn read_frames(path: &Path, landmarks_only_allowed: bool, problems: &mut Vec<Problem>) -> Result<Vec<FrameRef>, Error> {
     let data_dir = path.with_file_name("data");
     let mut frames: Vec<FrameRef> = Vec::new();
     let mut missing = Vec::new();
@@ -216,7 +242,8 @@ pub(crate) fn read_frames(path: &Path, problems: &mut Vec<Problem>) -> Result<Ve
         frames.push(frame);
         Ok(())
     })?;
-    if !missing.is_empty() {
+    let landmarks_only = landmarks_only_allowed && missing.len() == frames.len();
+    if !missing.is_empty() && !landmarks_only {
         let msg = format!(
             "{} listed frames are missing from {} (first: {}); they count as dropped frames",
             missing.len(),

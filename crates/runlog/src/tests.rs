@@ -40,16 +40,19 @@ fn sample_log(dir: &Path) -> RunLog {
             distortion_coefficients: vec![-0.17362, 0.20613, 0.00116, 0.000014, 0.0],
             t_bs: RigidTransform::identity(),
             timeshift_cam_imu_s: Some(-0.077),
+            timestamp_jitter_s: Some(0.044),
         },
         frames: vec![
             FrameRef { t_ns: handoff_ns + 333_333_333, filename: "1333333333.png".into() },
             FrameRef { t_ns: handoff_ns + 666_666_667, filename: "1666666667.png".into() },
         ],
         landmarks: Some(vec![LandmarkObservation { t_ns: handoff_ns + 333_333_333, id: 7, lat_deg: 34.9, lon_deg: -117.9, h_m: 700.125, u_px: 401.25, v_px: 100.0 / 3.0 }]),
+        landmark_accuracy: Some(LandmarkAccuracy { pixel_sigma_px: 0.7, ..LandmarkAccuracy::default() }),
     };
     let truth = Truth {
         tspi: vec![TruthSample { t_ns: handoff_ns, lat_deg: 34.9 + 1e-9, lon_deg: -117.9, h_m: 1250.0, v_ned_mps: Vector3::new(-60.0, -55.0, 8.0), rpy_deg: Vector3::new(0.0, -8.0, 222.0) }],
         imu_errors: Some(vec![ImuErrorSample { t_ns: handoff_ns, bg_radps: Vector3::new(1e-6, 2e-6, -3e-6), ba_mps2: Vector3::new(0.01, 0.0, -0.005) }]),
+        calibration: Some(TruthCalibration { timeshift_cam_imu_s: Some(-0.06), camera_mount_rotation_deg: Some([0.1, -0.2, 0.3]), map_shift_ne_m: Some([1.5, -0.5]), gyro_scale_factor: None, accel_scale_factor: None }),
     };
     RunLog {
         dir: dir.to_path_buf(),
@@ -302,9 +305,22 @@ fn solution_files_round_trip() {
 #[test]
 fn truth_interpolates_across_the_yaw_wrap() {
     let sample = |t_ns, yaw| TruthSample { t_ns, lat_deg: 0.0, lon_deg: 0.0, h_m: 0.0, v_ned_mps: Vector3::zeros(), rpy_deg: Vector3::new(0.0, 0.0, yaw) };
-    let truth = Truth { tspi: vec![sample(0, 359.0), sample(10, 3.0)], imu_errors: None };
+    let truth = Truth { tspi: vec![sample(0, 359.0), sample(10, 3.0)], imu_errors: None, calibration: None };
     let mid = truth.at(5).expect("inside");
     assert!((mid.rpy_deg.z - 361.0).abs() < 1e-12, "{}", mid.rpy_deg.z);
     assert!(truth.at(11).is_none() && truth.at(-1).is_none());
     assert_eq!(truth.at(10).expect("end").rpy_deg.z, 3.0);
+}
+
+#[test]
+fn a_landmark_only_log_needs_no_images() {
+    let (dir, _) = written_log();
+    for name in ["1333333333.png", "1666666667.png"] {
+        std::fs::remove_file(dir.path().join("cam0/data").join(name)).expect("rm");
+    }
+    let log = RunLog::read(dir.path()).expect("read");
+    assert!(log.problems.is_empty(), "{:?}", log.problems);
+    std::fs::remove_file(dir.path().join("cam0/landmarks.csv")).expect("rm");
+    let log = RunLog::read(dir.path()).expect("read");
+    assert!(log.problems.iter().any(|p| p.message.starts_with("2 listed frames are missing")));
 }

@@ -9,8 +9,11 @@
 //!   each interval, by Gauss-Legendre quadrature) from the trajectory in ECEF, through a
 //!   mounting `T_BS` with lever arm; then [`ImuErrorRealization`] seeds the sensor errors.
 //! - [`HandoffSigmas`] and [`draw_handoff`]: the handoff with honest errors.
-//! - [`simulate_inertial_run`]: a whole IMU-plus-truth run log; [`Scenario`] reads the
-//!   TOML that `vanspr sim` takes.
+//! - [`simulate_landmarks`]: known world points observed through the true camera rig
+//!   ([`CameraRig`]) at latency-stamped frames ([`LatencyModel`]), with shared and individual
+//!   map errors ([`MapErrors`]) over a [`SyntheticTerrain`].
+//! - [`simulate_run`]: a whole run log (IMU, handoff, truth, optionally landmarks);
+//!   [`Scenario`] reads the TOML that `vanspr sim` takes.
 //!
 //! The simulator shares with the mechanization only the WGS-84 conversions and normal gravity
 //! of `vanspr-geodesy`, each pinned there to published values, so a shared mistake cannot
@@ -19,14 +22,24 @@
 
 mod handoff;
 mod imu_synth;
+mod landmarks;
+mod latency;
+mod map_errors;
 mod profile;
+mod rig;
 mod run;
 mod scenario;
+mod terrain;
 
 pub use handoff::{draw_handoff, HandoffSigmas};
 pub use imu_synth::{imu_mount, synthesize_imu, ImuErrorRealization, TrueImuSample};
 pub use profile::{true_airspeed_mps, Descent, FlightProfile, Kinematics, Oscillation};
-pub use run::{simulate_inertial_run, truth_at, InertialRunSpec, SimulatedRun};
+pub use landmarks::{simulate_landmarks, LandmarkRun, LandmarkSimSpec};
+pub use latency::LatencyModel;
+pub use map_errors::MapErrors;
+pub use rig::{forward_camera_rotation, CameraRig};
+pub use run::{simulate_run, truth_at, RunSpec, SimulatedRun};
+pub use terrain::SyntheticTerrain;
 pub use scenario::{Scenario, SCENARIO_FORMAT};
 
 /// One standard normal draw.

@@ -6,15 +6,16 @@ use nalgebra::Vector3;
 use vanspr_geodesy::{rot_ecef_to_ned, Geodetic};
 use vanspr_inertial::attitude::rpy_deg_from_quat;
 use vanspr_inertial::ImuErrorModel;
-use vanspr_runlog::{Epoch, ImuSensor, ImuStream, RigidTransform, RunLog, RunToml, Truth, TruthSample, RUN_FORMAT};
+use vanspr_runlog::{CameraStream, Epoch, ImuSensor, ImuStream, RigidTransform, RunLog, RunToml, Truth, TruthCalibration, TruthSample, RUN_FORMAT};
 
 use crate::handoff::{draw_handoff, HandoffSigmas};
 use crate::imu_synth::{synthesize_imu, ImuErrorRealization};
+use crate::landmarks::{simulate_landmarks, LandmarkRun, LandmarkSimSpec};
 use crate::profile::FlightProfile;
 
 /// What to simulate.
 #[derive(Clone, Debug)]
-pub struct InertialRunSpec {
+pub struct RunSpec {
     /// Run name for `run.toml`.
     pub name: String,
     /// The trajectory.
@@ -36,9 +37,11 @@ pub struct InertialRunSpec {
     pub truth_rate_hz: f64,
     /// Seed of every random draw.
     pub seed: u64,
+    /// Landmark observations to simulate with the run, if any.
+    pub landmarks: Option<LandmarkSimSpec>,
 }
 
-impl InertialRunSpec {
+impl RunSpec {
     /// An HG1700 run with default handoff errors, 100 Hz IMU and truth.
     pub fn hg1700(name: &str, profile: FlightProfile, seed: u64) -> Self {
         Self {
@@ -52,6 +55,7 @@ impl InertialRunSpec {
             exact_handoff: false,
             truth_rate_hz: 100.0,
             seed,
+            landmarks: None,
         }
     }
 }
@@ -107,10 +111,12 @@ pub struct SimulatedRun {
     pub gyro_scale_factor: Vector3<f64>,
     /// The accelerometer scale-factor errors drawn.
     pub accel_scale_factor: Vector3<f64>,
+    /// The landmark stream and its truths, when simulated.
+    pub landmarks: Option<LandmarkRun>,
 }
 
 /// Simulate the run: exact IMU, seeded errors, truth, handoff. Deterministic per seed.
-pub fn simulate_inertial_run(spec: &InertialRunSpec) -> SimulatedRun {
+pub fn simulate_run(spec: &RunSpec) -> SimulatedRun {
     let true_rows = synthesize_imu(&spec.profile, &spec.imu_mount, spec.t0_ns, spec.imu_rate_hz);
     let (rows, imu_errors, (gyro_scale_factor, accel_scale_factor)) = match spec.imu_errors {
         Some(model) => {
@@ -136,15 +142,32 @@ pub fn simulate_inertial_run(spec: &InertialRunSpec) -> SimulatedRun {
             ..init
         };
     }
+    let landmarks = spec.landmarks.as_ref().map(|l| {
+        let mut rng = ChaCha8Rng::seed_from_u64(spec.seed ^ 0x1A4D_3A4C);
+        (l, simulate_landmarks(&spec.profile, spec.t0_ns, l, &mut rng))
+    });
+    let camera = landmarks.as_ref().map(|(l, run)| CameraStream {
+        sensor: l.rig.sensor(-l.latency.ground_mean_s, l.latency.jitter_sd_s),
+        frames: run.frames.clone(),
+        landmarks: Some(run.observations.clone()),
+        landmark_accuracy: Some(l.accuracy),
+    });
+    let calibration = TruthCalibration {
+        timeshift_cam_imu_s: landmarks.as_ref().map(|(_, run)| -run.flight_latency_s),
+        camera_mount_rotation_deg: landmarks.as_ref().map(|(l, _)| l.rig.misalignment_rad.map(f64::to_degrees).into()),
+        map_shift_ne_m: landmarks.as_ref().map(|(_, run)| run.map_shift_ne_m),
+        gyro_scale_factor: Some(gyro_scale_factor.into()),
+        accel_scale_factor: Some(accel_scale_factor.into()),
+    };
     let log = RunLog {
         dir: std::path::PathBuf::new(),
         run: RunToml { format: RUN_FORMAT.into(), name: spec.name.clone(), epoch: Epoch::Relative, init },
         imu: ImuStream { sensor: sensor_yaml(spec.imu_errors.as_ref(), spec.imu_rate_hz, spec.imu_mount), samples: rows, gaps: vec![] },
-        camera: None,
-        truth: Some(Truth { tspi, imu_errors }),
+        camera,
+        truth: Some(Truth { tspi, imu_errors, calibration: Some(calibration) }),
         problems: vec![],
     };
-    SimulatedRun { log, gyro_scale_factor, accel_scale_factor }
+    SimulatedRun { log, gyro_scale_factor, accel_scale_factor, landmarks: landmarks.map(|(_, run)| run) }
 }
 
 #[cfg(test)]

@@ -6,7 +6,9 @@ use vanspr_inertial::ImuErrorModel;
 
 use crate::handoff::HandoffSigmas;
 use crate::profile::{FlightProfile, Oscillation};
-use crate::run::InertialRunSpec;
+use crate::landmarks::LandmarkSimSpec;
+use crate::run::RunSpec;
+use crate::terrain::SyntheticTerrain;
 
 /// The `format` string of the scenarios this crate reads.
 pub const SCENARIO_FORMAT: &str = "vanspr-scenario/1";
@@ -29,6 +31,31 @@ pub struct Scenario {
     /// Handoff sigmas (defaults: [`HandoffSigmas::default`]).
     #[serde(default)]
     pub handoff: Option<HandoffSpec>,
+    /// Landmark observations (`cam0/landmarks.csv`) to simulate.
+    #[serde(default)]
+    pub landmarks: Option<LandmarksSpec>,
+}
+
+/// The `[landmarks]` table: known points seen by the thesis camera over synthetic terrain.
+#[derive(Clone, Copy, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LandmarksSpec {
+    /// Points per frame; default 150.
+    #[serde(default = "default_points")]
+    pub points_per_frame: usize,
+    /// Fraction of outliers; default 0.05.
+    #[serde(default = "default_outliers")]
+    pub outlier_fraction: f64,
+    /// `rolling` (default) or `flat` terrain at the profile's ground height.
+    #[serde(default)]
+    pub flat_terrain: bool,
+}
+
+fn default_points() -> usize {
+    150
+}
+fn default_outliers() -> f64 {
+    0.05
 }
 
 /// Which profile of the thesis's 4.3, and where.
@@ -168,7 +195,7 @@ impl Scenario {
     }
 
     /// The run this scenario describes.
-    pub fn run_spec(&self) -> Result<InertialRunSpec, String> {
+    pub fn run_spec(&self) -> Result<RunSpec, String> {
         let p = &self.profile;
         let mut profile = match p.kind {
             ProfileKind::Approach => FlightProfile::approach(p.lat_deg, p.lon_deg, p.ground_h_m, p.track_deg, p.descent_deg, p.level_s),
@@ -181,7 +208,21 @@ impl Scenario {
         profile.wing_rock = p.wing_rock.as_ref().map(oscillation);
         profile.pitch_rap = p.pitch_rap.as_ref().map(oscillation);
         profile.rebuild();
-        let mut spec = InertialRunSpec::hg1700(&self.name, profile, self.seed);
+        let mut spec = RunSpec::hg1700(&self.name, profile, self.seed);
+        if let Some(l) = self.landmarks {
+            if !(0.0..=1.0).contains(&l.outlier_fraction) || l.points_per_frame == 0 {
+                return Err("landmarks: outlier_fraction must be within 0..1 and points_per_frame positive".into());
+            }
+            let terrain = if l.flat_terrain {
+                SyntheticTerrain::flat(p.lat_deg, p.lon_deg, p.ground_h_m)
+            } else {
+                SyntheticTerrain::rolling(p.lat_deg, p.lon_deg, p.ground_h_m, self.seed ^ 0x7E44)
+            };
+            let mut landmarks = LandmarkSimSpec::issue6(terrain);
+            landmarks.points_per_frame = l.points_per_frame;
+            landmarks.outlier_fraction = l.outlier_fraction;
+            spec.landmarks = Some(landmarks);
+        }
         spec.imu_errors = self.imu_model()?;
         spec.imu_rate_hz = self.imu.rate_hz;
         if let Some(h) = self.handoff {

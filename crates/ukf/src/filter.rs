@@ -57,6 +57,7 @@ pub struct Ukf {
     mount: RigidTransform,
     history: RowHistory,
     cholesky_fallbacks: usize,
+    generation: u64,
 }
 
 impl Ukf {
@@ -70,7 +71,7 @@ impl Ukf {
         if cov.iter().any(|v| !v.is_finite()) {
             return Err("initial covariance holds NaN or infinite values".into());
         }
-        Ok(Self { mean, cov, options, model, mount, history: RowHistory::default(), cholesky_fallbacks: 0 })
+        Ok(Self { mean, cov, options, model, mount, history: RowHistory::default(), cholesky_fallbacks: 0, generation: 0 })
     }
 
     /// The current estimate.
@@ -145,6 +146,7 @@ impl Ukf {
         let qd = self.process_noise(rows, dt_s);
         self.mean = mean;
         self.cov = symmetrize(cov + qd);
+        self.generation += 1;
         self.history = rows.iter().fold(self.history, |h, row| h.push(*row));
     }
 
@@ -174,48 +176,184 @@ impl Ukf {
         qd
     }
 
-    /// Update with a measurement: sigma points through h, innovation covariance, NIS gate,
-    /// gain with the consider states' rows zeroed (Schmidt), and the covariance update in the
-    /// form that stays right for that suboptimal gain.
+    /// Draw the sigma points of the current state, for a caller that evaluates its own
+    /// measurement function on them (and may drop measurements first) before
+    /// [`Ukf::update_with_sigma`].
+    pub fn draw_sigma_points(&mut self) -> SigmaSet {
+        let points = self.sigma_points();
+        let (wm, wc) = self.options.weights.weights(self.options.layout.dim());
+        SigmaSet { points, wm, wc, generation: self.generation }
+    }
+
+    /// Update with a measurement: sigma points through h, then [`Ukf::update_with_sigma`] with
+    /// a dense R.
     pub fn update(&mut self, m: &Measurement<'_>) -> UpdateOutcome {
+        let sigma = self.draw_sigma_points();
+        let n = self.options.layout.dim();
+        let dof = m.z.len();
+        let rejected = |why: &str| UpdateOutcome { nis: f64::NAN, dof, accepted: false, rejection: Some(why.into()), correction: DVector::zeros(n) };
+        let Some(predicted) = sigma.points.iter().map(|p| (m.h)(p)).collect::<Option<Vec<DVector<f64>>>>() else {
+            return rejected("the measurement is undefined at a sigma point");
+        };
+        if predicted.iter().any(|z| z.len() != dof) {
+            return rejected("the predicted measurement has the wrong size");
+        }
+        let predicted = DMatrix::from_columns(&predicted);
+        self.update_with_sigma(&sigma, &predicted, &m.z, &Noise::Dense(m.r.clone()), m.nis_gate)
+    }
+
+    /// The update proper, from sigma points drawn by [`Ukf::draw_sigma_points`] on this state
+    /// and the measurement predicted at each (column i of `predicted` is h(χ_i)): innovation
+    /// covariance, NIS gate, gain with the consider states' rows zeroed (Schmidt), and the
+    /// covariance update P − S G − G S + S G S (G = P_xz P_zz^-1 P_xz^T, S the mask of corrected
+    /// states), which is P − K P_xz^T − P_xz K^T + K P_zz K^T for that gain.
+    ///
+    /// With [`Noise::Structured`] the m x m innovation covariance is never formed: Woodbury's
+    /// identity over the sigma-point deviations makes the cost linear in m.
+    pub fn update_with_sigma(&mut self, sigma: &SigmaSet, predicted: &DMatrix<f64>, z: &DVector<f64>, noise: &Noise, nis_gate: Option<f64>) -> UpdateOutcome {
         let layout = self.options.layout.clone();
         let n = layout.dim();
-        let dof = m.z.len();
+        let dof = z.len();
         let rejected = |nis: f64, why: String| UpdateOutcome { nis, dof, accepted: false, rejection: Some(why), correction: DVector::zeros(n) };
-        let points = self.sigma_points();
-        let Some(predicted) = points.iter().map(|p| (m.h)(p)).collect::<Option<Vec<DVector<f64>>>>() else {
-            return rejected(f64::NAN, "the measurement is undefined at a sigma point".into());
-        };
-        if predicted.iter().any(|z| z.len() != dof || z.iter().any(|v| !v.is_finite())) {
-            return rejected(f64::NAN, "the predicted measurement has the wrong size or is not finite".into());
+        if sigma.generation != self.generation {
+            return rejected(f64::NAN, "the sigma points were drawn from an earlier state".into());
         }
-        let (wm, wc) = self.options.weights.weights(n);
-        let z_mean: DVector<f64> = predicted.iter().zip(&wm).map(|(z, w)| z * *w).sum();
-        let mut p_zz = m.r.clone();
-        let mut p_xz = DMatrix::zeros(n, dof);
-        for ((point, z), w) in points.iter().zip(&predicted).zip(&wc) {
-            let dz = z - &z_mean;
-            p_zz.ger(*w, &dz, &dz, 1.0);
-            p_xz.ger(*w, &point.boxminus(&layout, &self.mean), &dz, 1.0);
+        if predicted.nrows() != dof || predicted.ncols() != sigma.points.len() || predicted.iter().any(|v| !v.is_finite()) {
+            return rejected(f64::NAN, "the predicted measurement has the wrong shape or is not finite".into());
         }
-        let innovation = &m.z - &z_mean;
-        let Some(chol) = symmetrize(p_zz.clone()).cholesky() else {
+        // Only weighted deviations matter, so zero-weight points drop out here.
+        let used: Vec<usize> = (0..sigma.points.len()).filter(|i| sigma.wc[*i] != 0.0).collect();
+        let z_mean: DVector<f64> = predicted.column_iter().zip(&sigma.wm).map(|(c, w)| c * *w).sum();
+        let deviations = DMatrix::from_fn(dof, used.len(), |r, c| predicted[(r, used[c])] - z_mean[r]);
+        let weights: Vec<f64> = used.iter().map(|i| sigma.wc[*i]).collect();
+        let innovation = z - &z_mean;
+        let Some(solved) = solve_innovation(&deviations, &weights, noise, &innovation) else {
             return rejected(f64::NAN, "the innovation covariance is not positive definite".into());
         };
-        let nis = innovation.dot(&chol.solve(&innovation));
-        if let Some(gate) = m.nis_gate.filter(|g| nis > *g) {
-            return rejected(nis, format!("NIS {nis:.1} above the gate {gate:.1}"));
+        if let Some(gate) = nis_gate.filter(|g| solved.nis > *g) {
+            return rejected(solved.nis, format!("NIS {:.1} above the gate {gate:.1}", solved.nis));
         }
-        let mut gain = chol.solve(&p_xz.transpose()).transpose();
-        for i in (0..n).filter(|i| layout.is_consider(*i)) {
-            gain.row_mut(i).fill(0.0);
+        let mut state_dev = DMatrix::zeros(n, used.len());
+        for (c, i) in used.iter().enumerate() {
+            state_dev.set_column(c, &sigma.points[*i].boxminus(&layout, &self.mean));
         }
-        let correction = &gain * &innovation;
+        let weighted = DMatrix::from_fn(n, used.len(), |r, c| state_dev[(r, c)] * weights[c]);
+        let mask = DVector::from_fn(n, |i, _| if layout.is_consider(i) { 0.0 } else { 1.0 });
+        let correction = (&weighted * &solved.dev_t_solve_innovation).component_mul(&mask);
+        let g = &weighted * &solved.dev_t_solve_dev * weighted.transpose();
+        let sg = DMatrix::from_fn(n, n, |r, c| g[(r, c)] * mask[r]);
+        let sgs = DMatrix::from_fn(n, n, |r, c| sg[(r, c)] * mask[c]);
         self.mean = self.mean.boxplus(&layout, correction.as_view());
-        let k_pxz = &gain * p_xz.transpose();
-        let cov = &self.cov - &k_pxz - k_pxz.transpose() + &gain * &p_zz * gain.transpose();
-        self.cov = symmetrize(cov);
-        UpdateOutcome { nis, dof, accepted: true, rejection: None, correction }
+        self.cov = symmetrize(&self.cov - &sg - sg.transpose() + sgs);
+        self.generation += 1;
+        UpdateOutcome { nis: solved.nis, dof, accepted: true, rejection: None, correction }
+    }
+
+    /// Multiply the variances of the states `indices` by `factor` (and their covariances by
+    /// its square root): the recovery step after a divergence, which reopens the gates.
+    pub fn inflate(&mut self, indices: &[usize], factor: f64) {
+        let root = factor.sqrt();
+        for &i in indices {
+            for j in 0..self.cov.ncols() {
+                self.cov[(i, j)] *= root;
+                self.cov[(j, i)] *= root;
+            }
+        }
+        self.generation += 1;
+    }
+}
+
+/// Sigma points drawn for an update, with their weights; valid only for the state they were
+/// drawn from.
+#[derive(Clone, Debug)]
+pub struct SigmaSet {
+    /// The points; the first is the mean.
+    pub points: Vec<FilterState>,
+    /// Mean weights.
+    pub wm: Vec<f64>,
+    /// Covariance weights.
+    pub wc: Vec<f64>,
+    generation: u64,
+}
+
+/// Measurement noise covariance R.
+#[derive(Clone, Debug)]
+pub enum Noise {
+    /// A full m x m covariance.
+    Dense(DMatrix<f64>),
+    /// Square blocks along the diagonal (in measurement order) plus a low-rank term U U^T
+    /// (U is m x r; r may be 0): per-point pixel and map noise, plus errors all points of a
+    /// frame share, such as its time-stamp jitter.
+    Structured {
+        /// The diagonal blocks.
+        blocks: Vec<DMatrix<f64>>,
+        /// U.
+        low_rank: DMatrix<f64>,
+    },
+}
+
+/// What the update needs of P_zz^-1, with D the weighted-point deviations of the prediction.
+struct Solved {
+    nis: f64,
+    dev_t_solve_innovation: DVector<f64>,
+    dev_t_solve_dev: DMatrix<f64>,
+}
+
+/// ν^T P_zz^-1 ν, D^T P_zz^-1 ν and D^T P_zz^-1 D for P_zz = D diag(w) D^T + R.
+fn solve_innovation(dev: &DMatrix<f64>, weights: &[f64], noise: &Noise, innovation: &DVector<f64>) -> Option<Solved> {
+    match noise {
+        Noise::Dense(r) => {
+            let mut p_zz = r.clone();
+            for (c, w) in weights.iter().enumerate() {
+                p_zz.ger(*w, &dev.column(c), &dev.column(c), 1.0);
+            }
+            let chol = symmetrize(p_zz).cholesky()?;
+            let solved_innovation = chol.solve(innovation);
+            Some(Solved { nis: innovation.dot(&solved_innovation), dev_t_solve_innovation: dev.transpose() * solved_innovation, dev_t_solve_dev: dev.transpose() * chol.solve(dev) })
+        }
+        Noise::Structured { blocks, low_rank } => {
+            let m = innovation.len();
+            if blocks.iter().map(|b| b.nrows()).sum::<usize>() != m || low_rank.nrows() != m && low_rank.ncols() > 0 {
+                return None;
+            }
+            // E = [D, U], C = diag(w, 1); P_zz = B + E C E^T; Woodbury with M = C^-1 + E^T B^-1 E.
+            let k = dev.ncols();
+            let r = low_rank.ncols();
+            let mut e = DMatrix::zeros(m, k + r);
+            e.columns_mut(0, k).copy_from(dev);
+            if r > 0 {
+                e.columns_mut(k, r).copy_from(low_rank);
+            }
+            let mut b_inv_e = DMatrix::zeros(m, k + r);
+            let mut b_inv_nu = DVector::zeros(m);
+            let mut row = 0;
+            for block in blocks {
+                let size = block.nrows();
+                let chol = symmetrize(block.clone()).cholesky()?;
+                b_inv_e.rows_mut(row, size).copy_from(&chol.solve(&e.rows(row, size).into_owned()));
+                b_inv_nu.rows_mut(row, size).copy_from(&chol.solve(&innovation.rows(row, size).into_owned()));
+                row += size;
+            }
+            let gram = e.transpose() * &b_inv_e;
+            let g = e.transpose() * &b_inv_nu;
+            let mut inner = gram.clone();
+            for (c, w) in weights.iter().enumerate() {
+                inner[(c, c)] += 1.0 / w;
+            }
+            for c in k..k + r {
+                inner[(c, c)] += 1.0;
+            }
+            let lu = inner.lu();
+            let inner_g = lu.solve(&g)?;
+            let inner_gram_d = lu.solve(&gram.columns(0, k).into_owned())?;
+            let nis = innovation.dot(&b_inv_nu) - g.dot(&inner_g);
+            let gram_d = gram.rows(0, k);
+            Some(Solved {
+                nis,
+                dev_t_solve_innovation: g.rows(0, k) - gram_d * &inner_g,
+                dev_t_solve_dev: gram.view((0, 0), (k, k)) - gram_d * inner_gram_d,
+            })
+        }
     }
 }
 

@@ -22,7 +22,7 @@ mod sigma;
 mod state;
 
 pub use consistency::{anees_band_95, chi_square_quantile, nees};
-pub use filter::{Measurement, Ukf, UkfOptions, UpdateOutcome};
+pub use filter::{Measurement, Noise, SigmaSet, Ukf, UkfOptions, UpdateOutcome};
 pub use init::{initial_estimate, AugmentedPriors};
 pub use layout::{StateDescription, StateLayout};
 pub use sigma::{robust_cholesky, SigmaWeights};

@@ -1,5 +1,7 @@
 //! The updater on problems with closed-form answers.
 
+use std::ops::AddAssign;
+
 use nalgebra::{DMatrix, DVector, UnitQuaternion, Vector3};
 use vanspr_geodesy::{Geodetic, LocalTangentFrame};
 use vanspr_inertial::{ImuCorrections, ImuErrorModel, NavState};
@@ -54,4 +56,50 @@ fn the_nis_gate_rejects_without_touching_the_state() {
     let undefined = |_: &FilterState| None;
     let outcome = ukf.update(&Measurement { z: DVector::from_vec(vec![0.0]), r: DMatrix::from_element(1, 1, 1.0), h: &undefined, nis_gate: None });
     assert!(!outcome.accepted);
+}
+
+// The Woodbury path against the dense one on the same problem: 12 two-dimensional
+// measurements of position and attitude, correlated 2x2 blocks and a shared rank-1 term.
+#[test]
+fn the_structured_update_equals_the_dense_update() {
+    let mut dense = filter_with_one_consider_state(9.0, 4.0);
+    let mut structured = dense.clone();
+    let frame = LocalTangentFrame::new(dense.mean().nav.pos);
+    let h = |x: &FilterState| {
+        let p = frame.ned_of(&x.nav.pos);
+        let att = x.nav.q_b_to_n.scaled_axis() * 1000.0;
+        DVector::from_fn(24, |i, _| {
+            let k = (i / 2) as f64;
+            if i % 2 == 0 { p.x * (1.0 + 0.1 * k) + p.z * 0.3 + x.extra[0] } else { p.y - 0.2 * k * p.z + att.z }
+        })
+    };
+    let blocks: Vec<DMatrix<f64>> = (0..12).map(|k| DMatrix::from_row_slice(2, 2, &[2.0 + k as f64 * 0.1, 0.3, 0.3, 1.5])).collect();
+    let low_rank = DMatrix::from_fn(24, 1, |i, _| 0.5 + 0.05 * i as f64);
+    let mut r = low_rank.clone() * low_rank.transpose();
+    for (k, b) in blocks.iter().enumerate() {
+        r.view_mut((2 * k, 2 * k), (2, 2)).add_assign(b);
+    }
+    let z = DVector::from_fn(24, |i, _| ((i as f64) * 0.7).sin() * 3.0);
+    let run = |ukf: &mut Ukf, noise: Noise| {
+        let sigma = ukf.draw_sigma_points();
+        let predicted = DMatrix::from_columns(&sigma.points.iter().map(&h).collect::<Vec<_>>());
+        ukf.update_with_sigma(&sigma, &predicted, &z, &noise, None)
+    };
+    let a = run(&mut dense, Noise::Dense(r));
+    let b = run(&mut structured, Noise::Structured { blocks, low_rank });
+    assert!(a.accepted && b.accepted);
+    assert!((a.nis - b.nis).abs() < 1e-9 * a.nis, "{} vs {}", a.nis, b.nis);
+    assert!((&a.correction - &b.correction).norm() < 1e-9, "{}", (&a.correction - &b.correction).norm());
+    assert!((dense.covariance() - structured.covariance()).norm() < 1e-9);
+}
+
+#[test]
+fn sigma_points_from_an_earlier_state_are_refused() {
+    let mut ukf = filter_with_one_consider_state(1.0, 1.0);
+    let stale = ukf.draw_sigma_points();
+    ukf.inflate(&[0], 4.0);
+    assert!((ukf.covariance()[(0, 0)] - 4.0).abs() < 1e-12);
+    let predicted = DMatrix::zeros(1, stale.points.len());
+    let outcome = ukf.update_with_sigma(&stale, &predicted, &DVector::zeros(1), &Noise::Dense(DMatrix::identity(1, 1)), None);
+    assert!(!outcome.accepted && outcome.rejection.expect("reason").contains("earlier state"));
 }
