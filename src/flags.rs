@@ -36,11 +36,21 @@ pub struct CheckLogArgs {
     pub strict: bool,
 }
 
-/// How `vanspr fly` aids the inertial solution.
+/// Whether `vanspr fly` aids the inertial solution.
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Mode {
     /// Free inertial: the UKF propagates the handoff and its covariance with no aiding.
     Ins,
+    /// Aided by the measurements `--measurements` names.
+    Aided,
+}
+
+/// What aids the solution in `--mode aided`.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Measurements {
+    /// Known 3D points observed in the frames (`cam0/landmarks.csv`): the tight update on
+    /// known correspondences.
+    Landmarks,
 }
 
 #[derive(Args, Debug)]
@@ -49,8 +59,15 @@ pub struct FlyArgs {
     #[arg(long)]
     pub log: PathBuf,
     /// Aiding mode.
-    #[arg(long, value_enum, default_value = "ins")]
+    #[arg(long, value_enum, default_value = "aided")]
     pub mode: Mode,
+    /// What aids the solution (with `--mode aided`).
+    #[arg(long, value_enum, default_value = "landmarks")]
+    pub measurements: Measurements,
+    /// Do not carry the map offsets (site shift, vertical bias) as consider states: every
+    /// point's map error is then treated as independent (for comparison only).
+    #[arg(long)]
+    pub no_consider: bool,
     /// Output folder (created; files are replaced atomically). Default: `out/<run name>`.
     #[arg(long)]
     pub out: Option<PathBuf>,

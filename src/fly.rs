@@ -1,31 +1,47 @@
-//! `vanspr fly`: the handoff, the IMU stream and the UKF, to a written solution.
+//! `vanspr fly`: the handoff, the IMU stream, the updates, to a written solution.
 
 use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use serde_json::json;
-use vanspr_inertial::ImuErrorModel;
-use vanspr_runlog::{ImuSample, RunLog};
-use vanspr_ukf::{initial_estimate, AugmentedPriors, StateLayout, Ukf, UkfOptions};
+use vanspr_runlog::RunLog;
+use vanspr_ukf::StateLayout;
 
-use crate::flags::{FlyArgs, Mode};
-use crate::solution::SolutionRecorder;
+use crate::flags::{FlyArgs, Measurements, Mode};
+use crate::pipeline::{fly_free, fly_landmarks, RunOptions, RunOutput};
+use crate::solution::endgame_error;
 
-/// Consecutive rows grouped into filter steps of at least `period_ns` each.
-fn filter_steps(rows: &[ImuSample], period_ns: i64) -> Vec<&[ImuSample]> {
-    let mut steps = Vec::new();
-    let mut start = 0;
-    for (i, row) in rows.iter().enumerate() {
-        if row.t_ns - rows[start].interval_start_ns >= period_ns {
-            steps.push(&rows[start..=i]);
-            start = i + 1;
+/// Estimates of the augmented states against `truth/calibration.toml`, where it has them.
+fn calibration_summary(log: &RunLog, output: &RunOutput) -> serde_json::Value {
+    let filter = &output.filter;
+    let layout: &StateLayout = filter.layout();
+    let first_extra = layout.dim() - layout.extra_len();
+    let sigma = |i: usize| filter.covariance()[(i, i)].max(0.0).sqrt();
+    let truth = log.truth.as_ref().and_then(|t| t.calibration.clone());
+    let mut out = serde_json::Map::new();
+    if let Some(i) = layout.time_offset_index() {
+        let estimate = filter.mean().extra[i - first_extra];
+        let mut entry = json!({ "estimate_s": estimate, "sigma_s": sigma(i) });
+        if let Some(t) = truth.as_ref().and_then(|c| c.timeshift_cam_imu_s) {
+            entry["truth_s"] = json!(t);
+            entry["error_ms"] = json!((estimate - t) * 1e3);
         }
+        out.insert("time_offset".into(), entry);
     }
-    if start < rows.len() {
-        steps.push(&rows[start..]);
+    if let Some(i) = layout.mount_index() {
+        let estimate: Vec<f64> = (0..3).map(|k| filter.mean().extra[i - first_extra + k].to_degrees()).collect();
+        let sigmas: Vec<f64> = (0..3).map(|k| sigma(i + k).to_degrees()).collect();
+        let mut entry = json!({ "estimate_deg": estimate, "sigma_deg": sigmas });
+        if let Some(t) = truth.as_ref().and_then(|c| c.camera_mount_rotation_deg) {
+            let error: Vec<f64> = (0..3).map(|k| estimate[k] - t[k]).collect();
+            entry["truth_deg"] = json!(t);
+            entry["error_deg"] = json!(error);
+            entry["error_norm_deg"] = json!(error.iter().map(|e| e * e).sum::<f64>().sqrt());
+        }
+        out.insert("mount_rotation".into(), entry);
     }
-    steps
+    serde_json::Value::Object(out)
 }
 
 pub fn run(args: &FlyArgs) -> Result<()> {
@@ -39,31 +55,19 @@ pub fn run(args: &FlyArgs) -> Result<()> {
             eprintln!("vanspr: warning: {problem}");
         }
     }
-    let model = ImuErrorModel::from_sensor(&log.imu.sensor);
-    // Scale factors are carried when the sensor file states them: at HG1700 grade, 300 ppm
-    // of 1 g is a third of the accelerometer bias.
-    let layout = StateLayout { scale_factors: model.gyro_scale_factor_sigma > 0.0 || model.accel_scale_factor_sigma > 0.0, ..StateLayout::core() };
-    let (mean, cov) = initial_estimate(&log.run.init, &model, &layout, &AugmentedPriors::default())
-        .map_err(anyhow::Error::msg)
-        .with_context(|| format!("cannot start the filter from {}", args.log.join("run.toml").display()))?;
-    let options = UkfOptions { weights: Default::default(), layout: layout.clone() };
-    let start = mean.nav.pos;
-    let mut ukf = Ukf::new(mean, cov, options.clone(), model, log.imu.sensor.t_bs).map_err(anyhow::Error::msg)?;
-
-    let mut recorder = SolutionRecorder::new(&layout, start);
-    recorder.record(&ukf);
-    let period_ns = (1e9 / args.filter_hz).round() as i64;
-    for step in filter_steps(&log.imu.samples, period_ns) {
-        ukf.propagate(step);
-        recorder.record(&ukf);
-    }
+    let options = RunOptions { filter_hz: args.filter_hz, consider_map: !args.no_consider };
+    let free = fly_free(&log, &options).with_context(|| format!("cannot fly {}", args.log.display()))?;
+    let (mode, output) = match (args.mode, args.measurements) {
+        (Mode::Ins, _) => ("ins", None),
+        (Mode::Aided, Measurements::Landmarks) => ("landmarks", Some(fly_landmarks(&log, &options).with_context(|| format!("cannot fly {} with landmarks", args.log.display()))?)),
+    };
+    let output = output.as_ref().unwrap_or(&free);
 
     let duration_s = (log.imu.samples.last().map_or(log.run.init.timestamp_ns, |s| s.t_ns) - log.run.init.timestamp_ns) as f64 * 1e-9;
     let wall_s = started.elapsed().as_secs_f64();
-    let mode = match args.mode {
-        Mode::Ins => "ins",
-    };
-    let summary = json!({
+    let accepted = output.updates.iter().filter(|u| u.accepted).count();
+    let free_endgame = log.truth.as_ref().zip(free.solution.last()).and_then(|(t, row)| endgame_error(row, t));
+    let mut summary = json!({
         "program": "vanspr",
         "version": env!("CARGO_PKG_VERSION"),
         "git_hash": env!("VANSPR_GIT_HASH"),
@@ -72,24 +76,34 @@ pub fn run(args: &FlyArgs) -> Result<()> {
         "options": {
             "mode": mode,
             "filter_hz": args.filter_hz,
-            "sigma_alpha": options.weights.alpha,
-            "sigma_beta": options.weights.beta,
-            "sigma_kappa": options.weights.kappa,
-            "states": layout.describe().iter().map(|d| d.name.clone()).collect::<Vec<_>>(),
+            "consider_map_states": options.consider_map,
+            "sigma_alpha": 1.0, "sigma_beta": 2.0, "sigma_kappa": 0.0,
+            "states": output.filter.layout().describe().iter().map(|d| d.name.clone()).collect::<Vec<_>>(),
         },
         "duration_s": duration_s,
-        "frames_used": 0,
-        "updates_accepted": 0,
-        "cholesky_fallbacks": ukf.cholesky_fallbacks(),
+        "frames_offered": output.updates.len(),
+        "frames_used": accepted,
+        "updates_accepted": accepted,
+        "divergences": output.divergences,
+        "cholesky_fallbacks": output.filter.cholesky_fallbacks(),
+        "calibration": calibration_summary(&log, output),
         "wall_time_s": wall_s,
         "real_time_factor": duration_s / wall_s,
     });
+    if let Some(e) = free_endgame {
+        summary["free_inertial_endgame"] = json!({ "horizontal_m": e.horizontal_m, "vertical_m": e.vertical_m, "spherical_m": e.spherical_m });
+    }
     let out = args.out.clone().unwrap_or_else(|| PathBuf::from("out").join(&log.run.name));
-    let endgame = recorder.write(&out, log.truth.as_ref(), summary)?;
+    let endgame = output.solution.write(&out, log.truth.as_ref(), summary, &output.updates)?;
     if !args.quiet {
-        println!("flew {:?} ({mode}): {duration_s:.1} s of log in {wall_s:.2} s ({:.0}x real time)", log.run.name, duration_s / wall_s);
+        println!("flew {:?} ({mode}): {duration_s:.1} s of log in {wall_s:.2} s ({:.0}x real time), {accepted}/{} frames used", log.run.name, duration_s / wall_s, output.updates.len());
         if let Some(e) = endgame {
             println!("endgame error against truth: horizontal {:.1} m, vertical {:.1} m, spherical {:.1} m ({:.0} ft)", e.horizontal_m, e.vertical_m, e.spherical_m, e.spherical_m / 0.3048);
+        }
+        if let (Some(e), Some(f)) = (endgame, free_endgame) {
+            if mode != "ins" {
+                println!("free inertial on the same run:  horizontal {:.1} m, vertical {:.1} m, spherical {:.1} m ({:.0} ft); {:.0} % better", f.horizontal_m, f.vertical_m, f.spherical_m, f.spherical_m / 0.3048, 100.0 * (f.spherical_m - e.spherical_m) / f.spherical_m);
+            }
         }
         println!("solution written to {}", out.display());
     }

@@ -6,6 +6,7 @@
 mod check_log;
 mod flags;
 mod fly;
+mod pipeline;
 mod sim;
 mod solution;
 

@@ -98,11 +98,14 @@ impl SolutionRecorder {
     }
 
     /// Write every file into `out`; `summary` gets the endgame errors added when truth exists.
-    pub fn write(&self, out: &Path, truth: Option<&Truth>, mut summary: serde_json::Value) -> Result<Option<Endgame>> {
+    pub fn write(&self, out: &Path, truth: Option<&Truth>, mut summary: serde_json::Value, updates: &[solution::UpdateRow]) -> Result<Option<Endgame>> {
         std::fs::create_dir_all(out).with_context(|| format!("cannot create the output folder {}", out.display()))?;
         solution::write_nav(&out.join("nav.csv"), &self.nav)?;
         self.states.write(&out.join("states.csv"))?;
         solution::write_tum(&out.join("trajectory.tum"), &self.tum)?;
+        if !updates.is_empty() {
+            solution::write_updates(&out.join("updates.csv"), updates)?;
+        }
         let endgame = truth.zip(self.last()).and_then(|(t, row)| endgame_error(row, t));
         if let Some(e) = endgame {
             summary["endgame"] = e.json();

@@ -4,4 +4,5 @@ mod check_log;
 mod filter_consistency;
 mod fly;
 mod inertial;
+mod tight_update;
 mod util;

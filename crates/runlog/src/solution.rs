@@ -106,3 +106,45 @@ pub fn write_tum(path: &Path, poses: &[TumPose]) -> Result<(), Error> {
     }
     crate::write_atomically(path, text.as_bytes())
 }
+
+/// One row of `updates.csv`: what one scheduled frame's update did.
+#[derive(Clone, Debug, PartialEq)]
+pub struct UpdateRow {
+    /// The frame's stamp.
+    pub t_ns: i64,
+    /// The update kind (`landmarks`, `tight`, `grid`).
+    pub mode: String,
+    /// Observations or matches offered.
+    pub matches: usize,
+    /// Inliers used.
+    pub inliers: usize,
+    /// Joint NIS (NaN when none was computed).
+    pub nis: f64,
+    /// Its degrees of freedom.
+    pub dof: usize,
+    /// Whether the state was updated.
+    pub accepted: bool,
+    /// Why not (empty when accepted).
+    pub reason: String,
+    /// RMS of the inliers' innovations, pixels.
+    pub residual_rms_px: f64,
+    /// Size of the position correction, metres.
+    pub correction_m: f64,
+    /// Whether the filter is flagged as diverged after this frame.
+    pub diverged: bool,
+}
+
+const UPDATE_COLUMNS: [&str; 11] = [
+    "#timestamp [ns]", "mode", "matches", "inliers", "nis", "dof", "accepted", "reason", "residual_rms [px]", "correction [m]", "diverged",
+];
+
+/// Write `updates.csv` (reasons have their commas replaced, so every row keeps 11 fields).
+pub fn write_updates(path: &Path, rows: &[UpdateRow]) -> Result<(), Error> {
+    let lines = rows.iter().map(|r| {
+        format!(
+            "{},{},{},{},{},{},{},{},{},{},{}",
+            r.t_ns, r.mode, r.matches, r.inliers, f(r.nis), r.dof, r.accepted as u8, r.reason.replace(',', ";"), f(r.residual_rms_px), f(r.correction_m), r.diverged as u8
+        )
+    });
+    write_csv(path, &UPDATE_COLUMNS, lines)
+}

@@ -38,6 +38,9 @@ impl LatencyModel {
 
     /// One frame's latency for a flight whose mean is `flight_mean_s`.
     pub fn draw_frame(&self, flight_mean_s: f64, rng: &mut ChaCha8Rng) -> f64 {
+        if self.jitter_sd_s == 0.0 {
+            return flight_mean_s;
+        }
         // Lognormal X with the jitter's mean m and sd s: sigma^2 = ln(1 + s^2/m^2).
         let m = self.ground_mean_s - self.floor_s;
         let sigma2 = (1.0 + (self.jitter_sd_s / m).powi(2)).ln();

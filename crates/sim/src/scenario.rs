@@ -46,9 +46,13 @@ pub struct LandmarksSpec {
     /// Fraction of outliers; default 0.05.
     #[serde(default = "default_outliers")]
     pub outlier_fraction: f64,
-    /// `rolling` (default) or `flat` terrain at the profile's ground height.
+    /// Flat terrain at the profile's ground height instead of rolling hills.
     #[serde(default)]
     pub flat_terrain: bool,
+    /// Override the per-frame stamp jitter's standard deviation, seconds (thesis: 0.044).
+    pub latency_jitter_s: Option<f64>,
+    /// Override the pixel noise, pixels (default 0.7).
+    pub pixel_sigma_px: Option<f64>,
 }
 
 fn default_points() -> usize {
@@ -221,6 +225,18 @@ impl Scenario {
             let mut landmarks = LandmarkSimSpec::issue6(terrain);
             landmarks.points_per_frame = l.points_per_frame;
             landmarks.outlier_fraction = l.outlier_fraction;
+            if let Some(j) = l.latency_jitter_s {
+                if !(0.0..=0.2).contains(&j) {
+                    return Err("landmarks.latency_jitter_s must be within 0..0.2 s".into());
+                }
+                landmarks.latency.jitter_sd_s = j;
+            }
+            if let Some(px) = l.pixel_sigma_px {
+                if !(px > 0.0 && px < 20.0) {
+                    return Err("landmarks.pixel_sigma_px must be within 0..20".into());
+                }
+                landmarks.accuracy.pixel_sigma_px = px;
+            }
             spec.landmarks = Some(landmarks);
         }
         spec.imu_errors = self.imu_model()?;

@@ -1,0 +1,279 @@
+//! The tight update from known 3D points (issue 6; `docs/tight-update.md`).
+//!
+//! ## Model
+//! z_i = π(C_e^c (p_i + Δ_map − c_e)) + v_i: the undistorted (ideal) pixel of point i, with
+//! C_e^c and c_e the camera attitude and position at the capture time t_stamp + τ (τ the
+//! time-offset state), the body pose moved from the filter time by the velocity and the body
+//! rate over that interval, and Δ_map the map-offset consider states (site-wide north/east
+//! shift and vertical bias; true = map + Δ_map).
+//!
+//! ## Noise
+//! Per point, R_i = σ_px² I + J_i Σ_i J_i^T: pixel noise plus the point's own position error
+//! (horizontal σ_pt, vertical σ_pt and the elevation source's σ_v) projected through the
+//! Jacobian J_i at the mean. Shared by all points of the frame: the stamp's jitter, the rank-1
+//! term σ_j² (dz/dt)(dz/dt)^T. The update uses the block-plus-low-rank form (Woodbury).
+//!
+//! ## Units
+//! Pixels, metres, seconds, radians.
+
+use nalgebra::{DMatrix, Matrix2, Matrix3, Rotation3, Vector2, Vector3};
+use vanspr_camera::Camera;
+use vanspr_geodesy::{rot_ecef_to_ned, Geodetic, LocalTangentFrame};
+use vanspr_runlog::{LandmarkAccuracy, LandmarkObservation, RigidTransform};
+use vanspr_ukf::{chi_square_quantile, FilterState, Noise, StateLayout, Ukf};
+
+/// Options of the tight update, logged at start-up.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LandmarkUpdateOptions {
+    /// Per-point gate: chi-square(2) probability.
+    pub point_gate_probability: f64,
+    /// Joint gate: chi-square(2 k) probability over the k points kept.
+    pub frame_gate_probability: f64,
+    /// Fewest points an update may use.
+    pub min_points: usize,
+    /// Points nearer than this to the camera (or behind it) for any sigma point are dropped.
+    pub near_limit_m: f64,
+    /// Consecutive failed frames that flag a divergence.
+    pub divergence_after: usize,
+    /// Variance factor applied to position, velocity and attitude at each failed frame while
+    /// diverged, so that the gates reopen.
+    pub recovery_inflation: f64,
+}
+
+impl Default for LandmarkUpdateOptions {
+    fn default() -> Self {
+        Self { point_gate_probability: 0.999, frame_gate_probability: 0.9999, min_points: 6, near_limit_m: 5.0, divergence_after: 5, recovery_inflation: 4.0 }
+    }
+}
+
+/// Where the map-offset states sit in the layout (consider states, or none).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct MapStates {
+    /// Index of the north shift (east follows).
+    pub shift_index: usize,
+    /// Index of the vertical bias (map minus true height).
+    pub vertical_index: usize,
+}
+
+/// What one frame's update did, for `updates.csv`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FrameReport {
+    /// The frame's stamp.
+    pub t_ns: i64,
+    /// Observations in the frame.
+    pub observations: usize,
+    /// Those usable (undistorted, in front of the camera for every sigma point).
+    pub usable: usize,
+    /// Those that passed the per-point gate.
+    pub inliers: usize,
+    /// Joint NIS (NaN when no joint test was made).
+    pub nis: f64,
+    /// Measurement size of the joint test.
+    pub dof: usize,
+    /// Whether the state was updated.
+    pub accepted: bool,
+    /// Why not.
+    pub reason: Option<String>,
+    /// RMS of the inliers' innovations, pixels.
+    pub residual_rms_px: f64,
+    /// Size of the position correction, metres.
+    pub correction_m: f64,
+    /// Whether the filter is flagged as diverged after this frame.
+    pub diverged: bool,
+}
+
+/// The tight update from known points, with its gating and divergence state.
+#[derive(Clone, Debug)]
+pub struct LandmarkUpdater {
+    camera: Camera,
+    ideal: Camera,
+    mount: RigidTransform,
+    accuracy: LandmarkAccuracy,
+    jitter_s: f64,
+    layout: StateLayout,
+    map: Option<MapStates>,
+    site: LocalTangentFrame,
+    options: LandmarkUpdateOptions,
+    failures: usize,
+    diverged: bool,
+    divergences: usize,
+}
+
+impl LandmarkUpdater {
+    /// An updater for `camera` mounted by `mount`, with the map's stated `accuracy`, the
+    /// stamps' `jitter_s`, the filter's `layout` (which must carry the time offset and mount
+    /// rotation) and `map` states when the layout has them. `site` anchors the map offsets.
+    pub fn new(camera: Camera, mount: RigidTransform, accuracy: LandmarkAccuracy, jitter_s: f64, layout: &StateLayout, map: Option<MapStates>, site: Geodetic, options: LandmarkUpdateOptions) -> Result<Self, String> {
+        if layout.time_offset_index().is_none() || layout.mount_index().is_none() {
+            return Err("the tight update needs the time-offset and mount-rotation states".into());
+        }
+        Ok(Self { camera, ideal: camera.ideal(), mount, accuracy, jitter_s, layout: layout.clone(), map, site: LocalTangentFrame::new(site), options, failures: 0, diverged: false, divergences: 0 })
+    }
+
+    /// How often a divergence was flagged.
+    pub fn divergences(&self) -> usize {
+        self.divergences
+    }
+
+    /// True positions (ECEF) of the points for a state: map positions plus its map offsets.
+    fn points_for(&self, state: &FilterState, map_e: &[Vector3<f64>]) -> Vec<Vector3<f64>> {
+        let Some(m) = self.map else { return map_e.to_vec() };
+        let first_extra = self.layout.dim() - self.layout.extra_len();
+        let shift_ned = Vector3::new(state.extra[m.shift_index - first_extra], state.extra[m.shift_index + 1 - first_extra], state.extra[m.vertical_index - first_extra]);
+        let offset_e = self.site.rot_ecef_to_ned().transpose() * shift_ned;
+        map_e.iter().map(|p| p + offset_e).collect()
+    }
+
+    /// Camera attitude C_e^c and position at the capture time for a state.
+    fn camera_pose(&self, state: &FilterState, stamp_ns: i64, body_rate_radps: &Vector3<f64>, extra_dt_s: f64) -> (Matrix3<f64>, Vector3<f64>) {
+        let first_extra = self.layout.dim() - self.layout.extra_len();
+        let time_offset_s = state.extra[self.layout.time_offset_index().unwrap_or(0) - first_extra];
+        let mount_index = self.layout.mount_index().unwrap_or(0) - first_extra;
+        let mount_correction = Vector3::new(state.extra[mount_index], state.extra[mount_index + 1], state.extra[mount_index + 2]);
+        let dt = (stamp_ns - state.nav.t_ns) as f64 * 1e-9 + time_offset_s + extra_dt_s;
+        let nav = &state.nav;
+        let rot_n_to_e = rot_ecef_to_ned(nav.pos.lat_rad, nav.pos.lon_rad).transpose();
+        let body_e = nav.pos.to_ecef() + rot_n_to_e * (nav.v_ned_mps * dt);
+        let rot_b_to_n = nav.q_b_to_n.to_rotation_matrix() * Rotation3::new(body_rate_radps * dt);
+        let rot_b_to_e = rot_n_to_e * rot_b_to_n.matrix();
+        let rot_c_to_b = Rotation3::new(mount_correction).matrix() * self.mount.rot_s_to_b;
+        ((rot_b_to_e * rot_c_to_b).transpose(), body_e + rot_b_to_e * self.mount.translation_m)
+    }
+
+    /// The ideal pixel of each point for a state; None for a point behind or too near the
+    /// camera.
+    fn project(&self, state: &FilterState, points_e: &[Vector3<f64>], stamp_ns: i64, body_rate: &Vector3<f64>, extra_dt_s: f64) -> Vec<Option<Vector2<f64>>> {
+        let (rot_e_to_c, camera_e) = self.camera_pose(state, stamp_ns, body_rate, extra_dt_s);
+        points_e
+            .iter()
+            .map(|p| {
+                let p_c = rot_e_to_c * (p - camera_e);
+                (p_c.z >= self.options.near_limit_m).then(|| self.ideal.project_ideal(&p_c)).flatten()
+            })
+            .collect()
+    }
+
+    /// The ideal pixels `state` predicts for the observations of a frame stamped `stamp_ns`
+    /// (None for a point behind or too near the camera): the measurement model alone, for
+    /// diagnostics and for checking it against a simulator.
+    pub fn predict(&self, state: &FilterState, stamp_ns: i64, observations: &[LandmarkObservation], body_rate_radps: &Vector3<f64>) -> Vec<Option<Vector2<f64>>> {
+        let map_e: Vec<Vector3<f64>> = observations.iter().map(|o| Geodetic::from_degrees(o.lat_deg, o.lon_deg, o.h_m).to_ecef()).collect();
+        self.project(state, &self.points_for(state, &map_e), stamp_ns, body_rate_radps, 0.0)
+    }
+
+    /// Undistort a measured pixel with the log's lens.
+    pub fn undistort(&self, px: &Vector2<f64>) -> Option<Vector2<f64>> {
+        self.camera.undistort(px)
+    }
+
+    /// Per-point noise R_i at the mean state.
+    fn point_noise(&self, mean: &FilterState, points_e: &[Vector3<f64>], stamp_ns: i64, body_rate: &Vector3<f64>) -> Vec<Matrix2<f64>> {
+        let (rot_e_to_c, camera_e) = self.camera_pose(mean, stamp_ns, body_rate, 0.0);
+        let a = &self.accuracy;
+        let horizontal = a.point_sigma_m.powi(2);
+        let vertical = horizontal + a.vertical_bias_sigma_m.powi(2);
+        let rot_n_to_e = self.site.rot_ecef_to_ned().transpose();
+        let cov_e = rot_n_to_e * Matrix3::from_diagonal(&Vector3::new(horizontal, horizontal, vertical)) * rot_n_to_e.transpose();
+        let cov_c = rot_e_to_c * cov_e * rot_e_to_c.transpose();
+        points_e
+            .iter()
+            .map(|p| {
+                let j = self.ideal.ideal_jacobian(&(rot_e_to_c * (p - camera_e)));
+                Matrix2::identity() * a.pixel_sigma_px.powi(2) + j * cov_c * j.transpose()
+            })
+            .collect()
+    }
+
+    /// Update `ukf` with one frame's observations, stamped `stamp_ns`. `body_rate_radps` is
+    /// the body's angular rate (body axes), which moves the attitude from the filter time to
+    /// each sigma point's capture time.
+    pub fn update(&mut self, ukf: &mut Ukf, stamp_ns: i64, observations: &[LandmarkObservation], body_rate_radps: &Vector3<f64>) -> FrameReport {
+        let mut report = FrameReport { t_ns: stamp_ns, observations: observations.len(), usable: 0, inliers: 0, nis: f64::NAN, dof: 0, accepted: false, reason: None, residual_rms_px: f64::NAN, correction_m: 0.0, diverged: self.diverged };
+        let mut measured: Vec<Vector2<f64>> = Vec::new();
+        let mut map_e: Vec<Vector3<f64>> = Vec::new();
+        for o in observations {
+            if let Some(ideal) = self.camera.undistort(&Vector2::new(o.u_px, o.v_px)) {
+                measured.push(ideal);
+                map_e.push(Geodetic::from_degrees(o.lat_deg, o.lon_deg, o.h_m).to_ecef());
+            }
+        }
+        let sigma = ukf.draw_sigma_points();
+        // Keep only the points in front of the camera for every sigma point: the sigma points
+        // spread wide, and one bad projection would poison the whole prediction.
+        let all: Vec<Vec<Option<Vector2<f64>>>> = sigma.points.iter().map(|p| self.project(p, &self.points_for(p, &map_e), stamp_ns, body_rate_radps, 0.0)).collect();
+        let kept: Vec<usize> = (0..measured.len()).filter(|i| all.iter().all(|p| p[*i].is_some())).collect();
+        report.usable = kept.len();
+        if kept.len() < self.options.min_points {
+            return self.fail(ukf, report, format!("{} usable points, fewer than {}", kept.len(), self.options.min_points));
+        }
+        let projections: Vec<Vec<Vector2<f64>>> = all.iter().map(|p| kept.iter().map(|i| p[*i].unwrap_or_default()).collect()).collect();
+        let map_kept: Vec<Vector3<f64>> = kept.iter().map(|i| map_e[*i]).collect();
+        let mean_points = self.points_for(&sigma.points[0], &map_kept);
+        let noise = self.point_noise(&sigma.points[0], &mean_points, stamp_ns, body_rate_radps);
+        // The stamp jitter moves every point along its image velocity, together.
+        let eps = 1e-3;
+        let later = self.project(&sigma.points[0], &mean_points, stamp_ns, body_rate_radps, eps);
+        let earlier = self.project(&sigma.points[0], &mean_points, stamp_ns, body_rate_radps, -eps);
+        let jitter: Vec<Vector2<f64>> = later.iter().zip(&earlier).map(|(a, b)| match (a, b) {
+            (Some(a), Some(b)) => (a - b) / (2.0 * eps) * self.jitter_s,
+            _ => Vector2::zeros(),
+        }).collect();
+
+        // Per-point gate on each point's own predicted covariance.
+        let point_gate = chi_square_quantile(self.options.point_gate_probability, 2.0);
+        let z_mean: Vec<Vector2<f64>> = (0..kept.len()).map(|i| projections.iter().zip(&sigma.wm).map(|(p, w)| p[i] * *w).sum()).collect();
+        let inliers: Vec<usize> = (0..kept.len())
+            .filter(|&i| {
+                let mut s = noise[i] + jitter[i] * jitter[i].transpose();
+                for (p, w) in projections.iter().zip(&sigma.wc) {
+                    let d = p[i] - z_mean[i];
+                    s += d * d.transpose() * *w;
+                }
+                let r = measured[kept[i]] - z_mean[i];
+                s.try_inverse().is_some_and(|inv| (r.transpose() * inv * r)[(0, 0)] <= point_gate)
+            })
+            .collect();
+        report.inliers = inliers.len();
+        if inliers.len() < self.options.min_points {
+            return self.fail(ukf, report, format!("{} points passed the per-point gate, fewer than {}", inliers.len(), self.options.min_points));
+        }
+        let m = 2 * inliers.len();
+        let predicted = DMatrix::from_fn(m, sigma.points.len(), |r, c| projections[c][inliers[r / 2]][r % 2]);
+        let z = nalgebra::DVector::from_fn(m, |r, _| measured[kept[inliers[r / 2]]][r % 2]);
+        let blocks: Vec<DMatrix<f64>> = inliers.iter().map(|i| DMatrix::from_column_slice(2, 2, noise[*i].as_slice())).collect();
+        let low_rank = DMatrix::from_fn(m, 1, |r, _| jitter[inliers[r / 2]][r % 2]);
+        let rms = (inliers.iter().map(|i| (measured[kept[*i]] - z_mean[*i]).norm_squared()).sum::<f64>() / inliers.len() as f64).sqrt();
+        report.residual_rms_px = rms;
+        report.dof = m;
+        let gate = chi_square_quantile(self.options.frame_gate_probability, m as f64);
+        let outcome = ukf.update_with_sigma(&sigma, &predicted, &z, &Noise::Structured { blocks, low_rank }, Some(gate));
+        report.nis = outcome.nis;
+        if !outcome.accepted {
+            let why = outcome.rejection.unwrap_or_default();
+            return self.fail(ukf, report, why);
+        }
+        report.accepted = true;
+        report.correction_m = outcome.correction.fixed_rows::<3>(StateLayout::POS).norm();
+        self.failures = 0;
+        self.diverged = false;
+        report.diverged = false;
+        report
+    }
+
+    /// Record a failed frame: after `divergence_after` in a row the filter is flagged as
+    /// diverged, and each further failure inflates the navigation covariance.
+    fn fail(&mut self, ukf: &mut Ukf, mut report: FrameReport, reason: String) -> FrameReport {
+        self.failures += 1;
+        if self.failures >= self.options.divergence_after {
+            if !self.diverged {
+                self.divergences += 1;
+            }
+            self.diverged = true;
+            let nav: Vec<usize> = (StateLayout::POS..StateLayout::ATT + 3).collect();
+            ukf.inflate(&nav, self.options.recovery_inflation);
+        }
+        report.reason = Some(reason);
+        report.diverged = self.diverged;
+        report
+    }
+}

@@ -1,0 +1,15 @@
+//! Measurement updates for the UKF (the "updater" of an OpenVINS-style estimator).
+//!
+//! - [`LandmarkUpdater`]: the tight update. Known world points observed at pixels update the
+//!   full state: h(χ) projects each point through sigma point χ's camera pose at its own
+//!   capture time (the stamp shifted by χ's time-offset state), through `T_BS` corrected by
+//!   χ's mount-rotation state, with the map offsets of χ's consider states. Per-point gating,
+//!   then a joint NIS gate; divergence is flagged after a run of failed frames, and the
+//!   navigation covariance is inflated until good data is accepted again.
+//!
+//! The model, Jacobian and noise are derived in `docs/tight-update.md`.
+#![deny(missing_docs)]
+
+mod landmark;
+
+pub use landmark::{FrameReport, LandmarkUpdateOptions, LandmarkUpdater, MapStates};

@@ -1,0 +1,188 @@
+//! The run: a log, the filter, and the updates that aid it, to a solution.
+
+use nalgebra::Vector3;
+use vanspr_camera::Camera;
+use vanspr_inertial::ImuErrorModel;
+use vanspr_runlog::solution::UpdateRow;
+use vanspr_runlog::{ImuSample, LandmarkObservation, RunLog};
+use vanspr_ukf::{initial_estimate, AugmentedPriors, StateLayout, Ukf, UkfOptions};
+use vanspr_updater::{LandmarkUpdateOptions, LandmarkUpdater, MapStates};
+
+use crate::solution::SolutionRecorder;
+
+/// Prior sigma of the time offset when `timeshift_cam_imu` gives its mean, and when it does
+/// not (then the mean is 0), seconds.
+const TIME_OFFSET_SIGMA_GIVEN_S: f64 = 0.03;
+const TIME_OFFSET_SIGMA_UNKNOWN_S: f64 = 0.1;
+/// Prior sigma of each mount-rotation axis: a bracket measured to about a degree.
+const MOUNT_SIGMA_DEG: f64 = 1.0;
+/// Half-width of the window of IMU rows averaged for the body rate that moves each sigma
+/// point to its capture time.
+const RATE_WINDOW_HALF_S: f64 = 0.15;
+
+/// Options of a run, as the command line sets them.
+#[derive(Clone, Debug)]
+pub struct RunOptions {
+    /// Filter steps per second.
+    pub filter_hz: f64,
+    /// Carry the map offsets as consider states.
+    pub consider_map: bool,
+}
+
+/// What a run produced.
+pub struct RunOutput {
+    /// The solution.
+    pub solution: SolutionRecorder,
+    /// One row per frame offered to the updater.
+    pub updates: Vec<UpdateRow>,
+    /// The filter at the end.
+    pub filter: Ukf,
+    /// Divergences flagged.
+    pub divergences: usize,
+}
+
+fn imu_layout(model: &ImuErrorModel) -> StateLayout {
+    // Scale factors are carried when the sensor file states them: at HG1700 grade, 300 ppm
+    // of 1 g is a third of the accelerometer bias.
+    StateLayout { scale_factors: model.gyro_scale_factor_sigma > 0.0 || model.accel_scale_factor_sigma > 0.0, ..StateLayout::core() }
+}
+
+fn start_filter(log: &RunLog, layout: &StateLayout, priors: &AugmentedPriors) -> anyhow::Result<Ukf> {
+    let model = ImuErrorModel::from_sensor(&log.imu.sensor);
+    let (mean, cov) = initial_estimate(&log.run.init, &model, layout, priors).map_err(anyhow::Error::msg)?;
+    Ukf::new(mean, cov, UkfOptions { weights: Default::default(), layout: layout.clone() }, model, log.imu.sensor.t_bs).map_err(anyhow::Error::msg)
+}
+
+/// Propagates the filter over the IMU rows in steps of at least one filter period, stopping
+/// at requested times, and records the solution after each step.
+struct Propagator<'a> {
+    rows: &'a [ImuSample],
+    next: usize,
+    period_ns: i64,
+}
+
+impl<'a> Propagator<'a> {
+    fn new(rows: &'a [ImuSample], filter_hz: f64) -> Self {
+        Self { rows, next: 0, period_ns: (1e9 / filter_hz).round() as i64 }
+    }
+
+    /// Propagate through every row ending at or before `until_ns`.
+    fn run_until(&mut self, until_ns: i64, ukf: &mut Ukf, solution: &mut SolutionRecorder) {
+        while self.next < self.rows.len() && self.rows[self.next].t_ns <= until_ns {
+            let start = self.next;
+            let step_start_ns = self.rows[start].interval_start_ns;
+            while self.next < self.rows.len() && self.rows[self.next].t_ns <= until_ns {
+                self.next += 1;
+                if self.rows[self.next - 1].t_ns - step_start_ns >= self.period_ns {
+                    break;
+                }
+            }
+            ukf.propagate(&self.rows[start..self.next]);
+            solution.record(ukf);
+        }
+    }
+
+}
+
+/// The rows whose intervals end within `half_width_ns` of `t_ns` (at least the nearest row).
+fn rows_around(rows: &[ImuSample], t_ns: i64, half_width_ns: i64) -> &[ImuSample] {
+    let lo = rows.partition_point(|r| r.t_ns < t_ns - half_width_ns);
+    let hi = rows.partition_point(|r| r.t_ns <= t_ns + half_width_ns);
+    if hi > lo { &rows[lo..hi] } else { &rows[lo.min(rows.len().saturating_sub(1))..(lo + 1).min(rows.len())] }
+}
+
+/// Free inertial: the handoff and its covariance propagated with no aiding.
+pub fn fly_free(log: &RunLog, options: &RunOptions) -> anyhow::Result<RunOutput> {
+    let layout = imu_layout(&ImuErrorModel::from_sensor(&log.imu.sensor));
+    let mut filter = start_filter(log, &layout, &AugmentedPriors::default())?;
+    let mut solution = SolutionRecorder::new(&layout, filter.mean().nav.pos);
+    solution.record(&filter);
+    Propagator::new(&log.imu.samples, options.filter_hz).run_until(i64::MAX, &mut filter, &mut solution);
+    Ok(RunOutput { solution, updates: vec![], filter, divergences: 0 })
+}
+
+/// The body's angular rate at `t_ns` (body axes, bias removed): the mean of the rows within
+/// ±0.15 s, centred on the capture time.
+///
+/// The time-offset state learns mostly from image rotation, so the rate that carries each
+/// sigma point to its capture time must be the body's true rate, not its noise. One row's rate
+/// carries 8.7e-4 rad/s of HG1700 noise; with 150 points that coherent "rotation" becomes
+/// false information about the time offset, and the row's noise is correlated with the
+/// attitude error it already caused (the last row's rate biased the offset by about one row
+/// interval) or will cause (rows only ahead biased it the other way). A centred window of 30
+/// rows cuts the noise by 5.5 and balances the two correlations; its lag on a 4 s wing rock is
+/// under 1 % of the rate. The update therefore waits 0.15 s for the rows ahead. Measured in
+/// `tests/tight_update.rs`.
+fn smoothed_body_rate(log: &RunLog, t_ns: i64, filter: &Ukf) -> Vector3<f64> {
+    let window = rows_around(&log.imu.samples, t_ns, (RATE_WINDOW_HALF_S * 1e9) as i64);
+    let mean_rate = window.iter().map(|r| r.w_radps).sum::<Vector3<f64>>() / window.len().max(1) as f64;
+    log.imu.sensor.t_bs.rot_s_to_b * (mean_rate - filter.mean().imu.gyro_bias_radps)
+}
+
+/// Observations grouped by frame stamp.
+fn frames_of(observations: &[LandmarkObservation]) -> Vec<(i64, &[LandmarkObservation])> {
+    observations.chunk_by(|a, b| a.t_ns == b.t_ns).map(|chunk| (chunk[0].t_ns, chunk)).collect()
+}
+
+/// The tight update from known landmarks (`cam0/landmarks.csv`).
+pub fn fly_landmarks(log: &RunLog, options: &RunOptions) -> anyhow::Result<RunOutput> {
+    let camera = log.camera.as_ref().ok_or_else(|| anyhow::anyhow!("{}: the log has no cam0/", log.dir.display()))?;
+    let observations = camera.landmarks.as_ref().ok_or_else(|| anyhow::anyhow!("{}: no cam0/landmarks.csv to update with", log.dir.display()))?;
+    let accuracy = camera.landmark_accuracy.unwrap_or_default();
+    let model = ImuErrorModel::from_sensor(&log.imu.sensor);
+    let mut layout = StateLayout { time_offset: true, mount_rotation: true, ..imu_layout(&model) };
+    let mut priors = AugmentedPriors {
+        time_offset_s: match camera.sensor.timeshift_cam_imu_s {
+            Some(shift) => (shift, TIME_OFFSET_SIGMA_GIVEN_S),
+            None => (0.0, TIME_OFFSET_SIGMA_UNKNOWN_S),
+        },
+        mount_sigma_rad: MOUNT_SIGMA_DEG.to_radians(),
+        consider: vec![],
+    };
+    if options.consider_map {
+        layout.consider = vec!["map_shift_n [m]".into(), "map_shift_e [m]".into(), "map_vertical [m]".into()];
+        let (h, v) = (accuracy.horizontal_shift_sigma_m.max(1e-3), accuracy.vertical_bias_sigma_m.max(1e-3));
+        priors.consider = vec![(0.0, h), (0.0, h), (0.0, v)];
+    }
+    let map_states = options.consider_map.then(|| MapStates { shift_index: layout.consider_index(), vertical_index: layout.consider_index() + 2 });
+    let mut filter = start_filter(log, &layout, &priors)?;
+    let site = filter.mean().nav.pos;
+    let mut updater = LandmarkUpdater::new(
+        Camera::from_sensor(&camera.sensor),
+        camera.sensor.t_bs,
+        accuracy,
+        camera.sensor.timestamp_jitter_s.unwrap_or(0.0),
+        &layout,
+        map_states,
+        site,
+        LandmarkUpdateOptions::default(),
+    )
+    .map_err(anyhow::Error::msg)?;
+    let mut solution = SolutionRecorder::new(&layout, site);
+    solution.record(&filter);
+    let time_offset_index = layout.time_offset_index().unwrap_or(0) - (layout.dim() - layout.extra_len());
+    let mut propagator = Propagator::new(&log.imu.samples, options.filter_hz);
+    let mut updates = Vec::new();
+    for (stamp_ns, frame) in frames_of(observations) {
+        let capture_ns = stamp_ns + (filter.mean().extra[time_offset_index] * 1e9).round() as i64;
+        propagator.run_until(capture_ns, &mut filter, &mut solution);
+        let body_rate = smoothed_body_rate(log, capture_ns, &filter);
+        let report = updater.update(&mut filter, stamp_ns, frame, &body_rate);
+        updates.push(UpdateRow {
+            t_ns: report.t_ns,
+            mode: "landmarks".into(),
+            matches: report.observations,
+            inliers: report.inliers,
+            nis: report.nis,
+            dof: report.dof,
+            accepted: report.accepted,
+            reason: report.reason.unwrap_or_default(),
+            residual_rms_px: report.residual_rms_px,
+            correction_m: report.correction_m,
+            diverged: report.diverged,
+        });
+    }
+    propagator.run_until(i64::MAX, &mut filter, &mut solution);
+    let divergences = updater.divergences();
+    Ok(RunOutput { solution, updates, filter, divergences })
+}
