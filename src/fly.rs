@@ -79,6 +79,7 @@ pub fn run(args: &FlyArgs) -> Result<()> {
             "consider_map_states": options.consider_map,
             "sigma_alpha": 1.0, "sigma_beta": 2.0, "sigma_kappa": 0.0,
             "states": output.filter.layout().describe().iter().map(|d| d.name.clone()).collect::<Vec<_>>(),
+            "consider_states": output.filter.layout().consider.clone(),
         },
         "duration_s": duration_s,
         "frames_offered": output.updates.len(),

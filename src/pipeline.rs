@@ -68,6 +68,11 @@ impl<'a> Propagator<'a> {
 
     /// Propagate through every row ending at or before `until_ns`.
     fn run_until(&mut self, until_ns: i64, ukf: &mut Ukf, solution: &mut SolutionRecorder) {
+        self.run_until_with(until_ns, ukf, solution, |_, _| {});
+    }
+
+    /// As `run_until`, calling `after_step(filter, step seconds)` after each step.
+    fn run_until_with(&mut self, until_ns: i64, ukf: &mut Ukf, solution: &mut SolutionRecorder, mut after_step: impl FnMut(&mut Ukf, f64)) {
         while self.next < self.rows.len() && self.rows[self.next].t_ns <= until_ns {
             let start = self.next;
             let step_start_ns = self.rows[start].interval_start_ns;
@@ -77,7 +82,9 @@ impl<'a> Propagator<'a> {
                     break;
                 }
             }
-            ukf.propagate(&self.rows[start..self.next]);
+            let step = &self.rows[start..self.next];
+            ukf.propagate(step);
+            after_step(ukf, (step[step.len() - 1].t_ns - step[0].interval_start_ns) as f64 * 1e-9);
             solution.record(ukf);
         }
     }
@@ -140,9 +147,10 @@ pub fn fly_landmarks(log: &RunLog, options: &RunOptions) -> anyhow::Result<RunOu
         consider: vec![],
     };
     if options.consider_map {
-        layout.consider = vec!["map_shift_n [m]".into(), "map_shift_e [m]".into(), "map_vertical [m]".into()];
+        layout.consider = vec!["map_shift_n [m]".into(), "map_shift_e [m]".into(), "map_vertical [m]".into(), "map_slope_n [m m^-1]".into(), "map_slope_e [m m^-1]".into()];
         let (h, v) = (accuracy.horizontal_shift_sigma_m.max(1e-3), accuracy.vertical_bias_sigma_m.max(1e-3));
-        priors.consider = vec![(0.0, h), (0.0, h), (0.0, v)];
+        let slope = v / accuracy.vertical_bias_correlation_m.max(1.0);
+        priors.consider = vec![(0.0, h), (0.0, h), (0.0, v), (0.0, slope), (0.0, slope)];
     }
     let map_states = options.consider_map.then(|| MapStates { shift_index: layout.consider_index(), vertical_index: layout.consider_index() + 2 });
     let mut filter = start_filter(log, &layout, &priors)?;
@@ -163,9 +171,22 @@ pub fn fly_landmarks(log: &RunLog, options: &RunOptions) -> anyhow::Result<RunOu
     let time_offset_index = layout.time_offset_index().unwrap_or(0) - (layout.dim() - layout.extra_len());
     let mut propagator = Propagator::new(&log.imu.samples, options.filter_hz);
     let mut updates = Vec::new();
+    // The elevation source's vertical error is correlated over `vertical_bias_correlation_m`
+    // on the ground, so the bias the camera sees changes as its view moves: the vertical map
+    // state decorrelates over the time the aircraft takes to cross one correlation length.
+    let vertical_decay = |f: &mut Ukf, dt_s: f64| {
+        if let Some(m) = map_states {
+            let ground_speed = f.mean().nav.v_ned_mps.xy().norm().max(1.0);
+            let tau_s = accuracy.vertical_bias_correlation_m / ground_speed;
+            let slope_sigma = accuracy.vertical_bias_sigma_m / accuracy.vertical_bias_correlation_m.max(1.0);
+            f.decorrelate(m.vertical_index, accuracy.vertical_bias_sigma_m, tau_s, dt_s);
+            f.decorrelate(m.vertical_index + 1, slope_sigma, tau_s, dt_s);
+            f.decorrelate(m.vertical_index + 2, slope_sigma, tau_s, dt_s);
+        }
+    };
     for (stamp_ns, frame) in frames_of(observations) {
         let capture_ns = stamp_ns + (filter.mean().extra[time_offset_index] * 1e9).round() as i64;
-        propagator.run_until(capture_ns, &mut filter, &mut solution);
+        propagator.run_until_with(capture_ns, &mut filter, &mut solution, vertical_decay);
         let body_rate = smoothed_body_rate(log, capture_ns, &filter);
         let report = updater.update(&mut filter, stamp_ns, frame, &body_rate);
         updates.push(UpdateRow {
@@ -182,7 +203,7 @@ pub fn fly_landmarks(log: &RunLog, options: &RunOptions) -> anyhow::Result<RunOu
             diverged: report.diverged,
         });
     }
-    propagator.run_until(i64::MAX, &mut filter, &mut solution);
+    propagator.run_until_with(i64::MAX, &mut filter, &mut solution, vertical_decay);
     let divergences = updater.divergences();
     Ok(RunOutput { solution, updates, filter, divergences })
 }

@@ -18,6 +18,7 @@ pub struct SolutionRecorder {
     start: LocalTangentFrame,
     nav: Vec<NavRow>,
     states: StatesTable,
+    covariance: StatesTable,
     tum: Vec<TumPose>,
 }
 
@@ -59,7 +60,16 @@ impl SolutionRecorder {
             }
         }
         columns.extend(describe.iter().skip(3).map(|d| d.column("sigma_")));
-        Self { layout: layout.clone(), start: LocalTangentFrame::new(start), nav: vec![], states: StatesTable { columns, rows: vec![] }, tum: vec![] }
+        let n = layout.dim();
+        let covariance_columns = (0..n).flat_map(|i| (i..n).map(move |j| format!("P_{i}_{j}"))).collect();
+        Self {
+            layout: layout.clone(),
+            start: LocalTangentFrame::new(start),
+            nav: vec![],
+            states: StatesTable { columns, rows: vec![] },
+            covariance: StatesTable { columns: covariance_columns, rows: vec![] },
+            tum: vec![],
+        }
     }
 
     /// Record the filter's current estimate.
@@ -77,6 +87,16 @@ impl SolutionRecorder {
             rpy_deg: rpy_deg_from_quat(&nav.q_b_to_n),
         };
         self.nav.push(NavRow { pose, sigma_ned_m: Vector3::new(sigma(0), sigma(1), sigma(2)) });
+
+        // The full covariance once a second (the first record at or after each whole second of
+        // the run), for NEES against truth.
+        let first_ns = self.nav.first().map_or(nav.t_ns, |r| r.pose.t_ns);
+        let second = (nav.t_ns - first_ns).div_euclid(1_000_000_000);
+        let last_second = self.covariance.rows.last().map(|(t, _)| (t - first_ns).div_euclid(1_000_000_000));
+        if last_second.is_none_or(|s| second > s) {
+            let n = self.layout.dim();
+            self.covariance.rows.push((nav.t_ns, (0..n).flat_map(|i| (i..n).map(move |j| (i, j))).map(|(i, j)| cov[(i, j)]).collect()));
+        }
 
         let describe = self.layout.describe();
         let values = (0..self.layout.dim()).filter_map(|i| mean.value_of(&self.layout, i).map(|v| v * describe[i].scale));
@@ -102,6 +122,7 @@ impl SolutionRecorder {
         std::fs::create_dir_all(out).with_context(|| format!("cannot create the output folder {}", out.display()))?;
         solution::write_nav(&out.join("nav.csv"), &self.nav)?;
         self.states.write(&out.join("states.csv"))?;
+        self.covariance.write(&out.join("covariance.csv"))?;
         solution::write_tum(&out.join("trajectory.tum"), &self.tum)?;
         if !updates.is_empty() {
             solution::write_updates(&out.join("updates.csv"), updates)?;

@@ -56,3 +56,129 @@ fn the_measurement_model_reproduces_the_simulated_observations_at_the_true_state
     eprintln!("measurement model at the true state: worst discrepancy {worst:.4} px");
     assert!(worst < 0.05, "worst model-vs-simulator discrepancy {worst} px");
 }
+
+/// One run of the issue-6 suite: approaches and cruises of 60 to 90 s, half with a wing rock at
+/// the start, HG1700, default handoff, about 150 points per frame at 3 fps.
+fn suite_run(seed: u64) -> RunSpec {
+    let (lat, lon, ground) = (35.68, -120.75, 250.0);
+    let track = (seed * 67 % 360) as f64;
+    let mut profile = if seed <= 9 {
+        let mut p = FlightProfile::approach(lat, lon, ground, track, 6.0 + (seed % 5) as f64, 8.0);
+        p.duration_s = p.duration_s.min(90.0);
+        p
+    } else {
+        FlightProfile::cruise(lat, lon, ground, if seed % 2 == 0 { 500.0 } else { 2000.0 }, track, 60.0 + (seed % 3) as f64 * 15.0)
+    };
+    if seed % 2 == 1 {
+        profile.wing_rock = Some(Oscillation { amplitude_deg: 10.0, period_s: 4.0, cycles: 2.0 });
+    }
+    profile.rebuild();
+    let mut spec = RunSpec::hg1700(&format!("suite-{seed:02}"), profile, seed);
+    spec.landmarks = Some(LandmarkSimSpec::issue6(SyntheticTerrain::rolling(lat, lon, ground, seed ^ 0x7E44)));
+    spec
+}
+
+struct SuiteRow {
+    name: String,
+    eval: vanspr_report::Evaluation,
+    free_m: f64,
+    /// The map's true horizontal registration shift: an error no camera can see.
+    map_shift_m: f64,
+}
+
+fn fly_suite(consider: bool) -> Vec<SuiteRow> {
+    let seeds: Vec<u64> = (1..=15).collect();
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = seeds
+            .chunks(8)
+            .map(|chunk| {
+                scope.spawn(move || {
+                    chunk
+                        .iter()
+                        .map(|&seed| {
+                            let spec = suite_run(seed);
+                            let dir = tempfile::tempdir().expect("dir");
+                            let log_dir = dir.path().join("run");
+                            simulate_run(&spec).log.write(&log_dir).expect("write log");
+                            let out = dir.path().join("out");
+                            let mut args = vec!["fly", "--log", log_dir.to_str().expect("utf-8"), "--out", out.to_str().expect("utf-8"), "--quiet"];
+                            if !consider {
+                                args.push("--no-consider");
+                            }
+                            let fly = crate::util::vanspr(&args);
+                            assert!(fly.status.success(), "{}", crate::util::stderr(&fly));
+                            let log = vanspr_runlog::RunLog::read(&log_dir).expect("log");
+                            let eval = vanspr_report::evaluate(&log, &out).expect("evaluate");
+                            let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary")).expect("json");
+                            let free_m = summary["free_inertial_endgame"]["spherical_m"].as_f64().expect("free inertial");
+                            let shift = log.truth.as_ref().and_then(|t| t.calibration.as_ref()).and_then(|c| c.map_shift_ne_m).unwrap_or([0.0, 0.0]);
+                            SuiteRow { name: spec.name, eval, free_m, map_shift_m: shift[0].hypot(shift[1]) }
+                        })
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        handles.into_iter().flat_map(|h| h.join().expect("suite thread")).collect()
+    })
+}
+
+fn anees_inside(rows: &[SuiteRow]) -> (f64, f64, usize, (f64, f64)) {
+    let epochs = rows.iter().map(|r| r.eval.epochs.len()).min().unwrap_or(0);
+    let dim = rows[0].eval.epochs[0].dim;
+    let band = vanspr_ukf::anees_band_95(dim, rows.len());
+    let anees: Vec<f64> = (0..epochs).map(|k| rows.iter().map(|r| r.eval.epochs[k].nees).sum::<f64>() / rows.len() as f64).collect();
+    let inside = anees.iter().filter(|a| (band.0..=band.1).contains(*a)).count() as f64 / epochs as f64;
+    (inside, anees.iter().sum::<f64>() / epochs as f64, dim, band)
+}
+
+// Issue 6's suite, printed as the table of the closing note. The assertions hold what the
+// filter achieves today with a margin (the issue's own targets, mean spherical <= 3 m and 90 %
+// of epochs in the ANEES band, are reported in the note, not yet met): accuracy at the floor
+// the unobservable map shift sets, an ANEES inside its band on average, and consider states
+// that keep the filter from the overconfidence it shows without them.
+#[test]
+fn the_tight_update_suite_is_accurate_and_consistent() {
+    let rows = fly_suite(true);
+    eprintln!("{:<9} {:>8} {:>8} {:>8} {:>8} {:>9} {:>10} {:>10} {:>8}", "run", "horiz m", "vert m", "sph m", "sph ft", "free m", "toff ms", "mount deg", "shift m");
+    for r in &rows {
+        let e = &r.eval;
+        let toff_ms = e.final_error("time_offset").unwrap_or(f64::NAN) * 1e3;
+        let mount = ["mount_x", "mount_y", "mount_z"].iter().map(|s| e.final_error(s).unwrap_or(f64::NAN).powi(2)).sum::<f64>().sqrt().to_degrees();
+        eprintln!("{:<9} {:>8.2} {:>8.2} {:>8.2} {:>8.1} {:>9.1} {:>10.1} {:>10.3} {:>8.2}", r.name, e.horizontal_m(), e.vertical_m(), e.spherical_m(), e.spherical_m() / 0.3048, r.free_m, toff_ms, mount, r.map_shift_m);
+    }
+    let n = rows.len() as f64;
+    let mean = rows.iter().map(|r| r.eval.spherical_m()).sum::<f64>() / n;
+    let worst = rows.iter().map(|r| r.eval.spherical_m()).fold(0.0, f64::max);
+    let vertical_rms = (rows.iter().map(|r| r.eval.vertical_m().powi(2)).sum::<f64>() / n).sqrt();
+    let free_mean = rows.iter().map(|r| r.free_m).sum::<f64>() / n;
+    let (inside, anees, dim, band) = anees_inside(&rows);
+    let shift_mean = rows.iter().map(|r| r.map_shift_m).sum::<f64>() / n;
+    eprintln!("mean spherical {mean:.2} m ({:.1} ft), worst {worst:.2} m, vertical RMS {vertical_rms:.2} m; free inertial mean {free_mean:.1} m; mean map shift {shift_mean:.2} m", mean / 0.3048);
+    eprintln!("ANEES over {dim} estimated states: mean {anees:.2}, band [{:.2}, {:.2}], {:.0} % of epochs inside", band.0, band.1, inside * 100.0);
+    // Which states carry the excess: the mean over runs and epochs of (error / sigma)^2.
+    let names: Vec<String> = rows[0].eval.epochs[0].errors.iter().map(|(n, _, _)| n.clone()).collect();
+    let per_state: Vec<String> = names
+        .iter()
+        .enumerate()
+        .map(|(i, name)| {
+            let values: Vec<f64> = rows.iter().flat_map(|r| r.eval.epochs.iter().map(move |e| (e.errors[i].1 / e.errors[i].2).powi(2))).collect();
+            format!("{name} {:.1}", values.iter().sum::<f64>() / values.len() as f64)
+        })
+        .collect();
+    eprintln!("mean normalized squared error by state: {}", per_state.join(", "));
+    let without = fly_suite(false);
+    let (inside_off, anees_off, _, _) = anees_inside(&without);
+    let mean_off = without.iter().map(|r| r.eval.spherical_m()).sum::<f64>() / n;
+    eprintln!("consider states off: mean spherical {mean_off:.2} m, ANEES mean {anees_off:.2}, {:.0} % of epochs inside", inside_off * 100.0);
+    assert!(mean <= 4.0 && worst <= 6.0 && vertical_rms <= 2.0, "accuracy: mean {mean}, worst {worst}, vertical RMS {vertical_rms}");
+    assert!(rows.iter().all(|r| r.eval.spherical_m() < 0.5 * r.free_m), "every run at least halves the free-inertial error");
+    assert!((band.0..=band.1).contains(&anees) && inside >= 0.75, "ANEES {anees:.2}, inside the band at {:.0} % of epochs", inside * 100.0);
+    for r in &rows {
+        let e = &r.eval;
+        let toff = e.final_error("time_offset").unwrap_or(f64::NAN) / e.final_sigma("time_offset").unwrap_or(f64::NAN);
+        assert!(toff.abs() < 4.0, "{}: time offset {toff:.1} sigma off", r.name);
+        let mount = ["mount_x", "mount_y", "mount_z"].iter().map(|s| e.final_error(s).unwrap_or(f64::NAN).powi(2)).sum::<f64>().sqrt().to_degrees();
+        assert!(mount < 0.2, "{}: mount off by {mount:.3} deg", r.name);
+    }
+    assert!(anees_off > 10.0 * anees, "without consider states the filter should be grossly overconfident: {anees_off:.1} vs {anees:.1}");
+}

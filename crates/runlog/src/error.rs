@@ -48,6 +48,11 @@ impl Error {
         Self::new(kind, path, None, message)
     }
 
+    /// An error about a file found by a caller of this crate (an evaluation, say).
+    pub fn from_message(path: &Path, message: impl Into<String>) -> Self {
+        Self::new(ErrorKind::Invalid, path, None, message)
+    }
+
     /// The kind of problem.
     pub fn kind(&self) -> ErrorKind {
         self.kind

@@ -76,6 +76,26 @@ impl StatesTable {
     }
 }
 
+impl StatesTable {
+    /// Read any table whose first column is `#timestamp [ns]` and whose other columns are
+    /// numbers (`states.csv`, `covariance.csv`), keeping the column names.
+    pub fn read(path: &Path) -> Result<Self, Error> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let header = text.lines().next().unwrap_or_default();
+        let names: Vec<&str> = header.split(',').map(str::trim).collect();
+        if names.first() != Some(&"#timestamp [ns]") {
+            return Err(Error::new(ErrorKind::Header, path, Some(1), format!("the first column must be `#timestamp [ns]`, got `{header}`")));
+        }
+        let mut table = StatesTable { columns: names[1..].iter().map(|s| s.to_string()).collect(), rows: vec![] };
+        read_rows(path, &names, |row| {
+            let values = (1..names.len()).map(|i| row.f64(i)).collect::<Result<Vec<f64>, Error>>()?;
+            table.rows.push((row.ns(0)?, values));
+            Ok(())
+        })?;
+        Ok(table)
+    }
+}
+
 /// Write `summary.json` (pretty-printed, keys in the order given).
 pub fn write_summary(path: &Path, summary: &serde_json::Value) -> Result<(), Error> {
     let mut text = serde_json::to_string_pretty(summary).map_err(|e| Error::new(ErrorKind::Invalid, path, None, e.to_string()))?;

@@ -249,6 +249,25 @@ impl Ukf {
         UpdateOutcome { nis: solved.nis, dof, accepted: true, rejection: None, correction }
     }
 
+    /// Let state `index` decorrelate over `dt_s` as a first-order Gauss-Markov process of
+    /// standard deviation `sigma` and correlation time `tau_s`: its mean and its covariances
+    /// shrink by exp(−dt/τ) and its variance is topped up to keep sigma in steady state.
+    /// For consider states that stand for a slowly changing error (a map bias seen through a
+    /// moving view), which the propagation leaves untouched otherwise.
+    pub fn decorrelate(&mut self, index: usize, sigma: f64, tau_s: f64, dt_s: f64) {
+        let decay = (-dt_s / tau_s.max(1e-9)).exp();
+        let first_extra = self.options.layout.dim() - self.options.layout.extra_len();
+        if index >= first_extra {
+            self.mean.extra[index - first_extra] *= decay;
+        }
+        for j in 0..self.cov.ncols() {
+            self.cov[(index, j)] *= decay;
+            self.cov[(j, index)] *= decay;
+        }
+        self.cov[(index, index)] += sigma * sigma * (1.0 - decay * decay);
+        self.generation += 1;
+    }
+
     /// Multiply the variances of the states `indices` by `factor` (and their covariances by
     /// its square root): the recovery step after a divergence, which reopens the gates.
     pub fn inflate(&mut self, indices: &[usize], factor: f64) {

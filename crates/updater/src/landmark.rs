@@ -51,7 +51,8 @@ impl Default for LandmarkUpdateOptions {
 pub struct MapStates {
     /// Index of the north shift (east follows).
     pub shift_index: usize,
-    /// Index of the vertical bias (map minus true height).
+    /// Index of the vertical bias (map minus true height) at the centroid of the frame's
+    /// points; its north and east slopes (metres per metre) follow it.
     pub vertical_index: usize,
 }
 
@@ -97,6 +98,42 @@ pub struct LandmarkUpdater {
     failures: usize,
     diverged: bool,
     divergences: usize,
+    tracks: TrackLengths,
+}
+
+/// How long landmarks stay tracked, learned from the tracks that have ended.
+///
+/// A point's map error is the same in every frame that sees it, so over a track of T frames
+/// it carries the information of one observation, not T. Each frame's map-error variance is
+/// therefore inflated by the expected track length (the mean of the completed tracks so far,
+/// 10 frames before any has ended), which makes T correlated observations worth one.
+#[derive(Clone, Debug, Default)]
+struct TrackLengths {
+    live: std::collections::HashMap<u64, usize>,
+    completed: usize,
+    completed_frames: usize,
+}
+
+impl TrackLengths {
+    const PRIOR_FRAMES: f64 = 10.0;
+
+    fn observe(&mut self, ids: &[u64]) {
+        let seen: std::collections::HashSet<u64> = ids.iter().copied().collect();
+        let ended: Vec<u64> = self.live.keys().filter(|id| !seen.contains(id)).copied().collect();
+        for id in ended {
+            if let Some(frames) = self.live.remove(&id) {
+                self.completed += 1;
+                self.completed_frames += frames;
+            }
+        }
+        for id in ids {
+            *self.live.entry(*id).or_insert(0) += 1;
+        }
+    }
+
+    fn expected_frames(&self) -> f64 {
+        if self.completed == 0 { Self::PRIOR_FRAMES } else { (self.completed_frames as f64 / self.completed as f64).max(1.0) }
+    }
 }
 
 impl LandmarkUpdater {
@@ -107,7 +144,7 @@ impl LandmarkUpdater {
         if layout.time_offset_index().is_none() || layout.mount_index().is_none() {
             return Err("the tight update needs the time-offset and mount-rotation states".into());
         }
-        Ok(Self { camera, ideal: camera.ideal(), mount, accuracy, jitter_s, layout: layout.clone(), map, site: LocalTangentFrame::new(site), options, failures: 0, diverged: false, divergences: 0 })
+        Ok(Self { camera, ideal: camera.ideal(), mount, accuracy, jitter_s, layout: layout.clone(), map, site: LocalTangentFrame::new(site), options, failures: 0, diverged: false, divergences: 0, tracks: TrackLengths::default() })
     }
 
     /// How often a divergence was flagged.
@@ -115,13 +152,27 @@ impl LandmarkUpdater {
         self.divergences
     }
 
-    /// True positions (ECEF) of the points for a state: map positions plus its map offsets.
+    /// True positions (ECEF) of the points for a state: map positions plus its map offsets
+    /// (the shift, and the vertical bias and slopes about the points' centroid).
     fn points_for(&self, state: &FilterState, map_e: &[Vector3<f64>]) -> Vec<Vector3<f64>> {
         let Some(m) = self.map else { return map_e.to_vec() };
         let first_extra = self.layout.dim() - self.layout.extra_len();
-        let shift_ned = Vector3::new(state.extra[m.shift_index - first_extra], state.extra[m.shift_index + 1 - first_extra], state.extra[m.vertical_index - first_extra]);
-        let offset_e = self.site.rot_ecef_to_ned().transpose() * shift_ned;
-        map_e.iter().map(|p| p + offset_e).collect()
+        let x = |i: usize| state.extra[i - first_extra];
+        let rot_n_to_e = self.site.rot_ecef_to_ned().transpose();
+        let local: Vec<Vector3<f64>> = map_e.iter().map(|p| self.site.rot_ecef_to_ned() * (p - self.site_e())).collect();
+        let centroid = local.iter().sum::<Vector3<f64>>() / local.len().max(1) as f64;
+        local
+            .iter()
+            .zip(map_e)
+            .map(|(l, p)| {
+                let down = x(m.vertical_index) + x(m.vertical_index + 1) * (l.x - centroid.x) + x(m.vertical_index + 2) * (l.y - centroid.y);
+                p + rot_n_to_e * Vector3::new(x(m.shift_index), x(m.shift_index + 1), down)
+            })
+            .collect()
+    }
+
+    fn site_e(&self) -> Vector3<f64> {
+        self.site.origin().to_ecef()
     }
 
     /// Camera attitude C_e^c and position at the capture time for a state.
@@ -166,12 +217,40 @@ impl LandmarkUpdater {
         self.camera.undistort(px)
     }
 
-    /// Per-point noise R_i at the mean state.
+    /// The share of the vertical field's variance at these points that the bias-and-slope
+    /// states do not carry: (1/m) trace((I − P_A) C), with C the field's correlation between
+    /// the points (squared-exponential over horizontal distance) and P_A the projection onto
+    /// the plane 1, north, east. Near 1 for points spread over many correlation lengths, near 0
+    /// for points within one. Without map states the whole variance stays with each point.
+    fn vertical_residual_fraction(&self, points_e: &[Vector3<f64>]) -> f64 {
+        let m = points_e.len();
+        if self.map.is_none() || m < 4 {
+            return 1.0;
+        }
+        let local: Vec<Vector3<f64>> = points_e.iter().map(|p| self.site.rot_ecef_to_ned() * (p - self.site_e())).collect();
+        let centroid = local.iter().sum::<Vector3<f64>>() / m as f64;
+        let scale = self.accuracy.vertical_bias_correlation_m.max(1.0);
+        let a = DMatrix::from_fn(m, 3, |i, j| match j {
+            0 => 1.0,
+            1 => (local[i].x - centroid.x) / scale,
+            _ => (local[i].y - centroid.y) / scale,
+        });
+        let c = DMatrix::from_fn(m, m, |i, j| (-(local[i].xy() - local[j].xy()).norm_squared() / (2.0 * scale * scale)).exp());
+        let ata = a.transpose() * &a;
+        let atca = a.transpose() * &c * &a;
+        let explained = ata.try_inverse().map_or(0.0, |inv| (inv * atca).trace());
+        ((m as f64 - explained) / m as f64).clamp(0.0, 1.0)
+    }
+
+    /// Per-point noise R_i at the mean state: pixel noise, plus the point's map error inflated
+    /// by the expected track length (see [`TrackLengths`]); of the vertical field, only the
+    /// share the map states do not carry.
     fn point_noise(&self, mean: &FilterState, points_e: &[Vector3<f64>], stamp_ns: i64, body_rate: &Vector3<f64>) -> Vec<Matrix2<f64>> {
         let (rot_e_to_c, camera_e) = self.camera_pose(mean, stamp_ns, body_rate, 0.0);
         let a = &self.accuracy;
-        let horizontal = a.point_sigma_m.powi(2);
-        let vertical = horizontal + a.vertical_bias_sigma_m.powi(2);
+        let persistence = self.tracks.expected_frames();
+        let horizontal = a.point_sigma_m.powi(2) * persistence;
+        let vertical = horizontal + a.vertical_bias_sigma_m.powi(2) * self.vertical_residual_fraction(points_e) * persistence;
         let rot_n_to_e = self.site.rot_ecef_to_ned().transpose();
         let cov_e = rot_n_to_e * Matrix3::from_diagonal(&Vector3::new(horizontal, horizontal, vertical)) * rot_n_to_e.transpose();
         let cov_c = rot_e_to_c * cov_e * rot_e_to_c.transpose();
@@ -188,6 +267,7 @@ impl LandmarkUpdater {
     /// the body's angular rate (body axes), which moves the attitude from the filter time to
     /// each sigma point's capture time.
     pub fn update(&mut self, ukf: &mut Ukf, stamp_ns: i64, observations: &[LandmarkObservation], body_rate_radps: &Vector3<f64>) -> FrameReport {
+        self.tracks.observe(&observations.iter().map(|o| o.id).collect::<Vec<_>>());
         let mut report = FrameReport { t_ns: stamp_ns, observations: observations.len(), usable: 0, inliers: 0, nis: f64::NAN, dof: 0, accepted: false, reason: None, residual_rms_px: f64::NAN, correction_m: 0.0, diverged: self.diverged };
         let mut measured: Vec<Vector2<f64>> = Vec::new();
         let mut map_e: Vec<Vector3<f64>> = Vec::new();
