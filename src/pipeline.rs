@@ -6,7 +6,7 @@ use vanspr_inertial::ImuErrorModel;
 use vanspr_runlog::solution::UpdateRow;
 use vanspr_runlog::{ImuSample, LandmarkObservation, RunLog};
 use vanspr_ukf::{initial_estimate, AugmentedPriors, StateLayout, Ukf, UkfOptions};
-use vanspr_updater::{LandmarkUpdateOptions, LandmarkUpdater, MapStates};
+use vanspr_updater::{CameraRig, LandmarkUpdateOptions, LandmarkUpdater, MapStates};
 
 use crate::solution::SolutionRecorder;
 
@@ -155,11 +155,10 @@ pub fn fly_landmarks(log: &RunLog, options: &RunOptions) -> anyhow::Result<RunOu
     let map_states = options.consider_map.then(|| MapStates { shift_index: layout.consider_index(), vertical_index: layout.consider_index() + 2 });
     let mut filter = start_filter(log, &layout, &priors)?;
     let site = filter.mean().nav.pos;
+    let rig = CameraRig { camera: Camera::from_sensor(&camera.sensor), mount: camera.sensor.t_bs, jitter_s: camera.sensor.timestamp_jitter_s.unwrap_or(0.0) };
     let mut updater = LandmarkUpdater::new(
-        Camera::from_sensor(&camera.sensor),
-        camera.sensor.t_bs,
+        rig,
         accuracy,
-        camera.sensor.timestamp_jitter_s.unwrap_or(0.0),
         &layout,
         map_states,
         site,

@@ -8,7 +8,7 @@ use vanspr_inertial::attitude::quat_from_rpy;
 use vanspr_inertial::{ImuCorrections, NavState};
 use vanspr_sim::{simulate_run, FlightProfile, LandmarkSimSpec, Oscillation, RunSpec, SyntheticTerrain};
 use vanspr_ukf::{FilterState, StateLayout};
-use vanspr_updater::{LandmarkUpdateOptions, LandmarkUpdater};
+use vanspr_updater::{CameraRig, LandmarkUpdateOptions, LandmarkUpdater};
 
 // At the true state, true time offset and true mount, with no map errors and no outliers, the
 // model must put every observed point within pixel noise of where the simulator saw it.
@@ -24,14 +24,15 @@ fn the_measurement_model_reproduces_the_simulated_observations_at_the_true_state
     landmarks.accuracy.point_sigma_m = 0.0;
     landmarks.accuracy.pixel_sigma_px = 1e-6;
     landmarks.outlier_fraction = 0.0;
-    let rig = landmarks.rig;
+    let sim_rig = landmarks.rig;
     let mut spec = RunSpec::hg1700("model", profile.clone(), 4);
     spec.landmarks = Some(landmarks);
     let run = simulate_run(&spec);
     let sim = run.landmarks.as_ref().expect("landmarks");
     let camera = run.log.camera.as_ref().expect("camera");
     let layout = StateLayout { time_offset: true, mount_rotation: true, ..StateLayout::core() };
-    let updater = LandmarkUpdater::new(Camera::from_sensor(&camera.sensor), camera.sensor.t_bs, Default::default(), 0.0, &layout, None, Geodetic::from_degrees(35.68, -120.75, 250.0), LandmarkUpdateOptions::default()).expect("updater");
+    let rig = CameraRig { camera: Camera::from_sensor(&camera.sensor), mount: camera.sensor.t_bs, jitter_s: 0.0 };
+    let updater = LandmarkUpdater::new(rig, Default::default(), &layout, None, Geodetic::from_degrees(35.68, -120.75, 250.0), LandmarkUpdateOptions::default()).expect("updater");
     let observations = camera.landmarks.as_ref().expect("observations");
     let mut worst: f64 = 0.0;
     for (frame, capture_s) in camera.frames.iter().zip(&sim.capture_s) {
@@ -44,7 +45,7 @@ fn the_measurement_model_reproduces_the_simulated_observations_at_the_true_state
             nav: NavState { t_ns: truth.t_ns, pos: Geodetic::from_degrees(truth.lat_deg, truth.lon_deg, truth.h_m), v_ned_mps: truth.v_ned_mps, q_b_to_n: quat_from_rpy(r.x, r.y, r.z) },
             imu: ImuCorrections::default(),
             // This frame's own latency, so that the model is asked about the true capture time.
-            extra: DVector::from_vec(vec![capture_s - (frame.t_ns - spec.t0_ns) as f64 * 1e-9, rig.misalignment_rad.x, rig.misalignment_rad.y, rig.misalignment_rad.z]),
+            extra: DVector::from_vec(vec![capture_s - (frame.t_ns - spec.t0_ns) as f64 * 1e-9, sim_rig.misalignment_rad.x, sim_rig.misalignment_rad.y, sim_rig.misalignment_rad.z]),
         };
         let frame_obs: Vec<_> = observations.iter().filter(|o| o.t_ns == frame.t_ns).copied().collect();
         let predicted = updater.predict(&state, frame.t_ns, &frame_obs, &body_rate);
@@ -181,4 +182,43 @@ fn the_tight_update_suite_is_accurate_and_consistent() {
         assert!(mount < 0.2, "{}: mount off by {mount:.3} deg", r.name);
     }
     assert!(anees_off > 10.0 * anees, "without consider states the filter should be grossly overconfident: {anees_off:.1} vs {anees:.1}");
+}
+
+// A stretch of frames whose every match is wrong (garbage correspondences, as from an
+// overexposed or feature-starved frame): each frame is rejected without touching the state, a
+// divergence is flagged after five, the navigation covariance opens the gates, and when good
+// frames return they are accepted again.
+#[test]
+fn a_run_of_bad_frames_is_flagged_and_the_filter_recovers() {
+    let mut profile = FlightProfile::cruise(35.68, -120.75, 250.0, 2000.0, 120.0, 60.0);
+    profile.wing_rock = Some(Oscillation { amplitude_deg: 10.0, period_s: 4.0, cycles: 2.0 });
+    profile.rebuild();
+    let mut spec = RunSpec::hg1700("bad-frames", profile, 21);
+    spec.landmarks = Some(LandmarkSimSpec::issue6(SyntheticTerrain::rolling(35.68, -120.75, 250.0, 21)));
+    let mut log = simulate_run(&spec).log;
+    let (bad_from, bad_to) = (spec.t0_ns + 20_000_000_000, spec.t0_ns + 32_000_000_000);
+    if let Some(observations) = log.camera.as_mut().and_then(|c| c.landmarks.as_mut()) {
+        for (k, o) in observations.iter_mut().filter(|o| (bad_from..bad_to).contains(&o.t_ns)).enumerate() {
+            o.u_px = (k as f64 * 0.618_034).fract() * 799.0;
+            o.v_px = (k as f64 * 0.381_966 + o.lat_deg * 1e4).fract().abs() * 532.0;
+        }
+    }
+    let dir = tempfile::tempdir().expect("dir");
+    log.write(&dir.path().join("run")).expect("write");
+    let out = dir.path().join("out");
+    let fly = crate::util::vanspr(&["fly", "--log", dir.path().join("run").to_str().expect("utf-8"), "--out", out.to_str().expect("utf-8"), "--quiet"]);
+    assert!(fly.status.success(), "{}", crate::util::stderr(&fly));
+    let updates = std::fs::read_to_string(out.join("updates.csv")).expect("updates.csv");
+    let rows: Vec<Vec<String>> = updates.lines().skip(1).map(|l| l.split(',').map(String::from).collect()).collect();
+    let in_window = |r: &Vec<String>| (bad_from..bad_to).contains(&r[0].parse::<i64>().expect("stamp"));
+    assert!(rows.iter().filter(|r| in_window(r)).all(|r| r[6] == "0"), "a bad frame was accepted");
+    assert!(rows.iter().any(|r| in_window(r) && r[10] == "1"), "no divergence was flagged");
+    let after: Vec<&Vec<String>> = rows.iter().filter(|r| r[0].parse::<i64>().expect("stamp") >= bad_to).collect();
+    let recovered = after.iter().position(|r| r[6] == "1").expect("no frame accepted after the bad stretch");
+    assert!(recovered < 5, "took {recovered} frames to accept good data again");
+    assert!(after.iter().skip(recovered + 5).all(|r| r[10] == "0"), "still flagged as diverged");
+    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary")).expect("json");
+    assert!(summary["divergences"].as_u64() >= Some(1));
+    let end = summary["endgame"]["spherical_m"].as_f64().expect("endgame");
+    assert!(end < 6.0, "endgame {end} m after recovering");
 }

@@ -38,11 +38,15 @@ pub struct LandmarkUpdateOptions {
     /// Variance factor applied to position, velocity and attitude at each failed frame while
     /// diverged, so that the gates reopen.
     pub recovery_inflation: f64,
+    /// Ceilings of the recovery inflation, as 1-sigma: position (m), velocity (m/s), attitude
+    /// (rad). Past them the gates are open to anything the world could show, and the sigma
+    /// points must still keep the scene in front of the camera.
+    pub recovery_ceiling: [f64; 3],
 }
 
 impl Default for LandmarkUpdateOptions {
     fn default() -> Self {
-        Self { point_gate_probability: 0.999, frame_gate_probability: 0.9999, min_points: 6, near_limit_m: 5.0, divergence_after: 5, recovery_inflation: 4.0 }
+        Self { point_gate_probability: 0.999, frame_gate_probability: 0.9999, min_points: 6, near_limit_m: 5.0, divergence_after: 5, recovery_inflation: 4.0, recovery_ceiling: [50.0, 2.0, 0.3f64.to_radians()] }
     }
 }
 
@@ -81,6 +85,18 @@ pub struct FrameReport {
     pub correction_m: f64,
     /// Whether the filter is flagged as diverged after this frame.
     pub diverged: bool,
+}
+
+/// The camera as the log states it: lens, mounting `T_BS`, and the standard deviation of each
+/// frame's stamp about the time offset.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CameraRig {
+    /// Lens and sensor, distortion included.
+    pub camera: Camera,
+    /// Nominal mounting (the mount-rotation state corrects its rotation).
+    pub mount: RigidTransform,
+    /// Stamp jitter, seconds.
+    pub jitter_s: f64,
 }
 
 /// The tight update from known points, with its gating and divergence state.
@@ -137,13 +153,14 @@ impl TrackLengths {
 }
 
 impl LandmarkUpdater {
-    /// An updater for `camera` mounted by `mount`, with the map's stated `accuracy`, the
-    /// stamps' `jitter_s`, the filter's `layout` (which must carry the time offset and mount
-    /// rotation) and `map` states when the layout has them. `site` anchors the map offsets.
-    pub fn new(camera: Camera, mount: RigidTransform, accuracy: LandmarkAccuracy, jitter_s: f64, layout: &StateLayout, map: Option<MapStates>, site: Geodetic, options: LandmarkUpdateOptions) -> Result<Self, String> {
+    /// An updater for the camera `rig`, with the map's stated `accuracy`, the filter's
+    /// `layout` (which must carry the time offset and mount rotation) and `map` states when the
+    /// layout has them. `site` anchors the map offsets.
+    pub fn new(rig: CameraRig, accuracy: LandmarkAccuracy, layout: &StateLayout, map: Option<MapStates>, site: Geodetic, options: LandmarkUpdateOptions) -> Result<Self, String> {
         if layout.time_offset_index().is_none() || layout.mount_index().is_none() {
             return Err("the tight update needs the time-offset and mount-rotation states".into());
         }
+        let CameraRig { camera, mount, jitter_s } = rig;
         Ok(Self { camera, ideal: camera.ideal(), mount, accuracy, jitter_s, layout: layout.clone(), map, site: LocalTangentFrame::new(site), options, failures: 0, diverged: false, divergences: 0, tracks: TrackLengths::default() })
     }
 
@@ -349,8 +366,14 @@ impl LandmarkUpdater {
                 self.divergences += 1;
             }
             self.diverged = true;
-            let nav: Vec<usize> = (StateLayout::POS..StateLayout::ATT + 3).collect();
-            ukf.inflate(&nav, self.options.recovery_inflation);
+            for (block, ceiling) in [StateLayout::POS, StateLayout::VEL, StateLayout::ATT].iter().zip(self.options.recovery_ceiling) {
+                for i in *block..*block + 3 {
+                    let factor = self.options.recovery_inflation.min(ceiling * ceiling / ukf.covariance()[(i, i)].max(f64::MIN_POSITIVE));
+                    if factor > 1.0 {
+                        ukf.inflate(&[i], factor);
+                    }
+                }
+            }
         }
         report.reason = Some(reason);
         report.diverged = self.diverged;

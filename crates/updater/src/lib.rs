@@ -12,4 +12,4 @@
 
 mod landmark;
 
-pub use landmark::{FrameReport, LandmarkUpdateOptions, LandmarkUpdater, MapStates};
+pub use landmark::{CameraRig, FrameReport, LandmarkUpdateOptions, LandmarkUpdater, MapStates};
