@@ -19,12 +19,12 @@ build: setup
 test: build
 	$(CARGO) test $(BUILD) --workspace
 
-# Until the vision loop exists, the deepest end-to-end path: simulate an approach run,
-# validate it, and fly it free-inertial with the UKF propagating its covariance.
+# Until the vision loop exists, the deepest end-to-end path: simulate an approach run with
+# landmark observations, validate it, and fly it with the tight update (free inertial alongside).
 demo: build
 	$(VANSPR) sim scenarios/demo-approach.toml --out $(DEMO)/run
 	$(VANSPR) check-log $(DEMO)/run
-	$(VANSPR) fly --log $(DEMO)/run --mode ins --out $(DEMO)/ins
+	$(VANSPR) fly --log $(DEMO)/run --mode aided --measurements landmarks --out $(DEMO)/tight
 
 clean:
 	$(CARGO) clean
