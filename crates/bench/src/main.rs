@@ -7,7 +7,7 @@ use serde_json::json;
 use vanspr_inertial::attitude::quat_from_rpy;
 use vanspr_inertial::{ImuCorrections, ImuErrorModel, NavState, Strapdown};
 use vanspr_runlog::{ImuSample, RunLog};
-use vanspr_sim::{simulate_run, FlightProfile, RunSpec, SimulatedRun};
+use vanspr_sim::{simulate_run, FlightProfile, LandmarkSimSpec, RunSpec, SimulatedRun, SyntheticTerrain};
 use vanspr_ukf::{initial_estimate, AugmentedPriors, StateLayout, Ukf, UkfOptions};
 
 const REPETITIONS: usize = 7;
@@ -55,6 +55,60 @@ fn simulate(spec: &RunSpec) -> (f64, SimulatedRun) {
     (started.elapsed().as_secs_f64(), run)
 }
 
+/// Wall time of `vanspr fly` on a log, from its own summary.json (so process start-up and
+/// log reading are in, as a user sees them).
+fn fly_wall_s(vanspr: &std::path::Path, log: &std::path::Path, out: &std::path::Path, mode: &str) -> f64 {
+    let status = std::process::Command::new(vanspr).args(["fly", "--log", &log.to_string_lossy(), "--mode", mode, "--out", &out.to_string_lossy(), "--quiet"]).status();
+    match status {
+        Ok(s) if s.success() => {
+            let text = std::fs::read_to_string(out.join("summary.json")).unwrap_or_default();
+            serde_json::from_str::<serde_json::Value>(&text).ok().and_then(|v| v["wall_time_s"].as_f64()).unwrap_or(f64::NAN)
+        }
+        _ => f64::NAN,
+    }
+}
+
+/// The tight update's cost per frame against the points per frame: each log flown aided and
+/// free-inertial side by side, the difference divided by the frames.
+fn tight_update_costs() -> serde_json::Value {
+    let vanspr = std::path::PathBuf::from("target/release/vanspr");
+    if !vanspr.is_file() {
+        eprintln!("vanspr-bench: {} not built; skipping the tight-update timing", vanspr.display());
+        return serde_json::Value::Null;
+    }
+    println!();
+    println!("Tight landmark update, 40 s cruise at 2,000 ft, 3 fps (median of 3; vanspr fly wall time;");
+    println!("  per frame: aided minus ins, so the 28-state propagation is in it too)");
+    println!("  {:>8} {:>8} {:>14} {:>14} {:>16} {:>12}", "points", "frames", "aided [s]", "ins [s]", "extra [ms/frame]", "x real time");
+    let root = std::path::PathBuf::from("build/bench");
+    let mut results = Vec::new();
+    for points in [50usize, 150, 300] {
+        let mut profile = FlightProfile::cruise(35.68, -120.75, 250.0, 2000.0, 60.0, 40.0);
+        profile.rebuild();
+        let mut spec = RunSpec::hg1700(&format!("bench-{points}"), profile, 3);
+        let mut landmarks = LandmarkSimSpec::issue6(SyntheticTerrain::rolling(35.68, -120.75, 250.0, 3));
+        landmarks.points_per_frame = points;
+        spec.landmarks = Some(landmarks);
+        let run = simulate_run(&spec);
+        let frames = run.log.camera.as_ref().map_or(0, |c| c.frames.len());
+        let log_dir = root.join(format!("run-{points}"));
+        if let Err(e) = run.log.write(&log_dir) {
+            eprintln!("vanspr-bench: {e}");
+            continue;
+        }
+        let (mut aided, mut ins) = (vec![], vec![]);
+        for _ in 0..3 {
+            aided.push(fly_wall_s(&vanspr, &log_dir, &root.join(format!("out-{points}")), "aided"));
+            ins.push(fly_wall_s(&vanspr, &log_dir, &root.join(format!("ins-{points}")), "ins"));
+        }
+        let (aided, ins) = (median(aided), median(ins));
+        let per_frame_ms = (aided - ins) / frames as f64 * 1e3;
+        println!("  {points:>8} {frames:>8} {aided:>14.3} {ins:>14.3} {per_frame_ms:>16.2} {:>12.0}", 40.0 / aided);
+        results.push(json!({ "points_per_frame": points, "frames": frames, "aided_wall_s": aided, "ins_wall_s": ins, "update_ms_per_frame": per_frame_ms }));
+    }
+    serde_json::Value::Array(results)
+}
+
 fn main() {
     let mut profile = FlightProfile::approach(35.68, -120.75, 250.0, 30.0, 8.0, 10.0);
     profile.duration_s = 90.0;
@@ -86,8 +140,10 @@ fn main() {
     line("IMU and truth synthesis (vanspr sim)", sim);
     println!("  mechanization: {:.2} M steps/s; UKF (21 states, 10 Hz) costs {:.0}x one mechanization", rows.len() as f64 / mech / 1e6, ukf21 / mech);
 
+    let tight = tight_update_costs();
     let results = json!({
         "bench": "inertial",
+        "tight_update": tight,
         "log_s": log_s,
         "imu_rows": rows.len(),
         "repetitions": REPETITIONS,
