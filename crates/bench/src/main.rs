@@ -109,6 +109,40 @@ fn tight_update_costs() -> serde_json::Value {
     serde_json::Value::Array(results)
 }
 
+/// Terrain meshing of issue 4's reference crop: rows and columns 176-1200 of the DTED tile at
+/// three bounds, with the error verified at every post. Reference (issue 4, pydelatin/hmm on
+/// this machine): 126,694 / 175,260 / 184,410 triangles in about 140-170 ms.
+fn meshing() -> serde_json::Value {
+    let path = std::path::Path::new("../shared/data/dted1-n00e006/n00_e006_3arc_v2.dt1");
+    let tile = match vworld::ingest::read_dted(path) {
+        Ok(t) => t,
+        Err(e) => {
+            eprintln!("vanspr-bench: skipping meshing: {e}");
+            return serde_json::Value::Null;
+        }
+    };
+    let Some(crop) = tile.crop(176, 176, 1025, 1025) else { return serde_json::Value::Null };
+    println!();
+    println!("Terrain meshing, 1025 x 1025 DTED crop (median of 3; error checked at all 1,050,625 posts)");
+    println!("  {:>9} {:>10} {:>10} {:>12} {:>16}", "bound m", "triangles", "time ms", "max error m", "hmm reference");
+    let mut out = Vec::new();
+    for (bound, reference) in [(4.0, 126_694), (1.0, 175_260), (0.5, 184_410)] {
+        let mut times = Vec::new();
+        let mut tin = None;
+        for _ in 0..3 {
+            let started = Instant::now();
+            tin = Some(vworld::simplify::simplify(&crop, bound));
+            times.push(started.elapsed().as_secs_f64());
+        }
+        let Some(tin) = tin else { continue };
+        let (worst, covered) = vworld::simplify::verify_at_every_post(&crop, &tin);
+        let t = median(times);
+        println!("  {bound:>9.1} {:>10} {:>10.0} {:>12.3} {:>16}{}", tin.triangles.len(), t * 1e3, worst, reference, if covered { "" } else { "  (posts uncovered!)" });
+        out.push(json!({ "bound_m": bound, "triangles": tin.triangles.len(), "time_s": t, "max_error_m": worst, "all_posts_covered": covered, "hmm_triangles": reference }));
+    }
+    serde_json::Value::Array(out)
+}
+
 fn main() {
     let mut profile = FlightProfile::approach(35.68, -120.75, 250.0, 30.0, 8.0, 10.0);
     profile.duration_s = 90.0;
@@ -141,9 +175,11 @@ fn main() {
     println!("  mechanization: {:.2} M steps/s; UKF (21 states, 10 Hz) costs {:.0}x one mechanization", rows.len() as f64 / mech / 1e6, ukf21 / mech);
 
     let tight = tight_update_costs();
+    let mesh = meshing();
     let results = json!({
         "bench": "inertial",
         "tight_update": tight,
+        "meshing": mesh,
         "log_s": log_s,
         "imu_rows": rows.len(),
         "repetitions": REPETITIONS,

@@ -1,0 +1,151 @@
+//! Elevation sources into heightfields.
+
+mod dted;
+mod hgt;
+
+use std::path::{Path, PathBuf};
+
+pub use dted::read_dted;
+pub use hgt::read_hgt;
+
+/// The vertical datum an input's heights are given in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum VerticalDatum {
+    /// Heights above the EGM96 geoid (DTED, SRTM).
+    Egm96,
+    /// Heights above the WGS-84 ellipsoid.
+    Wgs84Ellipsoid,
+}
+
+/// A regular grid of heights on latitude and longitude.
+///
+/// Row 0 is the northernmost row of posts, column 0 the westernmost; post (row, col) lies at
+/// (`north_lat_deg` − row · `lat_spacing_deg`, `west_lon_deg` + col · `lon_spacing_deg`)
+/// (posts are points, not cells).
+///
+/// # Units
+/// Heights metres in `datum`; angles degrees.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Heightfield {
+    /// Posts per row.
+    pub width: usize,
+    /// Rows.
+    pub height: usize,
+    /// Heights, row-major from the north-west post.
+    pub heights_m: Vec<f32>,
+    /// Latitude of row 0.
+    pub north_lat_deg: f64,
+    /// Longitude of column 0.
+    pub west_lon_deg: f64,
+    /// Spacing between rows.
+    pub lat_spacing_deg: f64,
+    /// Spacing between columns.
+    pub lon_spacing_deg: f64,
+    /// Vertical datum of the heights.
+    pub datum: VerticalDatum,
+    /// How many posts were voids, filled by interpolation.
+    pub voids_filled: usize,
+}
+
+impl Heightfield {
+    /// Height of post (row, col).
+    pub fn at(&self, row: usize, col: usize) -> f32 {
+        self.heights_m[row * self.width + col]
+    }
+
+    /// The sub-grid of `rows` x `cols` posts from (row0, col0).
+    pub fn crop(&self, row0: usize, col0: usize, rows: usize, cols: usize) -> Option<Heightfield> {
+        if row0 + rows > self.height || col0 + cols > self.width || rows < 2 || cols < 2 {
+            return None;
+        }
+        let heights_m = (row0..row0 + rows).flat_map(|r| (col0..col0 + cols).map(move |c| (r, c))).map(|(r, c)| self.at(r, c)).collect();
+        Some(Heightfield {
+            width: cols,
+            height: rows,
+            heights_m,
+            north_lat_deg: self.north_lat_deg - row0 as f64 * self.lat_spacing_deg,
+            west_lon_deg: self.west_lon_deg + col0 as f64 * self.lon_spacing_deg,
+            ..self.clone()
+        })
+    }
+}
+
+/// Why an elevation file could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum IngestError {
+    /// The operating system refused the read.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The file is not what its name says, or is damaged.
+    #[error("{path}: {message}")]
+    Format {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong, and where.
+        message: String,
+    },
+}
+
+impl IngestError {
+    pub(crate) fn format(path: &Path, message: impl Into<String>) -> Self {
+        Self::Format { path: path.to_path_buf(), message: message.into() }
+    }
+}
+
+/// Fill voids (None) by repeated averaging of their known 8-neighbours, working inwards from
+/// the edges of each void: every filled post is the mean of the posts already known around
+/// it. Returns the heights and the number filled, or None when every post is a void.
+pub(crate) fn fill_voids(width: usize, height: usize, posts: Vec<Option<f32>>) -> Option<(Vec<f32>, usize)> {
+    let voids = posts.iter().filter(|p| p.is_none()).count();
+    if voids == posts.len() {
+        return None;
+    }
+    let mut known = posts;
+    let mut remaining = voids;
+    while remaining > 0 {
+        let snapshot = known.clone();
+        for row in 0..height {
+            for col in 0..width {
+                if snapshot[row * width + col].is_some() {
+                    continue;
+                }
+                let (mut sum, mut n) = (0.0f64, 0usize);
+                for dr in -1i64..=1 {
+                    for dc in -1i64..=1 {
+                        let (r, c) = (row as i64 + dr, col as i64 + dc);
+                        if (dr, dc) != (0, 0) && r >= 0 && c >= 0 && (r as usize) < height && (c as usize) < width {
+                            if let Some(h) = snapshot[r as usize * width + c as usize] {
+                                sum += h as f64;
+                                n += 1;
+                            }
+                        }
+                    }
+                }
+                if n > 0 {
+                    known[row * width + col] = Some((sum / n as f64) as f32);
+                    remaining -= 1;
+                }
+            }
+        }
+    }
+    Some((known.into_iter().map(|h| h.unwrap_or(0.0)).collect(), voids))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_void_is_filled_from_its_neighbours() {
+        let posts = vec![Some(1.0), Some(1.0), Some(1.0), Some(1.0), None, Some(3.0), Some(1.0), Some(1.0), Some(1.0)];
+        let (filled, count) = fill_voids(3, 3, posts).expect("fills");
+        assert_eq!(count, 1);
+        assert!((filled[4] - 10.0 / 8.0).abs() < 1e-6);
+        assert!(fill_voids(2, 1, vec![None, None]).is_none());
+    }
+}

@@ -1,0 +1,16 @@
+//! The world compiler's library: source ingest and terrain meshing.
+//!
+//! - [`ingest`]: DTED (.dt0/.dt1/.dt2) and SRTM `.hgt` elevation grids into a [`Heightfield`],
+//!   with voids filled by interpolation and counted.
+//! - [`simplify`]: a heightfield into an error-bounded TIN by greedy insertion
+//!   (Garland and Heckbert 1995, as Mapbox's Delatin does) on spade's Delaunay triangulation:
+//!   the mesh's maximum vertical error at every grid post is at most the stated bound.
+#![deny(missing_docs)]
+
+pub mod ingest;
+pub mod simplify;
+
+pub use ingest::{Heightfield, IngestError, VerticalDatum};
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,210 @@
+//! Heightfield to an error-bounded TIN: greedy insertion (Garland and Heckbert, "Fast
+//! polygonal approximation of terrains and height fields", 1995), the algorithm of Mapbox's
+//! Delatin, on spade's incremental Delaunay triangulation.
+//!
+//! Start from the two triangles of the grid's corners. Every triangle knows the grid post
+//! inside it where the mesh is furthest from the heights; the worst post over all triangles is
+//! inserted, which re-triangulates only the star of the new vertex, and those triangles are
+//! rescanned. Stop when the worst error is at most the bound, so the bound holds at every post.
+//! A queue entry whose triangle no longer exists is recognized by locating its post and is
+//! skipped.
+
+use std::cmp::Ordering;
+use std::collections::BinaryHeap;
+
+use spade::handles::FixedVertexHandle;
+use spade::{DelaunayTriangulation, HierarchyHintGenerator, Point2, PositionInTriangulation, Triangulation};
+
+use crate::ingest::Heightfield;
+
+type Delaunay = DelaunayTriangulation<Point2<f64>, (), (), (), HierarchyHintGenerator<f64>>;
+
+/// A triangulated irregular network over a heightfield's grid.
+///
+/// # Units
+/// Vertices are (column, row, height m): grid coordinates of posts, row 0 north.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Tin {
+    /// Vertex positions.
+    pub vertices: Vec<[f64; 3]>,
+    /// Triangles as vertex indices, counter-clockwise in (column, row).
+    pub triangles: Vec<[u32; 3]>,
+    /// The largest error left at any post, as the simplifier measured it, metres.
+    pub max_error_m: f64,
+}
+
+#[derive(Debug)]
+struct Candidate {
+    error: f64,
+    post: (u32, u32),
+    vertices: [usize; 3],
+}
+
+impl PartialEq for Candidate {
+    fn eq(&self, other: &Self) -> bool {
+        self.cmp(other) == Ordering::Equal
+    }
+}
+impl Eq for Candidate {}
+impl PartialOrd for Candidate {
+    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
+        Some(self.cmp(other))
+    }
+}
+impl Ord for Candidate {
+    fn cmp(&self, other: &Self) -> Ordering {
+        // Ties go to the lower post, so the mesh is the same on every run.
+        self.error.total_cmp(&other.error).then_with(|| other.post.cmp(&self.post))
+    }
+}
+
+fn sorted(mut v: [usize; 3]) -> [usize; 3] {
+    v.sort_unstable();
+    v
+}
+
+/// The post inside triangle (a, b, c) (grid coordinates; its vertices excluded) where the
+/// plane through them is furthest from the heights, with that distance.
+fn worst_post(field: &Heightfield, tri: [[f64; 3]; 3]) -> Option<(f64, (u32, u32))> {
+    let [a, b, c] = tri;
+    let det = (b[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (b[1] - a[1]);
+    if det.abs() < 1e-12 {
+        return None;
+    }
+    let min_x = a[0].min(b[0]).min(c[0]).ceil() as usize;
+    let max_x = a[0].max(b[0]).max(c[0]).floor() as usize;
+    let min_y = a[1].min(b[1]).min(c[1]).ceil() as usize;
+    let max_y = a[1].max(b[1]).max(c[1]).floor() as usize;
+    let mut best: Option<(f64, (u32, u32))> = None;
+    for y in min_y..=max_y {
+        for x in min_x..=max_x {
+            let (px, py) = (x as f64, y as f64);
+            let w1 = ((px - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (py - a[1])) / det;
+            let w2 = ((b[0] - a[0]) * (py - a[1]) - (px - a[0]) * (b[1] - a[1])) / det;
+            let w0 = 1.0 - w1 - w2;
+            if w0 < -1e-9 || w1 < -1e-9 || w2 < -1e-9 {
+                continue;
+            }
+            let z = w0 * a[2] + w1 * b[2] + w2 * c[2];
+            let error = (field.at(y, x) as f64 - z).abs();
+            if best.is_none_or(|(e, _)| error > e) {
+                best = Some((error, (x as u32, y as u32)));
+            }
+        }
+    }
+    best
+}
+
+struct Mesher<'a> {
+    field: &'a Heightfield,
+    delaunay: Delaunay,
+    heights: Vec<f64>,
+    queue: BinaryHeap<Candidate>,
+}
+
+impl<'a> Mesher<'a> {
+    fn insert(&mut self, x: u32, y: u32) -> Option<FixedVertexHandle> {
+        let handle = self.delaunay.insert(Point2::new(x as f64, y as f64)).ok()?;
+        if handle.index() >= self.heights.len() {
+            self.heights.resize(handle.index() + 1, 0.0);
+        }
+        self.heights[handle.index()] = self.field.at(y as usize, x as usize) as f64;
+        Some(handle)
+    }
+
+    fn corners(&self, face: [FixedVertexHandle; 3]) -> [[f64; 3]; 3] {
+        face.map(|v| {
+            let p = self.delaunay.vertex(v).position();
+            [p.x, p.y, self.heights[v.index()]]
+        })
+    }
+
+    fn queue_faces_around(&mut self, vertex: FixedVertexHandle) {
+        let faces: Vec<[FixedVertexHandle; 3]> = self.delaunay.vertex(vertex).out_edges().filter_map(|e| e.face().as_inner()).map(|f| f.vertices().map(|v| v.fix())).collect();
+        for face in faces {
+            self.queue_face(face);
+        }
+    }
+
+    fn queue_face(&mut self, face: [FixedVertexHandle; 3]) {
+        if let Some((error, post)) = worst_post(self.field, self.corners(face)) {
+            self.queue.push(Candidate { error, post, vertices: sorted(face.map(|v| v.index())) });
+        }
+    }
+
+    /// Whether the triangle a candidate was computed for still exists.
+    fn is_current(&self, candidate: &Candidate) -> bool {
+        let point = Point2::new(candidate.post.0 as f64, candidate.post.1 as f64);
+        let matches = |face: Option<spade::handles::FaceHandle<'_, spade::handles::InnerTag, Point2<f64>, (), (), ()>>| {
+            face.is_some_and(|f| sorted(f.vertices().map(|v| v.fix().index())) == candidate.vertices)
+        };
+        match self.delaunay.locate(point) {
+            PositionInTriangulation::OnFace(f) => matches(Some(self.delaunay.face(f))),
+            PositionInTriangulation::OnEdge(e) => {
+                let edge = self.delaunay.directed_edge(e);
+                matches(edge.face().as_inner()) || matches(edge.rev().face().as_inner())
+            }
+            _ => false,
+        }
+    }
+}
+
+/// Triangulate `field` so that the mesh is within `max_error_m` of every post.
+pub fn simplify(field: &Heightfield, max_error_m: f64) -> Tin {
+    let (w, h) = (field.width as u32 - 1, field.height as u32 - 1);
+    let mut mesher = Mesher { field, delaunay: Delaunay::new(), heights: Vec::new(), queue: BinaryHeap::new() };
+    for (x, y) in [(0, 0), (w, 0), (w, h), (0, h)] {
+        mesher.insert(x, y);
+    }
+    let faces: Vec<[FixedVertexHandle; 3]> = mesher.delaunay.inner_faces().map(|f| f.vertices().map(|v| v.fix())).collect();
+    for face in faces {
+        mesher.queue_face(face);
+    }
+    let mut max_error_m_left = 0.0;
+    while let Some(top) = mesher.queue.pop() {
+        if top.error <= max_error_m {
+            max_error_m_left = top.error;
+            break;
+        }
+        if !mesher.is_current(&top) {
+            continue;
+        }
+        if let Some(v) = mesher.insert(top.post.0, top.post.1) {
+            mesher.queue_faces_around(v);
+        }
+    }
+    let delaunay = &mesher.delaunay;
+    let vertices = delaunay.vertices().map(|v| [v.position().x, v.position().y, mesher.heights[v.fix().index()]]).collect();
+    let triangles = delaunay.inner_faces().map(|f| f.vertices().map(|v| v.fix().index() as u32)).collect();
+    Tin { vertices, triangles, max_error_m: max_error_m_left }
+}
+
+/// The mesh's largest |mesh − height| over every post of `field`, and whether every post lies
+/// in some triangle: the check of the bound, written apart from the mesher's own scan (exact
+/// integer inside tests over each triangle's box), for tests and benchmarks.
+pub fn verify_at_every_post(field: &Heightfield, tin: &Tin) -> (f64, bool) {
+    let mut covered = vec![false; field.width * field.height];
+    let mut worst: f64 = 0.0;
+    for t in &tin.triangles {
+        let v = t.map(|i| tin.vertices[i as usize]);
+        let p = v.map(|q| (q[0] as i64, q[1] as i64));
+        let edge = |a: (i64, i64), b: (i64, i64), x: i64, y: i64| (b.0 - a.0) * (y - a.1) - (b.1 - a.1) * (x - a.0);
+        let area = edge(p[0], p[1], p[2].0, p[2].1);
+        if area == 0 {
+            return (f64::INFINITY, false);
+        }
+        let (xs, ys) = (p.map(|q| q.0), p.map(|q| q.1));
+        for y in *ys.iter().min().unwrap_or(&0) ..= *ys.iter().max().unwrap_or(&0) {
+            for x in *xs.iter().min().unwrap_or(&0) ..= *xs.iter().max().unwrap_or(&0) {
+                let e = [edge(p[1], p[2], x, y), edge(p[2], p[0], x, y), edge(p[0], p[1], x, y)];
+                if e.iter().all(|w| w.signum() * area.signum() >= 0) {
+                    let z: f64 = (0..3).map(|k| v[k][2] * e[k] as f64 / area as f64).sum();
+                    worst = worst.max((z - field.at(y as usize, x as usize) as f64).abs());
+                    covered[y as usize * field.width + x as usize] = true;
+                }
+            }
+        }
+    }
+    (worst, covered.iter().all(|c| *c))
+}
+
