@@ -13,11 +13,13 @@ use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 
 use spade::handles::FixedVertexHandle;
-use spade::{DelaunayTriangulation, HierarchyHintGenerator, Point2, PositionInTriangulation, Triangulation};
+use spade::{DelaunayTriangulation, LastUsedVertexHintGenerator, Point2, Triangulation};
 
 use crate::ingest::Heightfield;
 
-type Delaunay = DelaunayTriangulation<Point2<f64>, (), (), (), HierarchyHintGenerator<f64>>;
+// With a hint for every insertion (a vertex of the triangle being split), the cheapest hint
+// generator is the plain one.
+type Delaunay = DelaunayTriangulation<Point2<f64>, (), (), (), LastUsedVertexHintGenerator>;
 
 /// A triangulated irregular network over a heightfield's grid.
 ///
@@ -63,33 +65,51 @@ fn sorted(mut v: [usize; 3]) -> [usize; 3] {
     v
 }
 
-/// The post inside triangle (a, b, c) (grid coordinates; its vertices excluded) where the
-/// plane through them is furthest from the heights, with that distance.
+/// The post inside triangle (a, b, c) (grid coordinates) where the plane through them is
+/// furthest from the heights, with that distance. Scans each row only between the triangle's
+/// edges, with the plane evaluated incrementally along the row.
 fn worst_post(field: &Heightfield, tri: [[f64; 3]; 3]) -> Option<(f64, (u32, u32))> {
     let [a, b, c] = tri;
     let det = (b[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (b[1] - a[1]);
     if det.abs() < 1e-12 {
         return None;
     }
-    let min_x = a[0].min(b[0]).min(c[0]).ceil() as usize;
-    let max_x = a[0].max(b[0]).max(c[0]).floor() as usize;
+    // z = gx x + gy y + z0 through the three vertices.
+    let gx = ((b[2] - a[2]) * (c[1] - a[1]) - (c[2] - a[2]) * (b[1] - a[1])) / det;
+    let gy = ((c[2] - a[2]) * (b[0] - a[0]) - (b[2] - a[2]) * (c[0] - a[0])) / det;
+    let z0 = a[2] - gx * a[0] - gy * a[1];
     let min_y = a[1].min(b[1]).min(c[1]).ceil() as usize;
     let max_y = a[1].max(b[1]).max(c[1]).floor() as usize;
+    let edges = [(a, b), (b, c), (c, a)];
     let mut best: Option<(f64, (u32, u32))> = None;
     for y in min_y..=max_y {
-        for x in min_x..=max_x {
-            let (px, py) = (x as f64, y as f64);
-            let w1 = ((px - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (py - a[1])) / det;
-            let w2 = ((b[0] - a[0]) * (py - a[1]) - (px - a[0]) * (b[1] - a[1])) / det;
-            let w0 = 1.0 - w1 - w2;
-            if w0 < -1e-9 || w1 < -1e-9 || w2 < -1e-9 {
+        let yf = y as f64;
+        let (mut left, mut right) = (f64::INFINITY, f64::NEG_INFINITY);
+        for (p, q) in edges {
+            if (p[1] - yf) * (q[1] - yf) > 0.0 {
                 continue;
             }
-            let z = w0 * a[2] + w1 * b[2] + w2 * c[2];
-            let error = (field.at(y, x) as f64 - z).abs();
+            if p[1] == q[1] {
+                left = left.min(p[0].min(q[0]));
+                right = right.max(p[0].max(q[0]));
+            } else {
+                let x = p[0] + (yf - p[1]) * (q[0] - p[0]) / (q[1] - p[1]);
+                left = left.min(x);
+                right = right.max(x);
+            }
+        }
+        if left > right {
+            continue;
+        }
+        let (x0, x1) = ((left - 1e-9).ceil().max(0.0) as usize, ((right + 1e-9).floor() as usize).min(field.width - 1));
+        let row = &field.heights_m[y * field.width..(y + 1) * field.width];
+        let mut z = gx * x0 as f64 + gy * yf + z0;
+        for (x, h) in row.iter().enumerate().take(x1 + 1).skip(x0) {
+            let error = (*h as f64 - z).abs();
             if best.is_none_or(|(e, _)| error > e) {
                 best = Some((error, (x as u32, y as u32)));
             }
+            z += gx;
         }
     }
     best
@@ -97,14 +117,19 @@ fn worst_post(field: &Heightfield, tri: [[f64; 3]; 3]) -> Option<(f64, (u32, u32
 
 struct Mesher<'a> {
     field: &'a Heightfield,
+    max_error_m: f64,
     delaunay: Delaunay,
     heights: Vec<f64>,
     queue: BinaryHeap<Candidate>,
 }
 
 impl<'a> Mesher<'a> {
-    fn insert(&mut self, x: u32, y: u32) -> Option<FixedVertexHandle> {
-        let handle = self.delaunay.insert(Point2::new(x as f64, y as f64)).ok()?;
+    fn insert(&mut self, x: u32, y: u32, hint: Option<FixedVertexHandle>) -> Option<FixedVertexHandle> {
+        let point = Point2::new(x as f64, y as f64);
+        let handle = match hint {
+            Some(h) => self.delaunay.insert_with_hint(point, h).ok()?,
+            None => self.delaunay.insert(point).ok()?,
+        };
         if handle.index() >= self.heights.len() {
             self.heights.resize(handle.index() + 1, 0.0);
         }
@@ -126,56 +151,50 @@ impl<'a> Mesher<'a> {
         }
     }
 
+    /// Queue a triangle's worst post, unless the triangle already meets the bound: it then
+    /// never needs refining, and every queue entry left is work.
     fn queue_face(&mut self, face: [FixedVertexHandle; 3]) {
-        if let Some((error, post)) = worst_post(self.field, self.corners(face)) {
+        if let Some((error, post)) = worst_post(self.field, self.corners(face)).filter(|(e, _)| *e > self.max_error_m) {
             self.queue.push(Candidate { error, post, vertices: sorted(face.map(|v| v.index())) });
         }
     }
 
-    /// Whether the triangle a candidate was computed for still exists.
+    /// Whether the triangle a candidate was computed for still exists: vertices are never
+    /// removed, so it does when one of its first vertex's edges leads to the second vertex
+    /// with the third across it.
     fn is_current(&self, candidate: &Candidate) -> bool {
-        let point = Point2::new(candidate.post.0 as f64, candidate.post.1 as f64);
-        let matches = |face: Option<spade::handles::FaceHandle<'_, spade::handles::InnerTag, Point2<f64>, (), (), ()>>| {
-            face.is_some_and(|f| sorted(f.vertices().map(|v| v.fix().index())) == candidate.vertices)
-        };
-        match self.delaunay.locate(point) {
-            PositionInTriangulation::OnFace(f) => matches(Some(self.delaunay.face(f))),
-            PositionInTriangulation::OnEdge(e) => {
-                let edge = self.delaunay.directed_edge(e);
-                matches(edge.face().as_inner()) || matches(edge.rev().face().as_inner())
-            }
-            _ => false,
-        }
+        let [a, b, c] = candidate.vertices;
+        let vertex = self.delaunay.vertex(FixedVertexHandle::from_index(a));
+        vertex.out_edges().filter(|e| e.to().fix().index() == b).any(|e| {
+            [e.face(), e.rev().face()].iter().filter_map(|f| f.as_inner()).any(|f| f.vertices().iter().any(|v| v.fix().index() == c))
+        })
     }
 }
 
 /// Triangulate `field` so that the mesh is within `max_error_m` of every post.
 pub fn simplify(field: &Heightfield, max_error_m: f64) -> Tin {
     let (w, h) = (field.width as u32 - 1, field.height as u32 - 1);
-    let mut mesher = Mesher { field, delaunay: Delaunay::new(), heights: Vec::new(), queue: BinaryHeap::new() };
+    let mut mesher = Mesher { field, max_error_m, delaunay: Delaunay::new(), heights: Vec::new(), queue: BinaryHeap::new() };
     for (x, y) in [(0, 0), (w, 0), (w, h), (0, h)] {
-        mesher.insert(x, y);
+        mesher.insert(x, y, None);
     }
     let faces: Vec<[FixedVertexHandle; 3]> = mesher.delaunay.inner_faces().map(|f| f.vertices().map(|v| v.fix())).collect();
     for face in faces {
         mesher.queue_face(face);
     }
-    let mut max_error_m_left = 0.0;
     while let Some(top) = mesher.queue.pop() {
-        if top.error <= max_error_m {
-            max_error_m_left = top.error;
-            break;
-        }
         if !mesher.is_current(&top) {
             continue;
         }
-        if let Some(v) = mesher.insert(top.post.0, top.post.1) {
+        if let Some(v) = mesher.insert(top.post.0, top.post.1, Some(FixedVertexHandle::from_index(top.vertices[0]))) {
             mesher.queue_faces_around(v);
         }
     }
     let delaunay = &mesher.delaunay;
     let vertices = delaunay.vertices().map(|v| [v.position().x, v.position().y, mesher.heights[v.fix().index()]]).collect();
-    let triangles = delaunay.inner_faces().map(|f| f.vertices().map(|v| v.fix().index() as u32)).collect();
+    let faces: Vec<[FixedVertexHandle; 3]> = delaunay.inner_faces().map(|f| f.vertices().map(|v| v.fix())).collect();
+    let max_error_m_left = faces.iter().filter_map(|f| worst_post(field, mesher.corners(*f))).map(|(e, _)| e).fold(0.0, f64::max);
+    let triangles = faces.iter().map(|f| f.map(|v| v.index() as u32)).collect();
     Tin { vertices, triangles, max_error_m: max_error_m_left }
 }
 

@@ -32,7 +32,7 @@ fn a_curved_surface_is_within_its_bound_at_every_post() {
         let (worst, covered) = verify(&field, &tin);
         assert!(covered, "a post outside every triangle at bound {bound}");
         assert!(worst <= bound + 1e-4, "bound {bound}: worst {worst}");
-        assert!((tin.max_error_m - worst).abs() < 1e-3 || tin.max_error_m >= worst - 1e-3);
+        assert!((tin.max_error_m - worst).abs() < 1e-6, "reported {} vs verified {worst}", tin.max_error_m);
     }
     // Tighter bounds need more triangles.
     assert!(simplify(&field, 0.5).triangles.len() > simplify(&field, 2.0).triangles.len());
@@ -84,7 +84,7 @@ fn damaged_files_are_refused_with_the_reason() {
     assert!(read_dted(&not_dted).expect_err("not dted").to_string().contains("not a DTED file"));
     assert!(read_dted(&dir.join("missing.dt1")).expect_err("missing").to_string().contains("missing.dt1"));
     let voids = dir.join("N10E010.hgt");
-    std::fs::write(&voids, vec![0x80u8, 0x00].repeat(1201 * 1201)).expect("write");
+    std::fs::write(&voids, [0x80u8, 0x00].repeat(1201 * 1201)).expect("write");
     assert!(read_hgt(&voids).expect_err("all void").to_string().contains("every post is a void"));
     let short = dir.join("N11E010.hgt");
     std::fs::write(&short, vec![0u8; 1000]).expect("write");

@@ -14,7 +14,7 @@ const HEADER_LEN: usize = UHL_LEN + DSI_LEN + ACC_LEN;
 const SENTINEL: u8 = 0xAA;
 const VOID: i16 = -32767;
 
-fn ascii<'a>(bytes: &'a [u8], from: usize, len: usize) -> &'a str {
+fn ascii(bytes: &[u8], from: usize, len: usize) -> &str {
     std::str::from_utf8(&bytes[from..from + len]).unwrap_or("")
 }
 
