@@ -3,7 +3,7 @@
 
 use std::path::PathBuf;
 
-use crate::ingest::{read_dted, read_hgt, Heightfield, VerticalDatum};
+use crate::ingest::{read_dted, read_hgt, GeoidGrid, Heightfield, VerticalDatum};
 use crate::simplify::{simplify, verify_at_every_post as verify};
 
 fn shared(path: &str) -> PathBuf {
@@ -90,4 +90,22 @@ fn damaged_files_are_refused_with_the_reason() {
     std::fs::write(&short, vec![0u8; 1000]).expect("write");
     assert!(read_hgt(&short).expect_err("size").to_string().contains("1201 or 3601"));
     std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn egm96_heights_become_ellipsoidal_through_the_geoid() {
+    let geoid = GeoidGrid::egm96().expect("proj-data");
+    let tile = read_dted(&shared("dted1-n00e006/n00_e006_3arc_v2.dt1")).expect("dted");
+    let mut converted = tile.crop(600, 600, 3, 3).expect("crop");
+    let original = converted.clone();
+    converted.to_ellipsoidal(&geoid);
+    assert_eq!(converted.datum, VerticalDatum::Wgs84Ellipsoid);
+    let (lat, lon) = original.post_position_deg(1, 1);
+    let n = geoid.undulation_m(lat, lon);
+    // Off Sao Tome the geoid is about 17-18 m above the ellipsoid.
+    assert!((15.0..20.0).contains(&n), "{n}");
+    assert!((converted.at(1, 1) - original.at(1, 1) - n as f32).abs() < 1e-3);
+    let again = converted.clone();
+    converted.to_ellipsoidal(&geoid);
+    assert_eq!(converted, again, "converting twice does nothing");
 }

@@ -1,11 +1,13 @@
 //! Elevation sources into heightfields.
 
 mod dted;
+mod geoid;
 mod hgt;
 
 use std::path::{Path, PathBuf};
 
 pub use dted::read_dted;
+pub use geoid::GeoidGrid;
 pub use hgt::read_hgt;
 
 /// The vertical datum an input's heights are given in.
@@ -51,6 +53,26 @@ impl Heightfield {
     /// Height of post (row, col).
     pub fn at(&self, row: usize, col: usize) -> f32 {
         self.heights_m[row * self.width + col]
+    }
+
+    /// Latitude and longitude of post (row, col), degrees.
+    pub fn post_position_deg(&self, row: usize, col: usize) -> (f64, f64) {
+        (self.north_lat_deg - row as f64 * self.lat_spacing_deg, self.west_lon_deg + col as f64 * self.lon_spacing_deg)
+    }
+
+    /// Convert EGM96 heights to WGS-84 ellipsoidal ones, h = H + N, with `geoid`'s N at each
+    /// post. Ellipsoidal heights are left as they are.
+    pub fn to_ellipsoidal(&mut self, geoid: &GeoidGrid) {
+        if self.datum == VerticalDatum::Wgs84Ellipsoid {
+            return;
+        }
+        for row in 0..self.height {
+            for col in 0..self.width {
+                let (lat, lon) = self.post_position_deg(row, col);
+                self.heights_m[row * self.width + col] += geoid.undulation_m(lat, lon) as f32;
+            }
+        }
+        self.datum = VerticalDatum::Wgs84Ellipsoid;
     }
 
     /// The sub-grid of `rows` x `cols` posts from (row0, col0).
