@@ -30,7 +30,7 @@ const WINDOW: usize = 6;
 
 /// The directories PROJ reads its grids from, in its own order of preference.
 fn proj_data_dirs() -> Vec<PathBuf> {
-    let mut dirs: Vec<PathBuf> = ["PROJ_DATA", "PROJ_LIB"].iter().filter_map(|k| std::env::var_os(k)).flat_map(|v| std::env::split_paths(&v).collect::<Vec<_>>()).collect();
+    let mut dirs: Vec<PathBuf> = ["PROJ_DATA", "PROJ_LIB"].iter().filter_map(std::env::var_os).flat_map(|v| std::env::split_paths(&v).collect::<Vec<_>>()).collect();
     dirs.extend(["/usr/share/proj", "/usr/local/share/proj"].map(PathBuf::from));
     dirs
 }

@@ -1,0 +1,250 @@
+//! Manifest to package: `vworld build`. Version 1 compiles the terrain; imagery and objects
+//! join it in later versions of the manifest (`docs/manifest.md`).
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use vanspr_geodesy::{Geodetic, LocalTangentFrame};
+
+use crate::ingest::{read_dted, read_hgt, GeoidGrid, Heightfield, VerticalDatum};
+use crate::package::Section;
+use crate::simplify::simplify;
+
+/// The `format` of the manifests this version reads.
+pub const MANIFEST_FORMAT: &str = "vworld-manifest/1";
+
+/// A world manifest as written in TOML.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Manifest {
+    /// Always [`MANIFEST_FORMAT`].
+    pub format: String,
+    /// World name.
+    pub name: String,
+    /// The package's origin; the centre of the elevation grid when absent.
+    pub origin: Option<Origin>,
+    /// Elevation sources (version 1 takes one).
+    pub elevation: Vec<ElevationSource>,
+    /// Terrain meshing.
+    pub terrain: TerrainOptions,
+}
+
+/// The origin of the package's local NED frame, WGS-84 (height ellipsoidal).
+#[derive(Clone, Copy, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Origin {
+    /// Latitude, degrees.
+    pub lat_deg: f64,
+    /// Longitude, degrees.
+    pub lon_deg: f64,
+    /// Ellipsoidal height, metres.
+    pub h_m: f64,
+}
+
+/// One elevation grid.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct ElevationSource {
+    /// File, relative to the manifest.
+    pub path: PathBuf,
+    /// `dted` or `hgt`.
+    pub kind: String,
+    /// `egm96` (DTED and SRTM always are) or `wgs84-ellipsoid`.
+    pub vertical_datum: String,
+    /// Posts to keep: first row, first column, rows, columns.
+    pub crop: Option<[usize; 4]>,
+    /// Vertical accuracy, 90 % linear error, metres (default per kind).
+    pub le90_m: Option<f64>,
+    /// Horizontal accuracy, 90 % circular error, metres (default per kind).
+    pub ce90_m: Option<f64>,
+}
+
+/// Terrain meshing options.
+#[derive(Clone, Debug, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct TerrainOptions {
+    /// The maximum vertical error of each level of detail, coarsest first, metres.
+    pub lod_max_error_m: Vec<f64>,
+}
+
+/// Default accuracy of SRTM-derived DTED level 1: the SRTM mission's 16 m LE90 and 20 m CE90.
+const SRTM_LE90_M: f64 = 16.0;
+const SRTM_CE90_M: f64 = 20.0;
+
+/// What the build did, for the CLI to report.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BuildReport {
+    /// Triangles per level.
+    pub triangles: Vec<usize>,
+    /// Largest error at any post per level, metres.
+    pub max_error_m: Vec<f64>,
+    /// Voids filled in the elevation.
+    pub voids_filled: usize,
+}
+
+/// The package's metadata section, as JSON (`docs/world-format.md`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Metadata {
+    /// Package format version.
+    pub format_version: u32,
+    /// World name.
+    pub name: String,
+    /// Origin of the local frame.
+    pub origin: [f64; 3],
+    /// Terrain levels of detail, coarsest first.
+    pub terrain: Vec<LodInfo>,
+    /// Sources with their accuracy and checksums.
+    pub sources: Vec<SourceInfo>,
+    /// The geoid grid used, when any (file name and CRC-32).
+    pub geoid: Option<(String, u32)>,
+    /// The manifest, verbatim.
+    pub manifest: String,
+}
+
+/// One level of detail.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LodInfo {
+    /// The stated bound, metres.
+    pub max_error_m: f64,
+    /// The largest error measured at any post, metres.
+    pub measured_error_m: f64,
+    /// Vertex count.
+    pub vertices: usize,
+    /// Triangle count.
+    pub triangles: usize,
+    /// The tile centre in the local NED frame (f64; vertices are f32 offsets from it).
+    pub center_ned_m: [f64; 3],
+    /// Extent of the tile, local NED metres: [min north, min east, max north, max east].
+    pub extent_ne_m: [f64; 4],
+}
+
+/// One source as recorded.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SourceInfo {
+    /// Path as written in the manifest.
+    pub path: String,
+    /// Kind.
+    pub kind: String,
+    /// Datum of the input (the package holds ellipsoidal heights).
+    pub vertical_datum: String,
+    /// CRC-32 of the input file.
+    pub crc32: u32,
+    /// Grid size used (columns, rows).
+    pub posts: [usize; 2],
+    /// Voids filled by interpolation in the whole source file (before any crop).
+    pub voids_filled: usize,
+    /// Vertical accuracy LE90, metres.
+    pub le90_m: f64,
+    /// Horizontal accuracy CE90, metres.
+    pub ce90_m: f64,
+}
+
+fn checked_manifest(text: &str) -> Result<Manifest, String> {
+    let m: Manifest = toml::from_str(text).map_err(|e| e.to_string())?;
+    if m.format != MANIFEST_FORMAT {
+        return Err(format!("format is {:?}; this vworld reads {MANIFEST_FORMAT:?}", m.format));
+    }
+    if m.elevation.len() != 1 {
+        return Err(format!("{} [[elevation]] sources; manifest version 1 takes exactly one (mosaics come with imagery)", m.elevation.len()));
+    }
+    let lods = &m.terrain.lod_max_error_m;
+    if lods.is_empty() || lods.iter().any(|e| !(e.is_finite() && *e > 0.0)) || lods.windows(2).any(|w| w[1] >= w[0]) {
+        return Err(format!("terrain.lod_max_error_m must be positive and decreasing, coarsest first; got {lods:?}"));
+    }
+    Ok(m)
+}
+
+fn read_elevation(manifest_dir: &Path, source: &ElevationSource) -> Result<(Heightfield, u32), String> {
+    let path = manifest_dir.join(&source.path);
+    let field = match source.kind.as_str() {
+        "dted" => read_dted(&path),
+        "hgt" => read_hgt(&path),
+        other => return Err(format!("elevation kind {other:?} is not known; use \"dted\" or \"hgt\"")),
+    }
+    .map_err(|e| e.to_string())?;
+    if source.vertical_datum != "egm96" {
+        return Err(format!("{}: {} heights are EGM96, but vertical_datum says {:?}", path.display(), source.kind, source.vertical_datum));
+    }
+    let crc = crc32fast::hash(&std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?);
+    let field = match source.crop {
+        Some([r, c, rows, cols]) => field.crop(r, c, rows, cols).ok_or_else(|| format!("{}: crop {:?} does not fit the {}x{} grid", path.display(), [r, c, rows, cols], field.height, field.width))?,
+        None => field,
+    };
+    Ok((field, crc))
+}
+
+/// Compile the manifest at `manifest_path` into package sections.
+pub fn build(manifest_path: &Path) -> Result<(Vec<Section>, BuildReport), String> {
+    let text = std::fs::read_to_string(manifest_path).map_err(|e| format!("{}: {e}", manifest_path.display()))?;
+    let manifest = checked_manifest(&text).map_err(|e| format!("{}: {e}", manifest_path.display()))?;
+    let dir = manifest_path.parent().unwrap_or(Path::new("."));
+    let source = &manifest.elevation[0];
+    let (mut field, crc) = read_elevation(dir, source)?;
+    let geoid = if field.datum == VerticalDatum::Egm96 {
+        let grid = GeoidGrid::egm96().map_err(|e| e.to_string())?;
+        field.to_ellipsoidal(&grid);
+        let name = grid.path().file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        Some((name, crc32fast::hash(&std::fs::read(grid.path()).map_err(|e| e.to_string())?)))
+    } else {
+        None
+    };
+    let origin = manifest.origin.map(|o| Geodetic::from_degrees(o.lat_deg, o.lon_deg, o.h_m)).unwrap_or_else(|| {
+        let (row, col) = (field.height / 2, field.width / 2);
+        let (lat, lon) = field.post_position_deg(row, col);
+        Geodetic::from_degrees(lat, lon, field.at(row, col) as f64)
+    });
+    let frame = LocalTangentFrame::new(origin);
+    let mut sections = Vec::new();
+    let mut lods = Vec::new();
+    let mut report = BuildReport { triangles: vec![], max_error_m: vec![], voids_filled: field.voids_filled };
+    for (level, bound) in manifest.terrain.lod_max_error_m.iter().enumerate() {
+        let tin = simplify(&field, *bound);
+        let ned: Vec<[f64; 3]> = tin
+            .vertices
+            .iter()
+            .map(|v| {
+                let (lat, lon) = field.post_position_deg(v[1] as usize, v[0] as usize);
+                let p = frame.ned_of(&Geodetic::from_degrees(lat, lon, v[2]));
+                [p.x, p.y, p.z]
+            })
+            .collect();
+        let n = ned.len() as f64;
+        let center = [0, 1, 2].map(|k| (ned.iter().map(|p| p[k]).sum::<f64>() / n).round());
+        let extent = [
+            ned.iter().map(|p| p[0]).fold(f64::INFINITY, f64::min),
+            ned.iter().map(|p| p[1]).fold(f64::INFINITY, f64::min),
+            ned.iter().map(|p| p[0]).fold(f64::NEG_INFINITY, f64::max),
+            ned.iter().map(|p| p[1]).fold(f64::NEG_INFINITY, f64::max),
+        ];
+        let vertices: Vec<u8> = ned.iter().flat_map(|p| (0..3).map(move |k| (p[k] - center[k]) as f32)).flat_map(f32::to_le_bytes).collect();
+        // Grid rows run south, so (column, row) counter-clockwise is clockwise from above:
+        // swap two corners to make triangles counter-clockwise seen from above.
+        let triangles: Vec<u8> = tin.triangles.iter().flat_map(|t| [t[0], t[2], t[1]]).flat_map(u32::to_le_bytes).collect();
+        sections.push(Section { name: format!("terrain/{level}/vertices"), bytes: vertices });
+        sections.push(Section { name: format!("terrain/{level}/triangles"), bytes: triangles });
+        lods.push(LodInfo { max_error_m: *bound, measured_error_m: tin.max_error_m, vertices: ned.len(), triangles: tin.triangles.len(), center_ned_m: center, extent_ne_m: extent });
+        report.triangles.push(tin.triangles.len());
+        report.max_error_m.push(tin.max_error_m);
+    }
+    let metadata = Metadata {
+        format_version: crate::package::FORMAT_VERSION,
+        name: manifest.name.clone(),
+        origin: [origin.lat_deg(), origin.lon_deg(), origin.h_m],
+        terrain: lods,
+        sources: vec![SourceInfo {
+            path: source.path.display().to_string(),
+            kind: source.kind.clone(),
+            vertical_datum: source.vertical_datum.clone(),
+            crc32: crc,
+            posts: [field.width, field.height],
+            voids_filled: field.voids_filled,
+            le90_m: source.le90_m.unwrap_or(SRTM_LE90_M),
+            ce90_m: source.ce90_m.unwrap_or(SRTM_CE90_M),
+        }],
+        geoid,
+        manifest: text,
+    };
+    let json = serde_json::to_vec_pretty(&metadata).map_err(|e| e.to_string())?;
+    sections.insert(0, Section { name: "metadata".into(), bytes: json });
+    Ok((sections, report))
+}

@@ -1,0 +1,100 @@
+//! `vworld`: compile world manifests into `.vw` packages and report what a package holds.
+//! Parses, wires, reports; one error print with its causes; exit status 2 on error.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand};
+
+/// Compile georeferenced worlds for VANSPR.
+#[derive(Parser, Debug)]
+#[command(name = "vworld", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Compile a manifest (TOML, docs/manifest.md) into a package.
+    Build {
+        /// The manifest.
+        manifest: PathBuf,
+        /// Output package; default build/<name>.vw.
+        #[arg(short, long)]
+        out: Option<PathBuf>,
+        /// Print nothing but errors.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Report a package's version, origin, levels, sources and checksum status.
+    Info {
+        /// The package.
+        package: PathBuf,
+        /// Print the metadata as JSON.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+fn build(manifest: &PathBuf, out: Option<&PathBuf>, quiet: bool) -> Result<()> {
+    let started = std::time::Instant::now();
+    let (sections, report) = vworld::build::build(manifest).map_err(anyhow::Error::msg).with_context(|| format!("cannot build {}", manifest.display()))?;
+    let name = sections.first().and_then(|s| serde_json::from_slice::<serde_json::Value>(&s.bytes).ok()).and_then(|m| m["name"].as_str().map(String::from)).unwrap_or_else(|| "world".into());
+    let out = out.cloned().unwrap_or_else(|| PathBuf::from("build").join(format!("{name}.vw")));
+    vworld::package::write(&out, &sections)?;
+    if !quiet {
+        let mut stdout = std::io::stdout().lock();
+        writeln!(stdout, "built {name:?} in {:.2} s ({} voids filled in the elevation source)", started.elapsed().as_secs_f64(), report.voids_filled)?;
+        for (level, (t, e)) in report.triangles.iter().zip(&report.max_error_m).enumerate() {
+            writeln!(stdout, "  terrain level {level}: {t} triangles, max error {e:.3} m at any post")?;
+        }
+        writeln!(stdout, "package written to {}", out.display())?;
+    }
+    Ok(())
+}
+
+fn info(package: &PathBuf, json: bool) -> Result<()> {
+    let world = vworld::world::World::open(package)?;
+    let m = &world.metadata;
+    let mut stdout = std::io::stdout().lock();
+    if json {
+        serde_json::to_writer_pretty(&mut stdout, m)?;
+        writeln!(stdout)?;
+        return Ok(());
+    }
+    writeln!(stdout, "{}: world {:?}, package format {}, checksums ok", package.display(), m.name, m.format_version)?;
+    writeln!(stdout, "  origin      {:.7} N {:.7} E, {:.2} m (WGS-84 ellipsoidal); local frame NED at the origin", m.origin[0], m.origin[1], m.origin[2])?;
+    for (level, l) in m.terrain.iter().enumerate() {
+        let e = l.extent_ne_m;
+        writeln!(stdout, "  terrain {level}   bound {:.2} m (measured {:.3}), {} triangles, {} vertices, {:.0} x {:.0} m", l.max_error_m, l.measured_error_m, l.triangles, l.vertices, e[2] - e[0], e[3] - e[1])?;
+    }
+    for s in &m.sources {
+        writeln!(stdout, "  source      {} ({}, {} heights, {}x{} posts, {} voids filled, LE90 {} m, CE90 {} m, crc32 {:08x})", s.path, s.kind, s.vertical_datum, s.posts[0], s.posts[1], s.voids_filled, s.le90_m, s.ce90_m, s.crc32)?;
+    }
+    if let Some((grid, crc)) = &m.geoid {
+        writeln!(stdout, "  geoid       {grid} (crc32 {crc:08x}); heights converted to the ellipsoid")?;
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match &cli.command {
+        Command::Build { manifest, out, quiet } => build(manifest, out.as_ref(), *quiet),
+        Command::Info { package, json } => info(package, *json),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(err) => {
+            let mut stderr = std::io::stderr().lock();
+            let _ = writeln!(stderr, "vworld: error: {err}");
+            for cause in err.chain().skip(1) {
+                let _ = writeln!(stderr, "  cause: {cause}");
+            }
+            ExitCode::from(2)
+        }
+    }
+}

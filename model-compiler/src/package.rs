@@ -1,0 +1,208 @@
+//! The `.vw` world package, version 1: the contract between `vworld` and `vanspr`
+//! (`docs/world-format.md`).
+//!
+//! One file: a 64-byte header, sections aligned to 16 bytes (so a reader can map the file and
+//! use vertex and index arrays in place), and an index of sections at the end. Every section,
+//! the index and the header carry a CRC-32, checked on load. Little-endian throughout. The
+//! bytes depend only on the inputs, so a rebuild gives the same file.
+
+use std::path::{Path, PathBuf};
+
+/// The first 8 bytes of every package.
+pub const MAGIC: &[u8; 8] = b"VANSPRVW";
+/// The format version this code writes and reads.
+pub const FORMAT_VERSION: u32 = 1;
+
+const HEADER_LEN: usize = 64;
+const INDEX_ENTRY_LEN: usize = 64;
+const NAME_LEN: usize = 40;
+const ALIGN: usize = 16;
+
+/// Why a package could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum PackageError {
+    /// The operating system refused.
+    #[error("{path}: {source}")]
+    Io {
+        /// The package.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The file is damaged or is not a package.
+    #[error("{path}: {message}")]
+    Corrupt {
+        /// The package.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// A package from a newer vworld.
+    #[error("{path}: package format version {found} is newer than this program reads ({FORMAT_VERSION}); update vanspr")]
+    NewerVersion {
+        /// The package.
+        path: PathBuf,
+        /// Its version.
+        found: u32,
+    },
+}
+
+/// A named blob in a package.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Section {
+    /// Name, at most 40 bytes of UTF-8 (`metadata`, `terrain/0/vertices`, ...).
+    pub name: String,
+    /// Contents.
+    pub bytes: Vec<u8>,
+}
+
+fn pad_to(buffer: &mut Vec<u8>, align: usize) {
+    while buffer.len() % align != 0 {
+        buffer.push(0);
+    }
+}
+
+/// Serialize sections into package bytes.
+pub fn encode(sections: &[Section]) -> Result<Vec<u8>, String> {
+    let mut out = vec![0u8; HEADER_LEN];
+    let mut entries = Vec::new();
+    for s in sections {
+        if s.name.len() > NAME_LEN || s.name.is_empty() {
+            return Err(format!("section name {:?} must be 1 to {NAME_LEN} bytes", s.name));
+        }
+        pad_to(&mut out, ALIGN);
+        entries.push((s.name.as_str(), out.len() as u64, s.bytes.len() as u64, crc32fast::hash(&s.bytes)));
+        out.extend_from_slice(&s.bytes);
+    }
+    pad_to(&mut out, ALIGN);
+    let index_offset = out.len() as u64;
+    let mut index = Vec::with_capacity(entries.len() * INDEX_ENTRY_LEN);
+    for (name, offset, len, crc) in &entries {
+        let mut entry = [0u8; INDEX_ENTRY_LEN];
+        entry[..name.len()].copy_from_slice(name.as_bytes());
+        entry[40..48].copy_from_slice(&offset.to_le_bytes());
+        entry[48..56].copy_from_slice(&len.to_le_bytes());
+        entry[56..60].copy_from_slice(&crc.to_le_bytes());
+        index.extend_from_slice(&entry);
+    }
+    let index_crc = crc32fast::hash(&index);
+    out.extend_from_slice(&index);
+    let file_len = out.len() as u64;
+    let mut header = [0u8; HEADER_LEN];
+    header[..8].copy_from_slice(MAGIC);
+    header[8..12].copy_from_slice(&FORMAT_VERSION.to_le_bytes());
+    header[12..16].copy_from_slice(&(entries.len() as u32).to_le_bytes());
+    header[16..24].copy_from_slice(&index_offset.to_le_bytes());
+    header[24..32].copy_from_slice(&file_len.to_le_bytes());
+    header[32..36].copy_from_slice(&index_crc.to_le_bytes());
+    let header_crc = crc32fast::hash(&header[..60]);
+    header[60..64].copy_from_slice(&header_crc.to_le_bytes());
+    out[..HEADER_LEN].copy_from_slice(&header);
+    Ok(out)
+}
+
+fn le_u32(b: &[u8], at: usize) -> u32 {
+    u32::from_le_bytes([b[at], b[at + 1], b[at + 2], b[at + 3]])
+}
+
+fn le_u64(b: &[u8], at: usize) -> u64 {
+    let mut a = [0u8; 8];
+    a.copy_from_slice(&b[at..at + 8]);
+    u64::from_le_bytes(a)
+}
+
+/// Parse and verify package bytes read from `path` (named in errors).
+pub fn decode(path: &Path, bytes: &[u8]) -> Result<Vec<Section>, PackageError> {
+    let corrupt = |m: String| PackageError::Corrupt { path: path.to_path_buf(), message: m };
+    if bytes.len() < HEADER_LEN || &bytes[..8] != MAGIC {
+        return Err(corrupt("not a vworld package (no VANSPRVW header)".into()));
+    }
+    let version = le_u32(bytes, 8);
+    if version > FORMAT_VERSION {
+        return Err(PackageError::NewerVersion { path: path.to_path_buf(), found: version });
+    }
+    if crc32fast::hash(&bytes[..60]) != le_u32(bytes, 60) {
+        return Err(corrupt("header checksum mismatch: the header is damaged".into()));
+    }
+    let count = le_u32(bytes, 12) as usize;
+    let index_offset = le_u64(bytes, 16) as usize;
+    let file_len = le_u64(bytes, 24) as usize;
+    if bytes.len() != file_len {
+        return Err(corrupt(format!("{} bytes but the header says {file_len}: the file is truncated or has trailing data", bytes.len())));
+    }
+    let index_end = index_offset.checked_add(count.checked_mul(INDEX_ENTRY_LEN).unwrap_or(usize::MAX)).unwrap_or(usize::MAX);
+    if index_end != file_len {
+        return Err(corrupt("the section index does not end the file".into()));
+    }
+    let index = &bytes[index_offset..index_end];
+    if crc32fast::hash(index) != le_u32(bytes, 32) {
+        return Err(corrupt("section index checksum mismatch".into()));
+    }
+    let mut sections = Vec::with_capacity(count);
+    for entry in index.chunks_exact(INDEX_ENTRY_LEN) {
+        let name_end = entry[..NAME_LEN].iter().position(|b| *b == 0).unwrap_or(NAME_LEN);
+        let name = std::str::from_utf8(&entry[..name_end]).map_err(|_| corrupt("a section name is not UTF-8".into()))?.to_string();
+        let (offset, len) = (le_u64(entry, 40) as usize, le_u64(entry, 48) as usize);
+        let end = offset.checked_add(len).filter(|e| *e <= index_offset).ok_or_else(|| corrupt(format!("section {name:?} lies outside the file")))?;
+        let data = &bytes[offset..end];
+        if crc32fast::hash(data) != le_u32(entry, 56) {
+            return Err(corrupt(format!("section {name:?} checksum mismatch: the file is damaged")));
+        }
+        sections.push(Section { name, bytes: data.to_vec() });
+    }
+    Ok(sections)
+}
+
+/// Read and verify a package file.
+pub fn read(path: &Path) -> Result<Vec<Section>, PackageError> {
+    let bytes = std::fs::read(path).map_err(|source| PackageError::Io { path: path.to_path_buf(), source })?;
+    decode(path, &bytes)
+}
+
+/// Write a package atomically: a temporary file beside it, then a rename.
+pub fn write(path: &Path, sections: &[Section]) -> Result<(), PackageError> {
+    use std::io::Write;
+    let bytes = encode(sections).map_err(|m| PackageError::Corrupt { path: path.to_path_buf(), message: m })?;
+    let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    std::fs::create_dir_all(dir).map_err(|source| PackageError::Io { path: dir.to_path_buf(), source })?;
+    let tmp = dir.join(format!(".{}.tmp{}", path.file_name().map(|n| n.to_string_lossy()).unwrap_or_default(), std::process::id()));
+    let io = |source| PackageError::Io { path: tmp.clone(), source };
+    let mut file = std::fs::File::create(&tmp).map_err(io)?;
+    file.write_all(&bytes).and_then(|_| file.sync_all()).map_err(io)?;
+    std::fs::rename(&tmp, path).map_err(|source| PackageError::Io { path: path.to_path_buf(), source })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample() -> Vec<Section> {
+        vec![Section { name: "metadata".into(), bytes: b"{\"a\":1}".to_vec() }, Section { name: "terrain/0/vertices".into(), bytes: (0..=255u8).collect() }]
+    }
+
+    #[test]
+    fn sections_round_trip_and_are_aligned() {
+        let bytes = encode(&sample()).expect("encode");
+        let back = decode(Path::new("t.vw"), &bytes).expect("decode");
+        assert_eq!(back, sample());
+        assert_eq!(bytes, encode(&sample()).expect("encode"), "deterministic");
+    }
+
+    #[test]
+    fn truncation_bit_flips_and_newer_versions_are_named() {
+        let bytes = encode(&sample()).expect("encode");
+        let path = Path::new("w.vw");
+        let truncated = decode(path, &bytes[..bytes.len() - 10]).expect_err("truncated").to_string();
+        assert!(truncated.contains("truncated"), "{truncated}");
+        for at in [70usize, 100, bytes.len() - 5, 20] {
+            let mut flipped = bytes.clone();
+            flipped[at] ^= 0x04;
+            let err = decode(path, &flipped).expect_err("flipped").to_string();
+            assert!(err.contains("checksum") || err.contains("truncated") || err.contains("index"), "flip at {at}: {err}");
+        }
+        let mut newer = bytes.clone();
+        newer[8] = 2;
+        assert!(matches!(decode(path, &newer), Err(PackageError::NewerVersion { found: 2, .. })));
+        assert!(decode(path, b"PK\x03\x04 not a package at all, no sir, this is a zip file").expect_err("zip").to_string().contains("not a vworld package"));
+    }
+}

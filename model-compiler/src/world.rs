@@ -1,0 +1,49 @@
+//! Reading a package back as a world: the metadata and each level's mesh, validated.
+
+use std::path::Path;
+
+use crate::build::Metadata;
+use crate::package::{self, PackageError, Section};
+
+/// A loaded world package.
+#[derive(Clone, Debug, PartialEq)]
+pub struct World {
+    /// The metadata section.
+    pub metadata: Metadata,
+    /// Each level's vertices (f32 NED offsets from its centre) and counter-clockwise triangles.
+    pub lods: Vec<(Vec<[f32; 3]>, Vec<[u32; 3]>)>,
+}
+
+fn section<'a>(sections: &'a [Section], name: &str) -> Option<&'a [u8]> {
+    sections.iter().find(|s| s.name == name).map(|s| s.bytes.as_slice())
+}
+
+impl World {
+    /// Open and validate a package: checksums, metadata, and every mesh's sizes and indices.
+    pub fn open(path: &Path) -> Result<Self, PackageError> {
+        let sections = package::read(path)?;
+        let corrupt = |m: String| PackageError::Corrupt { path: path.to_path_buf(), message: m };
+        let meta_bytes = section(&sections, "metadata").ok_or_else(|| corrupt("no metadata section".into()))?;
+        let metadata: Metadata = serde_json::from_slice(meta_bytes).map_err(|e| corrupt(format!("metadata: {e}")))?;
+        let mut lods = Vec::new();
+        for (level, info) in metadata.terrain.iter().enumerate() {
+            let v = section(&sections, &format!("terrain/{level}/vertices")).ok_or_else(|| corrupt(format!("level {level} has no vertices")))?;
+            let t = section(&sections, &format!("terrain/{level}/triangles")).ok_or_else(|| corrupt(format!("level {level} has no triangles")))?;
+            if v.len() != info.vertices * 12 || t.len() != info.triangles * 12 {
+                return Err(corrupt(format!("level {level}: {} vertex and {} triangle bytes for {} vertices and {} triangles", v.len(), t.len(), info.vertices, info.triangles)));
+            }
+            let f = |c: &[u8]| f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
+            let u = |c: &[u8]| u32::from_le_bytes([c[0], c[1], c[2], c[3]]);
+            let vertices: Vec<[f32; 3]> = v.chunks_exact(12).map(|c| [f(&c[0..4]), f(&c[4..8]), f(&c[8..12])]).collect();
+            let triangles: Vec<[u32; 3]> = t.chunks_exact(12).map(|c| [u(&c[0..4]), u(&c[4..8]), u(&c[8..12])]).collect();
+            if let Some(bad) = triangles.iter().flatten().find(|i| **i as usize >= vertices.len()) {
+                return Err(corrupt(format!("level {level}: triangle index {bad} beyond {} vertices", vertices.len())));
+            }
+            if vertices.iter().flatten().any(|x| !x.is_finite()) {
+                return Err(corrupt(format!("level {level}: a vertex is not finite")));
+            }
+            lods.push((vertices, triangles));
+        }
+        Ok(Self { metadata, lods })
+    }
+}

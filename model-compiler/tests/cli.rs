@@ -1,0 +1,109 @@
+//! `vworld build` and `vworld info` through their files, and every bad input they refuse.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use vanspr_geodesy::{Geodetic, LocalTangentFrame};
+
+fn vworld(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_vworld")).args(args).output().expect("run vworld")
+}
+
+fn repo(path: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(path)
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// A small terrain manifest over a crop of the real tile, written to `dir`.
+fn manifest(dir: &Path, extra: &str, crop: &str) -> PathBuf {
+    let tile = repo("tiles/dted1-n00e006/n00_e006_3arc_v2.dt1");
+    let text = format!(
+        "format = \"vworld-manifest/1\"\nname = \"t\"\n{extra}\n[[elevation]]\npath = {:?}\nkind = \"dted\"\nvertical_datum = \"egm96\"\ncrop = {crop}\n[terrain]\nlod_max_error_m = [8.0, 2.0]\n",
+        tile.display().to_string()
+    );
+    let path = dir.join("world.toml");
+    std::fs::write(&path, text).expect("manifest");
+    path
+}
+
+fn build(dir: &Path, extra: &str) -> PathBuf {
+    let out = dir.join("t.vw");
+    let b = vworld(&["build", manifest(dir, extra, "[600, 600, 101, 101]").to_str().expect("utf-8"), "-o", out.to_str().expect("utf-8"), "--quiet"]);
+    assert!(b.status.success(), "{}", stderr(&b));
+    out
+}
+
+#[test]
+fn a_built_package_reads_back_with_its_levels_and_georeference() {
+    let dir = tempfile::tempdir().expect("dir");
+    let out = build(dir.path(), "");
+    let info = vworld(&["info", out.to_str().expect("utf-8")]);
+    assert!(info.status.success(), "{}", stderr(&info));
+    let text = String::from_utf8_lossy(&info.stdout);
+    assert!(text.contains("checksums ok") && text.contains("terrain 1   bound 2.00 m"), "{text}");
+    let world = vworld::world::World::open(&out).expect("open");
+    // The crop's north-west post (tile row 600, column 600) is a vertex of every level: it
+    // must land at its own latitude and longitude within 0.1 m.
+    let m = &world.metadata;
+    let frame = LocalTangentFrame::new(Geodetic::from_degrees(m.origin[0], m.origin[1], m.origin[2]));
+    let post = Geodetic::from_degrees(1.0 - 600.0 / 1200.0, 6.0 + 600.0 / 1200.0, 0.0);
+    for (level, (vertices, _)) in world.lods.iter().enumerate() {
+        let c = m.terrain[level].center_ned_m;
+        let nearest = vertices
+            .iter()
+            .map(|v| frame.geodetic_of(&nalgebra::Vector3::new(c[0] + v[0] as f64, c[1] + v[1] as f64, c[2] + v[2] as f64)))
+            .map(|g| LocalTangentFrame::new(Geodetic { h_m: g.h_m, ..post }).ned_of(&g).xy().norm())
+            .fold(f64::INFINITY, f64::min);
+        assert!(nearest < 0.1, "level {level}: the corner post is {nearest} m from its place");
+    }
+}
+
+#[test]
+fn damaged_and_newer_packages_are_refused_by_name() {
+    let dir = tempfile::tempdir().expect("dir");
+    let out = build(dir.path(), "");
+    let good = std::fs::read(&out).expect("read");
+    let cases: [(&str, Vec<u8>, &str); 3] = [
+        ("truncated.vw", good[..good.len() - 1000].to_vec(), "truncated"),
+        ("flipped.vw", { let mut b = good.clone(); b[good.len() / 2] ^= 1; b }, "checksum mismatch"),
+        ("newer.vw", { let mut b = good.clone(); b[8] = 9; b }, "format version 9 is newer"),
+    ];
+    for (name, bytes, expected) in cases {
+        let path = dir.path().join(name);
+        std::fs::write(&path, bytes).expect("write");
+        let o = vworld(&["info", path.to_str().expect("utf-8")]);
+        assert_eq!(o.status.code(), Some(2), "{name}");
+        assert!(stderr(&o).contains(expected) && stderr(&o).contains(name), "{name}: {}", stderr(&o));
+    }
+}
+
+#[test]
+fn the_same_manifest_builds_the_same_bytes() {
+    let (a, b) = (tempfile::tempdir().expect("dir"), tempfile::tempdir().expect("dir"));
+    let (pa, pb) = (build(a.path(), ""), build(b.path(), ""));
+    assert_eq!(std::fs::read(pa).expect("a"), std::fs::read(pb).expect("b"));
+}
+
+#[test]
+fn bad_manifests_are_refused_with_the_reason() {
+    let dir = tempfile::tempdir().expect("dir");
+    let run = |text: String| {
+        let path = dir.path().join("bad.toml");
+        std::fs::write(&path, text).expect("write");
+        let o = vworld(&["build", path.to_str().expect("utf-8"), "-o", dir.path().join("x.vw").to_str().expect("utf-8")]);
+        assert_eq!(o.status.code(), Some(2));
+        stderr(&o)
+    };
+    let good = std::fs::read_to_string(manifest(dir.path(), "", "[600, 600, 101, 101]")).expect("manifest");
+    assert!(run(good.replace("egm96", "wgs84-ellipsoid")).contains("heights are EGM96"));
+    assert!(run(good.replace("[8.0, 2.0]", "[2.0, 8.0]")).contains("decreasing"));
+    assert!(run(good.replace("n00_e006_3arc_v2.dt1", "missing.dt1")).contains("missing.dt1"));
+    assert!(run(good.replace("[600, 600, 101, 101]", "[1200, 0, 101, 101]")).contains("does not fit"));
+    assert!(run(good.replace("kind = \"dted\"", "kind = \"tiff\"")).contains("not known"));
+    assert!(run(good.replace("vworld-manifest/1", "vworld-manifest/7")).contains("this vworld reads"));
+    assert!(run(good.replace("name = \"t\"", "name = \"t\"\ncolour = 3")).contains("colour"));
+    assert!(!dir.path().join("x.vw").exists(), "a failed build leaves no package");
+}
