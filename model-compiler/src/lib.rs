@@ -10,6 +10,7 @@
 #![deny(missing_docs)]
 
 pub mod build;
+pub mod gltf_export;
 pub mod ingest;
 pub mod package;
 pub mod simplify;

@@ -29,6 +29,17 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// Export one terrain level as binary glTF (for Blender or a glTF viewer).
+    Export {
+        /// The package.
+        package: PathBuf,
+        /// Output .glb file.
+        #[arg(long)]
+        gltf: PathBuf,
+        /// Level of detail (0 is the coarsest).
+        #[arg(long, default_value_t = 0)]
+        lod: usize,
+    },
     /// Report a package's version, origin, levels, sources and checksum status.
     Info {
         /// The package.
@@ -80,11 +91,20 @@ fn info(package: &PathBuf, json: bool) -> Result<()> {
     Ok(())
 }
 
+fn export(package: &PathBuf, gltf: &PathBuf, lod: usize) -> Result<()> {
+    let world = vworld::world::World::open(package)?;
+    let bytes = vworld::gltf_export::export_glb(&world, lod).map_err(anyhow::Error::msg).with_context(|| format!("cannot export {}", package.display()))?;
+    std::fs::write(gltf, &bytes).with_context(|| format!("cannot write {}", gltf.display()))?;
+    println!("level {lod} written to {} ({} triangles)", gltf.display(), world.metadata.terrain[lod].triangles);
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
         Command::Build { manifest, out, quiet } => build(manifest, out.as_ref(), *quiet),
         Command::Info { package, json } => info(package, *json),
+        Command::Export { package, gltf, lod } => export(package, gltf, *lod),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

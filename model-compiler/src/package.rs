@@ -130,7 +130,7 @@ pub fn decode(path: &Path, bytes: &[u8]) -> Result<Vec<Section>, PackageError> {
     if bytes.len() != file_len {
         return Err(corrupt(format!("{} bytes but the header says {file_len}: the file is truncated or has trailing data", bytes.len())));
     }
-    let index_end = index_offset.checked_add(count.checked_mul(INDEX_ENTRY_LEN).unwrap_or(usize::MAX)).unwrap_or(usize::MAX);
+    let index_end = index_offset.saturating_add(count.saturating_mul(INDEX_ENTRY_LEN));
     if index_end != file_len {
         return Err(corrupt("the section index does not end the file".into()));
     }

@@ -31,7 +31,7 @@ fn manifest(dir: &Path, extra: &str, crop: &str) -> PathBuf {
 
 fn build(dir: &Path, extra: &str) -> PathBuf {
     let out = dir.join("t.vw");
-    let b = vworld(&["build", manifest(dir, extra, "[600, 600, 101, 101]").to_str().expect("utf-8"), "-o", out.to_str().expect("utf-8"), "--quiet"]);
+    let b = vworld(&["build", manifest(dir, extra, "[780, 640, 101, 101]").to_str().expect("utf-8"), "-o", out.to_str().expect("utf-8"), "--quiet"]);
     assert!(b.status.success(), "{}", stderr(&b));
     out
 }
@@ -45,11 +45,11 @@ fn a_built_package_reads_back_with_its_levels_and_georeference() {
     let text = String::from_utf8_lossy(&info.stdout);
     assert!(text.contains("checksums ok") && text.contains("terrain 1   bound 2.00 m"), "{text}");
     let world = vworld::world::World::open(&out).expect("open");
-    // The crop's north-west post (tile row 600, column 600) is a vertex of every level: it
+    // The crop's north-west post (tile row 780, column 640) is a vertex of every level: it
     // must land at its own latitude and longitude within 0.1 m.
     let m = &world.metadata;
     let frame = LocalTangentFrame::new(Geodetic::from_degrees(m.origin[0], m.origin[1], m.origin[2]));
-    let post = Geodetic::from_degrees(1.0 - 600.0 / 1200.0, 6.0 + 600.0 / 1200.0, 0.0);
+    let post = Geodetic::from_degrees(1.0 - 780.0 / 1200.0, 6.0 + 640.0 / 1200.0, 0.0);
     for (level, (vertices, _)) in world.lods.iter().enumerate() {
         let c = m.terrain[level].center_ned_m;
         let nearest = vertices
@@ -97,13 +97,37 @@ fn bad_manifests_are_refused_with_the_reason() {
         assert_eq!(o.status.code(), Some(2));
         stderr(&o)
     };
-    let good = std::fs::read_to_string(manifest(dir.path(), "", "[600, 600, 101, 101]")).expect("manifest");
+    let good = std::fs::read_to_string(manifest(dir.path(), "", "[780, 640, 101, 101]")).expect("manifest");
     assert!(run(good.replace("egm96", "wgs84-ellipsoid")).contains("heights are EGM96"));
     assert!(run(good.replace("[8.0, 2.0]", "[2.0, 8.0]")).contains("decreasing"));
     assert!(run(good.replace("n00_e006_3arc_v2.dt1", "missing.dt1")).contains("missing.dt1"));
-    assert!(run(good.replace("[600, 600, 101, 101]", "[1200, 0, 101, 101]")).contains("does not fit"));
+    assert!(run(good.replace("[780, 640, 101, 101]", "[1200, 0, 101, 101]")).contains("does not fit"));
     assert!(run(good.replace("kind = \"dted\"", "kind = \"tiff\"")).contains("not known"));
     assert!(run(good.replace("vworld-manifest/1", "vworld-manifest/7")).contains("this vworld reads"));
     assert!(run(good.replace("name = \"t\"", "name = \"t\"\ncolour = 3")).contains("colour"));
     assert!(!dir.path().join("x.vw").exists(), "a failed build leaves no package");
+}
+
+// Written by hand, read back by the gltf crate's importer: the counts and the georeference
+// (east, up, south) survive.
+#[test]
+fn an_exported_level_imports_as_gltf() {
+    let dir = tempfile::tempdir().expect("dir");
+    let out = build(dir.path(), "");
+    let glb = dir.path().join("t.glb");
+    let e = vworld(&["export", out.to_str().expect("utf-8"), "--gltf", glb.to_str().expect("utf-8"), "--lod", "1"]);
+    assert!(e.status.success(), "{}", stderr(&e));
+    let world = vworld::world::World::open(&out).expect("open");
+    let (document, buffers, _) = gltf::import(&glb).expect("a valid glTF file");
+    let mesh = document.meshes().next().expect("a mesh");
+    let primitive = mesh.primitives().next().expect("a primitive");
+    let reader = primitive.reader(|b| Some(&buffers[b.index()]));
+    let positions: Vec<[f32; 3]> = reader.read_positions().expect("positions").collect();
+    let indices: Vec<u32> = reader.read_indices().expect("indices").into_u32().collect();
+    let (vertices, triangles) = &world.lods[1];
+    assert_eq!((positions.len(), indices.len()), (vertices.len(), triangles.len() * 3));
+    let last = vertices.len() - 1;
+    assert_eq!(positions[last], [vertices[last][1], -vertices[last][2], -vertices[last][0]]);
+    let bad = vworld(&["export", out.to_str().expect("utf-8"), "--gltf", glb.to_str().expect("utf-8"), "--lod", "5"]);
+    assert!(stderr(&bad).contains("level 5 does not exist"), "{}", stderr(&bad));
 }

@@ -1,0 +1,63 @@
+//! `vworld export PKG --gltf OUT.glb [--lod N]`: one terrain level as a binary glTF 2.0 file,
+//! for Blender or any glTF viewer.
+//!
+//! glTF is right-handed with Y up, so the package's local NED metres map to x = east,
+//! y = up, z = south (a proper rotation: triangles stay counter-clockwise seen from above,
+//! which is glTF's front face from there). The level's centre goes into the node's translation
+//! and the vertices stay f32 offsets, as in the package.
+
+use crate::world::World;
+
+/// Encode level `lod` of `world` as GLB bytes.
+pub fn export_glb(world: &World, lod: usize) -> Result<Vec<u8>, String> {
+    let (vertices, triangles) = world.lods.get(lod).ok_or_else(|| format!("level {lod} does not exist; the package has {} levels", world.lods.len()))?;
+    let info = &world.metadata.terrain[lod];
+    let gl = |v: &[f32; 3]| [v[1], -v[2], -v[0]];
+    let positions: Vec<[f32; 3]> = vertices.iter().map(gl).collect();
+    let (mut min, mut max) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+    for p in &positions {
+        for k in 0..3 {
+            min[k] = min[k].min(p[k]);
+            max[k] = max[k].max(p[k]);
+        }
+    }
+    let mut bin: Vec<u8> = positions.iter().flatten().flat_map(|f| f.to_le_bytes()).collect();
+    let index_offset = bin.len();
+    bin.extend(triangles.iter().flatten().flat_map(|i| i.to_le_bytes()));
+    let c = info.center_ned_m;
+    let json = serde_json::json!({
+        "asset": { "version": "2.0", "generator": concat!("vworld ", env!("CARGO_PKG_VERSION")) },
+        "scene": 0,
+        "scenes": [{ "nodes": [0] }],
+        "nodes": [{ "mesh": 0, "name": format!("{} terrain level {lod}", world.metadata.name), "translation": [c[1], -c[2], -c[0]] }],
+        "meshes": [{ "primitives": [{ "attributes": { "POSITION": 0 }, "indices": 1, "mode": 4 }] }],
+        "accessors": [
+            { "bufferView": 0, "componentType": 5126, "count": positions.len(), "type": "VEC3", "min": min, "max": max },
+            { "bufferView": 1, "componentType": 5125, "count": triangles.len() * 3, "type": "SCALAR" }
+        ],
+        "bufferViews": [
+            { "buffer": 0, "byteOffset": 0, "byteLength": index_offset, "target": 34962 },
+            { "buffer": 0, "byteOffset": index_offset, "byteLength": bin.len() - index_offset, "target": 34963 }
+        ],
+        "buffers": [{ "byteLength": bin.len() }]
+    });
+    let mut json_bytes = serde_json::to_vec(&json).map_err(|e| e.to_string())?;
+    while json_bytes.len() % 4 != 0 {
+        json_bytes.push(b' ');
+    }
+    while bin.len() % 4 != 0 {
+        bin.push(0);
+    }
+    let total = 12 + 8 + json_bytes.len() + 8 + bin.len();
+    let mut out = Vec::with_capacity(total);
+    out.extend_from_slice(b"glTF");
+    out.extend_from_slice(&2u32.to_le_bytes());
+    out.extend_from_slice(&(total as u32).to_le_bytes());
+    out.extend_from_slice(&(json_bytes.len() as u32).to_le_bytes());
+    out.extend_from_slice(b"JSON");
+    out.extend_from_slice(&json_bytes);
+    out.extend_from_slice(&(bin.len() as u32).to_le_bytes());
+    out.extend_from_slice(b"BIN\0");
+    out.extend_from_slice(&bin);
+    Ok(out)
+}
