@@ -10,7 +10,8 @@ use crate::world::World;
 
 /// Encode level `lod` of `world` as GLB bytes.
 pub fn export_glb(world: &World, lod: usize) -> Result<Vec<u8>, String> {
-    let (vertices, triangles) = world.lods.get(lod).ok_or_else(|| format!("level {lod} does not exist; the package has {} levels", world.lods.len()))?;
+    let mesh = world.lods.get(lod).ok_or_else(|| format!("level {lod} does not exist; the package has {} levels", world.lods.len()))?;
+    let (vertices, triangles) = (&mesh.vertices, &mesh.triangles);
     let info = &world.metadata.terrain[lod];
     let gl = |v: &[f32; 3]| [v[1], -v[2], -v[0]];
     let positions: Vec<[f32; 3]> = vertices.iter().map(gl).collect();

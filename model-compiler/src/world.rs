@@ -5,13 +5,23 @@ use std::path::Path;
 use crate::build::Metadata;
 use crate::package::{self, PackageError, Section};
 
+/// One level of the terrain: f32 NED offsets from the level's centre, and counter-clockwise
+/// triangles.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TerrainMesh {
+    /// Vertex positions.
+    pub vertices: Vec<[f32; 3]>,
+    /// Vertex indices.
+    pub triangles: Vec<[u32; 3]>,
+}
+
 /// A loaded world package.
 #[derive(Clone, Debug, PartialEq)]
 pub struct World {
     /// The metadata section.
     pub metadata: Metadata,
-    /// Each level's vertices (f32 NED offsets from its centre) and counter-clockwise triangles.
-    pub lods: Vec<(Vec<[f32; 3]>, Vec<[u32; 3]>)>,
+    /// Each level's mesh, coarsest first.
+    pub lods: Vec<TerrainMesh>,
 }
 
 fn section<'a>(sections: &'a [Section], name: &str) -> Option<&'a [u8]> {
@@ -42,7 +52,7 @@ impl World {
             if vertices.iter().flatten().any(|x| !x.is_finite()) {
                 return Err(corrupt(format!("level {level}: a vertex is not finite")));
             }
-            lods.push((vertices, triangles));
+            lods.push(TerrainMesh { vertices, triangles });
         }
         Ok(Self { metadata, lods })
     }

@@ -50,7 +50,8 @@ fn a_built_package_reads_back_with_its_levels_and_georeference() {
     let m = &world.metadata;
     let frame = LocalTangentFrame::new(Geodetic::from_degrees(m.origin[0], m.origin[1], m.origin[2]));
     let post = Geodetic::from_degrees(1.0 - 780.0 / 1200.0, 6.0 + 640.0 / 1200.0, 0.0);
-    for (level, (vertices, _)) in world.lods.iter().enumerate() {
+    for (level, mesh) in world.lods.iter().enumerate() {
+        let vertices = &mesh.vertices;
         let c = m.terrain[level].center_ned_m;
         let nearest = vertices
             .iter()
@@ -124,7 +125,7 @@ fn an_exported_level_imports_as_gltf() {
     let reader = primitive.reader(|b| Some(&buffers[b.index()]));
     let positions: Vec<[f32; 3]> = reader.read_positions().expect("positions").collect();
     let indices: Vec<u32> = reader.read_indices().expect("indices").into_u32().collect();
-    let (vertices, triangles) = &world.lods[1];
+    let (vertices, triangles) = (&world.lods[1].vertices, &world.lods[1].triangles);
     assert_eq!((positions.len(), indices.len()), (vertices.len(), triangles.len() * 3));
     let last = vertices.len() - 1;
     assert_eq!(positions[last], [vertices[last][1], -vertices[last][2], -vertices[last][0]]);
