@@ -2,7 +2,7 @@
 //! Parses, wires, reports; one error print with its causes; exit status 2 on error.
 
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{Context, Result};
@@ -50,7 +50,7 @@ enum Command {
     },
 }
 
-fn build(manifest: &PathBuf, out: Option<&PathBuf>, quiet: bool) -> Result<()> {
+fn build(manifest: &Path, out: Option<&PathBuf>, quiet: bool) -> Result<()> {
     let started = std::time::Instant::now();
     let (sections, report) = vworld::build::build(manifest).map_err(anyhow::Error::msg).with_context(|| format!("cannot build {}", manifest.display()))?;
     let name = sections.first().and_then(|s| serde_json::from_slice::<serde_json::Value>(&s.bytes).ok()).and_then(|m| m["name"].as_str().map(String::from)).unwrap_or_else(|| "world".into());
@@ -67,7 +67,7 @@ fn build(manifest: &PathBuf, out: Option<&PathBuf>, quiet: bool) -> Result<()> {
     Ok(())
 }
 
-fn info(package: &PathBuf, json: bool) -> Result<()> {
+fn info(package: &Path, json: bool) -> Result<()> {
     let world = vworld::world::World::open(package)?;
     let m = &world.metadata;
     let mut stdout = std::io::stdout().lock();
@@ -91,7 +91,7 @@ fn info(package: &PathBuf, json: bool) -> Result<()> {
     Ok(())
 }
 
-fn export(package: &PathBuf, gltf: &PathBuf, lod: usize) -> Result<()> {
+fn export(package: &Path, gltf: &Path, lod: usize) -> Result<()> {
     let world = vworld::world::World::open(package)?;
     let bytes = vworld::gltf_export::export_glb(&world, lod).map_err(anyhow::Error::msg).with_context(|| format!("cannot export {}", package.display()))?;
     std::fs::write(gltf, &bytes).with_context(|| format!("cannot write {}", gltf.display()))?;
