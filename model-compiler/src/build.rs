@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use vanspr_geodesy::{Geodetic, LocalTangentFrame};
 
-use crate::ingest::{read_dted, read_hgt, GeoidGrid, Heightfield, VerticalDatum};
+use crate::ingest::{read_dted, read_geotiff_elevation, read_hgt, GeoidGrid, Heightfield, VerticalDatum};
 use crate::package::Section;
 use crate::simplify::simplify;
 
@@ -47,9 +47,9 @@ pub struct Origin {
 pub struct ElevationSource {
     /// File, relative to the manifest.
     pub path: PathBuf,
-    /// `dted` or `hgt`.
+    /// `dted`, `hgt` or `geotiff` (any raster GDAL reads, in any CRS PROJ knows).
     pub kind: String,
-    /// `egm96` (DTED and SRTM always are) or `wgs84-ellipsoid`.
+    /// `egm96` (DTED and SRTM always are) or `wgs84-ellipsoid`; a GeoTIFF's must be stated.
     pub vertical_datum: String,
     /// Posts to keep: first row, first column, rows, columns.
     pub crop: Option<[usize; 4]>,
@@ -156,15 +156,21 @@ fn checked_manifest(text: &str) -> Result<Manifest, String> {
 
 fn read_elevation(manifest_dir: &Path, source: &ElevationSource) -> Result<(Heightfield, u32), String> {
     let path = manifest_dir.join(&source.path);
+    let datum = match source.vertical_datum.as_str() {
+        "egm96" => VerticalDatum::Egm96,
+        "wgs84-ellipsoid" => VerticalDatum::Wgs84Ellipsoid,
+        other => return Err(format!("{}: vertical_datum {other:?} is not known; use \"egm96\" or \"wgs84-ellipsoid\"", path.display())),
+    };
     let field = match source.kind.as_str() {
+        "dted" | "hgt" if datum != VerticalDatum::Egm96 => {
+            return Err(format!("{}: {} heights are EGM96, but vertical_datum says {:?}", path.display(), source.kind, source.vertical_datum))
+        }
         "dted" => read_dted(&path),
         "hgt" => read_hgt(&path),
-        other => return Err(format!("elevation kind {other:?} is not known; use \"dted\" or \"hgt\"")),
+        "geotiff" => read_geotiff_elevation(&path, datum),
+        other => return Err(format!("elevation kind {other:?} is not known; use \"dted\", \"hgt\" or \"geotiff\"")),
     }
     .map_err(|e| e.to_string())?;
-    if source.vertical_datum != "egm96" {
-        return Err(format!("{}: {} heights are EGM96, but vertical_datum says {:?}", path.display(), source.kind, source.vertical_datum));
-    }
     let crc = crc32fast::hash(&std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?);
     let field = match source.crop {
         Some([r, c, rows, cols]) => field.crop(r, c, rows, cols).ok_or_else(|| format!("{}: crop {:?} does not fit the {}x{} grid", path.display(), [r, c, rows, cols], field.height, field.width))?,

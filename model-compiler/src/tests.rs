@@ -12,7 +12,7 @@ fn shared(path: &str) -> PathBuf {
 
 fn synthetic(width: usize, height: usize, f: impl Fn(f64, f64) -> f64) -> Heightfield {
     let heights_m = (0..height).flat_map(|r| (0..width).map(move |c| (r, c))).map(|(r, c)| f(c as f64, r as f64) as f32).collect();
-    Heightfield { width, height, heights_m, north_lat_deg: 1.0, west_lon_deg: 0.0, lat_spacing_deg: 1e-3, lon_spacing_deg: 1e-3, datum: VerticalDatum::Wgs84Ellipsoid, voids_filled: 0 }
+    Heightfield { width, height, heights_m, north_lat_deg: 1.0, west_lon_deg: 0.0, lat_spacing_deg: 1e-3, lon_spacing_deg: 1e-3, datum: VerticalDatum::Wgs84Ellipsoid, voids_filled: 0, positions_deg: None }
 }
 
 #[test]
@@ -108,4 +108,58 @@ fn egm96_heights_become_ellipsoidal_through_the_geoid() {
     let again = converted.clone();
     converted.to_ellipsoidal(&geoid);
     assert_eq!(converted, again, "converting twice does nothing");
+}
+
+// The Napa lidar DSM is NAD83 / UTM 10N (EPSG:26910) at 1 m. A post is its pixel's centre;
+// PROJ's own command line (cs2cs, from proj-bin) places that centre independently.
+#[test]
+fn a_utm_geotiff_post_lands_where_proj_puts_it() {
+    let path = shared("napa-naip-lidar-1m/dsm_min.tif");
+    let field = crate::ingest::read_geotiff_elevation(&path, VerticalDatum::Wgs84Ellipsoid).expect("geotiff");
+    assert_eq!((field.width, field.height), (184, 211));
+    // Pixel (row 10, col 20): corner E 560312 + 20, N 4238669 - 10, centre half a metre in.
+    let (e, n) = (560_312.0 + 20.5, 4_238_669.0 - 10.5);
+    let out = std::process::Command::new("cs2cs")
+        .args(["-f", "%.9f", "EPSG:26910", "EPSG:4326"])
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .and_then(|mut child| {
+            use std::io::Write;
+            child.stdin.take().expect("stdin").write_all(format!("{e} {n}\n").as_bytes())?;
+            child.wait_with_output()
+        })
+        .expect("cs2cs (proj-bin) runs");
+    let text = String::from_utf8_lossy(&out.stdout);
+    let fields: Vec<f64> = text.split_whitespace().take(2).map(|v| v.parse().expect("number")).collect();
+    let (lat_proj, lon_proj) = (fields[0], fields[1]);
+    let (lat, lon) = field.post_position_deg(10, 20);
+    let frame = vanspr_geodesy::LocalTangentFrame::new(vanspr_geodesy::Geodetic::from_degrees(lat_proj, lon_proj, 0.0));
+    let miss = frame.ned_of(&vanspr_geodesy::Geodetic::from_degrees(lat, lon, 0.0)).xy().norm();
+    assert!(miss < 0.1, "{miss} m from PROJ's position ({lat}, {lon}) vs ({lat_proj}, {lon_proj})");
+    assert!((12.0..32.0).contains(&field.at(10, 20)), "the DSM's documented range 12.1-31.5 m");
+}
+
+#[test]
+fn an_unreadable_or_ungeoreferenced_raster_is_refused() {
+    let dir = std::env::temp_dir().join(format!("vworld-raster-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    let corrupt = dir.join("corrupt.tif");
+    let mut bytes = std::fs::read(shared("napa-naip-lidar-1m/dsm_min.tif")).expect("tif");
+    bytes.truncate(600);
+    std::fs::write(&corrupt, &bytes).expect("write");
+    let err = crate::ingest::read_geotiff_elevation(&corrupt, VerticalDatum::Wgs84Ellipsoid).expect_err("corrupt").to_string();
+    assert!(err.contains("corrupt.tif"), "{err}");
+    let plain = dir.join("plain.png");
+    let status = std::process::Command::new("gdal_translate")
+        .args(["-q", "-of", "PNG", "-ot", "Byte", "-scale", "-co", "WORLDFILE=NO"])
+        .arg(shared("napa-naip-lidar-1m/dsm_min.tif"))
+        .arg(&plain)
+        .status()
+        .expect("gdal_translate (gdal-bin) runs");
+    assert!(status.success());
+    let _ = std::fs::remove_file(dir.join("plain.png.aux.xml"));
+    let err = crate::ingest::read_geotiff_elevation(&plain, VerticalDatum::Wgs84Ellipsoid).expect_err("no georeference").to_string();
+    assert!(err.contains("georeference") || err.contains("coordinate reference"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
 }

@@ -85,6 +85,7 @@ pub fn read_dted(path: &Path) -> Result<Heightfield, IngestError> {
         lon_spacing_deg: lon_interval,
         datum: VerticalDatum::Egm96,
         voids_filled,
+        positions_deg: None,
     })
 }
 

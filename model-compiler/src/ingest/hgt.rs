@@ -32,7 +32,7 @@ pub fn read_hgt(path: &Path) -> Result<Heightfield, IngestError> {
     let posts: Vec<Option<f32>> = bytes.chunks_exact(2).map(|b| i16::from_be_bytes([b[0], b[1]])).map(|h| (h != -32768).then_some(h as f32)).collect();
     let (heights_m, voids_filled) = fill_voids(side, side, posts).ok_or_else(|| IngestError::format(path, "every post is a void"))?;
     let spacing = 1.0 / (side - 1) as f64;
-    Ok(Heightfield { width: side, height: side, heights_m, north_lat_deg: south + 1.0, west_lon_deg: west, lat_spacing_deg: spacing, lon_spacing_deg: spacing, datum: VerticalDatum::Egm96, voids_filled })
+    Ok(Heightfield { width: side, height: side, heights_m, north_lat_deg: south + 1.0, west_lon_deg: west, lat_spacing_deg: spacing, lon_spacing_deg: spacing, datum: VerticalDatum::Egm96, voids_filled, positions_deg: None })
 }
 
 #[cfg(test)]

@@ -3,12 +3,14 @@
 mod dted;
 mod geoid;
 mod hgt;
+mod raster;
 
 use std::path::{Path, PathBuf};
 
 pub use dted::read_dted;
 pub use geoid::GeoidGrid;
 pub use hgt::read_hgt;
+pub use raster::read_geotiff_elevation;
 
 /// The vertical datum an input's heights are given in.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -47,6 +49,9 @@ pub struct Heightfield {
     pub datum: VerticalDatum,
     /// How many posts were voids, filled by interpolation.
     pub voids_filled: usize,
+    /// Latitude and longitude of every post, degrees, row-major, when the grid is not regular
+    /// in latitude and longitude (a projected CRS); the spacing fields are then unused.
+    pub positions_deg: Option<Vec<[f64; 2]>>,
 }
 
 impl Heightfield {
@@ -57,7 +62,13 @@ impl Heightfield {
 
     /// Latitude and longitude of post (row, col), degrees.
     pub fn post_position_deg(&self, row: usize, col: usize) -> (f64, f64) {
-        (self.north_lat_deg - row as f64 * self.lat_spacing_deg, self.west_lon_deg + col as f64 * self.lon_spacing_deg)
+        match &self.positions_deg {
+            Some(p) => {
+                let [lat, lon] = p[row * self.width + col];
+                (lat, lon)
+            }
+            None => (self.north_lat_deg - row as f64 * self.lat_spacing_deg, self.west_lon_deg + col as f64 * self.lon_spacing_deg),
+        }
     }
 
     /// Convert EGM96 heights to WGS-84 ellipsoidal ones, h = H + N, with `geoid`'s N at each
@@ -80,11 +91,14 @@ impl Heightfield {
         if row0 + rows > self.height || col0 + cols > self.width || rows < 2 || cols < 2 {
             return None;
         }
-        let heights_m = (row0..row0 + rows).flat_map(|r| (col0..col0 + cols).map(move |c| (r, c))).map(|(r, c)| self.at(r, c)).collect();
+        let posts: Vec<(usize, usize)> = (row0..row0 + rows).flat_map(|r| (col0..col0 + cols).map(move |c| (r, c))).collect();
+        let heights_m = posts.iter().map(|(r, c)| self.at(*r, *c)).collect();
+        let positions_deg = self.positions_deg.as_ref().map(|p| posts.iter().map(|(r, c)| p[r * self.width + c]).collect());
         Some(Heightfield {
             width: cols,
             height: rows,
             heights_m,
+            positions_deg,
             north_lat_deg: self.north_lat_deg - row0 as f64 * self.lat_spacing_deg,
             west_lon_deg: self.west_lon_deg + col0 as f64 * self.lon_spacing_deg,
             ..self.clone()
