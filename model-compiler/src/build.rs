@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use vanspr_geodesy::{Geodetic, LocalTangentFrame};
 
-use crate::ingest::{read_dted, read_geotiff_elevation, read_hgt, GeoidGrid, Heightfield, VerticalDatum};
+use crate::ingest::{read_dted, read_geotiff_elevation, read_hgt, resample_imagery, GeoidGrid, Heightfield, VerticalDatum};
 use crate::package::Section;
 use crate::simplify::simplify;
 
@@ -25,6 +25,9 @@ pub struct Manifest {
     pub origin: Option<Origin>,
     /// Elevation sources (version 1 takes one).
     pub elevation: Vec<ElevationSource>,
+    /// Orthoimagery (version 1 takes at most one).
+    #[serde(default)]
+    pub imagery: Vec<ImagerySource>,
     /// Terrain meshing.
     pub terrain: TerrainOptions,
 }
@@ -57,6 +60,22 @@ pub struct ElevationSource {
     pub le90_m: Option<f64>,
     /// Horizontal accuracy, 90 % circular error, metres (default per kind).
     pub ce90_m: Option<f64>,
+}
+
+/// One orthoimage.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ImagerySource {
+    /// File (any raster GDAL reads, georeferenced, north-up), relative to the manifest.
+    pub path: PathBuf,
+    /// Texel size of the finest level, metres.
+    pub gsd_m: f64,
+    /// Horizontal accuracy, 90 % circular error, metres (default 5 m, NAIP's specification).
+    pub ce90_m: Option<f64>,
+    /// Acquisition date, as the provider states it.
+    pub acquired: Option<String>,
+    /// Sun elevation at acquisition, degrees, where known.
+    pub sun_elevation_deg: Option<f64>,
 }
 
 /// Terrain meshing options.
@@ -97,8 +116,26 @@ pub struct Metadata {
     pub sources: Vec<SourceInfo>,
     /// The geoid grid used, when any (file name and CRC-32).
     pub geoid: Option<(String, u32)>,
+    /// The imagery pyramid, when the world has imagery.
+    #[serde(default)]
+    pub imagery: Option<ImageryInfo>,
     /// The manifest, verbatim.
     pub manifest: String,
+}
+
+/// The imagery pyramid's georeference and source.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ImageryInfo {
+    /// Local north of the finest level's top edge, metres.
+    pub north_m: f64,
+    /// Local east of its left edge, metres.
+    pub west_m: f64,
+    /// Levels, finest first: (width, height, texel size m, covered fraction).
+    pub levels: Vec<(usize, usize, f64, f64)>,
+    /// The source as the manifest gives it, with the file's CRC-32.
+    pub source: ImagerySource,
+    /// CRC-32 of the image file.
+    pub crc32: u32,
 }
 
 /// One level of detail.
@@ -143,6 +180,12 @@ fn checked_manifest(text: &str) -> Result<Manifest, String> {
     let m: Manifest = toml::from_str(text).map_err(|e| e.to_string())?;
     if m.format != MANIFEST_FORMAT {
         return Err(format!("format is {:?}; this vworld reads {MANIFEST_FORMAT:?}", m.format));
+    }
+    if m.imagery.len() > 1 {
+        return Err(format!("{} [[imagery]] sources; manifest version 1 takes at most one", m.imagery.len()));
+    }
+    if m.imagery.iter().any(|i| !(i.gsd_m.is_finite() && i.gsd_m > 0.0)) {
+        return Err("imagery gsd_m must be positive".into());
     }
     if m.elevation.len() != 1 {
         return Err(format!("{} [[elevation]] sources; manifest version 1 takes exactly one (mosaics come with imagery)", m.elevation.len()));
@@ -232,6 +275,22 @@ pub fn build(manifest_path: &Path) -> Result<(Vec<Section>, BuildReport), String
         report.triangles.push(tin.triangles.len());
         report.max_error_m.push(tin.max_error_m);
     }
+    let imagery = match manifest.imagery.first() {
+        Some(source) => {
+            let path = dir.join(&source.path);
+            let levels = resample_imagery(&path, &frame, lods[0].extent_ne_m, source.gsd_m).map_err(|e| e.to_string())?;
+            let crc = crc32fast::hash(&std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?);
+            let mut info = ImageryInfo { north_m: lods[0].extent_ne_m[2], west_m: lods[0].extent_ne_m[1], levels: vec![], source: source.clone(), crc32: crc };
+            for (k, level) in levels.into_iter().enumerate() {
+                let covered = level.coverage.iter().filter(|c| **c == 255).count() as f64 / level.coverage.len() as f64;
+                info.levels.push((level.width, level.height, level.gsd_m, covered));
+                sections.push(Section { name: format!("imagery/{k}/gray"), bytes: level.gray });
+                sections.push(Section { name: format!("imagery/{k}/coverage"), bytes: level.coverage });
+            }
+            Some(info)
+        }
+        None => None,
+    };
     let metadata = Metadata {
         format_version: crate::package::FORMAT_VERSION,
         name: manifest.name.clone(),
@@ -248,6 +307,7 @@ pub fn build(manifest_path: &Path) -> Result<(Vec<Section>, BuildReport), String
             ce90_m: source.ce90_m.unwrap_or(SRTM_CE90_M),
         }],
         geoid,
+        imagery,
         manifest: text,
     };
     let json = serde_json::to_vec_pretty(&metadata).map_err(|e| e.to_string())?;

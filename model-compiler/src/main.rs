@@ -85,6 +85,10 @@ fn info(package: &Path, json: bool) -> Result<()> {
     for s in &m.sources {
         writeln!(stdout, "  source      {} ({}, {} heights, {}x{} posts, {} voids filled, LE90 {} m, CE90 {} m, crc32 {:08x})", s.path, s.kind, s.vertical_datum, s.posts[0], s.posts[1], s.voids_filled, s.le90_m, s.ce90_m, s.crc32)?;
     }
+    if let Some(i) = &m.imagery {
+        let levels: Vec<String> = i.levels.iter().map(|(w, h, gsd, covered)| format!("{w}x{h} at {gsd} m ({:.0} % covered)", covered * 100.0)).collect();
+        writeln!(stdout, "  imagery     {} (CE90 {} m{}): {}", i.source.path.display(), i.source.ce90_m.unwrap_or(5.0), i.source.acquired.as_ref().map(|a| format!(", acquired {a}")).unwrap_or_default(), levels.join(", "))?;
+    }
     if let Some((grid, crc)) = &m.geoid {
         writeln!(stdout, "  geoid       {grid} (crc32 {crc:08x}); heights converted to the ellipsoid")?;
     }

@@ -22,6 +22,8 @@ pub struct World {
     pub metadata: Metadata,
     /// Each level's mesh, coarsest first.
     pub lods: Vec<TerrainMesh>,
+    /// Each imagery level's luma and coverage, finest first.
+    pub imagery: Vec<(Vec<u8>, Vec<u8>)>,
 }
 
 fn section<'a>(sections: &'a [Section], name: &str) -> Option<&'a [u8]> {
@@ -54,6 +56,15 @@ impl World {
             }
             lods.push(TerrainMesh { vertices, triangles });
         }
-        Ok(Self { metadata, lods })
+        let mut imagery = Vec::new();
+        for (k, (w, h, _, _)) in metadata.imagery.iter().flat_map(|i| i.levels.iter()).enumerate() {
+            let gray = section(&sections, &format!("imagery/{k}/gray")).ok_or_else(|| corrupt(format!("imagery level {k} has no gray section")))?;
+            let coverage = section(&sections, &format!("imagery/{k}/coverage")).ok_or_else(|| corrupt(format!("imagery level {k} has no coverage section")))?;
+            if gray.len() != w * h || coverage.len() != w * h {
+                return Err(corrupt(format!("imagery level {k}: {} and {} bytes for {w}x{h} texels", gray.len(), coverage.len())));
+            }
+            imagery.push((gray.to_vec(), coverage.to_vec()));
+        }
+        Ok(Self { metadata, lods, imagery })
     }
 }

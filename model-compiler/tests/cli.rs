@@ -132,3 +132,40 @@ fn an_exported_level_imports_as_gltf() {
     let bad = vworld(&["export", out.to_str().expect("utf-8"), "--gltf", glb.to_str().expect("utf-8"), "--lod", "5"]);
     assert!(stderr(&bad).contains("level 5 does not exist"), "{}", stderr(&bad));
 }
+
+// The Napa block: DSM and NAIP on one UTM grid. The imagery's coverage must match the share of
+// valid NAIP pixels (71.4 %, from GDAL's own statistics) and its mean luma the source's.
+#[test]
+fn imagery_is_resampled_with_its_coverage_and_brightness() {
+    let dir = tempfile::tempdir().expect("dir");
+    let out = dir.path().join("napa.vw");
+    let b = vworld(&["build", repo("worlds/napa/block.toml").to_str().expect("utf-8"), "-o", out.to_str().expect("utf-8"), "--quiet"]);
+    assert!(b.status.success(), "{}", stderr(&b));
+    let world = vworld::world::World::open(&out).expect("open");
+    let info = world.metadata.imagery.as_ref().expect("imagery");
+    let (_, _, gsd, covered) = info.levels[0];
+    assert_eq!(gsd, 1.0);
+    assert!((covered - 0.714).abs() < 0.03, "covered {covered}");
+    let (gray, coverage) = &world.imagery[0];
+    let ours: Vec<f64> = gray.iter().zip(coverage).filter(|(_, c)| **c == 255).map(|(g, _)| *g as f64).collect();
+    let ours_mean = ours.iter().sum::<f64>() / ours.len() as f64;
+    let ds = gdal::Dataset::open(repo("tiles/napa-naip-lidar-1m/naip.tif")).expect("naip");
+    let band = |b: usize| ds.rasterband(b).and_then(|r| r.read_band_as::<f64>()).expect("band").into_shape_and_vec().1;
+    let (r, g, bl) = (band(1), band(2), band(3));
+    let source: Vec<f64> = (0..r.len()).filter(|i| r[*i] != 256.0).map(|i| 0.299 * r[i] + 0.587 * g[i] + 0.114 * bl[i]).collect();
+    let source_mean = source.iter().sum::<f64>() / source.len() as f64;
+    assert!((ours_mean - source_mean).abs() < 0.02 * source_mean, "mean luma {ours_mean} vs source {source_mean}");
+    assert!(world.imagery.windows(2).all(|w| w[1].0.len() * 4 <= w[0].0.len()), "each level a quarter of the last");
+}
+
+#[test]
+fn imagery_that_misses_the_terrain_is_refused() {
+    let dir = tempfile::tempdir().expect("dir");
+    let naip = repo("tiles/napa-naip-lidar-1m/naip.tif");
+    let m = manifest(dir.path(), "", "[780, 640, 101, 101]");
+    let text = std::fs::read_to_string(&m).expect("manifest").replace("[terrain]", &format!("[[imagery]]\npath = {:?}\ngsd_m = 100.0\n[terrain]", naip.display().to_string()));
+    std::fs::write(&m, text).expect("write");
+    let o = vworld(&["build", m.to_str().expect("utf-8"), "-o", dir.path().join("x.vw").to_str().expect("utf-8")]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("does not overlap the terrain"), "{}", stderr(&o));
+}

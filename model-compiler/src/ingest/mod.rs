@@ -3,6 +3,7 @@
 mod dted;
 mod geoid;
 mod hgt;
+mod imagery;
 mod raster;
 
 use std::path::{Path, PathBuf};
@@ -10,6 +11,7 @@ use std::path::{Path, PathBuf};
 pub use dted::read_dted;
 pub use geoid::GeoidGrid;
 pub use hgt::read_hgt;
+pub use imagery::{resample_imagery, ImageLevel, MAX_TEXELS_PER_SIDE};
 pub use raster::read_geotiff_elevation;
 
 /// The vertical datum an input's heights are given in.
