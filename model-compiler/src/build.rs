@@ -222,14 +222,17 @@ fn read_elevation(manifest_dir: &Path, source: &ElevationSource) -> Result<(Heig
     Ok((field, crc))
 }
 
-/// Compile the manifest at `manifest_path` into package sections.
-pub fn build(manifest_path: &Path) -> Result<(Vec<Section>, BuildReport), String> {
+/// Compile the manifest at `manifest_path` into package sections, telling `on_step` what
+/// each long step is as it starts.
+pub fn build(manifest_path: &Path, on_step: &mut dyn FnMut(&str)) -> Result<(Vec<Section>, BuildReport), String> {
     let text = std::fs::read_to_string(manifest_path).map_err(|e| format!("{}: {e}", manifest_path.display()))?;
     let manifest = checked_manifest(&text).map_err(|e| format!("{}: {e}", manifest_path.display()))?;
     let dir = manifest_path.parent().unwrap_or(Path::new("."));
     let source = &manifest.elevation[0];
+    on_step(&format!("reading {}", source.path.display()));
     let (mut field, crc) = read_elevation(dir, source)?;
     let geoid = if field.datum == VerticalDatum::Egm96 {
+        on_step("converting EGM96 heights to the ellipsoid");
         let grid = GeoidGrid::egm96().map_err(|e| e.to_string())?;
         field.to_ellipsoidal(&grid);
         let name = grid.path().file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
@@ -247,6 +250,7 @@ pub fn build(manifest_path: &Path) -> Result<(Vec<Section>, BuildReport), String
     let mut lods = Vec::new();
     let mut report = BuildReport { triangles: vec![], max_error_m: vec![], voids_filled: field.voids_filled };
     for (level, bound) in manifest.terrain.lod_max_error_m.iter().enumerate() {
+        on_step(&format!("meshing terrain level {level} to {bound} m"));
         let tin = simplify(&field, *bound);
         let ned: Vec<[f64; 3]> = tin
             .vertices
@@ -277,6 +281,7 @@ pub fn build(manifest_path: &Path) -> Result<(Vec<Section>, BuildReport), String
     }
     let imagery = match manifest.imagery.first() {
         Some(source) => {
+            on_step(&format!("resampling {} to {} m", source.path.display(), source.gsd_m));
             let path = dir.join(&source.path);
             let levels = resample_imagery(&path, &frame, lods[0].extent_ne_m, source.gsd_m).map_err(|e| e.to_string())?;
             let crc = crc32fast::hash(&std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?);

@@ -52,7 +52,12 @@ enum Command {
 
 fn build(manifest: &Path, out: Option<&PathBuf>, quiet: bool) -> Result<()> {
     let started = std::time::Instant::now();
-    let (sections, report) = vworld::build::build(manifest).map_err(anyhow::Error::msg).with_context(|| format!("cannot build {}", manifest.display()))?;
+    // A spinner on stderr, drawn only on a terminal and never with --quiet.
+    let spinner = if quiet { indicatif::ProgressBar::hidden() } else { indicatif::ProgressBar::new_spinner() };
+    spinner.enable_steady_tick(std::time::Duration::from_millis(120));
+    let result = vworld::build::build(manifest, &mut |step| spinner.set_message(step.to_string()));
+    spinner.finish_and_clear();
+    let (sections, report) = result.map_err(anyhow::Error::msg).with_context(|| format!("cannot build {}", manifest.display()))?;
     let name = sections.first().and_then(|s| serde_json::from_slice::<serde_json::Value>(&s.bytes).ok()).and_then(|m| m["name"].as_str().map(String::from)).unwrap_or_else(|| "world".into());
     let out = out.cloned().unwrap_or_else(|| PathBuf::from("build").join(format!("{name}.vw")));
     vworld::package::write(&out, &sections)?;

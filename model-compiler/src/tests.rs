@@ -6,6 +6,13 @@ use std::path::PathBuf;
 use crate::ingest::{read_dted, read_hgt, GeoidGrid, Heightfield, VerticalDatum};
 use crate::simplify::{simplify, verify_at_every_post as verify};
 
+/// The project's copies of real data (`tiles/`, with provenance).
+fn tiles(path: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tiles").join(path)
+}
+
+/// Shared data that the project does not ship (the `.hgt` twin of the DTED tile); present
+/// beside the checkout for developers and CI.
 fn shared(path: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data").join(path)
 }
@@ -46,7 +53,7 @@ fn the_mesh_is_the_same_on_every_run() {
 
 #[test]
 fn dted_and_hgt_readers_agree_on_the_real_tile() {
-    let dted = read_dted(&shared("dted1-n00e006/n00_e006_3arc_v2.dt1")).expect("dted");
+    let dted = read_dted(&tiles("dted1-n00e006/n00_e006_3arc_v2.dt1")).expect("dted");
     let hgt = read_hgt(&shared("dted1-n00e006/N00E006.hgt")).expect("hgt");
     assert_eq!((dted.width, dted.height), (1201, 1201));
     assert_eq!(dted.heights_m, hgt.heights_m, "the same SRTM data in two formats");
@@ -59,7 +66,7 @@ fn dted_and_hgt_readers_agree_on_the_real_tile() {
 
 #[test]
 fn the_real_dted_crop_is_within_its_bound_at_every_post() {
-    let tile = read_dted(&shared("dted1-n00e006/n00_e006_3arc_v2.dt1")).expect("dted");
+    let tile = read_dted(&tiles("dted1-n00e006/n00_e006_3arc_v2.dt1")).expect("dted");
     let crop = tile.crop(176, 176, 1025, 1025).expect("crop");
     let tin = simplify(&crop, 4.0);
     let (worst, covered) = verify(&crop, &tin);
@@ -70,7 +77,7 @@ fn the_real_dted_crop_is_within_its_bound_at_every_post() {
 fn damaged_files_are_refused_with_the_reason() {
     let dir = std::env::temp_dir().join(format!("vworld-ingest-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("dir");
-    let original = std::fs::read(shared("dted1-n00e006/n00_e006_3arc_v2.dt1")).expect("dted");
+    let original = std::fs::read(tiles("dted1-n00e006/n00_e006_3arc_v2.dt1")).expect("dted");
     let truncated = dir.join("truncated.dt1");
     std::fs::write(&truncated, &original[..original.len() - 100]).expect("write");
     assert!(read_dted(&truncated).expect_err("truncated").to_string().contains("truncated"));
@@ -95,7 +102,7 @@ fn damaged_files_are_refused_with_the_reason() {
 #[test]
 fn egm96_heights_become_ellipsoidal_through_the_geoid() {
     let geoid = GeoidGrid::egm96().expect("proj-data");
-    let tile = read_dted(&shared("dted1-n00e006/n00_e006_3arc_v2.dt1")).expect("dted");
+    let tile = read_dted(&tiles("dted1-n00e006/n00_e006_3arc_v2.dt1")).expect("dted");
     let mut converted = tile.crop(600, 600, 3, 3).expect("crop");
     let original = converted.clone();
     converted.to_ellipsoidal(&geoid);
@@ -114,7 +121,7 @@ fn egm96_heights_become_ellipsoidal_through_the_geoid() {
 // PROJ's own command line (cs2cs, from proj-bin) places that centre independently.
 #[test]
 fn a_utm_geotiff_post_lands_where_proj_puts_it() {
-    let path = shared("napa-naip-lidar-1m/dsm_min.tif");
+    let path = tiles("napa-naip-lidar-1m/dsm_min.tif");
     let field = crate::ingest::read_geotiff_elevation(&path, VerticalDatum::Wgs84Ellipsoid).expect("geotiff");
     assert_eq!((field.width, field.height), (184, 211));
     // Pixel (row 10, col 20): corner E 560312 + 20, N 4238669 - 10, centre half a metre in.
@@ -145,7 +152,7 @@ fn an_unreadable_or_ungeoreferenced_raster_is_refused() {
     let dir = std::env::temp_dir().join(format!("vworld-raster-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("dir");
     let corrupt = dir.join("corrupt.tif");
-    let mut bytes = std::fs::read(shared("napa-naip-lidar-1m/dsm_min.tif")).expect("tif");
+    let mut bytes = std::fs::read(tiles("napa-naip-lidar-1m/dsm_min.tif")).expect("tif");
     bytes.truncate(600);
     std::fs::write(&corrupt, &bytes).expect("write");
     let err = crate::ingest::read_geotiff_elevation(&corrupt, VerticalDatum::Wgs84Ellipsoid).expect_err("corrupt").to_string();
@@ -153,7 +160,7 @@ fn an_unreadable_or_ungeoreferenced_raster_is_refused() {
     let plain = dir.join("plain.png");
     let status = std::process::Command::new("gdal_translate")
         .args(["-q", "-of", "PNG", "-ot", "Byte", "-scale", "-co", "WORLDFILE=NO"])
-        .arg(shared("napa-naip-lidar-1m/dsm_min.tif"))
+        .arg(tiles("napa-naip-lidar-1m/dsm_min.tif"))
         .arg(&plain)
         .status()
         .expect("gdal_translate (gdal-bin) runs");

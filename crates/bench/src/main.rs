@@ -113,7 +113,7 @@ fn tight_update_costs() -> serde_json::Value {
 /// three bounds, with the error verified at every post. Reference (issue 4, pydelatin/hmm on
 /// this machine): 126,694 / 175,260 / 184,410 triangles in about 140-170 ms.
 fn meshing() -> serde_json::Value {
-    let path = std::path::Path::new("../shared/data/dted1-n00e006/n00_e006_3arc_v2.dt1");
+    let path = std::path::Path::new("tiles/dted1-n00e006/n00_e006_3arc_v2.dt1");
     let tile = match vworld::ingest::read_dted(path) {
         Ok(t) => t,
         Err(e) => {

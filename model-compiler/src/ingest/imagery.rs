@@ -134,7 +134,7 @@ mod tests {
         let level = ImageLevel { width: 2, height: 2, gsd_m: 1.0, gray: vec![10, 20, 30, 41], coverage: vec![255, 255, 255, 0] };
         let coarse = downsample(&level);
         assert_eq!((coarse.width, coarse.height, coarse.gsd_m), (1, 1, 2.0));
-        assert_eq!(coarse.gray, vec![26]);
+        assert_eq!(coarse.gray, vec![25], "(10 + 20 + 30 + 41) / 4 = 25.25");
         assert_eq!(coarse.coverage, vec![0]);
     }
 }
