@@ -110,7 +110,7 @@ pub struct Metadata {
     pub name: String,
     /// Origin of the local frame.
     pub origin: [f64; 3],
-    /// Terrain levels of detail, coarsest first.
+    /// Terrain tiles, level by level (coarsest first), row-major within a level.
     pub terrain: Vec<LodInfo>,
     /// Sources with their accuracy and checksums.
     pub sources: Vec<SourceInfo>,
@@ -138,11 +138,19 @@ pub struct ImageryInfo {
     pub crc32: u32,
 }
 
-/// One level of detail.
+/// One terrain tile of one level of detail.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct LodInfo {
-    /// The stated bound, metres.
+    /// Level of detail, 0 the coarsest.
+    pub level: usize,
+    /// Tile column (east) and row (south) within the level.
+    pub tile: [usize; 2],
+    /// The stated bound, metres: the tile's geometric error for screen-space LOD selection.
     pub max_error_m: f64,
+    /// Depth of the skirts hung below the tile's border, metres (twice the bound).
+    pub skirt_depth_m: f64,
+    /// Of the triangles, how many are skirt (the rest are surface).
+    pub skirt_triangles: usize,
     /// The largest error measured at any post, metres.
     pub measured_error_m: f64,
     /// Vertex count.
@@ -251,41 +259,70 @@ pub fn build(manifest_path: &Path, on_step: &mut dyn FnMut(&str)) -> Result<(Vec
     let mut report = BuildReport { triangles: vec![], max_error_m: vec![], voids_filled: field.voids_filled };
     for (level, bound) in manifest.terrain.lod_max_error_m.iter().enumerate() {
         on_step(&format!("meshing terrain level {level} to {bound} m"));
-        let tin = simplify(&field, *bound);
-        let ned: Vec<[f64; 3]> = tin
-            .vertices
-            .iter()
-            .map(|v| {
-                let (lat, lon) = field.post_position_deg(v[1] as usize, v[0] as usize);
-                let p = frame.ned_of(&Geodetic::from_degrees(lat, lon, v[2]));
-                [p.x, p.y, p.z]
-            })
-            .collect();
-        let n = ned.len() as f64;
-        let center = [0, 1, 2].map(|k| (ned.iter().map(|p| p[k]).sum::<f64>() / n).round());
-        let extent = [
-            ned.iter().map(|p| p[0]).fold(f64::INFINITY, f64::min),
-            ned.iter().map(|p| p[1]).fold(f64::INFINITY, f64::min),
-            ned.iter().map(|p| p[0]).fold(f64::NEG_INFINITY, f64::max),
-            ned.iter().map(|p| p[1]).fold(f64::NEG_INFINITY, f64::max),
-        ];
-        let vertices: Vec<u8> = ned.iter().flat_map(|p| (0..3).map(move |k| (p[k] - center[k]) as f32)).flat_map(f32::to_le_bytes).collect();
-        // Grid rows run south, so (column, row) counter-clockwise is clockwise from above:
-        // swap two corners to make triangles counter-clockwise seen from above.
-        let triangles: Vec<u8> = tin.triangles.iter().flat_map(|t| [t[0], t[2], t[1]]).flat_map(u32::to_le_bytes).collect();
-        sections.push(Section { name: format!("terrain/{level}/vertices"), bytes: vertices });
-        sections.push(Section { name: format!("terrain/{level}/triangles"), bytes: triangles });
-        lods.push(LodInfo { max_error_m: *bound, measured_error_m: tin.max_error_m, vertices: ned.len(), triangles: tin.triangles.len(), center_ned_m: center, extent_ne_m: extent });
-        report.triangles.push(tin.triangles.len());
-        report.max_error_m.push(tin.max_error_m);
+        // Level k splits the grid into 2^k x 2^k tiles sharing their border posts, none
+        // narrower than 33 posts.
+        let per_side = (1usize << level.min(16)).min((field.width.min(field.height) - 1) / 32).max(1);
+        let cut = |n: usize, i: usize| i * (n - 1) / per_side;
+        let (mut level_triangles, mut level_error) = (0usize, 0.0f64);
+        for row in 0..per_side {
+            for col in 0..per_side {
+                let (r0, r1, c0, c1) = (cut(field.height, row), cut(field.height, row + 1), cut(field.width, col), cut(field.width, col + 1));
+                let Some(piece) = field.crop(r0, c0, r1 - r0 + 1, c1 - c0 + 1) else { continue };
+                let mut tin = simplify(&piece, *bound);
+                let surface = tin.triangles.len();
+                let skirt_depth_m = 2.0 * bound;
+                let skirts = crate::simplify::add_skirts(&mut tin, skirt_depth_m);
+                let ned: Vec<[f64; 3]> = tin
+                    .vertices
+                    .iter()
+                    .map(|v| {
+                        let (lat, lon) = piece.post_position_deg(v[1] as usize, v[0] as usize);
+                        let p = frame.ned_of(&Geodetic::from_degrees(lat, lon, v[2]));
+                        [p.x, p.y, p.z]
+                    })
+                    .collect();
+                let n = ned.len() as f64;
+                let center = [0, 1, 2].map(|k| (ned.iter().map(|p| p[k]).sum::<f64>() / n).round());
+                let extent = [
+                    ned.iter().map(|p| p[0]).fold(f64::INFINITY, f64::min),
+                    ned.iter().map(|p| p[1]).fold(f64::INFINITY, f64::min),
+                    ned.iter().map(|p| p[0]).fold(f64::NEG_INFINITY, f64::max),
+                    ned.iter().map(|p| p[1]).fold(f64::NEG_INFINITY, f64::max),
+                ];
+                let vertices: Vec<u8> = ned.iter().flat_map(|p| (0..3).map(move |k| (p[k] - center[k]) as f32)).flat_map(f32::to_le_bytes).collect();
+                // Grid rows run south, so (column, row) counter-clockwise is clockwise from
+                // above: swap two corners to make triangles counter-clockwise seen from above.
+                let triangles: Vec<u8> = tin.triangles.iter().flat_map(|t| [t[0], t[2], t[1]]).flat_map(u32::to_le_bytes).collect();
+                let index = lods.len();
+                sections.push(Section { name: format!("terrain/{index}/vertices"), bytes: vertices });
+                sections.push(Section { name: format!("terrain/{index}/triangles"), bytes: triangles });
+                lods.push(LodInfo {
+                    level,
+                    tile: [col, row],
+                    max_error_m: *bound,
+                    skirt_depth_m,
+                    skirt_triangles: skirts,
+                    measured_error_m: tin.max_error_m,
+                    vertices: ned.len(),
+                    triangles: tin.triangles.len(),
+                    center_ned_m: center,
+                    extent_ne_m: extent,
+                });
+                level_triangles += surface;
+                level_error = level_error.max(tin.max_error_m);
+            }
+        }
+        report.triangles.push(level_triangles);
+        report.max_error_m.push(level_error);
     }
+    let level0 = lods.iter().filter(|l| l.level == 0).map(|l| l.extent_ne_m).fold([f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY], |a, e| [a[0].min(e[0]), a[1].min(e[1]), a[2].max(e[2]), a[3].max(e[3])]);
     let imagery = match manifest.imagery.first() {
         Some(source) => {
             on_step(&format!("resampling {} to {} m", source.path.display(), source.gsd_m));
             let path = dir.join(&source.path);
-            let levels = resample_imagery(&path, &frame, lods[0].extent_ne_m, source.gsd_m).map_err(|e| e.to_string())?;
+            let levels = resample_imagery(&path, &frame, level0, source.gsd_m).map_err(|e| e.to_string())?;
             let crc = crc32fast::hash(&std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?);
-            let mut info = ImageryInfo { north_m: lods[0].extent_ne_m[2], west_m: lods[0].extent_ne_m[1], levels: vec![], source: source.clone(), crc32: crc };
+            let mut info = ImageryInfo { north_m: level0[2], west_m: level0[1], levels: vec![], source: source.clone(), crc32: crc };
             for (k, level) in levels.into_iter().enumerate() {
                 let covered = level.coverage.iter().filter(|c| **c == 255).count() as f64 / level.coverage.len() as f64;
                 info.levels.push((level.width, level.height, level.gsd_m, covered));

@@ -8,13 +8,24 @@
 
 use crate::world::World;
 
-/// Encode level `lod` of `world` as GLB bytes.
+/// Encode level `lod` of `world` (all its tiles, skirts included) as GLB bytes.
 pub fn export_glb(world: &World, lod: usize) -> Result<Vec<u8>, String> {
-    let mesh = world.lods.get(lod).ok_or_else(|| format!("level {lod} does not exist; the package has {} levels", world.lods.len()))?;
-    let (vertices, triangles) = (&mesh.vertices, &mesh.triangles);
-    let info = &world.metadata.terrain[lod];
-    let gl = |v: &[f32; 3]| [v[1], -v[2], -v[0]];
-    let positions: Vec<[f32; 3]> = vertices.iter().map(gl).collect();
+    let tiles: Vec<_> = world.level(lod).collect();
+    if tiles.is_empty() {
+        let levels = world.metadata.terrain.iter().map(|t| t.level + 1).max().unwrap_or(0);
+        return Err(format!("level {lod} does not exist; the package has {levels} levels"));
+    }
+    // One mesh: each tile's offsets moved to the level's first tile centre, in f64 first.
+    let origin = tiles[0].0.center_ned_m;
+    let gl = |v: [f64; 3]| [v[1] as f32, -v[2] as f32, -v[0] as f32];
+    let mut positions: Vec<[f32; 3]> = Vec::new();
+    let mut indices: Vec<u32> = Vec::new();
+    for (info, mesh) in &tiles {
+        let base = positions.len() as u32;
+        let shift = [0, 1, 2].map(|k| info.center_ned_m[k] - origin[k]);
+        positions.extend(mesh.vertices.iter().map(|v| gl([v[0] as f64 + shift[0], v[1] as f64 + shift[1], v[2] as f64 + shift[2]])));
+        indices.extend(mesh.triangles.iter().flatten().map(|i| base + i));
+    }
     let (mut min, mut max) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
     for p in &positions {
         for k in 0..3 {
@@ -24,8 +35,8 @@ pub fn export_glb(world: &World, lod: usize) -> Result<Vec<u8>, String> {
     }
     let mut bin: Vec<u8> = positions.iter().flatten().flat_map(|f| f.to_le_bytes()).collect();
     let index_offset = bin.len();
-    bin.extend(triangles.iter().flatten().flat_map(|i| i.to_le_bytes()));
-    let c = info.center_ned_m;
+    bin.extend(indices.iter().flat_map(|i| i.to_le_bytes()));
+    let c = origin;
     let json = serde_json::json!({
         "asset": { "version": "2.0", "generator": concat!("vworld ", env!("CARGO_PKG_VERSION")) },
         "scene": 0,
@@ -34,7 +45,7 @@ pub fn export_glb(world: &World, lod: usize) -> Result<Vec<u8>, String> {
         "meshes": [{ "primitives": [{ "attributes": { "POSITION": 0 }, "indices": 1, "mode": 4 }] }],
         "accessors": [
             { "bufferView": 0, "componentType": 5126, "count": positions.len(), "type": "VEC3", "min": min, "max": max },
-            { "bufferView": 1, "componentType": 5125, "count": triangles.len() * 3, "type": "SCALAR" }
+            { "bufferView": 1, "componentType": 5125, "count": indices.len(), "type": "SCALAR" }
         ],
         "bufferViews": [
             { "buffer": 0, "byteOffset": 0, "byteLength": index_offset, "target": 34962 },

@@ -83,9 +83,13 @@ fn info(package: &Path, json: bool) -> Result<()> {
     }
     writeln!(stdout, "{}: world {:?}, package format {}, checksums ok", package.display(), m.name, m.format_version)?;
     writeln!(stdout, "  origin      {:.7} N {:.7} E, {:.2} m (WGS-84 ellipsoidal); local frame NED at the origin", m.origin[0], m.origin[1], m.origin[2])?;
-    for (level, l) in m.terrain.iter().enumerate() {
-        let e = l.extent_ne_m;
-        writeln!(stdout, "  terrain {level}   bound {:.2} m (measured {:.3}), {} triangles, {} vertices, {:.0} x {:.0} m", l.max_error_m, l.measured_error_m, l.triangles, l.vertices, e[2] - e[0], e[3] - e[1])?;
+    let levels = m.terrain.iter().map(|t| t.level + 1).max().unwrap_or(0);
+    for level in 0..levels {
+        let tiles: Vec<_> = m.terrain.iter().filter(|t| t.level == level).collect();
+        let surface: usize = tiles.iter().map(|t| t.triangles - t.skirt_triangles).sum();
+        let skirts: usize = tiles.iter().map(|t| t.skirt_triangles).sum();
+        let measured = tiles.iter().map(|t| t.measured_error_m).fold(0.0, f64::max);
+        writeln!(stdout, "  terrain {level}   bound {:.2} m (measured {measured:.3}), {} tiles, {surface} triangles + {skirts} skirt, skirts {:.1} m deep", tiles[0].max_error_m, tiles.len(), tiles[0].skirt_depth_m)?;
     }
     for s in &m.sources {
         writeln!(stdout, "  source      {} ({}, {} heights, {}x{} posts, {} voids filled, LE90 {} m, CE90 {} m, crc32 {:08x})", s.path, s.kind, s.vertical_datum, s.posts[0], s.posts[1], s.voids_filled, s.le90_m, s.ce90_m, s.crc32)?;
@@ -104,7 +108,8 @@ fn export(package: &Path, gltf: &Path, lod: usize) -> Result<()> {
     let world = vworld::world::World::open(package)?;
     let bytes = vworld::gltf_export::export_glb(&world, lod).map_err(anyhow::Error::msg).with_context(|| format!("cannot export {}", package.display()))?;
     std::fs::write(gltf, &bytes).with_context(|| format!("cannot write {}", gltf.display()))?;
-    println!("level {lod} written to {} ({} triangles)", gltf.display(), world.metadata.terrain[lod].triangles);
+    let triangles: usize = world.level(lod).map(|(info, _)| info.triangles).sum();
+    println!("level {lod} written to {} ({triangles} triangles, skirts included)", gltf.display());
     Ok(())
 }
 

@@ -227,3 +227,36 @@ pub fn verify_at_every_post(field: &Heightfield, tin: &Tin) -> (f64, bool) {
     (worst, covered.iter().all(|c| *c))
 }
 
+
+/// Hang a skirt of `depth_m` below every boundary edge of `tin` (an edge of only one
+/// triangle): two triangles down to a copy of the edge lowered by the depth.
+///
+/// Neighbouring tiles are meshed independently, so their shared border does not match; each
+/// side is within its bound of the heights at every border post, so the gap between them is
+/// at most the sum of their bounds. A skirt as deep as twice the coarser tile's bound closes
+/// it from any view, between tiles of the same or of different levels. Skirt triangles are
+/// vertical and face outwards on one side only: draw them without back-face culling.
+pub fn add_skirts(tin: &mut Tin, depth_m: f64) -> usize {
+    let mut edge_uses: std::collections::BTreeMap<(u32, u32), (u32, u32, usize)> = std::collections::BTreeMap::new();
+    for t in &tin.triangles {
+        for k in 0..3 {
+            let (a, b) = (t[k], t[(k + 1) % 3]);
+            let entry = edge_uses.entry((a.min(b), a.max(b))).or_insert((a, b, 0));
+            entry.2 += 1;
+        }
+    }
+    let mut added = 0;
+    for (a, b, uses) in edge_uses.into_values() {
+        if uses != 1 {
+            continue;
+        }
+        let (va, vb) = (tin.vertices[a as usize], tin.vertices[b as usize]);
+        let (a2, b2) = (tin.vertices.len() as u32, tin.vertices.len() as u32 + 1);
+        tin.vertices.push([va[0], va[1], va[2] - depth_m]);
+        tin.vertices.push([vb[0], vb[1], vb[2] - depth_m]);
+        tin.triangles.push([a, b2, b]);
+        tin.triangles.push([a, a2, b2]);
+        added += 2;
+    }
+    added
+}

@@ -170,3 +170,43 @@ fn an_unreadable_or_ungeoreferenced_raster_is_refused() {
     assert!(err.contains("georeference") || err.contains("coordinate reference"), "{err}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// Height of a TIN along the vertical line x = `x` at row `y` (grid coordinates), from the
+/// triangle containing the point; None outside the mesh.
+fn height_at(tin: &crate::simplify::Tin, x: f64, y: f64) -> Option<f64> {
+    tin.triangles.iter().find_map(|t| {
+        let v = t.map(|i| tin.vertices[i as usize]);
+        let det = (v[1][0] - v[0][0]) * (v[2][1] - v[0][1]) - (v[2][0] - v[0][0]) * (v[1][1] - v[0][1]);
+        if det.abs() < 1e-12 {
+            return None;
+        }
+        let w1 = ((x - v[0][0]) * (v[2][1] - v[0][1]) - (v[2][0] - v[0][0]) * (y - v[0][1])) / det;
+        let w2 = ((v[1][0] - v[0][0]) * (y - v[0][1]) - (x - v[0][0]) * (v[1][1] - v[0][1])) / det;
+        let w0 = 1.0 - w1 - w2;
+        (w0 >= -1e-9 && w1 >= -1e-9 && w2 >= -1e-9).then(|| w0 * v[0][2] + w1 * v[1][2] + w2 * v[2][2])
+    })
+}
+
+// Two tiles of the real crop meshed apart at different bounds: along their shared border the
+// gap never exceeds the sum of the bounds, which the coarser tile's skirt (twice its bound)
+// covers.
+#[test]
+fn neighbouring_tiles_at_different_levels_leave_no_crack_their_skirts_do_not_cover() {
+    let tile = read_dted(&tiles("dted1-n00e006/n00_e006_3arc_v2.dt1")).expect("dted");
+    let west = tile.crop(700, 560, 129, 129).expect("west");
+    let east = tile.crop(700, 688, 129, 129).expect("east");
+    let (coarse, fine) = (4.0, 1.0);
+    let (west_tin, east_tin) = (simplify(&west, coarse), simplify(&east, fine));
+    let mut worst_gap: f64 = 0.0;
+    for step in 0..=128 * 8 {
+        let y = step as f64 / 8.0;
+        let (a, b) = (height_at(&west_tin, 128.0, y).expect("west border"), height_at(&east_tin, 0.0, y).expect("east border"));
+        worst_gap = worst_gap.max((a - b).abs());
+    }
+    assert!(worst_gap <= coarse + fine + 1e-6, "gap {worst_gap} m along the border");
+    let mut skirted = west_tin.clone();
+    let added = crate::simplify::add_skirts(&mut skirted, 2.0 * coarse);
+    let boundary_edges = added / 2;
+    assert!(boundary_edges >= 4 && added == skirted.triangles.len() - west_tin.triangles.len());
+    assert!(2.0 * coarse >= worst_gap, "the skirt is deep enough");
+}

@@ -20,8 +20,8 @@ pub struct TerrainMesh {
 pub struct World {
     /// The metadata section.
     pub metadata: Metadata,
-    /// Each level's mesh, coarsest first.
-    pub lods: Vec<TerrainMesh>,
+    /// Each terrain tile's mesh, in the order of `metadata.terrain`.
+    pub tiles: Vec<TerrainMesh>,
     /// Each imagery level's luma and coverage, finest first.
     pub imagery: Vec<(Vec<u8>, Vec<u8>)>,
 }
@@ -31,13 +31,18 @@ fn section<'a>(sections: &'a [Section], name: &str) -> Option<&'a [u8]> {
 }
 
 impl World {
+    /// The tiles of one level: (metadata, mesh) pairs.
+    pub fn level(&self, level: usize) -> impl Iterator<Item = (&crate::build::LodInfo, &TerrainMesh)> {
+        self.metadata.terrain.iter().zip(&self.tiles).filter(move |(info, _)| info.level == level)
+    }
+
     /// Open and validate a package: checksums, metadata, and every mesh's sizes and indices.
     pub fn open(path: &Path) -> Result<Self, PackageError> {
         let sections = package::read(path)?;
         let corrupt = |m: String| PackageError::Corrupt { path: path.to_path_buf(), message: m };
         let meta_bytes = section(&sections, "metadata").ok_or_else(|| corrupt("no metadata section".into()))?;
         let metadata: Metadata = serde_json::from_slice(meta_bytes).map_err(|e| corrupt(format!("metadata: {e}")))?;
-        let mut lods = Vec::new();
+        let mut tiles = Vec::new();
         for (level, info) in metadata.terrain.iter().enumerate() {
             let v = section(&sections, &format!("terrain/{level}/vertices")).ok_or_else(|| corrupt(format!("level {level} has no vertices")))?;
             let t = section(&sections, &format!("terrain/{level}/triangles")).ok_or_else(|| corrupt(format!("level {level} has no triangles")))?;
@@ -54,7 +59,7 @@ impl World {
             if vertices.iter().flatten().any(|x| !x.is_finite()) {
                 return Err(corrupt(format!("level {level}: a vertex is not finite")));
             }
-            lods.push(TerrainMesh { vertices, triangles });
+            tiles.push(TerrainMesh { vertices, triangles });
         }
         let mut imagery = Vec::new();
         for (k, (w, h, _, _)) in metadata.imagery.iter().flat_map(|i| i.levels.iter()).enumerate() {
@@ -65,6 +70,6 @@ impl World {
             }
             imagery.push((gray.to_vec(), coverage.to_vec()));
         }
-        Ok(Self { metadata, lods, imagery })
+        Ok(Self { metadata, tiles, imagery })
     }
 }

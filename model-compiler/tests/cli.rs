@@ -43,19 +43,18 @@ fn a_built_package_reads_back_with_its_levels_and_georeference() {
     let info = vworld(&["info", out.to_str().expect("utf-8")]);
     assert!(info.status.success(), "{}", stderr(&info));
     let text = String::from_utf8_lossy(&info.stdout);
-    assert!(text.contains("checksums ok") && text.contains("terrain 1   bound 2.00 m"), "{text}");
+    assert!(text.contains("checksums ok") && text.contains("terrain 1   bound 2.00 m") && text.contains("skirts 4.0 m deep"), "{text}");
     let world = vworld::world::World::open(&out).expect("open");
     // The crop's north-west post (tile row 780, column 640) is a vertex of every level: it
     // must land at its own latitude and longitude within 0.1 m.
     let m = &world.metadata;
     let frame = LocalTangentFrame::new(Geodetic::from_degrees(m.origin[0], m.origin[1], m.origin[2]));
     let post = Geodetic::from_degrees(1.0 - 780.0 / 1200.0, 6.0 + 640.0 / 1200.0, 0.0);
-    for (level, mesh) in world.lods.iter().enumerate() {
-        let vertices = &mesh.vertices;
-        let c = m.terrain[level].center_ned_m;
-        let nearest = vertices
-            .iter()
-            .map(|v| frame.geodetic_of(&nalgebra::Vector3::new(c[0] + v[0] as f64, c[1] + v[1] as f64, c[2] + v[2] as f64)))
+    for level in 0..2 {
+        let nearest = world
+            .level(level)
+            .flat_map(|(info, mesh)| mesh.vertices.iter().map(move |v| (info.center_ned_m, *v)))
+            .map(|(c, v)| frame.geodetic_of(&nalgebra::Vector3::new(c[0] + v[0] as f64, c[1] + v[1] as f64, c[2] + v[2] as f64)))
             .map(|g| LocalTangentFrame::new(Geodetic { h_m: g.h_m, ..post }).ned_of(&g).xy().norm())
             .fold(f64::INFINITY, f64::min);
         assert!(nearest < 0.1, "level {level}: the corner post is {nearest} m from its place");
@@ -125,10 +124,11 @@ fn an_exported_level_imports_as_gltf() {
     let reader = primitive.reader(|b| Some(&buffers[b.index()]));
     let positions: Vec<[f32; 3]> = reader.read_positions().expect("positions").collect();
     let indices: Vec<u32> = reader.read_indices().expect("indices").into_u32().collect();
-    let (vertices, triangles) = (&world.lods[1].vertices, &world.lods[1].triangles);
-    assert_eq!((positions.len(), indices.len()), (vertices.len(), triangles.len() * 3));
-    let last = vertices.len() - 1;
-    assert_eq!(positions[last], [vertices[last][1], -vertices[last][2], -vertices[last][0]]);
+    let vertices: usize = world.level(1).map(|(_, m)| m.vertices.len()).sum();
+    let triangles: usize = world.level(1).map(|(_, m)| m.triangles.len()).sum();
+    assert_eq!((positions.len(), indices.len()), (vertices, triangles * 3));
+    let (_, first) = world.level(1).next().expect("a tile");
+    assert_eq!(positions[0], [first.vertices[0][1], -first.vertices[0][2], -first.vertices[0][0]]);
     let bad = vworld(&["export", out.to_str().expect("utf-8"), "--gltf", glb.to_str().expect("utf-8"), "--lod", "5"]);
     assert!(stderr(&bad).contains("level 5 does not exist"), "{}", stderr(&bad));
 }
