@@ -140,6 +140,21 @@ fn meshing() -> serde_json::Value {
         println!("  {bound:>9.1} {:>10} {:>10.0} {:>12.3} {:>16}{}", tin.triangles.len(), t * 1e3, worst, reference, if covered { "" } else { "  (posts uncovered!)" });
         out.push(json!({ "bound_m": bound, "triangles": tin.triangles.len(), "time_s": t, "max_error_m": worst, "all_posts_covered": covered, "hmm_triangles": reference }));
     }
+    let manifest = std::path::Path::new("worlds/sao-tome/terrain.toml");
+    let mut times = Vec::new();
+    for _ in 0..3 {
+        let started = Instant::now();
+        if let Err(e) = vworld::build::build(manifest, &mut |_| {}) {
+            eprintln!("vanspr-bench: {e}");
+            break;
+        }
+        times.push(started.elapsed().as_secs_f64());
+    }
+    if !times.is_empty() {
+        let t = median(times);
+        println!("  sample world {} (3 levels, 21 tiles, geoid): built in {:.2} s", manifest.display(), t);
+        out.push(json!({ "world": manifest.display().to_string(), "build_s": t }));
+    }
     serde_json::Value::Array(out)
 }
 
