@@ -30,6 +30,65 @@ pub struct Manifest {
     pub imagery: Vec<ImagerySource>,
     /// Terrain meshing.
     pub terrain: TerrainOptions,
+    /// Measured objects.
+    #[serde(default)]
+    pub object: Vec<ObjectSpec>,
+}
+
+/// A measured object as written in the manifest.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ObjectSpec {
+    /// Name, for reports.
+    pub name: String,
+    /// `box` or `cylinder`.
+    pub shape: String,
+    /// Box: length along the heading, width, height, metres.
+    pub size_m: Option<[f64; 3]>,
+    /// Cylinder: diameter, metres.
+    pub diameter_m: Option<f64>,
+    /// Cylinder: height, metres.
+    pub height_m: Option<f64>,
+    /// Latitude of the base's centre, degrees.
+    pub lat_deg: f64,
+    /// Longitude of the base's centre, degrees.
+    pub lon_deg: f64,
+    /// Heading of the length axis, degrees from north.
+    #[serde(default)]
+    pub heading_deg: f64,
+    /// WGS-84 ellipsoidal height of the base; absent: on the terrain.
+    pub base_h_m: Option<f64>,
+    /// Constant gray, 0-255 (default 128).
+    pub gray: Option<u8>,
+}
+
+impl ObjectSpec {
+    fn shape(&self) -> Result<crate::objects::Shape, String> {
+        let shape = match (self.shape.as_str(), self.size_m, self.diameter_m, self.height_m) {
+            ("box", Some(size_m), None, None) => crate::objects::Shape::Box { size_m },
+            ("cylinder", None, Some(diameter_m), Some(height_m)) => crate::objects::Shape::Cylinder { diameter_m, height_m },
+            ("box", ..) => return Err(format!("object {:?}: a box takes size_m = [length, width, height] only", self.name)),
+            ("cylinder", ..) => return Err(format!("object {:?}: a cylinder takes diameter_m and height_m only", self.name)),
+            (other, ..) => return Err(format!("object {:?}: shape {other:?} is not known; use \"box\" or \"cylinder\"", self.name)),
+        };
+        shape.check().map_err(|e| format!("object {:?}: {e}", self.name))?;
+        Ok(shape)
+    }
+}
+
+/// An object as the package records it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ObjectInfo {
+    /// The manifest's entry.
+    pub spec: ObjectSpec,
+    /// The base's ellipsoidal height used, metres.
+    pub base_h_m: f64,
+    /// The base's centre in the local NED frame (vertices are f32 offsets from it).
+    pub center_ned_m: [f64; 3],
+    /// Vertex count.
+    pub vertices: usize,
+    /// Triangle count.
+    pub triangles: usize,
 }
 
 /// The origin of the package's local NED frame, WGS-84 (height ellipsoidal).
@@ -119,6 +178,9 @@ pub struct Metadata {
     /// The imagery pyramid, when the world has imagery.
     #[serde(default)]
     pub imagery: Option<ImageryInfo>,
+    /// The objects, in section order.
+    #[serde(default)]
+    pub objects: Vec<ObjectInfo>,
     /// The manifest, verbatim.
     pub manifest: String,
 }
@@ -333,6 +395,22 @@ pub fn build(manifest_path: &Path, on_step: &mut dyn FnMut(&str)) -> Result<(Vec
         }
         None => None,
     };
+    let mut objects = Vec::new();
+    for spec in &manifest.object {
+        let shape = spec.shape()?;
+        let base_h_m = match spec.base_h_m {
+            Some(h) => h,
+            None => field.height_at(spec.lat_deg, spec.lon_deg).ok_or_else(|| format!("object {:?} at ({}, {}) lies outside the terrain", spec.name, spec.lat_deg, spec.lon_deg))?,
+        };
+        let base = frame.ned_of(&Geodetic::from_degrees(spec.lat_deg, spec.lon_deg, base_h_m));
+        let (vertices, triangles) = shape.mesh();
+        let (s, c) = spec.heading_deg.to_radians().sin_cos();
+        let index = objects.len();
+        let bytes: Vec<u8> = vertices.iter().flat_map(|v| [c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]].map(|x| x as f32)).flat_map(f32::to_le_bytes).collect();
+        sections.push(Section { name: format!("object/{index}/vertices"), bytes });
+        sections.push(Section { name: format!("object/{index}/triangles"), bytes: triangles.iter().flatten().flat_map(|i| i.to_le_bytes()).collect() });
+        objects.push(ObjectInfo { spec: spec.clone(), base_h_m, center_ned_m: [base.x, base.y, base.z], vertices: vertices.len(), triangles: triangles.len() });
+    }
     let metadata = Metadata {
         format_version: crate::package::FORMAT_VERSION,
         name: manifest.name.clone(),
@@ -350,6 +428,7 @@ pub fn build(manifest_path: &Path, on_step: &mut dyn FnMut(&str)) -> Result<(Vec
         }],
         geoid,
         imagery,
+        objects,
         manifest: text,
     };
     let json = serde_json::to_vec_pretty(&metadata).map_err(|e| e.to_string())?;

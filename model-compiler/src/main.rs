@@ -98,6 +98,10 @@ fn info(package: &Path, json: bool) -> Result<()> {
         let levels: Vec<String> = i.levels.iter().map(|(w, h, gsd, covered)| format!("{w}x{h} at {gsd} m ({:.0} % covered)", covered * 100.0)).collect();
         writeln!(stdout, "  imagery     {} (CE90 {} m{}): {}", i.source.path.display(), i.source.ce90_m.unwrap_or(5.0), i.source.acquired.as_ref().map(|a| format!(", acquired {a}")).unwrap_or_default(), levels.join(", "))?;
     }
+    for o in &m.objects {
+        let c = o.center_ned_m;
+        writeln!(stdout, "  object      {} ({}, heading {} deg): base {:.2} m at N {:.1} E {:.1} m, {} triangles", o.spec.name, o.spec.shape, o.spec.heading_deg, o.base_h_m, c[0], c[1], o.triangles)?;
+    }
     if let Some((grid, crc)) = &m.geoid {
         writeln!(stdout, "  geoid       {grid} (crc32 {crc:08x}); heights converted to the ellipsoid")?;
     }

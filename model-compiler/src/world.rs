@@ -24,6 +24,8 @@ pub struct World {
     pub tiles: Vec<TerrainMesh>,
     /// Each imagery level's luma and coverage, finest first.
     pub imagery: Vec<(Vec<u8>, Vec<u8>)>,
+    /// Each object's mesh (f32 NED offsets from its base centre, triangles outward).
+    pub objects: Vec<TerrainMesh>,
 }
 
 fn section<'a>(sections: &'a [Section], name: &str) -> Option<&'a [u8]> {
@@ -43,21 +45,26 @@ impl World {
         let meta_bytes = section(&sections, "metadata").ok_or_else(|| corrupt("no metadata section".into()))?;
         let metadata: Metadata = serde_json::from_slice(meta_bytes).map_err(|e| corrupt(format!("metadata: {e}")))?;
         let mut tiles = Vec::new();
-        for (level, info) in metadata.terrain.iter().enumerate() {
-            let v = section(&sections, &format!("terrain/{level}/vertices")).ok_or_else(|| corrupt(format!("level {level} has no vertices")))?;
-            let t = section(&sections, &format!("terrain/{level}/triangles")).ok_or_else(|| corrupt(format!("level {level} has no triangles")))?;
-            if v.len() != info.vertices * 12 || t.len() != info.triangles * 12 {
-                return Err(corrupt(format!("level {level}: {} vertex and {} triangle bytes for {} vertices and {} triangles", v.len(), t.len(), info.vertices, info.triangles)));
+        let meshes = metadata.terrain.iter().map(|t| ("terrain", t.vertices, t.triangles)).chain(metadata.objects.iter().map(|o| ("object", o.vertices, o.triangles)));
+        let mut counters = std::collections::BTreeMap::new();
+        for (kind, vertex_count, triangle_count) in meshes {
+            let counter = counters.entry(kind).or_insert(0usize);
+            let level = *counter;
+            *counter += 1;
+            let v = section(&sections, &format!("{kind}/{level}/vertices")).ok_or_else(|| corrupt(format!("{kind} {level} has no vertices")))?;
+            let t = section(&sections, &format!("{kind}/{level}/triangles")).ok_or_else(|| corrupt(format!("{kind} {level} has no triangles")))?;
+            if v.len() != vertex_count * 12 || t.len() != triangle_count * 12 {
+                return Err(corrupt(format!("{kind} {level}: {} vertex and {} triangle bytes for {vertex_count} vertices and {triangle_count} triangles", v.len(), t.len())));
             }
             let f = |c: &[u8]| f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
             let u = |c: &[u8]| u32::from_le_bytes([c[0], c[1], c[2], c[3]]);
             let vertices: Vec<[f32; 3]> = v.chunks_exact(12).map(|c| [f(&c[0..4]), f(&c[4..8]), f(&c[8..12])]).collect();
             let triangles: Vec<[u32; 3]> = t.chunks_exact(12).map(|c| [u(&c[0..4]), u(&c[4..8]), u(&c[8..12])]).collect();
             if let Some(bad) = triangles.iter().flatten().find(|i| **i as usize >= vertices.len()) {
-                return Err(corrupt(format!("level {level}: triangle index {bad} beyond {} vertices", vertices.len())));
+                return Err(corrupt(format!("{kind} {level}: triangle index {bad} beyond {} vertices", vertices.len())));
             }
             if vertices.iter().flatten().any(|x| !x.is_finite()) {
-                return Err(corrupt(format!("level {level}: a vertex is not finite")));
+                return Err(corrupt(format!("{kind} {level}: a vertex is not finite")));
             }
             tiles.push(TerrainMesh { vertices, triangles });
         }
@@ -70,6 +77,7 @@ impl World {
             }
             imagery.push((gray.to_vec(), coverage.to_vec()));
         }
-        Ok(Self { metadata, tiles, imagery })
+        let objects = tiles.split_off(metadata.terrain.len());
+        Ok(Self { metadata, tiles, imagery, objects })
     }
 }

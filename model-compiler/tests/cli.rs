@@ -169,3 +169,47 @@ fn imagery_that_misses_the_terrain_is_refused() {
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("does not overlap the terrain"), "{}", stderr(&o));
 }
+
+// The container stands on the terrain where the manifest puts it, its top 2.59 m above its
+// base; the tank's base is at its stated height.
+#[test]
+fn objects_are_placed_on_the_terrain_or_at_their_height() {
+    let dir = tempfile::tempdir().expect("dir");
+    let out = dir.path().join("napa.vw");
+    let b = vworld(&["build", repo("worlds/napa/block.toml").to_str().expect("utf-8"), "-o", out.to_str().expect("utf-8"), "--quiet"]);
+    assert!(b.status.success(), "{}", stderr(&b));
+    let world = vworld::world::World::open(&out).expect("open");
+    let m = &world.metadata;
+    let frame = LocalTangentFrame::new(Geodetic::from_degrees(m.origin[0], m.origin[1], m.origin[2]));
+    let conex = &m.objects[0];
+    let expected = frame.ned_of(&Geodetic::from_degrees(38.29300, -122.30950, conex.base_h_m));
+    assert!((nalgebra::Vector3::from(conex.center_ned_m) - expected).norm() < 0.01);
+    assert!((12.0..32.0).contains(&conex.base_h_m), "on the DSM: {}", conex.base_h_m);
+    let top = world.objects[0].vertices.iter().map(|v| -v[2] as f64).fold(f64::MIN, f64::max);
+    assert!((top - 2.59).abs() < 1e-5, "{top}");
+    // Heading 30 degrees: the container's long axis points 30 degrees east of north.
+    let far = world.objects[0].vertices.iter().max_by(|a, b| (a[0] * a[0] + a[1] * a[1]).total_cmp(&(b[0] * b[0] + b[1] * b[1]))).expect("vertex");
+    let bearing = (far[1] as f64).atan2(far[0] as f64).to_degrees().rem_euclid(180.0);
+    let half_diagonal_bearing = (30.0 + (2.44f64 / 6.06).atan().to_degrees()).rem_euclid(180.0);
+    let other = (30.0 - (2.44f64 / 6.06).atan().to_degrees()).rem_euclid(180.0);
+    assert!((bearing - half_diagonal_bearing).abs() < 0.01 || (bearing - other).abs() < 0.01, "{bearing}");
+    assert_eq!(m.objects[1].base_h_m, 18.0);
+}
+
+#[test]
+fn objects_off_the_terrain_or_degenerate_are_refused() {
+    let dir = tempfile::tempdir().expect("dir");
+    let run = |object: &str| {
+        let text = std::fs::read_to_string(repo("worlds/napa/block.toml")).expect("manifest").replace("../../tiles", &repo("tiles").display().to_string());
+        let cut = text.find("[[object]]").expect("objects");
+        let path = dir.path().join("bad.toml");
+        std::fs::write(&path, format!("{}{object}", &text[..cut])).expect("write");
+        let o = vworld(&["build", path.to_str().expect("utf-8"), "-o", dir.path().join("x.vw").to_str().expect("utf-8")]);
+        assert_eq!(o.status.code(), Some(2));
+        stderr(&o)
+    };
+    assert!(run("[[object]]\nname = \"far\"\nshape = \"box\"\nsize_m = [1.0, 1.0, 1.0]\nlat_deg = 38.4\nlon_deg = -122.3\n").contains("outside the terrain"));
+    assert!(run("[[object]]\nname = \"flat\"\nshape = \"box\"\nsize_m = [1.0, 0.0, 1.0]\nlat_deg = 38.293\nlon_deg = -122.3095\n").contains("degenerate"));
+    assert!(run("[[object]]\nname = \"odd\"\nshape = \"cone\"\nlat_deg = 38.293\nlon_deg = -122.3095\n").contains("not known"));
+    assert!(run("[[object]]\nname = \"mixed\"\nshape = \"box\"\ndiameter_m = 2.0\nlat_deg = 38.293\nlon_deg = -122.3095\n").contains("size_m"));
+}

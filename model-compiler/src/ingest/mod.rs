@@ -88,6 +88,32 @@ impl Heightfield {
         self.datum = VerticalDatum::Wgs84Ellipsoid;
     }
 
+    /// The terrain height at a latitude and longitude: bilinear between the four surrounding
+    /// posts on a latitude-longitude grid, the nearest post's on a projected one; None outside.
+    pub fn height_at(&self, lat_deg: f64, lon_deg: f64) -> Option<f64> {
+        match &self.positions_deg {
+            None => {
+                let row = (self.north_lat_deg - lat_deg) / self.lat_spacing_deg;
+                let col = (lon_deg - self.west_lon_deg) / self.lon_spacing_deg;
+                if !(0.0..=(self.height - 1) as f64).contains(&row) || !(0.0..=(self.width - 1) as f64).contains(&col) {
+                    return None;
+                }
+                let (r0, c0) = ((row.floor() as usize).min(self.height - 2), (col.floor() as usize).min(self.width - 2));
+                let (fr, fc) = (row - r0 as f64, col - c0 as f64);
+                let h = |r: usize, c: usize| self.at(r, c) as f64;
+                Some((h(r0, c0) * (1.0 - fc) + h(r0, c0 + 1) * fc) * (1.0 - fr) + (h(r0 + 1, c0) * (1.0 - fc) + h(r0 + 1, c0 + 1) * fc) * fr)
+            }
+            Some(positions) => {
+                let spacing = {
+                    let [a, b] = [positions[0], positions[1]];
+                    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
+                };
+                let (i, d) = positions.iter().enumerate().map(|(i, p)| (i, ((p[0] - lat_deg).powi(2) + ((p[1] - lon_deg) * lat_deg.to_radians().cos()).powi(2)).sqrt())).min_by(|a, b| a.1.total_cmp(&b.1))?;
+                (d <= 1.5 * spacing).then(|| self.heights_m[i] as f64)
+            }
+        }
+    }
+
     /// The sub-grid of `rows` x `cols` posts from (row0, col0).
     pub fn crop(&self, row0: usize, col0: usize, rows: usize, cols: usize) -> Option<Heightfield> {
         if row0 + rows > self.height || col0 + cols > self.width || rows < 2 || cols < 2 {
