@@ -9,10 +9,9 @@
 
 use std::path::Path;
 
-use gdal::spatial_ref::{AxisMappingStrategy, CoordTransform, CoordTransformOptions, SpatialRef};
-use gdal::Dataset;
 use vanspr_geodesy::LocalTangentFrame;
 
+use super::gdal_io::{gdal_error, open_north_up, wgs84_transform};
 use super::IngestError;
 
 /// One level of an image pyramid: luma and coverage (0 or 255), row-major from the north-west.
@@ -30,10 +29,6 @@ pub struct ImageLevel {
     pub coverage: Vec<u8>,
 }
 
-fn gdal_error(path: &Path, what: &str, e: gdal::errors::GdalError) -> IngestError {
-    IngestError::format(path, format!("{what}: {e}"))
-}
-
 /// The largest image a package takes, texels a side.
 pub const MAX_TEXELS_PER_SIDE: usize = 16_384;
 
@@ -41,27 +36,15 @@ pub const MAX_TEXELS_PER_SIDE: usize = 16_384;
 /// `extent_ne_m` [min north, min east, max north, max east] of `frame`, then build the pyramid
 /// down to 16 texels a side.
 pub fn resample_imagery(path: &Path, frame: &LocalTangentFrame, extent_ne_m: [f64; 4], gsd_m: f64) -> Result<Vec<ImageLevel>, IngestError> {
-    if !path.is_file() {
-        return Err(IngestError::Io { path: path.to_path_buf(), source: std::io::Error::from(std::io::ErrorKind::NotFound) });
-    }
     let [n0, e0, n1, e1] = extent_ne_m;
     let width = ((e1 - e0) / gsd_m).ceil().max(1.0) as usize;
     let height = ((n1 - n0) / gsd_m).ceil().max(1.0) as usize;
     if width > MAX_TEXELS_PER_SIDE || height > MAX_TEXELS_PER_SIDE {
         return Err(IngestError::format(path, format!("{width}x{height} texels at {gsd_m} m: more than {MAX_TEXELS_PER_SIDE} a side; choose a larger gsd_m")));
     }
-    let dataset = Dataset::open(path).map_err(|e| gdal_error(path, "GDAL cannot read it", e))?;
-    let gt = dataset.geo_transform().map_err(|e| gdal_error(path, "no georeference (geotransform)", e))?;
-    if gt[2] != 0.0 || gt[4] != 0.0 {
-        return Err(IngestError::format(path, "rotated rasters are not supported; warp it north-up first (gdalwarp)"));
-    }
-    let mut source = dataset.spatial_ref().map_err(|e| gdal_error(path, "no coordinate reference system", e))?;
-    let mut wgs84 = SpatialRef::from_epsg(4326).map_err(|e| gdal_error(path, "EPSG:4326", e))?;
-    source.set_axis_mapping_strategy(AxisMappingStrategy::TraditionalGisOrder);
-    wgs84.set_axis_mapping_strategy(AxisMappingStrategy::TraditionalGisOrder);
-    let mut options = CoordTransformOptions::new().map_err(|e| gdal_error(path, "transformation options", e))?;
-    options.set_ballpark_allowed(false).map_err(|e| gdal_error(path, "transformation options", e))?;
-    let to_image = CoordTransform::new_with_options(&wgs84, &source, &options).map_err(|e| gdal_error(path, "PROJ has no transformation from WGS-84 to its CRS", e))?;
+    let raster = open_north_up(path)?;
+    let (dataset, gt) = (&raster.dataset, raster.geotransform);
+    let to_image = wgs84_transform(path, &raster.srs, false)?;
 
     let bands = dataset.raster_count();
     let band1 = dataset.rasterband(1).map_err(|e| gdal_error(path, "no band 1", e))?;

@@ -1,6 +1,7 @@
 //! Elevation sources into heightfields.
 
 mod dted;
+mod gdal_io;
 mod geoid;
 mod hgt;
 mod imagery;

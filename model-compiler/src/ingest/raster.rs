@@ -7,32 +7,14 @@
 
 use std::path::Path;
 
-use gdal::spatial_ref::{AxisMappingStrategy, CoordTransform, CoordTransformOptions, SpatialRef};
-use gdal::Dataset;
-
+use super::gdal_io::{gdal_error, open_north_up, wgs84_transform};
 use super::{fill_voids, Heightfield, IngestError, VerticalDatum};
-
-fn gdal_error(path: &Path, what: &str, e: gdal::errors::GdalError) -> IngestError {
-    IngestError::format(path, format!("{what}: {e}"))
-}
 
 /// Read band 1 of a georeferenced raster as heights in `datum`; nodata posts are voids.
 pub fn read_geotiff_elevation(path: &Path, datum: VerticalDatum) -> Result<Heightfield, IngestError> {
-    if !path.is_file() {
-        return Err(IngestError::Io { path: path.to_path_buf(), source: std::io::Error::from(std::io::ErrorKind::NotFound) });
-    }
-    let dataset = Dataset::open(path).map_err(|e| gdal_error(path, "GDAL cannot read it", e))?;
-    let gt = dataset.geo_transform().map_err(|e| gdal_error(path, "no georeference (geotransform)", e))?;
-    if gt[2] != 0.0 || gt[4] != 0.0 {
-        return Err(IngestError::format(path, "rotated rasters are not supported; warp it north-up first (gdalwarp)"));
-    }
-    let mut source = dataset.spatial_ref().map_err(|e| gdal_error(path, "no coordinate reference system", e))?;
-    let mut wgs84 = SpatialRef::from_epsg(4326).map_err(|e| gdal_error(path, "EPSG:4326", e))?;
-    source.set_axis_mapping_strategy(AxisMappingStrategy::TraditionalGisOrder);
-    wgs84.set_axis_mapping_strategy(AxisMappingStrategy::TraditionalGisOrder);
-    let mut options = CoordTransformOptions::new().map_err(|e| gdal_error(path, "transformation options", e))?;
-    options.set_ballpark_allowed(false).map_err(|e| gdal_error(path, "transformation options", e))?;
-    let to_wgs84 = CoordTransform::new_with_options(&source, &wgs84, &options).map_err(|e| gdal_error(path, "PROJ has no transformation from its CRS to WGS-84", e))?;
+    let raster = open_north_up(path)?;
+    let (dataset, gt) = (&raster.dataset, raster.geotransform);
+    let to_wgs84 = wgs84_transform(path, &raster.srs, true)?;
     let band = dataset.rasterband(1).map_err(|e| gdal_error(path, "no band 1", e))?;
     let nodata = band.no_data_value();
     let ((width, height), values) = band.read_band_as::<f64>().map_err(|e| gdal_error(path, "cannot read band 1", e))?.into_shape_and_vec();

@@ -1,0 +1,47 @@
+//! What the GDAL-read inputs share: opening a north-up georeferenced raster, and PROJ
+//! transformations to and from WGS-84 with ballpark operations refused.
+
+use std::path::Path;
+
+use gdal::spatial_ref::{AxisMappingStrategy, CoordTransform, CoordTransformOptions, SpatialRef};
+use gdal::{Dataset, GeoTransform};
+
+use super::IngestError;
+
+pub(crate) fn gdal_error(path: &Path, what: &str, e: gdal::errors::GdalError) -> IngestError {
+    IngestError::format(path, format!("{what}: {e}"))
+}
+
+/// A raster with its geotransform and CRS (axes in x/east, y/north order).
+pub(crate) struct GeoRaster {
+    pub dataset: Dataset,
+    pub geotransform: GeoTransform,
+    pub srs: SpatialRef,
+}
+
+/// Open `path` as a north-up georeferenced raster, or say why it is not one.
+pub(crate) fn open_north_up(path: &Path) -> Result<GeoRaster, IngestError> {
+    if !path.is_file() {
+        return Err(IngestError::Io { path: path.to_path_buf(), source: std::io::Error::from(std::io::ErrorKind::NotFound) });
+    }
+    let dataset = Dataset::open(path).map_err(|e| gdal_error(path, "GDAL cannot read it", e))?;
+    let geotransform = dataset.geo_transform().map_err(|e| gdal_error(path, "no georeference (geotransform)", e))?;
+    if geotransform[2] != 0.0 || geotransform[4] != 0.0 {
+        return Err(IngestError::format(path, "rotated rasters are not supported; warp it north-up first (gdalwarp)"));
+    }
+    let mut srs = dataset.spatial_ref().map_err(|e| gdal_error(path, "no coordinate reference system", e))?;
+    srs.set_axis_mapping_strategy(AxisMappingStrategy::TraditionalGisOrder);
+    Ok(GeoRaster { dataset, geotransform, srs })
+}
+
+/// PROJ's best available transformation between a raster's CRS and WGS-84 (longitude,
+/// latitude order), `to_wgs84` or back; ballpark operations, which would silently ignore a
+/// datum shift, are refused.
+pub(crate) fn wgs84_transform(path: &Path, srs: &SpatialRef, to_wgs84: bool) -> Result<CoordTransform, IngestError> {
+    let mut wgs84 = SpatialRef::from_epsg(4326).map_err(|e| gdal_error(path, "EPSG:4326", e))?;
+    wgs84.set_axis_mapping_strategy(AxisMappingStrategy::TraditionalGisOrder);
+    let mut options = CoordTransformOptions::new().map_err(|e| gdal_error(path, "transformation options", e))?;
+    options.set_ballpark_allowed(false).map_err(|e| gdal_error(path, "transformation options", e))?;
+    let (from, to) = if to_wgs84 { (srs, &wgs84) } else { (&wgs84, srs) };
+    CoordTransform::new_with_options(from, to, &options).map_err(|e| gdal_error(path, "PROJ has no transformation between its CRS and WGS-84", e))
+}
