@@ -129,6 +129,8 @@ pub struct ImagerySource {
     pub path: PathBuf,
     /// Texel size of the finest level, metres.
     pub gsd_m: f64,
+    /// The CRS of an image that carries none (PNG or JPEG with a world file), e.g. `EPSG:32610`.
+    pub crs: Option<String>,
     /// Horizontal accuracy, 90 % circular error, metres (default 5 m, NAIP's specification).
     pub ce90_m: Option<f64>,
     /// Acquisition date, as the provider states it.
@@ -382,7 +384,7 @@ pub fn build(manifest_path: &Path, on_step: &mut dyn FnMut(&str)) -> Result<(Vec
         Some(source) => {
             on_step(&format!("resampling {} to {} m", source.path.display(), source.gsd_m));
             let path = dir.join(&source.path);
-            let levels = resample_imagery(&path, &frame, level0, source.gsd_m).map_err(|e| e.to_string())?;
+            let levels = resample_imagery(&path, source.crs.as_deref(), &frame, level0, source.gsd_m).map_err(|e| e.to_string())?;
             let crc = crc32fast::hash(&std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?);
             let mut info = ImageryInfo { north_m: level0[2], west_m: level0[1], levels: vec![], source: source.clone(), crc32: crc };
             for (k, level) in levels.into_iter().enumerate() {

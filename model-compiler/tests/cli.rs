@@ -213,3 +213,35 @@ fn objects_off_the_terrain_or_degenerate_are_refused() {
     assert!(run("[[object]]\nname = \"odd\"\nshape = \"cone\"\nlat_deg = 38.293\nlon_deg = -122.3095\n").contains("not known"));
     assert!(run("[[object]]\nname = \"mixed\"\nshape = \"box\"\ndiameter_m = 2.0\nlat_deg = 38.293\nlon_deg = -122.3095\n").contains("size_m"));
 }
+
+// A JPEG with a world file carries no CRS: the manifest names it, and without it the build
+// says so.
+#[test]
+fn a_jpeg_with_a_world_file_takes_its_crs_from_the_manifest() {
+    let dir = tempfile::tempdir().expect("dir");
+    let jpeg = dir.path().join("naip.jpg");
+    let status = Command::new("gdal_translate")
+        .args(["-q", "-of", "JPEG", "-ot", "Byte", "-b", "1", "-b", "2", "-b", "3", "-co", "WORLDFILE=YES"])
+        .arg(repo("tiles/napa-naip-lidar-1m/naip.tif"))
+        .arg(&jpeg)
+        .status()
+        .expect("gdal_translate (gdal-bin) runs");
+    assert!(status.success() && dir.path().join("naip.wld").is_file());
+    let _ = std::fs::remove_file(dir.path().join("naip.jpg.aux.xml"));
+    let base = std::fs::read_to_string(repo("worlds/napa/block.toml")).expect("manifest").replace("../../tiles", &repo("tiles").display().to_string());
+    let cut = base.find("[[object]]").expect("objects");
+    let with_jpeg = base[..cut].replace(&repo("tiles/napa-naip-lidar-1m/naip.tif").display().to_string(), &jpeg.display().to_string());
+    let build = |text: String| {
+        let path = dir.path().join("jpeg.toml");
+        std::fs::write(&path, text).expect("write");
+        vworld(&["build", path.to_str().expect("utf-8"), "-o", dir.path().join("j.vw").to_str().expect("utf-8"), "--quiet"])
+    };
+    let without = build(with_jpeg.clone());
+    assert_eq!(without.status.code(), Some(2));
+    assert!(stderr(&without).contains("no coordinate reference system"), "{}", stderr(&without));
+    let with = build(with_jpeg.replace("gsd_m = 1.0", "gsd_m = 1.0\ncrs = \"EPSG:26910\""));
+    assert!(with.status.success(), "{}", stderr(&with));
+    let world = vworld::world::World::open(&dir.path().join("j.vw")).expect("open");
+    let covered = world.metadata.imagery.as_ref().expect("imagery").levels[0].3;
+    assert!(covered > 0.9, "the JPEG has no nodata, so it covers the block: {covered}");
+}

@@ -19,8 +19,10 @@ pub(crate) struct GeoRaster {
     pub srs: SpatialRef,
 }
 
-/// Open `path` as a north-up georeferenced raster, or say why it is not one.
-pub(crate) fn open_north_up(path: &Path) -> Result<GeoRaster, IngestError> {
+/// Open `path` as a north-up georeferenced raster, or say why it is not one. `crs` names the
+/// CRS for a raster that carries none (a PNG or JPEG with a world file); a raster that carries
+/// one must agree with it.
+pub(crate) fn open_north_up(path: &Path, crs: Option<&str>) -> Result<GeoRaster, IngestError> {
     if !path.is_file() {
         return Err(IngestError::Io { path: path.to_path_buf(), source: std::io::Error::from(std::io::ErrorKind::NotFound) });
     }
@@ -29,7 +31,15 @@ pub(crate) fn open_north_up(path: &Path) -> Result<GeoRaster, IngestError> {
     if geotransform[2] != 0.0 || geotransform[4] != 0.0 {
         return Err(IngestError::format(path, "rotated rasters are not supported; warp it north-up first (gdalwarp)"));
     }
-    let mut srs = dataset.spatial_ref().map_err(|e| gdal_error(path, "no coordinate reference system", e))?;
+    let stated = crs.map(|c| SpatialRef::from_definition(c).map_err(|e| gdal_error(path, &format!("the manifest's crs {c:?} is not a CRS PROJ knows"), e))).transpose()?;
+    let carried = dataset.spatial_ref().ok().filter(|s| s.to_wkt().is_ok_and(|w| !w.is_empty()));
+    let mut srs = match (carried, stated) {
+        (Some(carried), Some(stated)) if carried != stated => {
+            return Err(IngestError::format(path, format!("the raster's CRS ({}) differs from the manifest's crs", carried.name().unwrap_or_default())))
+        }
+        (Some(srs), _) | (None, Some(srs)) => srs,
+        (None, None) => return Err(IngestError::format(path, "no coordinate reference system: name one with crs = \"EPSG:...\" in the manifest")),
+    };
     srs.set_axis_mapping_strategy(AxisMappingStrategy::TraditionalGisOrder);
     Ok(GeoRaster { dataset, geotransform, srs })
 }

@@ -32,17 +32,17 @@ pub struct ImageLevel {
 /// The largest image a package takes, texels a side.
 pub const MAX_TEXELS_PER_SIDE: usize = 16_384;
 
-/// Resample the image at `path` onto texels of `gsd_m` covering the local north/east box
+/// Resample the image at `path` (in `crs` when it carries none) onto texels of `gsd_m` covering the local north/east box
 /// `extent_ne_m` [min north, min east, max north, max east] of `frame`, then build the pyramid
 /// down to 16 texels a side.
-pub fn resample_imagery(path: &Path, frame: &LocalTangentFrame, extent_ne_m: [f64; 4], gsd_m: f64) -> Result<Vec<ImageLevel>, IngestError> {
+pub fn resample_imagery(path: &Path, crs: Option<&str>, frame: &LocalTangentFrame, extent_ne_m: [f64; 4], gsd_m: f64) -> Result<Vec<ImageLevel>, IngestError> {
     let [n0, e0, n1, e1] = extent_ne_m;
     let width = ((e1 - e0) / gsd_m).ceil().max(1.0) as usize;
     let height = ((n1 - n0) / gsd_m).ceil().max(1.0) as usize;
     if width > MAX_TEXELS_PER_SIDE || height > MAX_TEXELS_PER_SIDE {
         return Err(IngestError::format(path, format!("{width}x{height} texels at {gsd_m} m: more than {MAX_TEXELS_PER_SIDE} a side; choose a larger gsd_m")));
     }
-    let raster = open_north_up(path)?;
+    let raster = open_north_up(path, crs)?;
     let (dataset, gt) = (&raster.dataset, raster.geotransform);
     let to_image = wgs84_transform(path, &raster.srs, false)?;
 

@@ -12,7 +12,7 @@ use super::{fill_voids, Heightfield, IngestError, VerticalDatum};
 
 /// Read band 1 of a georeferenced raster as heights in `datum`; nodata posts are voids.
 pub fn read_geotiff_elevation(path: &Path, datum: VerticalDatum) -> Result<Heightfield, IngestError> {
-    let raster = open_north_up(path)?;
+    let raster = open_north_up(path, None)?;
     let (dataset, gt) = (&raster.dataset, raster.geotransform);
     let to_wgs84 = wgs84_transform(path, &raster.srs, true)?;
     let band = dataset.rasterband(1).map_err(|e| gdal_error(path, "no band 1", e))?;
