@@ -196,6 +196,37 @@ mod tests {
         assert!((scaled - (full.add_scalar(0.5) * 0.5).add_scalar(-0.5)).norm() < 1e-12);
     }
 
+    // OpenCV's own projection, cv::projectPoints (Debian's OpenCV 4.6), through rotations
+    // and translations and over the whole field: the distortion model must be OpenCV's.
+    #[test]
+    fn projection_agrees_with_opencv_project_points() {
+        use opencv::core::{Mat, Point2d, Point3d, Vector};
+        use opencv::prelude::*;
+        let cam = thesis_camera();
+        let k = Mat::from_slice_2d(&[[cam.fu, 0.0, cam.cu], [0.0, cam.fv, cam.cv], [0.0, 0.0, 1.0]]).expect("K");
+        let d = Mat::from_slice(&[cam.k[0], cam.k[1], cam.p[0], cam.p[1], cam.k[2]]).expect("D").try_clone().expect("D");
+        let mut worst: f64 = 0.0;
+        for (rx, ry, rz, tz) in [(0.0, 0.0, 0.0, 0.0), (0.1, -0.2, 0.05, 3.0), (-0.3, 0.1, 1.2, 10.0)] {
+            let rotation = nalgebra::Rotation3::from_scaled_axis(Vector3::new(rx, ry, rz));
+            let t = Vector3::new(0.5, -0.25, tz);
+            let points: Vec<Vector3<f64>> = (0..60).map(|i| {
+                let (u, v) = ((i % 10) as f64 * 88.0 + 3.0, (i / 10) as f64 * 88.0 + 5.0);
+                let ray = cam.ray(&Vector2::new(u, v)).expect("ray");
+                rotation.inverse() * (ray * (20.0 + i as f64) - t)
+            }).collect();
+            let object: Vector<Point3d> = points.iter().map(|p| Point3d::new(p.x, p.y, p.z)).collect();
+            let rvec = Mat::from_slice(&[rx, ry, rz]).expect("r").try_clone().expect("r");
+            let tvec = Mat::from_slice(&[t.x, t.y, t.z]).expect("t").try_clone().expect("t");
+            let mut image: Vector<Point2d> = Vector::new();
+            opencv::calib3d::project_points_def(&object, &rvec, &tvec, &k, &d, &mut image).expect("projectPoints");
+            for (p, cv) in points.iter().zip(image.iter()) {
+                let ours = cam.project(&(rotation * p + t)).expect("in front");
+                worst = worst.max((ours - Vector2::new(cv.x, cv.y)).norm());
+            }
+        }
+        assert!(worst < 1e-6, "largest difference from cv::projectPoints: {worst} px");
+    }
+
     #[test]
     fn the_jacobian_matches_finite_differences() {
         let cam = thesis_camera();
