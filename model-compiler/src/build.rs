@@ -328,11 +328,32 @@ pub fn build(manifest_path: &Path, on_step: &mut dyn FnMut(&str)) -> Result<(Vec
         let per_side = (1usize << level.min(16)).min((field.width.min(field.height) - 1) / 32).max(1);
         let cut = |n: usize, i: usize| i * (n - 1) / per_side;
         let (mut level_triangles, mut level_error) = (0usize, 0.0f64);
-        for row in 0..per_side {
-            for col in 0..per_side {
-                let (r0, r1, c0, c1) = (cut(field.height, row), cut(field.height, row + 1), cut(field.width, col), cut(field.width, col + 1));
-                let Some(piece) = field.crop(r0, c0, r1 - r0 + 1, c1 - c0 + 1) else { continue };
-                let mut tin = simplify(&piece, *bound);
+        // Tiles are independent: mesh them on every core, then assemble in tile order, so the
+        // package does not depend on the scheduling.
+        let tiles: Vec<(usize, usize)> = (0..per_side).flat_map(|row| (0..per_side).map(move |col| (row, col))).collect();
+        let workers = std::thread::available_parallelism().map_or(1, |n| n.get()).min(tiles.len()).max(1);
+        let meshed: Vec<(usize, usize, Heightfield, crate::simplify::Tin)> = std::thread::scope(|scope| {
+            let handles: Vec<_> = tiles
+                .chunks(tiles.len().div_ceil(workers))
+                .map(|chunk| {
+                    let field = &field;
+                    scope.spawn(move || {
+                        chunk
+                            .iter()
+                            .filter_map(|&(row, col)| {
+                                let (r0, r1, c0, c1) = (cut(field.height, row), cut(field.height, row + 1), cut(field.width, col), cut(field.width, col + 1));
+                                let piece = field.crop(r0, c0, r1 - r0 + 1, c1 - c0 + 1)?;
+                                let tin = simplify(&piece, *bound);
+                                Some((row, col, piece, tin))
+                            })
+                            .collect::<Vec<_>>()
+                    })
+                })
+                .collect();
+            handles.into_iter().map(|h| h.join().map_err(|_| "a terrain meshing thread failed".to_string())).collect::<Result<Vec<_>, String>>().map(|parts| parts.concat())
+        })?;
+        {
+            for (row, col, piece, mut tin) in meshed {
                 let surface = tin.triangles.len();
                 let skirt_depth_m = 2.0 * bound;
                 let skirts = crate::simplify::add_skirts(&mut tin, skirt_depth_m);
