@@ -80,11 +80,31 @@ impl Heightfield {
         if self.datum == VerticalDatum::Wgs84Ellipsoid {
             return;
         }
-        for row in 0..self.height {
-            for col in 0..self.width {
-                let (lat, lon) = self.post_position_deg(row, col);
-                self.heights_m[row * self.width + col] += geoid.undulation_m(lat, lon) as f32;
-            }
+        // Rows are independent and the spline is the build's costliest arithmetic: split the
+        // rows over the cores.
+        let width = self.width;
+        let workers = std::thread::available_parallelism().map_or(1, |n| n.get()).clamp(1, self.height);
+        let rows_per_worker = self.height.div_ceil(workers);
+        let this = &*self;
+        let undulations: Vec<f32> = std::thread::scope(|scope| {
+            let handles: Vec<_> = (0..workers)
+                .map(|w| {
+                    scope.spawn(move || {
+                        let rows = (w * rows_per_worker)..((w + 1) * rows_per_worker).min(this.height);
+                        rows.flat_map(|row| (0..width).map(move |col| (row, col)))
+                            .map(|(row, col)| {
+                                let (lat, lon) = this.post_position_deg(row, col);
+                                geoid.undulation_m(lat, lon) as f32
+                            })
+                            .collect::<Vec<f32>>()
+                    })
+                })
+                .collect();
+            // A worker's panic (a bug, not bad input) is raised here as it was.
+            handles.into_iter().flat_map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e))).collect()
+        });
+        for (h, n) in self.heights_m.iter_mut().zip(undulations) {
+            *h += n;
         }
         self.datum = VerticalDatum::Wgs84Ellipsoid;
     }
