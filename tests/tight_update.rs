@@ -58,8 +58,9 @@ fn the_measurement_model_reproduces_the_simulated_observations_at_the_true_state
     assert!(worst < 0.05, "worst model-vs-simulator discrepancy {worst} px");
 }
 
-/// One run of the issue-6 suite: approaches and cruises of 60 to 90 s, half with a wing rock at
-/// the start, HG1700, default handoff, about 150 points per frame at 3 fps.
+/// One run of the issue-6 suite: approaches and cruises of 60 to 90 s, HG1700, default handoff,
+/// about 150 points per frame at 3 fps. Every thesis run began with a wing rock or a pitch rap
+/// for time alignment (its 4.3.3): odd seeds fly the wing rock, even seeds the pitch rap.
 fn suite_run(seed: u64) -> RunSpec {
     let (lat, lon, ground) = (35.68, -120.75, 250.0);
     let track = (seed * 67 % 360) as f64;
@@ -72,6 +73,8 @@ fn suite_run(seed: u64) -> RunSpec {
     };
     if seed % 2 == 1 {
         profile.wing_rock = Some(Oscillation { amplitude_deg: 10.0, period_s: 4.0, cycles: 2.0 });
+    } else {
+        profile.pitch_rap = Some(Oscillation { amplitude_deg: 3.0, period_s: 3.0, cycles: 2.0 });
     }
     profile.rebuild();
     let mut spec = RunSpec::hg1700(&format!("suite-{seed:02}"), profile, seed);
@@ -133,10 +136,10 @@ fn anees_inside(rows: &[SuiteRow]) -> (f64, f64, usize, (f64, f64)) {
 }
 
 // Issue 6's suite, printed as the table of the closing note. The assertions hold what the
-// filter achieves today with a margin (the issue's own targets, mean spherical <= 3 m and 90 %
-// of epochs in the ANEES band, are reported in the note, not yet met): accuracy at the floor
-// the unobservable map shift sets, an ANEES inside its band on average, and consider states
-// that keep the filter from the overconfidence it shows without them.
+// filter achieves today with a margin (the issue's mean spherical target of 3 m is reported in
+// the note, not yet met): accuracy near the floor the unobservable map shift sets, an ANEES
+// inside its band, and consider states that keep the filter from the overconfidence it shows
+// without them.
 #[test]
 fn the_tight_update_suite_is_accurate_and_consistent() {
     let rows = fly_suite(true);
@@ -171,9 +174,9 @@ fn the_tight_update_suite_is_accurate_and_consistent() {
     let (inside_off, anees_off, _, _) = anees_inside(&without);
     let mean_off = without.iter().map(|r| r.eval.spherical_m()).sum::<f64>() / n;
     eprintln!("consider states off: mean spherical {mean_off:.2} m, ANEES mean {anees_off:.2}, {:.0} % of epochs inside", inside_off * 100.0);
-    assert!(mean <= 4.0 && worst <= 6.0 && vertical_rms <= 2.0, "accuracy: mean {mean}, worst {worst}, vertical RMS {vertical_rms}");
+    assert!(mean <= 3.8 && worst <= 6.0 && vertical_rms <= 2.0, "accuracy: mean {mean}, worst {worst}, vertical RMS {vertical_rms}");
     assert!(rows.iter().all(|r| r.eval.spherical_m() < 0.5 * r.free_m), "every run at least halves the free-inertial error");
-    assert!((band.0..=band.1).contains(&anees) && inside >= 0.75, "ANEES {anees:.2}, inside the band at {:.0} % of epochs", inside * 100.0);
+    assert!((band.0..=band.1).contains(&anees) && inside >= 0.85, "ANEES {anees:.2}, inside the band at {:.0} % of epochs", inside * 100.0);
     for r in &rows {
         let e = &r.eval;
         let toff = e.final_error("time_offset").unwrap_or(f64::NAN) / e.final_sigma("time_offset").unwrap_or(f64::NAN);
