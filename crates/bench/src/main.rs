@@ -4,8 +4,7 @@
 use std::time::Instant;
 
 use serde_json::json;
-use vanspr_inertial::attitude::quat_from_rpy;
-use vanspr_inertial::{ImuCorrections, ImuErrorModel, NavState, Strapdown};
+use vanspr_inertial::{ImuCorrections, ImuErrorModel, Strapdown};
 use vanspr_runlog::{ImuSample, RunLog};
 use vanspr_sim::{simulate_run, FlightProfile, LandmarkSimSpec, RunSpec, SimulatedRun, SyntheticTerrain};
 use vanspr_ukf::{initial_estimate, AugmentedPriors, StateLayout, Ukf, UkfOptions};
@@ -17,19 +16,11 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-fn start_state(log: &RunLog) -> NavState {
-    let h = &log.run.init;
-    NavState {
-        t_ns: h.timestamp_ns,
-        pos: vanspr_geodesy::Geodetic::from_degrees(h.lat_deg, h.lon_deg, h.h_m),
-        v_ned_mps: h.vel_ned_mps.into(),
-        q_b_to_n: quat_from_rpy(h.rpy_deg[0].to_radians(), h.rpy_deg[1].to_radians(), h.rpy_deg[2].to_radians()),
-    }
-}
-
 fn mechanize(log: &RunLog) -> f64 {
     let started = Instant::now();
-    let mut ins = Strapdown::new(start_state(log), log.imu.sensor.t_bs, ImuCorrections::default());
+    let model = ImuErrorModel::from_sensor(&log.imu.sensor);
+    let (start, _) = initial_estimate(&log.run.init, &model, &StateLayout::core(), &AugmentedPriors::default()).expect("the simulated handoff is valid");
+    let mut ins = Strapdown::new(start.nav, log.imu.sensor.t_bs, ImuCorrections::default());
     for row in &log.imu.samples {
         ins.step(row);
     }

@@ -51,8 +51,8 @@ impl FilterState {
             i if (StateLayout::VEL..StateLayout::VEL + 3).contains(&i) => Some(self.nav.v_ned_mps[i - StateLayout::VEL]),
             i if (StateLayout::ACCEL_BIAS..StateLayout::ACCEL_BIAS + 3).contains(&i) => Some(self.imu.accel_bias_mps2[i - StateLayout::ACCEL_BIAS]),
             i if (StateLayout::GYRO_BIAS..StateLayout::GYRO_BIAS + 3).contains(&i) => Some(self.imu.gyro_bias_radps[i - StateLayout::GYRO_BIAS]),
-            i if layout.scale_factor_index().is_some_and(|s| (s..s + 3).contains(&i)) => Some(self.imu.accel_scale_factor[i - StateLayout::GYRO_BIAS - 3]),
-            i if layout.scale_factor_index().is_some_and(|s| (s + 3..s + 6).contains(&i)) => Some(self.imu.gyro_scale_factor[i - StateLayout::GYRO_BIAS - 6]),
+            i if layout.scale_factor_index().is_some_and(|s| (s..s + 3).contains(&i)) => layout.scale_factor_index().map(|s| self.imu.accel_scale_factor[i - s]),
+            i if layout.scale_factor_index().is_some_and(|s| (s + 3..s + 6).contains(&i)) => layout.scale_factor_index().map(|s| self.imu.gyro_scale_factor[i - s - 3]),
             i if i >= first_extra && i < layout.dim() => Some(self.extra[i - first_extra]),
             _ => None,
         }

@@ -87,6 +87,19 @@ pub struct FrameReport {
     pub diverged: bool,
 }
 
+/// A frame's map points: ECEF, site-frame NED, and north/east from their centroid.
+struct MapPoints {
+    e: Vec<Vector3<f64>>,
+    local: Vec<Vector3<f64>>,
+    ne_from_centroid: Vec<[f64; 2]>,
+}
+
+impl MapPoints {
+    fn subset(&self, indices: &[usize]) -> Vec<Vector3<f64>> {
+        indices.iter().map(|i| self.e[*i]).collect()
+    }
+}
+
 /// The camera as the log states it: lens, mounting `T_BS`, and the standard deviation of each
 /// frame's stamp about the time offset.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -169,27 +182,32 @@ impl LandmarkUpdater {
         self.divergences
     }
 
+    /// The map points of a frame, with their north/east offsets from the frame's centroid in
+    /// the site frame, computed once per frame rather than once per sigma point.
+    fn map_points(&self, map_e: Vec<Vector3<f64>>) -> MapPoints {
+        let site_e = self.site.origin().to_ecef();
+        let local: Vec<Vector3<f64>> = map_e.iter().map(|p| self.site.rot_ecef_to_ned() * (p - site_e)).collect();
+        let centroid = local.iter().sum::<Vector3<f64>>() / local.len().max(1) as f64;
+        let ne_from_centroid = local.iter().map(|l| [l.x - centroid.x, l.y - centroid.y]).collect();
+        MapPoints { e: map_e, local, ne_from_centroid }
+    }
+
     /// True positions (ECEF) of the points for a state: map positions plus its map offsets
     /// (the shift, and the vertical bias and slopes about the points' centroid).
-    fn points_for(&self, state: &FilterState, map_e: &[Vector3<f64>]) -> Vec<Vector3<f64>> {
-        let Some(m) = self.map else { return map_e.to_vec() };
+    fn points_for(&self, state: &FilterState, points: &MapPoints) -> Vec<Vector3<f64>> {
+        let Some(m) = self.map else { return points.e.clone() };
         let first_extra = self.layout.dim() - self.layout.extra_len();
         let x = |i: usize| state.extra[i - first_extra];
         let rot_n_to_e = self.site.rot_ecef_to_ned().transpose();
-        let local: Vec<Vector3<f64>> = map_e.iter().map(|p| self.site.rot_ecef_to_ned() * (p - self.site_e())).collect();
-        let centroid = local.iter().sum::<Vector3<f64>>() / local.len().max(1) as f64;
-        local
+        points
+            .e
             .iter()
-            .zip(map_e)
-            .map(|(l, p)| {
-                let down = x(m.vertical_index) + x(m.vertical_index + 1) * (l.x - centroid.x) + x(m.vertical_index + 2) * (l.y - centroid.y);
+            .zip(&points.ne_from_centroid)
+            .map(|(p, [dn, de])| {
+                let down = x(m.vertical_index) + x(m.vertical_index + 1) * dn + x(m.vertical_index + 2) * de;
                 p + rot_n_to_e * Vector3::new(x(m.shift_index), x(m.shift_index + 1), down)
             })
             .collect()
-    }
-
-    fn site_e(&self) -> Vector3<f64> {
-        self.site.origin().to_ecef()
     }
 
     /// Camera attitude C_e^c and position at the capture time for a state.
@@ -226,7 +244,7 @@ impl LandmarkUpdater {
     /// diagnostics and for checking it against a simulator.
     pub fn predict(&self, state: &FilterState, stamp_ns: i64, observations: &[LandmarkObservation], body_rate_radps: &Vector3<f64>) -> Vec<Option<Vector2<f64>>> {
         let map_e: Vec<Vector3<f64>> = observations.iter().map(|o| Geodetic::from_degrees(o.lat_deg, o.lon_deg, o.h_m).to_ecef()).collect();
-        self.project(state, &self.points_for(state, &map_e), stamp_ns, body_rate_radps, 0.0)
+        self.project(state, &self.points_for(state, &self.map_points(map_e)), stamp_ns, body_rate_radps, 0.0)
     }
 
     /// Undistort a measured pixel with the log's lens.
@@ -239,12 +257,12 @@ impl LandmarkUpdater {
     /// the points (squared-exponential over horizontal distance) and P_A the projection onto
     /// the plane 1, north, east. Near 1 for points spread over many correlation lengths, near 0
     /// for points within one. Without map states the whole variance stays with each point.
-    fn vertical_residual_fraction(&self, points_e: &[Vector3<f64>]) -> f64 {
-        let m = points_e.len();
+    fn vertical_residual_fraction(&self, points: &MapPoints) -> f64 {
+        let m = points.local.len();
         if self.map.is_none() || m < 4 {
             return 1.0;
         }
-        let local: Vec<Vector3<f64>> = points_e.iter().map(|p| self.site.rot_ecef_to_ned() * (p - self.site_e())).collect();
+        let local = &points.local;
         let centroid = local.iter().sum::<Vector3<f64>>() / m as f64;
         let scale = self.accuracy.vertical_bias_correlation_m.max(1.0);
         let a = DMatrix::from_fn(m, 3, |i, j| match j {
@@ -262,12 +280,12 @@ impl LandmarkUpdater {
     /// Per-point noise R_i at the mean state: pixel noise, plus the point's map error inflated
     /// by the expected track length (see [`TrackLengths`]); of the vertical field, only the
     /// share the map states do not carry.
-    fn point_noise(&self, mean: &FilterState, points_e: &[Vector3<f64>], stamp_ns: i64, body_rate: &Vector3<f64>) -> Vec<Matrix2<f64>> {
+    fn point_noise(&self, mean: &FilterState, points_e: &[Vector3<f64>], points: &MapPoints, stamp_ns: i64, body_rate: &Vector3<f64>) -> Vec<Matrix2<f64>> {
         let (rot_e_to_c, camera_e) = self.camera_pose(mean, stamp_ns, body_rate, 0.0);
         let a = &self.accuracy;
         let persistence = self.tracks.expected_frames();
         let horizontal = a.point_sigma_m.powi(2) * persistence;
-        let vertical = horizontal + a.vertical_bias_sigma_m.powi(2) * self.vertical_residual_fraction(points_e) * persistence;
+        let vertical = horizontal + a.vertical_bias_sigma_m.powi(2) * self.vertical_residual_fraction(points) * persistence;
         let rot_n_to_e = self.site.rot_ecef_to_ned().transpose();
         let cov_e = rot_n_to_e * Matrix3::from_diagonal(&Vector3::new(horizontal, horizontal, vertical)) * rot_n_to_e.transpose();
         let cov_c = rot_e_to_c * cov_e * rot_e_to_c.transpose();
@@ -297,16 +315,17 @@ impl LandmarkUpdater {
         let sigma = ukf.draw_sigma_points();
         // Keep only the points in front of the camera for every sigma point: the sigma points
         // spread wide, and one bad projection would poison the whole prediction.
-        let all: Vec<Vec<Option<Vector2<f64>>>> = sigma.points.iter().map(|p| self.project(p, &self.points_for(p, &map_e), stamp_ns, body_rate_radps, 0.0)).collect();
+        let all_points = self.map_points(map_e);
+        let all: Vec<Vec<Option<Vector2<f64>>>> = sigma.points.iter().map(|p| self.project(p, &self.points_for(p, &all_points), stamp_ns, body_rate_radps, 0.0)).collect();
         let kept: Vec<usize> = (0..measured.len()).filter(|i| all.iter().all(|p| p[*i].is_some())).collect();
         report.usable = kept.len();
         if kept.len() < self.options.min_points {
             return self.fail(ukf, report, format!("{} usable points, fewer than {}", kept.len(), self.options.min_points));
         }
         let projections: Vec<Vec<Vector2<f64>>> = all.iter().map(|p| kept.iter().map(|i| p[*i].unwrap_or_default()).collect()).collect();
-        let map_kept: Vec<Vector3<f64>> = kept.iter().map(|i| map_e[*i]).collect();
-        let mean_points = self.points_for(&sigma.points[0], &map_kept);
-        let noise = self.point_noise(&sigma.points[0], &mean_points, stamp_ns, body_rate_radps);
+        let kept_points = self.map_points(all_points.subset(&kept));
+        let mean_points = self.points_for(&sigma.points[0], &kept_points);
+        let noise = self.point_noise(&sigma.points[0], &mean_points, &kept_points, stamp_ns, body_rate_radps);
         // The stamp jitter moves every point along its image velocity, together.
         let eps = 1e-3;
         let later = self.project(&sigma.points[0], &mean_points, stamp_ns, body_rate_radps, eps);
