@@ -7,7 +7,8 @@ use serde::{Deserialize, Serialize};
 use vanspr_geodesy::{Geodetic, LocalTangentFrame};
 
 use crate::ingest::{read_dted, read_geotiff_elevation, read_hgt, resample_imagery, GeoidGrid, Heightfield, VerticalDatum};
-use crate::package::Section;
+use vanspr_world::metadata::{ImageryInfo, ImagerySource, LodInfo, Metadata, ObjectInfo, ObjectSpec, SourceInfo};
+use vanspr_world::package::Section;
 use crate::simplify::simplify;
 
 /// The `format` of the manifests this version reads.
@@ -35,60 +36,17 @@ pub struct Manifest {
     pub object: Vec<ObjectSpec>,
 }
 
-/// A measured object as written in the manifest.
-#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct ObjectSpec {
-    /// Name, for reports.
-    pub name: String,
-    /// `box` or `cylinder`.
-    pub shape: String,
-    /// Box: length along the heading, width, height, metres.
-    pub size_m: Option<[f64; 3]>,
-    /// Cylinder: diameter, metres.
-    pub diameter_m: Option<f64>,
-    /// Cylinder: height, metres.
-    pub height_m: Option<f64>,
-    /// Latitude of the base's centre, degrees.
-    pub lat_deg: f64,
-    /// Longitude of the base's centre, degrees.
-    pub lon_deg: f64,
-    /// Heading of the length axis, degrees from north.
-    #[serde(default)]
-    pub heading_deg: f64,
-    /// WGS-84 ellipsoidal height of the base; absent: on the terrain.
-    pub base_h_m: Option<f64>,
-    /// Constant gray, 0-255 (default 128).
-    pub gray: Option<u8>,
-}
 
-impl ObjectSpec {
-    fn shape(&self) -> Result<crate::objects::Shape, String> {
-        let shape = match (self.shape.as_str(), self.size_m, self.diameter_m, self.height_m) {
+fn object_shape(spec: &ObjectSpec) -> Result<crate::objects::Shape, String> {
+        let shape = match (spec.shape.as_str(), spec.size_m, spec.diameter_m, spec.height_m) {
             ("box", Some(size_m), None, None) => crate::objects::Shape::Box { size_m },
             ("cylinder", None, Some(diameter_m), Some(height_m)) => crate::objects::Shape::Cylinder { diameter_m, height_m },
-            ("box", ..) => return Err(format!("object {:?}: a box takes size_m = [length, width, height] only", self.name)),
-            ("cylinder", ..) => return Err(format!("object {:?}: a cylinder takes diameter_m and height_m only", self.name)),
-            (other, ..) => return Err(format!("object {:?}: shape {other:?} is not known; use \"box\" or \"cylinder\"", self.name)),
+            ("box", ..) => return Err(format!("object {:?}: a box takes size_m = [length, width, height] only", spec.name)),
+            ("cylinder", ..) => return Err(format!("object {:?}: a cylinder takes diameter_m and height_m only", spec.name)),
+            (other, ..) => return Err(format!("object {:?}: shape {other:?} is not known; use \"box\" or \"cylinder\"", spec.name)),
         };
-        shape.check().map_err(|e| format!("object {:?}: {e}", self.name))?;
+        shape.check().map_err(|e| format!("object {:?}: {e}", spec.name))?;
         Ok(shape)
-    }
-}
-
-/// An object as the package records it.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct ObjectInfo {
-    /// The manifest's entry.
-    pub spec: ObjectSpec,
-    /// The base's ellipsoidal height used, metres.
-    pub base_h_m: f64,
-    /// The base's centre in the local NED frame (vertices are f32 offsets from it).
-    pub center_ned_m: [f64; 3],
-    /// Vertex count.
-    pub vertices: usize,
-    /// Triangle count.
-    pub triangles: usize,
 }
 
 /// The origin of the package's local NED frame, WGS-84 (height ellipsoidal).
@@ -121,24 +79,6 @@ pub struct ElevationSource {
     pub ce90_m: Option<f64>,
 }
 
-/// One orthoimage.
-#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
-#[serde(deny_unknown_fields)]
-pub struct ImagerySource {
-    /// File (any raster GDAL reads, georeferenced, north-up), relative to the manifest.
-    pub path: PathBuf,
-    /// Texel size of the finest level, metres.
-    pub gsd_m: f64,
-    /// The CRS of an image that carries none (PNG or JPEG with a world file), e.g. `EPSG:32610`.
-    pub crs: Option<String>,
-    /// Horizontal accuracy, 90 % circular error, metres (default 5 m, NAIP's specification).
-    pub ce90_m: Option<f64>,
-    /// Acquisition date, as the provider states it.
-    pub acquired: Option<String>,
-    /// Sun elevation at acquisition, degrees, where known.
-    pub sun_elevation_deg: Option<f64>,
-}
-
 /// Terrain meshing options.
 #[derive(Clone, Debug, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
@@ -162,91 +102,6 @@ pub struct BuildReport {
     pub voids_filled: usize,
 }
 
-/// The package's metadata section, as JSON (`docs/world-format.md`).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Metadata {
-    /// Package format version.
-    pub format_version: u32,
-    /// World name.
-    pub name: String,
-    /// Origin of the local frame.
-    pub origin: [f64; 3],
-    /// Terrain tiles, level by level (coarsest first), row-major within a level.
-    pub terrain: Vec<LodInfo>,
-    /// Sources with their accuracy and checksums.
-    pub sources: Vec<SourceInfo>,
-    /// The geoid grid used, when any (file name and CRC-32).
-    pub geoid: Option<(String, u32)>,
-    /// The imagery pyramid, when the world has imagery.
-    #[serde(default)]
-    pub imagery: Option<ImageryInfo>,
-    /// The objects, in section order.
-    #[serde(default)]
-    pub objects: Vec<ObjectInfo>,
-    /// The manifest, verbatim.
-    pub manifest: String,
-}
-
-/// The imagery pyramid's georeference and source.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct ImageryInfo {
-    /// Local north of the finest level's top edge, metres.
-    pub north_m: f64,
-    /// Local east of its left edge, metres.
-    pub west_m: f64,
-    /// Levels, finest first: (width, height, texel size m, covered fraction).
-    pub levels: Vec<(usize, usize, f64, f64)>,
-    /// The source as the manifest gives it, with the file's CRC-32.
-    pub source: ImagerySource,
-    /// CRC-32 of the image file.
-    pub crc32: u32,
-}
-
-/// One terrain tile of one level of detail.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct LodInfo {
-    /// Level of detail, 0 the coarsest.
-    pub level: usize,
-    /// Tile column (east) and row (south) within the level.
-    pub tile: [usize; 2],
-    /// The stated bound, metres: the tile's geometric error for screen-space LOD selection.
-    pub max_error_m: f64,
-    /// Depth of the skirts hung below the tile's border, metres (twice the bound).
-    pub skirt_depth_m: f64,
-    /// Of the triangles, how many are skirt (the rest are surface).
-    pub skirt_triangles: usize,
-    /// The largest error measured at any post, metres.
-    pub measured_error_m: f64,
-    /// Vertex count.
-    pub vertices: usize,
-    /// Triangle count.
-    pub triangles: usize,
-    /// The tile centre in the local NED frame (f64; vertices are f32 offsets from it).
-    pub center_ned_m: [f64; 3],
-    /// Extent of the tile, local NED metres: [min north, min east, max north, max east].
-    pub extent_ne_m: [f64; 4],
-}
-
-/// One source as recorded.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct SourceInfo {
-    /// Path as written in the manifest.
-    pub path: String,
-    /// Kind.
-    pub kind: String,
-    /// Datum of the input (the package holds ellipsoidal heights).
-    pub vertical_datum: String,
-    /// CRC-32 of the input file.
-    pub crc32: u32,
-    /// Grid size used (columns, rows).
-    pub posts: [usize; 2],
-    /// Voids filled by interpolation in the whole source file (before any crop).
-    pub voids_filled: usize,
-    /// Vertical accuracy LE90, metres.
-    pub le90_m: f64,
-    /// Horizontal accuracy CE90, metres.
-    pub ce90_m: f64,
-}
 
 fn checked_manifest(text: &str) -> Result<Manifest, String> {
     let m: Manifest = toml::from_str(text).map_err(|e| e.to_string())?;
@@ -420,7 +275,7 @@ pub fn build(manifest_path: &Path, on_step: &mut dyn FnMut(&str)) -> Result<(Vec
     };
     let mut objects = Vec::new();
     for spec in &manifest.object {
-        let shape = spec.shape()?;
+        let shape = object_shape(spec)?;
         let base_h_m = match spec.base_h_m {
             Some(h) => h,
             None => field.height_at(spec.lat_deg, spec.lon_deg).ok_or_else(|| format!("object {:?} at ({}, {}) lies outside the terrain", spec.name, spec.lat_deg, spec.lon_deg))?,
@@ -435,7 +290,7 @@ pub fn build(manifest_path: &Path, on_step: &mut dyn FnMut(&str)) -> Result<(Vec
         objects.push(ObjectInfo { spec: spec.clone(), base_h_m, center_ned_m: [base.x, base.y, base.z], vertices: vertices.len(), triangles: triangles.len() });
     }
     let metadata = Metadata {
-        format_version: crate::package::FORMAT_VERSION,
+        format_version: vanspr_world::package::FORMAT_VERSION,
         name: manifest.name.clone(),
         origin: [origin.lat_deg(), origin.lon_deg(), origin.h_m],
         terrain: lods,

@@ -6,7 +6,7 @@
 //! which is glTF's front face from there). The level's centre goes into the node's translation
 //! and the vertices stay f32 offsets, as in the package.
 
-use crate::world::World;
+use vanspr_world::World;
 
 /// Encode level `lod` of `world` (all its tiles, skirts included) as GLB bytes.
 pub fn export_glb(world: &World, lod: usize) -> Result<Vec<u8>, String> {

@@ -5,17 +5,15 @@
 //! - [`simplify`]: a heightfield into an error-bounded TIN by greedy insertion
 //!   (Garland and Heckbert 1995, as Mapbox's Delatin does) on spade's Delaunay triangulation:
 //!   the mesh's maximum vertical error at every grid post is at most the stated bound.
-//! - [`build`]: a manifest into package sections; [`package`]: the `.vw` file format
-//!   (`docs/world-format.md`); [`world`]: a package read back and validated.
+//! - [`build`]: a manifest into package sections, which `vanspr_world::package` writes as a
+//!   `.vw` file (`docs/world-format.md`).
 #![deny(missing_docs)]
 
 pub mod build;
 pub mod gltf_export;
 pub mod ingest;
 pub mod objects;
-pub mod package;
 pub mod simplify;
-pub mod world;
 
 pub use ingest::{Heightfield, IngestError, VerticalDatum};
 

@@ -60,7 +60,7 @@ fn build(manifest: &Path, out: Option<&PathBuf>, quiet: bool) -> Result<()> {
     let (sections, report) = result.map_err(anyhow::Error::msg).with_context(|| format!("cannot build {}", manifest.display()))?;
     let name = sections.first().and_then(|s| serde_json::from_slice::<serde_json::Value>(&s.bytes).ok()).and_then(|m| m["name"].as_str().map(String::from)).unwrap_or_else(|| "world".into());
     let out = out.cloned().unwrap_or_else(|| PathBuf::from("build").join(format!("{name}.vw")));
-    vworld::package::write(&out, &sections)?;
+    vanspr_world::package::write(&out, &sections)?;
     if !quiet {
         let mut stdout = std::io::stdout().lock();
         writeln!(stdout, "built {name:?} in {:.2} s ({} voids filled in the elevation source)", started.elapsed().as_secs_f64(), report.voids_filled)?;
@@ -73,7 +73,7 @@ fn build(manifest: &Path, out: Option<&PathBuf>, quiet: bool) -> Result<()> {
 }
 
 fn info(package: &Path, json: bool) -> Result<()> {
-    let world = vworld::world::World::open(package)?;
+    let world = vanspr_world::World::open(package)?;
     let m = &world.metadata;
     let mut stdout = std::io::stdout().lock();
     if json {
@@ -109,7 +109,7 @@ fn info(package: &Path, json: bool) -> Result<()> {
 }
 
 fn export(package: &Path, gltf: &Path, lod: usize) -> Result<()> {
-    let world = vworld::world::World::open(package)?;
+    let world = vanspr_world::World::open(package)?;
     let bytes = vworld::gltf_export::export_glb(&world, lod).map_err(anyhow::Error::msg).with_context(|| format!("cannot export {}", package.display()))?;
     std::fs::write(gltf, &bytes).with_context(|| format!("cannot write {}", gltf.display()))?;
     let triangles: usize = world.level(lod).map(|(info, _)| info.triangles).sum();

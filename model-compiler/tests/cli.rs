@@ -44,7 +44,7 @@ fn a_built_package_reads_back_with_its_levels_and_georeference() {
     assert!(info.status.success(), "{}", stderr(&info));
     let text = String::from_utf8_lossy(&info.stdout);
     assert!(text.contains("checksums ok") && text.contains("terrain 1   bound 2.00 m") && text.contains("skirts 4.0 m deep"), "{text}");
-    let world = vworld::world::World::open(&out).expect("open");
+    let world = vanspr_world::World::open(&out).expect("open");
     // The crop's north-west post (tile row 780, column 640) is a vertex of every level: it
     // must land at its own latitude and longitude within 0.1 m.
     let m = &world.metadata;
@@ -117,7 +117,7 @@ fn an_exported_level_imports_as_gltf() {
     let glb = dir.path().join("t.glb");
     let e = vworld(&["export", out.to_str().expect("utf-8"), "--gltf", glb.to_str().expect("utf-8"), "--lod", "1"]);
     assert!(e.status.success(), "{}", stderr(&e));
-    let world = vworld::world::World::open(&out).expect("open");
+    let world = vanspr_world::World::open(&out).expect("open");
     let (document, buffers, _) = gltf::import(&glb).expect("a valid glTF file");
     let mesh = document.meshes().next().expect("a mesh");
     let primitive = mesh.primitives().next().expect("a primitive");
@@ -141,7 +141,7 @@ fn imagery_is_resampled_with_its_coverage_and_brightness() {
     let out = dir.path().join("napa.vw");
     let b = vworld(&["build", repo("worlds/napa/block.toml").to_str().expect("utf-8"), "-o", out.to_str().expect("utf-8"), "--quiet"]);
     assert!(b.status.success(), "{}", stderr(&b));
-    let world = vworld::world::World::open(&out).expect("open");
+    let world = vanspr_world::World::open(&out).expect("open");
     let info = world.metadata.imagery.as_ref().expect("imagery");
     let (_, _, gsd, covered) = info.levels[0];
     assert_eq!(gsd, 1.0);
@@ -178,7 +178,7 @@ fn objects_are_placed_on_the_terrain_or_at_their_height() {
     let out = dir.path().join("napa.vw");
     let b = vworld(&["build", repo("worlds/napa/block.toml").to_str().expect("utf-8"), "-o", out.to_str().expect("utf-8"), "--quiet"]);
     assert!(b.status.success(), "{}", stderr(&b));
-    let world = vworld::world::World::open(&out).expect("open");
+    let world = vanspr_world::World::open(&out).expect("open");
     let m = &world.metadata;
     let frame = LocalTangentFrame::new(Geodetic::from_degrees(m.origin[0], m.origin[1], m.origin[2]));
     let conex = &m.objects[0];
@@ -241,7 +241,7 @@ fn a_jpeg_with_a_world_file_takes_its_crs_from_the_manifest() {
     assert!(stderr(&without).contains("no coordinate reference system"), "{}", stderr(&without));
     let with = build(with_jpeg.replace("gsd_m = 1.0", "gsd_m = 1.0\ncrs = \"EPSG:26910\""));
     assert!(with.status.success(), "{}", stderr(&with));
-    let world = vworld::world::World::open(&dir.path().join("j.vw")).expect("open");
+    let world = vanspr_world::World::open(&dir.path().join("j.vw")).expect("open");
     let covered = world.metadata.imagery.as_ref().expect("imagery").levels[0].3;
     assert!(covered > 0.9, "the JPEG has no nodata, so it covers the block: {covered}");
 }

@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-use crate::build::Metadata;
+use crate::metadata::{LodInfo, Metadata};
 use crate::package::{self, PackageError, Section};
 
 /// One level of the terrain: f32 NED offsets from the level's centre, and counter-clockwise
@@ -34,7 +34,7 @@ fn section<'a>(sections: &'a [Section], name: &str) -> Option<&'a [u8]> {
 
 impl World {
     /// The tiles of one level: (metadata, mesh) pairs.
-    pub fn level(&self, level: usize) -> impl Iterator<Item = (&crate::build::LodInfo, &TerrainMesh)> {
+    pub fn level(&self, level: usize) -> impl Iterator<Item = (&LodInfo, &TerrainMesh)> {
         self.metadata.terrain.iter().zip(&self.tiles).filter(move |(info, _)| info.level == level)
     }
 

@@ -1,0 +1,16 @@
+//! The `.vw` world package: the contract between `vworld`, which writes it, and the `vanspr`
+//! runtime, which reads it (`docs/world-format.md`). Kept apart from the compiler so that the
+//! runtime reads packages without linking GDAL or the meshing code.
+//!
+//! - [`package`]: the file format (header, sections, index, checksums), written atomically.
+//! - [`metadata`]: the metadata section's types.
+//! - [`world`]: a package read back and validated as meshes, imagery and objects.
+#![deny(missing_docs)]
+
+pub mod metadata;
+pub mod package;
+pub mod world;
+
+pub use metadata::Metadata;
+pub use package::PackageError;
+pub use world::{TerrainMesh, World};

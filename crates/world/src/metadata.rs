@@ -1,0 +1,151 @@
+//! The package's metadata section (JSON, `docs/world-format.md`): what `vworld` recorded about
+//! the world, its sources and each section, and what the runtime needs to use the meshes.
+
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+
+/// A measured object as written in the manifest.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ObjectSpec {
+    /// Name, for reports.
+    pub name: String,
+    /// `box` or `cylinder`.
+    pub shape: String,
+    /// Box: length along the heading, width, height, metres.
+    pub size_m: Option<[f64; 3]>,
+    /// Cylinder: diameter, metres.
+    pub diameter_m: Option<f64>,
+    /// Cylinder: height, metres.
+    pub height_m: Option<f64>,
+    /// Latitude of the base's centre, degrees.
+    pub lat_deg: f64,
+    /// Longitude of the base's centre, degrees.
+    pub lon_deg: f64,
+    /// Heading of the length axis, degrees from north.
+    #[serde(default)]
+    pub heading_deg: f64,
+    /// WGS-84 ellipsoidal height of the base; absent: on the terrain.
+    pub base_h_m: Option<f64>,
+    /// Constant gray, 0-255 (default 128).
+    pub gray: Option<u8>,
+}
+/// An object as the package records it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ObjectInfo {
+    /// The manifest's entry.
+    pub spec: ObjectSpec,
+    /// The base's ellipsoidal height used, metres.
+    pub base_h_m: f64,
+    /// The base's centre in the local NED frame (vertices are f32 offsets from it).
+    pub center_ned_m: [f64; 3],
+    /// Vertex count.
+    pub vertices: usize,
+    /// Triangle count.
+    pub triangles: usize,
+}
+
+/// One orthoimage.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct ImagerySource {
+    /// File (any raster GDAL reads, georeferenced, north-up), relative to the manifest.
+    pub path: PathBuf,
+    /// Texel size of the finest level, metres.
+    pub gsd_m: f64,
+    /// The CRS of an image that carries none (PNG or JPEG with a world file), e.g. `EPSG:32610`.
+    pub crs: Option<String>,
+    /// Horizontal accuracy, 90 % circular error, metres (default 5 m, NAIP's specification).
+    pub ce90_m: Option<f64>,
+    /// Acquisition date, as the provider states it.
+    pub acquired: Option<String>,
+    /// Sun elevation at acquisition, degrees, where known.
+    pub sun_elevation_deg: Option<f64>,
+}
+
+/// The package's metadata section, as JSON (`docs/world-format.md`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Metadata {
+    /// Package format version.
+    pub format_version: u32,
+    /// World name.
+    pub name: String,
+    /// Origin of the local frame.
+    pub origin: [f64; 3],
+    /// Terrain tiles, level by level (coarsest first), row-major within a level.
+    pub terrain: Vec<LodInfo>,
+    /// Sources with their accuracy and checksums.
+    pub sources: Vec<SourceInfo>,
+    /// The geoid grid used, when any (file name and CRC-32).
+    pub geoid: Option<(String, u32)>,
+    /// The imagery pyramid, when the world has imagery.
+    #[serde(default)]
+    pub imagery: Option<ImageryInfo>,
+    /// The objects, in section order.
+    #[serde(default)]
+    pub objects: Vec<ObjectInfo>,
+    /// The manifest, verbatim.
+    pub manifest: String,
+}
+
+/// The imagery pyramid's georeference and source.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ImageryInfo {
+    /// Local north of the finest level's top edge, metres.
+    pub north_m: f64,
+    /// Local east of its left edge, metres.
+    pub west_m: f64,
+    /// Levels, finest first: (width, height, texel size m, covered fraction).
+    pub levels: Vec<(usize, usize, f64, f64)>,
+    /// The source as the manifest gives it, with the file's CRC-32.
+    pub source: ImagerySource,
+    /// CRC-32 of the image file.
+    pub crc32: u32,
+}
+
+/// One terrain tile of one level of detail.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LodInfo {
+    /// Level of detail, 0 the coarsest.
+    pub level: usize,
+    /// Tile column (east) and row (south) within the level.
+    pub tile: [usize; 2],
+    /// The stated bound, metres: the tile's geometric error for screen-space LOD selection.
+    pub max_error_m: f64,
+    /// Depth of the skirts hung below the tile's border, metres (twice the bound).
+    pub skirt_depth_m: f64,
+    /// Of the triangles, how many are skirt (the rest are surface).
+    pub skirt_triangles: usize,
+    /// The largest error measured at any post, metres.
+    pub measured_error_m: f64,
+    /// Vertex count.
+    pub vertices: usize,
+    /// Triangle count.
+    pub triangles: usize,
+    /// The tile centre in the local NED frame (f64; vertices are f32 offsets from it).
+    pub center_ned_m: [f64; 3],
+    /// Extent of the tile, local NED metres: [min north, min east, max north, max east].
+    pub extent_ne_m: [f64; 4],
+}
+
+/// One source as recorded.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SourceInfo {
+    /// Path as written in the manifest.
+    pub path: String,
+    /// Kind.
+    pub kind: String,
+    /// Datum of the input (the package holds ellipsoidal heights).
+    pub vertical_datum: String,
+    /// CRC-32 of the input file.
+    pub crc32: u32,
+    /// Grid size used (columns, rows).
+    pub posts: [usize; 2],
+    /// Voids filled by interpolation in the whole source file (before any crop).
+    pub voids_filled: usize,
+    /// Vertical accuracy LE90, metres.
+    pub le90_m: f64,
+    /// Horizontal accuracy CE90, metres.
+    pub ce90_m: f64,
+}
