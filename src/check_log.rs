@@ -8,7 +8,8 @@ use vanspr_runlog::{check, RunLog};
 use crate::flags::CheckLogArgs;
 
 pub fn run(args: &CheckLogArgs) -> Result<()> {
-    let log = RunLog::read(&args.dir).with_context(|| format!("the run log {} is not usable", args.dir.display()))?;
+    let log = RunLog::read(&args.dir)
+        .with_context(|| format!("the run log {} is not usable", args.dir.display()))?;
     let report = check::report(&log);
     let mut stdout = std::io::stdout().lock();
     if args.json {

@@ -30,7 +30,9 @@ fn calibration_summary(log: &RunLog, output: &RunOutput) -> serde_json::Value {
         out.insert("time_offset".into(), entry);
     }
     if let Some(i) = layout.mount_index() {
-        let estimate: Vec<f64> = (0..3).map(|k| filter.mean().extra[i - first_extra + k].to_degrees()).collect();
+        let estimate: Vec<f64> = (0..3)
+            .map(|k| filter.mean().extra[i - first_extra + k].to_degrees())
+            .collect();
         let sigmas: Vec<f64> = (0..3).map(|k| sigma(i + k).to_degrees()).collect();
         let mut entry = json!({ "estimate_deg": estimate, "sigma_deg": sigmas });
         if let Some(t) = truth.as_ref().and_then(|c| c.camera_mount_rotation_deg) {
@@ -47,26 +49,50 @@ fn calibration_summary(log: &RunLog, output: &RunOutput) -> serde_json::Value {
 pub fn run(args: &FlyArgs) -> Result<()> {
     let started = Instant::now();
     if !(args.filter_hz.is_finite() && args.filter_hz > 0.0) {
-        bail!("--filter-hz must be a positive number, got {}", args.filter_hz);
+        bail!(
+            "--filter-hz must be a positive number, got {}",
+            args.filter_hz
+        );
     }
-    let log = RunLog::read(&args.log).with_context(|| format!("the run log {} is not usable", args.log.display()))?;
+    let log = RunLog::read(&args.log)
+        .with_context(|| format!("the run log {} is not usable", args.log.display()))?;
     if !args.quiet {
         for problem in &log.problems {
             eprintln!("vanspr: warning: {problem}");
         }
     }
-    let options = RunOptions { filter_hz: args.filter_hz, consider_map: !args.no_consider };
-    let free = fly_free(&log, &options).with_context(|| format!("cannot fly {}", args.log.display()))?;
+    let options = RunOptions {
+        filter_hz: args.filter_hz,
+        consider_map: !args.no_consider,
+    };
+    let free =
+        fly_free(&log, &options).with_context(|| format!("cannot fly {}", args.log.display()))?;
     let (mode, output) = match (args.mode, args.measurements) {
         (Mode::Ins, _) => ("ins", None),
-        (Mode::Aided, Measurements::Landmarks) => ("landmarks", Some(fly_landmarks(&log, &options).with_context(|| format!("cannot fly {} with landmarks", args.log.display()))?)),
+        (Mode::Aided, Measurements::Landmarks) => (
+            "landmarks",
+            Some(
+                fly_landmarks(&log, &options)
+                    .with_context(|| format!("cannot fly {} with landmarks", args.log.display()))?,
+            ),
+        ),
     };
     let output = output.as_ref().unwrap_or(&free);
 
-    let duration_s = (log.imu.samples.last().map_or(log.run.init.timestamp_ns, |s| s.t_ns) - log.run.init.timestamp_ns) as f64 * 1e-9;
+    let duration_s = (log
+        .imu
+        .samples
+        .last()
+        .map_or(log.run.init.timestamp_ns, |s| s.t_ns)
+        - log.run.init.timestamp_ns) as f64
+        * 1e-9;
     let wall_s = started.elapsed().as_secs_f64();
     let accepted = output.updates.iter().filter(|u| u.accepted).count();
-    let free_endgame = log.truth.as_ref().zip(free.solution.last()).and_then(|(t, row)| endgame_error(row, t));
+    let free_endgame = log
+        .truth
+        .as_ref()
+        .zip(free.solution.last())
+        .and_then(|(t, row)| endgame_error(row, t));
     let mut summary = json!({
         "program": "vanspr",
         "version": env!("CARGO_PKG_VERSION"),
@@ -94,8 +120,13 @@ pub fn run(args: &FlyArgs) -> Result<()> {
     if let Some(e) = free_endgame {
         summary["free_inertial_endgame"] = json!({ "horizontal_m": e.horizontal_m, "vertical_m": e.vertical_m, "spherical_m": e.spherical_m });
     }
-    let out = args.out.clone().unwrap_or_else(|| PathBuf::from("out").join(&log.run.name));
-    let endgame = output.solution.write(&out, log.truth.as_ref(), summary, &output.updates)?;
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("out").join(&log.run.name));
+    let endgame = output
+        .solution
+        .write(&out, log.truth.as_ref(), summary, &output.updates)?;
     if !args.quiet {
         println!("flew {:?} ({mode}): {duration_s:.1} s of log in {wall_s:.2} s ({:.0}x real time), {accepted}/{} frames used", log.run.name, duration_s / wall_s, output.updates.len());
         if let Some(e) = endgame {

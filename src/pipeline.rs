@@ -44,13 +44,31 @@ pub struct RunOutput {
 fn imu_layout(model: &ImuErrorModel) -> StateLayout {
     // Scale factors are carried when the sensor file states them: at HG1700 grade, 300 ppm
     // of 1 g is a third of the accelerometer bias.
-    StateLayout { scale_factors: model.gyro_scale_factor_sigma > 0.0 || model.accel_scale_factor_sigma > 0.0, ..StateLayout::core() }
+    StateLayout {
+        scale_factors: model.gyro_scale_factor_sigma > 0.0 || model.accel_scale_factor_sigma > 0.0,
+        ..StateLayout::core()
+    }
 }
 
-fn start_filter(log: &RunLog, layout: &StateLayout, priors: &AugmentedPriors) -> anyhow::Result<Ukf> {
+fn start_filter(
+    log: &RunLog,
+    layout: &StateLayout,
+    priors: &AugmentedPriors,
+) -> anyhow::Result<Ukf> {
     let model = ImuErrorModel::from_sensor(&log.imu.sensor);
-    let (mean, cov) = initial_estimate(&log.run.init, &model, layout, priors).map_err(anyhow::Error::msg)?;
-    Ukf::new(mean, cov, UkfOptions { weights: Default::default(), layout: layout.clone() }, model, log.imu.sensor.t_bs).map_err(anyhow::Error::msg)
+    let (mean, cov) =
+        initial_estimate(&log.run.init, &model, layout, priors).map_err(anyhow::Error::msg)?;
+    Ukf::new(
+        mean,
+        cov,
+        UkfOptions {
+            weights: Default::default(),
+            layout: layout.clone(),
+        },
+        model,
+        log.imu.sensor.t_bs,
+    )
+    .map_err(anyhow::Error::msg)
 }
 
 /// Propagates the filter over the IMU rows in steps of at least one filter period, stopping
@@ -63,7 +81,11 @@ struct Propagator<'a> {
 
 impl<'a> Propagator<'a> {
     fn new(rows: &'a [ImuSample], filter_hz: f64) -> Self {
-        Self { rows, next: 0, period_ns: (1e9 / filter_hz).round() as i64 }
+        Self {
+            rows,
+            next: 0,
+            period_ns: (1e9 / filter_hz).round() as i64,
+        }
     }
 
     /// Propagate through every row ending at or before `until_ns`.
@@ -72,7 +94,13 @@ impl<'a> Propagator<'a> {
     }
 
     /// As `run_until`, calling `after_step(filter, step seconds)` after each step.
-    fn run_until_with(&mut self, until_ns: i64, ukf: &mut Ukf, solution: &mut SolutionRecorder, mut after_step: impl FnMut(&mut Ukf, f64)) {
+    fn run_until_with(
+        &mut self,
+        until_ns: i64,
+        ukf: &mut Ukf,
+        solution: &mut SolutionRecorder,
+        mut after_step: impl FnMut(&mut Ukf, f64),
+    ) {
         while self.next < self.rows.len() && self.rows[self.next].t_ns <= until_ns {
             let start = self.next;
             let step_start_ns = self.rows[start].interval_start_ns;
@@ -84,18 +112,24 @@ impl<'a> Propagator<'a> {
             }
             let step = &self.rows[start..self.next];
             ukf.propagate(step);
-            after_step(ukf, (step[step.len() - 1].t_ns - step[0].interval_start_ns) as f64 * 1e-9);
+            after_step(
+                ukf,
+                (step[step.len() - 1].t_ns - step[0].interval_start_ns) as f64 * 1e-9,
+            );
             solution.record(ukf);
         }
     }
-
 }
 
 /// The rows whose intervals end within `half_width_ns` of `t_ns` (at least the nearest row).
 fn rows_around(rows: &[ImuSample], t_ns: i64, half_width_ns: i64) -> &[ImuSample] {
     let lo = rows.partition_point(|r| r.t_ns < t_ns - half_width_ns);
     let hi = rows.partition_point(|r| r.t_ns <= t_ns + half_width_ns);
-    if hi > lo { &rows[lo..hi] } else { &rows[lo.min(rows.len().saturating_sub(1))..(lo + 1).min(rows.len())] }
+    if hi > lo {
+        &rows[lo..hi]
+    } else {
+        &rows[lo.min(rows.len().saturating_sub(1))..(lo + 1).min(rows.len())]
+    }
 }
 
 /// Free inertial: the handoff and its covariance propagated with no aiding.
@@ -104,8 +138,17 @@ pub fn fly_free(log: &RunLog, options: &RunOptions) -> anyhow::Result<RunOutput>
     let mut filter = start_filter(log, &layout, &AugmentedPriors::default())?;
     let mut solution = SolutionRecorder::new(&layout, filter.mean().nav.pos);
     solution.record(&filter);
-    Propagator::new(&log.imu.samples, options.filter_hz).run_until(i64::MAX, &mut filter, &mut solution);
-    Ok(RunOutput { solution, updates: vec![], filter, divergences: 0 })
+    Propagator::new(&log.imu.samples, options.filter_hz).run_until(
+        i64::MAX,
+        &mut filter,
+        &mut solution,
+    );
+    Ok(RunOutput {
+        solution,
+        updates: vec![],
+        filter,
+        divergences: 0,
+    })
 }
 
 /// The body's angular rate at `t_ns` (body axes, bias removed): the mean of the rows within
@@ -122,22 +165,38 @@ pub fn fly_free(log: &RunLog, options: &RunOptions) -> anyhow::Result<RunOutput>
 /// `tests/tight_update.rs`.
 fn smoothed_body_rate(log: &RunLog, t_ns: i64, filter: &Ukf) -> Vector3<f64> {
     let window = rows_around(&log.imu.samples, t_ns, (RATE_WINDOW_HALF_S * 1e9) as i64);
-    let mean_rate = window.iter().map(|r| r.w_radps).sum::<Vector3<f64>>() / window.len().max(1) as f64;
+    let mean_rate =
+        window.iter().map(|r| r.w_radps).sum::<Vector3<f64>>() / window.len().max(1) as f64;
     log.imu.sensor.t_bs.rot_s_to_b * (mean_rate - filter.mean().imu.gyro_bias_radps)
 }
 
 /// Observations grouped by frame stamp.
 fn frames_of(observations: &[LandmarkObservation]) -> Vec<(i64, &[LandmarkObservation])> {
-    observations.chunk_by(|a, b| a.t_ns == b.t_ns).map(|chunk| (chunk[0].t_ns, chunk)).collect()
+    observations
+        .chunk_by(|a, b| a.t_ns == b.t_ns)
+        .map(|chunk| (chunk[0].t_ns, chunk))
+        .collect()
 }
 
 /// The tight update from known landmarks (`cam0/landmarks.csv`).
 pub fn fly_landmarks(log: &RunLog, options: &RunOptions) -> anyhow::Result<RunOutput> {
-    let camera = log.camera.as_ref().ok_or_else(|| anyhow::anyhow!("{}: the log has no cam0/", log.dir.display()))?;
-    let observations = camera.landmarks.as_ref().ok_or_else(|| anyhow::anyhow!("{}: no cam0/landmarks.csv to update with", log.dir.display()))?;
+    let camera = log
+        .camera
+        .as_ref()
+        .ok_or_else(|| anyhow::anyhow!("{}: the log has no cam0/", log.dir.display()))?;
+    let observations = camera.landmarks.as_ref().ok_or_else(|| {
+        anyhow::anyhow!(
+            "{}: no cam0/landmarks.csv to update with",
+            log.dir.display()
+        )
+    })?;
     let accuracy = camera.landmark_accuracy.unwrap_or_default();
     let model = ImuErrorModel::from_sensor(&log.imu.sensor);
-    let mut layout = StateLayout { time_offset: true, mount_rotation: true, ..imu_layout(&model) };
+    let mut layout = StateLayout {
+        time_offset: true,
+        mount_rotation: true,
+        ..imu_layout(&model)
+    };
     let mut priors = AugmentedPriors {
         time_offset_s: match camera.sensor.timeshift_cam_imu_s {
             Some(shift) => (shift, TIME_OFFSET_SIGMA_GIVEN_S),
@@ -147,15 +206,31 @@ pub fn fly_landmarks(log: &RunLog, options: &RunOptions) -> anyhow::Result<RunOu
         consider: vec![],
     };
     if options.consider_map {
-        layout.consider = vec!["map_shift_n [m]".into(), "map_shift_e [m]".into(), "map_vertical [m]".into(), "map_slope_n [m m^-1]".into(), "map_slope_e [m m^-1]".into()];
-        let (h, v) = (accuracy.horizontal_shift_sigma_m.max(1e-3), accuracy.vertical_bias_sigma_m.max(1e-3));
+        layout.consider = vec![
+            "map_shift_n [m]".into(),
+            "map_shift_e [m]".into(),
+            "map_vertical [m]".into(),
+            "map_slope_n [m m^-1]".into(),
+            "map_slope_e [m m^-1]".into(),
+        ];
+        let (h, v) = (
+            accuracy.horizontal_shift_sigma_m.max(1e-3),
+            accuracy.vertical_bias_sigma_m.max(1e-3),
+        );
         let slope = v / accuracy.vertical_bias_correlation_m.max(1.0);
         priors.consider = vec![(0.0, h), (0.0, h), (0.0, v), (0.0, slope), (0.0, slope)];
     }
-    let map_states = options.consider_map.then(|| MapStates { shift_index: layout.consider_index(), vertical_index: layout.consider_index() + 2 });
+    let map_states = options.consider_map.then(|| MapStates {
+        shift_index: layout.consider_index(),
+        vertical_index: layout.consider_index() + 2,
+    });
     let mut filter = start_filter(log, &layout, &priors)?;
     let site = filter.mean().nav.pos;
-    let rig = CameraRig { camera: Camera::from_sensor(&camera.sensor), mount: camera.sensor.t_bs, jitter_s: camera.sensor.timestamp_jitter_s.unwrap_or(0.0) };
+    let rig = CameraRig {
+        camera: Camera::from_sensor(&camera.sensor),
+        mount: camera.sensor.t_bs,
+        jitter_s: camera.sensor.timestamp_jitter_s.unwrap_or(0.0),
+    };
     let mut updater = LandmarkUpdater::new(
         rig,
         accuracy,
@@ -167,7 +242,8 @@ pub fn fly_landmarks(log: &RunLog, options: &RunOptions) -> anyhow::Result<RunOu
     .map_err(anyhow::Error::msg)?;
     let mut solution = SolutionRecorder::new(&layout, site);
     solution.record(&filter);
-    let time_offset_index = layout.time_offset_index().unwrap_or(0) - (layout.dim() - layout.extra_len());
+    let time_offset_index =
+        layout.time_offset_index().unwrap_or(0) - (layout.dim() - layout.extra_len());
     let mut propagator = Propagator::new(&log.imu.samples, options.filter_hz);
     let mut updates = Vec::new();
     // The elevation source's vertical error is correlated over `vertical_bias_correlation_m`
@@ -177,8 +253,14 @@ pub fn fly_landmarks(log: &RunLog, options: &RunOptions) -> anyhow::Result<RunOu
         if let Some(m) = map_states {
             let ground_speed = f.mean().nav.v_ned_mps.xy().norm().max(1.0);
             let tau_s = accuracy.vertical_bias_correlation_m / ground_speed;
-            let slope_sigma = accuracy.vertical_bias_sigma_m / accuracy.vertical_bias_correlation_m.max(1.0);
-            f.decorrelate(m.vertical_index, accuracy.vertical_bias_sigma_m, tau_s, dt_s);
+            let slope_sigma =
+                accuracy.vertical_bias_sigma_m / accuracy.vertical_bias_correlation_m.max(1.0);
+            f.decorrelate(
+                m.vertical_index,
+                accuracy.vertical_bias_sigma_m,
+                tau_s,
+                dt_s,
+            );
             f.decorrelate(m.vertical_index + 1, slope_sigma, tau_s, dt_s);
             f.decorrelate(m.vertical_index + 2, slope_sigma, tau_s, dt_s);
         }
@@ -204,5 +286,10 @@ pub fn fly_landmarks(log: &RunLog, options: &RunOptions) -> anyhow::Result<RunOu
     }
     propagator.run_until_with(i64::MAX, &mut filter, &mut solution, vertical_decay);
     let divergences = updater.divergences();
-    Ok(RunOutput { solution, updates, filter, divergences })
+    Ok(RunOutput {
+        solution,
+        updates,
+        filter,
+        divergences,
+    })
 }

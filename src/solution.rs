@@ -39,9 +39,21 @@ impl Endgame {
 /// Error of one solution row against the reference at the same time.
 pub fn endgame_error(row: &NavRow, truth: &Truth) -> Option<Endgame> {
     let reference: TruthSample = truth.at(row.pose.t_ns)?;
-    let frame = LocalTangentFrame::new(Geodetic::from_degrees(reference.lat_deg, reference.lon_deg, reference.h_m));
-    let e = frame.ned_of(&Geodetic::from_degrees(row.pose.lat_deg, row.pose.lon_deg, row.pose.h_m));
-    Some(Endgame { horizontal_m: e.xy().norm(), vertical_m: e.z.abs(), spherical_m: e.norm() })
+    let frame = LocalTangentFrame::new(Geodetic::from_degrees(
+        reference.lat_deg,
+        reference.lon_deg,
+        reference.h_m,
+    ));
+    let e = frame.ned_of(&Geodetic::from_degrees(
+        row.pose.lat_deg,
+        row.pose.lon_deg,
+        row.pose.h_m,
+    ));
+    Some(Endgame {
+        horizontal_m: e.xy().norm(),
+        vertical_m: e.z.abs(),
+        spherical_m: e.norm(),
+    })
 }
 
 /// ENU axes from NED axes.
@@ -55,19 +67,29 @@ impl SolutionRecorder {
         let describe = layout.describe();
         let mut columns: Vec<String> = Vec::new();
         for (i, d) in describe.iter().enumerate() {
-            if !(StateLayout::POS..StateLayout::POS + 3).contains(&i) && !(StateLayout::ATT..StateLayout::ATT + 3).contains(&i) {
+            if !(StateLayout::POS..StateLayout::POS + 3).contains(&i)
+                && !(StateLayout::ATT..StateLayout::ATT + 3).contains(&i)
+            {
                 columns.push(d.column(""));
             }
         }
         columns.extend(describe.iter().skip(3).map(|d| d.column("sigma_")));
         let n = layout.dim();
-        let covariance_columns = (0..n).flat_map(|i| (i..n).map(move |j| format!("P_{i}_{j}"))).collect();
+        let covariance_columns = (0..n)
+            .flat_map(|i| (i..n).map(move |j| format!("P_{i}_{j}")))
+            .collect();
         Self {
             layout: layout.clone(),
             start: LocalTangentFrame::new(start),
             nav: vec![],
-            states: StatesTable { columns, rows: vec![] },
-            covariance: StatesTable { columns: covariance_columns, rows: vec![] },
+            states: StatesTable {
+                columns,
+                rows: vec![],
+            },
+            covariance: StatesTable {
+                columns: covariance_columns,
+                rows: vec![],
+            },
             tum: vec![],
         }
     }
@@ -86,25 +108,45 @@ impl SolutionRecorder {
             v_ned_mps: nav.v_ned_mps,
             rpy_deg: rpy_deg_from_quat(&nav.q_b_to_n),
         };
-        self.nav.push(NavRow { pose, sigma_ned_m: Vector3::new(sigma(0), sigma(1), sigma(2)) });
+        self.nav.push(NavRow {
+            pose,
+            sigma_ned_m: Vector3::new(sigma(0), sigma(1), sigma(2)),
+        });
 
         // The full covariance once a second (the first record at or after each whole second of
         // the run), for NEES against truth.
         let first_ns = self.nav.first().map_or(nav.t_ns, |r| r.pose.t_ns);
         let second = (nav.t_ns - first_ns).div_euclid(1_000_000_000);
-        let last_second = self.covariance.rows.last().map(|(t, _)| (t - first_ns).div_euclid(1_000_000_000));
+        let last_second = self
+            .covariance
+            .rows
+            .last()
+            .map(|(t, _)| (t - first_ns).div_euclid(1_000_000_000));
         if last_second.is_none_or(|s| second > s) {
             let n = self.layout.dim();
-            self.covariance.rows.push((nav.t_ns, (0..n).flat_map(|i| (i..n).map(move |j| (i, j))).map(|(i, j)| cov[(i, j)]).collect()));
+            self.covariance.rows.push((
+                nav.t_ns,
+                (0..n)
+                    .flat_map(|i| (i..n).map(move |j| (i, j)))
+                    .map(|(i, j)| cov[(i, j)])
+                    .collect(),
+            ));
         }
 
         let describe = self.layout.describe();
-        let values = (0..self.layout.dim()).filter_map(|i| mean.value_of(&self.layout, i).map(|v| v * describe[i].scale));
+        let values = (0..self.layout.dim()).filter_map(|i| {
+            mean.value_of(&self.layout, i)
+                .map(|v| v * describe[i].scale)
+        });
         let sigmas = (3..self.layout.dim()).map(|i| sigma(i) * describe[i].scale);
-        self.states.rows.push((nav.t_ns, values.chain(sigmas).collect()));
+        self.states
+            .rows
+            .push((nav.t_ns, values.chain(sigmas).collect()));
 
-        let rot_n_to_start = self.start.rot_ecef_to_ned() * rot_ecef_to_ned(nav.pos.lat_rad, nav.pos.lon_rad).transpose();
-        let rot_b_to_enu = rot_ned_to_enu() * rot_n_to_start * nav.q_b_to_n.to_rotation_matrix().matrix();
+        let rot_n_to_start = self.start.rot_ecef_to_ned()
+            * rot_ecef_to_ned(nav.pos.lat_rad, nav.pos.lon_rad).transpose();
+        let rot_b_to_enu =
+            rot_ned_to_enu() * rot_n_to_start * nav.q_b_to_n.to_rotation_matrix().matrix();
         self.tum.push(TumPose {
             t_ns: nav.t_ns,
             p_enu_m: rot_ned_to_enu() * self.start.ned_of(&nav.pos),
@@ -118,8 +160,15 @@ impl SolutionRecorder {
     }
 
     /// Write every file into `out`; `summary` gets the endgame errors added when truth exists.
-    pub fn write(&self, out: &Path, truth: Option<&Truth>, mut summary: serde_json::Value, updates: &[solution::UpdateRow]) -> Result<Option<Endgame>> {
-        std::fs::create_dir_all(out).with_context(|| format!("cannot create the output folder {}", out.display()))?;
+    pub fn write(
+        &self,
+        out: &Path,
+        truth: Option<&Truth>,
+        mut summary: serde_json::Value,
+        updates: &[solution::UpdateRow],
+    ) -> Result<Option<Endgame>> {
+        std::fs::create_dir_all(out)
+            .with_context(|| format!("cannot create the output folder {}", out.display()))?;
         solution::write_nav(&out.join("nav.csv"), &self.nav)?;
         self.states.write(&out.join("states.csv"))?;
         self.covariance.write(&out.join("covariance.csv"))?;
@@ -127,7 +176,9 @@ impl SolutionRecorder {
         if !updates.is_empty() {
             solution::write_updates(&out.join("updates.csv"), updates)?;
         }
-        let endgame = truth.zip(self.last()).and_then(|(t, row)| endgame_error(row, t));
+        let endgame = truth
+            .zip(self.last())
+            .and_then(|(t, row)| endgame_error(row, t));
         if let Some(e) = endgame {
             summary["endgame"] = e.json();
         }

@@ -9,12 +9,22 @@ use vanspr_geodesy::{Geodetic, LocalTangentFrame};
 use vanspr_inertial::attitude::quat_from_rpy;
 use vanspr_inertial::{ImuCorrections, ImuErrorModel, NavState};
 use vanspr_sim::{simulate_run, FlightProfile, RunSpec, SimulatedRun};
-use vanspr_ukf::{anees_band_95, initial_estimate, nees, AugmentedPriors, FilterState, Measurement, StateLayout, Ukf, UkfOptions};
+use vanspr_ukf::{
+    anees_band_95, initial_estimate, nees, AugmentedPriors, FilterState, Measurement, StateLayout,
+    Ukf, UkfOptions,
+};
 
 const FIX_SIGMA_M: f64 = 10.0;
 
 fn approach_run(seed: u64) -> SimulatedRun {
-    let mut profile = FlightProfile::approach(35.0, -117.5, 700.0, (seed * 37 % 360) as f64, 6.0 + (seed % 5) as f64, 8.0);
+    let mut profile = FlightProfile::approach(
+        35.0,
+        -117.5,
+        700.0,
+        (seed * 37 % 360) as f64,
+        6.0 + (seed % 5) as f64,
+        8.0,
+    );
     profile.duration_s = 90.0;
     profile.rebuild();
     simulate_run(&RunSpec::hg1700("mc", profile, seed))
@@ -26,20 +36,41 @@ fn true_state(run: &SimulatedRun, row: usize) -> FilterState {
     let bias = &truth.imu_errors.as_ref().expect("imu errors")[row];
     let r = t.rpy_deg.map(f64::to_radians);
     FilterState {
-        nav: NavState { t_ns: t.t_ns, pos: Geodetic::from_degrees(t.lat_deg, t.lon_deg, t.h_m), v_ned_mps: t.v_ned_mps, q_b_to_n: quat_from_rpy(r.x, r.y, r.z) },
-        imu: ImuCorrections { gyro_bias_radps: bias.bg_radps, accel_bias_mps2: bias.ba_mps2, gyro_scale_factor: run.gyro_scale_factor, accel_scale_factor: run.accel_scale_factor },
+        nav: NavState {
+            t_ns: t.t_ns,
+            pos: Geodetic::from_degrees(t.lat_deg, t.lon_deg, t.h_m),
+            v_ned_mps: t.v_ned_mps,
+            q_b_to_n: quat_from_rpy(r.x, r.y, r.z),
+        },
+        imu: ImuCorrections {
+            gyro_bias_radps: bias.bg_radps,
+            accel_bias_mps2: bias.ba_mps2,
+            gyro_scale_factor: run.gyro_scale_factor,
+            accel_scale_factor: run.accel_scale_factor,
+        },
         extra: DVector::zeros(0),
     }
 }
 
 fn fly(run: &SimulatedRun, seed: u64, fixes: bool) -> Epochs {
     let log = &run.log;
-    let layout = StateLayout { scale_factors: true, ..StateLayout::core() };
+    let layout = StateLayout {
+        scale_factors: true,
+        ..StateLayout::core()
+    };
     let model = ImuErrorModel::from_sensor(&log.imu.sensor);
-    let (mean, cov) = initial_estimate(&log.run.init, &model, &layout, &AugmentedPriors::default()).expect("priors");
-    let options = UkfOptions { weights: Default::default(), layout: layout.clone() };
+    let (mean, cov) = initial_estimate(&log.run.init, &model, &layout, &AugmentedPriors::default())
+        .expect("priors");
+    let options = UkfOptions {
+        weights: Default::default(),
+        layout: layout.clone(),
+    };
     let mut ukf = Ukf::new(mean, cov, options, model, log.imu.sensor.t_bs).expect("filter");
-    let reference = LocalTangentFrame::new(Geodetic::from_degrees(log.run.init.lat_deg, log.run.init.lon_deg, log.run.init.h_m));
+    let reference = LocalTangentFrame::new(Geodetic::from_degrees(
+        log.run.init.lat_deg,
+        log.run.init.lon_deg,
+        log.run.init.h_m,
+    ));
     let mut rng = ChaCha8Rng::seed_from_u64(seed + 1_000);
     let mut epochs = Vec::new();
     for (step, chunk) in log.imu.samples.chunks(10).enumerate() {
@@ -50,10 +81,21 @@ fn fly(run: &SimulatedRun, seed: u64, fixes: bool) -> Epochs {
         let row = (step + 1) * 10 - 1;
         let truth = true_state(run, row);
         if fixes {
-            let noise = Vector3::from_fn(|_, _| FIX_SIGMA_M * Distribution::<f64>::sample(&StandardNormal, &mut rng));
+            let noise = Vector3::from_fn(|_, _| {
+                FIX_SIGMA_M * Distribution::<f64>::sample(&StandardNormal, &mut rng)
+            });
             let z = reference.ned_of(&truth.nav.pos) + noise;
-            let h = |x: &FilterState| Some(DVector::from_column_slice(reference.ned_of(&x.nav.pos).as_slice()));
-            let outcome = ukf.update(&Measurement { z: DVector::from_column_slice(z.as_slice()), r: DMatrix::identity(3, 3) * FIX_SIGMA_M.powi(2), h: &h, nis_gate: None });
+            let h = |x: &FilterState| {
+                Some(DVector::from_column_slice(
+                    reference.ned_of(&x.nav.pos).as_slice(),
+                ))
+            };
+            let outcome = ukf.update(&Measurement {
+                z: DVector::from_column_slice(z.as_slice()),
+                r: DMatrix::identity(3, 3) * FIX_SIGMA_M.powi(2),
+                h: &h,
+                nis_gate: None,
+            });
             assert!(outcome.accepted, "{outcome:?}");
         }
         let error = truth.boxminus(&layout, ukf.mean());
@@ -72,14 +114,29 @@ fn monte_carlo(runs: u64) -> Vec<(Epochs, Epochs)> {
     std::thread::scope(|scope| {
         let handles: Vec<_> = seeds
             .chunks(seeds.len().div_ceil(2))
-            .map(|chunk| scope.spawn(move || chunk.iter().map(|&seed| { let run = approach_run(seed); (fly(&run, seed, true), fly(&run, seed, false)) }).collect::<Vec<_>>()))
+            .map(|chunk| {
+                scope.spawn(move || {
+                    chunk
+                        .iter()
+                        .map(|&seed| {
+                            let run = approach_run(seed);
+                            (fly(&run, seed, true), fly(&run, seed, false))
+                        })
+                        .collect::<Vec<_>>()
+                })
+            })
             .collect();
-        handles.into_iter().flat_map(|h| h.join().expect("monte carlo thread")).collect()
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().expect("monte carlo thread"))
+            .collect()
     })
 }
 
 fn anees_by_epoch(runs: &[&Epochs]) -> Vec<f64> {
-    (0..runs[0].len()).map(|k| runs.iter().map(|r| r[k].0).sum::<f64>() / runs.len() as f64).collect()
+    (0..runs[0].len())
+        .map(|k| runs.iter().map(|r| r[k].0).sum::<f64>() / runs.len() as f64)
+        .collect()
 }
 
 fn fraction_inside(anees: &[f64], (lo, hi): (f64, f64)) -> f64 {
@@ -89,7 +146,10 @@ fn fraction_inside(anees: &[f64], (lo, hi): (f64, f64)) -> f64 {
 fn mean_and_sd(values: impl Iterator<Item = f64>) -> (f64, f64) {
     let v: Vec<f64> = values.collect();
     let mean = v.iter().sum::<f64>() / v.len() as f64;
-    (mean, (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (v.len() - 1) as f64).sqrt())
+    (
+        mean,
+        (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (v.len() - 1) as f64).sqrt(),
+    )
 }
 
 // 200 runs, not the 50 the issue names: every 50-run block shares one draw of the 12 nearly
@@ -101,17 +161,36 @@ fn hg1700_ukf_covariance_covers_its_errors_by_anees() {
     const DIM: usize = 21;
     let results = monte_carlo(RUNS);
     for (label, pick) in [("position fixes", 0usize), ("free inertial", 1)] {
-        let flights: Vec<&Epochs> = results.iter().map(|r| if pick == 0 { &r.0 } else { &r.1 }).collect();
+        let flights: Vec<&Epochs> = results
+            .iter()
+            .map(|r| if pick == 0 { &r.0 } else { &r.1 })
+            .collect();
         for block in flights.chunks(50) {
             let a = anees_by_epoch(block);
             let band50 = anees_band_95(DIM, 50);
-            eprintln!("{label}, 50-run block: mean ANEES {:.2}, {:.0} % of epochs inside [{:.2}, {:.2}]", a.iter().sum::<f64>() / a.len() as f64, 100.0 * fraction_inside(&a, band50), band50.0, band50.1);
+            eprintln!(
+                "{label}, 50-run block: mean ANEES {:.2}, {:.0} % of epochs inside [{:.2}, {:.2}]",
+                a.iter().sum::<f64>() / a.len() as f64,
+                100.0 * fraction_inside(&a, band50),
+                band50.0,
+                band50.1
+            );
         }
         let anees = anees_by_epoch(&flights);
         let band = anees_band_95(DIM, RUNS as usize);
         let inside = fraction_inside(&anees, band);
-        eprintln!("{label}, {RUNS} runs: mean ANEES {:.2}, {:.0} % of epochs inside [{:.2}, {:.2}]", anees.iter().sum::<f64>() / anees.len() as f64, 100.0 * inside, band.0, band.1);
-        assert!(inside >= 0.9, "{label}: {:.0} % of epochs inside {band:?}: {anees:?}", 100.0 * inside);
+        eprintln!(
+            "{label}, {RUNS} runs: mean ANEES {:.2}, {:.0} % of epochs inside [{:.2}, {:.2}]",
+            anees.iter().sum::<f64>() / anees.len() as f64,
+            100.0 * inside,
+            band.0,
+            band.1
+        );
+        assert!(
+            inside >= 0.9,
+            "{label}: {:.0} % of epochs inside {band:?}: {anees:?}",
+            100.0 * inside
+        );
     }
     for t in [60usize, 90] {
         let (h, h_sd) = mean_and_sd(results.iter().map(|r| r.1[t - 1].1));

@@ -15,11 +15,28 @@ fn sim_and_fly(extra: &str) -> (tempfile::TempDir, serde_json::Value) {
     let dir = tempfile::tempdir().expect("dir");
     let log = dir.path().join("run");
     let out = dir.path().join("out");
-    let sim = vanspr(&["sim", scenario(dir.path(), extra).to_str().expect("utf-8"), "--out", log.to_str().expect("utf-8"), "--quiet"]);
+    let sim = vanspr(&[
+        "sim",
+        scenario(dir.path(), extra).to_str().expect("utf-8"),
+        "--out",
+        log.to_str().expect("utf-8"),
+        "--quiet",
+    ]);
     assert!(sim.status.success(), "{}", stderr(&sim));
-    let fly = vanspr(&["fly", "--log", log.to_str().expect("utf-8"), "--mode", "ins", "--out", out.to_str().expect("utf-8"), "--quiet"]);
+    let fly = vanspr(&[
+        "fly",
+        "--log",
+        log.to_str().expect("utf-8"),
+        "--mode",
+        "ins",
+        "--out",
+        out.to_str().expect("utf-8"),
+        "--quiet",
+    ]);
     assert!(fly.status.success(), "{}", stderr(&fly));
-    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary")).expect("json");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary"))
+            .expect("json");
     (dir, summary)
 }
 
@@ -46,9 +63,22 @@ fn hg1700_free_inertial_writes_every_output_and_is_deterministic() {
     assert!(rows.last().expect("rows").sigma_ned_m.x > 3.0);
     let first = std::fs::read(out.join("nav.csv")).expect("nav");
     let again = dir.path().join("again");
-    let fly = vanspr(&["fly", "--log", dir.path().join("run").to_str().expect("utf-8"), "--mode", "ins", "--out", again.to_str().expect("utf-8"), "--quiet"]);
+    let fly = vanspr(&[
+        "fly",
+        "--log",
+        dir.path().join("run").to_str().expect("utf-8"),
+        "--mode",
+        "ins",
+        "--out",
+        again.to_str().expect("utf-8"),
+        "--quiet",
+    ]);
     assert!(fly.status.success());
-    assert_eq!(first, std::fs::read(again.join("nav.csv")).expect("nav"), "same inputs, same nav.csv");
+    assert_eq!(
+        first,
+        std::fs::read(again.join("nav.csv")).expect("nav"),
+        "same inputs, same nav.csv"
+    );
 }
 
 #[test]
@@ -56,16 +86,37 @@ fn fly_refuses_a_broken_log_with_the_file_named() {
     let dir = tempfile::tempdir().expect("dir");
     let out = vanspr(&["fly", "--log", dir.path().to_str().expect("utf-8")]);
     assert_eq!(out.status.code(), Some(2));
-    assert!(stderr(&out).contains("run.toml: file not found"), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("run.toml: file not found"),
+        "{}",
+        stderr(&out)
+    );
 }
 
 #[test]
 fn aided_flight_without_landmarks_says_what_is_missing() {
     let dir = tempfile::tempdir().expect("dir");
     let log = dir.path().join("run");
-    let sim = vanspr(&["sim", scenario(dir.path(), "").to_str().expect("utf-8"), "--out", log.to_str().expect("utf-8"), "--quiet"]);
+    let sim = vanspr(&[
+        "sim",
+        scenario(dir.path(), "").to_str().expect("utf-8"),
+        "--out",
+        log.to_str().expect("utf-8"),
+        "--quiet",
+    ]);
     assert!(sim.status.success());
-    let fly = vanspr(&["fly", "--log", log.to_str().expect("utf-8"), "--out", dir.path().join("out").to_str().expect("utf-8"), "--quiet"]);
+    let fly = vanspr(&[
+        "fly",
+        "--log",
+        log.to_str().expect("utf-8"),
+        "--out",
+        dir.path().join("out").to_str().expect("utf-8"),
+        "--quiet",
+    ]);
     assert_eq!(fly.status.code(), Some(2));
-    assert!(stderr(&fly).contains("the log has no cam0/"), "{}", stderr(&fly));
+    assert!(
+        stderr(&fly).contains("the log has no cam0/"),
+        "{}",
+        stderr(&fly)
+    );
 }

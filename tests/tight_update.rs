@@ -6,7 +6,9 @@ use vanspr_camera::Camera;
 use vanspr_geodesy::Geodetic;
 use vanspr_inertial::attitude::quat_from_rpy;
 use vanspr_inertial::{ImuCorrections, NavState};
-use vanspr_sim::{simulate_run, FlightProfile, LandmarkSimSpec, Oscillation, RunSpec, SyntheticTerrain};
+use vanspr_sim::{
+    simulate_run, FlightProfile, LandmarkSimSpec, Oscillation, RunSpec, SyntheticTerrain,
+};
 use vanspr_ukf::{FilterState, StateLayout};
 use vanspr_updater::{CameraRig, LandmarkUpdateOptions, LandmarkUpdater};
 
@@ -16,9 +18,14 @@ use vanspr_updater::{CameraRig, LandmarkUpdateOptions, LandmarkUpdater};
 fn the_measurement_model_reproduces_the_simulated_observations_at_the_true_state() {
     let mut profile = FlightProfile::approach(35.68, -120.75, 250.0, 30.0, 8.0, 10.0);
     profile.duration_s = 30.0;
-    profile.wing_rock = Some(Oscillation { amplitude_deg: 10.0, period_s: 4.0, cycles: 2.0 });
+    profile.wing_rock = Some(Oscillation {
+        amplitude_deg: 10.0,
+        period_s: 4.0,
+        cycles: 2.0,
+    });
     profile.rebuild();
-    let mut landmarks = LandmarkSimSpec::issue6(SyntheticTerrain::rolling(35.68, -120.75, 250.0, 9));
+    let mut landmarks =
+        LandmarkSimSpec::issue6(SyntheticTerrain::rolling(35.68, -120.75, 250.0, 9));
     landmarks.accuracy.horizontal_shift_sigma_m = 0.0;
     landmarks.accuracy.vertical_bias_sigma_m = 0.0;
     landmarks.accuracy.point_sigma_m = 0.0;
@@ -30,9 +37,25 @@ fn the_measurement_model_reproduces_the_simulated_observations_at_the_true_state
     let run = simulate_run(&spec);
     let sim = run.landmarks.as_ref().expect("landmarks");
     let camera = run.log.camera.as_ref().expect("camera");
-    let layout = StateLayout { time_offset: true, mount_rotation: true, ..StateLayout::core() };
-    let rig = CameraRig { camera: Camera::from_sensor(&camera.sensor), mount: camera.sensor.t_bs, jitter_s: 0.0 };
-    let updater = LandmarkUpdater::new(rig, Default::default(), &layout, None, Geodetic::from_degrees(35.68, -120.75, 250.0), LandmarkUpdateOptions::default()).expect("updater");
+    let layout = StateLayout {
+        time_offset: true,
+        mount_rotation: true,
+        ..StateLayout::core()
+    };
+    let rig = CameraRig {
+        camera: Camera::from_sensor(&camera.sensor),
+        mount: camera.sensor.t_bs,
+        jitter_s: 0.0,
+    };
+    let updater = LandmarkUpdater::new(
+        rig,
+        Default::default(),
+        &layout,
+        None,
+        Geodetic::from_degrees(35.68, -120.75, 250.0),
+        LandmarkUpdateOptions::default(),
+    )
+    .expect("updater");
     let observations = camera.landmarks.as_ref().expect("observations");
     let mut worst: f64 = 0.0;
     for (frame, capture_s) in camera.frames.iter().zip(&sim.capture_s) {
@@ -42,20 +65,39 @@ fn the_measurement_model_reproduces_the_simulated_observations_at_the_true_state
         let r = truth.rpy_deg.map(f64::to_radians);
         let body_rate = profile.kinematics(row_s).w_eb_in_b;
         let state = FilterState {
-            nav: NavState { t_ns: truth.t_ns, pos: Geodetic::from_degrees(truth.lat_deg, truth.lon_deg, truth.h_m), v_ned_mps: truth.v_ned_mps, q_b_to_n: quat_from_rpy(r.x, r.y, r.z) },
+            nav: NavState {
+                t_ns: truth.t_ns,
+                pos: Geodetic::from_degrees(truth.lat_deg, truth.lon_deg, truth.h_m),
+                v_ned_mps: truth.v_ned_mps,
+                q_b_to_n: quat_from_rpy(r.x, r.y, r.z),
+            },
             imu: ImuCorrections::default(),
             // This frame's own latency, so that the model is asked about the true capture time.
-            extra: DVector::from_vec(vec![capture_s - (frame.t_ns - spec.t0_ns) as f64 * 1e-9, sim_rig.misalignment_rad.x, sim_rig.misalignment_rad.y, sim_rig.misalignment_rad.z]),
+            extra: DVector::from_vec(vec![
+                capture_s - (frame.t_ns - spec.t0_ns) as f64 * 1e-9,
+                sim_rig.misalignment_rad.x,
+                sim_rig.misalignment_rad.y,
+                sim_rig.misalignment_rad.z,
+            ]),
         };
-        let frame_obs: Vec<_> = observations.iter().filter(|o| o.t_ns == frame.t_ns).copied().collect();
+        let frame_obs: Vec<_> = observations
+            .iter()
+            .filter(|o| o.t_ns == frame.t_ns)
+            .copied()
+            .collect();
         let predicted = updater.predict(&state, frame.t_ns, &frame_obs, &body_rate);
         for (o, p) in frame_obs.iter().zip(&predicted) {
-            let measured = updater.undistort(&Vector2::new(o.u_px, o.v_px)).expect("undistorts");
+            let measured = updater
+                .undistort(&Vector2::new(o.u_px, o.v_px))
+                .expect("undistorts");
             worst = worst.max((measured - p.expect("in front")).norm());
         }
     }
     eprintln!("measurement model at the true state: worst discrepancy {worst:.4} px");
-    assert!(worst < 0.05, "worst model-vs-simulator discrepancy {worst} px");
+    assert!(
+        worst < 0.05,
+        "worst model-vs-simulator discrepancy {worst} px"
+    );
 }
 
 /// One run of the issue-6 suite: approaches and cruises of 60 to 90 s, HG1700, default handoff,
@@ -69,16 +111,36 @@ fn suite_run(seed: u64) -> RunSpec {
         p.duration_s = p.duration_s.min(90.0);
         p
     } else {
-        FlightProfile::cruise(lat, lon, ground, if seed % 2 == 0 { 500.0 } else { 2000.0 }, track, 60.0 + (seed % 3) as f64 * 15.0)
+        FlightProfile::cruise(
+            lat,
+            lon,
+            ground,
+            if seed % 2 == 0 { 500.0 } else { 2000.0 },
+            track,
+            60.0 + (seed % 3) as f64 * 15.0,
+        )
     };
     if seed % 2 == 1 {
-        profile.wing_rock = Some(Oscillation { amplitude_deg: 10.0, period_s: 4.0, cycles: 2.0 });
+        profile.wing_rock = Some(Oscillation {
+            amplitude_deg: 10.0,
+            period_s: 4.0,
+            cycles: 2.0,
+        });
     } else {
-        profile.pitch_rap = Some(Oscillation { amplitude_deg: 3.0, period_s: 3.0, cycles: 2.0 });
+        profile.pitch_rap = Some(Oscillation {
+            amplitude_deg: 3.0,
+            period_s: 3.0,
+            cycles: 2.0,
+        });
     }
     profile.rebuild();
     let mut spec = RunSpec::hg1700(&format!("suite-{seed:02}"), profile, seed);
-    spec.landmarks = Some(LandmarkSimSpec::issue6(SyntheticTerrain::rolling(lat, lon, ground, seed ^ 0x7E44)));
+    spec.landmarks = Some(LandmarkSimSpec::issue6(SyntheticTerrain::rolling(
+        lat,
+        lon,
+        ground,
+        seed ^ 0x7E44,
+    )));
     spec
 }
 
@@ -105,7 +167,14 @@ fn fly_suite(consider: bool) -> Vec<SuiteRow> {
                             let log_dir = dir.path().join("run");
                             simulate_run(&spec).log.write(&log_dir).expect("write log");
                             let out = dir.path().join("out");
-                            let mut args = vec!["fly", "--log", log_dir.to_str().expect("utf-8"), "--out", out.to_str().expect("utf-8"), "--quiet"];
+                            let mut args = vec![
+                                "fly",
+                                "--log",
+                                log_dir.to_str().expect("utf-8"),
+                                "--out",
+                                out.to_str().expect("utf-8"),
+                                "--quiet",
+                            ];
                             if !consider {
                                 args.push("--no-consider");
                             }
@@ -113,16 +182,35 @@ fn fly_suite(consider: bool) -> Vec<SuiteRow> {
                             assert!(fly.status.success(), "{}", crate::util::stderr(&fly));
                             let log = vanspr_runlog::RunLog::read(&log_dir).expect("log");
                             let eval = vanspr_report::evaluate(&log, &out).expect("evaluate");
-                            let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary")).expect("json");
-                            let free_m = summary["free_inertial_endgame"]["spherical_m"].as_f64().expect("free inertial");
-                            let shift = log.truth.as_ref().and_then(|t| t.calibration.as_ref()).and_then(|c| c.map_shift_ne_m).unwrap_or([0.0, 0.0]);
-                            SuiteRow { name: spec.name, eval, free_m, map_shift_m: shift[0].hypot(shift[1]) }
+                            let summary: serde_json::Value = serde_json::from_str(
+                                &std::fs::read_to_string(out.join("summary.json"))
+                                    .expect("summary"),
+                            )
+                            .expect("json");
+                            let free_m = summary["free_inertial_endgame"]["spherical_m"]
+                                .as_f64()
+                                .expect("free inertial");
+                            let shift = log
+                                .truth
+                                .as_ref()
+                                .and_then(|t| t.calibration.as_ref())
+                                .and_then(|c| c.map_shift_ne_m)
+                                .unwrap_or([0.0, 0.0]);
+                            SuiteRow {
+                                name: spec.name,
+                                eval,
+                                free_m,
+                                map_shift_m: shift[0].hypot(shift[1]),
+                            }
                         })
                         .collect::<Vec<_>>()
                 })
             })
             .collect();
-        handles.into_iter().flat_map(|h| h.join().expect("suite thread")).collect()
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().expect("suite thread"))
+            .collect()
     })
 }
 
@@ -130,8 +218,14 @@ fn anees_inside(rows: &[SuiteRow]) -> (f64, f64, usize, (f64, f64)) {
     let epochs = rows.iter().map(|r| r.eval.epochs.len()).min().unwrap_or(0);
     let dim = rows[0].eval.epochs[0].dim;
     let band = vanspr_ukf::anees_band_95(dim, rows.len());
-    let anees: Vec<f64> = (0..epochs).map(|k| rows.iter().map(|r| r.eval.epochs[k].nees).sum::<f64>() / rows.len() as f64).collect();
-    let inside = anees.iter().filter(|a| (band.0..=band.1).contains(*a)).count() as f64 / epochs as f64;
+    let anees: Vec<f64> = (0..epochs)
+        .map(|k| rows.iter().map(|r| r.eval.epochs[k].nees).sum::<f64>() / rows.len() as f64)
+        .collect();
+    let inside = anees
+        .iter()
+        .filter(|a| (band.0..=band.1).contains(*a))
+        .count() as f64
+        / epochs as f64;
     (inside, anees.iter().sum::<f64>() / epochs as f64, dim, band)
 }
 
@@ -143,45 +237,110 @@ fn anees_inside(rows: &[SuiteRow]) -> (f64, f64, usize, (f64, f64)) {
 #[test]
 fn the_tight_update_suite_is_accurate_and_consistent() {
     let rows = fly_suite(true);
-    eprintln!("{:<9} {:>8} {:>8} {:>8} {:>8} {:>9} {:>10} {:>10} {:>8}", "run", "horiz m", "vert m", "sph m", "sph ft", "free m", "toff ms", "mount deg", "shift m");
+    eprintln!(
+        "{:<9} {:>8} {:>8} {:>8} {:>8} {:>9} {:>10} {:>10} {:>8}",
+        "run", "horiz m", "vert m", "sph m", "sph ft", "free m", "toff ms", "mount deg", "shift m"
+    );
     for r in &rows {
         let e = &r.eval;
         let toff_ms = e.final_error("time_offset").unwrap_or(f64::NAN) * 1e3;
-        let mount = ["mount_x", "mount_y", "mount_z"].iter().map(|s| e.final_error(s).unwrap_or(f64::NAN).powi(2)).sum::<f64>().sqrt().to_degrees();
-        eprintln!("{:<9} {:>8.2} {:>8.2} {:>8.2} {:>8.1} {:>9.1} {:>10.1} {:>10.3} {:>8.2}", r.name, e.horizontal_m(), e.vertical_m(), e.spherical_m(), e.spherical_m() / 0.3048, r.free_m, toff_ms, mount, r.map_shift_m);
+        let mount = ["mount_x", "mount_y", "mount_z"]
+            .iter()
+            .map(|s| e.final_error(s).unwrap_or(f64::NAN).powi(2))
+            .sum::<f64>()
+            .sqrt()
+            .to_degrees();
+        eprintln!(
+            "{:<9} {:>8.2} {:>8.2} {:>8.2} {:>8.1} {:>9.1} {:>10.1} {:>10.3} {:>8.2}",
+            r.name,
+            e.horizontal_m(),
+            e.vertical_m(),
+            e.spherical_m(),
+            e.spherical_m() / 0.3048,
+            r.free_m,
+            toff_ms,
+            mount,
+            r.map_shift_m
+        );
     }
     let n = rows.len() as f64;
     let mean = rows.iter().map(|r| r.eval.spherical_m()).sum::<f64>() / n;
-    let worst = rows.iter().map(|r| r.eval.spherical_m()).fold(0.0, f64::max);
-    let vertical_rms = (rows.iter().map(|r| r.eval.vertical_m().powi(2)).sum::<f64>() / n).sqrt();
+    let worst = rows
+        .iter()
+        .map(|r| r.eval.spherical_m())
+        .fold(0.0, f64::max);
+    let vertical_rms = (rows
+        .iter()
+        .map(|r| r.eval.vertical_m().powi(2))
+        .sum::<f64>()
+        / n)
+        .sqrt();
     let free_mean = rows.iter().map(|r| r.free_m).sum::<f64>() / n;
     let (inside, anees, dim, band) = anees_inside(&rows);
     let shift_mean = rows.iter().map(|r| r.map_shift_m).sum::<f64>() / n;
     eprintln!("mean spherical {mean:.2} m ({:.1} ft), worst {worst:.2} m, vertical RMS {vertical_rms:.2} m; free inertial mean {free_mean:.1} m; mean map shift {shift_mean:.2} m", mean / 0.3048);
     eprintln!("ANEES over {dim} estimated states: mean {anees:.2}, band [{:.2}, {:.2}], {:.0} % of epochs inside", band.0, band.1, inside * 100.0);
     // Which states carry the excess: the mean over runs and epochs of (error / sigma)^2.
-    let names: Vec<String> = rows[0].eval.epochs[0].errors.iter().map(|(n, _, _)| n.clone()).collect();
+    let names: Vec<String> = rows[0].eval.epochs[0]
+        .errors
+        .iter()
+        .map(|(n, _, _)| n.clone())
+        .collect();
     let per_state: Vec<String> = names
         .iter()
         .enumerate()
         .map(|(i, name)| {
-            let values: Vec<f64> = rows.iter().flat_map(|r| r.eval.epochs.iter().map(move |e| (e.errors[i].1 / e.errors[i].2).powi(2))).collect();
-            format!("{name} {:.1}", values.iter().sum::<f64>() / values.len() as f64)
+            let values: Vec<f64> = rows
+                .iter()
+                .flat_map(|r| {
+                    r.eval
+                        .epochs
+                        .iter()
+                        .map(move |e| (e.errors[i].1 / e.errors[i].2).powi(2))
+                })
+                .collect();
+            format!(
+                "{name} {:.1}",
+                values.iter().sum::<f64>() / values.len() as f64
+            )
         })
         .collect();
-    eprintln!("mean normalized squared error by state: {}", per_state.join(", "));
+    eprintln!(
+        "mean normalized squared error by state: {}",
+        per_state.join(", ")
+    );
     let without = fly_suite(false);
     let (inside_off, anees_off, _, _) = anees_inside(&without);
     let mean_off = without.iter().map(|r| r.eval.spherical_m()).sum::<f64>() / n;
     eprintln!("consider states off: mean spherical {mean_off:.2} m, ANEES mean {anees_off:.2}, {:.0} % of epochs inside", inside_off * 100.0);
-    assert!(mean <= 3.8 && worst <= 6.0 && vertical_rms <= 2.0, "accuracy: mean {mean}, worst {worst}, vertical RMS {vertical_rms}");
-    assert!(rows.iter().all(|r| r.eval.spherical_m() < 0.5 * r.free_m), "every run at least halves the free-inertial error");
-    assert!((band.0..=band.1).contains(&anees) && inside >= 0.85, "ANEES {anees:.2}, inside the band at {:.0} % of epochs", inside * 100.0);
+    assert!(
+        mean <= 3.8 && worst <= 6.0 && vertical_rms <= 2.0,
+        "accuracy: mean {mean}, worst {worst}, vertical RMS {vertical_rms}"
+    );
+    assert!(
+        rows.iter().all(|r| r.eval.spherical_m() < 0.5 * r.free_m),
+        "every run at least halves the free-inertial error"
+    );
+    assert!(
+        (band.0..=band.1).contains(&anees) && inside >= 0.85,
+        "ANEES {anees:.2}, inside the band at {:.0} % of epochs",
+        inside * 100.0
+    );
     for r in &rows {
         let e = &r.eval;
-        let toff = e.final_error("time_offset").unwrap_or(f64::NAN) / e.final_sigma("time_offset").unwrap_or(f64::NAN);
-        assert!(toff.abs() < 4.0, "{}: time offset {toff:.1} sigma off", r.name);
-        let mount = ["mount_x", "mount_y", "mount_z"].iter().map(|s| e.final_error(s).unwrap_or(f64::NAN).powi(2)).sum::<f64>().sqrt().to_degrees();
+        let toff = e.final_error("time_offset").unwrap_or(f64::NAN)
+            / e.final_sigma("time_offset").unwrap_or(f64::NAN);
+        assert!(
+            toff.abs() < 4.0,
+            "{}: time offset {toff:.1} sigma off",
+            r.name
+        );
+        let mount = ["mount_x", "mount_y", "mount_z"]
+            .iter()
+            .map(|s| e.final_error(s).unwrap_or(f64::NAN).powi(2))
+            .sum::<f64>()
+            .sqrt()
+            .to_degrees();
         assert!(mount < 0.2, "{}: mount off by {mount:.3} deg", r.name);
     }
     assert!(anees_off > 10.0 * anees, "without consider states the filter should be grossly overconfident: {anees_off:.1} vs {anees:.1}");
@@ -194,14 +353,24 @@ fn the_tight_update_suite_is_accurate_and_consistent() {
 #[test]
 fn a_run_of_bad_frames_is_flagged_and_the_filter_recovers() {
     let mut profile = FlightProfile::cruise(35.68, -120.75, 250.0, 2000.0, 120.0, 60.0);
-    profile.wing_rock = Some(Oscillation { amplitude_deg: 10.0, period_s: 4.0, cycles: 2.0 });
+    profile.wing_rock = Some(Oscillation {
+        amplitude_deg: 10.0,
+        period_s: 4.0,
+        cycles: 2.0,
+    });
     profile.rebuild();
     let mut spec = RunSpec::hg1700("bad-frames", profile, 21);
-    spec.landmarks = Some(LandmarkSimSpec::issue6(SyntheticTerrain::rolling(35.68, -120.75, 250.0, 21)));
+    spec.landmarks = Some(LandmarkSimSpec::issue6(SyntheticTerrain::rolling(
+        35.68, -120.75, 250.0, 21,
+    )));
     let mut log = simulate_run(&spec).log;
     let (bad_from, bad_to) = (spec.t0_ns + 20_000_000_000, spec.t0_ns + 32_000_000_000);
     if let Some(observations) = log.camera.as_mut().and_then(|c| c.landmarks.as_mut()) {
-        for (k, o) in observations.iter_mut().filter(|o| (bad_from..bad_to).contains(&o.t_ns)).enumerate() {
+        for (k, o) in observations
+            .iter_mut()
+            .filter(|o| (bad_from..bad_to).contains(&o.t_ns))
+            .enumerate()
+        {
             o.u_px = (k as f64 * 0.618_034).fract() * 799.0;
             o.v_px = (k as f64 * 0.381_966 + o.lat_deg * 1e4).fract().abs() * 532.0;
         }
@@ -209,18 +378,50 @@ fn a_run_of_bad_frames_is_flagged_and_the_filter_recovers() {
     let dir = tempfile::tempdir().expect("dir");
     log.write(&dir.path().join("run")).expect("write");
     let out = dir.path().join("out");
-    let fly = crate::util::vanspr(&["fly", "--log", dir.path().join("run").to_str().expect("utf-8"), "--out", out.to_str().expect("utf-8"), "--quiet"]);
+    let fly = crate::util::vanspr(&[
+        "fly",
+        "--log",
+        dir.path().join("run").to_str().expect("utf-8"),
+        "--out",
+        out.to_str().expect("utf-8"),
+        "--quiet",
+    ]);
     assert!(fly.status.success(), "{}", crate::util::stderr(&fly));
     let updates = std::fs::read_to_string(out.join("updates.csv")).expect("updates.csv");
-    let rows: Vec<Vec<String>> = updates.lines().skip(1).map(|l| l.split(',').map(String::from).collect()).collect();
-    let in_window = |r: &Vec<String>| (bad_from..bad_to).contains(&r[0].parse::<i64>().expect("stamp"));
-    assert!(rows.iter().filter(|r| in_window(r)).all(|r| r[6] == "0"), "a bad frame was accepted");
-    assert!(rows.iter().any(|r| in_window(r) && r[10] == "1"), "no divergence was flagged");
-    let after: Vec<&Vec<String>> = rows.iter().filter(|r| r[0].parse::<i64>().expect("stamp") >= bad_to).collect();
-    let recovered = after.iter().position(|r| r[6] == "1").expect("no frame accepted after the bad stretch");
-    assert!(recovered < 5, "took {recovered} frames to accept good data again");
-    assert!(after.iter().skip(recovered + 5).all(|r| r[10] == "0"), "still flagged as diverged");
-    let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary")).expect("json");
+    let rows: Vec<Vec<String>> = updates
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(String::from).collect())
+        .collect();
+    let in_window =
+        |r: &Vec<String>| (bad_from..bad_to).contains(&r[0].parse::<i64>().expect("stamp"));
+    assert!(
+        rows.iter().filter(|r| in_window(r)).all(|r| r[6] == "0"),
+        "a bad frame was accepted"
+    );
+    assert!(
+        rows.iter().any(|r| in_window(r) && r[10] == "1"),
+        "no divergence was flagged"
+    );
+    let after: Vec<&Vec<String>> = rows
+        .iter()
+        .filter(|r| r[0].parse::<i64>().expect("stamp") >= bad_to)
+        .collect();
+    let recovered = after
+        .iter()
+        .position(|r| r[6] == "1")
+        .expect("no frame accepted after the bad stretch");
+    assert!(
+        recovered < 5,
+        "took {recovered} frames to accept good data again"
+    );
+    assert!(
+        after.iter().skip(recovered + 5).all(|r| r[10] == "0"),
+        "still flagged as diverged"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary"))
+            .expect("json");
     assert!(summary["divergences"].as_u64() >= Some(1));
     let end = summary["endgame"]["spherical_m"].as_f64().expect("endgame");
     assert!(end < 6.0, "endgame {end} m after recovering");

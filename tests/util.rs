@@ -4,11 +4,16 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 pub fn vanspr(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_vanspr")).args(args).output().expect("run vanspr")
+    Command::new(env!("CARGO_BIN_EXE_vanspr"))
+        .args(args)
+        .output()
+        .expect("run vanspr")
 }
 
 pub fn fixture(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(name)
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures")
+        .join(name)
 }
 
 /// A writable copy of a fixture log.

@@ -6,10 +6,15 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use vanspr_geodesy::{Geodetic, LocalTangentFrame};
 
-use crate::ingest::{read_dted, read_geotiff_elevation, read_hgt, resample_imagery, GeoidGrid, Heightfield, VerticalDatum};
-use vanspr_world::metadata::{ImageryInfo, ImagerySource, LodInfo, Metadata, ObjectInfo, ObjectSpec, SourceInfo};
-use vanspr_world::package::Section;
+use crate::ingest::{
+    read_dted, read_geotiff_elevation, read_hgt, resample_imagery, GeoidGrid, Heightfield,
+    VerticalDatum,
+};
 use crate::simplify::simplify;
+use vanspr_world::metadata::{
+    ImageryInfo, ImagerySource, LodInfo, Metadata, ObjectInfo, ObjectSpec, SourceInfo,
+};
+use vanspr_world::package::Section;
 
 /// The `format` of the manifests this version reads.
 pub const MANIFEST_FORMAT: &str = "vworld-manifest/1";
@@ -36,17 +41,41 @@ pub struct Manifest {
     pub object: Vec<ObjectSpec>,
 }
 
-
 fn object_shape(spec: &ObjectSpec) -> Result<crate::objects::Shape, String> {
-        let shape = match (spec.shape.as_str(), spec.size_m, spec.diameter_m, spec.height_m) {
-            ("box", Some(size_m), None, None) => crate::objects::Shape::Box { size_m },
-            ("cylinder", None, Some(diameter_m), Some(height_m)) => crate::objects::Shape::Cylinder { diameter_m, height_m },
-            ("box", ..) => return Err(format!("object {:?}: a box takes size_m = [length, width, height] only", spec.name)),
-            ("cylinder", ..) => return Err(format!("object {:?}: a cylinder takes diameter_m and height_m only", spec.name)),
-            (other, ..) => return Err(format!("object {:?}: shape {other:?} is not known; use \"box\" or \"cylinder\"", spec.name)),
-        };
-        shape.check().map_err(|e| format!("object {:?}: {e}", spec.name))?;
-        Ok(shape)
+    let shape = match (
+        spec.shape.as_str(),
+        spec.size_m,
+        spec.diameter_m,
+        spec.height_m,
+    ) {
+        ("box", Some(size_m), None, None) => crate::objects::Shape::Box { size_m },
+        ("cylinder", None, Some(diameter_m), Some(height_m)) => crate::objects::Shape::Cylinder {
+            diameter_m,
+            height_m,
+        },
+        ("box", ..) => {
+            return Err(format!(
+                "object {:?}: a box takes size_m = [length, width, height] only",
+                spec.name
+            ))
+        }
+        ("cylinder", ..) => {
+            return Err(format!(
+                "object {:?}: a cylinder takes diameter_m and height_m only",
+                spec.name
+            ))
+        }
+        (other, ..) => {
+            return Err(format!(
+                "object {:?}: shape {other:?} is not known; use \"box\" or \"cylinder\"",
+                spec.name
+            ))
+        }
+    };
+    shape
+        .check()
+        .map_err(|e| format!("object {:?}: {e}", spec.name))?;
+    Ok(shape)
 }
 
 /// The origin of the package's local NED frame, WGS-84 (height ellipsoidal).
@@ -102,48 +131,86 @@ pub struct BuildReport {
     pub voids_filled: usize,
 }
 
-
 fn checked_manifest(text: &str) -> Result<Manifest, String> {
     let m: Manifest = toml::from_str(text).map_err(|e| e.to_string())?;
     if m.format != MANIFEST_FORMAT {
-        return Err(format!("format is {:?}; this vworld reads {MANIFEST_FORMAT:?}", m.format));
+        return Err(format!(
+            "format is {:?}; this vworld reads {MANIFEST_FORMAT:?}",
+            m.format
+        ));
     }
     if m.imagery.len() > 1 {
-        return Err(format!("{} [[imagery]] sources; manifest version 1 takes at most one", m.imagery.len()));
+        return Err(format!(
+            "{} [[imagery]] sources; manifest version 1 takes at most one",
+            m.imagery.len()
+        ));
     }
-    if m.imagery.iter().any(|i| !(i.gsd_m.is_finite() && i.gsd_m > 0.0)) {
+    if m.imagery
+        .iter()
+        .any(|i| !(i.gsd_m.is_finite() && i.gsd_m > 0.0))
+    {
         return Err("imagery gsd_m must be positive".into());
     }
     if m.elevation.len() != 1 {
         return Err(format!("{} [[elevation]] sources; manifest version 1 takes exactly one (mosaics come with imagery)", m.elevation.len()));
     }
     let lods = &m.terrain.lod_max_error_m;
-    if lods.is_empty() || lods.iter().any(|e| !(e.is_finite() && *e > 0.0)) || lods.windows(2).any(|w| w[1] >= w[0]) {
-        return Err(format!("terrain.lod_max_error_m must be positive and decreasing, coarsest first; got {lods:?}"));
+    if lods.is_empty()
+        || lods.iter().any(|e| !(e.is_finite() && *e > 0.0))
+        || lods.windows(2).any(|w| w[1] >= w[0])
+    {
+        return Err(format!(
+            "terrain.lod_max_error_m must be positive and decreasing, coarsest first; got {lods:?}"
+        ));
     }
     Ok(m)
 }
 
-fn read_elevation(manifest_dir: &Path, source: &ElevationSource) -> Result<(Heightfield, u32), String> {
+fn read_elevation(
+    manifest_dir: &Path,
+    source: &ElevationSource,
+) -> Result<(Heightfield, u32), String> {
     let path = manifest_dir.join(&source.path);
-    let datum = match source.vertical_datum.as_str() {
-        "egm96" => VerticalDatum::Egm96,
-        "wgs84-ellipsoid" => VerticalDatum::Wgs84Ellipsoid,
-        other => return Err(format!("{}: vertical_datum {other:?} is not known; use \"egm96\" or \"wgs84-ellipsoid\"", path.display())),
-    };
+    let datum =
+        match source.vertical_datum.as_str() {
+            "egm96" => VerticalDatum::Egm96,
+            "wgs84-ellipsoid" => VerticalDatum::Wgs84Ellipsoid,
+            other => return Err(format!(
+                "{}: vertical_datum {other:?} is not known; use \"egm96\" or \"wgs84-ellipsoid\"",
+                path.display()
+            )),
+        };
     let field = match source.kind.as_str() {
         "dted" | "hgt" if datum != VerticalDatum::Egm96 => {
-            return Err(format!("{}: {} heights are EGM96, but vertical_datum says {:?}", path.display(), source.kind, source.vertical_datum))
+            return Err(format!(
+                "{}: {} heights are EGM96, but vertical_datum says {:?}",
+                path.display(),
+                source.kind,
+                source.vertical_datum
+            ))
         }
         "dted" => read_dted(&path),
         "hgt" => read_hgt(&path),
         "geotiff" => read_geotiff_elevation(&path, datum),
-        other => return Err(format!("elevation kind {other:?} is not known; use \"dted\", \"hgt\" or \"geotiff\"")),
+        other => {
+            return Err(format!(
+                "elevation kind {other:?} is not known; use \"dted\", \"hgt\" or \"geotiff\""
+            ))
+        }
     }
     .map_err(|e| e.to_string())?;
-    let crc = crc32fast::hash(&std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?);
+    let crc =
+        crc32fast::hash(&std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?);
     let field = match source.crop {
-        Some([r, c, rows, cols]) => field.crop(r, c, rows, cols).ok_or_else(|| format!("{}: crop {:?} does not fit the {}x{} grid", path.display(), [r, c, rows, cols], field.height, field.width))?,
+        Some([r, c, rows, cols]) => field.crop(r, c, rows, cols).ok_or_else(|| {
+            format!(
+                "{}: crop {:?} does not fit the {}x{} grid",
+                path.display(),
+                [r, c, rows, cols],
+                field.height,
+                field.width
+            )
+        })?,
         None => field,
     };
     Ok((field, crc))
@@ -151,9 +218,14 @@ fn read_elevation(manifest_dir: &Path, source: &ElevationSource) -> Result<(Heig
 
 /// Compile the manifest at `manifest_path` into package sections, telling `on_step` what
 /// each long step is as it starts.
-pub fn build(manifest_path: &Path, on_step: &mut dyn FnMut(&str)) -> Result<(Vec<Section>, BuildReport), String> {
-    let text = std::fs::read_to_string(manifest_path).map_err(|e| format!("{}: {e}", manifest_path.display()))?;
-    let manifest = checked_manifest(&text).map_err(|e| format!("{}: {e}", manifest_path.display()))?;
+pub fn build(
+    manifest_path: &Path,
+    on_step: &mut dyn FnMut(&str),
+) -> Result<(Vec<Section>, BuildReport), String> {
+    let text = std::fs::read_to_string(manifest_path)
+        .map_err(|e| format!("{}: {e}", manifest_path.display()))?;
+    let manifest =
+        checked_manifest(&text).map_err(|e| format!("{}: {e}", manifest_path.display()))?;
     let dir = manifest_path.parent().unwrap_or(Path::new("."));
     let source = &manifest.elevation[0];
     on_step(&format!("reading {}", source.path.display()));
@@ -162,51 +234,85 @@ pub fn build(manifest_path: &Path, on_step: &mut dyn FnMut(&str)) -> Result<(Vec
         on_step("converting EGM96 heights to the ellipsoid");
         let grid = GeoidGrid::egm96().map_err(|e| e.to_string())?;
         field.to_ellipsoidal(&grid);
-        let name = grid.path().file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-        Some((name, crc32fast::hash(&std::fs::read(grid.path()).map_err(|e| e.to_string())?)))
+        let name = grid
+            .path()
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        Some((
+            name,
+            crc32fast::hash(&std::fs::read(grid.path()).map_err(|e| e.to_string())?),
+        ))
     } else {
         None
     };
-    let origin = manifest.origin.map(|o| Geodetic::from_degrees(o.lat_deg, o.lon_deg, o.h_m)).unwrap_or_else(|| {
-        let (row, col) = (field.height / 2, field.width / 2);
-        let (lat, lon) = field.post_position_deg(row, col);
-        Geodetic::from_degrees(lat, lon, field.at(row, col) as f64)
-    });
+    let origin = manifest
+        .origin
+        .map(|o| Geodetic::from_degrees(o.lat_deg, o.lon_deg, o.h_m))
+        .unwrap_or_else(|| {
+            let (row, col) = (field.height / 2, field.width / 2);
+            let (lat, lon) = field.post_position_deg(row, col);
+            Geodetic::from_degrees(lat, lon, field.at(row, col) as f64)
+        });
     let frame = LocalTangentFrame::new(origin);
     let mut sections = Vec::new();
     let mut lods = Vec::new();
-    let mut report = BuildReport { triangles: vec![], max_error_m: vec![], voids_filled: field.voids_filled };
+    let mut report = BuildReport {
+        triangles: vec![],
+        max_error_m: vec![],
+        voids_filled: field.voids_filled,
+    };
     for (level, bound) in manifest.terrain.lod_max_error_m.iter().enumerate() {
         on_step(&format!("meshing terrain level {level} to {bound} m"));
         // Level k splits the grid into 2^k x 2^k tiles sharing their border posts, none
         // narrower than 33 posts.
-        let per_side = (1usize << level.min(16)).min((field.width.min(field.height) - 1) / 32).max(1);
+        let per_side = (1usize << level.min(16))
+            .min((field.width.min(field.height) - 1) / 32)
+            .max(1);
         let cut = |n: usize, i: usize| i * (n - 1) / per_side;
         let (mut level_triangles, mut level_error) = (0usize, 0.0f64);
         // Tiles are independent: mesh them on every core, then assemble in tile order, so the
         // package does not depend on the scheduling.
-        let tiles: Vec<(usize, usize)> = (0..per_side).flat_map(|row| (0..per_side).map(move |col| (row, col))).collect();
-        let workers = std::thread::available_parallelism().map_or(1, |n| n.get()).min(tiles.len()).max(1);
-        let meshed: Vec<(usize, usize, Heightfield, crate::simplify::Tin)> = std::thread::scope(|scope| {
-            let handles: Vec<_> = tiles
-                .chunks(tiles.len().div_ceil(workers))
-                .map(|chunk| {
-                    let field = &field;
-                    scope.spawn(move || {
-                        chunk
-                            .iter()
-                            .filter_map(|&(row, col)| {
-                                let (r0, r1, c0, c1) = (cut(field.height, row), cut(field.height, row + 1), cut(field.width, col), cut(field.width, col + 1));
-                                let piece = field.crop(r0, c0, r1 - r0 + 1, c1 - c0 + 1)?;
-                                let tin = simplify(&piece, *bound);
-                                Some((row, col, piece, tin))
-                            })
-                            .collect::<Vec<_>>()
+        let tiles: Vec<(usize, usize)> = (0..per_side)
+            .flat_map(|row| (0..per_side).map(move |col| (row, col)))
+            .collect();
+        let workers = std::thread::available_parallelism()
+            .map_or(1, |n| n.get())
+            .min(tiles.len())
+            .max(1);
+        let meshed: Vec<(usize, usize, Heightfield, crate::simplify::Tin)> =
+            std::thread::scope(|scope| {
+                let handles: Vec<_> = tiles
+                    .chunks(tiles.len().div_ceil(workers))
+                    .map(|chunk| {
+                        let field = &field;
+                        scope.spawn(move || {
+                            chunk
+                                .iter()
+                                .filter_map(|&(row, col)| {
+                                    let (r0, r1, c0, c1) = (
+                                        cut(field.height, row),
+                                        cut(field.height, row + 1),
+                                        cut(field.width, col),
+                                        cut(field.width, col + 1),
+                                    );
+                                    let piece = field.crop(r0, c0, r1 - r0 + 1, c1 - c0 + 1)?;
+                                    let tin = simplify(&piece, *bound);
+                                    Some((row, col, piece, tin))
+                                })
+                                .collect::<Vec<_>>()
+                        })
                     })
-                })
-                .collect();
-            handles.into_iter().map(|h| h.join().map_err(|_| "a terrain meshing thread failed".to_string())).collect::<Result<Vec<_>, String>>().map(|parts| parts.concat())
-        })?;
+                    .collect();
+                handles
+                    .into_iter()
+                    .map(|h| {
+                        h.join()
+                            .map_err(|_| "a terrain meshing thread failed".to_string())
+                    })
+                    .collect::<Result<Vec<_>, String>>()
+                    .map(|parts| parts.concat())
+            })?;
         {
             for (row, col, piece, mut tin) in meshed {
                 let surface = tin.triangles.len();
@@ -229,13 +335,28 @@ pub fn build(manifest_path: &Path, on_step: &mut dyn FnMut(&str)) -> Result<(Vec
                     ned.iter().map(|p| p[0]).fold(f64::NEG_INFINITY, f64::max),
                     ned.iter().map(|p| p[1]).fold(f64::NEG_INFINITY, f64::max),
                 ];
-                let vertices: Vec<u8> = ned.iter().flat_map(|p| (0..3).map(move |k| (p[k] - center[k]) as f32)).flat_map(f32::to_le_bytes).collect();
+                let vertices: Vec<u8> = ned
+                    .iter()
+                    .flat_map(|p| (0..3).map(move |k| (p[k] - center[k]) as f32))
+                    .flat_map(f32::to_le_bytes)
+                    .collect();
                 // Grid rows run south, so (column, row) counter-clockwise is clockwise from
                 // above: swap two corners to make triangles counter-clockwise seen from above.
-                let triangles: Vec<u8> = tin.triangles.iter().flat_map(|t| [t[0], t[2], t[1]]).flat_map(u32::to_le_bytes).collect();
+                let triangles: Vec<u8> = tin
+                    .triangles
+                    .iter()
+                    .flat_map(|t| [t[0], t[2], t[1]])
+                    .flat_map(u32::to_le_bytes)
+                    .collect();
                 let index = lods.len();
-                sections.push(Section { name: format!("terrain/{index}/vertices"), bytes: vertices });
-                sections.push(Section { name: format!("terrain/{index}/triangles"), bytes: triangles });
+                sections.push(Section {
+                    name: format!("terrain/{index}/vertices"),
+                    bytes: vertices,
+                });
+                sections.push(Section {
+                    name: format!("terrain/{index}/triangles"),
+                    bytes: triangles,
+                });
                 lods.push(LodInfo {
                     level,
                     tile: [col, row],
@@ -255,19 +376,60 @@ pub fn build(manifest_path: &Path, on_step: &mut dyn FnMut(&str)) -> Result<(Vec
         report.triangles.push(level_triangles);
         report.max_error_m.push(level_error);
     }
-    let level0 = lods.iter().filter(|l| l.level == 0).map(|l| l.extent_ne_m).fold([f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY], |a, e| [a[0].min(e[0]), a[1].min(e[1]), a[2].max(e[2]), a[3].max(e[3])]);
+    let level0 = lods
+        .iter()
+        .filter(|l| l.level == 0)
+        .map(|l| l.extent_ne_m)
+        .fold(
+            [
+                f64::INFINITY,
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+                f64::NEG_INFINITY,
+            ],
+            |a, e| {
+                [
+                    a[0].min(e[0]),
+                    a[1].min(e[1]),
+                    a[2].max(e[2]),
+                    a[3].max(e[3]),
+                ]
+            },
+        );
     let imagery = match manifest.imagery.first() {
         Some(source) => {
-            on_step(&format!("resampling {} to {} m", source.path.display(), source.gsd_m));
+            on_step(&format!(
+                "resampling {} to {} m",
+                source.path.display(),
+                source.gsd_m
+            ));
             let path = dir.join(&source.path);
-            let levels = resample_imagery(&path, source.crs.as_deref(), &frame, level0, source.gsd_m).map_err(|e| e.to_string())?;
-            let crc = crc32fast::hash(&std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?);
-            let mut info = ImageryInfo { north_m: level0[2], west_m: level0[1], levels: vec![], source: source.clone(), crc32: crc };
+            let levels =
+                resample_imagery(&path, source.crs.as_deref(), &frame, level0, source.gsd_m)
+                    .map_err(|e| e.to_string())?;
+            let crc = crc32fast::hash(
+                &std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?,
+            );
+            let mut info = ImageryInfo {
+                north_m: level0[2],
+                west_m: level0[1],
+                levels: vec![],
+                source: source.clone(),
+                crc32: crc,
+            };
             for (k, level) in levels.into_iter().enumerate() {
-                let covered = level.coverage.iter().filter(|c| **c == 255).count() as f64 / level.coverage.len() as f64;
-                info.levels.push((level.width, level.height, level.gsd_m, covered));
-                sections.push(Section { name: format!("imagery/{k}/gray"), bytes: level.gray });
-                sections.push(Section { name: format!("imagery/{k}/coverage"), bytes: level.coverage });
+                let covered = level.coverage.iter().filter(|c| **c == 255).count() as f64
+                    / level.coverage.len() as f64;
+                info.levels
+                    .push((level.width, level.height, level.gsd_m, covered));
+                sections.push(Section {
+                    name: format!("imagery/{k}/gray"),
+                    bytes: level.gray,
+                });
+                sections.push(Section {
+                    name: format!("imagery/{k}/coverage"),
+                    bytes: level.coverage,
+                });
             }
             Some(info)
         }
@@ -278,16 +440,45 @@ pub fn build(manifest_path: &Path, on_step: &mut dyn FnMut(&str)) -> Result<(Vec
         let shape = object_shape(spec)?;
         let base_h_m = match spec.base_h_m {
             Some(h) => h,
-            None => field.height_at(spec.lat_deg, spec.lon_deg).ok_or_else(|| format!("object {:?} at ({}, {}) lies outside the terrain", spec.name, spec.lat_deg, spec.lon_deg))?,
+            None => field.height_at(spec.lat_deg, spec.lon_deg).ok_or_else(|| {
+                format!(
+                    "object {:?} at ({}, {}) lies outside the terrain",
+                    spec.name, spec.lat_deg, spec.lon_deg
+                )
+            })?,
         };
-        let base = frame.ned_of(&Geodetic::from_degrees(spec.lat_deg, spec.lon_deg, base_h_m));
+        let base = frame.ned_of(&Geodetic::from_degrees(
+            spec.lat_deg,
+            spec.lon_deg,
+            base_h_m,
+        ));
         let (vertices, triangles) = shape.mesh();
         let (s, c) = spec.heading_deg.to_radians().sin_cos();
         let index = objects.len();
-        let bytes: Vec<u8> = vertices.iter().flat_map(|v| [c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]].map(|x| x as f32)).flat_map(f32::to_le_bytes).collect();
-        sections.push(Section { name: format!("object/{index}/vertices"), bytes });
-        sections.push(Section { name: format!("object/{index}/triangles"), bytes: triangles.iter().flatten().flat_map(|i| i.to_le_bytes()).collect() });
-        objects.push(ObjectInfo { spec: spec.clone(), base_h_m, center_ned_m: [base.x, base.y, base.z], vertices: vertices.len(), triangles: triangles.len() });
+        let bytes: Vec<u8> = vertices
+            .iter()
+            .flat_map(|v| [c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]].map(|x| x as f32))
+            .flat_map(f32::to_le_bytes)
+            .collect();
+        sections.push(Section {
+            name: format!("object/{index}/vertices"),
+            bytes,
+        });
+        sections.push(Section {
+            name: format!("object/{index}/triangles"),
+            bytes: triangles
+                .iter()
+                .flatten()
+                .flat_map(|i| i.to_le_bytes())
+                .collect(),
+        });
+        objects.push(ObjectInfo {
+            spec: spec.clone(),
+            base_h_m,
+            center_ned_m: [base.x, base.y, base.z],
+            vertices: vertices.len(),
+            triangles: triangles.len(),
+        });
     }
     let metadata = Metadata {
         format_version: vanspr_world::package::FORMAT_VERSION,
@@ -310,6 +501,12 @@ pub fn build(manifest_path: &Path, on_step: &mut dyn FnMut(&str)) -> Result<(Vec
         manifest: text,
     };
     let json = serde_json::to_vec_pretty(&metadata).map_err(|e| e.to_string())?;
-    sections.insert(0, Section { name: "metadata".into(), bytes: json });
+    sections.insert(
+        0,
+        Section {
+            name: "metadata".into(),
+            bytes: json,
+        },
+    );
     Ok((sections, report))
 }

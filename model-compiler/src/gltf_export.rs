@@ -12,8 +12,16 @@ use vanspr_world::World;
 pub fn export_glb(world: &World, lod: usize) -> Result<Vec<u8>, String> {
     let tiles: Vec<_> = world.level(lod).collect();
     if tiles.is_empty() {
-        let levels = world.metadata.terrain.iter().map(|t| t.level + 1).max().unwrap_or(0);
-        return Err(format!("level {lod} does not exist; the package has {levels} levels"));
+        let levels = world
+            .metadata
+            .terrain
+            .iter()
+            .map(|t| t.level + 1)
+            .max()
+            .unwrap_or(0);
+        return Err(format!(
+            "level {lod} does not exist; the package has {levels} levels"
+        ));
     }
     // One mesh: each tile's offsets moved to the level's first tile centre, in f64 first.
     let origin = tiles[0].0.center_ned_m;
@@ -23,7 +31,13 @@ pub fn export_glb(world: &World, lod: usize) -> Result<Vec<u8>, String> {
     for (info, mesh) in &tiles {
         let base = positions.len() as u32;
         let shift = [0, 1, 2].map(|k| info.center_ned_m[k] - origin[k]);
-        positions.extend(mesh.vertices.iter().map(|v| gl([v[0] as f64 + shift[0], v[1] as f64 + shift[1], v[2] as f64 + shift[2]])));
+        positions.extend(mesh.vertices.iter().map(|v| {
+            gl([
+                v[0] as f64 + shift[0],
+                v[1] as f64 + shift[1],
+                v[2] as f64 + shift[2],
+            ])
+        }));
         indices.extend(mesh.triangles.iter().flatten().map(|i| base + i));
     }
     let (mut min, mut max) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
@@ -33,7 +47,11 @@ pub fn export_glb(world: &World, lod: usize) -> Result<Vec<u8>, String> {
             max[k] = max[k].max(p[k]);
         }
     }
-    let mut bin: Vec<u8> = positions.iter().flatten().flat_map(|f| f.to_le_bytes()).collect();
+    let mut bin: Vec<u8> = positions
+        .iter()
+        .flatten()
+        .flat_map(|f| f.to_le_bytes())
+        .collect();
     let index_offset = bin.len();
     bin.extend(indices.iter().flat_map(|i| i.to_le_bytes()));
     let c = origin;

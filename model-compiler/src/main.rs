@@ -53,19 +53,39 @@ enum Command {
 fn build(manifest: &Path, out: Option<&PathBuf>, quiet: bool) -> Result<()> {
     let started = std::time::Instant::now();
     // A spinner on stderr, drawn only on a terminal and never with --quiet.
-    let spinner = if quiet { indicatif::ProgressBar::hidden() } else { indicatif::ProgressBar::new_spinner() };
+    let spinner = if quiet {
+        indicatif::ProgressBar::hidden()
+    } else {
+        indicatif::ProgressBar::new_spinner()
+    };
     spinner.enable_steady_tick(std::time::Duration::from_millis(120));
     let result = vworld::build::build(manifest, &mut |step| spinner.set_message(step.to_string()));
     spinner.finish_and_clear();
-    let (sections, report) = result.map_err(anyhow::Error::msg).with_context(|| format!("cannot build {}", manifest.display()))?;
-    let name = sections.first().and_then(|s| serde_json::from_slice::<serde_json::Value>(&s.bytes).ok()).and_then(|m| m["name"].as_str().map(String::from)).unwrap_or_else(|| "world".into());
-    let out = out.cloned().unwrap_or_else(|| PathBuf::from("build").join(format!("{name}.vw")));
+    let (sections, report) = result
+        .map_err(anyhow::Error::msg)
+        .with_context(|| format!("cannot build {}", manifest.display()))?;
+    let name = sections
+        .first()
+        .and_then(|s| serde_json::from_slice::<serde_json::Value>(&s.bytes).ok())
+        .and_then(|m| m["name"].as_str().map(String::from))
+        .unwrap_or_else(|| "world".into());
+    let out = out
+        .cloned()
+        .unwrap_or_else(|| PathBuf::from("build").join(format!("{name}.vw")));
     vanspr_world::package::write(&out, &sections)?;
     if !quiet {
         let mut stdout = std::io::stdout().lock();
-        writeln!(stdout, "built {name:?} in {:.2} s ({} voids filled in the elevation source)", started.elapsed().as_secs_f64(), report.voids_filled)?;
+        writeln!(
+            stdout,
+            "built {name:?} in {:.2} s ({} voids filled in the elevation source)",
+            started.elapsed().as_secs_f64(),
+            report.voids_filled
+        )?;
         for (level, (t, e)) in report.triangles.iter().zip(&report.max_error_m).enumerate() {
-            writeln!(stdout, "  terrain level {level}: {t} triangles, max error {e:.3} m at any post")?;
+            writeln!(
+                stdout,
+                "  terrain level {level}: {t} triangles, max error {e:.3} m at any post"
+            )?;
         }
         writeln!(stdout, "package written to {}", out.display())?;
     }
@@ -81,7 +101,13 @@ fn info(package: &Path, json: bool) -> Result<()> {
         writeln!(stdout)?;
         return Ok(());
     }
-    writeln!(stdout, "{}: world {:?}, package format {}, checksums ok", package.display(), m.name, m.format_version)?;
+    writeln!(
+        stdout,
+        "{}: world {:?}, package format {}, checksums ok",
+        package.display(),
+        m.name,
+        m.format_version
+    )?;
     writeln!(stdout, "  origin      {:.7} N {:.7} E, {:.2} m (WGS-84 ellipsoidal); local frame NED at the origin", m.origin[0], m.origin[1], m.origin[2])?;
     let levels = m.terrain.iter().map(|t| t.level + 1).max().unwrap_or(0);
     for level in 0..levels {
@@ -95,32 +121,61 @@ fn info(package: &Path, json: bool) -> Result<()> {
         writeln!(stdout, "  source      {} ({}, {} heights, {}x{} posts, {} voids filled, LE90 {} m, CE90 {} m, crc32 {:08x})", s.path, s.kind, s.vertical_datum, s.posts[0], s.posts[1], s.voids_filled, s.le90_m, s.ce90_m, s.crc32)?;
     }
     if let Some(i) = &m.imagery {
-        let levels: Vec<String> = i.levels.iter().map(|(w, h, gsd, covered)| format!("{w}x{h} at {gsd} m ({:.0} % covered)", covered * 100.0)).collect();
-        writeln!(stdout, "  imagery     {} (CE90 {} m{}): {}", i.source.path.display(), i.source.ce90_m.unwrap_or(5.0), i.source.acquired.as_ref().map(|a| format!(", acquired {a}")).unwrap_or_default(), levels.join(", "))?;
+        let levels: Vec<String> = i
+            .levels
+            .iter()
+            .map(|(w, h, gsd, covered)| {
+                format!("{w}x{h} at {gsd} m ({:.0} % covered)", covered * 100.0)
+            })
+            .collect();
+        writeln!(
+            stdout,
+            "  imagery     {} (CE90 {} m{}): {}",
+            i.source.path.display(),
+            i.source.ce90_m.unwrap_or(5.0),
+            i.source
+                .acquired
+                .as_ref()
+                .map(|a| format!(", acquired {a}"))
+                .unwrap_or_default(),
+            levels.join(", ")
+        )?;
     }
     for o in &m.objects {
         let c = o.center_ned_m;
         writeln!(stdout, "  object      {} ({}, heading {} deg): base {:.2} m at N {:.1} E {:.1} m, {} triangles", o.spec.name, o.spec.shape, o.spec.heading_deg, o.base_h_m, c[0], c[1], o.triangles)?;
     }
     if let Some((grid, crc)) = &m.geoid {
-        writeln!(stdout, "  geoid       {grid} (crc32 {crc:08x}); heights converted to the ellipsoid")?;
+        writeln!(
+            stdout,
+            "  geoid       {grid} (crc32 {crc:08x}); heights converted to the ellipsoid"
+        )?;
     }
     Ok(())
 }
 
 fn export(package: &Path, gltf: &Path, lod: usize) -> Result<()> {
     let world = vanspr_world::World::open(package)?;
-    let bytes = vworld::gltf_export::export_glb(&world, lod).map_err(anyhow::Error::msg).with_context(|| format!("cannot export {}", package.display()))?;
+    let bytes = vworld::gltf_export::export_glb(&world, lod)
+        .map_err(anyhow::Error::msg)
+        .with_context(|| format!("cannot export {}", package.display()))?;
     std::fs::write(gltf, &bytes).with_context(|| format!("cannot write {}", gltf.display()))?;
     let triangles: usize = world.level(lod).map(|(info, _)| info.triangles).sum();
-    println!("level {lod} written to {} ({triangles} triangles, skirts included)", gltf.display());
+    println!(
+        "level {lod} written to {} ({triangles} triangles, skirts included)",
+        gltf.display()
+    );
     Ok(())
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
-        Command::Build { manifest, out, quiet } => build(manifest, out.as_ref(), *quiet),
+        Command::Build {
+            manifest,
+            out,
+            quiet,
+        } => build(manifest, out.as_ref(), *quiet),
         Command::Info { package, json } => info(package, *json),
         Command::Export { package, gltf, lod } => export(package, gltf, *lod),
     };

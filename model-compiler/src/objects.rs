@@ -33,12 +33,17 @@ impl Shape {
     pub fn check(&self) -> Result<(), String> {
         let dims: Vec<f64> = match self {
             Shape::Box { size_m } => size_m.to_vec(),
-            Shape::Cylinder { diameter_m, height_m } => vec![*diameter_m, *height_m],
+            Shape::Cylinder {
+                diameter_m,
+                height_m,
+            } => vec![*diameter_m, *height_m],
         };
         if dims.iter().all(|d| d.is_finite() && *d >= 0.01) {
             Ok(())
         } else {
-            Err(format!("every dimension must be at least 1 cm, got {dims:?}: the mesh would be degenerate"))
+            Err(format!(
+                "every dimension must be at least 1 cm, got {dims:?}: the mesh would be degenerate"
+            ))
         }
     }
 
@@ -56,13 +61,32 @@ impl Shape {
             Shape::Box { size_m: [l, w, h] } => {
                 let (x, y) = (l / 2.0, w / 2.0);
                 // z down: the base at 0, the top at -h.
-                let v: Vec<[f64; 3]> = [(-x, -y), (x, -y), (x, y), (-x, y)].iter().flat_map(|(a, b)| [[*a, *b, 0.0], [*a, *b, -h]]).collect();
+                let v: Vec<[f64; 3]> = [(-x, -y), (x, -y), (x, y), (-x, y)]
+                    .iter()
+                    .flat_map(|(a, b)| [[*a, *b, 0.0], [*a, *b, -h]])
+                    .collect();
                 // Base 0 2 4 6, top 1 3 5 7 (corners in order around, counter-clockwise seen
                 // from above in (x, y) = (north-ish, east-ish) with z down).
-                let t = vec![[0, 2, 4], [0, 4, 6], [1, 5, 3], [1, 7, 5], [0, 1, 3], [0, 3, 2], [2, 3, 5], [2, 5, 4], [4, 5, 7], [4, 7, 6], [6, 7, 1], [6, 1, 0]];
+                let t = vec![
+                    [0, 2, 4],
+                    [0, 4, 6],
+                    [1, 5, 3],
+                    [1, 7, 5],
+                    [0, 1, 3],
+                    [0, 3, 2],
+                    [2, 3, 5],
+                    [2, 5, 4],
+                    [4, 5, 7],
+                    [4, 7, 6],
+                    [6, 7, 1],
+                    [6, 1, 0],
+                ];
                 (v, t)
             }
-            Shape::Cylinder { diameter_m, height_m } => {
+            Shape::Cylinder {
+                diameter_m,
+                height_m,
+            } => {
                 let r = diameter_m / 2.0;
                 let n = CYLINDER_SEGMENTS;
                 let mut v = vec![[0.0, 0.0, 0.0], [0.0, 0.0, -height_m]];
@@ -90,7 +114,10 @@ impl Shape {
 /// z down): positive when every triangle faces outwards.
 pub fn signed_volume(vertices: &[[f64; 3]], triangles: &[[u32; 3]]) -> f64 {
     let v = |i: u32| nalgebra::Vector3::from(vertices[i as usize]);
-    triangles.iter().map(|t| v(t[0]).dot(&v(t[1]).cross(&v(t[2]))) / 6.0).sum()
+    triangles
+        .iter()
+        .map(|t| v(t[0]).dot(&v(t[1]).cross(&v(t[2]))) / 6.0)
+        .sum()
 }
 
 #[cfg(test)]
@@ -104,12 +131,16 @@ mod tests {
                 *edges.entry((t[k], t[(k + 1) % 3])).or_insert(0) += 1;
             }
         }
-        edges.iter().all(|((a, b), n)| *n == 1 && edges.get(&(*b, *a)) == Some(&1))
+        edges
+            .iter()
+            .all(|((a, b), n)| *n == 1 && edges.get(&(*b, *a)) == Some(&1))
     }
 
     #[test]
     fn a_container_is_a_closed_outward_box_of_its_volume() {
-        let conex = Shape::Box { size_m: [6.06, 2.44, 2.59] };
+        let conex = Shape::Box {
+            size_m: [6.06, 2.44, 2.59],
+        };
         let (v, t) = conex.mesh();
         assert!(closed(&t), "every edge once each way");
         let volume = signed_volume(&v, &t);
@@ -118,18 +149,38 @@ mod tests {
 
     #[test]
     fn a_cylinder_is_closed_and_nearly_round() {
-        let drum = Shape::Cylinder { diameter_m: 2.5, height_m: 4.0 };
+        let drum = Shape::Cylinder {
+            diameter_m: 2.5,
+            height_m: 4.0,
+        };
         let (v, t) = drum.mesh();
         assert!(closed(&t));
         let exact = std::f64::consts::PI * 1.25f64.powi(2) * 4.0;
         let volume = signed_volume(&v, &t);
-        assert!(volume > 0.0 && (volume / exact - 1.0).abs() < 0.012, "{volume} vs {exact}");
+        assert!(
+            volume > 0.0 && (volume / exact - 1.0).abs() < 0.012,
+            "{volume} vs {exact}"
+        );
     }
 
     #[test]
     fn degenerate_sizes_are_refused() {
-        assert!(Shape::Box { size_m: [6.0, 0.0, 2.0] }.check().expect_err("flat").contains("degenerate"));
-        assert!(Shape::Cylinder { diameter_m: f64::NAN, height_m: 1.0 }.check().is_err());
-        assert!(Shape::Box { size_m: [1.0, 1.0, 1.0] }.check().is_ok());
+        assert!(Shape::Box {
+            size_m: [6.0, 0.0, 2.0]
+        }
+        .check()
+        .expect_err("flat")
+        .contains("degenerate"));
+        assert!(Shape::Cylinder {
+            diameter_m: f64::NAN,
+            height_m: 1.0
+        }
+        .check()
+        .is_err());
+        assert!(Shape::Box {
+            size_m: [1.0, 1.0, 1.0]
+        }
+        .check()
+        .is_ok());
     }
 }

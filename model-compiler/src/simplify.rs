@@ -56,7 +56,9 @@ impl PartialOrd for Candidate {
 impl Ord for Candidate {
     fn cmp(&self, other: &Self) -> Ordering {
         // Ties go to the lower post, so the mesh is the same on every run.
-        self.error.total_cmp(&other.error).then_with(|| other.post.cmp(&self.post))
+        self.error
+            .total_cmp(&other.error)
+            .then_with(|| other.post.cmp(&self.post))
     }
 }
 
@@ -101,7 +103,10 @@ fn worst_post(field: &Heightfield, tri: [[f64; 3]; 3]) -> Option<(f64, (u32, u32
         if left > right {
             continue;
         }
-        let (x0, x1) = ((left - 1e-9).ceil().max(0.0) as usize, ((right + 1e-9).floor() as usize).min(field.width - 1));
+        let (x0, x1) = (
+            (left - 1e-9).ceil().max(0.0) as usize,
+            ((right + 1e-9).floor() as usize).min(field.width - 1),
+        );
         let row = &field.heights_m[y * field.width..(y + 1) * field.width];
         let mut z = gx * x0 as f64 + gy * yf + z0;
         for (x, h) in row.iter().enumerate().take(x1 + 1).skip(x0) {
@@ -124,7 +129,12 @@ struct Mesher<'a> {
 }
 
 impl<'a> Mesher<'a> {
-    fn insert(&mut self, x: u32, y: u32, hint: Option<FixedVertexHandle>) -> Option<FixedVertexHandle> {
+    fn insert(
+        &mut self,
+        x: u32,
+        y: u32,
+        hint: Option<FixedVertexHandle>,
+    ) -> Option<FixedVertexHandle> {
         let point = Point2::new(x as f64, y as f64);
         let handle = match hint {
             Some(h) => self.delaunay.insert_with_hint(point, h).ok()?,
@@ -145,7 +155,13 @@ impl<'a> Mesher<'a> {
     }
 
     fn queue_faces_around(&mut self, vertex: FixedVertexHandle) {
-        let faces: Vec<[FixedVertexHandle; 3]> = self.delaunay.vertex(vertex).out_edges().filter_map(|e| e.face().as_inner()).map(|f| f.vertices().map(|v| v.fix())).collect();
+        let faces: Vec<[FixedVertexHandle; 3]> = self
+            .delaunay
+            .vertex(vertex)
+            .out_edges()
+            .filter_map(|e| e.face().as_inner())
+            .map(|f| f.vertices().map(|v| v.fix()))
+            .collect();
         for face in faces {
             self.queue_face(face);
         }
@@ -154,8 +170,14 @@ impl<'a> Mesher<'a> {
     /// Queue a triangle's worst post, unless the triangle already meets the bound: it then
     /// never needs refining, and every queue entry left is work.
     fn queue_face(&mut self, face: [FixedVertexHandle; 3]) {
-        if let Some((error, post)) = worst_post(self.field, self.corners(face)).filter(|(e, _)| *e > self.max_error_m) {
-            self.queue.push(Candidate { error, post, vertices: sorted(face.map(|v| v.index())) });
+        if let Some((error, post)) =
+            worst_post(self.field, self.corners(face)).filter(|(e, _)| *e > self.max_error_m)
+        {
+            self.queue.push(Candidate {
+                error,
+                post,
+                vertices: sorted(face.map(|v| v.index())),
+            });
         }
     }
 
@@ -165,20 +187,36 @@ impl<'a> Mesher<'a> {
     fn is_current(&self, candidate: &Candidate) -> bool {
         let [a, b, c] = candidate.vertices;
         let vertex = self.delaunay.vertex(FixedVertexHandle::from_index(a));
-        vertex.out_edges().filter(|e| e.to().fix().index() == b).any(|e| {
-            [e.face(), e.rev().face()].iter().filter_map(|f| f.as_inner()).any(|f| f.vertices().iter().any(|v| v.fix().index() == c))
-        })
+        vertex
+            .out_edges()
+            .filter(|e| e.to().fix().index() == b)
+            .any(|e| {
+                [e.face(), e.rev().face()]
+                    .iter()
+                    .filter_map(|f| f.as_inner())
+                    .any(|f| f.vertices().iter().any(|v| v.fix().index() == c))
+            })
     }
 }
 
 /// Triangulate `field` so that the mesh is within `max_error_m` of every post.
 pub fn simplify(field: &Heightfield, max_error_m: f64) -> Tin {
     let (w, h) = (field.width as u32 - 1, field.height as u32 - 1);
-    let mut mesher = Mesher { field, max_error_m, delaunay: Delaunay::new(), heights: Vec::new(), queue: BinaryHeap::new() };
+    let mut mesher = Mesher {
+        field,
+        max_error_m,
+        delaunay: Delaunay::new(),
+        heights: Vec::new(),
+        queue: BinaryHeap::new(),
+    };
     for (x, y) in [(0, 0), (w, 0), (w, h), (0, h)] {
         mesher.insert(x, y, None);
     }
-    let faces: Vec<[FixedVertexHandle; 3]> = mesher.delaunay.inner_faces().map(|f| f.vertices().map(|v| v.fix())).collect();
+    let faces: Vec<[FixedVertexHandle; 3]> = mesher
+        .delaunay
+        .inner_faces()
+        .map(|f| f.vertices().map(|v| v.fix()))
+        .collect();
     for face in faces {
         mesher.queue_face(face);
     }
@@ -186,16 +224,40 @@ pub fn simplify(field: &Heightfield, max_error_m: f64) -> Tin {
         if !mesher.is_current(&top) {
             continue;
         }
-        if let Some(v) = mesher.insert(top.post.0, top.post.1, Some(FixedVertexHandle::from_index(top.vertices[0]))) {
+        if let Some(v) = mesher.insert(
+            top.post.0,
+            top.post.1,
+            Some(FixedVertexHandle::from_index(top.vertices[0])),
+        ) {
             mesher.queue_faces_around(v);
         }
     }
     let delaunay = &mesher.delaunay;
-    let vertices = delaunay.vertices().map(|v| [v.position().x, v.position().y, mesher.heights[v.fix().index()]]).collect();
-    let faces: Vec<[FixedVertexHandle; 3]> = delaunay.inner_faces().map(|f| f.vertices().map(|v| v.fix())).collect();
-    let max_error_m_left = faces.iter().filter_map(|f| worst_post(field, mesher.corners(*f))).map(|(e, _)| e).fold(0.0, f64::max);
+    let vertices = delaunay
+        .vertices()
+        .map(|v| {
+            [
+                v.position().x,
+                v.position().y,
+                mesher.heights[v.fix().index()],
+            ]
+        })
+        .collect();
+    let faces: Vec<[FixedVertexHandle; 3]> = delaunay
+        .inner_faces()
+        .map(|f| f.vertices().map(|v| v.fix()))
+        .collect();
+    let max_error_m_left = faces
+        .iter()
+        .filter_map(|f| worst_post(field, mesher.corners(*f)))
+        .map(|(e, _)| e)
+        .fold(0.0, f64::max);
     let triangles = faces.iter().map(|f| f.map(|v| v.index() as u32)).collect();
-    Tin { vertices, triangles, max_error_m: max_error_m_left }
+    Tin {
+        vertices,
+        triangles,
+        max_error_m: max_error_m_left,
+    }
 }
 
 /// The mesh's largest |mesh − height| over every post of `field`, and whether every post lies
@@ -207,15 +269,21 @@ pub fn verify_at_every_post(field: &Heightfield, tin: &Tin) -> (f64, bool) {
     for t in &tin.triangles {
         let v = t.map(|i| tin.vertices[i as usize]);
         let p = v.map(|q| (q[0] as i64, q[1] as i64));
-        let edge = |a: (i64, i64), b: (i64, i64), x: i64, y: i64| (b.0 - a.0) * (y - a.1) - (b.1 - a.1) * (x - a.0);
+        let edge = |a: (i64, i64), b: (i64, i64), x: i64, y: i64| {
+            (b.0 - a.0) * (y - a.1) - (b.1 - a.1) * (x - a.0)
+        };
         let area = edge(p[0], p[1], p[2].0, p[2].1);
         if area == 0 {
             return (f64::INFINITY, false);
         }
         let (xs, ys) = (p.map(|q| q.0), p.map(|q| q.1));
-        for y in *ys.iter().min().unwrap_or(&0) ..= *ys.iter().max().unwrap_or(&0) {
-            for x in *xs.iter().min().unwrap_or(&0) ..= *xs.iter().max().unwrap_or(&0) {
-                let e = [edge(p[1], p[2], x, y), edge(p[2], p[0], x, y), edge(p[0], p[1], x, y)];
+        for y in *ys.iter().min().unwrap_or(&0)..=*ys.iter().max().unwrap_or(&0) {
+            for x in *xs.iter().min().unwrap_or(&0)..=*xs.iter().max().unwrap_or(&0) {
+                let e = [
+                    edge(p[1], p[2], x, y),
+                    edge(p[2], p[0], x, y),
+                    edge(p[0], p[1], x, y),
+                ];
                 if e.iter().all(|w| w.signum() * area.signum() >= 0) {
                     let z: f64 = (0..3).map(|k| v[k][2] * e[k] as f64 / area as f64).sum();
                     worst = worst.max((z - field.at(y as usize, x as usize) as f64).abs());
@@ -227,7 +295,6 @@ pub fn verify_at_every_post(field: &Heightfield, tin: &Tin) -> (f64, bool) {
     (worst, covered.iter().all(|c| *c))
 }
 
-
 /// Hang a skirt of `depth_m` below every boundary edge of `tin` (an edge of only one
 /// triangle): two triangles down to a copy of the edge lowered by the depth.
 ///
@@ -237,7 +304,8 @@ pub fn verify_at_every_post(field: &Heightfield, tin: &Tin) -> (f64, bool) {
 /// it from any view, between tiles of the same or of different levels. Skirt triangles are
 /// vertical and face outwards on one side only: draw them without back-face culling.
 pub fn add_skirts(tin: &mut Tin, depth_m: f64) -> usize {
-    let mut edge_uses: std::collections::BTreeMap<(u32, u32), (u32, u32, usize)> = std::collections::BTreeMap::new();
+    let mut edge_uses: std::collections::BTreeMap<(u32, u32), (u32, u32, usize)> =
+        std::collections::BTreeMap::new();
     for t in &tin.triangles {
         for k in 0..3 {
             let (a, b) = (t[k], t[(k + 1) % 3]);

@@ -8,18 +8,36 @@ use crate::simplify::{simplify, verify_at_every_post as verify};
 
 /// The project's copies of real data (`tiles/`, with provenance).
 fn tiles(path: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../tiles").join(path)
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../tiles")
+        .join(path)
 }
 
 /// Shared data that the project does not ship (the `.hgt` twin of the DTED tile); present
 /// beside the checkout for developers and CI.
 fn shared(path: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data").join(path)
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../../shared/data")
+        .join(path)
 }
 
 fn synthetic(width: usize, height: usize, f: impl Fn(f64, f64) -> f64) -> Heightfield {
-    let heights_m = (0..height).flat_map(|r| (0..width).map(move |c| (r, c))).map(|(r, c)| f(c as f64, r as f64) as f32).collect();
-    Heightfield { width, height, heights_m, north_lat_deg: 1.0, west_lon_deg: 0.0, lat_spacing_deg: 1e-3, lon_spacing_deg: 1e-3, datum: VerticalDatum::Wgs84Ellipsoid, voids_filled: 0, positions_deg: None }
+    let heights_m = (0..height)
+        .flat_map(|r| (0..width).map(move |c| (r, c)))
+        .map(|(r, c)| f(c as f64, r as f64) as f32)
+        .collect();
+    Heightfield {
+        width,
+        height,
+        heights_m,
+        north_lat_deg: 1.0,
+        west_lon_deg: 0.0,
+        lat_spacing_deg: 1e-3,
+        lon_spacing_deg: 1e-3,
+        datum: VerticalDatum::Wgs84Ellipsoid,
+        voids_filled: 0,
+        positions_deg: None,
+    }
 }
 
 #[test]
@@ -33,13 +51,19 @@ fn a_plane_needs_two_triangles() {
 
 #[test]
 fn a_curved_surface_is_within_its_bound_at_every_post() {
-    let field = synthetic(129, 97, |x, y| 40.0 * (x / 17.0).sin() * (y / 11.0).cos() + 0.01 * (x - 64.0).powi(2));
+    let field = synthetic(129, 97, |x, y| {
+        40.0 * (x / 17.0).sin() * (y / 11.0).cos() + 0.01 * (x - 64.0).powi(2)
+    });
     for bound in [8.0, 2.0, 0.5] {
         let tin = simplify(&field, bound);
         let (worst, covered) = verify(&field, &tin);
         assert!(covered, "a post outside every triangle at bound {bound}");
         assert!(worst <= bound + 1e-4, "bound {bound}: worst {worst}");
-        assert!((tin.max_error_m - worst).abs() < 1e-6, "reported {} vs verified {worst}", tin.max_error_m);
+        assert!(
+            (tin.max_error_m - worst).abs() < 1e-6,
+            "reported {} vs verified {worst}",
+            tin.max_error_m
+        );
     }
     // Tighter bounds need more triangles.
     assert!(simplify(&field, 0.5).triangles.len() > simplify(&field, 2.0).triangles.len());
@@ -56,7 +80,10 @@ fn dted_and_hgt_readers_agree_on_the_real_tile() {
     let dted = read_dted(&tiles("dted1-n00e006/n00_e006_3arc_v2.dt1")).expect("dted");
     let hgt = read_hgt(&shared("dted1-n00e006/N00E006.hgt")).expect("hgt");
     assert_eq!((dted.width, dted.height), (1201, 1201));
-    assert_eq!(dted.heights_m, hgt.heights_m, "the same SRTM data in two formats");
+    assert_eq!(
+        dted.heights_m, hgt.heights_m,
+        "the same SRTM data in two formats"
+    );
     assert_eq!(dted.voids_filled, 4072, "the tile's documented void count");
     assert!((dted.north_lat_deg - 1.0).abs() < 1e-12 && dted.west_lon_deg == 6.0);
     assert!((dted.lat_spacing_deg - 3.0 / 3600.0).abs() < 1e-15);
@@ -80,22 +107,40 @@ fn damaged_files_are_refused_with_the_reason() {
     let original = std::fs::read(tiles("dted1-n00e006/n00_e006_3arc_v2.dt1")).expect("dted");
     let truncated = dir.join("truncated.dt1");
     std::fs::write(&truncated, &original[..original.len() - 100]).expect("write");
-    assert!(read_dted(&truncated).expect_err("truncated").to_string().contains("truncated"));
+    assert!(read_dted(&truncated)
+        .expect_err("truncated")
+        .to_string()
+        .contains("truncated"));
     let mut flipped = original.clone();
     flipped[3428 + 2414 * 600 + 100] ^= 0x10;
     let bad = dir.join("flipped.dt1");
     std::fs::write(&bad, &flipped).expect("write");
-    assert!(read_dted(&bad).expect_err("bit flip").to_string().contains("data record 600: checksum"));
+    assert!(read_dted(&bad)
+        .expect_err("bit flip")
+        .to_string()
+        .contains("data record 600: checksum"));
     let not_dted = dir.join("not.dt1");
     std::fs::write(&not_dted, vec![0u8; 5000]).expect("write");
-    assert!(read_dted(&not_dted).expect_err("not dted").to_string().contains("not a DTED file"));
-    assert!(read_dted(&dir.join("missing.dt1")).expect_err("missing").to_string().contains("missing.dt1"));
+    assert!(read_dted(&not_dted)
+        .expect_err("not dted")
+        .to_string()
+        .contains("not a DTED file"));
+    assert!(read_dted(&dir.join("missing.dt1"))
+        .expect_err("missing")
+        .to_string()
+        .contains("missing.dt1"));
     let voids = dir.join("N10E010.hgt");
     std::fs::write(&voids, [0x80u8, 0x00].repeat(1201 * 1201)).expect("write");
-    assert!(read_hgt(&voids).expect_err("all void").to_string().contains("every post is a void"));
+    assert!(read_hgt(&voids)
+        .expect_err("all void")
+        .to_string()
+        .contains("every post is a void"));
     let short = dir.join("N11E010.hgt");
     std::fs::write(&short, vec![0u8; 1000]).expect("write");
-    assert!(read_hgt(&short).expect_err("size").to_string().contains("1201 or 3601"));
+    assert!(read_hgt(&short)
+        .expect_err("size")
+        .to_string()
+        .contains("1201 or 3601"));
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -122,7 +167,8 @@ fn egm96_heights_become_ellipsoidal_through_the_geoid() {
 #[test]
 fn a_utm_geotiff_post_lands_where_proj_puts_it() {
     let path = tiles("napa-naip-lidar-1m/dsm_min.tif");
-    let field = crate::ingest::read_geotiff_elevation(&path, VerticalDatum::Wgs84Ellipsoid).expect("geotiff");
+    let field = crate::ingest::read_geotiff_elevation(&path, VerticalDatum::Wgs84Ellipsoid)
+        .expect("geotiff");
     assert_eq!((field.width, field.height), (184, 211));
     // Pixel (row 10, col 20): corner E 560312 + 20, N 4238669 - 10, centre half a metre in.
     let (e, n) = (560_312.0 + 20.5, 4_238_669.0 - 10.5);
@@ -133,18 +179,37 @@ fn a_utm_geotiff_post_lands_where_proj_puts_it() {
         .spawn()
         .and_then(|mut child| {
             use std::io::Write;
-            child.stdin.take().expect("stdin").write_all(format!("{e} {n}\n").as_bytes())?;
+            child
+                .stdin
+                .take()
+                .expect("stdin")
+                .write_all(format!("{e} {n}\n").as_bytes())?;
             child.wait_with_output()
         })
         .expect("cs2cs (proj-bin) runs");
     let text = String::from_utf8_lossy(&out.stdout);
-    let fields: Vec<f64> = text.split_whitespace().take(2).map(|v| v.parse().expect("number")).collect();
+    let fields: Vec<f64> = text
+        .split_whitespace()
+        .take(2)
+        .map(|v| v.parse().expect("number"))
+        .collect();
     let (lat_proj, lon_proj) = (fields[0], fields[1]);
     let (lat, lon) = field.post_position_deg(10, 20);
-    let frame = vanspr_geodesy::LocalTangentFrame::new(vanspr_geodesy::Geodetic::from_degrees(lat_proj, lon_proj, 0.0));
-    let miss = frame.ned_of(&vanspr_geodesy::Geodetic::from_degrees(lat, lon, 0.0)).xy().norm();
-    assert!(miss < 0.1, "{miss} m from PROJ's position ({lat}, {lon}) vs ({lat_proj}, {lon_proj})");
-    assert!((12.0..32.0).contains(&field.at(10, 20)), "the DSM's documented range 12.1-31.5 m");
+    let frame = vanspr_geodesy::LocalTangentFrame::new(vanspr_geodesy::Geodetic::from_degrees(
+        lat_proj, lon_proj, 0.0,
+    ));
+    let miss = frame
+        .ned_of(&vanspr_geodesy::Geodetic::from_degrees(lat, lon, 0.0))
+        .xy()
+        .norm();
+    assert!(
+        miss < 0.1,
+        "{miss} m from PROJ's position ({lat}, {lon}) vs ({lat_proj}, {lon_proj})"
+    );
+    assert!(
+        (12.0..32.0).contains(&field.at(10, 20)),
+        "the DSM's documented range 12.1-31.5 m"
+    );
 }
 
 #[test]
@@ -155,19 +220,35 @@ fn an_unreadable_or_ungeoreferenced_raster_is_refused() {
     let mut bytes = std::fs::read(tiles("napa-naip-lidar-1m/dsm_min.tif")).expect("tif");
     bytes.truncate(600);
     std::fs::write(&corrupt, &bytes).expect("write");
-    let err = crate::ingest::read_geotiff_elevation(&corrupt, VerticalDatum::Wgs84Ellipsoid).expect_err("corrupt").to_string();
+    let err = crate::ingest::read_geotiff_elevation(&corrupt, VerticalDatum::Wgs84Ellipsoid)
+        .expect_err("corrupt")
+        .to_string();
     assert!(err.contains("corrupt.tif"), "{err}");
     let plain = dir.join("plain.png");
     let status = std::process::Command::new("gdal_translate")
-        .args(["-q", "-of", "PNG", "-ot", "Byte", "-scale", "-co", "WORLDFILE=NO"])
+        .args([
+            "-q",
+            "-of",
+            "PNG",
+            "-ot",
+            "Byte",
+            "-scale",
+            "-co",
+            "WORLDFILE=NO",
+        ])
         .arg(tiles("napa-naip-lidar-1m/dsm_min.tif"))
         .arg(&plain)
         .status()
         .expect("gdal_translate (gdal-bin) runs");
     assert!(status.success());
     let _ = std::fs::remove_file(dir.join("plain.png.aux.xml"));
-    let err = crate::ingest::read_geotiff_elevation(&plain, VerticalDatum::Wgs84Ellipsoid).expect_err("no georeference").to_string();
-    assert!(err.contains("georeference") || err.contains("coordinate reference"), "{err}");
+    let err = crate::ingest::read_geotiff_elevation(&plain, VerticalDatum::Wgs84Ellipsoid)
+        .expect_err("no georeference")
+        .to_string();
+    assert!(
+        err.contains("georeference") || err.contains("coordinate reference"),
+        "{err}"
+    );
     std::fs::remove_dir_all(&dir).ok();
 }
 
@@ -176,14 +257,16 @@ fn an_unreadable_or_ungeoreferenced_raster_is_refused() {
 fn height_at(tin: &crate::simplify::Tin, x: f64, y: f64) -> Option<f64> {
     tin.triangles.iter().find_map(|t| {
         let v = t.map(|i| tin.vertices[i as usize]);
-        let det = (v[1][0] - v[0][0]) * (v[2][1] - v[0][1]) - (v[2][0] - v[0][0]) * (v[1][1] - v[0][1]);
+        let det =
+            (v[1][0] - v[0][0]) * (v[2][1] - v[0][1]) - (v[2][0] - v[0][0]) * (v[1][1] - v[0][1]);
         if det.abs() < 1e-12 {
             return None;
         }
         let w1 = ((x - v[0][0]) * (v[2][1] - v[0][1]) - (v[2][0] - v[0][0]) * (y - v[0][1])) / det;
         let w2 = ((v[1][0] - v[0][0]) * (y - v[0][1]) - (x - v[0][0]) * (v[1][1] - v[0][1])) / det;
         let w0 = 1.0 - w1 - w2;
-        (w0 >= -1e-9 && w1 >= -1e-9 && w2 >= -1e-9).then(|| w0 * v[0][2] + w1 * v[1][2] + w2 * v[2][2])
+        (w0 >= -1e-9 && w1 >= -1e-9 && w2 >= -1e-9)
+            .then(|| w0 * v[0][2] + w1 * v[1][2] + w2 * v[2][2])
     })
 }
 
@@ -200,10 +283,16 @@ fn neighbouring_tiles_at_different_levels_leave_no_crack_their_skirts_do_not_cov
     let mut worst_gap: f64 = 0.0;
     for step in 0..=128 * 8 {
         let y = step as f64 / 8.0;
-        let (a, b) = (height_at(&west_tin, 128.0, y).expect("west border"), height_at(&east_tin, 0.0, y).expect("east border"));
+        let (a, b) = (
+            height_at(&west_tin, 128.0, y).expect("west border"),
+            height_at(&east_tin, 0.0, y).expect("east border"),
+        );
         worst_gap = worst_gap.max((a - b).abs());
     }
-    assert!(worst_gap <= coarse + fine + 1e-6, "gap {worst_gap} m along the border");
+    assert!(
+        worst_gap <= coarse + fine + 1e-6,
+        "gap {worst_gap} m along the border"
+    );
     let mut skirted = west_tin.clone();
     let added = crate::simplify::add_skirts(&mut skirted, 2.0 * coarse);
     let boundary_edges = added / 2;

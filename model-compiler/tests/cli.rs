@@ -6,7 +6,10 @@ use std::process::{Command, Output};
 use vanspr_geodesy::{Geodetic, LocalTangentFrame};
 
 fn vworld(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_vworld")).args(args).output().expect("run vworld")
+    Command::new(env!("CARGO_BIN_EXE_vworld"))
+        .args(args)
+        .output()
+        .expect("run vworld")
 }
 
 fn repo(path: &str) -> PathBuf {
@@ -31,7 +34,15 @@ fn manifest(dir: &Path, extra: &str, crop: &str) -> PathBuf {
 
 fn build(dir: &Path, extra: &str) -> PathBuf {
     let out = dir.join("t.vw");
-    let b = vworld(&["build", manifest(dir, extra, "[780, 640, 101, 101]").to_str().expect("utf-8"), "-o", out.to_str().expect("utf-8"), "--quiet"]);
+    let b = vworld(&[
+        "build",
+        manifest(dir, extra, "[780, 640, 101, 101]")
+            .to_str()
+            .expect("utf-8"),
+        "-o",
+        out.to_str().expect("utf-8"),
+        "--quiet",
+    ]);
     assert!(b.status.success(), "{}", stderr(&b));
     out
 }
@@ -43,21 +54,44 @@ fn a_built_package_reads_back_with_its_levels_and_georeference() {
     let info = vworld(&["info", out.to_str().expect("utf-8")]);
     assert!(info.status.success(), "{}", stderr(&info));
     let text = String::from_utf8_lossy(&info.stdout);
-    assert!(text.contains("checksums ok") && text.contains("terrain 1   bound 2.00 m") && text.contains("skirts 4.0 m deep"), "{text}");
+    assert!(
+        text.contains("checksums ok")
+            && text.contains("terrain 1   bound 2.00 m")
+            && text.contains("skirts 4.0 m deep"),
+        "{text}"
+    );
     let world = vanspr_world::World::open(&out).expect("open");
     // The crop's north-west post (tile row 780, column 640) is a vertex of every level: it
     // must land at its own latitude and longitude within 0.1 m.
     let m = &world.metadata;
-    let frame = LocalTangentFrame::new(Geodetic::from_degrees(m.origin[0], m.origin[1], m.origin[2]));
+    let frame = LocalTangentFrame::new(Geodetic::from_degrees(
+        m.origin[0],
+        m.origin[1],
+        m.origin[2],
+    ));
     let post = Geodetic::from_degrees(1.0 - 780.0 / 1200.0, 6.0 + 640.0 / 1200.0, 0.0);
     for level in 0..2 {
         let nearest = world
             .level(level)
             .flat_map(|(info, mesh)| mesh.vertices.iter().map(move |v| (info.center_ned_m, *v)))
-            .map(|(c, v)| frame.geodetic_of(&nalgebra::Vector3::new(c[0] + v[0] as f64, c[1] + v[1] as f64, c[2] + v[2] as f64)))
-            .map(|g| LocalTangentFrame::new(Geodetic { h_m: g.h_m, ..post }).ned_of(&g).xy().norm())
+            .map(|(c, v)| {
+                frame.geodetic_of(&nalgebra::Vector3::new(
+                    c[0] + v[0] as f64,
+                    c[1] + v[1] as f64,
+                    c[2] + v[2] as f64,
+                ))
+            })
+            .map(|g| {
+                LocalTangentFrame::new(Geodetic { h_m: g.h_m, ..post })
+                    .ned_of(&g)
+                    .xy()
+                    .norm()
+            })
             .fold(f64::INFINITY, f64::min);
-        assert!(nearest < 0.1, "level {level}: the corner post is {nearest} m from its place");
+        assert!(
+            nearest < 0.1,
+            "level {level}: the corner post is {nearest} m from its place"
+        );
     }
 }
 
@@ -67,22 +101,49 @@ fn damaged_and_newer_packages_are_refused_by_name() {
     let out = build(dir.path(), "");
     let good = std::fs::read(&out).expect("read");
     let cases: [(&str, Vec<u8>, &str); 3] = [
-        ("truncated.vw", good[..good.len() - 1000].to_vec(), "truncated"),
-        ("flipped.vw", { let mut b = good.clone(); b[good.len() / 2] ^= 1; b }, "checksum mismatch"),
-        ("newer.vw", { let mut b = good.clone(); b[8] = 9; b }, "format version 9 is newer"),
+        (
+            "truncated.vw",
+            good[..good.len() - 1000].to_vec(),
+            "truncated",
+        ),
+        (
+            "flipped.vw",
+            {
+                let mut b = good.clone();
+                b[good.len() / 2] ^= 1;
+                b
+            },
+            "checksum mismatch",
+        ),
+        (
+            "newer.vw",
+            {
+                let mut b = good.clone();
+                b[8] = 9;
+                b
+            },
+            "format version 9 is newer",
+        ),
     ];
     for (name, bytes, expected) in cases {
         let path = dir.path().join(name);
         std::fs::write(&path, bytes).expect("write");
         let o = vworld(&["info", path.to_str().expect("utf-8")]);
         assert_eq!(o.status.code(), Some(2), "{name}");
-        assert!(stderr(&o).contains(expected) && stderr(&o).contains(name), "{name}: {}", stderr(&o));
+        assert!(
+            stderr(&o).contains(expected) && stderr(&o).contains(name),
+            "{name}: {}",
+            stderr(&o)
+        );
     }
 }
 
 #[test]
 fn the_same_manifest_builds_the_same_bytes() {
-    let (a, b) = (tempfile::tempdir().expect("dir"), tempfile::tempdir().expect("dir"));
+    let (a, b) = (
+        tempfile::tempdir().expect("dir"),
+        tempfile::tempdir().expect("dir"),
+    );
     let (pa, pb) = (build(a.path(), ""), build(b.path(), ""));
     assert_eq!(std::fs::read(pa).expect("a"), std::fs::read(pb).expect("b"));
 }
@@ -93,19 +154,32 @@ fn bad_manifests_are_refused_with_the_reason() {
     let run = |text: String| {
         let path = dir.path().join("bad.toml");
         std::fs::write(&path, text).expect("write");
-        let o = vworld(&["build", path.to_str().expect("utf-8"), "-o", dir.path().join("x.vw").to_str().expect("utf-8")]);
+        let o = vworld(&[
+            "build",
+            path.to_str().expect("utf-8"),
+            "-o",
+            dir.path().join("x.vw").to_str().expect("utf-8"),
+        ]);
         assert_eq!(o.status.code(), Some(2));
         stderr(&o)
     };
-    let good = std::fs::read_to_string(manifest(dir.path(), "", "[780, 640, 101, 101]")).expect("manifest");
+    let good = std::fs::read_to_string(manifest(dir.path(), "", "[780, 640, 101, 101]"))
+        .expect("manifest");
     assert!(run(good.replace("egm96", "wgs84-ellipsoid")).contains("heights are EGM96"));
     assert!(run(good.replace("[8.0, 2.0]", "[2.0, 8.0]")).contains("decreasing"));
     assert!(run(good.replace("n00_e006_3arc_v2.dt1", "missing.dt1")).contains("missing.dt1"));
-    assert!(run(good.replace("[780, 640, 101, 101]", "[1200, 0, 101, 101]")).contains("does not fit"));
+    assert!(
+        run(good.replace("[780, 640, 101, 101]", "[1200, 0, 101, 101]")).contains("does not fit")
+    );
     assert!(run(good.replace("kind = \"dted\"", "kind = \"tiff\"")).contains("not known"));
-    assert!(run(good.replace("vworld-manifest/1", "vworld-manifest/7")).contains("this vworld reads"));
+    assert!(
+        run(good.replace("vworld-manifest/1", "vworld-manifest/7")).contains("this vworld reads")
+    );
     assert!(run(good.replace("name = \"t\"", "name = \"t\"\ncolour = 3")).contains("colour"));
-    assert!(!dir.path().join("x.vw").exists(), "a failed build leaves no package");
+    assert!(
+        !dir.path().join("x.vw").exists(),
+        "a failed build leaves no package"
+    );
 }
 
 // Written by hand, read back by the gltf crate's importer: the counts and the georeference
@@ -115,7 +189,14 @@ fn an_exported_level_imports_as_gltf() {
     let dir = tempfile::tempdir().expect("dir");
     let out = build(dir.path(), "");
     let glb = dir.path().join("t.glb");
-    let e = vworld(&["export", out.to_str().expect("utf-8"), "--gltf", glb.to_str().expect("utf-8"), "--lod", "1"]);
+    let e = vworld(&[
+        "export",
+        out.to_str().expect("utf-8"),
+        "--gltf",
+        glb.to_str().expect("utf-8"),
+        "--lod",
+        "1",
+    ]);
     assert!(e.status.success(), "{}", stderr(&e));
     let world = vanspr_world::World::open(&out).expect("open");
     let (document, buffers, _) = gltf::import(&glb).expect("a valid glTF file");
@@ -128,9 +209,27 @@ fn an_exported_level_imports_as_gltf() {
     let triangles: usize = world.level(1).map(|(_, m)| m.triangles.len()).sum();
     assert_eq!((positions.len(), indices.len()), (vertices, triangles * 3));
     let (_, first) = world.level(1).next().expect("a tile");
-    assert_eq!(positions[0], [first.vertices[0][1], -first.vertices[0][2], -first.vertices[0][0]]);
-    let bad = vworld(&["export", out.to_str().expect("utf-8"), "--gltf", glb.to_str().expect("utf-8"), "--lod", "5"]);
-    assert!(stderr(&bad).contains("level 5 does not exist"), "{}", stderr(&bad));
+    assert_eq!(
+        positions[0],
+        [
+            first.vertices[0][1],
+            -first.vertices[0][2],
+            -first.vertices[0][0]
+        ]
+    );
+    let bad = vworld(&[
+        "export",
+        out.to_str().expect("utf-8"),
+        "--gltf",
+        glb.to_str().expect("utf-8"),
+        "--lod",
+        "5",
+    ]);
+    assert!(
+        stderr(&bad).contains("level 5 does not exist"),
+        "{}",
+        stderr(&bad)
+    );
 }
 
 // The Napa block: DSM and NAIP on one UTM grid. The imagery's coverage must match the share of
@@ -139,7 +238,13 @@ fn an_exported_level_imports_as_gltf() {
 fn imagery_is_resampled_with_its_coverage_and_brightness() {
     let dir = tempfile::tempdir().expect("dir");
     let out = dir.path().join("napa.vw");
-    let b = vworld(&["build", repo("worlds/napa/block.toml").to_str().expect("utf-8"), "-o", out.to_str().expect("utf-8"), "--quiet"]);
+    let b = vworld(&[
+        "build",
+        repo("worlds/napa/block.toml").to_str().expect("utf-8"),
+        "-o",
+        out.to_str().expect("utf-8"),
+        "--quiet",
+    ]);
     assert!(b.status.success(), "{}", stderr(&b));
     let world = vanspr_world::World::open(&out).expect("open");
     let info = world.metadata.imagery.as_ref().expect("imagery");
@@ -147,15 +252,38 @@ fn imagery_is_resampled_with_its_coverage_and_brightness() {
     assert_eq!(gsd, 1.0);
     assert!((covered - 0.714).abs() < 0.03, "covered {covered}");
     let (gray, coverage) = &world.imagery[0];
-    let ours: Vec<f64> = gray.iter().zip(coverage).filter(|(_, c)| **c == 255).map(|(g, _)| *g as f64).collect();
+    let ours: Vec<f64> = gray
+        .iter()
+        .zip(coverage)
+        .filter(|(_, c)| **c == 255)
+        .map(|(g, _)| *g as f64)
+        .collect();
     let ours_mean = ours.iter().sum::<f64>() / ours.len() as f64;
     let ds = gdal::Dataset::open(repo("tiles/napa-naip-lidar-1m/naip.tif")).expect("naip");
-    let band = |b: usize| ds.rasterband(b).and_then(|r| r.read_band_as::<f64>()).expect("band").into_shape_and_vec().1;
+    let band = |b: usize| {
+        ds.rasterband(b)
+            .and_then(|r| r.read_band_as::<f64>())
+            .expect("band")
+            .into_shape_and_vec()
+            .1
+    };
     let (r, g, bl) = (band(1), band(2), band(3));
-    let source: Vec<f64> = (0..r.len()).filter(|i| r[*i] != 256.0).map(|i| 0.299 * r[i] + 0.587 * g[i] + 0.114 * bl[i]).collect();
+    let source: Vec<f64> = (0..r.len())
+        .filter(|i| r[*i] != 256.0)
+        .map(|i| 0.299 * r[i] + 0.587 * g[i] + 0.114 * bl[i])
+        .collect();
     let source_mean = source.iter().sum::<f64>() / source.len() as f64;
-    assert!((ours_mean - source_mean).abs() < 0.02 * source_mean, "mean luma {ours_mean} vs source {source_mean}");
-    assert!(world.imagery.windows(2).all(|w| w[1].0.len() * 4 <= w[0].0.len()), "each level a quarter of the last");
+    assert!(
+        (ours_mean - source_mean).abs() < 0.02 * source_mean,
+        "mean luma {ours_mean} vs source {source_mean}"
+    );
+    assert!(
+        world
+            .imagery
+            .windows(2)
+            .all(|w| w[1].0.len() * 4 <= w[0].0.len()),
+        "each level a quarter of the last"
+    );
 }
 
 #[test]
@@ -163,11 +291,26 @@ fn imagery_that_misses_the_terrain_is_refused() {
     let dir = tempfile::tempdir().expect("dir");
     let naip = repo("tiles/napa-naip-lidar-1m/naip.tif");
     let m = manifest(dir.path(), "", "[780, 640, 101, 101]");
-    let text = std::fs::read_to_string(&m).expect("manifest").replace("[terrain]", &format!("[[imagery]]\npath = {:?}\ngsd_m = 100.0\n[terrain]", naip.display().to_string()));
+    let text = std::fs::read_to_string(&m).expect("manifest").replace(
+        "[terrain]",
+        &format!(
+            "[[imagery]]\npath = {:?}\ngsd_m = 100.0\n[terrain]",
+            naip.display().to_string()
+        ),
+    );
     std::fs::write(&m, text).expect("write");
-    let o = vworld(&["build", m.to_str().expect("utf-8"), "-o", dir.path().join("x.vw").to_str().expect("utf-8")]);
+    let o = vworld(&[
+        "build",
+        m.to_str().expect("utf-8"),
+        "-o",
+        dir.path().join("x.vw").to_str().expect("utf-8"),
+    ]);
     assert_eq!(o.status.code(), Some(2));
-    assert!(stderr(&o).contains("does not overlap the terrain"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("does not overlap the terrain"),
+        "{}",
+        stderr(&o)
+    );
 }
 
 // The container stands on the terrain where the manifest puts it, its top 2.59 m above its
@@ -176,23 +319,55 @@ fn imagery_that_misses_the_terrain_is_refused() {
 fn objects_are_placed_on_the_terrain_or_at_their_height() {
     let dir = tempfile::tempdir().expect("dir");
     let out = dir.path().join("napa.vw");
-    let b = vworld(&["build", repo("worlds/napa/block.toml").to_str().expect("utf-8"), "-o", out.to_str().expect("utf-8"), "--quiet"]);
+    let b = vworld(&[
+        "build",
+        repo("worlds/napa/block.toml").to_str().expect("utf-8"),
+        "-o",
+        out.to_str().expect("utf-8"),
+        "--quiet",
+    ]);
     assert!(b.status.success(), "{}", stderr(&b));
     let world = vanspr_world::World::open(&out).expect("open");
     let m = &world.metadata;
-    let frame = LocalTangentFrame::new(Geodetic::from_degrees(m.origin[0], m.origin[1], m.origin[2]));
+    let frame = LocalTangentFrame::new(Geodetic::from_degrees(
+        m.origin[0],
+        m.origin[1],
+        m.origin[2],
+    ));
     let conex = &m.objects[0];
-    let expected = frame.ned_of(&Geodetic::from_degrees(38.29300, -122.30950, conex.base_h_m));
+    let expected = frame.ned_of(&Geodetic::from_degrees(
+        38.29300,
+        -122.30950,
+        conex.base_h_m,
+    ));
     assert!((nalgebra::Vector3::from(conex.center_ned_m) - expected).norm() < 0.01);
-    assert!((12.0..32.0).contains(&conex.base_h_m), "on the DSM: {}", conex.base_h_m);
-    let top = world.objects[0].vertices.iter().map(|v| -v[2] as f64).fold(f64::MIN, f64::max);
+    assert!(
+        (12.0..32.0).contains(&conex.base_h_m),
+        "on the DSM: {}",
+        conex.base_h_m
+    );
+    let top = world.objects[0]
+        .vertices
+        .iter()
+        .map(|v| -v[2] as f64)
+        .fold(f64::MIN, f64::max);
     assert!((top - 2.59).abs() < 1e-5, "{top}");
     // Heading 30 degrees: the container's long axis points 30 degrees east of north.
-    let far = world.objects[0].vertices.iter().max_by(|a, b| (a[0] * a[0] + a[1] * a[1]).total_cmp(&(b[0] * b[0] + b[1] * b[1]))).expect("vertex");
-    let bearing = (far[1] as f64).atan2(far[0] as f64).to_degrees().rem_euclid(180.0);
+    let far = world.objects[0]
+        .vertices
+        .iter()
+        .max_by(|a, b| (a[0] * a[0] + a[1] * a[1]).total_cmp(&(b[0] * b[0] + b[1] * b[1])))
+        .expect("vertex");
+    let bearing = (far[1] as f64)
+        .atan2(far[0] as f64)
+        .to_degrees()
+        .rem_euclid(180.0);
     let half_diagonal_bearing = (30.0 + (2.44f64 / 6.06).atan().to_degrees()).rem_euclid(180.0);
     let other = (30.0 - (2.44f64 / 6.06).atan().to_degrees()).rem_euclid(180.0);
-    assert!((bearing - half_diagonal_bearing).abs() < 0.01 || (bearing - other).abs() < 0.01, "{bearing}");
+    assert!(
+        (bearing - half_diagonal_bearing).abs() < 0.01 || (bearing - other).abs() < 0.01,
+        "{bearing}"
+    );
     assert_eq!(m.objects[1].base_h_m, 18.0);
 }
 
@@ -200,17 +375,27 @@ fn objects_are_placed_on_the_terrain_or_at_their_height() {
 fn objects_off_the_terrain_or_degenerate_are_refused() {
     let dir = tempfile::tempdir().expect("dir");
     let run = |object: &str| {
-        let text = std::fs::read_to_string(repo("worlds/napa/block.toml")).expect("manifest").replace("../../tiles", &repo("tiles").display().to_string());
+        let text = std::fs::read_to_string(repo("worlds/napa/block.toml"))
+            .expect("manifest")
+            .replace("../../tiles", &repo("tiles").display().to_string());
         let cut = text.find("[[object]]").expect("objects");
         let path = dir.path().join("bad.toml");
         std::fs::write(&path, format!("{}{object}", &text[..cut])).expect("write");
-        let o = vworld(&["build", path.to_str().expect("utf-8"), "-o", dir.path().join("x.vw").to_str().expect("utf-8")]);
+        let o = vworld(&[
+            "build",
+            path.to_str().expect("utf-8"),
+            "-o",
+            dir.path().join("x.vw").to_str().expect("utf-8"),
+        ]);
         assert_eq!(o.status.code(), Some(2));
         stderr(&o)
     };
     assert!(run("[[object]]\nname = \"far\"\nshape = \"box\"\nsize_m = [1.0, 1.0, 1.0]\nlat_deg = 38.4\nlon_deg = -122.3\n").contains("outside the terrain"));
     assert!(run("[[object]]\nname = \"flat\"\nshape = \"box\"\nsize_m = [1.0, 0.0, 1.0]\nlat_deg = 38.293\nlon_deg = -122.3095\n").contains("degenerate"));
-    assert!(run("[[object]]\nname = \"odd\"\nshape = \"cone\"\nlat_deg = 38.293\nlon_deg = -122.3095\n").contains("not known"));
+    assert!(run(
+        "[[object]]\nname = \"odd\"\nshape = \"cone\"\nlat_deg = 38.293\nlon_deg = -122.3095\n"
+    )
+    .contains("not known"));
     assert!(run("[[object]]\nname = \"mixed\"\nshape = \"box\"\ndiameter_m = 2.0\nlat_deg = 38.293\nlon_deg = -122.3095\n").contains("size_m"));
 }
 
@@ -221,27 +406,61 @@ fn a_jpeg_with_a_world_file_takes_its_crs_from_the_manifest() {
     let dir = tempfile::tempdir().expect("dir");
     let jpeg = dir.path().join("naip.jpg");
     let status = Command::new("gdal_translate")
-        .args(["-q", "-of", "JPEG", "-ot", "Byte", "-b", "1", "-b", "2", "-b", "3", "-co", "WORLDFILE=YES"])
+        .args([
+            "-q",
+            "-of",
+            "JPEG",
+            "-ot",
+            "Byte",
+            "-b",
+            "1",
+            "-b",
+            "2",
+            "-b",
+            "3",
+            "-co",
+            "WORLDFILE=YES",
+        ])
         .arg(repo("tiles/napa-naip-lidar-1m/naip.tif"))
         .arg(&jpeg)
         .status()
         .expect("gdal_translate (gdal-bin) runs");
     assert!(status.success() && dir.path().join("naip.wld").is_file());
     let _ = std::fs::remove_file(dir.path().join("naip.jpg.aux.xml"));
-    let base = std::fs::read_to_string(repo("worlds/napa/block.toml")).expect("manifest").replace("../../tiles", &repo("tiles").display().to_string());
+    let base = std::fs::read_to_string(repo("worlds/napa/block.toml"))
+        .expect("manifest")
+        .replace("../../tiles", &repo("tiles").display().to_string());
     let cut = base.find("[[object]]").expect("objects");
-    let with_jpeg = base[..cut].replace(&repo("tiles/napa-naip-lidar-1m/naip.tif").display().to_string(), &jpeg.display().to_string());
+    let with_jpeg = base[..cut].replace(
+        &repo("tiles/napa-naip-lidar-1m/naip.tif")
+            .display()
+            .to_string(),
+        &jpeg.display().to_string(),
+    );
     let build = |text: String| {
         let path = dir.path().join("jpeg.toml");
         std::fs::write(&path, text).expect("write");
-        vworld(&["build", path.to_str().expect("utf-8"), "-o", dir.path().join("j.vw").to_str().expect("utf-8"), "--quiet"])
+        vworld(&[
+            "build",
+            path.to_str().expect("utf-8"),
+            "-o",
+            dir.path().join("j.vw").to_str().expect("utf-8"),
+            "--quiet",
+        ])
     };
     let without = build(with_jpeg.clone());
     assert_eq!(without.status.code(), Some(2));
-    assert!(stderr(&without).contains("no coordinate reference system"), "{}", stderr(&without));
+    assert!(
+        stderr(&without).contains("no coordinate reference system"),
+        "{}",
+        stderr(&without)
+    );
     let with = build(with_jpeg.replace("gsd_m = 1.0", "gsd_m = 1.0\ncrs = \"EPSG:26910\""));
     assert!(with.status.success(), "{}", stderr(&with));
     let world = vanspr_world::World::open(&dir.path().join("j.vw")).expect("open");
     let covered = world.metadata.imagery.as_ref().expect("imagery").levels[0].3;
-    assert!(covered > 0.9, "the JPEG has no nodata, so it covers the block: {covered}");
+    assert!(
+        covered > 0.9,
+        "the JPEG has no nodata, so it covers the block: {covered}"
+    );
 }

@@ -6,7 +6,9 @@ use std::time::Instant;
 use serde_json::json;
 use vanspr_inertial::{ImuCorrections, ImuErrorModel, Strapdown};
 use vanspr_runlog::{ImuSample, RunLog};
-use vanspr_sim::{simulate_run, FlightProfile, LandmarkSimSpec, RunSpec, SimulatedRun, SyntheticTerrain};
+use vanspr_sim::{
+    simulate_run, FlightProfile, LandmarkSimSpec, RunSpec, SimulatedRun, SyntheticTerrain,
+};
 use vanspr_ukf::{initial_estimate, AugmentedPriors, StateLayout, Ukf, UkfOptions};
 
 const REPETITIONS: usize = 7;
@@ -19,7 +21,13 @@ fn median(mut v: Vec<f64>) -> f64 {
 fn mechanize(log: &RunLog) -> f64 {
     let started = Instant::now();
     let model = ImuErrorModel::from_sensor(&log.imu.sensor);
-    let (start, _) = initial_estimate(&log.run.init, &model, &StateLayout::core(), &AugmentedPriors::default()).expect("the simulated handoff is valid");
+    let (start, _) = initial_estimate(
+        &log.run.init,
+        &model,
+        &StateLayout::core(),
+        &AugmentedPriors::default(),
+    )
+    .expect("the simulated handoff is valid");
     let mut ins = Strapdown::new(start.nav, log.imu.sensor.t_bs, ImuCorrections::default());
     for row in &log.imu.samples {
         ins.step(row);
@@ -30,8 +38,19 @@ fn mechanize(log: &RunLog) -> f64 {
 
 fn ukf_propagation(log: &RunLog, layout: &StateLayout, rows_per_step: usize) -> f64 {
     let model = ImuErrorModel::from_sensor(&log.imu.sensor);
-    let (mean, cov) = initial_estimate(&log.run.init, &model, layout, &AugmentedPriors::default()).expect("priors");
-    let mut ukf = Ukf::new(mean, cov, UkfOptions { weights: Default::default(), layout: layout.clone() }, model, log.imu.sensor.t_bs).expect("filter");
+    let (mean, cov) = initial_estimate(&log.run.init, &model, layout, &AugmentedPriors::default())
+        .expect("priors");
+    let mut ukf = Ukf::new(
+        mean,
+        cov,
+        UkfOptions {
+            weights: Default::default(),
+            layout: layout.clone(),
+        },
+        model,
+        log.imu.sensor.t_bs,
+    )
+    .expect("filter");
     let started = Instant::now();
     for step in log.imu.samples.chunks(rows_per_step) {
         ukf.propagate(step);
@@ -48,12 +67,31 @@ fn simulate(spec: &RunSpec) -> (f64, SimulatedRun) {
 
 /// Wall time of `vanspr fly` on a log, from its own summary.json (so process start-up and
 /// log reading are in, as a user sees them).
-fn fly_wall_s(vanspr: &std::path::Path, log: &std::path::Path, out: &std::path::Path, mode: &str) -> f64 {
-    let status = std::process::Command::new(vanspr).args(["fly", "--log", &log.to_string_lossy(), "--mode", mode, "--out", &out.to_string_lossy(), "--quiet"]).status();
+fn fly_wall_s(
+    vanspr: &std::path::Path,
+    log: &std::path::Path,
+    out: &std::path::Path,
+    mode: &str,
+) -> f64 {
+    let status = std::process::Command::new(vanspr)
+        .args([
+            "fly",
+            "--log",
+            &log.to_string_lossy(),
+            "--mode",
+            mode,
+            "--out",
+            &out.to_string_lossy(),
+            "--quiet",
+        ])
+        .status();
     match status {
         Ok(s) if s.success() => {
             let text = std::fs::read_to_string(out.join("summary.json")).unwrap_or_default();
-            serde_json::from_str::<serde_json::Value>(&text).ok().and_then(|v| v["wall_time_s"].as_f64()).unwrap_or(f64::NAN)
+            serde_json::from_str::<serde_json::Value>(&text)
+                .ok()
+                .and_then(|v| v["wall_time_s"].as_f64())
+                .unwrap_or(f64::NAN)
         }
         _ => f64::NAN,
     }
@@ -64,20 +102,29 @@ fn fly_wall_s(vanspr: &std::path::Path, log: &std::path::Path, out: &std::path::
 fn tight_update_costs() -> serde_json::Value {
     let vanspr = std::path::PathBuf::from("target/release/vanspr");
     if !vanspr.is_file() {
-        eprintln!("vanspr-bench: {} not built; skipping the tight-update timing", vanspr.display());
+        eprintln!(
+            "vanspr-bench: {} not built; skipping the tight-update timing",
+            vanspr.display()
+        );
         return serde_json::Value::Null;
     }
     println!();
-    println!("Tight landmark update, 40 s cruise at 2,000 ft, 3 fps (median of 3; vanspr fly wall time;");
+    println!(
+        "Tight landmark update, 40 s cruise at 2,000 ft, 3 fps (median of 3; vanspr fly wall time;"
+    );
     println!("  per frame: aided minus ins, so the 28-state propagation is in it too)");
-    println!("  {:>8} {:>8} {:>14} {:>14} {:>16} {:>12}", "points", "frames", "aided [s]", "ins [s]", "extra [ms/frame]", "x real time");
+    println!(
+        "  {:>8} {:>8} {:>14} {:>14} {:>16} {:>12}",
+        "points", "frames", "aided [s]", "ins [s]", "extra [ms/frame]", "x real time"
+    );
     let root = std::path::PathBuf::from("build/bench");
     let mut results = Vec::new();
     for points in [50usize, 150, 300] {
         let mut profile = FlightProfile::cruise(35.68, -120.75, 250.0, 2000.0, 60.0, 40.0);
         profile.rebuild();
         let mut spec = RunSpec::hg1700(&format!("bench-{points}"), profile, 3);
-        let mut landmarks = LandmarkSimSpec::issue6(SyntheticTerrain::rolling(35.68, -120.75, 250.0, 3));
+        let mut landmarks =
+            LandmarkSimSpec::issue6(SyntheticTerrain::rolling(35.68, -120.75, 250.0, 3));
         landmarks.points_per_frame = points;
         spec.landmarks = Some(landmarks);
         let run = simulate_run(&spec);
@@ -89,12 +136,25 @@ fn tight_update_costs() -> serde_json::Value {
         }
         let (mut aided, mut ins) = (vec![], vec![]);
         for _ in 0..3 {
-            aided.push(fly_wall_s(&vanspr, &log_dir, &root.join(format!("out-{points}")), "aided"));
-            ins.push(fly_wall_s(&vanspr, &log_dir, &root.join(format!("ins-{points}")), "ins"));
+            aided.push(fly_wall_s(
+                &vanspr,
+                &log_dir,
+                &root.join(format!("out-{points}")),
+                "aided",
+            ));
+            ins.push(fly_wall_s(
+                &vanspr,
+                &log_dir,
+                &root.join(format!("ins-{points}")),
+                "ins",
+            ));
         }
         let (aided, ins) = (median(aided), median(ins));
         let per_frame_ms = (aided - ins) / frames as f64 * 1e3;
-        println!("  {points:>8} {frames:>8} {aided:>14.3} {ins:>14.3} {per_frame_ms:>16.2} {:>12.0}", 40.0 / aided);
+        println!(
+            "  {points:>8} {frames:>8} {aided:>14.3} {ins:>14.3} {per_frame_ms:>16.2} {:>12.0}",
+            40.0 / aided
+        );
         results.push(json!({ "points_per_frame": points, "frames": frames, "aided_wall_s": aided, "ins_wall_s": ins, "update_ms_per_frame": per_frame_ms }));
     }
     serde_json::Value::Array(results)
@@ -112,10 +172,15 @@ fn meshing() -> serde_json::Value {
             return serde_json::Value::Null;
         }
     };
-    let Some(crop) = tile.crop(176, 176, 1025, 1025) else { return serde_json::Value::Null };
+    let Some(crop) = tile.crop(176, 176, 1025, 1025) else {
+        return serde_json::Value::Null;
+    };
     println!();
     println!("Terrain meshing, 1025 x 1025 DTED crop (median of 3; error checked at all 1,050,625 posts)");
-    println!("  {:>9} {:>10} {:>10} {:>12} {:>16}", "bound m", "triangles", "time ms", "max error m", "hmm reference");
+    println!(
+        "  {:>9} {:>10} {:>10} {:>12} {:>16}",
+        "bound m", "triangles", "time ms", "max error m", "hmm reference"
+    );
     let mut out = Vec::new();
     for (bound, reference) in [(4.0, 126_694), (1.0, 175_260), (0.5, 184_410)] {
         let mut times = Vec::new();
@@ -128,7 +193,14 @@ fn meshing() -> serde_json::Value {
         let Some(tin) = tin else { continue };
         let (worst, covered) = vworld::simplify::verify_at_every_post(&crop, &tin);
         let t = median(times);
-        println!("  {bound:>9.1} {:>10} {:>10.0} {:>12.3} {:>16}{}", tin.triangles.len(), t * 1e3, worst, reference, if covered { "" } else { "  (posts uncovered!)" });
+        println!(
+            "  {bound:>9.1} {:>10} {:>10.0} {:>12.3} {:>16}{}",
+            tin.triangles.len(),
+            t * 1e3,
+            worst,
+            reference,
+            if covered { "" } else { "  (posts uncovered!)" }
+        );
         out.push(json!({ "bound_m": bound, "triangles": tin.triangles.len(), "time_s": t, "max_error_m": worst, "all_posts_covered": covered, "hmm_triangles": reference }));
     }
     let manifest = std::path::Path::new("worlds/sao-tome/terrain.toml");
@@ -143,7 +215,11 @@ fn meshing() -> serde_json::Value {
     }
     if !times.is_empty() {
         let t = median(times);
-        println!("  sample world {} (3 levels, 21 tiles, geoid): built in {:.2} s", manifest.display(), t);
+        println!(
+            "  sample world {} (3 levels, 21 tiles, geoid): built in {:.2} s",
+            manifest.display(),
+            t
+        );
         out.push(json!({ "world": manifest.display().to_string(), "build_s": t }));
     }
     serde_json::Value::Array(out)
@@ -159,9 +235,13 @@ fn main() {
     let rows: &[ImuSample] = &log.imu.samples;
     let log_s = rows.len() as f64 / log.imu.sensor.rate_hz;
     let core = StateLayout::core();
-    let with_scale = StateLayout { scale_factors: true, ..StateLayout::core() };
+    let with_scale = StateLayout {
+        scale_factors: true,
+        ..StateLayout::core()
+    };
 
-    let (mut t_mech, mut t_ukf15, mut t_ukf21, mut t_ukf21_1hz, mut t_sim) = (vec![], vec![], vec![], vec![], vec![]);
+    let (mut t_mech, mut t_ukf15, mut t_ukf21, mut t_ukf21_1hz, mut t_sim) =
+        (vec![], vec![], vec![], vec![], vec![]);
     for _ in 0..REPETITIONS {
         t_mech.push(mechanize(&log));
         t_ukf15.push(ukf_propagation(&log, &core, 10));
@@ -169,8 +249,17 @@ fn main() {
         t_ukf21_1hz.push(ukf_propagation(&log, &with_scale, 100));
         t_sim.push(simulate(&spec).0);
     }
-    let (mech, ukf15, ukf21, ukf21_1hz, sim) = (median(t_mech), median(t_ukf15), median(t_ukf21), median(t_ukf21_1hz), median(t_sim));
-    println!("VANSPR bench: 90 s HG1700 approach at 100 Hz ({} IMU rows), median of {REPETITIONS}", rows.len());
+    let (mech, ukf15, ukf21, ukf21_1hz, sim) = (
+        median(t_mech),
+        median(t_ukf15),
+        median(t_ukf21),
+        median(t_ukf21_1hz),
+        median(t_sim),
+    );
+    println!(
+        "VANSPR bench: 90 s HG1700 approach at 100 Hz ({} IMU rows), median of {REPETITIONS}",
+        rows.len()
+    );
     println!("  {:<52} {:>10} {:>14}", "step", "wall [ms]", "x real time");
     let line = |name: &str, t: f64| println!("  {name:<52} {:>10.1} {:>14.0}", t * 1e3, log_s / t);
     line("strapdown mechanization alone", mech);
@@ -178,7 +267,11 @@ fn main() {
     line("UKF propagation, 21 states, 10 Hz steps (43 points)", ukf21);
     line("UKF propagation, 21 states, 1 Hz steps", ukf21_1hz);
     line("IMU and truth synthesis (vanspr sim)", sim);
-    println!("  mechanization: {:.2} M steps/s; UKF (21 states, 10 Hz) costs {:.0}x one mechanization", rows.len() as f64 / mech / 1e6, ukf21 / mech);
+    println!(
+        "  mechanization: {:.2} M steps/s; UKF (21 states, 10 Hz) costs {:.0}x one mechanization",
+        rows.len() as f64 / mech / 1e6,
+        ukf21 / mech
+    );
 
     let tight = tight_update_costs();
     let mesh = meshing();

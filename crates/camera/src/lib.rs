@@ -44,12 +44,24 @@ impl Camera {
     pub fn from_sensor(sensor: &CameraSensor) -> Self {
         let [fu, fv, cu, cv] = sensor.intrinsics;
         let d = &sensor.distortion_coefficients;
-        Self { fu, fv, cu, cv, k: [d[0], d[1], d.get(4).copied().unwrap_or(0.0)], p: [d[2], d[3]], size: sensor.resolution }
+        Self {
+            fu,
+            fv,
+            cu,
+            cv,
+            k: [d[0], d[1], d.get(4).copied().unwrap_or(0.0)],
+            p: [d[2], d[3]],
+            size: sensor.resolution,
+        }
     }
 
     /// The same camera without distortion.
     pub fn ideal(&self) -> Self {
-        Self { k: [0.0; 3], p: [0.0; 2], ..*self }
+        Self {
+            k: [0.0; 3],
+            p: [0.0; 2],
+            ..*self
+        }
     }
 
     /// Distortion of normalized coordinates (OpenCV's formula).
@@ -58,7 +70,10 @@ impl Camera {
         let r2 = x * x + y * y;
         let radial = 1.0 + r2 * (self.k[0] + r2 * (self.k[1] + r2 * self.k[2]));
         let [p1, p2] = self.p;
-        Vector2::new(x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x), y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y)
+        Vector2::new(
+            x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x),
+            y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y,
+        )
     }
 
     /// Jacobian of [`Camera::distort_normalized`].
@@ -99,7 +114,14 @@ impl Camera {
     /// uncertainty into the image.
     pub fn ideal_jacobian(&self, p_in_c: &Vector3<f64>) -> nalgebra::Matrix2x3<f64> {
         let z = p_in_c.z;
-        nalgebra::Matrix2x3::new(self.fu / z, 0.0, -self.fu * p_in_c.x / (z * z), 0.0, self.fv / z, -self.fv * p_in_c.y / (z * z))
+        nalgebra::Matrix2x3::new(
+            self.fu / z,
+            0.0,
+            -self.fu * p_in_c.x / (z * z),
+            0.0,
+            self.fv / z,
+            -self.fv * p_in_c.y / (z * z),
+        )
     }
 
     /// The ideal pixel whose distorted image is `distorted_px`: Newton's method on the
@@ -127,7 +149,10 @@ impl Camera {
     /// Whether a pixel lies inside the image (pixel centres from 0 to size − 1, plus half a
     /// pixel of border).
     pub fn contains(&self, px: &Vector2<f64>) -> bool {
-        px.x >= -0.5 && px.y >= -0.5 && px.x < self.size[0] as f64 - 0.5 && px.y < self.size[1] as f64 - 0.5
+        px.x >= -0.5
+            && px.y >= -0.5
+            && px.x < self.size[0] as f64 - 0.5
+            && px.y < self.size[1] as f64 - 0.5
     }
 
     /// The camera of the same lens for an image resampled by `scale` (0.5 halves it): focal
@@ -139,7 +164,10 @@ impl Camera {
             fv: self.fv * scale,
             cu: (self.cu + 0.5) * scale - 0.5,
             cv: (self.cv + 0.5) * scale - 0.5,
-            size: [(self.size[0] as f64 * scale).round() as u32, (self.size[1] as f64 * scale).round() as u32],
+            size: [
+                (self.size[0] as f64 * scale).round() as u32,
+                (self.size[1] as f64 * scale).round() as u32,
+            ],
             ..*self
         }
     }
@@ -152,7 +180,15 @@ mod tests {
     /// The thesis's flight camera: 800 px across its 38-degree field, distortion of table 4.4.
     fn thesis_camera() -> Camera {
         let fu = 400.0 / 19f64.to_radians().tan();
-        Camera { fu, fv: fu, cu: 399.5, cv: 266.0, k: [-0.173_620, 0.206_130, 0.0], p: [0.001_160, 0.000_014], size: [800, 533] }
+        Camera {
+            fu,
+            fv: fu,
+            cu: 399.5,
+            cv: 266.0,
+            k: [-0.173_620, 0.206_130, 0.0],
+            p: [0.001_160, 0.000_014],
+            size: [800, 533],
+        }
     }
 
     #[test]
@@ -165,7 +201,11 @@ mod tests {
                 let px = Vector2::new(u as f64, v as f64);
                 let undistorted = cam.undistort(&px).expect("converges inside the image");
                 // Back through the ideal camera's ray and the distorted projection.
-                let ray = Vector3::new((undistorted.x - ideal.cu) / ideal.fu, (undistorted.y - ideal.cv) / ideal.fv, 1.0);
+                let ray = Vector3::new(
+                    (undistorted.x - ideal.cu) / ideal.fu,
+                    (undistorted.y - ideal.cv) / ideal.fv,
+                    1.0,
+                );
                 worst = worst.max((cam.project(&ray).expect("in front") - px).norm());
             }
         }
@@ -175,9 +215,14 @@ mod tests {
     #[test]
     fn the_optical_axis_hits_the_principal_point_with_no_half_pixel_offset() {
         let cam = thesis_camera();
-        assert_eq!(cam.project(&Vector3::new(0.0, 0.0, 10.0)), Some(Vector2::new(399.5, 266.0)));
+        assert_eq!(
+            cam.project(&Vector3::new(0.0, 0.0, 10.0)),
+            Some(Vector2::new(399.5, 266.0))
+        );
         // x right and y down: a point right of and below the axis lands right and below.
-        let px = cam.project_ideal(&Vector3::new(1.0, 1.0, 10.0)).expect("in front");
+        let px = cam
+            .project_ideal(&Vector3::new(1.0, 1.0, 10.0))
+            .expect("in front");
         assert!(px.x > 399.5 && px.y > 266.0);
         assert!(cam.project(&Vector3::new(0.0, 0.0, -1.0)).is_none());
     }
@@ -203,28 +248,53 @@ mod tests {
         use opencv::core::{Mat, Point2d, Point3d, Vector};
         use opencv::prelude::*;
         let cam = thesis_camera();
-        let k = Mat::from_slice_2d(&[[cam.fu, 0.0, cam.cu], [0.0, cam.fv, cam.cv], [0.0, 0.0, 1.0]]).expect("K");
-        let d = Mat::from_slice(&[cam.k[0], cam.k[1], cam.p[0], cam.p[1], cam.k[2]]).expect("D").try_clone().expect("D");
+        let k = Mat::from_slice_2d(&[
+            [cam.fu, 0.0, cam.cu],
+            [0.0, cam.fv, cam.cv],
+            [0.0, 0.0, 1.0],
+        ])
+        .expect("K");
+        let d = Mat::from_slice(&[cam.k[0], cam.k[1], cam.p[0], cam.p[1], cam.k[2]])
+            .expect("D")
+            .try_clone()
+            .expect("D");
         let mut worst: f64 = 0.0;
-        for (rx, ry, rz, tz) in [(0.0, 0.0, 0.0, 0.0), (0.1, -0.2, 0.05, 3.0), (-0.3, 0.1, 1.2, 10.0)] {
+        for (rx, ry, rz, tz) in [
+            (0.0, 0.0, 0.0, 0.0),
+            (0.1, -0.2, 0.05, 3.0),
+            (-0.3, 0.1, 1.2, 10.0),
+        ] {
             let rotation = nalgebra::Rotation3::from_scaled_axis(Vector3::new(rx, ry, rz));
             let t = Vector3::new(0.5, -0.25, tz);
-            let points: Vec<Vector3<f64>> = (0..60).map(|i| {
-                let (u, v) = ((i % 10) as f64 * 88.0 + 3.0, (i / 10) as f64 * 88.0 + 5.0);
-                let ray = cam.ray(&Vector2::new(u, v)).expect("ray");
-                rotation.inverse() * (ray * (20.0 + i as f64) - t)
-            }).collect();
-            let object: Vector<Point3d> = points.iter().map(|p| Point3d::new(p.x, p.y, p.z)).collect();
-            let rvec = Mat::from_slice(&[rx, ry, rz]).expect("r").try_clone().expect("r");
-            let tvec = Mat::from_slice(&[t.x, t.y, t.z]).expect("t").try_clone().expect("t");
+            let points: Vec<Vector3<f64>> = (0..60)
+                .map(|i| {
+                    let (u, v) = ((i % 10) as f64 * 88.0 + 3.0, (i / 10) as f64 * 88.0 + 5.0);
+                    let ray = cam.ray(&Vector2::new(u, v)).expect("ray");
+                    rotation.inverse() * (ray * (20.0 + i as f64) - t)
+                })
+                .collect();
+            let object: Vector<Point3d> =
+                points.iter().map(|p| Point3d::new(p.x, p.y, p.z)).collect();
+            let rvec = Mat::from_slice(&[rx, ry, rz])
+                .expect("r")
+                .try_clone()
+                .expect("r");
+            let tvec = Mat::from_slice(&[t.x, t.y, t.z])
+                .expect("t")
+                .try_clone()
+                .expect("t");
             let mut image: Vector<Point2d> = Vector::new();
-            opencv::calib3d::project_points_def(&object, &rvec, &tvec, &k, &d, &mut image).expect("projectPoints");
+            opencv::calib3d::project_points_def(&object, &rvec, &tvec, &k, &d, &mut image)
+                .expect("projectPoints");
             for (p, cv) in points.iter().zip(image.iter()) {
                 let ours = cam.project(&(rotation * p + t)).expect("in front");
                 worst = worst.max((ours - Vector2::new(cv.x, cv.y)).norm());
             }
         }
-        assert!(worst < 1e-6, "largest difference from cv::projectPoints: {worst} px");
+        assert!(
+            worst < 1e-6,
+            "largest difference from cv::projectPoints: {worst} px"
+        );
     }
 
     #[test]
@@ -235,7 +305,9 @@ mod tests {
         for axis in 0..3 {
             let mut dp = Vector3::zeros();
             dp[axis] = 1e-3;
-            let numeric = (cam.project_ideal(&(p + dp)).expect("front") - cam.project_ideal(&(p - dp)).expect("front")) / 2e-3;
+            let numeric = (cam.project_ideal(&(p + dp)).expect("front")
+                - cam.project_ideal(&(p - dp)).expect("front"))
+                / 2e-3;
             assert!((numeric - j.column(axis)).norm() < 1e-7);
         }
     }

@@ -40,7 +40,11 @@ pub struct Geodetic {
 impl Geodetic {
     /// A point from latitude and longitude in degrees and ellipsoidal height in metres.
     pub fn from_degrees(lat_deg: f64, lon_deg: f64, h_m: f64) -> Self {
-        Self { lat_rad: lat_deg.to_radians(), lon_rad: lon_deg.to_radians(), h_m }
+        Self {
+            lat_rad: lat_deg.to_radians(),
+            lon_rad: lon_deg.to_radians(),
+            h_m,
+        }
     }
 
     /// Latitude in degrees.
@@ -80,8 +84,8 @@ impl Geodetic {
         let mut lat_rad = 0.0;
         for _ in 0..10 {
             let (sb, cb) = beta.sin_cos();
-            let new_lat = (z + ep2 * WGS84_B_M * sb.powi(3))
-                .atan2(rho - WGS84_E2 * WGS84_A_M * cb.powi(3));
+            let new_lat =
+                (z + ep2 * WGS84_B_M * sb.powi(3)).atan2(rho - WGS84_E2 * WGS84_A_M * cb.powi(3));
             let converged = (new_lat - lat_rad).abs() < 1e-15;
             lat_rad = new_lat;
             beta = ((1.0 - WGS84_F) * lat_rad.sin()).atan2(lat_rad.cos());
@@ -92,7 +96,11 @@ impl Geodetic {
         let (sin_lat, cos_lat) = lat_rad.sin_cos();
         let r_e = prime_vertical_radius_m(lat_rad);
         let h_m = rho * cos_lat + z * sin_lat - WGS84_A_M * WGS84_A_M / r_e;
-        Self { lat_rad, lon_rad, h_m }
+        Self {
+            lat_rad,
+            lon_rad,
+            h_m,
+        }
     }
 }
 
@@ -141,7 +149,11 @@ mod tests {
                 let g = Geodetic::from_degrees(lat as f64, 37.0 * lat as f64 / 9.0, h);
                 let back = Geodetic::from_ecef(&g.to_ecef());
                 assert!((back.lat_rad - g.lat_rad).abs() < 1e-13, "lat {lat} h {h}");
-                assert!((back.h_m - g.h_m).abs() < 1e-6, "lat {lat} h {h}: {}", back.h_m);
+                assert!(
+                    (back.h_m - g.h_m).abs() < 1e-6,
+                    "lat {lat} h {h}: {}",
+                    back.h_m
+                );
                 if lat.abs() < 90 {
                     let dlon = (back.lon_rad - g.lon_rad + std::f64::consts::PI)
                         .rem_euclid(std::f64::consts::TAU)

@@ -11,9 +11,15 @@ pub fn rot_ecef_to_ned(lat_rad: f64, lon_rad: f64) -> Matrix3<f64> {
     let (sl, cl) = lat_rad.sin_cos();
     let (so, co) = lon_rad.sin_cos();
     Matrix3::new(
-        -sl * co, -sl * so, cl, //
-        -so, co, 0.0, //
-        -cl * co, -cl * so, -sl,
+        -sl * co,
+        -sl * so,
+        cl, //
+        -so,
+        co,
+        0.0, //
+        -cl * co,
+        -cl * so,
+        -sl,
     )
 }
 
@@ -23,7 +29,11 @@ pub fn rot_ecef_to_ned(lat_rad: f64, lon_rad: f64) -> Matrix3<f64> {
 /// # Units
 /// rad s^-1
 pub fn earth_rate_ned_radps(lat_rad: f64) -> Vector3<f64> {
-    Vector3::new(EARTH_RATE_RADPS * lat_rad.cos(), 0.0, -EARTH_RATE_RADPS * lat_rad.sin())
+    Vector3::new(
+        EARTH_RATE_RADPS * lat_rad.cos(),
+        0.0,
+        -EARTH_RATE_RADPS * lat_rad.sin(),
+    )
 }
 
 /// The transport rate ω_en^n: how fast the NED frame turns as the vehicle moves over the
@@ -34,7 +44,11 @@ pub fn earth_rate_ned_radps(lat_rad: f64) -> Vector3<f64> {
 pub fn transport_rate_ned_radps(lat_rad: f64, h_m: f64, v_ned_mps: &Vector3<f64>) -> Vector3<f64> {
     let r_n = meridian_radius_m(lat_rad) + h_m;
     let r_e = prime_vertical_radius_m(lat_rad) + h_m;
-    Vector3::new(v_ned_mps.y / r_e, -v_ned_mps.x / r_n, -v_ned_mps.y * lat_rad.tan() / r_e)
+    Vector3::new(
+        v_ned_mps.y / r_e,
+        -v_ned_mps.x / r_n,
+        -v_ned_mps.y * lat_rad.tan() / r_e,
+    )
 }
 
 /// A fixed local tangent (NED) frame anchored at an origin on WGS-84: the package's local
@@ -71,6 +85,12 @@ impl LocalTangentFrame {
         self.rot_e_to_n * (point.to_ecef() - self.origin_in_e)
     }
 
+    /// The rotation from the NED frame at `point` to this frame: the two differ by the
+    /// meridian convergence and the change in the vertical between them.
+    pub fn rot_ned_at_to_local(&self, point: &Geodetic) -> Matrix3<f64> {
+        self.rot_e_to_n * rot_ecef_to_ned(point.lat_rad, point.lon_rad).transpose()
+    }
+
     /// The geodetic coordinates of a position given in this frame (metres NED).
     pub fn geodetic_of(&self, p_in_ned_m: &Vector3<f64>) -> Geodetic {
         Geodetic::from_ecef(&(self.origin_in_e + self.rot_e_to_n.transpose() * p_in_ned_m))
@@ -93,7 +113,11 @@ pub struct GeodesicInverse {
 pub fn geodesic_inverse(from: &Geodetic, to: &Geodetic) -> GeodesicInverse {
     let (distance_m, azimuth1_deg, azimuth2_deg, _arc_deg): (f64, f64, f64, f64) =
         Geodesic::wgs84().inverse(from.lat_deg(), from.lon_deg(), to.lat_deg(), to.lon_deg());
-    GeodesicInverse { distance_m, azimuth1_deg, azimuth2_deg }
+    GeodesicInverse {
+        distance_m,
+        azimuth1_deg,
+        azimuth2_deg,
+    }
 }
 
 #[cfg(test)]
@@ -116,7 +140,10 @@ mod tests {
     fn earth_rate_has_the_right_magnitude_and_sign() {
         let w = earth_rate_ned_radps(35f64.to_radians());
         assert!((w.norm() - 7.292_115e-5).abs() < 1e-18);
-        assert!(w.x > 0.0 && w.z < 0.0, "north and up in the northern hemisphere");
+        assert!(
+            w.x > 0.0 && w.z < 0.0,
+            "north and up in the northern hemisphere"
+        );
     }
 
     #[test]
@@ -139,10 +166,37 @@ mod tests {
         assert!((p.x - expected).abs() < 1e-3, "{p:?} vs {expected}");
         assert!(p.y.abs() < 1e-9);
         // 1 km straight up is -1000 m down.
-        let up = frame.ned_of(&Geodetic { h_m: 1700.0, ..origin });
+        let up = frame.ned_of(&Geodetic {
+            h_m: 1700.0,
+            ..origin
+        });
         assert!((up - Vector3::new(0.0, 0.0, -1000.0)).norm() < 1e-9);
         let round = frame.geodetic_of(&Vector3::new(5000.0, -3000.0, 200.0));
         assert!((frame.ned_of(&round) - Vector3::new(5000.0, -3000.0, 200.0)).norm() < 1e-8);
+    }
+
+    #[test]
+    fn ned_at_a_point_turns_into_the_local_frame_by_the_convergence() {
+        let frame = LocalTangentFrame::new(Geodetic::from_degrees(34.9, -117.9, 700.0));
+        assert!((frame.rot_ned_at_to_local(&frame.origin()) - Matrix3::identity()).norm() < 1e-15);
+        // 10 km east, down points back toward the origin's side by 10 km / R, and north has
+        // turned west by sin(lat) times the longitude change (meridians converge poleward).
+        let east = frame.geodetic_of(&Vector3::new(0.0, 10_000.0, 0.0));
+        let c = frame.rot_ned_at_to_local(&east);
+        let down_there = c * Vector3::z();
+        let tilt = down_there.y.atan2(down_there.z);
+        let expected_tilt = 10_000.0 / (prime_vertical_radius_m(34.9f64.to_radians()) + 700.0);
+        assert!(
+            (tilt + expected_tilt).abs() < 2e-7,
+            "{tilt} vs {expected_tilt}"
+        );
+        let north_there = c * Vector3::x();
+        let convergence = north_there.y.atan2(north_there.x);
+        let dlon = (east.lon_deg() + 117.9).to_radians();
+        assert!(
+            (convergence + dlon * 34.9f64.to_radians().sin()).abs() < 1e-6,
+            "{convergence}"
+        );
     }
 
     // The inverse-problem example of GeographicLib's documentation: Wellington to Salamanca.

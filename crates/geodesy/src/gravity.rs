@@ -56,7 +56,10 @@ mod tests {
             let original = (a * GAMMA_EQUATOR_MPS2 * c * c + b * GAMMA_POLE_MPS2 * s * s)
                 / (a * a * c * c + b * b * s * s).sqrt();
             let ours = normal_gravity_mps2(lat_deg.to_radians(), 0.0);
-            assert!((ours - original).abs() < 1e-12, "{lat_deg}: {ours} vs {original}");
+            assert!(
+                (ours - original).abs() < 1e-12,
+                "{lat_deg}: {ours} vs {original}"
+            );
         }
     }
 
@@ -71,7 +74,10 @@ mod tests {
         let g0 = normal_gravity_mps2(lat, 0.0);
         let curvature = normal_gravity_mps2(lat, h) + normal_gravity_mps2(lat, -h) - 2.0 * g0;
         let expected = 2.0 * 3.0 * h * h / (WGS84_A_M * WGS84_A_M) * g0;
-        assert!((curvature - expected).abs() < 1e-12, "{curvature} vs {expected}");
+        assert!(
+            (curvature - expected).abs() < 1e-12,
+            "{curvature} vs {expected}"
+        );
     }
 
     #[test]

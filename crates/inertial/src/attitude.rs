@@ -36,11 +36,18 @@ pub fn body_rate_from_euler_rates(rpy: &Vector3<f64>, rpy_rate: &Vector3<f64>) -
     let (sr, cr) = rpy.x.sin_cos();
     let (sp, cp) = rpy.y.sin_cos();
     let (droll, dpitch, dyaw) = (rpy_rate.x, rpy_rate.y, rpy_rate.z);
-    Vector3::new(droll - dyaw * sp, dpitch * cr + dyaw * sr * cp, -dpitch * sr + dyaw * cr * cp)
+    Vector3::new(
+        droll - dyaw * sp,
+        dpitch * cr + dyaw * sr * cp,
+        -dpitch * sr + dyaw * cr * cp,
+    )
 }
 
 /// The attitude error ψ (rotation vector in NED) with C_true = Exp(ψ) C_estimate.
-pub fn attitude_error(q_true: &UnitQuaternion<f64>, q_estimate: &UnitQuaternion<f64>) -> Vector3<f64> {
+pub fn attitude_error(
+    q_true: &UnitQuaternion<f64>,
+    q_estimate: &UnitQuaternion<f64>,
+) -> Vector3<f64> {
     (q_true * q_estimate.inverse()).scaled_axis()
 }
 
@@ -63,7 +70,10 @@ mod tests {
     fn nose_points_along_yaw_and_pitch() {
         // Body x (the nose) at yaw 90 deg, pitch +10 deg points east and up (negative down).
         let nose = rot_from_rpy(0.0, 10f64.to_radians(), 90f64.to_radians()) * Vector3::x();
-        assert!((nose - Vector3::new(0.0, 10f64.to_radians().cos(), -10f64.to_radians().sin())).norm() < 1e-15);
+        assert!(
+            (nose - Vector3::new(0.0, 10f64.to_radians().cos(), -10f64.to_radians().sin())).norm()
+                < 1e-15
+        );
     }
 
     #[test]
@@ -74,11 +84,17 @@ mod tests {
         let h = 1e-5;
         // Quaternions, not matrices: a rotation matrix's angle comes from acos of its trace,
         // which keeps only half the digits of a small angle.
-        let rot = |t: f64| { let a = angles(t); quat_from_rpy(a.x, a.y, a.z) };
+        let rot = |t: f64| {
+            let a = angles(t);
+            quat_from_rpy(a.x, a.y, a.z)
+        };
         // ω_nb^b from C(t - h)^T C(t + h) ≈ Exp(2 h ω), central form.
         let numeric = (rot(t - h).inverse() * rot(t + h)).scaled_axis() / (2.0 * h);
         let analytic = body_rate_from_euler_rates(&angles(t), &rates(t));
-        assert!((numeric - analytic).norm() < 1e-8, "{numeric} vs {analytic}");
+        assert!(
+            (numeric - analytic).norm() < 1e-8,
+            "{numeric} vs {analytic}"
+        );
     }
 
     #[test]

@@ -21,7 +21,12 @@ impl BaroLoop {
     /// A loop whose error poles all sit at -1/`time_constant_s`.
     pub fn new(time_constant_s: f64) -> Self {
         let tau = time_constant_s;
-        Self { k1: 3.0 / tau, k2: 3.0 / (tau * tau), k3: 1.0 / (tau * tau * tau), accel_correction_mps2: 0.0 }
+        Self {
+            k1: 3.0 / tau,
+            k2: 3.0 / (tau * tau),
+            k3: 1.0 / (tau * tau * tau),
+            accel_correction_mps2: 0.0,
+        }
     }
 
     /// Correct `state`'s height and vertical velocity after a step of `dt_s` towards the

@@ -66,8 +66,16 @@ pub struct Linearization {
 
 /// Continuous F and G Q G^T of the error state (`CORE_STATES`, or `WITH_SCALE_STATES` when
 /// `scale_factors` is set).
-pub fn continuous_model(lin: &Linearization, model: &ImuErrorModel, scale_factors: bool) -> (DMatrix<f64>, DMatrix<f64>) {
-    let n = if scale_factors { WITH_SCALE_STATES } else { CORE_STATES };
+pub fn continuous_model(
+    lin: &Linearization,
+    model: &ImuErrorModel,
+    scale_factors: bool,
+) -> (DMatrix<f64>, DMatrix<f64>) {
+    let n = if scale_factors {
+        WITH_SCALE_STATES
+    } else {
+        CORE_STATES
+    };
     let mut f = DMatrix::zeros(n, n);
     let mut gqg = DMatrix::zeros(n, n);
     let c = lin.rot_s_to_n;
@@ -75,20 +83,26 @@ pub fn continuous_model(lin: &Linearization, model: &ImuErrorModel, scale_factor
     let gradient = Matrix3::from_diagonal(&Vector3::new(-g_over_r, -g_over_r, 2.0 * g_over_r));
     let w_in = lin.w_ie_n + lin.w_en_n;
 
-    f.fixed_view_mut::<3, 3>(POS, VEL).copy_from(&Matrix3::identity());
+    f.fixed_view_mut::<3, 3>(POS, VEL)
+        .copy_from(&Matrix3::identity());
     f.fixed_view_mut::<3, 3>(VEL, POS).copy_from(&gradient);
-    f.fixed_view_mut::<3, 3>(VEL, VEL).copy_from(&(-skew(&(2.0 * lin.w_ie_n + lin.w_en_n))));
-    f.fixed_view_mut::<3, 3>(VEL, ATT).copy_from(&(-skew(&lin.f_n)));
+    f.fixed_view_mut::<3, 3>(VEL, VEL)
+        .copy_from(&(-skew(&(2.0 * lin.w_ie_n + lin.w_en_n))));
+    f.fixed_view_mut::<3, 3>(VEL, ATT)
+        .copy_from(&(-skew(&lin.f_n)));
     f.fixed_view_mut::<3, 3>(VEL, ACCEL_BIAS).copy_from(&(-c));
-    f.fixed_view_mut::<3, 3>(ATT, ATT).copy_from(&(-skew(&w_in)));
+    f.fixed_view_mut::<3, 3>(ATT, ATT)
+        .copy_from(&(-skew(&w_in)));
     f.fixed_view_mut::<3, 3>(ATT, GYRO_BIAS).copy_from(&(-c));
     for i in 0..3 {
         f[(ACCEL_BIAS + i, ACCEL_BIAS + i)] = gauss_markov_pole(model.accel_bias_tau_s);
         f[(GYRO_BIAS + i, GYRO_BIAS + i)] = gauss_markov_pole(model.gyro_bias_tau_s);
     }
     if scale_factors {
-        f.fixed_view_mut::<3, 3>(VEL, ACCEL_SCALE).copy_from(&(-c * Matrix3::from_diagonal(&lin.f_s)));
-        f.fixed_view_mut::<3, 3>(ATT, GYRO_SCALE).copy_from(&(-c * Matrix3::from_diagonal(&lin.w_s)));
+        f.fixed_view_mut::<3, 3>(VEL, ACCEL_SCALE)
+            .copy_from(&(-c * Matrix3::from_diagonal(&lin.f_s)));
+        f.fixed_view_mut::<3, 3>(ATT, GYRO_SCALE)
+            .copy_from(&(-c * Matrix3::from_diagonal(&lin.w_s)));
     }
 
     // White noises are isotropic per sensor triad, so C Q C^T = Q.
@@ -106,7 +120,11 @@ pub fn continuous_model(lin: &Linearization, model: &ImuErrorModel, scale_factor
 }
 
 fn gauss_markov_pole(tau_s: f64) -> f64 {
-    if tau_s.is_finite() { -1.0 / tau_s } else { 0.0 }
+    if tau_s.is_finite() {
+        -1.0 / tau_s
+    } else {
+        0.0
+    }
 }
 
 /// Φ = exp(F Δt) to third order, exact for the nilpotent chain b_g -> ψ -> δv -> δp that
@@ -121,7 +139,11 @@ pub fn transition(f: &DMatrix<f64>, dt_s: f64) -> DMatrix<f64> {
 
 /// Φ and Q_d = ∫_0^Δt Φ(s) G Q G^T Φ(s)^T ds (3-point Gauss-Legendre, exact to degree 5 in s).
 pub fn discretize(f: &DMatrix<f64>, gqg: &DMatrix<f64>, dt_s: f64) -> (DMatrix<f64>, DMatrix<f64>) {
-    let nodes = [(-(0.6f64).sqrt(), 5.0 / 9.0), (0.0, 8.0 / 9.0), ((0.6f64).sqrt(), 5.0 / 9.0)];
+    let nodes = [
+        (-(0.6f64).sqrt(), 5.0 / 9.0),
+        (0.0, 8.0 / 9.0),
+        ((0.6f64).sqrt(), 5.0 / 9.0),
+    ];
     let mut qd = DMatrix::zeros(f.nrows(), f.ncols());
     for (x, w) in nodes {
         let s = 0.5 * dt_s * (x + 1.0);
@@ -151,7 +173,13 @@ mod tests {
     #[test]
     fn discrete_noise_of_a_random_walk_grows_linearly_and_its_integral_cubically() {
         // Velocity random walk alone: var(δv) = q t, var(δp) = q t^3 / 3, cov = q t^2 / 2.
-        let model = ImuErrorModel { accel_noise_density: 0.1, gyro_noise_density: 0.0, gyro_bias_sigma_radps: 0.0, accel_bias_sigma_mps2: 0.0, ..ImuErrorModel::hg1700() };
+        let model = ImuErrorModel {
+            accel_noise_density: 0.1,
+            gyro_noise_density: 0.0,
+            gyro_bias_sigma_radps: 0.0,
+            accel_bias_sigma_mps2: 0.0,
+            ..ImuErrorModel::hg1700()
+        };
         let (f, gqg) = continuous_model(&level_linearization(), &model, false);
         let mut f_no_schuler = f.clone();
         f_no_schuler.fixed_view_mut::<3, 3>(VEL, POS).fill(0.0);
@@ -173,13 +201,21 @@ mod tests {
         let rate = &f * &x;
         let psi = Vector3::new(1e-3, 0.0, 0.0);
         let expected = psi.cross(&Vector3::new(0.0, 0.0, -9.8));
-        assert!((rate.fixed_rows::<3>(VEL) - expected).norm() < 1e-15, "{}", rate.fixed_rows::<3>(VEL));
+        assert!(
+            (rate.fixed_rows::<3>(VEL) - expected).norm() < 1e-15,
+            "{}",
+            rate.fixed_rows::<3>(VEL)
+        );
     }
 
     #[test]
     fn transition_matches_exact_chain_integration() {
         // A gyro bias error b integrates to ψ = -b t, then δv = (f×) b t^2 / 2, δp = (f×) b t^3 / 6.
-        let model = ImuErrorModel { gyro_bias_tau_s: f64::INFINITY, accel_bias_tau_s: f64::INFINITY, ..ImuErrorModel::hg1700() };
+        let model = ImuErrorModel {
+            gyro_bias_tau_s: f64::INFINITY,
+            accel_bias_tau_s: f64::INFINITY,
+            ..ImuErrorModel::hg1700()
+        };
         let mut lin = level_linearization();
         lin.gravity_mps2 = 0.0;
         let (f, _) = continuous_model(&lin, &model, false);
@@ -191,7 +227,15 @@ mod tests {
         assert!((x[ATT] + 1e-5 * t).abs() < 1e-18);
         // -(f×)ψ with ψ_N = -b t and f = -g down: δv̇_E = -g b t ... integrate.
         let fxb = Vector3::new(0.0, 0.0, -9.8).cross(&Vector3::new(1e-5, 0.0, 0.0));
-        assert!((x[VEL + 1] - fxb.y * t * t / 2.0).abs() < 1e-15, "{}", x[VEL + 1]);
-        assert!((x[POS + 1] - fxb.y * t.powi(3) / 6.0).abs() < 1e-13, "{}", x[POS + 1]);
+        assert!(
+            (x[VEL + 1] - fxb.y * t * t / 2.0).abs() < 1e-15,
+            "{}",
+            x[VEL + 1]
+        );
+        assert!(
+            (x[POS + 1] - fxb.y * t.powi(3) / 6.0).abs() < 1e-13,
+            "{}",
+            x[POS + 1]
+        );
     }
 }

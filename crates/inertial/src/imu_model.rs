@@ -62,9 +62,13 @@ impl ImuErrorModel {
         Self {
             gyro_noise_density: sensor.gyroscope_noise_density,
             accel_noise_density: sensor.accelerometer_noise_density,
-            gyro_bias_sigma_radps: sensor.gyroscope_bias_sigma.unwrap_or(one_hour(sensor.gyroscope_random_walk)),
+            gyro_bias_sigma_radps: sensor
+                .gyroscope_bias_sigma
+                .unwrap_or(one_hour(sensor.gyroscope_random_walk)),
             gyro_bias_tau_s: sensor.gyroscope_bias_tau.unwrap_or(f64::INFINITY),
-            accel_bias_sigma_mps2: sensor.accelerometer_bias_sigma.unwrap_or(one_hour(sensor.accelerometer_random_walk)),
+            accel_bias_sigma_mps2: sensor
+                .accelerometer_bias_sigma
+                .unwrap_or(one_hour(sensor.accelerometer_random_walk)),
             accel_bias_tau_s: sensor.accelerometer_bias_tau.unwrap_or(f64::INFINITY),
             gyro_scale_factor_sigma: sensor.gyroscope_scale_factor_ppm.unwrap_or(0.0) * 1e-6,
             accel_scale_factor_sigma: sensor.accelerometer_scale_factor_ppm.unwrap_or(0.0) * 1e-6,
@@ -97,7 +101,8 @@ pub struct ImuCorrections {
 
 impl ImuCorrections {
     fn angular_rate_in_body(&self, row: &ImuSample, mount: &RigidTransform) -> Vector3<f64> {
-        let w_s = (row.w_radps - self.gyro_bias_radps).component_div(&self.gyro_scale_factor.add_scalar(1.0));
+        let w_s = (row.w_radps - self.gyro_bias_radps)
+            .component_div(&self.gyro_scale_factor.add_scalar(1.0));
         mount.rot_s_to_b * w_s
     }
 }
@@ -115,7 +120,10 @@ pub struct RowHistory {
 impl RowHistory {
     /// The history after `row` has been processed.
     pub fn push(&self, row: ImuSample) -> Self {
-        Self { last: Some(row), before_last: self.last }
+        Self {
+            last: Some(row),
+            before_last: self.last,
+        }
     }
 }
 
@@ -125,8 +133,16 @@ impl RowHistory {
 /// quadratic of the interval centres, so the second-order backward difference
 /// (3 ω_k − 4 ω_{k−1} + ω_{k−2}) / 2Δt is exact for the mean angular acceleration of interval k.
 /// Unequal intervals (gaps) fall back to the first-order difference between centres.
-fn angular_acceleration(w_b: &Vector3<f64>, row: &ImuSample, history: &RowHistory, corrections: &ImuCorrections, mount: &RigidTransform) -> Vector3<f64> {
-    let Some(last) = history.last else { return Vector3::zeros() };
+fn angular_acceleration(
+    w_b: &Vector3<f64>,
+    row: &ImuSample,
+    history: &RowHistory,
+    corrections: &ImuCorrections,
+    mount: &RigidTransform,
+) -> Vector3<f64> {
+    let Some(last) = history.last else {
+        return Vector3::zeros();
+    };
     let w_last = corrections.angular_rate_in_body(&last, mount);
     let (dt, dt_last) = (row.dt_s(), last.dt_s());
     match history.before_last {
@@ -142,17 +158,28 @@ fn angular_acceleration(w_b: &Vector3<f64>, row: &ImuSample, history: &RowHistor
 /// the sensor into the body frame through `T_BS`, and the specific force moved from the
 /// sensor's position to the body origin (the lever arm's tangential and centripetal terms,
 /// with the angular acceleration from the rows in `history`).
-pub fn compensate(row: &ImuSample, history: &RowHistory, corrections: &ImuCorrections, mount: &RigidTransform) -> ImuIncrement {
+pub fn compensate(
+    row: &ImuSample,
+    history: &RowHistory,
+    corrections: &ImuCorrections,
+    mount: &RigidTransform,
+) -> ImuIncrement {
     let dt_s = row.dt_s();
     let w_b = corrections.angular_rate_in_body(row, mount);
-    let f_s = (row.f_mps2 - corrections.accel_bias_mps2).component_div(&corrections.accel_scale_factor.add_scalar(1.0));
+    let f_s = (row.f_mps2 - corrections.accel_bias_mps2)
+        .component_div(&corrections.accel_scale_factor.add_scalar(1.0));
     let mut f_b = mount.rot_s_to_b * f_s;
     let lever_m = mount.translation_m;
     if lever_m != Vector3::zeros() {
         let alpha = angular_acceleration(&w_b, row, history, corrections, mount);
         f_b -= alpha.cross(&lever_m) + w_b.cross(&w_b.cross(&lever_m));
     }
-    ImuIncrement { t_ns: row.t_ns, dt_s, dtheta_rad: w_b * dt_s, dv_mps: f_b * dt_s }
+    ImuIncrement {
+        t_ns: row.t_ns,
+        dt_s,
+        dtheta_rad: w_b * dt_s,
+        dv_mps: f_b * dt_s,
+    }
 }
 
 #[cfg(test)]
@@ -174,7 +201,12 @@ mod tests {
     #[test]
     fn compensation_removes_bias_and_scale_factor_then_rotates() {
         let mount = RigidTransform {
-            rot_s_to_b: *nalgebra::Rotation3::from_euler_angles(0.0, 0.0, std::f64::consts::FRAC_PI_2).matrix(),
+            rot_s_to_b: *nalgebra::Rotation3::from_euler_angles(
+                0.0,
+                0.0,
+                std::f64::consts::FRAC_PI_2,
+            )
+            .matrix(),
             translation_m: Vector3::zeros(),
         };
         let corr = ImuCorrections {
@@ -183,7 +215,12 @@ mod tests {
             gyro_scale_factor: Vector3::new(0.5, 0.0, 0.0),
             accel_scale_factor: Vector3::zeros(),
         };
-        let row = ImuSample { t_ns: 10_000_000, interval_start_ns: 0, w_radps: Vector3::new(1.5e-3 + 1e-3, 0.0, 0.0), f_mps2: Vector3::new(0.0, 2.1, 0.0) };
+        let row = ImuSample {
+            t_ns: 10_000_000,
+            interval_start_ns: 0,
+            w_radps: Vector3::new(1.5e-3 + 1e-3, 0.0, 0.0),
+            f_mps2: Vector3::new(0.0, 2.1, 0.0),
+        };
         let inc = compensate(&row, &RowHistory::default(), &corr, &mount);
         // Sensor x is body y after a 90-degree yaw of the mount; sensor y is body -x.
         assert!((inc.dtheta_rad - Vector3::new(0.0, 1e-3 * 0.01, 0.0)).norm() < 1e-15);
@@ -194,9 +231,22 @@ mod tests {
     fn lever_arm_centripetal_term_is_removed() {
         // Spinning at 1 rad/s about z with the IMU 1 m ahead of the origin: the IMU feels
         // 1 m/s^2 towards the axis (-x), the origin feels nothing.
-        let mount = RigidTransform { rot_s_to_b: nalgebra::Matrix3::identity(), translation_m: Vector3::new(1.0, 0.0, 0.0) };
-        let row = ImuSample { t_ns: 10_000_000, interval_start_ns: 0, w_radps: Vector3::new(0.0, 0.0, 1.0), f_mps2: Vector3::new(-1.0, 0.0, 0.0) };
-        let inc = compensate(&row, &RowHistory::default().push(row), &ImuCorrections::default(), &mount);
+        let mount = RigidTransform {
+            rot_s_to_b: nalgebra::Matrix3::identity(),
+            translation_m: Vector3::new(1.0, 0.0, 0.0),
+        };
+        let row = ImuSample {
+            t_ns: 10_000_000,
+            interval_start_ns: 0,
+            w_radps: Vector3::new(0.0, 0.0, 1.0),
+            f_mps2: Vector3::new(-1.0, 0.0, 0.0),
+        };
+        let inc = compensate(
+            &row,
+            &RowHistory::default().push(row),
+            &ImuCorrections::default(),
+            &mount,
+        );
         assert!(inc.dv_mps.norm() < 1e-15, "{}", inc.dv_mps);
     }
 }

@@ -47,17 +47,29 @@ pub struct ImuIncrement {
 
 /// Advance `state` over the interval of `current`. `previous` is the increment just before it
 /// (None at the start of a run), used by the coning and sculling corrections.
-pub fn propagate(state: &NavState, previous: Option<&ImuIncrement>, current: &ImuIncrement) -> NavState {
+pub fn propagate(
+    state: &NavState,
+    previous: Option<&ImuIncrement>,
+    current: &ImuIncrement,
+) -> NavState {
     let dt = current.dt_s;
     let (dth, dv) = (current.dtheta_rad, current.dv_mps);
     let (coning, sculling) = match previous {
-        Some(p) => (p.dtheta_rad.cross(&dth) / 12.0, (p.dtheta_rad.cross(&dv) + p.dv_mps.cross(&dth)) / 12.0),
+        Some(p) => (
+            p.dtheta_rad.cross(&dth) / 12.0,
+            (p.dtheta_rad.cross(&dv) + p.dv_mps.cross(&dth)) / 12.0,
+        ),
         None => (Vector3::zeros(), Vector3::zeros()),
     };
     let dv_b = dv + 0.5 * dth.cross(&dv) + sculling;
     let dv_n_start = state.q_b_to_n * dv_b;
 
-    let (lat0, lon0, h0, v0) = (state.pos.lat_rad, state.pos.lon_rad, state.pos.h_m, state.v_ned_mps);
+    let (lat0, lon0, h0, v0) = (
+        state.pos.lat_rad,
+        state.pos.lon_rad,
+        state.pos.h_m,
+        state.v_ned_mps,
+    );
     let (mut lat1, mut lon1, mut h1, mut v1) = (lat0, lon0, h0, v0);
     let mut zeta = Vector3::zeros();
     // Pass 1 predicts the end state from start-of-interval rates; pass 2 redoes it with
@@ -78,10 +90,16 @@ pub fn propagate(state: &NavState, previous: Option<&ImuIncrement>, current: &Im
         lat1 = lat0 + v_avg.x / (meridian_radius_m(lat_m) + h_mid) * dt;
         lon1 = lon0 + v_avg.y / ((prime_vertical_radius_m(lat_m) + h_mid) * lat_m.cos()) * dt;
     }
-    let q = UnitQuaternion::from_scaled_axis(-zeta) * state.q_b_to_n * UnitQuaternion::from_scaled_axis(dth + coning);
+    let q = UnitQuaternion::from_scaled_axis(-zeta)
+        * state.q_b_to_n
+        * UnitQuaternion::from_scaled_axis(dth + coning);
     NavState {
         t_ns: current.t_ns,
-        pos: Geodetic { lat_rad: lat1, lon_rad: lon1, h_m: h1 },
+        pos: Geodetic {
+            lat_rad: lat1,
+            lon_rad: lon1,
+            h_m: h1,
+        },
         v_ned_mps: v1,
         q_b_to_n: UnitQuaternion::new_normalize(q.into_inner()),
     }
@@ -100,17 +118,43 @@ pub struct Strapdown {
 
 impl Strapdown {
     /// Start at `initial` with an IMU mounted by `mount` and the given sensor corrections.
-    pub fn new(initial: NavState, mount: vanspr_runlog::RigidTransform, corrections: crate::ImuCorrections) -> Self {
-        Self { state: initial, mount, corrections, history: crate::RowHistory::default(), previous_increment: None }
+    pub fn new(
+        initial: NavState,
+        mount: vanspr_runlog::RigidTransform,
+        corrections: crate::ImuCorrections,
+    ) -> Self {
+        Self {
+            state: initial,
+            mount,
+            corrections,
+            history: crate::RowHistory::default(),
+            previous_increment: None,
+        }
     }
 
     /// Start at `initial` as if the rows of `history` had just been processed, so the coning,
     /// sculling and lever-arm terms of the next row are complete (the filter restarts its
     /// sigma points every step).
-    pub fn resume(initial: NavState, mount: vanspr_runlog::RigidTransform, corrections: crate::ImuCorrections, history: crate::RowHistory) -> Self {
-        let earlier = crate::RowHistory { last: history.before_last, before_last: None };
-        let previous_increment = history.last.map(|row| crate::compensate(&row, &earlier, &corrections, &mount));
-        Self { state: initial, mount, corrections, history, previous_increment }
+    pub fn resume(
+        initial: NavState,
+        mount: vanspr_runlog::RigidTransform,
+        corrections: crate::ImuCorrections,
+        history: crate::RowHistory,
+    ) -> Self {
+        let earlier = crate::RowHistory {
+            last: history.before_last,
+            before_last: None,
+        };
+        let previous_increment = history
+            .last
+            .map(|row| crate::compensate(&row, &earlier, &corrections, &mount));
+        Self {
+            state: initial,
+            mount,
+            corrections,
+            history,
+            previous_increment,
+        }
     }
 
     /// The raw rows the next step will use as history.
@@ -139,7 +183,8 @@ impl Strapdown {
         }
         let pos = self.state.pos;
         let g = vanspr_geodesy::normal_gravity_mps2(pos.lat_rad, pos.h_m);
-        let radius = (meridian_radius_m(pos.lat_rad) * prime_vertical_radius_m(pos.lat_rad)).sqrt() + pos.h_m;
+        let radius = (meridian_radius_m(pos.lat_rad) * prime_vertical_radius_m(pos.lat_rad)).sqrt()
+            + pos.h_m;
         let lever_n = self.state.q_b_to_n * lever_b;
         let diff_n = Vector3::new(-lever_n.x, -lever_n.y, 2.0 * lever_n.z) * (g / radius);
         self.state.q_b_to_n.inverse() * diff_n

@@ -54,12 +54,22 @@ impl Evaluation {
 
     /// The last epoch's error of a state, SI, if it was scored.
     pub fn final_error(&self, state: &str) -> Option<f64> {
-        self.epochs.last()?.errors.iter().find(|(n, _, _)| n == state).map(|(_, e, _)| *e)
+        self.epochs
+            .last()?
+            .errors
+            .iter()
+            .find(|(n, _, _)| n == state)
+            .map(|(_, e, _)| *e)
     }
 
     /// The last epoch's 1-sigma of a state, SI.
     pub fn final_sigma(&self, state: &str) -> Option<f64> {
-        self.epochs.last()?.errors.iter().find(|(n, _, _)| n == state).map(|(_, _, s)| *s)
+        self.epochs
+            .last()?
+            .errors
+            .iter()
+            .find(|(n, _, _)| n == state)
+            .map(|(_, _, s)| *s)
     }
 }
 
@@ -71,12 +81,27 @@ fn invalid(path: &Path, message: String) -> Error {
 fn pose_of(row: &NavRow) -> (Geodetic, Vector3<f64>, UnitQuaternion<f64>) {
     let p = &row.pose;
     let r = p.rpy_deg.map(f64::to_radians);
-    (Geodetic::from_degrees(p.lat_deg, p.lon_deg, p.h_m), p.v_ned_mps, quat_from_rpy(r.x, r.y, r.z))
+    (
+        Geodetic::from_degrees(p.lat_deg, p.lon_deg, p.h_m),
+        p.v_ned_mps,
+        quat_from_rpy(r.x, r.y, r.z),
+    )
 }
 
 /// The true value minus the estimate of one state, SI, where truth has it.
-fn state_error(name: &str, t_ns: i64, truth: &Truth, row: &NavRow, states: &[(String, f64)]) -> Option<f64> {
-    let estimate = |column: &str| states.iter().find(|(c, _)| c.split(' ').next() == Some(column)).map(|(_, v)| *v);
+fn state_error(
+    name: &str,
+    t_ns: i64,
+    truth: &Truth,
+    row: &NavRow,
+    states: &[(String, f64)],
+) -> Option<f64> {
+    let estimate = |column: &str| {
+        states
+            .iter()
+            .find(|(c, _)| c.split(' ').next() == Some(column))
+            .map(|(_, v)| *v)
+    };
     let reference = truth.at(t_ns)?;
     let (pos, vel, q) = pose_of(row);
     let true_pos = Geodetic::from_degrees(reference.lat_deg, reference.lon_deg, reference.h_m);
@@ -92,42 +117,99 @@ fn state_error(name: &str, t_ns: i64, truth: &Truth, row: &NavRow, states: &[(St
     match name {
         n if n.starts_with("p_") => Some(LocalTangentFrame::new(pos).ned_of(&true_pos)[axis(n)?]),
         n if n.starts_with("v_") => Some(reference.v_ned_mps[axis(n)?] - vel[axis(n)?]),
-        n if n.starts_with("att_") => Some((quat_from_rpy(r.x, r.y, r.z) * q.inverse()).scaled_axis()[axis(n)?]),
+        n if n.starts_with("att_") => {
+            Some((quat_from_rpy(r.x, r.y, r.z) * q.inverse()).scaled_axis()[axis(n)?])
+        }
         n if n.starts_with("ba_") => Some(bias?.ba_mps2[axis(n)?] - estimate(n)?),
         n if n.starts_with("bg_") => Some(bias?.bg_radps[axis(n)?] - estimate(n)?),
-        n if n.starts_with("sa_") => Some(calibration?.accel_scale_factor?[axis(n)?] - estimate(n)? * 1e-6),
-        n if n.starts_with("sg_") => Some(calibration?.gyro_scale_factor?[axis(n)?] - estimate(n)? * 1e-6),
+        n if n.starts_with("sa_") => {
+            Some(calibration?.accel_scale_factor?[axis(n)?] - estimate(n)? * 1e-6)
+        }
+        n if n.starts_with("sg_") => {
+            Some(calibration?.gyro_scale_factor?[axis(n)?] - estimate(n)? * 1e-6)
+        }
         "time_offset" => Some(calibration?.timeshift_cam_imu_s? - estimate("time_offset")?),
-        n if n.starts_with("mount_") => Some((calibration?.camera_mount_rotation_deg?[axis(n)?] - estimate(n)?).to_radians()),
+        n if n.starts_with("mount_") => {
+            Some((calibration?.camera_mount_rotation_deg?[axis(n)?] - estimate(n)?).to_radians())
+        }
         _ => None,
     }
 }
 
 /// Score the solution in `solution_dir` against the truth of `log`.
 pub fn evaluate(log: &RunLog, solution_dir: &Path) -> Result<Evaluation, Error> {
-    let truth = log.truth.as_ref().ok_or_else(|| invalid(&log.dir.join("truth"), "the log has no truth to score against".into()))?;
+    let truth = log.truth.as_ref().ok_or_else(|| {
+        invalid(
+            &log.dir.join("truth"),
+            "the log has no truth to score against".into(),
+        )
+    })?;
     let nav = read_nav(&solution_dir.join("nav.csv"))?;
     let states = StatesTable::read(&solution_dir.join("states.csv"))?;
     let covariance = StatesTable::read(&solution_dir.join("covariance.csv"))?;
     let summary_path = solution_dir.join("summary.json");
-    let summary_text = std::fs::read_to_string(&summary_path).map_err(|e| invalid(&summary_path, e.to_string()))?;
-    let summary: serde_json::Value = serde_json::from_str(&summary_text).map_err(|e| invalid(&summary_path, e.to_string()))?;
-    let names: Vec<String> = summary["options"]["states"].as_array().map(|a| a.iter().filter_map(|v| v.as_str().map(String::from)).collect()).unwrap_or_default();
-    let consider: Vec<String> = summary["options"]["consider_states"].as_array().map(|a| a.iter().filter_map(|v| v.as_str().map(String::from)).collect()).unwrap_or_default();
+    let summary_text = std::fs::read_to_string(&summary_path)
+        .map_err(|e| invalid(&summary_path, e.to_string()))?;
+    let summary: serde_json::Value =
+        serde_json::from_str(&summary_text).map_err(|e| invalid(&summary_path, e.to_string()))?;
+    let names: Vec<String> = summary["options"]["states"]
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .filter_map(|v| v.as_str().map(String::from))
+                .collect()
+        })
+        .unwrap_or_default();
+    let consider: Vec<String> = summary["options"]["consider_states"]
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .filter_map(|v| v.as_str().map(String::from))
+                .collect()
+        })
+        .unwrap_or_default();
     let n = names.len();
     if covariance.columns.len() != n * (n + 1) / 2 {
-        return Err(invalid(&solution_dir.join("covariance.csv"), format!("{} columns for {n} states in summary.json", covariance.columns.len())));
+        return Err(invalid(
+            &solution_dir.join("covariance.csv"),
+            format!(
+                "{} columns for {n} states in summary.json",
+                covariance.columns.len()
+            ),
+        ));
     }
-    let last = nav.last().ok_or_else(|| invalid(&solution_dir.join("nav.csv"), "no rows".into()))?;
+    let last = nav
+        .last()
+        .ok_or_else(|| invalid(&solution_dir.join("nav.csv"), "no rows".into()))?;
     let (last_pos, _, _) = pose_of(last);
-    let reference = truth.at(last.pose.t_ns).ok_or_else(|| invalid(&solution_dir.join("nav.csv"), "the last row is outside the truth".into()))?;
-    let endgame_ned_m = LocalTangentFrame::new(Geodetic::from_degrees(reference.lat_deg, reference.lon_deg, reference.h_m)).ned_of(&last_pos);
+    let reference = truth.at(last.pose.t_ns).ok_or_else(|| {
+        invalid(
+            &solution_dir.join("nav.csv"),
+            "the last row is outside the truth".into(),
+        )
+    })?;
+    let endgame_ned_m = LocalTangentFrame::new(Geodetic::from_degrees(
+        reference.lat_deg,
+        reference.lon_deg,
+        reference.h_m,
+    ))
+    .ned_of(&last_pos);
     let first_ns = nav.first().map_or(0, |r| r.pose.t_ns);
 
     let mut epochs = Vec::new();
     for (t_ns, packed) in &covariance.rows {
-        let (Some(row), Some(state_row)) = (nav.iter().find(|r| r.pose.t_ns == *t_ns), states.rows.iter().find(|(t, _)| t == t_ns)) else { continue };
-        let named: Vec<(String, f64)> = states.columns.iter().cloned().zip(state_row.1.iter().copied()).collect();
+        let (Some(row), Some(state_row)) = (
+            nav.iter().find(|r| r.pose.t_ns == *t_ns),
+            states.rows.iter().find(|(t, _)| t == t_ns),
+        ) else {
+            continue;
+        };
+        let named: Vec<(String, f64)> = states
+            .columns
+            .iter()
+            .cloned()
+            .zip(state_row.1.iter().copied())
+            .collect();
         let scored: Vec<(usize, f64)> = names
             .iter()
             .enumerate()
@@ -138,12 +220,27 @@ pub fn evaluate(log: &RunLog, solution_dir: &Path) -> Result<Evaluation, Error> 
             let (a, b) = if i <= j { (i, j) } else { (j, i) };
             packed[a * n - a * (a + 1) / 2 + b]
         });
-        let p = DMatrix::from_fn(scored.len(), scored.len(), |r, c| full[(scored[r].0, scored[c].0)]);
+        let p = DMatrix::from_fn(scored.len(), scored.len(), |r, c| {
+            full[(scored[r].0, scored[c].0)]
+        });
         let e = DVector::from_iterator(scored.len(), scored.iter().map(|(_, e)| *e));
-        let Some(chol) = p.clone().cholesky() else { continue };
+        let Some(chol) = p.clone().cholesky() else {
+            continue;
+        };
         let nees = e.dot(&chol.solve(&e));
-        let errors = scored.iter().map(|(i, err)| (names[*i].clone(), *err, full[(*i, *i)].sqrt())).collect();
-        epochs.push(EpochError { t_s: (*t_ns - first_ns) as f64 * 1e-9, nees, dim: scored.len(), errors });
+        let errors = scored
+            .iter()
+            .map(|(i, err)| (names[*i].clone(), *err, full[(*i, *i)].sqrt()))
+            .collect();
+        epochs.push(EpochError {
+            t_s: (*t_ns - first_ns) as f64 * 1e-9,
+            nees,
+            dim: scored.len(),
+            errors,
+        });
     }
-    Ok(Evaluation { endgame_ned_m, epochs })
+    Ok(Evaluation {
+        endgame_ned_m,
+        epochs,
+    })
 }

@@ -28,8 +28,18 @@ impl StreamSummary {
         let (first_ns, last_ns) = (*stamps.first()?, *stamps.last()?);
         let longest = stamps.windows(2).map(|w| w[1] - w[0]).max().unwrap_or(0);
         let span_s = (last_ns - first_ns) as f64 * 1e-9;
-        let measured_rate_hz = if span_s > 0.0 { (stamps.len() - 1) as f64 / span_s } else { 0.0 };
-        Some(Self { count: stamps.len(), first_ns, last_ns, measured_rate_hz, longest_interval_s: longest as f64 * 1e-9 })
+        let measured_rate_hz = if span_s > 0.0 {
+            (stamps.len() - 1) as f64 / span_s
+        } else {
+            0.0
+        };
+        Some(Self {
+            count: stamps.len(),
+            first_ns,
+            last_ns,
+            measured_rate_hz,
+            longest_interval_s: longest as f64 * 1e-9,
+        })
     }
 
     /// Time from first to last stamp, seconds.
@@ -106,7 +116,10 @@ pub fn report(log: &RunLog) -> LogReport {
             stamps.dedup();
             (obs.len(), stamps.len())
         }),
-        truth: log.truth.as_ref().and_then(|t| StreamSummary::of(t.tspi.iter().map(|s| s.t_ns))),
+        truth: log
+            .truth
+            .as_ref()
+            .and_then(|t| StreamSummary::of(t.tspi.iter().map(|s| s.t_ns))),
         problems: log.problems.iter().map(|p| p.to_string()).collect(),
     }
 }
@@ -118,22 +131,55 @@ fn write_t_bs(f: &mut fmt::Formatter<'_>, t_bs: &[[f64; 4]; 4]) -> fmt::Result {
     }
     for (i, row) in t_bs.iter().enumerate() {
         let label = if i == 0 { "T_BS" } else { "" };
-        writeln!(f, "    {label:<13} [{:>10.6} {:>10.6} {:>10.6} {:>10.4}]", row[0], row[1], row[2], row[3])?;
+        writeln!(
+            f,
+            "    {label:<13} [{:>10.6} {:>10.6} {:>10.6} {:>10.4}]",
+            row[0], row[1], row[2], row[3]
+        )?;
     }
     Ok(())
 }
 
 impl fmt::Display for LogReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        writeln!(f, "run {:?}: {:.3} s from the handoff", self.name, self.duration_s)?;
+        writeln!(
+            f,
+            "run {:?}: {:.3} s from the handoff",
+            self.name, self.duration_s
+        )?;
         let imu = &self.imu;
-        writeln!(f, "  imu0   {} samples over {:.3} s, {:.2} Hz measured ({} Hz nominal)", imu.count, imu.duration_s(), imu.measured_rate_hz, self.imu_rate_hz)?;
-        writeln!(f, "    gaps          {} (longest interval {:.1} ms)", self.imu_gaps, imu.longest_interval_s * 1e3)?;
+        writeln!(
+            f,
+            "  imu0   {} samples over {:.3} s, {:.2} Hz measured ({} Hz nominal)",
+            imu.count,
+            imu.duration_s(),
+            imu.measured_rate_hz,
+            self.imu_rate_hz
+        )?;
+        writeln!(
+            f,
+            "    gaps          {} (longest interval {:.1} ms)",
+            self.imu_gaps,
+            imu.longest_interval_s * 1e3
+        )?;
         write_t_bs(f, &self.imu_t_bs)?;
         match (&self.frames, &self.camera) {
             (Some(frames), Some(cam)) => {
-                writeln!(f, "  cam0   {} frames over {:.3} s, {:.2} Hz measured ({} Hz nominal), {}x{} px", frames.count, frames.duration_s(), frames.measured_rate_hz, cam.rate_hz, cam.resolution[0], cam.resolution[1])?;
-                writeln!(f, "    longest gap   {:.1} ms", frames.longest_interval_s * 1e3)?;
+                writeln!(
+                    f,
+                    "  cam0   {} frames over {:.3} s, {:.2} Hz measured ({} Hz nominal), {}x{} px",
+                    frames.count,
+                    frames.duration_s(),
+                    frames.measured_rate_hz,
+                    cam.rate_hz,
+                    cam.resolution[0],
+                    cam.resolution[1]
+                )?;
+                writeln!(
+                    f,
+                    "    longest gap   {:.1} ms",
+                    frames.longest_interval_s * 1e3
+                )?;
                 match cam.timeshift_cam_imu_s {
                     Some(t) => writeln!(f, "    timeshift     {t} s (prior)")?,
                     None => writeln!(f, "    timeshift     none given (0, estimated)")?,
@@ -144,10 +190,18 @@ impl fmt::Display for LogReport {
             _ => writeln!(f, "  cam0   none")?,
         }
         if let Some((observations, frames)) = self.landmarks {
-            writeln!(f, "  landmarks  {observations} observations in {frames} frames")?;
+            writeln!(
+                f,
+                "  landmarks  {observations} observations in {frames} frames"
+            )?;
         }
         match &self.truth {
-            Some(t) => writeln!(f, "  truth  {} samples over {:.3} s", t.count, t.duration_s())?,
+            Some(t) => writeln!(
+                f,
+                "  truth  {} samples over {:.3} s",
+                t.count,
+                t.duration_s()
+            )?,
             None => writeln!(f, "  truth  none")?,
         }
         if self.problems.is_empty() {

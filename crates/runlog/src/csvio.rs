@@ -29,7 +29,11 @@ impl Row<'_> {
     /// An integer timestamp in nanoseconds.
     pub fn ns(&self, i: usize) -> Result<i64, Error> {
         self.field(i).parse::<i64>().map_err(|_| {
-            let msg = format!("field `{}`: cannot read {:?} as integer nanoseconds", self.column_name(i), self.field(i));
+            let msg = format!(
+                "field `{}`: cannot read {:?} as integer nanoseconds",
+                self.column_name(i),
+                self.field(i)
+            );
             self.error(ErrorKind::Parse, msg)
         })
     }
@@ -37,11 +41,19 @@ impl Row<'_> {
     /// A finite float.
     pub fn f64(&self, i: usize) -> Result<f64, Error> {
         let value = self.field(i).parse::<f64>().map_err(|_| {
-            let msg = format!("field `{}`: cannot read {:?} as a number", self.column_name(i), self.field(i));
+            let msg = format!(
+                "field `{}`: cannot read {:?} as a number",
+                self.column_name(i),
+                self.field(i)
+            );
             self.error(ErrorKind::Parse, msg)
         })?;
         if !value.is_finite() {
-            let msg = format!("field `{}` is {}; a finite value is required", self.column_name(i), self.field(i));
+            let msg = format!(
+                "field `{}` is {}; a finite value is required",
+                self.column_name(i),
+                self.field(i)
+            );
             return Err(self.error(ErrorKind::NotFinite, msg));
         }
         Ok(value)
@@ -49,7 +61,11 @@ impl Row<'_> {
 
     /// Three consecutive finite floats starting at column `i`.
     pub fn vec3(&self, i: usize) -> Result<nalgebra::Vector3<f64>, Error> {
-        Ok(nalgebra::Vector3::new(self.f64(i)?, self.f64(i + 1)?, self.f64(i + 2)?))
+        Ok(nalgebra::Vector3::new(
+            self.f64(i)?,
+            self.f64(i + 1)?,
+            self.f64(i + 2)?,
+        ))
     }
 
     /// A non-empty text field.
@@ -79,11 +95,22 @@ pub(crate) fn read_rows(
     let mut records = reader.records();
     let header = match records.next() {
         Some(record) => record.map_err(|e| csv_error(path, e))?,
-        None => return Err(Error::new(ErrorKind::Header, path, Some(1), format!("file is empty; expected the header `{}`", columns.join(",")))),
+        None => {
+            return Err(Error::new(
+                ErrorKind::Header,
+                path,
+                Some(1),
+                format!("file is empty; expected the header `{}`", columns.join(",")),
+            ))
+        }
     };
     if header.iter().ne(columns.iter().copied()) {
         let got: Vec<&str> = header.iter().collect();
-        let msg = format!("wrong header: expected `{}`, got `{}`", columns.join(","), got.join(","));
+        let msg = format!(
+            "wrong header: expected `{}`, got `{}`",
+            columns.join(","),
+            got.join(",")
+        );
         return Err(Error::new(ErrorKind::Header, path, Some(1), msg));
     }
     for record in records {
@@ -96,7 +123,12 @@ pub(crate) fn read_rows(
             let msg = format!("expected {} fields, got {}", columns.len(), record.len());
             return Err(Error::new(ErrorKind::Parse, path, Some(line), msg));
         }
-        on_row(Row { path, line, columns, record })?;
+        on_row(Row {
+            path,
+            line,
+            columns,
+            record,
+        })?;
     }
     Ok(())
 }
@@ -112,7 +144,11 @@ pub(crate) fn f(value: f64) -> String {
 }
 
 /// Write a CSV file (header plus rows) atomically.
-pub(crate) fn write_csv(path: &Path, columns: &[&str], rows: impl Iterator<Item = String>) -> Result<(), Error> {
+pub(crate) fn write_csv(
+    path: &Path,
+    columns: &[&str],
+    rows: impl Iterator<Item = String>,
+) -> Result<(), Error> {
     let mut text = columns.join(",");
     text.push('\n');
     for row in rows {

@@ -35,12 +35,26 @@ pub enum ErrorKind {
 }
 
 impl Error {
-    pub(crate) fn new(kind: ErrorKind, path: &Path, line: Option<u64>, message: impl Into<String>) -> Self {
-        Self { kind, path: path.to_path_buf(), line, message: message.into() }
+    pub(crate) fn new(
+        kind: ErrorKind,
+        path: &Path,
+        line: Option<u64>,
+        message: impl Into<String>,
+    ) -> Self {
+        Self {
+            kind,
+            path: path.to_path_buf(),
+            line,
+            message: message.into(),
+        }
     }
 
     pub(crate) fn io(path: &Path, err: std::io::Error) -> Self {
-        let kind = if err.kind() == std::io::ErrorKind::NotFound { ErrorKind::MissingFile } else { ErrorKind::Io };
+        let kind = if err.kind() == std::io::ErrorKind::NotFound {
+            ErrorKind::MissingFile
+        } else {
+            ErrorKind::Io
+        };
         let message = match kind {
             ErrorKind::MissingFile => "file not found".to_string(),
             _ => err.to_string(),

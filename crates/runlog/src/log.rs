@@ -21,11 +21,19 @@ pub struct Problem {
 
 impl Problem {
     pub(crate) fn at(path: &Path, line: u64, message: impl Into<String>) -> Self {
-        Self { path: path.to_path_buf(), line: Some(line), message: message.into() }
+        Self {
+            path: path.to_path_buf(),
+            line: Some(line),
+            message: message.into(),
+        }
     }
 
     pub(crate) fn file(path: &Path, message: impl Into<String>) -> Self {
-        Self { path: path.to_path_buf(), line: None, message: message.into() }
+        Self {
+            path: path.to_path_buf(),
+            line: None,
+            message: message.into(),
+        }
     }
 }
 
@@ -60,15 +68,32 @@ impl RunLog {
     /// `truth/` are optional, but a `cam0/data.csv` needs its `cam0/sensor.yaml`.
     pub fn read(dir: &Path) -> Result<Self, Error> {
         if !dir.is_dir() {
-            return Err(Error::new(ErrorKind::MissingFile, dir, None, "run-log folder not found"));
+            return Err(Error::new(
+                ErrorKind::MissingFile,
+                dir,
+                None,
+                "run-log folder not found",
+            ));
         }
         let mut problems = Vec::new();
         let run = RunToml::read(&dir.join("run.toml"))?;
         let imu_sensor = ImuSensor::read(&dir.join("imu0/sensor.yaml"))?;
-        let imu = streams::read_imu(&dir.join("imu0/data.csv"), imu_sensor, run.init.timestamp_ns, &mut problems)?;
+        let imu = streams::read_imu(
+            &dir.join("imu0/data.csv"),
+            imu_sensor,
+            run.init.timestamp_ns,
+            &mut problems,
+        )?;
         let camera = read_camera(dir, &mut problems)?;
         let truth = read_truth(dir)?;
-        Ok(Self { dir: dir.to_path_buf(), run, imu, camera, truth, problems })
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            run,
+            imu,
+            camera,
+            truth,
+            problems,
+        })
     }
 
     /// Write this log's files into `dir` (frames' image files are the writer's business).
@@ -79,7 +104,8 @@ impl RunLog {
         if let Some(camera) = &self.camera {
             camera.sensor.write(&dir.join("cam0/sensor.yaml"))?;
             streams::write_frames(&dir.join("cam0/data.csv"), &camera.frames)?;
-            std::fs::create_dir_all(dir.join("cam0/data")).map_err(|e| Error::io(&dir.join("cam0/data"), e))?;
+            std::fs::create_dir_all(dir.join("cam0/data"))
+                .map_err(|e| Error::io(&dir.join("cam0/data"), e))?;
             if let Some(landmarks) = &camera.landmarks {
                 streams::write_landmarks(&dir.join("cam0/landmarks.csv"), landmarks)?;
             }
@@ -94,7 +120,8 @@ impl RunLog {
             }
             if let Some(calibration) = &truth.calibration {
                 let path = dir.join("truth/calibration.toml");
-                let text = toml::to_string(calibration).map_err(|e| Error::new(ErrorKind::Invalid, &path, None, e.to_string()))?;
+                let text = toml::to_string(calibration)
+                    .map_err(|e| Error::new(ErrorKind::Invalid, &path, None, e.to_string()))?;
                 crate::write_atomically(&path, text.as_bytes())?;
             }
         }
@@ -102,18 +129,34 @@ impl RunLog {
     }
 }
 
-fn read_camera(dir: &Path, problems: &mut Vec<crate::log::Problem>) -> Result<Option<CameraStream>, Error> {
+fn read_camera(
+    dir: &Path,
+    problems: &mut Vec<crate::log::Problem>,
+) -> Result<Option<CameraStream>, Error> {
     let index = dir.join("cam0/data.csv");
     if !index.exists() {
         return Ok(None);
     }
     let sensor = CameraSensor::read(&dir.join("cam0/sensor.yaml"))?;
     let landmarks_path = dir.join("cam0/landmarks.csv");
-    let landmarks = if landmarks_path.exists() { Some(streams::read_landmarks(&landmarks_path)?) } else { None };
+    let landmarks = if landmarks_path.exists() {
+        Some(streams::read_landmarks(&landmarks_path)?)
+    } else {
+        None
+    };
     let frames = streams::read_frames(&index, landmarks.is_some(), problems)?;
     let accuracy_path = dir.join("cam0/landmarks.yaml");
-    let landmark_accuracy = if accuracy_path.exists() { Some(crate::LandmarkAccuracy::read(&accuracy_path)?) } else { None };
-    Ok(Some(CameraStream { sensor, frames, landmarks, landmark_accuracy }))
+    let landmark_accuracy = if accuracy_path.exists() {
+        Some(crate::LandmarkAccuracy::read(&accuracy_path)?)
+    } else {
+        None
+    };
+    Ok(Some(CameraStream {
+        sensor,
+        frames,
+        landmarks,
+        landmark_accuracy,
+    }))
 }
 
 fn read_truth(dir: &Path) -> Result<Option<Truth>, Error> {
@@ -122,13 +165,29 @@ fn read_truth(dir: &Path) -> Result<Option<Truth>, Error> {
         return Ok(None);
     }
     let errors = dir.join("truth/imu_errors.csv");
-    let imu_errors = if errors.exists() { Some(streams::read_imu_errors(&errors)?) } else { None };
-    let calibration_path = dir.join("truth/calibration.toml");
-    let calibration = if calibration_path.exists() {
-        let text = std::fs::read_to_string(&calibration_path).map_err(|e| Error::io(&calibration_path, e))?;
-        Some(toml::from_str(&text).map_err(|e: toml::de::Error| Error::new(ErrorKind::Parse, &calibration_path, None, e.message().to_string()))?)
+    let imu_errors = if errors.exists() {
+        Some(streams::read_imu_errors(&errors)?)
     } else {
         None
     };
-    Ok(Some(Truth { tspi: streams::read_tspi(&tspi)?, imu_errors, calibration }))
+    let calibration_path = dir.join("truth/calibration.toml");
+    let calibration = if calibration_path.exists() {
+        let text = std::fs::read_to_string(&calibration_path)
+            .map_err(|e| Error::io(&calibration_path, e))?;
+        Some(toml::from_str(&text).map_err(|e: toml::de::Error| {
+            Error::new(
+                ErrorKind::Parse,
+                &calibration_path,
+                None,
+                e.message().to_string(),
+            )
+        })?)
+    } else {
+        None
+    };
+    Ok(Some(Truth {
+        tspi: streams::read_tspi(&tspi)?,
+        imu_errors,
+        calibration,
+    }))
 }

@@ -66,7 +66,9 @@ impl RunToml {
     pub fn read(path: &Path) -> Result<Self, Error> {
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
         let run: RunToml = toml::from_str(&text).map_err(|e| {
-            let line = e.span().map(|s| text[..s.start].matches('\n').count() as u64 + 1);
+            let line = e
+                .span()
+                .map(|s| text[..s.start].matches('\n').count() as u64 + 1);
             Error::new(ErrorKind::Parse, path, line, e.message().to_string())
         })?;
         run.validate(path)?;
@@ -75,14 +77,18 @@ impl RunToml {
 
     /// Write `run.toml` atomically.
     pub fn write(&self, path: &Path) -> Result<(), Error> {
-        let text = toml::to_string(self).map_err(|e| Error::new(ErrorKind::Invalid, path, None, e.to_string()))?;
+        let text = toml::to_string(self)
+            .map_err(|e| Error::new(ErrorKind::Invalid, path, None, e.to_string()))?;
         crate::write_atomically(path, text.as_bytes())
     }
 
     fn validate(&self, path: &Path) -> Result<(), Error> {
         let invalid = |msg: String| Err(Error::new(ErrorKind::Invalid, path, None, msg));
         if self.format != RUN_FORMAT {
-            let msg = format!("format is {:?}; this vanspr reads {RUN_FORMAT:?}", self.format);
+            let msg = format!(
+                "format is {:?}; this vanspr reads {RUN_FORMAT:?}",
+                self.format
+            );
             return Err(Error::new(ErrorKind::Version, path, None, msg));
         }
         let init = &self.init;
@@ -95,7 +101,10 @@ impl RunToml {
             return invalid("[init] holds a NaN or infinite value".into());
         }
         if init.lat_deg.abs() > 90.0 || init.lon_deg.abs() > 180.0 {
-            return invalid(format!("[init] lat_deg {} / lon_deg {} out of range", init.lat_deg, init.lon_deg));
+            return invalid(format!(
+                "[init] lat_deg {} / lon_deg {} out of range",
+                init.lat_deg, init.lon_deg
+            ));
         }
         for (name, sigmas) in [
             ("sigma_pos_ned_m", init.sigma_pos_ned_m),
@@ -103,7 +112,9 @@ impl RunToml {
             ("sigma_rpy_deg", init.sigma_rpy_deg),
         ] {
             if !sigmas.iter().all(|s| s.is_finite() && *s > 0.0) {
-                return invalid(format!("[init] {name} must be positive and finite, got {sigmas:?}"));
+                return invalid(format!(
+                    "[init] {name} must be positive and finite, got {sigmas:?}"
+                ));
             }
         }
         Ok(())

@@ -22,7 +22,10 @@ pub struct RigidTransform {
 impl RigidTransform {
     /// The identity mounting.
     pub fn identity() -> Self {
-        Self { rot_s_to_b: Matrix3::identity(), translation_m: Vector3::zeros() }
+        Self {
+            rot_s_to_b: Matrix3::identity(),
+            translation_m: Vector3::zeros(),
+        }
     }
 
     /// Validate a 4x4 homogeneous matrix as a rigid transform: orthonormal rotation with
@@ -31,7 +34,8 @@ impl RigidTransform {
         if m.iter().any(|v| !v.is_finite()) {
             return Err("T_BS holds a NaN or infinite value".into());
         }
-        let last_row_ok = (m[(3, 0)].abs() + m[(3, 1)].abs() + m[(3, 2)].abs() + (m[(3, 3)] - 1.0).abs()) < 1e-9;
+        let last_row_ok =
+            (m[(3, 0)].abs() + m[(3, 1)].abs() + m[(3, 2)].abs() + (m[(3, 3)] - 1.0).abs()) < 1e-9;
         if !last_row_ok {
             return Err("T_BS's last row must be 0 0 0 1".into());
         }
@@ -43,14 +47,18 @@ impl RigidTransform {
                 rot.determinant()
             ));
         }
-        Ok(Self { rot_s_to_b: rot, translation_m: m.fixed_view::<3, 1>(0, 3).into_owned() })
+        Ok(Self {
+            rot_s_to_b: rot,
+            translation_m: m.fixed_view::<3, 1>(0, 3).into_owned(),
+        })
     }
 
     /// The 4x4 homogeneous matrix.
     pub fn to_matrix(&self) -> Matrix4<f64> {
         let mut m = Matrix4::identity();
         m.fixed_view_mut::<3, 3>(0, 0).copy_from(&self.rot_s_to_b);
-        m.fixed_view_mut::<3, 1>(0, 3).copy_from(&self.translation_m);
+        m.fixed_view_mut::<3, 1>(0, 3)
+            .copy_from(&self.translation_m);
         m
     }
 
@@ -62,9 +70,17 @@ impl RigidTransform {
     fn to_yaml(self) -> String {
         let m = self.to_matrix();
         let rows: Vec<String> = (0..4)
-            .map(|r| (0..4).map(|c| crate::csvio::f(m[(r, c)])).collect::<Vec<_>>().join(", "))
+            .map(|r| {
+                (0..4)
+                    .map(|c| crate::csvio::f(m[(r, c)]))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            })
             .collect();
-        format!("T_BS:\n  cols: 4\n  rows: 4\n  data: [{}]\n", rows.join(",\n         "))
+        format!(
+            "T_BS:\n  cols: 4\n  rows: 4\n  data: [{}]\n",
+            rows.join(",\n         ")
+        )
     }
 }
 
@@ -72,18 +88,31 @@ impl RigidTransform {
 #[derive(Deserialize)]
 #[serde(untagged)]
 enum RawTransform {
-    Euroc { cols: usize, rows: usize, data: Vec<f64> },
+    Euroc {
+        cols: usize,
+        rows: usize,
+        data: Vec<f64>,
+    },
     Rows(Vec<Vec<f64>>),
 }
 
 impl RawTransform {
     fn into_transform(self) -> Result<RigidTransform, String> {
         let data: Vec<f64> = match self {
-            RawTransform::Euroc { cols: 4, rows: 4, data } if data.len() == 16 => data,
+            RawTransform::Euroc {
+                cols: 4,
+                rows: 4,
+                data,
+            } if data.len() == 16 => data,
             RawTransform::Euroc { cols, rows, data } => {
-                return Err(format!("T_BS must be 4x4 with 16 values, got {rows}x{cols} with {}", data.len()))
+                return Err(format!(
+                    "T_BS must be 4x4 with 16 values, got {rows}x{cols} with {}",
+                    data.len()
+                ))
             }
-            RawTransform::Rows(rows) if rows.len() == 4 && rows.iter().all(|r| r.len() == 4) => rows.concat(),
+            RawTransform::Rows(rows) if rows.len() == 4 && rows.iter().all(|r| r.len() == 4) => {
+                rows.concat()
+            }
             RawTransform::Rows(_) => return Err("T_BS must be a list of 4 rows of 4 values".into()),
         };
         RigidTransform::from_matrix(&Matrix4::from_row_slice(&data))
@@ -146,7 +175,10 @@ impl ImuSensor {
         let raw: RawImu = read_yaml(path)?;
         let invalid = |msg: String| Error::new(ErrorKind::Invalid, path, None, msg);
         if raw.sensor_type != "imu" {
-            return Err(invalid(format!("sensor_type is {:?}, expected \"imu\"", raw.sensor_type)));
+            return Err(invalid(format!(
+                "sensor_type is {:?}, expected \"imu\"",
+                raw.sensor_type
+            )));
         }
         let t_bs = raw.t_bs.into_transform().map_err(invalid)?;
         let sensor = ImuSensor {
@@ -167,22 +199,36 @@ impl ImuSensor {
             ("rate_hz", sensor.rate_hz),
             ("gyroscope_noise_density", sensor.gyroscope_noise_density),
             ("gyroscope_random_walk", sensor.gyroscope_random_walk),
-            ("accelerometer_noise_density", sensor.accelerometer_noise_density),
-            ("accelerometer_random_walk", sensor.accelerometer_random_walk),
+            (
+                "accelerometer_noise_density",
+                sensor.accelerometer_noise_density,
+            ),
+            (
+                "accelerometer_random_walk",
+                sensor.accelerometer_random_walk,
+            ),
         ];
         let optional = [
             ("gyroscope_bias_sigma", sensor.gyroscope_bias_sigma),
             ("gyroscope_bias_tau", sensor.gyroscope_bias_tau),
             ("accelerometer_bias_sigma", sensor.accelerometer_bias_sigma),
             ("accelerometer_bias_tau", sensor.accelerometer_bias_tau),
-            ("gyroscope_scale_factor_ppm", sensor.gyroscope_scale_factor_ppm),
-            ("accelerometer_scale_factor_ppm", sensor.accelerometer_scale_factor_ppm),
+            (
+                "gyroscope_scale_factor_ppm",
+                sensor.gyroscope_scale_factor_ppm,
+            ),
+            (
+                "accelerometer_scale_factor_ppm",
+                sensor.accelerometer_scale_factor_ppm,
+            ),
         ];
         let values = required.iter().map(|(n, v)| (*n, Some(*v))).chain(optional);
         for (name, value) in values {
             if let Some(v) = value {
                 if !v.is_finite() || v < 0.0 {
-                    return Err(invalid(format!("{name} must be finite and non-negative, got {v}")));
+                    return Err(invalid(format!(
+                        "{name} must be finite and non-negative, got {v}"
+                    )));
                 }
             }
         }
@@ -195,18 +241,37 @@ impl ImuSensor {
     /// Write the sensor file atomically in EuRoC layout.
     pub fn write(&self, path: &Path) -> Result<(), Error> {
         use crate::csvio::f;
-        let mut text = format!("sensor_type: imu\nrate_hz: {}\n{}", f(self.rate_hz), self.t_bs.to_yaml());
+        let mut text = format!(
+            "sensor_type: imu\nrate_hz: {}\n{}",
+            f(self.rate_hz),
+            self.t_bs.to_yaml()
+        );
         let fields = [
-            ("gyroscope_noise_density", Some(self.gyroscope_noise_density)),
+            (
+                "gyroscope_noise_density",
+                Some(self.gyroscope_noise_density),
+            ),
             ("gyroscope_random_walk", Some(self.gyroscope_random_walk)),
-            ("accelerometer_noise_density", Some(self.accelerometer_noise_density)),
-            ("accelerometer_random_walk", Some(self.accelerometer_random_walk)),
+            (
+                "accelerometer_noise_density",
+                Some(self.accelerometer_noise_density),
+            ),
+            (
+                "accelerometer_random_walk",
+                Some(self.accelerometer_random_walk),
+            ),
             ("gyroscope_bias_sigma", self.gyroscope_bias_sigma),
             ("gyroscope_bias_tau", self.gyroscope_bias_tau),
             ("accelerometer_bias_sigma", self.accelerometer_bias_sigma),
             ("accelerometer_bias_tau", self.accelerometer_bias_tau),
-            ("gyroscope_scale_factor_ppm", self.gyroscope_scale_factor_ppm),
-            ("accelerometer_scale_factor_ppm", self.accelerometer_scale_factor_ppm),
+            (
+                "gyroscope_scale_factor_ppm",
+                self.gyroscope_scale_factor_ppm,
+            ),
+            (
+                "accelerometer_scale_factor_ppm",
+                self.accelerometer_scale_factor_ppm,
+            ),
         ];
         for (name, value) in fields {
             if let Some(v) = value {
@@ -262,7 +327,10 @@ impl CameraSensor {
         let raw: RawCamera = read_yaml(path)?;
         let invalid = |msg: String| Error::new(ErrorKind::Invalid, path, None, msg);
         if raw.sensor_type != "camera" {
-            return Err(invalid(format!("sensor_type is {:?}, expected \"camera\"", raw.sensor_type)));
+            return Err(invalid(format!(
+                "sensor_type is {:?}, expected \"camera\"",
+                raw.sensor_type
+            )));
         }
         if raw.camera_model != "pinhole" || raw.distortion_model != "radtan" {
             return Err(invalid(format!(
@@ -277,9 +345,20 @@ impl CameraSensor {
             )));
         }
         let [fu, fv, _, _] = raw.intrinsics;
-        let all_finite = raw.intrinsics.iter().chain(&raw.distortion_coefficients).all(|v| v.is_finite());
-        if !all_finite || fu <= 0.0 || fv <= 0.0 || raw.resolution.contains(&0) || raw.rate_hz <= 0.0 {
-            return Err(invalid("intrinsics, resolution and rate_hz must be finite and positive".into()));
+        let all_finite = raw
+            .intrinsics
+            .iter()
+            .chain(&raw.distortion_coefficients)
+            .all(|v| v.is_finite());
+        if !all_finite
+            || fu <= 0.0
+            || fv <= 0.0
+            || raw.resolution.contains(&0)
+            || raw.rate_hz <= 0.0
+        {
+            return Err(invalid(
+                "intrinsics, resolution and rate_hz must be finite and positive".into(),
+            ));
         }
         Ok(CameraSensor {
             rate_hz: raw.rate_hz,
@@ -289,7 +368,11 @@ impl CameraSensor {
             t_bs: raw.t_bs.into_transform().map_err(invalid)?,
             timeshift_cam_imu_s: raw.timeshift_cam_imu.filter(|t| t.is_finite()),
             timestamp_jitter_s: match raw.timestamp_jitter_s {
-                Some(j) if !(j.is_finite() && j >= 0.0) => return Err(invalid(format!("timestamp_jitter_s must be finite and non-negative, got {j}"))),
+                Some(j) if !(j.is_finite() && j >= 0.0) => {
+                    return Err(invalid(format!(
+                        "timestamp_jitter_s must be finite and non-negative, got {j}"
+                    )))
+                }
                 j => j,
             },
         })
@@ -344,7 +427,13 @@ impl Default for LandmarkAccuracy {
     /// Used when a log has no `landmarks.yaml`: a 1 px front end on a map of about 1:10,000
     /// accuracy (2 m shift, 3 m vertical bias over 500 m, 0.5 m per point).
     fn default() -> Self {
-        Self { pixel_sigma_px: 1.0, horizontal_shift_sigma_m: 2.0, vertical_bias_sigma_m: 3.0, vertical_bias_correlation_m: 500.0, point_sigma_m: 0.5 }
+        Self {
+            pixel_sigma_px: 1.0,
+            horizontal_shift_sigma_m: 2.0,
+            vertical_bias_sigma_m: 3.0,
+            vertical_bias_correlation_m: 500.0,
+            point_sigma_m: 0.5,
+        }
     }
 }
 
@@ -352,16 +441,28 @@ impl LandmarkAccuracy {
     /// Read and validate `landmarks.yaml`.
     pub fn read(path: &Path) -> Result<Self, Error> {
         let acc: LandmarkAccuracy = read_yaml(path)?;
-        let values = [acc.pixel_sigma_px, acc.horizontal_shift_sigma_m, acc.vertical_bias_sigma_m, acc.vertical_bias_correlation_m, acc.point_sigma_m];
+        let values = [
+            acc.pixel_sigma_px,
+            acc.horizontal_shift_sigma_m,
+            acc.vertical_bias_sigma_m,
+            acc.vertical_bias_correlation_m,
+            acc.point_sigma_m,
+        ];
         if !values.iter().all(|v| v.is_finite() && *v >= 0.0) || acc.pixel_sigma_px <= 0.0 {
-            return Err(Error::new(ErrorKind::Invalid, path, None, "every accuracy must be finite and non-negative, and pixel_sigma_px positive"));
+            return Err(Error::new(
+                ErrorKind::Invalid,
+                path,
+                None,
+                "every accuracy must be finite and non-negative, and pixel_sigma_px positive",
+            ));
         }
         Ok(acc)
     }
 
     /// Write `landmarks.yaml` atomically.
     pub fn write(&self, path: &Path) -> Result<(), Error> {
-        let text = serde_yaml::to_string(self).map_err(|e| Error::new(ErrorKind::Invalid, path, None, e.to_string()))?;
+        let text = serde_yaml::to_string(self)
+            .map_err(|e| Error::new(ErrorKind::Invalid, path, None, e.to_string()))?;
         crate::write_atomically(path, text.as_bytes())
     }
 }
@@ -388,12 +489,16 @@ mod tests {
     fn rigid_transform_rejects_scaled_or_reflected_rotations() {
         let mut m = Matrix4::identity();
         m[(0, 0)] = 1.01;
-        assert!(RigidTransform::from_matrix(&m).expect_err("should be rejected").contains("proper rotation"));
+        assert!(RigidTransform::from_matrix(&m)
+            .expect_err("should be rejected")
+            .contains("proper rotation"));
         let mut m = Matrix4::identity();
         m[(2, 2)] = -1.0;
         assert!(RigidTransform::from_matrix(&m).is_err());
         let mut m = Matrix4::identity();
         m[(3, 0)] = 0.5;
-        assert!(RigidTransform::from_matrix(&m).expect_err("should be rejected").contains("last row"));
+        assert!(RigidTransform::from_matrix(&m)
+            .expect_err("should be rejected")
+            .contains("last row"));
     }
 }

@@ -21,14 +21,25 @@ pub struct NavRow {
 }
 
 fn nav_columns() -> Vec<&'static str> {
-    TSPI_COLUMNS.iter().chain(&NAV_SIGMA_COLUMNS).copied().collect()
+    TSPI_COLUMNS
+        .iter()
+        .chain(&NAV_SIGMA_COLUMNS)
+        .copied()
+        .collect()
 }
 
 /// Write `nav.csv`.
 pub fn write_nav(path: &Path, rows: &[NavRow]) -> Result<(), Error> {
     let lines = rows.iter().map(|r| {
         let s = r.sigma_ned_m;
-        format!("{},{},{},{},{}", r.pose.t_ns, tspi_fields(&r.pose), f(s.x), f(s.y), f(s.z))
+        format!(
+            "{},{},{},{},{}",
+            r.pose.t_ns,
+            tspi_fields(&r.pose),
+            f(s.x),
+            f(s.y),
+            f(s.z)
+        )
     });
     write_csv(path, &nav_columns(), lines)
 }
@@ -45,7 +56,10 @@ pub fn read_nav(path: &Path) -> Result<Vec<NavRow>, Error> {
             v_ned_mps: row.vec3(4)?,
             rpy_deg: row.vec3(7)?,
         };
-        rows.push(NavRow { pose, sigma_ned_m: row.vec3(10)? });
+        rows.push(NavRow {
+            pose,
+            sigma_ned_m: row.vec3(10)?,
+        });
         Ok(())
     })?;
     Ok(rows)
@@ -64,13 +78,26 @@ pub struct StatesTable {
 impl StatesTable {
     /// Write the table, checking that every row has one value per column.
     pub fn write(&self, path: &Path) -> Result<(), Error> {
-        if let Some((t, bad)) = self.rows.iter().find(|(_, v)| v.len() != self.columns.len()) {
-            let msg = format!("row at {t} ns has {} values for {} columns", bad.len(), self.columns.len());
+        if let Some((t, bad)) = self
+            .rows
+            .iter()
+            .find(|(_, v)| v.len() != self.columns.len())
+        {
+            let msg = format!(
+                "row at {t} ns has {} values for {} columns",
+                bad.len(),
+                self.columns.len()
+            );
             return Err(Error::new(ErrorKind::Invalid, path, None, msg));
         }
-        let columns: Vec<&str> = std::iter::once("#timestamp [ns]").chain(self.columns.iter().map(String::as_str)).collect();
+        let columns: Vec<&str> = std::iter::once("#timestamp [ns]")
+            .chain(self.columns.iter().map(String::as_str))
+            .collect();
         let lines = self.rows.iter().map(|(t, values)| {
-            std::iter::once(t.to_string()).chain(values.iter().map(|v| f(*v))).collect::<Vec<_>>().join(",")
+            std::iter::once(t.to_string())
+                .chain(values.iter().map(|v| f(*v)))
+                .collect::<Vec<_>>()
+                .join(",")
         });
         write_csv(path, &columns, lines)
     }
@@ -84,11 +111,21 @@ impl StatesTable {
         let header = text.lines().next().unwrap_or_default();
         let names: Vec<&str> = header.split(',').map(str::trim).collect();
         if names.first() != Some(&"#timestamp [ns]") {
-            return Err(Error::new(ErrorKind::Header, path, Some(1), format!("the first column must be `#timestamp [ns]`, got `{header}`")));
+            return Err(Error::new(
+                ErrorKind::Header,
+                path,
+                Some(1),
+                format!("the first column must be `#timestamp [ns]`, got `{header}`"),
+            ));
         }
-        let mut table = StatesTable { columns: names[1..].iter().map(|s| s.to_string()).collect(), rows: vec![] };
+        let mut table = StatesTable {
+            columns: names[1..].iter().map(|s| s.to_string()).collect(),
+            rows: vec![],
+        };
         read_rows(path, &names, |row| {
-            let values = (1..names.len()).map(|i| row.f64(i)).collect::<Result<Vec<f64>, Error>>()?;
+            let values = (1..names.len())
+                .map(|i| row.f64(i))
+                .collect::<Result<Vec<f64>, Error>>()?;
             table.rows.push((row.ns(0)?, values));
             Ok(())
         })?;
@@ -98,7 +135,8 @@ impl StatesTable {
 
 /// Write `summary.json` (pretty-printed, keys in the order given).
 pub fn write_summary(path: &Path, summary: &serde_json::Value) -> Result<(), Error> {
-    let mut text = serde_json::to_string_pretty(summary).map_err(|e| Error::new(ErrorKind::Invalid, path, None, e.to_string()))?;
+    let mut text = serde_json::to_string_pretty(summary)
+        .map_err(|e| Error::new(ErrorKind::Invalid, path, None, e.to_string()))?;
     text.push('\n');
     crate::write_atomically(path, text.as_bytes())
 }
@@ -117,11 +155,18 @@ pub struct TumPose {
 
 /// Write `trajectory.tum`: `timestamp tx ty tz qx qy qz qw`, seconds and metres, space-separated.
 pub fn write_tum(path: &Path, poses: &[TumPose]) -> Result<(), Error> {
-    let mut text = String::from("# timestamp tx ty tz qx qy qz qw (local ENU at the start; body to ENU)\n");
+    let mut text =
+        String::from("# timestamp tx ty tz qx qy qz qw (local ENU at the start; body to ENU)\n");
     for p in poses {
         let q = p.q_b_to_enu.as_ref().coords;
-        let secs = format!("{}.{:09}", p.t_ns.div_euclid(1_000_000_000), p.t_ns.rem_euclid(1_000_000_000));
-        let fields = [p.p_enu_m.x, p.p_enu_m.y, p.p_enu_m.z, q.x, q.y, q.z, q.w].map(f).join(" ");
+        let secs = format!(
+            "{}.{:09}",
+            p.t_ns.div_euclid(1_000_000_000),
+            p.t_ns.rem_euclid(1_000_000_000)
+        );
+        let fields = [p.p_enu_m.x, p.p_enu_m.y, p.p_enu_m.z, q.x, q.y, q.z, q.w]
+            .map(f)
+            .join(" ");
         text.push_str(&format!("{secs} {fields}\n"));
     }
     crate::write_atomically(path, text.as_bytes())
@@ -155,7 +200,17 @@ pub struct UpdateRow {
 }
 
 const UPDATE_COLUMNS: [&str; 11] = [
-    "#timestamp [ns]", "mode", "matches", "inliers", "nis", "dof", "accepted", "reason", "residual_rms [px]", "correction [m]", "diverged",
+    "#timestamp [ns]",
+    "mode",
+    "matches",
+    "inliers",
+    "nis",
+    "dof",
+    "accepted",
+    "reason",
+    "residual_rms [px]",
+    "correction [m]",
+    "diverged",
 ];
 
 /// Write `updates.csv` (reasons have their commas replaced, so every row keeps 11 fields).
@@ -163,7 +218,17 @@ pub fn write_updates(path: &Path, rows: &[UpdateRow]) -> Result<(), Error> {
     let lines = rows.iter().map(|r| {
         format!(
             "{},{},{},{},{},{},{},{},{},{},{}",
-            r.t_ns, r.mode, r.matches, r.inliers, f(r.nis), r.dof, r.accepted as u8, r.reason.replace(',', ";"), f(r.residual_rms_px), f(r.correction_m), r.diverged as u8
+            r.t_ns,
+            r.mode,
+            r.matches,
+            r.inliers,
+            f(r.nis),
+            r.dof,
+            r.accepted as u8,
+            r.reason.replace(',', ";"),
+            f(r.residual_rms_px),
+            f(r.correction_m),
+            r.diverged as u8
         )
     });
     write_csv(path, &UPDATE_COLUMNS, lines)

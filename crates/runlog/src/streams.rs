@@ -10,19 +10,44 @@ use crate::log::Problem;
 use crate::sensors::{CameraSensor, ImuSensor};
 
 pub(crate) const IMU_COLUMNS: [&str; 7] = [
-    "#timestamp [ns]", "w_RS_S_x [rad s^-1]", "w_RS_S_y [rad s^-1]", "w_RS_S_z [rad s^-1]",
-    "a_RS_S_x [m s^-2]", "a_RS_S_y [m s^-2]", "a_RS_S_z [m s^-2]",
+    "#timestamp [ns]",
+    "w_RS_S_x [rad s^-1]",
+    "w_RS_S_y [rad s^-1]",
+    "w_RS_S_z [rad s^-1]",
+    "a_RS_S_x [m s^-2]",
+    "a_RS_S_y [m s^-2]",
+    "a_RS_S_z [m s^-2]",
 ];
 pub(crate) const FRAME_COLUMNS: [&str; 2] = ["#timestamp [ns]", "filename"];
-pub(crate) const LANDMARK_COLUMNS: [&str; 7] =
-    ["#timestamp [ns]", "id", "lat [deg]", "lon [deg]", "h [m]", "u [px]", "v [px]"];
+pub(crate) const LANDMARK_COLUMNS: [&str; 7] = [
+    "#timestamp [ns]",
+    "id",
+    "lat [deg]",
+    "lon [deg]",
+    "h [m]",
+    "u [px]",
+    "v [px]",
+];
 pub(crate) const TSPI_COLUMNS: [&str; 10] = [
-    "#timestamp [ns]", "lat [deg]", "lon [deg]", "h [m]", "v_n [m s^-1]", "v_e [m s^-1]",
-    "v_d [m s^-1]", "roll [deg]", "pitch [deg]", "yaw [deg]",
+    "#timestamp [ns]",
+    "lat [deg]",
+    "lon [deg]",
+    "h [m]",
+    "v_n [m s^-1]",
+    "v_e [m s^-1]",
+    "v_d [m s^-1]",
+    "roll [deg]",
+    "pitch [deg]",
+    "yaw [deg]",
 ];
 pub(crate) const IMU_ERROR_COLUMNS: [&str; 7] = [
-    "#timestamp [ns]", "bg_x [rad s^-1]", "bg_y [rad s^-1]", "bg_z [rad s^-1]",
-    "ba_x [m s^-2]", "ba_y [m s^-2]", "ba_z [m s^-2]",
+    "#timestamp [ns]",
+    "bg_x [rad s^-1]",
+    "bg_y [rad s^-1]",
+    "bg_z [rad s^-1]",
+    "ba_x [m s^-2]",
+    "ba_y [m s^-2]",
+    "ba_z [m s^-2]",
 ];
 
 /// One IMU row: the mean angular rate and mean specific force over the interval
@@ -161,7 +186,12 @@ pub struct TruthCalibration {
 /// Read `imu0/data.csv` against the handoff time. Rows at or before the handoff are skipped
 /// (the first kept row's interval is clipped to begin at the handoff); a repeated row is
 /// dropped; gaps are recorded. Problems that do not stop the run go to `problems`.
-pub(crate) fn read_imu(path: &Path, sensor: ImuSensor, handoff_ns: i64, problems: &mut Vec<Problem>) -> Result<ImuStream, Error> {
+pub(crate) fn read_imu(
+    path: &Path,
+    sensor: ImuSensor,
+    handoff_ns: i64,
+    problems: &mut Vec<Problem>,
+) -> Result<ImuStream, Error> {
     let nominal_ns = 1e9 / sensor.rate_hz;
     let mut samples: Vec<ImuSample> = Vec::new();
     let mut gaps = Vec::new();
@@ -172,14 +202,20 @@ pub(crate) fn read_imu(path: &Path, sensor: ImuSensor, handoff_ns: i64, problems
         let (w_radps, f_mps2) = (row.vec3(1)?, row.vec3(4)?);
         if let Some((t_prev, w_prev, f_prev)) = previous {
             if t_ns < t_prev {
-                return Err(row.error(ErrorKind::Timestamp, format!("timestamp goes backwards ({t_ns} ns after {t_prev} ns)")));
+                return Err(row.error(
+                    ErrorKind::Timestamp,
+                    format!("timestamp goes backwards ({t_ns} ns after {t_prev} ns)"),
+                ));
             }
             if t_ns == t_prev {
                 if (w_radps, f_mps2) == (w_prev, f_prev) {
                     problems.push(Problem::at(row.path, row.line, "duplicate row dropped"));
                     return Ok(());
                 }
-                return Err(row.error(ErrorKind::Timestamp, format!("timestamp {t_ns} repeats with different data")));
+                return Err(row.error(
+                    ErrorKind::Timestamp,
+                    format!("timestamp {t_ns} repeats with different data"),
+                ));
             }
         }
         previous = Some((t_ns, w_radps, f_mps2));
@@ -197,7 +233,12 @@ pub(crate) fn read_imu(path: &Path, sensor: ImuSensor, handoff_ns: i64, problems
             );
             problems.push(Problem::at(row.path, row.line, msg));
         }
-        samples.push(ImuSample { t_ns, interval_start_ns, w_radps, f_mps2 });
+        samples.push(ImuSample {
+            t_ns,
+            interval_start_ns,
+            w_radps,
+            f_mps2,
+        });
         Ok(())
     })?;
     if skipped_before_handoff > 0 {
@@ -205,35 +246,66 @@ pub(crate) fn read_imu(path: &Path, sensor: ImuSensor, handoff_ns: i64, problems
         problems.push(Problem::file(path, msg));
     }
     if samples.is_empty() {
-        return Err(Error::new(ErrorKind::Invalid, path, None, format!("no IMU samples after the handoff time {handoff_ns} ns")));
+        return Err(Error::new(
+            ErrorKind::Invalid,
+            path,
+            None,
+            format!("no IMU samples after the handoff time {handoff_ns} ns"),
+        ));
     }
-    Ok(ImuStream { sensor, samples, gaps })
+    Ok(ImuStream {
+        sensor,
+        samples,
+        gaps,
+    })
 }
 
 pub(crate) fn write_imu(path: &Path, samples: &[ImuSample]) -> Result<(), Error> {
-    write_csv(path, &IMU_COLUMNS, samples.iter().map(|s| two_vectors_row(s.t_ns, &s.w_radps, &s.f_mps2)))
+    write_csv(
+        path,
+        &IMU_COLUMNS,
+        samples
+            .iter()
+            .map(|s| two_vectors_row(s.t_ns, &s.w_radps, &s.f_mps2)),
+    )
 }
 
 /// Read `cam0/data.csv`. A repeated row is dropped; a repeated stamp with another file, or a
 /// stamp that goes backwards, is an error; a listed file that does not exist is a problem (the
 /// runtime treats it as a dropped frame), except in a landmark-only log (`landmarks_only`:
 /// `landmarks.csv` is present and no listed image exists), where frames are just stamps.
-pub(crate) fn read_frames(path: &Path, landmarks_only_allowed: bool, problems: &mut Vec<Problem>) -> Result<Vec<FrameRef>, Error> {
+pub(crate) fn read_frames(
+    path: &Path,
+    landmarks_only_allowed: bool,
+    problems: &mut Vec<Problem>,
+) -> Result<Vec<FrameRef>, Error> {
     let data_dir = path.with_file_name("data");
     let mut frames: Vec<FrameRef> = Vec::new();
     let mut missing = Vec::new();
     read_rows(path, &FRAME_COLUMNS, |row| {
-        let frame = FrameRef { t_ns: row.ns(0)?, filename: row.text(1)? };
+        let frame = FrameRef {
+            t_ns: row.ns(0)?,
+            filename: row.text(1)?,
+        };
         if let Some(last) = frames.last() {
             if frame.t_ns < last.t_ns {
-                return Err(row.error(ErrorKind::Timestamp, format!("timestamp goes backwards ({} ns after {} ns)", frame.t_ns, last.t_ns)));
+                return Err(row.error(
+                    ErrorKind::Timestamp,
+                    format!(
+                        "timestamp goes backwards ({} ns after {} ns)",
+                        frame.t_ns, last.t_ns
+                    ),
+                ));
             }
             if frame.t_ns == last.t_ns {
                 if frame == *last {
                     problems.push(Problem::at(row.path, row.line, "duplicate row dropped"));
                     return Ok(());
                 }
-                return Err(row.error(ErrorKind::Timestamp, format!("timestamp {} repeats with another file", frame.t_ns)));
+                return Err(row.error(
+                    ErrorKind::Timestamp,
+                    format!("timestamp {} repeats with another file", frame.t_ns),
+                ));
             }
         }
         if !data_dir.join(&frame.filename).is_file() {
@@ -256,14 +328,23 @@ pub(crate) fn read_frames(path: &Path, landmarks_only_allowed: bool, problems: &
 }
 
 pub(crate) fn write_frames(path: &Path, frames: &[FrameRef]) -> Result<(), Error> {
-    write_csv(path, &FRAME_COLUMNS, frames.iter().map(|fr| format!("{},{}", fr.t_ns, fr.filename)))
+    write_csv(
+        path,
+        &FRAME_COLUMNS,
+        frames
+            .iter()
+            .map(|fr| format!("{},{}", fr.t_ns, fr.filename)),
+    )
 }
 
 /// Read `cam0/landmarks.csv`: stamps may repeat (many points per frame) but not go backwards.
 pub(crate) fn read_landmarks(path: &Path) -> Result<Vec<LandmarkObservation>, Error> {
     let mut observations: Vec<LandmarkObservation> = Vec::new();
     read_rows(path, &LANDMARK_COLUMNS, |row| {
-        let id = row.text(1)?.parse::<u64>().map_err(|_| row.error(ErrorKind::Parse, "field `id`: not a non-negative integer"))?;
+        let id = row
+            .text(1)?
+            .parse::<u64>()
+            .map_err(|_| row.error(ErrorKind::Parse, "field `id`: not a non-negative integer"))?;
         let obs = LandmarkObservation {
             t_ns: row.ns(0)?,
             id,
@@ -275,7 +356,13 @@ pub(crate) fn read_landmarks(path: &Path) -> Result<Vec<LandmarkObservation>, Er
         };
         if let Some(last) = observations.last() {
             if obs.t_ns < last.t_ns {
-                return Err(row.error(ErrorKind::Timestamp, format!("timestamp goes backwards ({} ns after {} ns)", obs.t_ns, last.t_ns)));
+                return Err(row.error(
+                    ErrorKind::Timestamp,
+                    format!(
+                        "timestamp goes backwards ({} ns after {} ns)",
+                        obs.t_ns, last.t_ns
+                    ),
+                ));
             }
         }
         observations.push(obs);
@@ -284,21 +371,40 @@ pub(crate) fn read_landmarks(path: &Path) -> Result<Vec<LandmarkObservation>, Er
     Ok(observations)
 }
 
-pub(crate) fn write_landmarks(path: &Path, observations: &[LandmarkObservation]) -> Result<(), Error> {
+pub(crate) fn write_landmarks(
+    path: &Path,
+    observations: &[LandmarkObservation],
+) -> Result<(), Error> {
     let rows = observations.iter().map(|o| {
-        format!("{},{},{},{},{},{},{}", o.t_ns, o.id, f(o.lat_deg), f(o.lon_deg), f(o.h_m), f(o.u_px), f(o.v_px))
+        format!(
+            "{},{},{},{},{},{},{}",
+            o.t_ns,
+            o.id,
+            f(o.lat_deg),
+            f(o.lon_deg),
+            f(o.h_m),
+            f(o.u_px),
+            f(o.v_px)
+        )
     });
     write_csv(path, &LANDMARK_COLUMNS, rows)
 }
 
 /// Read a strictly increasing time series with the given columns.
-fn read_series<T>(path: &Path, columns: &[&str], parse: impl Fn(&crate::csvio::Row<'_>, i64) -> Result<T, Error>) -> Result<Vec<T>, Error> {
+fn read_series<T>(
+    path: &Path,
+    columns: &[&str],
+    parse: impl Fn(&crate::csvio::Row<'_>, i64) -> Result<T, Error>,
+) -> Result<Vec<T>, Error> {
     let mut out = Vec::new();
     let mut last_t: Option<i64> = None;
     read_rows(path, columns, |row| {
         let t_ns = row.ns(0)?;
         if let Some(prev) = last_t.filter(|prev| t_ns <= *prev) {
-            return Err(row.error(ErrorKind::Timestamp, format!("timestamp must increase ({t_ns} ns after {prev} ns)")));
+            return Err(row.error(
+                ErrorKind::Timestamp,
+                format!("timestamp must increase ({t_ns} ns after {prev} ns)"),
+            ));
         }
         last_t = Some(t_ns);
         out.push(parse(&row, t_ns)?);
@@ -323,24 +429,51 @@ pub(crate) fn read_tspi(path: &Path) -> Result<Vec<TruthSample>, Error> {
 /// The fields of a `tspi.csv` row after its timestamp (shared with `nav.csv`).
 pub(crate) fn tspi_fields(s: &TruthSample) -> String {
     let (v, r) = (s.v_ned_mps, s.rpy_deg);
-    [s.lat_deg, s.lon_deg, s.h_m, v.x, v.y, v.z, r.x, r.y, r.z].map(f).join(",")
+    [s.lat_deg, s.lon_deg, s.h_m, v.x, v.y, v.z, r.x, r.y, r.z]
+        .map(f)
+        .join(",")
 }
 
 pub(crate) fn write_tspi(path: &Path, samples: &[TruthSample]) -> Result<(), Error> {
-    write_csv(path, &TSPI_COLUMNS, samples.iter().map(|s| format!("{},{}", s.t_ns, tspi_fields(s))))
+    write_csv(
+        path,
+        &TSPI_COLUMNS,
+        samples
+            .iter()
+            .map(|s| format!("{},{}", s.t_ns, tspi_fields(s))),
+    )
 }
 
 pub(crate) fn read_imu_errors(path: &Path) -> Result<Vec<ImuErrorSample>, Error> {
-    read_series(path, &IMU_ERROR_COLUMNS, |row, t_ns| Ok(ImuErrorSample { t_ns, bg_radps: row.vec3(1)?, ba_mps2: row.vec3(4)? }))
+    read_series(path, &IMU_ERROR_COLUMNS, |row, t_ns| {
+        Ok(ImuErrorSample {
+            t_ns,
+            bg_radps: row.vec3(1)?,
+            ba_mps2: row.vec3(4)?,
+        })
+    })
 }
 
 pub(crate) fn write_imu_errors(path: &Path, samples: &[ImuErrorSample]) -> Result<(), Error> {
-    write_csv(path, &IMU_ERROR_COLUMNS, samples.iter().map(|s| two_vectors_row(s.t_ns, &s.bg_radps, &s.ba_mps2)))
+    write_csv(
+        path,
+        &IMU_ERROR_COLUMNS,
+        samples
+            .iter()
+            .map(|s| two_vectors_row(s.t_ns, &s.bg_radps, &s.ba_mps2)),
+    )
 }
 
 /// `t,a_x,a_y,a_z,b_x,b_y,b_z`: the row shape of the IMU and IMU-error files.
 fn two_vectors_row(t_ns: i64, a: &Vector3<f64>, b: &Vector3<f64>) -> String {
-    format!("{t_ns},{}", a.iter().chain(b.iter()).map(|v| f(*v)).collect::<Vec<_>>().join(","))
+    format!(
+        "{t_ns},{}",
+        a.iter()
+            .chain(b.iter())
+            .map(|v| f(*v))
+            .collect::<Vec<_>>()
+            .join(",")
+    )
 }
 
 impl Truth {
@@ -362,7 +495,11 @@ impl Truth {
             lon_deg: lerp(before.lon_deg, after.lon_deg),
             h_m: lerp(before.h_m, after.h_m),
             v_ned_mps: before.v_ned_mps.lerp(&after.v_ned_mps, w),
-            rpy_deg: Vector3::new(angle(before.rpy_deg.x, after.rpy_deg.x), lerp(before.rpy_deg.y, after.rpy_deg.y), angle(before.rpy_deg.z, after.rpy_deg.z)),
+            rpy_deg: Vector3::new(
+                angle(before.rpy_deg.x, after.rpy_deg.x),
+                lerp(before.rpy_deg.y, after.rpy_deg.y),
+                angle(before.rpy_deg.z, after.rpy_deg.z),
+            ),
         })
     }
 
@@ -370,6 +507,8 @@ impl Truth {
     /// after it.
     pub fn imu_errors_at(&self, t_ns: i64) -> Option<ImuErrorSample> {
         let errors = self.imu_errors.as_ref()?;
-        errors.get(errors.partition_point(|e| e.t_ns < t_ns)).copied()
+        errors
+            .get(errors.partition_point(|e| e.t_ns < t_ns))
+            .copied()
     }
 }

@@ -20,7 +20,10 @@ fn sample_log(dir: &Path) -> RunLog {
     let mount = Rotation3::from_euler_angles(0.01, -0.2, 1.5);
     let imu_sensor = ImuSensor {
         rate_hz: 100.0,
-        t_bs: RigidTransform { rot_s_to_b: *mount.matrix(), translation_m: Vector3::new(0.3, -0.1, 0.05) },
+        t_bs: RigidTransform {
+            rot_s_to_b: *mount.matrix(),
+            translation_m: Vector3::new(0.3, -0.1, 0.05),
+        },
         gyroscope_noise_density: 8.726_646e-5,
         gyroscope_random_walk: 0.0,
         accelerometer_noise_density: 9.5e-3,
@@ -43,16 +46,50 @@ fn sample_log(dir: &Path) -> RunLog {
             timestamp_jitter_s: Some(0.044),
         },
         frames: vec![
-            FrameRef { t_ns: handoff_ns + 333_333_333, filename: "1333333333.png".into() },
-            FrameRef { t_ns: handoff_ns + 666_666_667, filename: "1666666667.png".into() },
+            FrameRef {
+                t_ns: handoff_ns + 333_333_333,
+                filename: "1333333333.png".into(),
+            },
+            FrameRef {
+                t_ns: handoff_ns + 666_666_667,
+                filename: "1666666667.png".into(),
+            },
         ],
-        landmarks: Some(vec![LandmarkObservation { t_ns: handoff_ns + 333_333_333, id: 7, lat_deg: 34.9, lon_deg: -117.9, h_m: 700.125, u_px: 401.25, v_px: 100.0 / 3.0 }]),
-        landmark_accuracy: Some(LandmarkAccuracy { pixel_sigma_px: 0.7, ..LandmarkAccuracy::default() }),
+        landmarks: Some(vec![LandmarkObservation {
+            t_ns: handoff_ns + 333_333_333,
+            id: 7,
+            lat_deg: 34.9,
+            lon_deg: -117.9,
+            h_m: 700.125,
+            u_px: 401.25,
+            v_px: 100.0 / 3.0,
+        }]),
+        landmark_accuracy: Some(LandmarkAccuracy {
+            pixel_sigma_px: 0.7,
+            ..LandmarkAccuracy::default()
+        }),
     };
     let truth = Truth {
-        tspi: vec![TruthSample { t_ns: handoff_ns, lat_deg: 34.9 + 1e-9, lon_deg: -117.9, h_m: 1250.0, v_ned_mps: Vector3::new(-60.0, -55.0, 8.0), rpy_deg: Vector3::new(0.0, -8.0, 222.0) }],
-        imu_errors: Some(vec![ImuErrorSample { t_ns: handoff_ns, bg_radps: Vector3::new(1e-6, 2e-6, -3e-6), ba_mps2: Vector3::new(0.01, 0.0, -0.005) }]),
-        calibration: Some(TruthCalibration { timeshift_cam_imu_s: Some(-0.06), camera_mount_rotation_deg: Some([0.1, -0.2, 0.3]), map_shift_ne_m: Some([1.5, -0.5]), gyro_scale_factor: None, accel_scale_factor: None }),
+        tspi: vec![TruthSample {
+            t_ns: handoff_ns,
+            lat_deg: 34.9 + 1e-9,
+            lon_deg: -117.9,
+            h_m: 1250.0,
+            v_ned_mps: Vector3::new(-60.0, -55.0, 8.0),
+            rpy_deg: Vector3::new(0.0, -8.0, 222.0),
+        }],
+        imu_errors: Some(vec![ImuErrorSample {
+            t_ns: handoff_ns,
+            bg_radps: Vector3::new(1e-6, 2e-6, -3e-6),
+            ba_mps2: Vector3::new(0.01, 0.0, -0.005),
+        }]),
+        calibration: Some(TruthCalibration {
+            timeshift_cam_imu_s: Some(-0.06),
+            camera_mount_rotation_deg: Some([0.1, -0.2, 0.3]),
+            map_shift_ne_m: Some([1.5, -0.5]),
+            gyro_scale_factor: None,
+            accel_scale_factor: None,
+        }),
     };
     RunLog {
         dir: dir.to_path_buf(),
@@ -72,7 +109,11 @@ fn sample_log(dir: &Path) -> RunLog {
                 sigma_rpy_deg: [0.2, 0.2, 0.5],
             },
         },
-        imu: ImuStream { sensor: imu_sensor, samples, gaps: vec![] },
+        imu: ImuStream {
+            sensor: imu_sensor,
+            samples,
+            gaps: vec![],
+        },
         camera: Some(camera),
         truth: Some(truth),
         problems: vec![],
@@ -115,7 +156,10 @@ fn missing_required_files_are_named() {
     std::fs::remove_file(dir.path().join("imu0/data.csv")).expect("rm");
     let err = read_err(dir.path());
     assert_eq!(err.kind(), ErrorKind::MissingFile);
-    assert!(err.to_string().ends_with("imu0/data.csv: file not found"), "{err}");
+    assert!(
+        err.to_string().ends_with("imu0/data.csv: file not found"),
+        "{err}"
+    );
 
     let (dir, _) = written_log();
     std::fs::remove_file(dir.path().join("cam0/sensor.yaml")).expect("rm");
@@ -123,7 +167,10 @@ fn missing_required_files_are_named() {
     assert_eq!(err.kind(), ErrorKind::MissingFile);
     assert!(err.path().ends_with("cam0/sensor.yaml"));
 
-    assert_eq!(read_err(&dir.path().join("nope")).kind(), ErrorKind::MissingFile);
+    assert_eq!(
+        read_err(&dir.path().join("nope")).kind(),
+        ErrorKind::MissingFile
+    );
 }
 
 #[test]
@@ -138,10 +185,18 @@ fn a_log_without_camera_or_truth_is_valid() {
 #[test]
 fn a_wrong_header_says_what_was_expected() {
     let (dir, _) = written_log();
-    replace_line(&dir.path().join("imu0/data.csv"), 1, "#timestamp,wx,wy,wz,ax,ay,az");
+    replace_line(
+        &dir.path().join("imu0/data.csv"),
+        1,
+        "#timestamp,wx,wy,wz,ax,ay,az",
+    );
     let err = read_err(dir.path());
     assert_eq!((err.kind(), err.line()), (ErrorKind::Header, Some(1)));
-    assert!(err.message().contains("expected `#timestamp [ns],w_RS_S_x [rad s^-1]"), "{err}");
+    assert!(
+        err.message()
+            .contains("expected `#timestamp [ns],w_RS_S_x [rad s^-1]"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -151,23 +206,36 @@ fn nan_and_garbage_name_line_and_field() {
     replace_line(&path, 43, "1420000000,0,0,NaN,0,0,-9.8");
     let err = read_err(dir.path());
     assert_eq!((err.kind(), err.line()), (ErrorKind::NotFinite, Some(43)));
-    assert!(err.to_string().contains("imu0/data.csv:43: field `w_RS_S_z [rad s^-1]` is NaN"), "{err}");
+    assert!(
+        err.to_string()
+            .contains("imu0/data.csv:43: field `w_RS_S_z [rad s^-1]` is NaN"),
+        "{err}"
+    );
 
     replace_line(&path, 43, "1420000000,0,0,zero,0,0,-9.8");
     let err = read_err(dir.path());
     assert_eq!((err.kind(), err.line()), (ErrorKind::Parse, Some(43)));
 
     replace_line(&path, 43, "1420000000,0,0,0,0,0");
-    assert!(read_err(dir.path()).message().contains("expected 7 fields, got 6"));
+    assert!(read_err(dir.path())
+        .message()
+        .contains("expected 7 fields, got 6"));
 }
 
 #[test]
 fn timestamps_going_backwards_are_an_error_with_the_line() {
     let (dir, _) = written_log();
-    replace_line(&dir.path().join("imu0/data.csv"), 11, "1050000000,0,0,0,0,0,-9.8");
+    replace_line(
+        &dir.path().join("imu0/data.csv"),
+        11,
+        "1050000000,0,0,0,0,0,-9.8",
+    );
     let err = read_err(dir.path());
     assert_eq!((err.kind(), err.line()), (ErrorKind::Timestamp, Some(11)));
-    assert!(err.message().starts_with("timestamp goes backwards"), "{err}");
+    assert!(
+        err.message().starts_with("timestamp goes backwards"),
+        "{err}"
+    );
 }
 
 #[test]
@@ -180,7 +248,10 @@ fn a_repeated_row_is_dropped_but_a_conflicting_repeat_is_an_error() {
     // Line 6 now repeats line 5, so sample 5 (t = 1.05 s) is gone and line 7 spans 20 ms.
     let log = RunLog::read(dir.path()).expect("read");
     assert_eq!(log.imu.samples.len(), 199);
-    assert!(log.problems.iter().any(|p| p.line == Some(6) && p.message == "duplicate row dropped"));
+    assert!(log
+        .problems
+        .iter()
+        .any(|p| p.line == Some(6) && p.message == "duplicate row dropped"));
     assert_eq!(log.imu.gaps, vec![(1_040_000_000, 1_060_000_000)]);
 
     let conflicting = line5.replacen(",0.30000000000000004,", ",0.5,", 1);
@@ -194,13 +265,30 @@ fn gaps_are_reported_and_the_row_spans_the_gap() {
     let (dir, _) = written_log();
     let path = dir.path().join("imu0/data.csv");
     let content = std::fs::read_to_string(&path).expect("read");
-    let kept: Vec<&str> = content.lines().enumerate().filter(|(i, _)| !(20..30).contains(i)).map(|(_, l)| l).collect();
+    let kept: Vec<&str> = content
+        .lines()
+        .enumerate()
+        .filter(|(i, _)| !(20..30).contains(i))
+        .map(|(_, l)| l)
+        .collect();
     std::fs::write(&path, kept.join("\n")).expect("write");
     let log = RunLog::read(dir.path()).expect("read");
     assert_eq!(log.imu.gaps.len(), 1);
-    let after_gap = log.imu.samples.iter().find(|s| s.dt_s() > 0.015).expect("gap sample");
-    assert!((after_gap.dt_s() - 0.11).abs() < 1e-12, "{}", after_gap.dt_s());
-    assert!(log.problems.iter().any(|p| p.message.starts_with("gap of 110.0 ms")));
+    let after_gap = log
+        .imu
+        .samples
+        .iter()
+        .find(|s| s.dt_s() > 0.015)
+        .expect("gap sample");
+    assert!(
+        (after_gap.dt_s() - 0.11).abs() < 1e-12,
+        "{}",
+        after_gap.dt_s()
+    );
+    assert!(log
+        .problems
+        .iter()
+        .any(|p| p.message.starts_with("gap of 110.0 ms")));
 }
 
 #[test]
@@ -211,7 +299,10 @@ fn rows_before_the_handoff_are_skipped_and_the_first_interval_starts_at_it() {
     let back = RunLog::read(dir.path()).expect("read");
     assert_eq!(back.imu.samples[0].t_ns, 1_020_000_000);
     assert_eq!(back.imu.samples[0].interval_start_ns, 1_015_000_000);
-    assert!(back.problems.iter().any(|p| p.message.starts_with("1 rows at or before the handoff")));
+    assert!(back
+        .problems
+        .iter()
+        .any(|p| p.message.starts_with("1 rows at or before the handoff")));
 }
 
 #[test]
@@ -245,7 +336,9 @@ fn euroc_yaml_with_an_opencv_directive_and_list_rows_reads() {
 fn a_newer_run_format_is_refused_by_version() {
     let (dir, _) = written_log();
     let path = dir.path().join("run.toml");
-    let text = std::fs::read_to_string(&path).expect("read").replace("vanspr-run/1", "vanspr-run/2");
+    let text = std::fs::read_to_string(&path)
+        .expect("read")
+        .replace("vanspr-run/1", "vanspr-run/2");
     std::fs::write(&path, text).expect("write");
     let err = read_err(dir.path());
     assert_eq!(err.kind(), ErrorKind::Version);
@@ -261,8 +354,14 @@ fn run_toml_typos_and_bad_sigmas_are_caught() {
     let err = read_err(dir.path());
     assert_eq!(err.kind(), ErrorKind::Parse);
     assert!(err.line().is_some(), "{err}");
-    std::fs::write(&path, good.replace("sigma_pos_ned_m = [15.0", "sigma_pos_ned_m = [-15.0")).expect("write");
-    assert!(read_err(dir.path()).message().contains("sigma_pos_ned_m must be positive"));
+    std::fs::write(
+        &path,
+        good.replace("sigma_pos_ned_m = [15.0", "sigma_pos_ned_m = [-15.0"),
+    )
+    .expect("write");
+    assert!(read_err(dir.path())
+        .message()
+        .contains("sigma_pos_ned_m must be positive"));
 }
 
 #[test]
@@ -271,7 +370,10 @@ fn missing_frame_images_are_a_problem_not_an_error() {
     std::fs::remove_file(dir.path().join("cam0/data/1666666667.png")).expect("rm");
     let log = RunLog::read(dir.path()).expect("read");
     assert_eq!(log.camera.as_ref().expect("camera").frames.len(), 2);
-    assert!(log.problems.iter().any(|p| p.message.starts_with("1 listed frames are missing")));
+    assert!(log
+        .problems
+        .iter()
+        .any(|p| p.message.starts_with("1 listed frames are missing")));
 }
 
 #[test]
@@ -291,21 +393,47 @@ fn check_report_counts_what_the_log_holds() {
 #[test]
 fn solution_files_round_trip() {
     let dir = tempfile::tempdir().expect("dir");
-    let pose = TruthSample { t_ns: 5, lat_deg: 0.1 + 0.2, lon_deg: -117.9, h_m: 1e-7, v_ned_mps: Vector3::new(1.0, 2.0, 3.0), rpy_deg: Vector3::new(0.5, -0.25, 359.9) };
-    let rows = vec![solution::NavRow { pose, sigma_ned_m: Vector3::new(15.0, 14.0, 3.0) }];
+    let pose = TruthSample {
+        t_ns: 5,
+        lat_deg: 0.1 + 0.2,
+        lon_deg: -117.9,
+        h_m: 1e-7,
+        v_ned_mps: Vector3::new(1.0, 2.0, 3.0),
+        rpy_deg: Vector3::new(0.5, -0.25, 359.9),
+    };
+    let rows = vec![solution::NavRow {
+        pose,
+        sigma_ned_m: Vector3::new(15.0, 14.0, 3.0),
+    }];
     let path = dir.path().join("out/nav.csv");
     solution::write_nav(&path, &rows).expect("write");
     assert_eq!(solution::read_nav(&path).expect("read"), rows);
 
-    let table = solution::StatesTable { columns: vec!["a [m]".into()], rows: vec![(1, vec![1.0, 2.0])] };
-    let err = table.write(&dir.path().join("states.csv")).expect_err("mismatched row");
+    let table = solution::StatesTable {
+        columns: vec!["a [m]".into()],
+        rows: vec![(1, vec![1.0, 2.0])],
+    };
+    let err = table
+        .write(&dir.path().join("states.csv"))
+        .expect_err("mismatched row");
     assert_eq!(err.kind(), ErrorKind::Invalid);
 }
 
 #[test]
 fn truth_interpolates_across_the_yaw_wrap() {
-    let sample = |t_ns, yaw| TruthSample { t_ns, lat_deg: 0.0, lon_deg: 0.0, h_m: 0.0, v_ned_mps: Vector3::zeros(), rpy_deg: Vector3::new(0.0, 0.0, yaw) };
-    let truth = Truth { tspi: vec![sample(0, 359.0), sample(10, 3.0)], imu_errors: None, calibration: None };
+    let sample = |t_ns, yaw| TruthSample {
+        t_ns,
+        lat_deg: 0.0,
+        lon_deg: 0.0,
+        h_m: 0.0,
+        v_ned_mps: Vector3::zeros(),
+        rpy_deg: Vector3::new(0.0, 0.0, yaw),
+    };
+    let truth = Truth {
+        tspi: vec![sample(0, 359.0), sample(10, 3.0)],
+        imu_errors: None,
+        calibration: None,
+    };
     let mid = truth.at(5).expect("inside");
     assert!((mid.rpy_deg.z - 361.0).abs() < 1e-12, "{}", mid.rpy_deg.z);
     assert!(truth.at(11).is_none() && truth.at(-1).is_none());
@@ -322,5 +450,8 @@ fn a_landmark_only_log_needs_no_images() {
     assert!(log.problems.is_empty(), "{:?}", log.problems);
     std::fs::remove_file(dir.path().join("cam0/landmarks.csv")).expect("rm");
     let log = RunLog::read(dir.path()).expect("read");
-    assert!(log.problems.iter().any(|p| p.message.starts_with("2 listed frames are missing")));
+    assert!(log
+        .problems
+        .iter()
+        .any(|p| p.message.starts_with("2 listed frames are missing")));
 }

@@ -21,7 +21,11 @@ pub struct HandoffSigmas {
 
 impl Default for HandoffSigmas {
     fn default() -> Self {
-        Self { pos_ned_m: [3.0, 3.0, 5.0], vel_ned_mps: [0.1, 0.1, 0.1], att_ned_deg: [0.03, 0.03, 0.1] }
+        Self {
+            pos_ned_m: [3.0, 3.0, 5.0],
+            vel_ned_mps: [0.1, 0.1, 0.1],
+            att_ned_deg: [0.03, 0.03, 0.1],
+        }
     }
 }
 
@@ -32,7 +36,11 @@ pub fn draw_handoff(truth: &TruthSample, sigmas: &HandoffSigmas, rng: &mut ChaCh
     let dp = draw(sigmas.pos_ned_m);
     let dv = draw(sigmas.vel_ned_mps);
     let psi = draw(sigmas.att_ned_deg).map(f64::to_radians);
-    let frame = LocalTangentFrame::new(vanspr_geodesy::Geodetic::from_degrees(truth.lat_deg, truth.lon_deg, truth.h_m));
+    let frame = LocalTangentFrame::new(vanspr_geodesy::Geodetic::from_degrees(
+        truth.lat_deg,
+        truth.lon_deg,
+        truth.h_m,
+    ));
     // The handoff is off by -δp from the truth: error = true - handoff.
     let pos = frame.geodetic_of(&-dp);
     let r = truth.rpy_deg.map(f64::to_radians);

@@ -19,7 +19,11 @@ use crate::profile::FlightProfile;
 pub type TrueImuSample = ImuSample;
 
 /// Angular rate and specific force at the sensor, in the sensor frame, at `t_s`.
-fn sensor_signals(profile: &FlightProfile, mount: &RigidTransform, t_s: f64) -> (Vector3<f64>, Vector3<f64>) {
+fn sensor_signals(
+    profile: &FlightProfile,
+    mount: &RigidTransform,
+    t_s: f64,
+) -> (Vector3<f64>, Vector3<f64>) {
     let k = profile.kinematics(t_s);
     let rot_b_to_e = k.q_b_to_e.to_rotation_matrix();
     let lever = mount.translation_m;
@@ -34,7 +38,8 @@ fn sensor_signals(profile: &FlightProfile, mount: &RigidTransform, t_s: f64) -> 
         a_s += rot_b_to_e * (w_dot.cross(&lever) + w.cross(&w.cross(&lever)));
     }
     let at = Geodetic::from_ecef(&p_s);
-    let gravity_e = rot_ecef_to_ned(at.lat_rad, at.lon_rad).transpose() * Vector3::new(0.0, 0.0, normal_gravity_mps2(at.lat_rad, at.h_m));
+    let gravity_e = rot_ecef_to_ned(at.lat_rad, at.lon_rad).transpose()
+        * Vector3::new(0.0, 0.0, normal_gravity_mps2(at.lat_rad, at.h_m));
     let earth_rate_e = Vector3::new(0.0, 0.0, EARTH_RATE_RADPS);
     let f_e = a_s - gravity_e + 2.0 * earth_rate_e.cross(&v_s);
     let rot_e_to_s = mount.rot_s_to_b.transpose() * rot_b_to_e.inverse();
@@ -44,7 +49,12 @@ fn sensor_signals(profile: &FlightProfile, mount: &RigidTransform, t_s: f64) -> 
 
 /// Error-free IMU rows at `rate_hz` over the whole profile, the first interval starting at
 /// `t0_ns` (the profile's time zero).
-pub fn synthesize_imu(profile: &FlightProfile, mount: &RigidTransform, t0_ns: i64, rate_hz: f64) -> Vec<TrueImuSample> {
+pub fn synthesize_imu(
+    profile: &FlightProfile,
+    mount: &RigidTransform,
+    t0_ns: i64,
+    rate_hz: f64,
+) -> Vec<TrueImuSample> {
     const GAUSS4: [(f64, f64); 4] = [
         (-0.861_136_311_594_052_6, 0.347_854_845_137_453_9),
         (-0.339_981_043_584_856_3, 0.652_145_154_862_546_1),
@@ -55,7 +65,10 @@ pub fn synthesize_imu(profile: &FlightProfile, mount: &RigidTransform, t0_ns: i6
     let count = (profile.duration_s * 1e9 / period_ns as f64).floor() as i64;
     (1..=count)
         .map(|k| {
-            let (start_s, end_s) = (((k - 1) * period_ns) as f64 * 1e-9, (k * period_ns) as f64 * 1e-9);
+            let (start_s, end_s) = (
+                ((k - 1) * period_ns) as f64 * 1e-9,
+                (k * period_ns) as f64 * 1e-9,
+            );
             let (half, mid) = (0.5 * (end_s - start_s), 0.5 * (end_s + start_s));
             let (mut w, mut f) = (Vector3::zeros(), Vector3::zeros());
             for (x, weight) in GAUSS4 {
@@ -63,7 +76,12 @@ pub fn synthesize_imu(profile: &FlightProfile, mount: &RigidTransform, t0_ns: i6
                 w += ws * (0.5 * weight);
                 f += fs * (0.5 * weight);
             }
-            ImuSample { t_ns: t0_ns + k * period_ns, interval_start_ns: t0_ns + (k - 1) * period_ns, w_radps: w, f_mps2: f }
+            ImuSample {
+                t_ns: t0_ns + k * period_ns,
+                interval_start_ns: t0_ns + (k - 1) * period_ns,
+                w_radps: w,
+                f_mps2: f,
+            }
         })
         .collect()
 }
@@ -83,12 +101,20 @@ impl ImuErrorRealization {
     /// Draw the initial biases and the scale factors from `model`'s sigmas, with `seed`.
     pub fn new(model: ImuErrorModel, seed: u64) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let mut gauss3 = |sigma: f64| Vector3::from_fn(|_, _| sigma * crate::standard_normal(&mut rng));
+        let mut gauss3 =
+            |sigma: f64| Vector3::from_fn(|_, _| sigma * crate::standard_normal(&mut rng));
         let gyro_bias_radps = gauss3(model.gyro_bias_sigma_radps);
         let accel_bias_mps2 = gauss3(model.accel_bias_sigma_mps2);
         let gyro_scale_factor = gauss3(model.gyro_scale_factor_sigma);
         let accel_scale_factor = gauss3(model.accel_scale_factor_sigma);
-        Self { model, rng, gyro_bias_radps, accel_bias_mps2, gyro_scale_factor, accel_scale_factor }
+        Self {
+            model,
+            rng,
+            gyro_bias_radps,
+            accel_bias_mps2,
+            gyro_scale_factor,
+            accel_scale_factor,
+        }
     }
 
     /// The scale-factor errors drawn (gyro, accelerometer).
@@ -102,8 +128,16 @@ impl ImuErrorRealization {
 
     /// Advance a Gauss-Markov bias over `dt_s` by its exact discrete form.
     fn step_bias(&mut self, bias: Vector3<f64>, sigma: f64, tau_s: f64, dt_s: f64) -> Vector3<f64> {
-        let decay = if tau_s.is_finite() { (-dt_s / tau_s).exp() } else { 1.0 };
-        let drive_sigma = if tau_s.is_finite() { sigma * (1.0 - decay * decay).sqrt() } else { (ImuErrorModel::bias_driving_psd(sigma, tau_s) * dt_s).sqrt() };
+        let decay = if tau_s.is_finite() {
+            (-dt_s / tau_s).exp()
+        } else {
+            1.0
+        };
+        let drive_sigma = if tau_s.is_finite() {
+            sigma * (1.0 - decay * decay).sqrt()
+        } else {
+            (ImuErrorModel::bias_driving_psd(sigma, tau_s) * dt_s).sqrt()
+        };
         bias * decay + self.gauss3() * drive_sigma
     }
 
@@ -114,16 +148,36 @@ impl ImuErrorRealization {
         let mut biases = Vec::with_capacity(truth.len());
         for row in truth {
             let dt = row.dt_s();
-            self.gyro_bias_radps = self.step_bias(self.gyro_bias_radps, m.gyro_bias_sigma_radps, m.gyro_bias_tau_s, dt);
-            self.accel_bias_mps2 = self.step_bias(self.accel_bias_mps2, m.accel_bias_sigma_mps2, m.accel_bias_tau_s, dt);
+            self.gyro_bias_radps = self.step_bias(
+                self.gyro_bias_radps,
+                m.gyro_bias_sigma_radps,
+                m.gyro_bias_tau_s,
+                dt,
+            );
+            self.accel_bias_mps2 = self.step_bias(
+                self.accel_bias_mps2,
+                m.accel_bias_sigma_mps2,
+                m.accel_bias_tau_s,
+                dt,
+            );
             let w_noise = self.gauss3() * (m.gyro_noise_density / dt.sqrt());
             let f_noise = self.gauss3() * (m.accel_noise_density / dt.sqrt());
             measured.push(ImuSample {
-                w_radps: row.w_radps + self.gyro_scale_factor.component_mul(&row.w_radps) + self.gyro_bias_radps + w_noise,
-                f_mps2: row.f_mps2 + self.accel_scale_factor.component_mul(&row.f_mps2) + self.accel_bias_mps2 + f_noise,
+                w_radps: row.w_radps
+                    + self.gyro_scale_factor.component_mul(&row.w_radps)
+                    + self.gyro_bias_radps
+                    + w_noise,
+                f_mps2: row.f_mps2
+                    + self.accel_scale_factor.component_mul(&row.f_mps2)
+                    + self.accel_bias_mps2
+                    + f_noise,
                 ..*row
             });
-            biases.push(ImuErrorSample { t_ns: row.t_ns, bg_radps: self.gyro_bias_radps, ba_mps2: self.accel_bias_mps2 });
+            biases.push(ImuErrorSample {
+                t_ns: row.t_ns,
+                bg_radps: self.gyro_bias_radps,
+                ba_mps2: self.accel_bias_mps2,
+            });
         }
         (measured, biases)
     }
@@ -132,7 +186,10 @@ impl ImuErrorRealization {
 /// A mounting for tests and examples: the IMU rotated by roll/pitch/yaw (radians) relative to
 /// the body, at `lever_m` from the body origin.
 pub fn imu_mount(roll: f64, pitch: f64, yaw: f64, lever_m: Vector3<f64>) -> RigidTransform {
-    RigidTransform { rot_s_to_b: *Rotation3::from_euler_angles(roll, pitch, yaw).matrix(), translation_m: lever_m }
+    RigidTransform {
+        rot_s_to_b: *Rotation3::from_euler_angles(roll, pitch, yaw).matrix(),
+        translation_m: lever_m,
+    }
 }
 
 #[cfg(test)]
@@ -148,8 +205,16 @@ mod tests {
         let g = normal_gravity_mps2(at.lat_rad, at.h_m);
         let lat = at.lat_rad;
         for row in rows {
-            assert!((row.f_mps2 - Vector3::new(0.0, 0.0, -g)).norm() < 1e-9, "{}", row.f_mps2);
-            let w_ie_n = Vector3::new(EARTH_RATE_RADPS * lat.cos(), 0.0, -EARTH_RATE_RADPS * lat.sin());
+            assert!(
+                (row.f_mps2 - Vector3::new(0.0, 0.0, -g)).norm() < 1e-9,
+                "{}",
+                row.f_mps2
+            );
+            let w_ie_n = Vector3::new(
+                EARTH_RATE_RADPS * lat.cos(),
+                0.0,
+                -EARTH_RATE_RADPS * lat.sin(),
+            );
             assert!((row.w_radps - w_ie_n).norm() < 1e-15);
         }
     }
@@ -167,12 +232,23 @@ mod tests {
 
     #[test]
     fn white_noise_has_the_stated_density() {
-        let model = ImuErrorModel { gyro_bias_sigma_radps: 0.0, accel_bias_sigma_mps2: 0.0, gyro_scale_factor_sigma: 0.0, accel_scale_factor_sigma: 0.0, ..ImuErrorModel::hg1700() };
+        let model = ImuErrorModel {
+            gyro_bias_sigma_radps: 0.0,
+            accel_bias_sigma_mps2: 0.0,
+            gyro_scale_factor_sigma: 0.0,
+            accel_scale_factor_sigma: 0.0,
+            ..ImuErrorModel::hg1700()
+        };
         let p = FlightProfile::stationary(Geodetic::from_degrees(0.0, 0.0, 0.0), 0.0, 200.0);
         let rows = synthesize_imu(&p, &RigidTransform::identity(), 0, 100.0);
         let (measured, _) = ImuErrorRealization::new(model, 1).corrupt(&rows);
         let n = measured.len() as f64;
-        let var: f64 = measured.iter().zip(&rows).map(|(m, t)| (m.f_mps2.x - t.f_mps2.x).powi(2)).sum::<f64>() / n;
+        let var: f64 = measured
+            .iter()
+            .zip(&rows)
+            .map(|(m, t)| (m.f_mps2.x - t.f_mps2.x).powi(2))
+            .sum::<f64>()
+            / n;
         // VRW 0.0095 m/s/sqrt(s) at 100 Hz: sigma 0.095 m/s^2 per sample; 20,000 samples give 1 %.
         assert!((var.sqrt() / 0.095 - 1.0).abs() < 0.03, "{}", var.sqrt());
     }

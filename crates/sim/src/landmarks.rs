@@ -49,7 +49,13 @@ impl LandmarkSimSpec {
     pub fn issue6(terrain: SyntheticTerrain) -> Self {
         Self {
             rig: CameraRig::thesis(),
-            accuracy: LandmarkAccuracy { pixel_sigma_px: 0.7, horizontal_shift_sigma_m: 2.0, vertical_bias_sigma_m: 1.5, vertical_bias_correlation_m: 300.0, point_sigma_m: 0.3 },
+            accuracy: LandmarkAccuracy {
+                pixel_sigma_px: 0.7,
+                horizontal_shift_sigma_m: 2.0,
+                vertical_bias_sigma_m: 1.5,
+                vertical_bias_correlation_m: 300.0,
+                point_sigma_m: 0.3,
+            },
             latency: LatencyModel::thesis(),
             terrain,
             points_per_frame: 150,
@@ -86,7 +92,12 @@ fn uniform(rng: &mut ChaCha8Rng) -> f64 {
 }
 
 /// Simulate the landmark observations of a flight.
-pub fn simulate_landmarks(profile: &FlightProfile, t0_ns: i64, spec: &LandmarkSimSpec, rng: &mut ChaCha8Rng) -> LandmarkRun {
+pub fn simulate_landmarks(
+    profile: &FlightProfile,
+    t0_ns: i64,
+    spec: &LandmarkSimSpec,
+    rng: &mut ChaCha8Rng,
+) -> LandmarkRun {
     let map_errors = MapErrors::draw(&spec.accuracy, rng);
     let flight_latency_s = spec.latency.draw_flight_mean(rng);
     let rig = &spec.rig;
@@ -94,7 +105,13 @@ pub fn simulate_landmarks(profile: &FlightProfile, t0_ns: i64, spec: &LandmarkSi
     let [width, height] = rig.camera.size.map(f64::from);
     let mut pool: Vec<Landmark> = Vec::new();
     let mut next_id = 1u64;
-    let mut run = LandmarkRun { frames: vec![], observations: vec![], capture_s: vec![], flight_latency_s, map_shift_ne_m: map_errors.shift_ne_m };
+    let mut run = LandmarkRun {
+        frames: vec![],
+        observations: vec![],
+        capture_s: vec![],
+        flight_latency_s,
+        map_shift_ne_m: map_errors.shift_ne_m,
+    };
     let mut last_stamp_ns = t0_ns;
     for k in 1.. {
         let capture_s = k as f64 / rig.rate_hz;
@@ -103,7 +120,8 @@ pub fn simulate_landmarks(profile: &FlightProfile, t0_ns: i64, spec: &LandmarkSi
         }
         let latency = spec.latency.draw_frame(flight_latency_s, rng);
         // The logger stamps frames in arrival order, so stamps never go backwards.
-        let stamp_ns = (t0_ns + ((capture_s + latency) * 1e9).round() as i64).max(last_stamp_ns + 1_000_000);
+        let stamp_ns =
+            (t0_ns + ((capture_s + latency) * 1e9).round() as i64).max(last_stamp_ns + 1_000_000);
         if (stamp_ns - t0_ns) as f64 * 1e-9 > profile.duration_s {
             break;
         }
@@ -114,7 +132,10 @@ pub fn simulate_landmarks(profile: &FlightProfile, t0_ns: i64, spec: &LandmarkSi
         let rot_c_to_e = rot_b_to_e.matrix() * rot_c_to_b;
         let project = |p_e: &Vector3<f64>| {
             let p_c = rot_c_to_e.transpose() * (p_e - cam_e);
-            (p_c.z > 50.0).then(|| rig.camera.project(&p_c)).flatten().filter(|px| rig.camera.contains(px))
+            (p_c.z > 50.0)
+                .then(|| rig.camera.project(&p_c))
+                .flatten()
+                .filter(|px| rig.camera.contains(px))
         };
 
         let mut seen: Vec<(u64, Geodetic, Vector2<f64>)> = Vec::new();
@@ -129,13 +150,25 @@ pub fn simulate_landmarks(profile: &FlightProfile, t0_ns: i64, spec: &LandmarkSi
         while seen.len() < spec.points_per_frame && tries < 4 * spec.points_per_frame {
             tries += 1;
             let px = Vector2::new(uniform(rng) * width - 0.5, uniform(rng) * height - 0.5);
-            let Some(ray_c) = rig.camera.ray(&px) else { continue };
-            let Some(true_e) = spec.terrain.intersect(&cam_e, &(rot_c_to_e * ray_c), spec.max_range_m) else { continue };
+            let Some(ray_c) = rig.camera.ray(&px) else {
+                continue;
+            };
+            let Some(true_e) =
+                spec.terrain
+                    .intersect(&cam_e, &(rot_c_to_e * ray_c), spec.max_range_m)
+            else {
+                continue;
+            };
             let Some(px) = project(&true_e) else { continue };
             let at = Geodetic::from_ecef(&true_e);
             let (north, east) = spec.terrain.north_east_m(at.lat_rad, at.lon_rad);
-            let map = LocalTangentFrame::new(at).geodetic_of(&map_errors.point_error_ned(north, east, rng));
-            pool.push(Landmark { id: next_id, true_e, map });
+            let map = LocalTangentFrame::new(at)
+                .geodetic_of(&map_errors.point_error_ned(north, east, rng));
+            pool.push(Landmark {
+                id: next_id,
+                true_e,
+                map,
+            });
             seen.push((next_id, map, px));
             next_id += 1;
         }
@@ -143,11 +176,23 @@ pub fn simulate_landmarks(profile: &FlightProfile, t0_ns: i64, spec: &LandmarkSi
             let measured = if uniform(rng) < spec.outlier_fraction {
                 Vector2::new(uniform(rng) * width - 0.5, uniform(rng) * height - 0.5)
             } else {
-                px + Vector2::new(standard_normal(rng), standard_normal(rng)) * spec.accuracy.pixel_sigma_px
+                px + Vector2::new(standard_normal(rng), standard_normal(rng))
+                    * spec.accuracy.pixel_sigma_px
             };
-            run.observations.push(LandmarkObservation { t_ns: stamp_ns, id, lat_deg: map.lat_deg(), lon_deg: map.lon_deg(), h_m: map.h_m, u_px: measured.x, v_px: measured.y });
+            run.observations.push(LandmarkObservation {
+                t_ns: stamp_ns,
+                id,
+                lat_deg: map.lat_deg(),
+                lon_deg: map.lon_deg(),
+                h_m: map.h_m,
+                u_px: measured.x,
+                v_px: measured.y,
+            });
         }
-        run.frames.push(FrameRef { t_ns: stamp_ns, filename: format!("{stamp_ns}.png") });
+        run.frames.push(FrameRef {
+            t_ns: stamp_ns,
+            filename: format!("{stamp_ns}.png"),
+        });
         run.capture_s.push(capture_s);
     }
     run

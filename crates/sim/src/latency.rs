@@ -28,12 +28,19 @@ pub struct LatencyModel {
 impl LatencyModel {
     /// The thesis's numbers.
     pub fn thesis() -> Self {
-        Self { ground_mean_s: 0.077, flight_mean_sigma_s: 0.015, jitter_sd_s: 0.044, floor_s: 0.036, max_s: 0.561 }
+        Self {
+            ground_mean_s: 0.077,
+            flight_mean_sigma_s: 0.015,
+            jitter_sd_s: 0.044,
+            floor_s: 0.036,
+            max_s: 0.561,
+        }
     }
 
     /// A flight's mean latency.
     pub fn draw_flight_mean(&self, rng: &mut ChaCha8Rng) -> f64 {
-        (self.ground_mean_s + self.flight_mean_sigma_s * standard_normal(rng)).max(self.floor_s + 0.005)
+        (self.ground_mean_s + self.flight_mean_sigma_s * standard_normal(rng))
+            .max(self.floor_s + 0.005)
     }
 
     /// One frame's latency for a flight whose mean is `flight_mean_s`.
@@ -58,9 +65,12 @@ mod tests {
     fn frames_reproduce_the_ground_statistics() {
         let model = LatencyModel::thesis();
         let mut rng = ChaCha8Rng::seed_from_u64(5);
-        let draws: Vec<f64> = (0..20_000).map(|_| model.draw_frame(0.077, &mut rng)).collect();
+        let draws: Vec<f64> = (0..20_000)
+            .map(|_| model.draw_frame(0.077, &mut rng))
+            .collect();
         let mean = draws.iter().sum::<f64>() / draws.len() as f64;
-        let sd = (draws.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / draws.len() as f64).sqrt();
+        let sd =
+            (draws.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / draws.len() as f64).sqrt();
         let min = draws.iter().cloned().fold(f64::INFINITY, f64::min);
         assert!((mean - 0.077).abs() < 0.002, "{mean}");
         assert!((sd - 0.044).abs() < 0.004, "{sd}");

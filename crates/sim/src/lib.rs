@@ -33,14 +33,14 @@ mod terrain;
 
 pub use handoff::{draw_handoff, HandoffSigmas};
 pub use imu_synth::{imu_mount, synthesize_imu, ImuErrorRealization, TrueImuSample};
-pub use profile::{true_airspeed_mps, Descent, FlightProfile, Kinematics, Oscillation};
 pub use landmarks::{simulate_landmarks, LandmarkRun, LandmarkSimSpec};
 pub use latency::LatencyModel;
 pub use map_errors::MapErrors;
+pub use profile::{true_airspeed_mps, Descent, FlightProfile, Kinematics, Oscillation};
 pub use rig::{forward_camera_rotation, CameraRig};
 pub use run::{simulate_run, truth_at, RunSpec, SimulatedRun};
-pub use terrain::SyntheticTerrain;
 pub use scenario::{Scenario, SCENARIO_FORMAT};
+pub use terrain::SyntheticTerrain;
 
 /// One standard normal draw.
 pub(crate) fn standard_normal(rng: &mut rand_chacha::ChaCha8Rng) -> f64 {

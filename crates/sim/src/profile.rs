@@ -93,7 +93,10 @@ fn smoothstep(x: f64) -> (f64, f64) {
     } else if x >= 1.0 {
         (1.0, 0.0)
     } else {
-        (x * x * x * (10.0 + x * (-15.0 + 6.0 * x)), 30.0 * x * x * (1.0 - x) * (1.0 - x))
+        (
+            x * x * x * (10.0 + x * (-15.0 + 6.0 * x)),
+            30.0 * x * x * (1.0 - x) * (1.0 - x),
+        )
     }
 }
 
@@ -111,7 +114,10 @@ impl Oscillation {
     }
 
     fn breakpoints(&self) -> [f64; 2] {
-        [self.cycles * self.period_s, (self.cycles + 1.0) * self.period_s]
+        [
+            self.cycles * self.period_s,
+            (self.cycles + 1.0) * self.period_s,
+        ]
     }
 }
 
@@ -144,14 +150,35 @@ const GAUSS_LEGENDRE_8: [(f64, f64); 8] = [
 fn gauss_legendre_8(from: f64, to: f64, f: impl Fn(f64) -> f64) -> f64 {
     let half = 0.5 * (to - from);
     let mid = 0.5 * (to + from);
-    GAUSS_LEGENDRE_8.iter().map(|(x, w)| f(mid + half * x) * (w * half)).sum()
+    GAUSS_LEGENDRE_8
+        .iter()
+        .map(|(x, w)| f(mid + half * x) * (w * half))
+        .sum()
 }
 
 impl FlightProfile {
     /// A profile from its parts; call after setting every field by hand too.
     #[allow(clippy::too_many_arguments)]
-    pub fn new(start: Geodetic, track_deg: f64, ground_speed_mps: f64, duration_s: f64, descent: Option<Descent>) -> Self {
-        let mut p = Self { start, track_deg, ground_speed_mps, duration_s, descent, aoa_deg: 2.0, crab_deg: 0.0, wing_rock: None, pitch_rap: None, track_knots: vec![], knots: vec![] };
+    pub fn new(
+        start: Geodetic,
+        track_deg: f64,
+        ground_speed_mps: f64,
+        duration_s: f64,
+        descent: Option<Descent>,
+    ) -> Self {
+        let mut p = Self {
+            start,
+            track_deg,
+            ground_speed_mps,
+            duration_s,
+            descent,
+            aoa_deg: 2.0,
+            crab_deg: 0.0,
+            wing_rock: None,
+            pitch_rap: None,
+            track_knots: vec![],
+            knots: vec![],
+        };
         p.rebuild();
         p
     }
@@ -167,15 +194,32 @@ impl FlightProfile {
     /// The thesis's weapon profile (4.3.2): level at 4,100 ft above `ground_h_m` and
     /// 160 KIAS, pushed over after `level_s` into a `descent_deg` descent, ending when the
     /// height above the ground is 500 ft. The start point is `start` at the level altitude.
-    pub fn approach(start_lat_deg: f64, start_lon_deg: f64, ground_h_m: f64, track_deg: f64, descent_deg: f64, level_s: f64) -> Self {
+    pub fn approach(
+        start_lat_deg: f64,
+        start_lon_deg: f64,
+        ground_h_m: f64,
+        track_deg: f64,
+        descent_deg: f64,
+        level_s: f64,
+    ) -> Self {
         let level_h_m = ground_h_m + 4100.0 * FEET_M;
         let speed = true_airspeed_mps(160.0, level_h_m);
-        let descent = Descent { start_s: level_s, transition_s: 12.0, angle_deg: descent_deg };
+        let descent = Descent {
+            start_s: level_s,
+            transition_s: 12.0,
+            angle_deg: descent_deg,
+        };
         let drop_m = (4100.0 - 500.0) * FEET_M;
         // Time to lose `drop_m`: the transition loses half its steady rate over its length.
         let sink_mps = speed * descent_deg.to_radians().sin();
         let duration_s = level_s + descent.transition_s / 2.0 + drop_m / sink_mps;
-        let mut p = Self::new(Geodetic::from_degrees(start_lat_deg, start_lon_deg, level_h_m), track_deg, speed, duration_s, Some(descent));
+        let mut p = Self::new(
+            Geodetic::from_degrees(start_lat_deg, start_lon_deg, level_h_m),
+            track_deg,
+            speed,
+            duration_s,
+            Some(descent),
+        );
         // The smoothstep's exact half-area makes that time right to the metre; the Earth's
         // curvature under the tangent frame adds d^2 / 2R, which the last trim removes.
         let end_h = p.geodetic_at(p.duration_s).h_m;
@@ -185,14 +229,29 @@ impl FlightProfile {
     }
 
     /// The thesis's cruise profile (4.3.1): level at `agl_ft` above `ground_h_m` at 120 KIAS.
-    pub fn cruise(start_lat_deg: f64, start_lon_deg: f64, ground_h_m: f64, agl_ft: f64, track_deg: f64, duration_s: f64) -> Self {
+    pub fn cruise(
+        start_lat_deg: f64,
+        start_lon_deg: f64,
+        ground_h_m: f64,
+        agl_ft: f64,
+        track_deg: f64,
+        duration_s: f64,
+    ) -> Self {
         let h = ground_h_m + agl_ft * FEET_M;
-        Self::new(Geodetic::from_degrees(start_lat_deg, start_lon_deg, h), track_deg, true_airspeed_mps(120.0, h), duration_s, None)
+        Self::new(
+            Geodetic::from_degrees(start_lat_deg, start_lon_deg, h),
+            track_deg,
+            true_airspeed_mps(120.0, h),
+            duration_s,
+            None,
+        )
     }
 
     /// Recompute the position knots after changing fields.
     pub fn rebuild(&mut self) {
-        let mut times: Vec<f64> = (0..=self.duration_s.ceil() as usize + 1).map(|s| s as f64).collect();
+        let mut times: Vec<f64> = (0..=self.duration_s.ceil() as usize + 1)
+            .map(|s| s as f64)
+            .collect();
         times.extend(self.breakpoints());
         times.retain(|t| *t >= 0.0);
         times.sort_by(f64::total_cmp);
@@ -213,7 +272,13 @@ impl FlightProfile {
 
     /// Bank angle (wing rock) with its rate.
     fn roll(&self, t: f64) -> Smooth {
-        self.wing_rock.map_or(Smooth { value: 0.0, rate: 0.0 }, |o| o.at(t))
+        self.wing_rock.map_or(
+            Smooth {
+                value: 0.0,
+                rate: 0.0,
+            },
+            |o| o.at(t),
+        )
     }
 
     /// Rate of change of the track in a coordinated bank, rad/s.
@@ -226,18 +291,27 @@ impl FlightProfile {
 
     /// Track angle at `t`, radians.
     fn track(&self, t: f64) -> f64 {
-        let i = self.track_knots.partition_point(|k| k.0 <= t).saturating_sub(1);
+        let i = self
+            .track_knots
+            .partition_point(|k| k.0 <= t)
+            .saturating_sub(1);
         let (t0, chi0) = self.track_knots[i];
         chi0 + gauss_legendre_8(t0, t, |s| self.turn_rate(s))
     }
 
     fn flight_path_angle(&self, t: f64) -> Smooth {
         match self.descent {
-            None => Smooth { value: 0.0, rate: 0.0 },
+            None => Smooth {
+                value: 0.0,
+                rate: 0.0,
+            },
             Some(d) => {
                 let (s, ds) = smoothstep((t - d.start_s) / d.transition_s);
                 let angle = -d.angle_deg.to_radians();
-                Smooth { value: angle * s, rate: angle * ds / d.transition_s }
+                Smooth {
+                    value: angle * s,
+                    rate: angle * ds / d.transition_s,
+                }
             }
         }
     }
@@ -246,7 +320,12 @@ impl FlightProfile {
     fn velocity_np(&self, t: f64) -> Vector3<f64> {
         let gamma = self.flight_path_angle(t).value;
         let chi = self.track(t);
-        self.ground_speed_mps * Vector3::new(gamma.cos() * chi.cos(), gamma.cos() * chi.sin(), -gamma.sin())
+        self.ground_speed_mps
+            * Vector3::new(
+                gamma.cos() * chi.cos(),
+                gamma.cos() * chi.sin(),
+                -gamma.sin(),
+            )
     }
 
     fn acceleration_np(&self, t: f64) -> Vector3<f64> {
@@ -255,13 +334,20 @@ impl FlightProfile {
         let (sg, cg) = gamma.value.sin_cos();
         let (sc, cc) = chi.sin_cos();
         self.ground_speed_mps
-            * Vector3::new(-sg * gamma.rate * cc - cg * sc * chi_rate, -sg * gamma.rate * sc + cg * cc * chi_rate, -cg * gamma.rate)
+            * Vector3::new(
+                -sg * gamma.rate * cc - cg * sc * chi_rate,
+                -sg * gamma.rate * sc + cg * cc * chi_rate,
+                -cg * gamma.rate,
+            )
     }
 
     fn integrate_velocity(&self, from: f64, to: f64) -> Vector3<f64> {
         let half = 0.5 * (to - from);
         let mid = 0.5 * (to + from);
-        GAUSS_LEGENDRE_8.iter().map(|(x, w)| self.velocity_np(mid + half * x) * (w * half)).sum()
+        GAUSS_LEGENDRE_8
+            .iter()
+            .map(|(x, w)| self.velocity_np(mid + half * x) * (w * half))
+            .sum()
     }
 
     fn position_np(&self, t: f64) -> Vector3<f64> {
@@ -273,10 +359,23 @@ impl FlightProfile {
     fn attitude_np(&self, t: f64) -> (Vector3<f64>, Vector3<f64>) {
         let gamma = self.flight_path_angle(t);
         let roll = self.roll(t);
-        let rap = self.pitch_rap.map_or(Smooth { value: 0.0, rate: 0.0 }, |o| o.at(t));
+        let rap = self.pitch_rap.map_or(
+            Smooth {
+                value: 0.0,
+                rate: 0.0,
+            },
+            |o| o.at(t),
+        );
         let yaw = self.track(t) + self.crab_deg.to_radians();
-        let rpy = Vector3::new(roll.value, gamma.value + self.aoa_deg.to_radians() + rap.value, yaw);
-        (rpy, Vector3::new(roll.rate, gamma.rate + rap.rate, self.turn_rate(t)))
+        let rpy = Vector3::new(
+            roll.value,
+            gamma.value + self.aoa_deg.to_radians() + rap.value,
+            yaw,
+        );
+        (
+            rpy,
+            Vector3::new(roll.rate, gamma.rate + rap.rate, self.turn_rate(t)),
+        )
     }
 
     fn rot_np_to_e(&self) -> Matrix3<f64> {
@@ -341,18 +440,34 @@ mod tests {
     #[test]
     fn position_velocity_and_acceleration_agree_by_differentiation() {
         let mut p = FlightProfile::approach(35.0, -117.0, 700.0, 45.0, 8.0, 5.0);
-        p.wing_rock = Some(Oscillation { amplitude_deg: 10.0, period_s: 4.0, cycles: 2.0 });
+        p.wing_rock = Some(Oscillation {
+            amplitude_deg: 10.0,
+            period_s: 4.0,
+            cycles: 2.0,
+        });
         p.rebuild();
         let h = 1e-3;
         for t in [3.0, 7.5, 11.0, 40.0] {
             let k = p.kinematics(t);
             let dp = (p.kinematics(t + h).p_b_in_e - p.kinematics(t - h).p_b_in_e) / (2.0 * h);
             let dv = (p.kinematics(t + h).v_b_in_e - p.kinematics(t - h).v_b_in_e) / (2.0 * h);
-            assert!((dp - k.v_b_in_e).norm() < 1e-5, "t {t}: {}", (dp - k.v_b_in_e).norm());
-            assert!((dv - k.a_b_in_e).norm() < 1e-6, "t {t}: {}", (dv - k.a_b_in_e).norm());
+            assert!(
+                (dp - k.v_b_in_e).norm() < 1e-5,
+                "t {t}: {}",
+                (dp - k.v_b_in_e).norm()
+            );
+            assert!(
+                (dv - k.a_b_in_e).norm() < 1e-6,
+                "t {t}: {}",
+                (dv - k.a_b_in_e).norm()
+            );
             let dq = p.kinematics(t - h).q_b_to_e.inverse() * p.kinematics(t + h).q_b_to_e;
             let w = dq.scaled_axis() / (2.0 * h);
-            assert!((w - k.w_eb_in_b).norm() < 1e-6, "t {t}: {w} vs {}", k.w_eb_in_b);
+            assert!(
+                (w - k.w_eb_in_b).norm() < 1e-6,
+                "t {t}: {w} vs {}",
+                k.w_eb_in_b
+            );
         }
     }
 }
@@ -364,7 +479,11 @@ mod coordinated_tests {
     #[test]
     fn wing_rock_is_flown_as_coordinated_turns() {
         let mut p = FlightProfile::cruise(35.0, -117.0, 0.0, 500.0, 0.0, 30.0);
-        p.wing_rock = Some(Oscillation { amplitude_deg: 15.0, period_s: 8.0, cycles: 2.0 });
+        p.wing_rock = Some(Oscillation {
+            amplitude_deg: 15.0,
+            period_s: 8.0,
+            cycles: 2.0,
+        });
         p.rebuild();
         // A quarter period in, the bank has turned the track right (east of north).
         let k = p.kinematics(4.0);
@@ -373,6 +492,9 @@ mod coordinated_tests {
         assert!(v.y > 1.0, "track did not turn: {v}");
         // The lateral acceleration is g tan(bank) at the peak bank (t = 2 s).
         let a = frame * p.kinematics(2.0).a_b_in_e;
-        assert!((a.xy().norm() - 9.806_65 * 15f64.to_radians().tan()).abs() < 0.01, "{a}");
+        assert!(
+            (a.xy().norm() - 9.806_65 * 15f64.to_radians().tan()).abs() < 0.01,
+            "{a}"
+        );
     }
 }

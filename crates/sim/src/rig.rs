@@ -33,11 +33,26 @@ impl CameraRig {
     /// yaw / pitch / roll.
     pub fn thesis() -> Self {
         let fu = 400.0 / 19f64.to_radians().tan();
-        let camera = Camera { fu, fv: fu, cu: 399.5, cv: 266.0, k: [-0.173_620, 0.206_130, 0.0], p: [0.001_160, 0.000_014], size: [800, 533] };
-        let misalignment = Rotation3::from_euler_angles((-0.7f64).to_radians(), (-0.1f64).to_radians(), (-0.3f64).to_radians());
+        let camera = Camera {
+            fu,
+            fv: fu,
+            cu: 399.5,
+            cv: 266.0,
+            k: [-0.173_620, 0.206_130, 0.0],
+            p: [0.001_160, 0.000_014],
+            size: [800, 533],
+        };
+        let misalignment = Rotation3::from_euler_angles(
+            (-0.7f64).to_radians(),
+            (-0.1f64).to_radians(),
+            (-0.3f64).to_radians(),
+        );
         Self {
             camera,
-            nominal_mount: RigidTransform { rot_s_to_b: forward_camera_rotation(12.5), translation_m: Vector3::new(2.0, 0.0, 0.5) },
+            nominal_mount: RigidTransform {
+                rot_s_to_b: forward_camera_rotation(12.5),
+                translation_m: Vector3::new(2.0, 0.0, 0.5),
+            },
             misalignment_rad: misalignment.scaled_axis(),
             rate_hz: 3.0,
         }
@@ -71,8 +86,15 @@ mod tests {
     fn the_forward_camera_looks_along_the_nose_and_down() {
         let r = forward_camera_rotation(12.5);
         let axis = r * Vector3::z();
-        assert!((axis - Vector3::new(12.5f64.to_radians().cos(), 0.0, 12.5f64.to_radians().sin())).norm() < 1e-15);
-        assert!((r * Vector3::x() - Vector3::y()).norm() < 1e-15, "image right is the right wing");
+        assert!(
+            (axis - Vector3::new(12.5f64.to_radians().cos(), 0.0, 12.5f64.to_radians().sin()))
+                .norm()
+                < 1e-15
+        );
+        assert!(
+            (r * Vector3::x() - Vector3::y()).norm() < 1e-15,
+            "image right is the right wing"
+        );
         assert!((r.determinant() - 1.0).abs() < 1e-15);
     }
 }

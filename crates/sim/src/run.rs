@@ -1,12 +1,15 @@
 //! A whole inertial run log: run.toml, imu0/ and truth/.
 
+use nalgebra::Vector3;
 use rand_chacha::rand_core::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use nalgebra::Vector3;
 use vanspr_geodesy::{rot_ecef_to_ned, Geodetic};
 use vanspr_inertial::attitude::rpy_deg_from_quat;
 use vanspr_inertial::ImuErrorModel;
-use vanspr_runlog::{CameraStream, Epoch, ImuSensor, ImuStream, RigidTransform, RunLog, RunToml, Truth, TruthCalibration, TruthSample, RUN_FORMAT};
+use vanspr_runlog::{
+    CameraStream, Epoch, ImuSensor, ImuStream, RigidTransform, RunLog, RunToml, Truth,
+    TruthCalibration, TruthSample, RUN_FORMAT,
+};
 
 use crate::handoff::{draw_handoff, HandoffSigmas};
 use crate::imu_synth::{synthesize_imu, ImuErrorRealization};
@@ -128,7 +131,9 @@ pub fn simulate_run(spec: &RunSpec) -> SimulatedRun {
     };
     let truth_period_s = 1.0 / spec.truth_rate_hz;
     let truth_count = (spec.profile.duration_s / truth_period_s).floor() as usize;
-    let tspi: Vec<TruthSample> = (0..=truth_count).map(|k| truth_at(&spec.profile, spec.t0_ns, k as f64 * truth_period_s)).collect();
+    let tspi: Vec<TruthSample> = (0..=truth_count)
+        .map(|k| truth_at(&spec.profile, spec.t0_ns, k as f64 * truth_period_s))
+        .collect();
     let mut rng = ChaCha8Rng::seed_from_u64(spec.seed ^ 0x4A4E_D0FF);
     let mut init = draw_handoff(&tspi[0], &spec.handoff, &mut rng);
     if spec.exact_handoff {
@@ -144,30 +149,55 @@ pub fn simulate_run(spec: &RunSpec) -> SimulatedRun {
     }
     let landmarks = spec.landmarks.as_ref().map(|l| {
         let mut rng = ChaCha8Rng::seed_from_u64(spec.seed ^ 0x1A4D_3A4C);
-        (l, simulate_landmarks(&spec.profile, spec.t0_ns, l, &mut rng))
+        (
+            l,
+            simulate_landmarks(&spec.profile, spec.t0_ns, l, &mut rng),
+        )
     });
     let camera = landmarks.as_ref().map(|(l, run)| CameraStream {
-        sensor: l.rig.sensor(-l.latency.ground_mean_s, l.latency.jitter_sd_s),
+        sensor: l
+            .rig
+            .sensor(-l.latency.ground_mean_s, l.latency.jitter_sd_s),
         frames: run.frames.clone(),
         landmarks: Some(run.observations.clone()),
         landmark_accuracy: Some(l.accuracy),
     });
     let calibration = TruthCalibration {
         timeshift_cam_imu_s: landmarks.as_ref().map(|(_, run)| -run.flight_latency_s),
-        camera_mount_rotation_deg: landmarks.as_ref().map(|(l, _)| l.rig.misalignment_rad.map(f64::to_degrees).into()),
+        camera_mount_rotation_deg: landmarks
+            .as_ref()
+            .map(|(l, _)| l.rig.misalignment_rad.map(f64::to_degrees).into()),
         map_shift_ne_m: landmarks.as_ref().map(|(_, run)| run.map_shift_ne_m),
         gyro_scale_factor: Some(gyro_scale_factor.into()),
         accel_scale_factor: Some(accel_scale_factor.into()),
     };
     let log = RunLog {
         dir: std::path::PathBuf::new(),
-        run: RunToml { format: RUN_FORMAT.into(), name: spec.name.clone(), epoch: Epoch::Relative, init },
-        imu: ImuStream { sensor: sensor_yaml(spec.imu_errors.as_ref(), spec.imu_rate_hz, spec.imu_mount), samples: rows, gaps: vec![] },
+        run: RunToml {
+            format: RUN_FORMAT.into(),
+            name: spec.name.clone(),
+            epoch: Epoch::Relative,
+            init,
+        },
+        imu: ImuStream {
+            sensor: sensor_yaml(spec.imu_errors.as_ref(), spec.imu_rate_hz, spec.imu_mount),
+            samples: rows,
+            gaps: vec![],
+        },
         camera,
-        truth: Some(Truth { tspi, imu_errors, calibration: Some(calibration) }),
+        truth: Some(Truth {
+            tspi,
+            imu_errors,
+            calibration: Some(calibration),
+        }),
         problems: vec![],
     };
-    SimulatedRun { log, gyro_scale_factor, accel_scale_factor, landmarks: landmarks.map(|(_, run)| run) }
+    SimulatedRun {
+        log,
+        gyro_scale_factor,
+        accel_scale_factor,
+        landmarks: landmarks.map(|(_, run)| run),
+    }
 }
 
 #[cfg(test)]
@@ -180,7 +210,11 @@ mod tests {
         let t = truth_at(&p, 0, 5.0);
         // A straight line in the start's tangent plane turns against the local NED by meridian
         // convergence and Earth curvature: 320 m east at 35 N is 3.5e-5 rad, 2 mm/s here.
-        assert!(t.v_ned_mps.x.abs() < 5e-3 && t.v_ned_mps.y > 60.0, "{}", t.v_ned_mps);
+        assert!(
+            t.v_ned_mps.x.abs() < 5e-3 && t.v_ned_mps.y > 60.0,
+            "{}",
+            t.v_ned_mps
+        );
         assert!((t.rpy_deg.z - 90.0).abs() < 0.01, "{}", t.rpy_deg);
         assert!(Vector3::new(t.rpy_deg.x, 0.0, 0.0).norm() < 1e-9);
     }

@@ -5,8 +5,8 @@ use serde::Deserialize;
 use vanspr_inertial::ImuErrorModel;
 
 use crate::handoff::HandoffSigmas;
-use crate::profile::{FlightProfile, Oscillation};
 use crate::landmarks::LandmarkSimSpec;
+use crate::profile::{FlightProfile, Oscillation};
 use crate::run::RunSpec;
 use crate::terrain::SyntheticTerrain;
 
@@ -146,7 +146,10 @@ fn default_rate() -> f64 {
 
 impl Default for ImuSpec {
     fn default() -> Self {
-        Self { grade: default_grade(), rate_hz: default_rate() }
+        Self {
+            grade: default_grade(),
+            rate_hz: default_rate(),
+        }
     }
 }
 
@@ -171,20 +174,31 @@ impl Scenario {
     pub fn from_toml(text: &str) -> Result<Self, String> {
         let scenario: Scenario = toml::from_str(text).map_err(|e| e.to_string())?;
         if scenario.format != SCENARIO_FORMAT {
-            return Err(format!("format is {:?}; this vanspr reads {SCENARIO_FORMAT:?}", scenario.format));
+            return Err(format!(
+                "format is {:?}; this vanspr reads {SCENARIO_FORMAT:?}",
+                scenario.format
+            ));
         }
         let p = &scenario.profile;
         if p.lat_deg.abs() > 85.0 || p.lon_deg.abs() > 180.0 {
-            return Err(format!("profile lat_deg {} / lon_deg {} out of range (|lat| <= 85)", p.lat_deg, p.lon_deg));
+            return Err(format!(
+                "profile lat_deg {} / lon_deg {} out of range (|lat| <= 85)",
+                p.lat_deg, p.lon_deg
+            ));
         }
         if p.kind == ProfileKind::Cruise && p.duration_s.is_none() {
             return Err("a cruise profile needs duration_s".into());
         }
-        if p.duration_s.is_some_and(|d| !(d > 0.0 && d <= 4.0 * 3600.0)) {
+        if p.duration_s
+            .is_some_and(|d| !(d > 0.0 && d <= 4.0 * 3600.0))
+        {
             return Err("duration_s must be positive and at most 4 hours".into());
         }
         if !(scenario.imu.rate_hz >= 10.0 && scenario.imu.rate_hz <= 2000.0) {
-            return Err(format!("imu.rate_hz {} must be between 10 and 2000", scenario.imu.rate_hz));
+            return Err(format!(
+                "imu.rate_hz {} must be between 10 and 2000",
+                scenario.imu.rate_hz
+            ));
         }
         scenario.imu_model()?;
         Ok(scenario)
@@ -194,7 +208,9 @@ impl Scenario {
         match self.imu.grade.as_str() {
             "hg1700" => Ok(Some(ImuErrorModel::hg1700())),
             "perfect" => Ok(None),
-            other => Err(format!("imu.grade {other:?} is not known; use \"hg1700\" or \"perfect\"")),
+            other => Err(format!(
+                "imu.grade {other:?} is not known; use \"hg1700\" or \"perfect\""
+            )),
         }
     }
 
@@ -202,20 +218,41 @@ impl Scenario {
     pub fn run_spec(&self) -> Result<RunSpec, String> {
         let p = &self.profile;
         let mut profile = match p.kind {
-            ProfileKind::Approach => FlightProfile::approach(p.lat_deg, p.lon_deg, p.ground_h_m, p.track_deg, p.descent_deg, p.level_s),
-            ProfileKind::Cruise => FlightProfile::cruise(p.lat_deg, p.lon_deg, p.ground_h_m, p.agl_ft, p.track_deg, p.duration_s.unwrap_or(60.0)),
+            ProfileKind::Approach => FlightProfile::approach(
+                p.lat_deg,
+                p.lon_deg,
+                p.ground_h_m,
+                p.track_deg,
+                p.descent_deg,
+                p.level_s,
+            ),
+            ProfileKind::Cruise => FlightProfile::cruise(
+                p.lat_deg,
+                p.lon_deg,
+                p.ground_h_m,
+                p.agl_ft,
+                p.track_deg,
+                p.duration_s.unwrap_or(60.0),
+            ),
         };
         if let Some(cap) = p.duration_s {
             profile.duration_s = profile.duration_s.min(cap);
         }
-        let oscillation = |o: &OscillationSpec| Oscillation { amplitude_deg: o.amplitude_deg, period_s: o.period_s, cycles: o.cycles };
+        let oscillation = |o: &OscillationSpec| Oscillation {
+            amplitude_deg: o.amplitude_deg,
+            period_s: o.period_s,
+            cycles: o.cycles,
+        };
         profile.wing_rock = p.wing_rock.as_ref().map(oscillation);
         profile.pitch_rap = p.pitch_rap.as_ref().map(oscillation);
         profile.rebuild();
         let mut spec = RunSpec::hg1700(&self.name, profile, self.seed);
         if let Some(l) = self.landmarks {
             if !(0.0..=1.0).contains(&l.outlier_fraction) || l.points_per_frame == 0 {
-                return Err("landmarks: outlier_fraction must be within 0..1 and points_per_frame positive".into());
+                return Err(
+                    "landmarks: outlier_fraction must be within 0..1 and points_per_frame positive"
+                        .into(),
+                );
             }
             let terrain = if l.flat_terrain {
                 SyntheticTerrain::flat(p.lat_deg, p.lon_deg, p.ground_h_m)
@@ -282,10 +319,16 @@ track_deg = 30.0
     #[test]
     fn typos_and_bad_values_are_named() {
         let typo = APPROACH.replace("track_deg", "track");
-        assert!(Scenario::from_toml(&typo).expect_err("should be rejected").contains("track"));
+        assert!(Scenario::from_toml(&typo)
+            .expect_err("should be rejected")
+            .contains("track"));
         let grade = format!("{APPROACH}[imu]\ngrade = \"mems\"\n");
-        assert!(Scenario::from_toml(&grade).expect_err("should be rejected").contains("mems"));
+        assert!(Scenario::from_toml(&grade)
+            .expect_err("should be rejected")
+            .contains("mems"));
         let cruise = APPROACH.replace("\"approach\"", "\"cruise\"");
-        assert!(Scenario::from_toml(&cruise).expect_err("should be rejected").contains("duration_s"));
+        assert!(Scenario::from_toml(&cruise)
+            .expect_err("should be rejected")
+            .contains("duration_s"));
     }
 }

@@ -5,7 +5,9 @@ use statrs::distribution::{ChiSquared, ContinuousCDF};
 
 /// The `p` quantile of the chi-square distribution with `dof` degrees of freedom.
 pub fn chi_square_quantile(p: f64, dof: f64) -> f64 {
-    ChiSquared::new(dof).map(|d| d.inverse_cdf(p)).unwrap_or(f64::NAN)
+    ChiSquared::new(dof)
+        .map(|d| d.inverse_cdf(p))
+        .unwrap_or(f64::NAN)
 }
 
 /// Normalized estimation error squared e^T P^-1 e; None when P is not positive definite.
@@ -18,7 +20,10 @@ pub fn nees(error: &DVector<f64>, cov: &DMatrix<f64>) -> Option<f64> {
 /// runs x ANEES is chi-square with runs x dim degrees of freedom.
 pub fn anees_band_95(dim: usize, runs: usize) -> (f64, f64) {
     let dof = (dim * runs) as f64;
-    (chi_square_quantile(0.025, dof) / runs as f64, chi_square_quantile(0.975, dof) / runs as f64)
+    (
+        chi_square_quantile(0.025, dof) / runs as f64,
+        chi_square_quantile(0.975, dof) / runs as f64,
+    )
 }
 
 #[cfg(test)]
@@ -38,7 +43,10 @@ mod tests {
     fn anees_band_is_the_normal_approximation_for_many_degrees_of_freedom() {
         // 750 dof: 750 +- 1.96 sqrt(1500), over 50 runs is 15 +- 1.52.
         let (lo, hi) = anees_band_95(15, 50);
-        assert!((lo - 13.48).abs() < 0.05 && (hi - 16.52).abs() < 0.05, "{lo} {hi}");
+        assert!(
+            (lo - 13.48).abs() < 0.05 && (hi - 16.52).abs() < 0.05,
+            "{lo} {hi}"
+        );
         let (lo100, hi100) = anees_band_95(15, 100);
         assert!(hi100 - lo100 < hi - lo);
     }

@@ -1,7 +1,10 @@
 //! The filter: propagation of sigma points through the mechanization, and the generic update.
 
 use nalgebra::{DMatrix, DVector, Matrix3};
-use vanspr_geodesy::{earth_rate_ned_radps, meridian_radius_m, normal_gravity_mps2, prime_vertical_radius_m, transport_rate_ned_radps};
+use vanspr_geodesy::{
+    earth_rate_ned_radps, meridian_radius_m, normal_gravity_mps2, prime_vertical_radius_m,
+    transport_rate_ned_radps,
+};
 use vanspr_inertial::error_dynamics::{self, Linearization};
 use vanspr_inertial::{ImuErrorModel, RowHistory, Strapdown};
 use vanspr_runlog::{ImuSample, RigidTransform};
@@ -63,15 +66,35 @@ pub struct Ukf {
 impl Ukf {
     /// A filter at `mean` with covariance `cov` (of the layout's size), for an IMU with error
     /// model `model` mounted by `mount`.
-    pub fn new(mean: FilterState, cov: DMatrix<f64>, options: UkfOptions, model: ImuErrorModel, mount: RigidTransform) -> Result<Self, String> {
+    pub fn new(
+        mean: FilterState,
+        cov: DMatrix<f64>,
+        options: UkfOptions,
+        model: ImuErrorModel,
+        mount: RigidTransform,
+    ) -> Result<Self, String> {
         let n = options.layout.dim();
         if cov.shape() != (n, n) || mean.extra.len() != options.layout.extra_len() {
-            return Err(format!("covariance is {:?} and extra state {} long; the layout needs {n}x{n} and {}", cov.shape(), mean.extra.len(), options.layout.extra_len()));
+            return Err(format!(
+                "covariance is {:?} and extra state {} long; the layout needs {n}x{n} and {}",
+                cov.shape(),
+                mean.extra.len(),
+                options.layout.extra_len()
+            ));
         }
         if cov.iter().any(|v| !v.is_finite()) {
             return Err("initial covariance holds NaN or infinite values".into());
         }
-        Ok(Self { mean, cov, options, model, mount, history: RowHistory::default(), cholesky_fallbacks: 0, generation: 0 })
+        Ok(Self {
+            mean,
+            cov,
+            options,
+            model,
+            mount,
+            history: RowHistory::default(),
+            cholesky_fallbacks: 0,
+            generation: 0,
+        })
     }
 
     /// The current estimate.
@@ -114,7 +137,11 @@ impl Ukf {
         let layout = &self.options.layout;
         let (wm, wc) = self.options.weights.weights(layout.dim());
         let reference = &points[0];
-        let mean_error: DVector<f64> = points.iter().zip(&wm).map(|(p, w)| p.boxminus(layout, reference) * *w).sum();
+        let mean_error: DVector<f64> = points
+            .iter()
+            .zip(&wm)
+            .map(|(p, w)| p.boxminus(layout, reference) * *w)
+            .sum();
         let mean = reference.boxplus(layout, mean_error.as_view());
         let mut cov = DMatrix::zeros(layout.dim(), layout.dim());
         for (p, w) in points.iter().zip(&wc) {
@@ -128,7 +155,9 @@ impl Ukf {
     /// mechanization with its own sensor corrections, biases decay as their Gauss-Markov
     /// model says, and the discrete process noise Q_d of the error model is added.
     pub fn propagate(&mut self, rows: &[ImuSample]) {
-        let (Some(first), Some(last)) = (rows.first(), rows.last()) else { return };
+        let (Some(first), Some(last)) = (rows.first(), rows.last()) else {
+            return;
+        };
         let dt_s = (last.t_ns - first.interval_start_ns) as f64 * 1e-9;
         let decay_a = bias_decay(self.model.accel_bias_tau_s, dt_s);
         let decay_g = bias_decay(self.model.gyro_bias_tau_s, dt_s);
@@ -153,10 +182,21 @@ impl Ukf {
     fn process_noise(&self, rows: &[ImuSample], dt_s: f64) -> DMatrix<f64> {
         let layout = &self.options.layout;
         let n = rows.len() as f64;
-        let f_s = rows.iter().map(|r| r.f_mps2).sum::<nalgebra::Vector3<f64>>() / n - self.mean.imu.accel_bias_mps2;
-        let w_s = rows.iter().map(|r| r.w_radps).sum::<nalgebra::Vector3<f64>>() / n - self.mean.imu.gyro_bias_radps;
+        let f_s = rows
+            .iter()
+            .map(|r| r.f_mps2)
+            .sum::<nalgebra::Vector3<f64>>()
+            / n
+            - self.mean.imu.accel_bias_mps2;
+        let w_s = rows
+            .iter()
+            .map(|r| r.w_radps)
+            .sum::<nalgebra::Vector3<f64>>()
+            / n
+            - self.mean.imu.gyro_bias_radps;
         let nav = &self.mean.nav;
-        let rot_s_to_n: Matrix3<f64> = nav.q_b_to_n.to_rotation_matrix().matrix() * self.mount.rot_s_to_b;
+        let rot_s_to_n: Matrix3<f64> =
+            nav.q_b_to_n.to_rotation_matrix().matrix() * self.mount.rot_s_to_b;
         let lat = nav.pos.lat_rad;
         let lin = Linearization {
             f_n: rot_s_to_n * f_s,
@@ -182,7 +222,12 @@ impl Ukf {
     pub fn draw_sigma_points(&mut self) -> SigmaSet {
         let points = self.sigma_points();
         let (wm, wc) = self.options.weights.weights(self.options.layout.dim());
-        SigmaSet { points, wm, wc, generation: self.generation }
+        SigmaSet {
+            points,
+            wm,
+            wc,
+            generation: self.generation,
+        }
     }
 
     /// Update with a measurement: sigma points through h, then [`Ukf::update_with_sigma`] with
@@ -191,15 +236,32 @@ impl Ukf {
         let sigma = self.draw_sigma_points();
         let n = self.options.layout.dim();
         let dof = m.z.len();
-        let rejected = |why: &str| UpdateOutcome { nis: f64::NAN, dof, accepted: false, rejection: Some(why.into()), correction: DVector::zeros(n) };
-        let Some(predicted) = sigma.points.iter().map(|p| (m.h)(p)).collect::<Option<Vec<DVector<f64>>>>() else {
+        let rejected = |why: &str| UpdateOutcome {
+            nis: f64::NAN,
+            dof,
+            accepted: false,
+            rejection: Some(why.into()),
+            correction: DVector::zeros(n),
+        };
+        let Some(predicted) = sigma
+            .points
+            .iter()
+            .map(|p| (m.h)(p))
+            .collect::<Option<Vec<DVector<f64>>>>()
+        else {
             return rejected("the measurement is undefined at a sigma point");
         };
         if predicted.iter().any(|z| z.len() != dof) {
             return rejected("the predicted measurement has the wrong size");
         }
         let predicted = DMatrix::from_columns(&predicted);
-        self.update_with_sigma(&sigma, &predicted, &m.z, &Noise::Dense(m.r.clone()), m.nis_gate)
+        self.update_with_sigma(
+            &sigma,
+            &predicted,
+            &m.z,
+            &Noise::Dense(m.r.clone()),
+            m.nis_gate,
+        )
     }
 
     /// The update proper, from sigma points drawn by [`Ukf::draw_sigma_points`] on this state
@@ -210,28 +272,63 @@ impl Ukf {
     ///
     /// With [`Noise::Structured`] the m x m innovation covariance is never formed: Woodbury's
     /// identity over the sigma-point deviations makes the cost linear in m.
-    pub fn update_with_sigma(&mut self, sigma: &SigmaSet, predicted: &DMatrix<f64>, z: &DVector<f64>, noise: &Noise, nis_gate: Option<f64>) -> UpdateOutcome {
+    pub fn update_with_sigma(
+        &mut self,
+        sigma: &SigmaSet,
+        predicted: &DMatrix<f64>,
+        z: &DVector<f64>,
+        noise: &Noise,
+        nis_gate: Option<f64>,
+    ) -> UpdateOutcome {
         let layout = self.options.layout.clone();
         let n = layout.dim();
         let dof = z.len();
-        let rejected = |nis: f64, why: String| UpdateOutcome { nis, dof, accepted: false, rejection: Some(why), correction: DVector::zeros(n) };
+        let rejected = |nis: f64, why: String| UpdateOutcome {
+            nis,
+            dof,
+            accepted: false,
+            rejection: Some(why),
+            correction: DVector::zeros(n),
+        };
         if sigma.generation != self.generation {
-            return rejected(f64::NAN, "the sigma points were drawn from an earlier state".into());
+            return rejected(
+                f64::NAN,
+                "the sigma points were drawn from an earlier state".into(),
+            );
         }
-        if predicted.nrows() != dof || predicted.ncols() != sigma.points.len() || predicted.iter().any(|v| !v.is_finite()) {
-            return rejected(f64::NAN, "the predicted measurement has the wrong shape or is not finite".into());
+        if predicted.nrows() != dof
+            || predicted.ncols() != sigma.points.len()
+            || predicted.iter().any(|v| !v.is_finite())
+        {
+            return rejected(
+                f64::NAN,
+                "the predicted measurement has the wrong shape or is not finite".into(),
+            );
         }
         // Only weighted deviations matter, so zero-weight points drop out here.
-        let used: Vec<usize> = (0..sigma.points.len()).filter(|i| sigma.wc[*i] != 0.0).collect();
-        let z_mean: DVector<f64> = predicted.column_iter().zip(&sigma.wm).map(|(c, w)| c * *w).sum();
-        let deviations = DMatrix::from_fn(dof, used.len(), |r, c| predicted[(r, used[c])] - z_mean[r]);
+        let used: Vec<usize> = (0..sigma.points.len())
+            .filter(|i| sigma.wc[*i] != 0.0)
+            .collect();
+        let z_mean: DVector<f64> = predicted
+            .column_iter()
+            .zip(&sigma.wm)
+            .map(|(c, w)| c * *w)
+            .sum();
+        let deviations =
+            DMatrix::from_fn(dof, used.len(), |r, c| predicted[(r, used[c])] - z_mean[r]);
         let weights: Vec<f64> = used.iter().map(|i| sigma.wc[*i]).collect();
         let innovation = z - &z_mean;
         let Some(solved) = solve_innovation(&deviations, &weights, noise, &innovation) else {
-            return rejected(f64::NAN, "the innovation covariance is not positive definite".into());
+            return rejected(
+                f64::NAN,
+                "the innovation covariance is not positive definite".into(),
+            );
         };
         if let Some(gate) = nis_gate.filter(|g| solved.nis > *g) {
-            return rejected(solved.nis, format!("NIS {:.1} above the gate {gate:.1}", solved.nis));
+            return rejected(
+                solved.nis,
+                format!("NIS {:.1} above the gate {gate:.1}", solved.nis),
+            );
         }
         let mut state_dev = DMatrix::zeros(n, used.len());
         for (c, i) in used.iter().enumerate() {
@@ -246,7 +343,13 @@ impl Ukf {
         self.mean = self.mean.boxplus(&layout, correction.as_view());
         self.cov = symmetrize(&self.cov - &sg - sg.transpose() + sgs);
         self.generation += 1;
-        UpdateOutcome { nis: solved.nis, dof, accepted: true, rejection: None, correction }
+        UpdateOutcome {
+            nis: solved.nis,
+            dof,
+            accepted: true,
+            rejection: None,
+            correction,
+        }
     }
 
     /// Let state `index` decorrelate over `dt_s` as a first-order Gauss-Markov process of
@@ -319,7 +422,12 @@ struct Solved {
 }
 
 /// ν^T P_zz^-1 ν, D^T P_zz^-1 ν and D^T P_zz^-1 D for P_zz = D diag(w) D^T + R.
-fn solve_innovation(dev: &DMatrix<f64>, weights: &[f64], noise: &Noise, innovation: &DVector<f64>) -> Option<Solved> {
+fn solve_innovation(
+    dev: &DMatrix<f64>,
+    weights: &[f64],
+    noise: &Noise,
+    innovation: &DVector<f64>,
+) -> Option<Solved> {
     match noise {
         Noise::Dense(r) => {
             let mut p_zz = r.clone();
@@ -328,11 +436,17 @@ fn solve_innovation(dev: &DMatrix<f64>, weights: &[f64], noise: &Noise, innovati
             }
             let chol = symmetrize(p_zz).cholesky()?;
             let solved_innovation = chol.solve(innovation);
-            Some(Solved { nis: innovation.dot(&solved_innovation), dev_t_solve_innovation: dev.transpose() * solved_innovation, dev_t_solve_dev: dev.transpose() * chol.solve(dev) })
+            Some(Solved {
+                nis: innovation.dot(&solved_innovation),
+                dev_t_solve_innovation: dev.transpose() * solved_innovation,
+                dev_t_solve_dev: dev.transpose() * chol.solve(dev),
+            })
         }
         Noise::Structured { blocks, low_rank } => {
             let m = innovation.len();
-            if blocks.iter().map(|b| b.nrows()).sum::<usize>() != m || low_rank.nrows() != m && low_rank.ncols() > 0 {
+            if blocks.iter().map(|b| b.nrows()).sum::<usize>() != m
+                || low_rank.nrows() != m && low_rank.ncols() > 0
+            {
                 return None;
             }
             // E = [D, U], C = diag(w, 1); P_zz = B + E C E^T; Woodbury with M = C^-1 + E^T B^-1 E.
@@ -349,8 +463,12 @@ fn solve_innovation(dev: &DMatrix<f64>, weights: &[f64], noise: &Noise, innovati
             for block in blocks {
                 let size = block.nrows();
                 let chol = symmetrize(block.clone()).cholesky()?;
-                b_inv_e.rows_mut(row, size).copy_from(&chol.solve(&e.rows(row, size).into_owned()));
-                b_inv_nu.rows_mut(row, size).copy_from(&chol.solve(&innovation.rows(row, size).into_owned()));
+                b_inv_e
+                    .rows_mut(row, size)
+                    .copy_from(&chol.solve(&e.rows(row, size).into_owned()));
+                b_inv_nu
+                    .rows_mut(row, size)
+                    .copy_from(&chol.solve(&innovation.rows(row, size).into_owned()));
                 row += size;
             }
             let gram = e.transpose() * &b_inv_e;
@@ -377,7 +495,11 @@ fn solve_innovation(dev: &DMatrix<f64>, weights: &[f64], noise: &Noise, innovati
 }
 
 fn bias_decay(tau_s: f64, dt_s: f64) -> f64 {
-    if tau_s.is_finite() { (-dt_s / tau_s).exp() } else { 1.0 }
+    if tau_s.is_finite() {
+        (-dt_s / tau_s).exp()
+    } else {
+        1.0
+    }
 }
 
 fn symmetrize(m: DMatrix<f64>) -> DMatrix<f64> {

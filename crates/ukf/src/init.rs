@@ -22,15 +22,28 @@ pub struct AugmentedPriors {
 
 impl Default for AugmentedPriors {
     fn default() -> Self {
-        Self { time_offset_s: (0.0, 0.05), mount_sigma_rad: 1f64.to_radians(), consider: vec![] }
+        Self {
+            time_offset_s: (0.0, 0.05),
+            mount_sigma_rad: 1f64.to_radians(),
+            consider: vec![],
+        }
     }
 }
 
 /// The mean state and covariance at the handoff: position, velocity and attitude from
 /// `run.toml` with its sigmas, zero sensor-error estimates with the model's sigmas.
-pub fn initial_estimate(handoff: &Handoff, model: &ImuErrorModel, layout: &StateLayout, priors: &AugmentedPriors) -> Result<(FilterState, DMatrix<f64>), String> {
+pub fn initial_estimate(
+    handoff: &Handoff,
+    model: &ImuErrorModel,
+    layout: &StateLayout,
+    priors: &AugmentedPriors,
+) -> Result<(FilterState, DMatrix<f64>), String> {
     if priors.consider.len() != layout.consider.len() {
-        return Err(format!("{} consider states but {} priors", layout.consider.len(), priors.consider.len()));
+        return Err(format!(
+            "{} consider states but {} priors",
+            layout.consider.len(),
+            priors.consider.len()
+        ));
     }
     let rpy = Vector3::from(handoff.rpy_deg).map(f64::to_radians);
     let nav = NavState {
@@ -64,8 +77,21 @@ pub fn initial_estimate(handoff: &Handoff, model: &ImuErrorModel, layout: &State
     }
     // A zero sigma (a perfect simulated IMU) is allowed: the Cholesky fallback floors it.
     if let Some(bad) = sigmas.iter().position(|s| !s.is_finite() || *s < 0.0) {
-        return Err(format!("prior sigma of state {bad} is {}; prior sigmas must be finite and non-negative", sigmas[bad]));
+        return Err(format!(
+            "prior sigma of state {bad} is {}; prior sigmas must be finite and non-negative",
+            sigmas[bad]
+        ));
     }
-    let cov = DMatrix::from_diagonal(&DVector::from_iterator(sigmas.len(), sigmas.iter().map(|s| s * s)));
-    Ok((FilterState { nav, imu: ImuCorrections::default(), extra: DVector::from_vec(extra) }, cov))
+    let cov = DMatrix::from_diagonal(&DVector::from_iterator(
+        sigmas.len(),
+        sigmas.iter().map(|s| s * s),
+    ));
+    Ok((
+        FilterState {
+            nav,
+            imu: ImuCorrections::default(),
+            extra: DVector::from_vec(extra),
+        },
+        cov,
+    ))
 }

@@ -20,7 +20,12 @@ pub struct StateLayout {
 impl StateLayout {
     /// The 15 core states only.
     pub fn core() -> Self {
-        Self { scale_factors: false, time_offset: false, mount_rotation: false, consider: vec![] }
+        Self {
+            scale_factors: false,
+            time_offset: false,
+            mount_rotation: false,
+            consider: vec![],
+        }
     }
 
     /// Index of δp (NED, m).
@@ -41,17 +46,22 @@ impl StateLayout {
 
     /// Index of the time offset.
     pub fn time_offset_index(&self) -> Option<usize> {
-        self.time_offset.then_some(CORE_STATES + 6 * self.scale_factors as usize)
+        self.time_offset
+            .then_some(CORE_STATES + 6 * self.scale_factors as usize)
     }
 
     /// Index of the mount rotation.
     pub fn mount_index(&self) -> Option<usize> {
-        self.mount_rotation.then_some(CORE_STATES + 6 * self.scale_factors as usize + self.time_offset as usize)
+        self.mount_rotation
+            .then_some(CORE_STATES + 6 * self.scale_factors as usize + self.time_offset as usize)
     }
 
     /// Index of the first consider state.
     pub fn consider_index(&self) -> usize {
-        CORE_STATES + 6 * self.scale_factors as usize + self.time_offset as usize + 3 * self.mount_rotation as usize
+        CORE_STATES
+            + 6 * self.scale_factors as usize
+            + self.time_offset as usize
+            + 3 * self.mount_rotation as usize
     }
 
     /// Number of states beyond the core and the scale factors (the filter's `extra` vector).
@@ -76,7 +86,11 @@ impl StateLayout {
         let mut out = Vec::with_capacity(self.dim());
         let mut triad = |prefix: &str, axes: [&str; 3], unit: &str, scale: f64| {
             for a in axes {
-                out.push(StateDescription { name: format!("{prefix}_{a}"), unit: unit.into(), scale });
+                out.push(StateDescription {
+                    name: format!("{prefix}_{a}"),
+                    unit: unit.into(),
+                    scale,
+                });
             }
         };
         let (ned, xyz) = (["n", "e", "d"], ["x", "y", "z"]);
@@ -90,15 +104,27 @@ impl StateLayout {
             triad("sg", xyz, "ppm", 1e6);
         }
         if self.time_offset {
-            out.push(StateDescription { name: "time_offset".into(), unit: "s".into(), scale: 1.0 });
+            out.push(StateDescription {
+                name: "time_offset".into(),
+                unit: "s".into(),
+                scale: 1.0,
+            });
         }
         if self.mount_rotation {
             for a in xyz {
-                out.push(StateDescription { name: format!("mount_{a}"), unit: "deg".into(), scale: deg });
+                out.push(StateDescription {
+                    name: format!("mount_{a}"),
+                    unit: "deg".into(),
+                    scale: deg,
+                });
             }
         }
         for c in &self.consider {
-            out.push(StateDescription { name: c.clone(), unit: String::new(), scale: 1.0 });
+            out.push(StateDescription {
+                name: c.clone(),
+                unit: String::new(),
+                scale: 1.0,
+            });
         }
         out
     }
@@ -118,7 +144,11 @@ pub struct StateDescription {
 impl StateDescription {
     /// `name [unit]`, or the bare name when it has no separate unit.
     pub fn column(&self, prefix: &str) -> String {
-        if self.unit.is_empty() { format!("{prefix}{}", self.name) } else { format!("{prefix}{} [{}]", self.name, self.unit) }
+        if self.unit.is_empty() {
+            format!("{prefix}{}", self.name)
+        } else {
+            format!("{prefix}{} [{}]", self.name, self.unit)
+        }
     }
 }
 
@@ -128,7 +158,12 @@ mod tests {
 
     #[test]
     fn blocks_follow_each_other_without_gaps() {
-        let layout = StateLayout { scale_factors: true, time_offset: true, mount_rotation: true, consider: vec!["map_n [m]".into(), "map_e [m]".into()] };
+        let layout = StateLayout {
+            scale_factors: true,
+            time_offset: true,
+            mount_rotation: true,
+            consider: vec!["map_n [m]".into(), "map_e [m]".into()],
+        };
         assert_eq!(layout.scale_factor_index(), Some(15));
         assert_eq!(layout.time_offset_index(), Some(21));
         assert_eq!(layout.mount_index(), Some(22));

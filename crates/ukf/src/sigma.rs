@@ -19,7 +19,11 @@ pub struct SigmaWeights {
 
 impl Default for SigmaWeights {
     fn default() -> Self {
-        Self { alpha: 1.0, beta: 2.0, kappa: 0.0 }
+        Self {
+            alpha: 1.0,
+            beta: 2.0,
+            kappa: 0.0,
+        }
     }
 }
 
@@ -56,9 +60,14 @@ pub fn robust_cholesky(p: &DMatrix<f64>) -> (DMatrix<f64>, bool) {
     let largest = eigen.eigenvalues.iter().fold(0.0f64, |m, v| m.max(*v));
     let floor = (largest * 1e-12).max(1e-30);
     let clamped = eigen.eigenvalues.map(|v| v.max(floor));
-    let repaired = &eigen.eigenvectors * DMatrix::from_diagonal(&clamped) * eigen.eigenvectors.transpose();
+    let repaired =
+        &eigen.eigenvectors * DMatrix::from_diagonal(&clamped) * eigen.eigenvectors.transpose();
     let repaired = (&repaired + repaired.transpose()) * 0.5;
-    let l = repaired.clone().cholesky().map(|c| c.l()).unwrap_or_else(|| DMatrix::from_diagonal(&clamped.map(f64::sqrt)));
+    let l = repaired
+        .clone()
+        .cholesky()
+        .map(|c| c.l())
+        .unwrap_or_else(|| DMatrix::from_diagonal(&clamped.map(f64::sqrt)));
     (l, true)
 }
 
@@ -80,7 +89,11 @@ mod tests {
         let p = DMatrix::from_row_slice(2, 2, &[4.0, 1.0, 1.0, 2.0]);
         let (l, fallback) = robust_cholesky(&p);
         assert!(!fallback);
-        let w = SigmaWeights { alpha: 0.5, beta: 2.0, kappa: 1.0 };
+        let w = SigmaWeights {
+            alpha: 0.5,
+            beta: 2.0,
+            kappa: 1.0,
+        };
         let (wm, wc) = w.weights(2);
         let s = w.spread(2);
         let mut points = vec![nalgebra::DVector::zeros(2)];
@@ -92,7 +105,11 @@ mod tests {
         let mapped: Vec<_> = points.iter().map(|x| &a * x).collect();
         let mean: nalgebra::DVector<f64> = mapped.iter().zip(&wm).map(|(y, w)| y * *w).sum();
         // The centre's covariance weight only multiplies a zero deviation here.
-        let cov: DMatrix<f64> = mapped.iter().zip(&wc).map(|(y, w)| (y - &mean) * (y - &mean).transpose() * *w).sum();
+        let cov: DMatrix<f64> = mapped
+            .iter()
+            .zip(&wc)
+            .map(|(y, w)| (y - &mean) * (y - &mean).transpose() * *w)
+            .sum();
         assert!(mean.norm() < 1e-14);
         assert!((cov - &a * &p * a.transpose()).norm() < 1e-12);
     }

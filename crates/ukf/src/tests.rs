@@ -10,16 +10,34 @@ use vanspr_runlog::RigidTransform;
 use crate::*;
 
 fn filter_with_one_consider_state(p_north: f64, p_consider: f64) -> Ukf {
-    let layout = StateLayout { consider: vec!["map_n [m]".into()], ..StateLayout::core() };
+    let layout = StateLayout {
+        consider: vec!["map_n [m]".into()],
+        ..StateLayout::core()
+    };
     let mean = FilterState {
-        nav: NavState { t_ns: 0, pos: Geodetic::from_degrees(10.0, 20.0, 100.0), v_ned_mps: Vector3::zeros(), q_b_to_n: UnitQuaternion::identity() },
+        nav: NavState {
+            t_ns: 0,
+            pos: Geodetic::from_degrees(10.0, 20.0, 100.0),
+            v_ned_mps: Vector3::zeros(),
+            q_b_to_n: UnitQuaternion::identity(),
+        },
         imu: ImuCorrections::default(),
         extra: DVector::from_vec(vec![0.0]),
     };
     let mut cov = DMatrix::identity(16, 16) * 1e-4;
     cov[(0, 0)] = p_north;
     cov[(15, 15)] = p_consider;
-    Ukf::new(mean, cov, UkfOptions { weights: SigmaWeights::default(), layout }, ImuErrorModel::hg1700(), RigidTransform::identity()).expect("filter")
+    Ukf::new(
+        mean,
+        cov,
+        UkfOptions {
+            weights: SigmaWeights::default(),
+            layout,
+        },
+        ImuErrorModel::hg1700(),
+        RigidTransform::identity(),
+    )
+    .expect("filter")
 }
 
 // z = north position + map offset + v: the Schmidt update must leave the consider state and
@@ -30,16 +48,43 @@ fn a_consider_state_inflates_the_update_but_is_never_corrected() {
     let (p, pc, r) = (100.0, 25.0, 16.0);
     let mut ukf = filter_with_one_consider_state(p, pc);
     let frame = LocalTangentFrame::new(ukf.mean().nav.pos);
-    let h = |x: &FilterState| Some(DVector::from_vec(vec![frame.ned_of(&x.nav.pos).x + x.extra[0]]));
-    let outcome = ukf.update(&Measurement { z: DVector::from_vec(vec![12.0]), r: DMatrix::from_element(1, 1, r), h: &h, nis_gate: None });
+    let h = |x: &FilterState| {
+        Some(DVector::from_vec(vec![
+            frame.ned_of(&x.nav.pos).x + x.extra[0],
+        ]))
+    };
+    let outcome = ukf.update(&Measurement {
+        z: DVector::from_vec(vec![12.0]),
+        r: DMatrix::from_element(1, 1, r),
+        h: &h,
+        nis_gate: None,
+    });
     assert!(outcome.accepted);
-    assert!((outcome.nis - 144.0 / (p + pc + r)).abs() < 1e-9, "{}", outcome.nis);
+    assert!(
+        (outcome.nis - 144.0 / (p + pc + r)).abs() < 1e-9,
+        "{}",
+        outcome.nis
+    );
     let cov = ukf.covariance();
-    assert!((cov[(0, 0)] - p * (pc + r) / (p + pc + r)).abs() < 1e-6, "{}", cov[(0, 0)]);
-    assert!((cov[(15, 15)] - pc).abs() < 1e-9, "consider variance changed: {}", cov[(15, 15)]);
-    assert!((cov[(0, 15)] + p / (p + pc + r) * pc).abs() < 1e-6, "cross-covariance {}", cov[(0, 15)]);
+    assert!(
+        (cov[(0, 0)] - p * (pc + r) / (p + pc + r)).abs() < 1e-6,
+        "{}",
+        cov[(0, 0)]
+    );
+    assert!(
+        (cov[(15, 15)] - pc).abs() < 1e-9,
+        "consider variance changed: {}",
+        cov[(15, 15)]
+    );
+    assert!(
+        (cov[(0, 15)] + p / (p + pc + r) * pc).abs() < 1e-6,
+        "cross-covariance {}",
+        cov[(0, 15)]
+    );
     assert_eq!(ukf.mean().extra[0], 0.0);
-    let north = LocalTangentFrame::new(Geodetic::from_degrees(10.0, 20.0, 100.0)).ned_of(&ukf.mean().nav.pos).x;
+    let north = LocalTangentFrame::new(Geodetic::from_degrees(10.0, 20.0, 100.0))
+        .ned_of(&ukf.mean().nav.pos)
+        .x;
     assert!((north - 12.0 * p / (p + pc + r)).abs() < 1e-6, "{north}");
 }
 
@@ -49,12 +94,25 @@ fn the_nis_gate_rejects_without_touching_the_state() {
     let before = ukf.covariance().clone();
     let frame = LocalTangentFrame::new(ukf.mean().nav.pos);
     let h = |x: &FilterState| Some(DVector::from_vec(vec![frame.ned_of(&x.nav.pos).x]));
-    let outcome = ukf.update(&Measurement { z: DVector::from_vec(vec![100.0]), r: DMatrix::from_element(1, 1, 1.0), h: &h, nis_gate: Some(chi_square_quantile(0.99, 1.0)) });
+    let outcome = ukf.update(&Measurement {
+        z: DVector::from_vec(vec![100.0]),
+        r: DMatrix::from_element(1, 1, 1.0),
+        h: &h,
+        nis_gate: Some(chi_square_quantile(0.99, 1.0)),
+    });
     assert!(!outcome.accepted);
-    assert!(outcome.rejection.expect("reason").contains("above the gate"));
+    assert!(outcome
+        .rejection
+        .expect("reason")
+        .contains("above the gate"));
     assert_eq!(ukf.covariance(), &before);
     let undefined = |_: &FilterState| None;
-    let outcome = ukf.update(&Measurement { z: DVector::from_vec(vec![0.0]), r: DMatrix::from_element(1, 1, 1.0), h: &undefined, nis_gate: None });
+    let outcome = ukf.update(&Measurement {
+        z: DVector::from_vec(vec![0.0]),
+        r: DMatrix::from_element(1, 1, 1.0),
+        h: &undefined,
+        nis_gate: None,
+    });
     assert!(!outcome.accepted);
 }
 
@@ -70,10 +128,16 @@ fn the_structured_update_equals_the_dense_update() {
         let att = x.nav.q_b_to_n.scaled_axis() * 1000.0;
         DVector::from_fn(24, |i, _| {
             let k = (i / 2) as f64;
-            if i % 2 == 0 { p.x * (1.0 + 0.1 * k) + p.z * 0.3 + x.extra[0] } else { p.y - 0.2 * k * p.z + att.z }
+            if i % 2 == 0 {
+                p.x * (1.0 + 0.1 * k) + p.z * 0.3 + x.extra[0]
+            } else {
+                p.y - 0.2 * k * p.z + att.z
+            }
         })
     };
-    let blocks: Vec<DMatrix<f64>> = (0..12).map(|k| DMatrix::from_row_slice(2, 2, &[2.0 + k as f64 * 0.1, 0.3, 0.3, 1.5])).collect();
+    let blocks: Vec<DMatrix<f64>> = (0..12)
+        .map(|k| DMatrix::from_row_slice(2, 2, &[2.0 + k as f64 * 0.1, 0.3, 0.3, 1.5]))
+        .collect();
     let low_rank = DMatrix::from_fn(24, 1, |i, _| 0.5 + 0.05 * i as f64);
     let mut r = low_rank.clone() * low_rank.transpose();
     for (k, b) in blocks.iter().enumerate() {
@@ -88,8 +152,17 @@ fn the_structured_update_equals_the_dense_update() {
     let a = run(&mut dense, Noise::Dense(r));
     let b = run(&mut structured, Noise::Structured { blocks, low_rank });
     assert!(a.accepted && b.accepted);
-    assert!((a.nis - b.nis).abs() < 1e-9 * a.nis, "{} vs {}", a.nis, b.nis);
-    assert!((&a.correction - &b.correction).norm() < 1e-9, "{}", (&a.correction - &b.correction).norm());
+    assert!(
+        (a.nis - b.nis).abs() < 1e-9 * a.nis,
+        "{} vs {}",
+        a.nis,
+        b.nis
+    );
+    assert!(
+        (&a.correction - &b.correction).norm() < 1e-9,
+        "{}",
+        (&a.correction - &b.correction).norm()
+    );
     assert!((dense.covariance() - structured.covariance()).norm() < 1e-9);
 }
 
@@ -100,6 +173,12 @@ fn sigma_points_from_an_earlier_state_are_refused() {
     ukf.inflate(&[0], 4.0);
     assert!((ukf.covariance()[(0, 0)] - 4.0).abs() < 1e-12);
     let predicted = DMatrix::zeros(1, stale.points.len());
-    let outcome = ukf.update_with_sigma(&stale, &predicted, &DVector::zeros(1), &Noise::Dense(DMatrix::identity(1, 1)), None);
+    let outcome = ukf.update_with_sigma(
+        &stale,
+        &predicted,
+        &DVector::zeros(1),
+        &Noise::Dense(DMatrix::identity(1, 1)),
+        None,
+    );
     assert!(!outcome.accepted && outcome.rejection.expect("reason").contains("earlier state"));
 }

@@ -46,7 +46,15 @@ pub struct LandmarkUpdateOptions {
 
 impl Default for LandmarkUpdateOptions {
     fn default() -> Self {
-        Self { point_gate_probability: 0.999, frame_gate_probability: 0.9999, min_points: 6, near_limit_m: 5.0, divergence_after: 5, recovery_inflation: 4.0, recovery_ceiling: [50.0, 2.0, 0.3f64.to_radians()] }
+        Self {
+            point_gate_probability: 0.999,
+            frame_gate_probability: 0.9999,
+            min_points: 6,
+            near_limit_m: 5.0,
+            divergence_after: 5,
+            recovery_inflation: 4.0,
+            recovery_ceiling: [50.0, 2.0, 0.3f64.to_radians()],
+        }
     }
 }
 
@@ -148,7 +156,12 @@ impl TrackLengths {
 
     fn observe(&mut self, ids: &[u64]) {
         let seen: std::collections::HashSet<u64> = ids.iter().copied().collect();
-        let ended: Vec<u64> = self.live.keys().filter(|id| !seen.contains(id)).copied().collect();
+        let ended: Vec<u64> = self
+            .live
+            .keys()
+            .filter(|id| !seen.contains(id))
+            .copied()
+            .collect();
         for id in ended {
             if let Some(frames) = self.live.remove(&id) {
                 self.completed += 1;
@@ -161,7 +174,11 @@ impl TrackLengths {
     }
 
     fn expected_frames(&self) -> f64 {
-        if self.completed == 0 { Self::PRIOR_FRAMES } else { (self.completed_frames as f64 / self.completed as f64).max(1.0) }
+        if self.completed == 0 {
+            Self::PRIOR_FRAMES
+        } else {
+            (self.completed_frames as f64 / self.completed as f64).max(1.0)
+        }
     }
 }
 
@@ -169,12 +186,37 @@ impl LandmarkUpdater {
     /// An updater for the camera `rig`, with the map's stated `accuracy`, the filter's
     /// `layout` (which must carry the time offset and mount rotation) and `map` states when the
     /// layout has them. `site` anchors the map offsets.
-    pub fn new(rig: CameraRig, accuracy: LandmarkAccuracy, layout: &StateLayout, map: Option<MapStates>, site: Geodetic, options: LandmarkUpdateOptions) -> Result<Self, String> {
+    pub fn new(
+        rig: CameraRig,
+        accuracy: LandmarkAccuracy,
+        layout: &StateLayout,
+        map: Option<MapStates>,
+        site: Geodetic,
+        options: LandmarkUpdateOptions,
+    ) -> Result<Self, String> {
         if layout.time_offset_index().is_none() || layout.mount_index().is_none() {
             return Err("the tight update needs the time-offset and mount-rotation states".into());
         }
-        let CameraRig { camera, mount, jitter_s } = rig;
-        Ok(Self { camera, ideal: camera.ideal(), mount, accuracy, jitter_s, layout: layout.clone(), map, site: LocalTangentFrame::new(site), options, failures: 0, diverged: false, divergences: 0, tracks: TrackLengths::default() })
+        let CameraRig {
+            camera,
+            mount,
+            jitter_s,
+        } = rig;
+        Ok(Self {
+            camera,
+            ideal: camera.ideal(),
+            mount,
+            accuracy,
+            jitter_s,
+            layout: layout.clone(),
+            map,
+            site: LocalTangentFrame::new(site),
+            options,
+            failures: 0,
+            diverged: false,
+            divergences: 0,
+            tracks: TrackLengths::default(),
+        })
     }
 
     /// How often a divergence was flagged.
@@ -186,16 +228,28 @@ impl LandmarkUpdater {
     /// the site frame, computed once per frame rather than once per sigma point.
     fn map_points(&self, map_e: Vec<Vector3<f64>>) -> MapPoints {
         let site_e = self.site.origin().to_ecef();
-        let local: Vec<Vector3<f64>> = map_e.iter().map(|p| self.site.rot_ecef_to_ned() * (p - site_e)).collect();
+        let local: Vec<Vector3<f64>> = map_e
+            .iter()
+            .map(|p| self.site.rot_ecef_to_ned() * (p - site_e))
+            .collect();
         let centroid = local.iter().sum::<Vector3<f64>>() / local.len().max(1) as f64;
-        let ne_from_centroid = local.iter().map(|l| [l.x - centroid.x, l.y - centroid.y]).collect();
-        MapPoints { e: map_e, local, ne_from_centroid }
+        let ne_from_centroid = local
+            .iter()
+            .map(|l| [l.x - centroid.x, l.y - centroid.y])
+            .collect();
+        MapPoints {
+            e: map_e,
+            local,
+            ne_from_centroid,
+        }
     }
 
     /// True positions (ECEF) of the points for a state: map positions plus its map offsets
     /// (the shift, and the vertical bias and slopes about the points' centroid).
     fn points_for(&self, state: &FilterState, points: &MapPoints) -> Vec<Vector3<f64>> {
-        let Some(m) = self.map else { return points.e.clone() };
+        let Some(m) = self.map else {
+            return points.e.clone();
+        };
         let first_extra = self.layout.dim() - self.layout.extra_len();
         let x = |i: usize| state.extra[i - first_extra];
         let rot_n_to_e = self.site.rot_ecef_to_ned().transpose();
@@ -204,18 +258,30 @@ impl LandmarkUpdater {
             .iter()
             .zip(&points.ne_from_centroid)
             .map(|(p, [dn, de])| {
-                let down = x(m.vertical_index) + x(m.vertical_index + 1) * dn + x(m.vertical_index + 2) * de;
+                let down = x(m.vertical_index)
+                    + x(m.vertical_index + 1) * dn
+                    + x(m.vertical_index + 2) * de;
                 p + rot_n_to_e * Vector3::new(x(m.shift_index), x(m.shift_index + 1), down)
             })
             .collect()
     }
 
     /// Camera attitude C_e^c and position at the capture time for a state.
-    fn camera_pose(&self, state: &FilterState, stamp_ns: i64, body_rate_radps: &Vector3<f64>, extra_dt_s: f64) -> (Matrix3<f64>, Vector3<f64>) {
+    fn camera_pose(
+        &self,
+        state: &FilterState,
+        stamp_ns: i64,
+        body_rate_radps: &Vector3<f64>,
+        extra_dt_s: f64,
+    ) -> (Matrix3<f64>, Vector3<f64>) {
         let first_extra = self.layout.dim() - self.layout.extra_len();
         let time_offset_s = state.extra[self.layout.time_offset_index().unwrap_or(0) - first_extra];
         let mount_index = self.layout.mount_index().unwrap_or(0) - first_extra;
-        let mount_correction = Vector3::new(state.extra[mount_index], state.extra[mount_index + 1], state.extra[mount_index + 2]);
+        let mount_correction = Vector3::new(
+            state.extra[mount_index],
+            state.extra[mount_index + 1],
+            state.extra[mount_index + 2],
+        );
         let dt = (stamp_ns - state.nav.t_ns) as f64 * 1e-9 + time_offset_s + extra_dt_s;
         let nav = &state.nav;
         let rot_n_to_e = rot_ecef_to_ned(nav.pos.lat_rad, nav.pos.lon_rad).transpose();
@@ -223,18 +289,30 @@ impl LandmarkUpdater {
         let rot_b_to_n = nav.q_b_to_n.to_rotation_matrix() * Rotation3::new(body_rate_radps * dt);
         let rot_b_to_e = rot_n_to_e * rot_b_to_n.matrix();
         let rot_c_to_b = Rotation3::new(mount_correction).matrix() * self.mount.rot_s_to_b;
-        ((rot_b_to_e * rot_c_to_b).transpose(), body_e + rot_b_to_e * self.mount.translation_m)
+        (
+            (rot_b_to_e * rot_c_to_b).transpose(),
+            body_e + rot_b_to_e * self.mount.translation_m,
+        )
     }
 
     /// The ideal pixel of each point for a state; None for a point behind or too near the
     /// camera.
-    fn project(&self, state: &FilterState, points_e: &[Vector3<f64>], stamp_ns: i64, body_rate: &Vector3<f64>, extra_dt_s: f64) -> Vec<Option<Vector2<f64>>> {
+    fn project(
+        &self,
+        state: &FilterState,
+        points_e: &[Vector3<f64>],
+        stamp_ns: i64,
+        body_rate: &Vector3<f64>,
+        extra_dt_s: f64,
+    ) -> Vec<Option<Vector2<f64>>> {
         let (rot_e_to_c, camera_e) = self.camera_pose(state, stamp_ns, body_rate, extra_dt_s);
         points_e
             .iter()
             .map(|p| {
                 let p_c = rot_e_to_c * (p - camera_e);
-                (p_c.z >= self.options.near_limit_m).then(|| self.ideal.project_ideal(&p_c)).flatten()
+                (p_c.z >= self.options.near_limit_m)
+                    .then(|| self.ideal.project_ideal(&p_c))
+                    .flatten()
             })
             .collect()
     }
@@ -242,9 +320,24 @@ impl LandmarkUpdater {
     /// The ideal pixels `state` predicts for the observations of a frame stamped `stamp_ns`
     /// (None for a point behind or too near the camera): the measurement model alone, for
     /// diagnostics and for checking it against a simulator.
-    pub fn predict(&self, state: &FilterState, stamp_ns: i64, observations: &[LandmarkObservation], body_rate_radps: &Vector3<f64>) -> Vec<Option<Vector2<f64>>> {
-        let map_e: Vec<Vector3<f64>> = observations.iter().map(|o| Geodetic::from_degrees(o.lat_deg, o.lon_deg, o.h_m).to_ecef()).collect();
-        self.project(state, &self.points_for(state, &self.map_points(map_e)), stamp_ns, body_rate_radps, 0.0)
+    pub fn predict(
+        &self,
+        state: &FilterState,
+        stamp_ns: i64,
+        observations: &[LandmarkObservation],
+        body_rate_radps: &Vector3<f64>,
+    ) -> Vec<Option<Vector2<f64>>> {
+        let map_e: Vec<Vector3<f64>> = observations
+            .iter()
+            .map(|o| Geodetic::from_degrees(o.lat_deg, o.lon_deg, o.h_m).to_ecef())
+            .collect();
+        self.project(
+            state,
+            &self.points_for(state, &self.map_points(map_e)),
+            stamp_ns,
+            body_rate_radps,
+            0.0,
+        )
     }
 
     /// Undistort a measured pixel with the log's lens.
@@ -270,7 +363,9 @@ impl LandmarkUpdater {
             1 => (local[i].x - centroid.x) / scale,
             _ => (local[i].y - centroid.y) / scale,
         });
-        let c = DMatrix::from_fn(m, m, |i, j| (-(local[i].xy() - local[j].xy()).norm_squared() / (2.0 * scale * scale)).exp());
+        let c = DMatrix::from_fn(m, m, |i, j| {
+            (-(local[i].xy() - local[j].xy()).norm_squared() / (2.0 * scale * scale)).exp()
+        });
         let ata = a.transpose() * &a;
         let atca = a.transpose() * &c * &a;
         let explained = ata.try_inverse().map_or(0.0, |inv| (inv * atca).trace());
@@ -280,14 +375,26 @@ impl LandmarkUpdater {
     /// Per-point noise R_i at the mean state: pixel noise, plus the point's map error inflated
     /// by the expected track length (see [`TrackLengths`]); of the vertical field, only the
     /// share the map states do not carry.
-    fn point_noise(&self, mean: &FilterState, points_e: &[Vector3<f64>], points: &MapPoints, stamp_ns: i64, body_rate: &Vector3<f64>) -> Vec<Matrix2<f64>> {
+    fn point_noise(
+        &self,
+        mean: &FilterState,
+        points_e: &[Vector3<f64>],
+        points: &MapPoints,
+        stamp_ns: i64,
+        body_rate: &Vector3<f64>,
+    ) -> Vec<Matrix2<f64>> {
         let (rot_e_to_c, camera_e) = self.camera_pose(mean, stamp_ns, body_rate, 0.0);
         let a = &self.accuracy;
         let persistence = self.tracks.expected_frames();
         let horizontal = a.point_sigma_m.powi(2) * persistence;
-        let vertical = horizontal + a.vertical_bias_sigma_m.powi(2) * self.vertical_residual_fraction(points) * persistence;
+        let vertical = horizontal
+            + a.vertical_bias_sigma_m.powi(2)
+                * self.vertical_residual_fraction(points)
+                * persistence;
         let rot_n_to_e = self.site.rot_ecef_to_ned().transpose();
-        let cov_e = rot_n_to_e * Matrix3::from_diagonal(&Vector3::new(horizontal, horizontal, vertical)) * rot_n_to_e.transpose();
+        let cov_e = rot_n_to_e
+            * Matrix3::from_diagonal(&Vector3::new(horizontal, horizontal, vertical))
+            * rot_n_to_e.transpose();
         let cov_c = rot_e_to_c * cov_e * rot_e_to_c.transpose();
         points_e
             .iter()
@@ -301,9 +408,28 @@ impl LandmarkUpdater {
     /// Update `ukf` with one frame's observations, stamped `stamp_ns`. `body_rate_radps` is
     /// the body's angular rate (body axes), which moves the attitude from the filter time to
     /// each sigma point's capture time.
-    pub fn update(&mut self, ukf: &mut Ukf, stamp_ns: i64, observations: &[LandmarkObservation], body_rate_radps: &Vector3<f64>) -> FrameReport {
-        self.tracks.observe(&observations.iter().map(|o| o.id).collect::<Vec<_>>());
-        let mut report = FrameReport { t_ns: stamp_ns, observations: observations.len(), usable: 0, inliers: 0, nis: f64::NAN, dof: 0, accepted: false, reason: None, residual_rms_px: f64::NAN, correction_m: 0.0, diverged: self.diverged };
+    pub fn update(
+        &mut self,
+        ukf: &mut Ukf,
+        stamp_ns: i64,
+        observations: &[LandmarkObservation],
+        body_rate_radps: &Vector3<f64>,
+    ) -> FrameReport {
+        self.tracks
+            .observe(&observations.iter().map(|o| o.id).collect::<Vec<_>>());
+        let mut report = FrameReport {
+            t_ns: stamp_ns,
+            observations: observations.len(),
+            usable: 0,
+            inliers: 0,
+            nis: f64::NAN,
+            dof: 0,
+            accepted: false,
+            reason: None,
+            residual_rms_px: f64::NAN,
+            correction_m: 0.0,
+            diverged: self.diverged,
+        };
         let mut measured: Vec<Vector2<f64>> = Vec::new();
         let mut map_e: Vec<Vector3<f64>> = Vec::new();
         for o in observations {
@@ -316,28 +442,83 @@ impl LandmarkUpdater {
         // Keep only the points in front of the camera for every sigma point: the sigma points
         // spread wide, and one bad projection would poison the whole prediction.
         let all_points = self.map_points(map_e);
-        let all: Vec<Vec<Option<Vector2<f64>>>> = sigma.points.iter().map(|p| self.project(p, &self.points_for(p, &all_points), stamp_ns, body_rate_radps, 0.0)).collect();
-        let kept: Vec<usize> = (0..measured.len()).filter(|i| all.iter().all(|p| p[*i].is_some())).collect();
+        let all: Vec<Vec<Option<Vector2<f64>>>> = sigma
+            .points
+            .iter()
+            .map(|p| {
+                self.project(
+                    p,
+                    &self.points_for(p, &all_points),
+                    stamp_ns,
+                    body_rate_radps,
+                    0.0,
+                )
+            })
+            .collect();
+        let kept: Vec<usize> = (0..measured.len())
+            .filter(|i| all.iter().all(|p| p[*i].is_some()))
+            .collect();
         report.usable = kept.len();
         if kept.len() < self.options.min_points {
-            return self.fail(ukf, report, format!("{} usable points, fewer than {}", kept.len(), self.options.min_points));
+            return self.fail(
+                ukf,
+                report,
+                format!(
+                    "{} usable points, fewer than {}",
+                    kept.len(),
+                    self.options.min_points
+                ),
+            );
         }
-        let projections: Vec<Vec<Vector2<f64>>> = all.iter().map(|p| kept.iter().map(|i| p[*i].unwrap_or_default()).collect()).collect();
+        let projections: Vec<Vec<Vector2<f64>>> = all
+            .iter()
+            .map(|p| kept.iter().map(|i| p[*i].unwrap_or_default()).collect())
+            .collect();
         let kept_points = self.map_points(all_points.subset(&kept));
         let mean_points = self.points_for(&sigma.points[0], &kept_points);
-        let noise = self.point_noise(&sigma.points[0], &mean_points, &kept_points, stamp_ns, body_rate_radps);
+        let noise = self.point_noise(
+            &sigma.points[0],
+            &mean_points,
+            &kept_points,
+            stamp_ns,
+            body_rate_radps,
+        );
         // The stamp jitter moves every point along its image velocity, together.
         let eps = 1e-3;
-        let later = self.project(&sigma.points[0], &mean_points, stamp_ns, body_rate_radps, eps);
-        let earlier = self.project(&sigma.points[0], &mean_points, stamp_ns, body_rate_radps, -eps);
-        let jitter: Vec<Vector2<f64>> = later.iter().zip(&earlier).map(|(a, b)| match (a, b) {
-            (Some(a), Some(b)) => (a - b) / (2.0 * eps) * self.jitter_s,
-            _ => Vector2::zeros(),
-        }).collect();
+        let later = self.project(
+            &sigma.points[0],
+            &mean_points,
+            stamp_ns,
+            body_rate_radps,
+            eps,
+        );
+        let earlier = self.project(
+            &sigma.points[0],
+            &mean_points,
+            stamp_ns,
+            body_rate_radps,
+            -eps,
+        );
+        let jitter: Vec<Vector2<f64>> = later
+            .iter()
+            .zip(&earlier)
+            .map(|(a, b)| match (a, b) {
+                (Some(a), Some(b)) => (a - b) / (2.0 * eps) * self.jitter_s,
+                _ => Vector2::zeros(),
+            })
+            .collect();
 
         // Per-point gate on each point's own predicted covariance.
         let point_gate = chi_square_quantile(self.options.point_gate_probability, 2.0);
-        let z_mean: Vec<Vector2<f64>> = (0..kept.len()).map(|i| projections.iter().zip(&sigma.wm).map(|(p, w)| p[i] * *w).sum()).collect();
+        let z_mean: Vec<Vector2<f64>> = (0..kept.len())
+            .map(|i| {
+                projections
+                    .iter()
+                    .zip(&sigma.wm)
+                    .map(|(p, w)| p[i] * *w)
+                    .sum()
+            })
+            .collect();
         let inliers: Vec<usize> = (0..kept.len())
             .filter(|&i| {
                 let mut s = noise[i] + jitter[i] * jitter[i].transpose();
@@ -346,23 +527,48 @@ impl LandmarkUpdater {
                     s += d * d.transpose() * *w;
                 }
                 let r = measured[kept[i]] - z_mean[i];
-                s.try_inverse().is_some_and(|inv| (r.transpose() * inv * r)[(0, 0)] <= point_gate)
+                s.try_inverse()
+                    .is_some_and(|inv| (r.transpose() * inv * r)[(0, 0)] <= point_gate)
             })
             .collect();
         report.inliers = inliers.len();
         if inliers.len() < self.options.min_points {
-            return self.fail(ukf, report, format!("{} points passed the per-point gate, fewer than {}", inliers.len(), self.options.min_points));
+            return self.fail(
+                ukf,
+                report,
+                format!(
+                    "{} points passed the per-point gate, fewer than {}",
+                    inliers.len(),
+                    self.options.min_points
+                ),
+            );
         }
         let m = 2 * inliers.len();
-        let predicted = DMatrix::from_fn(m, sigma.points.len(), |r, c| projections[c][inliers[r / 2]][r % 2]);
+        let predicted = DMatrix::from_fn(m, sigma.points.len(), |r, c| {
+            projections[c][inliers[r / 2]][r % 2]
+        });
         let z = nalgebra::DVector::from_fn(m, |r, _| measured[kept[inliers[r / 2]]][r % 2]);
-        let blocks: Vec<DMatrix<f64>> = inliers.iter().map(|i| DMatrix::from_column_slice(2, 2, noise[*i].as_slice())).collect();
+        let blocks: Vec<DMatrix<f64>> = inliers
+            .iter()
+            .map(|i| DMatrix::from_column_slice(2, 2, noise[*i].as_slice()))
+            .collect();
         let low_rank = DMatrix::from_fn(m, 1, |r, _| jitter[inliers[r / 2]][r % 2]);
-        let rms = (inliers.iter().map(|i| (measured[kept[*i]] - z_mean[*i]).norm_squared()).sum::<f64>() / inliers.len() as f64).sqrt();
+        let rms = (inliers
+            .iter()
+            .map(|i| (measured[kept[*i]] - z_mean[*i]).norm_squared())
+            .sum::<f64>()
+            / inliers.len() as f64)
+            .sqrt();
         report.residual_rms_px = rms;
         report.dof = m;
         let gate = chi_square_quantile(self.options.frame_gate_probability, m as f64);
-        let outcome = ukf.update_with_sigma(&sigma, &predicted, &z, &Noise::Structured { blocks, low_rank }, Some(gate));
+        let outcome = ukf.update_with_sigma(
+            &sigma,
+            &predicted,
+            &z,
+            &Noise::Structured { blocks, low_rank },
+            Some(gate),
+        );
         report.nis = outcome.nis;
         if !outcome.accepted {
             let why = outcome.rejection.unwrap_or_default();
@@ -385,9 +591,15 @@ impl LandmarkUpdater {
                 self.divergences += 1;
             }
             self.diverged = true;
-            for (block, ceiling) in [StateLayout::POS, StateLayout::VEL, StateLayout::ATT].iter().zip(self.options.recovery_ceiling) {
+            for (block, ceiling) in [StateLayout::POS, StateLayout::VEL, StateLayout::ATT]
+                .iter()
+                .zip(self.options.recovery_ceiling)
+            {
                 for i in *block..*block + 3 {
-                    let factor = self.options.recovery_inflation.min(ceiling * ceiling / ukf.covariance()[(i, i)].max(f64::MIN_POSITIVE));
+                    let factor = self
+                        .options
+                        .recovery_inflation
+                        .min(ceiling * ceiling / ukf.covariance()[(i, i)].max(f64::MIN_POSITIVE));
                     if factor > 1.0 {
                         ukf.inflate(&[i], factor);
                     }

@@ -68,10 +68,18 @@ pub fn encode(sections: &[Section]) -> Result<Vec<u8>, String> {
     let mut entries = Vec::new();
     for s in sections {
         if s.name.len() > NAME_LEN || s.name.is_empty() {
-            return Err(format!("section name {:?} must be 1 to {NAME_LEN} bytes", s.name));
+            return Err(format!(
+                "section name {:?} must be 1 to {NAME_LEN} bytes",
+                s.name
+            ));
         }
         pad_to(&mut out, ALIGN);
-        entries.push((s.name.as_str(), out.len() as u64, s.bytes.len() as u64, crc32fast::hash(&s.bytes)));
+        entries.push((
+            s.name.as_str(),
+            out.len() as u64,
+            s.bytes.len() as u64,
+            crc32fast::hash(&s.bytes),
+        ));
         out.extend_from_slice(&s.bytes);
     }
     pad_to(&mut out, ALIGN);
@@ -113,22 +121,33 @@ fn le_u64(b: &[u8], at: usize) -> u64 {
 
 /// Parse and verify package bytes read from `path` (named in errors).
 pub fn decode(path: &Path, bytes: &[u8]) -> Result<Vec<Section>, PackageError> {
-    let corrupt = |m: String| PackageError::Corrupt { path: path.to_path_buf(), message: m };
+    let corrupt = |m: String| PackageError::Corrupt {
+        path: path.to_path_buf(),
+        message: m,
+    };
     if bytes.len() < HEADER_LEN || &bytes[..8] != MAGIC {
         return Err(corrupt("not a vworld package (no VANSPRVW header)".into()));
     }
     let version = le_u32(bytes, 8);
     if version > FORMAT_VERSION {
-        return Err(PackageError::NewerVersion { path: path.to_path_buf(), found: version });
+        return Err(PackageError::NewerVersion {
+            path: path.to_path_buf(),
+            found: version,
+        });
     }
     if crc32fast::hash(&bytes[..60]) != le_u32(bytes, 60) {
-        return Err(corrupt("header checksum mismatch: the header is damaged".into()));
+        return Err(corrupt(
+            "header checksum mismatch: the header is damaged".into(),
+        ));
     }
     let count = le_u32(bytes, 12) as usize;
     let index_offset = le_u64(bytes, 16) as usize;
     let file_len = le_u64(bytes, 24) as usize;
     if bytes.len() != file_len {
-        return Err(corrupt(format!("{} bytes but the header says {file_len}: the file is truncated or has trailing data", bytes.len())));
+        return Err(corrupt(format!(
+            "{} bytes but the header says {file_len}: the file is truncated or has trailing data",
+            bytes.len()
+        )));
     }
     let index_end = index_offset.saturating_add(count.saturating_mul(INDEX_ENTRY_LEN));
     if index_end != file_len {
@@ -140,36 +159,75 @@ pub fn decode(path: &Path, bytes: &[u8]) -> Result<Vec<Section>, PackageError> {
     }
     let mut sections = Vec::with_capacity(count);
     for entry in index.chunks_exact(INDEX_ENTRY_LEN) {
-        let name_end = entry[..NAME_LEN].iter().position(|b| *b == 0).unwrap_or(NAME_LEN);
-        let name = std::str::from_utf8(&entry[..name_end]).map_err(|_| corrupt("a section name is not UTF-8".into()))?.to_string();
+        let name_end = entry[..NAME_LEN]
+            .iter()
+            .position(|b| *b == 0)
+            .unwrap_or(NAME_LEN);
+        let name = std::str::from_utf8(&entry[..name_end])
+            .map_err(|_| corrupt("a section name is not UTF-8".into()))?
+            .to_string();
         let (offset, len) = (le_u64(entry, 40) as usize, le_u64(entry, 48) as usize);
-        let end = offset.checked_add(len).filter(|e| *e <= index_offset).ok_or_else(|| corrupt(format!("section {name:?} lies outside the file")))?;
+        let end = offset
+            .checked_add(len)
+            .filter(|e| *e <= index_offset)
+            .ok_or_else(|| corrupt(format!("section {name:?} lies outside the file")))?;
         let data = &bytes[offset..end];
         if crc32fast::hash(data) != le_u32(entry, 56) {
-            return Err(corrupt(format!("section {name:?} checksum mismatch: the file is damaged")));
+            return Err(corrupt(format!(
+                "section {name:?} checksum mismatch: the file is damaged"
+            )));
         }
-        sections.push(Section { name, bytes: data.to_vec() });
+        sections.push(Section {
+            name,
+            bytes: data.to_vec(),
+        });
     }
     Ok(sections)
 }
 
 /// Read and verify a package file.
 pub fn read(path: &Path) -> Result<Vec<Section>, PackageError> {
-    let bytes = std::fs::read(path).map_err(|source| PackageError::Io { path: path.to_path_buf(), source })?;
+    let bytes = std::fs::read(path).map_err(|source| PackageError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
     decode(path, &bytes)
 }
 
 /// Write a package atomically: a temporary file beside it, then a rename.
 pub fn write(path: &Path, sections: &[Section]) -> Result<(), PackageError> {
     use std::io::Write;
-    let bytes = encode(sections).map_err(|m| PackageError::Corrupt { path: path.to_path_buf(), message: m })?;
-    let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    std::fs::create_dir_all(dir).map_err(|source| PackageError::Io { path: dir.to_path_buf(), source })?;
-    let tmp = dir.join(format!(".{}.tmp{}", path.file_name().map(|n| n.to_string_lossy()).unwrap_or_default(), std::process::id()));
-    let io = |source| PackageError::Io { path: tmp.clone(), source };
+    let bytes = encode(sections).map_err(|m| PackageError::Corrupt {
+        path: path.to_path_buf(),
+        message: m,
+    })?;
+    let dir = path
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    std::fs::create_dir_all(dir).map_err(|source| PackageError::Io {
+        path: dir.to_path_buf(),
+        source,
+    })?;
+    let tmp = dir.join(format!(
+        ".{}.tmp{}",
+        path.file_name()
+            .map(|n| n.to_string_lossy())
+            .unwrap_or_default(),
+        std::process::id()
+    ));
+    let io = |source| PackageError::Io {
+        path: tmp.clone(),
+        source,
+    };
     let mut file = std::fs::File::create(&tmp).map_err(io)?;
-    file.write_all(&bytes).and_then(|_| file.sync_all()).map_err(io)?;
-    std::fs::rename(&tmp, path).map_err(|source| PackageError::Io { path: path.to_path_buf(), source })
+    file.write_all(&bytes)
+        .and_then(|_| file.sync_all())
+        .map_err(io)?;
+    std::fs::rename(&tmp, path).map_err(|source| PackageError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
 }
 
 #[cfg(test)]
@@ -177,7 +235,16 @@ mod tests {
     use super::*;
 
     fn sample() -> Vec<Section> {
-        vec![Section { name: "metadata".into(), bytes: b"{\"a\":1}".to_vec() }, Section { name: "terrain/0/vertices".into(), bytes: (0..=255u8).collect() }]
+        vec![
+            Section {
+                name: "metadata".into(),
+                bytes: b"{\"a\":1}".to_vec(),
+            },
+            Section {
+                name: "terrain/0/vertices".into(),
+                bytes: (0..=255u8).collect(),
+            },
+        ]
     }
 
     #[test]
@@ -192,17 +259,31 @@ mod tests {
     fn truncation_bit_flips_and_newer_versions_are_named() {
         let bytes = encode(&sample()).expect("encode");
         let path = Path::new("w.vw");
-        let truncated = decode(path, &bytes[..bytes.len() - 10]).expect_err("truncated").to_string();
+        let truncated = decode(path, &bytes[..bytes.len() - 10])
+            .expect_err("truncated")
+            .to_string();
         assert!(truncated.contains("truncated"), "{truncated}");
         for at in [70usize, 100, bytes.len() - 5, 20] {
             let mut flipped = bytes.clone();
             flipped[at] ^= 0x04;
             let err = decode(path, &flipped).expect_err("flipped").to_string();
-            assert!(err.contains("checksum") || err.contains("truncated") || err.contains("index"), "flip at {at}: {err}");
+            assert!(
+                err.contains("checksum") || err.contains("truncated") || err.contains("index"),
+                "flip at {at}: {err}"
+            );
         }
         let mut newer = bytes.clone();
         newer[8] = 2;
-        assert!(matches!(decode(path, &newer), Err(PackageError::NewerVersion { found: 2, .. })));
-        assert!(decode(path, b"PK\x03\x04 not a package at all, no sir, this is a zip file").expect_err("zip").to_string().contains("not a vworld package"));
+        assert!(matches!(
+            decode(path, &newer),
+            Err(PackageError::NewerVersion { found: 2, .. })
+        ));
+        assert!(decode(
+            path,
+            b"PK\x03\x04 not a package at all, no sir, this is a zip file"
+        )
+        .expect_err("zip")
+        .to_string()
+        .contains("not a vworld package"));
     }
 }

@@ -22,7 +22,9 @@ fn ascii(bytes: &[u8], from: usize, len: usize) -> &str {
 fn angle(field: &str) -> Option<f64> {
     let (digits, hemisphere) = field.split_at(field.len().checked_sub(1)?);
     let value: u32 = digits.trim().parse().ok()?;
-    let degrees = (value / 10_000) as f64 + ((value / 100) % 100) as f64 / 60.0 + (value % 100) as f64 / 3600.0;
+    let degrees = (value / 10_000) as f64
+        + ((value / 100) % 100) as f64 / 60.0
+        + (value % 100) as f64 / 3600.0;
     match hemisphere {
         "N" | "E" => Some(degrees),
         "S" | "W" => Some(-degrees),
@@ -33,39 +35,92 @@ fn angle(field: &str) -> Option<f64> {
 fn signed_magnitude(hi: u8, lo: u8) -> i16 {
     let raw = u16::from_be_bytes([hi, lo]);
     let magnitude = (raw & 0x7FFF) as i16;
-    if raw & 0x8000 != 0 { -magnitude } else { magnitude }
+    if raw & 0x8000 != 0 {
+        -magnitude
+    } else {
+        magnitude
+    }
 }
 
 /// Read a DTED file; voids are filled by interpolation and counted.
 pub fn read_dted(path: &Path) -> Result<Heightfield, IngestError> {
-    let bytes = std::fs::read(path).map_err(|source| IngestError::Io { path: path.to_path_buf(), source })?;
+    let bytes = std::fs::read(path).map_err(|source| IngestError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
     let bad = |m: String| IngestError::format(path, m);
-    if bytes.len() < HEADER_LEN || &bytes[0..3] != b"UHL" || &bytes[UHL_LEN..UHL_LEN + 3] != b"DSI" || &bytes[UHL_LEN + DSI_LEN..UHL_LEN + DSI_LEN + 3] != b"ACC" {
-        return Err(bad("not a DTED file: expected UHL, DSI and ACC records at the start".into()));
+    if bytes.len() < HEADER_LEN
+        || &bytes[0..3] != b"UHL"
+        || &bytes[UHL_LEN..UHL_LEN + 3] != b"DSI"
+        || &bytes[UHL_LEN + DSI_LEN..UHL_LEN + DSI_LEN + 3] != b"ACC"
+    {
+        return Err(bad(
+            "not a DTED file: expected UHL, DSI and ACC records at the start".into(),
+        ));
     }
-    let west_lon_deg = angle(ascii(&bytes, 4, 8)).ok_or_else(|| bad(format!("UHL: bad longitude origin {:?}", ascii(&bytes, 4, 8))))?;
-    let south_lat_deg = angle(ascii(&bytes, 12, 8)).ok_or_else(|| bad(format!("UHL: bad latitude origin {:?}", ascii(&bytes, 12, 8))))?;
-    let tenths = |from: usize| ascii(&bytes, from, 4).trim().parse::<u32>().ok().filter(|v| *v > 0);
-    let lon_interval = tenths(20).ok_or_else(|| bad("UHL: bad longitude interval".into()))? as f64 / 36_000.0;
-    let lat_interval = tenths(24).ok_or_else(|| bad("UHL: bad latitude interval".into()))? as f64 / 36_000.0;
-    let count = |from: usize| ascii(&bytes, from, 4).trim().parse::<usize>().ok().filter(|v| *v >= 2);
+    let west_lon_deg = angle(ascii(&bytes, 4, 8)).ok_or_else(|| {
+        bad(format!(
+            "UHL: bad longitude origin {:?}",
+            ascii(&bytes, 4, 8)
+        ))
+    })?;
+    let south_lat_deg = angle(ascii(&bytes, 12, 8)).ok_or_else(|| {
+        bad(format!(
+            "UHL: bad latitude origin {:?}",
+            ascii(&bytes, 12, 8)
+        ))
+    })?;
+    let tenths = |from: usize| {
+        ascii(&bytes, from, 4)
+            .trim()
+            .parse::<u32>()
+            .ok()
+            .filter(|v| *v > 0)
+    };
+    let lon_interval =
+        tenths(20).ok_or_else(|| bad("UHL: bad longitude interval".into()))? as f64 / 36_000.0;
+    let lat_interval =
+        tenths(24).ok_or_else(|| bad("UHL: bad latitude interval".into()))? as f64 / 36_000.0;
+    let count = |from: usize| {
+        ascii(&bytes, from, 4)
+            .trim()
+            .parse::<usize>()
+            .ok()
+            .filter(|v| *v >= 2)
+    };
     let columns = count(47).ok_or_else(|| bad("UHL: bad number of longitude lines".into()))?;
     let rows = count(51).ok_or_else(|| bad("UHL: bad number of latitude points".into()))?;
     let record_len = 8 + 2 * rows + 4;
     let expected = HEADER_LEN + columns * record_len;
     if bytes.len() < expected {
-        return Err(bad(format!("truncated: {} bytes, {columns} records of {record_len} bytes need {expected}", bytes.len())));
+        return Err(bad(format!(
+            "truncated: {} bytes, {columns} records of {record_len} bytes need {expected}",
+            bytes.len()
+        )));
     }
     let mut posts: Vec<Option<f32>> = vec![None; rows * columns];
     for col in 0..columns {
         let record = &bytes[HEADER_LEN + col * record_len..HEADER_LEN + (col + 1) * record_len];
         if record[0] != SENTINEL {
-            return Err(bad(format!("data record {col}: sentinel is 0x{:02X}, expected 0xAA", record[0])));
+            return Err(bad(format!(
+                "data record {col}: sentinel is 0x{:02X}, expected 0xAA",
+                record[0]
+            )));
         }
-        let stored = u32::from_be_bytes([record[record_len - 4], record[record_len - 3], record[record_len - 2], record[record_len - 1]]);
-        let sum = record[..record_len - 4].iter().map(|b| *b as u32).fold(0u32, u32::wrapping_add);
+        let stored = u32::from_be_bytes([
+            record[record_len - 4],
+            record[record_len - 3],
+            record[record_len - 2],
+            record[record_len - 1],
+        ]);
+        let sum = record[..record_len - 4]
+            .iter()
+            .map(|b| *b as u32)
+            .fold(0u32, u32::wrapping_add);
         if stored != sum {
-            return Err(bad(format!("data record {col}: checksum {stored} does not match the data ({sum})")));
+            return Err(bad(format!(
+                "data record {col}: checksum {stored} does not match the data ({sum})"
+            )));
         }
         for i in 0..rows {
             let h = signed_magnitude(record[8 + 2 * i], record[9 + 2 * i]);
@@ -74,7 +129,8 @@ pub fn read_dted(path: &Path) -> Result<Heightfield, IngestError> {
             }
         }
     }
-    let (heights_m, voids_filled) = fill_voids(columns, rows, posts).ok_or_else(|| bad("every post is a void".into()))?;
+    let (heights_m, voids_filled) =
+        fill_voids(columns, rows, posts).ok_or_else(|| bad("every post is a void".into()))?;
     Ok(Heightfield {
         width: columns,
         height: rows,

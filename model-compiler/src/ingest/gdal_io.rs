@@ -24,34 +24,86 @@ pub(crate) struct GeoRaster {
 /// one must agree with it.
 pub(crate) fn open_north_up(path: &Path, crs: Option<&str>) -> Result<GeoRaster, IngestError> {
     if !path.is_file() {
-        return Err(IngestError::Io { path: path.to_path_buf(), source: std::io::Error::from(std::io::ErrorKind::NotFound) });
+        return Err(IngestError::Io {
+            path: path.to_path_buf(),
+            source: std::io::Error::from(std::io::ErrorKind::NotFound),
+        });
     }
     let dataset = Dataset::open(path).map_err(|e| gdal_error(path, "GDAL cannot read it", e))?;
-    let geotransform = dataset.geo_transform().map_err(|e| gdal_error(path, "no georeference (geotransform)", e))?;
+    let geotransform = dataset
+        .geo_transform()
+        .map_err(|e| gdal_error(path, "no georeference (geotransform)", e))?;
     if geotransform[2] != 0.0 || geotransform[4] != 0.0 {
-        return Err(IngestError::format(path, "rotated rasters are not supported; warp it north-up first (gdalwarp)"));
+        return Err(IngestError::format(
+            path,
+            "rotated rasters are not supported; warp it north-up first (gdalwarp)",
+        ));
     }
-    let stated = crs.map(|c| SpatialRef::from_definition(c).map_err(|e| gdal_error(path, &format!("the manifest's crs {c:?} is not a CRS PROJ knows"), e))).transpose()?;
-    let carried = dataset.spatial_ref().ok().filter(|s| s.to_wkt().is_ok_and(|w| !w.is_empty()));
-    let mut srs = match (carried, stated) {
-        (Some(carried), Some(stated)) if carried != stated => {
-            return Err(IngestError::format(path, format!("the raster's CRS ({}) differs from the manifest's crs", carried.name().unwrap_or_default())))
-        }
-        (Some(srs), _) | (None, Some(srs)) => srs,
-        (None, None) => return Err(IngestError::format(path, "no coordinate reference system: name one with crs = \"EPSG:...\" in the manifest")),
-    };
+    let stated = crs
+        .map(|c| {
+            SpatialRef::from_definition(c).map_err(|e| {
+                gdal_error(
+                    path,
+                    &format!("the manifest's crs {c:?} is not a CRS PROJ knows"),
+                    e,
+                )
+            })
+        })
+        .transpose()?;
+    let carried = dataset
+        .spatial_ref()
+        .ok()
+        .filter(|s| s.to_wkt().is_ok_and(|w| !w.is_empty()));
+    let mut srs =
+        match (carried, stated) {
+            (Some(carried), Some(stated)) if carried != stated => {
+                return Err(IngestError::format(
+                    path,
+                    format!(
+                        "the raster's CRS ({}) differs from the manifest's crs",
+                        carried.name().unwrap_or_default()
+                    ),
+                ))
+            }
+            (Some(srs), _) | (None, Some(srs)) => srs,
+            (None, None) => return Err(IngestError::format(
+                path,
+                "no coordinate reference system: name one with crs = \"EPSG:...\" in the manifest",
+            )),
+        };
     srs.set_axis_mapping_strategy(AxisMappingStrategy::TraditionalGisOrder);
-    Ok(GeoRaster { dataset, geotransform, srs })
+    Ok(GeoRaster {
+        dataset,
+        geotransform,
+        srs,
+    })
 }
 
 /// PROJ's best available transformation between a raster's CRS and WGS-84 (longitude,
 /// latitude order), `to_wgs84` or back; ballpark operations, which would silently ignore a
 /// datum shift, are refused.
-pub(crate) fn wgs84_transform(path: &Path, srs: &SpatialRef, to_wgs84: bool) -> Result<CoordTransform, IngestError> {
+pub(crate) fn wgs84_transform(
+    path: &Path,
+    srs: &SpatialRef,
+    to_wgs84: bool,
+) -> Result<CoordTransform, IngestError> {
     let mut wgs84 = SpatialRef::from_epsg(4326).map_err(|e| gdal_error(path, "EPSG:4326", e))?;
     wgs84.set_axis_mapping_strategy(AxisMappingStrategy::TraditionalGisOrder);
-    let mut options = CoordTransformOptions::new().map_err(|e| gdal_error(path, "transformation options", e))?;
-    options.set_ballpark_allowed(false).map_err(|e| gdal_error(path, "transformation options", e))?;
-    let (from, to) = if to_wgs84 { (srs, &wgs84) } else { (&wgs84, srs) };
-    CoordTransform::new_with_options(from, to, &options).map_err(|e| gdal_error(path, "PROJ has no transformation between its CRS and WGS-84", e))
+    let mut options =
+        CoordTransformOptions::new().map_err(|e| gdal_error(path, "transformation options", e))?;
+    options
+        .set_ballpark_allowed(false)
+        .map_err(|e| gdal_error(path, "transformation options", e))?;
+    let (from, to) = if to_wgs84 {
+        (srs, &wgs84)
+    } else {
+        (&wgs84, srs)
+    };
+    CoordTransform::new_with_options(from, to, &options).map_err(|e| {
+        gdal_error(
+            path,
+            "PROJ has no transformation between its CRS and WGS-84",
+            e,
+        )
+    })
 }

@@ -30,7 +30,11 @@ const WINDOW: usize = 6;
 
 /// The directories PROJ reads its grids from, in its own order of preference.
 fn proj_data_dirs() -> Vec<PathBuf> {
-    let mut dirs: Vec<PathBuf> = ["PROJ_DATA", "PROJ_LIB"].iter().filter_map(std::env::var_os).flat_map(|v| std::env::split_paths(&v).collect::<Vec<_>>()).collect();
+    let mut dirs: Vec<PathBuf> = ["PROJ_DATA", "PROJ_LIB"]
+        .iter()
+        .filter_map(std::env::var_os)
+        .flat_map(|v| std::env::split_paths(&v).collect::<Vec<_>>())
+        .collect();
     dirs.extend(["/usr/share/proj", "/usr/local/share/proj"].map(PathBuf::from));
     dirs
 }
@@ -73,19 +77,60 @@ impl GeoidGrid {
     /// Read a GTX grid: a 40-byte big-endian header (south, west, steps in degrees; rows,
     /// columns) and rows of f32 from the south.
     pub fn read_gtx(path: &Path) -> Result<Self, IngestError> {
-        let bytes = std::fs::read(path).map_err(|source| IngestError::Io { path: path.to_path_buf(), source })?;
-        let f = |i: usize| bytes.get(i..i + 8).map(|b| f64::from_be_bytes(b.try_into().unwrap_or([0; 8])));
-        let n = |i: usize| bytes.get(i..i + 4).map(|b| i32::from_be_bytes(b.try_into().unwrap_or([0; 4])));
+        let bytes = std::fs::read(path).map_err(|source| IngestError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let f = |i: usize| {
+            bytes
+                .get(i..i + 8)
+                .map(|b| f64::from_be_bytes(b.try_into().unwrap_or([0; 8])))
+        };
+        let n = |i: usize| {
+            bytes
+                .get(i..i + 4)
+                .map(|b| i32::from_be_bytes(b.try_into().unwrap_or([0; 4])))
+        };
         let header = (f(0), f(8), f(16), f(24), n(32), n(36));
-        let (Some(south_deg), Some(west_deg), Some(lat_step_deg), Some(lon_step_deg), Some(rows), Some(cols)) = header else {
+        let (
+            Some(south_deg),
+            Some(west_deg),
+            Some(lat_step_deg),
+            Some(lon_step_deg),
+            Some(rows),
+            Some(cols),
+        ) = header
+        else {
             return Err(IngestError::format(path, "shorter than a GTX header"));
         };
         let (rows, cols) = (rows.max(0) as usize, cols.max(0) as usize);
-        if rows < WINDOW || cols < WINDOW || bytes.len() != 40 + rows * cols * 4 || !(lat_step_deg > 0.0 && lon_step_deg > 0.0) {
-            return Err(IngestError::format(path, format!("not a GTX grid: {rows} x {cols} posts in {} bytes", bytes.len())));
+        if rows < WINDOW
+            || cols < WINDOW
+            || bytes.len() != 40 + rows * cols * 4
+            || !(lat_step_deg > 0.0 && lon_step_deg > 0.0)
+        {
+            return Err(IngestError::format(
+                path,
+                format!(
+                    "not a GTX grid: {rows} x {cols} posts in {} bytes",
+                    bytes.len()
+                ),
+            ));
         }
-        let values = bytes[40..].chunks_exact(4).map(|b| f32::from_be_bytes([b[0], b[1], b[2], b[3]])).collect();
-        Ok(Self { path: path.to_path_buf(), south_deg, west_deg, lat_step_deg, lon_step_deg, rows, cols, values })
+        let values = bytes[40..]
+            .chunks_exact(4)
+            .map(|b| f32::from_be_bytes([b[0], b[1], b[2], b[3]]))
+            .collect();
+        Ok(Self {
+            path: path.to_path_buf(),
+            south_deg,
+            west_deg,
+            lat_step_deg,
+            lon_step_deg,
+            rows,
+            cols,
+            values,
+        })
     }
 
     /// Where the grid was read from.
@@ -107,7 +152,9 @@ impl GeoidGrid {
         let col0 = x.floor() as i64 - half;
         let along_lon: Vec<f64> = (0..WINDOW)
             .map(|r| {
-                let ys: Vec<f64> = (0..WINDOW as i64).map(|c| self.post(row0 + r, col0 + c)).collect();
+                let ys: Vec<f64> = (0..WINDOW as i64)
+                    .map(|c| self.post(row0 + r, col0 + c))
+                    .collect();
                 spline(&ys, x - col0 as f64)
             })
             .collect();
@@ -140,8 +187,14 @@ mod tests {
         ];
         for (lat, lon, expected) in checks {
             let n = grid.undulation_m(lat, lon);
-            eprintln!("EGM96 ({lat}, {lon}): {n:.3} m, NGA {expected} m, difference {:.3} m", n - expected);
-            assert!((n - expected).abs() < 0.05, "({lat}, {lon}): {n:.3} against NGA's {expected}");
+            eprintln!(
+                "EGM96 ({lat}, {lon}): {n:.3} m, NGA {expected} m, difference {:.3} m",
+                n - expected
+            );
+            assert!(
+                (n - expected).abs() < 0.05,
+                "({lat}, {lon}): {n:.3} against NGA's {expected}"
+            );
         }
     }
 

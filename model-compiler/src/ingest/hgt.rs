@@ -14,25 +14,60 @@ fn corner_from_name(name: &str) -> Option<(f64, f64)> {
     }
     let lat: f64 = stem[1..3].parse().ok()?;
     let lon: f64 = stem[4..7].parse().ok()?;
-    let lat = match &stem[0..1] { "N" => lat, "S" => -lat, _ => return None };
-    let lon = match &stem[3..4] { "E" => lon, "W" => -lon, _ => return None };
+    let lat = match &stem[0..1] {
+        "N" => lat,
+        "S" => -lat,
+        _ => return None,
+    };
+    let lon = match &stem[3..4] {
+        "E" => lon,
+        "W" => -lon,
+        _ => return None,
+    };
     Some((lat, lon))
 }
 
 /// Read an SRTM `.hgt` file; voids are filled by interpolation and counted.
 pub fn read_hgt(path: &Path) -> Result<Heightfield, IngestError> {
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let (south, west) = corner_from_name(&name).ok_or_else(|| IngestError::format(path, "an .hgt file is named by its south-west corner, like N00E006.hgt"))?;
-    let bytes = std::fs::read(path).map_err(|source| IngestError::Io { path: path.to_path_buf(), source })?;
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let (south, west) = corner_from_name(&name).ok_or_else(|| {
+        IngestError::format(
+            path,
+            "an .hgt file is named by its south-west corner, like N00E006.hgt",
+        )
+    })?;
+    let bytes = std::fs::read(path).map_err(|source| IngestError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
     let side = match bytes.len() {
         n if n == 1201 * 1201 * 2 => 1201,
         n if n == 3601 * 3601 * 2 => 3601,
         n => return Err(IngestError::format(path, format!("{n} bytes: an .hgt grid is 1201 or 3601 posts square (2,884,802 or 25,934,402 bytes)"))),
     };
-    let posts: Vec<Option<f32>> = bytes.chunks_exact(2).map(|b| i16::from_be_bytes([b[0], b[1]])).map(|h| (h != -32768).then_some(h as f32)).collect();
-    let (heights_m, voids_filled) = fill_voids(side, side, posts).ok_or_else(|| IngestError::format(path, "every post is a void"))?;
+    let posts: Vec<Option<f32>> = bytes
+        .chunks_exact(2)
+        .map(|b| i16::from_be_bytes([b[0], b[1]]))
+        .map(|h| (h != -32768).then_some(h as f32))
+        .collect();
+    let (heights_m, voids_filled) = fill_voids(side, side, posts)
+        .ok_or_else(|| IngestError::format(path, "every post is a void"))?;
     let spacing = 1.0 / (side - 1) as f64;
-    Ok(Heightfield { width: side, height: side, heights_m, north_lat_deg: south + 1.0, west_lon_deg: west, lat_spacing_deg: spacing, lon_spacing_deg: spacing, datum: VerticalDatum::Egm96, voids_filled, positions_deg: None })
+    Ok(Heightfield {
+        width: side,
+        height: side,
+        heights_m,
+        north_lat_deg: south + 1.0,
+        west_lon_deg: west,
+        lat_spacing_deg: spacing,
+        lon_spacing_deg: spacing,
+        datum: VerticalDatum::Egm96,
+        voids_filled,
+        positions_deg: None,
+    })
 }
 
 #[cfg(test)]

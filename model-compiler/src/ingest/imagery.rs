@@ -35,7 +35,13 @@ pub const MAX_TEXELS_PER_SIDE: usize = 16_384;
 /// Resample the image at `path` (in `crs` when it carries none) onto texels of `gsd_m` covering the local north/east box
 /// `extent_ne_m` [min north, min east, max north, max east] of `frame`, then build the pyramid
 /// down to 16 texels a side.
-pub fn resample_imagery(path: &Path, crs: Option<&str>, frame: &LocalTangentFrame, extent_ne_m: [f64; 4], gsd_m: f64) -> Result<Vec<ImageLevel>, IngestError> {
+pub fn resample_imagery(
+    path: &Path,
+    crs: Option<&str>,
+    frame: &LocalTangentFrame,
+    extent_ne_m: [f64; 4],
+    gsd_m: f64,
+) -> Result<Vec<ImageLevel>, IngestError> {
     let [n0, e0, n1, e1] = extent_ne_m;
     let width = ((e1 - e0) / gsd_m).ceil().max(1.0) as usize;
     let height = ((n1 - n0) / gsd_m).ceil().max(1.0) as usize;
@@ -47,28 +53,54 @@ pub fn resample_imagery(path: &Path, crs: Option<&str>, frame: &LocalTangentFram
     let to_image = wgs84_transform(path, &raster.srs, false)?;
 
     let bands = dataset.raster_count();
-    let band1 = dataset.rasterband(1).map_err(|e| gdal_error(path, "no band 1", e))?;
+    let band1 = dataset
+        .rasterband(1)
+        .map_err(|e| gdal_error(path, "no band 1", e))?;
     let nodata = band1.no_data_value();
-    let ((iw, ih), first) = band1.read_band_as::<f64>().map_err(|e| gdal_error(path, "cannot read band 1", e))?.into_shape_and_vec();
+    let ((iw, ih), first) = band1
+        .read_band_as::<f64>()
+        .map_err(|e| gdal_error(path, "cannot read band 1", e))?
+        .into_shape_and_vec();
     let luma: Vec<Option<f64>> = if bands >= 3 {
         let mut rgb = vec![first];
         for b in 2..=3 {
-            rgb.push(dataset.rasterband(b).and_then(|band| band.read_band_as::<f64>()).map_err(|e| gdal_error(path, "cannot read a colour band", e))?.into_shape_and_vec().1);
+            rgb.push(
+                dataset
+                    .rasterband(b)
+                    .and_then(|band| band.read_band_as::<f64>())
+                    .map_err(|e| gdal_error(path, "cannot read a colour band", e))?
+                    .into_shape_and_vec()
+                    .1,
+            );
         }
-        (0..iw * ih).map(|i| (Some(rgb[0][i]) != nodata).then(|| 0.299 * rgb[0][i] + 0.587 * rgb[1][i] + 0.114 * rgb[2][i])).collect()
+        (0..iw * ih)
+            .map(|i| {
+                (Some(rgb[0][i]) != nodata)
+                    .then(|| 0.299 * rgb[0][i] + 0.587 * rgb[1][i] + 0.114 * rgb[2][i])
+            })
+            .collect()
     } else {
-        first.iter().map(|v| (Some(*v) != nodata && v.is_finite()).then_some(*v)).collect()
+        first
+            .iter()
+            .map(|v| (Some(*v) != nodata && v.is_finite()).then_some(*v))
+            .collect()
     };
 
     let (mut xs, mut ys): (Vec<f64>, Vec<f64>) = (0..height)
         .flat_map(|r| (0..width).map(move |c| (r, c)))
         .map(|(r, c)| {
-            let g = frame.geodetic_of(&nalgebra::Vector3::new(n1 - (r as f64 + 0.5) * gsd_m, e0 + (c as f64 + 0.5) * gsd_m, 0.0));
+            let g = frame.geodetic_of(&nalgebra::Vector3::new(
+                n1 - (r as f64 + 0.5) * gsd_m,
+                e0 + (c as f64 + 0.5) * gsd_m,
+                0.0,
+            ));
             (g.lon_deg(), g.lat_deg())
         })
         .unzip();
     let mut zs = vec![0.0; xs.len()];
-    to_image.transform_coords(&mut xs, &mut ys, &mut zs).map_err(|e| gdal_error(path, "PROJ could not transform the texels into its CRS", e))?;
+    to_image
+        .transform_coords(&mut xs, &mut ys, &mut zs)
+        .map_err(|e| gdal_error(path, "PROJ could not transform the texels into its CRS", e))?;
     let sample = |x: f64, y: f64| -> Option<f64> {
         let (px, py) = ((x - gt[0]) / gt[1] - 0.5, (y - gt[3]) / gt[5] - 0.5);
         let (c0, r0) = (px.floor(), py.floor());
@@ -77,16 +109,36 @@ pub fn resample_imagery(path: &Path, crs: Option<&str>, frame: &LocalTangentFram
         }
         let (c0, r0, fx, fy) = (c0 as usize, r0 as usize, px - c0, py - r0);
         let at = |r: usize, c: usize| luma[r * iw + c];
-        let (a, b, c, d) = (at(r0, c0)?, at(r0, c0 + 1)?, at(r0 + 1, c0)?, at(r0 + 1, c0 + 1)?);
+        let (a, b, c, d) = (
+            at(r0, c0)?,
+            at(r0, c0 + 1)?,
+            at(r0 + 1, c0)?,
+            at(r0 + 1, c0 + 1)?,
+        );
         Some((a * (1.0 - fx) + b * fx) * (1.0 - fy) + (c * (1.0 - fx) + d * fx) * fy)
     };
     let samples: Vec<Option<f64>> = xs.iter().zip(&ys).map(|(x, y)| sample(*x, *y)).collect();
     if samples.iter().all(|s| s.is_none()) {
-        return Err(IngestError::format(path, "the image does not overlap the terrain"));
+        return Err(IngestError::format(
+            path,
+            "the image does not overlap the terrain",
+        ));
     }
-    let gray = samples.iter().map(|s| s.map_or(0, |v| v.round().clamp(0.0, 255.0) as u8)).collect();
-    let coverage = samples.iter().map(|s| if s.is_some() { 255 } else { 0 }).collect();
-    let mut levels = vec![ImageLevel { width, height, gsd_m, gray, coverage }];
+    let gray = samples
+        .iter()
+        .map(|s| s.map_or(0, |v| v.round().clamp(0.0, 255.0) as u8))
+        .collect();
+    let coverage = samples
+        .iter()
+        .map(|s| if s.is_some() { 255 } else { 0 })
+        .collect();
+    let mut levels = vec![ImageLevel {
+        width,
+        height,
+        gsd_m,
+        gray,
+        coverage,
+    }];
     while let Some(last) = levels.last().filter(|l| l.width.min(l.height) >= 32) {
         levels.push(downsample(last));
     }
@@ -100,12 +152,27 @@ fn downsample(level: &ImageLevel) -> ImageLevel {
     let mut coverage = Vec::with_capacity(w * h);
     for r in 0..h {
         for c in 0..w {
-            let idx = [(2 * r) * level.width + 2 * c, (2 * r) * level.width + 2 * c + 1, (2 * r + 1) * level.width + 2 * c, (2 * r + 1) * level.width + 2 * c + 1];
+            let idx = [
+                (2 * r) * level.width + 2 * c,
+                (2 * r) * level.width + 2 * c + 1,
+                (2 * r + 1) * level.width + 2 * c,
+                (2 * r + 1) * level.width + 2 * c + 1,
+            ];
             gray.push(((idx.iter().map(|i| level.gray[*i] as u32).sum::<u32>() + 2) / 4) as u8);
-            coverage.push(if idx.iter().all(|i| level.coverage[*i] == 255) { 255 } else { 0 });
+            coverage.push(if idx.iter().all(|i| level.coverage[*i] == 255) {
+                255
+            } else {
+                0
+            });
         }
     }
-    ImageLevel { width: w, height: h, gsd_m: level.gsd_m * 2.0, gray, coverage }
+    ImageLevel {
+        width: w,
+        height: h,
+        gsd_m: level.gsd_m * 2.0,
+        gray,
+        coverage,
+    }
 }
 
 #[cfg(test)]
@@ -114,7 +181,13 @@ mod tests {
 
     #[test]
     fn downsampling_averages_and_is_covered_only_where_all_children_are() {
-        let level = ImageLevel { width: 2, height: 2, gsd_m: 1.0, gray: vec![10, 20, 30, 41], coverage: vec![255, 255, 255, 0] };
+        let level = ImageLevel {
+            width: 2,
+            height: 2,
+            gsd_m: 1.0,
+            gray: vec![10, 20, 30, 41],
+            coverage: vec![255, 255, 255, 0],
+        };
         let coarse = downsample(&level);
         assert_eq!((coarse.width, coarse.height, coarse.gsd_m), (1, 1, 2.0));
         assert_eq!(coarse.gray, vec![25], "(10 + 20 + 30 + 41) / 4 = 25.25");

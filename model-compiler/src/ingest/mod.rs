@@ -70,7 +70,10 @@ impl Heightfield {
                 let [lat, lon] = p[row * self.width + col];
                 (lat, lon)
             }
-            None => (self.north_lat_deg - row as f64 * self.lat_spacing_deg, self.west_lon_deg + col as f64 * self.lon_spacing_deg),
+            None => (
+                self.north_lat_deg - row as f64 * self.lat_spacing_deg,
+                self.west_lon_deg + col as f64 * self.lon_spacing_deg,
+            ),
         }
     }
 
@@ -83,14 +86,17 @@ impl Heightfield {
         // Rows are independent and the spline is the build's costliest arithmetic: split the
         // rows over the cores.
         let width = self.width;
-        let workers = std::thread::available_parallelism().map_or(1, |n| n.get()).clamp(1, self.height);
+        let workers = std::thread::available_parallelism()
+            .map_or(1, |n| n.get())
+            .clamp(1, self.height);
         let rows_per_worker = self.height.div_ceil(workers);
         let this = &*self;
         let undulations: Vec<f32> = std::thread::scope(|scope| {
             let handles: Vec<_> = (0..workers)
                 .map(|w| {
                     scope.spawn(move || {
-                        let rows = (w * rows_per_worker)..((w + 1) * rows_per_worker).min(this.height);
+                        let rows =
+                            (w * rows_per_worker)..((w + 1) * rows_per_worker).min(this.height);
                         rows.flat_map(|row| (0..width).map(move |col| (row, col)))
                             .map(|(row, col)| {
                                 let (lat, lon) = this.post_position_deg(row, col);
@@ -101,7 +107,10 @@ impl Heightfield {
                 })
                 .collect();
             // A worker's panic (a bug, not bad input) is raised here as it was.
-            handles.into_iter().flat_map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e))).collect()
+            handles
+                .into_iter()
+                .flat_map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
+                .collect()
         });
         for (h, n) in self.heights_m.iter_mut().zip(undulations) {
             *h += n;
@@ -116,20 +125,39 @@ impl Heightfield {
             None => {
                 let row = (self.north_lat_deg - lat_deg) / self.lat_spacing_deg;
                 let col = (lon_deg - self.west_lon_deg) / self.lon_spacing_deg;
-                if !(0.0..=(self.height - 1) as f64).contains(&row) || !(0.0..=(self.width - 1) as f64).contains(&col) {
+                if !(0.0..=(self.height - 1) as f64).contains(&row)
+                    || !(0.0..=(self.width - 1) as f64).contains(&col)
+                {
                     return None;
                 }
-                let (r0, c0) = ((row.floor() as usize).min(self.height - 2), (col.floor() as usize).min(self.width - 2));
+                let (r0, c0) = (
+                    (row.floor() as usize).min(self.height - 2),
+                    (col.floor() as usize).min(self.width - 2),
+                );
                 let (fr, fc) = (row - r0 as f64, col - c0 as f64);
                 let h = |r: usize, c: usize| self.at(r, c) as f64;
-                Some((h(r0, c0) * (1.0 - fc) + h(r0, c0 + 1) * fc) * (1.0 - fr) + (h(r0 + 1, c0) * (1.0 - fc) + h(r0 + 1, c0 + 1) * fc) * fr)
+                Some(
+                    (h(r0, c0) * (1.0 - fc) + h(r0, c0 + 1) * fc) * (1.0 - fr)
+                        + (h(r0 + 1, c0) * (1.0 - fc) + h(r0 + 1, c0 + 1) * fc) * fr,
+                )
             }
             Some(positions) => {
                 let spacing = {
                     let [a, b] = [positions[0], positions[1]];
                     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
                 };
-                let (i, d) = positions.iter().enumerate().map(|(i, p)| (i, ((p[0] - lat_deg).powi(2) + ((p[1] - lon_deg) * lat_deg.to_radians().cos()).powi(2)).sqrt())).min_by(|a, b| a.1.total_cmp(&b.1))?;
+                let (i, d) = positions
+                    .iter()
+                    .enumerate()
+                    .map(|(i, p)| {
+                        (
+                            i,
+                            ((p[0] - lat_deg).powi(2)
+                                + ((p[1] - lon_deg) * lat_deg.to_radians().cos()).powi(2))
+                            .sqrt(),
+                        )
+                    })
+                    .min_by(|a, b| a.1.total_cmp(&b.1))?;
                 (d <= 1.5 * spacing).then(|| self.heights_m[i] as f64)
             }
         }
@@ -140,9 +168,14 @@ impl Heightfield {
         if row0 + rows > self.height || col0 + cols > self.width || rows < 2 || cols < 2 {
             return None;
         }
-        let posts: Vec<(usize, usize)> = (row0..row0 + rows).flat_map(|r| (col0..col0 + cols).map(move |c| (r, c))).collect();
+        let posts: Vec<(usize, usize)> = (row0..row0 + rows)
+            .flat_map(|r| (col0..col0 + cols).map(move |c| (r, c)))
+            .collect();
         let heights_m = posts.iter().map(|(r, c)| self.at(*r, *c)).collect();
-        let positions_deg = self.positions_deg.as_ref().map(|p| posts.iter().map(|(r, c)| p[r * self.width + c]).collect());
+        let positions_deg = self
+            .positions_deg
+            .as_ref()
+            .map(|p| posts.iter().map(|(r, c)| p[r * self.width + c]).collect());
         Some(Heightfield {
             width: cols,
             height: rows,
@@ -178,14 +211,21 @@ pub enum IngestError {
 
 impl IngestError {
     pub(crate) fn format(path: &Path, message: impl Into<String>) -> Self {
-        Self::Format { path: path.to_path_buf(), message: message.into() }
+        Self::Format {
+            path: path.to_path_buf(),
+            message: message.into(),
+        }
     }
 }
 
 /// Fill voids (None) by repeated averaging of their known 8-neighbours, working inwards from
 /// the edges of each void: every filled post is the mean of the posts already known around
 /// it. Returns the heights and the number filled, or None when every post is a void.
-pub(crate) fn fill_voids(width: usize, height: usize, posts: Vec<Option<f32>>) -> Option<(Vec<f32>, usize)> {
+pub(crate) fn fill_voids(
+    width: usize,
+    height: usize,
+    posts: Vec<Option<f32>>,
+) -> Option<(Vec<f32>, usize)> {
     let voids = posts.iter().filter(|p| p.is_none()).count();
     if voids == posts.len() {
         return None;
@@ -203,7 +243,12 @@ pub(crate) fn fill_voids(width: usize, height: usize, posts: Vec<Option<f32>>) -
                 for dr in -1i64..=1 {
                     for dc in -1i64..=1 {
                         let (r, c) = (row as i64 + dr, col as i64 + dc);
-                        if (dr, dc) != (0, 0) && r >= 0 && c >= 0 && (r as usize) < height && (c as usize) < width {
+                        if (dr, dc) != (0, 0)
+                            && r >= 0
+                            && c >= 0
+                            && (r as usize) < height
+                            && (c as usize) < width
+                        {
                             if let Some(h) = snapshot[r as usize * width + c as usize] {
                                 sum += h as f64;
                                 n += 1;
@@ -227,7 +272,17 @@ mod tests {
 
     #[test]
     fn a_void_is_filled_from_its_neighbours() {
-        let posts = vec![Some(1.0), Some(1.0), Some(1.0), Some(1.0), None, Some(3.0), Some(1.0), Some(1.0), Some(1.0)];
+        let posts = vec![
+            Some(1.0),
+            Some(1.0),
+            Some(1.0),
+            Some(1.0),
+            None,
+            Some(3.0),
+            Some(1.0),
+            Some(1.0),
+            Some(1.0),
+        ];
         let (filled, count) = fill_voids(3, 3, posts).expect("fills");
         assert_eq!(count, 1);
         assert!((filled[4] - 10.0 / 8.0).abs() < 1e-6);

@@ -1,0 +1,800 @@
+//! The wgpu renderer: the world resident on the device, N poses per call, read back as gray,
+//! camera-frame depth and labels.
+//!
+//! Projection is the ideal pinhole of the camera (renders carry no distortion; real keypoints
+//! are undistorted instead). OpenCV pixel centres are integers; a framebuffer pixel i covers
+//! [i, i+1) with its centre at i + 0.5, so the projection adds half a pixel, and NDC y is up
+//! while v is down. Depth is reversed-Z on an infinite far plane (depth = near / z) in a
+//! Depth32Float buffer, compared with Greater; the camera z itself is written to an R32Float
+//! target, so the depth read back is metric and exact to f32, not reconstructed.
+
+use std::sync::mpsc;
+
+use nalgebra::{Matrix4, Vector3};
+use vanspr_camera::Camera;
+use vanspr_world::World;
+use wgpu::util::DeviceExt;
+
+use crate::lod::TileTree;
+use crate::pose::ViewPose;
+use crate::view::{View, LABEL_FIRST_OBJECT};
+use crate::RenderError;
+
+/// How views are drawn.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RenderOptions {
+    /// A tile is refined while its geometric error would span more pixels than this.
+    pub max_error_px: f64,
+    /// Near plane, metres: nothing closer than this is drawn.
+    pub near_m: f64,
+}
+
+impl Default for RenderOptions {
+    fn default() -> Self {
+        Self {
+            max_error_px: 1.0,
+            near_m: 0.5,
+        }
+    }
+}
+
+struct GpuMesh {
+    vertices: wgpu::Buffer,
+    indices: wgpu::Buffer,
+    index_count: u32,
+    center_local_m: Vector3<f64>,
+}
+
+/// The uniform block of one draw (`shader.wgsl`'s `Draw`), padded to a 256-byte slot.
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct DrawUniform {
+    clip_from_mesh: [[f32; 4]; 4],
+    cam_z_from_mesh: [f32; 4],
+    uv: [f32; 4],
+    appearance: [f32; 4],
+    sun: [f32; 4],
+    label: [u32; 4],
+    _pad: [f32; 28],
+}
+
+const SLOT_BYTES: u64 = 256;
+const GRAY_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R8Unorm;
+const Z_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R32Float;
+const LABEL_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R32Uint;
+const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
+/// Direction toward the sun for object faces: from the south-east, 45 degrees up (NED).
+const SUN_TOWARD_NED: [f64; 3] = [-0.5, 0.5, -std::f64::consts::FRAC_1_SQRT_2];
+
+struct Targets {
+    layers: u32,
+    gray: wgpu::Texture,
+    z: wgpu::Texture,
+    label: wgpu::Texture,
+    depth: wgpu::Texture,
+    readback: wgpu::Buffer,
+}
+
+/// A world resident on a device, ready to render views of it.
+pub struct Renderer {
+    device: wgpu::Device,
+    queue: wgpu::Queue,
+    adapter: String,
+    pipeline: wgpu::RenderPipeline,
+    draw_layout: wgpu::BindGroupLayout,
+    uniforms: wgpu::Buffer,
+    uniform_group: wgpu::BindGroup,
+    imagery_group: wgpu::BindGroup,
+    tiles: Vec<GpuMesh>,
+    objects: Vec<(GpuMesh, f32)>,
+    tree: TileTree,
+    /// Imagery georeference: u0 per east metre from `west_m`, v per north metre from `north_m`.
+    imagery_frame: Option<(f64, f64, f64, f64)>,
+    camera: Camera,
+    options: RenderOptions,
+    targets: Option<Targets>,
+}
+
+fn padded_row_bytes(bytes: u32) -> u32 {
+    bytes.div_ceil(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT) * wgpu::COPY_BYTES_PER_ROW_ALIGNMENT
+}
+
+impl Renderer {
+    /// Put `world` on the first Vulkan adapter (a GPU when present, else Mesa lavapipe) for
+    /// views through `camera`'s ideal pinhole at its resolution.
+    pub fn new(
+        world: &World,
+        camera: &Camera,
+        options: RenderOptions,
+    ) -> Result<Self, RenderError> {
+        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor {
+            backends: wgpu::Backends::VULKAN,
+            ..wgpu::InstanceDescriptor::new_without_display_handle()
+        });
+        let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
+            power_preference: wgpu::PowerPreference::HighPerformance,
+            ..Default::default()
+        }))
+        .map_err(|e| RenderError::NoAdapter(e.to_string()))?;
+        let info = adapter.get_info();
+        let adapter_name = format!(
+            "{} ({:?}, {})",
+            info.name, info.device_type, info.driver_info
+        );
+        let limits = adapter.limits();
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("vanspr-render"),
+            required_features: wgpu::Features::empty(),
+            required_limits: limits.clone(),
+            ..Default::default()
+        }))
+        .map_err(|e| RenderError::Device(e.to_string()))?;
+
+        let [width, height] = camera.size;
+        if width == 0
+            || height == 0
+            || width > limits.max_texture_dimension_2d
+            || height > limits.max_texture_dimension_2d
+        {
+            return Err(RenderError::Size(format!(
+                "a {width}x{height} view; this adapter renders at most {0}x{0}",
+                limits.max_texture_dimension_2d
+            )));
+        }
+
+        let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("vanspr-render"),
+            source: wgpu::ShaderSource::Wgsl(include_str!("shader.wgsl").into()),
+        });
+        let draw_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("draw"),
+            entries: &[wgpu::BindGroupLayoutEntry {
+                binding: 0,
+                visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
+                ty: wgpu::BindingType::Buffer {
+                    ty: wgpu::BufferBindingType::Uniform,
+                    has_dynamic_offset: true,
+                    min_binding_size: wgpu::BufferSize::new(
+                        std::mem::size_of::<DrawUniform>() as u64
+                    ),
+                },
+                count: None,
+            }],
+        });
+        let texture_entry = |binding| wgpu::BindGroupLayoutEntry {
+            binding,
+            visibility: wgpu::ShaderStages::FRAGMENT,
+            ty: wgpu::BindingType::Texture {
+                sample_type: wgpu::TextureSampleType::Float { filterable: true },
+                view_dimension: wgpu::TextureViewDimension::D2,
+                multisampled: false,
+            },
+            count: None,
+        };
+        let imagery_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("imagery"),
+            entries: &[
+                texture_entry(0),
+                texture_entry(1),
+                wgpu::BindGroupLayoutEntry {
+                    binding: 2,
+                    visibility: wgpu::ShaderStages::FRAGMENT,
+                    ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Filtering),
+                    count: None,
+                },
+            ],
+        });
+        let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("vanspr-render"),
+            bind_group_layouts: &[Some(&draw_layout), Some(&imagery_layout)],
+            immediate_size: 0,
+        });
+        let target = |format| {
+            Some(wgpu::ColorTargetState {
+                format,
+                blend: None,
+                write_mask: wgpu::ColorWrites::ALL,
+            })
+        };
+        let pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some("vanspr-render"),
+            layout: Some(&layout),
+            vertex: wgpu::VertexState {
+                module: &shader,
+                entry_point: Some("vs_main"),
+                compilation_options: Default::default(),
+                buffers: &[Some(wgpu::VertexBufferLayout {
+                    array_stride: 12,
+                    step_mode: wgpu::VertexStepMode::Vertex,
+                    attributes: &wgpu::vertex_attr_array![0 => Float32x3],
+                })],
+            },
+            primitive: wgpu::PrimitiveState {
+                topology: wgpu::PrimitiveTopology::TriangleList,
+                cull_mode: None,
+                ..Default::default()
+            },
+            depth_stencil: Some(wgpu::DepthStencilState {
+                format: DEPTH_FORMAT,
+                depth_write_enabled: Some(true),
+                depth_compare: Some(wgpu::CompareFunction::Greater),
+                stencil: Default::default(),
+                bias: Default::default(),
+            }),
+            multisample: Default::default(),
+            fragment: Some(wgpu::FragmentState {
+                module: &shader,
+                entry_point: Some("fs_main"),
+                compilation_options: Default::default(),
+                targets: &[target(GRAY_FORMAT), target(Z_FORMAT), target(LABEL_FORMAT)],
+            }),
+            multiview_mask: None,
+            cache: None,
+        });
+
+        let (imagery_group, imagery_frame) = upload_imagery(
+            &device,
+            &queue,
+            &imagery_layout,
+            world,
+            limits.max_texture_dimension_2d,
+        )?;
+        let upload = |label: &str, mesh: &vanspr_world::TerrainMesh, center: [f64; 3]| GpuMesh {
+            vertices: device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some(label),
+                contents: bytemuck::cast_slice(&mesh.vertices),
+                usage: wgpu::BufferUsages::VERTEX,
+            }),
+            indices: device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some(label),
+                contents: bytemuck::cast_slice(&mesh.triangles),
+                usage: wgpu::BufferUsages::INDEX,
+            }),
+            index_count: (mesh.triangles.len() * 3) as u32,
+            center_local_m: Vector3::from(center),
+        };
+        let tiles = world
+            .metadata
+            .terrain
+            .iter()
+            .zip(&world.tiles)
+            .map(|(info, mesh)| upload("tile", mesh, info.center_ned_m))
+            .collect();
+        let objects = world
+            .metadata
+            .objects
+            .iter()
+            .zip(&world.objects)
+            .map(|(info, mesh)| {
+                (
+                    upload("object", mesh, info.center_ned_m),
+                    info.spec.gray.unwrap_or(128) as f32 / 255.0,
+                )
+            })
+            .collect();
+        let tree = TileTree::new(&world.metadata.terrain, &world.tiles);
+        let (uniforms, uniform_group) = uniform_buffer(&device, &draw_layout, 64);
+        Ok(Self {
+            device,
+            queue,
+            adapter: adapter_name,
+            pipeline,
+            draw_layout,
+            uniforms,
+            uniform_group,
+            imagery_group,
+            tiles,
+            objects,
+            tree,
+            imagery_frame,
+            camera: camera.ideal(),
+            options,
+            targets: None,
+        })
+    }
+
+    /// The adapter in use, for reports.
+    pub fn adapter(&self) -> &str {
+        &self.adapter
+    }
+
+    /// The ideal camera the views are drawn through.
+    pub fn camera(&self) -> &Camera {
+        &self.camera
+    }
+
+    /// The tiles `pose` would draw (LOD selection and culling), for diagnostics.
+    pub fn tiles_for(&self, pose: &ViewPose) -> Vec<usize> {
+        self.tree
+            .select(pose, &self.camera, self.options.max_error_px)
+    }
+
+    /// Render every pose in one submission.
+    pub fn render(&mut self, poses: &[ViewPose]) -> Result<Vec<View>, RenderError> {
+        if poses.is_empty() {
+            return Ok(Vec::new());
+        }
+        if let Some(bad) = poses.iter().find(|p| {
+            !(p.eye_local_m.iter().all(|x| x.is_finite())
+                && p.rot_cam_to_local.iter().all(|x| x.is_finite()))
+        }) {
+            return Err(RenderError::Pose(format!("a pose is not finite: {bad:?}")));
+        }
+        let layers = poses.len() as u32;
+        let max_layers = self.device.limits().max_texture_array_layers;
+        if layers > max_layers {
+            return Err(RenderError::Size(format!(
+                "{layers} poses in one call; this adapter takes at most {max_layers}"
+            )));
+        }
+        let [width, height] = self.camera.size;
+        if self.targets.as_ref().is_none_or(|t| t.layers != layers) {
+            self.targets = Some(make_targets(&self.device, width, height, layers));
+        }
+
+        let draws_per_pose: Vec<Vec<DrawUniform>> =
+            poses.iter().map(|pose| self.draws(pose)).collect();
+        let total: usize = draws_per_pose.iter().map(Vec::len).sum();
+        if (self.uniforms.size() / SLOT_BYTES) < total as u64 {
+            (self.uniforms, self.uniform_group) =
+                uniform_buffer(&self.device, &self.draw_layout, total.next_power_of_two());
+        }
+        let all: Vec<DrawUniform> = draws_per_pose.iter().flatten().copied().collect();
+        if !all.is_empty() {
+            self.queue
+                .write_buffer(&self.uniforms, 0, bytemuck::cast_slice(&all));
+        }
+
+        let targets = self.targets.as_ref().expect("targets were made above");
+        let mut encoder = self
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("views"),
+            });
+        let mut slot = 0u32;
+        for (layer, draws) in draws_per_pose.iter().enumerate() {
+            let view_of = |t: &wgpu::Texture| {
+                t.create_view(&wgpu::TextureViewDescriptor {
+                    dimension: Some(wgpu::TextureViewDimension::D2),
+                    base_array_layer: layer as u32,
+                    array_layer_count: Some(1),
+                    ..Default::default()
+                })
+            };
+            let (gray, z, label, depth) = (
+                view_of(&targets.gray),
+                view_of(&targets.z),
+                view_of(&targets.label),
+                view_of(&targets.depth),
+            );
+            let clear = |view| {
+                Some(wgpu::RenderPassColorAttachment {
+                    view,
+                    depth_slice: None,
+                    resolve_target: None,
+                    ops: wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
+                        store: wgpu::StoreOp::Store,
+                    },
+                })
+            };
+            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("view"),
+                color_attachments: &[clear(&gray), clear(&z), clear(&label)],
+                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                    view: &depth,
+                    depth_ops: Some(wgpu::Operations {
+                        load: wgpu::LoadOp::Clear(0.0),
+                        store: wgpu::StoreOp::Discard,
+                    }),
+                    stencil_ops: None,
+                }),
+                timestamp_writes: None,
+                occlusion_query_set: None,
+                multiview_mask: None,
+            });
+            pass.set_pipeline(&self.pipeline);
+            pass.set_bind_group(1, &self.imagery_group, &[]);
+            let meshes = self.meshes_for(&poses[layer]);
+            debug_assert_eq!(meshes.len(), draws.len());
+            for mesh in meshes {
+                pass.set_bind_group(0, &self.uniform_group, &[slot * SLOT_BYTES as u32]);
+                pass.set_vertex_buffer(0, mesh.vertices.slice(..));
+                pass.set_index_buffer(mesh.indices.slice(..), wgpu::IndexFormat::Uint32);
+                pass.draw_indexed(0..mesh.index_count, 0, 0..1);
+                slot += 1;
+            }
+        }
+        let layout = ReadbackLayout::new(width, height);
+        for layer in 0..layers {
+            for (texture, offset, row) in [
+                (&targets.gray, layout.gray_offset(layer), layout.gray_row),
+                (&targets.z, layout.z_offset(layer), layout.word_row),
+                (&targets.label, layout.label_offset(layer), layout.word_row),
+            ] {
+                encoder.copy_texture_to_buffer(
+                    wgpu::TexelCopyTextureInfo {
+                        texture,
+                        mip_level: 0,
+                        origin: wgpu::Origin3d {
+                            x: 0,
+                            y: 0,
+                            z: layer,
+                        },
+                        aspect: wgpu::TextureAspect::All,
+                    },
+                    wgpu::TexelCopyBufferInfo {
+                        buffer: &targets.readback,
+                        layout: wgpu::TexelCopyBufferLayout {
+                            offset,
+                            bytes_per_row: Some(row),
+                            rows_per_image: Some(height),
+                        },
+                    },
+                    wgpu::Extent3d {
+                        width,
+                        height,
+                        depth_or_array_layers: 1,
+                    },
+                );
+            }
+        }
+        self.queue.submit([encoder.finish()]);
+
+        let slice = targets.readback.slice(..);
+        let (sender, receiver) = mpsc::channel();
+        slice.map_async(wgpu::MapMode::Read, move |result| {
+            let _ = sender.send(result);
+        });
+        self.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| RenderError::Device(e.to_string()))?;
+        receiver
+            .recv()
+            .map_err(|e| RenderError::Device(e.to_string()))?
+            .map_err(|e| RenderError::Device(e.to_string()))?;
+        let bytes = slice
+            .get_mapped_range()
+            .map_err(|e| RenderError::Device(e.to_string()))?;
+        let views = (0..layers)
+            .map(|layer| layout.unpack(&bytes, layer, poses[layer as usize], &self.camera))
+            .collect();
+        drop(bytes);
+        targets.readback.unmap();
+        Ok(views)
+    }
+
+    fn meshes_for(&self, pose: &ViewPose) -> Vec<&GpuMesh> {
+        let tiles = self
+            .tree
+            .select(pose, &self.camera, self.options.max_error_px)
+            .into_iter()
+            .map(|i| &self.tiles[i]);
+        tiles.chain(self.objects.iter().map(|(m, _)| m)).collect()
+    }
+
+    fn draws(&self, pose: &ViewPose) -> Vec<DrawUniform> {
+        let projection = clip_from_camera(&self.camera, self.options.near_m);
+        let rot_local_to_cam = pose.rot_cam_to_local.transpose();
+        let sun_local = Vector3::from(SUN_TOWARD_NED).normalize();
+        let draw = |mesh: &GpuMesh, appearance: [f32; 4], uv: [f32; 4], label: u32| {
+            let t = rot_local_to_cam * (mesh.center_local_m - pose.eye_local_m);
+            let mut cam_from_mesh = Matrix4::identity();
+            cam_from_mesh
+                .fixed_view_mut::<3, 3>(0, 0)
+                .copy_from(&rot_local_to_cam);
+            cam_from_mesh.fixed_view_mut::<3, 1>(0, 3).copy_from(&t);
+            let clip: Matrix4<f32> = (projection * cam_from_mesh).cast();
+            let row_z = cam_from_mesh.row(2);
+            DrawUniform {
+                clip_from_mesh: clip.into(),
+                cam_z_from_mesh: [
+                    row_z[0] as f32,
+                    row_z[1] as f32,
+                    row_z[2] as f32,
+                    row_z[3] as f32,
+                ],
+                uv,
+                appearance,
+                sun: [
+                    sun_local.x as f32,
+                    sun_local.y as f32,
+                    sun_local.z as f32,
+                    0.0,
+                ],
+                label: [label, 0, 0, 0],
+                _pad: [0.0; 28],
+            }
+        };
+        let tiles = self
+            .tree
+            .select(pose, &self.camera, self.options.max_error_px)
+            .into_iter()
+            .map(|i| {
+                let mesh = &self.tiles[i];
+                let uv = match self.imagery_frame {
+                    Some((north_m, west_m, width_m, height_m)) => [
+                        ((mesh.center_local_m.y - west_m) / width_m) as f32,
+                        ((north_m - mesh.center_local_m.x) / height_m) as f32,
+                        (1.0 / width_m) as f32,
+                        (1.0 / height_m) as f32,
+                    ],
+                    None => [-1.0, -1.0, 0.0, 0.0],
+                };
+                draw(mesh, [0.0, 1.0, 0.0, 0.0], uv, 0)
+            });
+        let objects = self.objects.iter().enumerate().map(|(k, (mesh, gray))| {
+            draw(
+                mesh,
+                [*gray, 0.0, 0.0, 0.0],
+                [-1.0; 4],
+                LABEL_FIRST_OBJECT + k as u32,
+            )
+        });
+        tiles.chain(objects).collect()
+    }
+}
+
+/// The clip-space projection of camera-frame points (module docs): ideal pinhole, half-pixel
+/// shift to framebuffer centres, y flipped to NDC, reversed-Z with an infinite far plane.
+pub fn clip_from_camera(camera: &Camera, near_m: f64) -> Matrix4<f64> {
+    let [w, h] = [camera.size[0] as f64, camera.size[1] as f64];
+    Matrix4::new(
+        2.0 * camera.fu / w,
+        0.0,
+        2.0 * (camera.cu + 0.5) / w - 1.0,
+        0.0,
+        0.0,
+        -2.0 * camera.fv / h,
+        1.0 - 2.0 * (camera.cv + 0.5) / h,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        near_m,
+        0.0,
+        0.0,
+        1.0,
+        0.0,
+    )
+}
+
+fn uniform_buffer(
+    device: &wgpu::Device,
+    layout: &wgpu::BindGroupLayout,
+    slots: usize,
+) -> (wgpu::Buffer, wgpu::BindGroup) {
+    let buffer = device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some("draws"),
+        size: slots.max(1) as u64 * SLOT_BYTES,
+        usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    });
+    let group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some("draws"),
+        layout,
+        entries: &[wgpu::BindGroupEntry {
+            binding: 0,
+            resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                buffer: &buffer,
+                offset: 0,
+                size: wgpu::BufferSize::new(std::mem::size_of::<DrawUniform>() as u64),
+            }),
+        }],
+    });
+    (buffer, group)
+}
+
+fn make_targets(device: &wgpu::Device, width: u32, height: u32, layers: u32) -> Targets {
+    let texture = |format, usage| {
+        device.create_texture(&wgpu::TextureDescriptor {
+            label: Some("view"),
+            size: wgpu::Extent3d {
+                width,
+                height,
+                depth_or_array_layers: layers,
+            },
+            mip_level_count: 1,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format,
+            usage,
+            view_formats: &[],
+        })
+    };
+    let color = wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC;
+    let layout = ReadbackLayout::new(width, height);
+    Targets {
+        layers,
+        gray: texture(GRAY_FORMAT, color),
+        z: texture(Z_FORMAT, color),
+        label: texture(LABEL_FORMAT, color),
+        depth: texture(DEPTH_FORMAT, wgpu::TextureUsages::RENDER_ATTACHMENT),
+        readback: device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("readback"),
+            size: layout.per_layer * layers as u64,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        }),
+    }
+}
+
+/// Where each layer's gray, z and label rows sit in the readback buffer (rows padded to 256 bytes).
+struct ReadbackLayout {
+    width: u32,
+    height: u32,
+    gray_row: u32,
+    word_row: u32,
+    per_layer: u64,
+}
+
+impl ReadbackLayout {
+    fn new(width: u32, height: u32) -> Self {
+        let (gray_row, word_row) = (padded_row_bytes(width), padded_row_bytes(width * 4));
+        let per_layer = (gray_row as u64 + 2 * word_row as u64) * height as u64;
+        Self {
+            width,
+            height,
+            gray_row,
+            word_row,
+            per_layer,
+        }
+    }
+    fn gray_offset(&self, layer: u32) -> u64 {
+        self.per_layer * layer as u64
+    }
+    fn z_offset(&self, layer: u32) -> u64 {
+        self.gray_offset(layer) + self.gray_row as u64 * self.height as u64
+    }
+    fn label_offset(&self, layer: u32) -> u64 {
+        self.z_offset(layer) + self.word_row as u64 * self.height as u64
+    }
+    fn unpack(&self, bytes: &[u8], layer: u32, pose: ViewPose, camera: &Camera) -> View {
+        let (w, h) = (self.width as usize, self.height as usize);
+        let rows = |offset: u64, row: u32, texel: usize| -> Vec<u8> {
+            (0..h)
+                .flat_map(|r| {
+                    let start = offset as usize + r * row as usize;
+                    bytes[start..start + w * texel].iter().copied()
+                })
+                .collect()
+        };
+        let gray = rows(self.gray_offset(layer), self.gray_row, 1);
+        let words = |offset| {
+            rows(offset, self.word_row, 4)
+                .chunks_exact(4)
+                .map(|c| [c[0], c[1], c[2], c[3]])
+                .collect::<Vec<_>>()
+        };
+        let label: Vec<u32> = words(self.label_offset(layer))
+            .into_iter()
+            .map(u32::from_le_bytes)
+            .collect();
+        let depth_m = words(self.z_offset(layer))
+            .into_iter()
+            .zip(&label)
+            .map(|(z, l)| {
+                if *l == 0 {
+                    f32::NAN
+                } else {
+                    f32::from_le_bytes(z)
+                }
+            })
+            .collect();
+        View::new(pose, camera.clone(), gray, depth_m, label)
+    }
+}
+
+fn upload_imagery(
+    device: &wgpu::Device,
+    queue: &wgpu::Queue,
+    layout: &wgpu::BindGroupLayout,
+    world: &World,
+    max_side: u32,
+) -> Result<(wgpu::BindGroup, Option<(f64, f64, f64, f64)>), RenderError> {
+    let (levels, frame): (Vec<(u32, u32, &[u8], &[u8])>, _) = match &world.metadata.imagery {
+        Some(info) if !world.imagery.is_empty() => {
+            let (w0, h0, texel_m, _) = info.levels[0];
+            let levels: Vec<_> = info
+                .levels
+                .iter()
+                .zip(&world.imagery)
+                .map(|((w, h, _, _), (g, c))| (*w as u32, *h as u32, g.as_slice(), c.as_slice()))
+                .collect();
+            (
+                levels,
+                Some((
+                    info.north_m,
+                    info.west_m,
+                    w0 as f64 * texel_m,
+                    h0 as f64 * texel_m,
+                )),
+            )
+        }
+        _ => (vec![(1, 1, &[128u8][..], &[0u8][..])], None),
+    };
+    let (w0, h0) = (levels[0].0, levels[0].1);
+    if w0 > max_side || h0 > max_side {
+        return Err(RenderError::Size(format!(
+            "imagery of {w0}x{h0} texels; this adapter takes at most {max_side} a side"
+        )));
+    }
+    // GPU mip k is max(1, w >> k); the package's levels halve with the same rounding.
+    let consistent = levels.iter().enumerate().all(|(k, (w, h, g, c))| {
+        *w == (w0 >> k).max(1)
+            && *h == (h0 >> k).max(1)
+            && g.len() == (*w * *h) as usize
+            && c.len() == g.len()
+    });
+    if !consistent {
+        return Err(RenderError::Size(
+            "the imagery pyramid's levels do not halve as a mip chain does".into(),
+        ));
+    }
+    let texture = |label, pick: &dyn Fn(&(u32, u32, &[u8], &[u8])) -> Vec<u8>| {
+        let texture = device.create_texture(&wgpu::TextureDescriptor {
+            label: Some(label),
+            size: wgpu::Extent3d {
+                width: w0,
+                height: h0,
+                depth_or_array_layers: 1,
+            },
+            mip_level_count: levels.len() as u32,
+            sample_count: 1,
+            dimension: wgpu::TextureDimension::D2,
+            format: wgpu::TextureFormat::R8Unorm,
+            usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+            view_formats: &[],
+        });
+        for (k, level) in levels.iter().enumerate() {
+            queue.write_texture(
+                wgpu::TexelCopyTextureInfo {
+                    texture: &texture,
+                    mip_level: k as u32,
+                    origin: wgpu::Origin3d::ZERO,
+                    aspect: wgpu::TextureAspect::All,
+                },
+                &pick(level),
+                wgpu::TexelCopyBufferLayout {
+                    offset: 0,
+                    bytes_per_row: Some(level.0),
+                    rows_per_image: Some(level.1),
+                },
+                wgpu::Extent3d {
+                    width: level.0,
+                    height: level.1,
+                    depth_or_array_layers: 1,
+                },
+            );
+        }
+        texture.create_view(&Default::default())
+    };
+    let luma = texture("luma", &|l| l.2.to_vec());
+    let coverage = texture("coverage", &|l| l.3.to_vec());
+    let sampler = device.create_sampler(&wgpu::SamplerDescriptor {
+        label: Some("trilinear"),
+        mag_filter: wgpu::FilterMode::Linear,
+        min_filter: wgpu::FilterMode::Linear,
+        mipmap_filter: wgpu::MipmapFilterMode::Linear,
+        ..Default::default()
+    });
+    let group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some("imagery"),
+        layout,
+        entries: &[
+            wgpu::BindGroupEntry {
+                binding: 0,
+                resource: wgpu::BindingResource::TextureView(&luma),
+            },
+            wgpu::BindGroupEntry {
+                binding: 1,
+                resource: wgpu::BindingResource::TextureView(&coverage),
+            },
+            wgpu::BindGroupEntry {
+                binding: 2,
+                resource: wgpu::BindingResource::Sampler(&sampler),
+            },
+        ],
+    });
+    Ok((group, frame))
+}

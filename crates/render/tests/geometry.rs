@@ -1,0 +1,313 @@
+//! Geometry of the renderer against known answers: a textured marker on a flat plane, seen
+//! through the camera model, and the plane's depth by ray casting. The plane lies 20 km from
+//! the package origin for some views, where f32 world coordinates would lose centimetres.
+
+use nalgebra::{Matrix3, Rotation3, Vector2, Vector3};
+use vanspr_camera::Camera;
+use vanspr_render::{PixelClass, RenderOptions, Renderer, View, ViewPose};
+use vanspr_world::metadata::{ImageryInfo, ImagerySource, LodInfo, Metadata};
+use vanspr_world::{TerrainMesh, World};
+
+const GSD_M: f64 = 0.5;
+const TEXELS: usize = 512;
+const BLOB_SIGMA_M: f64 = 2.0;
+const BACKGROUND: f64 = 40.0;
+const BLOB_PEAK: f64 = 200.0;
+
+/// A flat square of terrain at local down = `down_m`, `half_m` on a side around `center_ne`,
+/// with imagery: a Gaussian blob centred on `marker_ne` over a uniform background.
+fn marker_world(center_ne: [f64; 2], half_m: f64, down_m: f64, marker_ne: [f64; 2]) -> World {
+    let h = half_m as f32;
+    let mesh = TerrainMesh {
+        vertices: vec![[-h, -h, 0.0], [-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0]],
+        triangles: vec![[0, 1, 2], [0, 2, 3]],
+    };
+    let tile = LodInfo {
+        level: 0,
+        tile: [0, 0],
+        max_error_m: 0.0,
+        skirt_depth_m: 0.0,
+        skirt_triangles: 0,
+        measured_error_m: 0.0,
+        vertices: 4,
+        triangles: 2,
+        center_ned_m: [center_ne[0], center_ne[1], down_m],
+        extent_ne_m: [
+            center_ne[0] - half_m,
+            center_ne[1] - half_m,
+            center_ne[0] + half_m,
+            center_ne[1] + half_m,
+        ],
+    };
+    let north_m = marker_ne[0] + TEXELS as f64 * GSD_M / 2.0;
+    let west_m = marker_ne[1] - TEXELS as f64 * GSD_M / 2.0;
+    let gray: Vec<u8> = (0..TEXELS * TEXELS)
+        .map(|i| {
+            let (r, c) = (i / TEXELS, i % TEXELS);
+            let n = north_m - (r as f64 + 0.5) * GSD_M - marker_ne[0];
+            let e = west_m + (c as f64 + 0.5) * GSD_M - marker_ne[1];
+            blob(n, e).round() as u8
+        })
+        .collect();
+    let imagery = ImageryInfo {
+        north_m,
+        west_m,
+        levels: vec![(TEXELS, TEXELS, GSD_M, 1.0)],
+        source: ImagerySource {
+            path: "synthetic".into(),
+            gsd_m: GSD_M,
+            crs: None,
+            ce90_m: None,
+            acquired: None,
+            sun_elevation_deg: None,
+        },
+        crc32: 0,
+    };
+    let metadata = Metadata {
+        format_version: 1,
+        name: "marker".into(),
+        origin: [35.0, -120.0, 100.0],
+        terrain: vec![tile],
+        sources: vec![],
+        geoid: None,
+        imagery: Some(imagery),
+        objects: vec![],
+        manifest: String::new(),
+    };
+    World {
+        metadata,
+        tiles: vec![mesh],
+        imagery: vec![(gray, vec![255; TEXELS * TEXELS])],
+        objects: vec![],
+    }
+}
+
+fn blob(dn_m: f64, de_m: f64) -> f64 {
+    BACKGROUND
+        + BLOB_PEAK * (-(dn_m * dn_m + de_m * de_m) / (2.0 * BLOB_SIGMA_M * BLOB_SIGMA_M)).exp()
+}
+
+fn camera() -> Camera {
+    // The thesis camera's intrinsics (800 x 533, 38 x 26 degrees), ideal.
+    Camera {
+        fu: 1161.68,
+        fv: 1161.68,
+        cu: 399.5,
+        cv: 266.0,
+        k: [0.0; 3],
+        p: [0.0; 2],
+        size: [800, 533],
+    }
+}
+
+/// A camera at `eye`, looking along `forward` (local NED), with image-right horizontal.
+fn looking(eye: Vector3<f64>, forward: Vector3<f64>) -> ViewPose {
+    let z = forward.normalize();
+    let x = Vector3::z().cross(&z).normalize();
+    let y = z.cross(&x);
+    ViewPose {
+        eye_local_m: eye,
+        rot_cam_to_local: Matrix3::from_columns(&[x, y, z]),
+    }
+}
+
+/// Intensity-weighted centroid of the blob (background removed) within `radius_px` of `around`.
+fn centroid(view: &View, around: Vector2<f64>, radius_px: f64) -> Vector2<f64> {
+    let [w, _] = view.size();
+    let (mut sum, mut su, mut sv) = (0.0, 0.0, 0.0);
+    for (i, g) in view.gray.iter().enumerate() {
+        let (u, v) = ((i as u32 % w) as f64, (i as u32 / w) as f64);
+        if (Vector2::new(u, v) - around).norm() > radius_px {
+            continue;
+        }
+        let weight = (*g as f64 - BACKGROUND - 2.0).max(0.0);
+        sum += weight;
+        su += weight * u;
+        sv += weight * v;
+    }
+    Vector2::new(su / sum, sv / sum)
+}
+
+/// The same centroid from an independent ray cast of every pixel centre onto the plane.
+fn ray_cast_centroid(
+    pose: &ViewPose,
+    cam: &Camera,
+    down_m: f64,
+    marker_ne: [f64; 2],
+    around: Vector2<f64>,
+    radius_px: f64,
+) -> Vector2<f64> {
+    let (mut sum, mut su, mut sv) = (0.0, 0.0, 0.0);
+    for v in 0..cam.size[1] {
+        for u in 0..cam.size[0] {
+            let (uf, vf) = (u as f64, v as f64);
+            if (Vector2::new(uf, vf) - around).norm() > radius_px {
+                continue;
+            }
+            let ray = pose.rot_cam_to_local
+                * Vector3::new((uf - cam.cu) / cam.fu, (vf - cam.cv) / cam.fv, 1.0);
+            let t = (down_m - pose.eye_local_m.z) / ray.z;
+            let p = pose.eye_local_m + ray * t;
+            let weight = (blob(p.x - marker_ne[0], p.y - marker_ne[1]) - BACKGROUND - 2.0).max(0.0);
+            sum += weight;
+            su += weight * uf;
+            sv += weight * vf;
+        }
+    }
+    Vector2::new(su / sum, sv / sum)
+}
+
+fn renderer(world: &World) -> Renderer {
+    Renderer::new(world, &camera(), RenderOptions::default())
+        .expect("a Vulkan adapter (lavapipe is installed by make setup)")
+}
+
+#[test]
+fn a_marker_renders_where_the_camera_model_puts_it_near_and_far_from_the_origin() {
+    let down_m = 12.0;
+    for center in [[0.0, 0.0], [20_000.0, -15_000.0]] {
+        let marker = [center[0] + 31.0, center[1] - 17.0];
+        let world = marker_world(center, 400.0, down_m, marker);
+        let mut r = renderer(&world);
+        let target = Vector3::new(marker[0], marker[1], down_m);
+        // Nadir with the marker off-centre (up and right in the image), and two oblique views.
+        let poses = [
+            ViewPose {
+                eye_local_m: target + Vector3::new(-40.0, -60.0, -300.0),
+                rot_cam_to_local: Matrix3::new(0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0),
+            },
+            looking(
+                target + Vector3::new(-600.0, -100.0, -250.0),
+                Vector3::new(600.0, 130.0, 250.0),
+            ),
+            looking(
+                target + Vector3::new(350.0, 400.0, -200.0),
+                Vector3::new(-330.0, -420.0, 200.0),
+            ),
+        ];
+        let views = r.render(&poses).expect("render");
+        for (pose, view) in poses.iter().zip(&views) {
+            let expected = camera()
+                .project_ideal(&pose.to_camera(&target))
+                .expect("in front");
+            assert!(camera().contains(&expected), "{expected}");
+            let got = centroid(view, expected, 60.0);
+            let cast = ray_cast_centroid(pose, &camera(), down_m, marker, expected, 60.0);
+            println!("centre {center:?}: camera model ({:.3}, {:.3}), render ({:.3}, {:.3}), ray cast ({:.3}, {:.3})", expected.x, expected.y, got.x, got.y, cast.x, cast.y);
+            assert!(
+                (got - cast).norm() < 0.05,
+                "render {got} vs ray cast {cast}"
+            );
+            assert!(
+                (got - expected).norm() < 0.05,
+                "render {got} vs camera model {expected}"
+            );
+        }
+        if center[0] == 0.0 {
+            // Nadir, eye south-west of the marker: it appears right of and above the centre.
+            let uv = camera()
+                .project_ideal(&poses[0].to_camera(&target))
+                .expect("in front");
+            assert!(uv.x > 399.5 + 100.0 && uv.y < 266.0 - 50.0, "{uv}");
+        }
+    }
+}
+
+#[test]
+fn depth_is_the_camera_z_of_the_surface_and_nan_off_the_world() {
+    let down_m = -50.0;
+    let world = marker_world([5000.0, 5000.0], 300.0, down_m, [5000.0, 5000.0]);
+    let mut r = renderer(&world);
+    // Oblique, looking past the square's far edge: ground, then nothing, then sky.
+    let pose = looking(
+        Vector3::new(4600.0, 5000.0, down_m - 150.0),
+        Vector3::new(1.0, 0.1, 0.12),
+    );
+    let view = r.render(&[pose]).expect("render").remove(0);
+    let cam = camera();
+    let (mut seen, mut off_world, mut sky) = (0, 0, 0);
+    for v in 0..cam.size[1] {
+        for u in 0..cam.size[0] {
+            let ray_cam = Vector3::new(
+                (u as f64 - cam.cu) / cam.fu,
+                (v as f64 - cam.cv) / cam.fv,
+                1.0,
+            );
+            let ray = pose.rot_cam_to_local * ray_cam;
+            let t = (down_m - pose.eye_local_m.z) / ray.z;
+            let p = pose.eye_local_m + ray * t;
+            let inside = t > 0.0 && (p.x - 5000.0).abs() < 300.0 && (p.y - 5000.0).abs() < 300.0;
+            let depth = view.depth_m[(v * cam.size[0] + u) as usize] as f64;
+            let class = view.class(u, v);
+            // Pixels within a pixel of the square's edge can go either way.
+            let margin = ((p.x - 5000.0).abs().max((p.y - 5000.0).abs()) - 300.0).abs()
+                < 2.0 * t / cam.fu + 0.05;
+            if margin {
+                continue;
+            }
+            if inside {
+                seen += 1;
+                assert!(
+                    (depth - t).abs() < 1e-5 * t,
+                    "pixel ({u}, {v}): depth {depth} vs {t}"
+                );
+                assert_ne!(class, PixelClass::Sky);
+            } else {
+                assert!(
+                    depth.is_nan(),
+                    "pixel ({u}, {v}) sees nothing but has depth {depth}"
+                );
+                if ray.z < 0.0 {
+                    sky += 1;
+                    assert_eq!(class, PixelClass::Sky);
+                } else {
+                    off_world += 1;
+                    assert_eq!(class, PixelClass::OffWorld);
+                }
+            }
+        }
+    }
+    assert!(
+        seen > 50_000 && off_world > 1_000 && sky > 1_000,
+        "{seen} {off_world} {sky}"
+    );
+    // Imagery covers 256 m around the centre of the 600 m square: the rest is NoImagery.
+    let back = view
+        .back_project(399.5, 400.0)
+        .expect("ground below the centre");
+    assert!((back.z - down_m).abs() < 1e-3, "{back}");
+}
+
+#[test]
+fn a_body_pose_and_a_mount_give_the_same_view_as_the_camera_pose() {
+    use vanspr_geodesy::{Geodetic, LocalTangentFrame};
+    use vanspr_render::BodyPose;
+    let world = marker_world([0.0, 0.0], 400.0, 0.0, [0.0, 0.0]);
+    let frame = LocalTangentFrame::new(Geodetic::from_degrees(
+        world.metadata.origin[0],
+        world.metadata.origin[1],
+        world.metadata.origin[2],
+    ));
+    // Camera 12.5 degrees nose-down on a body flying north, level, 250 m up, 500 m south.
+    let depression = 12.5f64.to_radians();
+    let rot_cam_to_body = Rotation3::from_axis_angle(&Vector3::y_axis(), -depression).matrix()
+        * Matrix3::new(0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0);
+    let body = BodyPose {
+        position: frame.geodetic_of(&Vector3::new(-500.0, 0.0, -250.0)),
+        rpy_rad: Vector3::new(0.0, -0.4, 0.0),
+    };
+    let pose = ViewPose::from_body(&frame, &body, &rot_cam_to_body, &Vector3::zeros());
+    let down = pose.rot_cam_to_local * Vector3::z();
+    let depression_total = down.z.atan2(down.x);
+    assert!(
+        (depression_total - (0.4 + depression)).abs() < 1e-4,
+        "{}",
+        depression_total.to_degrees()
+    );
+    let view = renderer(&world).render(&[pose]).expect("render").remove(0);
+    let expected = camera()
+        .project_ideal(&pose.to_camera(&Vector3::zeros()))
+        .expect("in front");
+    let got = centroid(&view, expected, 60.0);
+    assert!((got - expected).norm() < 0.05, "{got} vs {expected}");
+}
