@@ -171,15 +171,16 @@ fn read_elevation(
     source: &ElevationSource,
 ) -> Result<(Heightfield, u32), String> {
     let path = manifest_dir.join(&source.path);
-    let datum =
-        match source.vertical_datum.as_str() {
-            "egm96" => VerticalDatum::Egm96,
-            "wgs84-ellipsoid" => VerticalDatum::Wgs84Ellipsoid,
-            other => return Err(format!(
+    let datum = match source.vertical_datum.as_str() {
+        "egm96" => VerticalDatum::Egm96,
+        "wgs84-ellipsoid" => VerticalDatum::Wgs84Ellipsoid,
+        other => {
+            return Err(format!(
                 "{}: vertical_datum {other:?} is not known; use \"egm96\" or \"wgs84-ellipsoid\"",
                 path.display()
-            )),
-        };
+            ))
+        }
+    };
     let field = match source.kind.as_str() {
         "dted" | "hgt" if datum != VerticalDatum::Egm96 => {
             return Err(format!(

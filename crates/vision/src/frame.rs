@@ -1,0 +1,332 @@
+//! One frame against one render: features in both, matches, geometric inliers, and the
+//! matched synthetic keypoints back-projected into world points.
+
+use nalgebra::{Matrix3, Vector2, Vector3};
+use vanspr_camera::Camera;
+use vanspr_render::view::{View, LABEL_IMAGERY, LABEL_NOTHING, LABEL_NO_IMAGERY};
+
+use crate::features::{match_ratio, Features, Keypoint, Sift};
+use crate::pnp::{solve_pnp_ransac, PnpSolution};
+use crate::VisionError;
+
+/// How frames are matched.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MatchOptions {
+    /// Lowe's ratio (the thesis used 0.6).
+    pub ratio: f64,
+    /// Looser ratios tried in turn when matches run short (the thesis's "SIFT starvation").
+    pub starved_ratios: Vec<f64>,
+    /// Fewest inliers for an update (the thesis used 10 matches).
+    pub min_inliers: usize,
+    /// RANSAC PnP inlier bound, ideal pixels.
+    pub pnp_threshold_px: f64,
+    /// Localization sigma at SIFT's finest octave, pixels; it doubles per octave.
+    pub finest_sigma_px: f64,
+    /// Keep at most this many keypoints per image (0: all).
+    pub max_features: usize,
+    /// The thesis's windowing: use only the middle half of the real frame's rows.
+    pub thesis_window: bool,
+}
+
+impl Default for MatchOptions {
+    fn default() -> Self {
+        Self {
+            ratio: 0.6,
+            starved_ratios: vec![0.7, 0.8],
+            min_inliers: 10,
+            pnp_threshold_px: 3.0,
+            finest_sigma_px: 0.5,
+            max_features: 2000,
+            thesis_window: false,
+        }
+    }
+}
+
+/// A matched point: where the real frame saw it and where the world puts it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Correspondence {
+    /// The real keypoint as measured (distorted pixels).
+    pub real_px: Vector2<f64>,
+    /// The same, undistorted (ideal pixels).
+    pub real_ideal_px: Vector2<f64>,
+    /// The synthetic keypoint in the render.
+    pub synthetic_px: Vector2<f64>,
+    /// The world point behind the synthetic keypoint, local frame metres.
+    pub point_local_m: Vector3<f64>,
+    /// Localization sigma of the real keypoint, pixels (from its octave).
+    pub pixel_sigma_px: f64,
+    /// SIFT octave of the real keypoint.
+    pub octave: i32,
+}
+
+/// What matching a frame gave.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FrameMatches {
+    /// Inlying correspondences.
+    pub inliers: Vec<Correspondence>,
+    /// Putative matches rejected by RANSAC: (real px, synthetic px), for diagnostics.
+    pub outliers: Vec<(Vector2<f64>, Vector2<f64>)>,
+    /// Putative matches (after the ratio test and back-projection).
+    pub putative: usize,
+    /// Keypoints in the real frame and (after support filtering) in the render.
+    pub keypoints: [usize; 2],
+    /// The ratio that was used.
+    pub ratio_used: f64,
+    /// The PnP pose.
+    pub pnp: PnpSolution,
+}
+
+/// Why a frame gives no update.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum NoUpdate {
+    /// The frame is not usable as an image.
+    #[error("unusable frame: {0}")]
+    Frame(String),
+    /// The render shows no imagery or objects.
+    #[error("the render sees no textured world (pose outside the world, or looking at the sky)")]
+    NothingRendered,
+    /// Too few features or matches survived.
+    #[error("starved: {0}")]
+    Starved(String),
+    /// OpenCV failed.
+    #[error("{0}")]
+    Vision(String),
+}
+
+impl From<VisionError> for NoUpdate {
+    fn from(e: VisionError) -> Self {
+        NoUpdate::Vision(e.to_string())
+    }
+}
+
+/// Whether a keypoint's support region in a render lies on one clean surface: every sample
+/// on the same kind of surface (imagery terrain, or one object), with depth, and no depth
+/// discontinuity. A plane's inverse depth is affine in pixel coordinates, so the samples'
+/// inverse depths must fit one affine function to within 2 %.
+pub fn support_is_clean(view: &View, px: &Vector2<f64>, radius_px: f64) -> bool {
+    let [w, h] = view.size();
+    let mut samples = vec![*px];
+    for ring in [0.5, 1.0] {
+        for k in 0..8 {
+            let a = k as f64 * std::f64::consts::FRAC_PI_4;
+            samples.push(px + ring * radius_px * Vector2::new(a.cos(), a.sin()));
+        }
+    }
+    let mut label = None;
+    let mut rows = Vec::with_capacity(samples.len());
+    for s in &samples {
+        let (u, v) = (s.x.round(), s.y.round());
+        if u < 0.0 || v < 0.0 || u >= w as f64 || v >= h as f64 {
+            return false;
+        }
+        let i = (v as u32 * w + u as u32) as usize;
+        let l = view.label[i];
+        if l == LABEL_NOTHING || l == LABEL_NO_IMAGERY || label.is_some_and(|first| first != l) {
+            return false;
+        }
+        label = Some(l);
+        let z = view.depth_m[i] as f64;
+        if !(z.is_finite() && z > 0.0) {
+            return false;
+        }
+        rows.push((u, v, 1.0 / z));
+    }
+    // Least squares of 1/z = a + b u + c v.
+    let mut normal = Matrix3::zeros();
+    let mut rhs = Vector3::zeros();
+    for (u, v, q) in &rows {
+        let x = Vector3::new(1.0, u - px.x, v - px.y);
+        normal += x * x.transpose();
+        rhs += x * *q;
+    }
+    let Some(coef) = normal.try_inverse().map(|n| n * rhs) else {
+        return false;
+    };
+    rows.iter().all(|(u, v, q)| {
+        ((coef.x + coef.y * (u - px.x) + coef.z * (v - px.y)) - q).abs() <= 0.02 * q
+    })
+}
+
+/// The matcher: a SIFT detector and the options, reused frame to frame.
+pub struct FrameMatcher {
+    sift: Sift,
+    /// The options.
+    pub options: MatchOptions,
+}
+
+impl FrameMatcher {
+    /// A matcher with `options`.
+    pub fn new(options: MatchOptions) -> Result<Self, VisionError> {
+        Ok(Self {
+            sift: Sift::new(options.max_features)?,
+            options,
+        })
+    }
+
+    /// Features of a render, from imagery and objects only, each with a clean support region.
+    pub fn render_features(&mut self, view: &View) -> Result<Features, VisionError> {
+        let [w, h] = view.size();
+        let mask: Vec<u8> = view
+            .label
+            .iter()
+            .map(|l| {
+                if *l == LABEL_NOTHING || *l == LABEL_NO_IMAGERY {
+                    0
+                } else {
+                    255
+                }
+            })
+            .collect();
+        let all = self.sift.detect(&view.gray, w, h, Some(&mask))?;
+        all.retain(|kp| support_is_clean(view, &kp.px, kp.size_px.max(4.0) / 2.0))
+    }
+
+    /// Features of a real frame (8-bit gray, distorted, `camera`'s size).
+    pub fn frame_features(&mut self, gray: &[u8], camera: &Camera) -> Result<Features, NoUpdate> {
+        let [w, h] = camera.size;
+        if gray.len() != (w * h) as usize {
+            return Err(NoUpdate::Frame(format!(
+                "{} bytes for a {w}x{h} frame",
+                gray.len()
+            )));
+        }
+        let n = gray.len() as f64;
+        let mean = gray.iter().map(|g| *g as f64).sum::<f64>() / n;
+        let sd = (gray.iter().map(|g| (*g as f64 - mean).powi(2)).sum::<f64>() / n).sqrt();
+        if sd < 2.0 {
+            return Err(NoUpdate::Frame(format!(
+                "no contrast (mean {mean:.0}, sd {sd:.1}): blank, black or saturated"
+            )));
+        }
+        let window = self.options.thesis_window.then(|| {
+            (0..h)
+                .flat_map(|v| {
+                    (0..w).map(move |_| {
+                        if v >= h / 4 && v < h - h / 4 {
+                            255u8
+                        } else {
+                            0
+                        }
+                    })
+                })
+                .collect::<Vec<u8>>()
+        });
+        Ok(self.sift.detect(gray, w, h, window.as_deref())?)
+    }
+
+    /// Match a real frame, seen through `camera` (with its distortion), against a render.
+    pub fn match_frame(
+        &mut self,
+        gray: &[u8],
+        camera: &Camera,
+        view: &View,
+    ) -> Result<FrameMatches, NoUpdate> {
+        if !view
+            .label
+            .iter()
+            .any(|l| *l == LABEL_IMAGERY || *l > LABEL_NO_IMAGERY)
+        {
+            return Err(NoUpdate::NothingRendered);
+        }
+        let real = self.frame_features(gray, camera)?;
+        let synthetic = self.render_features(view)?;
+        self.match_features(&real, camera, &synthetic, view)
+    }
+
+    /// Match features already found (so that a render's features can be reused).
+    pub fn match_features(
+        &self,
+        real: &Features,
+        camera: &Camera,
+        synthetic: &Features,
+        view: &View,
+    ) -> Result<FrameMatches, NoUpdate> {
+        let keypoints = [real.keypoints.len(), synthetic.keypoints.len()];
+        let min = self.options.min_inliers;
+        if keypoints[0] < min || keypoints[1] < min {
+            return Err(NoUpdate::Starved(format!(
+                "{} keypoints in the frame and {} in the render; at least {min} each",
+                keypoints[0], keypoints[1]
+            )));
+        }
+        let mut last = String::new();
+        for ratio in
+            std::iter::once(self.options.ratio).chain(self.options.starved_ratios.iter().copied())
+        {
+            let matches = match_ratio(real, synthetic, ratio)?;
+            let candidates: Vec<(Keypoint, Vector2<f64>, Vector2<f64>, Vector3<f64>)> = matches
+                .iter()
+                .filter_map(|m| {
+                    let (r, s) = (real.keypoints[m.query], synthetic.keypoints[m.train]);
+                    Some((
+                        r,
+                        camera.undistort(&r.px)?,
+                        s.px,
+                        view.back_project(s.px.x, s.px.y)?,
+                    ))
+                })
+                .collect();
+            if candidates.len() < min {
+                last = format!("{} matches at ratio {ratio}", candidates.len());
+                continue;
+            }
+            let ideal: Vec<Vector2<f64>> = candidates.iter().map(|c| c.1).collect();
+            let points: Vec<Vector3<f64>> = candidates.iter().map(|c| c.3).collect();
+            let Some(pnp) = solve_pnp_ransac(
+                &camera.ideal(),
+                &ideal,
+                &points,
+                &view.pose.eye_local_m,
+                &view.pose.rot_cam_to_local,
+                self.options.pnp_threshold_px,
+            )?
+            else {
+                last = format!(
+                    "{} matches at ratio {ratio}, no consistent pose",
+                    candidates.len()
+                );
+                continue;
+            };
+            if pnp.inliers.len() < min {
+                last = format!(
+                    "{} of {} matches inlying at ratio {ratio}",
+                    pnp.inliers.len(),
+                    candidates.len()
+                );
+                continue;
+            }
+            let is_inlier: std::collections::BTreeSet<usize> =
+                pnp.inliers.iter().copied().collect();
+            let inliers = pnp
+                .inliers
+                .iter()
+                .map(|&i| {
+                    let (r, ideal, s, p) = candidates[i];
+                    Correspondence {
+                        real_px: r.px,
+                        real_ideal_px: ideal,
+                        synthetic_px: s,
+                        point_local_m: p,
+                        pixel_sigma_px: r.pixel_sigma_px(self.options.finest_sigma_px),
+                        octave: r.octave,
+                    }
+                })
+                .collect();
+            let outliers = candidates
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| !is_inlier.contains(i))
+                .map(|(_, c)| (c.0.px, c.2))
+                .collect();
+            return Ok(FrameMatches {
+                inliers,
+                outliers,
+                putative: candidates.len(),
+                keypoints,
+                ratio_used: ratio,
+                pnp,
+            });
+        }
+        Err(NoUpdate::Starved(last))
+    }
+}

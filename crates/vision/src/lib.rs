@@ -1,0 +1,34 @@
+//! Features and matching for VANSPR: which features of a real frame correspond to a render
+//! of the world, reliably enough to drive the filter.
+//!
+//! - [`features`]: OpenCV SIFT and ratio-test matching.
+//! - [`pnp`]: RANSAC PnP, to choose geometric inliers (and to solve a pose).
+//! - [`frame`]: a frame against a render: support-region filtering on the render's labels and
+//!   depth, starvation fallbacks, back-projection into world points, and the reasons for
+//!   "no update".
+//!
+//! OpenCV through the `opencv` crate because its SIFT, matchers and PnP are the reference
+//! implementations the thesis's results came from; only core, imgproc, features2d, calib3d
+//! and flann are linked.
+#![deny(missing_docs)]
+
+pub mod features;
+pub mod frame;
+pub mod pnp;
+
+pub use features::{match_ratio, Features, Keypoint, Match, Sift};
+pub use frame::{
+    support_is_clean, Correspondence, FrameMatcher, FrameMatches, MatchOptions, NoUpdate,
+};
+pub use pnp::{solve_pnp_ransac, PnpSolution};
+
+/// OpenCV or input failures.
+#[derive(Debug, thiserror::Error)]
+pub enum VisionError {
+    /// OpenCV reported an error.
+    #[error("OpenCV: {0}")]
+    OpenCv(#[from] opencv::Error),
+    /// The input was malformed.
+    #[error("{0}")]
+    Input(String),
+}
