@@ -2,6 +2,7 @@
 //! of the world, reliably enough to drive the filter.
 //!
 //! - [`features`]: OpenCV SIFT and ratio-test matching.
+//! - [`image_io`]: frames from PNG/JPEG files as 8-bit gray.
 //! - [`pnp`]: RANSAC PnP, to choose geometric inliers (and to solve a pose).
 //! - [`frame`]: a frame against a render: support-region filtering on the render's labels and
 //!   depth, starvation fallbacks, back-projection into world points, and the reasons for
@@ -14,6 +15,7 @@
 
 pub mod features;
 pub mod frame;
+pub mod image_io;
 pub mod pnp;
 
 pub use features::{match_ratio, Features, Keypoint, Match, Sift};
