@@ -9,6 +9,8 @@ MULTIARCH := $(shell dpkg-architecture -qDEB_HOST_MULTIARCH 2>/dev/null || echo 
 export OPENCV_LINK_LIBS := opencv_core,opencv_imgproc,opencv_calib3d,opencv_features2d,opencv_flann
 export OPENCV_LINK_PATHS := /usr/lib/$(MULTIARCH)
 export OPENCV_INCLUDE_PATHS := /usr/include/opencv4,/usr/include/$(MULTIARCH)/opencv4
+# Mesa's Vulkan loader warns on every start when no session runtime directory is set.
+export XDG_RUNTIME_DIR ?= /tmp
 BUILD  := --release
 VANSPR := target/release/vanspr
 DEMO   := build/demo

@@ -8,6 +8,8 @@ use std::process::ExitCode;
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 
+mod render_cli;
+
 /// Compile georeferenced worlds for VANSPR.
 #[derive(Parser, Debug)]
 #[command(name = "vworld", version, about)]
@@ -39,6 +41,32 @@ enum Command {
         /// Level of detail (0 is the coarsest).
         #[arg(long, default_value_t = 0)]
         lod: usize,
+    },
+    /// Render the view of a camera on a body pose, through the runtime's renderer.
+    Render {
+        /// The package.
+        package: PathBuf,
+        /// The camera: a run log's cam0/sensor.yaml (intrinsics, distortion ignored, T_BS).
+        #[arg(long)]
+        camera: PathBuf,
+        /// Body pose: latitude and longitude (degrees), WGS-84 ellipsoidal height (m), and
+        /// roll, pitch, yaw (degrees, body in NED).
+        #[arg(
+            long,
+            value_name = "LAT,LON,H,ROLL,PITCH,YAW",
+            allow_hyphen_values = true
+        )]
+        pose: String,
+        /// Output gray PNG.
+        #[arg(short, long)]
+        out: PathBuf,
+        /// Also write depth (camera z, metres, NaN where nothing is) as a one-channel EXR.
+        #[arg(long)]
+        depth: Option<PathBuf>,
+        /// Also write the pixel classes as a PNG: sky 0, off-world 64, no imagery 128,
+        /// object 192, imagery 255.
+        #[arg(long)]
+        mask: Option<PathBuf>,
     },
     /// Report a package's version, origin, levels, sources and checksum status.
     Info {
@@ -178,6 +206,21 @@ fn main() -> ExitCode {
         } => build(manifest, out.as_ref(), *quiet),
         Command::Info { package, json } => info(package, *json),
         Command::Export { package, gltf, lod } => export(package, gltf, *lod),
+        Command::Render {
+            package,
+            camera,
+            pose,
+            out,
+            depth,
+            mask,
+        } => render_cli::render(
+            package,
+            camera,
+            pose,
+            out,
+            depth.as_deref(),
+            mask.as_deref(),
+        ),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -464,3 +464,68 @@ fn a_jpeg_with_a_world_file_takes_its_crs_from_the_manifest() {
         "the JPEG has no nodata, so it covers the block: {covered}"
     );
 }
+
+#[test]
+fn render_writes_the_view_depth_and_mask_and_refuses_bad_poses() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let package = build(dir.path(), "");
+    let world = vanspr_world::World::open(&package).expect("open");
+    let camera = repo("model-compiler/tests/fixtures/thesis-camera.yaml");
+    let (out, depth, mask) = (
+        dir.path().join("v.png"),
+        dir.path().join("d.exr"),
+        dir.path().join("m.png"),
+    );
+    // 600 m above the origin, nose 10 degrees up (the camera 2.5 down): sky above, terrain below.
+    let o = world.metadata.origin;
+    let pose = format!("{},{},{},0,10,45", o[0], o[1], o[2] + 600.0);
+    let r = vworld(&[
+        "render",
+        package.to_str().expect("utf-8"),
+        "--camera",
+        camera.to_str().expect("utf-8"),
+        "--pose",
+        &pose,
+        "-o",
+        out.to_str().expect("utf-8"),
+        "--depth",
+        depth.to_str().expect("utf-8"),
+        "--mask",
+        mask.to_str().expect("utf-8"),
+    ]);
+    assert!(r.status.success(), "{}", stderr(&r));
+    let gray = image::open(&out).expect("png").to_luma8();
+    assert_eq!(gray.dimensions(), (800, 533));
+    let classes = image::open(&mask).expect("mask").to_luma8();
+    // No imagery in this world: terrain is 128, sky 0 (the top rows look above the horizon).
+    assert_eq!(classes.get_pixel(400, 500).0[0], 128);
+    assert_eq!(classes.get_pixel(400, 0).0[0], 0);
+    let exr = exr::prelude::read_first_flat_layer_from_file(&depth).expect("exr");
+    assert_eq!(exr.layer_data.size.width(), 800);
+    for bad in ["1,2,3", "95,0,0,0,0,0", "a,b,c,d,e,f", "0,0,NaN,0,0,0"] {
+        let r = vworld(&[
+            "render",
+            package.to_str().expect("utf-8"),
+            "--camera",
+            camera.to_str().expect("utf-8"),
+            "--pose",
+            bad,
+            "-o",
+            out.to_str().expect("utf-8"),
+        ]);
+        assert_eq!(r.status.code(), Some(2), "{bad}");
+        assert!(stderr(&r).contains("--pose"), "{bad}: {}", stderr(&r));
+    }
+    let r = vworld(&[
+        "render",
+        package.to_str().expect("utf-8"),
+        "--camera",
+        "missing.yaml",
+        "--pose",
+        &pose,
+        "-o",
+        out.to_str().expect("utf-8"),
+    ]);
+    assert_eq!(r.status.code(), Some(2));
+    assert!(stderr(&r).contains("missing.yaml"), "{}", stderr(&r));
+}

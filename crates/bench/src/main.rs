@@ -225,6 +225,126 @@ fn meshing() -> serde_json::Value {
     serde_json::Value::Array(out)
 }
 
+/// The vision step at the thesis camera's 800 x 533 on the Napa sample world: render one view
+/// and a batch of 9 (the grid update), SIFT on a frame and a render, ratio matching, RANSAC PnP.
+fn vision() -> serde_json::Value {
+    use nalgebra::{Matrix3, Vector3};
+    let manifest = std::path::Path::new("worlds/napa/block.toml");
+    let world = match vworld::build::build(manifest, &mut |_| {})
+        .map_err(|e| e.to_string())
+        .and_then(|(sections, _)| {
+            let dir = std::env::temp_dir().join(format!("vanspr-bench-{}", std::process::id()));
+            std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;
+            let path = dir.join("napa.vw");
+            vanspr_world::package::write(&path, &sections).map_err(|e| e.to_string())?;
+            let world = vanspr_world::World::open(&path).map_err(|e| e.to_string());
+            let _ = std::fs::remove_dir_all(&dir);
+            world
+        }) {
+        Ok(w) => w,
+        Err(e) => {
+            eprintln!("vanspr-bench: skipping vision: {e}");
+            return serde_json::Value::Null;
+        }
+    };
+    let camera = vanspr_sim::CameraRig::thesis().camera;
+    let mut renderer =
+        match vanspr_render::Renderer::new(&world, &camera.ideal(), Default::default()) {
+            Ok(r) => r,
+            Err(e) => {
+                eprintln!("vanspr-bench: skipping vision: {e}");
+                return serde_json::Value::Null;
+            }
+        };
+    let centre = Vector3::from(world.metadata.terrain[0].center_ned_m);
+    let pose = |offset: Vector3<f64>| {
+        let eye = centre + Vector3::new(-90.0, -30.0, -150.0) + offset;
+        let z = (centre - eye).normalize();
+        let x = Vector3::z().cross(&z).normalize();
+        vanspr_render::ViewPose {
+            eye_local_m: eye,
+            rot_cam_to_local: Matrix3::from_columns(&[x, z.cross(&x), z]),
+        }
+    };
+    let grid: Vec<_> = (0..9)
+        .map(|k| {
+            pose(Vector3::new(
+                (k % 3) as f64 * 5.0 - 5.0,
+                (k / 3) as f64 * 5.0 - 5.0,
+                0.0,
+            ))
+        })
+        .collect();
+    let mut matcher = match vanspr_vision::FrameMatcher::new(Default::default()) {
+        Ok(m) => m,
+        Err(e) => {
+            eprintln!("vanspr-bench: skipping vision: {e}");
+            return serde_json::Value::Null;
+        }
+    };
+    let (mut t1, mut t9, mut t_sift_frame, mut t_sift_render, mut t_match) =
+        (vec![], vec![], vec![], vec![], vec![]);
+    let mut inliers = 0;
+    for _ in 0..REPETITIONS {
+        let started = Instant::now();
+        let Ok(mut truth) = renderer.render(&[pose(Vector3::zeros())]) else {
+            return serde_json::Value::Null;
+        };
+        t1.push(started.elapsed().as_secs_f64());
+        let started = Instant::now();
+        let Ok(mut views) = renderer.render(&grid) else {
+            return serde_json::Value::Null;
+        };
+        t9.push(started.elapsed().as_secs_f64());
+        let frame = truth.remove(0);
+        let view = views.remove(8);
+        let started = Instant::now();
+        let Ok(real) = matcher.frame_features(&frame.gray, &camera.ideal()) else {
+            return serde_json::Value::Null;
+        };
+        t_sift_frame.push(started.elapsed().as_secs_f64());
+        let started = Instant::now();
+        let Ok(synthetic) = matcher.render_features(&view) else {
+            return serde_json::Value::Null;
+        };
+        t_sift_render.push(started.elapsed().as_secs_f64());
+        let started = Instant::now();
+        if let Ok(m) = matcher.match_features(&real, &camera.ideal(), &synthetic, &view) {
+            inliers = m.inliers.len();
+        }
+        t_match.push(started.elapsed().as_secs_f64());
+    }
+    let (r1, r9, sf, sr, m) = (
+        median(t1),
+        median(t9),
+        median(t_sift_frame),
+        median(t_sift_render),
+        median(t_match),
+    );
+    println!();
+    println!(
+        "Vision at 800 x 533 on {} ({}), median of {REPETITIONS}",
+        manifest.display(),
+        renderer.adapter()
+    );
+    let line = |name: &str, t: f64| println!("  {name:<52} {:>10.1} ms", t * 1e3);
+    line("render 1 view (gray, depth, labels, read back)", r1);
+    line("render 9 views in one submission", r9);
+    line("SIFT on the frame", sf);
+    line("SIFT on the render, support filtering", sr);
+    line(
+        &format!("ratio matching + RANSAC PnP ({inliers} inliers)"),
+        m,
+    );
+    let serial = r1 + sf + sr + m;
+    line("total per frame, one core", serial);
+    line(
+        "per frame with render+render-SIFT || frame-SIFT",
+        (r1 + sr).max(sf) + m,
+    );
+    json!({ "world": manifest.display().to_string(), "adapter": renderer.adapter(), "render_1_s": r1, "render_9_s": r9, "sift_frame_s": sf, "sift_render_s": sr, "match_pnp_s": m, "total_serial_s": serial, "inliers": inliers })
+}
+
 fn main() {
     let mut profile = FlightProfile::approach(35.68, -120.75, 250.0, 30.0, 8.0, 10.0);
     profile.duration_s = 90.0;
@@ -275,7 +395,9 @@ fn main() {
 
     let tight = tight_update_costs();
     let mesh = meshing();
+    let vision = vision();
     let results = json!({
+        "vision": vision,
         "bench": "inertial",
         "tight_update": tight,
         "meshing": mesh,
