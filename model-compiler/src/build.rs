@@ -405,15 +405,15 @@ pub fn build(
                 source.gsd_m
             ));
             let path = dir.join(&source.path);
-            let levels =
+            let (levels, covered) =
                 resample_imagery(&path, source.crs.as_deref(), &frame, level0, source.gsd_m)
                     .map_err(|e| e.to_string())?;
             let crc = crc32fast::hash(
                 &std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?,
             );
             let mut info = ImageryInfo {
-                north_m: level0[2],
-                west_m: level0[1],
+                north_m: covered[2],
+                west_m: covered[1],
                 levels: vec![],
                 source: source.clone(),
                 crc32: crc,
@@ -439,14 +439,30 @@ pub fn build(
     let mut objects = Vec::new();
     for spec in &manifest.object {
         let shape = object_shape(spec)?;
-        let base_h_m = match spec.base_h_m {
-            Some(h) => h,
-            None => field.height_at(spec.lat_deg, spec.lon_deg).ok_or_else(|| {
+        let terrain = || {
+            field.height_at(spec.lat_deg, spec.lon_deg).ok_or_else(|| {
                 format!(
                     "object {:?} at ({}, {}) lies outside the terrain",
                     spec.name, spec.lat_deg, spec.lon_deg
                 )
-            })?,
+            })
+        };
+        let base_h_m = match (spec.base_h_m, spec.above_terrain_m) {
+            (Some(_), Some(_)) => {
+                return Err(format!(
+                    "object {:?}: give base_h_m or above_terrain_m, not both",
+                    spec.name
+                ))
+            }
+            (Some(h), None) => h,
+            (None, Some(above)) if above.is_finite() => terrain()? + above,
+            (None, Some(_)) => {
+                return Err(format!(
+                    "object {:?}: above_terrain_m must be finite",
+                    spec.name
+                ))
+            }
+            (None, None) => terrain()?,
         };
         let base = frame.ned_of(&Geodetic::from_degrees(
             spec.lat_deg,

@@ -28,6 +28,10 @@ pub struct ObjectSpec {
     pub heading_deg: f64,
     /// WGS-84 ellipsoidal height of the base; absent: on the terrain.
     pub base_h_m: Option<f64>,
+    /// Height of the base above the terrain (a tower's cab on its legs), metres; not with
+    /// `base_h_m`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub above_terrain_m: Option<f64>,
     /// Constant gray, 0-255 (default 128).
     pub gray: Option<u8>,
 }

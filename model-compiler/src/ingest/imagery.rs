@@ -32,25 +32,30 @@ pub struct ImageLevel {
 /// The largest image a package takes, texels a side.
 pub const MAX_TEXELS_PER_SIDE: usize = 16_384;
 
-/// Resample the image at `path` (in `crs` when it carries none) onto texels of `gsd_m` covering the local north/east box
-/// `extent_ne_m` [min north, min east, max north, max east] of `frame`, then build the pyramid
-/// down to 16 texels a side.
+/// Resample the image at `path` (in `crs` when it carries none) onto texels of `gsd_m` over
+/// the part of the local north/east box `extent_ne_m` [min north, min east, max north, max
+/// east] of `frame` that the image covers, then build the pyramid down to 16 texels a side.
+/// Returns the levels and the box they cover, on the texel grid anchored at the extent's
+/// north-west corner.
 pub fn resample_imagery(
     path: &Path,
     crs: Option<&str>,
     frame: &LocalTangentFrame,
     extent_ne_m: [f64; 4],
     gsd_m: f64,
-) -> Result<Vec<ImageLevel>, IngestError> {
-    let [n0, e0, n1, e1] = extent_ne_m;
-    let width = ((e1 - e0) / gsd_m).ceil().max(1.0) as usize;
-    let height = ((n1 - n0) / gsd_m).ceil().max(1.0) as usize;
-    if width > MAX_TEXELS_PER_SIDE || height > MAX_TEXELS_PER_SIDE {
-        return Err(IngestError::format(path, format!("{width}x{height} texels at {gsd_m} m: more than {MAX_TEXELS_PER_SIDE} a side; choose a larger gsd_m")));
-    }
+) -> Result<(Vec<ImageLevel>, [f64; 4]), IngestError> {
     let raster = open_north_up(path, crs)?;
     let (dataset, gt) = (&raster.dataset, raster.geotransform);
     let to_image = wgs84_transform(path, &raster.srs, false)?;
+    let to_wgs84 = wgs84_transform(path, &raster.srs, true)?;
+    let (iw, ih) = dataset.raster_size();
+    let extent_ne_m = clip_to_footprint(path, frame, &to_wgs84, &gt, (iw, ih), extent_ne_m, gsd_m)?;
+    let [n0, e0, n1, e1] = extent_ne_m;
+    let width = ((e1 - e0) / gsd_m).round().max(1.0) as usize;
+    let height = ((n1 - n0) / gsd_m).round().max(1.0) as usize;
+    if width > MAX_TEXELS_PER_SIDE || height > MAX_TEXELS_PER_SIDE {
+        return Err(IngestError::format(path, format!("{width}x{height} texels at {gsd_m} m: more than {MAX_TEXELS_PER_SIDE} a side; choose a larger gsd_m")));
+    }
 
     let bands = dataset.raster_count();
     let band1 = dataset
@@ -86,21 +91,7 @@ pub fn resample_imagery(
             .collect()
     };
 
-    let (mut xs, mut ys): (Vec<f64>, Vec<f64>) = (0..height)
-        .flat_map(|r| (0..width).map(move |c| (r, c)))
-        .map(|(r, c)| {
-            let g = frame.geodetic_of(&nalgebra::Vector3::new(
-                n1 - (r as f64 + 0.5) * gsd_m,
-                e0 + (c as f64 + 0.5) * gsd_m,
-                0.0,
-            ));
-            (g.lon_deg(), g.lat_deg())
-        })
-        .unzip();
-    let mut zs = vec![0.0; xs.len()];
-    to_image
-        .transform_coords(&mut xs, &mut ys, &mut zs)
-        .map_err(|e| gdal_error(path, "PROJ could not transform the texels into its CRS", e))?;
+    let (xs, ys) = image_coordinates(path, frame, &to_image, [n1, e0], gsd_m, width, height)?;
     let sample = |x: f64, y: f64| -> Option<f64> {
         let (px, py) = ((x - gt[0]) / gt[1] - 0.5, (y - gt[3]) / gt[5] - 0.5);
         let (c0, r0) = (px.floor(), py.floor());
@@ -142,7 +133,153 @@ pub fn resample_imagery(
     while let Some(last) = levels.last().filter(|l| l.width.min(l.height) >= 32) {
         levels.push(downsample(last));
     }
-    Ok(levels)
+    Ok((levels, extent_ne_m))
+}
+
+/// Texels between lattice points whose image coordinates are interpolated rather than
+/// transformed: over 8 texels a map projection is linear to far below a millimetre.
+const LATTICE: usize = 8;
+
+/// Each texel centre's coordinates in the image's CRS. PROJ transforms a lattice of every
+/// 8th texel (and the last row and column); the texels between are bilinear in it.
+fn image_coordinates(
+    path: &Path,
+    frame: &LocalTangentFrame,
+    to_image: &gdal::spatial_ref::CoordTransform,
+    north_west_m: [f64; 2],
+    gsd_m: f64,
+    width: usize,
+    height: usize,
+) -> Result<(Vec<f64>, Vec<f64>), IngestError> {
+    let knots = |n: usize| -> Vec<usize> {
+        let mut k: Vec<usize> = (0..n).step_by(LATTICE).collect();
+        if k.last() != Some(&(n - 1)) {
+            k.push(n - 1);
+        }
+        k
+    };
+    let (rows, cols) = (knots(height), knots(width));
+    let (mut lx, mut ly): (Vec<f64>, Vec<f64>) = rows
+        .iter()
+        .flat_map(|&r| cols.iter().map(move |&c| (r, c)))
+        .map(|(r, c)| {
+            let g = frame.geodetic_of(&nalgebra::Vector3::new(
+                north_west_m[0] - (r as f64 + 0.5) * gsd_m,
+                north_west_m[1] + (c as f64 + 0.5) * gsd_m,
+                0.0,
+            ));
+            (g.lon_deg(), g.lat_deg())
+        })
+        .unzip();
+    let mut zs = vec![0.0; lx.len()];
+    to_image
+        .transform_coords(&mut lx, &mut ly, &mut zs)
+        .map_err(|e| gdal_error(path, "PROJ could not transform the texels into its CRS", e))?;
+    let segment = |knots: &[usize], i: usize| -> (usize, f64) {
+        let k = knots
+            .partition_point(|&x| x <= i)
+            .saturating_sub(1)
+            .min(knots.len().saturating_sub(2));
+        let (a, b) = (knots[k], knots[(k + 1).min(knots.len() - 1)]);
+        (
+            k,
+            if b > a {
+                (i - a) as f64 / (b - a) as f64
+            } else {
+                0.0
+            },
+        )
+    };
+    let nc = cols.len();
+    let mut xs = Vec::with_capacity(width * height);
+    let mut ys = Vec::with_capacity(width * height);
+    for r in 0..height {
+        let (kr, fr) = segment(&rows, r);
+        let kr1 = (kr + 1).min(rows.len() - 1);
+        for c in 0..width {
+            let (kc, fc) = segment(&cols, c);
+            let kc1 = (kc + 1).min(nc - 1);
+            let blend = |v: &[f64]| {
+                let top = v[kr * nc + kc] * (1.0 - fc) + v[kr * nc + kc1] * fc;
+                let bottom = v[kr1 * nc + kc] * (1.0 - fc) + v[kr1 * nc + kc1] * fc;
+                top * (1.0 - fr) + bottom * fr
+            };
+            xs.push(blend(&lx));
+            ys.push(blend(&ly));
+        }
+    }
+    Ok((xs, ys))
+}
+
+/// The part of `extent_ne_m` the image can cover: the local north/east box around its
+/// border (64 points a side taken to WGS-84 and into the frame), a texel wider each way,
+/// snapped to the texel grid anchored at the extent's north-west corner.
+fn clip_to_footprint(
+    path: &Path,
+    frame: &LocalTangentFrame,
+    to_wgs84: &gdal::spatial_ref::CoordTransform,
+    gt: &[f64; 6],
+    (iw, ih): (usize, usize),
+    extent_ne_m: [f64; 4],
+    gsd_m: f64,
+) -> Result<[f64; 4], IngestError> {
+    let (mut xs, mut ys) = (Vec::new(), Vec::new());
+    for k in 0..=64 {
+        let t = k as f64 / 64.0;
+        for (px, py) in [
+            (t * iw as f64, 0.0),
+            (t * iw as f64, ih as f64),
+            (0.0, t * ih as f64),
+            (iw as f64, t * ih as f64),
+        ] {
+            xs.push(gt[0] + px * gt[1] + py * gt[2]);
+            ys.push(gt[3] + px * gt[4] + py * gt[5]);
+        }
+    }
+    let mut zs = vec![0.0; xs.len()];
+    to_wgs84
+        .transform_coords(&mut xs, &mut ys, &mut zs)
+        .map_err(|e| gdal_error(path, "PROJ could not take the image's border to WGS-84", e))?;
+    let (mut n_min, mut e_min, mut n_max, mut e_max) = (
+        f64::INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::NEG_INFINITY,
+    );
+    for (lon, lat) in xs.iter().zip(&ys) {
+        let p = frame.ned_of(&vanspr_geodesy::Geodetic::from_degrees(
+            *lat,
+            *lon,
+            frame.origin().h_m,
+        ));
+        (n_min, n_max, e_min, e_max) = (
+            n_min.min(p.x),
+            n_max.max(p.x),
+            e_min.min(p.y),
+            e_max.max(p.y),
+        );
+    }
+    let [n0, e0, n1, e1] = extent_ne_m;
+    // Whole texels from the extent's north-west corner, so the grid is the same as unclipped.
+    let west = e0 + ((e_min - gsd_m - e0) / gsd_m).floor().max(0.0) * gsd_m;
+    let north = n1 - ((n1 - n_max - gsd_m) / gsd_m).floor().max(0.0) * gsd_m;
+    let east = e0
+        + ((e_max + gsd_m - e0) / gsd_m)
+            .ceil()
+            .min(((e1 - e0) / gsd_m).ceil())
+            * gsd_m;
+    let south = n1
+        - ((n1 - n_min + gsd_m) / gsd_m)
+            .ceil()
+            .min(((n1 - n0) / gsd_m).ceil())
+            * gsd_m;
+    if !(east > west && north > south) {
+        return Err(IngestError::format(
+            path,
+            "the image does not overlap the terrain",
+        ));
+    }
+    Ok([south, west, north, east])
 }
 
 /// The next coarser level: 2 x 2 box average, covered where all four texels are.
