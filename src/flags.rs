@@ -89,6 +89,9 @@ pub struct SimArgs {
     /// Override the scenario's seed.
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Suites: simulate only these runs (by name, e.g. tower-30); repeatable.
+    #[arg(long)]
+    pub run: Option<Vec<String>>,
     /// Print nothing but errors.
     #[arg(long)]
     pub quiet: bool,

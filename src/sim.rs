@@ -1,13 +1,25 @@
-//! `vanspr sim SCENARIO.toml --out DIR`.
+//! `vanspr sim FILE --out DIR`: one scenario (`vanspr-scenario/1`) into a run log, or a suite
+//! (`vanspr-suite/1`) into one run log per run, with rendered camera frames.
+
+use std::io::IsTerminal;
+use std::path::Path;
 
 use anyhow::{Context, Result};
-use vanspr_sim::{simulate_run, Scenario};
+use vanspr_sim::{
+    simulate_run, simulate_run_with_frames, FrameSimSpec, Scenario, Suite, SUITE_FORMAT,
+};
 
 use crate::flags::SimArgs;
 
 pub fn run(args: &SimArgs) -> Result<()> {
     let text = std::fs::read_to_string(&args.scenario)
         .with_context(|| format!("cannot read the scenario {}", args.scenario.display()))?;
+    if text
+        .lines()
+        .any(|l| l.trim_start().starts_with("format") && l.contains(SUITE_FORMAT))
+    {
+        return suite(args, &text);
+    }
     let mut scenario = Scenario::from_toml(&text)
         .map_err(anyhow::Error::msg)
         .with_context(|| format!("the scenario {} is not valid", args.scenario.display()))?;
@@ -20,14 +32,96 @@ pub fn run(args: &SimArgs) -> Result<()> {
         .write(&args.out)
         .with_context(|| format!("cannot write the run log to {}", args.out.display()))?;
     if !args.quiet {
-        let duration = spec.profile.duration_s;
         println!(
-            "simulated {:?} (seed {}): {duration:.1} s, {} IMU samples, written to {}",
+            "simulated {:?} (seed {}): {:.1} s, {} IMU samples, written to {}",
             scenario.name,
             scenario.seed,
+            spec.profile.duration_s,
             run.log.imu.samples.len(),
             args.out.display()
         );
     }
     Ok(())
+}
+
+fn suite(args: &SimArgs, text: &str) -> Result<()> {
+    let mut suite = Suite::from_toml(text)
+        .map_err(anyhow::Error::msg)
+        .with_context(|| format!("the suite {} is not valid", args.scenario.display()))?;
+    if let Some(seed) = args.seed {
+        suite.seed = seed;
+    }
+    let world_path = suite.world_path(&args.scenario);
+    let world = vanspr_world::World::open(&world_path).with_context(|| {
+        format!(
+            "the suite's world {} (build it with vworld build)",
+            world_path.display()
+        )
+    })?;
+    let runs = suite.runs(&world).map_err(anyhow::Error::msg)?;
+    let frames = FrameSimSpec::frozen();
+    let selected: Vec<_> = runs
+        .iter()
+        .filter(|r| {
+            args.run
+                .as_ref()
+                .is_none_or(|names| names.iter().any(|n| *n == r.name))
+        })
+        .collect();
+    if selected.is_empty() {
+        anyhow::bail!(
+            "no run of {} is named {:?}; its runs: {}",
+            args.scenario.display(),
+            args.run,
+            runs.iter()
+                .map(|r| r.name.as_str())
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
+    let bar = if args.quiet || !std::io::stderr().is_terminal() {
+        indicatif::ProgressBar::hidden()
+    } else {
+        indicatif::ProgressBar::new(0)
+    };
+    for run in selected {
+        let out = args.out.join(&run.name);
+        bar.set_message(run.name.clone());
+        let started = std::time::Instant::now();
+        let (sim, frame_run) =
+            simulate_run_with_frames(&run.spec, &world, &frames, &out, &mut |done, total| {
+                bar.set_length(total as u64);
+                bar.set_position(done as u64);
+            })
+            .map_err(anyhow::Error::msg)
+            .with_context(|| format!("cannot simulate {}", run.name))?;
+        let thin = frame_run
+            .imagery_fraction
+            .iter()
+            .filter(|f| **f < 0.25)
+            .count();
+        if !args.quiet {
+            bar.suspend(|| {
+                println!("simulated {} (seed {}): {:.1} s, {} frames in {:.1} s, written to {}", run.name, run.spec.seed, run.spec.profile.duration_s, frame_run.frames.len(), started.elapsed().as_secs_f64(), out.display());
+                if thin > 0 {
+                    eprintln!("warning: {}: {thin} of {} frames see real imagery in less than a quarter of the image; the camera looks past the world's coverage", run.name, frame_run.frames.len());
+                }
+            });
+        }
+        drop(sim);
+    }
+    bar.finish_and_clear();
+    write_suite_index(&args.out, &suite, &frames)?;
+    Ok(())
+}
+
+/// `suite.json` beside the runs: their names and the hash of the frozen difficulty defaults.
+fn write_suite_index(out: &Path, suite: &Suite, frames: &FrameSimSpec) -> Result<()> {
+    let index = serde_json::json!({ "suite": suite.name, "seed": suite.seed, "difficulty_hash": format!("{:08x}", crc32fast::hash(frames.describe().as_bytes())) });
+    let path = out.join("suite.json");
+    vanspr_runlog::write_atomically(
+        &path,
+        (serde_json::to_string_pretty(&index)? + "\n").as_bytes(),
+    )
+    .with_context(|| format!("cannot write {}", path.display()))
 }

@@ -27,6 +27,12 @@ pub struct RenderOptions {
     pub max_error_px: f64,
     /// Near plane, metres: nothing closer than this is drawn.
     pub near_m: f64,
+    /// Toward the sun (local NED, unit). Objects are always lit by it; terrain only when
+    /// `shade_terrain` is set (the orthoimage already carries its own sun).
+    pub sun_toward_ned: [f64; 3],
+    /// Lambert-shade the terrain toward the sun, normalised so that flat ground keeps its
+    /// texture's brightness: the simulator's truth frames, whose sun differs from the ortho's.
+    pub shade_terrain: bool,
 }
 
 impl Default for RenderOptions {
@@ -34,6 +40,8 @@ impl Default for RenderOptions {
         Self {
             max_error_px: 1.0,
             near_m: 0.5,
+            sun_toward_ned: SUN_TOWARD_NED,
+            shade_terrain: false,
         }
     }
 }
@@ -55,7 +63,8 @@ struct DrawUniform {
     appearance: [f32; 4],
     sun: [f32; 4],
     label: [u32; 4],
-    _pad: [f32; 28],
+    eye: [f32; 4],
+    _pad: [f32; 24],
 }
 
 const SLOT_BYTES: u64 = 256;
@@ -63,7 +72,7 @@ const GRAY_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R8Unorm;
 const Z_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R32Float;
 const LABEL_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R32Uint;
 const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Depth32Float;
-/// Direction toward the sun for object faces: from the south-east, 45 degrees up (NED).
+/// The default sun: toward the south-east, 45 degrees up (NED).
 const SUN_TOWARD_NED: [f64; 3] = [-0.5, 0.5, -std::f64::consts::FRAC_1_SQRT_2];
 
 struct Targets {
@@ -476,8 +485,11 @@ impl Renderer {
     fn draws(&self, pose: &ViewPose) -> Vec<DrawUniform> {
         let projection = clip_from_camera(&self.camera, self.options.near_m);
         let rot_local_to_cam = pose.rot_cam_to_local.transpose();
-        let sun_local = Vector3::from(SUN_TOWARD_NED).normalize();
+        let sun_local = Vector3::from(self.options.sun_toward_ned).normalize();
+        let flat_shade = 0.45 + 0.55 * (-sun_local.z).max(0.0);
+        let shade_terrain = if self.options.shade_terrain { 1.0 } else { 0.0 };
         let draw = |mesh: &GpuMesh, appearance: [f32; 4], uv: [f32; 4], label: u32| {
+            let eye = pose.eye_local_m - mesh.center_local_m;
             let t = rot_local_to_cam * (mesh.center_local_m - pose.eye_local_m);
             let mut cam_from_mesh = Matrix4::identity();
             cam_from_mesh
@@ -503,7 +515,8 @@ impl Renderer {
                     0.0,
                 ],
                 label: [label, 0, 0, 0],
-                _pad: [0.0; 28],
+                eye: [eye.x as f32, eye.y as f32, eye.z as f32, 0.0],
+                _pad: [0.0; 24],
             }
         };
         let tiles = self
@@ -521,7 +534,7 @@ impl Renderer {
                     ],
                     None => [-1.0, -1.0, 0.0, 0.0],
                 };
-                draw(mesh, [0.0, 1.0, 0.0, 0.0], uv, 0)
+                draw(mesh, [0.0, 1.0, shade_terrain, flat_shade as f32], uv, 0)
             });
         let objects = self.objects.iter().enumerate().map(|(k, (mesh, gray))| {
             draw(

@@ -177,6 +177,10 @@ pub struct TruthCalibration {
     pub camera_mount_rotation_deg: Option<[f64; 3]>,
     /// The true horizontal shift of the landmark map, north and east, metres (true = map + shift).
     pub map_shift_ne_m: Option<[f64; 2]>,
+    /// The terrain bias of the world the frames were rendered from (truth = map + bias, up
+    /// positive), metres.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub dem_bias_m: Option<f64>,
     /// The true IMU scale-factor errors (ratios), gyro then accelerometer, sensor axes.
     pub gyro_scale_factor: Option<[f64; 3]>,
     /// See `gyro_scale_factor`.

@@ -20,6 +20,7 @@
 //! cancel out. Its equations of motion are in ECEF; the mechanization's are in NED.
 #![deny(missing_docs)]
 
+mod frames;
 mod handoff;
 mod imu_synth;
 mod landmarks;
@@ -29,8 +30,13 @@ mod profile;
 mod rig;
 mod run;
 mod scenario;
+mod suite;
 mod terrain;
 
+pub use frames::{
+    simulate_frames, true_camera_pose, truth_world, FrameRun, FrameSimSpec, ImageDefects,
+    TruthDraw, WorldErrors,
+};
 pub use handoff::{draw_handoff, HandoffSigmas};
 pub use imu_synth::{imu_mount, synthesize_imu, ImuErrorRealization, TrueImuSample};
 pub use landmarks::{simulate_landmarks, LandmarkRun, LandmarkSimSpec};
@@ -40,6 +46,7 @@ pub use profile::{true_airspeed_mps, Descent, FlightProfile, Kinematics, Oscilla
 pub use rig::{forward_camera_rotation, CameraRig};
 pub use run::{simulate_run, truth_at, RunSpec, SimulatedRun};
 pub use scenario::{Scenario, SCENARIO_FORMAT};
+pub use suite::{simulate_run_with_frames, ApproachSpec, SiteSpec, Suite, SuiteRun, SUITE_FORMAT};
 pub use terrain::SyntheticTerrain;
 
 /// One standard normal draw.

@@ -202,14 +202,35 @@ impl FlightProfile {
         descent_deg: f64,
         level_s: f64,
     ) -> Self {
-        let level_h_m = ground_h_m + 4100.0 * FEET_M;
+        Self::approach_from(
+            start_lat_deg,
+            start_lon_deg,
+            ground_h_m,
+            4100.0,
+            track_deg,
+            descent_deg,
+            level_s,
+        )
+    }
+
+    /// The approach from `start_agl_ft` instead of 4,100 ft: runs sized to a world's imagery.
+    pub fn approach_from(
+        start_lat_deg: f64,
+        start_lon_deg: f64,
+        ground_h_m: f64,
+        start_agl_ft: f64,
+        track_deg: f64,
+        descent_deg: f64,
+        level_s: f64,
+    ) -> Self {
+        let level_h_m = ground_h_m + start_agl_ft * FEET_M;
         let speed = true_airspeed_mps(160.0, level_h_m);
         let descent = Descent {
             start_s: level_s,
             transition_s: 12.0,
             angle_deg: descent_deg,
         };
-        let drop_m = (4100.0 - 500.0) * FEET_M;
+        let drop_m = (start_agl_ft - 500.0).max(0.0) * FEET_M;
         // Time to lose `drop_m`: the transition loses half its steady rate over its length.
         let sink_mps = speed * descent_deg.to_radians().sin();
         let duration_s = level_s + descent.transition_s / 2.0 + drop_m / sink_mps;

@@ -168,6 +168,7 @@ pub fn simulate_run(spec: &RunSpec) -> SimulatedRun {
             .as_ref()
             .map(|(l, _)| l.rig.misalignment_rad.map(f64::to_degrees).into()),
         map_shift_ne_m: landmarks.as_ref().map(|(_, run)| run.map_shift_ne_m),
+        dem_bias_m: None,
         gyro_scale_factor: Some(gyro_scale_factor.into()),
         accel_scale_factor: Some(accel_scale_factor.into()),
     };

@@ -45,6 +45,37 @@ impl World {
             .filter(move |(info, _)| info.level == level)
     }
 
+    /// The terrain's local down coordinate at local north/east (metres), from the finest level
+    /// (skirts excluded); None off the terrain.
+    pub fn terrain_down_at(&self, north_m: f64, east_m: f64) -> Option<f64> {
+        let finest = self.metadata.terrain.iter().map(|t| t.level).max()?;
+        for (info, mesh) in self.level(finest) {
+            let [n0, e0, n1, e1] = info.extent_ne_m;
+            if !(n0..=n1).contains(&north_m) || !(e0..=e1).contains(&east_m) {
+                continue;
+            }
+            let (pn, pe) = (
+                north_m - info.center_ned_m[0],
+                east_m - info.center_ned_m[1],
+            );
+            let surface = mesh.triangles.len() - info.skirt_triangles;
+            for t in &mesh.triangles[..surface] {
+                let [a, b, c] = t.map(|i| mesh.vertices[i as usize].map(f64::from));
+                let det = (b[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (b[1] - a[1]);
+                if det.abs() < 1e-12 {
+                    continue;
+                }
+                let l1 = ((pn - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (pe - a[1])) / det;
+                let l2 = ((b[0] - a[0]) * (pe - a[1]) - (pn - a[0]) * (b[1] - a[1])) / det;
+                let l0 = 1.0 - l1 - l2;
+                if l0 >= -1e-9 && l1 >= -1e-9 && l2 >= -1e-9 {
+                    return Some(info.center_ned_m[2] + l0 * a[2] + l1 * b[2] + l2 * c[2]);
+                }
+            }
+        }
+        None
+    }
+
     /// Open and validate a package: checksums, metadata, and every mesh's sizes and indices.
     pub fn open(path: &Path) -> Result<Self, PackageError> {
         let sections = package::read(path)?;

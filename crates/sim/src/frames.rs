@@ -1,0 +1,530 @@
+//! Camera frames rendered from a truth world that differs from the model world the filter is
+//! given (issue 7's frozen difficulty defaults).
+//!
+//! The truth world is the model package changed as the real world differs from a map: its
+//! terrain lowered or raised by a correlated bias of 2-5 m, its orthoimage displaced against
+//! the terrain (sigma 2 m per axis), and about a tenth of its objects moved, removed or
+//! added. A truth frame is rendered through its own path: the true camera pose comes from
+//! the ECEF trajectory and the true (misaligned) mount, not from the filter's NED body pose;
+//! the terrain is shaded toward the flight's sun; the view is supersampled 2 x 2, with a
+//! margin, and resampled through the real lens's distortion (table 4.4) by a precomputed
+//! undistortion map; then gain, gamma, vignetting, optical blur, auto-exposure and noise.
+//! What it shares with the runtime is the rasterizer, whose geometry is tested against an
+//! independent ray cast (crates/render/tests/geometry.rs). Cast shadows are not simulated.
+
+use std::path::Path;
+
+use nalgebra::Vector2;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardUniform};
+use vanspr_camera::Camera;
+use vanspr_geodesy::{Geodetic, LocalTangentFrame};
+use vanspr_render::{RenderOptions, Renderer, ViewPose};
+use vanspr_runlog::FrameRef;
+use vanspr_world::World;
+
+use crate::latency::LatencyModel;
+use crate::profile::FlightProfile;
+use crate::rig::CameraRig;
+use crate::standard_normal;
+
+/// How the truth world differs from the model (frozen defaults: [`WorldErrors::frozen`]).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct WorldErrors {
+    /// The magnitude of the terrain's bias is drawn uniformly from this range, metres, with
+    /// a random sign.
+    pub dem_bias_range_m: [f64; 2],
+    /// Amplitude of the bias's variation across the world, metres.
+    pub dem_bias_variation_m: f64,
+    /// Wavelength of that variation, metres.
+    pub dem_bias_wavelength_m: f64,
+    /// Orthoimage displacement, sigma per axis, metres.
+    pub ortho_shift_sigma_m: f64,
+    /// Fraction of objects moved, removed or added.
+    pub object_change_fraction: f64,
+}
+
+impl WorldErrors {
+    /// Issue 7's defaults.
+    pub fn frozen() -> Self {
+        Self {
+            dem_bias_range_m: [2.0, 5.0],
+            dem_bias_variation_m: 1.5,
+            dem_bias_wavelength_m: 1500.0,
+            ortho_shift_sigma_m: 2.0,
+            object_change_fraction: 0.1,
+        }
+    }
+}
+
+/// What the camera and its electronics do to a frame.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct ImageDefects {
+    /// Gain range (uniform, per flight).
+    pub gain_range: [f64; 2],
+    /// Gamma range (uniform, per flight).
+    pub gamma_range: [f64; 2],
+    /// Relative fall-off at the image corners.
+    pub vignetting: f64,
+    /// Optical blur, Gaussian sigma, pixels.
+    pub blur_sigma_px: f64,
+    /// Sensor noise, standard deviation, grey levels.
+    pub noise_sd: f64,
+    /// Auto-exposure target mean, grey levels.
+    pub exposure_target: f64,
+    /// Sky brightness, grey levels.
+    pub sky: f64,
+}
+
+impl ImageDefects {
+    /// Issue 7's defaults.
+    pub fn frozen() -> Self {
+        Self {
+            gain_range: [0.8, 1.2],
+            gamma_range: [0.8, 1.25],
+            vignetting: 0.25,
+            blur_sigma_px: 0.6,
+            noise_sd: 2.5,
+            exposure_target: 110.0,
+            sky: 215.0,
+        }
+    }
+}
+
+/// Everything that shapes the simulated frames.
+#[derive(Clone, Debug)]
+pub struct FrameSimSpec {
+    /// The camera.
+    pub rig: CameraRig,
+    /// Stamp latency.
+    pub latency: LatencyModel,
+    /// Truth-world differences.
+    pub world: WorldErrors,
+    /// Camera defects.
+    pub image: ImageDefects,
+    /// Sun elevation range (uniform per flight), degrees; azimuth is uniform.
+    pub sun_elevation_deg: [f64; 2],
+}
+
+impl FrameSimSpec {
+    /// The frozen defaults of issue 7, thesis camera at 3 fps.
+    pub fn frozen() -> Self {
+        Self {
+            rig: CameraRig::thesis(),
+            latency: LatencyModel::thesis(),
+            world: WorldErrors::frozen(),
+            image: ImageDefects::frozen(),
+            sun_elevation_deg: [25.0, 65.0],
+        }
+    }
+
+    /// A stable text of the difficulty settings, for hashing into bench results.
+    pub fn describe(&self) -> String {
+        format!(
+            "{:?}|{:?}|{:?}|{:?}|{:?}|{:?}",
+            self.world,
+            self.image,
+            self.sun_elevation_deg,
+            self.latency,
+            self.rig.camera,
+            self.rig.misalignment_rad
+        )
+    }
+}
+
+/// How this flight's truth world and camera were drawn.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TruthDraw {
+    /// Terrain bias at the world's origin (truth = model + bias, up positive), metres.
+    pub dem_bias_m: f64,
+    /// Orthoimage displacement (truth = model + shift), north and east, metres.
+    pub ortho_shift_ne_m: [f64; 2],
+    /// Objects moved, removed and added.
+    pub objects_changed: [usize; 3],
+    /// Gain and gamma.
+    pub gain_gamma: [f64; 2],
+    /// Toward the sun, NED.
+    pub sun_toward_ned: [f64; 3],
+}
+
+fn uniform(rng: &mut ChaCha8Rng) -> f64 {
+    StandardUniform.sample(rng)
+}
+
+fn between(rng: &mut ChaCha8Rng, range: [f64; 2]) -> f64 {
+    range[0] + (range[1] - range[0]) * uniform(rng)
+}
+
+/// The truth world: the model changed by `errors`.
+pub fn truth_world(
+    model: &World,
+    errors: &WorldErrors,
+    rng: &mut ChaCha8Rng,
+) -> (World, TruthDraw) {
+    let mut truth = model.clone();
+    let sign = if uniform(rng) < 0.5 { -1.0 } else { 1.0 };
+    let bias0 = sign * between(rng, errors.dem_bias_range_m);
+    let (phase_n, phase_e) = (
+        uniform(rng) * std::f64::consts::TAU,
+        uniform(rng) * std::f64::consts::TAU,
+    );
+    let k = std::f64::consts::TAU / errors.dem_bias_wavelength_m;
+    let variation = errors.dem_bias_variation_m;
+    // Up is -down: a positive bias raises the truth terrain above the model's.
+    let bias_down = |n: f64, e: f64| {
+        -(bias0 + variation * 0.5 * ((k * n + phase_n).sin() + (k * e + phase_e).sin()))
+    };
+    for (info, mesh) in truth.metadata.terrain.iter().zip(truth.tiles.iter_mut()) {
+        for v in &mut mesh.vertices {
+            v[2] += bias_down(
+                info.center_ned_m[0] + v[0] as f64,
+                info.center_ned_m[1] + v[1] as f64,
+            ) as f32;
+        }
+    }
+    let shift = [
+        standard_normal(rng) * errors.ortho_shift_sigma_m,
+        standard_normal(rng) * errors.ortho_shift_sigma_m,
+    ];
+    if let Some(imagery) = truth.metadata.imagery.as_mut() {
+        imagery.north_m += shift[0];
+        imagery.west_m += shift[1];
+    }
+    // Objects ride on the biased terrain; a tenth of them change.
+    let mut changed = [0usize; 3];
+    let mut kept_info = Vec::new();
+    let mut kept_mesh = Vec::new();
+    for (mut info, mesh) in truth
+        .metadata
+        .objects
+        .drain(..)
+        .zip(truth.objects.drain(..))
+    {
+        info.center_ned_m[2] += bias_down(info.center_ned_m[0], info.center_ned_m[1]);
+        let draw = uniform(rng);
+        let f = errors.object_change_fraction;
+        if draw < f / 3.0 {
+            changed[1] += 1;
+            continue;
+        }
+        if draw < 2.0 * f / 3.0 {
+            let (r, a) = (
+                3.0 + 7.0 * uniform(rng),
+                uniform(rng) * std::f64::consts::TAU,
+            );
+            info.center_ned_m[0] += r * a.cos();
+            info.center_ned_m[1] += r * a.sin();
+            changed[0] += 1;
+        }
+        if draw > 1.0 - f / 3.0 {
+            // A new object beside this one: the same shape, 15-30 m away.
+            let mut twin = info.clone();
+            let (r, a) = (
+                15.0 + 15.0 * uniform(rng),
+                uniform(rng) * std::f64::consts::TAU,
+            );
+            twin.center_ned_m[0] += r * a.cos();
+            twin.center_ned_m[1] += r * a.sin();
+            twin.spec.name = format!("{}-added", info.spec.name);
+            kept_info.push(twin);
+            kept_mesh.push(mesh.clone());
+            changed[2] += 1;
+        }
+        kept_info.push(info);
+        kept_mesh.push(mesh);
+    }
+    truth.metadata.objects = kept_info;
+    truth.objects = kept_mesh;
+    let draw = TruthDraw {
+        dem_bias_m: bias0,
+        ortho_shift_ne_m: shift,
+        objects_changed: changed,
+        gain_gamma: [0.0, 0.0],
+        sun_toward_ned: [0.0; 3],
+    };
+    (truth, draw)
+}
+
+/// The supersampled ideal canvas that covers the whole distorted image, and for every
+/// supersampled distorted pixel the canvas coordinate to sample.
+struct LensMap {
+    canvas: Camera,
+    lookup: Vec<[f32; 2]>,
+}
+
+const SUPERSAMPLE: u32 = 2;
+
+impl LensMap {
+    fn new(lens: &Camera) -> Self {
+        let [w, h] = lens.size;
+        let (mut min, mut max) = (
+            Vector2::repeat(f64::INFINITY),
+            Vector2::repeat(f64::NEG_INFINITY),
+        );
+        let border = (0..w)
+            .flat_map(|u| [(u, 0), (u, h - 1)])
+            .chain((0..h).flat_map(|v| [(0, v), (w - 1, v)]));
+        for (u, v) in border {
+            if let Some(p) = lens.undistort(&Vector2::new(u as f64, v as f64)) {
+                min = min.inf(&p);
+                max = max.sup(&p);
+            }
+        }
+        let margin_u = (-min.x).max(max.x - (w as f64 - 1.0)).max(0.0).ceil() + 2.0;
+        let margin_v = (-min.y).max(max.y - (h as f64 - 1.0)).max(0.0).ceil() + 2.0;
+        let s = SUPERSAMPLE as f64;
+        let ideal = Camera {
+            cu: lens.cu + margin_u,
+            cv: lens.cv + margin_v,
+            size: [w + 2 * margin_u as u32, h + 2 * margin_v as u32],
+            ..lens.ideal()
+        };
+        let canvas = ideal.rescaled(s);
+        let (sw, sh) = (w * SUPERSAMPLE, h * SUPERSAMPLE);
+        let lookup = (0..sh)
+            .flat_map(|v| (0..sw).map(move |u| (u, v)))
+            .map(|(u, v)| {
+                let px = Vector2::new((u as f64 + 0.5) / s - 0.5, (v as f64 + 0.5) / s - 0.5);
+                match lens.undistort(&px) {
+                    Some(p) => [
+                        ((p.x + margin_u + 0.5) * s - 0.5) as f32,
+                        ((p.y + margin_v + 0.5) * s - 0.5) as f32,
+                    ],
+                    None => [f32::NAN, f32::NAN],
+                }
+            })
+            .collect();
+        Self { canvas, lookup }
+    }
+}
+
+/// The simulated frames of a flight.
+#[derive(Clone, Debug)]
+pub struct FrameRun {
+    /// The frame index.
+    pub frames: Vec<FrameRef>,
+    /// True capture time of each frame, seconds after the start.
+    pub capture_s: Vec<f64>,
+    /// The flight's mean latency, seconds.
+    pub flight_latency_s: f64,
+    /// How the truth world and the camera were drawn.
+    pub draw: TruthDraw,
+    /// Per frame, the fraction of pixels that saw real imagery in the truth world.
+    pub imagery_fraction: Vec<f64>,
+}
+
+/// Render, alter and write the frames of a flight into `data_dir` (`cam0/data`), calling
+/// `progress(done, total)` after each.
+pub fn simulate_frames(
+    profile: &FlightProfile,
+    t0_ns: i64,
+    model: &World,
+    spec: &FrameSimSpec,
+    rng: &mut ChaCha8Rng,
+    data_dir: &Path,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<FrameRun, String> {
+    let (truth, mut draw) = truth_world(model, &spec.world, rng);
+    let flight_latency_s = spec.latency.draw_flight_mean(rng);
+    let (gain, gamma) = (
+        between(rng, spec.image.gain_range),
+        between(rng, spec.image.gamma_range),
+    );
+    let (elevation, azimuth) = (
+        between(rng, spec.sun_elevation_deg).to_radians(),
+        uniform(rng) * std::f64::consts::TAU,
+    );
+    let sun = [
+        elevation.cos() * azimuth.cos(),
+        elevation.cos() * azimuth.sin(),
+        -elevation.sin(),
+    ];
+    draw.gain_gamma = [gain, gamma];
+    draw.sun_toward_ned = sun;
+
+    let lens = spec.rig.camera.clone();
+    let map = LensMap::new(&lens);
+    let options = RenderOptions {
+        sun_toward_ned: sun,
+        shade_terrain: true,
+        ..RenderOptions::default()
+    };
+    let mut renderer = Renderer::new(&truth, &map.canvas, options).map_err(|e| e.to_string())?;
+    let o = model.metadata.origin;
+    let frame = LocalTangentFrame::new(Geodetic::from_degrees(o[0], o[1], o[2]));
+    std::fs::create_dir_all(data_dir).map_err(|e| format!("{}: {e}", data_dir.display()))?;
+
+    let total = (profile.duration_s * spec.rig.rate_hz).floor() as usize;
+    let mut run = FrameRun {
+        frames: vec![],
+        capture_s: vec![],
+        flight_latency_s,
+        draw,
+        imagery_fraction: vec![],
+    };
+    let mut exposure = 1.0;
+    let mut last_stamp_ns = t0_ns;
+    for k in 1.. {
+        let capture_s = k as f64 / spec.rig.rate_hz;
+        if capture_s > profile.duration_s {
+            break;
+        }
+        let latency = spec.latency.draw_frame(flight_latency_s, rng);
+        let stamp_ns =
+            (t0_ns + ((capture_s + latency) * 1e9).round() as i64).max(last_stamp_ns + 1_000_000);
+        if (stamp_ns - t0_ns) as f64 * 1e-9 > profile.duration_s {
+            break;
+        }
+        last_stamp_ns = stamp_ns;
+        let pose = true_camera_pose(profile, &spec.rig, &frame, capture_s);
+        let view = renderer
+            .render(&[pose])
+            .map_err(|e| e.to_string())?
+            .remove(0);
+
+        let [w, h] = lens.size;
+        let [cw, ch] = map.canvas.size;
+        let sample = |x: f32, y: f32| -> (f64, bool) {
+            if !(x.is_finite() && y.is_finite()) {
+                return (spec.image.sky / 255.0, false);
+            }
+            let (x, y) = (
+                x.clamp(0.0, cw as f32 - 1.001),
+                y.clamp(0.0, ch as f32 - 1.001),
+            );
+            let (c0, r0) = (x.floor() as u32, y.floor() as u32);
+            let (fx, fy) = ((x - c0 as f32) as f64, (y - r0 as f32) as f64);
+            let at = |r: u32, c: u32| {
+                let i = (r * cw + c) as usize;
+                match view.label[i] {
+                    vanspr_render::view::LABEL_NOTHING => spec.image.sky / 255.0,
+                    vanspr_render::view::LABEL_NO_IMAGERY => 90.0 / 255.0,
+                    _ => view.gray[i] as f64 / 255.0,
+                }
+            };
+            let value = (at(r0, c0) * (1.0 - fx) + at(r0, c0 + 1) * fx) * (1.0 - fy)
+                + (at(r0 + 1, c0) * (1.0 - fx) + at(r0 + 1, c0 + 1) * fx) * fy;
+            (
+                value,
+                view.label[(r0 * cw + c0) as usize] == vanspr_render::view::LABEL_IMAGERY,
+            )
+        };
+        // Supersampled distortion, then 2 x 2 box down to the sensor's pixels.
+        let (sw, s) = (w * SUPERSAMPLE, SUPERSAMPLE);
+        let mut linear = vec![0.0f64; (w * h) as usize];
+        let mut imagery = 0usize;
+        for v in 0..h {
+            for u in 0..w {
+                let mut sum = 0.0;
+                for dv in 0..s {
+                    for du in 0..s {
+                        let [x, y] = map.lookup[((v * s + dv) * sw + u * s + du) as usize];
+                        let (value, is_imagery) = sample(x, y);
+                        sum += value;
+                        imagery += is_imagery as usize;
+                    }
+                }
+                linear[(v * w + u) as usize] = sum / (s * s) as f64;
+            }
+        }
+        let image = &spec.image;
+        let (half_w, half_h) = (w as f64 / 2.0, h as f64 / 2.0);
+        for v in 0..h {
+            for u in 0..w {
+                let r2 = ((u as f64 + 0.5 - half_w) / half_w).powi(2) * 0.5
+                    + ((v as f64 + 0.5 - half_h) / half_h).powi(2) * 0.5;
+                let x = &mut linear[(v * w + u) as usize];
+                *x = (gain * *x).max(0.0).powf(gamma) * (1.0 - image.vignetting * r2);
+            }
+        }
+        let blurred = gaussian_blur(&linear, w as usize, h as usize, image.blur_sigma_px);
+        // Auto-exposure: a slow loop toward the target mean, as a camera's would be.
+        let mean = blurred.iter().sum::<f64>() / blurred.len() as f64 * 255.0;
+        let wanted = if mean > 1.0 {
+            image.exposure_target / mean
+        } else {
+            1.0
+        };
+        exposure = if k == 1 {
+            wanted
+        } else {
+            exposure + 0.3 * (wanted - exposure)
+        };
+        let pixels: Vec<u8> = blurred
+            .iter()
+            .map(|x| {
+                (x * 255.0 * exposure + standard_normal(rng) * image.noise_sd)
+                    .round()
+                    .clamp(0.0, 255.0) as u8
+            })
+            .collect();
+        let filename = format!("{stamp_ns}.png");
+        write_png(&data_dir.join(&filename), w, h, pixels)?;
+        run.frames.push(FrameRef {
+            t_ns: stamp_ns,
+            filename,
+        });
+        run.capture_s.push(capture_s);
+        run.imagery_fraction
+            .push(imagery as f64 / (w * h * s * s) as f64);
+        progress(run.frames.len(), total);
+    }
+    Ok(run)
+}
+
+fn gaussian_blur(image: &[f64], w: usize, h: usize, sigma: f64) -> Vec<f64> {
+    if sigma <= 0.0 {
+        return image.to_vec();
+    }
+    let radius = (3.0 * sigma).ceil() as isize;
+    let kernel: Vec<f64> = (-radius..=radius)
+        .map(|i| (-(i * i) as f64 / (2.0 * sigma * sigma)).exp())
+        .collect();
+    let total: f64 = kernel.iter().sum();
+    let kernel: Vec<f64> = kernel.iter().map(|k| k / total).collect();
+    let pass = |src: &[f64], horizontal: bool| -> Vec<f64> {
+        let mut out = vec![0.0; src.len()];
+        for r in 0..h {
+            for c in 0..w {
+                let mut acc = 0.0;
+                for (k, weight) in kernel.iter().enumerate() {
+                    let d = k as isize - radius;
+                    let (rr, cc) = if horizontal {
+                        (r as isize, (c as isize + d).clamp(0, w as isize - 1))
+                    } else {
+                        ((r as isize + d).clamp(0, h as isize - 1), c as isize)
+                    };
+                    acc += weight * src[rr as usize * w + cc as usize];
+                }
+                out[r * w + c] = acc;
+            }
+        }
+        out
+    };
+    pass(&pass(image, true), false)
+}
+
+fn write_png(path: &Path, w: u32, h: u32, pixels: Vec<u8>) -> Result<(), String> {
+    let image = image::GrayImage::from_raw(w, h, pixels).ok_or("pixel count")?;
+    let tmp = path.with_extension("png.partial");
+    image
+        .save_with_format(&tmp, image::ImageFormat::Png)
+        .map_err(|e| format!("{}: {e}", path.display()))?;
+    std::fs::rename(&tmp, path).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// The true camera pose of a capture, in a world's local frame: for tests and diagnostics.
+pub fn true_camera_pose(
+    profile: &FlightProfile,
+    rig: &CameraRig,
+    frame: &LocalTangentFrame,
+    capture_s: f64,
+) -> ViewPose {
+    let kin = profile.kinematics(capture_s);
+    let rot_b_to_e = kin.q_b_to_e.to_rotation_matrix();
+    let cam_e = kin.p_b_in_e + rot_b_to_e * rig.nominal_mount.translation_m;
+    ViewPose {
+        eye_local_m: frame.ned_of(&Geodetic::from_ecef(&cam_e)),
+        rot_cam_to_local: frame.rot_ecef_to_ned() * rot_b_to_e.matrix() * rig.true_rot_c_to_b(),
+    }
+}

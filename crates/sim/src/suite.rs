@@ -1,0 +1,222 @@
+//! Suites (`vanspr sim SUITE.toml`): the thesis's test matrix of table 4.2 as approach runs
+//! over the sites of a world, each run with rendered camera frames (docs/scenario.md).
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::Vector3;
+use rand_chacha::rand_core::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::Deserialize;
+use vanspr_geodesy::{Geodetic, LocalTangentFrame};
+use vanspr_runlog::CameraStream;
+use vanspr_world::World;
+
+use crate::frames::{simulate_frames, FrameRun, FrameSimSpec};
+use crate::profile::{FlightProfile, Oscillation};
+use crate::run::{simulate_run, RunSpec, SimulatedRun};
+
+/// The `format` of suite files.
+pub const SUITE_FORMAT: &str = "vanspr-suite/1";
+
+/// A suite as written in TOML.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Suite {
+    /// Always [`SUITE_FORMAT`].
+    pub format: String,
+    /// Suite name.
+    pub name: String,
+    /// Seed; run k uses seed + k.
+    pub seed: u64,
+    /// The world package the frames are rendered from, relative to the suite file.
+    pub world: PathBuf,
+    /// Run-in headings from each site's reference axis, degrees (thesis: 0, 30, 45).
+    pub headings_deg: Vec<f64>,
+    /// The approach flown at every site.
+    pub approach: ApproachSpec,
+    /// The sites.
+    pub site: Vec<SiteSpec>,
+}
+
+/// The approach of every run, sized to the world's imagery.
+#[derive(Clone, Copy, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ApproachSpec {
+    /// Start height above the site, feet (the thesis: 4,100).
+    pub start_agl_ft: f64,
+    /// Descent angle, degrees.
+    pub descent_deg: f64,
+    /// Level flight before the push-over, seconds.
+    pub level_s: f64,
+    /// Distance short of the site where the run ends at 500 ft, metres: where the site sits
+    /// about a quarter of the way down from the top of the image.
+    pub end_standoff_m: f64,
+}
+
+/// A site and its reference axis.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SiteSpec {
+    /// Name.
+    pub name: String,
+    /// Local north of the world's origin, metres.
+    pub north_m: f64,
+    /// Local east, metres.
+    pub east_m: f64,
+    /// The site's reference axis, degrees from north.
+    pub axis_deg: f64,
+}
+
+/// One run of a suite.
+#[derive(Clone, Debug)]
+pub struct SuiteRun {
+    /// `<site>-<heading>`.
+    pub name: String,
+    /// The run.
+    pub spec: RunSpec,
+}
+
+impl Suite {
+    /// Parse and check a suite.
+    pub fn from_toml(text: &str) -> Result<Self, String> {
+        let suite: Suite = toml::from_str(text).map_err(|e| e.to_string())?;
+        if suite.format != SUITE_FORMAT {
+            return Err(format!(
+                "format is {:?}; this vanspr reads {SUITE_FORMAT:?}",
+                suite.format
+            ));
+        }
+        let a = suite.approach;
+        if !(a.start_agl_ft > 500.0
+            && a.descent_deg > 0.5
+            && a.descent_deg < 20.0
+            && a.level_s >= 0.0
+            && a.end_standoff_m >= 0.0)
+        {
+            return Err("approach: start_agl_ft must exceed 500, descent_deg lie in (0.5, 20), level_s and end_standoff_m be non-negative".into());
+        }
+        if suite.site.is_empty() || suite.headings_deg.is_empty() {
+            return Err("a suite needs at least one [[site]] and one heading".into());
+        }
+        Ok(suite)
+    }
+
+    /// Every run: sites in order, each at every heading. Odd runs start with a wing rock and
+    /// even runs with a pitch rap (4.3.3).
+    pub fn runs(&self, world: &World) -> Result<Vec<SuiteRun>, String> {
+        let o = world.metadata.origin;
+        let frame = LocalTangentFrame::new(Geodetic::from_degrees(o[0], o[1], o[2]));
+        let mut runs = Vec::new();
+        for site in &self.site {
+            let down = world
+                .terrain_down_at(site.north_m, site.east_m)
+                .ok_or_else(|| {
+                    format!(
+                        "site {:?} at N {} E {} is off the world's terrain",
+                        site.name, site.north_m, site.east_m
+                    )
+                })?;
+            let site_geo = frame.geodetic_of(&Vector3::new(site.north_m, site.east_m, down));
+            for heading in &self.headings_deg {
+                let k = runs.len();
+                let track_deg = (site.axis_deg + heading).rem_euclid(360.0);
+                let a = self.approach;
+                let mut profile = FlightProfile::approach_from(
+                    site_geo.lat_deg(),
+                    site_geo.lon_deg(),
+                    site_geo.h_m,
+                    a.start_agl_ft,
+                    track_deg,
+                    a.descent_deg,
+                    a.level_s,
+                );
+                // Slide the start back along the track so that the run ends short of the site.
+                let end = profile.geodetic_at(profile.duration_s);
+                let site_frame = LocalTangentFrame::new(site_geo);
+                let run_length_m = site_frame.ned_of(&end).xy().norm();
+                let dir = Vector3::new(
+                    track_deg.to_radians().cos(),
+                    track_deg.to_radians().sin(),
+                    0.0,
+                );
+                let start = site_frame.geodetic_of(&(-(run_length_m + a.end_standoff_m) * dir));
+                profile = FlightProfile::approach_from(
+                    start.lat_deg(),
+                    start.lon_deg(),
+                    site_geo.h_m,
+                    a.start_agl_ft,
+                    track_deg,
+                    a.descent_deg,
+                    a.level_s,
+                );
+                if k % 2 == 0 {
+                    profile.wing_rock = Some(Oscillation {
+                        amplitude_deg: 10.0,
+                        period_s: 4.0,
+                        cycles: 1.0,
+                    });
+                } else {
+                    profile.pitch_rap = Some(Oscillation {
+                        amplitude_deg: 3.0,
+                        period_s: 3.0,
+                        cycles: 1.0,
+                    });
+                }
+                profile.rebuild();
+                let name = format!("{}-{:02.0}", site.name, heading);
+                runs.push(SuiteRun {
+                    name: name.clone(),
+                    spec: RunSpec::hg1700(&name, profile, self.seed + k as u64),
+                });
+            }
+        }
+        Ok(runs)
+    }
+
+    /// The world package's path, resolved against the suite file's folder.
+    pub fn world_path(&self, suite_file: &Path) -> PathBuf {
+        suite_file
+            .parent()
+            .unwrap_or(Path::new("."))
+            .join(&self.world)
+    }
+}
+
+/// Simulate a run with camera frames rendered from `world`'s truth twin, and write it to
+/// `out` (frames first, then the log). Deterministic per the run's seed.
+pub fn simulate_run_with_frames(
+    spec: &RunSpec,
+    world: &World,
+    frames: &FrameSimSpec,
+    out: &Path,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<(SimulatedRun, FrameRun), String> {
+    let mut run = simulate_run(spec);
+    let mut rng = ChaCha8Rng::seed_from_u64(spec.seed ^ 0x0F4A_3E55);
+    let frame_run = simulate_frames(
+        &spec.profile,
+        spec.t0_ns,
+        world,
+        frames,
+        &mut rng,
+        &out.join("cam0/data"),
+        progress,
+    )?;
+    run.log.camera = Some(CameraStream {
+        sensor: frames
+            .rig
+            .sensor(-frames.latency.ground_mean_s, frames.latency.jitter_sd_s),
+        frames: frame_run.frames.clone(),
+        landmarks: None,
+        landmark_accuracy: None,
+    });
+    if let Some(calibration) = run.log.truth.as_mut().and_then(|t| t.calibration.as_mut()) {
+        calibration.timeshift_cam_imu_s = Some(-frame_run.flight_latency_s);
+        calibration.camera_mount_rotation_deg =
+            Some(frames.rig.misalignment_rad.map(f64::to_degrees).into());
+        calibration.map_shift_ne_m = Some(frame_run.draw.ortho_shift_ne_m);
+        calibration.dem_bias_m = Some(frame_run.draw.dem_bias_m);
+    }
+    run.log.write(out).map_err(|e| e.to_string())?;
+    Ok((run, frame_run))
+}
