@@ -31,7 +31,7 @@ test: build
 demo: build
 	$(VANSPR) sim scenarios/demo-approach.toml --out $(DEMO)/run
 	$(VANSPR) check-log $(DEMO)/run
-	$(VANSPR) fly --log $(DEMO)/run --mode aided --measurements landmarks --out $(DEMO)/tight
+	$(VANSPR) fly --log $(DEMO)/run --mode aided --update landmarks --out $(DEMO)/tight
 
 clean:
 	$(CARGO) clean

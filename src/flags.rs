@@ -45,11 +45,14 @@ pub enum Mode {
     Aided,
 }
 
-/// What aids the solution in `--mode aided`.
+/// How the camera aids the solution in `--mode aided`.
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Measurements {
+pub enum Update {
+    /// Render the world (`--world`) at the predicted pose, match each frame against it, and
+    /// update with the matched 3D points: VANSPR.
+    Tight,
     /// Known 3D points observed in the frames (`cam0/landmarks.csv`): the tight update on
-    /// known correspondences.
+    /// known correspondences, no vision.
     Landmarks,
 }
 
@@ -61,9 +64,12 @@ pub struct FlyArgs {
     /// Aiding mode.
     #[arg(long, value_enum, default_value = "aided")]
     pub mode: Mode,
-    /// What aids the solution (with `--mode aided`).
-    #[arg(long, value_enum, default_value = "landmarks")]
-    pub measurements: Measurements,
+    /// The world package the frames are matched against (`vworld build`).
+    #[arg(long)]
+    pub world: Option<PathBuf>,
+    /// How the camera aids the solution (with `--mode aided`).
+    #[arg(long, value_enum, default_value = "tight")]
+    pub update: Update,
     /// Do not carry the map offsets (site shift, vertical bias) as consider states: every
     /// point's map error is then treated as independent (for comparison only).
     #[arg(long)]

@@ -8,7 +8,7 @@ use serde_json::json;
 use vanspr_runlog::RunLog;
 use vanspr_ukf::StateLayout;
 
-use crate::flags::{FlyArgs, Measurements, Mode};
+use crate::flags::{FlyArgs, Mode, Update};
 use crate::pipeline::{fly_free, fly_landmarks, RunOptions, RunOutput};
 use crate::solution::endgame_error;
 
@@ -67,9 +67,27 @@ pub fn run(args: &FlyArgs) -> Result<()> {
     };
     let free =
         fly_free(&log, &options).with_context(|| format!("cannot fly {}", args.log.display()))?;
-    let (mode, output) = match (args.mode, args.measurements) {
+    let (mode, output) = match (args.mode, args.update) {
         (Mode::Ins, _) => ("ins", None),
-        (Mode::Aided, Measurements::Landmarks) => (
+        (Mode::Aided, Update::Tight) => {
+            let Some(world_path) = &args.world else {
+                bail!("--update tight needs --world PKG (a package from vworld build), or use --update landmarks with a log that has cam0/landmarks.csv");
+            };
+            let world = vanspr_world::World::open(world_path)?;
+            (
+                "tight",
+                Some(
+                    crate::vision::fly_vision(&log, &world, &options).with_context(|| {
+                        format!(
+                            "cannot fly {} against {}",
+                            args.log.display(),
+                            world_path.display()
+                        )
+                    })?,
+                ),
+            )
+        }
+        (Mode::Aided, Update::Landmarks) => (
             "landmarks",
             Some(
                 fly_landmarks(&log, &options)

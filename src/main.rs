@@ -9,6 +9,7 @@ mod fly;
 mod pipeline;
 mod sim;
 mod solution;
+mod vision;
 
 use std::io::Write;
 use std::process::ExitCode;

@@ -178,6 +178,19 @@ fn frames_of(observations: &[LandmarkObservation]) -> Vec<(i64, &[LandmarkObserv
         .collect()
 }
 
+/// What a frame gave the tight update.
+pub enum FrameObservations {
+    /// Points with their measured pixels; `matches` is how many candidates there were.
+    Points {
+        /// The observations.
+        observations: Vec<LandmarkObservation>,
+        /// Candidate matches before geometric rejection.
+        matches: usize,
+    },
+    /// The frame gives no update, for this reason.
+    NoUpdate(String),
+}
+
 /// The tight update from known landmarks (`cam0/landmarks.csv`).
 pub fn fly_landmarks(log: &RunLog, options: &RunOptions) -> anyhow::Result<RunOutput> {
     let camera = log
@@ -191,6 +204,49 @@ pub fn fly_landmarks(log: &RunLog, options: &RunOptions) -> anyhow::Result<RunOu
         )
     })?;
     let accuracy = camera.landmark_accuracy.unwrap_or_default();
+    let frames = frames_of(observations);
+    let stamps: Vec<i64> = frames.iter().map(|(t, _)| *t).collect();
+    let site = start_filter(log, &StateLayout::core(), &AugmentedPriors::default())?
+        .mean()
+        .nav
+        .pos;
+    let mut next = 0;
+    fly_tight(
+        log,
+        options,
+        accuracy,
+        site,
+        &stamps,
+        "landmarks",
+        &mut |stamp_ns, _| {
+            while next < frames.len() && frames[next].0 < stamp_ns {
+                next += 1;
+            }
+            let chunk = frames[next].1;
+            FrameObservations::Points {
+                observations: chunk.to_vec(),
+                matches: chunk.len(),
+            }
+        },
+    )
+}
+
+/// The tight update at each of `stamps`: propagate to the frame's capture time (its stamp
+/// plus the time-offset estimate), ask `observe` for the frame's observations, update.
+/// `accuracy` is the map's, `site` anchors the map offsets.
+pub fn fly_tight(
+    log: &RunLog,
+    options: &RunOptions,
+    accuracy: vanspr_runlog::LandmarkAccuracy,
+    site: vanspr_geodesy::Geodetic,
+    stamps: &[i64],
+    mode: &str,
+    observe: &mut dyn FnMut(i64, &Ukf) -> FrameObservations,
+) -> anyhow::Result<RunOutput> {
+    let camera = log
+        .camera
+        .as_ref()
+        .ok_or_else(|| anyhow::anyhow!("{}: the log has no cam0/", log.dir.display()))?;
     let model = ImuErrorModel::from_sensor(&log.imu.sensor);
     let mut layout = StateLayout {
         time_offset: true,
@@ -225,7 +281,6 @@ pub fn fly_landmarks(log: &RunLog, options: &RunOptions) -> anyhow::Result<RunOu
         vertical_index: layout.consider_index() + 2,
     });
     let mut filter = start_filter(log, &layout, &priors)?;
-    let site = filter.mean().nav.pos;
     let rig = CameraRig {
         camera: Camera::from_sensor(&camera.sensor),
         mount: camera.sensor.t_bs,
@@ -265,15 +320,37 @@ pub fn fly_landmarks(log: &RunLog, options: &RunOptions) -> anyhow::Result<RunOu
             f.decorrelate(m.vertical_index + 2, slope_sigma, tau_s, dt_s);
         }
     };
-    for (stamp_ns, frame) in frames_of(observations) {
+    for &stamp_ns in stamps {
         let capture_ns = stamp_ns + (filter.mean().extra[time_offset_index] * 1e9).round() as i64;
         propagator.run_until_with(capture_ns, &mut filter, &mut solution, vertical_decay);
+        let (frame, matches) = match observe(stamp_ns, &filter) {
+            FrameObservations::Points {
+                observations,
+                matches,
+            } => (observations, matches),
+            FrameObservations::NoUpdate(reason) => {
+                updates.push(UpdateRow {
+                    t_ns: stamp_ns,
+                    mode: mode.into(),
+                    matches: 0,
+                    inliers: 0,
+                    nis: f64::NAN,
+                    dof: 0,
+                    accepted: false,
+                    reason,
+                    residual_rms_px: f64::NAN,
+                    correction_m: 0.0,
+                    diverged: false,
+                });
+                continue;
+            }
+        };
         let body_rate = smoothed_body_rate(log, capture_ns, &filter);
-        let report = updater.update(&mut filter, stamp_ns, frame, &body_rate);
+        let report = updater.update(&mut filter, stamp_ns, &frame, &body_rate);
         updates.push(UpdateRow {
             t_ns: report.t_ns,
-            mode: "landmarks".into(),
-            matches: report.observations,
+            mode: mode.into(),
+            matches,
             inliers: report.inliers,
             nis: report.nis,
             dof: report.dof,

@@ -1,0 +1,187 @@
+//! The vision loop: at each frame, render the world at the filter's predicted camera pose,
+//! match the frame against the render, back-project the matches into world points, and hand
+//! them to the tight landmark update.
+//!
+//! The frame's SIFT features do not depend on the filter, so a worker thread reads and
+//! describes frames ahead of the filter while the main thread renders and describes the
+//! renders: the two halves of the vision step run on both cores.
+
+use std::path::PathBuf;
+use std::sync::mpsc;
+
+use anyhow::{Context, Result};
+use vanspr_camera::Camera;
+use vanspr_geodesy::{Geodetic, LocalTangentFrame};
+use vanspr_render::{BodyPose, RenderOptions, Renderer, ViewPose};
+use vanspr_runlog::{LandmarkAccuracy, LandmarkObservation, RunLog};
+use vanspr_vision::image_io::read_gray;
+use vanspr_vision::{Features, FrameMatcher, MatchOptions, NoUpdate};
+use vanspr_world::World;
+
+use crate::pipeline::{fly_tight, FrameObservations, RunOptions, RunOutput};
+
+/// Pixel sigma of a real-to-render match: SIFT localization (about half a pixel) plus the
+/// render's own error against a real frame (resampling, texture blur), about as much again.
+const MATCH_PIXEL_SIGMA_PX: f64 = 1.0;
+/// Over what ground distance the elevation error stays correlated, metres: DTED and SRTM
+/// errors are correlated over kilometres.
+const VERTICAL_CORRELATION_M: f64 = 1000.0;
+/// World points within this many metres of each other are taken as one map point across
+/// frames, so the updater sees a re-observed feature as the same point (and its map error as
+/// shared between the frames that see it).
+const POINT_CELL_M: f64 = 2.0;
+
+/// The map accuracy of a world's back-projected points, from its sources' stated accuracy and
+/// its finest terrain bound: CE90 = 2.146 sigma, LE90 = 1.645 sigma, a uniform TIN error of
+/// bound b has sigma b / sqrt(3).
+pub fn world_accuracy(world: &World) -> LandmarkAccuracy {
+    let m = &world.metadata;
+    // The points' horizontal positions come from the orthoimage (5 m: NAIP's specification).
+    let ce90 = m
+        .imagery
+        .as_ref()
+        .and_then(|i| i.source.ce90_m)
+        .unwrap_or(5.0);
+    let le90 = m.sources.iter().map(|s| s.le90_m).fold(0.0, f64::max);
+    let tin = m
+        .terrain
+        .iter()
+        .map(|t| t.max_error_m)
+        .fold(f64::INFINITY, f64::min);
+    let tin = if tin.is_finite() { tin } else { 0.0 };
+    LandmarkAccuracy {
+        pixel_sigma_px: MATCH_PIXEL_SIGMA_PX,
+        horizontal_shift_sigma_m: ce90 / 2.146,
+        vertical_bias_sigma_m: le90 / 1.645,
+        vertical_bias_correlation_m: VERTICAL_CORRELATION_M,
+        point_sigma_m: (tin / 3f64.sqrt()).max(0.1),
+    }
+}
+
+fn point_id(p: &nalgebra::Vector3<f64>) -> u64 {
+    let cell = |x: f64| ((x / POINT_CELL_M).round() as i64 as u64) & 0x1F_FFFF;
+    (cell(p.x) << 42) | (cell(p.y) << 21) | cell(p.z)
+}
+
+/// A frame read and described by the worker.
+type FrameFeatures = std::result::Result<Features, NoUpdate>;
+
+/// Fly `log` with vision against `world`.
+pub fn fly_vision(log: &RunLog, world: &World, options: &RunOptions) -> Result<RunOutput> {
+    let camera_stream = log
+        .camera
+        .as_ref()
+        .with_context(|| format!("{}: the log has no cam0/ to see with", log.dir.display()))?;
+    let camera = Camera::from_sensor(&camera_stream.sensor);
+    let mount = camera_stream.sensor.t_bs;
+    let o = world.metadata.origin;
+    let origin = Geodetic::from_degrees(o[0], o[1], o[2]);
+    let frame = LocalTangentFrame::new(origin);
+    let mut renderer = Renderer::new(world, &camera.ideal(), RenderOptions::default())
+        .context("cannot start the renderer")?;
+    let mut matcher = FrameMatcher::new(MatchOptions::default())?;
+
+    let stamps: Vec<i64> = camera_stream.frames.iter().map(|f| f.t_ns).collect();
+    let files: Vec<PathBuf> = camera_stream
+        .frames
+        .iter()
+        .map(|f| log.dir.join("cam0/data").join(&f.filename))
+        .collect();
+    let (sender, receiver) = mpsc::sync_channel::<FrameFeatures>(4);
+    let worker_camera = camera.clone();
+    let worker = std::thread::spawn(move || {
+        let Ok(mut sift) = FrameMatcher::new(MatchOptions::default()) else {
+            return;
+        };
+        for path in files {
+            let features = match read_gray(&path, 1) {
+                Ok(image) if [image.width, image.height] == worker_camera.size => {
+                    sift.frame_features(&image.pixels, &worker_camera)
+                }
+                Ok(image) => Err(NoUpdate::Frame(format!(
+                    "{} is {}x{}; cam0/sensor.yaml says {}x{}",
+                    path.display(),
+                    image.width,
+                    image.height,
+                    worker_camera.size[0],
+                    worker_camera.size[1]
+                ))),
+                Err(e) => Err(NoUpdate::Frame(e.to_string())),
+            };
+            if sender.send(features).is_err() {
+                return;
+            }
+        }
+    });
+
+    let accuracy = world_accuracy(world);
+    let mut observe = |stamp_ns: i64, filter: &vanspr_ukf::Ukf| -> FrameObservations {
+        let real = match receiver.recv() {
+            Ok(Ok(features)) => features,
+            Ok(Err(no_update)) => return FrameObservations::NoUpdate(no_update.to_string()),
+            Err(_) => {
+                return FrameObservations::NoUpdate(format!(
+                    "frame at {stamp_ns} ns: the frame reader stopped"
+                ))
+            }
+        };
+        let nav = &filter.mean().nav;
+        let body = BodyPose {
+            position: nav.pos,
+            rpy_rad: vanspr_inertial::attitude::rpy_from_quat(&nav.q_b_to_n),
+        };
+        let pose = ViewPose::from_body(&frame, &body, &mount.rot_s_to_b, &mount.translation_m);
+        let view = match renderer.render(&[pose]) {
+            Ok(mut views) => views.remove(0),
+            Err(e) => return FrameObservations::NoUpdate(format!("render failed: {e}")),
+        };
+        if !view.label.iter().any(|l| {
+            *l == vanspr_render::view::LABEL_IMAGERY || *l > vanspr_render::view::LABEL_NO_IMAGERY
+        }) {
+            return FrameObservations::NoUpdate(NoUpdate::NothingRendered.to_string());
+        }
+        let synthetic = match matcher.render_features(&view) {
+            Ok(f) => f,
+            Err(e) => return FrameObservations::NoUpdate(e.to_string()),
+        };
+        match matcher.match_features(&real, &camera, &synthetic, &view) {
+            Ok(m) => {
+                let mut seen = std::collections::BTreeSet::new();
+                let observations = m
+                    .inliers
+                    .iter()
+                    .filter(|c| seen.insert(point_id(&c.point_local_m)))
+                    .map(|c| {
+                        let g = frame.geodetic_of(&c.point_local_m);
+                        LandmarkObservation {
+                            t_ns: stamp_ns,
+                            id: point_id(&c.point_local_m),
+                            lat_deg: g.lat_deg(),
+                            lon_deg: g.lon_deg(),
+                            h_m: g.h_m,
+                            u_px: c.real_px.x,
+                            v_px: c.real_px.y,
+                        }
+                    })
+                    .collect();
+                FrameObservations::Points {
+                    observations,
+                    matches: m.putative,
+                }
+            }
+            Err(no_update) => FrameObservations::NoUpdate(no_update.to_string()),
+        }
+    };
+    let output = fly_tight(
+        log,
+        options,
+        accuracy,
+        origin,
+        &stamps,
+        "tight",
+        &mut observe,
+    );
+    drop(receiver);
+    let _ = worker.join();
+    output
+}
