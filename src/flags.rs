@@ -70,6 +70,10 @@ pub struct FlyArgs {
     /// How the camera aids the solution (with `--mode aided`).
     #[arg(long, value_enum, default_value = "tight")]
     pub update: Update,
+    /// Lowe's ratio for matching frames to renders (the thesis used 0.6 without geometric
+    /// rejection; RANSAC PnP follows it here).
+    #[arg(long, default_value_t = 0.6)]
+    pub ratio: f64,
     /// Do not carry the map offsets (site shift, vertical bias) as consider states: every
     /// point's map error is then treated as independent (for comparison only).
     #[arg(long)]

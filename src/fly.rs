@@ -46,6 +46,14 @@ fn calibration_summary(log: &RunLog, output: &RunOutput) -> serde_json::Value {
     serde_json::Value::Object(out)
 }
 
+/// The process's peak resident memory, MiB (Linux's VmHWM); None where /proc has none.
+fn peak_memory_mib() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib / 1024.0)
+}
+
 pub fn run(args: &FlyArgs) -> Result<()> {
     let started = Instant::now();
     if !(args.filter_hz.is_finite() && args.filter_hz > 0.0) {
@@ -64,7 +72,11 @@ pub fn run(args: &FlyArgs) -> Result<()> {
     let options = RunOptions {
         filter_hz: args.filter_hz,
         consider_map: !args.no_consider,
+        ratio: args.ratio,
     };
+    if !(args.ratio > 0.0 && args.ratio < 1.0) {
+        bail!("--ratio must lie between 0 and 1, got {}", args.ratio);
+    }
     let free =
         fly_free(&log, &options).with_context(|| format!("cannot fly {}", args.log.display()))?;
     let (mode, output) = match (args.mode, args.update) {
@@ -121,6 +133,8 @@ pub fn run(args: &FlyArgs) -> Result<()> {
             "mode": mode,
             "filter_hz": args.filter_hz,
             "consider_map_states": options.consider_map,
+            "ratio": options.ratio,
+            "world": args.world.as_ref().map(|w| w.display().to_string()),
             "sigma_alpha": 1.0, "sigma_beta": 2.0, "sigma_kappa": 0.0,
             "states": output.filter.layout().describe().iter().map(|d| d.name.clone()).collect::<Vec<_>>(),
             "consider_states": output.filter.layout().consider.clone(),
@@ -133,6 +147,7 @@ pub fn run(args: &FlyArgs) -> Result<()> {
         "cholesky_fallbacks": output.filter.cholesky_fallbacks(),
         "calibration": calibration_summary(&log, output),
         "wall_time_s": wall_s,
+        "peak_memory_mib": peak_memory_mib(),
         "real_time_factor": duration_s / wall_s,
     });
     if let Some(e) = free_endgame {

@@ -27,6 +27,8 @@ pub struct RunOptions {
     pub filter_hz: f64,
     /// Carry the map offsets as consider states.
     pub consider_map: bool,
+    /// Lowe's ratio for vision matching.
+    pub ratio: f64,
 }
 
 /// What a run produced.

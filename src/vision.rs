@@ -25,7 +25,7 @@ use crate::pipeline::{fly_tight, FrameObservations, RunOptions, RunOutput};
 const MATCH_PIXEL_SIGMA_PX: f64 = 1.0;
 /// Over what ground distance the elevation error stays correlated, metres: DTED and SRTM
 /// errors are correlated over kilometres.
-const VERTICAL_CORRELATION_M: f64 = 1000.0;
+const VERTICAL_CORRELATION_M: f64 = 10000.0;
 /// World points within this many metres of each other are taken as one map point across
 /// frames, so the updater sees a re-observed feature as the same point (and its map error as
 /// shared between the frames that see it).
@@ -79,7 +79,15 @@ pub fn fly_vision(log: &RunLog, world: &World, options: &RunOptions) -> Result<R
     let frame = LocalTangentFrame::new(origin);
     let mut renderer = Renderer::new(world, &camera.ideal(), RenderOptions::default())
         .context("cannot start the renderer")?;
-    let mut matcher = FrameMatcher::new(MatchOptions::default())?;
+    let match_options = MatchOptions {
+        ratio: options.ratio,
+        starved_ratios: [0.7, 0.8]
+            .into_iter()
+            .filter(|r| *r > options.ratio)
+            .collect(),
+        ..MatchOptions::default()
+    };
+    let mut matcher = FrameMatcher::new(match_options.clone())?;
 
     let stamps: Vec<i64> = camera_stream.frames.iter().map(|f| f.t_ns).collect();
     let files: Vec<PathBuf> = camera_stream
@@ -90,7 +98,7 @@ pub fn fly_vision(log: &RunLog, world: &World, options: &RunOptions) -> Result<R
     let (sender, receiver) = mpsc::sync_channel::<FrameFeatures>(4);
     let worker_camera = camera.clone();
     let worker = std::thread::spawn(move || {
-        let Ok(mut sift) = FrameMatcher::new(MatchOptions::default()) else {
+        let Ok(mut sift) = FrameMatcher::new(match_options) else {
             return;
         };
         for path in files {

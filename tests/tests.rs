@@ -6,3 +6,4 @@ mod fly;
 mod inertial;
 mod tight_update;
 mod util;
+mod vision_loop;

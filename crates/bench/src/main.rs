@@ -13,6 +13,8 @@ use vanspr_ukf::{initial_estimate, AugmentedPriors, StateLayout, Ukf, UkfOptions
 
 const REPETITIONS: usize = 7;
 
+mod suite;
+
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
@@ -227,6 +229,34 @@ fn meshing() -> serde_json::Value {
 
 /// The vision step at the thesis camera's 800 x 533 on the Napa sample world: render one view
 /// and a batch of 9 (the grid update), SIFT on a frame and a render, ratio matching, RANSAC PnP.
+/// The range world, built if missing, and the seed-replica suite flown over it.
+fn run_suite(first: Option<usize>) -> Result<serde_json::Value, String> {
+    let world = std::path::Path::new("build/range.vw");
+    let manifest = std::path::Path::new("worlds/range/range.toml");
+    let (sections, _) = vworld::build::build(manifest, &mut |_| {})?;
+    vanspr_world::package::write(world, &sections).map_err(|e| e.to_string())?;
+    suite::run(&suite::SuiteOptions {
+        suite: "scenarios/seed-replica.toml".into(),
+        first,
+        vanspr: "target/release/vanspr".into(),
+    })
+}
+
+/// Merge `value` under `key` into bench/results.json, atomically.
+fn write_results(key: &str, value: serde_json::Value) {
+    let path = std::path::Path::new("bench/results.json");
+    let mut results: serde_json::Value = std::fs::read_to_string(path)
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or_else(|| json!({}));
+    results[key] = value;
+    let text = serde_json::to_string_pretty(&results).expect("json") + "\n";
+    match vanspr_runlog::write_atomically(path, text.as_bytes()) {
+        Ok(()) => println!("results written to {}", path.display()),
+        Err(e) => eprintln!("vanspr-bench: cannot write results: {e}"),
+    }
+}
+
 fn vision() -> serde_json::Value {
     use nalgebra::{Matrix3, Vector3};
     let manifest = std::path::Path::new("worlds/napa/block.toml");
@@ -346,6 +376,19 @@ fn vision() -> serde_json::Value {
 }
 
 fn main() {
+    // `vanspr-bench suite [N]`: only the seed-replica suite (its first N runs).
+    let args: Vec<String> = std::env::args().collect();
+    if args.get(1).map(String::as_str) == Some("suite") {
+        let first = args.get(2).and_then(|n| n.parse().ok());
+        match run_suite(first) {
+            Ok(v) => write_results("suite", v),
+            Err(e) => {
+                eprintln!("vanspr-bench: {e}");
+                std::process::exit(2);
+            }
+        }
+        return;
+    }
     let mut profile = FlightProfile::approach(35.68, -120.75, 250.0, 30.0, 8.0, 10.0);
     profile.duration_s = 90.0;
     profile.rebuild();
@@ -396,8 +439,13 @@ fn main() {
     let tight = tight_update_costs();
     let mesh = meshing();
     let vision = vision();
+    let suite = run_suite(None).unwrap_or_else(|e| {
+        eprintln!("vanspr-bench: suite: {e}");
+        serde_json::Value::Null
+    });
     let results = json!({
         "vision": vision,
+        "suite": suite,
         "bench": "inertial",
         "tight_update": tight,
         "meshing": mesh,

@@ -1,0 +1,229 @@
+//! The seed-replica suite: generate it (cached by the hash of the suite file, the world and
+//! the frozen difficulty defaults), fly every run free-inertial and with `tight`, and print
+//! the table of the thesis's 5.2/5.3 (metres and feet) with means, p90, wall time, real-time
+//! factor and peak memory.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use serde_json::{json, Value};
+
+const FEET_M: f64 = 0.3048;
+
+/// Which runs to fly: all of them, or the first `n` (`make bench-quick`).
+pub struct SuiteOptions {
+    /// The suite file.
+    pub suite: PathBuf,
+    /// Runs to keep from the start of the suite (None: all).
+    pub first: Option<usize>,
+    /// The vanspr binary.
+    pub vanspr: PathBuf,
+}
+
+fn run_cmd(cmd: &mut Command) -> Result<(), String> {
+    let out = cmd.output().map_err(|e| format!("{cmd:?}: {e}"))?;
+    if out.status.success() {
+        Ok(())
+    } else {
+        Err(format!(
+            "{cmd:?} failed: {}",
+            String::from_utf8_lossy(&out.stderr)
+        ))
+    }
+}
+
+fn endgame(summary: &Value) -> Option<[f64; 3]> {
+    let e = &summary["endgame"];
+    Some([
+        e["horizontal_m"].as_f64()?,
+        e["vertical_m"].as_f64()?,
+        e["spherical_m"].as_f64()?,
+    ])
+}
+
+fn p90(values: &[f64]) -> f64 {
+    let mut v = values.to_vec();
+    v.sort_by(f64::total_cmp);
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v[((0.9 * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1]
+}
+
+fn mean(values: &[f64]) -> f64 {
+    values.iter().sum::<f64>() / values.len().max(1) as f64
+}
+
+/// Generate (or reuse) and fly the suite; print the table; return the JSON for results.json.
+pub fn run(options: &SuiteOptions) -> Result<Value, String> {
+    let suite_text = std::fs::read_to_string(&options.suite)
+        .map_err(|e| format!("{}: {e}", options.suite.display()))?;
+    let suite = vanspr_sim::Suite::from_toml(&suite_text)?;
+    let world_path = suite.world_path(&options.suite);
+    let world_bytes = std::fs::read(&world_path)
+        .map_err(|e| format!("{}: {e} (make bench builds it)", world_path.display()))?;
+    let world = vanspr_world::World::open(&world_path).map_err(|e| e.to_string())?;
+    let difficulty = vanspr_sim::FrameSimSpec::frozen().describe();
+    let difficulty_hash = format!("{:08x}", crc32fast::hash(difficulty.as_bytes()));
+    let key = format!(
+        "{:08x}",
+        crc32fast::hash(
+            format!(
+                "{suite_text}|{:08x}|{difficulty}",
+                crc32fast::hash(&world_bytes)
+            )
+            .as_bytes()
+        )
+    );
+    let root = Path::new("build/suite").join(&key);
+    let runs = suite.runs(&world)?;
+    let runs: Vec<_> = runs
+        .into_iter()
+        .take(options.first.unwrap_or(usize::MAX))
+        .collect();
+    let missing: Vec<&str> = runs
+        .iter()
+        .filter(|r| !root.join(&r.name).join("run.toml").is_file())
+        .map(|r| r.name.as_str())
+        .collect();
+    let started = std::time::Instant::now();
+    if !missing.is_empty() {
+        let mut cmd = Command::new(&options.vanspr);
+        cmd.arg("sim")
+            .arg(&options.suite)
+            .arg("--out")
+            .arg(&root)
+            .arg("--quiet");
+        for name in &missing {
+            cmd.arg("--run").arg(name);
+        }
+        run_cmd(&mut cmd)?;
+    }
+    let sim_s = started.elapsed().as_secs_f64();
+
+    println!();
+    println!("Seed-replica suite {} ({} runs, difficulty {difficulty_hash}; logs in {}, simulated in {sim_s:.0} s{})", suite.name, runs.len(), root.display(), if missing.is_empty() { ", cached" } else { "" });
+    println!(
+        "  {:<13} {:<6} {:>8} {:>8} {:>8} {:>8} {:>10} {:>7} {:>7} {:>8} {:>7}",
+        "run",
+        "mode",
+        "horiz m",
+        "vert m",
+        "sph m",
+        "sph ft",
+        "vs INS",
+        "frames",
+        "wall s",
+        "x RT",
+        "MiB"
+    );
+    let mut rows = Vec::new();
+    let mut nees: Vec<Vec<(f64, usize)>> = Vec::new();
+    let mut per_mode: std::collections::BTreeMap<&str, Vec<(f64, f64, f64, f64, f64, f64)>> =
+        Default::default();
+    for run in &runs {
+        let log = root.join(&run.name);
+        let mut ins_spherical = f64::NAN;
+        for mode in ["ins", "tight"] {
+            let out = root.join("flown").join(&run.name).join(mode);
+            let mut cmd = Command::new(&options.vanspr);
+            cmd.arg("fly")
+                .arg("--log")
+                .arg(&log)
+                .arg("--out")
+                .arg(&out)
+                .arg("--quiet");
+            if mode == "ins" {
+                cmd.arg("--mode").arg("ins");
+            } else {
+                cmd.arg("--world")
+                    .arg(&world_path)
+                    .arg("--update")
+                    .arg("tight");
+            }
+            run_cmd(&mut cmd)?;
+            let summary: Value = serde_json::from_str(
+                &std::fs::read_to_string(out.join("summary.json")).map_err(|e| e.to_string())?,
+            )
+            .map_err(|e| e.to_string())?;
+            let Some([h, v, s]) = endgame(&summary) else {
+                return Err(format!("{}: no endgame in summary.json", out.display()));
+            };
+            if mode == "ins" {
+                ins_spherical = s;
+            }
+            let improvement = 100.0 * (ins_spherical - s) / ins_spherical;
+            let wall = summary["wall_time_s"].as_f64().unwrap_or(f64::NAN);
+            let rtf = summary["real_time_factor"].as_f64().unwrap_or(f64::NAN);
+            let mib = summary["peak_memory_mib"].as_f64().unwrap_or(f64::NAN);
+            let frames = format!(
+                "{}/{}",
+                summary["frames_used"].as_u64().unwrap_or(0),
+                summary["frames_offered"].as_u64().unwrap_or(0)
+            );
+            let vs = if mode == "ins" {
+                "-".to_string()
+            } else {
+                format!("{improvement:.0} %")
+            };
+            println!("  {:<13} {:<6} {h:>8.2} {v:>8.2} {s:>8.2} {:>8.1} {vs:>10} {frames:>7} {wall:>7.1} {rtf:>8.1} {mib:>7.0}", run.name, mode, s / FEET_M);
+            per_mode
+                .entry(mode)
+                .or_default()
+                .push((h, v, s, improvement, wall, rtf));
+            rows.push(json!({ "run": run.name, "mode": mode, "horizontal_m": h, "vertical_m": v, "spherical_m": s, "improvement_over_ins_pct": improvement, "wall_s": wall, "real_time_factor": rtf, "peak_memory_mib": mib, "frames_used": summary["frames_used"], "frames_offered": summary["frames_offered"] }));
+            if mode == "tight" {
+                let run_log = vanspr_runlog::RunLog::read(&log).map_err(|e| e.to_string())?;
+                nees.push(
+                    vanspr_report::evaluate(&run_log, &out)
+                        .map_err(|e| e.to_string())?
+                        .epochs
+                        .iter()
+                        .map(|e| (e.nees, e.dim))
+                        .collect::<Vec<_>>(),
+                );
+            }
+        }
+    }
+    let mut means = serde_json::Map::new();
+    for (mode, v) in &per_mode {
+        let col =
+            |f: fn(&(f64, f64, f64, f64, f64, f64)) -> f64| v.iter().map(f).collect::<Vec<f64>>();
+        let (h, vert, s, imp, wall, rtf) = (
+            col(|r| r.0),
+            col(|r| r.1),
+            col(|r| r.2),
+            col(|r| r.3),
+            col(|r| r.4),
+            col(|r| r.5),
+        );
+        let vertical_rms =
+            (vert.iter().map(|x| x * x).sum::<f64>() / vert.len().max(1) as f64).sqrt();
+        println!(
+            "  {:<13} {:<6} {:>8.2} {:>8.2} {:>8.2} {:>8.1} {:>10} {:>7} {:>7.1} {:>8.1}   p90 spherical {:.2} m ({:.0} ft), vertical RMS {:.2} m, worst improvement {:.0} %",
+            "mean", mode, mean(&h), mean(&vert), mean(&s), mean(&s) / FEET_M, if *mode == "ins" { "-".into() } else { format!("{:.0} %", mean(&imp)) }, "", mean(&wall), mean(&rtf), p90(&s), p90(&s) / FEET_M, vertical_rms, imp.iter().copied().fold(f64::INFINITY, f64::min)
+        );
+        means.insert(mode.to_string(), json!({ "mean_horizontal_m": mean(&h), "mean_vertical_m": mean(&vert), "mean_spherical_m": mean(&s), "p90_spherical_m": p90(&s), "vertical_rms_m": vertical_rms, "mean_improvement_pct": mean(&imp), "worst_improvement_pct": imp.iter().copied().fold(f64::INFINITY, f64::min), "mean_wall_s": mean(&wall), "mean_real_time_factor": mean(&rtf) }));
+    }
+    // ANEES over the runs at each 1 Hz epoch, against its 95 % band.
+    let epochs = nees.iter().map(Vec::len).min().unwrap_or(0);
+    let anees = if epochs > 0 {
+        let dim = nees[0][0].1;
+        let band = vanspr_ukf::anees_band_95(dim, nees.len());
+        let values: Vec<f64> = (0..epochs)
+            .map(|k| nees.iter().map(|r| r[k].0).sum::<f64>() / nees.len() as f64)
+            .collect();
+        let inside = values
+            .iter()
+            .filter(|a| (band.0..=band.1).contains(*a))
+            .count() as f64
+            / epochs as f64;
+        println!("  tight ANEES: {:.0} % of {epochs} epochs inside the 95 % band [{:.2}, {:.2}] ({dim} states, {} runs); mean ANEES {:.2}", 100.0 * inside, band.0, band.1, nees.len(), mean(&values));
+        json!({ "fraction_in_band": inside, "band": [band.0, band.1], "mean": mean(&values), "dim": dim, "epochs": epochs })
+    } else {
+        Value::Null
+    };
+    Ok(
+        json!({ "anees": anees, "suite": suite.name, "runs": runs.len(), "difficulty_hash": difficulty_hash, "cache_key": key, "simulation_s": sim_s, "rows": rows, "summary": means }),
+    )
+}

@@ -1,0 +1,146 @@
+//! VANSPR end to end through its files: the range world compiled, one approach simulated with
+//! rendered frames, and flown with the vision loop; then the same run with damaged frames.
+
+use std::path::Path;
+
+use crate::util::*;
+
+/// The range world and a one-run suite (the tower site, run in along its axis from 1,200 ft).
+fn world_and_suite(dir: &Path) -> (std::path::PathBuf, std::path::PathBuf) {
+    let manifest = Path::new(env!("CARGO_MANIFEST_DIR")).join("worlds/range/range.toml");
+    let (sections, _) =
+        vworld::build::build(&manifest, &mut |_| {}).expect("the range world builds");
+    let world = dir.join("range.vw");
+    vanspr_world::package::write(&world, &sections).expect("write");
+    let suite = dir.join("suite.toml");
+    std::fs::write(
+        &suite,
+        "format = \"vanspr-suite/1\"\nname = \"t\"\nseed = 5\nworld = \"range.vw\"\nheadings_deg = [0.0]\n[approach]\nstart_agl_ft = 1200.0\ndescent_deg = 8.0\nlevel_s = 2.0\nend_standoff_m = 700.0\n[[site]]\nname = \"tower\"\nnorth_m = 0.0\neast_m = 0.0\naxis_deg = 0.0\n",
+    )
+    .expect("suite");
+    (world, suite)
+}
+
+fn summary(out: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary"))
+        .expect("json")
+}
+
+#[test]
+fn the_vision_loop_beats_free_inertial_and_coasts_through_damaged_frames() {
+    let dir = tempfile::tempdir().expect("dir");
+    let (world, suite) = world_and_suite(dir.path());
+    let runs = dir.path().join("runs");
+    let sim = vanspr(&[
+        "sim",
+        suite.to_str().expect("utf-8"),
+        "--out",
+        runs.to_str().expect("utf-8"),
+        "--quiet",
+    ]);
+    assert!(sim.status.success(), "{}", stderr(&sim));
+    let log = runs.join("tower-00");
+    let check = vanspr(&["check-log", log.to_str().expect("utf-8"), "--strict"]);
+    assert!(check.status.success(), "{}", stderr(&check));
+
+    let out = dir.path().join("tight");
+    let fly = vanspr(&[
+        "fly",
+        "--log",
+        log.to_str().expect("utf-8"),
+        "--world",
+        world.to_str().expect("utf-8"),
+        "--out",
+        out.to_str().expect("utf-8"),
+        "--quiet",
+    ]);
+    assert!(fly.status.success(), "{}", stderr(&fly));
+    let s = summary(&out);
+    let (tight, free) = (
+        s["endgame"]["spherical_m"].as_f64().expect("endgame"),
+        s["free_inertial_endgame"]["spherical_m"]
+            .as_f64()
+            .expect("free"),
+    );
+    let (used, offered) = (
+        s["frames_used"].as_u64().expect("used"),
+        s["frames_offered"].as_u64().expect("offered"),
+    );
+    eprintln!(
+        "tight {tight:.2} m against free inertial {free:.2} m; {used}/{offered} frames used; {}",
+        s["endgame"]
+    );
+    // Horizontally the vision loop is bounded by the map; vertically by the elevation's bias
+    // (the truth world's terrain is 2-5 m off the model's), which the filter must cover.
+    let (h, free_h) = (
+        s["endgame"]["horizontal_m"].as_f64().expect("h"),
+        s["free_inertial_endgame"]["horizontal_m"]
+            .as_f64()
+            .expect("free h"),
+    );
+    assert!(
+        h < 0.3 * free_h && h < 3.0,
+        "horizontal {h:.2} m, free inertial {free_h:.2} m"
+    );
+    let last = vanspr_runlog::solution::read_nav(&out.join("nav.csv"))
+        .expect("nav")
+        .pop()
+        .expect("rows");
+    let v = s["endgame"]["vertical_m"].as_f64().expect("v");
+    assert!(
+        v < 3.0 * last.sigma_ned_m.z,
+        "vertical {v:.2} m against sigma {:.2} m",
+        last.sigma_ned_m.z
+    );
+    assert!(tight.is_finite() && free.is_finite());
+    assert!(used as f64 >= 0.8 * offered as f64, "{used}/{offered}");
+    let updates = std::fs::read_to_string(out.join("updates.csv")).expect("updates");
+    assert_eq!(updates.lines().count() as u64, offered + 1);
+
+    // Damage three frames: one deleted, one not a PNG, one all white. Each is a rejected
+    // frame with its reason, and the run goes on.
+    let frames = std::fs::read_to_string(log.join("cam0/data.csv")).expect("frames");
+    let names: Vec<&str> = frames
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(1).expect("name"))
+        .collect();
+    let data = log.join("cam0/data");
+    std::fs::remove_file(data.join(names[20])).expect("remove");
+    std::fs::write(data.join(names[30]), b"not a png").expect("corrupt");
+    image::GrayImage::from_pixel(800, 533, image::Luma([255u8]))
+        .save(data.join(names[40]))
+        .expect("white");
+    let damaged = dir.path().join("damaged");
+    let fly = vanspr(&[
+        "fly",
+        "--log",
+        log.to_str().expect("utf-8"),
+        "--world",
+        world.to_str().expect("utf-8"),
+        "--out",
+        damaged.to_str().expect("utf-8"),
+        "--quiet",
+    ]);
+    assert!(fly.status.success(), "{}", stderr(&fly));
+    let rows: Vec<String> = std::fs::read_to_string(damaged.join("updates.csv"))
+        .expect("updates")
+        .lines()
+        .skip(1)
+        .map(String::from)
+        .collect();
+    for (k, needle) in [(20, names[20]), (30, "decode"), (40, "no contrast")] {
+        assert!(
+            rows[k].contains(",0,") && rows[k].contains(needle),
+            "frame {k}: {}",
+            rows[k]
+        );
+    }
+    let again = summary(&damaged)["endgame"]["horizontal_m"]
+        .as_f64()
+        .expect("endgame");
+    assert!(
+        again < 0.3 * free_h && again < 3.0,
+        "with damaged frames {again:.2} m"
+    );
+}
