@@ -15,7 +15,7 @@ BUILD  := --release
 VANSPR := target/release/vanspr
 DEMO   := build/demo
 
-.PHONY: setup build test demo bench clean
+.PHONY: setup build test demo bench bench-quick clean
 
 setup:
 	@bash scripts/setup.sh
@@ -26,16 +26,23 @@ build: setup
 test: build
 	$(CARGO) test $(BUILD) --workspace
 
-# Until the vision loop exists, the deepest end-to-end path: simulate an approach run with
-# landmark observations, validate it, and fly it with the tight update (free inertial alongside).
+# The main job on the embedded default: compile the sample range world, simulate one approach
+# of the seed-replica suite with rendered frames, validate it, and fly it with vision (tight),
+# free inertial alongside.
 demo: build
-	$(VANSPR) sim scenarios/demo-approach.toml --out $(DEMO)/run
-	$(VANSPR) check-log $(DEMO)/run
-	$(VANSPR) fly --log $(DEMO)/run --mode aided --update landmarks --out $(DEMO)/tight
+	target/release/vworld build worlds/range/range.toml -o build/range.vw
+	$(VANSPR) sim scenarios/seed-replica.toml --run tower-00 --out $(DEMO)
+	$(VANSPR) check-log $(DEMO)/tower-00
+	$(VANSPR) fly --log $(DEMO)/tower-00 --world build/range.vw --out $(DEMO)/tight
 
 clean:
 	$(CARGO) clean
 	rm -rf build
 
+# Everything: speed figures, meshing, vision, and the 15-run seed-replica suite (about 10
+# minutes here). bench-quick: the suite's first two runs only (about 1.5 minutes).
 bench: build
 	$(CARGO) run $(BUILD) -q -p vanspr-bench
+
+bench-quick: build
+	$(CARGO) run $(BUILD) -q -p vanspr-bench -- suite 2

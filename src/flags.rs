@@ -74,6 +74,12 @@ pub struct FlyArgs {
     /// rejection; RANSAC PnP follows it here).
     #[arg(long, default_value_t = 0.6)]
     pub ratio: f64,
+    /// Render and describe a view every K frames; the frames between match its features
+    /// (their 3D points do not move; RANSAC starts from each frame's own predicted pose).
+    /// Measured on four suite runs: k = 1, 2, 3 give the same accuracy (within 0.3 m mean
+    /// spherical) at 1.9, 2.5 and 2.8x real time.
+    #[arg(long, default_value_t = 3, value_name = "K")]
+    pub render_every: usize,
     /// Do not carry the map offsets (site shift, vertical bias) as consider states: every
     /// point's map error is then treated as independent (for comparison only).
     #[arg(long)]

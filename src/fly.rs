@@ -73,6 +73,7 @@ pub fn run(args: &FlyArgs) -> Result<()> {
         filter_hz: args.filter_hz,
         consider_map: !args.no_consider,
         ratio: args.ratio,
+        render_every: args.render_every.max(1),
     };
     if !(args.ratio > 0.0 && args.ratio < 1.0) {
         bail!("--ratio must lie between 0 and 1, got {}", args.ratio);
@@ -134,6 +135,7 @@ pub fn run(args: &FlyArgs) -> Result<()> {
             "filter_hz": args.filter_hz,
             "consider_map_states": options.consider_map,
             "ratio": options.ratio,
+            "render_every": options.render_every,
             "world": args.world.as_ref().map(|w| w.display().to_string()),
             "sigma_alpha": 1.0, "sigma_beta": 2.0, "sigma_kappa": 0.0,
             "states": output.filter.layout().describe().iter().map(|d| d.name.clone()).collect::<Vec<_>>(),
@@ -157,9 +159,20 @@ pub fn run(args: &FlyArgs) -> Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("out").join(&log.run.name));
-    let endgame = output
-        .solution
-        .write(&out, log.truth.as_ref(), summary, &output.updates)?;
+    let endgame =
+        output
+            .solution
+            .write(&out, log.truth.as_ref(), summary.clone(), &output.updates)?;
+    if mode != "ins" {
+        let free_summary = json!({ "program": "vanspr", "run": log.run.name, "options": { "mode": "ins" }, "note": "free inertial flown alongside the aided solution in the folder above" });
+        free.solution
+            .write(&out.join("free"), log.truth.as_ref(), free_summary, &[])?;
+    }
+    let mut written = summary;
+    if let Some(e) = endgame {
+        written["endgame"] = json!({ "horizontal_m": e.horizontal_m, "vertical_m": e.vertical_m, "spherical_m": e.spherical_m });
+    }
+    let report = vanspr_report::html::write_report(&log, &out, &written)?;
     if !args.quiet {
         println!("flew {:?} ({mode}): {duration_s:.1} s of log in {wall_s:.2} s ({:.0}x real time), {accepted}/{} frames used", log.run.name, duration_s / wall_s, output.updates.len());
         if let Some(e) = endgame {
@@ -170,7 +183,11 @@ pub fn run(args: &FlyArgs) -> Result<()> {
                 println!("free inertial on the same run:  horizontal {:.1} m, vertical {:.1} m, spherical {:.1} m ({:.0} ft); {:.0} % better", f.horizontal_m, f.vertical_m, f.spherical_m, f.spherical_m / 0.3048, 100.0 * (f.spherical_m - e.spherical_m) / f.spherical_m);
             }
         }
-        println!("solution written to {}", out.display());
+        println!(
+            "solution written to {}; report: {}",
+            out.display(),
+            report.display()
+        );
     }
     Ok(())
 }

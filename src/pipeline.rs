@@ -29,6 +29,9 @@ pub struct RunOptions {
     pub consider_map: bool,
     /// Lowe's ratio for vision matching.
     pub ratio: f64,
+    /// Render (and describe the render) every this many frames; frames between match the
+    /// last render's features.
+    pub render_every: usize,
 }
 
 /// What a run produced.

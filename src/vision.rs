@@ -123,6 +123,7 @@ pub fn fly_vision(log: &RunLog, world: &World, options: &RunOptions) -> Result<R
     });
 
     let accuracy = world_accuracy(world);
+    let mut cache: Option<(vanspr_render::View, Features, usize)> = None;
     let mut observe = |stamp_ns: i64, filter: &vanspr_ukf::Ukf| -> FrameObservations {
         let real = match receiver.recv() {
             Ok(Ok(features)) => features,
@@ -139,20 +140,41 @@ pub fn fly_vision(log: &RunLog, world: &World, options: &RunOptions) -> Result<R
             rpy_rad: vanspr_inertial::attitude::rpy_from_quat(&nav.q_b_to_n),
         };
         let pose = ViewPose::from_body(&frame, &body, &mount.rot_s_to_b, &mount.translation_m);
-        let view = match renderer.render(&[pose]) {
-            Ok(mut views) => views.remove(0),
-            Err(e) => return FrameObservations::NoUpdate(format!("render failed: {e}")),
-        };
-        if !view.label.iter().any(|l| {
-            *l == vanspr_render::view::LABEL_IMAGERY || *l > vanspr_render::view::LABEL_NO_IMAGERY
-        }) {
-            return FrameObservations::NoUpdate(NoUpdate::NothingRendered.to_string());
+        // Reuse the last render's features for `render_every - 1` frames after it, while
+        // matching against it keeps succeeding.
+        let stale =
+            cache
+                .as_ref()
+                .is_none_or(|(_, _, age): &(vanspr_render::View, Features, usize)| {
+                    *age + 1 >= options.render_every.max(1)
+                });
+        if stale {
+            cache = None;
+            let view = match renderer.render(&[pose]) {
+                Ok(mut views) => views.remove(0),
+                Err(e) => return FrameObservations::NoUpdate(format!("render failed: {e}")),
+            };
+            if !view.label.iter().any(|l| {
+                *l == vanspr_render::view::LABEL_IMAGERY
+                    || *l > vanspr_render::view::LABEL_NO_IMAGERY
+            }) {
+                return FrameObservations::NoUpdate(NoUpdate::NothingRendered.to_string());
+            }
+            match matcher.render_features(&view) {
+                Ok(f) => cache = Some((view, f, 0)),
+                Err(e) => return FrameObservations::NoUpdate(e.to_string()),
+            }
+        } else if let Some(entry) = cache.as_mut() {
+            entry.2 += 1;
         }
-        let synthetic = match matcher.render_features(&view) {
-            Ok(f) => f,
-            Err(e) => return FrameObservations::NoUpdate(e.to_string()),
+        let Some((view, synthetic, _)) = cache.as_ref() else {
+            return FrameObservations::NoUpdate("no render".into());
         };
-        match matcher.match_features(&real, &camera, &synthetic, &view) {
+        let result = matcher.match_features(&real, &camera, synthetic, view, &pose);
+        if result.is_err() {
+            cache = None;
+        }
+        match result {
             Ok(m) => {
                 let mut seen = std::collections::BTreeSet::new();
                 let observations = m

@@ -339,7 +339,8 @@ fn vision() -> serde_json::Value {
         };
         t_sift_render.push(started.elapsed().as_secs_f64());
         let started = Instant::now();
-        if let Ok(m) = matcher.match_features(&real, &camera.ideal(), &synthetic, &view) {
+        if let Ok(m) = matcher.match_features(&real, &camera.ideal(), &synthetic, &view, &view.pose)
+        {
             inliers = m.inliers.len();
         }
         t_match.push(started.elapsed().as_secs_f64());

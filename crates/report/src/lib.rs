@@ -4,7 +4,10 @@
 //!
 //! - [`evaluate`]: endgame errors and, at each 1 Hz covariance epoch, the NEES of every
 //!   estimated state that truth covers (consider states, never estimated, are left out).
+//! - [`html`]: `report.html`, the run's plots.
 #![deny(missing_docs)]
+
+pub mod html;
 
 use std::path::Path;
 

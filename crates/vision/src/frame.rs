@@ -4,6 +4,7 @@
 use nalgebra::{Matrix3, Vector2, Vector3};
 use vanspr_camera::Camera;
 use vanspr_render::view::{View, LABEL_IMAGERY, LABEL_NOTHING, LABEL_NO_IMAGERY};
+use vanspr_render::ViewPose;
 
 use crate::features::{match_ratio, Features, Keypoint, Sift};
 use crate::pnp::{solve_pnp_ransac, PnpSolution};
@@ -230,16 +231,19 @@ impl FrameMatcher {
         }
         let real = self.frame_features(gray, camera)?;
         let synthetic = self.render_features(view)?;
-        self.match_features(&real, camera, &synthetic, view)
+        self.match_features(&real, camera, &synthetic, view, &view.pose)
     }
 
-    /// Match features already found (so that a render's features can be reused).
+    /// Match features already found, so that a render's features can be reused for later
+    /// frames: the points come from `view`, RANSAC starts from `prior` (the frame's predicted
+    /// pose).
     pub fn match_features(
         &self,
         real: &Features,
         camera: &Camera,
         synthetic: &Features,
         view: &View,
+        prior: &ViewPose,
     ) -> Result<FrameMatches, NoUpdate> {
         let keypoints = [real.keypoints.len(), synthetic.keypoints.len()];
         let min = self.options.min_inliers;
@@ -276,8 +280,8 @@ impl FrameMatcher {
                 &camera.ideal(),
                 &ideal,
                 &points,
-                &view.pose.eye_local_m,
-                &view.pose.rot_cam_to_local,
+                &prior.eye_local_m,
+                &prior.rot_cam_to_local,
                 self.options.pnp_threshold_px,
             )?
             else {
