@@ -67,9 +67,10 @@ pub struct FlyArgs {
     /// The world package the frames are matched against (`vworld build`).
     #[arg(long)]
     pub world: Option<PathBuf>,
-    /// How the camera aids the solution (with `--mode aided`).
-    #[arg(long, value_enum, default_value = "tight")]
-    pub update: Update,
+    /// How the camera aids the solution (with `--mode aided`). Default: `tight` with
+    /// `--world`, `landmarks` without.
+    #[arg(long, value_enum)]
+    pub update: Option<Update>,
     /// Lowe's ratio for matching frames to renders (the thesis used 0.6 without geometric
     /// rejection; RANSAC PnP follows it here).
     #[arg(long, default_value_t = 0.6)]

@@ -80,7 +80,12 @@ pub fn run(args: &FlyArgs) -> Result<()> {
     }
     let free =
         fly_free(&log, &options).with_context(|| format!("cannot fly {}", args.log.display()))?;
-    let (mode, output) = match (args.mode, args.update) {
+    let update = args.update.unwrap_or(if args.world.is_some() {
+        Update::Tight
+    } else {
+        Update::Landmarks
+    });
+    let (mode, output) = match (args.mode, update) {
         (Mode::Ins, _) => ("ins", None),
         (Mode::Aided, Update::Tight) => {
             let Some(world_path) = &args.world else {

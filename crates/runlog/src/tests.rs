@@ -87,6 +87,7 @@ fn sample_log(dir: &Path) -> RunLog {
             timeshift_cam_imu_s: Some(-0.06),
             camera_mount_rotation_deg: Some([0.1, -0.2, 0.3]),
             map_shift_ne_m: Some([1.5, -0.5]),
+            dem_bias_m: Some(-3.2),
             gyro_scale_factor: None,
             accel_scale_factor: None,
         }),
