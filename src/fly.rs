@@ -80,6 +80,10 @@ pub fn run(args: &FlyArgs) -> Result<()> {
     }
     let free =
         fly_free(&log, &options).with_context(|| format!("cannot fly {}", args.log.display()))?;
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("out").join(&log.run.name));
     let update = args.update.unwrap_or(if args.world.is_some() {
         Update::Tight
     } else {
@@ -95,7 +99,13 @@ pub fn run(args: &FlyArgs) -> Result<()> {
             (
                 "tight",
                 Some(
-                    crate::vision::fly_vision(&log, &world, &options).with_context(|| {
+                    crate::vision::fly_vision(
+                        &log,
+                        &world,
+                        &options,
+                        Some(&out.join("diagnostics")),
+                    )
+                    .with_context(|| {
                         format!(
                             "cannot fly {} against {}",
                             args.log.display(),
@@ -160,10 +170,7 @@ pub fn run(args: &FlyArgs) -> Result<()> {
     if let Some(e) = free_endgame {
         summary["free_inertial_endgame"] = json!({ "horizontal_m": e.horizontal_m, "vertical_m": e.vertical_m, "spherical_m": e.spherical_m });
     }
-    let out = args
-        .out
-        .clone()
-        .unwrap_or_else(|| PathBuf::from("out").join(&log.run.name));
+
     let endgame =
         output
             .solution

@@ -63,11 +63,55 @@ fn point_id(p: &nalgebra::Vector3<f64>) -> u64 {
     (cell(p.x) << 42) | (cell(p.y) << 21) | cell(p.z)
 }
 
+/// One frame in this many gets a side-by-side diagnostic picture.
+const DIAGNOSTIC_EVERY: usize = 25;
+
+/// Write `diagnostics/<stamp>.png`: the frame | the render, with the matches. Best effort: a
+/// picture that cannot be written is skipped, it never stops the run.
+fn write_diagnostic(
+    dir: &std::path::Path,
+    stamp_ns: i64,
+    log_dir: &std::path::Path,
+    camera: &vanspr_runlog::CameraStream,
+    view: &vanspr_render::View,
+    matches: &vanspr_vision::FrameMatches,
+) {
+    let Some(name) = camera
+        .frames
+        .iter()
+        .find(|f| f.t_ns == stamp_ns)
+        .map(|f| f.filename.clone())
+    else {
+        return;
+    };
+    let Ok(real) = read_gray(&log_dir.join("cam0/data").join(name), 1) else {
+        return;
+    };
+    let Some(picture) = vanspr_vision::diagnostics::side_by_side(&real, view, matches) else {
+        return;
+    };
+    if std::fs::create_dir_all(dir).is_ok() {
+        let path = dir.join(format!("{stamp_ns}.png"));
+        let tmp = dir.join(format!("{stamp_ns}.png.partial"));
+        if picture
+            .save_with_format(&tmp, image::ImageFormat::Png)
+            .is_ok()
+        {
+            let _ = std::fs::rename(&tmp, &path);
+        }
+    }
+}
+
 /// A frame read and described by the worker.
 type FrameFeatures = std::result::Result<Features, NoUpdate>;
 
 /// Fly `log` with vision against `world`.
-pub fn fly_vision(log: &RunLog, world: &World, options: &RunOptions) -> Result<RunOutput> {
+pub fn fly_vision(
+    log: &RunLog,
+    world: &World,
+    options: &RunOptions,
+    diagnostics_dir: Option<&std::path::Path>,
+) -> Result<RunOutput> {
     let camera_stream = log
         .camera
         .as_ref()
@@ -124,6 +168,7 @@ pub fn fly_vision(log: &RunLog, world: &World, options: &RunOptions) -> Result<R
 
     let accuracy = world_accuracy(world);
     let mut cache: Option<(vanspr_render::View, Features, usize)> = None;
+    let mut frame_index = 0usize;
     let mut observe = |stamp_ns: i64, filter: &vanspr_ukf::Ukf| -> FrameObservations {
         let real = match receiver.recv() {
             Ok(Ok(features)) => features,
@@ -171,6 +216,12 @@ pub fn fly_vision(log: &RunLog, world: &World, options: &RunOptions) -> Result<R
             return FrameObservations::NoUpdate("no render".into());
         };
         let result = matcher.match_features(&real, &camera, synthetic, view, &pose);
+        frame_index += 1;
+        if let (Ok(m), Some(dir)) = (&result, diagnostics_dir) {
+            if (frame_index - 1) % DIAGNOSTIC_EVERY == DIAGNOSTIC_EVERY / 2 {
+                write_diagnostic(dir, stamp_ns, &log.dir, camera_stream, view, m);
+            }
+        }
         if result.is_err() {
             cache = None;
         }

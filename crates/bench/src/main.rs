@@ -227,7 +227,7 @@ fn meshing() -> serde_json::Value {
     serde_json::Value::Array(out)
 }
 
-/// The vision step at the thesis camera's 800 x 533 on the Napa sample world: render one view
+/// The vision step at the thesis camera's 800 x 533 on the sample range world: render one view
 /// and a batch of 9 (the grid update), SIFT on a frame and a render, ratio matching, RANSAC PnP.
 /// The range world, built if missing, and the seed-replica suite flown over it.
 fn run_suite(first: Option<usize>) -> Result<serde_json::Value, String> {
@@ -259,13 +259,13 @@ fn write_results(key: &str, value: serde_json::Value) {
 
 fn vision() -> serde_json::Value {
     use nalgebra::{Matrix3, Vector3};
-    let manifest = std::path::Path::new("worlds/napa/block.toml");
+    let manifest = std::path::Path::new("worlds/range/range.toml");
     let world = match vworld::build::build(manifest, &mut |_| {})
         .map_err(|e| e.to_string())
         .and_then(|(sections, _)| {
             let dir = std::env::temp_dir().join(format!("vanspr-bench-{}", std::process::id()));
             std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;
-            let path = dir.join("napa.vw");
+            let path = dir.join("range.vw");
             vanspr_world::package::write(&path, &sections).map_err(|e| e.to_string())?;
             let world = vanspr_world::World::open(&path).map_err(|e| e.to_string());
             let _ = std::fs::remove_dir_all(&dir);
@@ -286,9 +286,10 @@ fn vision() -> serde_json::Value {
                 return serde_json::Value::Null;
             }
         };
-    let centre = Vector3::from(world.metadata.terrain[0].center_ned_m);
+    // An approach view of the tower site: 900 m short and 250 m above it, looking at it.
+    let centre = Vector3::new(0.0, 0.0, world.terrain_down_at(0.0, 0.0).unwrap_or(0.0));
     let pose = |offset: Vector3<f64>| {
-        let eye = centre + Vector3::new(-90.0, -30.0, -150.0) + offset;
+        let eye = centre + Vector3::new(-900.0, 0.0, -250.0) + offset;
         let z = (centre - eye).normalize();
         let x = Vector3::z().cross(&z).normalize();
         vanspr_render::ViewPose {

@@ -440,6 +440,21 @@ pub fn write_report(
             ));
         }
     }
+    if let Ok(entries) = std::fs::read_dir(solution_dir.join("diagnostics")) {
+        let mut pictures: Vec<String> = entries
+            .filter_map(|e| e.ok()?.file_name().into_string().ok())
+            .filter(|n| n.ends_with(".png"))
+            .collect();
+        pictures.sort_by_key(|n| n.trim_end_matches(".png").parse::<i64>().unwrap_or(0));
+        if !pictures.is_empty() {
+            html.push_str("<h2>Frames and renders</h2><p>Real frame | render at the predicted pose; inliers green, rejected matches red.</p>");
+            for p in pictures {
+                let t =
+                    (p.trim_end_matches(".png").parse::<i64>().unwrap_or(t0) - t0) as f64 * 1e-9;
+                let _ = write!(html, "<figure><img src=\"diagnostics/{p}\" width=\"1280\"><figcaption>t = {t:.1} s</figcaption></figure>");
+            }
+        }
+    }
     html.push_str("</body></html>\n");
     let path = solution_dir.join("report.html");
     vanspr_runlog::write_atomically(&path, html.as_bytes())?;

@@ -7,7 +7,7 @@ use vanspr_render::view::{View, LABEL_IMAGERY, LABEL_NOTHING, LABEL_NO_IMAGERY};
 use vanspr_render::ViewPose;
 
 use crate::features::{match_ratio, Features, Keypoint, Sift};
-use crate::pnp::{solve_pnp_ransac, PnpSolution};
+use crate::pnp::{homography_inliers, is_near_planar, solve_pnp_ransac, PnpSolution};
 use crate::VisionError;
 
 /// How frames are matched.
@@ -276,10 +276,28 @@ impl FrameMatcher {
             }
             let ideal: Vec<Vector2<f64>> = candidates.iter().map(|c| c.1).collect();
             let points: Vec<Vector3<f64>> = candidates.iter().map(|c| c.3).collect();
-            let Some(pnp) = solve_pnp_ransac(
+            // Near-planar scenes (distant terrain): a homography between the render's and the
+            // frame's pixels chooses the inliers, and PnP runs on those alone.
+            let subset: Vec<usize> = if is_near_planar(&points, &prior.eye_local_m, 0.01) {
+                let synthetic_px: Vec<Vector2<f64>> = candidates.iter().map(|c| c.2).collect();
+                homography_inliers(&synthetic_px, &ideal, self.options.pnp_threshold_px)?
+            } else {
+                (0..candidates.len()).collect()
+            };
+            if subset.len() < min {
+                last = format!(
+                    "{} of {} matches fit one homography at ratio {ratio}",
+                    subset.len(),
+                    candidates.len()
+                );
+                continue;
+            }
+            let sub_ideal: Vec<Vector2<f64>> = subset.iter().map(|&i| ideal[i]).collect();
+            let sub_points: Vec<Vector3<f64>> = subset.iter().map(|&i| points[i]).collect();
+            let Some(mut pnp) = solve_pnp_ransac(
                 &camera.ideal(),
-                &ideal,
-                &points,
+                &sub_ideal,
+                &sub_points,
                 &prior.eye_local_m,
                 &prior.rot_cam_to_local,
                 self.options.pnp_threshold_px,
@@ -291,6 +309,7 @@ impl FrameMatcher {
                 );
                 continue;
             };
+            pnp.inliers = pnp.inliers.iter().map(|&k| subset[k]).collect();
             if pnp.inliers.len() < min {
                 last = format!(
                     "{} of {} matches inlying at ratio {ratio}",

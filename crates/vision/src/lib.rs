@@ -1,6 +1,7 @@
 //! Features and matching for VANSPR: which features of a real frame correspond to a render
 //! of the world, reliably enough to drive the filter.
 //!
+//! - [`diagnostics`]: the side-by-side real | render picture of a matched frame.
 //! - [`features`]: OpenCV SIFT and ratio-test matching.
 //! - [`image_io`]: frames from PNG/JPEG files as 8-bit gray.
 //! - [`pnp`]: RANSAC PnP, to choose geometric inliers (and to solve a pose).
@@ -13,6 +14,7 @@
 //! and flann are linked.
 #![deny(missing_docs)]
 
+pub mod diagnostics;
 pub mod features;
 pub mod frame;
 pub mod image_io;

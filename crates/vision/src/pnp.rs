@@ -113,3 +113,102 @@ pub fn solve_pnp_ransac(
         reprojection_rms_px,
     }))
 }
+
+/// Whether points are close to one plane as seen from `eye`: the RMS distance from their
+/// best-fit plane is under `fraction` of their mean range. Distant terrain is, and a
+/// homography then describes the image motion as well as a pose does.
+pub fn is_near_planar(
+    points_local_m: &[Vector3<f64>],
+    eye_local_m: &Vector3<f64>,
+    fraction: f64,
+) -> bool {
+    if points_local_m.len() < 4 {
+        return false;
+    }
+    let n = points_local_m.len() as f64;
+    let mean = points_local_m.iter().sum::<Vector3<f64>>() / n;
+    let scatter = points_local_m
+        .iter()
+        .map(|p| (p - mean) * (p - mean).transpose())
+        .sum::<Matrix3<f64>>()
+        / n;
+    let smallest = scatter.symmetric_eigenvalues().min().max(0.0);
+    let range = points_local_m
+        .iter()
+        .map(|p| (p - eye_local_m).norm())
+        .sum::<f64>()
+        / n;
+    smallest.sqrt() < fraction * range
+}
+
+/// Inliers of a RANSAC homography from `from_px` to `to_px` within `threshold_px`.
+pub fn homography_inliers(
+    from_px: &[Vector2<f64>],
+    to_px: &[Vector2<f64>],
+    threshold_px: f64,
+) -> Result<Vec<usize>, VisionError> {
+    if from_px.len() != to_px.len() {
+        return Err(VisionError::Input(format!(
+            "{} points to {}",
+            from_px.len(),
+            to_px.len()
+        )));
+    }
+    if from_px.len() < 4 {
+        return Ok(Vec::new());
+    }
+    let a: Vector<Point2f> = from_px
+        .iter()
+        .map(|p| Point2f::new(p.x as f32, p.y as f32))
+        .collect();
+    let b: Vector<Point2f> = to_px
+        .iter()
+        .map(|p| Point2f::new(p.x as f32, p.y as f32))
+        .collect();
+    let mut mask = Mat::default();
+    let h = calib3d::find_homography(&a, &b, &mut mask, calib3d::RANSAC, threshold_px)?;
+    if h.empty() || mask.empty() {
+        return Ok(Vec::new());
+    }
+    Ok((0..from_px.len())
+        .filter(|&i| mask.at::<u8>(i as i32).is_ok_and(|m| *m != 0))
+        .collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_homography_finds_the_points_that_move_together_and_planarity_is_judged_by_range() {
+        // A rotation and shift of 40 points, then 10 of them moved away at random.
+        let from: Vec<Vector2<f64>> = (0..50)
+            .map(|k| Vector2::new((k * 37 % 700) as f64, (k * 53 % 500) as f64))
+            .collect();
+        let (c, s) = (0.1f64.cos(), 0.1f64.sin());
+        let mut to: Vec<Vector2<f64>> = from
+            .iter()
+            .map(|p| Vector2::new(c * p.x - s * p.y + 20.0, s * p.x + c * p.y - 5.0))
+            .collect();
+        for (k, p) in to.iter_mut().enumerate().skip(40) {
+            *p += Vector2::new(30.0 + k as f64, -25.0);
+        }
+        let inliers = homography_inliers(&from, &to, 2.0).expect("homography");
+        assert_eq!(inliers, (0..40).collect::<Vec<_>>());
+        // Ground points 1 km away with 2 m of relief are near-planar; a 300 m tower at 1 km is not.
+        let ground: Vec<Vector3<f64>> = (0..30)
+            .map(|k| {
+                Vector3::new(
+                    1000.0 + (k % 6) as f64 * 40.0,
+                    (k / 6) as f64 * 40.0,
+                    (k % 3) as f64,
+                )
+            })
+            .collect();
+        let eye = Vector3::new(0.0, 0.0, -300.0);
+        assert!(is_near_planar(&ground, &eye, 0.01));
+        let mut tower = ground.clone();
+        tower.extend((0..10).map(|k| Vector3::new(1100.0, 100.0, -30.0 * k as f64)));
+        assert!(!is_near_planar(&tower, &eye, 0.01));
+    }
+}
