@@ -5,5 +5,6 @@ mod filter_consistency;
 mod fly;
 mod inertial;
 mod tight_update;
+mod truth_frames;
 mod util;
 mod vision_loop;

@@ -210,8 +210,8 @@ fn real_photos_solve_consistently_against_the_brighton_world() {
             good += 1;
         }
     }
-    // Measured: 11 of 18. The first strip (0018-0023) looks mostly at forest the point cloud
-    // left void, and gives no solution or an inconsistent one. In 0024-0029 the EXIF gimbal
+    // Measured: 12 of 18. The first strip (0018-0023) looks mostly at forest the point cloud
+    // left void, and gives no solution or an inconsistent one for four of its six photos. In 0024-0029 the EXIF gimbal
     // yaw is 180 degrees from the image's true orientation; SIFT is rotation invariant and
     // PnP finds the flip, which the yaw column shows.
     assert!(good >= 10, "only {good} of 18 photos solved consistently");
