@@ -21,11 +21,17 @@ use vanspr_world::World;
 use crate::pipeline::{fly_tight, FrameObservations, RunOptions, RunOutput};
 
 /// Pixel sigma of a real-to-render match: SIFT localization (about half a pixel) plus the
-/// render's own error against a real frame (resampling, texture blur), about as much again.
-const MATCH_PIXEL_SIGMA_PX: f64 = 1.0;
-/// Over what ground distance the elevation error stays correlated, metres: DTED and SRTM
-/// errors are correlated over kilometres.
-const VERTICAL_CORRELATION_M: f64 = 10000.0;
+/// render's own difference from a real frame (resampling, texture blur, shading). The
+/// accepted frames of the seed-replica suite show 1.6 px RMS residuals; 1.0 px left the
+/// suite's ANEES at 57 for 25 states, 1.5 px at 49 (with the correlation below at 10 km).
+const MATCH_PIXEL_SIGMA_PX: f64 = 1.5;
+/// Over what ground distance the elevation error stays correlated, metres. It sets both how
+/// fast the vertical map state forgets (distance over ground speed) and the slope states'
+/// sigma (vertical sigma over it). Measured on the seed-replica suite, whose truth worlds vary
+/// their bias over a 1.5 km wavelength: ANEES 49 at 10 km (slopes too tight: the mount roll
+/// absorbed the tilt), 29.6 at 3 km, 28.4 at 2 km (58 % of epochs in band), 28.8 at 1.5 km;
+/// 1 km let the map's bias leak into the altitude (vertical error grew to the bias).
+const VERTICAL_CORRELATION_M: f64 = 2000.0;
 /// World points within this many metres of each other are taken as one map point across
 /// frames, so the updater sees a re-observed feature as the same point (and its map error as
 /// shared between the frames that see it).

@@ -119,6 +119,8 @@ pub fn run(options: &SuiteOptions) -> Result<Value, String> {
     );
     let mut rows = Vec::new();
     let mut nees: Vec<Vec<(f64, usize)>> = Vec::new();
+    // Mean squared normalized error of each state over all runs and epochs (1 if consistent).
+    let mut per_state: std::collections::BTreeMap<String, (f64, usize)> = Default::default();
     let mut per_mode: std::collections::BTreeMap<&str, Vec<(f64, f64, f64, f64, f64, f64)>> =
         Default::default();
     for run in &runs {
@@ -174,9 +176,17 @@ pub fn run(options: &SuiteOptions) -> Result<Value, String> {
             rows.push(json!({ "run": run.name, "mode": mode, "horizontal_m": h, "vertical_m": v, "spherical_m": s, "improvement_over_ins_pct": improvement, "wall_s": wall, "real_time_factor": rtf, "peak_memory_mib": mib, "frames_used": summary["frames_used"], "frames_offered": summary["frames_offered"] }));
             if mode == "tight" {
                 let run_log = vanspr_runlog::RunLog::read(&log).map_err(|e| e.to_string())?;
+                let evaluation =
+                    vanspr_report::evaluate(&run_log, &out).map_err(|e| e.to_string())?;
+                for epoch in &evaluation.epochs {
+                    for (name, error, sigma) in &epoch.errors {
+                        let entry = per_state.entry(name.clone()).or_insert((0.0, 0));
+                        entry.0 += (error / sigma).powi(2);
+                        entry.1 += 1;
+                    }
+                }
                 nees.push(
-                    vanspr_report::evaluate(&run_log, &out)
-                        .map_err(|e| e.to_string())?
+                    evaluation
                         .epochs
                         .iter()
                         .map(|e| (e.nees, e.dim))
@@ -219,7 +229,21 @@ pub fn run(options: &SuiteOptions) -> Result<Value, String> {
             .count() as f64
             / epochs as f64;
         println!("  tight ANEES: {:.0} % of {epochs} epochs inside the 95 % band [{:.2}, {:.2}] ({dim} states, {} runs); mean ANEES {:.2}", 100.0 * inside, band.0, band.1, nees.len(), mean(&values));
-        json!({ "fraction_in_band": inside, "band": [band.0, band.1], "mean": mean(&values), "dim": dim, "epochs": epochs })
+        let mut worst: Vec<(String, f64)> = per_state
+            .iter()
+            .map(|(n, (sum, count))| (n.clone(), sum / *count as f64))
+            .collect();
+        worst.sort_by(|a, b| b.1.total_cmp(&a.1));
+        println!(
+            "  tight, mean (error / sigma)^2 per state, largest first: {}",
+            worst
+                .iter()
+                .take(10)
+                .map(|(n, v)| format!("{n} {v:.1}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+        json!({ "per_state_normalized_squared_error": worst.iter().map(|(n, v)| json!([n, v])).collect::<Vec<_>>(), "fraction_in_band": inside, "band": [band.0, band.1], "mean": mean(&values), "dim": dim, "epochs": epochs })
     } else {
         Value::Null
     };
