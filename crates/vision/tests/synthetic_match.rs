@@ -26,16 +26,7 @@ fn napa_world() -> World {
 
 /// The thesis's flight camera (800 x 533, 38 x 26 degrees, table 4.4 distortion).
 fn thesis_camera() -> Camera {
-    let fu = 400.0 / 19f64.to_radians().tan();
-    Camera {
-        fu,
-        fv: fu,
-        cu: 399.5,
-        cv: 266.0,
-        k: [-0.173_620, 0.206_130, 0.0],
-        p: [0.001_160, 0.000_014],
-        size: [800, 533],
-    }
+    vanspr_sim::CameraRig::thesis().camera
 }
 
 /// The world with a smooth bump added to its terrain: `amplitude_m` at the block's centre.
