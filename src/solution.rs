@@ -173,6 +173,8 @@ impl SolutionRecorder {
         self.states.write(&out.join("states.csv"))?;
         self.covariance.write(&out.join("covariance.csv"))?;
         solution::write_tum(&out.join("trajectory.tum"), &self.tum)?;
+        let name = summary["run"].as_str().unwrap_or("vanspr").to_string();
+        solution::write_tracks(out, &name, &self.nav)?;
         if !updates.is_empty() {
             solution::write_updates(&out.join("updates.csv"), updates)?;
         }

@@ -53,9 +53,30 @@ fn a_perfect_imu_with_an_exact_handoff_replays_to_truth_through_the_files() {
 fn hg1700_free_inertial_writes_every_output_and_is_deterministic() {
     let (dir, summary) = sim_and_fly("");
     let out = dir.path().join("out");
-    for file in ["nav.csv", "states.csv", "summary.json", "trajectory.tum"] {
+    for file in [
+        "nav.csv",
+        "states.csv",
+        "summary.json",
+        "trajectory.tum",
+        "track.kml",
+        "track.geojson",
+    ] {
         assert!(out.join(file).is_file(), "{file} missing");
     }
+    // The GeoJSON track has one position per nav.csv row, longitude first.
+    let track: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("track.geojson")).expect("geojson"))
+            .expect("json");
+    let positions = track["geometry"]["coordinates"]
+        .as_array()
+        .expect("coordinates");
+    assert_eq!(positions.len(), 401);
+    assert!(
+        (positions[0][0].as_f64().expect("lon") - 151.2).abs() < 0.01
+            && (positions[0][1].as_f64().expect("lat") + 33.9).abs() < 0.01
+    );
+    let kml = std::fs::read_to_string(out.join("track.kml")).expect("kml");
+    assert_eq!(kml.matches('\n').count(), 401 + 3);
     assert_eq!(summary["options"]["mode"], "ins");
     let rows = vanspr_runlog::solution::read_nav(&out.join("nav.csv")).expect("nav.csv reads back");
     assert_eq!(rows.len(), 401, "10 Hz over 40 s plus the handoff");

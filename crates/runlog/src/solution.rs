@@ -172,6 +172,44 @@ pub fn write_tum(path: &Path, poses: &[TumPose]) -> Result<(), Error> {
     crate::write_atomically(path, text.as_bytes())
 }
 
+/// Write the solution's track as `track.kml` (a KML LineString) and `track.geojson` (an RFC
+/// 7946 LineString feature), longitude, latitude and height per row. Heights are WGS-84
+/// ellipsoidal, as everywhere in VANSPR; KML's "absolute" altitude means above mean sea
+/// level, so a KML viewer draws the track higher by the geoid's undulation there (the
+/// description says so).
+pub fn write_tracks(dir: &Path, name: &str, rows: &[NavRow]) -> Result<(), Error> {
+    let coordinates: Vec<[f64; 3]> = rows
+        .iter()
+        .map(|r| [r.pose.lon_deg, r.pose.lat_deg, r.pose.h_m])
+        .collect();
+    let escaped = name
+        .replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;");
+    let mut kml = format!(
+        "<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n<kml xmlns=\"http://www.opengis.net/kml/2.2\"><Document><name>{escaped}</name><Placemark><name>{escaped}</name><description>VANSPR solution; heights are WGS-84 ellipsoidal, not above sea level</description><LineString><altitudeMode>absolute</altitudeMode><coordinates>\n"
+    );
+    for c in &coordinates {
+        kml.push_str(&format!("{:.9},{:.9},{:.3}\n", c[0], c[1], c[2]));
+    }
+    kml.push_str("</coordinates></LineString></Placemark></Document></kml>\n");
+    crate::write_atomically(&dir.join("track.kml"), kml.as_bytes())?;
+    let geojson = serde_json::json!({
+        "type": "Feature",
+        "properties": { "name": name, "heights": "WGS-84 ellipsoidal, metres" },
+        "geometry": { "type": "LineString", "coordinates": coordinates },
+    });
+    let text = serde_json::to_string(&geojson).map_err(|e| {
+        Error::new(
+            ErrorKind::Invalid,
+            &dir.join("track.geojson"),
+            None,
+            e.to_string(),
+        )
+    })? + "\n";
+    crate::write_atomically(&dir.join("track.geojson"), text.as_bytes())
+}
+
 /// One row of `updates.csv`: what one scheduled frame's update did.
 #[derive(Clone, Debug, PartialEq)]
 pub struct UpdateRow {
