@@ -341,8 +341,19 @@ impl Renderer {
             self.targets = Some(make_targets(&self.device, width, height, layers));
         }
 
-        let draws_per_pose: Vec<Vec<DrawUniform>> =
-            poses.iter().map(|pose| self.draws(pose)).collect();
+        // Each pose's tiles are chosen once; its uniforms and its draw calls follow that list.
+        let selections: Vec<Vec<usize>> = poses
+            .iter()
+            .map(|pose| {
+                self.tree
+                    .select(pose, &self.camera, self.options.max_error_px)
+            })
+            .collect();
+        let draws_per_pose: Vec<Vec<DrawUniform>> = poses
+            .iter()
+            .zip(&selections)
+            .map(|(pose, tiles)| self.draws(pose, tiles))
+            .collect();
         let total: usize = draws_per_pose.iter().map(Vec::len).sum();
         if (self.uniforms.size() / SLOT_BYTES) < total as u64 {
             (self.uniforms, self.uniform_group) =
@@ -404,7 +415,7 @@ impl Renderer {
             });
             pass.set_pipeline(&self.pipeline);
             pass.set_bind_group(1, &self.imagery_group, &[]);
-            let meshes = self.meshes_for(&poses[layer]);
+            let meshes = self.meshes_for(&selections[layer]);
             debug_assert_eq!(meshes.len(), draws.len());
             for mesh in meshes {
                 pass.set_bind_group(0, &self.uniform_group, &[slot * SLOT_BYTES as u32]);
@@ -473,16 +484,12 @@ impl Renderer {
         Ok(views)
     }
 
-    fn meshes_for(&self, pose: &ViewPose) -> Vec<&GpuMesh> {
-        let tiles = self
-            .tree
-            .select(pose, &self.camera, self.options.max_error_px)
-            .into_iter()
-            .map(|i| &self.tiles[i]);
+    fn meshes_for(&self, tiles: &[usize]) -> Vec<&GpuMesh> {
+        let tiles = tiles.iter().map(|&i| &self.tiles[i]);
         tiles.chain(self.objects.iter().map(|(m, _)| m)).collect()
     }
 
-    fn draws(&self, pose: &ViewPose) -> Vec<DrawUniform> {
+    fn draws(&self, pose: &ViewPose, tiles: &[usize]) -> Vec<DrawUniform> {
         let projection = clip_from_camera(&self.camera, self.options.near_m);
         let rot_local_to_cam = pose.rot_cam_to_local.transpose();
         let sun_local = Vector3::from(self.options.sun_toward_ned).normalize();
@@ -519,23 +526,19 @@ impl Renderer {
                 _pad: [0.0; 24],
             }
         };
-        let tiles = self
-            .tree
-            .select(pose, &self.camera, self.options.max_error_px)
-            .into_iter()
-            .map(|i| {
-                let mesh = &self.tiles[i];
-                let uv = match self.imagery_frame {
-                    Some((north_m, west_m, width_m, height_m)) => [
-                        ((mesh.center_local_m.y - west_m) / width_m) as f32,
-                        ((north_m - mesh.center_local_m.x) / height_m) as f32,
-                        (1.0 / width_m) as f32,
-                        (1.0 / height_m) as f32,
-                    ],
-                    None => [-1.0, -1.0, 0.0, 0.0],
-                };
-                draw(mesh, [0.0, 1.0, shade_terrain, flat_shade as f32], uv, 0)
-            });
+        let tiles = tiles.iter().map(|&i| {
+            let mesh = &self.tiles[i];
+            let uv = match self.imagery_frame {
+                Some((north_m, west_m, width_m, height_m)) => [
+                    ((mesh.center_local_m.y - west_m) / width_m) as f32,
+                    ((north_m - mesh.center_local_m.x) / height_m) as f32,
+                    (1.0 / width_m) as f32,
+                    (1.0 / height_m) as f32,
+                ],
+                None => [-1.0, -1.0, 0.0, 0.0],
+            };
+            draw(mesh, [0.0, 1.0, shade_terrain, flat_shade as f32], uv, 0)
+        });
         let objects = self.objects.iter().enumerate().map(|(k, (mesh, gray))| {
             draw(
                 mesh,
