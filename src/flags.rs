@@ -81,6 +81,9 @@ pub struct FlyArgs {
     /// spherical) at 1.9, 2.5 and 2.8x real time.
     #[arg(long, default_value_t = 3, value_name = "K")]
     pub render_every: usize,
+    /// The thesis's windowing: look for features in the middle half of each frame's rows only.
+    #[arg(long)]
+    pub thesis_window: bool,
     /// Do not carry the map offsets (site shift, vertical bias) as consider states: every
     /// point's map error is then treated as independent (for comparison only).
     #[arg(long)]

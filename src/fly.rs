@@ -74,6 +74,7 @@ pub fn run(args: &FlyArgs) -> Result<()> {
         consider_map: !args.no_consider,
         ratio: args.ratio,
         render_every: args.render_every.max(1),
+        thesis_window: args.thesis_window,
     };
     if !(args.ratio > 0.0 && args.ratio < 1.0) {
         bail!("--ratio must lie between 0 and 1, got {}", args.ratio);
@@ -151,6 +152,7 @@ pub fn run(args: &FlyArgs) -> Result<()> {
             "consider_map_states": options.consider_map,
             "ratio": options.ratio,
             "render_every": options.render_every,
+            "thesis_window": options.thesis_window,
             "world": args.world.as_ref().map(|w| w.display().to_string()),
             "sigma_alpha": 1.0, "sigma_beta": 2.0, "sigma_kappa": 0.0,
             "states": output.filter.layout().describe().iter().map(|d| d.name.clone()).collect::<Vec<_>>(),

@@ -32,6 +32,8 @@ pub struct RunOptions {
     /// Render (and describe the render) every this many frames; frames between match the
     /// last render's features.
     pub render_every: usize,
+    /// Use only the middle half of each frame's rows (the thesis's windowing).
+    pub thesis_window: bool,
 }
 
 /// What a run produced.

@@ -135,6 +135,7 @@ pub fn fly_vision(
             .into_iter()
             .filter(|r| *r > options.ratio)
             .collect(),
+        thesis_window: options.thesis_window,
         ..MatchOptions::default()
     };
     let mut matcher = FrameMatcher::new(match_options.clone())?;

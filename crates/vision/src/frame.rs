@@ -353,3 +353,61 @@ impl FrameMatcher {
         Err(NoUpdate::Starved(last))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Texture only in the top quarter of the rows: the thesis's window sees none of it.
+    #[test]
+    fn the_thesis_window_looks_only_at_the_middle_half_of_the_rows() {
+        let camera = Camera {
+            fu: 500.0,
+            fv: 500.0,
+            cu: 199.5,
+            cv: 149.5,
+            k: [0.0; 3],
+            p: [0.0; 2],
+            size: [400, 300],
+        };
+        // Dark discs of 3-6 px radius scattered over rows 0-69 of a plain grey frame.
+        let discs: Vec<(f64, f64, f64)> = (0..40u32)
+            .map(|k| {
+                (
+                    ((k * 97) % 380 + 10) as f64,
+                    ((k * 53) % 50 + 10) as f64,
+                    3.0 + (k % 4) as f64,
+                )
+            })
+            .collect();
+        let gray: Vec<u8> = (0..400 * 300u32)
+            .map(|i| {
+                let (u, v) = ((i % 400) as f64, (i / 400) as f64);
+                if discs.iter().any(|(cu, cv, r)| (u - cu).hypot(v - cv) < *r) {
+                    30
+                } else {
+                    180
+                }
+            })
+            .collect();
+        let mut full = FrameMatcher::new(MatchOptions::default()).expect("SIFT");
+        let mut windowed = FrameMatcher::new(MatchOptions {
+            thesis_window: true,
+            ..MatchOptions::default()
+        })
+        .expect("SIFT");
+        let all = full.frame_features(&gray, &camera).expect("features");
+        let middle = windowed.frame_features(&gray, &camera).expect("features");
+        assert!(all.keypoints.len() > 20, "{}", all.keypoints.len());
+        assert!(middle
+            .keypoints
+            .iter()
+            .all(|k| k.px.y >= 75.0 && k.px.y < 225.0));
+        assert!(
+            middle.keypoints.len() < all.keypoints.len() / 4,
+            "{} of {}",
+            middle.keypoints.len(),
+            all.keypoints.len()
+        );
+    }
+}
