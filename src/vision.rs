@@ -206,10 +206,7 @@ pub fn fly_vision(
                 Ok(mut views) => views.remove(0),
                 Err(e) => return FrameObservations::NoUpdate(format!("render failed: {e}")),
             };
-            if !view.label.iter().any(|l| {
-                *l == vanspr_render::view::LABEL_IMAGERY
-                    || *l > vanspr_render::view::LABEL_NO_IMAGERY
-            }) {
+            if !view.sees_textured_world() {
                 return FrameObservations::NoUpdate(NoUpdate::NothingRendered.to_string());
             }
             match matcher.render_features(&view) {

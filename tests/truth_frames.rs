@@ -23,11 +23,9 @@ fn median(mut v: Vec<f64>) -> f64 {
 #[test]
 fn truth_frames_and_model_renders_at_the_true_pose_register_within_two_pixels() {
     let manifest = Path::new(env!("CARGO_MANIFEST_DIR")).join("worlds/range/range.toml");
-    let (sections, _) =
-        vworld::build::build(&manifest, &mut |_| {}).expect("the range world builds");
     let dir = tempfile::tempdir().expect("dir");
-    vanspr_world::package::write(&dir.path().join("range.vw"), &sections).expect("write");
-    let world = vanspr_world::World::open(&dir.path().join("range.vw")).expect("open");
+    let world = vworld::build::build_package(&manifest, &dir.path().join("range.vw"))
+        .expect("the range world builds");
     let suite = Suite::from_toml(
         &std::fs::read_to_string(
             Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/seed-replica.toml"),

@@ -8,10 +8,8 @@ use crate::util::*;
 /// The range world and a one-run suite (the tower site, run in along its axis from 1,200 ft).
 fn world_and_suite(dir: &Path) -> (std::path::PathBuf, std::path::PathBuf) {
     let manifest = Path::new(env!("CARGO_MANIFEST_DIR")).join("worlds/range/range.toml");
-    let (sections, _) =
-        vworld::build::build(&manifest, &mut |_| {}).expect("the range world builds");
     let world = dir.join("range.vw");
-    vanspr_world::package::write(&world, &sections).expect("write");
+    vworld::build::build_package(&manifest, &world).expect("the range world builds");
     let suite = dir.join("suite.toml");
     std::fs::write(
         &suite,

@@ -527,3 +527,12 @@ pub fn build(
     );
     Ok((sections, report))
 }
+
+/// Build `manifest` into the package file `package` (written atomically) and open it as the
+/// runtime would: for tools and tests that want the world, not the sections.
+pub fn build_package(manifest: &Path, package: &Path) -> Result<vanspr_world::World, String> {
+    let (sections, _) =
+        build(manifest, &mut |_| {}).map_err(|e| format!("{}: {e}", manifest.display()))?;
+    vanspr_world::package::write(package, &sections).map_err(|e| e.to_string())?;
+    vanspr_world::World::open(package).map_err(|e| e.to_string())
+}

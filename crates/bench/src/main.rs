@@ -233,8 +233,7 @@ fn meshing() -> serde_json::Value {
 fn run_suite(first: Option<usize>) -> Result<serde_json::Value, String> {
     let world = std::path::Path::new("build/range.vw");
     let manifest = std::path::Path::new("worlds/range/range.toml");
-    let (sections, _) = vworld::build::build(manifest, &mut |_| {})?;
-    vanspr_world::package::write(world, &sections).map_err(|e| e.to_string())?;
+    vworld::build::build_package(manifest, world)?;
     suite::run(&suite::SuiteOptions {
         suite: "scenarios/seed-replica.toml".into(),
         first,
@@ -258,19 +257,10 @@ fn write_results(key: &str, value: serde_json::Value) {
 }
 
 fn vision() -> serde_json::Value {
-    use nalgebra::{Matrix3, Vector3};
+    use nalgebra::Vector3;
     let manifest = std::path::Path::new("worlds/range/range.toml");
-    let world = match vworld::build::build(manifest, &mut |_| {})
-        .map_err(|e| e.to_string())
-        .and_then(|(sections, _)| {
-            let dir = std::env::temp_dir().join(format!("vanspr-bench-{}", std::process::id()));
-            std::fs::create_dir_all(&dir).map_err(|e| e.to_string())?;
-            let path = dir.join("range.vw");
-            vanspr_world::package::write(&path, &sections).map_err(|e| e.to_string())?;
-            let world = vanspr_world::World::open(&path).map_err(|e| e.to_string());
-            let _ = std::fs::remove_dir_all(&dir);
-            world
-        }) {
+    let world = match vworld::build::build_package(manifest, std::path::Path::new("build/range.vw"))
+    {
         Ok(w) => w,
         Err(e) => {
             eprintln!("vanspr-bench: skipping vision: {e}");
@@ -290,12 +280,7 @@ fn vision() -> serde_json::Value {
     let centre = Vector3::new(0.0, 0.0, world.terrain_down_at(0.0, 0.0).unwrap_or(0.0));
     let pose = |offset: Vector3<f64>| {
         let eye = centre + Vector3::new(-900.0, 0.0, -250.0) + offset;
-        let z = (centre - eye).normalize();
-        let x = Vector3::z().cross(&z).normalize();
-        vanspr_render::ViewPose {
-            eye_local_m: eye,
-            rot_cam_to_local: Matrix3::from_columns(&[x, z.cross(&x), z]),
-        }
+        vanspr_render::ViewPose::looking_along(eye, centre - eye)
     };
     let grid: Vec<_> = (0..9)
         .map(|k| {

@@ -42,6 +42,17 @@ impl ViewPose {
         }
     }
 
+    /// A camera at `eye_local_m` looking along `forward` (local NED), rolled so that image
+    /// right is horizontal (image down then points as far down as the view allows).
+    pub fn looking_along(eye_local_m: Vector3<f64>, forward: Vector3<f64>) -> Self {
+        let z = forward.normalize();
+        let x = Vector3::z().cross(&z).normalize();
+        Self {
+            eye_local_m,
+            rot_cam_to_local: Matrix3::from_columns(&[x, z.cross(&x), z]),
+        }
+    }
+
     /// A local-frame point in the camera frame.
     pub fn to_camera(&self, p_local_m: &Vector3<f64>) -> Vector3<f64> {
         self.rot_cam_to_local.transpose() * (p_local_m - self.eye_local_m)
@@ -86,5 +97,8 @@ mod tests {
         assert!((pose.rot_cam_to_local * Vector3::z() - Vector3::y()).norm() < 1e-12);
         let ahead = pose.to_camera(&Vector3::new(0.0, 50.0, 0.0));
         assert!((ahead - Vector3::new(0.0, 0.0, 50.0)).norm() < 1e-9);
+        // The same view built by looking east from the same eye.
+        let east = ViewPose::looking_along(pose.eye_local_m, Vector3::y());
+        assert!((east.rot_cam_to_local - pose.rot_cam_to_local).norm() < 1e-12);
     }
 }

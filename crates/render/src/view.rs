@@ -80,6 +80,14 @@ impl View {
         self.camera.size
     }
 
+    /// Whether any pixel sees imagery or an object: a render without either has nothing to
+    /// match (a pose outside the world, or looking at the sky or past the imagery).
+    pub fn sees_textured_world(&self) -> bool {
+        self.label
+            .iter()
+            .any(|l| *l == LABEL_IMAGERY || *l >= LABEL_FIRST_OBJECT)
+    }
+
     /// What pixel (column u, row v) sees.
     pub fn class(&self, u: u32, v: u32) -> PixelClass {
         let i = (v * self.camera.size[0] + u) as usize;

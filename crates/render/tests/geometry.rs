@@ -102,13 +102,7 @@ fn camera() -> Camera {
 
 /// A camera at `eye`, looking along `forward` (local NED), with image-right horizontal.
 fn looking(eye: Vector3<f64>, forward: Vector3<f64>) -> ViewPose {
-    let z = forward.normalize();
-    let x = Vector3::z().cross(&z).normalize();
-    let y = z.cross(&x);
-    ViewPose {
-        eye_local_m: eye,
-        rot_cam_to_local: Matrix3::from_columns(&[x, y, z]),
-    }
+    ViewPose::looking_along(eye, forward)
 }
 
 /// Intensity-weighted centroid of the blob (background removed) within `radius_px` of `around`.

@@ -370,8 +370,7 @@ pub fn simulate_frames(
             break;
         }
         let latency = spec.latency.draw_frame(flight_latency_s, rng);
-        let stamp_ns =
-            (t0_ns + ((capture_s + latency) * 1e9).round() as i64).max(last_stamp_ns + 1_000_000);
+        let stamp_ns = crate::latency::logged_stamp_ns(t0_ns, capture_s, latency, last_stamp_ns);
         if (stamp_ns - t0_ns) as f64 * 1e-9 > profile.duration_s {
             break;
         }

@@ -56,6 +56,13 @@ impl LatencyModel {
     }
 }
 
+/// The stamp a logger writes for a frame captured `capture_s` after `t0_ns` and delivered
+/// `latency_s` later: frames are stamped in arrival order, so a stamp never goes backwards
+/// (at least 1 ms after `last_stamp_ns`).
+pub fn logged_stamp_ns(t0_ns: i64, capture_s: f64, latency_s: f64, last_stamp_ns: i64) -> i64 {
+    (t0_ns + ((capture_s + latency_s) * 1e9).round() as i64).max(last_stamp_ns + 1_000_000)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -3,7 +3,7 @@
 
 use nalgebra::{Matrix3, Vector2, Vector3};
 use vanspr_camera::Camera;
-use vanspr_render::view::{View, LABEL_IMAGERY, LABEL_NOTHING, LABEL_NO_IMAGERY};
+use vanspr_render::view::{View, LABEL_NOTHING, LABEL_NO_IMAGERY};
 use vanspr_render::ViewPose;
 
 use crate::features::{match_ratio, Features, Keypoint, Sift};
@@ -222,11 +222,7 @@ impl FrameMatcher {
         camera: &Camera,
         view: &View,
     ) -> Result<FrameMatches, NoUpdate> {
-        if !view
-            .label
-            .iter()
-            .any(|l| *l == LABEL_IMAGERY || *l > LABEL_NO_IMAGERY)
-        {
+        if !view.sees_textured_world() {
             return Err(NoUpdate::NothingRendered);
         }
         let real = self.frame_features(gray, camera)?;

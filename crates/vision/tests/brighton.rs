@@ -33,13 +33,12 @@ fn photos_dir() -> PathBuf {
 }
 
 fn brighton_world() -> World {
-    let (sections, _) =
-        vworld::build::build(&repo().join("worlds/brighton/beach.toml"), &mut |_| {})
-            .expect("the Brighton world builds");
     let dir = tempfile::tempdir().expect("temp dir");
-    let path = dir.path().join("brighton.vw");
-    vanspr_world::package::write(&path, &sections).expect("write");
-    World::open(&path).expect("open")
+    vworld::build::build_package(
+        &repo().join("worlds/brighton/beach.toml"),
+        &dir.path().join("brighton.vw"),
+    )
+    .expect("the Brighton world builds")
 }
 
 /// The DJI FC300S at 400 x 225: 3.61 mm focal length on a 6.17 mm wide sensor, 4000 px

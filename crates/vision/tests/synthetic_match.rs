@@ -6,7 +6,7 @@
 
 use std::path::Path;
 
-use nalgebra::{Matrix3, Rotation3, Vector2, Vector3};
+use nalgebra::{Rotation3, Vector2, Vector3};
 use rand_chacha::rand_core::SeedableRng;
 use rand_distr::{Distribution, Normal};
 use vanspr_camera::Camera;
@@ -16,12 +16,9 @@ use vanspr_world::World;
 
 fn napa_world() -> World {
     let manifest = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../worlds/napa/block.toml");
-    let (sections, _) =
-        vworld::build::build(&manifest, &mut |_| {}).expect("the Napa sample world builds");
     let dir = tempfile::tempdir().expect("temp dir");
-    let path = dir.path().join("napa.vw");
-    vanspr_world::package::write(&path, &sections).expect("write");
-    World::open(&path).expect("open")
+    vworld::build::build_package(&manifest, &dir.path().join("napa.vw"))
+        .expect("the Napa sample world builds")
 }
 
 /// The thesis's flight camera (800 x 533, 38 x 26 degrees, table 4.4 distortion).
@@ -80,12 +77,7 @@ fn real_frame(ideal: &View, camera: &Camera, seed: u64) -> Vec<u8> {
 }
 
 fn looking(eye: Vector3<f64>, at: Vector3<f64>) -> ViewPose {
-    let z = (at - eye).normalize();
-    let x = Vector3::z().cross(&z).normalize();
-    ViewPose {
-        eye_local_m: eye,
-        rot_cam_to_local: Matrix3::from_columns(&[x, z.cross(&x), z]),
-    }
+    ViewPose::looking_along(eye, at - eye)
 }
 
 #[test]
