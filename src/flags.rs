@@ -54,6 +54,19 @@ pub enum Update {
     /// Known 3D points observed in the frames (`cam0/landmarks.csv`): the tight update on
     /// known correspondences, no vision.
     Landmarks,
+    /// The thesis's update (3.2.8): nine renders on the north/east sigma grid, mean pixel
+    /// shift scoring and the shift ratio, a horizontal position with R from `--grid-r`; no
+    /// altitude update. For reproduction and comparison (needs `--world`).
+    Grid,
+}
+
+/// The grid update's measurement noise.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum GridR {
+    /// 20 m per axis (thesis eq 3.83, its final choice).
+    Constant,
+    /// The thesis's empirical formula (eqs 3.74-3.82).
+    Empirical,
 }
 
 #[derive(Args, Debug)]
@@ -84,6 +97,16 @@ pub struct FlyArgs {
     /// The thesis's windowing: look for features in the middle half of each frame's rows only.
     #[arg(long)]
     pub thesis_window: bool,
+    /// Which frames update the filter: every frame, or the thesis's end-of-run pattern
+    /// (5.4.1: 9 s apart, then 3, 1.5 and 0.3 s apart before the end).
+    #[arg(long, value_enum, default_value = "every-frame")]
+    pub schedule: crate::schedule::Schedule,
+    /// At most this many updates per second (thins the schedule).
+    #[arg(long, value_name = "HZ")]
+    pub rate: Option<f64>,
+    /// Measurement noise of `--update grid`.
+    #[arg(long, value_enum, default_value = "constant")]
+    pub grid_r: GridR,
     /// Do not carry the map offsets (site shift, vertical bias) as consider states: every
     /// point's map error is then treated as independent (for comparison only).
     #[arg(long)]

@@ -7,10 +7,14 @@ use anyhow::{bail, Context, Result};
 use serde_json::json;
 use vanspr_runlog::RunLog;
 use vanspr_ukf::StateLayout;
+use vanspr_updater::grid::GridNoise;
 
-use crate::flags::{FlyArgs, Mode, Update};
+use crate::flags::{FlyArgs, GridR, Mode, Update};
 use crate::pipeline::{fly_free, fly_landmarks, RunOptions, RunOutput};
 use crate::solution::endgame_error;
+
+/// The thesis's constant grid measurement sigma per axis, metres (eq 3.83).
+const THESIS_GRID_SIGMA_M: f64 = 20.0;
 
 /// Estimates of the augmented states against `truth/calibration.toml`, where it has them.
 fn calibration_summary(log: &RunLog, output: &RunOutput) -> serde_json::Value {
@@ -75,7 +79,14 @@ pub fn run(args: &FlyArgs) -> Result<()> {
         ratio: args.ratio,
         render_every: args.render_every.max(1),
         thesis_window: args.thesis_window,
+        schedule: args.schedule,
+        rate_hz: args.rate,
     };
+    if let Some(rate) = args.rate {
+        if !(rate.is_finite() && rate > 0.0) {
+            bail!("--rate must be a positive number of updates per second, got {rate}");
+        }
+    }
     if !(args.ratio > 0.0 && args.ratio < 1.0) {
         bail!("--ratio must lie between 0 and 1, got {}", args.ratio);
     }
@@ -109,6 +120,28 @@ pub fn run(args: &FlyArgs) -> Result<()> {
                     .with_context(|| {
                         format!(
                             "cannot fly {} against {}",
+                            args.log.display(),
+                            world_path.display()
+                        )
+                    })?,
+                ),
+            )
+        }
+        (Mode::Aided, Update::Grid) => {
+            let Some(world_path) = &args.world else {
+                bail!("--update grid needs --world PKG (a package from vworld build)");
+            };
+            let world = vanspr_world::World::open(world_path)?;
+            let noise = match args.grid_r {
+                GridR::Constant => GridNoise::Constant(THESIS_GRID_SIGMA_M),
+                GridR::Empirical => GridNoise::Empirical,
+            };
+            (
+                "grid",
+                Some(
+                    crate::grid::fly_grid(&log, &world, &options, noise).with_context(|| {
+                        format!(
+                            "cannot fly {} against {} with the grid update",
                             args.log.display(),
                             world_path.display()
                         )
@@ -153,6 +186,9 @@ pub fn run(args: &FlyArgs) -> Result<()> {
             "ratio": options.ratio,
             "render_every": options.render_every,
             "thesis_window": options.thesis_window,
+            "schedule": format!("{:?}", options.schedule),
+            "rate_hz": options.rate_hz,
+            "grid_r": (mode == "grid").then(|| format!("{:?}", args.grid_r)),
             "world": args.world.as_ref().map(|w| w.display().to_string()),
             "sigma_alpha": 1.0, "sigma_beta": 2.0, "sigma_kappa": 0.0,
             "states": output.filter.layout().describe().iter().map(|d| d.name.clone()).collect::<Vec<_>>(),

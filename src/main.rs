@@ -6,7 +6,9 @@
 mod check_log;
 mod flags;
 mod fly;
+mod grid;
 mod pipeline;
+mod schedule;
 mod sim;
 mod solution;
 mod vision;

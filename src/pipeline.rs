@@ -8,6 +8,7 @@ use vanspr_runlog::{ImuSample, LandmarkObservation, RunLog};
 use vanspr_ukf::{initial_estimate, AugmentedPriors, StateLayout, Ukf, UkfOptions};
 use vanspr_updater::{CameraRig, LandmarkUpdateOptions, LandmarkUpdater, MapStates};
 
+use crate::schedule::{select_frames, Schedule};
 use crate::solution::SolutionRecorder;
 
 /// Prior sigma of the time offset when `timeshift_cam_imu` gives its mean, and when it does
@@ -34,6 +35,10 @@ pub struct RunOptions {
     pub render_every: usize,
     /// Use only the middle half of each frame's rows (the thesis's windowing).
     pub thesis_window: bool,
+    /// Which frames update the filter.
+    pub schedule: Schedule,
+    /// At most this many updates per second (None: as the schedule gives).
+    pub rate_hz: Option<f64>,
 }
 
 /// What a run produced.
@@ -48,7 +53,7 @@ pub struct RunOutput {
     pub divergences: usize,
 }
 
-fn imu_layout(model: &ImuErrorModel) -> StateLayout {
+pub(crate) fn imu_layout(model: &ImuErrorModel) -> StateLayout {
     // Scale factors are carried when the sensor file states them: at HG1700 grade, 300 ppm
     // of 1 g is a third of the accelerometer bias.
     StateLayout {
@@ -57,7 +62,7 @@ fn imu_layout(model: &ImuErrorModel) -> StateLayout {
     }
 }
 
-fn start_filter(
+pub(crate) fn start_filter(
     log: &RunLog,
     layout: &StateLayout,
     priors: &AugmentedPriors,
@@ -80,14 +85,14 @@ fn start_filter(
 
 /// Propagates the filter over the IMU rows in steps of at least one filter period, stopping
 /// at requested times, and records the solution after each step.
-struct Propagator<'a> {
+pub(crate) struct Propagator<'a> {
     rows: &'a [ImuSample],
     next: usize,
     period_ns: i64,
 }
 
 impl<'a> Propagator<'a> {
-    fn new(rows: &'a [ImuSample], filter_hz: f64) -> Self {
+    pub(crate) fn new(rows: &'a [ImuSample], filter_hz: f64) -> Self {
         Self {
             rows,
             next: 0,
@@ -96,7 +101,12 @@ impl<'a> Propagator<'a> {
     }
 
     /// Propagate through every row ending at or before `until_ns`.
-    fn run_until(&mut self, until_ns: i64, ukf: &mut Ukf, solution: &mut SolutionRecorder) {
+    pub(crate) fn run_until(
+        &mut self,
+        until_ns: i64,
+        ukf: &mut Ukf,
+        solution: &mut SolutionRecorder,
+    ) {
         self.run_until_with(until_ns, ukf, solution, |_, _| {});
     }
 
@@ -177,6 +187,23 @@ fn smoothed_body_rate(log: &RunLog, t_ns: i64, filter: &Ukf) -> Vector3<f64> {
     log.imu.sensor.t_bs.rot_s_to_b * (mean_rate - filter.mean().imu.gyro_bias_radps)
 }
 
+/// The `updates.csv` row of a scheduled frame that gave no update, and why.
+pub(crate) fn no_update_row(t_ns: i64, mode: &str, reason: String) -> UpdateRow {
+    UpdateRow {
+        t_ns,
+        mode: mode.into(),
+        matches: 0,
+        inliers: 0,
+        nis: f64::NAN,
+        dof: 0,
+        accepted: false,
+        reason,
+        residual_rms_px: f64::NAN,
+        correction_m: 0.0,
+        diverged: false,
+    }
+}
+
 /// Observations grouped by frame stamp.
 fn frames_of(observations: &[LandmarkObservation]) -> Vec<(i64, &[LandmarkObservation])> {
     observations
@@ -211,7 +238,13 @@ pub fn fly_landmarks(log: &RunLog, options: &RunOptions) -> anyhow::Result<RunOu
         )
     })?;
     let accuracy = camera.landmark_accuracy.unwrap_or_default();
-    let frames = frames_of(observations);
+    let all_frames = frames_of(observations);
+    let all_stamps: Vec<i64> = all_frames.iter().map(|(t, _)| *t).collect();
+    let frames: Vec<(i64, &[LandmarkObservation])> =
+        select_frames(&all_stamps, options.schedule, options.rate_hz)
+            .into_iter()
+            .map(|i| all_frames[i])
+            .collect();
     let stamps: Vec<i64> = frames.iter().map(|(t, _)| *t).collect();
     let site = start_filter(log, &StateLayout::core(), &AugmentedPriors::default())?
         .mean()
@@ -336,19 +369,7 @@ pub fn fly_tight(
                 matches,
             } => (observations, matches),
             FrameObservations::NoUpdate(reason) => {
-                updates.push(UpdateRow {
-                    t_ns: stamp_ns,
-                    mode: mode.into(),
-                    matches: 0,
-                    inliers: 0,
-                    nis: f64::NAN,
-                    dof: 0,
-                    accepted: false,
-                    reason,
-                    residual_rms_px: f64::NAN,
-                    correction_m: 0.0,
-                    diverged: false,
-                });
+                updates.push(no_update_row(stamp_ns, mode, reason));
                 continue;
             }
         };

@@ -2,9 +2,9 @@
 //! match the frame against the render, back-project the matches into world points, and hand
 //! them to the tight landmark update.
 //!
-//! The frame's SIFT features do not depend on the filter, so a worker thread reads and
-//! describes frames ahead of the filter while the main thread renders and describes the
-//! renders: the two halves of the vision step run on both cores.
+//! The frame's SIFT features do not depend on the filter, so a worker thread
+//! ([`FrameReader`]) reads and describes frames ahead of the filter while the main thread
+//! renders and describes the renders: the two halves of the vision step run on both cores.
 
 use std::path::PathBuf;
 use std::sync::mpsc;
@@ -19,6 +19,7 @@ use vanspr_vision::{Features, FrameMatcher, MatchOptions, NoUpdate};
 use vanspr_world::World;
 
 use crate::pipeline::{fly_tight, FrameObservations, RunOptions, RunOutput};
+use crate::schedule::select_frames;
 
 /// Pixel sigma of a real-to-render match: SIFT localization (about half a pixel) plus the
 /// render's own difference from a real frame (resampling, texture blur, shading). The
@@ -111,6 +112,136 @@ fn write_diagnostic(
 /// A frame read and described by the worker.
 type FrameFeatures = std::result::Result<Features, NoUpdate>;
 
+/// Reads and describes the scheduled frames on a worker thread, ahead of the filter: a
+/// frame's features do not depend on the filter, so this half of the vision step runs on the
+/// second core.
+pub struct FrameReader {
+    receiver: Option<mpsc::Receiver<FrameFeatures>>,
+    worker: Option<std::thread::JoinHandle<()>>,
+}
+
+impl FrameReader {
+    /// Start reading the frames at `indices` of the log's camera stream, in order.
+    pub fn spawn(log: &RunLog, indices: &[usize], camera: &Camera, options: MatchOptions) -> Self {
+        let files: Vec<PathBuf> = log.camera.as_ref().map_or_else(Vec::new, |c| {
+            indices
+                .iter()
+                .map(|&i| log.dir.join("cam0/data").join(&c.frames[i].filename))
+                .collect()
+        });
+        let (sender, receiver) = mpsc::sync_channel::<FrameFeatures>(4);
+        let camera = *camera;
+        let worker = std::thread::spawn(move || {
+            let Ok(mut sift) = FrameMatcher::new(options) else {
+                return;
+            };
+            for path in files {
+                let features = match read_gray(&path, 1) {
+                    Ok(image) if [image.width, image.height] == camera.size => {
+                        sift.frame_features(&image.pixels, &camera)
+                    }
+                    Ok(image) => Err(NoUpdate::Frame(format!(
+                        "{} is {}x{}; cam0/sensor.yaml says {}x{}",
+                        path.display(),
+                        image.width,
+                        image.height,
+                        camera.size[0],
+                        camera.size[1]
+                    ))),
+                    Err(e) => Err(NoUpdate::Frame(e.to_string())),
+                };
+                if sender.send(features).is_err() {
+                    return;
+                }
+            }
+        });
+        Self {
+            receiver: Some(receiver),
+            worker: Some(worker),
+        }
+    }
+
+    /// The next frame's features, or why it gives none.
+    pub fn next(&self, stamp_ns: i64) -> std::result::Result<Features, String> {
+        match self.receiver.as_ref().map(|r| r.recv()) {
+            Some(Ok(Ok(features))) => Ok(features),
+            Some(Ok(Err(no_update))) => Err(no_update.to_string()),
+            _ => Err(format!("frame at {stamp_ns} ns: the frame reader stopped")),
+        }
+    }
+}
+
+impl Drop for FrameReader {
+    fn drop(&mut self) {
+        // Closing the channel first lets a worker blocked on a full channel finish.
+        self.receiver = None;
+        if let Some(worker) = self.worker.take() {
+            let _ = worker.join();
+        }
+    }
+}
+
+/// What every vision mode starts from: the camera, its mount, the world's local frame, a
+/// renderer, a matcher, and the scheduled frames being read ahead.
+pub struct VisionSetup<'a> {
+    /// The log's camera.
+    pub camera_stream: &'a vanspr_runlog::CameraStream,
+    /// Its model (with distortion).
+    pub camera: Camera,
+    /// Its `T_BS`.
+    pub mount: vanspr_runlog::RigidTransform,
+    /// The world's origin.
+    pub origin: Geodetic,
+    /// The world's local frame.
+    pub local: LocalTangentFrame,
+    /// The renderer, with the ideal (undistorted) camera.
+    pub renderer: Renderer,
+    /// The matcher for renders.
+    pub matcher: FrameMatcher,
+    /// The stamps of the scheduled frames.
+    pub stamps: Vec<i64>,
+    /// Their features, read ahead.
+    pub frames: FrameReader,
+}
+
+impl<'a> VisionSetup<'a> {
+    /// Set up for flying `log` against `world` with `options`.
+    pub fn new(log: &'a RunLog, world: &World, options: &RunOptions) -> Result<Self> {
+        let camera_stream = log
+            .camera
+            .as_ref()
+            .with_context(|| format!("{}: the log has no cam0/ to see with", log.dir.display()))?;
+        let camera = Camera::from_sensor(&camera_stream.sensor);
+        let o = world.metadata.origin;
+        let origin = Geodetic::from_degrees(o[0], o[1], o[2]);
+        let renderer = Renderer::new(world, &camera.ideal(), RenderOptions::default())
+            .context("cannot start the renderer")?;
+        let match_options = MatchOptions {
+            ratio: options.ratio,
+            starved_ratios: [0.7, 0.8]
+                .into_iter()
+                .filter(|r| *r > options.ratio)
+                .collect(),
+            thesis_window: options.thesis_window,
+            ..MatchOptions::default()
+        };
+        let matcher = FrameMatcher::new(match_options.clone())?;
+        let all_stamps: Vec<i64> = camera_stream.frames.iter().map(|f| f.t_ns).collect();
+        let scheduled = select_frames(&all_stamps, options.schedule, options.rate_hz);
+        Ok(Self {
+            camera_stream,
+            camera,
+            mount: camera_stream.sensor.t_bs,
+            origin,
+            local: LocalTangentFrame::new(origin),
+            renderer,
+            matcher,
+            stamps: scheduled.iter().map(|&i| all_stamps[i]).collect(),
+            frames: FrameReader::spawn(log, &scheduled, &camera, match_options),
+        })
+    }
+}
+
 /// Fly `log` with vision against `world`.
 pub fn fly_vision(
     log: &RunLog,
@@ -118,73 +249,25 @@ pub fn fly_vision(
     options: &RunOptions,
     diagnostics_dir: Option<&std::path::Path>,
 ) -> Result<RunOutput> {
-    let camera_stream = log
-        .camera
-        .as_ref()
-        .with_context(|| format!("{}: the log has no cam0/ to see with", log.dir.display()))?;
-    let camera = Camera::from_sensor(&camera_stream.sensor);
-    let mount = camera_stream.sensor.t_bs;
-    let o = world.metadata.origin;
-    let origin = Geodetic::from_degrees(o[0], o[1], o[2]);
-    let frame = LocalTangentFrame::new(origin);
-    let mut renderer = Renderer::new(world, &camera.ideal(), RenderOptions::default())
-        .context("cannot start the renderer")?;
-    let match_options = MatchOptions {
-        ratio: options.ratio,
-        starved_ratios: [0.7, 0.8]
-            .into_iter()
-            .filter(|r| *r > options.ratio)
-            .collect(),
-        thesis_window: options.thesis_window,
-        ..MatchOptions::default()
-    };
-    let mut matcher = FrameMatcher::new(match_options.clone())?;
-
-    let stamps: Vec<i64> = camera_stream.frames.iter().map(|f| f.t_ns).collect();
-    let files: Vec<PathBuf> = camera_stream
-        .frames
-        .iter()
-        .map(|f| log.dir.join("cam0/data").join(&f.filename))
-        .collect();
-    let (sender, receiver) = mpsc::sync_channel::<FrameFeatures>(4);
-    let worker_camera = camera.clone();
-    let worker = std::thread::spawn(move || {
-        let Ok(mut sift) = FrameMatcher::new(match_options) else {
-            return;
-        };
-        for path in files {
-            let features = match read_gray(&path, 1) {
-                Ok(image) if [image.width, image.height] == worker_camera.size => {
-                    sift.frame_features(&image.pixels, &worker_camera)
-                }
-                Ok(image) => Err(NoUpdate::Frame(format!(
-                    "{} is {}x{}; cam0/sensor.yaml says {}x{}",
-                    path.display(),
-                    image.width,
-                    image.height,
-                    worker_camera.size[0],
-                    worker_camera.size[1]
-                ))),
-                Err(e) => Err(NoUpdate::Frame(e.to_string())),
-            };
-            if sender.send(features).is_err() {
-                return;
-            }
-        }
-    });
+    let VisionSetup {
+        camera_stream,
+        camera,
+        mount,
+        origin,
+        local: frame,
+        mut renderer,
+        mut matcher,
+        stamps,
+        frames,
+    } = VisionSetup::new(log, world, options)?;
 
     let accuracy = world_accuracy(world);
     let mut cache: Option<(vanspr_render::View, Features, usize)> = None;
     let mut frame_index = 0usize;
     let mut observe = |stamp_ns: i64, filter: &vanspr_ukf::Ukf| -> FrameObservations {
-        let real = match receiver.recv() {
-            Ok(Ok(features)) => features,
-            Ok(Err(no_update)) => return FrameObservations::NoUpdate(no_update.to_string()),
-            Err(_) => {
-                return FrameObservations::NoUpdate(format!(
-                    "frame at {stamp_ns} ns: the frame reader stopped"
-                ))
-            }
+        let real = match frames.next(stamp_ns) {
+            Ok(features) => features,
+            Err(reason) => return FrameObservations::NoUpdate(reason),
         };
         let nav = &filter.mean().nav;
         let body = BodyPose {
@@ -266,7 +349,6 @@ pub fn fly_vision(
         "tight",
         &mut observe,
     );
-    drop(receiver);
-    let _ = worker.join();
+    drop(frames);
     output
 }

@@ -19,6 +19,23 @@ fn world_and_suite(dir: &Path) -> (std::path::PathBuf, std::path::PathBuf) {
     (world, suite)
 }
 
+/// `vanspr fly --log LOG --world WORLD --out OUT --quiet EXTRA...`, which must succeed.
+fn fly(log: &Path, world: &Path, out: &Path, extra: &[&str]) {
+    let mut args = vec![
+        "fly",
+        "--log",
+        log.to_str().expect("utf-8"),
+        "--world",
+        world.to_str().expect("utf-8"),
+        "--out",
+        out.to_str().expect("utf-8"),
+        "--quiet",
+    ];
+    args.extend_from_slice(extra);
+    let output = vanspr(&args);
+    assert!(output.status.success(), "{}", stderr(&output));
+}
+
 fn summary(out: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary"))
         .expect("json")
@@ -42,17 +59,7 @@ fn the_vision_loop_beats_free_inertial_and_coasts_through_damaged_frames() {
     assert!(check.status.success(), "{}", stderr(&check));
 
     let out = dir.path().join("tight");
-    let fly = vanspr(&[
-        "fly",
-        "--log",
-        log.to_str().expect("utf-8"),
-        "--world",
-        world.to_str().expect("utf-8"),
-        "--out",
-        out.to_str().expect("utf-8"),
-        "--quiet",
-    ]);
-    assert!(fly.status.success(), "{}", stderr(&fly));
+    fly(&log, &world, &out, &[]);
     let s = summary(&out);
     let (tight, free) = (
         s["endgame"]["spherical_m"].as_f64().expect("endgame"),
@@ -95,6 +102,45 @@ fn the_vision_loop_beats_free_inertial_and_coasts_through_damaged_frames() {
     let updates = std::fs::read_to_string(out.join("updates.csv")).expect("updates");
     assert_eq!(updates.lines().count() as u64, offered + 1);
 
+    // The thesis's grid update on its schedule: horizontal only, so the altitude stays the
+    // free-inertial one; one updates.csv row per scheduled frame.
+    let grid = dir.path().join("grid");
+    fly(
+        &log,
+        &world,
+        &grid,
+        &["--update", "grid", "--schedule", "thesis"],
+    );
+    let g = summary(&grid);
+    let grid_rows: Vec<String> = std::fs::read_to_string(grid.join("updates.csv"))
+        .expect("grid updates")
+        .lines()
+        .skip(1)
+        .map(String::from)
+        .collect();
+    eprintln!(
+        "grid: {}; {} scheduled frames",
+        g["endgame"],
+        grid_rows.len()
+    );
+    assert!(
+        (9..=13).contains(&grid_rows.len()),
+        "{} rows",
+        grid_rows.len()
+    );
+    assert!(grid_rows
+        .iter()
+        .all(|r| r.split(',').nth(1) == Some("grid")));
+    assert!(g["frames_used"].as_u64().expect("used") * 2 >= grid_rows.len() as u64);
+    let grid_v = g["endgame"]["vertical_m"].as_f64().expect("grid v");
+    let free_v = s["free_inertial_endgame"]["vertical_m"]
+        .as_f64()
+        .expect("free v");
+    assert!(
+        (grid_v - free_v).abs() < 0.5,
+        "grid vertical {grid_v:.2} m, free {free_v:.2} m"
+    );
+
     // Damage three frames: one deleted, one not a PNG, one all white. Each is a rejected
     // frame with its reason, and the run goes on.
     let frames = std::fs::read_to_string(log.join("cam0/data.csv")).expect("frames");
@@ -110,17 +156,7 @@ fn the_vision_loop_beats_free_inertial_and_coasts_through_damaged_frames() {
         .save(data.join(names[40]))
         .expect("white");
     let damaged = dir.path().join("damaged");
-    let fly = vanspr(&[
-        "fly",
-        "--log",
-        log.to_str().expect("utf-8"),
-        "--world",
-        world.to_str().expect("utf-8"),
-        "--out",
-        damaged.to_str().expect("utf-8"),
-        "--quiet",
-    ]);
-    assert!(fly.status.success(), "{}", stderr(&fly));
+    fly(&log, &world, &damaged, &[]);
     let rows: Vec<String> = std::fs::read_to_string(damaged.join("updates.csv"))
         .expect("updates")
         .lines()

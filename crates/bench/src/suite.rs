@@ -1,5 +1,6 @@
 //! The seed-replica suite: generate it (cached by the hash of the suite file, the world and
-//! the frozen difficulty defaults), fly every run free-inertial and with `tight`, and print
+//! the frozen difficulty defaults), fly every run free-inertial, with the thesis's `grid`
+//! (on its schedule, `--schedule thesis`) and with `tight`, and print
 //! the table of the thesis's 5.2/5.3 (metres and feet) with means, p90, wall time, real-time
 //! factor and peak memory.
 
@@ -54,6 +55,17 @@ fn mean(values: &[f64]) -> f64 {
     values.iter().sum::<f64>() / values.len().max(1) as f64
 }
 
+/// One flown run in one mode.
+struct Row {
+    h: f64,
+    v: f64,
+    s: f64,
+    improvement: f64,
+    improvement_h: f64,
+    wall: f64,
+    rtf: f64,
+}
+
 /// Generate (or reuse) and fly the suite; print the table; return the JSON for results.json.
 pub fn run(options: &SuiteOptions) -> Result<Value, String> {
     let suite_text = std::fs::read_to_string(&options.suite)
@@ -104,7 +116,7 @@ pub fn run(options: &SuiteOptions) -> Result<Value, String> {
     println!();
     println!("Seed-replica suite {} ({} runs, difficulty {difficulty_hash}; logs in {}, simulated in {sim_s:.0} s{})", suite.name, runs.len(), root.display(), if missing.is_empty() { ", cached" } else { "" });
     println!(
-        "  {:<13} {:<6} {:>8} {:>8} {:>8} {:>8} {:>10} {:>7} {:>7} {:>8} {:>7}",
+        "  {:<13} {:<6} {:>8} {:>8} {:>8} {:>8} {:>10} {:>10} {:>7} {:>7} {:>8} {:>7}",
         "run",
         "mode",
         "horiz m",
@@ -112,6 +124,7 @@ pub fn run(options: &SuiteOptions) -> Result<Value, String> {
         "sph m",
         "sph ft",
         "vs INS",
+        "h vs INS",
         "frames",
         "wall s",
         "x RT",
@@ -121,12 +134,11 @@ pub fn run(options: &SuiteOptions) -> Result<Value, String> {
     let mut nees: Vec<Vec<(f64, usize)>> = Vec::new();
     // Mean squared normalized error of each state over all runs and epochs (1 if consistent).
     let mut per_state: std::collections::BTreeMap<String, (f64, usize)> = Default::default();
-    let mut per_mode: std::collections::BTreeMap<&str, Vec<(f64, f64, f64, f64, f64, f64)>> =
-        Default::default();
+    let mut per_mode: std::collections::BTreeMap<&str, Vec<Row>> = Default::default();
     for run in &runs {
         let log = root.join(&run.name);
-        let mut ins_spherical = f64::NAN;
-        for mode in ["ins", "tight"] {
+        let (mut ins_spherical, mut ins_horizontal) = (f64::NAN, f64::NAN);
+        for mode in ["ins", "grid", "tight"] {
             let out = root.join("flown").join(&run.name).join(mode);
             let mut cmd = Command::new(&options.vanspr);
             cmd.arg("fly")
@@ -135,13 +147,25 @@ pub fn run(options: &SuiteOptions) -> Result<Value, String> {
                 .arg("--out")
                 .arg(&out)
                 .arg("--quiet");
-            if mode == "ins" {
-                cmd.arg("--mode").arg("ins");
-            } else {
-                cmd.arg("--world")
-                    .arg(&world_path)
-                    .arg("--update")
-                    .arg("tight");
+            match mode {
+                "ins" => {
+                    cmd.arg("--mode").arg("ins");
+                }
+                "grid" => {
+                    cmd.arg("--world").arg(&world_path).args([
+                        "--update",
+                        "grid",
+                        "--schedule",
+                        "thesis",
+                        "--thesis-window",
+                    ]);
+                }
+                _ => {
+                    cmd.arg("--world")
+                        .arg(&world_path)
+                        .arg("--update")
+                        .arg("tight");
+                }
             }
             run_cmd(&mut cmd)?;
             let summary: Value = serde_json::from_str(
@@ -153,8 +177,10 @@ pub fn run(options: &SuiteOptions) -> Result<Value, String> {
             };
             if mode == "ins" {
                 ins_spherical = s;
+                ins_horizontal = h;
             }
             let improvement = 100.0 * (ins_spherical - s) / ins_spherical;
+            let improvement_h = 100.0 * (ins_horizontal - h) / ins_horizontal;
             let wall = summary["wall_time_s"].as_f64().unwrap_or(f64::NAN);
             let rtf = summary["real_time_factor"].as_f64().unwrap_or(f64::NAN);
             let mib = summary["peak_memory_mib"].as_f64().unwrap_or(f64::NAN);
@@ -163,17 +189,25 @@ pub fn run(options: &SuiteOptions) -> Result<Value, String> {
                 summary["frames_used"].as_u64().unwrap_or(0),
                 summary["frames_offered"].as_u64().unwrap_or(0)
             );
-            let vs = if mode == "ins" {
-                "-".to_string()
+            let (vs, vs_h) = if mode == "ins" {
+                ("-".to_string(), "-".to_string())
             } else {
-                format!("{improvement:.0} %")
+                (
+                    format!("{improvement:.0} %"),
+                    format!("{improvement_h:.0} %"),
+                )
             };
-            println!("  {:<13} {:<6} {h:>8.2} {v:>8.2} {s:>8.2} {:>8.1} {vs:>10} {frames:>7} {wall:>7.1} {rtf:>8.1} {mib:>7.0}", run.name, mode, s / FEET_M);
-            per_mode
-                .entry(mode)
-                .or_default()
-                .push((h, v, s, improvement, wall, rtf));
-            rows.push(json!({ "run": run.name, "mode": mode, "horizontal_m": h, "vertical_m": v, "spherical_m": s, "improvement_over_ins_pct": improvement, "wall_s": wall, "real_time_factor": rtf, "peak_memory_mib": mib, "frames_used": summary["frames_used"], "frames_offered": summary["frames_offered"] }));
+            println!("  {:<13} {:<6} {h:>8.2} {v:>8.2} {s:>8.2} {:>8.1} {vs:>10} {vs_h:>10} {frames:>7} {wall:>7.1} {rtf:>8.1} {mib:>7.0}", run.name, mode, s / FEET_M);
+            per_mode.entry(mode).or_default().push(Row {
+                h,
+                v,
+                s,
+                improvement,
+                improvement_h,
+                wall,
+                rtf,
+            });
+            rows.push(json!({ "run": run.name, "mode": mode, "horizontal_m": h, "vertical_m": v, "spherical_m": s, "improvement_over_ins_pct": improvement, "horizontal_improvement_over_ins_pct": improvement_h, "wall_s": wall, "real_time_factor": rtf, "peak_memory_mib": mib, "frames_used": summary["frames_used"], "frames_offered": summary["frames_offered"] }));
             if mode == "tight" {
                 let run_log = vanspr_runlog::RunLog::read(&log).map_err(|e| e.to_string())?;
                 let evaluation =
@@ -196,24 +230,30 @@ pub fn run(options: &SuiteOptions) -> Result<Value, String> {
         }
     }
     let mut means = serde_json::Map::new();
+    let per_mode_mean_ins_h = mean(
+        &per_mode
+            .get("ins")
+            .map(|v| v.iter().map(|r| r.h).collect::<Vec<_>>())
+            .unwrap_or_default(),
+    );
     for (mode, v) in &per_mode {
-        let col =
-            |f: fn(&(f64, f64, f64, f64, f64, f64)) -> f64| v.iter().map(f).collect::<Vec<f64>>();
-        let (h, vert, s, imp, wall, rtf) = (
-            col(|r| r.0),
-            col(|r| r.1),
-            col(|r| r.2),
-            col(|r| r.3),
-            col(|r| r.4),
-            col(|r| r.5),
+        let col = |f: fn(&Row) -> f64| v.iter().map(f).collect::<Vec<f64>>();
+        let (h, vert, s, imp, imp_h, wall, rtf) = (
+            col(|r| r.h),
+            col(|r| r.v),
+            col(|r| r.s),
+            col(|r| r.improvement),
+            col(|r| r.improvement_h),
+            col(|r| r.wall),
+            col(|r| r.rtf),
         );
         let vertical_rms =
             (vert.iter().map(|x| x * x).sum::<f64>() / vert.len().max(1) as f64).sqrt();
         println!(
-            "  {:<13} {:<6} {:>8.2} {:>8.2} {:>8.2} {:>8.1} {:>10} {:>7} {:>7.1} {:>8.1}   p90 spherical {:.2} m ({:.0} ft), vertical RMS {:.2} m, worst improvement {:.0} %",
-            "mean", mode, mean(&h), mean(&vert), mean(&s), mean(&s) / FEET_M, if *mode == "ins" { "-".into() } else { format!("{:.0} %", mean(&imp)) }, "", mean(&wall), mean(&rtf), p90(&s), p90(&s) / FEET_M, vertical_rms, imp.iter().copied().fold(f64::INFINITY, f64::min)
+            "  {:<13} {:<6} {:>8.2} {:>8.2} {:>8.2} {:>8.1} {:>10} {:>10} {:>7} {:>7.1} {:>8.1}   p90 spherical {:.2} m ({:.0} ft), vertical RMS {:.2} m, worst improvement {:.0} %",
+            "mean", mode, mean(&h), mean(&vert), mean(&s), mean(&s) / FEET_M, if *mode == "ins" { "-".into() } else { format!("{:.0} %", mean(&imp)) }, if *mode == "ins" { "-".into() } else { format!("{:.0} %", mean(&imp_h)) }, "", mean(&wall), mean(&rtf), p90(&s), p90(&s) / FEET_M, vertical_rms, imp.iter().copied().fold(f64::INFINITY, f64::min)
         );
-        means.insert(mode.to_string(), json!({ "mean_horizontal_m": mean(&h), "mean_vertical_m": mean(&vert), "mean_spherical_m": mean(&s), "p90_spherical_m": p90(&s), "vertical_rms_m": vertical_rms, "mean_improvement_pct": mean(&imp), "worst_improvement_pct": imp.iter().copied().fold(f64::INFINITY, f64::min), "mean_wall_s": mean(&wall), "mean_real_time_factor": mean(&rtf) }));
+        means.insert(mode.to_string(), json!({ "mean_horizontal_m": mean(&h), "mean_vertical_m": mean(&vert), "mean_spherical_m": mean(&s), "p90_spherical_m": p90(&s), "vertical_rms_m": vertical_rms, "mean_improvement_pct": mean(&imp), "mean_horizontal_improvement_pct": mean(&imp_h), "horizontal_improvement_of_mean_pct": 100.0 * (1.0 - mean(&h) / per_mode_mean_ins_h), "worst_improvement_pct": imp.iter().copied().fold(f64::INFINITY, f64::min), "mean_wall_s": mean(&wall), "mean_real_time_factor": mean(&rtf) }));
     }
     // ANEES over the runs at each 1 Hz epoch, against its 95 % band.
     let epochs = nees.iter().map(Vec::len).min().unwrap_or(0);

@@ -7,9 +7,13 @@
 //!   then a joint NIS gate; divergence is flagged after a run of failed frames, and the
 //!   navigation covariance is inflated until good data is accepted again.
 //!
+//! - [`grid`]: the thesis's nine-render grid measurement (3.2.8.2-3.2.8.6), a horizontal
+//!   position from mean pixel shifts, for reproduction and comparison.
+//!
 //! The model, Jacobian and noise are derived in `docs/tight-update.md`.
 #![deny(missing_docs)]
 
+pub mod grid;
 mod landmark;
 
 pub use landmark::{CameraRig, FrameReport, LandmarkUpdateOptions, LandmarkUpdater, MapStates};

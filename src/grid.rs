@@ -1,0 +1,202 @@
+//! `--update grid`: the thesis's measurement (3.2.8.2-3.2.8.7), for reproduction and
+//! comparison with the tight update. At each scheduled frame, nine renders on the north/east
+//! sigma grid around the prior mean (attitude and altitude at the mean), SIFT matches of each
+//! against the frame, the grid measurement of `vanspr_updater::grid`, and a UKF update of the
+//! horizontal position alone: altitude is never updated, as in the thesis.
+//!
+//! One departure, for robustness and stated: the thesis averaged every ratio-test match,
+//! where one false match 300 px off moves a 100-match mean by 3 px; here the matches of each
+//! render are first kept to those that fit one RANSAC homography (3 px), which the true
+//! matches of a near-planar scene do.
+
+use anyhow::Result;
+use nalgebra::{DMatrix, DVector, Vector2};
+use vanspr_camera::Camera;
+use vanspr_geodesy::LocalTangentFrame;
+use vanspr_inertial::ImuErrorModel;
+use vanspr_render::{BodyPose, ViewPose};
+use vanspr_runlog::solution::UpdateRow;
+use vanspr_runlog::RunLog;
+use vanspr_ukf::{chi_square_quantile, AugmentedPriors, Measurement, StateLayout};
+use vanspr_updater::grid::{grid_measurement, mean_pixel_shift, CellShift, GridNoise, GRID_CELLS};
+use vanspr_vision::pnp::homography_inliers;
+use vanspr_vision::{match_ratio, Features, FrameMatcher};
+
+use crate::pipeline::{imu_layout, no_update_row, start_filter, Propagator, RunOptions, RunOutput};
+use crate::solution::SolutionRecorder;
+use crate::vision::VisionSetup;
+
+/// RANSAC homography bound for a render's matches, pixels.
+const HOMOGRAPHY_THRESHOLD_PX: f64 = 3.0;
+/// Consecutive rejected updates flagged as a divergence.
+const DIVERGENCE_RUN: usize = 5;
+
+/// The mean shift of one render's matches against the frame, or None with too few.
+fn cell_shift(
+    matcher: &FrameMatcher,
+    real: &Features,
+    camera: &Camera,
+    synthetic: &Features,
+) -> Option<CellShift> {
+    let min = matcher.options.min_inliers;
+    for ratio in
+        std::iter::once(matcher.options.ratio).chain(matcher.options.starved_ratios.iter().copied())
+    {
+        let matches = match_ratio(real, synthetic, ratio).ok()?;
+        let (real_px, synthetic_px): (Vec<Vector2<f64>>, Vec<Vector2<f64>>) = matches
+            .iter()
+            .filter_map(|m| {
+                let real_ideal = camera.undistort(&real.keypoints[m.query].px)?;
+                Some((real_ideal, synthetic.keypoints[m.train].px))
+            })
+            .unzip();
+        if real_px.len() < min {
+            continue;
+        }
+        let inliers = homography_inliers(&synthetic_px, &real_px, HOMOGRAPHY_THRESHOLD_PX).ok()?;
+        if inliers.len() < min {
+            continue;
+        }
+        let pick = |v: &[Vector2<f64>]| inliers.iter().map(|&i| v[i]).collect::<Vec<_>>();
+        return Some(CellShift {
+            mean_shift_px: mean_pixel_shift(&pick(&synthetic_px), &pick(&real_px)),
+            matches: inliers.len(),
+        });
+    }
+    None
+}
+
+fn no_update(t_ns: i64, reason: String) -> UpdateRow {
+    no_update_row(t_ns, "grid", reason)
+}
+
+/// Fly `log` with the grid update against `world`.
+pub fn fly_grid(
+    log: &RunLog,
+    world: &vanspr_world::World,
+    options: &RunOptions,
+    noise: GridNoise,
+) -> Result<RunOutput> {
+    let VisionSetup {
+        camera_stream,
+        camera,
+        mount,
+        local,
+        mut renderer,
+        mut matcher,
+        stamps,
+        frames,
+        ..
+    } = VisionSetup::new(log, world, options)?;
+
+    // The thesis's 15 states; the camera's time shift, where the sensor file states it, is
+    // applied as a known constant (the thesis measured its latency but did not apply it).
+    let layout: StateLayout = imu_layout(&ImuErrorModel::from_sensor(&log.imu.sensor));
+    let mut filter = start_filter(log, &layout, &AugmentedPriors::default())?;
+    let mut solution = SolutionRecorder::new(&layout, filter.mean().nav.pos);
+    solution.record(&filter);
+    let mut propagator = Propagator::new(&log.imu.samples, options.filter_hz);
+    let shift_ns = (camera_stream.sensor.timeshift_cam_imu_s.unwrap_or(0.0) * 1e9).round() as i64;
+    let gate = chi_square_quantile(0.999, 2.0);
+    let (mut updates, mut rejected_run, mut divergences) = (Vec::new(), 0usize, 0usize);
+    for &stamp_ns in &stamps {
+        propagator.run_until(stamp_ns + shift_ns, &mut filter, &mut solution);
+        let real = match frames.next(stamp_ns) {
+            Ok(features) => features,
+            Err(reason) => {
+                updates.push(no_update(stamp_ns, reason));
+                continue;
+            }
+        };
+        let nav = filter.mean().nav;
+        let p = filter.covariance();
+        let sigma_ne_m = Vector2::new(
+            p[(StateLayout::POS, StateLayout::POS)].max(0.0).sqrt(),
+            p[(StateLayout::POS + 1, StateLayout::POS + 1)]
+                .max(0.0)
+                .sqrt(),
+        );
+        let at_mean = LocalTangentFrame::new(nav.pos);
+        let rpy_rad = vanspr_inertial::attitude::rpy_from_quat(&nav.q_b_to_n);
+        let poses: Vec<ViewPose> = GRID_CELLS
+            .iter()
+            .map(|[n, e]| {
+                let position = at_mean.geodetic_of(&nalgebra::Vector3::new(
+                    *n as f64 * sigma_ne_m.x,
+                    *e as f64 * sigma_ne_m.y,
+                    0.0,
+                ));
+                ViewPose::from_body(
+                    &local,
+                    &BodyPose { position, rpy_rad },
+                    &mount.rot_s_to_b,
+                    &mount.translation_m,
+                )
+            })
+            .collect();
+        let views = match renderer.render(&poses) {
+            Ok(views) => views,
+            Err(e) => {
+                updates.push(no_update(stamp_ns, format!("render failed: {e}")));
+                continue;
+            }
+        };
+        if !views[0].sees_textured_world() {
+            updates.push(no_update(
+                stamp_ns,
+                vanspr_vision::NoUpdate::NothingRendered.to_string(),
+            ));
+            continue;
+        }
+        let cells: [Option<CellShift>; 9] = std::array::from_fn(|j| {
+            let synthetic = matcher.render_features(&views[j]).ok()?;
+            cell_shift(&matcher, &real, &camera, &synthetic)
+        });
+        let measurement = match grid_measurement(&cells, sigma_ne_m, noise) {
+            Ok(m) => m,
+            Err(reason) => {
+                updates.push(no_update(stamp_ns, format!("starved: {reason}")));
+                continue;
+            }
+        };
+        let h = |s: &vanspr_ukf::FilterState| {
+            let d = at_mean.ned_of(&s.nav.pos);
+            Some(DVector::from_vec(vec![d.x, d.y]))
+        };
+        let outcome = filter.update(&Measurement {
+            z: DVector::from_vec(vec![measurement.offset_ne_m.x, measurement.offset_ne_m.y]),
+            r: DMatrix::from_fn(2, 2, |r, c| measurement.r_m2[(r, c)]),
+            h: &h,
+            nis_gate: Some(gate),
+        });
+        rejected_run = if outcome.accepted {
+            0
+        } else {
+            rejected_run + 1
+        };
+        let diverged = rejected_run == DIVERGENCE_RUN;
+        divergences += diverged as usize;
+        let best = cells[measurement.best].map_or(0, |c| c.matches);
+        updates.push(UpdateRow {
+            t_ns: stamp_ns,
+            mode: "grid".into(),
+            matches: best,
+            inliers: best,
+            nis: outcome.nis,
+            dof: outcome.dof,
+            accepted: outcome.accepted,
+            reason: outcome.rejection.unwrap_or_default(),
+            residual_rms_px: cells[0].map_or(f64::NAN, |c| c.mean_shift_px.norm()),
+            correction_m: outcome.correction.rows(StateLayout::POS, 3).norm(),
+            diverged,
+        });
+    }
+    propagator.run_until(i64::MAX, &mut filter, &mut solution);
+    drop(frames);
+    Ok(RunOutput {
+        solution,
+        updates,
+        filter,
+        divergences,
+    })
+}
