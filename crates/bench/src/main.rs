@@ -227,8 +227,6 @@ fn meshing() -> serde_json::Value {
     serde_json::Value::Array(out)
 }
 
-/// The vision step at the thesis camera's 800 x 533 on the sample range world: render one view
-/// and a batch of 9 (the grid update), SIFT on a frame and a render, ratio matching, RANSAC PnP.
 /// The range world, built if missing, and the seed-replica suite flown over it.
 fn run_suite(first: Option<usize>) -> Result<serde_json::Value, String> {
     let world = std::path::Path::new("build/range.vw");
@@ -237,7 +235,8 @@ fn run_suite(first: Option<usize>) -> Result<serde_json::Value, String> {
     suite::run(&suite::SuiteOptions {
         suite: "scenarios/seed-replica.toml".into(),
         first,
-        vanspr: "target/release/vanspr".into(),
+        vanspr: std::env::var_os("VANSPR_BIN")
+            .map_or_else(|| "target/release/vanspr".into(), Into::into),
     })
 }
 
@@ -256,6 +255,8 @@ fn write_results(key: &str, value: serde_json::Value) {
     }
 }
 
+/// The vision step at the thesis camera's 800 x 533 on the sample range world: render one view
+/// and a batch of 9 (the grid update), SIFT on a frame and a render, ratio matching, RANSAC PnP.
 fn vision() -> serde_json::Value {
     use nalgebra::Vector3;
     let manifest = std::path::Path::new("worlds/range/range.toml");

@@ -66,6 +66,76 @@ struct Row {
     rtf: f64,
 }
 
+/// `bench/suite.svg`: endgame spherical error per run and mode, and tight's ANEES at each
+/// 1 Hz epoch against its band, so that one bench can be compared with the last by eye.
+/// Best effort: a plot that cannot be written is reported, never fatal.
+fn write_plot(
+    per_mode: &std::collections::BTreeMap<&str, Vec<Row>>,
+    anees: &[f64],
+    band: (f64, f64),
+) {
+    use vanspr_report::html::{svg_plot, Series};
+    let colour = |mode: &str| match mode {
+        "ins" => "#7f8c8d",
+        "grid" => "#2980b9",
+        _ => "#c0392b",
+    };
+    let errors: Vec<Series> = per_mode
+        .iter()
+        .map(|(mode, rows)| Series {
+            label: mode.to_string(),
+            colour: colour(mode),
+            points: rows
+                .iter()
+                .enumerate()
+                .map(|(k, r)| (k as f64 + 1.0, r.s))
+                .collect(),
+            dashed: *mode == "ins",
+        })
+        .collect();
+    let epochs = |v: f64| (0..anees.len()).map(|k| (k as f64, v)).collect::<Vec<_>>();
+    let consistency = [
+        Series {
+            label: "tight ANEES".into(),
+            colour: "#c0392b",
+            points: anees
+                .iter()
+                .enumerate()
+                .map(|(k, a)| (k as f64, *a))
+                .collect(),
+            dashed: false,
+        },
+        Series {
+            label: "95 % band".into(),
+            colour: "#7f8c8d",
+            points: epochs(band.0),
+            dashed: true,
+        },
+        Series {
+            label: String::new(),
+            colour: "#7f8c8d",
+            points: epochs(band.1),
+            dashed: true,
+        },
+    ];
+    let svg = format!(
+        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"640\" height=\"460\"><g>{}</g><g transform=\"translate(0,230)\">{}</g></svg>\n",
+        svg_plot("endgame spherical error per run", "run (suite order)", "m", &errors, false),
+        svg_plot("tight: ANEES over the runs", "time from handoff [s]", "ANEES", &consistency, false)
+    );
+    let (path, tmp) = (
+        Path::new("bench/suite.svg"),
+        Path::new("bench/suite.svg.partial"),
+    );
+    let written = std::fs::create_dir_all("bench")
+        .and_then(|_| std::fs::write(tmp, svg))
+        .and_then(|_| std::fs::rename(tmp, path));
+    match written {
+        Ok(()) => println!("  plot: {}", path.display()),
+        Err(e) => eprintln!("vanspr-bench: cannot write {}: {e}", path.display()),
+    }
+}
+
 /// Generate (or reuse) and fly the suite; print the table; return the JSON for results.json.
 pub fn run(options: &SuiteOptions) -> Result<Value, String> {
     let suite_text = std::fs::read_to_string(&options.suite)
@@ -283,7 +353,8 @@ pub fn run(options: &SuiteOptions) -> Result<Value, String> {
                 .collect::<Vec<_>>()
                 .join(", ")
         );
-        json!({ "per_state_normalized_squared_error": worst.iter().map(|(n, v)| json!([n, v])).collect::<Vec<_>>(), "fraction_in_band": inside, "band": [band.0, band.1], "mean": mean(&values), "dim": dim, "epochs": epochs })
+        write_plot(&per_mode, &values, band);
+        json!({ "per_state_normalized_squared_error": worst.iter().map(|(n, v)| json!([n, v])).collect::<Vec<_>>(), "fraction_in_band": inside, "band": [band.0, band.1], "mean": mean(&values), "series": values, "dim": dim, "epochs": epochs })
     } else {
         Value::Null
     };

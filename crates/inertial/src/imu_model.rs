@@ -54,6 +54,24 @@ impl ImuErrorModel {
         }
     }
 
+    /// A representative tactical MEMS unit, for studies beyond the thesis's HG1700: gyro bias
+    /// 10 deg/h (tau 1 h), ARW 0.3 deg/sqrt(h), gyro SF 1000 ppm; accelerometer bias 2 mg
+    /// (tau 1 h), VRW 0.6 m/s/sqrt(h), accelerometer SF 1000 ppm. These are this project's
+    /// round choices (ten times the HG1700's gyro bias, twice its accelerometer bias), not one
+    /// datasheet's; a real unit's figures belong in its `imu0/sensor.yaml`.
+    pub fn mems() -> Self {
+        Self {
+            gyro_noise_density: 0.3f64.to_radians() / HOUR_S.sqrt(),
+            accel_noise_density: 0.6 / HOUR_S.sqrt(),
+            gyro_bias_sigma_radps: 10f64.to_radians() / HOUR_S,
+            gyro_bias_tau_s: HOUR_S,
+            accel_bias_sigma_mps2: 2e-3 * 9.80665,
+            accel_bias_tau_s: HOUR_S,
+            gyro_scale_factor_sigma: 1000e-6,
+            accel_scale_factor_sigma: 1000e-6,
+        }
+    }
+
     /// The model a log's `imu0/sensor.yaml` states. A plain EuRoC file has no Gauss-Markov
     /// terms: its biases are then random walks (tau infinite) with the sigma they reach in one
     /// hour, and scale factors are taken as calibrated out (sigma 0).

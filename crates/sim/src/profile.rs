@@ -25,6 +25,43 @@ pub struct Descent {
     pub angle_deg: f64,
 }
 
+/// A constant wind, the direction it blows from and its speed.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Wind {
+    /// Where it blows from, degrees from north (meteorological convention).
+    pub from_deg: f64,
+    /// Speed, m/s.
+    pub speed_mps: f64,
+}
+
+impl Wind {
+    /// The wind triangle for holding `track_deg` at true airspeed `tas_mps`: the crab angle
+    /// (heading minus track, degrees) that cancels the crosswind, and the speed over the
+    /// ground. Solved in the horizontal plane with the airspeed along the flight path (at a
+    /// 10-degree descent the airspeed's horizontal part is 1.5 % smaller, a second-order
+    /// change to the crab).
+    pub fn triangle(&self, track_deg: f64, tas_mps: f64) -> Result<(f64, f64), String> {
+        let toward = (self.from_deg + 180.0).to_radians();
+        let chi = track_deg.to_radians();
+        let along = self.speed_mps * (toward - chi).cos();
+        let cross = self.speed_mps * (toward - chi).sin();
+        if cross.abs() >= tas_mps {
+            return Err(format!(
+                "a {:.1} m/s crosswind cannot be held at {tas_mps:.1} m/s true airspeed",
+                cross.abs()
+            ));
+        }
+        let crab = (-cross / tas_mps).asin();
+        let ground = tas_mps * crab.cos() + along;
+        if ground < 1.0 {
+            return Err(format!(
+                "a {along:.1} m/s headwind leaves {ground:.1} m/s over the ground"
+            ));
+        }
+        Ok((crab.to_degrees(), ground))
+    }
+}
+
 /// A sinusoidal attitude excitation (wing rock or pitch rap) that fades out smoothly.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Oscillation {
@@ -268,6 +305,31 @@ impl FlightProfile {
         )
     }
 
+    /// The same profile flown through `wind`, from a calm one (whose ground speed is its true
+    /// airspeed): the heading crabs into the crosswind so that the track holds, the speed over
+    /// the ground takes the along-track wind, and a descent is lengthened or shortened to
+    /// lose the same height. The crab is solved for the initial track and held through the
+    /// wing rock's few degrees of turn.
+    pub fn with_wind(mut self, wind: Wind) -> Result<Self, String> {
+        if wind.speed_mps == 0.0 {
+            return Ok(self);
+        }
+        let end_h_m = self.geodetic_at(self.duration_s).h_m;
+        let (crab_deg, ground_mps) = wind.triangle(self.track_deg, self.ground_speed_mps)?;
+        self.crab_deg = crab_deg;
+        self.ground_speed_mps = ground_mps;
+        self.rebuild();
+        if let Some(d) = self.descent {
+            let sink_mps = ground_mps * d.angle_deg.to_radians().sin();
+            for _ in 0..3 {
+                let h = self.geodetic_at(self.duration_s).h_m;
+                self.duration_s += (h - end_h_m) / sink_mps;
+                self.rebuild();
+            }
+        }
+        Ok(self)
+    }
+
     /// Recompute the position knots after changing fields.
     pub fn rebuild(&mut self) {
         let mut times: Vec<f64> = (0..=self.duration_s.ceil() as usize + 1)
@@ -496,6 +558,48 @@ mod tests {
 #[cfg(test)]
 mod coordinated_tests {
     use super::*;
+
+    #[test]
+    fn in_wind_the_air_velocity_points_along_the_heading_at_the_true_airspeed() {
+        let calm = FlightProfile::approach(35.0, -117.0, 700.0, 30.0, 8.0, 5.0);
+        let tas = calm.ground_speed_mps;
+        let wind = Wind {
+            from_deg: 270.0,
+            speed_mps: 20.0,
+        };
+        let windy = calm.clone().with_wind(wind).expect("holdable");
+        // From the west onto a 30-degree track: a quartering tailwind from the left, so the
+        // nose turns left of the track and the ground speed grows.
+        assert!(windy.crab_deg < -5.0, "{}", windy.crab_deg);
+        assert!(windy.ground_speed_mps > tas);
+        let toward = (wind.from_deg + 180.0).to_radians();
+        let w = Vector3::new(toward.cos(), toward.sin(), 0.0) * wind.speed_mps;
+        // Level (exact) and in the 8-degree descent (the triangle's horizontal-plane
+        // approximation: within 0.3 degrees and 2 %).
+        for (t, heading_tol, speed_tol) in [(2.0, 1e-9, 1e-9), (40.0, 0.3f64.to_radians(), 0.02)] {
+            let air = windy.velocity_np(t) - w;
+            let (rpy, _) = windy.attitude_np(t);
+            let heading = air.y.atan2(air.x);
+            assert!(
+                (heading - rpy.z).abs() < heading_tol,
+                "t {t}: {heading} vs {}",
+                rpy.z
+            );
+            let horizontal_tas = tas * windy.flight_path_angle(t).value.cos();
+            assert!(
+                (air.xy().norm() - horizontal_tas).abs() <= speed_tol * tas,
+                "t {t}"
+            );
+        }
+        // The same height is lost: it still ends 500 ft above the ground.
+        let end_agl_ft = (windy.geodetic_at(windy.duration_s).h_m - 700.0) / FEET_M;
+        assert!((end_agl_ft - 500.0).abs() < 1.0, "{end_agl_ft}");
+        let gale = Wind {
+            from_deg: 120.0,
+            speed_mps: 200.0,
+        };
+        assert!(calm.with_wind(gale).is_err());
+    }
 
     #[test]
     fn wing_rock_is_flown_as_coordinated_turns() {

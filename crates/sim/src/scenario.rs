@@ -6,7 +6,7 @@ use vanspr_inertial::ImuErrorModel;
 
 use crate::handoff::HandoffSigmas;
 use crate::landmarks::LandmarkSimSpec;
-use crate::profile::{FlightProfile, Oscillation};
+use crate::profile::{FlightProfile, Oscillation, Wind};
 use crate::run::RunSpec;
 use crate::terrain::SyntheticTerrain;
 
@@ -91,6 +91,49 @@ pub struct ProfileSpec {
     pub wing_rock: Option<OscillationSpec>,
     /// Pitch raps at the start (4.3.3).
     pub pitch_rap: Option<OscillationSpec>,
+    /// A constant wind (none: calm).
+    pub wind: Option<WindSpec>,
+}
+
+/// A constant wind as scenarios and suites write it.
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct WindSpec {
+    /// Where it blows from, degrees from north.
+    pub from_deg: f64,
+    /// Speed, knots.
+    pub speed_kt: f64,
+}
+
+impl WindSpec {
+    /// In SI.
+    pub fn wind(&self) -> Result<Wind, String> {
+        if !(self.from_deg.is_finite() && self.speed_kt.is_finite() && self.speed_kt >= 0.0) {
+            return Err(format!(
+                "wind: from_deg must be a number and speed_kt a non-negative number, got {} and {}",
+                self.from_deg, self.speed_kt
+            ));
+        }
+        Ok(Wind {
+            from_deg: self.from_deg,
+            speed_mps: self.speed_kt * KNOT_MPS,
+        })
+    }
+}
+
+/// Metres per second in a knot.
+const KNOT_MPS: f64 = 1852.0 / 3600.0;
+
+/// The IMU error model of a grade name: `hg1700`, `mems`, or `perfect` (None).
+pub fn imu_grade(grade: &str) -> Result<Option<ImuErrorModel>, String> {
+    match grade {
+        "hg1700" => Ok(Some(ImuErrorModel::hg1700())),
+        "mems" => Ok(Some(ImuErrorModel::mems())),
+        "perfect" => Ok(None),
+        other => Err(format!(
+            "{other:?} is not known; use \"hg1700\", \"mems\" or \"perfect\""
+        )),
+    }
 }
 
 fn default_descent() -> f64 {
@@ -129,7 +172,7 @@ pub struct OscillationSpec {
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ImuSpec {
-    /// `hg1700` (thesis table 3.1) or `perfect`.
+    /// `hg1700` (thesis table 3.1), `mems` (`ImuErrorModel::mems`) or `perfect`.
     #[serde(default = "default_grade")]
     pub grade: String,
     /// Sample rate, Hz.
@@ -206,11 +249,7 @@ impl Scenario {
 
     fn imu_model(&self) -> Result<Option<ImuErrorModel>, String> {
         match self.imu.grade.as_str() {
-            "hg1700" => Ok(Some(ImuErrorModel::hg1700())),
-            "perfect" => Ok(None),
-            other => Err(format!(
-                "imu.grade {other:?} is not known; use \"hg1700\" or \"perfect\""
-            )),
+            other => imu_grade(other).map_err(|e| format!("imu.grade: {e}")),
         }
     }
 
@@ -246,6 +285,9 @@ impl Scenario {
         profile.wing_rock = p.wing_rock.as_ref().map(oscillation);
         profile.pitch_rap = p.pitch_rap.as_ref().map(oscillation);
         profile.rebuild();
+        if let Some(w) = p.wind {
+            profile = profile.with_wind(w.wind()?)?;
+        }
         let mut spec = RunSpec::hg1700(&self.name, profile, self.seed);
         if let Some(l) = self.landmarks {
             if !(0.0..=1.0).contains(&l.outlier_fraction) || l.points_per_frame == 0 {
@@ -317,15 +359,39 @@ track_deg = 30.0
     }
 
     #[test]
+    fn a_mems_grade_and_a_wind_are_read() {
+        let text = APPROACH.replace(
+            "track_deg = 30.0",
+            "track_deg = 30.0\nwind = { from_deg = 270.0, speed_kt = 20.0 }",
+        ) + "[imu]\ngrade = \"mems\"\n";
+        let spec = Scenario::from_toml(&text)
+            .expect("valid")
+            .run_spec()
+            .expect("spec");
+        assert_eq!(spec.imu_errors, Some(ImuErrorModel::mems()));
+        // 20 kt from the west on a 30-degree track: the nose turns left of the track.
+        assert!(spec.profile.crab_deg < -3.0, "{}", spec.profile.crab_deg);
+    }
+
+    #[test]
     fn typos_and_bad_values_are_named() {
         let typo = APPROACH.replace("track_deg", "track");
         assert!(Scenario::from_toml(&typo)
             .expect_err("should be rejected")
             .contains("track"));
-        let grade = format!("{APPROACH}[imu]\ngrade = \"mems\"\n");
+        let grade = format!("{APPROACH}[imu]\ngrade = \"consumer\"\n");
         assert!(Scenario::from_toml(&grade)
             .expect_err("should be rejected")
-            .contains("mems"));
+            .contains("consumer"));
+        let gale = APPROACH.replace(
+            "track_deg = 30.0",
+            "track_deg = 30.0\nwind = { from_deg = 120.0, speed_kt = 400.0 }",
+        );
+        assert!(Scenario::from_toml(&gale)
+            .expect("reads")
+            .run_spec()
+            .expect_err("should be rejected")
+            .contains("crosswind"));
         let cruise = APPROACH.replace("\"approach\"", "\"cruise\"");
         assert!(Scenario::from_toml(&cruise)
             .expect_err("should be rejected")

@@ -14,6 +14,7 @@ use vanspr_world::World;
 use crate::frames::{simulate_frames, FrameRun, FrameSimSpec};
 use crate::profile::{FlightProfile, Oscillation};
 use crate::run::{simulate_run, RunSpec, SimulatedRun};
+use crate::scenario::{imu_grade, WindSpec};
 
 /// The `format` of suite files.
 pub const SUITE_FORMAT: &str = "vanspr-suite/1";
@@ -34,6 +35,12 @@ pub struct Suite {
     pub headings_deg: Vec<f64>,
     /// The approach flown at every site.
     pub approach: ApproachSpec,
+    /// IMU grade of every run: `hg1700` (default) or `mems`.
+    #[serde(default)]
+    pub imu: Option<String>,
+    /// A constant wind over every run (none: calm).
+    #[serde(default)]
+    pub wind: Option<WindSpec>,
     /// The sites.
     pub site: Vec<SiteSpec>,
 }
@@ -106,6 +113,9 @@ impl Suite {
     pub fn runs(&self, world: &World) -> Result<Vec<SuiteRun>, String> {
         let o = world.metadata.origin;
         let frame = LocalTangentFrame::new(Geodetic::from_degrees(o[0], o[1], o[2]));
+        let wind = self.wind.map(|w| w.wind()).transpose()?.unwrap_or_default();
+        let imu_errors =
+            imu_grade(self.imu.as_deref().unwrap_or("hg1700")).map_err(|e| format!("imu: {e}"))?;
         let mut runs = Vec::new();
         for site in &self.site {
             let down = world
@@ -129,7 +139,8 @@ impl Suite {
                     track_deg,
                     a.descent_deg,
                     a.level_s,
-                );
+                )
+                .with_wind(wind)?;
                 // Slide the start back along the track so that the run ends short of the site.
                 let end = profile.geodetic_at(profile.duration_s);
                 let site_frame = LocalTangentFrame::new(site_geo);
@@ -148,7 +159,8 @@ impl Suite {
                     track_deg,
                     a.descent_deg,
                     a.level_s,
-                );
+                )
+                .with_wind(wind)?;
                 if k % 2 == 0 {
                     profile.wing_rock = Some(Oscillation {
                         amplitude_deg: 10.0,
@@ -164,9 +176,11 @@ impl Suite {
                 }
                 profile.rebuild();
                 let name = format!("{}-{:02.0}", site.name, heading);
+                let mut spec = RunSpec::hg1700(&name, profile, self.seed + k as u64);
+                spec.imu_errors = imu_errors;
                 runs.push(SuiteRun {
                     name: name.clone(),
-                    spec: RunSpec::hg1700(&name, profile, self.seed + k as u64),
+                    spec,
                 });
             }
         }
