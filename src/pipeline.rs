@@ -220,6 +220,8 @@ pub enum FrameObservations {
         observations: Vec<LandmarkObservation>,
         /// Candidate matches before geometric rejection.
         matches: usize,
+        /// How the points were found, when not the usual way (for `updates.csv`).
+        note: Option<String>,
     },
     /// The frame gives no update, for this reason.
     NoUpdate(String),
@@ -266,6 +268,7 @@ pub fn fly_landmarks(log: &RunLog, options: &RunOptions) -> anyhow::Result<RunOu
             FrameObservations::Points {
                 observations: chunk.to_vec(),
                 matches: chunk.len(),
+                note: None,
             }
         },
     )
@@ -363,11 +366,12 @@ pub fn fly_tight(
     for &stamp_ns in stamps {
         let capture_ns = stamp_ns + (filter.mean().extra[time_offset_index] * 1e9).round() as i64;
         propagator.run_until_with(capture_ns, &mut filter, &mut solution, vertical_decay);
-        let (frame, matches) = match observe(stamp_ns, &filter) {
+        let (frame, matches, note) = match observe(stamp_ns, &filter) {
             FrameObservations::Points {
                 observations,
                 matches,
-            } => (observations, matches),
+                note,
+            } => (observations, matches, note),
             FrameObservations::NoUpdate(reason) => {
                 updates.push(no_update_row(stamp_ns, mode, reason));
                 continue;
@@ -383,7 +387,10 @@ pub fn fly_tight(
             nis: report.nis,
             dof: report.dof,
             accepted: report.accepted,
-            reason: report.reason.unwrap_or_default(),
+            reason: match (report.reason, note) {
+                (Some(reason), Some(note)) => format!("{reason}; {note}"),
+                (reason, note) => reason.or(note).unwrap_or_default(),
+            },
             residual_rms_px: report.residual_rms_px,
             correction_m: report.correction_m,
             diverged: report.diverged,

@@ -109,6 +109,64 @@ fn write_diagnostic(
     }
 }
 
+/// The wide search's grid spacing: this many sigmas of the prior's horizontal position, and
+/// at least `WIDE_SEARCH_MIN_M` (a render a few metres off fails as the first did).
+const WIDE_SEARCH_SIGMAS: f64 = 2.0;
+const WIDE_SEARCH_MIN_M: f64 = 25.0;
+
+/// Render the eight cells of a grid around the prior pose (north/east steps of
+/// `spacing_ne_m`, the prior's attitude and height) in one submission and match the frame
+/// against each; the cell with the most inliers, if any matched.
+#[allow(clippy::too_many_arguments)]
+fn wide_search(
+    renderer: &mut Renderer,
+    matcher: &mut FrameMatcher,
+    real: &Features,
+    camera: &Camera,
+    local: &LocalTangentFrame,
+    body: &BodyPose,
+    mount: &vanspr_runlog::RigidTransform,
+    prior: &ViewPose,
+    spacing_ne_m: [f64; 2],
+) -> Option<(
+    vanspr_render::View,
+    Features,
+    vanspr_vision::FrameMatches,
+    [i8; 2],
+)> {
+    let at_prior = LocalTangentFrame::new(body.position);
+    let cells: Vec<[i8; 2]> = vanspr_updater::grid::GRID_CELLS[1..].to_vec();
+    let poses: Vec<ViewPose> = cells
+        .iter()
+        .map(|[n, e]| {
+            let position = at_prior.geodetic_of(&nalgebra::Vector3::new(
+                *n as f64 * spacing_ne_m[0],
+                *e as f64 * spacing_ne_m[1],
+                0.0,
+            ));
+            ViewPose::from_body(
+                local,
+                &BodyPose { position, ..*body },
+                &mount.rot_s_to_b,
+                &mount.translation_m,
+            )
+        })
+        .collect();
+    let views = renderer.render(&poses).ok()?;
+    views
+        .into_iter()
+        .zip(cells)
+        .filter(|(view, _)| view.sees_textured_world())
+        .filter_map(|(view, cell)| {
+            let features = matcher.render_features(&view).ok()?;
+            let matches = matcher
+                .match_features(real, camera, &features, &view, prior)
+                .ok()?;
+            Some((view, features, matches, cell))
+        })
+        .max_by_key(|(_, _, m, _)| m.inliers.len())
+}
+
 /// A frame read and described by the worker.
 type FrameFeatures = std::result::Result<Features, NoUpdate>;
 
@@ -299,10 +357,43 @@ pub fn fly_vision(
         } else if let Some(entry) = cache.as_mut() {
             entry.2 += 1;
         }
+        let fresh = stale;
         let Some((view, synthetic, _)) = cache.as_ref() else {
             return FrameObservations::NoUpdate("no render".into());
         };
-        let result = matcher.match_features(&real, &camera, synthetic, view, &pose);
+        let mut result = matcher.match_features(&real, &camera, synthetic, view, &pose);
+        let mut via = None;
+        // A render at the prior that cannot be matched although the frame has features: the
+        // prior may be too far off for its view to overlap the frame (after a long coast, a
+        // poor handoff). Search a coarse grid of renders around it before giving up.
+        if fresh && real.keypoints.len() >= matcher.options.min_inliers {
+            if let Err(first) = &result {
+                let sigma = filter.covariance();
+                let spacing_ne_m = [0, 1].map(|k| {
+                    (WIDE_SEARCH_SIGMAS * sigma[(k, k)].max(0.0).sqrt()).max(WIDE_SEARCH_MIN_M)
+                });
+                match wide_search(&mut renderer, &mut matcher, &real, &camera, &frame, &body, &mount, &pose, spacing_ne_m) {
+                    Some((found, features, matches, cell)) => {
+                        via = Some(format!(
+                            "wide search: the render at {:+.0} m north, {:+.0} m east of the prior matched ({first})",
+                            cell[0] as f64 * spacing_ne_m[0],
+                            cell[1] as f64 * spacing_ne_m[1]
+                        ));
+                        cache = Some((found, features, 0));
+                        result = Ok(matches);
+                    }
+                    None => {
+                        result = Err(NoUpdate::Starved(format!(
+                            "{first}; no render of the wide search ({:.0} m x {:.0} m grid) matched either",
+                            spacing_ne_m[0], spacing_ne_m[1]
+                        )))
+                    }
+                }
+            }
+        }
+        let Some((view, _, _)) = cache.as_ref() else {
+            return FrameObservations::NoUpdate("no render".into());
+        };
         frame_index += 1;
         if let (Ok(m), Some(dir)) = (&result, diagnostics_dir) {
             if (frame_index - 1) % DIAGNOSTIC_EVERY == DIAGNOSTIC_EVERY / 2 {
@@ -335,6 +426,7 @@ pub fn fly_vision(
                 FrameObservations::Points {
                     observations,
                     matches: m.putative,
+                    note: via,
                 }
             }
             Err(no_update) => FrameObservations::NoUpdate(no_update.to_string()),
@@ -351,4 +443,70 @@ pub fn fly_vision(
     );
     drop(frames);
     output
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Vector3;
+
+    /// The frame is the model's own render at the true pose; the prior is 300 m east of it.
+    /// Of the wide search's eight renders (300 m steps) the one 300 m west of the prior sees
+    /// exactly what the frame does, so it must win.
+    #[test]
+    fn the_wide_search_picks_the_render_that_sees_what_the_frame_sees() {
+        let dir = tempfile::tempdir().expect("dir");
+        let manifest =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("worlds/range/range.toml");
+        let path = dir.path().join("range.vw");
+        vworld::build::build_package(&manifest, &path).expect("the range world builds");
+        let world = World::open(&path).expect("opens");
+        let rig = vanspr_sim::CameraRig::thesis();
+        let camera = rig.camera.ideal();
+        let mount = rig.nominal_mount;
+        let mut renderer =
+            Renderer::new(&world, &camera, RenderOptions::default()).expect("renderer");
+        let o = world.metadata.origin;
+        let local = LocalTangentFrame::new(Geodetic::from_degrees(o[0], o[1], o[2]));
+        let body_at = |north_m: f64, east_m: f64| {
+            let ground = world
+                .terrain_down_at(north_m, east_m)
+                .expect("on the terrain");
+            BodyPose {
+                position: local.geodetic_of(&Vector3::new(north_m, east_m, ground - 450.0)),
+                rpy_rad: Vector3::new(0.0, (-5f64).to_radians(), 0.0),
+            }
+        };
+        let pose_of = |body: &BodyPose| {
+            ViewPose::from_body(&local, body, &mount.rot_s_to_b, &mount.translation_m)
+        };
+        let truth = body_at(-900.0, 0.0);
+        let real_view = renderer
+            .render(&[pose_of(&truth)])
+            .expect("render")
+            .remove(0);
+        let mut matcher = FrameMatcher::new(MatchOptions::default()).expect("SIFT");
+        let real = matcher
+            .frame_features(&real_view.gray, &camera)
+            .expect("features");
+        // The prior keeps the truth's height: the grid moves only north and east.
+        let mut prior = truth;
+        prior.position =
+            LocalTangentFrame::new(truth.position).geodetic_of(&Vector3::new(0.0, 300.0, 0.0));
+        let (_, _, matches, cell) = wide_search(
+            &mut renderer,
+            &mut matcher,
+            &real,
+            &camera,
+            &local,
+            &prior,
+            &mount,
+            &pose_of(&prior),
+            [300.0, 300.0],
+        )
+        .expect("a render of the grid matches");
+        eprintln!("best cell {cell:?}: {} inliers", matches.inliers.len());
+        assert_eq!(cell, [0, -1]);
+        assert!(matches.inliers.len() > 100, "{}", matches.inliers.len());
+    }
 }

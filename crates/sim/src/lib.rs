@@ -42,7 +42,7 @@ pub use imu_synth::{imu_mount, synthesize_imu, ImuErrorRealization, TrueImuSampl
 pub use landmarks::{simulate_landmarks, LandmarkRun, LandmarkSimSpec};
 pub use latency::LatencyModel;
 pub use map_errors::MapErrors;
-pub use profile::{true_airspeed_mps, Descent, FlightProfile, Kinematics, Oscillation};
+pub use profile::{true_airspeed_mps, Descent, FlightProfile, Kinematics, Oscillation, Wind};
 pub use rig::{forward_camera_rotation, CameraRig};
 pub use run::{simulate_run, truth_at, RunSpec, SimulatedRun};
 pub use scenario::{Scenario, SCENARIO_FORMAT};
