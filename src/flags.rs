@@ -104,6 +104,10 @@ pub struct FlyArgs {
     /// At most this many updates per second (thins the schedule).
     #[arg(long, value_name = "HZ")]
     pub rate: Option<f64>,
+    /// Update with terrain points only: leave out matches on the world's objects (where the
+    /// objects may have moved since they were measured).
+    #[arg(long)]
+    pub terrain_points_only: bool,
     /// Measurement noise of `--update grid`.
     #[arg(long, value_enum, default_value = "constant")]
     pub grid_r: GridR,

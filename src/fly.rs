@@ -81,6 +81,7 @@ pub fn run(args: &FlyArgs) -> Result<()> {
         thesis_window: args.thesis_window,
         schedule: args.schedule,
         rate_hz: args.rate,
+        object_points: !args.terrain_points_only,
     };
     if let Some(rate) = args.rate {
         if !(rate.is_finite() && rate > 0.0) {
@@ -188,6 +189,7 @@ pub fn run(args: &FlyArgs) -> Result<()> {
             "thesis_window": options.thesis_window,
             "schedule": format!("{:?}", options.schedule),
             "rate_hz": options.rate_hz,
+            "object_points": options.object_points,
             "grid_r": (mode == "grid").then(|| format!("{:?}", args.grid_r)),
             "world": args.world.as_ref().map(|w| w.display().to_string()),
             "sigma_alpha": 1.0, "sigma_beta": 2.0, "sigma_kappa": 0.0,

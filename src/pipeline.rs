@@ -39,6 +39,8 @@ pub struct RunOptions {
     pub schedule: Schedule,
     /// At most this many updates per second (None: as the schedule gives).
     pub rate_hz: Option<f64>,
+    /// Update with points on the world's objects too, not only on its terrain.
+    pub object_points: bool,
 }
 
 /// What a run produced.

@@ -372,7 +372,17 @@ pub fn fly_vision(
                 let spacing_ne_m = [0, 1].map(|k| {
                     (WIDE_SEARCH_SIGMAS * sigma[(k, k)].max(0.0).sqrt()).max(WIDE_SEARCH_MIN_M)
                 });
-                match wide_search(&mut renderer, &mut matcher, &real, &camera, &frame, &body, &mount, &pose, spacing_ne_m) {
+                match wide_search(
+                    &mut renderer,
+                    &mut matcher,
+                    &real,
+                    &camera,
+                    &frame,
+                    &body,
+                    &mount,
+                    &pose,
+                    spacing_ne_m,
+                ) {
                     Some((found, features, matches, cell)) => {
                         via = Some(format!(
                             "wide search: the render at {:+.0} m north, {:+.0} m east of the prior matched ({first})",
@@ -383,6 +393,10 @@ pub fn fly_vision(
                         result = Ok(matches);
                     }
                     None => {
+                        let first = match first {
+                            NoUpdate::Starved(why) => why.clone(),
+                            other => other.to_string(),
+                        };
                         result = Err(NoUpdate::Starved(format!(
                             "{first}; no render of the wide search ({:.0} m x {:.0} m grid) matched either",
                             spacing_ne_m[0], spacing_ne_m[1]
@@ -400,15 +414,24 @@ pub fn fly_vision(
                 write_diagnostic(dir, stamp_ns, &log.dir, camera_stream, view, m);
             }
         }
-        if result.is_err() {
-            cache = None;
-        }
-        match result {
+        let failed = result.is_err();
+        let observed = match result {
             Ok(m) => {
                 let mut seen = std::collections::BTreeSet::new();
+                let [w, _] = view.size();
+                let on_object = |c: &&vanspr_vision::Correspondence| {
+                    let (u, v) = (
+                        c.synthetic_px.x.round() as u32,
+                        c.synthetic_px.y.round() as u32,
+                    );
+                    view.label
+                        .get((v * w + u) as usize)
+                        .is_some_and(|l| *l >= vanspr_render::view::LABEL_FIRST_OBJECT)
+                };
                 let observations = m
                     .inliers
                     .iter()
+                    .filter(|c| options.object_points || !on_object(c))
                     .filter(|c| seen.insert(point_id(&c.point_local_m)))
                     .map(|c| {
                         let g = frame.geodetic_of(&c.point_local_m);
@@ -430,7 +453,11 @@ pub fn fly_vision(
                 }
             }
             Err(no_update) => FrameObservations::NoUpdate(no_update.to_string()),
+        };
+        if failed {
+            cache = None;
         }
+        observed
     };
     let output = fly_tight(
         log,

@@ -237,6 +237,16 @@ fn run_suite(first: Option<usize>) -> Result<serde_json::Value, String> {
         first,
         vanspr: std::env::var_os("VANSPR_BIN")
             .map_or_else(|| "target/release/vanspr".into(), Into::into),
+        // Experiments: VANSPR_BENCH_MODES=ins,tight skips grid; VANSPR_BENCH_TIGHT_ARGS adds
+        // fly arguments to tight. The numbers a note reports come without either.
+        modes: std::env::var("VANSPR_BENCH_MODES")
+            .unwrap_or_else(|_| "ins,grid,tight".into())
+            .split(',')
+            .map(String::from)
+            .collect(),
+        tight_args: std::env::var("VANSPR_BENCH_TIGHT_ARGS")
+            .map(|a| a.split_whitespace().map(String::from).collect())
+            .unwrap_or_default(),
     })
 }
 

@@ -19,6 +19,10 @@ pub struct SuiteOptions {
     pub first: Option<usize>,
     /// The vanspr binary.
     pub vanspr: PathBuf,
+    /// The modes to fly (`ins`, `grid`, `tight`); ins first, as the others are compared with it.
+    pub modes: Vec<String>,
+    /// Extra `vanspr fly` arguments for `tight` (experiments: `--render-every 1`, ...).
+    pub tight_args: Vec<String>,
 }
 
 fn run_cmd(cmd: &mut Command) -> Result<(), String> {
@@ -168,6 +172,7 @@ pub fn run(options: &SuiteOptions) -> Result<Value, String> {
         .filter(|r| !root.join(&r.name).join("run.toml").is_file())
         .map(|r| r.name.as_str())
         .collect();
+    let modes = &options.modes;
     let started = std::time::Instant::now();
     if !missing.is_empty() {
         let mut cmd = Command::new(&options.vanspr);
@@ -208,7 +213,8 @@ pub fn run(options: &SuiteOptions) -> Result<Value, String> {
     for run in &runs {
         let log = root.join(&run.name);
         let (mut ins_spherical, mut ins_horizontal) = (f64::NAN, f64::NAN);
-        for mode in ["ins", "grid", "tight"] {
+        for mode in modes {
+            let mode = mode.as_str();
             let out = root.join("flown").join(&run.name).join(mode);
             let mut cmd = Command::new(&options.vanspr);
             cmd.arg("fly")
@@ -234,7 +240,8 @@ pub fn run(options: &SuiteOptions) -> Result<Value, String> {
                     cmd.arg("--world")
                         .arg(&world_path)
                         .arg("--update")
-                        .arg("tight");
+                        .arg("tight")
+                        .args(&options.tight_args);
                 }
             }
             run_cmd(&mut cmd)?;
@@ -289,13 +296,39 @@ pub fn run(options: &SuiteOptions) -> Result<Value, String> {
                         entry.1 += 1;
                     }
                 }
-                nees.push(
-                    evaluation
-                        .epochs
+                let run_nees: Vec<(f64, usize)> =
+                    evaluation.epochs.iter().map(|e| (e.nees, e.dim)).collect();
+                let per_dim = run_nees.iter().map(|(n, d)| n / *d as f64).sum::<f64>()
+                    / run_nees.len().max(1) as f64;
+                let mut run_states: std::collections::BTreeMap<&str, (f64, usize)> =
+                    Default::default();
+                for epoch in &evaluation.epochs {
+                    for (name, error, sigma) in &epoch.errors {
+                        let e = run_states.entry(name.as_str()).or_insert((0.0, 0));
+                        e.0 += (error / sigma).powi(2);
+                        e.1 += 1;
+                    }
+                }
+                let mut largest: Vec<(&str, f64)> = run_states
+                    .iter()
+                    .map(|(n, (sum, count))| (*n, sum / *count as f64))
+                    .collect();
+                largest.sort_by(|a, b| b.1.total_cmp(&a.1));
+                println!(
+                    "  {:<13} {:<6} mean NEES / states {per_dim:.2}; largest (error / sigma)^2: {}",
+                    run.name,
+                    mode,
+                    largest
                         .iter()
-                        .map(|e| (e.nees, e.dim))
-                        .collect::<Vec<_>>(),
+                        .take(4)
+                        .map(|(n, v)| format!("{n} {v:.1}"))
+                        .collect::<Vec<_>>()
+                        .join(", ")
                 );
+                if let Some(row) = rows.last_mut() {
+                    row["mean_nees_per_state"] = json!(per_dim);
+                }
+                nees.push(run_nees);
             }
         }
     }

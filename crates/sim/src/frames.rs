@@ -9,8 +9,9 @@
 //! the terrain is shaded toward the flight's sun; the view is supersampled 2 x 2, with a
 //! margin, and resampled through the real lens's distortion (table 4.4) by a precomputed
 //! undistortion map; then gain, gamma, vignetting, optical blur, auto-exposure and noise.
-//! What it shares with the runtime is the rasterizer, whose geometry is tested against an
-//! independent ray cast (crates/render/tests/geometry.rs). Cast shadows are not simulated.
+//! Objects cast shadows on the terrain (`crate::shadows`). What it shares with the runtime
+//! is the rasterizer, whose geometry is tested against an independent ray cast
+//! (crates/render/tests/geometry.rs).
 
 use std::path::Path;
 
@@ -104,6 +105,8 @@ pub struct FrameSimSpec {
     pub image: ImageDefects,
     /// Sun elevation range (uniform per flight), degrees; azimuth is uniform.
     pub sun_elevation_deg: [f64; 2],
+    /// Objects cast shadows on the terrain (`crate::shadows`).
+    pub cast_shadows: bool,
 }
 
 impl FrameSimSpec {
@@ -115,19 +118,21 @@ impl FrameSimSpec {
             world: WorldErrors::frozen(),
             image: ImageDefects::frozen(),
             sun_elevation_deg: [25.0, 65.0],
+            cast_shadows: true,
         }
     }
 
     /// A stable text of the difficulty settings, for hashing into bench results.
     pub fn describe(&self) -> String {
         format!(
-            "{:?}|{:?}|{:?}|{:?}|{:?}|{:?}",
+            "{:?}|{:?}|{:?}|{:?}|{:?}|{:?}|shadows {}",
             self.world,
             self.image,
             self.sun_elevation_deg,
             self.latency,
             self.rig.camera,
-            self.rig.misalignment_rad
+            self.rig.misalignment_rad,
+            self.cast_shadows
         )
     }
 }
@@ -350,6 +355,9 @@ pub fn simulate_frames(
         ..RenderOptions::default()
     };
     let mut renderer = Renderer::new(&truth, &map.canvas, options).map_err(|e| e.to_string())?;
+    let shadows = spec
+        .cast_shadows
+        .then(|| crate::shadows::CastShadows::new(&truth, sun));
     let o = model.metadata.origin;
     let frame = LocalTangentFrame::new(Geodetic::from_degrees(o[0], o[1], o[2]));
     std::fs::create_dir_all(data_dir).map_err(|e| format!("{}: {e}", data_dir.display()))?;
@@ -383,6 +391,25 @@ pub fn simulate_frames(
 
         let [w, h] = lens.size;
         let [cw, ch] = map.canvas.size;
+        // Terrain pixels in an object's shadow keep only their ambient light.
+        let shade: Vec<f32> = match &shadows {
+            Some(cast) => (0..ch)
+                .flat_map(|r| (0..cw).map(move |c| (r, c)))
+                .map(|(r, c)| {
+                    let i = (r * cw + c) as usize;
+                    let in_shadow = view.label[i] == vanspr_render::view::LABEL_IMAGERY
+                        && view
+                            .back_project(c as f64, r as f64)
+                            .is_some_and(|p| cast.shadowed(&p));
+                    if in_shadow {
+                        cast.ambient_fraction() as f32
+                    } else {
+                        1.0
+                    }
+                })
+                .collect(),
+            None => vec![1.0; (cw * ch) as usize],
+        };
         let sample = |x: f32, y: f32| -> (f64, bool) {
             if !(x.is_finite() && y.is_finite()) {
                 return (spec.image.sky / 255.0, false);
@@ -398,7 +425,7 @@ pub fn simulate_frames(
                 match view.label[i] {
                     vanspr_render::view::LABEL_NOTHING => spec.image.sky / 255.0,
                     vanspr_render::view::LABEL_NO_IMAGERY => 90.0 / 255.0,
-                    _ => view.gray[i] as f64 / 255.0,
+                    _ => view.gray[i] as f64 / 255.0 * shade[i] as f64,
                 }
             };
             let value = (at(r0, c0) * (1.0 - fx) + at(r0, c0 + 1) * fx) * (1.0 - fy)

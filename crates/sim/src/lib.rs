@@ -30,6 +30,7 @@ mod profile;
 mod rig;
 mod run;
 mod scenario;
+pub mod shadows;
 mod suite;
 mod terrain;
 

@@ -264,6 +264,56 @@ impl Ukf {
         )
     }
 
+    /// For a structured noise whose shared term is one column u (an error every point of a
+    /// frame shares, of modelled size u: the stamp's jitter), the factor c >= 1 by which u
+    /// must grow to make this innovation likeliest. With P1 = D W D^T + B the innovation
+    /// covariance without u, a = u^T P1^-1 u and b = u^T P1^-1 ν, the marginal likelihood of
+    /// ν under P1 + s u u^T peaks at s = (b² - a) / a²; c = sqrt(max(1, s)). A frame whose
+    /// shared error is as modelled keeps c = 1; one far in the tail (a heavy-tailed jitter)
+    /// gets the size its own data say, so that it informs the state as little as it should.
+    /// None where the shapes disagree or P1 is not positive definite.
+    pub fn likeliest_shared_scale(
+        &self,
+        sigma: &SigmaSet,
+        predicted: &DMatrix<f64>,
+        z: &DVector<f64>,
+        blocks: &[DMatrix<f64>],
+        shared: &DVector<f64>,
+    ) -> Option<f64> {
+        let dof = z.len();
+        if predicted.nrows() != dof
+            || predicted.ncols() != sigma.points.len()
+            || shared.len() != dof
+        {
+            return None;
+        }
+        let used: Vec<usize> = (0..sigma.points.len())
+            .filter(|i| sigma.wc[*i] != 0.0)
+            .collect();
+        let z_mean: DVector<f64> = predicted
+            .column_iter()
+            .zip(&sigma.wm)
+            .map(|(c, w)| c * *w)
+            .sum();
+        let deviations =
+            DMatrix::from_fn(dof, used.len(), |r, c| predicted[(r, used[c])] - z_mean[r]);
+        let weights: Vec<f64> = used.iter().map(|i| sigma.wc[*i]).collect();
+        let noise = Noise::Structured {
+            blocks: blocks.to_vec(),
+            low_rank: DMatrix::zeros(dof, 0),
+        };
+        let innovation = z - &z_mean;
+        let a = solve_innovation(&deviations, &weights, &noise, shared)?.nis;
+        // u^T P1^-1 ν from the quadratic forms of u + ν and u - ν.
+        let plus = solve_innovation(&deviations, &weights, &noise, &(shared + &innovation))?.nis;
+        let minus = solve_innovation(&deviations, &weights, &noise, &(shared - &innovation))?.nis;
+        let b = (plus - minus) / 4.0;
+        if !(a > 0.0 && a.is_finite() && b.is_finite()) {
+            return None;
+        }
+        Some(((b * b - a) / (a * a)).max(1.0).sqrt())
+    }
+
     /// The update proper, from sigma points drawn by [`Ukf::draw_sigma_points`] on this state
     /// and the measurement predicted at each (column i of `predicted` is h(χ_i)): innovation
     /// covariance, NIS gate, gain with the consider states' rows zeroed (Schmidt), and the

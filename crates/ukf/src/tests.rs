@@ -167,6 +167,67 @@ fn the_structured_update_equals_the_dense_update() {
 }
 
 #[test]
+fn the_likeliest_shared_scale_maximizes_the_innovations_likelihood() {
+    // Brute force over the dense covariance: -2 log L(s) = ν^T P(s)^-1 ν + log det P(s) with
+    // P(s) = D W D^T + B + s u u^T, minimized on a fine grid of s.
+    let ukf = filter_with_one_consider_state(2.0, 1.5);
+    let sigma = ukf.clone().draw_sigma_points();
+    let h = |s: &FilterState| {
+        DVector::from_fn(12, |i, _| {
+            s.nav.pos.lat_rad * 1e6 * (1.0 + 0.1 * i as f64) + s.extra[0] * (i % 3) as f64
+        })
+    };
+    let predicted = DMatrix::from_columns(&sigma.points.iter().map(h).collect::<Vec<_>>());
+    let blocks: Vec<DMatrix<f64>> = (0..6)
+        .map(|k| DMatrix::from_row_slice(2, 2, &[1.0 + 0.1 * k as f64, 0.2, 0.2, 0.8]))
+        .collect();
+    let u = DVector::from_fn(12, |i, _| 0.4 + 0.1 * (i as f64).cos());
+    let z_mean: DVector<f64> = predicted
+        .column_iter()
+        .zip(&sigma.wm)
+        .map(|(c, w)| c * *w)
+        .sum();
+    let p1 = {
+        let mut p = DMatrix::zeros(12, 12);
+        for (c, w) in predicted.column_iter().zip(&sigma.wc) {
+            let d = c - &z_mean;
+            p += &d * d.transpose() * *w;
+        }
+        for (k, b) in blocks.iter().enumerate() {
+            p.view_mut((2 * k, 2 * k), (2, 2)).add_assign(b);
+        }
+        p
+    };
+    let neg_log_likelihood = |nu: &DVector<f64>, s: f64| {
+        let p = &p1 + &u * u.transpose() * s;
+        let chol = p.cholesky().expect("positive definite");
+        nu.dot(&chol.solve(nu)) + 2.0 * chol.l().diagonal().map(f64::ln).sum()
+    };
+    for (scale, expect_one) in [(6.0, false), (0.3, true)] {
+        let nu = &u * scale + DVector::from_fn(12, |i, _| 0.3 * ((i * 7) as f64).sin());
+        let z = &z_mean + &nu;
+        let c = ukf
+            .likeliest_shared_scale(&sigma, &predicted, &z, &blocks, &u)
+            .expect("scale");
+        let best_s = (0..20000)
+            .map(|k| 1.0 + k as f64 * 0.005)
+            .min_by(|a, b| neg_log_likelihood(&nu, *a).total_cmp(&neg_log_likelihood(&nu, *b)))
+            .expect("grid");
+        if expect_one {
+            assert_eq!(c, 1.0);
+            assert_eq!(best_s, 1.0);
+        } else {
+            assert!(best_s > 4.0, "{best_s}");
+            assert!(
+                (c * c - best_s).abs() < 0.01 * best_s,
+                "{} vs {best_s}",
+                c * c
+            );
+        }
+    }
+}
+
+#[test]
 fn sigma_points_from_an_earlier_state_are_refused() {
     let mut ukf = filter_with_one_consider_state(1.0, 1.0);
     let stale = ukf.draw_sigma_points();

@@ -22,6 +22,12 @@ use vanspr_geodesy::{rot_ecef_to_ned, Geodetic, LocalTangentFrame};
 use vanspr_runlog::{LandmarkAccuracy, LandmarkObservation, RigidTransform};
 use vanspr_ukf::{chi_square_quantile, FilterState, Noise, StateLayout, Ukf};
 
+/// Only a frame whose likeliest jitter is more than this many times the modelled one is
+/// given its own: the jitter is skewed (its median is 13 ms below its mean), so down-weighting
+/// every late frame would pull the time offset toward the median; beyond three sigmas lie
+/// the 2 % of frames whose lateness no Gaussian explains.
+const JITTER_TAIL_SCALE: f64 = 3.0;
+
 /// Options of the tight update, logged at start-up.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LandmarkUpdateOptions {
@@ -552,7 +558,16 @@ impl LandmarkUpdater {
             .iter()
             .map(|i| DMatrix::from_column_slice(2, 2, noise[*i].as_slice()))
             .collect();
-        let low_rank = DMatrix::from_fn(m, 1, |r, _| jitter[inliers[r / 2]][r % 2]);
+        let jitter_column = nalgebra::DVector::from_fn(m, |r, _| jitter[inliers[r / 2]][r % 2]);
+        // The stamp's jitter is heavy-tailed (a frame now and then is hundreds of milliseconds
+        // late): a frame whose points all moved together far more than the modelled jitter
+        // explains gets the jitter its own data say, instead of forcing that motion onto the
+        // state.
+        let jitter_scale = ukf
+            .likeliest_shared_scale(&sigma, &predicted, &z, &blocks, &jitter_column)
+            .filter(|c| *c > JITTER_TAIL_SCALE)
+            .unwrap_or(1.0);
+        let low_rank = DMatrix::from_column_slice(m, 1, (jitter_column * jitter_scale).as_slice());
         let rms = (inliers
             .iter()
             .map(|i| (measured[kept[*i]] - z_mean[*i]).norm_squared())
