@@ -98,7 +98,8 @@ pub struct ElevationSource {
     pub path: PathBuf,
     /// `dted`, `hgt` or `geotiff` (any raster GDAL reads, in any CRS PROJ knows).
     pub kind: String,
-    /// `egm96` (DTED and SRTM always are) or `wgs84-ellipsoid`; a GeoTIFF's must be stated.
+    /// `egm96` (DTED and SRTM always are), `egm2008` or `wgs84-ellipsoid`; a GeoTIFF's must be
+    /// stated.
     pub vertical_datum: String,
     /// Posts to keep: first row, first column, rows, columns.
     pub crop: Option<[usize; 4]>,
@@ -173,10 +174,11 @@ fn read_elevation(
     let path = manifest_dir.join(&source.path);
     let datum = match source.vertical_datum.as_str() {
         "egm96" => VerticalDatum::Egm96,
+        "egm2008" => VerticalDatum::Egm2008,
         "wgs84-ellipsoid" => VerticalDatum::Wgs84Ellipsoid,
         other => {
             return Err(format!(
-                "{}: vertical_datum {other:?} is not known; use \"egm96\" or \"wgs84-ellipsoid\"",
+                "{}: vertical_datum {other:?} is not known; use \"egm96\", \"egm2008\" or \"wgs84-ellipsoid\"",
                 path.display()
             ))
         }
@@ -231,9 +233,12 @@ pub fn build(
     let source = &manifest.elevation[0];
     on_step(&format!("reading {}", source.path.display()));
     let (mut field, crc) = read_elevation(dir, source)?;
-    let geoid = if field.datum == VerticalDatum::Egm96 {
-        on_step("converting EGM96 heights to the ellipsoid");
-        let grid = GeoidGrid::egm96().map_err(|e| e.to_string())?;
+    let geoid = if field.datum != VerticalDatum::Wgs84Ellipsoid {
+        on_step(&format!(
+            "converting {:?} heights to the ellipsoid",
+            field.datum
+        ));
+        let grid = GeoidGrid::for_datum(field.datum).map_err(|e| e.to_string())?;
         field.to_ellipsoidal(&grid);
         let name = grid
             .path()

@@ -10,7 +10,7 @@
 
 use std::path::{Path, PathBuf};
 
-use super::IngestError;
+use super::{IngestError, VerticalDatum};
 
 /// A global geoid grid in PROJ's GTX layout.
 #[derive(Clone, Debug, PartialEq)]
@@ -27,6 +27,9 @@ pub struct GeoidGrid {
 }
 
 const WINDOW: usize = 6;
+/// PROJ's file names of the geoid grids.
+const EGM96_GRID: &str = "egm96_15.gtx";
+const EGM2008_GRID: &str = "egm08_25.gtx";
 
 /// The directories PROJ reads its grids from, in its own order of preference.
 fn proj_data_dirs() -> Vec<PathBuf> {
@@ -64,12 +67,30 @@ fn spline(ys: &[f64], t: f64) -> f64 {
 impl GeoidGrid {
     /// PROJ's EGM96 grid, from its data directories.
     pub fn egm96() -> Result<Self, IngestError> {
-        let dirs = proj_data_dirs();
-        match dirs.iter().map(|d| d.join("egm96_15.gtx")).find(|p| p.is_file()) {
+        Self::find(EGM96_GRID, "EGM96", &proj_data_dirs())
+    }
+
+    /// The grid of a geoid datum, from PROJ's data directories: EGM96's `egm96_15.gtx`
+    /// (Debian's proj-data has it), EGM2008's `egm08_25.gtx` (2.5-minute posts; proj-data does
+    /// not ship it: put PROJ's file in a data directory or PROJ_DATA).
+    pub fn for_datum(datum: VerticalDatum) -> Result<Self, IngestError> {
+        match datum {
+            VerticalDatum::Egm96 => Self::egm96(),
+            VerticalDatum::Egm2008 => Self::find(EGM2008_GRID, "EGM2008", &proj_data_dirs()),
+            VerticalDatum::Wgs84Ellipsoid => Err(IngestError::format(
+                Path::new("(none)"),
+                "ellipsoidal heights need no geoid",
+            )),
+        }
+    }
+
+    /// The first `file` in `dirs`; a missing grid is an error that says where it was sought.
+    pub fn find(file: &str, geoid: &str, dirs: &[PathBuf]) -> Result<Self, IngestError> {
+        match dirs.iter().map(|d| d.join(file)).find(|p| p.is_file()) {
             Some(path) => Self::read_gtx(&path),
             None => Err(IngestError::format(
-                Path::new("egm96_15.gtx"),
-                format!("the EGM96 geoid grid is not in any PROJ data directory ({}); install proj-data (scripts/setup.sh does) or set PROJ_DATA. Heights are never shifted without it", dirs.iter().map(|d| d.display().to_string()).collect::<Vec<_>>().join(", ")),
+                Path::new(file),
+                format!("the {geoid} geoid grid is not in any PROJ data directory ({}); install it (scripts/setup.sh installs proj-data, which has EGM96) or set PROJ_DATA. Heights are never shifted without it", dirs.iter().map(|d| d.display().to_string()).collect::<Vec<_>>().join(", ")),
             )),
         }
     }
@@ -202,5 +223,44 @@ mod tests {
     fn a_missing_grid_is_an_error_not_a_zero() {
         let err = GeoidGrid::read_gtx(Path::new("/nonexistent/egm96_15.gtx")).expect_err("missing");
         assert!(err.to_string().contains("egm96_15.gtx"));
+        let empty = tempfile::tempdir().expect("dir");
+        let err = GeoidGrid::find(EGM2008_GRID, "EGM2008", &[empty.path().to_path_buf()])
+            .expect_err("missing");
+        assert!(
+            err.to_string().contains("egm08_25.gtx") && err.to_string().contains("never shifted")
+        );
+    }
+
+    /// A GTX grid written by hand, N = 10 + 0.5 lat - 0.25 lon on 2.5-minute posts, is found in
+    /// its directory and interpolated to the plane (a cubic spline through a line is the line).
+    #[test]
+    fn an_egm2008_style_grid_is_found_and_read_on_its_own_posts() {
+        let dir = tempfile::tempdir().expect("dir");
+        let step = 2.5 / 60.0;
+        let (south, west, rows, cols) = (34.0, -121.0, 49i32, 61i32);
+        let mut bytes = Vec::new();
+        for v in [south, west, step, step] {
+            bytes.extend_from_slice(&f64::to_be_bytes(v));
+        }
+        bytes.extend_from_slice(&rows.to_be_bytes());
+        bytes.extend_from_slice(&cols.to_be_bytes());
+        let plane = |lat: f64, lon: f64| 10.0 + 0.5 * lat - 0.25 * lon;
+        for r in 0..rows {
+            for c in 0..cols {
+                let n = plane(south + r as f64 * step, west + c as f64 * step);
+                bytes.extend_from_slice(&(n as f32).to_be_bytes());
+            }
+        }
+        std::fs::write(dir.path().join(EGM2008_GRID), bytes).expect("write");
+        let grid =
+            GeoidGrid::find(EGM2008_GRID, "EGM2008", &[dir.path().to_path_buf()]).expect("found");
+        for (lat, lon) in [(35.0, -120.0), (35.013, -120.4321)] {
+            let n = grid.undulation_m(lat, lon);
+            assert!(
+                (n - plane(lat, lon)).abs() < 1e-4,
+                "{n} vs {}",
+                plane(lat, lon)
+            );
+        }
     }
 }

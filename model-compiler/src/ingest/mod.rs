@@ -20,6 +20,8 @@ pub use raster::read_geotiff_elevation;
 pub enum VerticalDatum {
     /// Heights above the EGM96 geoid (DTED, SRTM).
     Egm96,
+    /// Heights above the EGM2008 geoid.
+    Egm2008,
     /// Heights above the WGS-84 ellipsoid.
     Wgs84Ellipsoid,
 }
@@ -77,8 +79,9 @@ impl Heightfield {
         }
     }
 
-    /// Convert EGM96 heights to WGS-84 ellipsoidal ones, h = H + N, with `geoid`'s N at each
-    /// post. Ellipsoidal heights are left as they are.
+    /// Convert geoid heights (EGM96 or EGM2008) to WGS-84 ellipsoidal ones, h = H + N, with
+    /// `geoid`'s N at each post; `geoid` must be the grid of the field's datum. Ellipsoidal
+    /// heights are left as they are.
     pub fn to_ellipsoidal(&mut self, geoid: &GeoidGrid) {
         if self.datum == VerticalDatum::Wgs84Ellipsoid {
             return;
