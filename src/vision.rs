@@ -113,6 +113,10 @@ fn write_diagnostic(
 /// at least `WIDE_SEARCH_MIN_M` (a render a few metres off fails as the first did).
 const WIDE_SEARCH_SIGMAS: f64 = 2.0;
 const WIDE_SEARCH_MIN_M: f64 = 25.0;
+/// The wide search runs only after this long without a matched frame (a coast), and at most
+/// once in this long: a frame that is merely starved (a view past the imagery, a bland field)
+/// is not helped by eight more renders, and each search costs about eight frames' work.
+const WIDE_SEARCH_AFTER_NS: i64 = 3_000_000_000;
 
 /// Render the eight cells of a grid around the prior pose (north/east steps of
 /// `spacing_ne_m`, the prior's attitude and height) in one submission and match the frame
@@ -322,6 +326,7 @@ pub fn fly_vision(
     let accuracy = world_accuracy(world);
     let mut cache: Option<(vanspr_render::View, Features, usize)> = None;
     let mut frame_index = 0usize;
+    let (mut last_match_ns, mut last_wide_search_ns): (Option<i64>, Option<i64>) = (None, None);
     let mut observe = |stamp_ns: i64, filter: &vanspr_ukf::Ukf| -> FrameObservations {
         let real = match frames.next(stamp_ns) {
             Ok(features) => features,
@@ -363,11 +368,14 @@ pub fn fly_vision(
         };
         let mut result = matcher.match_features(&real, &camera, synthetic, view, &pose);
         let mut via = None;
-        // A render at the prior that cannot be matched although the frame has features: the
-        // prior may be too far off for its view to overlap the frame (after a long coast, a
-        // poor handoff). Search a coarse grid of renders around it before giving up.
-        if fresh && real.keypoints.len() >= matcher.options.min_inliers {
+        // After a coast, a render at the prior that cannot be matched although the frame has
+        // features: the prior may be too far off for its view to overlap the frame (a long
+        // coast, a poor handoff). Search a coarse grid of renders around it before giving up.
+        let coasting = last_match_ns.is_none_or(|t| stamp_ns - t >= WIDE_SEARCH_AFTER_NS);
+        let rested = last_wide_search_ns.is_none_or(|t| stamp_ns - t >= WIDE_SEARCH_AFTER_NS);
+        if fresh && coasting && rested && real.keypoints.len() >= matcher.options.min_inliers {
             if let Err(first) = &result {
+                last_wide_search_ns = Some(stamp_ns);
                 let sigma = filter.covariance();
                 let spacing_ne_m = [0, 1].map(|k| {
                     (WIDE_SEARCH_SIGMAS * sigma[(k, k)].max(0.0).sqrt()).max(WIDE_SEARCH_MIN_M)
@@ -415,6 +423,9 @@ pub fn fly_vision(
             }
         }
         let failed = result.is_err();
+        if !failed {
+            last_match_ns = Some(stamp_ns);
+        }
         let observed = match result {
             Ok(m) => {
                 let mut seen = std::collections::BTreeSet::new();

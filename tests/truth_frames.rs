@@ -15,6 +15,10 @@ use vanspr_sim::{simulate_frames, FrameSimSpec, Suite, WorldErrors};
 use vanspr_vision::image_io::read_gray;
 use vanspr_vision::{FrameMatcher, MatchOptions};
 
+/// Inliers per photo keypoint of the real Brighton photos against their world, median of the
+/// solved photos (crates/vision/tests/brighton.rs prints each).
+const BRIGHTON_MEDIAN_INLIERS_PER_KEYPOINT: f64 = 0.045;
+
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
@@ -48,6 +52,7 @@ fn truth_frames_and_model_renders_at_the_true_pose_register_within_two_pixels() 
         dem_bias_variation_m: 0.0,
         ortho_shift_sigma_m: 0.0,
         object_change_fraction: 0.0,
+        appearance: vanspr_sim::appearance::AppearanceChange::none(),
         ..WorldErrors::frozen()
     };
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
@@ -63,6 +68,7 @@ fn truth_frames_and_model_renders_at_the_true_pose_register_within_two_pixels() 
     let mut matcher = FrameMatcher::new(MatchOptions::default()).expect("SIFT");
     let rot_c_to_b = spec.rig.true_rot_c_to_b();
     let mut medians = Vec::new();
+    let mut fractions = Vec::new();
     for k in frames.frames.len() - 3..frames.frames.len() {
         let capture_s = frames.capture_s[k];
         let truth = vanspr_sim::truth_at(&profile, 0, capture_s);
@@ -97,6 +103,7 @@ fn truth_frames_and_model_renders_at_the_true_pose_register_within_two_pixels() 
             .sum::<Vector2<f64>>()
             / m.inliers.len() as f64;
         let med = median(offsets);
+        fractions.push(m.inliers.len() as f64 / real.keypoints.len().max(1) as f64);
         eprintln!("frame {k}: {} inliers of {} keypoints, median offset {med:.2} px, mean ({:.2}, {:.2}) px", m.inliers.len(), real.keypoints.len(), mean_offset.x, mean_offset.y);
         assert!(m.inliers.len() >= 30, "{} inliers", m.inliers.len());
         assert!(
@@ -107,4 +114,53 @@ fn truth_frames_and_model_renders_at_the_true_pose_register_within_two_pixels() 
     }
     let worst = medians.iter().copied().fold(0.0, f64::max);
     assert!(worst < 2.0, "median offsets {medians:?} px");
+    eprintln!("inliers per frame keypoint, world errors off: {fractions:.3?}");
+
+    // The same frames with the frozen world errors: the gap between a truth frame and the
+    // model's render must be no easier than the real one, where the Brighton photos match
+    // their world with 0.009-0.075 inliers per photo keypoint, median 0.045
+    // (crates/vision/tests/brighton.rs).
+    let mut errors_spec = FrameSimSpec::frozen();
+    errors_spec.rig.rate_hz = 0.25;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let data = dir.path().join("data-frozen");
+    let frozen = simulate_frames(
+        &profile,
+        0,
+        &world,
+        &errors_spec,
+        &mut rng,
+        &data,
+        &mut |_, _| {},
+    )
+    .expect("frames");
+    let mut frozen_fractions = Vec::new();
+    for k in frozen.frames.len() - 3..frozen.frames.len() {
+        let truth = vanspr_sim::truth_at(&profile, 0, frozen.capture_s[k]);
+        let body = BodyPose {
+            position: Geodetic::from_degrees(truth.lat_deg, truth.lon_deg, truth.h_m),
+            rpy_rad: truth.rpy_deg.map(f64::to_radians),
+        };
+        let pose = ViewPose::from_body(
+            &local,
+            &body,
+            &rot_c_to_b,
+            &spec.rig.nominal_mount.translation_m,
+        );
+        let view = renderer.render(&[pose]).expect("render").remove(0);
+        let frame = read_gray(&data.join(&frozen.frames[k].filename), 1).expect("frame");
+        let real = matcher
+            .frame_features(&frame.pixels, &lens)
+            .expect("features");
+        let synthetic = matcher.render_features(&view).expect("features");
+        let inliers = matcher
+            .match_features(&real, &lens, &synthetic, &view, &pose)
+            .map_or(0, |m| m.inliers.len());
+        frozen_fractions.push(inliers as f64 / real.keypoints.len().max(1) as f64);
+    }
+    eprintln!("inliers per frame keypoint, frozen world errors: {frozen_fractions:.3?}");
+    assert!(
+        median(frozen_fractions.clone()) <= BRIGHTON_MEDIAN_INLIERS_PER_KEYPOINT,
+        "the simulated gap is easier than the real one: {frozen_fractions:?}"
+    );
 }

@@ -24,6 +24,7 @@ use vanspr_render::{RenderOptions, Renderer, ViewPose};
 use vanspr_runlog::FrameRef;
 use vanspr_world::World;
 
+use crate::appearance::{change_appearance, AppearanceChange};
 use crate::latency::LatencyModel;
 use crate::profile::FlightProfile;
 use crate::rig::CameraRig;
@@ -43,6 +44,8 @@ pub struct WorldErrors {
     pub ortho_shift_sigma_m: f64,
     /// Fraction of objects moved, removed or added.
     pub object_change_fraction: f64,
+    /// How the ground's appearance differs from the orthoimage.
+    pub appearance: AppearanceChange,
 }
 
 impl WorldErrors {
@@ -54,6 +57,16 @@ impl WorldErrors {
             dem_bias_wavelength_m: 1500.0,
             ortho_shift_sigma_m: 2.0,
             object_change_fraction: 0.1,
+            // Measured against the real gap (tests/truth_frames.rs): with gain, gamma, shift
+            // and noise alone a truth frame matched its render with 0.27-0.36 inliers per
+            // frame keypoint, the real Brighton photos their world with 0.01-0.075.
+            appearance: AppearanceChange {
+                changed_area_fraction: 0.35,
+                changed_radius_m: [10.0, 40.0],
+                gamma_log_amplitude: 0.5,
+                gamma_wavelength_m: 400.0,
+                texel_noise_sd: 16.0,
+            },
         }
     }
 }
@@ -195,6 +208,7 @@ pub fn truth_world(
         imagery.north_m += shift[0];
         imagery.west_m += shift[1];
     }
+    change_appearance(&mut truth, &errors.appearance, rng);
     // Objects ride on the biased terrain; a tenth of them change.
     let mut changed = [0usize; 3];
     let mut kept_info = Vec::new();

@@ -20,6 +20,7 @@
 //! cancel out. Its equations of motion are in ECEF; the mechanization's are in NED.
 #![deny(missing_docs)]
 
+pub mod appearance;
 mod frames;
 mod handoff;
 mod imu_synth;

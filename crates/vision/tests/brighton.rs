@@ -132,7 +132,7 @@ fn solve(
     gray: &[u8],
     camera: &Camera,
     start: ViewPose,
-) -> Option<(PnpSolution, usize)> {
+) -> Option<(PnpSolution, usize, usize)> {
     let mut pose = start;
     let mut last = None;
     for _ in 0..2 {
@@ -144,7 +144,7 @@ fn solve(
             eye_local_m: m.pnp.eye_local_m,
             rot_cam_to_local: m.pnp.rot_cam_to_local,
         };
-        last = Some((m.pnp, m.putative));
+        last = Some((m.pnp, m.putative, m.keypoints[0]));
     }
     last
 }
@@ -158,7 +158,8 @@ fn real_photos_solve_consistently_against_the_brighton_world() {
     let mut renderer = Renderer::new(&world, &camera, RenderOptions::default()).expect("renderer");
     let mut matcher = FrameMatcher::new(MatchOptions::default()).expect("SIFT");
     let mut good = 0;
-    println!("photo        inliers/putative  RMS px  from EXIF: m  axis deg  yaw deg   two starts agree: m   deg");
+    println!("photo        inliers/putative  RMS px  from EXIF: m  axis deg  yaw deg   two starts agree: m   deg   inliers per keypoint");
+    let mut fractions = Vec::new();
     for (k, exif) in exif_poses().iter().enumerate() {
         let photo = read_gray(&photos_dir().join(&exif.image), FACTOR).expect("photo");
         let nominal = gimbal_pose(&frame, exif);
@@ -176,7 +177,7 @@ fn real_photos_solve_consistently_against_the_brighton_world() {
             &camera,
             perturbed(&nominal, 2 * k as u64 + 1),
         );
-        let (Some((a, putative)), Some((b, _))) = (a, b) else {
+        let (Some((a, putative, keypoints)), Some((b, _, _))) = (a, b) else {
             println!("{}  no solution", exif.image);
             continue;
         };
@@ -188,7 +189,7 @@ fn real_photos_solve_consistently_against_the_brighton_world() {
         let agree = (a.eye_local_m - b.eye_local_m).norm();
         let agree_deg = angle_deg(&a.rot_cam_to_local, &b.rot_cam_to_local);
         println!(
-            "{}  {:>4}/{:<4}          {:>5.2}   {:>6.2}    {:>6.2}   {:>6.1}   {:>8.3} {:>6.3}",
+            "{}  {:>4}/{:<4}          {:>5.2}   {:>6.2}    {:>6.2}   {:>6.1}   {:>8.3} {:>6.3}   {:.3}",
             exif.image,
             a.inliers.len(),
             putative,
@@ -197,8 +198,10 @@ fn real_photos_solve_consistently_against_the_brighton_world() {
             axis_deg,
             yaw_deg,
             agree,
-            agree_deg
+            agree_deg,
+            a.inliers.len() as f64 / keypoints.max(1) as f64
         );
+        fractions.push(a.inliers.len() as f64 / keypoints.max(1) as f64);
         if a.inliers.len() >= 15
             && a.reprojection_rms_px < 1.5
             && from_exif < 10.0
@@ -209,6 +212,11 @@ fn real_photos_solve_consistently_against_the_brighton_world() {
             good += 1;
         }
     }
+    fractions.sort_by(f64::total_cmp);
+    println!(
+        "inliers per photo keypoint, median of the solved photos: {:.3} (tests/truth_frames.rs holds the simulator's gap to it)",
+        fractions.get(fractions.len() / 2).copied().unwrap_or(f64::NAN)
+    );
     // Measured: 12 of 18. The first strip (0018-0023) looks mostly at forest the point cloud
     // left void, and gives no solution or an inconsistent one for four of its six photos. In 0024-0029 the EXIF gimbal
     // yaw is 180 degrees from the image's true orientation; SIFT is rotation invariant and

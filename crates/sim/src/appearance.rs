@@ -1,0 +1,200 @@
+//! How the ground looks different from its orthoimage: another date, another season, another
+//! sensor. SIFT is invariant to a global gain and gamma, so those alone leave a truth frame
+//! far easier to match than a real one (issue 7 compares with the real Brighton photos):
+//! the truth imagery also changes its content in places (land cover, crops, vehicles: discs
+//! whose texture is replaced by texture from elsewhere in the image), its contrast relations
+//! locally (a gamma that varies over hundreds of metres, as vegetation and soil respond
+//! differently to season and spectral band), and gains texel-scale detail the ortho lacks.
+
+use rand_chacha::ChaCha8Rng;
+use vanspr_world::World;
+
+use crate::standard_normal;
+
+/// The appearance change of a truth world's imagery (frozen defaults in
+/// `WorldErrors::frozen`).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct AppearanceChange {
+    /// Fraction of the imagery's area whose content changed.
+    pub changed_area_fraction: f64,
+    /// Radius range of the changed discs, metres (uniform).
+    pub changed_radius_m: [f64; 2],
+    /// Amplitude of ln(gamma) of the spatially varying gamma.
+    pub gamma_log_amplitude: f64,
+    /// Its wavelength, metres.
+    pub gamma_wavelength_m: f64,
+    /// Texel noise of the live scene, gray levels (standard deviation).
+    pub texel_noise_sd: f64,
+}
+
+impl AppearanceChange {
+    /// No change (the orthoimage as it is).
+    pub fn none() -> Self {
+        Self {
+            changed_area_fraction: 0.0,
+            changed_radius_m: [10.0, 40.0],
+            gamma_log_amplitude: 0.0,
+            gamma_wavelength_m: 400.0,
+            texel_noise_sd: 0.0,
+        }
+    }
+}
+
+fn uniform(rng: &mut ChaCha8Rng) -> f64 {
+    use rand_distr::Distribution;
+    rand_distr::StandardUniform.sample(rng)
+}
+
+/// Change `world`'s imagery by `change` (its finest level, then the coarser levels rebuilt by
+/// the same 2 x 2 box filter the package's pyramid uses). Coverage is not changed.
+pub fn change_appearance(world: &mut World, change: &AppearanceChange, rng: &mut ChaCha8Rng) {
+    let Some(info) = world.metadata.imagery.as_ref() else {
+        return;
+    };
+    let Some(&(w, h, texel_m, _)) = info.levels.first() else {
+        return;
+    };
+    let levels = info.levels.clone();
+    let Some((luma, coverage)) = world.imagery.first_mut() else {
+        return;
+    };
+    if luma.len() != w * h || coverage.len() != w * h || *change == AppearanceChange::none() {
+        return;
+    }
+    let original = luma.clone();
+    let mut value: Vec<f64> = original.iter().map(|&l| l as f64).collect();
+
+    // Changed content: discs filled from elsewhere, with a soft edge of a fifth of the radius.
+    let mean_radius_texels =
+        0.5 * (change.changed_radius_m[0] + change.changed_radius_m[1]) / texel_m;
+    let discs = (change.changed_area_fraction * (w * h) as f64
+        / (std::f64::consts::PI * mean_radius_texels * mean_radius_texels))
+        .round() as usize;
+    for _ in 0..discs {
+        let (cx, cy) = (uniform(rng) * w as f64, uniform(rng) * h as f64);
+        let radius = (change.changed_radius_m[0]
+            + (change.changed_radius_m[1] - change.changed_radius_m[0]) * uniform(rng))
+            / texel_m;
+        let (sx, sy) = (uniform(rng) * w as f64, uniform(rng) * h as f64);
+        let r = radius.ceil() as i64;
+        for dy in -r..=r {
+            for dx in -r..=r {
+                let d = ((dx * dx + dy * dy) as f64).sqrt();
+                let (x, y) = (cx as i64 + dx, cy as i64 + dy);
+                let (u, v) = (sx as i64 + dx, sy as i64 + dy);
+                if d > radius
+                    || [x, u].iter().any(|c| *c < 0 || *c >= w as i64)
+                    || [y, v].iter().any(|c| *c < 0 || *c >= h as i64)
+                {
+                    continue;
+                }
+                let (to, from) = ((y as usize) * w + x as usize, (v as usize) * w + u as usize);
+                if coverage[from] == 0 {
+                    continue;
+                }
+                let blend = ((radius - d) / (0.2 * radius).max(1.0)).min(1.0);
+                value[to] = (1.0 - blend) * value[to] + blend * original[from] as f64;
+            }
+        }
+    }
+
+    // Local contrast: gamma varying over `gamma_wavelength_m`, then texel detail.
+    let k = std::f64::consts::TAU / (change.gamma_wavelength_m / texel_m);
+    let phases: Vec<f64> = (0..4)
+        .map(|_| uniform(rng) * std::f64::consts::TAU)
+        .collect();
+    for y in 0..h {
+        for x in 0..w {
+            let field = 0.5
+                * ((k * x as f64 + phases[0]).sin() * (0.7 * k * y as f64 + phases[1]).cos()
+                    + (0.8 * k * y as f64 + phases[2]).sin()
+                        * (0.6 * k * x as f64 + phases[3]).cos());
+            let gamma = (change.gamma_log_amplitude * field).exp();
+            let i = y * w + x;
+            let lit = 255.0 * (value[i] / 255.0).clamp(0.0, 1.0).powf(gamma);
+            value[i] = lit + standard_normal(rng) * change.texel_noise_sd;
+        }
+    }
+    for (l, v) in luma.iter_mut().zip(&value) {
+        *l = v.round().clamp(0.0, 255.0) as u8;
+    }
+
+    // The coarser levels from the finer by the package pyramid's own filter: the rounded mean
+    // of each 2 x 2 block (vworld's `downsample`).
+    for level in 1..levels.len().min(world.imagery.len()) {
+        let (fw, fh, _, _) = levels[level - 1];
+        let (cw, ch, _, _) = levels[level];
+        let (finer, coarser) = world.imagery.split_at_mut(level);
+        let fine = &finer[level - 1].0;
+        let coarse = &mut coarser[0].0;
+        if fine.len() != fw * fh || coarse.len() != cw * ch || 2 * cw > fw || 2 * ch > fh {
+            return;
+        }
+        for y in 0..ch {
+            for x in 0..cw {
+                let sum: u32 = [
+                    (2 * y, 2 * x),
+                    (2 * y, 2 * x + 1),
+                    (2 * y + 1, 2 * x),
+                    (2 * y + 1, 2 * x + 1),
+                ]
+                .iter()
+                .map(|(r, c)| fine[r * fw + c] as u32)
+                .sum();
+                coarse[y * cw + x] = ((sum + 2) / 4) as u8;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand_chacha::rand_core::SeedableRng;
+
+    /// No change leaves the imagery byte for byte; the frozen change alters about the stated
+    /// area in content, keeps the mean brightness near, and the coarser level follows.
+    #[test]
+    fn the_appearance_changes_what_it_says_and_nothing_when_off() {
+        let manifest =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../worlds/range/range.toml");
+        let dir = tempfile::tempdir().expect("dir");
+        let world = vworld::build::build_package(&manifest, &dir.path().join("range.vw"))
+            .expect("the range world builds");
+        let mut same = world.clone();
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        change_appearance(&mut same, &AppearanceChange::none(), &mut rng);
+        assert_eq!(same.imagery, world.imagery);
+
+        // Content alone: about the stated fraction of the covered texels is replaced.
+        let change = AppearanceChange {
+            changed_area_fraction: 0.25,
+            ..AppearanceChange::none()
+        };
+        let mut changed = world.clone();
+        change_appearance(&mut changed, &change, &mut rng);
+        let (before, cover) = &world.imagery[0];
+        let after = &changed.imagery[0].0;
+        let covered: Vec<usize> = (0..before.len()).filter(|&i| cover[i] != 0).collect();
+        let differ = covered.iter().filter(|&&i| after[i] != before[i]).count() as f64
+            / covered.len() as f64;
+        assert!((0.15..0.3).contains(&differ), "{differ}");
+        // The frozen change: contrast and detail everywhere, the mean brightness kept near.
+        let mut frozen = world.clone();
+        change_appearance(
+            &mut frozen,
+            &crate::WorldErrors::frozen().appearance,
+            &mut rng,
+        );
+        let mean =
+            |v: &[u8]| covered.iter().map(|&i| v[i] as f64).sum::<f64>() / covered.len() as f64;
+        let moved = mean(&frozen.imagery[0].0) - mean(before);
+        assert!(moved.abs() < 15.0, "mean moved {moved}");
+        let unchanged = covered
+            .iter()
+            .filter(|&&i| frozen.imagery[0].0[i] == before[i])
+            .count();
+        assert!((unchanged as f64) < 0.1 * covered.len() as f64);
+        assert_ne!(changed.imagery[1].0, world.imagery[1].0);
+    }
+}
