@@ -67,30 +67,40 @@ fn truth_frames_and_model_renders_at_the_true_pose_register_within_two_pixels() 
         Renderer::new(&world, &lens.ideal(), RenderOptions::default()).expect("renderer");
     let mut matcher = FrameMatcher::new(MatchOptions::default()).expect("SIFT");
     let rot_c_to_b = spec.rig.true_rot_c_to_b();
+    // A frame's features and its matches against the model's render at the true pose, which
+    // comes from the log's truth (NED attitude), not the simulator's ECEF path.
+    let match_at_truth =
+        |renderer: &mut Renderer, matcher: &mut FrameMatcher, capture_s: f64, file: &Path| {
+            let truth = vanspr_sim::truth_at(&profile, 0, capture_s);
+            let body = BodyPose {
+                position: Geodetic::from_degrees(truth.lat_deg, truth.lon_deg, truth.h_m),
+                rpy_rad: truth.rpy_deg.map(f64::to_radians),
+            };
+            let pose = ViewPose::from_body(
+                &local,
+                &body,
+                &rot_c_to_b,
+                &spec.rig.nominal_mount.translation_m,
+            );
+            let view = renderer.render(&[pose]).expect("render").remove(0);
+            let frame = read_gray(file, 1).expect("frame");
+            let real = matcher
+                .frame_features(&frame.pixels, &lens)
+                .expect("features");
+            let synthetic = matcher.render_features(&view).expect("features");
+            let m = matcher.match_features(&real, &lens, &synthetic, &view, &pose);
+            (real, m)
+        };
     let mut medians = Vec::new();
     let mut fractions = Vec::new();
     for k in frames.frames.len() - 3..frames.frames.len() {
-        let capture_s = frames.capture_s[k];
-        let truth = vanspr_sim::truth_at(&profile, 0, capture_s);
-        let body = BodyPose {
-            position: Geodetic::from_degrees(truth.lat_deg, truth.lon_deg, truth.h_m),
-            rpy_rad: truth.rpy_deg.map(f64::to_radians),
-        };
-        let pose: ViewPose = ViewPose::from_body(
-            &local,
-            &body,
-            &rot_c_to_b,
-            &spec.rig.nominal_mount.translation_m,
+        let (real, m) = match_at_truth(
+            &mut renderer,
+            &mut matcher,
+            frames.capture_s[k],
+            &data.join(&frames.frames[k].filename),
         );
-        let view = renderer.render(&[pose]).expect("render").remove(0);
-        let frame = read_gray(&data.join(&frames.frames[k].filename), 1).expect("frame");
-        let real = matcher
-            .frame_features(&frame.pixels, &lens)
-            .expect("features");
-        let synthetic = matcher.render_features(&view).expect("features");
-        let m = matcher
-            .match_features(&real, &lens, &synthetic, &view, &pose)
-            .expect("matches");
+        let m = m.expect("matches");
         let offsets: Vec<f64> = m
             .inliers
             .iter()
@@ -136,26 +146,13 @@ fn truth_frames_and_model_renders_at_the_true_pose_register_within_two_pixels() 
     .expect("frames");
     let mut frozen_fractions = Vec::new();
     for k in frozen.frames.len() - 3..frozen.frames.len() {
-        let truth = vanspr_sim::truth_at(&profile, 0, frozen.capture_s[k]);
-        let body = BodyPose {
-            position: Geodetic::from_degrees(truth.lat_deg, truth.lon_deg, truth.h_m),
-            rpy_rad: truth.rpy_deg.map(f64::to_radians),
-        };
-        let pose = ViewPose::from_body(
-            &local,
-            &body,
-            &rot_c_to_b,
-            &spec.rig.nominal_mount.translation_m,
+        let (real, m) = match_at_truth(
+            &mut renderer,
+            &mut matcher,
+            frozen.capture_s[k],
+            &data.join(&frozen.frames[k].filename),
         );
-        let view = renderer.render(&[pose]).expect("render").remove(0);
-        let frame = read_gray(&data.join(&frozen.frames[k].filename), 1).expect("frame");
-        let real = matcher
-            .frame_features(&frame.pixels, &lens)
-            .expect("features");
-        let synthetic = matcher.render_features(&view).expect("features");
-        let inliers = matcher
-            .match_features(&real, &lens, &synthetic, &view, &pose)
-            .map_or(0, |m| m.inliers.len());
+        let inliers = m.map_or(0, |m| m.inliers.len());
         frozen_fractions.push(inliers as f64 / real.keypoints.len().max(1) as f64);
     }
     eprintln!("inliers per frame keypoint, frozen world errors: {frozen_fractions:.3?}");
