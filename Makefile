@@ -15,7 +15,7 @@ BUILD  := --release
 VANSPR := target/release/vanspr
 DEMO   := build/demo
 
-.PHONY: setup build test demo bench bench-quick clean
+.PHONY: setup build test demo bench bench-quick bench-cruise clean
 
 setup:
 	@bash scripts/setup.sh
@@ -46,3 +46,7 @@ bench: build
 
 bench-quick: build
 	$(CARGO) run $(BUILD) -q -p vanspr-bench -- suite 2
+
+# The cruise suite (table 4.1 at 500 ft; scenarios/seed-cruise.toml), outside `make bench`.
+bench-cruise: build
+	$(CARGO) run $(BUILD) -q -p vanspr-bench -- cruise

@@ -117,6 +117,8 @@ const WIDE_SEARCH_MIN_M: f64 = 25.0;
 /// once in this long: a frame that is merely starved (a view past the imagery, a bland field)
 /// is not helped by eight more renders, and each search costs about eight frames' work.
 const WIDE_SEARCH_AFTER_NS: i64 = 3_000_000_000;
+/// Each search that finds nothing doubles the wait before the next, up to this.
+const WIDE_SEARCH_LONGEST_INTERVAL_NS: i64 = 12_000_000_000;
 
 /// Render the eight cells of a grid around the prior pose (north/east steps of
 /// `spacing_ne_m`, the prior's attitude and height) in one submission and match the frame
@@ -327,6 +329,7 @@ pub fn fly_vision(
     let mut cache: Option<(vanspr_render::View, Features, usize)> = None;
     let mut frame_index = 0usize;
     let (mut last_match_ns, mut last_wide_search_ns): (Option<i64>, Option<i64>) = (None, None);
+    let mut wide_search_interval_ns = WIDE_SEARCH_AFTER_NS;
     let mut observe = |stamp_ns: i64, filter: &vanspr_ukf::Ukf| -> FrameObservations {
         let real = match frames.next(stamp_ns) {
             Ok(features) => features,
@@ -372,7 +375,7 @@ pub fn fly_vision(
         // features: the prior may be too far off for its view to overlap the frame (a long
         // coast, a poor handoff). Search a coarse grid of renders around it before giving up.
         let coasting = last_match_ns.is_none_or(|t| stamp_ns - t >= WIDE_SEARCH_AFTER_NS);
-        let rested = last_wide_search_ns.is_none_or(|t| stamp_ns - t >= WIDE_SEARCH_AFTER_NS);
+        let rested = last_wide_search_ns.is_none_or(|t| stamp_ns - t >= wide_search_interval_ns);
         if fresh && coasting && rested && real.keypoints.len() >= matcher.options.min_inliers {
             if let Err(first) = &result {
                 last_wide_search_ns = Some(stamp_ns);
@@ -392,6 +395,7 @@ pub fn fly_vision(
                     spacing_ne_m,
                 ) {
                     Some((found, features, matches, cell)) => {
+                        wide_search_interval_ns = WIDE_SEARCH_AFTER_NS;
                         via = Some(format!(
                             "wide search: the render at {:+.0} m north, {:+.0} m east of the prior matched ({first})",
                             cell[0] as f64 * spacing_ne_m[0],
@@ -401,6 +405,8 @@ pub fn fly_vision(
                         result = Ok(matches);
                     }
                     None => {
+                        wide_search_interval_ns =
+                            (2 * wide_search_interval_ns).min(WIDE_SEARCH_LONGEST_INTERVAL_NS);
                         let first = match first {
                             NoUpdate::Starved(why) => why.clone(),
                             other => other.to_string(),

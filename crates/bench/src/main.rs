@@ -227,13 +227,14 @@ fn meshing() -> serde_json::Value {
     serde_json::Value::Array(out)
 }
 
-/// The range world, built if missing, and the seed-replica suite flown over it.
-fn run_suite(first: Option<usize>) -> Result<serde_json::Value, String> {
+/// The range world, built if missing, and a suite (`scenarios/seed-replica.toml` or
+/// `scenarios/seed-cruise.toml`) flown over it.
+fn run_suite(suite_file: &str, first: Option<usize>) -> Result<serde_json::Value, String> {
     let world = std::path::Path::new("build/range.vw");
     let manifest = std::path::Path::new("worlds/range/range.toml");
     vworld::build::build_package(manifest, world)?;
     suite::run(&suite::SuiteOptions {
-        suite: "scenarios/seed-replica.toml".into(),
+        suite: suite_file.into(),
         first,
         vanspr: std::env::var_os("VANSPR_BIN")
             .map_or_else(|| "target/release/vanspr".into(), Into::into),
@@ -376,10 +377,17 @@ fn vision() -> serde_json::Value {
 fn main() {
     // `vanspr-bench suite [N]`: only the seed-replica suite (its first N runs).
     let args: Vec<String> = std::env::args().collect();
-    if args.get(1).map(String::as_str) == Some("suite") {
+    // `vanspr-bench suite [N]` / `vanspr-bench cruise [N]`: only the seed-replica (approach) or
+    // the cruise suite (its first N runs).
+    let only = match args.get(1).map(String::as_str) {
+        Some("suite") => Some(("scenarios/seed-replica.toml", "suite")),
+        Some("cruise") => Some(("scenarios/seed-cruise.toml", "cruise_suite")),
+        _ => None,
+    };
+    if let Some((suite_file, key)) = only {
         let first = args.get(2).and_then(|n| n.parse().ok());
-        match run_suite(first) {
-            Ok(v) => write_results("suite", v),
+        match run_suite(suite_file, first) {
+            Ok(v) => write_results(key, v),
             Err(e) => {
                 eprintln!("vanspr-bench: {e}");
                 std::process::exit(2);
@@ -437,7 +445,7 @@ fn main() {
     let tight = tight_update_costs();
     let mesh = meshing();
     let vision = vision();
-    let suite = run_suite(None).unwrap_or_else(|e| {
+    let suite = run_suite("scenarios/seed-replica.toml", None).unwrap_or_else(|e| {
         eprintln!("vanspr-bench: suite: {e}");
         serde_json::Value::Null
     });

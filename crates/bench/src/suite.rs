@@ -70,10 +70,11 @@ struct Row {
     rtf: f64,
 }
 
-/// `bench/suite.svg`: endgame spherical error per run and mode, and tight's ANEES at each
+/// `bench/<suite name>.svg`: endgame spherical error per run and mode, and tight's ANEES at each
 /// 1 Hz epoch against its band, so that one bench can be compared with the last by eye.
 /// Best effort: a plot that cannot be written is reported, never fatal.
 fn write_plot(
+    name: &str,
     per_mode: &std::collections::BTreeMap<&str, Vec<Row>>,
     anees: &[f64],
     band: (f64, f64),
@@ -128,12 +129,12 @@ fn write_plot(
         svg_plot("tight: ANEES over the runs", "time from handoff [s]", "ANEES", &consistency, false)
     );
     let (path, tmp) = (
-        Path::new("bench/suite.svg"),
-        Path::new("bench/suite.svg.partial"),
+        PathBuf::from(format!("bench/{name}.svg")),
+        PathBuf::from(format!("bench/{name}.svg.partial")),
     );
     let written = std::fs::create_dir_all("bench")
-        .and_then(|_| std::fs::write(tmp, svg))
-        .and_then(|_| std::fs::rename(tmp, path));
+        .and_then(|_| std::fs::write(&tmp, svg))
+        .and_then(|_| std::fs::rename(&tmp, &path));
     match written {
         Ok(()) => println!("  plot: {}", path.display()),
         Err(e) => eprintln!("vanspr-bench: cannot write {}: {e}", path.display()),
@@ -386,7 +387,7 @@ pub fn run(options: &SuiteOptions) -> Result<Value, String> {
                 .collect::<Vec<_>>()
                 .join(", ")
         );
-        write_plot(&per_mode, &values, band);
+        write_plot(&suite.name, &per_mode, &values, band);
         json!({ "per_state_normalized_squared_error": worst.iter().map(|(n, v)| json!([n, v])).collect::<Vec<_>>(), "fraction_in_band": inside, "band": [band.0, band.1], "mean": mean(&values), "series": values, "dim": dim, "epochs": epochs })
     } else {
         Value::Null

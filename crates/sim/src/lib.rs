@@ -48,7 +48,9 @@ pub use profile::{true_airspeed_mps, Descent, FlightProfile, Kinematics, Oscilla
 pub use rig::{forward_camera_rotation, CameraRig};
 pub use run::{simulate_run, truth_at, RunSpec, SimulatedRun};
 pub use scenario::{Scenario, SCENARIO_FORMAT};
-pub use suite::{simulate_run_with_frames, ApproachSpec, SiteSpec, Suite, SuiteRun, SUITE_FORMAT};
+pub use suite::{
+    simulate_run_with_frames, ApproachSpec, CruiseSpec, SiteSpec, Suite, SuiteRun, SUITE_FORMAT,
+};
 pub use terrain::SyntheticTerrain;
 
 /// One standard normal draw.

@@ -33,8 +33,12 @@ pub struct Suite {
     pub world: PathBuf,
     /// Run-in headings from each site's reference axis, degrees (thesis: 0, 30, 45).
     pub headings_deg: Vec<f64>,
-    /// The approach flown at every site.
-    pub approach: ApproachSpec,
+    /// The approach flown at every site (a suite has this or `cruise`).
+    #[serde(default)]
+    pub approach: Option<ApproachSpec>,
+    /// The cruise flown past every site (thesis table 4.1).
+    #[serde(default)]
+    pub cruise: Option<CruiseSpec>,
     /// IMU grade of every run: `hg1700` (default) or `mems`.
     #[serde(default)]
     pub imu: Option<String>,
@@ -57,6 +61,19 @@ pub struct ApproachSpec {
     pub level_s: f64,
     /// Distance short of the site where the run ends at 500 ft, metres: where the site sits
     /// about a quarter of the way down from the top of the image.
+    pub end_standoff_m: f64,
+}
+
+/// The cruise of every run: level at `agl_ft` and 120 KIAS, ending `end_standoff_m` short of
+/// the site.
+#[derive(Clone, Copy, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CruiseSpec {
+    /// Height above the site, feet (the thesis: 200, 500 or 2,000).
+    pub agl_ft: f64,
+    /// Length of the run, seconds.
+    pub duration_s: f64,
+    /// Distance short of the site where the run ends, metres.
     pub end_standoff_m: f64,
 }
 
@@ -93,14 +110,23 @@ impl Suite {
                 suite.format
             ));
         }
-        let a = suite.approach;
-        if !(a.start_agl_ft > 500.0
-            && a.descent_deg > 0.5
-            && a.descent_deg < 20.0
-            && a.level_s >= 0.0
-            && a.end_standoff_m >= 0.0)
-        {
-            return Err("approach: start_agl_ft must exceed 500, descent_deg lie in (0.5, 20), level_s and end_standoff_m be non-negative".into());
+        match (suite.approach, suite.cruise) {
+            (Some(a), None) => {
+                if !(a.start_agl_ft > 500.0
+                    && a.descent_deg > 0.5
+                    && a.descent_deg < 20.0
+                    && a.level_s >= 0.0
+                    && a.end_standoff_m >= 0.0)
+                {
+                    return Err("approach: start_agl_ft must exceed 500, descent_deg lie in (0.5, 20), level_s and end_standoff_m be non-negative".into());
+                }
+            }
+            (None, Some(c)) => {
+                if !(c.agl_ft >= 50.0 && c.duration_s > 1.0 && c.end_standoff_m >= 0.0) {
+                    return Err("cruise: agl_ft must be at least 50, duration_s over 1 and end_standoff_m non-negative".into());
+                }
+            }
+            _ => return Err("a suite has exactly one of [approach] and [cruise]".into()),
         }
         if suite.site.is_empty() || suite.headings_deg.is_empty() {
             return Err("a suite needs at least one [[site]] and one heading".into());
@@ -130,17 +156,30 @@ impl Suite {
             for heading in &self.headings_deg {
                 let k = runs.len();
                 let track_deg = (site.axis_deg + heading).rem_euclid(360.0);
-                let a = self.approach;
-                let mut profile = FlightProfile::approach_from(
-                    site_geo.lat_deg(),
-                    site_geo.lon_deg(),
-                    site_geo.h_m,
-                    a.start_agl_ft,
-                    track_deg,
-                    a.descent_deg,
-                    a.level_s,
-                )
-                .with_wind(wind)?;
+                let profile_from = |lat_deg: f64, lon_deg: f64| -> Result<FlightProfile, String> {
+                    let calm = match (self.approach, self.cruise) {
+                        (Some(a), _) => FlightProfile::approach_from(
+                            lat_deg,
+                            lon_deg,
+                            site_geo.h_m,
+                            a.start_agl_ft,
+                            track_deg,
+                            a.descent_deg,
+                            a.level_s,
+                        ),
+                        (None, Some(c)) => FlightProfile::cruise(
+                            lat_deg,
+                            lon_deg,
+                            site_geo.h_m,
+                            c.agl_ft,
+                            track_deg,
+                            c.duration_s,
+                        ),
+                        (None, None) => return Err("a suite needs [approach] or [cruise]".into()),
+                    };
+                    calm.with_wind(wind)
+                };
+                let mut profile = profile_from(site_geo.lat_deg(), site_geo.lon_deg())?;
                 // Slide the start back along the track so that the run ends short of the site.
                 let end = profile.geodetic_at(profile.duration_s);
                 let site_frame = LocalTangentFrame::new(site_geo);
@@ -150,17 +189,9 @@ impl Suite {
                     track_deg.to_radians().sin(),
                     0.0,
                 );
-                let start = site_frame.geodetic_of(&(-(run_length_m + a.end_standoff_m) * dir));
-                profile = FlightProfile::approach_from(
-                    start.lat_deg(),
-                    start.lon_deg(),
-                    site_geo.h_m,
-                    a.start_agl_ft,
-                    track_deg,
-                    a.descent_deg,
-                    a.level_s,
-                )
-                .with_wind(wind)?;
+                let start =
+                    site_frame.geodetic_of(&(-(run_length_m + self.end_standoff_m()) * dir));
+                profile = profile_from(start.lat_deg(), start.lon_deg())?;
                 if k % 2 == 0 {
                     profile.wing_rock = Some(Oscillation {
                         amplitude_deg: 10.0,
@@ -185,6 +216,14 @@ impl Suite {
             }
         }
         Ok(runs)
+    }
+
+    fn end_standoff_m(&self) -> f64 {
+        match (self.approach, self.cruise) {
+            (Some(a), _) => a.end_standoff_m,
+            (None, Some(c)) => c.end_standoff_m,
+            (None, None) => 0.0,
+        }
     }
 
     /// The world package's path, resolved against the suite file's folder.
