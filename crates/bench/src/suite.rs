@@ -190,7 +190,13 @@ pub fn run(options: &SuiteOptions) -> Result<Value, String> {
     let sim_s = started.elapsed().as_secs_f64();
 
     println!();
-    println!("Seed-replica suite {} ({} runs, difficulty {difficulty_hash}; logs in {}, simulated in {sim_s:.0} s{})", suite.name, runs.len(), root.display(), if missing.is_empty() { ", cached" } else { "" });
+    println!(
+        "Suite {} ({} runs, difficulty {difficulty_hash}; logs in {}, simulated in {sim_s:.0} s{})",
+        suite.name,
+        runs.len(),
+        root.display(),
+        if missing.is_empty() { ", cached" } else { "" }
+    );
     println!(
         "  {:<13} {:<6} {:>8} {:>8} {:>8} {:>8} {:>10} {:>10} {:>7} {:>7} {:>8} {:>7}",
         "run",
