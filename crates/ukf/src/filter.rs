@@ -287,17 +287,12 @@ impl Ukf {
         {
             return None;
         }
-        let used: Vec<usize> = (0..sigma.points.len())
-            .filter(|i| sigma.wc[*i] != 0.0)
-            .collect();
-        let z_mean: DVector<f64> = predicted
-            .column_iter()
-            .zip(&sigma.wm)
-            .map(|(c, w)| c * *w)
-            .sum();
-        let deviations =
-            DMatrix::from_fn(dof, used.len(), |r, c| predicted[(r, used[c])] - z_mean[r]);
-        let weights: Vec<f64> = used.iter().map(|i| sigma.wc[*i]).collect();
+        let PredictedSpread {
+            z_mean,
+            deviations,
+            weights,
+            ..
+        } = PredictedSpread::of(sigma, predicted);
         let noise = Noise::Structured {
             blocks: blocks.to_vec(),
             low_rank: DMatrix::zeros(dof, 0),
@@ -355,18 +350,12 @@ impl Ukf {
                 "the predicted measurement has the wrong shape or is not finite".into(),
             );
         }
-        // Only weighted deviations matter, so zero-weight points drop out here.
-        let used: Vec<usize> = (0..sigma.points.len())
-            .filter(|i| sigma.wc[*i] != 0.0)
-            .collect();
-        let z_mean: DVector<f64> = predicted
-            .column_iter()
-            .zip(&sigma.wm)
-            .map(|(c, w)| c * *w)
-            .sum();
-        let deviations =
-            DMatrix::from_fn(dof, used.len(), |r, c| predicted[(r, used[c])] - z_mean[r]);
-        let weights: Vec<f64> = used.iter().map(|i| sigma.wc[*i]).collect();
+        let PredictedSpread {
+            used,
+            z_mean,
+            deviations,
+            weights,
+        } = PredictedSpread::of(sigma, predicted);
         let innovation = z - &z_mean;
         let Some(solved) = solve_innovation(&deviations, &weights, noise, &innovation) else {
             return rejected(
@@ -462,6 +451,38 @@ pub enum Noise {
         /// U.
         low_rank: DMatrix<f64>,
     },
+}
+
+/// The predicted measurement's mean and its deviations at the sigma points that carry weight
+/// (only weighted deviations matter, so zero-weight points drop out here).
+struct PredictedSpread {
+    used: Vec<usize>,
+    z_mean: DVector<f64>,
+    deviations: DMatrix<f64>,
+    weights: Vec<f64>,
+}
+
+impl PredictedSpread {
+    fn of(sigma: &SigmaSet, predicted: &DMatrix<f64>) -> Self {
+        let used: Vec<usize> = (0..sigma.points.len())
+            .filter(|i| sigma.wc[*i] != 0.0)
+            .collect();
+        let z_mean: DVector<f64> = predicted
+            .column_iter()
+            .zip(&sigma.wm)
+            .map(|(c, w)| c * *w)
+            .sum();
+        let deviations = DMatrix::from_fn(predicted.nrows(), used.len(), |r, c| {
+            predicted[(r, used[c])] - z_mean[r]
+        });
+        let weights = used.iter().map(|i| sigma.wc[*i]).collect();
+        Self {
+            used,
+            z_mean,
+            deviations,
+            weights,
+        }
+    }
 }
 
 /// What the update needs of P_zz^-1, with D the weighted-point deviations of the prediction.
