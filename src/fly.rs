@@ -1,5 +1,6 @@
 //! `vanspr fly`: the handoff, the IMU stream, the updates, to a written solution.
 
+use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -82,6 +83,14 @@ pub fn run(args: &FlyArgs) -> Result<()> {
         schedule: args.schedule,
         rate_hz: args.rate,
         object_points: !args.terrain_points_only,
+        progress: if args.quiet || !std::io::stderr().is_terminal() {
+            indicatif::ProgressBar::hidden()
+        } else {
+            indicatif::ProgressBar::new(0).with_style(
+                indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} frames, {msg}")
+                    .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+            )
+        },
     };
     if let Some(rate) = args.rate {
         if !(rate.is_finite() && rate > 0.0) {
@@ -158,6 +167,7 @@ pub fn run(args: &FlyArgs) -> Result<()> {
             ),
         ),
     };
+    options.progress.finish_and_clear();
     let output = output.as_ref().unwrap_or(&free);
 
     let duration_s = (log

@@ -22,7 +22,9 @@ use vanspr_updater::grid::{grid_measurement, mean_pixel_shift, CellShift, GridNo
 use vanspr_vision::pnp::homography_inliers;
 use vanspr_vision::{match_ratio, Features, FrameMatcher};
 
-use crate::pipeline::{imu_layout, no_update_row, start_filter, Propagator, RunOptions, RunOutput};
+use crate::pipeline::{
+    imu_layout, no_update_row, show_progress, start_filter, Propagator, RunOptions, RunOutput,
+};
 use crate::solution::SolutionRecorder;
 use crate::vision::VisionSetup;
 
@@ -100,6 +102,11 @@ pub fn fly_grid(
     let gate = chi_square_quantile(0.999, 2.0);
     let (mut updates, mut rejected_run, mut divergences) = (Vec::new(), 0usize, 0usize);
     for &stamp_ns in &stamps {
+        show_progress(
+            options,
+            stamps.len(),
+            (stamp_ns - log.run.init.timestamp_ns) as f64 * 1e-9,
+        );
         propagator.run_until(stamp_ns + shift_ns, &mut filter, &mut solution);
         let real = match frames.next(stamp_ns) {
             Ok(features) => features,

@@ -41,6 +41,19 @@ pub struct RunOptions {
     pub rate_hz: Option<f64>,
     /// Update with points on the world's objects too, not only on its terrain.
     pub object_points: bool,
+    /// Terminal progress over the scheduled frames (hidden with `--quiet` or off a terminal).
+    pub progress: indicatif::ProgressBar,
+}
+
+/// Show one more scheduled frame done, with the real-time factor so far.
+pub(crate) fn show_progress(options: &RunOptions, frames: usize, log_s: f64) {
+    let bar = &options.progress;
+    bar.set_length(frames as u64);
+    bar.inc(1);
+    let wall_s = bar.elapsed().as_secs_f64();
+    if wall_s > 0.0 {
+        bar.set_message(format!("{:.1}x real time", log_s / wall_s));
+    }
 }
 
 /// What a run produced.
@@ -365,7 +378,9 @@ pub fn fly_tight(
             f.decorrelate(m.vertical_index + 2, slope_sigma, tau_s, dt_s);
         }
     };
+    let start_ns = log.run.init.timestamp_ns;
     for &stamp_ns in stamps {
+        show_progress(options, stamps.len(), (stamp_ns - start_ns) as f64 * 1e-9);
         let capture_ns = stamp_ns + (filter.mean().extra[time_offset_index] * 1e9).round() as i64;
         propagator.run_until_with(capture_ns, &mut filter, &mut solution, vertical_decay);
         let (frame, matches, note) = match observe(stamp_ns, &filter) {
