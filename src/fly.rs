@@ -74,7 +74,12 @@ pub fn run(args: &FlyArgs) -> Result<()> {
             eprintln!("vanspr: warning: {problem}");
         }
     }
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("out").join(&log.run.name));
     let options = RunOptions {
+        checkpoint_dir: (args.mode != Mode::Ins).then(|| out.clone()),
         filter_hz: args.filter_hz,
         consider_map: !args.no_consider,
         ratio: args.ratio,
@@ -102,10 +107,6 @@ pub fn run(args: &FlyArgs) -> Result<()> {
     }
     let free =
         fly_free(&log, &options).with_context(|| format!("cannot fly {}", args.log.display()))?;
-    let out = args
-        .out
-        .clone()
-        .unwrap_or_else(|| PathBuf::from("out").join(&log.run.name));
     let update = args.update.unwrap_or(if args.world.is_some() {
         Update::Tight
     } else {

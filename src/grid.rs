@@ -23,7 +23,8 @@ use vanspr_vision::pnp::homography_inliers;
 use vanspr_vision::{match_ratio, Features, FrameMatcher};
 
 use crate::pipeline::{
-    imu_layout, no_update_row, show_progress, start_filter, Propagator, RunOptions, RunOutput,
+    imu_layout, no_update_row, show_progress, start_filter, Checkpointer, Propagator, RunOptions,
+    RunOutput,
 };
 use crate::solution::SolutionRecorder;
 use crate::vision::VisionSetup;
@@ -101,6 +102,7 @@ pub fn fly_grid(
     let shift_ns = (camera_stream.sensor.timeshift_cam_imu_s.unwrap_or(0.0) * 1e9).round() as i64;
     let gate = chi_square_quantile(0.999, 2.0);
     let (mut updates, mut rejected_run, mut divergences) = (Vec::new(), 0usize, 0usize);
+    let mut checkpoints = Checkpointer::new(log, options);
     for &stamp_ns in &stamps {
         show_progress(
             options,
@@ -197,6 +199,7 @@ pub fn fly_grid(
             correction_m: outcome.correction.rows(StateLayout::POS, 3).norm(),
             diverged,
         });
+        checkpoints.after_frame(stamp_ns, &solution, &updates);
     }
     propagator.run_until(i64::MAX, &mut filter, &mut solution);
     drop(frames);

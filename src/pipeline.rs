@@ -43,6 +43,52 @@ pub struct RunOptions {
     pub object_points: bool,
     /// Terminal progress over the scheduled frames (hidden with `--quiet` or off a terminal).
     pub progress: indicatif::ProgressBar,
+    /// Where the aided run writes its partial solution as it goes (the output folder).
+    pub checkpoint_dir: Option<std::path::PathBuf>,
+}
+
+/// Log time between partial solutions, seconds.
+const CHECKPOINT_EVERY_S: f64 = 10.0;
+
+/// Writes the solution so far, marked partial, every `CHECKPOINT_EVERY_S` of log, so that an
+/// interrupted run leaves valid outputs (each file replaced atomically; `summary.json` says
+/// `"partial": true` and how far the run got). The finished run overwrites them.
+pub(crate) struct Checkpointer<'a> {
+    log: &'a RunLog,
+    dir: Option<&'a std::path::Path>,
+    next_ns: i64,
+}
+
+impl<'a> Checkpointer<'a> {
+    pub(crate) fn new(log: &'a RunLog, options: &'a RunOptions) -> Self {
+        Self {
+            log,
+            dir: options.checkpoint_dir.as_deref(),
+            next_ns: log.run.init.timestamp_ns + (CHECKPOINT_EVERY_S * 1e9) as i64,
+        }
+    }
+
+    /// After the frame at `t_ns`: write when a checkpoint is due. Best effort: a checkpoint
+    /// that cannot be written is skipped (the final write reports errors).
+    pub(crate) fn after_frame(
+        &mut self,
+        t_ns: i64,
+        solution: &SolutionRecorder,
+        updates: &[UpdateRow],
+    ) {
+        let Some(dir) = self.dir.filter(|_| t_ns >= self.next_ns) else {
+            return;
+        };
+        self.next_ns = t_ns + (CHECKPOINT_EVERY_S * 1e9) as i64;
+        let summary = serde_json::json!({
+            "program": "vanspr",
+            "run": self.log.run.name,
+            "partial": true,
+            "through_s": (t_ns - self.log.run.init.timestamp_ns) as f64 * 1e-9,
+            "note": "an interrupted run: the solution up to through_s; the finished run replaces it",
+        });
+        let _ = solution.write(dir, self.log.truth.as_ref(), summary, updates);
+    }
 }
 
 /// Show one more scheduled frame done, with the real-time factor so far.
@@ -379,6 +425,7 @@ pub fn fly_tight(
         }
     };
     let start_ns = log.run.init.timestamp_ns;
+    let mut checkpoints = Checkpointer::new(log, options);
     for &stamp_ns in stamps {
         show_progress(options, stamps.len(), (stamp_ns - start_ns) as f64 * 1e-9);
         let capture_ns = stamp_ns + (filter.mean().extra[time_offset_index] * 1e9).round() as i64;
@@ -412,6 +459,7 @@ pub fn fly_tight(
             correction_m: report.correction_m,
             diverged: report.diverged,
         });
+        checkpoints.after_frame(stamp_ns, &solution, &updates);
     }
     propagator.run_until_with(i64::MAX, &mut filter, &mut solution, vertical_decay);
     let divergences = updater.divergences();

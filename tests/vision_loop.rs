@@ -144,6 +144,38 @@ fn the_vision_loop_beats_free_inertial_and_coasts_through_damaged_frames() {
         "grid vertical {grid_v:.2} m, free {free_v:.2} m"
     );
 
+    // Interrupted: a run killed once it has written a partial solution leaves valid files
+    // that say how far it got.
+    let killed = dir.path().join("killed");
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_vanspr"))
+        .args(["fly", "--quiet", "--log"])
+        .arg(&log)
+        .arg("--world")
+        .arg(&world)
+        .arg("--out")
+        .arg(&killed)
+        .spawn()
+        .expect("start vanspr");
+    let partial = (0..600).find_map(|_| {
+        std::thread::sleep(std::time::Duration::from_millis(100));
+        std::fs::read_to_string(killed.join("summary.json"))
+            .ok()
+            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+    });
+    let _ = child.kill();
+    let _ = child.wait();
+    let partial = partial.expect("a partial summary within 60 s");
+    // The first summary written is a checkpoint's: the finished run's comes 20 s of log later.
+    assert_eq!(partial["partial"], serde_json::json!(true), "{partial}");
+    let through_s = partial["through_s"].as_f64().expect("through_s");
+    let rows = vanspr_runlog::solution::read_nav(&killed.join("nav.csv")).expect("valid nav.csv");
+    let last_s = (rows.last().expect("rows").pose.t_ns - rows[0].pose.t_ns) as f64 * 1e-9;
+    assert!(
+        through_s >= 10.0 && last_s >= through_s - 0.2,
+        "{last_s} vs {through_s}"
+    );
+    std::fs::read_to_string(killed.join("updates.csv")).expect("valid updates.csv");
+
     // Damage three frames: one deleted, one not a PNG, one all white. Each is a rejected
     // frame with its reason, and the run goes on.
     let frames = std::fs::read_to_string(log.join("cam0/data.csv")).expect("frames");
