@@ -96,7 +96,8 @@ pub struct Origin {
 pub struct ElevationSource {
     /// File, relative to the manifest.
     pub path: PathBuf,
-    /// `dted`, `hgt` or `geotiff` (any raster GDAL reads, in any CRS PROJ knows).
+    /// `dted`, `hgt`, `geotiff` (any raster GDAL reads, in any CRS PROJ knows) or `exr` (one
+    /// float channel, placed by `grid`).
     pub kind: String,
     /// `egm96` (DTED and SRTM always are), `egm2008` or `wgs84-ellipsoid`; a GeoTIFF's must be
     /// stated.
@@ -107,6 +108,8 @@ pub struct ElevationSource {
     pub le90_m: Option<f64>,
     /// Horizontal accuracy, 90 % circular error, metres (default per kind).
     pub ce90_m: Option<f64>,
+    /// Where an EXR grid's posts are (EXR carries no georeference); only with `kind = "exr"`.
+    pub grid: Option<crate::ingest::GridGeoreference>,
 }
 
 /// Terrain meshing options.
@@ -195,9 +198,24 @@ fn read_elevation(
         "dted" => read_dted(&path),
         "hgt" => read_hgt(&path),
         "geotiff" => read_geotiff_elevation(&path, datum),
+        "exr" if source.le90_m.is_none() => {
+            return Err(format!(
+                "{}: an EXR grid's vertical accuracy cannot be guessed; state le90_m",
+                path.display()
+            ))
+        }
+        "exr" => match &source.grid {
+            Some(grid) => crate::ingest::read_exr_elevation(&path, grid, datum),
+            None => {
+                return Err(format!(
+                    "{}: an EXR grid carries no georeference; give [elevation.grid] with north_lat_deg, west_lon_deg, lat_spacing_deg and lon_spacing_deg",
+                    path.display()
+                ))
+            }
+        },
         other => {
             return Err(format!(
-                "elevation kind {other:?} is not known; use \"dted\", \"hgt\" or \"geotiff\""
+                "elevation kind {other:?} is not known; use \"dted\", \"hgt\", \"geotiff\" or \"exr\""
             ))
         }
     }

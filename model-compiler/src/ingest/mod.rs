@@ -1,6 +1,7 @@
 //! Elevation sources into heightfields.
 
 mod dted;
+mod exr_grid;
 mod gdal_io;
 mod geoid;
 mod hgt;
@@ -10,6 +11,7 @@ mod raster;
 use std::path::{Path, PathBuf};
 
 pub use dted::read_dted;
+pub use exr_grid::{read_exr_elevation, GridGeoreference};
 pub use geoid::GeoidGrid;
 pub use hgt::read_hgt;
 pub use imagery::{resample_imagery, ImageLevel, MAX_TEXELS_PER_SIDE};
