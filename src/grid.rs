@@ -14,7 +14,7 @@ use nalgebra::{DMatrix, DVector, Vector2};
 use vanspr_camera::Camera;
 use vanspr_geodesy::LocalTangentFrame;
 use vanspr_inertial::ImuErrorModel;
-use vanspr_render::{BodyPose, ViewPose};
+use vanspr_render::BodyPose;
 use vanspr_runlog::solution::UpdateRow;
 use vanspr_runlog::RunLog;
 use vanspr_ukf::{chi_square_quantile, AugmentedPriors, Measurement, StateLayout};
@@ -27,7 +27,7 @@ use crate::pipeline::{
     RunOutput,
 };
 use crate::solution::SolutionRecorder;
-use crate::vision::VisionSetup;
+use crate::vision::{poses_on_grid, VisionSetup};
 
 /// RANSAC homography bound for a render's matches, pixels.
 const HOMOGRAPHY_THRESHOLD_PX: f64 = 3.0;
@@ -126,23 +126,17 @@ pub fn fly_grid(
                 .sqrt(),
         );
         let at_mean = LocalTangentFrame::new(nav.pos);
-        let rpy_rad = vanspr_inertial::attitude::rpy_from_quat(&nav.q_b_to_n);
-        let poses: Vec<ViewPose> = GRID_CELLS
-            .iter()
-            .map(|[n, e]| {
-                let position = at_mean.geodetic_of(&nalgebra::Vector3::new(
-                    *n as f64 * sigma_ne_m.x,
-                    *e as f64 * sigma_ne_m.y,
-                    0.0,
-                ));
-                ViewPose::from_body(
-                    &local,
-                    &BodyPose { position, rpy_rad },
-                    &mount.rot_s_to_b,
-                    &mount.translation_m,
-                )
-            })
-            .collect();
+        let body = BodyPose {
+            position: nav.pos,
+            rpy_rad: vanspr_inertial::attitude::rpy_from_quat(&nav.q_b_to_n),
+        };
+        let poses = poses_on_grid(
+            &local,
+            &body,
+            &mount,
+            &GRID_CELLS,
+            [sigma_ne_m.x, sigma_ne_m.y],
+        );
         let views = match renderer.render(&poses) {
             Ok(views) => views,
             Err(e) => {

@@ -120,6 +120,35 @@ const WIDE_SEARCH_AFTER_NS: i64 = 3_000_000_000;
 /// Each search that finds nothing doubles the wait before the next, up to this.
 const WIDE_SEARCH_LONGEST_INTERVAL_NS: i64 = 12_000_000_000;
 
+/// Camera poses of `body` moved by cell (n, e) x `spacing_ne_m` north and east (in the NED
+/// frame at the body), attitude and height kept: the grid update's renders and the wide
+/// search's.
+pub fn poses_on_grid(
+    local: &LocalTangentFrame,
+    body: &BodyPose,
+    mount: &vanspr_runlog::RigidTransform,
+    cells: &[[i8; 2]],
+    spacing_ne_m: [f64; 2],
+) -> Vec<ViewPose> {
+    let at_body = LocalTangentFrame::new(body.position);
+    cells
+        .iter()
+        .map(|[n, e]| {
+            let position = at_body.geodetic_of(&nalgebra::Vector3::new(
+                *n as f64 * spacing_ne_m[0],
+                *e as f64 * spacing_ne_m[1],
+                0.0,
+            ));
+            ViewPose::from_body(
+                local,
+                &BodyPose { position, ..*body },
+                &mount.rot_s_to_b,
+                &mount.translation_m,
+            )
+        })
+        .collect()
+}
+
 /// Render the eight cells of a grid around the prior pose (north/east steps of
 /// `spacing_ne_m`, the prior's attitude and height) in one submission and match the frame
 /// against each; the cell with the most inliers, if any matched.
@@ -140,24 +169,8 @@ fn wide_search(
     vanspr_vision::FrameMatches,
     [i8; 2],
 )> {
-    let at_prior = LocalTangentFrame::new(body.position);
     let cells: Vec<[i8; 2]> = vanspr_updater::grid::GRID_CELLS[1..].to_vec();
-    let poses: Vec<ViewPose> = cells
-        .iter()
-        .map(|[n, e]| {
-            let position = at_prior.geodetic_of(&nalgebra::Vector3::new(
-                *n as f64 * spacing_ne_m[0],
-                *e as f64 * spacing_ne_m[1],
-                0.0,
-            ));
-            ViewPose::from_body(
-                local,
-                &BodyPose { position, ..*body },
-                &mount.rot_s_to_b,
-                &mount.translation_m,
-            )
-        })
-        .collect();
+    let poses = poses_on_grid(local, body, mount, &cells, spacing_ne_m);
     let views = renderer.render(&poses).ok()?;
     views
         .into_iter()

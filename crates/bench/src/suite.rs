@@ -59,6 +59,19 @@ fn mean(values: &[f64]) -> f64 {
     values.iter().sum::<f64>() / values.len().max(1) as f64
 }
 
+/// Per state: the sum of (error / sigma)² and how many epochs it has.
+type StateSums = std::collections::BTreeMap<String, (f64, usize)>;
+
+/// Each state's mean (error / sigma)², largest first.
+fn largest_first(sums: &StateSums) -> Vec<(String, f64)> {
+    let mut v: Vec<(String, f64)> = sums
+        .iter()
+        .map(|(n, (sum, count))| (n.clone(), sum / (*count).max(1) as f64))
+        .collect();
+    v.sort_by(|a, b| b.1.total_cmp(&a.1));
+    v
+}
+
 /// One flown run in one mode.
 struct Row {
     h: f64,
@@ -215,7 +228,7 @@ pub fn run(options: &SuiteOptions) -> Result<Value, String> {
     let mut rows = Vec::new();
     let mut nees: Vec<Vec<(f64, usize)>> = Vec::new();
     // Mean squared normalized error of each state over all runs and epochs (1 if consistent).
-    let mut per_state: std::collections::BTreeMap<String, (f64, usize)> = Default::default();
+    let mut per_state: StateSums = Default::default();
     let mut per_mode: std::collections::BTreeMap<&str, Vec<Row>> = Default::default();
     for run in &runs {
         let log = root.join(&run.name);
@@ -296,31 +309,24 @@ pub fn run(options: &SuiteOptions) -> Result<Value, String> {
                 let run_log = vanspr_runlog::RunLog::read(&log).map_err(|e| e.to_string())?;
                 let evaluation =
                     vanspr_report::evaluate(&run_log, &out).map_err(|e| e.to_string())?;
-                for epoch in &evaluation.epochs {
-                    for (name, error, sigma) in &epoch.errors {
-                        let entry = per_state.entry(name.clone()).or_insert((0.0, 0));
-                        entry.0 += (error / sigma).powi(2);
-                        entry.1 += 1;
-                    }
-                }
                 let run_nees: Vec<(f64, usize)> =
                     evaluation.epochs.iter().map(|e| (e.nees, e.dim)).collect();
                 let per_dim = run_nees.iter().map(|(n, d)| n / *d as f64).sum::<f64>()
                     / run_nees.len().max(1) as f64;
-                let mut run_states: std::collections::BTreeMap<&str, (f64, usize)> =
-                    Default::default();
+                let mut run_states: StateSums = Default::default();
                 for epoch in &evaluation.epochs {
                     for (name, error, sigma) in &epoch.errors {
-                        let e = run_states.entry(name.as_str()).or_insert((0.0, 0));
+                        let e = run_states.entry(name.clone()).or_insert((0.0, 0));
                         e.0 += (error / sigma).powi(2);
                         e.1 += 1;
                     }
                 }
-                let mut largest: Vec<(&str, f64)> = run_states
-                    .iter()
-                    .map(|(n, (sum, count))| (*n, sum / *count as f64))
-                    .collect();
-                largest.sort_by(|a, b| b.1.total_cmp(&a.1));
+                for (name, (sum, count)) in &run_states {
+                    let e = per_state.entry(name.clone()).or_insert((0.0, 0));
+                    e.0 += sum;
+                    e.1 += count;
+                }
+                let largest = largest_first(&run_states);
                 println!(
                     "  {:<13} {:<6} mean NEES / states {per_dim:.2}; largest (error / sigma)^2: {}",
                     run.name,
@@ -379,11 +385,7 @@ pub fn run(options: &SuiteOptions) -> Result<Value, String> {
             .count() as f64
             / epochs as f64;
         println!("  tight ANEES: {:.0} % of {epochs} epochs inside the 95 % band [{:.2}, {:.2}] ({dim} states, {} runs); mean ANEES {:.2}", 100.0 * inside, band.0, band.1, nees.len(), mean(&values));
-        let mut worst: Vec<(String, f64)> = per_state
-            .iter()
-            .map(|(n, (sum, count))| (n.clone(), sum / *count as f64))
-            .collect();
-        worst.sort_by(|a, b| b.1.total_cmp(&a.1));
+        let worst = largest_first(&per_state);
         println!(
             "  tight, mean (error / sigma)^2 per state, largest first: {}",
             worst

@@ -9,7 +9,7 @@
 use rand_chacha::ChaCha8Rng;
 use vanspr_world::World;
 
-use crate::standard_normal;
+use crate::{standard_normal, uniform};
 
 /// The appearance change of a truth world's imagery (frozen defaults in
 /// `WorldErrors::frozen`).
@@ -38,11 +38,6 @@ impl AppearanceChange {
             texel_noise_sd: 0.0,
         }
     }
-}
-
-fn uniform(rng: &mut ChaCha8Rng) -> f64 {
-    use rand_distr::Distribution;
-    rand_distr::StandardUniform.sample(rng)
 }
 
 /// Change `world`'s imagery by `change` (its finest level, then the coarser levels rebuilt by

@@ -17,7 +17,6 @@ use std::path::Path;
 
 use nalgebra::Vector2;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, StandardUniform};
 use vanspr_camera::Camera;
 use vanspr_geodesy::{Geodetic, LocalTangentFrame};
 use vanspr_render::{RenderOptions, Renderer, ViewPose};
@@ -28,7 +27,7 @@ use crate::appearance::{change_appearance, AppearanceChange};
 use crate::latency::LatencyModel;
 use crate::profile::FlightProfile;
 use crate::rig::CameraRig;
-use crate::standard_normal;
+use crate::{standard_normal, uniform};
 
 /// How the truth world differs from the model (frozen defaults: [`WorldErrors::frozen`]).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
@@ -163,10 +162,6 @@ pub struct TruthDraw {
     pub gain_gamma: [f64; 2],
     /// Toward the sun, NED.
     pub sun_toward_ned: [f64; 3],
-}
-
-fn uniform(rng: &mut ChaCha8Rng) -> f64 {
-    StandardUniform.sample(rng)
 }
 
 fn between(rng: &mut ChaCha8Rng, range: [f64; 2]) -> f64 {

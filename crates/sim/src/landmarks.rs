@@ -10,7 +10,6 @@
 
 use nalgebra::{Vector2, Vector3};
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, StandardUniform};
 use vanspr_geodesy::{Geodetic, LocalTangentFrame};
 use vanspr_runlog::{FrameRef, LandmarkAccuracy, LandmarkObservation};
 
@@ -18,8 +17,8 @@ use crate::latency::LatencyModel;
 use crate::map_errors::MapErrors;
 use crate::profile::FlightProfile;
 use crate::rig::CameraRig;
-use crate::standard_normal;
 use crate::terrain::SyntheticTerrain;
+use crate::{standard_normal, uniform};
 
 /// What to observe and how badly.
 #[derive(Clone, Debug)]
@@ -85,10 +84,6 @@ struct Landmark {
     id: u64,
     true_e: Vector3<f64>,
     map: Geodetic,
-}
-
-fn uniform(rng: &mut ChaCha8Rng) -> f64 {
-    StandardUniform.sample(rng)
 }
 
 /// Simulate the landmark observations of a flight.

@@ -53,6 +53,11 @@ pub use suite::{
 };
 pub use terrain::SyntheticTerrain;
 
+/// One uniform draw in [0, 1).
+pub(crate) fn uniform(rng: &mut rand_chacha::ChaCha8Rng) -> f64 {
+    rand_distr::Distribution::<f64>::sample(&rand_distr::StandardUniform, rng)
+}
+
 /// One standard normal draw.
 pub(crate) fn standard_normal(rng: &mut rand_chacha::ChaCha8Rng) -> f64 {
     rand_distr::Distribution::<f64>::sample(&rand_distr::StandardNormal, rng)
