@@ -43,11 +43,16 @@ const POINT_CELL_M: f64 = 2.0;
 /// bound b has sigma b / sqrt(3).
 pub fn world_accuracy(world: &World) -> LandmarkAccuracy {
     let m = &world.metadata;
-    // The points' horizontal positions come from the orthoimage (5 m: NAIP's specification).
+    // The points' horizontal positions come from the orthoimagery (5 m: NAIP's specification);
+    // a point may come from any layer, so the least accurate source speaks for all.
     let ce90 = m
-        .imagery
-        .as_ref()
-        .and_then(|i| i.source.ce90_m)
+        .imagery_layers
+        .iter()
+        .flat_map(|l| &l.sources)
+        .map(|s| s.source.ce90_m.unwrap_or(5.0))
+        .fold(None, |worst: Option<f64>, c| {
+            Some(worst.map_or(c, |w| w.max(c)))
+        })
         .unwrap_or(5.0);
     let le90 = m.sources.iter().map(|s| s.le90_m).fold(0.0, f64::max);
     let tin = m

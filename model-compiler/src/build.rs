@@ -7,23 +7,27 @@ use serde::{Deserialize, Serialize};
 use vanspr_geodesy::{Geodetic, LocalTangentFrame};
 
 use crate::ingest::{
-    read_dted, read_geotiff_elevation, read_hgt, resample_imagery, GeoidGrid, Heightfield,
-    VerticalDatum,
+    mosaic, pyramid, read_dted, read_geotiff_elevation, read_hgt, resample_imagery, GeoidGrid,
+    Heightfield, VerticalDatum, MAX_TEXELS_PER_SIDE,
 };
 use crate::simplify::simplify;
 use vanspr_world::metadata::{
-    ImageryInfo, ImagerySource, LodInfo, Metadata, ObjectInfo, ObjectSpec, SourceInfo,
+    ImageryLayer, ImagerySource, LayerSource, LodInfo, Metadata, ObjectInfo, ObjectSpec,
+    SourceInfo, MAX_IMAGERY_LAYERS,
 };
 use vanspr_world::package::Section;
 
-/// The `format` of the manifests this version reads.
-pub const MANIFEST_FORMAT: &str = "vworld-manifest/1";
+/// The `format` of the manifests this version writes in its examples; it reads
+/// [`MANIFEST_FORMATS`].
+pub const MANIFEST_FORMAT: &str = "vworld-manifest/2";
+/// Every manifest `format` this version reads: version 1 takes at most one imagery source.
+pub const MANIFEST_FORMATS: [&str; 2] = ["vworld-manifest/1", "vworld-manifest/2"];
 
 /// A world manifest as written in TOML.
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Manifest {
-    /// Always [`MANIFEST_FORMAT`].
+    /// One of [`MANIFEST_FORMATS`].
     pub format: String,
     /// World name.
     pub name: String,
@@ -31,7 +35,8 @@ pub struct Manifest {
     pub origin: Option<Origin>,
     /// Elevation sources (version 1 takes one).
     pub elevation: Vec<ElevationSource>,
-    /// Orthoimagery (version 1 takes at most one).
+    /// Orthoimagery: sources of one `gsd_m` mosaic into a layer, layers of different `gsd_m`
+    /// nest (version 1 takes at most one source).
     #[serde(default)]
     pub imagery: Vec<ImagerySource>,
     /// Terrain meshing.
@@ -137,15 +142,15 @@ pub struct BuildReport {
 
 fn checked_manifest(text: &str) -> Result<Manifest, String> {
     let m: Manifest = toml::from_str(text).map_err(|e| e.to_string())?;
-    if m.format != MANIFEST_FORMAT {
+    if !MANIFEST_FORMATS.contains(&m.format.as_str()) {
         return Err(format!(
-            "format is {:?}; this vworld reads {MANIFEST_FORMAT:?}",
+            "format is {:?}; this vworld reads {MANIFEST_FORMATS:?}",
             m.format
         ));
     }
-    if m.imagery.len() > 1 {
+    if m.format == MANIFEST_FORMATS[0] && m.imagery.len() > 1 {
         return Err(format!(
-            "{} [[imagery]] sources; manifest version 1 takes at most one",
+            "{} [[imagery]] sources; manifest version 1 takes at most one (mosaics and nested layers need format = {MANIFEST_FORMAT:?})",
             m.imagery.len()
         ));
     }
@@ -420,45 +425,14 @@ pub fn build(
                 ]
             },
         );
-    let imagery = match manifest.imagery.first() {
-        Some(source) => {
-            on_step(&format!(
-                "resampling {} to {} m",
-                source.path.display(),
-                source.gsd_m
-            ));
-            let path = dir.join(&source.path);
-            let (levels, covered) =
-                resample_imagery(&path, source.crs.as_deref(), &frame, level0, source.gsd_m)
-                    .map_err(|e| e.to_string())?;
-            let crc = crc32fast::hash(
-                &std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?,
-            );
-            let mut info = ImageryInfo {
-                north_m: covered[2],
-                west_m: covered[1],
-                levels: vec![],
-                source: source.clone(),
-                crc32: crc,
-            };
-            for (k, level) in levels.into_iter().enumerate() {
-                let covered = level.coverage.iter().filter(|c| **c == 255).count() as f64
-                    / level.coverage.len() as f64;
-                info.levels
-                    .push((level.width, level.height, level.gsd_m, covered));
-                sections.push(Section {
-                    name: format!("imagery/{k}/gray"),
-                    bytes: level.gray,
-                });
-                sections.push(Section {
-                    name: format!("imagery/{k}/coverage"),
-                    bytes: level.coverage,
-                });
-            }
-            Some(info)
-        }
-        None => None,
-    };
+    let imagery_layers = imagery_layers(
+        dir,
+        &manifest.imagery,
+        &frame,
+        level0,
+        &mut sections,
+        on_step,
+    )?;
     let mut objects = Vec::new();
     for spec in &manifest.object {
         let shape = object_shape(spec)?;
@@ -536,7 +510,8 @@ pub fn build(
             ce90_m: source.ce90_m.unwrap_or(SRTM_CE90_M),
         }],
         geoid,
-        imagery,
+        imagery: None,
+        imagery_layers,
         objects,
         manifest: text,
     };
@@ -558,4 +533,85 @@ pub fn build_package(manifest: &Path, package: &Path) -> Result<vanspr_world::Wo
         build(manifest, &mut |_| {}).map_err(|e| format!("{}: {e}", manifest.display()))?;
     vanspr_world::package::write(package, &sections).map_err(|e| e.to_string())?;
     vanspr_world::World::open(package).map_err(|e| e.to_string())
+}
+
+/// The imagery sources as layers, finest first: sources of one `gsd_m` are resampled onto one
+/// grid and mosaicked (the earlier listed wins where they overlap), each layer gets its
+/// pyramid, and its sections are pushed as `imagery/<layer>/<level>/gray|coverage`.
+fn imagery_layers(
+    dir: &Path,
+    sources: &[ImagerySource],
+    frame: &LocalTangentFrame,
+    extent_ne_m: [f64; 4],
+    sections: &mut Vec<Section>,
+    on_step: &mut dyn FnMut(&str),
+) -> Result<Vec<ImageryLayer>, String> {
+    let mut sizes: Vec<f64> = Vec::new();
+    for source in sources {
+        if !sizes.contains(&source.gsd_m) {
+            sizes.push(source.gsd_m);
+        }
+    }
+    sizes.sort_by(f64::total_cmp);
+    if sizes.len() > MAX_IMAGERY_LAYERS {
+        return Err(format!(
+            "imagery at {} texel sizes ({sizes:?} m); a package nests at most {MAX_IMAGERY_LAYERS} layers: resample some sources to a shared gsd_m",
+            sizes.len()
+        ));
+    }
+    let mut layers = Vec::new();
+    for (index, gsd_m) in sizes.into_iter().enumerate() {
+        let members: Vec<&ImagerySource> = sources.iter().filter(|s| s.gsd_m == gsd_m).collect();
+        let mut pieces = Vec::new();
+        let mut checksums = Vec::new();
+        for source in &members {
+            on_step(&format!(
+                "resampling {} to {gsd_m} m",
+                source.path.display()
+            ));
+            let path = dir.join(&source.path);
+            pieces.push(
+                resample_imagery(&path, source.crs.as_deref(), frame, extent_ne_m, gsd_m)
+                    .map_err(|e| e.to_string())?,
+            );
+            checksums.push(crc32fast::hash(
+                &std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?,
+            ));
+        }
+        let (finest, covered, given) = mosaic(&pieces).map_err(|(w, h)| {
+            format!("the {gsd_m} m imagery layer spans {w}x{h} texels: more than {MAX_TEXELS_PER_SIDE} a side; choose a larger gsd_m or sources closer together")
+        })?;
+        let mut layer = ImageryLayer {
+            north_m: covered[2],
+            west_m: covered[1],
+            levels: vec![],
+            sources: members
+                .iter()
+                .zip(checksums)
+                .zip(given)
+                .map(|((source, crc32), texels)| LayerSource {
+                    source: (*source).clone(),
+                    crc32,
+                    texels,
+                })
+                .collect(),
+        };
+        for (k, level) in pyramid(finest).into_iter().enumerate() {
+            let covered = level.coverage.iter().filter(|c| **c == 255).count() as f64
+                / level.coverage.len() as f64;
+            layer
+                .levels
+                .push((level.width, level.height, level.gsd_m, covered));
+            sections.push(Section {
+                name: format!("imagery/{index}/{k}/gray"),
+                bytes: level.gray,
+            });
+            sections.push(Section {
+                name: format!("imagery/{index}/{k}/coverage"),
+                bytes: level.coverage,
+            });
+        }
+        layers.push(layer);
+    }
+    Ok(layers)
 }

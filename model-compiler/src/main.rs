@@ -148,26 +148,30 @@ fn info(package: &Path, json: bool) -> Result<()> {
     for s in &m.sources {
         writeln!(stdout, "  source      {} ({}, {} heights, {}x{} posts, {} voids filled, LE90 {} m, CE90 {} m, crc32 {:08x})", s.path, s.kind, s.vertical_datum, s.posts[0], s.posts[1], s.voids_filled, s.le90_m, s.ce90_m, s.crc32)?;
     }
-    if let Some(i) = &m.imagery {
-        let levels: Vec<String> = i
+    for (k, layer) in m.imagery_layers.iter().enumerate() {
+        let levels: Vec<String> = layer
             .levels
             .iter()
             .map(|(w, h, gsd, covered)| {
                 format!("{w}x{h} at {gsd} m ({:.0} % covered)", covered * 100.0)
             })
             .collect();
-        writeln!(
-            stdout,
-            "  imagery     {} (CE90 {} m{}): {}",
-            i.source.path.display(),
-            i.source.ce90_m.unwrap_or(5.0),
-            i.source
-                .acquired
-                .as_ref()
-                .map(|a| format!(", acquired {a}"))
-                .unwrap_or_default(),
-            levels.join(", ")
-        )?;
+        writeln!(stdout, "  imagery {k}   {}", levels.join(", "))?;
+        for s in &layer.sources {
+            writeln!(
+                stdout,
+                "              {} (CE90 {} m{}, crc32 {:08x}): {} texels",
+                s.source.path.display(),
+                s.source.ce90_m.unwrap_or(5.0),
+                s.source
+                    .acquired
+                    .as_ref()
+                    .map(|a| format!(", acquired {a}"))
+                    .unwrap_or_default(),
+                s.crc32,
+                s.texels
+            )?;
+        }
     }
     for o in &m.objects {
         let c = o.center_ned_m;

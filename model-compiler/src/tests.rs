@@ -299,3 +299,118 @@ fn neighbouring_tiles_at_different_levels_leave_no_crack_their_skirts_do_not_cov
     assert!(boundary_edges >= 4 && added == skirted.triangles.len() - west_tin.triangles.len());
     assert!(2.0 * coarse >= worst_gap, "the skirt is deep enough");
 }
+
+/// A window of columns `[first, first + width)` of a north-up raster as a GDAL VRT: the same
+/// pixels, CRS and nodata, its own geotransform (a tile of a mosaic).
+fn column_window(source: &std::path::Path, first: usize, width: usize, out: &std::path::Path) {
+    let ds = gdal::Dataset::open(source).expect("open the source");
+    let gt = ds.geo_transform().expect("geotransform");
+    let (_, height) = ds.raster_size();
+    let wkt = ds.spatial_ref().and_then(|s| s.to_wkt()).expect("CRS");
+    let escape = |t: &str| {
+        t.replace('&', "&amp;")
+            .replace('<', "&lt;")
+            .replace('"', "&quot;")
+    };
+    let mut bands = String::new();
+    for b in 1..=ds.raster_count() {
+        let band = ds.rasterband(b).expect("band");
+        let nodata = band
+            .no_data_value()
+            .map(|v| format!("<NoDataValue>{v}</NoDataValue>"))
+            .unwrap_or_default();
+        bands += &format!(
+            r#"<VRTRasterBand dataType="UInt16" band="{b}">{nodata}<SimpleSource><SourceFilename relativeToVRT="0">{}</SourceFilename><SourceBand>{b}</SourceBand><SrcRect xOff="{first}" yOff="0" xSize="{width}" ySize="{height}"/><DstRect xOff="0" yOff="0" xSize="{width}" ySize="{height}"/></SimpleSource></VRTRasterBand>"#,
+            escape(&source.display().to_string())
+        );
+    }
+    let origin_x = gt[0] + first as f64 * gt[1];
+    std::fs::write(
+        out,
+        format!(
+            r#"<VRTDataset rasterXSize="{width}" rasterYSize="{height}"><SRS>{}</SRS><GeoTransform>{origin_x}, {}, {}, {}, {}, {}</GeoTransform>{bands}</VRTDataset>"#,
+            escape(&wkt),
+            gt[1],
+            gt[2],
+            gt[3],
+            gt[4],
+            gt[5]
+        ),
+    )
+    .expect("write the VRT");
+}
+
+/// The Napa NAIP split into a west and an east tile (16 columns shared) mosaics back to the
+/// single image's texels exactly, each tile credited with its part; the same image at 4 m
+/// nests as a second, coarser layer; and manifest version 1 refuses more than one source.
+#[test]
+fn tiles_mosaic_to_the_whole_image_and_coarser_sources_nest_as_a_layer() {
+    let dir = tempfile::tempdir().expect("dir");
+    let naip = tiles("napa-naip-lidar-1m/naip.tif");
+    column_window(&naip, 0, 100, &dir.path().join("west.vrt"));
+    column_window(&naip, 84, 100, &dir.path().join("east.vrt"));
+    let block = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../worlds/napa/block.toml");
+    let single = crate::build::build_package(&block, &dir.path().join("single.vw"))
+        .expect("the block builds");
+
+    let text = std::fs::read_to_string(&block).expect("manifest");
+    let dsm = tiles("napa-naip-lidar-1m/dsm_min.tif");
+    let imagery = |path: &std::path::Path, gsd_m: f64| {
+        format!(
+            "[[imagery]]\npath = {:?}\ngsd_m = {gsd_m}\n",
+            path.display().to_string()
+        )
+    };
+    let original = format!(
+        "[[imagery]]\npath = \"../../tiles/napa-naip-lidar-1m/naip.tif\"\ngsd_m = 1.0\nce90_m = 5.0\n"
+    );
+    assert!(text.contains(&original));
+    let mosaic_text = text
+        .replace("vworld-manifest/1", "vworld-manifest/2")
+        .replace(
+            "../../tiles/napa-naip-lidar-1m/dsm_min.tif",
+            &dsm.display().to_string(),
+        )
+        .replace(
+            &original,
+            &[
+                imagery(&naip, 4.0),
+                imagery(&dir.path().join("west.vrt"), 1.0),
+                imagery(&dir.path().join("east.vrt"), 1.0),
+            ]
+            .concat(),
+        );
+    let manifest = dir.path().join("mosaic.toml");
+    std::fs::write(&manifest, &mosaic_text).expect("write");
+    let mosaic = crate::build::build_package(&manifest, &dir.path().join("mosaic.vw"))
+        .expect("the mosaic builds");
+
+    let [fine, coarse] = mosaic.metadata.imagery_layers.as_slice() else {
+        panic!("two layers: {:?}", mosaic.metadata.imagery_layers);
+    };
+    let whole = &single.metadata.imagery_layers[0];
+    assert_eq!((fine.north_m, fine.west_m), (whole.north_m, whole.west_m));
+    assert_eq!(
+        fine.levels, whole.levels,
+        "the same grid and coverage at every level"
+    );
+    assert_eq!(mosaic.imagery[0], single.imagery[0], "texel for texel");
+    let covered = single.imagery[0][0].1.iter().filter(|c| **c == 255).count();
+    let given: Vec<usize> = fine.sources.iter().map(|s| s.texels).collect();
+    assert_eq!(given.iter().sum::<usize>(), covered);
+    assert!(
+        given.iter().all(|t| *t > covered / 4),
+        "both tiles contribute: {given:?}"
+    );
+    assert_eq!(
+        coarse.levels[0].2, 4.0,
+        "the 4 m source is the coarser layer"
+    );
+    assert_eq!(coarse.sources.len(), 1);
+
+    let version_1 = mosaic_text.replace("vworld-manifest/2", "vworld-manifest/1");
+    std::fs::write(&manifest, version_1).expect("write");
+    let refused = crate::build::build_package(&manifest, &dir.path().join("v1.vw"))
+        .expect_err("version 1 takes one source");
+    assert!(refused.contains("vworld-manifest/2"), "{refused}");
+}

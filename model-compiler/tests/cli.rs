@@ -247,11 +247,11 @@ fn imagery_is_resampled_with_its_coverage_and_brightness() {
     ]);
     assert!(b.status.success(), "{}", stderr(&b));
     let world = vanspr_world::World::open(&out).expect("open");
-    let info = world.metadata.imagery.as_ref().expect("imagery");
+    let info = world.metadata.imagery_layers.first().expect("imagery");
     let (_, _, gsd, covered) = info.levels[0];
     assert_eq!(gsd, 1.0);
     assert!((covered - 0.714).abs() < 0.03, "covered {covered}");
-    let (gray, coverage) = &world.imagery[0];
+    let (gray, coverage) = &world.imagery[0][0];
     let ours: Vec<f64> = gray
         .iter()
         .zip(coverage)
@@ -278,8 +278,7 @@ fn imagery_is_resampled_with_its_coverage_and_brightness() {
         "mean luma {ours_mean} vs source {source_mean}"
     );
     assert!(
-        world
-            .imagery
+        world.imagery[0]
             .windows(2)
             .all(|w| w[1].0.len() * 4 <= w[0].0.len()),
         "each level a quarter of the last"
@@ -458,7 +457,13 @@ fn a_jpeg_with_a_world_file_takes_its_crs_from_the_manifest() {
     let with = build(with_jpeg.replace("gsd_m = 1.0", "gsd_m = 1.0\ncrs = \"EPSG:26910\""));
     assert!(with.status.success(), "{}", stderr(&with));
     let world = vanspr_world::World::open(&dir.path().join("j.vw")).expect("open");
-    let covered = world.metadata.imagery.as_ref().expect("imagery").levels[0].3;
+    let covered = world
+        .metadata
+        .imagery_layers
+        .first()
+        .expect("imagery")
+        .levels[0]
+        .3;
     assert!(
         covered > 0.9,
         "the JPEG has no nodata, so it covers the block: {covered}"

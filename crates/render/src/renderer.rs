@@ -12,6 +12,7 @@ use std::sync::mpsc;
 
 use nalgebra::{Matrix4, Vector3};
 use vanspr_camera::Camera;
+use vanspr_world::metadata::MAX_IMAGERY_LAYERS;
 use vanspr_world::World;
 use wgpu::util::DeviceExt;
 
@@ -59,12 +60,12 @@ struct GpuMesh {
 struct DrawUniform {
     clip_from_mesh: [[f32; 4]; 4],
     cam_z_from_mesh: [f32; 4],
-    uv: [f32; 4],
+    uv: [[f32; 4]; MAX_IMAGERY_LAYERS],
     appearance: [f32; 4],
     sun: [f32; 4],
     label: [u32; 4],
     eye: [f32; 4],
-    _pad: [f32; 24],
+    _pad: [f32; 12],
 }
 
 const SLOT_BYTES: u64 = 256;
@@ -97,8 +98,9 @@ pub struct Renderer {
     tiles: Vec<GpuMesh>,
     objects: Vec<(GpuMesh, f32)>,
     tree: TileTree,
-    /// Imagery georeference: u0 per east metre from `west_m`, v per north metre from `north_m`.
-    imagery_frame: Option<(f64, f64, f64, f64)>,
+    /// Each imagery layer's georeference, finest first: (north_m, west_m, width_m, height_m)
+    /// of its finest level.
+    imagery_frames: Vec<(f64, f64, f64, f64)>,
     camera: Camera,
     options: RenderOptions,
     targets: Option<Targets>,
@@ -180,18 +182,19 @@ impl Renderer {
             },
             count: None,
         };
+        // Layer k's luma at binding 2k, its coverage at 2k + 1, the sampler after them.
+        let mut imagery_entries: Vec<_> = (0..2 * MAX_IMAGERY_LAYERS as u32)
+            .map(texture_entry)
+            .collect();
+        imagery_entries.push(wgpu::BindGroupLayoutEntry {
+            binding: 2 * MAX_IMAGERY_LAYERS as u32,
+            visibility: wgpu::ShaderStages::FRAGMENT,
+            ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Filtering),
+            count: None,
+        });
         let imagery_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("imagery"),
-            entries: &[
-                texture_entry(0),
-                texture_entry(1),
-                wgpu::BindGroupLayoutEntry {
-                    binding: 2,
-                    visibility: wgpu::ShaderStages::FRAGMENT,
-                    ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Filtering),
-                    count: None,
-                },
-            ],
+            entries: &imagery_entries,
         });
         let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("vanspr-render"),
@@ -241,7 +244,7 @@ impl Renderer {
             cache: None,
         });
 
-        let (imagery_group, imagery_frame) = upload_imagery(
+        let (imagery_group, imagery_frames) = upload_imagery(
             &device,
             &queue,
             &imagery_layout,
@@ -295,7 +298,7 @@ impl Renderer {
             tiles,
             objects,
             tree,
-            imagery_frame,
+            imagery_frames,
             camera: camera.ideal(),
             options,
             targets: None,
@@ -495,7 +498,10 @@ impl Renderer {
         let sun_local = Vector3::from(self.options.sun_toward_ned).normalize();
         let flat_shade = 0.45 + 0.55 * (-sun_local.z).max(0.0);
         let shade_terrain = if self.options.shade_terrain { 1.0 } else { 0.0 };
-        let draw = |mesh: &GpuMesh, appearance: [f32; 4], uv: [f32; 4], label: u32| {
+        let draw = |mesh: &GpuMesh,
+                    appearance: [f32; 4],
+                    uv: [[f32; 4]; MAX_IMAGERY_LAYERS],
+                    label: u32| {
             let eye = pose.eye_local_m - mesh.center_local_m;
             let t = rot_local_to_cam * (mesh.center_local_m - pose.eye_local_m);
             let mut cam_from_mesh = Matrix4::identity();
@@ -523,27 +529,30 @@ impl Renderer {
                 ],
                 label: [label, 0, 0, 0],
                 eye: [eye.x as f32, eye.y as f32, eye.z as f32, 0.0],
-                _pad: [0.0; 24],
+                _pad: [0.0; 12],
             }
         };
         let tiles = tiles.iter().map(|&i| {
             let mesh = &self.tiles[i];
-            let uv = match self.imagery_frame {
-                Some((north_m, west_m, width_m, height_m)) => [
+            // A missing layer's coordinates stay outside [0, 1]: nothing of it shows.
+            let mut uv = [[-1.0, -1.0, 0.0, 0.0]; MAX_IMAGERY_LAYERS];
+            for (slot, (north_m, west_m, width_m, height_m)) in
+                uv.iter_mut().zip(&self.imagery_frames)
+            {
+                *slot = [
                     ((mesh.center_local_m.y - west_m) / width_m) as f32,
                     ((north_m - mesh.center_local_m.x) / height_m) as f32,
                     (1.0 / width_m) as f32,
                     (1.0 / height_m) as f32,
-                ],
-                None => [-1.0, -1.0, 0.0, 0.0],
-            };
+                ];
+            }
             draw(mesh, [0.0, 1.0, shade_terrain, flat_shade as f32], uv, 0)
         });
         let objects = self.objects.iter().enumerate().map(|(k, (mesh, gray))| {
             draw(
                 mesh,
                 [*gray, 0.0, 0.0, 0.0],
-                [-1.0; 4],
+                [[-1.0; 4]; MAX_IMAGERY_LAYERS],
                 LABEL_FIRST_OBJECT + k as u32,
             )
         });
@@ -697,38 +706,95 @@ impl ReadbackLayout {
                 }
             })
             .collect();
-        View::new(pose, camera.clone(), gray, depth_m, label)
+        View::new(pose, *camera, gray, depth_m, label)
     }
 }
 
+type LayerFrame = (f64, f64, f64, f64);
+/// One mip level as uploaded: width, height, luma, coverage.
+type MipLevel<'a> = (u32, u32, &'a [u8], &'a [u8]);
+
+/// Every imagery layer as a luma and a coverage texture with their mip chains, in one bind
+/// group (a layer the world lacks is a 1 x 1 texel with no coverage), and each layer's frame.
 fn upload_imagery(
     device: &wgpu::Device,
     queue: &wgpu::Queue,
     layout: &wgpu::BindGroupLayout,
     world: &World,
     max_side: u32,
-) -> Result<(wgpu::BindGroup, Option<(f64, f64, f64, f64)>), RenderError> {
-    let (levels, frame): (Vec<(u32, u32, &[u8], &[u8])>, _) = match &world.metadata.imagery {
-        Some(info) if !world.imagery.is_empty() => {
-            let (w0, h0, texel_m, _) = info.levels[0];
-            let levels: Vec<_> = info
-                .levels
-                .iter()
-                .zip(&world.imagery)
-                .map(|((w, h, _, _), (g, c))| (*w as u32, *h as u32, g.as_slice(), c.as_slice()))
-                .collect();
-            (
-                levels,
-                Some((
-                    info.north_m,
-                    info.west_m,
-                    w0 as f64 * texel_m,
-                    h0 as f64 * texel_m,
-                )),
-            )
-        }
-        _ => (vec![(1, 1, &[128u8][..], &[0u8][..])], None),
-    };
+) -> Result<(wgpu::BindGroup, Vec<LayerFrame>), RenderError> {
+    let layers = &world.metadata.imagery_layers;
+    if layers.len() > MAX_IMAGERY_LAYERS || world.imagery.len() != layers.len() {
+        return Err(RenderError::Size(format!(
+            "{} imagery layers; this renderer nests at most {MAX_IMAGERY_LAYERS}",
+            layers.len()
+        )));
+    }
+    let mut views = Vec::new();
+    let mut frames = Vec::new();
+    for (k, (info, pyramid)) in layers.iter().zip(&world.imagery).enumerate() {
+        let Some(&(w0, h0, texel_m, _)) = info.levels.first() else {
+            return Err(RenderError::Size(format!(
+                "imagery layer {k} has no levels"
+            )));
+        };
+        let levels: Vec<_> = info
+            .levels
+            .iter()
+            .zip(pyramid)
+            .map(|((w, h, _, _), (g, c))| (*w as u32, *h as u32, g.as_slice(), c.as_slice()))
+            .collect();
+        views.push(layer_textures(device, queue, &levels, max_side)?);
+        frames.push((
+            info.north_m,
+            info.west_m,
+            w0 as f64 * texel_m,
+            h0 as f64 * texel_m,
+        ));
+    }
+    while views.len() < MAX_IMAGERY_LAYERS {
+        views.push(layer_textures(
+            device,
+            queue,
+            &[(1, 1, &[128u8][..], &[0u8][..])],
+            max_side,
+        )?);
+    }
+    let sampler = device.create_sampler(&wgpu::SamplerDescriptor {
+        label: Some("trilinear"),
+        mag_filter: wgpu::FilterMode::Linear,
+        min_filter: wgpu::FilterMode::Linear,
+        mipmap_filter: wgpu::MipmapFilterMode::Linear,
+        ..Default::default()
+    });
+    let mut entries: Vec<wgpu::BindGroupEntry> = views
+        .iter()
+        .flat_map(|(luma, coverage)| [luma, coverage])
+        .enumerate()
+        .map(|(binding, view)| wgpu::BindGroupEntry {
+            binding: binding as u32,
+            resource: wgpu::BindingResource::TextureView(view),
+        })
+        .collect();
+    entries.push(wgpu::BindGroupEntry {
+        binding: 2 * MAX_IMAGERY_LAYERS as u32,
+        resource: wgpu::BindingResource::Sampler(&sampler),
+    });
+    let group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some("imagery"),
+        layout,
+        entries: &entries,
+    });
+    Ok((group, frames))
+}
+
+/// One layer's luma and coverage textures, each level a mip.
+fn layer_textures(
+    device: &wgpu::Device,
+    queue: &wgpu::Queue,
+    levels: &[MipLevel],
+    max_side: u32,
+) -> Result<(wgpu::TextureView, wgpu::TextureView), RenderError> {
     let (w0, h0) = (levels[0].0, levels[0].1);
     if w0 > max_side || h0 > max_side {
         return Err(RenderError::Size(format!(
@@ -747,7 +813,7 @@ fn upload_imagery(
             "the imagery pyramid's levels do not halve as a mip chain does".into(),
         ));
     }
-    let texture = |label, pick: &dyn Fn(&(u32, u32, &[u8], &[u8])) -> Vec<u8>| {
+    let texture = |label, pick: &dyn Fn(&MipLevel) -> Vec<u8>| {
         let texture = device.create_texture(&wgpu::TextureDescriptor {
             label: Some(label),
             size: wgpu::Extent3d {
@@ -785,32 +851,8 @@ fn upload_imagery(
         }
         texture.create_view(&Default::default())
     };
-    let luma = texture("luma", &|l| l.2.to_vec());
-    let coverage = texture("coverage", &|l| l.3.to_vec());
-    let sampler = device.create_sampler(&wgpu::SamplerDescriptor {
-        label: Some("trilinear"),
-        mag_filter: wgpu::FilterMode::Linear,
-        min_filter: wgpu::FilterMode::Linear,
-        mipmap_filter: wgpu::MipmapFilterMode::Linear,
-        ..Default::default()
-    });
-    let group = device.create_bind_group(&wgpu::BindGroupDescriptor {
-        label: Some("imagery"),
-        layout,
-        entries: &[
-            wgpu::BindGroupEntry {
-                binding: 0,
-                resource: wgpu::BindingResource::TextureView(&luma),
-            },
-            wgpu::BindGroupEntry {
-                binding: 1,
-                resource: wgpu::BindingResource::TextureView(&coverage),
-            },
-            wgpu::BindGroupEntry {
-                binding: 2,
-                resource: wgpu::BindingResource::Sampler(&sampler),
-            },
-        ],
-    });
-    Ok((group, frame))
+    Ok((
+        texture("luma", &|l| l.2.to_vec()),
+        texture("coverage", &|l| l.3.to_vec()),
+    ))
 }

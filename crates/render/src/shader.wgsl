@@ -4,8 +4,9 @@ struct Draw {
     clip_from_mesh: mat4x4<f32>,
     // Row 2 of [R | t]: camera-frame z of a mesh point, metres.
     cam_z_from_mesh: vec4<f32>,
-    // Imagery texture coordinates: u = x + east * z, v = y - north * w (mesh offsets).
-    uv: vec4<f32>,
+    // Each imagery layer's texture coordinates, finest layer first:
+    // u = x + east * z, v = y - north * w (mesh offsets); outside [0, 1] where it has none.
+    uv: array<vec4<f32>, 4>,
     // x: object gray 0..1; y: 1 for textured terrain, 0 for an object; z: 1 to shade
     // terrain toward the sun (the simulator's truth frames), w: flat ground's shade.
     appearance: vec4<f32>,
@@ -17,9 +18,16 @@ struct Draw {
 };
 
 @group(0) @binding(0) var<uniform> draw: Draw;
-@group(1) @binding(0) var luma_texture: texture_2d<f32>;
-@group(1) @binding(1) var coverage_texture: texture_2d<f32>;
-@group(1) @binding(2) var trilinear: sampler;
+// Layer k's luma and coverage (renderer.rs binds MAX_IMAGERY_LAYERS = 4 pairs).
+@group(1) @binding(0) var luma0: texture_2d<f32>;
+@group(1) @binding(1) var coverage0: texture_2d<f32>;
+@group(1) @binding(2) var luma1: texture_2d<f32>;
+@group(1) @binding(3) var coverage1: texture_2d<f32>;
+@group(1) @binding(4) var luma2: texture_2d<f32>;
+@group(1) @binding(5) var coverage2: texture_2d<f32>;
+@group(1) @binding(6) var luma3: texture_2d<f32>;
+@group(1) @binding(7) var coverage3: texture_2d<f32>;
+@group(1) @binding(8) var trilinear: sampler;
 
 struct VertexOut {
     @builtin(position) clip: vec4<f32>,
@@ -42,12 +50,37 @@ struct FragmentOut {
     @location(2) label: vec4<u32>,
 };
 
+fn layer_uv(k: u32, mesh_m: vec3<f32>) -> vec2<f32> {
+    let f = draw.uv[k];
+    return f.xy + vec2<f32>(mesh_m.y * f.z, -mesh_m.x * f.w);
+}
+
+fn shows(uv: vec2<f32>, covered: f32) -> bool {
+    return all(uv >= vec2<f32>(0.0)) && all(uv <= vec2<f32>(1.0)) && covered > 0.5;
+}
+
 @fragment
 fn fs_main(in: VertexOut) -> FragmentOut {
-    let uv = draw.uv.xy + vec2<f32>(in.mesh_m.y * draw.uv.z, -in.mesh_m.x * draw.uv.w);
-    // Sampled unconditionally: derivatives must be taken in uniform control flow.
-    let luma = textureSample(luma_texture, trilinear, uv).r;
-    let covered = textureSample(coverage_texture, trilinear, uv).r;
+    // Every layer sampled unconditionally: derivatives must be taken in uniform control flow.
+    let uv0 = layer_uv(0u, in.mesh_m);
+    let uv1 = layer_uv(1u, in.mesh_m);
+    let uv2 = layer_uv(2u, in.mesh_m);
+    let uv3 = layer_uv(3u, in.mesh_m);
+    let l0 = textureSample(luma0, trilinear, uv0).r;
+    let l1 = textureSample(luma1, trilinear, uv1).r;
+    let l2 = textureSample(luma2, trilinear, uv2).r;
+    let l3 = textureSample(luma3, trilinear, uv3).r;
+    let c0 = textureSample(coverage0, trilinear, uv0).r;
+    let c1 = textureSample(coverage1, trilinear, uv1).r;
+    let c2 = textureSample(coverage2, trilinear, uv2).r;
+    let c3 = textureSample(coverage3, trilinear, uv3).r;
+    // The finest layer that covers the point shows; coarser layers fill around it.
+    var luma = 0.0;
+    var inside = false;
+    if (shows(uv3, c3)) { luma = l3; inside = true; }
+    if (shows(uv2, c2)) { luma = l2; inside = true; }
+    if (shows(uv1, c1)) { luma = l1; inside = true; }
+    if (shows(uv0, c0)) { luma = l0; inside = true; }
     var normal = normalize(cross(dpdx(in.mesh_m), dpdy(in.mesh_m)));
     if (dot(normal, draw.eye.xyz - in.mesh_m) < 0.0) {
         normal = -normal;
@@ -55,7 +88,6 @@ fn fs_main(in: VertexOut) -> FragmentOut {
     var out: FragmentOut;
     out.z_cam_m = vec4<f32>(in.z_cam_m, 0.0, 0.0, 0.0);
     if (draw.appearance.y > 0.5) {
-        let inside = all(uv >= vec2<f32>(0.0)) && all(uv <= vec2<f32>(1.0)) && covered > 0.5;
         var shade = 1.0;
         if (draw.appearance.z > 0.5) {
             shade = (0.45 + 0.55 * max(dot(normal, draw.sun.xyz), 0.0)) / draw.appearance.w;

@@ -5,7 +5,7 @@
 use nalgebra::{Matrix3, Rotation3, Vector2, Vector3};
 use vanspr_camera::Camera;
 use vanspr_render::{PixelClass, RenderOptions, Renderer, View, ViewPose};
-use vanspr_world::metadata::{ImageryInfo, ImagerySource, LodInfo, Metadata};
+use vanspr_world::metadata::{ImageryLayer, ImagerySource, LayerSource, LodInfo, Metadata};
 use vanspr_world::{TerrainMesh, World};
 
 const GSD_M: f64 = 0.5;
@@ -49,36 +49,46 @@ fn marker_world(center_ne: [f64; 2], half_m: f64, down_m: f64, marker_ne: [f64; 
             blob(n, e).round() as u8
         })
         .collect();
-    let imagery = ImageryInfo {
-        north_m,
-        west_m,
-        levels: vec![(TEXELS, TEXELS, GSD_M, 1.0)],
-        source: ImagerySource {
-            path: "synthetic".into(),
-            gsd_m: GSD_M,
-            crs: None,
-            ce90_m: None,
-            acquired: None,
-            sun_elevation_deg: None,
-        },
-        crc32: 0,
-    };
+    let imagery = layer(north_m, west_m, TEXELS, TEXELS, GSD_M);
     let metadata = Metadata {
-        format_version: 1,
+        format_version: vanspr_world::package::FORMAT_VERSION,
         name: "marker".into(),
         origin: [35.0, -120.0, 100.0],
         terrain: vec![tile],
         sources: vec![],
         geoid: None,
-        imagery: Some(imagery),
+        imagery: None,
+        imagery_layers: vec![imagery],
         objects: vec![],
         manifest: String::new(),
     };
     World {
         metadata,
         tiles: vec![mesh],
-        imagery: vec![(gray, vec![255; TEXELS * TEXELS])],
+        imagery: vec![vec![(gray, vec![255; TEXELS * TEXELS])]],
         objects: vec![],
+    }
+}
+
+/// A one-level imagery layer's metadata, its finest level's top-left corner at
+/// (`north_m`, `west_m`).
+fn layer(north_m: f64, west_m: f64, width: usize, height: usize, gsd_m: f64) -> ImageryLayer {
+    ImageryLayer {
+        north_m,
+        west_m,
+        levels: vec![(width, height, gsd_m, 1.0)],
+        sources: vec![LayerSource {
+            source: ImagerySource {
+                path: "synthetic".into(),
+                gsd_m,
+                crs: None,
+                ce90_m: None,
+                acquired: None,
+                sun_elevation_deg: None,
+            },
+            crc32: 0,
+            texels: width * height,
+        }],
     }
 }
 
@@ -304,4 +314,58 @@ fn a_body_pose_and_a_mount_give_the_same_view_as_the_camera_pose() {
         .expect("in front");
     let got = centroid(&view, expected, 60.0);
     assert!((got - expected).norm() < 0.05, "{got} vs {expected}");
+}
+
+/// Nested layers: a coarse base (gray 60, 4 m texels over 800 m) with a fine inset (gray 200,
+/// 0.5 m texels over 100 m, its western half without coverage). Seen from straight above,
+/// the inset shows where it is covered, the base around it and through the inset's hole, and
+/// the terrain beyond the base has no imagery.
+#[test]
+fn a_fine_inset_shows_over_its_coarse_base_and_the_base_through_its_holes() {
+    let mut world = marker_world([0.0, 0.0], 600.0, 0.0, [0.0, 0.0]);
+    let base = layer(400.0, -400.0, 200, 200, 4.0);
+    let inset = layer(50.0, -50.0, 200, 200, 0.5);
+    let inset_coverage: Vec<u8> = (0..200 * 200)
+        .map(|i| if i % 200 < 100 { 0 } else { 255 })
+        .collect();
+    world.metadata.imagery_layers = vec![inset, base];
+    world.imagery = vec![
+        vec![(vec![200; 200 * 200], inset_coverage)],
+        vec![(vec![60; 200 * 200], vec![255; 200 * 200])],
+    ];
+    let mut r = renderer(&world);
+    // Nadir from 1,500 m: image right is east, image down is south; 1.29 m a pixel.
+    let pose = ViewPose {
+        eye_local_m: Vector3::new(0.0, 0.0, -1500.0),
+        rot_cam_to_local: Matrix3::new(0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0),
+    };
+    let view = r.render(&[pose]).expect("render").remove(0);
+    let cam = camera();
+    let at = |north_m: f64, east_m: f64| {
+        let px = cam
+            .project_ideal(&pose.to_camera(&Vector3::new(north_m, east_m, 0.0)))
+            .expect("in front");
+        let (u, v) = (px.x.round() as u32, px.y.round() as u32);
+        (view.gray[(v * cam.size[0] + u) as usize], view.class(u, v))
+    };
+    assert_eq!(
+        at(0.0, 25.0),
+        (200, PixelClass::Imagery),
+        "the covered inset"
+    );
+    assert_eq!(
+        at(0.0, -25.0),
+        (60, PixelClass::Imagery),
+        "the base through the hole"
+    );
+    assert_eq!(
+        at(150.0, 0.0),
+        (60, PixelClass::Imagery),
+        "the base around the inset"
+    );
+    assert_eq!(
+        at(0.0, 480.0).1,
+        PixelClass::NoImagery,
+        "terrain beyond the base"
+    );
 }

@@ -7,7 +7,7 @@
 //! differently to season and spectral band), and gains texel-scale detail the ortho lacks.
 
 use rand_chacha::ChaCha8Rng;
-use vanspr_world::World;
+use vanspr_world::{ImageryLevels, World};
 
 use crate::{standard_normal, uniform};
 
@@ -40,20 +40,31 @@ impl AppearanceChange {
     }
 }
 
-/// Change `world`'s imagery by `change` (its finest level, then the coarser levels rebuilt by
-/// the same 2 x 2 box filter the package's pyramid uses). Coverage is not changed.
+/// Change `world`'s imagery by `change`, layer by layer (each its own source, so its own
+/// changes): the finest level, then the coarser levels rebuilt by the same 2 x 2 box filter
+/// the package's pyramid uses. Coverage is not changed.
 pub fn change_appearance(world: &mut World, change: &AppearanceChange, rng: &mut ChaCha8Rng) {
-    let Some(info) = world.metadata.imagery.as_ref() else {
+    if *change == AppearanceChange::none() {
+        return;
+    }
+    for (layer, pyramid) in world.metadata.imagery_layers.iter().zip(&mut world.imagery) {
+        change_layer(&layer.levels, pyramid, change, rng);
+    }
+}
+
+fn change_layer(
+    levels: &[(usize, usize, f64, f64)],
+    pyramid: &mut ImageryLevels,
+    change: &AppearanceChange,
+    rng: &mut ChaCha8Rng,
+) {
+    let Some(&(w, h, texel_m, _)) = levels.first() else {
         return;
     };
-    let Some(&(w, h, texel_m, _)) = info.levels.first() else {
+    let Some((luma, coverage)) = pyramid.first_mut() else {
         return;
     };
-    let levels = info.levels.clone();
-    let Some((luma, coverage)) = world.imagery.first_mut() else {
-        return;
-    };
-    if luma.len() != w * h || coverage.len() != w * h || *change == AppearanceChange::none() {
+    if luma.len() != w * h || coverage.len() != w * h {
         return;
     }
     let original = luma.clone();
@@ -116,10 +127,10 @@ pub fn change_appearance(world: &mut World, change: &AppearanceChange, rng: &mut
 
     // The coarser levels from the finer by the package pyramid's own filter: the rounded mean
     // of each 2 x 2 block (vworld's `downsample`).
-    for level in 1..levels.len().min(world.imagery.len()) {
+    for level in 1..levels.len().min(pyramid.len()) {
         let (fw, fh, _, _) = levels[level - 1];
         let (cw, ch, _, _) = levels[level];
-        let (finer, coarser) = world.imagery.split_at_mut(level);
+        let (finer, coarser) = pyramid.split_at_mut(level);
         let fine = &finer[level - 1].0;
         let coarse = &mut coarser[0].0;
         if fine.len() != fw * fh || coarse.len() != cw * ch || 2 * cw > fw || 2 * ch > fh {
@@ -168,8 +179,8 @@ mod tests {
         };
         let mut changed = world.clone();
         change_appearance(&mut changed, &change, &mut rng);
-        let (before, cover) = &world.imagery[0];
-        let after = &changed.imagery[0].0;
+        let (before, cover) = &world.imagery[0][0];
+        let after = &changed.imagery[0][0].0;
         let covered: Vec<usize> = (0..before.len()).filter(|&i| cover[i] != 0).collect();
         let differ = covered.iter().filter(|&&i| after[i] != before[i]).count() as f64
             / covered.len() as f64;
@@ -183,13 +194,13 @@ mod tests {
         );
         let mean =
             |v: &[u8]| covered.iter().map(|&i| v[i] as f64).sum::<f64>() / covered.len() as f64;
-        let moved = mean(&frozen.imagery[0].0) - mean(before);
+        let moved = mean(&frozen.imagery[0][0].0) - mean(before);
         assert!(moved.abs() < 15.0, "mean moved {moved}");
         let unchanged = covered
             .iter()
-            .filter(|&&i| frozen.imagery[0].0[i] == before[i])
+            .filter(|&&i| frozen.imagery[0][0].0[i] == before[i])
             .count();
         assert!((unchanged as f64) < 0.1 * covered.len() as f64);
-        assert_ne!(changed.imagery[1].0, world.imagery[1].0);
+        assert_ne!(changed.imagery[0][1].0, world.imagery[0][1].0);
     }
 }

@@ -199,9 +199,11 @@ pub fn truth_world(
         standard_normal(rng) * errors.ortho_shift_sigma_m,
         standard_normal(rng) * errors.ortho_shift_sigma_m,
     ];
-    if let Some(imagery) = truth.metadata.imagery.as_mut() {
-        imagery.north_m += shift[0];
-        imagery.west_m += shift[1];
+    // One registration shift for every layer: the package has one map-offset state, and a
+    // base and its insets are registered to each other where they meet.
+    for layer in &mut truth.metadata.imagery_layers {
+        layer.north_m += shift[0];
+        layer.west_m += shift[1];
     }
     change_appearance(&mut truth, &errors.appearance, rng);
     // Objects ride on the biased terrain; a tenth of them change.

@@ -197,13 +197,14 @@ mod tests {
     fn cube_world() -> World {
         let mut world = World {
             metadata: vanspr_world::Metadata {
-                format_version: 1,
+                format_version: vanspr_world::package::FORMAT_VERSION,
                 name: "cube".into(),
                 origin: [0.0; 3],
                 terrain: vec![],
                 sources: vec![],
                 geoid: None,
                 imagery: None,
+                imagery_layers: vec![],
                 objects: vec![],
                 manifest: String::new(),
             },

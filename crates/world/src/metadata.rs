@@ -5,6 +5,9 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
+/// The most imagery layers a package nests (the renderer binds one texture pair for each).
+pub const MAX_IMAGERY_LAYERS: usize = 4;
+
 /// A measured object as written in the manifest.
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields)]
@@ -83,9 +86,14 @@ pub struct Metadata {
     pub sources: Vec<SourceInfo>,
     /// The geoid grid used, when any (file name and CRC-32).
     pub geoid: Option<(String, u32)>,
-    /// The imagery pyramid, when the world has imagery.
-    #[serde(default)]
+    /// Format version 1's single imagery pyramid; a version-1 package is read as one layer of
+    /// `imagery_layers` and this is None.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub imagery: Option<ImageryInfo>,
+    /// The imagery layers, finest first: where a finer layer has no coverage, the next coarser
+    /// one shows through (a wide base with fine insets).
+    #[serde(default)]
+    pub imagery_layers: Vec<ImageryLayer>,
     /// The objects, in section order.
     #[serde(default)]
     pub objects: Vec<ObjectInfo>,
@@ -93,7 +101,32 @@ pub struct Metadata {
     pub manifest: String,
 }
 
-/// The imagery pyramid's georeference and source.
+/// One imagery layer: the sources of one texel size mosaicked onto one grid, and its pyramid.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ImageryLayer {
+    /// Local north of the finest level's top edge, metres.
+    pub north_m: f64,
+    /// Local east of its left edge, metres.
+    pub west_m: f64,
+    /// Levels, finest first: (width, height, texel size m, covered fraction).
+    pub levels: Vec<(usize, usize, f64, f64)>,
+    /// The sources as the manifest gives them, in order of precedence (where two overlap, the
+    /// earlier one's texels are kept), with what each contributed.
+    pub sources: Vec<LayerSource>,
+}
+
+/// One source of an imagery layer.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LayerSource {
+    /// The manifest's entry.
+    pub source: ImagerySource,
+    /// CRC-32 of the image file.
+    pub crc32: u32,
+    /// Texels of the layer's finest level taken from this source.
+    pub texels: usize,
+}
+
+/// Format version 1's imagery pyramid: one source.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ImageryInfo {
     /// Local north of the finest level's top edge, metres.

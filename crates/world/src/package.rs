@@ -1,4 +1,4 @@
-//! The `.vw` world package, version 1: the contract between `vworld` and `vanspr`
+//! The `.vw` world package, version 2: the contract between `vworld` and `vanspr`
 //! (`docs/world-format.md`).
 //!
 //! One file: a 64-byte header, sections aligned to 16 bytes (so a reader can map the file and
@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 /// The first 8 bytes of every package.
 pub const MAGIC: &[u8; 8] = b"VANSPRVW";
 /// The format version this code writes and reads.
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
 
 const HEADER_LEN: usize = 64;
 const INDEX_ENTRY_LEN: usize = 64;
@@ -273,10 +273,10 @@ mod tests {
             );
         }
         let mut newer = bytes.clone();
-        newer[8] = 2;
+        newer[8] = FORMAT_VERSION as u8 + 1;
         assert!(matches!(
             decode(path, &newer),
-            Err(PackageError::NewerVersion { found: 2, .. })
+            Err(PackageError::NewerVersion { found, .. }) if found == FORMAT_VERSION + 1
         ));
         assert!(decode(
             path,

@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-use crate::metadata::{LodInfo, Metadata};
+use crate::metadata::{ImageryLayer, LayerSource, LodInfo, Metadata, MAX_IMAGERY_LAYERS};
 use crate::package::{self, PackageError, Section};
 
 /// One level of the terrain: f32 NED offsets from the level's centre, and counter-clockwise
@@ -15,6 +15,9 @@ pub struct TerrainMesh {
     pub triangles: Vec<[u32; 3]>,
 }
 
+/// One imagery layer's levels, finest first: (luma, coverage), row-major from the north-west.
+pub type ImageryLevels = Vec<(Vec<u8>, Vec<u8>)>;
+
 /// A loaded world package.
 #[derive(Clone, Debug, PartialEq)]
 pub struct World {
@@ -22,8 +25,9 @@ pub struct World {
     pub metadata: Metadata,
     /// Each terrain tile's mesh, in the order of `metadata.terrain`.
     pub tiles: Vec<TerrainMesh>,
-    /// Each imagery level's luma and coverage, finest first.
-    pub imagery: Vec<(Vec<u8>, Vec<u8>)>,
+    /// Each imagery layer's pyramid (in the order of `metadata.imagery_layers`): each level's
+    /// luma and coverage, finest first.
+    pub imagery: Vec<ImageryLevels>,
     /// Each object's mesh (f32 NED offsets from its base centre, triangles outward).
     pub objects: Vec<TerrainMesh>,
 }
@@ -138,25 +142,60 @@ impl World {
                 triangles,
             });
         }
-        let mut imagery = Vec::new();
-        for (k, (w, h, _, _)) in metadata
-            .imagery
-            .iter()
-            .flat_map(|i| i.levels.iter())
-            .enumerate()
-        {
-            let gray = section(&sections, &format!("imagery/{k}/gray"))
-                .ok_or_else(|| corrupt(format!("imagery level {k} has no gray section")))?;
-            let coverage = section(&sections, &format!("imagery/{k}/coverage"))
-                .ok_or_else(|| corrupt(format!("imagery level {k} has no coverage section")))?;
-            if gray.len() != w * h || coverage.len() != w * h {
-                return Err(corrupt(format!(
-                    "imagery level {k}: {} and {} bytes for {w}x{h} texels",
-                    gray.len(),
-                    coverage.len()
-                )));
+        let mut metadata = metadata;
+        if metadata.imagery_layers.len() > MAX_IMAGERY_LAYERS {
+            return Err(corrupt(format!(
+                "{} imagery layers; the format nests at most {MAX_IMAGERY_LAYERS}",
+                metadata.imagery_layers.len()
+            )));
+        }
+        // Version 1 held one pyramid, its sections named `imagery/<level>/...`.
+        let section_prefixes: Vec<String> = match metadata.imagery.take() {
+            Some(v1) if metadata.format_version == 1 => {
+                metadata.imagery_layers = vec![ImageryLayer {
+                    north_m: v1.north_m,
+                    west_m: v1.west_m,
+                    sources: vec![LayerSource {
+                        source: v1.source,
+                        crc32: v1.crc32,
+                        texels: v1.levels.first().map_or(0, |(w, h, _, covered)| {
+                            (covered * (w * h) as f64).round() as usize
+                        }),
+                    }],
+                    levels: v1.levels,
+                }];
+                vec!["imagery".into()]
             }
-            imagery.push((gray.to_vec(), coverage.to_vec()));
+            Some(_) => {
+                return Err(corrupt(format!(
+                    "format version {} has imagery_layers, not a version-1 imagery entry",
+                    metadata.format_version
+                )))
+            }
+            None => (0..metadata.imagery_layers.len())
+                .map(|layer| format!("imagery/{layer}"))
+                .collect(),
+        };
+        let mut imagery = Vec::new();
+        for (layer, prefix) in metadata.imagery_layers.iter().zip(&section_prefixes) {
+            let mut levels = Vec::new();
+            for (k, (w, h, _, _)) in layer.levels.iter().enumerate() {
+                let gray = section(&sections, &format!("{prefix}/{k}/gray"))
+                    .ok_or_else(|| corrupt(format!("{prefix} level {k} has no gray section")))?;
+                let coverage =
+                    section(&sections, &format!("{prefix}/{k}/coverage")).ok_or_else(|| {
+                        corrupt(format!("{prefix} level {k} has no coverage section"))
+                    })?;
+                if gray.len() != w * h || coverage.len() != w * h {
+                    return Err(corrupt(format!(
+                        "{prefix} level {k}: {} and {} bytes for {w}x{h} texels",
+                        gray.len(),
+                        coverage.len()
+                    )));
+                }
+                levels.push((gray.to_vec(), coverage.to_vec()));
+            }
+            imagery.push(levels);
         }
         let objects = tiles.split_off(metadata.terrain.len());
         Ok(Self {
@@ -165,5 +204,135 @@ impl World {
             imagery,
             objects,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::metadata::{ImageryInfo, ImagerySource};
+    use crate::package::{encode, Section};
+
+    fn metadata(format_version: u32) -> Metadata {
+        Metadata {
+            format_version,
+            name: "flat".into(),
+            origin: [0.0; 3],
+            terrain: vec![],
+            sources: vec![],
+            geoid: None,
+            imagery: None,
+            imagery_layers: vec![],
+            objects: vec![],
+            manifest: String::new(),
+        }
+    }
+
+    fn source() -> ImagerySource {
+        ImagerySource {
+            path: "ortho.tif".into(),
+            gsd_m: 1.0,
+            crs: None,
+            ce90_m: Some(3.0),
+            acquired: None,
+            sun_elevation_deg: None,
+        }
+    }
+
+    /// Package bytes of `sections` under header version `version` (its checksum redone).
+    fn package_bytes(sections: &[Section], version: u32) -> Vec<u8> {
+        let mut bytes = encode(sections).expect("encode");
+        bytes[8..12].copy_from_slice(&version.to_le_bytes());
+        let crc = crc32fast::hash(&bytes[..60]);
+        bytes[60..64].copy_from_slice(&crc.to_le_bytes());
+        bytes
+    }
+
+    fn open(bytes: &[u8]) -> Result<World, PackageError> {
+        let dir = tempfile::tempdir().expect("dir");
+        let path = dir.path().join("w.vw");
+        std::fs::write(&path, bytes).expect("write");
+        World::open(&path)
+    }
+
+    /// A version-1 package (one pyramid, sections `imagery/<level>/...`) reads as one layer
+    /// with the same texels, georeference and source.
+    #[test]
+    fn a_version_1_package_reads_as_one_imagery_layer() {
+        let mut m = metadata(1);
+        m.imagery = Some(ImageryInfo {
+            north_m: 10.0,
+            west_m: -20.0,
+            levels: vec![(2, 2, 1.0, 0.75)],
+            source: source(),
+            crc32: 7,
+        });
+        let sections = [
+            Section {
+                name: "metadata".into(),
+                bytes: serde_json::to_vec(&m).expect("json"),
+            },
+            Section {
+                name: "imagery/0/gray".into(),
+                bytes: vec![1, 2, 3, 4],
+            },
+            Section {
+                name: "imagery/0/coverage".into(),
+                bytes: vec![255, 255, 255, 0],
+            },
+        ];
+        let world = open(&package_bytes(&sections, 1)).expect("a version-1 package opens");
+        assert!(world.metadata.imagery.is_none());
+        let [layer] = world.metadata.imagery_layers.as_slice() else {
+            panic!("one layer: {:?}", world.metadata.imagery_layers);
+        };
+        assert_eq!((layer.north_m, layer.west_m), (10.0, -20.0));
+        assert_eq!(layer.levels, vec![(2, 2, 1.0, 0.75)]);
+        assert_eq!(layer.sources[0].source, source());
+        assert_eq!((layer.sources[0].crc32, layer.sources[0].texels), (7, 3));
+        assert_eq!(
+            world.imagery,
+            vec![vec![(vec![1, 2, 3, 4], vec![255, 255, 255, 0])]]
+        );
+    }
+
+    #[test]
+    fn too_many_layers_and_a_layer_without_its_texels_are_named() {
+        let layer = ImageryLayer {
+            north_m: 0.0,
+            west_m: 0.0,
+            levels: vec![(1, 1, 1.0, 1.0)],
+            sources: vec![],
+        };
+        let with_layers = |n: usize, texels: bool| {
+            let mut m = metadata(crate::package::FORMAT_VERSION);
+            m.imagery_layers = vec![layer.clone(); n];
+            let mut sections = vec![Section {
+                name: "metadata".into(),
+                bytes: serde_json::to_vec(&m).expect("json"),
+            }];
+            for k in 0..n {
+                for part in ["gray", "coverage"] {
+                    if texels {
+                        sections.push(Section {
+                            name: format!("imagery/{k}/0/{part}"),
+                            bytes: vec![9],
+                        });
+                    }
+                }
+            }
+            open(&package_bytes(&sections, crate::package::FORMAT_VERSION))
+        };
+        let two = with_layers(2, true).expect("two layers open");
+        assert_eq!(two.imagery.len(), 2);
+        let err = with_layers(MAX_IMAGERY_LAYERS + 1, true)
+            .expect_err("too many")
+            .to_string();
+        assert!(err.contains("imagery layers"), "{err}");
+        let err = with_layers(1, false).expect_err("no texels").to_string();
+        assert!(
+            err.contains("imagery/0 level 0 has no gray section"),
+            "{err}"
+        );
     }
 }

@@ -34,16 +34,16 @@ pub const MAX_TEXELS_PER_SIDE: usize = 16_384;
 
 /// Resample the image at `path` (in `crs` when it carries none) onto texels of `gsd_m` over
 /// the part of the local north/east box `extent_ne_m` [min north, min east, max north, max
-/// east] of `frame` that the image covers, then build the pyramid down to 16 texels a side.
-/// Returns the levels and the box they cover, on the texel grid anchored at the extent's
-/// north-west corner.
+/// east] of `frame` that the image covers. Returns the level and the box it covers, on the
+/// texel grid anchored at the extent's north-west corner (so every source of one texel size
+/// lands on one grid, and sources mosaic texel for texel).
 pub fn resample_imagery(
     path: &Path,
     crs: Option<&str>,
     frame: &LocalTangentFrame,
     extent_ne_m: [f64; 4],
     gsd_m: f64,
-) -> Result<(Vec<ImageLevel>, [f64; 4]), IngestError> {
+) -> Result<(ImageLevel, [f64; 4]), IngestError> {
     let raster = open_north_up(path, crs)?;
     let (dataset, gt) = (&raster.dataset, raster.geotransform);
     let to_image = wgs84_transform(path, &raster.srs, false)?;
@@ -123,17 +123,89 @@ pub fn resample_imagery(
         .iter()
         .map(|s| if s.is_some() { 255 } else { 0 })
         .collect();
-    let mut levels = vec![ImageLevel {
-        width,
-        height,
-        gsd_m,
-        gray,
-        coverage,
-    }];
+    Ok((
+        ImageLevel {
+            width,
+            height,
+            gsd_m,
+            gray,
+            coverage,
+        },
+        extent_ne_m,
+    ))
+}
+
+/// A mosaic, the box it covers, and the texels each source gave.
+pub type Mosaic = (ImageLevel, [f64; 4], Vec<usize>);
+
+/// Sources of one texel size, each resampled onto the same grid with the box it covers
+/// [min north, min east, max north, max east], pasted onto the union of their boxes: where
+/// two overlap the earlier one's covered texels are kept. Returns the mosaic, its box, and
+/// how many texels each source gave; None when the union is wider than
+/// [`MAX_TEXELS_PER_SIDE`] (its size is returned instead).
+pub fn mosaic(pieces: &[(ImageLevel, [f64; 4])]) -> Result<Mosaic, (usize, usize)> {
+    let gsd_m = pieces.first().map_or(1.0, |p| p.0.gsd_m);
+    let union = pieces.iter().fold(
+        [
+            f64::INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NEG_INFINITY,
+        ],
+        |u, (_, b)| {
+            [
+                u[0].min(b[0]),
+                u[1].min(b[1]),
+                u[2].max(b[2]),
+                u[3].max(b[3]),
+            ]
+        },
+    );
+    let width = ((union[3] - union[1]) / gsd_m).round().max(1.0) as usize;
+    let height = ((union[2] - union[0]) / gsd_m).round().max(1.0) as usize;
+    if width > MAX_TEXELS_PER_SIDE || height > MAX_TEXELS_PER_SIDE {
+        return Err((width, height));
+    }
+    let mut gray = vec![0u8; width * height];
+    let mut coverage = vec![0u8; width * height];
+    let mut given = Vec::with_capacity(pieces.len());
+    for (piece, b) in pieces {
+        // Boxes are whole texels of one grid; rounding only removes float noise.
+        let row0 = ((union[2] - b[2]) / gsd_m).round() as usize;
+        let col0 = ((b[1] - union[1]) / gsd_m).round() as usize;
+        let mut count = 0;
+        for r in 0..piece.height.min(height.saturating_sub(row0)) {
+            for c in 0..piece.width.min(width.saturating_sub(col0)) {
+                let (from, to) = (r * piece.width + c, (row0 + r) * width + col0 + c);
+                if piece.coverage[from] == 255 && coverage[to] == 0 {
+                    gray[to] = piece.gray[from];
+                    coverage[to] = 255;
+                    count += 1;
+                }
+            }
+        }
+        given.push(count);
+    }
+    Ok((
+        ImageLevel {
+            width,
+            height,
+            gsd_m,
+            gray,
+            coverage,
+        },
+        union,
+        given,
+    ))
+}
+
+/// The level and its coarser levels, each a 2 x 2 box average, down to 16 texels a side.
+pub fn pyramid(finest: ImageLevel) -> Vec<ImageLevel> {
+    let mut levels = vec![finest];
     while let Some(last) = levels.last().filter(|l| l.width.min(l.height) >= 32) {
         levels.push(downsample(last));
     }
-    Ok((levels, extent_ne_m))
+    levels
 }
 
 /// Texels between lattice points whose image coordinates are interpolated rather than
@@ -315,6 +387,51 @@ fn downsample(level: &ImageLevel) -> ImageLevel {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn level(width: usize, height: usize, gray: u8, covered: &[bool]) -> ImageLevel {
+        ImageLevel {
+            width,
+            height,
+            gsd_m: 2.0,
+            gray: vec![gray; width * height],
+            coverage: covered.iter().map(|c| if *c { 255 } else { 0 }).collect(),
+        }
+    }
+
+    /// Two 2 x 2 pieces on one 2 m grid, the second one texel south-east of the first: the
+    /// union is 3 x 3, the first piece keeps the texel they share, and the second fills only
+    /// what the first left uncovered (its uncovered texel stays a hole).
+    #[test]
+    fn mosaic_pastes_on_the_union_and_the_earlier_source_wins() {
+        let first = (level(2, 2, 10, &[true; 4]), [2.0, 0.0, 6.0, 4.0]);
+        let second = (
+            level(2, 2, 20, &[true, true, true, false]),
+            [0.0, 2.0, 4.0, 6.0],
+        );
+        let (m, union, given) = mosaic(&[first, second]).expect("small");
+        assert_eq!(union, [0.0, 0.0, 6.0, 6.0]);
+        assert_eq!((m.width, m.height), (3, 3));
+        assert_eq!(m.gray, vec![10, 10, 0, 10, 10, 20, 0, 20, 0]);
+        assert_eq!(m.coverage, vec![255, 255, 0, 255, 255, 255, 0, 255, 0]);
+        assert_eq!(
+            given,
+            vec![4, 2],
+            "the shared texel is the first's; one of the second's is a hole"
+        );
+    }
+
+    #[test]
+    fn a_mosaic_wider_than_a_package_takes_is_refused_with_its_size() {
+        let far = MAX_TEXELS_PER_SIDE as f64 * 2.0;
+        let pieces = [
+            (level(1, 1, 0, &[true]), [0.0, 0.0, 2.0, 2.0]),
+            (level(1, 1, 0, &[true]), [0.0, far, 2.0, far + 2.0]),
+        ];
+        assert_eq!(
+            mosaic(&pieces).map(|_| ()),
+            Err((MAX_TEXELS_PER_SIDE + 1, 1))
+        );
+    }
 
     #[test]
     fn downsampling_averages_and_is_covered_only_where_all_children_are() {
