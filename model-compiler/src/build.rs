@@ -7,8 +7,8 @@ use serde::{Deserialize, Serialize};
 use vanspr_geodesy::{Geodetic, LocalTangentFrame};
 
 use crate::ingest::{
-    mosaic, pyramid, read_dted, read_geotiff_elevation, read_hgt, resample_imagery, GeoidGrid,
-    Heightfield, VerticalDatum, MAX_TEXELS_PER_SIDE,
+    mosaic, pyramid, raster_operation_to_wgs84, read_dted, read_geotiff_elevation, read_hgt,
+    resample_imagery, GeoidGrid, Heightfield, VerticalDatum, MAX_TEXELS_PER_SIDE,
 };
 use crate::simplify::simplify;
 use vanspr_world::metadata::{
@@ -508,6 +508,13 @@ pub fn build(
             voids_filled: field.voids_filled,
             le90_m: source.le90_m.unwrap_or(SRTM_LE90_M),
             ce90_m: source.ce90_m.unwrap_or(SRTM_CE90_M),
+            to_wgs84: match source.kind.as_str() {
+                "geotiff" => Some(
+                    raster_operation_to_wgs84(&dir.join(&source.path), None)
+                        .map_err(|e| e.to_string())?,
+                ),
+                _ => None,
+            },
         }],
         geoid,
         imagery: None,
@@ -564,6 +571,7 @@ fn imagery_layers(
         let members: Vec<&ImagerySource> = sources.iter().filter(|s| s.gsd_m == gsd_m).collect();
         let mut pieces = Vec::new();
         let mut checksums = Vec::new();
+        let mut operations = Vec::new();
         for source in &members {
             on_step(&format!(
                 "resampling {} to {gsd_m} m",
@@ -572,6 +580,10 @@ fn imagery_layers(
             let path = dir.join(&source.path);
             pieces.push(
                 resample_imagery(&path, source.crs.as_deref(), frame, extent_ne_m, gsd_m)
+                    .map_err(|e| e.to_string())?,
+            );
+            operations.push(
+                raster_operation_to_wgs84(&path, source.crs.as_deref())
                     .map_err(|e| e.to_string())?,
             );
             checksums.push(crc32fast::hash(
@@ -589,10 +601,12 @@ fn imagery_layers(
                 .iter()
                 .zip(checksums)
                 .zip(given)
-                .map(|((source, crc32), texels)| LayerSource {
+                .zip(operations)
+                .map(|(((source, crc32), texels), to_wgs84)| LayerSource {
                     source: (*source).clone(),
                     crc32,
                     texels,
+                    to_wgs84: Some(to_wgs84),
                 })
                 .collect(),
         };

@@ -120,6 +120,19 @@ fn build(manifest: &Path, out: Option<&PathBuf>, quiet: bool) -> Result<()> {
     Ok(())
 }
 
+/// ", to WGS-84 by <operation> (accuracy N m)" for a source that took one.
+fn operation(op: &Option<vanspr_world::metadata::DatumOperation>) -> String {
+    match op {
+        Some(op) => format!(
+            ", to WGS-84 by {} ({})",
+            op.name,
+            op.accuracy_m
+                .map_or("accuracy not stated".into(), |a| format!("accuracy {a} m"))
+        ),
+        None => String::new(),
+    }
+}
+
 fn info(package: &Path, json: bool) -> Result<()> {
     let world = vanspr_world::World::open(package)?;
     let m = &world.metadata;
@@ -146,7 +159,7 @@ fn info(package: &Path, json: bool) -> Result<()> {
         writeln!(stdout, "  terrain {level}   bound {:.2} m (measured {measured:.3}), {} tiles, {surface} triangles + {skirts} skirt, skirts {:.1} m deep", tiles[0].max_error_m, tiles.len(), tiles[0].skirt_depth_m)?;
     }
     for s in &m.sources {
-        writeln!(stdout, "  source      {} ({}, {} heights, {}x{} posts, {} voids filled, LE90 {} m, CE90 {} m, crc32 {:08x})", s.path, s.kind, s.vertical_datum, s.posts[0], s.posts[1], s.voids_filled, s.le90_m, s.ce90_m, s.crc32)?;
+        writeln!(stdout, "  source      {} ({}, {} heights, {}x{} posts, {} voids filled, LE90 {} m, CE90 {} m, crc32 {:08x}){}", s.path, s.kind, s.vertical_datum, s.posts[0], s.posts[1], s.voids_filled, s.le90_m, s.ce90_m, s.crc32, operation(&s.to_wgs84))?;
     }
     for (k, layer) in m.imagery_layers.iter().enumerate() {
         let levels: Vec<String> = layer
@@ -160,7 +173,7 @@ fn info(package: &Path, json: bool) -> Result<()> {
         for s in &layer.sources {
             writeln!(
                 stdout,
-                "              {} (CE90 {} m{}, crc32 {:08x}): {} texels",
+                "              {} (CE90 {} m{}, crc32 {:08x}): {} texels{}",
                 s.source.path.display(),
                 s.source.ce90_m.unwrap_or(5.0),
                 s.source
@@ -169,7 +182,8 @@ fn info(package: &Path, json: bool) -> Result<()> {
                     .map(|a| format!(", acquired {a}"))
                     .unwrap_or_default(),
                 s.crc32,
-                s.texels
+                s.texels,
+                operation(&s.to_wgs84)
             )?;
         }
     }

@@ -361,10 +361,9 @@ fn tiles_mosaic_to_the_whole_image_and_coarser_sources_nest_as_a_layer() {
             path.display().to_string()
         )
     };
-    let original = format!(
-        "[[imagery]]\npath = \"../../tiles/napa-naip-lidar-1m/naip.tif\"\ngsd_m = 1.0\nce90_m = 5.0\n"
-    );
-    assert!(text.contains(&original));
+    let original =
+        "[[imagery]]\npath = \"../../tiles/napa-naip-lidar-1m/naip.tif\"\ngsd_m = 1.0\nce90_m = 5.0\n";
+    assert!(text.contains(original));
     let mosaic_text = text
         .replace("vworld-manifest/1", "vworld-manifest/2")
         .replace(
@@ -372,7 +371,7 @@ fn tiles_mosaic_to_the_whole_image_and_coarser_sources_nest_as_a_layer() {
             &dsm.display().to_string(),
         )
         .replace(
-            &original,
+            original,
             &[
                 imagery(&naip, 4.0),
                 imagery(&dir.path().join("west.vrt"), 1.0),
@@ -413,4 +412,45 @@ fn tiles_mosaic_to_the_whole_image_and_coarser_sources_nest_as_a_layer() {
     let refused = crate::build::build_package(&manifest, &dir.path().join("v1.vw"))
         .expect_err("version 1 takes one source");
     assert!(refused.contains("vworld-manifest/2"), "{refused}");
+}
+
+/// The Napa sources are NAD83 / UTM 10N: PROJ takes them to WGS-84 by "NAD83 to WGS 84 (1)",
+/// which EPSG rates at 4 m, and the package records that for the elevation and the imagery;
+/// the range world's imagery is WGS 84 / UTM 32N, a projection with no datum change (0 m).
+#[test]
+fn the_horizontal_datum_operation_and_its_accuracy_are_recorded() {
+    let dir = tempfile::tempdir().expect("dir");
+    let worlds = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../worlds");
+    let napa =
+        crate::build::build_package(&worlds.join("napa/block.toml"), &dir.path().join("n.vw"))
+            .expect("the block builds");
+    let elevation = napa.metadata.sources[0]
+        .to_wgs84
+        .clone()
+        .expect("a GeoTIFF source");
+    let imagery = napa.metadata.imagery_layers[0].sources[0]
+        .to_wgs84
+        .clone()
+        .expect("recorded");
+    for op in [&elevation, &imagery] {
+        assert!(op.name.contains("NAD83 to WGS 84 (1)"), "{}", op.name);
+        assert_eq!(op.accuracy_m, Some(4.0));
+    }
+    let range =
+        crate::build::build_package(&worlds.join("range/range.toml"), &dir.path().join("r.vw"))
+            .expect("the range builds");
+    assert_eq!(
+        range.metadata.sources[0].to_wgs84, None,
+        "DTED is WGS-84 latitude/longitude"
+    );
+    for source in range
+        .metadata
+        .imagery_layers
+        .iter()
+        .flat_map(|l| &l.sources)
+    {
+        let op = source.to_wgs84.clone().expect("recorded");
+        assert!(op.name.contains("UTM zone 32N"), "{}", op.name);
+        assert_eq!(op.accuracy_m, Some(0.0));
+    }
 }

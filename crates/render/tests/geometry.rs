@@ -88,6 +88,7 @@ fn layer(north_m: f64, west_m: f64, width: usize, height: usize, gsd_m: f64) -> 
             },
             crc32: 0,
             texels: width * height,
+            to_wgs84: None,
         }],
     }
 }

@@ -124,6 +124,20 @@ pub struct LayerSource {
     pub crc32: u32,
     /// Texels of the layer's finest level taken from this source.
     pub texels: usize,
+    /// The operation its coordinates took to WGS-84 (None in packages of format 1).
+    #[serde(default)]
+    pub to_wgs84: Option<DatumOperation>,
+}
+
+/// The horizontal operation from a source's CRS to WGS-84, as PROJ names and rates it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DatumOperation {
+    /// PROJ's name for it ("Inverse of UTM zone 10N + NAD83 to WGS 84 (1)"), or why it is
+    /// unknown.
+    pub name: String,
+    /// The accuracy PROJ reports, metres (0 for a projection within WGS 84); None where PROJ
+    /// states none.
+    pub accuracy_m: Option<f64>,
 }
 
 /// Format version 1's imagery pyramid: one source.
@@ -185,4 +199,8 @@ pub struct SourceInfo {
     pub le90_m: f64,
     /// Horizontal accuracy CE90, metres.
     pub ce90_m: f64,
+    /// The operation its coordinates took to WGS-84, for a source in a projected or other CRS
+    /// (GeoTIFF); None for DTED, SRTM and EXR grids, which are WGS-84 latitude/longitude.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub to_wgs84: Option<DatumOperation>,
 }

@@ -158,6 +158,7 @@ impl World {
                     sources: vec![LayerSource {
                         source: v1.source,
                         crc32: v1.crc32,
+                        to_wgs84: None,
                         texels: v1.levels.first().map_or(0, |(w, h, _, covered)| {
                             (covered * (w * h) as f64).round() as usize
                         }),

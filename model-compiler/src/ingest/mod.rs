@@ -1,5 +1,6 @@
 //! Elevation sources into heightfields.
 
+mod datum;
 mod dted;
 mod exr_grid;
 mod gdal_io;
@@ -10,6 +11,7 @@ mod raster;
 
 use std::path::{Path, PathBuf};
 
+pub use datum::raster_operation_to_wgs84;
 pub use dted::read_dted;
 pub use exr_grid::{read_exr_elevation, GridGeoreference};
 pub use geoid::GeoidGrid;
