@@ -10,6 +10,7 @@ use crate::ingest::{
     mosaic, pyramid, raster_operation_to_wgs84, read_dted, read_geotiff_elevation, read_hgt,
     resample_imagery, GeoidGrid, Heightfield, VerticalDatum, MAX_TEXELS_PER_SIDE,
 };
+use crate::mesh_import::{import_mesh, ObjectMesh};
 use crate::simplify::simplify;
 use vanspr_world::metadata::{
     ImageryLayer, ImagerySource, LayerSource, LodInfo, Metadata, ObjectInfo, ObjectSpec,
@@ -46,6 +47,33 @@ pub struct Manifest {
     pub object: Vec<ObjectSpec>,
 }
 
+/// The object's closed mesh in its own frame: parametric from its measured dimensions, or a
+/// measured mesh read from `mesh` (relative to the manifest's directory `dir`). Returns the
+/// mesh and, for a file, its CRC-32.
+fn object_mesh(dir: &Path, spec: &ObjectSpec) -> Result<(ObjectMesh, Option<u32>), String> {
+    match (spec.shape.as_str(), &spec.mesh) {
+        ("mesh", Some(file))
+            if spec.size_m.is_none() && spec.diameter_m.is_none() && spec.height_m.is_none() =>
+        {
+            let path = dir.join(file);
+            let mesh = import_mesh(&path).map_err(|e| format!("object {:?}: {e}", spec.name))?;
+            let crc = crc32fast::hash(
+                &std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?,
+            );
+            Ok((mesh, Some(crc)))
+        }
+        ("mesh", _) => Err(format!(
+            "object {:?}: a mesh takes mesh = \"file.obj|.gltf|.glb\" and no dimensions",
+            spec.name
+        )),
+        (_, Some(_)) => Err(format!(
+            "object {:?}: mesh is only for shape = \"mesh\"",
+            spec.name
+        )),
+        _ => Ok((object_shape(spec)?.mesh(), None)),
+    }
+}
+
 fn object_shape(spec: &ObjectSpec) -> Result<crate::objects::Shape, String> {
     let shape = match (
         spec.shape.as_str(),
@@ -72,7 +100,7 @@ fn object_shape(spec: &ObjectSpec) -> Result<crate::objects::Shape, String> {
         }
         (other, ..) => {
             return Err(format!(
-                "object {:?}: shape {other:?} is not known; use \"box\" or \"cylinder\"",
+                "object {:?}: shape {other:?} is not known; use \"box\", \"cylinder\" or \"mesh\"",
                 spec.name
             ))
         }
@@ -435,7 +463,7 @@ pub fn build(
     )?;
     let mut objects = Vec::new();
     for spec in &manifest.object {
-        let shape = object_shape(spec)?;
+        let ((vertices, triangles), mesh_crc32) = object_mesh(dir, spec)?;
         let terrain = || {
             field.height_at(spec.lat_deg, spec.lon_deg).ok_or_else(|| {
                 format!(
@@ -466,7 +494,6 @@ pub fn build(
             spec.lon_deg,
             base_h_m,
         ));
-        let (vertices, triangles) = shape.mesh();
         let (s, c) = spec.heading_deg.to_radians().sin_cos();
         let index = objects.len();
         let bytes: Vec<u8> = vertices
@@ -492,6 +519,7 @@ pub fn build(
             center_ned_m: [base.x, base.y, base.z],
             vertices: vertices.len(),
             triangles: triangles.len(),
+            mesh_crc32,
         });
     }
     let metadata = Metadata {

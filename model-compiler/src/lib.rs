@@ -12,6 +12,7 @@
 pub mod build;
 pub mod gltf_export;
 pub mod ingest;
+pub mod mesh_import;
 pub mod objects;
 pub mod simplify;
 

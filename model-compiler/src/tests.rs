@@ -454,3 +454,81 @@ fn the_horizontal_datum_operation_and_its_accuracy_are_recorded() {
         assert_eq!(op.accuracy_m, Some(0.0));
     }
 }
+
+/// A measured OBJ mesh placed on the Napa block's terrain: its triangles reach the package as
+/// read, turned by the heading, its base on the terrain, its file's checksum recorded; a mesh
+/// object with dimensions, or dimensions with a mesh file, is refused by name.
+#[test]
+fn a_measured_obj_object_is_placed_on_the_terrain() {
+    let dir = tempfile::tempdir().expect("dir");
+    // A tetrahedron in glTF's frame (+Y up), its base on y = 0: 4 triangles facing out.
+    std::fs::write(
+        dir.path().join("tetra.obj"),
+        "v 0 0 0\nv 4 0 0\nv 0 0 -2\nv 0 3 0\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n",
+    )
+    .expect("obj");
+    let block = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../worlds/napa/block.toml");
+    let text = std::fs::read_to_string(&block)
+        .expect("manifest")
+        .replace("../../tiles/", &format!("{}/", tiles("").display()));
+    let object = "\n[[object]]\nname = \"tetra\"\nshape = \"mesh\"\nmesh = \"tetra.obj\"\nlat_deg = 38.2931\nlon_deg = -122.3093\nheading_deg = 90.0\n";
+    let manifest = dir.path().join("m.toml");
+    std::fs::write(&manifest, format!("{text}{object}")).expect("write");
+    let world = crate::build::build_package(&manifest, &dir.path().join("m.vw")).expect("builds");
+    let (info, mesh) = world
+        .metadata
+        .objects
+        .iter()
+        .zip(&world.objects)
+        .find(|(o, _)| o.spec.name == "tetra")
+        .expect("the mesh object");
+    assert_eq!((info.vertices, info.triangles), (4, 4));
+    let crc = crc32fast::hash(&std::fs::read(dir.path().join("tetra.obj")).expect("read"));
+    assert_eq!(info.mesh_crc32, Some(crc));
+    let terrain_down = world
+        .terrain_down_at(info.center_ned_m[0], info.center_ned_m[1])
+        .expect("on the terrain");
+    assert!(
+        (info.center_ned_m[2] - terrain_down).abs() < 0.6,
+        "the base sits on the terrain"
+    );
+    // glTF +X (4 m) is object left; heading 90 turns object forward to east, so left is north.
+    let top = mesh
+        .vertices
+        .iter()
+        .map(|v| v[2])
+        .fold(f32::INFINITY, f32::min);
+    assert!((top + 3.0).abs() < 1e-5, "3 m tall: {top}");
+    let north = mesh
+        .vertices
+        .iter()
+        .map(|v| v[0])
+        .fold(f32::NEG_INFINITY, f32::max);
+    assert!(
+        (north - 4.0).abs() < 1e-5,
+        "the 4 m edge points north: {north}"
+    );
+
+    for (bad, expected) in [
+        (
+            object.replace(
+                "mesh = \"tetra.obj\"\n",
+                "mesh = \"tetra.obj\"\nsize_m = [1.0, 1.0, 1.0]\n",
+            ),
+            "no dimensions",
+        ),
+        (
+            object.replace(
+                "shape = \"mesh\"",
+                "shape = \"box\"\nsize_m = [1.0, 1.0, 1.0]",
+            ),
+            "only for shape",
+        ),
+        (object.replace("tetra.obj", "gone.obj"), "gone.obj"),
+    ] {
+        std::fs::write(&manifest, format!("{text}{bad}")).expect("write");
+        let err = crate::build::build_package(&manifest, &dir.path().join("bad.vw"))
+            .expect_err("refused");
+        assert!(err.contains(expected) && err.contains("tetra"), "{err}");
+    }
+}

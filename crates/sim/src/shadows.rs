@@ -230,6 +230,7 @@ mod tests {
             spec: ObjectSpec {
                 name: "cube".into(),
                 shape: "box".into(),
+                mesh: None,
                 size_m: Some([10.0, 10.0, 10.0]),
                 diameter_m: None,
                 height_m: None,
@@ -244,6 +245,7 @@ mod tests {
             center_ned_m: [0.0, 0.0, 0.0],
             vertices: 8,
             triangles: 1,
+            mesh_crc32: None,
         });
         world
     }

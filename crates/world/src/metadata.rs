@@ -14,8 +14,12 @@ pub const MAX_IMAGERY_LAYERS: usize = 4;
 pub struct ObjectSpec {
     /// Name, for reports.
     pub name: String,
-    /// `box` or `cylinder`.
+    /// `box`, `cylinder` or `mesh`.
     pub shape: String,
+    /// A measured mesh (`.obj`, `.gltf` or `.glb`, metres, glTF's +Y up and +Z forward; its
+    /// origin goes to the base point), relative to the manifest; for `shape = "mesh"` only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mesh: Option<PathBuf>,
     /// Box: length along the heading, width, height, metres.
     pub size_m: Option<[f64; 3]>,
     /// Cylinder: diameter, metres.
@@ -51,6 +55,9 @@ pub struct ObjectInfo {
     pub vertices: usize,
     /// Triangle count.
     pub triangles: usize,
+    /// CRC-32 of a measured mesh's file.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mesh_crc32: Option<u32>,
 }
 
 /// One orthoimage.

@@ -1,0 +1,319 @@
+//! Measured object meshes from OBJ (tobj) and glTF 2.0 (`.gltf`/`.glb`, the gltf crate) into
+//! the object frame (x forward along the heading, y right, z down, metres, origin at the
+//! base point the manifest places).
+//!
+//! Both files are taken in glTF's convention: metres, +Y up, +Z forward, -X right (OBJ
+//! states none; this is what Blender and most tools export). So object x = Z, y = -X,
+//! z = -Y, a proper rotation: winding and handedness are kept. A glTF scene's node
+//! transforms are applied. Triangles that face inward overall (negative signed volume) are
+//! turned around, since the package promises counter-clockwise seen from outside.
+
+use std::path::Path;
+
+use nalgebra::{Matrix4, Point3};
+
+use crate::objects::signed_volume;
+
+/// A measured mesh: object-frame vertices (metres) and triangles.
+pub type ObjectMesh = (Vec<[f64; 3]>, Vec<[u32; 3]>);
+
+/// Read the mesh at `path` (`.obj`, `.gltf` or `.glb`) into the object frame, or say what is
+/// wrong with it, naming the file.
+pub fn import_mesh(path: &Path) -> Result<ObjectMesh, String> {
+    let named = |m: String| format!("{}: {m}", path.display());
+    let extension = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
+    let (gltf_vertices, triangles) = match extension.as_deref() {
+        Some("obj") => read_obj(path).map_err(named)?,
+        Some("gltf") | Some("glb") => read_gltf(path).map_err(named)?,
+        _ => return Err(named("a mesh must be .obj, .gltf or .glb".into())),
+    };
+    if triangles.is_empty() {
+        return Err(named("no triangles".into()));
+    }
+    if let Some(bad) = triangles
+        .iter()
+        .flatten()
+        .find(|i| **i as usize >= gltf_vertices.len())
+    {
+        return Err(named(format!(
+            "triangle index {bad} beyond {} vertices",
+            gltf_vertices.len()
+        )));
+    }
+    if gltf_vertices.iter().flatten().any(|x| !x.is_finite()) {
+        return Err(named("a vertex is not finite".into()));
+    }
+    let vertices: Vec<[f64; 3]> = gltf_vertices
+        .iter()
+        .map(|[x, y, z]| [*z, -*x, -*y])
+        .collect();
+    let extent = (0..3).map(|k| {
+        let (lo, hi) = vertices
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+                (lo.min(v[k]), hi.max(v[k]))
+            });
+        hi - lo
+    });
+    if extent.clone().any(|e| e < 0.01) {
+        return Err(named(format!(
+            "the mesh spans {:?} m: under 1 cm on an axis is degenerate (metres expected)",
+            extent.collect::<Vec<_>>()
+        )));
+    }
+    let triangles = if signed_volume(&vertices, &triangles) < 0.0 {
+        triangles.iter().map(|[a, b, c]| [*a, *c, *b]).collect()
+    } else {
+        triangles
+    };
+    Ok((vertices, triangles))
+}
+
+fn read_obj(path: &Path) -> Result<ObjectMesh, String> {
+    let options = tobj::LoadOptions {
+        triangulate: true,
+        single_index: true,
+        ..Default::default()
+    };
+    let (models, _) =
+        tobj::load_obj(path, &options).map_err(|e| format!("not a readable OBJ: {e}"))?;
+    let mut vertices = Vec::new();
+    let mut triangles = Vec::new();
+    for model in models {
+        let first = vertices.len() as u32;
+        vertices.extend(
+            model
+                .mesh
+                .positions
+                .chunks_exact(3)
+                .map(|p| [p[0] as f64, p[1] as f64, p[2] as f64]),
+        );
+        triangles.extend(
+            model
+                .mesh
+                .indices
+                .chunks_exact(3)
+                .map(|t| [first + t[0], first + t[1], first + t[2]]),
+        );
+    }
+    Ok((vertices, triangles))
+}
+
+fn read_gltf(path: &Path) -> Result<ObjectMesh, String> {
+    let (document, buffers, _) =
+        gltf::import(path).map_err(|e| format!("not a readable glTF: {e}"))?;
+    let scene = document
+        .default_scene()
+        .or_else(|| document.scenes().next())
+        .ok_or("no scene")?;
+    let mut mesh = (Vec::new(), Vec::new());
+    for node in scene.nodes() {
+        gather(&node, Matrix4::identity(), &buffers, &mut mesh)?;
+    }
+    Ok(mesh)
+}
+
+/// A node's triangles, and its children's, with the transform from the scene root applied.
+fn gather(
+    node: &gltf::Node,
+    parent: Matrix4<f64>,
+    buffers: &[gltf::buffer::Data],
+    out: &mut ObjectMesh,
+) -> Result<(), String> {
+    let local = Matrix4::from(node.transform().matrix()).cast::<f64>();
+    let transform = parent * local;
+    if let Some(mesh) = node.mesh() {
+        for primitive in mesh.primitives() {
+            if primitive.mode() != gltf::mesh::Mode::Triangles {
+                return Err(format!(
+                    "mesh {:?}: {:?} primitives; only triangles are objects",
+                    mesh.name().unwrap_or(""),
+                    primitive.mode()
+                ));
+            }
+            let reader = primitive.reader(|b| buffers.get(b.index()).map(|d| d.0.as_slice()));
+            let positions: Vec<[f64; 3]> = reader
+                .read_positions()
+                .ok_or("a primitive without positions")?
+                .map(|p| {
+                    let q = transform.transform_point(&Point3::new(
+                        p[0] as f64,
+                        p[1] as f64,
+                        p[2] as f64,
+                    ));
+                    [q.x, q.y, q.z]
+                })
+                .collect();
+            let first = out.0.len() as u32;
+            let indices: Vec<u32> = match reader.read_indices() {
+                Some(i) => i.into_u32().collect(),
+                None => (0..positions.len() as u32).collect(),
+            };
+            out.1.extend(
+                indices
+                    .chunks_exact(3)
+                    .map(|t| [first + t[0], first + t[1], first + t[2]]),
+            );
+            out.0.extend(positions);
+        }
+    }
+    for child in node.children() {
+        gather(&child, transform, buffers, out)?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A box in glTF's frame: 2 m across (X), 3 m up (Y from 0), 1 m deep (Z), its base
+    /// centred on the origin; triangles counter-clockwise seen from outside.
+    fn box_gltf_frame() -> ObjectMesh {
+        let v: Vec<[f64; 3]> = (0..8)
+            .map(|i| {
+                [
+                    if i & 1 == 0 { -1.0 } else { 1.0 },
+                    if i & 2 == 0 { 0.0 } else { 3.0 },
+                    if i & 4 == 0 { -0.5 } else { 0.5 },
+                ]
+            })
+            .collect();
+        let quads = [
+            [0, 2, 3, 1],
+            [4, 5, 7, 6],
+            [0, 1, 5, 4],
+            [2, 6, 7, 3],
+            [0, 4, 6, 2],
+            [1, 3, 7, 5],
+        ];
+        let t = quads
+            .iter()
+            .flat_map(|[a, b, c, d]| [[*a, *b, *c], [*a, *c, *d]])
+            .collect();
+        (v, t)
+    }
+
+    fn obj_text((v, t): &ObjectMesh) -> String {
+        let mut text = String::from("# a test box\n");
+        for p in v {
+            text += &format!("v {} {} {}\n", p[0], p[1], p[2]);
+        }
+        for f in t {
+            text += &format!("f {} {} {}\n", f[0] + 1, f[1] + 1, f[2] + 1);
+        }
+        text
+    }
+
+    fn extents((v, _): &ObjectMesh) -> [(f64, f64); 3] {
+        [0, 1, 2].map(|k| {
+            v.iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+                    (lo.min(p[k]), hi.max(p[k]))
+                })
+        })
+    }
+
+    /// In the object frame the box is 1 m forward (glTF Z), 2 m right (X), from the base up
+    /// 3 m (z down to -3), of volume 6 m^3 facing out; the same box wound inside out reads
+    /// the same after its triangles are turned.
+    #[test]
+    fn an_obj_box_lands_in_the_object_frame_facing_out() {
+        let dir = tempfile::tempdir().expect("dir");
+        let path = dir.path().join("box.obj");
+        let gltf_box = box_gltf_frame();
+        assert!(
+            signed_volume(&gltf_box.0, &gltf_box.1) > 0.0,
+            "the fixture faces out"
+        );
+        std::fs::write(&path, obj_text(&gltf_box)).expect("write");
+        let mesh = import_mesh(&path).expect("reads");
+        assert_eq!(extents(&mesh), [(-0.5, 0.5), (-1.0, 1.0), (-3.0, 0.0)]);
+        assert!((signed_volume(&mesh.0, &mesh.1) - 6.0).abs() < 1e-9);
+
+        let inside_out = (
+            gltf_box.0.clone(),
+            gltf_box.1.iter().map(|[a, b, c]| [*a, *c, *b]).collect(),
+        );
+        std::fs::write(&path, obj_text(&inside_out)).expect("write");
+        let turned = import_mesh(&path).expect("reads");
+        assert!((signed_volume(&turned.0, &turned.1) - 6.0).abs() < 1e-9);
+    }
+
+    /// The same box as a glTF with an external buffer, under a node that lifts it 1 m and a
+    /// child node that doubles it: the transforms compose (base at 1 m up, top at 7 m).
+    #[test]
+    fn a_gltf_box_keeps_its_node_transforms() {
+        let dir = tempfile::tempdir().expect("dir");
+        let (v, t) = box_gltf_frame();
+        let mut bin: Vec<u8> = v
+            .iter()
+            .flatten()
+            .flat_map(|x| (*x as f32).to_le_bytes())
+            .collect();
+        let index_offset = bin.len();
+        bin.extend(t.iter().flatten().flat_map(|i| i.to_le_bytes()));
+        std::fs::write(dir.path().join("box.bin"), &bin).expect("bin");
+        let json = format!(
+            r#"{{"asset":{{"version":"2.0"}},"scene":0,"scenes":[{{"nodes":[0]}}],
+            "nodes":[{{"translation":[0,1,0],"children":[1]}},{{"scale":[2,2,2],"mesh":0}}],
+            "meshes":[{{"primitives":[{{"attributes":{{"POSITION":0}},"indices":1}}]}}],
+            "buffers":[{{"uri":"box.bin","byteLength":{}}}],
+            "bufferViews":[{{"buffer":0,"byteOffset":0,"byteLength":{index_offset}}},
+                           {{"buffer":0,"byteOffset":{index_offset},"byteLength":{}}}],
+            "accessors":[{{"bufferView":0,"componentType":5126,"count":8,"type":"VEC3","min":[-1,0,-0.5],"max":[1,3,0.5]}},
+                         {{"bufferView":1,"componentType":5125,"count":36,"type":"SCALAR"}}]}}"#,
+            bin.len(),
+            bin.len() - index_offset
+        );
+        let path = dir.path().join("box.gltf");
+        std::fs::write(&path, json).expect("gltf");
+        let mesh = import_mesh(&path).expect("reads");
+        assert_eq!(extents(&mesh), [(-1.0, 1.0), (-2.0, 2.0), (-7.0, -1.0)]);
+        assert!((signed_volume(&mesh.0, &mesh.1) - 48.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn unreadable_empty_and_degenerate_meshes_are_named() {
+        let dir = tempfile::tempdir().expect("dir");
+        let write = |name: &str, text: &str| {
+            let path = dir.path().join(name);
+            std::fs::write(&path, text).expect("write");
+            path
+        };
+        let cases = [
+            (
+                write("none.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\n"),
+                "no triangles",
+            ),
+            (
+                write("flat.obj", "v 0 0 0\nv 1 0 0\nv 0 0 1\nf 1 2 3\n"),
+                "degenerate",
+            ),
+            (
+                write("far.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n"),
+                "OBJ",
+            ),
+            (write("box.stl", "solid"), ".obj, .gltf or .glb"),
+            (write("bad.gltf", "{ not json"), "not a readable glTF"),
+            (dir.path().join("missing.obj"), "missing.obj"),
+        ];
+        for (path, expected) in cases {
+            let err = import_mesh(&path).expect_err("refused");
+            assert!(
+                err.contains(expected)
+                    && err.contains(
+                        &path
+                            .file_name()
+                            .expect("name")
+                            .to_string_lossy()
+                            .to_string()
+                    ),
+                "{err}"
+            );
+        }
+    }
+}
