@@ -11,6 +11,7 @@ use crate::ingest::{
     resample_imagery, GeoidGrid, Heightfield, VerticalDatum, MAX_TEXELS_PER_SIDE,
 };
 use crate::mesh_import::{import_mesh, ObjectMesh};
+use crate::photo_texture::{photo_texture, DEFAULT_TEXTURE_PX};
 use crate::simplify::simplify;
 use vanspr_world::metadata::{
     ImageryLayer, ImagerySource, LayerSource, LodInfo, Metadata, ObjectInfo, ObjectSpec,
@@ -47,20 +48,33 @@ pub struct Manifest {
     pub object: Vec<ObjectSpec>,
 }
 
+/// An object's geometry as the package takes it.
+struct ObjectGeometry {
+    mesh: ObjectMesh,
+    /// One texture coordinate per vertex, for a measured mesh that has them.
+    uv: Option<Vec<[f32; 2]>>,
+    /// CRC-32 of a measured mesh's file.
+    mesh_crc32: Option<u32>,
+}
+
 /// The object's closed mesh in its own frame: parametric from its measured dimensions, or a
-/// measured mesh read from `mesh` (relative to the manifest's directory `dir`). Returns the
-/// mesh and, for a file, its CRC-32.
-fn object_mesh(dir: &Path, spec: &ObjectSpec) -> Result<(ObjectMesh, Option<u32>), String> {
+/// measured mesh read from `mesh` (relative to the manifest's directory `dir`).
+fn object_geometry(dir: &Path, spec: &ObjectSpec) -> Result<ObjectGeometry, String> {
     match (spec.shape.as_str(), &spec.mesh) {
         ("mesh", Some(file))
             if spec.size_m.is_none() && spec.diameter_m.is_none() && spec.height_m.is_none() =>
         {
             let path = dir.join(file);
-            let mesh = import_mesh(&path).map_err(|e| format!("object {:?}: {e}", spec.name))?;
+            let imported =
+                import_mesh(&path).map_err(|e| format!("object {:?}: {e}", spec.name))?;
             let crc = crc32fast::hash(
                 &std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?,
             );
-            Ok((mesh, Some(crc)))
+            Ok(ObjectGeometry {
+                mesh: imported.mesh,
+                uv: imported.uv,
+                mesh_crc32: Some(crc),
+            })
         }
         ("mesh", _) => Err(format!(
             "object {:?}: a mesh takes mesh = \"file.obj|.gltf|.glb\" and no dimensions",
@@ -70,8 +84,45 @@ fn object_mesh(dir: &Path, spec: &ObjectSpec) -> Result<(ObjectMesh, Option<u32>
             "object {:?}: mesh is only for shape = \"mesh\"",
             spec.name
         )),
-        _ => Ok((object_shape(spec)?.mesh(), None)),
+        _ => Ok(ObjectGeometry {
+            mesh: object_shape(spec)?.mesh(),
+            uv: None,
+            mesh_crc32: None,
+        }),
     }
+}
+
+/// A textured object's texture (photo processed) and the photo's CRC-32.
+fn object_texture(
+    dir: &Path,
+    spec: &ObjectSpec,
+    uv: Option<&Vec<[f32; 2]>>,
+) -> Result<Option<(image::GrayImage, u32)>, String> {
+    let Some(file) = &spec.texture else {
+        if spec.photo_camera.is_some() || spec.texture_px.is_some() {
+            return Err(format!(
+                "object {:?}: photo_camera and texture_px need a texture",
+                spec.name
+            ));
+        }
+        return Ok(None);
+    };
+    if uv.is_none() {
+        return Err(format!(
+            "object {:?}: a texture needs a mesh with texture coordinates on every vertex (OBJ vt, glTF TEXCOORD_0); boxes and cylinders have none",
+            spec.name
+        ));
+    }
+    let path = dir.join(file);
+    let texture = photo_texture(
+        &path,
+        spec.photo_camera.as_ref(),
+        spec.texture_px.unwrap_or(DEFAULT_TEXTURE_PX),
+    )
+    .map_err(|e| format!("object {:?}: {e}", spec.name))?;
+    let crc =
+        crc32fast::hash(&std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?);
+    Ok(Some((texture, crc)))
 }
 
 fn object_shape(spec: &ObjectSpec) -> Result<crate::objects::Shape, String> {
@@ -463,7 +514,9 @@ pub fn build(
     )?;
     let mut objects = Vec::new();
     for spec in &manifest.object {
-        let ((vertices, triangles), mesh_crc32) = object_mesh(dir, spec)?;
+        let geometry = object_geometry(dir, spec)?;
+        let texture = object_texture(dir, spec, geometry.uv.as_ref())?;
+        let (vertices, triangles) = &geometry.mesh;
         let terrain = || {
             field.height_at(spec.lat_deg, spec.lon_deg).ok_or_else(|| {
                 format!(
@@ -513,13 +566,27 @@ pub fn build(
                 .flat_map(|i| i.to_le_bytes())
                 .collect(),
         });
+        if let (Some((gray, _)), Some(uv)) = (&texture, &geometry.uv) {
+            sections.push(Section {
+                name: format!("object/{index}/uv"),
+                bytes: uv.iter().flatten().flat_map(|x| x.to_le_bytes()).collect(),
+            });
+            sections.push(Section {
+                name: format!("object/{index}/texture"),
+                bytes: gray.as_raw().clone(),
+            });
+        }
         objects.push(ObjectInfo {
             spec: spec.clone(),
             base_h_m,
             center_ned_m: [base.x, base.y, base.z],
             vertices: vertices.len(),
             triangles: triangles.len(),
-            mesh_crc32,
+            mesh_crc32: geometry.mesh_crc32,
+            texture_size: texture
+                .as_ref()
+                .map(|(t, _)| [t.width() as usize, t.height() as usize]),
+            texture_crc32: texture.as_ref().map(|(_, crc)| *crc),
         });
     }
     let metadata = Metadata {

@@ -14,6 +14,7 @@ pub mod gltf_export;
 pub mod ingest;
 pub mod mesh_import;
 pub mod objects;
+pub mod photo_texture;
 pub mod simplify;
 
 pub use ingest::{Heightfield, IngestError, VerticalDatum};

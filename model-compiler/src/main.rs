@@ -189,7 +189,11 @@ fn info(package: &Path, json: bool) -> Result<()> {
     }
     for o in &m.objects {
         let c = o.center_ned_m;
-        writeln!(stdout, "  object      {} ({}, heading {} deg): base {:.2} m at N {:.1} E {:.1} m, {} triangles", o.spec.name, o.spec.shape, o.spec.heading_deg, o.base_h_m, c[0], c[1], o.triangles)?;
+        let texture = o
+            .texture_size
+            .map(|[w, h]| format!(", texture {w}x{h}"))
+            .unwrap_or_default();
+        writeln!(stdout, "  object      {} ({}, heading {} deg): base {:.2} m at N {:.1} E {:.1} m, {} triangles{texture}", o.spec.name, o.spec.shape, o.spec.heading_deg, o.base_h_m, c[0], c[1], o.triangles)?;
     }
     if let Some((grid, crc)) = &m.geoid {
         writeln!(

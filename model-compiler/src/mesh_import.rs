@@ -14,18 +14,31 @@ use nalgebra::{Matrix4, Point3};
 
 use crate::objects::signed_volume;
 
-/// A measured mesh: object-frame vertices (metres) and triangles.
+/// A mesh: object-frame vertices (metres) and triangles.
 pub type ObjectMesh = (Vec<[f64; 3]>, Vec<[u32; 3]>);
+
+/// A measured mesh as read: the mesh, and its texture coordinates when every vertex has one
+/// (u right, v down from the image's top-left, as glTF states them; OBJ's v, up from the
+/// bottom, is turned over).
+pub struct ImportedMesh {
+    /// Vertices and triangles in the object frame.
+    pub mesh: ObjectMesh,
+    /// One (u, v) per vertex.
+    pub uv: Option<Vec<[f32; 2]>>,
+}
+
+/// Positions in the file's frame, triangles, texture coordinates.
+type FileMesh = (Vec<[f64; 3]>, Vec<[u32; 3]>, Option<Vec<[f32; 2]>>);
 
 /// Read the mesh at `path` (`.obj`, `.gltf` or `.glb`) into the object frame, or say what is
 /// wrong with it, naming the file.
-pub fn import_mesh(path: &Path) -> Result<ObjectMesh, String> {
+pub fn import_mesh(path: &Path) -> Result<ImportedMesh, String> {
     let named = |m: String| format!("{}: {m}", path.display());
     let extension = path
         .extension()
         .and_then(|e| e.to_str())
         .map(str::to_ascii_lowercase);
-    let (gltf_vertices, triangles) = match extension.as_deref() {
+    let (gltf_vertices, triangles, uv) = match extension.as_deref() {
         Some("obj") => read_obj(path).map_err(named)?,
         Some("gltf") | Some("glb") => read_gltf(path).map_err(named)?,
         _ => return Err(named("a mesh must be .obj, .gltf or .glb".into())),
@@ -69,10 +82,19 @@ pub fn import_mesh(path: &Path) -> Result<ObjectMesh, String> {
     } else {
         triangles
     };
-    Ok((vertices, triangles))
+    if uv
+        .as_ref()
+        .is_some_and(|uv| uv.iter().flatten().any(|x| !x.is_finite()))
+    {
+        return Err(named("a texture coordinate is not finite".into()));
+    }
+    Ok(ImportedMesh {
+        mesh: (vertices, triangles),
+        uv,
+    })
 }
 
-fn read_obj(path: &Path) -> Result<ObjectMesh, String> {
+fn read_obj(path: &Path) -> Result<FileMesh, String> {
     let options = tobj::LoadOptions {
         triangulate: true,
         single_index: true,
@@ -82,8 +104,23 @@ fn read_obj(path: &Path) -> Result<ObjectMesh, String> {
         tobj::load_obj(path, &options).map_err(|e| format!("not a readable OBJ: {e}"))?;
     let mut vertices = Vec::new();
     let mut triangles = Vec::new();
+    let mut uv = Some(Vec::new());
     for model in models {
         let first = vertices.len() as u32;
+        let n = model.mesh.positions.len() / 3;
+        uv = match (uv, model.mesh.texcoords.len() == 2 * n) {
+            (Some(mut all), true) => {
+                all.extend(
+                    model
+                        .mesh
+                        .texcoords
+                        .chunks_exact(2)
+                        .map(|t| [t[0], 1.0 - t[1]]),
+                );
+                Some(all)
+            }
+            _ => None,
+        };
         vertices.extend(
             model
                 .mesh
@@ -99,17 +136,18 @@ fn read_obj(path: &Path) -> Result<ObjectMesh, String> {
                 .map(|t| [first + t[0], first + t[1], first + t[2]]),
         );
     }
-    Ok((vertices, triangles))
+    let uv = uv.filter(|uv| !uv.is_empty());
+    Ok((vertices, triangles, uv))
 }
 
-fn read_gltf(path: &Path) -> Result<ObjectMesh, String> {
+fn read_gltf(path: &Path) -> Result<FileMesh, String> {
     let (document, buffers, _) =
         gltf::import(path).map_err(|e| format!("not a readable glTF: {e}"))?;
     let scene = document
         .default_scene()
         .or_else(|| document.scenes().next())
         .ok_or("no scene")?;
-    let mut mesh = (Vec::new(), Vec::new());
+    let mut mesh = (Vec::new(), Vec::new(), Some(Vec::new()));
     for node in scene.nodes() {
         gather(&node, Matrix4::identity(), &buffers, &mut mesh)?;
     }
@@ -121,7 +159,7 @@ fn gather(
     node: &gltf::Node,
     parent: Matrix4<f64>,
     buffers: &[gltf::buffer::Data],
-    out: &mut ObjectMesh,
+    out: &mut FileMesh,
 ) -> Result<(), String> {
     let local = Matrix4::from(node.transform().matrix()).cast::<f64>();
     let transform = parent * local;
@@ -157,6 +195,15 @@ fn gather(
                     .chunks_exact(3)
                     .map(|t| [first + t[0], first + t[1], first + t[2]]),
             );
+            let coordinates: Option<Vec<[f32; 2]>> =
+                reader.read_tex_coords(0).map(|t| t.into_f32().collect());
+            out.2 = match (out.2.take(), coordinates) {
+                (Some(mut all), Some(these)) if these.len() == positions.len() => {
+                    all.extend(these);
+                    Some(all)
+                }
+                _ => None,
+            };
             out.0.extend(positions);
         }
     }
@@ -230,7 +277,7 @@ mod tests {
             "the fixture faces out"
         );
         std::fs::write(&path, obj_text(&gltf_box)).expect("write");
-        let mesh = import_mesh(&path).expect("reads");
+        let mesh = import_mesh(&path).expect("reads").mesh;
         assert_eq!(extents(&mesh), [(-0.5, 0.5), (-1.0, 1.0), (-3.0, 0.0)]);
         assert!((signed_volume(&mesh.0, &mesh.1) - 6.0).abs() < 1e-9);
 
@@ -239,7 +286,7 @@ mod tests {
             gltf_box.1.iter().map(|[a, b, c]| [*a, *c, *b]).collect(),
         );
         std::fs::write(&path, obj_text(&inside_out)).expect("write");
-        let turned = import_mesh(&path).expect("reads");
+        let turned = import_mesh(&path).expect("reads").mesh;
         assert!((signed_volume(&turned.0, &turned.1) - 6.0).abs() < 1e-9);
     }
 
@@ -271,7 +318,7 @@ mod tests {
         );
         let path = dir.path().join("box.gltf");
         std::fs::write(&path, json).expect("gltf");
-        let mesh = import_mesh(&path).expect("reads");
+        let mesh = import_mesh(&path).expect("reads").mesh;
         assert_eq!(extents(&mesh), [(-1.0, 1.0), (-2.0, 2.0), (-7.0, -1.0)]);
         assert!((signed_volume(&mesh.0, &mesh.1) - 48.0).abs() < 1e-6);
     }
@@ -302,7 +349,7 @@ mod tests {
             (dir.path().join("missing.obj"), "missing.obj"),
         ];
         for (path, expected) in cases {
-            let err = import_mesh(&path).expect_err("refused");
+            let err = import_mesh(&path).err().expect("refused");
             assert!(
                 err.contains(expected)
                     && err.contains(

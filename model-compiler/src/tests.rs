@@ -532,3 +532,74 @@ fn a_measured_obj_object_is_placed_on_the_terrain() {
         assert!(err.contains(expected) && err.contains("tetra"), "{err}");
     }
 }
+
+/// A textured OBJ: its photo becomes a grayscale texture at texture_px on the longest side,
+/// its texture coordinates reach the package with OBJ's v turned to glTF's (down from the
+/// top), and the runtime reads both back; a texture on a box, which has no texture
+/// coordinates, is refused by name.
+#[test]
+fn a_textured_obj_object_carries_its_texture_into_the_package() {
+    let dir = tempfile::tempdir().expect("dir");
+    std::fs::write(
+        dir.path().join("tetra.obj"),
+        "v 0 0 0\nv 4 0 0\nv 0 0 -2\nv 0 3 0\nvt 0 0\nvt 1 0\nvt 0 1\nvt 1 1\n\
+         f 1/1 3/3 2/2\nf 1/1 2/2 4/4\nf 1/1 4/4 3/3\nf 2/2 3/3 4/4\n",
+    )
+    .expect("obj");
+    image::RgbImage::from_fn(100, 50, |x, _| {
+        if x < 50 {
+            image::Rgb([0, 0, 0])
+        } else {
+            image::Rgb([255, 255, 255])
+        }
+    })
+    .save(dir.path().join("photo.png"))
+    .expect("photo");
+    let block = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../worlds/napa/block.toml");
+    let text = std::fs::read_to_string(&block)
+        .expect("manifest")
+        .replace("../../tiles/", &format!("{}/", tiles("").display()));
+    let object = "\n[[object]]\nname = \"tetra\"\nshape = \"mesh\"\nmesh = \"tetra.obj\"\ntexture = \"photo.png\"\ntexture_px = 50\nlat_deg = 38.2931\nlon_deg = -122.3093\n";
+    let manifest = dir.path().join("m.toml");
+    std::fs::write(&manifest, format!("{text}{object}")).expect("write");
+    let world = crate::build::build_package(&manifest, &dir.path().join("m.vw")).expect("builds");
+    let k = world
+        .metadata
+        .objects
+        .iter()
+        .position(|o| o.spec.name == "tetra")
+        .expect("the object");
+    let info = &world.metadata.objects[k];
+    assert_eq!(info.texture_size, Some([50, 25]));
+    let photo = crc32fast::hash(&std::fs::read(dir.path().join("photo.png")).expect("read"));
+    assert_eq!(info.texture_crc32, Some(photo));
+    let texture = world.object_textures[k].as_ref().expect("textured");
+    assert_eq!((texture.width, texture.height), (50, 25));
+    assert!(
+        texture.gray[0] < 5 && texture.gray[49] > 250,
+        "dark left, bright right"
+    );
+    assert_eq!(texture.uv.len(), 4);
+    assert!(
+        texture.uv.contains(&[0.0, 1.0]) && texture.uv.contains(&[1.0, 0.0]),
+        "{:?}",
+        texture.uv
+    );
+    assert!(
+        world
+            .object_textures
+            .iter()
+            .enumerate()
+            .all(|(i, t)| i == k || t.is_none()),
+        "the other objects keep their gray"
+    );
+
+    let boxed = "\n[[object]]\nname = \"tetra\"\nshape = \"box\"\nsize_m = [1.0, 1.0, 1.0]\ntexture = \"photo.png\"\nlat_deg = 38.2931\nlon_deg = -122.3093\n";
+    std::fs::write(&manifest, format!("{text}{boxed}")).expect("write");
+    let err =
+        crate::build::build_package(&manifest, &dir.path().join("b.vw")).expect_err("refused");
+    assert!(
+        err.contains("tetra") && err.contains("texture coordinates"),
+        "{err}"
+    );
+}

@@ -54,6 +54,14 @@ struct GpuMesh {
     center_local_m: Vector3<f64>,
 }
 
+/// An object on the device: its mesh, its constant gray, and for a textured object its
+/// texture coordinates and texture.
+struct GpuObject {
+    mesh: GpuMesh,
+    gray: f32,
+    texture: Option<(wgpu::Buffer, wgpu::BindGroup)>,
+}
+
 /// The uniform block of one draw (`shader.wgsl`'s `Draw`), padded to a 256-byte slot.
 #[repr(C)]
 #[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
@@ -96,7 +104,8 @@ pub struct Renderer {
     uniform_group: wgpu::BindGroup,
     imagery_group: wgpu::BindGroup,
     tiles: Vec<GpuMesh>,
-    objects: Vec<(GpuMesh, f32)>,
+    objects: Vec<GpuObject>,
+    textured_pipeline: wgpu::RenderPipeline,
     tree: TileTree,
     /// Each imagery layer's georeference, finest first: (north_m, west_m, width_m, height_m)
     /// of its finest level.
@@ -196,9 +205,23 @@ impl Renderer {
             label: Some("imagery"),
             entries: &imagery_entries,
         });
+        let object_texture_layout =
+            device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+                label: Some("object texture"),
+                entries: &[texture_entry(0)],
+            });
         let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("vanspr-render"),
             bind_group_layouts: &[Some(&draw_layout), Some(&imagery_layout)],
+            immediate_size: 0,
+        });
+        let textured_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("vanspr-render textured"),
+            bind_group_layouts: &[
+                Some(&draw_layout),
+                Some(&imagery_layout),
+                Some(&object_texture_layout),
+            ],
             immediate_size: 0,
         });
         let target = |format| {
@@ -208,41 +231,62 @@ impl Renderer {
                 write_mask: wgpu::ColorWrites::ALL,
             })
         };
-        let pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-            label: Some("vanspr-render"),
-            layout: Some(&layout),
-            vertex: wgpu::VertexState {
-                module: &shader,
-                entry_point: Some("vs_main"),
-                compilation_options: Default::default(),
-                buffers: &[Some(wgpu::VertexBufferLayout {
-                    array_stride: 12,
-                    step_mode: wgpu::VertexStepMode::Vertex,
-                    attributes: &wgpu::vertex_attr_array![0 => Float32x3],
-                })],
-            },
-            primitive: wgpu::PrimitiveState {
-                topology: wgpu::PrimitiveTopology::TriangleList,
-                cull_mode: None,
-                ..Default::default()
-            },
-            depth_stencil: Some(wgpu::DepthStencilState {
-                format: DEPTH_FORMAT,
-                depth_write_enabled: Some(true),
-                depth_compare: Some(wgpu::CompareFunction::Greater),
-                stencil: Default::default(),
-                bias: Default::default(),
+        let position = [Some(wgpu::VertexBufferLayout {
+            array_stride: 12,
+            step_mode: wgpu::VertexStepMode::Vertex,
+            attributes: &wgpu::vertex_attr_array![0 => Float32x3],
+        })];
+        let position_and_uv = [
+            position[0].clone(),
+            Some(wgpu::VertexBufferLayout {
+                array_stride: 8,
+                step_mode: wgpu::VertexStepMode::Vertex,
+                attributes: &wgpu::vertex_attr_array![1 => Float32x2],
             }),
-            multisample: Default::default(),
-            fragment: Some(wgpu::FragmentState {
-                module: &shader,
-                entry_point: Some("fs_main"),
-                compilation_options: Default::default(),
-                targets: &[target(GRAY_FORMAT), target(Z_FORMAT), target(LABEL_FORMAT)],
-            }),
-            multiview_mask: None,
-            cache: None,
-        });
+        ];
+        let pipeline_of = |layout: &wgpu::PipelineLayout,
+                           buffers: &[Option<wgpu::VertexBufferLayout>],
+                           vertex_entry: &str,
+                           fragment_entry: &str| {
+            device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+                label: Some(fragment_entry),
+                layout: Some(layout),
+                vertex: wgpu::VertexState {
+                    module: &shader,
+                    entry_point: Some(vertex_entry),
+                    compilation_options: Default::default(),
+                    buffers,
+                },
+                primitive: wgpu::PrimitiveState {
+                    topology: wgpu::PrimitiveTopology::TriangleList,
+                    cull_mode: None,
+                    ..Default::default()
+                },
+                depth_stencil: Some(wgpu::DepthStencilState {
+                    format: DEPTH_FORMAT,
+                    depth_write_enabled: Some(true),
+                    depth_compare: Some(wgpu::CompareFunction::Greater),
+                    stencil: Default::default(),
+                    bias: Default::default(),
+                }),
+                multisample: Default::default(),
+                fragment: Some(wgpu::FragmentState {
+                    module: &shader,
+                    entry_point: Some(fragment_entry),
+                    compilation_options: Default::default(),
+                    targets: &[target(GRAY_FORMAT), target(Z_FORMAT), target(LABEL_FORMAT)],
+                }),
+                multiview_mask: None,
+                cache: None,
+            })
+        };
+        let pipeline = pipeline_of(&layout, &position, "vs_main", "fs_main");
+        let textured_pipeline = pipeline_of(
+            &textured_layout,
+            &position_and_uv,
+            "vs_textured",
+            "fs_textured",
+        );
 
         let (imagery_group, imagery_frames) = upload_imagery(
             &device,
@@ -272,18 +316,31 @@ impl Renderer {
             .zip(&world.tiles)
             .map(|(info, mesh)| upload("tile", mesh, info.center_ned_m))
             .collect();
-        let objects = world
+        let mut objects = Vec::new();
+        for (k, (info, mesh)) in world
             .metadata
             .objects
             .iter()
             .zip(&world.objects)
-            .map(|(info, mesh)| {
-                (
-                    upload("object", mesh, info.center_ned_m),
-                    info.spec.gray.unwrap_or(128) as f32 / 255.0,
-                )
-            })
-            .collect();
+            .enumerate()
+        {
+            let texture = match world.object_textures.get(k).and_then(Option::as_ref) {
+                Some(t) => Some(upload_object_texture(
+                    &device,
+                    &queue,
+                    &object_texture_layout,
+                    t,
+                    mesh.vertices.len(),
+                    limits.max_texture_dimension_2d,
+                )?),
+                None => None,
+            };
+            objects.push(GpuObject {
+                mesh: upload("object", mesh, info.center_ned_m),
+                gray: info.spec.gray.unwrap_or(128) as f32 / 255.0,
+                texture,
+            });
+        }
         let tree = TileTree::new(&world.metadata.terrain, &world.tiles);
         let (uniforms, uniform_group) = uniform_buffer(&device, &draw_layout, 64);
         Ok(Self {
@@ -291,6 +348,7 @@ impl Renderer {
             queue,
             adapter: adapter_name,
             pipeline,
+            textured_pipeline,
             draw_layout,
             uniforms,
             uniform_group,
@@ -416,11 +474,18 @@ impl Renderer {
                 occlusion_query_set: None,
                 multiview_mask: None,
             });
-            pass.set_pipeline(&self.pipeline);
             pass.set_bind_group(1, &self.imagery_group, &[]);
             let meshes = self.meshes_for(&selections[layer]);
             debug_assert_eq!(meshes.len(), draws.len());
-            for mesh in meshes {
+            for (mesh, texture) in meshes {
+                match texture {
+                    Some((uv, group)) => {
+                        pass.set_pipeline(&self.textured_pipeline);
+                        pass.set_bind_group(2, group, &[]);
+                        pass.set_vertex_buffer(1, uv.slice(..));
+                    }
+                    None => pass.set_pipeline(&self.pipeline),
+                }
                 pass.set_bind_group(0, &self.uniform_group, &[slot * SLOT_BYTES as u32]);
                 pass.set_vertex_buffer(0, mesh.vertices.slice(..));
                 pass.set_index_buffer(mesh.indices.slice(..), wgpu::IndexFormat::Uint32);
@@ -487,9 +552,15 @@ impl Renderer {
         Ok(views)
     }
 
-    fn meshes_for(&self, tiles: &[usize]) -> Vec<&GpuMesh> {
-        let tiles = tiles.iter().map(|&i| &self.tiles[i]);
-        tiles.chain(self.objects.iter().map(|(m, _)| m)).collect()
+    /// Each draw's mesh, with a textured object's uv buffer and texture.
+    fn meshes_for(
+        &self,
+        tiles: &[usize],
+    ) -> Vec<(&GpuMesh, Option<&(wgpu::Buffer, wgpu::BindGroup)>)> {
+        let tiles = tiles.iter().map(|&i| (&self.tiles[i], None));
+        tiles
+            .chain(self.objects.iter().map(|o| (&o.mesh, o.texture.as_ref())))
+            .collect()
     }
 
     fn draws(&self, pose: &ViewPose, tiles: &[usize]) -> Vec<DrawUniform> {
@@ -548,10 +619,10 @@ impl Renderer {
             }
             draw(mesh, [0.0, 1.0, shade_terrain, flat_shade as f32], uv, 0)
         });
-        let objects = self.objects.iter().enumerate().map(|(k, (mesh, gray))| {
+        let objects = self.objects.iter().enumerate().map(|(k, object)| {
             draw(
-                mesh,
-                [*gray, 0.0, 0.0, 0.0],
+                &object.mesh,
+                [object.gray, 0.0, 0.0, 0.0],
                 [[-1.0; 4]; MAX_IMAGERY_LAYERS],
                 LABEL_FIRST_OBJECT + k as u32,
             )
@@ -710,6 +781,65 @@ impl ReadbackLayout {
     }
 }
 
+/// A textured object's uv buffer and its texture (with a box-filtered mip chain made here)
+/// in a bind group.
+fn upload_object_texture(
+    device: &wgpu::Device,
+    queue: &wgpu::Queue,
+    layout: &wgpu::BindGroupLayout,
+    texture: &vanspr_world::ObjectTexture,
+    vertices: usize,
+    max_side: u32,
+) -> Result<(wgpu::Buffer, wgpu::BindGroup), RenderError> {
+    let (w, h) = (texture.width as u32, texture.height as u32);
+    if texture.uv.len() != vertices || texture.gray.len() != texture.width * texture.height {
+        return Err(RenderError::Size(format!(
+            "an object texture of {w}x{h} with {} texture coordinates for {vertices} vertices",
+            texture.uv.len()
+        )));
+    }
+    let mut levels = vec![(w, h, texture.gray.clone())];
+    while let Some((lw, lh, last)) = levels.last().filter(|(lw, lh, _)| *lw > 1 || *lh > 1) {
+        let (nw, nh) = ((lw / 2).max(1), (lh / 2).max(1));
+        let at = |x: u32, y: u32| last[(y.min(lh - 1) * lw + x.min(lw - 1)) as usize] as u32;
+        let next: Vec<u8> = (0..nh)
+            .flat_map(|y| (0..nw).map(move |x| (x, y)))
+            .map(|(x, y)| {
+                let sum = at(2 * x, 2 * y)
+                    + at(2 * x + 1, 2 * y)
+                    + at(2 * x, 2 * y + 1)
+                    + at(2 * x + 1, 2 * y + 1);
+                ((sum + 2) / 4) as u8
+            })
+            .collect();
+        levels.push((nw, nh, next));
+    }
+    if w > max_side || h > max_side {
+        return Err(RenderError::Size(format!(
+            "an object texture of {w}x{h} texels; this adapter takes at most {max_side} a side"
+        )));
+    }
+    let mips: Vec<(u32, u32, &[u8])> = levels
+        .iter()
+        .map(|(lw, lh, g)| (*lw, *lh, g.as_slice()))
+        .collect();
+    let view = mip_texture(device, queue, "object texture", &mips);
+    let uv = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        label: Some("object uv"),
+        contents: bytemuck::cast_slice(&texture.uv),
+        usage: wgpu::BufferUsages::VERTEX,
+    });
+    let group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+        label: Some("object texture"),
+        layout,
+        entries: &[wgpu::BindGroupEntry {
+            binding: 0,
+            resource: wgpu::BindingResource::TextureView(&view),
+        }],
+    });
+    Ok((uv, group))
+}
+
 type LayerFrame = (f64, f64, f64, f64);
 /// One mip level as uploaded: width, height, luma, coverage.
 type MipLevel<'a> = (u32, u32, &'a [u8], &'a [u8]);
@@ -813,46 +943,55 @@ fn layer_textures(
             "the imagery pyramid's levels do not halve as a mip chain does".into(),
         ));
     }
-    let texture = |label, pick: &dyn Fn(&MipLevel) -> Vec<u8>| {
-        let texture = device.create_texture(&wgpu::TextureDescriptor {
-            label: Some(label),
-            size: wgpu::Extent3d {
-                width: w0,
-                height: h0,
+    let luma: Vec<(u32, u32, &[u8])> = levels.iter().map(|l| (l.0, l.1, l.2)).collect();
+    let coverage: Vec<(u32, u32, &[u8])> = levels.iter().map(|l| (l.0, l.1, l.3)).collect();
+    Ok((
+        mip_texture(device, queue, "luma", &luma),
+        mip_texture(device, queue, "coverage", &coverage),
+    ))
+}
+
+/// An R8 texture whose mips are `levels` (width, height, texels), finest first.
+fn mip_texture(
+    device: &wgpu::Device,
+    queue: &wgpu::Queue,
+    label: &str,
+    levels: &[(u32, u32, &[u8])],
+) -> wgpu::TextureView {
+    let texture = device.create_texture(&wgpu::TextureDescriptor {
+        label: Some(label),
+        size: wgpu::Extent3d {
+            width: levels[0].0,
+            height: levels[0].1,
+            depth_or_array_layers: 1,
+        },
+        mip_level_count: levels.len() as u32,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format: wgpu::TextureFormat::R8Unorm,
+        usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+        view_formats: &[],
+    });
+    for (k, (w, h, texels)) in levels.iter().enumerate() {
+        queue.write_texture(
+            wgpu::TexelCopyTextureInfo {
+                texture: &texture,
+                mip_level: k as u32,
+                origin: wgpu::Origin3d::ZERO,
+                aspect: wgpu::TextureAspect::All,
+            },
+            texels,
+            wgpu::TexelCopyBufferLayout {
+                offset: 0,
+                bytes_per_row: Some(*w),
+                rows_per_image: Some(*h),
+            },
+            wgpu::Extent3d {
+                width: *w,
+                height: *h,
                 depth_or_array_layers: 1,
             },
-            mip_level_count: levels.len() as u32,
-            sample_count: 1,
-            dimension: wgpu::TextureDimension::D2,
-            format: wgpu::TextureFormat::R8Unorm,
-            usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
-            view_formats: &[],
-        });
-        for (k, level) in levels.iter().enumerate() {
-            queue.write_texture(
-                wgpu::TexelCopyTextureInfo {
-                    texture: &texture,
-                    mip_level: k as u32,
-                    origin: wgpu::Origin3d::ZERO,
-                    aspect: wgpu::TextureAspect::All,
-                },
-                &pick(level),
-                wgpu::TexelCopyBufferLayout {
-                    offset: 0,
-                    bytes_per_row: Some(level.0),
-                    rows_per_image: Some(level.1),
-                },
-                wgpu::Extent3d {
-                    width: level.0,
-                    height: level.1,
-                    depth_or_array_layers: 1,
-                },
-            );
-        }
-        texture.create_view(&Default::default())
-    };
-    Ok((
-        texture("luma", &|l| l.2.to_vec()),
-        texture("coverage", &|l| l.3.to_vec()),
-    ))
+        );
+    }
+    texture.create_view(&Default::default())
 }

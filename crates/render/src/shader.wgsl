@@ -101,3 +101,38 @@ fn fs_main(in: VertexOut) -> FragmentOut {
     }
     return out;
 }
+
+// A textured object: its photo texture (group 2) instead of a constant gray, lit alike.
+@group(2) @binding(0) var object_texture: texture_2d<f32>;
+
+struct TexturedOut {
+    @builtin(position) clip: vec4<f32>,
+    @location(0) mesh_m: vec3<f32>,
+    @location(1) z_cam_m: f32,
+    @location(2) uv: vec2<f32>,
+};
+
+@vertex
+fn vs_textured(@location(0) p: vec3<f32>, @location(1) uv: vec2<f32>) -> TexturedOut {
+    var out: TexturedOut;
+    out.clip = draw.clip_from_mesh * vec4<f32>(p, 1.0);
+    out.mesh_m = p;
+    out.z_cam_m = dot(draw.cam_z_from_mesh, vec4<f32>(p, 1.0));
+    out.uv = uv;
+    return out;
+}
+
+@fragment
+fn fs_textured(in: TexturedOut) -> FragmentOut {
+    let texel = textureSample(object_texture, trilinear, in.uv).r;
+    var normal = normalize(cross(dpdx(in.mesh_m), dpdy(in.mesh_m)));
+    if (dot(normal, draw.eye.xyz - in.mesh_m) < 0.0) {
+        normal = -normal;
+    }
+    let lambert = max(dot(normal, draw.sun.xyz), 0.0);
+    var out: FragmentOut;
+    out.z_cam_m = vec4<f32>(in.z_cam_m, 0.0, 0.0, 0.0);
+    out.gray = vec4<f32>(texel * (0.55 + 0.45 * lambert), 0.0, 0.0, 1.0);
+    out.label = draw.label;
+    return out;
+}

@@ -67,6 +67,7 @@ fn marker_world(center_ne: [f64; 2], half_m: f64, down_m: f64, marker_ne: [f64; 
         tiles: vec![mesh],
         imagery: vec![vec![(gray, vec![255; TEXELS * TEXELS])]],
         objects: vec![],
+        object_textures: vec![],
     }
 }
 
@@ -368,5 +369,101 @@ fn a_fine_inset_shows_over_its_coarse_base_and_the_base_through_its_holes() {
         at(0.0, 480.0).1,
         PixelClass::NoImagery,
         "terrain beyond the base"
+    );
+}
+
+/// A textured board (10 x 10 m, 1 m above flat ground) seen from straight above: its texture
+/// is dark in the north-west quarter, bright in the north-east and mid-gray in the south
+/// half, and the render shows each where the texture coordinates put it (u east, v south),
+/// lit as objects are (0.55 + 0.45 x 0.707 toward the default sun).
+#[test]
+fn a_textured_object_shows_its_texture_where_its_coordinates_put_it() {
+    use vanspr_world::metadata::{ObjectInfo, ObjectSpec};
+    let mut world = marker_world([0.0, 0.0], 200.0, 0.0, [0.0, 0.0]);
+    let texture: Vec<u8> = (0..64 * 64)
+        .map(|i| match (i % 64 < 32, i / 64 < 32) {
+            (true, true) => 20,
+            (false, true) => 230,
+            (_, false) => 120,
+        })
+        .collect();
+    world.objects.push(TerrainMesh {
+        vertices: vec![
+            [5.0, -5.0, 0.0],
+            [5.0, 5.0, 0.0],
+            [-5.0, 5.0, 0.0],
+            [-5.0, -5.0, 0.0],
+        ],
+        triangles: vec![[0, 1, 2], [0, 2, 3]],
+    });
+    world
+        .object_textures
+        .push(Some(vanspr_world::ObjectTexture {
+            uv: vec![[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]],
+            width: 64,
+            height: 64,
+            gray: texture,
+        }));
+    world.metadata.objects.push(ObjectInfo {
+        spec: ObjectSpec {
+            name: "board".into(),
+            shape: "mesh".into(),
+            mesh: Some("board.obj".into()),
+            size_m: None,
+            diameter_m: None,
+            height_m: None,
+            lat_deg: 0.0,
+            lon_deg: 0.0,
+            heading_deg: 0.0,
+            base_h_m: None,
+            above_terrain_m: None,
+            gray: None,
+            texture: Some("board.jpg".into()),
+            texture_px: None,
+            photo_camera: None,
+        },
+        base_h_m: 0.0,
+        center_ned_m: [0.0, 0.0, -1.0],
+        vertices: 4,
+        triangles: 2,
+        mesh_crc32: None,
+        texture_size: Some([64, 64]),
+        texture_crc32: None,
+    });
+    let mut r = renderer(&world);
+    let pose = ViewPose {
+        eye_local_m: Vector3::new(0.0, 0.0, -60.0),
+        rot_cam_to_local: Matrix3::new(0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0),
+    };
+    let view = r.render(&[pose]).expect("render").remove(0);
+    let cam = camera();
+    let at = |north_m: f64, east_m: f64| {
+        let px = cam
+            .project_ideal(&pose.to_camera(&Vector3::new(north_m, east_m, -1.0)))
+            .expect("in front");
+        let (u, v) = (px.x.round() as u32, px.y.round() as u32);
+        (
+            view.gray[(v * cam.size[0] + u) as usize] as f64,
+            view.class(u, v),
+        )
+    };
+    let shade = 0.55 + 0.45 * std::f64::consts::FRAC_1_SQRT_2;
+    for ((north, east), texel) in [
+        ((2.5, -2.5), 20.0),
+        ((2.5, 2.5), 230.0),
+        ((-2.5, 0.0), 120.0),
+    ] {
+        let (gray, class) = at(north, east);
+        assert_eq!(class, PixelClass::Object(0));
+        assert!(
+            (gray - texel * shade).abs() < 3.0,
+            "N {north} E {east}: {gray} vs {}",
+            texel * shade
+        );
+    }
+    assert_eq!(
+        at(0.0, 12.0).1,
+        PixelClass::Imagery,
+        "the ground beside the board"
     );
 }

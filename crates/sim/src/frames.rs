@@ -210,11 +210,14 @@ pub fn truth_world(
     let mut changed = [0usize; 3];
     let mut kept_info = Vec::new();
     let mut kept_mesh = Vec::new();
-    for (mut info, mesh) in truth
+    let mut kept_texture = Vec::new();
+    let textures = std::mem::take(&mut truth.object_textures);
+    for ((mut info, mesh), texture) in truth
         .metadata
         .objects
         .drain(..)
         .zip(truth.objects.drain(..))
+        .zip(textures.into_iter().chain(std::iter::repeat(None)))
     {
         info.center_ned_m[2] += bias_down(info.center_ned_m[0], info.center_ned_m[1]);
         let draw = uniform(rng);
@@ -244,13 +247,16 @@ pub fn truth_world(
             twin.spec.name = format!("{}-added", info.spec.name);
             kept_info.push(twin);
             kept_mesh.push(mesh.clone());
+            kept_texture.push(texture.clone());
             changed[2] += 1;
         }
         kept_info.push(info);
         kept_mesh.push(mesh);
+        kept_texture.push(texture);
     }
     truth.metadata.objects = kept_info;
     truth.objects = kept_mesh;
+    truth.object_textures = kept_texture;
     let draw = TruthDraw {
         dem_bias_m: bias0,
         ortho_shift_ne_m: shift,

@@ -211,6 +211,7 @@ mod tests {
             tiles: vec![],
             imagery: vec![],
             objects: vec![],
+            object_textures: vec![],
         };
         let s = 5.0f32;
         let vertices: Vec<[f32; 3]> = (0..8)
@@ -240,13 +241,19 @@ mod tests {
                 base_h_m: None,
                 above_terrain_m: None,
                 gray: None,
+                texture: None,
+                texture_px: None,
+                photo_camera: None,
             },
             base_h_m: 0.0,
             center_ned_m: [0.0, 0.0, 0.0],
             vertices: 8,
             triangles: 1,
             mesh_crc32: None,
+            texture_size: None,
+            texture_crc32: None,
         });
+        world.object_textures.push(None);
         world
     }
 

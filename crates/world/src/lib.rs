@@ -13,4 +13,4 @@ pub mod world;
 
 pub use metadata::Metadata;
 pub use package::PackageError;
-pub use world::{ImageryLevels, TerrainMesh, World};
+pub use world::{ImageryLevels, ObjectTexture, TerrainMesh, World};

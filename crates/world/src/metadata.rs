@@ -39,8 +39,46 @@ pub struct ObjectSpec {
     /// `base_h_m`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub above_terrain_m: Option<f64>,
-    /// Constant gray, 0-255 (default 128).
+    /// Constant gray, 0-255 (default 128); a textured object's texture replaces it.
     pub gray: Option<u8>,
+    /// A photo texture for a mesh with texture coordinates (OBJ `vt`, glTF `TEXCOORD_0`),
+    /// relative to the manifest: undistorted, made grayscale and downsampled by vworld.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub texture: Option<PathBuf>,
+    /// The longest side of the texture after downsampling, pixels (default 800, as the thesis
+    /// took its 4384 x 3288 photos to 800 x 600).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub texture_px: Option<u32>,
+    /// The photo's camera (its intrinsics and distortion), to remove the lens distortion
+    /// first; absent: the photo is taken as already undistorted.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub photo_camera: Option<PhotoCamera>,
+}
+
+/// The camera a texture photo was taken with: OpenCV's pinhole and radial-tangential model
+/// (the thesis's table 4.4), in the photo's own pixels.
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct PhotoCamera {
+    /// Focal length along u, pixels.
+    pub fx: f64,
+    /// Focal length along v, pixels.
+    pub fy: f64,
+    /// Principal point u, pixels.
+    pub cx: f64,
+    /// Principal point v, pixels.
+    pub cy: f64,
+    /// Radial k1.
+    pub k1: f64,
+    /// Radial k2.
+    pub k2: f64,
+    /// Tangential p1.
+    pub p1: f64,
+    /// Tangential p2.
+    pub p2: f64,
+    /// Radial k3 (default 0).
+    #[serde(default)]
+    pub k3: f64,
 }
 /// An object as the package records it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -58,6 +96,12 @@ pub struct ObjectInfo {
     /// CRC-32 of a measured mesh's file.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub mesh_crc32: Option<u32>,
+    /// A textured object's texture: its width and height after processing, texels.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub texture_size: Option<[usize; 2]>,
+    /// CRC-32 of the texture's photo file.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub texture_crc32: Option<u32>,
 }
 
 /// One orthoimage.

@@ -30,6 +30,22 @@ pub struct World {
     pub imagery: Vec<ImageryLevels>,
     /// Each object's mesh (f32 NED offsets from its base centre, triangles outward).
     pub objects: Vec<TerrainMesh>,
+    /// Each object's texture, where it has one (in the order of `objects`).
+    pub object_textures: Vec<Option<ObjectTexture>>,
+}
+
+/// A textured object's texture coordinates (one per vertex: u right, v down, 0-1 across the
+/// texture) and its grayscale texels, row-major from the top-left.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ObjectTexture {
+    /// Texture coordinates, one pair per vertex.
+    pub uv: Vec<[f32; 2]>,
+    /// Width, texels.
+    pub width: usize,
+    /// Height, texels.
+    pub height: usize,
+    /// Luma.
+    pub gray: Vec<u8>,
 }
 
 fn section<'a>(sections: &'a [Section], name: &str) -> Option<&'a [u8]> {
@@ -199,11 +215,55 @@ impl World {
             imagery.push(levels);
         }
         let objects = tiles.split_off(metadata.terrain.len());
+        let mut object_textures = Vec::new();
+        for (k, (info, mesh)) in metadata.objects.iter().zip(&objects).enumerate() {
+            let Some([width, height]) = info.texture_size else {
+                object_textures.push(None);
+                continue;
+            };
+            let uv = section(&sections, &format!("object/{k}/uv"))
+                .ok_or_else(|| corrupt(format!("object {k} is textured but has no uv section")))?;
+            let gray = section(&sections, &format!("object/{k}/texture")).ok_or_else(|| {
+                corrupt(format!("object {k} is textured but has no texture section"))
+            })?;
+            if uv.len() != mesh.vertices.len() * 8
+                || gray.len() != width * height
+                || gray.is_empty()
+            {
+                return Err(corrupt(format!(
+                    "object {k}: {} uv bytes for {} vertices and {} texels for {width}x{height}",
+                    uv.len(),
+                    mesh.vertices.len(),
+                    gray.len()
+                )));
+            }
+            let uv: Vec<[f32; 2]> = uv
+                .chunks_exact(8)
+                .map(|c| {
+                    [
+                        f32::from_le_bytes([c[0], c[1], c[2], c[3]]),
+                        f32::from_le_bytes([c[4], c[5], c[6], c[7]]),
+                    ]
+                })
+                .collect();
+            if uv.iter().flatten().any(|x| !x.is_finite()) {
+                return Err(corrupt(format!(
+                    "object {k}: a texture coordinate is not finite"
+                )));
+            }
+            object_textures.push(Some(ObjectTexture {
+                uv,
+                width,
+                height,
+                gray: gray.to_vec(),
+            }));
+        }
         Ok(Self {
             metadata,
             tiles,
             imagery,
             objects,
+            object_textures,
         })
     }
 }
