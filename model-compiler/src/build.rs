@@ -7,12 +7,13 @@ use serde::{Deserialize, Serialize};
 use vanspr_geodesy::{Geodetic, LocalTangentFrame};
 
 use crate::ingest::{
-    mosaic, pyramid, raster_operation_to_wgs84, read_dted, read_geotiff_elevation, read_hgt,
+    mosaic, raster_operation_to_wgs84, read_dted, read_geotiff_elevation, read_hgt,
     resample_imagery, GeoidGrid, Heightfield, VerticalDatum, MAX_TEXELS_PER_SIDE,
 };
 use crate::mesh_import::{import_mesh, ObjectMesh};
 use crate::photo_texture::{photo_texture, DEFAULT_TEXTURE_PX};
 use crate::simplify::simplify;
+use vanspr_world::imagery::{covered_fractions, tile_layer, Raster};
 use vanspr_world::metadata::{
     ImageryLayer, ImagerySource, LayerSource, LodInfo, Metadata, ObjectInfo, ObjectSpec,
     SourceInfo, MAX_IMAGERY_LAYERS,
@@ -638,8 +639,8 @@ pub fn build_package(manifest: &Path, package: &Path) -> Result<vanspr_world::Wo
 }
 
 /// The imagery sources as layers, finest first: sources of one `gsd_m` are resampled onto one
-/// grid and mosaicked (the earlier listed wins where they overlap), each layer gets its
-/// pyramid, and its sections are pushed as `imagery/<layer>/<level>/gray|coverage`.
+/// grid and mosaicked (the earlier listed wins where they overlap), each layer is cut into
+/// tiles with their own pyramids, pushed as `imagery/<layer>/<tile>/<level>/gray|coverage`.
 fn imagery_layers(
     dir: &Path,
     sources: &[ImagerySource],
@@ -688,10 +689,33 @@ fn imagery_layers(
         let (finest, covered, given) = mosaic(&pieces).map_err(|(w, h)| {
             format!("the {gsd_m} m imagery layer spans {w}x{h} texels: more than {MAX_TEXELS_PER_SIDE} a side; choose a larger gsd_m or sources closer together")
         })?;
-        let mut layer = ImageryLayer {
+        let image = Raster {
+            width: finest.width,
+            height: finest.height,
+            gray: finest.gray,
+            coverage: finest.coverage,
+        };
+        let (tile_texels, grid, tiles) = tile_layer(&image).ok_or_else(|| {
+            format!(
+                "the {gsd_m} m imagery layer of {}x{} texels needs more than {} tiles of {}; choose a larger gsd_m",
+                image.width,
+                image.height,
+                vanspr_world::imagery::MAX_TILES_PER_LAYER,
+                vanspr_world::imagery::MAX_TILE_TEXELS
+            )
+        })?;
+        let layer = ImageryLayer {
             north_m: covered[2],
             west_m: covered[1],
-            levels: vec![],
+            texel_m: gsd_m,
+            size: [image.width, image.height],
+            tile_texels,
+            tiles: grid,
+            levels: covered_fractions(&tiles, image.width, image.height)
+                .iter()
+                .enumerate()
+                .map(|(k, f)| (gsd_m * 2f64.powi(k as i32), *f))
+                .collect(),
             sources: members
                 .iter()
                 .zip(checksums)
@@ -705,20 +729,17 @@ fn imagery_layers(
                 })
                 .collect(),
         };
-        for (k, level) in pyramid(finest).into_iter().enumerate() {
-            let covered = level.coverage.iter().filter(|c| **c == 255).count() as f64
-                / level.coverage.len() as f64;
-            layer
-                .levels
-                .push((level.width, level.height, level.gsd_m, covered));
-            sections.push(Section {
-                name: format!("imagery/{index}/{k}/gray"),
-                bytes: level.gray,
-            });
-            sections.push(Section {
-                name: format!("imagery/{index}/{k}/coverage"),
-                bytes: level.coverage,
-            });
+        for (t, levels) in tiles.into_iter().enumerate() {
+            for (k, (gray, coverage)) in levels.into_iter().enumerate() {
+                sections.push(Section {
+                    name: format!("imagery/{index}/{t}/{k}/gray"),
+                    bytes: gray,
+                });
+                sections.push(Section {
+                    name: format!("imagery/{index}/{t}/{k}/coverage"),
+                    bytes: coverage,
+                });
+            }
         }
         layers.push(layer);
     }

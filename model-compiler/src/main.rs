@@ -165,11 +165,16 @@ fn info(package: &Path, json: bool) -> Result<()> {
         let levels: Vec<String> = layer
             .levels
             .iter()
-            .map(|(w, h, gsd, covered)| {
-                format!("{w}x{h} at {gsd} m ({:.0} % covered)", covered * 100.0)
-            })
+            .map(|(gsd, covered)| format!("{gsd} m ({:.0} % covered)", covered * 100.0))
             .collect();
-        writeln!(stdout, "  imagery {k}   {}", levels.join(", "))?;
+        let [w, h] = layer.size;
+        let [columns, rows] = layer.tiles;
+        let side = layer.tile_texels;
+        writeln!(
+            stdout,
+            "  imagery {k}   {w}x{h} texels in {columns}x{rows} tiles of {side}; {}",
+            levels.join(", ")
+        )?;
         for s in &layer.sources {
             writeln!(
                 stdout,

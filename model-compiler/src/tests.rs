@@ -388,23 +388,26 @@ fn tiles_mosaic_to_the_whole_image_and_coarser_sources_nest_as_a_layer() {
         panic!("two layers: {:?}", mosaic.metadata.imagery_layers);
     };
     let whole = &single.metadata.imagery_layers[0];
-    assert_eq!((fine.north_m, fine.west_m), (whole.north_m, whole.west_m));
+    assert_eq!(
+        (fine.north_m, fine.west_m, fine.size),
+        (whole.north_m, whole.west_m, whole.size)
+    );
     assert_eq!(
         fine.levels, whole.levels,
         "the same grid and coverage at every level"
     );
     assert_eq!(mosaic.imagery[0], single.imagery[0], "texel for texel");
-    let covered = single.imagery[0][0].1.iter().filter(|c| **c == 255).count();
+    let covered: usize = single.imagery[0]
+        .iter()
+        .map(|tile| tile[0].1.iter().filter(|c| **c == 255).count())
+        .sum();
     let given: Vec<usize> = fine.sources.iter().map(|s| s.texels).collect();
     assert_eq!(given.iter().sum::<usize>(), covered);
     assert!(
         given.iter().all(|t| *t > covered / 4),
         "both tiles contribute: {given:?}"
     );
-    assert_eq!(
-        coarse.levels[0].2, 4.0,
-        "the 4 m source is the coarser layer"
-    );
+    assert_eq!(coarse.texel_m, 4.0, "the 4 m source is the coarser layer");
     assert_eq!(coarse.sources.len(), 1);
 
     let version_1 = mosaic_text.replace("vworld-manifest/2", "vworld-manifest/1");
@@ -602,4 +605,63 @@ fn a_textured_obj_object_carries_its_texture_into_the_package() {
         err.contains("tetra") && err.contains("texture coordinates"),
         "{err}"
     );
+}
+
+/// The Napa NAIP at 8 cm texels is 2300 x 2638: a layer of 2 x 2 tiles of 2048. Untiled it
+/// has the coverage the 1 m build has (71 % of the block, GDAL's share of valid pixels) and
+/// its luma mean; each tile's coarser levels are its own box averages.
+#[test]
+fn a_layer_wider_than_a_tile_is_cut_into_tiles_that_keep_its_texels() {
+    let dir = tempfile::tempdir().expect("dir");
+    let block = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../worlds/napa/block.toml");
+    let text = std::fs::read_to_string(&block)
+        .expect("manifest")
+        .replace("../../tiles/", &format!("{}/", tiles("").display()));
+    let fine = dir.path().join("fine.toml");
+    std::fs::write(&fine, text.replace("gsd_m = 1.0", "gsd_m = 0.08")).expect("write");
+    let coarse = crate::build::build_package(&block, &dir.path().join("c.vw")).expect("1 m");
+    let world = crate::build::build_package(&fine, &dir.path().join("f.vw")).expect("8 cm");
+    let layer = &world.metadata.imagery_layers[0];
+    assert_eq!(
+        (layer.tile_texels, layer.tiles),
+        (2048, [2, 2]),
+        "{:?}",
+        layer.size
+    );
+    let [w, h] = layer.size;
+    let image = vanspr_world::imagery::untile(&world.imagery[0], 2048, 2, w, h);
+    let covered = image.coverage.iter().filter(|c| **c == 255).count() as f64 / (w * h) as f64;
+    assert!(
+        (covered - coarse.metadata.imagery_layers[0].levels[0].1).abs() < 0.01,
+        "{covered}"
+    );
+    let mean = |img: &vanspr_world::imagery::Raster| {
+        let v: Vec<f64> = img
+            .gray
+            .iter()
+            .zip(&img.coverage)
+            .filter(|(_, c)| **c == 255)
+            .map(|(g, _)| *g as f64)
+            .collect();
+        v.iter().sum::<f64>() / v.len() as f64
+    };
+    let l = &coarse.metadata.imagery_layers[0];
+    let coarse_image = vanspr_world::imagery::untile(
+        &coarse.imagery[0],
+        l.tile_texels,
+        l.tiles[0],
+        l.size[0],
+        l.size[1],
+    );
+    assert!((mean(&image) - mean(&coarse_image)).abs() < 1.0);
+    for tile in &world.imagery[0] {
+        let finest = vanspr_world::imagery::Raster {
+            width: 2048,
+            height: 2048,
+            gray: tile[0].0.clone(),
+            coverage: tile[0].1.clone(),
+        };
+        let next = vanspr_world::imagery::downsample(&finest);
+        assert_eq!(tile[1], (next.gray, next.coverage));
+    }
 }

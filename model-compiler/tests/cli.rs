@@ -248,10 +248,13 @@ fn imagery_is_resampled_with_its_coverage_and_brightness() {
     assert!(b.status.success(), "{}", stderr(&b));
     let world = vanspr_world::World::open(&out).expect("open");
     let info = world.metadata.imagery_layers.first().expect("imagery");
-    let (_, _, gsd, covered) = info.levels[0];
+    let (gsd, covered) = info.levels[0];
     assert_eq!(gsd, 1.0);
     assert!((covered - 0.714).abs() < 0.03, "covered {covered}");
-    let (gray, coverage) = &world.imagery[0][0];
+    let [w, h] = info.size;
+    let image =
+        vanspr_world::imagery::untile(&world.imagery[0], info.tile_texels, info.tiles[0], w, h);
+    let (gray, coverage) = (&image.gray, &image.coverage);
     let ours: Vec<f64> = gray
         .iter()
         .zip(coverage)
@@ -278,9 +281,9 @@ fn imagery_is_resampled_with_its_coverage_and_brightness() {
         "mean luma {ours_mean} vs source {source_mean}"
     );
     assert!(
-        world.imagery[0]
+        world.imagery[0][0]
             .windows(2)
-            .all(|w| w[1].0.len() * 4 <= w[0].0.len()),
+            .all(|w| w[1].0.len() * 4 == w[0].0.len()),
         "each level a quarter of the last"
     );
 }
@@ -463,7 +466,7 @@ fn a_jpeg_with_a_world_file_takes_its_crs_from_the_manifest() {
         .first()
         .expect("imagery")
         .levels[0]
-        .3;
+        .1;
     assert!(
         covered > 0.9,
         "the JPEG has no nodata, so it covers the block: {covered}"

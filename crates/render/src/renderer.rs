@@ -181,24 +181,35 @@ impl Renderer {
                 count: None,
             }],
         });
-        let texture_entry = |binding| wgpu::BindGroupLayoutEntry {
+        let texture_entry = |binding, view_dimension| wgpu::BindGroupLayoutEntry {
             binding,
             visibility: wgpu::ShaderStages::FRAGMENT,
             ty: wgpu::BindingType::Texture {
                 sample_type: wgpu::TextureSampleType::Float { filterable: true },
-                view_dimension: wgpu::TextureViewDimension::D2,
+                view_dimension,
                 multisampled: false,
             },
             count: None,
         };
-        // Layer k's luma at binding 2k, its coverage at 2k + 1, the sampler after them.
+        // Layer k's luma tiles at binding 2k, its coverage tiles at 2k + 1 (texture arrays, a
+        // layer per tile), the sampler after them, then each layer's tile grid.
         let mut imagery_entries: Vec<_> = (0..2 * MAX_IMAGERY_LAYERS as u32)
-            .map(texture_entry)
+            .map(|binding| texture_entry(binding, wgpu::TextureViewDimension::D2Array))
             .collect();
         imagery_entries.push(wgpu::BindGroupLayoutEntry {
             binding: 2 * MAX_IMAGERY_LAYERS as u32,
             visibility: wgpu::ShaderStages::FRAGMENT,
             ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Filtering),
+            count: None,
+        });
+        imagery_entries.push(wgpu::BindGroupLayoutEntry {
+            binding: 2 * MAX_IMAGERY_LAYERS as u32 + 1,
+            visibility: wgpu::ShaderStages::FRAGMENT,
+            ty: wgpu::BindingType::Buffer {
+                ty: wgpu::BufferBindingType::Uniform,
+                has_dynamic_offset: false,
+                min_binding_size: wgpu::BufferSize::new(16 * MAX_IMAGERY_LAYERS as u64),
+            },
             count: None,
         });
         let imagery_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
@@ -208,7 +219,7 @@ impl Renderer {
         let object_texture_layout =
             device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
                 label: Some("object texture"),
-                entries: &[texture_entry(0)],
+                entries: &[texture_entry(0, wgpu::TextureViewDimension::D2)],
             });
         let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("vanspr-render"),
@@ -288,13 +299,8 @@ impl Renderer {
             "fs_textured",
         );
 
-        let (imagery_group, imagery_frames) = upload_imagery(
-            &device,
-            &queue,
-            &imagery_layout,
-            world,
-            limits.max_texture_dimension_2d,
-        )?;
+        let (imagery_group, imagery_frames) =
+            upload_imagery(&device, &queue, &imagery_layout, world, &limits)?;
         let upload = |label: &str, mesh: &vanspr_world::TerrainMesh, center: [f64; 3]| GpuMesh {
             vertices: device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
                 label: Some(label),
@@ -841,17 +847,16 @@ fn upload_object_texture(
 }
 
 type LayerFrame = (f64, f64, f64, f64);
-/// One mip level as uploaded: width, height, luma, coverage.
-type MipLevel<'a> = (u32, u32, &'a [u8], &'a [u8]);
 
-/// Every imagery layer as a luma and a coverage texture with their mip chains, in one bind
-/// group (a layer the world lacks is a 1 x 1 texel with no coverage), and each layer's frame.
+/// Every imagery layer as a luma and a coverage texture array (a layer per tile, each with
+/// its mip chain) in one bind group with the layers' tile grids (a layer the world lacks is
+/// one 1 x 1 tile with no coverage), and each layer's frame: the whole tile grid's extent.
 fn upload_imagery(
     device: &wgpu::Device,
     queue: &wgpu::Queue,
     layout: &wgpu::BindGroupLayout,
     world: &World,
-    max_side: u32,
+    limits: &wgpu::Limits,
 ) -> Result<(wgpu::BindGroup, Vec<LayerFrame>), RenderError> {
     let layers = &world.metadata.imagery_layers;
     if layers.len() > MAX_IMAGERY_LAYERS || world.imagery.len() != layers.len() {
@@ -862,33 +867,59 @@ fn upload_imagery(
     }
     let mut views = Vec::new();
     let mut frames = Vec::new();
-    for (k, (info, pyramid)) in layers.iter().zip(&world.imagery).enumerate() {
-        let Some(&(w0, h0, texel_m, _)) = info.levels.first() else {
+    let mut grids = [[0.0f32; 4]; MAX_IMAGERY_LAYERS];
+    for (k, (info, tiles)) in layers.iter().zip(&world.imagery).enumerate() {
+        let side = info.tile_texels as u32;
+        let [columns, rows] = info.tiles;
+        if side > limits.max_texture_dimension_2d
+            || tiles.len() as u32 > limits.max_texture_array_layers
+        {
             return Err(RenderError::Size(format!(
-                "imagery layer {k} has no levels"
+                "imagery layer {k}: {} tiles of {side} texels; this adapter takes {} of at most {}",
+                tiles.len(),
+                limits.max_texture_array_layers,
+                limits.max_texture_dimension_2d
             )));
-        };
-        let levels: Vec<_> = info
-            .levels
+        }
+        let consistent = tiles.len() == columns * rows
+            && tiles.iter().all(|t| {
+                t.len() == info.levels.len()
+                    && t.iter().enumerate().all(|(level, (g, c))| {
+                        let n = (side as usize >> level).max(1);
+                        g.len() == n * n && c.len() == n * n
+                    })
+            });
+        if !consistent || tiles.is_empty() {
+            return Err(RenderError::Size(format!(
+                "imagery layer {k}: its tiles' levels do not halve as a mip chain does"
+            )));
+        }
+        let luma: Vec<Vec<&[u8]>> = tiles
             .iter()
-            .zip(pyramid)
-            .map(|((w, h, _, _), (g, c))| (*w as u32, *h as u32, g.as_slice(), c.as_slice()))
+            .map(|t| t.iter().map(|l| l.0.as_slice()).collect())
             .collect();
-        views.push(layer_textures(device, queue, &levels, max_side)?);
+        let coverage: Vec<Vec<&[u8]>> = tiles
+            .iter()
+            .map(|t| t.iter().map(|l| l.1.as_slice()).collect())
+            .collect();
+        views.push((
+            tile_array(device, queue, "luma tiles", side, &luma),
+            tile_array(device, queue, "coverage tiles", side, &coverage),
+        ));
+        let extent_m = side as f64 * info.texel_m;
         frames.push((
             info.north_m,
             info.west_m,
-            w0 as f64 * texel_m,
-            h0 as f64 * texel_m,
+            columns as f64 * extent_m,
+            rows as f64 * extent_m,
         ));
+        grids[k] = [columns as f32, rows as f32, 0.0, 0.0];
     }
     while views.len() < MAX_IMAGERY_LAYERS {
-        views.push(layer_textures(
-            device,
-            queue,
-            &[(1, 1, &[128u8][..], &[0u8][..])],
-            max_side,
-        )?);
+        views.push((
+            tile_array(device, queue, "no luma", 1, &[vec![&[128u8][..]]]),
+            tile_array(device, queue, "no coverage", 1, &[vec![&[0u8][..]]]),
+        ));
     }
     let sampler = device.create_sampler(&wgpu::SamplerDescriptor {
         label: Some("trilinear"),
@@ -896,6 +927,11 @@ fn upload_imagery(
         min_filter: wgpu::FilterMode::Linear,
         mipmap_filter: wgpu::MipmapFilterMode::Linear,
         ..Default::default()
+    });
+    let grid_buffer = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        label: Some("tile grids"),
+        contents: bytemuck::cast_slice(&grids),
+        usage: wgpu::BufferUsages::UNIFORM,
     });
     let mut entries: Vec<wgpu::BindGroupEntry> = views
         .iter()
@@ -910,6 +946,10 @@ fn upload_imagery(
         binding: 2 * MAX_IMAGERY_LAYERS as u32,
         resource: wgpu::BindingResource::Sampler(&sampler),
     });
+    entries.push(wgpu::BindGroupEntry {
+        binding: 2 * MAX_IMAGERY_LAYERS as u32 + 1,
+        resource: grid_buffer.as_entire_binding(),
+    });
     let group = device.create_bind_group(&wgpu::BindGroupDescriptor {
         label: Some("imagery"),
         layout,
@@ -918,37 +958,62 @@ fn upload_imagery(
     Ok((group, frames))
 }
 
-/// One layer's luma and coverage textures, each level a mip.
-fn layer_textures(
+/// An R8 texture array of `tiles` (each its levels finest first, level k of side
+/// `side >> k`), viewed as an array even when it holds one tile.
+fn tile_array(
     device: &wgpu::Device,
     queue: &wgpu::Queue,
-    levels: &[MipLevel],
-    max_side: u32,
-) -> Result<(wgpu::TextureView, wgpu::TextureView), RenderError> {
-    let (w0, h0) = (levels[0].0, levels[0].1);
-    if w0 > max_side || h0 > max_side {
-        return Err(RenderError::Size(format!(
-            "imagery of {w0}x{h0} texels; this adapter takes at most {max_side} a side"
-        )));
-    }
-    // GPU mip k is max(1, w >> k); the package's levels halve with the same rounding.
-    let consistent = levels.iter().enumerate().all(|(k, (w, h, g, c))| {
-        *w == (w0 >> k).max(1)
-            && *h == (h0 >> k).max(1)
-            && g.len() == (*w * *h) as usize
-            && c.len() == g.len()
+    label: &str,
+    side: u32,
+    tiles: &[Vec<&[u8]>],
+) -> wgpu::TextureView {
+    let levels = tiles[0].len() as u32;
+    let texture = device.create_texture(&wgpu::TextureDescriptor {
+        label: Some(label),
+        size: wgpu::Extent3d {
+            width: side,
+            height: side,
+            depth_or_array_layers: tiles.len() as u32,
+        },
+        mip_level_count: levels,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format: wgpu::TextureFormat::R8Unorm,
+        usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+        view_formats: &[],
     });
-    if !consistent {
-        return Err(RenderError::Size(
-            "the imagery pyramid's levels do not halve as a mip chain does".into(),
-        ));
+    for (index, tile) in tiles.iter().enumerate() {
+        for (k, texels) in tile.iter().enumerate() {
+            let n = (side >> k).max(1);
+            queue.write_texture(
+                wgpu::TexelCopyTextureInfo {
+                    texture: &texture,
+                    mip_level: k as u32,
+                    origin: wgpu::Origin3d {
+                        x: 0,
+                        y: 0,
+                        z: index as u32,
+                    },
+                    aspect: wgpu::TextureAspect::All,
+                },
+                texels,
+                wgpu::TexelCopyBufferLayout {
+                    offset: 0,
+                    bytes_per_row: Some(n),
+                    rows_per_image: Some(n),
+                },
+                wgpu::Extent3d {
+                    width: n,
+                    height: n,
+                    depth_or_array_layers: 1,
+                },
+            );
+        }
     }
-    let luma: Vec<(u32, u32, &[u8])> = levels.iter().map(|l| (l.0, l.1, l.2)).collect();
-    let coverage: Vec<(u32, u32, &[u8])> = levels.iter().map(|l| (l.0, l.1, l.3)).collect();
-    Ok((
-        mip_texture(device, queue, "luma", &luma),
-        mip_texture(device, queue, "coverage", &coverage),
-    ))
+    texture.create_view(&wgpu::TextureViewDescriptor {
+        dimension: Some(wgpu::TextureViewDimension::D2Array),
+        ..Default::default()
+    })
 }
 
 /// An R8 texture whose mips are `levels` (width, height, texels), finest first.

@@ -18,16 +18,22 @@ struct Draw {
 };
 
 @group(0) @binding(0) var<uniform> draw: Draw;
-// Layer k's luma and coverage (renderer.rs binds MAX_IMAGERY_LAYERS = 4 pairs).
-@group(1) @binding(0) var luma0: texture_2d<f32>;
-@group(1) @binding(1) var coverage0: texture_2d<f32>;
-@group(1) @binding(2) var luma1: texture_2d<f32>;
-@group(1) @binding(3) var coverage1: texture_2d<f32>;
-@group(1) @binding(4) var luma2: texture_2d<f32>;
-@group(1) @binding(5) var coverage2: texture_2d<f32>;
-@group(1) @binding(6) var luma3: texture_2d<f32>;
-@group(1) @binding(7) var coverage3: texture_2d<f32>;
+// Layer k's luma and coverage tiles (renderer.rs binds MAX_IMAGERY_LAYERS = 4 pairs of
+// texture arrays, an array layer per tile, row-major over the layer's grid).
+@group(1) @binding(0) var luma0: texture_2d_array<f32>;
+@group(1) @binding(1) var coverage0: texture_2d_array<f32>;
+@group(1) @binding(2) var luma1: texture_2d_array<f32>;
+@group(1) @binding(3) var coverage1: texture_2d_array<f32>;
+@group(1) @binding(4) var luma2: texture_2d_array<f32>;
+@group(1) @binding(5) var coverage2: texture_2d_array<f32>;
+@group(1) @binding(6) var luma3: texture_2d_array<f32>;
+@group(1) @binding(7) var coverage3: texture_2d_array<f32>;
 @group(1) @binding(8) var trilinear: sampler;
+// Each layer's tile columns (x) and rows (y).
+struct TileGrids {
+    grid: array<vec4<f32>, 4>,
+};
+@group(1) @binding(9) var<uniform> tile_grids: TileGrids;
 
 struct VertexOut {
     @builtin(position) clip: vec4<f32>,
@@ -59,21 +65,42 @@ fn shows(uv: vec2<f32>, covered: f32) -> bool {
     return all(uv >= vec2<f32>(0.0)) && all(uv <= vec2<f32>(1.0)) && covered > 0.5;
 }
 
+// A layer's texel at `uv` (0-1 across its whole tile grid): the tile it falls in, sampled at
+// the gradients of the grid's coordinates, so the mip level does not jump at tile borders.
+fn sample_tiles(tiles: texture_2d_array<f32>, uv: vec2<f32>, grid: vec2<f32>, ddx: vec2<f32>, ddy: vec2<f32>) -> f32 {
+    let g = uv * grid;
+    let cell = clamp(floor(g), vec2<f32>(0.0), max(grid - 1.0, vec2<f32>(0.0)));
+    let index = i32(cell.y * grid.x + cell.x);
+    return textureSampleGrad(tiles, trilinear, g - cell, index, ddx, ddy).r;
+}
+
 @fragment
 fn fs_main(in: VertexOut) -> FragmentOut {
-    // Every layer sampled unconditionally: derivatives must be taken in uniform control flow.
     let uv0 = layer_uv(0u, in.mesh_m);
     let uv1 = layer_uv(1u, in.mesh_m);
     let uv2 = layer_uv(2u, in.mesh_m);
     let uv3 = layer_uv(3u, in.mesh_m);
-    let l0 = textureSample(luma0, trilinear, uv0).r;
-    let l1 = textureSample(luma1, trilinear, uv1).r;
-    let l2 = textureSample(luma2, trilinear, uv2).r;
-    let l3 = textureSample(luma3, trilinear, uv3).r;
-    let c0 = textureSample(coverage0, trilinear, uv0).r;
-    let c1 = textureSample(coverage1, trilinear, uv1).r;
-    let c2 = textureSample(coverage2, trilinear, uv2).r;
-    let c3 = textureSample(coverage3, trilinear, uv3).r;
+    let g0 = tile_grids.grid[0].xy;
+    let g1 = tile_grids.grid[1].xy;
+    let g2 = tile_grids.grid[2].xy;
+    let g3 = tile_grids.grid[3].xy;
+    // Derivatives are taken here, in uniform control flow, for every layer.
+    let dx0 = dpdx(uv0 * g0);
+    let dy0 = dpdy(uv0 * g0);
+    let dx1 = dpdx(uv1 * g1);
+    let dy1 = dpdy(uv1 * g1);
+    let dx2 = dpdx(uv2 * g2);
+    let dy2 = dpdy(uv2 * g2);
+    let dx3 = dpdx(uv3 * g3);
+    let dy3 = dpdy(uv3 * g3);
+    let l0 = sample_tiles(luma0, uv0, g0, dx0, dy0);
+    let l1 = sample_tiles(luma1, uv1, g1, dx1, dy1);
+    let l2 = sample_tiles(luma2, uv2, g2, dx2, dy2);
+    let l3 = sample_tiles(luma3, uv3, g3, dx3, dy3);
+    let c0 = sample_tiles(coverage0, uv0, g0, dx0, dy0);
+    let c1 = sample_tiles(coverage1, uv1, g1, dx1, dy1);
+    let c2 = sample_tiles(coverage2, uv2, g2, dx2, dy2);
+    let c3 = sample_tiles(coverage3, uv3, g3, dx3, dy3);
     // The finest layer that covers the point shows; coarser layers fill around it.
     var luma = 0.0;
     var inside = false;

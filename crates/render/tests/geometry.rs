@@ -5,6 +5,7 @@
 use nalgebra::{Matrix3, Rotation3, Vector2, Vector3};
 use vanspr_camera::Camera;
 use vanspr_render::{PixelClass, RenderOptions, Renderer, View, ViewPose};
+use vanspr_world::imagery::{covered_fractions, tile_layer, LayerTiles, Raster};
 use vanspr_world::metadata::{ImageryLayer, ImagerySource, LayerSource, LodInfo, Metadata};
 use vanspr_world::{TerrainMesh, World};
 
@@ -49,7 +50,17 @@ fn marker_world(center_ne: [f64; 2], half_m: f64, down_m: f64, marker_ne: [f64; 
             blob(n, e).round() as u8
         })
         .collect();
-    let imagery = layer(north_m, west_m, TEXELS, TEXELS, GSD_M);
+    let (imagery, tiles) = layer(
+        north_m,
+        west_m,
+        GSD_M,
+        Raster {
+            width: TEXELS,
+            height: TEXELS,
+            gray,
+            coverage: vec![255; TEXELS * TEXELS],
+        },
+    );
     let metadata = Metadata {
         format_version: vanspr_world::package::FORMAT_VERSION,
         name: "marker".into(),
@@ -65,19 +76,29 @@ fn marker_world(center_ne: [f64; 2], half_m: f64, down_m: f64, marker_ne: [f64; 
     World {
         metadata,
         tiles: vec![mesh],
-        imagery: vec![vec![(gray, vec![255; TEXELS * TEXELS])]],
+        imagery: vec![tiles],
         objects: vec![],
         object_textures: vec![],
     }
 }
 
-/// A one-level imagery layer's metadata, its finest level's top-left corner at
-/// (`north_m`, `west_m`).
-fn layer(north_m: f64, west_m: f64, width: usize, height: usize, gsd_m: f64) -> ImageryLayer {
-    ImageryLayer {
+/// An imagery layer of `image` (texels of `gsd_m`), its top-left corner at (`north_m`,
+/// `west_m`), tiled as vworld tiles it.
+fn layer(north_m: f64, west_m: f64, gsd_m: f64, image: Raster) -> (ImageryLayer, LayerTiles) {
+    let (tile_texels, grid, tiles) = tile_layer(&image).expect("tiles");
+    let levels = covered_fractions(&tiles, image.width, image.height)
+        .iter()
+        .enumerate()
+        .map(|(k, f)| (gsd_m * 2f64.powi(k as i32), *f))
+        .collect();
+    let info = ImageryLayer {
         north_m,
         west_m,
-        levels: vec![(width, height, gsd_m, 1.0)],
+        texel_m: gsd_m,
+        size: [image.width, image.height],
+        tile_texels,
+        tiles: grid,
+        levels,
         sources: vec![LayerSource {
             source: ImagerySource {
                 path: "synthetic".into(),
@@ -88,10 +109,11 @@ fn layer(north_m: f64, west_m: f64, width: usize, height: usize, gsd_m: f64) -> 
                 sun_elevation_deg: None,
             },
             crc32: 0,
-            texels: width * height,
+            texels: image.width * image.height,
             to_wgs84: None,
         }],
-    }
+    };
+    (info, tiles)
 }
 
 fn blob(dn_m: f64, de_m: f64) -> f64 {
@@ -319,22 +341,30 @@ fn a_body_pose_and_a_mount_give_the_same_view_as_the_camera_pose() {
 }
 
 /// Nested layers: a coarse base (gray 60, 4 m texels over 800 m) with a fine inset (gray 200,
-/// 0.5 m texels over 100 m, its western half without coverage). Seen from straight above,
-/// the inset shows where it is covered, the base around it and through the inset's hole, and
-/// the terrain beyond the base has no imagery.
+/// 0.25 m texels over 525 x 100 m, so two tiles of 2048 texels, the second from 249.5 m east;
+/// its western half without coverage). Seen from straight above, the inset shows where it
+/// is covered, on both sides of its tile border, the base around it and through the inset's
+/// hole, and the terrain beyond the base has no imagery.
 #[test]
 fn a_fine_inset_shows_over_its_coarse_base_and_the_base_through_its_holes() {
     let mut world = marker_world([0.0, 0.0], 600.0, 0.0, [0.0, 0.0]);
-    let base = layer(400.0, -400.0, 200, 200, 4.0);
-    let inset = layer(50.0, -50.0, 200, 200, 0.5);
-    let inset_coverage: Vec<u8> = (0..200 * 200)
-        .map(|i| if i % 200 < 100 { 0 } else { 255 })
-        .collect();
+    let uniform = |width: usize, height: usize, gray: u8| Raster {
+        width,
+        height,
+        gray: vec![gray; width * height],
+        coverage: vec![255; width * height],
+    };
+    let (base, base_tiles) = layer(400.0, -400.0, 4.0, uniform(200, 200, 60));
+    let mut inset_image = uniform(2100, 400, 200);
+    for (i, c) in inset_image.coverage.iter_mut().enumerate() {
+        if i % 2100 < 1050 {
+            *c = 0;
+        }
+    }
+    let (inset, inset_tiles) = layer(50.0, -262.5, 0.25, inset_image);
+    assert_eq!(inset.tiles, [2, 1]);
     world.metadata.imagery_layers = vec![inset, base];
-    world.imagery = vec![
-        vec![(vec![200; 200 * 200], inset_coverage)],
-        vec![(vec![60; 200 * 200], vec![255; 200 * 200])],
-    ];
+    world.imagery = vec![inset_tiles, base_tiles];
     let mut r = renderer(&world);
     // Nadir from 1,500 m: image right is east, image down is south; 1.29 m a pixel.
     let pose = ViewPose {

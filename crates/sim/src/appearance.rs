@@ -7,7 +7,8 @@
 //! differently to season and spectral band), and gains texel-scale detail the ortho lacks.
 
 use rand_chacha::ChaCha8Rng;
-use vanspr_world::{ImageryLevels, World};
+use vanspr_world::imagery::{tile_layer, untile, Raster};
+use vanspr_world::World;
 
 use crate::{standard_normal, uniform};
 
@@ -41,32 +42,26 @@ impl AppearanceChange {
 }
 
 /// Change `world`'s imagery by `change`, layer by layer (each its own source, so its own
-/// changes): the finest level, then the coarser levels rebuilt by the same 2 x 2 box filter
-/// the package's pyramid uses. Coverage is not changed.
+/// changes): the finest level, then the layer re-tiled with the package's own pyramids.
+/// Coverage is not changed.
 pub fn change_appearance(world: &mut World, change: &AppearanceChange, rng: &mut ChaCha8Rng) {
     if *change == AppearanceChange::none() {
         return;
     }
-    for (layer, pyramid) in world.metadata.imagery_layers.iter().zip(&mut world.imagery) {
-        change_layer(&layer.levels, pyramid, change, rng);
+    for (layer, tiles) in world.metadata.imagery_layers.iter().zip(&mut world.imagery) {
+        let [w, h] = layer.size;
+        let mut image = untile(tiles, layer.tile_texels, layer.tiles[0], w, h);
+        change_image(&mut image, layer.texel_m, change, rng);
+        if let Some((_, _, changed)) = tile_layer(&image) {
+            *tiles = changed;
+        }
     }
 }
 
-fn change_layer(
-    levels: &[(usize, usize, f64, f64)],
-    pyramid: &mut ImageryLevels,
-    change: &AppearanceChange,
-    rng: &mut ChaCha8Rng,
-) {
-    let Some(&(w, h, texel_m, _)) = levels.first() else {
-        return;
-    };
-    let Some((luma, coverage)) = pyramid.first_mut() else {
-        return;
-    };
-    if luma.len() != w * h || coverage.len() != w * h {
-        return;
-    }
+/// Change the finest level of a layer (texels of `texel_m`) in place.
+fn change_image(image: &mut Raster, texel_m: f64, change: &AppearanceChange, rng: &mut ChaCha8Rng) {
+    let (w, h) = (image.width, image.height);
+    let (luma, coverage) = (&mut image.gray, &image.coverage);
     let original = luma.clone();
     let mut value: Vec<f64> = original.iter().map(|&l| l as f64).collect();
 
@@ -124,33 +119,6 @@ fn change_layer(
     for (l, v) in luma.iter_mut().zip(&value) {
         *l = v.round().clamp(0.0, 255.0) as u8;
     }
-
-    // The coarser levels from the finer by the package pyramid's own filter: the rounded mean
-    // of each 2 x 2 block (vworld's `downsample`).
-    for level in 1..levels.len().min(pyramid.len()) {
-        let (fw, fh, _, _) = levels[level - 1];
-        let (cw, ch, _, _) = levels[level];
-        let (finer, coarser) = pyramid.split_at_mut(level);
-        let fine = &finer[level - 1].0;
-        let coarse = &mut coarser[0].0;
-        if fine.len() != fw * fh || coarse.len() != cw * ch || 2 * cw > fw || 2 * ch > fh {
-            return;
-        }
-        for y in 0..ch {
-            for x in 0..cw {
-                let sum: u32 = [
-                    (2 * y, 2 * x),
-                    (2 * y, 2 * x + 1),
-                    (2 * y + 1, 2 * x),
-                    (2 * y + 1, 2 * x + 1),
-                ]
-                .iter()
-                .map(|(r, c)| fine[r * fw + c] as u32)
-                .sum();
-                coarse[y * cw + x] = ((sum + 2) / 4) as u8;
-            }
-        }
-    }
 }
 
 #[cfg(test)]
@@ -179,8 +147,19 @@ mod tests {
         };
         let mut changed = world.clone();
         change_appearance(&mut changed, &change, &mut rng);
-        let (before, cover) = &world.imagery[0][0];
-        let after = &changed.imagery[0][0].0;
+        let finest = |w: &World| {
+            let l = &w.metadata.imagery_layers[0];
+            untile(
+                &w.imagery[0],
+                l.tile_texels,
+                l.tiles[0],
+                l.size[0],
+                l.size[1],
+            )
+        };
+        let original = finest(&world);
+        let (before, cover) = (&original.gray, &original.coverage);
+        let after = &finest(&changed).gray;
         let covered: Vec<usize> = (0..before.len()).filter(|&i| cover[i] != 0).collect();
         let differ = covered.iter().filter(|&&i| after[i] != before[i]).count() as f64
             / covered.len() as f64;
@@ -194,13 +173,17 @@ mod tests {
         );
         let mean =
             |v: &[u8]| covered.iter().map(|&i| v[i] as f64).sum::<f64>() / covered.len() as f64;
-        let moved = mean(&frozen.imagery[0][0].0) - mean(before);
+        let frozen_image = finest(&frozen);
+        let moved = mean(&frozen_image.gray) - mean(before);
         assert!(moved.abs() < 15.0, "mean moved {moved}");
         let unchanged = covered
             .iter()
-            .filter(|&&i| frozen.imagery[0][0].0[i] == before[i])
+            .filter(|&&i| frozen_image.gray[i] == before[i])
             .count();
         assert!((unchanged as f64) < 0.1 * covered.len() as f64);
-        assert_ne!(changed.imagery[0][1].0, world.imagery[0][1].0);
+        assert_ne!(
+            changed.imagery[0][0][1].0, world.imagery[0][0][1].0,
+            "the coarser level follows"
+        );
     }
 }

@@ -3,14 +3,16 @@
 //! runtime reads packages without linking GDAL or the meshing code.
 //!
 //! - [`package`]: the file format (header, sections, index, checksums), written atomically.
+//! - [`imagery`]: imagery layers cut into tiles, each with its own pyramid.
 //! - [`metadata`]: the metadata section's types.
 //! - [`world`]: a package read back and validated as meshes, imagery and objects.
 #![deny(missing_docs)]
 
+pub mod imagery;
 pub mod metadata;
 pub mod package;
 pub mod world;
 
 pub use metadata::Metadata;
 pub use package::PackageError;
-pub use world::{ImageryLevels, ObjectTexture, TerrainMesh, World};
+pub use world::{ObjectTexture, TerrainMesh, World};

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
-/// The most imagery layers a package nests (the renderer binds one texture pair for each).
+/// The most imagery layers a package nests (the renderer binds one texture-array pair for each).
 pub const MAX_IMAGERY_LAYERS: usize = 4;
 
 /// A measured object as written in the manifest.
@@ -152,15 +152,25 @@ pub struct Metadata {
     pub manifest: String,
 }
 
-/// One imagery layer: the sources of one texel size mosaicked onto one grid, and its pyramid.
+/// One imagery layer: the sources of one texel size mosaicked onto one grid, cut into square
+/// tiles (`crate::imagery`), each tile with its own pyramid.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ImageryLayer {
-    /// Local north of the finest level's top edge, metres.
+    /// Local north of the image's (and the tile grid's) top edge, metres.
     pub north_m: f64,
     /// Local east of its left edge, metres.
     pub west_m: f64,
-    /// Levels, finest first: (width, height, texel size m, covered fraction).
-    pub levels: Vec<(usize, usize, f64, f64)>,
+    /// Texel size of the finest level, metres.
+    pub texel_m: f64,
+    /// The image's width and height, finest texels (the grid's last tiles are padded,
+    /// uncovered).
+    pub size: [usize; 2],
+    /// A tile's side at the finest level, texels (a power of two).
+    pub tile_texels: usize,
+    /// Tile columns and rows.
+    pub tiles: [usize; 2],
+    /// Per level, finest first: (texel size m, covered fraction of the image).
+    pub levels: Vec<(f64, f64)>,
     /// The sources as the manifest gives them, in order of precedence (where two overlap, the
     /// earlier one's texels are kept), with what each contributed.
     pub sources: Vec<LayerSource>,

@@ -2,6 +2,7 @@
 
 use std::path::Path;
 
+use crate::imagery::{covered_fractions, levels_per_tile, tile_layer, LayerTiles, Raster};
 use crate::metadata::{ImageryLayer, LayerSource, LodInfo, Metadata, MAX_IMAGERY_LAYERS};
 use crate::package::{self, PackageError, Section};
 
@@ -15,9 +16,6 @@ pub struct TerrainMesh {
     pub triangles: Vec<[u32; 3]>,
 }
 
-/// One imagery layer's levels, finest first: (luma, coverage), row-major from the north-west.
-pub type ImageryLevels = Vec<(Vec<u8>, Vec<u8>)>;
-
 /// A loaded world package.
 #[derive(Clone, Debug, PartialEq)]
 pub struct World {
@@ -25,9 +23,9 @@ pub struct World {
     pub metadata: Metadata,
     /// Each terrain tile's mesh, in the order of `metadata.terrain`.
     pub tiles: Vec<TerrainMesh>,
-    /// Each imagery layer's pyramid (in the order of `metadata.imagery_layers`): each level's
-    /// luma and coverage, finest first.
-    pub imagery: Vec<ImageryLevels>,
+    /// Each imagery layer's tiles (in the order of `metadata.imagery_layers`), each tile's
+    /// levels finest first as (luma, coverage).
+    pub imagery: Vec<LayerTiles>,
     /// Each object's mesh (f32 NED offsets from its base centre, triangles outward).
     pub objects: Vec<TerrainMesh>,
     /// Each object's texture, where it has one (in the order of `objects`).
@@ -165,23 +163,57 @@ impl World {
                 metadata.imagery_layers.len()
             )));
         }
-        // Version 1 held one pyramid, its sections named `imagery/<level>/...`.
-        let section_prefixes: Vec<String> = match metadata.imagery.take() {
+        let mut imagery = Vec::new();
+        match metadata.imagery.take() {
+            // Version 1 held one untiled pyramid (`imagery/<level>/...`): its finest level is
+            // tiled here as vworld now tiles.
             Some(v1) if metadata.format_version == 1 => {
+                let Some(&(width, height, texel_m, covered)) = v1.levels.first() else {
+                    return Err(corrupt("the version-1 imagery has no levels".into()));
+                };
+                let image = Raster {
+                    width,
+                    height,
+                    gray: section(&sections, "imagery/0/gray")
+                        .ok_or_else(|| corrupt("imagery level 0 has no gray section".into()))?
+                        .to_vec(),
+                    coverage: section(&sections, "imagery/0/coverage")
+                        .ok_or_else(|| corrupt("imagery level 0 has no coverage section".into()))?
+                        .to_vec(),
+                };
+                if image.gray.len() != width * height || image.coverage.len() != width * height {
+                    return Err(corrupt(format!(
+                        "imagery level 0: {} and {} bytes for {width}x{height} texels",
+                        image.gray.len(),
+                        image.coverage.len()
+                    )));
+                }
+                let (tile_texels, grid, tiles) = tile_layer(&image).ok_or_else(|| {
+                    corrupt(format!(
+                        "imagery of {width}x{height} texels is too large to tile"
+                    ))
+                })?;
+                let fractions = covered_fractions(&tiles, width, height);
                 metadata.imagery_layers = vec![ImageryLayer {
                     north_m: v1.north_m,
                     west_m: v1.west_m,
+                    texel_m,
+                    size: [width, height],
+                    tile_texels,
+                    tiles: grid,
+                    levels: fractions
+                        .iter()
+                        .enumerate()
+                        .map(|(k, f)| (texel_m * 2f64.powi(k as i32), *f))
+                        .collect(),
                     sources: vec![LayerSource {
                         source: v1.source,
                         crc32: v1.crc32,
                         to_wgs84: None,
-                        texels: v1.levels.first().map_or(0, |(w, h, _, covered)| {
-                            (covered * (w * h) as f64).round() as usize
-                        }),
+                        texels: (covered * (width * height) as f64).round() as usize,
                     }],
-                    levels: v1.levels,
                 }];
-                vec!["imagery".into()]
+                imagery.push(tiles);
             }
             Some(_) => {
                 return Err(corrupt(format!(
@@ -189,30 +221,46 @@ impl World {
                     metadata.format_version
                 )))
             }
-            None => (0..metadata.imagery_layers.len())
-                .map(|layer| format!("imagery/{layer}"))
-                .collect(),
-        };
-        let mut imagery = Vec::new();
-        for (layer, prefix) in metadata.imagery_layers.iter().zip(&section_prefixes) {
-            let mut levels = Vec::new();
-            for (k, (w, h, _, _)) in layer.levels.iter().enumerate() {
-                let gray = section(&sections, &format!("{prefix}/{k}/gray"))
-                    .ok_or_else(|| corrupt(format!("{prefix} level {k} has no gray section")))?;
-                let coverage =
-                    section(&sections, &format!("{prefix}/{k}/coverage")).ok_or_else(|| {
-                        corrupt(format!("{prefix} level {k} has no coverage section"))
-                    })?;
-                if gray.len() != w * h || coverage.len() != w * h {
-                    return Err(corrupt(format!(
-                        "{prefix} level {k}: {} and {} bytes for {w}x{h} texels",
-                        gray.len(),
-                        coverage.len()
-                    )));
+            None => {
+                for (index, layer) in metadata.imagery_layers.iter().enumerate() {
+                    let side = layer.tile_texels;
+                    let count = layer.tiles[0] * layer.tiles[1];
+                    if !side.is_power_of_two()
+                        || count == 0
+                        || count > crate::imagery::MAX_TILES_PER_LAYER
+                        || layer.levels.len() != levels_per_tile(side)
+                    {
+                        return Err(corrupt(format!(
+                            "imagery layer {index}: {count} tiles of {side} texels with {} levels",
+                            layer.levels.len()
+                        )));
+                    }
+                    let mut tiles = Vec::with_capacity(count);
+                    for tile in 0..count {
+                        let mut levels = Vec::new();
+                        for k in 0..layer.levels.len() {
+                            let prefix = format!("imagery/{index}/{tile}/{k}");
+                            let gray = section(&sections, &format!("{prefix}/gray"))
+                                .ok_or_else(|| corrupt(format!("{prefix} has no gray section")))?;
+                            let coverage = section(&sections, &format!("{prefix}/coverage"))
+                                .ok_or_else(|| {
+                                    corrupt(format!("{prefix} has no coverage section"))
+                                })?;
+                            let texels = (side >> k) * (side >> k);
+                            if gray.len() != texels || coverage.len() != texels {
+                                return Err(corrupt(format!(
+                                    "{prefix}: {} and {} bytes for {texels} texels",
+                                    gray.len(),
+                                    coverage.len()
+                                )));
+                            }
+                            levels.push((gray.to_vec(), coverage.to_vec()));
+                        }
+                        tiles.push(levels);
+                    }
+                    imagery.push(tiles);
                 }
-                levels.push((gray.to_vec(), coverage.to_vec()));
             }
-            imagery.push(levels);
         }
         let objects = tiles.split_off(metadata.terrain.len());
         let mut object_textures = Vec::new();
@@ -347,13 +395,21 @@ mod tests {
         let [layer] = world.metadata.imagery_layers.as_slice() else {
             panic!("one layer: {:?}", world.metadata.imagery_layers);
         };
-        assert_eq!((layer.north_m, layer.west_m), (10.0, -20.0));
-        assert_eq!(layer.levels, vec![(2, 2, 1.0, 0.75)]);
+        assert_eq!(
+            (layer.north_m, layer.west_m, layer.texel_m),
+            (10.0, -20.0, 1.0)
+        );
+        assert_eq!(
+            (layer.size, layer.tile_texels, layer.tiles),
+            ([2, 2], 16, [1, 1])
+        );
+        assert_eq!(layer.levels, vec![(1.0, 0.75)]);
         assert_eq!(layer.sources[0].source, source());
         assert_eq!((layer.sources[0].crc32, layer.sources[0].texels), (7, 3));
+        let image = crate::imagery::untile(&world.imagery[0], 16, 1, 2, 2);
         assert_eq!(
-            world.imagery,
-            vec![vec![(vec![1, 2, 3, 4], vec![255, 255, 255, 0])]]
+            (image.gray, image.coverage),
+            (vec![1, 2, 3, 4], vec![255, 255, 255, 0])
         );
     }
 
@@ -362,7 +418,11 @@ mod tests {
         let layer = ImageryLayer {
             north_m: 0.0,
             west_m: 0.0,
-            levels: vec![(1, 1, 1.0, 1.0)],
+            texel_m: 1.0,
+            size: [16, 16],
+            tile_texels: 16,
+            tiles: [1, 1],
+            levels: vec![(1.0, 1.0)],
             sources: vec![],
         };
         let with_layers = |n: usize, texels: bool| {
@@ -376,8 +436,8 @@ mod tests {
                 for part in ["gray", "coverage"] {
                     if texels {
                         sections.push(Section {
-                            name: format!("imagery/{k}/0/{part}"),
-                            bytes: vec![9],
+                            name: format!("imagery/{k}/0/0/{part}"),
+                            bytes: vec![9; 256],
                         });
                     }
                 }
@@ -391,9 +451,6 @@ mod tests {
             .to_string();
         assert!(err.contains("imagery layers"), "{err}");
         let err = with_layers(1, false).expect_err("no texels").to_string();
-        assert!(
-            err.contains("imagery/0 level 0 has no gray section"),
-            "{err}"
-        );
+        assert!(err.contains("imagery/0/0/0 has no gray section"), "{err}");
     }
 }

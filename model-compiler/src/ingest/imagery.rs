@@ -4,8 +4,8 @@
 //! plane) goes to WGS-84 and then to the image's CRS through GDAL and PROJ (ballpark refused),
 //! and the image is sampled bilinearly between pixel centres. Colour becomes luma (Rec. 601:
 //! 0.299 R + 0.587 G + 0.114 B); a texel any of whose four source pixels is nodata or outside
-//! the image is uncovered. Coarser levels average 2 x 2 texels (a box filter) and are covered
-//! only where all four are.
+//! the image is uncovered. The package cuts each layer into tiles with their own pyramids
+//! (`vanspr_world::imagery`).
 
 use std::path::Path;
 
@@ -29,8 +29,9 @@ pub struct ImageLevel {
     pub coverage: Vec<u8>,
 }
 
-/// The largest image a package takes, texels a side.
-pub const MAX_TEXELS_PER_SIDE: usize = 16_384;
+/// The largest image a layer takes, texels a side (16 tiles of the largest side; the tile
+/// count is checked when the layer is tiled).
+pub const MAX_TEXELS_PER_SIDE: usize = 32_768;
 
 /// Resample the image at `path` (in `crs` when it carries none) onto texels of `gsd_m` over
 /// the part of the local north/east box `extent_ne_m` [min north, min east, max north, max
@@ -199,15 +200,6 @@ pub fn mosaic(pieces: &[(ImageLevel, [f64; 4])]) -> Result<Mosaic, (usize, usize
     ))
 }
 
-/// The level and its coarser levels, each a 2 x 2 box average, down to 16 texels a side.
-pub fn pyramid(finest: ImageLevel) -> Vec<ImageLevel> {
-    let mut levels = vec![finest];
-    while let Some(last) = levels.last().filter(|l| l.width.min(l.height) >= 32) {
-        levels.push(downsample(last));
-    }
-    levels
-}
-
 /// Texels between lattice points whose image coordinates are interpolated rather than
 /// transformed: over 8 texels a map projection is linear to far below a millimetre.
 const LATTICE: usize = 8;
@@ -354,36 +346,6 @@ fn clip_to_footprint(
     Ok([south, west, north, east])
 }
 
-/// The next coarser level: 2 x 2 box average, covered where all four texels are.
-fn downsample(level: &ImageLevel) -> ImageLevel {
-    let (w, h) = (level.width / 2, level.height / 2);
-    let mut gray = Vec::with_capacity(w * h);
-    let mut coverage = Vec::with_capacity(w * h);
-    for r in 0..h {
-        for c in 0..w {
-            let idx = [
-                (2 * r) * level.width + 2 * c,
-                (2 * r) * level.width + 2 * c + 1,
-                (2 * r + 1) * level.width + 2 * c,
-                (2 * r + 1) * level.width + 2 * c + 1,
-            ];
-            gray.push(((idx.iter().map(|i| level.gray[*i] as u32).sum::<u32>() + 2) / 4) as u8);
-            coverage.push(if idx.iter().all(|i| level.coverage[*i] == 255) {
-                255
-            } else {
-                0
-            });
-        }
-    }
-    ImageLevel {
-        width: w,
-        height: h,
-        gsd_m: level.gsd_m * 2.0,
-        gray,
-        coverage,
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -431,20 +393,5 @@ mod tests {
             mosaic(&pieces).map(|_| ()),
             Err((MAX_TEXELS_PER_SIDE + 1, 1))
         );
-    }
-
-    #[test]
-    fn downsampling_averages_and_is_covered_only_where_all_children_are() {
-        let level = ImageLevel {
-            width: 2,
-            height: 2,
-            gsd_m: 1.0,
-            gray: vec![10, 20, 30, 41],
-            coverage: vec![255, 255, 255, 0],
-        };
-        let coarse = downsample(&level);
-        assert_eq!((coarse.width, coarse.height, coarse.gsd_m), (1, 1, 2.0));
-        assert_eq!(coarse.gray, vec![25], "(10 + 20 + 30 + 41) / 4 = 25.25");
-        assert_eq!(coarse.coverage, vec![0]);
     }
 }

@@ -1,0 +1,223 @@
+//! Imagery layers as tiles: a layer's image is cut into square tiles of a power-of-two side
+//! on one grid, each tile with its own grayscale pyramid and coverage mask, so a layer is
+//! not limited by the largest texture a device takes, and the renderer holds a layer as one
+//! array of equal tiles. `vworld` tiles what it resampled; a version-1 package's single
+//! pyramid is re-tiled from its finest level on load; the simulator re-tiles the imagery it
+//! changed. All use the same 2 x 2 box filter.
+
+/// The largest tile side, texels (a layer of more tiles than one is cut on this grid).
+pub const MAX_TILE_TEXELS: usize = 2048;
+/// The most tiles a layer takes (the array layers every wgpu device offers).
+pub const MAX_TILES_PER_LAYER: usize = 256;
+/// Pyramids stop at this side, texels.
+pub const SMALLEST_LEVEL_TEXELS: usize = 16;
+
+/// One image level: luma and coverage (255 where real imagery exists), row-major from the
+/// north-west.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Raster {
+    /// Texels across.
+    pub width: usize,
+    /// Texels down.
+    pub height: usize,
+    /// Luma.
+    pub gray: Vec<u8>,
+    /// Coverage, 0 or 255.
+    pub coverage: Vec<u8>,
+}
+
+/// A layer's tiles (row-major over the grid), each its levels finest first as (luma,
+/// coverage), level k of side `tile_texels >> k`.
+pub type LayerTiles = Vec<Vec<(Vec<u8>, Vec<u8>)>>;
+
+/// The tiling of an image of `width` x `height` texels: the tile side (the smallest power of
+/// two that holds the image, at most [`MAX_TILE_TEXELS`], at least the smallest level) and
+/// the grid's columns and rows. None when it would take more than [`MAX_TILES_PER_LAYER`].
+pub fn tiling(width: usize, height: usize) -> Option<(usize, [usize; 2])> {
+    let side = width
+        .max(height)
+        .max(SMALLEST_LEVEL_TEXELS)
+        .next_power_of_two()
+        .min(MAX_TILE_TEXELS);
+    let grid = [width.div_ceil(side), height.div_ceil(side)];
+    (grid[0] * grid[1] <= MAX_TILES_PER_LAYER).then_some((side, grid))
+}
+
+/// Levels per tile of side `side`: down to [`SMALLEST_LEVEL_TEXELS`].
+pub fn levels_per_tile(side: usize) -> usize {
+    (side / SMALLEST_LEVEL_TEXELS).max(1).ilog2() as usize + 1
+}
+
+/// The next coarser level: each 2 x 2 block's rounded mean, covered where all four are.
+pub fn downsample(level: &Raster) -> Raster {
+    let (w, h) = ((level.width / 2).max(1), (level.height / 2).max(1));
+    let mut gray = Vec::with_capacity(w * h);
+    let mut coverage = Vec::with_capacity(w * h);
+    for r in 0..h {
+        for c in 0..w {
+            let at = |dr: usize, dc: usize| {
+                (2 * r + dr).min(level.height - 1) * level.width + (2 * c + dc).min(level.width - 1)
+            };
+            let idx = [at(0, 0), at(0, 1), at(1, 0), at(1, 1)];
+            gray.push(((idx.iter().map(|i| level.gray[*i] as u32).sum::<u32>() + 2) / 4) as u8);
+            coverage.push(if idx.iter().all(|i| level.coverage[*i] == 255) {
+                255
+            } else {
+                0
+            });
+        }
+    }
+    Raster {
+        width: w,
+        height: h,
+        gray,
+        coverage,
+    }
+}
+
+/// Cut `image` into the tiles of [`tiling`] (texels beyond the image uncovered) and give each
+/// its pyramid. Returns the tile side, the grid and the tiles; None when too many tiles.
+pub fn tile_layer(image: &Raster) -> Option<(usize, [usize; 2], LayerTiles)> {
+    let (side, [columns, rows]) = tiling(image.width, image.height)?;
+    let mut tiles = Vec::with_capacity(columns * rows);
+    for row in 0..rows {
+        for column in 0..columns {
+            let mut finest = Raster {
+                width: side,
+                height: side,
+                gray: vec![0; side * side],
+                coverage: vec![0; side * side],
+            };
+            for r in 0..side {
+                let y = row * side + r;
+                if y >= image.height {
+                    break;
+                }
+                let x0 = column * side;
+                let n = side.min(image.width.saturating_sub(x0));
+                let (from, to) = (y * image.width + x0, r * side);
+                finest.gray[to..to + n].copy_from_slice(&image.gray[from..from + n]);
+                finest.coverage[to..to + n].copy_from_slice(&image.coverage[from..from + n]);
+            }
+            let mut levels = vec![finest];
+            while levels.len() < levels_per_tile(side) {
+                let next = downsample(levels.last()?);
+                levels.push(next);
+            }
+            tiles.push(levels.into_iter().map(|l| (l.gray, l.coverage)).collect());
+        }
+    }
+    Some((side, [columns, rows], tiles))
+}
+
+/// The finest level of a tiled layer as one image of `width` x `height` texels.
+pub fn untile(
+    tiles: &LayerTiles,
+    side: usize,
+    columns: usize,
+    width: usize,
+    height: usize,
+) -> Raster {
+    let mut image = Raster {
+        width,
+        height,
+        gray: vec![0; width * height],
+        coverage: vec![0; width * height],
+    };
+    for y in 0..height {
+        for x0 in (0..width).step_by(side) {
+            let tile = &tiles[(y / side) * columns + x0 / side][0];
+            let n = side.min(width - x0);
+            let (from, to) = ((y % side) * side, y * width + x0);
+            image.gray[to..to + n].copy_from_slice(&tile.0[from..from + n]);
+            image.coverage[to..to + n].copy_from_slice(&tile.1[from..from + n]);
+        }
+    }
+    image
+}
+
+/// Each level's covered fraction of the image's area (`width` x `height` texels at the finest
+/// level, a quarter of it a level coarser).
+pub fn covered_fractions(tiles: &LayerTiles, width: usize, height: usize) -> Vec<f64> {
+    let levels = tiles.first().map_or(0, Vec::len);
+    (0..levels)
+        .map(|k| {
+            let covered: usize = tiles
+                .iter()
+                .map(|t| t[k].1.iter().filter(|c| **c == 255).count())
+                .sum();
+            let area = ((width * height) as f64 / 4f64.powi(k as i32)).max(1.0);
+            (covered as f64 / area).min(1.0)
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn downsampling_averages_and_is_covered_only_where_all_children_are() {
+        let level = Raster {
+            width: 2,
+            height: 2,
+            gray: vec![10, 20, 30, 41],
+            coverage: vec![255, 255, 255, 0],
+        };
+        let coarse = downsample(&level);
+        assert_eq!((coarse.width, coarse.height), (1, 1));
+        assert_eq!(coarse.gray, vec![25], "(10 + 20 + 30 + 41) / 4 = 25.25");
+        assert_eq!(coarse.coverage, vec![0]);
+    }
+
+    #[test]
+    fn tiles_hold_the_image_on_a_power_of_two_grid() {
+        assert_eq!(tiling(185, 212), Some((256, [1, 1])));
+        assert_eq!(tiling(1705, 2000), Some((2048, [1, 1])));
+        assert_eq!(tiling(5000, 2049), Some((2048, [3, 2])));
+        assert_eq!(tiling(3, 2), Some((16, [1, 1])));
+        assert_eq!(tiling(2048 * 17, 2048 * 16), None, "272 tiles");
+        assert_eq!(levels_per_tile(2048), 8, "2048 down to 16");
+        assert_eq!(levels_per_tile(16), 1);
+    }
+
+    /// A 40 x 20 image on 32-texel tiles: 2 x 1 tiles, untiling gives it back, the texels
+    /// beyond it are uncovered, and each tile's coarser levels are its own box averages.
+    #[test]
+    fn tiling_and_untiling_give_the_image_back() {
+        let (w, h) = (40, 20);
+        let image = Raster {
+            width: w,
+            height: h,
+            gray: (0..w * h).map(|i| (i % 251) as u8).collect(),
+            coverage: (0..w * h)
+                .map(|i| if i % 7 == 0 { 0 } else { 255 })
+                .collect(),
+        };
+        let (side, grid, tiles) = tile_layer(&image).expect("tiles");
+        assert_eq!((side, grid), (64, [1, 1]));
+        assert_eq!(untile(&tiles, side, grid[0], w, h), image);
+        let beyond = &tiles[0][0].1;
+        assert!((0..64 * 64)
+            .filter(|i| i % 64 >= w || i / 64 >= h)
+            .all(|i| beyond[i] == 0));
+        assert_eq!(tiles[0].len(), levels_per_tile(64));
+        let level1 = downsample(&Raster {
+            width: 64,
+            height: 64,
+            gray: tiles[0][0].0.clone(),
+            coverage: tiles[0][0].1.clone(),
+        });
+        assert_eq!(tiles[0][1], (level1.gray, level1.coverage));
+
+        let wide = Raster {
+            width: 2100,
+            height: 30,
+            gray: (0..2100 * 30).map(|i| (i % 13) as u8).collect(),
+            coverage: vec![255; 2100 * 30],
+        };
+        let (side, grid, tiles) = tile_layer(&wide).expect("tiles");
+        assert_eq!((side, grid, tiles.len()), (2048, [2, 1], 2));
+        assert_eq!(untile(&tiles, side, grid[0], 2100, 30), wide);
+    }
+}
