@@ -93,24 +93,29 @@ fn fs_main(in: VertexOut) -> FragmentOut {
     let dy2 = dpdy(uv2 * g2);
     let dx3 = dpdx(uv3 * g3);
     let dy3 = dpdy(uv3 * g3);
-    let l0 = sample_tiles(luma0, uv0, g0, dx0, dy0);
-    let l1 = sample_tiles(luma1, uv1, g1, dx1, dy1);
-    let l2 = sample_tiles(luma2, uv2, g2, dx2, dy2);
-    let l3 = sample_tiles(luma3, uv3, g3, dx3, dy3);
-    let c0 = sample_tiles(coverage0, uv0, g0, dx0, dy0);
-    let c1 = sample_tiles(coverage1, uv1, g1, dx1, dy1);
-    let c2 = sample_tiles(coverage2, uv2, g2, dx2, dy2);
-    let c3 = sample_tiles(coverage3, uv3, g3, dx3, dy3);
-    // The finest layer that covers the point shows; coarser layers fill around it.
-    var luma = 0.0;
-    var inside = false;
-    if (shows(uv3, c3)) { luma = l3; inside = true; }
-    if (shows(uv2, c2)) { luma = l2; inside = true; }
-    if (shows(uv1, c1)) { luma = l1; inside = true; }
-    if (shows(uv0, c0)) { luma = l0; inside = true; }
     var normal = normalize(cross(dpdx(in.mesh_m), dpdy(in.mesh_m)));
     if (dot(normal, draw.eye.xyz - in.mesh_m) < 0.0) {
         normal = -normal;
+    }
+    // The finest layer that covers the point shows; coarser layers fill around it. Explicit
+    // gradients let the lookups stop at the first covering layer: a covered point samples
+    // one layer's coverage and luma, as an untextured object samples none.
+    var luma = 0.0;
+    var inside = false;
+    if (draw.appearance.y > 0.5) {
+        if (g0.x > 0.0 && shows(uv0, sample_tiles(coverage0, uv0, g0, dx0, dy0))) {
+            luma = sample_tiles(luma0, uv0, g0, dx0, dy0);
+            inside = true;
+        } else if (g1.x > 0.0 && shows(uv1, sample_tiles(coverage1, uv1, g1, dx1, dy1))) {
+            luma = sample_tiles(luma1, uv1, g1, dx1, dy1);
+            inside = true;
+        } else if (g2.x > 0.0 && shows(uv2, sample_tiles(coverage2, uv2, g2, dx2, dy2))) {
+            luma = sample_tiles(luma2, uv2, g2, dx2, dy2);
+            inside = true;
+        } else if (g3.x > 0.0 && shows(uv3, sample_tiles(coverage3, uv3, g3, dx3, dy3))) {
+            luma = sample_tiles(luma3, uv3, g3, dx3, dy3);
+            inside = true;
+        }
     }
     var out: FragmentOut;
     out.z_cam_m = vec4<f32>(in.z_cam_m, 0.0, 0.0, 0.0);
