@@ -164,7 +164,7 @@ impl Renderer {
 
         let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("vanspr-render"),
-            source: wgpu::ShaderSource::Wgsl(include_str!("shader.wgsl").into()),
+            source: wgpu::ShaderSource::Wgsl(shader_source(world.imagery.len()).into()),
         });
         let draw_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("draw"),
@@ -191,10 +191,11 @@ impl Renderer {
             },
             count: None,
         };
-        // Layer k's luma tiles at binding 2k, its coverage tiles at 2k + 1 (texture arrays, a
-        // layer per tile), the sampler after them, then each layer's tile grid.
-        let mut imagery_entries: Vec<_> = (0..2 * MAX_IMAGERY_LAYERS as u32)
-            .map(|binding| texture_entry(binding, wgpu::TextureViewDimension::D2Array))
+        // Layer k's luma at binding 2k, its coverage at 2k + 1 (its tiles packed into one
+        // texture), the sampler at binding 8.
+        let mut imagery_entries: Vec<_> = (0..2 * world.imagery.len().min(MAX_IMAGERY_LAYERS)
+            as u32)
+            .map(|binding| texture_entry(binding, wgpu::TextureViewDimension::D2))
             .collect();
         imagery_entries.push(wgpu::BindGroupLayoutEntry {
             binding: 2 * MAX_IMAGERY_LAYERS as u32,
@@ -202,16 +203,7 @@ impl Renderer {
             ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Filtering),
             count: None,
         });
-        imagery_entries.push(wgpu::BindGroupLayoutEntry {
-            binding: 2 * MAX_IMAGERY_LAYERS as u32 + 1,
-            visibility: wgpu::ShaderStages::FRAGMENT,
-            ty: wgpu::BindingType::Buffer {
-                ty: wgpu::BufferBindingType::Uniform,
-                has_dynamic_offset: false,
-                min_binding_size: wgpu::BufferSize::new(16 * MAX_IMAGERY_LAYERS as u64),
-            },
-            count: None,
-        });
+
         let imagery_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("imagery"),
             entries: &imagery_entries,
@@ -483,14 +475,20 @@ impl Renderer {
             pass.set_bind_group(1, &self.imagery_group, &[]);
             let meshes = self.meshes_for(&selections[layer]);
             debug_assert_eq!(meshes.len(), draws.len());
+            // The pipeline changes only between untextured and textured draws.
+            let mut textured = None;
             for (mesh, texture) in meshes {
-                match texture {
-                    Some((uv, group)) => {
-                        pass.set_pipeline(&self.textured_pipeline);
-                        pass.set_bind_group(2, group, &[]);
-                        pass.set_vertex_buffer(1, uv.slice(..));
-                    }
-                    None => pass.set_pipeline(&self.pipeline),
+                if textured != Some(texture.is_some()) {
+                    textured = Some(texture.is_some());
+                    pass.set_pipeline(if texture.is_some() {
+                        &self.textured_pipeline
+                    } else {
+                        &self.pipeline
+                    });
+                }
+                if let Some((uv, group)) = texture {
+                    pass.set_bind_group(2, group, &[]);
+                    pass.set_vertex_buffer(1, uv.slice(..));
                 }
                 pass.set_bind_group(0, &self.uniform_group, &[slot * SLOT_BYTES as u32]);
                 pass.set_vertex_buffer(0, mesh.vertices.slice(..));
@@ -848,9 +846,43 @@ fn upload_object_texture(
 
 type LayerFrame = (f64, f64, f64, f64);
 
-/// Every imagery layer as a luma and a coverage texture array (a layer per tile, each with
-/// its mip chain) in one bind group with the layers' tile grids (a layer the world lacks is
-/// one 1 x 1 tile with no coverage), and each layer's frame: the whole tile grid's extent.
+/// The shader for a world of `layers` imagery layers: a binding pair and a lookup for each,
+/// written into `shader.wgsl` at its two marked lines.
+fn shader_source(layers: usize) -> String {
+    let layers = layers.min(MAX_IMAGERY_LAYERS);
+    let bindings: String = (0..layers)
+        .map(|k| {
+            format!(
+                "@group(1) @binding({}) var luma{k}: texture_2d<f32>;\n@group(1) @binding({}) var coverage{k}: texture_2d<f32>;\n",
+                2 * k,
+                2 * k + 1
+            )
+        })
+        .collect();
+    let lookups: String = (0..layers)
+        .rev()
+        .map(|k| {
+            format!(
+                "        let uv{k} = layer_uv({k}u, in.mesh_m);\n        let luma{k}_at = textureSample(luma{k}, trilinear, uv{k}).r;\n        if (shows(uv{k}, textureSample(coverage{k}, trilinear, uv{k}).r)) {{ luma = luma{k}_at; inside = true; }}\n"
+            )
+        })
+        .collect();
+    include_str!("shader.wgsl")
+        .replace("//@IMAGERY_BINDINGS\n", &bindings)
+        .replace(
+            "    //@IMAGERY_LOOKUPS\n",
+            &format!("    if (draw.appearance.y > 0.5) {{\n{lookups}    }}\n"),
+        )
+}
+
+/// Every imagery layer as a luma and a coverage texture, in one bind group with the sampler,
+/// and each layer's frame: its tile grid's extent.
+///
+/// A layer's tiles are packed side by side into one texture as they lie on the ground, each
+/// tile's level k at k's offsets: tiles are aligned powers of two, so the packed level k is
+/// the layer's level k, with no bleeding between tiles, and filtering is seamless across their
+/// borders. (Texture arrays would lift the device's size limit from a layer, but Mesa's
+/// software rasterizer samples them at half the speed, measured: 32 against 23 ms a view.)
 fn upload_imagery(
     device: &wgpu::Device,
     queue: &wgpu::Queue,
@@ -867,17 +899,13 @@ fn upload_imagery(
     }
     let mut views = Vec::new();
     let mut frames = Vec::new();
-    let mut grids = [[0.0f32; 4]; MAX_IMAGERY_LAYERS];
     for (k, (info, tiles)) in layers.iter().zip(&world.imagery).enumerate() {
         let side = info.tile_texels as u32;
         let [columns, rows] = info.tiles;
-        if side > limits.max_texture_dimension_2d
-            || tiles.len() as u32 > limits.max_texture_array_layers
-        {
+        let (width, height) = (columns as u32 * side, rows as u32 * side);
+        if width > limits.max_texture_dimension_2d || height > limits.max_texture_dimension_2d {
             return Err(RenderError::Size(format!(
-                "imagery layer {k}: {} tiles of {side} texels; this adapter takes {} of at most {}",
-                tiles.len(),
-                limits.max_texture_array_layers,
+                "imagery layer {k} packs to {width}x{height} texels; this adapter takes at most {} a side (choose a larger gsd_m)",
                 limits.max_texture_dimension_2d
             )));
         }
@@ -903,8 +931,8 @@ fn upload_imagery(
             .map(|t| t.iter().map(|l| l.1.as_slice()).collect())
             .collect();
         views.push((
-            tile_array(device, queue, "luma tiles", side, &luma),
-            tile_array(device, queue, "coverage tiles", side, &coverage),
+            packed_tiles(device, queue, "luma", side, columns, rows, &luma),
+            packed_tiles(device, queue, "coverage", side, columns, rows, &coverage),
         ));
         let extent_m = side as f64 * info.texel_m;
         frames.push((
@@ -913,13 +941,6 @@ fn upload_imagery(
             columns as f64 * extent_m,
             rows as f64 * extent_m,
         ));
-        grids[k] = [columns as f32, rows as f32, 0.0, 0.0];
-    }
-    while views.len() < MAX_IMAGERY_LAYERS {
-        views.push((
-            tile_array(device, queue, "no luma", 1, &[vec![&[128u8][..]]]),
-            tile_array(device, queue, "no coverage", 1, &[vec![&[0u8][..]]]),
-        ));
     }
     let sampler = device.create_sampler(&wgpu::SamplerDescriptor {
         label: Some("trilinear"),
@@ -927,11 +948,6 @@ fn upload_imagery(
         min_filter: wgpu::FilterMode::Linear,
         mipmap_filter: wgpu::MipmapFilterMode::Linear,
         ..Default::default()
-    });
-    let grid_buffer = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-        label: Some("tile grids"),
-        contents: bytemuck::cast_slice(&grids),
-        usage: wgpu::BufferUsages::UNIFORM,
     });
     let mut entries: Vec<wgpu::BindGroupEntry> = views
         .iter()
@@ -946,10 +962,6 @@ fn upload_imagery(
         binding: 2 * MAX_IMAGERY_LAYERS as u32,
         resource: wgpu::BindingResource::Sampler(&sampler),
     });
-    entries.push(wgpu::BindGroupEntry {
-        binding: 2 * MAX_IMAGERY_LAYERS as u32 + 1,
-        resource: grid_buffer.as_entire_binding(),
-    });
     let group = device.create_bind_group(&wgpu::BindGroupDescriptor {
         label: Some("imagery"),
         layout,
@@ -958,22 +970,24 @@ fn upload_imagery(
     Ok((group, frames))
 }
 
-/// An R8 texture array of `tiles` (each its levels finest first, level k of side
-/// `side >> k`), viewed as an array even when it holds one tile.
-fn tile_array(
+/// One R8 texture of a layer's `columns` x `rows` tiles (each its levels finest first, level
+/// k of side `side >> k`), every tile's level k written at its place in mip k.
+fn packed_tiles(
     device: &wgpu::Device,
     queue: &wgpu::Queue,
     label: &str,
     side: u32,
+    columns: usize,
+    rows: usize,
     tiles: &[Vec<&[u8]>],
 ) -> wgpu::TextureView {
     let levels = tiles[0].len() as u32;
     let texture = device.create_texture(&wgpu::TextureDescriptor {
         label: Some(label),
         size: wgpu::Extent3d {
-            width: side,
-            height: side,
-            depth_or_array_layers: tiles.len() as u32,
+            width: columns as u32 * side,
+            height: rows as u32 * side,
+            depth_or_array_layers: 1,
         },
         mip_level_count: levels,
         sample_count: 1,
@@ -983,6 +997,7 @@ fn tile_array(
         view_formats: &[],
     });
     for (index, tile) in tiles.iter().enumerate() {
+        let (column, row) = ((index % columns) as u32, (index / columns) as u32);
         for (k, texels) in tile.iter().enumerate() {
             let n = (side >> k).max(1);
             queue.write_texture(
@@ -990,9 +1005,9 @@ fn tile_array(
                     texture: &texture,
                     mip_level: k as u32,
                     origin: wgpu::Origin3d {
-                        x: 0,
-                        y: 0,
-                        z: index as u32,
+                        x: column * n,
+                        y: row * n,
+                        z: 0,
                     },
                     aspect: wgpu::TextureAspect::All,
                 },
@@ -1010,10 +1025,7 @@ fn tile_array(
             );
         }
     }
-    texture.create_view(&wgpu::TextureViewDescriptor {
-        dimension: Some(wgpu::TextureViewDimension::D2Array),
-        ..Default::default()
-    })
+    texture.create_view(&Default::default())
 }
 
 /// An R8 texture whose mips are `levels` (width, height, texels), finest first.
