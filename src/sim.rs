@@ -65,7 +65,7 @@ fn suite(args: &SimArgs, text: &str) -> Result<()> {
         .filter(|r| {
             args.run
                 .as_ref()
-                .is_none_or(|names| names.iter().any(|n| *n == r.name))
+                .is_none_or(|names| names.contains(&r.name))
         })
         .collect();
     if selected.is_empty() {

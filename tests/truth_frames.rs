@@ -62,7 +62,7 @@ fn truth_frames_and_model_renders_at_the_true_pose_register_within_two_pixels() 
 
     let o = world.metadata.origin;
     let local = LocalTangentFrame::new(Geodetic::from_degrees(o[0], o[1], o[2]));
-    let lens = spec.rig.camera.clone();
+    let lens = spec.rig.camera;
     let mut renderer =
         Renderer::new(&world, &lens.ideal(), RenderOptions::default()).expect("renderer");
     let mut matcher = FrameMatcher::new(MatchOptions::default()).expect("SIFT");

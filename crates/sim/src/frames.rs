@@ -364,7 +364,7 @@ pub fn simulate_frames(
     draw.gain_gamma = [gain, gamma];
     draw.sun_toward_ned = sun;
 
-    let lens = spec.rig.camera.clone();
+    let lens = spec.rig.camera;
     let map = LensMap::new(&lens);
     let options = RenderOptions {
         sun_toward_ned: sun,

@@ -248,9 +248,7 @@ impl Scenario {
     }
 
     fn imu_model(&self) -> Result<Option<ImuErrorModel>, String> {
-        match self.imu.grade.as_str() {
-            other => imu_grade(other).map_err(|e| format!("imu.grade: {e}")),
-        }
+        imu_grade(self.imu.grade.as_str()).map_err(|e| format!("imu.grade: {e}"))
     }
 
     /// The run this scenario describes.

@@ -10,6 +10,10 @@ use crate::features::{match_ratio, Features, Keypoint, Sift};
 use crate::pnp::{homography_inliers, is_near_planar, solve_pnp_ransac, PnpSolution};
 use crate::VisionError;
 
+/// A ratio-test match before RANSAC: the frame keypoint, its undistorted pixel, the render's
+/// pixel, and the render's 3D point.
+type Candidate = (Keypoint, Vector2<f64>, Vector2<f64>, Vector3<f64>);
+
 /// How frames are matched.
 #[derive(Clone, Debug, PartialEq)]
 pub struct MatchOptions {
@@ -254,7 +258,7 @@ impl FrameMatcher {
             std::iter::once(self.options.ratio).chain(self.options.starved_ratios.iter().copied())
         {
             let matches = match_ratio(real, synthetic, ratio)?;
-            let candidates: Vec<(Keypoint, Vector2<f64>, Vector2<f64>, Vector3<f64>)> = matches
+            let candidates: Vec<Candidate> = matches
                 .iter()
                 .filter_map(|m| {
                     let (r, s) = (real.keypoints[m.query], synthetic.keypoints[m.train]);

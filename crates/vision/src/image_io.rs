@@ -57,7 +57,7 @@ pub fn read_gray(path: &Path, factor: u32) -> Result<GrayImage, FrameError> {
         )));
     }
     let (w, h) = (width / factor, height / factor);
-    let area = (factor * factor) as u32;
+    let area = factor * factor;
     let mut out = vec![0u8; (w * h) as usize];
     for r in 0..h {
         for c in 0..w {
@@ -118,11 +118,11 @@ mod tests {
         assert_eq!((small.width, small.height), (4, 2));
         assert_eq!(small.pixels, vec![10, 10, 200, 200, 10, 10, 200, 200]);
         assert!(read_gray(&path, 3)
-            .unwrap_err()
+            .expect_err("3 does not divide 16 x 8")
             .message
             .contains("does not divide"));
         std::fs::write(&path, b"\x89PNG\r\n\x1a\nnot really").expect("write");
-        let e = read_gray(&path, 1).unwrap_err();
+        let e = read_gray(&path, 1).expect_err("not a PNG");
         assert!(
             e.to_string().contains("f.png") && e.message.contains("decode"),
             "{e}"

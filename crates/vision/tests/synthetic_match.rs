@@ -173,7 +173,9 @@ fn blank_frames_and_views_of_nothing_give_no_update_with_a_reason() {
         .expect("render")
         .remove(0);
     assert_eq!(
-        matcher.match_frame(&view.gray, &camera, &away).unwrap_err(),
+        matcher
+            .match_frame(&view.gray, &camera, &away)
+            .expect_err("nothing rendered"),
         NoUpdate::NothingRendered
     );
 }
