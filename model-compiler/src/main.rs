@@ -124,7 +124,8 @@ fn build(manifest: &Path, out: Option<&PathBuf>, quiet: bool) -> Result<()> {
 fn operation(op: &Option<vanspr_world::metadata::DatumOperation>) -> String {
     match op {
         Some(op) => format!(
-            ", to WGS-84 by {} ({})",
+            ", from {} to WGS-84 by {} ({})",
+            op.crs,
             op.name,
             op.accuracy_m
                 .map_or("accuracy not stated".into(), |a| format!("accuracy {a} m"))
@@ -150,6 +151,35 @@ fn info(package: &Path, json: bool) -> Result<()> {
         m.format_version
     )?;
     writeln!(stdout, "  origin      {:.7} N {:.7} E, {:.2} m (WGS-84 ellipsoidal); local frame NED at the origin", m.origin[0], m.origin[1], m.origin[2])?;
+    let extent = m.terrain.iter().filter(|t| t.level == 0).fold(
+        [
+            f64::INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NEG_INFINITY,
+        ],
+        |a, t| {
+            let e = t.extent_ne_m;
+            [
+                a[0].min(e[0]),
+                a[1].min(e[1]),
+                a[2].max(e[2]),
+                a[3].max(e[3]),
+            ]
+        },
+    );
+    if extent.iter().all(|x| x.is_finite()) {
+        writeln!(
+            stdout,
+            "  extent      N {:.0} to {:.0} m, E {:.0} to {:.0} m ({:.2} x {:.2} km)",
+            extent[0],
+            extent[2],
+            extent[1],
+            extent[3],
+            (extent[2] - extent[0]) / 1e3,
+            (extent[3] - extent[1]) / 1e3
+        )?;
+    }
     let levels = m.terrain.iter().map(|t| t.level + 1).max().unwrap_or(0);
     for level in 0..levels {
         let tiles: Vec<_> = m.terrain.iter().filter(|t| t.level == level).collect();

@@ -436,6 +436,7 @@ fn the_horizontal_datum_operation_and_its_accuracy_are_recorded() {
         .clone()
         .expect("recorded");
     for op in [&elevation, &imagery] {
+        assert_eq!(op.crs, "NAD83 / UTM zone 10N");
         assert!(op.name.contains("NAD83 to WGS 84 (1)"), "{}", op.name);
         assert_eq!(op.accuracy_m, Some(4.0));
     }

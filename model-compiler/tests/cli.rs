@@ -56,6 +56,7 @@ fn a_built_package_reads_back_with_its_levels_and_georeference() {
     let text = String::from_utf8_lossy(&info.stdout);
     assert!(
         text.contains("checksums ok")
+            && text.contains("extent      N -")
             && text.contains("terrain 1   bound 2.00 m")
             && text.contains("skirts 4.0 m deep"),
         "{text}"

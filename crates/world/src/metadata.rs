@@ -193,6 +193,9 @@ pub struct LayerSource {
 /// The horizontal operation from a source's CRS to WGS-84, as PROJ names and rates it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct DatumOperation {
+    /// The source's CRS, as PROJ names it ("NAD83 / UTM zone 10N").
+    #[serde(default)]
+    pub crs: String,
     /// PROJ's name for it ("Inverse of UTM zone 10N + NAD83 to WGS 84 (1)"), or why it is
     /// unknown.
     pub name: String,

@@ -46,7 +46,9 @@ fn operation_to_wgs84(
     to_wgs84: &CoordTransform,
     corners: &[(f64, f64)],
 ) -> DatumOperation {
+    let crs = srs.name().unwrap_or_default();
     let unknown = |why: String| DatumOperation {
+        crs: crs.clone(),
         name: why,
         accuracy_m: None,
     };
@@ -79,6 +81,10 @@ fn operation_to_wgs84(
         .output();
     match output {
         Ok(out) if out.status.success() => best_listed(&String::from_utf8_lossy(&out.stdout))
+            .map(|op| DatumOperation {
+                crs: crs.clone(),
+                ..op
+            })
             .unwrap_or_else(|| unknown("unknown (projinfo listed no usable operation)".into())),
         Ok(out) => unknown(format!(
             "unknown (projinfo: {})",
@@ -101,6 +107,7 @@ fn best_listed(summary: &str) -> Option<DatumOperation> {
                 return None;
             };
             Some(DatumOperation {
+                crs: String::new(),
                 name: name.to_string(),
                 accuracy_m: accuracy
                     .strip_suffix(" m")
@@ -122,6 +129,7 @@ mod tests {
         assert_eq!(
             best_listed(summary),
             Some(DatumOperation {
+                crs: String::new(),
                 name: "Inverse of UTM zone 10N + NAD83 to WGS 84 (1)".into(),
                 accuracy_m: Some(4.0)
             })
