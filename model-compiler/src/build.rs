@@ -13,7 +13,7 @@ use crate::ingest::{
 use crate::mesh_import::{import_mesh, ObjectMesh};
 use crate::photo_texture::{photo_texture, DEFAULT_TEXTURE_PX};
 use crate::simplify::simplify;
-use vanspr_world::imagery::{covered_fractions, tile_layer, Raster};
+use vanspr_world::imagery::{layer_levels, tile_layer};
 use vanspr_world::metadata::{
     ImageryLayer, ImagerySource, LayerSource, LodInfo, Metadata, ObjectInfo, ObjectSpec,
     SourceInfo, MAX_IMAGERY_LAYERS,
@@ -686,15 +686,9 @@ fn imagery_layers(
                 &std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?,
             ));
         }
-        let (finest, covered, given) = mosaic(&pieces).map_err(|(w, h)| {
+        let (image, covered, given) = mosaic(&pieces, gsd_m).map_err(|(w, h)| {
             format!("the {gsd_m} m imagery layer spans {w}x{h} texels: more than {MAX_TEXELS_PER_SIDE} a side; choose a larger gsd_m or sources closer together")
         })?;
-        let image = Raster {
-            width: finest.width,
-            height: finest.height,
-            gray: finest.gray,
-            coverage: finest.coverage,
-        };
         let (tile_texels, grid, tiles) = tile_layer(&image).ok_or_else(|| {
             format!(
                 "the {gsd_m} m imagery layer of {}x{} texels needs more than {} tiles of {}; choose a larger gsd_m",
@@ -711,11 +705,7 @@ fn imagery_layers(
             size: [image.width, image.height],
             tile_texels,
             tiles: grid,
-            levels: covered_fractions(&tiles, image.width, image.height)
-                .iter()
-                .enumerate()
-                .map(|(k, f)| (gsd_m * 2f64.powi(k as i32), *f))
-                .collect(),
+            levels: layer_levels(&tiles, image.width, image.height, gsd_m),
             sources: members
                 .iter()
                 .zip(checksums)

@@ -802,21 +802,16 @@ fn upload_object_texture(
             texture.uv.len()
         )));
     }
-    let mut levels = vec![(w, h, texture.gray.clone())];
-    while let Some((lw, lh, last)) = levels.last().filter(|(lw, lh, _)| *lw > 1 || *lh > 1) {
-        let (nw, nh) = ((lw / 2).max(1), (lh / 2).max(1));
-        let at = |x: u32, y: u32| last[(y.min(lh - 1) * lw + x.min(lw - 1)) as usize] as u32;
-        let next: Vec<u8> = (0..nh)
-            .flat_map(|y| (0..nw).map(move |x| (x, y)))
-            .map(|(x, y)| {
-                let sum = at(2 * x, 2 * y)
-                    + at(2 * x + 1, 2 * y)
-                    + at(2 * x, 2 * y + 1)
-                    + at(2 * x + 1, 2 * y + 1);
-                ((sum + 2) / 4) as u8
-            })
-            .collect();
-        levels.push((nw, nh, next));
+    // The package's own 2 x 2 box filter (its coverage is unused here).
+    let mut levels = vec![vanspr_world::imagery::Raster {
+        width: texture.width,
+        height: texture.height,
+        gray: texture.gray.clone(),
+        coverage: vec![255; texture.gray.len()],
+    }];
+    while let Some(last) = levels.last().filter(|l| l.width > 1 || l.height > 1) {
+        let next = vanspr_world::imagery::downsample(last);
+        levels.push(next);
     }
     if w > max_side || h > max_side {
         return Err(RenderError::Size(format!(
@@ -825,7 +820,7 @@ fn upload_object_texture(
     }
     let mips: Vec<(u32, u32, &[u8])> = levels
         .iter()
-        .map(|(lw, lh, g)| (*lw, *lh, g.as_slice()))
+        .map(|l| (l.width as u32, l.height as u32, l.gray.as_slice()))
         .collect();
     let view = mip_texture(device, queue, "object texture", &mips);
     let uv = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {

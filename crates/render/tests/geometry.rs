@@ -5,7 +5,7 @@
 use nalgebra::{Matrix3, Rotation3, Vector2, Vector3};
 use vanspr_camera::Camera;
 use vanspr_render::{PixelClass, RenderOptions, Renderer, View, ViewPose};
-use vanspr_world::imagery::{covered_fractions, tile_layer, LayerTiles, Raster};
+use vanspr_world::imagery::{layer_levels, tile_layer, LayerTiles, Raster};
 use vanspr_world::metadata::{ImageryLayer, ImagerySource, LayerSource, LodInfo, Metadata};
 use vanspr_world::{TerrainMesh, World};
 
@@ -86,11 +86,7 @@ fn marker_world(center_ne: [f64; 2], half_m: f64, down_m: f64, marker_ne: [f64; 
 /// `west_m`), tiled as vworld tiles it.
 fn layer(north_m: f64, west_m: f64, gsd_m: f64, image: Raster) -> (ImageryLayer, LayerTiles) {
     let (tile_texels, grid, tiles) = tile_layer(&image).expect("tiles");
-    let levels = covered_fractions(&tiles, image.width, image.height)
-        .iter()
-        .enumerate()
-        .map(|(k, f)| (gsd_m * 2f64.powi(k as i32), *f))
-        .collect();
+    let levels = layer_levels(&tiles, image.width, image.height, gsd_m);
     let info = ImageryLayer {
         north_m,
         west_m,

@@ -152,6 +152,21 @@ pub fn covered_fractions(tiles: &LayerTiles, width: usize, height: usize) -> Vec
         .collect()
 }
 
+/// A tiled layer's `levels` as the metadata records them: each level's texel size (the finest
+/// `texel_m`, doubling) and covered fraction of the image.
+pub fn layer_levels(
+    tiles: &LayerTiles,
+    width: usize,
+    height: usize,
+    texel_m: f64,
+) -> Vec<(f64, f64)> {
+    covered_fractions(tiles, width, height)
+        .into_iter()
+        .enumerate()
+        .map(|(k, f)| (texel_m * 2f64.powi(k as i32), f))
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

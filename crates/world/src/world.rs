@@ -2,7 +2,7 @@
 
 use std::path::Path;
 
-use crate::imagery::{covered_fractions, levels_per_tile, tile_layer, LayerTiles, Raster};
+use crate::imagery::{layer_levels, levels_per_tile, tile_layer, LayerTiles, Raster};
 use crate::metadata::{ImageryLayer, LayerSource, LodInfo, Metadata, MAX_IMAGERY_LAYERS};
 use crate::package::{self, PackageError, Section};
 
@@ -193,7 +193,7 @@ impl World {
                         "imagery of {width}x{height} texels is too large to tile"
                     ))
                 })?;
-                let fractions = covered_fractions(&tiles, width, height);
+
                 metadata.imagery_layers = vec![ImageryLayer {
                     north_m: v1.north_m,
                     west_m: v1.west_m,
@@ -201,11 +201,7 @@ impl World {
                     size: [width, height],
                     tile_texels,
                     tiles: grid,
-                    levels: fractions
-                        .iter()
-                        .enumerate()
-                        .map(|(k, f)| (texel_m * 2f64.powi(k as i32), *f))
-                        .collect(),
+                    levels: layer_levels(&tiles, width, height, texel_m),
                     sources: vec![LayerSource {
                         source: v1.source,
                         crc32: v1.crc32,

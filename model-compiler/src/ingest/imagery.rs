@@ -10,24 +10,10 @@
 use std::path::Path;
 
 use vanspr_geodesy::LocalTangentFrame;
+use vanspr_world::imagery::Raster;
 
 use super::gdal_io::{gdal_error, open_north_up, wgs84_transform};
 use super::IngestError;
-
-/// One level of an image pyramid: luma and coverage (0 or 255), row-major from the north-west.
-#[derive(Clone, Debug, PartialEq)]
-pub struct ImageLevel {
-    /// Texels across (east).
-    pub width: usize,
-    /// Texels down (south).
-    pub height: usize,
-    /// Texel size, metres.
-    pub gsd_m: f64,
-    /// Luma, 0-255.
-    pub gray: Vec<u8>,
-    /// 255 where real imagery exists, 0 elsewhere.
-    pub coverage: Vec<u8>,
-}
 
 /// The largest image a layer takes, texels a side (16 tiles of the largest side; the tile
 /// count is checked when the layer is tiled).
@@ -44,7 +30,7 @@ pub fn resample_imagery(
     frame: &LocalTangentFrame,
     extent_ne_m: [f64; 4],
     gsd_m: f64,
-) -> Result<(ImageLevel, [f64; 4]), IngestError> {
+) -> Result<(Raster, [f64; 4]), IngestError> {
     let raster = open_north_up(path, crs)?;
     let (dataset, gt) = (&raster.dataset, raster.geotransform);
     let to_image = wgs84_transform(path, &raster.srs, false)?;
@@ -125,10 +111,9 @@ pub fn resample_imagery(
         .map(|s| if s.is_some() { 255 } else { 0 })
         .collect();
     Ok((
-        ImageLevel {
+        Raster {
             width,
             height,
-            gsd_m,
             gray,
             coverage,
         },
@@ -137,15 +122,14 @@ pub fn resample_imagery(
 }
 
 /// A mosaic, the box it covers, and the texels each source gave.
-pub type Mosaic = (ImageLevel, [f64; 4], Vec<usize>);
+pub type Mosaic = (Raster, [f64; 4], Vec<usize>);
 
 /// Sources of one texel size, each resampled onto the same grid with the box it covers
 /// [min north, min east, max north, max east], pasted onto the union of their boxes: where
 /// two overlap the earlier one's covered texels are kept. Returns the mosaic, its box, and
 /// how many texels each source gave; None when the union is wider than
 /// [`MAX_TEXELS_PER_SIDE`] (its size is returned instead).
-pub fn mosaic(pieces: &[(ImageLevel, [f64; 4])]) -> Result<Mosaic, (usize, usize)> {
-    let gsd_m = pieces.first().map_or(1.0, |p| p.0.gsd_m);
+pub fn mosaic(pieces: &[(Raster, [f64; 4])], gsd_m: f64) -> Result<Mosaic, (usize, usize)> {
     let union = pieces.iter().fold(
         [
             f64::INFINITY,
@@ -188,10 +172,9 @@ pub fn mosaic(pieces: &[(ImageLevel, [f64; 4])]) -> Result<Mosaic, (usize, usize
         given.push(count);
     }
     Ok((
-        ImageLevel {
+        Raster {
             width,
             height,
-            gsd_m,
             gray,
             coverage,
         },
@@ -350,11 +333,10 @@ fn clip_to_footprint(
 mod tests {
     use super::*;
 
-    fn level(width: usize, height: usize, gray: u8, covered: &[bool]) -> ImageLevel {
-        ImageLevel {
+    fn level(width: usize, height: usize, gray: u8, covered: &[bool]) -> Raster {
+        Raster {
             width,
             height,
-            gsd_m: 2.0,
             gray: vec![gray; width * height],
             coverage: covered.iter().map(|c| if *c { 255 } else { 0 }).collect(),
         }
@@ -370,7 +352,7 @@ mod tests {
             level(2, 2, 20, &[true, true, true, false]),
             [0.0, 2.0, 4.0, 6.0],
         );
-        let (m, union, given) = mosaic(&[first, second]).expect("small");
+        let (m, union, given) = mosaic(&[first, second], 2.0).expect("small");
         assert_eq!(union, [0.0, 0.0, 6.0, 6.0]);
         assert_eq!((m.width, m.height), (3, 3));
         assert_eq!(m.gray, vec![10, 10, 0, 10, 10, 20, 0, 20, 0]);
@@ -390,7 +372,7 @@ mod tests {
             (level(1, 1, 0, &[true]), [0.0, far, 2.0, far + 2.0]),
         ];
         assert_eq!(
-            mosaic(&pieces).map(|_| ()),
+            mosaic(&pieces, 2.0).map(|_| ()),
             Err((MAX_TEXELS_PER_SIDE + 1, 1))
         );
     }
