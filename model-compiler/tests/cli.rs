@@ -538,3 +538,31 @@ fn render_writes_the_view_depth_and_mask_and_refuses_bad_poses() {
     assert_eq!(r.status.code(), Some(2));
     assert!(stderr(&r).contains("missing.yaml"), "{}", stderr(&r));
 }
+
+/// The usage the issue gives, `vworld build worlds/pira/conex.toml`: the conex site builds,
+/// with its container on the terrain at the range world's height for it (123.15 m), and the
+/// range's inset nested in its base.
+#[test]
+fn the_pira_conex_world_builds_as_the_usage_says() {
+    let dir = tempfile::tempdir().expect("dir");
+    let out = dir.path().join("conex.vw");
+    let b = vworld(&[
+        "build",
+        repo("worlds/pira/conex.toml").to_str().expect("utf-8"),
+        "-o",
+        out.to_str().expect("utf-8"),
+        "--quiet",
+    ]);
+    assert!(b.status.success(), "{}", stderr(&b));
+    let world = vanspr_world::World::open(&out).expect("open");
+    let conex = &world.metadata.objects[0];
+    assert_eq!(conex.spec.name, "conex");
+    assert!((conex.base_h_m - 123.15).abs() < 0.01, "{}", conex.base_h_m);
+    let sizes: Vec<f64> = world
+        .metadata
+        .imagery_layers
+        .iter()
+        .map(|l| l.texel_m)
+        .collect();
+    assert_eq!(sizes, vec![1.0, 5.0]);
+}
