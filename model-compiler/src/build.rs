@@ -115,15 +115,13 @@ fn object_texture(
         ));
     }
     let path = dir.join(file);
-    let texture = photo_texture(
+    photo_texture(
         &path,
         spec.photo_camera.as_ref(),
         spec.texture_px.unwrap_or(DEFAULT_TEXTURE_PX),
     )
-    .map_err(|e| format!("object {:?}: {e}", spec.name))?;
-    let crc =
-        crc32fast::hash(&std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?);
-    Ok(Some((texture, crc)))
+    .map(Some)
+    .map_err(|e| format!("object {:?}: {e}", spec.name))
 }
 
 fn object_shape(spec: &ObjectSpec) -> Result<crate::objects::Shape, String> {
@@ -674,14 +672,11 @@ fn imagery_layers(
                 source.path.display()
             ));
             let path = dir.join(&source.path);
-            pieces.push(
+            let (image, covered, to_wgs84) =
                 resample_imagery(&path, source.crs.as_deref(), frame, extent_ne_m, gsd_m)
-                    .map_err(|e| e.to_string())?,
-            );
-            operations.push(
-                raster_operation_to_wgs84(&path, source.crs.as_deref())
-                    .map_err(|e| e.to_string())?,
-            );
+                    .map_err(|e| e.to_string())?;
+            pieces.push((image, covered));
+            operations.push(to_wgs84);
             checksums.push(crc32fast::hash(
                 &std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?,
             ));

@@ -17,17 +17,20 @@ pub const DEFAULT_TEXTURE_PX: u32 = 800;
 
 /// The photo at `path` as a texture: undistorted through `camera` when given (onto the ideal
 /// pinhole of the same intrinsics, so the texture coordinates of the undistorted photo
-/// apply), Rec. 601 luma, at most `max_px` on its longest side. Errors name the file.
+/// apply), Rec. 601 luma, at most `max_px` on its longest side; with the CRC-32 of the file's
+/// bytes, read once for both. Errors name the file.
 pub fn photo_texture(
     path: &Path,
     camera: Option<&PhotoCamera>,
     max_px: u32,
-) -> Result<GrayImage, String> {
+) -> Result<(GrayImage, u32), String> {
     let named = |m: String| format!("{}: {m}", path.display());
     if max_px == 0 {
         return Err(named("texture_px must be at least 1".into()));
     }
-    let photo = image::open(path)
+    let bytes = std::fs::read(path).map_err(|e| named(e.to_string()))?;
+    let crc = crc32fast::hash(&bytes);
+    let photo = image::load_from_memory(&bytes)
         .map_err(|e| named(format!("not a readable image: {e}")))?
         .to_rgb8();
     let (w, h) = photo.dimensions();
@@ -54,11 +57,12 @@ pub fn photo_texture(
         ((w as f64 * scale).round() as u32).max(1),
         ((h as f64 * scale).round() as u32).max(1),
     );
-    Ok(if (tw, th) == (w, h) {
+    let texture = if (tw, th) == (w, h) {
         undistorted
     } else {
         image::imageops::resize(&undistorted, tw, th, FilterType::Triangle)
-    })
+    };
+    Ok((texture, crc))
 }
 
 fn camera_of(c: &PhotoCamera, w: u32, h: u32) -> Camera {
@@ -143,8 +147,8 @@ mod tests {
         let dir = tempfile::tempdir().expect("dir");
         let path = dir.path().join("photo.png");
         distorted.save(&path).expect("save");
-        let texture = photo_texture(&path, Some(&lens), 600).expect("texture");
-        let raw = photo_texture(&path, None, 600).expect("texture");
+        let texture = photo_texture(&path, Some(&lens), 600).expect("texture").0;
+        let raw = photo_texture(&path, None, 600).expect("texture").0;
         let centroid = |img: &GrayImage, (du, dv): (f64, f64)| {
             let (mut s, mut su, mut sv) = (0.0, 0.0, 0.0);
             for y in (dv as i64 - 15).max(0)..(dv as i64 + 16).min(400) {
@@ -179,14 +183,14 @@ mod tests {
         image::RgbImage::from_pixel(1000, 500, image::Rgb([255, 0, 0]))
             .save(&path)
             .expect("save");
-        let texture = photo_texture(&path, None, 800).expect("texture");
+        let texture = photo_texture(&path, None, 800).expect("texture").0;
         assert_eq!(texture.dimensions(), (800, 400));
         assert!(
             texture.pixels().all(|p| p.0[0] == 76),
             "luma of pure red is 0.299 x 255"
         );
         assert_eq!(
-            photo_texture(&path, None, 2000).expect("t").dimensions(),
+            photo_texture(&path, None, 2000).expect("t").0.dimensions(),
             (1000, 500)
         );
         let text = dir.path().join("notes.png");

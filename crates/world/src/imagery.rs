@@ -138,7 +138,7 @@ pub fn untile(
 
 /// Each level's covered fraction of the image's area (`width` x `height` texels at the finest
 /// level, a quarter of it a level coarser).
-pub fn covered_fractions(tiles: &LayerTiles, width: usize, height: usize) -> Vec<f64> {
+fn covered_fractions(tiles: &LayerTiles, width: usize, height: usize) -> Vec<f64> {
     let levels = tiles.first().map_or(0, Vec::len);
     (0..levels)
         .map(|k| {

@@ -13,7 +13,7 @@ use std::process::Command;
 use gdal::spatial_ref::{CoordTransform, SpatialRef};
 use vanspr_world::metadata::DatumOperation;
 
-use super::gdal_io::{open_north_up, wgs84_transform};
+use super::gdal_io::{open_north_up, wgs84_transform, GeoRaster};
 use super::IngestError;
 
 /// The operation the raster at `path` (in `crs` when it carries none) takes to WGS-84 over
@@ -24,6 +24,12 @@ pub fn raster_operation_to_wgs84(
 ) -> Result<DatumOperation, IngestError> {
     let raster = open_north_up(path, crs)?;
     let to_wgs84 = wgs84_transform(path, &raster.srs, true)?;
+    Ok(operation_of(&raster, &to_wgs84))
+}
+
+/// The operation an open raster takes to WGS-84 over its footprint, `to_wgs84` being GDAL's
+/// transformation of its CRS.
+pub(crate) fn operation_of(raster: &GeoRaster, to_wgs84: &CoordTransform) -> DatumOperation {
     let gt = raster.geotransform;
     let (w, h) = raster.dataset.raster_size();
     let corners: Vec<(f64, f64)> = [
@@ -35,7 +41,7 @@ pub fn raster_operation_to_wgs84(
     .iter()
     .map(|(px, py)| (gt[0] + px * gt[1], gt[3] + py * gt[5]))
     .collect();
-    Ok(operation_to_wgs84(&raster.srs, &to_wgs84, &corners))
+    operation_to_wgs84(&raster.srs, to_wgs84, &corners)
 }
 
 /// PROJ's best operation from `srs` to WGS-84 (EPSG:4326) over the footprint `corners` (image
@@ -80,12 +86,16 @@ fn operation_to_wgs84(
         .args(["--spatial-test", "intersects", "--bbox", &bbox])
         .output();
     match output {
-        Ok(out) if out.status.success() => best_listed(&String::from_utf8_lossy(&out.stdout))
-            .map(|op| DatumOperation {
-                crs: crs.clone(),
-                ..op
-            })
-            .unwrap_or_else(|| unknown("unknown (projinfo listed no usable operation)".into())),
+        Ok(out) if out.status.success() => {
+            match best_listed(&String::from_utf8_lossy(&out.stdout)) {
+                Some((name, accuracy_m)) => DatumOperation {
+                    crs: crs.clone(),
+                    name,
+                    accuracy_m,
+                },
+                None => unknown("unknown (projinfo listed no usable operation)".into()),
+            }
+        }
         Ok(out) => unknown(format!(
             "unknown (projinfo: {})",
             String::from_utf8_lossy(&out.stderr).trim()
@@ -95,8 +105,9 @@ fn operation_to_wgs84(
 }
 
 /// The first operation of `projinfo --summary` whose grids are all present: lines of
-/// `id, name, accuracy, area[, at least one grid missing]`.
-fn best_listed(summary: &str) -> Option<DatumOperation> {
+/// `id, name, accuracy, area[, at least one grid missing]`. Its name and accuracy (None where
+/// PROJ states none).
+fn best_listed(summary: &str) -> Option<(String, Option<f64>)> {
     summary
         .lines()
         .filter(|l| !l.starts_with("Candidate operations found"))
@@ -106,13 +117,12 @@ fn best_listed(summary: &str) -> Option<DatumOperation> {
             let [_, name, accuracy, _] = fields.as_slice() else {
                 return None;
             };
-            Some(DatumOperation {
-                crs: String::new(),
-                name: name.to_string(),
-                accuracy_m: accuracy
+            Some((
+                name.to_string(),
+                accuracy
                     .strip_suffix(" m")
                     .and_then(|a| a.trim().parse().ok()),
-            })
+            ))
         })
 }
 
@@ -128,14 +138,16 @@ mod tests {
             unknown id, Ballpark geographic offset, unknown, World\n";
         assert_eq!(
             best_listed(summary),
-            Some(DatumOperation {
-                crs: String::new(),
-                name: "Inverse of UTM zone 10N + NAD83 to WGS 84 (1)".into(),
-                accuracy_m: Some(4.0)
-            })
+            Some((
+                "Inverse of UTM zone 10N + NAD83 to WGS 84 (1)".to_string(),
+                Some(4.0)
+            ))
         );
         let unstated = "Candidate operations found: 1\nx, Some operation, unknown, World\n";
-        assert_eq!(best_listed(unstated).and_then(|o| o.accuracy_m), None);
+        assert_eq!(
+            best_listed(unstated).and_then(|(_, accuracy)| accuracy),
+            None
+        );
         assert_eq!(best_listed("Candidate operations found: 0\n"), None);
     }
 }

@@ -11,6 +11,9 @@ use std::path::Path;
 
 use vanspr_geodesy::LocalTangentFrame;
 use vanspr_world::imagery::Raster;
+use vanspr_world::metadata::DatumOperation;
+
+use super::datum::operation_of;
 
 use super::gdal_io::{gdal_error, open_north_up, wgs84_transform};
 use super::IngestError;
@@ -23,14 +26,15 @@ pub const MAX_TEXELS_PER_SIDE: usize = 32_768;
 /// the part of the local north/east box `extent_ne_m` [min north, min east, max north, max
 /// east] of `frame` that the image covers. Returns the level and the box it covers, on the
 /// texel grid anchored at the extent's north-west corner (so every source of one texel size
-/// lands on one grid, and sources mosaic texel for texel).
+/// lands on one grid, and sources mosaic texel for texel), and the operation its coordinates
+/// took to WGS-84.
 pub fn resample_imagery(
     path: &Path,
     crs: Option<&str>,
     frame: &LocalTangentFrame,
     extent_ne_m: [f64; 4],
     gsd_m: f64,
-) -> Result<(Raster, [f64; 4]), IngestError> {
+) -> Result<(Raster, [f64; 4], DatumOperation), IngestError> {
     let raster = open_north_up(path, crs)?;
     let (dataset, gt) = (&raster.dataset, raster.geotransform);
     let to_image = wgs84_transform(path, &raster.srs, false)?;
@@ -118,6 +122,7 @@ pub fn resample_imagery(
             coverage,
         },
         extent_ne_m,
+        operation_of(&raster, &to_wgs84),
     ))
 }
 
