@@ -94,6 +94,12 @@ pub struct FlyArgs {
     /// spherical) at 1.9, 2.5 and 2.8x real time.
     #[arg(long, default_value_t = 3, value_name = "K")]
     pub render_every: usize,
+    /// Where SIFT's pyramid starts, in frames and renders alike: `native` at the image's own
+    /// resolution, `upsampled` on the image doubled first (Lowe's and OpenCV's choice, four
+    /// times the work), `adaptive` native, and up-sampled again for a frame that starves
+    /// (distant terrain, whose features are smaller than native's finest scale).
+    #[arg(long, value_enum, default_value = "adaptive")]
+    pub sift_octave: SiftOctave,
     /// The thesis's windowing: look for features in the middle half of each frame's rows only.
     #[arg(long)]
     pub thesis_window: bool,
@@ -142,4 +148,25 @@ pub struct SimArgs {
     /// Print nothing but errors.
     #[arg(long)]
     pub quiet: bool,
+}
+
+/// Where SIFT's pyramid starts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum SiftOctave {
+    /// The image's own resolution (octave 0), then up-sampled for a starved frame.
+    Adaptive,
+    /// The image's own resolution (octave 0).
+    Native,
+    /// The image up-sampled twofold (octave -1).
+    Upsampled,
+}
+
+impl SiftOctave {
+    /// The octave the pyramid starts at first.
+    pub fn first_octave(self) -> i32 {
+        match self {
+            SiftOctave::Upsampled => -1,
+            SiftOctave::Native | SiftOctave::Adaptive => 0,
+        }
+    }
 }

@@ -111,7 +111,7 @@ pub fn fly_grid(
         );
         propagator.run_until(stamp_ns + shift_ns, &mut filter, &mut solution);
         let real = match frames.next(stamp_ns) {
-            Ok(features) => features,
+            Ok(frame) => frame.features,
             Err(reason) => {
                 updates.push(no_update(stamp_ns, reason));
                 continue;

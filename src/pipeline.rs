@@ -33,6 +33,8 @@ pub struct RunOptions {
     /// Render (and describe the render) every this many frames; frames between match the
     /// last render's features.
     pub render_every: usize,
+    /// Where SIFT's pyramid starts.
+    pub sift_octave: crate::flags::SiftOctave,
     /// Use only the middle half of each frame's rows (the thesis's windowing).
     pub thesis_window: bool,
     /// Which frames update the filter.

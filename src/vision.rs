@@ -18,6 +18,7 @@ use vanspr_vision::image_io::read_gray;
 use vanspr_vision::{Features, FrameMatcher, MatchOptions, NoUpdate};
 use vanspr_world::World;
 
+use crate::flags::SiftOctave;
 use crate::pipeline::{fly_tight, FrameObservations, RunOptions, RunOutput};
 use crate::schedule::select_frames;
 
@@ -191,8 +192,16 @@ fn wide_search(
         .max_by_key(|(_, _, m, _)| m.inliers.len())
 }
 
-/// A frame read and described by the worker.
-type FrameFeatures = std::result::Result<Features, NoUpdate>;
+/// A frame read and described by the worker: its features and, when asked for, its pixels
+/// (for describing it again at another octave).
+pub struct ReadFrame {
+    /// The frame's features.
+    pub features: Features,
+    /// The frame's gray pixels, row-major.
+    pub pixels: Option<Vec<u8>>,
+}
+
+type FrameFeatures = std::result::Result<ReadFrame, NoUpdate>;
 
 /// Reads and describes the scheduled frames on a worker thread, ahead of the filter: a
 /// frame's features do not depend on the filter, so this half of the vision step runs on the
@@ -203,8 +212,15 @@ pub struct FrameReader {
 }
 
 impl FrameReader {
-    /// Start reading the frames at `indices` of the log's camera stream, in order.
-    pub fn spawn(log: &RunLog, indices: &[usize], camera: &Camera, options: MatchOptions) -> Self {
+    /// Start reading the frames at `indices` of the log's camera stream, in order, keeping
+    /// each frame's pixels beside its features if `keep_pixels`.
+    pub fn spawn(
+        log: &RunLog,
+        indices: &[usize],
+        camera: &Camera,
+        options: MatchOptions,
+        keep_pixels: bool,
+    ) -> Self {
         let files: Vec<PathBuf> = log.camera.as_ref().map_or_else(Vec::new, |c| {
             indices
                 .iter()
@@ -219,9 +235,12 @@ impl FrameReader {
             };
             for path in files {
                 let features = match read_gray(&path, 1) {
-                    Ok(image) if [image.width, image.height] == camera.size => {
-                        sift.frame_features(&image.pixels, &camera)
-                    }
+                    Ok(image) if [image.width, image.height] == camera.size => sift
+                        .frame_features(&image.pixels, &camera)
+                        .map(|features| ReadFrame {
+                            features,
+                            pixels: keep_pixels.then_some(image.pixels),
+                        }),
                     Ok(image) => Err(NoUpdate::Frame(format!(
                         "{} is {}x{}; cam0/sensor.yaml says {}x{}",
                         path.display(),
@@ -243,10 +262,10 @@ impl FrameReader {
         }
     }
 
-    /// The next frame's features, or why it gives none.
-    pub fn next(&self, stamp_ns: i64) -> std::result::Result<Features, String> {
+    /// The next frame, or why it gives none.
+    pub fn next(&self, stamp_ns: i64) -> std::result::Result<ReadFrame, String> {
         match self.receiver.as_ref().map(|r| r.recv()) {
-            Some(Ok(Ok(features))) => Ok(features),
+            Some(Ok(Ok(frame))) => Ok(frame),
             Some(Ok(Err(no_update))) => Err(no_update.to_string()),
             _ => Err(format!("frame at {stamp_ns} ns: the frame reader stopped")),
         }
@@ -305,6 +324,7 @@ impl<'a> VisionSetup<'a> {
                 .filter(|r| *r > options.ratio)
                 .collect(),
             thesis_window: options.thesis_window,
+            finest_octave: options.sift_octave.first_octave(),
             ..MatchOptions::default()
         };
         let matcher = FrameMatcher::new(match_options.clone())?;
@@ -319,7 +339,13 @@ impl<'a> VisionSetup<'a> {
             renderer,
             matcher,
             stamps: scheduled.iter().map(|&i| all_stamps[i]).collect(),
-            frames: FrameReader::spawn(log, &scheduled, &camera, match_options),
+            frames: FrameReader::spawn(
+                log,
+                &scheduled,
+                &camera,
+                match_options,
+                options.sift_octave == SiftOctave::Adaptive,
+            ),
         })
     }
 }
@@ -344,13 +370,26 @@ pub fn fly_vision(
     } = VisionSetup::new(log, world, options)?;
 
     let accuracy = world_accuracy(world);
+    // For a starved frame in the adaptive mode: SIFT again from the up-sampled octave.
+    let mut fine_matcher = match options.sift_octave {
+        SiftOctave::Adaptive => Some(FrameMatcher::new(MatchOptions {
+            finest_octave: -1,
+            ..matcher.options.clone()
+        })?),
+        SiftOctave::Native | SiftOctave::Upsampled => None,
+    };
     let mut cache: Option<(vanspr_render::View, Features, usize)> = None;
+    // The cached render's up-sampled features, once a starved frame has needed them.
+    let mut fine_cache: Option<Features> = None;
     let mut frame_index = 0usize;
     let (mut last_match_ns, mut last_wide_search_ns): (Option<i64>, Option<i64>) = (None, None);
     let mut wide_search_interval_ns = WIDE_SEARCH_AFTER_NS;
     let mut observe = |stamp_ns: i64, filter: &vanspr_ukf::Ukf| -> FrameObservations {
-        let real = match frames.next(stamp_ns) {
-            Ok(features) => features,
+        let ReadFrame {
+            features: real,
+            pixels,
+        } = match frames.next(stamp_ns) {
+            Ok(frame) => frame,
             Err(reason) => return FrameObservations::NoUpdate(reason),
         };
         let nav = &filter.mean().nav;
@@ -369,6 +408,7 @@ pub fn fly_vision(
                 });
         if stale {
             cache = None;
+            fine_cache = None;
             let view = match renderer.render(&[pose]) {
                 Ok(mut views) => views.remove(0),
                 Err(e) => return FrameObservations::NoUpdate(format!("render failed: {e}")),
@@ -389,6 +429,23 @@ pub fn fly_vision(
         };
         let mut result = matcher.match_features(&real, &camera, synthetic, view, &pose);
         let mut via = None;
+        // Distant terrain's features can be finer than the native pyramid's finest scale: a
+        // starved frame is described again, with its render, from the up-sampled octave.
+        if let (Err(NoUpdate::Starved(first)), Some(fine), Some(gray)) =
+            (&result, fine_matcher.as_mut(), pixels.as_ref())
+        {
+            if fine_cache.is_none() {
+                fine_cache = fine.render_features(view).ok();
+            }
+            let retried = fine_cache.as_ref().and_then(|synthetic| {
+                let real = fine.frame_features(gray, &camera).ok()?;
+                fine.match_features(&real, &camera, synthetic, view, &pose).ok()
+            });
+            if let Some(matches) = retried {
+                via = Some(format!("up-sampled SIFT octave ({first})"));
+                result = Ok(matches);
+            }
+        }
         // After a coast, a render at the prior that cannot be matched although the frame has
         // features: the prior may be too far off for its view to overlap the frame (a long
         // coast, a poor handoff). Search a coarse grid of renders around it before giving up.
@@ -420,6 +477,7 @@ pub fn fly_vision(
                             cell[1] as f64 * spacing_ne_m[1]
                         ));
                         cache = Some((found, features, 0));
+                        fine_cache = None;
                         result = Ok(matches);
                     }
                     None => {
@@ -491,6 +549,7 @@ pub fn fly_vision(
         };
         if failed {
             cache = None;
+            fine_cache = None;
         }
         observed
     };

@@ -150,6 +150,8 @@ struct SuiteRow {
     free_m: f64,
     /// The map's true horizontal registration shift: an error no camera can see.
     map_shift_m: f64,
+    /// The mean latency of the run's frames minus the flight's mean latency (the truth).
+    sample_latency_offset_s: f64,
 }
 
 fn fly_suite(consider: bool) -> Vec<SuiteRow> {
@@ -165,7 +167,20 @@ fn fly_suite(consider: bool) -> Vec<SuiteRow> {
                             let spec = suite_run(seed);
                             let dir = tempfile::tempdir().expect("dir");
                             let log_dir = dir.path().join("run");
-                            simulate_run(&spec).log.write(&log_dir).expect("write log");
+                            let simulated = simulate_run(&spec);
+                            simulated.log.write(&log_dir).expect("write log");
+                            let landmarks = simulated.landmarks.as_ref().expect("landmarks");
+                            // The mean latency of this run's own frames, against the flight's
+                            // mean (the truth): what a perfect estimate could still be off by.
+                            let frames_mean_latency_s = landmarks
+                                .frames
+                                .iter()
+                                .zip(&landmarks.capture_s)
+                                .map(|(f, c)| (f.t_ns - spec.t0_ns) as f64 * 1e-9 - c)
+                                .sum::<f64>()
+                                / landmarks.frames.len().max(1) as f64;
+                            let sample_latency_offset_s =
+                                frames_mean_latency_s - landmarks.flight_latency_s;
                             let out = dir.path().join("out");
                             let mut args = vec![
                                 "fly",
@@ -201,6 +216,7 @@ fn fly_suite(consider: bool) -> Vec<SuiteRow> {
                                 eval,
                                 free_m,
                                 map_shift_m: shift[0].hypot(shift[1]),
+                                sample_latency_offset_s,
                             }
                         })
                         .collect::<Vec<_>>()
@@ -238,20 +254,40 @@ fn anees_inside(rows: &[SuiteRow]) -> (f64, f64, usize, (f64, f64)) {
 fn the_tight_update_suite_is_accurate_and_consistent() {
     let rows = fly_suite(true);
     eprintln!(
-        "{:<9} {:>8} {:>8} {:>8} {:>8} {:>9} {:>10} {:>10} {:>8}",
-        "run", "horiz m", "vert m", "sph m", "sph ft", "free m", "toff ms", "mount deg", "shift m"
+        "{:<9} {:>8} {:>8} {:>8} {:>8} {:>9} {:>8} {:>8} {:>9} {:>10} {:>10} {:>8}",
+        "run",
+        "horiz m",
+        "vert m",
+        "sph m",
+        "sph ft",
+        "free m",
+        "toff ms",
+        "toff σ",
+        "frames ms",
+        "mount deg",
+        "mount σ",
+        "shift m"
     );
+    let mount_axes = ["mount_x", "mount_y", "mount_z"];
+    let root_sum_square = |values: Vec<f64>| values.iter().map(|v| v * v).sum::<f64>().sqrt();
     for r in &rows {
         let e = &r.eval;
         let toff_ms = e.final_error("time_offset").unwrap_or(f64::NAN) * 1e3;
-        let mount = ["mount_x", "mount_y", "mount_z"]
-            .iter()
-            .map(|s| e.final_error(s).unwrap_or(f64::NAN).powi(2))
-            .sum::<f64>()
-            .sqrt()
-            .to_degrees();
+        let toff_sigma_ms = e.final_sigma("time_offset").unwrap_or(f64::NAN) * 1e3;
+        let mount = root_sum_square(
+            mount_axes
+                .iter()
+                .map(|s| e.final_error(s).unwrap_or(f64::NAN))
+                .collect(),
+        );
+        let mount_sigma = root_sum_square(
+            mount_axes
+                .iter()
+                .map(|s| e.final_sigma(s).unwrap_or(f64::NAN))
+                .collect(),
+        );
         eprintln!(
-            "{:<9} {:>8.2} {:>8.2} {:>8.2} {:>8.1} {:>9.1} {:>10.1} {:>10.3} {:>8.2}",
+            "{:<9} {:>8.2} {:>8.2} {:>8.2} {:>8.1} {:>9.1} {:>8.1} {:>8.1} {:>9.1} {:>10.3} {:>10.3} {:>8.2}",
             r.name,
             e.horizontal_m(),
             e.vertical_m(),
@@ -259,7 +295,11 @@ fn the_tight_update_suite_is_accurate_and_consistent() {
             e.spherical_m() / 0.3048,
             r.free_m,
             toff_ms,
-            mount,
+            toff_sigma_ms,
+            // The time-offset error against the mean of the run's own frames (τ = −latency).
+            toff_ms + r.sample_latency_offset_s * 1e3,
+            mount.to_degrees(),
+            mount_sigma.to_degrees(),
             r.map_shift_m
         );
     }

@@ -310,8 +310,20 @@ fn vision() -> serde_json::Value {
             return serde_json::Value::Null;
         }
     };
+    // Lowe's up-sampled first octave, timed beside the default in the same loop.
+    let mut upsampled = match vanspr_vision::FrameMatcher::new(vanspr_vision::MatchOptions {
+        finest_octave: -1,
+        ..Default::default()
+    }) {
+        Ok(m) => m,
+        Err(e) => {
+            eprintln!("vanspr-bench: skipping vision: {e}");
+            return serde_json::Value::Null;
+        }
+    };
     let (mut t1, mut t9, mut t_sift_frame, mut t_sift_render, mut t_match) =
         (vec![], vec![], vec![], vec![], vec![]);
+    let (mut t_up_frame, mut t_up_render) = (vec![], vec![]);
     let mut inliers = 0;
     for _ in 0..REPETITIONS {
         let started = Instant::now();
@@ -337,6 +349,12 @@ fn vision() -> serde_json::Value {
         };
         t_sift_render.push(started.elapsed().as_secs_f64());
         let started = Instant::now();
+        let _ = upsampled.frame_features(&frame.gray, &camera.ideal());
+        t_up_frame.push(started.elapsed().as_secs_f64());
+        let started = Instant::now();
+        let _ = upsampled.render_features(&view);
+        t_up_render.push(started.elapsed().as_secs_f64());
+        let started = Instant::now();
         if let Ok(m) = matcher.match_features(&real, &camera.ideal(), &synthetic, &view, &view.pose)
         {
             inliers = m.inliers.len();
@@ -359,8 +377,15 @@ fn vision() -> serde_json::Value {
     let line = |name: &str, t: f64| println!("  {name:<52} {:>10.1} ms", t * 1e3);
     line("render 1 view (gray, depth, labels, read back)", r1);
     line("render 9 views in one submission", r9);
+    let (uf, ur) = (median(t_up_frame), median(t_up_render));
     line("SIFT on the frame", sf);
     line("SIFT on the render, support filtering", sr);
+    line("  the same two, first octave up-sampled (Lowe)", uf + ur);
+    println!(
+        "  {:<52} {:>10.2}",
+        "  ratio up-sampled / native",
+        (uf + ur) / (sf + sr)
+    );
     line(
         &format!("ratio matching + RANSAC PnP ({inliers} inliers)"),
         m,
@@ -371,7 +396,7 @@ fn vision() -> serde_json::Value {
         "per frame with render+render-SIFT || frame-SIFT",
         (r1 + sr).max(sf) + m,
     );
-    json!({ "world": manifest.display().to_string(), "adapter": renderer.adapter(), "render_1_s": r1, "render_9_s": r9, "sift_frame_s": sf, "sift_render_s": sr, "match_pnp_s": m, "total_serial_s": serial, "inliers": inliers })
+    json!({ "world": manifest.display().to_string(), "adapter": renderer.adapter(), "render_1_s": r1, "render_9_s": r9, "sift_frame_s": sf, "sift_render_s": sr, "sift_upsampled_frame_s": uf, "sift_upsampled_render_s": ur, "match_pnp_s": m, "total_serial_s": serial, "inliers": inliers })
 }
 
 fn main() {

@@ -64,6 +64,7 @@ impl Features {
 /// The SIFT detector, made once and reused.
 pub struct Sift {
     detector: core::Ptr<SIFT>,
+    finest_octave: i32,
 }
 
 /// OpenCV's octave packing: the low byte, signed.
@@ -72,10 +73,20 @@ fn unpack_octave(packed: i32) -> i32 {
 }
 
 impl Sift {
-    /// A detector keeping at most `max_features` (0: all), OpenCV's other defaults.
-    pub fn new(max_features: usize) -> Result<Self, VisionError> {
+    /// A detector keeping at most `max_features` (0: all), OpenCV's other defaults, whose
+    /// pyramid starts at octave `finest_octave`: -1 is OpenCV's own (the image up-sampled
+    /// twofold, Lowe's choice), 0 starts at the image's resolution. OpenCV always up-samples,
+    /// so octave 0 is had by halving the image (a box filter, the 0.5-pixel blur SIFT assumes
+    /// of its input) and mapping the keypoints back: a quarter of the pyramid's work.
+    pub fn new(max_features: usize, finest_octave: i32) -> Result<Self, VisionError> {
+        if !(-1..=0).contains(&finest_octave) {
+            return Err(VisionError::Input(format!(
+                "SIFT's finest octave must be -1 or 0, not {finest_octave}"
+            )));
+        }
         Ok(Self {
             detector: SIFT::create(max_features as i32, 3, 0.04, 10.0, 1.6)?,
+            finest_octave,
         })
     }
 
@@ -104,6 +115,34 @@ impl Sift {
             )?),
             None => None,
         };
+        let halve = self.finest_octave == 0;
+        let size = core::Size::new(width as i32 / 2, height as i32 / 2);
+        fn half(
+            m: &impl core::ToInputArray,
+            size: core::Size,
+            interpolation: i32,
+        ) -> Result<Mat, VisionError> {
+            let mut out = Mat::default();
+            opencv::imgproc::resize(m, &mut out, size, 0.0, 0.0, interpolation)?;
+            Ok(out)
+        }
+        let (image, mask_mat): (Mat, Option<Mat>) = if halve {
+            (
+                half(&image, size, opencv::imgproc::INTER_AREA)?,
+                match &mask_mat {
+                    Some(m) => Some(half(m, size, opencv::imgproc::INTER_NEAREST)?),
+                    None => None,
+                },
+            )
+        } else {
+            (
+                image.try_clone()?,
+                match &mask_mat {
+                    Some(m) => Some(m.try_clone()?),
+                    None => None,
+                },
+            )
+        };
         let mut keypoints: Vector<KeyPoint> = Vector::new();
         let mut descriptors = Mat::default();
         match &mask_mat {
@@ -122,12 +161,24 @@ impl Sift {
                 false,
             )?,
         }
+        // OpenCV doubles the image with a pixel-area-aligned resize, whose pixel j is centred
+        // on input pixel j/2 - 1/4, and reports half the doubled coordinates: every keypoint
+        // comes out a quarter pixel right of and below where it is (OpenCV 4.8 added
+        // `enable_precise_upscale` for this; Debian's 4.6 lacks it). Half-image pixel i is
+        // centred on image pixel 2i + 1/2, so a halved image's keypoints map back by 2 (x - 1/4)
+        // + 1/2 = 2 x.
+        let (scale, offset, octave_shift) = if halve {
+            (2.0, 0.0, 1)
+        } else {
+            (1.0, -0.25, 0)
+        };
         let keypoints = keypoints
             .iter()
             .map(|k| Keypoint {
-                px: Vector2::new(k.pt().x as f64, k.pt().y as f64),
-                octave: unpack_octave(k.octave()),
-                size_px: k.size() as f64,
+                px: Vector2::new(k.pt().x as f64, k.pt().y as f64) * scale
+                    + Vector2::repeat(offset),
+                octave: unpack_octave(k.octave()) + octave_shift,
+                size_px: k.size() as f64 * scale,
                 response: k.response() as f64,
             })
             .collect();
@@ -213,5 +264,58 @@ mod tests {
             response: 0.1,
         };
         assert_eq!(kp.pixel_sigma_px(0.5), 2.0);
+    }
+
+    /// Dark Gaussian blobs at known sub-pixel centres on a plain ground: SIFT finds each at
+    /// its centre, by symmetry, whichever octave its pyramid starts at. Uncorrected, OpenCV's
+    /// up-sampling put them 0.25 px right and below; the halved image's mapping, 0.5 px.
+    #[test]
+    fn the_native_octave_finds_blobs_at_their_centres() {
+        let (w, h) = (320u32, 240u32);
+        let centres: Vec<(f64, f64)> = (0..20)
+            .map(|k| {
+                (
+                    30.0 + (k % 5) as f64 * 62.0 + 0.37 * (k % 3) as f64,
+                    30.0 + (k / 5) as f64 * 55.0 + 0.29 * (k % 4) as f64,
+                )
+            })
+            .collect();
+        let gray: Vec<u8> = (0..w * h)
+            .map(|i| {
+                let (u, v) = ((i % w) as f64, (i / w) as f64);
+                let dark: f64 = centres
+                    .iter()
+                    .map(|(cu, cv)| (-((u - cu).powi(2) + (v - cv).powi(2)) / (2.0 * 16.0)).exp())
+                    .sum();
+                (200.0 - 150.0 * dark.min(1.0)).round() as u8
+            })
+            .collect();
+        for finest_octave in [0, -1] {
+            let mut sift = Sift::new(0, finest_octave).expect("SIFT");
+            let found = sift.detect(&gray, w, h, None).expect("detect");
+            let errors: Vec<Vector2<f64>> = centres
+                .iter()
+                .filter_map(|(cu, cv)| {
+                    let centre = Vector2::new(*cu, *cv);
+                    found
+                        .keypoints
+                        .iter()
+                        .map(|k| k.px - centre)
+                        .min_by(|a, b| a.norm().total_cmp(&b.norm()))
+                        .filter(|d| d.norm() < 2.0)
+                })
+                .collect();
+            assert_eq!(errors.len(), centres.len(), "octave {finest_octave}: blobs missed");
+            let bias = errors.iter().sum::<Vector2<f64>>() / errors.len() as f64;
+            let worst = errors.iter().map(|e| e.norm()).fold(0.0, f64::max);
+            assert!(
+                bias.norm() < 0.1 && worst < 0.3,
+                "octave {finest_octave}: bias {bias:?}, worst {worst}"
+            );
+            if finest_octave == 0 {
+                assert!(found.keypoints.iter().all(|k| k.octave >= 0));
+            }
+        }
+        assert!(Sift::new(0, 1).is_err());
     }
 }

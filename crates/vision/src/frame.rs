@@ -29,6 +29,10 @@ pub struct MatchOptions {
     pub finest_sigma_px: f64,
     /// Keep at most this many keypoints per image (0: all).
     pub max_features: usize,
+    /// SIFT's finest octave: 0 starts at the image's own resolution; -1 up-samples each image
+    /// twofold first (Lowe's and OpenCV's choice) for four times the work and, on the
+    /// seed-replica suite, no better accuracy (`vanspr fly --sift-octave`).
+    pub finest_octave: i32,
     /// The thesis's windowing: use only the middle half of the real frame's rows.
     pub thesis_window: bool,
 }
@@ -42,6 +46,7 @@ impl Default for MatchOptions {
             pnp_threshold_px: 3.0,
             finest_sigma_px: 0.5,
             max_features: 2000,
+            finest_octave: 0,
             thesis_window: false,
         }
     }
@@ -163,7 +168,7 @@ impl FrameMatcher {
     /// A matcher with `options`.
     pub fn new(options: MatchOptions) -> Result<Self, VisionError> {
         Ok(Self {
-            sift: Sift::new(options.max_features)?,
+            sift: Sift::new(options.max_features, options.finest_octave)?,
             options,
         })
     }

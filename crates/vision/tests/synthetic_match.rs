@@ -84,7 +84,7 @@ fn looking(eye: Vector3<f64>, at: Vector3<f64>) -> ViewPose {
 fn pnp_on_render_matches_recovers_the_true_camera_within_a_metre() {
     let model = napa_world();
     // A bump of the DSM's one-sigma vertical error (its LE90 of 1 m / 1.645). The pose error
-    // scales with it: measured 0.15-0.56 m with none, 0.76-0.92 m at 0.6 m, 1.3-1.8 m at 1.5 m.
+    // scales with it: measured 0.15-0.56 m with none, 0.76-0.92 m at 0.6 m, 1.3-1.8 m at 1.5 m (with the up-sampled octave).
     let truth = perturbed(&model, 0.6);
     let camera = thesis_camera();
     let [n0, e0, n1, e1] = model.metadata.terrain[0].extent_ne_m;
@@ -97,7 +97,15 @@ fn pnp_on_render_matches_recovers_the_true_camera_within_a_metre() {
         Renderer::new(&truth, &camera.ideal(), RenderOptions::default()).expect("renderer");
     let mut model_renderer =
         Renderer::new(&model, &camera.ideal(), RenderOptions::default()).expect("renderer");
-    let mut matcher = FrameMatcher::new(MatchOptions::default()).expect("SIFT");
+    // Lowe's up-sampled first octave (measured 0.54-0.90 m), and the native one (a quarter of
+    // the work, 15-20 % fewer keypoints and none finer than the image's pixels: 0.44-1.05 m).
+    let mut matchers = [(-1, 1.0), (0, 1.25)].map(|(finest_octave, bound_m)| {
+        let options = MatchOptions {
+            finest_octave,
+            ..MatchOptions::default()
+        };
+        (FrameMatcher::new(options).expect("SIFT"), bound_m)
+    });
     let offsets = [
         Vector3::new(5.0, 0.0, 0.0),
         Vector3::new(-6.0, 7.0, 3.0),
@@ -120,24 +128,27 @@ fn pnp_on_render_matches_recovers_the_true_camera_within_a_metre() {
             .render(&[prior])
             .expect("model render")
             .remove(0);
-        let result = matcher
-            .match_frame(&frame, &camera, &render)
-            .expect("matches");
-        let error = (result.pnp.eye_local_m - true_pose.eye_local_m).norm();
-        println!(
-            "offset {:.1} m: {} keypoints real, {} render, {} putative, {} inliers, RMS {:.2} px, centre error {error:.2} m",
-            offset.norm(), result.keypoints[0], result.keypoints[1], result.putative, result.inliers.len(), result.pnp.reprojection_rms_px
-        );
-        assert!(
-            result.inliers.len() >= 30,
-            "{} inliers",
-            result.inliers.len()
-        );
-        assert!(
-            error < 1.0,
-            "PnP centre {error:.2} m from the truth (prior was {:.1} m off)",
-            offset.norm()
-        );
+        for (matcher, bound_m) in &mut matchers {
+            let octave = matcher.options.finest_octave;
+            let result = matcher
+                .match_frame(&frame, &camera, &render)
+                .expect("matches");
+            let error = (result.pnp.eye_local_m - true_pose.eye_local_m).norm();
+            println!(
+                "octave {octave}, offset {:.1} m: {} keypoints real, {} render, {} putative, {} inliers, RMS {:.2} px, centre error {error:.2} m",
+                offset.norm(), result.keypoints[0], result.keypoints[1], result.putative, result.inliers.len(), result.pnp.reprojection_rms_px
+            );
+            assert!(
+                result.inliers.len() >= 30,
+                "octave {octave}: {} inliers",
+                result.inliers.len()
+            );
+            assert!(
+                error < *bound_m,
+                "octave {octave}: PnP centre {error:.2} m from the truth (prior was {:.1} m off)",
+                offset.norm()
+            );
+        }
     }
 }
 
