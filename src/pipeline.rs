@@ -281,6 +281,8 @@ pub enum FrameObservations {
     Points {
         /// The observations.
         observations: Vec<LandmarkObservation>,
+        /// Each observation's pixel sigma, where the front end knows it.
+        pixel_sigmas_px: Option<Vec<f64>>,
         /// Candidate matches before geometric rejection.
         matches: usize,
         /// How the points were found, when not the usual way (for `updates.csv`).
@@ -330,6 +332,7 @@ pub fn fly_landmarks(log: &RunLog, options: &RunOptions) -> anyhow::Result<RunOu
             let chunk = frames[next].1;
             FrameObservations::Points {
                 observations: chunk.to_vec(),
+                pixel_sigmas_px: None,
                 matches: chunk.len(),
                 note: None,
             }
@@ -432,19 +435,26 @@ pub fn fly_tight(
         show_progress(options, stamps.len(), (stamp_ns - start_ns) as f64 * 1e-9);
         let capture_ns = stamp_ns + (filter.mean().extra[time_offset_index] * 1e9).round() as i64;
         propagator.run_until_with(capture_ns, &mut filter, &mut solution, vertical_decay);
-        let (frame, matches, note) = match observe(stamp_ns, &filter) {
+        let (frame, pixel_sigmas_px, matches, note) = match observe(stamp_ns, &filter) {
             FrameObservations::Points {
                 observations,
+                pixel_sigmas_px,
                 matches,
                 note,
-            } => (observations, matches, note),
+            } => (observations, pixel_sigmas_px, matches, note),
             FrameObservations::NoUpdate(reason) => {
                 updates.push(no_update_row(stamp_ns, mode, reason));
                 continue;
             }
         };
         let body_rate = smoothed_body_rate(log, capture_ns, &filter);
-        let report = updater.update(&mut filter, stamp_ns, &frame, &body_rate);
+        let report = updater.update(
+            &mut filter,
+            stamp_ns,
+            &frame,
+            pixel_sigmas_px.as_deref(),
+            &body_rate,
+        );
         updates.push(UpdateRow {
             t_ns: report.t_ns,
             mode: mode.into(),

@@ -22,11 +22,13 @@ use crate::flags::SiftOctave;
 use crate::pipeline::{fly_tight, FrameObservations, RunOptions, RunOutput};
 use crate::schedule::select_frames;
 
-/// Pixel sigma of a real-to-render match: SIFT localization (about half a pixel) plus the
-/// render's own difference from a real frame (resampling, texture blur, shading). The
-/// accepted frames of the seed-replica suite show 1.6 px RMS residuals; 1.0 px left the
-/// suite's ANEES at 57 for 25 states, 1.5 px at 49 (with the correlation below at 10 km).
-const MATCH_PIXEL_SIGMA_PX: f64 = 1.5;
+/// Pixel sigma of a real-to-render match, beside its real keypoint's own localization sigma
+/// (1 px at the native pyramid's finest octave, doubling per octave): the render's difference
+/// from a real frame (resampling, texture blur, shading). Measured on the 15 seed-replica runs
+/// (`make bench`'s suite, tight): one fixed 1.5 px per match gave mean spherical 4.28 m,
+/// horizontal 2.09 m, ANEES 25.9 for 25 states; 1.1 px beside each keypoint's sigma, 4.17 m,
+/// 1.96 m and 24.3.
+const MATCH_RENDER_SIGMA_PX: f64 = 1.1;
 /// Over what ground distance the elevation error stays correlated, metres. It sets both how
 /// fast the vertical map state forgets (distance over ground speed) and the slope states'
 /// sigma (vertical sigma over it). Measured on the seed-replica suite, whose truth worlds vary
@@ -63,12 +65,18 @@ pub fn world_accuracy(world: &World) -> LandmarkAccuracy {
         .fold(f64::INFINITY, f64::min);
     let tin = if tin.is_finite() { tin } else { 0.0 };
     LandmarkAccuracy {
-        pixel_sigma_px: MATCH_PIXEL_SIGMA_PX,
+        // Each match carries its own sigma; this is one at the native finest octave.
+        pixel_sigma_px: match_pixel_sigma_px(1.0),
         horizontal_shift_sigma_m: ce90 / 2.146,
         vertical_bias_sigma_m: le90 / 1.645,
         vertical_bias_correlation_m: VERTICAL_CORRELATION_M,
         point_sigma_m: (tin / 3f64.sqrt()).max(0.1),
     }
+}
+
+/// The pixel sigma of a match whose real keypoint localizes to `keypoint_sigma_px`.
+fn match_pixel_sigma_px(keypoint_sigma_px: f64) -> f64 {
+    MATCH_RENDER_SIGMA_PX.hypot(keypoint_sigma_px)
 }
 
 fn point_id(p: &nalgebra::Vector3<f64>) -> u64 {
@@ -521,14 +529,14 @@ pub fn fly_vision(
                         .get((v * w + u) as usize)
                         .is_some_and(|l| *l >= vanspr_render::view::LABEL_FIRST_OBJECT)
                 };
-                let observations = m
+                let (observations, pixel_sigmas_px): (Vec<_>, Vec<_>) = m
                     .inliers
                     .iter()
                     .filter(|c| options.object_points || !on_object(c))
                     .filter(|c| seen.insert(point_id(&c.point_local_m)))
                     .map(|c| {
                         let g = frame.geodetic_of(&c.point_local_m);
-                        LandmarkObservation {
+                        let observation = LandmarkObservation {
                             t_ns: stamp_ns,
                             id: point_id(&c.point_local_m),
                             lat_deg: g.lat_deg(),
@@ -536,11 +544,13 @@ pub fn fly_vision(
                             h_m: g.h_m,
                             u_px: c.real_px.x,
                             v_px: c.real_px.y,
-                        }
+                        };
+                        (observation, match_pixel_sigma_px(c.pixel_sigma_px))
                     })
-                    .collect();
+                    .unzip();
                 FrameObservations::Points {
                     observations,
+                    pixel_sigmas_px: Some(pixel_sigmas_px),
                     matches: m.putative,
                     note: via,
                 }

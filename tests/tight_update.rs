@@ -12,6 +12,34 @@ use vanspr_sim::{
 use vanspr_ukf::{FilterState, StateLayout};
 use vanspr_updater::{CameraRig, LandmarkUpdateOptions, LandmarkUpdater};
 
+/// The tight updater for a simulated camera, with the time-offset and mount states and no map
+/// states, anchored at the suite's site.
+fn updater_without_map_states(
+    camera: &vanspr_runlog::CameraStream,
+    accuracy: vanspr_runlog::LandmarkAccuracy,
+) -> (StateLayout, LandmarkUpdater) {
+    let layout = StateLayout {
+        time_offset: true,
+        mount_rotation: true,
+        ..StateLayout::core()
+    };
+    let rig = CameraRig {
+        camera: Camera::from_sensor(&camera.sensor),
+        mount: camera.sensor.t_bs,
+        jitter_s: 0.0,
+    };
+    let updater = LandmarkUpdater::new(
+        rig,
+        accuracy,
+        &layout,
+        None,
+        Geodetic::from_degrees(35.68, -120.75, 250.0),
+        LandmarkUpdateOptions::default(),
+    )
+    .expect("updater");
+    (layout, updater)
+}
+
 // At the true state, true time offset and true mount, with no map errors and no outliers, the
 // model must put every observed point within pixel noise of where the simulator saw it.
 #[test]
@@ -37,25 +65,7 @@ fn the_measurement_model_reproduces_the_simulated_observations_at_the_true_state
     let run = simulate_run(&spec);
     let sim = run.landmarks.as_ref().expect("landmarks");
     let camera = run.log.camera.as_ref().expect("camera");
-    let layout = StateLayout {
-        time_offset: true,
-        mount_rotation: true,
-        ..StateLayout::core()
-    };
-    let rig = CameraRig {
-        camera: Camera::from_sensor(&camera.sensor),
-        mount: camera.sensor.t_bs,
-        jitter_s: 0.0,
-    };
-    let updater = LandmarkUpdater::new(
-        rig,
-        Default::default(),
-        &layout,
-        None,
-        Geodetic::from_degrees(35.68, -120.75, 250.0),
-        LandmarkUpdateOptions::default(),
-    )
-    .expect("updater");
+    let (layout, updater) = updater_without_map_states(camera, Default::default());
     let observations = camera.landmarks.as_ref().expect("observations");
     let mut worst: f64 = 0.0;
     for (frame, capture_s) in camera.frames.iter().zip(&sim.capture_s) {
@@ -465,4 +475,91 @@ fn a_run_of_bad_frames_is_flagged_and_the_filter_recovers() {
     assert!(summary["divergences"].as_u64() >= Some(1));
     let end = summary["endgame"]["spherical_m"].as_f64().expect("endgame");
     assert!(end < 6.0, "endgame {end} m after recovering");
+}
+
+// The vision front end gives each match its own pixel sigma (from its keypoint's scale).
+// Sigmas equal to the map accuracy's must give the very update the accuracy alone gives, and
+// sigmas a thousand times larger (points each worth a 500 m fix) must leave the state
+// nearly where it was.
+#[test]
+fn per_point_pixel_sigmas_weight_the_update() {
+    let mut profile = FlightProfile::cruise(35.68, -120.75, 250.0, 2000.0, 40.0, 20.0);
+    profile.rebuild();
+    let mut landmarks =
+        LandmarkSimSpec::issue6(SyntheticTerrain::rolling(35.68, -120.75, 250.0, 11));
+    landmarks.accuracy.horizontal_shift_sigma_m = 0.0;
+    landmarks.accuracy.vertical_bias_sigma_m = 0.0;
+    landmarks.outlier_fraction = 0.0;
+    let accuracy = landmarks.accuracy;
+    let misalignment = landmarks.rig.misalignment_rad;
+    let mut spec = RunSpec::hg1700("sigmas", profile.clone(), 6);
+    spec.landmarks = Some(landmarks);
+    let run = simulate_run(&spec);
+    let sim = run.landmarks.as_ref().expect("landmarks");
+    let camera = run.log.camera.as_ref().expect("camera");
+    let (layout, updater) = updater_without_map_states(camera, accuracy);
+    let k = camera.frames.len() / 2;
+    let (frame, capture_s) = (&camera.frames[k], sim.capture_s[k]);
+    let row_s = (capture_s * 100.0).floor() / 100.0;
+    let truth = vanspr_sim::truth_at(&profile, spec.t0_ns, row_s);
+    let r = truth.rpy_deg.map(f64::to_radians);
+    let body_rate = profile.kinematics(row_s).w_eb_in_b;
+    // The truth moved 5 m north; the prior says so with a 10 m sigma.
+    let north = Geodetic::from_degrees(truth.lat_deg, truth.lon_deg, truth.h_m);
+    let moved = vanspr_geodesy::LocalTangentFrame::new(north)
+        .geodetic_of(&nalgebra::Vector3::new(5.0, 0.0, 0.0));
+    let state = FilterState {
+        nav: NavState {
+            t_ns: truth.t_ns,
+            pos: moved,
+            v_ned_mps: truth.v_ned_mps,
+            q_b_to_n: quat_from_rpy(r.x, r.y, r.z),
+        },
+        imu: ImuCorrections::default(),
+        extra: DVector::from_vec(vec![
+            capture_s - (frame.t_ns - spec.t0_ns) as f64 * 1e-9,
+            misalignment.x,
+            misalignment.y,
+            misalignment.z,
+        ]),
+    };
+    let n = layout.dim();
+    let mut variances = vec![1e-4; n];
+    variances[..3].copy_from_slice(&[100.0; 3]);
+    variances[3..6].copy_from_slice(&[0.01; 3]);
+    variances[6..9].copy_from_slice(&[1e-6; 3]);
+    variances[n - 4] = 1e-8;
+    variances[n - 3..].copy_from_slice(&[1e-8; 3]);
+    let filter = vanspr_ukf::Ukf::new(
+        state,
+        nalgebra::DMatrix::from_diagonal(&DVector::from_vec(variances)),
+        vanspr_ukf::UkfOptions {
+            weights: Default::default(),
+            layout: layout.clone(),
+        },
+        vanspr_inertial::ImuErrorModel::hg1700(),
+        run.log.imu.sensor.t_bs,
+    )
+    .expect("filter");
+    let observations: Vec<_> = camera
+        .landmarks
+        .as_ref()
+        .expect("observations")
+        .iter()
+        .filter(|o| o.t_ns == frame.t_ns)
+        .copied()
+        .collect();
+    let update_with = |sigmas: Option<Vec<f64>>| {
+        let (mut f, mut u) = (filter.clone(), updater.clone());
+        let report = u.update(&mut f, frame.t_ns, &observations, sigmas.as_deref(), &body_rate);
+        assert!(report.accepted, "{:?}", report.reason);
+        report.correction_m
+    };
+    let stated = update_with(None);
+    let same = update_with(Some(vec![accuracy.pixel_sigma_px; observations.len()]));
+    let loose = update_with(Some(vec![1000.0 * accuracy.pixel_sigma_px; observations.len()]));
+    eprintln!("{} points: correction {stated:.3} m with the stated sigma, {same:.3} m with the same per point, {loose:.3} m with 1000 times it", observations.len());
+    assert!((stated - same).abs() < 1e-9, "{stated} vs {same}");
+    assert!(stated > 3.0, "the update should pull the 5 m error in: {stated}");
+    assert!(loose < 0.1 * stated, "{loose} vs {stated}");
 }

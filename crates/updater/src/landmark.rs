@@ -378,13 +378,15 @@ impl LandmarkUpdater {
         ((m as f64 - explained) / m as f64).clamp(0.0, 1.0)
     }
 
-    /// Per-point noise R_i at the mean state: pixel noise, plus the point's map error inflated
-    /// by the expected track length (see [`TrackLengths`]); of the vertical field, only the
-    /// share the map states do not carry.
+    /// Per-point noise R_i at the mean state: pixel noise (the point's own sigma where the
+    /// front end gave one, else the map accuracy's), plus the point's map error inflated by the
+    /// expected track length (see [`TrackLengths`]); of the vertical field, only the share the
+    /// map states do not carry.
     fn point_noise(
         &self,
         mean: &FilterState,
         points_e: &[Vector3<f64>],
+        pixel_sigmas_px: &[Option<f64>],
         points: &MapPoints,
         stamp_ns: i64,
         body_rate: &Vector3<f64>,
@@ -404,21 +406,26 @@ impl LandmarkUpdater {
         let cov_c = rot_e_to_c * cov_e * rot_e_to_c.transpose();
         points_e
             .iter()
-            .map(|p| {
+            .zip(pixel_sigmas_px)
+            .map(|(p, sigma)| {
                 let j = self.ideal.ideal_jacobian(&(rot_e_to_c * (p - camera_e)));
-                Matrix2::identity() * a.pixel_sigma_px.powi(2) + j * cov_c * j.transpose()
+                Matrix2::identity() * sigma.unwrap_or(a.pixel_sigma_px).powi(2)
+                    + j * cov_c * j.transpose()
             })
             .collect()
     }
 
     /// Update `ukf` with one frame's observations, stamped `stamp_ns`. `body_rate_radps` is
     /// the body's angular rate (body axes), which moves the attitude from the filter time to
-    /// each sigma point's capture time.
+    /// each sigma point's capture time. `pixel_sigmas_px`, one per observation where the front
+    /// end knows them (vision: from each keypoint's scale), replace the map accuracy's pixel
+    /// sigma.
     pub fn update(
         &mut self,
         ukf: &mut Ukf,
         stamp_ns: i64,
         observations: &[LandmarkObservation],
+        pixel_sigmas_px: Option<&[f64]>,
         body_rate_radps: &Vector3<f64>,
     ) -> FrameReport {
         self.tracks
@@ -438,10 +445,16 @@ impl LandmarkUpdater {
         };
         let mut measured: Vec<Vector2<f64>> = Vec::new();
         let mut map_e: Vec<Vector3<f64>> = Vec::new();
-        for o in observations {
+        let mut sigmas: Vec<Option<f64>> = Vec::new();
+        for (k, o) in observations.iter().enumerate() {
             if let Some(ideal) = self.camera.undistort(&Vector2::new(o.u_px, o.v_px)) {
                 measured.push(ideal);
                 map_e.push(Geodetic::from_degrees(o.lat_deg, o.lon_deg, o.h_m).to_ecef());
+                sigmas.push(
+                    pixel_sigmas_px
+                        .and_then(|s| s.get(k).copied())
+                        .filter(|s| s.is_finite() && *s > 0.0),
+                );
             }
         }
         let sigma = ukf.draw_sigma_points();
@@ -482,9 +495,11 @@ impl LandmarkUpdater {
             .collect();
         let kept_points = self.map_points(all_points.subset(&kept));
         let mean_points = self.points_for(&sigma.points[0], &kept_points);
+        let kept_sigmas: Vec<Option<f64>> = kept.iter().map(|i| sigmas[*i]).collect();
         let noise = self.point_noise(
             &sigma.points[0],
             &mean_points,
+            &kept_sigmas,
             &kept_points,
             stamp_ns,
             body_rate_radps,
