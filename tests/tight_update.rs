@@ -65,7 +65,7 @@ fn the_measurement_model_reproduces_the_simulated_observations_at_the_true_state
     let run = simulate_run(&spec);
     let sim = run.landmarks.as_ref().expect("landmarks");
     let camera = run.log.camera.as_ref().expect("camera");
-    let (layout, updater) = updater_without_map_states(camera, Default::default());
+    let (_, updater) = updater_without_map_states(camera, Default::default());
     let observations = camera.landmarks.as_ref().expect("observations");
     let mut worst: f64 = 0.0;
     for (frame, capture_s) in camera.frames.iter().zip(&sim.capture_s) {
