@@ -200,6 +200,40 @@ fn wide_search(
         .max_by_key(|(_, _, m, _)| m.inliers.len())
 }
 
+/// How often a starved frame is described again from the up-sampled octave (about four times
+/// the native work, in the main thread): after each retry that fails, the next
+/// 2, 4, then at most 8 starved frames go without, so that a stretch of frames past the
+/// imagery (starved at any octave) does not pay for it at every frame; a retry that matches
+/// resets it. On the seed-replica suite's tower-30, 17 of 28 retries failed, mostly in such
+/// stretches.
+#[derive(Debug, Default)]
+struct Backoff {
+    skip: usize,
+    next_skip: usize,
+}
+
+impl Backoff {
+    const LONGEST: usize = 8;
+
+    /// Whether to retry this starved frame (counting it as skipped when not).
+    fn ready(&mut self) -> bool {
+        if self.skip == 0 {
+            return true;
+        }
+        self.skip -= 1;
+        false
+    }
+
+    fn record(&mut self, matched: bool) {
+        if matched {
+            self.next_skip = 0;
+        } else {
+            self.next_skip = (self.next_skip * 2).clamp(2, Self::LONGEST);
+            self.skip = self.next_skip;
+        }
+    }
+}
+
 /// A frame read and described by the worker: its features and, when asked for, its pixels
 /// (for describing it again at another octave).
 pub struct ReadFrame {
@@ -389,6 +423,7 @@ pub fn fly_vision(
     let mut cache: Option<(vanspr_render::View, Features, usize)> = None;
     // The cached render's up-sampled features, once a starved frame has needed them.
     let mut fine_cache: Option<Features> = None;
+    let mut fine_backoff = Backoff::default();
     let mut frame_index = 0usize;
     let (mut last_match_ns, mut last_wide_search_ns): (Option<i64>, Option<i64>) = (None, None);
     let mut wide_search_interval_ns = WIDE_SEARCH_AFTER_NS;
@@ -439,9 +474,12 @@ pub fn fly_vision(
         let mut via = None;
         // Distant terrain's features can be finer than the native pyramid's finest scale: a
         // starved frame is described again, with its render, from the up-sampled octave.
-        if let (Err(NoUpdate::Starved(first)), Some(fine), Some(gray)) =
-            (&result, fine_matcher.as_mut(), pixels.as_ref())
-        {
+        if let (Err(NoUpdate::Starved(first)), Some(fine), Some(gray), true) = (
+            &result,
+            fine_matcher.as_mut(),
+            pixels.as_ref(),
+            fine_backoff.ready(),
+        ) {
             if fine_cache.is_none() {
                 fine_cache = fine.render_features(view).ok();
             }
@@ -449,6 +487,7 @@ pub fn fly_vision(
                 let real = fine.frame_features(gray, &camera).ok()?;
                 fine.match_features(&real, &camera, synthetic, view, &pose).ok()
             });
+            fine_backoff.record(retried.is_some());
             if let Some(matches) = retried {
                 via = Some(format!("up-sampled SIFT octave ({first})"));
                 result = Ok(matches);
