@@ -39,8 +39,9 @@ clean:
 	$(CARGO) clean
 	rm -rf build
 
-# Everything: speed figures, meshing, vision, and the 15-run seed-replica suite (about 10
-# minutes here). bench-quick: the suite's first two runs only (about 1.5 minutes).
+# Everything: speed figures, meshing, vision, and the 15-run seed-replica suite (about 4
+# minutes here, and 1.5 more when the suite must be simulated first). bench-quick: the
+# suite's first two runs only (about 20 s with the suite simulated).
 bench: build
 	$(CARGO) run $(BUILD) -q -p vanspr-bench
 
