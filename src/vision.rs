@@ -234,6 +234,16 @@ impl Backoff {
     }
 }
 
+/// The last render and its features, reused for `render_every - 1` frames after it.
+struct CachedRender {
+    view: vanspr_render::View,
+    features: Features,
+    /// Its features from the up-sampled octave, once a starved frame has needed them.
+    fine: Option<Features>,
+    /// Frames matched against it since it was rendered.
+    age: usize,
+}
+
 /// A frame read and described by the worker: its features and, when asked for, its pixels
 /// (for describing it again at another octave).
 pub struct ReadFrame {
@@ -420,9 +430,7 @@ pub fn fly_vision(
         })?),
         SiftOctave::Native | SiftOctave::Upsampled => None,
     };
-    let mut cache: Option<(vanspr_render::View, Features, usize)> = None;
-    // The cached render's up-sampled features, once a starved frame has needed them.
-    let mut fine_cache: Option<Features> = None;
+    let mut cache: Option<CachedRender> = None;
     let mut fine_backoff = Backoff::default();
     let mut frame_index = 0usize;
     let (mut last_match_ns, mut last_wide_search_ns): (Option<i64>, Option<i64>) = (None, None);
@@ -443,15 +451,11 @@ pub fn fly_vision(
         let pose = ViewPose::from_body(&frame, &body, &mount.rot_s_to_b, &mount.translation_m);
         // Reuse the last render's features for `render_every - 1` frames after it, while
         // matching against it keeps succeeding.
-        let stale =
-            cache
-                .as_ref()
-                .is_none_or(|(_, _, age): &(vanspr_render::View, Features, usize)| {
-                    *age + 1 >= options.render_every.max(1)
-                });
+        let stale = cache
+            .as_ref()
+            .is_none_or(|c| c.age + 1 >= options.render_every.max(1));
         if stale {
             cache = None;
-            fine_cache = None;
             let view = match renderer.render(&[pose]) {
                 Ok(mut views) => views.remove(0),
                 Err(e) => return FrameObservations::NoUpdate(format!("render failed: {e}")),
@@ -460,14 +464,27 @@ pub fn fly_vision(
                 return FrameObservations::NoUpdate(NoUpdate::NothingRendered.to_string());
             }
             match matcher.render_features(&view) {
-                Ok(f) => cache = Some((view, f, 0)),
+                Ok(features) => {
+                    cache = Some(CachedRender {
+                        view,
+                        features,
+                        fine: None,
+                        age: 0,
+                    })
+                }
                 Err(e) => return FrameObservations::NoUpdate(e.to_string()),
             }
         } else if let Some(entry) = cache.as_mut() {
-            entry.2 += 1;
+            entry.age += 1;
         }
         let fresh = stale;
-        let Some((view, synthetic, _)) = cache.as_ref() else {
+        let Some(CachedRender {
+            view,
+            features: synthetic,
+            fine: fine_synthetic,
+            ..
+        }) = cache.as_mut()
+        else {
             return FrameObservations::NoUpdate("no render".into());
         };
         let mut result = matcher.match_features(&real, &camera, synthetic, view, &pose);
@@ -480,10 +497,10 @@ pub fn fly_vision(
             pixels.as_ref(),
             fine_backoff.ready(),
         ) {
-            if fine_cache.is_none() {
-                fine_cache = fine.render_features(view).ok();
+            if fine_synthetic.is_none() {
+                *fine_synthetic = fine.render_features(view).ok();
             }
-            let retried = fine_cache.as_ref().and_then(|synthetic| {
+            let retried = fine_synthetic.as_ref().and_then(|synthetic| {
                 let real = fine.frame_features(gray, &camera).ok()?;
                 fine.match_features(&real, &camera, synthetic, view, &pose).ok()
             });
@@ -523,8 +540,12 @@ pub fn fly_vision(
                             cell[0] as f64 * spacing_ne_m[0],
                             cell[1] as f64 * spacing_ne_m[1]
                         ));
-                        cache = Some((found, features, 0));
-                        fine_cache = None;
+                        cache = Some(CachedRender {
+                            view: found,
+                            features,
+                            fine: None,
+                            age: 0,
+                        });
                         result = Ok(matches);
                     }
                     None => {
@@ -542,7 +563,7 @@ pub fn fly_vision(
                 }
             }
         }
-        let Some((view, _, _)) = cache.as_ref() else {
+        let Some(CachedRender { view, .. }) = cache.as_ref() else {
             return FrameObservations::NoUpdate("no render".into());
         };
         frame_index += 1;
@@ -598,7 +619,6 @@ pub fn fly_vision(
         };
         if failed {
             cache = None;
-            fine_cache = None;
         }
         observed
     };
