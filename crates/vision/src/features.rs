@@ -207,45 +207,68 @@ pub fn match_ratio(
     train: &Features,
     ratio: f64,
 ) -> Result<Vec<Match>, VisionError> {
-    if query.keypoints.len() < 2 || train.keypoints.len() < 2 {
-        return Ok(Vec::new());
-    }
-    let matcher = BFMatcher::create(core::NORM_L2, false)?;
-    let mut knn: Vector<Vector<DMatch>> = Vector::new();
-    matcher.knn_train_match(
-        &query.descriptors,
-        &train.descriptors,
-        &mut knn,
-        2,
-        &core::no_array(),
-        false,
-    )?;
-    let mut best_for_train: std::collections::BTreeMap<usize, Match> =
-        std::collections::BTreeMap::new();
-    for pair in knn.iter() {
-        if pair.len() < 2 {
-            continue;
+    Ok(NearestTwo::find(query, train)?.passing(ratio))
+}
+
+/// Each query feature's nearest train feature and the distance to the second nearest
+/// (brute force, L2), found once so that looser ratios can be tried without searching again.
+pub struct NearestTwo(Vec<(Match, f64)>);
+
+impl NearestTwo {
+    /// Search `train` for every feature of `query`.
+    pub fn find(query: &Features, train: &Features) -> Result<Self, VisionError> {
+        if query.keypoints.len() < 2 || train.keypoints.len() < 2 {
+            return Ok(Self(Vec::new()));
         }
-        let (a, b) = (pair.get(0)?, pair.get(1)?);
-        if (a.distance as f64) < ratio * b.distance as f64 {
-            let m = Match {
-                query: a.query_idx as usize,
-                train: a.train_idx as usize,
-                distance: a.distance as f64,
-            };
-            best_for_train
-                .entry(m.train)
-                .and_modify(|old| {
-                    if m.distance < old.distance {
-                        *old = m
-                    }
-                })
-                .or_insert(m);
+        let matcher = BFMatcher::create(core::NORM_L2, false)?;
+        let mut knn: Vector<Vector<DMatch>> = Vector::new();
+        matcher.knn_train_match(
+            &query.descriptors,
+            &train.descriptors,
+            &mut knn,
+            2,
+            &core::no_array(),
+            false,
+        )?;
+        let mut pairs = Vec::with_capacity(knn.len());
+        for pair in knn.iter() {
+            if pair.len() < 2 {
+                continue;
+            }
+            let (a, b) = (pair.get(0)?, pair.get(1)?);
+            pairs.push((
+                Match {
+                    query: a.query_idx as usize,
+                    train: a.train_idx as usize,
+                    distance: a.distance as f64,
+                },
+                b.distance as f64,
+            ));
         }
+        Ok(Self(pairs))
     }
-    let mut matches: Vec<Match> = best_for_train.into_values().collect();
-    matches.sort_by_key(|m| m.query);
-    Ok(matches)
+
+    /// The matches that pass Lowe's `ratio`, each train feature used at most once (the
+    /// closer query keeps it), in query order.
+    pub fn passing(&self, ratio: f64) -> Vec<Match> {
+        let mut best_for_train: std::collections::BTreeMap<usize, Match> =
+            std::collections::BTreeMap::new();
+        for (m, second) in &self.0 {
+            if m.distance < ratio * second {
+                best_for_train
+                    .entry(m.train)
+                    .and_modify(|old| {
+                        if m.distance < old.distance {
+                            *old = *m
+                        }
+                    })
+                    .or_insert(*m);
+            }
+        }
+        let mut matches: Vec<Match> = best_for_train.into_values().collect();
+        matches.sort_by_key(|m| m.query);
+        matches
+    }
 }
 
 #[cfg(test)]

@@ -6,7 +6,7 @@ use vanspr_camera::Camera;
 use vanspr_render::view::{View, LABEL_NOTHING, LABEL_NO_IMAGERY};
 use vanspr_render::ViewPose;
 
-use crate::features::{match_ratio, Features, Keypoint, Sift};
+use crate::features::{Features, Keypoint, NearestTwo, Sift};
 use crate::pnp::{homography_inliers, is_near_planar, solve_pnp_ransac, PnpSolution};
 use crate::VisionError;
 
@@ -259,10 +259,11 @@ impl FrameMatcher {
             )));
         }
         let mut last = String::new();
+        let nearest = NearestTwo::find(real, synthetic)?;
         for ratio in
             std::iter::once(self.options.ratio).chain(self.options.starved_ratios.iter().copied())
         {
-            let matches = match_ratio(real, synthetic, ratio)?;
+            let matches = nearest.passing(ratio);
             let candidates: Vec<Candidate> = matches
                 .iter()
                 .filter_map(|m| {

@@ -20,7 +20,7 @@ pub mod frame;
 pub mod image_io;
 pub mod pnp;
 
-pub use features::{match_ratio, Features, Keypoint, Match, Sift};
+pub use features::{match_ratio, Features, Keypoint, Match, NearestTwo, Sift};
 pub use frame::{
     support_is_clean, Correspondence, FrameMatcher, FrameMatches, MatchOptions, NoUpdate,
 };
