@@ -90,7 +90,7 @@ pub fn fly_grid(
         stamps,
         frames,
         ..
-    } = VisionSetup::new(log, world, options)?;
+    } = VisionSetup::new(log, world, options, false)?;
 
     // The thesis's 15 states; the camera's time shift, where the sensor file states it, is
     // applied as a known constant (the thesis measured its latency but did not apply it).

@@ -359,7 +359,14 @@ pub struct VisionSetup<'a> {
 
 impl<'a> VisionSetup<'a> {
     /// Set up for flying `log` against `world` with `options`.
-    pub fn new(log: &'a RunLog, world: &World, options: &RunOptions) -> Result<Self> {
+    /// `keep_pixels`: whether the loop describes starved frames again (the adaptive octave),
+    /// so the reader must hand over each frame's pixels too.
+    pub fn new(
+        log: &'a RunLog,
+        world: &World,
+        options: &RunOptions,
+        keep_pixels: bool,
+    ) -> Result<Self> {
         let camera_stream = log
             .camera
             .as_ref()
@@ -396,7 +403,7 @@ impl<'a> VisionSetup<'a> {
                 &scheduled,
                 &camera,
                 match_options,
-                options.sift_octave == SiftOctave::Adaptive,
+                keep_pixels,
             ),
         })
     }
@@ -419,7 +426,12 @@ pub fn fly_vision(
         mut matcher,
         stamps,
         frames,
-    } = VisionSetup::new(log, world, options)?;
+    } = VisionSetup::new(
+        log,
+        world,
+        options,
+        options.sift_octave == SiftOctave::Adaptive,
+    )?;
 
     let accuracy = world_accuracy(world);
     // For a starved frame in the adaptive mode: SIFT again from the up-sampled octave.

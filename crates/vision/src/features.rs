@@ -73,6 +73,33 @@ fn unpack_octave(packed: i32) -> i32 {
 }
 
 impl Sift {
+    /// OpenCV's keypoints and descriptors of `image` where `mask` is non-zero.
+    fn detect_and_compute(
+        &mut self,
+        image: &impl core::ToInputArray,
+        mask: Option<&impl core::ToInputArray>,
+    ) -> Result<(Vector<KeyPoint>, Mat), VisionError> {
+        let mut keypoints: Vector<KeyPoint> = Vector::new();
+        let mut descriptors = Mat::default();
+        match mask {
+            Some(m) => self.detector.detect_and_compute(
+                image,
+                m,
+                &mut keypoints,
+                &mut descriptors,
+                false,
+            )?,
+            None => self.detector.detect_and_compute(
+                image,
+                &core::no_array(),
+                &mut keypoints,
+                &mut descriptors,
+                false,
+            )?,
+        }
+        Ok((keypoints, descriptors))
+    }
+
     /// A detector keeping at most `max_features` (0: all), OpenCV's other defaults, whose
     /// pyramid starts at octave `finest_octave`: -1 is OpenCV's own (the image up-sampled
     /// twofold, Lowe's choice), 0 starts at the image's resolution. OpenCV always up-samples,
@@ -116,51 +143,27 @@ impl Sift {
             None => None,
         };
         let halve = self.finest_octave == 0;
-        let size = core::Size::new(width as i32 / 2, height as i32 / 2);
-        fn half(
-            m: &impl core::ToInputArray,
-            size: core::Size,
-            interpolation: i32,
-        ) -> Result<Mat, VisionError> {
-            let mut out = Mat::default();
-            opencv::imgproc::resize(m, &mut out, size, 0.0, 0.0, interpolation)?;
-            Ok(out)
-        }
-        let (image, mask_mat): (Mat, Option<Mat>) = if halve {
-            (
-                half(&image, size, opencv::imgproc::INTER_AREA)?,
-                match &mask_mat {
-                    Some(m) => Some(half(m, size, opencv::imgproc::INTER_NEAREST)?),
-                    None => None,
-                },
-            )
+        // The image is copied only when it is halved; at octave -1 OpenCV reads it in place.
+        let (keypoints, descriptors) = if halve {
+            let size = core::Size::new(width as i32 / 2, height as i32 / 2);
+            fn half(
+                m: &impl core::ToInputArray,
+                size: core::Size,
+                interpolation: i32,
+            ) -> Result<Mat, VisionError> {
+                let mut out = Mat::default();
+                opencv::imgproc::resize(m, &mut out, size, 0.0, 0.0, interpolation)?;
+                Ok(out)
+            }
+            let mask = match &mask_mat {
+                Some(m) => Some(half(m, size, opencv::imgproc::INTER_NEAREST)?),
+                None => None,
+            };
+            let image = half(&image, size, opencv::imgproc::INTER_AREA)?;
+            self.detect_and_compute(&image, mask.as_ref())?
         } else {
-            (
-                image.try_clone()?,
-                match &mask_mat {
-                    Some(m) => Some(m.try_clone()?),
-                    None => None,
-                },
-            )
+            self.detect_and_compute(&image, mask_mat.as_ref())?
         };
-        let mut keypoints: Vector<KeyPoint> = Vector::new();
-        let mut descriptors = Mat::default();
-        match &mask_mat {
-            Some(m) => self.detector.detect_and_compute(
-                &image,
-                m,
-                &mut keypoints,
-                &mut descriptors,
-                false,
-            )?,
-            None => self.detector.detect_and_compute(
-                &image,
-                &core::no_array(),
-                &mut keypoints,
-                &mut descriptors,
-                false,
-            )?,
-        }
         // OpenCV doubles the image with a pixel-area-aligned resize, whose pixel j is centred
         // on input pixel j/2 - 1/4, and reports half the doubled coordinates: every keypoint
         // comes out a quarter pixel right of and below where it is (OpenCV 4.8 added
