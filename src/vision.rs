@@ -398,13 +398,7 @@ impl<'a> VisionSetup<'a> {
             renderer,
             matcher,
             stamps: scheduled.iter().map(|&i| all_stamps[i]).collect(),
-            frames: FrameReader::spawn(
-                log,
-                &scheduled,
-                &camera,
-                match_options,
-                keep_pixels,
-            ),
+            frames: FrameReader::spawn(log, &scheduled, &camera, match_options, keep_pixels),
         })
     }
 }
@@ -514,7 +508,8 @@ pub fn fly_vision(
             }
             let retried = fine_synthetic.as_ref().and_then(|synthetic| {
                 let real = fine.frame_features(gray, &camera).ok()?;
-                fine.match_features(&real, &camera, synthetic, view, &pose).ok()
+                fine.match_features(&real, &camera, synthetic, view, &pose)
+                    .ok()
             });
             fine_backoff.record(retried.is_some());
             if let Some(matches) = retried {

@@ -551,15 +551,27 @@ fn per_point_pixel_sigmas_weight_the_update() {
         .collect();
     let update_with = |sigmas: Option<Vec<f64>>| {
         let (mut f, mut u) = (filter.clone(), updater.clone());
-        let report = u.update(&mut f, frame.t_ns, &observations, sigmas.as_deref(), &body_rate);
+        let report = u.update(
+            &mut f,
+            frame.t_ns,
+            &observations,
+            sigmas.as_deref(),
+            &body_rate,
+        );
         assert!(report.accepted, "{:?}", report.reason);
         report.correction_m
     };
     let stated = update_with(None);
     let same = update_with(Some(vec![accuracy.pixel_sigma_px; observations.len()]));
-    let loose = update_with(Some(vec![1000.0 * accuracy.pixel_sigma_px; observations.len()]));
+    let loose = update_with(Some(vec![
+        1000.0 * accuracy.pixel_sigma_px;
+        observations.len()
+    ]));
     eprintln!("{} points: correction {stated:.3} m with the stated sigma, {same:.3} m with the same per point, {loose:.3} m with 1000 times it", observations.len());
     assert!((stated - same).abs() < 1e-9, "{stated} vs {same}");
-    assert!(stated > 3.0, "the update should pull the 5 m error in: {stated}");
+    assert!(
+        stated > 3.0,
+        "the update should pull the 5 m error in: {stated}"
+    );
     assert!(loose < 0.1 * stated, "{loose} vs {stated}");
 }

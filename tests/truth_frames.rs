@@ -52,6 +52,7 @@ fn truth_frames_and_model_renders_at_the_true_pose_register_within_two_pixels() 
         dem_bias_variation_m: 0.0,
         ortho_shift_sigma_m: 0.0,
         object_change_fraction: 0.0,
+        relief: vanspr_sim::relief::SubGridRelief::none(),
         appearance: vanspr_sim::appearance::AppearanceChange::none(),
         ..WorldErrors::frozen()
     };
@@ -159,5 +160,143 @@ fn truth_frames_and_model_renders_at_the_true_pose_register_within_two_pixels() 
     assert!(
         median(frozen_fractions.clone()) <= BRIGHTON_MEDIAN_INLIERS_PER_KEYPOINT,
         "the simulated gap is easier than the real one: {frozen_fractions:?}"
+    );
+}
+
+/// A heightfield's relief below a 30 m model, as a 30 m DEM would leave it: the residual about
+/// the bilinear interpolation of the field's own 30 m cell means, over interior cells. Returns
+/// its RMS (m), its correlation at 10 and 16 m, its median and 99th-percentile |residual| as
+/// fractions of the RMS, and the RMS of its 30 m cell means as a fraction of its RMS (what
+/// averaging the field to 30 m keeps of the residual).
+fn relief_below_30_m(heights_m: &[f64], rows: usize, cols: usize, spacing_m: f64) -> [f64; 6] {
+    let cell = (30.0 / spacing_m).round() as usize;
+    let (cell_rows, cell_cols) = (rows / cell, cols / cell);
+    let means: Vec<f64> = (0..cell_rows * cell_cols)
+        .map(|k| {
+            let (i, j) = (k / cell_cols, k % cell_cols);
+            let sum: f64 = (0..cell * cell)
+                .map(|s| heights_m[(i * cell + s / cell) * cols + j * cell + s % cell])
+                .sum();
+            sum / (cell * cell) as f64
+        })
+        .collect();
+    let model = |r: usize, c: usize| {
+        let (y, x) = (
+            (r as f64 + 0.5) / cell as f64 - 0.5,
+            (c as f64 + 0.5) / cell as f64 - 0.5,
+        );
+        let (i0, j0) = (y.floor() as usize, x.floor() as usize);
+        let (ty, tx) = (y - i0 as f64, x - j0 as f64);
+        let m = |i: usize, j: usize| means[i * cell_cols + j];
+        (m(i0, j0) * (1.0 - tx) + m(i0, j0 + 1) * tx) * (1.0 - ty)
+            + (m(i0 + 1, j0) * (1.0 - tx) + m(i0 + 1, j0 + 1) * tx) * ty
+    };
+    // Interior: every sample has cell centres on all sides.
+    let (r0, r1, c0, c1) = (cell, (cell_rows - 1) * cell, cell, (cell_cols - 1) * cell);
+    let width = c1 - c0;
+    let residual: Vec<f64> = (r0..r1)
+        .flat_map(|r| (c0..c1).map(move |c| (r, c)))
+        .map(|(r, c)| heights_m[r * cols + c] - model(r, c))
+        .collect();
+    let n = residual.len() as f64;
+    let mean = residual.iter().sum::<f64>() / n;
+    let variance = residual.iter().map(|r| (r - mean).powi(2)).sum::<f64>() / n;
+    let rms = (residual.iter().map(|r| r * r).sum::<f64>() / n).sqrt();
+    let correlation = |lag_m: f64| {
+        let lag = (lag_m / spacing_m).round() as usize;
+        let (mut sum, mut count) = (0.0, 0usize);
+        for r in 0..(r1 - r0) {
+            for c in 0..width {
+                let here = residual[r * width + c] - mean;
+                if c + lag < width {
+                    sum += here * (residual[r * width + c + lag] - mean);
+                    count += 1;
+                }
+                if r + lag < r1 - r0 {
+                    sum += here * (residual[(r + lag) * width + c] - mean);
+                    count += 1;
+                }
+            }
+        }
+        sum / count as f64 / variance
+    };
+    let mut magnitudes: Vec<f64> = residual.iter().map(|r| r.abs()).collect();
+    magnitudes.sort_by(f64::total_cmp);
+    let quantile = |q: f64| magnitudes[(q * (magnitudes.len() - 1) as f64) as usize] / rms;
+    let cells_across = width / cell;
+    let cell_means_sq: Vec<f64> = (0..(r1 - r0) / cell * cells_across)
+        .map(|k| {
+            let (i, j) = (k / cells_across, k % cells_across);
+            let sum: f64 = (0..cell * cell)
+                .map(|s| residual[(i * cell + s / cell) * width + j * cell + s % cell])
+                .sum();
+            (sum / (cell * cell) as f64).powi(2)
+        })
+        .collect();
+    let cell_mean_rms = (cell_means_sq.iter().sum::<f64>() / cell_means_sq.len() as f64).sqrt();
+    [
+        rms,
+        correlation(10.0),
+        correlation(16.0),
+        quantile(0.5),
+        quantile(0.99),
+        cell_mean_rms / rms,
+    ]
+}
+
+/// The truth's relief below the model's 30 m grid has the statistics of real bare earth: the
+/// 2 m lidar DTM in ../shared/data, measured with the same statistic.
+#[test]
+fn the_truth_relief_below_30_m_matches_a_real_lidar_dtm() {
+    let dtm = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../shared/data/opengeos-naip-nd-5m-and-va-lidar-2m/dtm.tif");
+    let field = vworld::ingest::read_geotiff_elevation(&dtm, vworld::VerticalDatum::Wgs84Ellipsoid)
+        .expect("the lidar DTM reads");
+    let heights: Vec<f64> = field.heights_m.iter().map(|h| *h as f64).collect();
+    let real = relief_below_30_m(&heights, field.height, field.width, 2.0);
+
+    let spec = vanspr_sim::relief::SubGridRelief::measured();
+    let side_m = 2400.0;
+    let relief = vanspr_sim::relief::ReliefField::generate(&spec, [0.0, 0.0, side_m, side_m], 11);
+    let samples = (side_m / 2.0) as usize;
+    let synthetic: Vec<f64> = (0..samples * samples)
+        .map(|k| {
+            let (r, c) = ((k / samples) as f64, (k % samples) as f64);
+            relief.up_at(2.0 * r + 1.0, 2.0 * c + 1.0)
+        })
+        .collect();
+    let simulated = relief_below_30_m(&synthetic, samples, samples, 2.0);
+    let names = [
+        "RMS m",
+        "correlation at 10 m",
+        "at 16 m",
+        "median/RMS",
+        "p99/RMS",
+        "30 m cell means/RMS",
+    ];
+    for ((name, r), s) in names.iter().zip(real).zip(simulated) {
+        eprintln!("{name}: lidar {r:.3}, simulated {s:.3}");
+    }
+    assert!(
+        (simulated[0] / real[0] - 1.0).abs() < 0.2,
+        "RMS {simulated:?} against {real:?}"
+    );
+    for k in 1..3 {
+        assert!(
+            (simulated[k] - real[k]).abs() < 0.12,
+            "correlations {simulated:?} against {real:?}"
+        );
+    }
+    assert!(
+        (simulated[3] - real[3]).abs() < 0.12,
+        "medians {simulated:?} against {real:?}"
+    );
+    assert!(
+        (simulated[4] / real[4] - 1.0).abs() < 0.25,
+        "tails {simulated:?} against {real:?}"
+    );
+    assert!(
+        simulated[5] <= real[5] + 0.05,
+        "averaged to 30 m, the truth keeps more relief than real ground: {simulated:?} against {real:?}"
     );
 }

@@ -2,7 +2,8 @@
 //! given (issue 7's frozen difficulty defaults).
 //!
 //! The truth world is the model package changed as the real world differs from a map: its
-//! terrain lowered or raised by a correlated bias of 2-5 m, its orthoimage displaced against
+//! terrain lowered or raised by a correlated bias of 2-5 m, with the relief below 30 m that the
+//! model's grid averages away (`crate::relief`), its orthoimage displaced against
 //! the terrain (sigma 2 m per axis), and about a tenth of its objects moved, removed or
 //! added. A truth frame is rendered through its own path: the true camera pose comes from
 //! the ECEF trajectory and the true (misaligned) mount, not from the filter's NED body pose;
@@ -16,6 +17,7 @@
 use std::path::Path;
 
 use nalgebra::Vector2;
+use rand_chacha::rand_core::Rng;
 use rand_chacha::ChaCha8Rng;
 use vanspr_camera::Camera;
 use vanspr_geodesy::{Geodetic, LocalTangentFrame};
@@ -26,6 +28,7 @@ use vanspr_world::World;
 use crate::appearance::{change_appearance, AppearanceChange};
 use crate::latency::LatencyModel;
 use crate::profile::FlightProfile;
+use crate::relief::{ReliefField, SubGridRelief};
 use crate::rig::CameraRig;
 use crate::{standard_normal, uniform};
 
@@ -43,6 +46,8 @@ pub struct WorldErrors {
     pub ortho_shift_sigma_m: f64,
     /// Fraction of objects moved, removed or added.
     pub object_change_fraction: f64,
+    /// The truth's relief below the model's 30 m grid.
+    pub relief: SubGridRelief,
     /// How the ground's appearance differs from the orthoimage.
     pub appearance: AppearanceChange,
 }
@@ -56,6 +61,9 @@ impl WorldErrors {
             dem_bias_wavelength_m: 1500.0,
             ortho_shift_sigma_m: 2.0,
             object_change_fraction: 0.1,
+            // Added in stop 14: issue 7 asks for model elevation that is the truth averaged to
+            // 30 m, and until then the truth had no relief the model lacked.
+            relief: SubGridRelief::measured(),
             // Measured against the real gap (tests/truth_frames.rs): with gain, gamma, shift
             // and noise alone a truth frame matched its render with 0.27-0.36 inliers per
             // frame keypoint, the real Brighton photos their world with 0.01-0.075.
@@ -257,6 +265,10 @@ pub fn truth_world(
     truth.metadata.objects = kept_info;
     truth.objects = kept_mesh;
     truth.object_textures = kept_texture;
+    let relief_seed = rng.next_u64();
+    if errors.relief.rms_m > 0.0 {
+        add_sub_grid_relief(&mut truth, &errors.relief, relief_seed);
+    }
     let draw = TruthDraw {
         dem_bias_m: bias0,
         ortho_shift_ne_m: shift,
@@ -265,6 +277,69 @@ pub fn truth_world(
         sun_toward_ned: [0.0; 3],
     };
     (truth, draw)
+}
+
+/// Add the relief below the model's grid to the truth's terrain, over the imagery (and 200 m
+/// beyond), with the objects' sites graded flat.
+fn add_sub_grid_relief(truth: &mut World, relief: &SubGridRelief, seed: u64) {
+    const BEYOND_IMAGERY_M: f64 = 200.0;
+    // Split the finest model tiles into grids of about 600 m: small enough to cull.
+    const TRUTH_TILE_M: f64 = 600.0;
+    let mut extent = [
+        f64::INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::NEG_INFINITY,
+    ];
+    for layer in &truth.metadata.imagery_layers {
+        let (w, h) = (
+            layer.size[0] as f64 * layer.texel_m,
+            layer.size[1] as f64 * layer.texel_m,
+        );
+        extent[0] = extent[0].min(layer.north_m - h - BEYOND_IMAGERY_M);
+        extent[1] = extent[1].min(layer.west_m - BEYOND_IMAGERY_M);
+        extent[2] = extent[2].max(layer.north_m + BEYOND_IMAGERY_M);
+        extent[3] = extent[3].max(layer.west_m + w + BEYOND_IMAGERY_M);
+    }
+    if !(extent[0] < extent[2] && extent[1] < extent[3]) {
+        return;
+    }
+    let field = ReliefField::generate(relief, extent, seed);
+    // Each object's site: its centre and the radius of its footprint.
+    let sites: Vec<(f64, f64, f64)> = truth
+        .metadata
+        .objects
+        .iter()
+        .zip(&truth.objects)
+        .map(|(info, mesh)| {
+            let radius = mesh
+                .vertices
+                .iter()
+                .map(|v| (v[0] as f64).hypot(v[1] as f64))
+                .fold(0.0, f64::max);
+            (info.center_ned_m[0], info.center_ned_m[1], radius)
+        })
+        .collect();
+    let ramp = relief.pad_ramp_m;
+    let weight = |n: f64, e: f64| {
+        sites.iter().fold(1.0f64, |w, (sn, se, r)| {
+            let x = (((n - sn).hypot(e - se) - r) / ramp).clamp(0.0, 1.0);
+            w.min(x * x * (3.0 - 2.0 * x))
+        })
+    };
+    let relief = crate::truth_terrain::Relief {
+        field: &field,
+        weight: &weight,
+    };
+    let finest_tile_m = truth
+        .metadata
+        .terrain
+        .iter()
+        .max_by_key(|t| t.level)
+        .map(|t| (t.extent_ne_m[2] - t.extent_ne_m[0]).max(t.extent_ne_m[3] - t.extent_ne_m[1]))
+        .unwrap_or(TRUTH_TILE_M);
+    let split = ((finest_tile_m / TRUTH_TILE_M).round() as usize).max(1);
+    crate::truth_terrain::add_relief_levels(truth, &relief, extent, split);
 }
 
 /// The supersampled ideal canvas that covers the whole distorted image, and for every

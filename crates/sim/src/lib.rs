@@ -28,12 +28,14 @@ mod landmarks;
 mod latency;
 mod map_errors;
 mod profile;
+pub mod relief;
 mod rig;
 mod run;
 mod scenario;
 pub mod shadows;
 mod suite;
 mod terrain;
+mod truth_terrain;
 
 pub use frames::{
     simulate_frames, true_camera_pose, truth_world, FrameRun, FrameSimSpec, ImageDefects,

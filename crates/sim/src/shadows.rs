@@ -196,18 +196,7 @@ mod tests {
     /// A 10 m cube on flat ground at the origin (its base at down 0).
     fn cube_world() -> World {
         let mut world = World {
-            metadata: vanspr_world::Metadata {
-                format_version: vanspr_world::package::FORMAT_VERSION,
-                name: "cube".into(),
-                origin: [0.0; 3],
-                terrain: vec![],
-                sources: vec![],
-                geoid: None,
-                imagery: None,
-                imagery_layers: vec![],
-                objects: vec![],
-                manifest: String::new(),
-            },
+            metadata: vanspr_world::Metadata::empty("cube"),
             tiles: vec![],
             imagery: vec![],
             objects: vec![],

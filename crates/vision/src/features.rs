@@ -331,7 +331,11 @@ mod tests {
                         .filter(|d| d.norm() < 2.0)
                 })
                 .collect();
-            assert_eq!(errors.len(), centres.len(), "octave {finest_octave}: blobs missed");
+            assert_eq!(
+                errors.len(),
+                centres.len(),
+                "octave {finest_octave}: blobs missed"
+            );
             let bias = errors.iter().sum::<Vector2<f64>>() / errors.len() as f64;
             let worst = errors.iter().map(|e| e.norm()).fold(0.0, f64::max);
             assert!(

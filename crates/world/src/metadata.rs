@@ -152,6 +152,25 @@ pub struct Metadata {
     pub manifest: String,
 }
 
+impl Metadata {
+    /// A world with nothing in it yet, at the origin of the current format: the start of a
+    /// world built in code.
+    pub fn empty(name: &str) -> Self {
+        Self {
+            format_version: crate::package::FORMAT_VERSION,
+            name: name.into(),
+            origin: [0.0; 3],
+            terrain: vec![],
+            sources: vec![],
+            geoid: None,
+            imagery: None,
+            imagery_layers: vec![],
+            objects: vec![],
+            manifest: String::new(),
+        }
+    }
+}
+
 /// One imagery layer: the sources of one texel size mosaicked onto one grid, cut into square
 /// tiles (`crate::imagery`), each tile with its own pyramid.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

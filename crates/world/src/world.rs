@@ -321,15 +321,7 @@ mod tests {
     fn metadata(format_version: u32) -> Metadata {
         Metadata {
             format_version,
-            name: "flat".into(),
-            origin: [0.0; 3],
-            terrain: vec![],
-            sources: vec![],
-            geoid: None,
-            imagery: None,
-            imagery_layers: vec![],
-            objects: vec![],
-            manifest: String::new(),
+            ..Metadata::empty("flat")
         }
     }
 
