@@ -40,7 +40,7 @@ clean:
 	rm -rf build
 
 # Everything: speed figures, meshing, vision, and the 15-run seed-replica suite (about 4
-# minutes here, and 1.5-6 more when the suite must be simulated first). bench-quick: the
+# minutes here, and about 7 more when the suite must be simulated first). bench-quick: the
 # suite's first two runs only (about 20 s with the suite simulated).
 bench: build
 	$(CARGO) run $(BUILD) -q -p vanspr-bench

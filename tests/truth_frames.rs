@@ -56,10 +56,6 @@ fn truth_frames_and_model_renders_at_the_true_pose_register_within_two_pixels() 
         appearance: vanspr_sim::appearance::AppearanceChange::none(),
         ..WorldErrors::frozen()
     };
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
-    let data = dir.path().join("data");
-    let frames = simulate_frames(&profile, 0, &world, &spec, &mut rng, &data, &mut |_, _| {})
-        .expect("frames");
 
     let o = world.metadata.origin;
     let local = LocalTangentFrame::new(Geodetic::from_degrees(o[0], o[1], o[2]));
@@ -92,40 +88,59 @@ fn truth_frames_and_model_renders_at_the_true_pose_register_within_two_pixels() 
             let m = matcher.match_features(&real, &lens, &synthetic, &view, &pose);
             (real, m)
         };
-    let mut medians = Vec::new();
-    let mut fractions = Vec::new();
-    for k in frames.frames.len() - 3..frames.frames.len() {
-        let (real, m) = match_at_truth(
-            &mut renderer,
-            &mut matcher,
-            frames.capture_s[k],
-            &data.join(&frames.frames[k].filename),
-        );
-        let m = m.expect("matches");
-        let offsets: Vec<f64> = m
-            .inliers
-            .iter()
-            .map(|c| (c.real_ideal_px - c.synthetic_px).norm())
-            .collect();
-        let mean_offset: Vector2<f64> = m
-            .inliers
-            .iter()
-            .map(|c| c.real_ideal_px - c.synthetic_px)
-            .sum::<Vector2<f64>>()
-            / m.inliers.len() as f64;
-        let med = median(offsets);
-        fractions.push(m.inliers.len() as f64 / real.keypoints.len().max(1) as f64);
-        eprintln!("frame {k}: {} inliers of {} keypoints, median offset {med:.2} px, mean ({:.2}, {:.2}) px", m.inliers.len(), real.keypoints.len(), mean_offset.x, mean_offset.y);
-        assert!(m.inliers.len() >= 30, "{} inliers", m.inliers.len());
-        assert!(
-            mean_offset.norm() < 1.0,
-            "a systematic offset of {mean_offset} px between the two paths"
-        );
-        medians.push(med);
+    // With every world error off, and then with the truth's relief below the model's grid
+    // alone: the relief is sub-pixel at these ranges and must not shift the frames.
+    let relief_alone = WorldErrors {
+        relief: vanspr_sim::relief::SubGridRelief::measured(),
+        ..spec.world
+    };
+    for (errors, what) in [
+        (spec.world, "world errors off"),
+        (relief_alone, "the relief alone"),
+    ] {
+        let spec = FrameSimSpec {
+            world: errors,
+            ..spec.clone()
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let data = dir.path().join(what.replace(' ', "-"));
+        let frames = simulate_frames(&profile, 0, &world, &spec, &mut rng, &data, &mut |_, _| {})
+            .expect("frames");
+        let mut medians = Vec::new();
+        let mut fractions = Vec::new();
+        for k in frames.frames.len() - 3..frames.frames.len() {
+            let (real, m) = match_at_truth(
+                &mut renderer,
+                &mut matcher,
+                frames.capture_s[k],
+                &data.join(&frames.frames[k].filename),
+            );
+            let m = m.expect("matches");
+            let offsets: Vec<f64> = m
+                .inliers
+                .iter()
+                .map(|c| (c.real_ideal_px - c.synthetic_px).norm())
+                .collect();
+            let mean_offset: Vector2<f64> = m
+                .inliers
+                .iter()
+                .map(|c| c.real_ideal_px - c.synthetic_px)
+                .sum::<Vector2<f64>>()
+                / m.inliers.len() as f64;
+            let med = median(offsets);
+            fractions.push(m.inliers.len() as f64 / real.keypoints.len().max(1) as f64);
+            eprintln!("{what}, frame {k}: {} inliers of {} keypoints, median offset {med:.2} px, mean ({:.2}, {:.2}) px", m.inliers.len(), real.keypoints.len(), mean_offset.x, mean_offset.y);
+            assert!(m.inliers.len() >= 30, "{} inliers", m.inliers.len());
+            assert!(
+                mean_offset.norm() < 1.0,
+                "a systematic offset of {mean_offset} px between the two paths"
+            );
+            medians.push(med);
+        }
+        let worst = medians.iter().copied().fold(0.0, f64::max);
+        assert!(worst < 2.0, "{what}: median offsets {medians:?} px");
+        eprintln!("inliers per frame keypoint, {what}: {fractions:.3?}");
     }
-    let worst = medians.iter().copied().fold(0.0, f64::max);
-    assert!(worst < 2.0, "median offsets {medians:?} px");
-    eprintln!("inliers per frame keypoint, world errors off: {fractions:.3?}");
 
     // The same frames with the frozen world errors: the gap between a truth frame and the
     // model's render must be no easier than the real one, where the Brighton photos match
