@@ -142,10 +142,11 @@ impl FrameSimSpec {
         }
     }
 
-    /// A stable text of the difficulty settings, for hashing into bench results.
+    /// A stable text of the difficulty settings and of the simulation's revision, for hashing
+    /// into bench results and suite caches.
     pub fn describe(&self) -> String {
         format!(
-            "{:?}|{:?}|{:?}|{:?}|{:?}|{:?}|shadows {}",
+            "revision {SIMULATION_REVISION}|{:?}|{:?}|{:?}|{:?}|{:?}|{:?}|shadows {}",
             self.world,
             self.image,
             self.sun_elevation_deg,
@@ -175,6 +176,14 @@ pub struct TruthDraw {
 fn between(rng: &mut ChaCha8Rng, range: [f64; 2]) -> f64 {
     range[0] + (range[1] - range[0]) * uniform(rng)
 }
+
+/// Raised whenever the same settings would simulate different frames (a new draw, a fixed
+/// bug), so that no cache or comparison mistakes the old frames for the new. 2: the relief
+/// below the model's grid.
+const SIMULATION_REVISION: u32 = 2;
+
+/// The ChaCha stream the truth's relief draws on (the flight's draws are on stream 0).
+const RELIEF_STREAM: u64 = 7;
 
 /// The truth world: the model changed by `errors`.
 pub fn truth_world(
@@ -265,9 +274,12 @@ pub fn truth_world(
     truth.metadata.objects = kept_info;
     truth.objects = kept_mesh;
     truth.object_textures = kept_texture;
-    let relief_seed = rng.next_u64();
     if errors.relief.rms_m > 0.0 {
-        add_sub_grid_relief(&mut truth, &errors.relief, relief_seed);
+        // On its own stream of the flight's generator, so that every other draw of a flight
+        // is what it was before the relief existed: the relief's effect can be measured alone.
+        let mut relief_rng = rng.clone();
+        relief_rng.set_stream(RELIEF_STREAM);
+        add_sub_grid_relief(&mut truth, &errors.relief, relief_rng.next_u64());
     }
     let draw = TruthDraw {
         dem_bias_m: bias0,

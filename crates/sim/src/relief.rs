@@ -207,6 +207,11 @@ impl ReliefField {
         }
     }
 
+    /// The largest relief anywhere on the lattice, metres.
+    pub fn largest_m(&self) -> f64 {
+        self.up_m.iter().fold(0.0f32, |m, h| m.max(h.abs())) as f64
+    }
+
     /// The relief at local north/east, metres up: bilinear between lattice nodes, zero off
     /// the lattice.
     pub fn up_at(&self, north_m: f64, east_m: f64) -> f64 {

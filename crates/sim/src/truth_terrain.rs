@@ -118,13 +118,15 @@ pub struct Relief<'a> {
 
 /// A regular grid over `extent` ([min north, min east, max north, max east]) at `step`
 /// (lines on the relief's lattice), heights from the model tile `parent` plus `relief`, with
-/// skirts; and the largest relief it carries.
+/// skirts hung deep enough for any neighbour (`largest_relief_m`, the lattice's largest); and the
+/// largest relief it carries.
 fn grid_tile(
     parent: (&LodInfo, &TerrainMesh),
     extent: [f64; 4],
     step: f64,
     lattice: &ReliefField,
     relief: Option<&Relief>,
+    largest_relief_m: f64,
 ) -> (LodInfo, TerrainMesh, f64) {
     let (info, mesh) = parent;
     let [n0, e0, n1, e1] = extent;
@@ -166,8 +168,8 @@ fn grid_tile(
             triangles.push([at(r, c), at(r + 1, c + 1), at(r + 1, c)]);
         }
     }
-    // Deep enough for the crack to a neighbour without relief, or to the model's tile.
-    let skirt_depth_m = info.skirt_depth_m + relief_m + 0.5;
+    // Deep enough for the crack to a neighbour with or without relief, or to the model's tile.
+    let skirt_depth_m = info.skirt_depth_m + largest_relief_m + 0.5;
     let border: Vec<(u32, u32)> = (0..cols - 1)
         .map(|c| (at(0, c), at(0, c + 1)))
         .chain((0..cols - 1).map(|c| (at(last_row, c + 1), at(last_row, c))))
@@ -224,6 +226,7 @@ pub fn add_relief_levels(
         .filter(|&i| world.metadata.terrain[i].level == finest)
         .collect();
     let lattice = relief.field;
+    let largest = lattice.largest_m();
     let mut largest_relief_m: f64 = 0.0;
     let mut added = Vec::new();
     for &p in &parents {
@@ -245,13 +248,19 @@ pub fn add_relief_levels(
                 ];
                 let coarse_step = lattice.spacing_m * COARSE_STEPS;
                 let (mut coarse, coarse_mesh, _) =
-                    grid_tile(parent, extent, coarse_step, lattice, None);
+                    grid_tile(parent, extent, coarse_step, lattice, None, largest);
                 coarse.level = finest + 1;
                 coarse.tile = index;
                 let [dn0, de0, dn1, de1] = dense_extent_ne_m;
                 if extent[0] < dn1 && extent[2] > dn0 && extent[1] < de1 && extent[3] > de0 {
-                    let (mut dense, dense_mesh, relief_m) =
-                        grid_tile(parent, extent, lattice.spacing_m, lattice, Some(relief));
+                    let (mut dense, dense_mesh, relief_m) = grid_tile(
+                        parent,
+                        extent,
+                        lattice.spacing_m,
+                        lattice,
+                        Some(relief),
+                        largest,
+                    );
                     dense.level = finest + 2;
                     dense.tile = index;
                     coarse.max_error_m = relief_m;
