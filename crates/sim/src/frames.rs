@@ -61,8 +61,8 @@ impl WorldErrors {
             dem_bias_wavelength_m: 1500.0,
             ortho_shift_sigma_m: 2.0,
             object_change_fraction: 0.1,
-            // Added in stop 14: issue 7 asks for model elevation that is the truth averaged to
-            // 30 m, and until then the truth had no relief the model lacked.
+            // The model's elevation is the truth averaged to 30 m (issue 7): the truth carries
+            // the relief that a 30 m grid averages away.
             relief: SubGridRelief::measured(),
             // Measured against the real gap (tests/truth_frames.rs): with gain, gamma, shift
             // and noise alone a truth frame matched its render with 0.27-0.36 inliers per
