@@ -118,7 +118,9 @@ fn convolve_2d(values: &[f64], shape: [usize; 2], kernel: &[f64]) -> Vec<f64> {
     convolve(&convolve(values, shape, 0, kernel), shape, 1, kernel)
 }
 
-fn bilinear(values: &[f64], shape: [usize; 2], row: f64, col: f64) -> f64 {
+/// Bilinear interpolation on a row-major lattice of `shape` whose node `i` is `value(i)`, at
+/// fractional (row, col), clamped to the lattice.
+fn bilinear(value: impl Fn(usize) -> f64, shape: [usize; 2], row: f64, col: f64) -> f64 {
     let [rows, cols] = shape;
     let (r0, c0) = (
         (row.floor().max(0.0) as usize).min(rows - 2),
@@ -128,7 +130,7 @@ fn bilinear(values: &[f64], shape: [usize; 2], row: f64, col: f64) -> f64 {
         (row - r0 as f64).clamp(0.0, 1.0),
         (col - c0 as f64).clamp(0.0, 1.0),
     );
-    let at = |r: usize, c: usize| values[r * cols + c];
+    let at = |r: usize, c: usize| value(r * cols + c);
     (at(r0, c0) * (1.0 - fc) + at(r0, c0 + 1) * fc) * (1.0 - fr)
         + (at(r0 + 1, c0) * (1.0 - fc) + at(r0 + 1, c0 + 1) * fc) * fr
 }
@@ -170,7 +172,7 @@ impl ReliefField {
         let mut field: Vec<f64> = (0..nodes)
             .map(|i| {
                 let (r, c) = ((i / shape[1]) as f64, (i % shape[1]) as f64);
-                let unit = bilinear(&coarse, coarse_shape, r / stride, c / stride) / 0.375;
+                let unit = bilinear(|i| coarse[i], coarse_shape, r / stride, c / stride) / 0.375;
                 smooth[i] * (spec.envelope_log_sd * unit).exp()
             })
             .collect();
@@ -189,7 +191,7 @@ impl ReliefField {
             for c in 0..shape[1] - 1 {
                 for fr in between {
                     for fc in between {
-                        let h = bilinear(&field, shape, r as f64 + fr, c as f64 + fc);
+                        let h = bilinear(|i| field[i], shape, r as f64 + fr, c as f64 + fc);
                         sum_sq += h * h;
                         samples += 1;
                     }
@@ -226,11 +228,7 @@ impl ReliefField {
         if row > (rows - 1) as f64 || col > (cols - 1) as f64 {
             return 0.0;
         }
-        let (r0, c0) = ((row as usize).min(rows - 2), (col as usize).min(cols - 2));
-        let (fr, fc) = (row - r0 as f64, col - c0 as f64);
-        let at = |r: usize, c: usize| self.up_m[r * cols + c] as f64;
-        (at(r0, c0) * (1.0 - fc) + at(r0, c0 + 1) * fc) * (1.0 - fr)
-            + (at(r0 + 1, c0) * (1.0 - fc) + at(r0 + 1, c0 + 1) * fc) * fr
+        bilinear(|i| self.up_m[i] as f64, self.shape, row, col)
     }
 }
 

@@ -9,7 +9,7 @@
 //! selection draws the relief wherever it would span a pixel and not beyond.
 
 use vanspr_world::metadata::LodInfo;
-use vanspr_world::{TerrainMesh, World};
+use vanspr_world::{barycentric_ne, TerrainMesh, World};
 
 use crate::relief::ReliefField;
 
@@ -55,14 +55,8 @@ fn surface_down(info: &LodInfo, mesh: &TerrainMesh, norths: &[f64], easts: &[f64
     };
     let barycentric = |t: &[u32; 3], n: f64, e: f64| {
         let [a, b, c] = t.map(corner);
-        let det = (b[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (b[1] - a[1]);
-        if det.abs() < 1e-12 {
-            return None;
-        }
-        let l1 = ((n - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (e - a[1])) / det;
-        let l2 = ((b[0] - a[0]) * (e - a[1]) - (n - a[0]) * (b[1] - a[1])) / det;
-        let l0 = 1.0 - l1 - l2;
-        Some(([l0, l1, l2], l0 * a[2] + l1 * b[2] + l2 * c[2]))
+        let l = barycentric_ne(&a, &b, &c, n, e)?;
+        Some((l, l[0] * a[2] + l[1] * b[2] + l[2] * c[2]))
     };
     let cols = easts.len();
     let mut down = vec![f64::NAN; norths.len() * cols];

@@ -15,4 +15,4 @@ pub mod world;
 
 pub use metadata::Metadata;
 pub use package::PackageError;
-pub use world::{ObjectTexture, TerrainMesh, World};
+pub use world::{barycentric_ne, ObjectTexture, TerrainMesh, World};

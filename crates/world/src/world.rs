@@ -16,6 +16,25 @@ pub struct TerrainMesh {
     pub triangles: Vec<[u32; 3]>,
 }
 
+/// The barycentric weights of the point (`north`, `east`) in the triangle `a`, `b`, `c`
+/// (north, east, down; the third ignored), projected onto the horizontal plane: all three at
+/// least zero inside. None for a triangle with no horizontal area.
+pub fn barycentric_ne(
+    a: &[f64; 3],
+    b: &[f64; 3],
+    c: &[f64; 3],
+    north: f64,
+    east: f64,
+) -> Option<[f64; 3]> {
+    let det = (b[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (b[1] - a[1]);
+    if det.abs() < 1e-12 {
+        return None;
+    }
+    let l1 = ((north - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (east - a[1])) / det;
+    let l2 = ((b[0] - a[0]) * (east - a[1]) - (north - a[0]) * (b[1] - a[1])) / det;
+    Some([1.0 - l1 - l2, l1, l2])
+}
+
 /// A loaded world package.
 #[derive(Clone, Debug, PartialEq)]
 pub struct World {
@@ -79,13 +98,9 @@ impl World {
             let surface = mesh.triangles.len() - info.skirt_triangles;
             for t in &mesh.triangles[..surface] {
                 let [a, b, c] = t.map(|i| mesh.vertices[i as usize].map(f64::from));
-                let det = (b[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (b[1] - a[1]);
-                if det.abs() < 1e-12 {
+                let Some([l0, l1, l2]) = barycentric_ne(&a, &b, &c, pn, pe) else {
                     continue;
-                }
-                let l1 = ((pn - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (pe - a[1])) / det;
-                let l2 = ((b[0] - a[0]) * (pe - a[1]) - (pn - a[0]) * (b[1] - a[1])) / det;
-                let l0 = 1.0 - l1 - l2;
+                };
                 if l0 >= -1e-9 && l1 >= -1e-9 && l2 >= -1e-9 {
                     return Some(info.center_ned_m[2] + l0 * a[2] + l1 * b[2] + l2 * c[2]);
                 }
