@@ -46,6 +46,12 @@ fn the_vision_loop_beats_free_inertial_and_coasts_through_damaged_frames() {
     let dir = tempfile::tempdir().expect("dir");
     let (world, suite) = world_and_suite(dir.path());
     let runs = dir.path().join("runs");
+    // What an earlier simulation into the same folder left: a frame of another draw, and an
+    // interrupted run's partial folder. Neither may survive this one.
+    let log = runs.join("tower-00");
+    std::fs::create_dir_all(log.join("cam0/data")).expect("dir");
+    std::fs::write(log.join("cam0/data/123.png"), b"an older frame").expect("stale frame");
+    std::fs::create_dir_all(runs.join("tower-00.partial/imu0")).expect("partial");
     let sim = vanspr(&[
         "sim",
         suite.to_str().expect("utf-8"),
@@ -54,7 +60,22 @@ fn the_vision_loop_beats_free_inertial_and_coasts_through_damaged_frames() {
         "--quiet",
     ]);
     assert!(sim.status.success(), "{}", stderr(&sim));
-    let log = runs.join("tower-00");
+    assert!(
+        !runs.join("tower-00.partial").exists(),
+        "the partial run is left behind"
+    );
+    let listed = std::fs::read_to_string(log.join("cam0/data.csv"))
+        .expect("frames")
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .count();
+    let on_disk = std::fs::read_dir(log.join("cam0/data"))
+        .expect("frames")
+        .count();
+    assert_eq!(
+        on_disk, listed,
+        "frames on disk that cam0/data.csv does not list"
+    );
     let check = vanspr(&["check-log", log.to_str().expect("utf-8"), "--strict"]);
     assert!(check.status.success(), "{}", stderr(&check));
 

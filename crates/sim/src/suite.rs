@@ -237,7 +237,36 @@ impl Suite {
 
 /// Simulate a run with camera frames rendered from `world`'s truth twin, and write it to
 /// `out` (frames first, then the log). Deterministic per the run's seed.
+///
+/// The run is written whole into `<out>.partial` and then replaces `out`: a run simulated
+/// again never keeps frames of the last one (their stamps differ, so they would lie unlisted
+/// in `cam0/data`), and an interrupted one never leaves a half-written run under its name.
 pub fn simulate_run_with_frames(
+    spec: &RunSpec,
+    world: &World,
+    frames: &FrameSimSpec,
+    out: &Path,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<(SimulatedRun, FrameRun), String> {
+    let mut partial = out.as_os_str().to_owned();
+    partial.push(".partial");
+    let partial = std::path::PathBuf::from(partial);
+    let io = |what: &str, path: &Path, e: std::io::Error| {
+        format!("{}: cannot {what}: {e}", path.display())
+    };
+    if partial.exists() {
+        std::fs::remove_dir_all(&partial)
+            .map_err(|e| io("remove a stale partial run", &partial, e))?;
+    }
+    let simulated = write_run_with_frames(spec, world, frames, &partial, progress)?;
+    if out.exists() {
+        std::fs::remove_dir_all(out).map_err(|e| io("replace the run", out, e))?;
+    }
+    std::fs::rename(&partial, out).map_err(|e| io("move the simulated run into place", out, e))?;
+    Ok(simulated)
+}
+
+fn write_run_with_frames(
     spec: &RunSpec,
     world: &World,
     frames: &FrameSimSpec,
