@@ -4,6 +4,7 @@ mod check_log;
 mod filter_consistency;
 mod fly;
 mod inertial;
+mod stands_alone;
 mod tight_update;
 mod truth_frames;
 mod util;

@@ -13,14 +13,6 @@ fn tiles(path: &str) -> PathBuf {
         .join(path)
 }
 
-/// Shared data that the project does not ship (the `.hgt` twin of the DTED tile); present
-/// beside the checkout for developers and CI.
-fn shared(path: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../shared/data")
-        .join(path)
-}
-
 fn synthetic(width: usize, height: usize, f: impl Fn(f64, f64) -> f64) -> Heightfield {
     let heights_m = (0..height)
         .flat_map(|r| (0..width).map(move |c| (r, c)))
@@ -78,7 +70,7 @@ fn the_mesh_is_the_same_on_every_run() {
 #[test]
 fn dted_and_hgt_readers_agree_on_the_real_tile() {
     let dted = read_dted(&tiles("dted1-n00e006/n00_e006_3arc_v2.dt1")).expect("dted");
-    let hgt = read_hgt(&shared("dted1-n00e006/N00E006.hgt")).expect("hgt");
+    let hgt = read_hgt(&tiles("dted1-n00e006/N00E006.hgt")).expect("hgt");
     assert_eq!((dted.width, dted.height), (1201, 1201));
     assert_eq!(
         dted.heights_m, hgt.heights_m,

@@ -6,8 +6,8 @@
 //! lattice, high-passed by the field less its 30 m box average, so that averaging the truth
 //! to 30 m gives back the model (bias aside) as closely as real ground gives back its DEM.
 //!
-//! Its statistics come from the only real bare-earth lidar in `../shared/data`, the 2 m DTM of
-//! Alexandria, Virginia (`opengeos-naip-nd-5m-and-va-lidar-2m/dtm.tif`), taken about a
+//! Its statistics come from the only real bare-earth lidar the project has, the 2 m DTM of
+//! Alexandria, Virginia (`tiles/va-lidar-dtm-2m/dtm.tif`, with its provenance), taken about a
 //! bilinear interpolation of its own 30 m cell means (what a 30 m DEM would be): RMS 0.59 m,
 //! correlation 0.48 at 10 m and 0.21 at 16 m, heavy tails (median |r| 0.31 RMS, 99th
 //! percentile 3.9 RMS: mostly smooth ground with a few sharp features), and 30 m cell means of

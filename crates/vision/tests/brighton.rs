@@ -16,20 +16,19 @@ use vanspr_vision::image_io::read_gray;
 use vanspr_vision::{FrameMatcher, MatchOptions, PnpSolution};
 use vanspr_world::World;
 
+/// The repository's photos are the originals' luma box-averaged by this factor (their
+/// PROVENANCE says how), so the camera below is the original's divided by it.
 const FACTOR: u32 = 10;
 
 fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
-fn photos_dir() -> PathBuf {
-    let dir = repo().join("../shared/data/brighton-beach-drone/images");
-    assert!(
-        dir.is_dir(),
-        "{} is missing: this test needs the shared data beside the repository (CI has it)",
-        dir.display()
-    );
-    dir
+/// The photo named in the EXIF table, as the repository holds it: 400 x 225 gray PNG.
+fn photo_path(exif_image: &str) -> PathBuf {
+    repo()
+        .join("tiles/brighton-beach-20cm/photos")
+        .join(Path::new(exif_image).with_extension("png"))
 }
 
 fn brighton_world() -> World {
@@ -161,7 +160,8 @@ fn real_photos_solve_consistently_against_the_brighton_world() {
     println!("photo        inliers/putative  RMS px  from EXIF: m  axis deg  yaw deg   two starts agree: m   deg   inliers per keypoint");
     let mut fractions = Vec::new();
     for (k, exif) in exif_poses().iter().enumerate() {
-        let photo = read_gray(&photos_dir().join(&exif.image), FACTOR).expect("photo");
+        let photo = read_gray(&photo_path(&exif.image), 1).expect("photo");
+        assert_eq!([photo.width, photo.height], camera.size, "{}", exif.image);
         let nominal = gimbal_pose(&frame, exif);
         let a = solve(
             &mut renderer,
