@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand};
+use vanspr_flight::SiftOctave;
 
 /// GPS-denied aircraft navigation by statistical predictive rendering.
 #[derive(Parser, Debug)]
@@ -106,7 +107,7 @@ pub struct FlyArgs {
     /// Which frames update the filter: every frame, or the thesis's end-of-run pattern
     /// (5.4.1: 9 s apart, then 3, 1.5 and 0.3 s apart before the end).
     #[arg(long, value_enum, default_value = "every-frame")]
-    pub schedule: crate::schedule::Schedule,
+    pub schedule: vanspr_flight::Schedule,
     /// At most this many updates per second (thins the schedule).
     #[arg(long, value_name = "HZ")]
     pub rate: Option<f64>,
@@ -148,25 +149,4 @@ pub struct SimArgs {
     /// Print nothing but errors.
     #[arg(long)]
     pub quiet: bool,
-}
-
-/// Where SIFT's pyramid starts.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum SiftOctave {
-    /// The image's own resolution (octave 0), then up-sampled for a starved frame.
-    Adaptive,
-    /// The image's own resolution (octave 0).
-    Native,
-    /// The image up-sampled twofold (octave -1).
-    Upsampled,
-}
-
-impl SiftOctave {
-    /// The octave the pyramid starts at first.
-    pub fn first_octave(self) -> i32 {
-        match self {
-            SiftOctave::Upsampled => -1,
-            SiftOctave::Native | SiftOctave::Adaptive => 0,
-        }
-    }
 }

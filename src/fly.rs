@@ -10,9 +10,10 @@ use vanspr_runlog::RunLog;
 use vanspr_ukf::StateLayout;
 use vanspr_updater::grid::GridNoise;
 
+use vanspr_flight::solution::endgame_error;
+use vanspr_flight::{fly_free, fly_grid, fly_landmarks, fly_vision, Progress, RunOptions, RunOutput};
+
 use crate::flags::{FlyArgs, GridR, Mode, Update};
-use crate::pipeline::{fly_free, fly_landmarks, RunOptions, RunOutput};
-use crate::solution::endgame_error;
 
 /// The thesis's constant grid measurement sigma per axis, metres (eq 3.83).
 const THESIS_GRID_SIGMA_M: f64 = 20.0;
@@ -51,12 +52,65 @@ fn calibration_summary(log: &RunLog, output: &RunOutput) -> serde_json::Value {
     serde_json::Value::Object(out)
 }
 
+/// Frames done and the real-time factor on the terminal, as the run flies.
+struct ProgressBar(indicatif::ProgressBar);
+
+impl ProgressBar {
+    /// Hidden with `--quiet` or off a terminal.
+    fn new(quiet: bool) -> Self {
+        Self(if quiet || !std::io::stderr().is_terminal() {
+            indicatif::ProgressBar::hidden()
+        } else {
+            indicatif::ProgressBar::new(0).with_style(
+                indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} frames, {msg}")
+                    .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+            )
+        })
+    }
+}
+
+impl Progress for ProgressBar {
+    fn frame_done(&self, frames: usize, log_s: f64) {
+        let bar = &self.0;
+        bar.set_length(frames as u64);
+        bar.inc(1);
+        let wall_s = bar.elapsed().as_secs_f64();
+        if wall_s > 0.0 {
+            bar.set_message(format!("{:.1}x real time", log_s / wall_s));
+        }
+    }
+}
+
 /// The process's peak resident memory, MiB (Linux's VmHWM); None where /proc has none.
 fn peak_memory_mib() -> Option<f64> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;
     let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
     let kib: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kib / 1024.0)
+}
+
+/// The run's options whole, with what the command line chose around them (mode, world, grid
+/// noise) and the filter's states, for `summary.json`.
+fn run_options_summary(
+    options: &RunOptions,
+    mode: &str,
+    args: &FlyArgs,
+    output: &RunOutput,
+) -> serde_json::Value {
+    let mut summary = serde_json::to_value(options).unwrap_or_else(|_| json!({}));
+    let layout = output.filter.layout();
+    let around = json!({
+        "mode": mode,
+        "grid_r": (mode == "grid").then(|| format!("{:?}", args.grid_r)),
+        "world": args.world.as_ref().map(|w| w.display().to_string()),
+        "sigma_alpha": 1.0, "sigma_beta": 2.0, "sigma_kappa": 0.0,
+        "states": layout.describe().iter().map(|d| d.name.clone()).collect::<Vec<_>>(),
+        "consider_states": layout.consider.clone(),
+    });
+    if let (Some(whole), Some(around)) = (summary.as_object_mut(), around.as_object()) {
+        whole.extend(around.clone());
+    }
+    summary
 }
 
 pub fn run(args: &FlyArgs) -> Result<()> {
@@ -79,7 +133,6 @@ pub fn run(args: &FlyArgs) -> Result<()> {
         .clone()
         .unwrap_or_else(|| PathBuf::from("out").join(&log.run.name));
     let options = RunOptions {
-        checkpoint_dir: (args.mode != Mode::Ins).then(|| out.clone()),
         filter_hz: args.filter_hz,
         consider_map: !args.no_consider,
         ratio: args.ratio,
@@ -89,14 +142,6 @@ pub fn run(args: &FlyArgs) -> Result<()> {
         schedule: args.schedule,
         rate_hz: args.rate,
         object_points: !args.terrain_points_only,
-        progress: if args.quiet || !std::io::stderr().is_terminal() {
-            indicatif::ProgressBar::hidden()
-        } else {
-            indicatif::ProgressBar::new(0).with_style(
-                indicatif::ProgressStyle::with_template("{bar:40} {pos}/{len} frames, {msg}")
-                    .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-            )
-        },
     };
     if let Some(rate) = args.rate {
         if !(rate.is_finite() && rate > 0.0) {
@@ -106,6 +151,8 @@ pub fn run(args: &FlyArgs) -> Result<()> {
     if !(args.ratio > 0.0 && args.ratio < 1.0) {
         bail!("--ratio must lie between 0 and 1, got {}", args.ratio);
     }
+    let progress = ProgressBar::new(args.quiet);
+    let checkpoint_dir = (args.mode != Mode::Ins).then_some(out.as_path());
     let free =
         fly_free(&log, &options).with_context(|| format!("cannot fly {}", args.log.display()))?;
     let update = args.update.unwrap_or(if args.world.is_some() {
@@ -123,11 +170,13 @@ pub fn run(args: &FlyArgs) -> Result<()> {
             (
                 "tight",
                 Some(
-                    crate::vision::fly_vision(
+                    fly_vision(
                         &log,
                         &world,
                         &options,
                         Some(&out.join("diagnostics")),
+                        &progress,
+                        checkpoint_dir,
                     )
                     .with_context(|| {
                         format!(
@@ -151,7 +200,8 @@ pub fn run(args: &FlyArgs) -> Result<()> {
             (
                 "grid",
                 Some(
-                    crate::grid::fly_grid(&log, &world, &options, noise).with_context(|| {
+                    fly_grid(&log, &world, &options, noise, &progress, checkpoint_dir)
+                        .with_context(|| {
                         format!(
                             "cannot fly {} against {} with the grid update",
                             args.log.display(),
@@ -164,12 +214,12 @@ pub fn run(args: &FlyArgs) -> Result<()> {
         (Mode::Aided, Update::Landmarks) => (
             "landmarks",
             Some(
-                fly_landmarks(&log, &options)
+                fly_landmarks(&log, &options, &progress, checkpoint_dir)
                     .with_context(|| format!("cannot fly {} with landmarks", args.log.display()))?,
             ),
         ),
     };
-    options.progress.finish_and_clear();
+    progress.0.finish_and_clear();
     let output = output.as_ref().unwrap_or(&free);
 
     let duration_s = (log
@@ -192,23 +242,7 @@ pub fn run(args: &FlyArgs) -> Result<()> {
         "git_hash": env!("VANSPR_GIT_HASH"),
         "run": log.run.name,
         "log": args.log.display().to_string(),
-        "options": {
-            "mode": mode,
-            "filter_hz": args.filter_hz,
-            "consider_map_states": options.consider_map,
-            "ratio": options.ratio,
-            "render_every": options.render_every,
-            "sift_octave": format!("{:?}", options.sift_octave),
-            "thesis_window": options.thesis_window,
-            "schedule": format!("{:?}", options.schedule),
-            "rate_hz": options.rate_hz,
-            "object_points": options.object_points,
-            "grid_r": (mode == "grid").then(|| format!("{:?}", args.grid_r)),
-            "world": args.world.as_ref().map(|w| w.display().to_string()),
-            "sigma_alpha": 1.0, "sigma_beta": 2.0, "sigma_kappa": 0.0,
-            "states": output.filter.layout().describe().iter().map(|d| d.name.clone()).collect::<Vec<_>>(),
-            "consider_states": output.filter.layout().consider.clone(),
-        },
+        "options": run_options_summary(&options, mode, args, output),
         "duration_s": duration_s,
         "frames_offered": output.updates.len(),
         "frames_used": accepted,

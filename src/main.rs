@@ -6,12 +6,7 @@
 mod check_log;
 mod flags;
 mod fly;
-mod grid;
-mod pipeline;
-mod schedule;
 mod sim;
-mod solution;
-mod vision;
 
 use std::io::Write;
 use std::process::ExitCode;

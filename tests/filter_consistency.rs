@@ -7,7 +7,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use vanspr_geodesy::{Geodetic, LocalTangentFrame};
 use vanspr_inertial::attitude::quat_from_rpy;
-use vanspr_inertial::{ImuCorrections, ImuErrorModel, NavState};
+use vanspr_inertial::{ImuCorrections, NavState};
 use vanspr_sim::{simulate_run, FlightProfile, RunSpec, SimulatedRun};
 use vanspr_ukf::{
     anees_band_95, initial_estimate, nees, AugmentedPriors, FilterState, Measurement, StateLayout,
@@ -58,7 +58,7 @@ fn fly(run: &SimulatedRun, seed: u64, fixes: bool) -> Epochs {
         scale_factors: true,
         ..StateLayout::core()
     };
-    let model = ImuErrorModel::from_sensor(&log.imu.sensor);
+    let model = log.imu.sensor.error_model();
     let (mean, cov) = initial_estimate(&log.run.init, &model, &layout, &AugmentedPriors::default())
         .expect("priors");
     let options = UkfOptions {

@@ -134,12 +134,25 @@ fn operation(op: &Option<vanspr_world::metadata::DatumOperation>) -> String {
     }
 }
 
+/// The package's metadata for `vworld info --json`, its origin with named fields (the package
+/// stores it as [lat, lon, h]).
+fn info_json(m: &vanspr_world::metadata::Metadata) -> Result<serde_json::Value> {
+    let mut value = serde_json::to_value(m)?;
+    value["origin"] = serde_json::json!({
+        "lat_deg": m.origin[0],
+        "lon_deg": m.origin[1],
+        "h_m": m.origin[2],
+        "height_datum": "WGS-84 ellipsoid",
+    });
+    Ok(value)
+}
+
 fn info(package: &Path, json: bool) -> Result<()> {
     let world = vanspr_world::World::open(package)?;
     let m = &world.metadata;
     let mut stdout = std::io::stdout().lock();
     if json {
-        serde_json::to_writer_pretty(&mut stdout, m)?;
+        serde_json::to_writer_pretty(&mut stdout, &info_json(m)?)?;
         writeln!(stdout)?;
         return Ok(());
     }
@@ -282,6 +295,13 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(err) => {
+            // A closed pipe (`vworld info range.vw | head`) is not an error.
+            if err.chain().any(|c| {
+                c.downcast_ref::<std::io::Error>()
+                    .is_some_and(|e| e.kind() == std::io::ErrorKind::BrokenPipe)
+            }) {
+                return ExitCode::SUCCESS;
+            }
             let mut stderr = std::io::stderr().lock();
             let _ = writeln!(stderr, "vworld: error: {err}");
             for cause in err.chain().skip(1) {

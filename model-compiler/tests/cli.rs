@@ -62,6 +62,15 @@ fn a_built_package_reads_back_with_its_levels_and_georeference() {
         "{text}"
     );
     let world = vanspr_world::World::open(&out).expect("open");
+    let json = vworld(&["info", "--json", out.to_str().expect("utf-8")]);
+    assert!(json.status.success(), "{}", stderr(&json));
+    let json: serde_json::Value = serde_json::from_slice(&json.stdout).expect("info --json");
+    let origin = &json["origin"];
+    assert_eq!(
+        [&origin["lat_deg"], &origin["lon_deg"], &origin["h_m"]].map(|v| v.as_f64()),
+        world.metadata.origin.map(Some),
+        "{origin}"
+    );
     // The crop's north-west post (tile row 780, column 640) is a vertex of every level: it
     // must land at its own latitude and longitude within 0.1 m.
     let m = &world.metadata;

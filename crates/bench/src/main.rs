@@ -4,12 +4,12 @@
 use std::time::Instant;
 
 use serde_json::json;
-use vanspr_inertial::{ImuCorrections, ImuErrorModel, Strapdown};
+use vanspr_inertial::{ImuCorrections, Strapdown};
 use vanspr_runlog::{ImuSample, RunLog};
 use vanspr_sim::{
     simulate_run, FlightProfile, LandmarkSimSpec, RunSpec, SimulatedRun, SyntheticTerrain,
 };
-use vanspr_ukf::{initial_estimate, AugmentedPriors, StateLayout, Ukf, UkfOptions};
+use vanspr_ukf::{initial_estimate, AugmentedPriors, StateLayout};
 
 const REPETITIONS: usize = 7;
 
@@ -22,7 +22,7 @@ fn median(mut v: Vec<f64>) -> f64 {
 
 fn mechanize(log: &RunLog) -> f64 {
     let started = Instant::now();
-    let model = ImuErrorModel::from_sensor(&log.imu.sensor);
+    let model = log.imu.sensor.error_model();
     let (start, _) = initial_estimate(
         &log.run.init,
         &model,
@@ -39,20 +39,8 @@ fn mechanize(log: &RunLog) -> f64 {
 }
 
 fn ukf_propagation(log: &RunLog, layout: &StateLayout, rows_per_step: usize) -> f64 {
-    let model = ImuErrorModel::from_sensor(&log.imu.sensor);
-    let (mean, cov) = initial_estimate(&log.run.init, &model, layout, &AugmentedPriors::default())
-        .expect("priors");
-    let mut ukf = Ukf::new(
-        mean,
-        cov,
-        UkfOptions {
-            weights: Default::default(),
-            layout: layout.clone(),
-        },
-        model,
-        log.imu.sensor.t_bs,
-    )
-    .expect("filter");
+    let mut ukf = vanspr_flight::propagator::start_filter(log, layout, &AugmentedPriors::default())
+        .expect("filter");
     let started = Instant::now();
     for step in log.imu.samples.chunks(rows_per_step) {
         ukf.propagate(step);

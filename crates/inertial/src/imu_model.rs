@@ -1,7 +1,7 @@
 //! The IMU error model (thesis 2.6.2, table 3.1) and compensation of raw rows.
 
 use nalgebra::Vector3;
-use vanspr_runlog::{ImuSample, ImuSensor, RigidTransform};
+use crate::sensor::{ImuSample, RigidTransform};
 
 use crate::strapdown::ImuIncrement;
 
@@ -72,25 +72,10 @@ impl ImuErrorModel {
         }
     }
 
-    /// The model a log's `imu0/sensor.yaml` states. A plain EuRoC file has no Gauss-Markov
-    /// terms: its biases are then random walks (tau infinite) with the sigma they reach in one
-    /// hour, and scale factors are taken as calibrated out (sigma 0).
-    pub fn from_sensor(sensor: &ImuSensor) -> Self {
-        let one_hour = |rw: f64| rw * HOUR_S.sqrt();
-        Self {
-            gyro_noise_density: sensor.gyroscope_noise_density,
-            accel_noise_density: sensor.accelerometer_noise_density,
-            gyro_bias_sigma_radps: sensor
-                .gyroscope_bias_sigma
-                .unwrap_or(one_hour(sensor.gyroscope_random_walk)),
-            gyro_bias_tau_s: sensor.gyroscope_bias_tau.unwrap_or(f64::INFINITY),
-            accel_bias_sigma_mps2: sensor
-                .accelerometer_bias_sigma
-                .unwrap_or(one_hour(sensor.accelerometer_random_walk)),
-            accel_bias_tau_s: sensor.accelerometer_bias_tau.unwrap_or(f64::INFINITY),
-            gyro_scale_factor_sigma: sensor.gyroscope_scale_factor_ppm.unwrap_or(0.0) * 1e-6,
-            accel_scale_factor_sigma: sensor.accelerometer_scale_factor_ppm.unwrap_or(0.0) * 1e-6,
-        }
+    /// The sigma a random walk of `random_walk` (per sqrt(s)) reaches in one hour: what a
+    /// bias stated only as a random walk is taken to be, with no time constant.
+    pub fn sigma_after_one_hour(random_walk: f64) -> f64 {
+        random_walk * HOUR_S.sqrt()
     }
 
     /// PSD of the white noise driving a Gauss-Markov bias: 2 sigma^2 / tau. For a random walk

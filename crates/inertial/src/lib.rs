@@ -9,6 +9,8 @@
 //! - [`error_dynamics`]: the continuous error model F, G, Q of thesis 3.9-3.11 (with the
 //!   Gauss-Markov PSD corrected per ERRATA) and its discretization Φ, Q_d.
 //! - [`BaroLoop`]: a third-order baro-damped height channel.
+//! - [`ImuSample`] and [`RigidTransform`]: the plain IMU row and sensor mounting it consumes
+//!   (the run-log crate reads them from files).
 //!
 //! Conventions: `docs/conventions.md`. Attitude errors are rotation vectors ψ in NED with
 //! C_b^n(true) = Exp(ψ) C_b^n(estimate).
@@ -18,8 +20,10 @@ pub mod attitude;
 mod baro;
 pub mod error_dynamics;
 mod imu_model;
+mod sensor;
 mod strapdown;
 
 pub use baro::BaroLoop;
 pub use imu_model::{compensate, ImuCorrections, ImuErrorModel, RowHistory};
+pub use sensor::{ImuSample, RigidTransform};
 pub use strapdown::{propagate, ImuIncrement, NavState, Strapdown};

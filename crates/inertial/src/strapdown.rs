@@ -110,7 +110,7 @@ pub fn propagate(
 #[derive(Clone, Debug)]
 pub struct Strapdown {
     state: NavState,
-    mount: vanspr_runlog::RigidTransform,
+    mount: crate::RigidTransform,
     corrections: crate::ImuCorrections,
     history: crate::RowHistory,
     previous_increment: Option<ImuIncrement>,
@@ -120,7 +120,7 @@ impl Strapdown {
     /// Start at `initial` with an IMU mounted by `mount` and the given sensor corrections.
     pub fn new(
         initial: NavState,
-        mount: vanspr_runlog::RigidTransform,
+        mount: crate::RigidTransform,
         corrections: crate::ImuCorrections,
     ) -> Self {
         Self {
@@ -137,7 +137,7 @@ impl Strapdown {
     /// sigma points every step).
     pub fn resume(
         initial: NavState,
-        mount: vanspr_runlog::RigidTransform,
+        mount: crate::RigidTransform,
         corrections: crate::ImuCorrections,
         history: crate::RowHistory,
     ) -> Self {
@@ -191,7 +191,7 @@ impl Strapdown {
     }
 
     /// Advance over one raw row.
-    pub fn step(&mut self, row: &vanspr_runlog::ImuSample) -> &NavState {
+    pub fn step(&mut self, row: &crate::ImuSample) -> &NavState {
         let mut increment = crate::compensate(row, &self.history, &self.corrections, &self.mount);
         increment.dv_mps += self.gravity_difference_at_sensor() * increment.dt_s;
         self.state = propagate(&self.state, self.previous_increment.as_ref(), &increment);

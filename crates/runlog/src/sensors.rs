@@ -2,86 +2,29 @@
 
 use std::path::Path;
 
-use nalgebra::{Matrix3, Matrix4, Vector3};
+use nalgebra::Matrix4;
 use serde::Deserialize;
 
 use crate::error::{Error, ErrorKind};
 
-/// A sensor's mounting: p_B = R p_S + t, from EuRoC's `T_BS`.
-///
-/// # Units
-/// `translation_m` is the sensor's lever arm in the body frame, metres.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct RigidTransform {
-    /// Rotation from the sensor frame to the body frame, C_s^b.
-    pub rot_s_to_b: Matrix3<f64>,
-    /// Position of the sensor's origin in the body frame.
-    pub translation_m: Vector3<f64>,
-}
+pub use vanspr_inertial::RigidTransform;
+use vanspr_inertial::ImuErrorModel;
 
-impl RigidTransform {
-    /// The identity mounting.
-    pub fn identity() -> Self {
-        Self {
-            rot_s_to_b: Matrix3::identity(),
-            translation_m: Vector3::zeros(),
-        }
-    }
-
-    /// Validate a 4x4 homogeneous matrix as a rigid transform: orthonormal rotation with
-    /// determinant +1 (to 1e-6) and a last row of 0 0 0 1.
-    pub fn from_matrix(m: &Matrix4<f64>) -> Result<Self, String> {
-        if m.iter().any(|v| !v.is_finite()) {
-            return Err("T_BS holds a NaN or infinite value".into());
-        }
-        let last_row_ok =
-            (m[(3, 0)].abs() + m[(3, 1)].abs() + m[(3, 2)].abs() + (m[(3, 3)] - 1.0).abs()) < 1e-9;
-        if !last_row_ok {
-            return Err("T_BS's last row must be 0 0 0 1".into());
-        }
-        let rot: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0).into_owned();
-        let orthogonality = (rot.transpose() * rot - Matrix3::identity()).abs().max();
-        if orthogonality > 1e-6 || (rot.determinant() - 1.0).abs() > 1e-6 {
-            return Err(format!(
-                "T_BS's rotation is not a proper rotation (|R^T R - I| = {orthogonality:.2e}, det = {:.6})",
-                rot.determinant()
-            ));
-        }
-        Ok(Self {
-            rot_s_to_b: rot,
-            translation_m: m.fixed_view::<3, 1>(0, 3).into_owned(),
+/// `T_BS` as EuRoC writes it.
+fn t_bs_yaml(t: RigidTransform) -> String {
+    let m = t.to_matrix();
+    let rows: Vec<String> = (0..4)
+        .map(|r| {
+            (0..4)
+                .map(|c| crate::csvio::f(m[(r, c)]))
+                .collect::<Vec<_>>()
+                .join(", ")
         })
-    }
-
-    /// The 4x4 homogeneous matrix.
-    pub fn to_matrix(&self) -> Matrix4<f64> {
-        let mut m = Matrix4::identity();
-        m.fixed_view_mut::<3, 3>(0, 0).copy_from(&self.rot_s_to_b);
-        m.fixed_view_mut::<3, 1>(0, 3)
-            .copy_from(&self.translation_m);
-        m
-    }
-
-    /// Whether the mounting is exactly the identity.
-    pub fn is_identity(&self) -> bool {
-        *self == Self::identity()
-    }
-
-    fn to_yaml(self) -> String {
-        let m = self.to_matrix();
-        let rows: Vec<String> = (0..4)
-            .map(|r| {
-                (0..4)
-                    .map(|c| crate::csvio::f(m[(r, c)]))
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            })
-            .collect();
-        format!(
-            "T_BS:\n  cols: 4\n  rows: 4\n  data: [{}]\n",
-            rows.join(",\n         ")
-        )
-    }
+        .collect();
+    format!(
+        "T_BS:\n  cols: 4\n  rows: 4\n  data: [{}]\n",
+        rows.join(",\n         ")
+    )
 }
 
 /// EuRoC writes `T_BS` as `{cols, rows, data}`; Kalibr-style files write a list of rows.
@@ -170,6 +113,28 @@ struct RawImu {
 }
 
 impl ImuSensor {
+    /// The error model this `imu0/sensor.yaml` states. A plain EuRoC file has no Gauss-Markov
+    /// terms: its biases are then random walks (tau infinite) with the sigma they reach in one
+    /// hour, and scale factors are taken as calibrated out (sigma 0).
+    pub fn error_model(&self) -> ImuErrorModel {
+        let sensor = self;
+        let one_hour = ImuErrorModel::sigma_after_one_hour;
+        ImuErrorModel {
+            gyro_noise_density: sensor.gyroscope_noise_density,
+            accel_noise_density: sensor.accelerometer_noise_density,
+            gyro_bias_sigma_radps: sensor
+                .gyroscope_bias_sigma
+                .unwrap_or(one_hour(sensor.gyroscope_random_walk)),
+            gyro_bias_tau_s: sensor.gyroscope_bias_tau.unwrap_or(f64::INFINITY),
+            accel_bias_sigma_mps2: sensor
+                .accelerometer_bias_sigma
+                .unwrap_or(one_hour(sensor.accelerometer_random_walk)),
+            accel_bias_tau_s: sensor.accelerometer_bias_tau.unwrap_or(f64::INFINITY),
+            gyro_scale_factor_sigma: sensor.gyroscope_scale_factor_ppm.unwrap_or(0.0) * 1e-6,
+            accel_scale_factor_sigma: sensor.accelerometer_scale_factor_ppm.unwrap_or(0.0) * 1e-6,
+        }
+    }
+
     /// Read and validate an IMU `sensor.yaml`.
     pub fn read(path: &Path) -> Result<Self, Error> {
         let raw: RawImu = read_yaml(path)?;
@@ -244,7 +209,7 @@ impl ImuSensor {
         let mut text = format!(
             "sensor_type: imu\nrate_hz: {}\n{}",
             f(self.rate_hz),
-            self.t_bs.to_yaml()
+            t_bs_yaml(self.t_bs)
         );
         let fields = [
             (
@@ -389,7 +354,7 @@ impl CameraSensor {
             self.resolution[1],
             list(&self.intrinsics),
             list(&self.distortion_coefficients),
-            self.t_bs.to_yaml()
+            t_bs_yaml(self.t_bs)
         );
         if let Some(t) = self.timeshift_cam_imu_s {
             text.push_str(&format!("timeshift_cam_imu: {}\n", f(t)));

@@ -50,26 +50,7 @@ pub(crate) const IMU_ERROR_COLUMNS: [&str; 7] = [
     "ba_z [m s^-2]",
 ];
 
-/// One IMU row: the mean angular rate and mean specific force over the interval
-/// `[interval_start_ns, t_ns]`, in the sensor frame (increments divided by the interval).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct ImuSample {
-    /// End of the interval: the row's timestamp.
-    pub t_ns: i64,
-    /// Start of the interval: the previous row's timestamp, or the handoff for the first row.
-    pub interval_start_ns: i64,
-    /// Angular rate of the sensor with respect to inertial space, rad/s.
-    pub w_radps: Vector3<f64>,
-    /// Specific force, m/s^2.
-    pub f_mps2: Vector3<f64>,
-}
-
-impl ImuSample {
-    /// The interval the row integrates over, seconds.
-    pub fn dt_s(&self) -> f64 {
-        (self.t_ns - self.interval_start_ns) as f64 * 1e-9
-    }
-}
+pub use vanspr_inertial::ImuSample;
 
 /// The IMU stream of a log with its sensor description.
 #[derive(Clone, Debug, PartialEq)]

@@ -7,7 +7,7 @@ use vanspr_geodesy::{
 };
 use vanspr_inertial::error_dynamics::{self, Linearization};
 use vanspr_inertial::{ImuErrorModel, RowHistory, Strapdown};
-use vanspr_runlog::{ImuSample, RigidTransform};
+use vanspr_inertial::{ImuSample, RigidTransform};
 
 use crate::layout::StateLayout;
 use crate::sigma::{robust_cholesky, SigmaWeights};

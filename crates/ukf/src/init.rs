@@ -4,8 +4,8 @@ use nalgebra::{DMatrix, DVector, Vector3};
 use vanspr_geodesy::Geodetic;
 use vanspr_inertial::attitude::quat_from_rpy;
 use vanspr_inertial::{ImuCorrections, ImuErrorModel, NavState};
-use vanspr_runlog::Handoff;
 
+use crate::handoff::Handoff;
 use crate::layout::StateLayout;
 use crate::state::FilterState;
 

@@ -16,12 +16,14 @@
 
 mod consistency;
 mod filter;
+mod handoff;
 mod init;
 mod layout;
 mod sigma;
 mod state;
 
 pub use consistency::{anees_band_95, chi_square_quantile, nees};
+pub use handoff::Handoff;
 pub use filter::{Measurement, Noise, SigmaSet, Ukf, UkfOptions, UpdateOutcome};
 pub use init::{initial_estimate, AugmentedPriors};
 pub use layout::{StateDescription, StateLayout};

@@ -5,7 +5,7 @@ use std::ops::AddAssign;
 use nalgebra::{DMatrix, DVector, UnitQuaternion, Vector3};
 use vanspr_geodesy::{Geodetic, LocalTangentFrame};
 use vanspr_inertial::{ImuCorrections, ImuErrorModel, NavState};
-use vanspr_runlog::RigidTransform;
+use vanspr_inertial::RigidTransform;
 
 use crate::*;
 

@@ -22,6 +22,8 @@ use vanspr_geodesy::{rot_ecef_to_ned, Geodetic, LocalTangentFrame};
 use vanspr_runlog::{LandmarkAccuracy, LandmarkObservation, RigidTransform};
 use vanspr_ukf::{chi_square_quantile, FilterState, Noise, StateLayout, Ukf};
 
+use crate::MapStates;
+
 /// Only a frame whose likeliest jitter is more than this many times the modelled one is
 /// given its own: the jitter is skewed (its median is 13 ms below its mean), so down-weighting
 /// every late frame would pull the time offset toward the median; beyond three sigmas lie
@@ -62,16 +64,6 @@ impl Default for LandmarkUpdateOptions {
             recovery_ceiling: [50.0, 2.0, 0.3f64.to_radians()],
         }
     }
-}
-
-/// Where the map-offset states sit in the layout (consider states, or none).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct MapStates {
-    /// Index of the north shift (east follows).
-    pub shift_index: usize,
-    /// Index of the vertical bias (map minus true height) at the centroid of the frame's
-    /// points; its north and east slopes (metres per metre) follow it.
-    pub vertical_index: usize,
 }
 
 /// What one frame's update did, for `updates.csv`.

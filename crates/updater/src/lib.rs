@@ -7,6 +7,10 @@
 //!   then a joint NIS gate; divergence is flagged after a run of failed frames, and the
 //!   navigation covariance is inflated until good data is accepted again.
 //!
+//! - [`MapStates`]: the map's errors as consider states (a site-wide north/east shift, the
+//!   vertical bias and its slopes): their names, priors, place in the layout and decorrelation
+//!   as the view moves over the ground.
+//!
 //! - [`grid`]: the thesis's nine-render grid measurement (3.2.8.2-3.2.8.6), a horizontal
 //!   position from mean pixel shifts, for reproduction and comparison.
 //!
@@ -15,5 +19,7 @@
 
 pub mod grid;
 mod landmark;
+mod map_states;
 
-pub use landmark::{CameraRig, FrameReport, LandmarkUpdateOptions, LandmarkUpdater, MapStates};
+pub use landmark::{CameraRig, FrameReport, LandmarkUpdateOptions, LandmarkUpdater};
+pub use map_states::MapStates;

@@ -3,7 +3,6 @@
 
 use std::path::Path;
 
-use anyhow::{Context, Result};
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 use serde_json::json;
 use vanspr_geodesy::{rot_ecef_to_ned, Geodetic, LocalTangentFrame};
@@ -11,6 +10,8 @@ use vanspr_inertial::attitude::rpy_deg_from_quat;
 use vanspr_runlog::solution::{self, NavRow, StatesTable, TumPose};
 use vanspr_runlog::{Truth, TruthSample};
 use vanspr_ukf::{StateLayout, Ukf};
+
+use crate::FlightError;
 
 /// The solution as it grows, one entry per filter step.
 pub struct SolutionRecorder {
@@ -25,13 +26,17 @@ pub struct SolutionRecorder {
 /// Endgame error against truth, metres.
 #[derive(Clone, Copy, Debug)]
 pub struct Endgame {
+    /// North/east distance.
     pub horizontal_m: f64,
+    /// Height difference, unsigned.
     pub vertical_m: f64,
+    /// Distance.
     pub spherical_m: f64,
 }
 
 impl Endgame {
-    fn json(&self) -> serde_json::Value {
+    /// As `summary.json` gives it.
+    pub fn json(&self) -> serde_json::Value {
         json!({ "horizontal_m": self.horizontal_m, "vertical_m": self.vertical_m, "spherical_m": self.spherical_m })
     }
 }
@@ -166,17 +171,27 @@ impl SolutionRecorder {
         truth: Option<&Truth>,
         mut summary: serde_json::Value,
         updates: &[solution::UpdateRow],
-    ) -> Result<Option<Endgame>> {
-        std::fs::create_dir_all(out)
-            .with_context(|| format!("cannot create the output folder {}", out.display()))?;
-        solution::write_nav(&out.join("nav.csv"), &self.nav)?;
-        self.states.write(&out.join("states.csv"))?;
-        self.covariance.write(&out.join("covariance.csv"))?;
-        solution::write_tum(&out.join("trajectory.tum"), &self.tum)?;
+    ) -> Result<Option<Endgame>, FlightError> {
+        std::fs::create_dir_all(out).map_err(|source| FlightError::CreateDir {
+            dir: out.to_path_buf(),
+            source,
+        })?;
+        let written = |source| FlightError::Write {
+            dir: out.to_path_buf(),
+            source,
+        };
+        solution::write_nav(&out.join("nav.csv"), &self.nav).map_err(written)?;
+        self.states
+            .write(&out.join("states.csv"))
+            .map_err(written)?;
+        self.covariance
+            .write(&out.join("covariance.csv"))
+            .map_err(written)?;
+        solution::write_tum(&out.join("trajectory.tum"), &self.tum).map_err(written)?;
         let name = summary["run"].as_str().unwrap_or("vanspr").to_string();
-        solution::write_tracks(out, &name, &self.nav)?;
+        solution::write_tracks(out, &name, &self.nav).map_err(written)?;
         if !updates.is_empty() {
-            solution::write_updates(&out.join("updates.csv"), updates)?;
+            solution::write_updates(&out.join("updates.csv"), updates).map_err(written)?;
         }
         let endgame = truth
             .zip(self.last())
@@ -184,7 +199,7 @@ impl SolutionRecorder {
         if let Some(e) = endgame {
             summary["endgame"] = e.json();
         }
-        solution::write_summary(&out.join("summary.json"), &summary)?;
+        solution::write_summary(&out.join("summary.json"), &summary).map_err(written)?;
         Ok(endgame)
     }
 }

@@ -2,7 +2,9 @@
 //! at most a given rate.
 
 /// How frames are scheduled (`vanspr fly --schedule`).
-#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+#[serde(rename_all = "kebab-case")]
 pub enum Schedule {
     /// Every frame the log has.
     EveryFrame,

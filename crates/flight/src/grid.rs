@@ -9,25 +9,23 @@
 //! render are first kept to those that fit one RANSAC homography (3 px), which the true
 //! matches of a near-planar scene do.
 
-use anyhow::Result;
 use nalgebra::{DMatrix, DVector, Vector2};
 use vanspr_camera::Camera;
 use vanspr_geodesy::LocalTangentFrame;
-use vanspr_inertial::ImuErrorModel;
-use vanspr_render::BodyPose;
+use vanspr_render::{BodyPose, Renderer};
 use vanspr_runlog::solution::UpdateRow;
-use vanspr_runlog::RunLog;
-use vanspr_ukf::{chi_square_quantile, AugmentedPriors, Measurement, StateLayout};
+use vanspr_runlog::{RigidTransform, RunLog};
+use vanspr_ukf::{chi_square_quantile, Measurement, StateLayout, Ukf};
 use vanspr_updater::grid::{grid_measurement, mean_pixel_shift, CellShift, GridNoise, GRID_CELLS};
 use vanspr_vision::pnp::homography_inliers;
 use vanspr_vision::{match_ratio, Features, FrameMatcher};
+use vanspr_world::World;
 
-use crate::pipeline::{
-    imu_layout, no_update_row, show_progress, start_filter, Checkpointer, Propagator, RunOptions,
-    RunOutput,
-};
-use crate::solution::SolutionRecorder;
-use crate::vision::{poses_on_grid, VisionSetup};
+use crate::frames::FrameReader;
+use crate::front_end::{poses_on_grid, VisionSetup};
+use crate::options::RunOptions;
+use crate::run::{no_update_row, FilterSetup, UpdateStrategy};
+use crate::FlightError;
 
 /// RANSAC homography bound for a render's matches, pixels.
 const HOMOGRAPHY_THRESHOLD_PX: f64 = 3.0;
@@ -69,53 +67,84 @@ fn cell_shift(
     None
 }
 
-fn no_update(t_ns: i64, reason: String) -> UpdateRow {
-    no_update_row(t_ns, "grid", reason)
+/// The thesis's grid update.
+pub struct GridStrategy {
+    camera: Camera,
+    mount: RigidTransform,
+    local: LocalTangentFrame,
+    renderer: Renderer,
+    matcher: FrameMatcher,
+    frames: FrameReader,
+    stamps: Vec<i64>,
+    noise: GridNoise,
+    setup: FilterSetup,
+    /// The camera's time shift, where the sensor file states it, applied as a known constant
+    /// (the thesis measured its latency but did not apply it).
+    shift_ns: i64,
+    gate: f64,
+    rejected_run: usize,
+    divergences: usize,
 }
 
-/// Fly `log` with the grid update against `world`.
-pub fn fly_grid(
-    log: &RunLog,
-    world: &vanspr_world::World,
-    options: &RunOptions,
-    noise: GridNoise,
-) -> Result<RunOutput> {
-    let VisionSetup {
-        camera_stream,
-        camera,
-        mount,
-        local,
-        mut renderer,
-        mut matcher,
-        stamps,
-        frames,
-        ..
-    } = VisionSetup::new(log, world, options, false)?;
+impl GridStrategy {
+    /// Flying `log` against `world` with grid noise `noise`.
+    pub fn new(
+        log: &RunLog,
+        world: &World,
+        options: &RunOptions,
+        noise: GridNoise,
+    ) -> Result<Self, FlightError> {
+        let VisionSetup {
+            camera_stream,
+            camera,
+            mount,
+            local,
+            renderer,
+            matcher,
+            stamps,
+            frames,
+            ..
+        } = VisionSetup::new(log, world, options, false)?;
+        Ok(Self {
+            camera,
+            mount,
+            local,
+            renderer,
+            matcher,
+            frames,
+            stamps,
+            noise,
+            setup: FilterSetup::inertial(log),
+            shift_ns: (camera_stream.sensor.timeshift_cam_imu_s.unwrap_or(0.0) * 1e9).round()
+                as i64,
+            gate: chi_square_quantile(0.999, 2.0),
+            rejected_run: 0,
+            divergences: 0,
+        })
+    }
 
-    // The thesis's 15 states; the camera's time shift, where the sensor file states it, is
-    // applied as a known constant (the thesis measured its latency but did not apply it).
-    let layout: StateLayout = imu_layout(&ImuErrorModel::from_sensor(&log.imu.sensor));
-    let mut filter = start_filter(log, &layout, &AugmentedPriors::default())?;
-    let mut solution = SolutionRecorder::new(&layout, filter.mean().nav.pos);
-    solution.record(&filter);
-    let mut propagator = Propagator::new(&log.imu.samples, options.filter_hz);
-    let shift_ns = (camera_stream.sensor.timeshift_cam_imu_s.unwrap_or(0.0) * 1e9).round() as i64;
-    let gate = chi_square_quantile(0.999, 2.0);
-    let (mut updates, mut rejected_run, mut divergences) = (Vec::new(), 0usize, 0usize);
-    let mut checkpoints = Checkpointer::new(log, options);
-    for &stamp_ns in &stamps {
-        show_progress(
-            options,
-            stamps.len(),
-            (stamp_ns - log.run.init.timestamp_ns) as f64 * 1e-9,
-        );
-        propagator.run_until(stamp_ns + shift_ns, &mut filter, &mut solution);
-        let real = match frames.next(stamp_ns) {
+    fn no_update(t_ns: i64, reason: String) -> UpdateRow {
+        no_update_row(t_ns, "grid", reason)
+    }
+}
+
+impl UpdateStrategy for GridStrategy {
+    fn setup(&self) -> &FilterSetup {
+        &self.setup
+    }
+
+    fn stamps(&self) -> Vec<i64> {
+        self.stamps.clone()
+    }
+
+    fn capture_ns(&self, stamp_ns: i64, _filter: &Ukf) -> i64 {
+        stamp_ns + self.shift_ns
+    }
+
+    fn update(&mut self, stamp_ns: i64, _capture_ns: i64, filter: &mut Ukf) -> UpdateRow {
+        let real = match self.frames.next(stamp_ns) {
             Ok(frame) => frame.features,
-            Err(reason) => {
-                updates.push(no_update(stamp_ns, reason));
-                continue;
-            }
+            Err(reason) => return Self::no_update(stamp_ns, reason),
         };
         let nav = filter.mean().nav;
         let p = filter.covariance();
@@ -131,36 +160,29 @@ pub fn fly_grid(
             rpy_rad: vanspr_inertial::attitude::rpy_from_quat(&nav.q_b_to_n),
         };
         let poses = poses_on_grid(
-            &local,
+            &self.local,
             &body,
-            &mount,
+            &self.mount,
             &GRID_CELLS,
             [sigma_ne_m.x, sigma_ne_m.y],
         );
-        let views = match renderer.render(&poses) {
+        let views = match self.renderer.render(&poses) {
             Ok(views) => views,
-            Err(e) => {
-                updates.push(no_update(stamp_ns, format!("render failed: {e}")));
-                continue;
-            }
+            Err(e) => return Self::no_update(stamp_ns, format!("render failed: {e}")),
         };
         if !views[0].sees_textured_world() {
-            updates.push(no_update(
+            return Self::no_update(
                 stamp_ns,
                 vanspr_vision::NoUpdate::NothingRendered.to_string(),
-            ));
-            continue;
+            );
         }
         let cells: [Option<CellShift>; 9] = std::array::from_fn(|j| {
-            let synthetic = matcher.render_features(&views[j]).ok()?;
-            cell_shift(&matcher, &real, &camera, &synthetic)
+            let synthetic = self.matcher.render_features(&views[j]).ok()?;
+            cell_shift(&self.matcher, &real, &self.camera, &synthetic)
         });
-        let measurement = match grid_measurement(&cells, sigma_ne_m, noise) {
+        let measurement = match grid_measurement(&cells, sigma_ne_m, self.noise) {
             Ok(m) => m,
-            Err(reason) => {
-                updates.push(no_update(stamp_ns, format!("starved: {reason}")));
-                continue;
-            }
+            Err(reason) => return Self::no_update(stamp_ns, format!("starved: {reason}")),
         };
         let h = |s: &vanspr_ukf::FilterState| {
             let d = at_mean.ned_of(&s.nav.pos);
@@ -170,17 +192,17 @@ pub fn fly_grid(
             z: DVector::from_vec(vec![measurement.offset_ne_m.x, measurement.offset_ne_m.y]),
             r: DMatrix::from_fn(2, 2, |r, c| measurement.r_m2[(r, c)]),
             h: &h,
-            nis_gate: Some(gate),
+            nis_gate: Some(self.gate),
         });
-        rejected_run = if outcome.accepted {
+        self.rejected_run = if outcome.accepted {
             0
         } else {
-            rejected_run + 1
+            self.rejected_run + 1
         };
-        let diverged = rejected_run == DIVERGENCE_RUN;
-        divergences += diverged as usize;
+        let diverged = self.rejected_run == DIVERGENCE_RUN;
+        self.divergences += diverged as usize;
         let best = cells[measurement.best].map_or(0, |c| c.matches);
-        updates.push(UpdateRow {
+        UpdateRow {
             t_ns: stamp_ns,
             mode: "grid".into(),
             matches: best,
@@ -192,15 +214,10 @@ pub fn fly_grid(
             residual_rms_px: cells[0].map_or(f64::NAN, |c| c.mean_shift_px.norm()),
             correction_m: outcome.correction.rows(StateLayout::POS, 3).norm(),
             diverged,
-        });
-        checkpoints.after_frame(stamp_ns, &solution, &updates);
+        }
     }
-    propagator.run_until(i64::MAX, &mut filter, &mut solution);
-    drop(frames);
-    Ok(RunOutput {
-        solution,
-        updates,
-        filter,
-        divergences,
-    })
+
+    fn divergences(&self) -> usize {
+        self.divergences
+    }
 }

@@ -1,0 +1,50 @@
+//! Why a run cannot be flown or written, each error naming the file or part at fault.
+
+use std::path::PathBuf;
+
+/// Why a run cannot be flown or its solution written.
+#[derive(Debug, thiserror::Error)]
+pub enum FlightError {
+    /// The log has no camera stream, which this update needs.
+    #[error("{log}: the log has no cam0/ to see with")]
+    NoCamera {
+        /// The run-log folder.
+        log: PathBuf,
+    },
+    /// The landmark update was asked for, and the log has no landmarks.
+    #[error("{log}: no cam0/landmarks.csv to update with")]
+    NoLandmarks {
+        /// The run-log folder.
+        log: PathBuf,
+    },
+    /// The handoff or the sensors' models give no filter to start from.
+    #[error("the filter cannot start from the handoff: {0}")]
+    Filter(String),
+    /// The tight update's setup is inconsistent (the layout, the rig).
+    #[error("the tight update cannot start: {0}")]
+    Updater(String),
+    /// The renderer cannot start on this world and camera.
+    #[error("cannot start the renderer")]
+    Renderer(#[source] vanspr_render::RenderError),
+    /// OpenCV's matcher cannot start.
+    #[error("cannot start the matcher")]
+    Matcher(#[source] vanspr_vision::VisionError),
+    /// The output folder cannot be made.
+    #[error("cannot create the output folder {dir}")]
+    CreateDir {
+        /// The folder.
+        dir: PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A solution file cannot be written.
+    #[error("cannot write the solution into {dir}")]
+    Write {
+        /// The output folder.
+        dir: PathBuf,
+        /// Which file and why.
+        #[source]
+        source: vanspr_runlog::Error,
+    },
+}

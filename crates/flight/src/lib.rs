@@ -1,0 +1,141 @@
+//! Flies a logged run: the handoff propagated through the IMU stream by the UKF, aided at the
+//! scheduled frames by an update strategy, to a recorded solution.
+//!
+//! The parts, in the order one frame meets them:
+//! - [`frames::FrameReader`], the frame source: reads and describes the scheduled frames on a
+//!   worker thread, ahead of the filter.
+//! - [`run::fly`], the one loop: propagates ([`propagator::Propagator`]) to the frame's capture
+//!   time as the strategy states it, asks the [`run::UpdateStrategy`] to update, records the
+//!   solution ([`solution::SolutionRecorder`]) and writes partial solutions
+//!   ([`checkpoint::Checkpointer`]).
+//! - The strategies: [`tight::TightStrategy`] (the full state, time offset, mount and map
+//!   states, through `vanspr_updater::LandmarkUpdater`), [`grid::GridStrategy`] (the thesis's
+//!   nine-render measurement) and [`run::FreeInertial`] (none).
+//! - The tight update's points come from an [`tight::ObservationSource`]: the log's known
+//!   landmarks ([`tight::KnownLandmarks`]), or the frames through the vision front end
+//!   ([`front_end::FrontEnd::observe`]: render at the prediction or reuse the last render,
+//!   match, retry a starved frame, search a grid of renders after a coast, back-project).
+#![deny(missing_docs)]
+
+pub mod checkpoint;
+mod error;
+pub mod frames;
+pub mod front_end;
+pub mod grid;
+pub mod options;
+pub mod propagator;
+pub mod run;
+pub mod schedule;
+pub mod solution;
+pub mod tight;
+
+use std::path::Path;
+
+pub use error::FlightError;
+pub use options::{NoProgress, Progress, RunOptions, SiftOctave};
+pub use run::{fly, FilterSetup, RunOutput, UpdateStrategy};
+pub use schedule::Schedule;
+
+use vanspr_runlog::RunLog;
+use vanspr_ukf::{AugmentedPriors, StateLayout};
+use vanspr_updater::grid::GridNoise;
+use vanspr_world::World;
+
+use crate::front_end::{world_accuracy, FrontEnd, VisionSetup};
+use crate::tight::{KnownLandmarks, TightStrategy, VisionSource};
+
+/// Free inertial: the handoff and its covariance propagated with no aiding.
+pub fn fly_free(log: &RunLog, options: &RunOptions) -> Result<RunOutput, FlightError> {
+    fly(
+        log,
+        options,
+        &mut run::FreeInertial::new(log),
+        &NoProgress,
+        None,
+    )
+}
+
+/// The tight update from the log's known landmarks (`cam0/landmarks.csv`).
+pub fn fly_landmarks(
+    log: &RunLog,
+    options: &RunOptions,
+    progress: &dyn Progress,
+    checkpoint_dir: Option<&Path>,
+) -> Result<RunOutput, FlightError> {
+    let source = KnownLandmarks::new(log, options)?;
+    let accuracy = log
+        .camera
+        .as_ref()
+        .and_then(|c| c.landmark_accuracy)
+        .unwrap_or_default();
+    // The map offsets are anchored at the handoff.
+    let site = propagator::start_filter(log, &StateLayout::core(), &AugmentedPriors::default())?
+        .mean()
+        .nav
+        .pos;
+    let mut strategy =
+        TightStrategy::new(log, options, accuracy, site, Box::new(source), "landmarks")?;
+    fly(log, options, &mut strategy, progress, checkpoint_dir)
+}
+
+/// The tight update with vision against `world`: VANSPR. One frame in 25 leaves a side-by-side
+/// picture in `diagnostics_dir`, if given.
+pub fn fly_vision(
+    log: &RunLog,
+    world: &World,
+    options: &RunOptions,
+    diagnostics_dir: Option<&Path>,
+    progress: &dyn Progress,
+    checkpoint_dir: Option<&Path>,
+) -> Result<RunOutput, FlightError> {
+    let VisionSetup {
+        camera_stream,
+        camera,
+        mount,
+        origin,
+        local,
+        renderer,
+        matcher,
+        stamps,
+        frames,
+    } = VisionSetup::new(
+        log,
+        world,
+        options,
+        options.sift_octave == SiftOctave::Adaptive,
+    )?;
+    let front_end = FrontEnd::new(
+        renderer,
+        matcher,
+        camera,
+        mount,
+        local,
+        options,
+        log,
+        camera_stream,
+        diagnostics_dir,
+    )?;
+    let source = VisionSource::new(frames, front_end, stamps);
+    let mut strategy = TightStrategy::new(
+        log,
+        options,
+        world_accuracy(world),
+        origin,
+        Box::new(source),
+        "tight",
+    )?;
+    fly(log, options, &mut strategy, progress, checkpoint_dir)
+}
+
+/// The thesis's grid update against `world`.
+pub fn fly_grid(
+    log: &RunLog,
+    world: &World,
+    options: &RunOptions,
+    noise: GridNoise,
+    progress: &dyn Progress,
+    checkpoint_dir: Option<&Path>,
+) -> Result<RunOutput, FlightError> {
+    let mut strategy = grid::GridStrategy::new(log, world, options, noise)?;
+    fly(log, options, &mut strategy, progress, checkpoint_dir)
+}

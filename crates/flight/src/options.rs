@@ -1,0 +1,67 @@
+//! What a run is asked to do, as the command line (or a caller) sets it. `summary.json` carries
+//! it whole.
+
+use serde::Serialize;
+
+use crate::schedule::Schedule;
+
+/// Where SIFT's pyramid starts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+#[serde(rename_all = "kebab-case")]
+pub enum SiftOctave {
+    /// The image's own resolution (octave 0), then up-sampled for a starved frame.
+    Adaptive,
+    /// The image's own resolution (octave 0).
+    Native,
+    /// The image up-sampled twofold (octave -1).
+    Upsampled,
+}
+
+impl SiftOctave {
+    /// The octave the pyramid starts at first.
+    pub fn first_octave(self) -> i32 {
+        match self {
+            SiftOctave::Upsampled => -1,
+            SiftOctave::Native | SiftOctave::Adaptive => 0,
+        }
+    }
+}
+
+/// Options of a run.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RunOptions {
+    /// Filter steps per second.
+    pub filter_hz: f64,
+    /// Carry the map offsets as consider states.
+    pub consider_map: bool,
+    /// Lowe's ratio for vision matching.
+    pub ratio: f64,
+    /// Render (and describe the render) every this many frames; frames between match the
+    /// last render's features.
+    pub render_every: usize,
+    /// Where SIFT's pyramid starts.
+    pub sift_octave: SiftOctave,
+    /// Use only the middle half of each frame's rows (the thesis's windowing).
+    pub thesis_window: bool,
+    /// Which frames update the filter.
+    pub schedule: Schedule,
+    /// At most this many updates per second (None: as the schedule gives).
+    pub rate_hz: Option<f64>,
+    /// Update with points on the world's objects too, not only on its terrain.
+    pub object_points: bool,
+}
+
+/// Told after each scheduled frame: how many frames the run schedules and how far into the
+/// log it is. The command line draws a progress bar from it.
+pub trait Progress {
+    /// One more scheduled frame of `frames` done, `log_s` seconds after the handoff.
+    fn frame_done(&self, frames: usize, log_s: f64);
+}
+
+/// No progress shown.
+pub struct NoProgress;
+
+impl Progress for NoProgress {
+    fn frame_done(&self, _frames: usize, _log_s: f64) {}
+}

@@ -1,0 +1,122 @@
+//! The filter's start from the handoff and its propagation over the IMU rows.
+
+use nalgebra::Vector3;
+use vanspr_inertial::ImuErrorModel;
+use vanspr_runlog::{ImuSample, RunLog};
+use vanspr_ukf::{initial_estimate, AugmentedPriors, StateLayout, Ukf, UkfOptions};
+
+use crate::solution::SolutionRecorder;
+use crate::FlightError;
+
+/// Half-width of the window of IMU rows averaged for the body rate that moves each sigma
+/// point to its capture time.
+const RATE_WINDOW_HALF_S: f64 = 0.15;
+
+/// The inertial states a log's IMU calls for.
+pub fn imu_layout(model: &ImuErrorModel) -> StateLayout {
+    // Scale factors are carried when the sensor file states them: at HG1700 grade, 300 ppm
+    // of 1 g is a third of the accelerometer bias.
+    StateLayout {
+        scale_factors: model.gyro_scale_factor_sigma > 0.0 || model.accel_scale_factor_sigma > 0.0,
+        ..StateLayout::core()
+    }
+}
+
+/// The filter at the handoff, with `layout`'s states and their `priors`.
+pub fn start_filter(
+    log: &RunLog,
+    layout: &StateLayout,
+    priors: &AugmentedPriors,
+) -> Result<Ukf, FlightError> {
+    let model = log.imu.sensor.error_model();
+    let (mean, cov) =
+        initial_estimate(&log.run.init, &model, layout, priors).map_err(FlightError::Filter)?;
+    Ukf::new(
+        mean,
+        cov,
+        UkfOptions {
+            weights: Default::default(),
+            layout: layout.clone(),
+        },
+        model,
+        log.imu.sensor.t_bs,
+    )
+    .map_err(FlightError::Filter)
+}
+
+/// Propagates the filter over the IMU rows in steps of at least one filter period, stopping
+/// at requested times, and records the solution after each step.
+pub struct Propagator<'a> {
+    rows: &'a [ImuSample],
+    next: usize,
+    period_ns: i64,
+}
+
+impl<'a> Propagator<'a> {
+    /// Over `rows`, in steps of `1 / filter_hz`.
+    pub fn new(rows: &'a [ImuSample], filter_hz: f64) -> Self {
+        Self {
+            rows,
+            next: 0,
+            period_ns: (1e9 / filter_hz).round() as i64,
+        }
+    }
+
+    /// Propagate through every row ending at or before `until_ns`, calling
+    /// `after_step(filter, step seconds)` after each step.
+    pub fn run_until(
+        &mut self,
+        until_ns: i64,
+        ukf: &mut Ukf,
+        solution: &mut SolutionRecorder,
+        mut after_step: impl FnMut(&mut Ukf, f64),
+    ) {
+        while self.next < self.rows.len() && self.rows[self.next].t_ns <= until_ns {
+            let start = self.next;
+            let step_start_ns = self.rows[start].interval_start_ns;
+            while self.next < self.rows.len() && self.rows[self.next].t_ns <= until_ns {
+                self.next += 1;
+                if self.rows[self.next - 1].t_ns - step_start_ns >= self.period_ns {
+                    break;
+                }
+            }
+            let step = &self.rows[start..self.next];
+            ukf.propagate(step);
+            after_step(
+                ukf,
+                (step[step.len() - 1].t_ns - step[0].interval_start_ns) as f64 * 1e-9,
+            );
+            solution.record(ukf);
+        }
+    }
+}
+
+/// The rows whose intervals end within `half_width_ns` of `t_ns` (at least the nearest row).
+fn rows_around(rows: &[ImuSample], t_ns: i64, half_width_ns: i64) -> &[ImuSample] {
+    let lo = rows.partition_point(|r| r.t_ns < t_ns - half_width_ns);
+    let hi = rows.partition_point(|r| r.t_ns <= t_ns + half_width_ns);
+    if hi > lo {
+        &rows[lo..hi]
+    } else {
+        &rows[lo.min(rows.len().saturating_sub(1))..(lo + 1).min(rows.len())]
+    }
+}
+
+/// The body's angular rate at `t_ns` (body axes, bias removed): the mean of the rows within
+/// ±0.15 s, centred on the capture time.
+///
+/// The time-offset state learns mostly from image rotation, so the rate that carries each
+/// sigma point to its capture time must be the body's true rate, not its noise. One row's rate
+/// carries 8.7e-4 rad/s of HG1700 noise; with 150 points that coherent "rotation" becomes
+/// false information about the time offset, and the row's noise is correlated with the
+/// attitude error it already caused (the last row's rate biased the offset by about one row
+/// interval) or will cause (rows only ahead biased it the other way). A centred window of 30
+/// rows cuts the noise by 5.5 and balances the two correlations; its lag on a 4 s wing rock is
+/// under 1 % of the rate. The update therefore waits 0.15 s for the rows ahead. Measured in
+/// `tests/tight_update.rs`.
+pub fn smoothed_body_rate(log: &RunLog, t_ns: i64, filter: &Ukf) -> Vector3<f64> {
+    let window = rows_around(&log.imu.samples, t_ns, (RATE_WINDOW_HALF_S * 1e9) as i64);
+    let mean_rate =
+        window.iter().map(|r| r.w_radps).sum::<Vector3<f64>>() / window.len().max(1) as f64;
+    log.imu.sensor.t_bs.rot_s_to_b * (mean_rate - filter.mean().imu.gyro_bias_radps)
+}

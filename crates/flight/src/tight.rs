@@ -1,0 +1,285 @@
+//! The tight update as a strategy of the run: a frame's world points at their pixels update
+//! the full state, through `vanspr_updater::LandmarkUpdater`. The points come from an
+//! [`ObservationSource`]: the log's known landmarks, or the vision front end.
+
+use vanspr_camera::Camera;
+use vanspr_geodesy::Geodetic;
+use vanspr_runlog::solution::UpdateRow;
+use vanspr_runlog::{LandmarkAccuracy, LandmarkObservation, RunLog};
+use vanspr_ukf::{AugmentedPriors, StateLayout, Ukf};
+use vanspr_updater::{CameraRig, LandmarkUpdateOptions, LandmarkUpdater, MapStates};
+
+use crate::front_end::{FrontEnd, Prediction};
+use crate::frames::FrameReader;
+use crate::options::RunOptions;
+use crate::propagator::{imu_layout, smoothed_body_rate};
+use crate::run::{no_update_row, FilterSetup, UpdateStrategy};
+use crate::schedule::select_frames;
+use crate::FlightError;
+
+/// Prior sigma of the time offset when `timeshift_cam_imu` gives its mean, and when it does
+/// not (then the mean is 0), seconds.
+const TIME_OFFSET_SIGMA_GIVEN_S: f64 = 0.03;
+const TIME_OFFSET_SIGMA_UNKNOWN_S: f64 = 0.1;
+/// Prior sigma of each mount-rotation axis: a bracket measured to about a degree.
+const MOUNT_SIGMA_DEG: f64 = 1.0;
+
+/// What a frame gave the tight update.
+pub enum FrameObservations {
+    /// Points with their measured pixels; `matches` is how many candidates there were.
+    Points {
+        /// The observations.
+        observations: Vec<LandmarkObservation>,
+        /// Each observation's pixel sigma, where the front end knows it.
+        pixel_sigmas_px: Option<Vec<f64>>,
+        /// Candidate matches before geometric rejection.
+        matches: usize,
+        /// How the points were found, when not the usual way (for `updates.csv`).
+        note: Option<String>,
+    },
+    /// The frame gives no update, for this reason.
+    NoUpdate(String),
+}
+
+/// Where the tight update's points come from, frame by frame.
+pub trait ObservationSource {
+    /// The stamps of the frames it offers, in time order.
+    fn stamps(&self) -> &[i64];
+    /// The points of the frame stamped `stamp_ns`, with the filter propagated to its capture.
+    fn observe(&mut self, stamp_ns: i64, filter: &Ukf) -> FrameObservations;
+}
+
+/// Known world points observed in the frames (`cam0/landmarks.csv`).
+pub struct KnownLandmarks<'a> {
+    frames: Vec<(i64, &'a [LandmarkObservation])>,
+    stamps: Vec<i64>,
+    next: usize,
+}
+
+impl<'a> KnownLandmarks<'a> {
+    /// The log's landmark frames that `options` schedules.
+    pub fn new(log: &'a RunLog, options: &RunOptions) -> Result<Self, FlightError> {
+        let observations = log
+            .camera
+            .as_ref()
+            .ok_or_else(|| FlightError::NoCamera {
+                log: log.dir.clone(),
+            })?
+            .landmarks
+            .as_ref()
+            .ok_or_else(|| FlightError::NoLandmarks {
+                log: log.dir.clone(),
+            })?;
+        let all_frames: Vec<(i64, &[LandmarkObservation])> = observations
+            .chunk_by(|a, b| a.t_ns == b.t_ns)
+            .map(|chunk| (chunk[0].t_ns, chunk))
+            .collect();
+        let all_stamps: Vec<i64> = all_frames.iter().map(|(t, _)| *t).collect();
+        let frames: Vec<(i64, &[LandmarkObservation])> =
+            select_frames(&all_stamps, options.schedule, options.rate_hz)
+                .into_iter()
+                .map(|i| all_frames[i])
+                .collect();
+        Ok(Self {
+            stamps: frames.iter().map(|(t, _)| *t).collect(),
+            frames,
+            next: 0,
+        })
+    }
+}
+
+impl ObservationSource for KnownLandmarks<'_> {
+    fn stamps(&self) -> &[i64] {
+        &self.stamps
+    }
+
+    fn observe(&mut self, stamp_ns: i64, _filter: &Ukf) -> FrameObservations {
+        while self.next < self.frames.len() && self.frames[self.next].0 < stamp_ns {
+            self.next += 1;
+        }
+        let Some((_, chunk)) = self.frames.get(self.next) else {
+            return FrameObservations::NoUpdate(format!("no landmarks at {stamp_ns} ns"));
+        };
+        FrameObservations::Points {
+            observations: chunk.to_vec(),
+            pixel_sigmas_px: None,
+            matches: chunk.len(),
+            note: None,
+        }
+    }
+}
+
+/// The frames of the log, read ahead, seen by the vision front end.
+pub struct VisionSource<'a> {
+    frames: FrameReader,
+    front_end: FrontEnd<'a>,
+    stamps: Vec<i64>,
+}
+
+impl<'a> VisionSource<'a> {
+    /// The scheduled `frames` at `stamps`, matched by `front_end`.
+    pub fn new(frames: FrameReader, front_end: FrontEnd<'a>, stamps: Vec<i64>) -> Self {
+        Self {
+            frames,
+            front_end,
+            stamps,
+        }
+    }
+}
+
+impl ObservationSource for VisionSource<'_> {
+    fn stamps(&self) -> &[i64] {
+        &self.stamps
+    }
+
+    fn observe(&mut self, stamp_ns: i64, filter: &Ukf) -> FrameObservations {
+        match self.frames.next(stamp_ns) {
+            Ok(frame) => self
+                .front_end
+                .observe(frame, stamp_ns, &Prediction::of(filter)),
+            Err(reason) => FrameObservations::NoUpdate(reason),
+        }
+    }
+}
+
+/// The tight update: the full state with the camera's time offset and mount rotation, and
+/// the map's errors as consider states.
+pub struct TightStrategy<'a> {
+    log: &'a RunLog,
+    mode: &'static str,
+    source: Box<dyn ObservationSource + 'a>,
+    updater: LandmarkUpdater,
+    map: Option<MapStates>,
+    setup: FilterSetup,
+    /// Index of the time offset among the augmented states.
+    time_offset_extra: usize,
+}
+
+impl<'a> TightStrategy<'a> {
+    /// Points from `source` on a map of `accuracy` whose offsets are anchored at `site`;
+    /// `mode` names the rows of `updates.csv`.
+    pub fn new(
+        log: &'a RunLog,
+        options: &RunOptions,
+        accuracy: LandmarkAccuracy,
+        site: Geodetic,
+        source: Box<dyn ObservationSource + 'a>,
+        mode: &'static str,
+    ) -> Result<Self, FlightError> {
+        let camera = log.camera.as_ref().ok_or_else(|| FlightError::NoCamera {
+            log: log.dir.clone(),
+        })?;
+        let model = log.imu.sensor.error_model();
+        let mut layout = StateLayout {
+            time_offset: true,
+            mount_rotation: true,
+            ..imu_layout(&model)
+        };
+        let mut priors = AugmentedPriors {
+            time_offset_s: match camera.sensor.timeshift_cam_imu_s {
+                Some(shift) => (shift, TIME_OFFSET_SIGMA_GIVEN_S),
+                None => (0.0, TIME_OFFSET_SIGMA_UNKNOWN_S),
+            },
+            mount_sigma_rad: MOUNT_SIGMA_DEG.to_radians(),
+            consider: vec![],
+        };
+        let map = options.consider_map.then(|| {
+            let (states, consider_priors) = MapStates::add_to(&mut layout, accuracy);
+            priors.consider = consider_priors;
+            states
+        });
+        let rig = CameraRig {
+            camera: Camera::from_sensor(&camera.sensor),
+            mount: camera.sensor.t_bs,
+            jitter_s: camera.sensor.timestamp_jitter_s.unwrap_or(0.0),
+        };
+        let updater = LandmarkUpdater::new(
+            rig,
+            accuracy,
+            &layout,
+            map,
+            site,
+            LandmarkUpdateOptions::default(),
+        )
+        .map_err(FlightError::Updater)?;
+        let time_offset_extra =
+            layout.time_offset_index().unwrap_or(0) - (layout.dim() - layout.extra_len());
+        Ok(Self {
+            log,
+            mode,
+            source,
+            updater,
+            map,
+            setup: FilterSetup {
+                layout,
+                priors,
+                site: Some(site),
+            },
+            time_offset_extra,
+        })
+    }
+}
+
+impl UpdateStrategy for TightStrategy<'_> {
+    fn setup(&self) -> &FilterSetup {
+        &self.setup
+    }
+
+    fn stamps(&self) -> Vec<i64> {
+        self.source.stamps().to_vec()
+    }
+
+    /// The stamp plus the time-offset estimate.
+    fn capture_ns(&self, stamp_ns: i64, filter: &Ukf) -> i64 {
+        stamp_ns + (filter.mean().extra[self.time_offset_extra] * 1e9).round() as i64
+    }
+
+    fn after_step(&mut self, filter: &mut Ukf, dt_s: f64) {
+        if let Some(map) = &self.map {
+            map.decorrelate(filter, dt_s);
+        }
+    }
+
+    fn update(&mut self, stamp_ns: i64, capture_ns: i64, filter: &mut Ukf) -> UpdateRow {
+        let (frame, pixel_sigmas_px, matches, note) = match self.source.observe(stamp_ns, filter)
+        {
+            FrameObservations::Points {
+                observations,
+                pixel_sigmas_px,
+                matches,
+                note,
+            } => (observations, pixel_sigmas_px, matches, note),
+            FrameObservations::NoUpdate(reason) => {
+                return no_update_row(stamp_ns, self.mode, reason)
+            }
+        };
+        let body_rate = smoothed_body_rate(self.log, capture_ns, filter);
+        let report = self.updater.update(
+            filter,
+            stamp_ns,
+            &frame,
+            pixel_sigmas_px.as_deref(),
+            &body_rate,
+        );
+        UpdateRow {
+            t_ns: report.t_ns,
+            mode: self.mode.into(),
+            matches,
+            inliers: report.inliers,
+            nis: report.nis,
+            dof: report.dof,
+            accepted: report.accepted,
+            reason: match (report.reason, note) {
+                (Some(reason), Some(note)) => format!("{reason}; {note}"),
+                (reason, note) => reason.or(note).unwrap_or_default(),
+            },
+            residual_rms_px: report.residual_rms_px,
+            correction_m: report.correction_m,
+            diverged: report.diverged,
+        }
+    }
+
+    fn divergences(&self) -> usize {
+        self.updater.divergences()
+    }
+}
