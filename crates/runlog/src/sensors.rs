@@ -426,7 +426,7 @@ impl LandmarkAccuracy {
 
     /// Write `landmarks.yaml` atomically.
     pub fn write(&self, path: &Path) -> Result<(), Error> {
-        let text = serde_yaml::to_string(self)
+        let text = serde_norway::to_string(self)
             .map_err(|e| Error::new(ErrorKind::Invalid, path, None, e.to_string()))?;
         crate::write_atomically(path, text.as_bytes())
     }
@@ -440,7 +440,7 @@ fn read_yaml<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, Error> {
         .map(|l| if l.starts_with("%YAML") { "" } else { l })
         .collect::<Vec<_>>()
         .join("\n");
-    serde_yaml::from_str(&body).map_err(|e| {
+    serde_norway::from_str(&body).map_err(|e| {
         let line = e.location().map(|l| l.line() as u64);
         Error::new(ErrorKind::Parse, path, line, e.to_string())
     })
