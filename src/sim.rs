@@ -20,13 +20,13 @@ pub fn run(args: &SimArgs) -> Result<()> {
     {
         return suite(args, &text);
     }
-    let mut scenario = Scenario::from_toml(&text)
-        .map_err(anyhow::Error::msg)
-        .with_context(|| format!("the scenario {} is not valid", args.scenario.display()))?;
+    let mut scenario = Scenario::from_toml(&text).with_context(|| format!("the scenario {} is not valid", args.scenario.display()))?;
     if let Some(seed) = args.seed {
         scenario.seed = seed;
     }
-    let spec = scenario.run_spec().map_err(anyhow::Error::msg)?;
+    let spec = scenario
+        .run_spec()
+        .with_context(|| format!("the scenario {} cannot be flown", args.scenario.display()))?;
     let run = simulate_run(&spec);
     run.log
         .write(&args.out)
@@ -45,9 +45,7 @@ pub fn run(args: &SimArgs) -> Result<()> {
 }
 
 fn suite(args: &SimArgs, text: &str) -> Result<()> {
-    let mut suite = Suite::from_toml(text)
-        .map_err(anyhow::Error::msg)
-        .with_context(|| format!("the suite {} is not valid", args.scenario.display()))?;
+    let mut suite = Suite::from_toml(text).with_context(|| format!("the suite {} is not valid", args.scenario.display()))?;
     if let Some(seed) = args.seed {
         suite.seed = seed;
     }
@@ -58,7 +56,9 @@ fn suite(args: &SimArgs, text: &str) -> Result<()> {
             world_path.display()
         )
     })?;
-    let runs = suite.runs(&world).map_err(anyhow::Error::msg)?;
+    let runs = suite
+        .runs(&world)
+        .with_context(|| format!("the suite {} cannot be flown", args.scenario.display()))?;
     let frames = FrameSimSpec::frozen();
     let selected: Vec<_> = runs
         .iter()
@@ -93,7 +93,6 @@ fn suite(args: &SimArgs, text: &str) -> Result<()> {
                 bar.set_length(total as u64);
                 bar.set_position(done as u64);
             })
-            .map_err(anyhow::Error::msg)
             .with_context(|| format!("cannot simulate {}", run.name))?;
         let thin = frame_run
             .imagery_fraction

@@ -10,6 +10,7 @@ use crate::ingest::{
     mosaic, raster_operation_to_wgs84, read_dted, read_geotiff_elevation, read_hgt,
     resample_imagery, GeoidGrid, Heightfield, VerticalDatum, MAX_TEXELS_PER_SIDE,
 };
+use crate::error::BuildError;
 use crate::mesh_import::{import_mesh, ObjectMesh};
 use crate::photo_texture::{photo_texture, DEFAULT_TEXTURE_PX};
 use crate::simplify::simplify;
@@ -60,16 +61,16 @@ struct ObjectGeometry {
 
 /// The object's closed mesh in its own frame: parametric from its measured dimensions, or a
 /// measured mesh read from `mesh` (relative to the manifest's directory `dir`).
-fn object_geometry(dir: &Path, spec: &ObjectSpec) -> Result<ObjectGeometry, String> {
+fn object_geometry(dir: &Path, spec: &ObjectSpec) -> Result<ObjectGeometry, BuildError> {
     match (spec.shape.as_str(), &spec.mesh) {
         ("mesh", Some(file))
             if spec.size_m.is_none() && spec.diameter_m.is_none() && spec.height_m.is_none() =>
         {
             let path = dir.join(file);
             let imported =
-                import_mesh(&path).map_err(|e| format!("object {:?}: {e}", spec.name))?;
+                import_mesh(&path).map_err(|e| e.for_object(&spec.name))?;
             let crc = crc32fast::hash(
-                &std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?,
+                &std::fs::read(&path).map_err(BuildError::read(&path))?,
             );
             Ok(ObjectGeometry {
                 mesh: imported.mesh,
@@ -77,14 +78,14 @@ fn object_geometry(dir: &Path, spec: &ObjectSpec) -> Result<ObjectGeometry, Stri
                 mesh_crc32: Some(crc),
             })
         }
-        ("mesh", _) => Err(format!(
+        ("mesh", _) => Err(BuildError::Invalid(format!(
             "object {:?}: a mesh takes mesh = \"file.obj|.gltf|.glb\" and no dimensions",
             spec.name
-        )),
-        (_, Some(_)) => Err(format!(
+        ))),
+        (_, Some(_)) => Err(BuildError::Invalid(format!(
             "object {:?}: mesh is only for shape = \"mesh\"",
             spec.name
-        )),
+        ))),
         _ => Ok(ObjectGeometry {
             mesh: object_shape(spec)?.mesh(),
             uv: None,
@@ -98,21 +99,21 @@ fn object_texture(
     dir: &Path,
     spec: &ObjectSpec,
     uv: Option<&Vec<[f32; 2]>>,
-) -> Result<Option<(image::GrayImage, u32)>, String> {
+) -> Result<Option<(image::GrayImage, u32)>, BuildError> {
     let Some(file) = &spec.texture else {
         if spec.photo_camera.is_some() || spec.texture_px.is_some() {
-            return Err(format!(
+            return Err(BuildError::Invalid(format!(
                 "object {:?}: photo_camera and texture_px need a texture",
                 spec.name
-            ));
+            )));
         }
         return Ok(None);
     };
     if uv.is_none() {
-        return Err(format!(
+        return Err(BuildError::Invalid(format!(
             "object {:?}: a texture needs a mesh with texture coordinates on every vertex (OBJ vt, glTF TEXCOORD_0); boxes and cylinders have none",
             spec.name
-        ));
+        )));
     }
     let path = dir.join(file);
     photo_texture(
@@ -121,10 +122,10 @@ fn object_texture(
         spec.texture_px.unwrap_or(DEFAULT_TEXTURE_PX),
     )
     .map(Some)
-    .map_err(|e| format!("object {:?}: {e}", spec.name))
+    .map_err(|e| e.for_object(&spec.name))
 }
 
-fn object_shape(spec: &ObjectSpec) -> Result<crate::objects::Shape, String> {
+fn object_shape(spec: &ObjectSpec) -> Result<crate::objects::Shape, BuildError> {
     let shape = match (
         spec.shape.as_str(),
         spec.size_m,
@@ -137,27 +138,27 @@ fn object_shape(spec: &ObjectSpec) -> Result<crate::objects::Shape, String> {
             height_m,
         },
         ("box", ..) => {
-            return Err(format!(
+            return Err(BuildError::Invalid(format!(
                 "object {:?}: a box takes size_m = [length, width, height] only",
                 spec.name
-            ))
+            )))
         }
         ("cylinder", ..) => {
-            return Err(format!(
+            return Err(BuildError::Invalid(format!(
                 "object {:?}: a cylinder takes diameter_m and height_m only",
                 spec.name
-            ))
+            )))
         }
         (other, ..) => {
-            return Err(format!(
+            return Err(BuildError::Invalid(format!(
                 "object {:?}: shape {other:?} is not known; use \"box\", \"cylinder\" or \"mesh\"",
                 spec.name
-            ))
+            )))
         }
     };
     shape
         .check()
-        .map_err(|e| format!("object {:?}: {e}", spec.name))?;
+        .map_err(|e| e.for_object(&spec.name))?;
     Ok(shape)
 }
 
@@ -218,37 +219,37 @@ pub struct BuildReport {
     pub voids_filled: usize,
 }
 
-fn checked_manifest(text: &str) -> Result<Manifest, String> {
-    let m: Manifest = toml::from_str(text).map_err(|e| e.to_string())?;
+fn checked_manifest(text: &str) -> Result<Manifest, BuildError> {
+    let m: Manifest = toml::from_str(text).map_err(|e| BuildError::Invalid(e.to_string()))?;
     if !MANIFEST_FORMATS.contains(&m.format.as_str()) {
-        return Err(format!(
+        return Err(BuildError::Invalid(format!(
             "format is {:?}; this vworld reads {MANIFEST_FORMATS:?}",
             m.format
-        ));
+        )));
     }
     if m.format == MANIFEST_FORMATS[0] && m.imagery.len() > 1 {
-        return Err(format!(
+        return Err(BuildError::Invalid(format!(
             "{} [[imagery]] sources; manifest version 1 takes at most one (mosaics and nested layers need format = {MANIFEST_FORMAT:?})",
             m.imagery.len()
-        ));
+        )));
     }
     if m.imagery
         .iter()
         .any(|i| !(i.gsd_m.is_finite() && i.gsd_m > 0.0))
     {
-        return Err("imagery gsd_m must be positive".into());
+        return Err(BuildError::Invalid("imagery gsd_m must be positive".into()));
     }
     if m.elevation.len() != 1 {
-        return Err(format!("{} [[elevation]] sources; manifest version 1 takes exactly one (mosaics come with imagery)", m.elevation.len()));
+        return Err(BuildError::Invalid(format!("{} [[elevation]] sources; manifest version 1 takes exactly one (mosaics come with imagery)", m.elevation.len())));
     }
     let lods = &m.terrain.lod_max_error_m;
     if lods.is_empty()
         || lods.iter().any(|e| !(e.is_finite() && *e > 0.0))
         || lods.windows(2).any(|w| w[1] >= w[0])
     {
-        return Err(format!(
+        return Err(BuildError::Invalid(format!(
             "terrain.lod_max_error_m must be positive and decreasing, coarsest first; got {lods:?}"
-        ));
+        )));
     }
     Ok(m)
 }
@@ -256,63 +257,63 @@ fn checked_manifest(text: &str) -> Result<Manifest, String> {
 fn read_elevation(
     manifest_dir: &Path,
     source: &ElevationSource,
-) -> Result<(Heightfield, u32), String> {
+) -> Result<(Heightfield, u32), BuildError> {
     let path = manifest_dir.join(&source.path);
     let datum = match source.vertical_datum.as_str() {
         "egm96" => VerticalDatum::Egm96,
         "egm2008" => VerticalDatum::Egm2008,
         "wgs84-ellipsoid" => VerticalDatum::Wgs84Ellipsoid,
         other => {
-            return Err(format!(
+            return Err(BuildError::Invalid(format!(
                 "{}: vertical_datum {other:?} is not known; use \"egm96\", \"egm2008\" or \"wgs84-ellipsoid\"",
                 path.display()
-            ))
+            )))
         }
     };
     let field = match source.kind.as_str() {
         "dted" | "hgt" if datum != VerticalDatum::Egm96 => {
-            return Err(format!(
+            return Err(BuildError::Invalid(format!(
                 "{}: {} heights are EGM96, but vertical_datum says {:?}",
                 path.display(),
                 source.kind,
                 source.vertical_datum
-            ))
+            )))
         }
         "dted" => read_dted(&path),
         "hgt" => read_hgt(&path),
         "geotiff" => read_geotiff_elevation(&path, datum),
         "exr" if source.le90_m.is_none() => {
-            return Err(format!(
+            return Err(BuildError::Invalid(format!(
                 "{}: an EXR grid's vertical accuracy cannot be guessed; state le90_m",
                 path.display()
-            ))
+            )))
         }
         "exr" => match &source.grid {
             Some(grid) => crate::ingest::read_exr_elevation(&path, grid, datum),
             None => {
-                return Err(format!(
+                return Err(BuildError::Invalid(format!(
                     "{}: an EXR grid carries no georeference; give [elevation.grid] with north_lat_deg, west_lon_deg, lat_spacing_deg and lon_spacing_deg",
                     path.display()
-                ))
+                )))
             }
         },
         other => {
-            return Err(format!(
+            return Err(BuildError::Invalid(format!(
                 "elevation kind {other:?} is not known; use \"dted\", \"hgt\", \"geotiff\" or \"exr\""
-            ))
+            )))
         }
-    }
-    .map_err(|e| e.to_string())?;
-    let crc =
-        crc32fast::hash(&std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?);
+    }?;
+    let crc = crc32fast::hash(&std::fs::read(&path).map_err(BuildError::read(&path))?);
     let field = match source.crop {
         Some([r, c, rows, cols]) => field.crop(r, c, rows, cols).ok_or_else(|| {
-            format!(
-                "{}: crop {:?} does not fit the {}x{} grid",
-                path.display(),
-                [r, c, rows, cols],
-                field.height,
-                field.width
+            BuildError::source(
+                &path,
+                format!(
+                    "crop {:?} does not fit the {}x{} grid",
+                    [r, c, rows, cols],
+                    field.height,
+                    field.width
+                ),
             )
         })?,
         None => field,
@@ -325,11 +326,9 @@ fn read_elevation(
 pub fn build(
     manifest_path: &Path,
     on_step: &mut dyn FnMut(&str),
-) -> Result<(Vec<Section>, BuildReport), String> {
-    let text = std::fs::read_to_string(manifest_path)
-        .map_err(|e| format!("{}: {e}", manifest_path.display()))?;
-    let manifest =
-        checked_manifest(&text).map_err(|e| format!("{}: {e}", manifest_path.display()))?;
+) -> Result<(Vec<Section>, BuildReport), BuildError> {
+    let text = std::fs::read_to_string(manifest_path).map_err(BuildError::read(manifest_path))?;
+    let manifest = checked_manifest(&text).map_err(|e| e.in_manifest(manifest_path))?;
     let dir = manifest_path.parent().unwrap_or(Path::new("."));
     let source = &manifest.elevation[0];
     on_step(&format!("reading {}", source.path.display()));
@@ -339,7 +338,7 @@ pub fn build(
             "converting {:?} heights to the ellipsoid",
             field.datum
         ));
-        let grid = GeoidGrid::for_datum(field.datum).map_err(|e| e.to_string())?;
+        let grid = GeoidGrid::for_datum(field.datum)?;
         field.to_ellipsoidal(&grid);
         let name = grid
             .path()
@@ -348,7 +347,7 @@ pub fn build(
             .unwrap_or_default();
         Some((
             name,
-            crc32fast::hash(&std::fs::read(grid.path()).map_err(|e| e.to_string())?),
+            crc32fast::hash(&std::fs::read(grid.path()).map_err(BuildError::read(grid.path()))?),
         ))
     } else {
         None
@@ -415,9 +414,9 @@ pub fn build(
                     .into_iter()
                     .map(|h| {
                         h.join()
-                            .map_err(|_| "a terrain meshing thread failed".to_string())
+                            .map_err(|_| BuildError::Invalid("a terrain meshing thread failed".into()))
                     })
-                    .collect::<Result<Vec<_>, String>>()
+                    .collect::<Result<Vec<_>, BuildError>>()
                     .map(|parts| parts.concat())
             })?;
         {
@@ -518,26 +517,26 @@ pub fn build(
         let (vertices, triangles) = &geometry.mesh;
         let terrain = || {
             field.height_at(spec.lat_deg, spec.lon_deg).ok_or_else(|| {
-                format!(
+                BuildError::Invalid(format!(
                     "object {:?} at ({}, {}) lies outside the terrain",
                     spec.name, spec.lat_deg, spec.lon_deg
-                )
+                ))
             })
         };
         let base_h_m = match (spec.base_h_m, spec.above_terrain_m) {
             (Some(_), Some(_)) => {
-                return Err(format!(
+                return Err(BuildError::Invalid(format!(
                     "object {:?}: give base_h_m or above_terrain_m, not both",
                     spec.name
-                ))
+                )))
             }
             (Some(h), None) => h,
             (None, Some(above)) if above.is_finite() => terrain()? + above,
             (None, Some(_)) => {
-                return Err(format!(
+                return Err(BuildError::Invalid(format!(
                     "object {:?}: above_terrain_m must be finite",
                     spec.name
-                ))
+                )))
             }
             (None, None) => terrain()?,
         };
@@ -604,8 +603,7 @@ pub fn build(
             ce90_m: source.ce90_m.unwrap_or(SRTM_CE90_M),
             to_wgs84: match source.kind.as_str() {
                 "geotiff" => Some(
-                    raster_operation_to_wgs84(&dir.join(&source.path), None)
-                        .map_err(|e| e.to_string())?,
+                    raster_operation_to_wgs84(&dir.join(&source.path), None)?,
                 ),
                 _ => None,
             },
@@ -616,7 +614,8 @@ pub fn build(
         objects,
         manifest: text,
     };
-    let json = serde_json::to_vec_pretty(&metadata).map_err(|e| e.to_string())?;
+    let json = serde_json::to_vec_pretty(&metadata)
+        .map_err(|e| BuildError::Invalid(format!("the metadata cannot be written: {e}")))?;
     sections.insert(
         0,
         Section {
@@ -629,11 +628,10 @@ pub fn build(
 
 /// Build `manifest` into the package file `package` (written atomically) and open it as the
 /// runtime would: for tools and tests that want the world, not the sections.
-pub fn build_package(manifest: &Path, package: &Path) -> Result<vanspr_world::World, String> {
-    let (sections, _) =
-        build(manifest, &mut |_| {}).map_err(|e| format!("{}: {e}", manifest.display()))?;
-    vanspr_world::package::write(package, &sections).map_err(|e| e.to_string())?;
-    vanspr_world::World::open(package).map_err(|e| e.to_string())
+pub fn build_package(manifest: &Path, package: &Path) -> Result<vanspr_world::World, BuildError> {
+    let (sections, _) = build(manifest, &mut |_| {})?;
+    vanspr_world::package::write(package, &sections)?;
+    Ok(vanspr_world::World::open(package)?)
 }
 
 /// The imagery sources as layers, finest first: sources of one `gsd_m` are resampled onto one
@@ -646,7 +644,7 @@ fn imagery_layers(
     extent_ne_m: [f64; 4],
     sections: &mut Vec<Section>,
     on_step: &mut dyn FnMut(&str),
-) -> Result<Vec<ImageryLayer>, String> {
+) -> Result<Vec<ImageryLayer>, BuildError> {
     let mut sizes: Vec<f64> = Vec::new();
     for source in sources {
         if !sizes.contains(&source.gsd_m) {
@@ -655,10 +653,10 @@ fn imagery_layers(
     }
     sizes.sort_by(f64::total_cmp);
     if sizes.len() > MAX_IMAGERY_LAYERS {
-        return Err(format!(
+        return Err(BuildError::Invalid(format!(
             "imagery at {} texel sizes ({sizes:?} m); a package nests at most {MAX_IMAGERY_LAYERS} layers: resample some sources to a shared gsd_m",
             sizes.len()
-        ));
+        )));
     }
     let mut layers = Vec::new();
     for (index, gsd_m) in sizes.into_iter().enumerate() {
@@ -673,25 +671,24 @@ fn imagery_layers(
             ));
             let path = dir.join(&source.path);
             let (image, covered, to_wgs84) =
-                resample_imagery(&path, source.crs.as_deref(), frame, extent_ne_m, gsd_m)
-                    .map_err(|e| e.to_string())?;
+                resample_imagery(&path, source.crs.as_deref(), frame, extent_ne_m, gsd_m)?;
             pieces.push((image, covered));
             operations.push(to_wgs84);
             checksums.push(crc32fast::hash(
-                &std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?,
+                &std::fs::read(&path).map_err(BuildError::read(&path))?,
             ));
         }
         let (image, covered, given) = mosaic(&pieces, gsd_m).map_err(|(w, h)| {
-            format!("the {gsd_m} m imagery layer spans {w}x{h} texels: more than {MAX_TEXELS_PER_SIDE} a side; choose a larger gsd_m or sources closer together")
+            BuildError::Invalid(format!("the {gsd_m} m imagery layer spans {w}x{h} texels: more than {MAX_TEXELS_PER_SIDE} a side; choose a larger gsd_m or sources closer together"))
         })?;
         let (tile_texels, grid, tiles) = tile_layer(&image).ok_or_else(|| {
-            format!(
+            BuildError::Invalid(format!(
                 "the {gsd_m} m imagery layer of {}x{} texels needs more than {} tiles of {}; choose a larger gsd_m",
                 image.width,
                 image.height,
                 vanspr_world::imagery::MAX_TILES_PER_LAYER,
                 vanspr_world::imagery::MAX_TILE_TEXELS
-            )
+            ))
         })?;
         let layer = ImageryLayer {
             north_m: covered[2],

@@ -8,8 +8,10 @@
 
 use vanspr_world::World;
 
+use crate::BuildError;
+
 /// Encode level `lod` of `world` (all its tiles, skirts included) as GLB bytes.
-pub fn export_glb(world: &World, lod: usize) -> Result<Vec<u8>, String> {
+pub fn export_glb(world: &World, lod: usize) -> Result<Vec<u8>, BuildError> {
     let tiles: Vec<_> = world.level(lod).collect();
     if tiles.is_empty() {
         let levels = world
@@ -19,9 +21,9 @@ pub fn export_glb(world: &World, lod: usize) -> Result<Vec<u8>, String> {
             .map(|t| t.level + 1)
             .max()
             .unwrap_or(0);
-        return Err(format!(
+        return Err(BuildError::Invalid(format!(
             "level {lod} does not exist; the package has {levels} levels"
-        ));
+        )));
     }
     // One mesh: each tile's offsets moved to the level's first tile centre, in f64 first.
     let origin = tiles[0].0.center_ned_m;
@@ -71,7 +73,8 @@ pub fn export_glb(world: &World, lod: usize) -> Result<Vec<u8>, String> {
         ],
         "buffers": [{ "byteLength": bin.len() }]
     });
-    let mut json_bytes = serde_json::to_vec(&json).map_err(|e| e.to_string())?;
+    let mut json_bytes = serde_json::to_vec(&json)
+        .map_err(|e| BuildError::Invalid(format!("the glTF JSON cannot be written: {e}")))?;
     while json_bytes.len() % 4 != 0 {
         json_bytes.push(b' ');
     }

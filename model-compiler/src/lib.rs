@@ -10,6 +10,7 @@
 #![deny(missing_docs)]
 
 pub mod build;
+mod error;
 pub mod gltf_export;
 pub mod ingest;
 pub mod mesh_import;
@@ -17,6 +18,7 @@ pub mod objects;
 pub mod photo_texture;
 pub mod simplify;
 
+pub use error::BuildError;
 pub use ingest::{Heightfield, IngestError, VerticalDatum};
 
 #[cfg(test)]

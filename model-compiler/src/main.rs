@@ -89,9 +89,7 @@ fn build(manifest: &Path, out: Option<&PathBuf>, quiet: bool) -> Result<()> {
     spinner.enable_steady_tick(std::time::Duration::from_millis(120));
     let result = vworld::build::build(manifest, &mut |step| spinner.set_message(step.to_string()));
     spinner.finish_and_clear();
-    let (sections, report) = result
-        .map_err(anyhow::Error::msg)
-        .with_context(|| format!("cannot build {}", manifest.display()))?;
+    let (sections, report) = result.with_context(|| format!("cannot build {}", manifest.display()))?;
     let name = sections
         .first()
         .and_then(|s| serde_json::from_slice::<serde_json::Value>(&s.bytes).ok())
@@ -255,7 +253,6 @@ fn info(package: &Path, json: bool) -> Result<()> {
 fn export(package: &Path, gltf: &Path, lod: usize) -> Result<()> {
     let world = vanspr_world::World::open(package)?;
     let bytes = vworld::gltf_export::export_glb(&world, lod)
-        .map_err(anyhow::Error::msg)
         .with_context(|| format!("cannot export {}", package.display()))?;
     std::fs::write(gltf, &bytes).with_context(|| format!("cannot write {}", gltf.display()))?;
     let triangles: usize = world.level(lod).map(|(info, _)| info.triangles).sum();

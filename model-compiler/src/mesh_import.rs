@@ -10,6 +10,8 @@
 
 use std::path::Path;
 
+use crate::BuildError;
+
 use nalgebra::{Matrix4, Point3};
 
 use crate::objects::signed_volume;
@@ -32,8 +34,8 @@ type FileMesh = (Vec<[f64; 3]>, Vec<[u32; 3]>, Option<Vec<[f32; 2]>>);
 
 /// Read the mesh at `path` (`.obj`, `.gltf` or `.glb`) into the object frame, or say what is
 /// wrong with it, naming the file.
-pub fn import_mesh(path: &Path) -> Result<ImportedMesh, String> {
-    let named = |m: String| format!("{}: {m}", path.display());
+pub fn import_mesh(path: &Path) -> Result<ImportedMesh, BuildError> {
+    let named = |m: String| BuildError::source(path, m);
     let extension = path
         .extension()
         .and_then(|e| e.to_str())
@@ -349,7 +351,7 @@ mod tests {
             (dir.path().join("missing.obj"), "missing.obj"),
         ];
         for (path, expected) in cases {
-            let err = import_mesh(&path).err().expect("refused");
+            let err = import_mesh(&path).err().expect("refused").to_string();
             assert!(
                 err.contains(expected)
                     && err.contains(

@@ -7,6 +7,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::BuildError;
+
 /// A shape with its measured size.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "shape", rename_all = "lowercase")]
@@ -30,7 +32,7 @@ const CYLINDER_SEGMENTS: usize = 24;
 
 impl Shape {
     /// Refuse sizes that would make a degenerate mesh.
-    pub fn check(&self) -> Result<(), String> {
+    pub fn check(&self) -> Result<(), BuildError> {
         let dims: Vec<f64> = match self {
             Shape::Box { size_m } => size_m.to_vec(),
             Shape::Cylinder {
@@ -41,9 +43,9 @@ impl Shape {
         if dims.iter().all(|d| d.is_finite() && *d >= 0.01) {
             Ok(())
         } else {
-            Err(format!(
+            Err(BuildError::Invalid(format!(
                 "every dimension must be at least 1 cm, got {dims:?}: the mesh would be degenerate"
-            ))
+            )))
         }
     }
 
@@ -170,6 +172,7 @@ mod tests {
         }
         .check()
         .expect_err("flat")
+        .to_string()
         .contains("degenerate"));
         assert!(Shape::Cylinder {
             diameter_m: f64::NAN,

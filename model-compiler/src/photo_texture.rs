@@ -6,6 +6,8 @@
 
 use std::path::Path;
 
+use crate::BuildError;
+
 use image::imageops::FilterType;
 use image::{GrayImage, Luma};
 use nalgebra::Vector2;
@@ -23,8 +25,8 @@ pub fn photo_texture(
     path: &Path,
     camera: Option<&PhotoCamera>,
     max_px: u32,
-) -> Result<(GrayImage, u32), String> {
-    let named = |m: String| format!("{}: {m}", path.display());
+) -> Result<(GrayImage, u32), BuildError> {
+    let named = |m: String| BuildError::source(path, m);
     if max_px == 0 {
         return Err(named("texture_px must be at least 1".into()));
     }
@@ -195,7 +197,9 @@ mod tests {
         );
         let text = dir.path().join("notes.png");
         std::fs::write(&text, "not an image").expect("write");
-        let err = photo_texture(&text, None, 800).expect_err("refused");
+        let err = photo_texture(&text, None, 800)
+            .expect_err("refused")
+            .to_string();
         assert!(
             err.contains("notes.png") && err.contains("not a readable image"),
             "{err}"

@@ -405,7 +405,8 @@ fn tiles_mosaic_to_the_whole_image_and_coarser_sources_nest_as_a_layer() {
     let version_1 = mosaic_text.replace("vworld-manifest/2", "vworld-manifest/1");
     std::fs::write(&manifest, version_1).expect("write");
     let refused = crate::build::build_package(&manifest, &dir.path().join("v1.vw"))
-        .expect_err("version 1 takes one source");
+        .expect_err("version 1 takes one source")
+        .to_string();
     assert!(refused.contains("vworld-manifest/2"), "{refused}");
 }
 
@@ -524,7 +525,8 @@ fn a_measured_obj_object_is_placed_on_the_terrain() {
     ] {
         std::fs::write(&manifest, format!("{text}{bad}")).expect("write");
         let err = crate::build::build_package(&manifest, &dir.path().join("bad.vw"))
-            .expect_err("refused");
+            .expect_err("refused")
+            .to_string();
         assert!(err.contains(expected) && err.contains("tetra"), "{err}");
     }
 }
@@ -592,8 +594,9 @@ fn a_textured_obj_object_carries_its_texture_into_the_package() {
 
     let boxed = "\n[[object]]\nname = \"tetra\"\nshape = \"box\"\nsize_m = [1.0, 1.0, 1.0]\ntexture = \"photo.png\"\nlat_deg = 38.2931\nlon_deg = -122.3093\n";
     std::fs::write(&manifest, format!("{text}{boxed}")).expect("write");
-    let err =
-        crate::build::build_package(&manifest, &dir.path().join("b.vw")).expect_err("refused");
+    let err = crate::build::build_package(&manifest, &dir.path().join("b.vw"))
+        .expect_err("refused")
+        .to_string();
     assert!(
         err.contains("tetra") && err.contains("texture coordinates"),
         "{err}"

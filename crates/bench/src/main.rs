@@ -217,7 +217,7 @@ fn meshing() -> serde_json::Value {
 
 /// The range world, built if missing, and a suite (`scenarios/seed-replica.toml` or
 /// `scenarios/seed-cruise.toml`) flown over it.
-fn run_suite(suite_file: &str, first: Option<usize>) -> Result<serde_json::Value, String> {
+fn run_suite(suite_file: &str, first: Option<usize>) -> anyhow::Result<serde_json::Value> {
     let world = std::path::Path::new("build/range.vw");
     let manifest = std::path::Path::new("worlds/range/range.toml");
     vworld::build::build_package(manifest, world)?;

@@ -7,6 +7,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use anyhow::Context;
 use serde_json::{json, Value};
 
 const FEET_M: f64 = 0.3048;
@@ -25,12 +26,12 @@ pub struct SuiteOptions {
     pub tight_args: Vec<String>,
 }
 
-fn run_cmd(cmd: &mut Command) -> Result<(), String> {
-    let out = cmd.output().map_err(|e| format!("{cmd:?}: {e}"))?;
+fn run_cmd(cmd: &mut Command) -> anyhow::Result<()> {
+    let out = cmd.output().with_context(|| format!("{cmd:?}"))?;
     if out.status.success() {
         Ok(())
     } else {
-        Err(format!(
+        Err(anyhow::anyhow!(
             "{cmd:?} failed: {}",
             String::from_utf8_lossy(&out.stderr)
         ))
@@ -155,14 +156,14 @@ fn write_plot(
 }
 
 /// Generate (or reuse) and fly the suite; print the table; return the JSON for results.json.
-pub fn run(options: &SuiteOptions) -> Result<Value, String> {
+pub fn run(options: &SuiteOptions) -> anyhow::Result<Value> {
     let suite_text = std::fs::read_to_string(&options.suite)
-        .map_err(|e| format!("{}: {e}", options.suite.display()))?;
+        .with_context(|| options.suite.display().to_string())?;
     let suite = vanspr_sim::Suite::from_toml(&suite_text)?;
     let world_path = suite.world_path(&options.suite);
     let world_bytes = std::fs::read(&world_path)
-        .map_err(|e| format!("{}: {e} (make bench builds it)", world_path.display()))?;
-    let world = vanspr_world::World::open(&world_path).map_err(|e| e.to_string())?;
+        .with_context(|| format!("{} (make bench builds it)", world_path.display()))?;
+    let world = vanspr_world::World::open(&world_path)?;
     let difficulty = vanspr_sim::FrameSimSpec::frozen().describe();
     let difficulty_hash = format!("{:08x}", crc32fast::hash(difficulty.as_bytes()));
     let key = format!(
@@ -266,11 +267,11 @@ pub fn run(options: &SuiteOptions) -> Result<Value, String> {
             }
             run_cmd(&mut cmd)?;
             let summary: Value = serde_json::from_str(
-                &std::fs::read_to_string(out.join("summary.json")).map_err(|e| e.to_string())?,
+                &std::fs::read_to_string(out.join("summary.json"))?,
             )
-            .map_err(|e| e.to_string())?;
+            ?;
             let Some([h, v, s]) = endgame(&summary) else {
-                return Err(format!("{}: no endgame in summary.json", out.display()));
+                anyhow::bail!("{}: no endgame in summary.json", out.display());
             };
             if mode == "ins" {
                 ins_spherical = s;
@@ -306,9 +307,9 @@ pub fn run(options: &SuiteOptions) -> Result<Value, String> {
             });
             rows.push(json!({ "run": run.name, "mode": mode, "horizontal_m": h, "vertical_m": v, "spherical_m": s, "improvement_over_ins_pct": improvement, "horizontal_improvement_over_ins_pct": improvement_h, "wall_s": wall, "real_time_factor": rtf, "peak_memory_mib": mib, "frames_used": summary["frames_used"], "frames_offered": summary["frames_offered"] }));
             if mode == "tight" {
-                let run_log = vanspr_runlog::RunLog::read(&log).map_err(|e| e.to_string())?;
+                let run_log = vanspr_runlog::RunLog::read(&log)?;
                 let evaluation =
-                    vanspr_report::evaluate(&run_log, &out).map_err(|e| e.to_string())?;
+                    vanspr_report::evaluate(&run_log, &out)?;
                 let run_nees: Vec<(f64, usize)> =
                     evaluation.epochs.iter().map(|e| (e.nees, e.dim)).collect();
                 let per_dim = run_nees.iter().map(|(n, d)| n / *d as f64).sum::<f64>()

@@ -18,11 +18,11 @@ pub enum FlightError {
         log: PathBuf,
     },
     /// The handoff or the sensors' models give no filter to start from.
-    #[error("the filter cannot start from the handoff: {0}")]
-    Filter(String),
+    #[error("the filter cannot start from the handoff")]
+    Filter(#[source] vanspr_ukf::UkfError),
     /// The tight update's setup is inconsistent (the layout, the rig).
-    #[error("the tight update cannot start: {0}")]
-    Updater(String),
+    #[error("the tight update cannot start")]
+    Updater(#[source] vanspr_updater::UpdaterError),
     /// The renderer cannot start on this world and camera.
     #[error("cannot start the renderer")]
     Renderer(#[source] vanspr_render::RenderError),

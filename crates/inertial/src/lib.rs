@@ -25,5 +25,5 @@ mod strapdown;
 
 pub use baro::BaroLoop;
 pub use imu_model::{compensate, ImuCorrections, ImuErrorModel, RowHistory};
-pub use sensor::{ImuSample, RigidTransform};
+pub use sensor::{ImuSample, MountError, RigidTransform};
 pub use strapdown::{propagate, ImuIncrement, NavState, Strapdown};

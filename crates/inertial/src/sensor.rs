@@ -3,6 +3,25 @@
 
 use nalgebra::{Matrix3, Matrix4, Vector3};
 
+/// Why a 4x4 matrix is not a sensor mounting.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum MountError {
+    /// A value is NaN or infinite.
+    #[error("T_BS holds a NaN or infinite value")]
+    NonFinite,
+    /// The last row is not 0 0 0 1.
+    #[error("T_BS's last row must be 0 0 0 1")]
+    LastRow,
+    /// The rotation block is scaled, sheared or reflected.
+    #[error("T_BS's rotation is not a proper rotation (|R^T R - I| = {orthogonality:.2e}, det = {determinant:.6})")]
+    NotARotation {
+        /// Largest element of |R^T R - I|.
+        orthogonality: f64,
+        /// det R.
+        determinant: f64,
+    },
+}
+
 /// A sensor's mounting: p_B = R p_S + t, from EuRoC's `T_BS`.
 ///
 /// # Units
@@ -26,22 +45,22 @@ impl RigidTransform {
 
     /// Validate a 4x4 homogeneous matrix as a rigid transform: orthonormal rotation with
     /// determinant +1 (to 1e-6) and a last row of 0 0 0 1.
-    pub fn from_matrix(m: &Matrix4<f64>) -> Result<Self, String> {
+    pub fn from_matrix(m: &Matrix4<f64>) -> Result<Self, MountError> {
         if m.iter().any(|v| !v.is_finite()) {
-            return Err("T_BS holds a NaN or infinite value".into());
+            return Err(MountError::NonFinite);
         }
         let last_row_ok =
             (m[(3, 0)].abs() + m[(3, 1)].abs() + m[(3, 2)].abs() + (m[(3, 3)] - 1.0).abs()) < 1e-9;
         if !last_row_ok {
-            return Err("T_BS's last row must be 0 0 0 1".into());
+            return Err(MountError::LastRow);
         }
         let rot: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0).into_owned();
         let orthogonality = (rot.transpose() * rot - Matrix3::identity()).abs().max();
         if orthogonality > 1e-6 || (rot.determinant() - 1.0).abs() > 1e-6 {
-            return Err(format!(
-                "T_BS's rotation is not a proper rotation (|R^T R - I| = {orthogonality:.2e}, det = {:.6})",
-                rot.determinant()
-            ));
+            return Err(MountError::NotARotation {
+                orthogonality,
+                determinant: rot.determinant(),
+            });
         }
         Ok(Self {
             rot_s_to_b: rot,

@@ -58,7 +58,7 @@ impl RawTransform {
             }
             RawTransform::Rows(_) => return Err("T_BS must be a list of 4 rows of 4 values".into()),
         };
-        RigidTransform::from_matrix(&Matrix4::from_row_slice(&data))
+        RigidTransform::from_matrix(&Matrix4::from_row_slice(&data)).map_err(|e| e.to_string())
     }
 }
 
@@ -456,6 +456,7 @@ mod tests {
         m[(0, 0)] = 1.01;
         assert!(RigidTransform::from_matrix(&m)
             .expect_err("should be rejected")
+            .to_string()
             .contains("proper rotation"));
         let mut m = Matrix4::identity();
         m[(2, 2)] = -1.0;
@@ -464,6 +465,7 @@ mod tests {
         m[(3, 0)] = 0.5;
         assert!(RigidTransform::from_matrix(&m)
             .expect_err("should be rejected")
+            .to_string()
             .contains("last row"));
     }
 }

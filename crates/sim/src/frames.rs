@@ -26,6 +26,7 @@ use vanspr_runlog::FrameRef;
 use vanspr_world::World;
 
 use crate::appearance::{change_appearance, AppearanceChange};
+use crate::SimError;
 use crate::latency::LatencyModel;
 use crate::profile::FlightProfile;
 use crate::relief::{ReliefField, SubGridRelief};
@@ -432,7 +433,7 @@ pub fn simulate_frames(
     rng: &mut ChaCha8Rng,
     data_dir: &Path,
     progress: &mut dyn FnMut(usize, usize),
-) -> Result<FrameRun, String> {
+) -> Result<FrameRun, SimError> {
     let (truth, mut draw) = truth_world(model, &spec.world, rng);
     let flight_latency_s = spec.latency.draw_flight_mean(rng);
     let (gain, gamma) = (
@@ -458,13 +459,17 @@ pub fn simulate_frames(
         shade_terrain: true,
         ..RenderOptions::default()
     };
-    let mut renderer = Renderer::new(&truth, &map.canvas, options).map_err(|e| e.to_string())?;
+    let mut renderer = Renderer::new(&truth, &map.canvas, options).map_err(SimError::Render)?;
     let shadows = spec
         .cast_shadows
         .then(|| crate::shadows::CastShadows::new(&truth, sun));
     let o = model.metadata.origin;
     let frame = LocalTangentFrame::new(Geodetic::from_degrees(o[0], o[1], o[2]));
-    std::fs::create_dir_all(data_dir).map_err(|e| format!("{}: {e}", data_dir.display()))?;
+    std::fs::create_dir_all(data_dir).map_err(|source| SimError::Io {
+        path: data_dir.to_path_buf(),
+        what: "create the frames' folder",
+        source,
+    })?;
 
     let total = (profile.duration_s * spec.rig.rate_hz).floor() as usize;
     let mut run = FrameRun {
@@ -490,7 +495,7 @@ pub fn simulate_frames(
         let pose = true_camera_pose(profile, &spec.rig, &frame, capture_s);
         let view = renderer
             .render(&[pose])
-            .map_err(|e| e.to_string())?
+            .map_err(SimError::Render)?
             .remove(0);
 
         let [w, h] = lens.size;
@@ -634,13 +639,22 @@ fn gaussian_blur(image: &[f64], w: usize, h: usize, sigma: f64) -> Vec<f64> {
     pass(&pass(image, true), false)
 }
 
-fn write_png(path: &Path, w: u32, h: u32, pixels: Vec<u8>) -> Result<(), String> {
-    let image = image::GrayImage::from_raw(w, h, pixels).ok_or("pixel count")?;
+fn write_png(path: &Path, w: u32, h: u32, pixels: Vec<u8>) -> Result<(), SimError> {
+    let image = image::GrayImage::from_raw(w, h, pixels).ok_or_else(|| {
+        SimError::Invalid(format!("{}: {w}x{h} does not fit its pixels", path.display()))
+    })?;
     let tmp = path.with_extension("png.partial");
     image
         .save_with_format(&tmp, image::ImageFormat::Png)
-        .map_err(|e| format!("{}: {e}", path.display()))?;
-    std::fs::rename(&tmp, path).map_err(|e| format!("{}: {e}", path.display()))
+        .map_err(|source| SimError::Frame {
+            path: path.to_path_buf(),
+            source,
+        })?;
+    std::fs::rename(&tmp, path).map_err(|source| SimError::Io {
+        path: path.to_path_buf(),
+        what: "move the frame into place",
+        source,
+    })
 }
 
 /// The true camera pose of a capture, in a world's local frame: for tests and diagnostics.

@@ -21,6 +21,7 @@
 #![deny(missing_docs)]
 
 pub mod appearance;
+mod error;
 mod frames;
 mod handoff;
 mod imu_synth;
@@ -37,6 +38,7 @@ mod suite;
 mod terrain;
 mod truth_terrain;
 
+pub use error::SimError;
 pub use frames::{
     simulate_frames, true_camera_pose, truth_world, FrameRun, FrameSimSpec, ImageDefects,
     TruthDraw, WorldErrors,

@@ -14,6 +14,8 @@ use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 use vanspr_geodesy::{rot_ecef_to_ned, Geodetic};
 use vanspr_inertial::attitude::{body_rate_from_euler_rates, quat_from_rpy};
 
+use crate::SimError;
+
 /// The push-over from level flight into a steady descent.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Descent {
@@ -40,23 +42,23 @@ impl Wind {
     /// ground. Solved in the horizontal plane with the airspeed along the flight path (at a
     /// 10-degree descent the airspeed's horizontal part is 1.5 % smaller, a second-order
     /// change to the crab).
-    pub fn triangle(&self, track_deg: f64, tas_mps: f64) -> Result<(f64, f64), String> {
+    pub fn triangle(&self, track_deg: f64, tas_mps: f64) -> Result<(f64, f64), SimError> {
         let toward = (self.from_deg + 180.0).to_radians();
         let chi = track_deg.to_radians();
         let along = self.speed_mps * (toward - chi).cos();
         let cross = self.speed_mps * (toward - chi).sin();
         if cross.abs() >= tas_mps {
-            return Err(format!(
+            return Err(SimError::Invalid(format!(
                 "a {:.1} m/s crosswind cannot be held at {tas_mps:.1} m/s true airspeed",
                 cross.abs()
-            ));
+            )));
         }
         let crab = (-cross / tas_mps).asin();
         let ground = tas_mps * crab.cos() + along;
         if ground < 1.0 {
-            return Err(format!(
+            return Err(SimError::Invalid(format!(
                 "a {along:.1} m/s headwind leaves {ground:.1} m/s over the ground"
-            ));
+            )));
         }
         Ok((crab.to_degrees(), ground))
     }
@@ -310,7 +312,7 @@ impl FlightProfile {
     /// the ground takes the along-track wind, and a descent is lengthened or shortened to
     /// lose the same height. The crab is solved for the initial track and held through the
     /// wing rock's few degrees of turn.
-    pub fn with_wind(mut self, wind: Wind) -> Result<Self, String> {
+    pub fn with_wind(mut self, wind: Wind) -> Result<Self, SimError> {
         if wind.speed_mps == 0.0 {
             return Ok(self);
         }

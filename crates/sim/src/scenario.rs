@@ -4,6 +4,7 @@
 use serde::Deserialize;
 use vanspr_inertial::ImuErrorModel;
 
+use crate::SimError;
 use crate::handoff::HandoffSigmas;
 use crate::landmarks::LandmarkSimSpec;
 use crate::profile::{FlightProfile, Oscillation, Wind};
@@ -107,12 +108,12 @@ pub struct WindSpec {
 
 impl WindSpec {
     /// In SI.
-    pub fn wind(&self) -> Result<Wind, String> {
+    pub fn wind(&self) -> Result<Wind, SimError> {
         if !(self.from_deg.is_finite() && self.speed_kt.is_finite() && self.speed_kt >= 0.0) {
-            return Err(format!(
+            return Err(SimError::Invalid(format!(
                 "wind: from_deg must be a number and speed_kt a non-negative number, got {} and {}",
                 self.from_deg, self.speed_kt
-            ));
+            )));
         }
         Ok(Wind {
             from_deg: self.from_deg,
@@ -125,14 +126,14 @@ impl WindSpec {
 const KNOT_MPS: f64 = 1852.0 / 3600.0;
 
 /// The IMU error model of a grade name: `hg1700`, `mems`, or `perfect` (None).
-pub fn imu_grade(grade: &str) -> Result<Option<ImuErrorModel>, String> {
+pub fn imu_grade(grade: &str) -> Result<Option<ImuErrorModel>, SimError> {
     match grade {
         "hg1700" => Ok(Some(ImuErrorModel::hg1700())),
         "mems" => Ok(Some(ImuErrorModel::mems())),
         "perfect" => Ok(None),
-        other => Err(format!(
+        other => Err(SimError::Invalid(format!(
             "{other:?} is not known; use \"hg1700\", \"mems\" or \"perfect\""
-        )),
+        ))),
     }
 }
 
@@ -214,45 +215,45 @@ pub struct HandoffSpec {
 
 impl Scenario {
     /// Parse and check a scenario; errors say which field is wrong.
-    pub fn from_toml(text: &str) -> Result<Self, String> {
-        let scenario: Scenario = toml::from_str(text).map_err(|e| e.to_string())?;
+    pub fn from_toml(text: &str) -> Result<Self, SimError> {
+        let scenario: Scenario = toml::from_str(text)?;
         if scenario.format != SCENARIO_FORMAT {
-            return Err(format!(
+            return Err(SimError::Invalid(format!(
                 "format is {:?}; this vanspr reads {SCENARIO_FORMAT:?}",
                 scenario.format
-            ));
+            )));
         }
         let p = &scenario.profile;
         if p.lat_deg.abs() > 85.0 || p.lon_deg.abs() > 180.0 {
-            return Err(format!(
+            return Err(SimError::Invalid(format!(
                 "profile lat_deg {} / lon_deg {} out of range (|lat| <= 85)",
                 p.lat_deg, p.lon_deg
-            ));
+            )));
         }
         if p.kind == ProfileKind::Cruise && p.duration_s.is_none() {
-            return Err("a cruise profile needs duration_s".into());
+            return Err(SimError::Invalid("a cruise profile needs duration_s".into()));
         }
         if p.duration_s
             .is_some_and(|d| !(d > 0.0 && d <= 4.0 * 3600.0))
         {
-            return Err("duration_s must be positive and at most 4 hours".into());
+            return Err(SimError::Invalid("duration_s must be positive and at most 4 hours".into()));
         }
         if !(scenario.imu.rate_hz >= 10.0 && scenario.imu.rate_hz <= 2000.0) {
-            return Err(format!(
+            return Err(SimError::Invalid(format!(
                 "imu.rate_hz {} must be between 10 and 2000",
                 scenario.imu.rate_hz
-            ));
+            )));
         }
         scenario.imu_model()?;
         Ok(scenario)
     }
 
-    fn imu_model(&self) -> Result<Option<ImuErrorModel>, String> {
-        imu_grade(self.imu.grade.as_str()).map_err(|e| format!("imu.grade: {e}"))
+    fn imu_model(&self) -> Result<Option<ImuErrorModel>, SimError> {
+        imu_grade(self.imu.grade.as_str()).map_err(|e| e.under("imu.grade"))
     }
 
     /// The run this scenario describes.
-    pub fn run_spec(&self) -> Result<RunSpec, String> {
+    pub fn run_spec(&self) -> Result<RunSpec, SimError> {
         let p = &self.profile;
         let mut profile = match p.kind {
             ProfileKind::Approach => FlightProfile::approach(
@@ -289,10 +290,10 @@ impl Scenario {
         let mut spec = RunSpec::hg1700(&self.name, profile, self.seed);
         if let Some(l) = self.landmarks {
             if !(0.0..=1.0).contains(&l.outlier_fraction) || l.points_per_frame == 0 {
-                return Err(
+                return Err(SimError::Invalid(
                     "landmarks: outlier_fraction must be within 0..1 and points_per_frame positive"
                         .into(),
-                );
+                ));
             }
             let terrain = if l.flat_terrain {
                 SyntheticTerrain::flat(p.lat_deg, p.lon_deg, p.ground_h_m)
@@ -304,13 +305,13 @@ impl Scenario {
             landmarks.outlier_fraction = l.outlier_fraction;
             if let Some(j) = l.latency_jitter_s {
                 if !(0.0..=0.2).contains(&j) {
-                    return Err("landmarks.latency_jitter_s must be within 0..0.2 s".into());
+                    return Err(SimError::Invalid("landmarks.latency_jitter_s must be within 0..0.2 s".into()));
                 }
                 landmarks.latency.jitter_sd_s = j;
             }
             if let Some(px) = l.pixel_sigma_px {
                 if !(px > 0.0 && px < 20.0) {
-                    return Err("landmarks.pixel_sigma_px must be within 0..20".into());
+                    return Err(SimError::Invalid("landmarks.pixel_sigma_px must be within 0..20".into()));
                 }
                 landmarks.accuracy.pixel_sigma_px = px;
             }
@@ -376,10 +377,12 @@ track_deg = 30.0
         let typo = APPROACH.replace("track_deg", "track");
         assert!(Scenario::from_toml(&typo)
             .expect_err("should be rejected")
+            .to_string()
             .contains("track"));
         let grade = format!("{APPROACH}[imu]\ngrade = \"consumer\"\n");
         assert!(Scenario::from_toml(&grade)
             .expect_err("should be rejected")
+            .to_string()
             .contains("consumer"));
         let gale = APPROACH.replace(
             "track_deg = 30.0",
@@ -389,10 +392,12 @@ track_deg = 30.0
             .expect("reads")
             .run_spec()
             .expect_err("should be rejected")
+            .to_string()
             .contains("crosswind"));
         let cruise = APPROACH.replace("\"approach\"", "\"cruise\"");
         assert!(Scenario::from_toml(&cruise)
             .expect_err("should be rejected")
+            .to_string()
             .contains("duration_s"));
     }
 }

@@ -15,6 +15,7 @@ use crate::frames::{simulate_frames, FrameRun, FrameSimSpec};
 use crate::profile::{FlightProfile, Oscillation};
 use crate::run::{simulate_run, RunSpec, SimulatedRun};
 use crate::scenario::{imu_grade, WindSpec};
+use crate::SimError;
 
 /// The `format` of suite files.
 pub const SUITE_FORMAT: &str = "vanspr-suite/1";
@@ -102,13 +103,13 @@ pub struct SuiteRun {
 
 impl Suite {
     /// Parse and check a suite.
-    pub fn from_toml(text: &str) -> Result<Self, String> {
-        let suite: Suite = toml::from_str(text).map_err(|e| e.to_string())?;
+    pub fn from_toml(text: &str) -> Result<Self, SimError> {
+        let suite: Suite = toml::from_str(text)?;
         if suite.format != SUITE_FORMAT {
-            return Err(format!(
+            return Err(SimError::Invalid(format!(
                 "format is {:?}; this vanspr reads {SUITE_FORMAT:?}",
                 suite.format
-            ));
+            )));
         }
         match (suite.approach, suite.cruise) {
             (Some(a), None) => {
@@ -118,45 +119,45 @@ impl Suite {
                     && a.level_s >= 0.0
                     && a.end_standoff_m >= 0.0)
                 {
-                    return Err("approach: start_agl_ft must exceed 500, descent_deg lie in (0.5, 20), level_s and end_standoff_m be non-negative".into());
+                    return Err(SimError::Invalid("approach: start_agl_ft must exceed 500, descent_deg lie in (0.5, 20), level_s and end_standoff_m be non-negative".into()));
                 }
             }
             (None, Some(c)) => {
                 if !(c.agl_ft >= 50.0 && c.duration_s > 1.0 && c.end_standoff_m >= 0.0) {
-                    return Err("cruise: agl_ft must be at least 50, duration_s over 1 and end_standoff_m non-negative".into());
+                    return Err(SimError::Invalid("cruise: agl_ft must be at least 50, duration_s over 1 and end_standoff_m non-negative".into()));
                 }
             }
-            _ => return Err("a suite has exactly one of [approach] and [cruise]".into()),
+            _ => return Err(SimError::Invalid("a suite has exactly one of [approach] and [cruise]".into())),
         }
         if suite.site.is_empty() || suite.headings_deg.is_empty() {
-            return Err("a suite needs at least one [[site]] and one heading".into());
+            return Err(SimError::Invalid("a suite needs at least one [[site]] and one heading".into()));
         }
         Ok(suite)
     }
 
     /// Every run: sites in order, each at every heading. Odd runs start with a wing rock and
     /// even runs with a pitch rap (4.3.3).
-    pub fn runs(&self, world: &World) -> Result<Vec<SuiteRun>, String> {
+    pub fn runs(&self, world: &World) -> Result<Vec<SuiteRun>, SimError> {
         let o = world.metadata.origin;
         let frame = LocalTangentFrame::new(Geodetic::from_degrees(o[0], o[1], o[2]));
         let wind = self.wind.map(|w| w.wind()).transpose()?.unwrap_or_default();
         let imu_errors =
-            imu_grade(self.imu.as_deref().unwrap_or("hg1700")).map_err(|e| format!("imu: {e}"))?;
+            imu_grade(self.imu.as_deref().unwrap_or("hg1700")).map_err(|e| e.under("imu"))?;
         let mut runs = Vec::new();
         for site in &self.site {
             let down = world
                 .terrain_down_at(site.north_m, site.east_m)
                 .ok_or_else(|| {
-                    format!(
+                    SimError::Invalid(format!(
                         "site {:?} at N {} E {} is off the world's terrain",
                         site.name, site.north_m, site.east_m
-                    )
+                    ))
                 })?;
             let site_geo = frame.geodetic_of(&Vector3::new(site.north_m, site.east_m, down));
             for heading in &self.headings_deg {
                 let k = runs.len();
                 let track_deg = (site.axis_deg + heading).rem_euclid(360.0);
-                let profile_from = |lat_deg: f64, lon_deg: f64| -> Result<FlightProfile, String> {
+                let profile_from = |lat_deg: f64, lon_deg: f64| -> Result<FlightProfile, SimError> {
                     let calm = match (self.approach, self.cruise) {
                         (Some(a), _) => FlightProfile::approach_from(
                             lat_deg,
@@ -175,7 +176,7 @@ impl Suite {
                             track_deg,
                             c.duration_s,
                         ),
-                        (None, None) => return Err("a suite needs [approach] or [cruise]".into()),
+                        (None, None) => return Err(SimError::Invalid("a suite needs [approach] or [cruise]".into())),
                     };
                     calm.with_wind(wind)
                 };
@@ -247,12 +248,14 @@ pub fn simulate_run_with_frames(
     frames: &FrameSimSpec,
     out: &Path,
     progress: &mut dyn FnMut(usize, usize),
-) -> Result<(SimulatedRun, FrameRun), String> {
+) -> Result<(SimulatedRun, FrameRun), SimError> {
     let mut partial = out.as_os_str().to_owned();
     partial.push(".partial");
     let partial = std::path::PathBuf::from(partial);
-    let io = |what: &str, path: &Path, e: std::io::Error| {
-        format!("{}: cannot {what}: {e}", path.display())
+    let io = |what: &'static str, path: &Path, source: std::io::Error| SimError::Io {
+        path: path.to_path_buf(),
+        what,
+        source,
     };
     if partial.exists() {
         std::fs::remove_dir_all(&partial)
@@ -272,7 +275,7 @@ fn write_run_with_frames(
     frames: &FrameSimSpec,
     out: &Path,
     progress: &mut dyn FnMut(usize, usize),
-) -> Result<(SimulatedRun, FrameRun), String> {
+) -> Result<(SimulatedRun, FrameRun), SimError> {
     let mut run = simulate_run(spec);
     let mut rng = ChaCha8Rng::seed_from_u64(spec.seed ^ 0x0F4A_3E55);
     let frame_run = simulate_frames(
@@ -299,6 +302,6 @@ fn write_run_with_frames(
         calibration.map_shift_ne_m = Some(frame_run.draw.ortho_shift_ne_m);
         calibration.dem_bias_m = Some(frame_run.draw.dem_bias_m);
     }
-    run.log.write(out).map_err(|e| e.to_string())?;
+    run.log.write(out).map_err(SimError::Log)?;
     Ok((run, frame_run))
 }

@@ -12,6 +12,7 @@ use vanspr_inertial::{ImuSample, RigidTransform};
 use crate::layout::StateLayout;
 use crate::sigma::{robust_cholesky, SigmaWeights};
 use crate::state::FilterState;
+use crate::UkfError;
 
 /// Options of the filter, logged at start-up.
 #[derive(Clone, Debug, PartialEq)]
@@ -72,18 +73,18 @@ impl Ukf {
         options: UkfOptions,
         model: ImuErrorModel,
         mount: RigidTransform,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, UkfError> {
         let n = options.layout.dim();
         if cov.shape() != (n, n) || mean.extra.len() != options.layout.extra_len() {
-            return Err(format!(
-                "covariance is {:?} and extra state {} long; the layout needs {n}x{n} and {}",
-                cov.shape(),
-                mean.extra.len(),
-                options.layout.extra_len()
-            ));
+            return Err(UkfError::Shape {
+                covariance_shape: cov.shape(),
+                extra_len: mean.extra.len(),
+                dim: n,
+                layout_extra_len: options.layout.extra_len(),
+            });
         }
         if cov.iter().any(|v| !v.is_finite()) {
-            return Err("initial covariance holds NaN or infinite values".into());
+            return Err(UkfError::NonFiniteCovariance);
         }
         Ok(Self {
             mean,

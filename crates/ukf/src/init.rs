@@ -6,6 +6,7 @@ use vanspr_inertial::attitude::quat_from_rpy;
 use vanspr_inertial::{ImuCorrections, ImuErrorModel, NavState};
 
 use crate::handoff::Handoff;
+use crate::UkfError;
 use crate::layout::StateLayout;
 use crate::state::FilterState;
 
@@ -37,13 +38,12 @@ pub fn initial_estimate(
     model: &ImuErrorModel,
     layout: &StateLayout,
     priors: &AugmentedPriors,
-) -> Result<(FilterState, DMatrix<f64>), String> {
+) -> Result<(FilterState, DMatrix<f64>), UkfError> {
     if priors.consider.len() != layout.consider.len() {
-        return Err(format!(
-            "{} consider states but {} priors",
-            layout.consider.len(),
-            priors.consider.len()
-        ));
+        return Err(UkfError::ConsiderPriors {
+            states: layout.consider.len(),
+            priors: priors.consider.len(),
+        });
     }
     let rpy = Vector3::from(handoff.rpy_deg).map(f64::to_radians);
     let nav = NavState {
@@ -77,10 +77,10 @@ pub fn initial_estimate(
     }
     // A zero sigma (a perfect simulated IMU) is allowed: the Cholesky fallback floors it.
     if let Some(bad) = sigmas.iter().position(|s| !s.is_finite() || *s < 0.0) {
-        return Err(format!(
-            "prior sigma of state {bad} is {}; prior sigmas must be finite and non-negative",
-            sigmas[bad]
-        ));
+        return Err(UkfError::PriorSigma {
+            index: bad,
+            sigma: sigmas[bad],
+        });
     }
     let cov = DMatrix::from_diagonal(&DVector::from_iterator(
         sigmas.len(),

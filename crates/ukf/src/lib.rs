@@ -15,6 +15,7 @@
 #![deny(missing_docs)]
 
 mod consistency;
+mod error;
 mod filter;
 mod handoff;
 mod init;
@@ -23,6 +24,7 @@ mod sigma;
 mod state;
 
 pub use consistency::{anees_band_95, chi_square_quantile, nees};
+pub use error::UkfError;
 pub use handoff::Handoff;
 pub use filter::{Measurement, Noise, SigmaSet, Ukf, UkfOptions, UpdateOutcome};
 pub use init::{initial_estimate, AugmentedPriors};

@@ -9,6 +9,8 @@
 
 use nalgebra::{Matrix2, Vector2};
 
+use crate::UpdaterError;
+
 /// The grid's cells, the centre first (the thesis's image 1), then the four sigma points,
 /// then the four pseudo-sigma corners.
 pub const GRID_CELLS: [[i8; 2]; 9] = [
@@ -88,9 +90,9 @@ pub fn grid_measurement(
     cells: &[Option<CellShift>; 9],
     sigma_ne_m: Vector2<f64>,
     noise: GridNoise,
-) -> Result<GridMeasurement, String> {
+) -> Result<GridMeasurement, UpdaterError> {
     let Some(centre) = cells[0] else {
-        return Err("the render at the mean had too few matches".into());
+        return Err(UpdaterError::CentreStarved);
     };
     // 3.63-3.64: the lowest score (shift magnitude) is the closest match.
     let (best, best_shift) = cells
@@ -145,10 +147,12 @@ pub fn grid_measurement(
 fn empirical_sigma(
     cells: &[Option<CellShift>; 9],
     best_matches: usize,
-) -> Result<Vector2<f64>, String> {
+) -> Result<Vector2<f64>, UpdaterError> {
     let weight = sift_weight(best_matches);
     if weight == 0 {
-        return Err(format!("{best_matches} matches: table 3.2 gives no update"));
+        return Err(UpdaterError::TooFewForTable32 {
+            matches: best_matches,
+        });
     }
     let valid: Vec<([i8; 2], Vector2<f64>)> = GRID_CELLS
         .iter()

@@ -22,7 +22,7 @@ use vanspr_geodesy::{rot_ecef_to_ned, Geodetic, LocalTangentFrame};
 use vanspr_runlog::{LandmarkAccuracy, LandmarkObservation, RigidTransform};
 use vanspr_ukf::{chi_square_quantile, FilterState, Noise, StateLayout, Ukf};
 
-use crate::MapStates;
+use crate::{MapStates, UpdaterError};
 
 /// Only a frame whose likeliest jitter is more than this many times the modelled one is
 /// given its own: the jitter is skewed (its median is 13 ms below its mean), so down-weighting
@@ -191,9 +191,9 @@ impl LandmarkUpdater {
         map: Option<MapStates>,
         site: Geodetic,
         options: LandmarkUpdateOptions,
-    ) -> Result<Self, String> {
+    ) -> Result<Self, UpdaterError> {
         if layout.time_offset_index().is_none() || layout.mount_index().is_none() {
-            return Err("the tight update needs the time-offset and mount-rotation states".into());
+            return Err(UpdaterError::MissingCameraStates);
         }
         let CameraRig {
             camera,

@@ -17,9 +17,11 @@
 //! The model, Jacobian and noise are derived in `docs/tight-update.md`.
 #![deny(missing_docs)]
 
+mod error;
 pub mod grid;
 mod landmark;
 mod map_states;
 
+pub use error::UpdaterError;
 pub use landmark::{CameraRig, FrameReport, LandmarkUpdateOptions, LandmarkUpdater};
 pub use map_states::MapStates;

@@ -22,7 +22,7 @@ const ALIGN: usize = 16;
 #[derive(Debug, thiserror::Error)]
 pub enum PackageError {
     /// The operating system refused.
-    #[error("{path}: {source}")]
+    #[error("{path}: the file system refused")]
     Io {
         /// The package.
         path: PathBuf,
@@ -62,16 +62,23 @@ fn pad_to(buffer: &mut Vec<u8>, align: usize) {
     }
 }
 
+/// A section that cannot be written into a package.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("section name {name:?} must be 1 to {NAME_LEN} bytes")]
+pub struct SectionNameError {
+    /// The name.
+    pub name: String,
+}
+
 /// Serialize sections into package bytes.
-pub fn encode(sections: &[Section]) -> Result<Vec<u8>, String> {
+pub fn encode(sections: &[Section]) -> Result<Vec<u8>, SectionNameError> {
     let mut out = vec![0u8; HEADER_LEN];
     let mut entries = Vec::new();
     for s in sections {
         if s.name.len() > NAME_LEN || s.name.is_empty() {
-            return Err(format!(
-                "section name {:?} must be 1 to {NAME_LEN} bytes",
-                s.name
-            ));
+            return Err(SectionNameError {
+                name: s.name.clone(),
+            });
         }
         pad_to(&mut out, ALIGN);
         entries.push((
@@ -197,9 +204,9 @@ pub fn read(path: &Path) -> Result<Vec<Section>, PackageError> {
 /// Write a package atomically: a temporary file beside it, then a rename.
 pub fn write(path: &Path, sections: &[Section]) -> Result<(), PackageError> {
     use std::io::Write;
-    let bytes = encode(sections).map_err(|m| PackageError::Corrupt {
+    let bytes = encode(sections).map_err(|e| PackageError::Corrupt {
         path: path.to_path_buf(),
-        message: m,
+        message: e.to_string(),
     })?;
     let dir = path
         .parent()

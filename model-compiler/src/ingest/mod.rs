@@ -199,7 +199,7 @@ impl Heightfield {
 #[derive(Debug, thiserror::Error)]
 pub enum IngestError {
     /// The operating system refused the read.
-    #[error("{path}: {source}")]
+    #[error("{path}: cannot read it")]
     Io {
         /// The file.
         path: PathBuf,
