@@ -20,7 +20,9 @@ use nalgebra::{DMatrix, Matrix2, Matrix3, Rotation3, Vector2, Vector3};
 use vanspr_camera::Camera;
 use vanspr_geodesy::{rot_ecef_to_ned, Geodetic, LocalTangentFrame};
 use vanspr_runlog::{LandmarkAccuracy, LandmarkObservation, RigidTransform};
-use vanspr_ukf::{chi_square_quantile, FilterState, Noise, StateLayout, Ukf};
+use vanspr_ukf::{
+    chi_square_quantile, FilterState, Noise, SigmaSet, StateLayout, Ukf, UpdateOutcome,
+};
 
 use crate::{MapStates, UpdaterError};
 
@@ -116,6 +118,45 @@ pub struct CameraRig {
     pub mount: RigidTransform,
     /// Stamp jitter, seconds.
     pub jitter_s: f64,
+}
+
+/// When a frame was captured: its stamp, and the body rate that carries each sigma point from
+/// the filter time to its own capture time.
+struct Capture<'a> {
+    stamp_ns: i64,
+    body_rate_radps: &'a Vector3<f64>,
+}
+
+/// A frame's observations whose pixels undistort: ideal pixels, map points (ECEF) and the
+/// front end's pixel sigmas.
+#[derive(Default)]
+struct Observed {
+    measured: Vec<Vector2<f64>>,
+    map_e: Vec<Vector3<f64>>,
+    sigmas: Vec<Option<f64>>,
+}
+
+/// The observations every sigma point sees: indices into the measured pixels, each sigma
+/// point's projections of them, their map points and pixel sigmas.
+struct Visible {
+    measured: Vec<Vector2<f64>>,
+    kept: Vec<usize>,
+    projections: Vec<Vec<Vector2<f64>>>,
+    points: MapPoints,
+    sigmas: Vec<Option<f64>>,
+}
+
+/// Each kept point's own 2x2 noise, and the image motion the stamp's jitter gives it.
+struct FrameNoise {
+    points: Vec<Matrix2<f64>>,
+    jitter: Vec<Vector2<f64>>,
+}
+
+/// The predicted pixels (means over the sigma points) and the kept points that passed the
+/// per-point gate.
+struct Gated {
+    z_mean: Vec<Vector2<f64>>,
+    inliers: Vec<usize>,
 }
 
 /// The tight update from known points, with its gating and divergence state.
@@ -411,7 +452,9 @@ impl LandmarkUpdater {
     /// the body's angular rate (body axes), which moves the attitude from the filter time to
     /// each sigma point's capture time. `pixel_sigmas_px`, one per observation where the front
     /// end knows them (vision: from each keypoint's scale), replace the map accuracy's pixel
-    /// sigma.
+    /// sigma. The steps are those of `docs/tight-update.md`: undistort, keep the points every
+    /// sigma point sees, each point's noise and the stamp's shared jitter, the per-point gate,
+    /// and the joint update behind the frame's gate.
     pub fn update(
         &mut self,
         ukf: &mut Ukf,
@@ -435,162 +478,36 @@ impl LandmarkUpdater {
             correction_m: 0.0,
             diverged: self.diverged,
         };
-        let mut measured: Vec<Vector2<f64>> = Vec::new();
-        let mut map_e: Vec<Vector3<f64>> = Vec::new();
-        let mut sigmas: Vec<Option<f64>> = Vec::new();
-        for (k, o) in observations.iter().enumerate() {
-            if let Some(ideal) = self.camera.undistort(&Vector2::new(o.u_px, o.v_px)) {
-                measured.push(ideal);
-                map_e.push(Geodetic::from_degrees(o.lat_deg, o.lon_deg, o.h_m).to_ecef());
-                sigmas.push(
-                    pixel_sigmas_px
-                        .and_then(|s| s.get(k).copied())
-                        .filter(|s| s.is_finite() && *s > 0.0),
-                );
-            }
-        }
+        let observed = self.undistorted(observations, pixel_sigmas_px);
         let sigma = ukf.draw_sigma_points();
-        // Keep only the points in front of the camera for every sigma point: the sigma points
-        // spread wide, and one bad projection would poison the whole prediction.
-        let all_points = self.map_points(map_e);
-        let all: Vec<Vec<Option<Vector2<f64>>>> = sigma
-            .points
-            .iter()
-            .map(|p| {
-                self.project(
-                    p,
-                    &self.points_for(p, &all_points),
-                    stamp_ns,
-                    body_rate_radps,
-                    0.0,
-                )
-            })
-            .collect();
-        let kept: Vec<usize> = (0..measured.len())
-            .filter(|i| all.iter().all(|p| p[*i].is_some()))
-            .collect();
-        report.usable = kept.len();
-        if kept.len() < self.options.min_points {
-            return self.fail(
-                ukf,
-                report,
-                format!(
-                    "{} usable points, fewer than {}",
-                    kept.len(),
-                    self.options.min_points
-                ),
+        let capture = Capture {
+            stamp_ns,
+            body_rate_radps,
+        };
+        let visible = self.visible_to_every_sigma_point(&sigma, observed, &capture);
+        report.usable = visible.kept.len();
+        if visible.kept.len() < self.options.min_points {
+            let why = format!(
+                "{} usable points, fewer than {}",
+                visible.kept.len(),
+                self.options.min_points
             );
+            return self.fail(ukf, report, why);
         }
-        let projections: Vec<Vec<Vector2<f64>>> = all
-            .iter()
-            .map(|p| kept.iter().map(|i| p[*i].unwrap_or_default()).collect())
-            .collect();
-        let kept_points = self.map_points(all_points.subset(&kept));
-        let mean_points = self.points_for(&sigma.points[0], &kept_points);
-        let kept_sigmas: Vec<Option<f64>> = kept.iter().map(|i| sigmas[*i]).collect();
-        let noise = self.point_noise(
-            &sigma.points[0],
-            &mean_points,
-            &kept_sigmas,
-            &kept_points,
-            stamp_ns,
-            body_rate_radps,
-        );
-        // The stamp jitter moves every point along its image velocity, together.
-        let eps = 1e-3;
-        let later = self.project(
-            &sigma.points[0],
-            &mean_points,
-            stamp_ns,
-            body_rate_radps,
-            eps,
-        );
-        let earlier = self.project(
-            &sigma.points[0],
-            &mean_points,
-            stamp_ns,
-            body_rate_radps,
-            -eps,
-        );
-        let jitter: Vec<Vector2<f64>> = later
-            .iter()
-            .zip(&earlier)
-            .map(|(a, b)| match (a, b) {
-                (Some(a), Some(b)) => (a - b) / (2.0 * eps) * self.jitter_s,
-                _ => Vector2::zeros(),
-            })
-            .collect();
-
-        // Per-point gate on each point's own predicted covariance.
-        let point_gate = chi_square_quantile(self.options.point_gate_probability, 2.0);
-        let z_mean: Vec<Vector2<f64>> = (0..kept.len())
-            .map(|i| {
-                projections
-                    .iter()
-                    .zip(&sigma.wm)
-                    .map(|(p, w)| p[i] * *w)
-                    .sum()
-            })
-            .collect();
-        let inliers: Vec<usize> = (0..kept.len())
-            .filter(|&i| {
-                let mut s = noise[i] + jitter[i] * jitter[i].transpose();
-                for (p, w) in projections.iter().zip(&sigma.wc) {
-                    let d = p[i] - z_mean[i];
-                    s += d * d.transpose() * *w;
-                }
-                let r = measured[kept[i]] - z_mean[i];
-                s.try_inverse()
-                    .is_some_and(|inv| (r.transpose() * inv * r)[(0, 0)] <= point_gate)
-            })
-            .collect();
-        report.inliers = inliers.len();
-        if inliers.len() < self.options.min_points {
-            return self.fail(
-                ukf,
-                report,
-                format!(
-                    "{} points passed the per-point gate, fewer than {}",
-                    inliers.len(),
-                    self.options.min_points
-                ),
+        let noise = self.frame_noise(&sigma, &visible, &capture);
+        let gated = self.per_point_gate(&sigma, &visible, &noise);
+        report.inliers = gated.inliers.len();
+        if gated.inliers.len() < self.options.min_points {
+            let why = format!(
+                "{} points passed the per-point gate, fewer than {}",
+                gated.inliers.len(),
+                self.options.min_points
             );
+            return self.fail(ukf, report, why);
         }
-        let m = 2 * inliers.len();
-        let predicted = DMatrix::from_fn(m, sigma.points.len(), |r, c| {
-            projections[c][inliers[r / 2]][r % 2]
-        });
-        let z = nalgebra::DVector::from_fn(m, |r, _| measured[kept[inliers[r / 2]]][r % 2]);
-        let blocks: Vec<DMatrix<f64>> = inliers
-            .iter()
-            .map(|i| DMatrix::from_column_slice(2, 2, noise[*i].as_slice()))
-            .collect();
-        let jitter_column = nalgebra::DVector::from_fn(m, |r, _| jitter[inliers[r / 2]][r % 2]);
-        // The stamp's jitter is heavy-tailed (a frame now and then is hundreds of milliseconds
-        // late): a frame whose points all moved together far more than the modelled jitter
-        // explains gets the jitter its own data say, instead of forcing that motion onto the
-        // state.
-        let jitter_scale = ukf
-            .likeliest_shared_scale(&sigma, &predicted, &z, &blocks, &jitter_column)
-            .filter(|c| *c > JITTER_TAIL_SCALE)
-            .unwrap_or(1.0);
-        let low_rank = DMatrix::from_column_slice(m, 1, (jitter_column * jitter_scale).as_slice());
-        let rms = (inliers
-            .iter()
-            .map(|i| (measured[kept[*i]] - z_mean[*i]).norm_squared())
-            .sum::<f64>()
-            / inliers.len() as f64)
-            .sqrt();
+        let (outcome, rms, m) = self.joint_update(ukf, &sigma, &visible, &noise, &gated);
         report.residual_rms_px = rms;
         report.dof = m;
-        let gate = chi_square_quantile(self.options.frame_gate_probability, m as f64);
-        let outcome = ukf.update_with_sigma(
-            &sigma,
-            &predicted,
-            &z,
-            &Noise::Structured { blocks, low_rank },
-            Some(gate),
-        );
         report.nis = outcome.nis;
         if !outcome.accepted {
             let why = outcome.rejection.unwrap_or_default();
@@ -602,6 +519,185 @@ impl LandmarkUpdater {
         self.diverged = false;
         report.diverged = false;
         report
+    }
+
+    /// The observations whose pixels undistort, with their map points (ECEF) and their own
+    /// pixel sigmas where the front end gave usable ones.
+    fn undistorted(
+        &self,
+        observations: &[LandmarkObservation],
+        pixel_sigmas_px: Option<&[f64]>,
+    ) -> Observed {
+        let mut observed = Observed::default();
+        for (k, o) in observations.iter().enumerate() {
+            if let Some(ideal) = self.camera.undistort(&Vector2::new(o.u_px, o.v_px)) {
+                observed.measured.push(ideal);
+                observed
+                    .map_e
+                    .push(Geodetic::from_degrees(o.lat_deg, o.lon_deg, o.h_m).to_ecef());
+                observed.sigmas.push(
+                    pixel_sigmas_px
+                        .and_then(|s| s.get(k).copied())
+                        .filter(|s| s.is_finite() && *s > 0.0),
+                );
+            }
+        }
+        observed
+    }
+
+    /// Keep only the points in front of the camera for every sigma point: the sigma points
+    /// spread wide, and one bad projection would poison the whole prediction.
+    fn visible_to_every_sigma_point(
+        &self,
+        sigma: &SigmaSet,
+        observed: Observed,
+        capture: &Capture,
+    ) -> Visible {
+        let all_points = self.map_points(observed.map_e);
+        let all: Vec<Vec<Option<Vector2<f64>>>> = sigma
+            .points
+            .iter()
+            .map(|p| {
+                self.project(
+                    p,
+                    &self.points_for(p, &all_points),
+                    capture.stamp_ns,
+                    capture.body_rate_radps,
+                    0.0,
+                )
+            })
+            .collect();
+        let kept: Vec<usize> = (0..observed.measured.len())
+            .filter(|i| all.iter().all(|p| p[*i].is_some()))
+            .collect();
+        let projections: Vec<Vec<Vector2<f64>>> = all
+            .iter()
+            .map(|p| kept.iter().map(|i| p[*i].unwrap_or_default()).collect())
+            .collect();
+        let kept_points = self.map_points(all_points.subset(&kept));
+        let sigmas: Vec<Option<f64>> = kept.iter().map(|i| observed.sigmas[*i]).collect();
+        Visible {
+            measured: observed.measured,
+            kept,
+            projections,
+            points: kept_points,
+            sigmas,
+        }
+    }
+
+    /// Each kept point's own noise at the mean, and the image motion the stamp's jitter
+    /// gives every point together.
+    fn frame_noise(&self, sigma: &SigmaSet, visible: &Visible, capture: &Capture) -> FrameNoise {
+        let mean_points = self.points_for(&sigma.points[0], &visible.points);
+        let points = self.point_noise(
+            &sigma.points[0],
+            &mean_points,
+            &visible.sigmas,
+            &visible.points,
+            capture.stamp_ns,
+            capture.body_rate_radps,
+        );
+        // The stamp jitter moves every point along its image velocity, together.
+        let eps = 1e-3;
+        let later = self.project(
+            &sigma.points[0],
+            &mean_points,
+            capture.stamp_ns,
+            capture.body_rate_radps,
+            eps,
+        );
+        let earlier = self.project(
+            &sigma.points[0],
+            &mean_points,
+            capture.stamp_ns,
+            capture.body_rate_radps,
+            -eps,
+        );
+        let jitter: Vec<Vector2<f64>> = later
+            .iter()
+            .zip(&earlier)
+            .map(|(a, b)| match (a, b) {
+                (Some(a), Some(b)) => (a - b) / (2.0 * eps) * self.jitter_s,
+                _ => Vector2::zeros(),
+            })
+            .collect();
+        FrameNoise { points, jitter }
+    }
+
+    /// Per-point gate on each point's own predicted covariance.
+    fn per_point_gate(&self, sigma: &SigmaSet, visible: &Visible, noise: &FrameNoise) -> Gated {
+        let point_gate = chi_square_quantile(self.options.point_gate_probability, 2.0);
+        let projections = &visible.projections;
+        let z_mean: Vec<Vector2<f64>> = (0..visible.kept.len())
+            .map(|i| {
+                projections
+                    .iter()
+                    .zip(&sigma.wm)
+                    .map(|(p, w)| p[i] * *w)
+                    .sum()
+            })
+            .collect();
+        let inliers: Vec<usize> = (0..visible.kept.len())
+            .filter(|&i| {
+                let mut s = noise.points[i] + noise.jitter[i] * noise.jitter[i].transpose();
+                for (p, w) in projections.iter().zip(&sigma.wc) {
+                    let d = p[i] - z_mean[i];
+                    s += d * d.transpose() * *w;
+                }
+                let r = visible.measured[visible.kept[i]] - z_mean[i];
+                s.try_inverse()
+                    .is_some_and(|inv| (r.transpose() * inv * r)[(0, 0)] <= point_gate)
+            })
+            .collect();
+        Gated { z_mean, inliers }
+    }
+
+    /// The update with the inliers, behind the frame's joint NIS gate; with the inliers'
+    /// residual RMS (pixels) and the measurement's size.
+    fn joint_update(
+        &self,
+        ukf: &mut Ukf,
+        sigma: &SigmaSet,
+        visible: &Visible,
+        noise: &FrameNoise,
+        gated: &Gated,
+    ) -> (UpdateOutcome, f64, usize) {
+        let (inliers, kept, measured) = (&gated.inliers, &visible.kept, &visible.measured);
+        let m = 2 * inliers.len();
+        let predicted = DMatrix::from_fn(m, sigma.points.len(), |r, c| {
+            visible.projections[c][inliers[r / 2]][r % 2]
+        });
+        let z = nalgebra::DVector::from_fn(m, |r, _| measured[kept[inliers[r / 2]]][r % 2]);
+        let blocks: Vec<DMatrix<f64>> = inliers
+            .iter()
+            .map(|i| DMatrix::from_column_slice(2, 2, noise.points[*i].as_slice()))
+            .collect();
+        let jitter_column =
+            nalgebra::DVector::from_fn(m, |r, _| noise.jitter[inliers[r / 2]][r % 2]);
+        // The stamp's jitter is heavy-tailed (a frame now and then is hundreds of milliseconds
+        // late): a frame whose points all moved together far more than the modelled jitter
+        // explains gets the jitter its own data say, instead of forcing that motion onto the
+        // state.
+        let jitter_scale = ukf
+            .likeliest_shared_scale(sigma, &predicted, &z, &blocks, &jitter_column)
+            .filter(|c| *c > JITTER_TAIL_SCALE)
+            .unwrap_or(1.0);
+        let low_rank = DMatrix::from_column_slice(m, 1, (jitter_column * jitter_scale).as_slice());
+        let rms = (inliers
+            .iter()
+            .map(|i| (measured[kept[*i]] - gated.z_mean[*i]).norm_squared())
+            .sum::<f64>()
+            / inliers.len() as f64)
+            .sqrt();
+        let gate = chi_square_quantile(self.options.frame_gate_probability, m as f64);
+        let outcome = ukf.update_with_sigma(
+            sigma,
+            &predicted,
+            &z,
+            &Noise::Structured { blocks, low_rank },
+            Some(gate),
+        );
+        (outcome, rms, m)
     }
 
     /// Record a failed frame: after `divergence_after` in a row the filter is flagged as

@@ -109,18 +109,73 @@ impl World {
         None
     }
 
-    /// Open and validate a package: checksums, metadata, and every mesh's sizes and indices.
+    /// Open and validate a package: checksums, metadata, and every mesh's sizes and indices,
+    /// every imagery tile's and every object texture's.
     pub fn open(path: &Path) -> Result<Self, PackageError> {
         let sections = package::read(path)?;
-        let corrupt = |m: String| PackageError::Corrupt {
-            path: path.to_path_buf(),
-            message: m,
+        let package = Contents {
+            path,
+            sections: &sections,
         };
-        let meta_bytes =
-            section(&sections, "metadata").ok_or_else(|| corrupt("no metadata section".into()))?;
-        let metadata: Metadata =
-            serde_json::from_slice(meta_bytes).map_err(|e| corrupt(format!("metadata: {e}")))?;
-        let mut tiles = Vec::new();
+        let meta_bytes = package.get("metadata", || "no metadata section".into())?;
+        let mut metadata: Metadata = serde_json::from_slice(meta_bytes)
+            .map_err(|e| package.corrupt(format!("metadata: {e}")))?;
+        let mut tiles = package.meshes(&metadata)?;
+        if metadata.imagery_layers.len() > MAX_IMAGERY_LAYERS {
+            return Err(package.corrupt(format!(
+                "{} imagery layers; the format nests at most {MAX_IMAGERY_LAYERS}",
+                metadata.imagery_layers.len()
+            )));
+        }
+        let imagery = match metadata.imagery.take() {
+            Some(v1) if metadata.format_version == 1 => {
+                let (layer, layer_tiles) = package.version_1_imagery(v1)?;
+                metadata.imagery_layers = vec![layer];
+                vec![layer_tiles]
+            }
+            Some(_) => {
+                return Err(package.corrupt(format!(
+                    "format version {} has imagery_layers, not a version-1 imagery entry",
+                    metadata.format_version
+                )))
+            }
+            None => package.imagery_layers(&metadata.imagery_layers)?,
+        };
+        let objects = tiles.split_off(metadata.terrain.len());
+        let object_textures = package.object_textures(&metadata, &objects)?;
+        Ok(Self {
+            metadata,
+            tiles,
+            imagery,
+            objects,
+            object_textures,
+        })
+    }
+}
+
+/// A package's sections as read, for the validation steps of [`World::open`]; every error
+/// names the package.
+struct Contents<'a> {
+    path: &'a Path,
+    sections: &'a [Section],
+}
+
+impl Contents<'_> {
+    fn corrupt(&self, message: String) -> PackageError {
+        PackageError::Corrupt {
+            path: self.path.to_path_buf(),
+            message,
+        }
+    }
+
+    /// The section `name`, or the error `missing` says.
+    fn get(&self, name: &str, missing: impl FnOnce() -> String) -> Result<&[u8], PackageError> {
+        section(self.sections, name).ok_or_else(|| self.corrupt(missing()))
+    }
+
+    /// The terrain levels' meshes, then the objects', each checked against the metadata's
+    /// counts, its indices in range and its vertices finite.
+    fn meshes(&self, metadata: &Metadata) -> Result<Vec<TerrainMesh>, PackageError> {
         let meshes = metadata
             .terrain
             .iter()
@@ -132,16 +187,19 @@ impl World {
                     .map(|o| ("object", o.vertices, o.triangles)),
             );
         let mut counters = std::collections::BTreeMap::new();
+        let mut tiles = Vec::new();
         for (kind, vertex_count, triangle_count) in meshes {
             let counter = counters.entry(kind).or_insert(0usize);
             let level = *counter;
             *counter += 1;
-            let v = section(&sections, &format!("{kind}/{level}/vertices"))
-                .ok_or_else(|| corrupt(format!("{kind} {level} has no vertices")))?;
-            let t = section(&sections, &format!("{kind}/{level}/triangles"))
-                .ok_or_else(|| corrupt(format!("{kind} {level} has no triangles")))?;
+            let v = self.get(&format!("{kind}/{level}/vertices"), || {
+                format!("{kind} {level} has no vertices")
+            })?;
+            let t = self.get(&format!("{kind}/{level}/triangles"), || {
+                format!("{kind} {level} has no triangles")
+            })?;
             if v.len() != vertex_count * 12 || t.len() != triangle_count * 12 {
-                return Err(corrupt(format!("{kind} {level}: {} vertex and {} triangle bytes for {vertex_count} vertices and {triangle_count} triangles", v.len(), t.len())));
+                return Err(self.corrupt(format!("{kind} {level}: {} vertex and {} triangle bytes for {vertex_count} vertices and {triangle_count} triangles", v.len(), t.len())));
             }
             let f = |c: &[u8]| f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
             let u = |c: &[u8]| u32::from_le_bytes([c[0], c[1], c[2], c[3]]);
@@ -158,138 +216,142 @@ impl World {
                 .flatten()
                 .find(|i| **i as usize >= vertices.len())
             {
-                return Err(corrupt(format!(
+                return Err(self.corrupt(format!(
                     "{kind} {level}: triangle index {bad} beyond {} vertices",
                     vertices.len()
                 )));
             }
             if vertices.iter().flatten().any(|x| !x.is_finite()) {
-                return Err(corrupt(format!("{kind} {level}: a vertex is not finite")));
+                return Err(self.corrupt(format!("{kind} {level}: a vertex is not finite")));
             }
             tiles.push(TerrainMesh {
                 vertices,
                 triangles,
             });
         }
-        let mut metadata = metadata;
-        if metadata.imagery_layers.len() > MAX_IMAGERY_LAYERS {
-            return Err(corrupt(format!(
-                "{} imagery layers; the format nests at most {MAX_IMAGERY_LAYERS}",
-                metadata.imagery_layers.len()
+        Ok(tiles)
+    }
+
+    /// Version 1 held one untiled pyramid (`imagery/<level>/...`): its finest level, tiled
+    /// as vworld now tiles, as the one layer.
+    fn version_1_imagery(
+        &self,
+        v1: crate::metadata::ImageryInfo,
+    ) -> Result<(ImageryLayer, LayerTiles), PackageError> {
+        let Some(&(width, height, texel_m, covered)) = v1.levels.first() else {
+            return Err(self.corrupt("the version-1 imagery has no levels".into()));
+        };
+        let image = Raster {
+            width,
+            height,
+            gray: self
+                .get("imagery/0/gray", || {
+                    "imagery level 0 has no gray section".into()
+                })?
+                .to_vec(),
+            coverage: self
+                .get("imagery/0/coverage", || {
+                    "imagery level 0 has no coverage section".into()
+                })?
+                .to_vec(),
+        };
+        if image.gray.len() != width * height || image.coverage.len() != width * height {
+            return Err(self.corrupt(format!(
+                "imagery level 0: {} and {} bytes for {width}x{height} texels",
+                image.gray.len(),
+                image.coverage.len()
             )));
         }
-        let mut imagery = Vec::new();
-        match metadata.imagery.take() {
-            // Version 1 held one untiled pyramid (`imagery/<level>/...`): its finest level is
-            // tiled here as vworld now tiles.
-            Some(v1) if metadata.format_version == 1 => {
-                let Some(&(width, height, texel_m, covered)) = v1.levels.first() else {
-                    return Err(corrupt("the version-1 imagery has no levels".into()));
-                };
-                let image = Raster {
-                    width,
-                    height,
-                    gray: section(&sections, "imagery/0/gray")
-                        .ok_or_else(|| corrupt("imagery level 0 has no gray section".into()))?
-                        .to_vec(),
-                    coverage: section(&sections, "imagery/0/coverage")
-                        .ok_or_else(|| corrupt("imagery level 0 has no coverage section".into()))?
-                        .to_vec(),
-                };
-                if image.gray.len() != width * height || image.coverage.len() != width * height {
-                    return Err(corrupt(format!(
-                        "imagery level 0: {} and {} bytes for {width}x{height} texels",
-                        image.gray.len(),
-                        image.coverage.len()
-                    )));
-                }
-                let (tile_texels, grid, tiles) = tile_layer(&image).ok_or_else(|| {
-                    corrupt(format!(
-                        "imagery of {width}x{height} texels is too large to tile"
-                    ))
-                })?;
+        let (tile_texels, grid, tiles) = tile_layer(&image).ok_or_else(|| {
+            self.corrupt(format!(
+                "imagery of {width}x{height} texels is too large to tile"
+            ))
+        })?;
+        let layer = ImageryLayer {
+            north_m: v1.north_m,
+            west_m: v1.west_m,
+            texel_m,
+            size: [width, height],
+            tile_texels,
+            tiles: grid,
+            levels: layer_levels(&tiles, width, height, texel_m),
+            sources: vec![LayerSource {
+                source: v1.source,
+                crc32: v1.crc32,
+                to_wgs84: None,
+                texels: (covered * (width * height) as f64).round() as usize,
+            }],
+        };
+        Ok((layer, tiles))
+    }
 
-                metadata.imagery_layers = vec![ImageryLayer {
-                    north_m: v1.north_m,
-                    west_m: v1.west_m,
-                    texel_m,
-                    size: [width, height],
-                    tile_texels,
-                    tiles: grid,
-                    levels: layer_levels(&tiles, width, height, texel_m),
-                    sources: vec![LayerSource {
-                        source: v1.source,
-                        crc32: v1.crc32,
-                        to_wgs84: None,
-                        texels: (covered * (width * height) as f64).round() as usize,
-                    }],
-                }];
-                imagery.push(tiles);
+    /// Every tile's pyramid of every imagery layer, each level of its stated size.
+    fn imagery_layers(&self, layers: &[ImageryLayer]) -> Result<Vec<LayerTiles>, PackageError> {
+        let mut imagery = Vec::new();
+        for (index, layer) in layers.iter().enumerate() {
+            let side = layer.tile_texels;
+            let count = layer.tiles[0] * layer.tiles[1];
+            if !side.is_power_of_two()
+                || count == 0
+                || count > crate::imagery::MAX_TILES_PER_LAYER
+                || layer.levels.len() != levels_per_tile(side)
+            {
+                return Err(self.corrupt(format!(
+                    "imagery layer {index}: {count} tiles of {side} texels with {} levels",
+                    layer.levels.len()
+                )));
             }
-            Some(_) => {
-                return Err(corrupt(format!(
-                    "format version {} has imagery_layers, not a version-1 imagery entry",
-                    metadata.format_version
-                )))
-            }
-            None => {
-                for (index, layer) in metadata.imagery_layers.iter().enumerate() {
-                    let side = layer.tile_texels;
-                    let count = layer.tiles[0] * layer.tiles[1];
-                    if !side.is_power_of_two()
-                        || count == 0
-                        || count > crate::imagery::MAX_TILES_PER_LAYER
-                        || layer.levels.len() != levels_per_tile(side)
-                    {
-                        return Err(corrupt(format!(
-                            "imagery layer {index}: {count} tiles of {side} texels with {} levels",
-                            layer.levels.len()
+            let mut tiles = Vec::with_capacity(count);
+            for tile in 0..count {
+                let mut levels = Vec::new();
+                for k in 0..layer.levels.len() {
+                    let prefix = format!("imagery/{index}/{tile}/{k}");
+                    let gray = self.get(&format!("{prefix}/gray"), || {
+                        format!("{prefix} has no gray section")
+                    })?;
+                    let coverage = self.get(&format!("{prefix}/coverage"), || {
+                        format!("{prefix} has no coverage section")
+                    })?;
+                    let texels = (side >> k) * (side >> k);
+                    if gray.len() != texels || coverage.len() != texels {
+                        return Err(self.corrupt(format!(
+                            "{prefix}: {} and {} bytes for {texels} texels",
+                            gray.len(),
+                            coverage.len()
                         )));
                     }
-                    let mut tiles = Vec::with_capacity(count);
-                    for tile in 0..count {
-                        let mut levels = Vec::new();
-                        for k in 0..layer.levels.len() {
-                            let prefix = format!("imagery/{index}/{tile}/{k}");
-                            let gray = section(&sections, &format!("{prefix}/gray"))
-                                .ok_or_else(|| corrupt(format!("{prefix} has no gray section")))?;
-                            let coverage = section(&sections, &format!("{prefix}/coverage"))
-                                .ok_or_else(|| {
-                                    corrupt(format!("{prefix} has no coverage section"))
-                                })?;
-                            let texels = (side >> k) * (side >> k);
-                            if gray.len() != texels || coverage.len() != texels {
-                                return Err(corrupt(format!(
-                                    "{prefix}: {} and {} bytes for {texels} texels",
-                                    gray.len(),
-                                    coverage.len()
-                                )));
-                            }
-                            levels.push((gray.to_vec(), coverage.to_vec()));
-                        }
-                        tiles.push(levels);
-                    }
-                    imagery.push(tiles);
+                    levels.push((gray.to_vec(), coverage.to_vec()));
                 }
+                tiles.push(levels);
             }
+            imagery.push(tiles);
         }
-        let objects = tiles.split_off(metadata.terrain.len());
+        Ok(imagery)
+    }
+
+    /// Each textured object's uv per vertex and its gray texels.
+    fn object_textures(
+        &self,
+        metadata: &Metadata,
+        objects: &[TerrainMesh],
+    ) -> Result<Vec<Option<ObjectTexture>>, PackageError> {
         let mut object_textures = Vec::new();
-        for (k, (info, mesh)) in metadata.objects.iter().zip(&objects).enumerate() {
+        for (k, (info, mesh)) in metadata.objects.iter().zip(objects).enumerate() {
             let Some([width, height]) = info.texture_size else {
                 object_textures.push(None);
                 continue;
             };
-            let uv = section(&sections, &format!("object/{k}/uv"))
-                .ok_or_else(|| corrupt(format!("object {k} is textured but has no uv section")))?;
-            let gray = section(&sections, &format!("object/{k}/texture")).ok_or_else(|| {
-                corrupt(format!("object {k} is textured but has no texture section"))
+            let uv = self.get(&format!("object/{k}/uv"), || {
+                format!("object {k} is textured but has no uv section")
+            })?;
+            let gray = self.get(&format!("object/{k}/texture"), || {
+                format!("object {k} is textured but has no texture section")
             })?;
             if uv.len() != mesh.vertices.len() * 8
                 || gray.len() != width * height
                 || gray.is_empty()
             {
-                return Err(corrupt(format!(
+                return Err(self.corrupt(format!(
                     "object {k}: {} uv bytes for {} vertices and {} texels for {width}x{height}",
                     uv.len(),
                     mesh.vertices.len(),
@@ -306,7 +368,7 @@ impl World {
                 })
                 .collect();
             if uv.iter().flatten().any(|x| !x.is_finite()) {
-                return Err(corrupt(format!(
+                return Err(self.corrupt(format!(
                     "object {k}: a texture coordinate is not finite"
                 )));
             }
@@ -317,13 +379,7 @@ impl World {
                 gray: gray.to_vec(),
             }));
         }
-        Ok(Self {
-            metadata,
-            tiles,
-            imagery,
-            objects,
-            object_textures,
-        })
+        Ok(object_textures)
     }
 }
 
