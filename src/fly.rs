@@ -11,7 +11,9 @@ use vanspr_ukf::StateLayout;
 use vanspr_updater::grid::GridNoise;
 
 use vanspr_flight::solution::endgame_error;
-use vanspr_flight::{fly_free, fly_grid, fly_landmarks, fly_vision, Progress, RunOptions, RunOutput};
+use vanspr_flight::{
+    fly_free, fly_grid, fly_landmarks, fly_vision, Progress, RunOptions, RunOutput,
+};
 
 use crate::flags::{FlyArgs, GridR, Mode, Update};
 
@@ -202,12 +204,12 @@ pub fn run(args: &FlyArgs) -> Result<()> {
                 Some(
                     fly_grid(&log, &world, &options, noise, &progress, checkpoint_dir)
                         .with_context(|| {
-                        format!(
-                            "cannot fly {} against {} with the grid update",
-                            args.log.display(),
-                            world_path.display()
-                        )
-                    })?,
+                            format!(
+                                "cannot fly {} against {} with the grid update",
+                                args.log.display(),
+                                world_path.display()
+                            )
+                        })?,
                 ),
             )
         }

@@ -20,7 +20,8 @@ pub fn run(args: &SimArgs) -> Result<()> {
     {
         return suite(args, &text);
     }
-    let mut scenario = Scenario::from_toml(&text).with_context(|| format!("the scenario {} is not valid", args.scenario.display()))?;
+    let mut scenario = Scenario::from_toml(&text)
+        .with_context(|| format!("the scenario {} is not valid", args.scenario.display()))?;
     if let Some(seed) = args.seed {
         scenario.seed = seed;
     }
@@ -45,7 +46,8 @@ pub fn run(args: &SimArgs) -> Result<()> {
 }
 
 fn suite(args: &SimArgs, text: &str) -> Result<()> {
-    let mut suite = Suite::from_toml(text).with_context(|| format!("the suite {} is not valid", args.scenario.display()))?;
+    let mut suite = Suite::from_toml(text)
+        .with_context(|| format!("the suite {} is not valid", args.scenario.display()))?;
     if let Some(seed) = args.seed {
         suite.seed = seed;
     }

@@ -180,7 +180,10 @@ fn a_planted_reference_beside_the_checkout_is_found_and_in_repo_paths_are_not() 
         "let m = dir.join(\"../../worlds/site/site.toml\");\nlet r = dir.join(\"../..\");\n// see .../heights\n",
     );
     let sibling = ["..", "/", "beside/data.tif"].concat();
-    write("crates/a/tests/t.rs", &format!("let x = repo.join(\"{sibling}\");\n"));
+    write(
+        "crates/a/tests/t.rs",
+        &format!("let x = repo.join(\"{sibling}\");\n"),
+    );
     let developers = ["..", "/", "shared", "/", "data/x"].concat();
     write("docs/d.md", &format!("ok\nread `{developers}`\n"));
 

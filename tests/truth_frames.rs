@@ -263,8 +263,7 @@ fn relief_below_30_m(heights_m: &[f64], rows: usize, cols: usize, spacing_m: f64
 /// 2 m lidar DTM in `tiles/va-lidar-dtm-2m`, measured with the same statistic.
 #[test]
 fn the_truth_relief_below_30_m_matches_a_real_lidar_dtm() {
-    let dtm = Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("tiles/va-lidar-dtm-2m/dtm.tif");
+    let dtm = Path::new(env!("CARGO_MANIFEST_DIR")).join("tiles/va-lidar-dtm-2m/dtm.tif");
     let field = vworld::ingest::read_geotiff_elevation(&dtm, vworld::VerticalDatum::Wgs84Ellipsoid)
         .expect("the lidar DTM reads");
     let heights: Vec<f64> = field.heights_m.iter().map(|h| *h as f64).collect();

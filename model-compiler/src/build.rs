@@ -6,11 +6,11 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 use vanspr_geodesy::{Geodetic, LocalTangentFrame};
 
+use crate::error::BuildError;
 use crate::ingest::{
     mosaic, raster_operation_to_wgs84, read_dted, read_geotiff_elevation, read_hgt,
     resample_imagery, GeoidGrid, Heightfield, VerticalDatum, MAX_TEXELS_PER_SIDE,
 };
-use crate::error::BuildError;
 use crate::mesh_import::{import_mesh, ObjectMesh};
 use crate::photo_texture::{photo_texture, DEFAULT_TEXTURE_PX};
 use crate::simplify::simplify;
@@ -67,11 +67,8 @@ fn object_geometry(dir: &Path, spec: &ObjectSpec) -> Result<ObjectGeometry, Buil
             if spec.size_m.is_none() && spec.diameter_m.is_none() && spec.height_m.is_none() =>
         {
             let path = dir.join(file);
-            let imported =
-                import_mesh(&path).map_err(|e| e.for_object(&spec.name))?;
-            let crc = crc32fast::hash(
-                &std::fs::read(&path).map_err(BuildError::read(&path))?,
-            );
+            let imported = import_mesh(&path).map_err(|e| e.for_object(&spec.name))?;
+            let crc = crc32fast::hash(&std::fs::read(&path).map_err(BuildError::read(&path))?);
             Ok(ObjectGeometry {
                 mesh: imported.mesh,
                 uv: imported.uv,
@@ -156,9 +153,7 @@ fn object_shape(spec: &ObjectSpec) -> Result<crate::objects::Shape, BuildError> 
             )))
         }
     };
-    shape
-        .check()
-        .map_err(|e| e.for_object(&spec.name))?;
+    shape.check().map_err(|e| e.for_object(&spec.name))?;
     Ok(shape)
 }
 
@@ -322,7 +317,8 @@ fn read_elevation(
 }
 
 /// Compile the manifest at `manifest_path` into package sections, telling `on_step` what
-/// each long step is as it starts.
+/// each long step is as it starts: the manifest, the elevation and its datum, the terrain's
+/// levels of detail, the imagery layers, the objects, and the metadata that describes them.
 pub fn build(
     manifest_path: &Path,
     on_step: &mut dyn FnMut(&str),
@@ -333,25 +329,7 @@ pub fn build(
     let source = &manifest.elevation[0];
     on_step(&format!("reading {}", source.path.display()));
     let (mut field, crc) = read_elevation(dir, source)?;
-    let geoid = if field.datum != VerticalDatum::Wgs84Ellipsoid {
-        on_step(&format!(
-            "converting {:?} heights to the ellipsoid",
-            field.datum
-        ));
-        let grid = GeoidGrid::for_datum(field.datum)?;
-        field.to_ellipsoidal(&grid);
-        let name = grid
-            .path()
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default();
-        Some((
-            name,
-            crc32fast::hash(&std::fs::read(grid.path()).map_err(BuildError::read(grid.path()))?),
-        ))
-    } else {
-        None
-    };
+    let geoid = to_ellipsoidal_heights(&mut field, on_step)?;
     let origin = manifest
         .origin
         .map(|o| Geodetic::from_degrees(o.lat_deg, o.lon_deg, o.h_m))
@@ -370,222 +348,43 @@ pub fn build(
     };
     for (level, bound) in manifest.terrain.lod_max_error_m.iter().enumerate() {
         on_step(&format!("meshing terrain level {level} to {bound} m"));
-        // Level k splits the grid into 2^k x 2^k tiles sharing their border posts, none
-        // narrower than 33 posts.
-        let per_side = (1usize << level.min(16))
-            .min((field.width.min(field.height) - 1) / 32)
-            .max(1);
-        let cut = |n: usize, i: usize| i * (n - 1) / per_side;
         let (mut level_triangles, mut level_error) = (0usize, 0.0f64);
-        // Tiles are independent: mesh them on every core, then assemble in tile order, so the
-        // package does not depend on the scheduling.
-        let tiles: Vec<(usize, usize)> = (0..per_side)
-            .flat_map(|row| (0..per_side).map(move |col| (row, col)))
-            .collect();
-        let workers = std::thread::available_parallelism()
-            .map_or(1, |n| n.get())
-            .min(tiles.len())
-            .max(1);
-        let meshed: Vec<(usize, usize, Heightfield, crate::simplify::Tin)> =
-            std::thread::scope(|scope| {
-                let handles: Vec<_> = tiles
-                    .chunks(tiles.len().div_ceil(workers))
-                    .map(|chunk| {
-                        let field = &field;
-                        scope.spawn(move || {
-                            chunk
-                                .iter()
-                                .filter_map(|&(row, col)| {
-                                    let (r0, r1, c0, c1) = (
-                                        cut(field.height, row),
-                                        cut(field.height, row + 1),
-                                        cut(field.width, col),
-                                        cut(field.width, col + 1),
-                                    );
-                                    let piece = field.crop(r0, c0, r1 - r0 + 1, c1 - c0 + 1)?;
-                                    let tin = simplify(&piece, *bound);
-                                    Some((row, col, piece, tin))
-                                })
-                                .collect::<Vec<_>>()
-                        })
-                    })
-                    .collect();
-                handles
-                    .into_iter()
-                    .map(|h| {
-                        h.join()
-                            .map_err(|_| BuildError::Invalid("a terrain meshing thread failed".into()))
-                    })
-                    .collect::<Result<Vec<_>, BuildError>>()
-                    .map(|parts| parts.concat())
-            })?;
-        {
-            for (row, col, piece, mut tin) in meshed {
-                let surface = tin.triangles.len();
-                let skirt_depth_m = 2.0 * bound;
-                let skirts = crate::simplify::add_skirts(&mut tin, skirt_depth_m);
-                let ned: Vec<[f64; 3]> = tin
-                    .vertices
-                    .iter()
-                    .map(|v| {
-                        let (lat, lon) = piece.post_position_deg(v[1] as usize, v[0] as usize);
-                        let p = frame.ned_of(&Geodetic::from_degrees(lat, lon, v[2]));
-                        [p.x, p.y, p.z]
-                    })
-                    .collect();
-                let n = ned.len() as f64;
-                let center = [0, 1, 2].map(|k| (ned.iter().map(|p| p[k]).sum::<f64>() / n).round());
-                let extent = [
-                    ned.iter().map(|p| p[0]).fold(f64::INFINITY, f64::min),
-                    ned.iter().map(|p| p[1]).fold(f64::INFINITY, f64::min),
-                    ned.iter().map(|p| p[0]).fold(f64::NEG_INFINITY, f64::max),
-                    ned.iter().map(|p| p[1]).fold(f64::NEG_INFINITY, f64::max),
-                ];
-                let vertices: Vec<u8> = ned
-                    .iter()
-                    .flat_map(|p| (0..3).map(move |k| (p[k] - center[k]) as f32))
-                    .flat_map(f32::to_le_bytes)
-                    .collect();
-                // Grid rows run south, so (column, row) counter-clockwise is clockwise from
-                // above: swap two corners to make triangles counter-clockwise seen from above.
-                let triangles: Vec<u8> = tin
-                    .triangles
-                    .iter()
-                    .flat_map(|t| [t[0], t[2], t[1]])
-                    .flat_map(u32::to_le_bytes)
-                    .collect();
-                let index = lods.len();
-                sections.push(Section {
-                    name: format!("terrain/{index}/vertices"),
-                    bytes: vertices,
-                });
-                sections.push(Section {
-                    name: format!("terrain/{index}/triangles"),
-                    bytes: triangles,
-                });
-                lods.push(LodInfo {
-                    level,
-                    tile: [col, row],
-                    max_error_m: *bound,
-                    skirt_depth_m,
-                    skirt_triangles: skirts,
-                    measured_error_m: tin.max_error_m,
-                    vertices: ned.len(),
-                    triangles: tin.triangles.len(),
-                    center_ned_m: center,
-                    extent_ne_m: extent,
-                });
-                level_triangles += surface;
-                level_error = level_error.max(tin.max_error_m);
-            }
+        for (row, col, piece, tin) in mesh_level(&field, level, *bound)? {
+            level_triangles += tin.triangles.len();
+            let lod = push_terrain_tile(
+                &mut sections,
+                lods.len(),
+                &frame,
+                &piece,
+                tin,
+                level,
+                [col, row],
+                *bound,
+            );
+            level_error = level_error.max(lod.measured_error_m);
+            lods.push(lod);
         }
         report.triangles.push(level_triangles);
         report.max_error_m.push(level_error);
     }
-    let level0 = lods
-        .iter()
-        .filter(|l| l.level == 0)
-        .map(|l| l.extent_ne_m)
-        .fold(
-            [
-                f64::INFINITY,
-                f64::INFINITY,
-                f64::NEG_INFINITY,
-                f64::NEG_INFINITY,
-            ],
-            |a, e| {
-                [
-                    a[0].min(e[0]),
-                    a[1].min(e[1]),
-                    a[2].max(e[2]),
-                    a[3].max(e[3]),
-                ]
-            },
-        );
     let imagery_layers = imagery_layers(
         dir,
         &manifest.imagery,
         &frame,
-        level0,
+        level_0_extent(&lods),
         &mut sections,
         on_step,
     )?;
     let mut objects = Vec::new();
     for spec in &manifest.object {
-        let geometry = object_geometry(dir, spec)?;
-        let texture = object_texture(dir, spec, geometry.uv.as_ref())?;
-        let (vertices, triangles) = &geometry.mesh;
-        let terrain = || {
-            field.height_at(spec.lat_deg, spec.lon_deg).ok_or_else(|| {
-                BuildError::Invalid(format!(
-                    "object {:?} at ({}, {}) lies outside the terrain",
-                    spec.name, spec.lat_deg, spec.lon_deg
-                ))
-            })
-        };
-        let base_h_m = match (spec.base_h_m, spec.above_terrain_m) {
-            (Some(_), Some(_)) => {
-                return Err(BuildError::Invalid(format!(
-                    "object {:?}: give base_h_m or above_terrain_m, not both",
-                    spec.name
-                )))
-            }
-            (Some(h), None) => h,
-            (None, Some(above)) if above.is_finite() => terrain()? + above,
-            (None, Some(_)) => {
-                return Err(BuildError::Invalid(format!(
-                    "object {:?}: above_terrain_m must be finite",
-                    spec.name
-                )))
-            }
-            (None, None) => terrain()?,
-        };
-        let base = frame.ned_of(&Geodetic::from_degrees(
-            spec.lat_deg,
-            spec.lon_deg,
-            base_h_m,
-        ));
-        let (s, c) = spec.heading_deg.to_radians().sin_cos();
-        let index = objects.len();
-        let bytes: Vec<u8> = vertices
-            .iter()
-            .flat_map(|v| [c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]].map(|x| x as f32))
-            .flat_map(f32::to_le_bytes)
-            .collect();
-        sections.push(Section {
-            name: format!("object/{index}/vertices"),
-            bytes,
-        });
-        sections.push(Section {
-            name: format!("object/{index}/triangles"),
-            bytes: triangles
-                .iter()
-                .flatten()
-                .flat_map(|i| i.to_le_bytes())
-                .collect(),
-        });
-        if let (Some((gray, _)), Some(uv)) = (&texture, &geometry.uv) {
-            sections.push(Section {
-                name: format!("object/{index}/uv"),
-                bytes: uv.iter().flatten().flat_map(|x| x.to_le_bytes()).collect(),
-            });
-            sections.push(Section {
-                name: format!("object/{index}/texture"),
-                bytes: gray.as_raw().clone(),
-            });
-        }
-        objects.push(ObjectInfo {
-            spec: spec.clone(),
-            base_h_m,
-            center_ned_m: [base.x, base.y, base.z],
-            vertices: vertices.len(),
-            triangles: triangles.len(),
-            mesh_crc32: geometry.mesh_crc32,
-            texture_size: texture
-                .as_ref()
-                .map(|(t, _)| [t.width() as usize, t.height() as usize]),
-            texture_crc32: texture.as_ref().map(|(_, crc)| *crc),
-        });
+        objects.push(place_object(
+            dir,
+            spec,
+            &field,
+            &frame,
+            objects.len(),
+            &mut sections,
+        )?);
     }
     let metadata = Metadata {
         format_version: vanspr_world::package::FORMAT_VERSION,
@@ -602,9 +401,7 @@ pub fn build(
             le90_m: source.le90_m.unwrap_or(SRTM_LE90_M),
             ce90_m: source.ce90_m.unwrap_or(SRTM_CE90_M),
             to_wgs84: match source.kind.as_str() {
-                "geotiff" => Some(
-                    raster_operation_to_wgs84(&dir.join(&source.path), None)?,
-                ),
+                "geotiff" => Some(raster_operation_to_wgs84(&dir.join(&source.path), None)?),
                 _ => None,
             },
         }],
@@ -624,6 +421,259 @@ pub fn build(
         },
     );
     Ok((sections, report))
+}
+
+/// Geoid heights (EGM96, EGM2008) to WGS-84 ellipsoidal, in place; the grid's file name and
+/// CRC-32 for the metadata, or None for heights already ellipsoidal.
+fn to_ellipsoidal_heights(
+    field: &mut Heightfield,
+    on_step: &mut dyn FnMut(&str),
+) -> Result<Option<(String, u32)>, BuildError> {
+    if field.datum == VerticalDatum::Wgs84Ellipsoid {
+        return Ok(None);
+    }
+    on_step(&format!(
+        "converting {:?} heights to the ellipsoid",
+        field.datum
+    ));
+    let grid = GeoidGrid::for_datum(field.datum)?;
+    field.to_ellipsoidal(&grid);
+    let name = grid
+        .path()
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let crc = crc32fast::hash(&std::fs::read(grid.path()).map_err(BuildError::read(grid.path()))?);
+    Ok(Some((name, crc)))
+}
+
+/// Level `level`'s tiles, each meshed to `bound`: level k splits the grid into 2^k x 2^k
+/// tiles sharing their border posts, none narrower than 33 posts. Tiles are independent:
+/// they are meshed on every core, then returned in tile order (row, then column), so the
+/// package does not depend on the scheduling.
+fn mesh_level(
+    field: &Heightfield,
+    level: usize,
+    bound: f64,
+) -> Result<Vec<(usize, usize, Heightfield, crate::simplify::Tin)>, BuildError> {
+    let per_side = (1usize << level.min(16))
+        .min((field.width.min(field.height) - 1) / 32)
+        .max(1);
+    let cut = |n: usize, i: usize| i * (n - 1) / per_side;
+    let tiles: Vec<(usize, usize)> = (0..per_side)
+        .flat_map(|row| (0..per_side).map(move |col| (row, col)))
+        .collect();
+    let workers = std::thread::available_parallelism()
+        .map_or(1, |n| n.get())
+        .min(tiles.len())
+        .max(1);
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = tiles
+            .chunks(tiles.len().div_ceil(workers))
+            .map(|chunk| {
+                scope.spawn(move || {
+                    chunk
+                        .iter()
+                        .filter_map(|&(row, col)| {
+                            let (r0, r1, c0, c1) = (
+                                cut(field.height, row),
+                                cut(field.height, row + 1),
+                                cut(field.width, col),
+                                cut(field.width, col + 1),
+                            );
+                            let piece = field.crop(r0, c0, r1 - r0 + 1, c1 - c0 + 1)?;
+                            let tin = simplify(&piece, bound);
+                            Some((row, col, piece, tin))
+                        })
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join()
+                    .map_err(|_| BuildError::Invalid("a terrain meshing thread failed".into()))
+            })
+            .collect::<Result<Vec<_>, BuildError>>()
+            .map(|parts| parts.concat())
+    })
+}
+
+/// Push a meshed terrain tile as `terrain/<index>/vertices|triangles`, with skirts twice the
+/// bound deep: f32 NED offsets from the tile's rounded centre, triangles counter-clockwise
+/// seen from above. Its entry for the metadata.
+#[allow(clippy::too_many_arguments)]
+fn push_terrain_tile(
+    sections: &mut Vec<Section>,
+    index: usize,
+    frame: &LocalTangentFrame,
+    piece: &Heightfield,
+    mut tin: crate::simplify::Tin,
+    level: usize,
+    tile: [usize; 2],
+    bound: f64,
+) -> LodInfo {
+    let skirt_depth_m = 2.0 * bound;
+    let skirts = crate::simplify::add_skirts(&mut tin, skirt_depth_m);
+    let ned: Vec<[f64; 3]> = tin
+        .vertices
+        .iter()
+        .map(|v| {
+            let (lat, lon) = piece.post_position_deg(v[1] as usize, v[0] as usize);
+            let p = frame.ned_of(&Geodetic::from_degrees(lat, lon, v[2]));
+            [p.x, p.y, p.z]
+        })
+        .collect();
+    let n = ned.len() as f64;
+    let center = [0, 1, 2].map(|k| (ned.iter().map(|p| p[k]).sum::<f64>() / n).round());
+    let extent = [
+        ned.iter().map(|p| p[0]).fold(f64::INFINITY, f64::min),
+        ned.iter().map(|p| p[1]).fold(f64::INFINITY, f64::min),
+        ned.iter().map(|p| p[0]).fold(f64::NEG_INFINITY, f64::max),
+        ned.iter().map(|p| p[1]).fold(f64::NEG_INFINITY, f64::max),
+    ];
+    let vertices: Vec<u8> = ned
+        .iter()
+        .flat_map(|p| (0..3).map(move |k| (p[k] - center[k]) as f32))
+        .flat_map(f32::to_le_bytes)
+        .collect();
+    // Grid rows run south, so (column, row) counter-clockwise is clockwise from above: swap
+    // two corners to make triangles counter-clockwise seen from above.
+    let triangles: Vec<u8> = tin
+        .triangles
+        .iter()
+        .flat_map(|t| [t[0], t[2], t[1]])
+        .flat_map(u32::to_le_bytes)
+        .collect();
+    sections.push(Section {
+        name: format!("terrain/{index}/vertices"),
+        bytes: vertices,
+    });
+    sections.push(Section {
+        name: format!("terrain/{index}/triangles"),
+        bytes: triangles,
+    });
+    LodInfo {
+        level,
+        tile,
+        max_error_m: bound,
+        skirt_depth_m,
+        skirt_triangles: skirts,
+        measured_error_m: tin.max_error_m,
+        vertices: ned.len(),
+        triangles: tin.triangles.len(),
+        center_ned_m: center,
+        extent_ne_m: extent,
+    }
+}
+
+/// The north/east extent of level 0's tiles: where imagery is resampled.
+fn level_0_extent(lods: &[LodInfo]) -> [f64; 4] {
+    lods.iter()
+        .filter(|l| l.level == 0)
+        .map(|l| l.extent_ne_m)
+        .fold(
+            [
+                f64::INFINITY,
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+                f64::NEG_INFINITY,
+            ],
+            |a, e| {
+                [
+                    a[0].min(e[0]),
+                    a[1].min(e[1]),
+                    a[2].max(e[2]),
+                    a[3].max(e[3]),
+                ]
+            },
+        )
+}
+
+/// Place the measured object `spec` (the `index`th) on the terrain or at its stated height,
+/// turned by its heading, and push its mesh (and texture) as `object/<index>/...`.
+fn place_object(
+    dir: &Path,
+    spec: &ObjectSpec,
+    field: &Heightfield,
+    frame: &LocalTangentFrame,
+    index: usize,
+    sections: &mut Vec<Section>,
+) -> Result<ObjectInfo, BuildError> {
+    let geometry = object_geometry(dir, spec)?;
+    let texture = object_texture(dir, spec, geometry.uv.as_ref())?;
+    let (vertices, triangles) = &geometry.mesh;
+    let terrain = || {
+        field.height_at(spec.lat_deg, spec.lon_deg).ok_or_else(|| {
+            BuildError::Invalid(format!(
+                "object {:?} at ({}, {}) lies outside the terrain",
+                spec.name, spec.lat_deg, spec.lon_deg
+            ))
+        })
+    };
+    let base_h_m = match (spec.base_h_m, spec.above_terrain_m) {
+        (Some(_), Some(_)) => {
+            return Err(BuildError::Invalid(format!(
+                "object {:?}: give base_h_m or above_terrain_m, not both",
+                spec.name
+            )))
+        }
+        (Some(h), None) => h,
+        (None, Some(above)) if above.is_finite() => terrain()? + above,
+        (None, Some(_)) => {
+            return Err(BuildError::Invalid(format!(
+                "object {:?}: above_terrain_m must be finite",
+                spec.name
+            )))
+        }
+        (None, None) => terrain()?,
+    };
+    let base = frame.ned_of(&Geodetic::from_degrees(
+        spec.lat_deg,
+        spec.lon_deg,
+        base_h_m,
+    ));
+    let (s, c) = spec.heading_deg.to_radians().sin_cos();
+    let bytes: Vec<u8> = vertices
+        .iter()
+        .flat_map(|v| [c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]].map(|x| x as f32))
+        .flat_map(f32::to_le_bytes)
+        .collect();
+    sections.push(Section {
+        name: format!("object/{index}/vertices"),
+        bytes,
+    });
+    sections.push(Section {
+        name: format!("object/{index}/triangles"),
+        bytes: triangles
+            .iter()
+            .flatten()
+            .flat_map(|i| i.to_le_bytes())
+            .collect(),
+    });
+    if let (Some((gray, _)), Some(uv)) = (&texture, &geometry.uv) {
+        sections.push(Section {
+            name: format!("object/{index}/uv"),
+            bytes: uv.iter().flatten().flat_map(|x| x.to_le_bytes()).collect(),
+        });
+        sections.push(Section {
+            name: format!("object/{index}/texture"),
+            bytes: gray.as_raw().clone(),
+        });
+    }
+    Ok(ObjectInfo {
+        spec: spec.clone(),
+        base_h_m,
+        center_ned_m: [base.x, base.y, base.z],
+        vertices: vertices.len(),
+        triangles: triangles.len(),
+        mesh_crc32: geometry.mesh_crc32,
+        texture_size: texture
+            .as_ref()
+            .map(|(t, _)| [t.width() as usize, t.height() as usize]),
+        texture_crc32: texture.as_ref().map(|(_, crc)| *crc),
+    })
 }
 
 /// Build `manifest` into the package file `package` (written atomically) and open it as the

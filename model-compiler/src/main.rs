@@ -89,7 +89,8 @@ fn build(manifest: &Path, out: Option<&PathBuf>, quiet: bool) -> Result<()> {
     spinner.enable_steady_tick(std::time::Duration::from_millis(120));
     let result = vworld::build::build(manifest, &mut |step| spinner.set_message(step.to_string()));
     spinner.finish_and_clear();
-    let (sections, report) = result.with_context(|| format!("cannot build {}", manifest.display()))?;
+    let (sections, report) =
+        result.with_context(|| format!("cannot build {}", manifest.display()))?;
     let name = sections
         .first()
         .and_then(|s| serde_json::from_slice::<serde_json::Value>(&s.bytes).ok())

@@ -266,10 +266,8 @@ pub fn run(options: &SuiteOptions) -> anyhow::Result<Value> {
                 }
             }
             run_cmd(&mut cmd)?;
-            let summary: Value = serde_json::from_str(
-                &std::fs::read_to_string(out.join("summary.json"))?,
-            )
-            ?;
+            let summary: Value =
+                serde_json::from_str(&std::fs::read_to_string(out.join("summary.json"))?)?;
             let Some([h, v, s]) = endgame(&summary) else {
                 anyhow::bail!("{}: no endgame in summary.json", out.display());
             };
@@ -308,8 +306,7 @@ pub fn run(options: &SuiteOptions) -> anyhow::Result<Value> {
             rows.push(json!({ "run": run.name, "mode": mode, "horizontal_m": h, "vertical_m": v, "spherical_m": s, "improvement_over_ins_pct": improvement, "horizontal_improvement_over_ins_pct": improvement_h, "wall_s": wall, "real_time_factor": rtf, "peak_memory_mib": mib, "frames_used": summary["frames_used"], "frames_offered": summary["frames_offered"] }));
             if mode == "tight" {
                 let run_log = vanspr_runlog::RunLog::read(&log)?;
-                let evaluation =
-                    vanspr_report::evaluate(&run_log, &out)?;
+                let evaluation = vanspr_report::evaluate(&run_log, &out)?;
                 let run_nees: Vec<(f64, usize)> =
                     evaluation.epochs.iter().map(|e| (e.nees, e.dim)).collect();
                 let per_dim = run_nees.iter().map(|(n, d)| n / *d as f64).sum::<f64>()

@@ -446,8 +446,7 @@ impl<'a> FrontEnd<'a> {
             && real.keypoints.len() >= self.matcher.options.min_inliers
         {
             if let Err(first) = &result {
-                let (searched, note) =
-                    self.search_wide(&real, prediction, &pose, stamp_ns, first);
+                let (searched, note) = self.search_wide(&real, prediction, &pose, stamp_ns, first);
                 via = note.or(via);
                 result = searched;
             }
@@ -495,7 +494,10 @@ impl<'a> FrontEnd<'a> {
         if !view.sees_textured_world() {
             return Err(NoUpdate::NothingRendered.to_string());
         }
-        let features = self.matcher.render_features(&view).map_err(|e| e.to_string())?;
+        let features = self
+            .matcher
+            .render_features(&view)
+            .map_err(|e| e.to_string())?;
         self.cache = Some(CachedRender {
             view,
             features,
@@ -652,8 +654,8 @@ mod tests {
     #[test]
     fn the_wide_search_picks_the_render_that_sees_what_the_frame_sees() {
         let dir = tempfile::tempdir().expect("dir");
-        let manifest = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../worlds/range/range.toml");
+        let manifest =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../worlds/range/range.toml");
         let path = dir.path().join("range.vw");
         vworld::build::build_package(&manifest, &path).expect("the range world builds");
         let world = World::open(&path).expect("opens");

@@ -9,8 +9,8 @@ use vanspr_runlog::{LandmarkAccuracy, LandmarkObservation, RunLog};
 use vanspr_ukf::{AugmentedPriors, StateLayout, Ukf};
 use vanspr_updater::{CameraRig, LandmarkUpdateOptions, LandmarkUpdater, MapStates};
 
-use crate::front_end::{FrontEnd, Prediction};
 use crate::frames::FrameReader;
+use crate::front_end::{FrontEnd, Prediction};
 use crate::options::RunOptions;
 use crate::propagator::{imu_layout, smoothed_body_rate};
 use crate::run::{no_update_row, FilterSetup, UpdateStrategy};
@@ -241,8 +241,7 @@ impl UpdateStrategy for TightStrategy<'_> {
     }
 
     fn update(&mut self, stamp_ns: i64, capture_ns: i64, filter: &mut Ukf) -> UpdateRow {
-        let (frame, pixel_sigmas_px, matches, note) = match self.source.observe(stamp_ns, filter)
-        {
+        let (frame, pixel_sigmas_px, matches, note) = match self.source.observe(stamp_ns, filter) {
             FrameObservations::Points {
                 observations,
                 pixel_sigmas_px,

@@ -1,7 +1,7 @@
 //! The IMU error model (thesis 2.6.2, table 3.1) and compensation of raw rows.
 
-use nalgebra::Vector3;
 use crate::sensor::{ImuSample, RigidTransform};
+use nalgebra::Vector3;
 
 use crate::strapdown::ImuIncrement;
 

@@ -7,8 +7,8 @@ use serde::Deserialize;
 
 use crate::error::{Error, ErrorKind};
 
-pub use vanspr_inertial::RigidTransform;
 use vanspr_inertial::ImuErrorModel;
+pub use vanspr_inertial::RigidTransform;
 
 /// `T_BS` as EuRoC writes it.
 fn t_bs_yaml(t: RigidTransform) -> String {

@@ -26,11 +26,11 @@ use vanspr_runlog::FrameRef;
 use vanspr_world::World;
 
 use crate::appearance::{change_appearance, AppearanceChange};
-use crate::SimError;
 use crate::latency::LatencyModel;
 use crate::profile::FlightProfile;
 use crate::relief::{ReliefField, SubGridRelief};
 use crate::rig::CameraRig;
+use crate::SimError;
 use crate::{standard_normal, uniform};
 
 /// How the truth world differs from the model (frozen defaults: [`WorldErrors::frozen`]).
@@ -641,7 +641,10 @@ fn gaussian_blur(image: &[f64], w: usize, h: usize, sigma: f64) -> Vec<f64> {
 
 fn write_png(path: &Path, w: u32, h: u32, pixels: Vec<u8>) -> Result<(), SimError> {
     let image = image::GrayImage::from_raw(w, h, pixels).ok_or_else(|| {
-        SimError::Invalid(format!("{}: {w}x{h} does not fit its pixels", path.display()))
+        SimError::Invalid(format!(
+            "{}: {w}x{h} does not fit its pixels",
+            path.display()
+        ))
     })?;
     let tmp = path.with_extension("png.partial");
     image

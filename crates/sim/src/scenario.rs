@@ -4,12 +4,12 @@
 use serde::Deserialize;
 use vanspr_inertial::ImuErrorModel;
 
-use crate::SimError;
 use crate::handoff::HandoffSigmas;
 use crate::landmarks::LandmarkSimSpec;
 use crate::profile::{FlightProfile, Oscillation, Wind};
 use crate::run::RunSpec;
 use crate::terrain::SyntheticTerrain;
+use crate::SimError;
 
 /// The `format` string of the scenarios this crate reads.
 pub const SCENARIO_FORMAT: &str = "vanspr-scenario/1";
@@ -231,12 +231,16 @@ impl Scenario {
             )));
         }
         if p.kind == ProfileKind::Cruise && p.duration_s.is_none() {
-            return Err(SimError::Invalid("a cruise profile needs duration_s".into()));
+            return Err(SimError::Invalid(
+                "a cruise profile needs duration_s".into(),
+            ));
         }
         if p.duration_s
             .is_some_and(|d| !(d > 0.0 && d <= 4.0 * 3600.0))
         {
-            return Err(SimError::Invalid("duration_s must be positive and at most 4 hours".into()));
+            return Err(SimError::Invalid(
+                "duration_s must be positive and at most 4 hours".into(),
+            ));
         }
         if !(scenario.imu.rate_hz >= 10.0 && scenario.imu.rate_hz <= 2000.0) {
             return Err(SimError::Invalid(format!(
@@ -305,13 +309,17 @@ impl Scenario {
             landmarks.outlier_fraction = l.outlier_fraction;
             if let Some(j) = l.latency_jitter_s {
                 if !(0.0..=0.2).contains(&j) {
-                    return Err(SimError::Invalid("landmarks.latency_jitter_s must be within 0..0.2 s".into()));
+                    return Err(SimError::Invalid(
+                        "landmarks.latency_jitter_s must be within 0..0.2 s".into(),
+                    ));
                 }
                 landmarks.latency.jitter_sd_s = j;
             }
             if let Some(px) = l.pixel_sigma_px {
                 if !(px > 0.0 && px < 20.0) {
-                    return Err(SimError::Invalid("landmarks.pixel_sigma_px must be within 0..20".into()));
+                    return Err(SimError::Invalid(
+                        "landmarks.pixel_sigma_px must be within 0..20".into(),
+                    ));
                 }
                 landmarks.accuracy.pixel_sigma_px = px;
             }

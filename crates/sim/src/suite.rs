@@ -127,10 +127,16 @@ impl Suite {
                     return Err(SimError::Invalid("cruise: agl_ft must be at least 50, duration_s over 1 and end_standoff_m non-negative".into()));
                 }
             }
-            _ => return Err(SimError::Invalid("a suite has exactly one of [approach] and [cruise]".into())),
+            _ => {
+                return Err(SimError::Invalid(
+                    "a suite has exactly one of [approach] and [cruise]".into(),
+                ))
+            }
         }
         if suite.site.is_empty() || suite.headings_deg.is_empty() {
-            return Err(SimError::Invalid("a suite needs at least one [[site]] and one heading".into()));
+            return Err(SimError::Invalid(
+                "a suite needs at least one [[site]] and one heading".into(),
+            ));
         }
         Ok(suite)
     }
@@ -157,29 +163,34 @@ impl Suite {
             for heading in &self.headings_deg {
                 let k = runs.len();
                 let track_deg = (site.axis_deg + heading).rem_euclid(360.0);
-                let profile_from = |lat_deg: f64, lon_deg: f64| -> Result<FlightProfile, SimError> {
-                    let calm = match (self.approach, self.cruise) {
-                        (Some(a), _) => FlightProfile::approach_from(
-                            lat_deg,
-                            lon_deg,
-                            site_geo.h_m,
-                            a.start_agl_ft,
-                            track_deg,
-                            a.descent_deg,
-                            a.level_s,
-                        ),
-                        (None, Some(c)) => FlightProfile::cruise(
-                            lat_deg,
-                            lon_deg,
-                            site_geo.h_m,
-                            c.agl_ft,
-                            track_deg,
-                            c.duration_s,
-                        ),
-                        (None, None) => return Err(SimError::Invalid("a suite needs [approach] or [cruise]".into())),
+                let profile_from =
+                    |lat_deg: f64, lon_deg: f64| -> Result<FlightProfile, SimError> {
+                        let calm = match (self.approach, self.cruise) {
+                            (Some(a), _) => FlightProfile::approach_from(
+                                lat_deg,
+                                lon_deg,
+                                site_geo.h_m,
+                                a.start_agl_ft,
+                                track_deg,
+                                a.descent_deg,
+                                a.level_s,
+                            ),
+                            (None, Some(c)) => FlightProfile::cruise(
+                                lat_deg,
+                                lon_deg,
+                                site_geo.h_m,
+                                c.agl_ft,
+                                track_deg,
+                                c.duration_s,
+                            ),
+                            (None, None) => {
+                                return Err(SimError::Invalid(
+                                    "a suite needs [approach] or [cruise]".into(),
+                                ))
+                            }
+                        };
+                        calm.with_wind(wind)
                     };
-                    calm.with_wind(wind)
-                };
                 let mut profile = profile_from(site_geo.lat_deg(), site_geo.lon_deg())?;
                 // Slide the start back along the track so that the run ends short of the site.
                 let end = profile.geodetic_at(profile.duration_s);

@@ -27,7 +27,9 @@ pub enum UkfError {
         priors: usize,
     },
     /// A prior sigma is negative, NaN or infinite.
-    #[error("prior sigma of state {index} is {sigma}; prior sigmas must be finite and non-negative")]
+    #[error(
+        "prior sigma of state {index} is {sigma}; prior sigmas must be finite and non-negative"
+    )]
     PriorSigma {
         /// The state's index in the layout.
         index: usize,

@@ -6,9 +6,9 @@ use vanspr_inertial::attitude::quat_from_rpy;
 use vanspr_inertial::{ImuCorrections, ImuErrorModel, NavState};
 
 use crate::handoff::Handoff;
-use crate::UkfError;
 use crate::layout::StateLayout;
 use crate::state::FilterState;
+use crate::UkfError;
 
 /// Priors of the augmented states that the handoff does not give.
 #[derive(Clone, Debug, PartialEq)]

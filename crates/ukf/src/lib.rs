@@ -25,8 +25,8 @@ mod state;
 
 pub use consistency::{anees_band_95, chi_square_quantile, nees};
 pub use error::UkfError;
-pub use handoff::Handoff;
 pub use filter::{Measurement, Noise, SigmaSet, Ukf, UkfOptions, UpdateOutcome};
+pub use handoff::Handoff;
 pub use init::{initial_estimate, AugmentedPriors};
 pub use layout::{StateDescription, StateLayout};
 pub use sigma::{robust_cholesky, SigmaWeights};

@@ -4,8 +4,8 @@ use std::ops::AddAssign;
 
 use nalgebra::{DMatrix, DVector, UnitQuaternion, Vector3};
 use vanspr_geodesy::{Geodetic, LocalTangentFrame};
-use vanspr_inertial::{ImuCorrections, ImuErrorModel, NavState};
 use vanspr_inertial::RigidTransform;
+use vanspr_inertial::{ImuCorrections, ImuErrorModel, NavState};
 
 use crate::*;
 

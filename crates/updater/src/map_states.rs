@@ -32,10 +32,7 @@ impl MapStates {
     /// Append the map states to `layout` as its consider states, and give their priors (mean,
     /// sigma) in the same order: zero mean, the accuracy's sigmas, and slopes of the vertical
     /// sigma over its correlation length.
-    pub fn add_to(
-        layout: &mut StateLayout,
-        accuracy: LandmarkAccuracy,
-    ) -> (Self, Vec<(f64, f64)>) {
+    pub fn add_to(layout: &mut StateLayout, accuracy: LandmarkAccuracy) -> (Self, Vec<(f64, f64)>) {
         layout.consider = Self::NAMES.iter().map(|n| n.to_string()).collect();
         let (h, v) = (
             accuracy.horizontal_shift_sigma_m.max(1e-3),

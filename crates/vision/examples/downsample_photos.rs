@@ -24,13 +24,22 @@ fn downsample_all(source: &Path, dest: &Path, factor: u32) -> Result<usize, Stri
     std::fs::create_dir_all(dest).map_err(|e| format!("{}: {e}", dest.display()))?;
     for photo in &photos {
         let gray = read_gray(photo, factor).map_err(|e| e.to_string())?;
-        let stem = photo.file_stem().and_then(|s| s.to_str()).unwrap_or("photo");
+        let stem = photo
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or("photo");
         let out = dest.join(format!("{stem}.png"));
         image::GrayImage::from_raw(gray.width, gray.height, gray.pixels)
             .ok_or_else(|| format!("{}: pixel count does not match its size", photo.display()))?
             .save(&out)
             .map_err(|e| format!("{}: {e}", out.display()))?;
-        println!("{} -> {} ({}x{})", photo.display(), out.display(), gray.width, gray.height);
+        println!(
+            "{} -> {} ({}x{})",
+            photo.display(),
+            out.display(),
+            gray.width,
+            gray.height
+        );
     }
     Ok(photos.len())
 }

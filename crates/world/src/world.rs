@@ -368,9 +368,7 @@ impl Contents<'_> {
                 })
                 .collect();
             if uv.iter().flatten().any(|x| !x.is_finite()) {
-                return Err(self.corrupt(format!(
-                    "object {k}: a texture coordinate is not finite"
-                )));
+                return Err(self.corrupt(format!("object {k}: a texture coordinate is not finite")));
             }
             object_textures.push(Some(ObjectTexture {
                 uv,
