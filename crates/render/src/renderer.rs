@@ -115,56 +115,49 @@ pub struct Renderer {
     targets: Option<Targets>,
 }
 
-fn padded_row_bytes(bytes: u32) -> u32 {
-    bytes.div_ceil(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT) * wgpu::COPY_BYTES_PER_ROW_ALIGNMENT
+/// The first Vulkan adapter (a GPU when present, else Mesa lavapipe) as a device with its
+/// own limits; its name for reports.
+fn open_device() -> Result<(wgpu::Device, wgpu::Queue, String, wgpu::Limits), RenderError> {
+    let instance = wgpu::Instance::new(wgpu::InstanceDescriptor {
+        backends: wgpu::Backends::VULKAN,
+        ..wgpu::InstanceDescriptor::new_without_display_handle()
+    });
+    let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
+        power_preference: wgpu::PowerPreference::HighPerformance,
+        ..Default::default()
+    }))
+    .map_err(|e| RenderError::NoAdapter(e.to_string()))?;
+    let info = adapter.get_info();
+    let adapter_name = format!(
+        "{} ({:?}, {})",
+        info.name, info.device_type, info.driver_info
+    );
+    let limits = adapter.limits();
+    let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+        label: Some("vanspr-render"),
+        required_features: wgpu::Features::empty(),
+        required_limits: limits.clone(),
+        ..Default::default()
+    }))
+    .map_err(|e| RenderError::Device(e.to_string()))?;
+    Ok((device, queue, adapter_name, limits))
 }
 
-impl Renderer {
-    /// Put `world` on the first Vulkan adapter (a GPU when present, else Mesa lavapipe) for
-    /// views through `camera`'s ideal pinhole at its resolution.
-    pub fn new(
-        world: &World,
-        camera: &Camera,
-        options: RenderOptions,
-    ) -> Result<Self, RenderError> {
-        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor {
-            backends: wgpu::Backends::VULKAN,
-            ..wgpu::InstanceDescriptor::new_without_display_handle()
-        });
-        let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
-            power_preference: wgpu::PowerPreference::HighPerformance,
-            ..Default::default()
-        }))
-        .map_err(|e| RenderError::NoAdapter(e.to_string()))?;
-        let info = adapter.get_info();
-        let adapter_name = format!(
-            "{} ({:?}, {})",
-            info.name, info.device_type, info.driver_info
-        );
-        let limits = adapter.limits();
-        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
-            label: Some("vanspr-render"),
-            required_features: wgpu::Features::empty(),
-            required_limits: limits.clone(),
-            ..Default::default()
-        }))
-        .map_err(|e| RenderError::Device(e.to_string()))?;
+/// The shader for the world's number of imagery layers, its bind group layouts and the two
+/// pipelines: untextured (terrain, plain objects) and textured objects.
+struct Pipelines {
+    plain: wgpu::RenderPipeline,
+    textured: wgpu::RenderPipeline,
+    draw_layout: wgpu::BindGroupLayout,
+    imagery_layout: wgpu::BindGroupLayout,
+    object_texture_layout: wgpu::BindGroupLayout,
+}
 
-        let [width, height] = camera.size;
-        if width == 0
-            || height == 0
-            || width > limits.max_texture_dimension_2d
-            || height > limits.max_texture_dimension_2d
-        {
-            return Err(RenderError::Size(format!(
-                "a {width}x{height} view; this adapter renders at most {0}x{0}",
-                limits.max_texture_dimension_2d
-            )));
-        }
-
+impl Pipelines {
+    fn new(device: &wgpu::Device, imagery_layers: usize) -> Self {
         let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("vanspr-render"),
-            source: wgpu::ShaderSource::Wgsl(shader_source(world.imagery.len()).into()),
+            source: wgpu::ShaderSource::Wgsl(shader_source(imagery_layers).into()),
         });
         let draw_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("draw"),
@@ -193,8 +186,7 @@ impl Renderer {
         };
         // Layer k's luma at binding 2k, its coverage at 2k + 1 (its tiles packed into one
         // texture), the sampler at binding 8.
-        let mut imagery_entries: Vec<_> = (0..2 * world.imagery.len().min(MAX_IMAGERY_LAYERS)
-            as u32)
+        let mut imagery_entries: Vec<_> = (0..2 * imagery_layers.min(MAX_IMAGERY_LAYERS) as u32)
             .map(|binding| texture_entry(binding, wgpu::TextureViewDimension::D2))
             .collect();
         imagery_entries.push(wgpu::BindGroupLayoutEntry {
@@ -203,7 +195,6 @@ impl Renderer {
             ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Filtering),
             count: None,
         });
-
         let imagery_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("imagery"),
             entries: &imagery_entries,
@@ -227,13 +218,6 @@ impl Renderer {
             ],
             immediate_size: 0,
         });
-        let target = |format| {
-            Some(wgpu::ColorTargetState {
-                format,
-                blend: None,
-                write_mask: wgpu::ColorWrites::ALL,
-            })
-        };
         let position = [Some(wgpu::VertexBufferLayout {
             array_stride: 12,
             step_mode: wgpu::VertexStepMode::Vertex,
@@ -247,107 +231,219 @@ impl Renderer {
                 attributes: &wgpu::vertex_attr_array![1 => Float32x2],
             }),
         ];
-        let pipeline_of = |layout: &wgpu::PipelineLayout,
-                           buffers: &[Option<wgpu::VertexBufferLayout>],
-                           vertex_entry: &str,
-                           fragment_entry: &str| {
-            device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-                label: Some(fragment_entry),
-                layout: Some(layout),
-                vertex: wgpu::VertexState {
-                    module: &shader,
-                    entry_point: Some(vertex_entry),
-                    compilation_options: Default::default(),
-                    buffers,
-                },
-                primitive: wgpu::PrimitiveState {
-                    topology: wgpu::PrimitiveTopology::TriangleList,
-                    cull_mode: None,
-                    ..Default::default()
-                },
-                depth_stencil: Some(wgpu::DepthStencilState {
-                    format: DEPTH_FORMAT,
-                    depth_write_enabled: Some(true),
-                    depth_compare: Some(wgpu::CompareFunction::Greater),
-                    stencil: Default::default(),
-                    bias: Default::default(),
-                }),
-                multisample: Default::default(),
-                fragment: Some(wgpu::FragmentState {
-                    module: &shader,
-                    entry_point: Some(fragment_entry),
-                    compilation_options: Default::default(),
-                    targets: &[target(GRAY_FORMAT), target(Z_FORMAT), target(LABEL_FORMAT)],
-                }),
-                multiview_mask: None,
-                cache: None,
-            })
-        };
-        let pipeline = pipeline_of(&layout, &position, "vs_main", "fs_main");
-        let textured_pipeline = pipeline_of(
+        let plain = pipeline(device, &shader, &layout, &position, "vs_main", "fs_main");
+        let textured = pipeline(
+            device,
+            &shader,
             &textured_layout,
             &position_and_uv,
             "vs_textured",
             "fs_textured",
         );
-
-        let (imagery_group, imagery_frames) =
-            upload_imagery(&device, &queue, &imagery_layout, world, &limits)?;
-        let upload = |label: &str, mesh: &vanspr_world::TerrainMesh, center: [f64; 3]| GpuMesh {
-            vertices: device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some(label),
-                contents: bytemuck::cast_slice(&mesh.vertices),
-                usage: wgpu::BufferUsages::VERTEX,
-            }),
-            indices: device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some(label),
-                contents: bytemuck::cast_slice(&mesh.triangles),
-                usage: wgpu::BufferUsages::INDEX,
-            }),
-            index_count: (mesh.triangles.len() * 3) as u32,
-            center_local_m: Vector3::from(center),
-        };
-        let tiles = world
-            .metadata
-            .terrain
-            .iter()
-            .zip(&world.tiles)
-            .map(|(info, mesh)| upload("tile", mesh, info.center_ned_m))
-            .collect();
-        let mut objects = Vec::new();
-        for (k, (info, mesh)) in world
-            .metadata
-            .objects
-            .iter()
-            .zip(&world.objects)
-            .enumerate()
-        {
-            let texture = match world.object_textures.get(k).and_then(Option::as_ref) {
-                Some(t) => Some(upload_object_texture(
-                    &device,
-                    &queue,
-                    &object_texture_layout,
-                    t,
-                    mesh.vertices.len(),
-                    limits.max_texture_dimension_2d,
-                )?),
-                None => None,
-            };
-            objects.push(GpuObject {
-                mesh: upload("object", mesh, info.center_ned_m),
-                gray: info.spec.gray.unwrap_or(128) as f32 / 255.0,
-                texture,
-            });
+        Self {
+            plain,
+            textured,
+            draw_layout,
+            imagery_layout,
+            object_texture_layout,
         }
+    }
+}
+
+/// A triangle pipeline drawing into the gray, z and label targets with a reversed depth test.
+fn pipeline(
+    device: &wgpu::Device,
+    shader: &wgpu::ShaderModule,
+    layout: &wgpu::PipelineLayout,
+    buffers: &[Option<wgpu::VertexBufferLayout>],
+    vertex_entry: &str,
+    fragment_entry: &str,
+) -> wgpu::RenderPipeline {
+    let target = |format| {
+        Some(wgpu::ColorTargetState {
+            format,
+            blend: None,
+            write_mask: wgpu::ColorWrites::ALL,
+        })
+    };
+    device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+        label: Some(fragment_entry),
+        layout: Some(layout),
+        vertex: wgpu::VertexState {
+            module: shader,
+            entry_point: Some(vertex_entry),
+            compilation_options: Default::default(),
+            buffers,
+        },
+        primitive: wgpu::PrimitiveState {
+            topology: wgpu::PrimitiveTopology::TriangleList,
+            cull_mode: None,
+            ..Default::default()
+        },
+        depth_stencil: Some(wgpu::DepthStencilState {
+            format: DEPTH_FORMAT,
+            depth_write_enabled: Some(true),
+            depth_compare: Some(wgpu::CompareFunction::Greater),
+            stencil: Default::default(),
+            bias: Default::default(),
+        }),
+        multisample: Default::default(),
+        fragment: Some(wgpu::FragmentState {
+            module: shader,
+            entry_point: Some(fragment_entry),
+            compilation_options: Default::default(),
+            targets: &[target(GRAY_FORMAT), target(Z_FORMAT), target(LABEL_FORMAT)],
+        }),
+        multiview_mask: None,
+        cache: None,
+    })
+}
+
+/// The world's terrain tiles and objects as vertex and index buffers, with each textured
+/// object's uv buffer and texture.
+fn upload_meshes(
+    device: &wgpu::Device,
+    queue: &wgpu::Queue,
+    object_texture_layout: &wgpu::BindGroupLayout,
+    world: &World,
+    max_texture_side: u32,
+) -> Result<(Vec<GpuMesh>, Vec<GpuObject>), RenderError> {
+    let upload = |label: &str, mesh: &vanspr_world::TerrainMesh, center: [f64; 3]| GpuMesh {
+        vertices: device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some(label),
+            contents: bytemuck::cast_slice(&mesh.vertices),
+            usage: wgpu::BufferUsages::VERTEX,
+        }),
+        indices: device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some(label),
+            contents: bytemuck::cast_slice(&mesh.triangles),
+            usage: wgpu::BufferUsages::INDEX,
+        }),
+        index_count: (mesh.triangles.len() * 3) as u32,
+        center_local_m: Vector3::from(center),
+    };
+    let tiles = world
+        .metadata
+        .terrain
+        .iter()
+        .zip(&world.tiles)
+        .map(|(info, mesh)| upload("tile", mesh, info.center_ned_m))
+        .collect();
+    let mut objects = Vec::new();
+    for (k, (info, mesh)) in world
+        .metadata
+        .objects
+        .iter()
+        .zip(&world.objects)
+        .enumerate()
+    {
+        let texture = match world.object_textures.get(k).and_then(Option::as_ref) {
+            Some(t) => Some(upload_object_texture(
+                device,
+                queue,
+                object_texture_layout,
+                t,
+                mesh.vertices.len(),
+                max_texture_side,
+            )?),
+            None => None,
+        };
+        objects.push(GpuObject {
+            mesh: upload("object", mesh, info.center_ned_m),
+            gray: info.spec.gray.unwrap_or(128) as f32 / 255.0,
+            texture,
+        });
+    }
+    Ok((tiles, objects))
+}
+
+/// Copy every layer of the gray, z and label targets into the readback buffer.
+fn encode_copy_out(
+    encoder: &mut wgpu::CommandEncoder,
+    targets: &Targets,
+    layout: &ReadbackLayout,
+    layers: u32,
+    [width, height]: [u32; 2],
+) {
+    for layer in 0..layers {
+        for (texture, offset, row) in [
+            (&targets.gray, layout.gray_offset(layer), layout.gray_row),
+            (&targets.z, layout.z_offset(layer), layout.word_row),
+            (&targets.label, layout.label_offset(layer), layout.word_row),
+        ] {
+            encoder.copy_texture_to_buffer(
+                wgpu::TexelCopyTextureInfo {
+                    texture,
+                    mip_level: 0,
+                    origin: wgpu::Origin3d {
+                        x: 0,
+                        y: 0,
+                        z: layer,
+                    },
+                    aspect: wgpu::TextureAspect::All,
+                },
+                wgpu::TexelCopyBufferInfo {
+                    buffer: &targets.readback,
+                    layout: wgpu::TexelCopyBufferLayout {
+                        offset,
+                        bytes_per_row: Some(row),
+                        rows_per_image: Some(height),
+                    },
+                },
+                wgpu::Extent3d {
+                    width,
+                    height,
+                    depth_or_array_layers: 1,
+                },
+            );
+        }
+    }
+}
+
+fn padded_row_bytes(bytes: u32) -> u32 {
+    bytes.div_ceil(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT) * wgpu::COPY_BYTES_PER_ROW_ALIGNMENT
+}
+
+impl Renderer {
+    /// Put `world` on the first Vulkan adapter (a GPU when present, else Mesa lavapipe) for
+    /// views through `camera`'s ideal pinhole at its resolution: the device, the pipelines,
+    /// then the world's imagery, meshes and textures uploaded.
+    pub fn new(
+        world: &World,
+        camera: &Camera,
+        options: RenderOptions,
+    ) -> Result<Self, RenderError> {
+        let (device, queue, adapter_name, limits) = open_device()?;
+        let [width, height] = camera.size;
+        if width == 0
+            || height == 0
+            || width > limits.max_texture_dimension_2d
+            || height > limits.max_texture_dimension_2d
+        {
+            return Err(RenderError::Size(format!(
+                "a {width}x{height} view; this adapter renders at most {0}x{0}",
+                limits.max_texture_dimension_2d
+            )));
+        }
+        let pipelines = Pipelines::new(&device, world.imagery.len());
+        let (imagery_group, imagery_frames) =
+            upload_imagery(&device, &queue, &pipelines.imagery_layout, world, &limits)?;
+        let (tiles, objects) = upload_meshes(
+            &device,
+            &queue,
+            &pipelines.object_texture_layout,
+            world,
+            limits.max_texture_dimension_2d,
+        )?;
         let tree = TileTree::new(&world.metadata.terrain, &world.tiles);
-        let (uniforms, uniform_group) = uniform_buffer(&device, &draw_layout, 64);
+        let (uniforms, uniform_group) = uniform_buffer(&device, &pipelines.draw_layout, 64);
         Ok(Self {
             device,
             queue,
             adapter: adapter_name,
-            pipeline,
-            textured_pipeline,
-            draw_layout,
+            pipeline: pipelines.plain,
+            textured_pipeline: pipelines.textured,
+            draw_layout: pipelines.draw_layout,
             uniforms,
             uniform_group,
             imagery_group,
@@ -377,7 +473,8 @@ impl Renderer {
             .select(pose, &self.camera, self.options.max_error_px)
     }
 
-    /// Render every pose in one submission.
+    /// Render every pose in one submission: each pose's tiles and draw uniforms, one pass a
+    /// pose into its layer of the targets, the targets copied out, and read back as views.
     pub fn render(&mut self, poses: &[ViewPose]) -> Result<Vec<View>, RenderError> {
         if poses.is_empty() {
             return Ok(Vec::new());
@@ -399,8 +496,23 @@ impl Renderer {
         if self.targets.as_ref().is_none_or(|t| t.layers != layers) {
             self.targets = Some(make_targets(&self.device, width, height, layers));
         }
+        let (selections, draws_per_pose) = self.upload_draws(poses);
+        let targets = self.targets.as_ref().expect("targets were made above");
+        let mut encoder = self
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                label: Some("views"),
+            });
+        self.encode_passes(&mut encoder, targets, &selections, &draws_per_pose);
+        let layout = ReadbackLayout::new(width, height);
+        encode_copy_out(&mut encoder, targets, &layout, layers, [width, height]);
+        self.queue.submit([encoder.finish()]);
+        self.read_back(targets, &layout, poses)
+    }
 
-        // Each pose's tiles are chosen once; its uniforms and its draw calls follow that list.
+    /// Each pose's tiles, chosen once, and its draws' uniforms written to the uniform buffer
+    /// (grown when too small); the draws follow the same list.
+    fn upload_draws(&mut self, poses: &[ViewPose]) -> (Vec<Vec<usize>>, Vec<Vec<DrawUniform>>) {
         let selections: Vec<Vec<usize>> = poses
             .iter()
             .map(|pose| {
@@ -423,13 +535,17 @@ impl Renderer {
             self.queue
                 .write_buffer(&self.uniforms, 0, bytemuck::cast_slice(&all));
         }
+        (selections, draws_per_pose)
+    }
 
-        let targets = self.targets.as_ref().expect("targets were made above");
-        let mut encoder = self
-            .device
-            .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                label: Some("views"),
-            });
+    /// One render pass a pose, into its layer of the targets.
+    fn encode_passes(
+        &self,
+        encoder: &mut wgpu::CommandEncoder,
+        targets: &Targets,
+        selections: &[Vec<usize>],
+        draws_per_pose: &[Vec<DrawUniform>],
+    ) {
         let mut slot = 0u32;
         for (layer, draws) in draws_per_pose.iter().enumerate() {
             let view_of = |t: &wgpu::Texture| {
@@ -497,42 +613,15 @@ impl Renderer {
                 slot += 1;
             }
         }
-        let layout = ReadbackLayout::new(width, height);
-        for layer in 0..layers {
-            for (texture, offset, row) in [
-                (&targets.gray, layout.gray_offset(layer), layout.gray_row),
-                (&targets.z, layout.z_offset(layer), layout.word_row),
-                (&targets.label, layout.label_offset(layer), layout.word_row),
-            ] {
-                encoder.copy_texture_to_buffer(
-                    wgpu::TexelCopyTextureInfo {
-                        texture,
-                        mip_level: 0,
-                        origin: wgpu::Origin3d {
-                            x: 0,
-                            y: 0,
-                            z: layer,
-                        },
-                        aspect: wgpu::TextureAspect::All,
-                    },
-                    wgpu::TexelCopyBufferInfo {
-                        buffer: &targets.readback,
-                        layout: wgpu::TexelCopyBufferLayout {
-                            offset,
-                            bytes_per_row: Some(row),
-                            rows_per_image: Some(height),
-                        },
-                    },
-                    wgpu::Extent3d {
-                        width,
-                        height,
-                        depth_or_array_layers: 1,
-                    },
-                );
-            }
-        }
-        self.queue.submit([encoder.finish()]);
+    }
 
+    /// Wait for the submission, map the readback buffer and unpack one view a pose.
+    fn read_back(
+        &self,
+        targets: &Targets,
+        layout: &ReadbackLayout,
+        poses: &[ViewPose],
+    ) -> Result<Vec<View>, RenderError> {
         let slice = targets.readback.slice(..);
         let (sender, receiver) = mpsc::channel();
         slice.map_async(wgpu::MapMode::Read, move |result| {
@@ -548,7 +637,7 @@ impl Renderer {
         let bytes = slice
             .get_mapped_range()
             .map_err(|e| RenderError::Device(e.to_string()))?;
-        let views = (0..layers)
+        let views = (0..poses.len() as u32)
             .map(|layer| layout.unpack(&bytes, layer, poses[layer as usize], &self.camera))
             .collect();
         drop(bytes);
