@@ -1,7 +1,7 @@
 //! `vanspr fly`: the handoff, the IMU stream, the updates, to a written solution.
 
 use std::io::IsTerminal;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
@@ -115,14 +115,134 @@ fn run_options_summary(
     summary
 }
 
-pub fn run(args: &FlyArgs) -> Result<()> {
-    let started = Instant::now();
+/// What a run was flown with, as `summary.json` and `updates.csv` name it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Flown {
+    Ins,
+    Tight,
+    Grid,
+    Landmarks,
+}
+
+impl Flown {
+    fn name(self) -> &'static str {
+        match self {
+            Flown::Ins => "ins",
+            Flown::Tight => "tight",
+            Flown::Grid => "grid",
+            Flown::Landmarks => "landmarks",
+        }
+    }
+}
+
+/// The command line's options for the run, each checked.
+fn run_options(args: &FlyArgs) -> Result<RunOptions> {
     if !(args.filter_hz.is_finite() && args.filter_hz > 0.0) {
         bail!(
             "--filter-hz must be a positive number, got {}",
             args.filter_hz
         );
     }
+    if let Some(rate) = args.rate {
+        if !(rate.is_finite() && rate > 0.0) {
+            bail!("--rate must be a positive number of updates per second, got {rate}");
+        }
+    }
+    if !(args.ratio > 0.0 && args.ratio < 1.0) {
+        bail!("--ratio must lie between 0 and 1, got {}", args.ratio);
+    }
+    Ok(RunOptions {
+        filter_hz: args.filter_hz,
+        consider_map: !args.no_consider,
+        ratio: args.ratio,
+        render_every: args.render_every.max(1),
+        sift_octave: args.sift_octave,
+        thesis_window: args.thesis_window,
+        schedule: args.schedule,
+        rate_hz: args.rate,
+        object_points: !args.terrain_points_only,
+    })
+}
+
+/// Fly the aided run the command line asks for (None for `--mode ins`), writing partial
+/// solutions and diagnostics into `out` as it goes.
+fn fly_aided(
+    args: &FlyArgs,
+    log: &RunLog,
+    options: &RunOptions,
+    out: &Path,
+    progress: &ProgressBar,
+) -> Result<(Flown, Option<RunOutput>)> {
+    let checkpoint_dir = Some(out);
+    let update = args.update.unwrap_or(if args.world.is_some() {
+        Update::Tight
+    } else {
+        Update::Landmarks
+    });
+    let world = |needs: &str| match &args.world {
+        Some(path) => Ok((path, vanspr_world::World::open(path)?)),
+        None => bail!("{needs}"),
+    };
+    Ok(match (args.mode, update) {
+        (Mode::Ins, _) => (Flown::Ins, None),
+        (Mode::Aided, Update::Tight) => {
+            let (path, world) = world("--update tight needs --world PKG (a package from vworld build), or use --update landmarks with a log that has cam0/landmarks.csv")?;
+            let diagnostics = out.join("diagnostics");
+            let output = fly_vision(
+                log,
+                &world,
+                options,
+                Some(&diagnostics),
+                progress,
+                checkpoint_dir,
+            )
+            .with_context(|| {
+                format!(
+                    "cannot fly {} against {}",
+                    args.log.display(),
+                    path.display()
+                )
+            })?;
+            (Flown::Tight, Some(output))
+        }
+        (Mode::Aided, Update::Grid) => {
+            let (path, world) =
+                world("--update grid needs --world PKG (a package from vworld build)")?;
+            let noise = match args.grid_r {
+                GridR::Constant => GridNoise::Constant(THESIS_GRID_SIGMA_M),
+                GridR::Empirical => GridNoise::Empirical,
+            };
+            let output = fly_grid(log, &world, options, noise, progress, checkpoint_dir)
+                .with_context(|| {
+                    format!(
+                        "cannot fly {} against {} with the grid update",
+                        args.log.display(),
+                        path.display()
+                    )
+                })?;
+            (Flown::Grid, Some(output))
+        }
+        (Mode::Aided, Update::Landmarks) => {
+            let output = fly_landmarks(log, options, progress, checkpoint_dir)
+                .with_context(|| format!("cannot fly {} with landmarks", args.log.display()))?;
+            (Flown::Landmarks, Some(output))
+        }
+    })
+}
+
+/// Seconds of log from the handoff to the last IMU row.
+fn log_duration_s(log: &RunLog) -> f64 {
+    (log.imu
+        .samples
+        .last()
+        .map_or(log.run.init.timestamp_ns, |s| s.t_ns)
+        - log.run.init.timestamp_ns) as f64
+        * 1e-9
+}
+
+pub fn run(args: &FlyArgs) -> Result<()> {
+    let started = Instant::now();
+    let options = run_options(args)?;
     let log = RunLog::read(&args.log)
         .with_context(|| format!("the run log {} is not usable", args.log.display()))?;
     if !args.quiet {
@@ -134,103 +254,15 @@ pub fn run(args: &FlyArgs) -> Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("out").join(&log.run.name));
-    let options = RunOptions {
-        filter_hz: args.filter_hz,
-        consider_map: !args.no_consider,
-        ratio: args.ratio,
-        render_every: args.render_every.max(1),
-        sift_octave: args.sift_octave,
-        thesis_window: args.thesis_window,
-        schedule: args.schedule,
-        rate_hz: args.rate,
-        object_points: !args.terrain_points_only,
-    };
-    if let Some(rate) = args.rate {
-        if !(rate.is_finite() && rate > 0.0) {
-            bail!("--rate must be a positive number of updates per second, got {rate}");
-        }
-    }
-    if !(args.ratio > 0.0 && args.ratio < 1.0) {
-        bail!("--ratio must lie between 0 and 1, got {}", args.ratio);
-    }
     let progress = ProgressBar::new(args.quiet);
-    let checkpoint_dir = (args.mode != Mode::Ins).then_some(out.as_path());
     let free =
         fly_free(&log, &options).with_context(|| format!("cannot fly {}", args.log.display()))?;
-    let update = args.update.unwrap_or(if args.world.is_some() {
-        Update::Tight
-    } else {
-        Update::Landmarks
-    });
-    let (mode, output) = match (args.mode, update) {
-        (Mode::Ins, _) => ("ins", None),
-        (Mode::Aided, Update::Tight) => {
-            let Some(world_path) = &args.world else {
-                bail!("--update tight needs --world PKG (a package from vworld build), or use --update landmarks with a log that has cam0/landmarks.csv");
-            };
-            let world = vanspr_world::World::open(world_path)?;
-            (
-                "tight",
-                Some(
-                    fly_vision(
-                        &log,
-                        &world,
-                        &options,
-                        Some(&out.join("diagnostics")),
-                        &progress,
-                        checkpoint_dir,
-                    )
-                    .with_context(|| {
-                        format!(
-                            "cannot fly {} against {}",
-                            args.log.display(),
-                            world_path.display()
-                        )
-                    })?,
-                ),
-            )
-        }
-        (Mode::Aided, Update::Grid) => {
-            let Some(world_path) = &args.world else {
-                bail!("--update grid needs --world PKG (a package from vworld build)");
-            };
-            let world = vanspr_world::World::open(world_path)?;
-            let noise = match args.grid_r {
-                GridR::Constant => GridNoise::Constant(THESIS_GRID_SIGMA_M),
-                GridR::Empirical => GridNoise::Empirical,
-            };
-            (
-                "grid",
-                Some(
-                    fly_grid(&log, &world, &options, noise, &progress, checkpoint_dir)
-                        .with_context(|| {
-                            format!(
-                                "cannot fly {} against {} with the grid update",
-                                args.log.display(),
-                                world_path.display()
-                            )
-                        })?,
-                ),
-            )
-        }
-        (Mode::Aided, Update::Landmarks) => (
-            "landmarks",
-            Some(
-                fly_landmarks(&log, &options, &progress, checkpoint_dir)
-                    .with_context(|| format!("cannot fly {} with landmarks", args.log.display()))?,
-            ),
-        ),
-    };
+    let (flown, output) = fly_aided(args, &log, &options, &out, &progress)?;
     progress.0.finish_and_clear();
     let output = output.as_ref().unwrap_or(&free);
+    let mode = flown.name();
 
-    let duration_s = (log
-        .imu
-        .samples
-        .last()
-        .map_or(log.run.init.timestamp_ns, |s| s.t_ns)
-        - log.run.init.timestamp_ns) as f64
-        * 1e-9;
+    let duration_s = log_duration_s(&log);
     let wall_s = started.elapsed().as_secs_f64();
     let accepted = output.updates.iter().filter(|u| u.accepted).count();
     let free_endgame = log
@@ -256,22 +288,21 @@ pub fn run(args: &FlyArgs) -> Result<()> {
         "peak_memory_mib": peak_memory_mib(),
         "real_time_factor": duration_s / wall_s,
     });
-    if let Some(e) = free_endgame {
-        summary["free_inertial_endgame"] = json!({ "horizontal_m": e.horizontal_m, "vertical_m": e.vertical_m, "spherical_m": e.spherical_m });
+    if let Some(e) = &free_endgame {
+        summary["free_inertial_endgame"] = e.json();
     }
-
     let endgame =
         output
             .solution
             .write(&out, log.truth.as_ref(), summary.clone(), &output.updates)?;
-    if mode != "ins" {
+    if flown != Flown::Ins {
         let free_summary = json!({ "program": "vanspr", "run": log.run.name, "options": { "mode": "ins" }, "note": "free inertial flown alongside the aided solution in the folder above" });
         free.solution
             .write(&out.join("free"), log.truth.as_ref(), free_summary, &[])?;
     }
     let mut written = summary;
-    if let Some(e) = endgame {
-        written["endgame"] = json!({ "horizontal_m": e.horizontal_m, "vertical_m": e.vertical_m, "spherical_m": e.spherical_m });
+    if let Some(e) = &endgame {
+        written["endgame"] = e.json();
     }
     let report = vanspr_report::html::write_report(&log, &out, &written)?;
     if !args.quiet {
@@ -279,10 +310,8 @@ pub fn run(args: &FlyArgs) -> Result<()> {
         if let Some(e) = endgame {
             println!("endgame error against truth: horizontal {:.1} m, vertical {:.1} m, spherical {:.1} m ({:.0} ft)", e.horizontal_m, e.vertical_m, e.spherical_m, e.spherical_m / 0.3048);
         }
-        if let (Some(e), Some(f)) = (endgame, free_endgame) {
-            if mode != "ins" {
-                println!("free inertial on the same run:  horizontal {:.1} m, vertical {:.1} m, spherical {:.1} m ({:.0} ft); {:.0} % better", f.horizontal_m, f.vertical_m, f.spherical_m, f.spherical_m / 0.3048, 100.0 * (f.spherical_m - e.spherical_m) / f.spherical_m);
-            }
+        if let (Some(e), Some(f), true) = (endgame, free_endgame, flown != Flown::Ins) {
+            println!("free inertial on the same run:  horizontal {:.1} m, vertical {:.1} m, spherical {:.1} m ({:.0} ft); {:.0} % better", f.horizontal_m, f.vertical_m, f.spherical_m, f.spherical_m / 0.3048, 100.0 * (f.spherical_m - e.spherical_m) / f.spherical_m);
         }
         println!(
             "solution written to {}; report: {}",
