@@ -155,8 +155,21 @@ fn write_plot(
     }
 }
 
-/// Generate (or reuse) and fly the suite; print the table; return the JSON for results.json.
-pub fn run(options: &SuiteOptions) -> anyhow::Result<Value> {
+/// A suite's logs on disk, simulated now or found cached.
+struct SuiteLogs {
+    suite: vanspr_sim::Suite,
+    world_path: PathBuf,
+    runs: Vec<vanspr_sim::SuiteRun>,
+    root: PathBuf,
+    key: String,
+    difficulty_hash: String,
+    simulated_s: f64,
+    cached: bool,
+}
+
+/// The suite's logs, cached under `build/suite/<key>` by the hash of the suite file, the
+/// world and the frozen difficulty: only the runs missing there are simulated.
+fn simulate_suite(options: &SuiteOptions) -> anyhow::Result<SuiteLogs> {
     let suite_text = std::fs::read_to_string(&options.suite)
         .with_context(|| options.suite.display().to_string())?;
     let suite = vanspr_sim::Suite::from_toml(&suite_text)?;
@@ -177,8 +190,8 @@ pub fn run(options: &SuiteOptions) -> anyhow::Result<Value> {
         )
     );
     let root = Path::new("build/suite").join(&key);
-    let runs = suite.runs(&world)?;
-    let runs: Vec<_> = runs
+    let runs: Vec<_> = suite
+        .runs(&world)?
         .into_iter()
         .take(options.first.unwrap_or(usize::MAX))
         .collect();
@@ -187,7 +200,6 @@ pub fn run(options: &SuiteOptions) -> anyhow::Result<Value> {
         .filter(|r| !root.join(&r.name).join("run.toml").is_file())
         .map(|r| r.name.as_str())
         .collect();
-    let modes = &options.modes;
     let started = std::time::Instant::now();
     if !missing.is_empty() {
         let mut cmd = Command::new(&options.vanspr);
@@ -201,15 +213,160 @@ pub fn run(options: &SuiteOptions) -> anyhow::Result<Value> {
         }
         run_cmd(&mut cmd)?;
     }
-    let sim_s = started.elapsed().as_secs_f64();
+    Ok(SuiteLogs {
+        suite,
+        world_path,
+        cached: missing.is_empty(),
+        runs,
+        root,
+        key,
+        difficulty_hash,
+        simulated_s: started.elapsed().as_secs_f64(),
+    })
+}
 
+/// Fly `log` in `mode` (`ins`, `grid` on the thesis's schedule and window, or `tight`) into
+/// `out`; its `summary.json`.
+fn fly_mode(
+    options: &SuiteOptions,
+    world_path: &Path,
+    log: &Path,
+    out: &Path,
+    mode: &str,
+) -> anyhow::Result<Value> {
+    let mut cmd = Command::new(&options.vanspr);
+    cmd.arg("fly")
+        .arg("--log")
+        .arg(log)
+        .arg("--out")
+        .arg(out)
+        .arg("--quiet");
+    match mode {
+        "ins" => {
+            cmd.arg("--mode").arg("ins");
+        }
+        "grid" => {
+            cmd.arg("--world").arg(world_path).args([
+                "--update",
+                "grid",
+                "--schedule",
+                "thesis",
+                "--thesis-window",
+            ]);
+        }
+        _ => {
+            cmd.arg("--world")
+                .arg(world_path)
+                .arg("--update")
+                .arg("tight")
+                .args(&options.tight_args);
+        }
+    }
+    run_cmd(&mut cmd)?;
+    Ok(serde_json::from_str(&std::fs::read_to_string(
+        out.join("summary.json"),
+    )?)?)
+}
+
+/// A tight run's NEES at each 1 Hz epoch (with the states' count) and each state's sum of
+/// squared normalized errors, against the log's truth.
+fn tight_consistency(log: &Path, out: &Path) -> anyhow::Result<(Vec<(f64, usize)>, StateSums)> {
+    let run_log = vanspr_runlog::RunLog::read(log)?;
+    let evaluation = vanspr_report::evaluate(&run_log, out)?;
+    let run_nees: Vec<(f64, usize)> = evaluation.epochs.iter().map(|e| (e.nees, e.dim)).collect();
+    let mut run_states: StateSums = Default::default();
+    for epoch in &evaluation.epochs {
+        for (name, error, sigma) in &epoch.errors {
+            let e = run_states.entry(name.clone()).or_insert((0.0, 0));
+            e.0 += (error / sigma).powi(2);
+            e.1 += 1;
+        }
+    }
+    Ok((run_nees, run_states))
+}
+
+/// Print each mode's mean row; their figures for results.json.
+fn mode_means(
+    per_mode: &std::collections::BTreeMap<&str, Vec<Row>>,
+) -> serde_json::Map<String, Value> {
+    let mut means = serde_json::Map::new();
+    let per_mode_mean_ins_h = mean(
+        &per_mode
+            .get("ins")
+            .map(|v| v.iter().map(|r| r.h).collect::<Vec<_>>())
+            .unwrap_or_default(),
+    );
+    for (mode, v) in per_mode {
+        let col = |f: fn(&Row) -> f64| v.iter().map(f).collect::<Vec<f64>>();
+        let (h, vert, s, imp, imp_h, wall, rtf) = (
+            col(|r| r.h),
+            col(|r| r.v),
+            col(|r| r.s),
+            col(|r| r.improvement),
+            col(|r| r.improvement_h),
+            col(|r| r.wall),
+            col(|r| r.rtf),
+        );
+        let vertical_rms =
+            (vert.iter().map(|x| x * x).sum::<f64>() / vert.len().max(1) as f64).sqrt();
+        println!(
+            "  {:<13} {:<6} {:>8.2} {:>8.2} {:>8.2} {:>8.1} {:>10} {:>10} {:>7} {:>7.1} {:>8.1}   p90 spherical {:.2} m ({:.0} ft), vertical RMS {:.2} m, worst improvement {:.0} %",
+            "mean", mode, mean(&h), mean(&vert), mean(&s), mean(&s) / FEET_M, if *mode == "ins" { "-".into() } else { format!("{:.0} %", mean(&imp)) }, if *mode == "ins" { "-".into() } else { format!("{:.0} %", mean(&imp_h)) }, "", mean(&wall), mean(&rtf), p90(&s), p90(&s) / FEET_M, vertical_rms, imp.iter().copied().fold(f64::INFINITY, f64::min)
+        );
+        means.insert(mode.to_string(), json!({ "mean_horizontal_m": mean(&h), "mean_vertical_m": mean(&vert), "mean_spherical_m": mean(&s), "p90_spherical_m": p90(&s), "vertical_rms_m": vertical_rms, "mean_improvement_pct": mean(&imp), "mean_horizontal_improvement_pct": mean(&imp_h), "horizontal_improvement_of_mean_pct": 100.0 * (1.0 - mean(&h) / per_mode_mean_ins_h), "worst_improvement_pct": imp.iter().copied().fold(f64::INFINITY, f64::min), "mean_wall_s": mean(&wall), "mean_real_time_factor": mean(&rtf) }));
+    }
+    means
+}
+
+/// ANEES over the tight runs at each 1 Hz epoch, against its 95 % band, printed and plotted;
+/// its figures for results.json (null without tight runs).
+fn anees_summary(
+    suite_name: &str,
+    per_mode: &std::collections::BTreeMap<&str, Vec<Row>>,
+    nees: &[Vec<(f64, usize)>],
+    per_state: &StateSums,
+) -> Value {
+    let epochs = nees.iter().map(Vec::len).min().unwrap_or(0);
+    if epochs == 0 {
+        return Value::Null;
+    }
+    let dim = nees[0][0].1;
+    let band = vanspr_ukf::anees_band_95(dim, nees.len());
+    let values: Vec<f64> = (0..epochs)
+        .map(|k| nees.iter().map(|r| r[k].0).sum::<f64>() / nees.len() as f64)
+        .collect();
+    let inside = values
+        .iter()
+        .filter(|a| (band.0..=band.1).contains(*a))
+        .count() as f64
+        / epochs as f64;
+    println!("  tight ANEES: {:.0} % of {epochs} epochs inside the 95 % band [{:.2}, {:.2}] ({dim} states, {} runs); mean ANEES {:.2}", 100.0 * inside, band.0, band.1, nees.len(), mean(&values));
+    let worst = largest_first(per_state);
+    println!(
+        "  tight, mean (error / sigma)^2 per state, largest first: {}",
+        worst
+            .iter()
+            .take(10)
+            .map(|(n, v)| format!("{n} {v:.1}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    write_plot(suite_name, per_mode, &values, band);
+    json!({ "per_state_normalized_squared_error": worst.iter().map(|(n, v)| json!([n, v])).collect::<Vec<_>>(), "fraction_in_band": inside, "band": [band.0, band.1], "mean": mean(&values), "series": values, "dim": dim, "epochs": epochs })
+}
+
+/// Generate (or reuse) and fly the suite; print the table; return the JSON for results.json.
+pub fn run(options: &SuiteOptions) -> anyhow::Result<Value> {
+    let logs = simulate_suite(options)?;
     println!();
     println!(
-        "Suite {} ({} runs, difficulty {difficulty_hash}; logs in {}, simulated in {sim_s:.0} s{})",
-        suite.name,
-        runs.len(),
-        root.display(),
-        if missing.is_empty() { ", cached" } else { "" }
+        "Suite {} ({} runs, difficulty {}; logs in {}, simulated in {:.0} s{})",
+        logs.suite.name,
+        logs.runs.len(),
+        logs.difficulty_hash,
+        logs.root.display(),
+        logs.simulated_s,
+        if logs.cached { ", cached" } else { "" }
     );
     println!(
         "  {:<13} {:<6} {:>8} {:>8} {:>8} {:>8} {:>10} {:>10} {:>7} {:>7} {:>8} {:>7}",
@@ -231,43 +388,13 @@ pub fn run(options: &SuiteOptions) -> anyhow::Result<Value> {
     // Mean squared normalized error of each state over all runs and epochs (1 if consistent).
     let mut per_state: StateSums = Default::default();
     let mut per_mode: std::collections::BTreeMap<&str, Vec<Row>> = Default::default();
-    for run in &runs {
-        let log = root.join(&run.name);
+    for run in &logs.runs {
+        let log = logs.root.join(&run.name);
         let (mut ins_spherical, mut ins_horizontal) = (f64::NAN, f64::NAN);
-        for mode in modes {
+        for mode in &options.modes {
             let mode = mode.as_str();
-            let out = root.join("flown").join(&run.name).join(mode);
-            let mut cmd = Command::new(&options.vanspr);
-            cmd.arg("fly")
-                .arg("--log")
-                .arg(&log)
-                .arg("--out")
-                .arg(&out)
-                .arg("--quiet");
-            match mode {
-                "ins" => {
-                    cmd.arg("--mode").arg("ins");
-                }
-                "grid" => {
-                    cmd.arg("--world").arg(&world_path).args([
-                        "--update",
-                        "grid",
-                        "--schedule",
-                        "thesis",
-                        "--thesis-window",
-                    ]);
-                }
-                _ => {
-                    cmd.arg("--world")
-                        .arg(&world_path)
-                        .arg("--update")
-                        .arg("tight")
-                        .args(&options.tight_args);
-                }
-            }
-            run_cmd(&mut cmd)?;
-            let summary: Value =
-                serde_json::from_str(&std::fs::read_to_string(out.join("summary.json"))?)?;
+            let out = logs.root.join("flown").join(&run.name).join(mode);
+            let summary = fly_mode(options, &logs.world_path, &log, &out, mode)?;
             let Some([h, v, s]) = endgame(&summary) else {
                 anyhow::bail!("{}: no endgame in summary.json", out.display());
             };
@@ -305,20 +432,9 @@ pub fn run(options: &SuiteOptions) -> anyhow::Result<Value> {
             });
             rows.push(json!({ "run": run.name, "mode": mode, "horizontal_m": h, "vertical_m": v, "spherical_m": s, "improvement_over_ins_pct": improvement, "horizontal_improvement_over_ins_pct": improvement_h, "wall_s": wall, "real_time_factor": rtf, "peak_memory_mib": mib, "frames_used": summary["frames_used"], "frames_offered": summary["frames_offered"] }));
             if mode == "tight" {
-                let run_log = vanspr_runlog::RunLog::read(&log)?;
-                let evaluation = vanspr_report::evaluate(&run_log, &out)?;
-                let run_nees: Vec<(f64, usize)> =
-                    evaluation.epochs.iter().map(|e| (e.nees, e.dim)).collect();
+                let (run_nees, run_states) = tight_consistency(&log, &out)?;
                 let per_dim = run_nees.iter().map(|(n, d)| n / *d as f64).sum::<f64>()
                     / run_nees.len().max(1) as f64;
-                let mut run_states: StateSums = Default::default();
-                for epoch in &evaluation.epochs {
-                    for (name, error, sigma) in &epoch.errors {
-                        let e = run_states.entry(name.clone()).or_insert((0.0, 0));
-                        e.0 += (error / sigma).powi(2);
-                        e.1 += 1;
-                    }
-                }
                 for (name, (sum, count)) in &run_states {
                     let e = per_state.entry(name.clone()).or_insert((0.0, 0));
                     e.0 += sum;
@@ -343,62 +459,9 @@ pub fn run(options: &SuiteOptions) -> anyhow::Result<Value> {
             }
         }
     }
-    let mut means = serde_json::Map::new();
-    let per_mode_mean_ins_h = mean(
-        &per_mode
-            .get("ins")
-            .map(|v| v.iter().map(|r| r.h).collect::<Vec<_>>())
-            .unwrap_or_default(),
-    );
-    for (mode, v) in &per_mode {
-        let col = |f: fn(&Row) -> f64| v.iter().map(f).collect::<Vec<f64>>();
-        let (h, vert, s, imp, imp_h, wall, rtf) = (
-            col(|r| r.h),
-            col(|r| r.v),
-            col(|r| r.s),
-            col(|r| r.improvement),
-            col(|r| r.improvement_h),
-            col(|r| r.wall),
-            col(|r| r.rtf),
-        );
-        let vertical_rms =
-            (vert.iter().map(|x| x * x).sum::<f64>() / vert.len().max(1) as f64).sqrt();
-        println!(
-            "  {:<13} {:<6} {:>8.2} {:>8.2} {:>8.2} {:>8.1} {:>10} {:>10} {:>7} {:>7.1} {:>8.1}   p90 spherical {:.2} m ({:.0} ft), vertical RMS {:.2} m, worst improvement {:.0} %",
-            "mean", mode, mean(&h), mean(&vert), mean(&s), mean(&s) / FEET_M, if *mode == "ins" { "-".into() } else { format!("{:.0} %", mean(&imp)) }, if *mode == "ins" { "-".into() } else { format!("{:.0} %", mean(&imp_h)) }, "", mean(&wall), mean(&rtf), p90(&s), p90(&s) / FEET_M, vertical_rms, imp.iter().copied().fold(f64::INFINITY, f64::min)
-        );
-        means.insert(mode.to_string(), json!({ "mean_horizontal_m": mean(&h), "mean_vertical_m": mean(&vert), "mean_spherical_m": mean(&s), "p90_spherical_m": p90(&s), "vertical_rms_m": vertical_rms, "mean_improvement_pct": mean(&imp), "mean_horizontal_improvement_pct": mean(&imp_h), "horizontal_improvement_of_mean_pct": 100.0 * (1.0 - mean(&h) / per_mode_mean_ins_h), "worst_improvement_pct": imp.iter().copied().fold(f64::INFINITY, f64::min), "mean_wall_s": mean(&wall), "mean_real_time_factor": mean(&rtf) }));
-    }
-    // ANEES over the runs at each 1 Hz epoch, against its 95 % band.
-    let epochs = nees.iter().map(Vec::len).min().unwrap_or(0);
-    let anees = if epochs > 0 {
-        let dim = nees[0][0].1;
-        let band = vanspr_ukf::anees_band_95(dim, nees.len());
-        let values: Vec<f64> = (0..epochs)
-            .map(|k| nees.iter().map(|r| r[k].0).sum::<f64>() / nees.len() as f64)
-            .collect();
-        let inside = values
-            .iter()
-            .filter(|a| (band.0..=band.1).contains(*a))
-            .count() as f64
-            / epochs as f64;
-        println!("  tight ANEES: {:.0} % of {epochs} epochs inside the 95 % band [{:.2}, {:.2}] ({dim} states, {} runs); mean ANEES {:.2}", 100.0 * inside, band.0, band.1, nees.len(), mean(&values));
-        let worst = largest_first(&per_state);
-        println!(
-            "  tight, mean (error / sigma)^2 per state, largest first: {}",
-            worst
-                .iter()
-                .take(10)
-                .map(|(n, v)| format!("{n} {v:.1}"))
-                .collect::<Vec<_>>()
-                .join(", ")
-        );
-        write_plot(&suite.name, &per_mode, &values, band);
-        json!({ "per_state_normalized_squared_error": worst.iter().map(|(n, v)| json!([n, v])).collect::<Vec<_>>(), "fraction_in_band": inside, "band": [band.0, band.1], "mean": mean(&values), "series": values, "dim": dim, "epochs": epochs })
-    } else {
-        Value::Null
-    };
+    let means = mode_means(&per_mode);
+    let anees = anees_summary(&logs.suite.name, &per_mode, &nees, &per_state);
     Ok(
-        json!({ "anees": anees, "suite": suite.name, "runs": runs.len(), "difficulty_hash": difficulty_hash, "cache_key": key, "simulation_s": sim_s, "rows": rows, "summary": means }),
+        json!({ "anees": anees, "suite": logs.suite.name, "runs": logs.runs.len(), "difficulty_hash": logs.difficulty_hash, "cache_key": logs.key, "simulation_s": logs.simulated_s, "rows": rows, "summary": means }),
     )
 }
