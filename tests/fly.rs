@@ -77,6 +77,20 @@ fn hg1700_free_inertial_writes_every_output_and_is_deterministic() {
     );
     let kml = std::fs::read_to_string(out.join("track.kml")).expect("kml");
     assert_eq!(kml.matches('\n').count(), 401 + 3);
+    // The report draws each of its plots, with its title, and no point that is not a number.
+    let report = std::fs::read_to_string(out.join("report.html")).expect("report.html");
+    for title in [
+        "north error",
+        "east error",
+        "down error",
+        "spherical error",
+        "overhead track",
+        "NEES at the 1 Hz covariance epochs",
+    ] {
+        assert!(report.contains(title), "report.html has no {title:?} plot");
+    }
+    assert_eq!(report.matches("<svg").count(), 6, "one SVG a plot");
+    assert!(!report.contains("NaN"));
     assert_eq!(summary["options"]["mode"], "ins");
     let rows = vanspr_runlog::solution::read_nav(&out.join("nav.csv")).expect("nav.csv reads back");
     assert_eq!(rows.len(), 401, "10 Hz over 40 s plus the handoff");

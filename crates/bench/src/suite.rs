@@ -84,16 +84,15 @@ struct Row {
     rtf: f64,
 }
 
-/// `bench/<suite name>.svg`: endgame spherical error per run and mode, and tight's ANEES at each
-/// 1 Hz epoch against its band, so that one bench can be compared with the last by eye.
-/// Best effort: a plot that cannot be written is reported, never fatal.
+/// The suite's figure, `bench/<suite>.svg` and `.png`: each run's endgame spherical error by
+/// mode, and tight's ANEES over the runs against its 95 % band.
 fn write_plot(
     name: &str,
     per_mode: &std::collections::BTreeMap<&str, Vec<Row>>,
     anees: &[f64],
     band: (f64, f64),
 ) {
-    use vanspr_report::html::{svg_plot, Series};
+    use vanspr_report::plot::{svg, write_png, Plot, Series};
     let colour = |mode: &str| match mode {
         "ins" => "#7f8c8d",
         "grid" => "#2980b9",
@@ -137,21 +136,34 @@ fn write_plot(
             dashed: true,
         },
     ];
-    let svg = format!(
-        "<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"640\" height=\"460\"><g>{}</g><g transform=\"translate(0,230)\">{}</g></svg>\n",
-        svg_plot("endgame spherical error per run", "run (suite order)", "m", &errors, false),
-        svg_plot("tight: ANEES over the runs", "time from handoff [s]", "ANEES", &consistency, false)
-    );
-    let (path, tmp) = (
+    let plots = [
+        Plot {
+            title: "endgame spherical error per run",
+            x_label: "run (suite order)",
+            y_label: "m",
+            series: &errors,
+            equal_axes: false,
+        },
+        Plot {
+            title: "tight: ANEES over the runs",
+            x_label: "time from handoff [s]",
+            y_label: "ANEES",
+            series: &consistency,
+            equal_axes: false,
+        },
+    ];
+    let (svg_path, png_path) = (
         PathBuf::from(format!("bench/{name}.svg")),
-        PathBuf::from(format!("bench/{name}.svg.partial")),
+        PathBuf::from(format!("bench/{name}.png")),
     );
     let written = std::fs::create_dir_all("bench")
-        .and_then(|_| std::fs::write(&tmp, svg))
-        .and_then(|_| std::fs::rename(&tmp, &path));
+        .map_err(anyhow::Error::from)
+        .and_then(|_| Ok(svg(&plots)?))
+        .and_then(|text| Ok(vanspr_runlog::write_atomically(&svg_path, text.as_bytes())?))
+        .and_then(|_| Ok(write_png(&plots, &png_path)?));
     match written {
-        Ok(()) => println!("  plot: {}", path.display()),
-        Err(e) => eprintln!("vanspr-bench: cannot write {}: {e}", path.display()),
+        Ok(()) => println!("  plot: {} and {}", svg_path.display(), png_path.display()),
+        Err(e) => eprintln!("vanspr-bench: cannot write {}: {e:#}", svg_path.display()),
     }
 }
 

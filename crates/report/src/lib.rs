@@ -8,6 +8,7 @@
 #![deny(missing_docs)]
 
 pub mod html;
+pub mod plot;
 
 use std::path::Path;
 
