@@ -10,7 +10,8 @@
 
 use std::sync::mpsc;
 
-use nalgebra::{Matrix4, Vector3};
+use glam::{DMat3, DMat4, DVec3, DVec4};
+use nalgebra::Vector3;
 use vanspr_camera::Camera;
 use vanspr_world::metadata::MAX_IMAGERY_LAYERS;
 use vanspr_world::World;
@@ -656,43 +657,36 @@ impl Renderer {
             .collect()
     }
 
+    /// Each draw's uniforms: composed in f64 (a mesh's centre and the eye are kilometres
+    /// from the origin, and only their difference is small) and cast to f32 for the GPU.
     fn draws(&self, pose: &ViewPose, tiles: &[usize]) -> Vec<DrawUniform> {
         let projection = clip_from_camera(&self.camera, self.options.near_m);
-        let rot_local_to_cam = pose.rot_cam_to_local.transpose();
-        let sun_local = Vector3::from(self.options.sun_toward_ned).normalize();
+        let rot_local_to_cam = DMat3::from_cols_slice(pose.rot_cam_to_local.transpose().as_slice());
+        let eye_local = dvec3(&pose.eye_local_m);
+        let sun_local = DVec3::from(self.options.sun_toward_ned).normalize();
         let flat_shade = 0.45 + 0.55 * (-sun_local.z).max(0.0);
         let shade_terrain = if self.options.shade_terrain { 1.0 } else { 0.0 };
         let draw = |mesh: &GpuMesh,
                     appearance: [f32; 4],
                     uv: [[f32; 4]; MAX_IMAGERY_LAYERS],
                     label: u32| {
-            let eye = pose.eye_local_m - mesh.center_local_m;
-            let t = rot_local_to_cam * (mesh.center_local_m - pose.eye_local_m);
-            let mut cam_from_mesh = Matrix4::identity();
-            cam_from_mesh
-                .fixed_view_mut::<3, 3>(0, 0)
-                .copy_from(&rot_local_to_cam);
-            cam_from_mesh.fixed_view_mut::<3, 1>(0, 3).copy_from(&t);
-            let clip: Matrix4<f32> = (projection * cam_from_mesh).cast();
-            let row_z = cam_from_mesh.row(2);
+            let center = dvec3(&mesh.center_local_m);
+            let eye = eye_local - center;
+            let t = rot_local_to_cam * (center - eye_local);
+            let cam_from_mesh = DMat4::from_cols(
+                rot_local_to_cam.x_axis.extend(0.0),
+                rot_local_to_cam.y_axis.extend(0.0),
+                rot_local_to_cam.z_axis.extend(0.0),
+                t.extend(1.0),
+            );
             DrawUniform {
-                clip_from_mesh: clip.into(),
-                cam_z_from_mesh: [
-                    row_z[0] as f32,
-                    row_z[1] as f32,
-                    row_z[2] as f32,
-                    row_z[3] as f32,
-                ],
+                clip_from_mesh: (projection * cam_from_mesh).as_mat4().to_cols_array_2d(),
+                cam_z_from_mesh: cam_from_mesh.row(2).as_vec4().to_array(),
                 uv,
                 appearance,
-                sun: [
-                    sun_local.x as f32,
-                    sun_local.y as f32,
-                    sun_local.z as f32,
-                    0.0,
-                ],
+                sun: sun_local.as_vec3().extend(0.0).to_array(),
                 label: [label, 0, 0, 0],
-                eye: [eye.x as f32, eye.y as f32, eye.z as f32, 0.0],
+                eye: eye.as_vec3().extend(0.0).to_array(),
                 _pad: [0.0; 12],
             }
         };
@@ -726,26 +720,24 @@ impl Renderer {
 
 /// The clip-space projection of camera-frame points (module docs): ideal pinhole, half-pixel
 /// shift to framebuffer centres, y flipped to NDC, reversed-Z with an infinite far plane.
-pub fn clip_from_camera(camera: &Camera, near_m: f64) -> Matrix4<f64> {
+pub fn clip_from_camera(camera: &Camera, near_m: f64) -> DMat4 {
     let [w, h] = [camera.size[0] as f64, camera.size[1] as f64];
-    Matrix4::new(
-        2.0 * camera.fu / w,
-        0.0,
-        2.0 * (camera.cu + 0.5) / w - 1.0,
-        0.0,
-        0.0,
-        -2.0 * camera.fv / h,
-        1.0 - 2.0 * (camera.cv + 0.5) / h,
-        0.0,
-        0.0,
-        0.0,
-        0.0,
-        near_m,
-        0.0,
-        0.0,
-        1.0,
-        0.0,
+    DMat4::from_cols(
+        DVec4::new(2.0 * camera.fu / w, 0.0, 0.0, 0.0),
+        DVec4::new(0.0, -2.0 * camera.fv / h, 0.0, 0.0),
+        DVec4::new(
+            2.0 * (camera.cu + 0.5) / w - 1.0,
+            1.0 - 2.0 * (camera.cv + 0.5) / h,
+            0.0,
+            1.0,
+        ),
+        DVec4::new(0.0, 0.0, near_m, 0.0),
     )
+}
+
+/// A local-frame point of the estimators' nalgebra as glam's.
+fn dvec3(v: &Vector3<f64>) -> DVec3 {
+    DVec3::new(v.x, v.y, v.z)
 }
 
 fn uniform_buffer(
