@@ -499,79 +499,10 @@ pub fn simulate_frames(
             .remove(0);
 
         let [w, h] = lens.size;
-        let [cw, ch] = map.canvas.size;
-        // Terrain pixels in an object's shadow keep only their ambient light.
-        let shade: Vec<f32> = match &shadows {
-            Some(cast) => (0..ch)
-                .flat_map(|r| (0..cw).map(move |c| (r, c)))
-                .map(|(r, c)| {
-                    let i = (r * cw + c) as usize;
-                    let in_shadow = view.label[i] == vanspr_render::view::LABEL_IMAGERY
-                        && view
-                            .back_project(c as f64, r as f64)
-                            .is_some_and(|p| cast.shadowed(&p));
-                    if in_shadow {
-                        cast.ambient_fraction() as f32
-                    } else {
-                        1.0
-                    }
-                })
-                .collect(),
-            None => vec![1.0; (cw * ch) as usize],
-        };
-        let sample = |x: f32, y: f32| -> (f64, bool) {
-            if !(x.is_finite() && y.is_finite()) {
-                return (spec.image.sky / 255.0, false);
-            }
-            let (x, y) = (
-                x.clamp(0.0, cw as f32 - 1.001),
-                y.clamp(0.0, ch as f32 - 1.001),
-            );
-            let (c0, r0) = (x.floor() as u32, y.floor() as u32);
-            let (fx, fy) = ((x - c0 as f32) as f64, (y - r0 as f32) as f64);
-            let at = |r: u32, c: u32| {
-                let i = (r * cw + c) as usize;
-                match view.label[i] {
-                    vanspr_render::view::LABEL_NOTHING => spec.image.sky / 255.0,
-                    vanspr_render::view::LABEL_NO_IMAGERY => 90.0 / 255.0,
-                    _ => view.gray[i] as f64 / 255.0 * shade[i] as f64,
-                }
-            };
-            let value = (at(r0, c0) * (1.0 - fx) + at(r0, c0 + 1) * fx) * (1.0 - fy)
-                + (at(r0 + 1, c0) * (1.0 - fx) + at(r0 + 1, c0 + 1) * fx) * fy;
-            (
-                value,
-                view.label[(r0 * cw + c0) as usize] == vanspr_render::view::LABEL_IMAGERY,
-            )
-        };
-        // Supersampled distortion, then 2 x 2 box down to the sensor's pixels.
-        let (sw, s) = (w * SUPERSAMPLE, SUPERSAMPLE);
-        let mut linear = vec![0.0f64; (w * h) as usize];
-        let mut imagery = 0usize;
-        for v in 0..h {
-            for u in 0..w {
-                let mut sum = 0.0;
-                for dv in 0..s {
-                    for du in 0..s {
-                        let [x, y] = map.lookup[((v * s + dv) * sw + u * s + du) as usize];
-                        let (value, is_imagery) = sample(x, y);
-                        sum += value;
-                        imagery += is_imagery as usize;
-                    }
-                }
-                linear[(v * w + u) as usize] = sum / (s * s) as f64;
-            }
-        }
+        let shade = shadow_shade(&view, shadows.as_ref(), map.canvas.size);
+        let (mut linear, imagery) = through_the_lens(&view, &shade, &map, [w, h], spec.image.sky);
         let image = &spec.image;
-        let (half_w, half_h) = (w as f64 / 2.0, h as f64 / 2.0);
-        for v in 0..h {
-            for u in 0..w {
-                let r2 = ((u as f64 + 0.5 - half_w) / half_w).powi(2) * 0.5
-                    + ((v as f64 + 0.5 - half_h) / half_h).powi(2) * 0.5;
-                let x = &mut linear[(v * w + u) as usize];
-                *x = (gain * *x).max(0.0).powf(gamma) * (1.0 - image.vignetting * r2);
-            }
-        }
+        sensor_response(&mut linear, [w, h], gain, gamma, image.vignetting);
         let blurred = gaussian_blur(&linear, w as usize, h as usize, image.blur_sigma_px);
         // Auto-exposure: a slow loop toward the target mean, as a camera's would be.
         let mean = blurred.iter().sum::<f64>() / blurred.len() as f64 * 255.0;
@@ -601,10 +532,107 @@ pub fn simulate_frames(
         });
         run.capture_s.push(capture_s);
         run.imagery_fraction
-            .push(imagery as f64 / (w * h * s * s) as f64);
+            .push(imagery as f64 / (w * h * SUPERSAMPLE * SUPERSAMPLE) as f64);
         progress(run.frames.len(), total);
     }
     Ok(run)
+}
+
+/// Per canvas pixel, the light it keeps: terrain pixels in an object's shadow keep only their
+/// ambient light.
+fn shadow_shade(
+    view: &vanspr_render::View,
+    shadows: Option<&crate::shadows::CastShadows>,
+    [cw, ch]: [u32; 2],
+) -> Vec<f32> {
+    match shadows {
+        Some(cast) => (0..ch)
+            .flat_map(|r| (0..cw).map(move |c| (r, c)))
+            .map(|(r, c)| {
+                let i = (r * cw + c) as usize;
+                let in_shadow = view.label[i] == vanspr_render::view::LABEL_IMAGERY
+                    && view
+                        .back_project(c as f64, r as f64)
+                        .is_some_and(|p| cast.shadowed(&p));
+                if in_shadow {
+                    cast.ambient_fraction() as f32
+                } else {
+                    1.0
+                }
+            })
+            .collect(),
+        None => vec![1.0; (cw * ch) as usize],
+    }
+}
+
+/// The canvas render seen through the lens: each sensor pixel the mean of its supersampled
+/// distorted lookups (bilinear in the canvas; sky and imagery-less ground as flat grays), in
+/// linear light; and how many lookups saw imagery.
+fn through_the_lens(
+    view: &vanspr_render::View,
+    shade: &[f32],
+    map: &LensMap,
+    [w, h]: [u32; 2],
+    sky: f64,
+) -> (Vec<f64>, usize) {
+    let [cw, ch] = map.canvas.size;
+    let sample = |x: f32, y: f32| -> (f64, bool) {
+        if !(x.is_finite() && y.is_finite()) {
+            return (sky / 255.0, false);
+        }
+        let (x, y) = (
+            x.clamp(0.0, cw as f32 - 1.001),
+            y.clamp(0.0, ch as f32 - 1.001),
+        );
+        let (c0, r0) = (x.floor() as u32, y.floor() as u32);
+        let (fx, fy) = ((x - c0 as f32) as f64, (y - r0 as f32) as f64);
+        let at = |r: u32, c: u32| {
+            let i = (r * cw + c) as usize;
+            match view.label[i] {
+                vanspr_render::view::LABEL_NOTHING => sky / 255.0,
+                vanspr_render::view::LABEL_NO_IMAGERY => 90.0 / 255.0,
+                _ => view.gray[i] as f64 / 255.0 * shade[i] as f64,
+            }
+        };
+        let value = (at(r0, c0) * (1.0 - fx) + at(r0, c0 + 1) * fx) * (1.0 - fy)
+            + (at(r0 + 1, c0) * (1.0 - fx) + at(r0 + 1, c0 + 1) * fx) * fy;
+        (
+            value,
+            view.label[(r0 * cw + c0) as usize] == vanspr_render::view::LABEL_IMAGERY,
+        )
+    };
+    // Supersampled distortion, then a box down to the sensor's pixels.
+    let (sw, s) = (w * SUPERSAMPLE, SUPERSAMPLE);
+    let mut linear = vec![0.0f64; (w * h) as usize];
+    let mut imagery = 0usize;
+    for v in 0..h {
+        for u in 0..w {
+            let mut sum = 0.0;
+            for dv in 0..s {
+                for du in 0..s {
+                    let [x, y] = map.lookup[((v * s + dv) * sw + u * s + du) as usize];
+                    let (value, is_imagery) = sample(x, y);
+                    sum += value;
+                    imagery += is_imagery as usize;
+                }
+            }
+            linear[(v * w + u) as usize] = sum / (s * s) as f64;
+        }
+    }
+    (linear, imagery)
+}
+
+/// The sensor's response in place: gain, gamma and vignetting.
+fn sensor_response(linear: &mut [f64], [w, h]: [u32; 2], gain: f64, gamma: f64, vignetting: f64) {
+    let (half_w, half_h) = (w as f64 / 2.0, h as f64 / 2.0);
+    for v in 0..h {
+        for u in 0..w {
+            let r2 = ((u as f64 + 0.5 - half_w) / half_w).powi(2) * 0.5
+                + ((v as f64 + 0.5 - half_h) / half_h).powi(2) * 0.5;
+            let x = &mut linear[(v * w + u) as usize];
+            *x = (gain * *x).max(0.0).powf(gamma) * (1.0 - vignetting * r2);
+        }
+    }
 }
 
 fn gaussian_blur(image: &[f64], w: usize, h: usize, sigma: f64) -> Vec<f64> {

@@ -260,104 +260,149 @@ impl FrameMatcher {
         }
         let mut last = String::new();
         let nearest = NearestTwo::find(real, synthetic)?;
+        let scene = Scene {
+            real,
+            camera,
+            synthetic,
+            view,
+            prior,
+        };
         for ratio in
             std::iter::once(self.options.ratio).chain(self.options.starved_ratios.iter().copied())
         {
-            let matches = nearest.passing(ratio);
-            let candidates: Vec<Candidate> = matches
-                .iter()
-                .filter_map(|m| {
-                    let (r, s) = (real.keypoints[m.query], synthetic.keypoints[m.train]);
-                    Some((
-                        r,
-                        camera.undistort(&r.px)?,
-                        s.px,
-                        view.back_project(s.px.x, s.px.y)?,
-                    ))
-                })
-                .collect();
-            if candidates.len() < min {
-                last = format!("{} matches at ratio {ratio}", candidates.len());
-                continue;
+            match self.match_at_ratio(&nearest, ratio, &scene)? {
+                Ok(mut matches) => {
+                    matches.keypoints = keypoints;
+                    return Ok(matches);
+                }
+                Err(why) => last = why,
             }
-            let ideal: Vec<Vector2<f64>> = candidates.iter().map(|c| c.1).collect();
-            let points: Vec<Vector3<f64>> = candidates.iter().map(|c| c.3).collect();
-            // Near-planar scenes (distant terrain): a homography between the render's and the
-            // frame's pixels chooses the inliers, and PnP runs on those alone.
-            let subset: Vec<usize> = if is_near_planar(&points, &prior.eye_local_m, 0.01) {
-                let synthetic_px: Vec<Vector2<f64>> = candidates.iter().map(|c| c.2).collect();
-                homography_inliers(&synthetic_px, &ideal, self.options.pnp_threshold_px)?
-            } else {
-                (0..candidates.len()).collect()
-            };
-            if subset.len() < min {
-                last = format!(
-                    "{} of {} matches fit one homography at ratio {ratio}",
-                    subset.len(),
-                    candidates.len()
-                );
-                continue;
-            }
-            let sub_ideal: Vec<Vector2<f64>> = subset.iter().map(|&i| ideal[i]).collect();
-            let sub_points: Vec<Vector3<f64>> = subset.iter().map(|&i| points[i]).collect();
-            let Some(mut pnp) = solve_pnp_ransac(
-                &camera.ideal(),
-                &sub_ideal,
-                &sub_points,
-                &prior.eye_local_m,
-                &prior.rot_cam_to_local,
-                self.options.pnp_threshold_px,
-            )?
-            else {
-                last = format!(
-                    "{} matches at ratio {ratio}, no consistent pose",
-                    candidates.len()
-                );
-                continue;
-            };
-            pnp.inliers = pnp.inliers.iter().map(|&k| subset[k]).collect();
-            if pnp.inliers.len() < min {
-                last = format!(
-                    "{} of {} matches inlying at ratio {ratio}",
-                    pnp.inliers.len(),
-                    candidates.len()
-                );
-                continue;
-            }
-            let is_inlier: std::collections::BTreeSet<usize> =
-                pnp.inliers.iter().copied().collect();
-            let inliers = pnp
-                .inliers
-                .iter()
-                .map(|&i| {
-                    let (r, ideal, s, p) = candidates[i];
-                    Correspondence {
-                        real_px: r.px,
-                        real_ideal_px: ideal,
-                        synthetic_px: s,
-                        point_local_m: p,
-                        pixel_sigma_px: r.pixel_sigma_px(self.options.finest_sigma_px),
-                        octave: r.octave,
-                    }
-                })
-                .collect();
-            let outliers = candidates
-                .iter()
-                .enumerate()
-                .filter(|(i, _)| !is_inlier.contains(i))
-                .map(|(_, c)| (c.0.px, c.2))
-                .collect();
-            return Ok(FrameMatches {
-                inliers,
-                outliers,
-                putative: candidates.len(),
-                keypoints,
-                ratio_used: ratio,
-                pnp,
-            });
         }
         Err(NoUpdate::Starved(last))
     }
+
+    /// The matches passing Lowe's `ratio` that one geometry explains: back-projected into the
+    /// render's 3D points, kept to one homography for a near-planar scene, then RANSAC PnP
+    /// from the prior pose. Or why too few survive (the inner error).
+    fn match_at_ratio(
+        &self,
+        nearest: &NearestTwo,
+        ratio: f64,
+        scene: &Scene,
+    ) -> Result<Result<FrameMatches, String>, NoUpdate> {
+        let min = self.options.min_inliers;
+        let (real, synthetic) = (scene.real, scene.synthetic);
+        let candidates: Vec<Candidate> = nearest
+            .passing(ratio)
+            .iter()
+            .filter_map(|m| {
+                let (r, s) = (real.keypoints[m.query], synthetic.keypoints[m.train]);
+                Some((
+                    r,
+                    scene.camera.undistort(&r.px)?,
+                    s.px,
+                    scene.view.back_project(s.px.x, s.px.y)?,
+                ))
+            })
+            .collect();
+        if candidates.len() < min {
+            return Ok(Err(format!(
+                "{} matches at ratio {ratio}",
+                candidates.len()
+            )));
+        }
+        let ideal: Vec<Vector2<f64>> = candidates.iter().map(|c| c.1).collect();
+        let points: Vec<Vector3<f64>> = candidates.iter().map(|c| c.3).collect();
+        // Near-planar scenes (distant terrain): a homography between the render's and the
+        // frame's pixels chooses the inliers, and PnP runs on those alone.
+        let subset: Vec<usize> = if is_near_planar(&points, &scene.prior.eye_local_m, 0.01) {
+            let synthetic_px: Vec<Vector2<f64>> = candidates.iter().map(|c| c.2).collect();
+            homography_inliers(&synthetic_px, &ideal, self.options.pnp_threshold_px)?
+        } else {
+            (0..candidates.len()).collect()
+        };
+        if subset.len() < min {
+            return Ok(Err(format!(
+                "{} of {} matches fit one homography at ratio {ratio}",
+                subset.len(),
+                candidates.len()
+            )));
+        }
+        let sub_ideal: Vec<Vector2<f64>> = subset.iter().map(|&i| ideal[i]).collect();
+        let sub_points: Vec<Vector3<f64>> = subset.iter().map(|&i| points[i]).collect();
+        let Some(mut pnp) = solve_pnp_ransac(
+            &scene.camera.ideal(),
+            &sub_ideal,
+            &sub_points,
+            &scene.prior.eye_local_m,
+            &scene.prior.rot_cam_to_local,
+            self.options.pnp_threshold_px,
+        )?
+        else {
+            return Ok(Err(format!(
+                "{} matches at ratio {ratio}, no consistent pose",
+                candidates.len()
+            )));
+        };
+        pnp.inliers = pnp.inliers.iter().map(|&k| subset[k]).collect();
+        if pnp.inliers.len() < min {
+            return Ok(Err(format!(
+                "{} of {} matches inlying at ratio {ratio}",
+                pnp.inliers.len(),
+                candidates.len()
+            )));
+        }
+        Ok(Ok(self.frame_matches(&candidates, pnp, ratio)))
+    }
+
+    /// The PnP inliers as correspondences with their pixel sigmas, and the rest as outliers.
+    fn frame_matches(
+        &self,
+        candidates: &[Candidate],
+        pnp: PnpSolution,
+        ratio: f64,
+    ) -> FrameMatches {
+        let is_inlier: std::collections::BTreeSet<usize> = pnp.inliers.iter().copied().collect();
+        let inliers = pnp
+            .inliers
+            .iter()
+            .map(|&i| {
+                let (r, ideal, s, p) = candidates[i];
+                Correspondence {
+                    real_px: r.px,
+                    real_ideal_px: ideal,
+                    synthetic_px: s,
+                    point_local_m: p,
+                    pixel_sigma_px: r.pixel_sigma_px(self.options.finest_sigma_px),
+                    octave: r.octave,
+                }
+            })
+            .collect();
+        let outliers = candidates
+            .iter()
+            .enumerate()
+            .filter(|(i, _)| !is_inlier.contains(i))
+            .map(|(_, c)| (c.0.px, c.2))
+            .collect();
+        FrameMatches {
+            inliers,
+            outliers,
+            putative: candidates.len(),
+            keypoints: [0, 0],
+            ratio_used: ratio,
+            pnp,
+        }
+    }
+}
+
+/// What one match is made against: the frame's and the render's features, the frame's
+/// camera, the render's view and the prior pose RANSAC starts from.
+struct Scene<'a> {
+    real: &'a Features,
+    camera: &'a Camera,
+    synthetic: &'a Features,
+    view: &'a View,
+    prior: &'a ViewPose,
 }
 
 #[cfg(test)]
