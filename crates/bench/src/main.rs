@@ -256,26 +256,43 @@ fn write_results(key: &str, value: serde_json::Value) {
 
 /// The vision step at the thesis camera's 800 x 533 on the sample range world: render one view
 /// and a batch of 9 (the grid update), SIFT on a frame and a render, ratio matching, RANSAC PnP.
+/// Null (with the reason on stderr) where it cannot run.
 fn vision() -> serde_json::Value {
+    match vision_timings() {
+        Ok(value) => value,
+        Err(e) => {
+            eprintln!("vanspr-bench: skipping vision: {e:#}");
+            serde_json::Value::Null
+        }
+    }
+}
+
+/// Medians of each stage of the vision step over `REPETITIONS`, seconds.
+#[derive(Default)]
+struct VisionTimes {
+    render_1: Vec<f64>,
+    render_9: Vec<f64>,
+    sift_frame: Vec<f64>,
+    sift_render: Vec<f64>,
+    upsampled_frame: Vec<f64>,
+    upsampled_render: Vec<f64>,
+    match_pnp: Vec<f64>,
+    inliers: usize,
+}
+
+/// Seconds `f` takes, beside its result.
+fn timed<T>(f: impl FnOnce() -> T) -> (T, f64) {
+    let started = Instant::now();
+    let value = f();
+    (value, started.elapsed().as_secs_f64())
+}
+
+fn vision_timings() -> anyhow::Result<serde_json::Value> {
     use nalgebra::Vector3;
     let manifest = std::path::Path::new("worlds/range/range.toml");
-    let world = match vworld::build::build_package(manifest, std::path::Path::new("build/range.vw"))
-    {
-        Ok(w) => w,
-        Err(e) => {
-            eprintln!("vanspr-bench: skipping vision: {e}");
-            return serde_json::Value::Null;
-        }
-    };
+    let world = vworld::build::build_package(manifest, std::path::Path::new("build/range.vw"))?;
     let camera = vanspr_sim::CameraRig::thesis().camera;
-    let mut renderer =
-        match vanspr_render::Renderer::new(&world, &camera.ideal(), Default::default()) {
-            Ok(r) => r,
-            Err(e) => {
-                eprintln!("vanspr-bench: skipping vision: {e}");
-                return serde_json::Value::Null;
-            }
-        };
+    let mut renderer = vanspr_render::Renderer::new(&world, &camera.ideal(), Default::default())?;
     // An approach view of the tower site: 900 m short and 250 m above it, looking at it.
     let centre = Vector3::new(0.0, 0.0, world.terrain_down_at(0.0, 0.0).unwrap_or(0.0));
     let pose = |offset: Vector3<f64>| {
@@ -291,81 +308,64 @@ fn vision() -> serde_json::Value {
             ))
         })
         .collect();
-    let mut matcher = match vanspr_vision::FrameMatcher::new(Default::default()) {
-        Ok(m) => m,
-        Err(e) => {
-            eprintln!("vanspr-bench: skipping vision: {e}");
-            return serde_json::Value::Null;
-        }
-    };
+    let mut matcher = vanspr_vision::FrameMatcher::new(Default::default())?;
     // Lowe's up-sampled first octave, timed beside the default in the same loop.
-    let mut upsampled = match vanspr_vision::FrameMatcher::new(vanspr_vision::MatchOptions {
+    let mut upsampled = vanspr_vision::FrameMatcher::new(vanspr_vision::MatchOptions {
         finest_octave: -1,
         ..Default::default()
-    }) {
-        Ok(m) => m,
-        Err(e) => {
-            eprintln!("vanspr-bench: skipping vision: {e}");
-            return serde_json::Value::Null;
-        }
-    };
-    let (mut t1, mut t9, mut t_sift_frame, mut t_sift_render, mut t_match) =
-        (vec![], vec![], vec![], vec![], vec![]);
-    let (mut t_up_frame, mut t_up_render) = (vec![], vec![]);
-    let mut inliers = 0;
+    })?;
+    let mut times = VisionTimes::default();
     for _ in 0..REPETITIONS {
-        let started = Instant::now();
-        let Ok(mut truth) = renderer.render(&[pose(Vector3::zeros())]) else {
-            return serde_json::Value::Null;
-        };
-        t1.push(started.elapsed().as_secs_f64());
-        let started = Instant::now();
-        let Ok(mut views) = renderer.render(&grid) else {
-            return serde_json::Value::Null;
-        };
-        t9.push(started.elapsed().as_secs_f64());
-        let frame = truth.remove(0);
-        let view = views.remove(8);
-        let started = Instant::now();
-        let Ok(real) = matcher.frame_features(&frame.gray, &camera.ideal()) else {
-            return serde_json::Value::Null;
-        };
-        t_sift_frame.push(started.elapsed().as_secs_f64());
-        let started = Instant::now();
-        let Ok(synthetic) = matcher.render_features(&view) else {
-            return serde_json::Value::Null;
-        };
-        t_sift_render.push(started.elapsed().as_secs_f64());
-        let started = Instant::now();
-        let _ = upsampled.frame_features(&frame.gray, &camera.ideal());
-        t_up_frame.push(started.elapsed().as_secs_f64());
-        let started = Instant::now();
-        let _ = upsampled.render_features(&view);
-        t_up_render.push(started.elapsed().as_secs_f64());
-        let started = Instant::now();
-        if let Ok(m) = matcher.match_features(&real, &camera.ideal(), &synthetic, &view, &view.pose)
-        {
-            inliers = m.inliers.len();
+        let (truth, t) = timed(|| renderer.render(&[pose(Vector3::zeros())]));
+        times.render_1.push(t);
+        let (views, t) = timed(|| renderer.render(&grid));
+        times.render_9.push(t);
+        let (frame, view) = (truth?.remove(0), views?.remove(8));
+        let (real, t) = timed(|| matcher.frame_features(&frame.gray, &camera.ideal()));
+        times.sift_frame.push(t);
+        let (synthetic, t) = timed(|| matcher.render_features(&view));
+        times.sift_render.push(t);
+        let (real, synthetic) = (real?, synthetic?);
+        let (_, t) = timed(|| upsampled.frame_features(&frame.gray, &camera.ideal()));
+        times.upsampled_frame.push(t);
+        let (_, t) = timed(|| upsampled.render_features(&view));
+        times.upsampled_render.push(t);
+        let (matched, t) =
+            timed(|| matcher.match_features(&real, &camera.ideal(), &synthetic, &view, &view.pose));
+        times.match_pnp.push(t);
+        if let Ok(m) = matched {
+            times.inliers = m.inliers.len();
         }
-        t_match.push(started.elapsed().as_secs_f64());
     }
+    Ok(print_vision(manifest, renderer.adapter(), times))
+}
+
+/// Print the vision step's medians; their figures for results.json.
+fn print_vision(
+    manifest: &std::path::Path,
+    adapter: &str,
+    times: VisionTimes,
+) -> serde_json::Value {
+    let inliers = times.inliers;
     let (r1, r9, sf, sr, m) = (
-        median(t1),
-        median(t9),
-        median(t_sift_frame),
-        median(t_sift_render),
-        median(t_match),
+        median(times.render_1),
+        median(times.render_9),
+        median(times.sift_frame),
+        median(times.sift_render),
+        median(times.match_pnp),
+    );
+    let (uf, ur) = (
+        median(times.upsampled_frame),
+        median(times.upsampled_render),
     );
     println!();
     println!(
-        "Vision at 800 x 533 on {} ({}), median of {REPETITIONS}",
-        manifest.display(),
-        renderer.adapter()
+        "Vision at 800 x 533 on {} ({adapter}), median of {REPETITIONS}",
+        manifest.display()
     );
     let line = |name: &str, t: f64| println!("  {name:<52} {:>10.1} ms", t * 1e3);
     line("render 1 view (gray, depth, labels, read back)", r1);
     line("render 9 views in one submission", r9);
-    let (uf, ur) = (median(t_up_frame), median(t_up_render));
     line("SIFT on the frame", sf);
     line("SIFT on the render, support filtering", sr);
     line("  the same two, first octave up-sampled (Lowe)", uf + ur);
@@ -384,12 +384,19 @@ fn vision() -> serde_json::Value {
         "per frame with render+render-SIFT || frame-SIFT",
         (r1 + sr).max(sf) + m,
     );
-    json!({ "world": manifest.display().to_string(), "adapter": renderer.adapter(), "render_1_s": r1, "render_9_s": r9, "sift_frame_s": sf, "sift_render_s": sr, "sift_upsampled_frame_s": uf, "sift_upsampled_render_s": ur, "match_pnp_s": m, "total_serial_s": serial, "inliers": inliers })
+    json!({ "world": manifest.display().to_string(), "adapter": adapter, "render_1_s": r1, "render_9_s": r9, "sift_frame_s": sf, "sift_render_s": sr, "sift_upsampled_frame_s": uf, "sift_upsampled_render_s": ur, "match_pnp_s": m, "total_serial_s": serial, "inliers": inliers })
 }
 
 fn main() {
-    // `vanspr-bench suite [N]`: only the seed-replica suite (its first N runs).
     let args: Vec<String> = std::env::args().collect();
+    // `vanspr-bench vision`: only the vision step's timings.
+    if args.get(1).map(String::as_str) == Some("vision") {
+        let value = vision();
+        if value.is_null() {
+            std::process::exit(2);
+        }
+        return;
+    }
     // `vanspr-bench suite [N]` / `vanspr-bench cruise [N]`: only the seed-replica (approach) or
     // the cruise suite (its first N runs).
     let only = match args.get(1).map(String::as_str) {
