@@ -340,33 +340,13 @@ pub fn build(
         });
     let frame = LocalTangentFrame::new(origin);
     let mut sections = Vec::new();
-    let mut lods = Vec::new();
-    let mut report = BuildReport {
-        triangles: vec![],
-        max_error_m: vec![],
-        voids_filled: field.voids_filled,
-    };
-    for (level, bound) in manifest.terrain.lod_max_error_m.iter().enumerate() {
-        on_step(&format!("meshing terrain level {level} to {bound} m"));
-        let (mut level_triangles, mut level_error) = (0usize, 0.0f64);
-        for (row, col, piece, tin) in mesh_level(&field, level, *bound)? {
-            level_triangles += tin.triangles.len();
-            let lod = push_terrain_tile(
-                &mut sections,
-                lods.len(),
-                &frame,
-                &piece,
-                tin,
-                level,
-                [col, row],
-                *bound,
-            );
-            level_error = level_error.max(lod.measured_error_m);
-            lods.push(lod);
-        }
-        report.triangles.push(level_triangles);
-        report.max_error_m.push(level_error);
-    }
+    let (lods, report) = terrain_levels(
+        &field,
+        &frame,
+        &manifest.terrain.lod_max_error_m,
+        &mut sections,
+        on_step,
+    )?;
     let imagery_layers = imagery_layers(
         dir,
         &manifest.imagery,
@@ -391,20 +371,7 @@ pub fn build(
         name: manifest.name.clone(),
         origin: [origin.lat_deg(), origin.lon_deg(), origin.h_m],
         terrain: lods,
-        sources: vec![SourceInfo {
-            path: source.path.display().to_string(),
-            kind: source.kind.clone(),
-            vertical_datum: source.vertical_datum.clone(),
-            crc32: crc,
-            posts: [field.width, field.height],
-            voids_filled: field.voids_filled,
-            le90_m: source.le90_m.unwrap_or(SRTM_LE90_M),
-            ce90_m: source.ce90_m.unwrap_or(SRTM_CE90_M),
-            to_wgs84: match source.kind.as_str() {
-                "geotiff" => Some(raster_operation_to_wgs84(&dir.join(&source.path), None)?),
-                _ => None,
-            },
-        }],
+        sources: vec![source_info(dir, source, crc, &field)?],
         geoid,
         imagery: None,
         imagery_layers,
@@ -421,6 +388,74 @@ pub fn build(
         },
     );
     Ok((sections, report))
+}
+
+/// Every level of detail's tiles, meshed to its bound and pushed as sections; each tile's
+/// entry for the metadata, and the report's triangles and worst error per level.
+fn terrain_levels(
+    field: &Heightfield,
+    frame: &LocalTangentFrame,
+    bounds_m: &[f64],
+    sections: &mut Vec<Section>,
+    on_step: &mut dyn FnMut(&str),
+) -> Result<(Vec<LodInfo>, BuildReport), BuildError> {
+    let mut lods = Vec::new();
+    let mut report = BuildReport {
+        triangles: vec![],
+        max_error_m: vec![],
+        voids_filled: field.voids_filled,
+    };
+    for (level, bound) in bounds_m.iter().enumerate() {
+        on_step(&format!("meshing terrain level {level} to {bound} m"));
+        let (mut level_triangles, mut level_error) = (0usize, 0.0f64);
+        for (row, col, piece, tin) in mesh_level(field, level, *bound)? {
+            level_triangles += tin.triangles.len();
+            let tile = TerrainTile {
+                piece: &piece,
+                level,
+                tile: [col, row],
+                bound: *bound,
+            };
+            let lod = push_terrain_tile(sections, lods.len(), frame, tile, tin);
+            level_error = level_error.max(lod.measured_error_m);
+            lods.push(lod);
+        }
+        report.triangles.push(level_triangles);
+        report.max_error_m.push(level_error);
+    }
+    Ok((lods, report))
+}
+
+/// The elevation source's entry in the metadata: its file, datum, checksum, posts, accuracy and
+/// (for a GeoTIFF) its horizontal operation to WGS-84.
+fn source_info(
+    dir: &Path,
+    source: &ElevationSource,
+    crc: u32,
+    field: &Heightfield,
+) -> Result<SourceInfo, BuildError> {
+    Ok(SourceInfo {
+        path: source.path.display().to_string(),
+        kind: source.kind.clone(),
+        vertical_datum: source.vertical_datum.clone(),
+        crc32: crc,
+        posts: [field.width, field.height],
+        voids_filled: field.voids_filled,
+        le90_m: source.le90_m.unwrap_or(SRTM_LE90_M),
+        ce90_m: source.ce90_m.unwrap_or(SRTM_CE90_M),
+        to_wgs84: match source.kind.as_str() {
+            "geotiff" => Some(raster_operation_to_wgs84(&dir.join(&source.path), None)?),
+            _ => None,
+        },
+    })
+}
+
+/// A meshed terrain tile's place: its grid piece, level, (column, row) and bound.
+struct TerrainTile<'a> {
+    piece: &'a Heightfield,
+    level: usize,
+    tile: [usize; 2],
+    bound: f64,
 }
 
 /// Geoid heights (EGM96, EGM2008) to WGS-84 ellipsoidal, in place; the grid's file name and
@@ -503,16 +538,17 @@ fn mesh_level(
 /// Push a meshed terrain tile as `terrain/<index>/vertices|triangles`, with skirts twice the
 /// bound deep: f32 NED offsets from the tile's rounded centre, triangles counter-clockwise
 /// seen from above. Its entry for the metadata.
-#[allow(clippy::too_many_arguments)]
 fn push_terrain_tile(
     sections: &mut Vec<Section>,
     index: usize,
     frame: &LocalTangentFrame,
-    piece: &Heightfield,
+    TerrainTile {
+        piece,
+        level,
+        tile,
+        bound,
+    }: TerrainTile,
     mut tin: crate::simplify::Tin,
-    level: usize,
-    tile: [usize; 2],
-    bound: f64,
 ) -> LodInfo {
     let skirt_depth_m = 2.0 * bound;
     let skirts = crate::simplify::add_skirts(&mut tin, skirt_depth_m);

@@ -423,6 +423,32 @@ pub struct FrameRun {
     pub imagery_fraction: Vec<f64>,
 }
 
+/// The flight's own draws, in the order of its random stream: the truth world, the flight's
+/// mean latency, the camera's gain and gamma, and the sun.
+fn draw_flight(
+    model: &World,
+    spec: &FrameSimSpec,
+    rng: &mut ChaCha8Rng,
+) -> (World, TruthDraw, f64) {
+    let (truth, mut draw) = truth_world(model, &spec.world, rng);
+    let flight_latency_s = spec.latency.draw_flight_mean(rng);
+    let (gain, gamma) = (
+        between(rng, spec.image.gain_range),
+        between(rng, spec.image.gamma_range),
+    );
+    let (elevation, azimuth) = (
+        between(rng, spec.sun_elevation_deg).to_radians(),
+        uniform(rng) * std::f64::consts::TAU,
+    );
+    draw.gain_gamma = [gain, gamma];
+    draw.sun_toward_ned = [
+        elevation.cos() * azimuth.cos(),
+        elevation.cos() * azimuth.sin(),
+        -elevation.sin(),
+    ];
+    (truth, draw, flight_latency_s)
+}
+
 /// Render, alter and write the frames of a flight into `data_dir` (`cam0/data`), calling
 /// `progress(done, total)` after each.
 pub fn simulate_frames(
@@ -434,23 +460,8 @@ pub fn simulate_frames(
     data_dir: &Path,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<FrameRun, SimError> {
-    let (truth, mut draw) = truth_world(model, &spec.world, rng);
-    let flight_latency_s = spec.latency.draw_flight_mean(rng);
-    let (gain, gamma) = (
-        between(rng, spec.image.gain_range),
-        between(rng, spec.image.gamma_range),
-    );
-    let (elevation, azimuth) = (
-        between(rng, spec.sun_elevation_deg).to_radians(),
-        uniform(rng) * std::f64::consts::TAU,
-    );
-    let sun = [
-        elevation.cos() * azimuth.cos(),
-        elevation.cos() * azimuth.sin(),
-        -elevation.sin(),
-    ];
-    draw.gain_gamma = [gain, gamma];
-    draw.sun_toward_ned = sun;
+    let (truth, draw, flight_latency_s) = draw_flight(model, spec, rng);
+    let ([gain, gamma], sun) = (draw.gain_gamma, draw.sun_toward_ned);
 
     let lens = spec.rig.camera;
     let map = LensMap::new(&lens);
