@@ -351,7 +351,7 @@ pub fn build(
         dir,
         &manifest.imagery,
         &frame,
-        level_0_extent(&lods),
+        vanspr_world::metadata::level_0_extent_ne_m(&lods),
         &mut sections,
         on_step,
     )?;
@@ -602,29 +602,6 @@ fn push_terrain_tile(
         center_ned_m: center,
         extent_ne_m: extent,
     }
-}
-
-/// The north/east extent of level 0's tiles: where imagery is resampled.
-fn level_0_extent(lods: &[LodInfo]) -> [f64; 4] {
-    lods.iter()
-        .filter(|l| l.level == 0)
-        .map(|l| l.extent_ne_m)
-        .fold(
-            [
-                f64::INFINITY,
-                f64::INFINITY,
-                f64::NEG_INFINITY,
-                f64::NEG_INFINITY,
-            ],
-            |a, e| {
-                [
-                    a[0].min(e[0]),
-                    a[1].min(e[1]),
-                    a[2].max(e[2]),
-                    a[3].max(e[3]),
-                ]
-            },
-        )
 }
 
 /// Place the measured object `spec` (the `index`th) on the terrain or at its stated height,

@@ -163,26 +163,31 @@ fn info(package: &Path, json: bool) -> Result<()> {
         m.format_version
     )?;
     writeln!(stdout, "  origin      {:.7} N {:.7} E, {:.2} m (WGS-84 ellipsoidal); local frame NED at the origin", m.origin[0], m.origin[1], m.origin[2])?;
-    let extent = m.terrain.iter().filter(|t| t.level == 0).fold(
-        [
-            f64::INFINITY,
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-            f64::NEG_INFINITY,
-        ],
-        |a, t| {
-            let e = t.extent_ne_m;
-            [
-                a[0].min(e[0]),
-                a[1].min(e[1]),
-                a[2].max(e[2]),
-                a[3].max(e[3]),
-            ]
-        },
-    );
-    if extent.iter().all(|x| x.is_finite()) {
+    write_terrain(&mut stdout, m)?;
+    write_imagery(&mut stdout, m)?;
+    for o in &m.objects {
+        let c = o.center_ned_m;
+        let texture = o
+            .texture_size
+            .map(|[w, h]| format!(", texture {w}x{h}"))
+            .unwrap_or_default();
+        writeln!(stdout, "  object      {} ({}, heading {} deg): base {:.2} m at N {:.1} E {:.1} m, {} triangles{texture}", o.spec.name, o.spec.shape, o.spec.heading_deg, o.base_h_m, c[0], c[1], o.triangles)?;
+    }
+    if let Some((grid, crc)) = &m.geoid {
         writeln!(
             stdout,
+            "  geoid       {grid} (crc32 {crc:08x}); heights converted to the ellipsoid"
+        )?;
+    }
+    Ok(())
+}
+
+/// The terrain's extent, each level of detail and the elevation sources.
+fn write_terrain(out: &mut impl Write, m: &vanspr_world::metadata::Metadata) -> Result<()> {
+    let extent = vanspr_world::metadata::level_0_extent_ne_m(&m.terrain);
+    if extent.iter().all(|x| x.is_finite()) {
+        writeln!(
+            out,
             "  extent      N {:.0} to {:.0} m, E {:.0} to {:.0} m ({:.2} x {:.2} km)",
             extent[0],
             extent[2],
@@ -198,11 +203,16 @@ fn info(package: &Path, json: bool) -> Result<()> {
         let surface: usize = tiles.iter().map(|t| t.triangles - t.skirt_triangles).sum();
         let skirts: usize = tiles.iter().map(|t| t.skirt_triangles).sum();
         let measured = tiles.iter().map(|t| t.measured_error_m).fold(0.0, f64::max);
-        writeln!(stdout, "  terrain {level}   bound {:.2} m (measured {measured:.3}), {} tiles, {surface} triangles + {skirts} skirt, skirts {:.1} m deep", tiles[0].max_error_m, tiles.len(), tiles[0].skirt_depth_m)?;
+        writeln!(out, "  terrain {level}   bound {:.2} m (measured {measured:.3}), {} tiles, {surface} triangles + {skirts} skirt, skirts {:.1} m deep", tiles[0].max_error_m, tiles.len(), tiles[0].skirt_depth_m)?;
     }
     for s in &m.sources {
-        writeln!(stdout, "  source      {} ({}, {} heights, {}x{} posts, {} voids filled, LE90 {} m, CE90 {} m, crc32 {:08x}){}", s.path, s.kind, s.vertical_datum, s.posts[0], s.posts[1], s.voids_filled, s.le90_m, s.ce90_m, s.crc32, operation(&s.to_wgs84))?;
+        writeln!(out, "  source      {} ({}, {} heights, {}x{} posts, {} voids filled, LE90 {} m, CE90 {} m, crc32 {:08x}){}", s.path, s.kind, s.vertical_datum, s.posts[0], s.posts[1], s.voids_filled, s.le90_m, s.ce90_m, s.crc32, operation(&s.to_wgs84))?;
     }
+    Ok(())
+}
+
+/// Each imagery layer with its tiles, levels and sources.
+fn write_imagery(out: &mut impl Write, m: &vanspr_world::metadata::Metadata) -> Result<()> {
     for (k, layer) in m.imagery_layers.iter().enumerate() {
         let levels: Vec<String> = layer
             .levels
@@ -213,13 +223,13 @@ fn info(package: &Path, json: bool) -> Result<()> {
         let [columns, rows] = layer.tiles;
         let side = layer.tile_texels;
         writeln!(
-            stdout,
+            out,
             "  imagery {k}   {w}x{h} texels in {columns}x{rows} tiles of {side}; {}",
             levels.join(", ")
         )?;
         for s in &layer.sources {
             writeln!(
-                stdout,
+                out,
                 "              {} (CE90 {} m{}, crc32 {:08x}): {} texels{}",
                 s.source.path.display(),
                 s.source.ce90_m.unwrap_or(5.0),
@@ -233,20 +243,6 @@ fn info(package: &Path, json: bool) -> Result<()> {
                 operation(&s.to_wgs84)
             )?;
         }
-    }
-    for o in &m.objects {
-        let c = o.center_ned_m;
-        let texture = o
-            .texture_size
-            .map(|[w, h]| format!(", texture {w}x{h}"))
-            .unwrap_or_default();
-        writeln!(stdout, "  object      {} ({}, heading {} deg): base {:.2} m at N {:.1} E {:.1} m, {} triangles{texture}", o.spec.name, o.spec.shape, o.spec.heading_deg, o.base_h_m, c[0], c[1], o.triangles)?;
-    }
-    if let Some((grid, crc)) = &m.geoid {
-        writeln!(
-            stdout,
-            "  geoid       {grid} (crc32 {crc:08x}); heights converted to the ellipsoid"
-        )?;
     }
     Ok(())
 }

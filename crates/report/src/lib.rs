@@ -140,6 +140,56 @@ fn state_error(
     }
 }
 
+/// The states and the consider states the run carried, by name, from its `summary.json`.
+fn state_names(summary_path: &Path) -> Result<(Vec<String>, Vec<String>), Error> {
+    let summary_text =
+        std::fs::read_to_string(summary_path).map_err(|e| invalid(summary_path, e.to_string()))?;
+    let summary: serde_json::Value =
+        serde_json::from_str(&summary_text).map_err(|e| invalid(summary_path, e.to_string()))?;
+    let names_of = |key: &str| -> Vec<String> {
+        summary["options"][key]
+            .as_array()
+            .map(|a| {
+                a.iter()
+                    .filter_map(|v| v.as_str().map(String::from))
+                    .collect()
+            })
+            .unwrap_or_default()
+    };
+    Ok((names_of("states"), names_of("consider_states")))
+}
+
+/// One epoch's NEES over the `scored` states (index into `names`, error), from the packed
+/// upper triangle of its covariance; None where that block is not positive definite.
+fn epoch_error(
+    names: &[String],
+    scored: &[(usize, f64)],
+    packed: &[f64],
+    t_s: f64,
+) -> Option<EpochError> {
+    let n = names.len();
+    let full = DMatrix::from_fn(n, n, |i, j| {
+        let (a, b) = if i <= j { (i, j) } else { (j, i) };
+        packed[a * n - a * (a + 1) / 2 + b]
+    });
+    let p = DMatrix::from_fn(scored.len(), scored.len(), |r, c| {
+        full[(scored[r].0, scored[c].0)]
+    });
+    let e = DVector::from_iterator(scored.len(), scored.iter().map(|(_, e)| *e));
+    let chol = p.cholesky()?;
+    let nees = e.dot(&chol.solve(&e));
+    let errors = scored
+        .iter()
+        .map(|(i, err)| (names[*i].clone(), *err, full[(*i, *i)].sqrt()))
+        .collect();
+    Some(EpochError {
+        t_s,
+        nees,
+        dim: scored.len(),
+        errors,
+    })
+}
+
 /// Score the solution in `solution_dir` against the truth of `log`.
 pub fn evaluate(log: &RunLog, solution_dir: &Path) -> Result<Evaluation, Error> {
     let truth = log.truth.as_ref().ok_or_else(|| {
@@ -151,27 +201,7 @@ pub fn evaluate(log: &RunLog, solution_dir: &Path) -> Result<Evaluation, Error> 
     let nav = read_nav(&solution_dir.join("nav.csv"))?;
     let states = StatesTable::read(&solution_dir.join("states.csv"))?;
     let covariance = StatesTable::read(&solution_dir.join("covariance.csv"))?;
-    let summary_path = solution_dir.join("summary.json");
-    let summary_text = std::fs::read_to_string(&summary_path)
-        .map_err(|e| invalid(&summary_path, e.to_string()))?;
-    let summary: serde_json::Value =
-        serde_json::from_str(&summary_text).map_err(|e| invalid(&summary_path, e.to_string()))?;
-    let names: Vec<String> = summary["options"]["states"]
-        .as_array()
-        .map(|a| {
-            a.iter()
-                .filter_map(|v| v.as_str().map(String::from))
-                .collect()
-        })
-        .unwrap_or_default();
-    let consider: Vec<String> = summary["options"]["consider_states"]
-        .as_array()
-        .map(|a| {
-            a.iter()
-                .filter_map(|v| v.as_str().map(String::from))
-                .collect()
-        })
-        .unwrap_or_default();
+    let (names, consider) = state_names(&solution_dir.join("summary.json"))?;
     let n = names.len();
     if covariance.columns.len() != n * (n + 1) / 2 {
         return Err(invalid(
@@ -200,49 +230,29 @@ pub fn evaluate(log: &RunLog, solution_dir: &Path) -> Result<Evaluation, Error> 
     .ned_of(&last_pos);
     let first_ns = nav.first().map_or(0, |r| r.pose.t_ns);
 
-    let mut epochs = Vec::new();
-    for (t_ns, packed) in &covariance.rows {
-        let (Some(row), Some(state_row)) = (
-            nav.iter().find(|r| r.pose.t_ns == *t_ns),
-            states.rows.iter().find(|(t, _)| t == t_ns),
-        ) else {
-            continue;
-        };
-        let named: Vec<(String, f64)> = states
-            .columns
-            .iter()
-            .cloned()
-            .zip(state_row.1.iter().copied())
-            .collect();
-        let scored: Vec<(usize, f64)> = names
-            .iter()
-            .enumerate()
-            .filter(|(_, name)| !consider.contains(name))
-            .filter_map(|(i, name)| state_error(name, *t_ns, truth, row, &named).map(|e| (i, e)))
-            .collect();
-        let full = DMatrix::from_fn(n, n, |i, j| {
-            let (a, b) = if i <= j { (i, j) } else { (j, i) };
-            packed[a * n - a * (a + 1) / 2 + b]
-        });
-        let p = DMatrix::from_fn(scored.len(), scored.len(), |r, c| {
-            full[(scored[r].0, scored[c].0)]
-        });
-        let e = DVector::from_iterator(scored.len(), scored.iter().map(|(_, e)| *e));
-        let Some(chol) = p.clone().cholesky() else {
-            continue;
-        };
-        let nees = e.dot(&chol.solve(&e));
-        let errors = scored
-            .iter()
-            .map(|(i, err)| (names[*i].clone(), *err, full[(*i, *i)].sqrt()))
-            .collect();
-        epochs.push(EpochError {
-            t_s: (*t_ns - first_ns) as f64 * 1e-9,
-            nees,
-            dim: scored.len(),
-            errors,
-        });
-    }
+    let epochs = covariance
+        .rows
+        .iter()
+        .filter_map(|(t_ns, packed)| {
+            let row = nav.iter().find(|r| r.pose.t_ns == *t_ns)?;
+            let (_, state_row) = states.rows.iter().find(|(t, _)| t == t_ns)?;
+            let named: Vec<(String, f64)> = states
+                .columns
+                .iter()
+                .cloned()
+                .zip(state_row.iter().copied())
+                .collect();
+            let scored: Vec<(usize, f64)> = names
+                .iter()
+                .enumerate()
+                .filter(|(_, name)| !consider.contains(name))
+                .filter_map(|(i, name)| {
+                    state_error(name, *t_ns, truth, row, &named).map(|e| (i, e))
+                })
+                .collect();
+            epoch_error(&names, &scored, packed, (*t_ns - first_ns) as f64 * 1e-9)
+        })
+        .collect();
     Ok(Evaluation {
         endgame_ned_m,
         epochs,

@@ -287,3 +287,28 @@ pub struct SourceInfo {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub to_wgs84: Option<DatumOperation>,
 }
+
+/// The north/east extent (south, west, north, east edges in the local frame, metres) of the
+/// coarsest level's tiles: the whole terrain. Infinite edges for no tiles.
+pub fn level_0_extent_ne_m(terrain: &[LodInfo]) -> [f64; 4] {
+    terrain
+        .iter()
+        .filter(|t| t.level == 0)
+        .map(|t| t.extent_ne_m)
+        .fold(
+            [
+                f64::INFINITY,
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+                f64::NEG_INFINITY,
+            ],
+            |a, e| {
+                [
+                    a[0].min(e[0]),
+                    a[1].min(e[1]),
+                    a[2].max(e[2]),
+                    a[3].max(e[3]),
+                ]
+            },
+        )
+}
