@@ -10,7 +10,7 @@ use vanspr_runlog::RunLog;
 use vanspr_ukf::StateLayout;
 use vanspr_updater::grid::GridNoise;
 
-use vanspr_flight::solution::endgame_error;
+use vanspr_flight::solution::{endgame_error, Endgame};
 use vanspr_flight::{
     fly_free, fly_grid, fly_landmarks, fly_vision, Progress, RunOptions, RunOutput,
 };
@@ -240,6 +240,69 @@ fn log_duration_s(log: &RunLog) -> f64 {
         * 1e-9
 }
 
+/// `summary.json` of the run: what was flown with which options, how it went and how fast.
+fn run_summary(
+    args: &FlyArgs,
+    log: &RunLog,
+    options: &RunOptions,
+    flown: Flown,
+    output: &RunOutput,
+    free_endgame: Option<&Endgame>,
+    started: Instant,
+) -> serde_json::Value {
+    let duration_s = log_duration_s(log);
+    let wall_s = started.elapsed().as_secs_f64();
+    let accepted = output.updates.iter().filter(|u| u.accepted).count();
+    let mut summary = json!({
+        "program": "vanspr",
+        "version": env!("CARGO_PKG_VERSION"),
+        "git_hash": env!("VANSPR_GIT_HASH"),
+        "run": log.run.name,
+        "log": args.log.display().to_string(),
+        "options": run_options_summary(options, flown.name(), args, output),
+        "duration_s": duration_s,
+        "frames_offered": output.updates.len(),
+        "frames_used": accepted,
+        "updates_accepted": accepted,
+        "divergences": output.divergences,
+        "cholesky_fallbacks": output.filter.cholesky_fallbacks(),
+        "calibration": calibration_summary(log, output),
+        "wall_time_s": wall_s,
+        "peak_memory_mib": peak_memory_mib(),
+        "real_time_factor": duration_s / wall_s,
+    });
+    if let Some(e) = free_endgame {
+        summary["free_inertial_endgame"] = e.json();
+    }
+    summary
+}
+
+/// The run's one-paragraph result: how fast, how many frames, the endgame against free
+/// inertial's.
+fn print_result(
+    summary: &serde_json::Value,
+    flown: Flown,
+    endgame: Option<Endgame>,
+    free_endgame: Option<Endgame>,
+) {
+    let number = |key: &str| summary[key].as_f64().unwrap_or(f64::NAN);
+    let (duration_s, wall_s) = (number("duration_s"), number("wall_time_s"));
+    println!(
+        "flew {} ({}): {duration_s:.1} s of log in {wall_s:.2} s ({:.0}x real time), {}/{} frames used",
+        summary["run"],
+        flown.name(),
+        duration_s / wall_s,
+        summary["frames_used"],
+        summary["frames_offered"]
+    );
+    if let Some(e) = endgame {
+        println!("endgame error against truth: horizontal {:.1} m, vertical {:.1} m, spherical {:.1} m ({:.0} ft)", e.horizontal_m, e.vertical_m, e.spherical_m, e.spherical_m / 0.3048);
+    }
+    if let (Some(e), Some(f), true) = (endgame, free_endgame, flown != Flown::Ins) {
+        println!("free inertial on the same run:  horizontal {:.1} m, vertical {:.1} m, spherical {:.1} m ({:.0} ft); {:.0} % better", f.horizontal_m, f.vertical_m, f.spherical_m, f.spherical_m / 0.3048, 100.0 * (f.spherical_m - e.spherical_m) / f.spherical_m);
+    }
+}
+
 pub fn run(args: &FlyArgs) -> Result<()> {
     let started = Instant::now();
     let options = run_options(args)?;
@@ -260,37 +323,20 @@ pub fn run(args: &FlyArgs) -> Result<()> {
     let (flown, output) = fly_aided(args, &log, &options, &out, &progress)?;
     progress.0.finish_and_clear();
     let output = output.as_ref().unwrap_or(&free);
-    let mode = flown.name();
-
-    let duration_s = log_duration_s(&log);
-    let wall_s = started.elapsed().as_secs_f64();
-    let accepted = output.updates.iter().filter(|u| u.accepted).count();
     let free_endgame = log
         .truth
         .as_ref()
         .zip(free.solution.last())
         .and_then(|(t, row)| endgame_error(row, t));
-    let mut summary = json!({
-        "program": "vanspr",
-        "version": env!("CARGO_PKG_VERSION"),
-        "git_hash": env!("VANSPR_GIT_HASH"),
-        "run": log.run.name,
-        "log": args.log.display().to_string(),
-        "options": run_options_summary(&options, mode, args, output),
-        "duration_s": duration_s,
-        "frames_offered": output.updates.len(),
-        "frames_used": accepted,
-        "updates_accepted": accepted,
-        "divergences": output.divergences,
-        "cholesky_fallbacks": output.filter.cholesky_fallbacks(),
-        "calibration": calibration_summary(&log, output),
-        "wall_time_s": wall_s,
-        "peak_memory_mib": peak_memory_mib(),
-        "real_time_factor": duration_s / wall_s,
-    });
-    if let Some(e) = &free_endgame {
-        summary["free_inertial_endgame"] = e.json();
-    }
+    let summary = run_summary(
+        args,
+        &log,
+        &options,
+        flown,
+        output,
+        free_endgame.as_ref(),
+        started,
+    );
     let endgame =
         output
             .solution
@@ -306,13 +352,7 @@ pub fn run(args: &FlyArgs) -> Result<()> {
     }
     let report = vanspr_report::html::write_report(&log, &out, &written)?;
     if !args.quiet {
-        println!("flew {:?} ({mode}): {duration_s:.1} s of log in {wall_s:.2} s ({:.0}x real time), {accepted}/{} frames used", log.run.name, duration_s / wall_s, output.updates.len());
-        if let Some(e) = endgame {
-            println!("endgame error against truth: horizontal {:.1} m, vertical {:.1} m, spherical {:.1} m ({:.0} ft)", e.horizontal_m, e.vertical_m, e.spherical_m, e.spherical_m / 0.3048);
-        }
-        if let (Some(e), Some(f), true) = (endgame, free_endgame, flown != Flown::Ins) {
-            println!("free inertial on the same run:  horizontal {:.1} m, vertical {:.1} m, spherical {:.1} m ({:.0} ft); {:.0} % better", f.horizontal_m, f.vertical_m, f.spherical_m, f.spherical_m / 0.3048, 100.0 * (f.spherical_m - e.spherical_m) / f.spherical_m);
-        }
+        print_result(&written, flown, endgame, free_endgame);
         println!(
             "solution written to {}; report: {}",
             out.display(),

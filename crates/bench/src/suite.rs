@@ -297,6 +297,25 @@ fn tight_consistency(log: &Path, out: &Path) -> anyhow::Result<(Vec<(f64, usize)
     Ok((run_nees, run_states))
 }
 
+/// Print a tight run's mean NEES per state and its worst states; the mean.
+fn print_consistency(run: &str, run_nees: &[(f64, usize)], run_states: &StateSums) -> f64 {
+    let per_dim =
+        run_nees.iter().map(|(n, d)| n / *d as f64).sum::<f64>() / run_nees.len().max(1) as f64;
+    let largest = largest_first(run_states);
+    println!(
+        "  {:<13} {:<6} mean NEES / states {per_dim:.2}; largest (error / sigma)^2: {}",
+        run,
+        "tight",
+        largest
+            .iter()
+            .take(4)
+            .map(|(n, v)| format!("{n} {v:.1}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    per_dim
+}
+
 /// Print each mode's mean row; their figures for results.json.
 fn mode_means(
     per_mode: &std::collections::BTreeMap<&str, Vec<Row>>,
@@ -445,25 +464,12 @@ pub fn run(options: &SuiteOptions) -> anyhow::Result<Value> {
             rows.push(json!({ "run": run.name, "mode": mode, "horizontal_m": h, "vertical_m": v, "spherical_m": s, "improvement_over_ins_pct": improvement, "horizontal_improvement_over_ins_pct": improvement_h, "wall_s": wall, "real_time_factor": rtf, "peak_memory_mib": mib, "frames_used": summary["frames_used"], "frames_offered": summary["frames_offered"] }));
             if mode == "tight" {
                 let (run_nees, run_states) = tight_consistency(&log, &out)?;
-                let per_dim = run_nees.iter().map(|(n, d)| n / *d as f64).sum::<f64>()
-                    / run_nees.len().max(1) as f64;
+                let per_dim = print_consistency(&run.name, &run_nees, &run_states);
                 for (name, (sum, count)) in &run_states {
                     let e = per_state.entry(name.clone()).or_insert((0.0, 0));
                     e.0 += sum;
                     e.1 += count;
                 }
-                let largest = largest_first(&run_states);
-                println!(
-                    "  {:<13} {:<6} mean NEES / states {per_dim:.2}; largest (error / sigma)^2: {}",
-                    run.name,
-                    mode,
-                    largest
-                        .iter()
-                        .take(4)
-                        .map(|(n, v)| format!("{n} {v:.1}"))
-                        .collect::<Vec<_>>()
-                        .join(", ")
-                );
                 if let Some(row) = rows.last_mut() {
                     row["mean_nees_per_state"] = json!(per_dim);
                 }

@@ -451,6 +451,17 @@ impl<'a> FrontEnd<'a> {
                 result = searched;
             }
         }
+        self.conclude(result, stamp_ns, via)
+    }
+
+    /// The frame's outcome against the cached render: its points (and, for one frame in
+    /// `DIAGNOSTIC_EVERY`, a picture), or why none, which drops the render.
+    fn conclude(
+        &mut self,
+        result: Result<FrameMatches, NoUpdate>,
+        stamp_ns: i64,
+        via: Option<String>,
+    ) -> FrameObservations {
         let Some(CachedRender { view, .. }) = self.cache.as_ref() else {
             return FrameObservations::NoUpdate("no render".into());
         };
