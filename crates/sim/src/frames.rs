@@ -186,6 +186,67 @@ const SIMULATION_REVISION: u32 = 2;
 /// The ChaCha stream the truth's relief draws on (the flight's draws are on stream 0).
 const RELIEF_STREAM: u64 = 7;
 
+/// Move, remove or add beside (15-30 m away, the same shape) a fraction of the truth's
+/// objects, a third each, every object riding on the biased terrain; how many were moved,
+/// removed and added.
+fn change_objects(
+    truth: &mut World,
+    fraction: f64,
+    bias_down: &dyn Fn(f64, f64) -> f64,
+    rng: &mut ChaCha8Rng,
+) -> [usize; 3] {
+    let mut changed = [0usize; 3];
+    let mut kept_info = Vec::new();
+    let mut kept_mesh = Vec::new();
+    let mut kept_texture = Vec::new();
+    let textures = std::mem::take(&mut truth.object_textures);
+    for ((mut info, mesh), texture) in truth
+        .metadata
+        .objects
+        .drain(..)
+        .zip(truth.objects.drain(..))
+        .zip(textures.into_iter().chain(std::iter::repeat(None)))
+    {
+        info.center_ned_m[2] += bias_down(info.center_ned_m[0], info.center_ned_m[1]);
+        let draw = uniform(rng);
+        let f = fraction;
+        if draw < f / 3.0 {
+            changed[1] += 1;
+            continue;
+        }
+        if draw < 2.0 * f / 3.0 {
+            let (r, a) = (
+                3.0 + 7.0 * uniform(rng),
+                uniform(rng) * std::f64::consts::TAU,
+            );
+            info.center_ned_m[0] += r * a.cos();
+            info.center_ned_m[1] += r * a.sin();
+            changed[0] += 1;
+        }
+        if draw > 1.0 - f / 3.0 {
+            let mut twin = info.clone();
+            let (r, a) = (
+                15.0 + 15.0 * uniform(rng),
+                uniform(rng) * std::f64::consts::TAU,
+            );
+            twin.center_ned_m[0] += r * a.cos();
+            twin.center_ned_m[1] += r * a.sin();
+            twin.spec.name = format!("{}-added", info.spec.name);
+            kept_info.push(twin);
+            kept_mesh.push(mesh.clone());
+            kept_texture.push(texture.clone());
+            changed[2] += 1;
+        }
+        kept_info.push(info);
+        kept_mesh.push(mesh);
+        kept_texture.push(texture);
+    }
+    truth.metadata.objects = kept_info;
+    truth.objects = kept_mesh;
+    truth.object_textures = kept_texture;
+    changed
+}
+
 /// The truth world: the model changed by `errors`.
 pub fn truth_world(
     model: &World,
@@ -225,56 +286,7 @@ pub fn truth_world(
     }
     change_appearance(&mut truth, &errors.appearance, rng);
     // Objects ride on the biased terrain; a tenth of them change.
-    let mut changed = [0usize; 3];
-    let mut kept_info = Vec::new();
-    let mut kept_mesh = Vec::new();
-    let mut kept_texture = Vec::new();
-    let textures = std::mem::take(&mut truth.object_textures);
-    for ((mut info, mesh), texture) in truth
-        .metadata
-        .objects
-        .drain(..)
-        .zip(truth.objects.drain(..))
-        .zip(textures.into_iter().chain(std::iter::repeat(None)))
-    {
-        info.center_ned_m[2] += bias_down(info.center_ned_m[0], info.center_ned_m[1]);
-        let draw = uniform(rng);
-        let f = errors.object_change_fraction;
-        if draw < f / 3.0 {
-            changed[1] += 1;
-            continue;
-        }
-        if draw < 2.0 * f / 3.0 {
-            let (r, a) = (
-                3.0 + 7.0 * uniform(rng),
-                uniform(rng) * std::f64::consts::TAU,
-            );
-            info.center_ned_m[0] += r * a.cos();
-            info.center_ned_m[1] += r * a.sin();
-            changed[0] += 1;
-        }
-        if draw > 1.0 - f / 3.0 {
-            // A new object beside this one: the same shape, 15-30 m away.
-            let mut twin = info.clone();
-            let (r, a) = (
-                15.0 + 15.0 * uniform(rng),
-                uniform(rng) * std::f64::consts::TAU,
-            );
-            twin.center_ned_m[0] += r * a.cos();
-            twin.center_ned_m[1] += r * a.sin();
-            twin.spec.name = format!("{}-added", info.spec.name);
-            kept_info.push(twin);
-            kept_mesh.push(mesh.clone());
-            kept_texture.push(texture.clone());
-            changed[2] += 1;
-        }
-        kept_info.push(info);
-        kept_mesh.push(mesh);
-        kept_texture.push(texture);
-    }
-    truth.metadata.objects = kept_info;
-    truth.objects = kept_mesh;
-    truth.object_textures = kept_texture;
+    let changed = change_objects(&mut truth, errors.object_change_fraction, &bias_down, rng);
     if errors.relief.rms_m > 0.0 {
         // On its own stream of the flight's generator, so that every other draw of a flight
         // is what it was before the relief existed: the relief's effect can be measured alone.
