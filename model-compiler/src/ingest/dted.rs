@@ -42,6 +42,34 @@ fn signed_magnitude(hi: u8, lo: u8) -> i16 {
     }
 }
 
+/// One data record (a meridian of posts, south first), checked by its sentinel and checksum;
+/// None for a void post.
+fn data_record(record: &[u8], rows: usize) -> Result<Vec<Option<f32>>, String> {
+    let record_len = record.len();
+    if record[0] != SENTINEL {
+        return Err(format!("sentinel is 0x{:02X}, expected 0xAA", record[0]));
+    }
+    let stored = u32::from_be_bytes([
+        record[record_len - 4],
+        record[record_len - 3],
+        record[record_len - 2],
+        record[record_len - 1],
+    ]);
+    let sum = record[..record_len - 4]
+        .iter()
+        .map(|b| *b as u32)
+        .fold(0u32, u32::wrapping_add);
+    if stored != sum {
+        return Err(format!("checksum {stored} does not match the data ({sum})"));
+    }
+    Ok((0..rows)
+        .map(|i| {
+            let h = signed_magnitude(record[8 + 2 * i], record[9 + 2 * i]);
+            (h != VOID).then_some(h as f32)
+        })
+        .collect())
+}
+
 /// Read a DTED file; voids are filled by interpolation and counted.
 pub fn read_dted(path: &Path) -> Result<Heightfield, IngestError> {
     let bytes = std::fs::read(path).map_err(|source| IngestError::Io {
@@ -101,32 +129,10 @@ pub fn read_dted(path: &Path) -> Result<Heightfield, IngestError> {
     let mut posts: Vec<Option<f32>> = vec![None; rows * columns];
     for col in 0..columns {
         let record = &bytes[HEADER_LEN + col * record_len..HEADER_LEN + (col + 1) * record_len];
-        if record[0] != SENTINEL {
-            return Err(bad(format!(
-                "data record {col}: sentinel is 0x{:02X}, expected 0xAA",
-                record[0]
-            )));
-        }
-        let stored = u32::from_be_bytes([
-            record[record_len - 4],
-            record[record_len - 3],
-            record[record_len - 2],
-            record[record_len - 1],
-        ]);
-        let sum = record[..record_len - 4]
-            .iter()
-            .map(|b| *b as u32)
-            .fold(0u32, u32::wrapping_add);
-        if stored != sum {
-            return Err(bad(format!(
-                "data record {col}: checksum {stored} does not match the data ({sum})"
-            )));
-        }
-        for i in 0..rows {
-            let h = signed_magnitude(record[8 + 2 * i], record[9 + 2 * i]);
-            if h != VOID {
-                posts[(rows - 1 - i) * columns + col] = Some(h as f32);
-            }
+        let column =
+            data_record(record, rows).map_err(|m| bad(format!("data record {col}: {m}")))?;
+        for (i, h) in column.into_iter().enumerate() {
+            posts[(rows - 1 - i) * columns + col] = h;
         }
     }
     let (heights_m, voids_filled) =

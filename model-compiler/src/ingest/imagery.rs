@@ -22,6 +22,44 @@ use super::IngestError;
 /// count is checked when the layer is tiled).
 pub const MAX_TEXELS_PER_SIDE: usize = 32_768;
 
+/// The image's Rec. 601 luma (band 1 alone when it has fewer than three), None at nodata;
+/// row-major, the dataset's size.
+fn read_luma(path: &Path, dataset: &gdal::Dataset) -> Result<Vec<Option<f64>>, IngestError> {
+    let bands = dataset.raster_count();
+    let band1 = dataset
+        .rasterband(1)
+        .map_err(|e| gdal_error(path, "no band 1", e))?;
+    let nodata = band1.no_data_value();
+    let ((iw, ih), first) = band1
+        .read_band_as::<f64>()
+        .map_err(|e| gdal_error(path, "cannot read band 1", e))?
+        .into_shape_and_vec();
+    Ok(if bands >= 3 {
+        let mut rgb = vec![first];
+        for b in 2..=3 {
+            rgb.push(
+                dataset
+                    .rasterband(b)
+                    .and_then(|band| band.read_band_as::<f64>())
+                    .map_err(|e| gdal_error(path, "cannot read a colour band", e))?
+                    .into_shape_and_vec()
+                    .1,
+            );
+        }
+        (0..iw * ih)
+            .map(|i| {
+                (Some(rgb[0][i]) != nodata)
+                    .then(|| 0.299 * rgb[0][i] + 0.587 * rgb[1][i] + 0.114 * rgb[2][i])
+            })
+            .collect()
+    } else {
+        first
+            .iter()
+            .map(|v| (Some(*v) != nodata && v.is_finite()).then_some(*v))
+            .collect()
+    })
+}
+
 /// Resample the image at `path` (in `crs` when it carries none) onto texels of `gsd_m` over
 /// the part of the local north/east box `extent_ne_m` [min north, min east, max north, max
 /// east] of `frame` that the image covers. Returns the level and the box it covers, on the
@@ -48,40 +86,7 @@ pub fn resample_imagery(
         return Err(IngestError::format(path, format!("{width}x{height} texels at {gsd_m} m: more than {MAX_TEXELS_PER_SIDE} a side; choose a larger gsd_m")));
     }
 
-    let bands = dataset.raster_count();
-    let band1 = dataset
-        .rasterband(1)
-        .map_err(|e| gdal_error(path, "no band 1", e))?;
-    let nodata = band1.no_data_value();
-    let ((iw, ih), first) = band1
-        .read_band_as::<f64>()
-        .map_err(|e| gdal_error(path, "cannot read band 1", e))?
-        .into_shape_and_vec();
-    let luma: Vec<Option<f64>> = if bands >= 3 {
-        let mut rgb = vec![first];
-        for b in 2..=3 {
-            rgb.push(
-                dataset
-                    .rasterband(b)
-                    .and_then(|band| band.read_band_as::<f64>())
-                    .map_err(|e| gdal_error(path, "cannot read a colour band", e))?
-                    .into_shape_and_vec()
-                    .1,
-            );
-        }
-        (0..iw * ih)
-            .map(|i| {
-                (Some(rgb[0][i]) != nodata)
-                    .then(|| 0.299 * rgb[0][i] + 0.587 * rgb[1][i] + 0.114 * rgb[2][i])
-            })
-            .collect()
-    } else {
-        first
-            .iter()
-            .map(|v| (Some(*v) != nodata && v.is_finite()).then_some(*v))
-            .collect()
-    };
-
+    let luma = read_luma(path, dataset)?;
     let (xs, ys) = image_coordinates(path, frame, &to_image, [n1, e0], gsd_m, width, height)?;
     let sample = |x: f64, y: f64| -> Option<f64> {
         let (px, py) = ((x - gt[0]) / gt[1] - 0.5, (y - gt[3]) / gt[5] - 0.5);
