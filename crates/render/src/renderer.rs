@@ -154,57 +154,63 @@ struct Pipelines {
     object_texture_layout: wgpu::BindGroupLayout,
 }
 
+/// The bind group layouts: each draw's uniforms (a dynamic offset into one buffer); the
+/// imagery (layer k's luma at binding 2k, its coverage at 2k + 1, the sampler at binding 8);
+/// a textured object's texture.
+fn bind_group_layouts(device: &wgpu::Device, imagery_layers: usize) -> [wgpu::BindGroupLayout; 3] {
+    let draw_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+        label: Some("draw"),
+        entries: &[wgpu::BindGroupLayoutEntry {
+            binding: 0,
+            visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
+            ty: wgpu::BindingType::Buffer {
+                ty: wgpu::BufferBindingType::Uniform,
+                has_dynamic_offset: true,
+                min_binding_size: wgpu::BufferSize::new(std::mem::size_of::<DrawUniform>() as u64),
+            },
+            count: None,
+        }],
+    });
+    let texture_entry = |binding, view_dimension| wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility: wgpu::ShaderStages::FRAGMENT,
+        ty: wgpu::BindingType::Texture {
+            sample_type: wgpu::TextureSampleType::Float { filterable: true },
+            view_dimension,
+            multisampled: false,
+        },
+        count: None,
+    };
+    // Layer k's luma at binding 2k, its coverage at 2k + 1 (its tiles packed into one
+    // texture), the sampler at binding 8.
+    let mut imagery_entries: Vec<_> = (0..2 * imagery_layers.min(MAX_IMAGERY_LAYERS) as u32)
+        .map(|binding| texture_entry(binding, wgpu::TextureViewDimension::D2))
+        .collect();
+    imagery_entries.push(wgpu::BindGroupLayoutEntry {
+        binding: 2 * MAX_IMAGERY_LAYERS as u32,
+        visibility: wgpu::ShaderStages::FRAGMENT,
+        ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Filtering),
+        count: None,
+    });
+    let imagery_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+        label: Some("imagery"),
+        entries: &imagery_entries,
+    });
+    let object_texture_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+        label: Some("object texture"),
+        entries: &[texture_entry(0, wgpu::TextureViewDimension::D2)],
+    });
+    [draw_layout, imagery_layout, object_texture_layout]
+}
+
 impl Pipelines {
     fn new(device: &wgpu::Device, imagery_layers: usize) -> Self {
         let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("vanspr-render"),
             source: wgpu::ShaderSource::Wgsl(shader_source(imagery_layers).into()),
         });
-        let draw_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("draw"),
-            entries: &[wgpu::BindGroupLayoutEntry {
-                binding: 0,
-                visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
-                ty: wgpu::BindingType::Buffer {
-                    ty: wgpu::BufferBindingType::Uniform,
-                    has_dynamic_offset: true,
-                    min_binding_size: wgpu::BufferSize::new(
-                        std::mem::size_of::<DrawUniform>() as u64
-                    ),
-                },
-                count: None,
-            }],
-        });
-        let texture_entry = |binding, view_dimension| wgpu::BindGroupLayoutEntry {
-            binding,
-            visibility: wgpu::ShaderStages::FRAGMENT,
-            ty: wgpu::BindingType::Texture {
-                sample_type: wgpu::TextureSampleType::Float { filterable: true },
-                view_dimension,
-                multisampled: false,
-            },
-            count: None,
-        };
-        // Layer k's luma at binding 2k, its coverage at 2k + 1 (its tiles packed into one
-        // texture), the sampler at binding 8.
-        let mut imagery_entries: Vec<_> = (0..2 * imagery_layers.min(MAX_IMAGERY_LAYERS) as u32)
-            .map(|binding| texture_entry(binding, wgpu::TextureViewDimension::D2))
-            .collect();
-        imagery_entries.push(wgpu::BindGroupLayoutEntry {
-            binding: 2 * MAX_IMAGERY_LAYERS as u32,
-            visibility: wgpu::ShaderStages::FRAGMENT,
-            ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Filtering),
-            count: None,
-        });
-        let imagery_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some("imagery"),
-            entries: &imagery_entries,
-        });
-        let object_texture_layout =
-            device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-                label: Some("object texture"),
-                entries: &[texture_entry(0, wgpu::TextureViewDimension::D2)],
-            });
+        let [draw_layout, imagery_layout, object_texture_layout] =
+            bind_group_layouts(device, imagery_layers);
         let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("vanspr-render"),
             bind_group_layouts: &[Some(&draw_layout), Some(&imagery_layout)],
