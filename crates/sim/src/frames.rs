@@ -527,26 +527,7 @@ pub fn simulate_frames(
         let image = &spec.image;
         sensor_response(&mut linear, [w, h], gain, gamma, image.vignetting);
         let blurred = gaussian_blur(&linear, w as usize, h as usize, image.blur_sigma_px);
-        // Auto-exposure: a slow loop toward the target mean, as a camera's would be.
-        let mean = blurred.iter().sum::<f64>() / blurred.len() as f64 * 255.0;
-        let wanted = if mean > 1.0 {
-            image.exposure_target / mean
-        } else {
-            1.0
-        };
-        exposure = if k == 1 {
-            wanted
-        } else {
-            exposure + 0.3 * (wanted - exposure)
-        };
-        let pixels: Vec<u8> = blurred
-            .iter()
-            .map(|x| {
-                (x * 255.0 * exposure + standard_normal(rng) * image.noise_sd)
-                    .round()
-                    .clamp(0.0, 255.0) as u8
-            })
-            .collect();
+        let pixels = expose(&blurred, &mut exposure, k == 1, image, rng);
         let filename = format!("{stamp_ns}.png");
         write_png(&data_dir.join(&filename), w, h, pixels)?;
         run.frames.push(FrameRef {
@@ -643,6 +624,36 @@ fn through_the_lens(
         }
     }
     (linear, imagery)
+}
+
+/// The sensor's 8-bit pixels of a blurred linear image: auto-exposure, a slow loop toward the
+/// target mean (as a camera's would be; the first frame starts on target), then noise.
+fn expose(
+    blurred: &[f64],
+    exposure: &mut f64,
+    first: bool,
+    image: &ImageDefects,
+    rng: &mut ChaCha8Rng,
+) -> Vec<u8> {
+    let mean = blurred.iter().sum::<f64>() / blurred.len() as f64 * 255.0;
+    let wanted = if mean > 1.0 {
+        image.exposure_target / mean
+    } else {
+        1.0
+    };
+    *exposure = if first {
+        wanted
+    } else {
+        *exposure + 0.3 * (wanted - *exposure)
+    };
+    blurred
+        .iter()
+        .map(|x| {
+            (x * 255.0 * *exposure + standard_normal(rng) * image.noise_sd)
+                .round()
+                .clamp(0.0, 255.0) as u8
+        })
+        .collect()
 }
 
 /// The sensor's response in place: gain, gamma and vignetting.
