@@ -604,19 +604,9 @@ fn push_terrain_tile(
     }
 }
 
-/// Place the measured object `spec` (the `index`th) on the terrain or at its stated height,
-/// turned by its heading, and push its mesh (and texture) as `object/<index>/...`.
-fn place_object(
-    dir: &Path,
-    spec: &ObjectSpec,
-    field: &Heightfield,
-    frame: &LocalTangentFrame,
-    index: usize,
-    sections: &mut Vec<Section>,
-) -> Result<ObjectInfo, BuildError> {
-    let geometry = object_geometry(dir, spec)?;
-    let texture = object_texture(dir, spec, geometry.uv.as_ref())?;
-    let (vertices, triangles) = &geometry.mesh;
+/// The object's base height (WGS-84 ellipsoidal): as stated, or the terrain's under it plus
+/// `above_terrain_m` (zero when neither is given).
+fn object_base_h_m(spec: &ObjectSpec, field: &Heightfield) -> Result<f64, BuildError> {
     let terrain = || {
         field.height_at(spec.lat_deg, spec.lon_deg).ok_or_else(|| {
             BuildError::Invalid(format!(
@@ -625,7 +615,7 @@ fn place_object(
             ))
         })
     };
-    let base_h_m = match (spec.base_h_m, spec.above_terrain_m) {
+    Ok(match (spec.base_h_m, spec.above_terrain_m) {
         (Some(_), Some(_)) => {
             return Err(BuildError::Invalid(format!(
                 "object {:?}: give base_h_m or above_terrain_m, not both",
@@ -641,7 +631,23 @@ fn place_object(
             )))
         }
         (None, None) => terrain()?,
-    };
+    })
+}
+
+/// Place the measured object `spec` (the `index`th) on the terrain or at its stated height,
+/// turned by its heading, and push its mesh (and texture) as `object/<index>/...`.
+fn place_object(
+    dir: &Path,
+    spec: &ObjectSpec,
+    field: &Heightfield,
+    frame: &LocalTangentFrame,
+    index: usize,
+    sections: &mut Vec<Section>,
+) -> Result<ObjectInfo, BuildError> {
+    let geometry = object_geometry(dir, spec)?;
+    let texture = object_texture(dir, spec, geometry.uv.as_ref())?;
+    let (vertices, triangles) = &geometry.mesh;
+    let base_h_m = object_base_h_m(spec, field)?;
     let base = frame.ned_of(&Geodetic::from_degrees(
         spec.lat_deg,
         spec.lon_deg,
