@@ -703,6 +703,69 @@ pub fn build_package(manifest: &Path, package: &Path) -> Result<vanspr_world::Wo
     Ok(vanspr_world::World::open(package)?)
 }
 
+/// One layer: its sources of one `gsd_m` resampled onto one grid, mosaicked (the earlier
+/// listed wins) and cut into tiles with their pyramids.
+fn imagery_layer(
+    dir: &Path,
+    members: &[&ImagerySource],
+    frame: &LocalTangentFrame,
+    extent_ne_m: [f64; 4],
+    gsd_m: f64,
+    on_step: &mut dyn FnMut(&str),
+) -> Result<(ImageryLayer, vanspr_world::imagery::LayerTiles), BuildError> {
+    let mut pieces = Vec::new();
+    let mut checksums = Vec::new();
+    let mut operations = Vec::new();
+    for source in members {
+        on_step(&format!(
+            "resampling {} to {gsd_m} m",
+            source.path.display()
+        ));
+        let path = dir.join(&source.path);
+        let (image, covered, to_wgs84) =
+            resample_imagery(&path, source.crs.as_deref(), frame, extent_ne_m, gsd_m)?;
+        pieces.push((image, covered));
+        operations.push(to_wgs84);
+        checksums.push(crc32fast::hash(
+            &std::fs::read(&path).map_err(BuildError::read(&path))?,
+        ));
+    }
+    let (image, covered, given) = mosaic(&pieces, gsd_m).map_err(|(w, h)| {
+        BuildError::Invalid(format!("the {gsd_m} m imagery layer spans {w}x{h} texels: more than {MAX_TEXELS_PER_SIDE} a side; choose a larger gsd_m or sources closer together"))
+    })?;
+    let (tile_texels, grid, tiles) = tile_layer(&image).ok_or_else(|| {
+        BuildError::Invalid(format!(
+            "the {gsd_m} m imagery layer of {}x{} texels needs more than {} tiles of {}; choose a larger gsd_m",
+            image.width,
+            image.height,
+            vanspr_world::imagery::MAX_TILES_PER_LAYER,
+            vanspr_world::imagery::MAX_TILE_TEXELS
+        ))
+    })?;
+    let layer = ImageryLayer {
+        north_m: covered[2],
+        west_m: covered[1],
+        texel_m: gsd_m,
+        size: [image.width, image.height],
+        tile_texels,
+        tiles: grid,
+        levels: layer_levels(&tiles, image.width, image.height, gsd_m),
+        sources: members
+            .iter()
+            .zip(checksums)
+            .zip(given)
+            .zip(operations)
+            .map(|(((source, crc32), texels), to_wgs84)| LayerSource {
+                source: (*source).clone(),
+                crc32,
+                texels,
+                to_wgs84: Some(to_wgs84),
+            })
+            .collect(),
+    };
+    Ok((layer, tiles))
+}
+
 /// The imagery sources as layers, finest first: sources of one `gsd_m` are resampled onto one
 /// grid and mosaicked (the earlier listed wins where they overlap), each layer is cut into
 /// tiles with their own pyramids, pushed as `imagery/<layer>/<tile>/<level>/gray|coverage`.
@@ -730,56 +793,7 @@ fn imagery_layers(
     let mut layers = Vec::new();
     for (index, gsd_m) in sizes.into_iter().enumerate() {
         let members: Vec<&ImagerySource> = sources.iter().filter(|s| s.gsd_m == gsd_m).collect();
-        let mut pieces = Vec::new();
-        let mut checksums = Vec::new();
-        let mut operations = Vec::new();
-        for source in &members {
-            on_step(&format!(
-                "resampling {} to {gsd_m} m",
-                source.path.display()
-            ));
-            let path = dir.join(&source.path);
-            let (image, covered, to_wgs84) =
-                resample_imagery(&path, source.crs.as_deref(), frame, extent_ne_m, gsd_m)?;
-            pieces.push((image, covered));
-            operations.push(to_wgs84);
-            checksums.push(crc32fast::hash(
-                &std::fs::read(&path).map_err(BuildError::read(&path))?,
-            ));
-        }
-        let (image, covered, given) = mosaic(&pieces, gsd_m).map_err(|(w, h)| {
-            BuildError::Invalid(format!("the {gsd_m} m imagery layer spans {w}x{h} texels: more than {MAX_TEXELS_PER_SIDE} a side; choose a larger gsd_m or sources closer together"))
-        })?;
-        let (tile_texels, grid, tiles) = tile_layer(&image).ok_or_else(|| {
-            BuildError::Invalid(format!(
-                "the {gsd_m} m imagery layer of {}x{} texels needs more than {} tiles of {}; choose a larger gsd_m",
-                image.width,
-                image.height,
-                vanspr_world::imagery::MAX_TILES_PER_LAYER,
-                vanspr_world::imagery::MAX_TILE_TEXELS
-            ))
-        })?;
-        let layer = ImageryLayer {
-            north_m: covered[2],
-            west_m: covered[1],
-            texel_m: gsd_m,
-            size: [image.width, image.height],
-            tile_texels,
-            tiles: grid,
-            levels: layer_levels(&tiles, image.width, image.height, gsd_m),
-            sources: members
-                .iter()
-                .zip(checksums)
-                .zip(given)
-                .zip(operations)
-                .map(|(((source, crc32), texels), to_wgs84)| LayerSource {
-                    source: (*source).clone(),
-                    crc32,
-                    texels,
-                    to_wgs84: Some(to_wgs84),
-                })
-                .collect(),
-        };
+        let (layer, tiles) = imagery_layer(dir, &members, frame, extent_ne_m, gsd_m, on_step)?;
         for (t, levels) in tiles.into_iter().enumerate() {
             for (k, (gray, coverage)) in levels.into_iter().enumerate() {
                 sections.push(Section {
