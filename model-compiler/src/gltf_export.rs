@@ -73,8 +73,14 @@ pub fn export_glb(world: &World, lod: usize) -> Result<Vec<u8>, BuildError> {
         ],
         "buffers": [{ "byteLength": bin.len() }]
     });
-    let mut json_bytes = serde_json::to_vec(&json)
+    let json_bytes = serde_json::to_vec(&json)
         .map_err(|e| BuildError::Invalid(format!("the glTF JSON cannot be written: {e}")))?;
+    Ok(glb(json_bytes, bin))
+}
+
+/// The binary glTF container: a 12-byte header, then the JSON chunk (space-padded) and the
+/// binary chunk (zero-padded), each to 4 bytes.
+fn glb(mut json_bytes: Vec<u8>, mut bin: Vec<u8>) -> Vec<u8> {
     while json_bytes.len() % 4 != 0 {
         json_bytes.push(b' ');
     }
@@ -92,5 +98,5 @@ pub fn export_glb(world: &World, lod: usize) -> Result<Vec<u8>, BuildError> {
     out.extend_from_slice(&(bin.len() as u32).to_le_bytes());
     out.extend_from_slice(b"BIN\0");
     out.extend_from_slice(&bin);
-    Ok(out)
+    out
 }
