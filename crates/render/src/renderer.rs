@@ -965,6 +965,39 @@ fn shader_source(layers: usize) -> String {
 /// the layer's level k, with no bleeding between tiles, and filtering is seamless across their
 /// borders. (Texture arrays would lift the device's size limit from a layer, but Mesa's
 /// software rasterizer samples them at half the speed, measured: 32 against 23 ms a view.)
+/// An imagery layer the device can hold: packed within its largest texture, its tiles' levels
+/// halving as a mip chain does.
+fn check_layer(
+    k: usize,
+    info: &vanspr_world::metadata::ImageryLayer,
+    tiles: &vanspr_world::imagery::LayerTiles,
+    max_side: u32,
+) -> Result<(), RenderError> {
+    let side = info.tile_texels as u32;
+    let [columns, rows] = info.tiles;
+    let (width, height) = (columns as u32 * side, rows as u32 * side);
+    if width > max_side || height > max_side {
+        return Err(RenderError::Size(format!(
+            "imagery layer {k} packs to {width}x{height} texels; this adapter takes at most {} a side (choose a larger gsd_m)",
+            max_side
+        )));
+    }
+    let consistent = tiles.len() == columns * rows
+        && tiles.iter().all(|t| {
+            t.len() == info.levels.len()
+                && t.iter().enumerate().all(|(level, (g, c))| {
+                    let n = (side as usize >> level).max(1);
+                    g.len() == n * n && c.len() == n * n
+                })
+        });
+    if !consistent || tiles.is_empty() {
+        return Err(RenderError::Size(format!(
+            "imagery layer {k}: its tiles' levels do not halve as a mip chain does"
+        )));
+    }
+    Ok(())
+}
+
 fn upload_imagery(
     device: &wgpu::Device,
     queue: &wgpu::Queue,
@@ -984,26 +1017,7 @@ fn upload_imagery(
     for (k, (info, tiles)) in layers.iter().zip(&world.imagery).enumerate() {
         let side = info.tile_texels as u32;
         let [columns, rows] = info.tiles;
-        let (width, height) = (columns as u32 * side, rows as u32 * side);
-        if width > limits.max_texture_dimension_2d || height > limits.max_texture_dimension_2d {
-            return Err(RenderError::Size(format!(
-                "imagery layer {k} packs to {width}x{height} texels; this adapter takes at most {} a side (choose a larger gsd_m)",
-                limits.max_texture_dimension_2d
-            )));
-        }
-        let consistent = tiles.len() == columns * rows
-            && tiles.iter().all(|t| {
-                t.len() == info.levels.len()
-                    && t.iter().enumerate().all(|(level, (g, c))| {
-                        let n = (side as usize >> level).max(1);
-                        g.len() == n * n && c.len() == n * n
-                    })
-            });
-        if !consistent || tiles.is_empty() {
-            return Err(RenderError::Size(format!(
-                "imagery layer {k}: its tiles' levels do not halve as a mip chain does"
-            )));
-        }
+        check_layer(k, info, tiles, limits.max_texture_dimension_2d)?;
         let luma: Vec<Vec<&[u8]>> = tiles
             .iter()
             .map(|t| t.iter().map(|l| l.0.as_slice()).collect())
