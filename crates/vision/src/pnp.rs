@@ -22,6 +22,15 @@ pub struct PnpSolution {
     pub reprojection_rms_px: f64,
 }
 
+/// A 3 x 1 OpenCV matrix of f64 as a vector.
+fn vector3(m: &Mat) -> Result<Vector3<f64>, VisionError> {
+    Ok(Vector3::new(
+        *m.at::<f64>(0)?,
+        *m.at::<f64>(1)?,
+        *m.at::<f64>(2)?,
+    ))
+}
+
 /// RANSAC PnP of ideal (undistorted) pixels against local-frame points, seeded with a prior
 /// pose. `threshold_px` is the inlier reprojection bound. The points are taken relative to the
 /// prior eye so that the solver's single precision is not spent on kilometres of offset.
@@ -82,21 +91,12 @@ pub fn solve_pnp_ransac(
     if !found || inliers.len() < 6 {
         return Ok(None);
     }
-    let r = Vector3::new(
-        *rvec.at::<f64>(0)?,
-        *rvec.at::<f64>(1)?,
-        *rvec.at::<f64>(2)?,
-    );
-    let t = Vector3::new(
-        *tvec.at::<f64>(0)?,
-        *tvec.at::<f64>(1)?,
-        *tvec.at::<f64>(2)?,
-    );
+    let (r, t) = (vector3(&rvec)?, vector3(&tvec)?);
     let rot_local_to_cam = *Rotation3::from_scaled_axis(r).matrix();
     let rot_cam_to_local = rot_local_to_cam.transpose();
     let eye_rel = -(rot_cam_to_local * t);
     let inliers: Vec<usize> = inliers.iter().map(|i| i as usize).collect();
-    let sq: f64 = inliers
+    let reprojection_rms_px = (inliers
         .iter()
         .map(|&i| {
             let p_cam = rot_local_to_cam * (points_local_m[i] - prior_eye_local_m) + t;
@@ -104,8 +104,9 @@ pub fn solve_pnp_ransac(
                 .project_ideal(&p_cam)
                 .map_or(f64::INFINITY, |px| (px - ideal_px[i]).norm_squared())
         })
-        .sum();
-    let reprojection_rms_px = (sq / inliers.len() as f64).sqrt();
+        .sum::<f64>()
+        / inliers.len() as f64)
+        .sqrt();
     Ok(Some(PnpSolution {
         eye_local_m: prior_eye_local_m + eye_rel,
         rot_cam_to_local,
