@@ -86,6 +86,64 @@ struct Landmark {
     map: Geodetic,
 }
 
+/// One frame's points: the pool's landmarks still in view (each lost with the track-loss
+/// probability), topped up to `points_per_frame` with new ones where random pixels' rays meet
+/// the terrain, their map positions drawn with the map's errors. Each as (id, map position,
+/// true pixel).
+fn frame_points(
+    spec: &LandmarkSimSpec,
+    map_errors: &MapErrors,
+    (cam_e, rot_c_to_e): (&Vector3<f64>, &nalgebra::Matrix3<f64>),
+    pool: &mut Vec<Landmark>,
+    next_id: &mut u64,
+    rng: &mut ChaCha8Rng,
+) -> Vec<(u64, Geodetic, Vector2<f64>)> {
+    let rig = &spec.rig;
+    let [width, height] = rig.camera.size.map(f64::from);
+    let project = |p_e: &Vector3<f64>| {
+        let p_c = rot_c_to_e.transpose() * (p_e - cam_e);
+        (p_c.z > 50.0)
+            .then(|| rig.camera.project(&p_c))
+            .flatten()
+            .filter(|px| rig.camera.contains(px))
+    };
+    let mut seen: Vec<(u64, Geodetic, Vector2<f64>)> = Vec::new();
+    pool.retain(|lm| match project(&lm.true_e) {
+        Some(px) if uniform(rng) >= spec.track_loss_per_frame => {
+            seen.push((lm.id, lm.map, px));
+            true
+        }
+        _ => false,
+    });
+    let mut tries = 0;
+    while seen.len() < spec.points_per_frame && tries < 4 * spec.points_per_frame {
+        tries += 1;
+        let px = Vector2::new(uniform(rng) * width - 0.5, uniform(rng) * height - 0.5);
+        let Some(ray_c) = rig.camera.ray(&px) else {
+            continue;
+        };
+        let Some(true_e) = spec
+            .terrain
+            .intersect(cam_e, &(rot_c_to_e * ray_c), spec.max_range_m)
+        else {
+            continue;
+        };
+        let Some(px) = project(&true_e) else { continue };
+        let at = Geodetic::from_ecef(&true_e);
+        let (north, east) = spec.terrain.north_east_m(at.lat_rad, at.lon_rad);
+        let map =
+            LocalTangentFrame::new(at).geodetic_of(&map_errors.point_error_ned(north, east, rng));
+        pool.push(Landmark {
+            id: *next_id,
+            true_e,
+            map,
+        });
+        seen.push((*next_id, map, px));
+        *next_id += 1;
+    }
+    seen
+}
+
 /// Simulate the landmark observations of a flight.
 pub fn simulate_landmarks(
     profile: &FlightProfile,
@@ -123,48 +181,14 @@ pub fn simulate_landmarks(
         let rot_b_to_e = kin.q_b_to_e.to_rotation_matrix();
         let cam_e = kin.p_b_in_e + rot_b_to_e * rig.nominal_mount.translation_m;
         let rot_c_to_e = rot_b_to_e.matrix() * rot_c_to_b;
-        let project = |p_e: &Vector3<f64>| {
-            let p_c = rot_c_to_e.transpose() * (p_e - cam_e);
-            (p_c.z > 50.0)
-                .then(|| rig.camera.project(&p_c))
-                .flatten()
-                .filter(|px| rig.camera.contains(px))
-        };
-
-        let mut seen: Vec<(u64, Geodetic, Vector2<f64>)> = Vec::new();
-        pool.retain(|lm| match project(&lm.true_e) {
-            Some(px) if uniform(rng) >= spec.track_loss_per_frame => {
-                seen.push((lm.id, lm.map, px));
-                true
-            }
-            _ => false,
-        });
-        let mut tries = 0;
-        while seen.len() < spec.points_per_frame && tries < 4 * spec.points_per_frame {
-            tries += 1;
-            let px = Vector2::new(uniform(rng) * width - 0.5, uniform(rng) * height - 0.5);
-            let Some(ray_c) = rig.camera.ray(&px) else {
-                continue;
-            };
-            let Some(true_e) =
-                spec.terrain
-                    .intersect(&cam_e, &(rot_c_to_e * ray_c), spec.max_range_m)
-            else {
-                continue;
-            };
-            let Some(px) = project(&true_e) else { continue };
-            let at = Geodetic::from_ecef(&true_e);
-            let (north, east) = spec.terrain.north_east_m(at.lat_rad, at.lon_rad);
-            let map = LocalTangentFrame::new(at)
-                .geodetic_of(&map_errors.point_error_ned(north, east, rng));
-            pool.push(Landmark {
-                id: next_id,
-                true_e,
-                map,
-            });
-            seen.push((next_id, map, px));
-            next_id += 1;
-        }
+        let seen = frame_points(
+            spec,
+            &map_errors,
+            (&cam_e, &rot_c_to_e),
+            &mut pool,
+            &mut next_id,
+            rng,
+        );
         for (id, map, px) in seen {
             let measured = if uniform(rng) < spec.outlier_fraction {
                 Vector2::new(uniform(rng) * width - 0.5, uniform(rng) * height - 0.5)
