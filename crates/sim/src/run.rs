@@ -118,6 +118,24 @@ pub struct SimulatedRun {
     pub landmarks: Option<LandmarkRun>,
 }
 
+/// The handoff drawn about the truth at its start with its stated sigmas, or the truth itself
+/// (with those sigmas) for an exact handoff.
+fn handoff(spec: &RunSpec, start: &TruthSample) -> vanspr_runlog::Handoff {
+    let mut rng = ChaCha8Rng::seed_from_u64(spec.seed ^ 0x4A4E_D0FF);
+    let init = draw_handoff(start, &spec.handoff, &mut rng);
+    if !spec.exact_handoff {
+        return init;
+    }
+    vanspr_runlog::Handoff {
+        lat_deg: start.lat_deg,
+        lon_deg: start.lon_deg,
+        h_m: start.h_m,
+        vel_ned_mps: start.v_ned_mps.into(),
+        rpy_deg: start.rpy_deg.into(),
+        ..init
+    }
+}
+
 /// Simulate the run: exact IMU, seeded errors, truth, handoff. Deterministic per seed.
 pub fn simulate_run(spec: &RunSpec) -> SimulatedRun {
     let true_rows = synthesize_imu(&spec.profile, &spec.imu_mount, spec.t0_ns, spec.imu_rate_hz);
@@ -134,19 +152,7 @@ pub fn simulate_run(spec: &RunSpec) -> SimulatedRun {
     let tspi: Vec<TruthSample> = (0..=truth_count)
         .map(|k| truth_at(&spec.profile, spec.t0_ns, k as f64 * truth_period_s))
         .collect();
-    let mut rng = ChaCha8Rng::seed_from_u64(spec.seed ^ 0x4A4E_D0FF);
-    let mut init = draw_handoff(&tspi[0], &spec.handoff, &mut rng);
-    if spec.exact_handoff {
-        let t = &tspi[0];
-        init = vanspr_runlog::Handoff {
-            lat_deg: t.lat_deg,
-            lon_deg: t.lon_deg,
-            h_m: t.h_m,
-            vel_ned_mps: t.v_ned_mps.into(),
-            rpy_deg: t.rpy_deg.into(),
-            ..init
-        };
-    }
+    let init = handoff(spec, &tspi[0]);
     let landmarks = spec.landmarks.as_ref().map(|l| {
         let mut rng = ChaCha8Rng::seed_from_u64(spec.seed ^ 0x1A4D_3A4C);
         (
