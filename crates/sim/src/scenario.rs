@@ -56,6 +56,49 @@ pub struct LandmarksSpec {
     pub pixel_sigma_px: Option<f64>,
 }
 
+impl LandmarksSpec {
+    /// The landmark simulation this table asks for over the profile's ground: rolling hills
+    /// seeded from the scenario's seed, or flat.
+    fn sim_spec(&self, profile: &ProfileSpec, seed: u64) -> Result<LandmarkSimSpec, SimError> {
+        if !(0.0..=1.0).contains(&self.outlier_fraction) || self.points_per_frame == 0 {
+            return Err(SimError::Invalid(
+                "landmarks: outlier_fraction must be within 0..1 and points_per_frame positive"
+                    .into(),
+            ));
+        }
+        let terrain = if self.flat_terrain {
+            SyntheticTerrain::flat(profile.lat_deg, profile.lon_deg, profile.ground_h_m)
+        } else {
+            SyntheticTerrain::rolling(
+                profile.lat_deg,
+                profile.lon_deg,
+                profile.ground_h_m,
+                seed ^ 0x7E44,
+            )
+        };
+        let mut landmarks = LandmarkSimSpec::issue6(terrain);
+        landmarks.points_per_frame = self.points_per_frame;
+        landmarks.outlier_fraction = self.outlier_fraction;
+        if let Some(j) = self.latency_jitter_s {
+            if !(0.0..=0.2).contains(&j) {
+                return Err(SimError::Invalid(
+                    "landmarks.latency_jitter_s must be within 0..0.2 s".into(),
+                ));
+            }
+            landmarks.latency.jitter_sd_s = j;
+        }
+        if let Some(px) = self.pixel_sigma_px {
+            if !(px > 0.0 && px < 20.0) {
+                return Err(SimError::Invalid(
+                    "landmarks.pixel_sigma_px must be within 0..20".into(),
+                ));
+            }
+            landmarks.accuracy.pixel_sigma_px = px;
+        }
+        Ok(landmarks)
+    }
+}
+
 fn default_points() -> usize {
     150
 }
@@ -292,38 +335,8 @@ impl Scenario {
             profile = profile.with_wind(w.wind()?)?;
         }
         let mut spec = RunSpec::hg1700(&self.name, profile, self.seed);
-        if let Some(l) = self.landmarks {
-            if !(0.0..=1.0).contains(&l.outlier_fraction) || l.points_per_frame == 0 {
-                return Err(SimError::Invalid(
-                    "landmarks: outlier_fraction must be within 0..1 and points_per_frame positive"
-                        .into(),
-                ));
-            }
-            let terrain = if l.flat_terrain {
-                SyntheticTerrain::flat(p.lat_deg, p.lon_deg, p.ground_h_m)
-            } else {
-                SyntheticTerrain::rolling(p.lat_deg, p.lon_deg, p.ground_h_m, self.seed ^ 0x7E44)
-            };
-            let mut landmarks = LandmarkSimSpec::issue6(terrain);
-            landmarks.points_per_frame = l.points_per_frame;
-            landmarks.outlier_fraction = l.outlier_fraction;
-            if let Some(j) = l.latency_jitter_s {
-                if !(0.0..=0.2).contains(&j) {
-                    return Err(SimError::Invalid(
-                        "landmarks.latency_jitter_s must be within 0..0.2 s".into(),
-                    ));
-                }
-                landmarks.latency.jitter_sd_s = j;
-            }
-            if let Some(px) = l.pixel_sigma_px {
-                if !(px > 0.0 && px < 20.0) {
-                    return Err(SimError::Invalid(
-                        "landmarks.pixel_sigma_px must be within 0..20".into(),
-                    ));
-                }
-                landmarks.accuracy.pixel_sigma_px = px;
-            }
-            spec.landmarks = Some(landmarks);
+        if let Some(l) = &self.landmarks {
+            spec.landmarks = Some(l.sim_spec(p, self.seed)?);
         }
         spec.imu_errors = self.imu_model()?;
         spec.imu_rate_hz = self.imu.rate_hz;
