@@ -141,6 +141,55 @@ impl Suite {
         Ok(suite)
     }
 
+    /// The suite's profile flown on `track_deg` through `wind`, started back along the track so
+    /// that it ends its standoff short of the site at `site_geo`.
+    fn profile_toward(
+        &self,
+        site_geo: &Geodetic,
+        track_deg: f64,
+        wind: crate::profile::Wind,
+    ) -> Result<FlightProfile, SimError> {
+        let profile_from = |lat_deg: f64, lon_deg: f64| -> Result<FlightProfile, SimError> {
+            let calm = match (self.approach, self.cruise) {
+                (Some(a), _) => FlightProfile::approach_from(
+                    lat_deg,
+                    lon_deg,
+                    site_geo.h_m,
+                    a.start_agl_ft,
+                    track_deg,
+                    a.descent_deg,
+                    a.level_s,
+                ),
+                (None, Some(c)) => FlightProfile::cruise(
+                    lat_deg,
+                    lon_deg,
+                    site_geo.h_m,
+                    c.agl_ft,
+                    track_deg,
+                    c.duration_s,
+                ),
+                (None, None) => {
+                    return Err(SimError::Invalid(
+                        "a suite needs [approach] or [cruise]".into(),
+                    ))
+                }
+            };
+            calm.with_wind(wind)
+        };
+        let profile = profile_from(site_geo.lat_deg(), site_geo.lon_deg())?;
+        // Slide the start back along the track so that the run ends short of the site.
+        let end = profile.geodetic_at(profile.duration_s);
+        let site_frame = LocalTangentFrame::new(*site_geo);
+        let run_length_m = site_frame.ned_of(&end).xy().norm();
+        let dir = Vector3::new(
+            track_deg.to_radians().cos(),
+            track_deg.to_radians().sin(),
+            0.0,
+        );
+        let start = site_frame.geodetic_of(&(-(run_length_m + self.end_standoff_m()) * dir));
+        profile_from(start.lat_deg(), start.lon_deg())
+    }
+
     /// Every run: sites in order, each at every heading. Odd runs start with a wing rock and
     /// even runs with a pitch rap (4.3.3).
     pub fn runs(&self, world: &World) -> Result<Vec<SuiteRun>, SimError> {
@@ -163,47 +212,7 @@ impl Suite {
             for heading in &self.headings_deg {
                 let k = runs.len();
                 let track_deg = (site.axis_deg + heading).rem_euclid(360.0);
-                let profile_from =
-                    |lat_deg: f64, lon_deg: f64| -> Result<FlightProfile, SimError> {
-                        let calm = match (self.approach, self.cruise) {
-                            (Some(a), _) => FlightProfile::approach_from(
-                                lat_deg,
-                                lon_deg,
-                                site_geo.h_m,
-                                a.start_agl_ft,
-                                track_deg,
-                                a.descent_deg,
-                                a.level_s,
-                            ),
-                            (None, Some(c)) => FlightProfile::cruise(
-                                lat_deg,
-                                lon_deg,
-                                site_geo.h_m,
-                                c.agl_ft,
-                                track_deg,
-                                c.duration_s,
-                            ),
-                            (None, None) => {
-                                return Err(SimError::Invalid(
-                                    "a suite needs [approach] or [cruise]".into(),
-                                ))
-                            }
-                        };
-                        calm.with_wind(wind)
-                    };
-                let mut profile = profile_from(site_geo.lat_deg(), site_geo.lon_deg())?;
-                // Slide the start back along the track so that the run ends short of the site.
-                let end = profile.geodetic_at(profile.duration_s);
-                let site_frame = LocalTangentFrame::new(site_geo);
-                let run_length_m = site_frame.ned_of(&end).xy().norm();
-                let dir = Vector3::new(
-                    track_deg.to_radians().cos(),
-                    track_deg.to_radians().sin(),
-                    0.0,
-                );
-                let start =
-                    site_frame.geodetic_of(&(-(run_length_m + self.end_standoff_m()) * dir));
-                profile = profile_from(start.lat_deg(), start.lon_deg())?;
+                let mut profile = self.profile_toward(&site_geo, track_deg, wind)?;
                 if k % 2 == 0 {
                     profile.wing_rock = Some(Oscillation {
                         amplitude_deg: 10.0,

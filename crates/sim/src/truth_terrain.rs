@@ -110,6 +110,43 @@ pub struct Relief<'a> {
     pub weight: &'a dyn Fn(f64, f64) -> f64,
 }
 
+/// Two triangles a cell of a `rows` x `cols` vertex grid, then a skirt `skirt_depth_m` deep
+/// down every border edge (its lowered vertices appended to `vertices`); the triangles, and
+/// how many of them are the surface's.
+fn grid_triangles_with_skirts(
+    vertices: &mut Vec<[f32; 3]>,
+    rows: usize,
+    cols: usize,
+    skirt_depth_m: f64,
+) -> (Vec<[u32; 3]>, usize) {
+    let at = |r: usize, c: usize| (r * cols + c) as u32;
+    let last_row = rows - 1;
+    let mut triangles = Vec::with_capacity(2 * last_row * (cols - 1));
+    for r in 0..last_row {
+        for c in 0..cols - 1 {
+            triangles.push([at(r, c), at(r, c + 1), at(r + 1, c + 1)]);
+            triangles.push([at(r, c), at(r + 1, c + 1), at(r + 1, c)]);
+        }
+    }
+    let border: Vec<(u32, u32)> = (0..cols - 1)
+        .map(|c| (at(0, c), at(0, c + 1)))
+        .chain((0..cols - 1).map(|c| (at(last_row, c + 1), at(last_row, c))))
+        .chain((0..last_row).map(|r| (at(r + 1, 0), at(r, 0))))
+        .chain((0..last_row).map(|r| (at(r, cols - 1), at(r + 1, cols - 1))))
+        .collect();
+    let surface_triangles = triangles.len();
+    for (i, j) in border {
+        let lowered = |v: [f32; 3]| [v[0], v[1], v[2] + skirt_depth_m as f32];
+        let (vi, vj) = (vertices[i as usize], vertices[j as usize]);
+        let (i2, j2) = (vertices.len() as u32, vertices.len() as u32 + 1);
+        vertices.push(lowered(vi));
+        vertices.push(lowered(vj));
+        triangles.push([i, j2, j]);
+        triangles.push([i, i2, j2]);
+    }
+    (triangles, surface_triangles)
+}
+
 /// A regular grid over `extent` ([min north, min east, max north, max east]) at `step`
 /// (lines on the relief's lattice), heights from the model tile `parent` plus `relief`, with
 /// skirts hung deep enough for any neighbour (`largest_relief_m`, the lattice's largest); and the
@@ -153,33 +190,10 @@ fn grid_tile(
             ]
         })
         .collect();
-    let at = |r: usize, c: usize| (r * cols + c) as u32;
-    let last_row = norths.len() - 1;
-    let mut triangles = Vec::with_capacity(2 * last_row * (cols - 1));
-    for r in 0..last_row {
-        for c in 0..cols - 1 {
-            triangles.push([at(r, c), at(r, c + 1), at(r + 1, c + 1)]);
-            triangles.push([at(r, c), at(r + 1, c + 1), at(r + 1, c)]);
-        }
-    }
     // Deep enough for the crack to a neighbour with or without relief, or to the model's tile.
     let skirt_depth_m = info.skirt_depth_m + largest_relief_m + 0.5;
-    let border: Vec<(u32, u32)> = (0..cols - 1)
-        .map(|c| (at(0, c), at(0, c + 1)))
-        .chain((0..cols - 1).map(|c| (at(last_row, c + 1), at(last_row, c))))
-        .chain((0..last_row).map(|r| (at(r + 1, 0), at(r, 0))))
-        .chain((0..last_row).map(|r| (at(r, cols - 1), at(r + 1, cols - 1))))
-        .collect();
-    let surface_triangles = triangles.len();
-    for (i, j) in border {
-        let lowered = |v: [f32; 3]| [v[0], v[1], v[2] + skirt_depth_m as f32];
-        let (vi, vj) = (vertices[i as usize], vertices[j as usize]);
-        let (i2, j2) = (vertices.len() as u32, vertices.len() as u32 + 1);
-        vertices.push(lowered(vi));
-        vertices.push(lowered(vj));
-        triangles.push([i, j2, j]);
-        triangles.push([i, i2, j2]);
-    }
+    let (triangles, surface_triangles) =
+        grid_triangles_with_skirts(&mut vertices, norths.len(), cols, skirt_depth_m);
     let tile = LodInfo {
         level: 0,
         tile: [0, 0],
