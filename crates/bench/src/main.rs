@@ -387,34 +387,9 @@ fn print_vision(
     json!({ "world": manifest.display().to_string(), "adapter": adapter, "render_1_s": r1, "render_9_s": r9, "sift_frame_s": sf, "sift_render_s": sr, "sift_upsampled_frame_s": uf, "sift_upsampled_render_s": ur, "match_pnp_s": m, "total_serial_s": serial, "inliers": inliers })
 }
 
-fn main() {
-    let args: Vec<String> = std::env::args().collect();
-    // `vanspr-bench vision`: only the vision step's timings.
-    if args.get(1).map(String::as_str) == Some("vision") {
-        let value = vision();
-        if value.is_null() {
-            std::process::exit(2);
-        }
-        return;
-    }
-    // `vanspr-bench suite [N]` / `vanspr-bench cruise [N]`: only the seed-replica (approach) or
-    // the cruise suite (its first N runs).
-    let only = match args.get(1).map(String::as_str) {
-        Some("suite") => Some(("scenarios/seed-replica.toml", "suite")),
-        Some("cruise") => Some(("scenarios/seed-cruise.toml", "cruise_suite")),
-        _ => None,
-    };
-    if let Some((suite_file, key)) = only {
-        let first = args.get(2).and_then(|n| n.parse().ok());
-        match run_suite(suite_file, first) {
-            Ok(v) => write_results(key, v),
-            Err(e) => {
-                eprintln!("vanspr-bench: {e}");
-                std::process::exit(2);
-            }
-        }
-        return;
-    }
+/// The inertial half on a 90 s HG1700 approach: mechanization, UKF propagation at 15 and 21
+/// states, and the IMU synthesis, printed; their figures for results.json.
+fn inertial_costs() -> serde_json::Value {
     let mut profile = FlightProfile::approach(35.68, -120.75, 250.0, 30.0, 8.0, 10.0);
     profile.duration_s = 90.0;
     profile.rebuild();
@@ -462,6 +437,45 @@ fn main() {
         ukf21 / mech
     );
 
+    json!({
+        "bench": "inertial",
+        "log_s": log_s,
+        "imu_rows": rows.len(),
+        "repetitions": REPETITIONS,
+        "wall_s": { "mechanization": mech, "ukf15_10hz": ukf15, "ukf21_10hz": ukf21, "ukf21_1hz": ukf21_1hz, "simulation": sim },
+        "real_time_factor": { "mechanization": log_s / mech, "ukf15_10hz": log_s / ukf15, "ukf21_10hz": log_s / ukf21, "ukf21_1hz": log_s / ukf21_1hz },
+    })
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    // `vanspr-bench vision`: only the vision step's timings.
+    if args.get(1).map(String::as_str) == Some("vision") {
+        let value = vision();
+        if value.is_null() {
+            std::process::exit(2);
+        }
+        return;
+    }
+    // `vanspr-bench suite [N]` / `vanspr-bench cruise [N]`: only the seed-replica (approach) or
+    // the cruise suite (its first N runs).
+    let only = match args.get(1).map(String::as_str) {
+        Some("suite") => Some(("scenarios/seed-replica.toml", "suite")),
+        Some("cruise") => Some(("scenarios/seed-cruise.toml", "cruise_suite")),
+        _ => None,
+    };
+    if let Some((suite_file, key)) = only {
+        let first = args.get(2).and_then(|n| n.parse().ok());
+        match run_suite(suite_file, first) {
+            Ok(v) => write_results(key, v),
+            Err(e) => {
+                eprintln!("vanspr-bench: {e}");
+                std::process::exit(2);
+            }
+        }
+        return;
+    }
+    let inertial = inertial_costs();
     let tight = tight_update_costs();
     let mesh = meshing();
     let vision = vision();
@@ -469,18 +483,11 @@ fn main() {
         eprintln!("vanspr-bench: suite: {e}");
         serde_json::Value::Null
     });
-    let results = json!({
-        "vision": vision,
-        "suite": suite,
-        "bench": "inertial",
-        "tight_update": tight,
-        "meshing": mesh,
-        "log_s": log_s,
-        "imu_rows": rows.len(),
-        "repetitions": REPETITIONS,
-        "wall_s": { "mechanization": mech, "ukf15_10hz": ukf15, "ukf21_10hz": ukf21, "ukf21_1hz": ukf21_1hz, "simulation": sim },
-        "real_time_factor": { "mechanization": log_s / mech, "ukf15_10hz": log_s / ukf15, "ukf21_10hz": log_s / ukf21, "ukf21_1hz": log_s / ukf21_1hz },
-    });
+    let mut results = inertial;
+    results["vision"] = vision;
+    results["suite"] = suite;
+    results["tight_update"] = tight;
+    results["meshing"] = mesh;
     let path = std::path::Path::new("bench/results.json");
     let text = serde_json::to_string_pretty(&results).expect("json") + "\n";
     match vanspr_runlog::write_atomically(path, text.as_bytes()) {

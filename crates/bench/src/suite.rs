@@ -297,6 +297,48 @@ fn tight_consistency(log: &Path, out: &Path) -> anyhow::Result<(Vec<(f64, usize)
     Ok((run_nees, run_states))
 }
 
+/// One run's row of the table in `mode`, printed: its endgame `[h, v, s]` against free
+/// inertial's `[h, s]`, frames, wall time, real-time factor and memory; the row for the means
+/// and for results.json.
+fn table_row(
+    run: &str,
+    mode: &str,
+    summary: &Value,
+    [h, v, s]: [f64; 3],
+    [ins_horizontal, ins_spherical]: [f64; 2],
+) -> (Row, Value) {
+    let improvement = 100.0 * (ins_spherical - s) / ins_spherical;
+    let improvement_h = 100.0 * (ins_horizontal - h) / ins_horizontal;
+    let wall = summary["wall_time_s"].as_f64().unwrap_or(f64::NAN);
+    let rtf = summary["real_time_factor"].as_f64().unwrap_or(f64::NAN);
+    let mib = summary["peak_memory_mib"].as_f64().unwrap_or(f64::NAN);
+    let frames = format!(
+        "{}/{}",
+        summary["frames_used"].as_u64().unwrap_or(0),
+        summary["frames_offered"].as_u64().unwrap_or(0)
+    );
+    let (vs, vs_h) = if mode == "ins" {
+        ("-".to_string(), "-".to_string())
+    } else {
+        (
+            format!("{improvement:.0} %"),
+            format!("{improvement_h:.0} %"),
+        )
+    };
+    println!("  {:<13} {:<6} {h:>8.2} {v:>8.2} {s:>8.2} {:>8.1} {vs:>10} {vs_h:>10} {frames:>7} {wall:>7.1} {rtf:>8.1} {mib:>7.0}", run, mode, s / FEET_M);
+    let row = Row {
+        h,
+        v,
+        s,
+        improvement,
+        improvement_h,
+        wall,
+        rtf,
+    };
+    let json_row = json!({ "run": run, "mode": mode, "horizontal_m": h, "vertical_m": v, "spherical_m": s, "improvement_over_ins_pct": improvement, "horizontal_improvement_over_ins_pct": improvement_h, "wall_s": wall, "real_time_factor": rtf, "peak_memory_mib": mib, "frames_used": summary["frames_used"], "frames_offered": summary["frames_offered"] });
+    (row, json_row)
+}
+
 /// Print a tight run's mean NEES per state and its worst states; the mean.
 fn print_consistency(run: &str, run_nees: &[(f64, usize)], run_states: &StateSums) -> f64 {
     let per_dim =
@@ -433,35 +475,15 @@ pub fn run(options: &SuiteOptions) -> anyhow::Result<Value> {
                 ins_spherical = s;
                 ins_horizontal = h;
             }
-            let improvement = 100.0 * (ins_spherical - s) / ins_spherical;
-            let improvement_h = 100.0 * (ins_horizontal - h) / ins_horizontal;
-            let wall = summary["wall_time_s"].as_f64().unwrap_or(f64::NAN);
-            let rtf = summary["real_time_factor"].as_f64().unwrap_or(f64::NAN);
-            let mib = summary["peak_memory_mib"].as_f64().unwrap_or(f64::NAN);
-            let frames = format!(
-                "{}/{}",
-                summary["frames_used"].as_u64().unwrap_or(0),
-                summary["frames_offered"].as_u64().unwrap_or(0)
+            let (row, json_row) = table_row(
+                &run.name,
+                mode,
+                &summary,
+                [h, v, s],
+                [ins_horizontal, ins_spherical],
             );
-            let (vs, vs_h) = if mode == "ins" {
-                ("-".to_string(), "-".to_string())
-            } else {
-                (
-                    format!("{improvement:.0} %"),
-                    format!("{improvement_h:.0} %"),
-                )
-            };
-            println!("  {:<13} {:<6} {h:>8.2} {v:>8.2} {s:>8.2} {:>8.1} {vs:>10} {vs_h:>10} {frames:>7} {wall:>7.1} {rtf:>8.1} {mib:>7.0}", run.name, mode, s / FEET_M);
-            per_mode.entry(mode).or_default().push(Row {
-                h,
-                v,
-                s,
-                improvement,
-                improvement_h,
-                wall,
-                rtf,
-            });
-            rows.push(json!({ "run": run.name, "mode": mode, "horizontal_m": h, "vertical_m": v, "spherical_m": s, "improvement_over_ins_pct": improvement, "horizontal_improvement_over_ins_pct": improvement_h, "wall_s": wall, "real_time_factor": rtf, "peak_memory_mib": mib, "frames_used": summary["frames_used"], "frames_offered": summary["frames_offered"] }));
+            per_mode.entry(mode).or_default().push(row);
+            rows.push(json_row);
             if mode == "tight" {
                 let (run_nees, run_states) = tight_consistency(&log, &out)?;
                 let per_dim = print_consistency(&run.name, &run_nees, &run_states);
