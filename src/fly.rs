@@ -105,7 +105,8 @@ fn run_options_summary(
         "mode": mode,
         "grid_r": (mode == "grid").then(|| format!("{:?}", args.grid_r)),
         "world": args.world.as_ref().map(|w| w.display().to_string()),
-        "sigma_alpha": 1.0, "sigma_beta": 2.0, "sigma_kappa": 0.0,
+        "sigma_points": output.filter.weights(),
+        "update": output.update_options,
         "states": layout.describe().iter().map(|d| d.name.clone()).collect::<Vec<_>>(),
         "consider_states": layout.consider.clone(),
     });

@@ -473,6 +473,8 @@ fn a_run_of_bad_frames_is_flagged_and_the_filter_recovers() {
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary"))
             .expect("json");
     assert!(summary["divergences"].as_u64() >= Some(1));
+    // The options it recovered with are the ones summary.json states.
+    assert_eq!(summary["options"]["update"]["divergence_after"], 5);
     let end = summary["endgame"]["spherical_m"].as_f64().expect("endgame");
     assert!(end < 6.0, "endgame {end} m after recovering");
 }

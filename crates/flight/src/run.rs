@@ -30,6 +30,10 @@ pub trait UpdateStrategy {
     fn update(&mut self, stamp_ns: i64, capture_ns: i64, filter: &mut Ukf) -> UpdateRow;
     /// Divergences flagged so far.
     fn divergences(&self) -> usize;
+    /// The update's own options, for `summary.json` (null where it has none).
+    fn update_options(&self) -> serde_json::Value {
+        serde_json::Value::Null
+    }
 }
 
 /// The filter a strategy updates.
@@ -97,6 +101,8 @@ pub struct RunOutput {
     pub filter: Ukf,
     /// Divergences flagged.
     pub divergences: usize,
+    /// The update's own options (null for free inertial and the grid).
+    pub update_options: serde_json::Value,
 }
 
 /// The `updates.csv` row of a scheduled frame that gave no update, and why.
@@ -152,5 +158,6 @@ pub fn fly(
         updates,
         filter,
         divergences: strategy.divergences(),
+        update_options: strategy.update_options(),
     })
 }

@@ -281,4 +281,8 @@ impl UpdateStrategy for TightStrategy<'_> {
     fn divergences(&self) -> usize {
         self.updater.divergences()
     }
+
+    fn update_options(&self) -> serde_json::Value {
+        serde_json::to_value(self.updater.options()).unwrap_or_default()
+    }
 }

@@ -14,7 +14,7 @@ use crate::sigma::{robust_cholesky, SigmaWeights};
 use crate::state::FilterState;
 use crate::UkfError;
 
-/// Options of the filter, logged at start-up.
+/// Options of the filter (`summary.json` carries its weights and states).
 #[derive(Clone, Debug, PartialEq)]
 pub struct UkfOptions {
     /// Unscented-transform parameters.
@@ -111,6 +111,11 @@ impl Ukf {
     /// The layout of the error state.
     pub fn layout(&self) -> &StateLayout {
         &self.options.layout
+    }
+
+    /// The unscented transform's parameters.
+    pub fn weights(&self) -> &SigmaWeights {
+        &self.options.weights
     }
 
     /// How often the Cholesky fallback repaired the covariance.

@@ -7,7 +7,7 @@ use nalgebra::DMatrix;
 /// λ = α² (n + κ) − n; points at ± sqrt(n + λ) columns of the covariance's square root.
 /// The defaults α = 1, κ = 0 (so λ = 0) put the points at ± sqrt(n) sigma with no negative
 /// weight, as the thesis's 3.2.3 chose; β = 2 is optimal for Gaussian priors.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct SigmaWeights {
     /// Spread.
     pub alpha: f64,

@@ -32,8 +32,8 @@ use crate::{MapStates, UpdaterError};
 /// the 2 % of frames whose lateness no Gaussian explains.
 const JITTER_TAIL_SCALE: f64 = 3.0;
 
-/// Options of the tight update, logged at start-up.
-#[derive(Clone, Copy, Debug, PartialEq)]
+/// Options of the tight update (`summary.json` carries them).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct LandmarkUpdateOptions {
     /// Per-point gate: chi-square(2) probability.
     pub point_gate_probability: f64,
@@ -261,6 +261,11 @@ impl LandmarkUpdater {
     /// How often a divergence was flagged.
     pub fn divergences(&self) -> usize {
         self.divergences
+    }
+
+    /// The options it gates and recovers with.
+    pub fn options(&self) -> &LandmarkUpdateOptions {
+        &self.options
     }
 
     /// The map points of a frame, with their north/east offsets from the frame's centroid in
