@@ -95,7 +95,10 @@ fn hg1700_free_inertial_writes_every_output_and_is_deterministic() {
     // The options are carried whole: the filter's own sigma-point weights, not a copy of them.
     assert_eq!(summary["options"]["sigma_points"]["alpha"], 1.0);
     assert_eq!(summary["options"]["filter_hz"], 10.0);
-    assert!(summary["options"]["update"].is_null(), "free inertial has no update");
+    assert!(
+        summary["options"]["update"].is_null(),
+        "free inertial has no update"
+    );
     let rows = vanspr_runlog::solution::read_nav(&out.join("nav.csv")).expect("nav.csv reads back");
     assert_eq!(rows.len(), 401, "10 Hz over 40 s plus the handoff");
     // The filter's sigma grows from the handoff's 3 m.

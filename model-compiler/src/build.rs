@@ -214,8 +214,83 @@ pub struct BuildReport {
     pub voids_filled: usize,
 }
 
+/// Every number of the manifest finite: TOML allows `nan` and `inf`, which would build a package
+/// whose metadata its own reader refuses. The first non-finite value, by its key.
+fn non_finite_key(table: &toml::Table) -> Option<(String, f64)> {
+    fn walk(value: &toml::Value, key: String) -> Option<(String, f64)> {
+        match value {
+            toml::Value::Float(x) if !x.is_finite() => Some((key, *x)),
+            toml::Value::Array(items) => items
+                .iter()
+                .enumerate()
+                .find_map(|(k, v)| walk(v, format!("{key}[{k}]"))),
+            toml::Value::Table(t) => t.iter().find_map(|(k, v)| {
+                let inner = if key.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{key}.{k}")
+                };
+                walk(v, inner)
+            }),
+            _ => None,
+        }
+    }
+    table.iter().find_map(|(k, v)| walk(v, k.clone()))
+}
+
+/// Latitudes, longitudes and stated accuracies in their ranges, by key.
+fn check_ranges(m: &Manifest) -> Result<(), BuildError> {
+    let invalid =
+        |key: String, problem: &str| Err(BuildError::Invalid(format!("{key}: {problem}")));
+    let latitude = |key: String, v: f64| {
+        if (-90.0..=90.0).contains(&v) {
+            Ok(())
+        } else {
+            invalid(key, &format!("{v} is not a latitude (-90 to 90 degrees)"))
+        }
+    };
+    let longitude = |key: String, v: f64| {
+        if (-180.0..=360.0).contains(&v) {
+            Ok(())
+        } else {
+            invalid(
+                key,
+                &format!("{v} is not a longitude (-180 to 360 degrees)"),
+            )
+        }
+    };
+    let accuracy = |key: String, v: Option<f64>| match v {
+        Some(v) if v < 0.0 => invalid(key, &format!("{v} m: an accuracy cannot be negative")),
+        _ => Ok(()),
+    };
+    if let Some(o) = &m.origin {
+        latitude("origin.lat_deg".into(), o.lat_deg)?;
+        longitude("origin.lon_deg".into(), o.lon_deg)?;
+    }
+    for (k, e) in m.elevation.iter().enumerate() {
+        accuracy(format!("elevation[{k}].le90_m"), e.le90_m)?;
+        accuracy(format!("elevation[{k}].ce90_m"), e.ce90_m)?;
+    }
+    for (k, i) in m.imagery.iter().enumerate() {
+        accuracy(format!("imagery[{k}].ce90_m"), i.ce90_m)?;
+    }
+    for (k, o) in m.object.iter().enumerate() {
+        latitude(format!("object[{k}].lat_deg ({:?})", o.name), o.lat_deg)?;
+        longitude(format!("object[{k}].lon_deg ({:?})", o.name), o.lon_deg)?;
+    }
+    Ok(())
+}
+
 fn checked_manifest(text: &str) -> Result<Manifest, BuildError> {
+    let table: toml::Table =
+        toml::from_str(text).map_err(|e| BuildError::Invalid(e.to_string()))?;
+    if let Some((key, value)) = non_finite_key(&table) {
+        return Err(BuildError::Invalid(format!(
+            "{key} is {value}: every number of a manifest must be finite"
+        )));
+    }
     let m: Manifest = toml::from_str(text).map_err(|e| BuildError::Invalid(e.to_string()))?;
+    check_ranges(&m)?;
     if !MANIFEST_FORMATS.contains(&m.format.as_str()) {
         return Err(BuildError::Invalid(format!(
             "format is {:?}; this vworld reads {MANIFEST_FORMATS:?}",
@@ -605,16 +680,15 @@ fn push_terrain_tile(
 }
 
 /// The object's base height (WGS-84 ellipsoidal): as stated, or the terrain's under it plus
-/// `above_terrain_m` (zero when neither is given).
+/// `above_terrain_m` (zero when neither is given). An object must stand on the world's terrain
+/// either way: one outside it (a typed latitude) would be placed kilometres off every view.
 fn object_base_h_m(spec: &ObjectSpec, field: &Heightfield) -> Result<f64, BuildError> {
-    let terrain = || {
-        field.height_at(spec.lat_deg, spec.lon_deg).ok_or_else(|| {
-            BuildError::Invalid(format!(
-                "object {:?} at ({}, {}) lies outside the terrain",
-                spec.name, spec.lat_deg, spec.lon_deg
-            ))
-        })
-    };
+    let ground = field.height_at(spec.lat_deg, spec.lon_deg).ok_or_else(|| {
+        BuildError::Invalid(format!(
+            "object {:?} at ({}, {}) lies outside the terrain",
+            spec.name, spec.lat_deg, spec.lon_deg
+        ))
+    })?;
     Ok(match (spec.base_h_m, spec.above_terrain_m) {
         (Some(_), Some(_)) => {
             return Err(BuildError::Invalid(format!(
@@ -623,14 +697,14 @@ fn object_base_h_m(spec: &ObjectSpec, field: &Heightfield) -> Result<f64, BuildE
             )))
         }
         (Some(h), None) => h,
-        (None, Some(above)) if above.is_finite() => terrain()? + above,
+        (None, Some(above)) if above.is_finite() => ground + above,
         (None, Some(_)) => {
             return Err(BuildError::Invalid(format!(
                 "object {:?}: above_terrain_m must be finite",
                 spec.name
             )))
         }
-        (None, None) => terrain()?,
+        (None, None) => ground,
     })
 }
 

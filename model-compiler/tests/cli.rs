@@ -186,6 +186,19 @@ fn bad_manifests_are_refused_with_the_reason() {
         run(good.replace("vworld-manifest/1", "vworld-manifest/7")).contains("this vworld reads")
     );
     assert!(run(good.replace("name = \"t\"", "name = \"t\"\ncolour = 3")).contains("colour"));
+    // TOML's nan and inf would build a package whose own reader refuses it: refused by key.
+    let with_accuracy = |le90: &str| good.replace("crop =", &format!("le90_m = {le90}\ncrop ="));
+    assert!(run(with_accuracy("nan")).contains("elevation[0].le90_m is NaN"));
+    assert!(run(with_accuracy("inf")).contains("elevation[0].le90_m is inf"));
+    assert!(run(with_accuracy("-2.0")).contains("accuracy cannot be negative"));
+    let origin = |lat: &str| {
+        good.replace(
+            "name = \"t\"",
+            &format!("name = \"t\"\norigin = {{ lat_deg = {lat}, lon_deg = 6.5, h_m = 0.0 }}"),
+        )
+    };
+    assert!(run(origin("200.0")).contains("origin.lat_deg: 200 is not a latitude"));
+    assert!(run(origin("-nan")).contains("origin.lat_deg is NaN"));
     assert!(
         !dir.path().join("x.vw").exists(),
         "a failed build leaves no package"
@@ -403,6 +416,10 @@ fn objects_off_the_terrain_or_degenerate_are_refused() {
         stderr(&o)
     };
     assert!(run("[[object]]\nname = \"far\"\nshape = \"box\"\nsize_m = [1.0, 1.0, 1.0]\nlat_deg = 38.4\nlon_deg = -122.3\n").contains("outside the terrain"));
+    // A stated height does not excuse a position off the terrain (a typed latitude).
+    assert!(run("[[object]]\nname = \"far\"\nshape = \"box\"\nsize_m = [1.0, 1.0, 1.0]\nlat_deg = 38.4\nlon_deg = -122.3\nbase_h_m = 18.0\n").contains("outside the terrain"));
+    assert!(run("[[object]]\nname = \"typo\"\nshape = \"box\"\nsize_m = [1.0, 1.0, 1.0]\nlat_deg = 200.0\nlon_deg = -122.3095\nbase_h_m = 18.0\n").contains("200 is not a latitude"));
+    assert!(run("[[object]]\nname = \"spun\"\nshape = \"box\"\nsize_m = [1.0, 1.0, 1.0]\nlat_deg = 38.293\nlon_deg = -122.3095\nheading_deg = nan\n").contains("object[0].heading_deg is NaN"));
     assert!(run("[[object]]\nname = \"flat\"\nshape = \"box\"\nsize_m = [1.0, 0.0, 1.0]\nlat_deg = 38.293\nlon_deg = -122.3095\n").contains("degenerate"));
     assert!(run(
         "[[object]]\nname = \"odd\"\nshape = \"cone\"\nlat_deg = 38.293\nlon_deg = -122.3095\n"
