@@ -162,3 +162,73 @@ fn aided_flight_without_landmarks_says_what_is_missing() {
         stderr(&fly)
     );
 }
+
+// Issue 19: frames after the IMU stream's end were "accepted" with no warning. check-log
+// names them, and the flight gives each one a row saying why it gave no update.
+#[test]
+fn frames_after_the_last_imu_row_give_no_update_and_say_why() {
+    let dir = tempfile::tempdir().expect("dir");
+    let log = dir.path().join("run");
+    let sim = vanspr(&[
+        "sim",
+        scenario(dir.path(), "[landmarks]\npoints_per_frame = 40\n")
+            .to_str()
+            .expect("utf-8"),
+        "--out",
+        log.to_str().expect("utf-8"),
+        "--quiet",
+    ]);
+    assert!(sim.status.success(), "{}", stderr(&sim));
+    // Keep the header and the first 20 s of rows (100 Hz).
+    let imu = log.join("imu0/data.csv");
+    let text = std::fs::read_to_string(&imu).expect("imu");
+    let kept: Vec<&str> = text.lines().take(1 + 2000).collect();
+    let last_ns: i64 = kept[kept.len() - 1]
+        .split(',')
+        .next()
+        .and_then(|t| t.trim().parse().ok())
+        .expect("stamp");
+    std::fs::write(&imu, kept.join("\n") + "\n").expect("cut");
+
+    let check = vanspr(&["check-log", log.to_str().expect("utf-8")]);
+    let report = String::from_utf8_lossy(&check.stdout).into_owned() + &stderr(&check);
+    assert!(
+        report.contains("stamped after the IMU stream's last row"),
+        "{report}"
+    );
+
+    let out = dir.path().join("out");
+    let fly = vanspr(&[
+        "fly",
+        "--log",
+        log.to_str().expect("utf-8"),
+        "--update",
+        "landmarks",
+        "--out",
+        out.to_str().expect("utf-8"),
+        "--quiet",
+    ]);
+    assert!(fly.status.success(), "{}", stderr(&fly));
+    let updates = std::fs::read_to_string(out.join("updates.csv")).expect("updates.csv");
+    let rows: Vec<Vec<&str>> = updates
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    let stamp = |r: &Vec<&str>| r[0].parse::<i64>().expect("stamp");
+    let late: Vec<&Vec<&str>> = rows
+        .iter()
+        .filter(|r| stamp(r) > last_ns + 200_000_000)
+        .collect();
+    assert!(late.len() > 30, "{} frames past the cut", late.len());
+    assert!(
+        late.iter()
+            .all(|r| r[6] == "0" && r.join(",").contains("after the IMU stream's last row")),
+        "a frame past the IMU's end was used or gave no reason"
+    );
+    // The frames before the cut still update.
+    assert!(rows
+        .iter()
+        .filter(|r| stamp(r) < last_ns - 1_000_000_000)
+        .any(|r| r[6] == "1"));
+}

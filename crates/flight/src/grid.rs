@@ -137,6 +137,10 @@ impl UpdateStrategy for GridStrategy {
         self.stamps.clone()
     }
 
+    fn mode(&self) -> &str {
+        "grid"
+    }
+
     fn capture_ns(&self, stamp_ns: i64, _filter: &Ukf) -> i64 {
         stamp_ns + self.shift_ns
     }

@@ -21,6 +21,8 @@ pub trait UpdateStrategy {
     fn setup(&self) -> &FilterSetup;
     /// The stamps of the frames it updates with, in time order.
     fn stamps(&self) -> Vec<i64>;
+    /// The name of its rows in `updates.csv`.
+    fn mode(&self) -> &str;
     /// The IMU time the frame stamped `stamp_ns` was captured at, as the filter knows it.
     fn capture_ns(&self, stamp_ns: i64, filter: &Ukf) -> i64;
     /// After each propagation step of `dt_s` seconds (states that forget as the view moves).
@@ -79,6 +81,9 @@ impl UpdateStrategy for FreeInertial {
     }
     fn stamps(&self) -> Vec<i64> {
         Vec::new()
+    }
+    fn mode(&self) -> &str {
+        "ins"
     }
     fn capture_ns(&self, stamp_ns: i64, _filter: &Ukf) -> i64 {
         stamp_ns
@@ -141,9 +146,19 @@ pub fn fly(
     let start_ns = log.run.init.timestamp_ns;
     let mut checkpoints = Checkpointer::new(log, checkpoint_dir);
     let mut updates = Vec::new();
+    // A frame captured after the last IMU row cannot be propagated to. The stamps are in
+    // time order, so such frames are the last ones, and no frame source is left out of step.
+    let last_imu_ns = log.imu.samples.last().map_or(i64::MIN, |r| r.t_ns);
     for &stamp_ns in &stamps {
         progress.frame_done(stamps.len(), (stamp_ns - start_ns) as f64 * 1e-9);
         let capture_ns = strategy.capture_ns(stamp_ns, &filter);
+        if capture_ns > last_imu_ns {
+            let why = format!(
+                "captured at {capture_ns} ns, after the IMU stream's last row ({last_imu_ns} ns)"
+            );
+            updates.push(no_update_row(stamp_ns, strategy.mode(), why));
+            continue;
+        }
         propagator.run_until(capture_ns, &mut filter, &mut solution, |f, dt_s| {
             strategy.after_step(f, dt_s)
         });

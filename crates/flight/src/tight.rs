@@ -229,6 +229,10 @@ impl UpdateStrategy for TightStrategy<'_> {
         self.source.stamps().to_vec()
     }
 
+    fn mode(&self) -> &str {
+        self.mode
+    }
+
     /// The stamp plus the time-offset estimate.
     fn capture_ns(&self, stamp_ns: i64, filter: &Ukf) -> i64 {
         stamp_ns + (filter.mean().extra[self.time_offset_extra] * 1e9).round() as i64

@@ -85,6 +85,18 @@ impl RunLog {
             &mut problems,
         )?;
         let camera = read_camera(dir, &mut problems)?;
+        if let (Some(camera), Some(last)) = (&camera, imu.samples.last()) {
+            let late = camera.frames.iter().filter(|f| f.t_ns > last.t_ns).count();
+            if late > 0 {
+                problems.push(Problem::file(
+                    &dir.join("cam0/data.csv"),
+                    format!(
+                        "{late} frames are stamped after the IMU stream's last row ({} ns); the filter cannot propagate to them, so they give no update",
+                        last.t_ns
+                    ),
+                ));
+            }
+        }
         let truth = read_truth(dir)?;
         Ok(Self {
             dir: dir.to_path_buf(),
