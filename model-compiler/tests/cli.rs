@@ -110,7 +110,7 @@ fn damaged_and_newer_packages_are_refused_by_name() {
     let dir = tempfile::tempdir().expect("dir");
     let out = build(dir.path(), "");
     let good = std::fs::read(&out).expect("read");
-    let cases: [(&str, Vec<u8>, &str); 3] = [
+    let cases: [(&str, Vec<u8>, &str); 4] = [
         (
             "truncated.vw",
             good[..good.len() - 1000].to_vec(),
@@ -128,11 +128,23 @@ fn damaged_and_newer_packages_are_refused_by_name() {
         (
             "newer.vw",
             {
+                // A package from a newer vworld: its header, checksum included, is whole.
                 let mut b = good.clone();
                 b[8] = 9;
+                let crc = crc32fast::hash(&b[..60]);
+                b[60..64].copy_from_slice(&crc.to_le_bytes());
                 b
             },
             "format version 9 is newer",
+        ),
+        (
+            "version-bit-flipped.vw",
+            {
+                let mut b = good.clone();
+                b[9] ^= 1;
+                b
+            },
+            "the header is damaged (its version field reads 258",
         ),
     ];
     for (name, bytes, expected) in cases {

@@ -136,16 +136,22 @@ pub fn decode(path: &Path, bytes: &[u8]) -> Result<Vec<Section>, PackageError> {
         return Err(corrupt("not a vworld package (no VANSPRVW header)".into()));
     }
     let version = le_u32(bytes, 8);
-    if version > FORMAT_VERSION {
+    let header_intact = crc32fast::hash(&bytes[..60]) == le_u32(bytes, 60);
+    // A newer package whose header checks out is newer; one whose header does not is most
+    // likely damaged (a flipped bit in the version reads as version 258), though a newer
+    // vworld that moved the checksum would read so too: the message says both.
+    if version > FORMAT_VERSION && header_intact {
         return Err(PackageError::NewerVersion {
             path: path.to_path_buf(),
             found: version,
         });
     }
-    if crc32fast::hash(&bytes[..60]) != le_u32(bytes, 60) {
-        return Err(corrupt(
-            "header checksum mismatch: the header is damaged".into(),
-        ));
+    if !header_intact {
+        return Err(corrupt(if version > FORMAT_VERSION {
+            format!("header checksum mismatch: the header is damaged (its version field reads {version}, above the {FORMAT_VERSION} this program reads; if the package comes from a newer vworld, update vanspr)")
+        } else {
+            "header checksum mismatch: the header is damaged".into()
+        }));
     }
     let count = le_u32(bytes, 12) as usize;
     let index_offset = le_u64(bytes, 16) as usize;
@@ -279,12 +285,24 @@ mod tests {
                 "flip at {at}: {err}"
             );
         }
+        // A newer package has a whole header; a flipped version bit breaks the checksum.
         let mut newer = bytes.clone();
         newer[8] = FORMAT_VERSION as u8 + 1;
+        let crc = crc32fast::hash(&newer[..60]);
+        newer[60..64].copy_from_slice(&crc.to_le_bytes());
         assert!(matches!(
             decode(path, &newer),
             Err(PackageError::NewerVersion { found, .. }) if found == FORMAT_VERSION + 1
         ));
+        let mut flipped_version = bytes.clone();
+        flipped_version[9] ^= 1;
+        let err = decode(path, &flipped_version)
+            .expect_err("flipped version")
+            .to_string();
+        assert!(
+            err.contains("the header is damaged") && err.contains("reads 258"),
+            "{err}"
+        );
         assert!(decode(
             path,
             b"PK\x03\x04 not a package at all, no sir, this is a zip file"
