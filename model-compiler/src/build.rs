@@ -324,11 +324,32 @@ fn checked_manifest(text: &str) -> Result<Manifest, BuildError> {
     Ok(m)
 }
 
+/// A source the manifest names is a file with something in it: a folder, an empty file or a
+/// missing one is said as such, before a reader's own message (GDAL's is empty for all three).
+fn check_source_file(path: &Path) -> Result<(), BuildError> {
+    match std::fs::metadata(path) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            Err(BuildError::source(path, "not found"))
+        }
+        Err(source) => Err(BuildError::Read {
+            path: path.to_path_buf(),
+            source,
+        }),
+        Ok(m) if m.is_dir() => Err(BuildError::source(
+            path,
+            "is a folder; the manifest must name a file",
+        )),
+        Ok(m) if m.len() == 0 => Err(BuildError::source(path, "is empty (0 bytes)")),
+        Ok(_) => Ok(()),
+    }
+}
+
 fn read_elevation(
     manifest_dir: &Path,
     source: &ElevationSource,
 ) -> Result<(Heightfield, u32), BuildError> {
     let path = manifest_dir.join(&source.path);
+    check_source_file(&path)?;
     let datum = match source.vertical_datum.as_str() {
         "egm96" => VerticalDatum::Egm96,
         "egm2008" => VerticalDatum::Egm2008,
@@ -796,6 +817,7 @@ fn imagery_layer(
             source.path.display()
         ));
         let path = dir.join(&source.path);
+        check_source_file(&path)?;
         let (image, covered, to_wgs84) =
             resample_imagery(&path, source.crs.as_deref(), frame, extent_ne_m, gsd_m)?;
         pieces.push((image, covered));

@@ -211,6 +211,15 @@ fn bad_manifests_are_refused_with_the_reason() {
     };
     assert!(run(origin("200.0")).contains("origin.lat_deg: 200 is not a latitude"));
     assert!(run(origin("-nan")).contains("origin.lat_deg is NaN"));
+    // A source that is a folder or an empty file is said as such, not "entity not found".
+    assert!(run(good.replace("/n00_e006_3arc_v2.dt1", "")).contains("is a folder"));
+    let empty = dir.path().join("empty.dt1");
+    std::fs::write(&empty, b"").expect("empty file");
+    let tile = repo("tiles/dted1-n00e006/n00_e006_3arc_v2.dt1");
+    assert!(
+        run(good.replace(&tile.display().to_string(), &empty.display().to_string()))
+            .contains("is empty (0 bytes)")
+    );
     assert!(
         !dir.path().join("x.vw").exists(),
         "a failed build leaves no package"
