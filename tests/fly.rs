@@ -11,18 +11,24 @@ fn scenario(dir: &std::path::Path, extra: &str) -> std::path::PathBuf {
     path
 }
 
-fn sim_and_fly(extra: &str) -> (tempfile::TempDir, serde_json::Value) {
-    let dir = tempfile::tempdir().expect("dir");
-    let log = dir.path().join("run");
-    let out = dir.path().join("out");
+/// Simulate the scenario with `extra` into `dir/run`; the log's folder.
+fn simulate(dir: &std::path::Path, extra: &str) -> std::path::PathBuf {
+    let log = dir.join("run");
     let sim = vanspr(&[
         "sim",
-        scenario(dir.path(), extra).to_str().expect("utf-8"),
+        scenario(dir, extra).to_str().expect("utf-8"),
         "--out",
         log.to_str().expect("utf-8"),
         "--quiet",
     ]);
     assert!(sim.status.success(), "{}", stderr(&sim));
+    log
+}
+
+fn sim_and_fly(extra: &str) -> (tempfile::TempDir, serde_json::Value) {
+    let dir = tempfile::tempdir().expect("dir");
+    let log = simulate(dir.path(), extra);
+    let out = dir.path().join("out");
     let fly = vanspr(&[
         "fly",
         "--log",
@@ -138,15 +144,7 @@ fn fly_refuses_a_broken_log_with_the_file_named() {
 #[test]
 fn aided_flight_without_landmarks_says_what_is_missing() {
     let dir = tempfile::tempdir().expect("dir");
-    let log = dir.path().join("run");
-    let sim = vanspr(&[
-        "sim",
-        scenario(dir.path(), "").to_str().expect("utf-8"),
-        "--out",
-        log.to_str().expect("utf-8"),
-        "--quiet",
-    ]);
-    assert!(sim.status.success());
+    let log = simulate(dir.path(), "");
     let fly = vanspr(&[
         "fly",
         "--log",
@@ -168,17 +166,7 @@ fn aided_flight_without_landmarks_says_what_is_missing() {
 #[test]
 fn frames_after_the_last_imu_row_give_no_update_and_say_why() {
     let dir = tempfile::tempdir().expect("dir");
-    let log = dir.path().join("run");
-    let sim = vanspr(&[
-        "sim",
-        scenario(dir.path(), "[landmarks]\npoints_per_frame = 40\n")
-            .to_str()
-            .expect("utf-8"),
-        "--out",
-        log.to_str().expect("utf-8"),
-        "--quiet",
-    ]);
-    assert!(sim.status.success(), "{}", stderr(&sim));
+    let log = simulate(dir.path(), "[landmarks]\npoints_per_frame = 40\n");
     // Keep the header and the first 20 s of rows (100 Hz).
     let imu = log.join("imu0/data.csv");
     let text = std::fs::read_to_string(&imu).expect("imu");

@@ -339,21 +339,25 @@ fn table_row(
     (row, json_row)
 }
 
+/// The first `n` states with their values, `name value, ...`.
+fn listed(states: &[(String, f64)], n: usize) -> String {
+    states
+        .iter()
+        .take(n)
+        .map(|(name, v)| format!("{name} {v:.1}"))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
 /// Print a tight run's mean NEES per state and its worst states; the mean.
 fn print_consistency(run: &str, run_nees: &[(f64, usize)], run_states: &StateSums) -> f64 {
     let per_dim =
         run_nees.iter().map(|(n, d)| n / *d as f64).sum::<f64>() / run_nees.len().max(1) as f64;
-    let largest = largest_first(run_states);
     println!(
         "  {:<13} {:<6} mean NEES / states {per_dim:.2}; largest (error / sigma)^2: {}",
         run,
         "tight",
-        largest
-            .iter()
-            .take(4)
-            .map(|(n, v)| format!("{n} {v:.1}"))
-            .collect::<Vec<_>>()
-            .join(", ")
+        listed(&largest_first(run_states), 4)
     );
     per_dim
 }
@@ -417,12 +421,7 @@ fn anees_summary(
     let worst = largest_first(per_state);
     println!(
         "  tight, mean (error / sigma)^2 per state, largest first: {}",
-        worst
-            .iter()
-            .take(10)
-            .map(|(n, v)| format!("{n} {v:.1}"))
-            .collect::<Vec<_>>()
-            .join(", ")
+        listed(&worst, 10)
     );
     write_plot(suite_name, per_mode, &values, band);
     json!({ "per_state_normalized_squared_error": worst.iter().map(|(n, v)| json!([n, v])).collect::<Vec<_>>(), "fraction_in_band": inside, "band": [band.0, band.1], "mean": mean(&values), "series": values, "dim": dim, "epochs": epochs })

@@ -37,7 +37,6 @@ pub use run::{fly, FilterSetup, RunOutput, UpdateStrategy};
 pub use schedule::Schedule;
 
 use vanspr_runlog::RunLog;
-use vanspr_ukf::{AugmentedPriors, StateLayout};
 use vanspr_updater::grid::GridNoise;
 use vanspr_world::World;
 
@@ -69,10 +68,8 @@ pub fn fly_landmarks(
         .and_then(|c| c.landmark_accuracy)
         .unwrap_or_default();
     // The map offsets are anchored at the handoff.
-    let site = propagator::start_filter(log, &StateLayout::core(), &AugmentedPriors::default())?
-        .mean()
-        .nav
-        .pos;
+    let init = &log.run.init;
+    let site = vanspr_geodesy::Geodetic::from_degrees(init.lat_deg, init.lon_deg, init.h_m);
     let mut strategy =
         TightStrategy::new(log, options, accuracy, site, Box::new(source), "landmarks")?;
     fly(log, options, &mut strategy, progress, checkpoint_dir)
