@@ -54,7 +54,7 @@ fn strict_mode_fails_on_problems_but_still_prints_the_report() {
         .filter(|(i, _)| !(50..60).contains(i))
         .map(|(_, l)| l)
         .collect();
-    std::fs::write(&path, gapped.join("\n")).expect("write");
+    std::fs::write(&path, gapped.join("\n") + "\n").expect("write");
     let dir_arg = dir.path().to_str().expect("utf-8");
     let relaxed = vanspr(&["check-log", dir_arg]);
     assert!(relaxed.status.success());
@@ -66,4 +66,40 @@ fn strict_mode_fails_on_problems_but_still_prints_the_report() {
     let strict = vanspr(&["check-log", "--strict", dir_arg]);
     assert_eq!(strict.status.code(), Some(2));
     assert!(stdout(&strict).contains("1 problems:"));
+}
+
+/// One gyro field of 1e12 made `fly --mode ins` spin until killed (issue 19): the row is now
+/// beyond the sensor's range and dropped, and where a range admits it, the estimate leaves the
+/// physical envelope and the run stops with exit 2 instead of hanging.
+#[test]
+fn an_absurd_imu_value_neither_hangs_nor_passes_silently() {
+    let dir = copy_fixture("stationary-2s");
+    let path = dir.path().join("imu0/data.csv");
+    let text = std::fs::read_to_string(&path).expect("read");
+    let mut lines: Vec<String> = text.lines().map(str::to_string).collect();
+    let (stamp, _) = lines[100].split_once(',').expect("row");
+    lines[100] = format!("{stamp},1e12,0.0,0.0,0.0,0.0,-9.797336012948563");
+    std::fs::write(&path, lines.join("\n") + "\n").expect("write");
+    let dir_arg = dir.path().to_str().expect("utf-8");
+    let report = stdout(&vanspr(&["check-log", dir_arg]));
+    assert!(
+        report.contains("imu0/data.csv:101: w_RS_S_x = 1000000000000 rad/s is beyond"),
+        "{report}"
+    );
+    let out_dir = dir.path().join("out");
+    let out_arg = out_dir.to_str().expect("utf-8");
+    let dropped = vanspr(&["fly", "--mode", "ins", "--log", dir_arg, "--out", out_arg]);
+    assert!(dropped.status.success(), "{}", stderr(&dropped));
+
+    let yaml = dir.path().join("imu0/sensor.yaml");
+    let mut sensor = std::fs::read_to_string(&yaml).expect("read");
+    sensor.push_str("gyroscope_range: 1e13\n");
+    std::fs::write(&yaml, sensor).expect("write");
+    let diverged = vanspr(&["fly", "--mode", "ins", "--log", dir_arg, "--out", out_arg]);
+    assert_eq!(diverged.status.code(), Some(2), "{}", stderr(&diverged));
+    assert!(
+        stderr(&diverged).contains("the solution diverged at 2000000000 ns"),
+        "{}",
+        stderr(&diverged)
+    );
 }

@@ -29,6 +29,15 @@ pub enum FlightError {
     /// OpenCV's matcher cannot start.
     #[error("cannot start the matcher")]
     Matcher(#[source] vanspr_vision::VisionError),
+    /// The estimate left the physical envelope: the log's IMU stream is not a flight's, or the
+    /// filter diverged beyond recovery.
+    #[error("the solution diverged at {t_ns} ns: {what}; the IMU stream is not a flight's (check-log shows its problems), or the filter diverged beyond recovery")]
+    Diverged {
+        /// The end of the step that left the envelope.
+        t_ns: i64,
+        /// Which bound it crossed.
+        what: String,
+    },
     /// The output folder cannot be made.
     #[error("cannot create the output folder {dir}")]
     CreateDir {

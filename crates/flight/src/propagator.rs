@@ -63,14 +63,15 @@ impl<'a> Propagator<'a> {
     }
 
     /// Propagate through every row ending at or before `until_ns`, calling
-    /// `after_step(filter, step seconds)` after each step.
+    /// `after_step(filter, step seconds)` after each step. An estimate that leaves the physical
+    /// envelope stops the run rather than being written (or hanging a conversion downstream).
     pub fn run_until(
         &mut self,
         until_ns: i64,
         ukf: &mut Ukf,
         solution: &mut SolutionRecorder,
         mut after_step: impl FnMut(&mut Ukf, f64),
-    ) {
+    ) -> Result<(), FlightError> {
         while self.next < self.rows.len() && self.rows[self.next].t_ns <= until_ns {
             let start = self.next;
             let step_start_ns = self.rows[start].interval_start_ns;
@@ -86,9 +87,41 @@ impl<'a> Propagator<'a> {
                 ukf,
                 (step[step.len() - 1].t_ns - step[0].interval_start_ns) as f64 * 1e-9,
             );
+            if let Some(what) = outside_envelope(ukf) {
+                return Err(FlightError::Diverged {
+                    t_ns: step[step.len() - 1].t_ns,
+                    what,
+                });
+            }
             solution.record(ukf);
         }
+        Ok(())
     }
+}
+
+/// Bounds no aircraft's estimate can leave while its filter still means anything: far beyond
+/// any flight (a height of 1,000 km, 10 km/s), close enough that the diverged estimate of
+/// a corrupt log is caught before its numbers overflow.
+const ENVELOPE_HEIGHT_M: f64 = 1.0e6;
+const ENVELOPE_SPEED_MPS: f64 = 1.0e4;
+
+/// What about the estimate is outside the envelope, if anything.
+fn outside_envelope(ukf: &Ukf) -> Option<String> {
+    let nav = &ukf.mean().nav;
+    let finite = [nav.pos.lat_rad, nav.pos.lon_rad, nav.pos.h_m]
+        .into_iter()
+        .chain(nav.v_ned_mps.iter().copied())
+        .chain(nav.q_b_to_n.coords.iter().copied())
+        .all(f64::is_finite)
+        && ukf.covariance().iter().all(|c| c.is_finite());
+    if !finite {
+        return Some("the estimate or its covariance is not finite".into());
+    }
+    if nav.pos.h_m.abs() > ENVELOPE_HEIGHT_M {
+        return Some(format!("the height is {:.3e} m", nav.pos.h_m));
+    }
+    let speed = nav.v_ned_mps.norm();
+    (speed > ENVELOPE_SPEED_MPS).then(|| format!("the speed is {speed:.3e} m/s"))
 }
 
 /// The rows whose intervals end within `half_width_ns` of `t_ns` (at least the nearest row).

@@ -161,13 +161,13 @@ pub fn fly(
         }
         propagator.run_until(capture_ns, &mut filter, &mut solution, |f, dt_s| {
             strategy.after_step(f, dt_s)
-        });
+        })?;
         updates.push(strategy.update(stamp_ns, capture_ns, &mut filter));
         checkpoints.after_frame(stamp_ns, &solution, &updates);
     }
     propagator.run_until(i64::MAX, &mut filter, &mut solution, |f, dt_s| {
         strategy.after_step(f, dt_s)
-    });
+    })?;
     Ok(RunOutput {
         solution,
         updates,

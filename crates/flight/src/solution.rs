@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use nalgebra::{Matrix3, UnitQuaternion, Vector3};
+use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 use serde_json::json;
 use vanspr_geodesy::{rot_ecef_to_ned, Geodetic, LocalTangentFrame};
 use vanspr_inertial::attitude::rpy_deg_from_quat;
@@ -155,7 +155,9 @@ impl SolutionRecorder {
         self.tum.push(TumPose {
             t_ns: nav.t_ns,
             p_enu_m: rot_ned_to_enu() * self.start.ned_of(&nav.pos),
-            q_b_to_enu: UnitQuaternion::from_matrix(&rot_b_to_enu),
+            q_b_to_enu: UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(
+                rot_b_to_enu,
+            )),
         });
     }
 

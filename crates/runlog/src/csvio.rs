@@ -1,6 +1,5 @@
 //! CSV with a prescribed header, read with line numbers and written in round-trip form.
 
-use std::fs::File;
 use std::path::Path;
 
 use crate::error::{Error, ErrorKind};
@@ -80,18 +79,39 @@ impl Row<'_> {
 }
 
 /// Read every data row of `path`, whose first line must be `columns` (compared field by field,
-/// spaces around commas ignored), calling `on_row` for each.
+/// spaces around commas ignored), calling `on_row` for each. A last line with no line end was
+/// most likely cut while the file was written (`-9.867` cut to `-9` still parses): it is not
+/// read, and its line number is returned so the caller can report it.
 pub(crate) fn read_rows(
     path: &Path,
     columns: &[&str],
+    on_row: impl FnMut(Row<'_>) -> Result<(), Error>,
+) -> Result<Option<u64>, Error> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    parse_rows(path, &bytes, columns, on_row)
+}
+
+/// [`read_rows`] on the bytes of `path`, already read.
+pub(crate) fn parse_rows(
+    path: &Path,
+    bytes: &[u8],
+    columns: &[&str],
     mut on_row: impl FnMut(Row<'_>) -> Result<(), Error>,
-) -> Result<(), Error> {
-    let file = File::open(path).map_err(|e| Error::io(path, e))?;
+) -> Result<Option<u64>, Error> {
+    let (complete, unterminated_line) = match bytes.iter().rposition(|b| *b == b'\n') {
+        Some(last_end) if last_end + 1 < bytes.len() => {
+            let tail = &bytes[last_end + 1..];
+            let line = bytes.iter().filter(|b| **b == b'\n').count() as u64 + 1;
+            let blank = tail.iter().all(u8::is_ascii_whitespace);
+            (&bytes[..=last_end], (!blank).then_some(line))
+        }
+        _ => (bytes, None),
+    };
     let mut reader = csv::ReaderBuilder::new()
         .has_headers(false)
         .flexible(true)
         .trim(csv::Trim::All)
-        .from_reader(file);
+        .from_reader(complete);
     let mut records = reader.records();
     let header = match records.next() {
         Some(record) => record.map_err(|e| csv_error(path, e))?,
@@ -130,12 +150,35 @@ pub(crate) fn read_rows(
             record,
         })?;
     }
-    Ok(())
+    Ok(unterminated_line)
+}
+
+/// The problem an unterminated last line (from [`read_rows`]) is reported as.
+pub(crate) fn unterminated_problem(path: &Path, line: u64) -> crate::Problem {
+    crate::Problem::at(
+        path,
+        line,
+        "the last line has no line end, so it may have been cut short while the file was written; it is not used",
+    )
 }
 
 fn csv_error(path: &Path, err: csv::Error) -> Error {
     let line = err.position().map(|p| p.line());
     Error::new(ErrorKind::Parse, path, line, err.to_string())
+}
+
+/// For files this program wrote whole (solutions): a last line with no line end means the file
+/// was cut, and what it holds is not the whole solution.
+pub(crate) fn refuse_unterminated(path: &Path, unterminated: Option<u64>) -> Result<(), Error> {
+    match unterminated {
+        Some(line) => Err(Error::new(
+            ErrorKind::Parse,
+            path,
+            Some(line),
+            "the last line has no line end: the file is truncated",
+        )),
+        None => Ok(()),
+    }
 }
 
 /// Format a float so that parsing it gives back the same bits.

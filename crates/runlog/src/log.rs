@@ -97,7 +97,7 @@ impl RunLog {
                 ));
             }
         }
-        let truth = read_truth(dir)?;
+        let truth = read_truth(dir, &mut problems)?;
         Ok(Self {
             dir: dir.to_path_buf(),
             run,
@@ -152,7 +152,7 @@ fn read_camera(
     let sensor = CameraSensor::read(&dir.join("cam0/sensor.yaml"))?;
     let landmarks_path = dir.join("cam0/landmarks.csv");
     let landmarks = if landmarks_path.exists() {
-        Some(streams::read_landmarks(&landmarks_path)?)
+        Some(streams::read_landmarks(&landmarks_path, problems)?)
     } else {
         None
     };
@@ -171,14 +171,14 @@ fn read_camera(
     }))
 }
 
-fn read_truth(dir: &Path) -> Result<Option<Truth>, Error> {
+fn read_truth(dir: &Path, problems: &mut Vec<Problem>) -> Result<Option<Truth>, Error> {
     let tspi = dir.join("truth/tspi.csv");
     if !tspi.exists() {
         return Ok(None);
     }
     let errors = dir.join("truth/imu_errors.csv");
     let imu_errors = if errors.exists() {
-        Some(streams::read_imu_errors(&errors)?)
+        Some(streams::read_imu_errors(&errors, problems)?)
     } else {
         None
     };
@@ -198,7 +198,7 @@ fn read_truth(dir: &Path) -> Result<Option<Truth>, Error> {
         None
     };
     Ok(Some(Truth {
-        tspi: streams::read_tspi(&tspi)?,
+        tspi: streams::read_tspi(&tspi, problems)?,
         imu_errors,
         calibration,
     }))

@@ -92,7 +92,18 @@ pub struct ImuSensor {
     pub gyroscope_scale_factor_ppm: Option<f64>,
     /// Accelerometer scale-factor sigma, ppm.
     pub accelerometer_scale_factor_ppm: Option<f64>,
+    /// The largest rate the gyroscopes measure, rad/s (VANSPR extension; absent: 4,000 deg/s,
+    /// above any tactical or consumer IMU's range).
+    pub gyroscope_range: Option<f64>,
+    /// The largest specific force the accelerometers measure, m/s^2 (VANSPR extension; absent:
+    /// 100 g, twice the HG1700's range).
+    pub accelerometer_range: Option<f64>,
 }
+
+/// The gyroscope range assumed when `sensor.yaml` states none, rad/s (4,000 deg/s).
+pub const DEFAULT_GYROSCOPE_RANGE_RADPS: f64 = 4000.0 * std::f64::consts::PI / 180.0;
+/// The accelerometer range assumed when `sensor.yaml` states none, m/s^2 (100 g).
+pub const DEFAULT_ACCELEROMETER_RANGE_MPS2: f64 = 100.0 * 9.80665;
 
 #[derive(Deserialize)]
 struct RawImu {
@@ -110,9 +121,23 @@ struct RawImu {
     accelerometer_bias_tau: Option<f64>,
     gyroscope_scale_factor_ppm: Option<f64>,
     accelerometer_scale_factor_ppm: Option<f64>,
+    gyroscope_range: Option<f64>,
+    accelerometer_range: Option<f64>,
 }
 
 impl ImuSensor {
+    /// The largest plausible gyro reading, rad/s: the stated range or the default.
+    pub fn gyroscope_range(&self) -> f64 {
+        self.gyroscope_range
+            .unwrap_or(DEFAULT_GYROSCOPE_RANGE_RADPS)
+    }
+
+    /// The largest plausible accelerometer reading, m/s^2: the stated range or the default.
+    pub fn accelerometer_range(&self) -> f64 {
+        self.accelerometer_range
+            .unwrap_or(DEFAULT_ACCELEROMETER_RANGE_MPS2)
+    }
+
     /// The error model this `imu0/sensor.yaml` states. A plain EuRoC file has no Gauss-Markov
     /// terms: its biases are then random walks (tau infinite) with the sigma they reach in one
     /// hour, and scale factors are taken as calibrated out (sigma 0).
@@ -159,6 +184,8 @@ impl ImuSensor {
             accelerometer_bias_tau: raw.accelerometer_bias_tau,
             gyroscope_scale_factor_ppm: raw.gyroscope_scale_factor_ppm,
             accelerometer_scale_factor_ppm: raw.accelerometer_scale_factor_ppm,
+            gyroscope_range: raw.gyroscope_range,
+            accelerometer_range: raw.accelerometer_range,
         };
         let required = [
             ("rate_hz", sensor.rate_hz),
@@ -186,6 +213,8 @@ impl ImuSensor {
                 "accelerometer_scale_factor_ppm",
                 sensor.accelerometer_scale_factor_ppm,
             ),
+            ("gyroscope_range", sensor.gyroscope_range),
+            ("accelerometer_range", sensor.accelerometer_range),
         ];
         let values = required.iter().map(|(n, v)| (*n, Some(*v))).chain(optional);
         for (name, value) in values {
@@ -199,6 +228,11 @@ impl ImuSensor {
         }
         if sensor.rate_hz <= 0.0 {
             return Err(invalid("rate_hz must be positive".into()));
+        }
+        if sensor.gyroscope_range == Some(0.0) || sensor.accelerometer_range == Some(0.0) {
+            return Err(invalid(
+                "gyroscope_range and accelerometer_range must be positive".into(),
+            ));
         }
         Ok(sensor)
     }
@@ -237,6 +271,8 @@ impl ImuSensor {
                 "accelerometer_scale_factor_ppm",
                 self.accelerometer_scale_factor_ppm,
             ),
+            ("gyroscope_range", self.gyroscope_range),
+            ("accelerometer_range", self.accelerometer_range),
         ];
         for (name, value) in fields {
             if let Some(v) = value {

@@ -47,7 +47,7 @@ pub fn write_nav(path: &Path, rows: &[NavRow]) -> Result<(), Error> {
 /// Read `nav.csv` (for reports and comparisons).
 pub fn read_nav(path: &Path) -> Result<Vec<NavRow>, Error> {
     let mut rows = Vec::new();
-    read_rows(path, &nav_columns(), |row| {
+    let unterminated = read_rows(path, &nav_columns(), |row| {
         let pose = TruthSample {
             t_ns: row.ns(0)?,
             lat_deg: row.f64(1)?,
@@ -62,6 +62,7 @@ pub fn read_nav(path: &Path) -> Result<Vec<NavRow>, Error> {
         });
         Ok(())
     })?;
+    crate::csvio::refuse_unterminated(path, unterminated)?;
     Ok(rows)
 }
 
@@ -122,13 +123,14 @@ impl StatesTable {
             columns: names[1..].iter().map(|s| s.to_string()).collect(),
             rows: vec![],
         };
-        read_rows(path, &names, |row| {
+        let unterminated = read_rows(path, &names, |row| {
             let values = (1..names.len())
                 .map(|i| row.f64(i))
                 .collect::<Result<Vec<f64>, Error>>()?;
             table.rows.push((row.ns(0)?, values));
             Ok(())
         })?;
+        crate::csvio::refuse_unterminated(path, unterminated)?;
         Ok(table)
     }
 }

@@ -168,9 +168,24 @@ pub struct TruthCalibration {
     pub accel_scale_factor: Option<[f64; 3]>,
 }
 
+/// The longest interval one IMU row may be taken to span. A row after a longer silence is a
+/// clock jump or a restarted recorder, not a sample: the mean of its rate over seconds means
+/// nothing, so the stream is cut there.
+pub const MAX_BRIDGED_GAP_S: f64 = 1.0;
+
+/// How far the median interval between IMU stamps may stray from `rate_hz`'s period before the
+/// stamps are taken to be in another unit or the rate to be misstated.
+const RATE_TOLERANCE: f64 = 0.25;
+
+/// How many out-of-range rows are reported one by one before the rest are only counted.
+const ROWS_REPORTED: usize = 5;
+
 /// Read `imu0/data.csv` against the handoff time. Rows at or before the handoff are skipped
 /// (the first kept row's interval is clipped to begin at the handoff); a repeated row is
-/// dropped; gaps are recorded. Problems that do not stop the run go to `problems`.
+/// dropped; gaps are recorded. A row beyond the sensor's range is dropped (its interval joins
+/// the next row's gap); the stream is cut at a silence longer than [`MAX_BRIDGED_GAP_S`]; and
+/// stamps whose spacing contradicts `rate_hz` are an error. Problems that do not stop the run
+/// go to `problems`.
 pub(crate) fn read_imu(
     path: &Path,
     sensor: ImuSensor,
@@ -178,11 +193,18 @@ pub(crate) fn read_imu(
     problems: &mut Vec<Problem>,
 ) -> Result<ImuStream, Error> {
     let nominal_ns = 1e9 / sensor.rate_hz;
+    let (gyro_range, accel_range) = (sensor.gyroscope_range(), sensor.accelerometer_range());
     let mut samples: Vec<ImuSample> = Vec::new();
     let mut gaps = Vec::new();
     let mut previous: Option<(i64, Vector3<f64>, Vector3<f64>)> = None;
     let mut skipped_before_handoff = 0usize;
-    read_rows(path, &IMU_COLUMNS, |row| {
+    let mut out_of_range = 0usize;
+    let mut cut: Option<(u64, usize)> = None;
+    let unterminated = read_rows(path, &IMU_COLUMNS, |row| {
+        if let Some((_, after)) = cut.as_mut() {
+            *after += 1;
+            return Ok(());
+        }
         let t_ns = row.ns(0)?;
         let (w_radps, f_mps2) = (row.vec3(1)?, row.vec3(4)?);
         if let Some((t_prev, w_prev, f_prev)) = previous {
@@ -208,12 +230,27 @@ pub(crate) fn read_imu(
             skipped_before_handoff += 1;
             return Ok(());
         }
+        if let Some(message) = beyond_range(&w_radps, &f_mps2, gyro_range, accel_range) {
+            out_of_range += 1;
+            if out_of_range <= ROWS_REPORTED {
+                let msg = format!(
+                    "{message}: the row is dropped and its interval joins the next row's gap"
+                );
+                problems.push(Problem::at(row.path, row.line, msg));
+            }
+            return Ok(());
+        }
         let interval_start_ns = samples.last().map_or(handoff_ns, |s| s.t_ns);
-        if (t_ns - interval_start_ns) as f64 > 1.5 * nominal_ns {
+        let interval_ns = t_ns.saturating_sub(interval_start_ns) as f64;
+        if interval_ns > MAX_BRIDGED_GAP_S * 1e9 {
+            cut = Some((row.line, 1));
+            return Ok(());
+        }
+        if interval_ns > 1.5 * nominal_ns {
             gaps.push((interval_start_ns, t_ns));
             let msg = format!(
                 "gap of {:.1} ms before this sample (nominal {:.1} ms); the row is taken as the mean over the whole gap",
-                (t_ns - interval_start_ns) as f64 * 1e-6,
+                interval_ns * 1e-6,
                 nominal_ns * 1e-6
             );
             problems.push(Problem::at(row.path, row.line, msg));
@@ -226,23 +263,102 @@ pub(crate) fn read_imu(
         });
         Ok(())
     })?;
+    if let Some(line) = unterminated {
+        problems.push(crate::csvio::unterminated_problem(path, line));
+    }
+    if out_of_range > ROWS_REPORTED {
+        let msg = format!("{out_of_range} rows in all were beyond the sensor's range and dropped");
+        problems.push(Problem::file(path, msg));
+    }
     if skipped_before_handoff > 0 {
         let msg = format!("{skipped_before_handoff} rows at or before the handoff time ({handoff_ns} ns) were skipped");
         problems.push(Problem::file(path, msg));
     }
     if samples.is_empty() {
+        let why = match cut {
+            Some((line, _)) => {
+                format!(" (line {line} comes more than {MAX_BRIDGED_GAP_S} s after it)")
+            }
+            None => String::new(),
+        };
         return Err(Error::new(
             ErrorKind::Invalid,
             path,
             None,
-            format!("no IMU samples after the handoff time {handoff_ns} ns"),
+            format!("no IMU samples after the handoff time {handoff_ns} ns{why}"),
         ));
     }
+    if let Some((line, rows)) = cut {
+        let last_ns = samples[samples.len() - 1].t_ns;
+        let msg = format!(
+            "the stamps jump by more than {MAX_BRIDGED_GAP_S} s after {last_ns} ns (a clock jump or a restarted recorder, too long to bridge): the stream ends there, and these {rows} rows are not used"
+        );
+        problems.push(Problem::at(path, line, msg));
+    }
+    check_rate(path, &samples, sensor.rate_hz)?;
     Ok(ImuStream {
         sensor,
         samples,
         gaps,
     })
+}
+
+/// Why a row's rates or specific forces cannot be a measurement of this sensor, if they cannot.
+fn beyond_range(
+    w_radps: &Vector3<f64>,
+    f_mps2: &Vector3<f64>,
+    gyro_range_radps: f64,
+    accel_range_mps2: f64,
+) -> Option<String> {
+    let axes = ["x", "y", "z"];
+    if let Some(i) = (0..3).find(|i| w_radps[*i].abs() > gyro_range_radps) {
+        return Some(format!(
+            "w_RS_S_{} = {} rad/s is beyond the gyroscope's range of {gyro_range_radps} rad/s",
+            axes[i], w_radps[i]
+        ));
+    }
+    (0..3)
+        .find(|i| f_mps2[*i].abs() > accel_range_mps2)
+        .map(|i| {
+            format!(
+            "a_RS_S_{} = {} m/s^2 is beyond the accelerometer's range of {accel_range_mps2} m/s^2",
+            axes[i], f_mps2[i]
+        )
+        })
+}
+
+/// The median interval between stamps against the period `rate_hz` states: stamps in
+/// microseconds read as a 100,000 Hz stream, and every rate-dependent step (noise, gaps,
+/// propagation) would then be wrong by that factor.
+fn check_rate(path: &Path, samples: &[ImuSample], rate_hz: f64) -> Result<(), Error> {
+    let mut intervals: Vec<i64> = samples.windows(2).map(|w| w[1].t_ns - w[0].t_ns).collect();
+    if intervals.len() < 10 {
+        return Ok(());
+    }
+    let middle = intervals.len() / 2;
+    let median_ns = *intervals.select_nth_unstable(middle).1 as f64;
+    let ratio = median_ns * rate_hz / 1e9;
+    if (ratio - 1.0).abs() <= RATE_TOLERANCE {
+        return Ok(());
+    }
+    let unit = [
+        (1e-3, "microseconds"),
+        (1e-6, "milliseconds"),
+        (1e-9, "seconds"),
+    ]
+    .into_iter()
+    .find(|(factor, _)| (ratio / factor - 1.0).abs() <= RATE_TOLERANCE)
+    .map(|(_, unit)| format!("; the stamps look like {unit}, and the format's are nanoseconds"))
+    .unwrap_or_default();
+    Err(Error::new(
+        ErrorKind::Invalid,
+        path,
+        None,
+        format!(
+            "the stamps are {median_ns} ns apart (median), a rate of {:.6} Hz, but imu0/sensor.yaml states rate_hz {rate_hz}{unit}",
+            1e9 / median_ns
+        ),
+    ))
 }
 
 pub(crate) fn write_imu(path: &Path, samples: &[ImuSample]) -> Result<(), Error> {
@@ -267,7 +383,7 @@ pub(crate) fn read_frames(
     let data_dir = path.with_file_name("data");
     let mut frames: Vec<FrameRef> = Vec::new();
     let mut missing = Vec::new();
-    read_rows(path, &FRAME_COLUMNS, |row| {
+    let unterminated = read_rows(path, &FRAME_COLUMNS, |row| {
         let frame = FrameRef {
             t_ns: row.ns(0)?,
             filename: row.text(1)?,
@@ -299,6 +415,9 @@ pub(crate) fn read_frames(
         frames.push(frame);
         Ok(())
     })?;
+    if let Some(line) = unterminated {
+        problems.push(crate::csvio::unterminated_problem(path, line));
+    }
     let landmarks_only = landmarks_only_allowed && missing.len() == frames.len();
     if !missing.is_empty() && !landmarks_only {
         let msg = format!(
@@ -323,9 +442,12 @@ pub(crate) fn write_frames(path: &Path, frames: &[FrameRef]) -> Result<(), Error
 }
 
 /// Read `cam0/landmarks.csv`: stamps may repeat (many points per frame) but not go backwards.
-pub(crate) fn read_landmarks(path: &Path) -> Result<Vec<LandmarkObservation>, Error> {
+pub(crate) fn read_landmarks(
+    path: &Path,
+    problems: &mut Vec<Problem>,
+) -> Result<Vec<LandmarkObservation>, Error> {
     let mut observations: Vec<LandmarkObservation> = Vec::new();
-    read_rows(path, &LANDMARK_COLUMNS, |row| {
+    let unterminated = read_rows(path, &LANDMARK_COLUMNS, |row| {
         let id = row
             .text(1)?
             .parse::<u64>()
@@ -353,6 +475,9 @@ pub(crate) fn read_landmarks(path: &Path) -> Result<Vec<LandmarkObservation>, Er
         observations.push(obs);
         Ok(())
     })?;
+    if let Some(line) = unterminated {
+        problems.push(crate::csvio::unterminated_problem(path, line));
+    }
     Ok(observations)
 }
 
@@ -379,11 +504,12 @@ pub(crate) fn write_landmarks(
 fn read_series<T>(
     path: &Path,
     columns: &[&str],
+    problems: &mut Vec<Problem>,
     parse: impl Fn(&crate::csvio::Row<'_>, i64) -> Result<T, Error>,
 ) -> Result<Vec<T>, Error> {
     let mut out = Vec::new();
     let mut last_t: Option<i64> = None;
-    read_rows(path, columns, |row| {
+    let unterminated = read_rows(path, columns, |row| {
         let t_ns = row.ns(0)?;
         if let Some(prev) = last_t.filter(|prev| t_ns <= *prev) {
             return Err(row.error(
@@ -395,11 +521,17 @@ fn read_series<T>(
         out.push(parse(&row, t_ns)?);
         Ok(())
     })?;
+    if let Some(line) = unterminated {
+        problems.push(crate::csvio::unterminated_problem(path, line));
+    }
     Ok(out)
 }
 
-pub(crate) fn read_tspi(path: &Path) -> Result<Vec<TruthSample>, Error> {
-    read_series(path, &TSPI_COLUMNS, |row, t_ns| {
+pub(crate) fn read_tspi(
+    path: &Path,
+    problems: &mut Vec<Problem>,
+) -> Result<Vec<TruthSample>, Error> {
+    read_series(path, &TSPI_COLUMNS, problems, |row, t_ns| {
         Ok(TruthSample {
             t_ns,
             lat_deg: row.f64(1)?,
@@ -429,8 +561,11 @@ pub(crate) fn write_tspi(path: &Path, samples: &[TruthSample]) -> Result<(), Err
     )
 }
 
-pub(crate) fn read_imu_errors(path: &Path) -> Result<Vec<ImuErrorSample>, Error> {
-    read_series(path, &IMU_ERROR_COLUMNS, |row, t_ns| {
+pub(crate) fn read_imu_errors(
+    path: &Path,
+    problems: &mut Vec<Problem>,
+) -> Result<Vec<ImuErrorSample>, Error> {
+    read_series(path, &IMU_ERROR_COLUMNS, problems, |row, t_ns| {
         Ok(ImuErrorSample {
             t_ns,
             bg_radps: row.vec3(1)?,

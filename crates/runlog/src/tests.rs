@@ -34,6 +34,8 @@ fn sample_log(dir: &Path) -> RunLog {
         accelerometer_bias_tau: Some(7200.0),
         gyroscope_scale_factor_ppm: Some(150.0),
         accelerometer_scale_factor_ppm: None,
+        gyroscope_range: None,
+        accelerometer_range: None,
     };
     let camera = CameraStream {
         sensor: CameraSensor {
@@ -455,4 +457,151 @@ fn a_landmark_only_log_needs_no_images() {
         .problems
         .iter()
         .any(|p| p.message.starts_with("2 listed frames are missing")));
+}
+
+/// The IMU rows of a written sample log, header first, for tests that damage them.
+fn imu_lines(dir: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(dir.join("imu0/data.csv")).expect("read");
+    text.lines().map(str::to_string).collect()
+}
+
+fn write_imu_lines(dir: &Path, lines: &[String], final_newline: bool) {
+    let mut text = lines.join("\n");
+    if final_newline {
+        text.push('\n');
+    }
+    std::fs::write(dir.join("imu0/data.csv"), text).expect("write");
+}
+
+/// One field of 1e12 (or 1e4 m/s^2, 1,000 g) is no measurement: the row is dropped, named by
+/// line and field, and the next row spans its interval as after any gap.
+#[test]
+fn an_imu_value_beyond_the_sensors_range_drops_its_row() {
+    for (column, value, unit) in [(1usize, "1e12", "rad/s"), (6, "1e4", "m/s^2")] {
+        let (dir, _) = written_log();
+        let mut lines = imu_lines(dir.path());
+        let mut fields: Vec<String> = lines[50].split(',').map(str::to_string).collect();
+        fields[column] = value.into();
+        lines[50] = fields.join(",");
+        write_imu_lines(dir.path(), &lines, true);
+        let log = RunLog::read(dir.path()).expect("the log is still usable");
+        assert_eq!(log.imu.samples.len(), 199, "{value}");
+        let problem = log
+            .problems
+            .iter()
+            .find(|p| p.message.contains("beyond"))
+            .unwrap_or_else(|| panic!("no range problem: {:?}", log.problems));
+        assert_eq!(problem.line, Some(51));
+        let printed = format!("= {} {unit}", value.parse::<f64>().expect("number"));
+        assert!(problem.message.contains(&printed), "{problem}");
+        assert_eq!(log.imu.gaps.len(), 1, "the next row spans the dropped one");
+        assert!(log.imu.samples.iter().all(|s| s.w_radps.x.abs() < 1.0));
+    }
+}
+
+/// A stated range replaces the default: 12 m/s^2 is kept under the default 100 g and dropped
+/// under a stated 10.5 m/s^2.
+#[test]
+fn a_stated_imu_range_is_used() {
+    let (dir, mut log) = written_log();
+    let mut lines = imu_lines(dir.path());
+    let mut fields: Vec<String> = lines[80].split(',').map(str::to_string).collect();
+    fields[4] = "12.0".into();
+    lines[80] = fields.join(",");
+    write_imu_lines(dir.path(), &lines, true);
+    assert_eq!(
+        RunLog::read(dir.path()).expect("read").imu.samples.len(),
+        200
+    );
+    log.imu.sensor.accelerometer_range = Some(10.5);
+    log.imu
+        .sensor
+        .write(&dir.path().join("imu0/sensor.yaml"))
+        .expect("write");
+    let back = RunLog::read(dir.path()).expect("read");
+    assert_eq!(back.imu.sensor.accelerometer_range, Some(10.5));
+    assert_eq!(back.imu.samples.len(), 199);
+    assert!(back
+        .problems
+        .iter()
+        .any(|p| p.line == Some(81) && p.message.contains("range of 10.5 m/s^2")));
+}
+
+/// A last line with no line end was cut while written: `-9.867` cut to `-9` parses, so the
+/// row is not used and the cut is reported.
+#[test]
+fn a_last_imu_line_cut_short_is_not_read() {
+    let (dir, _) = written_log();
+    let mut lines = imu_lines(dir.path());
+    let last = lines.len() - 1;
+    let cut = lines[last].len() - 10;
+    lines[last].truncate(cut);
+    write_imu_lines(dir.path(), &lines, false);
+    let log = RunLog::read(dir.path()).expect("read");
+    assert_eq!(log.imu.samples.len(), 199);
+    let problem = log
+        .problems
+        .iter()
+        .find(|p| p.message.contains("no line end"))
+        .expect("reported");
+    assert_eq!(problem.line, Some(201));
+    // A solution file cut the same way is refused: it is not the whole solution.
+    let nav = dir.path().join("nav.csv");
+    let rows = vec![solution::NavRow {
+        pose: log.truth.as_ref().expect("truth").tspi[0],
+        sigma_ned_m: Vector3::new(1.0, 2.0, 3.0),
+    }];
+    solution::write_nav(&nav, &rows).expect("write nav");
+    let text = std::fs::read_to_string(&nav).expect("read nav");
+    std::fs::write(&nav, &text[..text.len() - 3]).expect("cut nav");
+    let err = solution::read_nav(&nav).expect_err("cut nav").to_string();
+    assert!(err.contains("truncated"), "{err}");
+}
+
+/// Stamps in microseconds read as a 100,000 Hz stream: an error that names the unit.
+#[test]
+fn imu_stamps_in_microseconds_are_an_error() {
+    let (dir, mut log) = written_log();
+    log.run.init.timestamp_ns = 1_000_000;
+    log.run.write(&dir.path().join("run.toml")).expect("write");
+    let lines: Vec<String> = imu_lines(dir.path())
+        .into_iter()
+        .enumerate()
+        .map(|(i, line)| {
+            if i == 0 {
+                return line;
+            }
+            let (t, rest) = line.split_once(',').expect("row");
+            format!("{},{rest}", t.parse::<i64>().expect("stamp") / 1000)
+        })
+        .collect();
+    write_imu_lines(dir.path(), &lines, true);
+    let err = read_err(dir.path());
+    assert_eq!(err.kind(), ErrorKind::Invalid);
+    let text = err.to_string();
+    assert!(
+        text.contains("microseconds") && text.contains("imu0/data.csv"),
+        "{text}"
+    );
+}
+
+/// A final row at i64::MAX is a clock jump, not a 292-year sample: the stream ends before it.
+#[test]
+fn an_imu_clock_jump_ends_the_stream() {
+    let (dir, _) = written_log();
+    let mut lines = imu_lines(dir.path());
+    let last = lines.len() - 1;
+    let (_, rest) = lines[last].split_once(',').expect("row");
+    lines[last] = format!("{},{rest}", i64::MAX);
+    write_imu_lines(dir.path(), &lines, true);
+    let log = RunLog::read(dir.path()).expect("read");
+    assert_eq!(log.imu.samples.len(), 199);
+    assert!(log.imu.samples.iter().all(|s| s.dt_s() < 0.02));
+    let problem = log
+        .problems
+        .iter()
+        .find(|p| p.message.contains("jump"))
+        .expect("reported");
+    assert_eq!(problem.line, Some(201));
+    assert!(problem.message.contains("1 rows are not used"), "{problem}");
 }

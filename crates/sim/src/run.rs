@@ -102,6 +102,8 @@ fn sensor_yaml(model: Option<&ImuErrorModel>, rate_hz: f64, mount: RigidTransfor
         accelerometer_bias_tau: Some(m.accel_bias_tau_s),
         gyroscope_scale_factor_ppm: Some(m.gyro_scale_factor_sigma * 1e6),
         accelerometer_scale_factor_ppm: Some(m.accel_scale_factor_sigma * 1e6),
+        gyroscope_range: None,
+        accelerometer_range: None,
     }
 }
 
