@@ -300,7 +300,17 @@ fn print_result(
         println!("endgame error against truth: horizontal {:.1} m, vertical {:.1} m, spherical {:.1} m ({:.0} ft)", e.horizontal_m, e.vertical_m, e.spherical_m, e.spherical_m / 0.3048);
     }
     if let (Some(e), Some(f), true) = (endgame, free_endgame, flown != Flown::Ins) {
-        println!("free inertial on the same run:  horizontal {:.1} m, vertical {:.1} m, spherical {:.1} m ({:.0} ft); {:.0} % better", f.horizontal_m, f.vertical_m, f.spherical_m, f.spherical_m / 0.3048, 100.0 * (f.spherical_m - e.spherical_m) / f.spherical_m);
+        println!("free inertial on the same run:  horizontal {:.1} m, vertical {:.1} m, spherical {:.1} m ({:.0} ft); {}", f.horizontal_m, f.vertical_m, f.spherical_m, f.spherical_m / 0.3048, compared_with_free(e.spherical_m, f.spherical_m));
+    }
+}
+
+/// "60 % better" or, where aiding made it worse, "5.4 times free inertial's error" (a run that
+/// read "-543 % better" helped no one).
+fn compared_with_free(aided_m: f64, free_m: f64) -> String {
+    if aided_m <= free_m {
+        format!("{:.0} % better", 100.0 * (free_m - aided_m) / free_m)
+    } else {
+        format!("worse: {:.1} times free inertial's error", aided_m / free_m)
     }
 }
 
@@ -361,4 +371,18 @@ pub fn run(args: &FlyArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::compared_with_free;
+
+    #[test]
+    fn a_worse_run_says_worse_not_a_negative_improvement() {
+        assert_eq!(compared_with_free(50.0, 125.0), "60 % better");
+        assert_eq!(
+            compared_with_free(554.0, 86.0),
+            "worse: 6.4 times free inertial's error"
+        );
+    }
 }

@@ -233,4 +233,120 @@ fn the_vision_loop_beats_free_inertial_and_coasts_through_damaged_frames() {
         again < free_h && again < 3.0,
         "with damaged frames {again:.2} m"
     );
+    frozen_frames_transposed_sizes_and_a_far_world_are_named(&log, &world, dir.path(), &names);
+}
+
+/// Issue 19: twenty copies of one frame gave 57 m corrections and a 554 m endgame; a
+/// transposed `resolution` went unseen by check-log, which never opened a frame; a world
+/// that does not overlap the log flew the whole run "starved".
+fn frozen_frames_transposed_sizes_and_a_far_world_are_named(
+    log: &Path,
+    world: &Path,
+    dir: &Path,
+    names: &[&str],
+) {
+    let data = log.join("cam0/data");
+    for name in &names[51..71] {
+        std::fs::copy(data.join(names[50]), data.join(name)).expect("freeze");
+    }
+    let check = vanspr(&["check-log", log.to_str().expect("utf-8")]);
+    let report = stdout(&check);
+    assert_eq!(
+        report.matches("frozen, the same pixels as").count(),
+        20,
+        "{report}"
+    );
+    let frozen = dir.join("frozen");
+    fly(log, world, &frozen, &[]);
+    let rows: Vec<String> = std::fs::read_to_string(frozen.join("updates.csv"))
+        .expect("updates")
+        .lines()
+        .skip(1)
+        .map(String::from)
+        .collect();
+    for row in &rows[51..71] {
+        assert!(row.contains(",0,") && row.contains("frozen"), "{row}");
+    }
+    let endgame = summary(&frozen)["endgame"]["horizontal_m"]
+        .as_f64()
+        .expect("endgame");
+    assert!(endgame < 3.0, "with frozen frames {endgame:.2} m");
+
+    let sensor = log.join("cam0/sensor.yaml");
+    let yaml = std::fs::read_to_string(&sensor).expect("sensor");
+    std::fs::write(
+        &sensor,
+        yaml.replace("resolution: [800, 533]", "resolution: [533, 800]"),
+    )
+    .expect("transpose");
+    let report = stdout(&vanspr(&["check-log", log.to_str().expect("utf-8")]));
+    assert!(report.contains("transposed"), "{report}");
+    std::fs::write(&sensor, yaml).expect("restore");
+
+    // The same log 3 degrees of latitude (333 km) north of the world.
+    let run_toml = log.join("run.toml");
+    let text = std::fs::read_to_string(&run_toml).expect("run.toml");
+    let lat_line = text
+        .lines()
+        .find(|l| l.starts_with("lat_deg"))
+        .expect("lat_deg");
+    let lat: f64 = lat_line
+        .split('=')
+        .nth(1)
+        .expect("value")
+        .trim()
+        .parse()
+        .expect("lat");
+    std::fs::write(
+        &run_toml,
+        text.replace(lat_line, &format!("lat_deg = {}", lat + 3.0)),
+    )
+    .expect("move");
+    let far = vanspr(&[
+        "fly",
+        "--log",
+        log.to_str().expect("utf-8"),
+        "--world",
+        world.to_str().expect("utf-8"),
+        "--out",
+        dir.join("far").to_str().expect("utf-8"),
+        "--quiet",
+    ]);
+    assert_eq!(far.status.code(), Some(2));
+    assert!(
+        stderr(&far).contains("cannot be flown with vision: the handoff is 321.8 km outside"),
+        "{}",
+        stderr(&far)
+    );
+    std::fs::write(&run_toml, text).expect("restore");
+
+    // The range world without its imagery renders blank views: refused before the flight.
+    let repo = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let manifest = std::fs::read_to_string(repo.join("worlds/range/range.toml")).expect("manifest");
+    let bare: String = manifest
+        .split("\n[")
+        .filter(|block| !block.starts_with("[imagery]]"))
+        .collect::<Vec<_>>()
+        .join("\n[")
+        .replace("../../tiles", repo.join("tiles").to_str().expect("utf-8"));
+    let bare_manifest = dir.join("bare.toml");
+    std::fs::write(&bare_manifest, bare).expect("bare manifest");
+    let bare_world = dir.join("bare.vw");
+    vworld::build::build_package(&bare_manifest, &bare_world).expect("the bare world builds");
+    let blank = vanspr(&[
+        "fly",
+        "--log",
+        log.to_str().expect("utf-8"),
+        "--world",
+        bare_world.to_str().expect("utf-8"),
+        "--out",
+        dir.join("blank").to_str().expect("utf-8"),
+        "--quiet",
+    ]);
+    assert_eq!(blank.status.code(), Some(2));
+    assert!(
+        stderr(&blank).contains("it has no imagery"),
+        "{}",
+        stderr(&blank)
+    );
 }

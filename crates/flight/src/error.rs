@@ -38,6 +38,14 @@ pub enum FlightError {
         /// Which bound it crossed.
         what: String,
     },
+    /// The world cannot serve this log's vision (no imagery, or out of the aircraft's reach).
+    #[error("the world {world:?} cannot be flown with vision: {why}")]
+    WorldUnusable {
+        /// The world's name.
+        world: String,
+        /// Why not.
+        why: String,
+    },
     /// The output folder cannot be made.
     #[error("cannot create the output folder {dir}")]
     CreateDir {

@@ -1,12 +1,12 @@
 //! The frame source: the scheduled frames of a log's camera stream, read and described on a
 //! worker thread ahead of the filter.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::mpsc;
 
 use vanspr_camera::Camera;
 use vanspr_runlog::RunLog;
-use vanspr_vision::image_io::read_gray;
+use vanspr_vision::image_io::{read_gray, GrayImage};
 use vanspr_vision::{Features, FrameMatcher, MatchOptions, NoUpdate};
 
 /// A frame read and described by the worker: its features and, when asked for, its pixels
@@ -50,22 +50,24 @@ impl FrameReader {
             let Ok(mut sift) = FrameMatcher::new(options) else {
                 return;
             };
+            let mut previous: Option<(PathBuf, Vec<u8>)> = None;
             for path in files {
                 let features = match read_gray(&path, 1) {
-                    Ok(image) if [image.width, image.height] == camera.size => sift
-                        .frame_features(&image.pixels, &camera)
-                        .map(|features| ReadFrame {
-                            features,
-                            pixels: keep_pixels.then_some(image.pixels),
-                        }),
-                    Ok(image) => Err(NoUpdate::Frame(format!(
-                        "{} is {}x{}; cam0/sensor.yaml says {}x{}",
-                        path.display(),
-                        image.width,
-                        image.height,
-                        camera.size[0],
-                        camera.size[1]
-                    ))),
+                    Ok(image) => {
+                        match frame_unusable(&path, &image, camera.size, previous.as_ref()) {
+                            Some(why) => Err(NoUpdate::Frame(why)),
+                            None => {
+                                let features = sift.frame_features(&image.pixels, &camera);
+                                let pixels = image.pixels;
+                                let kept = keep_pixels.then(|| pixels.clone());
+                                previous = Some((path.clone(), pixels));
+                                features.map(|features| ReadFrame {
+                                    features,
+                                    pixels: kept,
+                                })
+                            }
+                        }
+                    }
                     Err(e) => Err(NoUpdate::Frame(e.to_string())),
                 };
                 if sender.send(features).is_err() {
@@ -97,4 +99,71 @@ impl Drop for FrameReader {
             let _ = worker.join();
         }
     }
+}
+
+/// Why a decoded frame cannot be matched, if it cannot: a size other than `cam0/sensor.yaml`
+/// states (transposed, or another camera's), or the very pixels of the frame before, which a
+/// stalled camera or a recorder's repeat gives (a real sensor's noise never repeats a frame
+/// exactly, and a frozen frame matched as new moves the estimate by the distance flown since).
+pub fn frame_unusable(
+    path: &Path,
+    image: &GrayImage,
+    size: [u32; 2],
+    previous: Option<&(PathBuf, Vec<u8>)>,
+) -> Option<String> {
+    let [width, height] = size;
+    if [image.width, image.height] != size {
+        let transposed = if [image.height, image.width] == size {
+            " (transposed: is `resolution` width then height?)"
+        } else {
+            ""
+        };
+        return Some(format!(
+            "{} is {}x{}; cam0/sensor.yaml says {width}x{height}{transposed}",
+            path.display(),
+            image.width,
+            image.height
+        ));
+    }
+    let (earlier, pixels) = previous?;
+    (image.pixels == *pixels).then(|| {
+        format!(
+            "{}: frozen, the same pixels as {}: the camera repeated a frame",
+            path.display(),
+            earlier.display()
+        )
+    })
+}
+
+/// Every frame of the log's camera opened and checked as the flight will (decoding, size,
+/// frozen repeats), for `vanspr check-log`: one line per frame that will give no update.
+pub fn inspect_frames(log: &RunLog) -> Vec<String> {
+    let Some(camera) = log.camera.as_ref() else {
+        return vec![];
+    };
+    if camera.landmarks.is_some() && !camera.frames.iter().any(|f| frame_path(log, f).is_file()) {
+        return vec![];
+    }
+    let mut problems = Vec::new();
+    let mut previous: Option<(PathBuf, Vec<u8>)> = None;
+    for frame in &camera.frames {
+        let path = frame_path(log, frame);
+        if !path.is_file() {
+            continue;
+        }
+        match read_gray(&path, 1) {
+            Ok(image) => {
+                match frame_unusable(&path, &image, camera.sensor.resolution, previous.as_ref()) {
+                    Some(why) => problems.push(why),
+                    None => previous = Some((path, image.pixels)),
+                }
+            }
+            Err(e) => problems.push(e.to_string()),
+        }
+    }
+    problems
+}
+
+fn frame_path(log: &RunLog, frame: &vanspr_runlog::FrameRef) -> PathBuf {
+    log.dir.join("cam0/data").join(&frame.filename)
 }

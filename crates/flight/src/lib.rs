@@ -28,6 +28,7 @@ pub mod run;
 pub mod schedule;
 pub mod solution;
 pub mod tight;
+pub mod world_check;
 
 use std::path::Path;
 
@@ -85,6 +86,7 @@ pub fn fly_vision(
     progress: &dyn Progress,
     checkpoint_dir: Option<&Path>,
 ) -> Result<RunOutput, FlightError> {
+    world_check::check_world_for_vision(log, world)?;
     let VisionSetup {
         camera_stream,
         camera,
@@ -133,6 +135,7 @@ pub fn fly_grid(
     progress: &dyn Progress,
     checkpoint_dir: Option<&Path>,
 ) -> Result<RunOutput, FlightError> {
+    world_check::check_world_for_vision(log, world)?;
     let mut strategy = grid::GridStrategy::new(log, world, options, noise)?;
     fly(log, options, &mut strategy, progress, checkpoint_dir)
 }

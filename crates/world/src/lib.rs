@@ -9,6 +9,7 @@
 #![deny(missing_docs)]
 
 pub mod imagery;
+mod meaning;
 pub mod metadata;
 pub mod package;
 pub mod world;

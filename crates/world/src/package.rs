@@ -171,6 +171,7 @@ pub fn decode(path: &Path, bytes: &[u8]) -> Result<Vec<Section>, PackageError> {
         return Err(corrupt("section index checksum mismatch".into()));
     }
     let mut sections = Vec::with_capacity(count);
+    let mut names = std::collections::HashSet::new();
     for entry in index.chunks_exact(INDEX_ENTRY_LEN) {
         let name_end = entry[..NAME_LEN]
             .iter()
@@ -179,6 +180,11 @@ pub fn decode(path: &Path, bytes: &[u8]) -> Result<Vec<Section>, PackageError> {
         let name = std::str::from_utf8(&entry[..name_end])
             .map_err(|_| corrupt("a section name is not UTF-8".into()))?
             .to_string();
+        if !names.insert(name.clone()) {
+            return Err(corrupt(format!(
+                "section {name:?} appears twice in the index"
+            )));
+        }
         let (offset, len) = (le_u64(entry, 40) as usize, le_u64(entry, 48) as usize);
         let end = offset
             .checked_add(len)
@@ -198,12 +204,47 @@ pub fn decode(path: &Path, bytes: &[u8]) -> Result<Vec<Section>, PackageError> {
     Ok(sections)
 }
 
-/// Read and verify a package file.
+/// Read and verify a package file. Nothing is allocated on trust: the file must be a regular
+/// file whose size the header states, checked before its bytes are read (`/dev/zero` given as
+/// a world is refused, not read until memory runs out).
 pub fn read(path: &Path) -> Result<Vec<Section>, PackageError> {
-    let bytes = std::fs::read(path).map_err(|source| PackageError::Io {
+    use std::io::Read;
+    let io = |source| PackageError::Io {
         path: path.to_path_buf(),
         source,
-    })?;
+    };
+    let corrupt = |message: String| PackageError::Corrupt {
+        path: path.to_path_buf(),
+        message,
+    };
+    let mut file = std::fs::File::open(path).map_err(io)?;
+    let file_len = file.metadata().map_err(io)?;
+    if !file_len.is_file() {
+        return Err(corrupt(
+            "not a regular file (a folder, a device or a pipe); a package is a file vworld wrote"
+                .into(),
+        ));
+    }
+    let file_len = file_len.len();
+    let mut header = Vec::with_capacity(HEADER_LEN);
+    (&mut file)
+        .take(HEADER_LEN as u64)
+        .read_to_end(&mut header)
+        .map_err(io)?;
+    if header.len() < HEADER_LEN || &header[..8] != MAGIC {
+        return Err(corrupt("not a vworld package (no VANSPRVW header)".into()));
+    }
+    let stated_len = le_u64(&header, 24);
+    if crc32fast::hash(&header[..60]) == le_u32(&header, 60) && stated_len != file_len {
+        return Err(corrupt(format!(
+            "{file_len} bytes but the header says {stated_len}: the file is truncated or has trailing data"
+        )));
+    }
+    let mut bytes = Vec::with_capacity(file_len as usize);
+    bytes.extend_from_slice(&header);
+    file.take(file_len.saturating_sub(HEADER_LEN as u64))
+        .read_to_end(&mut bytes)
+        .map_err(io)?;
     decode(path, &bytes)
 }
 
@@ -310,5 +351,37 @@ mod tests {
         .expect_err("zip")
         .to_string()
         .contains("not a vworld package"));
+    }
+
+    /// `/dev/zero` given as a world grew the reader to 23 GB before the kernel killed it: a
+    /// device is refused before a byte is read, and a file's size is checked against its
+    /// header's before the rest is read.
+    #[test]
+    fn devices_and_misstated_sizes_are_refused_before_reading() {
+        let err = read(Path::new("/dev/zero"))
+            .expect_err("a device")
+            .to_string();
+        assert!(err.contains("/dev/zero: not a regular file"), "{err}");
+        let dir = tempfile::tempdir().expect("dir");
+        let path = dir.path().join("w.vw");
+        let mut bytes = encode(&sample()).expect("encode");
+        bytes.extend_from_slice(&[0; 100]);
+        std::fs::write(&path, &bytes).expect("write");
+        let err = read(&path).expect_err("trailing data").to_string();
+        assert!(err.contains("but the header says"), "{err}");
+        std::fs::write(&path, &bytes[..30]).expect("write");
+        let err = read(&path).expect_err("a stump").to_string();
+        assert!(err.contains("not a vworld package"), "{err}");
+    }
+
+    #[test]
+    fn a_section_named_twice_is_refused() {
+        let mut twice = sample();
+        twice.push(twice[0].clone());
+        let bytes = encode(&twice).expect("encode");
+        let err = decode(Path::new("w.vw"), &bytes)
+            .expect_err("twice")
+            .to_string();
+        assert!(err.contains("\"metadata\" appears twice"), "{err}");
     }
 }

@@ -120,6 +120,7 @@ impl World {
         let meta_bytes = package.get("metadata", || "no metadata section".into())?;
         let mut metadata: Metadata = serde_json::from_slice(meta_bytes)
             .map_err(|e| package.corrupt(format!("metadata: {e}")))?;
+        crate::meaning::check(&metadata).map_err(|why| package.corrupt(why))?;
         let mut tiles = package.meshes(&metadata)?;
         if metadata.imagery_layers.len() > MAX_IMAGERY_LAYERS {
             return Err(package.corrupt(format!(
@@ -387,11 +388,43 @@ mod tests {
     use crate::metadata::{ImageryInfo, ImagerySource};
     use crate::package::{encode, Section};
 
+    /// A world of one triangle of terrain, which every package must have.
     fn metadata(format_version: u32) -> Metadata {
         Metadata {
             format_version,
+            terrain: vec![crate::metadata::LodInfo {
+                level: 0,
+                tile: [0, 0],
+                max_error_m: 0.0,
+                skirt_depth_m: 0.0,
+                skirt_triangles: 0,
+                measured_error_m: 0.0,
+                vertices: 3,
+                triangles: 1,
+                center_ned_m: [0.0; 3],
+                extent_ne_m: [0.0, 0.0, 1.0, 1.0],
+            }],
             ..Metadata::empty("flat")
         }
+    }
+
+    /// The sections of `metadata`'s one terrain triangle.
+    fn terrain_sections() -> [Section; 2] {
+        let vertices: Vec<u8> = [0.0f32, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0]
+            .iter()
+            .flat_map(|v| v.to_le_bytes())
+            .collect();
+        let triangles: Vec<u8> = [0u32, 1, 2].iter().flat_map(|i| i.to_le_bytes()).collect();
+        [
+            Section {
+                name: "terrain/0/vertices".into(),
+                bytes: vertices,
+            },
+            Section {
+                name: "terrain/0/triangles".into(),
+                bytes: triangles,
+            },
+        ]
     }
 
     fn source() -> ImagerySource {
@@ -433,11 +466,14 @@ mod tests {
             source: source(),
             crc32: 7,
         });
+        let [vertices, triangles] = terrain_sections();
         let sections = [
             Section {
                 name: "metadata".into(),
                 bytes: serde_json::to_vec(&m).expect("json"),
             },
+            vertices,
+            triangles,
             Section {
                 name: "imagery/0/gray".into(),
                 bytes: vec![1, 2, 3, 4],
@@ -489,6 +525,7 @@ mod tests {
                 name: "metadata".into(),
                 bytes: serde_json::to_vec(&m).expect("json"),
             }];
+            sections.extend(terrain_sections());
             for k in 0..n {
                 for part in ["gray", "coverage"] {
                     if texels {
