@@ -16,6 +16,7 @@ use vanspr_flight::{
 };
 
 use crate::flags::{FlyArgs, GridR, Mode, Update};
+use crate::out_dir::StagedOutput;
 
 /// The thesis's constant grid measurement sigma per axis, metres (eq 3.83).
 const THESIS_GRID_SIGMA_M: f64 = 20.0;
@@ -324,10 +325,12 @@ pub fn run(args: &FlyArgs) -> Result<()> {
             eprintln!("vanspr: warning: {problem}");
         }
     }
-    let out = args
+    let final_out = args
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("out").join(&log.run.name));
+    let staged = StagedOutput::begin(&final_out)?;
+    let out = staged.dir().to_path_buf();
     let progress = ProgressBar::new(args.quiet);
     let free =
         fly_free(&log, &options).with_context(|| format!("cannot fly {}", args.log.display()))?;
@@ -362,8 +365,10 @@ pub fn run(args: &FlyArgs) -> Result<()> {
         written["endgame"] = e.json();
     }
     let report = vanspr_report::html::write_report(&log, &out, &written)?;
+    let out = staged.commit()?;
     if !args.quiet {
         print_result(&written, flown, endgame, free_endgame);
+        let report = out.join(report.file_name().unwrap_or_default());
         println!(
             "solution written to {}; report: {}",
             out.display(),

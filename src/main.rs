@@ -6,6 +6,7 @@
 mod check_log;
 mod flags;
 mod fly;
+mod out_dir;
 mod sim;
 
 use std::io::Write;

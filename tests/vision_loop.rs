@@ -165,16 +165,17 @@ fn the_vision_loop_beats_free_inertial_and_coasts_through_damaged_frames() {
         "grid vertical {grid_v:.2} m, free {free_v:.2} m"
     );
 
-    // Interrupted: a run killed once it has written a partial solution leaves valid files
-    // that say how far it got.
-    let killed = dir.path().join("killed");
+    // Interrupted: a re-run into the same folder, killed once it has written a partial
+    // solution, leaves the previous run whole and its own valid files, which say how far it
+    // got, in the staging folder beside it.
+    let killed = out.with_file_name("tight.partial");
     let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_vanspr"))
         .args(["fly", "--quiet", "--log"])
         .arg(&log)
         .arg("--world")
         .arg(&world)
         .arg("--out")
-        .arg(&killed)
+        .arg(&out)
         .spawn()
         .expect("start vanspr");
     let partial = (0..600).find_map(|_| {
@@ -183,8 +184,25 @@ fn the_vision_loop_beats_free_inertial_and_coasts_through_damaged_frames() {
             .ok()
             .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
     });
+    // A second run on the same folder while the first lives is refused.
+    let second = vanspr(&[
+        "fly",
+        "--quiet",
+        "--log",
+        log.to_str().expect("utf-8"),
+        "--mode",
+        "ins",
+        "--out",
+        out.to_str().expect("utf-8"),
+    ]);
     let _ = child.kill();
     let _ = child.wait();
+    assert_eq!(second.status.code(), Some(2));
+    assert!(
+        stderr(&second).contains("is writing this output folder"),
+        "{}",
+        stderr(&second)
+    );
     let partial = partial.expect("a partial summary within 60 s");
     // The first summary written is a checkpoint's: the finished run's comes 20 s of log later.
     assert_eq!(partial["partial"], serde_json::json!(true), "{partial}");
@@ -196,6 +214,8 @@ fn the_vision_loop_beats_free_inertial_and_coasts_through_damaged_frames() {
         "{last_s} vs {through_s}"
     );
     std::fs::read_to_string(killed.join("updates.csv")).expect("valid updates.csv");
+    assert_eq!(summary(&out), s, "the previous run is whole");
+    assert!(out.join("report.html").is_file() && out.join("free/nav.csv").is_file());
 
     // Damage three frames: one deleted, one not a PNG, one all white. Each is a rejected
     // frame with its reason, and the run goes on.

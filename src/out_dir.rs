@@ -1,0 +1,188 @@
+//! The output folder of `vanspr fly` holds one run, whole: a run writes into a fresh staging
+//! folder beside it (`OUT.partial`, where its partial solutions appear as it flies) and replaces
+//! the old folder whole when it finishes, so a killed re-run leaves the previous run intact
+//! rather than its files mixed with the new one's. A lock file (`OUT.lock`, holding the
+//! writer's process id) refuses a second run on the same folder while the first lives.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+
+/// A run's claim on an output folder: the lock, and the staging folder it writes into.
+pub struct StagedOutput {
+    out: PathBuf,
+    staging: PathBuf,
+    lock: PathBuf,
+}
+
+/// `OUT` with `suffix` appended to its last component (`runs/tight` -> `runs/tight.lock`).
+fn beside(out: &Path, suffix: &str) -> PathBuf {
+    let mut name = out.file_name().unwrap_or_default().to_os_string();
+    name.push(suffix);
+    out.with_file_name(name)
+}
+
+impl StagedOutput {
+    /// Lock `out` and start a fresh staging folder for it. Refuses a folder another live run
+    /// holds, and an existing folder that is not a vanspr output (it would be replaced whole).
+    pub fn begin(out: &Path) -> Result<Self> {
+        if out.file_name().is_none() {
+            bail!(
+                "{}: an output folder needs a name of its own",
+                out.display()
+            );
+        }
+        if out.exists() && !is_replaceable(out) {
+            bail!(
+                "{} exists and is not a vanspr output folder (no summary.json): a run replaces its folder whole, so choose another --out",
+                out.display()
+            );
+        }
+        let lock = beside(out, ".lock");
+        if let Some(parent) = lock.parent().filter(|p| !p.as_os_str().is_empty()) {
+            std::fs::create_dir_all(parent)
+                .with_context(|| format!("cannot create {}", parent.display()))?;
+        }
+        take_lock(&lock)?;
+        let staging = beside(out, ".partial");
+        let staged = Self {
+            out: out.to_path_buf(),
+            staging,
+            lock,
+        };
+        if staged.staging.exists() {
+            std::fs::remove_dir_all(&staged.staging).with_context(|| {
+                format!(
+                    "cannot clear an interrupted run's {}",
+                    staged.staging.display()
+                )
+            })?;
+        }
+        std::fs::create_dir_all(&staged.staging)
+            .with_context(|| format!("cannot create {}", staged.staging.display()))?;
+        Ok(staged)
+    }
+
+    /// Where the run writes.
+    pub fn dir(&self) -> &Path {
+        &self.staging
+    }
+
+    /// Replace the output folder with the finished run; the folder's path.
+    pub fn commit(self) -> Result<PathBuf> {
+        let replaced = beside(&self.out, ".replaced");
+        if replaced.exists() {
+            std::fs::remove_dir_all(&replaced)
+                .with_context(|| format!("cannot remove {}", replaced.display()))?;
+        }
+        if self.out.exists() {
+            std::fs::rename(&self.out, &replaced).with_context(|| {
+                format!("cannot move the previous run {} aside", self.out.display())
+            })?;
+        }
+        std::fs::rename(&self.staging, &self.out)
+            .with_context(|| format!("cannot move the run into {}", self.out.display()))?;
+        if replaced.exists() {
+            std::fs::remove_dir_all(&replaced).with_context(|| {
+                format!("cannot remove the previous run {}", replaced.display())
+            })?;
+        }
+        Ok(self.out.clone())
+    }
+}
+
+impl Drop for StagedOutput {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.lock);
+    }
+}
+
+/// A folder a run may replace: empty, or holding a run's `summary.json`.
+fn is_replaceable(out: &Path) -> bool {
+    out.join("summary.json").is_file()
+        || std::fs::read_dir(out).is_ok_and(|mut entries| entries.next().is_none())
+}
+
+/// Create `lock` holding this process's id, or explain who holds it. A lock whose process
+/// is gone (a killed run) is taken over.
+fn take_lock(lock: &Path) -> Result<()> {
+    use std::io::Write;
+    for _ in 0..2 {
+        match std::fs::OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .open(lock)
+        {
+            Ok(mut file) => {
+                return writeln!(file, "{}", std::process::id())
+                    .with_context(|| format!("cannot write {}", lock.display()));
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                let holder = std::fs::read_to_string(lock).unwrap_or_default();
+                let pid = holder.trim();
+                let alive = !pid.is_empty() && Path::new("/proc").join(pid).exists();
+                if alive {
+                    bail!(
+                        "{}: another vanspr fly (process {pid}) is writing this output folder; wait for it, or choose another --out",
+                        lock.display()
+                    );
+                }
+                std::fs::remove_file(lock)
+                    .with_context(|| format!("cannot remove the stale lock {}", lock.display()))?;
+            }
+            Err(e) => return Err(e).with_context(|| format!("cannot create {}", lock.display())),
+        }
+    }
+    bail!("{}: cannot take the lock", lock.display())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_run_replaces_the_folder_whole_and_a_live_lock_refuses_a_second() {
+        let dir = tempfile::tempdir().expect("dir");
+        let out = dir.path().join("tight");
+        std::fs::create_dir_all(out.join("free")).expect("old run");
+        std::fs::write(out.join("summary.json"), "{}").expect("old summary");
+        std::fs::write(out.join("report.html"), "old").expect("old report");
+        let staged = StagedOutput::begin(&out).expect("begin");
+        std::fs::write(staged.dir().join("summary.json"), "{\"new\":1}").expect("new");
+        // While it runs, the old run is whole and a second run is refused.
+        assert!(out.join("report.html").is_file());
+        let err = StagedOutput::begin(&out).err().expect("locked").to_string();
+        assert!(err.contains("is writing this output folder"), "{err}");
+        assert_eq!(staged.commit().expect("commit"), out);
+        assert!(!out.join("report.html").exists() && !out.join("free").exists());
+        assert_eq!(
+            std::fs::read_to_string(out.join("summary.json")).expect("read"),
+            "{\"new\":1}"
+        );
+        assert!(!beside(&out, ".lock").exists() && !beside(&out, ".partial").exists());
+    }
+
+    #[test]
+    fn a_dead_runs_lock_is_taken_over_and_a_foreign_folder_is_refused() {
+        let dir = tempfile::tempdir().expect("dir");
+        let out = dir.path().join("run");
+        // No process has id 4194305 (above Linux's largest pid).
+        std::fs::write(beside(&out, ".lock"), "4194305\n").expect("stale lock");
+        std::fs::create_dir_all(beside(&out, ".partial")).expect("killed run's staging");
+        std::fs::write(beside(&out, ".partial").join("nav.csv"), "partial").expect("partial");
+        let staged = StagedOutput::begin(&out).expect("a stale lock is taken over");
+        assert!(
+            !staged.dir().join("nav.csv").exists(),
+            "the staging starts fresh"
+        );
+        drop(staged);
+        let home = dir.path().join("home");
+        std::fs::create_dir_all(&home).expect("dir");
+        std::fs::write(home.join("thesis.pdf"), "precious").expect("file");
+        let err = StagedOutput::begin(&home)
+            .err()
+            .expect("foreign")
+            .to_string();
+        assert!(err.contains("is not a vanspr output folder"), "{err}");
+    }
+}
