@@ -15,7 +15,7 @@ BUILD  := --release
 VANSPR := target/release/vanspr
 DEMO   := build/demo
 
-.PHONY: setup build test demo bench bench-quick bench-cruise clean
+.PHONY: setup build test demo bench bench-quick bench-cruise clean fuzz
 
 setup:
 	@bash scripts/setup.sh
@@ -39,8 +39,9 @@ clean:
 	$(CARGO) clean
 	rm -rf build
 
-# Everything: speed figures, meshing, vision, and the 15-run seed-replica suite (about 4
-# minutes here, and about 7 more when the suite must be simulated first). bench-quick: the
+# Everything: speed figures, meshing, vision, the 15-run seed-replica suite (about 4
+# minutes here, and about 7 more when the suite must be simulated first) and the fault suite
+# on its first three runs (about 4 minutes more). bench-quick: the
 # suite's first two runs only (about 20 s with the suite simulated).
 bench: build
 	$(CARGO) run $(BUILD) -q -p vanspr-bench
@@ -51,3 +52,11 @@ bench-quick: build
 # The cruise suite (table 4.1 at 500 ft; scenarios/seed-cruise.toml), outside `make bench`.
 bench-cruise: build
 	$(CARGO) run $(BUILD) -q -p vanspr-bench -- cruise
+
+# Fuzzing (cargo fuzz, libFuzzer, nightly): each target for FUZZ_SECONDS (default 300: about
+# 25 minutes for the five, after a first build of about 10). Finds go to fuzz/regressions,
+# which make test replays. Not part of make test.
+FUZZ_SECONDS ?= 300
+FUZZ_TARGETS := package runlog_csv runlog_text manifest frame
+fuzz: setup
+	@bash scripts/fuzz.sh $(FUZZ_SECONDS) $(FUZZ_TARGETS)

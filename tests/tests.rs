@@ -3,6 +3,7 @@
 mod check_log;
 mod filter_consistency;
 mod fly;
+mod fuzz_regressions;
 mod inertial;
 mod stands_alone;
 mod tight_update;

@@ -281,7 +281,9 @@ fn check_ranges(m: &Manifest) -> Result<(), BuildError> {
     Ok(())
 }
 
-fn checked_manifest(text: &str) -> Result<Manifest, BuildError> {
+/// Parse and validate a manifest's text: every number finite, latitudes, longitudes and
+/// accuracies in range, a format this vworld reads (the sources are not opened).
+pub fn checked_manifest(text: &str) -> Result<Manifest, BuildError> {
     let table: toml::Table =
         toml::from_str(text).map_err(|e| BuildError::Invalid(e.to_string()))?;
     if let Some((key, value)) = non_finite_key(&table) {
@@ -540,7 +542,7 @@ fn source_info(
         le90_m: source.le90_m.unwrap_or(SRTM_LE90_M),
         ce90_m: source.ce90_m.unwrap_or(SRTM_CE90_M),
         to_wgs84: match source.kind.as_str() {
-            "geotiff" => Some(raster_operation_to_wgs84(&dir.join(&source.path), None)?),
+            "geotiff" => Some(raster_operation_to_wgs84(&dir.join(&source.path))?),
             _ => None,
         },
     })

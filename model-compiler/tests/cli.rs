@@ -505,6 +505,17 @@ fn a_jpeg_with_a_world_file_takes_its_crs_from_the_manifest() {
         "{}",
         stderr(&without)
     );
+    // Given as elevation, the same JPEG is not told to add `crs =`, which [[elevation]] refuses.
+    let dsm = repo("tiles/napa-naip-lidar-1m/dsm_min.tif")
+        .display()
+        .to_string();
+    let as_elevation = build(base[..cut].replace(&dsm, &jpeg.display().to_string()));
+    assert_eq!(as_elevation.status.code(), Some(2));
+    let said = stderr(&as_elevation);
+    assert!(
+        said.contains("an elevation grid must carry its own") && !said.contains("crs = "),
+        "{said}"
+    );
     let with = build(with_jpeg.replace("gsd_m = 1.0", "gsd_m = 1.0\ncrs = \"EPSG:26910\""));
     assert!(with.status.success(), "{}", stderr(&with));
     let world = vanspr_world::World::open(&dir.path().join("j.vw")).expect("open");

@@ -13,6 +13,7 @@ use vanspr_ukf::{initial_estimate, AugmentedPriors, StateLayout};
 
 const REPETITIONS: usize = 7;
 
+mod faults;
 mod suite;
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -217,11 +218,12 @@ fn meshing() -> serde_json::Value {
 
 /// The range world, built if missing, and a suite (`scenarios/seed-replica.toml` or
 /// `scenarios/seed-cruise.toml`) flown over it.
-fn run_suite(suite_file: &str, first: Option<usize>) -> anyhow::Result<serde_json::Value> {
+/// The options every suite run of the bench flies with, after building the range world.
+fn suite_options(suite_file: &str, first: Option<usize>) -> anyhow::Result<suite::SuiteOptions> {
     let world = std::path::Path::new("build/range.vw");
     let manifest = std::path::Path::new("worlds/range/range.toml");
     vworld::build::build_package(manifest, world)?;
-    suite::run(&suite::SuiteOptions {
+    Ok(suite::SuiteOptions {
         suite: suite_file.into(),
         first,
         vanspr: std::env::var_os("VANSPR_BIN")
@@ -237,6 +239,18 @@ fn run_suite(suite_file: &str, first: Option<usize>) -> anyhow::Result<serde_jso
             .map(|a| a.split_whitespace().map(String::from).collect())
             .unwrap_or_default(),
     })
+}
+
+fn run_suite(suite_file: &str, first: Option<usize>) -> anyhow::Result<serde_json::Value> {
+    suite::run(&suite_options(suite_file, first)?)
+}
+
+/// The fault suite on the seed-replica suite's first `first` runs (default 3).
+fn run_faults(first: Option<usize>) -> anyhow::Result<serde_json::Value> {
+    faults::run(&suite_options(
+        "scenarios/seed-replica.toml",
+        Some(first.unwrap_or(3)),
+    )?)
 }
 
 /// Merge `value` under `key` into bench/results.json, atomically.
@@ -464,6 +478,16 @@ fn main() {
         Some("cruise") => Some(("scenarios/seed-cruise.toml", "cruise_suite")),
         _ => None,
     };
+    if args.get(1).map(String::as_str) == Some("faults") {
+        match run_faults(args.get(2).and_then(|n| n.parse().ok())) {
+            Ok(v) => write_results("faults", v),
+            Err(e) => {
+                eprintln!("vanspr-bench: faults: {e:#}");
+                std::process::exit(2);
+            }
+        }
+        return;
+    }
     if let Some((suite_file, key)) = only {
         let first = args.get(2).and_then(|n| n.parse().ok());
         match run_suite(suite_file, first) {
@@ -483,9 +507,14 @@ fn main() {
         eprintln!("vanspr-bench: suite: {e}");
         serde_json::Value::Null
     });
+    let faults = run_faults(None).unwrap_or_else(|e| {
+        eprintln!("vanspr-bench: faults: {e:#}");
+        serde_json::Value::Null
+    });
     let mut results = inertial;
     results["vision"] = vision;
     results["suite"] = suite;
+    results["faults"] = faults;
     results["tight_update"] = tight;
     results["meshing"] = mesh;
     let path = std::path::Path::new("bench/results.json");

@@ -168,12 +168,12 @@ fn write_plot(
 }
 
 /// A suite's logs on disk, simulated now or found cached.
-struct SuiteLogs {
-    suite: vanspr_sim::Suite,
-    world_path: PathBuf,
-    runs: Vec<vanspr_sim::SuiteRun>,
-    root: PathBuf,
-    key: String,
+pub(crate) struct SuiteLogs {
+    pub(crate) suite: vanspr_sim::Suite,
+    pub(crate) world_path: PathBuf,
+    pub(crate) runs: Vec<vanspr_sim::SuiteRun>,
+    pub(crate) root: PathBuf,
+    pub(crate) key: String,
     difficulty_hash: String,
     simulated_s: f64,
     cached: bool,
@@ -181,7 +181,7 @@ struct SuiteLogs {
 
 /// The suite's logs, cached under `build/suite/<key>` by the hash of the suite file, the
 /// world and the frozen difficulty: only the runs missing there are simulated.
-fn simulate_suite(options: &SuiteOptions) -> anyhow::Result<SuiteLogs> {
+pub(crate) fn simulate_suite(options: &SuiteOptions) -> anyhow::Result<SuiteLogs> {
     let suite_text = std::fs::read_to_string(&options.suite)
         .with_context(|| options.suite.display().to_string())?;
     let suite = vanspr_sim::Suite::from_toml(&suite_text)?;
@@ -239,7 +239,7 @@ fn simulate_suite(options: &SuiteOptions) -> anyhow::Result<SuiteLogs> {
 
 /// Fly `log` in `mode` (`ins`, `grid` on the thesis's schedule and window, or `tight`) into
 /// `out`; its `summary.json`.
-fn fly_mode(
+pub(crate) fn fly_mode(
     options: &SuiteOptions,
     world_path: &Path,
     log: &Path,

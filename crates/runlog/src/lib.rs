@@ -26,6 +26,11 @@ pub use error::{Error, ErrorKind};
 pub use log::{Problem, RunLog};
 pub use run_toml::{Epoch, Handoff, RunToml, RUN_FORMAT};
 pub use sensors::{CameraSensor, ImuSensor, LandmarkAccuracy, RigidTransform};
+/// The readers of a log's files on bytes already in memory (the file readers read a file and
+/// call these; fuzzing calls them directly). Each names the `path` it is given in its errors.
+pub mod parse {
+    pub use crate::streams::{parse_frames, parse_imu, parse_landmarks, parse_tspi};
+}
 pub use streams::{
     CameraStream, FrameRef, ImuErrorSample, ImuSample, ImuStream, LandmarkObservation, Truth,
     TruthCalibration, TruthSample,

@@ -40,10 +40,19 @@ impl RunToml {
     /// Read and validate `run.toml`.
     pub fn read(path: &Path) -> Result<Self, Error> {
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-        let run: RunToml = toml::from_str(&text).map_err(|e| {
-            let line = e
-                .span()
-                .map(|s| text[..s.start].matches('\n').count() as u64 + 1);
+        Self::parse(path, &text)
+    }
+
+    /// Validate the text of a `run.toml` read from `path` (named in errors).
+    pub fn parse(path: &Path, text: &str) -> Result<Self, Error> {
+        let run: RunToml = toml::from_str(text).map_err(|e| {
+            let line = e.span().map(|s| {
+                text.as_bytes()[..s.start.min(text.len())]
+                    .iter()
+                    .filter(|b| **b == b'\n')
+                    .count() as u64
+                    + 1
+            });
             Error::new(ErrorKind::Parse, path, line, e.message().to_string())
         })?;
         run.validate(path)?;

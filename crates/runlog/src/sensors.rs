@@ -162,7 +162,12 @@ impl ImuSensor {
 
     /// Read and validate an IMU `sensor.yaml`.
     pub fn read(path: &Path) -> Result<Self, Error> {
-        let raw: RawImu = read_yaml(path)?;
+        Self::parse(path, &read_text(path)?)
+    }
+
+    /// Validate the text of an IMU `sensor.yaml` read from `path` (named in errors).
+    pub fn parse(path: &Path, text: &str) -> Result<Self, Error> {
+        let raw: RawImu = parse_yaml(path, text)?;
         let invalid = |msg: String| Error::new(ErrorKind::Invalid, path, None, msg);
         if raw.sensor_type != "imu" {
             return Err(invalid(format!(
@@ -325,7 +330,12 @@ struct RawCamera {
 impl CameraSensor {
     /// Read and validate a camera `sensor.yaml`.
     pub fn read(path: &Path) -> Result<Self, Error> {
-        let raw: RawCamera = read_yaml(path)?;
+        Self::parse(path, &read_text(path)?)
+    }
+
+    /// Validate the text of a camera `sensor.yaml` read from `path` (named in errors).
+    pub fn parse(path: &Path, text: &str) -> Result<Self, Error> {
+        let raw: RawCamera = parse_yaml(path, text)?;
         let invalid = |msg: String| Error::new(ErrorKind::Invalid, path, None, msg);
         if raw.sensor_type != "camera" {
             return Err(invalid(format!(
@@ -441,7 +451,12 @@ impl Default for LandmarkAccuracy {
 impl LandmarkAccuracy {
     /// Read and validate `landmarks.yaml`.
     pub fn read(path: &Path) -> Result<Self, Error> {
-        let acc: LandmarkAccuracy = read_yaml(path)?;
+        Self::parse(path, &read_text(path)?)
+    }
+
+    /// Validate the text of a `landmarks.yaml` read from `path` (named in errors).
+    pub fn parse(path: &Path, text: &str) -> Result<Self, Error> {
+        let acc: LandmarkAccuracy = parse_yaml(path, text)?;
         let values = [
             acc.pixel_sigma_px,
             acc.horizontal_shift_sigma_m,
@@ -469,8 +484,11 @@ impl LandmarkAccuracy {
 }
 
 /// Parse YAML, skipping the `%YAML:1.0` directive OpenCV-written files begin with.
-fn read_yaml<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, Error> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+fn read_text(path: &Path) -> Result<String, Error> {
+    std::fs::read_to_string(path).map_err(|e| Error::io(path, e))
+}
+
+fn parse_yaml<T: serde::de::DeserializeOwned>(path: &Path, text: &str) -> Result<T, Error> {
     let body: String = text
         .lines()
         .map(|l| if l.starts_with("%YAML") { "" } else { l })

@@ -4,7 +4,7 @@ use std::path::Path;
 
 use nalgebra::Vector3;
 
-use crate::csvio::{f, read_rows, write_csv};
+use crate::csvio::{f, parse_rows, write_csv};
 use crate::error::{Error, ErrorKind};
 use crate::log::Problem;
 use crate::sensors::{CameraSensor, ImuSensor};
@@ -168,6 +168,10 @@ pub struct TruthCalibration {
     pub accel_scale_factor: Option<[f64; 3]>,
 }
 
+fn read_file(path: &Path) -> Result<Vec<u8>, Error> {
+    std::fs::read(path).map_err(|e| Error::io(path, e))
+}
+
 /// The longest interval one IMU row may be taken to span. A row after a longer silence is a
 /// clock jump or a restarted recorder, not a sample: the mean of its rate over seconds means
 /// nothing, so the stream is cut there.
@@ -192,6 +196,17 @@ pub(crate) fn read_imu(
     handoff_ns: i64,
     problems: &mut Vec<Problem>,
 ) -> Result<ImuStream, Error> {
+    parse_imu(path, &read_file(path)?, sensor, handoff_ns, problems)
+}
+
+/// [`read_imu`] on the bytes of an `imu0/data.csv` read from `path` (named in errors).
+pub fn parse_imu(
+    path: &Path,
+    bytes: &[u8],
+    sensor: ImuSensor,
+    handoff_ns: i64,
+    problems: &mut Vec<Problem>,
+) -> Result<ImuStream, Error> {
     let nominal_ns = 1e9 / sensor.rate_hz;
     let (gyro_range, accel_range) = (sensor.gyroscope_range(), sensor.accelerometer_range());
     let mut samples: Vec<ImuSample> = Vec::new();
@@ -200,7 +215,7 @@ pub(crate) fn read_imu(
     let mut skipped_before_handoff = 0usize;
     let mut out_of_range = 0usize;
     let mut cut: Option<(u64, usize)> = None;
-    let unterminated = read_rows(path, &IMU_COLUMNS, |row| {
+    let unterminated = parse_rows(path, bytes, &IMU_COLUMNS, |row| {
         if let Some((_, after)) = cut.as_mut() {
             *after += 1;
             return Ok(());
@@ -380,10 +395,21 @@ pub(crate) fn read_frames(
     landmarks_only_allowed: bool,
     problems: &mut Vec<Problem>,
 ) -> Result<Vec<FrameRef>, Error> {
+    parse_frames(path, &read_file(path)?, landmarks_only_allowed, problems)
+}
+
+/// [`read_frames`] on the bytes of a `cam0/data.csv` read from `path` (named in errors; the
+/// frames are looked for beside it).
+pub fn parse_frames(
+    path: &Path,
+    bytes: &[u8],
+    landmarks_only_allowed: bool,
+    problems: &mut Vec<Problem>,
+) -> Result<Vec<FrameRef>, Error> {
     let data_dir = path.with_file_name("data");
     let mut frames: Vec<FrameRef> = Vec::new();
     let mut missing = Vec::new();
-    let unterminated = read_rows(path, &FRAME_COLUMNS, |row| {
+    let unterminated = parse_rows(path, bytes, &FRAME_COLUMNS, |row| {
         let frame = FrameRef {
             t_ns: row.ns(0)?,
             filename: row.text(1)?,
@@ -446,8 +472,17 @@ pub(crate) fn read_landmarks(
     path: &Path,
     problems: &mut Vec<Problem>,
 ) -> Result<Vec<LandmarkObservation>, Error> {
+    parse_landmarks(path, &read_file(path)?, problems)
+}
+
+/// [`read_landmarks`] on the bytes of a `cam0/landmarks.csv` read from `path`.
+pub fn parse_landmarks(
+    path: &Path,
+    bytes: &[u8],
+    problems: &mut Vec<Problem>,
+) -> Result<Vec<LandmarkObservation>, Error> {
     let mut observations: Vec<LandmarkObservation> = Vec::new();
-    let unterminated = read_rows(path, &LANDMARK_COLUMNS, |row| {
+    let unterminated = parse_rows(path, bytes, &LANDMARK_COLUMNS, |row| {
         let id = row
             .text(1)?
             .parse::<u64>()
@@ -501,15 +536,16 @@ pub(crate) fn write_landmarks(
 }
 
 /// Read a strictly increasing time series with the given columns.
-fn read_series<T>(
+fn parse_series<T>(
     path: &Path,
+    bytes: &[u8],
     columns: &[&str],
     problems: &mut Vec<Problem>,
     parse: impl Fn(&crate::csvio::Row<'_>, i64) -> Result<T, Error>,
 ) -> Result<Vec<T>, Error> {
     let mut out = Vec::new();
     let mut last_t: Option<i64> = None;
-    let unterminated = read_rows(path, columns, |row| {
+    let unterminated = parse_rows(path, bytes, columns, |row| {
         let t_ns = row.ns(0)?;
         if let Some(prev) = last_t.filter(|prev| t_ns <= *prev) {
             return Err(row.error(
@@ -531,7 +567,16 @@ pub(crate) fn read_tspi(
     path: &Path,
     problems: &mut Vec<Problem>,
 ) -> Result<Vec<TruthSample>, Error> {
-    read_series(path, &TSPI_COLUMNS, problems, |row, t_ns| {
+    parse_tspi(path, &read_file(path)?, problems)
+}
+
+/// [`read_tspi`] on the bytes of a `truth/tspi.csv` read from `path`.
+pub fn parse_tspi(
+    path: &Path,
+    bytes: &[u8],
+    problems: &mut Vec<Problem>,
+) -> Result<Vec<TruthSample>, Error> {
+    parse_series(path, bytes, &TSPI_COLUMNS, problems, |row, t_ns| {
         Ok(TruthSample {
             t_ns,
             lat_deg: row.f64(1)?,
@@ -565,13 +610,19 @@ pub(crate) fn read_imu_errors(
     path: &Path,
     problems: &mut Vec<Problem>,
 ) -> Result<Vec<ImuErrorSample>, Error> {
-    read_series(path, &IMU_ERROR_COLUMNS, problems, |row, t_ns| {
-        Ok(ImuErrorSample {
-            t_ns,
-            bg_radps: row.vec3(1)?,
-            ba_mps2: row.vec3(4)?,
-        })
-    })
+    parse_series(
+        path,
+        &read_file(path)?,
+        &IMU_ERROR_COLUMNS,
+        problems,
+        |row, t_ns| {
+            Ok(ImuErrorSample {
+                t_ns,
+                bg_radps: row.vec3(1)?,
+                ba_mps2: row.vec3(4)?,
+            })
+        },
+    )
 }
 
 pub(crate) fn write_imu_errors(path: &Path, samples: &[ImuErrorSample]) -> Result<(), Error> {

@@ -17,6 +17,9 @@ pub struct GrayImage {
     pub pixels: Vec<u8>,
 }
 
+const MAX_SIDE_PX: u32 = 16_384;
+const MAX_DECODED_BYTES: u64 = 512 << 20;
+
 /// Why a frame could not be read.
 #[derive(Debug, thiserror::Error)]
 #[error("{path}: {message}")]
@@ -35,10 +38,27 @@ pub fn read_gray(path: &Path, factor: u32) -> Result<GrayImage, FrameError> {
         path: path.display().to_string(),
         message,
     };
-    let decoded = image::ImageReader::open(path)
-        .map_err(|e| error(e.to_string()))?
+    let bytes = std::fs::read(path).map_err(|e| error(e.to_string()))?;
+    decode_gray(path, &bytes, factor)
+}
+
+/// [`read_gray`] on the bytes of a file read from `path` (named in errors). Images are
+/// limited to 16,384 pixels a side and 512 MiB decoded, so a header claiming a huge image is
+/// refused before its pixels are allocated.
+pub fn decode_gray(path: &Path, bytes: &[u8], factor: u32) -> Result<GrayImage, FrameError> {
+    let error = |message: String| FrameError {
+        path: path.display().to_string(),
+        message,
+    };
+    let mut reader = image::ImageReader::new(std::io::Cursor::new(bytes))
         .with_guessed_format()
-        .map_err(|e| error(e.to_string()))?
+        .map_err(|e| error(e.to_string()))?;
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(MAX_SIDE_PX);
+    limits.max_image_height = Some(MAX_SIDE_PX);
+    limits.max_alloc = Some(MAX_DECODED_BYTES);
+    reader.limits(limits);
+    let decoded = reader
         .decode()
         .map_err(|e| error(format!("cannot decode: {e}")))?;
     let luma = decoded.to_luma8();

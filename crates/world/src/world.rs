@@ -112,11 +112,16 @@ impl World {
     /// Open and validate a package: checksums, metadata, and every mesh's sizes and indices,
     /// every imagery tile's and every object texture's.
     pub fn open(path: &Path) -> Result<Self, PackageError> {
-        let sections = package::read(path)?;
-        let package = Contents {
-            path,
-            sections: &sections,
-        };
+        Self::from_sections(path, &package::read(path)?)
+    }
+
+    /// [`World::open`] on package bytes already in memory, read from `path` (named in errors).
+    pub fn from_bytes(path: &Path, bytes: &[u8]) -> Result<Self, PackageError> {
+        Self::from_sections(path, &package::decode(path, bytes)?)
+    }
+
+    fn from_sections(path: &Path, sections: &[Section]) -> Result<Self, PackageError> {
+        let package = Contents { path, sections };
         let meta_bytes = package.get("metadata", || "no metadata section".into())?;
         let mut metadata: Metadata = serde_json::from_slice(meta_bytes)
             .map_err(|e| package.corrupt(format!("metadata: {e}")))?;

@@ -13,16 +13,13 @@ use std::process::Command;
 use gdal::spatial_ref::{CoordTransform, SpatialRef};
 use vanspr_world::metadata::DatumOperation;
 
-use super::gdal_io::{open_north_up, wgs84_transform, GeoRaster};
+use super::gdal_io::{open_north_up, wgs84_transform, CrsFrom, GeoRaster};
 use super::IngestError;
 
-/// The operation the raster at `path` (in `crs` when it carries none) takes to WGS-84 over
-/// its footprint.
-pub fn raster_operation_to_wgs84(
-    path: &Path,
-    crs: Option<&str>,
-) -> Result<DatumOperation, IngestError> {
-    let raster = open_north_up(path, crs)?;
+/// The operation the elevation raster at `path` (which must carry its CRS) takes to WGS-84
+/// over its footprint.
+pub fn raster_operation_to_wgs84(path: &Path) -> Result<DatumOperation, IngestError> {
+    let raster = open_north_up(path, CrsFrom::Raster)?;
     let to_wgs84 = wgs84_transform(path, &raster.srs, true)?;
     Ok(operation_of(&raster, &to_wgs84))
 }

@@ -19,10 +19,22 @@ pub(crate) struct GeoRaster {
     pub srs: SpatialRef,
 }
 
-/// Open `path` as a north-up georeferenced raster, or say why it is not one. `crs` names the
-/// CRS for a raster that carries none (a PNG or JPEG with a world file); a raster that carries
-/// one must agree with it.
-pub(crate) fn open_north_up(path: &Path, crs: Option<&str>) -> Result<GeoRaster, IngestError> {
+/// Where a raster's CRS may come from.
+#[derive(Clone, Copy)]
+pub(crate) enum CrsFrom<'a> {
+    /// The raster itself, or the manifest's `crs` for one that carries none (imagery: a PNG or
+    /// JPEG with a world file); a raster that carries one must agree with it.
+    RasterOrManifest(Option<&'a str>),
+    /// The raster only: `[[elevation]]` has no `crs` key.
+    Raster,
+}
+
+/// Open `path` as a north-up georeferenced raster, or say why it is not one.
+pub(crate) fn open_north_up(path: &Path, crs_from: CrsFrom<'_>) -> Result<GeoRaster, IngestError> {
+    let crs = match crs_from {
+        CrsFrom::RasterOrManifest(crs) => crs,
+        CrsFrom::Raster => None,
+    };
     if !path.is_file() {
         return Err(IngestError::Io {
             path: path.to_path_buf(),
@@ -68,7 +80,10 @@ pub(crate) fn open_north_up(path: &Path, crs: Option<&str>) -> Result<GeoRaster,
             (Some(srs), _) | (None, Some(srs)) => srs,
             (None, None) => return Err(IngestError::format(
                 path,
-                "no coordinate reference system: name one with crs = \"EPSG:...\" in the manifest",
+                match crs_from {
+                    CrsFrom::RasterOrManifest(_) => "no coordinate reference system: name one with crs = \"EPSG:...\" in the manifest's [[imagery]] entry",
+                    CrsFrom::Raster => "no coordinate reference system: an elevation grid must carry its own (a GeoTIFF with its CRS, or DTED, SRTM .hgt, EXR); assign one with gdal_translate -a_srs EPSG:..., and list a photo (JPEG, PNG) under [[imagery]], not [[elevation]]",
+                },
             )),
         };
     srs.set_axis_mapping_strategy(AxisMappingStrategy::TraditionalGisOrder);

@@ -15,7 +15,7 @@ use vanspr_world::metadata::DatumOperation;
 
 use super::datum::operation_of;
 
-use super::gdal_io::{gdal_error, open_north_up, wgs84_transform};
+use super::gdal_io::{gdal_error, open_north_up, wgs84_transform, CrsFrom};
 use super::IngestError;
 
 /// The largest image a layer takes, texels a side (16 tiles of the largest side; the tile
@@ -73,7 +73,7 @@ pub fn resample_imagery(
     extent_ne_m: [f64; 4],
     gsd_m: f64,
 ) -> Result<(Raster, [f64; 4], DatumOperation), IngestError> {
-    let raster = open_north_up(path, crs)?;
+    let raster = open_north_up(path, CrsFrom::RasterOrManifest(crs))?;
     let (dataset, gt) = (&raster.dataset, raster.geotransform);
     let to_image = wgs84_transform(path, &raster.srs, false)?;
     let to_wgs84 = wgs84_transform(path, &raster.srs, true)?;

@@ -7,7 +7,7 @@
 
 use std::path::Path;
 
-use super::gdal_io::{gdal_error, open_north_up, wgs84_transform};
+use super::gdal_io::{gdal_error, open_north_up, wgs84_transform, CrsFrom};
 use super::{fill_voids, Heightfield, IngestError, VerticalDatum};
 
 /// Read band 1 of a georeferenced raster as heights in `datum`; nodata posts are voids.
@@ -15,7 +15,7 @@ pub fn read_geotiff_elevation(
     path: &Path,
     datum: VerticalDatum,
 ) -> Result<Heightfield, IngestError> {
-    let raster = open_north_up(path, None)?;
+    let raster = open_north_up(path, CrsFrom::Raster)?;
     let (dataset, gt) = (&raster.dataset, raster.geotransform);
     let to_wgs84 = wgs84_transform(path, &raster.srs, true)?;
     let band = dataset

@@ -1,0 +1,7 @@
+//! `package`: see `src/entry.rs`.
+#![no_main]
+
+#[path = "../src/entry.rs"]
+mod entry;
+
+libfuzzer_sys::fuzz_target!(|data: &[u8]| entry::package(data));

@@ -1,0 +1,7 @@
+//! `runlog_csv`: see `src/entry.rs`.
+#![no_main]
+
+#[path = "../src/entry.rs"]
+mod entry;
+
+libfuzzer_sys::fuzz_target!(|data: &[u8]| entry::runlog_csv(data));

@@ -1,0 +1,150 @@
+//! What each fuzz target does with its input, shared by the targets (`fuzz_targets/`, built
+//! by cargo fuzz) and by the replay of the seeds and of every input fuzzing ever found
+//! (`tests/fuzz_regressions.rs`, in `make test`). Each function must return for any input,
+//! never panic, hang or exhaust memory.
+
+use std::path::Path;
+
+use vanspr_runlog::{parse, CameraSensor, ImuSensor, LandmarkAccuracy, RunToml};
+
+/// A fuzz target's entry point.
+pub type Entry = fn(&[u8]);
+
+/// The fuzz targets by name, with their entry points.
+#[allow(dead_code)]
+pub const TARGETS: [(&str, Entry); 5] = [
+    ("package", package),
+    ("runlog_csv", runlog_csv),
+    ("runlog_text", runlog_text),
+    ("manifest", manifest),
+    ("frame", frame),
+];
+
+/// A world package's bytes: header, index, checksums, then the metadata's meaning and every
+/// mesh, imagery tile and texture. Checksums would stop the fuzzer at the first byte it
+/// changes, so the input is also decoded with its checksums recomputed, reaching the
+/// validation behind them.
+pub fn package(data: &[u8]) {
+    let path = Path::new("fuzz.vw");
+    let _ = vanspr_world::World::from_bytes(path, data);
+    let mut fixed = data.to_vec();
+    if fix_checksums(&mut fixed).is_some() {
+        let _ = vanspr_world::World::from_bytes(path, &fixed);
+    }
+}
+
+fn le_u32(b: &[u8], at: usize) -> Option<u32> {
+    Some(u32::from_le_bytes(b.get(at..at + 4)?.try_into().ok()?))
+}
+
+fn le_u64(b: &[u8], at: usize) -> Option<u64> {
+    Some(u64::from_le_bytes(b.get(at..at + 8)?.try_into().ok()?))
+}
+
+/// Recompute every section's, the index's and the header's CRC-32 where the layout allows.
+fn fix_checksums(bytes: &mut [u8]) -> Option<()> {
+    let count = le_u32(bytes, 12)? as usize;
+    let index_offset = usize::try_from(le_u64(bytes, 16)?).ok()?;
+    let index_len = count.checked_mul(64)?;
+    let index_end = index_offset.checked_add(index_len)?;
+    if index_end > bytes.len() || index_offset < 64 {
+        return None;
+    }
+    for k in 0..count {
+        let entry = index_offset + 64 * k;
+        let offset = usize::try_from(le_u64(bytes, entry + 40)?).ok()?;
+        let len = usize::try_from(le_u64(bytes, entry + 48)?).ok()?;
+        if let Some(data) = offset
+            .checked_add(len)
+            .and_then(|end| bytes.get(offset..end))
+        {
+            let crc = crc32(data);
+            bytes[entry + 56..entry + 60].copy_from_slice(&crc.to_le_bytes());
+        }
+    }
+    let crc = crc32(&bytes[index_offset..index_end]);
+    bytes[32..36].copy_from_slice(&crc.to_le_bytes());
+    let crc = crc32(&bytes[..60]);
+    bytes[60..64].copy_from_slice(&crc.to_le_bytes());
+    Some(())
+}
+
+fn crc32(data: &[u8]) -> u32 {
+    let mut crc = !0u32;
+    for byte in data {
+        crc ^= *byte as u32;
+        for _ in 0..8 {
+            crc = (crc >> 1) ^ (0xEDB8_8320 & (crc & 1).wrapping_neg());
+        }
+    }
+    !crc
+}
+
+const IMU_SENSOR: &str = "sensor_type: imu\nrate_hz: 100.0\nT_BS:\n  cols: 4\n  rows: 4\n  data: [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]\ngyroscope_noise_density: 8.7e-05\ngyroscope_random_walk: 0.0\naccelerometer_noise_density: 0.0095\naccelerometer_random_walk: 0.0\n";
+
+/// The run log's CSV readers: the first byte picks the file (IMU, frames, landmarks, truth),
+/// the rest is its text.
+pub fn runlog_csv(data: &[u8]) {
+    let Some((&which, text)) = data.split_first() else {
+        return;
+    };
+    let mut problems = Vec::new();
+    match which % 4 {
+        0 => {
+            let sensor = ImuSensor::parse(Path::new("imu0/sensor.yaml"), IMU_SENSOR)
+                .expect("the fixed sensor file is valid");
+            let path = Path::new("imu0/data.csv");
+            let _ = parse::parse_imu(path, text, sensor, 1_000_000_000, &mut problems);
+        }
+        1 => {
+            let path = Path::new("cam0/data.csv");
+            let _ = parse::parse_frames(path, text, which & 4 != 0, &mut problems);
+        }
+        2 => {
+            let path = Path::new("cam0/landmarks.csv");
+            let _ = parse::parse_landmarks(path, text, &mut problems);
+        }
+        _ => {
+            let _ = parse::parse_tspi(Path::new("truth/tspi.csv"), text, &mut problems);
+        }
+    }
+}
+
+/// The run log's YAML and TOML: the first byte picks the file (`imu0/sensor.yaml`,
+/// `cam0/sensor.yaml`, `cam0/landmarks.yaml`, `run.toml`), the rest is its text.
+pub fn runlog_text(data: &[u8]) {
+    let Some((&which, text)) = data.split_first() else {
+        return;
+    };
+    let Ok(text) = std::str::from_utf8(text) else {
+        return;
+    };
+    match which % 4 {
+        0 => drop(ImuSensor::parse(Path::new("imu0/sensor.yaml"), text)),
+        1 => drop(CameraSensor::parse(Path::new("cam0/sensor.yaml"), text)),
+        2 => drop(LandmarkAccuracy::parse(
+            Path::new("cam0/landmarks.yaml"),
+            text,
+        )),
+        _ => drop(RunToml::parse(Path::new("run.toml"), text)),
+    }
+}
+
+/// A world manifest's text, parsed and validated as `vworld build` does before it opens any
+/// source.
+pub fn manifest(data: &[u8]) {
+    if let Ok(text) = std::str::from_utf8(data) {
+        let _ = vworld::build::checked_manifest(text);
+    }
+}
+
+/// A frame's bytes decoded as the flight decodes them (PNG or JPEG to 8-bit gray), at native
+/// size and downsampled by the first byte's factor.
+pub fn frame(data: &[u8]) {
+    let Some((&factor, bytes)) = data.split_first() else {
+        return;
+    };
+    let path = Path::new("cam0/data/fuzz.png");
+    let _ = vanspr_vision::image_io::decode_gray(path, bytes, 1);
+    let _ = vanspr_vision::image_io::decode_gray(path, bytes, u32::from(factor % 8));
+}
