@@ -157,6 +157,9 @@ fn read_camera(
         None
     };
     let frames = streams::read_frames(&index, landmarks.is_some(), problems)?;
+    if let Some(problem) = frame_rate_problem(&index, &frames, sensor.rate_hz) {
+        problems.push(problem);
+    }
     let accuracy_path = dir.join("cam0/landmarks.yaml");
     let landmark_accuracy = if accuracy_path.exists() {
         Some(crate::LandmarkAccuracy::read(&accuracy_path)?)
@@ -169,6 +172,30 @@ fn read_camera(
         landmarks,
         landmark_accuracy,
     }))
+}
+
+/// The frames' median interval against the period `rate_hz` states. Only a problem: the
+/// runtime uses each frame's stamp, not the rate, but stamps in another unit (microseconds
+/// read as nanoseconds put every frame within a few milliseconds of the first) or a misstated
+/// rate are worth knowing before a flight.
+fn frame_rate_problem(index: &Path, frames: &[streams::FrameRef], rate_hz: f64) -> Option<Problem> {
+    let mut intervals: Vec<i64> = frames.windows(2).map(|w| w[1].t_ns - w[0].t_ns).collect();
+    if intervals.len() < 5 {
+        return None;
+    }
+    let middle = intervals.len() / 2;
+    let median_ns = *intervals.select_nth_unstable(middle).1 as f64;
+    let ratio = median_ns * rate_hz / 1e9;
+    ((ratio - 1.0).abs() > 0.5).then(|| {
+        Problem::file(
+            index,
+            format!(
+                "frames are a median {:.3} ms apart, a rate of {:.3} Hz, but cam0/sensor.yaml states rate_hz {rate_hz}; are the stamps in nanoseconds?",
+                median_ns * 1e-6,
+                1e9 / median_ns
+            ),
+        )
+    })
 }
 
 fn read_truth(dir: &Path, problems: &mut Vec<Problem>) -> Result<Option<Truth>, Error> {

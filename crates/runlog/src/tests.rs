@@ -605,3 +605,32 @@ fn an_imu_clock_jump_ends_the_stream() {
     assert_eq!(problem.line, Some(201));
     assert!(problem.message.contains("1 rows are not used"), "{problem}");
 }
+
+/// Frame stamps whose spacing contradicts `rate_hz` (µs read as ns) are a problem, named.
+#[test]
+fn frame_stamps_off_the_stated_rate_are_a_problem() {
+    let (dir, mut log) = written_log();
+    let camera = log.camera.as_mut().expect("camera");
+    camera.landmarks = None;
+    camera.frames = (0..8)
+        .map(|k| FrameRef {
+            t_ns: 1_000_333_333 + k * 333_333,
+            filename: format!("{k}.png"),
+        })
+        .collect();
+    std::fs::remove_file(dir.path().join("cam0/landmarks.csv")).expect("no landmarks");
+    log.write(dir.path()).expect("write");
+    let back = RunLog::read(dir.path()).expect("read");
+    assert!(
+        back.problems
+            .iter()
+            .any(|p| p.message.contains("frames are a median 0.333 ms apart")),
+        "{:?}",
+        back.problems
+    );
+    assert!(!written_log()
+        .1
+        .problems
+        .iter()
+        .any(|p| p.message.contains("median")));
+}
