@@ -55,6 +55,37 @@ fn calibration_summary(log: &RunLog, output: &RunOutput) -> serde_json::Value {
     serde_json::Value::Object(out)
 }
 
+/// What the endgame error cannot go below on this run, by component, from the truth's
+/// calibration: along track the speed times the time offset's final sigma (a stamp error of
+/// σ_τ moves every matched view by v σ_τ) and the map's true shift along track, their RSS;
+/// across track the shift's other part; vertically the terrain's true bias.
+fn endgame_floor(log: &RunLog, output: &RunOutput) -> Option<serde_json::Value> {
+    let truth = log.truth.as_ref()?;
+    let calibration = truth.calibration.as_ref()?;
+    let last = output.solution.last()?;
+    let v = truth.at(last.pose.t_ns)?.v_ned_mps.xy();
+    let speed = v.norm();
+    if speed < 0.5 {
+        return None;
+    }
+    let along = v / speed;
+    let filter = &output.filter;
+    let sigma_tau_s = filter
+        .layout()
+        .time_offset_index()
+        .map_or(0.0, |i| filter.covariance()[(i, i)].max(0.0).sqrt());
+    let [shift_n, shift_e] = calibration.map_shift_ne_m.unwrap_or([0.0, 0.0]);
+    let shift_along = shift_n * along.x + shift_e * along.y;
+    let shift_cross = along.x * shift_e - along.y * shift_n;
+    Some(json!({
+        "along_track_m": (speed * sigma_tau_s).hypot(shift_along),
+        "cross_track_m": shift_cross.abs(),
+        "vertical_m": calibration.dem_bias_m.unwrap_or(0.0).abs(),
+        "speed_mps": speed,
+        "sigma_time_offset_s": sigma_tau_s,
+    }))
+}
+
 /// Frames done and the real-time factor on the terminal, as the run flies.
 struct ProgressBar(indicatif::ProgressBar);
 
@@ -342,7 +373,7 @@ pub fn run(args: &FlyArgs) -> Result<()> {
         .as_ref()
         .zip(free.solution.last())
         .and_then(|(t, row)| endgame_error(row, t));
-    let summary = run_summary(
+    let mut summary = run_summary(
         args,
         &log,
         &options,
@@ -351,6 +382,9 @@ pub fn run(args: &FlyArgs) -> Result<()> {
         free_endgame.as_ref(),
         started,
     );
+    if let Some(floor) = endgame_floor(&log, output) {
+        summary["endgame_floor"] = floor;
+    }
     let endgame =
         output
             .solution
@@ -364,6 +398,7 @@ pub fn run(args: &FlyArgs) -> Result<()> {
     if let Some(e) = &endgame {
         written["endgame"] = e.json();
     }
+
     let report = vanspr_report::html::write_report(&log, &out, &written)?;
     let out = staged.commit()?;
     if !args.quiet {

@@ -76,6 +76,8 @@ fn largest_first(sums: &StateSums) -> Vec<(String, f64)> {
 /// One flown run in one mode.
 struct Row {
     h: f64,
+    along: f64,
+    cross: f64,
     v: f64,
     s: f64,
     improvement: f64,
@@ -312,6 +314,17 @@ fn table_row(
     let wall = summary["wall_time_s"].as_f64().unwrap_or(f64::NAN);
     let rtf = summary["real_time_factor"].as_f64().unwrap_or(f64::NAN);
     let mib = summary["peak_memory_mib"].as_f64().unwrap_or(f64::NAN);
+    let (along, cross) = (
+        summary["endgame"]["along_track_m"]
+            .as_f64()
+            .unwrap_or(f64::NAN),
+        summary["endgame"]["cross_track_m"]
+            .as_f64()
+            .unwrap_or(f64::NAN),
+    );
+    let floor_along = summary["endgame_floor"]["along_track_m"]
+        .as_f64()
+        .unwrap_or(f64::NAN);
     let frames = format!(
         "{}/{}",
         summary["frames_used"].as_u64().unwrap_or(0),
@@ -325,9 +338,11 @@ fn table_row(
             format!("{improvement_h:.0} %"),
         )
     };
-    println!("  {:<13} {:<6} {h:>8.2} {v:>8.2} {s:>8.2} {:>8.1} {vs:>10} {vs_h:>10} {frames:>7} {wall:>7.1} {rtf:>8.1} {mib:>7.0}", run, mode, s / FEET_M);
+    println!("  {:<13} {:<6} {h:>8.2} {along:>8.2} {cross:>8.2} {floor_along:>8.2} {v:>8.2} {s:>8.2} {:>8.1} {vs:>10} {vs_h:>10} {frames:>7} {wall:>7.1} {rtf:>8.1} {mib:>7.0}", run, mode, s / FEET_M);
     let row = Row {
         h,
+        along,
+        cross,
         v,
         s,
         improvement,
@@ -335,7 +350,7 @@ fn table_row(
         wall,
         rtf,
     };
-    let json_row = json!({ "run": run, "mode": mode, "horizontal_m": h, "vertical_m": v, "spherical_m": s, "improvement_over_ins_pct": improvement, "horizontal_improvement_over_ins_pct": improvement_h, "wall_s": wall, "real_time_factor": rtf, "peak_memory_mib": mib, "frames_used": summary["frames_used"], "frames_offered": summary["frames_offered"] });
+    let json_row = json!({ "run": run, "mode": mode, "horizontal_m": h, "along_track_m": along, "cross_track_m": cross, "endgame_floor": summary["endgame_floor"], "vertical_m": v, "spherical_m": s, "improvement_over_ins_pct": improvement, "horizontal_improvement_over_ins_pct": improvement_h, "wall_s": wall, "real_time_factor": rtf, "peak_memory_mib": mib, "frames_used": summary["frames_used"], "frames_offered": summary["frames_offered"] });
     (row, json_row)
 }
 
@@ -375,6 +390,7 @@ fn mode_means(
     );
     for (mode, v) in per_mode {
         let col = |f: fn(&Row) -> f64| v.iter().map(f).collect::<Vec<f64>>();
+        let (along, cross) = (col(|r| r.along.abs()), col(|r| r.cross.abs()));
         let (h, vert, s, imp, imp_h, wall, rtf) = (
             col(|r| r.h),
             col(|r| r.v),
@@ -387,10 +403,10 @@ fn mode_means(
         let vertical_rms =
             (vert.iter().map(|x| x * x).sum::<f64>() / vert.len().max(1) as f64).sqrt();
         println!(
-            "  {:<13} {:<6} {:>8.2} {:>8.2} {:>8.2} {:>8.1} {:>10} {:>10} {:>7} {:>7.1} {:>8.1}   p90 spherical {:.2} m ({:.0} ft), vertical RMS {:.2} m, worst improvement {:.0} %",
-            "mean", mode, mean(&h), mean(&vert), mean(&s), mean(&s) / FEET_M, if *mode == "ins" { "-".into() } else { format!("{:.0} %", mean(&imp)) }, if *mode == "ins" { "-".into() } else { format!("{:.0} %", mean(&imp_h)) }, "", mean(&wall), mean(&rtf), p90(&s), p90(&s) / FEET_M, vertical_rms, imp.iter().copied().fold(f64::INFINITY, f64::min)
+            "  {:<13} {:<6} {:>8.2} {:>8.2} {:>8.2} {:>8} {:>8.2} {:>8.2} {:>8.1} {:>10} {:>10} {:>7} {:>7.1} {:>8.1}   p90 spherical {:.2} m ({:.0} ft), vertical RMS {:.2} m, worst improvement {:.0} %",
+            "mean", mode, mean(&h), mean(&along), mean(&cross), "", mean(&vert), mean(&s), mean(&s) / FEET_M, if *mode == "ins" { "-".into() } else { format!("{:.0} %", mean(&imp)) }, if *mode == "ins" { "-".into() } else { format!("{:.0} %", mean(&imp_h)) }, "", mean(&wall), mean(&rtf), p90(&s), p90(&s) / FEET_M, vertical_rms, imp.iter().copied().fold(f64::INFINITY, f64::min)
         );
-        means.insert(mode.to_string(), json!({ "mean_horizontal_m": mean(&h), "mean_vertical_m": mean(&vert), "mean_spherical_m": mean(&s), "p90_spherical_m": p90(&s), "vertical_rms_m": vertical_rms, "mean_improvement_pct": mean(&imp), "mean_horizontal_improvement_pct": mean(&imp_h), "horizontal_improvement_of_mean_pct": 100.0 * (1.0 - mean(&h) / per_mode_mean_ins_h), "worst_improvement_pct": imp.iter().copied().fold(f64::INFINITY, f64::min), "mean_wall_s": mean(&wall), "mean_real_time_factor": mean(&rtf) }));
+        means.insert(mode.to_string(), json!({ "mean_horizontal_m": mean(&h), "mean_abs_along_track_m": mean(&along), "mean_abs_cross_track_m": mean(&cross), "mean_vertical_m": mean(&vert), "mean_spherical_m": mean(&s), "p90_spherical_m": p90(&s), "vertical_rms_m": vertical_rms, "mean_improvement_pct": mean(&imp), "mean_horizontal_improvement_pct": mean(&imp_h), "horizontal_improvement_of_mean_pct": 100.0 * (1.0 - mean(&h) / per_mode_mean_ins_h), "worst_improvement_pct": imp.iter().copied().fold(f64::INFINITY, f64::min), "mean_wall_s": mean(&wall), "mean_real_time_factor": mean(&rtf) }));
     }
     means
 }
@@ -441,10 +457,13 @@ pub fn run(options: &SuiteOptions) -> anyhow::Result<Value> {
         if logs.cached { ", cached" } else { "" }
     );
     println!(
-        "  {:<13} {:<6} {:>8} {:>8} {:>8} {:>8} {:>10} {:>10} {:>7} {:>7} {:>8} {:>7}",
+        "  {:<13} {:<6} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>10} {:>10} {:>7} {:>7} {:>8} {:>7}",
         "run",
         "mode",
         "horiz m",
+        "along m",
+        "cross m",
+        "floor a",
         "vert m",
         "sph m",
         "sph ft",

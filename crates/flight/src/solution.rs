@@ -32,12 +32,27 @@ pub struct Endgame {
     pub vertical_m: f64,
     /// Distance.
     pub spherical_m: f64,
+    /// The horizontal error along the true track (positive ahead of the truth) and across it
+    /// (positive right of it); None where the truth moves under 0.5 m/s over the ground.
+    pub along_cross_m: Option<[f64; 2]>,
 }
+
+/// Below this ground speed the track has no direction to split the error along.
+const MIN_TRACK_SPEED_MPS: f64 = 0.5;
 
 impl Endgame {
     /// As `summary.json` gives it.
     pub fn json(&self) -> serde_json::Value {
-        json!({ "horizontal_m": self.horizontal_m, "vertical_m": self.vertical_m, "spherical_m": self.spherical_m })
+        let [along, cross] = self
+            .along_cross_m
+            .map_or([None, None], |[a, c]| [Some(a), Some(c)]);
+        json!({
+            "horizontal_m": self.horizontal_m,
+            "vertical_m": self.vertical_m,
+            "spherical_m": self.spherical_m,
+            "along_track_m": along,
+            "cross_track_m": cross,
+        })
     }
 }
 
@@ -54,10 +69,16 @@ pub fn endgame_error(row: &NavRow, truth: &Truth) -> Option<Endgame> {
         row.pose.lon_deg,
         row.pose.h_m,
     ));
+    let v = reference.v_ned_mps.xy();
+    let along_cross_m = (v.norm() >= MIN_TRACK_SPEED_MPS).then(|| {
+        let along = v / v.norm();
+        [e.xy().dot(&along), along.x * e.y - along.y * e.x]
+    });
     Some(Endgame {
         horizontal_m: e.xy().norm(),
         vertical_m: e.z.abs(),
         spherical_m: e.norm(),
+        along_cross_m,
     })
 }
 
@@ -203,5 +224,51 @@ impl SolutionRecorder {
         }
         solution::write_summary(&out.join("summary.json"), &summary).map_err(written)?;
         Ok(endgame)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Vector3;
+
+    /// Eastbound at 80 m/s: 10 m east is ahead, 3 m south is right of the track.
+    #[test]
+    fn the_horizontal_error_splits_along_and_across_the_true_track() {
+        let at = |t_ns: i64, east_m: f64| {
+            let p = LocalTangentFrame::new(Geodetic::from_degrees(0.3, 6.7, 500.0))
+                .geodetic_of(&Vector3::new(0.0, east_m, 0.0));
+            TruthSample {
+                t_ns,
+                lat_deg: p.lat_rad.to_degrees(),
+                lon_deg: p.lon_rad.to_degrees(),
+                h_m: p.h_m,
+                v_ned_mps: Vector3::new(0.0, 80.0, 0.0),
+                rpy_deg: Vector3::new(0.0, 0.0, 90.0),
+            }
+        };
+        let truth = Truth {
+            tspi: vec![at(0, 0.0), at(1_000_000_000, 80.0)],
+            imu_errors: None,
+            calibration: None,
+        };
+        let frame = LocalTangentFrame::new(Geodetic::from_degrees(0.3, 6.7, 500.0));
+        let estimate = frame.geodetic_of(&Vector3::new(-3.0, 10.0, -2.0));
+        let row = NavRow {
+            pose: TruthSample {
+                lat_deg: estimate.lat_rad.to_degrees(),
+                lon_deg: estimate.lon_rad.to_degrees(),
+                h_m: estimate.h_m,
+                ..at(0, 0.0)
+            },
+            sigma_ned_m: Vector3::new(1.0, 1.0, 1.0),
+        };
+        let e = endgame_error(&row, &truth).expect("inside the truth");
+        let [along, cross] = e.along_cross_m.expect("moving");
+        assert!(
+            (along - 10.0).abs() < 1e-3 && (cross - 3.0).abs() < 1e-3,
+            "{along} {cross}"
+        );
+        assert!((e.vertical_m - 2.0).abs() < 1e-3 && (e.horizontal_m - 109f64.sqrt()).abs() < 1e-3);
     }
 }

@@ -72,6 +72,8 @@ fn errors(rows: &[NavRow], log: &RunLog) -> Vec<(f64, [f64; 3], [f64; 3])> {
 fn summary_section(log: &RunLog, summary: &serde_json::Value) -> String {
     let mut html = String::new();
     let _ = write!(html, "<h1>VANSPR run {}</h1>", escape(&log.run.name));
+    let cell =
+        |v: Option<f64>| v.map_or_else(|| "<td>-</td>".to_string(), |v| format!("<td>{v:.2}</td>"));
     let endgame = |key: &str| {
         let e = &summary[key];
         match (
@@ -80,13 +82,26 @@ fn summary_section(log: &RunLog, summary: &serde_json::Value) -> String {
             e["spherical_m"].as_f64(),
         ) {
             (Some(h), Some(v), Some(s)) => format!(
-                "<td>{h:.2}</td><td>{v:.2}</td><td>{s:.2}</td><td>{:.1}</td>",
+                "<td>{h:.2}</td>{}{}<td>{v:.2}</td><td>{s:.2}</td><td>{:.1}</td>",
+                cell(e["along_track_m"].as_f64()),
+                cell(e["cross_track_m"].as_f64()),
                 s / 0.3048
             ),
-            _ => "<td colspan=4>no truth</td>".into(),
+            _ => "<td colspan=6>no truth</td>".into(),
         }
     };
-    let _ = write!(html, "<table><tr><th></th><th>horizontal m</th><th>vertical m</th><th>spherical m</th><th>spherical ft</th></tr><tr><th>{}</th>{}</tr><tr><th>free inertial</th>{}</tr></table>", escape(summary["options"]["mode"].as_str().unwrap_or("solution")), endgame("endgame"), endgame("free_inertial_endgame"));
+    let floor = &summary["endgame_floor"];
+    let floor_row = if floor.is_object() {
+        format!(
+            "<tr><th>floor (map shift, terrain bias, v &sigma;<sub>&tau;</sub>)</th><td></td>{}{}{}<td></td><td></td></tr>",
+            cell(floor["along_track_m"].as_f64()),
+            cell(floor["cross_track_m"].as_f64()),
+            cell(floor["vertical_m"].as_f64())
+        )
+    } else {
+        String::new()
+    };
+    let _ = write!(html, "<table><tr><th></th><th>horizontal m</th><th>along track m</th><th>cross track m</th><th>vertical m</th><th>spherical m</th><th>spherical ft</th></tr><tr><th>{}</th>{}</tr><tr><th>free inertial</th>{}</tr>{floor_row}</table>", escape(summary["options"]["mode"].as_str().unwrap_or("solution")), endgame("endgame"), endgame("free_inertial_endgame"));
     let _ = write!(
         html,
         "<p>{} of {} frames used; {:.1} s of log in {:.1} s ({:.1}x real time); git {}</p>",
