@@ -53,10 +53,10 @@ bench-quick: build
 bench-cruise: build
 	$(CARGO) run $(BUILD) -q -p vanspr-bench -- cruise
 
-# Fuzzing (cargo fuzz, libFuzzer, nightly): each target for FUZZ_SECONDS (default 300: about
-# 25 minutes for the five, after a first build of about 10). Finds go to fuzz/regressions,
-# which make test replays. Not part of make test.
-FUZZ_SECONDS ?= 300
+# Fuzzing (cargo fuzz, libFuzzer, nightly): each target for FUZZ_SECONDS (default 400), as many
+# at a time as there are cores (about 20 minutes for the five on two, after a first build of
+# about 10). Finds go to fuzz/regressions, which make test replays. Not part of make test.
+FUZZ_SECONDS ?= 400
 FUZZ_TARGETS := package runlog_csv runlog_text manifest frame
 fuzz: setup
 	@bash scripts/fuzz.sh $(FUZZ_SECONDS) $(FUZZ_TARGETS)

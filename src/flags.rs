@@ -23,6 +23,29 @@ pub enum Command {
     Fly(FlyArgs),
     /// Simulate a run log from a scenario: trajectory, IMU with seeded errors, handoff, truth.
     Sim(SimArgs),
+    /// Estimate the camera's time offset and mount rotation from a run with manoeuvres and
+    /// write them, with their sigmas, as a Kalibr-style cam0/sensor.yaml for `vanspr fly`.
+    Calibrate(CalibrateArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct CalibrateArgs {
+    /// The run-log folder: a run with rotations (a wing rock, pitch raps), which separate the
+    /// time offset from position.
+    #[arg(long)]
+    pub log: PathBuf,
+    /// The world package to fly it with vision against; without it, the log's known landmarks
+    /// (cam0/landmarks.csv).
+    #[arg(long)]
+    pub world: Option<PathBuf>,
+    /// Where to write the calibrated camera file: the log's cam0/sensor.yaml with
+    /// `timeshift_cam_imu` and `T_BS` estimated, and their sigmas as `timeshift_cam_imu_sigma_s`
+    /// and `T_BS_rotation_sigma_deg`.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Print nothing but errors.
+    #[arg(long)]
+    pub quiet: bool,
 }
 
 #[derive(Args, Debug)]

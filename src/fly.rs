@@ -415,7 +415,22 @@ pub fn run(args: &FlyArgs) -> Result<()> {
 
 #[cfg(test)]
 mod tests {
-    use super::compared_with_free;
+    use super::{compared_with_free, run_options};
+    use clap::Parser;
+
+    /// `vanspr fly`'s flag defaults are the library's defaults (`vanspr calibrate` flies with
+    /// the latter).
+    #[test]
+    fn the_flags_default_to_the_librarys_run_options() {
+        let cli = crate::flags::Cli::parse_from(["vanspr", "fly", "--log", "run7"]);
+        let crate::flags::Command::Fly(args) = cli.command else {
+            panic!("fly");
+        };
+        assert_eq!(
+            run_options(&args).expect("options"),
+            vanspr_flight::RunOptions::default()
+        );
+    }
 
     #[test]
     fn a_worse_run_says_worse_not_a_negative_improvement() {

@@ -3,6 +3,7 @@
 //!
 //! Conventions (frames, units, heights, time) are stated once in `docs/conventions.md`.
 
+mod calibrate;
 mod check_log;
 mod flags;
 mod fly;
@@ -20,6 +21,7 @@ fn main() -> ExitCode {
         flags::Command::CheckLog(args) => check_log::run(&args),
         flags::Command::Fly(args) => fly::run(&args),
         flags::Command::Sim(args) => sim::run(&args),
+        flags::Command::Calibrate(args) => calibrate::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

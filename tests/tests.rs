@@ -1,5 +1,6 @@
 //! Integration tests of the `vanspr` binary, one module per topic.
 
+mod calibrate;
 mod check_log;
 mod filter_consistency;
 mod fly;

@@ -36,11 +36,6 @@ fn fly(log: &Path, world: &Path, out: &Path, extra: &[&str]) {
     assert!(output.status.success(), "{}", stderr(&output));
 }
 
-fn summary(out: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary"))
-        .expect("json")
-}
-
 #[test]
 fn the_vision_loop_beats_free_inertial_and_coasts_through_damaged_frames() {
     let dir = tempfile::tempdir().expect("dir");

@@ -52,6 +52,24 @@ pub struct RunOptions {
     pub object_points: bool,
 }
 
+impl Default for RunOptions {
+    /// The options `vanspr fly` runs with when given none (its flags' defaults; a test in the
+    /// binary keeps the two equal).
+    fn default() -> Self {
+        Self {
+            filter_hz: 10.0,
+            consider_map: true,
+            ratio: 0.6,
+            render_every: 3,
+            sift_octave: SiftOctave::Adaptive,
+            thesis_window: false,
+            schedule: Schedule::EveryFrame,
+            rate_hz: None,
+            object_points: true,
+        }
+    }
+}
+
 /// Told after each scheduled frame: how many frames the run schedules and how far into the
 /// log it is. The command line draws a progress bar from it.
 pub trait Progress {

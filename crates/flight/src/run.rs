@@ -108,6 +108,8 @@ pub struct RunOutput {
     pub divergences: usize,
     /// The update's own options (null for free inertial and the grid).
     pub update_options: serde_json::Value,
+    /// The augmented states' priors the filter started from.
+    pub priors: AugmentedPriors,
 }
 
 /// The `updates.csv` row of a scheduled frame that gave no update, and why.
@@ -137,6 +139,7 @@ pub fn fly(
     checkpoint_dir: Option<&Path>,
 ) -> Result<RunOutput, FlightError> {
     let setup = strategy.setup();
+    let priors = setup.priors.clone();
     let mut filter = start_filter(log, &setup.layout, &setup.priors)?;
     let site = setup.site.unwrap_or(filter.mean().nav.pos);
     let mut solution = SolutionRecorder::new(&setup.layout, site);
@@ -174,5 +177,6 @@ pub fn fly(
         filter,
         divergences: strategy.divergences(),
         update_options: strategy.update_options(),
+        priors,
     })
 }

@@ -175,12 +175,21 @@ impl<'a> TightStrategy<'a> {
             mount_rotation: true,
             ..imu_layout(&model)
         };
+        let sensor = &camera.sensor;
         let mut priors = AugmentedPriors {
-            time_offset_s: match camera.sensor.timeshift_cam_imu_s {
-                Some(shift) => (shift, TIME_OFFSET_SIGMA_GIVEN_S),
+            time_offset_s: match sensor.timeshift_cam_imu_s {
+                Some(shift) => (
+                    shift,
+                    sensor
+                        .timeshift_cam_imu_sigma_s
+                        .unwrap_or(TIME_OFFSET_SIGMA_GIVEN_S),
+                ),
                 None => (0.0, TIME_OFFSET_SIGMA_UNKNOWN_S),
             },
-            mount_sigma_rad: MOUNT_SIGMA_DEG.to_radians(),
+            mount_sigma_rad: sensor
+                .t_bs_rotation_sigma_deg
+                .unwrap_or([MOUNT_SIGMA_DEG; 3])
+                .map(f64::to_radians),
             consider: vec![],
         };
         let map = options.consider_map.then(|| {

@@ -310,6 +310,13 @@ pub struct CameraSensor {
     /// Standard deviation of each frame's stamp about that offset (VANSPR extension key
     /// `timestamp_jitter_s`), when known.
     pub timestamp_jitter_s: Option<f64>,
+    /// The uncertainty of `timeshift_cam_imu`, seconds (VANSPR extension key
+    /// `timeshift_cam_imu_sigma_s`, as `vanspr calibrate` writes it); absent: the runtime's
+    /// default for a stated or an unknown shift.
+    pub timeshift_cam_imu_sigma_s: Option<f64>,
+    /// The uncertainty of `T_BS`'s rotation, per body axis, degrees (VANSPR extension key
+    /// `T_BS_rotation_sigma_deg`); absent: the runtime's default.
+    pub t_bs_rotation_sigma_deg: Option<[f64; 3]>,
 }
 
 #[derive(Deserialize)]
@@ -325,6 +332,9 @@ struct RawCamera {
     t_bs: RawTransform,
     timeshift_cam_imu: Option<f64>,
     timestamp_jitter_s: Option<f64>,
+    timeshift_cam_imu_sigma_s: Option<f64>,
+    #[serde(rename = "T_BS_rotation_sigma_deg")]
+    t_bs_rotation_sigma_deg: Option<[f64; 3]>,
 }
 
 impl CameraSensor {
@@ -371,7 +381,23 @@ impl CameraSensor {
                 "intrinsics, resolution and rate_hz must be finite and positive".into(),
             ));
         }
+        let sigmas = raw
+            .timeshift_cam_imu_sigma_s
+            .iter()
+            .chain(raw.t_bs_rotation_sigma_deg.iter().flatten());
+        if let Some(bad) = sigmas.copied().find(|s| !(s.is_finite() && *s > 0.0)) {
+            return Err(invalid(format!(
+                "timeshift_cam_imu_sigma_s and T_BS_rotation_sigma_deg must be finite and positive, got {bad}"
+            )));
+        }
+        if raw.timeshift_cam_imu_sigma_s.is_some() && raw.timeshift_cam_imu.is_none() {
+            return Err(invalid(
+                "timeshift_cam_imu_sigma_s is stated without timeshift_cam_imu".into(),
+            ));
+        }
         Ok(CameraSensor {
+            timeshift_cam_imu_sigma_s: raw.timeshift_cam_imu_sigma_s,
+            t_bs_rotation_sigma_deg: raw.t_bs_rotation_sigma_deg,
             rate_hz: raw.rate_hz,
             resolution: raw.resolution,
             intrinsics: raw.intrinsics,
@@ -407,6 +433,12 @@ impl CameraSensor {
         }
         if let Some(j) = self.timestamp_jitter_s {
             text.push_str(&format!("timestamp_jitter_s: {}\n", f(j)));
+        }
+        if let Some(s) = self.timeshift_cam_imu_sigma_s {
+            text.push_str(&format!("timeshift_cam_imu_sigma_s: {}\n", f(s)));
+        }
+        if let Some(s) = self.t_bs_rotation_sigma_deg {
+            text.push_str(&format!("T_BS_rotation_sigma_deg: [{}]\n", list(&s)));
         }
         crate::write_atomically(path, text.as_bytes())
     }

@@ -46,6 +46,8 @@ fn sample_log(dir: &Path) -> RunLog {
             t_bs: RigidTransform::identity(),
             timeshift_cam_imu_s: Some(-0.077),
             timestamp_jitter_s: Some(0.044),
+            timeshift_cam_imu_sigma_s: Some(0.004),
+            t_bs_rotation_sigma_deg: Some([0.05, 0.06, 0.07]),
         },
         frames: vec![
             FrameRef {

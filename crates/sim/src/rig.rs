@@ -74,6 +74,8 @@ impl CameraRig {
             t_bs: self.nominal_mount,
             timeshift_cam_imu_s: Some(timeshift_prior_s),
             timestamp_jitter_s: Some(jitter_s),
+            timeshift_cam_imu_sigma_s: None,
+            t_bs_rotation_sigma_deg: None,
         }
     }
 }

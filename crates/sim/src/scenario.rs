@@ -52,6 +52,9 @@ pub struct LandmarksSpec {
     pub flat_terrain: bool,
     /// Override the per-frame stamp jitter's standard deviation, seconds (thesis: 0.044).
     pub latency_jitter_s: Option<f64>,
+    /// Override the spread of each flight's mean latency about the camera's 0.077 s, seconds
+    /// (default 0.015); 0 makes every flight's mean the same, one camera flown many times.
+    pub latency_flight_sigma_s: Option<f64>,
     /// Override the pixel noise, pixels (default 0.7).
     pub pixel_sigma_px: Option<f64>,
 }
@@ -86,6 +89,14 @@ impl LandmarksSpec {
                 ));
             }
             landmarks.latency.jitter_sd_s = j;
+        }
+        if let Some(sigma) = self.latency_flight_sigma_s {
+            if !(0.0..=0.05).contains(&sigma) {
+                return Err(SimError::Invalid(
+                    "landmarks.latency_flight_sigma_s must be within 0..0.05 s".into(),
+                ));
+            }
+            landmarks.latency.flight_mean_sigma_s = sigma;
         }
         if let Some(px) = self.pixel_sigma_px {
             if !(px > 0.0 && px < 20.0) {

@@ -15,8 +15,9 @@ use crate::UkfError;
 pub struct AugmentedPriors {
     /// Time offset: prior mean and sigma, seconds.
     pub time_offset_s: (f64, f64),
-    /// Mount rotation sigma per axis, radians (prior mean zero: `T_BS` is the best guess).
-    pub mount_sigma_rad: f64,
+    /// Mount rotation sigma of each body axis, radians (prior mean zero: `T_BS` is the best
+    /// guess).
+    pub mount_sigma_rad: [f64; 3],
     /// Consider states: prior mean and sigma each, in the layout's order.
     pub consider: Vec<(f64, f64)>,
 }
@@ -25,7 +26,7 @@ impl Default for AugmentedPriors {
     fn default() -> Self {
         Self {
             time_offset_s: (0.0, 0.05),
-            mount_sigma_rad: 1f64.to_radians(),
+            mount_sigma_rad: [1f64.to_radians(); 3],
             consider: vec![],
         }
     }
@@ -69,7 +70,7 @@ pub fn initial_estimate(
     }
     if layout.mount_rotation {
         extra.extend([0.0; 3]);
-        sigmas.extend([priors.mount_sigma_rad; 3]);
+        sigmas.extend(priors.mount_sigma_rad);
     }
     for (mean, sigma) in &priors.consider {
         extra.push(*mean);

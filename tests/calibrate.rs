@@ -1,0 +1,119 @@
+//! `vanspr calibrate` on a manoeuvring run, and `vanspr fly` taking the written file's offset,
+//! mount and sigmas on a straight run of the same camera.
+
+use std::path::Path;
+
+use crate::util::*;
+
+/// A 40 s cruise at 2,000 ft over known points, one camera (every flight's mean latency the
+/// same), with `extra` profile keys.
+fn simulate(dir: &Path, name: &str, seed: u64, extra: &str) -> std::path::PathBuf {
+    let scenario = dir.join(format!("{name}.toml"));
+    std::fs::write(
+        &scenario,
+        format!("format = \"vanspr-scenario/1\"\nname = \"{name}\"\nseed = {seed}\n[profile]\nkind = \"cruise\"\nlat_deg = 35.68\nlon_deg = -120.75\nground_h_m = 250.0\ntrack_deg = 30.0\nagl_ft = 2000.0\nduration_s = 40.0\n{extra}\n[imu]\ngrade = \"hg1700\"\n[landmarks]\nlatency_flight_sigma_s = 0.0\n"),
+    )
+    .expect("scenario");
+    let log = dir.join(name);
+    let sim = vanspr(&[
+        "sim",
+        scenario.to_str().expect("utf-8"),
+        "--out",
+        log.to_str().expect("utf-8"),
+        "--quiet",
+    ]);
+    assert!(sim.status.success(), "{}", stderr(&sim));
+    log
+}
+
+#[test]
+fn a_calibration_from_a_wing_rock_carries_to_a_straight_run() {
+    let dir = tempfile::tempdir().expect("dir");
+    let rock = simulate(
+        dir.path(),
+        "rock",
+        21,
+        "wing_rock = { amplitude_deg = 10.0, period_s = 4.0, cycles = 4.0 }",
+    );
+    // The offset is learned from nothing: no timeshift_cam_imu in the log's camera file.
+    let sensor_path = rock.join("cam0/sensor.yaml");
+    let text = std::fs::read_to_string(&sensor_path).expect("sensor");
+    let without: String = text
+        .lines()
+        .filter(|l| !l.starts_with("timeshift_cam_imu"))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    std::fs::write(&sensor_path, without).expect("write");
+    let file = dir.path().join("cam0.yaml");
+    let out = vanspr(&[
+        "calibrate",
+        "--log",
+        rock.to_str().expect("utf-8"),
+        "--out",
+        file.to_str().expect("utf-8"),
+        "--quiet",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let calibrated = vanspr_runlog::CameraSensor::read(&file).expect("a valid camera file");
+    let truth = vanspr_runlog::RunLog::read(&rock)
+        .expect("log")
+        .truth
+        .and_then(|t| t.calibration)
+        .expect("calibration truth");
+    let (tau, sigma) = (
+        calibrated.timeshift_cam_imu_s.expect("offset"),
+        calibrated.timeshift_cam_imu_sigma_s.expect("sigma"),
+    );
+    let true_tau = truth.timeshift_cam_imu_s.expect("true offset");
+    eprintln!("offset {tau:.4} ± {sigma:.4} s against {true_tau:.4} s");
+    assert!(
+        (tau - true_tau).abs() < 3.0 * sigma && sigma < 0.01,
+        "{tau} ± {sigma} vs {true_tau}"
+    );
+    let mount_sigma = calibrated.t_bs_rotation_sigma_deg.expect("mount sigma");
+    assert!(
+        mount_sigma.iter().all(|s| *s > 0.0 && *s < 0.2),
+        "{mount_sigma:?}"
+    );
+
+    // A straight run of the same camera, flown with the calibrated file in place of its own.
+    let straight = simulate(dir.path(), "straight", 22, "");
+    std::fs::copy(&file, straight.join("cam0/sensor.yaml")).expect("install the calibration");
+    let flown = dir.path().join("flown");
+    let fly = vanspr(&[
+        "fly",
+        "--log",
+        straight.to_str().expect("utf-8"),
+        "--update",
+        "landmarks",
+        "--out",
+        flown.to_str().expect("utf-8"),
+        "--quiet",
+    ]);
+    assert!(fly.status.success(), "{}", stderr(&fly));
+    let s = summary(&flown);
+    let offset = &s["calibration"]["time_offset"];
+    let (error_ms, sigma_s) = (
+        offset["error_ms"].as_f64().expect("error"),
+        offset["sigma_s"].as_f64().expect("sigma"),
+    );
+    eprintln!(
+        "straight: offset error {error_ms:.1} ms, sigma {:.1} ms; {}",
+        sigma_s * 1e3,
+        s["endgame"]
+    );
+    assert!(
+        sigma_s <= sigma + 1e-9,
+        "the stated sigma is the prior: {sigma_s} > {sigma}"
+    );
+    assert!(
+        error_ms.abs() < 3e3 * sigma_s,
+        "{error_ms} ms against {sigma_s} s"
+    );
+    let along = s["endgame"]["along_track_m"].as_f64().expect("along").abs();
+    let floor = s["endgame_floor"]["along_track_m"].as_f64().expect("floor");
+    assert!(
+        along < (1.2 * floor).max(1.0) * 3.0,
+        "along track {along:.2} m, floor {floor:.2} m"
+    );
+}
