@@ -8,10 +8,21 @@ use crate::util::*;
 /// A 40 s cruise at 2,000 ft over known points, one camera (every flight's mean latency the
 /// same), with `extra` profile keys.
 fn simulate(dir: &Path, name: &str, seed: u64, extra: &str) -> std::path::PathBuf {
+    simulate_with(dir, name, seed, extra, "")
+}
+
+/// [`simulate`] with `landmarks` keys added to its `[landmarks]` table.
+fn simulate_with(
+    dir: &Path,
+    name: &str,
+    seed: u64,
+    extra: &str,
+    landmarks: &str,
+) -> std::path::PathBuf {
     let scenario = dir.join(format!("{name}.toml"));
     std::fs::write(
         &scenario,
-        format!("format = \"vanspr-scenario/1\"\nname = \"{name}\"\nseed = {seed}\n[profile]\nkind = \"cruise\"\nlat_deg = 35.68\nlon_deg = -120.75\nground_h_m = 250.0\ntrack_deg = 30.0\nagl_ft = 2000.0\nduration_s = 40.0\n{extra}\n[imu]\ngrade = \"hg1700\"\n[landmarks]\nlatency_flight_sigma_s = 0.0\n"),
+        format!("format = \"vanspr-scenario/1\"\nname = \"{name}\"\nseed = {seed}\n[profile]\nkind = \"cruise\"\nlat_deg = 35.68\nlon_deg = -120.75\nground_h_m = 250.0\ntrack_deg = 30.0\nagl_ft = 2000.0\nduration_s = 40.0\n{extra}\n[imu]\ngrade = \"hg1700\"\n[landmarks]\nlatency_flight_sigma_s = 0.0\n{landmarks}\n"),
     )
     .expect("scenario");
     let log = dir.join(name);
@@ -26,6 +37,60 @@ fn simulate(dir: &Path, name: &str, seed: u64, extra: &str) -> std::path::PathBu
     log
 }
 
+/// Remove the lines of the log's `cam0/sensor.yaml` that start with any of `keys`.
+fn remove_camera_keys(log: &Path, keys: &[&str]) {
+    let path = log.join("cam0/sensor.yaml");
+    let text = std::fs::read_to_string(&path).expect("sensor");
+    let kept: String = text
+        .lines()
+        .filter(|l| !keys.iter().any(|k| l.starts_with(k)))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    std::fs::write(&path, kept).expect("write");
+}
+
+/// Issue 18: with the stamp jitter unstated and taken as zero, a four-cycle wing rock ended
+/// the offset at -0.0685 ± 0.0005 s against -0.0770 s (16.8 sigma). Learned from the frames, the
+/// jitter comes out near the simulated 44 ms (0 where the latency is fixed) and the offset
+/// inside its sigma.
+#[test]
+fn an_unstated_jitter_is_learned_and_the_offset_stays_consistent() {
+    let dir = tempfile::tempdir().expect("dir");
+    let wing_rock = "wing_rock = { amplitude_deg = 10.0, period_s = 4.0, cycles = 4.0 }";
+    for (name, landmarks, jitter_range) in [
+        ("jittered", "", 0.015..0.07),
+        ("fixed", "latency_jitter_s = 0.0", 0.0..0.005),
+    ] {
+        let log = simulate_with(dir.path(), name, 21, wing_rock, landmarks);
+        remove_camera_keys(&log, &["timeshift_cam_imu", "timestamp_jitter_s"]);
+        let out = dir.path().join(format!("{name}-out"));
+        let fly = vanspr(&[
+            "fly",
+            "--log",
+            log.to_str().expect("utf-8"),
+            "--update",
+            "landmarks",
+            "--out",
+            out.to_str().expect("utf-8"),
+            "--quiet",
+        ]);
+        assert!(fly.status.success(), "{}", stderr(&fly));
+        let s = summary(&out);
+        let jitter = &s["options"]["update"]["timestamp_jitter"];
+        let used = jitter["used_s"].as_f64().expect("used");
+        let offset = &s["calibration"]["time_offset"];
+        let normalized = offset["error_ms"].as_f64().expect("error") * 1e-3
+            / offset["sigma_s"].as_f64().expect("sigma");
+        eprintln!("{name}: jitter learned {used:.4} s, offset {offset}");
+        assert_eq!(jitter["stated"], serde_json::Value::Null);
+        assert!(jitter_range.contains(&used), "{name}: learned {used}");
+        assert!(
+            normalized.abs() < 3.0,
+            "{name}: offset {normalized:.1} sigma off"
+        );
+    }
+}
+
 #[test]
 fn a_calibration_from_a_wing_rock_carries_to_a_straight_run() {
     let dir = tempfile::tempdir().expect("dir");
@@ -36,14 +101,7 @@ fn a_calibration_from_a_wing_rock_carries_to_a_straight_run() {
         "wing_rock = { amplitude_deg = 10.0, period_s = 4.0, cycles = 4.0 }",
     );
     // The offset is learned from nothing: no timeshift_cam_imu in the log's camera file.
-    let sensor_path = rock.join("cam0/sensor.yaml");
-    let text = std::fs::read_to_string(&sensor_path).expect("sensor");
-    let without: String = text
-        .lines()
-        .filter(|l| !l.starts_with("timeshift_cam_imu"))
-        .map(|l| format!("{l}\n"))
-        .collect();
-    std::fs::write(&sensor_path, without).expect("write");
+    remove_camera_keys(&rock, &["timeshift_cam_imu"]);
     let file = dir.path().join("cam0.yaml");
     let out = vanspr(&[
         "calibrate",

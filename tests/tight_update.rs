@@ -26,7 +26,7 @@ fn updater_without_map_states(
     let rig = CameraRig {
         camera: Camera::from_sensor(&camera.sensor),
         mount: camera.sensor.t_bs,
-        jitter_s: 0.0,
+        jitter_s: Some(0.0),
     };
     let updater = LandmarkUpdater::new(
         rig,

@@ -200,7 +200,7 @@ impl<'a> TightStrategy<'a> {
         let rig = CameraRig {
             camera: Camera::from_sensor(&camera.sensor),
             mount: camera.sensor.t_bs,
-            jitter_s: camera.sensor.timestamp_jitter_s.unwrap_or(0.0),
+            jitter_s: camera.sensor.timestamp_jitter_s,
         };
         let updater = LandmarkUpdater::new(
             rig,
@@ -296,6 +296,16 @@ impl UpdateStrategy for TightStrategy<'_> {
     }
 
     fn update_options(&self) -> serde_json::Value {
-        serde_json::to_value(self.updater.options()).unwrap_or_default()
+        let mut options = serde_json::to_value(self.updater.options()).unwrap_or_default();
+        if let Some(map) = options.as_object_mut() {
+            map.insert(
+                "timestamp_jitter".into(),
+                serde_json::json!({
+                    "stated": self.log.camera.as_ref().and_then(|c| c.sensor.timestamp_jitter_s),
+                    "used_s": self.updater.jitter_s(),
+                }),
+            );
+        }
+        options
     }
 }

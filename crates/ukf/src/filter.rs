@@ -286,6 +286,21 @@ impl Ukf {
         blocks: &[DMatrix<f64>],
         shared: &DVector<f64>,
     ) -> Option<f64> {
+        let (a, b) = self.shared_column_forms(sigma, predicted, z, blocks, shared)?;
+        Some(((b * b - a) / (a * a)).max(1.0).sqrt())
+    }
+
+    /// The quadratic forms a = uᵀP1⁻¹u and b = uᵀP1⁻¹ν of [`Ukf::likeliest_shared_scale`]
+    /// (u the shared column, ν the innovation, P1 the innovation covariance without u); None
+    /// where the shapes disagree or P1 is not positive definite.
+    pub fn shared_column_forms(
+        &self,
+        sigma: &SigmaSet,
+        predicted: &DMatrix<f64>,
+        z: &DVector<f64>,
+        blocks: &[DMatrix<f64>],
+        shared: &DVector<f64>,
+    ) -> Option<(f64, f64)> {
         let dof = z.len();
         if predicted.nrows() != dof
             || predicted.ncols() != sigma.points.len()
@@ -312,7 +327,7 @@ impl Ukf {
         if !(a > 0.0 && a.is_finite() && b.is_finite()) {
             return None;
         }
-        Some(((b * b - a) / (a * a)).max(1.0).sqrt())
+        Some((a, b))
     }
 
     /// The update proper, from sigma points drawn by [`Ukf::draw_sigma_points`] on this state

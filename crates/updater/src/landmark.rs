@@ -116,8 +116,51 @@ pub struct CameraRig {
     pub camera: Camera,
     /// Nominal mounting (the mount-rotation state corrects its rotation).
     pub mount: RigidTransform,
-    /// Stamp jitter, seconds.
-    pub jitter_s: f64,
+    /// Stamp jitter, seconds, as the log states it; None: learned from the frames
+    /// ([`JitterLearner`]).
+    pub jitter_s: Option<f64>,
+}
+
+/// The stamp jitter of a log that does not state it, learned from the frames.
+///
+/// Taken as zero, an unstated jitter made the offset confidently wrong at high body rates
+/// (issue 18: a four-cycle wing rock with 44 ms of jitter ended 16.8 sigma off, ±0.5 ms). Each
+/// frame's points move together along their image velocity u (pixels per second of stamp
+/// error); with P the innovation covariance without jitter, a = uᵀP⁻¹u and b = uᵀP⁻¹ν, the
+/// frame's own estimate of the jitter variance is (b² − a) / a² (the likelihood's peak), unbiased
+/// when the model holds, with variance about 2 / a². Weighted by a², the frames give
+/// σ² = Σ (b² − a) / Σ a²: frames that see the stamp error clearly (fast rotation) dominate,
+/// and straight flight, where u is nearly a position error, counts for little. Until
+/// `MIN_FRAMES` frames have informed it, the thesis's measured 0.044 s stands in.
+#[derive(Clone, Debug, Default)]
+pub struct JitterLearner {
+    excess: f64,
+    weight: f64,
+    frames: usize,
+}
+
+impl JitterLearner {
+    /// The thesis's ground measurement of the stamp jitter (table 4.5), the start.
+    pub const PRIOR_S: f64 = 0.044;
+    const MIN_FRAMES: usize = 10;
+    const MAX_S: f64 = 0.2;
+
+    /// Add one frame's quadratic forms.
+    fn observe(&mut self, a: f64, b: f64) {
+        if a > 0.0 && a.is_finite() && b.is_finite() {
+            self.excess += b * b - a;
+            self.weight += a * a;
+            self.frames += 1;
+        }
+    }
+
+    /// The jitter standard deviation learned so far, seconds.
+    pub fn sigma_s(&self) -> f64 {
+        if self.frames < Self::MIN_FRAMES || self.weight <= 0.0 {
+            return Self::PRIOR_S;
+        }
+        (self.excess / self.weight).max(0.0).sqrt().min(Self::MAX_S)
+    }
 }
 
 /// When a frame was captured: its stamp, and the body rate that carries each sigma point from
@@ -146,9 +189,11 @@ struct Visible {
     sigmas: Vec<Option<f64>>,
 }
 
-/// Each kept point's own 2x2 noise, and the image motion the stamp's jitter gives it.
+/// Each kept point's own 2x2 noise, its image velocity (pixels per second of stamp error),
+/// and the image motion the stamp's jitter gives it.
 struct FrameNoise {
     points: Vec<Matrix2<f64>>,
+    velocity: Vec<Vector2<f64>>,
     jitter: Vec<Vector2<f64>>,
 }
 
@@ -166,7 +211,8 @@ pub struct LandmarkUpdater {
     ideal: Camera,
     mount: RigidTransform,
     accuracy: LandmarkAccuracy,
-    jitter_s: f64,
+    jitter_s: Option<f64>,
+    learned_jitter: JitterLearner,
     layout: StateLayout,
     map: Option<MapStates>,
     site: LocalTangentFrame,
@@ -247,6 +293,7 @@ impl LandmarkUpdater {
             mount,
             accuracy,
             jitter_s,
+            learned_jitter: JitterLearner::default(),
             layout: layout.clone(),
             map,
             site: LocalTangentFrame::new(site),
@@ -618,15 +665,28 @@ impl LandmarkUpdater {
             capture.body_rate_radps,
             -eps,
         );
-        let jitter: Vec<Vector2<f64>> = later
+        let velocity: Vec<Vector2<f64>> = later
             .iter()
             .zip(&earlier)
             .map(|(a, b)| match (a, b) {
-                (Some(a), Some(b)) => (a - b) / (2.0 * eps) * self.jitter_s,
+                (Some(a), Some(b)) => (a - b) / (2.0 * eps),
                 _ => Vector2::zeros(),
             })
             .collect();
-        FrameNoise { points, jitter }
+        let jitter_s = self.jitter_s();
+        let jitter = velocity.iter().map(|v| v * jitter_s).collect();
+        FrameNoise {
+            points,
+            velocity,
+            jitter,
+        }
+    }
+
+    /// The stamp jitter this frame is updated with: the log's, or the one learned from the
+    /// frames before it.
+    pub fn jitter_s(&self) -> f64 {
+        self.jitter_s
+            .unwrap_or_else(|| self.learned_jitter.sigma_s())
     }
 
     /// Per-point gate on each point's own predicted covariance.
@@ -660,7 +720,7 @@ impl LandmarkUpdater {
     /// The update with the inliers, behind the frame's joint NIS gate; with the inliers'
     /// residual RMS (pixels) and the measurement's size.
     fn joint_update(
-        &self,
+        &mut self,
         ukf: &mut Ukf,
         sigma: &SigmaSet,
         visible: &Visible,
@@ -679,6 +739,14 @@ impl LandmarkUpdater {
             .collect();
         let jitter_column =
             nalgebra::DVector::from_fn(m, |r, _| noise.jitter[inliers[r / 2]][r % 2]);
+        if self.jitter_s.is_none() {
+            let velocity =
+                nalgebra::DVector::from_fn(m, |r, _| noise.velocity[inliers[r / 2]][r % 2]);
+            if let Some((a, b)) = ukf.shared_column_forms(sigma, &predicted, &z, &blocks, &velocity)
+            {
+                self.learned_jitter.observe(a, b);
+            }
+        }
         // The stamp's jitter is heavy-tailed (a frame now and then is hundreds of milliseconds
         // late): a frame whose points all moved together far more than the modelled jitter
         // explains gets the jitter its own data say, instead of forcing that motion onto the
