@@ -37,6 +37,22 @@ fn simulate_with(
     log
 }
 
+/// `vanspr fly --update landmarks` of `log` into `out`, which must succeed; its summary.
+fn fly_landmarks(log: &Path, out: &Path) -> serde_json::Value {
+    let fly = vanspr(&[
+        "fly",
+        "--log",
+        log.to_str().expect("utf-8"),
+        "--update",
+        "landmarks",
+        "--out",
+        out.to_str().expect("utf-8"),
+        "--quiet",
+    ]);
+    assert!(fly.status.success(), "{}", stderr(&fly));
+    summary(out)
+}
+
 /// Remove the lines of the log's `cam0/sensor.yaml` that start with any of `keys`.
 fn remove_camera_keys(log: &Path, keys: &[&str]) {
     let path = log.join("cam0/sensor.yaml");
@@ -63,19 +79,7 @@ fn an_unstated_jitter_is_learned_and_the_offset_stays_consistent() {
     ] {
         let log = simulate_with(dir.path(), name, 21, wing_rock, landmarks);
         remove_camera_keys(&log, &["timeshift_cam_imu", "timestamp_jitter_s"]);
-        let out = dir.path().join(format!("{name}-out"));
-        let fly = vanspr(&[
-            "fly",
-            "--log",
-            log.to_str().expect("utf-8"),
-            "--update",
-            "landmarks",
-            "--out",
-            out.to_str().expect("utf-8"),
-            "--quiet",
-        ]);
-        assert!(fly.status.success(), "{}", stderr(&fly));
-        let s = summary(&out);
+        let s = fly_landmarks(&log, &dir.path().join(format!("{name}-out")));
         let jitter = &s["options"]["update"]["timestamp_jitter"];
         let used = jitter["used_s"].as_f64().expect("used");
         let offset = &s["calibration"]["time_offset"];
@@ -137,19 +141,7 @@ fn a_calibration_from_a_wing_rock_carries_to_a_straight_run() {
     // A straight run of the same camera, flown with the calibrated file in place of its own.
     let straight = simulate(dir.path(), "straight", 22, "");
     std::fs::copy(&file, straight.join("cam0/sensor.yaml")).expect("install the calibration");
-    let flown = dir.path().join("flown");
-    let fly = vanspr(&[
-        "fly",
-        "--log",
-        straight.to_str().expect("utf-8"),
-        "--update",
-        "landmarks",
-        "--out",
-        flown.to_str().expect("utf-8"),
-        "--quiet",
-    ]);
-    assert!(fly.status.success(), "{}", stderr(&fly));
-    let s = summary(&flown);
+    let s = fly_landmarks(&straight, &dir.path().join("flown"));
     let offset = &s["calibration"]["time_offset"];
     let (error_ms, sigma_s) = (
         offset["error_ms"].as_f64().expect("error"),
