@@ -37,6 +37,20 @@ fn truth_frames_and_model_renders_at_the_true_pose_register_within_two_pixels() 
         .expect("suite"),
     )
     .expect("suite");
+    // Every seed-replica run opens with a manoeuvre; the straight suite's runs never do.
+    let excited = |r: &vanspr_sim::SuiteRun| {
+        r.spec.profile.wing_rock.is_some() || r.spec.profile.pitch_rap.is_some()
+    };
+    assert!(suite.runs(&world).expect("runs").iter().all(excited));
+    let straight = Suite::from_toml(
+        &std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/straight-approach.toml"),
+        )
+        .expect("straight suite"),
+    )
+    .expect("straight suite");
+    let straight_runs = straight.runs(&world).expect("straight runs");
+    assert!(straight_runs.len() == 5 && !straight_runs.iter().any(excited));
     let run = suite
         .runs(&world)
         .expect("runs")

@@ -471,11 +471,12 @@ fn main() {
         }
         return;
     }
-    // `vanspr-bench suite [N]` / `vanspr-bench cruise [N]`: only the seed-replica (approach) or
-    // the cruise suite (its first N runs).
+    // `vanspr-bench suite [N]` / `cruise [N]` / `straight [N]`: only the seed-replica
+    // (approach), the cruise or the straight-approach suite (its first N runs).
     let only = match args.get(1).map(String::as_str) {
         Some("suite") => Some(("scenarios/seed-replica.toml", "suite")),
         Some("cruise") => Some(("scenarios/seed-cruise.toml", "cruise_suite")),
+        Some("straight") => Some(("scenarios/straight-approach.toml", "straight_suite")),
         _ => None,
     };
     if args.get(1).map(String::as_str) == Some("faults") {

@@ -46,8 +46,35 @@ pub struct Suite {
     /// A constant wind over every run (none: calm).
     #[serde(default)]
     pub wind: Option<WindSpec>,
+    /// Whether runs open with a manoeuvre (even runs a 10-degree wing rock, odd runs a pitch
+    /// rap; default true): `false` flies every run straight, where only the small rotations of
+    /// the flight itself separate the camera's time offset from position.
+    #[serde(default = "manoeuvres_by_default")]
+    pub manoeuvres: bool,
     /// The sites.
     pub site: Vec<SiteSpec>,
+}
+
+fn manoeuvres_by_default() -> bool {
+    true
+}
+
+/// The thesis's excitation (4.3.3) at the start of run `k`: a 10-degree wing rock on even runs,
+/// a 3-degree pitch rap on odd ones, one cycle each.
+fn open_with_a_manoeuvre(profile: &mut FlightProfile, k: usize) {
+    if k % 2 == 0 {
+        profile.wing_rock = Some(Oscillation {
+            amplitude_deg: 10.0,
+            period_s: 4.0,
+            cycles: 1.0,
+        });
+    } else {
+        profile.pitch_rap = Some(Oscillation {
+            amplitude_deg: 3.0,
+            period_s: 3.0,
+            cycles: 1.0,
+        });
+    }
 }
 
 /// The approach of every run, sized to the world's imagery.
@@ -213,18 +240,8 @@ impl Suite {
                 let k = runs.len();
                 let track_deg = (site.axis_deg + heading).rem_euclid(360.0);
                 let mut profile = self.profile_toward(&site_geo, track_deg, wind)?;
-                if k % 2 == 0 {
-                    profile.wing_rock = Some(Oscillation {
-                        amplitude_deg: 10.0,
-                        period_s: 4.0,
-                        cycles: 1.0,
-                    });
-                } else {
-                    profile.pitch_rap = Some(Oscillation {
-                        amplitude_deg: 3.0,
-                        period_s: 3.0,
-                        cycles: 1.0,
-                    });
+                if self.manoeuvres {
+                    open_with_a_manoeuvre(&mut profile, k);
                 }
                 profile.rebuild();
                 let name = format!("{}-{:02.0}", site.name, heading);
