@@ -207,22 +207,52 @@ pub fn parse_imu(
     handoff_ns: i64,
     problems: &mut Vec<Problem>,
 ) -> Result<ImuStream, Error> {
-    let nominal_ns = 1e9 / sensor.rate_hz;
-    let (gyro_range, accel_range) = (sensor.gyroscope_range(), sensor.accelerometer_range());
-    let mut samples: Vec<ImuSample> = Vec::new();
-    let mut gaps = Vec::new();
-    let mut previous: Option<(i64, Vector3<f64>, Vector3<f64>)> = None;
-    let mut skipped_before_handoff = 0usize;
-    let mut out_of_range = 0usize;
-    let mut cut: Option<(u64, usize)> = None;
-    let unterminated = parse_rows(path, bytes, &IMU_COLUMNS, |row| {
-        if let Some((_, after)) = cut.as_mut() {
+    let mut rows = ImuRows::new(&sensor, handoff_ns, problems);
+    let unterminated = parse_rows(path, bytes, &IMU_COLUMNS, |row| rows.take(&row))?;
+    rows.finish(path, unterminated, sensor)
+}
+
+/// The IMU rows as they are read: what is kept, and what was dropped, skipped or cut.
+struct ImuRows<'p> {
+    nominal_ns: f64,
+    gyro_range: f64,
+    accel_range: f64,
+    handoff_ns: i64,
+    problems: &'p mut Vec<Problem>,
+    samples: Vec<ImuSample>,
+    gaps: Vec<(i64, i64)>,
+    previous: Option<(i64, Vector3<f64>, Vector3<f64>)>,
+    skipped_before_handoff: usize,
+    out_of_range: usize,
+    /// The line of the first row after a jump too long to bridge, and the rows from it on.
+    cut: Option<(u64, usize)>,
+}
+
+impl<'p> ImuRows<'p> {
+    fn new(sensor: &ImuSensor, handoff_ns: i64, problems: &'p mut Vec<Problem>) -> Self {
+        Self {
+            nominal_ns: 1e9 / sensor.rate_hz,
+            gyro_range: sensor.gyroscope_range(),
+            accel_range: sensor.accelerometer_range(),
+            handoff_ns,
+            problems,
+            samples: Vec::new(),
+            gaps: Vec::new(),
+            previous: None,
+            skipped_before_handoff: 0,
+            out_of_range: 0,
+            cut: None,
+        }
+    }
+
+    fn take(&mut self, row: &crate::csvio::Row<'_>) -> Result<(), Error> {
+        if let Some((_, after)) = self.cut.as_mut() {
             *after += 1;
             return Ok(());
         }
         let t_ns = row.ns(0)?;
         let (w_radps, f_mps2) = (row.vec3(1)?, row.vec3(4)?);
-        if let Some((t_prev, w_prev, f_prev)) = previous {
+        if let Some((t_prev, w_prev, f_prev)) = self.previous {
             if t_ns < t_prev {
                 return Err(row.error(
                     ErrorKind::Timestamp,
@@ -231,7 +261,8 @@ pub fn parse_imu(
             }
             if t_ns == t_prev {
                 if (w_radps, f_mps2) == (w_prev, f_prev) {
-                    problems.push(Problem::at(row.path, row.line, "duplicate row dropped"));
+                    self.problems
+                        .push(Problem::at(row.path, row.line, "duplicate row dropped"));
                     return Ok(());
                 }
                 return Err(row.error(
@@ -240,82 +271,100 @@ pub fn parse_imu(
                 ));
             }
         }
-        previous = Some((t_ns, w_radps, f_mps2));
-        if t_ns <= handoff_ns {
-            skipped_before_handoff += 1;
+        self.previous = Some((t_ns, w_radps, f_mps2));
+        if t_ns <= self.handoff_ns {
+            self.skipped_before_handoff += 1;
             return Ok(());
         }
-        if let Some(message) = beyond_range(&w_radps, &f_mps2, gyro_range, accel_range) {
-            out_of_range += 1;
-            if out_of_range <= ROWS_REPORTED {
+        if let Some(message) = beyond_range(&w_radps, &f_mps2, self.gyro_range, self.accel_range) {
+            self.out_of_range += 1;
+            if self.out_of_range <= ROWS_REPORTED {
                 let msg = format!(
                     "{message}: the row is dropped and its interval joins the next row's gap"
                 );
-                problems.push(Problem::at(row.path, row.line, msg));
+                self.problems.push(Problem::at(row.path, row.line, msg));
             }
             return Ok(());
         }
-        let interval_start_ns = samples.last().map_or(handoff_ns, |s| s.t_ns);
+        let interval_start_ns = self.samples.last().map_or(self.handoff_ns, |s| s.t_ns);
         let interval_ns = t_ns.saturating_sub(interval_start_ns) as f64;
         if interval_ns > MAX_BRIDGED_GAP_S * 1e9 {
-            cut = Some((row.line, 1));
+            self.cut = Some((row.line, 1));
             return Ok(());
         }
-        if interval_ns > 1.5 * nominal_ns {
-            gaps.push((interval_start_ns, t_ns));
+        if interval_ns > 1.5 * self.nominal_ns {
+            self.gaps.push((interval_start_ns, t_ns));
             let msg = format!(
                 "gap of {:.1} ms before this sample (nominal {:.1} ms); the row is taken as the mean over the whole gap",
                 interval_ns * 1e-6,
-                nominal_ns * 1e-6
+                self.nominal_ns * 1e-6
             );
-            problems.push(Problem::at(row.path, row.line, msg));
+            self.problems.push(Problem::at(row.path, row.line, msg));
         }
-        samples.push(ImuSample {
+        self.samples.push(ImuSample {
             t_ns,
             interval_start_ns,
             w_radps,
             f_mps2,
         });
         Ok(())
-    })?;
-    if let Some(line) = unterminated {
-        problems.push(crate::csvio::unterminated_problem(path, line));
     }
-    if out_of_range > ROWS_REPORTED {
-        let msg = format!("{out_of_range} rows in all were beyond the sensor's range and dropped");
-        problems.push(Problem::file(path, msg));
-    }
-    if skipped_before_handoff > 0 {
-        let msg = format!("{skipped_before_handoff} rows at or before the handoff time ({handoff_ns} ns) were skipped");
-        problems.push(Problem::file(path, msg));
-    }
-    if samples.is_empty() {
-        let why = match cut {
-            Some((line, _)) => {
-                format!(" (line {line} comes more than {MAX_BRIDGED_GAP_S} s after it)")
-            }
-            None => String::new(),
+
+    /// The stream of the kept samples and gaps, with the problems of the whole file reported
+    /// and the stamps' spacing checked against `sensor`'s rate.
+    fn finish(
+        self,
+        path: &Path,
+        unterminated: Option<u64>,
+        sensor: ImuSensor,
+    ) -> Result<ImuStream, Error> {
+        let handoff_ns = self.handoff_ns;
+        if let Some(line) = unterminated {
+            self.problems
+                .push(crate::csvio::unterminated_problem(path, line));
+        }
+        if self.out_of_range > ROWS_REPORTED {
+            let msg = format!(
+                "{} rows in all were beyond the sensor's range and dropped",
+                self.out_of_range
+            );
+            self.problems.push(Problem::file(path, msg));
+        }
+        if self.skipped_before_handoff > 0 {
+            let msg = format!(
+                "{} rows at or before the handoff time ({handoff_ns} ns) were skipped",
+                self.skipped_before_handoff
+            );
+            self.problems.push(Problem::file(path, msg));
+        }
+        let Some(last) = self.samples.last() else {
+            let why = match self.cut {
+                Some((line, _)) => {
+                    format!(" (line {line} comes more than {MAX_BRIDGED_GAP_S} s after it)")
+                }
+                None => String::new(),
+            };
+            return Err(Error::new(
+                ErrorKind::Invalid,
+                path,
+                None,
+                format!("no IMU samples after the handoff time {handoff_ns} ns{why}"),
+            ));
         };
-        return Err(Error::new(
-            ErrorKind::Invalid,
-            path,
-            None,
-            format!("no IMU samples after the handoff time {handoff_ns} ns{why}"),
-        ));
+        if let Some((line, rows)) = self.cut {
+            let msg = format!(
+                "the stamps jump by more than {MAX_BRIDGED_GAP_S} s after {} ns (a clock jump or a restarted recorder, too long to bridge): the stream ends there, and these {rows} rows are not used",
+                last.t_ns
+            );
+            self.problems.push(Problem::at(path, line, msg));
+        }
+        check_rate(path, &self.samples, sensor.rate_hz)?;
+        Ok(ImuStream {
+            sensor,
+            samples: self.samples,
+            gaps: self.gaps,
+        })
     }
-    if let Some((line, rows)) = cut {
-        let last_ns = samples[samples.len() - 1].t_ns;
-        let msg = format!(
-            "the stamps jump by more than {MAX_BRIDGED_GAP_S} s after {last_ns} ns (a clock jump or a restarted recorder, too long to bridge): the stream ends there, and these {rows} rows are not used"
-        );
-        problems.push(Problem::at(path, line, msg));
-    }
-    check_rate(path, &samples, sensor.rate_hz)?;
-    Ok(ImuStream {
-        sensor,
-        samples,
-        gaps,
-    })
 }
 
 /// Why a row's rates or specific forces cannot be a measurement of this sensor, if they cannot.
