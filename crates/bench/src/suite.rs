@@ -510,8 +510,23 @@ pub fn run(options: &SuiteOptions) -> anyhow::Result<Value> {
                     e.0 += sum;
                     e.1 += count;
                 }
+                let offset = &summary["calibration"]["time_offset"];
+                let offset_z = offset["error_ms"]
+                    .as_f64()
+                    .zip(offset["sigma_s"].as_f64())
+                    .map(|(e, s)| e * 1e-3 / s);
+                if let Some(z) = offset_z {
+                    println!(
+                        "  {:<13} {:<6} time offset {:+.1} ms ± {:.1} ms: {z:+.1} sigma",
+                        run.name,
+                        "tight",
+                        offset["error_ms"].as_f64().unwrap_or(f64::NAN),
+                        offset["sigma_s"].as_f64().unwrap_or(f64::NAN) * 1e3
+                    );
+                }
                 if let Some(row) = rows.last_mut() {
                     row["mean_nees_per_state"] = json!(per_dim);
+                    row["time_offset_error_over_sigma"] = json!(offset_z);
                 }
                 nees.push(run_nees);
             }
