@@ -66,7 +66,12 @@ pub fn run(args: &CalibrateArgs) -> Result<()> {
         None => fly_landmarks(&log, &options, &NoProgress, None),
     }
     .with_context(|| format!("cannot fly {} to calibrate it", args.log.display()))?;
-    let c = calibration_of(&output)?;
+    let spread = args.between_flights_sigma_s;
+    if !(spread.is_finite() && spread >= 0.0) {
+        bail!("--between-flights-sigma-s must be a non-negative number of seconds, got {spread}");
+    }
+    let mut c = calibration_of(&output)?;
+    c.timeshift_sigma_s = c.timeshift_sigma_s.hypot(spread);
     let sensor = calibrated_sensor(&camera.sensor, &c);
     sensor
         .write(&args.out)

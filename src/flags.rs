@@ -43,6 +43,12 @@ pub struct CalibrateArgs {
     /// and `T_BS_rotation_sigma_deg`.
     #[arg(long)]
     pub out: PathBuf,
+    /// How much the camera's mean latency varies from one flight to the next, seconds: added
+    /// (root-sum-square) to the written offset sigma, since a calibration from one flight
+    /// knows its own offset only. The thesis found the in-flight mean "different (shorter)"
+    /// from the ground's without measuring by how much; the simulator draws it with 0.015 s.
+    #[arg(long, default_value_t = 0.0, value_name = "SECONDS")]
+    pub between_flights_sigma_s: f64,
     /// Print nothing but errors.
     #[arg(long)]
     pub quiet: bool,

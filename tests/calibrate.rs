@@ -37,6 +37,22 @@ fn simulate_with(
     log
 }
 
+/// `vanspr calibrate --log LOG --out FILE EXTRA...`, which must succeed; the file it wrote.
+fn calibrate(log: &Path, file: &Path, extra: &[&str]) -> vanspr_runlog::CameraSensor {
+    let mut args = vec![
+        "calibrate",
+        "--log",
+        log.to_str().expect("utf-8"),
+        "--out",
+        file.to_str().expect("utf-8"),
+        "--quiet",
+    ];
+    args.extend_from_slice(extra);
+    let out = vanspr(&args);
+    assert!(out.status.success(), "{}", stderr(&out));
+    vanspr_runlog::CameraSensor::read(file).expect("a valid camera file")
+}
+
 /// `vanspr fly --update landmarks` of `log` into `out`, which must succeed; its summary.
 fn fly_landmarks(log: &Path, out: &Path) -> serde_json::Value {
     let fly = vanspr(&[
@@ -107,16 +123,7 @@ fn a_calibration_from_a_wing_rock_carries_to_a_straight_run() {
     // The offset is learned from nothing: no timeshift_cam_imu in the log's camera file.
     remove_camera_keys(&rock, &["timeshift_cam_imu"]);
     let file = dir.path().join("cam0.yaml");
-    let out = vanspr(&[
-        "calibrate",
-        "--log",
-        rock.to_str().expect("utf-8"),
-        "--out",
-        file.to_str().expect("utf-8"),
-        "--quiet",
-    ]);
-    assert!(out.status.success(), "{}", stderr(&out));
-    let calibrated = vanspr_runlog::CameraSensor::read(&file).expect("a valid camera file");
+    let calibrated = calibrate(&rock, &file, &[]);
     let truth = vanspr_runlog::RunLog::read(&rock)
         .expect("log")
         .truth
@@ -136,6 +143,18 @@ fn a_calibration_from_a_wing_rock_carries_to_a_straight_run() {
     assert!(
         mount_sigma.iter().all(|s| *s > 0.0 && *s < 0.2),
         "{mount_sigma:?}"
+    );
+    // A flight-to-flight spread of the mean latency enters the stated sigma, root-sum-square.
+    let widened = calibrate(
+        &rock,
+        &dir.path().join("cam0-spread.yaml"),
+        &["--between-flights-sigma-s", "0.015"],
+    )
+    .timeshift_cam_imu_sigma_s
+    .expect("sigma");
+    assert!(
+        (widened - sigma.hypot(0.015)).abs() < 1e-12,
+        "{widened} vs {sigma}"
     );
 
     // A straight run of the same camera, flown with the calibrated file in place of its own.
