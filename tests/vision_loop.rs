@@ -19,6 +19,23 @@ fn world_and_suite(dir: &Path) -> (std::path::PathBuf, std::path::PathBuf) {
     (world, suite)
 }
 
+/// `vanspr fly --log LOG --world WORLD --out OUT --quiet`, which must be refused with exit 2;
+/// what it said.
+fn fly_refused(log: &Path, world: &Path, out: &Path) -> String {
+    let output = vanspr(&[
+        "fly",
+        "--log",
+        log.to_str().expect("utf-8"),
+        "--world",
+        world.to_str().expect("utf-8"),
+        "--out",
+        out.to_str().expect("utf-8"),
+        "--quiet",
+    ]);
+    assert_eq!(output.status.code(), Some(2), "{}", stderr(&output));
+    stderr(&output)
+}
+
 /// `vanspr fly --log LOG --world WORLD --out OUT --quiet EXTRA...`, which must succeed.
 fn fly(log: &Path, world: &Path, out: &Path, extra: &[&str]) {
     let mut args = vec![
@@ -317,21 +334,10 @@ fn frozen_frames_transposed_sizes_and_a_far_world_are_named(
         text.replace(lat_line, &format!("lat_deg = {}", lat + 3.0)),
     )
     .expect("move");
-    let far = vanspr(&[
-        "fly",
-        "--log",
-        log.to_str().expect("utf-8"),
-        "--world",
-        world.to_str().expect("utf-8"),
-        "--out",
-        dir.join("far").to_str().expect("utf-8"),
-        "--quiet",
-    ]);
-    assert_eq!(far.status.code(), Some(2));
+    let far = fly_refused(log, world, &dir.join("far"));
     assert!(
-        stderr(&far).contains("cannot be flown with vision: the handoff is 321.8 km outside"),
-        "{}",
-        stderr(&far)
+        far.contains("cannot be flown with vision: the handoff is 321.8 km outside"),
+        "{far}"
     );
     std::fs::write(&run_toml, text).expect("restore");
 
@@ -348,20 +354,6 @@ fn frozen_frames_transposed_sizes_and_a_far_world_are_named(
     std::fs::write(&bare_manifest, bare).expect("bare manifest");
     let bare_world = dir.join("bare.vw");
     vworld::build::build_package(&bare_manifest, &bare_world).expect("the bare world builds");
-    let blank = vanspr(&[
-        "fly",
-        "--log",
-        log.to_str().expect("utf-8"),
-        "--world",
-        bare_world.to_str().expect("utf-8"),
-        "--out",
-        dir.join("blank").to_str().expect("utf-8"),
-        "--quiet",
-    ]);
-    assert_eq!(blank.status.code(), Some(2));
-    assert!(
-        stderr(&blank).contains("it has no imagery"),
-        "{}",
-        stderr(&blank)
-    );
+    let blank = fly_refused(log, &bare_world, &dir.join("blank"));
+    assert!(blank.contains("it has no imagery"), "{blank}");
 }

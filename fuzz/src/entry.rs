@@ -58,26 +58,15 @@ fn fix_checksums(bytes: &mut [u8]) -> Option<()> {
             .checked_add(len)
             .and_then(|end| bytes.get(offset..end))
         {
-            let crc = crc32(data);
+            let crc = crc32fast::hash(data);
             bytes[entry + 56..entry + 60].copy_from_slice(&crc.to_le_bytes());
         }
     }
-    let crc = crc32(&bytes[index_offset..index_end]);
+    let crc = crc32fast::hash(&bytes[index_offset..index_end]);
     bytes[32..36].copy_from_slice(&crc.to_le_bytes());
-    let crc = crc32(&bytes[..60]);
+    let crc = crc32fast::hash(&bytes[..60]);
     bytes[60..64].copy_from_slice(&crc.to_le_bytes());
     Some(())
-}
-
-fn crc32(data: &[u8]) -> u32 {
-    let mut crc = !0u32;
-    for byte in data {
-        crc ^= *byte as u32;
-        for _ in 0..8 {
-            crc = (crc >> 1) ^ (0xEDB8_8320 & (crc & 1).wrapping_neg());
-        }
-    }
-    !crc
 }
 
 const IMU_SENSOR: &str = "sensor_type: imu\nrate_hz: 100.0\nT_BS:\n  cols: 4\n  rows: 4\n  data: [1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]\ngyroscope_noise_density: 8.7e-05\ngyroscope_random_walk: 0.0\naccelerometer_noise_density: 0.0095\naccelerometer_random_walk: 0.0\n";

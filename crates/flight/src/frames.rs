@@ -2,7 +2,7 @@
 //! worker thread ahead of the filter.
 
 use std::path::{Path, PathBuf};
-use std::sync::mpsc;
+use std::sync::{mpsc, Arc};
 
 use vanspr_camera::Camera;
 use vanspr_runlog::RunLog;
@@ -14,8 +14,9 @@ use vanspr_vision::{Features, FrameMatcher, MatchOptions, NoUpdate};
 pub struct ReadFrame {
     /// The frame's features.
     pub features: Features,
-    /// The frame's gray pixels, row-major.
-    pub pixels: Option<Vec<u8>>,
+    /// The frame's gray pixels, row-major (shared with the reader, which compares the next
+    /// frame with them).
+    pub pixels: Option<Arc<Vec<u8>>>,
 }
 
 type FrameFeatures = Result<ReadFrame, NoUpdate>;
@@ -50,16 +51,19 @@ impl FrameReader {
             let Ok(mut sift) = FrameMatcher::new(options) else {
                 return;
             };
-            let mut previous: Option<(PathBuf, Vec<u8>)> = None;
+            let mut previous: Option<(PathBuf, Arc<Vec<u8>>)> = None;
             for path in files {
                 let features = match read_gray(&path, 1) {
                     Ok(image) => {
-                        match frame_unusable(&path, &image, camera.size, previous.as_ref()) {
+                        let earlier = previous
+                            .as_ref()
+                            .map(|(p, px)| (p.as_path(), px.as_slice()));
+                        match frame_unusable(&path, &image, camera.size, earlier) {
                             Some(why) => Err(NoUpdate::Frame(why)),
                             None => {
                                 let features = sift.frame_features(&image.pixels, &camera);
-                                let pixels = image.pixels;
-                                let kept = keep_pixels.then(|| pixels.clone());
+                                let pixels = Arc::new(image.pixels);
+                                let kept = keep_pixels.then(|| Arc::clone(&pixels));
                                 previous = Some((path.clone(), pixels));
                                 features.map(|features| ReadFrame {
                                     features,
@@ -109,7 +113,7 @@ pub fn frame_unusable(
     path: &Path,
     image: &GrayImage,
     size: [u32; 2],
-    previous: Option<&(PathBuf, Vec<u8>)>,
+    previous: Option<(&Path, &[u8])>,
 ) -> Option<String> {
     let [width, height] = size;
     if [image.width, image.height] != size {
@@ -126,7 +130,7 @@ pub fn frame_unusable(
         ));
     }
     let (earlier, pixels) = previous?;
-    (image.pixels == *pixels).then(|| {
+    (image.pixels == pixels).then(|| {
         format!(
             "{}: frozen, the same pixels as {}: the camera repeated a frame",
             path.display(),
@@ -153,7 +157,10 @@ pub fn inspect_frames(log: &RunLog) -> Vec<String> {
         }
         match read_gray(&path, 1) {
             Ok(image) => {
-                match frame_unusable(&path, &image, camera.sensor.resolution, previous.as_ref()) {
+                let earlier = previous
+                    .as_ref()
+                    .map(|(p, px): &(PathBuf, Vec<u8>)| (p.as_path(), px.as_slice()));
+                match frame_unusable(&path, &image, camera.sensor.resolution, earlier) {
                     Some(why) => problems.push(why),
                     None => previous = Some((path, image.pixels)),
                 }

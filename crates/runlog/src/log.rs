@@ -179,12 +179,7 @@ fn read_camera(
 /// read as nanoseconds put every frame within a few milliseconds of the first) or a misstated
 /// rate are worth knowing before a flight.
 fn frame_rate_problem(index: &Path, frames: &[streams::FrameRef], rate_hz: f64) -> Option<Problem> {
-    let mut intervals: Vec<i64> = frames.windows(2).map(|w| w[1].t_ns - w[0].t_ns).collect();
-    if intervals.len() < 5 {
-        return None;
-    }
-    let middle = intervals.len() / 2;
-    let median_ns = *intervals.select_nth_unstable(middle).1 as f64;
+    let median_ns = streams::median_interval_ns(frames.iter().map(|f| f.t_ns), 5)?;
     let ratio = median_ns * rate_hz / 1e9;
     ((ratio - 1.0).abs() > 0.5).then(|| {
         Problem::file(

@@ -391,16 +391,25 @@ fn beyond_range(
         })
 }
 
+/// The median interval between consecutive `stamps`, ns; None with fewer than `least`
+/// intervals, too few to say.
+pub(crate) fn median_interval_ns(stamps: impl Iterator<Item = i64>, least: usize) -> Option<f64> {
+    let stamps: Vec<i64> = stamps.collect();
+    let mut intervals: Vec<i64> = stamps.windows(2).map(|w| w[1] - w[0]).collect();
+    if intervals.len() < least {
+        return None;
+    }
+    let middle = intervals.len() / 2;
+    Some(*intervals.select_nth_unstable(middle).1 as f64)
+}
+
 /// The median interval between stamps against the period `rate_hz` states: stamps in
 /// microseconds read as a 100,000 Hz stream, and every rate-dependent step (noise, gaps,
 /// propagation) would then be wrong by that factor.
 fn check_rate(path: &Path, samples: &[ImuSample], rate_hz: f64) -> Result<(), Error> {
-    let mut intervals: Vec<i64> = samples.windows(2).map(|w| w[1].t_ns - w[0].t_ns).collect();
-    if intervals.len() < 10 {
+    let Some(median_ns) = median_interval_ns(samples.iter().map(|s| s.t_ns), 10) else {
         return Ok(());
-    }
-    let middle = intervals.len() / 2;
-    let median_ns = *intervals.select_nth_unstable(middle).1 as f64;
+    };
     let ratio = median_ns * rate_hz / 1e9;
     if (ratio - 1.0).abs() <= RATE_TOLERANCE {
         return Ok(());
