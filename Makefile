@@ -39,7 +39,8 @@ clean:
 	$(CARGO) clean
 	rm -rf build
 
-# Everything: speed figures, meshing, vision, the 15-run seed-replica suite (about 4
+# Everything: speed figures, meshing, vision, the known-points straight suite (about 40 s),
+# the 15-run seed-replica suite (about 4
 # minutes here, and about 7 more when the suite must be simulated first) and the fault suite
 # on its first three runs (about 4 minutes more). bench-quick: the
 # suite's first two runs only (about 20 s with the suite simulated).

@@ -86,6 +86,28 @@ fn endgame_floor(log: &RunLog, output: &RunOutput) -> Option<serde_json::Value> 
     }))
 }
 
+/// The filter's own final 1-sigma position uncertainty along the estimated track, across it
+/// and down, from its full covariance (the north-east correlation included): what each
+/// endgame component is judged against.
+fn endgame_sigma(output: &RunOutput) -> Option<serde_json::Value> {
+    let last = output.solution.last()?;
+    let v = last.pose.v_ned_mps.xy();
+    let speed = v.norm();
+    if speed < 0.5 {
+        return None;
+    }
+    let along = v / speed;
+    let across = nalgebra::Vector2::new(-along.y, along.x);
+    let p = output.filter.covariance();
+    let ne = nalgebra::Matrix2::new(p[(0, 0)], p[(0, 1)], p[(1, 0)], p[(1, 1)]);
+    let sigma = |u: nalgebra::Vector2<f64>| (u.dot(&(ne * u))).max(0.0).sqrt();
+    Some(json!({
+        "along_track_m": sigma(along),
+        "cross_track_m": sigma(across),
+        "vertical_m": p[(2, 2)].max(0.0).sqrt(),
+    }))
+}
+
 /// Frames done and the real-time factor on the terminal, as the run flies.
 struct ProgressBar(indicatif::ProgressBar);
 
@@ -384,6 +406,9 @@ pub fn run(args: &FlyArgs) -> Result<()> {
     );
     if let Some(floor) = endgame_floor(&log, output) {
         summary["endgame_floor"] = floor;
+    }
+    if let Some(sigma) = endgame_sigma(output) {
+        summary["endgame_sigma"] = sigma;
     }
     let endgame =
         output

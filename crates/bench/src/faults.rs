@@ -39,7 +39,8 @@ fn frame_files(log: &Path) -> anyhow::Result<Vec<PathBuf>> {
         .collect())
 }
 
-fn copy_log(from: &Path, to: &Path) -> anyhow::Result<()> {
+/// A copy of a run log (frames hard-linked), replacing whatever `to` held.
+pub(crate) fn copy_log(from: &Path, to: &Path) -> anyhow::Result<()> {
     if to.exists() {
         std::fs::remove_dir_all(to)?;
     }

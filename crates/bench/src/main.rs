@@ -14,6 +14,7 @@ use vanspr_ukf::{initial_estimate, AugmentedPriors, StateLayout};
 const REPETITIONS: usize = 7;
 
 mod faults;
+mod straight_points;
 mod suite;
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -479,6 +480,16 @@ fn main() {
         Some("straight") => Some(("scenarios/straight-approach.toml", "straight_suite")),
         _ => None,
     };
+    if args.get(1).map(String::as_str) == Some("straight-points") {
+        match straight_points::run_suite(std::path::Path::new("target/release/vanspr")) {
+            Ok(v) => write_results("straight_points", v),
+            Err(e) => {
+                eprintln!("vanspr-bench: straight-points: {e:#}");
+                std::process::exit(2);
+            }
+        }
+        return;
+    }
     if args.get(1).map(String::as_str) == Some("faults") {
         match run_faults(args.get(2).and_then(|n| n.parse().ok())) {
             Ok(v) => write_results("faults", v),
@@ -512,7 +523,13 @@ fn main() {
         eprintln!("vanspr-bench: faults: {e:#}");
         serde_json::Value::Null
     });
+    let straight_points = straight_points::run_suite(std::path::Path::new("target/release/vanspr"))
+        .unwrap_or_else(|e| {
+            eprintln!("vanspr-bench: straight-points: {e:#}");
+            serde_json::Value::Null
+        });
     let mut results = inertial;
+    results["straight_points"] = straight_points;
     results["vision"] = vision;
     results["suite"] = suite;
     results["faults"] = faults;

@@ -515,18 +515,24 @@ pub fn run(options: &SuiteOptions) -> anyhow::Result<Value> {
                     .as_f64()
                     .zip(offset["sigma_s"].as_f64())
                     .map(|(e, s)| e * 1e-3 / s);
+                let along_z = summary["endgame"]["along_track_m"]
+                    .as_f64()
+                    .zip(summary["endgame_sigma"]["along_track_m"].as_f64())
+                    .map(|(a, s)| a / s);
                 if let Some(z) = offset_z {
                     println!(
-                        "  {:<13} {:<6} time offset {:+.1} ms ± {:.1} ms: {z:+.1} sigma",
+                        "  {:<13} {:<6} time offset {:+.1} ms ± {:.1} ms: {z:+.1} sigma; along track {:+.1} sigma",
                         run.name,
                         "tight",
                         offset["error_ms"].as_f64().unwrap_or(f64::NAN),
-                        offset["sigma_s"].as_f64().unwrap_or(f64::NAN) * 1e3
+                        offset["sigma_s"].as_f64().unwrap_or(f64::NAN) * 1e3,
+                        along_z.unwrap_or(f64::NAN)
                     );
                 }
                 if let Some(row) = rows.last_mut() {
                     row["mean_nees_per_state"] = json!(per_dim);
                     row["time_offset_error_over_sigma"] = json!(offset_z);
+                    row["along_track_error_over_sigma"] = json!(along_z);
                 }
                 nees.push(run_nees);
             }

@@ -180,8 +180,8 @@ fn between(rng: &mut ChaCha8Rng, range: [f64; 2]) -> f64 {
 
 /// Raised whenever the same settings would simulate different frames (a new draw, a fixed
 /// bug), so that no cache or comparison mistakes the old frames for the new. 2: the relief
-/// below the model's grid.
-const SIMULATION_REVISION: u32 = 2;
+/// below the model's grid; 3: light Dryden turbulence by default.
+const SIMULATION_REVISION: u32 = 3;
 
 /// The ChaCha stream the truth's relief draws on (the flight's draws are on stream 0).
 const RELIEF_STREAM: u64 = 7;

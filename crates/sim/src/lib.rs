@@ -37,6 +37,7 @@ pub mod shadows;
 mod suite;
 mod terrain;
 mod truth_terrain;
+pub mod turbulence;
 
 pub use error::SimError;
 pub use frames::{

@@ -14,6 +14,7 @@ use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 use vanspr_geodesy::{rot_ecef_to_ned, Geodetic};
 use vanspr_inertial::attitude::{body_rate_from_euler_rates, quat_from_rpy};
 
+use crate::turbulence::{Turbulence, TurbulenceLevel};
 use crate::SimError;
 
 /// The push-over from level flight into a steady descent.
@@ -96,6 +97,8 @@ pub struct FlightProfile {
     pub wing_rock: Option<Oscillation>,
     /// Optional pitch raps.
     pub pitch_rap: Option<Oscillation>,
+    /// The aircraft's motions in turbulence, added to the profile it holds (calm: none).
+    pub turbulence: Turbulence,
     track_knots: Vec<(f64, f64)>,
     knots: Vec<(f64, Vector3<f64>)>,
 }
@@ -215,6 +218,7 @@ impl FlightProfile {
             crab_deg: 0.0,
             wing_rock: None,
             pitch_rap: None,
+            turbulence: Turbulence::default(),
             track_knots: vec![],
             knots: vec![],
         };
@@ -262,8 +266,32 @@ impl FlightProfile {
         descent_deg: f64,
         level_s: f64,
     ) -> Self {
+        Self::approach_at(
+            start_lat_deg,
+            start_lon_deg,
+            ground_h_m,
+            start_agl_ft,
+            160.0,
+            track_deg,
+            descent_deg,
+            level_s,
+        )
+    }
+
+    /// The approach from `start_agl_ft` at `indicated_kt` instead of the thesis's 160 KIAS.
+    #[allow(clippy::too_many_arguments)]
+    pub fn approach_at(
+        start_lat_deg: f64,
+        start_lon_deg: f64,
+        ground_h_m: f64,
+        start_agl_ft: f64,
+        indicated_kt: f64,
+        track_deg: f64,
+        descent_deg: f64,
+        level_s: f64,
+    ) -> Self {
         let level_h_m = ground_h_m + start_agl_ft * FEET_M;
-        let speed = true_airspeed_mps(160.0, level_h_m);
+        let speed = true_airspeed_mps(indicated_kt, level_h_m);
         let descent = Descent {
             start_s: level_s,
             transition_s: 12.0,
@@ -297,11 +325,32 @@ impl FlightProfile {
         track_deg: f64,
         duration_s: f64,
     ) -> Self {
+        Self::cruise_at(
+            start_lat_deg,
+            start_lon_deg,
+            ground_h_m,
+            agl_ft,
+            120.0,
+            track_deg,
+            duration_s,
+        )
+    }
+
+    /// The cruise at `indicated_kt` instead of the thesis's 120 KIAS.
+    pub fn cruise_at(
+        start_lat_deg: f64,
+        start_lon_deg: f64,
+        ground_h_m: f64,
+        agl_ft: f64,
+        indicated_kt: f64,
+        track_deg: f64,
+        duration_s: f64,
+    ) -> Self {
         let h = ground_h_m + agl_ft * FEET_M;
         Self::new(
             Geodetic::from_degrees(start_lat_deg, start_lon_deg, h),
             track_deg,
-            true_airspeed_mps(120.0, h),
+            true_airspeed_mps(indicated_kt, h),
             duration_s,
             None,
         )
@@ -330,6 +379,24 @@ impl FlightProfile {
             }
         }
         Ok(self)
+    }
+
+    /// The same profile flown through Dryden turbulence of `level`, drawn from `seed`, with the
+    /// specification's parameters at the profile's mean height above `ground_h_m` and for a
+    /// wing span of `span_m`. The ground speed stands in for the airspeed in the spectra's
+    /// time scale (in a 20 kt wind a 13 % change, well inside the specification's scatter).
+    pub fn with_turbulence(
+        mut self,
+        level: TurbulenceLevel,
+        ground_h_m: f64,
+        span_m: f64,
+        seed: u64,
+    ) -> Self {
+        let mean_agl_m =
+            0.5 * (self.start.h_m + self.geodetic_at(self.duration_s).h_m) - ground_h_m;
+        self.turbulence =
+            Turbulence::dryden(level, mean_agl_m, self.ground_speed_mps, span_m, seed);
+        self
     }
 
     /// Recompute the position knots after changing fields.
@@ -470,12 +537,19 @@ impl FlightProfile {
     /// Kinematics of the body origin at time `t_s` after the start.
     pub fn kinematics(&self, t_s: f64) -> Kinematics {
         let c = self.rot_np_to_e();
-        let (rpy, rpy_rate) = self.attitude_np(t_s);
+        let (mut rpy, mut rpy_rate) = self.attitude_np(t_s);
+        let gusts = self.turbulence.at(t_s);
+        rpy += gusts.attitude_rad[0];
+        rpy_rate += gusts.attitude_rad[1];
+        // Along track, right of it, down: into n' by the profile's initial track.
+        let (s, cs) = self.track_deg.to_radians().sin_cos();
+        let track_to_np = Matrix3::new(cs, -s, 0.0, s, cs, 0.0, 0.0, 0.0, 1.0);
+        let [dp, dv, da] = gusts.displacement_m.map(|d| c * (track_to_np * d));
         let q_np_to_e = UnitQuaternion::from_matrix(&c);
         Kinematics {
-            p_b_in_e: self.start.to_ecef() + c * self.position_np(t_s),
-            v_b_in_e: c * self.velocity_np(t_s),
-            a_b_in_e: c * self.acceleration_np(t_s),
+            p_b_in_e: self.start.to_ecef() + c * self.position_np(t_s) + dp,
+            v_b_in_e: c * self.velocity_np(t_s) + dv,
+            a_b_in_e: c * self.acceleration_np(t_s) + da,
             q_b_to_e: q_np_to_e * quat_from_rpy(rpy.x, rpy.y, rpy.z),
             // n' is fixed to the Earth, so the body's rate with respect to n' is ω_eb.
             w_eb_in_b: body_rate_from_euler_rates(&rpy, &rpy_rate),
@@ -531,7 +605,9 @@ mod tests {
             cycles: 2.0,
         });
         p.rebuild();
-        let h = 1e-3;
+        let p = p.with_turbulence(TurbulenceLevel::Moderate, 700.0, 11.0, 5);
+        // Turbulence jerks at up to 40 rad/s: a step short enough for its difference quotients.
+        let h = 1e-4;
         for t in [3.0, 7.5, 11.0, 40.0] {
             let k = p.kinematics(t);
             let dp = (p.kinematics(t + h).p_b_in_e - p.kinematics(t - h).p_b_in_e) / (2.0 * h);

@@ -9,6 +9,7 @@ use crate::landmarks::LandmarkSimSpec;
 use crate::profile::{FlightProfile, Oscillation, Wind};
 use crate::run::RunSpec;
 use crate::terrain::SyntheticTerrain;
+use crate::turbulence::{TurbulenceLevel, LIGHT_AIRCRAFT_SPAN_M};
 use crate::SimError;
 
 /// The `format` string of the scenarios this crate reads.
@@ -52,6 +53,8 @@ pub struct LandmarksSpec {
     pub flat_terrain: bool,
     /// Override the per-frame stamp jitter's standard deviation, seconds (thesis: 0.044).
     pub latency_jitter_s: Option<f64>,
+    /// Override the camera's mean latency, seconds (thesis, measured on the ground: 0.077).
+    pub latency_mean_s: Option<f64>,
     /// Override the spread of each flight's mean latency about the camera's 0.077 s, seconds
     /// (default 0.015); 0 makes every flight's mean the same, one camera flown many times.
     pub latency_flight_sigma_s: Option<f64>,
@@ -89,6 +92,15 @@ impl LandmarksSpec {
                 ));
             }
             landmarks.latency.jitter_sd_s = j;
+        }
+        if let Some(mean) = self.latency_mean_s {
+            if !(landmarks.latency.floor_s + 0.005..=0.5).contains(&mean) {
+                return Err(SimError::Invalid(format!(
+                    "landmarks.latency_mean_s must be within {:.3}..0.5 s",
+                    landmarks.latency.floor_s + 0.005
+                )));
+            }
+            landmarks.latency.ground_mean_s = mean;
         }
         if let Some(sigma) = self.latency_flight_sigma_s {
             if !(0.0..=0.05).contains(&sigma) {
@@ -140,6 +152,8 @@ pub struct ProfileSpec {
     /// Cruise: height above the ground, feet (thesis: 200, 500 or 2,000).
     #[serde(default = "default_agl")]
     pub agl_ft: f64,
+    /// Indicated airspeed, knots (default: the thesis's 160 for an approach, 120 for a cruise).
+    pub airspeed_kt: Option<f64>,
     /// Length: required for cruise; for an approach it caps the profile's own length.
     pub duration_s: Option<f64>,
     /// Wing rock at the start (4.3.3).
@@ -148,6 +162,9 @@ pub struct ProfileSpec {
     pub pitch_rap: Option<OscillationSpec>,
     /// A constant wind (none: calm).
     pub wind: Option<WindSpec>,
+    /// Dryden turbulence: `none`, `light` (the default), `moderate` or `severe`.
+    #[serde(default)]
+    pub turbulence: TurbulenceLevel,
 }
 
 /// A constant wind as scenarios and suites write it.
@@ -296,6 +313,14 @@ impl Scenario {
                 "duration_s must be positive and at most 4 hours".into(),
             ));
         }
+        if p.airspeed_kt
+            .is_some_and(|kt| !(40.0..=350.0).contains(&kt))
+        {
+            return Err(SimError::Invalid(format!(
+                "profile.airspeed_kt {} must be between 40 and 350 knots",
+                p.airspeed_kt.unwrap_or(f64::NAN)
+            )));
+        }
         if !(scenario.imu.rate_hz >= 10.0 && scenario.imu.rate_hz <= 2000.0) {
             return Err(SimError::Invalid(format!(
                 "imu.rate_hz {} must be between 10 and 2000",
@@ -314,19 +339,22 @@ impl Scenario {
     pub fn run_spec(&self) -> Result<RunSpec, SimError> {
         let p = &self.profile;
         let mut profile = match p.kind {
-            ProfileKind::Approach => FlightProfile::approach(
+            ProfileKind::Approach => FlightProfile::approach_at(
                 p.lat_deg,
                 p.lon_deg,
                 p.ground_h_m,
+                4100.0,
+                p.airspeed_kt.unwrap_or(160.0),
                 p.track_deg,
                 p.descent_deg,
                 p.level_s,
             ),
-            ProfileKind::Cruise => FlightProfile::cruise(
+            ProfileKind::Cruise => FlightProfile::cruise_at(
                 p.lat_deg,
                 p.lon_deg,
                 p.ground_h_m,
                 p.agl_ft,
+                p.airspeed_kt.unwrap_or(120.0),
                 p.track_deg,
                 p.duration_s.unwrap_or(60.0),
             ),
@@ -345,6 +373,8 @@ impl Scenario {
         if let Some(w) = p.wind {
             profile = profile.with_wind(w.wind()?)?;
         }
+        let profile =
+            profile.with_turbulence(p.turbulence, p.ground_h_m, LIGHT_AIRCRAFT_SPAN_M, self.seed);
         let mut spec = RunSpec::hg1700(&self.name, profile, self.seed);
         if let Some(l) = &self.landmarks {
             spec.landmarks = Some(l.sim_spec(p, self.seed)?);
@@ -387,6 +417,17 @@ track_deg = 30.0
         assert_eq!(spec.imu_rate_hz, 100.0);
         assert!(spec.imu_errors.is_some());
         assert_eq!(spec.profile.descent.map(|d| d.angle_deg), Some(8.0));
+        // Light turbulence unless the scenario says otherwise.
+        let calm = Scenario::from_toml(&APPROACH.replace(
+            "track_deg = 30.0",
+            "track_deg = 30.0\nturbulence = \"none\"",
+        ))
+        .expect("valid")
+        .run_spec()
+        .expect("spec");
+        let rolled = |p: &FlightProfile| p.kinematics(20.0).w_eb_in_b.x.abs();
+        assert!(rolled(&spec.profile) > 1e-4, "{}", rolled(&spec.profile));
+        assert_eq!(rolled(&calm.profile), 0.0);
     }
 
     #[test]

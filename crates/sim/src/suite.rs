@@ -15,6 +15,7 @@ use crate::frames::{simulate_frames, FrameRun, FrameSimSpec};
 use crate::profile::{FlightProfile, Oscillation};
 use crate::run::{simulate_run, RunSpec, SimulatedRun};
 use crate::scenario::{imu_grade, WindSpec};
+use crate::turbulence::{TurbulenceLevel, LIGHT_AIRCRAFT_SPAN_M};
 use crate::SimError;
 
 /// The `format` of suite files.
@@ -51,6 +52,9 @@ pub struct Suite {
     /// the flight itself separate the camera's time offset from position.
     #[serde(default = "manoeuvres_by_default")]
     pub manoeuvres: bool,
+    /// Dryden turbulence over every run: `none`, `light` (the default), `moderate`, `severe`.
+    #[serde(default)]
+    pub turbulence: TurbulenceLevel,
     /// The sites.
     pub site: Vec<SiteSpec>,
 }
@@ -244,6 +248,12 @@ impl Suite {
                     open_with_a_manoeuvre(&mut profile, k);
                 }
                 profile.rebuild();
+                let profile = profile.with_turbulence(
+                    self.turbulence,
+                    site_geo.h_m,
+                    LIGHT_AIRCRAFT_SPAN_M,
+                    self.seed + k as u64,
+                );
                 let name = format!("{}-{:02.0}", site.name, heading);
                 let mut spec = RunSpec::hg1700(&name, profile, self.seed + k as u64);
                 spec.imu_errors = imu_errors;

@@ -1,0 +1,334 @@
+//! Issue 18's known-points straight suite (`vanspr-bench straight-points`): straight cruises and
+//! an approach at 75-130 m/s over known points, with the thesis's stamp latency (mean 77 ms,
+//! per-frame jitter 44 ms, each flight's mean drawn with 15 ms) or a fixed 50 ms, in calm air
+//! and in light turbulence. Each run is flown twice, as a user would:
+//! - uncalibrated: `timeshift_cam_imu` and `timestamp_jitter_s` removed from the log's
+//!   `cam0/sensor.yaml`, so the offset and the jitter are learned from the flight alone;
+//! - calibrated: with the file `vanspr calibrate` wrote from one manoeuvring flight of the same
+//!   camera (a four-cycle wing rock), installed as the log's `cam0/sensor.yaml`; for the thesis
+//!   camera with `--between-flights-sigma-s 0.015`, since another flight's mean differs.
+//!
+//! Everything goes through the `vanspr` binary (`sim`, `calibrate`, `fly --update landmarks`).
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use anyhow::{bail, Context};
+use serde_json::{json, Value};
+
+/// The stamp latency of a camera.
+#[derive(Clone, Copy, PartialEq)]
+enum Latency {
+    /// The thesis's: 77 ms mean, 44 ms per-frame jitter, 15 ms between flights.
+    Thesis,
+    /// A fixed 50 ms, the same on every frame and flight.
+    Fixed50,
+}
+
+impl Latency {
+    fn name(self) -> &'static str {
+        match self {
+            Self::Thesis => "thesis",
+            Self::Fixed50 => "fixed50",
+        }
+    }
+
+    fn landmark_keys(self) -> &'static str {
+        match self {
+            Self::Thesis => "",
+            Self::Fixed50 => {
+                "latency_mean_s = 0.05\nlatency_jitter_s = 0.0\nlatency_flight_sigma_s = 0.0\n"
+            }
+        }
+    }
+
+    fn between_flights_sigma_s(self) -> Option<&'static str> {
+        match self {
+            Self::Thesis => Some("0.015"),
+            Self::Fixed50 => None,
+        }
+    }
+}
+
+/// One straight flight: its profile keys.
+struct Profile {
+    name: &'static str,
+    keys: &'static str,
+}
+
+const PROFILES: [Profile; 3] = [
+    Profile {
+        name: "cruise140",
+        keys: "kind = \"cruise\"\nagl_ft = 2000.0\nairspeed_kt = 140.0\nduration_s = 60.0\n",
+    },
+    Profile {
+        name: "cruise190",
+        keys: "kind = \"cruise\"\nagl_ft = 500.0\nairspeed_kt = 190.0\nduration_s = 60.0\n",
+    },
+    Profile {
+        name: "descent235",
+        keys: "kind = \"approach\"\nairspeed_kt = 235.0\ndescent_deg = 8.0\nlevel_s = 5.0\n",
+    },
+];
+
+fn scenario(name: &str, seed: u64, profile: &str, turbulence: &str, latency: Latency) -> String {
+    let track = (seed * 67) % 360;
+    format!(
+        "format = \"vanspr-scenario/1\"\nname = \"{name}\"\nseed = {seed}\n[profile]\n\
+         lat_deg = 35.68\nlon_deg = -120.75\nground_h_m = 250.0\ntrack_deg = {track}.0\n\
+         turbulence = \"{turbulence}\"\n{profile}[imu]\ngrade = \"hg1700\"\n[landmarks]\n{}",
+        latency.landmark_keys()
+    )
+}
+
+fn run(cmd: &mut Command) -> anyhow::Result<()> {
+    let out = cmd.output().with_context(|| format!("{cmd:?}"))?;
+    if !out.status.success() {
+        bail!("{cmd:?} failed: {}", String::from_utf8_lossy(&out.stderr));
+    }
+    Ok(())
+}
+
+/// `vanspr sim` of `text` into `root/name`; the log's folder.
+fn simulate(vanspr: &Path, root: &Path, name: &str, text: &str) -> anyhow::Result<PathBuf> {
+    let file = root.join(format!("{name}.toml"));
+    std::fs::write(&file, text).with_context(|| file.display().to_string())?;
+    let log = root.join(name);
+    run(Command::new(vanspr)
+        .args(["sim", "--quiet", "--out"])
+        .arg(&log)
+        .arg(&file))?;
+    Ok(log)
+}
+
+/// Remove the lines of `log/cam0/sensor.yaml` that state a time offset or a jitter.
+fn forget_the_offset(log: &Path) -> anyhow::Result<()> {
+    let path = log.join("cam0/sensor.yaml");
+    let text = std::fs::read_to_string(&path).with_context(|| path.display().to_string())?;
+    let kept: String = text
+        .lines()
+        .filter(|l| !l.starts_with("timeshift_cam_imu") && !l.starts_with("timestamp_jitter_s"))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    std::fs::write(&path, kept).with_context(|| path.display().to_string())
+}
+
+fn fly(vanspr: &Path, log: &Path, out: &Path) -> anyhow::Result<Value> {
+    run(Command::new(vanspr)
+        .args(["fly", "--update", "landmarks", "--quiet", "--log"])
+        .arg(log)
+        .arg("--out")
+        .arg(out))?;
+    let path = out.join("summary.json");
+    let text = std::fs::read_to_string(&path).with_context(|| path.display().to_string())?;
+    Ok(serde_json::from_str(&text)?)
+}
+
+/// A calibration file for `latency`'s camera from one wing-rock flight.
+fn calibrate(vanspr: &Path, root: &Path, latency: Latency) -> anyhow::Result<PathBuf> {
+    let name = format!("calibration-{}", latency.name());
+    let rock = "kind = \"cruise\"\nagl_ft = 2000.0\nairspeed_kt = 140.0\nduration_s = 60.0\n\
+                wing_rock = { amplitude_deg = 10.0, period_s = 4.0, cycles = 4.0 }\n";
+    let log = simulate(
+        vanspr,
+        root,
+        &name,
+        &scenario(&name, 4900, rock, "light", latency),
+    )?;
+    forget_the_offset(&log)?;
+    let file = root.join(format!("{name}.yaml"));
+    let mut cmd = Command::new(vanspr);
+    cmd.args(["calibrate", "--quiet", "--log"])
+        .arg(&log)
+        .arg("--out")
+        .arg(&file);
+    if let Some(s) = latency.between_flights_sigma_s() {
+        cmd.args(["--between-flights-sigma-s", s]);
+    }
+    run(&mut cmd)?;
+    Ok(file)
+}
+
+/// One flown run's endgame figures.
+struct Flown {
+    along: f64,
+    cross: f64,
+    vertical: f64,
+    spherical: f64,
+    sigma_along: f64,
+    floor_along: f64,
+    offset_over_sigma: f64,
+    map_floor: f64,
+    speed: f64,
+}
+
+fn figures(s: &Value) -> Flown {
+    let num = |v: &Value| v.as_f64().unwrap_or(f64::NAN);
+    let offset = &s["calibration"]["time_offset"];
+    let floor = &s["endgame_floor"];
+    Flown {
+        along: num(&s["endgame"]["along_track_m"]),
+        cross: num(&s["endgame"]["cross_track_m"]),
+        vertical: num(&s["endgame"]["vertical_m"]),
+        spherical: num(&s["endgame"]["spherical_m"]),
+        sigma_along: num(&s["endgame_sigma"]["along_track_m"]),
+        floor_along: num(&floor["along_track_m"]),
+        offset_over_sigma: num(&offset["error_ms"]) * 1e-3 / num(&offset["sigma_s"]),
+        // What no camera can see: the map's true shift and the terrain's vertical bias.
+        map_floor: num(&floor["cross_track_m"])
+            .hypot(num(&floor["vertical_m"]))
+            .hypot(
+                (num(&floor["along_track_m"]).powi(2)
+                    - (num(&floor["speed_mps"]) * num(&floor["sigma_time_offset_s"])).powi(2))
+                .max(0.0)
+                .sqrt(),
+            ),
+        speed: num(&floor["speed_mps"]),
+    }
+}
+
+struct Case {
+    name: String,
+    latency: Latency,
+    log: PathBuf,
+}
+
+/// Fly the suite and print its tables; the results for `bench/results.json`.
+pub fn run_suite(vanspr: &Path) -> anyhow::Result<Value> {
+    let root = PathBuf::from("build/bench/straight-points");
+    std::fs::create_dir_all(&root)?;
+    let calibrations = [
+        (Latency::Thesis, calibrate(vanspr, &root, Latency::Thesis)?),
+        (
+            Latency::Fixed50,
+            calibrate(vanspr, &root, Latency::Fixed50)?,
+        ),
+    ];
+    let mut cases = Vec::new();
+    for (p, profile) in PROFILES.iter().enumerate() {
+        for (l, latency) in [Latency::Thesis, Latency::Fixed50].into_iter().enumerate() {
+            for (t, turbulence) in ["none", "light"].into_iter().enumerate() {
+                let seed = 5000 + (p * 4 + l * 2 + t) as u64;
+                let name = format!("{}-{}-{}", profile.name, latency.name(), turbulence);
+                let text = scenario(&name, seed, profile.keys, turbulence, latency);
+                let log = simulate(vanspr, &root, &name, &text)?;
+                forget_the_offset(&log)?;
+                cases.push(Case { name, latency, log });
+            }
+        }
+    }
+    // Two at a time (this machine's two cores); each flight is single-threaded.
+    let flown: Vec<anyhow::Result<(Flown, Flown)>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = cases
+            .chunks(cases.len().div_ceil(2))
+            .map(|chunk| {
+                let calibrations = &calibrations;
+                scope.spawn(move || {
+                    chunk
+                        .iter()
+                        .map(|case| {
+                            let plain = fly(vanspr, &case.log, &case.log.with_extension("out"))?;
+                            let file = &calibrations
+                                .iter()
+                                .find(|(l, _)| *l == case.latency)
+                                .expect("a calibration per latency")
+                                .1;
+                            let calibrated_log = case.log.with_extension("calibrated");
+                            crate::faults::copy_log(&case.log, &calibrated_log)?;
+                            std::fs::copy(file, calibrated_log.join("cam0/sensor.yaml"))?;
+                            let calibrated = fly(
+                                vanspr,
+                                &calibrated_log,
+                                &calibrated_log.with_extension("calibrated-out"),
+                            )?;
+                            Ok((figures(&plain), figures(&calibrated)))
+                        })
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().expect("a suite thread"))
+            .collect()
+    });
+    let flown: Vec<(Flown, Flown)> = flown.into_iter().collect::<anyhow::Result<_>>()?;
+    Ok(print_tables(&cases, &flown))
+}
+
+fn print_tables(cases: &[Case], flown: &[(Flown, Flown)]) -> Value {
+    println!();
+    println!("Known-points straight suite (issue 18): no manoeuvre, HG1700, 3 fps, endgame metres");
+    println!(
+        "  uncalibrated: no timeshift_cam_imu or jitter stated; calibrated: the file of one \
+         wing-rock flight"
+    );
+    println!(
+        "  {:<26} {:>5} | {:>7} {:>7} {:>6} {:>7} {:>7} {:>6} | {:>7} {:>7} {:>7}",
+        "run",
+        "v m/s",
+        "along",
+        "σ along",
+        "a/σ",
+        "cross",
+        "vert",
+        "τ/σ",
+        "cal a",
+        "floor",
+        "a/floor"
+    );
+    let mut rows = Vec::new();
+    let (mut within_sigma, mut offset_ok, mut within_floor) = (0, 0, 0);
+    for (case, (plain, cal)) in cases.iter().zip(flown) {
+        let along_over_sigma = plain.along.abs() / plain.sigma_along;
+        let cal_limit = (1.2 * cal.floor_along).max(1.0);
+        within_sigma += usize::from(along_over_sigma <= 3.0);
+        offset_ok += usize::from(plain.offset_over_sigma.abs() < 3.0);
+        within_floor += usize::from(cal.along.abs() <= cal_limit);
+        println!(
+            "  {:<26} {:>5.0} | {:>7.2} {:>7.2} {:>6.2} {:>7.2} {:>7.2} {:>+6.2} | {:>7.2} {:>7.2} {:>7.2}",
+            case.name,
+            plain.speed,
+            plain.along,
+            plain.sigma_along,
+            along_over_sigma,
+            plain.cross,
+            plain.vertical,
+            plain.offset_over_sigma,
+            cal.along,
+            cal.floor_along,
+            cal.along.abs() / cal.floor_along.max(1.0 / 1.2),
+        );
+        rows.push(json!({
+            "run": case.name,
+            "speed_mps": plain.speed,
+            "uncalibrated": { "along_track_m": plain.along, "along_track_sigma_m": plain.sigma_along, "cross_track_m": plain.cross, "vertical_m": plain.vertical, "spherical_m": plain.spherical, "time_offset_error_over_sigma": plain.offset_over_sigma },
+            "calibrated": { "along_track_m": cal.along, "floor_along_track_m": cal.floor_along, "cross_track_m": cal.cross, "vertical_m": cal.vertical, "spherical_m": cal.spherical, "time_offset_error_over_sigma": cal.offset_over_sigma },
+        }));
+    }
+    let n = cases.len();
+    let mean = |f: &dyn Fn(&(Flown, Flown)) -> f64| flown.iter().map(f).sum::<f64>() / n as f64;
+    let (plain_sph, cal_sph, map_floor) = (
+        mean(&|r| r.0.spherical),
+        mean(&|r| r.1.spherical),
+        mean(&|r| r.0.map_floor),
+    );
+    println!(
+        "  uncalibrated: |along| within 3 σ on {within_sigma}/{n}, |τ error| under 3 σ on \
+         {offset_ok}/{n}; calibrated: |along| within max(1.2 floor, 1 m) on {within_floor}/{n}"
+    );
+    println!(
+        "  mean spherical: uncalibrated {plain_sph:.2} m, calibrated {cal_sph:.2} m, against \
+         {map_floor:.2} m of map shift and vertical bias (ratios {:.2}, {:.2}; criterion 1.15)",
+        plain_sph / map_floor,
+        cal_sph / map_floor
+    );
+    json!({
+        "runs": rows,
+        "uncalibrated_along_within_3_sigma": within_sigma,
+        "uncalibrated_offset_within_3_sigma": offset_ok,
+        "calibrated_along_within_floor": within_floor,
+        "count": n,
+        "mean_spherical_m": { "uncalibrated": plain_sph, "calibrated": cal_sph, "map_shift_and_vertical_bias": map_floor },
+    })
+}
