@@ -84,14 +84,12 @@ fn remove_camera_keys(log: &Path, keys: &[&str]) {
 /// Issue 18: with the stamp jitter unstated and taken as zero, a four-cycle wing rock ended
 /// the offset at -0.0685 ± 0.0005 s against -0.0770 s (16.8 sigma). Learned from the frames, the
 /// jitter comes out near the simulated 44 ms (0 where the latency is fixed) and the offset
-/// inside its sigma. In calm air: in light turbulence the same flight learns 24 ms and ends
-/// the offset 3.5 sigma off (+8.9 ± 2.5 ms), issue 18's open finding (the jittered
-/// known-points straight runs of `vanspr-bench straight-points` show it too).
+/// inside its sigma, in light turbulence as in calm air (with late frames given their own
+/// jitter from three sigmas, the turbulent flight ended 3.5 sigma off, +8.9 ± 2.5 ms).
 #[test]
 fn an_unstated_jitter_is_learned_and_the_offset_stays_consistent() {
     let dir = tempfile::tempdir().expect("dir");
-    let wing_rock =
-        "wing_rock = { amplitude_deg = 10.0, period_s = 4.0, cycles = 4.0 }\nturbulence = \"none\"";
+    let wing_rock = "wing_rock = { amplitude_deg = 10.0, period_s = 4.0, cycles = 4.0 }";
     for (name, landmarks, jitter_range) in [
         ("jittered", "", 0.015..0.07),
         ("fixed", "latency_jitter_s = 0.0", 0.0..0.005),

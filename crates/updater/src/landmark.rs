@@ -28,9 +28,13 @@ use crate::{MapStates, UpdaterError};
 
 /// Only a frame whose likeliest jitter is more than this many times the modelled one is
 /// given its own: the jitter is skewed (its median is 13 ms below its mean), so down-weighting
-/// every late frame would pull the time offset toward the median; beyond three sigmas lie
-/// the 2 % of frames whose lateness no Gaussian explains.
-const JITTER_TAIL_SCALE: f64 = 3.0;
+/// late frames pulls the time offset toward the median. At three sigmas the 2 % of frames past
+/// it carried 4.6 ms of the thesis latency's 41 ms mean excess: on the known-points straight
+/// suite (`vanspr-bench straight-points`) the offset's NEES over the six jittered runs was 6.0
+/// (band 0.21-2.41), a trimmed mean 3-10 ms early with 2.6-3.3 ms sigmas. At six sigmas (0.3 %
+/// of frames, 1.3 ms of the mean) it is 2.15, the fixed-latency runs' 1.00 unchanged; with no
+/// limit 2.94, and the late frames pull the position (mean spherical 3.21 m against 3.17 m).
+const JITTER_TAIL_SCALE: f64 = 6.0;
 
 /// Options of the tight update (`summary.json` carries them).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
