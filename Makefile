@@ -15,7 +15,7 @@ BUILD  := --release
 VANSPR := target/release/vanspr
 DEMO   := build/demo
 
-.PHONY: setup build test demo bench bench-quick bench-cruise clean fuzz
+.PHONY: setup build test demo bench bench-quick bench-cruise bench-thesis clean fuzz
 
 setup:
 	@bash scripts/setup.sh
@@ -49,6 +49,13 @@ bench: build
 
 bench-quick: build
 	$(CARGO) run $(BUILD) -q -p vanspr-bench -- suite 2
+
+# The thesis suite (issue 23; scenarios/thesis.toml): table 4.2's weapon profiles from 4,100 ft
+# with the thesis's handoff errors, flown free inertial, grid (thesis schedule), grid on the
+# thesis's flat world and tight, in the layout of table 5.2 beside the thesis's own figures
+# (about 20 minutes to simulate the first time, 15 to fly). Outside `make bench`.
+bench-thesis: build
+	$(CARGO) run $(BUILD) -q -p vanspr-bench -- thesis
 
 # The cruise suite (table 4.1 at 500 ft; scenarios/seed-cruise.toml), outside `make bench`.
 bench-cruise: build

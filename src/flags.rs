@@ -133,6 +133,11 @@ pub struct FlyArgs {
     /// The thesis's windowing: look for features in the middle half of each frame's rows only.
     #[arg(long)]
     pub thesis_window: bool,
+    /// The thesis's world: the package's imagery on flat ground at the terrain's elevation at
+    /// the world's origin, without its objects (the constant-elevation error the elevation
+    /// data remove), for comparison with the thesis.
+    #[arg(long)]
+    pub thesis_flat: bool,
     /// Which frames update the filter: every frame, or the thesis's end-of-run pattern
     /// (5.4.1: 9 s apart, then 3, 1.5 and 0.3 s apart before the end).
     #[arg(long, value_enum, default_value = "every-frame")]

@@ -159,6 +159,7 @@ fn run_options_summary(
         "mode": mode,
         "grid_r": (mode == "grid").then(|| format!("{:?}", args.grid_r)),
         "world": args.world.as_ref().map(|w| w.display().to_string()),
+        "thesis_flat": args.thesis_flat,
         "sigma_points": output.filter.weights(),
         "update": output.update_options,
         "states": layout.describe().iter().map(|d| d.name.clone()).collect::<Vec<_>>(),
@@ -235,7 +236,17 @@ fn fly_aided(
         Update::Landmarks
     });
     let world = |needs: &str| match &args.world {
-        Some(path) => Ok((path, vanspr_world::World::open(path)?)),
+        Some(path) => {
+            let world = vanspr_world::World::open(path)?;
+            Ok((
+                path,
+                if args.thesis_flat {
+                    world.flattened()
+                } else {
+                    world
+                },
+            ))
+        }
         None => bail!("{needs}"),
     };
     Ok(match (args.mode, update) {

@@ -24,33 +24,44 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
+/// `scenarios/<name>.toml`, which must read.
+fn read_suite(name: &str) -> Suite {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("scenarios/{name}.toml"));
+    Suite::from_toml(&std::fs::read_to_string(&path).expect("suite file")).expect("a valid suite")
+}
+
 #[test]
 fn truth_frames_and_model_renders_at_the_true_pose_register_within_two_pixels() {
     let manifest = Path::new(env!("CARGO_MANIFEST_DIR")).join("worlds/range/range.toml");
     let dir = tempfile::tempdir().expect("dir");
     let world = vworld::build::build_package(&manifest, &dir.path().join("range.vw"))
         .expect("the range world builds");
-    let suite = Suite::from_toml(
-        &std::fs::read_to_string(
-            Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/seed-replica.toml"),
-        )
-        .expect("suite"),
-    )
-    .expect("suite");
+    let suite = read_suite("seed-replica");
     // Every seed-replica run opens with a manoeuvre; the straight suite's runs never do.
     let excited = |r: &vanspr_sim::SuiteRun| {
         r.spec.profile.wing_rock.is_some() || r.spec.profile.pitch_rap.is_some()
     };
     assert!(suite.runs(&world).expect("runs").iter().all(excited));
-    let straight = Suite::from_toml(
-        &std::fs::read_to_string(
-            Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/straight-approach.toml"),
-        )
-        .expect("straight suite"),
-    )
-    .expect("straight suite");
+    let straight = read_suite("straight-approach");
     let straight_runs = straight.runs(&world).expect("straight runs");
     assert!(straight_runs.len() == 5 && !straight_runs.iter().any(excited));
+    // The thesis suite: 60 s of log each, its handoff sigmas on every run, in light turbulence.
+    let thesis = read_suite("thesis");
+    let thesis_runs = thesis.runs(&world).expect("thesis runs");
+    assert_eq!(thesis_runs.len(), 15);
+    for r in &thesis_runs {
+        assert!(
+            (r.spec.profile.duration_s - 60.0).abs() < 1e-9,
+            "{}",
+            r.name
+        );
+        assert_eq!(r.spec.handoff.pos_ned_m, [80.0, 80.0, 4.0]);
+        assert_eq!(r.spec.handoff.vel_ned_mps, [0.8, 0.8, 0.05]);
+        assert!(
+            r.spec.profile.kinematics(30.0).w_eb_in_b.x != 0.0,
+            "turbulence"
+        );
+    }
     let run = suite
         .runs(&world)
         .expect("runs")

@@ -14,8 +14,10 @@ use vanspr_ukf::{initial_estimate, AugmentedPriors, StateLayout};
 const REPETITIONS: usize = 7;
 
 mod faults;
+mod straight_calibrated;
 mod straight_points;
 mod suite;
+mod thesis;
 
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
@@ -490,6 +492,24 @@ fn main() {
         }
         return;
     }
+    if args.get(1).map(String::as_str) == Some("thesis") {
+        let first = args.get(2).and_then(|n| n.parse().ok());
+        let flown = suite_options("scenarios/thesis.toml", first).and_then(|mut options| {
+            options.modes = thesis::MODES.map(String::from).to_vec();
+            suite::run(&options)
+        });
+        match flown {
+            Ok(mut v) => {
+                v["thesis_table"] = thesis::print_table(&v);
+                write_results("thesis_suite", v);
+            }
+            Err(e) => {
+                eprintln!("vanspr-bench: thesis: {e:#}");
+                std::process::exit(2);
+            }
+        }
+        return;
+    }
     if args.get(1).map(String::as_str) == Some("faults") {
         match run_faults(args.get(2).and_then(|n| n.parse().ok())) {
             Ok(v) => write_results("faults", v),
@@ -502,7 +522,14 @@ fn main() {
     }
     if let Some((suite_file, key)) = only {
         let first = args.get(2).and_then(|n| n.parse().ok());
-        match run_suite(suite_file, first) {
+        let flown = run_suite(suite_file, first).and_then(|mut v| {
+            if key == "straight_suite" {
+                v["calibrated"] =
+                    straight_calibrated::run_calibrated(&suite_options(suite_file, first)?, &v)?;
+            }
+            Ok(v)
+        });
+        match flown {
             Ok(v) => write_results(key, v),
             Err(e) => {
                 eprintln!("vanspr-bench: {e}");

@@ -317,31 +317,7 @@ fn print_tables(cases: &[Case], flown: &[(Flown, Flown)]) -> Value {
         "  uncalibrated: |along| within 3 σ on {within_sigma}/{n}, |τ error| under 3 σ on \
          {offset_ok}/{n}; calibrated: |along| within max(1.2 floor, 1 m) on {within_floor}/{n}"
     );
-    // The offset's NEES over the runs (one state): mean (error / sigma)² against its band.
-    let offset_nees = |keep: &dyn Fn(&Case) -> bool| {
-        let z: Vec<f64> = cases
-            .iter()
-            .zip(flown)
-            .filter(|(c, _)| keep(c))
-            .map(|(_, (plain, _))| plain.offset_over_sigma.powi(2))
-            .collect();
-        let band = vanspr_ukf::anees_band_95(1, z.len().max(1));
-        (z.iter().sum::<f64>() / z.len().max(1) as f64, band)
-    };
-    let mut offset_consistency = Vec::new();
-    for (label, latency) in [
-        ("thesis", Some(Latency::Thesis)),
-        ("fixed50", Some(Latency::Fixed50)),
-        ("all", None),
-    ] {
-        let (nees, band) = offset_nees(&|c| latency.is_none_or(|l| c.latency == l));
-        println!(
-            "  uncalibrated offset NEES, {label} latency: {nees:.2} (95 % band [{:.2}, {:.2}])",
-            band.0, band.1
-        );
-        offset_consistency
-            .push(json!({ "latency": label, "nees": nees, "band": [band.0, band.1] }));
-    }
+    let offset_consistency = offset_consistency(cases, flown);
     println!(
         "  mean spherical: uncalibrated {plain_sph:.2} m, calibrated {cal_sph:.2} m, against \
          {map_floor:.2} m of map shift and vertical bias (ratios {:.2}, {:.2}; criterion 1.15)",
@@ -357,4 +333,33 @@ fn print_tables(cases: &[Case], flown: &[(Flown, Flown)]) -> Value {
         "offset_nees": offset_consistency,
         "mean_spherical_m": { "uncalibrated": plain_sph, "calibrated": cal_sph, "map_shift_and_vertical_bias": map_floor },
     })
+}
+
+/// The uncalibrated offset's NEES over the runs (one state), by latency model and over all:
+/// the mean (error / sigma)² against its 95 % band, printed.
+fn offset_consistency(cases: &[Case], flown: &[(Flown, Flown)]) -> Vec<Value> {
+    let offset_nees = |keep: &dyn Fn(&Case) -> bool| {
+        let z: Vec<f64> = cases
+            .iter()
+            .zip(flown)
+            .filter(|(c, _)| keep(c))
+            .map(|(_, (plain, _))| plain.offset_over_sigma.powi(2))
+            .collect();
+        let band = vanspr_ukf::anees_band_95(1, z.len().max(1));
+        (z.iter().sum::<f64>() / z.len().max(1) as f64, band)
+    };
+    let mut out = Vec::new();
+    for (label, latency) in [
+        ("thesis", Some(Latency::Thesis)),
+        ("fixed50", Some(Latency::Fixed50)),
+        ("all", None),
+    ] {
+        let (nees, band) = offset_nees(&|c| latency.is_none_or(|l| c.latency == l));
+        println!(
+            "  uncalibrated offset NEES, {label} latency: {nees:.2} (95 % band [{:.2}, {:.2}])",
+            band.0, band.1
+        );
+        out.push(json!({ "latency": label, "nees": nees, "band": [band.0, band.1] }));
+    }
+    out
 }

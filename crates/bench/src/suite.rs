@@ -98,6 +98,7 @@ fn write_plot(
     let colour = |mode: &str| match mode {
         "ins" => "#7f8c8d",
         "grid" => "#2980b9",
+        "grid-flat" => "#8e44ad",
         _ => "#c0392b",
     };
     let errors: Vec<Series> = per_mode
@@ -259,7 +260,7 @@ pub(crate) fn fly_mode(
         "ins" => {
             cmd.arg("--mode").arg("ins");
         }
-        "grid" => {
+        "grid" | "grid-flat" => {
             cmd.arg("--world").arg(world_path).args([
                 "--update",
                 "grid",
@@ -267,6 +268,9 @@ pub(crate) fn fly_mode(
                 "thesis",
                 "--thesis-window",
             ]);
+            if mode == "grid-flat" {
+                cmd.arg("--thesis-flat");
+            }
         }
         _ => {
             cmd.arg("--world")

@@ -284,6 +284,18 @@ pub struct HandoffSpec {
     pub exact: bool,
 }
 
+impl HandoffSpec {
+    /// The sigmas, each absent one at its default.
+    pub fn sigmas(&self) -> HandoffSigmas {
+        let d = HandoffSigmas::default();
+        HandoffSigmas {
+            pos_ned_m: self.sigma_pos_ned_m.unwrap_or(d.pos_ned_m),
+            vel_ned_mps: self.sigma_vel_ned_mps.unwrap_or(d.vel_ned_mps),
+            att_ned_deg: self.sigma_rpy_deg.unwrap_or(d.att_ned_deg),
+        }
+    }
+}
+
 impl Scenario {
     /// Parse and check a scenario; errors say which field is wrong.
     pub fn from_toml(text: &str) -> Result<Self, SimError> {
@@ -382,12 +394,7 @@ impl Scenario {
         spec.imu_errors = self.imu_model()?;
         spec.imu_rate_hz = self.imu.rate_hz;
         if let Some(h) = self.handoff {
-            let d = HandoffSigmas::default();
-            spec.handoff = HandoffSigmas {
-                pos_ned_m: h.sigma_pos_ned_m.unwrap_or(d.pos_ned_m),
-                vel_ned_mps: h.sigma_vel_ned_mps.unwrap_or(d.vel_ned_mps),
-                att_ned_deg: h.sigma_rpy_deg.unwrap_or(d.att_ned_deg),
-            };
+            spec.handoff = h.sigmas();
             spec.exact_handoff = h.exact;
         }
         Ok(spec)

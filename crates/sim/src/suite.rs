@@ -14,7 +14,7 @@ use vanspr_world::World;
 use crate::frames::{simulate_frames, FrameRun, FrameSimSpec};
 use crate::profile::{FlightProfile, Oscillation};
 use crate::run::{simulate_run, RunSpec, SimulatedRun};
-use crate::scenario::{imu_grade, WindSpec};
+use crate::scenario::{imu_grade, HandoffSpec, WindSpec};
 use crate::turbulence::{TurbulenceLevel, LIGHT_AIRCRAFT_SPAN_M};
 use crate::SimError;
 
@@ -55,6 +55,9 @@ pub struct Suite {
     /// Dryden turbulence over every run: `none`, `light` (the default), `moderate`, `severe`.
     #[serde(default)]
     pub turbulence: TurbulenceLevel,
+    /// Handoff error sigmas of every run (absent ones at their defaults); each run draws its
+    /// own errors from them.
+    pub handoff: Option<HandoffSpec>,
     /// The sites.
     pub site: Vec<SiteSpec>,
 }
@@ -94,6 +97,9 @@ pub struct ApproachSpec {
     /// Distance short of the site where the run ends at 500 ft, metres: where the site sits
     /// about a quarter of the way down from the top of the image.
     pub end_standoff_m: f64,
+    /// Cap on the run's length, seconds (the thesis's logs are 60 s): a capped run ends
+    /// higher than 500 ft, still `end_standoff_m` short of the site.
+    pub duration_s: Option<f64>,
 }
 
 /// The cruise of every run: level at `agl_ft` and 120 KIAS, ending `end_standoff_m` short of
@@ -148,9 +154,10 @@ impl Suite {
                     && a.descent_deg > 0.5
                     && a.descent_deg < 20.0
                     && a.level_s >= 0.0
-                    && a.end_standoff_m >= 0.0)
+                    && a.end_standoff_m >= 0.0
+                    && a.duration_s.is_none_or(|d| d > 1.0))
                 {
-                    return Err(SimError::Invalid("approach: start_agl_ft must exceed 500, descent_deg lie in (0.5, 20), level_s and end_standoff_m be non-negative".into()));
+                    return Err(SimError::Invalid("approach: start_agl_ft must exceed 500, descent_deg lie in (0.5, 20), level_s and end_standoff_m be non-negative, duration_s exceed 1".into()));
                 }
             }
             (None, Some(c)) => {
@@ -182,15 +189,22 @@ impl Suite {
     ) -> Result<FlightProfile, SimError> {
         let profile_from = |lat_deg: f64, lon_deg: f64| -> Result<FlightProfile, SimError> {
             let calm = match (self.approach, self.cruise) {
-                (Some(a), _) => FlightProfile::approach_from(
-                    lat_deg,
-                    lon_deg,
-                    site_geo.h_m,
-                    a.start_agl_ft,
-                    track_deg,
-                    a.descent_deg,
-                    a.level_s,
-                ),
+                (Some(a), _) => {
+                    let mut p = FlightProfile::approach_from(
+                        lat_deg,
+                        lon_deg,
+                        site_geo.h_m,
+                        a.start_agl_ft,
+                        track_deg,
+                        a.descent_deg,
+                        a.level_s,
+                    );
+                    if let Some(cap) = a.duration_s {
+                        p.duration_s = p.duration_s.min(cap);
+                        p.rebuild();
+                    }
+                    p
+                }
                 (None, Some(c)) => FlightProfile::cruise(
                     lat_deg,
                     lon_deg,
@@ -257,6 +271,10 @@ impl Suite {
                 let name = format!("{}-{:02.0}", site.name, heading);
                 let mut spec = RunSpec::hg1700(&name, profile, self.seed + k as u64);
                 spec.imu_errors = imu_errors;
+                if let Some(h) = self.handoff {
+                    spec.handoff = h.sigmas();
+                    spec.exact_handoff = h.exact;
+                }
                 runs.push(SuiteRun {
                     name: name.clone(),
                     spec,

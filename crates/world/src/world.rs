@@ -109,6 +109,38 @@ impl World {
         None
     }
 
+    /// The thesis's world (its 3.3.2): the imagery draped on flat ground at one constant
+    /// elevation, the terrain's at the origin (or its mean where the origin is off it), and no
+    /// objects. `vanspr fly --thesis-flat` flies against it, to show the constant-elevation
+    /// error that the elevation data remove.
+    pub fn flattened(&self) -> World {
+        let origin_down = self.terrain_down_at(0.0, 0.0).unwrap_or_else(|| {
+            let (sum, count) = self
+                .metadata
+                .terrain
+                .iter()
+                .zip(&self.tiles)
+                .flat_map(|(info, mesh)| {
+                    mesh.vertices
+                        .iter()
+                        .map(move |v| info.center_ned_m[2] + f64::from(v[2]))
+                })
+                .fold((0.0, 0usize), |(s, n), d| (s + d, n + 1));
+            sum / count.max(1) as f64
+        });
+        let mut flat = self.clone();
+        for (info, mesh) in flat.metadata.terrain.iter().zip(&mut flat.tiles) {
+            let down = (origin_down - info.center_ned_m[2]) as f32;
+            for v in &mut mesh.vertices {
+                v[2] = down;
+            }
+        }
+        flat.objects.clear();
+        flat.object_textures.clear();
+        flat.metadata.objects.clear();
+        flat
+    }
+
     /// Open and validate a package: checksums, metadata, and every mesh's sizes and indices,
     /// every imagery tile's and every object texture's.
     pub fn open(path: &Path) -> Result<Self, PackageError> {
@@ -457,6 +489,44 @@ mod tests {
         let path = dir.path().join("w.vw");
         std::fs::write(&path, bytes).expect("write");
         World::open(&path)
+    }
+
+    /// The thesis's flat world: every terrain vertex of every tile at the terrain's height at
+    /// the origin, the imagery untouched, no objects.
+    #[test]
+    fn a_flattened_world_is_level_at_the_origins_elevation() {
+        let mut m = metadata(2);
+        let mut second = m.terrain[0].clone();
+        second.tile = [0, 1];
+        second.center_ned_m = [0.0, 5.0, 12.0];
+        second.extent_ne_m = [0.0, 5.0, 1.0, 6.0];
+        m.terrain[0].center_ned_m = [0.0, 0.0, -4.0];
+        m.terrain.push(second);
+        let mesh = |downs: [f32; 3]| TerrainMesh {
+            vertices: vec![
+                [0.0, 0.0, downs[0]],
+                [1.0, 0.0, downs[1]],
+                [0.0, 1.0, downs[2]],
+            ],
+            triangles: vec![[0, 1, 2]],
+        };
+        let world = World {
+            metadata: m,
+            tiles: vec![mesh([-1.5, 3.0, 7.0]), mesh([2.0, -6.0, 0.5])],
+            imagery: vec![],
+            objects: vec![mesh([0.0, -10.0, -20.0])],
+            object_textures: vec![None],
+        };
+        assert_eq!(world.terrain_down_at(0.0, 0.0), Some(-5.5));
+        let flat = world.flattened();
+        for (info, tile) in flat.metadata.terrain.iter().zip(&flat.tiles) {
+            for v in &tile.vertices {
+                assert_eq!(info.center_ned_m[2] + f64::from(v[2]), -5.5);
+            }
+        }
+        assert_eq!(flat.terrain_down_at(0.2, 5.3), Some(-5.5));
+        assert!(flat.objects.is_empty() && flat.object_textures.is_empty());
+        assert_eq!(flat.imagery, world.imagery);
     }
 
     /// A version-1 package (one pyramid, sections `imagery/<level>/...`) reads as one layer
