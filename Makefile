@@ -53,7 +53,8 @@ bench-quick: build
 # The thesis suite (issue 23; scenarios/thesis.toml): table 4.2's weapon profiles from 4,100 ft
 # with the thesis's handoff errors, flown free inertial, grid (thesis schedule), grid on the
 # thesis's flat world and tight, in the layout of table 5.2 beside the thesis's own figures
-# (about 20 minutes to simulate the first time, 15 to fly). Outside `make bench`.
+# (32 minutes here: about 20 to simulate the first time, cached after, and 12 to fly). Outside
+# `make bench`.
 bench-thesis: build
 	$(CARGO) run $(BUILD) -q -p vanspr-bench -- thesis
 
