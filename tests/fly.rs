@@ -96,6 +96,11 @@ fn hg1700_free_inertial_writes_every_output_and_is_deterministic() {
         assert!(report.contains(title), "report.html has no {title:?} plot");
     }
     assert_eq!(report.matches("<svg").count(), 6, "one SVG a plot");
+    // The endgame table carries the filter's own final sigmas beside the errors.
+    let along_sigma = summary["endgame_sigma"]["along_track_m"]
+        .as_f64()
+        .expect("endgame_sigma");
+    assert!(along_sigma > 0.0 && report.contains("the filter's own 1&sigma;"));
     assert!(!report.contains("NaN"));
     assert_eq!(summary["options"]["mode"], "ins");
     // The options are carried whole: the filter's own sigma-point weights, not a copy of them.

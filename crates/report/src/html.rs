@@ -101,7 +101,18 @@ fn summary_section(log: &RunLog, summary: &serde_json::Value) -> String {
     } else {
         String::new()
     };
-    let _ = write!(html, "<table><tr><th></th><th>horizontal m</th><th>along track m</th><th>cross track m</th><th>vertical m</th><th>spherical m</th><th>spherical ft</th></tr><tr><th>{}</th>{}</tr><tr><th>free inertial</th>{}</tr>{floor_row}</table>", escape(summary["options"]["mode"].as_str().unwrap_or("solution")), endgame("endgame"), endgame("free_inertial_endgame"));
+    let sigma = &summary["endgame_sigma"];
+    let sigma_row = if sigma.is_object() {
+        format!(
+            "<tr><th>the filter's own 1&sigma;</th><td></td>{}{}{}<td></td><td></td></tr>",
+            cell(sigma["along_track_m"].as_f64()),
+            cell(sigma["cross_track_m"].as_f64()),
+            cell(sigma["vertical_m"].as_f64())
+        )
+    } else {
+        String::new()
+    };
+    let _ = write!(html, "<table><tr><th></th><th>horizontal m</th><th>along track m</th><th>cross track m</th><th>vertical m</th><th>spherical m</th><th>spherical ft</th></tr><tr><th>{}</th>{}</tr><tr><th>free inertial</th>{}</tr>{sigma_row}{floor_row}</table>", escape(summary["options"]["mode"].as_str().unwrap_or("solution")), endgame("endgame"), endgame("free_inertial_endgame"));
     let _ = write!(
         html,
         "<p>{} of {} frames used; {:.1} s of log in {:.1} s ({:.1}x real time); git {}</p>",
