@@ -90,28 +90,24 @@ fn summary_section(log: &RunLog, summary: &serde_json::Value) -> String {
             _ => "<td colspan=6>no truth</td>".into(),
         }
     };
-    let floor = &summary["endgame_floor"];
-    let floor_row = if floor.is_object() {
-        format!(
-            "<tr><th>floor (map shift, terrain bias, v &sigma;<sub>&tau;</sub>)</th><td></td>{}{}{}<td></td><td></td></tr>",
-            cell(floor["along_track_m"].as_f64()),
-            cell(floor["cross_track_m"].as_f64()),
-            cell(floor["vertical_m"].as_f64())
-        )
-    } else {
-        String::new()
+    // A row of along-track, cross-track and vertical figures, where the summary has them.
+    let component_row = |label: &str, e: &serde_json::Value| {
+        if e.is_object() {
+            format!(
+                "<tr><th>{label}</th><td></td>{}{}{}<td></td><td></td></tr>",
+                cell(e["along_track_m"].as_f64()),
+                cell(e["cross_track_m"].as_f64()),
+                cell(e["vertical_m"].as_f64())
+            )
+        } else {
+            String::new()
+        }
     };
-    let sigma = &summary["endgame_sigma"];
-    let sigma_row = if sigma.is_object() {
-        format!(
-            "<tr><th>the filter's own 1&sigma;</th><td></td>{}{}{}<td></td><td></td></tr>",
-            cell(sigma["along_track_m"].as_f64()),
-            cell(sigma["cross_track_m"].as_f64()),
-            cell(sigma["vertical_m"].as_f64())
-        )
-    } else {
-        String::new()
-    };
+    let floor_row = component_row(
+        "floor (map shift, terrain bias, v &sigma;<sub>&tau;</sub>)",
+        &summary["endgame_floor"],
+    );
+    let sigma_row = component_row("the filter's own 1&sigma;", &summary["endgame_sigma"]);
     let _ = write!(html, "<table><tr><th></th><th>horizontal m</th><th>along track m</th><th>cross track m</th><th>vertical m</th><th>spherical m</th><th>spherical ft</th></tr><tr><th>{}</th>{}</tr><tr><th>free inertial</th>{}</tr>{sigma_row}{floor_row}</table>", escape(summary["options"]["mode"].as_str().unwrap_or("solution")), endgame("endgame"), endgame("free_inertial_endgame"));
     let _ = write!(
         html,
