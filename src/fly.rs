@@ -79,6 +79,7 @@ fn endgame_floor(log: &RunLog, output: &RunOutput) -> Option<serde_json::Value> 
     let shift_cross = along.x * shift_e - along.y * shift_n;
     Some(json!({
         "along_track_m": (speed * sigma_tau_s).hypot(shift_along),
+        "map_shift_along_track_m": shift_along.abs(),
         "cross_track_m": shift_cross.abs(),
         "vertical_m": calibration.dem_bias_m.unwrap_or(0.0).abs(),
         "speed_mps": speed,

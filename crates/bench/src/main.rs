@@ -522,10 +522,10 @@ fn main() {
     }
     if let Some((suite_file, key)) = only {
         let first = args.get(2).and_then(|n| n.parse().ok());
-        let flown = run_suite(suite_file, first).and_then(|mut v| {
+        let flown = suite_options(suite_file, first).and_then(|options| {
+            let mut v = suite::run(&options)?;
             if key == "straight_suite" {
-                v["calibrated"] =
-                    straight_calibrated::run_calibrated(&suite_options(suite_file, first)?, &v)?;
+                v["calibrated"] = straight_calibrated::run_calibrated(&options, &v)?;
             }
             Ok(v)
         });

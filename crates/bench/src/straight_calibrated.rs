@@ -7,48 +7,43 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use anyhow::{bail, Context};
 use serde_json::{json, Value};
 
-use crate::suite::{fly_mode, simulate_suite, SuiteOptions};
-
-fn run(cmd: &mut Command) -> anyhow::Result<()> {
-    let out = cmd.output().with_context(|| format!("{cmd:?}"))?;
-    if !out.status.success() {
-        bail!("{cmd:?} failed: {}", String::from_utf8_lossy(&out.stderr));
-    }
-    Ok(())
-}
+use crate::suite::{fly_mode, offset_over_sigma, run_cmd, simulate_suite, SuiteOptions};
 
 /// The calibration file from seed-replica's tower-00.
 fn calibration(options: &SuiteOptions, root: &Path, world: &Path) -> anyhow::Result<PathBuf> {
     let log = root.join("tower-00");
     if !log.join("run.toml").is_file() {
-        run(Command::new(&options.vanspr)
-            .args([
-                "sim",
-                "scenarios/seed-replica.toml",
-                "--run",
-                "tower-00",
-                "--quiet",
-            ])
-            .arg("--out")
-            .arg(root))?;
+        run_cmd(
+            Command::new(&options.vanspr)
+                .args([
+                    "sim",
+                    "scenarios/seed-replica.toml",
+                    "--run",
+                    "tower-00",
+                    "--quiet",
+                ])
+                .arg("--out")
+                .arg(root),
+        )?;
     }
     let file = root.join("cam0-calibrated.yaml");
-    run(Command::new(&options.vanspr)
-        .args([
-            "calibrate",
-            "--quiet",
-            "--between-flights-sigma-s",
-            "0.015",
-            "--log",
-        ])
-        .arg(&log)
-        .arg("--world")
-        .arg(world)
-        .arg("--out")
-        .arg(&file))?;
+    run_cmd(
+        Command::new(&options.vanspr)
+            .args([
+                "calibrate",
+                "--quiet",
+                "--between-flights-sigma-s",
+                "0.015",
+                "--log",
+            ])
+            .arg(&log)
+            .arg("--world")
+            .arg(world)
+            .arg("--out")
+            .arg(&file),
+    )?;
     Ok(file)
 }
 
@@ -90,8 +85,7 @@ pub fn run_calibrated(options: &SuiteOptions, uncalibrated: &Value) -> anyhow::R
         let along = num(&s["endgame"]["along_track_m"]);
         let floor = num(&s["endgame_floor"]["along_track_m"]);
         let limit = (1.2 * floor).max(1.0);
-        let offset = &s["calibration"]["time_offset"];
-        let z = num(&offset["error_ms"]) * 1e-3 / num(&offset["sigma_s"]);
+        let z = offset_over_sigma(&s).unwrap_or(f64::NAN);
         let plain = uncalibrated["rows"]
             .as_array()
             .and_then(|rows| {

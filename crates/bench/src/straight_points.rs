@@ -13,8 +13,10 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use anyhow::{bail, Context};
+use anyhow::Context;
 use serde_json::{json, Value};
+
+use crate::suite::{offset_over_sigma, run_cmd};
 
 /// The stamp latency of a camera.
 #[derive(Clone, Copy, PartialEq)]
@@ -81,23 +83,17 @@ fn scenario(name: &str, seed: u64, profile: &str, turbulence: &str, latency: Lat
     )
 }
 
-fn run(cmd: &mut Command) -> anyhow::Result<()> {
-    let out = cmd.output().with_context(|| format!("{cmd:?}"))?;
-    if !out.status.success() {
-        bail!("{cmd:?} failed: {}", String::from_utf8_lossy(&out.stderr));
-    }
-    Ok(())
-}
-
 /// `vanspr sim` of `text` into `root/name`; the log's folder.
 fn simulate(vanspr: &Path, root: &Path, name: &str, text: &str) -> anyhow::Result<PathBuf> {
     let file = root.join(format!("{name}.toml"));
     std::fs::write(&file, text).with_context(|| file.display().to_string())?;
     let log = root.join(name);
-    run(Command::new(vanspr)
-        .args(["sim", "--quiet", "--out"])
-        .arg(&log)
-        .arg(&file))?;
+    run_cmd(
+        Command::new(vanspr)
+            .args(["sim", "--quiet", "--out"])
+            .arg(&log)
+            .arg(&file),
+    )?;
     Ok(log)
 }
 
@@ -114,11 +110,13 @@ fn forget_the_offset(log: &Path) -> anyhow::Result<()> {
 }
 
 fn fly(vanspr: &Path, log: &Path, out: &Path) -> anyhow::Result<Value> {
-    run(Command::new(vanspr)
-        .args(["fly", "--update", "landmarks", "--quiet", "--log"])
-        .arg(log)
-        .arg("--out")
-        .arg(out))?;
+    run_cmd(
+        Command::new(vanspr)
+            .args(["fly", "--update", "landmarks", "--quiet", "--log"])
+            .arg(log)
+            .arg("--out")
+            .arg(out),
+    )?;
     let path = out.join("summary.json");
     let text = std::fs::read_to_string(&path).with_context(|| path.display().to_string())?;
     Ok(serde_json::from_str(&text)?)
@@ -145,7 +143,7 @@ fn calibrate(vanspr: &Path, root: &Path, latency: Latency) -> anyhow::Result<Pat
     if let Some(s) = latency.between_flights_sigma_s() {
         cmd.args(["--between-flights-sigma-s", s]);
     }
-    run(&mut cmd)?;
+    run_cmd(&mut cmd)?;
     Ok(file)
 }
 
@@ -164,7 +162,6 @@ struct Flown {
 
 fn figures(s: &Value) -> Flown {
     let num = |v: &Value| v.as_f64().unwrap_or(f64::NAN);
-    let offset = &s["calibration"]["time_offset"];
     let floor = &s["endgame_floor"];
     Flown {
         along: num(&s["endgame"]["along_track_m"]),
@@ -173,16 +170,11 @@ fn figures(s: &Value) -> Flown {
         spherical: num(&s["endgame"]["spherical_m"]),
         sigma_along: num(&s["endgame_sigma"]["along_track_m"]),
         floor_along: num(&floor["along_track_m"]),
-        offset_over_sigma: num(&offset["error_ms"]) * 1e-3 / num(&offset["sigma_s"]),
+        offset_over_sigma: offset_over_sigma(s).unwrap_or(f64::NAN),
         // What no camera can see: the map's true shift and the terrain's vertical bias.
-        map_floor: num(&floor["cross_track_m"])
-            .hypot(num(&floor["vertical_m"]))
-            .hypot(
-                (num(&floor["along_track_m"]).powi(2)
-                    - (num(&floor["speed_mps"]) * num(&floor["sigma_time_offset_s"])).powi(2))
-                .max(0.0)
-                .sqrt(),
-            ),
+        map_floor: num(&floor["map_shift_along_track_m"])
+            .hypot(num(&floor["cross_track_m"]))
+            .hypot(num(&floor["vertical_m"])),
         speed: num(&floor["speed_mps"]),
     }
 }

@@ -26,7 +26,8 @@ pub struct SuiteOptions {
     pub tight_args: Vec<String>,
 }
 
-fn run_cmd(cmd: &mut Command) -> anyhow::Result<()> {
+/// Run `cmd`; its stderr in the error when it fails.
+pub(crate) fn run_cmd(cmd: &mut Command) -> anyhow::Result<()> {
     let out = cmd.output().with_context(|| format!("{cmd:?}"))?;
     if out.status.success() {
         Ok(())
@@ -36,6 +37,15 @@ fn run_cmd(cmd: &mut Command) -> anyhow::Result<()> {
             String::from_utf8_lossy(&out.stderr)
         ))
     }
+}
+
+/// The time offset's final error over its sigma in a `summary.json`, where the log has the truth.
+pub(crate) fn offset_over_sigma(summary: &Value) -> Option<f64> {
+    let offset = &summary["calibration"]["time_offset"];
+    offset["error_ms"]
+        .as_f64()
+        .zip(offset["sigma_s"].as_f64())
+        .map(|(e, s)| e * 1e-3 / s)
 }
 
 fn endgame(summary: &Value) -> Option<[f64; 3]> {
@@ -515,10 +525,7 @@ pub fn run(options: &SuiteOptions) -> anyhow::Result<Value> {
                     e.1 += count;
                 }
                 let offset = &summary["calibration"]["time_offset"];
-                let offset_z = offset["error_ms"]
-                    .as_f64()
-                    .zip(offset["sigma_s"].as_f64())
-                    .map(|(e, s)| e * 1e-3 / s);
+                let offset_z = offset_over_sigma(&summary);
                 let along_z = summary["endgame"]["along_track_m"]
                     .as_f64()
                     .zip(summary["endgame_sigma"]["along_track_m"].as_f64())
