@@ -11,8 +11,10 @@ use serde_json::{json, Value};
 
 use crate::suite::{fly_mode, offset_over_sigma, run_cmd, simulate_suite, SuiteOptions};
 
-/// The calibration file from seed-replica's tower-00.
+/// The calibration file from seed-replica's tower-00, simulated under `root/calibration`: the
+/// straight suite has a tower-00 of its own, whose copy must not replace it.
 fn calibration(options: &SuiteOptions, root: &Path, world: &Path) -> anyhow::Result<PathBuf> {
+    let root = root.join("calibration");
     let log = root.join("tower-00");
     if !log.join("run.toml").is_file() {
         run_cmd(
@@ -25,7 +27,7 @@ fn calibration(options: &SuiteOptions, root: &Path, world: &Path) -> anyhow::Res
                     "--quiet",
                 ])
                 .arg("--out")
-                .arg(root),
+                .arg(&root),
         )?;
     }
     let file = root.join("cam0-calibrated.yaml");
