@@ -2,7 +2,8 @@
 # Install the system packages VANSPR builds and tests against, when they are missing.
 # On a machine that has them all it does nothing (and needs no network).
 #
-#   OpenCV    only the modules the `opencv` crate links: core, imgproc, features2d, calib3d, flann
+#   OpenCV    only the modules the `opencv` crate links: core, imgproc, features2d, calib3d, flann,
+#             video (pyramidal Lucas-Kanade tracking) and dnn (which the crate's video bindings need)
 #   clang     libclang, which the opencv crate's binding generator needs
 #   GDAL/PROJ raster and CRS I/O for vworld; proj-data carries the geoid grids (EGM96, EGM2008)
 #   Vulkan    Mesa's software driver (lavapipe), so headless rendering runs without a GPU
@@ -11,6 +12,7 @@ set -euo pipefail
 packages=(
   pkg-config clang libclang-dev
   libopencv-core-dev libopencv-imgproc-dev libopencv-features2d-dev libopencv-calib3d-dev libopencv-flann-dev
+  libopencv-video-dev libopencv-dnn-dev
   libgdal-dev gdal-bin libproj-dev proj-data proj-bin
   mesa-vulkan-drivers libvulkan1 vulkan-tools
 )

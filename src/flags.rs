@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand};
-use vanspr_flight::SiftOctave;
+use vanspr_flight::{FrontEndPath, SiftOctave};
 
 /// GPS-denied aircraft navigation by statistical predictive rendering.
 #[derive(Parser, Debug)]
@@ -130,6 +130,12 @@ pub struct FlyArgs {
     /// (distant terrain, whose features are smaller than native's finest scale).
     #[arg(long, value_enum, default_value = "adaptive")]
     pub sift_octave: SiftOctave,
+    /// How the frames between renders are matched: `tracking` describes only each render's
+    /// frame (a keyframe) and carries its matches into the frames after it by Lucas-Kanade
+    /// tracking; `classic` describes every frame and matches it against the last render (the
+    /// path before tracking, kept for comparison: `make bench` flies both).
+    #[arg(long, value_enum, default_value = "tracking")]
+    pub front_end: FrontEndPath,
     /// The thesis's windowing: look for features in the middle half of each frame's rows only.
     #[arg(long)]
     pub thesis_window: bool,

@@ -11,6 +11,7 @@ use vanspr_ukf::StateLayout;
 use vanspr_updater::grid::GridNoise;
 
 use vanspr_flight::solution::{endgame_error, Endgame};
+use vanspr_flight::stages::StageTotal;
 use vanspr_flight::{
     fly_free, fly_grid, fly_landmarks, fly_vision, Progress, RunOptions, RunOutput,
 };
@@ -218,6 +219,7 @@ fn run_options(args: &FlyArgs) -> Result<RunOptions> {
         schedule: args.schedule,
         rate_hz: args.rate,
         object_points: !args.terrain_points_only,
+        front_end: args.front_end,
     })
 }
 
@@ -236,9 +238,12 @@ fn fly_aided(
     } else {
         Update::Landmarks
     });
+    let world_open_s = std::cell::Cell::new(None);
     let world = |needs: &str| match &args.world {
         Some(path) => {
+            let opened = Instant::now();
             let world = vanspr_world::World::open(path)?;
+            world_open_s.set(Some(opened.elapsed().as_secs_f64()));
             Ok((
                 path,
                 if args.thesis_flat {
@@ -250,7 +255,7 @@ fn fly_aided(
         }
         None => bail!("{needs}"),
     };
-    Ok(match (args.mode, update) {
+    let (flown, mut output) = match (args.mode, update) {
         (Mode::Ins, _) => (Flown::Ins, None),
         (Mode::Aided, Update::Tight) => {
             let (path, world) = world("--update tight needs --world PKG (a package from vworld build), or use --update landmarks with a log that has cam0/landmarks.csv")?;
@@ -294,7 +299,13 @@ fn fly_aided(
                 .with_context(|| format!("cannot fly {} with landmarks", args.log.display()))?;
             (Flown::Landmarks, Some(output))
         }
-    })
+    };
+    if let (Some(output), Some(seconds)) = (output.as_mut(), world_open_s.get()) {
+        output
+            .stages
+            .insert("open world".into(), StageTotal { seconds, calls: 1 });
+    }
+    Ok((flown, output))
 }
 
 /// Seconds of log from the handoff to the last IMU row.
@@ -337,6 +348,7 @@ fn run_summary(
         "wall_time_s": wall_s,
         "peak_memory_mib": peak_memory_mib(),
         "real_time_factor": duration_s / wall_s,
+        "stages": output.stages,
     });
     if let Some(e) = free_endgame {
         summary["free_inertial_endgame"] = e.json();
@@ -385,6 +397,7 @@ pub fn run(args: &FlyArgs) -> Result<()> {
     let options = run_options(args)?;
     let log = RunLog::read(&args.log)
         .with_context(|| format!("the run log {} is not usable", args.log.display()))?;
+    let read_log_s = started.elapsed().as_secs_f64();
     if !args.quiet {
         for problem in &log.problems {
             eprintln!("vanspr: warning: {problem}");
@@ -397,9 +410,18 @@ pub fn run(args: &FlyArgs) -> Result<()> {
     let staged = StagedOutput::begin(&final_out)?;
     let out = staged.dir().to_path_buf();
     let progress = ProgressBar::new(args.quiet);
+    let free_started = Instant::now();
     let free =
         fly_free(&log, &options).with_context(|| format!("cannot fly {}", args.log.display()))?;
-    let (flown, output) = fly_aided(args, &log, &options, &out, &progress)?;
+    let free_s = free_started.elapsed().as_secs_f64();
+    let (flown, mut output) = fly_aided(args, &log, &options, &out, &progress)?;
+    if let Some(output) = output.as_mut() {
+        for (stage, seconds) in [("read log", read_log_s), ("free inertial", free_s)] {
+            output
+                .stages
+                .insert(stage.into(), StageTotal { seconds, calls: 1 });
+        }
+    }
     progress.0.finish_and_clear();
     let output = output.as_ref().unwrap_or(&free);
     let free_endgame = log

@@ -138,6 +138,44 @@ fn the_vision_loop_beats_free_inertial_and_coasts_through_damaged_frames() {
     let updates = std::fs::read_to_string(out.join("updates.csv")).expect("updates");
     assert_eq!(updates.lines().count() as u64, offered + 1);
 
+    // The frame reader runs ahead on its own thread; how its timing falls must not change the
+    // solution.
+    let again = dir.path().join("tight-again");
+    fly(&log, &world, &again, &[]);
+    assert!(
+        std::fs::read(out.join("nav.csv")).expect("nav")
+            == std::fs::read(again.join("nav.csv")).expect("nav again"),
+        "a second run of the same log wrote another nav.csv"
+    );
+    // The classic front end (SIFT on every frame, no tracking) meets the same bounds.
+    let classic = dir.path().join("classic");
+    fly(&log, &world, &classic, &["--front-end", "classic"]);
+    let c = summary(&classic);
+    let classic_h = c["endgame"]["horizontal_m"].as_f64().expect("classic h");
+    eprintln!(
+        "classic front end: {}; {}/{} frames used",
+        c["endgame"], c["frames_used"], c["frames_offered"]
+    );
+    assert!(
+        classic_h < free_h && classic_h < 3.0,
+        "classic horizontal {classic_h:.2} m"
+    );
+    assert!(
+        c["stages"]["track"].is_null()
+            && c["stages"]["describe frame"]["calls"] == c["frames_offered"]
+    );
+    // Tracking describes the keyframes (one frame in three) and the frames with nothing to
+    // track from; the rest are tracked.
+    let calls = |stage: &str| s["stages"][stage]["calls"].as_u64().unwrap_or(0);
+    let (described, tracked) = (
+        calls("describe frame") + calls("describe frame (main thread)"),
+        calls("track"),
+    );
+    assert!(
+        described * 10 < offered * 6 && tracked * 2 >= offered,
+        "{described} of {offered} frames described, {tracked} tracked"
+    );
+
     // The thesis's grid update on its schedule: horizontal only, so the altitude stays the
     // free-inertial one; one updates.csv row per scheduled frame.
     let grid = dir.path().join("grid");

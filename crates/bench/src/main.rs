@@ -14,6 +14,7 @@ use vanspr_ukf::{initial_estimate, AugmentedPriors, StateLayout};
 const REPETITIONS: usize = 7;
 
 mod faults;
+mod front_ends;
 mod straight_calibrated;
 mod straight_points;
 mod suite;
@@ -244,8 +245,16 @@ fn suite_options(suite_file: &str, first: Option<usize>) -> anyhow::Result<suite
     })
 }
 
+/// The seed-replica suite, with the classic front end flown beside the tracking one (issue
+/// 20's comparison) unless `VANSPR_BENCH_MODES` says otherwise.
 fn run_suite(suite_file: &str, first: Option<usize>) -> anyhow::Result<serde_json::Value> {
-    suite::run(&suite_options(suite_file, first)?)
+    let mut options = suite_options(suite_file, first)?;
+    if std::env::var_os("VANSPR_BENCH_MODES").is_none() {
+        options.modes = ["ins", "grid", "classic", "tight"]
+            .map(String::from)
+            .to_vec();
+    }
+    suite::run(&options)
 }
 
 /// The fault suite on the seed-replica suite's first `first` runs (default 3).
@@ -515,6 +524,19 @@ fn main() {
             Ok(v) => write_results("faults", v),
             Err(e) => {
                 eprintln!("vanspr-bench: faults: {e:#}");
+                std::process::exit(2);
+            }
+        }
+        return;
+    }
+    if let Some(("scenarios/seed-replica.toml", key)) = only {
+        match run_suite(
+            "scenarios/seed-replica.toml",
+            args.get(2).and_then(|n| n.parse().ok()),
+        ) {
+            Ok(v) => write_results(key, v),
+            Err(e) => {
+                eprintln!("vanspr-bench: {e}");
                 std::process::exit(2);
             }
         }

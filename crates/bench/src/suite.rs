@@ -4,13 +4,19 @@
 //! the table of the thesis's 5.2/5.3 (metres and feet) with means, p90, wall time, real-time
 //! factor and peak memory.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use anyhow::Context;
 use serde_json::{json, Value};
 
+use crate::front_ends::{compare_front_ends, print_stages, Stages};
+
 const FEET_M: f64 = 0.3048;
+/// The modes that fly the tight update: on the tracking front end, and on the classic one
+/// (SIFT on every frame) that it is compared with.
+const TIGHT_MODES: [&str; 2] = ["tight", "classic"];
 
 /// Which runs to fly: all of them, or the first `n` (`make bench-quick`).
 pub struct SuiteOptions {
@@ -20,7 +26,8 @@ pub struct SuiteOptions {
     pub first: Option<usize>,
     /// The vanspr binary.
     pub vanspr: PathBuf,
-    /// The modes to fly (`ins`, `grid`, `tight`); ins first, as the others are compared with it.
+    /// The modes to fly (`ins`, `grid`, `tight`, `classic`); ins first, as the others are
+    /// compared with it.
     pub modes: Vec<String>,
     /// Extra `vanspr fly` arguments for `tight` (experiments: `--render-every 1`, ...).
     pub tight_args: Vec<String>,
@@ -98,12 +105,7 @@ struct Row {
 
 /// The suite's figure, `bench/<suite>.svg` and `.png`: each run's endgame spherical error by
 /// mode, and tight's ANEES over the runs against its 95 % band.
-fn write_plot(
-    name: &str,
-    per_mode: &std::collections::BTreeMap<&str, Vec<Row>>,
-    anees: &[f64],
-    band: (f64, f64),
-) {
+fn write_plot(name: &str, per_mode: &BTreeMap<&str, Vec<Row>>, anees: &[f64], band: (f64, f64)) {
     use vanspr_report::plot::{svg, write_png, Plot, Series};
     let colour = |mode: &str| match mode {
         "ins" => "#7f8c8d",
@@ -250,8 +252,8 @@ pub(crate) fn simulate_suite(options: &SuiteOptions) -> anyhow::Result<SuiteLogs
     })
 }
 
-/// Fly `log` in `mode` (`ins`, `grid` on the thesis's schedule and window, or `tight`) into
-/// `out`; its `summary.json`.
+/// Fly `log` in `mode` (`ins`, `grid` on the thesis's schedule and window, `tight`, or
+/// `classic`: tight on the front end before tracking) into `out`; its `summary.json`.
 pub(crate) fn fly_mode(
     options: &SuiteOptions,
     world_path: &Path,
@@ -288,6 +290,9 @@ pub(crate) fn fly_mode(
                 .arg("--update")
                 .arg("tight")
                 .args(&options.tight_args);
+            if mode == "classic" {
+                cmd.args(["--front-end", "classic"]);
+            }
         }
     }
     run_cmd(&mut cmd)?;
@@ -379,22 +384,25 @@ fn listed(states: &[(String, f64)], n: usize) -> String {
 }
 
 /// Print a tight run's mean NEES per state and its worst states; the mean.
-fn print_consistency(run: &str, run_nees: &[(f64, usize)], run_states: &StateSums) -> f64 {
+fn print_consistency(
+    run: &str,
+    mode: &str,
+    run_nees: &[(f64, usize)],
+    run_states: &StateSums,
+) -> f64 {
     let per_dim =
         run_nees.iter().map(|(n, d)| n / *d as f64).sum::<f64>() / run_nees.len().max(1) as f64;
     println!(
         "  {:<13} {:<6} mean NEES / states {per_dim:.2}; largest (error / sigma)^2: {}",
         run,
-        "tight",
+        mode,
         listed(&largest_first(run_states), 4)
     );
     per_dim
 }
 
 /// Print each mode's mean row; their figures for results.json.
-fn mode_means(
-    per_mode: &std::collections::BTreeMap<&str, Vec<Row>>,
-) -> serde_json::Map<String, Value> {
+fn mode_means(per_mode: &BTreeMap<&str, Vec<Row>>) -> serde_json::Map<String, Value> {
     let mut means = serde_json::Map::new();
     let per_mode_mean_ins_h = mean(
         &per_mode
@@ -425,11 +433,12 @@ fn mode_means(
     means
 }
 
-/// ANEES over the tight runs at each 1 Hz epoch, against its 95 % band, printed and plotted;
-/// its figures for results.json (null without tight runs).
+/// ANEES over a tight mode's runs at each 1 Hz epoch, against its 95 % band, printed (and
+/// plotted into `plot`'s figure, if given); its figures for results.json (null without runs).
 fn anees_summary(
-    suite_name: &str,
-    per_mode: &std::collections::BTreeMap<&str, Vec<Row>>,
+    mode: &str,
+    plot: Option<&str>,
+    per_mode: &BTreeMap<&str, Vec<Row>>,
     nees: &[Vec<(f64, usize)>],
     per_state: &StateSums,
 ) -> Value {
@@ -447,14 +456,69 @@ fn anees_summary(
         .filter(|a| (band.0..=band.1).contains(*a))
         .count() as f64
         / epochs as f64;
-    println!("  tight ANEES: {:.0} % of {epochs} epochs inside the 95 % band [{:.2}, {:.2}] ({dim} states, {} runs); mean ANEES {:.2}", 100.0 * inside, band.0, band.1, nees.len(), mean(&values));
+    println!("  {mode} ANEES: {:.0} % of {epochs} epochs inside the 95 % band [{:.2}, {:.2}] ({dim} states, {} runs); mean ANEES {:.2}", 100.0 * inside, band.0, band.1, nees.len(), mean(&values));
     let worst = largest_first(per_state);
     println!(
-        "  tight, mean (error / sigma)^2 per state, largest first: {}",
+        "  {mode}, mean (error / sigma)^2 per state, largest first: {}",
         listed(&worst, 10)
     );
-    write_plot(suite_name, per_mode, &values, band);
+    if let Some(suite_name) = plot {
+        write_plot(suite_name, per_mode, &values, band);
+    }
     json!({ "per_state_normalized_squared_error": worst.iter().map(|(n, v)| json!([n, v])).collect::<Vec<_>>(), "fraction_in_band": inside, "band": [band.0, band.1], "mean": mean(&values), "series": values, "dim": dim, "epochs": epochs })
+}
+
+/// Per tight mode: each run's NEES series, the mean squared normalized error of each state
+/// over all runs and epochs (1 if consistent), and the stages' summed wall time.
+#[derive(Default)]
+struct TightTally {
+    nees: BTreeMap<String, Vec<Vec<(f64, usize)>>>,
+    per_state: BTreeMap<String, StateSums>,
+    stages: BTreeMap<String, Stages>,
+}
+
+impl TightTally {
+    /// Add a tight run flown in `mode` from `log` into `out`: its consistency against the
+    /// truth and its stages; its time offset and along-track error over their sigmas printed
+    /// and written into its `row`.
+    fn add(
+        &mut self,
+        run: &str,
+        mode: &str,
+        log: &Path,
+        out: &Path,
+        summary: &Value,
+        row: &mut Value,
+    ) -> anyhow::Result<()> {
+        self.stages.entry(mode.into()).or_default().add(summary);
+        let (run_nees, run_states) = tight_consistency(log, out)?;
+        let per_dim = print_consistency(run, mode, &run_nees, &run_states);
+        let sums = self.per_state.entry(mode.into()).or_default();
+        for (name, (sum, count)) in &run_states {
+            let e = sums.entry(name.clone()).or_insert((0.0, 0));
+            e.0 += sum;
+            e.1 += count;
+        }
+        self.nees.entry(mode.into()).or_default().push(run_nees);
+        let offset = &summary["calibration"]["time_offset"];
+        let offset_z = offset_over_sigma(summary);
+        let along_z = summary["endgame"]["along_track_m"]
+            .as_f64()
+            .zip(summary["endgame_sigma"]["along_track_m"].as_f64())
+            .map(|(a, s)| a / s);
+        if let Some(z) = offset_z {
+            println!(
+                "  {run:<13} {mode:<6} time offset {:+.1} ms ± {:.1} ms: {z:+.1} sigma; along track {:+.1} sigma",
+                offset["error_ms"].as_f64().unwrap_or(f64::NAN),
+                offset["sigma_s"].as_f64().unwrap_or(f64::NAN) * 1e3,
+                along_z.unwrap_or(f64::NAN)
+            );
+        }
+        row["mean_nees_per_state"] = json!(per_dim);
+        row["time_offset_error_over_sigma"] = json!(offset_z);
+        row["along_track_error_over_sigma"] = json!(along_z);
+        Ok(())
+    }
 }
 
 /// Generate (or reuse) and fly the suite; print the table; return the JSON for results.json.
@@ -489,10 +553,8 @@ pub fn run(options: &SuiteOptions) -> anyhow::Result<Value> {
         "MiB"
     );
     let mut rows = Vec::new();
-    let mut nees: Vec<Vec<(f64, usize)>> = Vec::new();
-    // Mean squared normalized error of each state over all runs and epochs (1 if consistent).
-    let mut per_state: StateSums = Default::default();
-    let mut per_mode: std::collections::BTreeMap<&str, Vec<Row>> = Default::default();
+    let mut tally = TightTally::default();
+    let mut per_mode: BTreeMap<&str, Vec<Row>> = Default::default();
     for run in &logs.runs {
         let log = logs.root.join(&run.name);
         let (mut ins_spherical, mut ins_horizontal) = (f64::NAN, f64::NAN);
@@ -516,42 +578,26 @@ pub fn run(options: &SuiteOptions) -> anyhow::Result<Value> {
             );
             per_mode.entry(mode).or_default().push(row);
             rows.push(json_row);
-            if mode == "tight" {
-                let (run_nees, run_states) = tight_consistency(&log, &out)?;
-                let per_dim = print_consistency(&run.name, &run_nees, &run_states);
-                for (name, (sum, count)) in &run_states {
-                    let e = per_state.entry(name.clone()).or_insert((0.0, 0));
-                    e.0 += sum;
-                    e.1 += count;
-                }
-                let offset = &summary["calibration"]["time_offset"];
-                let offset_z = offset_over_sigma(&summary);
-                let along_z = summary["endgame"]["along_track_m"]
-                    .as_f64()
-                    .zip(summary["endgame_sigma"]["along_track_m"].as_f64())
-                    .map(|(a, s)| a / s);
-                if let Some(z) = offset_z {
-                    println!(
-                        "  {:<13} {:<6} time offset {:+.1} ms ± {:.1} ms: {z:+.1} sigma; along track {:+.1} sigma",
-                        run.name,
-                        "tight",
-                        offset["error_ms"].as_f64().unwrap_or(f64::NAN),
-                        offset["sigma_s"].as_f64().unwrap_or(f64::NAN) * 1e3,
-                        along_z.unwrap_or(f64::NAN)
-                    );
-                }
-                if let Some(row) = rows.last_mut() {
-                    row["mean_nees_per_state"] = json!(per_dim);
-                    row["time_offset_error_over_sigma"] = json!(offset_z);
-                    row["along_track_error_over_sigma"] = json!(along_z);
-                }
-                nees.push(run_nees);
+            if TIGHT_MODES.contains(&mode) {
+                let row = rows.last_mut().expect("the row just pushed");
+                tally.add(&run.name, mode, &log, &out, &summary, row)?;
             }
         }
     }
     let means = mode_means(&per_mode);
-    let anees = anees_summary(&logs.suite.name, &per_mode, &nees, &per_state);
+    let mut anees = serde_json::Map::new();
+    for mode in TIGHT_MODES {
+        if let (Some(nees), Some(per_state)) = (tally.nees.get(mode), tally.per_state.get(mode)) {
+            let plot = (mode == "tight").then_some(logs.suite.name.as_str());
+            anees.insert(
+                mode.into(),
+                anees_summary(mode, plot, &per_mode, nees, per_state),
+            );
+        }
+    }
+    let stage_table = print_stages(&tally.stages);
+    let comparison = compare_front_ends(&means, &anees);
     Ok(
-        json!({ "anees": anees, "suite": logs.suite.name, "runs": logs.runs.len(), "difficulty_hash": logs.difficulty_hash, "cache_key": logs.key, "simulation_s": logs.simulated_s, "rows": rows, "summary": means }),
+        json!({ "anees": anees.get("tight").cloned().unwrap_or(Value::Null), "anees_by_mode": anees, "stages_ms_per_frame": stage_table, "front_end_comparison": comparison, "suite": logs.suite.name, "runs": logs.runs.len(), "difficulty_hash": logs.difficulty_hash, "cache_key": logs.key, "simulation_s": logs.simulated_s, "rows": rows, "summary": means }),
     )
 }

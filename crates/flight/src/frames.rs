@@ -2,18 +2,27 @@
 //! worker thread ahead of the filter.
 
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{mpsc, Arc};
 
 use vanspr_camera::Camera;
 use vanspr_runlog::RunLog;
 use vanspr_vision::image_io::{read_gray, GrayImage};
-use vanspr_vision::{Features, FrameMatcher, MatchOptions, NoUpdate};
+use vanspr_vision::tracking::Pyramid;
+use vanspr_vision::{lacks_contrast, Features, FrameMatcher, MatchOptions, NoUpdate};
 
-/// A frame read and described by the worker: its features and, when asked for, its pixels
-/// (for describing it again at another octave).
+use crate::stages::StageClock;
+
+/// A frame read by the worker: its features (where it was described), its image pyramid
+/// (where the loop tracks), and, when asked for, its pixels (for describing it again at
+/// another octave, or in the loop where it was not described).
 pub struct ReadFrame {
-    /// The frame's features.
-    pub features: Features,
+    /// The frame's features; None where the plan tracks into this frame instead.
+    pub features: Option<Features>,
+    /// The frame's pyramid for Lucas-Kanade, where the plan tracks.
+    pub pyramid: Option<Pyramid>,
+    /// The frame's place among the scheduled frames.
+    pub sequence: usize,
     /// The frame's gray pixels, row-major (shared with the reader, which compares the next
     /// frame with them).
     pub pixels: Option<Arc<Vec<u8>>>,
@@ -23,21 +32,36 @@ type FrameFeatures = Result<ReadFrame, NoUpdate>;
 
 /// Reads and describes the scheduled frames on a worker thread, ahead of the filter: a
 /// frame's features do not depend on the filter, so this half of the vision step runs on the
-/// second core while the main thread renders and updates.
+/// second core while the main thread renders and updates. With `track_every`, only every
+/// that many frames (the keyframes) is described, and every frame gets its pyramid, so that
+/// the loop can track the last matched frame's points into the frames between.
 pub struct FrameReader {
     receiver: Option<mpsc::Receiver<FrameFeatures>>,
     worker: Option<std::thread::JoinHandle<()>>,
+    describe_all: Arc<AtomicBool>,
+}
+
+/// What the worker does with the frames.
+#[derive(Clone, Debug)]
+pub struct ReaderPlan {
+    /// The matcher's options, for describing.
+    pub options: MatchOptions,
+    /// Keep each frame's pixels beside its features.
+    pub keep_pixels: bool,
+    /// Describe only every this many frames and build every frame's pyramid (None: describe
+    /// every frame, no pyramids).
+    pub track_every: Option<usize>,
 }
 
 impl FrameReader {
-    /// Start reading the frames at `indices` of the log's camera stream, in order, keeping
-    /// each frame's pixels beside its features if `keep_pixels`.
+    /// Start reading the frames at `indices` of the log's camera stream, in order, as `plan`
+    /// says; stages timed on `clock`.
     pub fn spawn(
         log: &RunLog,
         indices: &[usize],
         camera: &Camera,
-        options: MatchOptions,
-        keep_pixels: bool,
+        plan: ReaderPlan,
+        clock: StageClock,
     ) -> Self {
         let files: Vec<PathBuf> = log.camera.as_ref().map_or_else(Vec::new, |c| {
             indices
@@ -47,13 +71,15 @@ impl FrameReader {
         });
         let (sender, receiver) = mpsc::sync_channel::<FrameFeatures>(4);
         let camera = *camera;
+        let describe_all = Arc::new(AtomicBool::new(false));
+        let describe_all_here = Arc::clone(&describe_all);
         let worker = std::thread::spawn(move || {
-            let Ok(mut sift) = FrameMatcher::new(options) else {
+            let Ok(mut sift) = FrameMatcher::new(plan.options.clone()) else {
                 return;
             };
             let mut previous: Option<(PathBuf, Arc<Vec<u8>>)> = None;
-            for path in files {
-                let features = match read_gray(&path, 1) {
+            for (sequence, path) in files.into_iter().enumerate() {
+                let features = match clock.time("read frame", || read_gray(&path, 1)) {
                     Ok(image) => {
                         let earlier = previous
                             .as_ref()
@@ -61,14 +87,16 @@ impl FrameReader {
                         match frame_unusable(&path, &image, camera.size, earlier) {
                             Some(why) => Err(NoUpdate::Frame(why)),
                             None => {
-                                let features = sift.frame_features(&image.pixels, &camera);
                                 let pixels = Arc::new(image.pixels);
-                                let kept = keep_pixels.then(|| Arc::clone(&pixels));
+                                let describe = plan.track_every.is_none_or(|every| {
+                                    sequence % every == 0
+                                        || describe_all_here.load(Ordering::Relaxed)
+                                });
+                                let read = read_one(
+                                    &mut sift, &plan, &camera, sequence, describe, &pixels, &clock,
+                                );
                                 previous = Some((path.clone(), pixels));
-                                features.map(|features| ReadFrame {
-                                    features,
-                                    pixels: kept,
-                                })
+                                read
                             }
                         }
                     }
@@ -82,7 +110,17 @@ impl FrameReader {
         Self {
             receiver: Some(receiver),
             worker: Some(worker),
+            describe_all,
         }
+    }
+
+    /// Describe every frame from now on (or only the keyframes again), where the plan tracks:
+    /// the loop asks for it while it has nothing to track from, so that the frames it must
+    /// describe are described here, ahead, rather than on its own thread. A frame's features
+    /// are the same whichever thread describes it, so the output does not depend on when the
+    /// reader sees the request.
+    pub fn describe_every_frame(&self, on: bool) {
+        self.describe_all.store(on, Ordering::Relaxed);
     }
 
     /// The next frame, or why it gives none.
@@ -103,6 +141,42 @@ impl Drop for FrameReader {
             let _ = worker.join();
         }
     }
+}
+
+/// One usable frame: described if `describe`, with its pyramid where the plan tracks.
+fn read_one(
+    sift: &mut FrameMatcher,
+    plan: &ReaderPlan,
+    camera: &Camera,
+    sequence: usize,
+    describe: bool,
+    pixels: &Arc<Vec<u8>>,
+    clock: &StageClock,
+) -> FrameFeatures {
+    // Checked on every frame, described or not, so that a blank frame gives the same "no
+    // update" whichever thread would have described it.
+    if let Some(why) = lacks_contrast(pixels) {
+        return Err(NoUpdate::Frame(why));
+    }
+    let [width, height] = camera.size;
+    let pyramid = match plan.track_every {
+        Some(_) => Some(
+            clock
+                .time("frame pyramid", || Pyramid::new(pixels, width, height))
+                .map_err(|e| NoUpdate::Vision(e.to_string()))?,
+        ),
+        None => None,
+    };
+    let features = match describe {
+        true => Some(clock.time("describe frame", || sift.frame_features(pixels, camera))?),
+        false => None,
+    };
+    Ok(ReadFrame {
+        features,
+        pyramid,
+        sequence,
+        pixels: plan.keep_pixels.then(|| Arc::clone(pixels)),
+    })
 }
 
 /// Why a decoded frame cannot be matched, if it cannot: a size other than `cam0/sensor.yaml`

@@ -6,19 +6,23 @@
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
-use nalgebra::Vector3;
+use nalgebra::{Vector2, Vector3};
 use vanspr_camera::Camera;
 use vanspr_geodesy::{Geodetic, LocalTangentFrame};
 use vanspr_render::{BodyPose, RenderOptions, Renderer, View, ViewPose};
 use vanspr_runlog::{CameraStream, LandmarkAccuracy, LandmarkObservation, RigidTransform, RunLog};
 use vanspr_ukf::Ukf;
 use vanspr_vision::image_io::read_gray;
-use vanspr_vision::{Correspondence, Features, FrameMatcher, FrameMatches, MatchOptions, NoUpdate};
+use vanspr_vision::tracking::{track, Pyramid};
+use vanspr_vision::{
+    solve_pnp_ransac, Correspondence, Features, FrameMatcher, FrameMatches, MatchOptions, NoUpdate,
+};
 use vanspr_world::World;
 
-use crate::frames::{FrameReader, ReadFrame};
-use crate::options::{RunOptions, SiftOctave};
+use crate::frames::{FrameReader, ReadFrame, ReaderPlan};
+use crate::options::{FrontEndPath, RunOptions, SiftOctave};
 use crate::schedule::select_frames;
+use crate::stages::StageClock;
 use crate::tight::FrameObservations;
 use crate::FlightError;
 
@@ -87,6 +91,17 @@ pub fn world_accuracy(world: &World) -> LandmarkAccuracy {
 }
 
 /// The pixel sigma of a match whose real keypoint localizes to `keypoint_sigma_px`.
+///
+/// A tracked frame carries its match's error whole: the real keypoint's misplacement and the
+/// render's difference from the frame are the same in every frame of the chain, where SIFT
+/// again on each frame would have drawn the real keypoint's error afresh. Counted as
+/// independent, a chain of T frames would weigh that one error T times (on the 15 seed-replica
+/// runs: mean spherical 4.28 m and p90 5.80 m against 4.13 m and 5.54 m without tracking;
+/// counted once a chain, 4.11 m and 5.13 m, ANEES 24.5 against 25.5 for 25 states). So where
+/// the frames between keyframes are tracked, every
+/// observation of a chain (the keyframe's too) carries the match's variance times the chain's
+/// length, which makes the chain's T observations worth one of the match, beside each track's
+/// own growing sigma, which is independent from step to step.
 fn match_pixel_sigma_px(keypoint_sigma_px: f64) -> f64 {
     MATCH_RENDER_SIGMA_PX.hypot(keypoint_sigma_px)
 }
@@ -151,12 +166,16 @@ pub struct VisionSetup<'a> {
 impl<'a> VisionSetup<'a> {
     /// Set up for flying `log` against `world` with `options`.
     /// `keep_pixels`: whether the loop describes starved frames again (the adaptive octave),
-    /// so the reader must hand over each frame's pixels too.
+    /// so the reader must hand over each frame's pixels too; `tracking`: whether the loop
+    /// takes tracked frames (the tight update does, the grid does not). The reader's stages
+    /// are timed on `clock`.
     pub fn new(
         log: &'a RunLog,
         world: &World,
         options: &RunOptions,
         keep_pixels: bool,
+        tracking: bool,
+        clock: &StageClock,
     ) -> Result<Self, FlightError> {
         let camera_stream = log.camera.as_ref().ok_or_else(|| FlightError::NoCamera {
             log: log.dir.clone(),
@@ -164,7 +183,10 @@ impl<'a> VisionSetup<'a> {
         let camera = Camera::from_sensor(&camera_stream.sensor);
         let o = world.metadata.origin;
         let origin = Geodetic::from_degrees(o[0], o[1], o[2]);
-        let renderer = Renderer::new(world, &camera.ideal(), RenderOptions::default())
+        let renderer = clock
+            .time("start renderer", || {
+                Renderer::new(world, &camera.ideal(), RenderOptions::default())
+            })
             .map_err(FlightError::Renderer)?;
         let match_options = MatchOptions {
             ratio: options.ratio,
@@ -177,6 +199,11 @@ impl<'a> VisionSetup<'a> {
             ..MatchOptions::default()
         };
         let matcher = FrameMatcher::new(match_options.clone()).map_err(FlightError::Matcher)?;
+        // Tracking needs each frame's pixels too: a frame whose keyframe gave no matches is
+        // described here instead.
+        let track_every = (tracking && options.front_end == FrontEndPath::Tracking)
+            .then_some(options.render_every.max(1));
+        let keep_pixels = keep_pixels || track_every.is_some();
         let all_stamps: Vec<i64> = camera_stream.frames.iter().map(|f| f.t_ns).collect();
         let scheduled = select_frames(&all_stamps, options.schedule, options.rate_hz);
         Ok(Self {
@@ -188,7 +215,17 @@ impl<'a> VisionSetup<'a> {
             renderer,
             matcher,
             stamps: scheduled.iter().map(|&i| all_stamps[i]).collect(),
-            frames: FrameReader::spawn(log, &scheduled, &camera, match_options, keep_pixels),
+            frames: FrameReader::spawn(
+                log,
+                &scheduled,
+                &camera,
+                ReaderPlan {
+                    options: match_options,
+                    keep_pixels,
+                    track_every,
+                },
+                clock.clone(),
+            ),
         })
     }
 }
@@ -336,6 +373,20 @@ pub struct FrontEnd<'a> {
     wide_search: WideSearchClock,
     frames_observed: usize,
     diagnostics: Option<Diagnostics<'a>>,
+    clock: StageClock,
+    /// Whether the frames between keyframes are tracked.
+    tracking: bool,
+    /// Over how many frames one match's error recurs (see `match_pixel_sigma_px`): the keyframe
+    /// interval where the frames between are tracked, else 1.
+    frames_per_match: f64,
+    /// What the next frame tracks, when the last frame matched.
+    tracks: Option<TrackSource>,
+}
+
+/// The last matched frame: its pyramid and its inliers, where it saw them.
+struct TrackSource {
+    pyramid: Pyramid,
+    inliers: Vec<Correspondence>,
 }
 
 impl<'a> FrontEnd<'a> {
@@ -351,6 +402,7 @@ impl<'a> FrontEnd<'a> {
         log: &'a RunLog,
         camera_stream: &'a CameraStream,
         diagnostics_dir: Option<&Path>,
+        clock: StageClock,
     ) -> Result<Self, FlightError> {
         let fine_matcher = match options.sift_octave {
             SiftOctave::Adaptive => Some(
@@ -384,6 +436,13 @@ impl<'a> FrontEnd<'a> {
                 log_dir: &log.dir,
                 camera_stream,
             }),
+            clock,
+            tracking: options.front_end == FrontEndPath::Tracking,
+            frames_per_match: match options.front_end {
+                FrontEndPath::Tracking => options.render_every.max(1) as f64,
+                FrontEndPath::Classic => 1.0,
+            },
+            tracks: None,
         })
     }
 
@@ -395,42 +454,108 @@ impl<'a> FrontEnd<'a> {
         prediction: &Prediction,
     ) -> FrameObservations {
         let ReadFrame {
-            features: real,
+            features,
+            pyramid,
+            sequence,
             pixels,
         } = frame;
-        let body = prediction.body;
         let pose = ViewPose::from_body(
             &self.local,
-            &body,
+            &prediction.body,
             &self.mount.rot_s_to_b,
             &self.mount.translation_m,
         );
-        let fresh = match self.render_or_reuse(&pose) {
-            Ok(fresh) => fresh,
+        let clock = self.clock.clone();
+        let keyframe = self.tracking && sequence % self.render_every == 0;
+        if self.tracking && !keyframe {
+            let tracked = clock.time("track", || self.match_tracked(pyramid.as_ref(), &pose));
+            if let Some(Ok(m)) = tracked {
+                self.tracks = pyramid.map(|pyramid| TrackSource {
+                    pyramid,
+                    inliers: m.inliers.clone(),
+                });
+                return self.conclude(Ok(m), stamp_ns, None);
+            }
+        }
+        // A keyframe, or a frame with nothing to track from (or too few tracks holding): its
+        // features from the reader, or described here, matched as without tracking.
+        let real = match features {
+            Some(real) => real,
+            None => {
+                let Some(gray) = pixels.as_ref() else {
+                    return FrameObservations::NoUpdate(
+                        "a frame to track came without its pixels".into(),
+                    );
+                };
+                match clock.time("describe frame (main thread)", || {
+                    self.matcher.frame_features(gray, &self.camera)
+                }) {
+                    Ok(real) => real,
+                    Err(no_update) => return FrameObservations::NoUpdate(no_update.to_string()),
+                }
+            }
+        };
+        if keyframe {
+            // A keyframe is matched against a fresh render at its own prediction.
+            self.cache = None;
+        }
+        let (result, via) = match self.match_described(
+            &real,
+            pixels.as_deref().map(Vec::as_slice),
+            stamp_ns,
+            prediction,
+            &pose,
+        ) {
+            Ok(matched) => matched,
             Err(reason) => return FrameObservations::NoUpdate(reason),
         };
-        let Some(cached) = self.cache.as_mut() else {
-            return FrameObservations::NoUpdate("no render".into());
+        // A matched frame's inliers are what the frames after it track.
+        self.tracks = match (&result, pyramid) {
+            (Ok(m), Some(pyramid)) => Some(TrackSource {
+                pyramid,
+                inliers: m.inliers.clone(),
+            }),
+            _ => None,
         };
-        let mut result =
+        self.conclude(result, stamp_ns, via)
+    }
+
+    /// A described frame against the render at `pose` (fresh or reused): its matches, or why
+    /// none, after the up-sampled retry of a starved frame and, after a coast, the wide
+    /// search; with how they were found, for `updates.csv`. An error where no render is had.
+    fn match_described(
+        &mut self,
+        real: &Features,
+        gray: Option<&[u8]>,
+        stamp_ns: i64,
+        prediction: &Prediction,
+        pose: &ViewPose,
+    ) -> Result<(Result<FrameMatches, NoUpdate>, Option<String>), String> {
+        let fresh = self.render_or_reuse(pose)?;
+        let cached = self.cache.as_mut().ok_or("no render")?;
+        let mut result = self.clock.time("match", || {
             self.matcher
-                .match_features(&real, &self.camera, &cached.features, &cached.view, &pose);
+                .match_features(real, &self.camera, &cached.features, &cached.view, pose)
+        });
         let mut via = None;
         // Distant terrain's features can be finer than the native pyramid's finest scale: a
         // starved frame is described again, with its render, from the up-sampled octave.
         if let (Err(NoUpdate::Starved(first)), Some(fine), Some(gray), true) = (
             &result,
             self.fine_matcher.as_mut(),
-            pixels.as_ref(),
+            gray,
             self.fine_backoff.ready(),
         ) {
-            if cached.fine.is_none() {
-                cached.fine = fine.render_features(&cached.view).ok();
-            }
-            let retried = cached.fine.as_ref().and_then(|synthetic| {
-                let real = fine.frame_features(gray, &self.camera).ok()?;
-                fine.match_features(&real, &self.camera, synthetic, &cached.view, &pose)
-                    .ok()
+            let camera = &self.camera;
+            let retried = self.clock.time("up-sampled retry", || {
+                if cached.fine.is_none() {
+                    cached.fine = fine.render_features(&cached.view).ok();
+                }
+                cached.fine.as_ref().and_then(|synthetic| {
+                    let real = fine.frame_features(gray, camera).ok()?;
+                    fine.match_features(&real, camera, synthetic, &cached.view, pose)
+                        .ok()
+                })
             });
             self.fine_backoff.record(retried.is_some());
             if let Some(matches) = retried {
@@ -446,12 +571,96 @@ impl<'a> FrontEnd<'a> {
             && real.keypoints.len() >= self.matcher.options.min_inliers
         {
             if let Err(first) = &result {
-                let (searched, note) = self.search_wide(&real, prediction, &pose, stamp_ns, first);
+                let clock = self.clock.clone();
+                let (searched, note) = clock.time("wide search", || {
+                    self.search_wide(real, prediction, pose, stamp_ns, first)
+                });
                 via = note.or(via);
                 result = searched;
             }
         }
-        self.conclude(result, stamp_ns, via)
+        Ok((result, via))
+    }
+
+    /// Whether the next frame can be tracked from this one (it matched).
+    pub fn has_track_source(&self) -> bool {
+        self.tracks.is_some()
+    }
+
+    /// A frame's matches tracked from the last matched frame: its inliers where Lucas-Kanade
+    /// carried them into `pyramid`, their sigmas grown by the step, kept to one pose by RANSAC
+    /// PnP from the prediction. None where there is nothing to track from; an error where too
+    /// few tracks hold.
+    fn match_tracked(
+        &self,
+        pyramid: Option<&Pyramid>,
+        pose: &ViewPose,
+    ) -> Option<Result<FrameMatches, NoUpdate>> {
+        let (source, to) = (self.tracks.as_ref()?, pyramid?);
+        self.cache.as_ref()?;
+        let from_px: Vec<Vector2<f64>> = source.inliers.iter().map(|c| c.real_px).collect();
+        let steps = match track(&source.pyramid, to, &from_px) {
+            Ok(steps) => steps,
+            Err(e) => return Some(Err(e.into())),
+        };
+        let carried: Vec<Correspondence> = source
+            .inliers
+            .iter()
+            .zip(steps)
+            .filter_map(|(c, step)| {
+                let step = step?;
+                Some(Correspondence {
+                    real_px: step.px,
+                    real_ideal_px: self.camera.undistort(&step.px)?,
+                    track_sigma_px: c.track_sigma_px.hypot(step.sigma_px),
+                    ..*c
+                })
+            })
+            .collect();
+        let min = self.matcher.options.min_inliers;
+        let starved = |why: String| Some(Err(NoUpdate::Starved(why)));
+        if carried.len() < min {
+            return starved(format!(
+                "{} of the last frame's {} matches tracked",
+                carried.len(),
+                source.inliers.len()
+            ));
+        }
+        let ideal: Vec<Vector2<f64>> = carried.iter().map(|c| c.real_ideal_px).collect();
+        let points: Vec<Vector3<f64>> = carried.iter().map(|c| c.point_local_m).collect();
+        let pnp = match solve_pnp_ransac(
+            &self.camera.ideal(),
+            &ideal,
+            &points,
+            &pose.eye_local_m,
+            &pose.rot_cam_to_local,
+            self.matcher.options.pnp_threshold_px,
+        ) {
+            Ok(Some(pnp)) if pnp.inliers.len() >= min => pnp,
+            Ok(_) => {
+                return starved(format!(
+                    "{} tracked matches, no consistent pose",
+                    carried.len()
+                ))
+            }
+            Err(e) => return Some(Err(e.into())),
+        };
+        let inlying: BTreeSet<usize> = pnp.inliers.iter().copied().collect();
+        let (inliers, outliers): (Vec<_>, Vec<_>) = carried
+            .iter()
+            .enumerate()
+            .partition(|(k, _)| inlying.contains(k));
+        Some(Ok(FrameMatches {
+            inliers: inliers.into_iter().map(|(_, c)| *c).collect(),
+            outliers: outliers
+                .into_iter()
+                .map(|(_, c)| (c.real_px, c.synthetic_px))
+                .collect(),
+            putative: carried.len(),
+            keypoints: [carried.len(), source.inliers.len()],
+            ratio_used: 0.0,
+            pnp,
+        }))
     }
 
     /// The frame's outcome against the cached render: its points (and, for one frame in
@@ -498,7 +707,7 @@ impl<'a> FrontEnd<'a> {
             return Ok(false);
         }
         self.cache = None;
-        let view = match self.renderer.render(&[*pose]) {
+        let view = match self.clock.time("render", || self.renderer.render(&[*pose])) {
             Ok(mut views) => views.remove(0),
             Err(e) => return Err(format!("render failed: {e}")),
         };
@@ -506,8 +715,8 @@ impl<'a> FrontEnd<'a> {
             return Err(NoUpdate::NothingRendered.to_string());
         }
         let features = self
-            .matcher
-            .render_features(&view)
+            .clock
+            .time("describe render", || self.matcher.render_features(&view))
             .map_err(|e| e.to_string())?;
         self.cache = Some(CachedRender {
             view,
@@ -611,7 +820,10 @@ impl<'a> FrontEnd<'a> {
                     u_px: c.real_px.x,
                     v_px: c.real_px.y,
                 };
-                (observation, match_pixel_sigma_px(c.pixel_sigma_px))
+                let matched = match_pixel_sigma_px(c.pixel_sigma_px);
+                let sigma =
+                    (self.frames_per_match * matched.powi(2) + c.track_sigma_px.powi(2)).sqrt();
+                (observation, sigma)
             })
             .unzip();
         FrameObservations::Points {
@@ -659,24 +871,116 @@ fn wide_search(
 mod tests {
     use super::*;
 
+    /// The sample range world with the thesis camera (ideal) and mount, and a renderer.
+    struct RangeScene {
+        world: World,
+        camera: Camera,
+        mount: RigidTransform,
+        renderer: Renderer,
+        local: LocalTangentFrame,
+    }
+
+    impl RangeScene {
+        fn new() -> Self {
+            let dir = tempfile::tempdir().expect("dir");
+            let manifest = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../../worlds/range/range.toml");
+            let path = dir.path().join("range.vw");
+            vworld::build::build_package(&manifest, &path).expect("the range world builds");
+            let world = World::open(&path).expect("opens");
+            let rig = vanspr_sim::CameraRig::thesis();
+            let camera = rig.camera.ideal();
+            let renderer =
+                Renderer::new(&world, &camera, RenderOptions::default()).expect("renderer");
+            let o = world.metadata.origin;
+            Self {
+                local: LocalTangentFrame::new(Geodetic::from_degrees(o[0], o[1], o[2])),
+                world,
+                camera,
+                mount: rig.nominal_mount,
+                renderer,
+            }
+        }
+    }
+
+    /// A keyframe's matches carried by Lucas-Kanade into the next frame land where that
+    /// frame's pose projects their world points. Both frames are the model's own renders, a
+    /// third of a second apart at 80 m/s with a degree of yaw between them, so the answer is
+    /// known exactly; the tracks must hold it to a pixel.
+    #[test]
+    fn tracked_matches_land_where_the_next_pose_sees_their_points() {
+        let RangeScene {
+            world,
+            camera,
+            mount,
+            mut renderer,
+            local,
+        } = RangeScene::new();
+        let pose_at = |north_m: f64, yaw_deg: f64| {
+            let ground = world.terrain_down_at(north_m, 0.0).expect("on the terrain");
+            let body = BodyPose {
+                position: local.geodetic_of(&Vector3::new(north_m, 0.0, ground - 450.0)),
+                rpy_rad: Vector3::new(0.0, (-5f64).to_radians(), yaw_deg.to_radians()),
+            };
+            ViewPose::from_body(&local, &body, &mount.rot_s_to_b, &mount.translation_m)
+        };
+        let (first, second) = (pose_at(-900.0, 0.0), pose_at(-873.3, 1.0));
+        let views = renderer.render(&[first, second]).expect("render");
+        let mut matcher = FrameMatcher::new(MatchOptions::default()).expect("SIFT");
+        let real = matcher
+            .frame_features(&views[0].gray, &camera)
+            .expect("features");
+        let synthetic = matcher.render_features(&views[0]).expect("render features");
+        let matched = matcher
+            .match_features(&real, &camera, &synthetic, &views[0], &first)
+            .expect("the keyframe matches its own render");
+        let [w, h] = camera.size;
+        let from = Pyramid::new(&views[0].gray, w, h).expect("pyramid");
+        let to = Pyramid::new(&views[1].gray, w, h).expect("pyramid");
+        let from_px: Vec<Vector2<f64>> = matched.inliers.iter().map(|c| c.real_px).collect();
+        let steps = track(&from, &to, &from_px).expect("tracks");
+        let mut errors: Vec<f64> = matched
+            .inliers
+            .iter()
+            .zip(&steps)
+            .filter_map(|(c, step)| {
+                let seen = camera.project(&second.to_camera(&c.point_local_m))?;
+                Some((step.as_ref()?.px - seen).norm())
+            })
+            .collect();
+        errors.sort_by(f64::total_cmp);
+        let (n, median, p90) = (
+            errors.len(),
+            errors[errors.len() / 2],
+            errors[errors.len() * 9 / 10],
+        );
+        eprintln!(
+            "{n} of {} matches tracked; error median {median:.2} px, p90 {p90:.2} px",
+            matched.inliers.len()
+        );
+        assert!(
+            n * 10 >= matched.inliers.len() * 8,
+            "{n} of {}",
+            matched.inliers.len()
+        );
+        assert!(
+            median < 0.5 && p90 < 1.0,
+            "median {median:.2} px, p90 {p90:.2} px"
+        );
+    }
+
     /// The frame is the model's own render at the true pose; the prior is 300 m east of it.
     /// Of the wide search's eight renders (300 m steps) the one 300 m west of the prior sees
     /// exactly what the frame does, so it must win.
     #[test]
     fn the_wide_search_picks_the_render_that_sees_what_the_frame_sees() {
-        let dir = tempfile::tempdir().expect("dir");
-        let manifest =
-            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../worlds/range/range.toml");
-        let path = dir.path().join("range.vw");
-        vworld::build::build_package(&manifest, &path).expect("the range world builds");
-        let world = World::open(&path).expect("opens");
-        let rig = vanspr_sim::CameraRig::thesis();
-        let camera = rig.camera.ideal();
-        let mount = rig.nominal_mount;
-        let mut renderer =
-            Renderer::new(&world, &camera, RenderOptions::default()).expect("renderer");
-        let o = world.metadata.origin;
-        let local = LocalTangentFrame::new(Geodetic::from_degrees(o[0], o[1], o[2]));
+        let RangeScene {
+            world,
+            camera,
+            mount,
+            mut renderer,
+            local,
+        } = RangeScene::new();
         let body_at = |north_m: f64, east_m: f64| {
             let ground = world
                 .terrain_down_at(north_m, east_m)

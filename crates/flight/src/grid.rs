@@ -21,10 +21,11 @@ use vanspr_vision::pnp::homography_inliers;
 use vanspr_vision::{match_ratio, Features, FrameMatcher};
 use vanspr_world::World;
 
-use crate::frames::FrameReader;
+use crate::frames::{FrameReader, ReadFrame};
 use crate::front_end::{poses_on_grid, VisionSetup};
 use crate::options::RunOptions;
 use crate::run::{no_update_row, FilterSetup, UpdateStrategy};
+use crate::stages::StageClock;
 use crate::FlightError;
 
 /// RANSAC homography bound for a render's matches, pixels.
@@ -104,7 +105,7 @@ impl GridStrategy {
             stamps,
             frames,
             ..
-        } = VisionSetup::new(log, world, options, false)?;
+        } = VisionSetup::new(log, world, options, false, false, &StageClock::default())?;
         Ok(Self {
             camera,
             mount,
@@ -147,7 +148,11 @@ impl UpdateStrategy for GridStrategy {
 
     fn update(&mut self, stamp_ns: i64, _capture_ns: i64, filter: &mut Ukf) -> UpdateRow {
         let real = match self.frames.next(stamp_ns) {
-            Ok(frame) => frame.features,
+            Ok(ReadFrame {
+                features: Some(features),
+                ..
+            }) => features,
+            Ok(_) => return Self::no_update(stamp_ns, "the frame was not described".into()),
             Err(reason) => return Self::no_update(stamp_ns, reason),
         };
         let nav = filter.mean().nav;

@@ -27,13 +27,14 @@ pub mod propagator;
 pub mod run;
 pub mod schedule;
 pub mod solution;
+pub mod stages;
 pub mod tight;
 pub mod world_check;
 
 use std::path::Path;
 
 pub use error::FlightError;
-pub use options::{NoProgress, Progress, RunOptions, SiftOctave};
+pub use options::{FrontEndPath, NoProgress, Progress, RunOptions, SiftOctave};
 pub use run::{fly, FilterSetup, RunOutput, UpdateStrategy};
 pub use schedule::Schedule;
 
@@ -42,6 +43,7 @@ use vanspr_updater::grid::GridNoise;
 use vanspr_world::World;
 
 use crate::front_end::{world_accuracy, FrontEnd, VisionSetup};
+use crate::stages::StageClock;
 use crate::tight::{KnownLandmarks, TightStrategy, VisionSource};
 
 /// Free inertial: the handoff and its covariance propagated with no aiding.
@@ -71,8 +73,15 @@ pub fn fly_landmarks(
     // The map offsets are anchored at the handoff.
     let init = &log.run.init;
     let site = vanspr_geodesy::Geodetic::from_degrees(init.lat_deg, init.lon_deg, init.h_m);
-    let mut strategy =
-        TightStrategy::new(log, options, accuracy, site, Box::new(source), "landmarks")?;
+    let mut strategy = TightStrategy::new(
+        log,
+        options,
+        accuracy,
+        site,
+        Box::new(source),
+        "landmarks",
+        StageClock::default(),
+    )?;
     fly(log, options, &mut strategy, progress, checkpoint_dir)
 }
 
@@ -87,6 +96,7 @@ pub fn fly_vision(
     checkpoint_dir: Option<&Path>,
 ) -> Result<RunOutput, FlightError> {
     world_check::check_world_for_vision(log, world)?;
+    let clock = StageClock::default();
     let VisionSetup {
         camera_stream,
         camera,
@@ -102,6 +112,8 @@ pub fn fly_vision(
         world,
         options,
         options.sift_octave == SiftOctave::Adaptive,
+        true,
+        &clock,
     )?;
     let front_end = FrontEnd::new(
         renderer,
@@ -113,6 +125,7 @@ pub fn fly_vision(
         log,
         camera_stream,
         diagnostics_dir,
+        clock.clone(),
     )?;
     let source = VisionSource::new(frames, front_end, stamps);
     let mut strategy = TightStrategy::new(
@@ -122,6 +135,7 @@ pub fn fly_vision(
         origin,
         Box::new(source),
         "tight",
+        clock,
     )?;
     fly(log, options, &mut strategy, progress, checkpoint_dir)
 }

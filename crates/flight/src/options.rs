@@ -28,6 +28,19 @@ impl SiftOctave {
     }
 }
 
+/// How the frames between renders are matched.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+#[serde(rename_all = "kebab-case")]
+pub enum FrontEndPath {
+    /// SIFT and a match against a fresh render only at keyframes (every `render_every`
+    /// frames); the frames between carry the keyframe's matches by Lucas-Kanade tracking.
+    Tracking,
+    /// SIFT on every frame, each matched against the last render (the path before tracking,
+    /// kept to compare against).
+    Classic,
+}
+
 /// Options of a run.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct RunOptions {
@@ -50,6 +63,8 @@ pub struct RunOptions {
     pub rate_hz: Option<f64>,
     /// Update with points on the world's objects too, not only on its terrain.
     pub object_points: bool,
+    /// How the frames between renders are matched.
+    pub front_end: FrontEndPath,
 }
 
 impl Default for RunOptions {
@@ -66,6 +81,7 @@ impl Default for RunOptions {
             schedule: Schedule::EveryFrame,
             rate_hz: None,
             object_points: true,
+            front_end: FrontEndPath::Tracking,
         }
     }
 }

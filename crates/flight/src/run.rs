@@ -1,6 +1,7 @@
 //! The one loop of a run: propagate to each scheduled frame's capture time, ask the update
 //! strategy for its measurement and update, record, and write partial solutions as it goes.
 
+use std::collections::BTreeMap;
 use std::path::Path;
 
 use vanspr_geodesy::Geodetic;
@@ -12,6 +13,7 @@ use crate::checkpoint::Checkpointer;
 use crate::options::{Progress, RunOptions};
 use crate::propagator::{imu_layout, start_filter, Propagator};
 use crate::solution::SolutionRecorder;
+use crate::stages::{StageClock, StageTotal};
 use crate::FlightError;
 
 /// How a run aids the inertial solution at its scheduled frames: the tight update (from
@@ -35,6 +37,11 @@ pub trait UpdateStrategy {
     /// The update's own options, for `summary.json` (null where it has none).
     fn update_options(&self) -> serde_json::Value {
         serde_json::Value::Null
+    }
+    /// The clock its own stages (rendering, matching) are timed on, which the loop's stages
+    /// join; None: the loop times its own alone.
+    fn clock(&self) -> Option<&StageClock> {
+        None
     }
 }
 
@@ -110,6 +117,8 @@ pub struct RunOutput {
     pub update_options: serde_json::Value,
     /// The augmented states' priors the filter started from.
     pub priors: AugmentedPriors,
+    /// Where the time went, by stage.
+    pub stages: BTreeMap<String, StageTotal>,
 }
 
 /// The `updates.csv` row of a scheduled frame that gave no update, and why.
@@ -149,6 +158,7 @@ pub fn fly(
     let start_ns = log.run.init.timestamp_ns;
     let mut checkpoints = Checkpointer::new(log, checkpoint_dir);
     let mut updates = Vec::new();
+    let clock = strategy.clock().cloned().unwrap_or_default();
     // A frame captured after the last IMU row cannot be propagated to. The stamps are in
     // time order, so such frames are the last ones, and no frame source is left out of step.
     let last_imu_ns = log.imu.samples.last().map_or(i64::MIN, |r| r.t_ns);
@@ -162,14 +172,21 @@ pub fn fly(
             updates.push(no_update_row(stamp_ns, strategy.mode(), why));
             continue;
         }
-        propagator.run_until(capture_ns, &mut filter, &mut solution, |f, dt_s| {
-            strategy.after_step(f, dt_s)
+        clock.time("propagate", || {
+            propagator.run_until(capture_ns, &mut filter, &mut solution, |f, dt_s| {
+                strategy.after_step(f, dt_s)
+            })
         })?;
-        updates.push(strategy.update(stamp_ns, capture_ns, &mut filter));
+        let row = clock.time("frame", || {
+            strategy.update(stamp_ns, capture_ns, &mut filter)
+        });
+        updates.push(row);
         checkpoints.after_frame(stamp_ns, &solution, &updates);
     }
-    propagator.run_until(i64::MAX, &mut filter, &mut solution, |f, dt_s| {
-        strategy.after_step(f, dt_s)
+    clock.time("propagate", || {
+        propagator.run_until(i64::MAX, &mut filter, &mut solution, |f, dt_s| {
+            strategy.after_step(f, dt_s)
+        })
     })?;
     Ok(RunOutput {
         solution,
@@ -178,5 +195,6 @@ pub fn fly(
         divergences: strategy.divergences(),
         update_options: strategy.update_options(),
         priors,
+        stages: clock.totals(),
     })
 }

@@ -15,6 +15,7 @@ use crate::options::RunOptions;
 use crate::propagator::{imu_layout, smoothed_body_rate};
 use crate::run::{no_update_row, FilterSetup, UpdateStrategy};
 use crate::schedule::select_frames;
+use crate::stages::StageClock;
 use crate::FlightError;
 
 /// Prior sigma of the time offset when `timeshift_cam_imu` gives its mean, and when it does
@@ -133,12 +134,17 @@ impl ObservationSource for VisionSource<'_> {
     }
 
     fn observe(&mut self, stamp_ns: i64, filter: &Ukf) -> FrameObservations {
-        match self.frames.next(stamp_ns) {
+        let observed = match self.frames.next(stamp_ns) {
             Ok(frame) => self
                 .front_end
                 .observe(frame, stamp_ns, &Prediction::of(filter)),
             Err(reason) => FrameObservations::NoUpdate(reason),
-        }
+        };
+        // With nothing to track from, the next frames need describing: the reader does it
+        // ahead.
+        self.frames
+            .describe_every_frame(!self.front_end.has_track_source());
+        observed
     }
 }
 
@@ -153,11 +159,12 @@ pub struct TightStrategy<'a> {
     setup: FilterSetup,
     /// Index of the time offset among the augmented states.
     time_offset_extra: usize,
+    clock: StageClock,
 }
 
 impl<'a> TightStrategy<'a> {
     /// Points from `source` on a map of `accuracy` whose offsets are anchored at `site`;
-    /// `mode` names the rows of `updates.csv`.
+    /// `mode` names the rows of `updates.csv`; stages timed on `clock`.
     pub fn new(
         log: &'a RunLog,
         options: &RunOptions,
@@ -165,6 +172,7 @@ impl<'a> TightStrategy<'a> {
         site: Geodetic,
         source: Box<dyn ObservationSource + 'a>,
         mode: &'static str,
+        clock: StageClock,
     ) -> Result<Self, FlightError> {
         let camera = log.camera.as_ref().ok_or_else(|| FlightError::NoCamera {
             log: log.dir.clone(),
@@ -225,6 +233,7 @@ impl<'a> TightStrategy<'a> {
                 site: Some(site),
             },
             time_offset_extra,
+            clock,
         })
     }
 }
@@ -266,13 +275,15 @@ impl UpdateStrategy for TightStrategy<'_> {
             }
         };
         let body_rate = smoothed_body_rate(self.log, capture_ns, filter);
-        let report = self.updater.update(
-            filter,
-            stamp_ns,
-            &frame,
-            pixel_sigmas_px.as_deref(),
-            &body_rate,
-        );
+        let report = self.clock.time("filter update", || {
+            self.updater.update(
+                filter,
+                stamp_ns,
+                &frame,
+                pixel_sigmas_px.as_deref(),
+                &body_rate,
+            )
+        });
         UpdateRow {
             t_ns: report.t_ns,
             mode: self.mode.into(),
@@ -293,6 +304,10 @@ impl UpdateStrategy for TightStrategy<'_> {
 
     fn divergences(&self) -> usize {
         self.updater.divergences()
+    }
+
+    fn clock(&self) -> Option<&StageClock> {
+        Some(&self.clock)
     }
 
     fn update_options(&self) -> serde_json::Value {

@@ -11,8 +11,8 @@ use crate::pnp::{homography_inliers, is_near_planar, solve_pnp_ransac, PnpSoluti
 use crate::VisionError;
 
 /// A ratio-test match before RANSAC: the frame keypoint, its undistorted pixel, the render's
-/// pixel, and the render's 3D point.
-type Candidate = (Keypoint, Vector2<f64>, Vector2<f64>, Vector3<f64>);
+/// pixel, the render's 3D point, and the frame keypoint's index.
+type Candidate = (Keypoint, Vector2<f64>, Vector2<f64>, Vector3<f64>, usize);
 
 /// How frames are matched.
 #[derive(Clone, Debug, PartialEq)]
@@ -67,6 +67,11 @@ pub struct Correspondence {
     pub pixel_sigma_px: f64,
     /// SIFT octave of the real keypoint.
     pub octave: i32,
+    /// Index of the real keypoint among the frame's features.
+    pub real_keypoint: usize,
+    /// The sigma that tracking added since the match was made, pixels (0 for a match made in
+    /// this frame).
+    pub track_sigma_px: f64,
 }
 
 /// What matching a frame gave.
@@ -80,7 +85,7 @@ pub struct FrameMatches {
     pub putative: usize,
     /// Keypoints in the real frame and (after support filtering) in the render.
     pub keypoints: [usize; 2],
-    /// The ratio that was used.
+    /// The ratio that was used; 0 for matches carried by tracking, which no ratio chose.
     pub ratio_used: f64,
     /// The PnP pose.
     pub pnp: PnpSolution,
@@ -157,6 +162,16 @@ pub fn support_is_clean(view: &View, px: &Vector2<f64>, radius_px: f64) -> bool 
     })
 }
 
+/// Why an 8-bit gray image holds nothing to match, if it does not: a standard deviation under
+/// 2 grey levels (blank, black or saturated).
+pub fn lacks_contrast(gray: &[u8]) -> Option<String> {
+    let n = gray.len().max(1) as f64;
+    let mean = gray.iter().map(|g| *g as f64).sum::<f64>() / n;
+    let sd = (gray.iter().map(|g| (*g as f64 - mean).powi(2)).sum::<f64>() / n).sqrt();
+    (sd < 2.0)
+        .then(|| format!("no contrast (mean {mean:.0}, sd {sd:.1}): blank, black or saturated"))
+}
+
 /// The matcher: a SIFT detector and the options, reused frame to frame.
 pub struct FrameMatcher {
     sift: Sift,
@@ -200,13 +215,8 @@ impl FrameMatcher {
                 gray.len()
             )));
         }
-        let n = gray.len() as f64;
-        let mean = gray.iter().map(|g| *g as f64).sum::<f64>() / n;
-        let sd = (gray.iter().map(|g| (*g as f64 - mean).powi(2)).sum::<f64>() / n).sqrt();
-        if sd < 2.0 {
-            return Err(NoUpdate::Frame(format!(
-                "no contrast (mean {mean:.0}, sd {sd:.1}): blank, black or saturated"
-            )));
+        if let Some(why) = lacks_contrast(gray) {
+            return Err(NoUpdate::Frame(why));
         }
         let window = self.options.thesis_window.then(|| {
             (0..h)
@@ -302,6 +312,7 @@ impl FrameMatcher {
                     scene.camera.undistort(&r.px)?,
                     s.px,
                     scene.view.back_project(s.px.x, s.px.y)?,
+                    m.query,
                 ))
             })
             .collect();
@@ -367,7 +378,7 @@ impl FrameMatcher {
             .inliers
             .iter()
             .map(|&i| {
-                let (r, ideal, s, p) = candidates[i];
+                let (r, ideal, s, p, real_keypoint) = candidates[i];
                 Correspondence {
                     real_px: r.px,
                     real_ideal_px: ideal,
@@ -375,6 +386,8 @@ impl FrameMatcher {
                     point_local_m: p,
                     pixel_sigma_px: r.pixel_sigma_px(self.options.finest_sigma_px),
                     octave: r.octave,
+                    real_keypoint,
+                    track_sigma_px: 0.0,
                 }
             })
             .collect();

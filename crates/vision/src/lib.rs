@@ -5,13 +5,16 @@
 //! - [`features`]: OpenCV SIFT and ratio-test matching.
 //! - [`image_io`]: frames from PNG/JPEG files as 8-bit gray.
 //! - [`pnp`]: RANSAC PnP, to choose geometric inliers (and to solve a pose).
+//! - [`tracking`]: pyramidal Lucas-Kanade, to carry a keyframe's keypoints into the frames
+//!   after it.
 //! - [`frame`]: a frame against a render: support-region filtering on the render's labels and
 //!   depth, starvation fallbacks, back-projection into world points, and the reasons for
 //!   "no update".
 //!
 //! OpenCV through the `opencv` crate because its SIFT, matchers and PnP are the reference
-//! implementations the thesis's results came from; only core, imgproc, features2d, calib3d
-//! and flann are linked.
+//! implementations the thesis's results came from, and its pyramidal Lucas-Kanade the
+//! reference tracker; only core, imgproc, features2d, calib3d, flann and video (with dnn,
+//! which the crate's video bindings need) are linked.
 #![deny(missing_docs)]
 
 pub mod diagnostics;
@@ -19,10 +22,12 @@ pub mod features;
 pub mod frame;
 pub mod image_io;
 pub mod pnp;
+pub mod tracking;
 
 pub use features::{match_ratio, Features, Keypoint, Match, NearestTwo, Sift};
 pub use frame::{
-    support_is_clean, Correspondence, FrameMatcher, FrameMatches, MatchOptions, NoUpdate,
+    lacks_contrast, support_is_clean, Correspondence, FrameMatcher, FrameMatches, MatchOptions,
+    NoUpdate,
 };
 pub use pnp::{solve_pnp_ransac, PnpSolution};
 
