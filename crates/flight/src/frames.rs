@@ -21,6 +21,9 @@ pub struct ReadFrame {
     pub features: Option<Features>,
     /// The frame's pyramid for Lucas-Kanade, where the plan tracks.
     pub pyramid: Option<Pyramid>,
+    /// Its features from the up-sampled octave, where it was described while the loop asked
+    /// for them ahead (see [`FrameReader::describe_fine_ahead`]).
+    pub fine_features: Option<Features>,
     /// The frame's place among the scheduled frames.
     pub sequence: usize,
     /// The frame's gray pixels, row-major (shared with the reader, which compares the next
@@ -39,6 +42,7 @@ pub struct FrameReader {
     receiver: Option<mpsc::Receiver<FrameFeatures>>,
     worker: Option<std::thread::JoinHandle<()>>,
     describe_all: Arc<AtomicBool>,
+    fine_ahead: Arc<AtomicBool>,
 }
 
 /// What the worker does with the frames.
@@ -51,6 +55,8 @@ pub struct ReaderPlan {
     /// Describe only every this many frames and build every frame's pyramid (None: describe
     /// every frame, no pyramids).
     pub track_every: Option<usize>,
+    /// The up-sampled octave's options, where the loop may ask for those features ahead.
+    pub fine_options: Option<MatchOptions>,
 }
 
 impl FrameReader {
@@ -73,10 +79,16 @@ impl FrameReader {
         let camera = *camera;
         let describe_all = Arc::new(AtomicBool::new(false));
         let describe_all_here = Arc::clone(&describe_all);
+        let fine_ahead = Arc::new(AtomicBool::new(false));
+        let fine_ahead_here = Arc::clone(&fine_ahead);
         let worker = std::thread::spawn(move || {
             let Ok(mut sift) = FrameMatcher::new(plan.options.clone()) else {
                 return;
             };
+            let mut fine_sift = plan
+                .fine_options
+                .clone()
+                .and_then(|o| FrameMatcher::new(o).ok());
             let mut previous: Option<(PathBuf, Arc<Vec<u8>>)> = None;
             for (sequence, path) in files.into_iter().enumerate() {
                 let features = match clock.time("read frame", || read_gray(&path, 1)) {
@@ -92,8 +104,15 @@ impl FrameReader {
                                     sequence % every == 0
                                         || describe_all_here.load(Ordering::Relaxed)
                                 });
+                                let fine = fine_sift
+                                    .as_mut()
+                                    .filter(|_| fine_ahead_here.load(Ordering::Relaxed));
+                                let sifts = FrameSifts {
+                                    native: &mut sift,
+                                    fine,
+                                };
                                 let read = read_one(
-                                    &mut sift, &plan, &camera, sequence, describe, &pixels, &clock,
+                                    sifts, &plan, &camera, sequence, describe, &pixels, &clock,
                                 );
                                 previous = Some((path.clone(), pixels));
                                 read
@@ -111,7 +130,17 @@ impl FrameReader {
             receiver: Some(receiver),
             worker: Some(worker),
             describe_all,
+            fine_ahead,
         }
+    }
+
+    /// Describe each described frame from the up-sampled octave too, from now on (or no
+    /// longer): the loop asks for it while its keyframes starve at the native octave, so that
+    /// the retry's frame features are ready rather than made on its own thread. The features
+    /// are the same whichever thread makes them, so the output does not depend on when the
+    /// reader sees the request.
+    pub fn describe_fine_ahead(&self, on: bool) {
+        self.fine_ahead.store(on, Ordering::Relaxed);
     }
 
     /// Describe every frame from now on (or only the keyframes again), where the plan tracks:
@@ -143,9 +172,16 @@ impl Drop for FrameReader {
     }
 }
 
+/// The reader's detectors: at the native octave, and at the up-sampled one while the loop
+/// asks for it.
+struct FrameSifts<'a> {
+    native: &'a mut FrameMatcher,
+    fine: Option<&'a mut FrameMatcher>,
+}
+
 /// One usable frame: described if `describe`, with its pyramid where the plan tracks.
 fn read_one(
-    sift: &mut FrameMatcher,
+    sifts: FrameSifts,
     plan: &ReaderPlan,
     camera: &Camera,
     sequence: usize,
@@ -168,11 +204,22 @@ fn read_one(
         None => None,
     };
     let features = match describe {
-        true => Some(clock.time("describe frame", || sift.frame_features(pixels, camera))?),
+        true => Some(clock.time("describe frame", || {
+            sifts.native.frame_features(pixels, camera)
+        })?),
         false => None,
+    };
+    let fine_features = match (describe, sifts.fine) {
+        (true, Some(fine)) => clock
+            .time("describe frame up-sampled", || {
+                fine.frame_features(pixels, camera)
+            })
+            .ok(),
+        _ => None,
     };
     Ok(ReadFrame {
         features,
+        fine_features,
         pyramid,
         sequence,
         pixels: plan.keep_pixels.then(|| Arc::clone(pixels)),

@@ -220,6 +220,11 @@ impl<'a> VisionSetup<'a> {
                 &scheduled,
                 &camera,
                 ReaderPlan {
+                    fine_options: (keep_pixels && options.sift_octave == SiftOctave::Adaptive)
+                        .then(|| MatchOptions {
+                            finest_octave: -1,
+                            ..match_options.clone()
+                        }),
                     options: match_options,
                     keep_pixels,
                     track_every,
@@ -381,6 +386,16 @@ pub struct FrontEnd<'a> {
     frames_per_match: f64,
     /// What the next frame tracks, when the last frame matched.
     tracks: Option<TrackSource>,
+    /// Whether the last frame described starved at the native octave.
+    native_starving: bool,
+}
+
+/// A frame as described: its native features, its up-sampled ones where the reader made them
+/// ahead, and its pixels (to describe it up-sampled here otherwise).
+struct Described<'a> {
+    native: &'a Features,
+    fine: Option<Features>,
+    gray: Option<&'a [u8]>,
 }
 
 /// The last matched frame: its pyramid and its inliers, where it saw them.
@@ -443,6 +458,7 @@ impl<'a> FrontEnd<'a> {
                 FrontEndPath::Classic => 1.0,
             },
             tracks: None,
+            native_starving: false,
         })
     }
 
@@ -455,6 +471,7 @@ impl<'a> FrontEnd<'a> {
     ) -> FrameObservations {
         let ReadFrame {
             features,
+            fine_features,
             pyramid,
             sequence,
             pixels,
@@ -499,13 +516,12 @@ impl<'a> FrontEnd<'a> {
             // A keyframe is matched against a fresh render at its own prediction.
             self.cache = None;
         }
-        let (result, via) = match self.match_described(
-            &real,
-            pixels.as_deref().map(Vec::as_slice),
-            stamp_ns,
-            prediction,
-            &pose,
-        ) {
+        let described = Described {
+            native: &real,
+            fine: fine_features,
+            gray: pixels.as_deref().map(Vec::as_slice),
+        };
+        let (result, via) = match self.match_described(described, stamp_ns, prediction, &pose) {
             Ok(matched) => matched,
             Err(reason) => return FrameObservations::NoUpdate(reason),
         };
@@ -525,12 +541,16 @@ impl<'a> FrontEnd<'a> {
     /// search; with how they were found, for `updates.csv`. An error where no render is had.
     fn match_described(
         &mut self,
-        real: &Features,
-        gray: Option<&[u8]>,
+        frame: Described,
         stamp_ns: i64,
         prediction: &Prediction,
         pose: &ViewPose,
     ) -> Result<(Result<FrameMatches, NoUpdate>, Option<String>), String> {
+        let Described {
+            native: real,
+            fine: fine_real,
+            gray,
+        } = frame;
         let fresh = self.render_or_reuse(pose)?;
         let cached = self.cache.as_mut().ok_or("no render")?;
         let mut result = self.clock.time("match", || {
@@ -538,6 +558,8 @@ impl<'a> FrontEnd<'a> {
                 .match_features(real, &self.camera, &cached.features, &cached.view, pose)
         });
         let mut via = None;
+        // While the native octave starves, the reader describes frames up-sampled ahead.
+        self.native_starving = matches!(result, Err(NoUpdate::Starved(_)));
         // Distant terrain's features can be finer than the native pyramid's finest scale: a
         // starved frame is described again, with its render, from the up-sampled octave.
         if let (Err(NoUpdate::Starved(first)), Some(fine), Some(gray), true) = (
@@ -552,7 +574,10 @@ impl<'a> FrontEnd<'a> {
                     cached.fine = fine.render_features(&cached.view).ok();
                 }
                 cached.fine.as_ref().and_then(|synthetic| {
-                    let real = fine.frame_features(gray, camera).ok()?;
+                    let real = match fine_real {
+                        Some(ahead) => ahead,
+                        None => fine.frame_features(gray, camera).ok()?,
+                    };
                     fine.match_features(&real, camera, synthetic, &cached.view, pose)
                         .ok()
                 })
@@ -580,6 +605,17 @@ impl<'a> FrontEnd<'a> {
             }
         }
         Ok((result, via))
+    }
+
+    /// Whether the last frame described starved at the native octave and the next starved
+    /// frame will be retried up-sampled (so its features are wanted ahead), on the tracking
+    /// front end (the classic one stays as
+    /// it was, for comparison).
+    pub fn native_starving(&self) -> bool {
+        self.tracking
+            && self.native_starving
+            && self.fine_matcher.is_some()
+            && self.fine_backoff.skip == 0
     }
 
     /// Whether the next frame can be tracked from this one (it matched).
@@ -686,7 +722,13 @@ impl<'a> FrontEnd<'a> {
                 self.points_of(&m, view, stamp_ns, via)
             }
             Err(no_update) => {
-                self.cache = None;
+                // Without tracking the next frame renders afresh. With it, the next keyframe
+                // does, and the frames before it try this render again: in a stretch of
+                // starved frames a render (and its up-sampled features) per frame is what
+                // cost the most.
+                if !self.tracking {
+                    self.cache = None;
+                }
                 FrameObservations::NoUpdate(no_update.to_string())
             }
         }

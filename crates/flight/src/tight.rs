@@ -144,6 +144,8 @@ impl ObservationSource for VisionSource<'_> {
         // ahead.
         self.frames
             .describe_every_frame(!self.front_end.has_track_source());
+        self.frames
+            .describe_fine_ahead(self.front_end.native_starving());
         observed
     }
 }
