@@ -39,11 +39,11 @@ clean:
 	$(CARGO) clean
 	rm -rf build
 
-# Everything: speed figures, meshing, vision, the known-points straight suite (about 40 s),
-# the 15-run seed-replica suite (about 4
-# minutes here, and about 7 more when the suite must be simulated first) and the fault suite
-# on its first three runs (about 4 minutes more). bench-quick: the
-# suite's first two runs only (about 20 s with the suite simulated).
+# Everything: speed figures, meshing, vision, the 15-run seed-replica suite flown free
+# inertial, grid, and tight on both front ends (classic, then tracking, side by side, with
+# where each one's time goes), the fault suite on its first three runs and the known-points
+# straight suite: 9 min 19 s here with the suite simulated (about 9 more to simulate it
+# first). bench-quick: the suite's first two runs only (about 40 s with the suite simulated).
 bench: build
 	$(CARGO) run $(BUILD) -q -p vanspr-bench
 
