@@ -203,10 +203,18 @@ fn read_one(
         ),
         None => None,
     };
+    let keyframe = plan.track_every.is_none_or(|every| sequence % every == 0);
     let features = match describe {
-        true => Some(clock.time("describe frame", || {
+        true => match clock.time("describe frame", || {
             sifts.native.frame_features(pixels, camera)
-        })?),
+        }) {
+            Ok(features) => Some(features),
+            // A frame described only because the loop asked ahead is left to the loop, which
+            // meets the same failure where it describes the frame itself: where the reader's
+            // request fell in time must not decide what the frame gives.
+            Err(_) if !keyframe => None,
+            Err(no_update) => return Err(no_update),
+        },
         false => None,
     };
     let fine_features = match (describe, sifts.fine) {

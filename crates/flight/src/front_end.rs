@@ -6,17 +6,15 @@
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
-use nalgebra::{Vector2, Vector3};
+use nalgebra::Vector3;
 use vanspr_camera::Camera;
 use vanspr_geodesy::{Geodetic, LocalTangentFrame};
 use vanspr_render::{BodyPose, RenderOptions, Renderer, View, ViewPose};
 use vanspr_runlog::{CameraStream, LandmarkAccuracy, LandmarkObservation, RigidTransform, RunLog};
 use vanspr_ukf::Ukf;
 use vanspr_vision::image_io::read_gray;
-use vanspr_vision::tracking::{track, Pyramid};
-use vanspr_vision::{
-    solve_pnp_ransac, Correspondence, Features, FrameMatcher, FrameMatches, MatchOptions, NoUpdate,
-};
+use vanspr_vision::tracking::Pyramid;
+use vanspr_vision::{Correspondence, Features, FrameMatcher, FrameMatches, MatchOptions, NoUpdate};
 use vanspr_world::World;
 
 use crate::frames::{FrameReader, ReadFrame, ReaderPlan};
@@ -24,6 +22,7 @@ use crate::options::{FrontEndPath, RunOptions, SiftOctave};
 use crate::schedule::select_frames;
 use crate::stages::StageClock;
 use crate::tight::FrameObservations;
+use crate::tracks::TrackSource;
 use crate::FlightError;
 
 /// Pixel sigma of a real-to-render match, beside its real keypoint's own localization sigma
@@ -398,12 +397,6 @@ struct Described<'a> {
     gray: Option<&'a [u8]>,
 }
 
-/// The last matched frame: its pyramid and its inliers, where it saw them.
-struct TrackSource {
-    pyramid: Pyramid,
-    inliers: Vec<Correspondence>,
-}
-
 impl<'a> FrontEnd<'a> {
     /// From a vision setup's renderer and matcher; pictures into `diagnostics_dir`, if given.
     #[allow(clippy::too_many_arguments)]
@@ -623,10 +616,8 @@ impl<'a> FrontEnd<'a> {
         self.tracks.is_some()
     }
 
-    /// A frame's matches tracked from the last matched frame: its inliers where Lucas-Kanade
-    /// carried them into `pyramid`, their sigmas grown by the step, kept to one pose by RANSAC
-    /// PnP from the prediction. None where there is nothing to track from; an error where too
-    /// few tracks hold.
+    /// A frame's matches tracked from the last matched frame into `pyramid`; None where
+    /// there is nothing to track from (no matched frame, or its render is gone).
     fn match_tracked(
         &self,
         pyramid: Option<&Pyramid>,
@@ -634,69 +625,7 @@ impl<'a> FrontEnd<'a> {
     ) -> Option<Result<FrameMatches, NoUpdate>> {
         let (source, to) = (self.tracks.as_ref()?, pyramid?);
         self.cache.as_ref()?;
-        let from_px: Vec<Vector2<f64>> = source.inliers.iter().map(|c| c.real_px).collect();
-        let steps = match track(&source.pyramid, to, &from_px) {
-            Ok(steps) => steps,
-            Err(e) => return Some(Err(e.into())),
-        };
-        let carried: Vec<Correspondence> = source
-            .inliers
-            .iter()
-            .zip(steps)
-            .filter_map(|(c, step)| {
-                let step = step?;
-                Some(Correspondence {
-                    real_px: step.px,
-                    real_ideal_px: self.camera.undistort(&step.px)?,
-                    track_sigma_px: c.track_sigma_px.hypot(step.sigma_px),
-                    ..*c
-                })
-            })
-            .collect();
-        let min = self.matcher.options.min_inliers;
-        let starved = |why: String| Some(Err(NoUpdate::Starved(why)));
-        if carried.len() < min {
-            return starved(format!(
-                "{} of the last frame's {} matches tracked",
-                carried.len(),
-                source.inliers.len()
-            ));
-        }
-        let ideal: Vec<Vector2<f64>> = carried.iter().map(|c| c.real_ideal_px).collect();
-        let points: Vec<Vector3<f64>> = carried.iter().map(|c| c.point_local_m).collect();
-        let pnp = match solve_pnp_ransac(
-            &self.camera.ideal(),
-            &ideal,
-            &points,
-            &pose.eye_local_m,
-            &pose.rot_cam_to_local,
-            self.matcher.options.pnp_threshold_px,
-        ) {
-            Ok(Some(pnp)) if pnp.inliers.len() >= min => pnp,
-            Ok(_) => {
-                return starved(format!(
-                    "{} tracked matches, no consistent pose",
-                    carried.len()
-                ))
-            }
-            Err(e) => return Some(Err(e.into())),
-        };
-        let inlying: BTreeSet<usize> = pnp.inliers.iter().copied().collect();
-        let (inliers, outliers): (Vec<_>, Vec<_>) = carried
-            .iter()
-            .enumerate()
-            .partition(|(k, _)| inlying.contains(k));
-        Some(Ok(FrameMatches {
-            inliers: inliers.into_iter().map(|(_, c)| *c).collect(),
-            outliers: outliers
-                .into_iter()
-                .map(|(_, c)| (c.real_px, c.synthetic_px))
-                .collect(),
-            putative: carried.len(),
-            keypoints: [carried.len(), source.inliers.len()],
-            ratio_used: 0.0,
-            pnp,
-        }))
+        Some(source.track_into(to, &self.camera, pose, &self.matcher.options))
     }
 
     /// The frame's outcome against the cached render: its points (and, for one frame in
@@ -912,6 +841,8 @@ fn wide_search(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::Vector2;
+    use vanspr_vision::tracking::track;
 
     /// The sample range world with the thesis camera (ideal) and mount, and a renderer.
     struct RangeScene {

@@ -13,8 +13,10 @@
 //!   nine-render measurement) and [`run::FreeInertial`] (none).
 //! - The tight update's points come from an [`tight::ObservationSource`]: the log's known
 //!   landmarks ([`tight::KnownLandmarks`]), or the frames through the vision front end
-//!   ([`front_end::FrontEnd::observe`]: render at the prediction or reuse the last render,
-//!   match, retry a starved frame, search a grid of renders after a coast, back-project).
+//!   ([`front_end::FrontEnd::observe`]: track the last matched frame's inliers into a frame
+//!   between keyframes ([`tracks::TrackSource`]), else render at the prediction or reuse the
+//!   last render, match, retry a starved frame, search a grid of renders after a coast;
+//!   back-project). [`stages::StageClock`] times each stage.
 #![deny(missing_docs)]
 
 pub mod checkpoint;
@@ -29,6 +31,7 @@ pub mod schedule;
 pub mod solution;
 pub mod stages;
 pub mod tight;
+pub mod tracks;
 pub mod world_check;
 
 use std::path::Path;
