@@ -11,7 +11,7 @@ use vanspr_ukf::StateLayout;
 use vanspr_updater::grid::GridNoise;
 
 use vanspr_flight::solution::{endgame_error, Endgame};
-use vanspr_flight::stages::StageTotal;
+use vanspr_flight::stages::StageClock;
 use vanspr_flight::{
     fly_free, fly_grid, fly_landmarks, fly_vision, Progress, RunOptions, RunOutput,
 };
@@ -231,6 +231,7 @@ fn fly_aided(
     options: &RunOptions,
     out: &Path,
     progress: &ProgressBar,
+    clock: &StageClock,
 ) -> Result<(Flown, Option<RunOutput>)> {
     let checkpoint_dir = Some(out);
     let update = args.update.unwrap_or(if args.world.is_some() {
@@ -238,12 +239,9 @@ fn fly_aided(
     } else {
         Update::Landmarks
     });
-    let world_open_s = std::cell::Cell::new(None);
     let world = |needs: &str| match &args.world {
         Some(path) => {
-            let opened = Instant::now();
-            let world = vanspr_world::World::open(path)?;
-            world_open_s.set(Some(opened.elapsed().as_secs_f64()));
+            let world = clock.time("open world", || vanspr_world::World::open(path))?;
             Ok((
                 path,
                 if args.thesis_flat {
@@ -255,7 +253,7 @@ fn fly_aided(
         }
         None => bail!("{needs}"),
     };
-    let (flown, mut output) = match (args.mode, update) {
+    Ok(match (args.mode, update) {
         (Mode::Ins, _) => (Flown::Ins, None),
         (Mode::Aided, Update::Tight) => {
             let (path, world) = world("--update tight needs --world PKG (a package from vworld build), or use --update landmarks with a log that has cam0/landmarks.csv")?;
@@ -299,13 +297,7 @@ fn fly_aided(
                 .with_context(|| format!("cannot fly {} with landmarks", args.log.display()))?;
             (Flown::Landmarks, Some(output))
         }
-    };
-    if let (Some(output), Some(seconds)) = (output.as_mut(), world_open_s.get()) {
-        output
-            .stages
-            .insert("open world".into(), StageTotal { seconds, calls: 1 });
-    }
-    Ok((flown, output))
+    })
 }
 
 /// Seconds of log from the handoff to the last IMU row.
@@ -395,9 +387,11 @@ fn compared_with_free(aided_m: f64, free_m: f64) -> String {
 pub fn run(args: &FlyArgs) -> Result<()> {
     let started = Instant::now();
     let options = run_options(args)?;
-    let log = RunLog::read(&args.log)
+    // The stages outside the flight itself, which join the flight's own in summary.json.
+    let clock = StageClock::default();
+    let log = clock
+        .time("read log", || RunLog::read(&args.log))
         .with_context(|| format!("the run log {} is not usable", args.log.display()))?;
-    let read_log_s = started.elapsed().as_secs_f64();
     if !args.quiet {
         for problem in &log.problems {
             eprintln!("vanspr: warning: {problem}");
@@ -410,17 +404,12 @@ pub fn run(args: &FlyArgs) -> Result<()> {
     let staged = StagedOutput::begin(&final_out)?;
     let out = staged.dir().to_path_buf();
     let progress = ProgressBar::new(args.quiet);
-    let free_started = Instant::now();
-    let free =
-        fly_free(&log, &options).with_context(|| format!("cannot fly {}", args.log.display()))?;
-    let free_s = free_started.elapsed().as_secs_f64();
-    let (flown, mut output) = fly_aided(args, &log, &options, &out, &progress)?;
+    let free = clock
+        .time("free inertial", || fly_free(&log, &options))
+        .with_context(|| format!("cannot fly {}", args.log.display()))?;
+    let (flown, mut output) = fly_aided(args, &log, &options, &out, &progress, &clock)?;
     if let Some(output) = output.as_mut() {
-        for (stage, seconds) in [("read log", read_log_s), ("free inertial", free_s)] {
-            output
-                .stages
-                .insert(stage.into(), StageTotal { seconds, calls: 1 });
-        }
+        output.stages.extend(clock.totals());
     }
     progress.0.finish_and_clear();
     let output = output.as_ref().unwrap_or(&free);

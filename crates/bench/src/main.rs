@@ -12,6 +12,8 @@ use vanspr_sim::{
 use vanspr_ukf::{initial_estimate, AugmentedPriors, StateLayout};
 
 const REPETITIONS: usize = 7;
+/// The suite `make bench` flies (its front ends side by side among them).
+const SEED_REPLICA: &str = "scenarios/seed-replica.toml";
 
 mod faults;
 mod front_ends;
@@ -233,9 +235,14 @@ fn suite_options(suite_file: &str, first: Option<usize>) -> anyhow::Result<suite
         vanspr: std::env::var_os("VANSPR_BIN")
             .map_or_else(|| "target/release/vanspr".into(), Into::into),
         // Experiments: VANSPR_BENCH_MODES=ins,tight skips grid; VANSPR_BENCH_TIGHT_ARGS adds
-        // fly arguments to tight. The numbers a note reports come without either.
+        // fly arguments to tight. The numbers a note reports come without either. The
+        // seed-replica suite flies the classic front end beside the tracking one (issue 20's
+        // comparison).
         modes: std::env::var("VANSPR_BENCH_MODES")
-            .unwrap_or_else(|_| "ins,grid,tight".into())
+            .unwrap_or_else(|_| match suite_file {
+                SEED_REPLICA => "ins,grid,classic,tight".into(),
+                _ => "ins,grid,tight".into(),
+            })
             .split(',')
             .map(String::from)
             .collect(),
@@ -245,24 +252,13 @@ fn suite_options(suite_file: &str, first: Option<usize>) -> anyhow::Result<suite
     })
 }
 
-/// The seed-replica suite, with the classic front end flown beside the tracking one (issue
-/// 20's comparison) unless `VANSPR_BENCH_MODES` says otherwise.
 fn run_suite(suite_file: &str, first: Option<usize>) -> anyhow::Result<serde_json::Value> {
-    let mut options = suite_options(suite_file, first)?;
-    if std::env::var_os("VANSPR_BENCH_MODES").is_none() {
-        options.modes = ["ins", "grid", "classic", "tight"]
-            .map(String::from)
-            .to_vec();
-    }
-    suite::run(&options)
+    suite::run(&suite_options(suite_file, first)?)
 }
 
 /// The fault suite on the seed-replica suite's first `first` runs (default 3).
 fn run_faults(first: Option<usize>) -> anyhow::Result<serde_json::Value> {
-    faults::run(&suite_options(
-        "scenarios/seed-replica.toml",
-        Some(first.unwrap_or(3)),
-    )?)
+    faults::run(&suite_options(SEED_REPLICA, Some(first.unwrap_or(3)))?)
 }
 
 /// Merge `value` under `key` into bench/results.json, atomically.
@@ -486,7 +482,7 @@ fn main() {
     // `vanspr-bench suite [N]` / `cruise [N]` / `straight [N]`: only the seed-replica
     // (approach), the cruise or the straight-approach suite (its first N runs).
     let only = match args.get(1).map(String::as_str) {
-        Some("suite") => Some(("scenarios/seed-replica.toml", "suite")),
+        Some("suite") => Some((SEED_REPLICA, "suite")),
         Some("cruise") => Some(("scenarios/seed-cruise.toml", "cruise_suite")),
         Some("straight") => Some(("scenarios/straight-approach.toml", "straight_suite")),
         _ => None,
@@ -529,19 +525,6 @@ fn main() {
         }
         return;
     }
-    if let Some(("scenarios/seed-replica.toml", key)) = only {
-        match run_suite(
-            "scenarios/seed-replica.toml",
-            args.get(2).and_then(|n| n.parse().ok()),
-        ) {
-            Ok(v) => write_results(key, v),
-            Err(e) => {
-                eprintln!("vanspr-bench: {e}");
-                std::process::exit(2);
-            }
-        }
-        return;
-    }
     if let Some((suite_file, key)) = only {
         let first = args.get(2).and_then(|n| n.parse().ok());
         let flown = suite_options(suite_file, first).and_then(|options| {
@@ -564,7 +547,7 @@ fn main() {
     let tight = tight_update_costs();
     let mesh = meshing();
     let vision = vision();
-    let suite = run_suite("scenarios/seed-replica.toml", None).unwrap_or_else(|e| {
+    let suite = run_suite(SEED_REPLICA, None).unwrap_or_else(|e| {
         eprintln!("vanspr-bench: suite: {e}");
         serde_json::Value::Null
     });

@@ -19,13 +19,7 @@ fn calibration(options: &SuiteOptions, root: &Path, world: &Path) -> anyhow::Res
     if !log.join("run.toml").is_file() {
         run_cmd(
             Command::new(&options.vanspr)
-                .args([
-                    "sim",
-                    "scenarios/seed-replica.toml",
-                    "--run",
-                    "tower-00",
-                    "--quiet",
-                ])
+                .args(["sim", crate::SEED_REPLICA, "--run", "tower-00", "--quiet"])
                 .arg("--out")
                 .arg(&root),
         )?;

@@ -24,8 +24,9 @@ pub struct ReadFrame {
     /// Its features from the up-sampled octave, where it was described while the loop asked
     /// for them ahead (see [`FrameReader::describe_fine_ahead`]).
     pub fine_features: Option<Features>,
-    /// The frame's place among the scheduled frames.
-    pub sequence: usize,
+    /// Whether it is a keyframe of a tracking plan (every `track_every`-th frame), which the
+    /// loop matches against a fresh render; false for every frame without tracking.
+    pub keyframe: bool,
     /// The frame's gray pixels, row-major (shared with the reader, which compares the next
     /// frame with them).
     pub pixels: Option<Arc<Vec<u8>>>,
@@ -100,10 +101,7 @@ impl FrameReader {
                             Some(why) => Err(NoUpdate::Frame(why)),
                             None => {
                                 let pixels = Arc::new(image.pixels);
-                                let describe = plan.track_every.is_none_or(|every| {
-                                    sequence % every == 0
-                                        || describe_all_here.load(Ordering::Relaxed)
-                                });
+                                let asked_ahead = describe_all_here.load(Ordering::Relaxed);
                                 let fine = fine_sift
                                     .as_mut()
                                     .filter(|_| fine_ahead_here.load(Ordering::Relaxed));
@@ -112,7 +110,13 @@ impl FrameReader {
                                     fine,
                                 };
                                 let read = read_one(
-                                    sifts, &plan, &camera, sequence, describe, &pixels, &clock,
+                                    sifts,
+                                    &plan,
+                                    &camera,
+                                    sequence,
+                                    asked_ahead,
+                                    &pixels,
+                                    &clock,
                                 );
                                 previous = Some((path.clone(), pixels));
                                 read
@@ -179,13 +183,14 @@ struct FrameSifts<'a> {
     fine: Option<&'a mut FrameMatcher>,
 }
 
-/// One usable frame: described if `describe`, with its pyramid where the plan tracks.
+/// One usable frame, the `sequence`-th scheduled: described where the plan describes it (or
+/// the loop `asked_ahead`), with its pyramid where the plan tracks.
 fn read_one(
     sifts: FrameSifts,
     plan: &ReaderPlan,
     camera: &Camera,
     sequence: usize,
-    describe: bool,
+    asked_ahead: bool,
     pixels: &Arc<Vec<u8>>,
     clock: &StageClock,
 ) -> FrameFeatures {
@@ -203,7 +208,9 @@ fn read_one(
         ),
         None => None,
     };
-    let keyframe = plan.track_every.is_none_or(|every| sequence % every == 0);
+    let keyframe = plan.track_every.is_some_and(|every| sequence % every == 0);
+    let described_for_the_plan = plan.track_every.is_none() || keyframe;
+    let describe = described_for_the_plan || asked_ahead;
     let features = match describe {
         true => match clock.time("describe frame", || {
             sifts.native.frame_features(pixels, camera)
@@ -212,7 +219,7 @@ fn read_one(
             // A frame described only because the loop asked ahead is left to the loop, which
             // meets the same failure where it describes the frame itself: where the reader's
             // request fell in time must not decide what the frame gives.
-            Err(_) if !keyframe => None,
+            Err(_) if !described_for_the_plan => None,
             Err(no_update) => return Err(no_update),
         },
         false => None,
@@ -229,7 +236,7 @@ fn read_one(
         features,
         fine_features,
         pyramid,
-        sequence,
+        keyframe,
         pixels: plan.keep_pixels.then(|| Arc::clone(pixels)),
     })
 }

@@ -97,10 +97,10 @@ pub fn world_accuracy(world: &World) -> LandmarkAccuracy {
 /// independent, a chain of T frames would weigh that one error T times (on the 15 seed-replica
 /// runs: mean spherical 4.28 m and p90 5.80 m against 4.13 m and 5.54 m without tracking;
 /// counted once a chain, 4.11 m and 5.13 m, ANEES 24.5 against 25.5 for 25 states). So where
-/// the frames between keyframes are tracked, every
-/// observation of a chain (the keyframe's too) carries the match's variance times the chain's
-/// length, which makes the chain's T observations worth one of the match, beside each track's
-/// own growing sigma, which is independent from step to step.
+/// the frames between keyframes are tracked, every observation of a chain (the keyframe's
+/// too) carries the match's variance times the chain's length, which makes the chain's T
+/// observations worth one of the match, beside each track's own growing sigma, which is
+/// independent from step to step.
 fn match_pixel_sigma_px(keypoint_sigma_px: f64) -> f64 {
     MATCH_RENDER_SIGMA_PX.hypot(keypoint_sigma_px)
 }
@@ -273,9 +273,14 @@ struct Backoff {
 impl Backoff {
     const LONGEST: usize = 8;
 
+    /// Whether the next starved frame will be retried.
+    fn due(&self) -> bool {
+        self.skip == 0
+    }
+
     /// Whether to retry this starved frame (counting it as skipped when not).
     fn ready(&mut self) -> bool {
-        if self.skip == 0 {
+        if self.due() {
             return true;
         }
         self.skip -= 1;
@@ -380,9 +385,6 @@ pub struct FrontEnd<'a> {
     clock: StageClock,
     /// Whether the frames between keyframes are tracked.
     tracking: bool,
-    /// Over how many frames one match's error recurs (see `match_pixel_sigma_px`): the keyframe
-    /// interval where the frames between are tracked, else 1.
-    frames_per_match: f64,
     /// What the next frame tracks, when the last frame matched.
     tracks: Option<TrackSource>,
     /// Whether the last frame described starved at the native octave.
@@ -446,10 +448,6 @@ impl<'a> FrontEnd<'a> {
             }),
             clock,
             tracking: options.front_end == FrontEndPath::Tracking,
-            frames_per_match: match options.front_end {
-                FrontEndPath::Tracking => options.render_every.max(1) as f64,
-                FrontEndPath::Classic => 1.0,
-            },
             tracks: None,
             native_starving: false,
         })
@@ -466,7 +464,7 @@ impl<'a> FrontEnd<'a> {
             features,
             fine_features,
             pyramid,
-            sequence,
+            keyframe,
             pixels,
         } = frame;
         let pose = ViewPose::from_body(
@@ -476,14 +474,10 @@ impl<'a> FrontEnd<'a> {
             &self.mount.translation_m,
         );
         let clock = self.clock.clone();
-        let keyframe = self.tracking && sequence % self.render_every == 0;
         if self.tracking && !keyframe {
             let tracked = clock.time("track", || self.match_tracked(pyramid.as_ref(), &pose));
             if let Some(Ok(m)) = tracked {
-                self.tracks = pyramid.map(|pyramid| TrackSource {
-                    pyramid,
-                    inliers: m.inliers.clone(),
-                });
+                self.tracks = TrackSource::after(&m, pyramid);
                 return self.conclude(Ok(m), stamp_ns, None);
             }
         }
@@ -518,14 +512,10 @@ impl<'a> FrontEnd<'a> {
             Ok(matched) => matched,
             Err(reason) => return FrameObservations::NoUpdate(reason),
         };
-        // A matched frame's inliers are what the frames after it track.
-        self.tracks = match (&result, pyramid) {
-            (Ok(m), Some(pyramid)) => Some(TrackSource {
-                pyramid,
-                inliers: m.inliers.clone(),
-            }),
-            _ => None,
-        };
+        self.tracks = result
+            .as_ref()
+            .ok()
+            .and_then(|m| TrackSource::after(m, pyramid));
         self.conclude(result, stamp_ns, via)
     }
 
@@ -600,15 +590,23 @@ impl<'a> FrontEnd<'a> {
         Ok((result, via))
     }
 
-    /// Whether the last frame described starved at the native octave and the next starved
-    /// frame will be retried up-sampled (so its features are wanted ahead), on the tracking
-    /// front end (the classic one stays as
-    /// it was, for comparison).
-    pub fn native_starving(&self) -> bool {
+    /// Whether the next frames' up-sampled features are wanted ahead: the last frame described
+    /// starved at the native octave and the next starved frame will be retried up-sampled.
+    /// Tracking front end only (the classic one stays as it was, for comparison).
+    pub fn wants_up_sampled_ahead(&self) -> bool {
         self.tracking
             && self.native_starving
             && self.fine_matcher.is_some()
-            && self.fine_backoff.skip == 0
+            && self.fine_backoff.due()
+    }
+
+    /// Over how many frames one match's error recurs (see `match_pixel_sigma_px`): the keyframe
+    /// interval where the frames between are tracked, else 1.
+    fn frames_per_match(&self) -> f64 {
+        match self.tracking {
+            true => self.render_every as f64,
+            false => 1.0,
+        }
     }
 
     /// Whether the next frame can be tracked from this one (it matched).
@@ -793,7 +791,7 @@ impl<'a> FrontEnd<'a> {
                 };
                 let matched = match_pixel_sigma_px(c.pixel_sigma_px);
                 let sigma =
-                    (self.frames_per_match * matched.powi(2) + c.track_sigma_px.powi(2)).sqrt();
+                    (self.frames_per_match() * matched.powi(2) + c.track_sigma_px.powi(2)).sqrt();
                 (observation, sigma)
             })
             .unzip();
@@ -844,36 +842,21 @@ mod tests {
     use nalgebra::Vector2;
     use vanspr_vision::tracking::track;
 
-    /// The sample range world with the thesis camera (ideal) and mount, and a renderer.
-    struct RangeScene {
-        world: World,
-        camera: Camera,
-        mount: RigidTransform,
-        renderer: Renderer,
-        local: LocalTangentFrame,
-    }
-
-    impl RangeScene {
-        fn new() -> Self {
-            let dir = tempfile::tempdir().expect("dir");
-            let manifest = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-                .join("../../worlds/range/range.toml");
-            let path = dir.path().join("range.vw");
-            vworld::build::build_package(&manifest, &path).expect("the range world builds");
-            let world = World::open(&path).expect("opens");
-            let rig = vanspr_sim::CameraRig::thesis();
-            let camera = rig.camera.ideal();
-            let renderer =
-                Renderer::new(&world, &camera, RenderOptions::default()).expect("renderer");
-            let o = world.metadata.origin;
-            Self {
-                local: LocalTangentFrame::new(Geodetic::from_degrees(o[0], o[1], o[2])),
-                world,
-                camera,
-                mount: rig.nominal_mount,
-                renderer,
-            }
-        }
+    /// The sample range world with the thesis camera (ideal) and mount, a renderer, and the
+    /// world's local frame.
+    fn range_scene() -> (World, Camera, RigidTransform, Renderer, LocalTangentFrame) {
+        let dir = tempfile::tempdir().expect("dir");
+        let manifest =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../worlds/range/range.toml");
+        let path = dir.path().join("range.vw");
+        vworld::build::build_package(&manifest, &path).expect("the range world builds");
+        let world = World::open(&path).expect("opens");
+        let rig = vanspr_sim::CameraRig::thesis();
+        let camera = rig.camera.ideal();
+        let renderer = Renderer::new(&world, &camera, RenderOptions::default()).expect("renderer");
+        let o = world.metadata.origin;
+        let local = LocalTangentFrame::new(Geodetic::from_degrees(o[0], o[1], o[2]));
+        (world, camera, rig.nominal_mount, renderer, local)
     }
 
     /// A keyframe's matches carried by Lucas-Kanade into the next frame land where that
@@ -882,13 +865,7 @@ mod tests {
     /// known exactly; the tracks must hold it to a pixel.
     #[test]
     fn tracked_matches_land_where_the_next_pose_sees_their_points() {
-        let RangeScene {
-            world,
-            camera,
-            mount,
-            mut renderer,
-            local,
-        } = RangeScene::new();
+        let (world, camera, mount, mut renderer, local) = range_scene();
         let pose_at = |north_m: f64, yaw_deg: f64| {
             let ground = world.terrain_down_at(north_m, 0.0).expect("on the terrain");
             let body = BodyPose {
@@ -947,13 +924,7 @@ mod tests {
     /// exactly what the frame does, so it must win.
     #[test]
     fn the_wide_search_picks_the_render_that_sees_what_the_frame_sees() {
-        let RangeScene {
-            world,
-            camera,
-            mount,
-            mut renderer,
-            local,
-        } = RangeScene::new();
+        let (world, camera, mount, mut renderer, local) = range_scene();
         let body_at = |north_m: f64, east_m: f64| {
             let ground = world
                 .terrain_down_at(north_m, east_m)

@@ -19,6 +19,14 @@ pub struct TrackSource {
 }
 
 impl TrackSource {
+    /// What the frame after one matched in `m` tracks, where that frame has a pyramid.
+    pub fn after(m: &FrameMatches, pyramid: Option<Pyramid>) -> Option<Self> {
+        pyramid.map(|pyramid| Self {
+            pyramid,
+            inliers: m.inliers.clone(),
+        })
+    }
+
     /// The inliers carried into the frame of pyramid `to`, seen through `camera` (with its
     /// distortion) and predicted at `pose`: each where Lucas-Kanade carried it, its track
     /// sigma grown by the step's, those one pose explains (RANSAC PnP at `options`' bound);
