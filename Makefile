@@ -15,7 +15,7 @@ BUILD  := --release
 VANSPR := target/release/vanspr
 DEMO   := build/demo
 
-.PHONY: setup build test demo bench bench-quick bench-cruise bench-thesis clean fuzz
+.PHONY: setup build test test-cluster demo bench bench-quick bench-cruise bench-thesis clean fuzz
 
 setup:
 	@bash scripts/setup.sh
@@ -61,6 +61,13 @@ bench-thesis: build
 # The cruise suite (table 4.1 at 500 ft; scenarios/seed-cruise.toml), outside `make bench`.
 bench-cruise: build
 	$(CARGO) run $(BUILD) -q -p vanspr-bench -- cruise
+
+# A one-node Slurm cluster on this machine (Slurm and munge from Debian's packages, installed
+# if missing; root or sudo needed): the 60-run Monte Carlo campaign (campaigns/monte-carlo.toml)
+# through the local engine and through sbatch, checked equal byte for byte (results.json and
+# every nav.csv), then the cluster stopped. CAMPAIGN=file picks another. Not part of make test.
+test-cluster: build
+	@bash scripts/cluster.sh test
 
 # Fuzzing (cargo fuzz, libFuzzer, nightly): each target for FUZZ_SECONDS (default 400), as many
 # at a time as there are cores (about 20 minutes for the five on two, after a first build of

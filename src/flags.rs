@@ -26,6 +26,102 @@ pub enum Command {
     /// Estimate the camera's time offset and mount rotation from a run with manoeuvres and
     /// write them, with their sigmas, as a Kalibr-style cam0/sensor.yaml for `vanspr fly`.
     Calibrate(CalibrateArgs),
+    /// Monte Carlo campaigns: scenarios and suites, seeds and modes expanded into independent
+    /// jobs (simulate, fly, score), run on this machine's cores or as a Slurm job array, and
+    /// collected into tables (`docs/campaign.md`).
+    #[command(subcommand)]
+    Campaign(CampaignCommand),
+}
+
+#[derive(Subcommand, Debug)]
+pub enum CampaignCommand {
+    /// Expand a campaign file into its numbered jobs and write them to DIR/plan.json.
+    Plan(CampaignPlanArgs),
+    /// Plan the campaign into DIR (as `plan`), run the jobs not yet done on an engine, and
+    /// collect. Re-running skips what is done.
+    Run(CampaignRunArgs),
+    /// Run one job of a planned campaign (what each Slurm array task runs).
+    RunOne(CampaignRunOneArgs),
+    /// The tables, results.json and timings.json of whatever jobs have finished, and which
+    /// are missing or failed.
+    Collect(CampaignDirArgs),
+    /// How many jobs are done, failed and not run; what Slurm says of the last submission.
+    Status(CampaignDirArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct CampaignPlanArgs {
+    /// The campaign file (TOML, `vanspr-campaign/1`).
+    pub campaign: PathBuf,
+    /// The campaign folder: plan, logs, jobs and results.
+    #[arg(long)]
+    pub dir: PathBuf,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Engine {
+    /// This machine's cores.
+    Local,
+    /// A Slurm job array (`sbatch`); the folder must be on a file system the nodes share.
+    Slurm,
+}
+
+#[derive(Args, Debug)]
+pub struct CampaignRunArgs {
+    /// The campaign file (TOML, `vanspr-campaign/1`).
+    pub campaign: PathBuf,
+    /// The campaign folder: plan, logs, jobs and results.
+    #[arg(long)]
+    pub dir: PathBuf,
+    /// Where the jobs run.
+    #[arg(long, value_enum, default_value_t = Engine::Local)]
+    pub engine: Engine,
+    /// Local: jobs at once (default: the machine's cores).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Slurm: array tasks running at once.
+    #[arg(long, default_value_t = 8)]
+    pub slurm_limit: usize,
+    /// Slurm: CPUs per task.
+    #[arg(long, default_value_t = 2)]
+    pub slurm_cpus: u32,
+    /// Slurm: consecutive jobs each array task runs. Every task costs the scheduler an
+    /// allocation (seconds each on a busy controller): give jobs of a few seconds several to a
+    /// task; the time limit is per task.
+    #[arg(long, default_value_t = 1)]
+    pub slurm_jobs_per_task: usize,
+    /// Slurm: memory per task, as sbatch --mem takes it.
+    #[arg(long, default_value = "4G")]
+    pub slurm_mem: String,
+    /// Slurm: time limit per task, as sbatch --time takes it.
+    #[arg(long, default_value = "1:00:00")]
+    pub slurm_time: String,
+    /// Slurm: the partition (default: the cluster's default).
+    #[arg(long)]
+    pub slurm_partition: Option<String>,
+    /// Slurm: a further sbatch argument for every submission (`--account=nav`); repeatable.
+    #[arg(long = "sbatch-arg", allow_hyphen_values = true)]
+    pub sbatch_args: Vec<String>,
+    /// Slurm: wait until the array and its collect job have ended.
+    #[arg(long)]
+    pub wait: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct CampaignRunOneArgs {
+    /// The campaign folder.
+    pub dir: PathBuf,
+    /// The job's index in plan.json.
+    pub index: usize,
+    /// Run this many consecutive jobs from INDEX (an array task that carries several).
+    #[arg(long, default_value_t = 1)]
+    pub count: usize,
+}
+
+#[derive(Args, Debug)]
+pub struct CampaignDirArgs {
+    /// The campaign folder.
+    pub dir: PathBuf,
 }
 
 #[derive(Args, Debug)]

@@ -4,6 +4,7 @@
 //! Conventions (frames, units, heights, time) are stated once in `docs/conventions.md`.
 
 mod calibrate;
+mod campaign;
 mod check_log;
 mod flags;
 mod fly;
@@ -22,6 +23,7 @@ fn main() -> ExitCode {
         flags::Command::Fly(args) => fly::run(&args),
         flags::Command::Sim(args) => sim::run(&args),
         flags::Command::Calibrate(args) => calibrate::run(&args),
+        flags::Command::Campaign(command) => campaign::run(command),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,6 +1,7 @@
 //! Integration tests of the `vanspr` binary, one module per topic.
 
 mod calibrate;
+mod campaign;
 mod check_log;
 mod filter_consistency;
 mod fly;

@@ -125,7 +125,11 @@ fn suite_run(seed: u64) -> RunSpec {
             lat,
             lon,
             ground,
-            if seed % 2 == 0 { 500.0 } else { 2000.0 },
+            if seed.is_multiple_of(2) {
+                500.0
+            } else {
+                2000.0
+            },
             track,
             60.0 + (seed % 3) as f64 * 15.0,
         )

@@ -81,10 +81,10 @@ pub fn export_glb(world: &World, lod: usize) -> Result<Vec<u8>, BuildError> {
 /// The binary glTF container: a 12-byte header, then the JSON chunk (space-padded) and the
 /// binary chunk (zero-padded), each to 4 bytes.
 fn glb(mut json_bytes: Vec<u8>, mut bin: Vec<u8>) -> Vec<u8> {
-    while json_bytes.len() % 4 != 0 {
+    while !json_bytes.len().is_multiple_of(4) {
         json_bytes.push(b' ');
     }
-    while bin.len() % 4 != 0 {
+    while !bin.len().is_multiple_of(4) {
         bin.push(0);
     }
     let total = 12 + 8 + json_bytes.len() + 8 + bin.len();

@@ -442,20 +442,16 @@ fn anees_summary(
     nees: &[Vec<(f64, usize)>],
     per_state: &StateSums,
 ) -> Value {
-    let epochs = nees.iter().map(Vec::len).min().unwrap_or(0);
-    if epochs == 0 {
+    let Some(anees) = vanspr_ukf::anees_over_runs(nees) else {
         return Value::Null;
-    }
-    let dim = nees[0][0].1;
-    let band = vanspr_ukf::anees_band_95(dim, nees.len());
-    let values: Vec<f64> = (0..epochs)
-        .map(|k| nees.iter().map(|r| r[k].0).sum::<f64>() / nees.len() as f64)
-        .collect();
-    let inside = values
-        .iter()
-        .filter(|a| (band.0..=band.1).contains(*a))
-        .count() as f64
-        / epochs as f64;
+    };
+    let (band, epochs, dim, inside) = (
+        anees.band,
+        anees.values.len(),
+        anees.dim,
+        anees.fraction_in_band,
+    );
+    let values = anees.values;
     println!("  {mode} ANEES: {:.0} % of {epochs} epochs inside the 95 % band [{:.2}, {:.2}] ({dim} states, {} runs); mean ANEES {:.2}", 100.0 * inside, band.0, band.1, nees.len(), mean(&values));
     let worst = largest_first(per_state);
     println!(

@@ -208,7 +208,9 @@ fn read_one(
         ),
         None => None,
     };
-    let keyframe = plan.track_every.is_some_and(|every| sequence % every == 0);
+    let keyframe = plan
+        .track_every
+        .is_some_and(|every| sequence.is_multiple_of(every));
     let described_for_the_plan = plan.track_every.is_none() || keyframe;
     let describe = described_for_the_plan || asked_ahead;
     let features = match describe {

@@ -69,7 +69,7 @@ fn manoeuvres_by_default() -> bool {
 /// The thesis's excitation (4.3.3) at the start of run `k`: a 10-degree wing rock on even runs,
 /// a 3-degree pitch rap on odd ones, one cycle each.
 fn open_with_a_manoeuvre(profile: &mut FlightProfile, k: usize) {
-    if k % 2 == 0 {
+    if k.is_multiple_of(2) {
         profile.wing_rock = Some(Oscillation {
             amplitude_deg: 10.0,
             period_s: 4.0,

@@ -26,9 +26,60 @@ pub fn anees_band_95(dim: usize, runs: usize) -> (f64, f64) {
     )
 }
 
+/// The average NEES over Monte Carlo runs at each epoch that every run reaches, judged
+/// against its 95 % band.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AneesOverRuns {
+    /// ANEES at each common epoch.
+    pub values: Vec<f64>,
+    /// Its 95 % band (`anees_band_95`).
+    pub band: (f64, f64),
+    /// Of the epochs, the share whose ANEES lies inside the band.
+    pub fraction_in_band: f64,
+    /// States per NEES (the first run's first epoch's).
+    pub dim: usize,
+    /// How many runs were averaged.
+    pub runs: usize,
+}
+
+/// ANEES over `runs`, each a series of (NEES, states) per epoch; None without a common epoch.
+pub fn anees_over_runs(runs: &[Vec<(f64, usize)>]) -> Option<AneesOverRuns> {
+    let epochs = runs.iter().map(Vec::len).min().filter(|&e| e > 0)?;
+    let dim = runs[0][0].1;
+    let band = anees_band_95(dim, runs.len());
+    let values: Vec<f64> = (0..epochs)
+        .map(|k| runs.iter().map(|r| r[k].0).sum::<f64>() / runs.len() as f64)
+        .collect();
+    let inside = values
+        .iter()
+        .filter(|a| (band.0..=band.1).contains(*a))
+        .count();
+    Some(AneesOverRuns {
+        fraction_in_band: inside as f64 / epochs as f64,
+        values,
+        band,
+        dim,
+        runs: runs.len(),
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn anees_averages_the_runs_over_their_common_epochs() {
+        let runs = vec![
+            vec![(2.0, 3), (4.0, 3), (9.0, 3)],
+            vec![(4.0, 3), (60.0, 3)],
+        ];
+        let a = anees_over_runs(&runs).expect("two common epochs");
+        assert_eq!(a.values, [3.0, 32.0]);
+        assert_eq!(a.band, anees_band_95(3, 2));
+        // 3 is inside [0.61, 7.2] for 6 degrees of freedom over 2 runs; 32 is not.
+        assert_eq!(a.fraction_in_band, 0.5);
+        assert!(anees_over_runs(&[vec![], vec![(1.0, 3)]]).is_none());
+    }
 
     #[test]
     fn quantiles_match_the_tables() {

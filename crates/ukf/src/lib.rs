@@ -23,7 +23,7 @@ mod layout;
 mod sigma;
 mod state;
 
-pub use consistency::{anees_band_95, chi_square_quantile, nees};
+pub use consistency::{anees_band_95, anees_over_runs, chi_square_quantile, nees, AneesOverRuns};
 pub use error::UkfError;
 pub use filter::{Measurement, Noise, SigmaSet, Ukf, UkfOptions, UpdateOutcome};
 pub use handoff::Handoff;

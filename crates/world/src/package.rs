@@ -57,7 +57,7 @@ pub struct Section {
 }
 
 fn pad_to(buffer: &mut Vec<u8>, align: usize) {
-    while buffer.len() % align != 0 {
+    while !buffer.len().is_multiple_of(align) {
         buffer.push(0);
     }
 }

@@ -1,0 +1,69 @@
+//! A flown job's score (`jobs/<index>/result.json`): its endgame errors, floors and sigmas
+//! from `summary.json`, its consistency against the log's truth (NEES at each 1 Hz epoch and
+//! each state's summed squared normalized error) and, apart from them, its timing. Everything
+//! but `timing` depends only on the run and the mode, so two engines give the same scores.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use serde_json::{json, Value};
+
+use crate::spec::Job;
+
+/// The score of `job`, flown from `log` into `flown`.
+pub fn score(job: &Job, log: &Path, flown: &Path) -> Result<Value> {
+    let path = flown.join("summary.json");
+    let summary: Value = serde_json::from_str(
+        &std::fs::read_to_string(&path).with_context(|| path.display().to_string())?,
+    )
+    .with_context(|| format!("{} is not JSON", path.display()))?;
+    let run_log = vanspr_runlog::RunLog::read(log)?;
+    let evaluation = vanspr_report::evaluate(&run_log, flown)?;
+    let nees: Vec<Value> = evaluation
+        .epochs
+        .iter()
+        .map(|e| json!([e.nees, e.dim]))
+        .collect();
+    let mut per_state: BTreeMap<String, (f64, usize)> = BTreeMap::new();
+    for epoch in &evaluation.epochs {
+        for (name, error, sigma) in &epoch.errors {
+            let sums = per_state.entry(name.clone()).or_default();
+            sums.0 += (error / sigma).powi(2);
+            sums.1 += 1;
+        }
+    }
+    let offset = &summary["calibration"]["time_offset"];
+    let offset_z = offset["error_ms"]
+        .as_f64()
+        .zip(offset["sigma_s"].as_f64())
+        .map(|(e, s)| e * 1e-3 / s);
+    let along_z = summary["endgame"]["along_track_m"]
+        .as_f64()
+        .zip(summary["endgame_sigma"]["along_track_m"].as_f64())
+        .map(|(a, s)| a / s);
+    Ok(json!({
+        "index": job.index,
+        "entry": job.entry,
+        "run": job.run,
+        "mode": job.mode,
+        "endgame": summary["endgame"],
+        "endgame_floor": summary["endgame_floor"],
+        "endgame_sigma": summary["endgame_sigma"],
+        "free_inertial_endgame": summary["free_inertial_endgame"],
+        "frames_used": summary["frames_used"],
+        "frames_offered": summary["frames_offered"],
+        "updates_accepted": summary["updates_accepted"],
+        "divergences": summary["divergences"],
+        "time_offset_error_over_sigma": offset_z,
+        "along_track_error_over_sigma": along_z,
+        "nees": nees,
+        "per_state": per_state,
+        "timing": {
+            "wall_time_s": summary["wall_time_s"],
+            "real_time_factor": summary["real_time_factor"],
+            "peak_memory_mib": summary["peak_memory_mib"],
+            "stages": summary["stages"],
+        },
+    }))
+}

@@ -1,0 +1,326 @@
+//! The Slurm engine (`--engine slurm`): the campaign's unfinished jobs as `sbatch --array`
+//! job arrays (at most `limit` tasks at once, each `vanspr campaign run-one DIR INDEX`), and
+//! a collect job that runs once they have all ended (`--dependency=afterany`), whatever their
+//! exit. Slurm schedules; this writes the scripts, submits them and asks `squeue` and `sacct`
+//! where they stand. The campaign folder must be on a file system every node sees.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use anyhow::{bail, Context, Result};
+use serde_json::json;
+
+use crate::job::CampaignDir;
+
+/// Array indices per submission: Slurm's default `MaxArraySize` is 1001, so indices run to
+/// 1000; larger plans go as several arrays, each task adding its array's offset.
+pub const ARRAY_SPAN: usize = 1000;
+
+/// What each array task asks of Slurm.
+#[derive(Clone, Debug)]
+pub struct SlurmOptions {
+    /// Tasks of the array running at once (`--array=...%limit`).
+    pub limit: usize,
+    pub cpus_per_task: u32,
+    /// Consecutive jobs per array task: each task costs the scheduler an allocation, which
+    /// outweighs a job of a few seconds.
+    pub jobs_per_task: usize,
+    /// Memory per task, as `sbatch --mem` takes it (`4G`).
+    pub mem: String,
+    /// Time limit per task, as `sbatch --time` takes it (`30:00`).
+    pub time: String,
+    pub partition: Option<String>,
+    /// Further `sbatch` arguments, given to every submission (`--account=nav`, `--qos=...`).
+    pub extra: Vec<String>,
+    /// Block until the collect job has ended (`sbatch --wait`).
+    pub wait: bool,
+}
+
+/// The jobs submitted.
+#[derive(Debug)]
+pub struct Submission {
+    pub arrays: Vec<String>,
+    pub collect: String,
+}
+
+/// `[0, 1, 2, 5, 7, 8]` as Slurm's array list `0-2,5,7-8`.
+pub fn array_list(indices: &[usize]) -> String {
+    let mut parts: Vec<String> = Vec::new();
+    let mut k = 0;
+    while k < indices.len() {
+        let start = indices[k];
+        let mut end = start;
+        while k + 1 < indices.len() && indices[k + 1] == end + 1 {
+            k += 1;
+            end = indices[k];
+        }
+        parts.push(match start == end {
+            true => start.to_string(),
+            false => format!("{start}-{end}"),
+        });
+        k += 1;
+    }
+    parts.join(",")
+}
+
+/// Task numbers (ascending) in arrays of at most `ARRAY_SPAN`: (offset, task ids).
+pub fn arrays(tasks: &[usize]) -> Vec<(usize, Vec<usize>)> {
+    let mut out: Vec<(usize, Vec<usize>)> = Vec::new();
+    for &index in tasks {
+        let offset = index / ARRAY_SPAN * ARRAY_SPAN;
+        match out.last_mut() {
+            Some((o, ids)) if *o == offset => ids.push(index - offset),
+            _ => out.push((offset, vec![index - offset])),
+        }
+    }
+    out
+}
+
+fn sh_quote(text: &str) -> String {
+    format!("'{}'", text.replace('\'', "'\\''"))
+}
+
+/// The array task's script: `run-one` of its `jobs_per_task` jobs (task t of the array at
+/// offset o runs jobs from (o + t) x jobs_per_task).
+pub fn task_script(dir: &Path, vanspr: &Path, name: &str, options: &SlurmOptions) -> String {
+    let mut script = String::from("#!/bin/bash\n");
+    script += &format!(
+        "#SBATCH --job-name={}\n",
+        sh_quote(&format!("vanspr-{name}"))
+    );
+    script += &format!(
+        "#SBATCH --output={}\n",
+        sh_quote(&dir.join("slurm/logs/%A_%a.out").display().to_string())
+    );
+    script += &format!("#SBATCH --cpus-per-task={}\n", options.cpus_per_task);
+    script += &format!("#SBATCH --mem={}\n", options.mem);
+    script += &format!("#SBATCH --time={}\n", options.time);
+    if let Some(p) = &options.partition {
+        script += &format!("#SBATCH --partition={p}\n");
+    }
+    script += "set -euo pipefail\n# Mesa's Vulkan loader warns on every start without a runtime folder.\n";
+    script += "export XDG_RUNTIME_DIR=\"${XDG_RUNTIME_DIR:-/tmp}\"\n";
+    script += &format!(
+        "exec {} campaign run-one {} \"$(( (${{VANSPR_CAMPAIGN_OFFSET:-0}} + SLURM_ARRAY_TASK_ID) * {k} ))\" --count {k}\n",
+        sh_quote(&vanspr.display().to_string()),
+        sh_quote(&dir.display().to_string()),
+        k = options.jobs_per_task.max(1)
+    );
+    script
+}
+
+fn collect_script(dir: &Path, vanspr: &Path, name: &str) -> String {
+    format!(
+        "#!/bin/bash\n#SBATCH --job-name={}\n#SBATCH --output={}\n#SBATCH --cpus-per-task=1\n\
+         set -euo pipefail\nexec {} campaign collect {}\n",
+        sh_quote(&format!("vanspr-{name}-collect")),
+        sh_quote(&dir.join("slurm/logs/collect-%j.out").display().to_string()),
+        sh_quote(&vanspr.display().to_string()),
+        sh_quote(&dir.display().to_string())
+    )
+}
+
+/// `sbatch --parsable ARGS`: the job id.
+fn sbatch(args: &[String]) -> Result<String> {
+    let out = Command::new("sbatch")
+        .arg("--parsable")
+        .args(args)
+        .output()
+        .context("cannot run sbatch (is Slurm installed here? `make test-cluster` starts a one-node cluster)")?;
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let id = stdout.trim().split(';').next().unwrap_or("").to_string();
+    // With --wait, sbatch exits with the job's own status: the job's outcome is read from the
+    // campaign folder, not from here.
+    let waited = args.iter().any(|a| a == "--wait");
+    if !out.status.success() && (!waited || id.is_empty()) {
+        bail!(
+            "sbatch {} failed ({}): {}",
+            args.join(" "),
+            out.status,
+            String::from_utf8_lossy(&out.stderr).trim()
+        );
+    }
+    if id.is_empty() {
+        bail!("sbatch {} printed no job id", args.join(" "));
+    }
+    Ok(id)
+}
+
+/// Submit `campaign`'s unfinished jobs and their collect job. The folder and `vanspr` are
+/// given to the tasks as absolute paths.
+pub fn submit(campaign: &CampaignDir, vanspr: &Path, options: &SlurmOptions) -> Result<Submission> {
+    let dir: PathBuf = campaign
+        .dir
+        .canonicalize()
+        .with_context(|| campaign.dir.display().to_string())?;
+    let vanspr = vanspr
+        .canonicalize()
+        .with_context(|| vanspr.display().to_string())?;
+    let slurm = dir.join("slurm");
+    std::fs::create_dir_all(slurm.join("logs")).with_context(|| slurm.display().to_string())?;
+    let name = &campaign.plan.name;
+    let task = slurm.join("task.sh");
+    let collect = slurm.join("collect.sh");
+    vanspr_runlog::write_atomically(&task, task_script(&dir, &vanspr, name, options).as_bytes())?;
+    vanspr_runlog::write_atomically(&collect, collect_script(&dir, &vanspr, name).as_bytes())?;
+    let pending: Vec<usize> = (0..campaign.plan.jobs.len())
+        .filter(|&i| !campaign.is_done(i))
+        .collect();
+    // The tasks: each group of `jobs_per_task` consecutive jobs with one not done.
+    let per_task = options.jobs_per_task.max(1);
+    let mut tasks: Vec<usize> = pending.iter().map(|i| i / per_task).collect();
+    tasks.dedup();
+    let mut common: Vec<String> = options.extra.clone();
+    if let Some(p) = &options.partition {
+        common.push(format!("--partition={p}"));
+    }
+    let mut ids = Vec::new();
+    for (offset, tasks) in arrays(&tasks) {
+        let mut args = common.clone();
+        args.push(format!(
+            "--array={}%{}",
+            array_list(&tasks),
+            options.limit.max(1)
+        ));
+        args.push(format!("--export=ALL,VANSPR_CAMPAIGN_OFFSET={offset}"));
+        args.push(task.display().to_string());
+        ids.push(sbatch(&args)?);
+    }
+    let mut args = common;
+    if !ids.is_empty() {
+        args.push(format!("--dependency=afterany:{}", ids.join(":")));
+    }
+    if options.wait {
+        args.push("--wait".into());
+    }
+    args.push(collect.display().to_string());
+    // Recorded before the collect job, so that `status` can follow the arrays while a
+    // `--wait` blocks.
+    let record = |collect: Option<&str>| -> Result<()> {
+        let text = serde_json::to_string_pretty(
+            &json!({ "arrays": ids, "collect": collect, "pending": pending.len() }),
+        )? + "\n";
+        Ok(vanspr_runlog::write_atomically(
+            &slurm.join("submitted.json"),
+            text.as_bytes(),
+        )?)
+    };
+    record(None)?;
+    let collect_id = sbatch(&args)?;
+    record(Some(&collect_id))?;
+    Ok(Submission {
+        arrays: ids,
+        collect: collect_id,
+    })
+}
+
+/// What Slurm says of the jobs last submitted from `campaign`'s folder: `squeue`'s lines
+/// while they are queued or running, `sacct`'s where accounting is kept.
+pub fn report(campaign: &CampaignDir) -> Result<()> {
+    let path = campaign.dir.join("slurm/submitted.json");
+    let Ok(text) = std::fs::read_to_string(&path) else {
+        println!("nothing submitted to Slurm from {}", campaign.dir.display());
+        return Ok(());
+    };
+    let submitted: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{} is not JSON", path.display()))?;
+    let mut ids: Vec<String> = submitted["arrays"]
+        .as_array()
+        .map(|a| {
+            a.iter()
+                .filter_map(|v| v.as_str().map(String::from))
+                .collect()
+        })
+        .unwrap_or_default();
+    if let Some(c) = submitted["collect"].as_str() {
+        ids.push(c.into());
+    }
+    if ids.is_empty() {
+        return Ok(());
+    }
+    let list = ids.join(",");
+    println!("Slurm jobs {list}:");
+    for (program, args) in [
+        ("squeue", vec!["-h", "-j", &list, "-o", "%i %T %M %R"]),
+        (
+            "sacct",
+            vec![
+                "-n",
+                "-X",
+                "-P",
+                "-j",
+                &list,
+                "-o",
+                "JobID,State,ExitCode,Elapsed",
+            ],
+        ),
+    ] {
+        match Command::new(program).args(&args).output() {
+            Ok(out) => {
+                let text = String::from_utf8_lossy(&out.stdout);
+                let err = String::from_utf8_lossy(&out.stderr);
+                match (text.trim().is_empty(), err.trim().is_empty()) {
+                    (false, _) => text.lines().for_each(|l| println!("  {program}: {l}")),
+                    (true, false) => println!("  {program}: {}", err.trim()),
+                    (true, true) => println!("  {program}: none of them listed"),
+                }
+            }
+            Err(e) => println!("  {program}: cannot run it: {e}"),
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn runs_of_indices_become_ranges() {
+        assert_eq!(array_list(&[0, 1, 2, 5, 7, 8]), "0-2,5,7-8");
+        assert_eq!(array_list(&[3]), "3");
+        assert_eq!(array_list(&[]), "");
+    }
+
+    #[test]
+    fn large_plans_split_into_arrays_with_offsets() {
+        let pending: Vec<usize> = (998..1003).chain(2500..2502).collect();
+        let split = arrays(&pending);
+        assert_eq!(
+            split,
+            vec![
+                (0, vec![998, 999]),
+                (1000, vec![0, 1, 2]),
+                (2000, vec![500, 501])
+            ]
+        );
+        assert!(split
+            .iter()
+            .all(|(_, ids)| ids.iter().all(|&i| i < ARRAY_SPAN)));
+    }
+
+    #[test]
+    fn the_task_script_runs_its_index_with_quoted_paths() {
+        let options = SlurmOptions {
+            limit: 4,
+            cpus_per_task: 2,
+            jobs_per_task: 3,
+            mem: "4G".into(),
+            time: "30:00".into(),
+            partition: None,
+            extra: vec![],
+            wait: false,
+        };
+        let script = task_script(
+            Path::new("/data/it's here"),
+            Path::new("/opt/vanspr"),
+            "mc",
+            &options,
+        );
+        assert!(script.starts_with("#!/bin/bash\n"));
+        assert!(script.contains("#SBATCH --cpus-per-task=2\n"));
+        assert!(script.contains(
+            "exec '/opt/vanspr' campaign run-one '/data/it'\\''s here' \"$(( (${VANSPR_CAMPAIGN_OFFSET:-0} + SLURM_ARRAY_TASK_ID) * 3 ))\" --count 3\n"
+        ));
+    }
+}
