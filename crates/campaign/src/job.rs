@@ -159,24 +159,27 @@ impl CampaignDir {
         Ok(Outcome::Done)
     }
 
-    /// A scenario or suite file changed since the plan would simulate other runs than the
-    /// plan's: refused.
+    /// A scenario, suite or world changed since the plan would simulate or fly other runs
+    /// than the plan's: refused.
     fn check_inputs(&self, job: &Job) -> Result<()> {
-        let file = match &job.source {
-            Source::Scenario { file, .. } | Source::Suite { file, .. } => file,
+        let files = match &job.source {
+            Source::Scenario { file, .. } => vec![file],
+            Source::Suite { file, world, .. } => vec![file, world],
         };
-        let planned = self
-            .plan
-            .inputs
-            .iter()
-            .find(|(p, _)| p == file)
-            .map(|(_, h)| h.as_str());
-        let now = content_hash(file)?;
-        if planned != Some(now.as_str()) {
-            bail!(
-                "{} changed since the campaign was planned: plan the campaign again into a new folder",
-                file.display()
-            );
+        for file in files {
+            let planned = self
+                .plan
+                .inputs
+                .iter()
+                .find(|(p, _)| p == file)
+                .map(|(_, h)| h.as_str());
+            let now = content_hash(file)?;
+            if planned != Some(now.as_str()) {
+                bail!(
+                    "{} changed since the campaign was planned: plan the campaign again into a new folder",
+                    file.display()
+                );
+            }
         }
         Ok(())
     }

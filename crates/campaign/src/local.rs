@@ -50,10 +50,15 @@ pub fn run(campaign: &CampaignDir, vanspr: &Path, workers: usize) -> Result<Loca
                         Ok(Outcome::AlreadyDone) => tally.already_done += 1,
                         Err(e) => {
                             let job = &campaign.plan.jobs[index];
-                            bar.println(format!(
+                            let line = format!(
                                 "job {index} ({}/{} {}) failed: {e:#}",
                                 job.entry, job.run, job.mode
-                            ));
+                            );
+                            // A hidden bar (no terminal) prints nothing of its own.
+                            match bar.is_hidden() {
+                                true => eprintln!("{line}"),
+                                false => bar.println(line),
+                            }
                             tally.failed.push((index, format!("{e:#}")));
                         }
                     }

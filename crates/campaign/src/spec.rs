@@ -128,8 +128,9 @@ pub struct Job {
 pub struct Plan {
     pub format: String,
     pub name: String,
-    /// CRC-32 of each scenario and suite file the jobs simulate, by path: `run-one` refuses a
-    /// file changed since the plan (its logs would no longer be the plan's).
+    /// CRC-32 of each scenario and suite file the jobs simulate, and of each suite's world, by
+    /// path: `run-one` refuses a file changed since the plan (its logs would no longer be the
+    /// plan's).
     pub inputs: Vec<(PathBuf, String)>,
     pub jobs: Vec<Job>,
 }
@@ -327,6 +328,12 @@ fn suite_jobs(
     }
     plan.inputs
         .push((suite_file.clone(), content_hash(&suite_file)?));
+    // The frames are rendered from the world and flown against it: a rebuilt world is a
+    // different campaign too.
+    if !plan.inputs.iter().any(|(p, _)| *p == world_path) {
+        let hash = content_hash(&world_path)?;
+        plan.inputs.push((world_path.clone(), hash));
+    }
     let mut labelled_runs = Vec::new();
     for seed in seeds {
         for run in &runs {
