@@ -142,3 +142,79 @@ fn killed_and_failed_jobs_leave_no_result() {
         stderr(&refused)
     );
 }
+
+/// A stand-in for `sbatch` that runs what it is given at once, here: each array task with its
+/// `SLURM_ARRAY_TASK_ID` and the exported variables, then prints a job id, and records every
+/// call. Enough to run the Slurm engine's scripts, submission and collect without a cluster
+/// (`make test-cluster` runs them on a real one).
+const FAKE_SBATCH: &str = r#"#!/bin/bash
+set -euo pipefail
+here="$(dirname "$0")"
+echo "$*" >> "$here/calls.txt"
+id=$(( $(cat "$here/next-id" 2>/dev/null || echo 100) + 1 ))
+echo "$id" > "$here/next-id"
+array="" exports="" script=""
+for arg in "$@"; do
+  case "$arg" in
+    --array=*) array="${arg#--array=}"; array="${array%%%*}" ;;
+    --export=ALL,*) exports="${arg#--export=ALL,}" ;;
+    --*) ;;
+    *) script="$arg" ;;
+  esac
+done
+if [ -n "$array" ]; then
+  for part in ${array//,/ }; do
+    for task in $(seq "${part%-*}" "${part#*-}"); do
+      env $exports SLURM_ARRAY_TASK_ID="$task" bash "$script" > /dev/null
+    done
+  done
+else
+  bash "$script" > /dev/null
+fi
+echo "$id"
+"#;
+
+/// The Slurm engine through the stand-in: three jobs to a task gives tasks 0 and 1 of one
+/// array, a collect job after it, and the local engine's results.json to the byte.
+#[test]
+fn the_slurm_engine_submits_an_array_and_its_collect_job() {
+    use std::os::unix::fs::PermissionsExt;
+    let tmp = tempfile::tempdir().expect("tmp");
+    let campaign = campaign_files(tmp.path());
+    let bin = tmp.path().join("bin");
+    std::fs::create_dir_all(&bin).expect("mkdir");
+    let sbatch = bin.join("sbatch");
+    std::fs::write(&sbatch, FAKE_SBATCH).expect("write");
+    std::fs::set_permissions(&sbatch, std::fs::Permissions::from_mode(0o755)).expect("chmod");
+    let path = format!(
+        "{}:{}",
+        bin.display(),
+        std::env::var("PATH").unwrap_or_default()
+    );
+    let dir = tmp.path().join("slurm");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_vanspr"))
+        .args(["campaign", "run"])
+        .arg(&campaign)
+        .arg("--dir")
+        .arg(&dir)
+        .args(["--engine", "slurm", "--slurm-jobs-per-task", "3", "--wait"])
+        .env("PATH", path)
+        .output()
+        .expect("run vanspr");
+    assert!(out.status.success(), "{}", stderr(&out));
+    let calls = std::fs::read_to_string(bin.join("calls.txt")).expect("calls");
+    let calls: Vec<&str> = calls.lines().collect();
+    assert_eq!(calls.len(), 2, "{calls:?}");
+    assert!(
+        calls[0].starts_with("--parsable --array=0-1%8 --export=ALL,VANSPR_CAMPAIGN_OFFSET=0 "),
+        "{calls:?}"
+    );
+    assert!(calls[0].ends_with("slurm/task.sh"), "{calls:?}");
+    assert!(
+        calls[1].starts_with("--parsable --dependency=afterany:101 --wait "),
+        "{calls:?}"
+    );
+    let local = tmp.path().join("local");
+    run(&campaign, &local, "2");
+    assert_eq!(results(&dir), results(&local));
+}
