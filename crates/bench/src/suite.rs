@@ -33,6 +33,16 @@ pub struct SuiteOptions {
     pub tight_args: Vec<String>,
 }
 
+impl SuiteOptions {
+    /// The extra `vanspr fly` arguments of `mode`: `tight_args` for the tight modes only.
+    fn tight_args_of(&self, mode: &str) -> &[String] {
+        match TIGHT_MODES.contains(&mode) {
+            true => &self.tight_args,
+            false => &[],
+        }
+    }
+}
+
 /// Run `cmd`; its stderr in the error when it fails.
 pub(crate) fn run_cmd(cmd: &mut Command) -> anyhow::Result<()> {
     let out = cmd.output().with_context(|| format!("{cmd:?}"))?;
@@ -267,34 +277,12 @@ pub(crate) fn fly_mode(
         .arg(log)
         .arg("--out")
         .arg(out)
-        .arg("--quiet");
-    match mode {
-        "ins" => {
-            cmd.arg("--mode").arg("ins");
-        }
-        "grid" | "grid-flat" => {
-            cmd.arg("--world").arg(world_path).args([
-                "--update",
-                "grid",
-                "--schedule",
-                "thesis",
-                "--thesis-window",
-            ]);
-            if mode == "grid-flat" {
-                cmd.arg("--thesis-flat");
-            }
-        }
-        _ => {
-            cmd.arg("--world")
-                .arg(world_path)
-                .arg("--update")
-                .arg("tight")
-                .args(&options.tight_args);
-            if mode == "classic" {
-                cmd.args(["--front-end", "classic"]);
-            }
-        }
-    }
+        .arg("--quiet")
+        .args(vanspr_campaign::job::fly_arguments(
+            mode,
+            Some(world_path),
+            options.tight_args_of(mode),
+        )?);
     run_cmd(&mut cmd)?;
     Ok(serde_json::from_str(&std::fs::read_to_string(
         out.join("summary.json"),
@@ -517,6 +505,57 @@ impl TightTally {
     }
 }
 
+/// The suite's runs in each mode as a local campaign (`build/suite/<key>/campaign`, its logs
+/// the suite's cached ones), flown afresh one job at a time so that each flight's real-time
+/// factor is its own, not shared with a flight beside it.
+fn fly_campaign(
+    options: &SuiteOptions,
+    logs: &SuiteLogs,
+) -> anyhow::Result<vanspr_campaign::CampaignDir> {
+    use vanspr_campaign::spec::{content_hash, Job, Plan, Source, PLAN_FORMAT};
+    let suite_file = options.suite.canonicalize()?;
+    let world = logs.world_path.canonicalize()?;
+    let mut jobs = Vec::new();
+    for mode in &options.modes {
+        for run in &logs.runs {
+            jobs.push(Job {
+                index: jobs.len(),
+                entry: logs.suite.name.clone(),
+                run: run.name.clone(),
+                mode: mode.clone(),
+                source: Source::Suite {
+                    file: suite_file.clone(),
+                    seed: logs.suite.seed,
+                    run: run.name.clone(),
+                    world: world.clone(),
+                },
+                // The suite's cached log, beside the campaign folder.
+                log: Path::new("..").join(&run.name),
+                fly_args: options.tight_args_of(mode).to_vec(),
+            });
+        }
+    }
+    let plan = Plan {
+        format: PLAN_FORMAT.into(),
+        name: logs.suite.name.clone(),
+        inputs: vec![
+            (suite_file.clone(), content_hash(&suite_file)?),
+            (world.clone(), content_hash(&world)?),
+        ],
+        jobs,
+    };
+    let dir = logs.root.join("campaign");
+    if dir.exists() {
+        std::fs::remove_dir_all(&dir).with_context(|| dir.display().to_string())?;
+    }
+    let campaign = vanspr_campaign::CampaignDir::create(&dir, plan)?;
+    let outcome = vanspr_campaign::local::run(&campaign, &options.vanspr, 1)?;
+    if let Some((index, error)) = outcome.failed.first() {
+        anyhow::bail!("job {index} of {} failed: {error}", dir.display());
+    }
+    Ok(campaign)
+}
+
 /// Generate (or reuse) and fly the suite; print the table; return the JSON for results.json.
 pub fn run(options: &SuiteOptions) -> anyhow::Result<Value> {
     let logs = simulate_suite(options)?;
@@ -548,6 +587,7 @@ pub fn run(options: &SuiteOptions) -> anyhow::Result<Value> {
         "x RT",
         "MiB"
     );
+    let campaign = fly_campaign(options, &logs)?;
     let mut rows = Vec::new();
     let mut tally = TightTally::default();
     let mut per_mode: BTreeMap<&str, Vec<Row>> = Default::default();
@@ -556,8 +596,15 @@ pub fn run(options: &SuiteOptions) -> anyhow::Result<Value> {
         let (mut ins_spherical, mut ins_horizontal) = (f64::NAN, f64::NAN);
         for mode in &options.modes {
             let mode = mode.as_str();
-            let out = logs.root.join("flown").join(&run.name).join(mode);
-            let summary = fly_mode(options, &logs.world_path, &log, &out, mode)?;
+            let job = campaign
+                .plan
+                .jobs
+                .iter()
+                .find(|j| j.run == run.name && j.mode == mode)
+                .context("a job of the plan")?;
+            let out = campaign.job_dir(job.index).join("fly");
+            let summary: Value =
+                serde_json::from_str(&std::fs::read_to_string(out.join("summary.json"))?)?;
             let Some([h, v, s]) = endgame(&summary) else {
                 anyhow::bail!("{}: no endgame in summary.json", out.display());
             };

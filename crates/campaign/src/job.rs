@@ -273,47 +273,51 @@ fn run(cmd: &mut Command) -> Result<()> {
     Ok(())
 }
 
-/// `vanspr fly` of `log` in the job's mode into `out`.
-fn fly(vanspr: &Path, job: &Job, log: &Path, out: &Path) -> Result<()> {
-    let mut cmd = Command::new(vanspr);
-    cmd.args(["fly", "--quiet", "--log"])
-        .arg(log)
-        .arg("--out")
-        .arg(out);
-    let world = match &job.source {
-        Source::Suite { world, .. } => Some(world),
-        Source::Scenario { .. } => None,
-    };
-    let mut with_world = |extra: &[&str]| -> Result<()> {
-        let world = world.with_context(|| format!("mode {} needs a world", job.mode))?;
-        cmd.arg("--world").arg(world).args(extra);
-        Ok(())
-    };
-    match job.mode.as_str() {
-        "ins" => {
-            cmd.args(["--mode", "ins"]);
-        }
-        "landmarks" => {
-            cmd.args(["--update", "landmarks"]);
-        }
-        "grid" => with_world(&[
+/// What a mode means: the `vanspr fly` arguments that fly it (beside `--log`, `--out` and
+/// `--quiet`), against `world` where it needs one, with `extra` after those of the modes that
+/// fly against the world. The one place a mode's name turns into a flight; `make bench` flies
+/// through it too.
+pub fn fly_arguments(mode: &str, world: Option<&Path>, extra: &[String]) -> Result<Vec<String>> {
+    let own: &[&str] = match mode {
+        "ins" => return Ok(vec!["--mode".into(), "ins".into()]),
+        "landmarks" => return Ok(vec!["--update".into(), "landmarks".into()]),
+        "grid" => &[
             "--update",
             "grid",
             "--schedule",
             "thesis",
             "--thesis-window",
-        ])?,
-        "grid-flat" => with_world(&[
+        ],
+        "grid-flat" => &[
             "--update",
             "grid",
             "--schedule",
             "thesis",
             "--thesis-window",
             "--thesis-flat",
-        ])?,
-        "tight" => with_world(&["--update", "tight"])?,
-        "classic" => with_world(&["--update", "tight", "--front-end", "classic"])?,
+        ],
+        "tight" => &["--update", "tight"],
+        "classic" => &["--update", "tight", "--front-end", "classic"],
         other => bail!("unknown mode {other:?}"),
-    }
+    };
+    let world = world.with_context(|| format!("mode {mode} needs a world"))?;
+    let mut args = vec!["--world".to_string(), world.display().to_string()];
+    args.extend(own.iter().map(|a| a.to_string()));
+    args.extend(extra.iter().cloned());
+    Ok(args)
+}
+
+/// `vanspr fly` of `log` in the job's mode into `out`.
+fn fly(vanspr: &Path, job: &Job, log: &Path, out: &Path) -> Result<()> {
+    let world = match &job.source {
+        Source::Suite { world, .. } => Some(world.as_path()),
+        Source::Scenario { .. } => None,
+    };
+    let mut cmd = Command::new(vanspr);
+    cmd.args(["fly", "--quiet", "--log"])
+        .arg(log)
+        .arg("--out")
+        .arg(out)
+        .args(fly_arguments(&job.mode, world, &job.fly_args)?);
     run(&mut cmd).with_context(|| format!("cannot fly {} in mode {}", log.display(), job.mode))
 }

@@ -90,6 +90,9 @@ struct SuiteEntry {
     /// Runs to fly, by name (default: all).
     runs: Option<Vec<String>>,
     modes: Option<Vec<String>>,
+    /// Further `vanspr fly` arguments of the modes that fly against the world.
+    #[serde(default)]
+    fly_args: Vec<String>,
 }
 
 /// What a job simulates.
@@ -121,6 +124,10 @@ pub struct Job {
     pub source: Source,
     /// The run log's folder, relative to the campaign folder (shared by the run's modes).
     pub log: PathBuf,
+    /// Further `vanspr fly` arguments of the modes that fly against the world (experiments:
+    /// `--render-every 6`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub fly_args: Vec<String>,
 }
 
 /// A campaign expanded: what `plan.json` holds.
@@ -228,7 +235,13 @@ pub fn plan(path: &Path) -> Result<Plan> {
 }
 
 /// An entry's jobs, mode by mode, each mode over all of `runs` (name and source).
-fn push_jobs(plan: &mut Plan, entry: &str, runs: &[(String, Source)], modes: &[String]) {
+fn push_jobs(
+    plan: &mut Plan,
+    entry: &str,
+    runs: &[(String, Source)],
+    modes: &[String],
+    fly_args: &[String],
+) {
     for mode in modes {
         for (run, source) in runs {
             plan.jobs.push(Job {
@@ -238,6 +251,7 @@ fn push_jobs(plan: &mut Plan, entry: &str, runs: &[(String, Source)], modes: &[S
                 mode: mode.clone(),
                 source: source.clone(),
                 log: PathBuf::from("logs").join(entry).join(run),
+                fly_args: fly_args.to_vec(),
             });
         }
     }
@@ -277,7 +291,7 @@ fn scenario_jobs(
             (format!("seed-{seed}"), source)
         })
         .collect();
-    push_jobs(plan, &name, &runs, modes);
+    push_jobs(plan, &name, &runs, modes, &[]);
     Ok(())
 }
 
@@ -350,7 +364,7 @@ fn suite_jobs(
             labelled_runs.push((label, source));
         }
     }
-    push_jobs(plan, &name, &labelled_runs, modes);
+    push_jobs(plan, &name, &labelled_runs, modes, &entry.fly_args);
     Ok(())
 }
 
