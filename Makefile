@@ -65,7 +65,8 @@ bench-cruise: build
 # A one-node Slurm cluster on this machine (Slurm and munge from Debian's packages, installed
 # if missing; root or sudo needed): the 60-run Monte Carlo campaign (campaigns/monte-carlo.toml)
 # through the local engine and through sbatch, checked equal byte for byte (results.json and
-# every nav.csv), then the cluster stopped. CAMPAIGN=file picks another. Not part of make test.
+# every nav.csv), the range world built as 16 tile jobs here and through sbatch (the same
+# bytes), then the cluster stopped. CAMPAIGN=file picks another. Not part of make test.
 test-cluster: build
 	@bash scripts/cluster.sh test
 

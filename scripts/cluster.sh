@@ -6,7 +6,9 @@
 #   scripts/cluster.sh stop    stop what `start` started
 #   scripts/cluster.sh test    start; fly CAMPAIGN (default campaigns/monte-carlo.toml)
 #                              through the local engine and through sbatch; check that both
-#                              give the same results.json and nav.csv byte for byte; stop
+#                              give the same results.json and nav.csv byte for byte; build the
+#                              range world as 4 x 4 tile jobs here and through sbatch and check
+#                              the tile packages and index are the same bytes; stop
 #                              (JOBS_PER_TASK jobs to an array task, default 4: the demo
 #                              approach's jobs take 1-4 s, and Slurm spends about 3 s on
 #                              each task's allocation here)
@@ -21,6 +23,7 @@ CLUSTER="$ROOT/build/cluster"
 export SLURM_CONF="$CLUSTER/slurm.conf"
 export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-/tmp}"
 VANSPR="$ROOT/target/release/vanspr"
+VWORLD="$ROOT/target/release/vworld"
 CAMPAIGN="${CAMPAIGN:-campaigns/monte-carlo.toml}"
 
 sudo=""
@@ -145,12 +148,28 @@ test_cluster() {
   "$VANSPR" campaign status "$slurm_dir"
   local jobs
   jobs=$(grep -c '"index"' "$local_dir/plan.json")
-  if compare "$local_dir" "$slurm_dir"; then
-    echo "cluster: PASS: $CAMPAIGN, $jobs jobs: local engine $((t1 - t0)) s, Slurm $((t2 - t1)) s; results.json and every nav.csv the same byte for byte"
-  else
+  if ! compare "$local_dir" "$slurm_dir"; then
     echo "cluster: FAIL: the engines' results differ" >&2
     return 1
   fi
+  echo "cluster: PASS: $CAMPAIGN, $jobs jobs: local engine $((t1 - t0)) s, Slurm $((t2 - t1)) s; results.json and every nav.csv the same byte for byte"
+
+  local tiles_local="$CLUSTER/tiles-local" tiles_slurm="$CLUSTER/tiles-slurm" t3 t4 t5 differ=0
+  rm -rf "$tiles_local" "$tiles_slurm"
+  t3=$(date +%s)
+  "$VWORLD" build "$ROOT/worlds/range/range.toml" --tiles 4 -o "$tiles_local" --quiet
+  t4=$(date +%s)
+  "$VWORLD" build "$ROOT/worlds/range/range.toml" --tiles 4 -o "$tiles_slurm" --engine slurm \
+    --wait --slurm-limit "$(nproc)" --slurm-cpus 1 --slurm-mem 2G --slurm-time 30:00
+  t5=$(date +%s)
+  for f in "$tiles_local"/*.vw "$tiles_local"/*.vwi; do
+    cmp "$f" "$tiles_slurm/$(basename "$f")" || differ=1
+  done
+  if [ "$differ" -ne 0 ]; then
+    echo "cluster: FAIL: the tiled world built through sbatch differs from the local build" >&2
+    return 1
+  fi
+  echo "cluster: PASS: the range world as 16 tile jobs: here $((t4 - t3)) s, Slurm $((t5 - t4)) s; every tile package and the index the same bytes"
 }
 
 case "${1:-test}" in

@@ -206,7 +206,7 @@ fn the_slurm_engine_submits_an_array_and_its_collect_job() {
     let calls: Vec<&str> = calls.lines().collect();
     assert_eq!(calls.len(), 2, "{calls:?}");
     assert!(
-        calls[0].starts_with("--parsable --array=0-1%8 --export=ALL,VANSPR_CAMPAIGN_OFFSET=0 "),
+        calls[0].starts_with("--parsable --array=0-1%8 --export=ALL,VANSPR_ARRAY_OFFSET=0 "),
         "{calls:?}"
     );
     assert!(calls[0].ends_with("slurm/task.sh"), "{calls:?}");

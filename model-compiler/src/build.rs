@@ -421,6 +421,29 @@ pub fn build(
     manifest_path: &Path,
     on_step: &mut dyn FnMut(&str),
 ) -> Result<(Vec<Section>, BuildReport), BuildError> {
+    let built = build_share(manifest_path, None, on_step)?;
+    Ok((built.sections, built.report))
+}
+
+/// A build's sections (the metadata first), its report, and the index in the whole world of
+/// each terrain tile its metadata lists (0, 1, ... for a whole build).
+pub struct Built {
+    /// The package's sections, `metadata` first.
+    pub sections: Vec<Section>,
+    /// Triangles and errors per level (of the tiles built).
+    pub report: BuildReport,
+    /// Each listed terrain tile's index among the whole world's.
+    pub terrain_indices: Vec<usize>,
+}
+
+/// Build `manifest_path` whole (`share` None) or only one tile job's share of it
+/// (`crate::tiles`): the same sections, named as in the whole build, of the terrain tiles,
+/// imagery tiles and objects the share owns.
+pub fn build_share(
+    manifest_path: &Path,
+    share: Option<&crate::tiles::Share>,
+    on_step: &mut dyn FnMut(&str),
+) -> Result<Built, BuildError> {
     let text = std::fs::read_to_string(manifest_path).map_err(BuildError::read(manifest_path))?;
     let manifest = checked_manifest(&text).map_err(|e| e.in_manifest(manifest_path))?;
     let dir = manifest_path.parent().unwrap_or(Path::new("."));
@@ -438,10 +461,11 @@ pub fn build(
         });
     let frame = LocalTangentFrame::new(origin);
     let mut sections = Vec::new();
-    let (lods, report) = terrain_levels(
+    let terrain = terrain_levels(
         &field,
         &frame,
         &manifest.terrain.lod_max_error_m,
+        share,
         &mut sections,
         on_step,
     )?;
@@ -449,21 +473,23 @@ pub fn build(
         dir,
         &manifest.imagery,
         &frame,
-        vanspr_world::metadata::level_0_extent_ne_m(&lods),
+        terrain.level_0_extent_ne_m,
+        share,
         &mut sections,
         on_step,
     )?;
     let mut objects = Vec::new();
     for spec in &manifest.object {
-        objects.push(place_object(
-            dir,
-            spec,
-            &field,
-            &frame,
-            objects.len(),
-            &mut sections,
-        )?);
+        let index = objects.len();
+        // Every share places every object (its metadata lists them all); only the owner
+        // keeps its sections.
+        let mut placed = Vec::new();
+        objects.push(place_object(dir, spec, &field, &frame, index, &mut placed)?);
+        if share.is_none_or(|s| s.owns_object(index)) {
+            sections.extend(placed);
+        }
     }
+    let (lods, terrain_indices, report) = (terrain.lods, terrain.indices, terrain.report);
     let metadata = Metadata {
         format_version: vanspr_world::package::FORMAT_VERSION,
         name: manifest.name.clone(),
@@ -485,43 +511,97 @@ pub fn build(
             bytes: json,
         },
     );
-    Ok((sections, report))
+    Ok(Built {
+        sections,
+        report,
+        terrain_indices,
+    })
 }
 
-/// Every level of detail's tiles, meshed to its bound and pushed as sections; each tile's
-/// entry for the metadata, and the report's triangles and worst error per level.
+/// The terrain a build made: its tiles' metadata entries and their indices in the whole
+/// world, the report, and level 0's extent (which places the imagery).
+struct Terrain {
+    lods: Vec<LodInfo>,
+    indices: Vec<usize>,
+    report: BuildReport,
+    level_0_extent_ne_m: [f64; 4],
+}
+
+/// Every level of detail's tiles (those `share` owns, or all), meshed to its bound and pushed
+/// as sections; each tile's entry for the metadata, and the report's triangles and worst
+/// error per level. Level 0 (one tile) is meshed by every share, since its extent places the
+/// imagery.
 fn terrain_levels(
     field: &Heightfield,
     frame: &LocalTangentFrame,
     bounds_m: &[f64],
+    share: Option<&crate::tiles::Share>,
     sections: &mut Vec<Section>,
     on_step: &mut dyn FnMut(&str),
-) -> Result<(Vec<LodInfo>, BuildReport), BuildError> {
-    let mut lods = Vec::new();
-    let mut report = BuildReport {
-        triangles: vec![],
-        max_error_m: vec![],
-        voids_filled: field.voids_filled,
+) -> Result<Terrain, BuildError> {
+    let mut terrain = Terrain {
+        lods: Vec::new(),
+        indices: Vec::new(),
+        report: BuildReport {
+            triangles: vec![],
+            max_error_m: vec![],
+            voids_filled: field.voids_filled,
+        },
+        level_0_extent_ne_m: [0.0; 4],
     };
+    let mut first_of_level = 0;
     for (level, bound) in bounds_m.iter().enumerate() {
         on_step(&format!("meshing terrain level {level} to {bound} m"));
         let (mut level_triangles, mut level_error) = (0usize, 0.0f64);
-        for (row, col, piece, tin) in mesh_level(field, level, *bound)? {
-            level_triangles += tin.triangles.len();
+        let per_side = tiles_per_side(field, level);
+        let owns =
+            |row: usize, col: usize| share.is_none_or(|s| s.owns_terrain(per_side, row, col));
+        let meshed = mesh_level(field, level, *bound, &|row, col| {
+            level == 0 || owns(row, col)
+        })?;
+        if share.is_some()
+            && level > 0
+            && meshed.len()
+                != (0..per_side * per_side)
+                    .filter(|k| owns(k / per_side, k % per_side))
+                    .count()
+        {
+            return Err(BuildError::Invalid(format!(
+                "terrain level {level} lost a tile: this world cannot be built in tiles"
+            )));
+        }
+        for (row, col, piece, tin) in meshed {
+            let index = match share {
+                None => terrain.lods.len(),
+                Some(_) => first_of_level + row * per_side + col,
+            };
             let tile = TerrainTile {
                 piece: &piece,
                 level,
                 tile: [col, row],
                 bound: *bound,
             };
-            let lod = push_terrain_tile(sections, lods.len(), frame, tile, tin);
+            let surface_triangles = tin.triangles.len();
+            let mut pushed = Vec::new();
+            let lod = push_terrain_tile(&mut pushed, index, frame, tile, tin);
+            if level == 0 {
+                terrain.level_0_extent_ne_m =
+                    vanspr_world::metadata::level_0_extent_ne_m(std::slice::from_ref(&lod));
+            }
+            if !owns(row, col) {
+                continue;
+            }
+            sections.extend(pushed);
+            level_triangles += surface_triangles;
             level_error = level_error.max(lod.measured_error_m);
-            lods.push(lod);
+            terrain.lods.push(lod);
+            terrain.indices.push(index);
         }
-        report.triangles.push(level_triangles);
-        report.max_error_m.push(level_error);
+        first_of_level += per_side * per_side;
+        terrain.report.triangles.push(level_triangles);
+        terrain.report.max_error_m.push(level_error);
     }
-    Ok((lods, report))
+    Ok(terrain)
 }
 
 /// The elevation source's entry in the metadata: its file, datum, checksum, posts, accuracy and
@@ -580,7 +660,14 @@ fn to_ellipsoidal_heights(
     Ok(Some((name, crc)))
 }
 
-/// Level `level`'s tiles, each meshed to `bound`: level k splits the grid into 2^k x 2^k
+/// How many tiles a side level `level` has: 2^level, none narrower than 33 posts.
+fn tiles_per_side(field: &Heightfield, level: usize) -> usize {
+    (1usize << level.min(16))
+        .min((field.width.min(field.height) - 1) / 32)
+        .max(1)
+}
+
+/// Level `level`'s tiles (those `keep` keeps, by row and column), each meshed to `bound`: level k splits the grid into 2^k x 2^k
 /// tiles sharing their border posts, none narrower than 33 posts. Tiles are independent:
 /// they are meshed on every core, then returned in tile order (row, then column), so the
 /// package does not depend on the scheduling.
@@ -588,14 +675,17 @@ fn mesh_level(
     field: &Heightfield,
     level: usize,
     bound: f64,
+    keep: &(dyn Fn(usize, usize) -> bool + Sync),
 ) -> Result<Vec<(usize, usize, Heightfield, crate::simplify::Tin)>, BuildError> {
-    let per_side = (1usize << level.min(16))
-        .min((field.width.min(field.height) - 1) / 32)
-        .max(1);
+    let per_side = tiles_per_side(field, level);
     let cut = |n: usize, i: usize| i * (n - 1) / per_side;
     let tiles: Vec<(usize, usize)> = (0..per_side)
         .flat_map(|row| (0..per_side).map(move |col| (row, col)))
+        .filter(|&(row, col)| keep(row, col))
         .collect();
+    if tiles.is_empty() {
+        return Ok(Vec::new());
+    }
     let workers = std::thread::available_parallelism()
         .map_or(1, |n| n.get())
         .min(tiles.len())
@@ -872,6 +962,7 @@ fn imagery_layers(
     sources: &[ImagerySource],
     frame: &LocalTangentFrame,
     extent_ne_m: [f64; 4],
+    share: Option<&crate::tiles::Share>,
     sections: &mut Vec<Section>,
     on_step: &mut dyn FnMut(&str),
 ) -> Result<Vec<ImageryLayer>, BuildError> {
@@ -893,6 +984,9 @@ fn imagery_layers(
         let members: Vec<&ImagerySource> = sources.iter().filter(|s| s.gsd_m == gsd_m).collect();
         let (layer, tiles) = imagery_layer(dir, &members, frame, extent_ne_m, gsd_m, on_step)?;
         for (t, levels) in tiles.into_iter().enumerate() {
+            if share.is_some_and(|s| !s.owns_imagery(layer.tiles, t)) {
+                continue;
+            }
             for (k, (gray, coverage)) in levels.into_iter().enumerate() {
                 sections.push(Section {
                     name: format!("imagery/{index}/{t}/{k}/gray"),

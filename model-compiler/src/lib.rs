@@ -17,6 +17,7 @@ pub mod mesh_import;
 pub mod objects;
 pub mod photo_texture;
 pub mod simplify;
+pub mod tiles;
 
 pub use error::BuildError;
 pub use ingest::{Heightfield, IngestError, VerticalDatum};

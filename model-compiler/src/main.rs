@@ -24,9 +24,43 @@ enum Command {
     Build {
         /// The manifest.
         manifest: PathBuf,
-        /// Output package; default build/<name>.vw.
+        /// Output package; default build/<name>.vw. With --tiles: the folder of the tile
+        /// packages and their index, default build/<name>-tiles.
         #[arg(short, long)]
         out: Option<PathBuf>,
+        /// Build the world as a TILES x TILES grid of tile packages and an index
+        /// (<name>.vwi) that vanspr fly and vworld render open as the world
+        /// (docs/world-format.md, "Tiled worlds"): all of them, one after the other, or
+        /// with --tile one tile job, or with --index the index of tiles built.
+        #[arg(long, value_name = "TILES")]
+        tiles: Option<usize>,
+        /// With --tiles: build only this tile (0 to TILES^2 - 1, row-major from the
+        /// north-west), as one job of many (a Slurm array task).
+        #[arg(long, requires = "tiles", conflicts_with = "index")]
+        tile: Option<usize>,
+        /// With --tiles: write only the index, once every tile is built.
+        #[arg(long, requires = "tiles")]
+        index: bool,
+        /// With --tiles: build the tiles here one after another (local), or as a Slurm job
+        /// array of one tile a task with the index after them (slurm; the folder must be on
+        /// a file system the nodes share).
+        #[arg(long, requires = "tiles", value_enum, default_value_t = Engine::Local)]
+        engine: Engine,
+        /// Slurm: tile jobs running at once.
+        #[arg(long, default_value_t = 8)]
+        slurm_limit: usize,
+        /// Slurm: CPUs per tile job (its terrain meshing uses them all).
+        #[arg(long, default_value_t = 2)]
+        slurm_cpus: u32,
+        /// Slurm: memory per tile job, as sbatch --mem takes it.
+        #[arg(long, default_value = "8G")]
+        slurm_mem: String,
+        /// Slurm: time limit per tile job, as sbatch --time takes it.
+        #[arg(long, default_value = "2:00:00")]
+        slurm_time: String,
+        /// Slurm: wait until the tiles and the index are built.
+        #[arg(long)]
+        wait: bool,
         /// Print nothing but errors.
         #[arg(long)]
         quiet: bool,
@@ -76,6 +110,118 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+}
+
+/// Which engine builds a tiled world's tile jobs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum Engine {
+    Local,
+    Slurm,
+}
+
+/// The manifest's world name, and the folder its tiles go to (default build/<name>-tiles).
+fn tiles_folder(manifest: &Path, out: Option<&PathBuf>) -> Result<(String, PathBuf)> {
+    let text = std::fs::read_to_string(manifest)
+        .with_context(|| format!("cannot read {}", manifest.display()))?;
+    let name = vworld::build::checked_manifest(&text)
+        .with_context(|| format!("cannot build {}", manifest.display()))?
+        .name;
+    let dir = out
+        .cloned()
+        .unwrap_or_else(|| PathBuf::from("build").join(format!("{name}-tiles")));
+    Ok((name, dir))
+}
+
+/// `vworld build --tiles G --engine slurm`: a job array of the G^2 tile jobs and the index
+/// job after them (`afterok`: an index only over tiles that all built).
+fn submit_tiles(
+    manifest: &Path,
+    grid: usize,
+    out: Option<&PathBuf>,
+    options: &vanspr_campaign::slurm::SlurmOptions,
+) -> Result<()> {
+    use vanspr_campaign::slurm::{sh_quote, submit_array, ArraySpec};
+    vworld::tiles::Share::new(grid, 0)?;
+    let (name, dir) = tiles_folder(manifest, out)?;
+    std::fs::create_dir_all(&dir).with_context(|| dir.display().to_string())?;
+    let quoted = |p: &Path| -> Result<String> {
+        Ok(sh_quote(
+            &p.canonicalize()
+                .with_context(|| p.display().to_string())?
+                .display()
+                .to_string(),
+        ))
+    };
+    let vworld = quoted(&std::env::current_exe()?)?;
+    let (manifest_q, dir_q) = (quoted(manifest)?, quoted(&dir)?);
+    let tasks: Vec<usize> = (0..grid * grid).collect();
+    let submission = submit_array(
+        &ArraySpec {
+            name: &format!("vworld-{name}"),
+            folder: &dir.join("slurm"),
+            task_line: format!("exec {vworld} build {manifest_q} --tiles {grid} --tile \"$VANSPR_TASK\" -o {dir_q} --quiet"),
+            tasks: &tasks,
+            then_line: format!("exec {vworld} build {manifest_q} --tiles {grid} --index -o {dir_q} --quiet"),
+            then_after_success: true,
+        },
+        options,
+    )?;
+    println!(
+        "{name}: submitted tile array {} and index job {}{}",
+        submission.arrays.join(", "),
+        submission.collect,
+        if options.wait { ", all ended" } else { "" }
+    );
+    if options.wait {
+        let index = dir.join(format!("{name}.vwi"));
+        if !index.is_file() {
+            anyhow::bail!(
+                "the index {} was not written: see {}/slurm/logs",
+                index.display(),
+                dir.display()
+            );
+        }
+    }
+    Ok(())
+}
+
+/// `vworld build --tiles G [--tile K | --index]`: tile jobs and their index.
+fn build_tiled(
+    manifest: &Path,
+    grid: usize,
+    tile: Option<usize>,
+    index_only: bool,
+    out: Option<&PathBuf>,
+    quiet: bool,
+) -> Result<()> {
+    let started = std::time::Instant::now();
+    let (name, dir) = tiles_folder(manifest, out)?;
+    let tiles: Vec<usize> = match (tile, index_only) {
+        (Some(k), _) => vec![k],
+        (None, true) => vec![],
+        (None, false) => (0..grid * grid).collect(),
+    };
+    for k in &tiles {
+        let share = vworld::tiles::Share::new(grid, *k)?;
+        let path = vworld::tiles::build_tile(manifest, share, &dir, &mut |_| {})
+            .with_context(|| format!("cannot build tile {k} of {}", manifest.display()))?;
+        if !quiet {
+            println!("built tile {k} of {}: {}", grid * grid, path.display());
+        }
+    }
+    if tile.is_none() {
+        let index = vworld::tiles::write_index(&dir, &name, grid)
+            .with_context(|| format!("cannot index the tiles in {}", dir.display()))?;
+        if !quiet {
+            println!(
+                "indexed {} tiles of {name:?} in {:.2} s: {}",
+                grid * grid,
+                started.elapsed().as_secs_f64(),
+                index.display()
+            );
+        }
+    }
+    Ok(())
 }
 
 fn build(manifest: &Path, out: Option<&PathBuf>, quiet: bool) -> Result<()> {
@@ -266,7 +412,45 @@ fn main() -> ExitCode {
         Command::Build {
             manifest,
             out,
+            tiles: Some(grid),
+            tile: None,
+            index: false,
+            engine: Engine::Slurm,
+            slurm_limit,
+            slurm_cpus,
+            slurm_mem,
+            slurm_time,
+            wait,
+            ..
+        } => submit_tiles(
+            manifest,
+            *grid,
+            out.as_ref(),
+            &vanspr_campaign::slurm::SlurmOptions {
+                limit: *slurm_limit,
+                cpus_per_task: *slurm_cpus,
+                jobs_per_task: 1,
+                mem: slurm_mem.clone(),
+                time: slurm_time.clone(),
+                partition: None,
+                extra: vec![],
+                wait: *wait,
+            },
+        ),
+        Command::Build {
+            manifest,
+            out,
+            tiles: Some(grid),
+            tile,
+            index,
             quiet,
+            ..
+        } => build_tiled(manifest, *grid, *tile, *index, out.as_ref(), *quiet),
+        Command::Build {
+            manifest,
+            out,
+            quiet,
+            ..
         } => build(manifest, out.as_ref(), *quiet),
         Command::Info { package, json } => info(package, *json),
         Command::Export { package, gltf, lod } => export(package, gltf, *lod),

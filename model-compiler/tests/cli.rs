@@ -624,3 +624,67 @@ fn the_pira_conex_world_builds_as_the_usage_says() {
         .collect();
     assert_eq!(sizes, vec![1.0, 5.0]);
 }
+
+/// The napa block (two levels, imagery, two objects) built as 2 x 2 tile jobs and indexed
+/// opens as the same world as built whole: every mesh, imagery tile and object, and the
+/// metadata. A tile alone is refused as not a world, a tile changed after indexing is refused
+/// by the index, and an index cannot be written while a tile is missing.
+#[test]
+fn a_world_built_as_tile_jobs_opens_as_the_world_built_whole() {
+    let dir = tempfile::tempdir().expect("dir");
+    let manifest = repo("worlds/napa/block.toml");
+    let manifest = manifest.to_str().expect("utf-8");
+    let whole = dir.path().join("whole.vw");
+    let tiles = dir.path().join("tiles");
+    let tiles_s = tiles.to_str().expect("utf-8");
+    let b = vworld(&[
+        "build",
+        manifest,
+        "-o",
+        whole.to_str().expect("utf-8"),
+        "--quiet",
+    ]);
+    assert!(b.status.success(), "{}", stderr(&b));
+    for k in ["3", "1", "0", "2"] {
+        let t = vworld(&[
+            "build", manifest, "--tiles", "2", "--tile", k, "-o", tiles_s, "--quiet",
+        ]);
+        assert!(t.status.success(), "{}", stderr(&t));
+    }
+    let i = vworld(&[
+        "build", manifest, "--tiles", "2", "--index", "-o", tiles_s, "--quiet",
+    ]);
+    assert!(i.status.success(), "{}", stderr(&i));
+    let index = tiles.join("napa-block.vwi");
+    let tiled = vanspr_world::World::open(&index).expect("the index opens");
+    let built = vanspr_world::World::open(&whole).expect("the whole opens");
+    assert_eq!(tiled.tiles.len(), 5);
+    assert_eq!(tiled.objects.len(), 2);
+    assert!(tiled == built, "the tiled world differs from the whole");
+
+    let one = tiles.join("napa-block.tile-001.vw");
+    let err = vanspr_world::World::open(&one).expect_err("a tile is not a world");
+    assert!(err.to_string().contains("open its index"), "{err}");
+    let mut bytes = std::fs::read(&one).expect("read");
+    bytes.push(0);
+    std::fs::write(&one, &bytes).expect("write");
+    let err = vanspr_world::World::open(&index).expect_err("a changed tile");
+    assert!(
+        err.to_string().contains("napa-block.tile-001.vw") && err.to_string().contains("CRC-32"),
+        "{err}"
+    );
+    let t = vworld(&[
+        "build", manifest, "--tiles", "2", "--tile", "1", "-o", tiles_s, "--quiet",
+    ]);
+    assert!(t.status.success(), "{}", stderr(&t));
+    std::fs::remove_file(tiles.join("napa-block.tile-002.vw")).expect("rm");
+    let i = vworld(&[
+        "build", manifest, "--tiles", "2", "--index", "-o", tiles_s, "--quiet",
+    ]);
+    assert!(!i.status.success());
+    assert!(
+        stderr(&i).contains("napa-block.tile-002.vw"),
+        "{}",
+        stderr(&i)
+    );
+}

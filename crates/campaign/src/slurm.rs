@@ -76,21 +76,19 @@ pub fn arrays(tasks: &[usize]) -> Vec<(usize, Vec<usize>)> {
     out
 }
 
-fn sh_quote(text: &str) -> String {
+/// `text` as one word of a shell line.
+pub fn sh_quote(text: &str) -> String {
     format!("'{}'", text.replace('\'', "'\\''"))
 }
 
-/// The array task's script: `run-one` of its `jobs_per_task` jobs (task t of the array at
-/// offset o runs jobs from (o + t) x jobs_per_task).
-pub fn task_script(dir: &Path, vanspr: &Path, name: &str, options: &SlurmOptions) -> String {
+/// An array task's script: `#SBATCH` lines from `options`, output into `logs`, then
+/// `task_line` with `$VANSPR_TASK` set to the task's number (the array's offset added).
+pub fn task_script(name: &str, logs: &Path, task_line: &str, options: &SlurmOptions) -> String {
     let mut script = String::from("#!/bin/bash\n");
-    script += &format!(
-        "#SBATCH --job-name={}\n",
-        sh_quote(&format!("vanspr-{name}"))
-    );
+    script += &format!("#SBATCH --job-name={}\n", sh_quote(name));
     script += &format!(
         "#SBATCH --output={}\n",
-        sh_quote(&dir.join("slurm/logs/%A_%a.out").display().to_string())
+        sh_quote(&logs.join("%A_%a.out").display().to_string())
     );
     script += &format!("#SBATCH --cpus-per-task={}\n", options.cpus_per_task);
     script += &format!("#SBATCH --mem={}\n", options.mem);
@@ -100,24 +98,36 @@ pub fn task_script(dir: &Path, vanspr: &Path, name: &str, options: &SlurmOptions
     }
     script += "set -euo pipefail\n# Mesa's Vulkan loader warns on every start without a runtime folder.\n";
     script += "export XDG_RUNTIME_DIR=\"${XDG_RUNTIME_DIR:-/tmp}\"\n";
-    script += &format!(
-        "exec {} campaign run-one {} \"$(( (${{VANSPR_CAMPAIGN_OFFSET:-0}} + SLURM_ARRAY_TASK_ID) * {k} ))\" --count {k}\n",
-        sh_quote(&vanspr.display().to_string()),
-        sh_quote(&dir.display().to_string()),
-        k = options.jobs_per_task.max(1)
-    );
+    script += "VANSPR_TASK=$(( ${VANSPR_ARRAY_OFFSET:-0} + SLURM_ARRAY_TASK_ID ))\n";
+    script += task_line;
+    script += "\n";
     script
 }
 
-fn collect_script(dir: &Path, vanspr: &Path, name: &str) -> String {
+fn then_script(name: &str, logs: &Path, line: &str) -> String {
     format!(
         "#!/bin/bash\n#SBATCH --job-name={}\n#SBATCH --output={}\n#SBATCH --cpus-per-task=1\n\
-         set -euo pipefail\nexec {} campaign collect {}\n",
-        sh_quote(&format!("vanspr-{name}-collect")),
-        sh_quote(&dir.join("slurm/logs/collect-%j.out").display().to_string()),
-        sh_quote(&vanspr.display().to_string()),
-        sh_quote(&dir.display().to_string())
+         set -euo pipefail\nexport XDG_RUNTIME_DIR=\"${{XDG_RUNTIME_DIR:-/tmp}}\"\n{line}\n",
+        sh_quote(name),
+        sh_quote(&logs.join("then-%j.out").display().to_string()),
     )
+}
+
+/// A job array and the job that follows it.
+pub struct ArraySpec<'a> {
+    /// The jobs' name in the queue.
+    pub name: &'a str,
+    /// Where the scripts, their output (`logs/`) and `submitted.json` go.
+    pub folder: &'a Path,
+    /// Each task's shell line; `$VANSPR_TASK` holds its number.
+    pub task_line: String,
+    /// The task numbers, ascending.
+    pub tasks: &'a [usize],
+    /// The shell line of the job that runs once the tasks have ended.
+    pub then_line: String,
+    /// Whether that job runs only if every task succeeded (`afterok`), rather than whatever
+    /// their exit (`afterany`: collect reports what failed).
+    pub then_after_success: bool,
 }
 
 /// `sbatch --parsable ARGS`: the job id.
@@ -153,64 +163,93 @@ pub fn submit(campaign: &CampaignDir, vanspr: &Path, options: &SlurmOptions) -> 
         .dir
         .canonicalize()
         .with_context(|| campaign.dir.display().to_string())?;
-    let vanspr = vanspr
-        .canonicalize()
-        .with_context(|| vanspr.display().to_string())?;
-    let slurm = dir.join("slurm");
-    std::fs::create_dir_all(slurm.join("logs")).with_context(|| slurm.display().to_string())?;
-    let name = &campaign.plan.name;
-    let task = slurm.join("task.sh");
-    let collect = slurm.join("collect.sh");
-    vanspr_runlog::write_atomically(&task, task_script(&dir, &vanspr, name, options).as_bytes())?;
-    vanspr_runlog::write_atomically(&collect, collect_script(&dir, &vanspr, name).as_bytes())?;
-    let pending: Vec<usize> = (0..campaign.plan.jobs.len())
-        .filter(|&i| !campaign.is_done(i))
-        .collect();
+    let vanspr = sh_quote(
+        &vanspr
+            .canonicalize()
+            .with_context(|| vanspr.display().to_string())?
+            .display()
+            .to_string(),
+    );
+    let quoted_dir = sh_quote(&dir.display().to_string());
     // The tasks: each group of `jobs_per_task` consecutive jobs with one not done.
     let per_task = options.jobs_per_task.max(1);
-    let mut tasks: Vec<usize> = pending.iter().map(|i| i / per_task).collect();
+    let mut tasks: Vec<usize> = (0..campaign.plan.jobs.len())
+        .filter(|&i| !campaign.is_done(i))
+        .map(|i| i / per_task)
+        .collect();
     tasks.dedup();
+    submit_array(
+        &ArraySpec {
+            name: &format!("vanspr-{}", campaign.plan.name),
+            folder: &dir.join("slurm"),
+            task_line: format!(
+                "exec {vanspr} campaign run-one {quoted_dir} \"$(( VANSPR_TASK * {per_task} ))\" --count {per_task}"
+            ),
+            tasks: &tasks,
+            then_line: format!("exec {vanspr} campaign collect {quoted_dir}"),
+            then_after_success: false,
+        },
+        options,
+    )
+}
+
+/// Submit `spec`'s tasks as arrays of at most `ARRAY_SPAN` (at most `options.limit` running
+/// at once) and its follow-up job after them; with `options.wait`, return once that has
+/// ended. The ids are kept in `<folder>/submitted.json` for `report`.
+pub fn submit_array(spec: &ArraySpec, options: &SlurmOptions) -> Result<Submission> {
+    let logs = spec.folder.join("logs");
+    std::fs::create_dir_all(&logs).with_context(|| logs.display().to_string())?;
+    let task = spec.folder.join("task.sh");
+    let then = spec.folder.join("then.sh");
+    let script = task_script(spec.name, &logs, &spec.task_line, options);
+    vanspr_runlog::write_atomically(&task, script.as_bytes())?;
+    let script = then_script(&format!("{}-then", spec.name), &logs, &spec.then_line);
+    vanspr_runlog::write_atomically(&then, script.as_bytes())?;
     let mut common: Vec<String> = options.extra.clone();
     if let Some(p) = &options.partition {
         common.push(format!("--partition={p}"));
     }
     let mut ids = Vec::new();
-    for (offset, tasks) in arrays(&tasks) {
+    for (offset, tasks) in arrays(spec.tasks) {
         let mut args = common.clone();
         args.push(format!(
             "--array={}%{}",
             array_list(&tasks),
             options.limit.max(1)
         ));
-        args.push(format!("--export=ALL,VANSPR_CAMPAIGN_OFFSET={offset}"));
+        args.push(format!("--export=ALL,VANSPR_ARRAY_OFFSET={offset}"));
         args.push(task.display().to_string());
         ids.push(sbatch(&args)?);
     }
     let mut args = common;
     if !ids.is_empty() {
-        args.push(format!("--dependency=afterany:{}", ids.join(":")));
+        let kind = match spec.then_after_success {
+            true => "afterok",
+            false => "afterany",
+        };
+        args.push(format!("--dependency={kind}:{}", ids.join(":")));
     }
     if options.wait {
         args.push("--wait".into());
     }
-    args.push(collect.display().to_string());
-    // Recorded before the collect job, so that `status` can follow the arrays while a
+    args.push(then.display().to_string());
+    // Recorded before the follow-up job, so that `status` can follow the arrays while a
     // `--wait` blocks.
-    let record = |collect: Option<&str>| -> Result<()> {
+    let record = |then: Option<&str>| -> Result<()> {
         let text = serde_json::to_string_pretty(
-            &json!({ "arrays": ids, "collect": collect, "pending": pending.len() }),
+            &json!({ "arrays": ids, "collect": then, "tasks": spec.tasks.len() }),
         )? + "\n";
         Ok(vanspr_runlog::write_atomically(
-            &slurm.join("submitted.json"),
+            &spec.folder.join("submitted.json"),
             text.as_bytes(),
         )?)
     };
     record(None)?;
-    let collect_id = sbatch(&args)?;
-    record(Some(&collect_id))?;
+    let then_id = sbatch(&args)?;
+    record(Some(&then_id))?;
     Ok(Submission {
         arrays: ids,
-        collect: collect_id,
+        collect: then_id,
     })
 }
 
@@ -300,7 +339,7 @@ mod tests {
     }
 
     #[test]
-    fn the_task_script_runs_its_index_with_quoted_paths() {
+    fn the_task_script_sets_its_task_number_and_runs_its_line() {
         let options = SlurmOptions {
             limit: 4,
             cpus_per_task: 2,
@@ -312,15 +351,16 @@ mod tests {
             wait: false,
         };
         let script = task_script(
-            Path::new("/data/it's here"),
-            Path::new("/opt/vanspr"),
-            "mc",
+            "it's mine",
+            Path::new("/data/logs"),
+            "echo $VANSPR_TASK",
             &options,
         );
-        assert!(script.starts_with("#!/bin/bash\n"));
+        assert!(script.starts_with("#!/bin/bash\n#SBATCH --job-name='it'\\''s mine'\n"));
         assert!(script.contains("#SBATCH --cpus-per-task=2\n"));
-        assert!(script.contains(
-            "exec '/opt/vanspr' campaign run-one '/data/it'\\''s here' \"$(( (${VANSPR_CAMPAIGN_OFFSET:-0} + SLURM_ARRAY_TASK_ID) * 3 ))\" --count 3\n"
+        assert!(script.contains("#SBATCH --output='/data/logs/%A_%a.out'\n"));
+        assert!(script.ends_with(
+            "VANSPR_TASK=$(( ${VANSPR_ARRAY_OFFSET:-0} + SLURM_ARRAY_TASK_ID ))\necho $VANSPR_TASK\n"
         ));
     }
 }

@@ -6,12 +6,14 @@
 //! - [`imagery`]: imagery layers cut into tiles, each with its own pyramid.
 //! - [`metadata`]: the metadata section's types.
 //! - [`world`]: a package read back and validated as meshes, imagery and objects.
+//! - [`tiled`]: an index over tile packages, opened as the one world they make.
 #![deny(missing_docs)]
 
 pub mod imagery;
 mod meaning;
 pub mod metadata;
 pub mod package;
+pub mod tiled;
 pub mod world;
 
 pub use metadata::Metadata;

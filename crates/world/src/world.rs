@@ -143,7 +143,19 @@ impl World {
 
     /// Open and validate a package: checksums, metadata, and every mesh's sizes and indices,
     /// every imagery tile's and every object texture's.
+    /// A tile index (`<name>.vwi`, `crate::tiled`) opens as the world its tiles make.
     pub fn open(path: &Path) -> Result<Self, PackageError> {
+        let mut start = [0u8; 64];
+        let head = std::fs::File::open(path)
+            .and_then(|mut f| std::io::Read::read(&mut f, &mut start))
+            .unwrap_or(0);
+        if crate::tiled::is_index(&start[..head]) {
+            let text = std::fs::read(path).map_err(|source| PackageError::Io {
+                path: path.to_path_buf(),
+                source,
+            })?;
+            return Self::from_sections(path, &crate::tiled::sections(path, &text)?);
+        }
         Self::from_sections(path, &package::read(path)?)
     }
 
@@ -154,6 +166,13 @@ impl World {
 
     fn from_sections(path: &Path, sections: &[Section]) -> Result<Self, PackageError> {
         let package = Contents { path, sections };
+        if sections
+            .iter()
+            .any(|s| s.name == crate::tiled::TILE_SECTION)
+        {
+            return Err(package
+                .corrupt("one tile of a tiled world, not a world: open its index (.vwi)".into()));
+        }
         let meta_bytes = package.get("metadata", || "no metadata section".into())?;
         let mut metadata: Metadata = serde_json::from_slice(meta_bytes)
             .map_err(|e| package.corrupt(format!("metadata: {e}")))?;

@@ -1,0 +1,96 @@
+//! Tiled worlds (`docs/world-format.md`, "Tiled worlds"): an index (`<name>.vwi`, JSON) over
+//! tile packages that `vworld build --tiles G --tile K` wrote one job each. Opened through
+//! [`crate::World::open`], an index reads as the one world its tiles make: the index's
+//! metadata (the whole world's) over every tile's sections, validated as one package would be.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::metadata::Metadata;
+use crate::package::{self, PackageError, Section};
+
+/// The `format` of a tile index.
+pub const INDEX_FORMAT: &str = "vanspr-world-tiles/1";
+/// The section that marks a package as one tile of a tiled world.
+pub const TILE_SECTION: &str = "tile";
+
+/// A tile index as written.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TileIndex {
+    /// Always [`INDEX_FORMAT`].
+    pub format: String,
+    /// Tiles a side.
+    pub grid: usize,
+    /// The whole world's metadata.
+    pub metadata: Metadata,
+    /// The tile packages, tile 0 first, beside the index.
+    pub tiles: Vec<TileFile>,
+}
+
+/// One tile package of an index.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TileFile {
+    /// Its file name, in the index's folder.
+    pub file: String,
+    /// CRC-32 of the whole file, as the index was written.
+    pub crc32: u32,
+}
+
+/// Whether `bytes` (a file's start) is a tile index rather than a package.
+pub fn is_index(bytes: &[u8]) -> bool {
+    bytes.iter().find(|b| !b.is_ascii_whitespace()) == Some(&b'{')
+}
+
+/// The sections of the world an index at `path` describes: its metadata, then every tile's
+/// sections but their own metadata and tile marks. Refuses, naming the file, an index that is
+/// not one, a missing tile, and a tile whose bytes are not those the index was written with.
+pub fn sections(path: &Path, text: &[u8]) -> Result<Vec<Section>, PackageError> {
+    let corrupt = |path: &Path, message: String| PackageError::Corrupt {
+        path: path.to_path_buf(),
+        message,
+    };
+    let index: TileIndex = serde_json::from_slice(text)
+        .map_err(|e| corrupt(path, format!("not a tile index: {e}")))?;
+    if index.format != INDEX_FORMAT || index.tiles.len() != index.grid * index.grid {
+        return Err(corrupt(
+            path,
+            format!(
+                "format {:?} with {} tiles for a {} x {} grid; expected {INDEX_FORMAT:?}, grid^2 tiles",
+                index.format,
+                index.tiles.len(),
+                index.grid,
+                index.grid
+            ),
+        ));
+    }
+    let metadata =
+        serde_json::to_vec(&index.metadata).map_err(|e| corrupt(path, format!("metadata: {e}")))?;
+    let mut all = vec![Section {
+        name: "metadata".into(),
+        bytes: metadata,
+    }];
+    let dir = path.parent().unwrap_or(Path::new("."));
+    for tile in &index.tiles {
+        let file = dir.join(&tile.file);
+        let bytes = std::fs::read(&file).map_err(|source| PackageError::Io {
+            path: file.clone(),
+            source,
+        })?;
+        if crc32fast::hash(&bytes) != tile.crc32 {
+            return Err(corrupt(
+                &file,
+                format!(
+                    "not the tile {} indexes (CRC-32 differs): rebuild its tiles and index together",
+                    path.display()
+                ),
+            ));
+        }
+        all.extend(
+            package::decode(&file, &bytes)?
+                .into_iter()
+                .filter(|s| s.name != "metadata" && s.name != TILE_SECTION),
+        );
+    }
+    Ok(all)
+}
