@@ -59,17 +59,13 @@ pub fn run(command: CampaignCommand) -> Result<()> {
         }
         CampaignCommand::Status(args) => {
             let campaign = CampaignDir::open(&args.dir)?;
-            let jobs = &campaign.plan.jobs;
-            let done = jobs.iter().filter(|j| campaign.is_done(j.index)).count();
-            let failed = jobs
-                .iter()
-                .filter(|j| !campaign.is_done(j.index) && campaign.failure_file(j.index).is_file())
-                .count();
+            let jobs = campaign.plan.jobs.len();
+            let (pending, failed) = (campaign.pending().len(), campaign.failed().len());
             println!(
-                "{}: {done} of {} jobs done, {failed} failed, {} not run",
+                "{}: {} of {jobs} jobs done, {failed} failed, {} not run",
                 campaign.plan.name,
-                jobs.len(),
-                jobs.len() - done - failed
+                jobs - pending,
+                pending - failed
             );
             slurm::report(&campaign)
         }
@@ -129,16 +125,10 @@ fn run_campaign(args: &CampaignRunArgs) -> Result<()> {
                 }
             );
             if args.wait {
-                let campaign = CampaignDir::open(&args.dir)?;
-                let failed = campaign
-                    .plan
-                    .jobs
-                    .iter()
-                    .filter(|j| !campaign.is_done(j.index))
-                    .count();
-                if failed > 0 {
+                let unfinished = campaign.pending().len();
+                if unfinished > 0 {
                     bail!(
-                        "{failed} of {} jobs did not finish (see {}/slurm/logs and jobs/*.failed)",
+                        "{unfinished} of {} jobs did not finish (see {}/slurm/logs and jobs/*.failed)",
                         campaign.plan.jobs.len(),
                         args.dir.display()
                     );

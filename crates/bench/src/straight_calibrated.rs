@@ -9,7 +9,9 @@ use std::process::Command;
 
 use serde_json::{json, Value};
 
-use crate::suite::{fly_mode, offset_over_sigma, run_cmd, simulate_suite, SuiteOptions};
+use crate::suite::{fly_mode, simulate_suite, SuiteOptions};
+use vanspr_campaign::job::run_command;
+use vanspr_campaign::score::offset_over_sigma;
 
 /// The calibration file from seed-replica's tower-00, simulated under `root/calibration`: the
 /// straight suite has a tower-00 of its own, whose copy must not replace it.
@@ -17,7 +19,7 @@ fn calibration(options: &SuiteOptions, root: &Path, world: &Path) -> anyhow::Res
     let root = root.join("calibration");
     let log = root.join("tower-00");
     if !log.join("run.toml").is_file() {
-        run_cmd(
+        run_command(
             Command::new(&options.vanspr)
                 .args(["sim", crate::SEED_REPLICA, "--run", "tower-00", "--quiet"])
                 .arg("--out")
@@ -25,7 +27,7 @@ fn calibration(options: &SuiteOptions, root: &Path, world: &Path) -> anyhow::Res
         )?;
     }
     let file = root.join("cam0-calibrated.yaml");
-    run_cmd(
+    run_command(
         Command::new(&options.vanspr)
             .args([
                 "calibrate",

@@ -16,7 +16,8 @@ use std::process::Command;
 use anyhow::Context;
 use serde_json::{json, Value};
 
-use crate::suite::{offset_over_sigma, run_cmd};
+use vanspr_campaign::job::run_command;
+use vanspr_campaign::score::offset_over_sigma;
 
 /// The stamp latency of a camera.
 #[derive(Clone, Copy, PartialEq)]
@@ -88,7 +89,7 @@ fn simulate(vanspr: &Path, root: &Path, name: &str, text: &str) -> anyhow::Resul
     let file = root.join(format!("{name}.toml"));
     std::fs::write(&file, text).with_context(|| file.display().to_string())?;
     let log = root.join(name);
-    run_cmd(
+    run_command(
         Command::new(vanspr)
             .args(["sim", "--quiet", "--out"])
             .arg(&log)
@@ -110,7 +111,7 @@ fn forget_the_offset(log: &Path) -> anyhow::Result<()> {
 }
 
 fn fly(vanspr: &Path, log: &Path, out: &Path) -> anyhow::Result<Value> {
-    run_cmd(
+    run_command(
         Command::new(vanspr)
             .args(["fly", "--update", "landmarks", "--quiet", "--log"])
             .arg(log)
@@ -143,7 +144,7 @@ fn calibrate(vanspr: &Path, root: &Path, latency: Latency) -> anyhow::Result<Pat
     if let Some(s) = latency.between_flights_sigma_s() {
         cmd.args(["--between-flights-sigma-s", s]);
     }
-    run_cmd(&mut cmd)?;
+    run_command(&mut cmd)?;
     Ok(file)
 }
 

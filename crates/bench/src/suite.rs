@@ -12,6 +12,9 @@ use anyhow::Context;
 use serde_json::{json, Value};
 
 use crate::front_ends::{compare_front_ends, print_stages, Stages};
+use vanspr_campaign::collect::{mean, p90};
+use vanspr_campaign::job::run_command;
+use vanspr_campaign::score::{along_track_over_sigma, offset_over_sigma};
 
 const FEET_M: f64 = 0.3048;
 /// The modes that fly the tight update: on the tracking front end, and on the classic one
@@ -43,28 +46,6 @@ impl SuiteOptions {
     }
 }
 
-/// Run `cmd`; its stderr in the error when it fails.
-pub(crate) fn run_cmd(cmd: &mut Command) -> anyhow::Result<()> {
-    let out = cmd.output().with_context(|| format!("{cmd:?}"))?;
-    if out.status.success() {
-        Ok(())
-    } else {
-        Err(anyhow::anyhow!(
-            "{cmd:?} failed: {}",
-            String::from_utf8_lossy(&out.stderr)
-        ))
-    }
-}
-
-/// The time offset's final error over its sigma in a `summary.json`, where the log has the truth.
-pub(crate) fn offset_over_sigma(summary: &Value) -> Option<f64> {
-    let offset = &summary["calibration"]["time_offset"];
-    offset["error_ms"]
-        .as_f64()
-        .zip(offset["sigma_s"].as_f64())
-        .map(|(e, s)| e * 1e-3 / s)
-}
-
 fn endgame(summary: &Value) -> Option<[f64; 3]> {
     let e = &summary["endgame"];
     Some([
@@ -72,19 +53,6 @@ fn endgame(summary: &Value) -> Option<[f64; 3]> {
         e["vertical_m"].as_f64()?,
         e["spherical_m"].as_f64()?,
     ])
-}
-
-fn p90(values: &[f64]) -> f64 {
-    let mut v = values.to_vec();
-    v.sort_by(f64::total_cmp);
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v[((0.9 * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1]
-}
-
-fn mean(values: &[f64]) -> f64 {
-    values.iter().sum::<f64>() / values.len().max(1) as f64
 }
 
 /// Per state: the sum of (error / sigma)² and how many epochs it has.
@@ -248,7 +216,7 @@ pub(crate) fn simulate_suite(options: &SuiteOptions) -> anyhow::Result<SuiteLogs
         for name in &missing {
             cmd.arg("--run").arg(name);
         }
-        run_cmd(&mut cmd)?;
+        run_command(&mut cmd)?;
     }
     Ok(SuiteLogs {
         suite,
@@ -283,7 +251,7 @@ pub(crate) fn fly_mode(
             Some(world_path),
             options.tight_args_of(mode),
         )?);
-    run_cmd(&mut cmd)?;
+    run_command(&mut cmd)?;
     Ok(serde_json::from_str(&std::fs::read_to_string(
         out.join("summary.json"),
     )?)?)
@@ -294,16 +262,7 @@ pub(crate) fn fly_mode(
 fn tight_consistency(log: &Path, out: &Path) -> anyhow::Result<(Vec<(f64, usize)>, StateSums)> {
     let run_log = vanspr_runlog::RunLog::read(log)?;
     let evaluation = vanspr_report::evaluate(&run_log, out)?;
-    let run_nees: Vec<(f64, usize)> = evaluation.epochs.iter().map(|e| (e.nees, e.dim)).collect();
-    let mut run_states: StateSums = Default::default();
-    for epoch in &evaluation.epochs {
-        for (name, error, sigma) in &epoch.errors {
-            let e = run_states.entry(name.clone()).or_insert((0.0, 0));
-            e.0 += (error / sigma).powi(2);
-            e.1 += 1;
-        }
-    }
-    Ok((run_nees, run_states))
+    Ok((evaluation.nees_series(), evaluation.normalized_error_sums()))
 }
 
 /// One run's row of the table in `mode`, printed: its endgame `[h, v, s]` against free
@@ -486,10 +445,7 @@ impl TightTally {
         self.nees.entry(mode.into()).or_default().push(run_nees);
         let offset = &summary["calibration"]["time_offset"];
         let offset_z = offset_over_sigma(summary);
-        let along_z = summary["endgame"]["along_track_m"]
-            .as_f64()
-            .zip(summary["endgame_sigma"]["along_track_m"].as_f64())
-            .map(|(a, s)| a / s);
+        let along_z = along_track_over_sigma(summary);
         if let Some(z) = offset_z {
             println!(
                 "  {run:<13} {mode:<6} time offset {:+.1} ms ± {:.1} ms: {z:+.1} sigma; along track {:+.1} sigma",
@@ -512,38 +468,32 @@ fn fly_campaign(
     options: &SuiteOptions,
     logs: &SuiteLogs,
 ) -> anyhow::Result<vanspr_campaign::CampaignDir> {
-    use vanspr_campaign::spec::{content_hash, Job, Plan, Source, PLAN_FORMAT};
+    use vanspr_campaign::spec::{Plan, Source};
     let suite_file = options.suite.canonicalize()?;
     let world = logs.world_path.canonicalize()?;
-    let mut jobs = Vec::new();
-    for mode in &options.modes {
-        for run in &logs.runs {
-            jobs.push(Job {
-                index: jobs.len(),
-                entry: logs.suite.name.clone(),
+    let mut plan = Plan::new(&logs.suite.name);
+    plan.add_input(&suite_file, &std::fs::read(&suite_file)?);
+    plan.add_input(&world, &std::fs::read(&world)?);
+    let runs: Vec<(String, Source)> = logs
+        .runs
+        .iter()
+        .map(|run| {
+            let source = Source::Suite {
+                file: suite_file.clone(),
+                seed: logs.suite.seed,
                 run: run.name.clone(),
-                mode: mode.clone(),
-                source: Source::Suite {
-                    file: suite_file.clone(),
-                    seed: logs.suite.seed,
-                    run: run.name.clone(),
-                    world: world.clone(),
-                },
-                // The suite's cached log, beside the campaign folder.
-                log: Path::new("..").join(&run.name),
-                fly_args: options.tight_args_of(mode).to_vec(),
-            });
-        }
+                world: world.clone(),
+            };
+            (run.name.clone(), source)
+        })
+        .collect();
+    plan.push_jobs(&logs.suite.name, &runs, &options.modes, &|mode| {
+        options.tight_args_of(mode).to_vec()
+    });
+    for job in &mut plan.jobs {
+        // The suite's cached log, beside the campaign folder.
+        job.log = Path::new("..").join(&job.run);
     }
-    let plan = Plan {
-        format: PLAN_FORMAT.into(),
-        name: logs.suite.name.clone(),
-        inputs: vec![
-            (suite_file.clone(), content_hash(&suite_file)?),
-            (world.clone(), content_hash(&world)?),
-        ],
-        jobs,
-    };
     let dir = logs.root.join("campaign");
     if dir.exists() {
         std::fs::remove_dir_all(&dir).with_context(|| dir.display().to_string())?;
@@ -612,7 +562,7 @@ pub fn run(options: &SuiteOptions) -> anyhow::Result<Value> {
                 ins_spherical = s;
                 ins_horizontal = h;
             }
-            let (row, json_row) = table_row(
+            let (row, mut json_row) = table_row(
                 &run.name,
                 mode,
                 &summary,
@@ -620,11 +570,10 @@ pub fn run(options: &SuiteOptions) -> anyhow::Result<Value> {
                 [ins_horizontal, ins_spherical],
             );
             per_mode.entry(mode).or_default().push(row);
-            rows.push(json_row);
             if TIGHT_MODES.contains(&mode) {
-                let row = rows.last_mut().expect("the row just pushed");
-                tally.add(&run.name, mode, &log, &out, &summary, row)?;
+                tally.add(&run.name, mode, &log, &out, &summary, &mut json_row)?;
             }
+            rows.push(json_row);
         }
     }
     let means = mode_means(&per_mode);

@@ -57,6 +57,13 @@ impl CampaignDir {
                 crate::spec::PLAN_FORMAT
             );
         }
+        if let Some((k, job)) = plan.jobs.iter().enumerate().find(|(k, j)| j.index != *k) {
+            bail!(
+                "{}: job {k} says it is job {}: the plan was edited; plan the campaign again",
+                path.display(),
+                job.index
+            );
+        }
         Ok(Self {
             dir: dir.to_path_buf(),
             plan,
@@ -97,6 +104,21 @@ impl CampaignDir {
 
     pub fn is_done(&self, index: usize) -> bool {
         self.job_dir(index).join(RESULT_FILE).is_file()
+    }
+
+    /// The jobs not done, in index order.
+    pub fn pending(&self) -> Vec<usize> {
+        (0..self.plan.jobs.len())
+            .filter(|&i| !self.is_done(i))
+            .collect()
+    }
+
+    /// Of the jobs not done, those whose last attempt failed.
+    pub fn failed(&self) -> Vec<usize> {
+        self.pending()
+            .into_iter()
+            .filter(|&i| self.failure_file(i).is_file())
+            .collect()
     }
 
     /// The job at `index`, or an error naming the plan's size.
@@ -215,7 +237,7 @@ impl CampaignDir {
                 staging.join(run)
             }
         };
-        run(&mut cmd).context("cannot simulate the run")?;
+        run_command(&mut cmd).context("cannot simulate the run")?;
         remove_if_there(&log)?;
         std::fs::rename(&simulated, &log)
             .with_context(|| format!("cannot move {} into place", simulated.display()))?;
@@ -258,8 +280,8 @@ fn remove_if_there(path: &Path) -> Result<()> {
     }
 }
 
-/// Run `cmd`; its stderr in the error when it fails.
-fn run(cmd: &mut Command) -> Result<()> {
+/// Run `cmd`; its exit status and stderr in the error when it fails.
+pub fn run_command(cmd: &mut Command) -> Result<()> {
     let out = cmd
         .output()
         .with_context(|| format!("cannot start {cmd:?}"))?;
@@ -319,5 +341,6 @@ fn fly(vanspr: &Path, job: &Job, log: &Path, out: &Path) -> Result<()> {
         .arg("--out")
         .arg(out)
         .args(fly_arguments(&job.mode, world, &job.fly_args)?);
-    run(&mut cmd).with_context(|| format!("cannot fly {} in mode {}", log.display(), job.mode))
+    run_command(&mut cmd)
+        .with_context(|| format!("cannot fly {} in mode {}", log.display(), job.mode))
 }

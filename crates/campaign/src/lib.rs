@@ -14,7 +14,7 @@
 pub mod collect;
 pub mod job;
 pub mod local;
-mod score;
+pub mod score;
 pub mod slurm;
 pub mod spec;
 

@@ -23,9 +23,7 @@ pub struct LocalRun {
 /// processes use what cores they can besides).
 pub fn run(campaign: &CampaignDir, vanspr: &Path, workers: usize) -> Result<LocalRun> {
     // In index order: the plan puts each run's first mode first (`spec`).
-    let order: Vec<usize> = (0..campaign.plan.jobs.len())
-        .filter(|&i| !campaign.is_done(i))
-        .collect();
+    let order = campaign.pending();
     let already_done = campaign.plan.jobs.len() - order.len();
     let bar = ProgressBar::new(order.len() as u64);
     bar.set_style(

@@ -3,7 +3,6 @@
 //! each state's summed squared normalized error) and, apart from them, its timing. Everything
 //! but `timing` depends only on the run and the mode, so two engines give the same scores.
 
-use std::collections::BTreeMap;
 use std::path::Path;
 
 use anyhow::{Context, Result};
@@ -21,27 +20,13 @@ pub fn score(job: &Job, log: &Path, flown: &Path) -> Result<Value> {
     let run_log = vanspr_runlog::RunLog::read(log)?;
     let evaluation = vanspr_report::evaluate(&run_log, flown)?;
     let nees: Vec<Value> = evaluation
-        .epochs
-        .iter()
-        .map(|e| json!([e.nees, e.dim]))
+        .nees_series()
+        .into_iter()
+        .map(|(nees, dim)| json!([nees, dim]))
         .collect();
-    let mut per_state: BTreeMap<String, (f64, usize)> = BTreeMap::new();
-    for epoch in &evaluation.epochs {
-        for (name, error, sigma) in &epoch.errors {
-            let sums = per_state.entry(name.clone()).or_default();
-            sums.0 += (error / sigma).powi(2);
-            sums.1 += 1;
-        }
-    }
-    let offset = &summary["calibration"]["time_offset"];
-    let offset_z = offset["error_ms"]
-        .as_f64()
-        .zip(offset["sigma_s"].as_f64())
-        .map(|(e, s)| e * 1e-3 / s);
-    let along_z = summary["endgame"]["along_track_m"]
-        .as_f64()
-        .zip(summary["endgame_sigma"]["along_track_m"].as_f64())
-        .map(|(a, s)| a / s);
+    let per_state = evaluation.normalized_error_sums();
+    let offset_z = offset_over_sigma(&summary);
+    let along_z = along_track_over_sigma(&summary);
     Ok(json!({
         "index": job.index,
         "entry": job.entry,
@@ -66,4 +51,21 @@ pub fn score(job: &Job, log: &Path, flown: &Path) -> Result<Value> {
             "stages": summary["stages"],
         },
     }))
+}
+
+/// The time offset's final error over its sigma in a `summary.json`, where the log has the truth.
+pub fn offset_over_sigma(summary: &Value) -> Option<f64> {
+    let offset = &summary["calibration"]["time_offset"];
+    offset["error_ms"]
+        .as_f64()
+        .zip(offset["sigma_s"].as_f64())
+        .map(|(e, s)| e * 1e-3 / s)
+}
+
+/// The endgame's along-track error over its sigma in a `summary.json`.
+pub fn along_track_over_sigma(summary: &Value) -> Option<f64> {
+    summary["endgame"]["along_track_m"]
+        .as_f64()
+        .zip(summary["endgame_sigma"]["along_track_m"].as_f64())
+        .map(|(a, s)| a / s)
 }

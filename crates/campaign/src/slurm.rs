@@ -173,8 +173,9 @@ pub fn submit(campaign: &CampaignDir, vanspr: &Path, options: &SlurmOptions) -> 
     let quoted_dir = sh_quote(&dir.display().to_string());
     // The tasks: each group of `jobs_per_task` consecutive jobs with one not done.
     let per_task = options.jobs_per_task.max(1);
-    let mut tasks: Vec<usize> = (0..campaign.plan.jobs.len())
-        .filter(|&i| !campaign.is_done(i))
+    let mut tasks: Vec<usize> = campaign
+        .pending()
+        .into_iter()
         .map(|i| i / per_task)
         .collect();
     tasks.dedup();

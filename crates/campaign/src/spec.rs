@@ -148,6 +148,49 @@ pub fn content_hash(path: &Path) -> Result<String> {
     Ok(format!("{:08x}", crc32fast::hash(&bytes)))
 }
 
+impl Plan {
+    /// An empty plan named `name`.
+    pub fn new(name: &str) -> Self {
+        Self {
+            format: PLAN_FORMAT.into(),
+            name: name.into(),
+            inputs: Vec::new(),
+            jobs: Vec::new(),
+        }
+    }
+
+    /// Record `path`'s CRC-32 (of `bytes`, its contents) as an input.
+    pub fn add_input(&mut self, path: &Path, bytes: &[u8]) {
+        let hash = format!("{:08x}", crc32fast::hash(bytes));
+        self.inputs.push((path.to_path_buf(), hash));
+    }
+
+    /// An entry's jobs, mode by mode, each mode over all of `runs` (name and source), with
+    /// the `vanspr fly` arguments `fly_args_of` gives each mode. Their logs go to
+    /// `logs/<entry>/<run>`.
+    pub fn push_jobs(
+        &mut self,
+        entry: &str,
+        runs: &[(String, Source)],
+        modes: &[String],
+        fly_args_of: &dyn Fn(&str) -> Vec<String>,
+    ) {
+        for mode in modes {
+            for (run, source) in runs {
+                self.jobs.push(Job {
+                    index: self.jobs.len(),
+                    entry: entry.into(),
+                    run: run.clone(),
+                    mode: mode.clone(),
+                    source: source.clone(),
+                    log: PathBuf::from("logs").join(entry).join(run),
+                    fly_args: fly_args_of(mode),
+                });
+            }
+        }
+    }
+}
+
 fn check_modes(file: &Path, entry: &str, modes: &[String], has: Needs) -> Result<()> {
     if modes.is_empty() {
         bail!(
@@ -204,12 +247,7 @@ pub fn plan(path: &Path) -> Result<Plan> {
             .canonicalize()
             .with_context(|| format!("{}: cannot find {}", path.display(), joined.display()))
     };
-    let mut plan = Plan {
-        format: PLAN_FORMAT.into(),
-        name: file.name.clone(),
-        inputs: Vec::new(),
-        jobs: Vec::new(),
-    };
+    let mut plan = Plan::new(&file.name);
     for entry in &file.scenario {
         scenario_jobs(path, &file, entry, resolve(&entry.file)?, &mut plan)?;
     }
@@ -234,29 +272,6 @@ pub fn plan(path: &Path) -> Result<Plan> {
     Ok(plan)
 }
 
-/// An entry's jobs, mode by mode, each mode over all of `runs` (name and source).
-fn push_jobs(
-    plan: &mut Plan,
-    entry: &str,
-    runs: &[(String, Source)],
-    modes: &[String],
-    fly_args: &[String],
-) {
-    for mode in modes {
-        for (run, source) in runs {
-            plan.jobs.push(Job {
-                index: plan.jobs.len(),
-                entry: entry.into(),
-                run: run.clone(),
-                mode: mode.clone(),
-                source: source.clone(),
-                log: PathBuf::from("logs").join(entry).join(run),
-                fly_args: fly_args.to_vec(),
-            });
-        }
-    }
-}
-
 fn scenario_jobs(
     path: &Path,
     file: &CampaignFile,
@@ -279,8 +294,7 @@ fn scenario_jobs(
     if seeds.is_empty() {
         bail!("{}: entry {name:?} has no seeds", path.display());
     }
-    plan.inputs
-        .push((scenario_file.clone(), content_hash(&scenario_file)?));
+    plan.add_input(&scenario_file, text.as_bytes());
     let runs: Vec<(String, Source)> = seeds
         .into_iter()
         .map(|seed| {
@@ -291,7 +305,7 @@ fn scenario_jobs(
             (format!("seed-{seed}"), source)
         })
         .collect();
-    push_jobs(plan, &name, &runs, modes, &[]);
+    plan.push_jobs(&name, &runs, modes, &|_| Vec::new());
     Ok(())
 }
 
@@ -340,13 +354,13 @@ fn suite_jobs(
     if seeds.is_empty() || runs.is_empty() {
         bail!("{}: entry {name:?} has no runs or no seeds", path.display());
     }
-    plan.inputs
-        .push((suite_file.clone(), content_hash(&suite_file)?));
+    plan.add_input(&suite_file, text.as_bytes());
     // The frames are rendered from the world and flown against it: a rebuilt world is a
     // different campaign too.
     if !plan.inputs.iter().any(|(p, _)| *p == world_path) {
-        let hash = content_hash(&world_path)?;
-        plan.inputs.push((world_path.clone(), hash));
+        let world_bytes = std::fs::read(&world_path)
+            .with_context(|| format!("cannot read {}", world_path.display()))?;
+        plan.add_input(&world_path, &world_bytes);
     }
     let mut labelled_runs = Vec::new();
     for seed in seeds {
@@ -364,7 +378,7 @@ fn suite_jobs(
             labelled_runs.push((label, source));
         }
     }
-    push_jobs(plan, &name, &labelled_runs, modes, &entry.fly_args);
+    plan.push_jobs(&name, &labelled_runs, modes, &|_| entry.fly_args.clone());
     Ok(())
 }
 

@@ -66,6 +66,24 @@ impl Evaluation {
             .map(|(_, e, _)| *e)
     }
 
+    /// Each epoch's NEES with the number of states it covers.
+    pub fn nees_series(&self) -> Vec<(f64, usize)> {
+        self.epochs.iter().map(|e| (e.nees, e.dim)).collect()
+    }
+
+    /// Per state: the sum over epochs of (error / sigma)^2, and the number of epochs.
+    pub fn normalized_error_sums(&self) -> std::collections::BTreeMap<String, (f64, usize)> {
+        let mut sums: std::collections::BTreeMap<String, (f64, usize)> = Default::default();
+        for epoch in &self.epochs {
+            for (name, error, sigma) in &epoch.errors {
+                let e = sums.entry(name.clone()).or_default();
+                e.0 += (error / sigma).powi(2);
+                e.1 += 1;
+            }
+        }
+        sums
+    }
+
     /// The last epoch's 1-sigma of a state, SI.
     pub fn final_sigma(&self, state: &str) -> Option<f64> {
         self.epochs
