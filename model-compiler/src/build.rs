@@ -14,7 +14,7 @@ use crate::ingest::{
 use crate::mesh_import::{import_mesh, ObjectMesh};
 use crate::photo_texture::{photo_texture, DEFAULT_TEXTURE_PX};
 use crate::simplify::simplify;
-use vanspr_world::imagery::{layer_levels, tile_layer};
+use vanspr_world::imagery::{layer_levels, tile_layer, Raster};
 use vanspr_world::metadata::{
     ImageryLayer, ImagerySource, LayerSource, LodInfo, Metadata, ObjectInfo, ObjectSpec,
     SourceInfo, MAX_IMAGERY_LAYERS,
@@ -48,6 +48,9 @@ pub struct Manifest {
     /// Measured objects.
     #[serde(default)]
     pub object: Vec<ObjectSpec>,
+    /// The map index for global capture (default: three pyramid levels of each layer).
+    #[serde(default)]
+    pub map_index: crate::map_index::MapIndexOptions,
 }
 
 /// An object's geometry as the package takes it.
@@ -202,6 +205,8 @@ pub struct TerrainOptions {
 /// Default accuracy of SRTM-derived DTED level 1: the SRTM mission's 16 m LE90 and 20 m CE90.
 const SRTM_LE90_M: f64 = 16.0;
 const SRTM_CE90_M: f64 = 20.0;
+/// Default horizontal accuracy of an orthoimage: NAIP's 5 m CE90 (`ImagerySource::ce90_m`).
+const DEFAULT_IMAGERY_CE90_M: f64 = 5.0;
 
 /// What the build did, for the CLI to report.
 #[derive(Clone, Debug, PartialEq)]
@@ -469,7 +474,7 @@ pub fn build_share(
         &mut sections,
         on_step,
     )?;
-    let imagery_layers = imagery_layers(
+    let (imagery_layers, layer_images) = imagery_layers(
         dir,
         &manifest.imagery,
         &frame,
@@ -489,17 +494,44 @@ pub fn build_share(
             sections.extend(placed);
         }
     }
+    let elevation_info = source_info(dir, source, crc, &field)?;
+    let mut map_index = Vec::new();
+    for (index, (layer, image)) in imagery_layers.iter().zip(&layer_images).enumerate() {
+        let ce90_m = layer
+            .sources
+            .iter()
+            .map(|s| s.source.ce90_m.unwrap_or(DEFAULT_IMAGERY_CE90_M))
+            .fold(0.0, f64::max);
+        map_index.extend(crate::map_index::describe_layer(
+            index,
+            layer,
+            image,
+            &field,
+            &frame,
+            ce90_m,
+            elevation_info.le90_m,
+            &manifest.map_index,
+            on_step,
+        )?);
+    }
+    // The index is small beside the imagery: the first tile job keeps all of it.
+    if share.is_none_or(|s| s.owns_map_index()) {
+        for (k, level) in map_index.iter().enumerate() {
+            sections.extend(level.sections(k));
+        }
+    }
     let (lods, terrain_indices, report) = (terrain.lods, terrain.indices, terrain.report);
     let metadata = Metadata {
         format_version: vanspr_world::package::FORMAT_VERSION,
         name: manifest.name.clone(),
         origin: [origin.lat_deg(), origin.lon_deg(), origin.h_m],
         terrain: lods,
-        sources: vec![source_info(dir, source, crc, &field)?],
+        sources: vec![elevation_info],
         geoid,
         imagery: None,
         imagery_layers,
         objects,
+        map_index: map_index.into_iter().map(|level| level.info).collect(),
         manifest: text,
     };
     let json = serde_json::to_vec_pretty(&metadata)
@@ -899,7 +931,7 @@ fn imagery_layer(
     extent_ne_m: [f64; 4],
     gsd_m: f64,
     on_step: &mut dyn FnMut(&str),
-) -> Result<(ImageryLayer, vanspr_world::imagery::LayerTiles), BuildError> {
+) -> Result<(ImageryLayer, vanspr_world::imagery::LayerTiles, Raster), BuildError> {
     let mut pieces = Vec::new();
     let mut checksums = Vec::new();
     let mut operations = Vec::new();
@@ -951,7 +983,7 @@ fn imagery_layer(
             })
             .collect(),
     };
-    Ok((layer, tiles))
+    Ok((layer, tiles, image))
 }
 
 /// The imagery sources as layers, finest first: sources of one `gsd_m` are resampled onto one
@@ -965,7 +997,7 @@ fn imagery_layers(
     share: Option<&crate::tiles::Share>,
     sections: &mut Vec<Section>,
     on_step: &mut dyn FnMut(&str),
-) -> Result<Vec<ImageryLayer>, BuildError> {
+) -> Result<(Vec<ImageryLayer>, Vec<Raster>), BuildError> {
     let mut sizes: Vec<f64> = Vec::new();
     for source in sources {
         if !sizes.contains(&source.gsd_m) {
@@ -979,10 +1011,12 @@ fn imagery_layers(
             sizes.len()
         )));
     }
-    let mut layers = Vec::new();
+    let (mut layers, mut images) = (Vec::new(), Vec::new());
     for (index, gsd_m) in sizes.into_iter().enumerate() {
         let members: Vec<&ImagerySource> = sources.iter().filter(|s| s.gsd_m == gsd_m).collect();
-        let (layer, tiles) = imagery_layer(dir, &members, frame, extent_ne_m, gsd_m, on_step)?;
+        let (layer, tiles, image) =
+            imagery_layer(dir, &members, frame, extent_ne_m, gsd_m, on_step)?;
+        images.push(image);
         for (t, levels) in tiles.into_iter().enumerate() {
             if share.is_some_and(|s| !s.owns_imagery(layer.tiles, t)) {
                 continue;
@@ -1000,5 +1034,5 @@ fn imagery_layers(
         }
         layers.push(layer);
     }
-    Ok(layers)
+    Ok((layers, images))
 }

@@ -13,6 +13,7 @@ pub mod build;
 mod error;
 pub mod gltf_export;
 pub mod ingest;
+pub mod map_index;
 pub mod mesh_import;
 pub mod objects;
 pub mod photo_texture;

@@ -319,6 +319,23 @@ fn info(package: &Path, json: bool) -> Result<()> {
             .unwrap_or_default();
         writeln!(stdout, "  object      {} ({}, heading {} deg): base {:.2} m at N {:.1} E {:.1} m, {} triangles{texture}", o.spec.name, o.spec.shape, o.spec.heading_deg, o.base_h_m, c[0], c[1], o.triangles)?;
     }
+    for (k, level) in m.map_index.iter().enumerate() {
+        writeln!(
+            stdout,
+            "  map index   level {k}: layer {} at {} m texels, {} features in {} x {} cells of {} m; points 1-sigma {:.1} m horizontal, {:.1} m vertical",
+            level.layer,
+            level.texel_m,
+            level.features,
+            level.cells[0],
+            level.cells[1],
+            level.cell_m,
+            level.sigma_h_m,
+            level.sigma_v_m
+        )?;
+    }
+    if m.map_index.is_empty() {
+        writeln!(stdout, "  map index   none (no imagery, or [map_index] levels = 0): no global capture")?;
+    }
     if let Some((grid, crc)) = &m.geoid {
         writeln!(
             stdout,

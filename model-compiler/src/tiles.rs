@@ -61,6 +61,11 @@ impl Share {
         self.cell(tiles, [index % columns, index / columns]) == self.tile
     }
 
+    /// Whether this share keeps the map index (all of it: it is small beside the imagery).
+    pub fn owns_map_index(&self) -> bool {
+        self.tile == 0
+    }
+
     /// Whether this share keeps object `index`.
     pub fn owns_object(&self, index: usize) -> bool {
         index % (self.grid * self.grid) == self.tile

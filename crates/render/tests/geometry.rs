@@ -79,6 +79,7 @@ fn marker_world(center_ne: [f64; 2], half_m: f64, down_m: f64, marker_ne: [f64; 
         imagery: vec![tiles],
         objects: vec![],
         object_textures: vec![],
+        map_index: vec![],
     }
 }
 

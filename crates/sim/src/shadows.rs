@@ -201,6 +201,7 @@ mod tests {
             imagery: vec![],
             objects: vec![],
             object_textures: vec![],
+            map_index: vec![],
         };
         let s = 5.0f32;
         let vertices: Vec<[f32; 3]> = (0..8)

@@ -356,6 +356,7 @@ mod tests {
             imagery: vec![],
             objects: vec![],
             object_textures: vec![],
+            map_index: vec![],
         }
     }
 

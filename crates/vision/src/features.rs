@@ -44,6 +44,42 @@ impl Features {
         }
     }
 
+    /// The descriptors as bytes, 128 per keypoint: OpenCV's SIFT values lie in 0 to 255 and
+    /// are rounded (a map index stores them so, a quarter of the floats' size).
+    pub fn descriptor_bytes(&self) -> Result<Vec<u8>, VisionError> {
+        let mut bytes = Vec::with_capacity(self.keypoints.len() * 128);
+        for k in 0..self.keypoints.len() {
+            let row = self.descriptors.at_row::<f32>(k as i32)?;
+            bytes.extend(row.iter().map(|v| v.round().clamp(0.0, 255.0) as u8));
+        }
+        Ok(bytes)
+    }
+
+    /// Features from keypoints and their byte descriptors (128 each, as
+    /// [`Features::descriptor_bytes`] gives them).
+    pub fn from_descriptor_bytes(
+        keypoints: Vec<Keypoint>,
+        bytes: &[u8],
+    ) -> Result<Self, VisionError> {
+        if bytes.len() != keypoints.len() * 128 {
+            return Err(VisionError::Input(format!(
+                "{} descriptor bytes for {} keypoints",
+                bytes.len(),
+                keypoints.len()
+            )));
+        }
+        if keypoints.is_empty() {
+            return Ok(Self::empty());
+        }
+        let floats: Vec<f32> = bytes.iter().map(|b| f32::from(*b)).collect();
+        let descriptors =
+            Mat::new_rows_cols_with_data(keypoints.len() as i32, 128, &floats)?.try_clone()?;
+        Ok(Self {
+            keypoints,
+            descriptors,
+        })
+    }
+
     /// Keep only the keypoints for which `keep` is true.
     pub fn retain(&self, keep: impl Fn(&Keypoint) -> bool) -> Result<Self, VisionError> {
         let mut keypoints = Vec::new();

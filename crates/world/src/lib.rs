@@ -10,6 +10,7 @@
 #![deny(missing_docs)]
 
 pub mod imagery;
+pub mod map_index;
 mod meaning;
 pub mod metadata;
 pub mod package;

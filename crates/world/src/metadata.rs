@@ -148,6 +148,10 @@ pub struct Metadata {
     /// The objects, in section order.
     #[serde(default)]
     pub objects: Vec<ObjectInfo>,
+    /// The map index's levels (format version 3; `crate::map_index`), none in older packages
+    /// and in worlds without imagery.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub map_index: Vec<crate::map_index::MapIndexLevel>,
     /// The manifest, verbatim.
     pub manifest: String,
 }
@@ -166,6 +170,7 @@ impl Metadata {
             imagery: None,
             imagery_layers: vec![],
             objects: vec![],
+            map_index: vec![],
             manifest: String::new(),
         }
     }

@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 /// The first 8 bytes of every package.
 pub const MAGIC: &[u8; 8] = b"VANSPRVW";
 /// The format version this code writes and reads.
-pub const FORMAT_VERSION: u32 = 2;
+pub const FORMAT_VERSION: u32 = 3;
 
 const HEADER_LEN: usize = 64;
 const INDEX_ENTRY_LEN: usize = 64;

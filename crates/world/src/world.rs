@@ -4,6 +4,7 @@ use std::path::Path;
 
 use crate::imagery::{layer_levels, levels_per_tile, tile_layer, LayerTiles, Raster};
 use crate::metadata::{ImageryLayer, LayerSource, LodInfo, Metadata, MAX_IMAGERY_LAYERS};
+use crate::map_index::MapLevel;
 use crate::package::{self, PackageError, Section};
 
 /// One level of the terrain: f32 NED offsets from the level's centre, and counter-clockwise
@@ -49,6 +50,8 @@ pub struct World {
     pub objects: Vec<TerrainMesh>,
     /// Each object's texture, where it has one (in the order of `objects`).
     pub object_textures: Vec<Option<ObjectTexture>>,
+    /// The map index's levels, in the order of `metadata.map_index`.
+    pub map_index: Vec<MapLevel>,
 }
 
 /// A textured object's texture coordinates (one per vertex: u right, v down, 0-1 across the
@@ -200,12 +203,14 @@ impl World {
         };
         let objects = tiles.split_off(metadata.terrain.len());
         let object_textures = package.object_textures(&metadata, &objects)?;
+        let map_index = package.map_index(&metadata)?;
         Ok(Self {
             metadata,
             tiles,
             imagery,
             objects,
             object_textures,
+            map_index,
         })
     }
 }
@@ -228,6 +233,24 @@ impl Contents<'_> {
     /// The section `name`, or the error `missing` says.
     fn get(&self, name: &str, missing: impl FnOnce() -> String) -> Result<&[u8], PackageError> {
         section(self.sections, name).ok_or_else(|| self.corrupt(missing()))
+    }
+
+    /// The map index's levels, each checked against its metadata entry.
+    fn map_index(&self, metadata: &Metadata) -> Result<Vec<MapLevel>, PackageError> {
+        metadata
+            .map_index
+            .iter()
+            .enumerate()
+            .map(|(k, info)| {
+                let part = |what: &str| {
+                    self.get(&format!("map_index/{k}/{what}"), || {
+                        format!("map index level {k} has no {what} section")
+                    })
+                };
+                MapLevel::decode(info, k, part("features")?, part("descriptors")?, part("cells")?)
+                    .map_err(|why| self.corrupt(why))
+            })
+            .collect()
     }
 
     /// The terrain levels' meshes, then the objects', each checked against the metadata's
@@ -535,6 +558,7 @@ mod tests {
             imagery: vec![],
             objects: vec![mesh([0.0, -10.0, -20.0])],
             object_textures: vec![None],
+            map_index: vec![],
         };
         assert_eq!(world.terrain_down_at(0.0, 0.0), Some(-5.5));
         let flat = world.flattened();
