@@ -334,7 +334,10 @@ fn info(package: &Path, json: bool) -> Result<()> {
         )?;
     }
     if m.map_index.is_empty() {
-        writeln!(stdout, "  map index   none (no imagery, or [map_index] levels = 0): no global capture")?;
+        writeln!(
+            stdout,
+            "  map index   none (no imagery, or [map_index] levels = 0): no global capture"
+        )?;
     }
     if let Some((grid, crc)) = &m.geoid {
         writeln!(

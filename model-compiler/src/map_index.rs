@@ -60,7 +60,9 @@ fn eroded_mask(image: &Raster) -> Vec<u8> {
     for y in 0..h {
         for x in 0..w {
             let (x0, x1) = (x.saturating_sub(EDGE_TEXELS), (x + EDGE_TEXELS).min(w - 1));
-            rows[y * w + x] = u8::from((x0..=x1).all(|xx| covered(xx, y)) && x >= EDGE_TEXELS && x + EDGE_TEXELS < w);
+            rows[y * w + x] = u8::from(
+                (x0..=x1).all(|xx| covered(xx, y)) && x >= EDGE_TEXELS && x + EDGE_TEXELS < w,
+            );
         }
     }
     let mut mask = vec![0u8; w * h];
@@ -89,8 +91,8 @@ pub fn describe_layer(
     options: &MapIndexOptions,
     on_step: &mut dyn FnMut(&str),
 ) -> Result<Vec<MapLevel>, BuildError> {
-    let mut sift = Sift::new(0, 0)
-        .map_err(|e| BuildError::Invalid(format!("the map index's SIFT: {e}")))?;
+    let mut sift =
+        Sift::new(0, 0).map_err(|e| BuildError::Invalid(format!("the map index's SIFT: {e}")))?;
     let mut level_image = image.clone();
     let mut levels = Vec::new();
     for k in 0..options.levels {
@@ -102,7 +104,9 @@ pub fn describe_layer(
             break;
         }
         let texel_m = layer.texel_m * 2f64.powi(k as i32);
-        on_step(&format!("map index: SIFT of layer {layer_index} at {texel_m} m"));
+        on_step(&format!(
+            "map index: SIFT of layer {layer_index} at {texel_m} m"
+        ));
         let mask = eroded_mask(&level_image);
         let found = sift
             .detect(&level_image.gray, w as u32, h as u32, Some(&mask))
@@ -206,6 +210,8 @@ mod tests {
             .map(|i| (i % w, i / w))
             .collect();
         assert_eq!(kept.len(), 24 * 24);
-        assert!(kept.iter().all(|&(x, y)| (20..44).contains(&x) && (18..42).contains(&y)));
+        assert!(kept
+            .iter()
+            .all(|&(x, y)| (20..44).contains(&x) && (18..42).contains(&y)));
     }
 }

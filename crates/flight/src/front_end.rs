@@ -17,6 +17,7 @@ use vanspr_vision::tracking::Pyramid;
 use vanspr_vision::{Correspondence, Features, FrameMatcher, FrameMatches, MatchOptions, NoUpdate};
 use vanspr_world::World;
 
+use crate::capture::GlobalCapture;
 use crate::frames::{FrameReader, ReadFrame, ReaderPlan};
 use crate::options::{FrontEndPath, RunOptions, SiftOctave};
 use crate::schedule::select_frames;
@@ -241,6 +242,10 @@ pub struct Prediction {
     pub body: BodyPose,
     /// Its north and east position sigmas, metres.
     pub sigma_ne_m: [f64; 2],
+    /// Its position covariance, north east down, m².
+    pub cov_ned_m2: nalgebra::Matrix3<f64>,
+    /// Its largest attitude sigma, radians.
+    pub sigma_att_rad: f64,
 }
 
 impl Prediction {
@@ -254,6 +259,18 @@ impl Prediction {
                 rpy_rad: vanspr_inertial::attitude::rpy_from_quat(&nav.q_b_to_n),
             },
             sigma_ne_m: [0, 1].map(|k| p[(k, k)].max(0.0).sqrt()),
+            cov_ned_m2: p
+                .fixed_view::<3, 3>(vanspr_ukf::StateLayout::POS, vanspr_ukf::StateLayout::POS)
+                .into_owned(),
+            sigma_att_rad: (0..3)
+                .map(|k| {
+                    p[(
+                        vanspr_ukf::StateLayout::ATT + k,
+                        vanspr_ukf::StateLayout::ATT + k,
+                    )]
+                })
+                .fold(0.0, f64::max)
+                .sqrt(),
         }
     }
 }
@@ -389,6 +406,8 @@ pub struct FrontEnd<'a> {
     tracks: Option<TrackSource>,
     /// Whether the last frame described starved at the native octave.
     native_starving: bool,
+    /// Global capture, where the world has a map index.
+    capture: Option<GlobalCapture<'a>>,
 }
 
 /// A frame as described: its native features, its up-sampled ones where the reader made them
@@ -413,6 +432,7 @@ impl<'a> FrontEnd<'a> {
         camera_stream: &'a CameraStream,
         diagnostics_dir: Option<&Path>,
         clock: StageClock,
+        capture: Option<GlobalCapture<'a>>,
     ) -> Result<Self, FlightError> {
         let fine_matcher = match options.sift_octave {
             SiftOctave::Adaptive => Some(
@@ -450,6 +470,7 @@ impl<'a> FrontEnd<'a> {
             tracking: options.front_end == FrontEndPath::Tracking,
             tracks: None,
             native_starving: false,
+            capture,
         })
     }
 
@@ -474,6 +495,31 @@ impl<'a> FrontEnd<'a> {
             &self.mount.translation_m,
         );
         let clock = self.clock.clone();
+        // Lost: a render at the prior may not overlap the frame at all. Search the map index
+        // instead of rendering.
+        if let (Some(capture), Some(gray)) = (self.capture.as_mut(), pixels.as_ref()) {
+            if capture.is_lost(&pose, prediction) {
+                self.tracks = None;
+                self.cache = None;
+                if !capture.due() {
+                    return FrameObservations::NoUpdate(
+                        "lost (3-sigma wider than the view): global capture waits a frame".into(),
+                    );
+                }
+                let attempt = clock.time("global capture", || {
+                    capture.attempt(gray, stamp_ns, &pose, prediction)
+                });
+                return match attempt.fix {
+                    Some(fix) => FrameObservations::Fix {
+                        fix,
+                        matches: attempt.matches,
+                        inliers: attempt.inliers,
+                        report: attempt.report,
+                    },
+                    None => FrameObservations::NoUpdate(attempt.report),
+                };
+            }
+        }
         if self.tracking && !keyframe {
             let tracked = clock.time("track", || self.match_tracked(pyramid.as_ref(), &pose));
             if let Some(Ok(m)) = tracked {

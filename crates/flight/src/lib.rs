@@ -19,6 +19,7 @@
 //!   back-project). [`stages::StageClock`] times each stage.
 #![deny(missing_docs)]
 
+pub mod capture;
 pub mod checkpoint;
 mod error;
 pub mod frames;
@@ -114,10 +115,12 @@ pub fn fly_vision(
         log,
         world,
         options,
-        options.sift_octave == SiftOctave::Adaptive,
+        // Global capture rectifies the frame's pixels.
+        options.sift_octave == SiftOctave::Adaptive || !world.map_index.is_empty(),
         true,
         &clock,
     )?;
+    let camera_model = camera;
     let front_end = FrontEnd::new(
         renderer,
         matcher,
@@ -129,6 +132,7 @@ pub fn fly_vision(
         camera_stream,
         diagnostics_dir,
         clock.clone(),
+        capture::GlobalCapture::new(world, &camera_model),
     )?;
     let source = VisionSource::new(frames, front_end, stamps);
     let mut strategy = TightStrategy::new(

@@ -38,6 +38,17 @@ pub enum FrameObservations {
         /// How the points were found, when not the usual way (for `updates.csv`).
         note: Option<String>,
     },
+    /// A global capture's fix of the camera's position (`crate::capture`).
+    Fix {
+        /// The fix.
+        fix: crate::capture::Fix,
+        /// Putative matches against the map index.
+        matches: usize,
+        /// The accepted hypothesis's PnP inliers.
+        inliers: usize,
+        /// Every hypothesis considered and its verdict.
+        report: String,
+    },
     /// The frame gives no update, for this reason.
     NoUpdate(String),
 }
@@ -240,6 +251,65 @@ impl<'a> TightStrategy<'a> {
     }
 }
 
+impl TightStrategy<'_> {
+    /// A global capture's fix of the camera position as a measurement of the full state: the
+    /// body's position, its attitude carrying the lever, and its velocity carrying the time
+    /// offset's error; gated on its NIS.
+    fn apply_fix(
+        &mut self,
+        stamp_ns: i64,
+        filter: &mut Ukf,
+        fix: &crate::capture::Fix,
+        matches: usize,
+        inliers: usize,
+        report: String,
+    ) -> UpdateRow {
+        let Some(site) = self.setup.site else {
+            return no_update_row(stamp_ns, self.mode, "a fix needs the world's frame".into());
+        };
+        let local = vanspr_geodesy::LocalTangentFrame::new(site);
+        let Some(camera) = self.log.camera.as_ref() else {
+            return no_update_row(stamp_ns, self.mode, "a fix needs the log's camera".into());
+        };
+        let lever = camera.sensor.t_bs.translation_m;
+        let extra = self.time_offset_extra;
+        let mean_offset_s = filter.mean().extra[extra];
+        let h = |x: &vanspr_ukf::FilterState| {
+            let shift = x.extra[extra] - mean_offset_s;
+            Some(nalgebra::DVector::from_column_slice(
+                crate::capture::eye_of_state(&local, x, &lever, shift).as_slice(),
+            ))
+        };
+        let before = crate::capture::eye_of_state(&local, filter.mean(), &lever, 0.0);
+        let measurement = vanspr_ukf::Measurement {
+            z: nalgebra::DVector::from_column_slice(fix.eye_local_m.as_slice()),
+            r: nalgebra::DMatrix::from_iterator(3, 3, fix.cov_m2.iter().copied()),
+            h: &h,
+            nis_gate: Some(vanspr_ukf::chi_square_quantile(0.9999, 3.0)),
+        };
+        let outcome = self
+            .clock
+            .time("filter update", || filter.update(&measurement));
+        let after = crate::capture::eye_of_state(&local, filter.mean(), &lever, 0.0);
+        UpdateRow {
+            t_ns: stamp_ns,
+            mode: self.mode.into(),
+            matches,
+            inliers,
+            nis: outcome.nis,
+            dof: outcome.dof,
+            accepted: outcome.accepted,
+            reason: match outcome.rejection {
+                Some(why) => format!("{report}; the fix was refused by the filter: {why}"),
+                None => report,
+            },
+            residual_rms_px: f64::NAN,
+            correction_m: (after - before).norm(),
+            diverged: false,
+        }
+    }
+}
+
 impl UpdateStrategy for TightStrategy<'_> {
     fn setup(&self) -> &FilterSetup {
         &self.setup
@@ -275,6 +345,12 @@ impl UpdateStrategy for TightStrategy<'_> {
             FrameObservations::NoUpdate(reason) => {
                 return no_update_row(stamp_ns, self.mode, reason)
             }
+            FrameObservations::Fix {
+                fix,
+                matches,
+                inliers,
+                report,
+            } => return self.apply_fix(stamp_ns, filter, &fix, matches, inliers, report),
         };
         let body_rate = smoothed_body_rate(self.log, capture_ns, filter);
         let report = self.clock.time("filter update", || {

@@ -36,6 +36,9 @@ pub struct RunSpec {
     pub handoff: HandoffSigmas,
     /// Hand off the exact truth (still stating `handoff`'s sigmas).
     pub exact_handoff: bool,
+    /// A lost handoff: its horizontal position error exactly this long, metres, in a
+    /// direction drawn from the seed (the other errors drawn as usual).
+    pub lost_by_m: Option<f64>,
     /// Truth output rate.
     pub truth_rate_hz: f64,
     /// Seed of every random draw.
@@ -56,6 +59,7 @@ impl RunSpec {
             t0_ns: 1_000_000_000,
             handoff: HandoffSigmas::default(),
             exact_handoff: false,
+            lost_by_m: None,
             truth_rate_hz: 100.0,
             seed,
             landmarks: None,
@@ -124,7 +128,32 @@ pub struct SimulatedRun {
 /// (with those sigmas) for an exact handoff.
 fn handoff(spec: &RunSpec, start: &TruthSample) -> vanspr_runlog::Handoff {
     let mut rng = ChaCha8Rng::seed_from_u64(spec.seed ^ 0x4A4E_D0FF);
-    let init = draw_handoff(start, &spec.handoff, &mut rng);
+    let mut init = draw_handoff(start, &spec.handoff, &mut rng);
+    if let Some(metres) = spec.lost_by_m {
+        // Its own stream, so that the run's other draws are those of the same seed unlost.
+        let mut direction = ChaCha8Rng::seed_from_u64(spec.seed ^ 0x105E_D1A7);
+        let bearing = rand_chacha::rand_core::Rng::next_u64(&mut direction) as f64
+            / u64::MAX as f64
+            * std::f64::consts::TAU;
+        let frame = vanspr_geodesy::LocalTangentFrame::new(vanspr_geodesy::Geodetic::from_degrees(
+            start.lat_deg,
+            start.lon_deg,
+            start.h_m,
+        ));
+        let drawn = frame.ned_of(&vanspr_geodesy::Geodetic::from_degrees(
+            init.lat_deg,
+            init.lon_deg,
+            init.h_m,
+        ));
+        let moved = frame.geodetic_of(&nalgebra::Vector3::new(
+            metres * bearing.cos(),
+            metres * bearing.sin(),
+            drawn.z,
+        ));
+        init.lat_deg = moved.lat_deg();
+        init.lon_deg = moved.lon_deg();
+        init.h_m = moved.h_m;
+    }
     if !spec.exact_handoff {
         return init;
     }

@@ -269,7 +269,7 @@ impl Default for ImuSpec {
 }
 
 /// Handoff errors as written in the scenario; each absent sigma keeps its default.
-#[derive(Clone, Copy, Debug, Deserialize)]
+#[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct HandoffSpec {
     /// Position, north east down, metres.
@@ -282,6 +282,11 @@ pub struct HandoffSpec {
     /// that a perfect IMU replays to truth.
     #[serde(default)]
     pub exact: bool,
+    /// Suites only: lost handoffs. Run k's horizontal position error is exactly
+    /// `lost_by_m[k % len]` metres, in a direction drawn per run, stated with a north and east
+    /// sigma of half of it (the error a 2-sigma one); the other errors are drawn as usual.
+    #[serde(default)]
+    pub lost_by_m: Vec<f64>,
 }
 
 impl HandoffSpec {
@@ -393,7 +398,12 @@ impl Scenario {
         }
         spec.imu_errors = self.imu_model()?;
         spec.imu_rate_hz = self.imu.rate_hz;
-        if let Some(h) = self.handoff {
+        if let Some(h) = &self.handoff {
+            if !h.lost_by_m.is_empty() {
+                return Err(SimError::Invalid(
+                    "handoff.lost_by_m is for suites; a scenario states its sigmas".into(),
+                ));
+            }
             spec.handoff = h.sigmas();
             spec.exact_handoff = h.exact;
         }

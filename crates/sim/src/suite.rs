@@ -268,12 +268,29 @@ impl Suite {
                     LIGHT_AIRCRAFT_SPAN_M,
                     self.seed + k as u64,
                 );
-                let name = format!("{}-{:02.0}", site.name, heading);
+                let lost_by_m = self
+                    .handoff
+                    .as_ref()
+                    .and_then(|h| h.lost_by_m.get(k % h.lost_by_m.len().max(1)).copied());
+                let name = match lost_by_m {
+                    Some(metres) => format!("{}-{:02.0}-lost{metres:.0}", site.name, heading),
+                    None => format!("{}-{:02.0}", site.name, heading),
+                };
                 let mut spec = RunSpec::hg1700(&name, profile, self.seed + k as u64);
                 spec.imu_errors = imu_errors;
-                if let Some(h) = self.handoff {
+                if let Some(h) = &self.handoff {
                     spec.handoff = h.sigmas();
                     spec.exact_handoff = h.exact;
+                }
+                if let Some(metres) = lost_by_m {
+                    if !(metres > 0.0 && metres.is_finite()) {
+                        return Err(SimError::Invalid(format!(
+                            "handoff.lost_by_m holds {metres}: each must be a positive distance"
+                        )));
+                    }
+                    spec.handoff.pos_ned_m[0] = metres / 2.0;
+                    spec.handoff.pos_ned_m[1] = metres / 2.0;
+                    spec.lost_by_m = Some(metres);
                 }
                 runs.push(SuiteRun {
                     name: name.clone(),

@@ -5,6 +5,7 @@
 //! - [`features`]: OpenCV SIFT and ratio-test matching.
 //! - [`image_io`]: frames from PNG/JPEG files as 8-bit gray.
 //! - [`pnp`]: RANSAC PnP, to choose geometric inliers (and to solve a pose).
+//! - [`rectify`]: a frame resampled onto the ground plane, north up, to match orthoimagery.
 //! - [`tracking`]: pyramidal Lucas-Kanade, to carry a keyframe's keypoints into the frames
 //!   after it.
 //! - [`frame`]: a frame against a render: support-region filtering on the render's labels and
@@ -22,6 +23,7 @@ pub mod features;
 pub mod frame;
 pub mod image_io;
 pub mod pnp;
+pub mod rectify;
 pub mod tracking;
 
 pub use features::{match_ratio, Features, Keypoint, Match, NearestTwo, Sift};

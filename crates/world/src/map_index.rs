@@ -189,12 +189,21 @@ impl MapLevel {
             .checked_mul(info.cells[1])
             .filter(|c| *c <= 1 << 24)
             .ok_or_else(|| format!("map index level {k}: {:?} cells", info.cells))?;
-        if !(info.texel_m > 0.0 && info.cell_m > 0.0 && info.sigma_h_m >= 0.0)
-            || !(info.sigma_v_m >= 0.0 && info.north_m.is_finite() && info.west_m.is_finite())
-        {
+        let sane = info.texel_m > 0.0
+            && info.cell_m > 0.0
+            && info.sigma_h_m >= 0.0
+            && info.sigma_v_m >= 0.0
+            && info.north_m.is_finite()
+            && info.west_m.is_finite();
+        if !sane {
             return Err(format!(
                 "map index level {k}: texel {} m, cell {} m, sigmas {} / {} m, grid at {} N {} E",
-                info.texel_m, info.cell_m, info.sigma_h_m, info.sigma_v_m, info.north_m, info.west_m
+                info.texel_m,
+                info.cell_m,
+                info.sigma_h_m,
+                info.sigma_v_m,
+                info.north_m,
+                info.west_m
             ));
         }
         if features.len() != n * FEATURE_BYTES
@@ -230,8 +239,8 @@ impl MapLevel {
             ));
         }
         for c in 0..cell_count {
-            for i in starts[c] as usize..starts[c + 1] as usize {
-                let p = &parsed[i];
+            let (first, end) = (starts[c] as usize, starts[c + 1] as usize);
+            for (i, p) in parsed.iter().enumerate().take(end).skip(first) {
                 let [north, east, down] = p.point_ned_m.map(f64::from);
                 if !(down.is_finite() && p.size_m.is_finite() && p.response.is_finite())
                     || info.cell_of(north, east) != Some(c)
@@ -287,11 +296,11 @@ mod tests {
         let level = MapLevel::new(
             info(),
             vec![
-                feature(90.0, -90.0, 1),   // cell 0
-                feature(-90.0, 90.0, 2),   // cell 15
-                feature(10.0, 10.0, 3),    // row 1, column 2: cell 6
-                feature(500.0, 0.0, 4),    // off the grid
-                feature(95.0, -60.0, 5),   // cell 0
+                feature(90.0, -90.0, 1), // cell 0
+                feature(-90.0, 90.0, 2), // cell 15
+                feature(10.0, 10.0, 3),  // row 1, column 2: cell 6
+                feature(500.0, 0.0, 4),  // off the grid
+                feature(95.0, -60.0, 5), // cell 0
             ],
         );
         assert_eq!(level.info.features, 4);
@@ -302,7 +311,10 @@ mod tests {
         };
         assert_eq!(tags(level.in_area([80.0, -95.0, 99.0, -55.0])), vec![1, 5]);
         assert_eq!(tags(level.in_area([0.0, 0.0, 20.0, 20.0])), vec![3]);
-        assert_eq!(tags(level.in_area([-1e4, -1e4, 1e4, 1e4])), vec![1, 2, 3, 5]);
+        assert_eq!(
+            tags(level.in_area([-1e4, -1e4, 1e4, 1e4])),
+            vec![1, 2, 3, 5]
+        );
         assert!(level.in_area([200.0, 200.0, 300.0, 300.0]).is_empty());
         let sections = level.sections(0);
         let back = MapLevel::decode(
@@ -320,7 +332,10 @@ mod tests {
     /// section is refused by what it is.
     #[test]
     fn a_damaged_level_is_refused() {
-        let level = MapLevel::new(info(), vec![feature(90.0, -90.0, 1), feature(10.0, 10.0, 3)]);
+        let level = MapLevel::new(
+            info(),
+            vec![feature(90.0, -90.0, 1), feature(10.0, 10.0, 3)],
+        );
         let s = level.sections(2);
         let mut moved = s[0].bytes.clone();
         moved[0..4].copy_from_slice(&(-90.0f32).to_le_bytes());
@@ -330,8 +345,8 @@ mod tests {
         cells[4..8].copy_from_slice(&7u32.to_le_bytes());
         let err = MapLevel::decode(&level.info, 2, &s[0].bytes, &s[1].bytes, &cells).unwrap_err();
         assert!(err.contains("cell starts"), "{err}");
-        let err =
-            MapLevel::decode(&level.info, 2, &s[0].bytes, &s[1].bytes[1..], &s[2].bytes).unwrap_err();
+        let err = MapLevel::decode(&level.info, 2, &s[0].bytes, &s[1].bytes[1..], &s[2].bytes)
+            .unwrap_err();
         assert!(err.contains("map index level 2"), "{err}");
     }
 }

@@ -3,8 +3,8 @@
 use std::path::Path;
 
 use crate::imagery::{layer_levels, levels_per_tile, tile_layer, LayerTiles, Raster};
-use crate::metadata::{ImageryLayer, LayerSource, LodInfo, Metadata, MAX_IMAGERY_LAYERS};
 use crate::map_index::MapLevel;
+use crate::metadata::{ImageryLayer, LayerSource, LodInfo, Metadata, MAX_IMAGERY_LAYERS};
 use crate::package::{self, PackageError, Section};
 
 /// One level of the terrain: f32 NED offsets from the level's centre, and counter-clockwise
@@ -247,8 +247,14 @@ impl Contents<'_> {
                         format!("map index level {k} has no {what} section")
                     })
                 };
-                MapLevel::decode(info, k, part("features")?, part("descriptors")?, part("cells")?)
-                    .map_err(|why| self.corrupt(why))
+                MapLevel::decode(
+                    info,
+                    k,
+                    part("features")?,
+                    part("descriptors")?,
+                    part("cells")?,
+                )
+                .map_err(|why| self.corrupt(why))
             })
             .collect()
     }

@@ -1,0 +1,798 @@
+//! Global capture: a lost aircraft (its position sigma wider than its view) finds itself in
+//! the world's map index. The frame is rectified to the ground through the predicted attitude
+//! and height (still well known when position is not), described with SIFT, matched against
+//! the index's features within the prior's 3-sigma region, and the matches vote for the
+//! position error. Each of the strongest votes is a hypothesis, verified by RANSAC PnP against
+//! the features' 3D points and refused when its pose contradicts the attitude and height the
+//! filter does know. A hypothesis becomes a fix only when the next attempt's agrees with it
+//! (a wrong fix is worse than none), and enters the filter as a camera position with the
+//! covariance of its PnP solution and the map's own error.
+
+use nalgebra::{DMatrix, DVector, Matrix3, Matrix6, Rotation3, Vector2, Vector3, Vector6};
+use vanspr_camera::Camera;
+use vanspr_geodesy::LocalTangentFrame;
+use vanspr_render::ViewPose;
+use vanspr_ukf::chi_square_quantile;
+use vanspr_vision::rectify::{rectify, GroundView};
+use vanspr_vision::{solve_pnp_ransac, Features, Keypoint, NearestTwo, Sift};
+use vanspr_world::map_index::MapLevel;
+use vanspr_world::World;
+
+use crate::front_end::Prediction;
+
+/// The view is lost when the prior's 3-sigma horizontal radius exceeds this fraction of the
+/// view's half-width on the ground: a render at the prior may then not overlap the frame.
+const LOST_SIGMAS: f64 = 3.0;
+/// Largest rectified image, texels a side.
+const MAX_RECTIFIED_SIDE: usize = 1024;
+/// Features of the rectified frame described.
+const MAX_FRAME_FEATURES: usize = 1500;
+/// Index levels within this factor of the rectified texel are searched.
+const SCALE_SPAN: f64 = 2.5;
+/// Lowe's ratio for the index's candidates (many, repetitive): looser than frame-to-render,
+/// since the votes and PnP sort the outliers out.
+const RATIO: f64 = 0.9;
+/// Hypotheses taken to PnP per frame, and the fewest votes that makes one.
+const MAX_HYPOTHESES: usize = 5;
+const MIN_VOTES: usize = 8;
+/// PnP's inlier bound, ideal pixels, and the fewest inliers a hypothesis needs.
+const PNP_THRESHOLD_PX: f64 = 5.0;
+const MIN_INLIERS: usize = 12;
+/// The best hypothesis must have this many times the inliers of the next one that passed.
+const DISTINCT_RATIO: f64 = 2.0;
+/// Allowance beyond the filter's 3-sigma attitude for the mount's error, degrees.
+const ATTITUDE_ALLOWANCE_DEG: f64 = 1.0;
+/// The per-point pixel sigma's floor (keypoint localization in the frame).
+const PIXEL_FLOOR_PX: f64 = 1.0;
+/// Two hypotheses of consecutive attempts agree when their difference is inside this
+/// quantile of its covariance (3 dof), and are consecutive within this long.
+const AGREEMENT_QUANTILE: f64 = 0.999;
+const AGREEMENT_WINDOW_NS: i64 = 2_500_000_000;
+/// The prediction's own drift between two attempts, m/s (a lost INS's velocity error).
+const DRIFT_MPS: f64 = 3.0;
+/// Attempts that find no verified hypothesis wait before the next: 1, 2, then at most this
+/// many frames; with no imagery under the search region, this many.
+const LONGEST_SKIP: usize = 3;
+const NO_IMAGERY_SKIP: usize = 8;
+
+/// A capture's fix: the camera position, local frame, and its covariance.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Fix {
+    /// The camera centre, local NED metres.
+    pub eye_local_m: Vector3<f64>,
+    /// Its covariance, m².
+    pub cov_m2: Matrix3<f64>,
+}
+
+/// What an attempt gave: a fix, or none; with the report of every hypothesis considered.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Attempt {
+    /// The fix, when one was accepted.
+    pub fix: Option<Fix>,
+    /// Putative matches against the index.
+    pub matches: usize,
+    /// The best hypothesis's PnP inliers.
+    pub inliers: usize,
+    /// Every hypothesis, its score and verdict; or why none was made.
+    pub report: String,
+}
+
+/// A verified hypothesis waiting for the next attempt's to agree.
+#[derive(Clone, Debug)]
+struct Pending {
+    stamp_ns: i64,
+    /// PnP eye minus predicted eye, metres.
+    offset_m: Vector3<f64>,
+    cov_m2: Matrix3<f64>,
+}
+
+/// Global capture against a world's map index.
+pub struct GlobalCapture<'a> {
+    world: &'a World,
+    levels: &'a [MapLevel],
+    camera: Camera,
+    sift: Sift,
+    pending: Option<Pending>,
+    skip: usize,
+    next_skip: usize,
+}
+
+/// One hypothesis as checked.
+struct Hypothesis {
+    votes: usize,
+    offset_ne_m: [f64; 2],
+    outcome: Result<Fix, String>,
+    inliers: usize,
+}
+
+impl<'a> GlobalCapture<'a> {
+    /// Capture against `world`'s map index with the log's `camera` (distorted); None where the
+    /// world has no index.
+    pub fn new(world: &'a World, camera: &Camera) -> Option<Self> {
+        if world.map_index.is_empty() {
+            return None;
+        }
+        Some(Self {
+            world,
+            levels: &world.map_index,
+            camera: *camera,
+            sift: Sift::new(MAX_FRAME_FEATURES, 0).ok()?,
+            pending: None,
+            skip: 0,
+            next_skip: 0,
+        })
+    }
+
+    /// The terrain's local down under a point, or the origin's where off the terrain.
+    fn ground_down_m(&self, north_m: f64, east_m: f64) -> f64 {
+        self.world
+            .terrain_down_at(north_m, east_m)
+            .or_else(|| self.world.terrain_down_at(0.0, 0.0))
+            .unwrap_or(0.0)
+    }
+
+    /// The half-width of the view on the ground (from the principal point's ground point to
+    /// the left edge's), and the principal ray's slant range and ground texel; None where the
+    /// principal ray misses the ground.
+    fn view_scale(&self, pose: &ViewPose, ground_down_m: f64) -> Option<(f64, f64, f64)> {
+        let [w, h] = self.camera.size.map(f64::from);
+        let centre_px = Vector2::new(self.camera.cu, self.camera.cv);
+        let far = 1e7;
+        let point = |px: &Vector2<f64>| {
+            vanspr_vision::rectify::ground_point(
+                &self.camera,
+                &pose.eye_local_m,
+                &pose.rot_cam_to_local,
+                ground_down_m,
+                px,
+                far,
+            )
+        };
+        let centre = point(&centre_px)?;
+        let left =
+            point(&Vector2::new(0.0, h / 2.0)).or_else(|| point(&Vector2::new(0.0, h - 1.0)))?;
+        let half_width = (centre[0] - left[0]).hypot(centre[1] - left[1]);
+        // The texel of the view's near part (three quarters down the frame), where most of
+        // what is rectified lies: across the view range / f, along it stretched by the
+        // depression; their geometric mean.
+        let near = point(&Vector2::new(self.camera.cu, 0.75 * h)).unwrap_or(centre);
+        let ground = Vector3::new(near[0], near[1], ground_down_m);
+        let range = (ground - pose.eye_local_m).norm();
+        let depression = ((ground_down_m - pose.eye_local_m.z) / range).clamp(0.05, 1.0);
+        let across = range / self.camera.fu;
+        let texel = across / depression.sqrt();
+        let _ = w;
+        Some((half_width, range, texel))
+    }
+
+    /// Whether the prediction is lost: its 3-sigma horizontal radius wider than the view's
+    /// half-width on the ground.
+    pub fn is_lost(&self, pose: &ViewPose, prediction: &Prediction) -> bool {
+        let down = self.ground_down_m(pose.eye_local_m.x, pose.eye_local_m.y);
+        let sigma = prediction.sigma_ne_m[0].max(prediction.sigma_ne_m[1]);
+        self.view_scale(pose, down)
+            .is_none_or(|(half_width, _, _)| LOST_SIGMAS * sigma > half_width)
+    }
+
+    /// Whether this frame is attempted (after attempts that found nothing, some are skipped).
+    pub fn due(&mut self) -> bool {
+        if self.skip == 0 || self.pending.is_some() {
+            return true;
+        }
+        self.skip -= 1;
+        false
+    }
+
+    fn back_off(&mut self, frames: usize) {
+        self.next_skip = frames
+            .min((self.next_skip * 2).clamp(1, LONGEST_SKIP))
+            .max(1);
+        if frames > LONGEST_SKIP {
+            self.next_skip = frames;
+        }
+        self.skip = self.next_skip;
+    }
+
+    /// An attempt on the frame `gray` stamped `stamp_ns`, predicted at `pose` (camera) with
+    /// the filter's `prediction`.
+    pub fn attempt(
+        &mut self,
+        gray: &[u8],
+        stamp_ns: i64,
+        pose: &ViewPose,
+        prediction: &Prediction,
+    ) -> Attempt {
+        let none = |report: String| Attempt {
+            fix: None,
+            matches: 0,
+            inliers: 0,
+            report,
+        };
+        let down = self.ground_down_m(pose.eye_local_m.x, pose.eye_local_m.y);
+        let Some((_, range_m, texel_m)) = self.view_scale(pose, down) else {
+            return none("global capture: the view does not reach the ground".into());
+        };
+        let levels: Vec<&MapLevel> = self
+            .levels
+            .iter()
+            .filter(|l| {
+                l.info.texel_m <= SCALE_SPAN * texel_m && l.info.texel_m * SCALE_SPAN >= texel_m
+            })
+            .collect();
+        let finest = self
+            .levels
+            .iter()
+            .map(|l| l.info.texel_m)
+            .fold(f64::INFINITY, f64::min);
+        let levels = if levels.is_empty() {
+            // Higher or lower than any level's scale: the nearest one.
+            let nearest = self.levels.iter().min_by(|a, b| {
+                (a.info.texel_m / texel_m)
+                    .ln()
+                    .abs()
+                    .total_cmp(&(b.info.texel_m / texel_m).ln().abs())
+            });
+            nearest.into_iter().collect()
+        } else {
+            levels
+        };
+        let texel_m = texel_m.max(finest / 1.5);
+        let Some(view) = rectify(
+            gray,
+            &self.camera,
+            &pose.eye_local_m,
+            &pose.rot_cam_to_local,
+            down,
+            texel_m,
+            MAX_RECTIFIED_SIDE,
+        ) else {
+            return none("global capture: the view does not reach the ground".into());
+        };
+        // The search region: the view's ground box grown by the prior's 3 sigmas.
+        let [sn, se] = prediction.sigma_ne_m.map(|s| LOST_SIGMAS * s);
+        let top = view.north_m;
+        let bottom = view.north_m - view.size[1] as f64 * view.texel_m;
+        let right = view.west_m + view.size[0] as f64 * view.texel_m;
+        let area = [bottom - sn, view.west_m - se, top + sn, right + se];
+        let mut keypoints = Vec::new();
+        let mut bytes = Vec::new();
+        let mut points = Vec::new();
+        let mut point_sigma_m = Vec::new();
+        let mut systematic = (0.0f64, 0.0f64);
+        for level in &levels {
+            let ids = level.in_area(area);
+            let localization = 0.5 * level.info.texel_m;
+            let sys_h = (level.info.sigma_h_m.powi(2) - localization.powi(2))
+                .max(0.0)
+                .sqrt();
+            if !ids.is_empty() {
+                systematic = (
+                    systematic.0.max(sys_h),
+                    systematic.1.max(level.info.sigma_v_m),
+                );
+            }
+            for i in ids {
+                let f = &level.features[i];
+                keypoints.push(Keypoint {
+                    px: Vector2::new(f64::from(f.point_ned_m[1]), f64::from(f.point_ned_m[0])),
+                    octave: 0,
+                    size_px: f64::from(f.size_m),
+                    response: f64::from(f.response),
+                });
+                bytes.extend_from_slice(level.descriptor(i));
+                points.push(Vector3::from(f.point_ned_m.map(f64::from)));
+                point_sigma_m.push(localization.max(0.1 * f64::from(f.size_m)));
+            }
+        }
+        if keypoints.len() < MIN_INLIERS {
+            self.back_off(NO_IMAGERY_SKIP);
+            return none(format!(
+                "global capture: no imagery under the search region ({:.0} m x {:.0} m around the prior; the index has {} features there at {texel_m:.1} m)",
+                area[2] - area[0],
+                area[3] - area[1],
+                keypoints.len()
+            ));
+        }
+        let Ok(train) = Features::from_descriptor_bytes(keypoints, &bytes) else {
+            return none("global capture: the index's descriptors do not load".into());
+        };
+        let [w, h] = view.size;
+        let Ok(real) = self
+            .sift
+            .detect(&view.gray, w as u32, h as u32, Some(&view.mask))
+        else {
+            return none("global capture: SIFT failed on the rectified frame".into());
+        };
+        let matches = match NearestTwo::find(&real, &train) {
+            Ok(nearest) => nearest.passing(RATIO),
+            Err(e) => return none(format!("global capture: matching failed: {e}")),
+        };
+        // Each match votes for the position error: where the index has the feature minus
+        // where the prediction put it.
+        let votes: Vec<([f64; 2], usize, usize)> = matches
+            .iter()
+            .map(|m| {
+                let at = view.ground_ne_m(&real.keypoints[m.query].px);
+                let p = &points[m.train];
+                ([p.x - at[0], p.y - at[1]], m.query, m.train)
+            })
+            .collect();
+        // Votes scatter with the heading's error over the range, and a few texels.
+        let sigma_heading = prediction.sigma_att_rad + ATTITUDE_ALLOWANCE_DEG.to_radians() / 3.0;
+        let radius_m = (8.0 * texel_m).max(30.0) + LOST_SIGMAS * sigma_heading * range_m;
+        let peaks = vote_peaks(&votes.iter().map(|v| v.0).collect::<Vec<_>>(), radius_m);
+        let mut hypotheses = Vec::new();
+        for (centre, members) in peaks.into_iter().take(MAX_HYPOTHESES) {
+            if members.len() < MIN_VOTES {
+                break;
+            }
+            let mut ideal = Vec::new();
+            let mut world_points = Vec::new();
+            let mut sigmas = Vec::new();
+            for &k in &members {
+                let (_, query, train_id) = votes[k];
+                let Some(px) = view.frame_px_of(&real.keypoints[query].px) else {
+                    continue;
+                };
+                let Some(ideal_px) = self.camera.undistort(&px) else {
+                    continue;
+                };
+                ideal.push(ideal_px);
+                world_points.push(points[train_id]);
+                sigmas.push(point_sigma_m[train_id]);
+            }
+            let outcome = self.verify(
+                &ideal,
+                &world_points,
+                &sigmas,
+                systematic,
+                centre,
+                pose,
+                prediction,
+            );
+            let inliers = outcome.as_ref().map_or_else(|(n, _)| *n, |(n, _)| *n);
+            hypotheses.push(Hypothesis {
+                votes: members.len(),
+                offset_ne_m: centre,
+                outcome: outcome.map(|(_, fix)| fix).map_err(|(_, why)| why),
+                inliers,
+            });
+        }
+        self.conclude(stamp_ns, pose, matches.len(), hypotheses, &view)
+    }
+
+    /// RANSAC PnP of one hypothesis's correspondences and its checks against what the filter
+    /// knows; its inliers and fix, or its inliers and why it is refused.
+    #[allow(clippy::too_many_arguments)]
+    fn verify(
+        &self,
+        ideal: &[Vector2<f64>],
+        points: &[Vector3<f64>],
+        sigmas_m: &[f64],
+        systematic: (f64, f64),
+        offset_ne_m: [f64; 2],
+        pose: &ViewPose,
+        prediction: &Prediction,
+    ) -> Result<(usize, Fix), (usize, String)> {
+        let prior_eye = pose.eye_local_m + Vector3::new(offset_ne_m[0], offset_ne_m[1], 0.0);
+        let solved = solve_pnp_ransac(
+            &self.camera,
+            ideal,
+            points,
+            &prior_eye,
+            &pose.rot_cam_to_local,
+            PNP_THRESHOLD_PX,
+        );
+        let Ok(Some(pnp)) = solved else {
+            return Err((0, "PnP found no pose".into()));
+        };
+        let inliers = pnp.inliers.len();
+        if inliers < MIN_INLIERS {
+            return Err((
+                inliers,
+                format!("{inliers} PnP inliers, fewer than {MIN_INLIERS}"),
+            ));
+        }
+        let turn = Rotation3::from_matrix_unchecked(
+            pnp.rot_cam_to_local * pose.rot_cam_to_local.transpose(),
+        )
+        .angle();
+        let attitude_bound =
+            LOST_SIGMAS * prediction.sigma_att_rad + ATTITUDE_ALLOWANCE_DEG.to_radians();
+        if turn > attitude_bound {
+            return Err((
+                inliers,
+                format!(
+                "its attitude is {:.2} deg from the filter's (3 sigma and the mount allow {:.2})",
+                turn.to_degrees(),
+                attitude_bound.to_degrees()
+            ),
+            ));
+        }
+        let cov = pose_covariance(
+            &self.camera,
+            &pnp.eye_local_m,
+            &pnp.rot_cam_to_local,
+            ideal,
+            points,
+            sigmas_m,
+            &pnp.inliers,
+        )
+        .ok_or((
+            inliers,
+            "its pose is not determined by its points".to_string(),
+        ))?;
+        let mut cov_m2 = cov.fixed_view::<3, 3>(0, 0).into_owned();
+        cov_m2[(0, 0)] += systematic.0.powi(2);
+        cov_m2[(1, 1)] += systematic.0.powi(2);
+        cov_m2[(2, 2)] += systematic.1.powi(2);
+        let offset = pnp.eye_local_m - pose.eye_local_m;
+        let height_sigma = (prediction.cov_ned_m2[(2, 2)] + cov_m2[(2, 2)]).sqrt();
+        if offset.z.abs() > LOST_SIGMAS * height_sigma + 5.0 {
+            return Err((
+                inliers,
+                format!(
+                    "its height is {:+.0} m from the filter's (3 sigma is {:.0} m)",
+                    -offset.z,
+                    LOST_SIGMAS * height_sigma
+                ),
+            ));
+        }
+        let s = prediction.cov_ned_m2 + cov_m2;
+        let distance2 = s.try_inverse().map_or(f64::INFINITY, |inv| {
+            (offset.transpose() * inv * offset)[(0, 0)]
+        });
+        let gate = chi_square_quantile(0.9999, 3.0);
+        if distance2 > gate {
+            return Err((
+                inliers,
+                format!(
+                "it is outside the prior's region (squared distance {distance2:.1} > {gate:.1})"
+            ),
+            ));
+        }
+        Ok((
+            inliers,
+            Fix {
+                eye_local_m: pnp.eye_local_m,
+                cov_m2,
+            },
+        ))
+    }
+
+    /// The hypotheses' verdicts: the best verified one, if distinct, agrees with the previous
+    /// attempt's (a fix) or waits for the next.
+    fn conclude(
+        &mut self,
+        stamp_ns: i64,
+        pose: &ViewPose,
+        matches: usize,
+        mut hypotheses: Vec<Hypothesis>,
+        view: &GroundView,
+    ) -> Attempt {
+        hypotheses.sort_by_key(|h| std::cmp::Reverse(h.outcome.as_ref().map_or(0, |_| h.inliers)));
+        let passed: Vec<usize> = (0..hypotheses.len())
+            .filter(|&i| hypotheses[i].outcome.is_ok())
+            .collect();
+        let mut verdicts: Vec<String> = hypotheses
+            .iter()
+            .map(|h| match &h.outcome {
+                Ok(_) => String::new(),
+                Err(why) => format!("refused: {why}"),
+            })
+            .collect();
+        let mut fix = None;
+        if let Some(&best) = passed.first() {
+            let second = passed.get(1).map_or(0, |&i| hypotheses[i].inliers);
+            let candidate = hypotheses[best].outcome.clone().expect("passed");
+            if (hypotheses[best].inliers as f64) < DISTINCT_RATIO * second as f64 {
+                verdicts[best] = format!(
+                    "refused: not distinct ({} inliers against {second})",
+                    hypotheses[best].inliers
+                );
+                self.pending = None;
+            } else {
+                let offset = candidate.eye_local_m - pose.eye_local_m;
+                let agreed = self
+                    .pending
+                    .as_ref()
+                    .filter(|p| stamp_ns - p.stamp_ns <= AGREEMENT_WINDOW_NS)
+                    .map(|p| {
+                        let dt = (stamp_ns - p.stamp_ns) as f64 * 1e-9;
+                        let s = p.cov_m2
+                            + candidate.cov_m2
+                            + Matrix3::identity() * (DRIFT_MPS * dt).powi(2);
+                        let d = offset - p.offset_m;
+                        let d2 = s
+                            .try_inverse()
+                            .map_or(f64::INFINITY, |inv| (d.transpose() * inv * d)[(0, 0)]);
+                        (d.norm(), d2)
+                    });
+                let gate = chi_square_quantile(AGREEMENT_QUANTILE, 3.0);
+                verdicts[best] = match agreed {
+                    Some((metres, d2)) if d2 <= gate => {
+                        fix = Some(candidate.clone());
+                        format!("accepted: agrees with the previous frame's within {metres:.1} m (squared distance {d2:.1} <= {gate:.1})")
+                    }
+                    Some((metres, d2)) => format!("waiting: {metres:.0} m from the previous frame's (squared distance {d2:.1} > {gate:.1})"),
+                    None => "waiting: the next frame must agree".into(),
+                };
+                self.pending = match fix {
+                    Some(_) => None,
+                    None => Some(Pending {
+                        stamp_ns,
+                        offset_m: offset,
+                        cov_m2: candidate.cov_m2,
+                    }),
+                };
+            }
+        } else {
+            self.pending = None;
+        }
+        if passed.is_empty() {
+            self.back_off(1);
+        } else {
+            self.next_skip = 0;
+            self.skip = 0;
+        }
+        let inliers = passed.first().map_or(0, |&i| hypotheses[i].inliers);
+        let listed: Vec<String> = hypotheses
+            .iter()
+            .zip(&verdicts)
+            .enumerate()
+            .map(|(k, (h, verdict))| {
+                let at = match &h.outcome {
+                    Ok(f) => {
+                        let d = f.eye_local_m - pose.eye_local_m;
+                        format!(
+                            " PnP {:+.0} N {:+.0} E {:+.0} D, sigma {:.1} m",
+                            d.x,
+                            d.y,
+                            d.z,
+                            f.cov_m2.trace().sqrt()
+                        )
+                    }
+                    Err(_) => String::new(),
+                };
+                format!(
+                    "h{} {} votes at {:+.0} N {:+.0} E, {} inliers{at}: {verdict}",
+                    k + 1,
+                    h.votes,
+                    h.offset_ne_m[0],
+                    h.offset_ne_m[1],
+                    h.inliers
+                )
+            })
+            .collect();
+        let report = format!(
+            "global capture at {:.1} m texels ({}x{}), {matches} index matches: {}",
+            view.texel_m,
+            view.size[0],
+            view.size[1],
+            if listed.is_empty() {
+                "no hypothesis".to_string()
+            } else {
+                listed.join(" | ")
+            }
+        );
+        Attempt {
+            fix,
+            matches,
+            inliers,
+            report,
+        }
+    }
+}
+
+/// Peaks of 2D votes: repeatedly the vote with the most others within `radius_m`, its
+/// neighbours' mean and their indices, those removed; strongest first.
+fn vote_peaks(votes: &[[f64; 2]], radius_m: f64) -> Vec<([f64; 2], Vec<usize>)> {
+    let r2 = radius_m * radius_m;
+    let near = |a: &[f64; 2], b: &[f64; 2]| (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) <= r2;
+    let mut left: Vec<usize> = (0..votes.len()).collect();
+    let mut peaks = Vec::new();
+    while !left.is_empty() && peaks.len() < MAX_HYPOTHESES {
+        let (best, _) = left
+            .iter()
+            .map(|&i| {
+                (
+                    i,
+                    left.iter().filter(|&&j| near(&votes[i], &votes[j])).count(),
+                )
+            })
+            .max_by_key(|&(i, n)| (n, std::cmp::Reverse(i)))
+            .expect("not empty");
+        let members: Vec<usize> = left
+            .iter()
+            .copied()
+            .filter(|&j| near(&votes[best], &votes[j]))
+            .collect();
+        let n = members.len() as f64;
+        let centre = [0, 1].map(|k| members.iter().map(|&j| votes[j][k]).sum::<f64>() / n);
+        left.retain(|j| !members.contains(j));
+        peaks.push((centre, members));
+    }
+    peaks
+}
+
+/// The covariance of a PnP pose (eye, then a small rotation of the camera in the local
+/// frame) from its inliers, each point's ground error projected into its pixel beside a
+/// pixel's floor, scaled up by the residuals where they exceed their model (Gauss-Newton at
+/// the solution, numerical Jacobian).
+fn pose_covariance(
+    camera: &Camera,
+    eye: &Vector3<f64>,
+    rot_cam_to_local: &Matrix3<f64>,
+    ideal: &[Vector2<f64>],
+    points: &[Vector3<f64>],
+    sigmas_m: &[f64],
+    inliers: &[usize],
+) -> Option<Matrix6<f64>> {
+    let project = |x: &Vector6<f64>, p: &Vector3<f64>| {
+        let rot = Rotation3::new(Vector3::new(x[3], x[4], x[5])).matrix() * rot_cam_to_local;
+        let e = eye + Vector3::new(x[0], x[1], x[2]);
+        camera.project_ideal(&(rot.transpose() * (p - e)))
+    };
+    let zero = Vector6::zeros();
+    let mut info = Matrix6::zeros();
+    let mut chi2 = 0.0;
+    for &i in inliers {
+        let p = &points[i];
+        let at = project(&zero, p)?;
+        let range = (p - eye).norm();
+        let sigma = PIXEL_FLOOR_PX.hypot(camera.fu * sigmas_m[i] / range);
+        let mut j = nalgebra::Matrix2x6::zeros();
+        for k in 0..6 {
+            let step = if k < 3 { 0.01 } else { 1e-5 };
+            let mut plus = zero;
+            plus[k] = step;
+            let mut minus = zero;
+            minus[k] = -step;
+            let d = (project(&plus, p)? - project(&minus, p)?) / (2.0 * step);
+            j.set_column(k, &d);
+        }
+        info += j.transpose() * j / (sigma * sigma);
+        chi2 += ((at - ideal[i]) / sigma).norm_squared();
+    }
+    let dof = (2 * inliers.len()).saturating_sub(6).max(1) as f64;
+    let scale = (chi2 / dof).max(1.0);
+    let cov = info.try_inverse()? * scale;
+    let dense = DMatrix::from_iterator(6, 6, cov.iter().copied());
+    (dense.iter().all(|v| v.is_finite())
+        && DVector::from_iterator(6, (0..6).map(|k| dense[(k, k)])).min() > 0.0)
+        .then_some(cov)
+}
+
+/// The filter's local frame and a frame-to-local helper, for the fix's measurement.
+pub fn eye_of_state(
+    local: &LocalTangentFrame,
+    state: &vanspr_ukf::FilterState,
+    lever_body_m: &Vector3<f64>,
+    time_shift_s: f64,
+) -> Vector3<f64> {
+    let rot_ned_to_local = local.rot_ned_at_to_local(&state.nav.pos);
+    local.ned_of(&state.nav.pos)
+        + rot_ned_to_local
+            * (state.nav.q_b_to_n * lever_body_m + state.nav.v_ned_mps * time_shift_s)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use vanspr_geodesy::Geodetic;
+    use vanspr_render::{BodyPose, RenderOptions, Renderer};
+
+    /// The range world's own render at a true pose over its 1 m inset, offered twice to a
+    /// prediction 800 m off (480 m north, 640 m east; sigma 600 m, a degree of heading): the
+    /// first attempt waits, the second accepts a fix within 3 of its sigmas of the true eye.
+    /// The same frame offered where the search region holds none of it (the prediction 9 km
+    /// away, sigma 300 m: the index's imagery does not reach) accepts nothing.
+    #[test]
+    fn a_lost_prediction_is_captured_from_the_map_index_and_only_where_it_is() {
+        let dir = tempfile::tempdir().expect("dir");
+        let manifest =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../worlds/range/range.toml");
+        let path = dir.path().join("range.vw");
+        vworld::build::build_package(&manifest, &path).expect("the range world builds");
+        let world = World::open(&path).expect("opens");
+        assert!(!world.map_index.is_empty());
+        let rig = vanspr_sim::CameraRig::thesis();
+        let camera = rig.camera.ideal();
+        let mut renderer =
+            Renderer::new(&world, &camera, RenderOptions::default()).expect("renderer");
+        let o = world.metadata.origin;
+        let local = LocalTangentFrame::new(Geodetic::from_degrees(o[0], o[1], o[2]));
+        let body_at = |north_m: f64, east_m: f64, yaw_deg: f64| {
+            let ground = world
+                .terrain_down_at(north_m, east_m)
+                .expect("on the terrain");
+            BodyPose {
+                position: local.geodetic_of(&Vector3::new(north_m, east_m, ground - 450.0)),
+                rpy_rad: Vector3::new(0.0, (-12f64).to_radians(), yaw_deg.to_radians()),
+            }
+        };
+        let mount = rig.nominal_mount;
+        let pose_of = |body: &BodyPose| {
+            ViewPose::from_body(&local, body, &mount.rot_s_to_b, &mount.translation_m)
+        };
+        let truth = pose_of(&body_at(-700.0, -100.0, 10.0));
+        let frame = renderer.render(&[truth]).expect("render").remove(0);
+        let prediction = |sigma_m: f64| Prediction {
+            body: body_at(0.0, 0.0, 0.0),
+            sigma_ne_m: [sigma_m; 2],
+            cov_ned_m2: Matrix3::from_diagonal(&Vector3::new(
+                sigma_m.powi(2),
+                sigma_m.powi(2),
+                400.0,
+            )),
+            sigma_att_rad: 1f64.to_radians(),
+        };
+        let mut capture = GlobalCapture::new(&world, &camera).expect("an index");
+        let mut predicted = truth;
+        predicted.eye_local_m += Vector3::new(480.0, 640.0, 0.0);
+        predicted.rot_cam_to_local =
+            *Rotation3::from_axis_angle(&Vector3::z_axis(), 1f64.to_radians()).matrix()
+                * truth.rot_cam_to_local;
+        assert!(capture.is_lost(&predicted, &prediction(600.0)));
+        let first = capture.attempt(&frame.gray, 1_000_000_000, &predicted, &prediction(600.0));
+        eprintln!("{}", first.report);
+        assert!(
+            first.fix.is_none() && first.report.contains("waiting"),
+            "{}",
+            first.report
+        );
+        let second = capture.attempt(&frame.gray, 1_333_000_000, &predicted, &prediction(600.0));
+        eprintln!("{}", second.report);
+        let fix = second.fix.expect("the second attempt agrees");
+        let error = fix.eye_local_m - truth.eye_local_m;
+        let nees =
+            (error.transpose() * fix.cov_m2.try_inverse().expect("invertible") * error)[(0, 0)];
+        eprintln!(
+            "fix error {error:?} m, sigma {:.1} m, NEES {nees:.2}",
+            fix.cov_m2.trace().sqrt()
+        );
+        assert!(
+            error.norm() < 30.0 && nees < chi_square_quantile(0.9973, 3.0),
+            "{error:?}, NEES {nees}"
+        );
+
+        let mut elsewhere = GlobalCapture::new(&world, &camera).expect("an index");
+        let mut far = truth;
+        far.eye_local_m += Vector3::new(9000.0, 0.0, 0.0);
+        for k in 0..3 {
+            let attempt = elsewhere.attempt(
+                &frame.gray,
+                1_000_000_000 + k * 333_000_000,
+                &far,
+                &prediction(300.0),
+            );
+            assert!(attempt.fix.is_none(), "{}", attempt.report);
+        }
+    }
+
+    /// Votes around two true offsets and a scatter of outliers: the larger cluster comes first
+    /// with its members' mean, the smaller second, and no outlier makes a peak of its own
+    /// before them.
+    #[test]
+    fn the_strongest_cluster_of_votes_is_the_first_hypothesis() {
+        let mut votes = Vec::new();
+        for k in 0..30 {
+            let d = (k as f64 * 0.7).sin() * 10.0;
+            votes.push([500.0 + d, -640.0 - d]);
+        }
+        for k in 0..12 {
+            votes.push([-1200.0 + k as f64, 300.0]);
+        }
+        for k in 0..20 {
+            votes.push([
+                (k as f64 * 397.0) % 3000.0 - 1500.0,
+                (k as f64 * 911.0) % 3000.0 - 1500.0,
+            ]);
+        }
+        let peaks = vote_peaks(&votes, 40.0);
+        assert_eq!(peaks[0].1.len(), 30);
+        assert!((peaks[0].0[0] - 500.0).abs() < 3.0 && (peaks[0].0[1] + 640.0).abs() < 3.0);
+        assert_eq!(peaks[1].1.len(), 12);
+        assert!(peaks[2].1.len() < 5);
+    }
+}
