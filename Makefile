@@ -15,7 +15,7 @@ BUILD  := --release
 VANSPR := target/release/vanspr
 DEMO   := build/demo
 
-.PHONY: setup build test test-cluster demo bench bench-quick bench-cruise bench-thesis clean fuzz
+.PHONY: setup build test test-cluster demo bench bench-quick bench-cruise bench-thesis bench-lost clean fuzz
 
 setup:
 	@bash scripts/setup.sh
@@ -57,6 +57,11 @@ bench-quick: build
 # `make bench`.
 bench-thesis: build
 	$(CARGO) run $(BUILD) -q -p vanspr-bench -- thesis
+
+# Lost handoffs (issue 21): scenarios/lost-approach.toml, lost by 0.5 to 3 km, beside the same
+# runs handed off to 15 m (scenarios/lost-approach-15m.toml); global capture's table.
+bench-lost: build
+	$(CARGO) run $(BUILD) -q -p vanspr-bench -- lost
 
 # The cruise suite (table 4.1 at 500 ft; scenarios/seed-cruise.toml), outside `make bench`.
 bench-cruise: build

@@ -144,7 +144,7 @@ fn damaged_and_newer_packages_are_refused_by_name() {
                 b[9] ^= 1;
                 b
             },
-            "the header is damaged (its version field reads 258",
+            "the header is damaged (its version field reads 259",
         ),
     ];
     for (name, bytes, expected) in cases {

@@ -17,6 +17,7 @@ const SEED_REPLICA: &str = "scenarios/seed-replica.toml";
 
 mod faults;
 mod front_ends;
+mod lost;
 mod straight_calibrated;
 mod straight_points;
 mod suite;
@@ -510,6 +511,26 @@ fn main() {
             }
             Err(e) => {
                 eprintln!("vanspr-bench: thesis: {e:#}");
+                std::process::exit(2);
+            }
+        }
+        return;
+    }
+    if args.get(1).map(String::as_str) == Some("lost") {
+        let first = args.get(2).and_then(|n| n.parse().ok());
+        let flown = (|| -> anyhow::Result<serde_json::Value> {
+            let mut all = json!({});
+            for (name, lost_suite, reference_suite) in lost::SUITES {
+                let lost_options = suite_options(lost_suite, first)?;
+                let reference = suite_options(reference_suite, first)?;
+                all[name] = lost::run(&lost_options, &reference)?;
+            }
+            Ok(all)
+        })();
+        match flown {
+            Ok(v) => write_results("lost_suite", v),
+            Err(e) => {
+                eprintln!("vanspr-bench: lost: {e:#}");
                 std::process::exit(2);
             }
         }

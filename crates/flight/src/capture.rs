@@ -8,36 +8,47 @@
 //! (a wrong fix is worse than none), and enters the filter as a camera position with the
 //! covariance of its PnP solution and the map's own error.
 
+use std::collections::BTreeSet;
+
 use nalgebra::{DMatrix, DVector, Matrix3, Matrix6, Rotation3, Vector2, Vector3, Vector6};
 use vanspr_camera::Camera;
 use vanspr_geodesy::LocalTangentFrame;
 use vanspr_render::ViewPose;
 use vanspr_ukf::chi_square_quantile;
+use vanspr_vision::pnp::solve_pnp_ransac_with;
 use vanspr_vision::rectify::{rectify, GroundView};
-use vanspr_vision::{solve_pnp_ransac, Features, Keypoint, NearestTwo, Sift};
+use vanspr_vision::{nearest_k, refine_pnp, Features, Keypoint, Match, Sift};
 use vanspr_world::map_index::MapLevel;
 use vanspr_world::World;
 
 use crate::front_end::Prediction;
+use crate::stages::StageClock;
 
-/// The view is lost when the prior's 3-sigma horizontal radius exceeds this fraction of the
-/// view's half-width on the ground: a render at the prior may then not overlap the frame.
+/// Sigmas of the prior's horizontal radius that a search covers.
 const LOST_SIGMAS: f64 = 3.0;
+/// The view is lost when the prior's 3-sigma radius exceeds this fraction of the view's
+/// half-width on the ground: a render that far off overlaps the frame by less than half.
+const LOST_FRACTION_OF_VIEW: f64 = 0.5;
 /// Largest rectified image, texels a side.
 const MAX_RECTIFIED_SIDE: usize = 1024;
 /// Features of the rectified frame described.
 const MAX_FRAME_FEATURES: usize = 1500;
 /// Index levels within this factor of the rectified texel are searched.
 const SCALE_SPAN: f64 = 2.5;
-/// Lowe's ratio for the index's candidates (many, repetitive): looser than frame-to-render,
-/// since the votes and PnP sort the outliers out.
-const RATIO: f64 = 0.9;
+/// Each rectified feature votes with its this many nearest index features: among thousands of
+/// similar candidates the right one is often not the nearest, and a ratio test would drop it;
+/// the wrong votes scatter over the region while the right ones pile up.
+const VOTES_PER_FEATURE: usize = 3;
 /// Hypotheses taken to PnP per frame, and the fewest votes that makes one.
-const MAX_HYPOTHESES: usize = 5;
+const MAX_HYPOTHESES: usize = 8;
 const MIN_VOTES: usize = 8;
 /// PnP's inlier bound, ideal pixels, and the fewest inliers a hypothesis needs.
 const PNP_THRESHOLD_PX: f64 = 5.0;
 const MIN_INLIERS: usize = 12;
+/// RANSAC iterations of a hypothesis's PnP: a true cluster is about half inliers, which 100
+/// samples of 4 find with 99.8 % odds; a false one is refused after as many (PnP was 60 % of
+/// an attempt's time at OpenCV's 500 for every hypothesis).
+const PNP_ITERATIONS: usize = 100;
 /// The best hypothesis must have this many times the inliers of the next one that passed.
 const DISTINCT_RATIO: f64 = 2.0;
 /// Allowance beyond the filter's 3-sigma attitude for the mount's error, degrees.
@@ -50,9 +61,7 @@ const AGREEMENT_QUANTILE: f64 = 0.999;
 const AGREEMENT_WINDOW_NS: i64 = 2_500_000_000;
 /// The prediction's own drift between two attempts, m/s (a lost INS's velocity error).
 const DRIFT_MPS: f64 = 3.0;
-/// Attempts that find no verified hypothesis wait before the next: 1, 2, then at most this
-/// many frames; with no imagery under the search region, this many.
-const LONGEST_SKIP: usize = 3;
+/// With no imagery under the search region, this many frames wait before the next attempt.
 const NO_IMAGERY_SKIP: usize = 8;
 
 /// A capture's fix: the camera position, local frame, and its covariance.
@@ -94,7 +103,8 @@ pub struct GlobalCapture<'a> {
     sift: Sift,
     pending: Option<Pending>,
     skip: usize,
-    next_skip: usize,
+    /// The sigma at which the prediction was found lost, while it is.
+    lost_sigma_m: Option<f64>,
 }
 
 /// One hypothesis as checked.
@@ -119,7 +129,7 @@ impl<'a> GlobalCapture<'a> {
             sift: Sift::new(MAX_FRAME_FEATURES, 0).ok()?,
             pending: None,
             skip: 0,
-            next_skip: 0,
+            lost_sigma_m: None,
         })
     }
 
@@ -165,16 +175,28 @@ impl<'a> GlobalCapture<'a> {
         Some((half_width, range, texel))
     }
 
-    /// Whether the prediction is lost: its 3-sigma horizontal radius wider than the view's
-    /// half-width on the ground.
-    pub fn is_lost(&self, pose: &ViewPose, prediction: &Prediction) -> bool {
+    /// Whether the prediction is lost: its 3-sigma horizontal radius wider than half the
+    /// view's half-width on the ground. Once lost it stays so until the sigma has shrunk
+    /// (a fix): the view's width swings with the attitude, and a render matched across a wide
+    /// prior (the wide search's) is a landmark update from sigma points kilometres apart.
+    pub fn is_lost(&mut self, pose: &ViewPose, prediction: &Prediction) -> bool {
         let down = self.ground_down_m(pose.eye_local_m.x, pose.eye_local_m.y);
         let sigma = prediction.sigma_ne_m[0].max(prediction.sigma_ne_m[1]);
-        self.view_scale(pose, down)
-            .is_none_or(|(half_width, _, _)| LOST_SIGMAS * sigma > half_width)
+        let lost = match self.view_scale(pose, down) {
+            None => true,
+            Some((half_width, _, _)) => LOST_SIGMAS * sigma > LOST_FRACTION_OF_VIEW * half_width,
+        };
+        self.lost_sigma_m = match (lost, self.lost_sigma_m) {
+            (true, _) => Some(self.lost_sigma_m.map_or(sigma, |s| s.max(sigma))),
+            // Found again only once a fix has brought the sigma well below where it was lost.
+            (false, Some(at)) if sigma > 0.5 * at => Some(at),
+            (false, _) => None,
+        };
+        self.lost_sigma_m.is_some()
     }
 
-    /// Whether this frame is attempted (after attempts that found nothing, some are skipped).
+    /// Whether this frame is attempted (after an attempt that found no imagery to search, the
+    /// next few are skipped).
     pub fn due(&mut self) -> bool {
         if self.skip == 0 || self.pending.is_some() {
             return true;
@@ -184,13 +206,7 @@ impl<'a> GlobalCapture<'a> {
     }
 
     fn back_off(&mut self, frames: usize) {
-        self.next_skip = frames
-            .min((self.next_skip * 2).clamp(1, LONGEST_SKIP))
-            .max(1);
-        if frames > LONGEST_SKIP {
-            self.next_skip = frames;
-        }
-        self.skip = self.next_skip;
+        self.skip = frames;
     }
 
     /// An attempt on the frame `gray` stamped `stamp_ns`, predicted at `pose` (camera) with
@@ -201,6 +217,7 @@ impl<'a> GlobalCapture<'a> {
         stamp_ns: i64,
         pose: &ViewPose,
         prediction: &Prediction,
+        clock: &StageClock,
     ) -> Attempt {
         let none = |report: String| Attempt {
             fix: None,
@@ -237,15 +254,18 @@ impl<'a> GlobalCapture<'a> {
             levels
         };
         let texel_m = texel_m.max(finest / 1.5);
-        let Some(view) = rectify(
-            gray,
-            &self.camera,
-            &pose.eye_local_m,
-            &pose.rot_cam_to_local,
-            down,
-            texel_m,
-            MAX_RECTIFIED_SIDE,
-        ) else {
+        let rectified = clock.time("capture: rectify", || {
+            rectify(
+                gray,
+                &self.camera,
+                &pose.eye_local_m,
+                &pose.rot_cam_to_local,
+                down,
+                texel_m,
+                MAX_RECTIFIED_SIDE,
+            )
+        });
+        let Some(view) = rectified else {
             return none("global capture: the view does not reach the ground".into());
         };
         // The search region: the view's ground box grown by the prior's 3 sigmas.
@@ -297,14 +317,17 @@ impl<'a> GlobalCapture<'a> {
             return none("global capture: the index's descriptors do not load".into());
         };
         let [w, h] = view.size;
-        let Ok(real) = self
-            .sift
-            .detect(&view.gray, w as u32, h as u32, Some(&view.mask))
-        else {
+        let described = clock.time("capture: describe", || {
+            self.sift
+                .detect(&view.gray, w as u32, h as u32, Some(&view.mask))
+        });
+        let Ok(real) = described else {
             return none("global capture: SIFT failed on the rectified frame".into());
         };
-        let matches = match NearestTwo::find(&real, &train) {
-            Ok(nearest) => nearest.passing(RATIO),
+        let matches: Vec<Match> = match clock.time("capture: match", || {
+            nearest_k(&real, &train, VOTES_PER_FEATURE)
+        }) {
+            Ok(nearest) => nearest.into_iter().flatten().collect(),
             Err(e) => return none(format!("global capture: matching failed: {e}")),
         };
         // Each match votes for the position error: where the index has the feature minus
@@ -317,19 +340,39 @@ impl<'a> GlobalCapture<'a> {
                 ([p.x - at[0], p.y - at[1]], m.query, m.train)
             })
             .collect();
-        // Votes scatter with the heading's error over the range, and a few texels.
-        let sigma_heading = prediction.sigma_att_rad + ATTITUDE_ALLOWANCE_DEG.to_radians() / 3.0;
-        let radius_m = (8.0 * texel_m).max(30.0) + LOST_SIGMAS * sigma_heading * range_m;
-        let peaks = vote_peaks(&votes.iter().map(|v| v.0).collect::<Vec<_>>(), radius_m);
+        // A true match's vote is off by its features' localization (a few texels), by the
+        // attitude's error turning the view about the eye (at most 3 of its sigmas, the
+        // mount's allowance beside them, over the slant range).
+        // And by the height's error scaling the view about the nadir (by one sigma over the
+        // slant range's ratio to the height).
+        let sigma_turn = prediction.sigma_att_rad + ATTITUDE_ALLOWANCE_DEG.to_radians() / 3.0;
+        let height_m = (down - pose.eye_local_m.z).max(1.0);
+        let radius_m = 8.0 * texel_m
+            + LOST_SIGMAS * sigma_turn * range_m
+            + prediction.cov_ned_m2[(2, 2)].max(0.0).sqrt() * range_m / height_m;
+        let peaks = clock.time("capture: vote", || {
+            vote_peaks(&votes.iter().map(|v| v.0).collect::<Vec<_>>(), radius_m)
+        });
         let mut hypotheses = Vec::new();
         for (centre, members) in peaks.into_iter().take(MAX_HYPOTHESES) {
             if members.len() < MIN_VOTES {
                 break;
             }
+            // One correspondence per rectified feature and per index feature: the vote
+            // nearest the peak (a feature votes with its several nearest candidates, at most
+            // one of them right; RANSAC's odds fall with the fourth power of the wrong share).
+            let distance = |k: usize| (votes[k].0[0] - centre[0]).hypot(votes[k].0[1] - centre[1]);
+            let mut by_distance = members.clone();
+            by_distance.sort_by(|&a, &b| distance(a).total_cmp(&distance(b)).then(a.cmp(&b)));
+            let (mut queries, mut trains) = (BTreeSet::new(), BTreeSet::new());
+            let chosen: Vec<usize> = by_distance
+                .into_iter()
+                .filter(|&k| queries.insert(votes[k].1) & trains.insert(votes[k].2))
+                .collect();
             let mut ideal = Vec::new();
             let mut world_points = Vec::new();
             let mut sigmas = Vec::new();
-            for &k in &members {
+            for &k in &chosen {
                 let (_, query, train_id) = votes[k];
                 let Some(px) = view.frame_px_of(&real.keypoints[query].px) else {
                     continue;
@@ -339,17 +382,22 @@ impl<'a> GlobalCapture<'a> {
                 };
                 ideal.push(ideal_px);
                 world_points.push(points[train_id]);
-                sigmas.push(point_sigma_m[train_id]);
+                // The rectified keypoint's own localization on the ground (half a texel at its
+                // octave, doubling per octave) beside the index point's.
+                let located = view.texel_m * real.keypoints[query].pixel_sigma_px(0.5);
+                sigmas.push(point_sigma_m[train_id].hypot(located));
             }
-            let outcome = self.verify(
-                &ideal,
-                &world_points,
-                &sigmas,
-                systematic,
-                centre,
-                pose,
-                prediction,
-            );
+            let outcome = clock.time("capture: verify", || {
+                self.verify(
+                    &ideal,
+                    &world_points,
+                    &sigmas,
+                    systematic,
+                    centre,
+                    pose,
+                    prediction,
+                )
+            });
             let inliers = outcome.as_ref().map_or_else(|(n, _)| *n, |(n, _)| *n);
             hypotheses.push(Hypothesis {
                 votes: members.len(),
@@ -375,17 +423,41 @@ impl<'a> GlobalCapture<'a> {
         prediction: &Prediction,
     ) -> Result<(usize, Fix), (usize, String)> {
         let prior_eye = pose.eye_local_m + Vector3::new(offset_ne_m[0], offset_ne_m[1], 0.0);
-        let solved = solve_pnp_ransac(
+        let solved = solve_pnp_ransac_with(
             &self.camera,
             ideal,
             points,
             &prior_eye,
             &pose.rot_cam_to_local,
             PNP_THRESHOLD_PX,
+            PNP_ITERATIONS,
         );
-        let Ok(Some(pnp)) = solved else {
+        let Ok(Some(found)) = solved else {
             return Err((0, "PnP found no pose".into()));
         };
+        if found.inliers.len() < MIN_INLIERS {
+            let n = found.inliers.len();
+            return Err((n, format!("{n} PnP inliers, fewer than {MIN_INLIERS}")));
+        }
+        // RANSAC's inliers, refined from the prior (and so on its side of a near-planar
+        // scene's mirror ambiguity), then re-chosen among all the hypothesis's matches.
+        let inlying_px: Vec<Vector2<f64>> = found.inliers.iter().map(|&i| ideal[i]).collect();
+        let inlying_points: Vec<Vector3<f64>> = found.inliers.iter().map(|&i| points[i]).collect();
+        let refined = refine_pnp(
+            &self.camera,
+            &inlying_px,
+            &inlying_points,
+            &prior_eye,
+            &pose.rot_cam_to_local,
+            PNP_THRESHOLD_PX,
+        );
+        let Ok(Some(mut pnp)) = refined else {
+            return Err((
+                found.inliers.len(),
+                "PnP from the prior did not converge".into(),
+            ));
+        };
+        pnp.inliers = pnp.inliers.iter().map(|&k| found.inliers[k]).collect();
         let inliers = pnp.inliers.len();
         if inliers < MIN_INLIERS {
             return Err((
@@ -483,8 +555,28 @@ impl<'a> GlobalCapture<'a> {
             .collect();
         let mut fix = None;
         if let Some(&best) = passed.first() {
-            let second = passed.get(1).map_or(0, |&i| hypotheses[i].inliers);
             let candidate = hypotheses[best].outcome.clone().expect("passed");
+            // A verified hypothesis whose pose is the best's (their difference inside their
+            // summed covariance) is the same place, its votes split off by the attitude's or
+            // height's error: it is no rival.
+            let same_place = |i: usize| {
+                hypotheses[i].outcome.as_ref().is_ok_and(|other| {
+                    let d = other.eye_local_m - candidate.eye_local_m;
+                    (other.cov_m2 + candidate.cov_m2)
+                        .try_inverse()
+                        .is_some_and(|inv| {
+                            (d.transpose() * inv * d)[(0, 0)] <= chi_square_quantile(0.999, 3.0)
+                        })
+                })
+            };
+            let mut second = 0;
+            for &i in passed.iter().skip(1) {
+                if same_place(i) {
+                    verdicts[i] = format!("the same place as h{}", best + 1);
+                } else {
+                    second = second.max(hypotheses[i].inliers);
+                }
+            }
             if (hypotheses[best].inliers as f64) < DISTINCT_RATIO * second as f64 {
                 verdicts[best] = format!(
                     "refused: not distinct ({} inliers against {second})",
@@ -529,12 +621,9 @@ impl<'a> GlobalCapture<'a> {
         } else {
             self.pending = None;
         }
-        if passed.is_empty() {
-            self.back_off(1);
-        } else {
-            self.next_skip = 0;
-            self.skip = 0;
-        }
+        // Every lost frame is attempted while there is imagery to search: two consecutive
+        // frames must agree, and a lost run's attempts are few beside its tracked frames.
+        self.skip = 0;
         let inliers = passed.first().map_or(0, |&i| hypotheses[i].inliers);
         let listed: Vec<String> = hypotheses
             .iter()
@@ -587,29 +676,52 @@ impl<'a> GlobalCapture<'a> {
 /// Peaks of 2D votes: repeatedly the vote with the most others within `radius_m`, its
 /// neighbours' mean and their indices, those removed; strongest first.
 fn vote_peaks(votes: &[[f64; 2]], radius_m: f64) -> Vec<([f64; 2], Vec<usize>)> {
+    use std::collections::HashMap;
     let r2 = radius_m * radius_m;
     let near = |a: &[f64; 2], b: &[f64; 2]| (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) <= r2;
-    let mut left: Vec<usize> = (0..votes.len()).collect();
+    // Votes binned by cells of the radius: a vote's neighbours lie in its 3 x 3 cells.
+    let cell_of = |v: &[f64; 2]| {
+        (
+            (v[0] / radius_m).floor() as i64,
+            (v[1] / radius_m).floor() as i64,
+        )
+    };
+    let mut cells: HashMap<(i64, i64), Vec<usize>> = HashMap::new();
+    for (i, v) in votes.iter().enumerate() {
+        cells.entry(cell_of(v)).or_default().push(i);
+    }
+    let mut taken = vec![false; votes.len()];
+    let neighbours = |i: usize, taken: &[bool], cells: &HashMap<(i64, i64), Vec<usize>>| {
+        let (r, c) = cell_of(&votes[i]);
+        let mut out = Vec::new();
+        for dr in -1..=1 {
+            for dc in -1..=1 {
+                if let Some(members) = cells.get(&(r + dr, c + dc)) {
+                    out.extend(
+                        members
+                            .iter()
+                            .copied()
+                            .filter(|&j| !taken[j] && near(&votes[i], &votes[j])),
+                    );
+                }
+            }
+        }
+        out.sort_unstable();
+        out
+    };
     let mut peaks = Vec::new();
-    while !left.is_empty() && peaks.len() < MAX_HYPOTHESES {
-        let (best, _) = left
-            .iter()
-            .map(|&i| {
-                (
-                    i,
-                    left.iter().filter(|&&j| near(&votes[i], &votes[j])).count(),
-                )
-            })
-            .max_by_key(|&(i, n)| (n, std::cmp::Reverse(i)))
-            .expect("not empty");
-        let members: Vec<usize> = left
-            .iter()
-            .copied()
-            .filter(|&j| near(&votes[best], &votes[j]))
-            .collect();
+    while peaks.len() < MAX_HYPOTHESES {
+        let best = (0..votes.len())
+            .filter(|&i| !taken[i])
+            .map(|i| (i, neighbours(i, &taken, &cells).len()))
+            .max_by_key(|&(i, n)| (n, std::cmp::Reverse(i)));
+        let Some((best, _)) = best else { break };
+        let members = neighbours(best, &taken, &cells);
         let n = members.len() as f64;
         let centre = [0, 1].map(|k| members.iter().map(|&j| votes[j][k]).sum::<f64>() / n);
-        left.retain(|j| !members.contains(j));
+        for &j in &members {
+            taken[j] = true;
+        }
         peaks.push((centre, members));
     }
     peaks
@@ -734,14 +846,26 @@ mod tests {
             *Rotation3::from_axis_angle(&Vector3::z_axis(), 1f64.to_radians()).matrix()
                 * truth.rot_cam_to_local;
         assert!(capture.is_lost(&predicted, &prediction(600.0)));
-        let first = capture.attempt(&frame.gray, 1_000_000_000, &predicted, &prediction(600.0));
+        let first = capture.attempt(
+            &frame.gray,
+            1_000_000_000,
+            &predicted,
+            &prediction(600.0),
+            &StageClock::default(),
+        );
         eprintln!("{}", first.report);
         assert!(
             first.fix.is_none() && first.report.contains("waiting"),
             "{}",
             first.report
         );
-        let second = capture.attempt(&frame.gray, 1_333_000_000, &predicted, &prediction(600.0));
+        let second = capture.attempt(
+            &frame.gray,
+            1_333_000_000,
+            &predicted,
+            &prediction(600.0),
+            &StageClock::default(),
+        );
         eprintln!("{}", second.report);
         let fix = second.fix.expect("the second attempt agrees");
         let error = fix.eye_local_m - truth.eye_local_m;

@@ -507,7 +507,7 @@ impl<'a> FrontEnd<'a> {
                     );
                 }
                 let attempt = clock.time("global capture", || {
-                    capture.attempt(gray, stamp_ns, &pose, prediction)
+                    capture.attempt(gray, stamp_ns, &pose, prediction, &clock)
                 });
                 return match attempt.fix {
                     Some(fix) => FrameObservations::Fix {

@@ -56,7 +56,8 @@ impl Features {
     }
 
     /// Features from keypoints and their byte descriptors (128 each, as
-    /// [`Features::descriptor_bytes`] gives them).
+    /// [`Features::descriptor_bytes`] gives them), as floats: OpenCV's L2 matching is fastest
+    /// on floats (on bytes, 1.8x slower here).
     pub fn from_descriptor_bytes(
         keypoints: Vec<Keypoint>,
         bytes: &[u8],
@@ -247,6 +248,40 @@ pub fn match_ratio(
     ratio: f64,
 ) -> Result<Vec<Match>, VisionError> {
     Ok(NearestTwo::find(query, train)?.passing(ratio))
+}
+
+/// Each query feature's `k` nearest train features (brute force, L2), nearest first: for
+/// voting, where the right match is often not the nearest among many similar candidates.
+pub fn nearest_k(
+    query: &Features,
+    train: &Features,
+    k: usize,
+) -> Result<Vec<Vec<Match>>, VisionError> {
+    if query.keypoints.is_empty() || train.keypoints.len() < k.max(1) {
+        return Ok(Vec::new());
+    }
+    let matcher = BFMatcher::create(core::NORM_L2, false)?;
+    let mut knn: Vector<Vector<DMatch>> = Vector::new();
+    matcher.knn_train_match(
+        &query.descriptors,
+        &train.descriptors,
+        &mut knn,
+        k as i32,
+        &core::no_array(),
+        false,
+    )?;
+    Ok(knn
+        .iter()
+        .map(|near| {
+            near.iter()
+                .map(|m| Match {
+                    query: m.query_idx as usize,
+                    train: m.train_idx as usize,
+                    distance: m.distance as f64,
+                })
+                .collect()
+        })
+        .collect())
 }
 
 /// Each query feature's nearest train feature and the distance to the second nearest

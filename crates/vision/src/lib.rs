@@ -26,12 +26,12 @@ pub mod pnp;
 pub mod rectify;
 pub mod tracking;
 
-pub use features::{match_ratio, Features, Keypoint, Match, NearestTwo, Sift};
+pub use features::{match_ratio, nearest_k, Features, Keypoint, Match, NearestTwo, Sift};
 pub use frame::{
     lacks_contrast, support_is_clean, Correspondence, FrameMatcher, FrameMatches, MatchOptions,
     NoUpdate,
 };
-pub use pnp::{solve_pnp_ransac, PnpSolution};
+pub use pnp::{refine_pnp, solve_pnp_ransac, PnpSolution};
 
 /// OpenCV or input failures.
 #[derive(Debug, thiserror::Error)]

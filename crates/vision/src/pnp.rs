@@ -42,6 +42,27 @@ pub fn solve_pnp_ransac(
     prior_rot_cam_to_local: &Matrix3<f64>,
     threshold_px: f64,
 ) -> Result<Option<PnpSolution>, VisionError> {
+    solve_pnp_ransac_with(
+        camera,
+        ideal_px,
+        points_local_m,
+        prior_eye_local_m,
+        prior_rot_cam_to_local,
+        threshold_px,
+        500,
+    )
+}
+
+/// [`solve_pnp_ransac`] with at most `iterations` RANSAC samples.
+pub fn solve_pnp_ransac_with(
+    camera: &Camera,
+    ideal_px: &[Vector2<f64>],
+    points_local_m: &[Vector3<f64>],
+    prior_eye_local_m: &Vector3<f64>,
+    prior_rot_cam_to_local: &Matrix3<f64>,
+    threshold_px: f64,
+    iterations: usize,
+) -> Result<Option<PnpSolution>, VisionError> {
     if ideal_px.len() != points_local_m.len() {
         return Err(VisionError::Input(format!(
             "{} pixels for {} points",
@@ -82,7 +103,7 @@ pub fn solve_pnp_ransac(
         &mut rvec,
         &mut tvec,
         true,
-        500,
+        iterations as i32,
         threshold_px as f32,
         0.999,
         &mut inliers,
@@ -111,6 +132,99 @@ pub fn solve_pnp_ransac(
         eye_local_m: prior_eye_local_m + eye_rel,
         rot_cam_to_local,
         inliers,
+        reprojection_rms_px,
+    }))
+}
+
+/// Levenberg-Marquardt PnP (OpenCV's iterative solver) of ideal pixels against local-frame
+/// points, from a prior pose, twice: on all the correspondences given, then on those within
+/// `threshold_px` of the first solution. For near-planar points seen from afar, where RANSAC's
+/// minimal solutions can land on the mirrored pose, a prior that is known to be close (an
+/// attitude the filter knows to a degree) picks the right one. None where it fails or fewer
+/// than 6 fit.
+pub fn refine_pnp(
+    camera: &Camera,
+    ideal_px: &[Vector2<f64>],
+    points_local_m: &[Vector3<f64>],
+    prior_eye_local_m: &Vector3<f64>,
+    prior_rot_cam_to_local: &Matrix3<f64>,
+    threshold_px: f64,
+) -> Result<Option<PnpSolution>, VisionError> {
+    if ideal_px.len() != points_local_m.len() {
+        return Err(VisionError::Input(format!(
+            "{} pixels for {} points",
+            ideal_px.len(),
+            points_local_m.len()
+        )));
+    }
+    let k = [
+        camera.fu, 0.0, camera.cu, 0.0, camera.fv, camera.cv, 0.0, 0.0, 1.0,
+    ];
+    let camera_matrix = Mat::new_rows_cols_with_data(3, 3, &k)?;
+    let no_distortion = Mat::new_rows_cols_with_data(1, 4, &[0.0f64; 4])?;
+    let origin = *prior_eye_local_m;
+    let rot_local_to_cam = prior_rot_cam_to_local.transpose();
+    let rvec0 = Rotation3::from_matrix_unchecked(rot_local_to_cam).scaled_axis();
+    let mut rvec = Mat::new_rows_cols_with_data(3, 1, rvec0.as_slice())?.try_clone()?;
+    let mut tvec = Mat::new_rows_cols_with_data(3, 1, &[0.0f64; 3])?.try_clone()?;
+    let mut chosen: Vec<usize> = (0..ideal_px.len()).collect();
+    for _ in 0..2 {
+        if chosen.len() < 6 {
+            return Ok(None);
+        }
+        let object: Vector<Point3f> = chosen
+            .iter()
+            .map(|&i| {
+                let d = points_local_m[i] - origin;
+                Point3f::new(d.x as f32, d.y as f32, d.z as f32)
+            })
+            .collect();
+        let image: Vector<Point2f> = chosen
+            .iter()
+            .map(|&i| Point2f::new(ideal_px[i].x as f32, ideal_px[i].y as f32))
+            .collect();
+        if !calib3d::solve_pnp(
+            &object,
+            &image,
+            &camera_matrix,
+            &no_distortion,
+            &mut rvec,
+            &mut tvec,
+            true,
+            calib3d::SOLVEPNP_ITERATIVE,
+        )? {
+            return Ok(None);
+        }
+        let (r, t) = (vector3(&rvec)?, vector3(&tvec)?);
+        let rot = *Rotation3::from_scaled_axis(r).matrix();
+        chosen = (0..ideal_px.len())
+            .filter(|&i| {
+                camera
+                    .project_ideal(&(rot * (points_local_m[i] - origin) + t))
+                    .is_some_and(|px| (px - ideal_px[i]).norm() <= threshold_px)
+            })
+            .collect();
+    }
+    if chosen.len() < 6 {
+        return Ok(None);
+    }
+    let (r, t) = (vector3(&rvec)?, vector3(&tvec)?);
+    let rot_local_to_cam = *Rotation3::from_scaled_axis(r).matrix();
+    let rot_cam_to_local = rot_local_to_cam.transpose();
+    let reprojection_rms_px = (chosen
+        .iter()
+        .map(|&i| {
+            camera
+                .project_ideal(&(rot_local_to_cam * (points_local_m[i] - origin) + t))
+                .map_or(f64::INFINITY, |px| (px - ideal_px[i]).norm_squared())
+        })
+        .sum::<f64>()
+        / chosen.len() as f64)
+        .sqrt();
+    Ok(Some(PnpSolution {
+        eye_local_m: origin - rot_cam_to_local * t,
+        rot_cam_to_local,
+        inliers: chosen,
         reprojection_rms_px,
     }))
 }

@@ -43,15 +43,27 @@ impl GroundView {
         ]
     }
 
-    /// The frame pixel a texel (at its nearest centre) was sampled from; None outside.
+    /// The frame pixel that sees a (sub-texel) point of the view: the bilinear mean of the
+    /// four surrounding texel centres' frame pixels; None outside, or where any of them is.
     pub fn frame_px_of(&self, px: &Vector2<f64>) -> Option<Vector2<f64>> {
         let [w, h] = self.size;
-        let (x, y) = (px.x.round(), px.y.round());
-        if x < 0.0 || y < 0.0 || x >= w as f64 || y >= h as f64 {
+        let (x0, y0) = (px.x.floor(), px.y.floor());
+        if x0 < 0.0 || y0 < 0.0 || x0 + 1.0 >= w as f64 || y0 + 1.0 >= h as f64 {
             return None;
         }
-        let [u, v] = self.frame_px[y as usize * w + x as usize];
-        (u.is_finite() && v.is_finite()).then(|| Vector2::new(f64::from(u), f64::from(v)))
+        let (fx, fy) = (px.x - x0, px.y - y0);
+        let (x0, y0) = (x0 as usize, y0 as usize);
+        let at = |x: usize, y: usize| {
+            let [u, v] = self.frame_px[y * w + x];
+            (u.is_finite() && v.is_finite()).then(|| Vector2::new(f64::from(u), f64::from(v)))
+        };
+        let (a, b, c, d) = (
+            at(x0, y0)?,
+            at(x0 + 1, y0)?,
+            at(x0, y0 + 1)?,
+            at(x0 + 1, y0 + 1)?,
+        );
+        Some((a * (1.0 - fx) + b * fx) * (1.0 - fy) + (c * (1.0 - fx) + d * fx) * fy)
     }
 }
 

@@ -341,7 +341,8 @@ mod tests {
             .expect_err("flipped version")
             .to_string();
         assert!(
-            err.contains("the header is damaged") && err.contains("reads 258"),
+            err.contains("the header is damaged")
+                && err.contains(&format!("reads {}", FORMAT_VERSION + 256)),
             "{err}"
         );
         assert!(decode(

@@ -1,0 +1,269 @@
+//! `make bench-lost`: the lost-handoff suite (issue 21) beside its 15 m reference. Each lost
+//! run is flown tight (global capture on), and the very same run handed off to 15 m too. Per
+//! run: when the capture came (its first accepted update: a fix, or where the lost prior was
+//! narrow enough for its view, the predicted render's matches), measured from the first frame
+//! the reference run matched (the first frame whose view holds imagery it can use); a fix's
+//! error against the truth in its own sigmas, just after it entered the filter; how many fixes
+//! were accepted; the endgame of
+//! both runs and their ratio; the real-time factor; and the ANEES after the capture.
+
+use std::path::Path;
+
+use anyhow::Context;
+use serde_json::{json, Value};
+use vanspr_campaign::collect::{mean, p90};
+use vanspr_geodesy::{Geodetic, LocalTangentFrame};
+
+use crate::suite::{fly_mode, simulate_suite, SuiteOptions};
+
+/// The lost suites, each with its reference: approach, then cruise.
+pub const SUITES: [(&str, &str, &str); 2] = [
+    (
+        "approach",
+        "scenarios/lost-approach.toml",
+        "scenarios/lost-approach-15m.toml",
+    ),
+    (
+        "cruise",
+        "scenarios/lost-cruise.toml",
+        "scenarios/lost-cruise-15m.toml",
+    ),
+];
+
+/// The issue's bounds: capture within this long of the first frame over imagery, no fix
+/// beyond this many sigmas, endgame within this factor of the reference, at least this
+/// real-time factor.
+const CAPTURE_WITHIN_S: f64 = 10.0;
+const FIX_SIGMAS: f64 = 3.0;
+const ENDGAME_FACTOR: f64 = 1.2;
+const REAL_TIME_FACTOR: f64 = 3.0;
+
+/// A run's `updates.csv` rows: stamp (s), accepted, reason.
+fn updates(out: &Path) -> anyhow::Result<Vec<(f64, bool, String)>> {
+    let path = out.join("updates.csv");
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(true)
+        .from_path(&path)
+        .with_context(|| path.display().to_string())?;
+    let mut rows = Vec::new();
+    for record in reader.records() {
+        let r = record?;
+        let t: f64 = r.get(0).unwrap_or("0").parse::<f64>()? * 1e-9;
+        rows.push((t, r.get(6) == Some("1"), r.get(7).unwrap_or("").to_string()));
+    }
+    Ok(rows)
+}
+
+/// The solution's (t s, position, sigmas NED) rows from `nav.csv`.
+fn nav(out: &Path) -> anyhow::Result<Vec<(f64, Geodetic, [f64; 3])>> {
+    let path = out.join("nav.csv");
+    let text = std::fs::read_to_string(&path).with_context(|| path.display().to_string())?;
+    let mut rows = Vec::new();
+    for line in text.lines().filter(|l| !l.starts_with('#')) {
+        let v: Vec<f64> = line
+            .split(',')
+            .map(|x| x.parse().unwrap_or(f64::NAN))
+            .collect();
+        if v.len() >= 13 {
+            rows.push((
+                v[0] * 1e-9,
+                Geodetic::from_degrees(v[1], v[2], v[3]),
+                [v[10], v[11], v[12]],
+            ));
+        }
+    }
+    Ok(rows)
+}
+
+/// The first accepted capture: its stamp (s), and the solution's largest position error over
+/// its sigma on an axis just after it (the first row whose horizontal sigma has fallen below
+/// half of what it was before the fix), with that error in metres.
+fn capture_consistency(log: &Path, out: &Path, fix_t_s: f64) -> anyhow::Result<(f64, f64)> {
+    let run_log = vanspr_runlog::RunLog::read(log)?;
+    let truth = run_log.truth.as_ref().context("the log has no truth")?;
+    let rows = nav(out)?;
+    let before = rows
+        .iter()
+        .rev()
+        .find(|r| r.0 < fix_t_s)
+        .map_or(f64::INFINITY, |r| r.2[0].max(r.2[1]));
+    let after = rows
+        .iter()
+        .find(|r| r.0 >= fix_t_s && r.2[0].max(r.2[1]) < 0.5 * before)
+        .context("no solution row after the fix")?;
+    let t_ns = (after.0 * 1e9).round() as i64;
+    let true_at = truth.at(t_ns).context("no truth at the fix")?;
+    let frame = LocalTangentFrame::new(Geodetic::from_degrees(
+        true_at.lat_deg,
+        true_at.lon_deg,
+        true_at.h_m,
+    ));
+    let error = -frame.ned_of(&after.1);
+    let worst = (0..3)
+        .map(|k| error[k].abs() / after.2[k])
+        .fold(0.0, f64::max);
+    Ok((worst, error.norm()))
+}
+
+/// ANEES of the epochs after `from_s` (seconds since the run's first row).
+fn anees_after(log: &Path, out: &Path, from_s: f64) -> anyhow::Result<(f64, usize)> {
+    let run_log = vanspr_runlog::RunLog::read(log)?;
+    let evaluation = vanspr_report::evaluate(&run_log, out)?;
+    let after: Vec<_> = evaluation
+        .epochs
+        .iter()
+        .filter(|e| e.t_s > from_s)
+        .collect();
+    let n = after.len().max(1) as f64;
+    Ok((
+        after.iter().map(|e| e.nees).sum::<f64>() / n,
+        after.first().map_or(0, |e| e.dim),
+    ))
+}
+
+fn spherical(summary: &Value) -> f64 {
+    summary["endgame"]["spherical_m"]
+        .as_f64()
+        .unwrap_or(f64::NAN)
+}
+
+/// Fly both suites (their first `first` runs) and print the table.
+pub fn run(lost: &SuiteOptions, reference: &SuiteOptions) -> anyhow::Result<Value> {
+    let lost_logs = simulate_suite(lost)?;
+    let reference_logs = simulate_suite(reference)?;
+    println!(
+        "lost-handoff suite: {} runs ({}), reference {}",
+        lost_logs.runs.len(),
+        lost_logs.root.display(),
+        reference_logs.root.display()
+    );
+    println!(
+        "{:<22} {:>6} {:>9} {:>9} {:>7} {:>6} {:>8} {:>8} {:>6} {:>6} {:>7}",
+        "run",
+        "lost m",
+        "capture s",
+        "after s",
+        "fix/sig",
+        "fixes",
+        "end m",
+        "ref m",
+        "ratio",
+        "rtf",
+        "ANEES"
+    );
+    let mut rows = Vec::new();
+    for (run, twin) in lost_logs.runs.iter().zip(&reference_logs.runs) {
+        let log = lost_logs.root.join(&run.name);
+        let twin_log = reference_logs.root.join(&twin.name);
+        let out = lost_logs.root.join("flown").join(&run.name);
+        let twin_out = reference_logs.root.join("flown").join(&twin.name);
+        let summary = fly_mode(lost, &lost_logs.world_path, &log, &out, "tight")?;
+        let twin_summary = fly_mode(
+            reference,
+            &reference_logs.world_path,
+            &twin_log,
+            &twin_out,
+            "tight",
+        )?;
+        let first_row_s = nav(&out)?.first().map_or(0.0, |r| r.0);
+        let reference_first = updates(&twin_out)?.into_iter().find(|r| r.1).map(|r| r.0);
+        let rows_of_run = updates(&out)?;
+        // Captured: the first accepted update, by a fix or (a lost prior narrow enough for
+        // its view) the predicted render's matches.
+        let first_accepted = rows_of_run.iter().find(|r| r.1).map(|r| r.0);
+        let captures: Vec<f64> = rows_of_run
+            .iter()
+            .filter(|r| r.1 && r.2.starts_with("global capture"))
+            .map(|r| r.0)
+            .collect();
+        let (fix_sigmas, fix_error_m) = match captures.first() {
+            Some(t) => {
+                let (worst, metres) = capture_consistency(&log, &out, *t)?;
+                (Some(worst), Some(metres))
+            }
+            None => (None, None),
+        };
+        let capture_s = first_accepted.map(|t| t - first_row_s);
+        let after_s = first_accepted.zip(reference_first).map(|(t, r)| t - r);
+        let (anees, dim) = anees_after(&log, &out, capture_s.unwrap_or(f64::INFINITY))?;
+        let (end, reference_end) = (spherical(&summary), spherical(&twin_summary));
+        let rtf = summary["real_time_factor"].as_f64().unwrap_or(f64::NAN);
+        let lost_by = run.spec.lost_by_m.unwrap_or(f64::NAN);
+        let show = |v: Option<f64>, p: usize| v.map_or("-".into(), |x| format!("{x:.p$}"));
+        println!(
+            "{:<22} {:>6.0} {:>9} {:>9} {:>7} {:>6} {:>8.2} {:>8.2} {:>6.2} {:>6.1} {:>7.1}",
+            run.name,
+            lost_by,
+            show(capture_s, 1),
+            show(after_s, 1),
+            show(fix_sigmas, 2),
+            captures.len(),
+            end,
+            reference_end,
+            end / reference_end,
+            rtf,
+            anees
+        );
+        rows.push(json!({
+            "run": run.name,
+            "lost_by_m": lost_by,
+            "capture_s": capture_s,
+            "capture_after_first_reference_match_s": after_s,
+            "fix_error_m": fix_error_m,
+            "fix_largest_axis_over_sigma": fix_sigmas,
+            "fixes_accepted": captures.len(),
+            "endgame_spherical_m": end,
+            "reference_endgame_spherical_m": reference_end,
+            "endgame_ratio": end / reference_end,
+            "real_time_factor": rtf,
+            "anees_after_capture": anees,
+            "anees_states": dim,
+        }));
+    }
+    let column = |key: &str| -> Vec<f64> { rows.iter().filter_map(|r| r[key].as_f64()).collect() };
+    let captured = rows.iter().filter(|r| r["capture_s"].is_number()).count();
+    let late = rows
+        .iter()
+        .filter(|r| {
+            r["capture_after_first_reference_match_s"]
+                .as_f64()
+                .is_none_or(|s| s > CAPTURE_WITHIN_S)
+        })
+        .count();
+    let wrong = column("fix_largest_axis_over_sigma")
+        .iter()
+        .filter(|s| **s > FIX_SIGMAS)
+        .count();
+    let ratios = column("endgame_ratio");
+    let worse = ratios.iter().filter(|r| **r > ENDGAME_FACTOR).count();
+    let slow = column("real_time_factor")
+        .iter()
+        .filter(|r| **r < REAL_TIME_FACTOR)
+        .count();
+    let (ends, reference_ends) = (
+        column("endgame_spherical_m"),
+        column("reference_endgame_spherical_m"),
+    );
+    println!(
+        "captured {captured}/{n}; later than {CAPTURE_WITHIN_S} s after the reference's first match (or never): {late}; fixes beyond {FIX_SIGMAS} sigma: {wrong}; endgame mean {:.2} m (p90 {:.2}) against the reference's {:.2} m (p90 {:.2}), runs beyond {ENDGAME_FACTOR}x: {worse}; below {REAL_TIME_FACTOR}x real time: {slow}",
+        mean(&ends),
+        p90(&ends),
+        mean(&reference_ends),
+        p90(&reference_ends),
+        n = rows.len()
+    );
+    Ok(json!({
+        "suite": lost.suite.display().to_string(),
+        "reference": reference.suite.display().to_string(),
+        "runs": rows,
+        "captured": captured,
+        "late_or_never": late,
+        "fixes_beyond_3_sigma": wrong,
+        "endgame_mean_m": mean(&ends),
+        "endgame_p90_m": p90(&ends),
+        "reference_endgame_mean_m": mean(&reference_ends),
+        "reference_endgame_p90_m": p90(&reference_ends),
+        "runs_beyond_endgame_factor": worse,
+        "runs_below_real_time_factor": slow,
+    }))
+}
