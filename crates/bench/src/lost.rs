@@ -105,6 +105,67 @@ fn capture_consistency(log: &Path, out: &Path, fix_t_s: f64) -> anyhow::Result<(
     Ok((worst, error.norm()))
 }
 
+/// The first frame (seconds of log) whose view, at its true pose and within the reach of
+/// the capture's rectification (4 heights), lies at least a quarter over a cell of the map
+/// index's level `level` that holds features: where the capture has imagery of that level's
+/// scale to match. Its stamp, seconds; None if no frame does.
+fn first_frame_over(
+    log: &Path,
+    world: &vanspr_world::World,
+    level: usize,
+) -> anyhow::Result<Option<f64>> {
+    use vanspr_render::{BodyPose, ViewPose};
+    let run_log = vanspr_runlog::RunLog::read(log)?;
+    let (Some(truth), Some(camera_stream)) = (run_log.truth.as_ref(), run_log.camera.as_ref())
+    else {
+        return Ok(None);
+    };
+    let Some(index) = world.map_index.get(level) else {
+        return Ok(None);
+    };
+    let o = world.metadata.origin;
+    let local = LocalTangentFrame::new(Geodetic::from_degrees(o[0], o[1], o[2]));
+    let camera = vanspr_camera::Camera::from_sensor(&camera_stream.sensor);
+    let mount = camera_stream.sensor.t_bs;
+    for frame in &camera_stream.frames {
+        let Some(at) = truth.at(frame.t_ns) else {
+            continue;
+        };
+        let body = BodyPose {
+            position: Geodetic::from_degrees(at.lat_deg, at.lon_deg, at.h_m),
+            rpy_rad: at.rpy_deg.map(f64::to_radians),
+        };
+        let pose = ViewPose::from_body(&local, &body, &mount.rot_s_to_b, &mount.translation_m);
+        let Some(down) = world.terrain_down_at(pose.eye_local_m.x, pose.eye_local_m.y) else {
+            continue;
+        };
+        let reach = vanspr_vision::rectify::MAX_RANGE_PER_HEIGHT * (down - pose.eye_local_m.z);
+        let [w, h] = camera.size;
+        let (mut seen, mut over) = (0usize, 0usize);
+        for v in (0..h).step_by(40) {
+            for u in (0..w).step_by(40) {
+                let px = nalgebra::Vector2::new(f64::from(u), f64::from(v));
+                let Some([n, e]) = vanspr_vision::rectify::ground_point(
+                    &camera,
+                    &pose.eye_local_m,
+                    &pose.rot_cam_to_local,
+                    down,
+                    &px,
+                    reach,
+                ) else {
+                    continue;
+                };
+                seen += 1;
+                over += usize::from(!index.in_area([n, e, n, e]).is_empty());
+            }
+        }
+        if seen > 0 && over * 4 >= seen {
+            return Ok(Some(frame.t_ns as f64 * 1e-9));
+        }
+    }
+    Ok(None)
+}
+
 /// ANEES of the epochs after `from_s` (seconds since the run's first row).
 fn anees_after(log: &Path, out: &Path, from_s: f64) -> anyhow::Result<(f64, usize)> {
     let run_log = vanspr_runlog::RunLog::read(log)?;
@@ -131,6 +192,7 @@ fn spherical(summary: &Value) -> f64 {
 pub fn run(lost: &SuiteOptions, reference: &SuiteOptions) -> anyhow::Result<Value> {
     let lost_logs = simulate_suite(lost)?;
     let reference_logs = simulate_suite(reference)?;
+    let world = vanspr_world::World::open(&lost_logs.world_path)?;
     println!(
         "lost-handoff suite: {} runs ({}), reference {}",
         lost_logs.runs.len(),
@@ -138,11 +200,13 @@ pub fn run(lost: &SuiteOptions, reference: &SuiteOptions) -> anyhow::Result<Valu
         reference_logs.root.display()
     );
     println!(
-        "{:<22} {:>6} {:>9} {:>9} {:>7} {:>6} {:>8} {:>8} {:>6} {:>6} {:>7}",
+        "{:<22} {:>6} {:>9} {:>9} {:>7} {:>8} {:>7} {:>6} {:>8} {:>8} {:>6} {:>6} {:>7}",
         "run",
         "lost m",
         "capture s",
         "after s",
+        "fine s",
+        "after f",
         "fix/sig",
         "fixes",
         "end m",
@@ -185,17 +249,22 @@ pub fn run(lost: &SuiteOptions, reference: &SuiteOptions) -> anyhow::Result<Valu
         };
         let capture_s = first_accepted.map(|t| t - first_row_s);
         let after_s = first_accepted.zip(reference_first).map(|(t, r)| t - r);
+        // Level 0 is the finest layer's native scale (the range world's 1 m inset).
+        let over_fine_s = first_frame_over(&log, &world, 0)?.map(|t| t - first_row_s);
+        let after_fine_s = capture_s.zip(over_fine_s).map(|(c, f)| c - f);
         let (anees, dim) = anees_after(&log, &out, capture_s.unwrap_or(f64::INFINITY))?;
         let (end, reference_end) = (spherical(&summary), spherical(&twin_summary));
         let rtf = summary["real_time_factor"].as_f64().unwrap_or(f64::NAN);
         let lost_by = run.spec.lost_by_m.unwrap_or(f64::NAN);
         let show = |v: Option<f64>, p: usize| v.map_or("-".into(), |x| format!("{x:.p$}"));
         println!(
-            "{:<22} {:>6.0} {:>9} {:>9} {:>7} {:>6} {:>8.2} {:>8.2} {:>6.2} {:>6.1} {:>7.1}",
+            "{:<22} {:>6.0} {:>9} {:>9} {:>7} {:>8} {:>7} {:>6} {:>8.2} {:>8.2} {:>6.2} {:>6.1} {:>7.1}",
             run.name,
             lost_by,
             show(capture_s, 1),
             show(after_s, 1),
+            show(over_fine_s, 1),
+            show(after_fine_s, 1),
             show(fix_sigmas, 2),
             captures.len(),
             end,
@@ -209,6 +278,8 @@ pub fn run(lost: &SuiteOptions, reference: &SuiteOptions) -> anyhow::Result<Valu
             "lost_by_m": lost_by,
             "capture_s": capture_s,
             "capture_after_first_reference_match_s": after_s,
+            "first_frame_over_finest_imagery_s": over_fine_s,
+            "capture_after_first_frame_over_finest_imagery_s": after_fine_s,
             "fix_error_m": fix_error_m,
             "fix_largest_axis_over_sigma": fix_sigmas,
             "fixes_accepted": captures.len(),
@@ -230,6 +301,14 @@ pub fn run(lost: &SuiteOptions, reference: &SuiteOptions) -> anyhow::Result<Valu
                 .is_none_or(|s| s > CAPTURE_WITHIN_S)
         })
         .count();
+    let late_fine = rows
+        .iter()
+        .filter(|r| {
+            r["capture_after_first_frame_over_finest_imagery_s"]
+                .as_f64()
+                .is_none_or(|s| s > CAPTURE_WITHIN_S)
+        })
+        .count();
     let wrong = column("fix_largest_axis_over_sigma")
         .iter()
         .filter(|s| **s > FIX_SIGMAS)
@@ -245,7 +324,7 @@ pub fn run(lost: &SuiteOptions, reference: &SuiteOptions) -> anyhow::Result<Valu
         column("reference_endgame_spherical_m"),
     );
     println!(
-        "captured {captured}/{n}; later than {CAPTURE_WITHIN_S} s after the reference's first match (or never): {late}; fixes beyond {FIX_SIGMAS} sigma: {wrong}; endgame mean {:.2} m (p90 {:.2}) against the reference's {:.2} m (p90 {:.2}), runs beyond {ENDGAME_FACTOR}x: {worse}; below {REAL_TIME_FACTOR}x real time: {slow}",
+        "captured {captured}/{n}; later than {CAPTURE_WITHIN_S} s after the reference's first match (or never): {late}, after the first frame over the finest imagery: {late_fine}; fixes beyond {FIX_SIGMAS} sigma: {wrong}; endgame mean {:.2} m (p90 {:.2}) against the reference's {:.2} m (p90 {:.2}), runs beyond {ENDGAME_FACTOR}x: {worse}; below {REAL_TIME_FACTOR}x real time: {slow}",
         mean(&ends),
         p90(&ends),
         mean(&reference_ends),
@@ -258,6 +337,7 @@ pub fn run(lost: &SuiteOptions, reference: &SuiteOptions) -> anyhow::Result<Valu
         "runs": rows,
         "captured": captured,
         "late_or_never": late,
+        "late_or_never_after_finest_imagery": late_fine,
         "fixes_beyond_3_sigma": wrong,
         "endgame_mean_m": mean(&ends),
         "endgame_p90_m": p90(&ends),

@@ -519,6 +519,11 @@ fn main() {
     if args.get(1).map(String::as_str) == Some("lost") {
         let first = args.get(2).and_then(|n| n.parse().ok());
         let flown = (|| -> anyhow::Result<serde_json::Value> {
+            // Every suite simulated first (the slow part, and independent of the flying).
+            for (_, lost_suite, reference_suite) in lost::SUITES {
+                suite::simulate_suite(&suite_options(lost_suite, first)?)?;
+                suite::simulate_suite(&suite_options(reference_suite, first)?)?;
+            }
             let mut all = json!({});
             for (name, lost_suite, reference_suite) in lost::SUITES {
                 let lost_options = suite_options(lost_suite, first)?;

@@ -18,6 +18,7 @@ use vanspr_ukf::chi_square_quantile;
 use vanspr_vision::pnp::solve_pnp_ransac_with;
 use vanspr_vision::rectify::{rectify, GroundView};
 use vanspr_vision::{nearest_k, refine_pnp, Features, Keypoint, Match, Sift};
+use vanspr_world::imagery::{downsample, Raster};
 use vanspr_world::map_index::MapLevel;
 use vanspr_world::World;
 
@@ -31,14 +32,20 @@ const LOST_SIGMAS: f64 = 3.0;
 const LOST_FRACTION_OF_VIEW: f64 = 0.5;
 /// Largest rectified image, texels a side.
 const MAX_RECTIFIED_SIDE: usize = 1024;
-/// Features of the rectified frame described.
+/// Features of the rectified frame described, and of its copy averaged to a coarse layer's
+/// scale.
 const MAX_FRAME_FEATURES: usize = 1500;
+const MAX_COARSE_FEATURES: usize = 500;
 /// Index levels within this factor of the rectified texel are searched.
 const SCALE_SPAN: f64 = 2.5;
 /// Each rectified feature votes with its this many nearest index features: among thousands of
 /// similar candidates the right one is often not the nearest, and a ratio test would drop it;
 /// the wrong votes scatter over the region while the right ones pile up.
 const VOTES_PER_FEATURE: usize = 3;
+/// Sigmas of the attitude's and height's errors a cluster of true votes is taken to span: a
+/// wider cluster gathers more wrong votes (they crowd where the index is dense), a narrower
+/// one splits the true votes (whose parts PnP then finds to be the same place).
+const VOTE_SIGMAS: f64 = 1.5;
 /// Hypotheses taken to PnP per frame, and the fewest votes that makes one.
 const MAX_HYPOTHESES: usize = 8;
 const MIN_VOTES: usize = 8;
@@ -61,8 +68,10 @@ const AGREEMENT_QUANTILE: f64 = 0.999;
 const AGREEMENT_WINDOW_NS: i64 = 2_500_000_000;
 /// The prediction's own drift between two attempts, m/s (a lost INS's velocity error).
 const DRIFT_MPS: f64 = 3.0;
-/// With no imagery under the search region, this many frames wait before the next attempt.
+/// With no imagery under the search region, this many frames wait before the next attempt;
+/// after an attempt that leaves nothing waiting, this many.
 const NO_IMAGERY_SKIP: usize = 8;
+const SEARCH_SKIP: usize = 1;
 
 /// A capture's fix: the camera position, local frame, and its covariance.
 #[derive(Clone, Debug, PartialEq)]
@@ -101,6 +110,8 @@ pub struct GlobalCapture<'a> {
     levels: &'a [MapLevel],
     camera: Camera,
     sift: Sift,
+    /// SIFT of the view averaged to a coarse layer's scale.
+    coarse_sift: Sift,
     pending: Option<Pending>,
     skip: usize,
     /// The sigma at which the prediction was found lost, while it is.
@@ -127,10 +138,34 @@ impl<'a> GlobalCapture<'a> {
             levels: &world.map_index,
             camera: *camera,
             sift: Sift::new(MAX_FRAME_FEATURES, 0).ok()?,
+            coarse_sift: Sift::new(MAX_COARSE_FEATURES, 0).ok()?,
             pending: None,
             skip: 0,
             lost_sigma_m: None,
         })
+    }
+
+    /// How many 2x2 box-averagings of the rectified view (of `texel_m`) bring it near the
+    /// native texel of the next imagery layer at least 2.5 times coarser, if any: the fine
+    /// view's strongest features are its own fine texture (the ground's detail that a coarse
+    /// orthoimage never had), and a coarse layer's features are found only in a view averaged
+    /// to its scale.
+    fn coarse_scale(&self, texel_m: f64) -> Option<u32> {
+        let native = |l: &MapLevel| {
+            self.levels
+                .iter()
+                .filter(|o| o.info.layer == l.info.layer)
+                .all(|o| o.info.texel_m >= l.info.texel_m)
+        };
+        let coarse = self
+            .levels
+            .iter()
+            .filter(|l| native(l) && l.info.texel_m >= SCALE_SPAN * texel_m)
+            .map(|l| l.info.texel_m)
+            .fold(f64::INFINITY, f64::min);
+        coarse
+            .is_finite()
+            .then(|| (coarse / texel_m).log2().round().clamp(1.0, 4.0) as u32)
     }
 
     /// The terrain's local down under a point, or the origin's where off the terrain.
@@ -142,10 +177,10 @@ impl<'a> GlobalCapture<'a> {
     }
 
     /// The half-width of the view on the ground (from the principal point's ground point to
-    /// the left edge's), and the principal ray's slant range and ground texel; None where the
-    /// principal ray misses the ground.
-    fn view_scale(&self, pose: &ViewPose, ground_down_m: f64) -> Option<(f64, f64, f64)> {
-        let [w, h] = self.camera.size.map(f64::from);
+    /// the left edge's) and the ground texel of its near part; None where the principal ray
+    /// misses the ground.
+    fn view_scale(&self, pose: &ViewPose, ground_down_m: f64) -> Option<(f64, f64)> {
+        let h = f64::from(self.camera.size[1]);
         let centre_px = Vector2::new(self.camera.cu, self.camera.cv);
         let far = 1e7;
         let point = |px: &Vector2<f64>| {
@@ -170,9 +205,7 @@ impl<'a> GlobalCapture<'a> {
         let range = (ground - pose.eye_local_m).norm();
         let depression = ((ground_down_m - pose.eye_local_m.z) / range).clamp(0.05, 1.0);
         let across = range / self.camera.fu;
-        let texel = across / depression.sqrt();
-        let _ = w;
-        Some((half_width, range, texel))
+        Some((half_width, across / depression.sqrt()))
     }
 
     /// Whether the prediction is lost: its 3-sigma horizontal radius wider than half the
@@ -184,7 +217,7 @@ impl<'a> GlobalCapture<'a> {
         let sigma = prediction.sigma_ne_m[0].max(prediction.sigma_ne_m[1]);
         let lost = match self.view_scale(pose, down) {
             None => true,
-            Some((half_width, _, _)) => LOST_SIGMAS * sigma > LOST_FRACTION_OF_VIEW * half_width,
+            Some((half_width, _)) => LOST_SIGMAS * sigma > LOST_FRACTION_OF_VIEW * half_width,
         };
         self.lost_sigma_m = match (lost, self.lost_sigma_m) {
             (true, _) => Some(self.lost_sigma_m.map_or(sigma, |s| s.max(sigma))),
@@ -195,8 +228,9 @@ impl<'a> GlobalCapture<'a> {
         self.lost_sigma_m.is_some()
     }
 
-    /// Whether this frame is attempted (after an attempt that found no imagery to search, the
-    /// next few are skipped).
+    /// Whether this frame is attempted: the next frame after a hypothesis that waits for
+    /// agreement, else every other frame (every eighth after an attempt that found no imagery
+    /// to search).
     pub fn due(&mut self) -> bool {
         if self.skip == 0 || self.pending.is_some() {
             return true;
@@ -226,21 +260,27 @@ impl<'a> GlobalCapture<'a> {
             report,
         };
         let down = self.ground_down_m(pose.eye_local_m.x, pose.eye_local_m.y);
-        let Some((_, range_m, texel_m)) = self.view_scale(pose, down) else {
+        let Some((_, texel_m)) = self.view_scale(pose, down) else {
             return none("global capture: the view does not reach the ground".into());
         };
-        let levels: Vec<&MapLevel> = self
-            .levels
-            .iter()
-            .filter(|l| {
-                l.info.texel_m <= SCALE_SPAN * texel_m && l.info.texel_m * SCALE_SPAN >= texel_m
-            })
-            .collect();
         let finest = self
             .levels
             .iter()
             .map(|l| l.info.texel_m)
             .fold(f64::INFINITY, f64::min);
+        let texel_m = texel_m.max(finest / 1.5);
+        let coarse_scale = self.coarse_scale(texel_m);
+        let near = |l: &MapLevel, t: f64| {
+            l.info.texel_m <= SCALE_SPAN * t && l.info.texel_m * SCALE_SPAN >= t
+        };
+        let levels: Vec<&MapLevel> = self
+            .levels
+            .iter()
+            .filter(|l| {
+                near(l, texel_m)
+                    || coarse_scale.is_some_and(|k| near(l, texel_m * f64::from(1u32 << k)))
+            })
+            .collect();
         let levels = if levels.is_empty() {
             // Higher or lower than any level's scale: the nearest one.
             let nearest = self.levels.iter().min_by(|a, b| {
@@ -253,7 +293,6 @@ impl<'a> GlobalCapture<'a> {
         } else {
             levels
         };
-        let texel_m = texel_m.max(finest / 1.5);
         let rectified = clock.time("capture: rectify", || {
             rectify(
                 gray,
@@ -318,8 +357,30 @@ impl<'a> GlobalCapture<'a> {
         };
         let [w, h] = view.size;
         let described = clock.time("capture: describe", || {
-            self.sift
-                .detect(&view.gray, w as u32, h as u32, Some(&view.mask))
+            let fine = self
+                .sift
+                .detect(&view.gray, w as u32, h as u32, Some(&view.mask))?;
+            match coarse_scale {
+                Some(k) => {
+                    let mut coarse = Raster {
+                        width: w,
+                        height: h,
+                        gray: view.gray.clone(),
+                        coverage: view.mask.clone(),
+                    };
+                    for _ in 0..k {
+                        coarse = downsample(&coarse);
+                    }
+                    let features = self.coarse_sift.detect(
+                        &coarse.gray,
+                        coarse.width as u32,
+                        coarse.height as u32,
+                        Some(&coarse.coverage),
+                    )?;
+                    fine.with_coarser(features, 1 << k)
+                }
+                None => Ok(fine),
+            }
         });
         let Ok(real) = described else {
             return none("global capture: SIFT failed on the rectified frame".into());
@@ -331,38 +392,75 @@ impl<'a> GlobalCapture<'a> {
             Err(e) => return none(format!("global capture: matching failed: {e}")),
         };
         // Each match votes for the position error: where the index has the feature minus
-        // where the prediction put it.
+        // where the prediction's ray through it meets the ground at the feature's own height
+        // (the DEM's, known; the terrain under a prediction kilometres off is another height,
+        // and a plane there would shift every vote along the view).
         let votes: Vec<([f64; 2], usize, usize)> = matches
             .iter()
-            .map(|m| {
-                let at = view.ground_ne_m(&real.keypoints[m.query].px);
+            .filter_map(|m| {
                 let p = &points[m.train];
-                ([p.x - at[0], p.y - at[1]], m.query, m.train)
+                let px = view.frame_px_of(&real.keypoints[m.query].px)?;
+                let at = vanspr_vision::rectify::ground_point(
+                    &self.camera,
+                    &pose.eye_local_m,
+                    &pose.rot_cam_to_local,
+                    p.z,
+                    &px,
+                    f64::INFINITY,
+                )?;
+                Some(([p.x - at[0], p.y - at[1]], m.query, m.train))
             })
             .collect();
-        // A true match's vote is off by its features' localization (a few texels), by the
-        // attitude's error turning the view about the eye (at most 3 of its sigmas, the
-        // mount's allowance beside them, over the slant range).
-        // And by the height's error scaling the view about the nadir (by one sigma over the
-        // slant range's ratio to the height).
+        // A true match's vote is off by its features' localization (a few texels); and, for
+        // the view as a whole, by the attitude's error turning it about the eye and the
+        // height's error scaling it about the nadir: their common part shifts every vote alike,
+        // their spread is the error times the view's half-diagonal (VOTE_SIGMAS of each, the
+        // mount's allowance beside the attitude's).
         let sigma_turn = prediction.sigma_att_rad + ATTITUDE_ALLOWANCE_DEG.to_radians() / 3.0;
         let height_m = (down - pose.eye_local_m.z).max(1.0);
+        let half_diagonal_m = 0.5 * view.texel_m * (view.size[0] as f64).hypot(view.size[1] as f64);
         let radius_m = 8.0 * texel_m
-            + LOST_SIGMAS * sigma_turn * range_m
-            + prediction.cov_ned_m2[(2, 2)].max(0.0).sqrt() * range_m / height_m;
+            + VOTE_SIGMAS
+                * (sigma_turn + prediction.cov_ned_m2[(2, 2)].max(0.0).sqrt() / height_m)
+                * half_diagonal_m;
         let peaks = clock.time("capture: vote", || {
             vote_peaks(&votes.iter().map(|v| v.0).collect::<Vec<_>>(), radius_m)
         });
         let mut hypotheses = Vec::new();
-        for (centre, members) in peaks.into_iter().take(MAX_HYPOTHESES) {
+        for members in peaks.into_iter().take(MAX_HYPOTHESES) {
             if members.len() < MIN_VOTES {
                 break;
             }
+            // The cluster's dense core: within a third of the radius of its densest vote. The
+            // radius bounds the true votes' spread; the wrong ones fill it evenly, the true
+            // ones crowd where the realized errors put them.
+            let core_m = (radius_m / 3.0).max(4.0 * texel_m);
+            let near_core = |a: usize, b: usize| {
+                (votes[a].0[0] - votes[b].0[0]).hypot(votes[a].0[1] - votes[b].0[1]) <= core_m
+            };
+            let densest = members
+                .iter()
+                .copied()
+                .max_by_key(|&a| {
+                    (
+                        members.iter().filter(|&&b| near_core(a, b)).count(),
+                        std::cmp::Reverse(a),
+                    )
+                })
+                .unwrap_or(members[0]);
+            let core: Vec<usize> = members
+                .iter()
+                .copied()
+                .filter(|&b| near_core(densest, b))
+                .collect();
+            let centre = [0, 1]
+                .map(|i| core.iter().map(|&k| votes[k].0[i]).sum::<f64>() / core.len() as f64);
             // One correspondence per rectified feature and per index feature: the vote
-            // nearest the peak (a feature votes with its several nearest candidates, at most
-            // one of them right; RANSAC's odds fall with the fourth power of the wrong share).
+            // nearest the core's centre (a feature votes with its several nearest candidates,
+            // at most one of them right; RANSAC's odds fall with the fourth power of the wrong
+            // share).
             let distance = |k: usize| (votes[k].0[0] - centre[0]).hypot(votes[k].0[1] - centre[1]);
-            let mut by_distance = members.clone();
+            let mut by_distance = core.clone();
             by_distance.sort_by(|&a, &b| distance(a).total_cmp(&distance(b)).then(a.cmp(&b)));
             let (mut queries, mut trains) = (BTreeSet::new(), BTreeSet::new());
             let chosen: Vec<usize> = by_distance
@@ -621,9 +719,13 @@ impl<'a> GlobalCapture<'a> {
         } else {
             self.pending = None;
         }
-        // Every lost frame is attempted while there is imagery to search: two consecutive
-        // frames must agree, and a lost run's attempts are few beside its tracked frames.
-        self.skip = 0;
+        // A hypothesis waiting for agreement is checked at the very next frame; otherwise
+        // every other frame is attempted (an attempt costs about a frame's time on two cores:
+        // at every frame a run lost for 20 s of a 36 s log flew at 2x real time).
+        self.skip = match self.pending {
+            Some(_) => 0,
+            None => SEARCH_SKIP,
+        };
         let inliers = passed.first().map_or(0, |&i| hypotheses[i].inliers);
         let listed: Vec<String> = hypotheses
             .iter()
@@ -673,9 +775,9 @@ impl<'a> GlobalCapture<'a> {
     }
 }
 
-/// Peaks of 2D votes: repeatedly the vote with the most others within `radius_m`, its
-/// neighbours' mean and their indices, those removed; strongest first.
-fn vote_peaks(votes: &[[f64; 2]], radius_m: f64) -> Vec<([f64; 2], Vec<usize>)> {
+/// Peaks of 2D votes: repeatedly the vote with the most others within `radius_m`, and their
+/// indices, those removed; strongest first.
+fn vote_peaks(votes: &[[f64; 2]], radius_m: f64) -> Vec<Vec<usize>> {
     use std::collections::HashMap;
     let r2 = radius_m * radius_m;
     let near = |a: &[f64; 2], b: &[f64; 2]| (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) <= r2;
@@ -717,12 +819,10 @@ fn vote_peaks(votes: &[[f64; 2]], radius_m: f64) -> Vec<([f64; 2], Vec<usize>)> 
             .max_by_key(|&(i, n)| (n, std::cmp::Reverse(i)));
         let Some((best, _)) = best else { break };
         let members = neighbours(best, &taken, &cells);
-        let n = members.len() as f64;
-        let centre = [0, 1].map(|k| members.iter().map(|&j| votes[j][k]).sum::<f64>() / n);
         for &j in &members {
             taken[j] = true;
         }
-        peaks.push((centre, members));
+        peaks.push(members);
     }
     peaks
 }
@@ -889,6 +989,7 @@ mod tests {
                 1_000_000_000 + k * 333_000_000,
                 &far,
                 &prediction(300.0),
+                &StageClock::default(),
             );
             assert!(attempt.fix.is_none(), "{}", attempt.report);
         }
@@ -914,9 +1015,14 @@ mod tests {
             ]);
         }
         let peaks = vote_peaks(&votes, 40.0);
-        assert_eq!(peaks[0].1.len(), 30);
-        assert!((peaks[0].0[0] - 500.0).abs() < 3.0 && (peaks[0].0[1] + 640.0).abs() < 3.0);
-        assert_eq!(peaks[1].1.len(), 12);
-        assert!(peaks[2].1.len() < 5);
+        let mean = |members: &[usize], k: usize| {
+            members.iter().map(|&j| votes[j][k]).sum::<f64>() / members.len() as f64
+        };
+        assert_eq!(peaks[0].len(), 30);
+        assert!(
+            (mean(&peaks[0], 0) - 500.0).abs() < 3.0 && (mean(&peaks[0], 1) + 640.0).abs() < 3.0
+        );
+        assert_eq!(peaks[1].len(), 12);
+        assert!(peaks[2].len() < 5);
     }
 }

@@ -503,7 +503,7 @@ impl<'a> FrontEnd<'a> {
                 self.cache = None;
                 if !capture.due() {
                     return FrameObservations::NoUpdate(
-                        "lost (3-sigma wider than the view): global capture waits a frame".into(),
+                        "lost (3-sigma wider than the view): global capture attempts every other frame (every eighth where its last search region held no imagery)".into(),
                     );
                 }
                 let attempt = clock.time("global capture", || {

@@ -81,6 +81,35 @@ impl Features {
         })
     }
 
+    /// These features and those of the same image `scale` times coarser (a 2^k box-averaged
+    /// copy), mapped into this image's pixels (a coarse pixel centre x lies at (x + 0.5) scale
+    /// - 0.5) with their octaves counted from this image's, as one set.
+    pub fn with_coarser(mut self, coarser: Features, scale: u32) -> Result<Self, VisionError> {
+        if coarser.keypoints.is_empty() {
+            return Ok(self);
+        }
+        if self.keypoints.is_empty() {
+            self.descriptors = Mat::default();
+        }
+        let s = f64::from(scale);
+        let shift = scale.max(1).ilog2() as i32;
+        self.keypoints
+            .extend(coarser.keypoints.iter().map(|k| Keypoint {
+                px: (k.px + Vector2::repeat(0.5)) * s - Vector2::repeat(0.5),
+                octave: k.octave + shift,
+                size_px: k.size_px * s,
+                response: k.response,
+            }));
+        let mut stacked = Mat::default();
+        if self.descriptors.empty() {
+            stacked = coarser.descriptors;
+        } else {
+            core::vconcat2(&self.descriptors, &coarser.descriptors, &mut stacked)?;
+        }
+        self.descriptors = stacked;
+        Ok(self)
+    }
+
     /// Keep only the keypoints for which `keep` is true.
     pub fn retain(&self, keep: impl Fn(&Keypoint) -> bool) -> Result<Self, VisionError> {
         let mut keypoints = Vec::new();
