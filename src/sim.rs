@@ -70,11 +70,19 @@ fn suite(args: &SimArgs, text: &str) -> Result<()> {
                 .is_none_or(|names| names.contains(&r.name))
         })
         .collect();
-    if selected.is_empty() {
+    // Every name asked for must be a run: a typo among several is not skipped in silence.
+    let unknown: Vec<&str> = args
+        .run
+        .iter()
+        .flatten()
+        .filter(|name| runs.iter().all(|r| &r.name != *name))
+        .map(String::as_str)
+        .collect();
+    if !unknown.is_empty() || selected.is_empty() {
         anyhow::bail!(
-            "no run of {} is named {:?}; its runs: {}",
+            "no run of {} is named {}; its runs: {}",
             args.scenario.display(),
-            args.run,
+            unknown.join(", "),
             runs.iter()
                 .map(|r| r.name.as_str())
                 .collect::<Vec<_>>()

@@ -60,8 +60,11 @@ const PNP_ITERATIONS: usize = 100;
 const DISTINCT_RATIO: f64 = 2.0;
 /// Allowance beyond the filter's 3-sigma attitude for the mount's error, degrees.
 const ATTITUDE_ALLOWANCE_DEG: f64 = 1.0;
-/// The per-point pixel sigma's floor (keypoint localization in the frame).
-const PIXEL_FLOOR_PX: f64 = 1.0;
+/// The per-point pixel sigma's floor: RANSAC keeps residuals up to `PNP_THRESHOLD_PX`, so
+/// the inliers' own scatter (truncated there) understates their error; the floor is the
+/// threshold as 2.5 sigmas. At 1 px, one fix of the 15 lost approaches (tower-00, 24
+/// inliers at 1.3 km) was 3.07 sigmas off across the track.
+const PIXEL_FLOOR_PX: f64 = PNP_THRESHOLD_PX / 2.5;
 /// Two hypotheses of consecutive attempts agree when their difference is inside this
 /// quantile of its covariance (3 dof), and are consecutive within this long.
 const AGREEMENT_QUANTILE: f64 = 0.999;
@@ -168,10 +171,26 @@ impl<'a> GlobalCapture<'a> {
             .then(|| (coarse / texel_m).log2().round().clamp(1.0, 4.0) as u32)
     }
 
-    /// The terrain's local down under a point, or the origin's where off the terrain.
-    fn ground_down_m(&self, north_m: f64, east_m: f64) -> f64 {
-        self.world
-            .terrain_down_at(north_m, east_m)
+    /// The ground plane a lost prediction rectifies onto: low terrain of its 3-sigma region
+    /// (the 90th percentile of down on a 7 x 7 grid of it, on the terrain). The ground under
+    /// the unknown true position may be anywhere in the region's range: a plane too low only
+    /// scales the view (and each vote is taken at its feature's own height), a plane too high
+    /// shrinks it to nothing (on the lost cruise at 500 ft over the range's slope, the
+    /// terrain under the prediction and the region's median both left the plane 11 m below
+    /// the eye and a view of 33 x 40 texels). The origin's terrain where the region holds none.
+    fn ground_down_m(&self, eye_local_m: &Vector3<f64>, prediction: &Prediction) -> f64 {
+        let [sn, se] = prediction.sigma_ne_m.map(|s| LOST_SIGMAS * s);
+        let mut downs: Vec<f64> = (0..49)
+            .filter_map(|k| {
+                let (i, j) = ((k / 7) as f64 / 3.0 - 1.0, (k % 7) as f64 / 3.0 - 1.0);
+                self.world
+                    .terrain_down_at(eye_local_m.x + i * sn, eye_local_m.y + j * se)
+            })
+            .collect();
+        downs.sort_by(f64::total_cmp);
+        downs
+            .get(downs.len() * 9 / 10)
+            .copied()
             .or_else(|| self.world.terrain_down_at(0.0, 0.0))
             .unwrap_or(0.0)
     }
@@ -213,7 +232,7 @@ impl<'a> GlobalCapture<'a> {
     /// (a fix): the view's width swings with the attitude, and a render matched across a wide
     /// prior (the wide search's) is a landmark update from sigma points kilometres apart.
     pub fn is_lost(&mut self, pose: &ViewPose, prediction: &Prediction) -> bool {
-        let down = self.ground_down_m(pose.eye_local_m.x, pose.eye_local_m.y);
+        let down = self.ground_down_m(&pose.eye_local_m, prediction);
         let sigma = prediction.sigma_ne_m[0].max(prediction.sigma_ne_m[1]);
         let lost = match self.view_scale(pose, down) {
             None => true,
@@ -259,7 +278,7 @@ impl<'a> GlobalCapture<'a> {
             inliers: 0,
             report,
         };
-        let down = self.ground_down_m(pose.eye_local_m.x, pose.eye_local_m.y);
+        let down = self.ground_down_m(&pose.eye_local_m, prediction);
         let Some((_, texel_m)) = self.view_scale(pose, down) else {
             return none("global capture: the view does not reach the ground".into());
         };
@@ -756,10 +775,11 @@ impl<'a> GlobalCapture<'a> {
             })
             .collect();
         let report = format!(
-            "global capture at {:.1} m texels ({}x{}), {matches} index matches: {}",
+            "global capture at {:.1} m texels ({}x{}, the plane {:.0} m below), {matches} index matches: {}",
             view.texel_m,
             view.size[0],
             view.size[1],
+            view.ground_down_m - pose.eye_local_m.z,
             if listed.is_empty() {
                 "no hypothesis".to_string()
             } else {
@@ -891,8 +911,7 @@ pub fn eye_of_state(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use vanspr_geodesy::Geodetic;
-    use vanspr_render::{BodyPose, RenderOptions, Renderer};
+    use vanspr_render::BodyPose;
 
     /// The range world's own render at a true pose over its 1 m inset, offered twice to a
     /// prediction 800 m off (480 m north, 640 m east; sigma 600 m, a degree of heading): the
@@ -901,19 +920,8 @@ mod tests {
     /// away, sigma 300 m: the index's imagery does not reach) accepts nothing.
     #[test]
     fn a_lost_prediction_is_captured_from_the_map_index_and_only_where_it_is() {
-        let dir = tempfile::tempdir().expect("dir");
-        let manifest =
-            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../worlds/range/range.toml");
-        let path = dir.path().join("range.vw");
-        vworld::build::build_package(&manifest, &path).expect("the range world builds");
-        let world = World::open(&path).expect("opens");
+        let (world, camera, mount, mut renderer, local) = crate::front_end::tests::range_scene();
         assert!(!world.map_index.is_empty());
-        let rig = vanspr_sim::CameraRig::thesis();
-        let camera = rig.camera.ideal();
-        let mut renderer =
-            Renderer::new(&world, &camera, RenderOptions::default()).expect("renderer");
-        let o = world.metadata.origin;
-        let local = LocalTangentFrame::new(Geodetic::from_degrees(o[0], o[1], o[2]));
         let body_at = |north_m: f64, east_m: f64, yaw_deg: f64| {
             let ground = world
                 .terrain_down_at(north_m, east_m)
@@ -923,7 +931,6 @@ mod tests {
                 rpy_rad: Vector3::new(0.0, (-12f64).to_radians(), yaw_deg.to_radians()),
             }
         };
-        let mount = rig.nominal_mount;
         let pose_of = |body: &BodyPose| {
             ViewPose::from_body(&local, body, &mount.rot_s_to_b, &mount.translation_m)
         };

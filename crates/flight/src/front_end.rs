@@ -883,14 +883,14 @@ fn wide_search(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use nalgebra::Vector2;
     use vanspr_vision::tracking::track;
 
     /// The sample range world with the thesis camera (ideal) and mount, a renderer, and the
     /// world's local frame.
-    fn range_scene() -> (World, Camera, RigidTransform, Renderer, LocalTangentFrame) {
+    pub(crate) fn range_scene() -> (World, Camera, RigidTransform, Renderer, LocalTangentFrame) {
         let dir = tempfile::tempdir().expect("dir");
         let manifest =
             std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../worlds/range/range.toml");

@@ -71,6 +71,7 @@ fn marker_world(center_ne: [f64; 2], half_m: f64, down_m: f64, marker_ne: [f64; 
         imagery: None,
         imagery_layers: vec![imagery],
         objects: vec![],
+        map_index: vec![],
         manifest: String::new(),
     };
     World {

@@ -323,32 +323,15 @@ impl NearestTwo {
         if query.keypoints.len() < 2 || train.keypoints.len() < 2 {
             return Ok(Self(Vec::new()));
         }
-        let matcher = BFMatcher::create(core::NORM_L2, false)?;
-        let mut knn: Vector<Vector<DMatch>> = Vector::new();
-        matcher.knn_train_match(
-            &query.descriptors,
-            &train.descriptors,
-            &mut knn,
-            2,
-            &core::no_array(),
-            false,
-        )?;
-        let mut pairs = Vec::with_capacity(knn.len());
-        for pair in knn.iter() {
-            if pair.len() < 2 {
-                continue;
-            }
-            let (a, b) = (pair.get(0)?, pair.get(1)?);
-            pairs.push((
-                Match {
-                    query: a.query_idx as usize,
-                    train: a.train_idx as usize,
-                    distance: a.distance as f64,
-                },
-                b.distance as f64,
-            ));
-        }
-        Ok(Self(pairs))
+        Ok(Self(
+            nearest_k(query, train, 2)?
+                .into_iter()
+                .filter_map(|pair| match pair.as_slice() {
+                    [best, second, ..] => Some((*best, second.distance)),
+                    _ => None,
+                })
+                .collect(),
+        ))
     }
 
     /// The matches that pass Lowe's `ratio`, each train feature used at most once (the

@@ -31,6 +31,28 @@ fn vector3(m: &Mat) -> Result<Vector3<f64>, VisionError> {
     ))
 }
 
+/// OpenCV's camera matrix of `camera` and its (zero) distortion: the pixels given are ideal.
+fn opencv_camera(camera: &Camera) -> Result<(Mat, Mat), VisionError> {
+    let k = [
+        camera.fu, 0.0, camera.cu, 0.0, camera.fv, camera.cv, 0.0, 0.0, 1.0,
+    ];
+    Ok((
+        Mat::new_rows_cols_with_data(3, 3, &k)?.try_clone()?,
+        Mat::new_rows_cols_with_data(1, 4, &[0.0f64; 4])?.try_clone()?,
+    ))
+}
+
+/// A prior pose as OpenCV's world-to-camera rotation vector and translation, the points being
+/// taken relative to the prior eye (so the eye is at the origin).
+fn prior_vectors(prior_rot_cam_to_local: &Matrix3<f64>) -> Result<(Mat, Mat), VisionError> {
+    let rot_local_to_cam = prior_rot_cam_to_local.transpose();
+    let rvec0 = Rotation3::from_matrix_unchecked(rot_local_to_cam).scaled_axis();
+    Ok((
+        Mat::new_rows_cols_with_data(3, 1, rvec0.as_slice())?.try_clone()?,
+        Mat::new_rows_cols_with_data(3, 1, &[0.0f64; 3])?.try_clone()?,
+    ))
+}
+
 /// RANSAC PnP of ideal (undistorted) pixels against local-frame points, seeded with a prior
 /// pose. `threshold_px` is the inlier reprojection bound. The points are taken relative to the
 /// prior eye so that the solver's single precision is not spent on kilometres of offset.
@@ -84,16 +106,8 @@ pub fn solve_pnp_ransac_with(
         .iter()
         .map(|p| Point2f::new(p.x as f32, p.y as f32))
         .collect();
-    let k = [
-        camera.fu, 0.0, camera.cu, 0.0, camera.fv, camera.cv, 0.0, 0.0, 1.0,
-    ];
-    let camera_matrix = Mat::new_rows_cols_with_data(3, 3, &k)?;
-    let no_distortion = Mat::new_rows_cols_with_data(1, 4, &[0.0f64; 4])?;
-    // The prior as OpenCV's world-to-camera rotation vector and translation (eye at the origin).
-    let rot_local_to_cam = prior_rot_cam_to_local.transpose();
-    let rvec0 = Rotation3::from_matrix_unchecked(rot_local_to_cam).scaled_axis();
-    let mut rvec = Mat::new_rows_cols_with_data(3, 1, rvec0.as_slice())?.try_clone()?;
-    let mut tvec = Mat::new_rows_cols_with_data(3, 1, &[0.0f64; 3])?.try_clone()?;
+    let (camera_matrix, no_distortion) = opencv_camera(camera)?;
+    let (mut rvec, mut tvec) = prior_vectors(prior_rot_cam_to_local)?;
     let mut inliers: Vector<i32> = Vector::new();
     let found = calib3d::solve_pnp_ransac(
         &object,
@@ -157,16 +171,9 @@ pub fn refine_pnp(
             points_local_m.len()
         )));
     }
-    let k = [
-        camera.fu, 0.0, camera.cu, 0.0, camera.fv, camera.cv, 0.0, 0.0, 1.0,
-    ];
-    let camera_matrix = Mat::new_rows_cols_with_data(3, 3, &k)?;
-    let no_distortion = Mat::new_rows_cols_with_data(1, 4, &[0.0f64; 4])?;
+    let (camera_matrix, no_distortion) = opencv_camera(camera)?;
     let origin = *prior_eye_local_m;
-    let rot_local_to_cam = prior_rot_cam_to_local.transpose();
-    let rvec0 = Rotation3::from_matrix_unchecked(rot_local_to_cam).scaled_axis();
-    let mut rvec = Mat::new_rows_cols_with_data(3, 1, rvec0.as_slice())?.try_clone()?;
-    let mut tvec = Mat::new_rows_cols_with_data(3, 1, &[0.0f64; 3])?.try_clone()?;
+    let (mut rvec, mut tvec) = prior_vectors(prior_rot_cam_to_local)?;
     let mut chosen: Vec<usize> = (0..ideal_px.len()).collect();
     for _ in 0..2 {
         if chosen.len() < 6 {

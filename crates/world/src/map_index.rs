@@ -339,14 +339,16 @@ mod tests {
         let s = level.sections(2);
         let mut moved = s[0].bytes.clone();
         moved[0..4].copy_from_slice(&(-90.0f32).to_le_bytes());
-        let err = MapLevel::decode(&level.info, 2, &moved, &s[1].bytes, &s[2].bytes).unwrap_err();
+        let err = MapLevel::decode(&level.info, 2, &moved, &s[1].bytes, &s[2].bytes)
+            .expect_err("refused");
         assert!(err.contains("not a finite point of its cell"), "{err}");
         let mut cells = s[2].bytes.clone();
         cells[4..8].copy_from_slice(&7u32.to_le_bytes());
-        let err = MapLevel::decode(&level.info, 2, &s[0].bytes, &s[1].bytes, &cells).unwrap_err();
+        let err = MapLevel::decode(&level.info, 2, &s[0].bytes, &s[1].bytes, &cells)
+            .expect_err("refused");
         assert!(err.contains("cell starts"), "{err}");
         let err = MapLevel::decode(&level.info, 2, &s[0].bytes, &s[1].bytes[1..], &s[2].bytes)
-            .unwrap_err();
+            .expect_err("refused");
         assert!(err.contains("map index level 2"), "{err}");
     }
 }
