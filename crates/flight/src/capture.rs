@@ -232,7 +232,13 @@ impl<'a> GlobalCapture<'a> {
     /// (a fix): the view's width swings with the attitude, and a render matched across a wide
     /// prior (the wide search's) is a landmark update from sigma points kilometres apart.
     pub fn is_lost(&mut self, pose: &ViewPose, prediction: &Prediction) -> bool {
-        let down = self.ground_down_m(&pose.eye_local_m, prediction);
+        // Asked at every frame of every run: the terrain under the prediction alone (one
+        // look-up), which errs toward lost where the prediction is kilometres off.
+        let down = self
+            .world
+            .terrain_down_at(pose.eye_local_m.x, pose.eye_local_m.y)
+            .or_else(|| self.world.terrain_down_at(0.0, 0.0))
+            .unwrap_or(0.0);
         let sigma = prediction.sigma_ne_m[0].max(prediction.sigma_ne_m[1]);
         let lost = match self.view_scale(pose, down) {
             None => true,
