@@ -242,6 +242,36 @@ pub fn simulate_run(spec: &RunSpec) -> SimulatedRun {
 mod tests {
     use super::*;
 
+    /// A lost handoff is exactly its distance off horizontally and otherwise the same run:
+    /// its height, velocity and attitude errors are the unlost run's draws.
+    #[test]
+    fn a_lost_handoff_is_off_by_its_distance_and_its_other_errors_are_the_runs_own() {
+        let profile = FlightProfile::cruise(0.3, 6.7, 600.0, 120.0, 30.0, 10.0);
+        let start = truth_at(&profile, 1_000_000_000, 0.0);
+        let mut spec = RunSpec::hg1700("lost", profile, 42);
+        let unlost = handoff(&spec, &start);
+        spec.lost_by_m = Some(1500.0);
+        let lost = handoff(&spec, &start);
+        let frame = vanspr_geodesy::LocalTangentFrame::new(vanspr_geodesy::Geodetic::from_degrees(
+            start.lat_deg,
+            start.lon_deg,
+            start.h_m,
+        ));
+        let at = |h: &vanspr_runlog::Handoff| {
+            frame.ned_of(&vanspr_geodesy::Geodetic::from_degrees(
+                h.lat_deg, h.lon_deg, h.h_m,
+            ))
+        };
+        let (off, unlost_off) = (at(&lost), at(&unlost));
+        assert!((off.xy().norm() - 1500.0).abs() < 1e-6, "{off:?}");
+        assert!(
+            (off.z - unlost_off.z).abs() < 1e-6,
+            "{off:?} against {unlost_off:?}"
+        );
+        assert_eq!(lost.vel_ned_mps, unlost.vel_ned_mps);
+        assert_eq!(lost.rpy_deg, unlost.rpy_deg);
+    }
+
     #[test]
     fn truth_velocity_is_ned_and_matches_the_track() {
         let p = FlightProfile::cruise(35.0, -117.0, 700.0, 500.0, 90.0, 10.0);
