@@ -7,6 +7,7 @@
 
 use serde::{Deserialize, Serialize};
 use vanspr_geodesy::LocalTangentFrame;
+use vanspr_vision::rectify::square_eroded;
 use vanspr_vision::Sift;
 use vanspr_world::imagery::{downsample, Raster};
 use vanspr_world::map_index::{MapFeature, MapIndexLevel, MapLevel, DESCRIPTOR_BYTES};
@@ -51,31 +52,6 @@ const MIN_SIDE: usize = 64;
 const CE90_PER_SIGMA: f64 = 2.146;
 const LE90_PER_SIGMA: f64 = 1.645;
 
-/// Coverage eroded by `EDGE_TEXELS`: 255 where every texel that near is covered.
-fn eroded_mask(image: &Raster) -> Vec<u8> {
-    let (w, h) = (image.width, image.height);
-    let covered = |x: usize, y: usize| image.coverage[y * w + x] == 255;
-    // Distance to the nearest uncovered texel along rows, then columns (a square erosion).
-    let mut rows = vec![0u8; w * h];
-    for y in 0..h {
-        for x in 0..w {
-            let (x0, x1) = (x.saturating_sub(EDGE_TEXELS), (x + EDGE_TEXELS).min(w - 1));
-            rows[y * w + x] = u8::from(
-                (x0..=x1).all(|xx| covered(xx, y)) && x >= EDGE_TEXELS && x + EDGE_TEXELS < w,
-            );
-        }
-    }
-    let mut mask = vec![0u8; w * h];
-    for y in EDGE_TEXELS..h.saturating_sub(EDGE_TEXELS) {
-        for x in 0..w {
-            if (y - EDGE_TEXELS..=y + EDGE_TEXELS).all(|yy| rows[yy * w + x] == 1) {
-                mask[y * w + x] = 255;
-            }
-        }
-    }
-    mask
-}
-
 /// The index levels of one imagery layer (`layer_index`, its finest mosaic `image`): SIFT at
 /// `options.levels` pyramid levels, each feature's point on `field`'s terrain in `frame`.
 /// `ce90_m` is the layer's worst stated source accuracy, `le90_m` the elevation's.
@@ -107,7 +83,8 @@ pub fn describe_layer(
         on_step(&format!(
             "map index: SIFT of layer {layer_index} at {texel_m} m"
         ));
-        let mask = eroded_mask(&level_image);
+        let covered: Vec<bool> = level_image.coverage.iter().map(|c| *c == 255).collect();
+        let mask = square_eroded(&covered, w, h, EDGE_TEXELS);
         let found = sift
             .detect(&level_image.gray, w as u32, h as u32, Some(&mask))
             .map_err(|e| BuildError::Invalid(format!("the map index's SIFT: {e}")))?;
@@ -182,36 +159,4 @@ pub fn describe_layer(
         levels.push(MapLevel::new(info, kept));
     }
     Ok(levels)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// Erosion keeps a texel only where everything within `EDGE_TEXELS` is covered: a
-    /// covered square of side 40 keeps a square of side 40 - 2 x 8 at its middle.
-    #[test]
-    fn the_mask_keeps_descriptors_off_the_edge_of_the_imagery() {
-        let (w, h) = (64, 64);
-        let mut image = Raster {
-            width: w,
-            height: h,
-            gray: vec![0; w * h],
-            coverage: vec![0; w * h],
-        };
-        for y in 10..50 {
-            for x in 12..52 {
-                image.coverage[y * w + x] = 255;
-            }
-        }
-        let mask = eroded_mask(&image);
-        let kept: Vec<(usize, usize)> = (0..w * h)
-            .filter(|i| mask[*i] == 255)
-            .map(|i| (i % w, i / w))
-            .collect();
-        assert_eq!(kept.len(), 24 * 24);
-        assert!(kept
-            .iter()
-            .all(|&(x, y)| (20..44).contains(&x) && (18..42).contains(&y)));
-    }
 }

@@ -14,6 +14,9 @@ use serde_json::{json, Value};
 use vanspr_campaign::collect::{mean, p90};
 use vanspr_geodesy::{Geodetic, LocalTangentFrame};
 
+use vanspr_runlog::solution::{read_nav, read_updates, NavRow};
+use vanspr_runlog::RunLog;
+
 use crate::suite::{fly_mode, simulate_suite, SuiteOptions};
 
 /// The lost suites, each with its reference: approach, then cruise.
@@ -38,69 +41,40 @@ const FIX_SIGMAS: f64 = 3.0;
 const ENDGAME_FACTOR: f64 = 1.2;
 const REAL_TIME_FACTOR: f64 = 3.0;
 
-/// A run's `updates.csv` rows: stamp (s), accepted, reason.
-fn updates(out: &Path) -> anyhow::Result<Vec<(f64, bool, String)>> {
-    let path = out.join("updates.csv");
-    let mut reader = csv::ReaderBuilder::new()
-        .has_headers(true)
-        .from_path(&path)
-        .with_context(|| path.display().to_string())?;
-    let mut rows = Vec::new();
-    for record in reader.records() {
-        let r = record?;
-        let t: f64 = r.get(0).unwrap_or("0").parse::<f64>()? * 1e-9;
-        rows.push((t, r.get(6) == Some("1"), r.get(7).unwrap_or("").to_string()));
-    }
-    Ok(rows)
-}
-
-/// The solution's (t s, position, sigmas NED) rows from `nav.csv`.
-fn nav(out: &Path) -> anyhow::Result<Vec<(f64, Geodetic, [f64; 3])>> {
-    let path = out.join("nav.csv");
-    let text = std::fs::read_to_string(&path).with_context(|| path.display().to_string())?;
-    let mut rows = Vec::new();
-    for line in text.lines().filter(|l| !l.starts_with('#')) {
-        let v: Vec<f64> = line
-            .split(',')
-            .map(|x| x.parse().unwrap_or(f64::NAN))
-            .collect();
-        if v.len() >= 13 {
-            rows.push((
-                v[0] * 1e-9,
-                Geodetic::from_degrees(v[1], v[2], v[3]),
-                [v[10], v[11], v[12]],
-            ));
-        }
-    }
-    Ok(rows)
+/// Seconds of a nanosecond stamp.
+fn seconds(t_ns: i64) -> f64 {
+    t_ns as f64 * 1e-9
 }
 
 /// The first accepted capture: its stamp (s), and the solution's largest position error over
 /// its sigma on an axis just after it (the first row whose horizontal sigma has fallen below
 /// half of what it was before the fix), with that error in metres.
-fn capture_consistency(log: &Path, out: &Path, fix_t_s: f64) -> anyhow::Result<(f64, f64)> {
-    let run_log = vanspr_runlog::RunLog::read(log)?;
+fn capture_consistency(
+    run_log: &RunLog,
+    rows: &[NavRow],
+    fix_t_s: f64,
+) -> anyhow::Result<(f64, f64)> {
     let truth = run_log.truth.as_ref().context("the log has no truth")?;
-    let rows = nav(out)?;
+    let horizontal = |r: &NavRow| r.sigma_ned_m.x.max(r.sigma_ned_m.y);
     let before = rows
         .iter()
         .rev()
-        .find(|r| r.0 < fix_t_s)
-        .map_or(f64::INFINITY, |r| r.2[0].max(r.2[1]));
+        .find(|r| seconds(r.pose.t_ns) < fix_t_s)
+        .map_or(f64::INFINITY, horizontal);
     let after = rows
         .iter()
-        .find(|r| r.0 >= fix_t_s && r.2[0].max(r.2[1]) < 0.5 * before)
+        .find(|r| seconds(r.pose.t_ns) >= fix_t_s && horizontal(r) < 0.5 * before)
         .context("no solution row after the fix")?;
-    let t_ns = (after.0 * 1e9).round() as i64;
-    let true_at = truth.at(t_ns).context("no truth at the fix")?;
+    let true_at = truth.at(after.pose.t_ns).context("no truth at the fix")?;
     let frame = LocalTangentFrame::new(Geodetic::from_degrees(
         true_at.lat_deg,
         true_at.lon_deg,
         true_at.h_m,
     ));
-    let error = -frame.ned_of(&after.1);
+    let p = &after.pose;
+    let error = -frame.ned_of(&Geodetic::from_degrees(p.lat_deg, p.lon_deg, p.h_m));
     let worst = (0..3)
-        .map(|k| error[k].abs() / after.2[k])
+        .map(|k| error[k].abs() / after.sigma_ned_m[k])
         .fold(0.0, f64::max);
     Ok((worst, error.norm()))
 }
@@ -109,20 +83,13 @@ fn capture_consistency(log: &Path, out: &Path, fix_t_s: f64) -> anyhow::Result<(
 /// the capture's rectification (4 heights), lies at least a quarter over a cell of the map
 /// index's level `level` that holds features: where the capture has imagery of that level's
 /// scale to match. Its stamp, seconds; None if no frame does.
-fn first_frame_over(
-    log: &Path,
-    world: &vanspr_world::World,
-    level: usize,
-) -> anyhow::Result<Option<f64>> {
+fn first_frame_over(run_log: &RunLog, world: &vanspr_world::World, level: usize) -> Option<f64> {
     use vanspr_render::{BodyPose, ViewPose};
-    let run_log = vanspr_runlog::RunLog::read(log)?;
     let (Some(truth), Some(camera_stream)) = (run_log.truth.as_ref(), run_log.camera.as_ref())
     else {
-        return Ok(None);
+        return None;
     };
-    let Some(index) = world.map_index.get(level) else {
-        return Ok(None);
-    };
+    let index = world.map_index.get(level)?;
     let o = world.metadata.origin;
     let local = LocalTangentFrame::new(Geodetic::from_degrees(o[0], o[1], o[2]));
     let camera = vanspr_camera::Camera::from_sensor(&camera_stream.sensor);
@@ -160,16 +127,15 @@ fn first_frame_over(
             }
         }
         if seen > 0 && over * 4 >= seen {
-            return Ok(Some(frame.t_ns as f64 * 1e-9));
+            return Some(seconds(frame.t_ns));
         }
     }
-    Ok(None)
+    None
 }
 
 /// ANEES of the epochs after `from_s` (seconds since the run's first row).
-fn anees_after(log: &Path, out: &Path, from_s: f64) -> anyhow::Result<(f64, usize)> {
-    let run_log = vanspr_runlog::RunLog::read(log)?;
-    let evaluation = vanspr_report::evaluate(&run_log, out)?;
+fn anees_after(run_log: &RunLog, out: &Path, from_s: f64) -> anyhow::Result<(f64, usize)> {
+    let evaluation = vanspr_report::evaluate(run_log, out)?;
     let after: Vec<_> = evaluation
         .epochs
         .iter()
@@ -229,20 +195,28 @@ pub fn run(lost: &SuiteOptions, reference: &SuiteOptions) -> anyhow::Result<Valu
             &twin_out,
             "tight",
         )?;
-        let first_row_s = nav(&out)?.first().map_or(0.0, |r| r.0);
-        let reference_first = updates(&twin_out)?.into_iter().find(|r| r.1).map(|r| r.0);
-        let rows_of_run = updates(&out)?;
+        let run_log = RunLog::read(&log)?;
+        let nav_rows = read_nav(&out.join("nav.csv"))?;
+        let first_row_s = nav_rows.first().map_or(0.0, |r| seconds(r.pose.t_ns));
+        let reference_first = read_updates(&twin_out.join("updates.csv"))?
+            .into_iter()
+            .find(|r| r.accepted)
+            .map(|r| seconds(r.t_ns));
+        let rows_of_run = read_updates(&out.join("updates.csv"))?;
         // Captured: the first accepted update, by a fix or (a lost prior narrow enough for
         // its view) the predicted render's matches.
-        let first_accepted = rows_of_run.iter().find(|r| r.1).map(|r| r.0);
+        let first_accepted = rows_of_run
+            .iter()
+            .find(|r| r.accepted)
+            .map(|r| seconds(r.t_ns));
         let captures: Vec<f64> = rows_of_run
             .iter()
-            .filter(|r| r.1 && r.2.starts_with("global capture"))
-            .map(|r| r.0)
+            .filter(|r| r.accepted && r.reason.starts_with("global capture"))
+            .map(|r| seconds(r.t_ns))
             .collect();
         let (fix_sigmas, fix_error_m) = match captures.first() {
             Some(t) => {
-                let (worst, metres) = capture_consistency(&log, &out, *t)?;
+                let (worst, metres) = capture_consistency(&run_log, &nav_rows, *t)?;
                 (Some(worst), Some(metres))
             }
             None => (None, None),
@@ -250,9 +224,9 @@ pub fn run(lost: &SuiteOptions, reference: &SuiteOptions) -> anyhow::Result<Valu
         let capture_s = first_accepted.map(|t| t - first_row_s);
         let after_s = first_accepted.zip(reference_first).map(|(t, r)| t - r);
         // Level 0 is the finest layer's native scale (the range world's 1 m inset).
-        let over_fine_s = first_frame_over(&log, &world, 0)?.map(|t| t - first_row_s);
+        let over_fine_s = first_frame_over(&run_log, &world, 0).map(|t| t - first_row_s);
         let after_fine_s = capture_s.zip(over_fine_s).map(|(c, f)| c - f);
-        let (anees, dim) = anees_after(&log, &out, capture_s.unwrap_or(f64::INFINITY))?;
+        let (anees, dim) = anees_after(&run_log, &out, capture_s.unwrap_or(f64::INFINITY))?;
         let (end, reference_end) = (spherical(&summary), spherical(&twin_summary));
         let rtf = summary["real_time_factor"].as_f64().unwrap_or(f64::NAN);
         let lost_by = run.spec.lost_by_m.unwrap_or(f64::NAN);

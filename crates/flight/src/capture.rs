@@ -10,13 +10,13 @@
 
 use std::collections::BTreeSet;
 
-use nalgebra::{DMatrix, DVector, Matrix3, Matrix6, Rotation3, Vector2, Vector3, Vector6};
+use nalgebra::{Matrix3, Matrix6, Rotation3, Vector2, Vector3, Vector6};
 use vanspr_camera::Camera;
 use vanspr_geodesy::LocalTangentFrame;
 use vanspr_render::ViewPose;
 use vanspr_ukf::chi_square_quantile;
 use vanspr_vision::pnp::solve_pnp_ransac_with;
-use vanspr_vision::rectify::{rectify, GroundView};
+use vanspr_vision::rectify::{ground_point, ray_meets_plane, rectify, GroundView};
 use vanspr_vision::{nearest_k, refine_pnp, Features, Keypoint, Match, Sift};
 use vanspr_world::imagery::{downsample, Raster};
 use vanspr_world::map_index::MapLevel;
@@ -110,7 +110,6 @@ struct Pending {
 /// Global capture against a world's map index.
 pub struct GlobalCapture<'a> {
     world: &'a World,
-    levels: &'a [MapLevel],
     camera: Camera,
     sift: Sift,
     /// SIFT of the view averaged to a coarse layer's scale.
@@ -138,7 +137,6 @@ impl<'a> GlobalCapture<'a> {
         }
         Some(Self {
             world,
-            levels: &world.map_index,
             camera: *camera,
             sift: Sift::new(MAX_FRAME_FEATURES, 0).ok()?,
             coarse_sift: Sift::new(MAX_COARSE_FEATURES, 0).ok()?,
@@ -155,13 +153,15 @@ impl<'a> GlobalCapture<'a> {
     /// to its scale.
     fn coarse_scale(&self, texel_m: f64) -> Option<u32> {
         let native = |l: &MapLevel| {
-            self.levels
+            self.world
+                .map_index
                 .iter()
                 .filter(|o| o.info.layer == l.info.layer)
                 .all(|o| o.info.texel_m >= l.info.texel_m)
         };
         let coarse = self
-            .levels
+            .world
+            .map_index
             .iter()
             .filter(|l| native(l) && l.info.texel_m >= SCALE_SPAN * texel_m)
             .map(|l| l.info.texel_m)
@@ -179,7 +179,7 @@ impl<'a> GlobalCapture<'a> {
     /// terrain under the prediction and the region's median both left the plane 11 m below
     /// the eye and a view of 33 x 40 texels). The origin's terrain where the region holds none.
     fn ground_down_m(&self, eye_local_m: &Vector3<f64>, prediction: &Prediction) -> f64 {
-        let [sn, se] = prediction.sigma_ne_m.map(|s| LOST_SIGMAS * s);
+        let [sn, se] = prediction.sigma_ne_m().map(|s| LOST_SIGMAS * s);
         let mut downs: Vec<f64> = (0..49)
             .filter_map(|k| {
                 let (i, j) = ((k / 7) as f64 / 3.0 - 1.0, (k % 7) as f64 / 3.0 - 1.0);
@@ -188,9 +188,16 @@ impl<'a> GlobalCapture<'a> {
             })
             .collect();
         downs.sort_by(f64::total_cmp);
-        downs
-            .get(downs.len() * 9 / 10)
-            .copied()
+        match downs.get(downs.len() * 9 / 10) {
+            Some(down) => *down,
+            None => self.terrain_down_or_origin_m(eye_local_m),
+        }
+    }
+
+    /// The terrain's local down under a point, or the origin's where off the terrain.
+    fn terrain_down_or_origin_m(&self, at_local_m: &Vector3<f64>) -> f64 {
+        self.world
+            .terrain_down_at(at_local_m.x, at_local_m.y)
             .or_else(|| self.world.terrain_down_at(0.0, 0.0))
             .unwrap_or(0.0)
     }
@@ -203,7 +210,7 @@ impl<'a> GlobalCapture<'a> {
         let centre_px = Vector2::new(self.camera.cu, self.camera.cv);
         let far = 1e7;
         let point = |px: &Vector2<f64>| {
-            vanspr_vision::rectify::ground_point(
+            ground_point(
                 &self.camera,
                 &pose.eye_local_m,
                 &pose.rot_cam_to_local,
@@ -234,12 +241,9 @@ impl<'a> GlobalCapture<'a> {
     pub fn is_lost(&mut self, pose: &ViewPose, prediction: &Prediction) -> bool {
         // Asked at every frame of every run: the terrain under the prediction alone (one
         // look-up), which errs toward lost where the prediction is kilometres off.
-        let down = self
-            .world
-            .terrain_down_at(pose.eye_local_m.x, pose.eye_local_m.y)
-            .or_else(|| self.world.terrain_down_at(0.0, 0.0))
-            .unwrap_or(0.0);
-        let sigma = prediction.sigma_ne_m[0].max(prediction.sigma_ne_m[1]);
+        let down = self.terrain_down_or_origin_m(&pose.eye_local_m);
+        let [sigma_n, sigma_e] = prediction.sigma_ne_m();
+        let sigma = sigma_n.max(sigma_e);
         let lost = match self.view_scale(pose, down) {
             None => true,
             Some((half_width, _)) => LOST_SIGMAS * sigma > LOST_FRACTION_OF_VIEW * half_width,
@@ -264,10 +268,6 @@ impl<'a> GlobalCapture<'a> {
         false
     }
 
-    fn back_off(&mut self, frames: usize) {
-        self.skip = frames;
-    }
-
     /// An attempt on the frame `gray` stamped `stamp_ns`, predicted at `pose` (camera) with
     /// the filter's `prediction`.
     pub fn attempt(
@@ -289,7 +289,8 @@ impl<'a> GlobalCapture<'a> {
             return none("global capture: the view does not reach the ground".into());
         };
         let finest = self
-            .levels
+            .world
+            .map_index
             .iter()
             .map(|l| l.info.texel_m)
             .fold(f64::INFINITY, f64::min);
@@ -299,7 +300,8 @@ impl<'a> GlobalCapture<'a> {
             l.info.texel_m <= SCALE_SPAN * t && l.info.texel_m * SCALE_SPAN >= t
         };
         let levels: Vec<&MapLevel> = self
-            .levels
+            .world
+            .map_index
             .iter()
             .filter(|l| {
                 near(l, texel_m)
@@ -308,7 +310,7 @@ impl<'a> GlobalCapture<'a> {
             .collect();
         let levels = if levels.is_empty() {
             // Higher or lower than any level's scale: the nearest one.
-            let nearest = self.levels.iter().min_by(|a, b| {
+            let nearest = self.world.map_index.iter().min_by(|a, b| {
                 (a.info.texel_m / texel_m)
                     .ln()
                     .abs()
@@ -333,7 +335,7 @@ impl<'a> GlobalCapture<'a> {
             return none("global capture: the view does not reach the ground".into());
         };
         // The search region: the view's ground box grown by the prior's 3 sigmas.
-        let [sn, se] = prediction.sigma_ne_m.map(|s| LOST_SIGMAS * s);
+        let [sn, se] = prediction.sigma_ne_m().map(|s| LOST_SIGMAS * s);
         let top = view.north_m;
         let bottom = view.north_m - view.size[1] as f64 * view.texel_m;
         let right = view.west_m + view.size[0] as f64 * view.texel_m;
@@ -369,7 +371,7 @@ impl<'a> GlobalCapture<'a> {
             }
         }
         if keypoints.len() < MIN_INLIERS {
-            self.back_off(NO_IMAGERY_SKIP);
+            self.skip = NO_IMAGERY_SKIP;
             return none(format!(
                 "global capture: no imagery under the search region ({:.0} m x {:.0} m around the prior; the index has {} features there at {texel_m:.1} m)",
                 area[2] - area[0],
@@ -416,6 +418,19 @@ impl<'a> GlobalCapture<'a> {
             Ok(nearest) => nearest.into_iter().flatten().collect(),
             Err(e) => return none(format!("global capture: matching failed: {e}")),
         };
+        // Each rectified feature's frame pixel, undistorted, and its ray in the local frame,
+        // once: it votes with several matches and may stand in several hypotheses.
+        let seen: Vec<Option<(Vector2<f64>, Vector3<f64>)>> = real
+            .keypoints
+            .iter()
+            .map(|k| {
+                let px = view.frame_px_of(&k.px)?;
+                Some((
+                    self.camera.undistort(&px)?,
+                    pose.rot_cam_to_local * self.camera.ray(&px)?,
+                ))
+            })
+            .collect();
         // Each match votes for the position error: where the index has the feature minus
         // where the prediction's ray through it meets the ground at the feature's own height
         // (the DEM's, known; the terrain under a prediction kilometres off is another height,
@@ -424,15 +439,8 @@ impl<'a> GlobalCapture<'a> {
             .iter()
             .filter_map(|m| {
                 let p = &points[m.train];
-                let px = view.frame_px_of(&real.keypoints[m.query].px)?;
-                let at = vanspr_vision::rectify::ground_point(
-                    &self.camera,
-                    &pose.eye_local_m,
-                    &pose.rot_cam_to_local,
-                    p.z,
-                    &px,
-                    f64::INFINITY,
-                )?;
+                let (_, ray) = seen[m.query]?;
+                let at = ray_meets_plane(&pose.eye_local_m, &ray, p.z, f64::INFINITY)?;
                 Some(([p.x - at[0], p.y - at[1]], m.query, m.train))
             })
             .collect();
@@ -452,7 +460,7 @@ impl<'a> GlobalCapture<'a> {
             vote_peaks(&votes.iter().map(|v| v.0).collect::<Vec<_>>(), radius_m)
         });
         let mut hypotheses = Vec::new();
-        for members in peaks.into_iter().take(MAX_HYPOTHESES) {
+        for members in peaks {
             if members.len() < MIN_VOTES {
                 break;
             }
@@ -497,10 +505,7 @@ impl<'a> GlobalCapture<'a> {
             let mut sigmas = Vec::new();
             for &k in &chosen {
                 let (_, query, train_id) = votes[k];
-                let Some(px) = view.frame_px_of(&real.keypoints[query].px) else {
-                    continue;
-                };
-                let Some(ideal_px) = self.camera.undistort(&px) else {
+                let Some((ideal_px, _)) = seen[query] else {
                     continue;
                 };
                 ideal.push(ideal_px);
@@ -510,7 +515,7 @@ impl<'a> GlobalCapture<'a> {
                 let located = view.texel_m * real.keypoints[query].pixel_sigma_px(0.5);
                 sigmas.push(point_sigma_m[train_id].hypot(located));
             }
-            let outcome = clock.time("capture: verify", || {
+            let (inliers, outcome) = clock.time("capture: verify", || {
                 self.verify(
                     &ideal,
                     &world_points,
@@ -521,11 +526,10 @@ impl<'a> GlobalCapture<'a> {
                     prediction,
                 )
             });
-            let inliers = outcome.as_ref().map_or_else(|(n, _)| *n, |(n, _)| *n);
             hypotheses.push(Hypothesis {
                 votes: members.len(),
                 offset_ne_m: centre,
-                outcome: outcome.map(|(_, fix)| fix).map_err(|(_, why)| why),
+                outcome,
                 inliers,
             });
         }
@@ -544,7 +548,7 @@ impl<'a> GlobalCapture<'a> {
         offset_ne_m: [f64; 2],
         pose: &ViewPose,
         prediction: &Prediction,
-    ) -> Result<(usize, Fix), (usize, String)> {
+    ) -> (usize, Result<Fix, String>) {
         let prior_eye = pose.eye_local_m + Vector3::new(offset_ne_m[0], offset_ne_m[1], 0.0);
         let solved = solve_pnp_ransac_with(
             &self.camera,
@@ -556,11 +560,11 @@ impl<'a> GlobalCapture<'a> {
             PNP_ITERATIONS,
         );
         let Ok(Some(found)) = solved else {
-            return Err((0, "PnP found no pose".into()));
+            return (0, Err("PnP found no pose".into()));
         };
         if found.inliers.len() < MIN_INLIERS {
             let n = found.inliers.len();
-            return Err((n, format!("{n} PnP inliers, fewer than {MIN_INLIERS}")));
+            return (n, Err(format!("{n} PnP inliers, fewer than {MIN_INLIERS}")));
         }
         // RANSAC's inliers, refined from the prior (and so on its side of a near-planar
         // scene's mirror ambiguity), then re-chosen among all the hypothesis's matches.
@@ -575,18 +579,18 @@ impl<'a> GlobalCapture<'a> {
             PNP_THRESHOLD_PX,
         );
         let Ok(Some(mut pnp)) = refined else {
-            return Err((
+            return (
                 found.inliers.len(),
-                "PnP from the prior did not converge".into(),
-            ));
+                Err("PnP from the prior did not converge".into()),
+            );
         };
         pnp.inliers = pnp.inliers.iter().map(|&k| found.inliers[k]).collect();
         let inliers = pnp.inliers.len();
         if inliers < MIN_INLIERS {
-            return Err((
+            return (
                 inliers,
-                format!("{inliers} PnP inliers, fewer than {MIN_INLIERS}"),
-            ));
+                Err(format!("{inliers} PnP inliers, fewer than {MIN_INLIERS}")),
+            );
         }
         let turn = Rotation3::from_matrix_unchecked(
             pnp.rot_cam_to_local * pose.rot_cam_to_local.transpose(),
@@ -595,14 +599,14 @@ impl<'a> GlobalCapture<'a> {
         let attitude_bound =
             LOST_SIGMAS * prediction.sigma_att_rad + ATTITUDE_ALLOWANCE_DEG.to_radians();
         if turn > attitude_bound {
-            return Err((
+            return (
                 inliers,
-                format!(
+                Err(format!(
                 "its attitude is {:.2} deg from the filter's (3 sigma and the mount allow {:.2})",
                 turn.to_degrees(),
                 attitude_bound.to_degrees()
-            ),
-            ));
+            )),
+            );
         }
         let cov = pose_covariance(
             &self.camera,
@@ -612,11 +616,13 @@ impl<'a> GlobalCapture<'a> {
             points,
             sigmas_m,
             &pnp.inliers,
-        )
-        .ok_or((
-            inliers,
-            "its pose is not determined by its points".to_string(),
-        ))?;
+        );
+        let Some(cov) = cov else {
+            return (
+                inliers,
+                Err("its pose is not determined by its points".into()),
+            );
+        };
         let mut cov_m2 = cov.fixed_view::<3, 3>(0, 0).into_owned();
         cov_m2[(0, 0)] += systematic.0.powi(2);
         cov_m2[(1, 1)] += systematic.0.powi(2);
@@ -624,14 +630,14 @@ impl<'a> GlobalCapture<'a> {
         let offset = pnp.eye_local_m - pose.eye_local_m;
         let height_sigma = (prediction.cov_ned_m2[(2, 2)] + cov_m2[(2, 2)]).sqrt();
         if offset.z.abs() > LOST_SIGMAS * height_sigma + 5.0 {
-            return Err((
+            return (
                 inliers,
-                format!(
+                Err(format!(
                     "its height is {:+.0} m from the filter's (3 sigma is {:.0} m)",
                     -offset.z,
                     LOST_SIGMAS * height_sigma
-                ),
-            ));
+                )),
+            );
         }
         let s = prediction.cov_ned_m2 + cov_m2;
         let distance2 = s.try_inverse().map_or(f64::INFINITY, |inv| {
@@ -639,20 +645,20 @@ impl<'a> GlobalCapture<'a> {
         });
         let gate = chi_square_quantile(0.9999, 3.0);
         if distance2 > gate {
-            return Err((
+            return (
                 inliers,
-                format!(
+                Err(format!(
                 "it is outside the prior's region (squared distance {distance2:.1} > {gate:.1})"
-            ),
-            ));
+            )),
+            );
         }
-        Ok((
+        (
             inliers,
-            Fix {
+            Ok(Fix {
                 eye_local_m: pnp.eye_local_m,
                 cov_m2,
-            },
-        ))
+            }),
+        )
     }
 
     /// The hypotheses' verdicts: the best verified one, if distinct, agrees with the previous
@@ -893,15 +899,13 @@ fn pose_covariance(
         chi2 += ((at - ideal[i]) / sigma).norm_squared();
     }
     let dof = (2 * inliers.len()).saturating_sub(6).max(1) as f64;
-    let scale = (chi2 / dof).max(1.0);
-    let cov = info.try_inverse()? * scale;
-    let dense = DMatrix::from_iterator(6, 6, cov.iter().copied());
-    (dense.iter().all(|v| v.is_finite())
-        && DVector::from_iterator(6, (0..6).map(|k| dense[(k, k)])).min() > 0.0)
-        .then_some(cov)
+    let cov = info.try_inverse()? * (chi2 / dof).max(1.0);
+    (cov.iter().all(|v| v.is_finite()) && (0..6).all(|k| cov[(k, k)] > 0.0)).then_some(cov)
 }
 
-/// The filter's local frame and a frame-to-local helper, for the fix's measurement.
+/// The camera centre of a filter state in the world's local frame: its body position, the
+/// lever through its attitude, and its velocity over `time_shift_s` (the time offset's
+/// deviation from the mean the filter was propagated with), for the fix's measurement.
 pub fn eye_of_state(
     local: &LocalTangentFrame,
     state: &vanspr_ukf::FilterState,
@@ -944,7 +948,6 @@ mod tests {
         let frame = renderer.render(&[truth]).expect("render").remove(0);
         let prediction = |sigma_m: f64| Prediction {
             body: body_at(0.0, 0.0, 0.0),
-            sigma_ne_m: [sigma_m; 2],
             cov_ned_m2: Matrix3::from_diagonal(&Vector3::new(
                 sigma_m.powi(2),
                 sigma_m.powi(2),

@@ -240,8 +240,6 @@ impl<'a> VisionSetup<'a> {
 pub struct Prediction {
     /// The body's predicted pose.
     pub body: BodyPose,
-    /// Its north and east position sigmas, metres.
-    pub sigma_ne_m: [f64; 2],
     /// Its position covariance, north east down, m².
     pub cov_ned_m2: nalgebra::Matrix3<f64>,
     /// Its largest attitude sigma, radians.
@@ -249,7 +247,12 @@ pub struct Prediction {
 }
 
 impl Prediction {
-    /// The filter's mean pose and horizontal sigmas.
+    /// Its north and east position sigmas, metres.
+    pub fn sigma_ne_m(&self) -> [f64; 2] {
+        [0, 1].map(|k| self.cov_ned_m2[(k, k)].max(0.0).sqrt())
+    }
+
+    /// The filter's mean pose, position covariance and largest attitude sigma.
     pub fn of(filter: &Ukf) -> Self {
         let nav = &filter.mean().nav;
         let p = filter.covariance();
@@ -258,7 +261,6 @@ impl Prediction {
                 position: nav.pos,
                 rpy_rad: vanspr_inertial::attitude::rpy_from_quat(&nav.q_b_to_n),
             },
-            sigma_ne_m: [0, 1].map(|k| p[(k, k)].max(0.0).sqrt()),
             cov_ned_m2: p
                 .fixed_view::<3, 3>(vanspr_ukf::StateLayout::POS, vanspr_ukf::StateLayout::POS)
                 .into_owned(),
@@ -755,7 +757,7 @@ impl<'a> FrontEnd<'a> {
     ) -> (Result<FrameMatches, NoUpdate>, Option<String>) {
         self.wide_search.last_search_ns = Some(stamp_ns);
         let spacing_ne_m = prediction
-            .sigma_ne_m
+            .sigma_ne_m()
             .map(|sigma| (WIDE_SEARCH_SIGMAS * sigma).max(WIDE_SEARCH_MIN_M));
         match wide_search(
             &mut self.renderer,

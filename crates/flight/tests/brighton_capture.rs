@@ -99,7 +99,6 @@ fn prediction(sigma_m: f64) -> Prediction {
             position: Geodetic::from_degrees(0.0, 0.0, 0.0),
             rpy_rad: Vector3::zeros(),
         },
-        sigma_ne_m: [sigma_m; 2],
         cov_ned_m2: Matrix3::from_diagonal(&Vector3::new(sigma_m.powi(2), sigma_m.powi(2), 25.0)),
         sigma_att_rad: 2f64.to_radians(),
     }
@@ -149,24 +148,27 @@ fn real_photos_moved_200_m_are_captured_where_they_are_and_nowhere_else() {
                 * reference.rot_cam_to_local,
         };
         moved.eye_local_m += Vector3::new(bearing.cos(), bearing.sin(), 0.0) * 200.0;
-        let mut capture = GlobalCapture::new(&world, &camera).expect("an index");
-        let mut fix = None;
-        let mut reports = Vec::new();
-        // Offered three times a third of a second apart (a camera's next frames).
-        for attempt in 0..3 {
-            let a = capture.attempt(
-                &photo.pixels,
-                attempt * 333_000_000,
-                &moved,
-                &prediction(100.0),
-                &clock,
-            );
-            reports.push(a.report.clone());
-            if a.fix.is_some() {
-                fix = a.fix;
-                break;
+        // Each prediction gets a capture of its own, offered the photo three times a third of
+        // a second apart (a camera's next frames): the first fix, and every report.
+        let offer = |at: &ViewPose| {
+            let mut capture = GlobalCapture::new(&world, &camera).expect("an index");
+            let mut reports = Vec::new();
+            for attempt in 0..3 {
+                let a = capture.attempt(
+                    &photo.pixels,
+                    attempt * 333_000_000,
+                    at,
+                    &prediction(100.0),
+                    &clock,
+                );
+                reports.push(a.report);
+                if a.fix.is_some() {
+                    return (a.fix, reports);
+                }
             }
-        }
+            (None, reports)
+        };
+        let (fix, reports) = offer(&moved);
         let Some(fix) = fix else {
             println!(
                 "{}: not captured: {}",
@@ -198,22 +200,13 @@ fn real_photos_moved_200_m_are_captured_where_they_are_and_nowhere_else() {
         far.rot_cam_to_local = *Rotation3::from_axis_angle(&Vector3::z_axis(), 0.5f64.to_radians())
             .matrix()
             * far.rot_cam_to_local;
-        let mut elsewhere = GlobalCapture::new(&world, &camera).expect("an index");
-        for attempt in 0..3 {
-            let a = elsewhere.attempt(
-                &photo.pixels,
-                attempt * 333_000_000,
-                &far,
-                &prediction(100.0),
-                &clock,
-            );
-            assert!(
-                a.fix.is_none(),
-                "{}: a fix 2 km away: {}",
-                photo_path.display(),
-                a.report
-            );
-        }
+        let (fix_far, reports) = offer(&far);
+        assert!(
+            fix_far.is_none(),
+            "{}: a fix 2 km away: {}",
+            photo_path.display(),
+            reports.join(" / ")
+        );
     }
     println!("{referenced} photos with a reference pose, {captured} captured from 200 m, {consistent} within 3 sigma");
     // 13 of the 18 photos solve from EXIF by the render path (the first five see mostly water);

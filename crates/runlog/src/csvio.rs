@@ -67,6 +67,43 @@ impl Row<'_> {
         ))
     }
 
+    /// A float that may be `NaN` (a value not computed), not infinite.
+    pub fn f64_or_nan(&self, i: usize) -> Result<f64, Error> {
+        match self.field(i) {
+            "NaN" => Ok(f64::NAN),
+            _ => self.f64(i),
+        }
+    }
+
+    /// A count.
+    pub fn count(&self, i: usize) -> Result<usize, Error> {
+        self.field(i).parse::<usize>().map_err(|_| {
+            let msg = format!(
+                "field `{}`: cannot read {:?} as a count",
+                self.column_name(i),
+                self.field(i)
+            );
+            self.error(ErrorKind::Parse, msg)
+        })
+    }
+
+    /// A flag written as 0 or 1.
+    pub fn flag(&self, i: usize) -> Result<bool, Error> {
+        match self.field(i) {
+            "0" => Ok(false),
+            "1" => Ok(true),
+            other => {
+                let msg = format!("field `{}`: {other:?} is not 0 or 1", self.column_name(i));
+                Err(self.error(ErrorKind::Parse, msg))
+            }
+        }
+    }
+
+    /// A text field, which may be empty.
+    pub fn any_text(&self, i: usize) -> String {
+        self.field(i).to_string()
+    }
+
     /// A non-empty text field.
     pub fn text(&self, i: usize) -> Result<String, Error> {
         let s = self.field(i);

@@ -253,6 +253,29 @@ const UPDATE_COLUMNS: [&str; 11] = [
     "diverged",
 ];
 
+/// Read `updates.csv` (for reports and benches).
+pub fn read_updates(path: &Path) -> Result<Vec<UpdateRow>, Error> {
+    let mut rows = Vec::new();
+    let unterminated = read_rows(path, &UPDATE_COLUMNS, |row| {
+        rows.push(UpdateRow {
+            t_ns: row.ns(0)?,
+            mode: row.text(1)?,
+            matches: row.count(2)?,
+            inliers: row.count(3)?,
+            nis: row.f64_or_nan(4)?,
+            dof: row.count(5)?,
+            accepted: row.flag(6)?,
+            reason: row.any_text(7),
+            residual_rms_px: row.f64_or_nan(8)?,
+            correction_m: row.f64_or_nan(9)?,
+            diverged: row.flag(10)?,
+        });
+        Ok(())
+    })?;
+    crate::csvio::refuse_unterminated(path, unterminated)?;
+    Ok(rows)
+}
+
 /// Write `updates.csv` (reasons have their commas replaced, so every row keeps 11 fields).
 pub fn write_updates(path: &Path, rows: &[UpdateRow]) -> Result<(), Error> {
     let lines = rows.iter().map(|r| {

@@ -414,6 +414,35 @@ fn solution_files_round_trip() {
     solution::write_nav(&path, &rows).expect("write");
     assert_eq!(solution::read_nav(&path).expect("read"), rows);
 
+    // updates.csv reads back as written: counts, flags, a NaN NIS, a reason's commas as ';'.
+    let update = |t_ns: i64, nis: f64, reason: &str| solution::UpdateRow {
+        t_ns,
+        mode: "tight".into(),
+        matches: 42,
+        inliers: 17,
+        nis,
+        dof: 34,
+        accepted: nis.is_finite(),
+        reason: reason.into(),
+        residual_rms_px: 0.75,
+        correction_m: 3.5,
+        diverged: false,
+    };
+    let updates = vec![
+        update(1_000, 12.5, ""),
+        update(2_000, f64::NAN, "h1 12 votes, 9 inliers: refused"),
+    ];
+    let path = dir.path().join("out/updates.csv");
+    solution::write_updates(&path, &updates).expect("write");
+    let back = solution::read_updates(&path).expect("read");
+    assert_eq!(back[0], updates[0]);
+    assert!(back[1].nis.is_nan() && !back[1].accepted);
+    assert_eq!(back[1].reason, "h1 12 votes; 9 inliers: refused");
+    assert_eq!(
+        (back[1].t_ns, back[1].inliers, back[1].dof),
+        (2_000, 17, 34)
+    );
+
     let table = solution::StatesTable {
         columns: vec!["a [m]".into()],
         rows: vec![(1, vec![1.0, 2.0])],

@@ -77,7 +77,23 @@ pub fn ground_point(
     px: &Vector2<f64>,
     max_range_m: f64,
 ) -> Option<[f64; 2]> {
-    let ray = rot_cam_to_local * camera.ray(px)?;
+    ray_meets_plane(
+        eye_local_m,
+        &(rot_cam_to_local * camera.ray(px)?),
+        ground_down_m,
+        max_range_m,
+    )
+}
+
+/// Where the unit ray `ray_local` from `eye_local_m` meets the plane at local down
+/// `ground_down_m`: local north, east; None above the horizon or beyond `max_range_m`.
+pub fn ray_meets_plane(
+    eye_local_m: &Vector3<f64>,
+    ray_local: &Vector3<f64>,
+    ground_down_m: f64,
+    max_range_m: f64,
+) -> Option<[f64; 2]> {
+    let ray = ray_local;
     let drop = ground_down_m - eye_local_m.z;
     if ray.z <= 1e-6 || drop <= 0.0 {
         return None;
@@ -198,22 +214,30 @@ pub fn rectify(
             }
         }
     }
-    // Erode: a texel is kept where everything within `EDGE_TEXELS` is inside.
-    let e = EDGE_TEXELS;
-    let mut rows = vec![false; tw * th];
-    for y in 0..th {
-        for x in e..tw.saturating_sub(e) {
-            rows[y * tw + x] = (x - e..=x + e).all(|xx| inside[y * tw + xx]);
+    out.mask = square_eroded(&inside, tw, th, EDGE_TEXELS);
+    Some(out)
+}
+
+/// A mask (row-major, `width` x `height`) eroded by a square: 255 where every texel within
+/// `radius` along both axes is `inside` (and the square lies in the image), else 0. A
+/// descriptor whose support straddles the edge of what was seen would describe the edge.
+pub fn square_eroded(inside: &[bool], width: usize, height: usize, radius: usize) -> Vec<u8> {
+    let e = radius;
+    let mut rows = vec![false; width * height];
+    for y in 0..height {
+        for x in e..width.saturating_sub(e) {
+            rows[y * width + x] = (x - e..=x + e).all(|xx| inside[y * width + xx]);
         }
     }
-    for y in e..th.saturating_sub(e) {
-        for x in 0..tw {
-            if (y - e..=y + e).all(|yy| rows[yy * tw + x]) {
-                out.mask[y * tw + x] = 255;
+    let mut mask = vec![0; width * height];
+    for y in e..height.saturating_sub(e) {
+        for x in 0..width {
+            if (y - e..=y + e).all(|yy| rows[yy * width + x]) {
+                mask[y * width + x] = 255;
             }
         }
     }
-    Some(out)
+    mask
 }
 
 #[cfg(test)]
@@ -279,6 +303,25 @@ mod tests {
                 view.frame_px_of(&Vector2::new((i % w) as f64, (i / w) as f64))
                     .is_some()
             }));
+    }
+
+    /// Erosion keeps a texel only where everything within the radius is inside: a square of
+    /// side 40 keeps a square of side 40 - 2 x 8 at its middle.
+    #[test]
+    fn erosion_keeps_the_middle_of_what_was_seen() {
+        let (w, h) = (64, 64);
+        let inside: Vec<bool> = (0..w * h)
+            .map(|i| (12..52).contains(&(i % w)) && (10..50).contains(&(i / w)))
+            .collect();
+        let mask = square_eroded(&inside, w, h, 8);
+        let kept: Vec<(usize, usize)> = (0..w * h)
+            .filter(|i| mask[*i] == 255)
+            .map(|i| (i % w, i / w))
+            .collect();
+        assert_eq!(kept.len(), 24 * 24);
+        assert!(kept
+            .iter()
+            .all(|&(x, y)| (20..44).contains(&x) && (18..42).contains(&y)));
     }
 
     /// A camera looking up, or a plane above the eye, rectifies nothing.
