@@ -214,12 +214,13 @@ pub struct FlyArgs {
     /// rejection; RANSAC PnP follows it here).
     #[arg(long, default_value_t = 0.6)]
     pub ratio: f64,
-    /// Render and describe a view every K frames; the frames between match its features
-    /// (their 3D points do not move; RANSAC starts from each frame's own predicted pose).
-    /// Measured on four suite runs: k = 1, 2, 3 give the same accuracy (within 0.3 m mean
-    /// spherical) at 1.9, 2.5 and 2.8x real time.
-    #[arg(long, default_value_t = 3, value_name = "K")]
-    pub render_every: usize,
+    /// Render and describe a view every K frames (a keyframe); the frames between are
+    /// tracked from it (`tracking`) or matched against its features (`classic`). Default: 5
+    /// for `tracking`, 3 for `classic`. On the seed-replica suite, tracking at K = 3 and 5
+    /// gave the same accuracy (mean spherical 4.11 and 4.08 m) and K = 5 a quarter less wall
+    /// time on four runs measured side by side.
+    #[arg(long, value_name = "K")]
+    pub render_every: Option<usize>,
     /// Where SIFT's pyramid starts, in frames and renders alike: `native` at the image's own
     /// resolution, `upsampled` on the image doubled first (Lowe's and OpenCV's choice, four
     /// times the work), `adaptive` native, and up-sampled again for a frame that starves

@@ -213,7 +213,10 @@ fn run_options(args: &FlyArgs) -> Result<RunOptions> {
         filter_hz: args.filter_hz,
         consider_map: !args.no_consider,
         ratio: args.ratio,
-        render_every: args.render_every.max(1),
+        render_every: args
+            .render_every
+            .unwrap_or(args.front_end.default_render_every())
+            .max(1),
         sift_octave: args.sift_octave,
         thesis_window: args.thesis_window,
         schedule: args.schedule,

@@ -3,6 +3,7 @@
 //!
 //! Conventions (frames, units, heights, time) are stated once in `docs/conventions.md`.
 
+mod allocator;
 mod calibrate;
 mod campaign;
 mod check_log;
@@ -17,6 +18,7 @@ use std::process::ExitCode;
 use clap::Parser;
 
 fn main() -> ExitCode {
+    allocator::tune();
     let cli = flags::Cli::parse();
     let result = match cli.command {
         flags::Command::CheckLog(args) => check_log::run(&args),

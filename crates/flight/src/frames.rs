@@ -21,9 +21,6 @@ pub struct ReadFrame {
     pub features: Option<Features>,
     /// The frame's pyramid for Lucas-Kanade, where the plan tracks.
     pub pyramid: Option<Pyramid>,
-    /// Its features from the up-sampled octave, where it was described while the loop asked
-    /// for them ahead (see [`FrameReader::describe_fine_ahead`]).
-    pub fine_features: Option<Features>,
     /// Whether it is a keyframe of a tracking plan (every `track_every`-th frame), which the
     /// loop matches against a fresh render; false for every frame without tracking.
     pub keyframe: bool,
@@ -43,7 +40,6 @@ pub struct FrameReader {
     receiver: Option<mpsc::Receiver<FrameFeatures>>,
     worker: Option<std::thread::JoinHandle<()>>,
     describe_all: Arc<AtomicBool>,
-    fine_ahead: Arc<AtomicBool>,
 }
 
 /// What the worker does with the frames.
@@ -56,8 +52,6 @@ pub struct ReaderPlan {
     /// Describe only every this many frames and build every frame's pyramid (None: describe
     /// every frame, no pyramids).
     pub track_every: Option<usize>,
-    /// The up-sampled octave's options, where the loop may ask for those features ahead.
-    pub fine_options: Option<MatchOptions>,
 }
 
 impl FrameReader {
@@ -80,16 +74,10 @@ impl FrameReader {
         let camera = *camera;
         let describe_all = Arc::new(AtomicBool::new(false));
         let describe_all_here = Arc::clone(&describe_all);
-        let fine_ahead = Arc::new(AtomicBool::new(false));
-        let fine_ahead_here = Arc::clone(&fine_ahead);
         let worker = std::thread::spawn(move || {
             let Ok(mut sift) = FrameMatcher::new(plan.options.clone()) else {
                 return;
             };
-            let mut fine_sift = plan
-                .fine_options
-                .clone()
-                .and_then(|o| FrameMatcher::new(o).ok());
             let mut previous: Option<(PathBuf, Arc<Vec<u8>>)> = None;
             for (sequence, path) in files.into_iter().enumerate() {
                 let features = match clock.time("read frame", || read_gray(&path, 1)) {
@@ -102,15 +90,8 @@ impl FrameReader {
                             None => {
                                 let pixels = Arc::new(image.pixels);
                                 let asked_ahead = describe_all_here.load(Ordering::Relaxed);
-                                let fine = fine_sift
-                                    .as_mut()
-                                    .filter(|_| fine_ahead_here.load(Ordering::Relaxed));
-                                let sifts = FrameSifts {
-                                    native: &mut sift,
-                                    fine,
-                                };
                                 let read = read_one(
-                                    sifts,
+                                    &mut sift,
                                     &plan,
                                     &camera,
                                     sequence,
@@ -134,17 +115,7 @@ impl FrameReader {
             receiver: Some(receiver),
             worker: Some(worker),
             describe_all,
-            fine_ahead,
         }
-    }
-
-    /// Describe each described frame from the up-sampled octave too, from now on (or no
-    /// longer): the loop asks for it while its keyframes starve at the native octave, so that
-    /// the retry's frame features are ready rather than made on its own thread. The features
-    /// are the same whichever thread makes them, so the output does not depend on when the
-    /// reader sees the request.
-    pub fn describe_fine_ahead(&self, on: bool) {
-        self.fine_ahead.store(on, Ordering::Relaxed);
     }
 
     /// Describe every frame from now on (or only the keyframes again), where the plan tracks:
@@ -176,17 +147,10 @@ impl Drop for FrameReader {
     }
 }
 
-/// The reader's detectors: at the native octave, and at the up-sampled one while the loop
-/// asks for it.
-struct FrameSifts<'a> {
-    native: &'a mut FrameMatcher,
-    fine: Option<&'a mut FrameMatcher>,
-}
-
 /// One usable frame, the `sequence`-th scheduled: described where the plan describes it (or
 /// the loop `asked_ahead`), with its pyramid where the plan tracks.
 fn read_one(
-    sifts: FrameSifts,
+    sift: &mut FrameMatcher,
     plan: &ReaderPlan,
     camera: &Camera,
     sequence: usize,
@@ -215,7 +179,7 @@ fn read_one(
     let describe = described_for_the_plan || asked_ahead;
     let features = match describe {
         true => match clock.time("describe frame", || {
-            sifts.native.frame_features(pixels, camera)
+            sift.frame_features(pixels, camera)
         }) {
             Ok(features) => Some(features),
             // A frame described only because the loop asked ahead is left to the loop, which
@@ -226,17 +190,8 @@ fn read_one(
         },
         false => None,
     };
-    let fine_features = match (describe, sifts.fine) {
-        (true, Some(fine)) => clock
-            .time("describe frame up-sampled", || {
-                fine.frame_features(pixels, camera)
-            })
-            .ok(),
-        _ => None,
-    };
     Ok(ReadFrame {
         features,
-        fine_features,
         pyramid,
         keyframe,
         pixels: plan.keep_pixels.then(|| Arc::clone(pixels)),

@@ -220,11 +220,6 @@ impl<'a> VisionSetup<'a> {
                 &scheduled,
                 &camera,
                 ReaderPlan {
-                    fine_options: (keep_pixels && options.sift_octave == SiftOctave::Adaptive)
-                        .then(|| MatchOptions {
-                            finest_octave: -1,
-                            ..match_options.clone()
-                        }),
                     options: match_options,
                     keep_pixels,
                     track_every,
@@ -276,6 +271,11 @@ impl Prediction {
         }
     }
 }
+
+/// With tracking, how often frames with nothing to track from (a starved stretch) render
+/// afresh: every keyframe alone (5 frames) kept the seed-replica tower approach starved for 17
+/// frames where a render every 3rd frame, as before keyframes were 5 apart, gave up after 7.
+const STARVED_RENDER_EVERY: usize = 3;
 
 /// How often a starved frame is described again from the up-sampled octave (about four times
 /// the native work, in the main thread): after each retry that fails, the next
@@ -390,7 +390,7 @@ pub struct FrontEnd<'a> {
     renderer: Renderer,
     matcher: FrameMatcher,
     /// For a starved frame in the adaptive mode: SIFT again from the up-sampled octave.
-    fine_matcher: Option<FrameMatcher>,
+    fine_matcher: Option<FineMatchers>,
     camera: Camera,
     mount: RigidTransform,
     local: LocalTangentFrame,
@@ -406,18 +406,22 @@ pub struct FrontEnd<'a> {
     tracking: bool,
     /// What the next frame tracks, when the last frame matched.
     tracks: Option<TrackSource>,
-    /// Whether the last frame described starved at the native octave.
-    native_starving: bool,
     /// Global capture, where the world has a map index.
     capture: Option<GlobalCapture<'a>>,
 }
 
-/// A frame as described: its native features, its up-sampled ones where the reader made them
-/// ahead, and its pixels (to describe it up-sampled here otherwise).
+/// A frame as described: its native features, and its pixels (to describe it up-sampled
+/// where it starves).
 struct Described<'a> {
     native: &'a Features,
-    fine: Option<Features>,
     gray: Option<&'a [u8]>,
+}
+
+/// The up-sampled octave's detectors: one for the render, one for the frame, so that a
+/// retry describes the two at once, one a thread.
+struct FineMatchers {
+    render: FrameMatcher,
+    frame: FrameMatcher,
 }
 
 impl<'a> FrontEnd<'a> {
@@ -437,13 +441,19 @@ impl<'a> FrontEnd<'a> {
         capture: Option<GlobalCapture<'a>>,
     ) -> Result<Self, FlightError> {
         let fine_matcher = match options.sift_octave {
-            SiftOctave::Adaptive => Some(
-                FrameMatcher::new(MatchOptions {
-                    finest_octave: -1,
-                    ..matcher.options.clone()
+            SiftOctave::Adaptive => {
+                let fine = || {
+                    FrameMatcher::new(MatchOptions {
+                        finest_octave: -1,
+                        ..matcher.options.clone()
+                    })
+                    .map_err(FlightError::Matcher)
+                };
+                Some(FineMatchers {
+                    render: fine()?,
+                    frame: fine()?,
                 })
-                .map_err(FlightError::Matcher)?,
-            ),
+            }
             SiftOctave::Native | SiftOctave::Upsampled => None,
         };
         Ok(Self {
@@ -471,7 +481,6 @@ impl<'a> FrontEnd<'a> {
             clock,
             tracking: options.front_end == FrontEndPath::Tracking,
             tracks: None,
-            native_starving: false,
             capture,
         })
     }
@@ -485,7 +494,6 @@ impl<'a> FrontEnd<'a> {
     ) -> FrameObservations {
         let ReadFrame {
             features,
-            fine_features,
             pyramid,
             keyframe,
             pixels,
@@ -553,7 +561,6 @@ impl<'a> FrontEnd<'a> {
         }
         let described = Described {
             native: &real,
-            fine: fine_features,
             gray: pixels.as_deref().map(Vec::as_slice),
         };
         let (result, via) = match self.match_described(described, stamp_ns, prediction, &pose) {
@@ -577,11 +584,7 @@ impl<'a> FrontEnd<'a> {
         prediction: &Prediction,
         pose: &ViewPose,
     ) -> Result<(Result<FrameMatches, NoUpdate>, Option<String>), String> {
-        let Described {
-            native: real,
-            fine: fine_real,
-            gray,
-        } = frame;
+        let Described { native: real, gray } = frame;
         let fresh = self.render_or_reuse(pose)?;
         let cached = self.cache.as_mut().ok_or("no render")?;
         let mut result = self.clock.time("match", || {
@@ -589,8 +592,6 @@ impl<'a> FrontEnd<'a> {
                 .match_features(real, &self.camera, &cached.features, &cached.view, pose)
         });
         let mut via = None;
-        // While the native octave starves, the reader describes frames up-sampled ahead.
-        self.native_starving = matches!(result, Err(NoUpdate::Starved(_)));
         // Distant terrain's features can be finer than the native pyramid's finest scale: a
         // starved frame is described again, with its render, from the up-sampled octave.
         if let (Err(NoUpdate::Starved(first)), Some(fine), Some(gray), true) = (
@@ -601,17 +602,23 @@ impl<'a> FrontEnd<'a> {
         ) {
             let camera = &self.camera;
             let retried = self.clock.time("up-sampled retry", || {
-                if cached.fine.is_none() {
-                    cached.fine = fine.render_features(&cached.view).ok();
-                }
-                cached.fine.as_ref().and_then(|synthetic| {
-                    let real = match fine_real {
-                        Some(ahead) => ahead,
-                        None => fine.frame_features(gray, camera).ok()?,
-                    };
-                    fine.match_features(&real, camera, synthetic, &cached.view, pose)
-                        .ok()
-                })
+                let FineMatchers {
+                    render: render_sift,
+                    frame: frame_sift,
+                } = fine;
+                // The frame on a second thread while this one describes the render (once a
+                // render): a retry's two descriptions were its whole cost.
+                let real = std::thread::scope(|scope| {
+                    let real = scope.spawn(|| frame_sift.frame_features(gray, camera).ok());
+                    if cached.fine.is_none() {
+                        cached.fine = render_sift.render_features(&cached.view).ok();
+                    }
+                    real.join().ok().flatten()
+                })?;
+                let synthetic = cached.fine.as_ref()?;
+                render_sift
+                    .match_features(&real, camera, synthetic, &cached.view, pose)
+                    .ok()
             });
             self.fine_backoff.record(retried.is_some());
             if let Some(matches) = retried {
@@ -636,16 +643,6 @@ impl<'a> FrontEnd<'a> {
             }
         }
         Ok((result, via))
-    }
-
-    /// Whether the next frames' up-sampled features are wanted ahead: the last frame described
-    /// starved at the native octave and the next starved frame will be retried up-sampled.
-    /// Tracking front end only (the classic one stays as it was, for comparison).
-    pub fn wants_up_sampled_ahead(&self) -> bool {
-        self.tracking
-            && self.native_starving
-            && self.fine_matcher.is_some()
-            && self.fine_backoff.due()
     }
 
     /// Over how many frames one match's error recurs (see `match_pixel_sigma_px`): the keyframe
@@ -709,14 +706,16 @@ impl<'a> FrontEnd<'a> {
         }
     }
 
-    /// Reuse the last render's features for `render_every - 1` frames after it, while
-    /// matching against it keeps succeeding; else render and describe the view at `pose`.
-    /// Whether the render is fresh.
+    /// Reuse the last render's features for `render_every - 1` frames after it (at most
+    /// `STARVED_RENDER_EVERY - 1` with tracking, where only frames with nothing to track from
+    /// come here), while matching against it keeps succeeding; else render and describe the
+    /// view at `pose`. Whether the render is fresh.
     fn render_or_reuse(&mut self, pose: &ViewPose) -> Result<bool, String> {
-        let stale = self
-            .cache
-            .as_ref()
-            .is_none_or(|c| c.age + 1 >= self.render_every);
+        let every = match self.tracking {
+            true => self.render_every.min(STARVED_RENDER_EVERY),
+            false => self.render_every,
+        };
+        let stale = self.cache.as_ref().is_none_or(|c| c.age + 1 >= every);
         if !stale {
             if let Some(entry) = self.cache.as_mut() {
                 entry.age += 1;

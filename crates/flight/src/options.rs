@@ -41,6 +41,20 @@ pub enum FrontEndPath {
     Classic,
 }
 
+impl FrontEndPath {
+    /// Frames from one render to the next where `--render-every` is not given. Tracking
+    /// keyframes every 5th frame: on the seed-replica suite 3 and 5 gave the same accuracy
+    /// (mean spherical 4.11 and 4.08 m, p90 5.22 and 5.32 m; `docs/vision.md`, "Speed") for
+    /// less work a run. Classic keeps the 3 it was measured with, as the comparison it is
+    /// kept for.
+    pub fn default_render_every(self) -> usize {
+        match self {
+            FrontEndPath::Tracking => 5,
+            FrontEndPath::Classic => 3,
+        }
+    }
+}
+
 /// Options of a run.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct RunOptions {
@@ -75,7 +89,7 @@ impl Default for RunOptions {
             filter_hz: 10.0,
             consider_map: true,
             ratio: 0.6,
-            render_every: 3,
+            render_every: FrontEndPath::Tracking.default_render_every(),
             sift_octave: SiftOctave::Adaptive,
             thesis_window: false,
             schedule: Schedule::EveryFrame,

@@ -155,8 +155,6 @@ impl ObservationSource for VisionSource<'_> {
         // ahead.
         self.frames
             .describe_every_frame(!self.front_end.has_track_source());
-        self.frames
-            .describe_fine_ahead(self.front_end.wants_up_sampled_ahead());
         observed
     }
 }

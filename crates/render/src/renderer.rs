@@ -155,7 +155,7 @@ struct Pipelines {
 }
 
 /// The bind group layouts: each draw's uniforms (a dynamic offset into one buffer); the
-/// imagery (layer k's luma at binding 2k, its coverage at 2k + 1, the sampler at binding 8);
+/// imagery (layer k's luma and coverage at binding k, the sampler at binding 8);
 /// a textured object's texture.
 fn bind_group_layouts(device: &wgpu::Device, imagery_layers: usize) -> [wgpu::BindGroupLayout; 3] {
     let draw_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
@@ -181,9 +181,9 @@ fn bind_group_layouts(device: &wgpu::Device, imagery_layers: usize) -> [wgpu::Bi
         },
         count: None,
     };
-    // Layer k's luma at binding 2k, its coverage at 2k + 1 (its tiles packed into one
-    // texture), the sampler at binding 8.
-    let mut imagery_entries: Vec<_> = (0..2 * imagery_layers.min(MAX_IMAGERY_LAYERS) as u32)
+    // Layer k's luma and coverage at binding k (its tiles packed into one texture), the
+    // sampler at binding 8.
+    let mut imagery_entries: Vec<_> = (0..imagery_layers.min(MAX_IMAGERY_LAYERS) as u32)
         .map(|binding| texture_entry(binding, wgpu::TextureViewDimension::D2))
         .collect();
     imagery_entries.push(wgpu::BindGroupLayoutEntry {
@@ -838,27 +838,26 @@ impl ReadbackLayout {
     }
     fn unpack(&self, bytes: &[u8], layer: u32, pose: ViewPose, camera: &Camera) -> View {
         let (w, h) = (self.width as usize, self.height as usize);
-        let rows = |offset: u64, row: u32, texel: usize| -> Vec<u8> {
-            (0..h)
-                .flat_map(|r| {
-                    let start = offset as usize + r * row as usize;
-                    bytes[start..start + w * texel].iter().copied()
-                })
-                .collect()
+        // Each row's texels, without the row's padding.
+        let rows = |offset: u64, row: u32, texel: usize| {
+            (0..h).map(move |r| {
+                let start = offset as usize + r * row as usize;
+                &bytes[start..start + w * texel]
+            })
         };
-        let gray = rows(self.gray_offset(layer), self.gray_row, 1);
+        let mut gray = Vec::with_capacity(w * h);
+        for row in rows(self.gray_offset(layer), self.gray_row, 1) {
+            gray.extend_from_slice(row);
+        }
         let words = |offset| {
             rows(offset, self.word_row, 4)
-                .chunks_exact(4)
+                .flat_map(|row| row.chunks_exact(4))
                 .map(|c| [c[0], c[1], c[2], c[3]])
-                .collect::<Vec<_>>()
         };
         let label: Vec<u32> = words(self.label_offset(layer))
-            .into_iter()
             .map(u32::from_le_bytes)
             .collect();
         let depth_m = words(self.z_offset(layer))
-            .into_iter()
             .zip(&label)
             .map(|(z, l)| {
                 if *l == 0 {
@@ -928,16 +927,16 @@ fn upload_object_texture(
 
 type LayerFrame = (f64, f64, f64, f64);
 
-/// The shader for a world of `layers` imagery layers: a binding pair and a lookup for each,
-/// written into `shader.wgsl` at its two marked lines.
+/// The shader for a world of `layers` imagery layers: a binding and a lookup for each,
+/// written into `shader.wgsl` at its two marked lines. One sample gives a layer's luma (r)
+/// and coverage (g): Mesa's software rasterizer pays per sample, and two R8 samples a layer
+/// cost measurably more than one RG8 sample.
 fn shader_source(layers: usize) -> String {
     let layers = layers.min(MAX_IMAGERY_LAYERS);
     let bindings: String = (0..layers)
         .map(|k| {
             format!(
-                "@group(1) @binding({}) var luma{k}: texture_2d<f32>;\n@group(1) @binding({}) var coverage{k}: texture_2d<f32>;\n",
-                2 * k,
-                2 * k + 1
+                "@group(1) @binding({k}) var layer{k}: texture_2d<f32>;\n"
             )
         })
         .collect();
@@ -945,7 +944,7 @@ fn shader_source(layers: usize) -> String {
         .rev()
         .map(|k| {
             format!(
-                "        let uv{k} = layer_uv({k}u, in.mesh_m);\n        let luma{k}_at = textureSample(luma{k}, trilinear, uv{k}).r;\n        if (shows(uv{k}, textureSample(coverage{k}, trilinear, uv{k}).r)) {{ luma = luma{k}_at; inside = true; }}\n"
+                "        let uv{k} = layer_uv({k}u, in.mesh_m);\n        let texel{k} = textureSample(layer{k}, trilinear, uv{k});\n        if (shows(uv{k}, texel{k}.g)) {{ luma = texel{k}.r; inside = true; }}\n"
             )
         })
         .collect();
@@ -957,8 +956,8 @@ fn shader_source(layers: usize) -> String {
         )
 }
 
-/// Every imagery layer as a luma and a coverage texture, in one bind group with the sampler,
-/// and each layer's frame: its tile grid's extent.
+/// Every imagery layer as one texture of luma (r) and coverage (g), in one bind group with
+/// the sampler, and each layer's frame: its tile grid's extent.
 ///
 /// A layer's tiles are packed side by side into one texture as they lie on the ground, each
 /// tile's level k at k's offsets: tiles are aligned powers of two, so the packed level k is
@@ -1018,18 +1017,24 @@ fn upload_imagery(
         let side = info.tile_texels as u32;
         let [columns, rows] = info.tiles;
         check_layer(k, info, tiles, limits.max_texture_dimension_2d)?;
-        let luma: Vec<Vec<&[u8]>> = tiles
+        let interleaved: Vec<Vec<Vec<u8>>> = tiles
             .iter()
-            .map(|t| t.iter().map(|l| l.0.as_slice()).collect())
+            .map(|t| {
+                t.iter()
+                    .map(|(luma, coverage)| {
+                        luma.iter()
+                            .zip(coverage)
+                            .flat_map(|(&l, &c)| [l, c])
+                            .collect()
+                    })
+                    .collect()
+            })
             .collect();
-        let coverage: Vec<Vec<&[u8]>> = tiles
+        let levels: Vec<Vec<&[u8]>> = interleaved
             .iter()
-            .map(|t| t.iter().map(|l| l.1.as_slice()).collect())
+            .map(|t| t.iter().map(Vec::as_slice).collect())
             .collect();
-        views.push((
-            packed_tiles(device, queue, "luma", side, columns, rows, &luma),
-            packed_tiles(device, queue, "coverage", side, columns, rows, &coverage),
-        ));
+        views.push(packed_tiles(device, queue, side, columns, rows, &levels));
         let extent_m = side as f64 * info.texel_m;
         frames.push((
             info.north_m,
@@ -1047,7 +1052,6 @@ fn upload_imagery(
     });
     let mut entries: Vec<wgpu::BindGroupEntry> = views
         .iter()
-        .flat_map(|(luma, coverage)| [luma, coverage])
         .enumerate()
         .map(|(binding, view)| wgpu::BindGroupEntry {
             binding: binding as u32,
@@ -1066,12 +1070,12 @@ fn upload_imagery(
     Ok((group, frames))
 }
 
-/// One R8 texture of a layer's `columns` x `rows` tiles (each its levels finest first, level
-/// k of side `side >> k`), every tile's level k written at its place in mip k.
+/// One RG8 texture (luma, coverage) of a layer's `columns` x `rows` tiles (each its levels
+/// finest first, level k of side `side >> k`, texels interleaved), every tile's level k
+/// written at its place in mip k.
 fn packed_tiles(
     device: &wgpu::Device,
     queue: &wgpu::Queue,
-    label: &str,
     side: u32,
     columns: usize,
     rows: usize,
@@ -1079,7 +1083,7 @@ fn packed_tiles(
 ) -> wgpu::TextureView {
     let levels = tiles[0].len() as u32;
     let texture = device.create_texture(&wgpu::TextureDescriptor {
-        label: Some(label),
+        label: Some("imagery layer"),
         size: wgpu::Extent3d {
             width: columns as u32 * side,
             height: rows as u32 * side,
@@ -1088,7 +1092,7 @@ fn packed_tiles(
         mip_level_count: levels,
         sample_count: 1,
         dimension: wgpu::TextureDimension::D2,
-        format: wgpu::TextureFormat::R8Unorm,
+        format: wgpu::TextureFormat::Rg8Unorm,
         usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
         view_formats: &[],
     });
@@ -1110,7 +1114,7 @@ fn packed_tiles(
                 texels,
                 wgpu::TexelCopyBufferLayout {
                     offset: 0,
-                    bytes_per_row: Some(n),
+                    bytes_per_row: Some(2 * n),
                     rows_per_image: Some(n),
                 },
                 wgpu::Extent3d {
