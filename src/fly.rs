@@ -483,6 +483,28 @@ mod tests {
         );
     }
 
+    /// Without `--render-every`, each front end keyframes at its own interval (tracking 5,
+    /// classic 3, the comparison it is kept for); given, it stands for either.
+    #[test]
+    fn the_keyframe_interval_defaults_by_front_end() {
+        let interval = |extra: &[&str]| {
+            let mut argv = vec!["vanspr", "fly", "--log", "run7"];
+            argv.extend_from_slice(extra);
+            let crate::flags::Command::Fly(args) = crate::flags::Cli::parse_from(argv).command
+            else {
+                panic!("fly");
+            };
+            run_options(&args).expect("options").render_every
+        };
+        assert_eq!(interval(&[]), 5);
+        assert_eq!(interval(&["--front-end", "classic"]), 3);
+        assert_eq!(
+            interval(&["--front-end", "classic", "--render-every", "4"]),
+            4
+        );
+        assert_eq!(interval(&["--render-every", "2"]), 2);
+    }
+
     #[test]
     fn a_worse_run_says_worse_not_a_negative_improvement() {
         assert_eq!(compared_with_free(50.0, 125.0), "60 % better");

@@ -178,9 +178,7 @@ fn read_one(
     let described_for_the_plan = plan.track_every.is_none() || keyframe;
     let describe = described_for_the_plan || asked_ahead;
     let features = match describe {
-        true => match clock.time("describe frame", || {
-            sift.frame_features(pixels, camera)
-        }) {
+        true => match clock.time("describe frame", || sift.frame_features(pixels, camera)) {
             Ok(features) => Some(features),
             // A frame described only because the loop asked ahead is left to the loop, which
             // meets the same failure where it describes the frame itself: where the reader's

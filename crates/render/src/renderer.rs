@@ -934,11 +934,7 @@ type LayerFrame = (f64, f64, f64, f64);
 fn shader_source(layers: usize) -> String {
     let layers = layers.min(MAX_IMAGERY_LAYERS);
     let bindings: String = (0..layers)
-        .map(|k| {
-            format!(
-                "@group(1) @binding({k}) var layer{k}: texture_2d<f32>;\n"
-            )
-        })
+        .map(|k| format!("@group(1) @binding({k}) var layer{k}: texture_2d<f32>;\n"))
         .collect();
     let lookups: String = (0..layers)
         .rev()
