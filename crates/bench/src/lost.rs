@@ -267,22 +267,14 @@ pub fn run(lost: &SuiteOptions, reference: &SuiteOptions) -> anyhow::Result<Valu
     }
     let column = |key: &str| -> Vec<f64> { rows.iter().filter_map(|r| r[key].as_f64()).collect() };
     let captured = rows.iter().filter(|r| r["capture_s"].is_number()).count();
-    let late = rows
-        .iter()
-        .filter(|r| {
-            r["capture_after_first_reference_match_s"]
-                .as_f64()
-                .is_none_or(|s| s > CAPTURE_WITHIN_S)
-        })
-        .count();
-    let late_fine = rows
-        .iter()
-        .filter(|r| {
-            r["capture_after_first_frame_over_finest_imagery_s"]
-                .as_f64()
-                .is_none_or(|s| s > CAPTURE_WITHIN_S)
-        })
-        .count();
+    // Runs that captured more than CAPTURE_WITHIN_S after the moment `key` gives, or never.
+    let late_after = |key: &str| {
+        rows.iter()
+            .filter(|r| r[key].as_f64().is_none_or(|s| s > CAPTURE_WITHIN_S))
+            .count()
+    };
+    let late = late_after("capture_after_first_reference_match_s");
+    let late_fine = late_after("capture_after_first_frame_over_finest_imagery_s");
     let wrong = column("fix_largest_axis_over_sigma")
         .iter()
         .filter(|s| **s > FIX_SIGMAS)

@@ -278,7 +278,7 @@ impl Prediction {
 const STARVED_RENDER_EVERY: usize = 3;
 
 /// How often a starved frame is described again from the up-sampled octave (about four times
-/// the native work, in the main thread): after each retry that fails, the next
+/// the native work): after each retry that fails, the next
 /// 2, 4, then at most 8 starved frames go without, so that a stretch of frames past the
 /// imagery (starved at any octave) does not pay for it at every frame; a retry that matches
 /// resets it. On the seed-replica suite's tower-30, 17 of 28 retries failed, mostly in such

@@ -1013,24 +1013,7 @@ fn upload_imagery(
         let side = info.tile_texels as u32;
         let [columns, rows] = info.tiles;
         check_layer(k, info, tiles, limits.max_texture_dimension_2d)?;
-        let interleaved: Vec<Vec<Vec<u8>>> = tiles
-            .iter()
-            .map(|t| {
-                t.iter()
-                    .map(|(luma, coverage)| {
-                        luma.iter()
-                            .zip(coverage)
-                            .flat_map(|(&l, &c)| [l, c])
-                            .collect()
-                    })
-                    .collect()
-            })
-            .collect();
-        let levels: Vec<Vec<&[u8]>> = interleaved
-            .iter()
-            .map(|t| t.iter().map(Vec::as_slice).collect())
-            .collect();
-        views.push(packed_tiles(device, queue, side, columns, rows, &levels));
+        views.push(packed_tiles(device, queue, side, columns, rows, tiles));
         let extent_m = side as f64 * info.texel_m;
         frames.push((
             info.north_m,
@@ -1067,15 +1050,15 @@ fn upload_imagery(
 }
 
 /// One RG8 texture (luma, coverage) of a layer's `columns` x `rows` tiles (each its levels
-/// finest first, level k of side `side >> k`, texels interleaved), every tile's level k
-/// written at its place in mip k.
+/// finest first, level k of side `side >> k`), every tile's level k interleaved and written
+/// at its place in mip k.
 fn packed_tiles(
     device: &wgpu::Device,
     queue: &wgpu::Queue,
     side: u32,
     columns: usize,
     rows: usize,
-    tiles: &[Vec<&[u8]>],
+    tiles: &vanspr_world::imagery::LayerTiles,
 ) -> wgpu::TextureView {
     let levels = tiles[0].len() as u32;
     let texture = device.create_texture(&wgpu::TextureDescriptor {
@@ -1094,8 +1077,13 @@ fn packed_tiles(
     });
     for (index, tile) in tiles.iter().enumerate() {
         let (column, row) = ((index % columns) as u32, (index / columns) as u32);
-        for (k, texels) in tile.iter().enumerate() {
+        for (k, (luma, coverage)) in tile.iter().enumerate() {
             let n = (side >> k).max(1);
+            let texels: Vec<u8> = luma
+                .iter()
+                .zip(coverage)
+                .flat_map(|(&l, &c)| [l, c])
+                .collect();
             queue.write_texture(
                 wgpu::TexelCopyTextureInfo {
                     texture: &texture,
@@ -1107,7 +1095,7 @@ fn packed_tiles(
                     },
                     aspect: wgpu::TextureAspect::All,
                 },
-                texels,
+                &texels,
                 wgpu::TexelCopyBufferLayout {
                     offset: 0,
                     bytes_per_row: Some(2 * n),

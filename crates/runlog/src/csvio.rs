@@ -25,11 +25,11 @@ impl Row<'_> {
         Error::new(kind, self.path, Some(self.line), message)
     }
 
-    /// An integer timestamp in nanoseconds.
-    pub fn ns(&self, i: usize) -> Result<i64, Error> {
-        self.field(i).parse::<i64>().map_err(|_| {
+    /// Field `i` parsed as a `T`, or an error saying it cannot be read as `what`.
+    fn parsed<T: std::str::FromStr>(&self, i: usize, what: &str) -> Result<T, Error> {
+        self.field(i).parse::<T>().map_err(|_| {
             let msg = format!(
-                "field `{}`: cannot read {:?} as integer nanoseconds",
+                "field `{}`: cannot read {:?} as {what}",
                 self.column_name(i),
                 self.field(i)
             );
@@ -37,16 +37,14 @@ impl Row<'_> {
         })
     }
 
+    /// An integer timestamp in nanoseconds.
+    pub fn ns(&self, i: usize) -> Result<i64, Error> {
+        self.parsed(i, "integer nanoseconds")
+    }
+
     /// A finite float.
     pub fn f64(&self, i: usize) -> Result<f64, Error> {
-        let value = self.field(i).parse::<f64>().map_err(|_| {
-            let msg = format!(
-                "field `{}`: cannot read {:?} as a number",
-                self.column_name(i),
-                self.field(i)
-            );
-            self.error(ErrorKind::Parse, msg)
-        })?;
+        let value: f64 = self.parsed(i, "a number")?;
         if !value.is_finite() {
             let msg = format!(
                 "field `{}` is {}; a finite value is required",
@@ -77,14 +75,7 @@ impl Row<'_> {
 
     /// A count.
     pub fn count(&self, i: usize) -> Result<usize, Error> {
-        self.field(i).parse::<usize>().map_err(|_| {
-            let msg = format!(
-                "field `{}`: cannot read {:?} as a count",
-                self.column_name(i),
-                self.field(i)
-            );
-            self.error(ErrorKind::Parse, msg)
-        })
+        self.parsed(i, "a count")
     }
 
     /// A flag written as 0 or 1.
@@ -119,13 +110,29 @@ impl Row<'_> {
 /// spaces around commas ignored), calling `on_row` for each. A last line with no line end was
 /// most likely cut while the file was written (`-9.867` cut to `-9` still parses): it is not
 /// read, and its line number is returned so the caller can report it.
-pub(crate) fn read_rows(
+fn read_rows(
     path: &Path,
     columns: &[&str],
     on_row: impl FnMut(Row<'_>) -> Result<(), Error>,
 ) -> Result<Option<u64>, Error> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     parse_rows(path, &bytes, columns, on_row)
+}
+
+/// Every data row of `path` (as [`read_rows`]) parsed by `parse`, refusing an unterminated
+/// last line.
+pub(crate) fn read_all<T>(
+    path: &Path,
+    columns: &[&str],
+    mut parse: impl FnMut(&Row<'_>) -> Result<T, Error>,
+) -> Result<Vec<T>, Error> {
+    let mut rows = Vec::new();
+    let unterminated = read_rows(path, columns, |row| {
+        rows.push(parse(&row)?);
+        Ok(())
+    })?;
+    refuse_unterminated(path, unterminated)?;
+    Ok(rows)
 }
 
 /// [`read_rows`] on the bytes of `path`, already read.
@@ -206,7 +213,7 @@ fn csv_error(path: &Path, err: csv::Error) -> Error {
 
 /// For files this program wrote whole (solutions): a last line with no line end means the file
 /// was cut, and what it holds is not the whole solution.
-pub(crate) fn refuse_unterminated(path: &Path, unterminated: Option<u64>) -> Result<(), Error> {
+fn refuse_unterminated(path: &Path, unterminated: Option<u64>) -> Result<(), Error> {
     match unterminated {
         Some(line) => Err(Error::new(
             ErrorKind::Parse,

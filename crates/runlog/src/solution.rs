@@ -5,7 +5,7 @@ use std::path::Path;
 
 use nalgebra::{UnitQuaternion, Vector3};
 
-use crate::csvio::{f, read_rows, write_csv};
+use crate::csvio::{f, read_all, write_csv};
 use crate::error::{Error, ErrorKind};
 use crate::streams::{tspi_fields, TruthSample, TSPI_COLUMNS};
 
@@ -46,8 +46,7 @@ pub fn write_nav(path: &Path, rows: &[NavRow]) -> Result<(), Error> {
 
 /// Read `nav.csv` (for reports and comparisons).
 pub fn read_nav(path: &Path) -> Result<Vec<NavRow>, Error> {
-    let mut rows = Vec::new();
-    let unterminated = read_rows(path, &nav_columns(), |row| {
+    read_all(path, &nav_columns(), |row| {
         let pose = TruthSample {
             t_ns: row.ns(0)?,
             lat_deg: row.f64(1)?,
@@ -56,14 +55,11 @@ pub fn read_nav(path: &Path) -> Result<Vec<NavRow>, Error> {
             v_ned_mps: row.vec3(4)?,
             rpy_deg: row.vec3(7)?,
         };
-        rows.push(NavRow {
+        Ok(NavRow {
             pose,
             sigma_ned_m: row.vec3(10)?,
-        });
-        Ok(())
-    })?;
-    crate::csvio::refuse_unterminated(path, unterminated)?;
-    Ok(rows)
+        })
+    })
 }
 
 /// `states.csv`: named columns (each with its unit, e.g. `bg_x [deg h^-1]`) after the
@@ -119,19 +115,16 @@ impl StatesTable {
                 format!("the first column must be `#timestamp [ns]`, got `{header}`"),
             ));
         }
-        let mut table = StatesTable {
-            columns: names[1..].iter().map(|s| s.to_string()).collect(),
-            rows: vec![],
-        };
-        let unterminated = read_rows(path, &names, |row| {
+        let rows = read_all(path, &names, |row| {
             let values = (1..names.len())
                 .map(|i| row.f64(i))
                 .collect::<Result<Vec<f64>, Error>>()?;
-            table.rows.push((row.ns(0)?, values));
-            Ok(())
+            Ok((row.ns(0)?, values))
         })?;
-        crate::csvio::refuse_unterminated(path, unterminated)?;
-        Ok(table)
+        Ok(StatesTable {
+            columns: names[1..].iter().map(|s| s.to_string()).collect(),
+            rows,
+        })
     }
 }
 
@@ -255,9 +248,8 @@ const UPDATE_COLUMNS: [&str; 11] = [
 
 /// Read `updates.csv` (for reports and benches).
 pub fn read_updates(path: &Path) -> Result<Vec<UpdateRow>, Error> {
-    let mut rows = Vec::new();
-    let unterminated = read_rows(path, &UPDATE_COLUMNS, |row| {
-        rows.push(UpdateRow {
+    read_all(path, &UPDATE_COLUMNS, |row| {
+        Ok(UpdateRow {
             t_ns: row.ns(0)?,
             mode: row.text(1)?,
             matches: row.count(2)?,
@@ -269,11 +261,8 @@ pub fn read_updates(path: &Path) -> Result<Vec<UpdateRow>, Error> {
             residual_rms_px: row.f64_or_nan(8)?,
             correction_m: row.f64_or_nan(9)?,
             diverged: row.flag(10)?,
-        });
-        Ok(())
-    })?;
-    crate::csvio::refuse_unterminated(path, unterminated)?;
-    Ok(rows)
+        })
+    })
 }
 
 /// Write `updates.csv` (reasons have their commas replaced, so every row keeps 11 fields).
