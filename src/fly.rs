@@ -407,10 +407,19 @@ pub fn run(args: &FlyArgs) -> Result<()> {
     let staged = StagedOutput::begin(&final_out)?;
     let out = staged.dir().to_path_buf();
     let progress = ProgressBar::new(args.quiet);
-    let free = clock
-        .time("free inertial", || fly_free(&log, &options))
-        .with_context(|| format!("cannot fly {}", args.log.display()))?;
-    let (flown, mut output) = fly_aided(args, &log, &options, &out, &progress, &clock)?;
+    // Free inertial flies on a second thread beside the aided run's set-up (the world read,
+    // the renderer's shaders compiled), which leaves a core idle: 60 ms of a 2.8 s run of
+    // the seed-replica suite's conex-00. Each flight's numbers are its own either way.
+    let (free, aided) = std::thread::scope(|scope| {
+        let free = scope.spawn(|| clock.time("free inertial", || fly_free(&log, &options)));
+        let aided = fly_aided(args, &log, &options, &out, &progress, &clock);
+        let free = free
+            .join()
+            .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
+        (free, aided)
+    });
+    let free = free.with_context(|| format!("cannot fly {}", args.log.display()))?;
+    let (flown, mut output) = aided?;
     if let Some(output) = output.as_mut() {
         output.stages.extend(clock.totals());
     }

@@ -351,12 +351,16 @@ struct Diagnostics<'a> {
     dir: PathBuf,
     log_dir: &'a Path,
     camera_stream: &'a CameraStream,
+    /// Pictures being written, each on its own thread: decoding the frame again and encoding
+    /// the picture were 1 % of a run's CPU time on the main thread. They finish before the
+    /// front end is dropped, so before the run's output is committed.
+    writers: Vec<std::thread::JoinHandle<()>>,
 }
 
 impl Diagnostics<'_> {
     /// Write `diagnostics/<stamp>.png`: the frame | the render, with the matches. Best effort:
     /// a picture that cannot be written is skipped, it never stops the run.
-    fn write(&self, stamp_ns: i64, view: &View, matches: &FrameMatches) {
+    fn write(&mut self, stamp_ns: i64, view: &View, matches: &FrameMatches) {
         let Some(name) = self
             .camera_stream
             .frames
@@ -366,21 +370,41 @@ impl Diagnostics<'_> {
         else {
             return;
         };
-        let Ok(real) = read_gray(&self.log_dir.join("cam0/data").join(name), 1) else {
-            return;
-        };
-        let Some(picture) = vanspr_vision::diagnostics::side_by_side(&real, view, matches) else {
-            return;
-        };
-        if std::fs::create_dir_all(&self.dir).is_ok() {
-            let path = self.dir.join(format!("{stamp_ns}.png"));
-            let tmp = self.dir.join(format!("{stamp_ns}.png.partial"));
-            if picture
-                .save_with_format(&tmp, image::ImageFormat::Png)
-                .is_ok()
-            {
-                let _ = std::fs::rename(&tmp, &path);
-            }
+        let frame = self.log_dir.join("cam0/data").join(name);
+        let dir = self.dir.clone();
+        let (view, matches) = (view.clone(), matches.clone());
+        self.writers.push(std::thread::spawn(move || {
+            write_picture(&frame, &dir, stamp_ns, &view, &matches)
+        }));
+    }
+}
+
+impl Drop for Diagnostics<'_> {
+    fn drop(&mut self) {
+        for writer in self.writers.drain(..) {
+            // A writer that panicked wrote no picture; the run does not depend on it.
+            let _ = writer.join();
+        }
+    }
+}
+
+/// The side-by-side picture of `frame` and `view` as `dir/<stamp>.png`, written atomically;
+/// nothing where the frame cannot be read or the picture written.
+fn write_picture(frame: &Path, dir: &Path, stamp_ns: i64, view: &View, matches: &FrameMatches) {
+    let Ok(real) = read_gray(frame, 1) else {
+        return;
+    };
+    let Some(picture) = vanspr_vision::diagnostics::side_by_side(&real, view, matches) else {
+        return;
+    };
+    if std::fs::create_dir_all(dir).is_ok() {
+        let path = dir.join(format!("{stamp_ns}.png"));
+        let tmp = dir.join(format!("{stamp_ns}.png.partial"));
+        if picture
+            .save_with_format(&tmp, image::ImageFormat::Png)
+            .is_ok()
+        {
+            let _ = std::fs::rename(&tmp, &path);
         }
     }
 }
@@ -477,6 +501,7 @@ impl<'a> FrontEnd<'a> {
                 dir: dir.to_path_buf(),
                 log_dir: &log.dir,
                 camera_stream,
+                writers: Vec::new(),
             }),
             clock,
             tracking: options.front_end == FrontEndPath::Tracking,
@@ -683,7 +708,7 @@ impl<'a> FrontEnd<'a> {
             return FrameObservations::NoUpdate("no render".into());
         };
         self.frames_observed += 1;
-        if let (Ok(m), Some(diagnostics)) = (&result, self.diagnostics.as_ref()) {
+        if let (Ok(m), Some(diagnostics)) = (&result, self.diagnostics.as_mut()) {
             if (self.frames_observed - 1) % DIAGNOSTIC_EVERY == DIAGNOSTIC_EVERY / 2 {
                 diagnostics.write(stamp_ns, view, m);
             }

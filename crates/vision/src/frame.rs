@@ -165,9 +165,20 @@ pub fn support_is_clean(view: &View, px: &Vector2<f64>, radius_px: f64) -> bool 
 /// Why an 8-bit gray image holds nothing to match, if it does not: a standard deviation under
 /// 2 grey levels (blank, black or saturated).
 pub fn lacks_contrast(gray: &[u8]) -> Option<String> {
+    // Over a histogram: every frame is checked, and two passes in f64 over its pixels were 2 %
+    // of a run's CPU time.
+    let mut histogram = [0u64; 256];
+    for g in gray {
+        histogram[*g as usize] += 1;
+    }
     let n = gray.len().max(1) as f64;
-    let mean = gray.iter().map(|g| *g as f64).sum::<f64>() / n;
-    let sd = (gray.iter().map(|g| (*g as f64 - mean).powi(2)).sum::<f64>() / n).sqrt();
+    let levels = || (0..256).map(|g| (g as f64, histogram[g] as f64));
+    let mean = levels().map(|(g, count)| g * count).sum::<f64>() / n;
+    let sd = (levels()
+        .map(|(g, count)| count * (g - mean).powi(2))
+        .sum::<f64>()
+        / n)
+        .sqrt();
     (sd < 2.0)
         .then(|| format!("no contrast (mean {mean:.0}, sd {sd:.1}): blank, black or saturated"))
 }
@@ -421,6 +432,21 @@ struct Scene<'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Half the pixels at one level and half at another spread by half their difference:
+    /// levels 3 apart (sd 1.5) hold no contrast, 5 apart (sd 2.5) do; the message gives the
+    /// mean and the spread.
+    #[test]
+    fn contrast_is_the_pixels_standard_deviation_against_two_levels() {
+        let halves = |a: u8, b: u8| [vec![a; 5000], vec![b; 5000]].concat();
+        assert_eq!(
+            lacks_contrast(&halves(100, 103)).as_deref(),
+            Some("no contrast (mean 102, sd 1.5): blank, black or saturated")
+        );
+        assert_eq!(lacks_contrast(&halves(100, 105)), None);
+        assert!(lacks_contrast(&[255; 64]).is_some());
+        assert!(lacks_contrast(&[]).is_some());
+    }
 
     /// Texture only in the top quarter of the rows: the thesis's window sees none of it.
     #[test]
