@@ -42,8 +42,8 @@ clean:
 # Everything: speed figures, meshing, vision, the 15-run seed-replica suite flown free
 # inertial, grid, and tight on both front ends (classic, then tracking, side by side, with
 # where each one's time goes), the fault suite on its first three runs and the known-points
-# straight suite: 8 min 11 s here with the suite simulated (about 9 more to simulate it
-# first). bench-quick: the suite's first two runs only (about 40 s with the suite simulated).
+# straight suite: 5 min 28 s and 5 min 50 s here with the suite simulated, 8 min 11 s with
+# the machine under load (about 9 more to simulate it first). bench-quick: the suite's first two runs only (about 40 s with the suite simulated).
 bench: build
 	$(CARGO) run $(BUILD) -q -p vanspr-bench
 
