@@ -373,9 +373,13 @@ impl Diagnostics<'_> {
         let frame = self.log_dir.join("cam0/data").join(name);
         let dir = self.dir.clone();
         let (view, matches) = (view.clone(), matches.clone());
-        self.writers.push(std::thread::spawn(move || {
-            write_picture(&frame, &dir, stamp_ns, &view, &matches)
-        }));
+        let spawned = std::thread::Builder::new()
+            .name("diagnostics".into())
+            .spawn(move || write_picture(&frame, &dir, stamp_ns, &view, &matches));
+        // Where no thread can be had, the picture is skipped, as any that cannot be written is.
+        if let Ok(writer) = spawned {
+            self.writers.push(writer);
+        }
     }
 }
 

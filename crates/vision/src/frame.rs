@@ -433,9 +433,9 @@ struct Scene<'a> {
 mod tests {
     use super::*;
 
-    /// Half the pixels at one level and half at another spread by half their difference:
-    /// levels 3 apart (sd 1.5) hold no contrast, 5 apart (sd 2.5) do; the message gives the
-    /// mean and the spread.
+    /// Pixels half at one level and half at another have a standard deviation of half the
+    /// levels' difference: 3 apart (sd 1.5) hold no contrast, 5 apart (sd 2.5) do; the
+    /// message gives the mean and the spread.
     #[test]
     fn contrast_is_the_pixels_standard_deviation_against_two_levels() {
         let halves = |a: u8, b: u8| [vec![a; 5000], vec![b; 5000]].concat();
