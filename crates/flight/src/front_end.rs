@@ -12,7 +12,7 @@ use vanspr_geodesy::{Geodetic, LocalTangentFrame};
 use vanspr_render::{BodyPose, RenderOptions, Renderer, View, ViewPose};
 use vanspr_runlog::{CameraStream, LandmarkAccuracy, LandmarkObservation, RigidTransform, RunLog};
 use vanspr_ukf::Ukf;
-use vanspr_vision::image_io::read_gray;
+use vanspr_vision::image_io::{read_gray, GrayImage};
 use vanspr_vision::tracking::Pyramid;
 use vanspr_vision::{Correspondence, Features, FrameMatcher, FrameMatches, MatchOptions, NoUpdate};
 use vanspr_world::World;
@@ -292,14 +292,9 @@ struct Backoff {
 impl Backoff {
     const LONGEST: usize = 8;
 
-    /// Whether the next starved frame will be retried.
-    fn due(&self) -> bool {
-        self.skip == 0
-    }
-
     /// Whether to retry this starved frame (counting it as skipped when not).
     fn ready(&mut self) -> bool {
-        if self.due() {
+        if self.skip == 0 {
             return true;
         }
         self.skip -= 1;
@@ -372,10 +367,17 @@ impl Diagnostics<'_> {
         };
         let frame = self.log_dir.join("cam0/data").join(name);
         let dir = self.dir.clone();
-        let (view, matches) = (view.clone(), matches.clone());
+        // The picture needs the render's intensity alone, not its depth and labels.
+        let [width, height] = view.size();
+        let render = GrayImage {
+            width,
+            height,
+            pixels: view.gray.clone(),
+        };
+        let matches = matches.clone();
         let spawned = std::thread::Builder::new()
             .name("diagnostics".into())
-            .spawn(move || write_picture(&frame, &dir, stamp_ns, &view, &matches));
+            .spawn(move || write_picture(&frame, &dir, stamp_ns, &render, &matches));
         // Where no thread can be had, the picture is skipped, as any that cannot be written is.
         if let Ok(writer) = spawned {
             self.writers.push(writer);
@@ -392,13 +394,19 @@ impl Drop for Diagnostics<'_> {
     }
 }
 
-/// The side-by-side picture of `frame` and `view` as `dir/<stamp>.png`, written atomically;
-/// nothing where the frame cannot be read or the picture written.
-fn write_picture(frame: &Path, dir: &Path, stamp_ns: i64, view: &View, matches: &FrameMatches) {
+/// The side-by-side picture of `frame` and `render` as `dir/<stamp>.png`, written
+/// atomically; nothing where the frame cannot be read or the picture written.
+fn write_picture(
+    frame: &Path,
+    dir: &Path,
+    stamp_ns: i64,
+    render: &GrayImage,
+    matches: &FrameMatches,
+) {
     let Ok(real) = read_gray(frame, 1) else {
         return;
     };
-    let Some(picture) = vanspr_vision::diagnostics::side_by_side(&real, view, matches) else {
+    let Some(picture) = vanspr_vision::diagnostics::side_by_side(&real, render, matches) else {
         return;
     };
     if std::fs::create_dir_all(dir).is_ok() {

@@ -3,7 +3,6 @@
 //! matches in red.
 
 use nalgebra::Vector2;
-use vanspr_render::View;
 
 use crate::frame::FrameMatches;
 use crate::image_io::GrayImage;
@@ -22,18 +21,19 @@ fn line(image: &mut image::RgbImage, a: Vector2<f64>, b: Vector2<f64>, colour: [
     }
 }
 
-/// Real frame | render, with the matches drawn. Both must be the same size.
+/// Real frame | render (its intensity), with the matches drawn. Both must be the same size.
 pub fn side_by_side(
     real: &GrayImage,
-    view: &View,
+    render: &GrayImage,
     matches: &FrameMatches,
 ) -> Option<image::RgbImage> {
-    let [w, h] = view.size();
-    if [real.width, real.height] != [w, h] || real.pixels.len() != (w * h) as usize {
+    let [w, h] = [render.width, render.height];
+    let whole = |image: &GrayImage| image.pixels.len() == (w * h) as usize;
+    if [real.width, real.height] != [w, h] || !whole(real) || !whole(render) {
         return None;
     }
     let mut out = image::RgbImage::new(2 * w, h);
-    for (i, (r, s)) in real.pixels.iter().zip(&view.gray).enumerate() {
+    for (i, (r, s)) in real.pixels.iter().zip(&render.pixels).enumerate() {
         let (x, y) = (i as u32 % w, i as u32 / w);
         out.put_pixel(x, y, image::Rgb([*r; 3]));
         out.put_pixel(x + w, y, image::Rgb([*s; 3]));
