@@ -80,16 +80,23 @@ fn capture_consistency(
 }
 
 /// The first frame (seconds of log) whose view, at its true pose and within the reach of
-/// the capture's rectification (4 heights), lies at least a quarter over a cell of the map
-/// index's level `level` that holds features: where the capture has imagery of that level's
-/// scale to match. Its stamp, seconds; None if no frame does.
-fn first_frame_over(run_log: &RunLog, world: &vanspr_world::World, level: usize) -> Option<f64> {
+/// the capture's rectification (4 heights), lies at least a quarter over cells of the map
+/// index's `levels` that hold features: where the capture has imagery of those levels'
+/// scales to match. Its stamp, seconds; None if no frame does.
+fn first_frame_over(
+    run_log: &RunLog,
+    world: &vanspr_world::World,
+    levels: &[usize],
+) -> Option<f64> {
     use vanspr_render::{BodyPose, ViewPose};
     let (Some(truth), Some(camera_stream)) = (run_log.truth.as_ref(), run_log.camera.as_ref())
     else {
         return None;
     };
-    let index = world.map_index.get(level)?;
+    let indices: Vec<_> = levels.iter().filter_map(|&l| world.map_index.get(l)).collect();
+    if indices.is_empty() {
+        return None;
+    }
     let o = world.metadata.origin;
     let local = LocalTangentFrame::new(Geodetic::from_degrees(o[0], o[1], o[2]));
     let camera = vanspr_camera::Camera::from_sensor(&camera_stream.sensor);
@@ -123,7 +130,7 @@ fn first_frame_over(run_log: &RunLog, world: &vanspr_world::World, level: usize)
                     continue;
                 };
                 seen += 1;
-                over += usize::from(!index.in_area([n, e, n, e]).is_empty());
+                over += usize::from(indices.iter().any(|i| !i.in_area([n, e, n, e]).is_empty()));
             }
         }
         if seen > 0 && over * 4 >= seen {
@@ -166,11 +173,13 @@ pub fn run(lost: &SuiteOptions, reference: &SuiteOptions) -> anyhow::Result<Valu
         reference_logs.root.display()
     );
     println!(
-        "{:<22} {:>6} {:>9} {:>9} {:>7} {:>8} {:>7} {:>6} {:>8} {:>8} {:>6} {:>6} {:>7}",
+        "{:<22} {:>6} {:>9} {:>9} {:>7} {:>8} {:>7} {:>8} {:>7} {:>6} {:>8} {:>8} {:>6} {:>6} {:>7}",
         "run",
         "lost m",
         "capture s",
         "after s",
+        "img s",
+        "after i",
         "fine s",
         "after f",
         "fix/sig",
@@ -223,20 +232,27 @@ pub fn run(lost: &SuiteOptions, reference: &SuiteOptions) -> anyhow::Result<Valu
         };
         let capture_s = first_accepted.map(|t| t - first_row_s);
         let after_s = first_accepted.zip(reference_first).map(|(t, r)| t - r);
-        // Level 0 is the finest layer's native scale (the range world's 1 m inset).
-        let over_fine_s = first_frame_over(&run_log, &world, 0).map(|t| t - first_row_s);
+        // Level 0 is the finest layer's native scale (the range world's 1 m inset); over
+        // imagery is over any level's (the 5 m base included).
+        let over_fine_s = first_frame_over(&run_log, &world, &[0]).map(|t| t - first_row_s);
         let after_fine_s = capture_s.zip(over_fine_s).map(|(c, f)| c - f);
+        let all_levels: Vec<usize> = (0..world.map_index.len()).collect();
+        let over_any_s =
+            first_frame_over(&run_log, &world, &all_levels).map(|t| t - first_row_s);
+        let after_any_s = capture_s.zip(over_any_s).map(|(c, f)| c - f);
         let (anees, dim) = anees_after(&run_log, &out, capture_s.unwrap_or(f64::INFINITY))?;
         let (end, reference_end) = (spherical(&summary), spherical(&twin_summary));
         let rtf = summary["real_time_factor"].as_f64().unwrap_or(f64::NAN);
         let lost_by = run.spec.lost_by_m.unwrap_or(f64::NAN);
         let show = |v: Option<f64>, p: usize| v.map_or("-".into(), |x| format!("{x:.p$}"));
         println!(
-            "{:<22} {:>6.0} {:>9} {:>9} {:>7} {:>8} {:>7} {:>6} {:>8.2} {:>8.2} {:>6.2} {:>6.1} {:>7.1}",
+            "{:<22} {:>6.0} {:>9} {:>9} {:>7} {:>8} {:>7} {:>8} {:>7} {:>6} {:>8.2} {:>8.2} {:>6.2} {:>6.1} {:>7.1}",
             run.name,
             lost_by,
             show(capture_s, 1),
             show(after_s, 1),
+            show(over_any_s, 1),
+            show(after_any_s, 1),
             show(over_fine_s, 1),
             show(after_fine_s, 1),
             show(fix_sigmas, 2),
@@ -252,6 +268,8 @@ pub fn run(lost: &SuiteOptions, reference: &SuiteOptions) -> anyhow::Result<Valu
             "lost_by_m": lost_by,
             "capture_s": capture_s,
             "capture_after_first_reference_match_s": after_s,
+            "first_frame_over_imagery_s": over_any_s,
+            "capture_after_first_frame_over_imagery_s": after_any_s,
             "first_frame_over_finest_imagery_s": over_fine_s,
             "capture_after_first_frame_over_finest_imagery_s": after_fine_s,
             "fix_error_m": fix_error_m,
@@ -275,6 +293,7 @@ pub fn run(lost: &SuiteOptions, reference: &SuiteOptions) -> anyhow::Result<Valu
     };
     let late = late_after("capture_after_first_reference_match_s");
     let late_fine = late_after("capture_after_first_frame_over_finest_imagery_s");
+    let late_any = late_after("capture_after_first_frame_over_imagery_s");
     let wrong = column("fix_largest_axis_over_sigma")
         .iter()
         .filter(|s| **s > FIX_SIGMAS)
@@ -290,7 +309,7 @@ pub fn run(lost: &SuiteOptions, reference: &SuiteOptions) -> anyhow::Result<Valu
         column("reference_endgame_spherical_m"),
     );
     println!(
-        "captured {captured}/{n}; later than {CAPTURE_WITHIN_S} s after the reference's first match (or never): {late}, after the first frame over the finest imagery: {late_fine}; fixes beyond {FIX_SIGMAS} sigma: {wrong}; endgame mean {:.2} m (p90 {:.2}) against the reference's {:.2} m (p90 {:.2}), runs beyond {ENDGAME_FACTOR}x: {worse}; below {REAL_TIME_FACTOR}x real time: {slow}",
+        "captured {captured}/{n}; later than {CAPTURE_WITHIN_S} s after the reference's first match (or never): {late}, after the first frame over imagery: {late_any}, over the finest imagery: {late_fine}; fixes beyond {FIX_SIGMAS} sigma: {wrong}; endgame mean {:.2} m (p90 {:.2}) against the reference's {:.2} m (p90 {:.2}), runs beyond {ENDGAME_FACTOR}x: {worse}; below {REAL_TIME_FACTOR}x real time: {slow}",
         mean(&ends),
         p90(&ends),
         mean(&reference_ends),
@@ -303,6 +322,7 @@ pub fn run(lost: &SuiteOptions, reference: &SuiteOptions) -> anyhow::Result<Valu
         "runs": rows,
         "captured": captured,
         "late_or_never": late,
+        "late_or_never_after_imagery": late_any,
         "late_or_never_after_finest_imagery": late_fine,
         "fixes_beyond_3_sigma": wrong,
         "endgame_mean_m": mean(&ends),

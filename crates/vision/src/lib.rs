@@ -1,6 +1,8 @@
 //! Features and matching for VANSPR: which features of a real frame correspond to a render
 //! of the world, reliably enough to drive the filter.
 //!
+//! - [`correlate`]: normalized cross-correlation of masked images, to find a rectified frame
+//!   in a coarse orthoimage by its structure.
 //! - [`diagnostics`]: the side-by-side real | render picture of a matched frame.
 //! - [`features`]: OpenCV SIFT and ratio-test matching.
 //! - [`image_io`]: frames from PNG/JPEG files as 8-bit gray.
@@ -18,6 +20,7 @@
 //! which the crate's video bindings need) are linked.
 #![deny(missing_docs)]
 
+pub mod correlate;
 pub mod diagnostics;
 pub mod features;
 pub mod frame;

@@ -5,6 +5,8 @@
 //! pyramid is re-tiled from its finest level on load; the simulator re-tiles the imagery it
 //! changed. All use the same 2 x 2 box filter.
 
+use crate::metadata::ImageryLayer;
+
 /// The largest tile side, texels (a layer of more tiles than one is cut on this grid).
 pub const MAX_TILE_TEXELS: usize = 2048;
 /// The most tiles a layer takes (the array layers every wgpu device offers).
@@ -136,6 +138,57 @@ pub fn untile(
     image
 }
 
+/// A north-up window of level `level` of a tiled layer (`layer`'s metadata, `tiles` its
+/// texels): the texels inside the local-frame box `area_ne_m` (south, west, north, east,
+/// metres), clipped to the layer's grid, with the local north of its top edge and east of its
+/// left edge. None where the box misses the grid or the layer has no such level.
+pub fn layer_window(
+    layer: &ImageryLayer,
+    tiles: &LayerTiles,
+    level: usize,
+    area_ne_m: [f64; 4],
+) -> Option<(Raster, f64, f64)> {
+    if level >= levels_per_tile(layer.tile_texels) || tiles.len() != layer.tiles[0] * layer.tiles[1]
+    {
+        return None;
+    }
+    let side = layer.tile_texels >> level;
+    let texel_m = layer.texel_m * (1u64 << level) as f64;
+    let [columns, rows] = [layer.tiles[0] * side, layer.tiles[1] * side];
+    let clip = |v: f64, n: usize| v.clamp(0.0, n as f64) as usize;
+    let x0 = clip(((area_ne_m[1] - layer.west_m) / texel_m).floor(), columns);
+    let x1 = clip(((area_ne_m[3] - layer.west_m) / texel_m).ceil(), columns);
+    let y0 = clip(((layer.north_m - area_ne_m[2]) / texel_m).floor(), rows);
+    let y1 = clip(((layer.north_m - area_ne_m[0]) / texel_m).ceil(), rows);
+    if x1 <= x0 || y1 <= y0 {
+        return None;
+    }
+    let (width, height) = (x1 - x0, y1 - y0);
+    let mut window = Raster {
+        width,
+        height,
+        gray: vec![0; width * height],
+        coverage: vec![0; width * height],
+    };
+    for y in y0..y1 {
+        let mut x = x0;
+        while x < x1 {
+            let (gray, coverage) = tiles[(y / side) * layer.tiles[0] + x / side].get(level)?;
+            let n = (side - x % side).min(x1 - x);
+            let from = (y % side) * side + x % side;
+            let to = (y - y0) * width + (x - x0);
+            window.gray[to..to + n].copy_from_slice(gray.get(from..from + n)?);
+            window.coverage[to..to + n].copy_from_slice(coverage.get(from..from + n)?);
+            x += n;
+        }
+    }
+    Some((
+        window,
+        layer.north_m - y0 as f64 * texel_m,
+        layer.west_m + x0 as f64 * texel_m,
+    ))
+}
+
 /// Each level's covered fraction of the image's area (`width` x `height` texels at the finest
 /// level, a quarter of it a level coarser).
 fn covered_fractions(tiles: &LayerTiles, width: usize, height: usize) -> Vec<f64> {
@@ -234,5 +287,56 @@ mod tests {
         let (side, grid, tiles) = tile_layer(&wide).expect("tiles");
         assert_eq!((side, grid, tiles.len()), (2048, [2, 1], 2));
         assert_eq!(untile(&tiles, side, grid[0], 2100, 30), wide);
+    }
+
+    /// A 2100 x 30 image on two 2048-texel tiles, cut by a window that straddles the tile
+    /// seam: its texels are the image's own at level 0 and its tiles' box averages at level
+    /// 1, and its edges are where the box says, clipped to the grid.
+    #[test]
+    fn a_window_across_tiles_holds_the_texels_of_its_box() {
+        let (w, h) = (2100, 30);
+        let image = Raster {
+            width: w,
+            height: h,
+            gray: (0..w * h).map(|i| ((i * 7) % 251) as u8).collect(),
+            coverage: vec![255; w * h],
+        };
+        let (side, grid, tiles) = tile_layer(&image).expect("tiles");
+        let layer = ImageryLayer {
+            north_m: 100.0,
+            west_m: -50.0,
+            texel_m: 2.0,
+            size: [w, h],
+            tile_texels: side,
+            tiles: grid,
+            levels: layer_levels(&tiles, w, h, 2.0),
+            sources: vec![],
+        };
+        // Columns 2040..2060 and rows 5..15 of level 0: east from -50 + 2 x 2040.
+        let area = [100.0 - 30.0, -50.0 + 4080.0, 100.0 - 10.0, -50.0 + 4120.0];
+        let (window, north, west) = layer_window(&layer, &tiles, 0, area).expect("inside");
+        assert_eq!((window.width, window.height), (20, 10));
+        assert_eq!((north, west), (90.0, 4030.0));
+        for y in 0..10 {
+            for x in 0..20 {
+                assert_eq!(window.gray[y * 20 + x], image.gray[(5 + y) * w + 2040 + x]);
+            }
+        }
+        let (coarse, north, west) = layer_window(&layer, &tiles, 1, area).expect("inside");
+        // At 4 m the box's north edge (90 m) falls inside row 2, its south (70 m) inside row 7.
+        assert_eq!((coarse.width, coarse.height, north, west), (10, 6, 92.0, 4030.0));
+        let second_tile = downsample(&Raster {
+            width: side,
+            height: side,
+            gray: tiles[1][0].0.clone(),
+            coverage: tiles[1][0].1.clone(),
+        });
+        assert_eq!(coarse.gray[9], second_tile.gray[2 * 1024 + 5], "row 2, column 1029");
+        // A box reaching past the grid is clipped to it; one beside it misses.
+        let past = [-1e4, -1e4, 1e4, -50.0 + 20.0];
+        let (edge, north, west) = layer_window(&layer, &tiles, 0, past).expect("overlaps");
+        assert_eq!((edge.width, edge.height, north, west), (10, side, 100.0, -50.0));
+        assert!(layer_window(&layer, &tiles, 0, [0.0, -1e4, 10.0, -60.0]).is_none());
+        assert!(layer_window(&layer, &tiles, 12, area).is_none(), "no such level");
     }
 }

@@ -25,6 +25,8 @@ use vanspr_world::World;
 use crate::front_end::Prediction;
 use crate::stages::StageClock;
 
+mod structure;
+
 /// Sigmas of the prior's horizontal radius that a search covers.
 const LOST_SIGMAS: f64 = 3.0;
 /// The view is lost when the prior's 3-sigma radius exceeds this fraction of the view's
@@ -122,7 +124,8 @@ pub struct GlobalCapture<'a> {
 
 /// One hypothesis as checked.
 struct Hypothesis {
-    votes: usize,
+    /// What made it: its votes, or its correlation.
+    evidence: String,
     offset_ne_m: [f64; 2],
     outcome: Result<Fix, String>,
     inliers: usize,
@@ -178,7 +181,8 @@ impl<'a> GlobalCapture<'a> {
     /// shrinks it to nothing (on the lost cruise at 500 ft over the range's slope, the
     /// terrain under the prediction and the region's median both left the plane 11 m below
     /// the eye and a view of 33 x 40 texels). The origin's terrain where the region holds none.
-    fn ground_down_m(&self, eye_local_m: &Vector3<f64>, prediction: &Prediction) -> f64 {
+    /// With it, the range of down over the grid (highest ground, lowest ground).
+    fn ground_down_m(&self, eye_local_m: &Vector3<f64>, prediction: &Prediction) -> (f64, [f64; 2]) {
         let [sn, se] = prediction.sigma_ne_m().map(|s| LOST_SIGMAS * s);
         let mut downs: Vec<f64> = (0..49)
             .filter_map(|k| {
@@ -188,9 +192,12 @@ impl<'a> GlobalCapture<'a> {
             })
             .collect();
         downs.sort_by(f64::total_cmp);
-        match downs.get(downs.len() * 9 / 10) {
-            Some(down) => *down,
-            None => self.terrain_down_or_origin_m(eye_local_m),
+        match (downs.get(downs.len() * 9 / 10), downs.first(), downs.last()) {
+            (Some(plane), Some(highest), Some(lowest)) => (*plane, [*highest, *lowest]),
+            _ => {
+                let origin = self.terrain_down_or_origin_m(eye_local_m);
+                (origin, [origin; 2])
+            }
         }
     }
 
@@ -284,7 +291,7 @@ impl<'a> GlobalCapture<'a> {
             inliers: 0,
             report,
         };
-        let down = self.ground_down_m(&pose.eye_local_m, prediction);
+        let (down, region_downs) = self.ground_down_m(&pose.eye_local_m, prediction);
         let Some((_, texel_m)) = self.view_scale(pose, down) else {
             return none("global capture: the view does not reach the ground".into());
         };
@@ -527,11 +534,19 @@ impl<'a> GlobalCapture<'a> {
                 )
             });
             hypotheses.push(Hypothesis {
-                votes: members.len(),
+                evidence: format!("{} votes", members.len()),
                 offset_ne_m: centre,
                 outcome,
                 inliers,
             });
+        }
+        // Where no index feature's hypothesis holds, the view's structure may: over a coarse
+        // layer the frame's keypoints are its own fine detail and the layer's are alike.
+        if !hypotheses.iter().any(|h| h.outcome.is_ok()) {
+            let by_structure = clock.time("capture: structure", || {
+                self.structure_hypotheses(&view, area, pose, prediction, region_downs)
+            });
+            hypotheses.extend(by_structure);
         }
         self.conclude(stamp_ns, pose, matches.len(), hypotheses, &view)
     }
@@ -777,9 +792,9 @@ impl<'a> GlobalCapture<'a> {
                     Err(_) => String::new(),
                 };
                 format!(
-                    "h{} {} votes at {:+.0} N {:+.0} E, {} inliers{at}: {verdict}",
+                    "h{} {} at {:+.0} N {:+.0} E, {} inliers{at}: {verdict}",
                     k + 1,
-                    h.votes,
+                    h.evidence,
                     h.offset_ne_m[0],
                     h.offset_ne_m[1],
                     h.inliers
