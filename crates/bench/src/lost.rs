@@ -93,7 +93,10 @@ fn first_frame_over(
     else {
         return None;
     };
-    let indices: Vec<_> = levels.iter().filter_map(|&l| world.map_index.get(l)).collect();
+    let indices: Vec<_> = levels
+        .iter()
+        .filter_map(|&l| world.map_index.get(l))
+        .collect();
     if indices.is_empty() {
         return None;
     }
@@ -237,8 +240,7 @@ pub fn run(lost: &SuiteOptions, reference: &SuiteOptions) -> anyhow::Result<Valu
         let over_fine_s = first_frame_over(&run_log, &world, &[0]).map(|t| t - first_row_s);
         let after_fine_s = capture_s.zip(over_fine_s).map(|(c, f)| c - f);
         let all_levels: Vec<usize> = (0..world.map_index.len()).collect();
-        let over_any_s =
-            first_frame_over(&run_log, &world, &all_levels).map(|t| t - first_row_s);
+        let over_any_s = first_frame_over(&run_log, &world, &all_levels).map(|t| t - first_row_s);
         let after_any_s = capture_s.zip(over_any_s).map(|(c, f)| c - f);
         let (anees, dim) = anees_after(&run_log, &out, capture_s.unwrap_or(f64::INFINITY))?;
         let (end, reference_end) = (spherical(&summary), spherical(&twin_summary));

@@ -60,7 +60,9 @@ impl MaskedImage {
     /// holds data only where all it covers does. The new pixel (u, v) is centred on the old
     /// ((u + 0.5) / fx - 0.5, (v + 0.5) / fy - 0.5), with fx and fy the new size over the old.
     pub fn resized(&self, factor: f64) -> Result<Self, VisionError> {
-        let size = self.size.map(|v| ((v as f64 * factor).round() as usize).max(1));
+        let size = self
+            .size
+            .map(|v| ((v as f64 * factor).round() as usize).max(1));
         let (gray, mask) = self.mats()?;
         let dsize = Size::new(size[0] as i32, size[1] as i32);
         let mut small = Mat::default();
@@ -166,8 +168,8 @@ impl MaskedImage {
             .zip(&self.mask)
             .filter(|(_, &m)| m == 255)
             .fold((0u64, 0u64), |(s, n), (&g, _)| (s + u64::from(g), n + 1));
-        if n > 0 {
-            let mean = (sum / n) as u8;
+        if let Some(mean) = sum.checked_div(n) {
+            let mean = mean as u8;
             for (g, &m) in self.gray.iter_mut().zip(&self.mask) {
                 if m != 255 {
                     *g = mean;
@@ -218,6 +220,17 @@ impl MaskedImage {
     }
 }
 
+/// The parabola's vertex offset through three samples about the middle one, within half a
+/// sample.
+fn vertex_offset(before: f64, at: f64, after: f64) -> f64 {
+    let curvature = before - 2.0 * at + after;
+    if curvature < 0.0 {
+        (0.5 * (before - after) / curvature).clamp(-0.5, 0.5)
+    } else {
+        0.0
+    }
+}
+
 /// The template's zero-mean normalized correlation at every placement in the image. Its texels
 /// without data take its data's mean, so they add nothing to the correlation's numerator:
 /// one frequency-domain correlation where OpenCV's masked one takes several (and 4.6
@@ -242,17 +255,6 @@ fn correlation_map(image: &MaskedImage, template: &MaskedImage) -> Result<Mat, V
         &core::no_array(),
     )?;
     Ok(score)
-}
-
-/// The parabola's vertex offset through three samples about the middle one, within half a
-/// sample.
-fn vertex_offset(before: f64, at: f64, after: f64) -> f64 {
-    let curvature = before - 2.0 * at + after;
-    if curvature < 0.0 {
-        (0.5 * (before - after) / curvature).clamp(-0.5, 0.5)
-    } else {
-        0.0
-    }
 }
 
 /// The `max_peaks` highest correlation peaks of `template` in `image`, each at least
@@ -404,7 +406,8 @@ mod tests {
     /// (so a correlation peak spans a few pixels, as on imagery), plus a gentle wave.
     fn pattern(w: usize, h: usize) -> Vec<u8> {
         let noise = |x: usize, y: usize| {
-            let mut v = (x as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ (y as u64).wrapping_mul(0xc2b2_ae3d_27d4_eb4f);
+            let mut v = (x as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15)
+                ^ (y as u64).wrapping_mul(0xc2b2_ae3d_27d4_eb4f);
             v ^= v >> 29;
             v = v.wrapping_mul(0xbf58_476d_1ce4_e5b9);
             v ^= v >> 32;
@@ -413,8 +416,10 @@ mod tests {
         (0..w * h)
             .map(|i| {
                 let (x, y) = (i % w, i / w);
-                let block = (noise(x, y) + noise(x + 1, y) + noise(x, y + 1) + noise(x + 1, y + 1)) / 4.0;
-                (50.0 + block + 20.0 * (0.05 * x as f64 + 0.03 * y as f64).sin()).clamp(0.0, 255.0) as u8
+                let block =
+                    (noise(x, y) + noise(x + 1, y) + noise(x, y + 1) + noise(x + 1, y + 1)) / 4.0;
+                (50.0 + block + 20.0 * (0.05 * x as f64 + 0.03 * y as f64).sin()).clamp(0.0, 255.0)
+                    as u8
             })
             .collect()
     }
@@ -443,23 +448,40 @@ mod tests {
         }
         let peaks = correlation_peaks(&image, &template, 0.95, 2, 10).expect("peaks");
         assert_eq!(peaks.len(), 2);
-        assert!((peaks[0].xy[0] - 37.0).abs() < 0.1 && (peaks[0].xy[1] - 21.0).abs() < 0.1, "{peaks:?}");
+        assert!(
+            (peaks[0].xy[0] - 37.0).abs() < 0.1 && (peaks[0].xy[1] - 21.0).abs() < 0.1,
+            "{peaks:?}"
+        );
         // The image under the template's masked corners still counts in its variance.
         assert!(peaks[0].score > 0.98, "{:?}", peaks[0]);
         let gap = |a: &Peak, b: &Peak| (a.xy[0] - b.xy[0]).abs().max((a.xy[1] - b.xy[1]).abs());
         assert!(gap(&peaks[0], &peaks[1]) >= 9.5);
-        assert!(peaks.iter().all(|p| p.xy[0] + tw as f64 <= 100.0 + 0.05 * tw as f64));
+        assert!(peaks
+            .iter()
+            .all(|p| p.xy[0] + tw as f64 <= 100.0 + 0.05 * tw as f64));
 
         // A patch of the template, searched near where it is, is found at its true place.
-        let (found, score) =
-            locate_patch(&image, &template, [15, 12], 5, [37.0 + 15.0 + 2.6, 21.0 + 12.0 - 1.8], 6)
-                .expect("found");
-        assert!((found[0] - 52.0).abs() < 0.1 && (found[1] - 33.0).abs() < 0.1, "{found:?}");
+        let (found, score) = locate_patch(
+            &image,
+            &template,
+            [15, 12],
+            5,
+            [37.0 + 15.0 + 2.6, 21.0 + 12.0 - 1.8],
+            6,
+        )
+        .expect("found");
+        assert!(
+            (found[0] - 52.0).abs() < 0.1 && (found[1] - 33.0).abs() < 0.1,
+            "{found:?}"
+        );
         assert!(score > 0.999);
         // Searched too far from it (9 pixels off, a search of 4), whatever is found there
         // correlates poorly.
         let elsewhere = locate_patch(&image, &template, [15, 12], 5, [52.0 + 9.0, 33.0], 4);
-        assert!(elsewhere.is_none_or(|(_, score)| score < 0.5), "{elsewhere:?}");
+        assert!(
+            elsewhere.is_none_or(|(_, score)| score < 0.5),
+            "{elsewhere:?}"
+        );
         // A patch over the template's masked corner is not used.
         assert!(locate_patch(&image, &template, [3, 3], 3, [40.0, 24.0], 4).is_none());
     }
@@ -477,7 +499,11 @@ mod tests {
         let small = image.resized(0.5).expect("resized");
         assert_eq!(small.size, [2, 1]);
         assert_eq!(small.gray[1], 100);
-        assert!((i32::from(small.gray[0]) - 25).abs() <= 1, "{:?}", small.gray);
+        assert!(
+            (i32::from(small.gray[0]) - 25).abs() <= 1,
+            "{:?}",
+            small.gray
+        );
         assert_eq!(small.mask, vec![255, 0]);
         assert!(MaskedImage::new(vec![0; 3], vec![0; 4], [2, 2]).is_err());
     }
@@ -488,7 +514,13 @@ mod tests {
     fn the_textured_mask_drops_featureless_ground() {
         let (w, h) = (20, 6);
         let gray: Vec<u8> = (0..w * h)
-            .map(|i| if i % w < 10 { 100 } else { 100 + 30 * ((i % w + i / w) % 2) as u8 })
+            .map(|i| {
+                if i % w < 10 {
+                    100
+                } else {
+                    100 + 30 * ((i % w + i / w) % 2) as u8
+                }
+            })
             .collect();
         let mut mask = vec![255u8; w * h];
         mask[0] = 0;

@@ -324,19 +324,32 @@ mod tests {
         }
         let (coarse, north, west) = layer_window(&layer, &tiles, 1, area).expect("inside");
         // At 4 m the box's north edge (90 m) falls inside row 2, its south (70 m) inside row 7.
-        assert_eq!((coarse.width, coarse.height, north, west), (10, 6, 92.0, 4030.0));
+        assert_eq!(
+            (coarse.width, coarse.height, north, west),
+            (10, 6, 92.0, 4030.0)
+        );
         let second_tile = downsample(&Raster {
             width: side,
             height: side,
             gray: tiles[1][0].0.clone(),
             coverage: tiles[1][0].1.clone(),
         });
-        assert_eq!(coarse.gray[9], second_tile.gray[2 * 1024 + 5], "row 2, column 1029");
+        assert_eq!(
+            coarse.gray[9],
+            second_tile.gray[2 * 1024 + 5],
+            "row 2, column 1029"
+        );
         // A box reaching past the grid is clipped to it; one beside it misses.
         let past = [-1e4, -1e4, 1e4, -50.0 + 20.0];
         let (edge, north, west) = layer_window(&layer, &tiles, 0, past).expect("overlaps");
-        assert_eq!((edge.width, edge.height, north, west), (10, side, 100.0, -50.0));
+        assert_eq!(
+            (edge.width, edge.height, north, west),
+            (10, side, 100.0, -50.0)
+        );
         assert!(layer_window(&layer, &tiles, 0, [0.0, -1e4, 10.0, -60.0]).is_none());
-        assert!(layer_window(&layer, &tiles, 12, area).is_none(), "no such level");
+        assert!(
+            layer_window(&layer, &tiles, 12, area).is_none(),
+            "no such level"
+        );
     }
 }

@@ -76,6 +76,8 @@ const DRIFT_MPS: f64 = 3.0;
 /// With no imagery under the search region, this many frames wait before the next attempt;
 /// after an attempt that leaves nothing waiting, this many.
 const NO_IMAGERY_SKIP: usize = 8;
+/// The structure's search runs at every this many attempts (and whenever a hypothesis waits).
+const STRUCTURE_EVERY: usize = 2;
 const SEARCH_SKIP: usize = 1;
 
 /// A capture's fix: the camera position, local frame, and its covariance.
@@ -120,6 +122,11 @@ pub struct GlobalCapture<'a> {
     skip: usize,
     /// The sigma at which the prediction was found lost, while it is.
     lost_sigma_m: Option<f64>,
+    /// Whether the index's votes are searched: always, but in the tests of the structure's
+    /// search alone.
+    index_votes: bool,
+    /// Attempts since the structure's search last ran.
+    since_structure: usize,
 }
 
 /// One hypothesis as checked.
@@ -146,6 +153,8 @@ impl<'a> GlobalCapture<'a> {
             pending: None,
             skip: 0,
             lost_sigma_m: None,
+            index_votes: true,
+            since_structure: STRUCTURE_EVERY,
         })
     }
 
@@ -182,7 +191,11 @@ impl<'a> GlobalCapture<'a> {
     /// terrain under the prediction and the region's median both left the plane 11 m below
     /// the eye and a view of 33 x 40 texels). The origin's terrain where the region holds none.
     /// With it, the range of down over the grid (highest ground, lowest ground).
-    fn ground_down_m(&self, eye_local_m: &Vector3<f64>, prediction: &Prediction) -> (f64, [f64; 2]) {
+    fn ground_down_m(
+        &self,
+        eye_local_m: &Vector3<f64>,
+        prediction: &Prediction,
+    ) -> (f64, [f64; 2]) {
         let [sn, se] = prediction.sigma_ne_m().map(|s| LOST_SIGMAS * s);
         let mut downs: Vec<f64> = (0..49)
             .filter_map(|k| {
@@ -463,9 +476,12 @@ impl<'a> GlobalCapture<'a> {
             + VOTE_SIGMAS
                 * (sigma_turn + prediction.cov_ned_m2[(2, 2)].max(0.0).sqrt() / height_m)
                 * half_diagonal_m;
-        let peaks = clock.time("capture: vote", || {
-            vote_peaks(&votes.iter().map(|v| v.0).collect::<Vec<_>>(), radius_m)
-        });
+        let peaks = match self.index_votes {
+            true => clock.time("capture: vote", || {
+                vote_peaks(&votes.iter().map(|v| v.0).collect::<Vec<_>>(), radius_m)
+            }),
+            false => vec![],
+        };
         let mut hypotheses = Vec::new();
         for members in peaks {
             if members.len() < MIN_VOTES {
@@ -541,8 +557,14 @@ impl<'a> GlobalCapture<'a> {
             });
         }
         // Where no index feature's hypothesis holds, the view's structure may: over a coarse
-        // layer the frame's keypoints are its own fine detail and the layer's are alike.
-        if !hypotheses.iter().any(|h| h.outcome.is_ok()) {
+        // layer the frame's keypoints are its own fine detail and the layer's are alike. It
+        // costs about two attempts' votes (a 5 m layer's 1,000 x 800 texels at seven
+        // scales), so it runs every other attempt, and at every attempt that may confirm a
+        // waiting hypothesis.
+        self.since_structure += 1;
+        let structure_due = self.since_structure >= STRUCTURE_EVERY || self.pending.is_some();
+        if structure_due && !hypotheses.iter().any(|h| h.outcome.is_ok()) {
+            self.since_structure = 0;
             let by_structure = clock.time("capture: structure", || {
                 self.structure_hypotheses(&view, area, pose, prediction, region_downs)
             });
@@ -938,13 +960,21 @@ mod tests {
     use super::*;
     use vanspr_render::BodyPose;
 
-    /// The range world's own render at a true pose over its 1 m inset, offered twice to a
-    /// prediction 800 m off (480 m north, 640 m east; sigma 600 m, a degree of heading): the
-    /// first attempt waits, the second accepts a fix within 3 of its sigmas of the true eye.
-    /// The same frame offered where the search region holds none of it (the prediction 9 km
-    /// away, sigma 300 m: the index's imagery does not reach) accepts nothing.
-    #[test]
-    fn a_lost_prediction_is_captured_from_the_map_index_and_only_where_it_is() {
+    /// A lost capture's known answer: the range world's own render at a true pose (450 m over
+    /// `truth_ne_m`, heading `yaw_deg`, 12 degrees nose down) offered twice to a prediction
+    /// `offset_ne_m` off (sigma 600 m, a degree of heading), the index's votes on or off. The
+    /// first attempt waits; the second accepts a fix within `within_m` and 3 of its sigmas of
+    /// the true eye. The same frame offered where the search region holds none of it (the
+    /// prediction 9 km to the `far_north_m` side, sigma 300 m) accepts nothing. The two
+    /// attempts' reports.
+    pub(super) fn captures_where_it_is_and_only_there(
+        truth_ne_m: [f64; 2],
+        yaw_deg: f64,
+        offset_ne_m: [f64; 2],
+        far_north_m: f64,
+        index_votes: bool,
+        within_m: f64,
+    ) -> (String, String) {
         let (world, camera, mount, mut renderer, local) = crate::front_end::tests::range_scene();
         assert!(!world.map_index.is_empty());
         let body_at = |north_m: f64, east_m: f64, yaw_deg: f64| {
@@ -956,10 +986,12 @@ mod tests {
                 rpy_rad: Vector3::new(0.0, (-12f64).to_radians(), yaw_deg.to_radians()),
             }
         };
-        let pose_of = |body: &BodyPose| {
-            ViewPose::from_body(&local, body, &mount.rot_s_to_b, &mount.translation_m)
-        };
-        let truth = pose_of(&body_at(-700.0, -100.0, 10.0));
+        let truth = ViewPose::from_body(
+            &local,
+            &body_at(truth_ne_m[0], truth_ne_m[1], yaw_deg),
+            &mount.rot_s_to_b,
+            &mount.translation_m,
+        );
         let frame = renderer.render(&[truth]).expect("render").remove(0);
         let prediction = |sigma_m: f64| Prediction {
             body: body_at(0.0, 0.0, 0.0),
@@ -970,34 +1002,32 @@ mod tests {
             )),
             sigma_att_rad: 1f64.to_radians(),
         };
+        let attempt_at = |capture: &mut GlobalCapture, predicted: &ViewPose, k: i64, sigma: f64| {
+            let attempt = capture.attempt(
+                &frame.gray,
+                1_000_000_000 + k * 333_000_000,
+                predicted,
+                &prediction(sigma),
+                &StageClock::default(),
+            );
+            eprintln!("{}", attempt.report);
+            attempt
+        };
         let mut capture = GlobalCapture::new(&world, &camera).expect("an index");
+        capture.index_votes = index_votes;
         let mut predicted = truth;
-        predicted.eye_local_m += Vector3::new(480.0, 640.0, 0.0);
+        predicted.eye_local_m += Vector3::new(offset_ne_m[0], offset_ne_m[1], 0.0);
         predicted.rot_cam_to_local =
             *Rotation3::from_axis_angle(&Vector3::z_axis(), 1f64.to_radians()).matrix()
                 * truth.rot_cam_to_local;
         assert!(capture.is_lost(&predicted, &prediction(600.0)));
-        let first = capture.attempt(
-            &frame.gray,
-            1_000_000_000,
-            &predicted,
-            &prediction(600.0),
-            &StageClock::default(),
-        );
-        eprintln!("{}", first.report);
+        let first = attempt_at(&mut capture, &predicted, 0, 600.0);
         assert!(
             first.fix.is_none() && first.report.contains("waiting"),
             "{}",
             first.report
         );
-        let second = capture.attempt(
-            &frame.gray,
-            1_333_000_000,
-            &predicted,
-            &prediction(600.0),
-            &StageClock::default(),
-        );
-        eprintln!("{}", second.report);
+        let second = attempt_at(&mut capture, &predicted, 1, 600.0);
         let fix = second.fix.expect("the second attempt agrees");
         let error = fix.eye_local_m - truth.eye_local_m;
         let nees =
@@ -1007,28 +1037,34 @@ mod tests {
             fix.cov_m2.trace().sqrt()
         );
         assert!(
-            error.norm() < 30.0 && nees < chi_square_quantile(0.9973, 3.0),
+            error.norm() < within_m && nees < chi_square_quantile(0.9973, 3.0),
             "{error:?}, NEES {nees}"
         );
 
         let mut elsewhere = GlobalCapture::new(&world, &camera).expect("an index");
+        elsewhere.index_votes = index_votes;
         let mut far = truth;
-        far.eye_local_m += Vector3::new(9000.0, 0.0, 0.0);
+        far.eye_local_m += Vector3::new(far_north_m, 0.0, 0.0);
         for k in 0..3 {
-            let attempt = elsewhere.attempt(
-                &frame.gray,
-                1_000_000_000 + k * 333_000_000,
-                &far,
-                &prediction(300.0),
-                &StageClock::default(),
-            );
-            assert!(attempt.fix.is_none(), "{}", attempt.report);
+            assert!(attempt_at(&mut elsewhere, &far, k, 300.0).fix.is_none());
         }
+        (first.report, second.report)
     }
 
-    /// Votes around two true offsets and a scatter of outliers: the larger cluster comes first
-    /// with its members' mean, the smaller second, and no outlier makes a peak of its own
-    /// before them.
+    /// Over the 1 m inset, 800 m off (480 m north, 640 m east), by the index's votes.
+    #[test]
+    fn a_lost_prediction_is_captured_from_the_map_index_and_only_where_it_is() {
+        let (_, accepted) = captures_where_it_is_and_only_there(
+            [-700.0, -100.0],
+            10.0,
+            [480.0, 640.0],
+            9000.0,
+            true,
+            30.0,
+        );
+        assert!(accepted.contains("votes at"), "{accepted}");
+    }
+
     #[test]
     fn the_strongest_cluster_of_votes_is_the_first_hypothesis() {
         let mut votes = Vec::new();

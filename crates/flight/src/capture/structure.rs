@@ -22,6 +22,11 @@ const MAX_SEARCH_TEXELS: f64 = 640.0;
 /// The view must span this many of a level's texels on its shorter side to be correlated
 /// there: fewer hold too little structure to be told from elsewhere.
 const MIN_TEMPLATE_TEXELS: f64 = 24.0;
+/// The coarse search climbs the pyramid only while the view, at its smallest scale, still
+/// spans this many texels on its shorter side: a view of fewer is found as well in wrong
+/// places (the 500 ft cruise's view, 40 x 28 texels at 10 m, never ranked its true place
+/// among the best four; at 5 m it spans twice that).
+const MIN_SEARCH_TEMPLATE_TEXELS: f64 = 48.0;
 /// Peaks taken at each scale, those kept over all scales (whose scale fits the terrain
 /// under them), and the share of the view's data that must fall on imagery.
 const PEAKS_PER_SCALE: usize = 8;
@@ -197,7 +202,8 @@ impl GlobalCapture<'_> {
         let plane_height = (view.ground_down_m - eye_down).max(1.0);
         let sigma_height = LOST_SIGMAS * prediction.cov_ned_m2[(2, 2)].max(0.0).sqrt();
         let lowest = ((region_downs[0] - eye_down - sigma_height) / plane_height).max(0.5);
-        let highest = ((region_downs[1] - eye_down + sigma_height) / plane_height).clamp(lowest, 2.0);
+        let highest =
+            ((region_downs[1] - eye_down + sigma_height) / plane_height).clamp(lowest, 2.0);
         let span = (highest / lowest).ln();
         let steps = ((span / SCALE_STEP.ln()).ceil() as usize).clamp(0, MAX_SCALES - 1);
         (0..=steps)
@@ -234,7 +240,9 @@ impl GlobalCapture<'_> {
         };
         let localization = 0.5 * stated.info.texel_m;
         let systematic = (
-            (stated.info.sigma_h_m.powi(2) - localization.powi(2)).max(0.0).sqrt(),
+            (stated.info.sigma_h_m.powi(2) - localization.powi(2))
+                .max(0.0)
+                .sqrt(),
             stated.info.sigma_v_m,
         );
         let texel = |k: usize| layer.texel_m * (1u64 << k) as f64;
@@ -250,9 +258,8 @@ impl GlobalCapture<'_> {
         }
         // A view without texture at the layer's scale (ground beyond the imagery, haze) has no
         // structure to place: its correlation peaks are noise.
-        let textured = Scaled::of(masked, view.texel_m / texel(fine)).map_or(0, |v| {
-            textured_patches(&v.image).len()
-        });
+        let textured = Scaled::of(masked, view.texel_m / texel(fine))
+            .map_or(0, |v| textured_patches(&v.image).len());
         if textured < MIN_INLIERS {
             return vec![];
         }
@@ -273,10 +280,11 @@ impl GlobalCapture<'_> {
             return vec![];
         }
         let region_m = (clipped[2] - clipped[0]).max(clipped[3] - clipped[1]);
+        let least_scale = scales.first().copied().unwrap_or(1.0);
         let mut coarse = fine;
         while coarse + 1 < levels
             && region_m / texel(coarse) > MAX_SEARCH_TEXELS
-            && shorter_m / texel(coarse + 1) >= MIN_TEMPLATE_TEXELS
+            && shorter_m * least_scale / texel(coarse + 1) >= MIN_SEARCH_TEMPLATE_TEXELS
         {
             coarse += 1;
         }
@@ -308,8 +316,7 @@ impl GlobalCapture<'_> {
                 MIN_OVERLAP,
                 PEAKS_PER_SCALE,
                 suppress,
-            )
-            else {
+            ) else {
                 continue;
             };
             placed.extend(peaks.into_iter().map(|peak| Placed {
@@ -334,11 +341,13 @@ impl GlobalCapture<'_> {
             .map(|w| w[1] / w[0])
             .fold(SCALE_STEP, f64::max);
         let scale_fits = |scale: f64, at: [f64; 2]| {
-            self.world.terrain_down_at(at[0], at[1]).is_some_and(|down| {
-                let lowest = (down - eye_down - sigma_height) / plane_height;
-                let highest = (down - eye_down + sigma_height) / plane_height;
-                scale * step >= lowest && scale <= highest * step
-            })
+            self.world
+                .terrain_down_at(at[0], at[1])
+                .is_some_and(|down| {
+                    let lowest = (down - eye_down - sigma_height) / plane_height;
+                    let highest = (down - eye_down + sigma_height) / plane_height;
+                    scale * step >= lowest && scale <= highest * step
+                })
         };
         for p in &placed {
             if hypotheses.len() == PEAKS {
@@ -388,18 +397,51 @@ impl GlobalCapture<'_> {
             outcome: Err(why),
             inliers: 0,
         };
+        // The eye the peak implies: the view's centre on the ground where the peak puts it,
+        // seen from the height above that ground the peak's scale gives (the plane's height
+        // times the scale), along the centre's ray.
         let centre_px = Vector2::new(view.size[0] as f64 / 2.0, view.size[1] as f64 / 2.0);
         let centre_ne = placed.ne_of_view_px(window, &centre_px);
-        let predicted_centre = view.ground_ne_m(&centre_px);
-        let rough = [
-            centre_ne[0] - (pose.eye_local_m.x + placed.scale * (predicted_centre[0] - pose.eye_local_m.x)),
-            centre_ne[1] - (pose.eye_local_m.y + placed.scale * (predicted_centre[1] - pose.eye_local_m.y)),
-        ];
+        let ray_of = |q: &Vector2<f64>| {
+            let frame_px = view.frame_px_of(q)?;
+            Some((
+                frame_px,
+                pose.rot_cam_to_local * self.camera.ray(&frame_px)?,
+            ))
+        };
+        let Some((_, centre_ray)) = ray_of(&centre_px) else {
+            return refused("the view's centre is not in the frame".into(), [0.0; 2]);
+        };
+        let Some(centre_down) = self.world.terrain_down_at(centre_ne[0], centre_ne[1]) else {
+            return refused("its place is off the terrain".into(), [0.0; 2]);
+        };
+        let height_m = placed.scale * (view.ground_down_m - pose.eye_local_m.z);
+        let along = height_m / centre_ray.z.max(1e-6);
+        let eye = nalgebra::Vector3::new(
+            centre_ne[0] - along * centre_ray.x,
+            centre_ne[1] - along * centre_ray.y,
+            centre_down - height_m,
+        );
+        let rough = [eye.x - pose.eye_local_m.x, eye.y - pose.eye_local_m.y];
+        // Where a ray from that eye meets the terrain (the plane's point, then the terrain's
+        // height there, three times): the view was rectified onto a plane, and the ground's
+        // relief displaces its far parts by their height over the plane times their range
+        // over the height.
+        let on_terrain = |ray: &nalgebra::Vector3<f64>| {
+            let mut down = centre_down;
+            let mut at = None;
+            for _ in 0..3 {
+                let p = ray_meets_plane(&eye, ray, down, f64::INFINITY)?;
+                down = self.world.terrain_down_at(p[0], p[1])?;
+                at = Some(p);
+            }
+            at.map(|p| (p, down))
+        };
         let fine_texel = layer.texel_m * (1u64 << fine) as f64;
         let Some(view_fine) = Scaled::of(masked, view.texel_m * placed.scale / fine_texel) else {
             return refused("the view does not resample".into(), rough);
         };
-        // Patches are searched where the peak puts them, within the coarse texel's rounding,
+        // Patches are searched where the eye puts them, within the coarse texel's rounding,
         // half a scale step and the attitude's error over the view's half-diagonal.
         let [fw, fh] = view_fine.image.size;
         let half_diagonal = 0.5 * (fw as f64).hypot(fh as f64);
@@ -409,29 +451,42 @@ impl GlobalCapture<'_> {
             + LOST_SIGMAS * sigma_turn * half_diagonal)
             .ceil()
             .clamp(2.0, 16.0) as usize;
-        // The fine window: the view's footprint as the peak places it, with the search's margin.
-        let corners = [[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [1.0, 1.0]].map(|[a, b]| {
-            placed.ne_of_view_px(
-                window,
-                &Vector2::new(a * view.size[0] as f64, b * view.size[1] as f64),
-            )
-        });
+        let patches: Vec<_> = textured_patches(&view_fine.image)
+            .into_iter()
+            .filter_map(|(_, u, v)| {
+                let q = view_fine.view_px(u as f64, v as f64);
+                let (frame_px, ray) = ray_of(&q)?;
+                let (ne, _) = on_terrain(&ray)?;
+                Some((u, v, frame_px, ray, ne))
+            })
+            .collect();
+        // The fine window: the patches' expected places, with the search's margin.
         let margin = (search + PATCH_RADIUS + 2) as f64 * fine_texel;
+        let extreme = |i: usize, pick: fn(f64, f64) -> f64, from: f64| {
+            patches.iter().map(|p| p.4[i]).fold(from, pick)
+        };
         let box_ne = [
-            corners.iter().map(|c| c[0]).fold(f64::INFINITY, f64::min) - margin,
-            corners.iter().map(|c| c[1]).fold(f64::INFINITY, f64::min) - margin,
-            corners.iter().map(|c| c[0]).fold(f64::NEG_INFINITY, f64::max) + margin,
-            corners.iter().map(|c| c[1]).fold(f64::NEG_INFINITY, f64::max) + margin,
+            extreme(0, f64::min, f64::INFINITY) - margin,
+            extreme(1, f64::min, f64::INFINITY) - margin,
+            extreme(0, f64::max, f64::NEG_INFINITY) + margin,
+            extreme(1, f64::max, f64::NEG_INFINITY) + margin,
         ];
+        if patches.len() < MIN_INLIERS {
+            return refused(
+                format!(
+                    "{} patches see the terrain, fewer than {MIN_INLIERS}",
+                    patches.len()
+                ),
+                rough,
+            );
+        }
         let Some(fine_window) = Window::of(layer, tiles, fine, box_ne, 0) else {
             return refused("its place is off the layer".into(), rough);
         };
-        let patches = textured_patches(&view_fine.image);
         let (mut ideal, mut points, mut offsets) = (Vec::new(), Vec::new(), Vec::new());
-        let mut expected_found = Vec::new();
-        for &(_, u, v) in &patches {
-            let q = view_fine.view_px(u as f64, v as f64);
-            let expected = fine_window.texel_of(placed.ne_of_view_px(window, &q));
+        let (mut expected_found, mut sigmas) = (Vec::new(), Vec::new());
+        for &(u, v, frame_px, ray, expected_ne) in &patches {
+            let expected = fine_window.texel_of(expected_ne);
             let Some((found, score)) = locate_patch(
                 &fine_window.image,
                 &view_fine.image,
@@ -449,22 +504,18 @@ impl GlobalCapture<'_> {
             let Some(down) = self.world.terrain_down_at(ne[0], ne[1]) else {
                 continue;
             };
-            let Some(frame_px) = view.frame_px_of(&q) else {
-                continue;
-            };
-            let (Some(ideal_px), Some(ray)) = (
-                self.camera.undistort(&frame_px),
-                self.camera.ray(&frame_px).map(|r| pose.rot_cam_to_local * r),
-            ) else {
+            let Some(ideal_px) = self.camera.undistort(&frame_px) else {
                 continue;
             };
             let Some(meets) = ray_meets_plane(&pose.eye_local_m, &ray, down, f64::INFINITY) else {
                 continue;
             };
+            let point = nalgebra::Vector3::new(ne[0], ne[1], down);
             ideal.push(ideal_px);
-            points.push(nalgebra::Vector3::new(ne[0], ne[1], down));
+            points.push(point);
             offsets.push([ne[0] - meets[0], ne[1] - meets[1]]);
             expected_found.push((expected, found));
+            sigmas.push(localization_m(fine_texel, &(point - eye), self.camera.fu));
         }
         // A wrong peak's patches are found anywhere in their searches, a true one's where
         // one smooth map of the view onto the layer puts them: over the view, the map of a
@@ -492,15 +543,13 @@ impl GlobalCapture<'_> {
         let ideal: Vec<Vector2<f64>> = agreeing.iter().map(|&i| ideal[i]).collect();
         let points: Vec<nalgebra::Vector3<f64>> = agreeing.iter().map(|&i| points[i]).collect();
         let offsets: Vec<[f64; 2]> = agreeing.iter().map(|&i| offsets[i]).collect();
-        let found = ideal.len();
+        let sigmas: Vec<f64> = agreeing.iter().map(|&i| sigmas[i]).collect();
         let median = |i: usize| {
             let mut v: Vec<f64> = offsets.iter().map(|o| o[i]).collect();
             v.sort_by(f64::total_cmp);
             v[v.len() / 2]
         };
         let offset_ne_m = [median(0), median(1)];
-        // A patch's place is as uncertain as half a fine texel in the layer and in the view.
-        let sigmas = vec![localization_m(fine_texel); found];
         let (inliers, outcome) = self.verify(
             &ideal,
             &points,
@@ -540,10 +589,15 @@ fn textured_patches(view: &MaskedImage) -> Vec<(f64, usize, usize)> {
     patches
 }
 
-/// A patch correspondence's ground error: half a texel where the layer has it, half a texel
-/// where the view does.
-fn localization_m(texel_m: f64) -> f64 {
-    (0.5 * texel_m) * std::f64::consts::SQRT_2
+/// A patch correspondence's ground error, seen from `eye_to_point_m` away by a camera of
+/// focal length `focal_px`: half a texel where the layer has it, and half of what the view
+/// resolves there, a texel or the frame's pixel on the ground stretched along the view by the
+/// depression (at 2 km and 13 degrees a pixel spans 7.6 m along the view).
+fn localization_m(texel_m: f64, eye_to_point_m: &nalgebra::Vector3<f64>, focal_px: f64) -> f64 {
+    let range = eye_to_point_m.norm();
+    let sin_depression = (eye_to_point_m.z / range).clamp(0.05, 1.0);
+    let footprint = range / (focal_px * sin_depression);
+    (0.5 * texel_m).hypot(0.5 * texel_m.max(footprint))
 }
 
 /// The largest set of pairs `from[i] -> to[i]` that one affine map carries to within
@@ -613,6 +667,23 @@ fn fit_affine(
 mod tests {
     use super::*;
 
+    /// Over the 5 m base only (1.5 km north of the 1 m inset's edge, heading south-west),
+    /// 800 m off (480 m south, 640 m east), with the index's votes off: the structure's search
+    /// alone waits, then accepts a fix by its correlation with the base.
+    #[test]
+    fn a_lost_prediction_over_the_coarse_base_is_captured_by_its_structure() {
+        let (waiting, accepted) = crate::capture::tests::captures_where_it_is_and_only_there(
+            [1700.0, -1500.0],
+            200.0,
+            [-480.0, 640.0],
+            -9000.0,
+            false,
+            60.0,
+        );
+        assert!(waiting.contains("with layer 1"), "{waiting}");
+        assert!(accepted.contains("correlation"), "{accepted}");
+    }
+
     /// Forty pairs on one affine map (a turn of 3 degrees, 5 % of scale, a shift) with a
     /// tenth of a texel of noise, and twenty scattered at random within 16 texels of it: the
     /// forty are the inliers and none of the twenty; pairs with no common map have no
@@ -620,12 +691,17 @@ mod tests {
     #[test]
     fn the_pairs_of_one_affine_map_are_found_among_scattered_ones() {
         let map = |p: [f64; 2]| {
-            let (c, s) = (3f64.to_radians().cos() * 1.05, 3f64.to_radians().sin() * 1.05);
+            let (c, s) = (
+                3f64.to_radians().cos() * 1.05,
+                3f64.to_radians().sin() * 1.05,
+            );
             [c * p[0] - s * p[1] + 12.5, s * p[0] + c * p[1] - 7.0]
         };
         let mut state = 7u64;
         let mut uniform = || {
-            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             (state >> 11) as f64 / (1u64 << 53) as f64
         };
         let (mut from, mut to) = (Vec::new(), Vec::new());
@@ -638,12 +714,23 @@ mod tests {
             to.push([q[0] + scatter(uniform()), q[1] + scatter(uniform())]);
         }
         let inliers = affine_inliers(&from, &to, 1.0);
-        assert!(inliers.iter().filter(|&&i| i < 40).count() == 40, "{inliers:?}");
-        assert!(inliers.iter().filter(|&&i| i >= 40).count() <= 1, "{inliers:?}");
+        assert!(
+            inliers.iter().filter(|&&i| i < 40).count() == 40,
+            "{inliers:?}"
+        );
+        assert!(
+            inliers.iter().filter(|&&i| i >= 40).count() <= 1,
+            "{inliers:?}"
+        );
 
         let scattered: Vec<[f64; 2]> = from
             .iter()
-            .map(|p| [p[0] + 32.0 * (uniform() - 0.5), p[1] + 32.0 * (uniform() - 0.5)])
+            .map(|p| {
+                [
+                    p[0] + 32.0 * (uniform() - 0.5),
+                    p[1] + 32.0 * (uniform() - 0.5),
+                ]
+            })
             .collect();
         assert!(affine_inliers(&from, &scattered, 1.0).len() < 8);
     }
