@@ -209,7 +209,8 @@ impl MaskedImage {
         out.filled()
     }
 
-    fn crop(&self, x0: usize, y0: usize, w: usize, h: usize) -> Self {
+    /// The `w` x `h` part whose top-left pixel is (`x0`, `y0`), which must lie inside.
+    pub fn crop(&self, x0: usize, y0: usize, w: usize, h: usize) -> Self {
         let rows = (y0..y0 + h).flat_map(|y| y * self.size[0] + x0..y * self.size[0] + x0 + w);
         let (gray, mask) = rows.map(|i| (self.gray[i], self.mask[i])).unzip();
         Self {

@@ -76,8 +76,6 @@ const DRIFT_MPS: f64 = 3.0;
 /// With no imagery under the search region, this many frames wait before the next attempt;
 /// after an attempt that leaves nothing waiting, this many.
 const NO_IMAGERY_SKIP: usize = 8;
-/// The structure's search runs at every this many attempts (and whenever a hypothesis waits).
-const STRUCTURE_EVERY: usize = 2;
 const SEARCH_SKIP: usize = 1;
 
 /// A capture's fix: the camera position, local frame, and its covariance.
@@ -125,8 +123,6 @@ pub struct GlobalCapture<'a> {
     /// Whether the index's votes are searched: always, but in the tests of the structure's
     /// search alone.
     index_votes: bool,
-    /// Attempts since the structure's search last ran.
-    since_structure: usize,
 }
 
 /// One hypothesis as checked.
@@ -154,7 +150,6 @@ impl<'a> GlobalCapture<'a> {
             skip: 0,
             lost_sigma_m: None,
             index_votes: true,
-            since_structure: STRUCTURE_EVERY,
         })
     }
 
@@ -557,14 +552,8 @@ impl<'a> GlobalCapture<'a> {
             });
         }
         // Where no index feature's hypothesis holds, the view's structure may: over a coarse
-        // layer the frame's keypoints are its own fine detail and the layer's are alike. It
-        // costs about two attempts' votes (a 5 m layer's 1,000 x 800 texels at seven
-        // scales), so it runs every other attempt, and at every attempt that may confirm a
-        // waiting hypothesis.
-        self.since_structure += 1;
-        let structure_due = self.since_structure >= STRUCTURE_EVERY || self.pending.is_some();
-        if structure_due && !hypotheses.iter().any(|h| h.outcome.is_ok()) {
-            self.since_structure = 0;
+        // layer the frame's keypoints are its own fine detail and the layer's are alike.
+        if !hypotheses.iter().any(|h| h.outcome.is_ok()) {
             let by_structure = clock.time("capture: structure", || {
                 self.structure_hypotheses(&view, area, pose, prediction, region_downs)
             });

@@ -30,6 +30,8 @@ const MIN_SEARCH_TEMPLATE_TEXELS: f64 = 48.0;
 /// Peaks taken at each scale, those kept over all scales (whose scale fits the terrain
 /// under them), and the share of the view's data that must fall on imagery.
 const PEAKS_PER_SCALE: usize = 8;
+/// The window's terrain is sampled on this many cells a side to bound each scale's search.
+const TERRAIN_CELLS: usize = 16;
 const PEAKS: usize = 4;
 const MIN_OVERLAP: f64 = 0.9;
 /// The view's scale is unknown as the height above the ground under the true position is:
@@ -304,14 +306,56 @@ impl GlobalCapture<'_> {
             return vec![];
         };
         let mut placed: Vec<Placed> = Vec::new();
+        // A peak's scale must be the one the terrain under it gives (within the eye's height
+        // sigmas and a scale step): the ground there is known, only the position is not. Each
+        // scale is searched only over the part of the window whose terrain allows it (a
+        // 16 x 16 grid of it): over the 500 ft cruise's region the terrain and the eye's
+        // height allow scales from 0.5 to 1.3, each over about half of it.
+        let eye_down = pose.eye_local_m.z;
+        let plane_height = (view.ground_down_m - eye_down).max(1.0);
+        let sigma_height = LOST_SIGMAS * prediction.cov_ned_m2[(2, 2)].max(0.0).sqrt();
+        let step = scales
+            .windows(2)
+            .map(|w| w[1] / w[0])
+            .fold(SCALE_STEP, f64::max);
+        let fits = |scale: f64, down: f64| {
+            let lowest = (down - eye_down - sigma_height) / plane_height;
+            let highest = (down - eye_down + sigma_height) / plane_height;
+            scale * step >= lowest && scale <= highest * step
+        };
+        let [ww, wh] = window.image.size;
+        let cell = [ww.div_ceil(TERRAIN_CELLS), wh.div_ceil(TERRAIN_CELLS)];
+        let cell_downs: Vec<(usize, usize, f64)> = (0..TERRAIN_CELLS * TERRAIN_CELLS)
+            .filter_map(|k| {
+                let (cx, cy) = (k % TERRAIN_CELLS, k / TERRAIN_CELLS);
+                let centre = [
+                    (cx as f64 + 0.5) * cell[0] as f64,
+                    (cy as f64 + 0.5) * cell[1] as f64,
+                ];
+                let at = window.ne_of(centre);
+                let down = self.world.terrain_down_at(at[0], at[1])?;
+                Some((cx, cy, down))
+            })
+            .collect();
         for (scale, view_at) in &scaled {
             let [tw, th] = view_at.image.size;
-            if tw > window.image.size[0] || th > window.image.size[1] {
+            let allowed: Vec<_> = cell_downs.iter().filter(|c| fits(*scale, c.2)).collect();
+            if allowed.is_empty() {
                 continue;
             }
+            // The allowed cells' box, grown by the view on every side (the view's centre, not
+            // its corner, is what lies over the allowed ground).
+            let x0 = (allowed.iter().map(|c| c.0).min().unwrap_or(0) * cell[0]).saturating_sub(tw);
+            let y0 = (allowed.iter().map(|c| c.1).min().unwrap_or(0) * cell[1]).saturating_sub(th);
+            let x1 = ((allowed.iter().map(|c| c.0).max().unwrap_or(0) + 1) * cell[0] + tw).min(ww);
+            let y1 = ((allowed.iter().map(|c| c.1).max().unwrap_or(0) + 1) * cell[1] + th).min(wh);
+            if x1 - x0 < tw || y1 - y0 < th {
+                continue;
+            }
+            let part = window.image.crop(x0, y0, x1 - x0, y1 - y0);
             let suppress = tw.min(th) / 2;
             let Ok(peaks) = correlation_peaks(
-                &window.image,
+                &part,
                 &view_at.image,
                 MIN_OVERLAP,
                 PEAKS_PER_SCALE,
@@ -319,10 +363,13 @@ impl GlobalCapture<'_> {
             ) else {
                 continue;
             };
-            placed.extend(peaks.into_iter().map(|peak| Placed {
-                scale: *scale,
-                view: view_at,
-                peak,
+            placed.extend(peaks.into_iter().map(|mut peak| {
+                peak.xy = [peak.xy[0] + x0 as f64, peak.xy[1] + y0 as f64];
+                Placed {
+                    scale: *scale,
+                    view: view_at,
+                    peak,
+                }
             }));
         }
         // The best peaks over all scales, one per place (a place is where the view's centre
@@ -331,23 +378,10 @@ impl GlobalCapture<'_> {
         let centre_px = Vector2::new(view.size[0] as f64 / 2.0, view.size[1] as f64 / 2.0);
         let mut places: Vec<[f64; 2]> = Vec::new();
         let mut hypotheses = Vec::new();
-        // A peak's scale must be the one the terrain under it gives (within the eye's height
-        // sigmas and a scale step): the ground there is known, only the position is not.
-        let eye_down = pose.eye_local_m.z;
-        let plane_height = (view.ground_down_m - eye_down).max(1.0);
-        let sigma_height = LOST_SIGMAS * prediction.cov_ned_m2[(2, 2)].max(0.0).sqrt();
-        let step = scales
-            .windows(2)
-            .map(|w| w[1] / w[0])
-            .fold(SCALE_STEP, f64::max);
         let scale_fits = |scale: f64, at: [f64; 2]| {
             self.world
                 .terrain_down_at(at[0], at[1])
-                .is_some_and(|down| {
-                    let lowest = (down - eye_down - sigma_height) / plane_height;
-                    let highest = (down - eye_down + sigma_height) / plane_height;
-                    scale * step >= lowest && scale <= highest * step
-                })
+                .is_some_and(|down| fits(scale, down))
         };
         for p in &placed {
             if hypotheses.len() == PEAKS {
