@@ -4,9 +4,11 @@
 //! the index's features within the prior's 3-sigma region, and the matches vote for the
 //! position error. Each of the strongest votes is a hypothesis, verified by RANSAC PnP against
 //! the features' 3D points and refused when its pose contradicts the attitude and height the
-//! filter does know. A hypothesis becomes a fix only when the next attempt's agrees with it
-//! (a wrong fix is worse than none), and enters the filter as a camera position with the
-//! covariance of its PnP solution and the map's own error.
+//! filter does know. Where no vote's hypothesis holds, `structure` correlates the view with
+//! the imagery layers coarser than it, whose SIFT features the view's fine detail cannot
+//! find. A hypothesis becomes a fix only when the next attempt's agrees with it (a wrong fix
+//! is worse than none), and enters the filter as a camera position with the covariance of its
+//! PnP solution and the map's own error.
 
 use std::collections::BTreeSet;
 
