@@ -30,13 +30,13 @@ const MIN_SEARCH_TEMPLATE_TEXELS: f64 = 48.0;
 /// Peaks taken at each scale, those kept over all scales (whose scale fits the terrain
 /// under them), and the share of the view's data that must fall on imagery.
 const PEAKS_PER_SCALE: usize = 8;
-/// The window's terrain is sampled on this many cells a side to bound each scale's search.
-const TERRAIN_CELLS: usize = 16;
 const PEAKS: usize = 4;
 const MIN_OVERLAP: f64 = 0.9;
+/// The window's terrain is sampled on this many cells a side to bound each scale's search.
+const TERRAIN_CELLS: usize = 16;
 /// The view's scale is unknown as the height above the ground under the true position is:
-/// it is searched in steps of this ratio (a step misaligns the view's edge by 3 % of its
-/// half-width at most), at most this many.
+/// it is searched in steps of this ratio (half a step misaligns the view's edge by 4 % of
+/// its half-width), at most this many.
 const SCALE_STEP: f64 = 1.08;
 const MAX_SCALES: usize = 7;
 /// Layers are correlated only where their texel is this many times the view's: at the view's
@@ -494,6 +494,15 @@ impl GlobalCapture<'_> {
                 Some((u, v, frame_px, ray, ne))
             })
             .collect();
+        if patches.len() < MIN_INLIERS {
+            return refused(
+                format!(
+                    "{} patches see the terrain, fewer than {MIN_INLIERS}",
+                    patches.len()
+                ),
+                rough,
+            );
+        }
         // The fine window: the patches' expected places, with the search's margin.
         let margin = (search + PATCH_RADIUS + 2) as f64 * fine_texel;
         let extreme = |i: usize, pick: fn(f64, f64) -> f64, from: f64| {
@@ -505,15 +514,6 @@ impl GlobalCapture<'_> {
             extreme(0, f64::max, f64::NEG_INFINITY) + margin,
             extreme(1, f64::max, f64::NEG_INFINITY) + margin,
         ];
-        if patches.len() < MIN_INLIERS {
-            return refused(
-                format!(
-                    "{} patches see the terrain, fewer than {MIN_INLIERS}",
-                    patches.len()
-                ),
-                rough,
-            );
-        }
         let Some(fine_window) = Window::of(layer, tiles, fine, box_ne, 0) else {
             return refused("its place is off the layer".into(), rough);
         };
@@ -552,9 +552,10 @@ impl GlobalCapture<'_> {
             sigmas.push(localization_m(fine_texel, &(point - eye), self.camera.fu));
         }
         // A wrong peak's patches are found anywhere in their searches, a true one's where
-        // one smooth map of the view onto the layer puts them: over the view, the map of a
-        // plane onto gently sloping ground is near affine. Only the patches that one affine
-        // map carries to within a texel of where they were found stand for the hypothesis.
+        // one smooth map puts them: their expected places already follow the terrain, and
+        // what remains of a true peak's error (its shift, the eye's height and heading) is
+        // near affine. Only the patches that one affine map carries to within a texel of where
+        // they were found stand for the hypothesis.
         let (from, to): (Vec<[f64; 2]>, Vec<[f64; 2]>) = expected_found.into_iter().unzip();
         let agreeing = affine_inliers(&from, &to, AFFINE_TOLERANCE_TEXELS);
         let evidence = format!(
