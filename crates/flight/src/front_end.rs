@@ -272,6 +272,29 @@ impl Prediction {
     }
 }
 
+/// After a capture's fix the prior takes matches at the strict ratio only, until its larger
+/// horizontal sigma is below this: the fix is one measurement, and a wide prior over coarse
+/// imagery is where a loose ratio's few inliers lock falsely (tower-45-lost500: a fix 1.1
+/// sigma off, then a keyframe of 10 inliers at ratio 0.8, tracked, moved the state 45 m at a
+/// sigma of 4 m; strict until 5 m, it ends 2.9 m off instead of 3.9 m).
+const CAPTURED_CONFIRMED_SIGMA_M: f64 = 5.0;
+
+/// A match found at a ratio looser than `strict_ratio` refused, as a captured prior wants
+/// until it is confirmed (`CAPTURED_CONFIRMED_SIGMA_M`).
+fn strict_only(
+    result: Result<FrameMatches, NoUpdate>,
+    strict_ratio: f64,
+) -> Result<FrameMatches, NoUpdate> {
+    match result {
+        Ok(m) if m.ratio_used > strict_ratio + 1e-9 => Err(NoUpdate::Starved(format!(
+            "{} inliers at ratio {}: a captured prior takes matches at ratio {strict_ratio} only",
+            m.inliers.len(),
+            m.ratio_used
+        ))),
+        other => other,
+    }
+}
+
 /// With tracking, how often frames with nothing to track from (a starved stretch) render
 /// afresh: every keyframe alone (5 frames) kept the seed-replica tower approach starved for 17
 /// frames where a render every 3rd frame, as before keyframes were 5 apart, gave up after 7.
@@ -444,6 +467,9 @@ pub struct FrontEnd<'a> {
     tracks: Option<TrackSource>,
     /// Global capture, where the world has a map index.
     capture: Option<GlobalCapture<'a>>,
+    /// Whether the prior comes from a capture's fix and is still wider than
+    /// `CAPTURED_CONFIRMED_SIGMA_M`: it then takes matches at the strict ratio only.
+    captured_unconfirmed: bool,
 }
 
 /// A frame as described: its native features, and its pixels (to describe it up-sampled
@@ -519,6 +545,7 @@ impl<'a> FrontEnd<'a> {
             tracking: options.front_end == FrontEndPath::Tracking,
             tracks: None,
             capture,
+            captured_unconfirmed: false,
         })
     }
 
@@ -556,6 +583,7 @@ impl<'a> FrontEnd<'a> {
                 let attempt = clock.time("global capture", || {
                     capture.attempt(gray, stamp_ns, &pose, prediction, &clock)
                 });
+                self.captured_unconfirmed = attempt.fix.is_some();
                 return match attempt.fix {
                     Some(fix) => FrameObservations::Fix {
                         fix,
@@ -566,6 +594,10 @@ impl<'a> FrontEnd<'a> {
                     None => FrameObservations::NoUpdate(attempt.report),
                 };
             }
+        }
+        if self.captured_unconfirmed {
+            let [n, e] = prediction.sigma_ne_m();
+            self.captured_unconfirmed = n.max(e) > CAPTURED_CONFIRMED_SIGMA_M;
         }
         if self.tracking && !keyframe {
             let tracked = clock.time("track", || self.match_tracked(pyramid.as_ref(), &pose));
@@ -600,10 +632,13 @@ impl<'a> FrontEnd<'a> {
             native: &real,
             gray: pixels.as_deref().map(Vec::as_slice),
         };
-        let (result, via) = match self.match_described(described, stamp_ns, prediction, &pose) {
+        let (mut result, via) = match self.match_described(described, stamp_ns, prediction, &pose) {
             Ok(matched) => matched,
             Err(reason) => return FrameObservations::NoUpdate(reason),
         };
+        if self.captured_unconfirmed {
+            result = strict_only(result, self.matcher.options.ratio);
+        }
         self.tracks = result
             .as_ref()
             .ok()
@@ -941,6 +976,35 @@ pub(crate) mod tests {
         let o = world.metadata.origin;
         let local = LocalTangentFrame::new(Geodetic::from_degrees(o[0], o[1], o[2]));
         (world, camera, rig.nominal_mount, renderer, local)
+    }
+
+    /// A captured prior refuses a match found only at a starved ratio, with its reason, and
+    /// keeps one at the strict ratio and a tracked one (ratio 0, which no ratio chose).
+    #[test]
+    fn a_captured_prior_takes_matches_at_the_strict_ratio_only() {
+        let at_ratio = |ratio_used: f64| FrameMatches {
+            inliers: vec![],
+            outliers: vec![],
+            putative: 29,
+            keypoints: [500, 400],
+            ratio_used,
+            pnp: vanspr_vision::PnpSolution {
+                eye_local_m: Vector3::zeros(),
+                rot_cam_to_local: nalgebra::Matrix3::identity(),
+                inliers: vec![],
+                reprojection_rms_px: 1.0,
+            },
+        };
+        match strict_only(Ok(at_ratio(0.8)), 0.6) {
+            Err(NoUpdate::Starved(why)) => assert!(why.contains("ratio 0.8"), "{why}"),
+            other => panic!("{other:?}"),
+        }
+        assert!(strict_only(Ok(at_ratio(0.6)), 0.6).is_ok());
+        assert!(strict_only(Ok(at_ratio(0.0)), 0.6).is_ok());
+        assert_eq!(
+            strict_only(Err(NoUpdate::NothingRendered), 0.6),
+            Err(NoUpdate::NothingRendered)
+        );
     }
 
     /// A keyframe's matches carried by Lucas-Kanade into the next frame land where that
