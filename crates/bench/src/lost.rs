@@ -79,32 +79,43 @@ fn capture_consistency(
     Ok((worst, error.norm()))
 }
 
-/// The first frame (seconds of log) whose view, at its true pose and within the reach of
-/// the capture's rectification (4 heights), lies at least a quarter over cells of the map
-/// index's `levels` that hold features: where the capture has imagery of those levels'
-/// scales to match. Its stamp, seconds; None if no frame does.
-fn first_frame_over(
+/// For each of `level_sets`, the first frame (seconds of log) whose view, at its true pose
+/// and within the reach of the capture's rectification (4 heights), lies at least a quarter
+/// over cells of the map index's levels in that set that hold features: where the capture has
+/// imagery of those levels' scales to match. None for a set no frame lies over. One pass over
+/// the frames serves every set (each frame's ground points are the costly part).
+fn first_frames_over(
     run_log: &RunLog,
     world: &vanspr_world::World,
-    levels: &[usize],
-) -> Option<f64> {
+    level_sets: &[&[usize]],
+) -> Vec<Option<f64>> {
     use vanspr_render::{BodyPose, ViewPose};
+    let mut first = vec![None; level_sets.len()];
     let (Some(truth), Some(camera_stream)) = (run_log.truth.as_ref(), run_log.camera.as_ref())
     else {
-        return None;
+        return first;
     };
-    let indices: Vec<_> = levels
+    let sets: Vec<Vec<_>> = level_sets
         .iter()
-        .filter_map(|&l| world.map_index.get(l))
+        .map(|levels| {
+            levels
+                .iter()
+                .filter_map(|&l| world.map_index.get(l))
+                .collect()
+        })
         .collect();
-    if indices.is_empty() {
-        return None;
-    }
     let o = world.metadata.origin;
     let local = LocalTangentFrame::new(Geodetic::from_degrees(o[0], o[1], o[2]));
     let camera = vanspr_camera::Camera::from_sensor(&camera_stream.sensor);
     let mount = camera_stream.sensor.t_bs;
     for frame in &camera_stream.frames {
+        if first
+            .iter()
+            .zip(&sets)
+            .all(|(f, set)| f.is_some() || set.is_empty())
+        {
+            break;
+        }
         let Some(at) = truth.at(frame.t_ns) else {
             continue;
         };
@@ -118,7 +129,8 @@ fn first_frame_over(
         };
         let reach = vanspr_vision::rectify::MAX_RANGE_PER_HEIGHT * (down - pose.eye_local_m.z);
         let [w, h] = camera.size;
-        let (mut seen, mut over) = (0usize, 0usize);
+        let mut seen = 0usize;
+        let mut over = vec![0usize; sets.len()];
         for v in (0..h).step_by(40) {
             for u in (0..w).step_by(40) {
                 let px = nalgebra::Vector2::new(f64::from(u), f64::from(v));
@@ -133,14 +145,18 @@ fn first_frame_over(
                     continue;
                 };
                 seen += 1;
-                over += usize::from(indices.iter().any(|i| !i.in_area([n, e, n, e]).is_empty()));
+                for (count, set) in over.iter_mut().zip(&sets) {
+                    *count += usize::from(set.iter().any(|i| !i.in_area([n, e, n, e]).is_empty()));
+                }
             }
         }
-        if seen > 0 && over * 4 >= seen {
-            return Some(seconds(frame.t_ns));
+        for (f, count) in first.iter_mut().zip(&over) {
+            if f.is_none() && seen > 0 && count * 4 >= seen {
+                *f = Some(seconds(frame.t_ns));
+            }
         }
     }
-    None
+    first
 }
 
 /// ANEES of the epochs after `from_s` (seconds since the run's first row).
@@ -237,10 +253,10 @@ pub fn run(lost: &SuiteOptions, reference: &SuiteOptions) -> anyhow::Result<Valu
         let after_s = first_accepted.zip(reference_first).map(|(t, r)| t - r);
         // Level 0 is the finest layer's native scale (the range world's 1 m inset); over
         // imagery is over any level's (the 5 m base included).
-        let over_fine_s = first_frame_over(&run_log, &world, &[0]).map(|t| t - first_row_s);
-        let after_fine_s = capture_s.zip(over_fine_s).map(|(c, f)| c - f);
         let all_levels: Vec<usize> = (0..world.map_index.len()).collect();
-        let over_any_s = first_frame_over(&run_log, &world, &all_levels).map(|t| t - first_row_s);
+        let over = first_frames_over(&run_log, &world, &[&[0], &all_levels]);
+        let [over_fine_s, over_any_s] = [0, 1].map(|k| over[k].map(|t| t - first_row_s));
+        let after_fine_s = capture_s.zip(over_fine_s).map(|(c, f)| c - f);
         let after_any_s = capture_s.zip(over_any_s).map(|(c, f)| c - f);
         let (anees, dim) = anees_after(&run_log, &out, capture_s.unwrap_or(f64::INFINITY))?;
         let (end, reference_end) = (spherical(&summary), spherical(&twin_summary));

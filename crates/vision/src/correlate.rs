@@ -65,25 +65,13 @@ impl MaskedImage {
             .map(|v| ((v as f64 * factor).round() as usize).max(1));
         let (gray, mask) = self.mats()?;
         let dsize = Size::new(size[0] as i32, size[1] as i32);
-        let mut small = Mat::default();
-        opencv::imgproc::resize(
-            &gray,
-            &mut small,
-            dsize,
-            0.0,
-            0.0,
-            opencv::imgproc::INTER_AREA,
-        )?;
-        let mut covered = Mat::default();
-        opencv::imgproc::resize(
-            &mask,
-            &mut covered,
-            dsize,
-            0.0,
-            0.0,
-            opencv::imgproc::INTER_AREA,
-        )?;
-        let mask = covered
+        let area_resized = |m: &Mat| -> Result<Mat, VisionError> {
+            let mut out = Mat::default();
+            opencv::imgproc::resize(m, &mut out, dsize, 0.0, 0.0, opencv::imgproc::INTER_AREA)?;
+            Ok(out)
+        };
+        let small = area_resized(&gray)?;
+        let mask = area_resized(&mask)?
             .data_bytes()?
             .iter()
             .map(|&m| if m == 255 { 255 } else { 0 })

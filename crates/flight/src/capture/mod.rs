@@ -1056,6 +1056,9 @@ mod tests {
         assert!(accepted.contains("votes at"), "{accepted}");
     }
 
+    /// Votes around two true offsets and a scatter of outliers: the larger cluster comes first
+    /// with its members' mean, the smaller second, and no outlier makes a peak of its own
+    /// before them.
     #[test]
     fn the_strongest_cluster_of_votes_is_the_first_hypothesis() {
         let mut votes = Vec::new();

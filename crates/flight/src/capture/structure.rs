@@ -6,6 +6,8 @@
 //! near it at the layer's finest level the view resolves, and those correspondences (frame
 //! pixel, layer texel on the terrain) go to the same PnP verification as the index's votes.
 
+use std::cell::OnceCell;
+
 use nalgebra::Vector2;
 use vanspr_vision::correlate::{correlation_peaks, locate_patch, MaskedImage, Peak};
 use vanspr_vision::rectify::{ray_meets_plane, GroundView};
@@ -150,8 +152,22 @@ impl Window {
 /// A correlation peak over all scales: the scale, the scaled view and the peak.
 struct Placed<'v> {
     scale: f64,
+    /// Its scale's place in the layer's list of scaled views.
+    scale_index: usize,
     view: &'v Scaled,
     peak: Peak,
+}
+
+/// What one layer's hypotheses are verified against: the layer, the finest level the view
+/// resolves (where patches are found), the coarse search's window and the layer's systematic
+/// error (horizontal and vertical sigmas).
+struct LayerSearch<'l> {
+    index: usize,
+    layer: &'l ImageryLayer,
+    tiles: &'l vanspr_world::imagery::LayerTiles,
+    fine: usize,
+    window: Window,
+    systematic: (f64, f64),
 }
 
 impl<'v> Placed<'v> {
@@ -337,7 +353,7 @@ impl GlobalCapture<'_> {
                 Some((cx, cy, down))
             })
             .collect();
-        for (scale, view_at) in &scaled {
+        for (scale_index, (scale, view_at)) in scaled.iter().enumerate() {
             let [tw, th] = view_at.image.size;
             let allowed: Vec<_> = cell_downs.iter().filter(|c| fits(*scale, c.2)).collect();
             if allowed.is_empty() {
@@ -367,6 +383,7 @@ impl GlobalCapture<'_> {
                 peak.xy = [peak.xy[0] + x0 as f64, peak.xy[1] + y0 as f64];
                 Placed {
                     scale: *scale,
+                    scale_index,
                     view: view_at,
                     peak,
                 }
@@ -378,17 +395,27 @@ impl GlobalCapture<'_> {
         let centre_px = Vector2::new(view.size[0] as f64 / 2.0, view.size[1] as f64 / 2.0);
         let mut places: Vec<[f64; 2]> = Vec::new();
         let mut hypotheses = Vec::new();
-        let scale_fits = |scale: f64, at: [f64; 2]| {
-            self.world
-                .terrain_down_at(at[0], at[1])
-                .is_some_and(|down| fits(scale, down))
+        // A scale's view at the fine level, made once for however many of its peaks are
+        // verified: the coarse search's own where the fine level is the search's.
+        let fine_views: Vec<OnceCell<Option<Scaled>>> =
+            scaled.iter().map(|_| OnceCell::new()).collect();
+        let search = LayerSearch {
+            index,
+            layer,
+            tiles,
+            fine,
+            window,
+            systematic,
         };
         for p in &placed {
             if hypotheses.len() == PEAKS {
                 break;
             }
-            let at = p.ne_of_view_px(&window, &centre_px);
-            if !scale_fits(p.scale, at) {
+            let at = p.ne_of_view_px(&search.window, &centre_px);
+            let Some(at_down) = self.world.terrain_down_at(at[0], at[1]) else {
+                continue;
+            };
+            if !fits(p.scale, at_down) {
                 continue;
             }
             if places
@@ -398,29 +425,47 @@ impl GlobalCapture<'_> {
                 continue;
             }
             places.push(at);
+            let view_fine = match coarse == fine {
+                true => Some(p.view),
+                false => fine_views[p.scale_index]
+                    .get_or_init(|| Scaled::of(masked, view.texel_m * p.scale / texel(fine)))
+                    .as_ref(),
+            };
             hypotheses.push(self.verify_placed(
-                index, layer, tiles, fine, &window, p, view, masked, systematic, pose, prediction,
+                &search,
+                p,
+                (at, at_down),
+                view_fine,
+                view,
+                pose,
+                prediction,
             ));
         }
         hypotheses
     }
 
-    /// A peak's patches found again at the fine level, and their PnP.
+    /// A peak's patches found again at the fine level (in `view_fine`, the view at the
+    /// peak's scale there), and their PnP; `centre` is where the peak puts the view's centre
+    /// (local north and east) and the terrain's down there.
     #[allow(clippy::too_many_arguments)]
     fn verify_placed(
         &self,
-        index: usize,
-        layer: &ImageryLayer,
-        tiles: &vanspr_world::imagery::LayerTiles,
-        fine: usize,
-        window: &Window,
+        search: &LayerSearch,
         placed: &Placed,
+        centre: ([f64; 2], f64),
+        view_fine: Option<&Scaled>,
         view: &GroundView,
-        masked: &MaskedImage,
-        systematic: (f64, f64),
         pose: &ViewPose,
         prediction: &Prediction,
     ) -> Hypothesis {
+        let LayerSearch {
+            index,
+            layer,
+            tiles,
+            fine,
+            ref window,
+            systematic,
+        } = *search;
         let evidence = format!(
             "correlation {:.2} with layer {index} at {:.0} m (scale {:.2})",
             placed.peak.score, window.texel_m, placed.scale
@@ -435,7 +480,7 @@ impl GlobalCapture<'_> {
         // seen from the height above that ground the peak's scale gives (the plane's height
         // times the scale), along the centre's ray.
         let centre_px = Vector2::new(view.size[0] as f64 / 2.0, view.size[1] as f64 / 2.0);
-        let centre_ne = placed.ne_of_view_px(window, &centre_px);
+        let (centre_ne, centre_down) = centre;
         let ray_of = |q: &Vector2<f64>| {
             let frame_px = view.frame_px_of(q)?;
             Some((
@@ -445,9 +490,6 @@ impl GlobalCapture<'_> {
         };
         let Some((_, centre_ray)) = ray_of(&centre_px) else {
             return refused("the view's centre is not in the frame".into(), [0.0; 2]);
-        };
-        let Some(centre_down) = self.world.terrain_down_at(centre_ne[0], centre_ne[1]) else {
-            return refused("its place is off the terrain".into(), [0.0; 2]);
         };
         let height_m = placed.scale * (view.ground_down_m - pose.eye_local_m.z);
         let along = height_m / centre_ray.z.max(1e-6);
@@ -472,7 +514,7 @@ impl GlobalCapture<'_> {
             at.map(|p| (p, down))
         };
         let fine_texel = layer.texel_m * (1u64 << fine) as f64;
-        let Some(view_fine) = Scaled::of(masked, view.texel_m * placed.scale / fine_texel) else {
+        let Some(view_fine) = view_fine else {
             return refused("the view does not resample".into(), rough);
         };
         // Patches are searched where the eye puts them, within the coarse texel's rounding,
