@@ -279,19 +279,25 @@ impl Prediction {
 /// sigma of 4 m; strict until 5 m, it ends 2.9 m off instead of 3.9 m).
 const CAPTURED_CONFIRMED_SIGMA_M: f64 = 5.0;
 
-/// A match found at a ratio looser than `strict_ratio` refused, as a captured prior wants
-/// until it is confirmed (`CAPTURED_CONFIRMED_SIGMA_M`).
-fn strict_only(
-    result: Result<FrameMatches, NoUpdate>,
-    strict_ratio: f64,
-) -> Result<FrameMatches, NoUpdate> {
-    match result {
-        Ok(m) if m.ratio_used > strict_ratio + 1e-9 => Err(NoUpdate::Starved(format!(
-            "{} inliers at ratio {}: a captured prior takes matches at ratio {strict_ratio} only",
-            m.inliers.len(),
-            m.ratio_used
-        ))),
-        other => other,
+/// The `matchers`' starved ratios put aside into `held` (`hold`), or given back from it;
+/// holding twice or giving back what is not held changes nothing.
+fn hold_starved_ratios<'m>(
+    matchers: impl Iterator<Item = &'m mut FrameMatcher>,
+    held: &mut Option<Vec<f64>>,
+    hold: bool,
+) {
+    match (hold, held.take()) {
+        (true, None) => {
+            for matcher in matchers {
+                *held = Some(std::mem::take(&mut matcher.options.starved_ratios));
+            }
+        }
+        (false, Some(ratios)) => {
+            for matcher in matchers {
+                matcher.options.starved_ratios.clone_from(&ratios);
+            }
+        }
+        (_, unchanged) => *held = unchanged,
     }
 }
 
@@ -467,9 +473,9 @@ pub struct FrontEnd<'a> {
     tracks: Option<TrackSource>,
     /// Global capture, where the world has a map index.
     capture: Option<GlobalCapture<'a>>,
-    /// Whether the prior comes from a capture's fix and is still wider than
-    /// `CAPTURED_CONFIRMED_SIGMA_M`: it then takes matches at the strict ratio only.
-    captured_unconfirmed: bool,
+    /// The starved ratios put aside while the prior comes from a capture's fix and is still
+    /// wider than `CAPTURED_CONFIRMED_SIGMA_M`: it is matched at the strict ratio only.
+    held_starved_ratios: Option<Vec<f64>>,
 }
 
 /// A frame as described: its native features, and its pixels (to describe it up-sampled
@@ -545,7 +551,7 @@ impl<'a> FrontEnd<'a> {
             tracking: options.front_end == FrontEndPath::Tracking,
             tracks: None,
             capture,
-            captured_unconfirmed: false,
+            held_starved_ratios: None,
         })
     }
 
@@ -583,7 +589,9 @@ impl<'a> FrontEnd<'a> {
                 let attempt = clock.time("global capture", || {
                     capture.attempt(gray, stamp_ns, &pose, prediction, &clock)
                 });
-                self.captured_unconfirmed = attempt.fix.is_some();
+                if attempt.fix.is_some() {
+                    self.hold_starved_ratios(true);
+                }
                 return match attempt.fix {
                     Some(fix) => FrameObservations::Fix {
                         fix,
@@ -595,9 +603,11 @@ impl<'a> FrontEnd<'a> {
                 };
             }
         }
-        if self.captured_unconfirmed {
+        if self.held_starved_ratios.is_some() {
             let [n, e] = prediction.sigma_ne_m();
-            self.captured_unconfirmed = n.max(e) > CAPTURED_CONFIRMED_SIGMA_M;
+            if n.max(e) <= CAPTURED_CONFIRMED_SIGMA_M {
+                self.hold_starved_ratios(false);
+            }
         }
         if self.tracking && !keyframe {
             let tracked = clock.time("track", || self.match_tracked(pyramid.as_ref(), &pose));
@@ -632,18 +642,23 @@ impl<'a> FrontEnd<'a> {
             native: &real,
             gray: pixels.as_deref().map(Vec::as_slice),
         };
-        let (mut result, via) = match self.match_described(described, stamp_ns, prediction, &pose) {
+        let (result, via) = match self.match_described(described, stamp_ns, prediction, &pose) {
             Ok(matched) => matched,
             Err(reason) => return FrameObservations::NoUpdate(reason),
         };
-        if self.captured_unconfirmed {
-            result = strict_only(result, self.matcher.options.ratio);
-        }
         self.tracks = result
             .as_ref()
             .ok()
             .and_then(|m| TrackSource::after(m, pyramid));
         self.conclude(result, stamp_ns, via)
+    }
+
+    /// Put the matchers' starved ratios aside (`hold`), or give them back: a captured prior
+    /// is matched at the strict ratio only until it is confirmed.
+    fn hold_starved_ratios(&mut self, hold: bool) {
+        let matchers = std::iter::once(&mut self.matcher)
+            .chain(self.fine_matcher.as_mut().map(|fine| &mut fine.render));
+        hold_starved_ratios(matchers, &mut self.held_starved_ratios, hold);
     }
 
     /// A described frame against the render at `pose` (fresh or reused): its matches, or why
@@ -978,33 +993,32 @@ pub(crate) mod tests {
         (world, camera, rig.nominal_mount, renderer, local)
     }
 
-    /// A captured prior refuses a match found only at a starved ratio, with its reason, and
-    /// keeps one at the strict ratio and a tracked one (ratio 0, which no ratio chose).
+    /// Held, both matchers lose their starved ratios and keep the strict one; held again,
+    /// nothing more is taken; given back, both have them again, and giving back twice does
+    /// nothing.
     #[test]
-    fn a_captured_prior_takes_matches_at_the_strict_ratio_only() {
-        let at_ratio = |ratio_used: f64| FrameMatches {
-            inliers: vec![],
-            outliers: vec![],
-            putative: 29,
-            keypoints: [500, 400],
-            ratio_used,
-            pnp: vanspr_vision::PnpSolution {
-                eye_local_m: Vector3::zeros(),
-                rot_cam_to_local: nalgebra::Matrix3::identity(),
-                inliers: vec![],
-                reprojection_rms_px: 1.0,
-            },
-        };
-        match strict_only(Ok(at_ratio(0.8)), 0.6) {
-            Err(NoUpdate::Starved(why)) => assert!(why.contains("ratio 0.8"), "{why}"),
-            other => panic!("{other:?}"),
-        }
-        assert!(strict_only(Ok(at_ratio(0.6)), 0.6).is_ok());
-        assert!(strict_only(Ok(at_ratio(0.0)), 0.6).is_ok());
-        assert_eq!(
-            strict_only(Err(NoUpdate::NothingRendered), 0.6),
-            Err(NoUpdate::NothingRendered)
-        );
+    fn a_captured_prior_holds_the_starved_ratios_aside_until_given_back() {
+        let options = MatchOptions::default();
+        let mut matchers = [
+            FrameMatcher::new(options.clone()).expect("SIFT"),
+            FrameMatcher::new(options.clone()).expect("SIFT"),
+        ];
+        let mut held = None;
+        hold_starved_ratios(matchers.iter_mut(), &mut held, true);
+        assert!(matchers.iter().all(|m| m.options.starved_ratios.is_empty()));
+        assert!(matchers.iter().all(|m| m.options.ratio == options.ratio));
+        assert_eq!(held, Some(options.starved_ratios.clone()));
+        hold_starved_ratios(matchers.iter_mut(), &mut held, true);
+        assert_eq!(held, Some(options.starved_ratios.clone()));
+        hold_starved_ratios(matchers.iter_mut(), &mut held, false);
+        assert!(matchers
+            .iter()
+            .all(|m| m.options.starved_ratios == options.starved_ratios));
+        assert_eq!(held, None);
+        hold_starved_ratios(matchers.iter_mut(), &mut held, false);
+        assert!(matchers
+            .iter()
+            .all(|m| m.options.starved_ratios == options.starved_ratios));
     }
 
     /// A keyframe's matches carried by Lucas-Kanade into the next frame land where that
