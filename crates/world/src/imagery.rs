@@ -189,6 +189,81 @@ pub fn layer_window(
     ))
 }
 
+/// A window of layer `index`'s level `level` (as [`layer_window`] gives it) as a render shows
+/// that ground: where a finer layer (`layers` and `tiles` are the world's, finest first)
+/// covers a texel's centre, the finer layer shows there, sampled bilinearly at its level
+/// nearest the window's texel from below. A coarse base's own texels under a fine inset are
+/// other imagery (the range world's base is North Dakota around a Californian inset), which
+/// no frame ever shows.
+pub fn seen_window(
+    layers: &[ImageryLayer],
+    tiles: &[LayerTiles],
+    index: usize,
+    level: usize,
+    area_ne_m: [f64; 4],
+) -> Option<(Raster, f64, f64)> {
+    let (layer, layer_tiles) = (layers.get(index)?, tiles.get(index)?);
+    let (mut window, north_m, west_m) = layer_window(layer, layer_tiles, level, area_ne_m)?;
+    let texel_m = layer.texel_m * (1u64 << level) as f64;
+    // Coarsest finer layer first, so that the finest one that covers a texel is the last
+    // written there.
+    for finer in (0..index).rev() {
+        let (f_layer, f_tiles) = (&layers[finer], &tiles[finer]);
+        let levels = levels_per_tile(f_layer.tile_texels);
+        let Some(f_level) = (0..levels)
+            .rev()
+            .find(|&k| f_layer.texel_m * (1u64 << k) as f64 <= 1.001 * texel_m)
+        else {
+            continue;
+        };
+        let f_texel = f_layer.texel_m * (1u64 << f_level) as f64;
+        let grown = [
+            area_ne_m[0] - 2.0 * f_texel,
+            area_ne_m[1] - 2.0 * f_texel,
+            area_ne_m[2] + 2.0 * f_texel,
+            area_ne_m[3] + 2.0 * f_texel,
+        ];
+        let Some((f_window, f_north, f_west)) = layer_window(f_layer, f_tiles, f_level, grown)
+        else {
+            continue;
+        };
+        let (fw, fh) = (f_window.width, f_window.height);
+        for y in 0..window.height {
+            let north = north_m - (y as f64 + 0.5) * texel_m;
+            let fy = (f_north - north) / f_texel - 0.5;
+            if fy < 0.0 || fy >= (fh - 1) as f64 {
+                continue;
+            }
+            for x in 0..window.width {
+                let east = west_m + (x as f64 + 0.5) * texel_m;
+                let fx = (east - f_west) / f_texel - 0.5;
+                if fx < 0.0 || fx >= (fw - 1) as f64 {
+                    continue;
+                }
+                let (x0, y0) = (fx.floor() as usize, fy.floor() as usize);
+                let (ax, ay) = (fx - x0 as f64, fy - y0 as f64);
+                let corners = [
+                    (y0 * fw + x0, (1.0 - ax) * (1.0 - ay)),
+                    (y0 * fw + x0 + 1, ax * (1.0 - ay)),
+                    ((y0 + 1) * fw + x0, (1.0 - ax) * ay),
+                    ((y0 + 1) * fw + x0 + 1, ax * ay),
+                ];
+                if corners.iter().any(|&(i, _)| f_window.coverage[i] != 255) {
+                    continue;
+                }
+                let value: f64 = corners
+                    .iter()
+                    .map(|&(i, w)| w * f64::from(f_window.gray[i]))
+                    .sum();
+                let to = y * window.width + x;
+                window.gray[to] = value.round().clamp(0.0, 255.0) as u8;
+                window.coverage[to] = 255;
+            }
+        }
+    }
+    Some((window, north_m, west_m))
+}
+
 /// Each level's covered fraction of the image's area (`width` x `height` texels at the finest
 /// level, a quarter of it a level coarser).
 fn covered_fractions(tiles: &LayerTiles, width: usize, height: usize) -> Vec<f64> {
@@ -350,6 +425,80 @@ mod tests {
         assert!(
             layer_window(&layer, &tiles, 12, area).is_none(),
             "no such level"
+        );
+    }
+
+    /// A 1 m inset of a gradient over a uniform 5 m base: the base's window as a render shows
+    /// it holds the inset's texels where the inset covers the texel's centre (sampled at the
+    /// inset's 4 m level, the nearest below 5 m) and the base's own elsewhere.
+    #[test]
+    fn a_coarse_window_shows_the_finer_layer_where_it_covers() {
+        let layer_of = |image: &Raster, north_m: f64, west_m: f64, texel_m: f64| {
+            let (side, grid, tiles) = tile_layer(image).expect("tiles");
+            let layer = ImageryLayer {
+                north_m,
+                west_m,
+                texel_m,
+                size: [image.width, image.height],
+                tile_texels: side,
+                tiles: grid,
+                levels: layer_levels(&tiles, image.width, image.height, texel_m),
+                sources: vec![],
+            };
+            (layer, tiles)
+        };
+        // The inset: 200 x 200 m at 1 m, its luma the east coordinate's tenth (a ramp that
+        // averages to itself), from 0 m to 200 m east and 0 m to -200 m north.
+        let inset = Raster {
+            width: 200,
+            height: 200,
+            gray: (0..200 * 200)
+                .map(|i| ((i % 200) / 10 + 50) as u8)
+                .collect(),
+            coverage: vec![255; 200 * 200],
+        };
+        let base = Raster {
+            width: 100,
+            height: 100,
+            gray: vec![7; 100 * 100],
+            coverage: vec![255; 100 * 100],
+        };
+        let (fine, fine_tiles) = layer_of(&inset, 0.0, 0.0, 1.0);
+        let (coarse, coarse_tiles) = layer_of(&base, 250.0, -250.0, 5.0);
+        let layers = [fine, coarse];
+        let tiles = [fine_tiles, coarse_tiles];
+        let area = [-250.0, -250.0, 250.0, 250.0];
+        let (seen, north, west) = seen_window(&layers, &tiles, 1, 0, area).expect("inside");
+        let (own, ..) = layer_window(&layers[1], &tiles[1], 0, area).expect("inside");
+        assert_eq!(
+            (seen.width, seen.height, north, west),
+            (100, 100, 250.0, -250.0)
+        );
+        let at = |east_m: f64, north_m: f64| {
+            let (x, y) = (
+                ((east_m + 250.0) / 5.0) as usize,
+                ((250.0 - north_m) / 5.0) as usize,
+            );
+            seen.gray[y * 100 + x]
+        };
+        // Inside the inset, 102.5 m east: the ramp's 50 + 10 (4 m texels averaging 100-104 m
+        // to 60.x, sampled between two of them).
+        assert!(
+            (i32::from(at(102.5, -102.5)) - 60).abs() <= 1,
+            "{}",
+            at(102.5, -102.5)
+        );
+        assert_eq!(at(-100.0, 100.0), 7, "the base's own beyond the inset");
+        assert_eq!(at(230.0, -100.0), 7, "east of the inset");
+        assert!(
+            own.gray.iter().all(|&g| g == 7),
+            "the layer's own window is unchanged"
+        );
+        assert!(seen.coverage.iter().all(|&c| c == 255));
+        assert_eq!(
+            seen_window(&layers, &tiles, 0, 0, [-50.0, 50.0, -10.0, 60.0]).map(|w| w.0.gray[0]),
+            layer_window(&layers[0], &tiles[0], 0, [-50.0, 50.0, -10.0, 60.0]).map(|w| w.0.gray[0]),
+            "the finest layer shows itself"
         );
     }
 }

@@ -11,7 +11,7 @@ use std::cell::OnceCell;
 use nalgebra::Vector2;
 use vanspr_vision::correlate::{correlation_peaks, locate_patch, MaskedImage, Peak};
 use vanspr_vision::rectify::{ray_meets_plane, GroundView};
-use vanspr_world::imagery::{layer_window, levels_per_tile};
+use vanspr_world::imagery::{levels_per_tile, seen_window};
 use vanspr_world::metadata::ImageryLayer;
 
 use super::{GlobalCapture, Hypothesis, ATTITUDE_ALLOWANCE_DEG, LOST_SIGMAS, MIN_INLIERS};
@@ -112,15 +112,19 @@ struct Window {
 }
 
 impl Window {
+    /// Layer `index`'s level `level` over `area_ne_m` as the world's renders show that ground
+    /// (where a finer layer covers it, the finer layer), bordered by `pad` texels.
     fn of(
-        layer: &ImageryLayer,
-        tiles: &vanspr_world::imagery::LayerTiles,
+        world: &vanspr_world::World,
+        index: usize,
         level: usize,
         area_ne_m: [f64; 4],
         pad: usize,
     ) -> Option<Self> {
-        let (raster, north_m, west_m) = layer_window(layer, tiles, level, area_ne_m)?;
-        let texel_m = layer.texel_m * (1u64 << level) as f64;
+        let layers = &world.metadata.imagery_layers;
+        let (raster, north_m, west_m) =
+            seen_window(layers, &world.imagery, index, level, area_ne_m)?;
+        let texel_m = layers.get(index)?.texel_m * (1u64 << level) as f64;
         let image = MaskedImage::new(raster.gray, raster.coverage, [raster.width, raster.height])
             .ok()?
             .padded(pad);
@@ -164,7 +168,6 @@ struct Placed<'v> {
 struct LayerSearch<'l> {
     index: usize,
     layer: &'l ImageryLayer,
-    tiles: &'l vanspr_world::imagery::LayerTiles,
     fine: usize,
     window: Window,
     systematic: (f64, f64),
@@ -197,10 +200,10 @@ impl GlobalCapture<'_> {
         let scales = self.view_scales(view, pose, prediction, region_downs);
         let layers = self.world.metadata.imagery_layers.iter();
         let mut hypotheses = Vec::new();
-        for (index, (layer, tiles)) in layers.zip(&self.world.imagery).enumerate() {
-            hypotheses.extend(self.layer_hypotheses(
-                index, layer, tiles, view, &masked, &scales, area, pose, prediction,
-            ));
+        for (index, layer) in layers.enumerate() {
+            hypotheses.extend(
+                self.layer_hypotheses(index, layer, view, &masked, &scales, area, pose, prediction),
+            );
         }
         hypotheses
     }
@@ -238,7 +241,6 @@ impl GlobalCapture<'_> {
         &self,
         index: usize,
         layer: &ImageryLayer,
-        tiles: &vanspr_world::imagery::LayerTiles,
         view: &GroundView,
         masked: &MaskedImage,
         scales: &[f64],
@@ -318,10 +320,9 @@ impl GlobalCapture<'_> {
             .map(|(_, v)| v.image.size[0].max(v.image.size[1]) / 2)
             .max()
             .unwrap_or(0);
-        let Some(window) = Window::of(layer, tiles, coarse, clipped, pad) else {
+        let Some(window) = Window::of(self.world, index, coarse, clipped, pad) else {
             return vec![];
         };
-        let mut placed: Vec<Placed> = Vec::new();
         // A peak's scale must be the one the terrain under it gives (within the eye's height
         // sigmas and a scale step): the ground there is known, only the position is not. Each
         // scale is searched only over the part of the window whose terrain allows it (a
@@ -353,11 +354,12 @@ impl GlobalCapture<'_> {
                 Some((cx, cy, down))
             })
             .collect();
-        for (scale_index, (scale, view_at)) in scaled.iter().enumerate() {
+        let search_scale = |scale_index: usize| -> Vec<Placed> {
+            let (scale, view_at) = &scaled[scale_index];
             let [tw, th] = view_at.image.size;
             let allowed: Vec<_> = cell_downs.iter().filter(|c| fits(*scale, c.2)).collect();
             if allowed.is_empty() {
-                continue;
+                return vec![];
             }
             // The allowed cells' box, grown by the view on every side (the view's centre, not
             // its corner, is what lies over the allowed ground).
@@ -366,7 +368,7 @@ impl GlobalCapture<'_> {
             let x1 = ((allowed.iter().map(|c| c.0).max().unwrap_or(0) + 1) * cell[0] + tw).min(ww);
             let y1 = ((allowed.iter().map(|c| c.1).max().unwrap_or(0) + 1) * cell[1] + th).min(wh);
             if x1 - x0 < tw || y1 - y0 < th {
-                continue;
+                return vec![];
             }
             let part = window.image.crop(x0, y0, x1 - x0, y1 - y0);
             let suppress = tw.min(th) / 2;
@@ -377,18 +379,45 @@ impl GlobalCapture<'_> {
                 PEAKS_PER_SCALE,
                 suppress,
             ) else {
-                continue;
+                return vec![];
             };
-            placed.extend(peaks.into_iter().map(|mut peak| {
-                peak.xy = [peak.xy[0] + x0 as f64, peak.xy[1] + y0 as f64];
-                Placed {
-                    scale: *scale,
-                    scale_index,
-                    view: view_at,
-                    peak,
-                }
-            }));
-        }
+            peaks
+                .into_iter()
+                .map(|mut peak| {
+                    peak.xy = [peak.xy[0] + x0 as f64, peak.xy[1] + y0 as f64];
+                    Placed {
+                        scale: *scale,
+                        scale_index,
+                        view: view_at,
+                        peak,
+                    }
+                })
+                .collect()
+        };
+        // The scales are searched on two threads (the frame reader's core is nearly idle
+        // while the prediction is lost; the search is most of a lost frame's time), and
+        // their peaks gathered in scale order, so the ranking does not depend on which
+        // thread finished first.
+        let by_scale: Vec<Vec<Placed>> = std::thread::scope(|scope| {
+            let odd = scope.spawn(|| {
+                (1..scaled.len())
+                    .step_by(2)
+                    .map(search_scale)
+                    .collect::<Vec<_>>()
+            });
+            let even: Vec<Vec<Placed>> = (0..scaled.len()).step_by(2).map(search_scale).collect();
+            let odd = odd.join().unwrap_or_else(|e| std::panic::resume_unwind(e));
+            let mut merged = Vec::with_capacity(scaled.len());
+            let (mut even, mut odd) = (even.into_iter(), odd.into_iter());
+            for k in 0..scaled.len() {
+                merged.push(match k % 2 {
+                    0 => even.next().unwrap_or_default(),
+                    _ => odd.next().unwrap_or_default(),
+                });
+            }
+            merged
+        });
+        let mut placed: Vec<Placed> = by_scale.into_iter().flatten().collect();
         // The best peaks over all scales, one per place (a place is where the view's centre
         // falls, within a quarter of its shorter side).
         placed.sort_by(|a, b| b.peak.score.total_cmp(&a.peak.score));
@@ -402,7 +431,6 @@ impl GlobalCapture<'_> {
         let search = LayerSearch {
             index,
             layer,
-            tiles,
             fine,
             window,
             systematic,
@@ -461,7 +489,6 @@ impl GlobalCapture<'_> {
         let LayerSearch {
             index,
             layer,
-            tiles,
             fine,
             ref window,
             systematic,
@@ -556,7 +583,7 @@ impl GlobalCapture<'_> {
             extreme(0, f64::max, f64::NEG_INFINITY) + margin,
             extreme(1, f64::max, f64::NEG_INFINITY) + margin,
         ];
-        let Some(fine_window) = Window::of(layer, tiles, fine, box_ne, 0) else {
+        let Some(fine_window) = Window::of(self.world, index, fine, box_ne, 0) else {
             return refused("its place is off the layer".into(), rough);
         };
         let (mut ideal, mut points, mut offsets) = (Vec::new(), Vec::new(), Vec::new());
@@ -752,6 +779,26 @@ mod tests {
         let (waiting, accepted) = crate::capture::tests::captures_where_it_is_and_only_there(
             [1700.0, -1500.0],
             200.0,
+            [-480.0, 640.0],
+            -9000.0,
+            false,
+            60.0,
+        );
+        assert!(waiting.contains("with layer 1"), "{waiting}");
+        assert!(accepted.contains("correlation"), "{accepted}");
+    }
+
+    /// Over the 5 m base and the edge of the 1 m inset (1.3 km north of its centre heading
+    /// south, the view's far part on the inset), 800 m off, with the index's votes off: the
+    /// base is correlated as the frame shows that ground, the inset's texels where the inset
+    /// covers it, and the structure's search accepts a fix (0.3 m off, NEES 0.01). Against
+    /// the base's own texels there (North Dakota under a Californian inset) the true place
+    /// scored 0.28 and 7 patches agreed.
+    #[test]
+    fn a_view_across_the_inset_edge_is_captured_by_the_ground_it_shows() {
+        let (waiting, accepted) = crate::capture::tests::captures_where_it_is_and_only_there(
+            [1300.0, 0.0],
+            180.0,
             [-480.0, 640.0],
             -9000.0,
             false,
