@@ -227,41 +227,58 @@ pub fn seen_window(
         else {
             continue;
         };
-        let (fw, fh) = (f_window.width, f_window.height);
-        for y in 0..window.height {
-            let north = north_m - (y as f64 + 0.5) * texel_m;
-            let fy = (f_north - north) / f_texel - 0.5;
-            if fy < 0.0 || fy >= (fh - 1) as f64 {
-                continue;
-            }
-            for x in 0..window.width {
-                let east = west_m + (x as f64 + 0.5) * texel_m;
-                let fx = (east - f_west) / f_texel - 0.5;
-                if fx < 0.0 || fx >= (fw - 1) as f64 {
-                    continue;
-                }
-                let (x0, y0) = (fx.floor() as usize, fy.floor() as usize);
-                let (ax, ay) = (fx - x0 as f64, fy - y0 as f64);
-                let corners = [
-                    (y0 * fw + x0, (1.0 - ax) * (1.0 - ay)),
-                    (y0 * fw + x0 + 1, ax * (1.0 - ay)),
-                    ((y0 + 1) * fw + x0, (1.0 - ax) * ay),
-                    ((y0 + 1) * fw + x0 + 1, ax * ay),
-                ];
-                if corners.iter().any(|&(i, _)| f_window.coverage[i] != 255) {
-                    continue;
-                }
-                let value: f64 = corners
-                    .iter()
-                    .map(|&(i, w)| w * f64::from(f_window.gray[i]))
-                    .sum();
-                let to = y * window.width + x;
-                window.gray[to] = value.round().clamp(0.0, 255.0) as u8;
-                window.coverage[to] = 255;
-            }
-        }
+        overlay(
+            &mut window,
+            [north_m, west_m, texel_m],
+            &f_window,
+            [f_north, f_west, f_texel],
+        );
     }
     Some((window, north_m, west_m))
+}
+
+/// `finer` (its top edge's north, left edge's east and texel, metres, in `finer_at`) drawn
+/// over `target` (likewise `target_at`), sampled bilinearly at each target texel's centre
+/// wherever all four of the finer texels around it are covered.
+pub fn overlay(target: &mut Raster, target_at: [f64; 3], finer: &Raster, finer_at: [f64; 3]) {
+    let [north_m, west_m, texel_m] = target_at;
+    let [f_north, f_west, f_texel] = finer_at;
+    let (fw, fh) = (finer.width, finer.height);
+    if fw < 2 || fh < 2 {
+        return;
+    }
+    for y in 0..target.height {
+        let north = north_m - (y as f64 + 0.5) * texel_m;
+        let fy = (f_north - north) / f_texel - 0.5;
+        if fy < 0.0 || fy >= (fh - 1) as f64 {
+            continue;
+        }
+        for x in 0..target.width {
+            let east = west_m + (x as f64 + 0.5) * texel_m;
+            let fx = (east - f_west) / f_texel - 0.5;
+            if fx < 0.0 || fx >= (fw - 1) as f64 {
+                continue;
+            }
+            let (x0, y0) = (fx.floor() as usize, fy.floor() as usize);
+            let (ax, ay) = (fx - x0 as f64, fy - y0 as f64);
+            let corners = [
+                (y0 * fw + x0, (1.0 - ax) * (1.0 - ay)),
+                (y0 * fw + x0 + 1, ax * (1.0 - ay)),
+                ((y0 + 1) * fw + x0, (1.0 - ax) * ay),
+                ((y0 + 1) * fw + x0 + 1, ax * ay),
+            ];
+            if corners.iter().any(|&(i, _)| finer.coverage[i] != 255) {
+                continue;
+            }
+            let value: f64 = corners
+                .iter()
+                .map(|&(i, w)| w * f64::from(finer.gray[i]))
+                .sum();
+            let to = y * target.width + x;
+            target.gray[to] = value.round().clamp(0.0, 255.0) as u8;
+            target.coverage[to] = 255;
+        }
+    }
 }
 
 /// Each level's covered fraction of the image's area (`width` x `height` texels at the finest
