@@ -398,7 +398,7 @@ impl GlobalCapture<'_> {
         // while the prediction is lost; the search is most of a lost frame's time), and
         // their peaks gathered in scale order, so the ranking does not depend on which
         // thread finished first.
-        let by_scale: Vec<Vec<Placed>> = std::thread::scope(|scope| {
+        let mut placed: Vec<Placed> = std::thread::scope(|scope| {
             let odd = scope.spawn(|| {
                 (1..scaled.len())
                     .step_by(2)
@@ -406,18 +406,15 @@ impl GlobalCapture<'_> {
                     .collect::<Vec<_>>()
             });
             let even: Vec<Vec<Placed>> = (0..scaled.len()).step_by(2).map(search_scale).collect();
-            let odd = odd.join().unwrap_or_else(|e| std::panic::resume_unwind(e));
-            let mut merged = Vec::with_capacity(scaled.len());
-            let (mut even, mut odd) = (even.into_iter(), odd.into_iter());
-            for k in 0..scaled.len() {
-                merged.push(match k % 2 {
-                    0 => even.next().unwrap_or_default(),
-                    _ => odd.next().unwrap_or_default(),
-                });
-            }
-            merged
+            let mut odd = odd
+                .join()
+                .unwrap_or_else(|e| std::panic::resume_unwind(e))
+                .into_iter();
+            even.into_iter()
+                .flat_map(|e| std::iter::once(e).chain(odd.next()))
+                .flatten()
+                .collect()
         });
-        let mut placed: Vec<Placed> = by_scale.into_iter().flatten().collect();
         // The best peaks over all scales, one per place (a place is where the view's centre
         // falls, within a quarter of its shorter side).
         placed.sort_by(|a, b| b.peak.score.total_cmp(&a.peak.score));
