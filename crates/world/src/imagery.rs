@@ -240,7 +240,7 @@ pub fn seen_window(
 /// `finer` (its top edge's north, left edge's east and texel, metres, in `finer_at`) drawn
 /// over `target` (likewise `target_at`), sampled bilinearly at each target texel's centre
 /// wherever all four of the finer texels around it are covered.
-pub fn overlay(target: &mut Raster, target_at: [f64; 3], finer: &Raster, finer_at: [f64; 3]) {
+fn overlay(target: &mut Raster, target_at: [f64; 3], finer: &Raster, finer_at: [f64; 3]) {
     let [north_m, west_m, texel_m] = target_at;
     let [f_north, f_west, f_texel] = finer_at;
     let (fw, fh) = (finer.width, finer.height);
