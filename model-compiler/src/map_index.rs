@@ -79,7 +79,7 @@ pub fn describe_layer(
         if w < MIN_SIDE || h < MIN_SIDE {
             break;
         }
-        let texel_m = layer.texel_m * 2f64.powi(k as i32);
+        let texel_m = layer.level_texel_m(k);
         on_step(&format!(
             "map index: SIFT of layer {layer_index} at {texel_m} m"
         ));

@@ -153,7 +153,7 @@ pub fn layer_window(
         return None;
     }
     let side = layer.tile_texels >> level;
-    let texel_m = layer.texel_m * (1u64 << level) as f64;
+    let texel_m = layer.level_texel_m(level);
     let [columns, rows] = [layer.tiles[0] * side, layer.tiles[1] * side];
     let clip = |v: f64, n: usize| v.clamp(0.0, n as f64) as usize;
     let x0 = clip(((area_ne_m[1] - layer.west_m) / texel_m).floor(), columns);
@@ -204,7 +204,7 @@ pub fn seen_window(
 ) -> Option<(Raster, f64, f64)> {
     let (layer, layer_tiles) = (layers.get(index)?, tiles.get(index)?);
     let (mut window, north_m, west_m) = layer_window(layer, layer_tiles, level, area_ne_m)?;
-    let texel_m = layer.texel_m * (1u64 << level) as f64;
+    let texel_m = layer.level_texel_m(level);
     // Coarsest finer layer first, so that the finest one that covers a texel is the last
     // written there.
     for finer in (0..index).rev() {
@@ -212,11 +212,11 @@ pub fn seen_window(
         let levels = levels_per_tile(f_layer.tile_texels);
         let Some(f_level) = (0..levels)
             .rev()
-            .find(|&k| f_layer.texel_m * (1u64 << k) as f64 <= 1.001 * texel_m)
+            .find(|&k| f_layer.level_texel_m(k) <= 1.001 * texel_m)
         else {
             continue;
         };
-        let f_texel = f_layer.texel_m * (1u64 << f_level) as f64;
+        let f_texel = f_layer.level_texel_m(f_level);
         let grown = [
             area_ne_m[0] - 2.0 * f_texel,
             area_ne_m[1] - 2.0 * f_texel,

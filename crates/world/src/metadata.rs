@@ -200,6 +200,13 @@ pub struct ImageryLayer {
     pub sources: Vec<LayerSource>,
 }
 
+impl ImageryLayer {
+    /// The texel of pyramid level `level` (0 the finest), metres: each level halves the last.
+    pub fn level_texel_m(&self, level: usize) -> f64 {
+        self.texel_m * (1u64 << level) as f64
+    }
+}
+
 /// One source of an imagery layer.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct LayerSource {

@@ -124,7 +124,7 @@ impl Window {
         let layers = &world.metadata.imagery_layers;
         let (raster, north_m, west_m) =
             seen_window(layers, &world.imagery, index, level, area_ne_m)?;
-        let texel_m = layers.get(index)?.texel_m * (1u64 << level) as f64;
+        let texel_m = layers.get(index)?.level_texel_m(level);
         let image = MaskedImage::new(raster.gray, raster.coverage, [raster.width, raster.height])
             .ok()?
             .padded(pad);
@@ -265,20 +265,20 @@ impl GlobalCapture<'_> {
                 .sqrt(),
             stated.info.sigma_v_m,
         );
-        let texel = |k: usize| layer.texel_m * (1u64 << k) as f64;
         let levels = levels_per_tile(layer.tile_texels);
         let shorter_m = view.size[0].min(view.size[1]) as f64 * view.texel_m;
-        let Some(fine) = (0..levels).find(|&k| texel(k) >= 0.999 * view.texel_m) else {
+        let Some(fine) = (0..levels).find(|&k| layer.level_texel_m(k) >= 0.999 * view.texel_m)
+        else {
             return vec![];
         };
         if layer.texel_m < COARSER_THAN_VIEW * view.texel_m
-            || shorter_m / texel(fine) < MIN_TEMPLATE_TEXELS
+            || shorter_m / layer.level_texel_m(fine) < MIN_TEMPLATE_TEXELS
         {
             return vec![];
         }
         // A view without texture at the layer's scale (ground beyond the imagery, haze) has no
         // structure to place: its correlation peaks are noise.
-        let textured = Scaled::of(masked, view.texel_m / texel(fine))
+        let textured = Scaled::of(masked, view.texel_m / layer.level_texel_m(fine))
             .map_or(0, |v| textured_patches(&v.image).len());
         if textured < MIN_INLIERS {
             return vec![];
@@ -303,14 +303,20 @@ impl GlobalCapture<'_> {
         let least_scale = scales.first().copied().unwrap_or(1.0);
         let mut coarse = fine;
         while coarse + 1 < levels
-            && region_m / texel(coarse) > MAX_SEARCH_TEXELS
-            && shorter_m * least_scale / texel(coarse + 1) >= MIN_SEARCH_TEMPLATE_TEXELS
+            && region_m / layer.level_texel_m(coarse) > MAX_SEARCH_TEXELS
+            && shorter_m * least_scale / layer.level_texel_m(coarse + 1)
+                >= MIN_SEARCH_TEMPLATE_TEXELS
         {
             coarse += 1;
         }
         let scaled: Vec<(f64, Scaled)> = scales
             .iter()
-            .filter_map(|&s| Some((s, Scaled::of(masked, view.texel_m * s / texel(coarse))?)))
+            .filter_map(|&s| {
+                Some((
+                    s,
+                    Scaled::of(masked, view.texel_m * s / layer.level_texel_m(coarse))?,
+                ))
+            })
             .filter(|(_, v)| v.image.size[0].min(v.image.size[1]) as f64 >= MIN_TEMPLATE_TEXELS)
             .collect();
         // The window is bordered by half the largest view, which may overhang the imagery's
@@ -453,7 +459,9 @@ impl GlobalCapture<'_> {
             let view_fine = match coarse == fine {
                 true => Some(p.view),
                 false => fine_views[p.scale_index]
-                    .get_or_init(|| Scaled::of(masked, view.texel_m * p.scale / texel(fine)))
+                    .get_or_init(|| {
+                        Scaled::of(masked, view.texel_m * p.scale / layer.level_texel_m(fine))
+                    })
                     .as_ref(),
             };
             hypotheses.push(self.verify_placed(
@@ -537,7 +545,7 @@ impl GlobalCapture<'_> {
             }
             at.map(|p| (p, down))
         };
-        let fine_texel = layer.texel_m * (1u64 << fine) as f64;
+        let fine_texel = layer.level_texel_m(fine);
         let Some(view_fine) = view_fine else {
             return refused("the view does not resample".into(), rough);
         };
