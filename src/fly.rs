@@ -59,7 +59,9 @@ fn calibration_summary(log: &RunLog, output: &RunOutput) -> serde_json::Value {
 /// What the endgame error cannot go below on this run, by component, from the truth's
 /// calibration: along track the speed times the time offset's final sigma (a stamp error of
 /// σ_τ moves every matched view by v σ_τ) and the map's true shift along track, their RSS;
-/// across track the shift's other part; vertically the terrain's true bias.
+/// across track the shift's other part; vertically the terrain's true bias, or for a landmark
+/// map the true vertical offset of the last frame's points (`truth/map_vertical.csv`): a map
+/// standing too high looks, to a camera, exactly like an aircraft flying too low.
 fn endgame_floor(log: &RunLog, output: &RunOutput) -> Option<serde_json::Value> {
     let truth = log.truth.as_ref()?;
     let calibration = truth.calibration.as_ref()?;
@@ -82,7 +84,11 @@ fn endgame_floor(log: &RunLog, output: &RunOutput) -> Option<serde_json::Value> 
         "along_track_m": (speed * sigma_tau_s).hypot(shift_along),
         "map_shift_along_track_m": shift_along.abs(),
         "cross_track_m": shift_cross.abs(),
-        "vertical_m": calibration.dem_bias_m.unwrap_or(0.0).abs(),
+        "vertical_m": calibration
+            .dem_bias_m
+            .or_else(|| truth.map_vertical_at(last.pose.t_ns).map(|s| s.down_m))
+            .unwrap_or(0.0)
+            .abs(),
         "speed_mps": speed,
         "sigma_time_offset_s": sigma_tau_s,
     }))

@@ -251,6 +251,7 @@ mod tests {
             tspi: vec![at(0, 0.0), at(1_000_000_000, 80.0)],
             imu_errors: None,
             calibration: None,
+            map_vertical: None,
         };
         let frame = LocalTangentFrame::new(Geodetic::from_degrees(0.3, 6.7, 500.0));
         let estimate = frame.geodetic_of(&Vector3::new(-3.0, 10.0, -2.0));

@@ -32,8 +32,8 @@ pub mod parse {
     pub use crate::streams::{parse_frames, parse_imu, parse_landmarks, parse_tspi};
 }
 pub use streams::{
-    CameraStream, FrameRef, ImuErrorSample, ImuSample, ImuStream, LandmarkObservation, Truth,
-    TruthCalibration, TruthSample,
+    CameraStream, FrameRef, ImuErrorSample, ImuSample, ImuStream, LandmarkObservation,
+    MapVerticalSample, Truth, TruthCalibration, TruthSample,
 };
 
 /// Write `contents` to `path` atomically: a temporary file in the same folder, then a rename,

@@ -130,6 +130,9 @@ impl RunLog {
             if let Some(errors) = &truth.imu_errors {
                 streams::write_imu_errors(&dir.join("truth/imu_errors.csv"), errors)?;
             }
+            if let Some(samples) = &truth.map_vertical {
+                streams::write_map_vertical(&dir.join("truth/map_vertical.csv"), samples)?;
+            }
             if let Some(calibration) = &truth.calibration {
                 let path = dir.join("truth/calibration.toml");
                 let text = toml::to_string(calibration)
@@ -204,6 +207,12 @@ fn read_truth(dir: &Path, problems: &mut Vec<Problem>) -> Result<Option<Truth>, 
     } else {
         None
     };
+    let vertical = dir.join("truth/map_vertical.csv");
+    let map_vertical = if vertical.exists() {
+        Some(streams::read_map_vertical(&vertical, problems)?)
+    } else {
+        None
+    };
     let calibration_path = dir.join("truth/calibration.toml");
     let calibration = if calibration_path.exists() {
         let text = std::fs::read_to_string(&calibration_path)
@@ -223,5 +232,6 @@ fn read_truth(dir: &Path, problems: &mut Vec<Problem>) -> Result<Option<Truth>, 
         tspi: streams::read_tspi(&tspi, problems)?,
         imu_errors,
         calibration,
+        map_vertical,
     }))
 }

@@ -50,6 +50,8 @@ pub(crate) const IMU_ERROR_COLUMNS: [&str; 7] = [
     "ba_z [m s^-2]",
 ];
 
+pub(crate) const MAP_VERTICAL_COLUMNS: [&str; 2] = ["#timestamp [ns]", "map_vertical [m]"];
+
 pub use vanspr_inertial::ImuSample;
 
 /// The IMU stream of a log with its sensor description.
@@ -132,6 +134,17 @@ pub struct ImuErrorSample {
     pub ba_mps2: Vector3<f64>,
 }
 
+/// The landmark map's true vertical offset at a frame (VANSPR extension): how far the map
+/// stands above the truth, averaged over the frame's points (true = map + this, down), which is
+/// the filter's `map_vertical` state.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MapVerticalSample {
+    /// The frame's stamp.
+    pub t_ns: i64,
+    /// Map height minus true height, metres.
+    pub down_m: f64,
+}
+
 /// Reference data, never read by the filter.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Truth {
@@ -141,6 +154,8 @@ pub struct Truth {
     pub imu_errors: Option<Vec<ImuErrorSample>>,
     /// `truth/calibration.toml`, when present.
     pub calibration: Option<TruthCalibration>,
+    /// `truth/map_vertical.csv`, when present.
+    pub map_vertical: Option<Vec<MapVerticalSample>>,
 }
 
 /// `truth/calibration.toml` (VANSPR extension): the true values of the states a log's files
@@ -693,6 +708,34 @@ pub(crate) fn write_imu_errors(path: &Path, samples: &[ImuErrorSample]) -> Resul
     )
 }
 
+pub(crate) fn read_map_vertical(
+    path: &Path,
+    problems: &mut Vec<Problem>,
+) -> Result<Vec<MapVerticalSample>, Error> {
+    parse_series(
+        path,
+        &read_file(path)?,
+        &MAP_VERTICAL_COLUMNS,
+        problems,
+        |row, t_ns| {
+            Ok(MapVerticalSample {
+                t_ns,
+                down_m: row.f64(1)?,
+            })
+        },
+    )
+}
+
+pub(crate) fn write_map_vertical(path: &Path, samples: &[MapVerticalSample]) -> Result<(), Error> {
+    write_csv(
+        path,
+        &MAP_VERTICAL_COLUMNS,
+        samples
+            .iter()
+            .map(|s| format!("{},{}", s.t_ns, f(s.down_m))),
+    )
+}
+
 /// `t,a_x,a_y,a_z,b_x,b_y,b_z`: the row shape of the IMU and IMU-error files.
 fn two_vectors_row(t_ns: i64, a: &Vector3<f64>, b: &Vector3<f64>) -> String {
     format!(
@@ -730,6 +773,14 @@ impl Truth {
                 angle(before.rpy_deg.z, after.rpy_deg.z),
             ),
         })
+    }
+
+    /// The map's true vertical offset at the last frame stamped at or before `t_ns`.
+    pub fn map_vertical_at(&self, t_ns: i64) -> Option<MapVerticalSample> {
+        let samples = self.map_vertical.as_ref()?;
+        samples
+            .get(samples.partition_point(|s| s.t_ns <= t_ns).checked_sub(1)?)
+            .copied()
     }
 
     /// The true sensor biases in force at `t_ns`: those of the first IMU row ending at or

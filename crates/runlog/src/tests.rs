@@ -95,6 +95,10 @@ fn sample_log(dir: &Path) -> RunLog {
             gyro_scale_factor: None,
             accel_scale_factor: None,
         }),
+        map_vertical: Some(vec![MapVerticalSample {
+            t_ns: handoff_ns + 1,
+            down_m: 0.75,
+        }]),
     };
     RunLog {
         dir: dir.to_path_buf(),
@@ -467,6 +471,7 @@ fn truth_interpolates_across_the_yaw_wrap() {
         tspi: vec![sample(0, 359.0), sample(10, 3.0)],
         imu_errors: None,
         calibration: None,
+        map_vertical: None,
     };
     let mid = truth.at(5).expect("inside");
     assert!((mid.rpy_deg.z - 361.0).abs() < 1e-12, "{}", mid.rpy_deg.z);

@@ -78,18 +78,31 @@ pub struct LandmarkRun {
     pub flight_latency_s: f64,
     /// The map's true horizontal shift (true = map + shift), north and east, metres.
     pub map_shift_ne_m: [f64; 2],
+    /// Each frame's stamp and true map vertical offset: the mean over its points of the smooth
+    /// vertical bias (map height minus true height, metres), which no camera can tell from a
+    /// height error. Frames without points have none.
+    pub map_vertical_m: Vec<(i64, f64)>,
 }
 
 struct Landmark {
     id: u64,
     true_e: Vector3<f64>,
     map: Geodetic,
+    /// The smooth vertical bias at the point (map minus true height), without its own error.
+    vertical_bias_m: f64,
+}
+
+/// A point seen in a frame: its id, map position, true pixel and smooth vertical bias.
+struct Seen {
+    id: u64,
+    map: Geodetic,
+    px: Vector2<f64>,
+    vertical_bias_m: f64,
 }
 
 /// One frame's points: the pool's landmarks still in view (each lost with the track-loss
 /// probability), topped up to `points_per_frame` with new ones where random pixels' rays meet
-/// the terrain, their map positions drawn with the map's errors. Each as (id, map position,
-/// true pixel).
+/// the terrain, their map positions drawn with the map's errors.
 fn frame_points(
     spec: &LandmarkSimSpec,
     map_errors: &MapErrors,
@@ -97,7 +110,7 @@ fn frame_points(
     pool: &mut Vec<Landmark>,
     next_id: &mut u64,
     rng: &mut ChaCha8Rng,
-) -> Vec<(u64, Geodetic, Vector2<f64>)> {
+) -> Vec<Seen> {
     let rig = &spec.rig;
     let [width, height] = rig.camera.size.map(f64::from);
     let project = |p_e: &Vector3<f64>| {
@@ -107,10 +120,15 @@ fn frame_points(
             .flatten()
             .filter(|px| rig.camera.contains(px))
     };
-    let mut seen: Vec<(u64, Geodetic, Vector2<f64>)> = Vec::new();
+    let mut seen: Vec<Seen> = Vec::new();
     pool.retain(|lm| match project(&lm.true_e) {
         Some(px) if uniform(rng) >= spec.track_loss_per_frame => {
-            seen.push((lm.id, lm.map, px));
+            seen.push(Seen {
+                id: lm.id,
+                map: lm.map,
+                px,
+                vertical_bias_m: lm.vertical_bias_m,
+            });
             true
         }
         _ => false,
@@ -133,12 +151,19 @@ fn frame_points(
         let (north, east) = spec.terrain.north_east_m(at.lat_rad, at.lon_rad);
         let map =
             LocalTangentFrame::new(at).geodetic_of(&map_errors.point_error_ned(north, east, rng));
+        let vertical_bias_m = map_errors.vertical_bias_m(north, east);
         pool.push(Landmark {
             id: *next_id,
             true_e,
             map,
+            vertical_bias_m,
         });
-        seen.push((*next_id, map, px));
+        seen.push(Seen {
+            id: *next_id,
+            map,
+            px,
+            vertical_bias_m,
+        });
         *next_id += 1;
     }
     seen
@@ -164,6 +189,7 @@ pub fn simulate_landmarks(
         capture_s: vec![],
         flight_latency_s,
         map_shift_ne_m: map_errors.shift_ne_m,
+        map_vertical_m: vec![],
     };
     let mut last_stamp_ns = t0_ns;
     for k in 1.. {
@@ -189,7 +215,11 @@ pub fn simulate_landmarks(
             &mut next_id,
             rng,
         );
-        for (id, map, px) in seen {
+        if !seen.is_empty() {
+            let mean = seen.iter().map(|p| p.vertical_bias_m).sum::<f64>() / seen.len() as f64;
+            run.map_vertical_m.push((stamp_ns, mean));
+        }
+        for Seen { id, map, px, .. } in seen {
             let measured = if uniform(rng) < spec.outlier_fraction {
                 Vector2::new(uniform(rng) * width - 0.5, uniform(rng) * height - 0.5)
             } else {
@@ -213,4 +243,45 @@ pub fn simulate_landmarks(
         run.capture_s.push(capture_s);
     }
     run
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand_chacha::rand_core::SeedableRng;
+
+    /// Over flat ground with no horizontal or per-point map error, each point's map height
+    /// minus the ground's is the smooth vertical bias alone, so a frame's recorded vertical
+    /// offset must be their mean, frame by frame.
+    #[test]
+    fn each_frames_map_vertical_is_the_mean_bias_of_its_points() {
+        let ground_h_m = 250.0;
+        let terrain = SyntheticTerrain::flat(35.68, -120.75, ground_h_m);
+        let mut spec = LandmarkSimSpec::issue6(terrain);
+        spec.accuracy.horizontal_shift_sigma_m = 0.0;
+        spec.accuracy.point_sigma_m = 0.0;
+        let mut profile = FlightProfile::cruise(35.68, -120.75, ground_h_m, 600.0, 40.0, 10.0);
+        profile.rebuild();
+        let run = simulate_landmarks(&profile, 0, &spec, &mut ChaCha8Rng::seed_from_u64(7));
+        assert_eq!(run.map_vertical_m.len(), run.frames.len());
+        let spread = run
+            .map_vertical_m
+            .iter()
+            .map(|(_, b)| b.abs())
+            .fold(0.0, f64::max);
+        assert!(spread > 0.05, "a 1.5 m field should show: {spread}");
+        for (t_ns, recorded) in &run.map_vertical_m {
+            let heights: Vec<f64> = run
+                .observations
+                .iter()
+                .filter(|o| o.t_ns == *t_ns)
+                .map(|o| o.h_m - ground_h_m)
+                .collect();
+            let mean = heights.iter().sum::<f64>() / heights.len() as f64;
+            assert!(
+                (mean - recorded).abs() < 1e-6,
+                "frame {t_ns}: points {mean} m, recorded {recorded} m"
+            );
+        }
+    }
 }
