@@ -210,43 +210,105 @@ pub fn run_suite(vanspr: &Path) -> anyhow::Result<Value> {
             }
         }
     }
-    // Two at a time (this machine's two cores); each flight is single-threaded.
-    let flown: Vec<anyhow::Result<(Flown, Flown)>> = std::thread::scope(|scope| {
-        let handles: Vec<_> = cases
-            .chunks(cases.len().div_ceil(2))
-            .map(|chunk| {
-                let calibrations = &calibrations;
-                scope.spawn(move || {
-                    chunk
-                        .iter()
-                        .map(|case| {
-                            let plain = fly(vanspr, &case.log, &case.log.with_extension("out"))?;
-                            let file = &calibrations
-                                .iter()
-                                .find(|(l, _)| *l == case.latency)
-                                .expect("a calibration per latency")
-                                .1;
-                            let calibrated_log = case.log.with_extension("calibrated");
-                            crate::faults::copy_log(&case.log, &calibrated_log)?;
-                            std::fs::copy(file, calibrated_log.join("cam0/sensor.yaml"))?;
-                            let calibrated = fly(
-                                vanspr,
-                                &calibrated_log,
-                                &calibrated_log.with_extension("calibrated-out"),
-                            )?;
-                            Ok((figures(&plain), figures(&calibrated)))
-                        })
-                        .collect::<Vec<_>>()
-                })
-            })
+    let flown = two_at_a_time(&cases, |case| {
+        let plain = fly(vanspr, &case.log, &case.log.with_extension("out"))?;
+        let file = &calibrations
+            .iter()
+            .find(|(l, _)| *l == case.latency)
+            .expect("a calibration per latency")
+            .1;
+        let calibrated_log = case.log.with_extension("calibrated");
+        crate::faults::copy_log(&case.log, &calibrated_log)?;
+        std::fs::copy(file, calibrated_log.join("cam0/sensor.yaml"))?;
+        let calibrated = fly(
+            vanspr,
+            &calibrated_log,
+            &calibrated_log.with_extension("calibrated-out"),
+        )?;
+        Ok((figures(&plain), figures(&calibrated)))
+    });
+    let flown: Vec<(Flown, Flown)> = flown.into_iter().collect::<anyhow::Result<_>>()?;
+    let mut results = print_tables(&cases, &flown);
+    results["monte_carlo"] = monte_carlo(vanspr, &root)?;
+    Ok(results)
+}
+
+/// `work` on each of `items`, in order, two at a time (this machine's two cores; each flight
+/// is single-threaded).
+fn two_at_a_time<T: Sync, R: Send>(
+    items: &[T],
+    work: impl Fn(&T) -> anyhow::Result<R> + Sync,
+) -> Vec<anyhow::Result<R>> {
+    std::thread::scope(|scope| {
+        let work = &work;
+        let handles: Vec<_> = items
+            .chunks(items.len().div_ceil(2).max(1))
+            .map(|chunk| scope.spawn(move || chunk.iter().map(work).collect::<Vec<_>>()))
             .collect();
         handles
             .into_iter()
-            .flat_map(|h| h.join().expect("a suite thread"))
+            .flat_map(|h| h.join().expect("a flying thread"))
             .collect()
+    })
+}
+
+/// Seeds of the Monte Carlo of the suite's weakest case.
+const MONTE_CARLO_RUNS: u64 = 20;
+
+/// The weakest case, flown over `MONTE_CARLO_RUNS` seeds, uncalibrated: the fast, low cruise in
+/// calm air with the thesis's jittered latency, where the offset is seen only through the
+/// along-track error it shares with the handoff's position and the map's shift. Whether its
+/// offset is consistent is a property of the distribution, so it is judged by NEES over the
+/// seeds and by the count of runs beyond 3 sigma against the count an honest filter gives.
+fn monte_carlo(vanspr: &Path, root: &Path) -> anyhow::Result<Value> {
+    let root = root.join("monte-carlo");
+    std::fs::create_dir_all(&root)?;
+    let profile = &PROFILES[1];
+    let logs: Vec<PathBuf> = (0..MONTE_CARLO_RUNS)
+        .map(|k| {
+            let name = format!("{}-thesis-none-{k:02}", profile.name);
+            let text = scenario(&name, 6000 + k, profile.keys, "none", Latency::Thesis);
+            let log = simulate(vanspr, &root, &name, &text)?;
+            forget_the_offset(&log)?;
+            Ok(log)
+        })
+        .collect::<anyhow::Result<_>>()?;
+    let flown = two_at_a_time(&logs, |log| {
+        Ok(figures(&fly(vanspr, log, &log.with_extension("out"))?))
     });
-    let flown: Vec<(Flown, Flown)> = flown.into_iter().collect::<anyhow::Result<_>>()?;
-    Ok(print_tables(&cases, &flown))
+    let flown: Vec<Flown> = flown.into_iter().collect::<anyhow::Result<_>>()?;
+    let n = flown.len();
+    let offset: Vec<f64> = flown.iter().map(|f| f.offset_over_sigma).collect();
+    let along: Vec<f64> = flown.iter().map(|f| f.along / f.sigma_along).collect();
+    let nees = |z: &[f64]| z.iter().map(|z| z * z).sum::<f64>() / n as f64;
+    let band = vanspr_ukf::anees_band_95(1, n.max(1));
+    let beyond = offset.iter().filter(|z| z.abs() >= 3.0).count();
+    let worst = offset.iter().fold(0.0f64, |w, z| w.max(z.abs()));
+    let mean_offset = offset.iter().sum::<f64>() / n as f64;
+    println!();
+    println!(
+        "Monte Carlo of the weakest case, {} uncalibrated over {n} seeds (thesis latency, calm air)",
+        profile.name
+    );
+    println!(
+        "  offset NEES {:.2} (95 % band [{:.2}, {:.2}]), mean error {mean_offset:+.2} σ, \
+         worst {worst:.2} σ, {beyond}/{n} runs beyond 3 σ (an honest filter: {:.2} expected); \
+         along-track NEES {:.2}",
+        nees(&offset),
+        band.0,
+        band.1,
+        n as f64 * 0.0027,
+        nees(&along)
+    );
+    Ok(json!({
+        "profile": profile.name,
+        "runs": n,
+        "offset_error_over_sigma": offset,
+        "offset_nees": nees(&offset),
+        "band": [band.0, band.1],
+        "beyond_3_sigma": beyond,
+        "along_track_nees": nees(&along),
+    }))
 }
 
 fn print_tables(cases: &[Case], flown: &[(Flown, Flown)]) -> Value {
