@@ -85,13 +85,15 @@ fn remove_camera_keys(log: &Path, keys: &[&str]) {
 /// the offset at -0.0685 ± 0.0005 s against -0.0770 s (16.8 sigma). Learned from the frames, the
 /// jitter comes out near the simulated 44 ms (0 where the latency is fixed) and the offset
 /// inside its sigma, in light turbulence as in calm air (with late frames given their own
-/// jitter from three sigmas, the turbulent flight ended 3.5 sigma off, +8.9 ± 2.5 ms).
+/// jitter from three sigmas, the turbulent flight ended 3.5 sigma off, +8.9 ± 2.5 ms). While
+/// the per-point gate dropped the points of late frames, the jitter learned was 26 ms and the
+/// offset 2.1 sigma off; gated after each frame's own stamp error, 36 ms and 1.1 sigma.
 #[test]
 fn an_unstated_jitter_is_learned_and_the_offset_stays_consistent() {
     let dir = tempfile::tempdir().expect("dir");
     let wing_rock = "wing_rock = { amplitude_deg = 10.0, period_s = 4.0, cycles = 4.0 }";
     for (name, landmarks, jitter_range) in [
-        ("jittered", "", 0.015..0.07),
+        ("jittered", "", 0.03..0.06),
         ("fixed", "latency_jitter_s = 0.0", 0.0..0.005),
     ] {
         let log = simulate_with(dir.path(), name, 21, wing_rock, landmarks);

@@ -167,6 +167,36 @@ impl JitterLearner {
     }
 }
 
+/// The median over a frame's points of each one's likeliest stamp error, seconds: the shift
+/// along its image velocity `u` (pixels per second) that best explains its residual `r` under
+/// its covariance S, uᵀS⁻¹r / uᵀS⁻¹u. Zero where no point moves with the stamp.
+fn median_stamp_error_s(
+    residuals: &[(Vector2<f64>, Option<Matrix2<f64>>)],
+    velocity: &[Vector2<f64>],
+) -> f64 {
+    let mut errors: Vec<f64> = residuals
+        .iter()
+        .zip(velocity)
+        .filter_map(|((r, inverse), u)| {
+            let inv = (*inverse)?;
+            let information = (u.transpose() * inv * u)[(0, 0)];
+            (information > 0.0 && information.is_finite())
+                .then(|| (u.transpose() * inv * r)[(0, 0)] / information)
+        })
+        .filter(|e| e.is_finite())
+        .collect();
+    if errors.is_empty() {
+        return 0.0;
+    }
+    errors.sort_by(f64::total_cmp);
+    let mid = errors.len() / 2;
+    if errors.len() % 2 == 1 {
+        errors[mid]
+    } else {
+        0.5 * (errors[mid - 1] + errors[mid])
+    }
+}
+
 /// When a frame was captured: its stamp, and the body rate that carries each sigma point from
 /// the filter time to its own capture time.
 struct Capture<'a> {
@@ -693,7 +723,18 @@ impl LandmarkUpdater {
             .unwrap_or_else(|| self.learned_jitter.sigma_s())
     }
 
-    /// Per-point gate on each point's own predicted covariance.
+    /// Per-point gate on each point's own predicted covariance, after the frame's shared stamp
+    /// error.
+    ///
+    /// The gate is there for points that disagree with the rest of their frame. A late frame's
+    /// points all move together along their image velocities, by the frame's own stamp error,
+    /// and the thesis's latency is skewed: one frame in 25 comes more than 2 jitter sigmas
+    /// late. Gated on their raw residuals, those frames lost their points, so the offset
+    /// became a trimmed mean (early by 5 ms, 2.1 sigma, on a wing rock with 44 ms of jitter) and
+    /// the learned jitter the spread of the frames that were left (26 ms). Each point is
+    /// therefore gated on its residual less the frame's median stamp error times its image
+    /// velocity (the median, so that outliers do not set it); the joint update still models
+    /// the shared error, and gives a frame far beyond the modelled jitter its own.
     fn per_point_gate(&self, sigma: &SigmaSet, visible: &Visible, noise: &FrameNoise) -> Gated {
         let point_gate = chi_square_quantile(self.options.point_gate_probability, 2.0);
         let projections = &visible.projections;
@@ -706,16 +747,25 @@ impl LandmarkUpdater {
                     .sum()
             })
             .collect();
-        let inliers: Vec<usize> = (0..visible.kept.len())
-            .filter(|&i| {
+        let gated: Vec<(Vector2<f64>, Option<Matrix2<f64>>)> = (0..visible.kept.len())
+            .map(|i| {
                 let mut s = noise.points[i] + noise.jitter[i] * noise.jitter[i].transpose();
                 for (p, w) in projections.iter().zip(&sigma.wc) {
                     let d = p[i] - z_mean[i];
                     s += d * d.transpose() * *w;
                 }
-                let r = visible.measured[visible.kept[i]] - z_mean[i];
-                s.try_inverse()
-                    .is_some_and(|inv| (r.transpose() * inv * r)[(0, 0)] <= point_gate)
+                (
+                    visible.measured[visible.kept[i]] - z_mean[i],
+                    s.try_inverse(),
+                )
+            })
+            .collect();
+        let shared_s = median_stamp_error_s(&gated, &noise.velocity);
+        let inliers: Vec<usize> = (0..visible.kept.len())
+            .filter(|&i| {
+                let (r, inverse) = &gated[i];
+                let r = r - noise.velocity[i] * shared_s;
+                inverse.is_some_and(|inv| (r.transpose() * inv * r)[(0, 0)] <= point_gate)
             })
             .collect();
         Gated { z_mean, inliers }
@@ -804,5 +854,32 @@ impl LandmarkUpdater {
         report.reason = Some(reason);
         report.diverged = self.diverged;
         report
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Forty points of a frame stamped 0.2 s off, each residual its image velocity times that,
+    /// with a tenth of the points outliers far off: the median stamp error is the frame's.
+    #[test]
+    fn the_frames_stamp_error_is_found_among_outliers() {
+        let inverse = Some(Matrix2::identity());
+        let velocity: Vec<Vector2<f64>> = (0..40)
+            .map(|k| Vector2::new(300.0 + 10.0 * k as f64, -50.0 + 3.0 * k as f64))
+            .collect();
+        let residuals: Vec<(Vector2<f64>, Option<Matrix2<f64>>)> = velocity
+            .iter()
+            .enumerate()
+            .map(|(k, u)| match k % 10 {
+                0 => (Vector2::new(400.0, -900.0), inverse),
+                _ => (u * 0.2, inverse),
+            })
+            .collect();
+        let error = median_stamp_error_s(&residuals, &velocity);
+        assert!((error - 0.2).abs() < 1e-12, "{error}");
+        let still = vec![Vector2::zeros(); 40];
+        assert_eq!(median_stamp_error_s(&residuals, &still), 0.0);
     }
 }
