@@ -155,6 +155,8 @@ struct Flown {
     vertical: f64,
     spherical: f64,
     sigma_along: f64,
+    sigma_cross: f64,
+    sigma_vertical: f64,
     floor_along: f64,
     offset_over_sigma: f64,
     map_floor: f64,
@@ -170,6 +172,8 @@ fn figures(s: &Value) -> Flown {
         vertical: num(&s["endgame"]["vertical_m"]),
         spherical: num(&s["endgame"]["spherical_m"]),
         sigma_along: num(&s["endgame_sigma"]["along_track_m"]),
+        sigma_cross: num(&s["endgame_sigma"]["cross_track_m"]),
+        sigma_vertical: num(&s["endgame_sigma"]["vertical_m"]),
         floor_along: num(&floor["along_track_m"]),
         offset_over_sigma: offset_over_sigma(s).unwrap_or(f64::NAN),
         // What no camera can see: the map's true shift and the terrain's vertical bias.
@@ -178,6 +182,46 @@ fn figures(s: &Value) -> Flown {
             .hypot(num(&floor["vertical_m"])),
         speed: num(&floor["speed_mps"]),
     }
+}
+
+impl Flown {
+    /// The endgame's squared error over the filter's own endgame sigmas, along track, across
+    /// it and down (their correlation left out).
+    fn position_nees(&self) -> f64 {
+        (self.along / self.sigma_along).powi(2)
+            + (self.cross / self.sigma_cross).powi(2)
+            + (self.vertical / self.sigma_vertical).powi(2)
+    }
+
+    /// The spherical error the filter's own sigmas expect: E|e| for e ~ N(0, diag(σ²)).
+    fn expected_spherical(&self) -> f64 {
+        expected_length([self.sigma_along, self.sigma_cross, self.sigma_vertical])
+    }
+}
+
+/// E|e| for a zero-mean Gaussian e with independent axes of these sigmas, by a product rule
+/// over ±6 sigma (81 nodes an axis, weights the normal density's, normalized), within 0.5 %.
+fn expected_length(sigmas: [f64; 3]) -> f64 {
+    const NODES: usize = 81;
+    let x: Vec<f64> = (0..NODES)
+        .map(|i| -6.0 + 12.0 * i as f64 / (NODES - 1) as f64)
+        .collect();
+    let w: Vec<f64> = x.iter().map(|x| (-0.5 * x * x).exp()).collect();
+    let total: f64 = w.iter().sum();
+    let w: Vec<f64> = w.iter().map(|w| w / total).collect();
+    let mut mean = 0.0;
+    for (xa, wa) in x.iter().zip(&w) {
+        for (xb, wb) in x.iter().zip(&w) {
+            for (xc, wc) in x.iter().zip(&w) {
+                let e = ((xa * sigmas[0]).powi(2)
+                    + (xb * sigmas[1]).powi(2)
+                    + (xc * sigmas[2]).powi(2))
+                .sqrt();
+                mean += wa * wb * wc * e;
+            }
+        }
+    }
+    mean
 }
 
 struct Case {
@@ -379,6 +423,23 @@ fn print_tables(cases: &[Case], flown: &[(Flown, Flown)]) -> Value {
         plain_sph / map_floor,
         cal_sph / map_floor
     );
+    // What an honest filter's own sigmas expect of the same mean: the criterion can only be
+    // met where they allow it.
+    let (plain_expected, cal_expected) = (
+        mean(&|r| r.0.expected_spherical()),
+        mean(&|r| r.1.expected_spherical()),
+    );
+    let (plain_nees, cal_nees) = (
+        mean(&|r| r.0.position_nees()),
+        mean(&|r| r.1.position_nees()),
+    );
+    let band = vanspr_ukf::anees_band_95(3, n.max(1));
+    println!(
+        "  the filter's own endgame sigmas expect {plain_expected:.2} m uncalibrated and \
+         {cal_expected:.2} m calibrated; position NEES over the runs {plain_nees:.2} and \
+         {cal_nees:.2} (3 states, 95 % band [{:.2}, {:.2}])",
+        band.0, band.1
+    );
     json!({
         "runs": rows,
         "uncalibrated_along_within_3_sigma": within_sigma,
@@ -387,6 +448,8 @@ fn print_tables(cases: &[Case], flown: &[(Flown, Flown)]) -> Value {
         "count": n,
         "offset_nees": offset_consistency,
         "mean_spherical_m": { "uncalibrated": plain_sph, "calibrated": cal_sph, "map_shift_and_vertical_bias": map_floor },
+        "expected_by_own_sigmas_m": { "uncalibrated": plain_expected, "calibrated": cal_expected },
+        "position_nees": { "uncalibrated": plain_nees, "calibrated": cal_nees, "band": [band.0, band.1] },
     })
 }
 
@@ -417,4 +480,27 @@ fn offset_consistency(cases: &[Case], flown: &[(Flown, Flown)]) -> Vec<Value> {
         out.push(json!({ "latency": label, "nees": nees, "band": [band.0, band.1] }));
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::expected_length;
+
+    /// Known answers, to the rule's 0.5 %: one axis, E|x| = σ sqrt(2/π); three equal axes,
+    /// 2σ sqrt(2/π).
+    #[test]
+    fn the_expected_length_of_a_gaussian_error() {
+        let one = expected_length([2.0, 0.0, 0.0]);
+        let exact_one = 2.0 * (2.0 / std::f64::consts::PI).sqrt();
+        assert!(
+            (one / exact_one - 1.0).abs() < 5e-3,
+            "{one} against {exact_one}"
+        );
+        let three = expected_length([1.5, 1.5, 1.5]);
+        let exact = 2.0 * 1.5 * (2.0 / std::f64::consts::PI).sqrt();
+        assert!(
+            (three / exact - 1.0).abs() < 5e-3,
+            "{three} against {exact}"
+        );
+    }
 }
