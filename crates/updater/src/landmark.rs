@@ -730,7 +730,8 @@ impl LandmarkUpdater {
     /// points all move together along their image velocities, by the frame's own stamp error,
     /// and the thesis's latency is skewed: one frame in 25 comes more than 2 jitter sigmas
     /// late. Gated on their raw residuals, those frames lost their points, so the offset
-    /// became a trimmed mean (early by 5 ms, 2.1 sigma, on a wing rock with 44 ms of jitter) and
+    /// became a trimmed mean (5 ms short of the mean latency, 2.1 sigma, on a wing rock with
+    /// 44 ms of jitter) and
     /// the learned jitter the spread of the frames that were left (26 ms). Each point is
     /// therefore gated on its residual less the frame's median stamp error times its image
     /// velocity (the median, so that outliers do not set it); the joint update still models
