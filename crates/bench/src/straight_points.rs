@@ -273,7 +273,10 @@ pub fn run_suite(vanspr: &Path) -> anyhow::Result<Value> {
     });
     let flown: Vec<(Flown, Flown)> = flown.into_iter().collect::<anyhow::Result<_>>()?;
     let mut results = print_tables(&cases, &flown);
-    results["monte_carlo"] = monte_carlo(vanspr, &root)?;
+    results["monte_carlo"] = json!([
+        monte_carlo(vanspr, &root, "none")?,
+        monte_carlo(vanspr, &root, "light")?
+    ]);
     Ok(results)
 }
 
@@ -299,19 +302,20 @@ fn two_at_a_time<T: Sync, R: Send>(
 /// Seeds of the Monte Carlo of the suite's weakest case.
 const MONTE_CARLO_RUNS: u64 = 20;
 
-/// The weakest case, flown over `MONTE_CARLO_RUNS` seeds, uncalibrated: the fast, low cruise in
-/// calm air with the thesis's jittered latency, where the offset is seen only through the
-/// along-track error it shares with the handoff's position and the map's shift. Whether its
-/// offset is consistent is a property of the distribution, so it is judged by NEES over the
-/// seeds and by the count of runs beyond 3 sigma against the count an honest filter gives.
-fn monte_carlo(vanspr: &Path, root: &Path) -> anyhow::Result<Value> {
+/// The fast, low cruise with the thesis's jittered latency, uncalibrated, flown over
+/// `MONTE_CARLO_RUNS` seeds in `turbulence` ("none" or "light"). In calm air it is the suite's
+/// weakest case: the offset is seen only through the along-track error it shares with the
+/// handoff's position and the map's shift. In light turbulence the rotations show it. Whether
+/// the offset is consistent is a property of the distribution, so it is judged by NEES over
+/// the seeds and by the count of runs beyond 3 sigma against the count an honest filter gives.
+fn monte_carlo(vanspr: &Path, root: &Path, turbulence: &str) -> anyhow::Result<Value> {
     let root = root.join("monte-carlo");
     std::fs::create_dir_all(&root)?;
     let profile = &PROFILES[1];
     let logs: Vec<PathBuf> = (0..MONTE_CARLO_RUNS)
         .map(|k| {
-            let name = format!("{}-thesis-none-{k:02}", profile.name);
-            let text = scenario(&name, 6000 + k, profile.keys, "none", Latency::Thesis);
+            let name = format!("{}-thesis-{turbulence}-{k:02}", profile.name);
+            let text = scenario(&name, 6000 + k, profile.keys, turbulence, Latency::Thesis);
             let log = simulate(vanspr, &root, &name, &text)?;
             forget_the_offset(&log)?;
             Ok(log)
@@ -331,7 +335,7 @@ fn monte_carlo(vanspr: &Path, root: &Path) -> anyhow::Result<Value> {
     let mean_offset = offset.iter().sum::<f64>() / n as f64;
     println!();
     println!(
-        "Monte Carlo of the weakest case, {} uncalibrated over {n} seeds (thesis latency, calm air)",
+        "Monte Carlo of {} uncalibrated over {n} seeds (thesis latency, turbulence {turbulence})",
         profile.name
     );
     println!(
@@ -346,6 +350,7 @@ fn monte_carlo(vanspr: &Path, root: &Path) -> anyhow::Result<Value> {
     );
     Ok(json!({
         "profile": profile.name,
+        "turbulence": turbulence,
         "runs": n,
         "offset_error_over_sigma": offset,
         "offset_nees": nees(&offset),
