@@ -299,6 +299,11 @@ fn two_at_a_time<T: Sync, R: Send>(
     })
 }
 
+/// One state's NEES over runs: the mean of its squared normalized errors.
+fn nees(normalized: &[f64]) -> f64 {
+    normalized.iter().map(|z| z * z).sum::<f64>() / normalized.len().max(1) as f64
+}
+
 /// Seeds of the Monte Carlo of the suite's weakest case.
 const MONTE_CARLO_RUNS: u64 = 20;
 
@@ -328,7 +333,6 @@ fn monte_carlo(vanspr: &Path, root: &Path, turbulence: &str) -> anyhow::Result<V
     let n = flown.len();
     let offset: Vec<f64> = flown.iter().map(|f| f.offset_over_sigma).collect();
     let along: Vec<f64> = flown.iter().map(|f| f.along / f.sigma_along).collect();
-    let nees = |z: &[f64]| z.iter().map(|z| z * z).sum::<f64>() / n as f64;
     let band = vanspr_ukf::anees_band_95(1, n.max(1));
     let beyond = offset.iter().filter(|z| z.abs() >= 3.0).count();
     let worst = offset.iter().fold(0.0f64, |w, z| w.max(z.abs()));
@@ -466,10 +470,9 @@ fn offset_consistency(cases: &[Case], flown: &[(Flown, Flown)]) -> Vec<Value> {
             .iter()
             .zip(flown)
             .filter(|(c, _)| keep(c))
-            .map(|(_, (plain, _))| plain.offset_over_sigma.powi(2))
+            .map(|(_, (plain, _))| plain.offset_over_sigma)
             .collect();
-        let band = vanspr_ukf::anees_band_95(1, z.len().max(1));
-        (z.iter().sum::<f64>() / z.len().max(1) as f64, band)
+        (nees(&z), vanspr_ukf::anees_band_95(1, z.len().max(1)))
     };
     let mut out = Vec::new();
     for (label, latency) in [

@@ -158,8 +158,9 @@ fn rows_around(rows: &[ImuSample], t_ns: i64, half_width_ns: i64) -> &[ImuSample
 /// that is only noise is an errors-in-variables regressor: the frames show no rotation, so
 /// each one says τ = 0, with a confidence the noise does not deserve. On 20 calm straight
 /// cruises at 100 m/s this pulled the offset about a third of the way from the truth towards
-/// zero (NEES 2.61 against a band of 0.48-1.71; 1.42 now). Each axis is therefore soft-thresholded at three times its
-/// noise σ (Donoho and Johnstone 1994): a rate the rows cannot tell from noise counts as none,
+/// zero (NEES 2.61 against a band of 0.48-1.71; 1.42 now). Each axis is therefore
+/// soft-thresholded at three times its noise σ (Donoho and Johnstone 1994): a rate the rows
+/// cannot tell from noise counts as none,
 /// and a larger one, a wing rock's or turbulence's, loses 3σ. That costs at most 3σ |τ| of
 /// attitude, 4e-5 rad (0.05 px for the thesis camera) at HG1700 grade and 80 ms.
 pub fn smoothed_body_rate(log: &RunLog, t_ns: i64, filter: &Ukf) -> Vector3<f64> {

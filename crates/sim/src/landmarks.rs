@@ -11,7 +11,7 @@
 use nalgebra::{Vector2, Vector3};
 use rand_chacha::ChaCha8Rng;
 use vanspr_geodesy::{Geodetic, LocalTangentFrame};
-use vanspr_runlog::{FrameRef, LandmarkAccuracy, LandmarkObservation};
+use vanspr_runlog::{FrameRef, LandmarkAccuracy, LandmarkObservation, MapVerticalSample};
 
 use crate::latency::LatencyModel;
 use crate::map_errors::MapErrors;
@@ -78,10 +78,10 @@ pub struct LandmarkRun {
     pub flight_latency_s: f64,
     /// The map's true horizontal shift (true = map + shift), north and east, metres.
     pub map_shift_ne_m: [f64; 2],
-    /// Each frame's stamp and true map vertical offset: the mean over its points of the smooth
-    /// vertical bias (map height minus true height, metres), which no camera can tell from a
-    /// height error. Frames without points have none.
-    pub map_vertical_m: Vec<(i64, f64)>,
+    /// Each frame's true map vertical offset: the mean over its points of the smooth vertical
+    /// bias (map height minus true height), which no camera can tell from a height error.
+    /// Frames without points have none.
+    pub map_vertical: Vec<MapVerticalSample>,
 }
 
 struct Landmark {
@@ -189,7 +189,7 @@ pub fn simulate_landmarks(
         capture_s: vec![],
         flight_latency_s,
         map_shift_ne_m: map_errors.shift_ne_m,
-        map_vertical_m: vec![],
+        map_vertical: vec![],
     };
     let mut last_stamp_ns = t0_ns;
     for k in 1.. {
@@ -216,8 +216,10 @@ pub fn simulate_landmarks(
             rng,
         );
         if !seen.is_empty() {
-            let mean = seen.iter().map(|p| p.vertical_bias_m).sum::<f64>() / seen.len() as f64;
-            run.map_vertical_m.push((stamp_ns, mean));
+            run.map_vertical.push(MapVerticalSample {
+                t_ns: stamp_ns,
+                down_m: seen.iter().map(|p| p.vertical_bias_m).sum::<f64>() / seen.len() as f64,
+            });
         }
         for Seen { id, map, px, .. } in seen {
             let measured = if uniform(rng) < spec.outlier_fraction {
@@ -263,14 +265,18 @@ mod tests {
         let mut profile = FlightProfile::cruise(35.68, -120.75, ground_h_m, 600.0, 40.0, 10.0);
         profile.rebuild();
         let run = simulate_landmarks(&profile, 0, &spec, &mut ChaCha8Rng::seed_from_u64(7));
-        assert_eq!(run.map_vertical_m.len(), run.frames.len());
+        assert_eq!(run.map_vertical.len(), run.frames.len());
         let spread = run
-            .map_vertical_m
+            .map_vertical
             .iter()
-            .map(|(_, b)| b.abs())
+            .map(|s| s.down_m.abs())
             .fold(0.0, f64::max);
         assert!(spread > 0.05, "a 1.5 m field should show: {spread}");
-        for (t_ns, recorded) in &run.map_vertical_m {
+        for MapVerticalSample {
+            t_ns,
+            down_m: recorded,
+        } in &run.map_vertical
+        {
             let heights: Vec<f64> = run
                 .observations
                 .iter()

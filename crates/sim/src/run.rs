@@ -227,12 +227,7 @@ pub fn simulate_run(spec: &RunSpec) -> SimulatedRun {
             tspi,
             imu_errors,
             calibration: Some(calibration),
-            map_vertical: landmarks.as_ref().map(|(_, run)| {
-                run.map_vertical_m
-                    .iter()
-                    .map(|&(t_ns, down_m)| vanspr_runlog::MapVerticalSample { t_ns, down_m })
-                    .collect()
-            }),
+            map_vertical: landmarks.as_ref().map(|(_, run)| run.map_vertical.clone()),
         }),
         problems: vec![],
     };
