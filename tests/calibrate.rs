@@ -83,18 +83,19 @@ fn remove_camera_keys(log: &Path, keys: &[&str]) {
 
 /// Issue 18: with the stamp jitter unstated and taken as zero, a four-cycle wing rock ended
 /// the offset at -0.0685 ± 0.0005 s against -0.0770 s (16.8 sigma). Learned from the frames, the
-/// jitter comes out near the simulated 44 ms (0 where the latency is fixed) and the offset
-/// inside its sigma, in light turbulence as in calm air (with late frames given their own
-/// jitter from three sigmas, the turbulent flight ended 3.5 sigma off, +8.9 ± 2.5 ms). While
-/// the per-point gate dropped the points of late frames, the jitter learned was 26 ms and the
-/// offset 2.1 sigma off; gated after each frame's own stamp error, 36 ms and 1.1 sigma.
+/// jitter comes out near the simulated 44 ms and the offset inside its sigma. While the
+/// per-point gate dropped the points of late frames, the jitter learned was 26 ms and the
+/// offset 2.1 sigma off; gated after each frame's own stamp error, 36 ms and 1.1 sigma; with
+/// each frame counted once (not by the square of its sharpness), 41.6 ms and 0.3 sigma. Where
+/// the latency is fixed the frames say the jitter is zero, and what is left is the thesis's
+/// prior of ten frames against the flight's 120: at most 44 ms x sqrt(10 / 130) = 12.2 ms.
 #[test]
 fn an_unstated_jitter_is_learned_and_the_offset_stays_consistent() {
     let dir = tempfile::tempdir().expect("dir");
     let wing_rock = "wing_rock = { amplitude_deg = 10.0, period_s = 4.0, cycles = 4.0 }";
     for (name, landmarks, jitter_range) in [
         ("jittered", "", 0.03..0.06),
-        ("fixed", "latency_jitter_s = 0.0", 0.0..0.005),
+        ("fixed", "latency_jitter_s = 0.0", 0.0..0.0125),
     ] {
         let log = simulate_with(dir.path(), name, 21, wing_rock, landmarks);
         remove_camera_keys(&log, &["timeshift_cam_imu", "timestamp_jitter_s"]);

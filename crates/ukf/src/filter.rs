@@ -271,28 +271,10 @@ impl Ukf {
     }
 
     /// For a structured noise whose shared term is one column u (an error every point of a
-    /// frame shares, of modelled size u: the stamp's jitter), the factor c >= 1 by which u
-    /// must grow to make this innovation likeliest. With P1 = D W D^T + B the innovation
-    /// covariance without u, a = u^T P1^-1 u and b = u^T P1^-1 ν, the marginal likelihood of
-    /// ν under P1 + s u u^T peaks at s = (b² - a) / a²; c = sqrt(max(1, s)). A frame whose
-    /// shared error is as modelled keeps c = 1; one far in the tail (a heavy-tailed jitter)
-    /// gets the size its own data say, so that it informs the state as little as it should.
+    /// frame shares: the stamp's jitter), the quadratic forms a = uᵀP1⁻¹u and b = uᵀP1⁻¹ν, ν
+    /// the innovation and P1 = D W Dᵀ + B its covariance without u. The marginal likelihood of
+    /// ν under P1 + s u uᵀ peaks at s = (b² − a) / a² (where that is positive, else at 0).
     /// None where the shapes disagree or P1 is not positive definite.
-    pub fn likeliest_shared_scale(
-        &self,
-        sigma: &SigmaSet,
-        predicted: &DMatrix<f64>,
-        z: &DVector<f64>,
-        blocks: &[DMatrix<f64>],
-        shared: &DVector<f64>,
-    ) -> Option<f64> {
-        let (a, b) = self.shared_column_forms(sigma, predicted, z, blocks, shared)?;
-        Some(((b * b - a) / (a * a)).max(1.0).sqrt())
-    }
-
-    /// The quadratic forms a = uᵀP1⁻¹u and b = uᵀP1⁻¹ν of [`Ukf::likeliest_shared_scale`]
-    /// (u the shared column, ν the innovation, P1 the innovation covariance without u); None
-    /// where the shapes disagree or P1 is not positive definite.
     pub fn shared_column_forms(
         &self,
         sigma: &SigmaSet,

@@ -167,7 +167,7 @@ fn the_structured_update_equals_the_dense_update() {
 }
 
 #[test]
-fn the_likeliest_shared_scale_maximizes_the_innovations_likelihood() {
+fn the_shared_column_forms_give_the_innovations_likeliest_shared_variance() {
     // Brute force over the dense covariance: -2 log L(s) = ν^T P(s)^-1 ν + log det P(s) with
     // P(s) = D W D^T + B + s u u^T, minimized on a fine grid of s.
     let ukf = filter_with_one_consider_state(2.0, 1.5);
@@ -203,26 +203,23 @@ fn the_likeliest_shared_scale_maximizes_the_innovations_likelihood() {
         let chol = p.cholesky().expect("positive definite");
         nu.dot(&chol.solve(nu)) + 2.0 * chol.l().diagonal().map(f64::ln).sum()
     };
-    for (scale, expect_one) in [(6.0, false), (0.3, true)] {
+    for (scale, expect_zero) in [(6.0, false), (0.3, true)] {
         let nu = &u * scale + DVector::from_fn(12, |i, _| 0.3 * ((i * 7) as f64).sin());
         let z = &z_mean + &nu;
-        let c = ukf
-            .likeliest_shared_scale(&sigma, &predicted, &z, &blocks, &u)
-            .expect("scale");
+        let (a, b) = ukf
+            .shared_column_forms(&sigma, &predicted, &z, &blocks, &u)
+            .expect("forms");
+        let likeliest = ((b * b - a) / (a * a)).max(0.0);
         let best_s = (0..20000)
-            .map(|k| 1.0 + k as f64 * 0.005)
+            .map(|k| k as f64 * 0.005)
             .min_by(|a, b| neg_log_likelihood(&nu, *a).total_cmp(&neg_log_likelihood(&nu, *b)))
             .expect("grid");
-        if expect_one {
-            assert_eq!(c, 1.0);
-            assert_eq!(best_s, 1.0);
+        if expect_zero {
+            assert_eq!(likeliest, 0.0);
+            assert_eq!(best_s, 0.0);
         } else {
             assert!(best_s > 4.0, "{best_s}");
-            assert!(
-                (c * c - best_s).abs() < 0.01 * best_s,
-                "{} vs {best_s}",
-                c * c
-            );
+            assert!((likeliest - best_s).abs() < 0.01 * best_s, "{likeliest} vs {best_s}");
         }
     }
 }
