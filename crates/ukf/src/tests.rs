@@ -219,7 +219,10 @@ fn the_shared_column_forms_give_the_innovations_likeliest_shared_variance() {
             assert_eq!(best_s, 0.0);
         } else {
             assert!(best_s > 4.0, "{best_s}");
-            assert!((likeliest - best_s).abs() < 0.01 * best_s, "{likeliest} vs {best_s}");
+            assert!(
+                (likeliest - best_s).abs() < 0.01 * best_s,
+                "{likeliest} vs {best_s}"
+            );
         }
     }
 }

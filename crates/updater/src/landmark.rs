@@ -26,7 +26,6 @@ use vanspr_ukf::{
 
 use crate::{MapStates, UpdaterError};
 
-
 /// Options of the tight update (`summary.json` carries them).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct LandmarkUpdateOptions {
@@ -166,8 +165,8 @@ impl JitterLearner {
     /// The jitter standard deviation learned so far, seconds.
     pub fn sigma_s(&self) -> f64 {
         let n0 = Self::PRIOR_FRAMES;
-        let variance = (n0 * Self::PRIOR_S * Self::PRIOR_S + self.weighted_excess)
-            / (n0 + self.frames_worth);
+        let variance =
+            (n0 * Self::PRIOR_S * Self::PRIOR_S + self.weighted_excess) / (n0 + self.frames_worth);
         variance.max(0.0).sqrt().min(Self::MAX_S)
     }
 }
@@ -882,7 +881,11 @@ mod tests {
             learner.observe(a, b);
         }
         let expected = (10.0 * 0.044f64.powi(2) + 90.0 * 0.02f64.powi(2)) / 100.0;
-        assert!((learner.sigma_s() - expected.sqrt()).abs() < 1e-6, "{}", learner.sigma_s());
+        assert!(
+            (learner.sigma_s() - expected.sqrt()).abs() < 1e-6,
+            "{}",
+            learner.sigma_s()
+        );
         let before = learner.sigma_s();
         let (a, b) = frame(1.0, 0.44);
         learner.observe(a, b);
