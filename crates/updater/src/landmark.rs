@@ -809,7 +809,7 @@ impl LandmarkUpdater {
         // No frame is given more jitter than the rest, however late its points say it came: the
         // update is linear in the frames, so with the jitter's true variance the offset is the
         // mean latency, skew or no skew. Down-weighting the late tail made it a trimmed mean,
-        // early by 1.4 ms (4 standard errors over 60 light-turbulence cruises).
+        // early by 1.3 ms (4 standard errors over 60 light-turbulence cruises).
         let low_rank = DMatrix::from_column_slice(m, 1, jitter_column.as_slice());
         let rms = (inliers
             .iter()
