@@ -86,7 +86,8 @@ fn remove_camera_keys(log: &Path, keys: &[&str]) {
 /// jitter comes out near the simulated 44 ms and the offset inside its sigma. While the
 /// per-point gate dropped the points of late frames, the jitter learned was 26 ms and the
 /// offset 2.1 sigma off; gated after each frame's own stamp error, 36 ms and 1.1 sigma; with
-/// each frame counted once (not by the square of its sharpness), 41.6 ms and 0.3 sigma. Where
+/// each frame counted once (not by the square of its sharpness), 41.6 ms and 0.3 sigma, used
+/// as 44.6 ms with the learned variance's own uncertainty carried (Student's t). Where
 /// the latency is fixed the frames say the jitter is zero, and what is left is the thesis's
 /// prior of ten frames against the flight's 120: at most 44 ms x sqrt(10 / 130) = 12.2 ms.
 #[test]

@@ -140,15 +140,20 @@ pub struct JitterLearner {
     weighted_excess: f64,
     /// Σ w: how many perfectly seen frames they are worth.
     frames_worth: f64,
+    /// Σ w², Σ w² e and Σ w² e²: the spread of the frames' estimates about the learned one.
+    squared_weights: f64,
+    squared_weighted_excess: f64,
+    squared_weighted_square: f64,
 }
 
 impl JitterLearner {
     /// The thesis's ground measurement of the stamp jitter (table 4.5), the start.
     pub const PRIOR_S: f64 = 0.044;
     const MAX_S: f64 = 0.2;
-
     /// How many perfectly seen frames the prior counts as.
     const PRIOR_FRAMES: f64 = 10.0;
+    /// Fewest degrees of freedom the learned variance is given (Student's t variance 3).
+    const MIN_DEGREES: f64 = 3.0;
 
     /// Add one frame's quadratic forms.
     fn observe(&mut self, a: f64, b: f64) {
@@ -157,17 +162,54 @@ impl JitterLearner {
             let s = b / a;
             let prior = Self::PRIOR_S * Self::PRIOR_S;
             let w = (prior / (prior + spread)).powi(2);
-            self.weighted_excess += w * (s * s - spread);
+            let e = s * s - spread;
+            self.weighted_excess += w * e;
             self.frames_worth += w;
+            self.squared_weights += w * w;
+            self.squared_weighted_excess += w * w * e;
+            self.squared_weighted_square += w * w * e * e;
         }
     }
 
-    /// The jitter standard deviation learned so far, seconds.
-    pub fn sigma_s(&self) -> f64 {
+    /// The learned jitter variance, s²: the frames' weighted estimates beside the prior's.
+    fn learned_variance_s2(&self) -> f64 {
         let n0 = Self::PRIOR_FRAMES;
-        let variance =
-            (n0 * Self::PRIOR_S * Self::PRIOR_S + self.weighted_excess) / (n0 + self.frames_worth);
-        variance.max(0.0).sqrt().min(Self::MAX_S)
+        ((n0 * Self::PRIOR_S * Self::PRIOR_S + self.weighted_excess) / (n0 + self.frames_worth))
+            .max(0.0)
+    }
+
+    /// The degrees of freedom of the learned variance, 2 / r² with r its relative sigma, from
+    /// the spread of the frames' own estimates about it (the prior's ten frames counted as
+    /// exact): a heavy tail shows as a wide spread, and so as few degrees.
+    fn degrees_of_freedom(&self) -> f64 {
+        let m = self.learned_variance_s2();
+        let spread = self.squared_weighted_square - 2.0 * m * self.squared_weighted_excess
+            + m * m * self.squared_weights;
+        let relative = spread.max(0.0)
+            / (Self::PRIOR_FRAMES + self.frames_worth).powi(2)
+            / (m * m).max(f64::MIN_POSITIVE);
+        if relative > 0.0 {
+            2.0 / relative
+        } else {
+            f64::INFINITY
+        }
+    }
+
+    /// The jitter standard deviation each frame is updated with, seconds: the learned
+    /// variance times ν / (ν − 2), the variance of Student's t with the learned variance's ν
+    /// degrees of freedom (at least `MIN_DEGREES`).
+    ///
+    /// The thesis's latency is heavy-tailed, so a variance learned from its frames is itself
+    /// uncertain well after the frames have pinned the offset: ν is 5-37 ten seconds into the
+    /// light-turbulence cruises of `vanspr-bench straight-points`, 16-59 after 60 s. Taken as
+    /// exact, it left the offset's sigma too small: over 60 of those cruises its NEES was 1.40
+    /// (band 0.68-1.39), and 1.14 with the jitter stated; with the factor, 1.30.
+    pub fn sigma_s(&self) -> f64 {
+        let nu = self.degrees_of_freedom().max(Self::MIN_DEGREES);
+        let t_factor = if nu.is_finite() { nu / (nu - 2.0) } else { 1.0 };
+        (self.learned_variance_s2() * t_factor)
+            .sqrt()
+            .min(Self::MAX_S)
     }
 }
 
@@ -881,18 +923,41 @@ mod tests {
             learner.observe(a, b);
         }
         let expected = (10.0 * 0.044f64.powi(2) + 90.0 * 0.02f64.powi(2)) / 100.0;
-        assert!(
-            (learner.sigma_s() - expected.sqrt()).abs() < 1e-6,
-            "{}",
-            learner.sigma_s()
-        );
-        let before = learner.sigma_s();
+        assert!((learner.learned_variance_s2() - expected).abs() < 1e-12);
         let (a, b) = frame(1.0, 0.44);
         learner.observe(a, b);
         let w = (1.0f64 / 101.0).powi(2);
         let shifted = (100.0 * expected + w * (1.0 - 0.44f64.powi(2))) / (100.0 + w);
-        assert!((learner.sigma_s() - shifted.sqrt()).abs() < 1e-9);
-        assert!(learner.sigma_s() - before < 1e-4);
+        assert!((learner.learned_variance_s2() - shifted).abs() < 1e-12);
+    }
+
+    /// Known answer of the t-factor: n perfectly seen frames whose estimates are the prior's
+    /// variance v times 1 ± d, so the learned variance is v and its relative variance
+    /// n d² / (10 + n)², ν = 2 / that. A wider spread of the same mean (one frame in ten
+    /// carrying the excess) gives fewer degrees and a larger jitter.
+    #[test]
+    fn the_jitter_used_carries_the_learned_variances_own_uncertainty() {
+        let v = JitterLearner::PRIOR_S.powi(2);
+        let (n, d) = (90.0, 0.6);
+        let mut even = JitterLearner::default();
+        for k in 0..90 {
+            let e = v * if k % 2 == 0 { 1.0 + d } else { 1.0 - d };
+            let (a, b) = frame(e.sqrt(), 1e-6);
+            even.observe(a, b);
+        }
+        assert!((even.learned_variance_s2() - v).abs() < 1e-9);
+        let nu = 2.0 * (10.0f64 + n).powi(2) / (n * d * d);
+        assert!((even.degrees_of_freedom() - nu).abs() < 1e-6 * nu);
+        assert!((even.sigma_s().powi(2) / v - nu / (nu - 2.0)).abs() < 1e-6);
+        let mut tailed = JitterLearner::default();
+        for k in 0..90 {
+            let e = v * if k % 10 == 0 { 5.5 } else { 0.5 };
+            let (a, b) = frame(e.sqrt(), 1e-6);
+            tailed.observe(a, b);
+        }
+        assert!((tailed.learned_variance_s2() - v).abs() < 1e-9);
+        assert!(tailed.degrees_of_freedom() < even.degrees_of_freedom());
+        assert!(tailed.sigma_s() > even.sigma_s());
     }
 
     /// Issue 18: weighted by the square of their sharpness, one sharp frame with no stamp
