@@ -905,14 +905,14 @@ mod tests {
     use super::*;
 
     /// The quadratic forms of a frame whose likeliest stamp error is `s` seconds, seen with a
-    /// spread of `spread_s`: a = 1/spread², b = s a.
-    fn frame(s: f64, spread_s: f64) -> (f64, f64) {
-        let a = 1.0 / (spread_s * spread_s);
+    /// sigma of `sigma_s`: a = 1/sigma², b = s a.
+    fn frame(s: f64, sigma_s: f64) -> (f64, f64) {
+        let a = 1.0 / (sigma_s * sigma_s);
         (a, s * a)
     }
 
     /// Known answers: frames that see their stamp errors perfectly count once each beside the
-    /// prior's ten, and a frame whose stamp error hides in a spread of ten times the prior's
+    /// prior's ten, and a frame whose stamp error hides in a sigma of ten times the prior's
     /// jitter counts for 1/101² of one.
     #[test]
     fn the_jitter_is_the_frames_mean_square_beside_the_prior() {
