@@ -163,6 +163,9 @@ impl JitterLearner {
             let prior = Self::PRIOR_S * Self::PRIOR_S;
             let w = (prior / (prior + spread)).powi(2);
             let e = s * s - spread;
+            if !(w * w * e * e).is_finite() {
+                return;
+            }
             self.weighted_excess += w * e;
             self.frames_worth += w;
             self.squared_weights += w * w;
