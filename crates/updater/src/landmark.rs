@@ -203,8 +203,8 @@ impl JitterLearner {
     /// degrees of freedom (at least `MIN_DEGREES`).
     ///
     /// The thesis's latency is heavy-tailed, so a variance learned from its frames is itself
-    /// uncertain well after the frames have pinned the offset: ν is 5-37 ten seconds into the
-    /// light-turbulence cruises of `vanspr-bench straight-points`, 16-59 after 60 s. Taken as
+    /// uncertain well after the frames have pinned the offset: ν is 5-37 ten seconds into seven
+    /// light-turbulence cruises like `vanspr-bench straight-points`'s, 16-59 after 60 s. Taken as
     /// exact, it left the offset's sigma too small: over 60 of those cruises its NEES was 1.40
     /// (band 0.68-1.39), and 1.14 with the jitter stated; with the factor, 1.30.
     pub fn sigma_s(&self) -> f64 {
