@@ -201,37 +201,30 @@ fn read_truth(dir: &Path, problems: &mut Vec<Problem>) -> Result<Option<Truth>, 
     if !tspi.exists() {
         return Ok(None);
     }
-    let errors = dir.join("truth/imu_errors.csv");
-    let imu_errors = if errors.exists() {
-        Some(streams::read_imu_errors(&errors, problems)?)
-    } else {
-        None
-    };
-    let vertical = dir.join("truth/map_vertical.csv");
-    let map_vertical = if vertical.exists() {
-        Some(streams::read_map_vertical(&vertical, problems)?)
-    } else {
-        None
-    };
-    let calibration_path = dir.join("truth/calibration.toml");
-    let calibration = if calibration_path.exists() {
-        let text = std::fs::read_to_string(&calibration_path)
-            .map_err(|e| Error::io(&calibration_path, e))?;
-        Some(toml::from_str(&text).map_err(|e: toml::de::Error| {
-            Error::new(
-                ErrorKind::Parse,
-                &calibration_path,
-                None,
-                e.message().to_string(),
-            )
-        })?)
-    } else {
-        None
-    };
+    let imu_errors = read_if_present(&dir.join("truth/imu_errors.csv"), |path| {
+        streams::read_imu_errors(path, problems)
+    })?;
+    let map_vertical = read_if_present(&dir.join("truth/map_vertical.csv"), |path| {
+        streams::read_map_vertical(path, problems)
+    })?;
+    let calibration = read_if_present(&dir.join("truth/calibration.toml"), |path| {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        toml::from_str(&text).map_err(|e: toml::de::Error| {
+            Error::new(ErrorKind::Parse, path, None, e.message().to_string())
+        })
+    })?;
     Ok(Some(Truth {
         tspi: streams::read_tspi(&tspi, problems)?,
         imu_errors,
         calibration,
         map_vertical,
     }))
+}
+
+/// `read` of the file at `path` where there is one; the truth's optional files.
+fn read_if_present<T>(
+    path: &Path,
+    read: impl FnOnce(&Path) -> Result<T, Error>,
+) -> Result<Option<T>, Error> {
+    path.exists().then(|| read(path)).transpose()
 }

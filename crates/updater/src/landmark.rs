@@ -157,21 +157,19 @@ impl JitterLearner {
 
     /// Add one frame's quadratic forms.
     fn observe(&mut self, a: f64, b: f64) {
-        if a > 0.0 && a.is_finite() && b.is_finite() {
-            let spread = 1.0 / a;
-            let s = b / a;
-            let prior = Self::PRIOR_S * Self::PRIOR_S;
-            let w = (prior / (prior + spread)).powi(2);
-            let e = s * s - spread;
-            if !(w * w * e * e).is_finite() {
-                return;
-            }
-            self.weighted_excess += w * e;
-            self.frames_worth += w;
-            self.squared_weights += w * w;
-            self.squared_weighted_excess += w * w * e;
-            self.squared_weighted_square += w * w * e * e;
+        let spread = 1.0 / a;
+        let prior = Self::PRIOR_S * Self::PRIOR_S;
+        let w = (prior / (prior + spread)).powi(2);
+        let e = (b / a).powi(2) - spread;
+        // Its sums would turn NaN (and an infinite a would count as a perfect frame).
+        if !(a > 0.0 && a.is_finite() && (w * w * e * e).is_finite()) {
+            return;
         }
+        self.weighted_excess += w * e;
+        self.frames_worth += w;
+        self.squared_weights += w * w;
+        self.squared_weighted_excess += w * w * e;
+        self.squared_weighted_square += w * w * e * e;
     }
 
     /// The learned jitter variance, s²: the frames' weighted estimates beside the prior's.
