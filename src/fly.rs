@@ -11,13 +11,13 @@ use vanspr_ukf::StateLayout;
 use vanspr_updater::grid::GridNoise;
 
 use vanspr_flight::solution::{endgame_error, Endgame};
-use vanspr_flight::stages::StageClock;
 use vanspr_flight::{
     fly_free, fly_grid, fly_landmarks, fly_vision, Progress, RunOptions, RunOutput,
 };
+use vanspr_stages::StageClock;
 
 use crate::flags::{FlyArgs, GridR, Mode, Update};
-use crate::out_dir::StagedOutput;
+use vanspr_files::StagedOutput;
 
 /// The thesis's constant grid measurement sigma per axis, metres (eq 3.83).
 const THESIS_GRID_SIGMA_M: f64 = 20.0;

@@ -9,7 +9,6 @@ mod campaign;
 mod check_log;
 mod flags;
 mod fly;
-mod out_dir;
 mod sim;
 
 use std::io::Write;

@@ -24,7 +24,7 @@ fn updater_without_map_states(
         ..StateLayout::core()
     };
     let rig = CameraRig {
-        camera: Camera::from_sensor(&camera.sensor),
+        camera: camera.sensor.camera(),
         mount: camera.sensor.t_bs,
         jitter_s: Some(0.0),
     };

@@ -5,7 +5,7 @@
 
 use std::path::Path;
 
-use vanspr_runlog::{parse, CameraSensor, ImuSensor, LandmarkAccuracy, RunToml};
+use vanspr_runlog::{parse, parse_landmark_accuracy, CameraSensor, ImuSensor, RunToml};
 
 /// A fuzz target's entry point.
 pub type Entry = fn(&[u8]);
@@ -111,7 +111,7 @@ pub fn runlog_text(data: &[u8]) {
     match which % 4 {
         0 => drop(ImuSensor::parse(Path::new("imu0/sensor.yaml"), text)),
         1 => drop(CameraSensor::parse(Path::new("cam0/sensor.yaml"), text)),
-        2 => drop(LandmarkAccuracy::parse(
+        2 => drop(parse_landmark_accuracy(
             Path::new("cam0/landmarks.yaml"),
             text,
         )),

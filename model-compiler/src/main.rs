@@ -138,9 +138,9 @@ fn submit_tiles(
     manifest: &Path,
     grid: usize,
     out: Option<&PathBuf>,
-    options: &vanspr_campaign::slurm::SlurmOptions,
+    options: &vanspr_slurm::SlurmOptions,
 ) -> Result<()> {
-    use vanspr_campaign::slurm::{sh_quote, submit_array, ArraySpec};
+    use vanspr_slurm::{sh_quote, submit_array, ArraySpec};
     vworld::tiles::Share::new(grid, 0)?;
     let (name, dir) = tiles_folder(manifest, out)?;
     std::fs::create_dir_all(&dir).with_context(|| dir.display().to_string())?;
@@ -446,7 +446,7 @@ fn main() -> ExitCode {
             manifest,
             *grid,
             out.as_ref(),
-            &vanspr_campaign::slurm::SlurmOptions {
+            &vanspr_slurm::SlurmOptions {
                 limit: *slurm_limit,
                 cpus_per_task: *slurm_cpus,
                 jobs_per_task: 1,

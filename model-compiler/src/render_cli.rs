@@ -5,7 +5,6 @@ use std::path::Path;
 
 use anyhow::{bail, Context, Result};
 use nalgebra::Vector3;
-use vanspr_camera::Camera;
 use vanspr_geodesy::{Geodetic, LocalTangentFrame};
 use vanspr_render::{BodyPose, RenderOptions, Renderer, View, ViewPose};
 use vanspr_runlog::CameraSensor;
@@ -47,7 +46,7 @@ pub fn render(
     let body = parse_pose(pose)?;
     let world = vanspr_world::World::open(package)?;
     let sensor = CameraSensor::read(camera_yaml)?;
-    let camera = Camera::from_sensor(&sensor);
+    let camera = sensor.camera();
     let o = world.metadata.origin;
     let frame = LocalTangentFrame::new(Geodetic::from_degrees(o[0], o[1], o[2]));
     let view_pose = ViewPose::from_body(

@@ -106,7 +106,7 @@ fn first_frames_over(
         .collect();
     let o = world.metadata.origin;
     let local = LocalTangentFrame::new(Geodetic::from_degrees(o[0], o[1], o[2]));
-    let camera = vanspr_camera::Camera::from_sensor(&camera_stream.sensor);
+    let camera = camera_stream.sensor.camera();
     let mount = camera_stream.sensor.t_bs;
     for frame in &camera_stream.frames {
         if first
@@ -239,7 +239,7 @@ pub fn run(lost: &SuiteOptions, reference: &SuiteOptions) -> anyhow::Result<Valu
             .map(|r| seconds(r.t_ns));
         let captures: Vec<f64> = rows_of_run
             .iter()
-            .filter(|r| r.accepted && r.reason.starts_with("global capture"))
+            .filter(|r| r.accepted && vanspr_capture::report::is_capture_reason(&r.reason))
             .map(|r| seconds(r.t_ns))
             .collect();
         let (fix_sigmas, fix_error_m) = match captures.first() {

@@ -14,7 +14,6 @@
 #![deny(missing_docs)]
 
 use nalgebra::{Matrix2, Vector2, Vector3};
-use vanspr_runlog::CameraSensor;
 
 /// A pinhole camera with radial-tangential distortion.
 ///
@@ -40,21 +39,6 @@ pub struct Camera {
 }
 
 impl Camera {
-    /// The camera a sensor file describes.
-    pub fn from_sensor(sensor: &CameraSensor) -> Self {
-        let [fu, fv, cu, cv] = sensor.intrinsics;
-        let d = &sensor.distortion_coefficients;
-        Self {
-            fu,
-            fv,
-            cu,
-            cv,
-            k: [d[0], d[1], d.get(4).copied().unwrap_or(0.0)],
-            p: [d[2], d[3]],
-            size: sensor.resolution,
-        }
-    }
-
     /// The same camera without distortion.
     pub fn ideal(&self) -> Self {
         Self {

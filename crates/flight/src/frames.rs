@@ -11,7 +11,7 @@ use vanspr_vision::image_io::{read_gray, GrayImage};
 use vanspr_vision::tracking::Pyramid;
 use vanspr_vision::{lacks_contrast, Features, FrameMatcher, MatchOptions, NoUpdate};
 
-use crate::stages::StageClock;
+use vanspr_stages::StageClock;
 
 /// A frame read by the worker: its features (where it was described), its image pyramid
 /// (where the loop tracks), and, when asked for, its pixels (for describing it again at

@@ -11,20 +11,19 @@ use vanspr_camera::Camera;
 use vanspr_geodesy::{Geodetic, LocalTangentFrame};
 use vanspr_render::{BodyPose, RenderOptions, Renderer, View, ViewPose};
 use vanspr_runlog::{CameraStream, LandmarkAccuracy, LandmarkObservation, RigidTransform, RunLog};
-use vanspr_ukf::Ukf;
 use vanspr_vision::image_io::{read_gray, GrayImage};
 use vanspr_vision::tracking::Pyramid;
 use vanspr_vision::{Correspondence, Features, FrameMatcher, FrameMatches, MatchOptions, NoUpdate};
 use vanspr_world::World;
 
-use crate::capture::GlobalCapture;
 use crate::frames::{FrameReader, ReadFrame, ReaderPlan};
+use crate::observation::FrameObservations;
 use crate::options::{FrontEndPath, RunOptions, SiftOctave};
 use crate::schedule::select_frames;
-use crate::stages::StageClock;
-use crate::tight::FrameObservations;
 use crate::tracks::TrackSource;
 use crate::FlightError;
+use vanspr_capture::{GlobalCapture, Prediction};
+use vanspr_stages::StageClock;
 
 /// Pixel sigma of a real-to-render match, beside its real keypoint's own localization sigma
 /// (1 px at the native pyramid's finest octave, doubling per octave): the render's difference
@@ -180,7 +179,7 @@ impl<'a> VisionSetup<'a> {
         let camera_stream = log.camera.as_ref().ok_or_else(|| FlightError::NoCamera {
             log: log.dir.clone(),
         })?;
-        let camera = Camera::from_sensor(&camera_stream.sensor);
+        let camera = camera_stream.sensor.camera();
         let o = world.metadata.origin;
         let origin = Geodetic::from_degrees(o[0], o[1], o[2]);
         let renderer = clock
@@ -227,48 +226,6 @@ impl<'a> VisionSetup<'a> {
                 clock.clone(),
             ),
         })
-    }
-}
-
-/// What the front end needs of the filter's prediction at a frame's capture time.
-#[derive(Clone, Copy, Debug)]
-pub struct Prediction {
-    /// The body's predicted pose.
-    pub body: BodyPose,
-    /// Its position covariance, north east down, m².
-    pub cov_ned_m2: nalgebra::Matrix3<f64>,
-    /// Its largest attitude sigma, radians.
-    pub sigma_att_rad: f64,
-}
-
-impl Prediction {
-    /// Its north and east position sigmas, metres.
-    pub fn sigma_ne_m(&self) -> [f64; 2] {
-        [0, 1].map(|k| self.cov_ned_m2[(k, k)].max(0.0).sqrt())
-    }
-
-    /// The filter's mean pose, position covariance and largest attitude sigma.
-    pub fn of(filter: &Ukf) -> Self {
-        let nav = &filter.mean().nav;
-        let p = filter.covariance();
-        Self {
-            body: BodyPose {
-                position: nav.pos,
-                rpy_rad: vanspr_inertial::attitude::rpy_from_quat(&nav.q_b_to_n),
-            },
-            cov_ned_m2: p
-                .fixed_view::<3, 3>(vanspr_ukf::StateLayout::POS, vanspr_ukf::StateLayout::POS)
-                .into_owned(),
-            sigma_att_rad: (0..3)
-                .map(|k| {
-                    p[(
-                        vanspr_ukf::StateLayout::ATT + k,
-                        vanspr_ukf::StateLayout::ATT + k,
-                    )]
-                })
-                .fold(0.0, f64::max)
-                .sqrt(),
-        }
     }
 }
 
@@ -599,7 +556,7 @@ impl<'a> FrontEnd<'a> {
                         inliers: attempt.inliers,
                         report: attempt.report,
                     },
-                    None => FrameObservations::NoUpdate(attempt.report),
+                    None => FrameObservations::NoUpdate(attempt.report.to_string()),
                 };
             }
         }
@@ -979,18 +936,16 @@ pub(crate) mod tests {
     /// The sample range world with the thesis camera (ideal) and mount, a renderer, and the
     /// world's local frame.
     pub(crate) fn range_scene() -> (World, Camera, RigidTransform, Renderer, LocalTangentFrame) {
-        let dir = tempfile::tempdir().expect("dir");
-        let manifest =
-            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../worlds/range/range.toml");
-        let path = dir.path().join("range.vw");
-        vworld::build::build_package(&manifest, &path).expect("the range world builds");
-        let world = World::open(&path).expect("opens");
         let rig = vanspr_sim::CameraRig::thesis();
         let camera = rig.camera.ideal();
-        let renderer = Renderer::new(&world, &camera, RenderOptions::default()).expect("renderer");
-        let o = world.metadata.origin;
-        let local = LocalTangentFrame::new(Geodetic::from_degrees(o[0], o[1], o[2]));
-        (world, camera, rig.nominal_mount, renderer, local)
+        let scene = vanspr_fixtures::rendered_world("worlds/range/range.toml", &camera);
+        (
+            scene.world,
+            camera,
+            rig.nominal_mount,
+            scene.renderer,
+            scene.local,
+        )
     }
 
     /// Held, both matchers lose their starved ratios and keep the strict one; held again,

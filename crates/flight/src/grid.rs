@@ -25,8 +25,8 @@ use crate::frames::{FrameReader, ReadFrame};
 use crate::front_end::{poses_on_grid, VisionSetup};
 use crate::options::RunOptions;
 use crate::run::{no_update_row, FilterSetup, UpdateStrategy};
-use crate::stages::StageClock;
 use crate::FlightError;
+use vanspr_stages::StageClock;
 
 /// RANSAC homography bound for a render's matches, pixels.
 const HOMOGRAPHY_THRESHOLD_PX: f64 = 3.0;

@@ -16,21 +16,20 @@
 //!   ([`front_end::FrontEnd::observe`]: track the last matched frame's inliers into a frame
 //!   between keyframes ([`tracks::TrackSource`]), else render at the prediction or reuse the
 //!   last render, match, retry a starved frame, search a grid of renders after a coast;
-//!   back-project). [`stages::StageClock`] times each stage.
+//!   back-project). `vanspr_stages::StageClock` times each stage.
 #![deny(missing_docs)]
 
-pub mod capture;
 pub mod checkpoint;
 mod error;
 pub mod frames;
 pub mod front_end;
 pub mod grid;
+pub mod observation;
 pub mod options;
 pub mod propagator;
 pub mod run;
 pub mod schedule;
 pub mod solution;
-pub mod stages;
 pub mod tight;
 pub mod tracks;
 pub mod world_check;
@@ -47,8 +46,8 @@ use vanspr_updater::grid::GridNoise;
 use vanspr_world::World;
 
 use crate::front_end::{world_accuracy, FrontEnd, VisionSetup};
-use crate::stages::StageClock;
 use crate::tight::{KnownLandmarks, TightStrategy, VisionSource};
+use vanspr_stages::StageClock;
 
 /// Free inertial: the handoff and its covariance propagated with no aiding.
 pub fn fly_free(log: &RunLog, options: &RunOptions) -> Result<RunOutput, FlightError> {
@@ -132,7 +131,7 @@ pub fn fly_vision(
         camera_stream,
         diagnostics_dir,
         clock.clone(),
-        capture::GlobalCapture::new(world, &camera_model),
+        vanspr_capture::GlobalCapture::new(world, &camera_model),
     )?;
     let source = VisionSource::new(frames, front_end, stamps);
     let mut strategy = TightStrategy::new(

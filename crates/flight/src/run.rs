@@ -13,8 +13,8 @@ use crate::checkpoint::Checkpointer;
 use crate::options::{Progress, RunOptions};
 use crate::propagator::{imu_layout, start_filter, Propagator};
 use crate::solution::SolutionRecorder;
-use crate::stages::{StageClock, StageTotal};
 use crate::FlightError;
+use vanspr_stages::{StageClock, StageTotal};
 
 /// How a run aids the inertial solution at its scheduled frames: the tight update (from
 /// known landmarks or from vision), the thesis's grid update, or none.

@@ -2,7 +2,6 @@
 //! the full state, through `vanspr_updater::LandmarkUpdater`. The points come from an
 //! [`ObservationSource`]: the log's known landmarks, or the vision front end.
 
-use vanspr_camera::Camera;
 use vanspr_geodesy::Geodetic;
 use vanspr_runlog::solution::UpdateRow;
 use vanspr_runlog::{LandmarkAccuracy, LandmarkObservation, RunLog};
@@ -10,13 +9,14 @@ use vanspr_ukf::{AugmentedPriors, StateLayout, Ukf};
 use vanspr_updater::{CameraRig, LandmarkUpdateOptions, LandmarkUpdater, MapStates};
 
 use crate::frames::FrameReader;
-use crate::front_end::{FrontEnd, Prediction};
+use crate::front_end::FrontEnd;
+use crate::observation::{prediction_of, FrameObservations, ObservationSource};
 use crate::options::RunOptions;
 use crate::propagator::{imu_layout, smoothed_body_rate};
 use crate::run::{no_update_row, FilterSetup, UpdateStrategy};
 use crate::schedule::select_frames;
-use crate::stages::StageClock;
 use crate::FlightError;
+use vanspr_stages::StageClock;
 
 /// Prior sigma of the time offset when `timeshift_cam_imu` gives its mean, and when it does
 /// not (then the mean is 0), seconds.
@@ -24,42 +24,6 @@ const TIME_OFFSET_SIGMA_GIVEN_S: f64 = 0.03;
 const TIME_OFFSET_SIGMA_UNKNOWN_S: f64 = 0.1;
 /// Prior sigma of each mount-rotation axis: a bracket measured to about a degree.
 const MOUNT_SIGMA_DEG: f64 = 1.0;
-
-/// What a frame gave the tight update.
-pub enum FrameObservations {
-    /// Points with their measured pixels; `matches` is how many candidates there were.
-    Points {
-        /// The observations.
-        observations: Vec<LandmarkObservation>,
-        /// Each observation's pixel sigma, where the front end knows it.
-        pixel_sigmas_px: Option<Vec<f64>>,
-        /// Candidate matches before geometric rejection.
-        matches: usize,
-        /// How the points were found, when not the usual way (for `updates.csv`).
-        note: Option<String>,
-    },
-    /// A global capture's fix of the camera's position (`crate::capture`).
-    Fix {
-        /// The fix.
-        fix: crate::capture::Fix,
-        /// Putative matches against the map index.
-        matches: usize,
-        /// The accepted hypothesis's PnP inliers.
-        inliers: usize,
-        /// Every hypothesis considered and its verdict.
-        report: String,
-    },
-    /// The frame gives no update, for this reason.
-    NoUpdate(String),
-}
-
-/// Where the tight update's points come from, frame by frame.
-pub trait ObservationSource {
-    /// The stamps of the frames it offers, in time order.
-    fn stamps(&self) -> &[i64];
-    /// The points of the frame stamped `stamp_ns`, with the filter propagated to its capture.
-    fn observe(&mut self, stamp_ns: i64, filter: &Ukf) -> FrameObservations;
-}
 
 /// Known world points observed in the frames (`cam0/landmarks.csv`).
 pub struct KnownLandmarks<'a> {
@@ -148,7 +112,7 @@ impl ObservationSource for VisionSource<'_> {
         let observed = match self.frames.next(stamp_ns) {
             Ok(frame) => self
                 .front_end
-                .observe(frame, stamp_ns, &Prediction::of(filter)),
+                .observe(frame, stamp_ns, &prediction_of(filter)),
             Err(reason) => FrameObservations::NoUpdate(reason),
         };
         // With nothing to track from, the next frames need describing: the reader does it
@@ -217,7 +181,7 @@ impl<'a> TightStrategy<'a> {
             states
         });
         let rig = CameraRig {
-            camera: Camera::from_sensor(&camera.sensor),
+            camera: camera.sensor.camera(),
             mount: camera.sensor.t_bs,
             jitter_s: camera.sensor.timestamp_jitter_s,
         };
@@ -257,7 +221,7 @@ impl TightStrategy<'_> {
         &mut self,
         stamp_ns: i64,
         filter: &mut Ukf,
-        fix: &crate::capture::Fix,
+        fix: &vanspr_capture::Fix,
         matches: usize,
         inliers: usize,
         report: String,
@@ -275,10 +239,10 @@ impl TightStrategy<'_> {
         let h = |x: &vanspr_ukf::FilterState| {
             let shift = x.extra[extra] - mean_offset_s;
             Some(nalgebra::DVector::from_column_slice(
-                crate::capture::eye_of_state(&local, x, &lever, shift).as_slice(),
+                eye_of_state(&local, x, &lever, shift).as_slice(),
             ))
         };
-        let before = crate::capture::eye_of_state(&local, filter.mean(), &lever, 0.0);
+        let before = eye_of_state(&local, filter.mean(), &lever, 0.0);
         let measurement = vanspr_ukf::Measurement {
             z: nalgebra::DVector::from_column_slice(fix.eye_local_m.as_slice()),
             r: nalgebra::DMatrix::from_iterator(3, 3, fix.cov_m2.iter().copied()),
@@ -288,7 +252,7 @@ impl TightStrategy<'_> {
         let outcome = self
             .clock
             .time("filter update", || filter.update(&measurement));
-        let after = crate::capture::eye_of_state(&local, filter.mean(), &lever, 0.0);
+        let after = eye_of_state(&local, filter.mean(), &lever, 0.0);
         UpdateRow {
             t_ns: stamp_ns,
             mode: self.mode.into(),
@@ -348,7 +312,10 @@ impl UpdateStrategy for TightStrategy<'_> {
                 matches,
                 inliers,
                 report,
-            } => return self.apply_fix(stamp_ns, filter, &fix, matches, inliers, report),
+            } => {
+                let report = report.to_string();
+                return self.apply_fix(stamp_ns, filter, &fix, matches, inliers, report);
+            }
         };
         let body_rate = smoothed_body_rate(self.log, capture_ns, filter);
         let report = self.clock.time("filter update", || {
@@ -399,4 +366,19 @@ impl UpdateStrategy for TightStrategy<'_> {
         }
         options
     }
+}
+
+/// The camera centre of a filter state in the world's local frame: its body position, the
+/// lever through its attitude, and its velocity over `time_shift_s` (the time offset's
+/// deviation from the mean the filter was propagated with), for a fix's measurement.
+fn eye_of_state(
+    local: &vanspr_geodesy::LocalTangentFrame,
+    state: &vanspr_ukf::FilterState,
+    lever_body_m: &nalgebra::Vector3<f64>,
+    time_shift_s: f64,
+) -> nalgebra::Vector3<f64> {
+    let rot_ned_to_local = local.rot_ned_at_to_local(&state.nav.pos);
+    local.ned_of(&state.nav.pos)
+        + rot_ned_to_local
+            * (state.nav.q_b_to_n * lever_body_m + state.nav.v_ned_mps * time_shift_s)
 }

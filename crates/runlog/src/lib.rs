@@ -25,36 +25,25 @@ mod streams;
 pub use error::{Error, ErrorKind};
 pub use log::{Problem, RunLog};
 pub use run_toml::{Epoch, Handoff, RunToml, RUN_FORMAT};
-pub use sensors::{CameraSensor, ImuSensor, LandmarkAccuracy, RigidTransform};
+pub use sensors::{
+    parse_landmark_accuracy, read_landmark_accuracy, write_landmark_accuracy, CameraSensor,
+    ImuSensor, RigidTransform,
+};
+pub use vanspr_updater::{LandmarkAccuracy, LandmarkObservation};
 /// The readers of a log's files on bytes already in memory (the file readers read a file and
 /// call these; fuzzing calls them directly). Each names the `path` it is given in its errors.
 pub mod parse {
     pub use crate::streams::{parse_frames, parse_imu, parse_landmarks, parse_tspi};
 }
 pub use streams::{
-    CameraStream, FrameRef, ImuErrorSample, ImuSample, ImuStream, LandmarkObservation,
-    MapVerticalSample, Truth, TruthCalibration, TruthSample,
+    CameraStream, FrameRef, ImuErrorSample, ImuSample, ImuStream, MapVerticalSample, Truth,
+    TruthCalibration, TruthSample,
 };
 
-/// Write `contents` to `path` atomically: a temporary file in the same folder, then a rename,
-/// so a reader never sees a half-written file and an interrupted write loses nothing.
+/// Write `contents` to `path` atomically (`vanspr_files::write_atomically`), its failure as
+/// this crate's error naming the path it failed on.
 pub fn write_atomically(path: &std::path::Path, contents: &[u8]) -> Result<(), Error> {
-    use std::io::Write;
-    let dir = path
-        .parent()
-        .filter(|d| !d.as_os_str().is_empty())
-        .unwrap_or(std::path::Path::new("."));
-    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-    let file_name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = dir.join(format!(".{file_name}.tmp{}", std::process::id()));
-    let mut file = std::fs::File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
-    file.write_all(contents)
-        .and_then(|_| file.sync_all())
-        .map_err(|e| Error::io(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
+    vanspr_files::write_atomically(path, contents).map_err(|e| Error::io(&e.path, e.source))
 }
 
 #[cfg(test)]

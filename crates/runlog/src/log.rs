@@ -122,7 +122,7 @@ impl RunLog {
                 streams::write_landmarks(&dir.join("cam0/landmarks.csv"), landmarks)?;
             }
             if let Some(accuracy) = &camera.landmark_accuracy {
-                accuracy.write(&dir.join("cam0/landmarks.yaml"))?;
+                crate::write_landmark_accuracy(accuracy, &dir.join("cam0/landmarks.yaml"))?;
             }
         }
         if let Some(truth) = &self.truth {
@@ -165,7 +165,7 @@ fn read_camera(
     }
     let accuracy_path = dir.join("cam0/landmarks.yaml");
     let landmark_accuracy = if accuracy_path.exists() {
-        Some(crate::LandmarkAccuracy::read(&accuracy_path)?)
+        Some(crate::read_landmark_accuracy(&accuracy_path)?)
     } else {
         None
     };

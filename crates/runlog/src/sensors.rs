@@ -7,8 +7,10 @@ use serde::Deserialize;
 
 use crate::error::{Error, ErrorKind};
 
+use vanspr_camera::Camera;
 use vanspr_inertial::ImuErrorModel;
 pub use vanspr_inertial::RigidTransform;
+use vanspr_updater::LandmarkAccuracy;
 
 /// `T_BS` as EuRoC writes it.
 fn t_bs_yaml(t: RigidTransform) -> String {
@@ -338,6 +340,22 @@ struct RawCamera {
 }
 
 impl CameraSensor {
+    /// The camera model this sensor file describes (its `distortion_coefficients` are
+    /// OpenCV's k1, k2, p1, p2[, k3]).
+    pub fn camera(&self) -> Camera {
+        let [fu, fv, cu, cv] = self.intrinsics;
+        let d = &self.distortion_coefficients;
+        Camera {
+            fu,
+            fv,
+            cu,
+            cv,
+            k: [d[0], d[1], d.get(4).copied().unwrap_or(0.0)],
+            p: [d[2], d[3]],
+            size: self.resolution,
+        }
+    }
+
     /// Read and validate a camera `sensor.yaml`.
     pub fn read(path: &Path) -> Result<Self, Error> {
         Self::parse(path, &read_text(path)?)
@@ -444,75 +462,37 @@ impl CameraSensor {
     }
 }
 
-/// `cam0/landmarks.yaml` (VANSPR extension): the stated accuracy of the landmark positions
-/// and pixels in `cam0/landmarks.csv`. Errors shared by many points (a registration shift of
-/// the whole site, a smooth vertical bias of the elevation source) are listed apart from each
-/// point's own error, because a filter must not average them away.
-///
-/// # Units
-/// metres and pixels, 1-sigma.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct LandmarkAccuracy {
-    /// Pixel noise of each observation (undistorted image).
-    pub pixel_sigma_px: f64,
-    /// Horizontal shift of the whole map (orthoimage registration), per axis.
-    pub horizontal_shift_sigma_m: f64,
-    /// Vertical bias of the elevation source.
-    pub vertical_bias_sigma_m: f64,
-    /// Distance over which that vertical bias stays correlated.
-    pub vertical_bias_correlation_m: f64,
-    /// Each point's own position error, per axis.
-    pub point_sigma_m: f64,
+/// Read and validate `cam0/landmarks.yaml`.
+pub fn read_landmark_accuracy(path: &Path) -> Result<LandmarkAccuracy, Error> {
+    parse_landmark_accuracy(path, &read_text(path)?)
 }
 
-impl Default for LandmarkAccuracy {
-    /// Used when a log has no `landmarks.yaml`: a 1 px front end on a map of about 1:10,000
-    /// accuracy (2 m shift, 3 m vertical bias over 500 m, 0.5 m per point).
-    fn default() -> Self {
-        Self {
-            pixel_sigma_px: 1.0,
-            horizontal_shift_sigma_m: 2.0,
-            vertical_bias_sigma_m: 3.0,
-            vertical_bias_correlation_m: 500.0,
-            point_sigma_m: 0.5,
-        }
+/// Validate the text of a `landmarks.yaml` read from `path` (named in errors).
+pub fn parse_landmark_accuracy(path: &Path, text: &str) -> Result<LandmarkAccuracy, Error> {
+    let acc: LandmarkAccuracy = parse_yaml(path, text)?;
+    let values = [
+        acc.pixel_sigma_px,
+        acc.horizontal_shift_sigma_m,
+        acc.vertical_bias_sigma_m,
+        acc.vertical_bias_correlation_m,
+        acc.point_sigma_m,
+    ];
+    if !values.iter().all(|v| v.is_finite() && *v >= 0.0) || acc.pixel_sigma_px <= 0.0 {
+        return Err(Error::new(
+            ErrorKind::Invalid,
+            path,
+            None,
+            "every accuracy must be finite and non-negative, and pixel_sigma_px positive",
+        ));
     }
+    Ok(acc)
 }
 
-impl LandmarkAccuracy {
-    /// Read and validate `landmarks.yaml`.
-    pub fn read(path: &Path) -> Result<Self, Error> {
-        Self::parse(path, &read_text(path)?)
-    }
-
-    /// Validate the text of a `landmarks.yaml` read from `path` (named in errors).
-    pub fn parse(path: &Path, text: &str) -> Result<Self, Error> {
-        let acc: LandmarkAccuracy = parse_yaml(path, text)?;
-        let values = [
-            acc.pixel_sigma_px,
-            acc.horizontal_shift_sigma_m,
-            acc.vertical_bias_sigma_m,
-            acc.vertical_bias_correlation_m,
-            acc.point_sigma_m,
-        ];
-        if !values.iter().all(|v| v.is_finite() && *v >= 0.0) || acc.pixel_sigma_px <= 0.0 {
-            return Err(Error::new(
-                ErrorKind::Invalid,
-                path,
-                None,
-                "every accuracy must be finite and non-negative, and pixel_sigma_px positive",
-            ));
-        }
-        Ok(acc)
-    }
-
-    /// Write `landmarks.yaml` atomically.
-    pub fn write(&self, path: &Path) -> Result<(), Error> {
-        let text = serde_norway::to_string(self)
-            .map_err(|e| Error::new(ErrorKind::Invalid, path, None, e.to_string()))?;
-        crate::write_atomically(path, text.as_bytes())
-    }
+/// Write `landmarks.yaml` atomically.
+pub fn write_landmark_accuracy(accuracy: &LandmarkAccuracy, path: &Path) -> Result<(), Error> {
+    let text = serde_norway::to_string(accuracy)
+        .map_err(|e| Error::new(ErrorKind::Invalid, path, None, e.to_string()))?;
+    crate::write_atomically(path, text.as_bytes())
 }
 
 /// Parse YAML, skipping the `%YAML:1.0` directive OpenCV-written files begin with.

@@ -8,6 +8,7 @@ use crate::csvio::{f, parse_rows, write_csv};
 use crate::error::{Error, ErrorKind};
 use crate::log::Problem;
 use crate::sensors::{CameraSensor, ImuSensor};
+use crate::{LandmarkAccuracy, LandmarkObservation};
 
 pub(crate) const IMU_COLUMNS: [&str; 7] = [
     "#timestamp [ns]",
@@ -84,26 +85,7 @@ pub struct CameraStream {
     /// Observations of known points, from `cam0/landmarks.csv` when present.
     pub landmarks: Option<Vec<LandmarkObservation>>,
     /// Their stated accuracy, from `cam0/landmarks.yaml` when present.
-    pub landmark_accuracy: Option<crate::LandmarkAccuracy>,
-}
-
-/// A known world point observed at a (distorted) pixel in a frame.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct LandmarkObservation {
-    /// The frame's time stamp.
-    pub t_ns: i64,
-    /// Point identifier, stable across frames.
-    pub id: u64,
-    /// The point's latitude, degrees (as the world model gives it).
-    pub lat_deg: f64,
-    /// The point's longitude, degrees.
-    pub lon_deg: f64,
-    /// The point's WGS-84 ellipsoidal height, metres.
-    pub h_m: f64,
-    /// Measured pixel column (OpenCV convention).
-    pub u_px: f64,
-    /// Measured pixel row.
-    pub v_px: f64,
+    pub landmark_accuracy: Option<LandmarkAccuracy>,
 }
 
 /// A reference pose of the body frame.

@@ -130,11 +130,7 @@ mod tests {
     /// area in content, keeps the mean brightness near, and the coarser level follows.
     #[test]
     fn the_appearance_changes_what_it_says_and_nothing_when_off() {
-        let manifest =
-            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../worlds/range/range.toml");
-        let dir = tempfile::tempdir().expect("dir");
-        let world = vworld::build::build_package(&manifest, &dir.path().join("range.vw"))
-            .expect("the range world builds");
+        let world = vanspr_fixtures::sample_world("worlds/range/range.toml");
         let mut same = world.clone();
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         change_appearance(&mut same, &AppearanceChange::none(), &mut rng);

@@ -19,12 +19,12 @@
 use nalgebra::{DMatrix, Matrix2, Matrix3, Rotation3, Vector2, Vector3};
 use vanspr_camera::Camera;
 use vanspr_geodesy::{rot_ecef_to_ned, Geodetic, LocalTangentFrame};
-use vanspr_runlog::{LandmarkAccuracy, LandmarkObservation, RigidTransform};
+use vanspr_inertial::RigidTransform;
 use vanspr_ukf::{
     chi_square_quantile, FilterState, Noise, SigmaSet, StateLayout, Ukf, UpdateOutcome,
 };
 
-use crate::{MapStates, UpdaterError};
+use crate::{LandmarkAccuracy, LandmarkObservation, MapStates, UpdaterError};
 
 /// Options of the tight update (`summary.json` carries them).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]

@@ -21,7 +21,9 @@ mod error;
 pub mod grid;
 mod landmark;
 mod map_states;
+mod observations;
 
 pub use error::UpdaterError;
 pub use landmark::{CameraRig, FrameReport, LandmarkUpdateOptions, LandmarkUpdater};
 pub use map_states::MapStates;
+pub use observations::{LandmarkAccuracy, LandmarkObservation};

@@ -4,7 +4,7 @@
 //! covariance but never corrects them), so that every point of a frame shares one map error
 //! instead of each point's being taken as independent.
 
-use vanspr_runlog::LandmarkAccuracy;
+use crate::LandmarkAccuracy;
 use vanspr_ukf::{StateLayout, Ukf};
 
 /// Where the map-offset states sit in the layout, and the map accuracy they model.

@@ -1,4 +1,4 @@
-//! The output folder of `vanspr fly` holds one run, whole: a run writes into a fresh staging
+//! An output folder holds one run, whole: a run writes into a fresh staging
 //! folder beside it (`OUT.partial`, where its partial solutions appear as it flies) and replaces
 //! the old folder whole when it finishes, so a killed re-run leaves the previous run intact
 //! rather than its files mixed with the new one's. A lock file (`OUT.lock`, holding the

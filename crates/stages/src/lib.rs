@@ -1,6 +1,7 @@
 //! Where a run's time goes, stage by stage: each stage's total wall time and how often it
 //! ran, for `summary.json` and the bench. Stages on the frame reader's thread overlap the
 //! main thread's, so the totals may add up to more than the run's wall time.
+#![deny(missing_docs)]
 
 use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex};

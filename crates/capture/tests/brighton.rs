@@ -11,18 +11,16 @@ use std::path::{Path, PathBuf};
 
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use vanspr_camera::Camera;
-use vanspr_flight::capture::GlobalCapture;
-use vanspr_flight::front_end::Prediction;
-use vanspr_flight::stages::StageClock;
+use vanspr_capture::{GlobalCapture, Prediction};
 use vanspr_geodesy::{Geodetic, LocalTangentFrame};
 use vanspr_render::{BodyPose, RenderOptions, Renderer, ViewPose};
+use vanspr_stages::StageClock;
 use vanspr_ukf::chi_square_quantile;
 use vanspr_vision::image_io::read_gray;
 use vanspr_vision::{FrameMatcher, MatchOptions};
-use vanspr_world::World;
 
 fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+    vanspr_fixtures::repo_root()
 }
 
 /// The DJI FC300S at the repository's 400 x 225 (its originals averaged 10 x 10).
@@ -106,11 +104,7 @@ fn prediction(sigma_m: f64) -> Prediction {
 
 #[test]
 fn real_photos_moved_200_m_are_captured_where_they_are_and_nowhere_else() {
-    let dir = tempfile::tempdir().expect("dir");
-    let path = dir.path().join("brighton.vw");
-    vworld::build::build_package(&repo().join("worlds/brighton/beach.toml"), &path)
-        .expect("the Brighton world builds");
-    let world = World::open(&path).expect("opens");
+    let world = vanspr_fixtures::sample_world("worlds/brighton/beach.toml");
     assert!(
         !world.map_index.is_empty(),
         "the Brighton world has a map index"
@@ -161,7 +155,7 @@ fn real_photos_moved_200_m_are_captured_where_they_are_and_nowhere_else() {
                     &prediction(100.0),
                     &clock,
                 );
-                reports.push(a.report);
+                reports.push(a.report.to_string());
                 if a.fix.is_some() {
                     return (a.fix, reports);
                 }

@@ -1,0 +1,76 @@
+//! Outputs written whole or not at all, so that nothing a user has is lost to an interrupted
+//! or a failed run:
+//! - [`write_atomically`]: one file, through a temporary file beside it and a rename;
+//! - [`StagedOutput`]: one output folder, staged beside it and swapped in whole, under a lock.
+#![deny(missing_docs)]
+
+mod staged;
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+pub use staged::StagedOutput;
+
+/// A write that failed: the path it failed on (the folder, the temporary file or the target)
+/// and why.
+#[derive(Debug, thiserror::Error)]
+#[error("{}: {source}", path.display())]
+pub struct WriteError {
+    /// The path the failing call was given.
+    pub path: PathBuf,
+    /// The operating system's error.
+    #[source]
+    pub source: std::io::Error,
+}
+
+/// Write `contents` to `path` atomically: a temporary file in the same folder, then a rename,
+/// so a reader never sees a half-written file and an interrupted write loses nothing.
+pub fn write_atomically(path: &Path, contents: &[u8]) -> Result<(), WriteError> {
+    let failed = |at: &Path| {
+        let at = at.to_path_buf();
+        move |source| WriteError { path: at, source }
+    };
+    let dir = path
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    std::fs::create_dir_all(dir).map_err(failed(dir))?;
+    let file_name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = dir.join(format!(".{file_name}.tmp{}", std::process::id()));
+    let mut file = std::fs::File::create(&tmp).map_err(failed(&tmp))?;
+    file.write_all(contents)
+        .and_then(|_| file.sync_all())
+        .map_err(failed(&tmp))?;
+    std::fs::rename(&tmp, path).map_err(failed(path))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_file_is_replaced_whole_and_leaves_no_temporary_behind() {
+        let dir = tempfile::tempdir().expect("dir");
+        let path = dir.path().join("deep/nav.csv");
+        write_atomically(&path, b"old").expect("first write");
+        write_atomically(&path, b"new").expect("second write");
+        assert_eq!(std::fs::read(&path).expect("read"), b"new");
+        let names: Vec<_> = std::fs::read_dir(dir.path().join("deep"))
+            .expect("list")
+            .map(|e| e.expect("entry").file_name())
+            .collect();
+        assert_eq!(names, ["nav.csv"]);
+    }
+
+    #[test]
+    fn a_failed_write_names_the_path_it_failed_on() {
+        let dir = tempfile::tempdir().expect("dir");
+        let blocker = dir.path().join("file");
+        std::fs::write(&blocker, "a file, not a folder").expect("write");
+        let err = write_atomically(&blocker.join("nav.csv"), b"x").expect_err("no folder");
+        assert_eq!(err.path, blocker);
+    }
+}
