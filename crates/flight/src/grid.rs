@@ -22,7 +22,7 @@ use vanspr_vision::{match_ratio, Features, FrameMatcher};
 use vanspr_world::World;
 
 use crate::frames::{FrameReader, ReadFrame};
-use crate::front_end::{poses_on_grid, VisionSetup};
+use crate::front_end::{poses_on_grid, Viewer, VisionSetup};
 use crate::options::RunOptions;
 use crate::run::{no_update_row, FilterSetup, UpdateStrategy};
 use crate::FlightError;
@@ -97,11 +97,14 @@ impl GridStrategy {
     ) -> Result<Self, FlightError> {
         let VisionSetup {
             camera_stream,
-            camera,
-            mount,
-            local,
-            renderer,
-            matcher,
+            viewer:
+                Viewer {
+                    renderer,
+                    matcher,
+                    camera,
+                    mount,
+                    local,
+                },
             stamps,
             frames,
             ..

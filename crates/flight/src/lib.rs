@@ -45,7 +45,7 @@ use vanspr_runlog::RunLog;
 use vanspr_updater::grid::GridNoise;
 use vanspr_world::World;
 
-use crate::front_end::{world_accuracy, FrontEnd, VisionSetup};
+use crate::front_end::{world_accuracy, Diagnostics, FrontEnd, VisionSetup};
 use crate::tight::{KnownLandmarks, TightStrategy, VisionSource};
 use vanspr_stages::StageClock;
 
@@ -102,12 +102,8 @@ pub fn fly_vision(
     let clock = StageClock::default();
     let VisionSetup {
         camera_stream,
-        camera,
-        mount,
+        viewer,
         origin,
-        local,
-        renderer,
-        matcher,
         stamps,
         frames,
     } = VisionSetup::new(
@@ -119,20 +115,9 @@ pub fn fly_vision(
         true,
         &clock,
     )?;
-    let camera_model = camera;
-    let front_end = FrontEnd::new(
-        renderer,
-        matcher,
-        camera,
-        mount,
-        local,
-        options,
-        log,
-        camera_stream,
-        diagnostics_dir,
-        clock.clone(),
-        vanspr_capture::GlobalCapture::new(world, &camera_model),
-    )?;
+    let capture = vanspr_capture::GlobalCapture::new(world, &viewer.camera);
+    let diagnostics = diagnostics_dir.map(|dir| Diagnostics::new(dir, log, camera_stream));
+    let front_end = FrontEnd::new(viewer, options, diagnostics, clock.clone(), capture)?;
     let source = VisionSource::new(frames, front_end, stamps);
     let mut strategy = TightStrategy::new(
         log,
