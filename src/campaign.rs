@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
 use vanspr_campaign::slurm::{self, SlurmOptions};
-use vanspr_campaign::{collect, local, plan, CampaignDir, Outcome};
+use vanspr_campaign::{collect, local, plan, CampaignDir};
 
 use crate::flags::{CampaignCommand, CampaignRunArgs, Engine};
 
@@ -27,31 +27,7 @@ pub fn run(command: CampaignCommand) -> Result<()> {
         }
         CampaignCommand::Run(args) => run_campaign(&args),
         CampaignCommand::RunOne(args) => {
-            let campaign = CampaignDir::open(&args.dir)?;
-            campaign.job(args.index)?;
-            let vanspr = this_program()?;
-            let last = (args.index + args.count.max(1)).min(campaign.plan.jobs.len());
-            let mut failed = Vec::new();
-            for index in args.index..last {
-                let job = &campaign.plan.jobs[index];
-                let name = format!("job {index} ({}/{} {})", job.entry, job.run, job.mode);
-                match campaign.run_one(index, &vanspr) {
-                    Ok(Outcome::Done) => println!("{name} done"),
-                    Ok(Outcome::AlreadyDone) => println!("{name} was already done"),
-                    Err(e) if last - args.index == 1 => return Err(e),
-                    Err(e) => {
-                        eprintln!("{name} failed: {e:#}");
-                        failed.push(index);
-                    }
-                }
-            }
-            if !failed.is_empty() {
-                bail!(
-                    "jobs {failed:?} failed (their errors: {}/jobs/*.failed)",
-                    args.dir.display()
-                );
-            }
-            Ok(())
+            CampaignDir::open(&args.dir)?.run_range(args.index, args.count, &this_program()?)
         }
         CampaignCommand::Collect(args) => {
             collect(&CampaignDir::open(&args.dir)?)?;

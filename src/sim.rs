@@ -2,7 +2,6 @@
 //! (`vanspr-suite/1`) into one run log per run, with rendered camera frames.
 
 use std::io::IsTerminal;
-use std::path::Path;
 
 use anyhow::{Context, Result};
 use vanspr_sim::{
@@ -62,33 +61,7 @@ fn suite(args: &SimArgs, text: &str) -> Result<()> {
         .runs(&world)
         .with_context(|| format!("the suite {} cannot be flown", args.scenario.display()))?;
     let frames = FrameSimSpec::frozen();
-    let selected: Vec<_> = runs
-        .iter()
-        .filter(|r| {
-            args.run
-                .as_ref()
-                .is_none_or(|names| names.contains(&r.name))
-        })
-        .collect();
-    // Every name asked for must be a run: a typo among several is not skipped in silence.
-    let unknown: Vec<&str> = args
-        .run
-        .iter()
-        .flatten()
-        .filter(|name| runs.iter().all(|r| &r.name != *name))
-        .map(String::as_str)
-        .collect();
-    if !unknown.is_empty() || selected.is_empty() {
-        anyhow::bail!(
-            "no run of {} is named {}; its runs: {}",
-            args.scenario.display(),
-            unknown.join(", "),
-            runs.iter()
-                .map(|r| r.name.as_str())
-                .collect::<Vec<_>>()
-                .join(", ")
-        );
-    }
+    let selected = Suite::select(&runs, args.run.as_deref(), &args.scenario)?;
     let bar = if args.quiet || !std::io::stderr().is_terminal() {
         indicatif::ProgressBar::hidden()
     } else {
@@ -120,17 +93,8 @@ fn suite(args: &SimArgs, text: &str) -> Result<()> {
         drop(sim);
     }
     bar.finish_and_clear();
-    write_suite_index(&args.out, &suite, &frames)?;
+    suite
+        .write_index(&args.out, &frames)
+        .with_context(|| format!("cannot write {}", args.out.join("suite.json").display()))?;
     Ok(())
-}
-
-/// `suite.json` beside the runs: their names and the hash of the frozen difficulty defaults.
-fn write_suite_index(out: &Path, suite: &Suite, frames: &FrameSimSpec) -> Result<()> {
-    let index = serde_json::json!({ "suite": suite.name, "seed": suite.seed, "difficulty_hash": format!("{:08x}", crc32fast::hash(frames.describe().as_bytes())) });
-    let path = out.join("suite.json");
-    vanspr_runlog::write_atomically(
-        &path,
-        (serde_json::to_string_pretty(&index)? + "\n").as_bytes(),
-    )
-    .with_context(|| format!("cannot write {}", path.display()))
 }

@@ -2,7 +2,6 @@
 //! the suite of simulated runs.
 
 use nalgebra::{DVector, Vector2};
-use vanspr_camera::Camera;
 use vanspr_geodesy::Geodetic;
 use vanspr_inertial::attitude::quat_from_rpy;
 use vanspr_inertial::{ImuCorrections, NavState};

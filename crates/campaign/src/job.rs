@@ -133,6 +133,35 @@ impl CampaignDir {
         })
     }
 
+    /// Run jobs `first` to `first + count - 1` (those the plan has) one after another, as
+    /// one Slurm task does, saying what became of each. One job's error is returned as it
+    /// is; of several, each failure is said and the failed ones are named at the end.
+    pub fn run_range(&self, first: usize, count: usize, vanspr: &Path) -> Result<()> {
+        self.job(first)?;
+        let last = (first + count.max(1)).min(self.plan.jobs.len());
+        let mut failed = Vec::new();
+        for index in first..last {
+            let job = &self.plan.jobs[index];
+            let name = format!("job {index} ({}/{} {})", job.entry, job.run, job.mode);
+            match self.run_one(index, vanspr) {
+                Ok(Outcome::Done) => println!("{name} done"),
+                Ok(Outcome::AlreadyDone) => println!("{name} was already done"),
+                Err(e) if last - first == 1 => return Err(e),
+                Err(e) => {
+                    eprintln!("{name} failed: {e:#}");
+                    failed.push(index);
+                }
+            }
+        }
+        if !failed.is_empty() {
+            bail!(
+                "jobs {failed:?} failed (their errors: {}/jobs/*.failed)",
+                self.dir.display()
+            );
+        }
+        Ok(())
+    }
+
     /// Run job `index` with the `vanspr` binary at `vanspr`, recording a failure's error in
     /// `jobs/<index>.failed`.
     pub fn run_one(&self, index: usize, vanspr: &Path) -> Result<Outcome> {

@@ -310,6 +310,21 @@ mod tests {
         )
     }
 
+    /// A fix within `within_m` and 3 of its sigmas of the true eye.
+    fn assert_fix_within(fix: &Fix, true_eye_m: &Vector3<f64>, within_m: f64) {
+        let error = fix.eye_local_m - true_eye_m;
+        let nees =
+            (error.transpose() * fix.cov_m2.try_inverse().expect("invertible") * error)[(0, 0)];
+        eprintln!(
+            "fix error {error:?} m, sigma {:.1} m, NEES {nees:.2}",
+            fix.cov_m2.trace().sqrt()
+        );
+        assert!(
+            error.norm() < within_m && nees < chi_square_quantile(0.9973, 3.0),
+            "{error:?}, NEES {nees}"
+        );
+    }
+
     /// A lost capture's known answer: the range world's own render at a true pose (450 m over
     /// `truth_ne_m`, heading `yaw_deg`, 12 degrees nose down) offered twice to a prediction
     /// `offset_ne_m` off (sigma 600 m, a degree of heading), the index's votes on or off. The
@@ -379,17 +394,7 @@ mod tests {
         );
         let second = attempt_at(&mut capture, &predicted, 1, 600.0);
         let fix = second.fix.expect("the second attempt agrees");
-        let error = fix.eye_local_m - truth.eye_local_m;
-        let nees =
-            (error.transpose() * fix.cov_m2.try_inverse().expect("invertible") * error)[(0, 0)];
-        eprintln!(
-            "fix error {error:?} m, sigma {:.1} m, NEES {nees:.2}",
-            fix.cov_m2.trace().sqrt()
-        );
-        assert!(
-            error.norm() < within_m && nees < chi_square_quantile(0.9973, 3.0),
-            "{error:?}, NEES {nees}"
-        );
+        assert_fix_within(&fix, &truth.eye_local_m, within_m);
 
         let mut elsewhere = GlobalCapture::new(&world, &camera).expect("an index");
         elsewhere.votes.enabled = index_votes;

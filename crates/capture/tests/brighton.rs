@@ -18,6 +18,7 @@ use vanspr_stages::StageClock;
 use vanspr_ukf::chi_square_quantile;
 use vanspr_vision::image_io::read_gray;
 use vanspr_vision::{FrameMatcher, MatchOptions};
+use vanspr_world::World;
 
 fn repo() -> PathBuf {
     vanspr_fixtures::repo_root()
@@ -102,6 +103,47 @@ fn prediction(sigma_m: f64) -> Prediction {
     }
 }
 
+/// The reference pose moved 200 m, a different direction for photo `k`. The attitude is the
+/// reference's turned by 1.5 degrees, as an INS knows it: EXIF's gimbal yaw is reversed
+/// (177-179 degrees off) in six of these photos (crates/fixtures/tests/vision_brighton.rs
+/// prints it), which no INS would be, and which the capture's attitude check refuses.
+fn moved_200_m(nominal: &ViewPose, reference: &ViewPose, k: usize) -> ViewPose {
+    let bearing = (k as f64 * 77.0).to_radians();
+    let tilt_axis = Vector3::new(bearing.sin(), 0.3, bearing.cos()).normalize();
+    let mut moved = ViewPose {
+        eye_local_m: nominal.eye_local_m,
+        rot_cam_to_local: *Rotation3::from_axis_angle(
+            &nalgebra::Unit::new_normalize(tilt_axis),
+            1.5f64.to_radians(),
+        )
+        .matrix()
+            * reference.rot_cam_to_local,
+    };
+    moved.eye_local_m += Vector3::new(bearing.cos(), bearing.sin(), 0.0) * 200.0;
+    moved
+}
+
+/// A capture of its own for the prediction `at`, offered the photo three times a third of a
+/// second apart (a camera's next frames): the first fix, and every report.
+fn offer(
+    world: &World,
+    camera: &Camera,
+    photo: &[u8],
+    at: &ViewPose,
+    clock: &StageClock,
+) -> (Option<vanspr_capture::Fix>, Vec<String>) {
+    let mut capture = GlobalCapture::new(world, camera).expect("an index");
+    let mut reports = Vec::new();
+    for attempt in 0..3 {
+        let a = capture.attempt(photo, attempt * 333_000_000, at, &prediction(100.0), clock);
+        reports.push(a.report.to_string());
+        if a.fix.is_some() {
+            return (a.fix, reports);
+        }
+    }
+    (None, reports)
+}
+
 #[test]
 fn real_photos_moved_200_m_are_captured_where_they_are_and_nowhere_else() {
     let world = vanspr_fixtures::sample_world("worlds/brighton/beach.toml");
@@ -126,42 +168,8 @@ fn real_photos_moved_200_m_are_captured_where_they_are_and_nowhere_else() {
             continue;
         };
         referenced += 1;
-        // Moved 200 m, a different direction per photo. The attitude is the reference's turned
-        // by 1.5 degrees, as an INS knows it: EXIF's gimbal yaw is reversed (177-179 degrees
-        // off) in six of these photos (crates/vision/tests/brighton.rs prints it), which no
-        // INS would be, and which the capture's attitude check refuses.
-        let bearing = (k as f64 * 77.0).to_radians();
-        let tilt_axis = Vector3::new(bearing.sin(), 0.3, bearing.cos()).normalize();
-        let mut moved = ViewPose {
-            eye_local_m: nominal.eye_local_m,
-            rot_cam_to_local: *Rotation3::from_axis_angle(
-                &nalgebra::Unit::new_normalize(tilt_axis),
-                1.5f64.to_radians(),
-            )
-            .matrix()
-                * reference.rot_cam_to_local,
-        };
-        moved.eye_local_m += Vector3::new(bearing.cos(), bearing.sin(), 0.0) * 200.0;
-        // Each prediction gets a capture of its own, offered the photo three times a third of
-        // a second apart (a camera's next frames): the first fix, and every report.
-        let offer = |at: &ViewPose| {
-            let mut capture = GlobalCapture::new(&world, &camera).expect("an index");
-            let mut reports = Vec::new();
-            for attempt in 0..3 {
-                let a = capture.attempt(
-                    &photo.pixels,
-                    attempt * 333_000_000,
-                    at,
-                    &prediction(100.0),
-                    &clock,
-                );
-                reports.push(a.report.to_string());
-                if a.fix.is_some() {
-                    return (a.fix, reports);
-                }
-            }
-            (None, reports)
-        };
+        let moved = moved_200_m(&nominal, &reference, k);
+        let offer = |at: &ViewPose| offer(&world, &camera, &photo.pixels, at, &clock);
         let (fix, reports) = offer(&moved);
         let Some(fix) = fix else {
             println!(

@@ -19,8 +19,10 @@
 //!   back-project). `vanspr_stages::StageClock` times each stage.
 #![deny(missing_docs)]
 
+pub mod calibration;
 pub mod checkpoint;
 mod error;
+pub mod folder;
 pub mod frames;
 pub mod front_end;
 pub mod grid;

@@ -139,6 +139,48 @@ pub struct SuiteRun {
 }
 
 impl Suite {
+    /// The runs named in `names` (all where None), in the suite's order; every name must be
+    /// a run (a typo among several is not skipped in silence): else why not, with the
+    /// suite's runs (`file` names the suite).
+    pub fn select<'r>(
+        runs: &'r [SuiteRun],
+        names: Option<&[String]>,
+        file: &std::path::Path,
+    ) -> Result<Vec<&'r SuiteRun>, SimError> {
+        let selected: Vec<&SuiteRun> = runs
+            .iter()
+            .filter(|r| names.is_none_or(|names| names.contains(&r.name)))
+            .collect();
+        let unknown: Vec<&str> = names
+            .into_iter()
+            .flatten()
+            .filter(|name| runs.iter().all(|r| &r.name != *name))
+            .map(String::as_str)
+            .collect();
+        if !unknown.is_empty() || selected.is_empty() {
+            let all: Vec<&str> = runs.iter().map(|r| r.name.as_str()).collect();
+            return Err(SimError::Invalid(format!(
+                "no run of {} is named {}; its runs: {}",
+                file.display(),
+                unknown.join(", "),
+                all.join(", ")
+            )));
+        }
+        Ok(selected)
+    }
+
+    /// `suite.json` beside the runs in `out`: their names and the hash of the frozen
+    /// difficulty defaults `frames`.
+    pub fn write_index(
+        &self,
+        out: &std::path::Path,
+        frames: &FrameSimSpec,
+    ) -> Result<(), vanspr_runlog::Error> {
+        let index = serde_json::json!({ "suite": self.name, "seed": self.seed, "difficulty_hash": format!("{:08x}", crc32fast::hash(frames.describe().as_bytes())) });
+        let text = serde_json::to_string_pretty(&index).unwrap_or_default() + "\n";
+        vanspr_runlog::write_atomically(&out.join("suite.json"), text.as_bytes())
+    }
+
     /// Parse and check a suite.
     pub fn from_toml(text: &str) -> Result<Self, SimError> {
         let suite: Suite = toml::from_str(text)?;

@@ -76,19 +76,7 @@ pub(super) fn verify_placed(
     if agreeing.len() < MIN_INLIERS {
         return refused(&evidence, Refusal::FewAgreeing(agreeing.len()), rough);
     }
-    let correspondences = Correspondences {
-        ideal_px: agreeing.iter().map(|&i| found.ideal_px[i]).collect(),
-        points_m: agreeing.iter().map(|&i| found.points_m[i]).collect(),
-        sigmas_m: agreeing.iter().map(|&i| found.sigmas_m[i]).collect(),
-        systematic_m: search.systematic,
-    };
-    let offsets: Vec<[f64; 2]> = agreeing.iter().map(|&i| found.offsets[i]).collect();
-    let median = |i: usize| {
-        let mut v: Vec<f64> = offsets.iter().map(|o| o[i]).collect();
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
-    };
-    let offset_ne_m = [median(0), median(1)];
+    let (correspondences, offset_ne_m) = found.agreeing(&agreeing, search.systematic);
     let (inliers, outcome) = verify(
         s.scene.camera,
         &correspondences,
@@ -189,6 +177,26 @@ struct FoundPatches {
     offsets: Vec<[f64; 2]>,
     expected_found: Vec<([f64; 2], [f64; 2])>,
     sigmas_m: Vec<f64>,
+}
+
+impl FoundPatches {
+    /// The `agreeing` patches as correspondences (with the layer's `systematic` error), and
+    /// the position error their votes' median implies.
+    fn agreeing(&self, agreeing: &[usize], systematic: (f64, f64)) -> (Correspondences, [f64; 2]) {
+        let correspondences = Correspondences {
+            ideal_px: agreeing.iter().map(|&i| self.ideal_px[i]).collect(),
+            points_m: agreeing.iter().map(|&i| self.points_m[i]).collect(),
+            sigmas_m: agreeing.iter().map(|&i| self.sigmas_m[i]).collect(),
+            systematic_m: systematic,
+        };
+        let offsets: Vec<[f64; 2]> = agreeing.iter().map(|&i| self.offsets[i]).collect();
+        let median = |i: usize| {
+            let mut v: Vec<f64> = offsets.iter().map(|o| o[i]).collect();
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2]
+        };
+        (correspondences, [median(0), median(1)])
+    }
 }
 
 /// The patches located in the fine level's window around their expected places (within

@@ -148,18 +148,17 @@ fn the_wide_search_picks_the_render_that_sees_what_the_frame_sees() {
     let mut prior = truth;
     prior.position =
         LocalTangentFrame::new(truth.position).geodetic_of(&Vector3::new(0.0, 300.0, 0.0));
-    let (_, _, matches, cell) = wide_search(
-        &mut renderer,
-        &mut matcher,
-        &real,
-        &camera,
-        &local,
-        &prior,
-        &mount,
-        &pose_of(&prior),
-        [300.0, 300.0],
-    )
-    .expect("a render of the grid matches");
+    let prior_pose = pose_of(&prior);
+    let mut viewer = Viewer {
+        renderer,
+        matcher,
+        camera,
+        mount,
+        local,
+    };
+    let (_, _, matches, cell) =
+        best_of_grid(&mut viewer, &real, &prior, &prior_pose, [300.0, 300.0])
+            .expect("a render of the grid matches");
     eprintln!("best cell {cell:?}: {} inliers", matches.inliers.len());
     assert_eq!(cell, [0, -1]);
     assert!(matches.inliers.len() > 100, "{}", matches.inliers.len());
