@@ -198,3 +198,126 @@ pub fn fly(
         stages: clock.totals(),
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use std::cell::RefCell;
+
+    use super::*;
+    use crate::NoProgress;
+    use vanspr_sim::{simulate_run, FlightProfile, RunSpec};
+
+    /// A strategy that updates nothing and records what the loop did around each frame: the
+    /// time the filter was propagated to (the first IMU row's start plus every step's length),
+    /// the capture time asked for, and what `checkpoint_dir/summary.json` said by then.
+    struct Recorder<'a> {
+        setup: FilterSetup,
+        stamps: Vec<i64>,
+        capture_shift_ns: i64,
+        propagated_ns: f64,
+        checkpoint_dir: &'a Path,
+        seen: RefCell<Vec<(i64, i64, f64, Option<f64>)>>,
+    }
+
+    impl UpdateStrategy for Recorder<'_> {
+        fn setup(&self) -> &FilterSetup {
+            &self.setup
+        }
+        fn stamps(&self) -> Vec<i64> {
+            self.stamps.clone()
+        }
+        fn mode(&self) -> &str {
+            "recorder"
+        }
+        fn capture_ns(&self, stamp_ns: i64, _filter: &Ukf) -> i64 {
+            stamp_ns + self.capture_shift_ns
+        }
+        fn after_step(&mut self, _filter: &mut Ukf, dt_s: f64) {
+            self.propagated_ns += dt_s * 1e9;
+        }
+        fn update(&mut self, stamp_ns: i64, capture_ns: i64, _filter: &mut Ukf) -> UpdateRow {
+            let through_s = std::fs::read_to_string(self.checkpoint_dir.join("summary.json"))
+                .ok()
+                .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+                .and_then(|s| s["through_s"].as_f64());
+            self.seen
+                .borrow_mut()
+                .push((stamp_ns, capture_ns, self.propagated_ns, through_s));
+            no_update_row(stamp_ns, "recorder", "recorded".into())
+        }
+        fn divergences(&self) -> usize {
+            0
+        }
+    }
+
+    /// A 25 s cruise with a frame every second from 0.5 s and one 30 ms after the last IMU row,
+    /// each captured 37 ms after its stamp: every frame inside the stream is updated with the
+    /// filter propagated to the last IMU row at or before its capture time; the last frame is
+    /// refused as captured after the stream and the filter still reaches the last row;
+    /// partial solutions are written at the first frame at or past 10 s of log and 10 s after
+    /// each one written.
+    #[test]
+    fn the_loop_propagates_to_each_capture_time_and_checkpoints_every_ten_seconds() {
+        let mut profile = FlightProfile::cruise(35.68, -120.75, 250.0, 2000.0, 60.0, 25.0);
+        profile.rebuild();
+        let log = simulate_run(&RunSpec::hg1700("loop", profile, 3)).log;
+        let rows = &log.imu.samples;
+        let (first, last) = (rows[0].interval_start_ns, rows[rows.len() - 1].t_ns);
+        let start = log.run.init.timestamp_ns;
+        let mut stamps: Vec<i64> = (0..)
+            .map(|k| start + 500_000_000 + k * 1_000_000_000)
+            .take_while(|&t| t + 37_000_000 <= last)
+            .collect();
+        stamps.push(last + 30_000_000);
+        let dir = tempfile::tempdir().expect("a folder");
+        let mut recorder = Recorder {
+            setup: FilterSetup::inertial(&log),
+            stamps: stamps.clone(),
+            capture_shift_ns: 37_000_000,
+            propagated_ns: first as f64,
+            checkpoint_dir: dir.path(),
+            seen: RefCell::new(Vec::new()),
+        };
+        let options = RunOptions::default();
+        let output = fly(&log, &options, &mut recorder, &NoProgress, Some(dir.path()))
+            .expect("the run flies");
+
+        let seen = recorder.seen.take();
+        assert_eq!(
+            seen.len(),
+            stamps.len() - 1,
+            "every frame inside the stream"
+        );
+        for &(stamp, capture, propagated, _) in &seen {
+            assert_eq!(capture, stamp + 37_000_000);
+            let row = rows
+                .iter()
+                .rev()
+                .find(|r| r.t_ns <= capture)
+                .expect("a row");
+            assert!(
+                (propagated - row.t_ns as f64).abs() < 1e3,
+                "propagated to {propagated} ns for a capture at {capture} ns (last row {})",
+                row.t_ns
+            );
+        }
+        let refused = output.updates.last().expect("a row per frame");
+        assert_eq!(output.updates.len(), stamps.len());
+        assert!(
+            refused.reason.contains("after the IMU stream's last row"),
+            "{}",
+            refused.reason
+        );
+        assert!((recorder.propagated_ns - last as f64).abs() < 1e3);
+        assert_eq!(output.solution.last().expect("rows").pose.t_ns, last);
+
+        // What the checkpoint said at each frame: nothing before the frame at 10.5 s had
+        // been written (the check precedes that frame's own checkpoint), 10.5 s from the
+        // next frame on, then 20.5 s.
+        let through: Vec<Option<f64>> = seen.iter().map(|s| s.3).collect();
+        let at = |k: usize| through[k].map(|s| (s * 10.0).round() / 10.0);
+        assert!((0..=10).all(|k| at(k).is_none()), "{through:?}");
+        assert!((11..=20).all(|k| at(k) == Some(10.5)), "{through:?}");
+        assert!((21..seen.len()).all(|k| at(k) == Some(20.5)), "{through:?}");
+    }
+}
