@@ -30,24 +30,20 @@ fn read_suite(name: &str) -> Suite {
     Suite::from_toml(&std::fs::read_to_string(&path).expect("suite file")).expect("a valid suite")
 }
 
-#[test]
-fn truth_frames_and_model_renders_at_the_true_pose_register_within_two_pixels() {
-    let manifest = Path::new(env!("CARGO_MANIFEST_DIR")).join("worlds/range/range.toml");
-    let dir = tempfile::tempdir().expect("dir");
-    let world = vworld::build::build_package(&manifest, &dir.path().join("range.vw"))
-        .expect("the range world builds");
-    let suite = read_suite("seed-replica");
+/// Every seed-replica run opens with a manoeuvre and the straight suite's five never do; the
+/// thesis suite's 15 runs are 60 s of log each, with its handoff sigmas, in light turbulence.
+fn the_suites_are_what_they_say(world: &vanspr_world::World, suite: &Suite) {
     // Every seed-replica run opens with a manoeuvre; the straight suite's runs never do.
     let excited = |r: &vanspr_sim::SuiteRun| {
         r.spec.profile.wing_rock.is_some() || r.spec.profile.pitch_rap.is_some()
     };
-    assert!(suite.runs(&world).expect("runs").iter().all(excited));
+    assert!(suite.runs(world).expect("runs").iter().all(excited));
     let straight = read_suite("straight-approach");
-    let straight_runs = straight.runs(&world).expect("straight runs");
+    let straight_runs = straight.runs(world).expect("straight runs");
     assert!(straight_runs.len() == 5 && !straight_runs.iter().any(excited));
     // The thesis suite: 60 s of log each, its handoff sigmas on every run, in light turbulence.
     let thesis = read_suite("thesis");
-    let thesis_runs = thesis.runs(&world).expect("thesis runs");
+    let thesis_runs = thesis.runs(world).expect("thesis runs");
     assert_eq!(thesis_runs.len(), 15);
     for r in &thesis_runs {
         assert!(
@@ -62,6 +58,16 @@ fn truth_frames_and_model_renders_at_the_true_pose_register_within_two_pixels() 
             "turbulence"
         );
     }
+}
+
+#[test]
+fn truth_frames_and_model_renders_at_the_true_pose_register_within_two_pixels() {
+    let manifest = Path::new(env!("CARGO_MANIFEST_DIR")).join("worlds/range/range.toml");
+    let dir = tempfile::tempdir().expect("dir");
+    let world = vworld::build::build_package(&manifest, &dir.path().join("range.vw"))
+        .expect("the range world builds");
+    let suite = read_suite("seed-replica");
+    the_suites_are_what_they_say(&world, &suite);
     let run = suite
         .runs(&world)
         .expect("runs")

@@ -1,7 +1,7 @@
 //! VANSPR end to end through its files: the range world compiled, one approach simulated with
 //! rendered frames, and flown with the vision loop; then the same run with damaged frames.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use crate::util::*;
 
@@ -57,9 +57,22 @@ fn fly(log: &Path, world: &Path, out: &Path, extra: &[&str]) {
 fn the_vision_loop_beats_free_inertial_and_coasts_through_damaged_frames() {
     let dir = tempfile::tempdir().expect("dir");
     let (world, suite) = world_and_suite(dir.path());
-    let runs = dir.path().join("runs");
-    // What an earlier simulation into the same folder left: a frame of another draw, and an
-    // interrupted run's partial folder. Neither may survive this one.
+    let log = simulate_over_a_stale_run(dir.path(), &suite);
+    let out = dir.path().join("tight");
+    let s = tight_beats_free_inertial(&log, &world, &out);
+    repeats_and_the_classic_front_end_agrees(&log, &world, dir.path(), &out, &s);
+    the_grid_update_keeps_the_free_altitude(&log, &world, dir.path(), &s);
+    an_interrupted_rerun_leaves_the_last_run_whole(&log, &world, &out, &s);
+    let names = damaged_frames_are_named_and_the_run_goes_on(&log, &world, dir.path(), &s);
+    let names: Vec<&str> = names.iter().map(String::as_str).collect();
+    frozen_frames_transposed_sizes_and_a_far_world_are_named(&log, &world, dir.path(), &names);
+}
+
+/// The suite's tower-00 simulated into a folder where an earlier simulation left a frame of
+/// another draw and an interrupted run's partial folder: neither survives, and the log
+/// passes `check-log --strict`. The log's folder.
+fn simulate_over_a_stale_run(dir: &Path, suite: &Path) -> PathBuf {
+    let runs = dir.join("runs");
     let log = runs.join("tower-00");
     std::fs::create_dir_all(log.join("cam0/data")).expect("dir");
     std::fs::write(log.join("cam0/data/123.png"), b"an older frame").expect("stale frame");
@@ -91,8 +104,13 @@ fn the_vision_loop_beats_free_inertial_and_coasts_through_damaged_frames() {
     let check = vanspr(&["check-log", log.to_str().expect("utf-8"), "--strict"]);
     assert!(check.status.success(), "{}", stderr(&check));
 
-    let out = dir.path().join("tight");
-    fly(&log, &world, &out, &[]);
+    log
+}
+
+/// The tight run beats free inertial: horizontally within the map's floor and its sigma,
+/// vertically within its sigma, most frames used. Its summary.
+fn tight_beats_free_inertial(log: &Path, world: &Path, out: &Path) -> serde_json::Value {
+    fly(log, world, out, &[]);
     let s = summary(&out);
     let (tight, free) = (
         s["endgame"]["spherical_m"].as_f64().expect("endgame"),
@@ -138,18 +156,34 @@ fn the_vision_loop_beats_free_inertial_and_coasts_through_damaged_frames() {
     let updates = std::fs::read_to_string(out.join("updates.csv")).expect("updates");
     assert_eq!(updates.lines().count() as u64, offered + 1);
 
+    s
+}
+
+/// The frame reader's timing does not change the solution; the classic front end meets the
+/// same bounds; tracking describes only the keyframes and the frames with nothing to track.
+fn repeats_and_the_classic_front_end_agrees(
+    log: &Path,
+    world: &Path,
+    dir: &Path,
+    out: &Path,
+    s: &serde_json::Value,
+) {
+    let offered = s["frames_offered"].as_u64().expect("offered");
+    let free_h = s["free_inertial_endgame"]["horizontal_m"]
+        .as_f64()
+        .expect("free h");
     // The frame reader runs ahead on its own thread; how its timing falls must not change the
     // solution.
-    let again = dir.path().join("tight-again");
-    fly(&log, &world, &again, &[]);
+    let again = dir.join("tight-again");
+    fly(log, world, &again, &[]);
     assert!(
         std::fs::read(out.join("nav.csv")).expect("nav")
             == std::fs::read(again.join("nav.csv")).expect("nav again"),
         "a second run of the same log wrote another nav.csv"
     );
     // The classic front end (SIFT on every frame, no tracking) meets the same bounds.
-    let classic = dir.path().join("classic");
-    fly(&log, &world, &classic, &["--front-end", "classic"]);
+    let classic = dir.join("classic");
+    fly(log, world, &classic, &["--front-end", "classic"]);
     let c = summary(&classic);
     let classic_h = c["endgame"]["horizontal_m"].as_f64().expect("classic h");
     eprintln!(
@@ -175,13 +209,21 @@ fn the_vision_loop_beats_free_inertial_and_coasts_through_damaged_frames() {
         described * 10 < offered * 6 && tracked * 2 >= offered,
         "{described} of {offered} frames described, {tracked} tracked"
     );
+}
 
+/// The thesis's grid update on its schedule.
+fn the_grid_update_keeps_the_free_altitude(
+    log: &Path,
+    world: &Path,
+    dir: &Path,
+    s: &serde_json::Value,
+) {
     // The thesis's grid update on its schedule: horizontal only, so the altitude stays the
     // free-inertial one; one updates.csv row per scheduled frame.
-    let grid = dir.path().join("grid");
+    let grid = dir.join("grid");
     fly(
-        &log,
-        &world,
+        log,
+        world,
         &grid,
         &["--update", "grid", "--schedule", "thesis"],
     );
@@ -214,18 +256,26 @@ fn the_vision_loop_beats_free_inertial_and_coasts_through_damaged_frames() {
         (grid_v - free_v).abs() < 0.5,
         "grid vertical {grid_v:.2} m, free {free_v:.2} m"
     );
+}
 
+/// A re-run killed mid-flight, and a second run refused while it lives.
+fn an_interrupted_rerun_leaves_the_last_run_whole(
+    log: &Path,
+    world: &Path,
+    out: &Path,
+    s: &serde_json::Value,
+) {
     // Interrupted: a re-run into the same folder, killed once it has written a partial
     // solution, leaves the previous run whole and its own valid files, which say how far it
     // got, in the staging folder beside it.
     let killed = out.with_file_name("tight.partial");
     let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_vanspr"))
         .args(["fly", "--quiet", "--log"])
-        .arg(&log)
+        .arg(log)
         .arg("--world")
-        .arg(&world)
+        .arg(world)
         .arg("--out")
-        .arg(&out)
+        .arg(out)
         .spawn()
         .expect("start vanspr");
     let partial = (0..600).find_map(|_| {
@@ -264,11 +314,21 @@ fn the_vision_loop_beats_free_inertial_and_coasts_through_damaged_frames() {
         "{last_s} vs {through_s}"
     );
     std::fs::read_to_string(killed.join("updates.csv")).expect("valid updates.csv");
-    assert_eq!(summary(&out), s, "the previous run is whole");
+    assert_eq!(&summary(out), s, "the previous run is whole");
     assert!(out.join("report.html").is_file() && out.join("free/nav.csv").is_file());
+}
 
-    // Damage three frames: one deleted, one not a PNG, one all white. Each is a rejected
-    // frame with its reason, and the run goes on.
+/// Three damaged frames (one deleted, one not a PNG, one all white), each a rejected frame
+/// with its reason while the run goes on. The frames' names.
+fn damaged_frames_are_named_and_the_run_goes_on(
+    log: &Path,
+    world: &Path,
+    dir: &Path,
+    s: &serde_json::Value,
+) -> Vec<String> {
+    let free_h = s["free_inertial_endgame"]["horizontal_m"]
+        .as_f64()
+        .expect("free h");
     let frames = std::fs::read_to_string(log.join("cam0/data.csv")).expect("frames");
     let names: Vec<&str> = frames
         .lines()
@@ -281,8 +341,8 @@ fn the_vision_loop_beats_free_inertial_and_coasts_through_damaged_frames() {
     image::GrayImage::from_pixel(800, 533, image::Luma([255u8]))
         .save(data.join(names[40]))
         .expect("white");
-    let damaged = dir.path().join("damaged");
-    fly(&log, &world, &damaged, &[]);
+    let damaged = dir.join("damaged");
+    fly(log, world, &damaged, &[]);
     let rows: Vec<String> = std::fs::read_to_string(damaged.join("updates.csv"))
         .expect("updates")
         .lines()
@@ -303,7 +363,7 @@ fn the_vision_loop_beats_free_inertial_and_coasts_through_damaged_frames() {
         again < free_h && again < 3.0,
         "with damaged frames {again:.2} m"
     );
-    frozen_frames_transposed_sizes_and_a_far_world_are_named(&log, &world, dir.path(), &names);
+    names.iter().map(|n| n.to_string()).collect()
 }
 
 /// Issue 19: twenty copies of one frame gave 57 m corrections and a 554 m endgame; a

@@ -17,7 +17,10 @@ use vanspr_geodesy::{Geodetic, LocalTangentFrame};
 use vanspr_runlog::solution::{read_nav, read_updates, NavRow};
 use vanspr_runlog::RunLog;
 
-use crate::suite::{fly_mode, simulate_suite, SuiteOptions};
+use vanspr_sim::SuiteRun;
+use vanspr_world::World;
+
+use crate::suite::{fly_mode, simulate_suite, SuiteLogs, SuiteOptions};
 
 /// The lost suites, each with its reference: approach, then cruise.
 pub const SUITES: [(&str, &str, &str); 2] = [
@@ -191,6 +194,30 @@ pub fn run(lost: &SuiteOptions, reference: &SuiteOptions) -> anyhow::Result<Valu
         lost_logs.root.display(),
         reference_logs.root.display()
     );
+    print_header();
+    let mut rows = Vec::new();
+    for (run, twin) in lost_logs.runs.iter().zip(&reference_logs.runs) {
+        let suites = Pair {
+            lost,
+            reference,
+            lost_logs: &lost_logs,
+            reference_logs: &reference_logs,
+        };
+        rows.push(fly_pair(&suites, &world, run, twin)?);
+    }
+    Ok(totals(lost, reference, &rows))
+}
+
+/// The two suites, their options and logs.
+struct Pair<'a> {
+    lost: &'a SuiteOptions,
+    reference: &'a SuiteOptions,
+    lost_logs: &'a SuiteLogs,
+    reference_logs: &'a SuiteLogs,
+}
+
+/// The table's header.
+fn print_header() {
     println!(
         "{:<22} {:>6} {:>9} {:>9} {:>7} {:>8} {:>7} {:>8} {:>7} {:>6} {:>8} {:>8} {:>6} {:>6} {:>7}",
         "run",
@@ -209,98 +236,105 @@ pub fn run(lost: &SuiteOptions, reference: &SuiteOptions) -> anyhow::Result<Valu
         "rtf",
         "ANEES"
     );
-    let mut rows = Vec::new();
-    for (run, twin) in lost_logs.runs.iter().zip(&reference_logs.runs) {
-        let log = lost_logs.root.join(&run.name);
-        let twin_log = reference_logs.root.join(&twin.name);
-        let out = lost_logs.root.join("flown").join(&run.name);
-        let twin_out = reference_logs.root.join("flown").join(&twin.name);
-        let summary = fly_mode(lost, &lost_logs.world_path, &log, &out, "tight")?;
-        let twin_summary = fly_mode(
-            reference,
-            &reference_logs.world_path,
-            &twin_log,
-            &twin_out,
-            "tight",
-        )?;
-        let run_log = RunLog::read(&log)?;
-        let nav_rows = read_nav(&out.join("nav.csv"))?;
-        let first_row_s = nav_rows.first().map_or(0.0, |r| seconds(r.pose.t_ns));
-        let reference_first = read_updates(&twin_out.join("updates.csv"))?
-            .into_iter()
-            .find(|r| r.accepted)
-            .map(|r| seconds(r.t_ns));
-        let rows_of_run = read_updates(&out.join("updates.csv"))?;
-        // Captured: the first accepted update, by a fix or (a lost prior narrow enough for
-        // its view) the predicted render's matches.
-        let first_accepted = rows_of_run
-            .iter()
-            .find(|r| r.accepted)
-            .map(|r| seconds(r.t_ns));
-        let captures: Vec<f64> = rows_of_run
-            .iter()
-            .filter(|r| r.accepted && vanspr_capture::report::is_capture_reason(&r.reason))
-            .map(|r| seconds(r.t_ns))
-            .collect();
-        let (fix_sigmas, fix_error_m) = match captures.first() {
-            Some(t) => {
-                let (worst, metres) = capture_consistency(&run_log, &nav_rows, *t)?;
-                (Some(worst), Some(metres))
-            }
-            None => (None, None),
-        };
-        let capture_s = first_accepted.map(|t| t - first_row_s);
-        let after_s = first_accepted.zip(reference_first).map(|(t, r)| t - r);
-        // Level 0 is the finest layer's native scale (the range world's 1 m inset); over
-        // imagery is over any level's (the 5 m base included).
-        let all_levels: Vec<usize> = (0..world.map_index.len()).collect();
-        let over = first_frames_over(&run_log, &world, &[&[0], &all_levels]);
-        let [over_fine_s, over_any_s] = [0, 1].map(|k| over[k].map(|t| t - first_row_s));
-        let after_fine_s = capture_s.zip(over_fine_s).map(|(c, f)| c - f);
-        let after_any_s = capture_s.zip(over_any_s).map(|(c, f)| c - f);
-        let (anees, dim) = anees_after(&run_log, &out, capture_s.unwrap_or(f64::INFINITY))?;
-        let (end, reference_end) = (spherical(&summary), spherical(&twin_summary));
-        let rtf = summary["real_time_factor"].as_f64().unwrap_or(f64::NAN);
-        let lost_by = run.spec.lost_by_m.unwrap_or(f64::NAN);
-        let show = |v: Option<f64>, p: usize| v.map_or("-".into(), |x| format!("{x:.p$}"));
-        println!(
-            "{:<22} {:>6.0} {:>9} {:>9} {:>7} {:>8} {:>7} {:>8} {:>7} {:>6} {:>8.2} {:>8.2} {:>6.2} {:>6.1} {:>7.1}",
-            run.name,
-            lost_by,
-            show(capture_s, 1),
-            show(after_s, 1),
-            show(over_any_s, 1),
-            show(after_any_s, 1),
-            show(over_fine_s, 1),
-            show(after_fine_s, 1),
-            show(fix_sigmas, 2),
-            captures.len(),
-            end,
-            reference_end,
-            end / reference_end,
-            rtf,
-            anees
-        );
-        rows.push(json!({
-            "run": run.name,
-            "lost_by_m": lost_by,
-            "capture_s": capture_s,
-            "capture_after_first_reference_match_s": after_s,
-            "first_frame_over_imagery_s": over_any_s,
-            "capture_after_first_frame_over_imagery_s": after_any_s,
-            "first_frame_over_finest_imagery_s": over_fine_s,
-            "capture_after_first_frame_over_finest_imagery_s": after_fine_s,
-            "fix_error_m": fix_error_m,
-            "fix_largest_axis_over_sigma": fix_sigmas,
-            "fixes_accepted": captures.len(),
-            "endgame_spherical_m": end,
-            "reference_endgame_spherical_m": reference_end,
-            "endgame_ratio": end / reference_end,
-            "real_time_factor": rtf,
-            "anees_after_capture": anees,
-            "anees_states": dim,
-        }));
-    }
+}
+
+/// One lost run and its reference twin flown: its row of the table, printed and returned.
+fn fly_pair(p: &Pair, world: &World, run: &SuiteRun, twin: &SuiteRun) -> anyhow::Result<Value> {
+    let (lost, reference, lost_logs, reference_logs) =
+        (p.lost, p.reference, p.lost_logs, p.reference_logs);
+    let log = lost_logs.root.join(&run.name);
+    let twin_log = reference_logs.root.join(&twin.name);
+    let out = lost_logs.root.join("flown").join(&run.name);
+    let twin_out = reference_logs.root.join("flown").join(&twin.name);
+    let summary = fly_mode(lost, &lost_logs.world_path, &log, &out, "tight")?;
+    let twin_summary = fly_mode(
+        reference,
+        &reference_logs.world_path,
+        &twin_log,
+        &twin_out,
+        "tight",
+    )?;
+    let run_log = RunLog::read(&log)?;
+    let nav_rows = read_nav(&out.join("nav.csv"))?;
+    let first_row_s = nav_rows.first().map_or(0.0, |r| seconds(r.pose.t_ns));
+    let reference_first = read_updates(&twin_out.join("updates.csv"))?
+        .into_iter()
+        .find(|r| r.accepted)
+        .map(|r| seconds(r.t_ns));
+    let rows_of_run = read_updates(&out.join("updates.csv"))?;
+    // Captured: the first accepted update, by a fix or (a lost prior narrow enough for
+    // its view) the predicted render's matches.
+    let first_accepted = rows_of_run
+        .iter()
+        .find(|r| r.accepted)
+        .map(|r| seconds(r.t_ns));
+    let captures: Vec<f64> = rows_of_run
+        .iter()
+        .filter(|r| r.accepted && vanspr_capture::report::is_capture_reason(&r.reason))
+        .map(|r| seconds(r.t_ns))
+        .collect();
+    let (fix_sigmas, fix_error_m) = match captures.first() {
+        Some(t) => {
+            let (worst, metres) = capture_consistency(&run_log, &nav_rows, *t)?;
+            (Some(worst), Some(metres))
+        }
+        None => (None, None),
+    };
+    let capture_s = first_accepted.map(|t| t - first_row_s);
+    let after_s = first_accepted.zip(reference_first).map(|(t, r)| t - r);
+    // Level 0 is the finest layer's native scale (the range world's 1 m inset); over
+    // imagery is over any level's (the 5 m base included).
+    let all_levels: Vec<usize> = (0..world.map_index.len()).collect();
+    let over = first_frames_over(&run_log, &world, &[&[0], &all_levels]);
+    let [over_fine_s, over_any_s] = [0, 1].map(|k| over[k].map(|t| t - first_row_s));
+    let after_fine_s = capture_s.zip(over_fine_s).map(|(c, f)| c - f);
+    let after_any_s = capture_s.zip(over_any_s).map(|(c, f)| c - f);
+    let (anees, dim) = anees_after(&run_log, &out, capture_s.unwrap_or(f64::INFINITY))?;
+    let (end, reference_end) = (spherical(&summary), spherical(&twin_summary));
+    let rtf = summary["real_time_factor"].as_f64().unwrap_or(f64::NAN);
+    let lost_by = run.spec.lost_by_m.unwrap_or(f64::NAN);
+    let show = |v: Option<f64>, p: usize| v.map_or("-".into(), |x| format!("{x:.p$}"));
+    println!(
+        "{:<22} {:>6.0} {:>9} {:>9} {:>7} {:>8} {:>7} {:>8} {:>7} {:>6} {:>8.2} {:>8.2} {:>6.2} {:>6.1} {:>7.1}",
+        run.name,
+        lost_by,
+        show(capture_s, 1),
+        show(after_s, 1),
+        show(over_any_s, 1),
+        show(after_any_s, 1),
+        show(over_fine_s, 1),
+        show(after_fine_s, 1),
+        show(fix_sigmas, 2),
+        captures.len(),
+        end,
+        reference_end,
+        end / reference_end,
+        rtf,
+        anees
+    );
+    Ok(json!({
+        "run": run.name,
+        "lost_by_m": lost_by,
+        "capture_s": capture_s,
+        "capture_after_first_reference_match_s": after_s,
+        "first_frame_over_imagery_s": over_any_s,
+        "capture_after_first_frame_over_imagery_s": after_any_s,
+        "first_frame_over_finest_imagery_s": over_fine_s,
+        "capture_after_first_frame_over_finest_imagery_s": after_fine_s,
+        "fix_error_m": fix_error_m,
+        "fix_largest_axis_over_sigma": fix_sigmas,
+        "fixes_accepted": captures.len(),
+        "endgame_spherical_m": end,
+        "reference_endgame_spherical_m": reference_end,
+        "endgame_ratio": end / reference_end,
+        "real_time_factor": rtf,
+        "anees_after_capture": anees,
+        "anees_states": dim,
+    }))
+}
+
+/// The suite's totals against the bounds, printed and returned.
+fn totals(lost: &SuiteOptions, reference: &SuiteOptions, rows: &[Value]) -> Value {
     let column = |key: &str| -> Vec<f64> { rows.iter().filter_map(|r| r[key].as_f64()).collect() };
     let captured = rows.iter().filter(|r| r["capture_s"].is_number()).count();
     // Runs that captured more than CAPTURE_WITHIN_S after the moment `key` gives, or never.
@@ -334,7 +368,7 @@ pub fn run(lost: &SuiteOptions, reference: &SuiteOptions) -> anyhow::Result<Valu
         p90(&reference_ends),
         n = rows.len()
     );
-    Ok(json!({
+    json!({
         "suite": lost.suite.display().to_string(),
         "reference": reference.suite.display().to_string(),
         "runs": rows,
@@ -349,5 +383,5 @@ pub fn run(lost: &SuiteOptions, reference: &SuiteOptions) -> anyhow::Result<Valu
         "reference_endgame_p90_m": p90(&reference_ends),
         "runs_beyond_endgame_factor": worse,
         "runs_below_real_time_factor": slow,
-    }))
+    })
 }
