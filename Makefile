@@ -50,7 +50,7 @@ bench: build
 bench-quick: build
 	$(CARGO) run $(BUILD) -q -p vanspr-bench -- suite 2
 
-# The thesis suite (issue 23; scenarios/thesis.toml): table 4.2's weapon profiles from 4,100 ft
+# The thesis suite (scenarios/thesis.toml): table 4.2's weapon profiles from 4,100 ft
 # with the thesis's handoff errors, flown free inertial, grid (thesis schedule), grid on the
 # thesis's flat world and tight, in the layout of table 5.2 beside the thesis's own figures
 # (32 minutes here: about 20 to simulate the first time, cached after, and 12 to fly). Outside
@@ -58,7 +58,7 @@ bench-quick: build
 bench-thesis: build
 	$(CARGO) run $(BUILD) -q -p vanspr-bench -- thesis
 
-# Lost handoffs (issue 21): scenarios/lost-approach.toml, lost by 0.5 to 3 km, beside the same
+# Lost handoffs: scenarios/lost-approach.toml, lost by 0.5 to 3 km, beside the same
 # runs handed off to 15 m (scenarios/lost-approach-15m.toml); global capture's table.
 bench-lost: build
 	$(CARGO) run $(BUILD) -q -p vanspr-bench -- lost

@@ -216,9 +216,7 @@ pub struct FlyArgs {
     pub ratio: f64,
     /// Render and describe a view every K frames (a keyframe); the frames between are
     /// tracked from it (`tracking`) or matched against its features (`classic`). Default: 5
-    /// for `tracking`, 3 for `classic`. On the seed-replica suite, tracking at K = 3 and 5
-    /// gave the same accuracy (mean spherical 4.11 and 4.08 m) and K = 5 a quarter less wall
-    /// time on four runs measured side by side.
+    /// for `tracking`, 3 for `classic` (the interval each was measured with, `docs/vision.md`).
     #[arg(long, value_name = "K")]
     pub render_every: Option<usize>,
     /// Where SIFT's pyramid starts, in frames and renders alike: `native` at the image's own

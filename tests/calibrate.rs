@@ -81,7 +81,7 @@ fn remove_camera_keys(log: &Path, keys: &[&str]) {
     std::fs::write(&path, kept).expect("write");
 }
 
-/// Issue 18: with the stamp jitter unstated and taken as zero, a four-cycle wing rock ended
+/// With the stamp jitter unstated and taken as zero, a four-cycle wing rock ended
 /// the offset at -0.0685 ± 0.0005 s against -0.0770 s (16.8 sigma). Learned from the frames, the
 /// jitter comes out near the simulated 44 ms and the offset inside its sigma. While the
 /// per-point gate dropped the points of late frames, the jitter learned was 26 ms and the

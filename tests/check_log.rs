@@ -68,7 +68,7 @@ fn strict_mode_fails_on_problems_but_still_prints_the_report() {
     assert!(stdout(&strict).contains("1 problems:"));
 }
 
-/// One gyro field of 1e12 made `fly --mode ins` spin until killed (issue 19): the row is now
+/// One gyro field of 1e12 made `fly --mode ins` spin until killed: the row is now
 /// beyond the sensor's range and dropped, and where a range admits it, the estimate leaves the
 /// physical envelope and the run stops with exit 2 instead of hanging.
 #[test]

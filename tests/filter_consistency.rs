@@ -1,4 +1,4 @@
-//! The UKF on known answers before vision feeds it (issue 3): a Monte Carlo of HG1700 runs
+//! The UKF on known answers before vision feeds it: a Monte Carlo of HG1700 runs
 //! with synthetic 10 m position fixes, judged by ANEES against the chi-square band.
 
 use nalgebra::{DMatrix, DVector, Vector3};

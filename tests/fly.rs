@@ -166,7 +166,7 @@ fn aided_flight_without_landmarks_says_what_is_missing() {
     );
 }
 
-// Issue 19: frames after the IMU stream's end were "accepted" with no warning. check-log
+// Frames after the IMU stream's end were "accepted" with no warning. check-log
 // names them, and the flight gives each one a row saying why it gave no update.
 #[test]
 fn frames_after_the_last_imu_row_give_no_update_and_say_why() {

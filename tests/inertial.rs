@@ -1,4 +1,4 @@
-//! Acceptance of the inertial core (issue 3): the mechanization against the independent
+//! Acceptance of the inertial core: the mechanization against the independent
 //! ECEF synthesis, long stationary runs, the Schuler period.
 
 use nalgebra::{UnitQuaternion, Vector3};

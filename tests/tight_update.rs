@@ -1,4 +1,4 @@
-//! The tight landmark update (issue 6): its measurement model against the simulator, and
+//! The tight landmark update: its measurement model against the simulator, and
 //! the suite of simulated runs.
 
 use nalgebra::{DVector, Vector2};
@@ -52,7 +52,7 @@ fn the_measurement_model_reproduces_the_simulated_observations_at_the_true_state
     });
     profile.rebuild();
     let mut landmarks =
-        LandmarkSimSpec::issue6(SyntheticTerrain::rolling(35.68, -120.75, 250.0, 9));
+        LandmarkSimSpec::thesis_defaults(SyntheticTerrain::rolling(35.68, -120.75, 250.0, 9));
     landmarks.accuracy.horizontal_shift_sigma_m = 0.0;
     landmarks.accuracy.vertical_bias_sigma_m = 0.0;
     landmarks.accuracy.point_sigma_m = 0.0;
@@ -148,7 +148,7 @@ fn suite_run(seed: u64) -> RunSpec {
     }
     profile.rebuild();
     let mut spec = RunSpec::hg1700(&format!("suite-{seed:02}"), profile, seed);
-    spec.landmarks = Some(LandmarkSimSpec::issue6(SyntheticTerrain::rolling(
+    spec.landmarks = Some(LandmarkSimSpec::thesis_defaults(SyntheticTerrain::rolling(
         lat,
         lon,
         ground,
@@ -258,7 +258,7 @@ fn anees_inside(rows: &[SuiteRow]) -> (f64, f64, usize, (f64, f64)) {
     (inside, anees.iter().sum::<f64>() / epochs as f64, dim, band)
 }
 
-// Issue 6's suite, printed as the table of the closing note. The assertions hold what the
+// The landmark suite, printed as a table. The assertions hold what the
 // filter achieves today with a margin (the issue's mean spherical target of 3 m is reported in
 // the note, not yet met): accuracy near the floor the unobservable map shift sets, an ANEES
 // inside its band, and consider states that keep the filter from the overconfidence it shows
@@ -413,7 +413,7 @@ fn a_run_of_bad_frames_is_flagged_and_the_filter_recovers() {
     });
     profile.rebuild();
     let mut spec = RunSpec::hg1700("bad-frames", profile, 21);
-    spec.landmarks = Some(LandmarkSimSpec::issue6(SyntheticTerrain::rolling(
+    spec.landmarks = Some(LandmarkSimSpec::thesis_defaults(SyntheticTerrain::rolling(
         35.68, -120.75, 250.0, 21,
     )));
     let mut log = simulate_run(&spec).log;
@@ -491,7 +491,7 @@ fn per_point_pixel_sigmas_weight_the_update() {
     let mut profile = FlightProfile::cruise(35.68, -120.75, 250.0, 2000.0, 40.0, 20.0);
     profile.rebuild();
     let mut landmarks =
-        LandmarkSimSpec::issue6(SyntheticTerrain::rolling(35.68, -120.75, 250.0, 11));
+        LandmarkSimSpec::thesis_defaults(SyntheticTerrain::rolling(35.68, -120.75, 250.0, 11));
     landmarks.accuracy.horizontal_shift_sigma_m = 0.0;
     landmarks.accuracy.vertical_bias_sigma_m = 0.0;
     landmarks.outlier_fraction = 0.0;

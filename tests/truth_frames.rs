@@ -1,4 +1,4 @@
-//! The simulator's truth frames against the runtime's renders (issue 7's acceptance): with the
+//! The simulator's truth frames against the runtime's renders: with the
 //! world errors switched off, a truth frame and a model render at the same true pose register
 //! within 1-2 px. The two reach that pose by different paths: the truth frame from the ECEF
 //! trajectory through the lens map, the render from the log's truth (lat, lon, h, roll, pitch,

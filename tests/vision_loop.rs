@@ -366,7 +366,7 @@ fn damaged_frames_are_named_and_the_run_goes_on(
     names.iter().map(|n| n.to_string()).collect()
 }
 
-/// Issue 19: twenty copies of one frame gave 57 m corrections and a 554 m endgame; a
+/// Twenty copies of one frame gave 57 m corrections and a 554 m endgame; a
 /// transposed `resolution` went unseen by check-log, which never opened a frame; a world
 /// that does not overlap the log flew the whole run "starved".
 fn frozen_frames_transposed_sizes_and_a_far_world_are_named(

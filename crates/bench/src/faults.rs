@@ -14,7 +14,7 @@ use vanspr_vision::image_io::{read_gray, write_gray_png, GrayImage};
 
 use crate::suite::{fly_mode, simulate_suite, SuiteOptions};
 
-/// A faulted run may end at most this many times the clean run's error (issue 19).
+/// A faulted run may end at most this many times the clean run's error.
 const ALLOWED_RATIO: f64 = 1.5;
 
 /// The damages, in table order.

@@ -1,4 +1,4 @@
-//! The tight update's two front ends side by side (issue 20): where each one's time goes,
+//! The tight update's two front ends side by side: where each one's time goes,
 //! stage by stage per frame, and how the tracking front end's speed and accuracy compare
 //! with the classic one's (SIFT on every frame) over the same runs.
 

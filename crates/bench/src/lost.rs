@@ -1,4 +1,4 @@
-//! `make bench-lost`: the lost-handoff suite (issue 21) beside its 15 m reference. Each lost
+//! `make bench-lost`: the lost-handoff suite beside its 15 m reference. Each lost
 //! run is flown tight (global capture on), and the very same run handed off to 15 m too. Per
 //! run: when the capture came (its first accepted update: a fix, or where the lost prior was
 //! narrow enough for its view, the predicted render's matches), measured from the first frame

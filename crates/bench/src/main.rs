@@ -122,7 +122,7 @@ fn tight_update_costs() -> serde_json::Value {
         profile.rebuild();
         let mut spec = RunSpec::hg1700(&format!("bench-{points}"), profile, 3);
         let mut landmarks =
-            LandmarkSimSpec::issue6(SyntheticTerrain::rolling(35.68, -120.75, 250.0, 3));
+            LandmarkSimSpec::thesis_defaults(SyntheticTerrain::rolling(35.68, -120.75, 250.0, 3));
         landmarks.points_per_frame = points;
         spec.landmarks = Some(landmarks);
         let run = simulate_run(&spec);
@@ -158,8 +158,8 @@ fn tight_update_costs() -> serde_json::Value {
     serde_json::Value::Array(results)
 }
 
-/// Terrain meshing of issue 4's reference crop: rows and columns 176-1200 of the DTED tile at
-/// three bounds, with the error verified at every post. Reference (issue 4, pydelatin/hmm on
+/// Terrain meshing of the reference crop: rows and columns 176-1200 of the DTED tile at
+/// three bounds, with the error verified at every post. Reference (pydelatin/hmm on
 /// this machine): 126,694 / 175,260 / 184,410 triangles in about 140-170 ms.
 fn meshing() -> serde_json::Value {
     let path = std::path::Path::new("tiles/dted1-n00e006/n00_e006_3arc_v2.dt1");
@@ -237,8 +237,8 @@ fn suite_options(suite_file: &str, first: Option<usize>) -> anyhow::Result<suite
             .map_or_else(|| "target/release/vanspr".into(), Into::into),
         // Experiments: VANSPR_BENCH_MODES=ins,tight skips grid; VANSPR_BENCH_TIGHT_ARGS adds
         // fly arguments to tight. The numbers a note reports come without either. The
-        // seed-replica suite flies the classic front end beside the tracking one (issue 20's
-        // comparison).
+        // seed-replica suite flies the classic front end beside the tracking one, for
+        // comparison.
         modes: std::env::var("VANSPR_BENCH_MODES")
             .unwrap_or_else(|_| match suite_file {
                 SEED_REPLICA => "ins,grid,classic,tight".into(),

@@ -1,4 +1,4 @@
-//! Issue 18's calibrated pass over the vision straight-approach suite (`vanspr-bench
+//! The calibrated pass over the vision straight-approach suite (`vanspr-bench
 //! straight`, after the suite's own table): `vanspr calibrate` on one manoeuvring run of the
 //! seed-replica suite (tower-00, which opens with a wing rock), with the camera's flight-to-
 //! flight spread of its mean latency (0.015 s, the simulator's) stated, then every straight run

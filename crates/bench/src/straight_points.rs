@@ -1,4 +1,4 @@
-//! Issue 18's known-points straight suite (`vanspr-bench straight-points`): straight cruises and
+//! The known-points straight suite (`vanspr-bench straight-points`): straight cruises and
 //! an approach at 75-130 m/s over known points, with the thesis's stamp latency (mean 77 ms,
 //! per-frame jitter 44 ms, each flight's mean drawn with 15 ms) or a fixed 50 ms, in calm air
 //! and in light turbulence. Each run is flown twice, as a user would:
@@ -366,7 +366,7 @@ fn monte_carlo(vanspr: &Path, root: &Path, turbulence: &str) -> anyhow::Result<V
 
 fn print_tables(cases: &[Case], flown: &[(Flown, Flown)]) -> Value {
     println!();
-    println!("Known-points straight suite (issue 18): no manoeuvre, HG1700, 3 fps, endgame metres");
+    println!("Known-points straight suite: no manoeuvre, HG1700, 3 fps, endgame metres");
     println!(
         "  uncalibrated: no timeshift_cam_imu or jitter stated; calibrated: the file of one \
          wing-rock flight"

@@ -1,4 +1,4 @@
-//! `make bench-thesis` (issue 23): the thesis suite (`scenarios/thesis.toml`) flown free
+//! `make bench-thesis`: the thesis suite (`scenarios/thesis.toml`) flown free
 //! inertial, with the thesis's grid on its schedule, the same grid on the thesis's flat world
 //! (`--thesis-flat`), and tight, printed in the layout of the thesis's table 5.2 (horizontal,
 //! altitude and spherical endgame error, feet) with the thesis's own figures for the same site

@@ -44,8 +44,7 @@ pub enum FrontEndPath {
 impl FrontEndPath {
     /// Frames from one render to the next where `--render-every` is not given. Tracking
     /// keyframes every 5th frame: on the seed-replica suite 3 and 5 gave the same accuracy
-    /// (mean spherical 4.11 and 4.08 m, p90 5.22 and 5.32 m; `docs/vision.md`, "Speed") for
-    /// less work a run. Classic keeps the 3 it was measured with, as the comparison it is
+    /// for less work a run (`docs/vision.md`, "Speed"). Classic keeps the 3 it was measured with, as the comparison it is
     /// kept for.
     pub fn default_render_every(self) -> usize {
         match self {

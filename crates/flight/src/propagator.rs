@@ -154,11 +154,11 @@ fn rows_around(rows: &[ImuSample], t_ns: i64, half_width_ns: i64) -> &[ImuSample
 /// the Earth: the gyros also sense the Earth's 7.3e-5 rad/s, a rotation no frame shows.
 ///
 /// What is left of the noise, 1.6e-4 rad/s at HG1700 grade, still matters where the body does
-/// not turn (issue 18). The image rotation a time offset τ predicts is rate x τ, and a rate
+/// not turn. The image rotation a time offset τ predicts is rate x τ, and a rate
 /// that is only noise is an errors-in-variables regressor: the frames show no rotation, so
 /// each one says τ = 0, with a confidence the noise does not deserve. On 20 calm straight
 /// cruises at 100 m/s this pulled the offset about a third of the way from the truth towards
-/// zero (NEES 2.61 against a band of 0.48-1.71; 1.42 now). Each axis is therefore
+/// zero (docs/tight-update.md gives the Monte Carlo). Each axis is therefore
 /// soft-thresholded at three times its noise σ (Donoho and Johnstone 1994): a rate the rows
 /// cannot tell from noise counts as none,
 /// and a larger one, a wing rock's or turbulence's, loses 3σ. That costs at most 3σ |τ| of
@@ -221,7 +221,7 @@ mod tests {
         (rates, noise_radps)
     }
 
-    /// Issue 18: in calm straight flight the body does not turn, and the gyros' noise and the
+    /// In calm straight flight the body does not turn, and the gyros' noise and the
     /// Earth's rotation must not read as a rotation, or each frame would pull the time offset
     /// towards zero. It fails without the Earth's rate removed, and without the threshold.
     #[test]

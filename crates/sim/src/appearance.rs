@@ -1,6 +1,6 @@
 //! How the ground looks different from its orthoimage: another date, another season, another
 //! sensor. SIFT is invariant to a global gain and gamma, so those alone leave a truth frame
-//! far easier to match than a real one (issue 7 compares with the real Brighton photos):
+//! far easier to match than a real one (the truth-frames test compares it with the real Brighton photos):
 //! the truth imagery also changes its content in places (land cover, crops, vehicles: discs
 //! whose texture is replaced by texture from elsewhere in the image), its contrast relations
 //! locally (a gamma that varies over hundreds of metres, as vegetation and soil respond

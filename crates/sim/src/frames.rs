@@ -1,5 +1,5 @@
 //! Camera frames rendered from a truth world that differs from the model world the filter is
-//! given (issue 7's frozen difficulty defaults).
+//! given (the frozen difficulty defaults).
 //!
 //! The truth world is the model package changed as the real world differs from a map: its
 //! terrain lowered or raised by a correlated bias of 2-5 m, with the relief below 30 m that the
@@ -54,7 +54,7 @@ pub struct WorldErrors {
 }
 
 impl WorldErrors {
-    /// Issue 7's defaults.
+    /// The frozen defaults.
     pub fn frozen() -> Self {
         Self {
             dem_bias_range_m: [2.0, 5.0],
@@ -62,7 +62,7 @@ impl WorldErrors {
             dem_bias_wavelength_m: 1500.0,
             ortho_shift_sigma_m: 2.0,
             object_change_fraction: 0.1,
-            // The model's elevation is the truth averaged to 30 m (issue 7): the truth carries
+            // The model's elevation is the truth averaged to 30 m: the truth carries
             // the relief that a 30 m grid averages away.
             relief: SubGridRelief::measured(),
             // Measured against the real gap (tests/truth_frames.rs): with gain, gamma, shift
@@ -99,7 +99,7 @@ pub struct ImageDefects {
 }
 
 impl ImageDefects {
-    /// Issue 7's defaults.
+    /// The frozen defaults.
     pub fn frozen() -> Self {
         Self {
             gain_range: [0.8, 1.2],
@@ -131,7 +131,7 @@ pub struct FrameSimSpec {
 }
 
 impl FrameSimSpec {
-    /// The frozen defaults of issue 7, thesis camera at 3 fps.
+    /// The frozen defaults, thesis camera at 3 fps.
     pub fn frozen() -> Self {
         Self {
             rig: CameraRig::thesis(),

@@ -1,5 +1,5 @@
 //! Landmark logs (`cam0/landmarks.csv`): known world points observed in simulated frames, for
-//! proving the tight update on known correspondences before vision feeds it (issue 6).
+//! proving the tight update on known correspondences before vision feeds it.
 //!
 //! Each frame is captured at a regular rate and stamped late by the latency model. Points are
 //! tracked while they stay in view (with a small chance of losing each track per frame), and
@@ -42,10 +42,10 @@ pub struct LandmarkSimSpec {
 }
 
 impl LandmarkSimSpec {
-    /// The defaults of issue 6: the thesis camera, about 150 points per frame at 3 fps, 5 %
+    /// The defaults: the thesis camera, about 150 points per frame at 3 fps, 5 %
     /// outliers, 0.7 px noise, a 2 m site shift, a 1.5 m vertical bias correlated over 300 m
     /// and 0.3 m per point, over rolling terrain at the site.
-    pub fn issue6(terrain: SyntheticTerrain) -> Self {
+    pub fn thesis_defaults(terrain: SyntheticTerrain) -> Self {
         Self {
             rig: CameraRig::thesis(),
             accuracy: LandmarkAccuracy {
@@ -259,7 +259,7 @@ mod tests {
     fn each_frames_map_vertical_is_the_mean_bias_of_its_points() {
         let ground_h_m = 250.0;
         let terrain = SyntheticTerrain::flat(35.68, -120.75, ground_h_m);
-        let mut spec = LandmarkSimSpec::issue6(terrain);
+        let mut spec = LandmarkSimSpec::thesis_defaults(terrain);
         spec.accuracy.horizontal_shift_sigma_m = 0.0;
         spec.accuracy.point_sigma_m = 0.0;
         let mut profile = FlightProfile::cruise(35.68, -120.75, ground_h_m, 600.0, 40.0, 10.0);

@@ -1,4 +1,4 @@
-//! Errors of a world model's point positions, shared and individual (issue 6's test data).
+//! Errors of a world model's point positions, shared and individual: the tight update's test data.
 
 use nalgebra::Vector3;
 use rand_chacha::ChaCha8Rng;

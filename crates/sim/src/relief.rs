@@ -1,4 +1,4 @@
-//! The truth terrain's relief below the model's 30 m grid (issue 7: the model's elevation is
+//! The truth terrain's relief below the model's 30 m grid (the model's elevation is
 //! the truth averaged to a 30 m grid, plus a correlated bias).
 //!
 //! A DEM post is an area average: a 30 m DEM keeps none of the mounds, ditches, berms and

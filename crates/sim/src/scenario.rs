@@ -82,7 +82,7 @@ impl LandmarksSpec {
                 seed ^ 0x7E44,
             )
         };
-        let mut landmarks = LandmarkSimSpec::issue6(terrain);
+        let mut landmarks = LandmarkSimSpec::thesis_defaults(terrain);
         landmarks.points_per_frame = self.points_per_frame;
         landmarks.outlier_fraction = self.outlier_fraction;
         if let Some(j) = self.latency_jitter_s {

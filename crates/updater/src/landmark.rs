@@ -1,4 +1,4 @@
-//! The tight update from known 3D points (issue 6; `docs/tight-update.md`).
+//! The tight update from known 3D points (`docs/tight-update.md`).
 //!
 //! ## Model
 //! z_i = π(C_e^c (p_i + Δ_map − c_e)) + v_i: the undistorted (ideal) pixel of point i, with
@@ -118,7 +118,7 @@ pub struct CameraRig {
 /// The stamp jitter of a log that does not state it, learned from the frames.
 ///
 /// Taken as zero, an unstated jitter made the offset confidently wrong at high body rates
-/// (issue 18: a four-cycle wing rock with 44 ms of jitter ended 16.8 sigma off, ±0.5 ms). Each
+/// (a four-cycle wing rock with 44 ms of jitter ended 16.8 sigma off, ±0.5 ms). Each
 /// frame's points move together along their image velocity u (pixels per second of stamp
 /// error); with P the innovation covariance without jitter, a = uᵀP⁻¹u and b = uᵀP⁻¹ν, the
 /// frame's likeliest stamp error is s = b/a, of variance σ² + 1/a, so e = s² − 1/a estimates
@@ -961,7 +961,7 @@ mod tests {
         assert!(tailed.sigma_s() > even.sigma_s());
     }
 
-    /// Issue 18: weighted by the square of their sharpness, one sharp frame with no stamp
+    /// Weighted by the square of their sharpness, one sharp frame with no stamp
     /// error among eleven blurred ones (each saying 40 ms) set the jitter to zero. Counted
     /// once, it cannot: 41 ms.
     #[test]
