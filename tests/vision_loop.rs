@@ -111,7 +111,7 @@ fn simulate_over_a_stale_run(dir: &Path, suite: &Path) -> PathBuf {
 /// vertically within its sigma, most frames used. Its summary.
 fn tight_beats_free_inertial(log: &Path, world: &Path, out: &Path) -> serde_json::Value {
     fly(log, world, out, &[]);
-    let s = summary(&out);
+    let s = summary(out);
     let (tight, free) = (
         s["endgame"]["spherical_m"].as_f64().expect("endgame"),
         s["free_inertial_endgame"]["spherical_m"]

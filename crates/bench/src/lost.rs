@@ -285,7 +285,7 @@ fn fly_pair(p: &Pair, world: &World, run: &SuiteRun, twin: &SuiteRun) -> anyhow:
     // Level 0 is the finest layer's native scale (the range world's 1 m inset); over
     // imagery is over any level's (the 5 m base included).
     let all_levels: Vec<usize> = (0..world.map_index.len()).collect();
-    let over = first_frames_over(&run_log, &world, &[&[0], &all_levels]);
+    let over = first_frames_over(&run_log, world, &[&[0], &all_levels]);
     let [over_fine_s, over_any_s] = [0, 1].map(|k| over[k].map(|t| t - first_row_s));
     let after_fine_s = capture_s.zip(over_fine_s).map(|(c, f)| c - f);
     let after_any_s = capture_s.zip(over_any_s).map(|(c, f)| c - f);

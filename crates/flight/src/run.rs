@@ -201,8 +201,6 @@ pub fn fly(
 
 #[cfg(test)]
 mod tests {
-    use std::cell::RefCell;
-
     use super::*;
     use crate::NoProgress;
     use vanspr_sim::{simulate_run, FlightProfile, RunSpec};
@@ -216,7 +214,16 @@ mod tests {
         capture_shift_ns: i64,
         propagated_ns: f64,
         checkpoint_dir: &'a Path,
-        seen: RefCell<Vec<(i64, i64, f64, Option<f64>)>>,
+        seen: Vec<Seen>,
+    }
+
+    /// One frame as the strategy saw it: its stamp, the capture time asked for, the time the
+    /// filter was propagated to, and how far the partial solution went by then.
+    struct Seen {
+        stamp_ns: i64,
+        capture_ns: i64,
+        propagated_ns: f64,
+        checkpoint_through_s: Option<f64>,
     }
 
     impl UpdateStrategy for Recorder<'_> {
@@ -240,9 +247,12 @@ mod tests {
                 .ok()
                 .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
                 .and_then(|s| s["through_s"].as_f64());
-            self.seen
-                .borrow_mut()
-                .push((stamp_ns, capture_ns, self.propagated_ns, through_s));
+            self.seen.push(Seen {
+                stamp_ns,
+                capture_ns,
+                propagated_ns: self.propagated_ns,
+                checkpoint_through_s: through_s,
+            });
             no_update_row(stamp_ns, "recorder", "recorded".into())
         }
         fn divergences(&self) -> usize {
@@ -276,20 +286,21 @@ mod tests {
             capture_shift_ns: 37_000_000,
             propagated_ns: first as f64,
             checkpoint_dir: dir.path(),
-            seen: RefCell::new(Vec::new()),
+            seen: Vec::new(),
         };
         let options = RunOptions::default();
         let output = fly(&log, &options, &mut recorder, &NoProgress, Some(dir.path()))
             .expect("the run flies");
 
-        let seen = recorder.seen.take();
+        let seen = std::mem::take(&mut recorder.seen);
         assert_eq!(
             seen.len(),
             stamps.len() - 1,
             "every frame inside the stream"
         );
-        for &(stamp, capture, propagated, _) in &seen {
-            assert_eq!(capture, stamp + 37_000_000);
+        for frame in &seen {
+            let (capture, propagated) = (frame.capture_ns, frame.propagated_ns);
+            assert_eq!(capture, frame.stamp_ns + 37_000_000);
             let row = rows
                 .iter()
                 .rev()
@@ -314,7 +325,7 @@ mod tests {
         // What the checkpoint said at each frame: nothing before the frame at 10.5 s had
         // been written (the check precedes that frame's own checkpoint), 10.5 s from the
         // next frame on, then 20.5 s.
-        let through: Vec<Option<f64>> = seen.iter().map(|s| s.3).collect();
+        let through: Vec<Option<f64>> = seen.iter().map(|s| s.checkpoint_through_s).collect();
         let at = |k: usize| through[k].map(|s| (s * 10.0).round() / 10.0);
         assert!((0..=10).all(|k| at(k).is_none()), "{through:?}");
         assert!((11..=20).all(|k| at(k) == Some(10.5)), "{through:?}");
