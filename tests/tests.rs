@@ -11,4 +11,6 @@ mod stands_alone;
 mod tight_update;
 mod truth_frames;
 mod util;
+mod vision_brighton;
 mod vision_loop;
+mod vision_synthetic_match;
