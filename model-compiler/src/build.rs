@@ -446,7 +446,7 @@ pub struct Built {
 /// imagery tiles and objects the share owns.
 pub fn build_share(
     manifest_path: &Path,
-    share: Option<&crate::tiles::Share>,
+    share: Option<&crate::share::Share>,
     on_step: &mut dyn FnMut(&str),
 ) -> Result<Built, BuildError> {
     let text = std::fs::read_to_string(manifest_path).map_err(BuildError::read(manifest_path))?;
@@ -567,7 +567,7 @@ fn terrain_levels(
     field: &Heightfield,
     frame: &LocalTangentFrame,
     bounds_m: &[f64],
-    share: Option<&crate::tiles::Share>,
+    share: Option<&crate::share::Share>,
     sections: &mut Vec<Section>,
     on_step: &mut dyn FnMut(&str),
 ) -> Result<Terrain, BuildError> {
@@ -994,7 +994,7 @@ fn imagery_layers(
     sources: &[ImagerySource],
     frame: &LocalTangentFrame,
     extent_ne_m: [f64; 4],
-    share: Option<&crate::tiles::Share>,
+    share: Option<&crate::share::Share>,
     sections: &mut Vec<Section>,
     on_step: &mut dyn FnMut(&str),
 ) -> Result<(Vec<ImageryLayer>, Vec<Raster>), BuildError> {

@@ -17,6 +17,7 @@ pub mod map_index;
 pub mod mesh_import;
 pub mod objects;
 pub mod photo_texture;
+pub mod share;
 pub mod simplify;
 pub mod tiles;
 

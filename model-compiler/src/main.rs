@@ -141,7 +141,7 @@ fn submit_tiles(
     options: &vanspr_slurm::SlurmOptions,
 ) -> Result<()> {
     use vanspr_slurm::{sh_quote, submit_array, ArraySpec};
-    vworld::tiles::Share::new(grid, 0)?;
+    vworld::share::Share::new(grid, 0)?;
     let (name, dir) = tiles_folder(manifest, out)?;
     std::fs::create_dir_all(&dir).with_context(|| dir.display().to_string())?;
     let quoted = |p: &Path| -> Result<String> {
@@ -202,7 +202,7 @@ fn build_tiled(
         (None, false) => (0..grid * grid).collect(),
     };
     for k in &tiles {
-        let share = vworld::tiles::Share::new(grid, *k)?;
+        let share = vworld::share::Share::new(grid, *k)?;
         let path = vworld::tiles::build_tile(manifest, share, &dir, &mut |_| {})
             .with_context(|| format!("cannot build tile {k} of {}", manifest.display()))?;
         if !quiet {

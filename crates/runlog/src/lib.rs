@@ -17,13 +17,15 @@ pub mod check;
 mod csvio;
 mod error;
 mod log;
+mod problem;
 mod run_toml;
 mod sensors;
 pub mod solution;
 mod streams;
 
 pub use error::{Error, ErrorKind};
-pub use log::{Problem, RunLog};
+pub use log::RunLog;
+pub use problem::Problem;
 pub use run_toml::{Epoch, Handoff, RunToml, RUN_FORMAT};
 pub use sensors::{
     parse_landmark_accuracy, read_landmark_accuracy, write_landmark_accuracy, CameraSensor,

@@ -1,50 +1,12 @@
 //! A whole run-log folder.
 
-use std::fmt;
 use std::path::{Path, PathBuf};
 
 use crate::error::{Error, ErrorKind};
+use crate::problem::Problem;
 use crate::run_toml::RunToml;
 use crate::sensors::{CameraSensor, ImuSensor};
 use crate::streams::{self, CameraStream, ImuStream, Truth};
-
-/// Something wrong with a log that does not stop it being used, with its location.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Problem {
-    /// The file.
-    pub path: PathBuf,
-    /// The 1-based line, where the problem is on one line.
-    pub line: Option<u64>,
-    /// What is wrong and what is done about it.
-    pub message: String,
-}
-
-impl Problem {
-    pub(crate) fn at(path: &Path, line: u64, message: impl Into<String>) -> Self {
-        Self {
-            path: path.to_path_buf(),
-            line: Some(line),
-            message: message.into(),
-        }
-    }
-
-    pub(crate) fn file(path: &Path, message: impl Into<String>) -> Self {
-        Self {
-            path: path.to_path_buf(),
-            line: None,
-            message: message.into(),
-        }
-    }
-}
-
-impl fmt::Display for Problem {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self.line {
-            Some(line) => write!(f, "{}:{}: {}", self.path.display(), line, self.message),
-            None => write!(f, "{}: {}", self.path.display(), self.message),
-        }
-    }
-}
 
 /// A validated run log.
 #[derive(Clone, Debug, PartialEq)]
@@ -144,10 +106,7 @@ impl RunLog {
     }
 }
 
-fn read_camera(
-    dir: &Path,
-    problems: &mut Vec<crate::log::Problem>,
-) -> Result<Option<CameraStream>, Error> {
+fn read_camera(dir: &Path, problems: &mut Vec<Problem>) -> Result<Option<CameraStream>, Error> {
     let index = dir.join("cam0/data.csv");
     if !index.exists() {
         return Ok(None);

@@ -6,7 +6,7 @@ use nalgebra::Vector3;
 
 use crate::csvio::{f, parse_rows, write_csv};
 use crate::error::{Error, ErrorKind};
-use crate::log::Problem;
+use crate::problem::Problem;
 use crate::sensors::{CameraSensor, ImuSensor};
 use crate::{LandmarkAccuracy, LandmarkObservation};
 

@@ -1,0 +1,53 @@
+//! One tile job's share of a world: which terrain tiles, imagery tiles, objects and map
+//! index it builds and keeps (`crate::tiles` writes and indexes the tiles).
+
+use crate::BuildError;
+
+/// One tile job's share of a world.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Share {
+    /// Tiles a side.
+    pub grid: usize,
+    /// This job's tile, row-major from the north-west: 0 to grid^2 - 1.
+    pub tile: usize,
+}
+
+impl Share {
+    /// Tile `tile` of a `grid` x `grid` split, or why not.
+    pub fn new(grid: usize, tile: usize) -> Result<Self, BuildError> {
+        if grid == 0 || grid > 16 || tile >= grid * grid {
+            return Err(BuildError::Invalid(format!(
+                "tile {tile} of a {grid} x {grid} grid: the grid takes 1 to 16 tiles a side, and tiles 0 to grid^2 - 1"
+            )));
+        }
+        Ok(Self { grid, tile })
+    }
+
+    fn cell(&self, per_side: [usize; 2], at: [usize; 2]) -> usize {
+        let row = at[1] * self.grid / per_side[1].max(1);
+        let col = at[0] * self.grid / per_side[0].max(1);
+        row.min(self.grid - 1) * self.grid + col.min(self.grid - 1)
+    }
+
+    /// Whether this share builds terrain tile (`row`, `col`) of a level `per_side` tiles a side.
+    pub fn owns_terrain(&self, per_side: usize, row: usize, col: usize) -> bool {
+        self.cell([per_side, per_side], [col, row]) == self.tile
+    }
+
+    /// Whether this share keeps imagery tile `index` (row-major) of a layer of `tiles`
+    /// [columns, rows].
+    pub fn owns_imagery(&self, tiles: [usize; 2], index: usize) -> bool {
+        let columns = tiles[0].max(1);
+        self.cell(tiles, [index % columns, index / columns]) == self.tile
+    }
+
+    /// Whether this share keeps the map index (all of it: it is small beside the imagery).
+    pub fn owns_map_index(&self) -> bool {
+        self.tile == 0
+    }
+
+    /// Whether this share keeps object `index`.
+    pub fn owns_object(&self, index: usize) -> bool {
+        index % (self.grid * self.grid) == self.tile
+    }
+}
