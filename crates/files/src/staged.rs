@@ -24,8 +24,11 @@ fn beside(out: &Path, suffix: &str) -> PathBuf {
 
 impl StagedOutput {
     /// Lock `out` and start a fresh staging folder for it. Refuses a folder another live run
-    /// holds, and an existing folder that is not a vanspr output (it would be replaced whole).
-    pub fn begin(out: &Path) -> Result<Self> {
+    /// holds, an existing folder that is not a vanspr output (it would be replaced whole), and
+    /// a folder that is one of the run's `inputs` or holds one: an output never replaces an
+    /// input.
+    pub fn begin(out: &Path, inputs: &[&Path]) -> Result<Self> {
+        refuse_replacing_inputs(out, inputs)?;
         if out.file_name().is_none() {
             bail!(
                 "{}: an output folder needs a name of its own",
@@ -97,6 +100,58 @@ impl Drop for StagedOutput {
     }
 }
 
+/// Refuse an output folder that is one of `inputs` or an ancestor of one (through links and
+/// `..` alike): replacing it whole would lose the input.
+fn refuse_replacing_inputs(out: &Path, inputs: &[&Path]) -> Result<()> {
+    let out_real = resolved(out);
+    for input in inputs {
+        let input_real = resolved(input);
+        if input_real.starts_with(&out_real) {
+            let what = match input_real == out_real {
+                true => "is",
+                false => "holds",
+            };
+            bail!(
+                "{}: the output folder {what} the input {}, which a run would replace whole; choose another --out",
+                out.display(),
+                input.display()
+            );
+        }
+    }
+    Ok(())
+}
+
+/// `path` made absolute with every link of its existing part resolved, and the `.` and `..`
+/// of the part that does not exist yet folded in.
+fn resolved(path: &Path) -> PathBuf {
+    let absolute = std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf());
+    let mut existing = absolute.as_path();
+    let mut rest = Vec::new();
+    let base = loop {
+        if let Ok(real) = existing.canonicalize() {
+            break real;
+        }
+        match (existing.parent(), existing.file_name()) {
+            (Some(parent), Some(name)) => {
+                rest.push(name.to_os_string());
+                existing = parent;
+            }
+            _ => break existing.to_path_buf(),
+        }
+    };
+    let mut out = base;
+    for name in rest.into_iter().rev() {
+        match name.to_str() {
+            Some("..") => {
+                out.pop();
+            }
+            Some(".") => {}
+            _ => out.push(name),
+        }
+    }
+    out
+}
+
 /// A folder a run may replace: empty, or holding a run's `summary.json`.
 fn is_replaceable(out: &Path) -> bool {
     out.join("summary.json").is_file()
@@ -147,11 +202,14 @@ mod tests {
         std::fs::create_dir_all(out.join("free")).expect("old run");
         std::fs::write(out.join("summary.json"), "{}").expect("old summary");
         std::fs::write(out.join("report.html"), "old").expect("old report");
-        let staged = StagedOutput::begin(&out).expect("begin");
+        let staged = StagedOutput::begin(&out, &[]).expect("begin");
         std::fs::write(staged.dir().join("summary.json"), "{\"new\":1}").expect("new");
         // While it runs, the old run is whole and a second run is refused.
         assert!(out.join("report.html").is_file());
-        let err = StagedOutput::begin(&out).err().expect("locked").to_string();
+        let err = StagedOutput::begin(&out, &[])
+            .err()
+            .expect("locked")
+            .to_string();
         assert!(err.contains("is writing this output folder"), "{err}");
         assert_eq!(staged.commit().expect("commit"), out);
         assert!(!out.join("report.html").exists() && !out.join("free").exists());
@@ -170,7 +228,7 @@ mod tests {
         std::fs::write(beside(&out, ".lock"), "4194305\n").expect("stale lock");
         std::fs::create_dir_all(beside(&out, ".partial")).expect("killed run's staging");
         std::fs::write(beside(&out, ".partial").join("nav.csv"), "partial").expect("partial");
-        let staged = StagedOutput::begin(&out).expect("a stale lock is taken over");
+        let staged = StagedOutput::begin(&out, &[]).expect("a stale lock is taken over");
         assert!(
             !staged.dir().join("nav.csv").exists(),
             "the staging starts fresh"
@@ -179,10 +237,36 @@ mod tests {
         let home = dir.path().join("home");
         std::fs::create_dir_all(&home).expect("dir");
         std::fs::write(home.join("thesis.pdf"), "precious").expect("file");
-        let err = StagedOutput::begin(&home)
+        let err = StagedOutput::begin(&home, &[])
             .err()
             .expect("foreign")
             .to_string();
         assert!(err.contains("is not a vanspr output folder"), "{err}");
+    }
+
+    #[test]
+    fn an_output_folder_never_replaces_an_input() {
+        let dir = tempfile::tempdir().expect("dir");
+        let log = dir.path().join("runs/run7");
+        std::fs::create_dir_all(log.join("imu0")).expect("log");
+        // A summary.json in the log (an earlier run flown into it) made it look replaceable.
+        std::fs::write(log.join("summary.json"), "{}").expect("summary");
+        for out in [
+            log.clone(),
+            dir.path().join("runs"),
+            log.join("imu0/../"),
+            dir.path().join("runs/./run7"),
+        ] {
+            let err = StagedOutput::begin(&out, &[&log]).err().expect("refused");
+            assert!(err.to_string().contains("the input"), "{err}");
+        }
+        // Through a link to the log's parent.
+        let link = dir.path().join("link");
+        std::os::unix::fs::symlink(dir.path().join("runs"), &link).expect("link");
+        assert!(StagedOutput::begin(&link.join("run7"), &[&log]).is_err());
+        // Beside it, or inside it, is fine; the log is whole.
+        drop(StagedOutput::begin(&dir.path().join("runs/run7-out"), &[&log]).expect("beside"));
+        drop(StagedOutput::begin(&log.join("flown"), &[&log]).expect("inside"));
+        assert!(log.join("imu0").is_dir() && log.join("summary.json").is_file());
     }
 }

@@ -103,7 +103,9 @@ pub fn fly_to_folder(
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("out").join(&log.run.name));
-    let staged = StagedOutput::begin(&final_out)?;
+    let mut inputs = vec![request.log.as_path()];
+    inputs.extend(request.world.as_deref());
+    let staged = StagedOutput::begin(&final_out, &inputs)?;
     let out = staged.dir().to_path_buf();
     let options = &request.options;
     // Free inertial flies on a second thread beside the aided run's set-up (the world read,
