@@ -95,7 +95,10 @@ impl StagedOutput {
 }
 
 impl Drop for StagedOutput {
+    /// A run that ends without committing (an error) leaves its staging folder only where it
+    /// wrote something into it (a partial solution); an empty one is removed. Then the lock.
     fn drop(&mut self) {
+        let _ = std::fs::remove_dir(&self.staging);
         let _ = std::fs::remove_file(&self.lock);
     }
 }
@@ -242,6 +245,19 @@ mod tests {
             .expect("foreign")
             .to_string();
         assert!(err.contains("is not a vanspr output folder"), "{err}");
+    }
+
+    #[test]
+    fn a_failed_run_leaves_no_empty_staging_folder_but_keeps_a_partial_one() {
+        let dir = tempfile::tempdir().expect("dir");
+        let out = dir.path().join("run");
+        drop(StagedOutput::begin(&out, &[]).expect("begin"));
+        assert!(!beside(&out, ".partial").exists() && !beside(&out, ".lock").exists());
+        let staged = StagedOutput::begin(&out, &[]).expect("begin");
+        std::fs::write(staged.dir().join("nav.csv"), "partial").expect("partial");
+        drop(staged);
+        assert!(beside(&out, ".partial").join("nav.csv").is_file());
+        assert!(!out.exists() && !beside(&out, ".lock").exists());
     }
 
     #[test]
