@@ -225,3 +225,53 @@ fn frames_after_the_last_imu_row_give_no_update_and_say_why() {
         .filter(|r| stamp(r) < last_ns - 1_000_000_000)
         .any(|r| r[6] == "1"));
 }
+
+/// Special files in a log or as a world are refused by name before they are opened (a FIFO
+/// would block the run forever), and a run's output never replaces its log, even where an
+/// earlier run left a summary.json in it.
+#[test]
+fn fifos_are_refused_and_the_output_never_replaces_the_log() {
+    let dir = tempfile::tempdir().expect("dir");
+    let log = simulate(dir.path(), "");
+    let mkfifo = |path: &std::path::Path| {
+        let made = std::process::Command::new("mkfifo").arg(path).status();
+        assert!(made.is_ok_and(|s| s.success()), "mkfifo {}", path.display());
+    };
+    let fly = |args: &[&str]| {
+        let mut all = vec!["fly", "--quiet", "--log", log.to_str().expect("utf-8")];
+        all.extend_from_slice(args);
+        vanspr(&all)
+    };
+    let out = dir.path().join("out");
+    let out = out.to_str().expect("utf-8");
+    let world = dir.path().join("world.vw");
+    mkfifo(&world);
+    let refused = fly(&["--world", world.to_str().expect("utf-8"), "--out", out]);
+    assert_eq!(refused.status.code(), Some(2));
+    assert!(
+        stderr(&refused).contains("a FIFO, not a regular file"),
+        "{}",
+        stderr(&refused)
+    );
+
+    std::fs::write(log.join("summary.json"), "{}").expect("an earlier run's summary");
+    let over = fly(&["--mode", "ins", "--out", log.to_str().expect("utf-8")]);
+    assert_eq!(over.status.code(), Some(2));
+    assert!(stderr(&over).contains("is the input"), "{}", stderr(&over));
+    assert!(log.join("imu0/data.csv").is_file() && log.join("run.toml").is_file());
+
+    let imu = log.join("imu0/data.csv");
+    std::fs::remove_file(&imu).expect("remove");
+    mkfifo(&imu);
+    let refused = fly(&["--mode", "ins", "--out", out]);
+    assert_eq!(refused.status.code(), Some(2));
+    let err = stderr(&refused);
+    assert!(
+        err.contains("imu0/data.csv") && err.contains("a FIFO"),
+        "{err}"
+    );
+    assert!(
+        !dir.path().join("out.partial").exists(),
+        "no empty staging left behind"
+    );
+}

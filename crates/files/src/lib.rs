@@ -2,6 +2,10 @@
 //! or a failed run:
 //! - [`write_atomically`]: one file, through a temporary file beside it and a rename;
 //! - [`StagedOutput`]: one output folder, staged beside it and swapped in whole, under a lock.
+//!
+//! And inputs read only where they are regular files ([`read_regular`], [`require_regular`]):
+//! a FIFO blocks its reader forever and a device such as `/dev/zero` never ends, so what is
+//! not a regular file is refused before it is opened.
 #![deny(missing_docs)]
 
 mod staged;
@@ -21,6 +25,36 @@ pub struct WriteError {
     /// The operating system's error.
     #[source]
     pub source: std::io::Error,
+}
+
+/// `path` (its link followed) is a regular file, or an error saying what it is instead.
+pub fn require_regular(path: &Path) -> std::io::Result<()> {
+    use std::os::unix::fs::FileTypeExt;
+    let kind = std::fs::metadata(path)?.file_type();
+    let what = match () {
+        _ if kind.is_file() => return Ok(()),
+        _ if kind.is_dir() => "a folder",
+        _ if kind.is_fifo() => "a FIFO",
+        _ if kind.is_socket() => "a socket",
+        _ if kind.is_char_device() || kind.is_block_device() => "a device",
+        _ => "not a file",
+    };
+    Err(std::io::Error::new(
+        std::io::ErrorKind::InvalidInput,
+        format!("{what}, not a regular file: refused before it is opened"),
+    ))
+}
+
+/// The bytes of the regular file `path` ([`require_regular`] first).
+pub fn read_regular(path: &Path) -> std::io::Result<Vec<u8>> {
+    require_regular(path)?;
+    std::fs::read(path)
+}
+
+/// The text of the regular file `path` ([`require_regular`] first).
+pub fn read_regular_to_string(path: &Path) -> std::io::Result<String> {
+    require_regular(path)?;
+    std::fs::read_to_string(path)
 }
 
 /// Write `contents` to `path` atomically: a temporary file in the same folder, then a rename,
@@ -50,6 +84,31 @@ pub fn write_atomically(path: &Path, contents: &[u8]) -> Result<(), WriteError> 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn special_files_are_refused_before_they_are_opened() {
+        let dir = tempfile::tempdir().expect("dir");
+        let fifo = dir.path().join("frame.png");
+        let made = std::process::Command::new("mkfifo").arg(&fifo).status();
+        assert!(made.is_ok_and(|s| s.success()), "mkfifo");
+        // Opening the FIFO for reading would block this test forever.
+        let err = read_regular(&fifo).expect_err("a FIFO");
+        assert!(
+            err.to_string().contains("a FIFO, not a regular file"),
+            "{err}"
+        );
+        let link = dir.path().join("zero.png");
+        std::os::unix::fs::symlink("/dev/zero", &link).expect("link");
+        let err = read_regular_to_string(&link).expect_err("a device");
+        assert!(err.to_string().contains("a device"), "{err}");
+        assert!(read_regular(dir.path())
+            .expect_err("a folder")
+            .to_string()
+            .contains("a folder"));
+        let file = dir.path().join("data.csv");
+        std::fs::write(&file, "1,2\n").expect("write");
+        assert_eq!(read_regular_to_string(&file).expect("a file"), "1,2\n");
+    }
 
     #[test]
     fn a_file_is_replaced_whole_and_leaves_no_temporary_behind() {

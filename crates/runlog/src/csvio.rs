@@ -115,7 +115,7 @@ fn read_rows(
     columns: &[&str],
     on_row: impl FnMut(Row<'_>) -> Result<(), Error>,
 ) -> Result<Option<u64>, Error> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let bytes = vanspr_files::read_regular(path).map_err(|e| Error::io(path, e))?;
     parse_rows(path, &bytes, columns, on_row)
 }
 

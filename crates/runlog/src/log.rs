@@ -167,7 +167,7 @@ fn read_truth(dir: &Path, problems: &mut Vec<Problem>) -> Result<Option<Truth>, 
         streams::read_map_vertical(path, problems)
     })?;
     let calibration = read_if_present(&dir.join("truth/calibration.toml"), |path| {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = vanspr_files::read_regular_to_string(path).map_err(|e| Error::io(path, e))?;
         toml::from_str(&text).map_err(|e: toml::de::Error| {
             Error::new(ErrorKind::Parse, path, None, e.message().to_string())
         })

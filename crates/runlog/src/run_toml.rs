@@ -39,7 +39,7 @@ pub use vanspr_ukf::Handoff;
 impl RunToml {
     /// Read and validate `run.toml`.
     pub fn read(path: &Path) -> Result<Self, Error> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = vanspr_files::read_regular_to_string(path).map_err(|e| Error::io(path, e))?;
         Self::parse(path, &text)
     }
 

@@ -497,7 +497,7 @@ pub fn write_landmark_accuracy(accuracy: &LandmarkAccuracy, path: &Path) -> Resu
 
 /// Parse YAML, skipping the `%YAML:1.0` directive OpenCV-written files begin with.
 fn read_text(path: &Path) -> Result<String, Error> {
-    std::fs::read_to_string(path).map_err(|e| Error::io(path, e))
+    vanspr_files::read_regular_to_string(path).map_err(|e| Error::io(path, e))
 }
 
 fn parse_yaml<T: serde::de::DeserializeOwned>(path: &Path, text: &str) -> Result<T, Error> {

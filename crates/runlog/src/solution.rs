@@ -104,7 +104,7 @@ impl StatesTable {
     /// Read any table whose first column is `#timestamp [ns]` and whose other columns are
     /// numbers (`states.csv`, `covariance.csv`), keeping the column names.
     pub fn read(path: &Path) -> Result<Self, Error> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = vanspr_files::read_regular_to_string(path).map_err(|e| Error::io(path, e))?;
         let header = text.lines().next().unwrap_or_default();
         let names: Vec<&str> = header.split(',').map(str::trim).collect();
         if names.first() != Some(&"#timestamp [ns]") {

@@ -166,7 +166,7 @@ pub struct TruthCalibration {
 }
 
 fn read_file(path: &Path) -> Result<Vec<u8>, Error> {
-    std::fs::read(path).map_err(|e| Error::io(path, e))
+    vanspr_files::read_regular(path).map_err(|e| Error::io(path, e))
 }
 
 /// The longest interval one IMU row may be taken to span. A row after a longer silence is a

@@ -38,7 +38,7 @@ pub fn read_gray(path: &Path, factor: u32) -> Result<GrayImage, FrameError> {
         path: path.display().to_string(),
         message,
     };
-    let bytes = std::fs::read(path).map_err(|e| error(e.to_string()))?;
+    let bytes = vanspr_files::read_regular(path).map_err(|e| error(e.to_string()))?;
     decode_gray(path, &bytes, factor)
 }
 

@@ -73,7 +73,7 @@ pub fn sections(path: &Path, text: &[u8]) -> Result<Vec<Section>, PackageError> 
     let dir = path.parent().unwrap_or(Path::new("."));
     for tile in &index.tiles {
         let file = dir.join(&tile.file);
-        let bytes = std::fs::read(&file).map_err(|source| PackageError::Io {
+        let bytes = vanspr_files::read_regular(&file).map_err(|source| PackageError::Io {
             path: file.clone(),
             source,
         })?;

@@ -148,6 +148,10 @@ impl World {
     /// every imagery tile's and every object texture's.
     /// A tile index (`<name>.vwi`, `crate::tiled`) opens as the world its tiles make.
     pub fn open(path: &Path) -> Result<Self, PackageError> {
+        vanspr_files::require_regular(path).map_err(|source| PackageError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
         let mut start = [0u8; 64];
         let head = std::fs::File::open(path)
             .and_then(|mut f| std::io::Read::read(&mut f, &mut start))
