@@ -75,10 +75,6 @@ pub struct Fix {
 pub struct Attempt {
     /// The fix, when one was accepted.
     pub fix: Option<Fix>,
-    /// Putative matches against the index.
-    pub matches: usize,
-    /// The best hypothesis's PnP inliers.
-    pub inliers: usize,
     /// Every hypothesis, its score and verdict; or why none was made.
     pub report: Report,
 }
@@ -87,9 +83,27 @@ impl Attempt {
     fn unsearched(why: Unsearched) -> Self {
         Self {
             fix: None,
-            matches: 0,
-            inliers: 0,
             report: Report::Unsearched(why),
+        }
+    }
+
+    /// Putative matches against the index (none where it did not search).
+    pub fn matches(&self) -> usize {
+        match &self.report {
+            Report::Searched(searched) => searched.matches,
+            Report::Unsearched(_) => 0,
+        }
+    }
+
+    /// The best verified hypothesis's PnP inliers (they are ranked first), or 0.
+    pub fn inliers(&self) -> usize {
+        match &self.report {
+            Report::Searched(searched) => searched
+                .hypotheses
+                .first()
+                .filter(|(h, _)| h.outcome.is_ok())
+                .map_or(0, |(h, _)| h.inliers),
+            Report::Unsearched(_) => 0,
         }
     }
 }
@@ -226,15 +240,9 @@ impl<'a> GlobalCapture<'a> {
             true => 0,
             false => SEARCH_SKIP,
         };
-        let inliers = hypotheses
-            .first()
-            .filter(|(h, _)| h.outcome.is_ok())
-            .map_or(0, |(h, _)| h.inliers);
         let view = &region.view;
         Attempt {
             fix,
-            matches,
-            inliers,
             report: Report::Searched(Searched {
                 texel_m: view.texel_m,
                 size: view.size,

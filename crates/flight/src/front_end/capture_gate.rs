@@ -56,13 +56,14 @@ impl<'a> CaptureGate<'a> {
             self.capture
                 .attempt(gray, stamp_ns, pose, prediction, clock)
         });
+        let (matches, inliers) = (attempt.matches(), attempt.inliers());
         match attempt.fix {
             Some(fix) => {
                 hold_starved_ratios(matchers, &mut self.held_starved_ratios, true);
                 FrameObservations::Fix {
                     fix,
-                    matches: attempt.matches,
-                    inliers: attempt.inliers,
+                    matches,
+                    inliers,
                     report: attempt.report,
                 }
             }
