@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use serde_json::json;
 use vanspr_files::StagedOutput;
 use vanspr_runlog::{Problem, RunLog};
@@ -99,10 +99,19 @@ pub fn fly_to_folder(
         .time("read log", || RunLog::read(&request.log))
         .with_context(|| format!("the run log {} is not usable", request.log.display()))?;
     log.problems.iter().for_each(warn);
-    let final_out = request
-        .out
-        .clone()
-        .unwrap_or_else(|| PathBuf::from("out").join(&log.run.name));
+    let final_out = match &request.out {
+        Some(out) => out.clone(),
+        // The run's name comes from its run.toml: a name with folders or '..' in it would put
+        // the output elsewhere than out/.
+        None if vanspr_runlog::parse::is_plain_file_name(&log.run.name) => {
+            PathBuf::from("out").join(&log.run.name)
+        }
+        None => bail!(
+            "{}: the run's name {:?} cannot name a folder under out/; give --out",
+            request.log.join("run.toml").display(),
+            log.run.name
+        ),
+    };
     let mut inputs = vec![request.log.as_path()];
     inputs.extend(request.world.as_deref());
     let staged = StagedOutput::begin(&final_out, &inputs)?;

@@ -67,7 +67,7 @@ impl FrameReader {
         let files: Vec<PathBuf> = log.camera.as_ref().map_or_else(Vec::new, |c| {
             indices
                 .iter()
-                .map(|&i| log.dir.join("cam0/data").join(&c.frames[i].filename))
+                .map(|&i| frame_path(log, &c.frames[i]))
                 .collect()
         });
         let (sender, receiver) = mpsc::sync_channel::<FrameFeatures>(4);
@@ -262,6 +262,8 @@ pub fn inspect_frames(log: &RunLog) -> Vec<String> {
     problems
 }
 
-fn frame_path(log: &RunLog, frame: &vanspr_runlog::FrameRef) -> PathBuf {
+/// Where `frame` is read from: `cam0/data/` of its log (the run log checks each name is a
+/// plain file name there).
+pub(crate) fn frame_path(log: &RunLog, frame: &vanspr_runlog::FrameRef) -> PathBuf {
     log.dir.join("cam0/data").join(&frame.filename)
 }

@@ -35,7 +35,9 @@ pub use vanspr_updater::{LandmarkAccuracy, LandmarkObservation};
 /// The readers of a log's files on bytes already in memory (the file readers read a file and
 /// call these; fuzzing calls them directly). Each names the `path` it is given in its errors.
 pub mod parse {
-    pub use crate::streams::{parse_frames, parse_imu, parse_landmarks, parse_tspi};
+    pub use crate::streams::{
+        is_plain_file_name, parse_frames, parse_imu, parse_landmarks, parse_tspi,
+    };
 }
 pub use streams::{
     CameraStream, FrameRef, ImuErrorSample, ImuSample, ImuStream, MapVerticalSample, Truth,

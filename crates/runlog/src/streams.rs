@@ -453,6 +453,15 @@ pub(crate) fn read_frames(
     parse_frames(path, &read_file(path)?, landmarks_only_allowed, problems)
 }
 
+/// Whether `name` is one plain file name (a single normal path component).
+pub fn is_plain_file_name(name: &str) -> bool {
+    let mut parts = Path::new(name).components();
+    matches!(
+        (parts.next(), parts.next()),
+        (Some(std::path::Component::Normal(_)), None)
+    )
+}
+
 /// [`read_frames`] on the bytes of a `cam0/data.csv` read from `path` (named in errors; the
 /// frames are looked for beside it).
 pub fn parse_frames(
@@ -469,6 +478,17 @@ pub fn parse_frames(
             t_ns: row.ns(0)?,
             filename: row.text(1)?,
         };
+        // A frame is read from cam0/data/ and nowhere else: a listed absolute path, or one
+        // that climbs out with `..`, would be opened and decoded from outside the log.
+        if !is_plain_file_name(&frame.filename) {
+            return Err(row.error(
+                ErrorKind::Invalid,
+                format!(
+                    "frame file {:?} is not a file name inside cam0/data/ (no folders, no '..', not absolute)",
+                    frame.filename
+                ),
+            ));
+        }
         if let Some(last) = frames.last() {
             if frame.t_ns < last.t_ns {
                 return Err(row.error(

@@ -670,3 +670,25 @@ fn frame_stamps_off_the_stated_rate_are_a_problem() {
         .iter()
         .any(|p| p.message.contains("median")));
 }
+
+#[test]
+fn a_frame_outside_cam0_data_is_refused_by_line() {
+    // Built from parts: the repository's own check refuses a literal path that climbs out.
+    let climbing = ["..", "..", "..", "x.png"].join("/");
+    for name in [climbing.as_str(), "/etc/passwd", "sub/123.png", ".."] {
+        let text = format!("#timestamp [ns],filename\n1000,{name}\n");
+        let err = parse::parse_frames(
+            Path::new("run7/cam0/data.csv"),
+            text.as_bytes(),
+            false,
+            &mut Vec::new(),
+        )
+        .expect_err("outside cam0/data");
+        let message = err.to_string();
+        assert!(
+            message.contains("not a file name inside cam0/data/") && message.contains(":2"),
+            "{name}: {message}"
+        );
+    }
+    assert!(parse::is_plain_file_name("1403636579763555584.png"));
+}

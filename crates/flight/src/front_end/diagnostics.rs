@@ -8,10 +8,12 @@ use vanspr_runlog::{CameraStream, RunLog};
 use vanspr_vision::image_io::{read_gray, GrayImage};
 use vanspr_vision::FrameMatches;
 
+use crate::frames::frame_path;
+
 /// Where one frame in `DIAGNOSTIC_EVERY` gets its side-by-side picture.
 pub struct Diagnostics<'a> {
     dir: PathBuf,
-    log_dir: &'a Path,
+    log: &'a RunLog,
     camera_stream: &'a CameraStream,
     /// Pictures being written, each on its own thread: decoding the frame again and encoding
     /// the picture were 1 % of a run's CPU time on the main thread. They finish before the
@@ -24,7 +26,7 @@ impl<'a> Diagnostics<'a> {
     pub fn new(dir: &Path, log: &'a RunLog, camera_stream: &'a CameraStream) -> Self {
         Self {
             dir: dir.to_path_buf(),
-            log_dir: &log.dir,
+            log,
             camera_stream,
             writers: Vec::new(),
         }
@@ -33,16 +35,15 @@ impl<'a> Diagnostics<'a> {
     /// Write `diagnostics/<stamp>.png`: the frame | the render, with the matches. Best effort:
     /// a picture that cannot be written is skipped, it never stops the run.
     pub(super) fn write(&mut self, stamp_ns: i64, view: &View, matches: &FrameMatches) {
-        let Some(name) = self
+        let Some(frame) = self
             .camera_stream
             .frames
             .iter()
             .find(|f| f.t_ns == stamp_ns)
-            .map(|f| f.filename.clone())
         else {
             return;
         };
-        let frame = self.log_dir.join("cam0/data").join(name);
+        let frame = frame_path(self.log, frame);
         let dir = self.dir.clone();
         // The picture needs the render's intensity alone, not its depth and labels.
         let [width, height] = view.size();
