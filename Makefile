@@ -15,7 +15,7 @@ BUILD  := --release
 VANSPR := target/release/vanspr
 DEMO   := build/demo
 
-.PHONY: setup build test test-cluster demo bench bench-quick bench-cruise bench-thesis bench-lost clean fuzz
+.PHONY: setup build test test-cluster demo bench bench-quick bench-cruise bench-thesis bench-lost bench-scale clean fuzz
 
 setup:
 	@bash scripts/setup.sh
@@ -62,6 +62,11 @@ bench-thesis: build
 # runs handed off to 15 m (scenarios/lost-approach-15m.toml); global capture's table.
 bench-lost: build
 	$(CARGO) run $(BUILD) -q -p vanspr-bench -- lost
+
+# Worlds at scale: how long a package of 30,000 and of 1,000,000 objects takes to open (the
+# sample range world's objects multiplied; about 2 minutes here, 1.4 GB of memory at the peak).
+bench-scale: build
+	$(CARGO) run $(BUILD) -q -p vanspr-bench -- package-open 30000 1000000
 
 # The cruise suite (table 4.1 at 500 ft; scenarios/seed-cruise.toml), outside `make bench`.
 bench-cruise: build

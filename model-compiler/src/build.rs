@@ -71,7 +71,7 @@ fn object_geometry(dir: &Path, spec: &ObjectSpec) -> Result<ObjectGeometry, Buil
         {
             let path = dir.join(file);
             let imported = import_mesh(&path).map_err(|e| e.for_object(&spec.name))?;
-            let crc = crc32fast::hash(&std::fs::read(&path).map_err(BuildError::read(&path))?);
+            let crc = crc32fast::hash(&vanspr_files::read_regular(&path).map_err(BuildError::read(&path))?);
             Ok(ObjectGeometry {
                 mesh: imported.mesh,
                 uv: imported.uv,
@@ -346,6 +346,12 @@ fn check_source_file(path: &Path) -> Result<(), BuildError> {
             path,
             "is a folder; the manifest must name a file",
         )),
+        Ok(m) if !m.is_file() => Err(BuildError::Read {
+            path: path.to_path_buf(),
+            source: vanspr_files::require_regular(path)
+                .err()
+                .unwrap_or_else(|| std::io::Error::other("not a regular file")),
+        }),
         Ok(m) if m.len() == 0 => Err(BuildError::source(path, "is empty (0 bytes)")),
         Ok(_) => Ok(()),
     }
@@ -401,7 +407,7 @@ fn read_elevation(
             )))
         }
     }?;
-    let crc = crc32fast::hash(&std::fs::read(&path).map_err(BuildError::read(&path))?);
+    let crc = crc32fast::hash(&vanspr_files::read_regular(&path).map_err(BuildError::read(&path))?);
     let field = match source.crop {
         Some([r, c, rows, cols]) => field.crop(r, c, rows, cols).ok_or_else(|| {
             BuildError::source(
@@ -449,7 +455,7 @@ pub fn build_share(
     share: Option<&crate::share::Share>,
     on_step: &mut dyn FnMut(&str),
 ) -> Result<Built, BuildError> {
-    let text = std::fs::read_to_string(manifest_path).map_err(BuildError::read(manifest_path))?;
+    let text = vanspr_files::read_regular_to_string(manifest_path).map_err(BuildError::read(manifest_path))?;
     let manifest = checked_manifest(&text).map_err(|e| e.in_manifest(manifest_path))?;
     let dir = manifest_path.parent().unwrap_or(Path::new("."));
     let source = &manifest.elevation[0];
@@ -688,7 +694,7 @@ fn to_ellipsoidal_heights(
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
-    let crc = crc32fast::hash(&std::fs::read(grid.path()).map_err(BuildError::read(grid.path()))?);
+    let crc = crc32fast::hash(&vanspr_files::read_regular(grid.path()).map_err(BuildError::read(grid.path()))?);
     Ok(Some((name, crc)))
 }
 
@@ -947,7 +953,7 @@ fn imagery_layer(
         pieces.push((image, covered));
         operations.push(to_wgs84);
         checksums.push(crc32fast::hash(
-            &std::fs::read(&path).map_err(BuildError::read(&path))?,
+            &vanspr_files::read_regular(&path).map_err(BuildError::read(&path))?,
         ));
     }
     let (image, covered, given) = mosaic(&pieces, gsd_m).map_err(|(w, h)| {

@@ -121,7 +121,7 @@ enum Engine {
 
 /// The manifest's world name, and the folder its tiles go to (default build/<name>-tiles).
 fn tiles_folder(manifest: &Path, out: Option<&PathBuf>) -> Result<(String, PathBuf)> {
-    let text = std::fs::read_to_string(manifest)
+    let text = vanspr_files::read_regular_to_string(manifest)
         .with_context(|| format!("cannot read {}", manifest.display()))?;
     let name = vworld::build::checked_manifest(&text)
         .with_context(|| format!("cannot build {}", manifest.display()))?

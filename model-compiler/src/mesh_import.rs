@@ -102,8 +102,13 @@ fn read_obj(path: &Path) -> Result<FileMesh, String> {
         single_index: true,
         ..Default::default()
     };
-    let (models, _) =
-        tobj::load_obj(path, &options).map_err(|e| format!("not a readable OBJ: {e}"))?;
+    let bytes = vanspr_files::read_regular(path).map_err(|e| e.to_string())?;
+    // Materials are not used (a texture comes from the manifest's photo), so a `mtllib` line
+    // opens nothing: a mesh brings in no file it was not named with.
+    let (models, _) = tobj::load_obj_buf(&mut bytes.as_slice(), &options, |_| {
+        Err(tobj::LoadError::OpenFileFailed)
+    })
+    .map_err(|e| format!("not a readable OBJ: {e}"))?;
     let mut vertices = Vec::new();
     let mut triangles = Vec::new();
     let mut uv = Some(Vec::new());
@@ -143,8 +148,23 @@ fn read_obj(path: &Path) -> Result<FileMesh, String> {
 }
 
 fn read_gltf(path: &Path) -> Result<FileMesh, String> {
-    let (document, buffers, _) =
-        gltf::import(path).map_err(|e| format!("not a readable glTF: {e}"))?;
+    let bytes = vanspr_files::read_regular(path).map_err(|e| e.to_string())?;
+    let gltf::Gltf { document, blob } =
+        gltf::Gltf::from_slice(&bytes).map_err(|e| format!("not a readable glTF: {e}"))?;
+    let dir = path
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    for buffer in document.buffers() {
+        if let gltf::buffer::Source::Uri(uri) = buffer.source() {
+            contained_buffer(dir, uri).map_err(|why| {
+                format!("buffer {} ({}): {why}", buffer.index(), quoted(uri))
+            })?;
+        }
+    }
+    // Images are not read: a texture comes from the manifest's photo.
+    let buffers = gltf::import_buffers(&document, Some(dir), blob)
+        .map_err(|e| format!("not a readable glTF: {e}"))?;
     let scene = document
         .default_scene()
         .or_else(|| document.scenes().next())
@@ -154,6 +174,67 @@ fn read_gltf(path: &Path) -> Result<FileMesh, String> {
         gather(&node, Matrix4::identity(), &buffers, &mut mesh)?;
     }
     Ok(mesh)
+}
+
+/// A buffer's `uri` that [`gltf::import_buffers`] may read: embedded (`data:`), or a relative
+/// path to a regular file inside the glTF's folder, no link leading out of it. A glTF from
+/// elsewhere cannot make a build read, and embed in a package, a file it was not given with.
+fn contained_buffer(dir: &Path, uri: &str) -> Result<(), String> {
+    if uri.starts_with("data:") {
+        return Ok(());
+    }
+    if uri.contains(':') {
+        return Err("not a file beside the glTF: a buffer is embedded (data: or .glb) or a relative path inside the glTF's folder".into());
+    }
+    let relative = percent_decoded(uri).ok_or("a malformed %-escape in the path")?;
+    let relative = Path::new(&relative);
+    if !relative
+        .components()
+        .all(|c| matches!(c, std::path::Component::Normal(_)))
+    {
+        return Err("the path leaves the glTF's folder (absolute, or through ..): a buffer lies inside it".into());
+    }
+    let file = dir.join(relative);
+    vanspr_files::require_regular(&file).map_err(|e| format!("{}: {e}", file.display()))?;
+    let inside = match (file.canonicalize(), dir.canonicalize()) {
+        (Ok(file), Ok(dir)) => file.starts_with(dir),
+        _ => false,
+    };
+    if !inside {
+        return Err(format!(
+            "{} is a link out of the glTF's folder: a buffer lies inside it",
+            file.display()
+        ));
+    }
+    Ok(())
+}
+
+/// `text` with its %-escapes decoded, or None where one is malformed or the result is not
+/// UTF-8.
+fn percent_decoded(text: &str) -> Option<String> {
+    let bytes = text.as_bytes();
+    let mut out = Vec::with_capacity(bytes.len());
+    let mut k = 0;
+    while k < bytes.len() {
+        if bytes[k] == b'%' {
+            let hex = std::str::from_utf8(bytes.get(k + 1..k + 3)?).ok()?;
+            out.push(u8::from_str_radix(hex, 16).ok()?);
+            k += 3;
+        } else {
+            out.push(bytes[k]);
+            k += 1;
+        }
+    }
+    String::from_utf8(out).ok()
+}
+
+/// `text` quoted, cut to a readable length.
+fn quoted(text: &str) -> String {
+    const SHOWN: usize = 80;
+    match text.char_indices().nth(SHOWN) {
+        Some((cut, _)) => format!("{:?}... ({} bytes)", &text[..cut], text.len()),
+        None => format!("{text:?}"),
+    }
 }
 
 /// A node's triangles, and its children's, with the transform from the scene root applied.
@@ -292,11 +373,9 @@ mod tests {
         assert!((signed_volume(&turned.0, &turned.1) - 6.0).abs() < 1e-9);
     }
 
-    /// The same box as a glTF with an external buffer, under a node that lifts it 1 m and a
-    /// child node that doubles it: the transforms compose (base at 1 m up, top at 7 m).
-    #[test]
-    fn a_gltf_box_keeps_its_node_transforms() {
-        let dir = tempfile::tempdir().expect("dir");
+    /// The box's buffer (positions, then indices), and a glTF of it under a node that lifts
+    /// it 1 m and a child node that doubles it, its buffer at `uri`.
+    fn box_gltf(uri: &str) -> (Vec<u8>, String) {
         let (v, t) = box_gltf_frame();
         let mut bin: Vec<u8> = v
             .iter()
@@ -305,12 +384,11 @@ mod tests {
             .collect();
         let index_offset = bin.len();
         bin.extend(t.iter().flatten().flat_map(|i| i.to_le_bytes()));
-        std::fs::write(dir.path().join("box.bin"), &bin).expect("bin");
         let json = format!(
             r#"{{"asset":{{"version":"2.0"}},"scene":0,"scenes":[{{"nodes":[0]}}],
             "nodes":[{{"translation":[0,1,0],"children":[1]}},{{"scale":[2,2,2],"mesh":0}}],
             "meshes":[{{"primitives":[{{"attributes":{{"POSITION":0}},"indices":1}}]}}],
-            "buffers":[{{"uri":"box.bin","byteLength":{}}}],
+            "buffers":[{{"uri":{uri:?},"byteLength":{}}}],
             "bufferViews":[{{"buffer":0,"byteOffset":0,"byteLength":{index_offset}}},
                            {{"buffer":0,"byteOffset":{index_offset},"byteLength":{}}}],
             "accessors":[{{"bufferView":0,"componentType":5126,"count":8,"type":"VEC3","min":[-1,0,-0.5],"max":[1,3,0.5]}},
@@ -318,11 +396,102 @@ mod tests {
             bin.len(),
             bin.len() - index_offset
         );
+        (bin, json)
+    }
+
+    /// The box as a glTF with an external buffer: the node transforms compose (base at 1 m
+    /// up, top at 7 m).
+    #[test]
+    fn a_gltf_box_keeps_its_node_transforms() {
+        let dir = tempfile::tempdir().expect("dir");
+        let (bin, json) = box_gltf("box.bin");
+        std::fs::write(dir.path().join("box.bin"), &bin).expect("bin");
         let path = dir.path().join("box.gltf");
         std::fs::write(&path, json).expect("gltf");
         let mesh = import_mesh(&path).expect("reads").mesh;
         assert_eq!(extents(&mesh), [(-1.0, 1.0), (-2.0, 2.0), (-7.0, -1.0)]);
         assert!((signed_volume(&mesh.0, &mesh.1) - 48.0).abs() < 1e-6);
+    }
+
+    /// A glTF's buffer is read only from inside the glTF's folder: an absolute path, a path
+    /// through `..` (%-escaped or not), a `file:` address, a link out and a FIFO are refused
+    /// by name, and nothing of the file outside is read into the mesh or quoted.
+    #[test]
+    fn a_gltf_reads_no_buffer_outside_its_folder() {
+        let outside = tempfile::tempdir().expect("dir");
+        let (bin, _) = box_gltf("");
+        let secret = outside.path().join("secret.bin");
+        std::fs::write(&secret, &bin).expect("a valid buffer outside");
+        let dir = outside.path().join("mesh");
+        std::fs::create_dir(&dir).expect("dir");
+        std::os::unix::fs::symlink(&secret, dir.join("link.bin")).expect("link");
+        let made = std::process::Command::new("mkfifo")
+            .arg(dir.join("fifo.bin"))
+            .status();
+        assert!(made.is_ok_and(|s| s.success()), "mkfifo");
+        let absolute = secret.display().to_string();
+        let file_uri = format!("file://{absolute}");
+        let cases = [
+            (absolute.as_str(), "leaves the glTF's folder"),
+            ("../secret.bin", "leaves the glTF's folder"),
+            ("%2e%2e/secret.bin", "leaves the glTF's folder"),
+            (file_uri.as_str(), "not a file beside the glTF"),
+            ("https://example.com/box.bin", "not a file beside the glTF"),
+            ("%FF%FE", "malformed %-escape"),
+            ("%zz", "malformed %-escape"),
+            ("link.bin", "a link out of the glTF's folder"),
+            ("fifo.bin", "a FIFO"),
+        ];
+        for (uri, expected) in cases {
+            let (_, json) = box_gltf(uri);
+            let path = dir.join("box.gltf");
+            std::fs::write(&path, json).expect("gltf");
+            let err = import_mesh(&path).err().expect("refused").to_string();
+            assert!(err.contains(expected) && err.contains("buffer 0"), "{uri}: {err}");
+        }
+        let embedded = format!(
+            "data:application/octet-stream;base64,{}",
+            base64_of(&bin)
+        );
+        let (_, json) = box_gltf(&embedded);
+        std::fs::write(dir.join("box.gltf"), json).expect("gltf");
+        let mesh = import_mesh(&dir.join("box.gltf")).expect("an embedded buffer").mesh;
+        assert_eq!(mesh.0.len(), 8);
+    }
+
+    fn base64_of(bytes: &[u8]) -> String {
+        const ALPHABET: &[u8; 64] =
+            b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+        let mut out = String::new();
+        for chunk in bytes.chunks(3) {
+            let n = chunk
+                .iter()
+                .enumerate()
+                .fold(0u32, |n, (k, b)| n | (u32::from(*b) << (16 - 8 * k)));
+            for k in 0..4 {
+                out.push(match k <= chunk.len() {
+                    true => ALPHABET[(n >> (18 - 6 * k)) as usize & 63] as char,
+                    false => '=',
+                });
+            }
+        }
+        out
+    }
+
+    /// An OBJ's material library is never opened: materials are not used.
+    #[test]
+    fn an_obj_opens_no_material_library() {
+        let dir = tempfile::tempdir().expect("dir");
+        let made = std::process::Command::new("mkfifo")
+            .arg(dir.path().join("trap.mtl"))
+            .status();
+        assert!(made.is_ok_and(|s| s.success()), "mkfifo");
+        let path = dir.path().join("box.obj");
+        let text = format!("mtllib trap.mtl\nusemtl a\n{}", obj_text(&box_gltf_frame()));
+        std::fs::write(&path, text).expect("obj");
+        // Opening the FIFO would block this test forever.
+        let mesh = import_mesh(&path).expect("reads").mesh;
+        assert_eq!(mesh.0.len(), 8);
     }
 
     #[test]

@@ -30,7 +30,7 @@ pub fn photo_texture(
     if max_px == 0 {
         return Err(named("texture_px must be at least 1".into()));
     }
-    let bytes = std::fs::read(path).map_err(|e| named(e.to_string()))?;
+    let bytes = vanspr_files::read_regular(path).map_err(|e| named(e.to_string()))?;
     let crc = crc32fast::hash(&bytes);
     let photo = image::load_from_memory(&bytes)
         .map_err(|e| named(format!("not a readable image: {e}")))?

@@ -292,8 +292,9 @@ fn neighbouring_tiles_at_different_levels_leave_no_crack_their_skirts_do_not_cov
     assert!(2.0 * coarse >= worst_gap, "the skirt is deep enough");
 }
 
-/// A window of columns `[first, first + width)` of a north-up raster as a GDAL VRT: the same
-/// pixels, CRS and nodata, its own geotransform (a tile of a mosaic).
+/// A window of columns `[first, first + width)` of a north-up raster as a GeoTIFF (written
+/// through a GDAL VRT, which a manifest may not name itself): the same pixels, CRS and
+/// nodata, its own geotransform (a tile of a mosaic).
 fn column_window(source: &std::path::Path, first: usize, width: usize, out: &std::path::Path) {
     let ds = gdal::Dataset::open(source).expect("open the source");
     let gt = ds.geo_transform().expect("geotransform");
@@ -317,8 +318,9 @@ fn column_window(source: &std::path::Path, first: usize, width: usize, out: &std
         );
     }
     let origin_x = gt[0] + first as f64 * gt[1];
+    let vrt = out.with_extension("vrt");
     std::fs::write(
-        out,
+        &vrt,
         format!(
             r#"<VRTDataset rasterXSize="{width}" rasterYSize="{height}"><SRS>{}</SRS><GeoTransform>{origin_x}, {}, {}, {}, {}, {}</GeoTransform>{bands}</VRTDataset>"#,
             escape(&wkt),
@@ -330,6 +332,11 @@ fn column_window(source: &std::path::Path, first: usize, width: usize, out: &std
         ),
     )
     .expect("write the VRT");
+    let window = gdal::Dataset::open(&vrt).expect("open the VRT");
+    let gtiff = gdal::DriverManager::get_driver_by_name("GTiff").expect("GTiff");
+    window
+        .create_copy(&gtiff, out, &Default::default())
+        .expect("write the GeoTIFF");
 }
 
 /// The Napa NAIP split into a west and an east tile (16 columns shared) mosaics back to the
@@ -339,8 +346,8 @@ fn column_window(source: &std::path::Path, first: usize, width: usize, out: &std
 fn tiles_mosaic_to_the_whole_image_and_coarser_sources_nest_as_a_layer() {
     let dir = tempfile::tempdir().expect("dir");
     let naip = tiles("napa-naip-lidar-1m/naip.tif");
-    column_window(&naip, 0, 100, &dir.path().join("west.vrt"));
-    column_window(&naip, 84, 100, &dir.path().join("east.vrt"));
+    column_window(&naip, 0, 100, &dir.path().join("west.tif"));
+    column_window(&naip, 84, 100, &dir.path().join("east.tif"));
     let block = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../worlds/napa/block.toml");
     let single = crate::build::build_package(&block, &dir.path().join("single.vw"))
         .expect("the block builds");
@@ -366,8 +373,8 @@ fn tiles_mosaic_to_the_whole_image_and_coarser_sources_nest_as_a_layer() {
             original,
             &[
                 imagery(&naip, 4.0),
-                imagery(&dir.path().join("west.vrt"), 1.0),
-                imagery(&dir.path().join("east.vrt"), 1.0),
+                imagery(&dir.path().join("west.tif"), 1.0),
+                imagery(&dir.path().join("east.tif"), 1.0),
             ]
             .concat(),
         );

@@ -85,7 +85,7 @@ pub fn write_index(dir: &Path, name: &str, grid: usize) -> Result<PathBuf, Build
     let mut tiles = Vec::new();
     for k in 0..grid * grid {
         let path = tile_path(dir, name, k);
-        let bytes = std::fs::read(&path).map_err(BuildError::read(&path))?;
+        let bytes = vanspr_files::read_regular(&path).map_err(BuildError::read(&path))?;
         let sections = vanspr_world::package::decode(&path, &bytes)?;
         let tile: TileSection = sections
             .iter()
@@ -156,6 +156,9 @@ pub fn write_index(dir: &Path, name: &str, grid: usize) -> Result<PathBuf, Build
         tiles,
     };
     let path = dir.join(format!("{name}.vwi"));
+    vanspr_world::package::refuse_replacing_other_than(&path, "a tile index", |start| {
+        String::from_utf8_lossy(start).contains(vanspr_world::tiled::INDEX_FORMAT)
+    })?;
     let text = serde_json::to_vec_pretty(&index)
         .map_err(|e| BuildError::Invalid(format!("the index: {e}")))?;
     vanspr_runlog::write_atomically(&path, &text)

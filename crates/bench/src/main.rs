@@ -18,6 +18,7 @@ const SEED_REPLICA: &str = "scenarios/seed-replica.toml";
 mod faults;
 mod front_ends;
 mod lost;
+mod package_open;
 mod straight_calibrated;
 mod straight_points;
 mod suite;
@@ -493,6 +494,21 @@ fn main() {
             Ok(v) => write_results("straight_points", v),
             Err(e) => {
                 eprintln!("vanspr-bench: straight-points: {e:#}");
+                std::process::exit(2);
+            }
+        }
+        return;
+    }
+    // `vanspr-bench package-open [N...]`: how long packages of N objects take to open.
+    if args.get(1).map(String::as_str) == Some("package-open") {
+        let mut counts: Vec<usize> = args[2..].iter().filter_map(|n| n.parse().ok()).collect();
+        if counts.is_empty() {
+            counts = vec![30_000, 1_000_000];
+        }
+        match package_open::run(&counts) {
+            Ok(v) => write_results("package_open", v),
+            Err(e) => {
+                eprintln!("vanspr-bench: package-open: {e:#}");
                 std::process::exit(2);
             }
         }

@@ -126,8 +126,81 @@ fn le_u64(b: &[u8], at: usize) -> u64 {
     u64::from_le_bytes(a)
 }
 
-/// Parse and verify package bytes read from `path` (named in errors).
+/// A section of package bytes in memory, borrowed from them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct SectionRef<'a> {
+    /// Name.
+    pub name: &'a str,
+    /// Contents.
+    pub bytes: &'a [u8],
+}
+
+/// A package's sections, borrowed, in the order of its index and found by name.
+#[derive(Debug, Default)]
+pub struct Sections<'a> {
+    ordered: Vec<SectionRef<'a>>,
+    by_name: std::collections::HashMap<&'a str, usize, foldhash::fast::FixedState>,
+}
+
+impl<'a> Sections<'a> {
+    /// Add a section; false (and nothing added) where one of its name is already in.
+    pub fn insert(&mut self, section: SectionRef<'a>) -> bool {
+        use std::collections::hash_map::Entry;
+        match self.by_name.entry(section.name) {
+            Entry::Occupied(_) => false,
+            Entry::Vacant(slot) => {
+                slot.insert(self.ordered.len());
+                self.ordered.push(section);
+                true
+            }
+        }
+    }
+
+    /// The contents of the section `name`.
+    pub fn get(&self, name: &str) -> Option<&'a [u8]> {
+        self.position(name).map(|k| self.ordered[k].bytes)
+    }
+
+    /// Where the section `name` is in the order, looked at first at `guess`: read in the
+    /// order they were written, a million objects' sections are found without a hash lookup
+    /// (and its cache misses) each.
+    pub fn position_near(&self, name: &str, guess: usize) -> Option<usize> {
+        match self.ordered.get(guess) {
+            Some(s) if s.name == name => Some(guess),
+            _ => self.position(name),
+        }
+    }
+
+    fn position(&self, name: &str) -> Option<usize> {
+        self.by_name.get(name).copied()
+    }
+
+    /// The section at `position` in the order.
+    pub fn at(&self, position: usize) -> &SectionRef<'a> {
+        &self.ordered[position]
+    }
+
+    /// Every section, in order.
+    pub fn iter(&self) -> impl Iterator<Item = &SectionRef<'a>> {
+        self.ordered.iter()
+    }
+}
+
+/// Parse and verify package bytes read from `path` (named in errors), copying each section.
 pub fn decode(path: &Path, bytes: &[u8]) -> Result<Vec<Section>, PackageError> {
+    Ok(index(path, bytes)?
+        .ordered
+        .into_iter()
+        .map(|s| Section {
+            name: s.name.to_string(),
+            bytes: s.bytes.to_vec(),
+        })
+        .collect())
+}
+
+/// Parse and verify package bytes read from `path` (named in errors): their sections,
+/// borrowed.
+pub fn index<'a>(path: &Path, bytes: &'a [u8]) -> Result<Sections<'a>, PackageError> {
     let corrupt = |m: String| PackageError::Corrupt {
         path: path.to_path_buf(),
         message: m,
@@ -170,21 +243,17 @@ pub fn decode(path: &Path, bytes: &[u8]) -> Result<Vec<Section>, PackageError> {
     if crc32fast::hash(index) != le_u32(bytes, 32) {
         return Err(corrupt("section index checksum mismatch".into()));
     }
-    let mut sections = Vec::with_capacity(count);
-    let mut names = std::collections::HashSet::new();
+    let mut sections = Sections {
+        ordered: Vec::with_capacity(count),
+        by_name: std::collections::HashMap::with_capacity_and_hasher(count, Default::default()),
+    };
     for entry in index.chunks_exact(INDEX_ENTRY_LEN) {
         let name_end = entry[..NAME_LEN]
             .iter()
             .position(|b| *b == 0)
             .unwrap_or(NAME_LEN);
         let name = std::str::from_utf8(&entry[..name_end])
-            .map_err(|_| corrupt("a section name is not UTF-8".into()))?
-            .to_string();
-        if !names.insert(name.clone()) {
-            return Err(corrupt(format!(
-                "section {name:?} appears twice in the index"
-            )));
-        }
+            .map_err(|_| corrupt("a section name is not UTF-8".into()))?;
         let (offset, len) = (le_u64(entry, 40) as usize, le_u64(entry, 48) as usize);
         let end = offset
             .checked_add(len)
@@ -196,18 +265,24 @@ pub fn decode(path: &Path, bytes: &[u8]) -> Result<Vec<Section>, PackageError> {
                 "section {name:?} checksum mismatch: the file is damaged"
             )));
         }
-        sections.push(Section {
-            name,
-            bytes: data.to_vec(),
-        });
+        if !sections.insert(SectionRef { name, bytes: data }) {
+            return Err(corrupt(format!(
+                "section {name:?} appears twice in the index"
+            )));
+        }
     }
     Ok(sections)
 }
 
-/// Read and verify a package file. Nothing is allocated on trust: the file must be a regular
-/// file whose size the header states, checked before its bytes are read (`/dev/zero` given as
-/// a world is refused, not read until memory runs out).
+/// Read and verify a package file ([`read_bytes`], then [`decode`]).
 pub fn read(path: &Path) -> Result<Vec<Section>, PackageError> {
+    decode(path, &read_bytes(path)?)
+}
+
+/// A package file's bytes, unverified but for their length. Nothing is allocated on trust:
+/// the file must be a regular file whose size the header states, checked before its bytes are
+/// read (`/dev/zero` given as a world is refused, not read until memory runs out).
+pub fn read_bytes(path: &Path) -> Result<Vec<u8>, PackageError> {
     use std::io::Read;
     let io = |source| PackageError::Io {
         path: path.to_path_buf(),
@@ -245,12 +320,15 @@ pub fn read(path: &Path) -> Result<Vec<Section>, PackageError> {
     file.take(file_len.saturating_sub(HEADER_LEN as u64))
         .read_to_end(&mut bytes)
         .map_err(io)?;
-    decode(path, &bytes)
+    Ok(bytes)
 }
 
-/// Write a package atomically: a temporary file beside it, then a rename.
+/// Write a package atomically: a temporary file beside it, then a rename. Replaces only a
+/// package: an existing file that is anything else (the manifest, a source raster, a mesh's
+/// buffer, a folder, a FIFO) is refused, so a mistyped `-o` never destroys an input.
 pub fn write(path: &Path, sections: &[Section]) -> Result<(), PackageError> {
     use std::io::Write;
+    refuse_replacing_other_than(path, "a world package", |start| start.starts_with(MAGIC))?;
     let bytes = encode(sections).map_err(|e| PackageError::Corrupt {
         path: path.to_path_buf(),
         message: e.to_string(),
@@ -281,6 +359,34 @@ pub fn write(path: &Path, sections: &[Section]) -> Result<(), PackageError> {
     std::fs::rename(&tmp, path).map_err(|source| PackageError::Io {
         path: path.to_path_buf(),
         source,
+    })
+}
+
+/// Refuse to replace `path` where it exists and is not `what` (`is_what` judges the first
+/// 64 bytes of a regular file).
+pub fn refuse_replacing_other_than(
+    path: &Path,
+    what: &str,
+    is_what: impl Fn(&[u8]) -> bool,
+) -> Result<(), PackageError> {
+    use std::io::Read;
+    let Ok(found) = std::fs::metadata(path) else {
+        return Ok(());
+    };
+    let replaceable = found.is_file()
+        && std::fs::File::open(path).is_ok_and(|mut file| {
+            let mut start = [0u8; 64];
+            let n = file.read(&mut start).unwrap_or(0);
+            is_what(&start[..n])
+        });
+    if replaceable {
+        return Ok(());
+    }
+    Err(PackageError::Corrupt {
+        path: path.to_path_buf(),
+        message: format!(
+            "exists and is not {what}: an output replaces only what it wrote, never an input; choose another output path"
+        ),
     })
 }
 
@@ -373,6 +479,44 @@ mod tests {
         std::fs::write(&path, &bytes[..30]).expect("write");
         let err = read(&path).expect_err("a stump").to_string();
         assert!(err.contains("not a vworld package"), "{err}");
+    }
+
+    #[test]
+    fn a_package_replaces_only_a_package() {
+        let dir = tempfile::tempdir().expect("dir");
+        let package = dir.path().join("w.vw");
+        write(&package, &sample()).expect("a new package");
+        write(&package, &sample()).expect("a package over a package");
+        let manifest = dir.path().join("w.toml");
+        std::fs::write(&manifest, "format = \"vworld-manifest/2\"\n").expect("manifest");
+        let to_package = dir.path().join("current.vw");
+        std::os::unix::fs::symlink(&package, &to_package).expect("link");
+        write(&to_package, &sample()).expect("the link replaced, its package kept");
+        assert!(package.is_file());
+        let to_manifest = dir.path().join("link.vw");
+        std::os::unix::fs::symlink(&manifest, &to_manifest).expect("link");
+        for input in [manifest.clone(), dir.path().to_path_buf(), to_manifest] {
+            let err = write(&input, &sample()).expect_err("not a package").to_string();
+            assert!(err.contains("exists and is not a world package"), "{err}");
+        }
+        assert_eq!(
+            std::fs::read_to_string(&manifest).expect("kept"),
+            "format = \"vworld-manifest/2\"\n"
+        );
+    }
+
+    #[test]
+    fn sections_are_found_by_name_whatever_the_guess() {
+        let bytes = encode(&sample()).expect("encode");
+        let sections = index(Path::new("w.vw"), &bytes).expect("index");
+        for guess in [0, 1, 2, usize::MAX] {
+            let k = sections
+                .position_near("terrain/0/vertices", guess)
+                .expect("found");
+            assert_eq!(sections.at(k).bytes.len(), 256);
+            assert_eq!(sections.position_near("terrain/1/vertices", guess), None);
+        }
+        assert_eq!(sections.get("metadata"), Some(&b"{\"a\":1}"[..]));
     }
 
     #[test]

@@ -5,7 +5,7 @@ use std::path::Path;
 use crate::imagery::{layer_levels, levels_per_tile, tile_layer, LayerTiles, Raster};
 use crate::map_index::MapLevel;
 use crate::metadata::{ImageryLayer, LayerSource, LodInfo, Metadata, MAX_IMAGERY_LAYERS};
-use crate::package::{self, PackageError, Section};
+use crate::package::{self, PackageError, SectionRef, Sections};
 
 /// One level of the terrain: f32 NED offsets from the level's centre, and counter-clockwise
 /// triangles.
@@ -66,13 +66,6 @@ pub struct ObjectTexture {
     pub height: usize,
     /// Luma.
     pub gray: Vec<u8>,
-}
-
-fn section<'a>(sections: &'a [Section], name: &str) -> Option<&'a [u8]> {
-    sections
-        .iter()
-        .find(|s| s.name == name)
-        .map(|s| s.bytes.as_slice())
 }
 
 impl World {
@@ -161,22 +154,37 @@ impl World {
                 path: path.to_path_buf(),
                 source,
             })?;
-            return Self::from_sections(path, &crate::tiled::sections(path, &text)?);
+            let sections = crate::tiled::sections(path, &text)?;
+            let mut borrowed = Sections::default();
+            for s in &sections {
+                if !borrowed.insert(SectionRef {
+                    name: &s.name,
+                    bytes: &s.bytes,
+                }) {
+                    return Err(PackageError::Corrupt {
+                        path: path.to_path_buf(),
+                        message: format!("section {:?} comes from two tiles", s.name),
+                    });
+                }
+            }
+            return Self::from_sections(path, borrowed);
         }
-        Self::from_sections(path, &package::read(path)?)
+        let bytes = package::read_bytes(path)?;
+        Self::from_sections(path, package::index(path, &bytes)?)
     }
 
     /// [`World::open`] on package bytes already in memory, read from `path` (named in errors).
     pub fn from_bytes(path: &Path, bytes: &[u8]) -> Result<Self, PackageError> {
-        Self::from_sections(path, &package::decode(path, bytes)?)
+        Self::from_sections(path, package::index(path, bytes)?)
     }
 
-    fn from_sections(path: &Path, sections: &[Section]) -> Result<Self, PackageError> {
-        let package = Contents { path, sections };
-        if sections
-            .iter()
-            .any(|s| s.name == crate::tiled::TILE_SECTION)
-        {
+    fn from_sections(path: &Path, sections: Sections) -> Result<Self, PackageError> {
+        let package = Contents {
+            path,
+            sections,
+            next: std::cell::Cell::new(0),
+        };
+        if package.sections.get(crate::tiled::TILE_SECTION).is_some() {
             return Err(package
                 .corrupt("one tile of a tiled world, not a world: open its index (.vwi)".into()));
         }
@@ -219,11 +227,14 @@ impl World {
     }
 }
 
-/// A package's sections as read, for the validation steps of [`World::open`]; every error
-/// names the package.
+/// A package's sections as read, found by name (a package of a million objects has
+/// millions of sections), for the validation steps of [`World::open`]; every error names the
+/// package.
 struct Contents<'a> {
     path: &'a Path,
-    sections: &'a [Section],
+    sections: Sections<'a>,
+    /// Where the section after the last one found is.
+    next: std::cell::Cell<usize>,
 }
 
 impl Contents<'_> {
@@ -236,7 +247,12 @@ impl Contents<'_> {
 
     /// The section `name`, or the error `missing` says.
     fn get(&self, name: &str, missing: impl FnOnce() -> String) -> Result<&[u8], PackageError> {
-        section(self.sections, name).ok_or_else(|| self.corrupt(missing()))
+        let k = self
+            .sections
+            .position_near(name, self.next.get())
+            .ok_or_else(|| self.corrupt(missing()))?;
+        self.next.set(k + 1);
+        Ok(self.sections.at(k).bytes)
     }
 
     /// The map index's levels, each checked against its metadata entry.
@@ -277,17 +293,20 @@ impl Contents<'_> {
                     .map(|o| ("object", o.vertices, o.triangles)),
             );
         let mut counters = std::collections::BTreeMap::new();
-        let mut tiles = Vec::new();
+        let mut tiles = Vec::with_capacity(metadata.terrain.len() + metadata.objects.len());
+        // One name buffer for all: a million objects are two million names.
+        let mut name = String::new();
         for (kind, vertex_count, triangle_count) in meshes {
+            use std::fmt::Write;
             let counter = counters.entry(kind).or_insert(0usize);
             let level = *counter;
             *counter += 1;
-            let v = self.get(&format!("{kind}/{level}/vertices"), || {
-                format!("{kind} {level} has no vertices")
-            })?;
-            let t = self.get(&format!("{kind}/{level}/triangles"), || {
-                format!("{kind} {level} has no triangles")
-            })?;
+            name.clear();
+            let _ = write!(name, "{kind}/{level}/vertices");
+            let v = self.get(&name, || format!("{kind} {level} has no vertices"))?;
+            name.clear();
+            let _ = write!(name, "{kind}/{level}/triangles");
+            let t = self.get(&name, || format!("{kind} {level} has no triangles"))?;
             if v.len() != vertex_count * 12 || t.len() != triangle_count * 12 {
                 return Err(self.corrupt(format!("{kind} {level}: {} vertex and {} triangle bytes for {vertex_count} vertices and {triangle_count} triangles", v.len(), t.len())));
             }

@@ -72,7 +72,7 @@ fn data_record(record: &[u8], rows: usize) -> Result<Vec<Option<f32>>, String> {
 
 /// Read a DTED file; voids are filled by interpolation and counted.
 pub fn read_dted(path: &Path) -> Result<Heightfield, IngestError> {
-    let bytes = std::fs::read(path).map_err(|source| IngestError::Io {
+    let bytes = vanspr_files::read_regular(path).map_err(|source| IngestError::Io {
         path: path.to_path_buf(),
         source,
     })?;

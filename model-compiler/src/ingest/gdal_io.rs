@@ -29,19 +29,48 @@ pub(crate) enum CrsFrom<'a> {
     Raster,
 }
 
+/// The GDAL formats a manifest's raster may be in: those whose file holds its own pixels
+/// (with at most sidecars of its own name). A VRT can read any file on the machine as raw
+/// pixels, WMS and the like fetch from the network, PDS labels point anywhere: a source
+/// brings in its own pixels, and only those.
+const SELF_CONTAINED_RASTER_FORMATS: [&str; 24] = [
+    "GTiff", "COG", "PNG", "JPEG", "JP2OpenJPEG", "JPEG2000", "JP2ECW", "ECW", "MrSID",
+    "JP2MrSID", "DTED", "SRTMHGT", "HFA", "NITF", "AAIGrid", "USGSDEM", "GPKG", "WEBP", "BMP",
+    "GIF", "BT", "GSBG", "GS7BG", "EHdr",
+];
+
 /// Open `path` as a north-up georeferenced raster, or say why it is not one.
 pub(crate) fn open_north_up(path: &Path, crs_from: CrsFrom<'_>) -> Result<GeoRaster, IngestError> {
     let crs = match crs_from {
         CrsFrom::RasterOrManifest(crs) => crs,
         CrsFrom::Raster => None,
     };
-    if !path.is_file() {
-        return Err(IngestError::Io {
-            path: path.to_path_buf(),
-            source: std::io::Error::from(std::io::ErrorKind::NotFound),
-        });
-    }
-    let dataset = Dataset::open(path).map_err(|e| gdal_error(path, "GDAL cannot read it", e))?;
+    vanspr_files::require_regular(path).map_err(|source| IngestError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let options = gdal::DatasetOptions {
+        open_flags: gdal::GdalOpenFlags::GDAL_OF_RASTER | gdal::GdalOpenFlags::GDAL_OF_READONLY,
+        allowed_drivers: Some(&SELF_CONTAINED_RASTER_FORMATS),
+        ..Default::default()
+    };
+    let dataset = Dataset::open_ex(path, options).map_err(|e| {
+        // Said from the file's first bytes: opening it with any other driver is what must
+        // not happen.
+        let xml = vanspr_files::read_regular(path)
+            .is_ok_and(|bytes| bytes.trim_ascii_start().starts_with(b"<"));
+        match xml {
+            true => IngestError::format(
+                path,
+                "an XML raster (a VRT, WMS or the like), which names other files or addresses: a manifest's source holds its own pixels; convert it (gdal_translate -of GTiff)",
+            ),
+            false => gdal_error(
+                path,
+                "not a raster in a format a manifest may name (GeoTIFF, PNG or JPEG with a world file, JPEG 2000, DTED, HFA, NITF, GeoPackage and the like, whose file holds its own pixels)",
+                e,
+            ),
+        }
+    })?;
     let geotransform = dataset
         .geo_transform()
         .map_err(|e| gdal_error(path, "no georeference (geotransform)", e))?;

@@ -98,7 +98,7 @@ impl GeoidGrid {
     /// Read a GTX grid: a 40-byte big-endian header (south, west, steps in degrees; rows,
     /// columns) and rows of f32 from the south.
     pub fn read_gtx(path: &Path) -> Result<Self, IngestError> {
-        let bytes = std::fs::read(path).map_err(|source| IngestError::Io {
+        let bytes = vanspr_files::read_regular(path).map_err(|source| IngestError::Io {
             path: path.to_path_buf(),
             source,
         })?;

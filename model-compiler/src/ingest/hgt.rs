@@ -39,7 +39,7 @@ pub fn read_hgt(path: &Path) -> Result<Heightfield, IngestError> {
             "an .hgt file is named by its south-west corner, like N00E006.hgt",
         )
     })?;
-    let bytes = std::fs::read(path).map_err(|source| IngestError::Io {
+    let bytes = vanspr_files::read_regular(path).map_err(|source| IngestError::Io {
         path: path.to_path_buf(),
         source,
     })?;
