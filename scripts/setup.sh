@@ -7,6 +7,8 @@
 #   clang     libclang, which the opencv crate's binding generator needs
 #   GDAL/PROJ raster and CRS I/O for vworld; proj-data carries the geoid grids (EGM96, EGM2008)
 #   Vulkan    Mesa's software driver (lavapipe), so headless rendering runs without a GPU
+#   strace    the hostile-input tests check that nothing outside a log or a manifest's sources
+#             is opened
 set -euo pipefail
 
 packages=(
@@ -15,6 +17,7 @@ packages=(
   libopencv-video-dev libopencv-dnn-dev
   libgdal-dev gdal-bin libproj-dev proj-data proj-bin
   mesa-vulkan-drivers libvulkan1 vulkan-tools
+  strace
 )
 
 missing=()

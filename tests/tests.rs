@@ -6,6 +6,7 @@ mod check_log;
 mod filter_consistency;
 mod fly;
 mod fuzz_regressions;
+mod hostile_inputs;
 mod inertial;
 mod stands_alone;
 mod tight_update;

@@ -12,12 +12,14 @@ pub type Entry = fn(&[u8]);
 
 /// The fuzz targets by name, with their entry points.
 #[allow(dead_code)]
-pub const TARGETS: [(&str, Entry); 5] = [
+pub const TARGETS: [(&str, Entry); 7] = [
     ("package", package),
     ("runlog_csv", runlog_csv),
     ("runlog_text", runlog_text),
     ("manifest", manifest),
     ("frame", frame),
+    ("mesh", mesh),
+    ("log_folder", log_folder),
 ];
 
 /// A world package's bytes: header, index, checksums, then the metadata's meaning and every
@@ -137,3 +139,85 @@ pub fn frame(data: &[u8]) {
     let _ = vanspr_vision::image_io::decode_gray(path, bytes, 1);
     let _ = vanspr_vision::image_io::decode_gray(path, bytes, u32::from(factor % 8));
 }
+
+/// A measured object's mesh as `vworld` imports it: the first byte picks OBJ, glTF or GLB,
+/// the rest is the file. The mesh's folder does not exist, so a buffer it names outside
+/// itself is refused, never read.
+pub fn mesh(data: &[u8]) {
+    let Some((&which, bytes)) = data.split_first() else {
+        return;
+    };
+    let name = ["obj", "gltf", "glb"][usize::from(which % 3)];
+    let path = Path::new("fuzz-mesh-folder-that-does-not-exist").join(format!("mesh.{name}"));
+    let _ = vworld::mesh_import::import_mesh_bytes(&path, bytes);
+}
+
+/// A run log folder read from disk, as `check-log` and `fly` read it, with one of its files
+/// made special: the first byte picks the file (`run.toml`, `imu0/sensor.yaml`,
+/// `imu0/data.csv`, `cam0/sensor.yaml`, `cam0/data.csv`) and what it is (the rest of the
+/// input as its text, a FIFO, a link to `/dev/zero`, a link to a file outside the log, a
+/// folder); the other files are the fixture's. The reader must refuse the special ones
+/// before it opens them: a FIFO would block it, `/dev/zero` would exhaust its memory.
+pub fn log_folder(data: &[u8]) {
+    let Some((&which, text)) = data.split_first() else {
+        return;
+    };
+    let Ok(dir) = tempfile_dir() else {
+        return;
+    };
+    let files = [
+        ("run.toml", RUN_TOML),
+        ("imu0/sensor.yaml", IMU_SENSOR),
+        ("imu0/data.csv", IMU_ROWS),
+        ("cam0/sensor.yaml", CAMERA_SENSOR),
+        ("cam0/data.csv", FRAMES),
+    ];
+    let written = files.iter().all(|(name, body)| {
+        let path = dir.join(name);
+        path.parent().is_some_and(|p| std::fs::create_dir_all(p).is_ok())
+            && std::fs::write(&path, body).is_ok()
+    });
+    let (target, _) = files[usize::from(which % 5)];
+    let target = dir.join(target);
+    let special = match (which / 5) % 5 {
+        0 => std::fs::write(&target, text).is_ok(),
+        1 => {
+            std::fs::remove_file(&target).is_ok()
+                && std::process::Command::new("mkfifo")
+                    .arg(&target)
+                    .status()
+                    .is_ok_and(|s| s.success())
+        }
+        2 => std::fs::remove_file(&target).is_ok() && std::os::unix::fs::symlink("/dev/zero", &target).is_ok(),
+        3 => {
+            let outside = dir.with_extension("outside");
+            std::fs::write(&outside, text).is_ok()
+                && std::fs::remove_file(&target).is_ok()
+                && std::os::unix::fs::symlink(&outside, &target).is_ok()
+        }
+        _ => std::fs::remove_file(&target).is_ok() && std::fs::create_dir(&target).is_ok(),
+    };
+    if written && special {
+        let _ = vanspr_runlog::RunLog::read(&dir);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_file(dir.with_extension("outside"));
+}
+
+/// A fresh folder under the system's temporary folder.
+fn tempfile_dir() -> std::io::Result<std::path::PathBuf> {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    static NEXT: AtomicUsize = AtomicUsize::new(0);
+    let dir = std::env::temp_dir().join(format!(
+        "vanspr-fuzz-log-{}-{}",
+        std::process::id(),
+        NEXT.fetch_add(1, Ordering::Relaxed)
+    ));
+    std::fs::create_dir_all(&dir)?;
+    Ok(dir)
+}
+
+const RUN_TOML: &str = "format = \"vanspr-run/1\"\nname = \"fuzz\"\nepoch = \"relative\"\n[init]\ntimestamp_ns = 1000000000\nlat_deg = 35.0\nlon_deg = -117.9\nh_m = 0.0\nvel_ned_mps = [0.0, 0.0, 0.0]\nrpy_deg = [0.0, 0.0, 0.0]\nsigma_pos_ned_m = [1.0, 1.0, 1.0]\nsigma_vel_ned_mps = [0.01, 0.01, 0.01]\nsigma_rpy_deg = [0.01, 0.01, 0.01]\n";
+const IMU_ROWS: &str = "#timestamp [ns],w_RS_S_x [rad s^-1],w_RS_S_y [rad s^-1],w_RS_S_z [rad s^-1],a_RS_S_x [m s^-2],a_RS_S_y [m s^-2],a_RS_S_z [m s^-2]\n1010000000,0.0,0.0,0.0,0.0,0.0,-9.8\n1020000000,0.0,0.0,0.0,0.0,0.0,-9.8\n";
+const CAMERA_SENSOR: &str = "sensor_type: camera\nrate_hz: 2.0\nresolution: [800, 533]\ncamera_model: pinhole\nintrinsics: [1110.0, 1110.0, 400.0, 266.5]\ndistortion_model: radtan\ndistortion_coefficients: [-0.17362, 0.20613, 0.0, 0.0]\nT_BS:\n  cols: 4\n  rows: 4\n  data: [0.0, 0.0, 1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]\n";
+const FRAMES: &str = "#timestamp [ns],filename\n1015000000,1015000000.png\n";

@@ -35,14 +35,21 @@ type FileMesh = (Vec<[f64; 3]>, Vec<[u32; 3]>, Option<Vec<[f32; 2]>>);
 /// Read the mesh at `path` (`.obj`, `.gltf` or `.glb`) into the object frame, or say what is
 /// wrong with it, naming the file.
 pub fn import_mesh(path: &Path) -> Result<ImportedMesh, BuildError> {
+    let bytes = vanspr_files::read_regular(path).map_err(BuildError::read(path))?;
+    import_mesh_bytes(path, &bytes)
+}
+
+/// [`import_mesh`] on the bytes of the file at `path`, already read (a glTF's external
+/// buffers are still looked for beside `path`).
+pub fn import_mesh_bytes(path: &Path, bytes: &[u8]) -> Result<ImportedMesh, BuildError> {
     let named = |m: String| BuildError::source(path, m);
     let extension = path
         .extension()
         .and_then(|e| e.to_str())
         .map(str::to_ascii_lowercase);
     let (gltf_vertices, triangles, uv) = match extension.as_deref() {
-        Some("obj") => read_obj(path).map_err(named)?,
-        Some("gltf") | Some("glb") => read_gltf(path).map_err(named)?,
+        Some("obj") => read_obj(bytes).map_err(named)?,
+        Some("gltf") | Some("glb") => read_gltf(path, bytes).map_err(named)?,
         _ => return Err(named("a mesh must be .obj, .gltf or .glb".into())),
     };
     if triangles.is_empty() {
@@ -96,16 +103,15 @@ pub fn import_mesh(path: &Path) -> Result<ImportedMesh, BuildError> {
     })
 }
 
-fn read_obj(path: &Path) -> Result<FileMesh, String> {
+fn read_obj(bytes: &[u8]) -> Result<FileMesh, String> {
     let options = tobj::LoadOptions {
         triangulate: true,
         single_index: true,
         ..Default::default()
     };
-    let bytes = vanspr_files::read_regular(path).map_err(|e| e.to_string())?;
     // Materials are not used (a texture comes from the manifest's photo), so a `mtllib` line
     // opens nothing: a mesh brings in no file it was not named with.
-    let (models, _) = tobj::load_obj_buf(&mut bytes.as_slice(), &options, |_| {
+    let (models, _) = tobj::load_obj_buf(&mut &bytes[..], &options, |_| {
         Err(tobj::LoadError::OpenFileFailed)
     })
     .map_err(|e| format!("not a readable OBJ: {e}"))?;
@@ -147,10 +153,9 @@ fn read_obj(path: &Path) -> Result<FileMesh, String> {
     Ok((vertices, triangles, uv))
 }
 
-fn read_gltf(path: &Path) -> Result<FileMesh, String> {
-    let bytes = vanspr_files::read_regular(path).map_err(|e| e.to_string())?;
+fn read_gltf(path: &Path, bytes: &[u8]) -> Result<FileMesh, String> {
     let gltf::Gltf { document, blob } =
-        gltf::Gltf::from_slice(&bytes).map_err(|e| format!("not a readable glTF: {e}"))?;
+        gltf::Gltf::from_slice(bytes).map_err(|e| format!("not a readable glTF: {e}"))?;
     let dir = path
         .parent()
         .filter(|d| !d.as_os_str().is_empty())

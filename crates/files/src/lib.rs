@@ -51,6 +51,31 @@ pub fn read_regular(path: &Path) -> std::io::Result<Vec<u8>> {
     std::fs::read(path)
 }
 
+/// The bytes of the regular file `path` ([`require_regular`] first), refused unread where it
+/// holds more than `most_bytes`: what a format can hold bounds what is read.
+pub fn read_regular_at_most(path: &Path, most_bytes: u64) -> std::io::Result<Vec<u8>> {
+    require_regular(path)?;
+    let size = std::fs::metadata(path)?.len();
+    if size > most_bytes {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("{size} bytes, more than the {most_bytes} such a file can hold: refused unread"),
+        ));
+    }
+    use std::io::Read;
+    let mut bytes = Vec::with_capacity(size as usize);
+    std::fs::File::open(path)?
+        .take(most_bytes + 1)
+        .read_to_end(&mut bytes)?;
+    if bytes.len() as u64 > most_bytes {
+        return Err(std::io::Error::new(
+            std::io::ErrorKind::InvalidData,
+            format!("grew past the {most_bytes} bytes such a file can hold while it was read"),
+        ));
+    }
+    Ok(bytes)
+}
+
 /// The text of the regular file `path` ([`require_regular`] first).
 pub fn read_regular_to_string(path: &Path) -> std::io::Result<String> {
     require_regular(path)?;

@@ -3,6 +3,7 @@
 use std::path::Path;
 
 use crate::error::{Error, ErrorKind};
+use crate::problem::quoted;
 
 /// One data row with its location, for error messages that name file, line and field.
 pub(crate) struct Row<'a> {
@@ -29,9 +30,9 @@ impl Row<'_> {
     fn parsed<T: std::str::FromStr>(&self, i: usize, what: &str) -> Result<T, Error> {
         self.field(i).parse::<T>().map_err(|_| {
             let msg = format!(
-                "field `{}`: cannot read {:?} as {what}",
+                "field `{}`: cannot read {} as {what}",
                 self.column_name(i),
-                self.field(i)
+                quoted(self.field(i))
             );
             self.error(ErrorKind::Parse, msg)
         })
@@ -49,7 +50,10 @@ impl Row<'_> {
             let msg = format!(
                 "field `{}` is {}; a finite value is required",
                 self.column_name(i),
-                self.field(i)
+                match self.field(i).len() {
+                    0..=60 => self.field(i).to_string(),
+                    _ => quoted(self.field(i)),
+                }
             );
             return Err(self.error(ErrorKind::NotFinite, msg));
         }
@@ -84,7 +88,11 @@ impl Row<'_> {
             "0" => Ok(false),
             "1" => Ok(true),
             other => {
-                let msg = format!("field `{}`: {other:?} is not 0 or 1", self.column_name(i));
+                let msg = format!(
+                    "field `{}`: {} is not 0 or 1",
+                    self.column_name(i),
+                    quoted(other)
+                );
                 Err(self.error(ErrorKind::Parse, msg))
             }
         }

@@ -45,7 +45,7 @@ impl Error {
             kind,
             path: path.to_path_buf(),
             line,
-            message: message.into(),
+            message: crate::problem::readable(message.into()),
         }
     }
 

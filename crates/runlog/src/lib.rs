@@ -13,6 +13,7 @@
 //! "Validation" and tested in this crate. Conventions: `docs/conventions.md`.
 #![deny(missing_docs)]
 
+pub mod bounds;
 pub mod check;
 mod csvio;
 mod error;

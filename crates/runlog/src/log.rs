@@ -48,18 +48,26 @@ impl RunLog {
         )?;
         let camera = read_camera(dir, &mut problems)?;
         if let (Some(camera), Some(last)) = (&camera, imu.samples.last()) {
-            let late = camera.frames.iter().filter(|f| f.t_ns > last.t_ns).count();
+            // In the IMU's clock, where the filter is: t_imu = t_cam + timeshift.
+            let shift_ns = (camera.sensor.timeshift_cam_imu_s.unwrap_or(0.0) * 1e9).round() as i64;
+            let late = camera
+                .frames
+                .iter()
+                .filter(|f| f.t_ns.saturating_add(shift_ns) > last.t_ns)
+                .count();
             if late > 0 {
                 problems.push(Problem::file(
                     &dir.join("cam0/data.csv"),
                     format!(
-                        "{late} frames are stamped after the IMU stream's last row ({} ns); the filter cannot propagate to them, so they give no update",
+                        "{late} frames are stamped (with the stated timeshift_cam_imu of {} s applied) after the IMU stream's last row ({} ns); the filter cannot propagate to them, so they give no update",
+                        camera.sensor.timeshift_cam_imu_s.unwrap_or(0.0),
                         last.t_ns
                     ),
                 ));
             }
         }
         let truth = read_truth(dir, &mut problems)?;
+        let problems = crate::problem::summarized(problems);
         Ok(Self {
             dir: dir.to_path_buf(),
             run,

@@ -19,7 +19,7 @@ impl Problem {
         Self {
             path: path.to_path_buf(),
             line: Some(line),
-            message: message.into(),
+            message: readable(message.into()),
         }
     }
 
@@ -27,8 +27,129 @@ impl Problem {
         Self {
             path: path.to_path_buf(),
             line: None,
-            message: message.into(),
+            message: readable(message.into()),
         }
+    }
+}
+
+/// The longest message kept whole, characters: a field of a hostile file quoted in a message
+/// (10 MB of it) is cut, not echoed.
+const MESSAGE_CHARS: usize = 600;
+
+/// `message` cut to [`MESSAGE_CHARS`], saying how much was cut.
+pub(crate) fn readable(message: String) -> String {
+    match message.char_indices().nth(MESSAGE_CHARS) {
+        Some((cut, _)) => format!(
+            "{}... (message cut: {} bytes in all)",
+            &message[..cut],
+            message.len()
+        ),
+        None => message,
+    }
+}
+
+/// `text` (a field of a user's file) quoted for a message, cut to a readable length.
+pub(crate) fn quoted(text: &str) -> String {
+    const SHOWN: usize = 60;
+    match text.char_indices().nth(SHOWN) {
+        Some((cut, _)) => format!("{:?}... ({} bytes)", &text[..cut], text.len()),
+        None => format!("{text:?}"),
+    }
+}
+
+/// How many problems of one kind in one file are listed one by one before the rest are
+/// counted.
+const LISTED_PER_KIND: usize = 5;
+
+/// `problems` with the repeats of each kind in each file (the same message but for its
+/// numbers: a million duplicate rows) cut to the first [`LISTED_PER_KIND`], then one line
+/// counting the rest and the lines they span. Order kept.
+pub(crate) fn summarized(problems: Vec<Problem>) -> Vec<Problem> {
+    use std::collections::HashMap;
+    let kind = |p: &Problem| {
+        let shape: String = p
+            .message
+            .chars()
+            .map(|c| if c.is_ascii_digit() { '#' } else { c })
+            .collect();
+        (p.path.clone(), shape)
+    };
+    // For each kind: how many seen, and the first and last line of those not listed.
+    let mut seen: HashMap<(PathBuf, String), (usize, Option<(u64, u64)>)> = HashMap::new();
+    let mut kept = Vec::new();
+    let mut order = Vec::new();
+    for problem in problems {
+        let key = kind(&problem);
+        let entry = seen.entry(key.clone()).or_insert_with(|| {
+            order.push((key, kept.len()));
+            (0, None)
+        });
+        entry.0 += 1;
+        if entry.0 <= LISTED_PER_KIND {
+            kept.push(Some(problem));
+        } else if let Some(line) = problem.line {
+            entry.1 = Some(entry.1.map_or((line, line), |(a, b)| (a.min(line), b.max(line))));
+        }
+    }
+    // Each kind's count goes after its last listed problem.
+    let mut after: HashMap<usize, Vec<Problem>> = HashMap::new();
+    for (key, first_at) in order {
+        let (count, lines) = seen[&key];
+        if count > LISTED_PER_KIND {
+            let listed_last = kept[first_at..]
+                .iter()
+                .enumerate()
+                .filter(|(_, p)| p.as_ref().is_some_and(|p| kind(p) == key))
+                .map(|(k, _)| first_at + k)
+                .nth(LISTED_PER_KIND - 1)
+                .unwrap_or(first_at);
+            let span = lines.map_or(String::new(), |(a, b)| format!(", lines {a} to {b}"));
+            after.entry(listed_last).or_default().push(Problem {
+                path: key.0.clone(),
+                line: None,
+                message: format!(
+                    "... and {} more like the {LISTED_PER_KIND} above{span}",
+                    count - LISTED_PER_KIND
+                ),
+            });
+        }
+    }
+    let mut out = Vec::new();
+    for (k, problem) in kept.into_iter().enumerate() {
+        out.extend(problem);
+        out.extend(after.remove(&k).unwrap_or_default());
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn repeats_are_counted_after_the_first_few_and_long_fields_are_cut() {
+        let imu = Path::new("imu0/data.csv");
+        let frames = Path::new("cam0/data.csv");
+        let mut problems: Vec<Problem> = (2..1_000_002)
+            .map(|line| Problem::at(imu, line, "duplicate row dropped"))
+            .collect();
+        problems.insert(3, Problem::file(frames, "2 frames are stamped after the IMU"));
+        problems.push(Problem::at(imu, 7, "gyro 9.1 rad/s beyond range"));
+        let summary: Vec<String> = summarized(problems).iter().map(|p| p.to_string()).collect();
+        assert_eq!(summary.len(), 8, "{summary:#?}");
+        assert_eq!(summary[0], "imu0/data.csv:2: duplicate row dropped");
+        assert_eq!(summary[3], "cam0/data.csv: 2 frames are stamped after the IMU");
+        assert_eq!(
+            summary[6],
+            "imu0/data.csv: ... and 999995 more like the 5 above, lines 7 to 1000001"
+        );
+        assert_eq!(summary[7], "imu0/data.csv:7: gyro 9.1 rad/s beyond range");
+
+        let field = "x".repeat(10_000_000);
+        let message = readable(format!("field `gyro`: {} is not a number", quoted(&field)));
+        assert!(message.len() < 200, "{message}");
+        assert!(message.contains("(10000000 bytes)"), "{message}");
+        assert!(readable("y".repeat(5000)).ends_with("(message cut: 5000 bytes in all)"));
     }
 }
 

@@ -9,6 +9,9 @@ use crate::error::{Error, ErrorKind};
 /// The `format` string of the run logs this crate reads and writes.
 pub const RUN_FORMAT: &str = "vanspr-run/1";
 
+/// The most a `run.toml` holds, bytes: under 1 kB in practice.
+const MOST_RUN_TOML_BYTES: u64 = 1 << 20;
+
 /// The clock every timestamp of the log counts from.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -21,8 +24,10 @@ pub enum Epoch {
     Relative,
 }
 
-/// The contents of `run.toml`.
+/// The contents of `run.toml`. A key it does not know is refused (a typo would drop a
+/// setting without a word).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct RunToml {
     /// Always [`RUN_FORMAT`].
     pub format: String,
@@ -39,7 +44,10 @@ pub use vanspr_ukf::Handoff;
 impl RunToml {
     /// Read and validate `run.toml`.
     pub fn read(path: &Path) -> Result<Self, Error> {
-        let text = vanspr_files::read_regular_to_string(path).map_err(|e| Error::io(path, e))?;
+        let bytes = vanspr_files::read_regular_at_most(path, MOST_RUN_TOML_BYTES)
+            .map_err(|e| Error::io(path, e))?;
+        let text = String::from_utf8(bytes)
+            .map_err(|_| Error::new(ErrorKind::Parse, path, None, "not UTF-8 text"))?;
         Self::parse(path, &text)
     }
 
@@ -101,6 +109,6 @@ impl RunToml {
                 ));
             }
         }
-        Ok(())
+        crate::bounds::handoff(init).or_else(invalid)
     }
 }

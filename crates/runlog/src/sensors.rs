@@ -5,6 +5,7 @@ use std::path::Path;
 use nalgebra::Matrix4;
 use serde::Deserialize;
 
+use crate::bounds;
 use crate::error::{Error, ErrorKind};
 
 use vanspr_camera::Camera;
@@ -108,8 +109,14 @@ pub const DEFAULT_GYROSCOPE_RANGE_RADPS: f64 = 4000.0 * std::f64::consts::PI / 1
 pub const DEFAULT_ACCELEROMETER_RANGE_MPS2: f64 = 100.0 * 9.80665;
 
 #[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
 struct RawImu {
     sensor_type: String,
+    /// EuRoC's and Kalibr's keys that say nothing VANSPR uses.
+    #[serde(default, rename = "comment")]
+    _comment: Option<serde::de::IgnoredAny>,
+    #[serde(default, rename = "rostopic")]
+    _rostopic: Option<serde::de::IgnoredAny>,
     rate_hz: f64,
     #[serde(rename = "T_BS")]
     t_bs: RawTransform,
@@ -236,11 +243,21 @@ impl ImuSensor {
         if sensor.rate_hz <= 0.0 {
             return Err(invalid("rate_hz must be positive".into()));
         }
-        if sensor.gyroscope_range == Some(0.0) || sensor.accelerometer_range == Some(0.0) {
-            return Err(invalid(
-                "gyroscope_range and accelerometer_range must be positive".into(),
-            ));
+        if sensor.accelerometer_range() < bounds::LEAST_ACCELEROMETER_RANGE_MPS2 {
+            return Err(invalid(format!(
+                "accelerometer_range {} m/s^2 is below gravity ({} m/s^2): such an accelerometer cannot measure a craft at rest, and every row would be clipped",
+                sensor.accelerometer_range(),
+                bounds::LEAST_ACCELEROMETER_RANGE_MPS2
+            )));
         }
+        if sensor.gyroscope_range() < bounds::LEAST_GYROSCOPE_RANGE_RADPS {
+            return Err(invalid(format!(
+                "gyroscope_range {} rad/s is below {} rad/s (10 deg/s): an aircraft turns faster, and its rows would be clipped",
+                sensor.gyroscope_range(),
+                bounds::LEAST_GYROSCOPE_RANGE_RADPS
+            )));
+        }
+        bounds::lever_arm(&sensor.t_bs).map_err(invalid)?;
         Ok(sensor)
     }
 
@@ -322,8 +339,16 @@ pub struct CameraSensor {
 }
 
 #[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
 struct RawCamera {
     sensor_type: String,
+    /// EuRoC's and Kalibr's keys that say nothing VANSPR uses.
+    #[serde(default, rename = "comment")]
+    _comment: Option<serde::de::IgnoredAny>,
+    #[serde(default, rename = "rostopic")]
+    _rostopic: Option<serde::de::IgnoredAny>,
+    #[serde(default, rename = "cam_overlaps")]
+    _cam_overlaps: Option<serde::de::IgnoredAny>,
     rate_hz: f64,
     resolution: [u32; 2],
     camera_model: String,
@@ -393,11 +418,18 @@ impl CameraSensor {
             || fu <= 0.0
             || fv <= 0.0
             || raw.resolution.contains(&0)
-            || raw.rate_hz <= 0.0
+            || !(raw.rate_hz.is_finite() && raw.rate_hz > 0.0)
         {
-            return Err(invalid(
-                "intrinsics, resolution and rate_hz must be finite and positive".into(),
-            ));
+            return Err(invalid(format!(
+                "intrinsics, resolution and rate_hz must be finite and positive, got intrinsics {:?}, resolution {:?}, rate_hz {}",
+                raw.intrinsics, raw.resolution, raw.rate_hz
+            )));
+        }
+        bounds::principal_point(raw.intrinsics, raw.resolution).map_err(invalid)?;
+        bounds::distortion(raw.intrinsics, raw.resolution, &raw.distortion_coefficients)
+            .map_err(invalid)?;
+        if let Some(shift) = raw.timeshift_cam_imu {
+            bounds::timeshift(shift).map_err(invalid)?;
         }
         let sigmas = raw
             .timeshift_cam_imu_sigma_s
@@ -408,11 +440,33 @@ impl CameraSensor {
                 "timeshift_cam_imu_sigma_s and T_BS_rotation_sigma_deg must be finite and positive, got {bad}"
             )));
         }
+        if let Some(bad) = raw
+            .t_bs_rotation_sigma_deg
+            .iter()
+            .flatten()
+            .find(|s| **s > bounds::MOST_ANGLE_SIGMA_DEG)
+        {
+            return Err(invalid(format!(
+                "T_BS_rotation_sigma_deg {bad} is over {} deg: an angle's sigma that wide says nothing, and the filter's sigma points would wrap",
+                bounds::MOST_ANGLE_SIGMA_DEG
+            )));
+        }
+        if let Some(sigma) = raw
+            .timeshift_cam_imu_sigma_s
+            .filter(|s| *s > bounds::MOST_TIMESHIFT_S)
+        {
+            return Err(invalid(format!(
+                "timeshift_cam_imu_sigma_s {sigma} s is over {} s: no camera's clock is that far from its IMU's",
+                bounds::MOST_TIMESHIFT_S
+            )));
+        }
         if raw.timeshift_cam_imu_sigma_s.is_some() && raw.timeshift_cam_imu.is_none() {
             return Err(invalid(
                 "timeshift_cam_imu_sigma_s is stated without timeshift_cam_imu".into(),
             ));
         }
+        let t_bs = raw.t_bs.into_transform().map_err(invalid)?;
+        bounds::lever_arm(&t_bs).map_err(invalid)?;
         Ok(CameraSensor {
             timeshift_cam_imu_sigma_s: raw.timeshift_cam_imu_sigma_s,
             t_bs_rotation_sigma_deg: raw.t_bs_rotation_sigma_deg,
@@ -420,8 +474,8 @@ impl CameraSensor {
             resolution: raw.resolution,
             intrinsics: raw.intrinsics,
             distortion_coefficients: raw.distortion_coefficients,
-            t_bs: raw.t_bs.into_transform().map_err(invalid)?,
-            timeshift_cam_imu_s: raw.timeshift_cam_imu.filter(|t| t.is_finite()),
+            t_bs,
+            timeshift_cam_imu_s: raw.timeshift_cam_imu,
             timestamp_jitter_s: match raw.timestamp_jitter_s {
                 Some(j) if !(j.is_finite() && j >= 0.0) => {
                     return Err(invalid(format!(
@@ -495,12 +549,58 @@ pub fn write_landmark_accuracy(accuracy: &LandmarkAccuracy, path: &Path) -> Resu
     crate::write_atomically(path, text.as_bytes())
 }
 
-/// Parse YAML, skipping the `%YAML:1.0` directive OpenCV-written files begin with.
+/// The most a sensor file holds, bytes: a few kB in practice.
+const MOST_YAML_BYTES: u64 = 1 << 20;
+/// The deepest a sensor file nests its brackets (`T_BS` as rows nests two).
+const MOST_YAML_NESTING: usize = 16;
+
 fn read_text(path: &Path) -> Result<String, Error> {
-    vanspr_files::read_regular_to_string(path).map_err(|e| Error::io(path, e))
+    let bytes = vanspr_files::read_regular_at_most(path, MOST_YAML_BYTES)
+        .map_err(|e| Error::io(path, e))?;
+    String::from_utf8(bytes)
+        .map_err(|_| Error::new(ErrorKind::Parse, path, None, "not UTF-8 text"))
 }
 
+/// The line where `text`'s flow brackets (`[`, `{`, outside quotes and comments) first nest
+/// deeper than [`MOST_YAML_NESTING`].
+fn too_deeply_nested(text: &str) -> Option<u64> {
+    let (mut depth, mut line, mut quote, mut comment) = (0usize, 1u64, None, false);
+    for c in text.chars() {
+        match (c, quote) {
+            ('\n', _) => {
+                line += 1;
+                comment = false;
+            }
+            _ if comment => {}
+            (_, Some(q)) if c == q => quote = None,
+            (_, Some(_)) => {}
+            ('"' | '\'', None) => quote = Some(c),
+            ('#', None) => comment = true,
+            ('[' | '{', None) => {
+                depth += 1;
+                if depth > MOST_YAML_NESTING {
+                    return Some(line);
+                }
+            }
+            (']' | '}', None) => depth = depth.saturating_sub(1),
+            _ => {}
+        }
+    }
+    None
+}
+
+/// Parse YAML, skipping the `%YAML:1.0` directive OpenCV-written files begin with. Nesting is
+/// bounded before the parser sees the text: its time grows with the square of the depth
+/// (100,000 nested brackets took 36 s).
 fn parse_yaml<T: serde::de::DeserializeOwned>(path: &Path, text: &str) -> Result<T, Error> {
+    if let Some(line) = too_deeply_nested(text) {
+        return Err(Error::new(
+            ErrorKind::Parse,
+            path,
+            Some(line),
+            format!("brackets nested deeper than {MOST_YAML_NESTING}: no sensor file nests so; refused before parsing"),
+        ));
+    }
     let body: String = text
         .lines()
         .map(|l| if l.starts_with("%YAML") { "" } else { l })

@@ -484,8 +484,8 @@ pub fn parse_frames(
             return Err(row.error(
                 ErrorKind::Invalid,
                 format!(
-                    "frame file {:?} is not a file name inside cam0/data/ (no folders, no '..', not absolute)",
-                    frame.filename
+                    "frame file {} is not a file name inside cam0/data/ (no folders, no '..', not absolute)",
+                    crate::problem::quoted(&frame.filename)
                 ),
             ));
         }

@@ -136,24 +136,41 @@ pub struct SectionRef<'a> {
 }
 
 /// A package's sections, borrowed, in the order of its index and found by name.
-#[derive(Debug, Default)]
+#[derive(Debug)]
 pub struct Sections<'a> {
     ordered: Vec<SectionRef<'a>>,
-    by_name: std::collections::HashMap<&'a str, usize, foldhash::fast::FixedState>,
+    /// Built at the first name not found where it was guessed ([`Sections::position_near`]):
+    /// a package read in the order it was written never needs it.
+    by_name: std::cell::OnceCell<std::collections::HashMap<&'a str, usize, foldhash::fast::FixedState>>,
 }
 
 impl<'a> Sections<'a> {
-    /// Add a section; false (and nothing added) where one of its name is already in.
-    pub fn insert(&mut self, section: SectionRef<'a>) -> bool {
-        use std::collections::hash_map::Entry;
-        match self.by_name.entry(section.name) {
-            Entry::Occupied(_) => false,
-            Entry::Vacant(slot) => {
-                slot.insert(self.ordered.len());
-                self.ordered.push(section);
-                true
+    /// The sections `ordered`, or the name of one that appears twice. Names are compared by
+    /// sorted hashes, not inserted in a map: two million names sort faster than they hash
+    /// into one.
+    pub fn new(ordered: Vec<SectionRef<'a>>) -> Result<Self, &'a str> {
+        use std::hash::BuildHasher;
+        let hasher = foldhash::fast::FixedState::default();
+        let mut keyed: Vec<(u64, usize)> = ordered
+            .iter()
+            .enumerate()
+            .map(|(k, s)| (hasher.hash_one(s.name), k))
+            .collect();
+        keyed.sort_unstable();
+        for run in keyed.chunk_by(|a, b| a.0 == b.0).filter(|run| run.len() > 1) {
+            for (k, (_, first)) in run.iter().enumerate() {
+                if let Some((_, twice)) = run[k + 1..]
+                    .iter()
+                    .find(|(_, other)| ordered[*other].name == ordered[*first].name)
+                {
+                    return Err(ordered[*twice].name);
+                }
             }
         }
+        Ok(Self {
+            ordered,
+            by_name: std::cell::OnceCell::new(),
+        })
     }
 
     /// The contents of the section `name`.
@@ -172,7 +189,19 @@ impl<'a> Sections<'a> {
     }
 
     fn position(&self, name: &str) -> Option<usize> {
-        self.by_name.get(name).copied()
+        self.by_name
+            .get_or_init(|| {
+                let mut by_name = std::collections::HashMap::with_capacity_and_hasher(
+                    self.ordered.len(),
+                    Default::default(),
+                );
+                for (k, s) in self.ordered.iter().enumerate() {
+                    by_name.insert(s.name, k);
+                }
+                by_name
+            })
+            .get(name)
+            .copied()
     }
 
     /// The section at `position` in the order.
@@ -243,10 +272,7 @@ pub fn index<'a>(path: &Path, bytes: &'a [u8]) -> Result<Sections<'a>, PackageEr
     if crc32fast::hash(index) != le_u32(bytes, 32) {
         return Err(corrupt("section index checksum mismatch".into()));
     }
-    let mut sections = Sections {
-        ordered: Vec::with_capacity(count),
-        by_name: std::collections::HashMap::with_capacity_and_hasher(count, Default::default()),
-    };
+    let mut sections = Vec::with_capacity(count);
     for entry in index.chunks_exact(INDEX_ENTRY_LEN) {
         let name_end = entry[..NAME_LEN]
             .iter()
@@ -265,13 +291,10 @@ pub fn index<'a>(path: &Path, bytes: &'a [u8]) -> Result<Sections<'a>, PackageEr
                 "section {name:?} checksum mismatch: the file is damaged"
             )));
         }
-        if !sections.insert(SectionRef { name, bytes: data }) {
-            return Err(corrupt(format!(
-                "section {name:?} appears twice in the index"
-            )));
-        }
+        sections.push(SectionRef { name, bytes: data });
     }
-    Ok(sections)
+    Sections::new(sections)
+        .map_err(|name| corrupt(format!("section {name:?} appears twice in the index")))
 }
 
 /// Read and verify a package file ([`read_bytes`], then [`decode`]).

@@ -72,6 +72,18 @@ pub fn sections(path: &Path, text: &[u8]) -> Result<Vec<Section>, PackageError> 
     }];
     let dir = path.parent().unwrap_or(Path::new("."));
     for tile in &index.tiles {
+        let plain_name = Path::new(&tile.file)
+            .file_name()
+            .is_some_and(|name| name == tile.file.as_str());
+        if !plain_name {
+            return Err(corrupt(
+                path,
+                format!(
+                    "tile {:?} is not a file name: an index's tiles lie beside it, in its folder",
+                    tile.file.chars().take(80).collect::<String>()
+                ),
+            ));
+        }
         let file = dir.join(&tile.file);
         let bytes = vanspr_files::read_regular(&file).map_err(|source| PackageError::Io {
             path: file.clone(),

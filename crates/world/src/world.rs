@@ -68,6 +68,31 @@ pub struct ObjectTexture {
     pub gray: Vec<u8>,
 }
 
+/// How far a terrain vertex may lie above or below its tile's centre, metres: more than
+/// Earth's relief from the Mariana Trench to Everest.
+const MOST_RELIEF_M: f32 = 20_000.0;
+/// How far an object's vertex may lie from its base, metres.
+const MOST_OBJECT_REACH_M: f32 = 5_000.0;
+/// How far outside its tile's extent a terrain vertex may lie, metres: f32 rounding of the
+/// offsets, with room to spare.
+const EXTENT_SLACK_M: f64 = 1.0;
+
+/// Whether an offset vertex lies where its mesh can: inside its terrain tile's extent (and
+/// within [`MOST_RELIEF_M`] vertically), or within [`MOST_OBJECT_REACH_M`] of its object's base.
+fn within_bounds(vertex: &[f32; 3], tile: Option<&LodInfo>) -> bool {
+    match tile {
+        Some(info) => {
+            let [s, w, n, e] = info.extent_ne_m;
+            let north = info.center_ned_m[0] + f64::from(vertex[0]);
+            let east = info.center_ned_m[1] + f64::from(vertex[1]);
+            (s - EXTENT_SLACK_M..=n + EXTENT_SLACK_M).contains(&north)
+                && (w - EXTENT_SLACK_M..=e + EXTENT_SLACK_M).contains(&east)
+                && vertex[2].abs() <= MOST_RELIEF_M
+        }
+        None => vertex.iter().all(|x| x.abs() <= MOST_OBJECT_REACH_M),
+    }
+}
+
 impl World {
     /// The tiles of one level: (metadata, mesh) pairs.
     pub fn level(&self, level: usize) -> impl Iterator<Item = (&LodInfo, &TerrainMesh)> {
@@ -155,18 +180,19 @@ impl World {
                 source,
             })?;
             let sections = crate::tiled::sections(path, &text)?;
-            let mut borrowed = Sections::default();
-            for s in &sections {
-                if !borrowed.insert(SectionRef {
-                    name: &s.name,
-                    bytes: &s.bytes,
-                }) {
-                    return Err(PackageError::Corrupt {
-                        path: path.to_path_buf(),
-                        message: format!("section {:?} comes from two tiles", s.name),
-                    });
-                }
-            }
+            let borrowed = Sections::new(
+                sections
+                    .iter()
+                    .map(|s| SectionRef {
+                        name: &s.name,
+                        bytes: &s.bytes,
+                    })
+                    .collect(),
+            )
+            .map_err(|name| PackageError::Corrupt {
+                path: path.to_path_buf(),
+                message: format!("section {name:?} comes from two tiles"),
+            })?;
             return Self::from_sections(path, borrowed);
         }
         let bytes = package::read_bytes(path)?;
@@ -230,14 +256,14 @@ impl World {
 /// A package's sections as read, found by name (a package of a million objects has
 /// millions of sections), for the validation steps of [`World::open`]; every error names the
 /// package.
-struct Contents<'a> {
-    path: &'a Path,
+struct Contents<'p, 'a> {
+    path: &'p Path,
     sections: Sections<'a>,
     /// Where the section after the last one found is.
     next: std::cell::Cell<usize>,
 }
 
-impl Contents<'_> {
+impl Contents<'_, '_> {
     fn corrupt(&self, message: String) -> PackageError {
         PackageError::Corrupt {
             path: self.path.to_path_buf(),
@@ -285,18 +311,18 @@ impl Contents<'_> {
         let meshes = metadata
             .terrain
             .iter()
-            .map(|t| ("terrain", t.vertices, t.triangles))
+            .map(|t| ("terrain", t.vertices, t.triangles, Some(t)))
             .chain(
                 metadata
                     .objects
                     .iter()
-                    .map(|o| ("object", o.vertices, o.triangles)),
+                    .map(|o| ("object", o.vertices, o.triangles, None)),
             );
         let mut counters = std::collections::BTreeMap::new();
         let mut tiles = Vec::with_capacity(metadata.terrain.len() + metadata.objects.len());
         // One name buffer for all: a million objects are two million names.
         let mut name = String::new();
-        for (kind, vertex_count, triangle_count) in meshes {
+        for (kind, vertex_count, triangle_count, tile) in meshes {
             use std::fmt::Write;
             let counter = counters.entry(kind).or_insert(0usize);
             let level = *counter;
@@ -332,6 +358,18 @@ impl Contents<'_> {
             }
             if vertices.iter().flatten().any(|x| !x.is_finite()) {
                 return Err(self.corrupt(format!("{kind} {level}: a vertex is not finite")));
+            }
+            if let Some(far) = vertices.iter().find(|v| !within_bounds(v, tile)) {
+                return Err(self.corrupt(format!(
+                    "{kind} {level}: the vertex {far:?} m (from its centre) lies {}: the mesh is damaged or not this world's",
+                    match tile {
+                        Some(t) => format!(
+                            "outside its tile's extent {:?} m or further than {MOST_RELIEF_M} m up or down",
+                            t.extent_ne_m
+                        ),
+                        None => format!("further than {MOST_OBJECT_REACH_M} m from the object's base"),
+                    }
+                )));
             }
             tiles.push(TerrainMesh {
                 vertices,
@@ -651,6 +689,34 @@ mod tests {
             (image.gray, image.coverage),
             (vec![1, 2, 3, 4], vec![255, 255, 255, 0])
         );
+    }
+
+    /// A package whose checksums all hold but whose terrain vertex lies 100 km off its tile
+    /// (a hostile or mis-written package) is refused by name, not drawn.
+    #[test]
+    fn a_terrain_vertex_off_its_tile_is_refused() {
+        let m = metadata(3);
+        let [_, triangles] = terrain_sections();
+        let far: Vec<u8> = [0.0f32, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0e5, 0.0]
+            .iter()
+            .flat_map(|v| v.to_le_bytes())
+            .collect();
+        let sections = [
+            Section {
+                name: "metadata".into(),
+                bytes: serde_json::to_vec(&m).expect("json"),
+            },
+            Section {
+                name: "terrain/0/vertices".into(),
+                bytes: far,
+            },
+            triangles,
+        ];
+        let err = open(&package_bytes(&sections, 3))
+            .expect_err("a far vertex")
+            .to_string();
+        assert!(err.contains("terrain 0: the vertex [0.0, 100000.0, 0.0]"), "{err}");
+        assert!(err.contains("outside its tile's extent"), "{err}");
     }
 
     #[test]

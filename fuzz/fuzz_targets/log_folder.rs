@@ -1,0 +1,7 @@
+//! `log_folder`: see `src/entry.rs`.
+#![no_main]
+
+#[path = "../src/entry.rs"]
+mod entry;
+
+libfuzzer_sys::fuzz_target!(|data: &[u8]| entry::log_folder(data));

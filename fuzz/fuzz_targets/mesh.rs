@@ -1,0 +1,7 @@
+//! `mesh`: see `src/entry.rs`.
+#![no_main]
+
+#[path = "../src/entry.rs"]
+mod entry;
+
+libfuzzer_sys::fuzz_target!(|data: &[u8]| entry::mesh(data));
