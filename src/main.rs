@@ -11,7 +11,6 @@ mod flags;
 mod fly;
 mod sim;
 
-use std::io::Write;
 use std::process::ExitCode;
 
 use clap::Parser;
@@ -26,22 +25,5 @@ fn main() -> ExitCode {
         flags::Command::Calibrate(args) => calibrate::run(&args),
         flags::Command::Campaign(command) => campaign::run(command),
     };
-    match result {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(err) => {
-            // A closed pipe (`vanspr check-log run7 | head`) is not an error.
-            if err.chain().any(|c| {
-                c.downcast_ref::<std::io::Error>()
-                    .is_some_and(|e| e.kind() == std::io::ErrorKind::BrokenPipe)
-            }) {
-                return ExitCode::SUCCESS;
-            }
-            let mut stderr = std::io::stderr().lock();
-            let _ = writeln!(stderr, "vanspr: error: {err}");
-            for cause in err.chain().skip(1) {
-                let _ = writeln!(stderr, "  cause: {cause}");
-            }
-            ExitCode::from(2)
-        }
-    }
+    vanspr_files::report::exit_status("vanspr", result)
 }

@@ -408,6 +408,12 @@ fn world_cases() -> Vec<(&'static str, PrepareWorld, &'static [&'static str], Ou
             edit(&dir.join("tiles/hostile.vwi"), "hostile.tile-000.vw", "/etc/passwd");
         }, &["info", "DIR/tiles/hostile.vwi"], Refused("\"/etc/passwd\" is not a file name")),
         ("a package a link to /dev/zero", |dir, _| link_to(&dir.join("zero.vw"), "/dev/zero"), &["info", "DIR/zero.vw"], Refused("not a regular file")),
+        ("100,000 nested brackets in the manifest", |dir, _| {
+            let manifest = dir.join("hostile.toml");
+            let text = std::fs::read_to_string(&manifest).expect("manifest");
+            let deep = format!("x = {}{}\n", "[".repeat(100_000), "]".repeat(100_000));
+            std::fs::write(&manifest, deep + &text).expect("write");
+        }, BUILD, Refused("max recursion depth met")),
         ("a clean world builds", |_, _| {}, BUILD, Warned("")),
     ]
 }
@@ -444,6 +450,10 @@ fn hostile_worlds_end_in_a_clear_refusal_and_overwrite_nothing() {
         let verdict = verdict.or_else(|| {
             (ran.err.contains(SECRET) || ran.out.contains(SECRET))
                 .then(|| "quoted the secret".to_string())
+        });
+        let printed = ran.out.len() + ran.err.len();
+        let verdict = verdict.or_else(|| {
+            (printed > MOST_OUTPUT_BYTES).then(|| format!("printed {printed} bytes"))
         });
         let changed: Vec<_> = {
             let after = snapshot(&dir);

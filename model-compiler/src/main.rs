@@ -490,22 +490,5 @@ fn main() -> ExitCode {
             mask.as_deref(),
         ),
     };
-    match result {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(err) => {
-            // A closed pipe (`vworld info range.vw | head`) is not an error.
-            if err.chain().any(|c| {
-                c.downcast_ref::<std::io::Error>()
-                    .is_some_and(|e| e.kind() == std::io::ErrorKind::BrokenPipe)
-            }) {
-                return ExitCode::SUCCESS;
-            }
-            let mut stderr = std::io::stderr().lock();
-            let _ = writeln!(stderr, "vworld: error: {err}");
-            for cause in err.chain().skip(1) {
-                let _ = writeln!(stderr, "  cause: {cause}");
-            }
-            ExitCode::from(2)
-        }
-    }
+    vanspr_files::report::exit_status("vworld", result)
 }

@@ -8,6 +8,7 @@
 //! not a regular file is refused before it is opened.
 #![deny(missing_docs)]
 
+pub mod report;
 mod staged;
 
 use std::io::Write;

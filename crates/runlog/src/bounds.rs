@@ -69,20 +69,9 @@ pub(crate) fn principal_point([_, _, cu, cv]: [f64; 4], [width, height]: [u32; 2
 /// The radial-tangential distortion describes a lens across the image: from the principal
 /// point out to each corner, a point's distorted distance grows (the model can be inverted)
 /// and stays within [`MOST_DISTORTION_SCALE`] of the undistorted one.
-pub(crate) fn distortion(
-    [fu, fv, cu, cv]: [f64; 4],
-    [width, height]: [u32; 2],
-    coefficients: &[f64],
-) -> Result<(), String> {
-    let camera = Camera {
-        fu,
-        fv,
-        cu,
-        cv,
-        k: [coefficients[0], coefficients[1], coefficients.get(4).copied().unwrap_or(0.0)],
-        p: [coefficients[2], coefficients[3]],
-        size: [width, height],
-    };
+pub(crate) fn distortion(camera: &Camera, coefficients: &[f64]) -> Result<(), String> {
+    let [width, height] = camera.size;
+    let (fu, fv, cu, cv) = (camera.fu, camera.fv, camera.cu, camera.cv);
     const STEPS: usize = 200;
     for (u, v) in [(0.0, 0.0), (width as f64, 0.0), (0.0, height as f64), (width as f64, height as f64)] {
         let corner = nalgebra::Vector2::new((u - cu) / fu, (v - cv) / fv);
@@ -171,6 +160,9 @@ mod tests {
     #[test]
     fn a_real_lens_passes_and_a_hostile_one_is_named() {
         let (intrinsics, size) = ([1110.0, 1110.0, 400.0, 266.5], [800, 533]);
+        let distortion = |intrinsics: [f64; 4], size: [u32; 2], d: &[f64]| {
+            super::distortion(&crate::sensors::camera_model(intrinsics, size, d), d)
+        };
         // The thesis's camera (table 4.4).
         assert!(distortion(intrinsics, size, &[-0.17362, 0.20613, 0.0, 0.0]).is_ok());
         assert!(distortion(intrinsics, size, &[0.0; 4]).is_ok());

@@ -338,6 +338,25 @@ pub struct CameraSensor {
     pub t_bs_rotation_sigma_deg: Option<[f64; 3]>,
 }
 
+/// The camera model of `intrinsics` [fu, fv, cu, cv], `resolution` and OpenCV's
+/// `distortion_coefficients` k1, k2, p1, p2[, k3] (four or five, checked by the caller).
+pub(crate) fn camera_model(intrinsics: [f64; 4], resolution: [u32; 2], distortion: &[f64]) -> Camera {
+    let [fu, fv, cu, cv] = intrinsics;
+    Camera {
+        fu,
+        fv,
+        cu,
+        cv,
+        k: [
+            distortion[0],
+            distortion[1],
+            distortion.get(4).copied().unwrap_or(0.0),
+        ],
+        p: [distortion[2], distortion[3]],
+        size: resolution,
+    }
+}
+
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawCamera {
@@ -368,17 +387,11 @@ impl CameraSensor {
     /// The camera model this sensor file describes (its `distortion_coefficients` are
     /// OpenCV's k1, k2, p1, p2[, k3]).
     pub fn camera(&self) -> Camera {
-        let [fu, fv, cu, cv] = self.intrinsics;
-        let d = &self.distortion_coefficients;
-        Camera {
-            fu,
-            fv,
-            cu,
-            cv,
-            k: [d[0], d[1], d.get(4).copied().unwrap_or(0.0)],
-            p: [d[2], d[3]],
-            size: self.resolution,
-        }
+        camera_model(
+            self.intrinsics,
+            self.resolution,
+            &self.distortion_coefficients,
+        )
     }
 
     /// Read and validate a camera `sensor.yaml`.
@@ -426,8 +439,11 @@ impl CameraSensor {
             )));
         }
         bounds::principal_point(raw.intrinsics, raw.resolution).map_err(invalid)?;
-        bounds::distortion(raw.intrinsics, raw.resolution, &raw.distortion_coefficients)
-            .map_err(invalid)?;
+        bounds::distortion(
+            &camera_model(raw.intrinsics, raw.resolution, &raw.distortion_coefficients),
+            &raw.distortion_coefficients,
+        )
+        .map_err(invalid)?;
         if let Some(shift) = raw.timeshift_cam_imu {
             bounds::timeshift(shift).map_err(invalid)?;
         }
