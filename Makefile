@@ -64,7 +64,7 @@ bench-lost: build
 	$(CARGO) run $(BUILD) -q -p vanspr-bench -- lost
 
 # Worlds at scale: how long a package of 30,000 and of 1,000,000 objects takes to open (the
-# sample range world's objects multiplied; about 2 minutes here, 1.4 GB of memory at the peak).
+# sample range world's objects multiplied; about 20 s here in all, 3.6 GB of memory at the peak).
 bench-scale: build
 	$(CARGO) run $(BUILD) -q -p vanspr-bench -- package-open 30000 1000000
 

@@ -59,9 +59,9 @@ impl RunLog {
                 problems.push(Problem::file(
                     &dir.join("cam0/data.csv"),
                     format!(
-                        "{late} frames are stamped (with the stated timeshift_cam_imu of {} s applied) after the IMU stream's last row ({} ns); the filter cannot propagate to them, so they give no update",
-                        camera.sensor.timeshift_cam_imu_s.unwrap_or(0.0),
-                        last.t_ns
+                        "{late} frames are stamped after the IMU stream's last row ({} ns), the stated timeshift_cam_imu of {} s applied; the filter cannot propagate to them, so they give no update",
+                        last.t_ns,
+                        camera.sensor.timeshift_cam_imu_s.unwrap_or(0.0)
                     ),
                 ));
             }

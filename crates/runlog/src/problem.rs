@@ -61,11 +61,18 @@ pub(crate) fn quoted(text: &str) -> String {
 /// counted.
 const LISTED_PER_KIND: usize = 5;
 
+/// The problems of one kind in one file: how many, where the last listed one is among those
+/// kept, and the first and last line of those not listed.
+struct Repeats {
+    count: usize,
+    last_listed: usize,
+    unlisted_lines: Option<(u64, u64)>,
+}
+
 /// `problems` with the repeats of each kind in each file (the same message but for its
 /// numbers: a million duplicate rows) cut to the first [`LISTED_PER_KIND`], then one line
 /// counting the rest and the lines they span. Order kept.
 pub(crate) fn summarized(problems: Vec<Problem>) -> Vec<Problem> {
-    use std::collections::HashMap;
     let kind = |p: &Problem| {
         let shape: String = p
             .message
@@ -74,52 +81,53 @@ pub(crate) fn summarized(problems: Vec<Problem>) -> Vec<Problem> {
             .collect();
         (p.path.clone(), shape)
     };
-    // For each kind: how many seen, and the first and last line of those not listed.
-    let mut seen: HashMap<(PathBuf, String), (usize, Option<(u64, u64)>)> = HashMap::new();
+    let mut kinds: std::collections::HashMap<(PathBuf, String), Repeats> = Default::default();
     let mut kept = Vec::new();
-    let mut order = Vec::new();
     for problem in problems {
-        let key = kind(&problem);
-        let entry = seen.entry(key.clone()).or_insert_with(|| {
-            order.push((key, kept.len()));
-            (0, None)
+        let repeats = kinds.entry(kind(&problem)).or_insert(Repeats {
+            count: 0,
+            last_listed: 0,
+            unlisted_lines: None,
         });
-        entry.0 += 1;
-        if entry.0 <= LISTED_PER_KIND {
-            kept.push(Some(problem));
+        repeats.count += 1;
+        if repeats.count <= LISTED_PER_KIND {
+            repeats.last_listed = kept.len();
+            kept.push(problem);
         } else if let Some(line) = problem.line {
-            entry.1 = Some(entry.1.map_or((line, line), |(a, b)| (a.min(line), b.max(line))));
+            let (first, last) = repeats.unlisted_lines.unwrap_or((line, line));
+            repeats.unlisted_lines = Some((first.min(line), last.max(line)));
         }
     }
-    // Each kind's count goes after its last listed problem.
-    let mut after: HashMap<usize, Vec<Problem>> = HashMap::new();
-    for (key, first_at) in order {
-        let (count, lines) = seen[&key];
-        if count > LISTED_PER_KIND {
-            let listed_last = kept[first_at..]
-                .iter()
-                .enumerate()
-                .filter(|(_, p)| p.as_ref().is_some_and(|p| kind(p) == key))
-                .map(|(k, _)| first_at + k)
-                .nth(LISTED_PER_KIND - 1)
-                .unwrap_or(first_at);
-            let span = lines.map_or(String::new(), |(a, b)| format!(", lines {a} to {b}"));
-            after.entry(listed_last).or_default().push(Problem {
-                path: key.0.clone(),
-                line: None,
-                message: format!(
-                    "... and {} more like the {LISTED_PER_KIND} above{span}",
-                    count - LISTED_PER_KIND
-                ),
-            });
+    let mut counts: Vec<(usize, Problem)> = kinds
+        .into_iter()
+        .filter(|(_, r)| r.count > LISTED_PER_KIND)
+        .map(|((path, _), r)| {
+            let span = r
+                .unlisted_lines
+                .map_or(String::new(), |(a, b)| format!(", lines {a} to {b}"));
+            let message = format!(
+                "... and {} more like the {LISTED_PER_KIND} above{span}",
+                r.count - LISTED_PER_KIND
+            );
+            let line = None;
+            (r.last_listed, Problem { path, line, message })
+        })
+        .collect();
+    // Inserted from the back, so each position still points where it did.
+    counts.sort_by_key(|(at, _)| std::cmp::Reverse(*at));
+    for (at, count) in counts {
+        kept.insert(at + 1, count);
+    }
+    kept
+}
+
+impl fmt::Display for Problem {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.line {
+            Some(line) => write!(f, "{}:{}: {}", self.path.display(), line, self.message),
+            None => write!(f, "{}: {}", self.path.display(), self.message),
         }
     }
-    let mut out = Vec::new();
-    for (k, problem) in kept.into_iter().enumerate() {
-        out.extend(problem);
-        out.extend(after.remove(&k).unwrap_or_default());
-    }
-    out
 }
 
 #[cfg(test)]
@@ -150,14 +158,5 @@ mod tests {
         assert!(message.len() < 200, "{message}");
         assert!(message.contains("(10000000 bytes)"), "{message}");
         assert!(readable("y".repeat(5000)).ends_with("(message cut: 5000 bytes in all)"));
-    }
-}
-
-impl fmt::Display for Problem {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self.line {
-            Some(line) => write!(f, "{}:{}: {}", self.path.display(), line, self.message),
-            None => write!(f, "{}: {}", self.path.display(), self.message),
-        }
     }
 }
