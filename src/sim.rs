@@ -27,6 +27,7 @@ pub fn run(args: &SimArgs) -> Result<()> {
     let spec = scenario
         .run_spec()
         .with_context(|| format!("the scenario {} cannot be flown", args.scenario.display()))?;
+    vanspr_runlog::may_simulate_into(&args.out).map_err(anyhow::Error::msg)?;
     let run = simulate_run(&spec);
     run.log
         .write(&args.out)

@@ -115,6 +115,9 @@ fn add_camera(log: &Path) {
     std::fs::write(log.join("cam0/data.csv"), FRAMES_CSV).expect("frames");
 }
 
+/// A short cruise to simulate.
+const SCENARIO: &str = "format = \"vanspr-scenario/1\"\nname = \"hostile\"\nseed = 11\n[profile]\nkind = \"cruise\"\nlat_deg = -33.9\nlon_deg = 151.2\nground_h_m = 20.0\nagl_ft = 2000.0\ntrack_deg = 300.0\nduration_s = 5.0\n";
+
 type Prepare = fn(&Path);
 
 /// The log cases: a name, the change to the fixture log (a writable copy), the command (`LOG`
@@ -215,6 +218,9 @@ fn log_cases() -> Vec<(&'static str, Prepare, &'static [&'static str], Outcome)>
         }, &["fly", "--quiet", "--mode", "ins", "--log", "LOG", "--out", "LOG"], Refused("is the input")),
         ("--out holds the log folder", |_| {}, &["fly", "--quiet", "--mode", "ins", "--log", "LOG", "--out", "LOG/.."], Refused("holds the input")),
         ("--world a FIFO", |log| mkfifo(&log.join("world.vw")), &["fly", "--quiet", "--log", "LOG", "--world", "LOG/world.vw", "--out", "OUT"], Refused("a FIFO, not a regular file")),
+        ("sim --out onto a flight's log", |log| {
+            std::fs::write(log.join("scenario.toml"), SCENARIO).expect("scenario");
+        }, &["sim", "LOG/scenario.toml", "--out", "LOG", "--quiet"], Refused("is not a log the simulator wrote")),
         ("a clean log flies", |_| {}, FLY, Warned("")),
     ]
 }

@@ -25,7 +25,7 @@ pub mod solution;
 mod streams;
 
 pub use error::{Error, ErrorKind};
-pub use log::RunLog;
+pub use log::{may_simulate_into, RunLog};
 pub use problem::Problem;
 pub use run_toml::{Epoch, Handoff, RunToml, RUN_FORMAT};
 pub use sensors::{

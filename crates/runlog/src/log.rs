@@ -114,6 +114,24 @@ impl RunLog {
     }
 }
 
+/// Whether a simulated log may be written to `dir`: it does not exist, is an empty folder,
+/// or holds a log the simulator wrote before (its `truth/calibration.toml`, which only the
+/// simulator writes). A real flight's log, or any other folder of the user's, is never
+/// replaced by a simulation; the error says so, naming the folder.
+pub fn may_simulate_into(dir: &Path) -> Result<(), String> {
+    let empty_or_absent = match std::fs::read_dir(dir) {
+        Ok(mut entries) => entries.next().is_none(),
+        Err(e) => e.kind() == std::io::ErrorKind::NotFound,
+    };
+    if empty_or_absent || dir.join("truth/calibration.toml").is_file() {
+        return Ok(());
+    }
+    Err(format!(
+        "{} exists and is not a log the simulator wrote (no truth/calibration.toml): a simulation never replaces a flight's log or a folder of yours; choose another --out",
+        dir.display()
+    ))
+}
+
 fn read_camera(dir: &Path, problems: &mut Vec<Problem>) -> Result<Option<CameraStream>, Error> {
     let index = dir.join("cam0/data.csv");
     if !index.exists() {

@@ -381,6 +381,7 @@ pub fn simulate_run_with_frames(
         what,
         source,
     };
+    vanspr_runlog::may_simulate_into(out).map_err(SimError::Invalid)?;
     if partial.exists() {
         std::fs::remove_dir_all(&partial)
             .map_err(|e| io("remove a stale partial run", &partial, e))?;
