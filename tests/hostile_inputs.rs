@@ -146,6 +146,11 @@ fn log_cases() -> Vec<(&'static str, Prepare, &'static [&'static str], Outcome)>
             add_camera(log);
             link_to(&log.join("cam0/data.csv"), "/dev/zero");
         }, CHECK, Refused("a device, not a regular file")),
+        ("frames a FIFO and a link to /dev/zero", |log| {
+            add_camera(log);
+            mkfifo(&log.join("cam0/data/1500000000.png"));
+            link_to(&log.join("cam0/data/2500000000.png"), "/dev/zero");
+        }, CHECK, Warned("2 listed frames are not regular files (first: 1500000000.png: a FIFO, not a regular file")),
         ("a million duplicate IMU rows", |log| {
             let path = log.join("imu0/data.csv");
             let text = std::fs::read_to_string(&path).expect("imu");

@@ -76,6 +76,9 @@ fn simulate_over_a_stale_run(dir: &Path, suite: &Path) -> PathBuf {
     let log = runs.join("tower-00");
     std::fs::create_dir_all(log.join("cam0/data")).expect("dir");
     std::fs::write(log.join("cam0/data/123.png"), b"an older frame").expect("stale frame");
+    // The mark of a log the simulator wrote: only such a folder is replaced.
+    std::fs::create_dir_all(log.join("truth")).expect("truth");
+    std::fs::write(log.join("truth/calibration.toml"), "").expect("an earlier simulation's mark");
     std::fs::create_dir_all(runs.join("tower-00.partial/imu0")).expect("partial");
     let sim = vanspr(&[
         "sim",

@@ -473,6 +473,7 @@ pub fn parse_frames(
     let data_dir = path.with_file_name("data");
     let mut frames: Vec<FrameRef> = Vec::new();
     let mut missing = Vec::new();
+    let mut special = Vec::new();
     let unterminated = parse_rows(path, bytes, &FRAME_COLUMNS, |row| {
         let frame = FrameRef {
             t_ns: row.ns(0)?,
@@ -510,7 +511,14 @@ pub fn parse_frames(
                 ));
             }
         }
-        if !data_dir.join(&frame.filename).is_file() {
+        let file = data_dir.join(&frame.filename);
+        if file.exists() && !file.is_file() {
+            // A FIFO would block its reader, a link to /dev/zero never end.
+            let what = vanspr_files::require_regular(&file)
+                .err()
+                .map_or_else(|| "not a regular file".to_string(), |e| e.to_string());
+            special.push(format!("{}: {what}", frame.filename));
+        } else if !file.is_file() {
             missing.push(frame.filename.clone());
         }
         frames.push(frame);
@@ -526,6 +534,13 @@ pub fn parse_frames(
             missing.len(),
             data_dir.display(),
             missing[0]
+        );
+        problems.push(Problem::file(path, msg));
+    }
+    if let Some(first) = special.first() {
+        let msg = format!(
+            "{} listed frames are not regular files (first: {first}); they are never opened and count as dropped frames",
+            special.len()
         );
         problems.push(Problem::file(path, msg));
     }
