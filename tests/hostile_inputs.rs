@@ -264,13 +264,32 @@ fn hostile_logs_end_in_a_clear_refusal_or_a_stated_warning() {
         let verdict = verdict.or_else(|| {
             (snapshot(&log) != before).then(|| "changed the log's files".to_string())
         });
-        println!("{name:<50} {:>6.2} s  {}", ran.seconds, verdict.as_deref().unwrap_or("as it must"));
+        println!(
+            "{name:<50} {:>6.2} s  {}: {}",
+            ran.seconds,
+            verdict.as_deref().unwrap_or("as it must"),
+            said(&ran, &outcome)
+        );
         if let Some(why) = verdict {
             let tail: String = ran.err.chars().take(600).collect();
             failures.push(format!("{name}: {why}\n  stderr: {tail}"));
         }
     }
     assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+/// What a command said, for the table: the line holding what the case expects, else the
+/// last line it printed.
+fn said(ran: &Ran, outcome: &Outcome) -> String {
+    let expected = match outcome {
+        Outcome::Refused(text) | Outcome::Warned(text) => *text,
+    };
+    let mut lines = ran.out.lines().chain(ran.err.lines()).filter(|l| !l.trim().is_empty());
+    let line = match expected.is_empty() {
+        true => lines.last(),
+        false => lines.find(|l| l.contains(expected)),
+    };
+    line.unwrap_or("").trim().chars().take(160).collect()
 }
 
 /// Each regular file under `dir` (links not followed) with its bytes' CRC-32, and every other
@@ -471,7 +490,12 @@ fn hostile_worlds_end_in_a_clear_refusal_and_overwrite_nothing() {
             before.iter().filter(|b| !after.contains(b)).map(|(p, _)| p.display().to_string()).collect()
         };
         let verdict = verdict.or_else(|| (!changed.is_empty()).then(|| format!("changed {changed:?}")));
-        println!("{name:<50} {:>6.2} s  {}", ran.seconds, verdict.as_deref().unwrap_or("as it must"));
+        println!(
+            "{name:<50} {:>6.2} s  {}: {}",
+            ran.seconds,
+            verdict.as_deref().unwrap_or("as it must"),
+            said(&ran, &outcome)
+        );
         if let Some(why) = verdict {
             let tail: String = ran.err.chars().take(600).collect();
             failures.push(format!("{name}: {why}\n  stderr: {tail}"));

@@ -126,8 +126,8 @@ pub(crate) fn handoff(init: &Handoff) -> Result<(), String> {
     let speed = nalgebra::Vector3::from(init.vel_ned_mps).norm();
     if speed > MOST_HANDOFF_SPEED_MPS {
         return Err(format!(
-            "[init] vel_ned_mps {:?} is {} m/s, faster than the {MOST_HANDOFF_SPEED_MPS} m/s of any aircraft",
-            init.vel_ned_mps.map(shown),
+            "[init] vel_ned_mps [{}] is {} m/s, faster than the {MOST_HANDOFF_SPEED_MPS} m/s of any aircraft",
+            init.vel_ned_mps.map(shown).join(", "),
             shown(speed)
         ));
     }
