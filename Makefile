@@ -81,7 +81,7 @@ test-cluster: build
 	@bash scripts/cluster.sh test
 
 # Fuzzing (cargo fuzz, libFuzzer, nightly): each target for FUZZ_SECONDS (default 400), as many
-# at a time as there are cores (about 28 minutes for the seven on two, after a first build of
+# at a time as there are cores (about 24 minutes for the seven on two, after a first build of
 # about 10). Finds go to fuzz/regressions, which make test replays. Not part of make test.
 FUZZ_SECONDS ?= 400
 FUZZ_TARGETS := package runlog_csv runlog_text manifest frame mesh log_folder
