@@ -13,6 +13,11 @@ use vanspr_runlog::RunLog;
 use crate::flags::CalibrateArgs;
 
 pub fn run(args: &CalibrateArgs) -> Result<()> {
+    // Refused before the flight: the calibrated file never replaces what the flight reads.
+    vanspr_files::refuse_writing_inside(&args.out, &args.log)?;
+    let mut inputs = vec![args.log.as_path()];
+    inputs.extend(args.world.as_deref());
+    vanspr_files::refuse_replacing_inputs(&args.out, &inputs)?;
     let log = RunLog::read(&args.log)
         .with_context(|| format!("the run log {} is not usable", args.log.display()))?;
     let camera = log

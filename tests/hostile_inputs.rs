@@ -226,6 +226,7 @@ fn log_cases() -> Vec<(&'static str, Prepare, &'static [&'static str], Outcome)>
         ("sim --out onto a flight's log", |log| {
             std::fs::write(log.join("scenario.toml"), SCENARIO).expect("scenario");
         }, &["sim", "LOG/scenario.toml", "--out", "LOG", "--quiet"], Refused("is not a log the simulator wrote")),
+        ("calibrate --out onto the log's cam0/sensor.yaml", add_camera, &["calibrate", "--log", "LOG", "--out", "LOG/cam0/sensor.yaml", "--quiet"], Refused("lies inside the input")),
         ("a clean log flies", |_| {}, FLY, Warned("")),
     ]
 }
@@ -437,6 +438,15 @@ fn world_cases() -> Vec<(&'static str, PrepareWorld, &'static [&'static str], Ou
             assert!(built.is_ok_and(|s| s.success()), "a tiled build");
             edit(&dir.join("tiles/hostile.vwi"), "hostile.tile-000.vw", "/etc/passwd");
         }, &["info", "DIR/tiles/hostile.vwi"], Refused("\"/etc/passwd\" is not a file name")),
+        ("export --gltf onto the package", |dir, _| {
+            let built = Command::new(vworld_program())
+                .arg("build")
+                .arg(dir.join("hostile.toml"))
+                .args(["--quiet", "-o"])
+                .arg(dir.join("w.vw"))
+                .status();
+            assert!(built.is_ok_and(|s| s.success()), "a build");
+        }, &["export", "DIR/w.vw", "--gltf", "DIR/w.vw"], Refused("the output is the input")),
         ("a package a link to /dev/zero", |dir, _| link_to(&dir.join("zero.vw"), "/dev/zero"), &["info", "DIR/zero.vw"], Refused("not a regular file")),
         ("100,000 nested brackets in the manifest", |dir, _| {
             let manifest = dir.join("hostile.toml");

@@ -414,10 +414,11 @@ fn write_imagery(out: &mut impl Write, m: &vanspr_world::metadata::Metadata) -> 
 }
 
 fn export(package: &Path, gltf: &Path, lod: usize) -> Result<()> {
+    vanspr_files::refuse_replacing_inputs(gltf, &[package])?;
     let world = vanspr_world::World::open(package)?;
     let bytes = vworld::gltf_export::export_glb(&world, lod)
         .with_context(|| format!("cannot export {}", package.display()))?;
-    std::fs::write(gltf, &bytes).with_context(|| format!("cannot write {}", gltf.display()))?;
+    vanspr_files::write_atomically(gltf, &bytes)?;
     let triangles: usize = world.level(lod).map(|(info, _)| info.triangles).sum();
     println!(
         "level {lod} written to {} ({triangles} triangles, skirts included)",

@@ -43,6 +43,9 @@ pub fn render(
     depth: Option<&Path>,
     mask: Option<&Path>,
 ) -> Result<()> {
+    for written in [Some(out), depth, mask].into_iter().flatten() {
+        vanspr_files::refuse_replacing_inputs(written, &[package, camera_yaml])?;
+    }
     let body = parse_pose(pose)?;
     let world = vanspr_world::World::open(package)?;
     let sensor = CameraSensor::read(camera_yaml)?;

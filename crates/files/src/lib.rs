@@ -14,7 +14,7 @@ mod staged;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-pub use staged::StagedOutput;
+pub use staged::{refuse_replacing_inputs, refuse_writing_inside, StagedOutput};
 
 /// A write that failed: the path it failed on (the folder, the temporary file or the target)
 /// and why.

@@ -103,9 +103,9 @@ impl Drop for StagedOutput {
     }
 }
 
-/// Refuse an output folder that is one of `inputs` or an ancestor of one (through links and
-/// `..` alike): replacing it whole would lose the input.
-fn refuse_replacing_inputs(out: &Path, inputs: &[&Path]) -> Result<()> {
+/// Refuse an output (a folder or a file) that is one of `inputs` or an ancestor of one
+/// (through links and `..` alike): writing it would lose the input.
+pub fn refuse_replacing_inputs(out: &Path, inputs: &[&Path]) -> Result<()> {
     let out_real = resolved(out);
     for input in inputs {
         let input_real = resolved(input);
@@ -115,11 +115,24 @@ fn refuse_replacing_inputs(out: &Path, inputs: &[&Path]) -> Result<()> {
                 false => "holds",
             };
             bail!(
-                "{}: the output folder {what} the input {}, which a run would replace whole; choose another --out",
+                "{}: the output {what} the input {}, which writing it would replace; choose another output",
                 out.display(),
                 input.display()
             );
         }
+    }
+    Ok(())
+}
+
+/// Refuse an output file inside the input folder `folder` (through links and `..` alike):
+/// there it may replace one of the files read from it.
+pub fn refuse_writing_inside(out: &Path, folder: &Path) -> Result<()> {
+    if resolved(out).starts_with(resolved(folder)) {
+        bail!(
+            "{}: the output lies inside the input {}, whose files it may replace; write it beside, not into it",
+            out.display(),
+            folder.display()
+        );
     }
     Ok(())
 }
