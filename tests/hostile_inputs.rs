@@ -287,7 +287,7 @@ fn said(ran: &Ran, outcome: &Outcome) -> String {
     };
     let mut lines = ran.out.lines().chain(ran.err.lines()).filter(|l| !l.trim().is_empty());
     let line = match expected.is_empty() {
-        true => lines.last(),
+        true => lines.next_back(),
         false => lines.find(|l| l.contains(expected)),
     };
     line.unwrap_or("").trim().chars().take(160).collect()
