@@ -154,6 +154,7 @@ fn read_obj(bytes: &[u8]) -> Result<FileMesh, String> {
 }
 
 fn read_gltf(path: &Path, bytes: &[u8]) -> Result<FileMesh, String> {
+    check_primitive_references(bytes)?;
     let gltf::Gltf { document, blob } =
         gltf::Gltf::from_slice(bytes).map_err(|e| format!("not a readable glTF: {e}"))?;
     let dir = path
@@ -179,6 +180,124 @@ fn read_gltf(path: &Path, bytes: &[u8]) -> Result<FileMesh, String> {
         gather(&node, Matrix4::identity(), &buffers, &mut mesh)?;
     }
     Ok(mesh)
+}
+
+/// Every accessor a mesh primitive names exists: the gltf crate's own validation indexes the
+/// POSITION accessor before it checks the index, and panics on one that is not there.
+fn check_primitive_references(bytes: &[u8]) -> Result<(), String> {
+    // A GLB holds its JSON in its first chunk, after a 12-byte header and the chunk's 8.
+    let json = match bytes.get(..4) {
+        Some(b"glTF") => {
+            let word = |at: usize| {
+                bytes
+                    .get(at..at + 4)
+                    .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize)
+                    .ok_or("a GLB shorter than its header")
+            };
+            // The gltf crate subtracts the header's size from the stated length unchecked.
+            let stated = word(8)?;
+            if !(20..=bytes.len()).contains(&stated) {
+                return Err(format!(
+                    "a GLB whose header states {stated} bytes, of the {} it has (at least 20)",
+                    bytes.len()
+                ));
+            }
+            let length = word(12)?;
+            bytes
+                .get(20..20usize.saturating_add(length))
+                .ok_or("a GLB whose JSON chunk runs past its end")?
+        }
+        _ => bytes,
+    };
+    // Read as the gltf crate reads it, which skips keys it ignores unchecked (not UTF-8
+    // there still parses); not JSON at all, its parser says what is wrong.
+    let Ok(root) = serde_json::from_str::<serde_json::Value>(&String::from_utf8_lossy(json))
+    else {
+        return Ok(());
+    };
+    let accessors = root["accessors"].as_array().map_or(0, Vec::len);
+    let meshes = root["meshes"].as_array().map(Vec::as_slice).unwrap_or_default();
+    for (m, mesh) in meshes.iter().enumerate() {
+        let primitives = mesh["primitives"].as_array().map(Vec::as_slice).unwrap_or_default();
+        for (p, primitive) in primitives.iter().enumerate() {
+            let attributes = primitive["attributes"].as_object().into_iter().flat_map(|a| a.values());
+            let targets = primitive["targets"]
+                .as_array()
+                .into_iter()
+                .flatten()
+                .filter_map(|t| t.as_object())
+                .flat_map(|t| t.values());
+            let named = attributes.chain(targets).chain(Some(&primitive["indices"]));
+            if let Some(missing) = named
+                .filter_map(serde_json::Value::as_u64)
+                .find(|k| *k as usize >= accessors)
+            {
+                return Err(format!(
+                    "mesh {m}, primitive {p}: accessor {missing} does not exist ({accessors} accessors)"
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// A primitive's accessors are of the types the glTF specification allows for what they
+/// hold (positions: three floats; indices: one unsigned integer; texture coordinates: two
+/// floats or normalized unsigned integers), dense, and lie inside their buffer views: the
+/// gltf crate's reader takes these on trust and panics or misreads where they do not hold.
+fn check_accessors(primitive: &gltf::Primitive) -> Result<(), String> {
+    use gltf::accessor::{DataType, Dimensions};
+    let position = primitive
+        .get(&gltf::Semantic::Positions)
+        .ok_or("a primitive without positions")?;
+    let mut checked = vec![(position, "POSITION", Dimensions::Vec3, &[DataType::F32][..])];
+    if let Some(indices) = primitive.indices() {
+        let unsigned = &[DataType::U8, DataType::U16, DataType::U32][..];
+        checked.push((indices, "indices", Dimensions::Scalar, unsigned));
+    }
+    if let Some(uv) = primitive.get(&gltf::Semantic::TexCoords(0)) {
+        let kinds = &[DataType::F32, DataType::U8, DataType::U16][..];
+        checked.push((uv, "TEXCOORD_0", Dimensions::Vec2, kinds));
+    }
+    for (accessor, what, dimensions, data_types) in checked {
+        if accessor.dimensions() != dimensions || !data_types.contains(&accessor.data_type()) {
+            return Err(format!(
+                "accessor {} ({what}) holds {:?} of {:?}, not {dimensions:?} of {data_types:?}",
+                accessor.index(),
+                accessor.dimensions(),
+                accessor.data_type()
+            ));
+        }
+        if accessor.sparse().is_some() {
+            return Err(format!(
+                "accessor {} ({what}) is sparse; measured meshes are dense",
+                accessor.index()
+            ));
+        }
+        let view = accessor
+            .view()
+            .ok_or_else(|| format!("accessor {} ({what}) has no buffer view", accessor.index()))?;
+        let stride = view.stride().unwrap_or(accessor.size());
+        let needed = accessor
+            .count()
+            .checked_sub(1)
+            .and_then(|n| n.checked_mul(stride))
+            .and_then(|n| n.checked_add(accessor.offset()))
+            .and_then(|n| n.checked_add(accessor.size()))
+            .unwrap_or(0);
+        if stride < accessor.size() || needed > view.length() {
+            return Err(format!(
+                "accessor {} ({what}): {} items of {} bytes, stride {stride}, from byte {}, do not fit buffer view {} of {} bytes",
+                accessor.index(),
+                accessor.count(),
+                accessor.size(),
+                accessor.offset(),
+                view.index(),
+                view.length()
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// A buffer's `uri` that [`gltf::import_buffers`] may read: embedded (`data:`), or a relative
@@ -260,6 +379,8 @@ fn gather(
                     primitive.mode()
                 ));
             }
+            check_accessors(&primitive)
+                .map_err(|why| format!("mesh {:?}: {why}", mesh.name().unwrap_or("")))?;
             let reader = primitive.reader(|b| buffers.get(b.index()).map(|d| d.0.as_slice()));
             let positions: Vec<[f64; 3]> = reader
                 .read_positions()
@@ -462,6 +583,28 @@ mod tests {
         std::fs::write(dir.join("box.gltf"), json).expect("gltf");
         let mesh = import_mesh(&dir.join("box.gltf")).expect("an embedded buffer").mesh;
         assert_eq!(mesh.0.len(), 8);
+    }
+
+    /// Accessors whose type, sparseness or extent the glTF crate's reader would take on
+    /// trust (and panic on) are refused by name.
+    #[test]
+    fn a_gltf_accessor_of_the_wrong_kind_is_named() {
+        let dir = tempfile::tempdir().expect("dir");
+        let (bin, json) = box_gltf("box.bin");
+        std::fs::write(dir.path().join("box.bin"), &bin).expect("bin");
+        let path = dir.path().join("box.gltf");
+        let cases = [
+            (r#""type":"VEC3""#, r#""type":"SCALAR""#, "holds Scalar of F32, not Vec3"),
+            (r#""count":8"#, r#""count":80"#, "do not fit buffer view 0"),
+            (r#""componentType":5125"#, r#""componentType":5126"#, "(indices) holds Scalar of F32"),
+            (r#""indices":1"#, r#""indices":7"#, "accessor 7 does not exist (2 accessors)"),
+            (r#""POSITION":0"#, r#""POSITION":9"#, "accessor 9 does not exist"),
+        ];
+        for (from, to, expected) in cases {
+            std::fs::write(&path, json.replacen(from, to, 1)).expect("gltf");
+            let err = import_mesh(&path).err().expect("refused").to_string();
+            assert!(err.contains(expected), "{to}: {err}");
+        }
     }
 
     fn base64_of(bytes: &[u8]) -> String {
