@@ -164,7 +164,7 @@ fn read_gltf(path: &Path, bytes: &[u8]) -> Result<FileMesh, String> {
     for buffer in document.buffers() {
         if let gltf::buffer::Source::Uri(uri) = buffer.source() {
             contained_buffer(dir, uri).map_err(|why| {
-                format!("buffer {} ({}): {why}", buffer.index(), quoted(uri))
+                format!("buffer {} ({}): {why}", buffer.index(), vanspr_files::report::quoted(uri))
             })?;
         }
     }
@@ -350,15 +350,6 @@ fn percent_decoded(text: &str) -> Option<String> {
         }
     }
     String::from_utf8(out).ok()
-}
-
-/// `text` quoted, cut to a readable length.
-fn quoted(text: &str) -> String {
-    const SHOWN: usize = 80;
-    match text.char_indices().nth(SHOWN) {
-        Some((cut, _)) => format!("{:?}... ({} bytes)", &text[..cut], text.len()),
-        None => format!("{text:?}"),
-    }
 }
 
 /// A node's triangles, and its children's, with the transform from the scene root applied.

@@ -30,10 +30,17 @@ pub struct WriteError {
 
 /// `path` (its link followed) is a regular file, or an error saying what it is instead.
 pub fn require_regular(path: &Path) -> std::io::Result<()> {
+    regular_size(path).map(|_| ())
+}
+
+/// The size of the regular file `path` (its link followed), or an error saying what it is
+/// instead.
+fn regular_size(path: &Path) -> std::io::Result<u64> {
     use std::os::unix::fs::FileTypeExt;
-    let kind = std::fs::metadata(path)?.file_type();
+    let metadata = std::fs::metadata(path)?;
+    let kind = metadata.file_type();
     let what = match () {
-        _ if kind.is_file() => return Ok(()),
+        _ if kind.is_file() => return Ok(metadata.len()),
         _ if kind.is_dir() => "a folder",
         _ if kind.is_fifo() => "a FIFO",
         _ if kind.is_socket() => "a socket",
@@ -55,8 +62,7 @@ pub fn read_regular(path: &Path) -> std::io::Result<Vec<u8>> {
 /// The bytes of the regular file `path` ([`require_regular`] first), refused unread where it
 /// holds more than `most_bytes`: what a format can hold bounds what is read.
 pub fn read_regular_at_most(path: &Path, most_bytes: u64) -> std::io::Result<Vec<u8>> {
-    require_regular(path)?;
-    let size = std::fs::metadata(path)?.len();
+    let size = regular_size(path)?;
     if size > most_bytes {
         return Err(std::io::Error::new(
             std::io::ErrorKind::InvalidData,

@@ -38,24 +38,10 @@ const MESSAGE_CHARS: usize = 600;
 
 /// `message` cut to [`MESSAGE_CHARS`], saying how much was cut.
 pub(crate) fn readable(message: String) -> String {
-    match message.char_indices().nth(MESSAGE_CHARS) {
-        Some((cut, _)) => format!(
-            "{}... (message cut: {} bytes in all)",
-            &message[..cut],
-            message.len()
-        ),
-        None => message,
-    }
+    vanspr_files::report::cut(&message, MESSAGE_CHARS, "message")
 }
 
-/// `text` (a field of a user's file) quoted for a message, cut to a readable length.
-pub(crate) fn quoted(text: &str) -> String {
-    const SHOWN: usize = 60;
-    match text.char_indices().nth(SHOWN) {
-        Some((cut, _)) => format!("{:?}... ({} bytes)", &text[..cut], text.len()),
-        None => format!("{text:?}"),
-    }
-}
+pub(crate) use vanspr_files::report::quoted;
 
 /// How many problems of one kind in one file are listed one by one before the rest are
 /// counted.

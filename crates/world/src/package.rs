@@ -209,10 +209,6 @@ impl<'a> Sections<'a> {
         &self.ordered[position]
     }
 
-    /// Every section, in order.
-    pub fn iter(&self) -> impl Iterator<Item = &SectionRef<'a>> {
-        self.ordered.iter()
-    }
 }
 
 /// Parse and verify package bytes read from `path` (named in errors), copying each section.

@@ -57,8 +57,11 @@ pub(crate) fn open_north_up(path: &Path, crs_from: CrsFrom<'_>) -> Result<GeoRas
     let dataset = Dataset::open_ex(path, options).map_err(|e| {
         // Said from the file's first bytes: opening it with any other driver is what must
         // not happen.
-        let xml = vanspr_files::read_regular(path)
-            .is_ok_and(|bytes| bytes.trim_ascii_start().starts_with(b"<"));
+        let xml = std::fs::File::open(path).is_ok_and(|mut file| {
+            let mut start = [0u8; 256];
+            let n = std::io::Read::read(&mut file, &mut start).unwrap_or(0);
+            start[..n].trim_ascii_start().starts_with(b"<")
+        });
         match xml {
             true => IngestError::format(
                 path,
