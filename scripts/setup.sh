@@ -9,6 +9,8 @@
 #   Vulkan    Mesa's software driver (lavapipe), so headless rendering runs without a GPU
 #   strace    the hostile-input tests check that nothing outside a log or a manifest's sources
 #             is opened
+#   Python    a virtual environment, build/python, with the independent readers the import tests
+#             check against (scripts/python-requirements.txt: pyulog, PX4's own ULog reader)
 set -euo pipefail
 
 packages=(
@@ -18,6 +20,7 @@ packages=(
   libgdal-dev gdal-bin libproj-dev proj-data proj-bin
   mesa-vulkan-drivers libvulkan1 vulkan-tools
   strace
+  python3 python3-venv
 )
 
 missing=()
@@ -32,13 +35,23 @@ if ! command -v cargo >/dev/null 2>&1; then
   exit 1
 fi
 
-if [ ${#missing[@]} -eq 0 ]; then
-  exit 0
+if [ ${#missing[@]} -ne 0 ]; then
+  echo "setup: installing ${missing[*]}"
+  sudo=""
+  if [ "$(id -u)" -ne 0 ]; then sudo="sudo"; fi
+  export DEBIAN_FRONTEND=noninteractive
+  $sudo apt-get update -qq
+  $sudo apt-get install -y -qq --no-install-recommends "${missing[@]}"
 fi
 
-echo "setup: installing ${missing[*]}"
-sudo=""
-if [ "$(id -u)" -ne 0 ]; then sudo="sudo"; fi
-export DEBIAN_FRONTEND=noninteractive
-$sudo apt-get update -qq
-$sudo apt-get install -y -qq --no-install-recommends "${missing[@]}"
+# The venv is made anew when its requirements change; Debian's own python3, not whichever a
+# shell's PATH finds first.
+venv=build/python
+requirements=scripts/python-requirements.txt
+if ! cmp -s "$requirements" "$venv/requirements.txt"; then
+  echo "setup: creating $venv from $requirements"
+  rm -rf "$venv"
+  /usr/bin/python3 -m venv "$venv"
+  "$venv/bin/pip" install -q --disable-pip-version-check -r "$requirements"
+  cp "$requirements" "$venv/requirements.txt"
+fi

@@ -31,6 +31,66 @@ pub enum Command {
     /// collected into tables (`docs/campaign.md`).
     #[command(subcommand)]
     Campaign(CampaignCommand),
+    /// Make a run log from what an aircraft recorded: a PX4 ULog with its frames. The log is
+    /// written whole (or not at all), passes check-log, and says in imported.toml what it
+    /// came from and what was assumed.
+    #[command(subcommand)]
+    Import(ImportCommand),
+}
+
+#[derive(Subcommand, Debug)]
+pub enum ImportCommand {
+    /// A PX4 ULog: the IMU from sensor_combined (or vehicle_imu), the barometer from
+    /// vehicle_air_data (or, in logs before it, sensor_combined), the handoff from the log's
+    /// estimator, its solution and the GNSS fixes as truth/ (never read by the filter), and
+    /// frames stamped by camera_capture or camera_trigger events. Stamps stay in the flight
+    /// controller's clock (epoch "relative").
+    #[command(group(clap::ArgGroup::new("handoff_source").required(true).args(["handoff_at", "handoff"])))]
+    Ulog(ImportUlogArgs),
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum ImuTopic {
+    /// Rates and specific forces averaged over each sample (the full rate).
+    SensorCombined,
+    /// Integrated angle and velocity increments (logged at a lower rate by default).
+    VehicleImu,
+}
+
+#[derive(Args, Debug)]
+pub struct ImportUlogArgs {
+    /// The ULog (`.ulg`).
+    pub ulog: PathBuf,
+    /// A folder of frames (PNG or JPEG), one per camera event, in the order their names sort
+    /// (digits read as numbers). Without it, the log is IMU-only (for free inertial).
+    #[arg(long, requires = "camera")]
+    pub frames: Option<PathBuf>,
+    /// The camera's sensor.yaml (intrinsics, distortion, T_BS, timeshift_cam_imu), which a
+    /// ULog does not hold. Needed with --frames.
+    #[arg(long, requires = "frames")]
+    pub camera: Option<PathBuf>,
+    /// The IMU's sensor.yaml (EuRoC/Kalibr noise, T_BS). Without it: the noise the log's own
+    /// estimator was tuned with (EKF2_*_NOISE), identity mount; imported.toml says so.
+    #[arg(long)]
+    pub imu_sensor: Option<PathBuf>,
+    /// Which topic holds the IMU (default: sensor_combined where the log has it).
+    #[arg(long, value_enum)]
+    pub imu_topic: Option<ImuTopic>,
+    /// Hand off from the log's estimator this many seconds after logging began, with the
+    /// accuracy it states.
+    #[arg(long, value_name = "SECONDS")]
+    pub handoff_at: Option<f64>,
+    /// Hand off from this run.toml's [init] instead, stamped in the log's clock (microseconds
+    /// since boot, as nanoseconds).
+    #[arg(long, value_name = "RUN.toml")]
+    pub handoff: Option<PathBuf>,
+    /// Import a ULog that ends inside a message (cut while it was written) from the whole
+    /// messages before the cut, rather than refuse it.
+    #[arg(long)]
+    pub accept_truncated: bool,
+    /// The run log to write (a new folder, or one an earlier import wrote).
+    #[arg(long)]
+    pub out: PathBuf,
 }
 
 #[derive(Subcommand, Debug)]

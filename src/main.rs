@@ -9,6 +9,7 @@ mod campaign;
 mod check_log;
 mod flags;
 mod fly;
+mod import;
 mod sim;
 
 use std::process::ExitCode;
@@ -24,6 +25,7 @@ fn main() -> ExitCode {
         flags::Command::Sim(args) => sim::run(&args),
         flags::Command::Calibrate(args) => calibrate::run(&args),
         flags::Command::Campaign(command) => campaign::run(command),
+        flags::Command::Import(command) => import::run(command),
     };
     vanspr_files::report::exit_status("vanspr", result)
 }

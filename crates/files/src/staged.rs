@@ -28,6 +28,14 @@ impl StagedOutput {
     /// a folder that is one of the run's `inputs` or holds one: an output never replaces an
     /// input.
     pub fn begin(out: &Path, inputs: &[&Path]) -> Result<Self> {
+        Self::begin_marked(out, inputs, "summary.json", "a vanspr output folder")
+    }
+
+    /// [`StagedOutput::begin`] for outputs that are not solutions: an existing folder is
+    /// replaced only where it is empty or holds `marker`, the file that only this kind of
+    /// output has (a run log's importer writes `imported.toml`); `what` names that kind in the
+    /// refusal.
+    pub fn begin_marked(out: &Path, inputs: &[&Path], marker: &str, what: &str) -> Result<Self> {
         refuse_replacing_inputs(out, inputs)?;
         if out.file_name().is_none() {
             bail!(
@@ -35,9 +43,9 @@ impl StagedOutput {
                 out.display()
             );
         }
-        if out.exists() && !is_replaceable(out) {
+        if out.exists() && !is_replaceable(out, marker) {
             bail!(
-                "{} exists and is not a vanspr output folder (no summary.json): a run replaces its folder whole, so choose another --out",
+                "{} exists and is not {what} (no {marker}): its folder is replaced whole, so choose another --out",
                 out.display()
             );
         }
@@ -169,8 +177,8 @@ fn resolved(path: &Path) -> PathBuf {
 }
 
 /// A folder a run may replace: empty, or holding a run's `summary.json`.
-fn is_replaceable(out: &Path) -> bool {
-    out.join("summary.json").is_file()
+fn is_replaceable(out: &Path, marker: &str) -> bool {
+    out.join(marker).is_file()
         || std::fs::read_dir(out).is_ok_and(|mut entries| entries.next().is_none())
 }
 

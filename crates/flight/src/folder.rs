@@ -14,7 +14,7 @@ use vanspr_stages::StageClock;
 use vanspr_ukf::StateLayout;
 use vanspr_updater::grid::GridNoise;
 
-use crate::solution::{endgame_error, Endgame};
+use crate::solution::Endgame;
 use crate::{fly_free, fly_grid, fly_landmarks, fly_vision, Progress, RunOptions, RunOutput};
 
 /// How the run is aided.
@@ -134,11 +134,7 @@ pub fn fly_to_folder(
         output.stages.extend(clock.totals());
     }
     let output = output.as_ref().unwrap_or(&free);
-    let free_endgame = log
-        .truth
-        .as_ref()
-        .zip(free.solution.last())
-        .and_then(|(t, row)| endgame_error(row, t));
+    let free_endgame = log.truth.as_ref().and_then(|t| free.solution.endgame(t));
     let summary = run_summary(
         request,
         program,

@@ -187,6 +187,16 @@ impl SolutionRecorder {
         self.nav.last()
     }
 
+    /// The endgame: the error of the last row that `truth` covers (a flight's reference, such
+    /// as its autopilot's estimate, may stop a few samples before its IMU does).
+    pub fn endgame(&self, truth: &Truth) -> Option<Endgame> {
+        let last_truth_ns = truth.tspi.last()?.t_ns;
+        let covered = self
+            .nav
+            .partition_point(|row| row.pose.t_ns <= last_truth_ns);
+        endgame_error(self.nav.get(covered.checked_sub(1)?)?, truth)
+    }
+
     /// Write every file into `out`; `summary` gets the endgame errors added when truth exists.
     pub fn write(
         &self,
@@ -216,9 +226,7 @@ impl SolutionRecorder {
         if !updates.is_empty() {
             solution::write_updates(&out.join("updates.csv"), updates).map_err(written)?;
         }
-        let endgame = truth
-            .zip(self.last())
-            .and_then(|(t, row)| endgame_error(row, t));
+        let endgame = truth.and_then(|t| self.endgame(t));
         if let Some(e) = endgame {
             summary["endgame"] = e.json();
         }

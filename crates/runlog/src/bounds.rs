@@ -35,6 +35,14 @@ pub const MOST_HANDOFF_SPEED_MPS: f64 = 1_000.0;
 /// way, inside the image.
 pub const MOST_DISTORTION_SCALE: f64 = 4.0;
 
+/// The pressure altitudes an aircraft's barometer reads, metres: from below the Dead Sea to
+/// 20 km, the top of the standard atmosphere's two lowest layers.
+pub const PRESSURE_ALTITUDE_RANGE_M: (f64, f64) = (-1_000.0, 20_000.0);
+/// The static pressures of that range, pascals (the standard atmosphere's, rounded outward).
+pub const STATIC_PRESSURE_RANGE_PA: (f64, f64) = (5_000.0, 115_000.0);
+/// The largest barometer noise or bias sigma, metres: a barometer worse says nothing of height.
+pub const MOST_BARO_SIGMA_M: f64 = 1_000.0;
+
 /// `value` as a person reads it: 1e300 rather than three hundred digits.
 fn shown(value: f64) -> String {
     match value.abs() {
@@ -56,7 +64,10 @@ pub(crate) fn lever_arm(t_bs: &RigidTransform) -> Result<(), String> {
 }
 
 /// The principal point lies inside the image.
-pub(crate) fn principal_point([_, _, cu, cv]: [f64; 4], [width, height]: [u32; 2]) -> Result<(), String> {
+pub(crate) fn principal_point(
+    [_, _, cu, cv]: [f64; 4],
+    [width, height]: [u32; 2],
+) -> Result<(), String> {
     let inside = (0.0..=f64::from(width)).contains(&cu) && (0.0..=f64::from(height)).contains(&cv);
     match inside {
         true => Ok(()),
@@ -73,7 +84,12 @@ pub(crate) fn distortion(camera: &Camera, coefficients: &[f64]) -> Result<(), St
     let [width, height] = camera.size;
     let (fu, fv, cu, cv) = (camera.fu, camera.fv, camera.cu, camera.cv);
     const STEPS: usize = 200;
-    for (u, v) in [(0.0, 0.0), (width as f64, 0.0), (0.0, height as f64), (width as f64, height as f64)] {
+    for (u, v) in [
+        (0.0, 0.0),
+        (width as f64, 0.0),
+        (0.0, height as f64),
+        (width as f64, height as f64),
+    ] {
         let corner = nalgebra::Vector2::new((u - cu) / fu, (v - cv) / fv);
         let mut last_radius = 0.0;
         for step in 1..=STEPS {
@@ -139,14 +155,69 @@ pub(crate) fn handoff(init: &Handoff) -> Result<(), String> {
         ));
     }
     for (name, sigmas, most, unit) in [
-        ("sigma_pos_ned_m", init.sigma_pos_ned_m, MOST_POSITION_SIGMA_M, "m"),
-        ("sigma_vel_ned_mps", init.sigma_vel_ned_mps, MOST_VELOCITY_SIGMA_MPS, "m/s"),
-        ("sigma_rpy_deg", init.sigma_rpy_deg, MOST_ANGLE_SIGMA_DEG, "deg"),
+        (
+            "sigma_pos_ned_m",
+            init.sigma_pos_ned_m,
+            MOST_POSITION_SIGMA_M,
+            "m",
+        ),
+        (
+            "sigma_vel_ned_mps",
+            init.sigma_vel_ned_mps,
+            MOST_VELOCITY_SIGMA_MPS,
+            "m/s",
+        ),
+        (
+            "sigma_rpy_deg",
+            init.sigma_rpy_deg,
+            MOST_ANGLE_SIGMA_DEG,
+            "deg",
+        ),
     ] {
         if let Some(wide) = sigmas.iter().find(|s| **s > most) {
             return Err(format!(
                 "[init] {name} {} {unit} is wider than {most} {unit}: a handoff that uncertain says nothing, and the filter cannot start from it",
                 shown(*wide)
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// A pressure altitude lies in [`PRESSURE_ALTITUDE_RANGE_M`].
+pub(crate) fn pressure_altitude(h_m: f64) -> Result<(), String> {
+    let (low, high) = PRESSURE_ALTITUDE_RANGE_M;
+    match (low..=high).contains(&h_m) {
+        true => Ok(()),
+        false => Err(format!(
+            "pressure altitude {} m is not an aircraft's ({low} to {high} m)",
+            shown(h_m)
+        )),
+    }
+}
+
+/// A static pressure lies in [`STATIC_PRESSURE_RANGE_PA`].
+pub(crate) fn static_pressure(p_pa: f64) -> Result<(), String> {
+    let (low, high) = STATIC_PRESSURE_RANGE_PA;
+    match (low..=high).contains(&p_pa) {
+        true => Ok(()),
+        false => Err(format!(
+            "static pressure {} Pa is not the air an aircraft flies in ({low} to {high} Pa; is it in hPa or kPa?)",
+            shown(p_pa)
+        )),
+    }
+}
+
+/// A barometer's noise and bias sigmas are within [`MOST_BARO_SIGMA_M`].
+pub(crate) fn baro_sensor(noise_m: f64, bias_sigma_m: f64) -> Result<(), String> {
+    for (name, sigma) in [
+        ("altitude_noise_m", noise_m),
+        ("bias_sigma_m", bias_sigma_m),
+    ] {
+        if sigma > MOST_BARO_SIGMA_M {
+            return Err(format!(
+                "{name} {} m is wider than {MOST_BARO_SIGMA_M} m: such a barometer says nothing of height",
+                shown(sigma)
             ));
         }
     }

@@ -69,6 +69,8 @@ pub struct LogReport {
     pub camera: Option<CameraSummary>,
     /// Landmark observations and the distinct frames they fall in.
     pub landmarks: Option<(usize, usize)>,
+    /// The barometer's samples and nominal rate, when the log has one.
+    pub baro: Option<(StreamSummary, f64)>,
     /// Truth samples, when present.
     pub truth: Option<StreamSummary>,
     /// Everything found wrong, as `file:line: message`.
@@ -115,6 +117,13 @@ pub fn report(log: &RunLog) -> LogReport {
             let mut stamps: Vec<i64> = obs.iter().map(|o| o.t_ns).collect();
             stamps.dedup();
             (obs.len(), stamps.len())
+        }),
+        baro: log.baro.as_ref().map(|b| {
+            let stamps = b.samples.iter().map(|s| s.t_ns);
+            (
+                StreamSummary::of(stamps).unwrap_or_default(),
+                b.sensor.rate_hz,
+            )
         }),
         truth: log
             .truth
@@ -194,6 +203,16 @@ impl fmt::Display for LogReport {
                 f,
                 "  landmarks  {observations} observations in {frames} frames"
             )?;
+        }
+        match &self.baro {
+            Some((b, rate_hz)) => writeln!(
+                f,
+                "  baro0  {} samples over {:.3} s, {:.2} Hz measured ({rate_hz} Hz nominal)",
+                b.count,
+                b.duration_s(),
+                b.measured_rate_hz
+            )?,
+            None => writeln!(f, "  baro0  none")?,
         }
         match &self.truth {
             Some(t) => writeln!(

@@ -2,8 +2,8 @@
 //! EuRoC/ASL folders plus a `run.toml` that georeferences them.
 //!
 //! - [`RunLog::read`] loads and validates a whole log folder: [`RunToml`] (the handoff),
-//!   [`ImuStream`], an optional [`CameraStream`] with its [`LandmarkObservation`]s, and
-//!   optional [`Truth`]. Every error names the file, the line and the field.
+//!   [`ImuStream`], an optional [`CameraStream`] with its [`LandmarkObservation`]s, an optional
+//!   [`BaroStream`], and optional [`Truth`]. Every error names the file, the line and the field.
 //! - [`RunLog::write`] writes the same folders (the simulator uses it), so simulated and real
 //!   logs share one path. Floats are written in Rust's shortest round-trip form.
 //! - [`check`] summarizes what a log holds for `vanspr check-log`.
@@ -13,6 +13,7 @@
 //! "Validation" and tested in this crate. Conventions: `docs/conventions.md`.
 #![deny(missing_docs)]
 
+mod baro;
 pub mod bounds;
 pub mod check;
 mod csvio;
@@ -24,6 +25,9 @@ mod sensors;
 pub mod solution;
 mod streams;
 
+pub use baro::{
+    pressure_altitude_m, static_pressure_pa, BaroMeasurement, BaroSample, BaroSensor, BaroStream,
+};
 pub use error::{Error, ErrorKind};
 pub use log::{may_simulate_into, RunLog};
 pub use problem::Problem;
@@ -36,6 +40,7 @@ pub use vanspr_updater::{LandmarkAccuracy, LandmarkObservation};
 /// The readers of a log's files on bytes already in memory (the file readers read a file and
 /// call these; fuzzing calls them directly). Each names the `path` it is given in its errors.
 pub mod parse {
+    pub use crate::baro::parse_baro;
     pub use crate::streams::{
         is_plain_file_name, parse_frames, parse_imu, parse_landmarks, parse_tspi,
     };

@@ -2,6 +2,7 @@
 
 use std::path::{Path, PathBuf};
 
+use crate::baro::{self, BaroStream};
 use crate::error::{Error, ErrorKind};
 use crate::problem::Problem;
 use crate::run_toml::RunToml;
@@ -19,6 +20,8 @@ pub struct RunLog {
     pub imu: ImuStream,
     /// `cam0/`, when the log has a camera.
     pub camera: Option<CameraStream>,
+    /// `baro0/`, when the log has a barometer.
+    pub baro: Option<BaroStream>,
     /// `truth/`, when present.
     pub truth: Option<Truth>,
     /// Problems found while reading that did not stop it.
@@ -26,8 +29,9 @@ pub struct RunLog {
 }
 
 impl RunLog {
-    /// Read and validate the log in `dir`. `run.toml` and `imu0/` are required; `cam0/` and
-    /// `truth/` are optional, but a `cam0/data.csv` needs its `cam0/sensor.yaml`.
+    /// Read and validate the log in `dir`. `run.toml` and `imu0/` are required; `cam0/`,
+    /// `baro0/` and `truth/` are optional, but a `cam0/data.csv` needs its `cam0/sensor.yaml`
+    /// and a `baro0/data.csv` its `baro0/sensor.yaml`.
     pub fn read(dir: &Path) -> Result<Self, Error> {
         if !dir.is_dir() {
             return Err(Error::new(
@@ -66,6 +70,7 @@ impl RunLog {
                 ));
             }
         }
+        let baro = baro::read_baro(dir, &mut problems)?;
         let truth = read_truth(dir, &mut problems)?;
         let problems = crate::problem::summarized(problems);
         Ok(Self {
@@ -73,6 +78,7 @@ impl RunLog {
             run,
             imu,
             camera,
+            baro,
             truth,
             problems,
         })
@@ -94,6 +100,10 @@ impl RunLog {
             if let Some(accuracy) = &camera.landmark_accuracy {
                 crate::write_landmark_accuracy(accuracy, &dir.join("cam0/landmarks.yaml"))?;
             }
+        }
+        if let Some(baro) = &self.baro {
+            baro.sensor.write(&dir.join("baro0/sensor.yaml"))?;
+            baro::write_baro(&dir.join("baro0/data.csv"), &baro.samples)?;
         }
         if let Some(truth) = &self.truth {
             streams::write_tspi(&dir.join("truth/tspi.csv"), &truth.tspi)?;

@@ -570,7 +570,7 @@ const MOST_YAML_BYTES: u64 = 1 << 20;
 /// The deepest a sensor file nests its brackets (`T_BS` as rows nests two).
 const MOST_YAML_NESTING: usize = 16;
 
-fn read_text(path: &Path) -> Result<String, Error> {
+pub(crate) fn read_text(path: &Path) -> Result<String, Error> {
     let bytes = vanspr_files::read_regular_at_most(path, MOST_YAML_BYTES)
         .map_err(|e| Error::io(path, e))?;
     String::from_utf8(bytes)
@@ -608,7 +608,7 @@ fn too_deeply_nested(text: &str) -> Option<u64> {
 /// Parse YAML, skipping the `%YAML:1.0` directive OpenCV-written files begin with. Nesting is
 /// bounded before the parser sees the text: its time grows with the square of the depth
 /// (100,000 nested brackets took 36 s).
-fn parse_yaml<T: serde::de::DeserializeOwned>(path: &Path, text: &str) -> Result<T, Error> {
+pub(crate) fn parse_yaml<T: serde::de::DeserializeOwned>(path: &Path, text: &str) -> Result<T, Error> {
     if let Some(line) = too_deeply_nested(text) {
         return Err(Error::new(
             ErrorKind::Parse,

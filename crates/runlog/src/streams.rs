@@ -626,7 +626,7 @@ pub(crate) fn write_landmarks(
 }
 
 /// Read a strictly increasing time series with the given columns.
-fn parse_series<T>(
+pub(crate) fn parse_series<T>(
     path: &Path,
     bytes: &[u8],
     columns: &[&str],

@@ -124,6 +124,21 @@ fn sample_log(dir: &Path) -> RunLog {
             gaps: vec![],
         },
         camera: Some(camera),
+        baro: Some(BaroStream {
+            sensor: BaroSensor {
+                rate_hz: 20.0,
+                measurement: BaroMeasurement::PressureAltitude,
+                altitude_noise_m: 0.4,
+                bias_sigma_m: 30.0,
+                bias_tau_s: 3600.0,
+            },
+            samples: (1..=100)
+                .map(|k| BaroSample {
+                    t_ns: handoff_ns + k * 50_000_000,
+                    pressure_altitude_m: 1200.0 + 1.0 / 3.0 - k as f64 * 0.1,
+                })
+                .collect(),
+        }),
         truth: Some(truth),
         problems: vec![],
     }
@@ -691,4 +706,50 @@ fn a_frame_outside_cam0_data_is_refused_by_line() {
         );
     }
     assert!(parse::is_plain_file_name("1403636579763555584.png"));
+}
+
+#[test]
+fn a_barometer_in_static_pressure_reads_as_pressure_altitude() {
+    let (dir, _) = written_log();
+    let sensor = dir.path().join("baro0/sensor.yaml");
+    let text = std::fs::read_to_string(&sensor).expect("read");
+    std::fs::write(
+        &sensor,
+        text.replace("pressure_altitude", "static_pressure"),
+    )
+    .expect("write");
+    let data = dir.path().join("baro0/data.csv");
+    std::fs::write(
+        &data,
+        "#timestamp [ns],static_pressure [Pa]\n1050000000,101325\n1100000000,89874.6\n",
+    )
+    .expect("write");
+    let log = RunLog::read(dir.path()).expect("read");
+    let samples = &log.baro.expect("a barometer").samples;
+    assert!(samples[0].pressure_altitude_m.abs() < 1e-9);
+    assert!(
+        (samples[1].pressure_altitude_m - 1000.0).abs() < 0.5,
+        "{:?}",
+        samples[1]
+    );
+    // A header for the other measurement than sensor.yaml states is refused on line 1.
+    std::fs::write(&sensor, text).expect("write");
+    let err = read_err(dir.path());
+    assert_eq!(err.line(), Some(1), "{err}");
+    assert!(err.to_string().contains("pressure_altitude [m]"), "{err}");
+}
+
+#[test]
+fn implausible_barometer_values_are_named_by_line() {
+    let (dir, _) = written_log();
+    let data = dir.path().join("baro0/data.csv");
+    replace_line(&data, 3, "1100000000,1013.25e3");
+    let err = read_err(dir.path());
+    assert_eq!(err.line(), Some(3), "{err}");
+    assert!(err.to_string().contains("not an aircraft's"), "{err}");
+    let (dir, _) = written_log();
+    std::fs::remove_file(dir.path().join("baro0/sensor.yaml")).expect("rm");
+    let err = read_err(dir.path());
+    assert_eq!(err.kind(), ErrorKind::MissingFile, "{err}");
+    assert!(err.to_string().contains("baro0/sensor.yaml"), "{err}");
 }

@@ -223,6 +223,7 @@ pub fn simulate_run(spec: &RunSpec) -> SimulatedRun {
             gaps: vec![],
         },
         camera,
+        baro: None,
         truth: Some(Truth {
             tspi,
             imu_errors,
