@@ -65,8 +65,9 @@ pub struct ImportUlogArgs {
     /// (digits read as numbers). Without it, the log is IMU-only (for free inertial).
     #[arg(long, requires = "camera")]
     pub frames: Option<PathBuf>,
-    /// The camera's sensor.yaml (intrinsics, distortion, T_BS, timeshift_cam_imu), which a
-    /// ULog does not hold. Needed with --frames.
+    /// The camera, which a ULog does not hold: a run log's sensor.yaml, or a Kalibr camchain
+    /// (cam0's intrinsics, radtan distortion, T_cam_imu or OpenVINS's T_imu_cam, and
+    /// timeshift_cam_imu; its rate from the camera events). Needed with --frames.
     #[arg(long, requires = "frames")]
     pub camera: Option<PathBuf>,
     /// The IMU's sensor.yaml (EuRoC/Kalibr noise, T_BS). Without it: the noise the log's own

@@ -9,6 +9,7 @@
 //!   and what was assumed.
 #![deny(missing_docs)]
 
+pub mod camera_file;
 pub mod frames;
 pub mod px4;
 pub mod ulog;
@@ -18,7 +19,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use serde::Serialize;
 use vanspr_runlog::{
-    BaroMeasurement, BaroSensor, BaroStream, CameraSensor, CameraStream, Epoch, FrameRef, Handoff,
+    BaroMeasurement, BaroSensor, BaroStream, CameraStream, Epoch, FrameRef, Handoff,
     ImuSensor, ImuStream, RigidTransform, RunLog, RunToml, Truth, RUN_FORMAT,
 };
 
@@ -210,23 +211,34 @@ pub fn import_ulog(request: &UlogImport) -> Result<ImportReport> {
         Some(path) => (ImuSensor::read(path)?, format!("from {}", path.display())),
         None => ekf2_imu_sensor(&ulog, imu_rate_hz),
     };
-    let camera = match (&request.camera, &request.frames) {
-        (Some(camera), Some(frames)) => Some((CameraSensor::read(camera)?, frames.clone())),
-        _ => None,
-    };
     let events = px4::camera_events(&ulog);
-    let frame_files = match &camera {
-        Some((_, dir)) => frames::list(dir)?,
+    let frame_files = match &request.frames {
+        Some(dir) => frames::list(dir)?,
         None => Vec::new(),
     };
-    let pairs = match (&camera, &events) {
-        (Some((_, dir)), Some((topic, events))) => frames::pair(&frame_files, events, topic, dir)?,
-        (Some((_, dir)), None) => bail!(
+    let pairs = match (&request.frames, &events) {
+        (Some(dir), Some((topic, events))) => frames::pair(&frame_files, events, topic, dir)?,
+        (Some(dir), None) => bail!(
             "{}: the log has no camera_capture or camera_trigger events to stamp the frames of {} with",
             request.ulog.display(),
             dir.display()
         ),
         _ => Vec::new(),
+    };
+    let camera = match &request.camera {
+        Some(path) => {
+            // A camchain states no rate: the events give it.
+            let rate_hz = median_rate_hz(pairs.iter().map(|(t_ns, _)| *t_ns)).unwrap_or(1.0);
+            let (sensor, kind) = camera_file::read(path, &imu_sensor.t_bs, rate_hz)?;
+            if kind == camera_file::CameraFileKind::KalibrCamchain {
+                notes.push(format!(
+                    "the camera from the Kalibr camchain {} (cam0; T_BS = the IMU's T_BS x T_imu_cam; rate {rate_hz:.3} Hz from the camera events)",
+                    path.display()
+                ));
+            }
+            Some(sensor)
+        }
+        None => None,
     };
 
     let staged = vanspr_files::StagedOutput::begin_marked(
@@ -237,7 +249,7 @@ pub fn import_ulog(request: &UlogImport) -> Result<ImportReport> {
     )?;
     let dir = staged.dir().to_path_buf();
     let camera_stream = match &camera {
-        Some((sensor, _)) => {
+        Some(sensor) => {
             std::fs::create_dir_all(dir.join("cam0/data")).context("cannot create cam0/data")?;
             let mut refs = Vec::with_capacity(pairs.len());
             for (t_ns, from) in &pairs {
