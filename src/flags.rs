@@ -292,6 +292,11 @@ pub struct FlyArgs {
     /// path before tracking, kept for comparison: `make bench` flies both).
     #[arg(long, value_enum, default_value = "tracking")]
     pub front_end: FrontEndPath,
+    /// Leave the log's barometer (`baro0/`) out. By default it updates the height in every
+    /// mode, `--mode ins` included (whose free/ folder and the free inertial alongside stay
+    /// unaided).
+    #[arg(long)]
+    pub no_baro: bool,
     /// The thesis's windowing: look for features in the middle half of each frame's rows only.
     #[arg(long)]
     pub thesis_window: bool,

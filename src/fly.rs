@@ -72,6 +72,7 @@ fn run_options(args: &FlyArgs) -> Result<RunOptions> {
         rate_hz: args.rate,
         object_points: !args.terrain_points_only,
         front_end: args.front_end,
+        baro: !args.no_baro,
     })
 }
 

@@ -211,8 +211,19 @@ fn a_current_px4_log_imports_its_imu_barometer_handoff_and_reference() {
     let horizontal = summary["endgame"]["horizontal_m"]
         .as_f64()
         .expect("an endgame");
-    // 16 s of free inertial on the simulator's consumer IMU, scored by its own estimator.
-    assert!(horizontal < 50.0, "free inertial endgame {horizontal} m");
+    // 16 s of inertial on the simulator's consumer IMU, scored by its own estimator.
+    assert!(horizontal < 50.0, "inertial endgame {horizontal} m");
+    // The barometer holds the height that free inertial, flown alongside, loses.
+    let accepted = summary["baro"]["accepted"].as_u64().expect("the barometer was used");
+    assert!(accepted > 300, "{accepted} barometer samples applied");
+    let vertical = summary["endgame"]["vertical_m"].as_f64().expect("vertical");
+    let free_vertical = summary["free_inertial_endgame"]["vertical_m"]
+        .as_f64()
+        .expect("free");
+    assert!(
+        vertical < free_vertical / 3.0,
+        "vertical {vertical} m with the barometer, {free_vertical} m without"
+    );
 }
 
 #[test]

@@ -29,6 +29,9 @@ pub enum FlightError {
     /// OpenCV's matcher cannot start.
     #[error("cannot start the matcher")]
     Matcher(#[source] vanspr_vision::VisionError),
+    /// The run carries the barometer's bias but no sample lies near the handoff to fix it.
+    #[error("the barometer has no sample within 1 s of the handoff to find its bias from")]
+    NoBaroStart,
     /// The estimate left the physical envelope: the log's IMU stream is not a flight's, or the
     /// filter diverged beyond recovery.
     #[error("the solution diverged at {t_ns} ns: {what}; the IMU stream is not a flight's (check-log shows its problems), or the filter diverged beyond recovery")]

@@ -15,7 +15,10 @@ use vanspr_ukf::StateLayout;
 use vanspr_updater::grid::GridNoise;
 
 use crate::solution::Endgame;
-use crate::{fly_free, fly_grid, fly_landmarks, fly_vision, Progress, RunOptions, RunOutput};
+use crate::{
+    fly_baro_inertial, fly_free, fly_grid, fly_landmarks, fly_vision, Progress, RunOptions,
+    RunOutput,
+};
 
 /// How the run is aided.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -133,6 +136,7 @@ pub fn fly_to_folder(
     if let Some(output) = output.as_mut() {
         output.stages.extend(clock.totals());
     }
+    let aided_apart = output.is_some();
     let output = output.as_ref().unwrap_or(&free);
     let free_endgame = log.truth.as_ref().and_then(|t| free.solution.endgame(t));
     let summary = run_summary(
@@ -147,7 +151,7 @@ pub fn fly_to_folder(
         output
             .solution
             .write(&out, log.truth.as_ref(), summary.clone(), &output.updates)?;
-    if request.aiding != Aiding::Ins {
+    if aided_apart {
         let free_summary = json!({ "program": "vanspr", "run": log.run.name, "options": { "mode": "ins" }, "note": "free inertial flown alongside the aided solution in the folder above" });
         free.solution
             .write(&out.join("free"), log.truth.as_ref(), free_summary, &[])?;
@@ -192,6 +196,11 @@ fn fly_aided(
     };
     let log_dir = request.log.display();
     Ok(match request.aiding {
+        // Free inertial with the barometer: the vertical channel held, the rest unaided.
+        Aiding::Ins if crate::baro::uses_baro(log, options) => Some(
+            fly_baro_inertial(log, options, progress, checkpoint_dir)
+                .with_context(|| format!("cannot fly {log_dir}"))?,
+        ),
         Aiding::Ins => None,
         Aiding::Tight => {
             let (path, world) = world()?;
@@ -265,6 +274,9 @@ fn run_summary(
     }
     if let Some(sigma) = endgame_sigma(output) {
         summary["endgame_sigma"] = sigma;
+    }
+    if let Some(baro) = &output.baro {
+        summary["baro"] = serde_json::to_value(baro).unwrap_or_default();
     }
     summary
 }

@@ -118,7 +118,7 @@ impl GridStrategy {
             frames,
             stamps,
             noise,
-            setup: FilterSetup::inertial(log),
+            setup: FilterSetup::inertial(log, crate::baro::uses_baro(log, options)),
             shift_ns: (camera_stream.sensor.timeshift_cam_imu_s.unwrap_or(0.0) * 1e9).round()
                 as i64,
             gate: chi_square_quantile(0.999, 2.0),

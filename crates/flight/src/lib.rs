@@ -19,6 +19,7 @@
 //!   back-project). `vanspr_stages::StageClock` times each stage.
 #![deny(missing_docs)]
 
+pub mod baro;
 pub mod calibration;
 pub mod checkpoint;
 mod error;
@@ -56,10 +57,22 @@ pub fn fly_free(log: &RunLog, options: &RunOptions) -> Result<RunOutput, FlightE
     fly(
         log,
         options,
-        &mut run::FreeInertial::new(log),
+        &mut run::FreeInertial::new(log, false),
         &NoProgress,
         None,
     )
+}
+
+/// Inertial aided by the log's barometer alone (`baro0/`): the vertical channel held, the
+/// horizontal free.
+pub fn fly_baro_inertial(
+    log: &RunLog,
+    options: &RunOptions,
+    progress: &dyn Progress,
+    checkpoint_dir: Option<&Path>,
+) -> Result<RunOutput, FlightError> {
+    let mut strategy = run::FreeInertial::new(log, crate::baro::uses_baro(log, options));
+    fly(log, options, &mut strategy, progress, checkpoint_dir)
 }
 
 /// The tight update from the log's known landmarks (`cam0/landmarks.csv`).

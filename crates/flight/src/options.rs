@@ -78,6 +78,9 @@ pub struct RunOptions {
     pub object_points: bool,
     /// How the frames between renders are matched.
     pub front_end: FrontEndPath,
+    /// Update with the log's barometer (`baro0/`) where it has one, in every run but the free
+    /// inertial flown alongside.
+    pub baro: bool,
 }
 
 impl Default for RunOptions {
@@ -95,6 +98,7 @@ impl Default for RunOptions {
             rate_hz: None,
             object_points: true,
             front_end: FrontEndPath::Tracking,
+            baro: true,
         }
     }
 }

@@ -13,12 +13,13 @@ use crate::FlightError;
 /// point to its capture time.
 const RATE_WINDOW_HALF_S: f64 = 0.15;
 
-/// The inertial states a log's IMU calls for.
-pub fn imu_layout(model: &ImuErrorModel) -> StateLayout {
+/// The inertial states a log's IMU calls for, with the barometer's bias where `baro`.
+pub fn imu_layout(model: &ImuErrorModel, baro: bool) -> StateLayout {
     // Scale factors are carried when the sensor file states them: at HG1700 grade, 300 ppm
     // of 1 g is a third of the accelerometer bias.
     StateLayout {
         scale_factors: model.gyro_scale_factor_sigma > 0.0 || model.accel_scale_factor_sigma > 0.0,
+        baro_bias: baro,
         ..StateLayout::core()
     }
 }
@@ -201,7 +202,7 @@ mod tests {
     fn smoothed_and_true_rates(profile: &FlightProfile) -> (Vec<[Vector3<f64>; 2]>, f64) {
         let spec = RunSpec::hg1700("rate", profile.clone(), 11);
         let run = simulate_run(&spec);
-        let layout = imu_layout(&run.log.imu.sensor.error_model());
+        let layout = imu_layout(&run.log.imu.sensor.error_model(), false);
         let filter = start_filter(&run.log, &layout, &AugmentedPriors::default()).expect("filter");
         let noise_radps =
             run.log.imu.sensor.gyroscope_noise_density / (2.0 * RATE_WINDOW_HALF_S).sqrt();

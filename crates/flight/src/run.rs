@@ -9,6 +9,7 @@ use vanspr_runlog::solution::UpdateRow;
 use vanspr_runlog::RunLog;
 use vanspr_ukf::{AugmentedPriors, StateLayout, Ukf};
 
+use crate::baro::BaroAiding;
 use crate::checkpoint::Checkpointer;
 use crate::options::{Progress, RunOptions};
 use crate::propagator::{imu_layout, start_filter, Propagator};
@@ -58,26 +59,28 @@ pub struct FilterSetup {
 
 impl FilterSetup {
     /// The inertial states `log`'s IMU calls for, anchored at the handoff: the thesis's 15
-    /// states (with scale factors where the sensor file states them).
-    pub fn inertial(log: &RunLog) -> Self {
+    /// states (with scale factors where the sensor file states them), and the barometer's
+    /// bias where `baro`.
+    pub fn inertial(log: &RunLog, baro: bool) -> Self {
         Self {
-            layout: imu_layout(&log.imu.sensor.error_model()),
+            layout: imu_layout(&log.imu.sensor.error_model(), baro),
             priors: AugmentedPriors::default(),
             site: None,
         }
     }
 }
 
-/// Free inertial: the handoff and its covariance propagated with no aiding.
+/// Free inertial: the handoff and its covariance propagated with no aiding but the
+/// barometer's, where it is asked for.
 pub struct FreeInertial {
     setup: FilterSetup,
 }
 
 impl FreeInertial {
-    /// With the inertial states `log`'s IMU calls for.
-    pub fn new(log: &RunLog) -> Self {
+    /// With the inertial states `log`'s IMU calls for, and its barometer where `baro`.
+    pub fn new(log: &RunLog, baro: bool) -> Self {
         Self {
-            setup: FilterSetup::inertial(log),
+            setup: FilterSetup::inertial(log, baro),
         }
     }
 }
@@ -119,6 +122,8 @@ pub struct RunOutput {
     pub priors: AugmentedPriors,
     /// Where the time went, by stage.
     pub stages: BTreeMap<String, StageTotal>,
+    /// What the barometer did, where the run used it.
+    pub baro: Option<crate::baro::BaroSummary>,
 }
 
 /// The `updates.csv` row of a scheduled frame that gave no update, and why.
@@ -148,8 +153,16 @@ pub fn fly(
     checkpoint_dir: Option<&Path>,
 ) -> Result<RunOutput, FlightError> {
     let setup = strategy.setup();
-    let priors = setup.priors.clone();
-    let mut filter = start_filter(log, &setup.layout, &setup.priors)?;
+    let mut priors = setup.priors.clone();
+    let mut baro = match setup.layout.baro_bias {
+        true => {
+            let (prior, aiding) = BaroAiding::start(log).ok_or(FlightError::NoBaroStart)?;
+            priors.baro_bias = Some(prior);
+            Some(aiding)
+        }
+        false => None,
+    };
+    let mut filter = start_filter(log, &setup.layout, &priors)?;
     let site = setup.site.unwrap_or(filter.mean().nav.pos);
     let mut solution = SolutionRecorder::new(&setup.layout, site);
     solution.record(&filter);
@@ -174,7 +187,10 @@ pub fn fly(
         }
         clock.time("propagate", || {
             propagator.run_until(capture_ns, &mut filter, &mut solution, |f, dt_s| {
-                strategy.after_step(f, dt_s)
+                strategy.after_step(f, dt_s);
+                if let Some(baro) = baro.as_mut() {
+                    baro.after_step(f, dt_s);
+                }
             })
         })?;
         let row = clock.time("frame", || {
@@ -185,12 +201,17 @@ pub fn fly(
     }
     clock.time("propagate", || {
         propagator.run_until(i64::MAX, &mut filter, &mut solution, |f, dt_s| {
-            strategy.after_step(f, dt_s)
+            strategy.after_step(f, dt_s);
+            if let Some(baro) = baro.as_mut() {
+                baro.after_step(f, dt_s);
+            }
         })
     })?;
+    let baro = baro.map(|b| b.summary(&filter));
     Ok(RunOutput {
         solution,
         updates,
+        baro,
         filter,
         divergences: strategy.divergences(),
         update_options: strategy.update_options(),
@@ -281,7 +302,7 @@ mod tests {
         stamps.push(last + 30_000_000);
         let dir = tempfile::tempdir().expect("a folder");
         let mut recorder = Recorder {
-            setup: FilterSetup::inertial(&log),
+            setup: FilterSetup::inertial(&log, false),
             stamps: stamps.clone(),
             capture_shift_ns: 37_000_000,
             propagated_ns: first as f64,

@@ -260,6 +260,7 @@ mod tests {
             imu_errors: None,
             calibration: None,
             map_vertical: None,
+            baro_bias: None,
         };
         let frame = LocalTangentFrame::new(Geodetic::from_degrees(0.3, 6.7, 500.0));
         let estimate = frame.geodetic_of(&Vector3::new(-3.0, 10.0, -2.0));

@@ -156,7 +156,7 @@ impl<'a> TightStrategy<'a> {
         let mut layout = StateLayout {
             time_offset: true,
             mount_rotation: true,
-            ..imu_layout(&model)
+            ..imu_layout(&model, crate::baro::uses_baro(log, options))
         };
         let sensor = &camera.sensor;
         let mut priors = AugmentedPriors {
@@ -173,6 +173,7 @@ impl<'a> TightStrategy<'a> {
                 .t_bs_rotation_sigma_deg
                 .unwrap_or([MOUNT_SIGMA_DEG; 3])
                 .map(f64::to_radians),
+            baro_bias: None,
             consider: vec![],
         };
         let map = options.consider_map.then(|| {

@@ -129,11 +129,11 @@ const EKF2_RATE_HZ: f64 = 100.0;
 /// The barometer noise EKF2 assumes by default (`EKF2_BARO_NOISE`), metres.
 const EKF2_BARO_NOISE_DEFAULT_M: f64 = 3.5;
 
-/// The prior sigma of the barometer's offset from ellipsoidal height, metres: the geoid's
-/// height (up to about 100 m) and the day's pressure (about 10 m per hPa from standard).
-const BARO_BIAS_SIGMA_M: f64 = 100.0;
-/// The time constant of that offset's drift, seconds: weather changes over hours.
-const BARO_BIAS_TAU_S: f64 = 3600.0;
+/// The barometer's offset from ellipsoidal height drifts as a Gauss-Markov process of this
+/// sigma, metres, and time constant, seconds: the weather's pressure changes by about a hPa
+/// (8 m) an hour, and a gust or the craft's own airflow on the static port adds more.
+const BARO_BIAS_SIGMA_M: f64 = 10.0;
+const BARO_BIAS_TAU_S: f64 = 1800.0;
 
 /// The attitude sigmas assumed where the log states no tilt or heading variance, degrees.
 const ASSUMED_ATTITUDE_SIGMA_DEG: [f64; 3] = [1.0, 1.0, 3.0];
@@ -283,6 +283,7 @@ pub fn import_ulog(request: &UlogImport) -> Result<ImportReport> {
                 altitude_noise_m: noise.unwrap_or(EKF2_BARO_NOISE_DEFAULT_M),
                 bias_sigma_m: BARO_BIAS_SIGMA_M,
                 bias_tau_s: BARO_BIAS_TAU_S,
+                scale_sigma: None,
             },
             samples: samples.clone(),
         })
@@ -292,6 +293,7 @@ pub fn import_ulog(request: &UlogImport) -> Result<ImportReport> {
         imu_errors: None,
         calibration: None,
         map_vertical: None,
+        baro_bias: None,
     });
     let log = RunLog {
         dir: dir.clone(),

@@ -151,6 +151,8 @@ fn state_error(
             Some(calibration?.gyro_scale_factor?[axis(n)?] - estimate(n)? * 1e-6)
         }
         "time_offset" => Some(calibration?.timeshift_cam_imu_s? - estimate("time_offset")?),
+        "baro_bias" => Some(truth.baro_bias_at(t_ns)? - estimate("baro_bias")?),
+        "baro_scale" => Some(calibration?.baro_scale? - estimate("baro_scale")? * 1e-6),
         n if n.starts_with("mount_") => {
             Some((calibration?.camera_mount_rotation_deg?[axis(n)?] - estimate(n)?).to_radians())
         }

@@ -101,6 +101,21 @@ pub struct BaroSensor {
     pub bias_sigma_m: f64,
     /// The time constant of that offset's Gauss-Markov drift, seconds.
     pub bias_tau_s: f64,
+    /// The sigma of the ratio by which pressure-altitude changes differ from true height
+    /// changes (the air's temperature departing from the standard's: 10 K is 3.5 %); absent:
+    /// [`DEFAULT_BARO_SCALE_SIGMA`].
+    pub scale_sigma: Option<f64>,
+}
+
+/// The scale-error sigma assumed where `baro0/sensor.yaml` states none: a day 10 K off the
+/// standard atmosphere's temperature.
+pub const DEFAULT_BARO_SCALE_SIGMA: f64 = 0.035;
+
+impl BaroSensor {
+    /// The stated scale-error sigma, or the default.
+    pub fn scale_sigma(&self) -> f64 {
+        self.scale_sigma.unwrap_or(DEFAULT_BARO_SCALE_SIGMA)
+    }
 }
 
 #[derive(Deserialize)]
@@ -114,6 +129,7 @@ struct RawBaro {
     altitude_noise_m: f64,
     bias_sigma_m: f64,
     bias_tau_s: f64,
+    scale_sigma: Option<f64>,
 }
 
 impl BaroSensor {
@@ -144,18 +160,22 @@ impl BaroSensor {
             }
         }
         bounds::baro_sensor(raw.altitude_noise_m, raw.bias_sigma_m).map_err(invalid)?;
+        if let Some(scale) = raw.scale_sigma {
+            bounds::baro_scale_sigma(scale).map_err(invalid)?;
+        }
         Ok(Self {
             rate_hz: raw.rate_hz,
             measurement: raw.measurement,
             altitude_noise_m: raw.altitude_noise_m,
             bias_sigma_m: raw.bias_sigma_m,
             bias_tau_s: raw.bias_tau_s,
+            scale_sigma: raw.scale_sigma,
         })
     }
 
     /// Write the sensor file atomically.
     pub fn write(&self, path: &Path) -> Result<(), Error> {
-        let text = format!(
+        let mut text = format!(
             "sensor_type: barometer\nrate_hz: {}\nmeasurement: {}\naltitude_noise_m: {}\nbias_sigma_m: {}\nbias_tau_s: {}\n",
             f(self.rate_hz),
             self.measurement.name(),
@@ -163,6 +183,9 @@ impl BaroSensor {
             f(self.bias_sigma_m),
             f(self.bias_tau_s)
         );
+        if let Some(scale) = self.scale_sigma {
+            text.push_str(&format!("scale_sigma: {}\n", f(scale)));
+        }
         crate::write_atomically(path, text.as_bytes())
     }
 }
@@ -249,6 +272,37 @@ pub(crate) fn write_baro(path: &Path, samples: &[BaroSample]) -> Result<(), Erro
         samples
             .iter()
             .map(|s| format!("{},{}", s.t_ns, f(s.pressure_altitude_m))),
+    )
+}
+
+/// `truth/baro_bias.csv` (simulated logs): the barometer's true bias at each sample, as the
+/// filter's `baro_bias` state defines it (pressure altitude minus height, less the scale error
+/// times the height gained since the handoff's stated height), metres.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BaroBiasSample {
+    /// The sample's stamp.
+    pub t_ns: i64,
+    /// The true bias, metres.
+    pub bias_m: f64,
+}
+
+pub(crate) const BARO_BIAS_COLUMNS: [&str; 2] = ["#timestamp [ns]", "baro_bias [m]"];
+
+pub(crate) fn read_baro_bias(path: &Path, problems: &mut Vec<Problem>) -> Result<Vec<BaroBiasSample>, Error> {
+    let bytes = vanspr_files::read_regular(path).map_err(|e| Error::io(path, e))?;
+    crate::streams::parse_series(path, &bytes, &BARO_BIAS_COLUMNS, problems, |row, t_ns| {
+        Ok(BaroBiasSample {
+            t_ns,
+            bias_m: row.f64(1)?,
+        })
+    })
+}
+
+pub(crate) fn write_baro_bias(path: &Path, samples: &[BaroBiasSample]) -> Result<(), Error> {
+    write_csv(
+        path,
+        &BARO_BIAS_COLUMNS,
+        samples.iter().map(|s| format!("{},{}", s.t_ns, f(s.bias_m))),
     )
 }
 

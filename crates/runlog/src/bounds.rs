@@ -42,6 +42,8 @@ pub const PRESSURE_ALTITUDE_RANGE_M: (f64, f64) = (-1_000.0, 20_000.0);
 pub const STATIC_PRESSURE_RANGE_PA: (f64, f64) = (5_000.0, 115_000.0);
 /// The largest barometer noise or bias sigma, metres: a barometer worse says nothing of height.
 pub const MOST_BARO_SIGMA_M: f64 = 1_000.0;
+/// The largest barometer scale-error sigma (a ratio): 0.3 is 85 K off the standard.
+pub const MOST_BARO_SCALE_SIGMA: f64 = 0.3;
 
 /// `value` as a person reads it: 1e300 rather than three hundred digits.
 fn shown(value: f64) -> String {
@@ -204,6 +206,17 @@ pub(crate) fn static_pressure(p_pa: f64) -> Result<(), String> {
         false => Err(format!(
             "static pressure {} Pa is not the air an aircraft flies in ({low} to {high} Pa; is it in hPa or kPa?)",
             shown(p_pa)
+        )),
+    }
+}
+
+/// A barometer's scale-error sigma is a ratio below [`MOST_BARO_SCALE_SIGMA`].
+pub(crate) fn baro_scale_sigma(sigma: f64) -> Result<(), String> {
+    match sigma.is_finite() && (0.0..=MOST_BARO_SCALE_SIGMA).contains(&sigma) {
+        true => Ok(()),
+        false => Err(format!(
+            "scale_sigma {} is not a ratio from 0 to {MOST_BARO_SCALE_SIGMA} (0.035 is a day 10 K off the standard atmosphere)",
+            shown(sigma)
         )),
     }
 }

@@ -26,7 +26,8 @@ pub mod solution;
 mod streams;
 
 pub use baro::{
-    pressure_altitude_m, static_pressure_pa, BaroMeasurement, BaroSample, BaroSensor, BaroStream,
+    pressure_altitude_m, static_pressure_pa, BaroBiasSample, BaroMeasurement, BaroSample,
+    BaroSensor, BaroStream, DEFAULT_BARO_SCALE_SIGMA,
 };
 pub use error::{Error, ErrorKind};
 pub use log::{may_simulate_into, RunLog};

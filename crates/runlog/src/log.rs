@@ -113,6 +113,9 @@ impl RunLog {
             if let Some(samples) = &truth.map_vertical {
                 streams::write_map_vertical(&dir.join("truth/map_vertical.csv"), samples)?;
             }
+            if let Some(samples) = &truth.baro_bias {
+                baro::write_baro_bias(&dir.join("truth/baro_bias.csv"), samples)?;
+            }
             if let Some(calibration) = &truth.calibration {
                 let path = dir.join("truth/calibration.toml");
                 let text = toml::to_string(calibration)
@@ -202,6 +205,9 @@ fn read_truth(dir: &Path, problems: &mut Vec<Problem>) -> Result<Option<Truth>, 
     let map_vertical = read_if_present(&dir.join("truth/map_vertical.csv"), |path| {
         streams::read_map_vertical(path, problems)
     })?;
+    let baro_bias = read_if_present(&dir.join("truth/baro_bias.csv"), |path| {
+        baro::read_baro_bias(path, problems)
+    })?;
     let calibration = read_if_present(&dir.join("truth/calibration.toml"), |path| {
         let text = vanspr_files::read_regular_to_string(path).map_err(|e| Error::io(path, e))?;
         toml::from_str(&text).map_err(|e: toml::de::Error| {
@@ -213,6 +219,7 @@ fn read_truth(dir: &Path, problems: &mut Vec<Problem>) -> Result<Option<Truth>, 
         imu_errors,
         calibration,
         map_vertical,
+        baro_bias,
     }))
 }
 

@@ -138,6 +138,8 @@ pub struct Truth {
     pub calibration: Option<TruthCalibration>,
     /// `truth/map_vertical.csv`, when present.
     pub map_vertical: Option<Vec<MapVerticalSample>>,
+    /// `truth/baro_bias.csv`, when present.
+    pub baro_bias: Option<Vec<crate::baro::BaroBiasSample>>,
 }
 
 /// `truth/calibration.toml` (VANSPR extension): the true values of the states a log's files
@@ -163,6 +165,10 @@ pub struct TruthCalibration {
     pub gyro_scale_factor: Option<[f64; 3]>,
     /// See `gyro_scale_factor`.
     pub accel_scale_factor: Option<[f64; 3]>,
+    /// The barometer's true scale error (a ratio: its height changes over the true ones, less
+    /// one).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub baro_scale: Option<f64>,
 }
 
 fn read_file(path: &Path) -> Result<Vec<u8>, Error> {
@@ -790,6 +796,14 @@ impl Truth {
                 angle(before.rpy_deg.z, after.rpy_deg.z),
             ),
         })
+    }
+
+    /// The barometer's true bias at the last sample at or before `t_ns`.
+    pub fn baro_bias_at(&self, t_ns: i64) -> Option<f64> {
+        let samples = self.baro_bias.as_ref()?;
+        samples
+            .get(samples.partition_point(|s| s.t_ns <= t_ns).checked_sub(1)?)
+            .map(|s| s.bias_m)
     }
 
     /// The map's true vertical offset at the last frame stamped at or before `t_ns`.

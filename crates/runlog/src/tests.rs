@@ -94,10 +94,15 @@ fn sample_log(dir: &Path) -> RunLog {
             dem_bias_m: Some(-3.2),
             gyro_scale_factor: None,
             accel_scale_factor: None,
+            baro_scale: Some(-0.012),
         }),
         map_vertical: Some(vec![MapVerticalSample {
             t_ns: handoff_ns + 1,
             down_m: 0.75,
+        }]),
+        baro_bias: Some(vec![BaroBiasSample {
+            t_ns: handoff_ns + 50_000_000,
+            bias_m: -31.25,
         }]),
     };
     RunLog {
@@ -131,6 +136,7 @@ fn sample_log(dir: &Path) -> RunLog {
                 altitude_noise_m: 0.4,
                 bias_sigma_m: 30.0,
                 bias_tau_s: 3600.0,
+                scale_sigma: Some(0.02),
             },
             samples: (1..=100)
                 .map(|k| BaroSample {
@@ -487,6 +493,7 @@ fn truth_interpolates_across_the_yaw_wrap() {
         imu_errors: None,
         calibration: None,
         map_vertical: None,
+        baro_bias: None,
     };
     let mid = truth.at(5).expect("inside");
     assert!((mid.rpy_deg.z - 361.0).abs() < 1e-12, "{}", mid.rpy_deg.z);

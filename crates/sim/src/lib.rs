@@ -21,6 +21,7 @@
 #![deny(missing_docs)]
 
 pub mod appearance;
+mod baro;
 mod error;
 mod frames;
 mod handoff;
@@ -39,6 +40,7 @@ mod terrain;
 mod truth_terrain;
 pub mod turbulence;
 
+pub use baro::{simulate_baro, BaroSimSpec};
 pub use error::SimError;
 pub use frames::{
     simulate_frames, true_camera_pose, truth_world, FrameRun, FrameSimSpec, ImageDefects,

@@ -1,4 +1,4 @@
-//! A whole inertial run log: run.toml, imu0/ and truth/.
+//! A whole inertial run log: run.toml, imu0/, baro0/ where asked, and truth/.
 
 use nalgebra::Vector3;
 use rand_chacha::rand_core::SeedableRng;
@@ -11,6 +11,7 @@ use vanspr_runlog::{
     TruthCalibration, TruthSample, RUN_FORMAT,
 };
 
+use crate::baro::{simulate_baro, BaroSimSpec};
 use crate::handoff::{draw_handoff, HandoffSigmas};
 use crate::imu_synth::{synthesize_imu, ImuErrorRealization};
 use crate::landmarks::{simulate_landmarks, LandmarkRun, LandmarkSimSpec};
@@ -45,6 +46,8 @@ pub struct RunSpec {
     pub seed: u64,
     /// Landmark observations to simulate with the run, if any.
     pub landmarks: Option<LandmarkSimSpec>,
+    /// A barometer to simulate with the run, if any.
+    pub baro: Option<BaroSimSpec>,
 }
 
 impl RunSpec {
@@ -63,6 +66,7 @@ impl RunSpec {
             truth_rate_hz: 100.0,
             seed,
             landmarks: None,
+            baro: None,
         }
     }
 }
@@ -184,6 +188,10 @@ pub fn simulate_run(spec: &RunSpec) -> SimulatedRun {
         .map(|k| truth_at(&spec.profile, spec.t0_ns, k as f64 * truth_period_s))
         .collect();
     let init = handoff(spec, &tspi[0]);
+    let baro = spec
+        .baro
+        .as_ref()
+        .map(|b| simulate_baro(&spec.profile, spec.t0_ns, b, init.h_m, spec.seed));
     let landmarks = spec.landmarks.as_ref().map(|l| {
         let mut rng = ChaCha8Rng::seed_from_u64(spec.seed ^ 0x1A4D_3A4C);
         (
@@ -208,6 +216,7 @@ pub fn simulate_run(spec: &RunSpec) -> SimulatedRun {
         dem_bias_m: None,
         gyro_scale_factor: Some(gyro_scale_factor.into()),
         accel_scale_factor: Some(accel_scale_factor.into()),
+        baro_scale: baro.as_ref().map(|(_, _, scale)| *scale),
     };
     let log = RunLog {
         dir: std::path::PathBuf::new(),
@@ -223,12 +232,13 @@ pub fn simulate_run(spec: &RunSpec) -> SimulatedRun {
             gaps: vec![],
         },
         camera,
-        baro: None,
+        baro: baro.as_ref().map(|(stream, _, _)| stream.clone()),
         truth: Some(Truth {
             tspi,
             imu_errors,
             calibration: Some(calibration),
             map_vertical: landmarks.as_ref().map(|(_, run)| run.map_vertical.clone()),
+            baro_bias: baro.map(|(_, truth, _)| truth),
         }),
         problems: vec![],
     };

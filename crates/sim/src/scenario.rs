@@ -36,6 +36,9 @@ pub struct Scenario {
     /// Landmark observations (`cam0/landmarks.csv`) to simulate.
     #[serde(default)]
     pub landmarks: Option<LandmarksSpec>,
+    /// A barometer (`[baro]`, its fields defaulting to `BaroSimSpec::default`'s), if any.
+    #[serde(default)]
+    pub baro: Option<crate::baro::BaroSimSpec>,
 }
 
 /// The `[landmarks]` table: known points seen by the thesis camera over synthetic terrain.
@@ -398,6 +401,7 @@ impl Scenario {
         }
         spec.imu_errors = self.imu_model()?;
         spec.imu_rate_hz = self.imu.rate_hz;
+        spec.baro = self.baro;
         if let Some(h) = &self.handoff {
             if !h.lost_by_m.is_empty() {
                 return Err(SimError::Invalid(

@@ -58,6 +58,9 @@ pub struct Suite {
     /// Handoff error sigmas of every run (absent ones at their defaults); each run draws its
     /// own errors from them.
     pub handoff: Option<HandoffSpec>,
+    /// A barometer on every run (`[baro]`), if any.
+    #[serde(default)]
+    pub baro: Option<crate::baro::BaroSimSpec>,
     /// The sites.
     pub site: Vec<SiteSpec>,
 }
@@ -320,6 +323,7 @@ impl Suite {
                 };
                 let mut spec = RunSpec::hg1700(&name, profile, self.seed + k as u64);
                 spec.imu_errors = imu_errors;
+                spec.baro = self.baro;
                 if let Some(h) = &self.handoff {
                     spec.handoff = h.sigmas();
                     spec.exact_handoff = h.exact;

@@ -26,6 +26,9 @@ pub enum UkfError {
         /// Priors given for them.
         priors: usize,
     },
+    /// The layout carries a barometer bias but no prior was found for it.
+    #[error("the layout carries a barometer bias but no prior was given for it")]
+    BaroPrior,
     /// A prior sigma is negative, NaN or infinite.
     #[error(
         "prior sigma of state {index} is {sigma}; prior sigmas must be finite and non-negative"

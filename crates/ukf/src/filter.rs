@@ -413,6 +413,14 @@ impl Ukf {
         self.generation += 1;
     }
 
+    /// Add `variance` to state `index`'s: the process noise of a state that drifts as a random
+    /// walk between propagation steps (the barometer's bias), which the IMU's model does not
+    /// carry.
+    pub fn add_variance(&mut self, index: usize, variance: f64) {
+        self.cov[(index, index)] += variance;
+        self.generation += 1;
+    }
+
     /// Multiply the variances of the states `indices` by `factor` (and their covariances by
     /// its square root): the recovery step after a divergence, which reopens the gates.
     pub fn inflate(&mut self, indices: &[usize], factor: f64) {

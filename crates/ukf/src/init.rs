@@ -18,8 +18,24 @@ pub struct AugmentedPriors {
     /// Mount rotation sigma of each body axis, radians (prior mean zero: `T_BS` is the best
     /// guess).
     pub mount_sigma_rad: [f64; 3],
+    /// The barometer's bias, found from its first sample and the handoff's height.
+    pub baro_bias: Option<BaroBiasPrior>,
     /// Consider states: prior mean and sigma each, in the layout's order.
     pub consider: Vec<(f64, f64)>,
+}
+
+/// The barometer's bias at the handoff: its first sample's pressure altitude minus the
+/// handoff's height, so that its error is the handoff's height error less that sample's noise
+/// (δb = δp_d − n, with true = estimate ⊞ error), and the sample is spent. Its scale error
+/// starts at zero.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BaroBiasPrior {
+    /// Pressure altitude minus ellipsoidal height, metres.
+    pub mean_m: f64,
+    /// The noise of the sample it came from, metres (1 sigma).
+    pub sample_noise_m: f64,
+    /// The scale error's sigma (a ratio).
+    pub scale_sigma: f64,
 }
 
 impl Default for AugmentedPriors {
@@ -27,6 +43,7 @@ impl Default for AugmentedPriors {
         Self {
             time_offset_s: (0.0, 0.05),
             mount_sigma_rad: [1f64.to_radians(); 3],
+            baro_bias: None,
             consider: vec![],
         }
     }
@@ -72,6 +89,16 @@ pub fn initial_estimate(
         extra.extend([0.0; 3]);
         sigmas.extend(priors.mount_sigma_rad);
     }
+    let baro = match (layout.baro_bias_index(), priors.baro_bias) {
+        (Some(index), Some(prior)) => {
+            extra.extend([prior.mean_m, 0.0]);
+            // The bias's variance and its covariance with the height are set below.
+            sigmas.extend([0.0, prior.scale_sigma]);
+            Some((index, prior))
+        }
+        (Some(_), None) => return Err(UkfError::BaroPrior),
+        (None, _) => None,
+    };
     for (mean, sigma) in &priors.consider {
         extra.push(*mean);
         sigmas.push(*sigma);
@@ -83,10 +110,17 @@ pub fn initial_estimate(
             sigma: sigmas[bad],
         });
     }
-    let cov = DMatrix::from_diagonal(&DVector::from_iterator(
+    let mut cov = DMatrix::from_diagonal(&DVector::from_iterator(
         sigmas.len(),
         sigmas.iter().map(|s| s * s),
     ));
+    if let Some((index, prior)) = baro {
+        let down = StateLayout::POS + 2;
+        let height_variance = cov[(down, down)];
+        cov[(index, index)] = height_variance + prior.sample_noise_m.powi(2);
+        cov[(index, down)] = height_variance;
+        cov[(down, index)] = height_variance;
+    }
     Ok((
         FilterState {
             nav,

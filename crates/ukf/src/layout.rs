@@ -3,7 +3,7 @@
 use vanspr_inertial::error_dynamics::{ACCEL_BIAS, ATT, CORE_STATES, GYRO_BIAS, POS, VEL};
 
 /// The error-state layout: the 15 core states first, then the optional blocks in a fixed
-/// order (scale factors, time offset, mount rotation, consider states).
+/// order (scale factors, time offset, mount rotation, barometer bias, consider states).
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct StateLayout {
     /// Carry accelerometer and gyro scale-factor errors (6).
@@ -12,6 +12,10 @@ pub struct StateLayout {
     pub time_offset: bool,
     /// Carry the camera mount rotation (3).
     pub mount_rotation: bool,
+    /// Carry the barometer's bias (its pressure altitude minus the ellipsoidal height at the
+    /// handoff's height, metres) and its scale error (the ratio by which its height changes
+    /// differ from the true ones: the air's departure from the standard temperature) (2).
+    pub baro_bias: bool,
     /// Names of consider (Schmidt) states: their uncertainty enters updates, but they are
     /// never corrected.
     pub consider: Vec<String>,
@@ -24,6 +28,7 @@ impl StateLayout {
             scale_factors: false,
             time_offset: false,
             mount_rotation: false,
+            baro_bias: false,
             consider: vec![],
         }
     }
@@ -56,17 +61,31 @@ impl StateLayout {
             .then_some(CORE_STATES + 6 * self.scale_factors as usize + self.time_offset as usize)
     }
 
+    /// Index of the barometer's bias (then its scale error at +1).
+    pub fn baro_bias_index(&self) -> Option<usize> {
+        self.baro_bias.then_some(
+            CORE_STATES
+                + 6 * self.scale_factors as usize
+                + self.time_offset as usize
+                + 3 * self.mount_rotation as usize,
+        )
+    }
+
     /// Index of the first consider state.
     pub fn consider_index(&self) -> usize {
         CORE_STATES
             + 6 * self.scale_factors as usize
             + self.time_offset as usize
             + 3 * self.mount_rotation as usize
+            + 2 * self.baro_bias as usize
     }
 
     /// Number of states beyond the core and the scale factors (the filter's `extra` vector).
     pub fn extra_len(&self) -> usize {
-        self.time_offset as usize + 3 * self.mount_rotation as usize + self.consider.len()
+        self.time_offset as usize
+            + 3 * self.mount_rotation as usize
+            + 2 * self.baro_bias as usize
+            + self.consider.len()
     }
 
     /// Size of the error state.
@@ -119,6 +138,18 @@ impl StateLayout {
                 });
             }
         }
+        if self.baro_bias {
+            out.push(StateDescription {
+                name: "baro_bias".into(),
+                unit: "m".into(),
+                scale: 1.0,
+            });
+            out.push(StateDescription {
+                name: "baro_scale".into(),
+                unit: "ppm".into(),
+                scale: 1e6,
+            });
+        }
         for c in &self.consider {
             out.push(StateDescription {
                 name: c.clone(),
@@ -162,15 +193,19 @@ mod tests {
             scale_factors: true,
             time_offset: true,
             mount_rotation: true,
+            baro_bias: true,
             consider: vec!["map_n [m]".into(), "map_e [m]".into()],
         };
         assert_eq!(layout.scale_factor_index(), Some(15));
         assert_eq!(layout.time_offset_index(), Some(21));
         assert_eq!(layout.mount_index(), Some(22));
-        assert_eq!(layout.consider_index(), 25);
-        assert_eq!(layout.dim(), 27);
-        assert_eq!(layout.extra_len(), 6);
-        assert!(layout.is_consider(26) && !layout.is_consider(24));
+        assert_eq!(layout.baro_bias_index(), Some(25));
+        assert_eq!(layout.consider_index(), 27);
+        assert_eq!(layout.dim(), 29);
+        assert_eq!(layout.extra_len(), 8);
+        assert!(layout.is_consider(28) && !layout.is_consider(26));
+        assert_eq!(layout.describe()[25].column("sigma_"), "sigma_baro_bias [m]");
+        assert_eq!(layout.describe()[26].column("sigma_"), "sigma_baro_scale [ppm]");
         assert_eq!(layout.describe().len(), layout.dim());
         assert_eq!(layout.describe()[20].column("sigma_"), "sigma_sg_z [ppm]");
         assert_eq!(StateLayout::core().dim(), 15);

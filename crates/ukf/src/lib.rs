@@ -3,7 +3,8 @@
 //!
 //! - [`StateLayout`]: which error states are carried: the 15 core states (position, velocity,
 //!   attitude, accelerometer and gyro biases), optional scale factors, camera-IMU time offset,
-//!   camera mount rotation, and consider (Schmidt) states such as map offsets.
+//!   camera mount rotation, the barometer's bias, and consider (Schmidt) states such as map
+//!   offsets.
 //! - [`FilterState`]: one full state (a sigma point or the mean) and its ⊞ / ⊟ operations;
 //!   attitude errors are rotation vectors in NED applied on the left (`docs/conventions.md`).
 //! - [`SigmaWeights`]: the scaled unscented transform (α, β, κ; defaults α = 1, β = 2, κ = 0,
@@ -27,7 +28,7 @@ pub use consistency::{anees_band_95, anees_over_runs, chi_square_quantile, nees,
 pub use error::UkfError;
 pub use filter::{Measurement, Noise, SigmaSet, Ukf, UkfOptions, UpdateOutcome};
 pub use handoff::Handoff;
-pub use init::{initial_estimate, AugmentedPriors};
+pub use init::{initial_estimate, AugmentedPriors, BaroBiasPrior};
 pub use layout::{StateDescription, StateLayout};
 pub use sigma::{robust_cholesky, SigmaWeights};
 pub use state::FilterState;

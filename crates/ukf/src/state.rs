@@ -7,15 +7,15 @@ use vanspr_inertial::{ImuCorrections, NavState};
 use crate::layout::StateLayout;
 
 /// A full state: the navigation solution, the sensor-error estimates, and the augmented
-/// states (time offset, mount rotation, consider states) in layout order.
+/// states (time offset, mount rotation, barometer bias, consider states) in layout order.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FilterState {
     /// Position, velocity, attitude.
     pub nav: NavState,
     /// Biases and (when carried) scale factors.
     pub imu: ImuCorrections,
-    /// Time offset (s), mount rotation vector (rad), then consider states, as the layout
-    /// has them.
+    /// Time offset (s), mount rotation vector (rad), barometer bias (m), then consider states,
+    /// as the layout has them.
     pub extra: DVector<f64>,
 }
 
@@ -117,6 +117,7 @@ mod tests {
             scale_factors: true,
             time_offset: true,
             mount_rotation: true,
+            baro_bias: true,
             consider: vec!["m [m]".into()],
         };
         let base = FilterState {
@@ -127,7 +128,7 @@ mod tests {
                 q_b_to_n: UnitQuaternion::from_euler_angles(0.1, -0.1, 2.0),
             },
             imu: ImuCorrections::default(),
-            extra: DVector::from_vec(vec![0.07, 0.001, -0.002, 0.003, 1.5]),
+            extra: DVector::from_vec(vec![0.07, 0.001, -0.002, 0.003, -42.0, 0.02, 1.5]),
         };
         let dx = DVector::from_fn(layout.dim(), |i, _| {
             ((i as f64) * 0.37).sin() * if i < 3 { 20.0 } else { 0.01 }
