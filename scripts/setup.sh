@@ -9,8 +9,9 @@
 #   Vulkan    Mesa's software driver (lavapipe), so headless rendering runs without a GPU
 #   strace    the hostile-input tests check that nothing outside a log or a manifest's sources
 #             is opened
-#   Python    a virtual environment, build/python, with the independent readers the import tests
-#             check against (scripts/python-requirements.txt: pyulog, PX4's own ULog reader)
+#   SQLite    rosbag2's sqlite3 storage, which vanspr import rosbag reads
+#   Python    a virtual environment, build/python, with the independent readers and writers the
+#             import tests check against (scripts/python-requirements.txt: pyulog, rosbags)
 set -euo pipefail
 
 packages=(
@@ -21,6 +22,7 @@ packages=(
   mesa-vulkan-drivers libvulkan1 vulkan-tools
   strace
   python3 python3-venv
+  libsqlite3-dev
 )
 
 missing=()

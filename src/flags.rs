@@ -47,6 +47,51 @@ pub enum ImportCommand {
     /// controller's clock (epoch "relative").
     #[command(group(clap::ArgGroup::new("handoff_source").required(true).args(["handoff_at", "handoff"])))]
     Ulog(ImportUlogArgs),
+    /// A ROS 2 bag (a rosbag2 folder, or one .mcap or .db3 file): sensor_msgs/msg/Imu as the
+    /// IMU, Image (mono8, mono16, bgr8, rgb8) or CompressedImage (JPEG, PNG) as the frames,
+    /// CameraInfo (plumb_bob) or --camera as the camera, NavSatFix as truth/gnss.csv and the
+    /// handoff. Stamps are the messages' header stamps, as they are.
+    #[command(group(clap::ArgGroup::new("handoff_source").required(true).args(["handoff_at", "handoff"])))]
+    Rosbag(ImportRosbagArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct ImportRosbagArgs {
+    /// The bag: a rosbag2 folder (metadata.yaml and its .mcap or .db3 files) or one file.
+    pub bag: PathBuf,
+    /// The IMU's topic (sensor_msgs/msg/Imu).
+    #[arg(long, value_name = "TOPIC")]
+    pub imu: String,
+    /// The camera's topic (sensor_msgs/msg/Image or CompressedImage). Without it, the log is
+    /// IMU-only.
+    #[arg(long, value_name = "TOPIC")]
+    pub image: Option<String>,
+    /// The camera's sensor_msgs/msg/CameraInfo topic: its intrinsics and plumb_bob distortion,
+    /// with a mount assumed (looking straight down, the image's top toward the nose) where
+    /// --camera is not given.
+    #[arg(long, value_name = "TOPIC")]
+    pub camera_info: Option<String>,
+    /// The GNSS receiver's sensor_msgs/msg/NavSatFix topic: truth/gnss.csv, and the handoff
+    /// with --handoff-at.
+    #[arg(long, value_name = "TOPIC")]
+    pub fix: Option<String>,
+    /// The camera file a bag does not carry: a run log's sensor.yaml or a Kalibr camchain.
+    #[arg(long)]
+    pub camera: Option<PathBuf>,
+    /// The IMU's sensor.yaml (noise, T_BS). Without it: PX4's default EKF2 noise and
+    /// REP-103's body frame (x forward, y left, z up) for the IMU's axes; imported.toml says so.
+    #[arg(long)]
+    pub imu_sensor: Option<PathBuf>,
+    /// Hand off from the GNSS fix (--fix) and the IMU's orientation this many seconds after the
+    /// bag's first message; epoch "unix".
+    #[arg(long, value_name = "SECONDS")]
+    pub handoff_at: Option<f64>,
+    /// Hand off from this run.toml's [init] instead, stamped in the bag's header clock.
+    #[arg(long, value_name = "RUN.toml")]
+    pub handoff: Option<PathBuf>,
+    /// The run log to write (a new folder, or one an earlier import wrote).
+    #[arg(long)]
+    pub out: PathBuf,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]

@@ -1,7 +1,7 @@
-//! `vanspr import ulog`.
+//! `vanspr import ulog` and `vanspr import rosbag`.
 
 use anyhow::Result;
-use vanspr_import::{px4::ImuSource, HandoffSource, UlogImport};
+use vanspr_import::{bag::BagImport, px4::ImuSource, HandoffSource, UlogImport};
 
 use crate::flags::{ImportCommand, ImuTopic};
 
@@ -27,6 +27,28 @@ pub fn run(command: ImportCommand) -> Result<()> {
                 out: args.out.clone(),
             };
             let report = vanspr_import::import_ulog(&request)?;
+            println!("wrote {}", args.out.display());
+            print!("{}", report.to_toml()?);
+            Ok(())
+        }
+        ImportCommand::Rosbag(args) => {
+            let handoff = match (args.handoff_at, args.handoff) {
+                (Some(seconds), _) => HandoffSource::EstimatorAt { seconds },
+                (None, Some(path)) => HandoffSource::RunToml(path),
+                (None, None) => unreachable!("clap requires one of --handoff-at and --handoff"),
+            };
+            let request = BagImport {
+                bag: args.bag,
+                imu_topic: args.imu,
+                image_topic: args.image,
+                camera_info_topic: args.camera_info,
+                fix_topic: args.fix,
+                camera: args.camera,
+                imu_sensor: args.imu_sensor,
+                handoff,
+                out: args.out.clone(),
+            };
+            let report = vanspr_import::bag::import_bag(&request)?;
             println!("wrote {}", args.out.display());
             print!("{}", report.to_toml()?);
             Ok(())

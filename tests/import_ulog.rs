@@ -214,7 +214,9 @@ fn a_current_px4_log_imports_its_imu_barometer_handoff_and_reference() {
     // 16 s of inertial on the simulator's consumer IMU, scored by its own estimator.
     assert!(horizontal < 50.0, "inertial endgame {horizontal} m");
     // The barometer holds the height that free inertial, flown alongside, loses.
-    let accepted = summary["baro"]["accepted"].as_u64().expect("the barometer was used");
+    let accepted = summary["baro"]["accepted"]
+        .as_u64()
+        .expect("the barometer was used");
     assert!(accepted > 300, "{accepted} barometer samples applied");
     let vertical = summary["endgame"]["vertical_m"].as_f64().expect("vertical");
     let free_vertical = summary["free_inertial_endgame"]["vertical_m"]

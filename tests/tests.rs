@@ -7,6 +7,7 @@ mod filter_consistency;
 mod fly;
 mod fuzz_regressions;
 mod hostile_inputs;
+mod import_rosbag;
 mod import_ulog;
 mod inertial;
 mod stands_alone;

@@ -121,7 +121,8 @@ impl<'a> BaroAiding<'a> {
                 let height_then_m = state.nav.pos.h_m + state.nav.v_ned_mps.z * back_s;
                 let bias_m = state.extra[index - first_extra];
                 let scale = state.extra[index + 1 - first_extra];
-                let pressure_altitude_m = height_then_m + bias_m + scale * (height_then_m - reference_m);
+                let pressure_altitude_m =
+                    height_then_m + bias_m + scale * (height_then_m - reference_m);
                 Some(DVector::from_element(1, pressure_altitude_m))
             };
             let outcome = filter.update(&Measurement {
@@ -171,7 +172,14 @@ mod tests {
 
     /// A 90 s approach with the default barometer, descending some 600 m, HG1700, seed `seed`.
     fn end_of(seed: u64) -> End {
-        let mut profile = FlightProfile::approach(35.0, -117.5, 700.0, (seed * 37 % 360) as f64, 6.0 + (seed % 5) as f64, 8.0);
+        let mut profile = FlightProfile::approach(
+            35.0,
+            -117.5,
+            700.0,
+            (seed * 37 % 360) as f64,
+            6.0 + (seed % 5) as f64,
+            8.0,
+        );
         profile.duration_s = 90.0;
         profile.rebuild();
         let mut spec = RunSpec::hg1700("baro", profile, seed);
@@ -188,14 +196,19 @@ mod tests {
             LocalTangentFrame::new(nav.pos).ned_of(&true_pos).z
         };
         let filter = &aided.filter;
-        let index = filter.layout().baro_bias_index().expect("the bias is carried");
+        let index = filter
+            .layout()
+            .baro_bias_index()
+            .expect("the bias is carried");
         let first_extra = filter.layout().dim() - filter.layout().extra_len();
         let t_ns = filter.mean().nav.t_ns;
         let calibration = truth.calibration.as_ref().expect("calibration");
         let error = Vector3::new(
             down_error(filter),
-            truth.baro_bias_at(t_ns).expect("bias truth") - filter.mean().extra[index - first_extra],
-            calibration.baro_scale.expect("scale truth") - filter.mean().extra[index + 1 - first_extra],
+            truth.baro_bias_at(t_ns).expect("bias truth")
+                - filter.mean().extra[index - first_extra],
+            calibration.baro_scale.expect("scale truth")
+                - filter.mean().extra[index + 1 - first_extra],
         );
         let rows = [2, index, index + 1];
         let covariance = Matrix3::from_fn(|r, c| filter.covariance()[(rows[r], rows[c])]);
@@ -215,9 +228,14 @@ mod tests {
         let ends: Vec<End> = std::thread::scope(|scope| {
             let handles: Vec<_> = seeds
                 .chunks(8)
-                .map(|chunk| scope.spawn(move || chunk.iter().map(|&s| end_of(s)).collect::<Vec<_>>()))
+                .map(|chunk| {
+                    scope.spawn(move || chunk.iter().map(|&s| end_of(s)).collect::<Vec<_>>())
+                })
                 .collect();
-            handles.into_iter().flat_map(|h| h.join().expect("thread")).collect()
+            handles
+                .into_iter()
+                .flat_map(|h| h.join().expect("thread"))
+                .collect()
         });
         let rms = |values: &mut dyn Iterator<Item = f64>| {
             let v: Vec<f64> = values.collect();
@@ -227,7 +245,10 @@ mod tests {
         let free_rms = rms(&mut ends.iter().map(|e| e.free_down_m));
         // The scale error, learned only as well as the descent and the inertial height allow,
         // leaves a few metres (docs/run-log.md, "baro0/", gives the figures).
-        assert!(aided_rms < free_rms / 3.0, "height error RMS {aided_rms} m with the barometer, {free_rms} m without");
+        assert!(
+            aided_rms < free_rms / 3.0,
+            "height error RMS {aided_rms} m with the barometer, {free_rms} m without"
+        );
         let anees = ends
             .iter()
             .map(|e| {
@@ -237,8 +258,15 @@ mod tests {
             .sum::<f64>()
             / ends.len() as f64;
         let (low, high) = anees_band_95(3, ends.len());
-        assert!((low..=high).contains(&anees), "ANEES {anees} outside [{low}, {high}]");
-        let scale_sigma = (ends.iter().map(|e| e.covariance[(2, 2)]).sum::<f64>() / ends.len() as f64).sqrt();
-        assert!(scale_sigma < 0.5 * vanspr_runlog::DEFAULT_BARO_SCALE_SIGMA, "scale sigma {scale_sigma}");
+        assert!(
+            (low..=high).contains(&anees),
+            "ANEES {anees} outside [{low}, {high}]"
+        );
+        let scale_sigma =
+            (ends.iter().map(|e| e.covariance[(2, 2)]).sum::<f64>() / ends.len() as f64).sqrt();
+        assert!(
+            scale_sigma < 0.5 * vanspr_runlog::DEFAULT_BARO_SCALE_SIGMA,
+            "scale sigma {scale_sigma}"
+        );
     }
 }

@@ -27,19 +27,28 @@ pub enum CameraFileKind {
 /// The camera of the file at `path`. A camchain's mount is composed with the IMU's
 /// (`imu_t_bs`, the IMU's in the body frame) and its rate, which a camchain does not hold, is
 /// `rate_hz` (the camera events' rate).
-pub fn read(path: &Path, imu_t_bs: &RigidTransform, rate_hz: f64) -> Result<(CameraSensor, CameraFileKind)> {
+pub fn read(
+    path: &Path,
+    imu_t_bs: &RigidTransform,
+    rate_hz: f64,
+) -> Result<(CameraSensor, CameraFileKind)> {
     let bytes = vanspr_files::read_regular_at_most(path, MOST_CAMERA_FILE_BYTES)
         .with_context(|| format!("cannot read the camera file {}", path.display()))?;
-    let text = String::from_utf8(bytes).with_context(|| format!("{}: not UTF-8 text", path.display()))?;
+    let text =
+        String::from_utf8(bytes).with_context(|| format!("{}: not UTF-8 text", path.display()))?;
     // OpenCV's and OpenVINS's files begin with a %YAML:1.0 directive the parser refuses.
     let body: String = text
         .lines()
         .map(|l| if l.starts_with("%YAML") { "" } else { l })
         .collect::<Vec<_>>()
         .join("\n");
-    let document: Value = serde_norway::from_str(&body).with_context(|| format!("{}: not YAML", path.display()))?;
+    let document: Value =
+        serde_norway::from_str(&body).with_context(|| format!("{}: not YAML", path.display()))?;
     if document.get("sensor_type").is_some() {
-        return Ok((CameraSensor::parse(path, &text)?, CameraFileKind::SensorYaml));
+        return Ok((
+            CameraSensor::parse(path, &text)?,
+            CameraFileKind::SensorYaml,
+        ));
     }
     let Some(cam0) = document.get("cam0") else {
         if document.get("camera_matrix").is_some() {
@@ -59,14 +68,21 @@ pub fn read(path: &Path, imu_t_bs: &RigidTransform, rate_hz: f64) -> Result<(Cam
     Ok((sensor, CameraFileKind::KalibrCamchain))
 }
 
-fn numbers(value: Option<&Value>, key: &str, count: std::ops::RangeInclusive<usize>) -> Result<Vec<f64>, String> {
+fn numbers(
+    value: Option<&Value>,
+    key: &str,
+    count: std::ops::RangeInclusive<usize>,
+) -> Result<Vec<f64>, String> {
     let list = value
         .and_then(Value::as_sequence)
         .ok_or_else(|| format!("{key} is missing or not a list"))?;
     let values: Option<Vec<f64>> = list.iter().map(Value::as_f64).collect();
     let values = values.ok_or_else(|| format!("{key} holds something other than numbers"))?;
     if !count.contains(&values.len()) {
-        return Err(format!("{key} holds {} numbers, not {count:?}", values.len()));
+        return Err(format!(
+            "{key} holds {} numbers, not {count:?}",
+            values.len()
+        ));
     }
     Ok(values)
 }
@@ -83,7 +99,9 @@ fn rigid_inverse(m: &Matrix4<f64>) -> Matrix4<f64> {
 
 /// A 4x4 list of rows that is a rigid transform.
 fn transform(value: &Value, key: &str) -> Result<Matrix4<f64>, String> {
-    let rows = value.as_sequence().ok_or_else(|| format!("{key} is not a list of 4 rows"))?;
+    let rows = value
+        .as_sequence()
+        .ok_or_else(|| format!("{key} is not a list of 4 rows"))?;
     if rows.len() != 4 {
         return Err(format!("{key} has {} rows, not 4", rows.len()));
     }
@@ -97,7 +115,11 @@ fn transform(value: &Value, key: &str) -> Result<Matrix4<f64>, String> {
 }
 
 /// A camchain's `cam0` as a `sensor.yaml`: `T_BS` = `imu_t_bs` * `T_imu_cam`.
-fn camchain_as_sensor_yaml(cam0: &Value, imu_t_bs: &RigidTransform, rate_hz: f64) -> Result<String, String> {
+fn camchain_as_sensor_yaml(
+    cam0: &Value,
+    imu_t_bs: &RigidTransform,
+    rate_hz: f64,
+) -> Result<String, String> {
     let text = |key: &str| cam0.get(key).and_then(Value::as_str).map(str::to_string);
     match (text("camera_model").as_deref(), text("distortion_model").as_deref()) {
         (Some("pinhole"), Some("radtan")) => {}
@@ -114,12 +136,24 @@ fn camchain_as_sensor_yaml(cam0: &Value, imu_t_bs: &RigidTransform, rate_hz: f64
         (Some(cam_imu), None) => rigid_inverse(&transform(cam_imu, "T_cam_imu")?),
         (None, Some(imu_cam)) => transform(imu_cam, "T_imu_cam")?,
         (Some(_), Some(_)) => return Err("both T_cam_imu and T_imu_cam: say the mount once".into()),
-        (None, None) => return Err("no T_cam_imu (Kalibr's camera-IMU calibration writes it)".into()),
+        (None, None) => {
+            return Err("no T_cam_imu (Kalibr's camera-IMU calibration writes it)".into())
+        }
     };
     let t_bs = imu_t_bs.to_matrix() * imu_cam;
-    let join = |v: &[f64]| v.iter().map(|x| format!("{x:?}")).collect::<Vec<_>>().join(", ");
+    let join = |v: &[f64]| {
+        v.iter()
+            .map(|x| format!("{x:?}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
     let rows: Vec<String> = (0..4)
-        .map(|r| format!("[{}]", join(&(0..4).map(|c| t_bs[(r, c)]).collect::<Vec<_>>())))
+        .map(|r| {
+            format!(
+                "[{}]",
+                join(&(0..4).map(|c| t_bs[(r, c)]).collect::<Vec<_>>())
+            )
+        })
         .collect();
     let mut yaml = format!(
         "sensor_type: camera\nrate_hz: {rate_hz:?}\nresolution: [{}, {}]\ncamera_model: pinhole\nintrinsics: [{}]\ndistortion_model: radtan\ndistortion_coefficients: [{}]\nT_BS: [{}]\n",
@@ -144,15 +178,35 @@ mod tests {
     /// OpenVINS's camchain for it (`config/euroc_mav/kalibr_imucam_chain.yaml`), which writes
     /// the same mount as `T_imu_cam`.
     const EUROC_CAM0_T_BS: [f64; 16] = [
-        0.0148655429818, -0.999880929698, 0.00414029679422, -0.0216401454975,
-        0.999557249008, 0.0149672133247, 0.025715529948, -0.064676986768,
-        -0.0257744366974, 0.00375618835797, 0.999660727178, 0.00981073058949,
-        0.0, 0.0, 0.0, 1.0,
+        0.0148655429818,
+        -0.999880929698,
+        0.00414029679422,
+        -0.0216401454975,
+        0.999557249008,
+        0.0149672133247,
+        0.025715529948,
+        -0.064676986768,
+        -0.0257744366974,
+        0.00375618835797,
+        0.999660727178,
+        0.00981073058949,
+        0.0,
+        0.0,
+        0.0,
+        1.0,
     ];
 
     fn camchain(mount_key: &str, mount: &Matrix4<f64>) -> String {
         let rows: Vec<String> = (0..4)
-            .map(|r| format!("    - [{}]", (0..4).map(|c| format!("{:?}", mount[(r, c)])).collect::<Vec<_>>().join(", ")))
+            .map(|r| {
+                format!(
+                    "    - [{}]",
+                    (0..4)
+                        .map(|c| format!("{:?}", mount[(r, c)]))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                )
+            })
             .collect();
         format!(
             "%YAML:1.0\n\ncam0:\n  {mount_key}:\n{}\n  cam_overlaps: [1]\n  camera_model: pinhole\n  distortion_coeffs: [-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05]\n  distortion_model: radtan\n  intrinsics: [458.654, 457.296, 367.215, 248.375] #fu, fv, cu, cv\n  resolution: [752, 480]\n  rostopic: /cam0/image_raw\n  timeshift_cam_imu: -0.0021\n",
@@ -193,7 +247,9 @@ mod tests {
         assert!(err.contains("holds no mount"), "{err}");
         let mut scaled = t_bs;
         scaled[(0, 0)] *= 2.0;
-        let err = read_text(&camchain("T_imu_cam", &scaled)).expect_err("scaled").to_string();
+        let err = read_text(&camchain("T_imu_cam", &scaled))
+            .expect_err("scaled")
+            .to_string();
         assert!(err.contains("T_imu_cam"), "{err}");
     }
 }

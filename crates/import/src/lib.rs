@@ -4,11 +4,13 @@
 //! - [`ulog`] reads a PX4 ULog's topics; [`px4`] reads them as streams (IMU, barometer,
 //!   GNSS, the estimator's solution, camera events).
 //! - [`frames`] pairs a folder of frames with the camera's events.
+//! - [`bag`] reads a ROS 2 bag (MCAP or sqlite3) and imports it as [`bag::import_bag`].
 //! - [`import_ulog`] writes the run log whole: staged beside its folder, read back through
 //!   the run-log reader, then moved into place, with `imported.toml` saying what it came from
 //!   and what was assumed.
 #![deny(missing_docs)]
 
+pub mod bag;
 pub mod camera_file;
 pub mod frames;
 pub mod px4;
@@ -19,8 +21,8 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use serde::Serialize;
 use vanspr_runlog::{
-    BaroMeasurement, BaroSensor, BaroStream, CameraStream, Epoch, FrameRef, Handoff,
-    ImuSensor, ImuStream, RigidTransform, RunLog, RunToml, Truth, RUN_FORMAT,
+    BaroMeasurement, BaroSensor, BaroStream, CameraStream, Epoch, FrameRef, Handoff, ImuSensor,
+    ImuStream, RigidTransform, RunLog, RunToml, Truth, RUN_FORMAT,
 };
 
 use crate::px4::{EstimatedPose, GnssFix, ImuSource};
@@ -197,7 +199,7 @@ pub fn import_ulog(request: &UlogImport) -> Result<ImportReport> {
         imu_rows.samples[0].t_ns,
         imu_rows.samples[imu_rows.samples.len() - 1].t_ns,
     );
-    if !(first_imu..last_imu).contains(&handoff.timestamp_ns) {
+    if !handoff_within_imu(handoff.timestamp_ns, first_imu, last_imu) {
         bail!(
             "the handoff at {} ns is outside the IMU's rows, {first_imu} to {last_imu} ns ({:.3} to {:.3} s into the log; stamps are the flight controller's microseconds since boot, as nanoseconds)",
             handoff.timestamp_ns,
@@ -209,7 +211,7 @@ pub fn import_ulog(request: &UlogImport) -> Result<ImportReport> {
         .context("the IMU's stamps give no rate")?;
     let (imu_sensor, imu_noise) = match &request.imu_sensor {
         Some(path) => (ImuSensor::read(path)?, format!("from {}", path.display())),
-        None => ekf2_imu_sensor(&ulog, imu_rate_hz),
+        None => ekf2_imu_sensor(&ulog.parameters, imu_rate_hz),
     };
     let events = px4::camera_events(&ulog);
     let frame_files = match &request.frames {
@@ -382,12 +384,20 @@ pub fn import_ulog(request: &UlogImport) -> Result<ImportReport> {
     Ok(report)
 }
 
+/// Whether a handoff at `handoff_ns` can start a run over IMU rows from `first_ns` to
+/// `last_ns`: before the last, and at most the longest bridged gap before the first (whose
+/// interval begins at the handoff).
+pub(crate) fn handoff_within_imu(handoff_ns: i64, first_ns: i64, last_ns: i64) -> bool {
+    let most_gap_ns = (vanspr_runlog::MAX_BRIDGED_GAP_S * 1e9) as i64;
+    handoff_ns < last_ns && handoff_ns >= first_ns - most_gap_ns
+}
+
 fn in_file(path: &Path, message: String) -> anyhow::Error {
     anyhow::anyhow!("{}: {message}", path.display())
 }
 
 /// The rate of a stream from its median interval.
-fn median_rate_hz(stamps: impl Iterator<Item = i64>) -> Option<f64> {
+pub(crate) fn median_rate_hz(stamps: impl Iterator<Item = i64>) -> Option<f64> {
     let stamps: Vec<i64> = stamps.collect();
     let mut intervals: Vec<i64> = stamps.windows(2).map(|w| w[1] - w[0]).collect();
     if intervals.is_empty() {
@@ -400,11 +410,14 @@ fn median_rate_hz(stamps: impl Iterator<Item = i64>) -> Option<f64> {
 
 /// The IMU's sensor file from the noise the log's estimator was tuned with: EKF2's per-step
 /// noise read as a density at its 100 Hz rate, and its bias noises as random walks.
-fn ekf2_imu_sensor(ulog: &ulog::Ulog, rate_hz: f64) -> (ImuSensor, String) {
+pub(crate) fn ekf2_imu_sensor(
+    parameters: &std::collections::BTreeMap<String, f64>,
+    rate_hz: f64,
+) -> (ImuSensor, String) {
     let mut from_log = Vec::new();
     let mut assumed = Vec::new();
     let [gyro, accel, gyro_bias, accel_bias] =
-        EKF2_IMU_NOISE_DEFAULTS.map(|(name, default)| match ulog.parameters.get(name) {
+        EKF2_IMU_NOISE_DEFAULTS.map(|(name, default)| match parameters.get(name) {
             Some(v) if v.is_finite() && *v > 0.0 => {
                 from_log.push(format!("{name} {v}"));
                 *v
@@ -558,7 +571,7 @@ fn handoff_note(p: &EstimatedPose, seconds: f64) -> String {
 }
 
 /// `truth/gnss.csv`: the receiver's fixes as it reported them, for comparison only.
-fn write_gnss(path: &Path, fixes: &[GnssFix]) -> Result<()> {
+pub(crate) fn write_gnss(path: &Path, fixes: &[GnssFix]) -> Result<()> {
     let mut text = String::from(
         "#timestamp [ns],lat [deg],lon [deg],h [m],v_n [m s^-1],v_e [m s^-1],v_d [m s^-1],eph [m],epv [m],fix_type\n",
     );
@@ -591,7 +604,7 @@ fn utc_offset_ns(fixes: &[GnssFix]) -> Option<i64> {
     offsets.get(offsets.len() / 2).copied()
 }
 
-fn crc32_of(path: &Path) -> Result<u32> {
+pub(crate) fn crc32_of(path: &Path) -> Result<u32> {
     use std::io::Read;
     let mut file =
         std::fs::File::open(path).with_context(|| format!("cannot read {}", path.display()))?;

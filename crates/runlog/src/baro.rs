@@ -288,7 +288,10 @@ pub struct BaroBiasSample {
 
 pub(crate) const BARO_BIAS_COLUMNS: [&str; 2] = ["#timestamp [ns]", "baro_bias [m]"];
 
-pub(crate) fn read_baro_bias(path: &Path, problems: &mut Vec<Problem>) -> Result<Vec<BaroBiasSample>, Error> {
+pub(crate) fn read_baro_bias(
+    path: &Path,
+    problems: &mut Vec<Problem>,
+) -> Result<Vec<BaroBiasSample>, Error> {
     let bytes = vanspr_files::read_regular(path).map_err(|e| Error::io(path, e))?;
     crate::streams::parse_series(path, &bytes, &BARO_BIAS_COLUMNS, problems, |row, t_ns| {
         Ok(BaroBiasSample {
@@ -302,7 +305,9 @@ pub(crate) fn write_baro_bias(path: &Path, samples: &[BaroBiasSample]) -> Result
     write_csv(
         path,
         &BARO_BIAS_COLUMNS,
-        samples.iter().map(|s| format!("{},{}", s.t_ns, f(s.bias_m))),
+        samples
+            .iter()
+            .map(|s| format!("{},{}", s.t_ns, f(s.bias_m))),
     )
 }
 

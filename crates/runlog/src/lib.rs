@@ -48,6 +48,7 @@ pub mod parse {
 }
 pub use streams::{
     CameraStream, FrameRef, ImuErrorSample, ImuSample, ImuStream, MapVerticalSample, Truth,
+    MAX_BRIDGED_GAP_S,
     TruthCalibration, TruthSample,
 };
 
