@@ -6,7 +6,7 @@
 CARGO  ?= cargo
 # Debian's split OpenCV packages ship no pkg-config file: tell the opencv crate where they are.
 MULTIARCH := $(shell dpkg-architecture -qDEB_HOST_MULTIARCH 2>/dev/null || echo x86_64-linux-gnu)
-export OPENCV_LINK_LIBS := opencv_core,opencv_imgproc,opencv_calib3d,opencv_features2d,opencv_flann,opencv_video,opencv_dnn
+export OPENCV_LINK_LIBS := opencv_core,opencv_imgproc,opencv_calib3d,opencv_features2d,opencv_flann,opencv_video,opencv_dnn,opencv_videoio
 export OPENCV_LINK_PATHS := /usr/lib/$(MULTIARCH)
 export OPENCV_INCLUDE_PATHS := /usr/include/opencv4,/usr/include/$(MULTIARCH)/opencv4
 # Mesa's Vulkan loader warns on every start when no session runtime directory is set.

@@ -3,13 +3,15 @@
 # On a machine that has them all it does nothing (and needs no network).
 #
 #   OpenCV    only the modules the `opencv` crate links: core, imgproc, features2d, calib3d, flann,
-#             video (pyramidal Lucas-Kanade tracking) and dnn (which the crate's video bindings need)
+#             video (pyramidal Lucas-Kanade tracking), dnn (which the crate's video bindings need)
+#             and videoio (frames from MP4 and MKV files, through FFmpeg)
 #   clang     libclang, which the opencv crate's binding generator needs
 #   GDAL/PROJ raster and CRS I/O for vworld; proj-data carries the geoid grids (EGM96, EGM2008)
 #   Vulkan    Mesa's software driver (lavapipe), so headless rendering runs without a GPU
 #   strace    the hostile-input tests check that nothing outside a log or a manifest's sources
 #             is opened
 #   SQLite    rosbag2's sqlite3 storage, which vanspr import rosbag reads
+#   FFmpeg    the command-line encoder the video-import tests write their videos with
 #   Python    a virtual environment, build/python, with the independent readers and writers the
 #             import tests check against (scripts/python-requirements.txt: pyulog, rosbags)
 set -euo pipefail
@@ -17,12 +19,13 @@ set -euo pipefail
 packages=(
   pkg-config clang libclang-dev
   libopencv-core-dev libopencv-imgproc-dev libopencv-features2d-dev libopencv-calib3d-dev libopencv-flann-dev
-  libopencv-video-dev libopencv-dnn-dev
+  libopencv-video-dev libopencv-dnn-dev libopencv-videoio-dev
   libgdal-dev gdal-bin libproj-dev proj-data proj-bin
   mesa-vulkan-drivers libvulkan1 vulkan-tools
   strace
   python3 python3-venv
   libsqlite3-dev
+  ffmpeg
 )
 
 missing=()

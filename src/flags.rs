@@ -107,9 +107,14 @@ pub struct ImportUlogArgs {
     /// The ULog (`.ulg`).
     pub ulog: PathBuf,
     /// A folder of frames (PNG or JPEG), one per camera event, in the order their names sort
-    /// (digits read as numbers). Without it, the log is IMU-only (for free inertial).
+    /// (digits read as numbers), or a video file (MP4, MKV, ... through FFmpeg), its n-th frame
+    /// at the n-th event. Without it, the log is IMU-only (for free inertial).
     #[arg(long, requires = "camera")]
     pub frames: Option<PathBuf>,
+    /// Stamp a video's frames by its container's time stamps plus this: the log's time of the
+    /// video's first instant, seconds after logging began (for a log without camera events).
+    #[arg(long, value_name = "SECONDS", requires = "frames")]
+    pub video_offset: Option<f64>,
     /// The camera, which a ULog does not hold: a run log's sensor.yaml, or a Kalibr camchain
     /// (cam0's intrinsics, radtan distortion, T_cam_imu or OpenVINS's T_imu_cam, and
     /// timeshift_cam_imu; its rate from the camera events). Needed with --frames.

@@ -16,6 +16,7 @@ pub fn run(command: ImportCommand) -> Result<()> {
             let request = UlogImport {
                 ulog: args.ulog,
                 frames: args.frames,
+                video_offset_s: args.video_offset,
                 camera: args.camera,
                 imu_sensor: args.imu_sensor,
                 imu_source: args.imu_topic.map(|t| match t {

@@ -326,3 +326,92 @@ fn bad_imports_name_the_file_and_what_is_missing() {
         assert!(!out.exists(), "{args:?} left an output");
     }
 }
+
+#[test]
+fn a_video_written_by_ffmpeg_imports_frame_for_frame_at_its_container_times() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let frames = dir.path().join("frames");
+    std::fs::create_dir(&frames).expect("mkdir");
+    let (width, height) = (64u32, 48u32);
+    let pictures: Vec<image::GrayImage> = (0..6u32)
+        .map(|k| {
+            image::GrayImage::from_fn(width, height, |x, y| {
+                image::Luma([((x * 3 + y * 5 + k * 40) % 256) as u8])
+            })
+        })
+        .collect();
+    for (k, picture) in pictures.iter().enumerate() {
+        picture
+            .save(frames.join(format!("{:04}.png", k + 1)))
+            .expect("frame");
+    }
+    let video = dir.path().join("flight.mkv");
+    // FFmpeg writes it (lossless FFV1, 5 frames a second): a writer no one here wrote.
+    let encoded = Command::new("ffmpeg")
+        .args(["-loglevel", "error", "-framerate", "5", "-i"])
+        .arg(frames.join("%04d.png"))
+        .args(["-c:v", "ffv1", "-pix_fmt", "gray"])
+        .arg(&video)
+        .output()
+        .expect("ffmpeg is installed by scripts/setup.sh");
+    assert!(encoded.status.success(), "ffmpeg: {}", stderr(&encoded));
+    let camera = dir.path().join("cam.yaml");
+    std::fs::write(
+        &camera,
+        format!("sensor_type: camera\nrate_hz: 5\nresolution: [{width}, {height}]\ncamera_model: pinhole\nintrinsics: [60, 60, 32, 24]\ndistortion_model: radtan\ndistortion_coefficients: [0, 0, 0, 0]\nT_BS: [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]\n"),
+    )
+    .expect("camera");
+    let ulog = sample("sample_px4_events.ulg");
+    let start_us = reference(&ulog)["start_us"].as_i64().expect("start");
+    let out = dir.path().join("run");
+    let import_frames = |frames: &Path| {
+        import(&[
+            ulog.to_str().expect("path"),
+            "--frames",
+            frames.to_str().expect("path"),
+            "--video-offset",
+            "12",
+            "--handoff-at",
+            "15",
+            "--camera",
+            camera.to_str().expect("path"),
+            "--out",
+            out.to_str().expect("path"),
+        ])
+    };
+    let run = import_frames(&video);
+    assert!(run.status.success(), "{}", stderr(&run));
+    let index = std::fs::read_to_string(out.join("cam0/data.csv")).expect("frames");
+    let rows: Vec<(i64, String)> = index
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let (t, name) = l.split_once(',').expect("two fields");
+            (t.parse().expect("stamp"), name.to_string())
+        })
+        .collect();
+    assert_eq!(rows.len(), pictures.len(), "one row per frame");
+    for (k, (t_ns, name)) in rows.iter().enumerate() {
+        assert_eq!(
+            *t_ns,
+            start_us * 1000 + 12_000_000_000 + k as i64 * 200_000_000,
+            "frame {k}'s stamp"
+        );
+        let read = image::open(out.join("cam0/data").join(name))
+            .expect("frame")
+            .into_luma8();
+        assert!(read == pictures[k], "frame {k}'s pixels");
+    }
+    // Not a video: named as such, nothing written.
+    std::fs::remove_dir_all(&out).expect("rm");
+    let fake = dir.path().join("notes.mkv");
+    std::fs::write(&fake, "not a video\n").expect("write");
+    let refused = import_frames(&fake);
+    assert_eq!(refused.status.code(), Some(2));
+    assert!(
+        stderr(&refused).contains("FFmpeg cannot open it as a video"),
+        "{}",
+        stderr(&refused)
+    );
+    assert!(!out.exists() && !dir.path().join("run.partial").exists());
+}

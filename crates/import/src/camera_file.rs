@@ -22,7 +22,15 @@ pub enum CameraFileKind {
     SensorYaml,
     /// A Kalibr camchain's `cam0`.
     KalibrCamchain,
+    /// A ROS `camera_info` YAML (camera_calibration's output), which holds no mount: the
+    /// camera is assumed to look straight down, the image's top toward the nose.
+    RosCameraInfo,
 }
+
+/// The camera mount assumed where a file states none: looking straight down, the image's top
+/// toward the nose (camera x = body right, camera y = body aft, z = down).
+pub(crate) const ASSUMED_NADIR_CAMERA_T_BS: &str =
+    "[[0, -1, 0, 0], [1, 0, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]";
 
 /// The camera of the file at `path`. A camchain's mount is composed with the IMU's
 /// (`imu_t_bs`, the IMU's in the body frame) and its rate, which a camchain does not hold, is
@@ -52,10 +60,10 @@ pub fn read(
     }
     let Some(cam0) = document.get("cam0") else {
         if document.get("camera_matrix").is_some() {
-            bail!(
-                "{}: a ROS camera_info file, which holds no mount (where the camera sits and points on the aircraft); give a Kalibr camchain or a sensor.yaml with T_BS",
-                path.display()
-            );
+            let sensor_yaml = camera_info_as_sensor_yaml(&document, rate_hz)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+            let sensor = CameraSensor::parse(path, &sensor_yaml)?;
+            return Ok((sensor, CameraFileKind::RosCameraInfo));
         }
         bail!(
             "{}: neither a sensor.yaml (sensor_type: camera) nor a Kalibr camchain (cam0:)",
@@ -112,6 +120,50 @@ fn transform(value: &Value, key: &str) -> Result<Matrix4<f64>, String> {
     let matrix = Matrix4::from_row_slice(&data);
     RigidTransform::from_matrix(&matrix).map_err(|e| format!("{key}: {e}"))?;
     Ok(matrix)
+}
+
+/// A ROS `camera_info` YAML as a `sensor.yaml`: `camera_matrix`'s fu, fv, cu, cv and plumb_bob's
+/// coefficients as radtan, the nadir mount assumed.
+fn camera_info_as_sensor_yaml(document: &Value, rate_hz: f64) -> Result<String, String> {
+    let number = |key: &str| {
+        document
+            .get(key)
+            .and_then(Value::as_u64)
+            .ok_or_else(|| format!("{key} is missing or not a number"))
+    };
+    let (width, height) = (number("image_width")?, number("image_height")?);
+    let model = document
+        .get("distortion_model")
+        .and_then(Value::as_str)
+        .unwrap_or("");
+    if !matches!(model, "plumb_bob" | "radtan") {
+        return Err(format!(
+            "distortion_model {model:?}: only plumb_bob (radtan) is read"
+        ));
+    }
+    let k = numbers(
+        document.get("camera_matrix").and_then(|m| m.get("data")),
+        "camera_matrix.data",
+        9..=9,
+    )?;
+    let d = numbers(
+        document
+            .get("distortion_coefficients")
+            .and_then(|m| m.get("data")),
+        "distortion_coefficients.data",
+        4..=8,
+    )?;
+    let join = |v: &[f64]| {
+        v.iter()
+            .map(|x| format!("{x:?}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    Ok(format!(
+        "sensor_type: camera\nrate_hz: {rate_hz:?}\nresolution: [{width}, {height}]\ncamera_model: pinhole\nintrinsics: [{}]\ndistortion_model: radtan\ndistortion_coefficients: [{}]\nT_BS: {ASSUMED_NADIR_CAMERA_T_BS}\n",
+        join(&[k[0], k[4], k[2], k[5]]),
+        join(&d[..d.len().min(5)])
+    ))
 }
 
 /// A camchain's `cam0` as a `sensor.yaml`: `T_BS` = `imu_t_bs` * `T_imu_cam`.
@@ -236,6 +288,27 @@ mod tests {
         }
     }
 
+    /// camera_calibration's output for EuRoC's cam0 (its intrinsics and distortion), as ROS
+    /// writes it: the values come through, and the mount is the assumed nadir one.
+    #[test]
+    fn a_ros_camera_info_file_gives_its_intrinsics_and_the_assumed_mount() {
+        let text = "image_width: 752\nimage_height: 480\ncamera_name: cam0\ncamera_matrix:\n  rows: 3\n  cols: 3\n  data: [458.654, 0.0, 367.215, 0.0, 457.296, 248.375, 0.0, 0.0, 1.0]\ndistortion_model: plumb_bob\ndistortion_coefficients:\n  rows: 1\n  cols: 5\n  data: [-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05, 0.0]\nrectification_matrix:\n  rows: 3\n  cols: 3\n  data: [1, 0, 0, 0, 1, 0, 0, 0, 1]\nprojection_matrix:\n  rows: 3\n  cols: 4\n  data: [458.654, 0, 367.215, 0, 0, 457.296, 248.375, 0, 0, 0, 1, 0]\n";
+        let (camera, kind) = read_text(text).expect("camera_info");
+        assert_eq!(kind, CameraFileKind::RosCameraInfo);
+        assert_eq!(camera.intrinsics, [458.654, 457.296, 367.215, 248.375]);
+        assert_eq!(camera.resolution, [752, 480]);
+        let optical_axis = camera
+            .t_bs
+            .to_matrix()
+            .fixed_view::<3, 1>(0, 2)
+            .into_owned();
+        assert_eq!(
+            optical_axis,
+            nalgebra::Vector3::new(0.0, 0.0, 1.0),
+            "looking down"
+        );
+    }
+
     #[test]
     fn camera_files_that_cannot_be_read_say_why() {
         let t_bs = Matrix4::from_row_slice(&EUROC_CAM0_T_BS);
@@ -243,8 +316,10 @@ mod tests {
         let err = read_text(&fisheye).expect_err("equidistant").to_string();
         assert!(err.contains("only pinhole with radtan"), "{err}");
         let ros = "image_width: 752\nimage_height: 480\ncamera_matrix:\n  rows: 3\n  cols: 3\n  data: [458.6, 0, 367.2, 0, 457.3, 248.4, 0, 0, 1]\n";
-        let err = read_text(ros).expect_err("camera_info").to_string();
-        assert!(err.contains("holds no mount"), "{err}");
+        let err = read_text(ros)
+            .expect_err("camera_info without distortion")
+            .to_string();
+        assert!(err.contains("only plumb_bob"), "{err}");
         let mut scaled = t_bs;
         scaled[(0, 0)] *= 2.0;
         let err = read_text(&camchain("T_imu_cam", &scaled))

@@ -5,6 +5,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 
+use vanspr_runlog::FrameRef;
+
 use crate::px4::CameraEvent;
 
 /// The extensions of the image files a frames folder may hold.
@@ -123,6 +125,80 @@ pub fn write_grayscale(from: &Path, to: &Path, resolution: [u32; 2]) -> Result<(
         .with_context(|| format!("cannot encode frame {}", from.display()))?;
     vanspr_files::write_atomically(to, &png).map_err(|e| anyhow::anyhow!("{e}"))?;
     Ok(())
+}
+
+/// How a video's frames are stamped.
+pub enum VideoStamps<'a> {
+    /// The n-th frame at the n-th camera event of `topic`.
+    Events {
+        /// The events' topic, for messages.
+        topic: &'a str,
+        /// The events' stamps, in order.
+        stamps: Vec<i64>,
+    },
+    /// Each frame at its container time stamp after `log_ns` (the log's time of the video's
+    /// start).
+    ContainerPlus {
+        /// The log's time of the video's first instant, ns.
+        log_ns: i64,
+    },
+}
+
+/// Decode the video at `video`, stamp its frames as `stamping` says, check each against the
+/// camera's `resolution`, and write them into `data_dir` as gray PNGs.
+pub fn write_video(
+    video: &Path,
+    stamping: &VideoStamps<'_>,
+    data_dir: &Path,
+    resolution: [u32; 2],
+) -> Result<Vec<FrameRef>> {
+    let mut refs: Vec<FrameRef> = Vec::new();
+    let decoded = vanspr_vision::video::for_each_video_frame(video, &mut |frame| {
+        let t_ns = match stamping {
+            VideoStamps::Events { topic, stamps } => *stamps.get(frame.index).ok_or_else(|| {
+                format!(
+                    "frames and triggers do not pair: the video has more frames than the log's {} {topic} events",
+                    stamps.len()
+                )
+            })?,
+            VideoStamps::ContainerPlus { log_ns } => log_ns + (frame.container_time_s * 1e9).round() as i64,
+        };
+        if refs.last().is_some_and(|last| t_ns <= last.t_ns) {
+            return Err(format!(
+                "frame {} is stamped {t_ns} ns, not after the frame before it",
+                frame.index
+            ));
+        }
+        if frame.gray.dimensions() != (resolution[0], resolution[1]) {
+            return Err(format!(
+                "the video's frames are {}x{} px but the camera file states resolution {}x{}",
+                frame.gray.width(),
+                frame.gray.height(),
+                resolution[0],
+                resolution[1]
+            ));
+        }
+        let filename = format!("{t_ns}.png");
+        let mut png = Vec::new();
+        frame
+            .gray
+            .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+            .map_err(|e| format!("cannot encode frame {}: {e}", frame.index))?;
+        vanspr_files::write_atomically(&data_dir.join(&filename), &png).map_err(|e| e.to_string())?;
+        refs.push(FrameRef { t_ns, filename });
+        Ok(())
+    })
+    .map_err(|e| anyhow::anyhow!("{}: {e}", video.display()))?;
+    if let VideoStamps::Events { topic, stamps } = stamping {
+        if decoded != stamps.len() {
+            bail!(
+                "frames and triggers do not pair: the video {} holds {decoded} frames but the log has {} {topic} events",
+                video.display(),
+                stamps.len()
+            );
+        }
+    }
+    Ok(refs)
 }
 
 #[cfg(test)]

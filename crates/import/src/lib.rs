@@ -48,8 +48,11 @@ pub enum HandoffSource {
 pub struct UlogImport {
     /// The ULog.
     pub ulog: PathBuf,
-    /// A folder of frames to pair with the camera's events.
+    /// A folder of frames, or a video file, to pair with the camera's events.
     pub frames: Option<PathBuf>,
+    /// Stamp a video's frames by its container's time stamps plus this many seconds after
+    /// logging began, instead of by the camera's events.
+    pub video_offset_s: Option<f64>,
     /// The camera's `sensor.yaml` (needed with frames).
     pub camera: Option<PathBuf>,
     /// The IMU's `sensor.yaml`; without it, the noise the log's estimator was tuned with.
@@ -214,11 +217,13 @@ pub fn import_ulog(request: &UlogImport) -> Result<ImportReport> {
         None => ekf2_imu_sensor(&ulog.parameters, imu_rate_hz),
     };
     let events = px4::camera_events(&ulog);
-    let frame_files = match &request.frames {
+    let video = request.frames.as_ref().filter(|p| p.is_file());
+    let folder = request.frames.as_ref().filter(|p| !p.is_file());
+    let frame_files = match folder {
         Some(dir) => frames::list(dir)?,
         None => Vec::new(),
     };
-    let pairs = match (&request.frames, &events) {
+    let pairs = match (folder, &events) {
         (Some(dir), Some((topic, events))) => frames::pair(&frame_files, events, topic, dir)?,
         (Some(dir), None) => bail!(
             "{}: the log has no camera_capture or camera_trigger events to stamp the frames of {} with",
@@ -227,16 +232,45 @@ pub fn import_ulog(request: &UlogImport) -> Result<ImportReport> {
         ),
         _ => Vec::new(),
     };
+    let video_stamping = match (video, request.video_offset_s, &events) {
+        (None, Some(_), _) => bail!("--video-offset stamps a video's frames; --frames names a folder"),
+        (None, None, _) => None,
+        (Some(_), Some(offset_s), _) => Some(frames::VideoStamps::ContainerPlus {
+            log_ns: log_time_ns(ulog.start_us, offset_s),
+        }),
+        (Some(_), None, Some((topic, events))) => Some(frames::VideoStamps::Events {
+            topic,
+            stamps: events.iter().map(|e| e.t_ns).collect(),
+        }),
+        (Some(path), None, None) => bail!(
+            "{}: the log has no camera_capture or camera_trigger events to stamp the video {} with; give --video-offset",
+            request.ulog.display(),
+            path.display()
+        ),
+    };
     let camera = match &request.camera {
         Some(path) => {
-            // A camchain states no rate: the events give it.
-            let rate_hz = median_rate_hz(pairs.iter().map(|(t_ns, _)| *t_ns)).unwrap_or(1.0);
+            // A camchain states no rate: the events or the video give it.
+            let rate_hz = match (&video_stamping, video) {
+                (Some(frames::VideoStamps::ContainerPlus { .. }), Some(video)) => {
+                    vanspr_vision::video::video_frame_rate_hz(video)?
+                }
+                (Some(frames::VideoStamps::Events { stamps, .. }), _) => {
+                    median_rate_hz(stamps.iter().copied()).unwrap_or(1.0)
+                }
+                _ => median_rate_hz(pairs.iter().map(|(t_ns, _)| *t_ns)).unwrap_or(1.0),
+            };
             let (sensor, kind) = camera_file::read(path, &imu_sensor.t_bs, rate_hz)?;
-            if kind == camera_file::CameraFileKind::KalibrCamchain {
-                notes.push(format!(
-                    "the camera from the Kalibr camchain {} (cam0; T_BS = the IMU's T_BS x T_imu_cam; rate {rate_hz:.3} Hz from the camera events)",
+            match kind {
+                camera_file::CameraFileKind::KalibrCamchain => notes.push(format!(
+                    "the camera from the Kalibr camchain {} (cam0; T_BS = the IMU's T_BS x T_imu_cam; rate {rate_hz:.3} Hz)",
                     path.display()
-                ));
+                )),
+                camera_file::CameraFileKind::RosCameraInfo => notes.push(format!(
+                    "the camera from the ROS camera_info file {}; its mount, which such a file does not hold, is assumed: looking straight down, the image's top toward the nose (rate {rate_hz:.3} Hz)",
+                    path.display()
+                )),
+                camera_file::CameraFileKind::SensorYaml => {}
             }
             Some(sensor)
         }
@@ -250,77 +284,91 @@ pub fn import_ulog(request: &UlogImport) -> Result<ImportReport> {
         "a log vanspr import wrote",
     )?;
     let dir = staged.dir().to_path_buf();
-    let camera_stream = match &camera {
-        Some(sensor) => {
-            std::fs::create_dir_all(dir.join("cam0/data")).context("cannot create cam0/data")?;
-            let mut refs = Vec::with_capacity(pairs.len());
-            for (t_ns, from) in &pairs {
-                let filename = format!("{t_ns}.png");
-                frames::write_grayscale(
-                    from,
-                    &dir.join("cam0/data").join(&filename),
-                    sensor.resolution,
-                )?;
-                refs.push(FrameRef {
-                    t_ns: *t_ns,
-                    filename,
-                });
+    let written = (|| -> Result<ImportReport> {
+        let camera_stream = match &camera {
+            Some(sensor) => {
+                std::fs::create_dir_all(dir.join("cam0/data"))
+                    .context("cannot create cam0/data")?;
+                let refs = match (video, &video_stamping) {
+                    (Some(video), Some(stamping)) => frames::write_video(
+                        video,
+                        stamping,
+                        &dir.join("cam0/data"),
+                        sensor.resolution,
+                    )?,
+                    _ => {
+                        let mut refs = Vec::with_capacity(pairs.len());
+                        for (t_ns, from) in &pairs {
+                            let filename = format!("{t_ns}.png");
+                            frames::write_grayscale(
+                                from,
+                                &dir.join("cam0/data").join(&filename),
+                                sensor.resolution,
+                            )?;
+                            refs.push(FrameRef {
+                                t_ns: *t_ns,
+                                filename,
+                            });
+                        }
+                        refs
+                    }
+                };
+                Some(CameraStream {
+                    sensor: sensor.clone(),
+                    frames: refs,
+                    landmarks: None,
+                    landmark_accuracy: None,
+                })
             }
-            Some(CameraStream {
-                sensor: sensor.clone(),
-                frames: refs,
-                landmarks: None,
-                landmark_accuracy: None,
+            None => None,
+        };
+        let baro_stream = baro.as_ref().and_then(|(_, samples)| {
+            let rate_hz = median_rate_hz(samples.iter().map(|s| s.t_ns))?;
+            let noise = ulog.parameters.get("EKF2_BARO_NOISE").copied();
+            Some(BaroStream {
+                sensor: BaroSensor {
+                    rate_hz,
+                    measurement: BaroMeasurement::PressureAltitude,
+                    altitude_noise_m: noise.unwrap_or(EKF2_BARO_NOISE_DEFAULT_M),
+                    bias_sigma_m: BARO_BIAS_SIGMA_M,
+                    bias_tau_s: BARO_BIAS_TAU_S,
+                    scale_sigma: None,
+                },
+                samples: samples.clone(),
             })
-        }
-        None => None,
-    };
-    let baro_stream = baro.as_ref().and_then(|(_, samples)| {
-        let rate_hz = median_rate_hz(samples.iter().map(|s| s.t_ns))?;
-        let noise = ulog.parameters.get("EKF2_BARO_NOISE").copied();
-        Some(BaroStream {
-            sensor: BaroSensor {
-                rate_hz,
-                measurement: BaroMeasurement::PressureAltitude,
-                altitude_noise_m: noise.unwrap_or(EKF2_BARO_NOISE_DEFAULT_M),
-                bias_sigma_m: BARO_BIAS_SIGMA_M,
-                bias_tau_s: BARO_BIAS_TAU_S,
-                scale_sigma: None,
+        });
+        let frame_count = camera_stream.as_ref().map_or(0, |c| c.frames.len());
+        let truth = (!solution.is_empty()).then(|| Truth {
+            tspi: solution.iter().map(|p| p.pose).collect(),
+            imu_errors: None,
+            calibration: None,
+            map_vertical: None,
+            baro_bias: None,
+        });
+        let log = RunLog {
+            dir: dir.clone(),
+            run: RunToml {
+                format: RUN_FORMAT.into(),
+                name: run_name,
+                epoch: Epoch::Relative,
+                init: handoff,
             },
-            samples: samples.clone(),
-        })
-    });
-    let truth = (!solution.is_empty()).then(|| Truth {
-        tspi: solution.iter().map(|p| p.pose).collect(),
-        imu_errors: None,
-        calibration: None,
-        map_vertical: None,
-        baro_bias: None,
-    });
-    let log = RunLog {
-        dir: dir.clone(),
-        run: RunToml {
-            format: RUN_FORMAT.into(),
-            name: run_name,
-            epoch: Epoch::Relative,
-            init: handoff,
-        },
-        imu: ImuStream {
-            sensor: imu_sensor,
-            samples: imu_rows.samples.clone(),
-            gaps: Vec::new(),
-        },
-        camera: camera_stream,
-        baro: baro_stream,
-        truth,
-        problems: Vec::new(),
-    };
-    log.write(&dir)?;
-    if !gnss.is_empty() {
-        write_gnss(&dir.join("truth/gnss.csv"), &gnss)?;
-    }
+            imu: ImuStream {
+                sensor: imu_sensor,
+                samples: imu_rows.samples.clone(),
+                gaps: Vec::new(),
+            },
+            camera: camera_stream,
+            baro: baro_stream,
+            truth,
+            problems: Vec::new(),
+        };
+        log.write(&dir)?;
+        if !gnss.is_empty() {
+            write_gnss(&dir.join("truth/gnss.csv"), &gnss)?;
+        }
 
-    let report = ImportReport {
+        let report = ImportReport {
         format: "vanspr-import/1".into(),
         source: request
             .ulog
@@ -363,10 +411,19 @@ pub fn import_ulog(request: &UlogImport) -> Result<ImportReport> {
             ),
             _ => format!("no estimator solution with global position; gnss.csv: {} fixes", gnss.len()),
         },
-        frames: match (&events, pairs.len()) {
-            (_, 0) => "none: an IMU-only log".into(),
-            (Some((topic, _)), n) => format!("{n} frames stamped by {topic} events, in name order"),
-            (None, _) => unreachable!("frames are paired only with events"),
+        frames: match (frame_count, &video_stamping) {
+            (0, _) => "none: an IMU-only log".into(),
+            (n, Some(frames::VideoStamps::ContainerPlus { .. })) => format!(
+                "{n} frames of the video, stamped by its container's times plus --video-offset {} s",
+                request.video_offset_s.unwrap_or_default()
+            ),
+            (n, Some(frames::VideoStamps::Events { topic, .. })) => {
+                format!("{n} frames of the video, stamped by {topic} events in order")
+            }
+            (n, None) => format!(
+                "{n} frames stamped by {} events, in name order",
+                events.as_ref().map_or("camera", |(topic, _)| topic)
+            ),
         },
         dropouts: format!(
             "{} dropouts, {} ms in all",
@@ -375,13 +432,24 @@ pub fn import_ulog(request: &UlogImport) -> Result<ImportReport> {
         ),
         notes,
     };
-    let text = report.to_toml()?;
-    vanspr_files::write_atomically(&dir.join(IMPORT_MARK), text.as_bytes())
-        .map_err(|e| anyhow::anyhow!("{e}"))?;
-    // What was written must read back as a valid log before it takes the output's place.
-    RunLog::read(&dir).context("the imported log does not read back")?;
-    staged.commit()?;
-    Ok(report)
+        let text = report.to_toml()?;
+        vanspr_files::write_atomically(&dir.join(IMPORT_MARK), text.as_bytes())
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        // What was written must read back as a valid log before it takes the output's place.
+        RunLog::read(&dir).context("the imported log does not read back")?;
+        Ok(report)
+    })();
+    match written {
+        Ok(report) => {
+            staged.commit()?;
+            Ok(report)
+        }
+        Err(e) => {
+            // The frames written so far go with the rest: nothing is left half written.
+            let _ = std::fs::remove_dir_all(&dir);
+            Err(e)
+        }
+    }
 }
 
 /// Whether a handoff at `handoff_ns` can start a run over IMU rows from `first_ns` to
@@ -390,6 +458,12 @@ pub fn import_ulog(request: &UlogImport) -> Result<ImportReport> {
 pub(crate) fn handoff_within_imu(handoff_ns: i64, first_ns: i64, last_ns: i64) -> bool {
     let most_gap_ns = (vanspr_runlog::MAX_BRIDGED_GAP_S * 1e9) as i64;
     handoff_ns < last_ns && handoff_ns >= first_ns - most_gap_ns
+}
+
+/// The log's time `seconds` after logging began at `start_us`, ns: in integers, since a
+/// stamp of our era is past what a double holds to the nanosecond.
+fn log_time_ns(start_us: u64, seconds: f64) -> i64 {
+    (start_us as i64).saturating_mul(1000) + (seconds * 1e9).round() as i64
 }
 
 fn in_file(path: &Path, message: String) -> anyhow::Error {
@@ -491,7 +565,7 @@ fn handoff(
             if !seconds.is_finite() || *seconds < 0.0 {
                 bail!("--handoff-at {seconds}: a time in seconds from the log's start is needed");
             }
-            let t_ns = (ulog.start_us as f64 * 1e3 + seconds * 1e9).round() as i64;
+            let t_ns = log_time_ns(ulog.start_us, *seconds);
             let (first, last) = (
                 solution[0].pose.t_ns,
                 solution[solution.len() - 1].pose.t_ns,

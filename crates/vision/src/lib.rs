@@ -28,6 +28,7 @@ pub mod image_io;
 pub mod pnp;
 pub mod rectify;
 pub mod tracking;
+pub mod video;
 
 pub use features::{match_ratio, nearest_k, Features, Keypoint, Match, NearestTwo, Sift};
 pub use frame::{

@@ -56,9 +56,7 @@ fn flu_in_frd() -> RigidTransform {
     RigidTransform::from_matrix(&m).unwrap_or_else(|_| RigidTransform::identity())
 }
 
-/// The camera mount assumed where only `CameraInfo` is given: looking straight down, the
-/// image's top toward the nose (camera x = body right, camera y = body aft, z = down).
-const ASSUMED_NADIR_CAMERA_T_BS: &str = "[[0, -1, 0, 0], [1, 0, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]";
+use crate::camera_file::ASSUMED_NADIR_CAMERA_T_BS;
 
 /// What the bag held of the topics asked for.
 #[derive(Default)]
@@ -191,7 +189,14 @@ fn import_into(
         (_, _, true) => None,
         (Some(path), _, false) => {
             let frame_rate = crate::median_rate_hz(read.frames.iter().map(|f| f.t_ns)).unwrap_or(1.0);
-            Some(crate::camera_file::read(path, &imu_sensor.t_bs, frame_rate)?.0)
+            let (sensor, kind) = crate::camera_file::read(path, &imu_sensor.t_bs, frame_rate)?;
+            if kind == crate::camera_file::CameraFileKind::RosCameraInfo {
+                notes.push(format!(
+                    "the camera from the ROS camera_info file {}; its mount is assumed: looking straight down, the image's top toward the nose",
+                    path.display()
+                ));
+            }
+            Some(sensor)
         }
         (None, Some(info), false) => {
             notes.push(format!(
