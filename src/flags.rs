@@ -75,6 +75,9 @@ pub struct ImportRosbagArgs {
     /// with --handoff-at.
     #[arg(long, value_name = "TOPIC")]
     pub fix: Option<String>,
+    /// The barometer's sensor_msgs/msg/FluidPressure topic (static pressure): baro0/.
+    #[arg(long, value_name = "TOPIC")]
+    pub pressure: Option<String>,
     /// The camera file a bag does not carry: a run log's sensor.yaml or a Kalibr camchain.
     #[arg(long)]
     pub camera: Option<PathBuf>,

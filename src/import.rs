@@ -44,6 +44,7 @@ pub fn run(command: ImportCommand) -> Result<()> {
                 image_topic: args.image,
                 camera_info_topic: args.camera_info,
                 fix_topic: args.fix,
+                pressure_topic: args.pressure,
                 camera: args.camera,
                 imu_sensor: args.imu_sensor,
                 handoff,

@@ -132,7 +132,7 @@ fn world_and_log(dir: &Path) -> (PathBuf, PathBuf) {
     let suite = dir.join("suite.toml");
     std::fs::write(
         &suite,
-        "format = \"vanspr-suite/1\"\nname = \"t\"\nseed = 11\nworld = \"range.vw\"\nheadings_deg = [0.0]\n[approach]\nstart_agl_ft = 1200.0\ndescent_deg = 8.0\nlevel_s = 2.0\nend_standoff_m = 700.0\n[[site]]\nname = \"tower\"\nnorth_m = 0.0\neast_m = 0.0\naxis_deg = 0.0\n",
+        "format = \"vanspr-suite/1\"\nname = \"t\"\nseed = 11\nworld = \"range.vw\"\nheadings_deg = [0.0]\n[approach]\nstart_agl_ft = 1200.0\ndescent_deg = 8.0\nlevel_s = 2.0\nend_standoff_m = 700.0\n[baro]\n[[site]]\nname = \"tower\"\nnorth_m = 0.0\neast_m = 0.0\naxis_deg = 0.0\n",
     )
     .expect("suite");
     let runs = dir.join("runs");
@@ -147,6 +147,8 @@ fn world_and_log(dir: &Path) -> (PathBuf, PathBuf) {
     (world, runs.join("tower-00"))
 }
 
+/// Flown tight without the barometer: its pressure altitudes come back through a pressure in
+/// pascals, to a micrometre but not to the bit.
 fn fly(log: &Path, world: &Path, out: &Path) -> Vec<u8> {
     let run = vanspr(&[
         "fly",
@@ -157,6 +159,7 @@ fn fly(log: &Path, world: &Path, out: &Path) -> Vec<u8> {
         "--out",
         out.to_str().expect("utf-8"),
         "--quiet",
+        "--no-baro",
     ]);
     assert!(run.status.success(), "{}", stderr(&run));
     std::fs::read(out.join("nav.csv")).expect("nav.csv")
@@ -190,6 +193,8 @@ fn a_log_written_into_bags_by_rosbags_imports_back_and_flies_to_the_same_bytes()
             "/cam0/image_raw",
             "--camera-info",
             "/cam0/camera_info",
+            "--pressure",
+            "/baro0",
             "--imu-sensor",
             &text(&log.join("imu0/sensor.yaml")),
             "--camera",
@@ -205,6 +210,29 @@ fn a_log_written_into_bags_by_rosbags_imports_back_and_flies_to_the_same_bytes()
                 std::fs::read(log.join(file)).expect("original"),
                 std::fs::read(imported.join(file)).expect("imported"),
                 "{storage}: {file}"
+            );
+        }
+        let baro = |log: &Path| -> Vec<(i64, f64)> {
+            std::fs::read_to_string(log.join("baro0/data.csv"))
+                .expect("baro0")
+                .lines()
+                .skip(1)
+                .map(|l| {
+                    let (t, h) = l.split_once(',').expect("two fields");
+                    (t.parse().expect("stamp"), h.parse().expect("altitude"))
+                })
+                .collect()
+        };
+        let (original_baro, imported_baro) = (baro(&log), baro(&imported));
+        assert_eq!(
+            original_baro.len(),
+            imported_baro.len(),
+            "{storage}: one row per sample"
+        );
+        for ((t0, h0), (t1, h1)) in original_baro.iter().zip(&imported_baro) {
+            assert!(
+                t0 == t1 && (h0 - h1).abs() < 1e-6,
+                "{storage}: {t0} {h0} m came back as {t1} {h1} m"
             );
         }
         let flown = fly(

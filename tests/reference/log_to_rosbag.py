@@ -1,6 +1,8 @@
 """A run log written as a ROS 2 bag by an independent writer, the rosbags library: its IMU as
 sensor_msgs/msg/Imu, its frames as mono8 sensor_msgs/msg/Image, its camera as
-sensor_msgs/msg/CameraInfo (plumb_bob), header stamps the log's nanoseconds.
+sensor_msgs/msg/CameraInfo (plumb_bob), its barometer (where it has one) as
+sensor_msgs/msg/FluidPressure (the standard atmosphere's static pressure of each pressure
+altitude), header stamps the log's nanoseconds.
 
     python log_to_rosbag.py LOG BAG mcap|sqlite3
 """
@@ -16,6 +18,12 @@ from rosbags.typesys import Stores, get_typestore
 from ruamel.yaml import YAML
 
 
+def static_pressure_pa(pressure_altitude_m):
+    """ICAO standard atmosphere, troposphere (below 11 km)."""
+    exponent = 9.80665 * 0.0289644 / (8.314462618 * 0.0065)
+    return 101325.0 * (1.0 - 0.0065 * pressure_altitude_m / 288.15) ** exponent
+
+
 def main(log, bag, storage):
     log = Path(log)
     store = get_typestore(Stores.ROS2_HUMBLE)
@@ -28,6 +36,7 @@ def main(log, bag, storage):
     RegionOfInterest = t["sensor_msgs/msg/RegionOfInterest"]
     Quaternion = t["geometry_msgs/msg/Quaternion"]
     Vector3 = t["geometry_msgs/msg/Vector3"]
+    FluidPressure = t["sensor_msgs/msg/FluidPressure"]
 
     def head(t_ns, frame_id):
         return Header(stamp=TimeMsg(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000), frame_id=frame_id)
@@ -93,6 +102,19 @@ def main(log, bag, storage):
                     roi=RegionOfInterest(x_offset=0, y_offset=0, height=0, width=0, do_rectify=False),
                 )
                 messages.append((t_ns, info_conn, store.serialize_cdr(info, CameraInfo.__msgtype__)))
+        if (log / "baro0/data.csv").exists():
+            baro_conn = writer.add_connection("/baro0", FluidPressure.__msgtype__, typestore=store)
+            with open(log / "baro0/data.csv") as f:
+                for row in csv.reader(f):
+                    if row[0].startswith("#"):
+                        continue
+                    t_ns = int(row[0])
+                    msg = FluidPressure(
+                        header=head(t_ns, "baro0"),
+                        fluid_pressure=static_pressure_pa(float(row[1])),
+                        variance=0.0,
+                    )
+                    messages.append((t_ns, baro_conn, store.serialize_cdr(msg, FluidPressure.__msgtype__)))
         # A recorder logs in arrival order; here, by stamp.
         messages.sort(key=lambda m: m[0])
         for t_ns, conn, data in messages:

@@ -132,13 +132,13 @@ const ASSUMED_BIAS_TAU_S: f64 = 3600.0;
 const EKF2_RATE_HZ: f64 = 100.0;
 
 /// The barometer noise EKF2 assumes by default (`EKF2_BARO_NOISE`), metres.
-const EKF2_BARO_NOISE_DEFAULT_M: f64 = 3.5;
+pub(crate) const EKF2_BARO_NOISE_DEFAULT_M: f64 = 3.5;
 
 /// The barometer's offset from ellipsoidal height drifts as a Gauss-Markov process of this
 /// sigma, metres, and time constant, seconds: the weather's pressure changes by about a hPa
 /// (8 m) an hour, and a gust or the craft's own airflow on the static port adds more.
-const BARO_BIAS_SIGMA_M: f64 = 10.0;
-const BARO_BIAS_TAU_S: f64 = 1800.0;
+pub(crate) const BARO_BIAS_SIGMA_M: f64 = 10.0;
+pub(crate) const BARO_BIAS_TAU_S: f64 = 1800.0;
 
 /// The attitude sigmas assumed where the log states no tilt or heading variance, degrees.
 const ASSUMED_ATTITUDE_SIGMA_DEG: [f64; 3] = [1.0, 1.0, 3.0];

@@ -36,6 +36,8 @@ pub struct BagImport {
     pub camera_info_topic: Option<String>,
     /// The GNSS receiver's `NavSatFix` topic.
     pub fix_topic: Option<String>,
+    /// The barometer's `FluidPressure` topic (static pressure).
+    pub pressure_topic: Option<String>,
     /// The camera's file (sensor.yaml or Kalibr camchain), which a bag does not carry.
     pub camera: Option<PathBuf>,
     /// The IMU's sensor.yaml.
@@ -67,6 +69,7 @@ struct Read {
     frames: Vec<FrameRef>,
     camera_info: Option<ros::CameraInfo>,
     fixes: Vec<GnssFix>,
+    pressures: Vec<ros::FluidPressure>,
     first_log_ns: Option<i64>,
     topics: BTreeMap<String, (String, usize)>,
 }
@@ -124,6 +127,7 @@ fn import_into(
                 request.image_topic.as_deref(),
                 request.camera_info_topic.as_deref(),
                 request.fix_topic.as_deref(),
+                request.pressure_topic.as_deref(),
             ];
             if !wanted.contains(&Some(m.topic)) {
                 return Ok(());
@@ -239,7 +243,7 @@ fn import_into(
             landmarks: None,
             landmark_accuracy: None,
         }),
-        baro: None,
+        baro: baro_stream(&read.pressures),
         truth: None,
         problems: Vec::new(),
     };
@@ -283,7 +287,12 @@ fn import_into(
             request.imu_topic, read.imu_out_of_order
         ),
         imu_noise,
-        baro: "none: bags are not read for a barometer yet".into(),
+        baro: match (&request.pressure_topic, read.pressures.len()) {
+            (Some(topic), n) => format!(
+                "{topic}: {n} FluidPressure samples, as standard-atmosphere pressure altitude"
+            ),
+            (None, _) => "none: no --pressure topic".into(),
+        },
         handoff: handoff_note,
         truth: format!(
             "gnss.csv: {} fixes from {}",
@@ -357,6 +366,12 @@ fn take(
         if read.camera_info.is_none() {
             read.camera_info = Some(ros::camera_info(m.data)?);
         }
+    } else if Some(m.topic) == request.pressure_topic.as_deref() {
+        expect(&["sensor_msgs/msg/FluidPressure"])?;
+        let sample = ros::fluid_pressure(m.data)?;
+        if read.pressures.last().is_none_or(|p| sample.t_ns > p.t_ns) {
+            read.pressures.push(sample);
+        }
     } else if Some(m.topic) == request.fix_topic.as_deref() {
         expect(&["sensor_msgs/msg/NavSatFix"])?;
         let fix = ros::nav_sat_fix(m.data)?;
@@ -378,6 +393,43 @@ fn take(
         });
     }
     Ok(())
+}
+
+/// The barometer's stream from `FluidPressure` samples: pressure altitude through the standard
+/// atmosphere, the noise from their median variance (metres of pressure altitude per pascal at
+/// their median pressure), or EKF2's default where they state none.
+fn baro_stream(pressures: &[ros::FluidPressure]) -> Option<vanspr_runlog::BaroStream> {
+    let rate_hz = crate::median_rate_hz(pressures.iter().map(|p| p.t_ns))?;
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let pressure_pa = median(pressures.iter().map(|p| p.pressure_pa).collect());
+    let variance_pa2 = median(pressures.iter().map(|p| p.variance_pa2).collect());
+    let metres_per_pa = (vanspr_runlog::pressure_altitude_m(pressure_pa - 0.5)
+        - vanspr_runlog::pressure_altitude_m(pressure_pa + 0.5))
+    .abs();
+    let noise_m = match variance_pa2 > 0.0 {
+        true => variance_pa2.sqrt() * metres_per_pa,
+        false => crate::EKF2_BARO_NOISE_DEFAULT_M,
+    };
+    Some(vanspr_runlog::BaroStream {
+        sensor: vanspr_runlog::BaroSensor {
+            rate_hz,
+            measurement: vanspr_runlog::BaroMeasurement::PressureAltitude,
+            altitude_noise_m: noise_m,
+            bias_sigma_m: crate::BARO_BIAS_SIGMA_M,
+            bias_tau_s: crate::BARO_BIAS_TAU_S,
+            scale_sigma: None,
+        },
+        samples: pressures
+            .iter()
+            .map(|p| vanspr_runlog::BaroSample {
+                t_ns: p.t_ns,
+                pressure_altitude_m: vanspr_runlog::pressure_altitude_m(p.pressure_pa),
+            })
+            .collect(),
+    })
 }
 
 /// A `CameraInfo`'s plumb_bob camera as a sensor.yaml, read through the run log's checks.

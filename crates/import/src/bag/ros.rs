@@ -207,3 +207,25 @@ pub fn nav_sat_fix(message: &[u8]) -> Result<NavSatFix, CdrError> {
         },
     })
 }
+
+/// `sensor_msgs/msg/FluidPressure`: a static pressure, Pa, and its variance, Pa^2 (0: unknown).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FluidPressure {
+    /// The header's stamp, ns.
+    pub t_ns: i64,
+    /// Pa.
+    pub pressure_pa: f64,
+    /// Pa^2.
+    pub variance_pa2: f64,
+}
+
+/// Decode a `sensor_msgs/msg/FluidPressure`.
+pub fn fluid_pressure(message: &[u8]) -> Result<FluidPressure, CdrError> {
+    let mut r = CdrReader::new(message)?;
+    let t_ns = header_stamp_ns(&mut r)?;
+    Ok(FluidPressure {
+        t_ns,
+        pressure_pa: r.f64("fluid_pressure")?,
+        variance_pa2: r.f64("variance")?,
+    })
+}
