@@ -84,6 +84,6 @@ test-cluster: build
 # at a time as there are cores (about 24 minutes for the seven on two, after a first build of
 # about 10). Finds go to fuzz/regressions, which make test replays. Not part of make test.
 FUZZ_SECONDS ?= 400
-FUZZ_TARGETS := package runlog_csv runlog_text manifest frame mesh log_folder
+FUZZ_TARGETS := package runlog_csv runlog_text manifest frame mesh log_folder flight_record
 fuzz: setup
 	@bash scripts/fuzz.sh $(FUZZ_SECONDS) $(FUZZ_TARGETS)

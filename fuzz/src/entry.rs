@@ -12,7 +12,7 @@ pub type Entry = fn(&[u8]);
 
 /// The fuzz targets by name, with their entry points.
 #[allow(dead_code)]
-pub const TARGETS: [(&str, Entry); 7] = [
+pub const TARGETS: [(&str, Entry); 8] = [
     ("package", package),
     ("runlog_csv", runlog_csv),
     ("runlog_text", runlog_text),
@@ -20,6 +20,7 @@ pub const TARGETS: [(&str, Entry); 7] = [
     ("frame", frame),
     ("mesh", mesh),
     ("log_folder", log_folder),
+    ("flight_record", flight_record),
 ];
 
 /// A world package's bytes: header, index, checksums, then the metadata's meaning and every
@@ -202,6 +203,54 @@ pub fn log_folder(data: &[u8]) {
     }
     let _ = std::fs::remove_dir_all(&dir);
     let _ = std::fs::remove_file(dir.with_extension("outside"));
+}
+
+/// What `vanspr import` reads of a flight that VANSPR did not write: the first byte picks the
+/// reader, the rest is its input. 0-5 decode one CDR message (`Imu`, `Image`,
+/// `CompressedImage`, `CameraInfo`, `NavSatFix`, `FluidPressure`); 6 reads a ULog and every
+/// stream of it; 7 reads an MCAP file's messages; 8 reads a camera file (sensor.yaml, Kalibr
+/// camchain or ROS camera_info).
+pub fn flight_record(data: &[u8]) {
+    use vanspr_import::bag::{ros, storage};
+    let Some((&which, body)) = data.split_first() else {
+        return;
+    };
+    match which % 9 {
+        0 => drop(ros::imu(body)),
+        1 => drop(ros::image(body)),
+        2 => drop(ros::compressed_image(body)),
+        3 => drop(ros::camera_info(body)),
+        4 => drop(ros::nav_sat_fix(body)),
+        5 => drop(ros::fluid_pressure(body)),
+        kind => {
+            let Ok(dir) = tempfile_dir() else {
+                return;
+            };
+            let path = dir.join("input");
+            if std::fs::write(&path, body).is_ok() {
+                match kind {
+                    6 => {
+                        use vanspr_import::px4;
+                        if let Ok(ulog) = vanspr_import::ulog::read(&path, &px4::TOPICS) {
+                            let _ = px4::imu(&ulog, None);
+                            let _ = px4::baro(&ulog);
+                            let gnss = px4::gnss(&ulog).unwrap_or_default();
+                            let _ = px4::estimator_solution(&ulog, &gnss);
+                            let _ = px4::camera_events(&ulog);
+                        }
+                    }
+                    7 => {
+                        let _ = storage::for_each_message(&path, storage::Storage::Mcap, &mut |_| Ok(()));
+                    }
+                    _ => {
+                        let identity = vanspr_runlog::RigidTransform::identity();
+                        let _ = vanspr_import::camera_file::read(&path, &identity, 10.0);
+                    }
+                }
+            }
+            let _ = std::fs::remove_dir_all(&dir);
+        }
+    }
 }
 
 /// A fresh folder under the system's temporary folder.
