@@ -124,17 +124,9 @@ fn python() -> PathBuf {
     python
 }
 
-/// The range world and one simulated approach with rendered frames.
+/// The range world and one simulated approach with rendered frames and a barometer.
 fn world_and_log(dir: &Path) -> (PathBuf, PathBuf) {
-    let manifest = Path::new(env!("CARGO_MANIFEST_DIR")).join("worlds/range/range.toml");
-    let world = dir.join("range.vw");
-    vworld::build::build_package(&manifest, &world).expect("the range world builds");
-    let suite = dir.join("suite.toml");
-    std::fs::write(
-        &suite,
-        "format = \"vanspr-suite/1\"\nname = \"t\"\nseed = 11\nworld = \"range.vw\"\nheadings_deg = [0.0]\n[approach]\nstart_agl_ft = 1200.0\ndescent_deg = 8.0\nlevel_s = 2.0\nend_standoff_m = 700.0\n[baro]\n[[site]]\nname = \"tower\"\nnorth_m = 0.0\neast_m = 0.0\naxis_deg = 0.0\n",
-    )
-    .expect("suite");
+    let (world, suite) = crate::util::range_world_and_tower_suite(dir, 11, "[baro]\n");
     let runs = dir.join("runs");
     let sim = vanspr(&[
         "sim",

@@ -49,3 +49,18 @@ pub fn summary(out: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary"))
         .expect("json")
 }
+
+/// The range world built into `dir`, and a one-run suite beside it: the tower site, run in
+/// along its axis from 1,200 ft, drawn from `seed`, with `extra` (TOML tables) added.
+pub fn range_world_and_tower_suite(dir: &Path, seed: u64, extra: &str) -> (PathBuf, PathBuf) {
+    let manifest = Path::new(env!("CARGO_MANIFEST_DIR")).join("worlds/range/range.toml");
+    let world = dir.join("range.vw");
+    vworld::build::build_package(&manifest, &world).expect("the range world builds");
+    let suite = dir.join("suite.toml");
+    std::fs::write(
+        &suite,
+        format!("format = \"vanspr-suite/1\"\nname = \"t\"\nseed = {seed}\nworld = \"range.vw\"\nheadings_deg = [0.0]\n[approach]\nstart_agl_ft = 1200.0\ndescent_deg = 8.0\nlevel_s = 2.0\nend_standoff_m = 700.0\n{extra}[[site]]\nname = \"tower\"\nnorth_m = 0.0\neast_m = 0.0\naxis_deg = 0.0\n"),
+    )
+    .expect("suite");
+    (world, suite)
+}

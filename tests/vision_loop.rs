@@ -5,20 +5,6 @@ use std::path::{Path, PathBuf};
 
 use crate::util::*;
 
-/// The range world and a one-run suite (the tower site, run in along its axis from 1,200 ft).
-fn world_and_suite(dir: &Path) -> (std::path::PathBuf, std::path::PathBuf) {
-    let manifest = Path::new(env!("CARGO_MANIFEST_DIR")).join("worlds/range/range.toml");
-    let world = dir.join("range.vw");
-    vworld::build::build_package(&manifest, &world).expect("the range world builds");
-    let suite = dir.join("suite.toml");
-    std::fs::write(
-        &suite,
-        "format = \"vanspr-suite/1\"\nname = \"t\"\nseed = 5\nworld = \"range.vw\"\nheadings_deg = [0.0]\n[approach]\nstart_agl_ft = 1200.0\ndescent_deg = 8.0\nlevel_s = 2.0\nend_standoff_m = 700.0\n[[site]]\nname = \"tower\"\nnorth_m = 0.0\neast_m = 0.0\naxis_deg = 0.0\n",
-    )
-    .expect("suite");
-    (world, suite)
-}
-
 /// `vanspr fly --log LOG --world WORLD --out OUT --quiet`, which must be refused with exit 2;
 /// what it said.
 fn fly_refused(log: &Path, world: &Path, out: &Path) -> String {
@@ -56,7 +42,7 @@ fn fly(log: &Path, world: &Path, out: &Path, extra: &[&str]) {
 #[test]
 fn the_vision_loop_beats_free_inertial_and_coasts_through_damaged_frames() {
     let dir = tempfile::tempdir().expect("dir");
-    let (world, suite) = world_and_suite(dir.path());
+    let (world, suite) = range_world_and_tower_suite(dir.path(), 5, "");
     let log = simulate_over_a_stale_run(dir.path(), &suite);
     let out = dir.path().join("tight");
     let s = tight_beats_free_inertial(&log, &world, &out);
