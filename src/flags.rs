@@ -31,9 +31,9 @@ pub enum Command {
     /// collected into tables (`docs/campaign.md`).
     #[command(subcommand)]
     Campaign(CampaignCommand),
-    /// Make a run log from what an aircraft recorded: a PX4 ULog with its frames. The log is
-    /// written whole (or not at all), passes check-log, and says in imported.toml what it
-    /// came from and what was assumed.
+    /// Make a run log from what an aircraft recorded: a PX4 ULog with its frames or video, or a
+    /// ROS 2 bag. The log is written whole (or not at all), passes check-log, and says in
+    /// imported.toml what it came from and what was assumed (docs/import.md).
     #[command(subcommand)]
     Import(ImportCommand),
 }
@@ -50,7 +50,8 @@ pub enum ImportCommand {
     /// A ROS 2 bag (a rosbag2 folder, or one .mcap or .db3 file): sensor_msgs/msg/Imu as the
     /// IMU, Image (mono8, mono16, bgr8, rgb8) or CompressedImage (JPEG, PNG) as the frames,
     /// CameraInfo (plumb_bob) or --camera as the camera, NavSatFix as truth/gnss.csv and the
-    /// handoff. Stamps are the messages' header stamps, as they are.
+    /// handoff, FluidPressure as the barometer. Stamps are the messages' header stamps, as they
+    /// are.
     #[command(group(clap::ArgGroup::new("handoff_source").required(true).args(["handoff_at", "handoff"])))]
     Rosbag(ImportRosbagArgs),
 }
@@ -78,7 +79,8 @@ pub struct ImportRosbagArgs {
     /// The barometer's sensor_msgs/msg/FluidPressure topic (static pressure): baro0/.
     #[arg(long, value_name = "TOPIC")]
     pub pressure: Option<String>,
-    /// The camera file a bag does not carry: a run log's sensor.yaml or a Kalibr camchain.
+    /// The camera file a bag does not carry: a run log's sensor.yaml, a Kalibr camchain or a
+    /// ROS camera_info YAML.
     #[arg(long)]
     pub camera: Option<PathBuf>,
     /// The IMU's sensor.yaml (noise, T_BS). Without it: PX4's default EKF2 noise and
@@ -118,9 +120,11 @@ pub struct ImportUlogArgs {
     /// video's first instant, seconds after logging began (for a log without camera events).
     #[arg(long, value_name = "SECONDS", requires = "frames")]
     pub video_offset: Option<f64>,
-    /// The camera, which a ULog does not hold: a run log's sensor.yaml, or a Kalibr camchain
+    /// The camera, which a ULog does not hold: a run log's sensor.yaml, a Kalibr camchain
     /// (cam0's intrinsics, radtan distortion, T_cam_imu or OpenVINS's T_imu_cam, and
-    /// timeshift_cam_imu; its rate from the camera events). Needed with --frames.
+    /// timeshift_cam_imu; its rate from the camera events), or a ROS camera_info YAML (its
+    /// mount assumed: looking straight down, the image's top toward the nose). Needed with
+    /// --frames.
     #[arg(long, requires = "frames")]
     pub camera: Option<PathBuf>,
     /// The IMU's sensor.yaml (EuRoC/Kalibr noise, T_BS). Without it: the noise the log's own
