@@ -386,6 +386,30 @@ pub struct FlyArgs {
     /// Filter steps per second: sigma points are redrawn and the output written this often.
     #[arg(long, default_value_t = 10.0)]
     pub filter_hz: f64,
+    /// Fly at the log's pace, as on the aircraft: each IMU row at its stamp, each frame at
+    /// its stamp plus --frame-delay-ms; the solution served at --output-hz as it goes (to
+    /// --mavlink and --nmea where given) and recorded in live.csv, with the frames'
+    /// latencies in latency.csv and summary.json's "live".
+    #[arg(long)]
+    pub realtime: bool,
+    /// Solutions served per second with --realtime (1 to 50).
+    #[arg(long, value_name = "HZ", default_value_t = 10.0, requires = "realtime")]
+    pub output_hz: f64,
+    /// From a frame's stamp to its delivery, milliseconds, with --realtime (0: stamped as it
+    /// arrived, as EuRoC and ROS drivers stamp).
+    #[arg(long, value_name = "MS", default_value_t = 0.0, requires = "realtime")]
+    pub frame_delay_ms: f64,
+    /// Send the solution to an autopilot as MAVLink 2 over UDP: HEARTBEAT at 1 Hz, ODOMETRY
+    /// and GPS_INPUT at --output-hz (udp:HOST:PORT; needs --realtime).
+    #[arg(long, value_name = "udp:HOST:PORT", requires = "realtime")]
+    pub mavlink: Option<String>,
+    /// The MAVLink system id to send as: the autopilot's own, for a companion computer.
+    #[arg(long, value_name = "ID", default_value_t = 1, requires = "mavlink")]
+    pub mavlink_system: u8,
+    /// Serve the solution as NMEA 0183 (GGA, RMC, VTG, GST) to every client that connects
+    /// (tcp:HOST:PORT; needs --realtime).
+    #[arg(long, value_name = "tcp:HOST:PORT", requires = "realtime")]
+    pub nmea: Option<String>,
     /// Print nothing but errors.
     #[arg(long)]
     pub quiet: bool,

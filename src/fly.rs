@@ -4,8 +4,10 @@ use std::io::IsTerminal;
 
 use anyhow::{bail, Result};
 use vanspr_flight::folder::{fly_to_folder, Aiding, FlyRequest, Program};
+use vanspr_flight::realtime::{Realtime, MAX_OUTPUT_HZ};
 use vanspr_flight::solution::Endgame;
 use vanspr_flight::{Progress, RunOptions};
+use vanspr_live::{LiveOptions, LiveServer};
 use vanspr_updater::grid::GridNoise;
 
 use crate::flags::{FlyArgs, GridR, Mode, Update};
@@ -58,6 +60,18 @@ fn run_options(args: &FlyArgs) -> Result<RunOptions> {
     if !(args.ratio > 0.0 && args.ratio < 1.0) {
         bail!("--ratio must lie between 0 and 1, got {}", args.ratio);
     }
+    if !(args.output_hz >= 1.0 && args.output_hz <= MAX_OUTPUT_HZ) {
+        bail!(
+            "--output-hz must lie between 1 and {MAX_OUTPUT_HZ} solutions a second, got {}",
+            args.output_hz
+        );
+    }
+    if !(args.frame_delay_ms.is_finite() && (0.0..=10_000.0).contains(&args.frame_delay_ms)) {
+        bail!(
+            "--frame-delay-ms must lie between 0 and 10000, got {}",
+            args.frame_delay_ms
+        );
+    }
     Ok(RunOptions {
         filter_hz: args.filter_hz,
         consider_map: !args.no_consider,
@@ -73,6 +87,9 @@ fn run_options(args: &FlyArgs) -> Result<RunOptions> {
         object_points: !args.terrain_points_only,
         front_end: args.front_end,
         baro: !args.no_baro,
+        realtime: args
+            .realtime
+            .then(|| Realtime::new(args.output_hz, args.frame_delay_ms)),
     })
 }
 
@@ -123,8 +140,28 @@ fn print_result(
         println!("endgame error against truth: horizontal {:.1} m, vertical {:.1} m, spherical {:.1} m ({:.0} ft)", e.horizontal_m, e.vertical_m, e.spherical_m, e.spherical_m / 0.3048);
     }
     if let (Some(e), Some(f), true) = (endgame, free_endgame, aiding != Aiding::Ins) {
-        println!("free inertial on the same run:  horizontal {:.1} m, vertical {:.1} m, spherical {:.1} m ({:.0} ft); {}", f.horizontal_m, f.vertical_m, f.spherical_m, f.spherical_m / 0.3048, compared_with_free(e.spherical_m, f.spherical_m));
+        print_free(e, f);
     }
+    let live = &summary["live"];
+    if live.is_object() {
+        let ms = |v: &serde_json::Value| v.as_f64().map_or("-".into(), |x| format!("{x:.1}"));
+        println!(
+            "live: frame latency p50 {} / p99 {} ms (frame interval {} ms), {} of {} frames dropped; {} outputs, age p50 {} / p99 {} ms",
+            ms(&live["frame_latency_ms"]["p50"]),
+            ms(&live["frame_latency_ms"]["p99"]),
+            ms(&live["frame_interval_ms"]),
+            live["frames_dropped"],
+            live["frames_delivered"],
+            live["outputs"],
+            ms(&live["output_age_ms"]["p50"]),
+            ms(&live["output_age_ms"]["p99"]),
+        );
+    }
+}
+
+/// The free-inertial line beside the aided endgame.
+fn print_free(e: Endgame, f: Endgame) {
+    println!("free inertial on the same run:  horizontal {:.1} m, vertical {:.1} m, spherical {:.1} m ({:.0} ft); {}", f.horizontal_m, f.vertical_m, f.spherical_m, f.spherical_m / 0.3048, compared_with_free(e.spherical_m, f.spherical_m));
 }
 
 /// "60 % better" or, where aiding made it worse, "5.4 times free inertial's error" (a run that
@@ -159,7 +196,22 @@ pub fn run(args: &FlyArgs) -> Result<()> {
             eprintln!("vanspr: warning: {problem}");
         }
     };
-    let flown = fly_to_folder(&request, program, &progress, &warn)?;
+    let flown = if args.realtime {
+        let live = LiveServer::new(
+            &LiveOptions {
+                mavlink: args.mavlink.clone(),
+                mavlink_system_id: args.mavlink_system,
+                nmea: args.nmea.clone(),
+            },
+            &progress,
+        )?;
+        if let (Some(address), false) = (live.nmea_address(), args.quiet) {
+            eprintln!("vanspr: serving NMEA on tcp:{address}");
+        }
+        fly_to_folder(&request, program, &live, &warn)?
+    } else {
+        fly_to_folder(&request, program, &progress, &warn)?
+    };
     progress.0.finish_and_clear();
     if !args.quiet {
         print_result(&flown.summary, aiding, flown.endgame, flown.free_endgame);

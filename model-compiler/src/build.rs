@@ -9,7 +9,7 @@ use vanspr_geodesy::{Geodetic, LocalTangentFrame};
 use crate::error::BuildError;
 use crate::ingest::{
     mosaic, raster_operation_to_wgs84, read_dted, read_geotiff_elevation, read_hgt,
-    resample_imagery, GeoidGrid, Heightfield, VerticalDatum, MAX_TEXELS_PER_SIDE,
+    resample_imagery, Heightfield, VerticalDatum, MAX_TEXELS_PER_SIDE,
 };
 use crate::mesh_import::{import_mesh, ObjectMesh};
 use crate::photo_texture::{photo_texture, DEFAULT_TEXTURE_PX};
@@ -687,7 +687,7 @@ fn to_ellipsoidal_heights(
         "converting {:?} heights to the ellipsoid",
         field.datum
     ));
-    let grid = GeoidGrid::for_datum(field.datum)?;
+    let grid = crate::ingest::geoid::grid_for_datum(field.datum)?;
     field.to_ellipsoidal(&grid);
     let name = grid
         .path()

@@ -139,7 +139,10 @@ pub fn fly_to_folder(
     let aided_apart = output.is_some();
     let output = output.as_ref().unwrap_or(&free);
     let free_endgame = log.truth.as_ref().and_then(|t| free.solution.endgame(t));
-    let summary = run_summary(
+    let served = progress
+        .live_end(&out)
+        .map_err(|e| anyhow::anyhow!("the live outputs: {e}"))?;
+    let mut summary = run_summary(
         request,
         program,
         &log,
@@ -147,6 +150,10 @@ pub fn fly_to_folder(
         free_endgame.as_ref(),
         started,
     );
+    if let Some(frames) = &output.live_frames {
+        summary["live"] = live_summary(frames, &log, served);
+        crate::realtime::write_frame_latency(&out.join("latency.csv"), frames)?;
+    }
     let endgame =
         output
             .solution
@@ -232,6 +239,47 @@ fn fly_aided(
                 .with_context(|| format!("cannot fly {log_dir} with landmarks"))?,
         ),
     })
+}
+
+/// `summary.json`'s `live`: each frame's latency from delivery to its update applied (p50,
+/// p95, p99), the frames dropped and why, with the outputs' own record (`served`).
+fn live_summary(
+    frames: &[crate::realtime::FrameFate],
+    log: &RunLog,
+    served: Option<serde_json::Value>,
+) -> serde_json::Value {
+    use crate::realtime::percentile;
+    let latencies: Vec<f64> = frames
+        .iter()
+        .filter_map(|f| f.latency_s())
+        .map(|s| s * 1e3)
+        .collect();
+    let dropped: Vec<&crate::realtime::FrameFate> =
+        frames.iter().filter(|f| f.dropped.is_some()).collect();
+    let interval_ms = log
+        .camera
+        .as_ref()
+        .map(|c| 1e3 / c.sensor.rate_hz)
+        .filter(|ms| ms.is_finite());
+    let mut live = json!({
+        "frames_delivered": frames.len(),
+        "frames_applied": latencies.len(),
+        "frames_dropped": dropped.len(),
+        "dropped": dropped.iter().take(20).map(|f| json!({ "stamp_ns": f.stamp_ns, "why": f.dropped })).collect::<Vec<_>>(),
+        "frame_interval_ms": interval_ms,
+        "frame_latency_ms": {
+            "p50": percentile(&latencies, 50.0),
+            "p95": percentile(&latencies, 95.0),
+            "p99": percentile(&latencies, 99.0),
+            "max": percentile(&latencies, 100.0),
+        },
+    });
+    if let (Some(served), Some(whole)) = (served, live.as_object_mut()) {
+        if let Some(served) = served.as_object() {
+            whole.extend(served.clone());
+        }
+    }
+    live
 }
 
 /// `summary.json` of the run: what was flown with which options, how it went and how fast,

@@ -40,6 +40,7 @@ pub struct FrameReader {
     receiver: Option<mpsc::Receiver<FrameFeatures>>,
     worker: Option<std::thread::JoinHandle<()>>,
     describe_all: Arc<AtomicBool>,
+    stop: Arc<AtomicBool>,
 }
 
 /// What the worker does with the frames.
@@ -52,6 +53,9 @@ pub struct ReaderPlan {
     /// Describe only every this many frames and build every frame's pyramid (None: describe
     /// every frame, no pyramids).
     pub track_every: Option<usize>,
+    /// In a live run, the clock that delivers each frame: the worker reads none before it
+    /// arrives.
+    pub realtime: Option<crate::realtime::Realtime>,
 }
 
 impl FrameReader {
@@ -64,22 +68,29 @@ impl FrameReader {
         plan: ReaderPlan,
         clock: StageClock,
     ) -> Self {
-        let files: Vec<PathBuf> = log.camera.as_ref().map_or_else(Vec::new, |c| {
+        let files: Vec<(i64, PathBuf)> = log.camera.as_ref().map_or_else(Vec::new, |c| {
             indices
                 .iter()
-                .map(|&i| frame_path(log, &c.frames[i]))
+                .map(|&i| (c.frames[i].t_ns, frame_path(log, &c.frames[i])))
                 .collect()
         });
         let (sender, receiver) = mpsc::sync_channel::<FrameFeatures>(4);
         let camera = *camera;
         let describe_all = Arc::new(AtomicBool::new(false));
         let describe_all_here = Arc::clone(&describe_all);
+        let stop = Arc::new(AtomicBool::new(false));
+        let stop_here = Arc::clone(&stop);
         let worker = std::thread::spawn(move || {
             let Ok(mut sift) = FrameMatcher::new(plan.options.clone()) else {
                 return;
             };
             let mut previous: Option<(PathBuf, Arc<Vec<u8>>)> = None;
-            for (sequence, path) in files.into_iter().enumerate() {
+            for (sequence, (stamp_ns, path)) in files.into_iter().enumerate() {
+                if let Some(realtime) = &plan.realtime {
+                    if !realtime.wait_until_unless(realtime.delivery_ns(stamp_ns), &stop_here) {
+                        return;
+                    }
+                }
                 let features = match clock.time("read frame", || read_gray(&path, 1)) {
                     Ok(image) => {
                         let earlier = previous
@@ -115,6 +126,7 @@ impl FrameReader {
             receiver: Some(receiver),
             worker: Some(worker),
             describe_all,
+            stop,
         }
     }
 
@@ -141,6 +153,7 @@ impl Drop for FrameReader {
     fn drop(&mut self) {
         // Closing the channel first lets a worker blocked on a full channel finish.
         self.receiver = None;
+        self.stop.store(true, Ordering::Relaxed);
         if let Some(worker) = self.worker.take() {
             let _ = worker.join();
         }

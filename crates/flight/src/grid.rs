@@ -149,6 +149,11 @@ impl UpdateStrategy for GridStrategy {
         stamp_ns + self.shift_ns
     }
 
+    fn skip(&mut self, stamp_ns: i64) {
+        // The reader reads every scheduled frame in order: the dropped one is taken off it.
+        let _ = self.frames.next(stamp_ns);
+    }
+
     fn update(&mut self, stamp_ns: i64, _capture_ns: i64, filter: &mut Ukf) -> UpdateRow {
         let real = match self.frames.next(stamp_ns) {
             Ok(ReadFrame {

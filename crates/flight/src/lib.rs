@@ -30,6 +30,7 @@ pub mod grid;
 pub mod observation;
 pub mod options;
 pub mod propagator;
+pub mod realtime;
 pub mod run;
 pub mod schedule;
 pub mod solution;
@@ -52,11 +53,16 @@ use crate::front_end::{world_accuracy, Diagnostics, FrontEnd, VisionSetup};
 use crate::tight::{KnownLandmarks, TightStrategy, VisionSource};
 use vanspr_stages::StageClock;
 
-/// Free inertial: the handoff and its covariance propagated with no aiding.
+/// Free inertial: the handoff and its covariance propagated with no aiding, as fast as it
+/// goes (the reference flown beside a live run is not itself live).
 pub fn fly_free(log: &RunLog, options: &RunOptions) -> Result<RunOutput, FlightError> {
+    let options = RunOptions {
+        realtime: None,
+        ..options.clone()
+    };
     fly(
         log,
-        options,
+        &options,
         &mut run::FreeInertial::new(log, false),
         &NoProgress,
         None,

@@ -41,6 +41,8 @@ pub trait ObservationSource {
     fn stamps(&self) -> &[i64];
     /// The points of the frame stamped `stamp_ns`, with the filter propagated to its capture.
     fn observe(&mut self, stamp_ns: i64, filter: &Ukf) -> FrameObservations;
+    /// Pass over the frame stamped `stamp_ns` unobserved (a live run dropped it).
+    fn skip(&mut self, _stamp_ns: i64) {}
 }
 
 /// The filter's mean pose, position covariance and largest attitude sigma.

@@ -81,6 +81,8 @@ pub struct RunOptions {
     /// Update with the log's barometer (`baro0/`) where it has one, in every run but the free
     /// inertial flown alongside.
     pub baro: bool,
+    /// Fly at the log's pace and serve the solution as it goes (None: as fast as it can).
+    pub realtime: Option<crate::realtime::Realtime>,
 }
 
 impl Default for RunOptions {
@@ -99,15 +101,33 @@ impl Default for RunOptions {
             object_points: true,
             front_end: FrontEndPath::Tracking,
             baro: true,
+            realtime: None,
         }
     }
 }
 
-/// Told after each scheduled frame: how many frames the run schedules and how far into the
-/// log it is. The command line draws a progress bar from it.
-pub trait Progress {
+/// Told as the run flies: after each scheduled frame, how many frames the run schedules and
+/// how far into the log it is (the command line draws a progress bar from it); in a live run
+/// also the clock's start and every estimate, for whoever serves the solution live.
+pub trait Progress: Sync {
     /// One more scheduled frame of `frames` done, `log_s` seconds after the handoff.
     fn frame_done(&self, frames: usize, log_s: f64);
+    /// A live run's clock has started: `log`'s IMU rows arrive from now at their stamps on
+    /// `realtime`'s clock; the solution's local frame is anchored at `site`.
+    fn live_begin(
+        &self,
+        _log: &vanspr_runlog::RunLog,
+        _realtime: &crate::realtime::Realtime,
+        _site: vanspr_geodesy::Geodetic,
+    ) {
+    }
+    /// A live run's estimate after a propagation step or an update, and its health.
+    fn live_estimate(&self, _filter: &vanspr_ukf::Ukf, _health: crate::realtime::Health) {}
+    /// A live run is over: what was served is recorded into the solution folder `out`; its
+    /// summary for `summary.json`'s `live`.
+    fn live_end(&self, _out: &std::path::Path) -> Result<Option<serde_json::Value>, String> {
+        Ok(None)
+    }
 }
 
 /// No progress shown.

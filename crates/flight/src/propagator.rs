@@ -72,18 +72,28 @@ impl<'a> Propagator<'a> {
         until_ns: i64,
         ukf: &mut Ukf,
         solution: &mut SolutionRecorder,
+        after_step: impl FnMut(&mut Ukf, f64),
+    ) -> Result<(), FlightError> {
+        self.run_until_paced(until_ns, ukf, solution, |_| {}, after_step)
+    }
+
+    /// As [`Self::run_until`], calling `before_step(last row's stamp)` before each step: a
+    /// live run waits there for the step's last row to arrive. The steps are the same as
+    /// without waiting, so a paced run propagates exactly as a replay does.
+    pub fn run_until_paced(
+        &mut self,
+        until_ns: i64,
+        ukf: &mut Ukf,
+        solution: &mut SolutionRecorder,
+        mut before_step: impl FnMut(i64),
         mut after_step: impl FnMut(&mut Ukf, f64),
     ) -> Result<(), FlightError> {
         while self.next < self.rows.len() && self.rows[self.next].t_ns <= until_ns {
             let start = self.next;
-            let step_start_ns = self.rows[start].interval_start_ns;
-            while self.next < self.rows.len() && self.rows[self.next].t_ns <= until_ns {
-                self.next += 1;
-                if self.rows[self.next - 1].t_ns - step_start_ns >= self.period_ns {
-                    break;
-                }
-            }
-            let step = &self.rows[start..self.next];
+            let end = self.step_end(start, until_ns);
+            before_step(self.rows[end - 1].t_ns);
+            self.next = end;
+            let step = &self.rows[start..end];
             ukf.propagate(step);
             after_step(
                 ukf,
@@ -98,6 +108,20 @@ impl<'a> Propagator<'a> {
             solution.record(ukf);
         }
         Ok(())
+    }
+
+    /// One past the last row of the step that starts at row `start`: at least one filter
+    /// period of rows, none ending after `until_ns`.
+    fn step_end(&self, start: usize, until_ns: i64) -> usize {
+        let step_start_ns = self.rows[start].interval_start_ns;
+        let mut end = start;
+        while end < self.rows.len() && self.rows[end].t_ns <= until_ns {
+            end += 1;
+            if self.rows[end - 1].t_ns - step_start_ns >= self.period_ns {
+                break;
+            }
+        }
+        end
     }
 }
 

@@ -13,6 +13,7 @@ use crate::baro::BaroAiding;
 use crate::checkpoint::Checkpointer;
 use crate::options::{Progress, RunOptions};
 use crate::propagator::{imu_layout, start_filter, Propagator};
+use crate::realtime::{health_at, FrameFate, Health};
 use crate::solution::SolutionRecorder;
 use crate::FlightError;
 use vanspr_stages::{StageClock, StageTotal};
@@ -33,6 +34,9 @@ pub trait UpdateStrategy {
     /// Update with the frame stamped `stamp_ns`, the filter propagated to `capture_ns`; the
     /// frame's row of `updates.csv`.
     fn update(&mut self, stamp_ns: i64, capture_ns: i64, filter: &mut Ukf) -> UpdateRow;
+    /// Pass over the frame stamped `stamp_ns` without updating (a live run dropped it): a
+    /// strategy that reads frames ahead consumes it, so the next frame is the next one read.
+    fn skip(&mut self, _stamp_ns: i64) {}
     /// Divergences flagged so far.
     fn divergences(&self) -> usize;
     /// The update's own options, for `summary.json` (null where it has none).
@@ -124,6 +128,8 @@ pub struct RunOutput {
     pub stages: BTreeMap<String, StageTotal>,
     /// What the barometer did, where the run used it.
     pub baro: Option<crate::baro::BaroSummary>,
+    /// What became of each scheduled frame, in a live run.
+    pub live_frames: Option<Vec<FrameFate>>,
 }
 
 /// The `updates.csv` row of a scheduled frame that gave no update, and why.
@@ -172,10 +178,21 @@ pub fn fly(
     let mut checkpoints = Checkpointer::new(log, checkpoint_dir);
     let mut updates = Vec::new();
     let clock = strategy.clock().cloned().unwrap_or_default();
+    let realtime = options.realtime.as_ref();
+    let mut live = realtime.map(|rt| {
+        let first_ns = log
+            .imu
+            .samples
+            .first()
+            .map_or(start_ns, |r| r.interval_start_ns);
+        rt.start(first_ns);
+        progress.live_begin(log, rt, site);
+        LiveState::default()
+    });
     // A frame captured after the last IMU row cannot be propagated to. The stamps are in
     // time order, so such frames are the last ones, and no frame source is left out of step.
     let last_imu_ns = log.imu.samples.last().map_or(i64::MIN, |r| r.t_ns);
-    for &stamp_ns in &stamps {
+    for (k, &stamp_ns) in stamps.iter().enumerate() {
         progress.frame_done(stamps.len(), (stamp_ns - start_ns) as f64 * 1e-9);
         let capture_ns = strategy.capture_ns(stamp_ns, &filter);
         if capture_ns > last_imu_ns {
@@ -186,26 +203,69 @@ pub fn fly(
             continue;
         }
         clock.time("propagate", || {
-            propagator.run_until(capture_ns, &mut filter, &mut solution, |f, dt_s| {
-                strategy.after_step(f, dt_s);
-                if let Some(baro) = baro.as_mut() {
-                    baro.after_step(f, dt_s);
-                }
-            })
+            propagate_paced(
+                &mut propagator,
+                capture_ns,
+                &mut filter,
+                &mut solution,
+                strategy,
+                &mut baro,
+                progress,
+                realtime.zip(live.as_ref()),
+            )
         })?;
-        let row = clock.time("frame", || {
-            strategy.update(stamp_ns, capture_ns, &mut filter)
-        });
-        updates.push(row);
+        if let (Some(rt), Some(live)) = (realtime, live.as_mut()) {
+            let delivered_ns = rt.delivery_ns(stamp_ns);
+            rt.wait_until(delivered_ns);
+            let newer = stamps[k + 1..]
+                .iter()
+                .rev()
+                .find(|&&s| rt.now_ns().is_some_and(|now| now >= rt.delivery_ns(s)));
+            if let Some(&newer_ns) = newer {
+                let why = format!(
+                    "dropped: the frame stamped {newer_ns} ns was delivered before this one's update could begin (the newest frame wins)"
+                );
+                strategy.skip(stamp_ns);
+                updates.push(no_update_row(stamp_ns, strategy.mode(), why.clone()));
+                live.frames.push(FrameFate {
+                    stamp_ns,
+                    delivered_ns,
+                    applied_ns: None,
+                    dropped: Some(why),
+                });
+                continue;
+            }
+            let row = clock.time("frame", || {
+                strategy.update(stamp_ns, capture_ns, &mut filter)
+            });
+            live.after_update(&row, capture_ns);
+            live.frames.push(FrameFate {
+                stamp_ns,
+                delivered_ns,
+                applied_ns: rt.now_ns(),
+                dropped: None,
+            });
+            progress.live_estimate(&filter, live.health(capture_ns));
+            updates.push(row);
+        } else {
+            let row = clock.time("frame", || {
+                strategy.update(stamp_ns, capture_ns, &mut filter)
+            });
+            updates.push(row);
+        }
         checkpoints.after_frame(stamp_ns, &solution, &updates);
     }
     clock.time("propagate", || {
-        propagator.run_until(i64::MAX, &mut filter, &mut solution, |f, dt_s| {
-            strategy.after_step(f, dt_s);
-            if let Some(baro) = baro.as_mut() {
-                baro.after_step(f, dt_s);
-            }
-        })
+        propagate_paced(
+            &mut propagator,
+            i64::MAX,
+            &mut filter,
+            &mut solution,
+            strategy,
+            &mut baro,
+            progress,
+            realtime.zip(live.as_ref()),
+        )
     })?;
     let baro = baro.map(|b| b.summary(&filter));
     Ok(RunOutput {
@@ -217,7 +277,65 @@ pub fn fly(
         update_options: strategy.update_options(),
         priors,
         stages: clock.totals(),
+        live_frames: live.map(|l| l.frames),
     })
+}
+
+/// A live run's record: each frame's fate, and the times the health is judged from.
+#[derive(Default)]
+struct LiveState {
+    frames: Vec<FrameFate>,
+    last_accepted_ns: Option<i64>,
+    last_diverged_ns: Option<i64>,
+}
+
+impl LiveState {
+    fn after_update(&mut self, row: &UpdateRow, capture_ns: i64) {
+        if row.accepted {
+            self.last_accepted_ns = Some(capture_ns);
+        }
+        if row.diverged {
+            self.last_diverged_ns = Some(capture_ns);
+        }
+    }
+
+    fn health(&self, t_ns: i64) -> Health {
+        health_at(t_ns, self.last_accepted_ns, self.last_diverged_ns)
+    }
+}
+
+/// Propagate to `until_ns`; in a live run each step waits for its last IMU row to arrive and
+/// its estimate is served.
+#[allow(clippy::too_many_arguments)]
+fn propagate_paced(
+    propagator: &mut Propagator<'_>,
+    until_ns: i64,
+    filter: &mut Ukf,
+    solution: &mut SolutionRecorder,
+    strategy: &mut dyn UpdateStrategy,
+    baro: &mut Option<BaroAiding>,
+    progress: &dyn Progress,
+    live: Option<(&crate::realtime::Realtime, &LiveState)>,
+) -> Result<(), FlightError> {
+    propagator.run_until_paced(
+        until_ns,
+        filter,
+        solution,
+        |last_row_ns| {
+            if let Some((rt, _)) = live {
+                rt.wait_until(last_row_ns);
+            }
+        },
+        |f, dt_s| {
+            strategy.after_step(f, dt_s);
+            if let Some(baro) = baro.as_mut() {
+                baro.after_step(f, dt_s);
+            }
+            if let Some((_, state)) = live {
+                progress.live_estimate(f, state.health(f.mean().nav.t_ns));
+            }
+        },
+    )
 }
 
 #[cfg(test)]

@@ -121,6 +121,11 @@ impl ObservationSource for VisionSource<'_> {
             .describe_every_frame(!self.front_end.has_track_source());
         observed
     }
+
+    fn skip(&mut self, stamp_ns: i64) {
+        // The reader reads every scheduled frame in order: the dropped one is taken off it.
+        let _ = self.frames.next(stamp_ns);
+    }
 }
 
 /// The tight update: the full state with the camera's time offset and mount rotation, and
@@ -344,6 +349,10 @@ impl UpdateStrategy for TightStrategy<'_> {
             correction_m: report.correction_m,
             diverged: report.diverged,
         }
+    }
+
+    fn skip(&mut self, stamp_ns: i64) {
+        self.source.skip(stamp_ns);
     }
 
     fn divergences(&self) -> usize {

@@ -10,12 +10,14 @@
 //!   mechanization compensates.
 //! - [`geodesic_inverse`]: distance and azimuths on the ellipsoid (Karney 2013, through
 //!   geographiclib-rs, the reference implementation's own Rust port).
+//! - [`GeoidGrid`]: geoid heights above the ellipsoid from PROJ's grids (EGM96, EGM2008).
 //!
 //! Conventions (frames, units, heights) are stated once in `docs/conventions.md`.
 #![deny(missing_docs)]
 
 mod ellipsoid;
 mod frames;
+mod geoid;
 mod gravity;
 
 pub use ellipsoid::{
@@ -26,4 +28,5 @@ pub use frames::{
     earth_rate_ned_radps, geodesic_inverse, rot_ecef_to_ned, transport_rate_ned_radps,
     GeodesicInverse, LocalTangentFrame,
 };
+pub use geoid::{GeoidError, GeoidGrid, EGM2008_GRID, EGM96_GRID};
 pub use gravity::{gravity_ned_mps2, normal_gravity_mps2};

@@ -118,6 +118,17 @@ impl Ukf {
         &self.options.weights
     }
 
+    /// How the IMU is mounted in the body.
+    pub fn mount(&self) -> &RigidTransform {
+        &self.mount
+    }
+
+    /// The last raw rows propagated, which the next row's coning, sculling and lever-arm
+    /// terms need: a strapdown resumed from the mean with them continues as the filter would.
+    pub fn history(&self) -> RowHistory {
+        self.history
+    }
+
     /// How often the Cholesky fallback repaired the covariance.
     pub fn cholesky_fallbacks(&self) -> usize {
         self.cholesky_fallbacks

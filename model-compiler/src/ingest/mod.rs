@@ -4,7 +4,7 @@ mod datum;
 mod dted;
 mod exr_grid;
 mod gdal_io;
-mod geoid;
+pub(crate) mod geoid;
 mod hgt;
 mod imagery;
 mod raster;

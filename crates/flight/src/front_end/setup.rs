@@ -166,6 +166,7 @@ impl<'a> VisionSetup<'a> {
             options: match_options,
             keep_pixels,
             track_every,
+            realtime: options.realtime.clone(),
         };
         Ok(Self {
             camera_stream,
