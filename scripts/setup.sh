@@ -12,8 +12,10 @@
 #             is opened
 #   SQLite    rosbag2's sqlite3 storage, which vanspr import rosbag reads
 #   FFmpeg    the command-line encoder the video-import tests write their videos with
+#   gpsd      the GNSS daemon and its clients (gpspipe), which the live tests point at vanspr's NMEA
 #   Python    a virtual environment, build/python, with the independent readers and writers the
-#             import tests check against (scripts/python-requirements.txt: pyulog, rosbags)
+#             import and live tests check against (scripts/python-requirements.txt: pyulog,
+#             rosbags, mcap, pymavlink)
 set -euo pipefail
 
 packages=(
@@ -26,6 +28,7 @@ packages=(
   python3 python3-venv
   libsqlite3-dev
   ffmpeg
+  gpsd gpsd-clients
 )
 
 missing=()

@@ -8,7 +8,7 @@ use std::process::Command;
 
 use vanspr_import::bag::storage::{bag_files, for_each_message};
 
-use crate::util::{fixture, stderr, vanspr};
+use crate::util::{fixture, python, stderr, vanspr};
 
 /// The records of one conformance file's JSON twin: each message's topic, log time and bytes.
 fn expected_messages(json: &Path) -> Vec<(String, i64, Vec<u8>)> {
@@ -112,16 +112,6 @@ fn every_mcap_conformance_case_reads_to_its_stated_messages() {
         with_messages += usize::from(!read.is_empty());
     }
     assert!(with_messages > 100, "{with_messages} files with messages");
-}
-
-fn python() -> PathBuf {
-    let python = Path::new(env!("CARGO_MANIFEST_DIR")).join("build/python/bin/python");
-    assert!(
-        python.exists(),
-        "{} is missing: run `make setup`",
-        python.display()
-    );
-    python
 }
 
 /// The range world and one simulated approach with rendered frames and a barometer.

@@ -10,6 +10,7 @@ mod hostile_inputs;
 mod import_rosbag;
 mod import_ulog;
 mod inertial;
+mod live;
 mod stands_alone;
 mod tight_update;
 mod truth_frames;

@@ -64,3 +64,15 @@ pub fn range_world_and_tower_suite(dir: &Path, seed: u64, extra: &str) -> (PathB
     .expect("suite");
     (world, suite)
 }
+
+/// The Python of `build/python`, the virtual environment `scripts/setup.sh` makes with the
+/// independent tools the tests check against.
+pub fn python() -> PathBuf {
+    let python = Path::new(env!("CARGO_MANIFEST_DIR")).join("build/python/bin/python");
+    assert!(
+        python.exists(),
+        "{} is missing: run `make setup`",
+        python.display()
+    );
+    python
+}

@@ -12,7 +12,7 @@
 //! still being matched); the dropped frame's row in `updates.csv` says so.
 
 use std::sync::{Arc, OnceLock};
-use std::time::{Duration, Instant};
+use std::time::{Duration, Instant, SystemTime};
 
 use serde::Serialize;
 
@@ -27,9 +27,9 @@ pub struct Realtime {
     /// From a frame's stamp to its delivery, milliseconds: the camera's readout and transfer
     /// (0: the stamp is taken as the frame arrives, as EuRoC and ROS drivers stamp).
     pub frame_delay_ms: f64,
-    /// The wall-clock instant of the log's start, and that start, ns.
+    /// The wall-clock instant of the log's start, the system's UTC then, and that start, ns.
     #[serde(skip)]
-    started: Arc<OnceLock<(Instant, i64)>>,
+    started: Arc<OnceLock<(Instant, SystemTime, i64)>>,
 }
 
 impl PartialEq for Realtime {
@@ -51,21 +51,33 @@ impl Realtime {
 
     /// Start the clock now, at log time `log_start_ns` (a second start changes nothing).
     pub fn start(&self, log_start_ns: i64) {
-        let _ = self.started.set((Instant::now(), log_start_ns));
+        let _ = self
+            .started
+            .set((Instant::now(), SystemTime::now(), log_start_ns));
     }
 
     /// The log time delivered by now; None before the clock starts.
     pub fn now_ns(&self) -> Option<i64> {
-        let (instant, log_start_ns) = self.started.get()?;
+        let (instant, _, log_start_ns) = self.started.get()?;
         let elapsed = i64::try_from(instant.elapsed().as_nanos()).unwrap_or(i64::MAX);
         Some(log_start_ns.saturating_add(elapsed))
     }
 
     /// The wall-clock instant log time `t_ns` is delivered at; None before the clock starts.
     pub fn instant_of(&self, t_ns: i64) -> Option<Instant> {
-        let (instant, log_start_ns) = self.started.get()?;
+        let (instant, _, log_start_ns) = self.started.get()?;
         let after_ns = u64::try_from(t_ns.saturating_sub(*log_start_ns)).unwrap_or(0);
         Some(*instant + Duration::from_nanos(after_ns))
+    }
+
+    /// The system clock's UTC, ns since the Unix epoch, when log time `t_ns` is delivered:
+    /// the time a run on its own clock (epoch "relative") gives its outputs, as a receiver
+    /// beside the computer would. None before the clock starts.
+    pub fn unix_ns_of(&self, t_ns: i64) -> Option<i64> {
+        let (_, system, log_start_ns) = self.started.get()?;
+        let start = system.duration_since(SystemTime::UNIX_EPOCH).ok()?;
+        let start_ns = i64::try_from(start.as_nanos()).ok()?;
+        Some(start_ns.saturating_add(t_ns.saturating_sub(*log_start_ns)))
     }
 
     /// Block until log time `t_ns` has been delivered (and the clock has started).

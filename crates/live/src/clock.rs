@@ -1,7 +1,7 @@
 //! A solution's time as the outputs state it: GPS week and time of week for MAVLink, UTC for
 //! NMEA, from the run's epoch (`run.toml`). A run on its own clock (epoch "relative", as a
-//! flight controller's log without GNSS time) has neither, and its outputs say so by leaving
-//! them empty.
+//! flight controller's log without GNSS time) is given the computer's UTC at each output's
+//! instant instead (`Realtime::unix_ns_of`).
 
 use vanspr_runlog::Epoch;
 

@@ -87,10 +87,7 @@ pub fn carry_forward(snapshot: &Snapshot, rows: &[ImuSample]) -> LiveFix {
         ins.step(row);
     }
     let nav = *ins.state();
-    let last = after
-        .last()
-        .copied()
-        .or(snapshot.history.last.as_ref());
+    let last = after.last().copied().or(snapshot.history.last.as_ref());
     let w_body_radps = last.map_or_else(Vector3::zeros, |row| {
         snapshot.mount.rot_s_to_b * (row.w_radps - snapshot.imu.gyro_bias_radps)
     });

@@ -258,7 +258,12 @@ impl Output {
         let separation_m = self.sinks.geoid.as_ref().map_or(0.0, |g| {
             g.undulation_m(fix.pos.lat_deg(), fix.pos.lon_deg())
         });
-        let gps = clock::gps_ns(self.epoch, fix.t_ns);
+        // A run on its own clock is stamped by the computer's, as a receiver beside it would be.
+        let gps = clock::gps_ns(self.epoch, fix.t_ns).or_else(|| {
+            self.realtime
+                .unix_ns_of(fix.t_ns)
+                .and_then(|unix| clock::gps_ns(Epoch::Unix, unix))
+        });
         if let Some(mavlink) = self.sinks.mavlink.as_mut() {
             let week = gps.map(clock::gps_week_ms);
             if let Err(e) = mavlink.fix(fix, &self.local, week, separation_m) {

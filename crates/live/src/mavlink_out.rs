@@ -97,16 +97,18 @@ impl MavlinkSender {
             lat: (fix.pos.lat_deg() * 1e7).round() as i32,
             lon: (fix.pos.lon_deg() * 1e7).round() as i32,
             alt: (fix.pos.h_m - separation_m) as f32,
-            // Dilutions as the sigmas in metres (a receiver's DOP times its range error).
-            hdop: horizontal as f32,
-            vdop: fix.vertical_sigma_m() as f32,
+            // No satellite geometry, so no dilution of precision: the accuracies are stated
+            // directly, and the DOP fields are flagged to be ignored.
+            hdop: 0.0,
+            vdop: 0.0,
             vn: v.x as f32,
             ve: v.y as f32,
             vd: v.z as f32,
             speed_accuracy: fix.speed_sigma_mps() as f32,
             horiz_accuracy: horizontal as f32,
             vert_accuracy: fix.vertical_sigma_m() as f32,
-            ignore_flags: GpsInputIgnoreFlags::empty(),
+            ignore_flags: GpsInputIgnoreFlags::GPS_INPUT_IGNORE_FLAG_HDOP
+                | GpsInputIgnoreFlags::GPS_INPUT_IGNORE_FLAG_VDOP,
             time_week,
             gps_id: 0,
             fix_type,

@@ -4,7 +4,8 @@
 //! Talker "GN" (a combined solution). Heights: GGA's altitude is above the EGM96 geoid with the
 //! geoid's separation beside it, so that altitude plus separation is the solution's WGS-84
 //! height. Quality: 1 while aided, 6 (estimated, dead reckoning) while coasting or
-//! inconsistent; RMC and VTG say mode E then. GST's sigmas are the covariance's.
+//! inconsistent; RMC and VTG say mode E then. GST's sigmas are the covariance's; GGA leaves
+//! the satellite count and HDOP empty, having neither.
 
 use std::io::Write;
 use std::net::{SocketAddr, TcpListener, TcpStream};
@@ -84,10 +85,10 @@ pub fn sentences(fix: &LiveFix, utc: Option<&Utc>, separation_m: f64) -> String 
     let quality = if aided(fix) { 1 } else { 6 };
     let mode = if aided(fix) { 'A' } else { 'E' };
     let (course, speed) = course_speed(fix);
-    // HDOP as the horizontal sigma in metres: a receiver's HDOP times its range error.
-    let hdop = fix.horizontal_sigma_m();
+    // No satellites and no dilution of precision: the solution has no satellite geometry, and
+    // its accuracy is GST's.
     let gga = format!(
-        "GNGGA,{time},{},{},{quality},,{hdop:.1},{:.3},M,{separation_m:.3},M,,",
+        "GNGGA,{time},{},{},{quality},,,{:.3},M,{separation_m:.3},M,,",
         latitude(lat),
         longitude(lon),
         fix.pos.h_m - separation_m,

@@ -1,0 +1,372 @@
+//! `vanspr fly --realtime` against clients no one here wrote: pymavlink listening on UDP for
+//! its MAVLink, gpsd (Debian's daemon, read through its own gpspipe) reading its NMEA.
+
+use std::io::{BufRead, BufReader};
+use std::net::{TcpListener, TcpStream, UdpSocket};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use vanspr_geodesy::{Geodetic, LocalTangentFrame};
+
+use crate::util::*;
+
+/// A 12 s cruise whose frames carry known landmarks: the tight update without a world, so
+/// that the live run's cost is the filter's and the outputs'.
+fn landmarks_log(dir: &Path) -> PathBuf {
+    let scenario = dir.join("scenario.toml");
+    std::fs::write(
+        &scenario,
+        "format = \"vanspr-scenario/1\"\nname = \"live\"\nseed = 5\n[profile]\nkind = \"cruise\"\nlat_deg = 35.3\nlon_deg = -120.6\nground_h_m = 100.0\nagl_ft = 1500.0\ntrack_deg = 60.0\nduration_s = 12.0\nwing_rock = { amplitude_deg = 6.0, period_s = 4.0, cycles = 1.0 }\n[landmarks]\npoints_per_frame = 40\n[baro]\n",
+    )
+    .expect("scenario");
+    let log = dir.join("run");
+    let sim = vanspr(&[
+        "sim",
+        scenario.to_str().expect("utf-8"),
+        "--out",
+        log.to_str().expect("utf-8"),
+        "--quiet",
+    ]);
+    assert!(sim.status.success(), "{}", stderr(&sim));
+    log
+}
+
+fn free_tcp_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .expect("a free port")
+        .port()
+}
+
+fn free_udp_port() -> u16 {
+    UdpSocket::bind("127.0.0.1:0")
+        .and_then(|s| s.local_addr())
+        .expect("a free port")
+        .port()
+}
+
+/// Wait until something listens on `port` (at most `limit`).
+fn wait_for_listener(port: u16, limit: Duration) {
+    let start = Instant::now();
+    while TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(start.elapsed() < limit, "nothing listens on port {port}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// A child process killed when dropped, so that a failed assertion leaves no daemon behind.
+struct Reaped(Child);
+
+impl Drop for Reaped {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn csv_rows(path: &Path) -> Vec<Vec<String>> {
+    std::fs::read_to_string(path)
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .map(|l| l.split(',').map(str::to_string).collect())
+        .collect()
+}
+
+fn json_lines(path: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(path)
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect()
+}
+
+/// One output as `live.csv` recorded it.
+struct Sent {
+    t_ns: i64,
+    lat: f64,
+    lon: f64,
+    sigma: [f64; 3],
+    health: String,
+    source: String,
+}
+
+fn sent_rows(path: &Path) -> Vec<Sent> {
+    csv_rows(path)
+        .iter()
+        .map(|r| {
+            let n = |i: usize| r[i].parse::<f64>().expect("a number");
+            Sent {
+                t_ns: r[0].parse().expect("stamp"),
+                lat: n(1),
+                lon: n(2),
+                sigma: [n(10), n(11), n(12)],
+                health: r[13].clone(),
+                source: r[14].clone(),
+            }
+        })
+        .collect()
+}
+
+/// Horizontal distance, metres, from `p` to the polyline through `track` (lat, lon pairs).
+fn distance_to_track_m(p: (f64, f64), track: &[(f64, f64)]) -> f64 {
+    let local = LocalTangentFrame::new(Geodetic::from_degrees(p.0, p.1, 0.0));
+    let xy = |q: (f64, f64)| local.ned_of(&Geodetic::from_degrees(q.0, q.1, 0.0)).xy();
+    track
+        .windows(2)
+        .map(|w| {
+            let (a, b) = (xy(w[0]), xy(w[1]));
+            let ab = b - a;
+            let t = if ab.norm_squared() > 0.0 {
+                (-a.dot(&ab) / ab.norm_squared()).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            (a + ab * t).norm()
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// A live run of a landmarks log serves MAVLink 2 to pymavlink and NMEA to gpsd while it
+/// flies, and its solution is the replay's byte for byte:
+/// - pymavlink decodes every message with a valid CRC, all MAVLink 2: a HEARTBEAT a second,
+///   one ODOMETRY and one GPS_INPUT per output recorded in `live.csv`;
+/// - GPS_INPUT's and ODOMETRY's positions are `live.csv`'s to 1e-7 degree, and those of the
+///   outputs the filter estimated itself are `nav.csv`'s rows at the same times; their
+///   accuracies are its sigmas; a coasting output is no fix;
+/// - gpsd reports 3D fixes from the stream whose positions lie on `nav.csv`'s track within
+///   0.5 m, and GST reports whose latitude, longitude and altitude errors are the sigmas.
+#[test]
+fn a_live_run_serves_mavlink_to_pymavlink_and_nmea_to_gpsd_as_it_flies() {
+    let dir = tempfile::tempdir().expect("dir");
+    let log = landmarks_log(dir.path());
+    let log_arg = log.to_str().expect("utf-8");
+    let replay = dir.path().join("replay");
+    let flown = vanspr(&[
+        "fly",
+        "--log",
+        log_arg,
+        "--update",
+        "landmarks",
+        "--out",
+        replay.to_str().expect("utf-8"),
+        "--quiet",
+    ]);
+    assert!(flown.status.success(), "{}", stderr(&flown));
+
+    let (udp, nmea, gpsd_port) = (free_udp_port(), free_tcp_port(), free_tcp_port());
+    let messages = dir.path().join("mavlink.jsonl");
+    let mut listener = Reaped(
+        Command::new(python())
+            .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/reference/mavlink_listen.py"))
+            .args([&udp.to_string(), messages.to_str().expect("utf-8")])
+            .args(["--idle", "3", "--timeout", "90"])
+            .stdout(Stdio::piped())
+            .spawn()
+            .expect("pymavlink's listener starts"),
+    );
+    let mut listener_out = BufReader::new(listener.0.stdout.take().expect("stdout"));
+    let mut line = String::new();
+    listener_out.read_line(&mut line).expect("listening");
+    assert_eq!(line.trim(), "listening");
+
+    let live = dir.path().join("live");
+    let mut run = Reaped(
+        Command::new(env!("CARGO_BIN_EXE_vanspr"))
+            .args([
+                "fly",
+                "--log",
+                log_arg,
+                "--update",
+                "landmarks",
+                "--realtime",
+            ])
+            .args(["--mavlink", &format!("udp:127.0.0.1:{udp}")])
+            .args(["--nmea", &format!("tcp:127.0.0.1:{nmea}")])
+            .args(["--out", live.to_str().expect("utf-8"), "--quiet"])
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("vanspr starts"),
+    );
+    wait_for_listener(nmea, Duration::from_secs(20));
+    let _gpsd = Reaped(
+        Command::new("gpsd")
+            .args(["-N", "-n", "-S", &gpsd_port.to_string()])
+            .arg(format!("tcp://127.0.0.1:{nmea}"))
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("gpsd is installed (scripts/setup.sh installs it)"),
+    );
+    wait_for_listener(gpsd_port, Duration::from_secs(10));
+    let reports = dir.path().join("gpspipe.json");
+    let _gpspipe = Reaped(
+        Command::new("gpspipe")
+            .args(["-w", &format!("127.0.0.1:{gpsd_port}")])
+            .stdout(std::fs::File::create(&reports).expect("gpspipe's output"))
+            .spawn()
+            .expect("gpspipe is installed (gpsd-clients)"),
+    );
+    let mut run_stderr = String::new();
+    if let Some(mut e) = run.0.stderr.take() {
+        std::io::Read::read_to_string(&mut e, &mut run_stderr).expect("vanspr's stderr");
+    }
+    let status = run.0.wait().expect("vanspr ends");
+    assert!(status.success(), "{run_stderr}");
+    // gpspipe's last reports and the listener's idle end.
+    std::thread::sleep(Duration::from_millis(500));
+    drop(_gpspipe);
+    let mut counts = String::new();
+    listener_out.read_line(&mut counts).expect("counts");
+    let counts: serde_json::Value = serde_json::from_str(&counts).expect("the listener's counts");
+
+    // The live solution is the replay's.
+    assert_eq!(
+        std::fs::read(replay.join("nav.csv")).expect("replay"),
+        std::fs::read(live.join("nav.csv")).expect("live"),
+        "the live run's nav.csv differs from the replay's"
+    );
+    let summary = summary(&live);
+    let served = &summary["live"];
+    assert_eq!(served["frames_dropped"], 0, "{served}");
+
+    let sent = sent_rows(&live.join("live.csv"));
+    let nav: Vec<Vec<String>> = csv_rows(&live.join("nav.csv"));
+    let nav_at = |t_ns: i64| nav.iter().find(|r| r[0].parse::<i64>().ok() == Some(t_ns));
+    let origin: Vec<f64> = served["local_origin_deg_m"]
+        .as_array()
+        .expect("the ODOMETRY origin")
+        .iter()
+        .map(|v| v.as_f64().expect("a number"))
+        .collect();
+    let local = LocalTangentFrame::new(Geodetic::from_degrees(origin[0], origin[1], origin[2]));
+
+    let messages = json_lines(&messages);
+    assert_eq!(counts["bad"], 0, "messages with a bad CRC: {counts}");
+    assert!(messages.iter().all(|m| m["_version"] == 2), "all MAVLink 2");
+    let of_type = |kind: &str| -> Vec<&serde_json::Value> {
+        messages
+            .iter()
+            .filter(|m| m["mavpackettype"] == kind)
+            .collect()
+    };
+    let (gps, odometry, heartbeats) = (
+        of_type("GPS_INPUT"),
+        of_type("ODOMETRY"),
+        of_type("HEARTBEAT"),
+    );
+    assert!(
+        heartbeats.len() >= 10,
+        "{} heartbeats in a 12 s run",
+        heartbeats.len()
+    );
+    assert_eq!(gps.len(), sent.len(), "one GPS_INPUT per output");
+    assert_eq!(odometry.len(), sent.len(), "one ODOMETRY per output");
+    let mut from_filter = 0;
+    for ((g, o), s) in gps.iter().zip(&odometry).zip(&sent) {
+        assert_eq!(g["time_usec"].as_i64(), Some(s.t_ns / 1000));
+        assert_eq!(o["time_usec"].as_i64(), Some(s.t_ns / 1000));
+        let (lat, lon) = (
+            g["lat"].as_f64().expect("lat") * 1e-7,
+            g["lon"].as_f64().expect("lon") * 1e-7,
+        );
+        assert!((lat - s.lat).abs() <= 0.6e-7 && (lon - s.lon).abs() <= 0.6e-7);
+        let f = |k: &str| o[k].as_f64().expect(k);
+        let p = local.geodetic_of(&nalgebra::Vector3::new(f("x"), f("y"), f("z")));
+        assert!(
+            (p.lat_deg() - s.lat).abs() < 1e-7 && (p.lon_deg() - s.lon).abs() < 1e-7,
+            "ODOMETRY at {} ns: {} {} against {} {}",
+            s.t_ns,
+            p.lat_deg(),
+            p.lon_deg(),
+            s.lat,
+            s.lon
+        );
+        let [sn, se, sd] = s.sigma;
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-3 * b.abs() + 2e-4;
+        let vertical = g["vert_accuracy"].as_f64().expect("vertical");
+        assert!(
+            close(vertical, sd),
+            "vertical accuracy {vertical} against sigma {sd}"
+        );
+        let horizontal = g["horiz_accuracy"].as_f64().expect("horizontal");
+        assert!(
+            horizontal >= sn.max(se) - 2e-4 && horizontal <= sn.hypot(se) + 2e-4,
+            "horizontal accuracy {horizontal} against sigmas {sn}, {se}"
+        );
+        let pose = o["pose_covariance"].as_array().expect("covariance");
+        let var = |k: usize| pose[k].as_f64().expect("variance");
+        assert!(close(var(0).sqrt(), sn) && close(var(6).sqrt(), se) && close(var(11).sqrt(), sd));
+        let fix_type = g["fix_type"].as_i64().expect("fix type");
+        assert_eq!(
+            fix_type == 3,
+            s.health == "aided",
+            "fix {fix_type} while {}",
+            s.health
+        );
+        if s.source == "filter" {
+            from_filter += 1;
+            let row = nav_at(s.t_ns).expect("nav.csv has the filter's estimate");
+            let n = |i: usize| row[i].parse::<f64>().expect("number");
+            assert!((lat - n(1)).abs() <= 0.6e-7 && (lon - n(2)).abs() <= 0.6e-7);
+            assert!(close(vertical, n(12)));
+        }
+    }
+    assert!(
+        from_filter * 2 > sent.len(),
+        "{from_filter} of {} outputs from the filter",
+        sent.len()
+    );
+    assert!(sent.iter().any(|s| s.health == "aided"));
+
+    let reports = json_lines(&reports);
+    let track: Vec<(f64, f64)> = nav
+        .iter()
+        .map(|r| (r[1].parse().expect("lat"), r[2].parse().expect("lon")))
+        .collect();
+    let fixes: Vec<&serde_json::Value> = reports
+        .iter()
+        .filter(|r| r["class"] == "TPV" && r["mode"] == 3)
+        .collect();
+    let aided = sent.iter().filter(|s| s.health == "aided").count();
+    assert!(
+        fixes.len() * 2 >= aided,
+        "{} 3D fixes from gpsd for {aided} aided outputs",
+        fixes.len()
+    );
+    let mut farthest_m: f64 = 0.0;
+    for fix in &fixes {
+        let p = (
+            fix["lat"].as_f64().expect("lat"),
+            fix["lon"].as_f64().expect("lon"),
+        );
+        let off = distance_to_track_m(p, &track);
+        assert!(
+            off <= 0.5,
+            "gpsd's fix {fix} is {off:.2} m off nav.csv's track"
+        );
+        farthest_m = farthest_m.max(off);
+    }
+    eprintln!(
+        "{} outputs ({from_filter} the filter's, {aided} aided), {} messages, {} gpsd 3D fixes at most {farthest_m:.3} m off the track",
+        sent.len(),
+        messages.len(),
+        fixes.len()
+    );
+    let gst: Vec<&serde_json::Value> = reports.iter().filter(|r| r["class"] == "GST").collect();
+    assert!(
+        gst.len() * 2 >= sent.len(),
+        "{} GST reports for {} outputs",
+        gst.len(),
+        sent.len()
+    );
+    for report in &gst {
+        let e = |k: &str| report[k].as_f64().expect(k);
+        assert!(
+            sent.iter().any(|s| (s.sigma[0] - e("lat")).abs() <= 6e-4
+                && (s.sigma[1] - e("lon")).abs() <= 6e-4
+                && (s.sigma[2] - e("alt")).abs() <= 6e-4),
+            "GST {report} matches no output's sigmas"
+        );
+    }
+}
