@@ -410,6 +410,12 @@ pub struct FlyArgs {
     /// (tcp:HOST:PORT; needs --realtime).
     #[arg(long, value_name = "tcp:HOST:PORT", requires = "realtime")]
     pub nmea: Option<String>,
+    /// Take the IMU live from an autopilot over MAVLink (HIGHRES_IMU or SCALED_IMU, stamped
+    /// by their time_usec or time_boot_ms) instead of imu0/data.csv, which need not exist;
+    /// run.toml's handoff is stamped in the autopilot's clock. The run ends when the IMU has
+    /// been silent for 2 s (udp:HOST:PORT to listen on; needs --realtime).
+    #[arg(long, value_name = "udp:HOST:PORT", requires = "realtime")]
+    pub imu_mavlink: Option<String>,
     /// Print nothing but errors.
     #[arg(long)]
     pub quiet: bool,

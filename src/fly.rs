@@ -4,9 +4,11 @@ use std::io::IsTerminal;
 
 use anyhow::{bail, Result};
 use vanspr_flight::folder::{fly_to_folder, Aiding, FlyRequest, Program};
+use vanspr_flight::imu_feed::ImuFeed;
 use vanspr_flight::realtime::{Realtime, MAX_OUTPUT_HZ};
 use vanspr_flight::solution::Endgame;
 use vanspr_flight::{Progress, RunOptions};
+use vanspr_live::mavlink_in::ImuReceiver;
 use vanspr_live::{LiveOptions, LiveServer};
 use vanspr_updater::grid::GridNoise;
 
@@ -90,6 +92,7 @@ fn run_options(args: &FlyArgs) -> Result<RunOptions> {
         realtime: args
             .realtime
             .then(|| Realtime::new(args.output_hz, args.frame_delay_ms)),
+        imu_feed: None,
     })
 }
 
@@ -176,13 +179,30 @@ fn compared_with_free(aided_m: f64, free_m: f64) -> String {
 
 pub fn run(args: &FlyArgs) -> Result<()> {
     let aiding = aiding(args)?;
+    let mut options = run_options(args)?;
+    // The IMU from an autopilot: listening before the run starts, so that a port in use
+    // stops it at once.
+    let _receiver = match &args.imu_mavlink {
+        Some(address) => {
+            let run_toml = args.log.join("run.toml");
+            let handoff_ns = vanspr_runlog::RunToml::read(&run_toml)?.init.timestamp_ns;
+            let receiver = ImuReceiver::bind(address)?;
+            let feed = ImuFeed::default();
+            options.imu_feed = Some(feed.clone());
+            if !args.quiet {
+                eprintln!("vanspr: listening for the IMU on {address}");
+            }
+            Some(receiver.spawn(std::sync::Arc::clone(&feed.0), handoff_ns))
+        }
+        None => None,
+    };
     let request = FlyRequest {
         log: args.log.clone(),
         world: args.world.clone(),
         thesis_flat: args.thesis_flat,
         aiding,
         grid_r: matches!(aiding, Aiding::Grid(_)).then(|| format!("{:?}", args.grid_r)),
-        options: run_options(args)?,
+        options,
         out: args.out.clone(),
     };
     let program = Program {

@@ -334,21 +334,43 @@ fn a_live_run_serves_mavlink_to_pymavlink_and_nmea_to_gpsd_as_it_flies() {
         "{} 3D fixes from gpsd for {aided} aided outputs",
         fixes.len()
     );
-    let mut farthest_m: f64 = 0.0;
+    // Each fix is one that was sent, and lies on the solution's track: exactly where it is the
+    // filter's own estimate, and within 0.5 m where it was carried ahead of an update that
+    // then moved the track.
+    let (mut farthest_own_m, mut farthest_carried_m): (f64, f64) = (0.0, 0.0);
     for fix in &fixes {
         let p = (
             fix["lat"].as_f64().expect("lat"),
             fix["lon"].as_f64().expect("lon"),
+        );
+        let nearest = sent
+            .iter()
+            .min_by(|a, b| {
+                let d = |s: &Sent| (s.lat - p.0).abs() + (s.lon - p.1).abs();
+                d(a).total_cmp(&d(b))
+            })
+            .expect("outputs");
+        assert!(
+            distance_to_track_m(p, &[(nearest.lat, nearest.lon), (nearest.lat, nearest.lon)])
+                < 0.01,
+            "gpsd's fix {fix} is none that was sent"
         );
         let off = distance_to_track_m(p, &track);
         assert!(
             off <= 0.5,
             "gpsd's fix {fix} is {off:.2} m off nav.csv's track"
         );
-        farthest_m = farthest_m.max(off);
+        match nearest.source.as_str() {
+            "filter" => farthest_own_m = farthest_own_m.max(off),
+            _ => farthest_carried_m = farthest_carried_m.max(off),
+        }
     }
+    assert!(
+        farthest_own_m < 0.01,
+        "a fix of the filter's own {farthest_own_m} m off its track"
+    );
     eprintln!(
-        "{} outputs ({from_filter} the filter's, {aided} aided), {} messages, {} gpsd 3D fixes at most {farthest_m:.3} m off the track",
+        "{} outputs ({from_filter} the filter's, {aided} aided), {} messages, {} gpsd 3D fixes: the filter's own at most {farthest_own_m:.4} m off the track, carried ones {farthest_carried_m:.3} m",
         sent.len(),
         messages.len(),
         fixes.len()
@@ -368,5 +390,101 @@ fn a_live_run_serves_mavlink_to_pymavlink_and_nmea_to_gpsd_as_it_flies() {
                 && (s.sigma[2] - e("alt")).abs() <= 6e-4),
             "GST {report} matches no output's sigmas"
         );
+    }
+}
+
+/// pymavlink, sending a log's IMU rows as HIGHRES_IMU at the log's pace, drives a live run
+/// over a copy of the log without `imu0/data.csv`: its solution is the replay's byte for byte
+/// (the log's values rounded to the float32 the messages carry, for both).
+#[test]
+fn pymavlink_sending_highres_imu_drives_a_live_run_to_the_replays_solution() {
+    let dir = tempfile::tempdir().expect("dir");
+    let log = landmarks_log(dir.path());
+    let sender = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/reference/mavlink_send_imu.py");
+    let rounded = Command::new(python())
+        .arg(&sender)
+        .arg(&log)
+        .arg("--round-only")
+        .output()
+        .expect("the sender runs");
+    assert!(rounded.status.success(), "{}", stderr(&rounded));
+    let replay = dir.path().join("replay");
+    let flown = vanspr(&[
+        "fly",
+        "--log",
+        log.to_str().expect("utf-8"),
+        "--update",
+        "landmarks",
+        "--out",
+        replay.to_str().expect("utf-8"),
+        "--quiet",
+    ]);
+    assert!(flown.status.success(), "{}", stderr(&flown));
+
+    // The live folder: everything but the IMU rows.
+    let live_log = dir.path().join("live-log");
+    for file in ["run.toml", "imu0/sensor.yaml"] {
+        std::fs::create_dir_all(live_log.join(file).parent().expect("folder")).expect("mkdir");
+        std::fs::copy(log.join(file), live_log.join(file)).expect("copy");
+    }
+    for folder in ["cam0", "baro0", "truth"] {
+        copy_tree(&log.join(folder), &live_log.join(folder));
+    }
+    let port = free_udp_port();
+    let live = dir.path().join("live");
+    let mut run = Reaped(
+        Command::new(env!("CARGO_BIN_EXE_vanspr"))
+            .args(["fly", "--log", live_log.to_str().expect("utf-8")])
+            .args(["--update", "landmarks", "--realtime"])
+            .args(["--imu-mavlink", &format!("udp:127.0.0.1:{port}")])
+            .args(["--out", live.to_str().expect("utf-8")])
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("vanspr starts"),
+    );
+    let mut run_stderr = BufReader::new(run.0.stderr.take().expect("stderr"));
+    let mut line = String::new();
+    run_stderr.read_line(&mut line).expect("a line");
+    assert!(line.contains("listening for the IMU"), "{line}");
+    let sent = Command::new(python())
+        .arg(&sender)
+        .arg(&log)
+        .arg(port.to_string())
+        .output()
+        .expect("the sender runs");
+    assert!(sent.status.success(), "{}", stderr(&sent));
+    let mut rest = String::new();
+    std::io::Read::read_to_string(&mut run_stderr, &mut rest).expect("vanspr's stderr");
+    let status = run.0.wait().expect("vanspr ends");
+    assert!(status.success(), "{rest}");
+    let summary = summary(&live);
+    let rows = csv_rows(&log.join("imu0/data.csv")).len();
+    assert_eq!(
+        summary["live"]["imu_input"]["rows"], rows,
+        "{}",
+        summary["live"]
+    );
+    assert_eq!(
+        std::fs::read(replay.join("nav.csv")).expect("replay"),
+        std::fs::read(live.join("nav.csv")).expect("live"),
+        "the live run's nav.csv differs from the replay's"
+    );
+}
+
+fn copy_tree(from: &Path, to: &Path) {
+    if !from.is_dir() {
+        return;
+    }
+    std::fs::create_dir_all(to).expect("mkdir");
+    for entry in std::fs::read_dir(from).expect("read dir") {
+        let path = entry.expect("entry").path();
+        let target = to.join(path.file_name().expect("name"));
+        match path.is_dir() {
+            true => copy_tree(&path, &target),
+            false => {
+                std::fs::copy(&path, &target).expect("copy");
+            }
+        }
     }
 }

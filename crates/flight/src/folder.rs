@@ -98,8 +98,12 @@ pub fn fly_to_folder(
     let started = Instant::now();
     // The stages outside the flight itself, which join the flight's own in summary.json.
     let clock = StageClock::default();
+    let read = match request.options.imu_feed {
+        Some(_) => RunLog::read_live,
+        None => RunLog::read,
+    };
     let log = clock
-        .time("read log", || RunLog::read(&request.log))
+        .time("read log", || read(&request.log))
         .with_context(|| format!("the run log {} is not usable", request.log.display()))?;
     log.problems.iter().for_each(warn);
     let final_out = match &request.out {
@@ -152,6 +156,10 @@ pub fn fly_to_folder(
     );
     if let Some(frames) = &output.live_frames {
         summary["live"] = live_summary(frames, &log, served);
+        if let Some(feed) = &request.options.imu_feed {
+            summary["live"]["imu_input"] =
+                json!({ "rows": feed.0.len(), "set_aside": feed.0.notes() });
+        }
         crate::realtime::write_frame_latency(&out.join("latency.csv"), frames)?;
     }
     let endgame =
@@ -292,7 +300,7 @@ fn run_summary(
     free_endgame: Option<&Endgame>,
     started: Instant,
 ) -> serde_json::Value {
-    let duration_s = log_duration_s(log);
+    let duration_s = log_duration_s(log, output);
     let wall_s = started.elapsed().as_secs_f64();
     let accepted = output.updates.iter().filter(|u| u.accepted).count();
     let mut summary = json!({
@@ -350,14 +358,16 @@ fn run_options_summary(request: &FlyRequest, output: &RunOutput) -> serde_json::
     summary
 }
 
-/// Seconds of log from the handoff to the last IMU row.
-fn log_duration_s(log: &RunLog) -> f64 {
-    (log.imu
+/// Seconds of log from the handoff to the last IMU row (a live stream's, the solution's last).
+fn log_duration_s(log: &RunLog, output: &RunOutput) -> f64 {
+    let last_ns = log
+        .imu
         .samples
         .last()
-        .map_or(log.run.init.timestamp_ns, |s| s.t_ns)
-        - log.run.init.timestamp_ns) as f64
-        * 1e-9
+        .map(|s| s.t_ns)
+        .or_else(|| output.solution.last().map(|r| r.pose.t_ns))
+        .unwrap_or(log.run.init.timestamp_ns);
+    (last_ns - log.run.init.timestamp_ns) as f64 * 1e-9
 }
 
 /// The process's peak resident memory, MiB (Linux's VmHWM); None where /proc has none.

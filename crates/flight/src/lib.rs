@@ -27,6 +27,7 @@ pub mod folder;
 pub mod frames;
 pub mod front_end;
 pub mod grid;
+pub mod imu_feed;
 pub mod observation;
 pub mod options;
 pub mod propagator;

@@ -83,6 +83,9 @@ pub struct RunOptions {
     pub baro: bool,
     /// Fly at the log's pace and serve the solution as it goes (None: as fast as it can).
     pub realtime: Option<crate::realtime::Realtime>,
+    /// The IMU rows from a live stream instead of the log's `imu0/data.csv`.
+    #[serde(skip)]
+    pub imu_feed: Option<crate::imu_feed::ImuFeed>,
 }
 
 impl Default for RunOptions {
@@ -102,6 +105,7 @@ impl Default for RunOptions {
             front_end: FrontEndPath::Tracking,
             baro: true,
             realtime: None,
+            imu_feed: None,
         }
     }
 }
@@ -112,11 +116,13 @@ impl Default for RunOptions {
 pub trait Progress: Sync {
     /// One more scheduled frame of `frames` done, `log_s` seconds after the handoff.
     fn frame_done(&self, frames: usize, log_s: f64);
-    /// A live run's clock has started: `log`'s IMU rows arrive from now at their stamps on
-    /// `realtime`'s clock; the solution's local frame is anchored at `site`.
+    /// A live run's clock has started: `log`'s IMU rows (or `feed`'s, as they come) arrive
+    /// from now at their stamps on `realtime`'s clock; the solution's local frame is anchored
+    /// at `site`.
     fn live_begin(
         &self,
         _log: &vanspr_runlog::RunLog,
+        _feed: Option<&crate::imu_feed::ImuFeed>,
         _realtime: &crate::realtime::Realtime,
         _site: vanspr_geodesy::Geodetic,
     ) {

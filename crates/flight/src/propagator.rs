@@ -3,15 +3,16 @@
 use nalgebra::Vector3;
 use vanspr_geodesy::earth_rate_ned_radps;
 use vanspr_inertial::ImuErrorModel;
-use vanspr_runlog::{ImuSample, RunLog};
+use vanspr_runlog::RunLog;
 use vanspr_ukf::{initial_estimate, AugmentedPriors, StateLayout, Ukf, UkfOptions};
 
+use crate::imu_feed::ImuRows;
 use crate::solution::SolutionRecorder;
 use crate::FlightError;
 
 /// Half-width of the window of IMU rows averaged for the body rate that moves each sigma
 /// point to its capture time.
-const RATE_WINDOW_HALF_S: f64 = 0.15;
+pub const RATE_WINDOW_HALF_S: f64 = 0.15;
 
 /// The inertial states a log's IMU calls for, with the barometer's bias where `baro`.
 pub fn imu_layout(model: &ImuErrorModel, baro: bool) -> StateLayout {
@@ -49,14 +50,14 @@ pub fn start_filter(
 /// Propagates the filter over the IMU rows in steps of at least one filter period, stopping
 /// at requested times, and records the solution after each step.
 pub struct Propagator<'a> {
-    rows: &'a [ImuSample],
+    rows: &'a dyn ImuRows,
     next: usize,
     period_ns: i64,
 }
 
 impl<'a> Propagator<'a> {
     /// Over `rows`, in steps of `1 / filter_hz`.
-    pub fn new(rows: &'a [ImuSample], filter_hz: f64) -> Self {
+    pub fn new(rows: &'a dyn ImuRows, filter_hz: f64) -> Self {
         Self {
             rows,
             next: 0,
@@ -88,13 +89,13 @@ impl<'a> Propagator<'a> {
         mut before_step: impl FnMut(i64),
         mut after_step: impl FnMut(&mut Ukf, f64),
     ) -> Result<(), FlightError> {
-        while self.next < self.rows.len() && self.rows[self.next].t_ns <= until_ns {
+        while let Some(first) = self.rows.row(self.next).filter(|r| r.t_ns <= until_ns) {
             let start = self.next;
-            let end = self.step_end(start, until_ns);
-            before_step(self.rows[end - 1].t_ns);
+            let end = self.step_end(start, first.interval_start_ns, until_ns);
+            let step = self.rows.rows(start, end);
+            before_step(step[step.len() - 1].t_ns);
             self.next = end;
-            let step = &self.rows[start..end];
-            ukf.propagate(step);
+            ukf.propagate(&step);
             after_step(
                 ukf,
                 (step[step.len() - 1].t_ns - step[0].interval_start_ns) as f64 * 1e-9,
@@ -110,14 +111,13 @@ impl<'a> Propagator<'a> {
         Ok(())
     }
 
-    /// One past the last row of the step that starts at row `start`: at least one filter
-    /// period of rows, none ending after `until_ns`.
-    fn step_end(&self, start: usize, until_ns: i64) -> usize {
-        let step_start_ns = self.rows[start].interval_start_ns;
+    /// One past the last row of the step that starts at row `start`, whose interval begins at
+    /// `step_start_ns`: at least one filter period of rows, none ending after `until_ns`.
+    fn step_end(&self, start: usize, step_start_ns: i64, until_ns: i64) -> usize {
         let mut end = start;
-        while end < self.rows.len() && self.rows[end].t_ns <= until_ns {
+        while let Some(row) = self.rows.row(end).filter(|r| r.t_ns <= until_ns) {
             end += 1;
-            if self.rows[end - 1].t_ns - step_start_ns >= self.period_ns {
+            if row.t_ns - step_start_ns >= self.period_ns {
                 break;
             }
         }
@@ -150,17 +150,6 @@ fn outside_envelope(ukf: &Ukf) -> Option<String> {
     (speed > ENVELOPE_SPEED_MPS).then(|| format!("the speed is {speed:.3e} m/s"))
 }
 
-/// The rows whose intervals end within `half_width_ns` of `t_ns` (at least the nearest row).
-fn rows_around(rows: &[ImuSample], t_ns: i64, half_width_ns: i64) -> &[ImuSample] {
-    let lo = rows.partition_point(|r| r.t_ns < t_ns - half_width_ns);
-    let hi = rows.partition_point(|r| r.t_ns <= t_ns + half_width_ns);
-    if hi > lo {
-        &rows[lo..hi]
-    } else {
-        &rows[lo.min(rows.len().saturating_sub(1))..(lo + 1).min(rows.len())]
-    }
-}
-
 /// The body's angular rate relative to the Earth at `t_ns` (body axes, bias removed): the
 /// mean of the rows within ±0.15 s, centred on the capture time, less the Earth's rotation,
 /// each axis shrunk by its noise (below).
@@ -188,8 +177,13 @@ fn rows_around(rows: &[ImuSample], t_ns: i64, half_width_ns: i64) -> &[ImuSample
 /// cannot tell from noise counts as none,
 /// and a larger one, a wing rock's or turbulence's, loses 3σ. That costs at most 3σ |τ| of
 /// attitude, 4e-5 rad (0.05 px for the thesis camera) at HG1700 grade and 80 ms.
-pub fn smoothed_body_rate(log: &RunLog, t_ns: i64, filter: &Ukf) -> Vector3<f64> {
-    let window = rows_around(&log.imu.samples, t_ns, (RATE_WINDOW_HALF_S * 1e9) as i64);
+pub fn smoothed_body_rate(
+    log: &RunLog,
+    rows: &dyn ImuRows,
+    t_ns: i64,
+    filter: &Ukf,
+) -> Vector3<f64> {
+    let window = rows.around(t_ns, (RATE_WINDOW_HALF_S * 1e9) as i64);
     let mean_rate =
         window.iter().map(|r| r.w_radps).sum::<Vector3<f64>>() / window.len().max(1) as f64;
     let nav = &filter.mean().nav;
@@ -240,7 +234,10 @@ mod tests {
                     .map(|m| profile.kinematics(*m).w_eb_in_b)
                     .sum::<Vector3<f64>>()
                     / middles.len() as f64;
-                [smoothed_body_rate(&run.log, t_ns, &filter), truth]
+                [
+                    smoothed_body_rate(&run.log, &run.log.imu.samples, t_ns, &filter),
+                    truth,
+                ]
             })
             .collect();
         (rates, noise_radps)

@@ -172,7 +172,8 @@ pub fn fly(
     let site = setup.site.unwrap_or(filter.mean().nav.pos);
     let mut solution = SolutionRecorder::new(&setup.layout, site);
     solution.record(&filter);
-    let mut propagator = Propagator::new(&log.imu.samples, options.filter_hz);
+    let imu = crate::imu_feed::imu_rows(log, options);
+    let mut propagator = Propagator::new(imu, options.filter_hz);
     let stamps = strategy.stamps();
     let start_ns = log.run.init.timestamp_ns;
     let mut checkpoints = Checkpointer::new(log, checkpoint_dir);
@@ -180,18 +181,19 @@ pub fn fly(
     let clock = strategy.clock().cloned().unwrap_or_default();
     let realtime = options.realtime.as_ref();
     let mut live = realtime.map(|rt| {
-        let first_ns = log
-            .imu
-            .samples
-            .first()
-            .map_or(start_ns, |r| r.interval_start_ns);
+        // The clock starts with the first row (a live stream's, when it arrives).
+        let first_ns = imu.row(0).map_or(start_ns, |r| r.interval_start_ns);
         rt.start(first_ns);
-        progress.live_begin(log, rt, site);
+        progress.live_begin(log, options.imu_feed.as_ref(), rt, site);
         LiveState::default()
     });
     // A frame captured after the last IMU row cannot be propagated to. The stamps are in
     // time order, so such frames are the last ones, and no frame source is left out of step.
-    let last_imu_ns = log.imu.samples.last().map_or(i64::MIN, |r| r.t_ns);
+    let last_imu_ns = match options.imu_feed {
+        // A live stream's end is not known until it comes.
+        Some(_) => i64::MAX,
+        None => log.imu.samples.last().map_or(i64::MIN, |r| r.t_ns),
+    };
     for (k, &stamp_ns) in stamps.iter().enumerate() {
         progress.frame_done(stamps.len(), (stamp_ns - start_ns) as f64 * 1e-9);
         let capture_ns = strategy.capture_ns(stamp_ns, &filter);
@@ -214,6 +216,14 @@ pub fn fly(
                 realtime.zip(live.as_ref()),
             )
         })?;
+        if let Some(last_ns) = imu.last_ns().filter(|&last| capture_ns > last) {
+            // A live stream that ended before this frame's capture.
+            let why = format!(
+                "captured at {capture_ns} ns, after the IMU stream's last row ({last_ns} ns)"
+            );
+            updates.push(no_update_row(stamp_ns, strategy.mode(), why));
+            continue;
+        }
         if let (Some(rt), Some(live)) = (realtime, live.as_mut()) {
             let delivered_ns = rt.delivery_ns(stamp_ns);
             rt.wait_until(delivered_ns);
@@ -267,6 +277,9 @@ pub fn fly(
             realtime.zip(live.as_ref()),
         )
     })?;
+    if let Some(why) = options.imu_feed.as_ref().and_then(|f| f.0.failure()) {
+        return Err(FlightError::LiveImu(why));
+    }
     let baro = baro.map(|b| b.summary(&filter));
     Ok(RunOutput {
         solution,

@@ -12,7 +12,7 @@ use crate::frames::FrameReader;
 use crate::front_end::FrontEnd;
 use crate::observation::{prediction_of, FrameObservations, ObservationSource};
 use crate::options::RunOptions;
-use crate::propagator::{imu_layout, smoothed_body_rate};
+use crate::propagator::{imu_layout, smoothed_body_rate, RATE_WINDOW_HALF_S};
 use crate::run::{no_update_row, FilterSetup, UpdateStrategy};
 use crate::schedule::select_frames;
 use crate::FlightError;
@@ -140,6 +140,10 @@ pub struct TightStrategy<'a> {
     /// Index of the time offset among the augmented states.
     time_offset_extra: usize,
     clock: StageClock,
+    /// A live run's clock: the body rate at a capture needs the IMU rows after it.
+    realtime: Option<crate::realtime::Realtime>,
+    /// A live IMU stream, where the rows arrive from one.
+    imu_feed: Option<crate::imu_feed::ImuFeed>,
 }
 
 impl<'a> TightStrategy<'a> {
@@ -215,6 +219,8 @@ impl<'a> TightStrategy<'a> {
             },
             time_offset_extra,
             clock,
+            realtime: options.realtime.clone(),
+            imu_feed: options.imu_feed.clone(),
         })
     }
 }
@@ -323,7 +329,16 @@ impl UpdateStrategy for TightStrategy<'_> {
                 return self.apply_fix(stamp_ns, filter, &fix, matches, inliers, report);
             }
         };
-        let body_rate = smoothed_body_rate(self.log, capture_ns, filter);
+        if let Some(realtime) = &self.realtime {
+            // The rate is averaged over rows either side of the capture: a live run waits
+            // for the later ones to arrive, as a replay cannot help reading them.
+            realtime.wait_until(capture_ns + (RATE_WINDOW_HALF_S * 1e9) as i64);
+        }
+        let rows: &dyn crate::imu_feed::ImuRows = match &self.imu_feed {
+            Some(feed) => feed.0.as_ref(),
+            None => &self.log.imu.samples,
+        };
+        let body_rate = smoothed_body_rate(self.log, rows, capture_ns, filter);
         let report = self.clock.time("filter update", || {
             self.updater.update(
                 filter,

@@ -38,11 +38,14 @@ pub fn check_world_for_vision(log: &RunLog, world: &World) -> Result<(), FlightE
     let outside_n = (south - handoff.x).max(handoff.x - north).max(0.0);
     let outside_e = (west - handoff.y).max(handoff.y - east).max(0.0);
     let distance_m = outside_n.hypot(outside_e);
-    let duration_s = log
-        .imu
-        .samples
-        .last()
-        .map_or(0.0, |s| (s.t_ns - init.timestamp_ns) as f64 * 1e-9);
+    // A live IMU stream's end is not known: the frames' span stands for it.
+    let last_ns = log.imu.samples.last().map(|s| s.t_ns).or_else(|| {
+        log.camera
+            .as_ref()
+            .and_then(|c| c.frames.last())
+            .map(|f| f.t_ns)
+    });
+    let duration_s = last_ns.map_or(0.0, |t| (t - init.timestamp_ns) as f64 * 1e-9);
     let [vn, ve, _] = init.vel_ned_mps;
     let [sn, se, _] = init.sigma_pos_ned_m;
     let view_m = MIN_VIEW_RANGE_M.max(VIEW_RANGE_PER_HEIGHT * -handoff.z);

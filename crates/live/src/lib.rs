@@ -12,6 +12,7 @@
 
 pub mod clock;
 pub mod estimate;
+pub mod mavlink_in;
 pub mod mavlink_out;
 pub mod nmea;
 pub mod record;
@@ -22,6 +23,7 @@ use std::sync::Mutex;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
+use vanspr_flight::imu_feed::ImuFeed;
 use vanspr_flight::realtime::{Health, Realtime};
 use vanspr_flight::Progress;
 use vanspr_geodesy::{Geodetic, GeoidGrid, LocalTangentFrame};
@@ -37,6 +39,8 @@ use crate::record::{OutputRecord, Source};
 /// The longest an output waits for the filter's estimate of its own instant before carrying
 /// the last one forward.
 pub const FILTER_WAIT: Duration = Duration::from_millis(4);
+/// How often a live IMU stream is looked at for rows arrived.
+const LIVE_POLL: Duration = Duration::from_millis(1);
 
 /// Where the live solution goes.
 #[derive(Clone, Debug, Default)]
@@ -117,13 +121,20 @@ impl Progress for LiveServer<'_> {
         self.inner.frame_done(frames, log_s);
     }
 
-    fn live_begin(&self, log: &RunLog, realtime: &Realtime, site: Geodetic) {
+    fn live_begin(
+        &self,
+        log: &RunLog,
+        feed: Option<&ImuFeed>,
+        realtime: &Realtime,
+        site: Geodetic,
+    ) {
         let Some(sinks) = self.sinks.lock().ok().and_then(|mut s| s.take()) else {
             return;
         };
         let (sender, receiver) = mpsc::channel();
         let output = Output {
             rows: log.imu.samples.clone(),
+            feed: feed.cloned(),
             realtime: realtime.clone(),
             epoch: log.run.epoch,
             local: LocalTangentFrame::new(site),
@@ -162,7 +173,10 @@ impl Progress for LiveServer<'_> {
 
 /// The output thread's world: the IMU rows it delivers, the clock, the frames and formats.
 struct Output {
+    /// The rows delivered so far (all of a log's from the start).
     rows: Vec<ImuSample>,
+    /// A live stream the rows arrive from instead.
+    feed: Option<ImuFeed>,
     realtime: Realtime,
     epoch: Epoch,
     local: LocalTangentFrame,
@@ -179,10 +193,16 @@ impl Output {
         let mut last_output_ns: Option<i64> = None;
         let mut next_heartbeat_ns = i64::MIN;
         loop {
-            let next_row = self.rows.get(delivered).map(|r| r.t_ns);
-            let wait = next_row
-                .and_then(|t| self.realtime.instant_of(t))
-                .map(|at| at.saturating_duration_since(Instant::now()));
+            // A log's next row is delivered at its stamp; a live stream's when it arrives,
+            // which is looked for every millisecond.
+            let wait = match &self.feed {
+                Some(_) => Some(LIVE_POLL),
+                None => self
+                    .rows
+                    .get(delivered)
+                    .and_then(|r| self.realtime.instant_of(r.t_ns))
+                    .map(|at| at.saturating_duration_since(Instant::now())),
+            };
             let event = match wait {
                 Some(wait) => snapshots.recv_timeout(wait),
                 None => snapshots.recv().map_err(|_| RecvTimeoutError::Disconnected),
@@ -203,8 +223,18 @@ impl Output {
                     latest = Some(snapshot);
                 }
                 Err(RecvTimeoutError::Timeout) => {
-                    let t = self.rows[delivered].t_ns;
-                    delivered += 1;
+                    match &self.feed {
+                        Some(feed) => {
+                            let arrived = feed.0.arrived_from(self.rows.len());
+                            if arrived.is_empty() {
+                                continue;
+                            }
+                            self.rows.extend(arrived);
+                            delivered = self.rows.len();
+                        }
+                        None => delivered += 1,
+                    }
+                    let t = self.rows[delivered - 1].t_ns;
                     let due = last_output_ns.is_none_or(|last| t - last >= period_ns);
                     if !due || latest.is_none() {
                         continue;

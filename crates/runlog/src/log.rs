@@ -33,6 +33,17 @@ impl RunLog {
     /// `baro0/` and `truth/` are optional, but a `cam0/data.csv` needs its `cam0/sensor.yaml`
     /// and a `baro0/data.csv` its `baro0/sensor.yaml`.
     pub fn read(dir: &Path) -> Result<Self, Error> {
+        Self::read_with_imu(dir, true)
+    }
+
+    /// A log whose IMU rows arrive live, from an autopilot (`vanspr fly --imu-mavlink`): read
+    /// as [`Self::read`] reads one, `imu0/data.csv` apart, which is not read and need not be
+    /// there. Its IMU stream has its sensor and no rows.
+    pub fn read_live(dir: &Path) -> Result<Self, Error> {
+        Self::read_with_imu(dir, false)
+    }
+
+    fn read_with_imu(dir: &Path, imu_rows: bool) -> Result<Self, Error> {
         if !dir.is_dir() {
             return Err(Error::new(
                 ErrorKind::MissingFile,
@@ -44,12 +55,19 @@ impl RunLog {
         let mut problems = Vec::new();
         let run = RunToml::read(&dir.join("run.toml"))?;
         let imu_sensor = ImuSensor::read(&dir.join("imu0/sensor.yaml"))?;
-        let imu = streams::read_imu(
-            &dir.join("imu0/data.csv"),
-            imu_sensor,
-            run.init.timestamp_ns,
-            &mut problems,
-        )?;
+        let imu = match imu_rows {
+            true => streams::read_imu(
+                &dir.join("imu0/data.csv"),
+                imu_sensor,
+                run.init.timestamp_ns,
+                &mut problems,
+            )?,
+            false => ImuStream {
+                sensor: imu_sensor,
+                samples: Vec::new(),
+                gaps: Vec::new(),
+            },
+        };
         let camera = read_camera(dir, &mut problems)?;
         if let (Some(camera), Some(last)) = (&camera, imu.samples.last()) {
             // In the IMU's clock, where the filter is: t_imu = t_cam + timeshift.

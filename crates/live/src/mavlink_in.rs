@@ -1,0 +1,262 @@
+//! IMU rows from an autopilot over MAVLink (UDP), for a live run beside it:
+//! `HIGHRES_IMU` (m/s^2, rad/s, `time_usec`) or `SCALED_IMU` (mG, mrad/s, `time_boot_ms`),
+//! MAVLink 1 or 2, each read in the sensor's own axes (`imu0/sensor.yaml`'s `T_BS` places it).
+//!
+//! The time base is the message's: `time_usec` (or `time_boot_ms`) as nanoseconds on the run's
+//! clock, so `run.toml`'s handoff must be stamped in it (a PX4 log's "relative" epoch: time
+//! since boot). The stream is checked as it comes: a row not after the one before, or not
+//! finite, is set aside and counted; a clock that jumps by more than [`MAX_GAP_S`] ends the
+//! run with an error; so do no IMU within [`FIRST_ROW_WITHIN_S`] and a first row far from
+//! the handoff. [`SILENCE_ENDS_S`] without a row ends the stream: the flight is over.
+
+use std::collections::BTreeMap;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use mavlink::dialects::common::{HighresImuUpdatedFlags, MavMessage};
+use mavlink::error::MessageReadError;
+use mavlink::MavConnection;
+use nalgebra::Vector3;
+use vanspr_flight::imu_feed::LiveImu;
+use vanspr_inertial::ImuSample;
+
+/// The longest wait for the first IMU message, seconds.
+pub const FIRST_ROW_WITHIN_S: f64 = 30.0;
+/// Seconds without a row that end the stream.
+pub const SILENCE_ENDS_S: f64 = 2.0;
+/// The largest step between rows, seconds: beyond it the clock jumped.
+pub const MAX_GAP_S: f64 = 1.0;
+/// The farthest the first row may lie after the handoff, seconds.
+pub const FIRST_ROW_AFTER_HANDOFF_S: f64 = 5.0;
+const STANDARD_GRAVITY_MPS2: f64 = 9.806_65;
+
+/// An IMU reading from a message: stamp (ns), angular rate (rad/s), specific force (m/s^2).
+type Reading = (i64, Vector3<f64>, Vector3<f64>);
+
+/// The IMU reading a message carries, if it is one with its acceleration and rate updated.
+fn reading(message: &MavMessage) -> Option<Reading> {
+    match message {
+        MavMessage::HIGHRES_IMU(m) => {
+            let needed = HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_XACC
+                | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_YACC
+                | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_ZACC
+                | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_XGYRO
+                | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_YGYRO
+                | HighresImuUpdatedFlags::HIGHRES_IMU_UPDATED_ZGYRO;
+            // A sender that sets no flags at all says nothing either way.
+            if !m.fields_updated.is_empty() && !m.fields_updated.contains(needed) {
+                return None;
+            }
+            Some((
+                i64::try_from(m.time_usec).ok()?.checked_mul(1000)?,
+                Vector3::new(m.xgyro, m.ygyro, m.zgyro).cast(),
+                Vector3::new(m.xacc, m.yacc, m.zacc).cast(),
+            ))
+        }
+        MavMessage::SCALED_IMU(m) => Some((
+            i64::from(m.time_boot_ms) * 1_000_000,
+            Vector3::new(m.xgyro, m.ygyro, m.zgyro).cast::<f64>() * 1e-3,
+            Vector3::new(m.xacc, m.yacc, m.zacc).cast::<f64>() * (1e-3 * STANDARD_GRAVITY_MPS2),
+        )),
+        _ => None,
+    }
+}
+
+/// What the stream has given so far.
+struct Stream {
+    address: String,
+    handoff_ns: i64,
+    last_ns: Option<i64>,
+    set_aside: BTreeMap<&'static str, usize>,
+}
+
+impl Stream {
+    /// Take one reading: the row it makes, or None where it is set aside; an error where the
+    /// stream cannot go on.
+    fn take(&mut self, (t_ns, w, f): Reading) -> Result<Option<ImuSample>, String> {
+        if !(w.iter().chain(f.iter()).all(|v| v.is_finite())) {
+            *self.set_aside.entry("not finite").or_default() += 1;
+            return Ok(None);
+        }
+        if t_ns <= self.handoff_ns {
+            *self
+                .set_aside
+                .entry("at or before the handoff")
+                .or_default() += 1;
+            return Ok(None);
+        }
+        let interval_start_ns = match self.last_ns {
+            None => {
+                let after_s = (t_ns - self.handoff_ns) as f64 * 1e-9;
+                if after_s > FIRST_ROW_AFTER_HANDOFF_S {
+                    return Err(format!(
+                        "{}: the first IMU row is stamped {t_ns} ns, {after_s:.1} s after the handoff ({} ns): is run.toml stamped in the autopilot's clock (time since boot for a \"relative\" epoch)?",
+                        self.address, self.handoff_ns
+                    ));
+                }
+                self.handoff_ns
+            }
+            Some(last) if t_ns <= last => {
+                *self
+                    .set_aside
+                    .entry("not after the row before")
+                    .or_default() += 1;
+                return Ok(None);
+            }
+            Some(last) if (t_ns - last) as f64 * 1e-9 > MAX_GAP_S => {
+                return Err(format!(
+                    "{}: the IMU's clock jumps from {last} ns to {t_ns} ns ({:.1} s): a rebooted autopilot or a changed time base",
+                    self.address,
+                    (t_ns - last) as f64 * 1e-9
+                ));
+            }
+            Some(last) => last,
+        };
+        self.last_ns = Some(t_ns);
+        Ok(Some(ImuSample {
+            t_ns,
+            interval_start_ns,
+            w_radps: w,
+            f_mps2: f,
+        }))
+    }
+}
+
+/// A MAVLink listener, bound and ready.
+pub struct ImuReceiver {
+    connection: Box<dyn MavConnection<MavMessage> + Send + Sync>,
+    address: String,
+}
+
+impl ImuReceiver {
+    /// Listen on `udp:HOST:PORT`; a port in use is an error naming it.
+    pub fn bind(address: &str) -> anyhow::Result<Self> {
+        let host_port = address.strip_prefix("udp:").ok_or_else(|| {
+            anyhow::anyhow!("--imu-mavlink {address}: give udp:HOST:PORT (MAVLink over UDP)")
+        })?;
+        let mut connection = mavlink::connect::<MavMessage>(&format!("udpin:{host_port}"))
+            .map_err(|e| anyhow::anyhow!("--imu-mavlink {address}: cannot listen there: {e}"))?;
+        connection.set_allow_recv_any_version(true);
+        Ok(Self {
+            connection: Box::new(connection),
+            address: address.to_string(),
+        })
+    }
+
+    /// Receive into `feed` on a thread of its own until the stream ends, the rows stamped
+    /// after `handoff_ns`.
+    pub fn spawn(self, feed: Arc<LiveImu>, handoff_ns: i64) -> std::thread::JoinHandle<()> {
+        std::thread::spawn(move || {
+            let result = self.receive(&feed, handoff_ns);
+            feed.end(result);
+        })
+    }
+
+    fn receive(&self, feed: &LiveImu, handoff_ns: i64) -> Result<(), String> {
+        let mut stream = Stream {
+            address: self.address.clone(),
+            handoff_ns,
+            last_ns: None,
+            set_aside: BTreeMap::new(),
+        };
+        let started = Instant::now();
+        let mut last_row_at: Option<Instant> = None;
+        let mut others: BTreeMap<String, usize> = BTreeMap::new();
+        let mut undecodable = 0usize;
+        let result = loop {
+            match self.connection.try_recv() {
+                Ok((_, message)) => match reading(&message) {
+                    Some(r) => match stream.take(r) {
+                        Ok(Some(row)) => {
+                            feed.push(row);
+                            last_row_at = Some(Instant::now());
+                        }
+                        Ok(None) => {}
+                        Err(e) => break Err(e),
+                    },
+                    None => *others.entry(message_name(&message)).or_default() += 1,
+                },
+                Err(MessageReadError::Io(e)) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                    let silent = last_row_at.map_or(started.elapsed(), |at| at.elapsed());
+                    match last_row_at {
+                        Some(_) if silent.as_secs_f64() >= SILENCE_ENDS_S => break Ok(()),
+                        None if silent.as_secs_f64() >= FIRST_ROW_WITHIN_S => {
+                            let seen = match others.is_empty() {
+                                true => "no MAVLink message at all".to_string(),
+                                false => others
+                                    .iter()
+                                    .map(|(k, n)| format!("{k} x{n}"))
+                                    .collect::<Vec<_>>()
+                                    .join(", "),
+                            };
+                            break Err(format!(
+                                "{}: no HIGHRES_IMU or SCALED_IMU with its rates and accelerations in {FIRST_ROW_WITHIN_S} s ({seen})",
+                                self.address
+                            ));
+                        }
+                        _ => std::thread::sleep(Duration::from_micros(500)),
+                    }
+                }
+                Err(MessageReadError::Io(e)) => {
+                    break Err(format!("{}: cannot receive: {e}", self.address))
+                }
+                // A frame that fails its CRC or is of no known message is skipped.
+                Err(MessageReadError::Parse(_)) => undecodable += 1,
+            }
+        };
+        for (why, n) in &stream.set_aside {
+            feed.note(format!("{n} IMU rows set aside: {why}"));
+        }
+        if undecodable > 0 {
+            feed.note(format!("{undecodable} MAVLink frames that did not decode"));
+        }
+        result
+    }
+}
+
+fn message_name(message: &MavMessage) -> String {
+    format!("{message:?}")
+        .split(['(', ' ', '{'])
+        .next()
+        .unwrap_or("?")
+        .to_string()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn stream() -> Stream {
+        Stream {
+            address: "udp:test".into(),
+            handoff_ns: 1_000_000_000,
+            last_ns: None,
+            set_aside: BTreeMap::new(),
+        }
+    }
+
+    fn at(t_ns: i64) -> Reading {
+        (t_ns, Vector3::zeros(), Vector3::new(0.0, 0.0, -9.8))
+    }
+
+    #[test]
+    fn rows_follow_the_handoff_and_a_jumping_clock_ends_the_stream() {
+        let mut s = stream();
+        assert_eq!(s.take(at(900_000_000)), Ok(None));
+        let first = s.take(at(1_010_000_000)).expect("ok").expect("a row");
+        assert_eq!(first.interval_start_ns, 1_000_000_000);
+        assert_eq!(s.take(at(1_010_000_000)), Ok(None));
+        let next = s.take(at(1_020_000_000)).expect("ok").expect("a row");
+        assert_eq!(next.interval_start_ns, 1_010_000_000);
+        let jump = s.take(at(3_020_000_000)).expect_err("a jump");
+        assert!(jump.contains("clock jumps"), "{jump}");
+        assert_eq!(s.set_aside["at or before the handoff"], 1);
+        assert_eq!(s.set_aside["not after the row before"], 1);
+    }
+
+    #[test]
+    fn a_first_row_far_from_the_handoff_names_the_clock() {
+        let err = stream().take(at(60_000_000_000)).expect_err("far");
+        assert!(err.contains("autopilot's clock"), "{err}");
+    }
+}
