@@ -416,6 +416,9 @@ pub struct FlyArgs {
     /// been silent for 2 s (udp:HOST:PORT to listen on; needs --realtime).
     #[arg(long, value_name = "udp:HOST:PORT", requires = "realtime")]
     pub imu_mavlink: Option<String>,
+    /// How long --imu-mavlink waits for the first IMU message, seconds.
+    #[arg(long, value_name = "S", default_value_t = vanspr_live::mavlink_in::FIRST_ROW_WITHIN_S, requires = "imu_mavlink")]
+    pub imu_wait_s: f64,
     /// Print nothing but errors.
     #[arg(long)]
     pub quiet: bool,

@@ -186,7 +186,13 @@ pub fn run(args: &FlyArgs) -> Result<()> {
         Some(address) => {
             let run_toml = args.log.join("run.toml");
             let handoff_ns = vanspr_runlog::RunToml::read(&run_toml)?.init.timestamp_ns;
-            let receiver = ImuReceiver::bind(address)?;
+            if !(args.imu_wait_s.is_finite() && args.imu_wait_s > 0.0) {
+                bail!(
+                    "--imu-wait-s must be a positive number of seconds, got {}",
+                    args.imu_wait_s
+                );
+            }
+            let receiver = ImuReceiver::bind(address, args.imu_wait_s)?;
             let feed = ImuFeed::default();
             options.imu_feed = Some(feed.clone());
             if !args.quiet {

@@ -488,3 +488,179 @@ fn copy_tree(from: &Path, to: &Path) {
         }
     }
 }
+
+/// A live output or input that cannot be opened stops the run before it starts, naming the
+/// flag and what is wrong; so do rates out of range.
+#[test]
+fn live_outputs_and_inputs_that_cannot_be_opened_are_refused_by_name() {
+    let dir = tempfile::tempdir().expect("dir");
+    let log = landmarks_log(dir.path());
+    let taken_tcp = TcpListener::bind("127.0.0.1:0").expect("a port");
+    let tcp_port = taken_tcp.local_addr().expect("address").port();
+    let taken_udp = UdpSocket::bind("127.0.0.1:0").expect("a port");
+    let udp_port = taken_udp.local_addr().expect("address").port();
+    let nmea = format!("tcp:127.0.0.1:{tcp_port}");
+    let imu = format!("udp:127.0.0.1:{udp_port}");
+    let cases: [(&[&str], &str); 6] = [
+        (&["--nmea", &nmea], "cannot listen there"),
+        (&["--imu-mavlink", &imu], "cannot listen there"),
+        (
+            &["--mavlink", "udp:no-such-host.invalid:14550"],
+            "cannot reach it",
+        ),
+        (&["--mavlink", "tcp:127.0.0.1:5760"], "give udp:HOST:PORT"),
+        (&["--output-hz", "80"], "between 1 and 50"),
+        (
+            &["--imu-mavlink", "udp:127.0.0.1:0", "--imu-wait-s", "0"],
+            "--imu-wait-s",
+        ),
+    ];
+    let out = dir.path().join("out");
+    for (extra, expected) in cases {
+        let mut args = vec!["fly", "--log", log.to_str().expect("utf-8")];
+        args.extend(["--update", "landmarks", "--realtime", "--quiet"]);
+        args.extend_from_slice(extra);
+        args.extend(["--out", out.to_str().expect("utf-8")]);
+        let started = Instant::now();
+        let run = vanspr(&args);
+        assert!(!run.status.success(), "{extra:?} flew");
+        assert!(
+            stderr(&run).contains(expected),
+            "{extra:?}: {}",
+            stderr(&run)
+        );
+        assert!(
+            started.elapsed() < Duration::from_secs(10),
+            "{extra:?} was not refused at once"
+        );
+        assert!(!out.exists(), "{extra:?} left an output");
+    }
+    // The live outputs need a live run.
+    let run = vanspr(&[
+        "fly",
+        "--log",
+        log.to_str().expect("utf-8"),
+        "--nmea",
+        &nmea,
+    ]);
+    assert!(stderr(&run).contains("--realtime"), "{}", stderr(&run));
+}
+
+/// A MAVLink stream that never carries an IMU message, or whose clock jumps, ends the run
+/// with an error that says so; the solution up to a jump is kept.
+#[test]
+fn a_mavlink_imu_that_never_comes_or_jumps_ends_the_run_with_its_error() {
+    let dir = tempfile::tempdir().expect("dir");
+    let log = landmarks_log(dir.path());
+    let sender = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/reference/mavlink_send_imu.py");
+    for (extra, expected) in [
+        (["--heartbeats-only", "3"], "no HIGHRES_IMU or SCALED_IMU"),
+        (["--jump-after", "300"], "the IMU's clock jumps"),
+    ] {
+        let port = free_udp_port();
+        let out = dir
+            .path()
+            .join(format!("out-{}", extra[0].trim_start_matches('-')));
+        let mut run = Reaped(
+            Command::new(env!("CARGO_BIN_EXE_vanspr"))
+                .args(["fly", "--log", log.to_str().expect("utf-8")])
+                .args(["--update", "landmarks", "--realtime", "--imu-wait-s", "2"])
+                .args(["--imu-mavlink", &format!("udp:127.0.0.1:{port}")])
+                .args(["--out", out.to_str().expect("utf-8")])
+                .stdout(Stdio::null())
+                .stderr(Stdio::piped())
+                .spawn()
+                .expect("vanspr starts"),
+        );
+        let mut run_stderr = BufReader::new(run.0.stderr.take().expect("stderr"));
+        let mut line = String::new();
+        run_stderr.read_line(&mut line).expect("a line");
+        assert!(line.contains("listening for the IMU"), "{line}");
+        let sent = Command::new(python())
+            .arg(&sender)
+            .arg(&log)
+            .arg(port.to_string())
+            .args(extra)
+            .output()
+            .expect("the sender runs");
+        assert!(sent.status.success(), "{}", stderr(&sent));
+        let mut rest = String::new();
+        std::io::Read::read_to_string(&mut run_stderr, &mut rest).expect("vanspr's stderr");
+        let status = run.0.wait().expect("vanspr ends");
+        assert!(!status.success(), "{extra:?}: the run succeeded");
+        assert!(rest.contains(expected), "{extra:?}: {rest}");
+        if extra[0] == "--jump-after" {
+            assert!(
+                rest.contains("HEARTBEAT") || rest.contains("the solution up to"),
+                "{rest}"
+            );
+            let nav = csv_rows(&out.join("nav.csv"));
+            let imu = csv_rows(&log.join("imu0/data.csv"));
+            let last: i64 = nav[nav.len() - 1][0].parse().expect("stamp");
+            assert!(
+                last <= imu[299][0].parse::<i64>().expect("stamp"),
+                "flown past the jump"
+            );
+            assert!(nav.len() > 20, "{} rows kept", nav.len());
+        } else {
+            assert!(
+                rest.contains("HEARTBEAT"),
+                "the messages seen are named: {rest}"
+            );
+        }
+    }
+}
+
+/// Frames that stop arriving leave the run coasting, and its outputs say so: aided while the
+/// frames come, coasting from three seconds after the last one.
+#[test]
+fn a_live_run_whose_frames_stop_coasts_and_says_so() {
+    let dir = tempfile::tempdir().expect("dir");
+    let log = landmarks_log(dir.path());
+    let cut_ns: i64 = 5_000_000_000;
+    for file in ["cam0/data.csv", "cam0/landmarks.csv"] {
+        let path = log.join(file);
+        let text = std::fs::read_to_string(&path).expect("read");
+        let kept: Vec<&str> = text
+            .lines()
+            .filter(|l| {
+                l.starts_with('#')
+                    || l.split(',').next().and_then(|t| t.parse::<i64>().ok()) <= Some(cut_ns)
+            })
+            .collect();
+        std::fs::write(&path, kept.join("\n") + "\n").expect("cut");
+    }
+    let out = dir.path().join("live");
+    let run = vanspr(&[
+        "fly",
+        "--log",
+        log.to_str().expect("utf-8"),
+        "--update",
+        "landmarks",
+        "--realtime",
+        "--out",
+        out.to_str().expect("utf-8"),
+        "--quiet",
+    ]);
+    assert!(run.status.success(), "{}", stderr(&run));
+    let sent = sent_rows(&out.join("live.csv"));
+    let last_frame_ns = csv_rows(&log.join("cam0/data.csv"))
+        .iter()
+        .filter_map(|r| r[0].parse::<i64>().ok())
+        .max()
+        .expect("frames");
+    let coasting_after = last_frame_ns + 3_200_000_000;
+    assert!(sent
+        .iter()
+        .any(|s| s.t_ns < last_frame_ns && s.health == "aided"));
+    let late: Vec<&Sent> = sent.iter().filter(|s| s.t_ns > coasting_after).collect();
+    assert!(
+        late.len() > 20,
+        "{} outputs after the frames stopped",
+        late.len()
+    );
+    assert!(
+        late.iter().all(|s| s.health == "coasting"),
+        "outputs after the frames stopped not coasting"
+    );
+}

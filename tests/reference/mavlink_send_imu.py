@@ -3,6 +3,8 @@ MAVLink project's own Python implementation, at the log's own pace, as an autopi
 a HEARTBEAT as an autopilot once a second.
 
 Usage: mavlink_send_imu.py LOG PORT            send LOG/imu0/data.csv to 127.0.0.1:PORT
+           [--jump-after N]                    every stamp after row N 5 s later
+           [--heartbeats-only SECONDS]         only HEARTBEATs, for that long
        mavlink_send_imu.py LOG --round-only    rewrite LOG/imu0/data.csv as the messages
                                                carry it: each value rounded to float32
 
@@ -50,8 +52,11 @@ def round_only(log: str) -> None:
             f.write(",".join([str(t_ns)] + [repr(f32(v)) for v in values]) + "\n")
 
 
-def send(log: str, port: int) -> None:
+def send(log: str, port: int, jump_after: int, heartbeats_only: float) -> None:
     rows = read_rows(f"{log}/imu0/data.csv")
+    # Each row is sent at its own stamp's pace; a jump moves the stamps only, as a rebooted
+    # autopilot's clock does.
+    jump_ns = [5_000_000_000 if jump_after and i >= jump_after else 0 for i in range(len(rows))]
     link = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
     import socket
 
@@ -60,7 +65,15 @@ def send(log: str, port: int) -> None:
     start = time.monotonic()
     t0 = rows[0][0]
     next_heartbeat = 0.0
-    for t_ns, (wx, wy, wz, ax, ay, az) in rows:
+    if heartbeats_only:
+        while time.monotonic() - start < heartbeats_only:
+            heartbeat = link.heartbeat_encode(
+                mavlink2.MAV_TYPE_FIXED_WING, mavlink2.MAV_AUTOPILOT_PX4, 0, 0, mavlink2.MAV_STATE_ACTIVE
+            )
+            sock.sendto(heartbeat.pack(link), target)
+            time.sleep(0.2)
+        return
+    for (t_ns, (wx, wy, wz, ax, ay, az)), jump in zip(rows, jump_ns):
         due = start + (t_ns - t0) * 1e-9
         wait = due - time.monotonic()
         if wait > 0:
@@ -72,7 +85,7 @@ def send(log: str, port: int) -> None:
             sock.sendto(heartbeat.pack(link), target)
             next_heartbeat = time.monotonic() + 1.0
         message = link.highres_imu_encode(
-            t_ns // 1000, ax, ay, az, wx, wy, wz, 0, 0, 0, 0, 0, 0, 0, UPDATED_ACC_AND_GYRO
+            (t_ns + jump) // 1000, ax, ay, az, wx, wy, wz, 0, 0, 0, 0, 0, 0, 0, UPDATED_ACC_AND_GYRO
         )
         sock.sendto(message.pack(link), target)
 
@@ -82,11 +95,13 @@ def main() -> int:
     parser.add_argument("log")
     parser.add_argument("port", type=int, nargs="?")
     parser.add_argument("--round-only", action="store_true")
+    parser.add_argument("--jump-after", type=int, default=0, help="stamps 5 s later after this row")
+    parser.add_argument("--heartbeats-only", type=float, default=0.0, help="send only HEARTBEAT, this many seconds")
     args = parser.parse_args()
     if args.round_only:
         round_only(args.log)
     else:
-        send(args.log, args.port)
+        send(args.log, args.port, args.jump_after, args.heartbeats_only)
     return 0
 
 

@@ -41,10 +41,6 @@ pub enum FlightError {
         /// Which bound it crossed.
         what: String,
     },
-    /// The live IMU stream failed (its clock jumped, it never came, its rows are not a
-    /// flight's).
-    #[error("the live IMU stream: {0}")]
-    LiveImu(String),
     /// The world cannot serve this log's vision (no imagery, or out of the aircraft's reach).
     #[error("the world {world:?} cannot be flown with vision: {why}")]
     WorldUnusable {

@@ -177,6 +177,12 @@ pub fn fly_to_folder(
     }
     let report = vanspr_report::html::write_report(&log, &out, &written)?;
     let out = staged.commit()?;
+    if let Some(why) = &output.imu_stream_failure {
+        bail!(
+            "the live IMU stream failed: {why}; the solution up to its last row is in {}",
+            out.display()
+        );
+    }
     let report = out.join(report.file_name().unwrap_or_default());
     Ok(Flown {
         summary: written,

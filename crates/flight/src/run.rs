@@ -130,6 +130,8 @@ pub struct RunOutput {
     pub baro: Option<crate::baro::BaroSummary>,
     /// What became of each scheduled frame, in a live run.
     pub live_frames: Option<Vec<FrameFate>>,
+    /// Why a live IMU stream failed, where it did: the run ends where the stream did.
+    pub imu_stream_failure: Option<String>,
 }
 
 /// The `updates.csv` row of a scheduled frame that gave no update, and why.
@@ -277,9 +279,6 @@ pub fn fly(
             realtime.zip(live.as_ref()),
         )
     })?;
-    if let Some(why) = options.imu_feed.as_ref().and_then(|f| f.0.failure()) {
-        return Err(FlightError::LiveImu(why));
-    }
     let baro = baro.map(|b| b.summary(&filter));
     Ok(RunOutput {
         solution,
@@ -291,6 +290,7 @@ pub fn fly(
         priors,
         stages: clock.totals(),
         live_frames: live.map(|l| l.frames),
+        imu_stream_failure: options.imu_feed.as_ref().and_then(|f| f.0.failure()),
     })
 }
 

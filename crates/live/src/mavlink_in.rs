@@ -6,8 +6,8 @@
 //! clock, so `run.toml`'s handoff must be stamped in it (a PX4 log's "relative" epoch: time
 //! since boot). The stream is checked as it comes: a row not after the one before, or not
 //! finite, is set aside and counted; a clock that jumps by more than [`MAX_GAP_S`] ends the
-//! run with an error; so do no IMU within [`FIRST_ROW_WITHIN_S`] and a first row far from
-//! the handoff. [`SILENCE_ENDS_S`] without a row ends the stream: the flight is over.
+//! run with an error; so do no IMU within the wait given (by default [`FIRST_ROW_WITHIN_S`])
+//! and a first row far from the handoff. [`SILENCE_ENDS_S`] without a row ends the stream: the flight is over.
 
 use std::collections::BTreeMap;
 use std::sync::Arc;
@@ -20,7 +20,7 @@ use nalgebra::Vector3;
 use vanspr_flight::imu_feed::LiveImu;
 use vanspr_inertial::ImuSample;
 
-/// The longest wait for the first IMU message, seconds.
+/// The longest wait for the first IMU message where none is given, seconds.
 pub const FIRST_ROW_WITHIN_S: f64 = 30.0;
 /// Seconds without a row that end the stream.
 pub const SILENCE_ENDS_S: f64 = 2.0;
@@ -126,11 +126,13 @@ impl Stream {
 pub struct ImuReceiver {
     connection: Box<dyn MavConnection<MavMessage> + Send + Sync>,
     address: String,
+    first_row_within_s: f64,
 }
 
 impl ImuReceiver {
-    /// Listen on `udp:HOST:PORT`; a port in use is an error naming it.
-    pub fn bind(address: &str) -> anyhow::Result<Self> {
+    /// Listen on `udp:HOST:PORT`, waiting at most `first_row_within_s` for the first IMU
+    /// message; a port in use is an error naming it.
+    pub fn bind(address: &str, first_row_within_s: f64) -> anyhow::Result<Self> {
         let host_port = address.strip_prefix("udp:").ok_or_else(|| {
             anyhow::anyhow!("--imu-mavlink {address}: give udp:HOST:PORT (MAVLink over UDP)")
         })?;
@@ -140,6 +142,7 @@ impl ImuReceiver {
         Ok(Self {
             connection: Box::new(connection),
             address: address.to_string(),
+            first_row_within_s,
         })
     }
 
@@ -180,7 +183,7 @@ impl ImuReceiver {
                     let silent = last_row_at.map_or(started.elapsed(), |at| at.elapsed());
                     match last_row_at {
                         Some(_) if silent.as_secs_f64() >= SILENCE_ENDS_S => break Ok(()),
-                        None if silent.as_secs_f64() >= FIRST_ROW_WITHIN_S => {
+                        None if silent.as_secs_f64() >= self.first_row_within_s => {
                             let seen = match others.is_empty() {
                                 true => "no MAVLink message at all".to_string(),
                                 false => others
@@ -190,8 +193,8 @@ impl ImuReceiver {
                                     .join(", "),
                             };
                             break Err(format!(
-                                "{}: no HIGHRES_IMU or SCALED_IMU with its rates and accelerations in {FIRST_ROW_WITHIN_S} s ({seen})",
-                                self.address
+                                "{}: no HIGHRES_IMU or SCALED_IMU with its rates and accelerations in {} s ({seen})",
+                                self.address, self.first_row_within_s
                             ));
                         }
                         _ => std::thread::sleep(Duration::from_micros(500)),
