@@ -416,6 +416,12 @@ pub struct FlyArgs {
     /// been silent for 2 s (udp:HOST:PORT to listen on; needs --realtime).
     #[arg(long, value_name = "udp:HOST:PORT", requires = "realtime")]
     pub imu_mavlink: Option<String>,
+    /// Take the frames as they appear in the log's cam0/data/, each named by its stamp in
+    /// ns (`<stamp>.png` or `.jpg`, written under another name and renamed, so that it appears
+    /// whole), instead of those cam0/data.csv lists; the filter runs 0.5 s behind the IMU so
+    /// that a late frame is still ahead of it (needs --realtime; every frame is scheduled).
+    #[arg(long, requires = "realtime")]
+    pub frames_live: bool,
     /// How long --imu-mavlink waits for the first IMU message, seconds.
     #[arg(long, value_name = "S", default_value_t = vanspr_live::mavlink_in::FIRST_ROW_WITHIN_S, requires = "imu_mavlink")]
     pub imu_wait_s: f64,

@@ -4,6 +4,7 @@ use std::io::IsTerminal;
 
 use anyhow::{bail, Result};
 use vanspr_flight::folder::{fly_to_folder, Aiding, FlyRequest, Program};
+use vanspr_flight::frame_feed::FrameFeed;
 use vanspr_flight::imu_feed::ImuFeed;
 use vanspr_flight::realtime::{Realtime, MAX_OUTPUT_HZ};
 use vanspr_flight::solution::Endgame;
@@ -93,6 +94,7 @@ fn run_options(args: &FlyArgs) -> Result<RunOptions> {
             .realtime
             .then(|| Realtime::new(args.output_hz, args.frame_delay_ms)),
         imu_feed: None,
+        frame_feed: None,
     })
 }
 
@@ -201,6 +203,22 @@ pub fn run(args: &FlyArgs) -> Result<()> {
             Some(receiver.spawn(std::sync::Arc::clone(&feed.0), handoff_ns))
         }
         None => None,
+    };
+    let _watcher = match args.frames_live {
+        true => {
+            if args.schedule != vanspr_flight::Schedule::EveryFrame || args.rate.is_some() {
+                bail!("--frames-live takes every frame as it comes: --schedule and --rate need the frames known ahead");
+            }
+            if aiding == Aiding::Landmarks {
+                bail!("--frames-live takes frames to see with: --update landmarks reads cam0/landmarks.csv, known ahead");
+            }
+            let run_toml = args.log.join("run.toml");
+            let handoff_ns = vanspr_runlog::RunToml::read(&run_toml)?.init.timestamp_ns;
+            let feed = FrameFeed::default();
+            options.frame_feed = Some(feed.clone());
+            Some(feed.0.watch(args.log.join("cam0/data"), handoff_ns))
+        }
+        false => None,
     };
     let request = FlyRequest {
         log: args.log.clone(),

@@ -664,3 +664,96 @@ fn a_live_run_whose_frames_stop_coasts_and_says_so() {
         "outputs after the frames stopped not coasting"
     );
 }
+
+/// Frames written into the log's `cam0/data/` while a live run flies (each under a
+/// temporary name, then renamed, at its stamp's pace) are taken as they appear: the run
+/// drops none and flies to the replay's `nav.csv` of the same frames listed ahead, byte for
+/// byte, with `cam0/data.csv` nowhere in the live folder.
+#[test]
+fn frames_written_into_the_folder_as_the_run_flies_are_taken_as_they_appear() {
+    let dir = tempfile::tempdir().expect("dir");
+    let (world, suite) = range_world_and_tower_suite(dir.path(), 23, "");
+    let runs = dir.path().join("runs");
+    let sim = vanspr(&[
+        "sim",
+        suite.to_str().expect("utf-8"),
+        "--out",
+        runs.to_str().expect("utf-8"),
+        "--quiet",
+    ]);
+    assert!(sim.status.success(), "{}", stderr(&sim));
+    let log = runs.join("tower-00");
+    let world_arg = world.to_str().expect("utf-8");
+    let replay = dir.path().join("replay");
+    let flown = vanspr(&[
+        "fly",
+        "--log",
+        log.to_str().expect("utf-8"),
+        "--world",
+        world_arg,
+        "--out",
+        replay.to_str().expect("utf-8"),
+        "--quiet",
+    ]);
+    assert!(flown.status.success(), "{}", stderr(&flown));
+
+    let live_log = dir.path().join("live-log");
+    for file in [
+        "run.toml",
+        "imu0/sensor.yaml",
+        "imu0/data.csv",
+        "cam0/sensor.yaml",
+    ] {
+        std::fs::create_dir_all(live_log.join(file).parent().expect("folder")).expect("mkdir");
+        std::fs::copy(log.join(file), live_log.join(file)).expect("copy");
+    }
+    copy_tree(&log.join("truth"), &live_log.join("truth"));
+    let frames_dir = live_log.join("cam0/data");
+    std::fs::create_dir_all(&frames_dir).expect("mkdir");
+    let frames: Vec<(i64, String)> = csv_rows(&log.join("cam0/data.csv"))
+        .into_iter()
+        .map(|r| (r[0].parse().expect("stamp"), r[1].clone()))
+        .collect();
+    let handoff_ns: i64 = toml::from_str::<toml::Value>(
+        &std::fs::read_to_string(log.join("run.toml")).expect("run.toml"),
+    )
+    .expect("toml")["init"]["timestamp_ns"]
+        .as_integer()
+        .expect("the handoff's stamp");
+
+    let live = dir.path().join("live");
+    let mut run = Reaped(
+        Command::new(env!("CARGO_BIN_EXE_vanspr"))
+            .args(["fly", "--log", live_log.to_str().expect("utf-8")])
+            .args(["--world", world_arg, "--realtime", "--frames-live"])
+            .args(["--out", live.to_str().expect("utf-8"), "--quiet"])
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("vanspr starts"),
+    );
+    // The camera: each frame at its stamp's pace from the run's start (a little ahead of the
+    // run's own clock, which starts once its world is open).
+    let source = log.join("cam0/data");
+    let started = Instant::now();
+    for (stamp_ns, name) in &frames {
+        let due = started + Duration::from_nanos((stamp_ns - handoff_ns).max(0) as u64);
+        std::thread::sleep(due.saturating_duration_since(Instant::now()));
+        let partial = frames_dir.join(format!("{name}.part"));
+        std::fs::copy(source.join(name), &partial).expect("write the frame");
+        std::fs::rename(&partial, frames_dir.join(format!("{stamp_ns}.png"))).expect("rename");
+    }
+    let mut run_stderr = String::new();
+    if let Some(mut e) = run.0.stderr.take() {
+        std::io::Read::read_to_string(&mut e, &mut run_stderr).expect("vanspr's stderr");
+    }
+    let status = run.0.wait().expect("vanspr ends");
+    assert!(status.success(), "{run_stderr}");
+    let served = &summary(&live)["live"];
+    assert_eq!(served["frames_delivered"], frames.len(), "{served}");
+    assert_eq!(served["frames_dropped"], 0, "{served}");
+    assert_eq!(
+        std::fs::read(replay.join("nav.csv")).expect("replay"),
+        std::fs::read(live.join("nav.csv")).expect("live"),
+        "the live run's nav.csv differs from the replay's"
+    );
+}

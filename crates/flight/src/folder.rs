@@ -98,12 +98,17 @@ pub fn fly_to_folder(
     let started = Instant::now();
     // The stages outside the flight itself, which join the flight's own in summary.json.
     let clock = StageClock::default();
-    let read = match request.options.imu_feed {
-        Some(_) => RunLog::read_live,
-        None => RunLog::read,
+    let live = vanspr_runlog::LiveParts {
+        imu: request.options.imu_feed.is_some(),
+        frames: request.options.frame_feed.is_some(),
     };
     let log = clock
-        .time("read log", || read(&request.log))
+        .time("read log", || {
+            match live == vanspr_runlog::LiveParts::default() {
+                true => RunLog::read(&request.log),
+                false => RunLog::read_live(&request.log, live),
+            }
+        })
         .with_context(|| format!("the run log {} is not usable", request.log.display()))?;
     log.problems.iter().for_each(warn);
     let final_out = match &request.out {

@@ -41,6 +41,7 @@ pub struct FrameReader {
     worker: Option<std::thread::JoinHandle<()>>,
     describe_all: Arc<AtomicBool>,
     stop: Arc<AtomicBool>,
+    live_frames: Option<crate::frame_feed::FrameFeed>,
 }
 
 /// What the worker does with the frames.
@@ -56,6 +57,9 @@ pub struct ReaderPlan {
     /// In a live run, the clock that delivers each frame: the worker reads none before it
     /// arrives.
     pub realtime: Option<crate::realtime::Realtime>,
+    /// Frames arriving in the log's `cam0/data/` as the run flies: the worker reads each as
+    /// it appears, in place of the scheduled ones.
+    pub live_frames: Option<crate::frame_feed::FrameFeed>,
 }
 
 impl FrameReader {
@@ -80,12 +84,30 @@ impl FrameReader {
         let describe_all_here = Arc::clone(&describe_all);
         let stop = Arc::new(AtomicBool::new(false));
         let stop_here = Arc::clone(&stop);
+        let live_frames = plan.live_frames.clone();
+        let frames_dir = log.dir.join("cam0/data");
+        let mut next_frame: Box<dyn FnMut() -> Option<(i64, PathBuf)> + Send> =
+            match plan.live_frames.clone() {
+                Some(feed) => {
+                    let mut k = 0;
+                    Box::new(move || {
+                        let (stamp_ns, name) = feed.0.wait_for(k)?;
+                        k += 1;
+                        Some((stamp_ns, frames_dir.join(name)))
+                    })
+                }
+                None => {
+                    let mut files = files.into_iter();
+                    Box::new(move || files.next())
+                }
+            };
         let worker = std::thread::spawn(move || {
             let Ok(mut sift) = FrameMatcher::new(plan.options.clone()) else {
                 return;
             };
             let mut previous: Option<(PathBuf, Arc<Vec<u8>>)> = None;
-            for (sequence, (stamp_ns, path)) in files.into_iter().enumerate() {
+            let mut sequence = 0;
+            while let Some((stamp_ns, path)) = next_frame() {
                 if let Some(realtime) = &plan.realtime {
                     if !realtime.wait_until_unless(realtime.delivery_ns(stamp_ns), &stop_here) {
                         return;
@@ -120,6 +142,7 @@ impl FrameReader {
                 if sender.send(features).is_err() {
                     return;
                 }
+                sequence += 1;
             }
         });
         Self {
@@ -127,6 +150,7 @@ impl FrameReader {
             worker: Some(worker),
             describe_all,
             stop,
+            live_frames,
         }
     }
 
@@ -154,6 +178,10 @@ impl Drop for FrameReader {
         // Closing the channel first lets a worker blocked on a full channel finish.
         self.receiver = None;
         self.stop.store(true, Ordering::Relaxed);
+        // A worker waiting for a live frame that will not come is woken.
+        if let Some(feed) = &self.live_frames {
+            feed.0.end();
+        }
         if let Some(worker) = self.worker.take() {
             let _ = worker.join();
         }

@@ -24,6 +24,7 @@ pub mod calibration;
 pub mod checkpoint;
 mod error;
 pub mod folder;
+pub mod frame_feed;
 pub mod frames;
 pub mod front_end;
 pub mod grid;
@@ -59,6 +60,8 @@ use vanspr_stages::StageClock;
 pub fn fly_free(log: &RunLog, options: &RunOptions) -> Result<RunOutput, FlightError> {
     let options = RunOptions {
         realtime: None,
+        // It takes no frames: the live frames are the aided run's.
+        frame_feed: None,
         ..options.clone()
     };
     fly(

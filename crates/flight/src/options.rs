@@ -86,6 +86,10 @@ pub struct RunOptions {
     /// The IMU rows from a live stream instead of the log's `imu0/data.csv`.
     #[serde(skip)]
     pub imu_feed: Option<crate::imu_feed::ImuFeed>,
+    /// Frames that arrive in the log's `cam0/data/` as the run flies, instead of those
+    /// `cam0/data.csv` lists.
+    #[serde(skip)]
+    pub frame_feed: Option<crate::frame_feed::FrameFeed>,
 }
 
 impl Default for RunOptions {
@@ -106,6 +110,7 @@ impl Default for RunOptions {
             baro: true,
             realtime: None,
             imu_feed: None,
+            frame_feed: None,
         }
     }
 }

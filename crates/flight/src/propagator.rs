@@ -111,6 +111,14 @@ impl<'a> Propagator<'a> {
         Ok(())
     }
 
+    /// The stamp of the last row of the next step towards `until_ns` (waiting for a live
+    /// stream's rows); None where no row is left before it.
+    pub fn next_step_end_ns(&self, until_ns: i64) -> Option<i64> {
+        let first = self.rows.row(self.next).filter(|r| r.t_ns <= until_ns)?;
+        let end = self.step_end(self.next, first.interval_start_ns, until_ns);
+        self.rows.row(end - 1).map(|r| r.t_ns)
+    }
+
     /// One past the last row of the step that starts at row `start`, whose interval begins at
     /// `step_start_ns`: at least one filter period of rows, none ending after `until_ns`.
     fn step_end(&self, start: usize, step_start_ns: i64, until_ns: i64) -> usize {

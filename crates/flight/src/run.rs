@@ -189,6 +189,23 @@ pub fn fly(
         progress.live_begin(log, options.imu_feed.as_ref(), rt, site);
         LiveState::default()
     });
+    // Propagate to a time, paced in a live run, timed as the "propagate" stage.
+    macro_rules! propagate_to {
+        ($until_ns:expr) => {
+            clock.time("propagate", || {
+                propagate_paced(
+                    &mut propagator,
+                    $until_ns,
+                    &mut filter,
+                    &mut solution,
+                    strategy,
+                    &mut baro,
+                    progress,
+                    realtime.zip(live.as_ref()),
+                )
+            })?
+        };
+    }
     // A frame captured after the last IMU row cannot be propagated to. The stamps are in
     // time order, so such frames are the last ones, and no frame source is left out of step.
     let last_imu_ns = match options.imu_feed {
@@ -196,8 +213,33 @@ pub fn fly(
         Some(_) => i64::MAX,
         None => log.imu.samples.last().map_or(i64::MIN, |r| r.t_ns),
     };
-    for (k, &stamp_ns) in stamps.iter().enumerate() {
-        progress.frame_done(stamps.len(), (stamp_ns - start_ns) as f64 * 1e-9);
+    let frames = match &options.frame_feed {
+        Some(feed) => FrameStamps::Live(feed),
+        None => FrameStamps::Scheduled(stamps),
+    };
+    let horizon_ns = (crate::frame_feed::FRAME_HORIZON_S * 1e9) as i64;
+    let mut k = 0;
+    loop {
+        let stamp_ns = match (frames.arrived(k), &frames) {
+            (Some(stamp_ns), _) => stamp_ns,
+            (None, FrameStamps::Scheduled(_)) => break,
+            (None, FrameStamps::Live(feed)) => {
+                // No frame yet: one more step, the horizon behind the IMU, unless a frame
+                // arrives while it waits.
+                let Some(end_ns) = propagator.next_step_end_ns(i64::MAX) else {
+                    break;
+                };
+                if let Some(rt) = realtime {
+                    rt.wait_until(end_ns.saturating_add(horizon_ns));
+                }
+                if feed.0.arrived(k).is_none() {
+                    propagate_to!(end_ns);
+                }
+                continue;
+            }
+        };
+        k += 1;
+        progress.frame_done(frames.count(), (stamp_ns - start_ns) as f64 * 1e-9);
         let capture_ns = strategy.capture_ns(stamp_ns, &filter);
         if capture_ns > last_imu_ns {
             let why = format!(
@@ -206,18 +248,7 @@ pub fn fly(
             updates.push(no_update_row(stamp_ns, strategy.mode(), why));
             continue;
         }
-        clock.time("propagate", || {
-            propagate_paced(
-                &mut propagator,
-                capture_ns,
-                &mut filter,
-                &mut solution,
-                strategy,
-                &mut baro,
-                progress,
-                realtime.zip(live.as_ref()),
-            )
-        })?;
+        propagate_to!(capture_ns);
         if let Some(last_ns) = imu.last_ns().filter(|&last| capture_ns > last) {
             // A live stream that ended before this frame's capture.
             let why = format!(
@@ -229,11 +260,7 @@ pub fn fly(
         if let (Some(rt), Some(live)) = (realtime, live.as_mut()) {
             let delivered_ns = rt.delivery_ns(stamp_ns);
             rt.wait_until(delivered_ns);
-            let newer = stamps[k + 1..]
-                .iter()
-                .rev()
-                .find(|&&s| rt.now_ns().is_some_and(|now| now >= rt.delivery_ns(s)));
-            if let Some(&newer_ns) = newer {
+            if let Some(newer_ns) = frames.newest_delivered_after(k, rt) {
                 let why = format!(
                     "dropped: the frame stamped {newer_ns} ns was delivered before this one's update could begin (the newest frame wins)"
                 );
@@ -267,18 +294,10 @@ pub fn fly(
         }
         checkpoints.after_frame(stamp_ns, &solution, &updates);
     }
-    clock.time("propagate", || {
-        propagate_paced(
-            &mut propagator,
-            i64::MAX,
-            &mut filter,
-            &mut solution,
-            strategy,
-            &mut baro,
-            progress,
-            realtime.zip(live.as_ref()),
-        )
-    })?;
+    if let FrameStamps::Live(feed) = &frames {
+        feed.0.end();
+    }
+    propagate_to!(i64::MAX);
     let baro = baro.map(|b| b.summary(&filter));
     Ok(RunOutput {
         solution,
@@ -292,6 +311,48 @@ pub fn fly(
         live_frames: live.map(|l| l.frames),
         imu_stream_failure: options.imu_feed.as_ref().and_then(|f| f.0.failure()),
     })
+}
+
+/// The frames the loop takes, in order: the strategy's scheduled ones, or those arriving in
+/// the log's folder as the run flies.
+enum FrameStamps<'a> {
+    Scheduled(Vec<i64>),
+    Live(&'a crate::frame_feed::FrameFeed),
+}
+
+impl FrameStamps<'_> {
+    /// The stamp of frame `k`, where it is known now.
+    fn arrived(&self, k: usize) -> Option<i64> {
+        match self {
+            FrameStamps::Scheduled(stamps) => stamps.get(k).copied(),
+            FrameStamps::Live(feed) => feed.0.arrived(k).map(|(stamp_ns, _)| stamp_ns),
+        }
+    }
+
+    /// How many there are (so far, for live frames).
+    fn count(&self) -> usize {
+        match self {
+            FrameStamps::Scheduled(stamps) => stamps.len(),
+            FrameStamps::Live(feed) => feed.0.len(),
+        }
+    }
+
+    /// The newest frame from the `k`-th on that has been delivered by now, if any.
+    fn newest_delivered_after(&self, k: usize, rt: &crate::realtime::Realtime) -> Option<i64> {
+        match self {
+            FrameStamps::Scheduled(stamps) => stamps
+                .get(k..)?
+                .iter()
+                .rev()
+                .find(|&&s| rt.now_ns().is_some_and(|now| now >= rt.delivery_ns(s)))
+                .copied(),
+            // A live frame is there once it has appeared and its stamp has come.
+            FrameStamps::Live(feed) => (k..feed.0.len())
+                .rev()
+                .filter_map(|i| feed.0.arrived(i).map(|(stamp_ns, _)| stamp_ns))
+                .find(|&s| rt.now_ns().is_some_and(|now| now >= rt.delivery_ns(s))),
+        }
+    }
 }
 
 /// A live run's record: each frame's fate, and the times the health is judged from.

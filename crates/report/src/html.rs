@@ -215,6 +215,80 @@ fn matches_plot(log: &RunLog, solution_dir: &Path) -> Result<String, PlotError> 
     time_plot("matches per frame", "count", &series)
 }
 
+/// A live run's latencies (nothing for a replay): each frame's, from its delivery to its
+/// update applied (`latency.csv`), beside one frame interval; each output's age when sent
+/// (`live.csv`), beside the 50 ms an autopilot's fusion tolerates.
+fn live_plots(
+    log: &RunLog,
+    solution_dir: &Path,
+    summary: &serde_json::Value,
+) -> Result<String, PlotError> {
+    let (Ok(latency), Ok(live)) = (
+        std::fs::read_to_string(solution_dir.join("latency.csv")),
+        std::fs::read_to_string(solution_dir.join("live.csv")),
+    ) else {
+        return Ok(String::new());
+    };
+    let t0 = log.run.init.timestamp_ns;
+    // (time after the handoff [s], the value in column `column`) of each row that has one.
+    let column = |text: &str, column: usize| -> Vec<(f64, f64)> {
+        text.lines()
+            .filter(|l| !l.starts_with('#'))
+            .filter_map(|l| {
+                let f: Vec<&str> = l.split(',').collect();
+                Some((
+                    (f.first()?.parse::<i64>().ok()? - t0) as f64 * 1e-9,
+                    f.get(column)?.parse().ok()?,
+                ))
+            })
+            .collect()
+    };
+    let frames = column(&latency, 3);
+    let ages = column(&live, 16);
+    let span = |points: &[(f64, f64)]| {
+        let first = points.first().map_or(0.0, |p| p.0);
+        let last = points.last().map_or(1.0, |p| p.0);
+        vec![(first, 0.0), (last, 0.0)]
+    };
+    let level = |points: &[(f64, f64)], value: f64| -> Vec<(f64, f64)> {
+        span(points).into_iter().map(|(t, _)| (t, value)).collect()
+    };
+    let interval_ms = summary["live"]["frame_interval_ms"].as_f64();
+    let mut frame_series = vec![Series {
+        label: "frame latency".into(),
+        colour: "#2980b9",
+        points: frames.clone(),
+        dashed: false,
+    }];
+    if let Some(interval) = interval_ms {
+        frame_series.push(Series {
+            label: "one frame interval".into(),
+            colour: "#c0392b",
+            points: level(&frames, interval),
+            dashed: true,
+        });
+    }
+    let age_series = [
+        Series {
+            label: "output age when sent".into(),
+            colour: "#27ae60",
+            points: ages.clone(),
+            dashed: false,
+        },
+        Series {
+            label: "50 ms".into(),
+            colour: "#c0392b",
+            points: level(&ages, 50.0),
+            dashed: true,
+        },
+    ];
+    Ok(time_plot(
+        "live: frame latency, delivery to update",
+        "ms",
+        &frame_series,
+    )? + &time_plot("live: output age", "ms", &age_series)?)
+}
+
 /// The overhead track of truth, the solution and free inertial, metres east and north of
 /// truth's start (nothing without truth).
 fn track_plot(log: &RunLog, rows: &[NavRow], free_rows: &[NavRow]) -> Result<String, PlotError> {
@@ -352,6 +426,7 @@ pub fn write_report(
     html.push_str(&summary_section(log, summary));
     html.push_str(&error_plots(&tight, &free)?);
     html.push_str(&matches_plot(log, solution_dir)?);
+    html.push_str(&live_plots(log, solution_dir, summary)?);
     html.push_str(&track_plot(log, &rows, &free_rows)?);
     html.push_str(&nees_plot(log, solution_dir)?);
     html.push_str(&frames_section(log, solution_dir));

@@ -30,7 +30,7 @@ pub use baro::{
     BaroSensor, BaroStream, DEFAULT_BARO_SCALE_SIGMA,
 };
 pub use error::{Error, ErrorKind};
-pub use log::{may_simulate_into, RunLog};
+pub use log::{may_simulate_into, LiveParts, RunLog};
 pub use problem::Problem;
 pub use run_toml::{Epoch, Handoff, RunToml, RUN_FORMAT};
 pub use sensors::{

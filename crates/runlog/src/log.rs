@@ -33,17 +33,19 @@ impl RunLog {
     /// `baro0/` and `truth/` are optional, but a `cam0/data.csv` needs its `cam0/sensor.yaml`
     /// and a `baro0/data.csv` its `baro0/sensor.yaml`.
     pub fn read(dir: &Path) -> Result<Self, Error> {
-        Self::read_with_imu(dir, true)
+        Self::read_with(dir, LiveParts::default())
     }
 
-    /// A log whose IMU rows arrive live, from an autopilot (`vanspr fly --imu-mavlink`): read
-    /// as [`Self::read`] reads one, `imu0/data.csv` apart, which is not read and need not be
-    /// there. Its IMU stream has its sensor and no rows.
-    pub fn read_live(dir: &Path) -> Result<Self, Error> {
-        Self::read_with_imu(dir, false)
+    /// A log whose IMU rows or frames arrive live (`vanspr fly --imu-mavlink`,
+    /// `--frames-live`): read as [`Self::read`] reads one, but for what arrives live, whose
+    /// files are not read and need not be there. A live IMU stream has its sensor and no rows;
+    /// a live camera has its sensor (`cam0/sensor.yaml`, which must be there) and no frames.
+    pub fn read_live(dir: &Path, live: LiveParts) -> Result<Self, Error> {
+        Self::read_with(dir, live)
     }
 
-    fn read_with_imu(dir: &Path, imu_rows: bool) -> Result<Self, Error> {
+    fn read_with(dir: &Path, live: LiveParts) -> Result<Self, Error> {
+        let imu_rows = !live.imu;
         if !dir.is_dir() {
             return Err(Error::new(
                 ErrorKind::MissingFile,
@@ -68,7 +70,15 @@ impl RunLog {
                 gaps: Vec::new(),
             },
         };
-        let camera = read_camera(dir, &mut problems)?;
+        let camera = match live.frames {
+            true => Some(CameraStream {
+                sensor: CameraSensor::read(&dir.join("cam0/sensor.yaml"))?,
+                frames: Vec::new(),
+                landmarks: None,
+                landmark_accuracy: None,
+            }),
+            false => read_camera(dir, &mut problems)?,
+        };
         if let (Some(camera), Some(last)) = (&camera, imu.samples.last()) {
             // In the IMU's clock, where the filter is: t_imu = t_cam + timeshift.
             let shift_ns = (camera.sensor.timeshift_cam_imu_s.unwrap_or(0.0) * 1e9).round() as i64;
@@ -143,6 +153,15 @@ impl RunLog {
         }
         Ok(())
     }
+}
+
+/// Which streams of a log arrive live rather than from its files.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct LiveParts {
+    /// The IMU rows (`imu0/data.csv` unread).
+    pub imu: bool,
+    /// The frames (`cam0/data.csv` and `cam0/data/` read as they appear, not at the start).
+    pub frames: bool,
 }
 
 /// Whether a simulated log may be written to `dir`: it does not exist, is an empty folder,

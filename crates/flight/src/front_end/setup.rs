@@ -167,6 +167,7 @@ impl<'a> VisionSetup<'a> {
             keep_pixels,
             track_every,
             realtime: options.realtime.clone(),
+            live_frames: options.frame_feed.clone(),
         };
         Ok(Self {
             camera_stream,

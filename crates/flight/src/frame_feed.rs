@@ -1,0 +1,185 @@
+//! Frames that arrive while the run flies (`vanspr fly --frames-live`): the camera's process
+//! writes each frame into the log's `cam0/data/` as `<stamp ns>.png` (or `.jpg`), and the
+//! run takes it when it appears. A frame must appear whole: written under another name and
+//! renamed (a name that is not a stamp and an image extension is never taken). A frame whose
+//! stamp is not after the last one taken is set aside and counted.
+//!
+//! The filter then runs [`FRAME_HORIZON_S`] behind the IMU, so that a frame arriving after
+//! its capture (a camera stamps its frames late) is still ahead of the filter when it comes;
+//! the outputs bridge the horizon along the IMU.
+
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Condvar, Mutex, MutexGuard};
+use std::time::Duration;
+
+/// How far the filter runs behind the IMU when frames arrive live, seconds: at least a
+/// frame's stamp latency and the time to see it appear.
+pub const FRAME_HORIZON_S: f64 = 0.5;
+/// How often the folder is looked at.
+const POLL: Duration = Duration::from_millis(5);
+
+#[derive(Default)]
+struct Seen {
+    /// (stamp, file name) in the order taken.
+    frames: Vec<(i64, String)>,
+    ended: bool,
+    set_aside: usize,
+}
+
+/// Frames arriving in a folder, shared by its watcher, the frame reader and the loop.
+#[derive(Default)]
+pub struct LiveFrames {
+    seen: Mutex<Seen>,
+    signal: Condvar,
+    stop: AtomicBool,
+}
+
+impl LiveFrames {
+    fn lock(&self) -> MutexGuard<'_, Seen> {
+        self.seen.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// Frame `k` if it has arrived (stamp and file name); None otherwise.
+    pub fn arrived(&self, k: usize) -> Option<(i64, String)> {
+        self.lock().frames.get(k).cloned()
+    }
+
+    /// Frame `k`, waiting for it; None once no more will come.
+    pub fn wait_for(&self, k: usize) -> Option<(i64, String)> {
+        let mut seen = self.lock();
+        while seen.frames.len() <= k && !seen.ended {
+            seen = self.signal.wait(seen).unwrap_or_else(|p| p.into_inner());
+        }
+        seen.frames.get(k).cloned()
+    }
+
+    /// Frames arrived so far.
+    pub fn len(&self) -> usize {
+        self.lock().frames.len()
+    }
+
+    /// Whether none has arrived.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Frames set aside as out of order.
+    pub fn set_aside(&self) -> usize {
+        self.lock().set_aside
+    }
+
+    /// No more frames: the run is over.
+    pub fn end(&self) {
+        self.stop.store(true, Ordering::Relaxed);
+        self.lock().ended = true;
+        self.signal.notify_all();
+    }
+
+    fn take(&self, stamp_ns: i64, name: String) {
+        let mut seen = self.lock();
+        if seen
+            .frames
+            .last()
+            .is_some_and(|(last, _)| stamp_ns <= *last)
+        {
+            seen.set_aside += 1;
+            return;
+        }
+        seen.frames.push((stamp_ns, name));
+        drop(seen);
+        self.signal.notify_all();
+    }
+
+    /// Watch `folder` on a thread of its own until [`Self::end`], taking the frames stamped
+    /// after `after_ns`.
+    pub fn watch(self: &Arc<Self>, folder: PathBuf, after_ns: i64) -> std::thread::JoinHandle<()> {
+        let frames = Arc::clone(self);
+        std::thread::spawn(move || {
+            let mut known: BTreeSet<String> = BTreeSet::new();
+            while !frames.stop.load(Ordering::Relaxed) {
+                let mut new: Vec<(i64, String)> = listed(&folder)
+                    .into_iter()
+                    .filter(|(_, name)| !known.contains(name))
+                    .collect();
+                new.sort();
+                for (stamp_ns, name) in new {
+                    known.insert(name.clone());
+                    if stamp_ns > after_ns {
+                        frames.take(stamp_ns, name);
+                    }
+                }
+                std::thread::sleep(POLL);
+            }
+        })
+    }
+}
+
+/// The frames in `folder` now: regular files named `<stamp ns>.<png|jpg|jpeg>`.
+fn listed(folder: &Path) -> Vec<(i64, String)> {
+    let Ok(entries) = std::fs::read_dir(folder) else {
+        return Vec::new();
+    };
+    entries
+        .flatten()
+        .filter(|e| e.file_type().is_ok_and(|t| t.is_file()))
+        .filter_map(|e| {
+            let name = e.file_name().into_string().ok()?;
+            let (stem, extension) = name.rsplit_once('.')?;
+            let image = ["png", "jpg", "jpeg"].contains(&extension.to_ascii_lowercase().as_str());
+            let stamp = stem
+                .bytes()
+                .all(|b| b.is_ascii_digit())
+                .then(|| stem.parse().ok())??;
+            image.then_some((stamp, name))
+        })
+        .collect()
+}
+
+/// Live frames as a run's option.
+#[derive(Clone, Default)]
+pub struct FrameFeed(pub Arc<LiveFrames>);
+
+impl std::fmt::Debug for FrameFeed {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "FrameFeed({} frames)", self.0.len())
+    }
+}
+
+impl PartialEq for FrameFeed {
+    fn eq(&self, other: &Self) -> bool {
+        Arc::ptr_eq(&self.0, &other.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn frames_are_taken_as_they_appear_in_stamp_order() {
+        let dir = tempfile::tempdir().expect("dir");
+        let frames = Arc::new(LiveFrames::default());
+        let watcher = frames.watch(dir.path().to_path_buf(), 100);
+        std::fs::write(dir.path().join("50.png"), b"x").expect("write");
+        std::fs::write(dir.path().join("200.png"), b"x").expect("write");
+        std::fs::write(dir.path().join("300.png.tmp"), b"x").expect("write");
+        std::fs::write(dir.path().join("notes.txt"), b"x").expect("write");
+        assert_eq!(frames.wait_for(0), Some((200, "200.png".into())));
+        std::thread::sleep(Duration::from_millis(30));
+        std::fs::write(dir.path().join("150.jpg"), b"x").expect("write");
+        std::fs::write(dir.path().join("400.JPG"), b"x").expect("write");
+        assert_eq!(frames.wait_for(1), Some((400, "400.JPG".into())));
+        std::thread::sleep(Duration::from_millis(30));
+        assert_eq!(frames.set_aside(), 1, "150 arrived after 400");
+        assert_eq!(
+            frames.len(),
+            2,
+            "50 is before the handoff; the temporary file is no frame"
+        );
+        frames.end();
+        assert_eq!(frames.wait_for(2), None);
+        watcher.join().expect("joined");
+    }
+}
