@@ -15,7 +15,7 @@ BUILD  := --release
 VANSPR := target/release/vanspr
 DEMO   := build/demo
 
-.PHONY: setup build test test-cluster demo bench bench-quick bench-cruise bench-thesis bench-lost bench-scale clean fuzz
+.PHONY: setup build test test-cluster demo bench bench-quick bench-cruise bench-thesis bench-lost bench-live bench-scale clean fuzz
 
 setup:
 	@bash scripts/setup.sh
@@ -57,6 +57,12 @@ bench-quick: build
 # `make bench`.
 bench-thesis: build
 	$(CARGO) run $(BUILD) -q -p vanspr-bench -- thesis
+
+# The demo run flown as a replay and with --realtime side by side: frame latency against the
+# frame interval, output age, and the two nav.csv compared (about a minute; docs/live.md).
+# Outside `make bench`.
+bench-live: build
+	$(CARGO) run $(BUILD) -q -p vanspr-bench -- live
 
 # Lost handoffs: scenarios/lost-approach.toml, lost by 0.5 to 3 km, beside the same
 # runs handed off to 15 m (scenarios/lost-approach-15m.toml); global capture's table.

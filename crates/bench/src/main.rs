@@ -17,6 +17,7 @@ const SEED_REPLICA: &str = "scenarios/seed-replica.toml";
 
 mod faults;
 mod front_ends;
+mod live;
 mod lost;
 mod package_open;
 mod straight_calibrated;
@@ -552,6 +553,16 @@ fn main() {
             Ok(v) => write_results("lost_suite", v),
             Err(e) => {
                 eprintln!("vanspr-bench: lost: {e:#}");
+                std::process::exit(2);
+            }
+        }
+        return;
+    }
+    if args.get(1).map(String::as_str) == Some("live") {
+        match live::run_live() {
+            Ok(v) => write_results("live", v),
+            Err(e) => {
+                eprintln!("vanspr-bench: live: {e:#}");
                 std::process::exit(2);
             }
         }
