@@ -222,8 +222,9 @@ fn fly_aided(
     };
     let log_dir = request.log.display();
     Ok(match request.aiding {
-        // Free inertial with the barometer: the vertical channel held, the rest unaided.
-        Aiding::Ins if crate::baro::uses_baro(log, options) => Some(
+        // Free inertial with the barometer: the vertical channel held, the rest unaided; or
+        // flown live, which the reference flown alongside is not.
+        Aiding::Ins if crate::baro::uses_baro(log, options) || options.realtime.is_some() => Some(
             fly_baro_inertial(log, options, progress, checkpoint_dir)
                 .with_context(|| format!("cannot fly {log_dir}"))?,
         ),

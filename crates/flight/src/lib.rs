@@ -73,8 +73,9 @@ pub fn fly_free(log: &RunLog, options: &RunOptions) -> Result<RunOutput, FlightE
     )
 }
 
-/// Inertial aided by the log's barometer alone (`baro0/`): the vertical channel held, the
-/// horizontal free.
+/// Inertial aided by the log's barometer alone (`baro0/`, where the run uses it): the
+/// vertical channel held, the horizontal free. Unlike [`fly_free`], paced where the run is
+/// live.
 pub fn fly_baro_inertial(
     log: &RunLog,
     options: &RunOptions,
