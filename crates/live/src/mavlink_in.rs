@@ -10,12 +10,13 @@
 //! and a first row far from the handoff. [`SILENCE_ENDS_S`] without a row ends the stream: the flight is over.
 
 use std::collections::BTreeMap;
+use std::net::UdpSocket;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use mavlink::dialects::common::{HighresImuUpdatedFlags, MavMessage};
 use mavlink::error::MessageReadError;
-use mavlink::MavConnection;
+use mavlink::MavlinkReader;
 use nalgebra::Vector3;
 use vanspr_flight::imu_feed::LiveImu;
 use vanspr_inertial::ImuSample;
@@ -124,10 +125,13 @@ impl Stream {
 
 /// A MAVLink listener, bound and ready.
 pub struct ImuReceiver {
-    connection: Box<dyn MavConnection<MavMessage> + Send + Sync>,
+    socket: UdpSocket,
     address: String,
     first_row_within_s: f64,
 }
+
+/// How long one wait for a datagram lasts before the silence is looked at.
+const RECEIVE_TIMEOUT: Duration = Duration::from_millis(50);
 
 impl ImuReceiver {
     /// Listen on `udp:HOST:PORT`, waiting at most `first_row_within_s` for the first IMU
@@ -136,11 +140,11 @@ impl ImuReceiver {
         let host_port = address.strip_prefix("udp:").ok_or_else(|| {
             anyhow::anyhow!("--imu-mavlink {address}: give udp:HOST:PORT (MAVLink over UDP)")
         })?;
-        let mut connection = mavlink::connect::<MavMessage>(&format!("udpin:{host_port}"))
+        let socket = UdpSocket::bind(host_port)
+            .and_then(|s| s.set_read_timeout(Some(RECEIVE_TIMEOUT)).map(|()| s))
             .map_err(|e| anyhow::anyhow!("--imu-mavlink {address}: cannot listen there: {e}"))?;
-        connection.set_allow_recv_any_version(true);
         Ok(Self {
-            connection: Box::new(connection),
+            socket,
             address: address.to_string(),
             first_row_within_s,
         })
@@ -166,20 +170,40 @@ impl ImuReceiver {
         let mut last_row_at: Option<Instant> = None;
         let mut others: BTreeMap<String, usize> = BTreeMap::new();
         let mut undecodable = 0usize;
+        let mut datagram = vec![0u8; 65_536];
         let result = loop {
-            match self.connection.try_recv() {
-                Ok((_, message)) => match reading(&message) {
-                    Some(r) => match stream.take(r) {
-                        Ok(Some(row)) => {
-                            feed.push(row);
-                            last_row_at = Some(Instant::now());
+            match self.socket.recv(&mut datagram) {
+                Ok(n) => {
+                    // Each datagram is parsed on its own: a damaged one cannot swallow the
+                    // messages of the next.
+                    let messages = messages_in(&datagram[..n], &mut undecodable);
+                    let mut failed = None;
+                    for message in messages {
+                        match reading(&message) {
+                            Some(r) => match stream.take(r) {
+                                Ok(Some(row)) => {
+                                    feed.push(row);
+                                    last_row_at = Some(Instant::now());
+                                }
+                                Ok(None) => {}
+                                Err(e) => {
+                                    failed = Some(e);
+                                    break;
+                                }
+                            },
+                            None => *others.entry(message_name(&message)).or_default() += 1,
                         }
-                        Ok(None) => {}
-                        Err(e) => break Err(e),
-                    },
-                    None => *others.entry(message_name(&message)).or_default() += 1,
-                },
-                Err(MessageReadError::Io(e)) if e.kind() == std::io::ErrorKind::WouldBlock => {
+                    }
+                    if let Some(e) = failed {
+                        break Err(e);
+                    }
+                }
+                Err(e)
+                    if matches!(
+                        e.kind(),
+                        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                    ) =>
+                {
                     let silent = last_row_at.map_or(started.elapsed(), |at| at.elapsed());
                     match last_row_at {
                         Some(_) if silent.as_secs_f64() >= SILENCE_ENDS_S => break Ok(()),
@@ -197,14 +221,10 @@ impl ImuReceiver {
                                 self.address, self.first_row_within_s
                             ));
                         }
-                        _ => std::thread::sleep(Duration::from_micros(500)),
+                        _ => {}
                     }
                 }
-                Err(MessageReadError::Io(e)) => {
-                    break Err(format!("{}: cannot receive: {e}", self.address))
-                }
-                // A frame that fails its CRC or is of no known message is skipped.
-                Err(MessageReadError::Parse(_)) => undecodable += 1,
+                Err(e) => break Err(format!("{}: cannot receive: {e}", self.address)),
             }
         };
         for (why, n) in &stream.set_aside {
@@ -215,6 +235,22 @@ impl ImuReceiver {
         }
         result
     }
+}
+
+/// The messages of one datagram, MAVLink 1 or 2, CRC-checked; a frame that does not decode
+/// (a bad CRC, a message of no known kind) is counted in `undecodable` and skipped.
+fn messages_in(datagram: &[u8], undecodable: &mut usize) -> Vec<MavMessage> {
+    let mut reader = MavlinkReader::new(datagram);
+    let mut messages = Vec::new();
+    // Every attempt consumes at least a byte, so this many bound the loop.
+    for _ in 0..=datagram.len() {
+        match reader.read_any_message::<MavMessage>() {
+            Ok((_, message)) => messages.push(message),
+            Err(MessageReadError::Parse(_)) => *undecodable += 1,
+            Err(MessageReadError::Io(_)) => break,
+        }
+    }
+    messages
 }
 
 fn message_name(message: &MavMessage) -> String {
@@ -255,6 +291,56 @@ mod tests {
         assert!(jump.contains("clock jumps"), "{jump}");
         assert_eq!(s.set_aside["at or before the handoff"], 1);
         assert_eq!(s.set_aside["not after the row before"], 1);
+    }
+
+    /// Datagrams of garbage and a message of no IMU before two HIGHRES_IMU: the garbage is
+    /// skipped, the other message named nowhere but counted, and both rows taken; the
+    /// stream ends after its silence.
+    #[test]
+    fn garbage_on_the_port_is_skipped_and_the_imu_rows_taken() {
+        use mavlink::dialects::common::{HEARTBEAT_DATA, HIGHRES_IMU_DATA};
+        use mavlink::{MavConnection, MavHeader, MavlinkVersion};
+        let port = std::net::UdpSocket::bind("127.0.0.1:0")
+            .and_then(|s| s.local_addr())
+            .expect("a free port")
+            .port();
+        let receiver = ImuReceiver::bind(&format!("udp:127.0.0.1:{port}"), 5.0).expect("bound");
+        let feed = Arc::new(LiveImu::default());
+        let handle = receiver.spawn(Arc::clone(&feed), 1_000_000_000);
+        let raw = std::net::UdpSocket::bind("127.0.0.1:0").expect("a socket");
+        for garbage in [
+            &[0xFDu8, 0xFF, 0, 0, 0, 1, 1, 105][..],
+            &[0u8; 40],
+            &[0xFE; 3],
+        ] {
+            raw.send_to(garbage, ("127.0.0.1", port)).expect("sent");
+        }
+        let mut sender =
+            mavlink::connect::<MavMessage>(&format!("udpout:127.0.0.1:{port}")).expect("a sender");
+        sender.set_protocol_version(MavlinkVersion::V2);
+        let header = MavHeader::default();
+        sender
+            .send(&header, &MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()))
+            .expect("sent");
+        for (k, t_us) in [1_010_000u64, 1_020_000].into_iter().enumerate() {
+            let imu = HIGHRES_IMU_DATA {
+                time_usec: t_us,
+                zacc: -9.8,
+                xgyro: 0.01 * (k + 1) as f32,
+                fields_updated: HighresImuUpdatedFlags::all(),
+                ..HIGHRES_IMU_DATA::default()
+            };
+            sender
+                .send(&header, &MavMessage::HIGHRES_IMU(imu))
+                .expect("sent");
+        }
+        handle.join().expect("the receiver ends");
+        assert_eq!(feed.failure(), None);
+        let rows = feed.arrived_from(0);
+        assert_eq!(rows.len(), 2);
+        assert_eq!(rows[0].t_ns, 1_010_000_000);
+        assert_eq!(rows[0].interval_start_ns, 1_000_000_000);
+        assert!((rows[1].w_radps.x - 0.02).abs() < 1e-7 && (rows[1].f_mps2.z + 9.8).abs() < 1e-6);
     }
 
     #[test]
