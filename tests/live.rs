@@ -393,6 +393,53 @@ fn a_live_run_serves_mavlink_to_pymavlink_and_nmea_to_gpsd_as_it_flies() {
     }
 }
 
+/// A live run of `log_dir` listening for its IMU on a free UDP port, fed by pymavlink sending
+/// `sent_log`'s rows with `sender_args`: the run's exit and its standard error.
+fn fly_beside_pymavlink(
+    log_dir: &Path,
+    sent_log: &Path,
+    out: &Path,
+    fly_args: &[&str],
+    sender_args: &[&str],
+) -> (std::process::ExitStatus, String) {
+    let port = free_udp_port();
+    let mut run = Reaped(
+        Command::new(env!("CARGO_BIN_EXE_vanspr"))
+            .args([
+                "fly",
+                "--log",
+                log_dir.to_str().expect("utf-8"),
+                "--realtime",
+            ])
+            .args(fly_args)
+            .args(["--imu-mavlink", &format!("udp:127.0.0.1:{port}")])
+            .args(["--out", out.to_str().expect("utf-8")])
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("vanspr starts"),
+    );
+    let mut run_stderr = BufReader::new(run.0.stderr.take().expect("stderr"));
+    let mut line = String::new();
+    run_stderr.read_line(&mut line).expect("a line");
+    assert!(line.contains("listening for the IMU"), "{line}");
+    let sent = Command::new(python())
+        .arg(sender_script())
+        .arg(sent_log)
+        .arg(port.to_string())
+        .args(sender_args)
+        .output()
+        .expect("the sender runs");
+    assert!(sent.status.success(), "{}", stderr(&sent));
+    let mut rest = String::new();
+    std::io::Read::read_to_string(&mut run_stderr, &mut rest).expect("vanspr's stderr");
+    (run.0.wait().expect("vanspr ends"), rest)
+}
+
+fn sender_script() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/reference/mavlink_send_imu.py")
+}
+
 /// pymavlink, sending a log's IMU rows as HIGHRES_IMU at the log's pace, drives a live run
 /// over a copy of the log without `imu0/data.csv`: its solution is the replay's byte for byte
 /// (the log's values rounded to the float32 the messages carry, for both).
@@ -400,9 +447,8 @@ fn a_live_run_serves_mavlink_to_pymavlink_and_nmea_to_gpsd_as_it_flies() {
 fn pymavlink_sending_highres_imu_drives_a_live_run_to_the_replays_solution() {
     let dir = tempfile::tempdir().expect("dir");
     let log = landmarks_log(dir.path());
-    let sender = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/reference/mavlink_send_imu.py");
     let rounded = Command::new(python())
-        .arg(&sender)
+        .arg(sender_script())
         .arg(&log)
         .arg("--round-only")
         .output()
@@ -430,33 +476,9 @@ fn pymavlink_sending_highres_imu_drives_a_live_run_to_the_replays_solution() {
     for folder in ["cam0", "baro0", "truth"] {
         copy_tree(&log.join(folder), &live_log.join(folder));
     }
-    let port = free_udp_port();
     let live = dir.path().join("live");
-    let mut run = Reaped(
-        Command::new(env!("CARGO_BIN_EXE_vanspr"))
-            .args(["fly", "--log", live_log.to_str().expect("utf-8")])
-            .args(["--update", "landmarks", "--realtime"])
-            .args(["--imu-mavlink", &format!("udp:127.0.0.1:{port}")])
-            .args(["--out", live.to_str().expect("utf-8")])
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("vanspr starts"),
-    );
-    let mut run_stderr = BufReader::new(run.0.stderr.take().expect("stderr"));
-    let mut line = String::new();
-    run_stderr.read_line(&mut line).expect("a line");
-    assert!(line.contains("listening for the IMU"), "{line}");
-    let sent = Command::new(python())
-        .arg(&sender)
-        .arg(&log)
-        .arg(port.to_string())
-        .output()
-        .expect("the sender runs");
-    assert!(sent.status.success(), "{}", stderr(&sent));
-    let mut rest = String::new();
-    std::io::Read::read_to_string(&mut run_stderr, &mut rest).expect("vanspr's stderr");
-    let status = run.0.wait().expect("vanspr ends");
+    let (status, rest) =
+        fly_beside_pymavlink(&live_log, &log, &live, &["--update", "landmarks"], &[]);
     assert!(status.success(), "{rest}");
     let summary = summary(&live);
     let rows = csv_rows(&log.join("imu0/data.csv")).len();
@@ -552,41 +574,15 @@ fn live_outputs_and_inputs_that_cannot_be_opened_are_refused_by_name() {
 fn a_mavlink_imu_that_never_comes_or_jumps_ends_the_run_with_its_error() {
     let dir = tempfile::tempdir().expect("dir");
     let log = landmarks_log(dir.path());
-    let sender = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/reference/mavlink_send_imu.py");
     for (extra, expected) in [
         (["--heartbeats-only", "3"], "no HIGHRES_IMU or SCALED_IMU"),
         (["--jump-after", "300"], "the IMU's clock jumps"),
     ] {
-        let port = free_udp_port();
         let out = dir
             .path()
             .join(format!("out-{}", extra[0].trim_start_matches('-')));
-        let mut run = Reaped(
-            Command::new(env!("CARGO_BIN_EXE_vanspr"))
-                .args(["fly", "--log", log.to_str().expect("utf-8")])
-                .args(["--update", "landmarks", "--realtime", "--imu-wait-s", "2"])
-                .args(["--imu-mavlink", &format!("udp:127.0.0.1:{port}")])
-                .args(["--out", out.to_str().expect("utf-8")])
-                .stdout(Stdio::null())
-                .stderr(Stdio::piped())
-                .spawn()
-                .expect("vanspr starts"),
-        );
-        let mut run_stderr = BufReader::new(run.0.stderr.take().expect("stderr"));
-        let mut line = String::new();
-        run_stderr.read_line(&mut line).expect("a line");
-        assert!(line.contains("listening for the IMU"), "{line}");
-        let sent = Command::new(python())
-            .arg(&sender)
-            .arg(&log)
-            .arg(port.to_string())
-            .args(extra)
-            .output()
-            .expect("the sender runs");
-        assert!(sent.status.success(), "{}", stderr(&sent));
-        let mut rest = String::new();
-        std::io::Read::read_to_string(&mut run_stderr, &mut rest).expect("vanspr's stderr");
-        let status = run.0.wait().expect("vanspr ends");
+        let fly_args = ["--update", "landmarks", "--imu-wait-s", "2"];
+        let (status, rest) = fly_beside_pymavlink(&log, &log, &out, &fly_args, &extra);
         assert!(!status.success(), "{extra:?}: the run succeeded");
         assert!(rest.contains(expected), "{extra:?}: {rest}");
         if extra[0] == "--jump-after" {

@@ -343,6 +343,62 @@ mod tests {
         assert!((rows[1].w_radps.x - 0.02).abs() < 1e-7 && (rows[1].f_mps2.z + 9.8).abs() < 1e-6);
     }
 
+    /// 20,000 datagrams of random bytes and of a valid HIGHRES_IMU frame with bytes changed,
+    /// cut or repeated go through the datagram parser without a panic, and no changed frame
+    /// decodes unless its CRC still checks.
+    #[test]
+    fn damaged_and_random_datagrams_never_panic_the_parser() {
+        use mavlink::dialects::common::HIGHRES_IMU_DATA;
+        use mavlink::{MAVLinkV2MessageRaw, MavHeader};
+        let mut raw = MAVLinkV2MessageRaw::new();
+        let imu = HIGHRES_IMU_DATA {
+            time_usec: 1_010_000,
+            zacc: -9.8,
+            fields_updated: HighresImuUpdatedFlags::all(),
+            ..HIGHRES_IMU_DATA::default()
+        };
+        raw.serialize_message(MavHeader::default(), &MavMessage::HIGHRES_IMU(imu));
+        let valid = raw.raw_bytes().to_vec();
+        let mut undecodable = 0;
+        assert_eq!(messages_in(&valid, &mut undecodable).len(), 1);
+        // xorshift64: a fixed sequence, so that a failure repeats.
+        let mut state = 0x9E37_79B9_7F4A_7C15u64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        for case in 0..20_000 {
+            let datagram: Vec<u8> = match case % 4 {
+                0 => (0..next() % 300).map(|_| next() as u8).collect(),
+                1 => {
+                    let mut d = valid.clone();
+                    let at = (next() as usize) % d.len();
+                    d[at] ^= 1 << (next() % 8);
+                    d
+                }
+                2 => valid[..(next() as usize) % valid.len()].to_vec(),
+                _ => {
+                    let mut d = valid.repeat(1 + (next() % 3) as usize);
+                    let at = (next() as usize) % d.len();
+                    d[at] = next() as u8;
+                    d
+                }
+            };
+            for message in messages_in(&datagram, &mut undecodable) {
+                // A frame that decodes has a checked CRC: its reading is the sent one or none.
+                if let Some((t_ns, _, f)) = reading(&message) {
+                    assert!(
+                        t_ns == 1_010_000_000 || case % 4 == 0,
+                        "case {case}: {t_ns}"
+                    );
+                    assert!(f.iter().all(|v| v.is_finite()) || case % 4 == 0);
+                }
+            }
+        }
+    }
+
     #[test]
     fn a_first_row_far_from_the_handoff_names_the_clock() {
         let err = stream().take(at(60_000_000_000)).expect_err("far");
