@@ -161,6 +161,12 @@ fn print_result(
             ms(&live["output_age_ms"]["p50"]),
             ms(&live["output_age_ms"]["p99"]),
         );
+        if live["send_errors"].as_u64().unwrap_or(0) > 0 {
+            eprintln!(
+                "vanspr: warning: {} outputs could not be sent, e.g. {}",
+                live["send_errors"], live["send_error_examples"]
+            );
+        }
     }
 }
 
