@@ -218,11 +218,18 @@ pub fn run(args: &FlyArgs) -> Result<()> {
             if aiding == Aiding::Landmarks {
                 bail!("--frames-live takes frames to see with: --update landmarks reads cam0/landmarks.csv, known ahead");
             }
+            let frames_dir = args.log.join("cam0/data");
+            if !frames_dir.is_dir() {
+                bail!(
+                    "--frames-live: {} is not a folder; the camera's process writes its frames there",
+                    frames_dir.display()
+                );
+            }
             let run_toml = args.log.join("run.toml");
             let handoff_ns = vanspr_runlog::RunToml::read(&run_toml)?.init.timestamp_ns;
             let feed = FrameFeed::default();
             options.frame_feed = Some(feed.clone());
-            Some(feed.0.watch(args.log.join("cam0/data"), handoff_ns))
+            Some(feed.0.watch(frames_dir, handoff_ns))
         }
         false => None,
     };

@@ -557,6 +557,28 @@ fn live_outputs_and_inputs_that_cannot_be_opened_are_refused_by_name() {
         );
         assert!(!out.exists(), "{extra:?} left an output");
     }
+    // Live frames need the folder the camera writes into.
+    let no_frames = dir.path().join("no-frames");
+    std::fs::create_dir_all(no_frames.join("imu0")).expect("mkdir");
+    for file in ["run.toml", "imu0/sensor.yaml"] {
+        std::fs::copy(log.join(file), no_frames.join(file)).expect("copy");
+    }
+    let run = vanspr(&[
+        "fly",
+        "--log",
+        no_frames.to_str().expect("utf-8"),
+        "--mode",
+        "ins",
+        "--realtime",
+        "--frames-live",
+        "--out",
+        out.to_str().expect("utf-8"),
+    ]);
+    assert!(
+        stderr(&run).contains("cam0/data is not a folder"),
+        "{}",
+        stderr(&run)
+    );
     // The live outputs need a live run.
     let run = vanspr(&[
         "fly",
