@@ -422,6 +422,26 @@ pub struct FlyArgs {
     /// that a late frame is still ahead of it (needs --realtime; every frame is scheduled).
     #[arg(long, requires = "realtime")]
     pub frames_live: bool,
+    /// Take the frames live from a camera OpenCV opens (its index, as 0 for /dev/video0:
+    /// each frame stamped by the run's clock as it is grabbed) or from a video played at its
+    /// own pace (a path: each frame stamped the handoff plus its container time plus
+    /// --video-offset); they are recorded into the output's frames/ (needs --realtime).
+    #[arg(
+        long,
+        value_name = "INDEX|VIDEO",
+        requires = "realtime",
+        conflicts_with = "frames_live"
+    )]
+    pub frames_device: Option<String>,
+    /// Seconds after the handoff that a --frames-device video's start stands at.
+    #[arg(
+        long,
+        value_name = "S",
+        default_value_t = 0.0,
+        requires = "frames_device",
+        allow_negative_numbers = true
+    )]
+    pub video_offset: f64,
     /// How long --imu-mavlink waits for the first IMU message, seconds.
     #[arg(long, value_name = "S", default_value_t = vanspr_live::mavlink_in::FIRST_ROW_WITHIN_S, requires = "imu_mavlink")]
     pub imu_wait_s: f64,

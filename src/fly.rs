@@ -4,7 +4,7 @@ use std::io::IsTerminal;
 
 use anyhow::{bail, Result};
 use vanspr_flight::folder::{fly_to_folder, Aiding, FlyRequest, Program};
-use vanspr_flight::frame_feed::FrameFeed;
+use vanspr_flight::frame_feed::{FrameDevice, FrameFeed};
 use vanspr_flight::imu_feed::ImuFeed;
 use vanspr_flight::realtime::{Realtime, MAX_OUTPUT_HZ};
 use vanspr_flight::solution::Endgame;
@@ -210,14 +210,40 @@ pub fn run(args: &FlyArgs) -> Result<()> {
         }
         None => None,
     };
+    let live_frames_flag = match (args.frames_live, &args.frames_device) {
+        (true, _) => Some("--frames-live"),
+        (false, Some(_)) => Some("--frames-device"),
+        (false, None) => None,
+    };
+    if let Some(flag) = live_frames_flag {
+        if args.schedule != vanspr_flight::Schedule::EveryFrame || args.rate.is_some() {
+            bail!("{flag} takes every frame as it comes: --schedule and --rate need the frames known ahead");
+        }
+        if aiding == Aiding::Landmarks {
+            bail!("{flag} takes frames to see with: --update landmarks reads cam0/landmarks.csv, known ahead");
+        }
+    }
+    let frames_device = match &args.frames_device {
+        Some(spec) => {
+            if !args.video_offset.is_finite() {
+                bail!(
+                    "--video-offset must be a number of seconds, got {}",
+                    args.video_offset
+                );
+            }
+            options.frame_feed = Some(FrameFeed::default());
+            Some(match spec.parse::<i32>() {
+                Ok(index) => FrameDevice::Camera(index),
+                Err(_) => FrameDevice::Video {
+                    path: spec.into(),
+                    offset_s: args.video_offset,
+                },
+            })
+        }
+        None => None,
+    };
     let _watcher = match args.frames_live {
         true => {
-            if args.schedule != vanspr_flight::Schedule::EveryFrame || args.rate.is_some() {
-                bail!("--frames-live takes every frame as it comes: --schedule and --rate need the frames known ahead");
-            }
-            if aiding == Aiding::Landmarks {
-                bail!("--frames-live takes frames to see with: --update landmarks reads cam0/landmarks.csv, known ahead");
-            }
             let frames_dir = args.log.join("cam0/data");
             if !frames_dir.is_dir() {
                 bail!(
@@ -241,6 +267,7 @@ pub fn run(args: &FlyArgs) -> Result<()> {
         grid_r: matches!(aiding, Aiding::Grid(_)).then(|| format!("{:?}", args.grid_r)),
         options,
         out: args.out.clone(),
+        frames_device,
     };
     let program = Program {
         version: env!("CARGO_PKG_VERSION"),

@@ -789,3 +789,105 @@ fn frames_written_into_the_folder_as_the_run_flies_are_taken_as_they_appear() {
         }
     }
 }
+
+/// A video played as a camera device (`--frames-device`, through OpenCV's videoio) feeds a
+/// live run: every frame of it is recorded into the output's `frames/` and taken, and they
+/// aid the run beyond free inertial. FFmpeg's command line writes the video from a simulated
+/// run's frames at the camera's rate, so their stamps are the container's, not the
+/// simulator's jittered ones.
+#[test]
+fn a_video_played_as_a_camera_device_aids_a_live_run() {
+    let dir = tempfile::tempdir().expect("dir");
+    let (world, suite) = range_world_and_tower_suite(dir.path(), 29, "");
+    let runs = dir.path().join("runs");
+    let sim = vanspr(&[
+        "sim",
+        suite.to_str().expect("utf-8"),
+        "--out",
+        runs.to_str().expect("utf-8"),
+        "--quiet",
+    ]);
+    assert!(sim.status.success(), "{}", stderr(&sim));
+    let log = runs.join("tower-00");
+    let frames: Vec<(i64, String)> = csv_rows(&log.join("cam0/data.csv"))
+        .into_iter()
+        .map(|r| (r[0].parse().expect("stamp"), r[1].clone()))
+        .collect();
+    let sequence = dir.path().join("sequence");
+    std::fs::create_dir_all(&sequence).expect("mkdir");
+    for (k, (_, name)) in frames.iter().enumerate() {
+        std::fs::copy(
+            log.join("cam0/data").join(name),
+            sequence.join(format!("{k:05}.png")),
+        )
+        .expect("copy");
+    }
+    let video = dir.path().join("camera.mkv");
+    let encoded = Command::new("ffmpeg")
+        .args(["-loglevel", "error", "-framerate", "3", "-i"])
+        .arg(sequence.join("%05d.png"))
+        .args(["-c:v", "ffv1", "-pix_fmt", "gray"])
+        .arg(&video)
+        .output()
+        .expect("ffmpeg is installed by scripts/setup.sh");
+    assert!(encoded.status.success(), "ffmpeg: {}", stderr(&encoded));
+
+    let live_log = dir.path().join("live-log");
+    for file in [
+        "run.toml",
+        "imu0/sensor.yaml",
+        "imu0/data.csv",
+        "cam0/sensor.yaml",
+    ] {
+        std::fs::create_dir_all(live_log.join(file).parent().expect("folder")).expect("mkdir");
+        std::fs::copy(log.join(file), live_log.join(file)).expect("copy");
+    }
+    copy_tree(&log.join("truth"), &live_log.join("truth"));
+    let handoff_ns: i64 = toml::from_str::<toml::Value>(
+        &std::fs::read_to_string(log.join("run.toml")).expect("run.toml"),
+    )
+    .expect("toml")["init"]["timestamp_ns"]
+        .as_integer()
+        .expect("the handoff's stamp");
+    let offset_s = format!("{}", (frames[0].0 - handoff_ns) as f64 * 1e-9);
+    let live = dir.path().join("live");
+    let run = vanspr(&[
+        "fly",
+        "--log",
+        live_log.to_str().expect("utf-8"),
+        "--world",
+        world.to_str().expect("utf-8"),
+        "--realtime",
+        "--frames-device",
+        video.to_str().expect("utf-8"),
+        "--video-offset",
+        &offset_s,
+        "--out",
+        live.to_str().expect("utf-8"),
+        "--quiet",
+    ]);
+    assert!(run.status.success(), "{}", stderr(&run));
+    let flown = summary(&live);
+    let input = &flown["live"]["frames_input"];
+    assert_eq!(input["device_failure"], serde_json::Value::Null, "{input}");
+    assert_eq!(input["frames"], frames.len(), "{input}");
+    let recorded = std::fs::read_dir(live.join("frames"))
+        .expect("frames/")
+        .count();
+    assert_eq!(recorded, frames.len(), "frames recorded");
+    let used = flown["frames_used"].as_u64().expect("frames used") as usize;
+    assert!(
+        used * 2 > frames.len(),
+        "{used} of {} frames used",
+        frames.len()
+    );
+    let aided = flown["endgame"]["spherical_m"].as_f64().expect("endgame");
+    let free = flown["free_inertial_endgame"]["spherical_m"]
+        .as_f64()
+        .expect("free");
+    assert!(aided < free, "{aided} m aided against {free} m free");
+    eprintln!(
+        "a video as the camera: {used} of {} frames used, endgame {aided:.1} m against {free:.1} m free",
+        frames.len()
+    );
+}

@@ -71,6 +71,9 @@ pub struct FlyRequest {
     pub options: RunOptions,
     /// The output folder; None: `out/<run name>`.
     pub out: Option<PathBuf>,
+    /// A camera or video whose frames a live run takes as they come, recorded into the
+    /// output's `frames/` (with `options.frame_feed` and `options.realtime`).
+    pub frames_device: Option<crate::frame_feed::FrameDevice>,
 }
 
 /// What a flown run left: its summary as written, its endgame and free inertial's, the
@@ -132,6 +135,36 @@ pub fn fly_to_folder(
     // Free inertial flies on a second thread beside the aided run's set-up (the world read,
     // the renderer's shaders compiled), which leaves a core idle otherwise. Each flight's
     // numbers are its own either way.
+    // A live camera's frames go into the output, where the run takes them as they come.
+    let device_threads = match (
+        &request.frames_device,
+        &options.frame_feed,
+        &options.realtime,
+    ) {
+        (Some(device), Some(feed), Some(realtime)) => {
+            let Some(camera) = log.camera.as_ref() else {
+                bail!(
+                    "{}: --frames-device needs cam0/sensor.yaml, the camera's model",
+                    request.log.display()
+                );
+            };
+            let folder = out.join("frames");
+            std::fs::create_dir_all(&folder)
+                .with_context(|| format!("cannot create {}", folder.display()))?;
+            let handoff_ns = log.run.init.timestamp_ns;
+            let watcher = feed.0.watch(folder.clone(), handoff_ns);
+            let recorder = crate::frame_feed::record_device(
+                device.clone(),
+                folder,
+                realtime.clone(),
+                handoff_ns,
+                camera.sensor.resolution,
+                std::sync::Arc::clone(&feed.0),
+            );
+            vec![watcher, recorder]
+        }
+        _ => Vec::new(),
+    };
     let (free, aided) = std::thread::scope(|scope| {
         let free = scope.spawn(|| clock.time("free inertial", || fly_free(&log, options)));
         let aided = fly_aided(request, &log, &out, progress, &clock);
@@ -140,6 +173,14 @@ pub fn fly_to_folder(
             .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
         (free, aided)
     });
+    if let Some(feed) = &options.frame_feed {
+        // Whatever ended the run, the device and its watcher stop before the output is
+        // written.
+        feed.0.end();
+    }
+    for thread in device_threads {
+        let _ = thread.join();
+    }
     let free = free.with_context(|| format!("cannot fly {}", request.log.display()))?;
     let mut output = aided?;
     if let Some(output) = output.as_mut() {
@@ -161,6 +202,17 @@ pub fn fly_to_folder(
     );
     if let Some(frames) = &output.live_frames {
         summary["live"] = live_summary(frames, &log, served);
+        if let Some(feed) = &request.options.frame_feed {
+            summary["live"]["frames_input"] = json!({
+                "frames": feed.0.len(),
+                "set_aside_out_of_order": feed.0.set_aside(),
+                "folder": match request.frames_device {
+                    Some(_) => Some("frames/".to_string()),
+                    None => feed.0.folder().map(|f| f.display().to_string()),
+                },
+                "device_failure": feed.0.device_failure(),
+            });
+        }
         if let Some(feed) = &request.options.imu_feed {
             summary["live"]["imu_input"] =
                 json!({ "rows": feed.0.len(), "set_aside": feed.0.notes() });

@@ -26,6 +26,8 @@ struct Seen {
     frames: Vec<(i64, String)>,
     ended: bool,
     set_aside: usize,
+    /// Why the device that fills the folder stopped, where it failed.
+    device_failure: Option<String>,
 }
 
 /// Frames arriving in a folder, shared by its watcher, the frame reader and the loop.
@@ -34,6 +36,8 @@ pub struct LiveFrames {
     seen: Mutex<Seen>,
     signal: Condvar,
     stop: AtomicBool,
+    /// The folder watched.
+    folder: std::sync::OnceLock<PathBuf>,
 }
 
 impl LiveFrames {
@@ -70,6 +74,16 @@ impl LiveFrames {
         self.lock().set_aside
     }
 
+    /// The folder the frames appear in, once it is watched.
+    pub fn folder(&self) -> Option<&Path> {
+        self.folder.get().map(PathBuf::as_path)
+    }
+
+    /// Why the device filling the folder failed, if it did.
+    pub fn device_failure(&self) -> Option<String> {
+        self.lock().device_failure.clone()
+    }
+
     /// No more frames: the run is over.
     pub fn end(&self) {
         self.stop.store(true, Ordering::Relaxed);
@@ -95,6 +109,7 @@ impl LiveFrames {
     /// Watch `folder` on a thread of its own until [`Self::end`], taking the frames stamped
     /// after `after_ns`.
     pub fn watch(self: &Arc<Self>, folder: PathBuf, after_ns: i64) -> std::thread::JoinHandle<()> {
+        let _ = self.folder.set(folder.clone());
         let frames = Arc::clone(self);
         std::thread::spawn(move || {
             let mut known: BTreeSet<String> = BTreeSet::new();
@@ -114,6 +129,84 @@ impl LiveFrames {
             }
         })
     }
+}
+
+/// A camera, or a video played as one, whose frames a live run takes as they come.
+#[derive(Clone, Debug, PartialEq)]
+pub enum FrameDevice {
+    /// A camera OpenCV opens by index (`/dev/video<index>`): each frame stamped by the run's
+    /// clock as it is grabbed.
+    Camera(i32),
+    /// A video file played at its own pace: each frame stamped the handoff plus its container
+    /// time plus `offset_s`.
+    Video {
+        /// The file.
+        path: PathBuf,
+        /// Seconds added to each frame's container time after the handoff.
+        offset_s: f64,
+    },
+}
+
+/// Record the frames `device` gives into `folder` as `<stamp>.png`, each written under a
+/// temporary name and renamed, on a thread of its own, until the device gives no more or the
+/// feed ends; a frame not of `resolution` stops it. A device that fails is recorded in `feed`
+/// (`LiveFrames::device_failure`); the run goes on, coasting.
+pub fn record_device(
+    device: FrameDevice,
+    folder: PathBuf,
+    realtime: crate::realtime::Realtime,
+    handoff_ns: i64,
+    resolution: [u32; 2],
+    feed: Arc<LiveFrames>,
+) -> std::thread::JoinHandle<()> {
+    std::thread::spawn(move || {
+        if !realtime.wait_until_unless(handoff_ns, &feed.stop) {
+            return;
+        }
+        let mut visit = |frame: vanspr_vision::video::VideoFrame| -> Result<(), String> {
+            if feed.stop.load(Ordering::Relaxed) {
+                return Err("the run ended".into());
+            }
+            let size = [frame.gray.width(), frame.gray.height()];
+            if size != resolution {
+                return Err(format!(
+                    "frame {} is {}x{}; cam0/sensor.yaml says {}x{}",
+                    frame.index, size[0], size[1], resolution[0], resolution[1]
+                ));
+            }
+            let stamp_ns = match &device {
+                FrameDevice::Camera(_) => realtime.now_ns().unwrap_or(handoff_ns),
+                FrameDevice::Video { offset_s, .. } => {
+                    let stamp_ns =
+                        handoff_ns + ((frame.container_time_s + offset_s) * 1e9).round() as i64;
+                    if !realtime.wait_until_unless(stamp_ns, &feed.stop) {
+                        return Err("the run ended".into());
+                    }
+                    stamp_ns
+                }
+            };
+            let partial = folder.join(format!("{stamp_ns}.png.part"));
+            frame
+                .gray
+                .save_with_format(&partial, image::ImageFormat::Png)
+                .map_err(|e| format!("{}: {e}", partial.display()))?;
+            std::fs::rename(&partial, folder.join(format!("{stamp_ns}.png")))
+                .map_err(|e| format!("{}: {e}", partial.display()))
+        };
+        let read = match &device {
+            FrameDevice::Camera(index) => {
+                vanspr_vision::video::for_each_camera_frame(*index, &mut visit)
+            }
+            FrameDevice::Video { path, .. } => {
+                vanspr_vision::video::for_each_video_frame(path, &mut visit)
+            }
+        };
+        if let Err(e) = read {
+            if !feed.stop.load(Ordering::Relaxed) {
+                feed.lock().device_failure = Some(e.to_string());
+            }
+        }
+    })
 }
 
 /// The frames in `folder` now: regular files named `<stamp ns>.<png|jpg|jpeg>`.

@@ -85,7 +85,11 @@ impl FrameReader {
         let stop = Arc::new(AtomicBool::new(false));
         let stop_here = Arc::clone(&stop);
         let live_frames = plan.live_frames.clone();
-        let frames_dir = log.dir.join("cam0/data");
+        let frames_dir = plan
+            .live_frames
+            .as_ref()
+            .and_then(|f| f.0.folder().map(Path::to_path_buf))
+            .unwrap_or_else(|| log.dir.join("cam0/data"));
         let mut next_frame: Box<dyn FnMut() -> Option<(i64, PathBuf)> + Send> =
             match plan.live_frames.clone() {
                 Some(feed) => {

@@ -54,8 +54,33 @@ pub fn for_each_video_frame(
     path: &Path,
     visit: &mut dyn FnMut(VideoFrame) -> Result<(), String>,
 ) -> Result<usize, VisionError> {
-    let name = path.display().to_string();
-    let mut capture = open(path)?;
+    let capture = open(path)?;
+    read_frames(capture, &path.display().to_string(), visit)
+}
+
+/// Call `visit` with every frame camera `index` gives (`/dev/video<index>` through V4L2 on
+/// Linux) until it gives no more or `visit` fails; the number of frames. A camera that does
+/// not open is an error naming it. The container time of a camera's frame is what its driver
+/// states, often nothing: a live run stamps device frames by its own clock.
+pub fn for_each_camera_frame(
+    index: i32,
+    visit: &mut dyn FnMut(VideoFrame) -> Result<(), String>,
+) -> Result<usize, VisionError> {
+    let name = format!("camera {index}");
+    let capture = videoio::VideoCapture::new(index, videoio::CAP_ANY)?;
+    if !capture.is_opened()? {
+        return Err(VisionError::Input(format!(
+            "{name}: OpenCV cannot open it (no such device, or it is busy)"
+        )));
+    }
+    read_frames(capture, &name, visit)
+}
+
+fn read_frames(
+    mut capture: videoio::VideoCapture,
+    name: &str,
+    visit: &mut dyn FnMut(VideoFrame) -> Result<(), String>,
+) -> Result<usize, VisionError> {
     let mut frame = Mat::default();
     let mut gray = Mat::default();
     let mut index = 0usize;
