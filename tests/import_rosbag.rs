@@ -116,17 +116,7 @@ fn every_mcap_conformance_case_reads_to_its_stated_messages() {
 
 /// The range world and one simulated approach with rendered frames and a barometer.
 fn world_and_log(dir: &Path) -> (PathBuf, PathBuf) {
-    let (world, suite) = crate::util::range_world_and_tower_suite(dir, 11, "[baro]\n");
-    let runs = dir.join("runs");
-    let sim = vanspr(&[
-        "sim",
-        suite.to_str().expect("utf-8"),
-        "--out",
-        runs.to_str().expect("utf-8"),
-        "--quiet",
-    ]);
-    assert!(sim.status.success(), "{}", stderr(&sim));
-    (world, runs.join("tower-00"))
+    crate::util::tower_run(dir, 11, "[baro]\n")
 }
 
 /// Flown tight without the barometer: its pressure altitudes come back through a pressure in

@@ -690,17 +690,7 @@ fn a_live_run_whose_frames_stop_coasts_and_says_so() {
 #[test]
 fn frames_written_into_the_folder_as_the_run_flies_are_taken_as_they_appear() {
     let dir = tempfile::tempdir().expect("dir");
-    let (world, suite) = range_world_and_tower_suite(dir.path(), 23, "");
-    let runs = dir.path().join("runs");
-    let sim = vanspr(&[
-        "sim",
-        suite.to_str().expect("utf-8"),
-        "--out",
-        runs.to_str().expect("utf-8"),
-        "--quiet",
-    ]);
-    assert!(sim.status.success(), "{}", stderr(&sim));
-    let log = runs.join("tower-00");
+    let (world, log) = tower_run(dir.path(), 23, "");
     let world_arg = world.to_str().expect("utf-8");
     let replay = dir.path().join("replay");
     let flown = vanspr(&[
@@ -715,29 +705,14 @@ fn frames_written_into_the_folder_as_the_run_flies_are_taken_as_they_appear() {
     ]);
     assert!(flown.status.success(), "{}", stderr(&flown));
 
-    let live_log = dir.path().join("live-log");
-    for file in [
-        "run.toml",
-        "imu0/sensor.yaml",
-        "imu0/data.csv",
-        "cam0/sensor.yaml",
-    ] {
-        std::fs::create_dir_all(live_log.join(file).parent().expect("folder")).expect("mkdir");
-        std::fs::copy(log.join(file), live_log.join(file)).expect("copy");
-    }
-    copy_tree(&log.join("truth"), &live_log.join("truth"));
+    let live_log = live_copy_without_frames(&log, &dir.path().join("live-log"));
     let frames_dir = live_log.join("cam0/data");
     std::fs::create_dir_all(&frames_dir).expect("mkdir");
     let frames: Vec<(i64, String)> = csv_rows(&log.join("cam0/data.csv"))
         .into_iter()
         .map(|r| (r[0].parse().expect("stamp"), r[1].clone()))
         .collect();
-    let handoff_ns: i64 = toml::from_str::<toml::Value>(
-        &std::fs::read_to_string(log.join("run.toml")).expect("run.toml"),
-    )
-    .expect("toml")["init"]["timestamp_ns"]
-        .as_integer()
-        .expect("the handoff's stamp");
+    let handoff_ns = handoff_ns(&log);
 
     let live = dir.path().join("live");
     let mut run = Reaped(
@@ -798,17 +773,7 @@ fn frames_written_into_the_folder_as_the_run_flies_are_taken_as_they_appear() {
 #[test]
 fn a_video_played_as_a_camera_device_aids_a_live_run() {
     let dir = tempfile::tempdir().expect("dir");
-    let (world, suite) = range_world_and_tower_suite(dir.path(), 29, "");
-    let runs = dir.path().join("runs");
-    let sim = vanspr(&[
-        "sim",
-        suite.to_str().expect("utf-8"),
-        "--out",
-        runs.to_str().expect("utf-8"),
-        "--quiet",
-    ]);
-    assert!(sim.status.success(), "{}", stderr(&sim));
-    let log = runs.join("tower-00");
+    let (world, log) = tower_run(dir.path(), 29, "");
     let frames: Vec<(i64, String)> = csv_rows(&log.join("cam0/data.csv"))
         .into_iter()
         .map(|r| (r[0].parse().expect("stamp"), r[1].clone()))
@@ -832,23 +797,8 @@ fn a_video_played_as_a_camera_device_aids_a_live_run() {
         .expect("ffmpeg is installed by scripts/setup.sh");
     assert!(encoded.status.success(), "ffmpeg: {}", stderr(&encoded));
 
-    let live_log = dir.path().join("live-log");
-    for file in [
-        "run.toml",
-        "imu0/sensor.yaml",
-        "imu0/data.csv",
-        "cam0/sensor.yaml",
-    ] {
-        std::fs::create_dir_all(live_log.join(file).parent().expect("folder")).expect("mkdir");
-        std::fs::copy(log.join(file), live_log.join(file)).expect("copy");
-    }
-    copy_tree(&log.join("truth"), &live_log.join("truth"));
-    let handoff_ns: i64 = toml::from_str::<toml::Value>(
-        &std::fs::read_to_string(log.join("run.toml")).expect("run.toml"),
-    )
-    .expect("toml")["init"]["timestamp_ns"]
-        .as_integer()
-        .expect("the handoff's stamp");
+    let live_log = live_copy_without_frames(&log, &dir.path().join("live-log"));
+    let handoff_ns = handoff_ns(&log);
     let offset_s = format!("{}", (frames[0].0 - handoff_ns) as f64 * 1e-9);
     let live = dir.path().join("live");
     let run = vanspr(&[
@@ -890,4 +840,28 @@ fn a_video_played_as_a_camera_device_aids_a_live_run() {
         "a video as the camera: {used} of {} frames used, endgame {aided:.1} m against {free:.1} m free",
         frames.len()
     );
+}
+
+/// `log` copied to `to` but for its frames (`cam0/data.csv` and `cam0/data/`), which a live
+/// run takes as they come.
+fn live_copy_without_frames(log: &Path, to: &Path) -> PathBuf {
+    for file in [
+        "run.toml",
+        "imu0/sensor.yaml",
+        "imu0/data.csv",
+        "cam0/sensor.yaml",
+    ] {
+        std::fs::create_dir_all(to.join(file).parent().expect("folder")).expect("mkdir");
+        std::fs::copy(log.join(file), to.join(file)).expect("copy");
+    }
+    copy_tree(&log.join("truth"), &to.join("truth"));
+    to.to_path_buf()
+}
+
+/// The handoff's stamp in `log`'s `run.toml`, ns.
+fn handoff_ns(log: &Path) -> i64 {
+    toml::from_str::<toml::Value>(&std::fs::read_to_string(log.join("run.toml")).expect("run.toml"))
+        .expect("toml")["init"]["timestamp_ns"]
+        .as_integer()
+        .expect("the handoff's stamp")
 }

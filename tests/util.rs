@@ -76,3 +76,19 @@ pub fn python() -> PathBuf {
     );
     python
 }
+
+/// The range world and the simulated tower run of the one-run suite drawn from `seed` (with
+/// `extra` tables), its frames rendered: the world package and the run's log.
+pub fn tower_run(dir: &Path, seed: u64, extra: &str) -> (PathBuf, PathBuf) {
+    let (world, suite) = range_world_and_tower_suite(dir, seed, extra);
+    let runs = dir.join("runs");
+    let sim = vanspr(&[
+        "sim",
+        suite.to_str().expect("utf-8"),
+        "--out",
+        runs.to_str().expect("utf-8"),
+        "--quiet",
+    ]);
+    assert!(sim.status.success(), "{}", stderr(&sim));
+    (world, runs.join("tower-00"))
+}
