@@ -191,12 +191,18 @@ fn a_live_run_serves_mavlink_to_pymavlink_and_nmea_to_gpsd_as_it_flies() {
     );
     wait_for_listener(nmea, Duration::from_secs(20));
     let _gpsd = Reaped(
-        Command::new("gpsd")
-            .args(["-N", "-n", "-S", &gpsd_port.to_string()])
-            .arg(format!("tcp://127.0.0.1:{nmea}"))
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("gpsd is installed (scripts/setup.sh installs it)"),
+        // Debian puts the daemon in /usr/sbin, which a user's PATH may lack.
+        Command::new(
+            ["/usr/sbin/gpsd", "/usr/local/sbin/gpsd"]
+                .into_iter()
+                .find(|p| Path::new(p).exists())
+                .unwrap_or("gpsd"),
+        )
+        .args(["-N", "-n", "-S", &gpsd_port.to_string()])
+        .arg(format!("tcp://127.0.0.1:{nmea}"))
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("gpsd is installed (scripts/setup.sh installs it)"),
     );
     wait_for_listener(gpsd_port, Duration::from_secs(10));
     let reports = dir.path().join("gpspipe.json");
