@@ -188,12 +188,20 @@ fn compared_with_free(aided_m: f64, free_m: f64) -> String {
 pub fn run(args: &FlyArgs) -> Result<()> {
     let aiding = aiding(args)?;
     let mut options = run_options(args)?;
+    // The handoff's stamp, where a live stream needs it to know which of its rows and frames
+    // come after it.
+    let handoff_ns = match args.imu_mavlink.is_some() || args.frames_live {
+        true => Some(
+            vanspr_runlog::RunToml::read(&args.log.join("run.toml"))?
+                .init
+                .timestamp_ns,
+        ),
+        false => None,
+    };
     // The IMU from an autopilot: listening before the run starts, so that a port in use
     // stops it at once.
     let _receiver = match &args.imu_mavlink {
         Some(address) => {
-            let run_toml = args.log.join("run.toml");
-            let handoff_ns = vanspr_runlog::RunToml::read(&run_toml)?.init.timestamp_ns;
             if !(args.imu_wait_s.is_finite() && args.imu_wait_s > 0.0) {
                 bail!(
                     "--imu-wait-s must be a positive number of seconds, got {}",
@@ -206,7 +214,10 @@ pub fn run(args: &FlyArgs) -> Result<()> {
             if !args.quiet {
                 eprintln!("vanspr: listening for the IMU on {address}");
             }
-            Some(receiver.spawn(std::sync::Arc::clone(&feed.0), handoff_ns))
+            Some(receiver.spawn(
+                std::sync::Arc::clone(&feed.0),
+                handoff_ns.unwrap_or_default(),
+            ))
         }
         None => None,
     };
@@ -251,11 +262,9 @@ pub fn run(args: &FlyArgs) -> Result<()> {
                     frames_dir.display()
                 );
             }
-            let run_toml = args.log.join("run.toml");
-            let handoff_ns = vanspr_runlog::RunToml::read(&run_toml)?.init.timestamp_ns;
             let feed = FrameFeed::default();
             options.frame_feed = Some(feed.clone());
-            Some(feed.0.watch(frames_dir, handoff_ns))
+            Some(feed.0.watch(frames_dir, handoff_ns.unwrap_or_default()))
         }
         false => None,
     };

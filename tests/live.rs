@@ -143,17 +143,7 @@ fn a_live_run_serves_mavlink_to_pymavlink_and_nmea_to_gpsd_as_it_flies() {
     let log = landmarks_log(dir.path());
     let log_arg = log.to_str().expect("utf-8");
     let replay = dir.path().join("replay");
-    let flown = vanspr(&[
-        "fly",
-        "--log",
-        log_arg,
-        "--update",
-        "landmarks",
-        "--out",
-        replay.to_str().expect("utf-8"),
-        "--quiet",
-    ]);
-    assert!(flown.status.success(), "{}", stderr(&flown));
+    fly_ok(&log, &replay, &["--update", "landmarks"]);
 
     let (udp, nmea, gpsd_port) = (free_udp_port(), free_tcp_port(), free_tcp_port());
     let messages = dir.path().join("mavlink.jsonl");
@@ -461,17 +451,7 @@ fn pymavlink_sending_highres_imu_drives_a_live_run_to_the_replays_solution() {
         .expect("the sender runs");
     assert!(rounded.status.success(), "{}", stderr(&rounded));
     let replay = dir.path().join("replay");
-    let flown = vanspr(&[
-        "fly",
-        "--log",
-        log.to_str().expect("utf-8"),
-        "--update",
-        "landmarks",
-        "--out",
-        replay.to_str().expect("utf-8"),
-        "--quiet",
-    ]);
-    assert!(flown.status.success(), "{}", stderr(&flown));
+    fly_ok(&log, &replay, &["--update", "landmarks"]);
 
     // The live folder: everything but the IMU rows.
     let live_log = dir.path().join("live-log");
@@ -655,18 +635,7 @@ fn a_live_run_whose_frames_stop_coasts_and_says_so() {
         std::fs::write(&path, kept.join("\n") + "\n").expect("cut");
     }
     let out = dir.path().join("live");
-    let run = vanspr(&[
-        "fly",
-        "--log",
-        log.to_str().expect("utf-8"),
-        "--update",
-        "landmarks",
-        "--realtime",
-        "--out",
-        out.to_str().expect("utf-8"),
-        "--quiet",
-    ]);
-    assert!(run.status.success(), "{}", stderr(&run));
+    fly_ok(&log, &out, &["--update", "landmarks", "--realtime"]);
     let sent = sent_rows(&out.join("live.csv"));
     let last_frame_ns = csv_rows(&log.join("cam0/data.csv"))
         .iter()
@@ -699,17 +668,7 @@ fn frames_written_into_the_folder_as_the_run_flies_are_taken_as_they_appear() {
     let (world, log) = tower_run(dir.path(), 23, "");
     let world_arg = world.to_str().expect("utf-8");
     let replay = dir.path().join("replay");
-    let flown = vanspr(&[
-        "fly",
-        "--log",
-        log.to_str().expect("utf-8"),
-        "--world",
-        world_arg,
-        "--out",
-        replay.to_str().expect("utf-8"),
-        "--quiet",
-    ]);
-    assert!(flown.status.success(), "{}", stderr(&flown));
+    fly_ok(&log, &replay, &["--world", world_arg]);
 
     let live_log = live_copy_without_frames(&log, &dir.path().join("live-log"));
     let frames_dir = live_log.join("cam0/data");
@@ -807,22 +766,19 @@ fn a_video_played_as_a_camera_device_aids_a_live_run() {
     let handoff_ns = handoff_ns(&log);
     let offset_s = format!("{}", (frames[0].0 - handoff_ns) as f64 * 1e-9);
     let live = dir.path().join("live");
-    let run = vanspr(&[
-        "fly",
-        "--log",
-        live_log.to_str().expect("utf-8"),
-        "--world",
-        world.to_str().expect("utf-8"),
-        "--realtime",
-        "--frames-device",
-        video.to_str().expect("utf-8"),
-        "--video-offset",
-        &offset_s,
-        "--out",
-        live.to_str().expect("utf-8"),
-        "--quiet",
-    ]);
-    assert!(run.status.success(), "{}", stderr(&run));
+    fly_ok(
+        &live_log,
+        &live,
+        &[
+            "--world",
+            world.to_str().expect("utf-8"),
+            "--realtime",
+            "--frames-device",
+            video.to_str().expect("utf-8"),
+            "--video-offset",
+            &offset_s,
+        ],
+    );
     let flown = summary(&live);
     let input = &flown["live"]["frames_input"];
     assert_eq!(input["device_failure"], serde_json::Value::Null, "{input}");
@@ -870,4 +826,13 @@ fn handoff_ns(log: &Path) -> i64 {
         .expect("toml")["init"]["timestamp_ns"]
         .as_integer()
         .expect("the handoff's stamp")
+}
+
+/// `vanspr fly --log LOG EXTRA --out OUT --quiet`, which must succeed.
+fn fly_ok(log: &Path, out: &Path, extra: &[&str]) {
+    let mut args = vec!["fly", "--log", log.to_str().expect("utf-8")];
+    args.extend_from_slice(extra);
+    args.extend(["--out", out.to_str().expect("utf-8"), "--quiet"]);
+    let run = vanspr(&args);
+    assert!(run.status.success(), "{}", stderr(&run));
 }

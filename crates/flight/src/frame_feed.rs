@@ -231,20 +231,7 @@ fn listed(folder: &Path) -> Vec<(i64, String)> {
 }
 
 /// Live frames as a run's option.
-#[derive(Clone, Default)]
-pub struct FrameFeed(pub Arc<LiveFrames>);
-
-impl std::fmt::Debug for FrameFeed {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "FrameFeed({} frames)", self.0.len())
-    }
-}
-
-impl PartialEq for FrameFeed {
-    fn eq(&self, other: &Self) -> bool {
-        Arc::ptr_eq(&self.0, &other.0)
-    }
-}
+pub type FrameFeed = crate::realtime::Shared<LiveFrames>;
 
 #[cfg(test)]
 mod tests {

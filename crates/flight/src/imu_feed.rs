@@ -2,7 +2,7 @@
 //! stream's, arriving as the autopilot sends them (`vanspr fly --imu-mavlink`). Reading a
 //! live row that has not arrived waits for it; a stream that has ended has no more.
 
-use std::sync::{Arc, Condvar, Mutex, MutexGuard};
+use std::sync::{Condvar, Mutex, MutexGuard};
 
 use vanspr_inertial::ImuSample;
 use vanspr_runlog::RunLog;
@@ -157,20 +157,7 @@ impl ImuRows for LiveImu {
 }
 
 /// A live IMU stream as a run's option.
-#[derive(Clone, Default)]
-pub struct ImuFeed(pub Arc<LiveImu>);
-
-impl std::fmt::Debug for ImuFeed {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "ImuFeed({} rows)", self.0.len())
-    }
-}
-
-impl PartialEq for ImuFeed {
-    fn eq(&self, other: &Self) -> bool {
-        Arc::ptr_eq(&self.0, &other.0)
-    }
-}
+pub type ImuFeed = crate::realtime::Shared<LiveImu>;
 
 /// The rows a run reads: the live stream where it has one, else the log's.
 pub fn imu_rows<'a>(log: &'a RunLog, options: &'a RunOptions) -> &'a dyn ImuRows {
@@ -183,6 +170,7 @@ pub fn imu_rows<'a>(log: &'a RunLog, options: &'a RunOptions) -> &'a dyn ImuRows
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::sync::Arc;
     use nalgebra::Vector3;
 
     fn row(t_ns: i64) -> ImuSample {

@@ -119,6 +119,29 @@ impl Realtime {
     }
 }
 
+/// A stream shared by its source and a run, as one of the run's options: options compare
+/// equal when they share the very stream.
+#[derive(Default)]
+pub struct Shared<T>(pub Arc<T>);
+
+impl<T> Clone for Shared<T> {
+    fn clone(&self) -> Self {
+        Self(Arc::clone(&self.0))
+    }
+}
+
+impl<T> PartialEq for Shared<T> {
+    fn eq(&self, other: &Self) -> bool {
+        Arc::ptr_eq(&self.0, &other.0)
+    }
+}
+
+impl<T> std::fmt::Debug for Shared<T> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Shared({})", std::any::type_name::<T>())
+    }
+}
+
 /// What became of one scheduled frame in a live run.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct FrameFate {
@@ -175,6 +198,17 @@ pub enum Health {
     Coasting,
     /// The updater flagged a divergence within the last [`INCONSISTENT_FOR_S`].
     Inconsistent,
+}
+
+impl Health {
+    /// Its name, as `live.csv` and `summary.json` write it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Health::Aided => "aided",
+            Health::Coasting => "coasting",
+            Health::Inconsistent => "inconsistent",
+        }
+    }
 }
 
 /// Seconds without an accepted update after which the estimate is coasting.

@@ -62,8 +62,6 @@ pub struct LiveFix {
     pub q_b_to_n: UnitQuaternion<f64>,
     /// Angular rate of the body, body axes, rad/s (the last row's, bias removed).
     pub w_body_radps: Vector3<f64>,
-    /// Covariance of position, NED, m^2.
-    pub cov_pos_ned_m2: Matrix3<f64>,
     /// Covariance of velocity, NED, (m/s)^2.
     pub cov_vel_ned: Matrix3<f64>,
     /// Covariance of position (NED) and attitude error in body axes (for small roll and
@@ -77,17 +75,19 @@ pub struct LiveFix {
     pub carried_s: f64,
 }
 
-/// The fix at the last of `rows`: `snapshot` carried forward through every row after its time
+/// The fix at the last of `rows` (in time order): `snapshot` carried forward through every row
+/// after its time
 /// (none: the filter's own estimate). The covariance is the filter's at the snapshot: over the
 /// fraction of a second a frame takes, the inertial error grows by far less than it.
 pub fn carry_forward(snapshot: &Snapshot, rows: &[ImuSample]) -> LiveFix {
-    let after: Vec<&ImuSample> = rows.iter().filter(|r| r.t_ns > snapshot.nav.t_ns).collect();
+    // The rows are in time order: those after the snapshot are found, not scanned for.
+    let after = &rows[rows.partition_point(|r| r.t_ns <= snapshot.nav.t_ns)..];
     let mut ins = Strapdown::resume(snapshot.nav, snapshot.mount, snapshot.imu, snapshot.history);
-    for row in &after {
+    for row in after {
         ins.step(row);
     }
     let nav = *ins.state();
-    let last = after.last().copied().or(snapshot.history.last.as_ref());
+    let last = after.last().or(snapshot.history.last.as_ref());
     let w_body_radps = last.map_or_else(Vector3::zeros, |row| {
         snapshot.mount.rot_s_to_b * (row.w_radps - snapshot.imu.gyro_bias_radps)
     });
@@ -110,7 +110,6 @@ pub fn carry_forward(snapshot: &Snapshot, rows: &[ImuSample]) -> LiveFix {
         v_ned_mps: nav.v_ned_mps,
         q_b_to_n: nav.q_b_to_n,
         w_body_radps,
-        cov_pos_ned_m2: p.fixed_view::<3, 3>(0, 0).into_owned(),
         cov_vel_ned: p.fixed_view::<3, 3>(3, 3).into_owned(),
         cov_pose,
         rate_var: rate_cov.diagonal(),
@@ -120,9 +119,14 @@ pub fn carry_forward(snapshot: &Snapshot, rows: &[ImuSample]) -> LiveFix {
 }
 
 impl LiveFix {
+    /// Covariance of position, NED, m^2: `cov_pose`'s first block.
+    pub fn cov_pos_ned_m2(&self) -> Matrix3<f64> {
+        self.cov_pose.fixed_view::<3, 3>(0, 0).into_owned()
+    }
+
     /// 1-sigma north, east and down, m.
     pub fn sigma_ned_m(&self) -> Vector3<f64> {
-        self.cov_pos_ned_m2.diagonal().map(|v| v.max(0.0).sqrt())
+        self.cov_pos_ned_m2().diagonal().map(|v| v.max(0.0).sqrt())
     }
 
     /// Horizontal accuracy, m: the root of the horizontal covariance's larger eigenvalue
@@ -134,7 +138,7 @@ impl LiveFix {
 
     /// Vertical accuracy, m (1 sigma).
     pub fn vertical_sigma_m(&self) -> f64 {
-        self.cov_pos_ned_m2[(2, 2)].max(0.0).sqrt()
+        self.cov_pose[(2, 2)].max(0.0).sqrt()
     }
 
     /// Speed accuracy, m/s: the 1-sigma of the ground speed along the velocity (the
@@ -154,9 +158,9 @@ impl LiveFix {
     /// semi-major axis's bearing from true north, degrees in [0, 180).
     pub fn error_ellipse(&self) -> (f64, f64, f64) {
         let (a, b, c) = (
-            self.cov_pos_ned_m2[(0, 0)],
-            self.cov_pos_ned_m2[(1, 1)],
-            self.cov_pos_ned_m2[(0, 1)],
+            self.cov_pose[(0, 0)],
+            self.cov_pose[(1, 1)],
+            self.cov_pose[(0, 1)],
         );
         let mean = 0.5 * (a + b);
         let half_diff = (0.25 * (a - b) * (a - b) + c * c).sqrt();
@@ -180,9 +184,12 @@ mod tests {
             v_ned_mps: Vector3::new(30.0, 40.0, 0.0),
             q_b_to_n: UnitQuaternion::identity(),
             w_body_radps: Vector3::zeros(),
-            cov_pos_ned_m2: cov_pos,
             cov_vel_ned: Matrix3::from_diagonal(&Vector3::new(0.09, 0.16, 0.01)),
-            cov_pose: Matrix6::identity(),
+            cov_pose: {
+                let mut pose = Matrix6::identity();
+                pose.fixed_view_mut::<3, 3>(0, 0).copy_from(&cov_pos);
+                pose
+            },
             rate_var: Vector3::zeros(),
             health: Health::Aided,
             carried_s: 0.0,

@@ -187,7 +187,7 @@ impl Output {
     /// Deliver the rows at their stamps and serve the solution until the filter is done.
     fn serve(mut self, snapshots: mpsc::Receiver<Snapshot>) -> OutputRecord {
         let period_ns = (1e9 / self.realtime.output_hz).round() as i64;
-        let mut record = OutputRecord::default();
+        let mut record = OutputRecord::new(&self.local);
         let mut latest: Option<Snapshot> = None;
         let mut delivered = 0usize;
         let mut last_output_ns: Option<i64> = None;
@@ -305,6 +305,6 @@ impl Output {
             nmea.send(&nmea::sentences(fix, utc.as_ref(), separation_m));
         }
         let age_ns = self.realtime.now_ns().map_or(0, |now| now - fix.t_ns);
-        record.push(fix, source, age_ns, &self.local);
+        record.push(fix, source, age_ns);
     }
 }

@@ -162,7 +162,7 @@ impl NmeaServer {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nalgebra::{Matrix3, Matrix6, UnitQuaternion, Vector3};
+    use nalgebra::{Matrix3, Matrix6, UnitQuaternion, Vector3, Vector6};
     use vanspr_geodesy::Geodetic;
 
     #[test]
@@ -190,9 +190,8 @@ mod tests {
             v_ned_mps: Vector3::new(0.0, 10.0, 0.0),
             q_b_to_n: UnitQuaternion::identity(),
             w_body_radps: Vector3::zeros(),
-            cov_pos_ned_m2: Matrix3::from_diagonal(&Vector3::new(4.0, 1.0, 9.0)),
             cov_vel_ned: Matrix3::identity(),
-            cov_pose: Matrix6::identity(),
+            cov_pose: Matrix6::from_diagonal(&Vector6::new(4.0, 1.0, 9.0, 1.0, 1.0, 1.0)),
             rate_var: Vector3::zeros(),
             health: Health::Coasting,
             carried_s: 0.0,

@@ -26,18 +26,27 @@ struct SentRow {
 }
 
 /// Every output sent, in order, and what the outputs refused.
-#[derive(Default)]
 pub struct OutputRecord {
     rows: Vec<SentRow>,
     send_errors: Vec<String>,
     send_error_count: usize,
-    origin: Option<vanspr_geodesy::Geodetic>,
+    /// Where ODOMETRY's local frame is anchored.
+    origin: vanspr_geodesy::Geodetic,
 }
 
 impl OutputRecord {
+    /// No output yet; ODOMETRY's positions are in `local`.
+    pub fn new(local: &LocalTangentFrame) -> Self {
+        Self {
+            rows: Vec::new(),
+            send_errors: Vec::new(),
+            send_error_count: 0,
+            origin: local.origin(),
+        }
+    }
+
     /// One output, `age_ns` old when sent.
-    pub fn push(&mut self, fix: &LiveFix, source: Source, age_ns: i64, local: &LocalTangentFrame) {
-        self.origin.get_or_insert(local.origin());
+    pub fn push(&mut self, fix: &LiveFix, source: Source, age_ns: i64) {
         self.rows.push(SentRow {
             fix: fix.clone(),
             source,
@@ -76,10 +85,7 @@ impl OutputRecord {
                 sigma.x,
                 sigma.y,
                 sigma.z,
-                serde_json::to_value(f.health)
-                    .ok()
-                    .and_then(|v| v.as_str().map(str::to_string))
-                    .unwrap_or_default(),
+                f.health.name(),
                 match row.source {
                     Source::Filter => "filter",
                     Source::Carried => "carried",
@@ -112,7 +118,7 @@ impl OutputRecord {
                 "max": percentile(&ages, 100.0),
             },
             "carried_ms": { "p50": percentile(&carried, 50.0), "p99": percentile(&carried, 99.0) },
-            "local_origin_deg_m": self.origin.map(|o| [o.lat_deg(), o.lon_deg(), o.h_m]),
+            "local_origin_deg_m": [self.origin.lat_deg(), self.origin.lon_deg(), self.origin.h_m],
             "send_errors": self.send_error_count,
             "send_error_examples": self.send_errors,
         })
