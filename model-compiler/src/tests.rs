@@ -92,6 +92,90 @@ fn the_real_dted_crop_is_within_its_bound_at_every_post() {
     assert!(covered && worst <= 4.0 + 1e-4, "worst {worst}");
 }
 
+/// hmm's own meshes of the same crop (pydelatin 0.4.0, its C++ triangulator, run on this
+/// crop's heights by `tests/reference/hmm_mesh.py`; `make bench` runs it beside ours): the
+/// triangle counts at 4, 1 and 0.5 m.
+#[test]
+fn the_real_dted_crop_meshes_to_hmm_triangle_count_within_its_bound() {
+    let tile = read_dted(&tiles("dted1-n00e006/n00_e006_3arc_v2.dt1")).expect("dted");
+    let crop = tile.crop(176, 176, 1025, 1025).expect("crop");
+    for (bound, hmm_triangles) in [(4.0, 129_854), (1.0, 179_386), (0.5, 188_538)] {
+        let tin = simplify(&crop, bound);
+        let (worst, covered) = verify(&crop, &tin);
+        assert!(
+            covered && worst <= bound + 1e-6,
+            "bound {bound}: worst {worst}"
+        );
+        assert!(
+            tin.triangles.len() <= hmm_triangles,
+            "bound {bound}: {} triangles, hmm {hmm_triangles}",
+            tin.triangles.len()
+        );
+    }
+}
+
+/// The mesh is a Delaunay triangulation of its vertices: spade's Delaunay triangulation of the
+/// same vertices has every edge the mesh has, but where four vertices lie on one circle (a
+/// grid's posts often do), where either diagonal is Delaunay.
+#[test]
+fn the_mesh_is_delaunay_as_spade_triangulates_its_vertices() {
+    use spade::{DelaunayTriangulation, Point2, Triangulation};
+    let tile = read_dted(&tiles("dted1-n00e006/n00_e006_3arc_v2.dt1")).expect("dted");
+    let crop = tile.crop(176, 176, 1025, 1025).expect("crop");
+    let tin = simplify(&crop, 4.0);
+    let ours: std::collections::BTreeSet<(u32, u32)> = tin
+        .triangles
+        .iter()
+        .flat_map(|t| (0..3).map(move |k| (t[k].min(t[(k + 1) % 3]), t[k].max(t[(k + 1) % 3]))))
+        .collect();
+    let mut spade_mesh: DelaunayTriangulation<Point2<f64>> = DelaunayTriangulation::new();
+    let mut ours_of = Vec::new();
+    for (i, v) in tin.vertices.iter().enumerate() {
+        let handle = spade_mesh.insert(Point2::new(v[0], v[1])).expect("finite");
+        if handle.index() >= ours_of.len() {
+            ours_of.resize(handle.index() + 1, usize::MAX);
+        }
+        ours_of[handle.index()] = i;
+    }
+    assert_eq!(
+        spade_mesh.num_vertices(),
+        tin.vertices.len(),
+        "a vertex twice"
+    );
+    assert_eq!(spade_mesh.num_inner_faces(), tin.triangles.len());
+    let cocircular = |a: [f64; 3], b: [f64; 3], c: [f64; 3], d: [f64; 3]| {
+        let q = [a, b, c, d].map(|p| [p[0] as i128 - d[0] as i128, p[1] as i128 - d[1] as i128]);
+        let lifted = q.map(|p| p[0] * p[0] + p[1] * p[1]);
+        q[0][0] * (q[1][1] * lifted[2] - lifted[1] * q[2][1])
+            - q[0][1] * (q[1][0] * lifted[2] - lifted[1] * q[2][0])
+            + lifted[0] * (q[1][0] * q[2][1] - q[1][1] * q[2][0])
+            == 0
+    };
+    let mut differing = 0;
+    for edge in spade_mesh.undirected_edges() {
+        let [a, b] = edge.vertices().map(|v| ours_of[v.fix().index()] as u32);
+        if ours.contains(&(a.min(b), a.max(b))) {
+            continue;
+        }
+        differing += 1;
+        let directed = edge.as_directed();
+        let across = [directed.opposite_vertex(), directed.rev().opposite_vertex()];
+        let [Some(c), Some(d)] = across.map(|v| v.map(|v| ours_of[v.fix().index()])) else {
+            panic!("a border edge of spade's that the mesh lacks");
+        };
+        let p = |i: usize| tin.vertices[i];
+        assert!(
+            cocircular(p(a as usize), p(b as usize), p(c), p(d)),
+            "spade's edge {a}-{b} is missing from the mesh and not a cocircular flip"
+        );
+    }
+    assert!(
+        differing < ours.len() / 4,
+        "{differing} of {} edges differ",
+        ours.len()
+    );
+}
+
 #[test]
 fn damaged_files_are_refused_with_the_reason() {
     let dir = std::env::temp_dir().join(format!("vworld-ingest-{}", std::process::id()));

@@ -161,8 +161,8 @@ fn tight_update_costs() -> serde_json::Value {
 }
 
 /// Terrain meshing of the reference crop: rows and columns 176-1200 of the DTED tile at
-/// three bounds, with the error verified at every post. Reference (pydelatin/hmm on
-/// this machine): 126,694 / 175,260 / 184,410 triangles in about 140-170 ms.
+/// three bounds, with the error verified at every post, beside hmm (pydelatin, its C++
+/// triangulator built for Python) meshing the same heights in the same run.
 fn meshing() -> serde_json::Value {
     let path = std::path::Path::new("tiles/dted1-n00e006/n00_e006_3arc_v2.dt1");
     let tile = match vworld::ingest::read_dted(path) {
@@ -175,14 +175,23 @@ fn meshing() -> serde_json::Value {
     let Some(crop) = tile.crop(176, 176, 1025, 1025) else {
         return serde_json::Value::Null;
     };
+    let bounds = [4.0, 1.0, 0.5];
+    let hmm = hmm_meshing(&crop, &bounds);
     println!();
-    println!("Terrain meshing, 1025 x 1025 DTED crop (median of 3; error checked at all 1,050,625 posts)");
+    println!("Terrain meshing, 1025 x 1025 DTED crop, beside hmm (pydelatin) in the same run (median of 3; each mesh's error checked at all 1,050,625 posts)");
     println!(
-        "  {:>9} {:>10} {:>10} {:>12} {:>16}",
-        "bound m", "triangles", "time ms", "max error m", "hmm reference"
+        "  {:>9} {:>10} {:>10} {:>12} {:>14} {:>12} {:>16} {:>12}",
+        "bound m",
+        "triangles",
+        "time ms",
+        "max error m",
+        "hmm triangles",
+        "hmm time ms",
+        "hmm max error m",
+        "time / hmm"
     );
     let mut out = Vec::new();
-    for (bound, reference) in [(4.0, 126_694), (1.0, 175_260), (0.5, 184_410)] {
+    for (k, bound) in bounds.into_iter().enumerate() {
         let mut times = Vec::new();
         let mut tin = None;
         for _ in 0..3 {
@@ -193,15 +202,27 @@ fn meshing() -> serde_json::Value {
         let Some(tin) = tin else { continue };
         let (worst, covered) = vworld::simplify::verify_at_every_post(&crop, &tin);
         let t = median(times);
+        let reference = hmm.as_ref().and_then(|h| h.get(k));
+        let (hmm_triangles, hmm_s, hmm_error) = match reference {
+            Some(r) => (
+                r["triangles"].as_u64(),
+                r["time_s"].as_f64(),
+                r["verified_max_error_m"].as_f64(),
+            ),
+            None => (None, None, None),
+        };
         println!(
-            "  {bound:>9.1} {:>10} {:>10.0} {:>12.3} {:>16}{}",
+            "  {bound:>9.1} {:>10} {:>10.0} {:>12.3} {:>14} {:>12} {:>16} {:>12}{}",
             tin.triangles.len(),
             t * 1e3,
             worst,
-            reference,
+            hmm_triangles.map_or("-".into(), |n| n.to_string()),
+            hmm_s.map_or("-".into(), |s| format!("{:.0}", s * 1e3)),
+            hmm_error.map_or("-".into(), |e| format!("{e:.6}")),
+            hmm_s.map_or("-".into(), |s| format!("{:.2}", t / s)),
             if covered { "" } else { "  (posts uncovered!)" }
         );
-        out.push(json!({ "bound_m": bound, "triangles": tin.triangles.len(), "time_s": t, "max_error_m": worst, "all_posts_covered": covered, "hmm_triangles": reference }));
+        out.push(json!({ "bound_m": bound, "triangles": tin.triangles.len(), "time_s": t, "max_error_m": worst, "all_posts_covered": covered, "hmm": reference }));
     }
     let manifest = std::path::Path::new("worlds/sao-tome/terrain.toml");
     let mut times = Vec::new();
@@ -223,6 +244,99 @@ fn meshing() -> serde_json::Value {
         out.push(json!({ "world": manifest.display().to_string(), "build_s": t }));
     }
     serde_json::Value::Array(out)
+}
+
+/// hmm's meshes of `field` at `bounds` (median of 3 each), from pydelatin in the project's
+/// Python (`make setup`); None, saying why, where it cannot run.
+fn hmm_meshing(
+    field: &vworld::ingest::Heightfield,
+    bounds: &[f64],
+) -> Option<Vec<serde_json::Value>> {
+    let python = std::path::Path::new("build/python/bin/python");
+    let heights =
+        std::env::temp_dir().join(format!("vanspr-bench-crop-{}.f32", std::process::id()));
+    let bytes: Vec<u8> = field
+        .heights_m
+        .iter()
+        .flat_map(|h| h.to_le_bytes())
+        .collect();
+    if let Err(e) = std::fs::write(&heights, bytes) {
+        eprintln!("vanspr-bench: hmm not run: {}: {e}", heights.display());
+        return None;
+    }
+    let output = std::process::Command::new(python)
+        .arg("tests/reference/hmm_mesh.py")
+        .arg(&heights)
+        .args([
+            field.width.to_string(),
+            field.height.to_string(),
+            "3".into(),
+        ])
+        .args(bounds.iter().map(|b| b.to_string()))
+        .output();
+    let mut meshes = Vec::new();
+    for k in 0..bounds.len() {
+        let mesh =
+            |part: &str| std::path::PathBuf::from(format!("{}.{k}.{part}", heights.display()));
+        meshes.push((
+            std::fs::read(mesh("vertices")),
+            std::fs::read(mesh("triangles")),
+        ));
+        let _ = std::fs::remove_file(mesh("vertices"));
+        let _ = std::fs::remove_file(mesh("triangles"));
+    }
+    let _ = std::fs::remove_file(&heights);
+    match output {
+        Ok(o) if o.status.success() => {
+            let mut results: Vec<serde_json::Value> = serde_json::from_slice(&o.stdout).ok()?;
+            // hmm's own error is measured in f32; its bound is verified here as ours is.
+            for (result, mesh) in results.iter_mut().zip(meshes) {
+                let (Ok(vertices), Ok(triangles)) = mesh else {
+                    continue;
+                };
+                let floats = |b: &[u8]| -> Vec<f32> {
+                    b.chunks_exact(4)
+                        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                        .collect()
+                };
+                let tin = vworld::simplify::Tin {
+                    vertices: floats(&vertices)
+                        .chunks_exact(3)
+                        .map(|v| [f64::from(v[0]), f64::from(v[1]), f64::from(v[2])])
+                        .collect(),
+                    triangles: triangles
+                        .chunks_exact(12)
+                        .map(|t| {
+                            [0, 4, 8]
+                                .map(|i| u32::from_le_bytes([t[i], t[i + 1], t[i + 2], t[i + 3]]))
+                        })
+                        .collect(),
+                    max_error_m: f64::NAN,
+                };
+                let (worst, covered) = vworld::simplify::verify_at_every_post(field, &tin);
+                result["verified_max_error_m"] = json!(worst);
+                result["all_posts_covered"] = json!(covered);
+            }
+            Some(results)
+        }
+        Ok(o) => {
+            eprintln!(
+                "vanspr-bench: hmm not run: {}",
+                String::from_utf8_lossy(&o.stderr)
+                    .lines()
+                    .last()
+                    .unwrap_or("")
+            );
+            None
+        }
+        Err(e) => {
+            eprintln!(
+                "vanspr-bench: hmm not run: {}: {e} (make setup)",
+                python.display()
+            );
+            None
+        }
+    }
 }
 
 /// The range world, built if missing, and a suite (`scenarios/seed-replica.toml` or
@@ -474,6 +588,11 @@ fn inertial_costs() -> serde_json::Value {
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
+    // `vanspr-bench meshing`: only the terrain meshing beside hmm.
+    if args.get(1).map(String::as_str) == Some("meshing") {
+        write_results("meshing", meshing());
+        return;
+    }
     // `vanspr-bench vision`: only the vision step's timings.
     if args.get(1).map(String::as_str) == Some("vision") {
         let value = vision();
