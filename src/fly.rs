@@ -271,6 +271,9 @@ pub fn run(args: &FlyArgs) -> Result<()> {
     let request = FlyRequest {
         log: args.log.clone(),
         world: args.world.clone(),
+        world_open: vanspr_world::OpenOptions {
+            imagery_budget_bytes: (args.world_memory_mb as usize) << 20,
+        },
         thesis_flat: args.thesis_flat,
         aiding,
         grid_r: matches!(aiding, Aiding::Grid(_)).then(|| format!("{:?}", args.grid_r)),

@@ -479,8 +479,9 @@ fn tiles_mosaic_to_the_whole_image_and_coarser_sources_nest_as_a_layer() {
         fine.levels, whole.levels,
         "the same grid and coverage at every level"
     );
-    assert_eq!(mosaic.imagery[0], single.imagery[0], "texel for texel");
-    let covered: usize = single.imagery[0]
+    let layer0 = |w: &vanspr_world::World| w.imagery.layer(0).expect("readable");
+    assert_eq!(layer0(&mosaic), layer0(&single), "texel for texel");
+    let covered: usize = layer0(&single)
         .iter()
         .map(|tile| tile[0].1.iter().filter(|c| **c == 255).count())
         .sum();
@@ -716,7 +717,8 @@ fn a_layer_wider_than_a_tile_is_cut_into_tiles_that_keep_its_texels() {
         layer.size
     );
     let [w, h] = layer.size;
-    let image = vanspr_world::imagery::untile(&world.imagery[0], 2048, 2, w, h);
+    let world_layer = world.imagery.layer(0).expect("readable");
+    let image = vanspr_world::imagery::untile(&world_layer, 2048, 2, w, h);
     let covered = image.coverage.iter().filter(|c| **c == 255).count() as f64 / (w * h) as f64;
     assert!(
         (covered - coarse.metadata.imagery_layers[0].levels[0].1).abs() < 0.01,
@@ -734,14 +736,14 @@ fn a_layer_wider_than_a_tile_is_cut_into_tiles_that_keep_its_texels() {
     };
     let l = &coarse.metadata.imagery_layers[0];
     let coarse_image = vanspr_world::imagery::untile(
-        &coarse.imagery[0],
+        &coarse.imagery.layer(0).expect("readable"),
         l.tile_texels,
         l.tiles[0],
         l.size[0],
         l.size[1],
     );
     assert!((mean(&image) - mean(&coarse_image)).abs() < 1.0);
-    for tile in &world.imagery[0] {
+    for tile in &world_layer {
         let finest = vanspr_world::imagery::Raster {
             width: 2048,
             height: 2048,

@@ -296,8 +296,8 @@ fn imagery_is_resampled_with_its_coverage_and_brightness() {
     assert_eq!(gsd, 1.0);
     assert!((covered - 0.714).abs() < 0.03, "covered {covered}");
     let [w, h] = info.size;
-    let image =
-        vanspr_world::imagery::untile(&world.imagery[0], info.tile_texels, info.tiles[0], w, h);
+    let layer = world.imagery.layer(0).expect("readable");
+    let image = vanspr_world::imagery::untile(&layer, info.tile_texels, info.tiles[0], w, h);
     let (gray, coverage) = (&image.gray, &image.coverage);
     let ours: Vec<f64> = gray
         .iter()
@@ -325,7 +325,7 @@ fn imagery_is_resampled_with_its_coverage_and_brightness() {
         "mean luma {ours_mean} vs source {source_mean}"
     );
     assert!(
-        world.imagery[0][0]
+        layer[0]
             .windows(2)
             .all(|w| w[1].0.len() * 4 == w[0].0.len()),
         "each level a quarter of the last"

@@ -61,6 +61,8 @@ pub struct FlyRequest {
     pub log: PathBuf,
     /// The world package, for the vision updates.
     pub world: Option<PathBuf>,
+    /// How it is opened (the memory its imagery may take).
+    pub world_open: vanspr_world::OpenOptions,
     /// The world flattened as the thesis's (`World::flattened`).
     pub thesis_flat: bool,
     /// How it is aided; a vision aiding needs `world`.
@@ -266,7 +268,9 @@ fn fly_aided(
             .world
             .clone()
             .context("a vision update needs a world package")?;
-        let world = clock.time("open world", || vanspr_world::World::open(&path))?;
+        let world = clock.time("open world", || {
+            vanspr_world::World::open_with(&path, &request.world_open)
+        })?;
         Ok(match request.thesis_flat {
             true => (path, world.flattened()),
             false => (path, world),

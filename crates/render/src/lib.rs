@@ -35,4 +35,7 @@ pub enum RenderError {
     /// A pose that cannot be drawn.
     #[error("{0}")]
     Pose(String),
+    /// The world's files could not be read (a damaged imagery tile, say).
+    #[error(transparent)]
+    World(#[from] vanspr_world::PackageError),
 }

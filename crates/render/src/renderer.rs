@@ -965,7 +965,7 @@ fn shader_source(layers: usize) -> String {
 fn check_layer(
     k: usize,
     info: &vanspr_world::metadata::ImageryLayer,
-    tiles: &vanspr_world::imagery::LayerTiles,
+    tile_count: usize,
     max_side: u32,
 ) -> Result<(), RenderError> {
     let side = info.tile_texels as u32;
@@ -977,20 +977,21 @@ fn check_layer(
             max_side
         )));
     }
-    let consistent = tiles.len() == columns * rows
-        && tiles.iter().all(|t| {
-            t.len() == info.levels.len()
-                && t.iter().enumerate().all(|(level, (g, c))| {
-                    let n = (side as usize >> level).max(1);
-                    g.len() == n * n && c.len() == n * n
-                })
-        });
-    if !consistent || tiles.is_empty() {
+    if tile_count != columns * rows || tile_count == 0 {
         return Err(RenderError::Size(format!(
-            "imagery layer {k}: its tiles' levels do not halve as a mip chain does"
+            "imagery layer {k}: {tile_count} tiles for a {columns} x {rows} grid"
         )));
     }
     Ok(())
+}
+
+/// Whether an imagery tile's levels halve as a mip chain of `levels` levels from `side` does.
+fn is_mip_chain(tile: &vanspr_world::TileLevels, side: usize, levels: usize) -> bool {
+    tile.len() == levels
+        && tile.iter().enumerate().all(|(level, (g, c))| {
+            let n = (side >> level).max(1);
+            g.len() == n * n && c.len() == n * n
+        })
 }
 
 fn upload_imagery(
@@ -1009,11 +1010,11 @@ fn upload_imagery(
     }
     let mut views = Vec::new();
     let mut frames = Vec::new();
-    for (k, (info, tiles)) in layers.iter().zip(&world.imagery).enumerate() {
+    for (k, info) in layers.iter().enumerate() {
         let side = info.tile_texels as u32;
         let [columns, rows] = info.tiles;
-        check_layer(k, info, tiles, limits.max_texture_dimension_2d)?;
-        views.push(packed_tiles(device, queue, side, columns, rows, tiles));
+        check_layer(k, info, world.imagery.tile_count(k), limits.max_texture_dimension_2d)?;
+        views.push(packed_tiles(device, queue, k, info, &world.imagery)?);
         let extent_m = side as f64 * info.texel_m;
         frames.push((
             info.north_m,
@@ -1049,18 +1050,19 @@ fn upload_imagery(
     Ok((group, frames))
 }
 
-/// One RG8 texture (luma, coverage) of a layer's `columns` x `rows` tiles (each its levels
-/// finest first, level k of side `side >> k`), every tile's level k interleaved and written
-/// at its place in mip k.
+/// One RG8 texture (luma, coverage) of layer `k`'s tiles (each its levels finest first, level
+/// j of side `side >> j`), every tile's level j interleaved and written at its place in mip j.
+/// Tiles are read from `imagery` one at a time, so a paged world holds one at a time here.
 fn packed_tiles(
     device: &wgpu::Device,
     queue: &wgpu::Queue,
-    side: u32,
-    columns: usize,
-    rows: usize,
-    tiles: &vanspr_world::imagery::LayerTiles,
-) -> wgpu::TextureView {
-    let levels = tiles[0].len() as u32;
+    k: usize,
+    info: &vanspr_world::metadata::ImageryLayer,
+    imagery: &vanspr_world::Imagery,
+) -> Result<wgpu::TextureView, RenderError> {
+    let side = info.tile_texels as u32;
+    let [columns, rows] = info.tiles;
+    let levels = info.levels.len() as u32;
     let texture = device.create_texture(&wgpu::TextureDescriptor {
         label: Some("imagery layer"),
         size: wgpu::Extent3d {
@@ -1075,10 +1077,18 @@ fn packed_tiles(
         usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
         view_formats: &[],
     });
-    for (index, tile) in tiles.iter().enumerate() {
+    for index in 0..columns * rows {
+        let tile = imagery
+            .tile(k, index)?
+            .filter(|t| is_mip_chain(t, side as usize, levels as usize))
+            .ok_or_else(|| {
+                RenderError::Size(format!(
+                    "imagery layer {k}: tile {index}'s levels do not halve as a mip chain does"
+                ))
+            })?;
         let (column, row) = ((index % columns) as u32, (index / columns) as u32);
-        for (k, (luma, coverage)) in tile.iter().enumerate() {
-            let n = (side >> k).max(1);
+        for (j, (luma, coverage)) in tile.iter().enumerate() {
+            let n = (side >> j).max(1);
             let texels: Vec<u8> = luma
                 .iter()
                 .zip(coverage)
@@ -1087,7 +1097,7 @@ fn packed_tiles(
             queue.write_texture(
                 wgpu::TexelCopyTextureInfo {
                     texture: &texture,
-                    mip_level: k as u32,
+                    mip_level: j as u32,
                     origin: wgpu::Origin3d {
                         x: column * n,
                         y: row * n,
@@ -1109,7 +1119,7 @@ fn packed_tiles(
             );
         }
     }
-    texture.create_view(&Default::default())
+    Ok(texture.create_view(&Default::default()))
 }
 
 /// An R8 texture whose mips are `levels` (width, height, texels), finest first.

@@ -77,7 +77,7 @@ fn marker_world(center_ne: [f64; 2], half_m: f64, down_m: f64, marker_ne: [f64; 
     World {
         metadata,
         tiles: vec![mesh],
-        imagery: vec![tiles],
+        imagery: vanspr_world::Imagery::resident(vec![tiles]),
         objects: vec![],
         object_textures: vec![],
         map_index: vec![],
@@ -362,7 +362,7 @@ fn a_fine_inset_shows_over_its_coarse_base_and_the_base_through_its_holes() {
     let (inset, inset_tiles) = layer(50.0, -262.5, 0.25, inset_image);
     assert_eq!(inset.tiles, [2, 1]);
     world.metadata.imagery_layers = vec![inset, base];
-    world.imagery = vec![inset_tiles, base_tiles];
+    world.imagery = vanspr_world::Imagery::resident(vec![inset_tiles, base_tiles]);
     let mut r = renderer(&world);
     // Nadir from 1,500 m: image right is east, image down is south; 1.29 m a pixel.
     let pose = ViewPose {

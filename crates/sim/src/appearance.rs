@@ -44,11 +44,17 @@ impl AppearanceChange {
 /// Change `world`'s imagery by `change`, layer by layer (each its own source, so its own
 /// changes): the finest level, then the layer re-tiled with the package's own pyramids.
 /// Coverage is not changed.
-pub fn change_appearance(world: &mut World, change: &AppearanceChange, rng: &mut ChaCha8Rng) {
+/// The changed world holds its imagery in memory; an error where the model's cannot be read.
+pub fn change_appearance(
+    world: &mut World,
+    change: &AppearanceChange,
+    rng: &mut ChaCha8Rng,
+) -> Result<(), vanspr_world::PackageError> {
     if *change == AppearanceChange::none() {
-        return;
+        return Ok(());
     }
-    for (layer, tiles) in world.metadata.imagery_layers.iter().zip(&mut world.imagery) {
+    let mut layers = world.imagery.layers()?;
+    for (layer, tiles) in world.metadata.imagery_layers.iter().zip(&mut layers) {
         let [w, h] = layer.size;
         let mut image = untile(tiles, layer.tile_texels, layer.tiles[0], w, h);
         change_image(&mut image, layer.texel_m, change, rng);
@@ -56,6 +62,8 @@ pub fn change_appearance(world: &mut World, change: &AppearanceChange, rng: &mut
             *tiles = changed;
         }
     }
+    world.imagery = vanspr_world::Imagery::resident(layers);
+    Ok(())
 }
 
 /// Change the finest level of a layer (texels of `texel_m`) in place.
@@ -133,7 +141,7 @@ mod tests {
         let world = vanspr_fixtures::sample_world("worlds/range/range.toml");
         let mut same = world.clone();
         let mut rng = ChaCha8Rng::seed_from_u64(1);
-        change_appearance(&mut same, &AppearanceChange::none(), &mut rng);
+        change_appearance(&mut same, &AppearanceChange::none(), &mut rng).expect("in memory");
         assert_eq!(same.imagery, world.imagery);
 
         // Content alone: about the stated fraction of the covered texels is replaced.
@@ -142,11 +150,11 @@ mod tests {
             ..AppearanceChange::none()
         };
         let mut changed = world.clone();
-        change_appearance(&mut changed, &change, &mut rng);
+        change_appearance(&mut changed, &change, &mut rng).expect("readable");
         let finest = |w: &World| {
             let l = &w.metadata.imagery_layers[0];
             untile(
-                &w.imagery[0],
+                &w.imagery.layer(0).expect("readable"),
                 l.tile_texels,
                 l.tiles[0],
                 l.size[0],
@@ -166,7 +174,8 @@ mod tests {
             &mut frozen,
             &crate::WorldErrors::frozen().appearance,
             &mut rng,
-        );
+        )
+        .expect("readable");
         let mean =
             |v: &[u8]| covered.iter().map(|&i| v[i] as f64).sum::<f64>() / covered.len() as f64;
         let frozen_image = finest(&frozen);
@@ -178,7 +187,8 @@ mod tests {
             .count();
         assert!((unchanged as f64) < 0.1 * covered.len() as f64);
         assert_ne!(
-            changed.imagery[0][0][1].0, world.imagery[0][0][1].0,
+            changed.imagery.tile(0, 0).expect("readable").expect("a tile")[1].0,
+            world.imagery.tile(0, 0).expect("readable").expect("a tile")[1].0,
             "the coarser level follows"
         );
     }

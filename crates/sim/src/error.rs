@@ -34,6 +34,9 @@ pub enum SimError {
     /// The truth world cannot be rendered.
     #[error("cannot render the truth frames")]
     Render(#[source] vanspr_render::RenderError),
+    /// The model world's files could not be read.
+    #[error(transparent)]
+    World(#[from] vanspr_world::PackageError),
     /// The run log cannot be written.
     #[error("cannot write the run log")]
     Log(#[source] vanspr_runlog::Error),

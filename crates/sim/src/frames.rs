@@ -252,7 +252,7 @@ pub fn truth_world(
     model: &World,
     errors: &WorldErrors,
     rng: &mut ChaCha8Rng,
-) -> (World, TruthDraw) {
+) -> Result<(World, TruthDraw), vanspr_world::PackageError> {
     let mut truth = model.clone();
     let sign = if uniform(rng) < 0.5 { -1.0 } else { 1.0 };
     let bias0 = sign * between(rng, errors.dem_bias_range_m);
@@ -284,7 +284,7 @@ pub fn truth_world(
         layer.north_m += shift[0];
         layer.west_m += shift[1];
     }
-    change_appearance(&mut truth, &errors.appearance, rng);
+    change_appearance(&mut truth, &errors.appearance, rng)?;
     // Objects ride on the biased terrain; a tenth of them change.
     let changed = change_objects(&mut truth, errors.object_change_fraction, &bias_down, rng);
     if errors.relief.rms_m > 0.0 {
@@ -301,7 +301,7 @@ pub fn truth_world(
         gain_gamma: [0.0, 0.0],
         sun_toward_ned: [0.0; 3],
     };
-    (truth, draw)
+    Ok((truth, draw))
 }
 
 /// Add the relief below the model's grid to the truth's terrain, over the imagery (and 200 m
@@ -441,8 +441,8 @@ fn draw_flight(
     model: &World,
     spec: &FrameSimSpec,
     rng: &mut ChaCha8Rng,
-) -> (World, TruthDraw, f64) {
-    let (truth, mut draw) = truth_world(model, &spec.world, rng);
+) -> Result<(World, TruthDraw, f64), SimError> {
+    let (truth, mut draw) = truth_world(model, &spec.world, rng)?;
     let flight_latency_s = spec.latency.draw_flight_mean(rng);
     let (gain, gamma) = (
         between(rng, spec.image.gain_range),
@@ -458,7 +458,7 @@ fn draw_flight(
         elevation.cos() * azimuth.sin(),
         -elevation.sin(),
     ];
-    (truth, draw, flight_latency_s)
+    Ok((truth, draw, flight_latency_s))
 }
 
 /// Render, alter and write the frames of a flight into `data_dir` (`cam0/data`), calling
@@ -472,7 +472,7 @@ pub fn simulate_frames(
     data_dir: &Path,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<FrameRun, SimError> {
-    let (truth, draw, flight_latency_s) = draw_flight(model, spec, rng);
+    let (truth, draw, flight_latency_s) = draw_flight(model, spec, rng)?;
     let ([gain, gamma], sun) = (draw.gain_gamma, draw.sun_toward_ned);
 
     let lens = spec.rig.camera;

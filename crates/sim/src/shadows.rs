@@ -198,7 +198,7 @@ mod tests {
         let mut world = World {
             metadata: vanspr_world::Metadata::empty("cube"),
             tiles: vec![],
-            imagery: vec![],
+            imagery: vanspr_world::Imagery::resident(vec![]),
             objects: vec![],
             object_textures: vec![],
             map_index: vec![],

@@ -353,7 +353,7 @@ mod tests {
                 ..vanspr_world::Metadata::empty("plane")
             },
             tiles: vec![mesh],
-            imagery: vec![],
+            imagery: vanspr_world::Imagery::resident(vec![]),
             objects: vec![],
             object_textures: vec![],
             map_index: vec![],

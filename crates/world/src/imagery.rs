@@ -5,6 +5,7 @@
 //! pyramid is re-tiled from its finest level on load; the simulator re-tiles the imagery it
 //! changed. All use the same 2 x 2 box filter.
 
+use crate::imagery_store::Imagery;
 use crate::metadata::ImageryLayer;
 
 /// The largest tile side, texels (a layer of more tiles than one is cut on this grid).
@@ -138,17 +139,20 @@ pub fn untile(
     image
 }
 
-/// A north-up window of level `level` of a tiled layer (`layer`'s metadata, `tiles` its
-/// texels): the texels inside the local-frame box `area_ne_m` (south, west, north, east,
+/// A north-up window of level `level` of tiled layer `index` (`layer`'s metadata, its texels
+/// in `imagery`): the texels inside the local-frame box `area_ne_m` (south, west, north, east,
 /// metres), clipped to the layer's grid, with the local north of its top edge and east of its
-/// left edge. None where the box misses the grid or the layer has no such level.
+/// left edge. None where the box misses the grid, the layer has no such level, or a tile it
+/// needs cannot be read (the renderer, which reads every tile, names the damage).
 pub fn layer_window(
     layer: &ImageryLayer,
-    tiles: &LayerTiles,
+    imagery: &Imagery,
+    index: usize,
     level: usize,
     area_ne_m: [f64; 4],
 ) -> Option<(Raster, f64, f64)> {
-    if level >= levels_per_tile(layer.tile_texels) || tiles.len() != layer.tiles[0] * layer.tiles[1]
+    if level >= levels_per_tile(layer.tile_texels)
+        || imagery.tile_count(index) != layer.tiles[0] * layer.tiles[1]
     {
         return None;
     }
@@ -173,7 +177,11 @@ pub fn layer_window(
     for y in y0..y1 {
         let mut x = x0;
         while x < x1 {
-            let (gray, coverage) = tiles[(y / side) * layer.tiles[0] + x / side].get(level)?;
+            let tile = imagery
+                .tile(index, (y / side) * layer.tiles[0] + x / side)
+                .ok()
+                .flatten()?;
+            let (gray, coverage) = tile.get(level)?;
             let n = (side - x % side).min(x1 - x);
             let from = (y % side) * side + x % side;
             let to = (y - y0) * width + (x - x0);
@@ -197,18 +205,18 @@ pub fn layer_window(
 /// no frame ever shows.
 pub fn seen_window(
     layers: &[ImageryLayer],
-    tiles: &[LayerTiles],
+    imagery: &Imagery,
     index: usize,
     level: usize,
     area_ne_m: [f64; 4],
 ) -> Option<(Raster, f64, f64)> {
-    let (layer, layer_tiles) = (layers.get(index)?, tiles.get(index)?);
-    let (mut window, north_m, west_m) = layer_window(layer, layer_tiles, level, area_ne_m)?;
+    let layer = layers.get(index)?;
+    let (mut window, north_m, west_m) = layer_window(layer, imagery, index, level, area_ne_m)?;
     let texel_m = layer.level_texel_m(level);
     // Coarsest finer layer first, so that the finest one that covers a texel is the last
     // written there.
     for finer in (0..index).rev() {
-        let (f_layer, f_tiles) = (&layers[finer], &tiles[finer]);
+        let f_layer = &layers[finer];
         let levels = levels_per_tile(f_layer.tile_texels);
         let Some(f_level) = (0..levels)
             .rev()
@@ -223,7 +231,8 @@ pub fn seen_window(
             area_ne_m[2] + 2.0 * f_texel,
             area_ne_m[3] + 2.0 * f_texel,
         ];
-        let Some((f_window, f_north, f_west)) = layer_window(f_layer, f_tiles, f_level, grown)
+        let Some((f_window, f_north, f_west)) =
+            layer_window(f_layer, imagery, finer, f_level, grown)
         else {
             continue;
         };
@@ -404,9 +413,10 @@ mod tests {
             levels: layer_levels(&tiles, w, h, 2.0),
             sources: vec![],
         };
+        let imagery = Imagery::resident(vec![tiles.clone()]);
         // Columns 2040..2060 and rows 5..15 of level 0: east from -50 + 2 x 2040.
         let area = [100.0 - 30.0, -50.0 + 4080.0, 100.0 - 10.0, -50.0 + 4120.0];
-        let (window, north, west) = layer_window(&layer, &tiles, 0, area).expect("inside");
+        let (window, north, west) = layer_window(&layer, &imagery, 0, 0, area).expect("inside");
         assert_eq!((window.width, window.height), (20, 10));
         assert_eq!((north, west), (90.0, 4030.0));
         for y in 0..10 {
@@ -414,7 +424,7 @@ mod tests {
                 assert_eq!(window.gray[y * 20 + x], image.gray[(5 + y) * w + 2040 + x]);
             }
         }
-        let (coarse, north, west) = layer_window(&layer, &tiles, 1, area).expect("inside");
+        let (coarse, north, west) = layer_window(&layer, &imagery, 0, 1, area).expect("inside");
         // At 4 m the box's north edge (90 m) falls inside row 2, its south (70 m) inside row 7.
         assert_eq!(
             (coarse.width, coarse.height, north, west),
@@ -433,14 +443,14 @@ mod tests {
         );
         // A box reaching past the grid is clipped to it; one beside it misses.
         let past = [-1e4, -1e4, 1e4, -50.0 + 20.0];
-        let (edge, north, west) = layer_window(&layer, &tiles, 0, past).expect("overlaps");
+        let (edge, north, west) = layer_window(&layer, &imagery, 0, 0, past).expect("overlaps");
         assert_eq!(
             (edge.width, edge.height, north, west),
             (10, side, 100.0, -50.0)
         );
-        assert!(layer_window(&layer, &tiles, 0, [0.0, -1e4, 10.0, -60.0]).is_none());
+        assert!(layer_window(&layer, &imagery, 0, 0, [0.0, -1e4, 10.0, -60.0]).is_none());
         assert!(
-            layer_window(&layer, &tiles, 12, area).is_none(),
+            layer_window(&layer, &imagery, 0, 12, area).is_none(),
             "no such level"
         );
     }
@@ -483,10 +493,10 @@ mod tests {
         let (fine, fine_tiles) = layer_of(&inset, 0.0, 0.0, 1.0);
         let (coarse, coarse_tiles) = layer_of(&base, 250.0, -250.0, 5.0);
         let layers = [fine, coarse];
-        let tiles = [fine_tiles, coarse_tiles];
+        let tiles = Imagery::resident(vec![fine_tiles, coarse_tiles]);
         let area = [-250.0, -250.0, 250.0, 250.0];
         let (seen, north, west) = seen_window(&layers, &tiles, 1, 0, area).expect("inside");
-        let (own, ..) = layer_window(&layers[1], &tiles[1], 0, area).expect("inside");
+        let (own, ..) = layer_window(&layers[1], &tiles, 1, 0, area).expect("inside");
         assert_eq!(
             (seen.width, seen.height, north, west),
             (100, 100, 250.0, -250.0)
@@ -514,7 +524,7 @@ mod tests {
         assert!(seen.coverage.iter().all(|&c| c == 255));
         assert_eq!(
             seen_window(&layers, &tiles, 0, 0, [-50.0, 50.0, -10.0, 60.0]).map(|w| w.0.gray[0]),
-            layer_window(&layers[0], &tiles[0], 0, [-50.0, 50.0, -10.0, 60.0]).map(|w| w.0.gray[0]),
+            layer_window(&layers[0], &tiles, 0, 0, [-50.0, 50.0, -10.0, 60.0]).map(|w| w.0.gray[0]),
             "the finest layer shows itself"
         );
     }

@@ -141,7 +141,8 @@ pub struct Sections<'a> {
     ordered: Vec<SectionRef<'a>>,
     /// Built at the first name not found where it was guessed ([`Sections::position_near`]):
     /// a package read in the order it was written never needs it.
-    by_name: std::cell::OnceCell<std::collections::HashMap<&'a str, usize, foldhash::fast::FixedState>>,
+    by_name:
+        std::cell::OnceCell<std::collections::HashMap<&'a str, usize, foldhash::fast::FixedState>>,
 }
 
 impl<'a> Sections<'a> {
@@ -157,7 +158,10 @@ impl<'a> Sections<'a> {
             .map(|(k, s)| (hasher.hash_one(s.name), k))
             .collect();
         keyed.sort_unstable();
-        for run in keyed.chunk_by(|a, b| a.0 == b.0).filter(|run| run.len() > 1) {
+        for run in keyed
+            .chunk_by(|a, b| a.0 == b.0)
+            .filter(|run| run.len() > 1)
+        {
             for (k, (_, first)) in run.iter().enumerate() {
                 if let Some((_, twice)) = run[k + 1..]
                     .iter()
@@ -208,7 +212,6 @@ impl<'a> Sections<'a> {
     pub fn at(&self, position: usize) -> &SectionRef<'a> {
         &self.ordered[position]
     }
-
 }
 
 /// Parse and verify package bytes read from `path` (named in errors), copying each section.
@@ -230,36 +233,12 @@ pub fn index<'a>(path: &Path, bytes: &'a [u8]) -> Result<Sections<'a>, PackageEr
         path: path.to_path_buf(),
         message: m,
     };
-    if bytes.len() < HEADER_LEN || &bytes[..8] != MAGIC {
-        return Err(corrupt("not a vworld package (no VANSPRVW header)".into()));
-    }
-    let version = le_u32(bytes, 8);
-    let header_intact = crc32fast::hash(&bytes[..60]) == le_u32(bytes, 60);
-    // A newer package whose header checks out is newer; one whose header does not is most
-    // likely damaged (a flipped bit in the version reads as version 258), though a newer
-    // vworld that moved the checksum would read so too: the message says both.
-    if version > FORMAT_VERSION && header_intact {
-        return Err(PackageError::NewerVersion {
-            path: path.to_path_buf(),
-            found: version,
-        });
-    }
-    if !header_intact {
-        return Err(corrupt(if version > FORMAT_VERSION {
-            format!("header checksum mismatch: the header is damaged (its version field reads {version}, above the {FORMAT_VERSION} this program reads; if the package comes from a newer vworld, update vanspr)")
-        } else {
-            "header checksum mismatch: the header is damaged".into()
-        }));
-    }
-    let count = le_u32(bytes, 12) as usize;
-    let index_offset = le_u64(bytes, 16) as usize;
-    let file_len = le_u64(bytes, 24) as usize;
-    if bytes.len() != file_len {
-        return Err(corrupt(format!(
-            "{} bytes but the header says {file_len}: the file is truncated or has trailing data",
-            bytes.len()
-        )));
-    }
+    let (count, index_offset) = check_header(
+        path,
+        &bytes[..HEADER_LEN.min(bytes.len())],
+        bytes.len() as u64,
+    )?;
+    let (file_len, index_offset) = (bytes.len(), index_offset as usize);
     let index_end = index_offset.saturating_add(count.saturating_mul(INDEX_ENTRY_LEN));
     if index_end != file_len {
         return Err(corrupt("the section index does not end the file".into()));
@@ -270,12 +249,7 @@ pub fn index<'a>(path: &Path, bytes: &'a [u8]) -> Result<Sections<'a>, PackageEr
     }
     let mut sections = Vec::with_capacity(count);
     for entry in index.chunks_exact(INDEX_ENTRY_LEN) {
-        let name_end = entry[..NAME_LEN]
-            .iter()
-            .position(|b| *b == 0)
-            .unwrap_or(NAME_LEN);
-        let name = std::str::from_utf8(&entry[..name_end])
-            .map_err(|_| corrupt("a section name is not UTF-8".into()))?;
+        let name = entry_name(entry).map_err(corrupt)?;
         let (offset, len) = (le_u64(entry, 40) as usize, le_u64(entry, 48) as usize);
         let end = offset
             .checked_add(len)
@@ -293,53 +267,256 @@ pub fn index<'a>(path: &Path, bytes: &'a [u8]) -> Result<Sections<'a>, PackageEr
         .map_err(|name| corrupt(format!("section {name:?} appears twice in the index")))
 }
 
-/// Read and verify a package file ([`read_bytes`], then [`decode`]).
+/// Read and verify a whole package file: every section, in the order of its index.
 pub fn read(path: &Path) -> Result<Vec<Section>, PackageError> {
-    decode(path, &read_bytes(path)?)
+    let package = PackageFile::open(path)?;
+    let all: Vec<usize> = (0..package.entries().len()).collect();
+    let bytes = package.read_sections(&all)?;
+    Ok(package
+        .entries()
+        .iter()
+        .enumerate()
+        .map(|(k, entry)| Section {
+            name: entry.name.clone(),
+            bytes: bytes.get(k).to_vec(),
+        })
+        .collect())
 }
 
-/// A package file's bytes, unverified but for their length. Nothing is allocated on trust:
-/// the file must be a regular file whose size the header states, checked before its bytes are
-/// read (`/dev/zero` given as a world is refused, not read until memory runs out).
-pub fn read_bytes(path: &Path) -> Result<Vec<u8>, PackageError> {
-    use std::io::Read;
-    let io = |source| PackageError::Io {
-        path: path.to_path_buf(),
-        source,
-    };
-    let corrupt = |message: String| PackageError::Corrupt {
-        path: path.to_path_buf(),
-        message,
-    };
-    let mut file = std::fs::File::open(path).map_err(io)?;
-    let file_len = file.metadata().map_err(io)?;
-    if !file_len.is_file() {
-        return Err(corrupt(
-            "not a regular file (a folder, a device or a pipe); a package is a file vworld wrote"
-                .into(),
-        ));
+/// One entry of a package's section index: where a section lies and its checksum.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct IndexEntry {
+    /// Name.
+    pub name: String,
+    /// Offset of its first byte in the file.
+    pub offset: u64,
+    /// Length, bytes.
+    pub len: u64,
+    /// CRC-32 of its bytes.
+    pub crc32: u32,
+}
+
+/// A package opened for random access: its header and section index read and verified, its
+/// sections read when asked for, each checked against its CRC-32 as it is read. A world larger
+/// than memory is read a part at a time.
+#[derive(Debug)]
+pub struct PackageFile {
+    path: PathBuf,
+    file: std::fs::File,
+    entries: Vec<IndexEntry>,
+}
+
+/// Sections closer than this in the file are read in one call: the gap costs less to read
+/// than another system call and seek.
+const COALESCE_GAP_BYTES: u64 = 64 * 1024;
+
+impl PackageFile {
+    /// Open `path`: refuses, naming the file, what is not a regular file, a damaged header or
+    /// index, a truncated file, and a package from a newer vworld.
+    pub fn open(path: &Path) -> Result<Self, PackageError> {
+        use std::os::unix::fs::FileExt;
+        let io = |source| PackageError::Io {
+            path: path.to_path_buf(),
+            source,
+        };
+        let corrupt = |message: String| PackageError::Corrupt {
+            path: path.to_path_buf(),
+            message,
+        };
+        // Nothing is read on trust: a device given as a world (`/dev/zero`) is refused before
+        // a byte is read, and the file's size is checked against its header's before the
+        // index is.
+        if !std::fs::metadata(path).map_err(io)?.is_file() {
+            return Err(corrupt(
+                "not a regular file (a folder, a device or a pipe); a package is a file vworld wrote"
+                    .into(),
+            ));
+        }
+        let file = std::fs::File::open(path).map_err(io)?;
+        let file_len = file.metadata().map_err(io)?.len();
+        let mut header = vec![0u8; HEADER_LEN.min(file_len as usize)];
+        file.read_exact_at(&mut header, 0).map_err(io)?;
+        let (count, index_offset) = check_header(path, &header, file_len)?;
+        let index_len = count as u64 * INDEX_ENTRY_LEN as u64;
+        if index_offset.checked_add(index_len) != Some(file_len) {
+            return Err(corrupt("the section index does not end the file".into()));
+        }
+        let mut index = vec![0u8; index_len as usize];
+        file.read_exact_at(&mut index, index_offset).map_err(io)?;
+        if crc32fast::hash(&index) != le_u32(&header, 32) {
+            return Err(corrupt("section index checksum mismatch".into()));
+        }
+        let mut entries = Vec::with_capacity(count);
+        for entry in index.chunks_exact(INDEX_ENTRY_LEN) {
+            let name = entry_name(entry).map_err(corrupt)?;
+            let (offset, len) = (le_u64(entry, 40), le_u64(entry, 48));
+            if offset.checked_add(len).is_none_or(|end| end > index_offset) {
+                return Err(corrupt(format!("section {name:?} lies outside the file")));
+            }
+            entries.push(IndexEntry {
+                name: name.to_string(),
+                offset,
+                len,
+                crc32: le_u32(entry, 56),
+            });
+        }
+        Ok(Self {
+            path: path.to_path_buf(),
+            file,
+            entries,
+        })
     }
-    let file_len = file_len.len();
-    let mut header = Vec::with_capacity(HEADER_LEN);
-    (&mut file)
-        .take(HEADER_LEN as u64)
-        .read_to_end(&mut header)
-        .map_err(io)?;
+
+    /// The file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// The section index, in its order.
+    pub fn entries(&self) -> &[IndexEntry] {
+        &self.entries
+    }
+
+    /// The bytes of the sections at `positions` (in the index), in that order, each checked
+    /// against its CRC-32. Sections that lie near each other in the file are read in one call,
+    /// into one buffer they are borrowed from.
+    pub fn read_sections(&self, positions: &[usize]) -> Result<SectionBytes, PackageError> {
+        use std::os::unix::fs::FileExt;
+        let mut order: Vec<usize> = (0..positions.len()).collect();
+        order.sort_by_key(|&k| self.entries[positions[k]].offset);
+        let mut out = SectionBytes {
+            runs: Vec::new(),
+            spans: vec![(0, 0, 0); positions.len()],
+        };
+        let mut k = 0;
+        while k < order.len() {
+            let first = &self.entries[positions[order[k]]];
+            let (start, mut end) = (first.offset, first.offset + first.len);
+            let mut last = k + 1;
+            while last < order.len() {
+                let next = &self.entries[positions[order[last]]];
+                if next.offset > end + COALESCE_GAP_BYTES {
+                    break;
+                }
+                end = end.max(next.offset + next.len);
+                last += 1;
+            }
+            let mut run = vec![0u8; (end - start) as usize];
+            self.file
+                .read_exact_at(&mut run, start)
+                .map_err(|source| PackageError::Io {
+                    path: self.path.clone(),
+                    source,
+                })?;
+            for &j in &order[k..last] {
+                let entry = &self.entries[positions[j]];
+                let at = (entry.offset - start) as usize;
+                if crc32fast::hash(&run[at..at + entry.len as usize]) != entry.crc32 {
+                    return Err(PackageError::Corrupt {
+                        path: self.path.clone(),
+                        message: format!(
+                            "section {:?} checksum mismatch: the file is damaged",
+                            entry.name
+                        ),
+                    });
+                }
+                out.spans[j] = (out.runs.len(), at, entry.len as usize);
+            }
+            out.runs.push(run);
+            k = last;
+        }
+        Ok(out)
+    }
+}
+
+/// Sections read together: the runs of the file read, and where in them each section is.
+#[derive(Debug, Default)]
+pub struct SectionBytes {
+    runs: Vec<Vec<u8>>,
+    /// (run, start, length) of each section, in the order asked for.
+    spans: Vec<(usize, usize, usize)>,
+}
+
+impl SectionBytes {
+    /// How many sections.
+    pub fn len(&self) -> usize {
+        self.spans.len()
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.spans.is_empty()
+    }
+
+    /// Section `k`'s bytes.
+    pub fn get(&self, k: usize) -> &[u8] {
+        let (run, start, len) = self.spans[k];
+        &self.runs[run][start..start + len]
+    }
+
+    /// `other`'s sections put at the positions `at` of this one's (which must have room).
+    pub(crate) fn place(&mut self, other: SectionBytes, at: &[usize]) {
+        let base = self.runs.len();
+        self.runs.extend(other.runs);
+        for (k, (run, start, len)) in at.iter().zip(other.spans) {
+            self.spans[*k] = (base + run, start, len);
+        }
+    }
+
+    /// Room for `n` sections, none read yet.
+    pub(crate) fn with_room(n: usize) -> Self {
+        Self {
+            runs: Vec::new(),
+            spans: vec![(0, 0, 0); n],
+        }
+    }
+}
+
+/// A section index entry's name.
+fn entry_name(entry: &[u8]) -> Result<&str, String> {
+    let name_end = entry[..NAME_LEN]
+        .iter()
+        .position(|b| *b == 0)
+        .unwrap_or(NAME_LEN);
+    std::str::from_utf8(&entry[..name_end]).map_err(|_| "a section name is not UTF-8".into())
+}
+
+/// Check a package's first bytes `header` as read from `path`, a file of `file_len` bytes:
+/// the magic, the header's checksum, its version and the length it states. The section count
+/// and the index's offset.
+fn check_header(path: &Path, header: &[u8], file_len: u64) -> Result<(usize, u64), PackageError> {
+    let corrupt = |m: String| PackageError::Corrupt {
+        path: path.to_path_buf(),
+        message: m,
+    };
     if header.len() < HEADER_LEN || &header[..8] != MAGIC {
         return Err(corrupt("not a vworld package (no VANSPRVW header)".into()));
     }
-    let stated_len = le_u64(&header, 24);
-    if crc32fast::hash(&header[..60]) == le_u32(&header, 60) && stated_len != file_len {
+    let version = le_u32(header, 8);
+    let header_intact = crc32fast::hash(&header[..60]) == le_u32(header, 60);
+    // A newer package whose header checks out is newer; one whose header does not is most
+    // likely damaged (a flipped bit in the version reads as version 258), though a newer
+    // vworld that moved the checksum would read so too: the message says both.
+    if version > FORMAT_VERSION && header_intact {
+        return Err(PackageError::NewerVersion {
+            path: path.to_path_buf(),
+            found: version,
+        });
+    }
+    if !header_intact {
+        return Err(corrupt(if version > FORMAT_VERSION {
+            format!("header checksum mismatch: the header is damaged (its version field reads {version}, above the {FORMAT_VERSION} this program reads; if the package comes from a newer vworld, update vanspr)")
+        } else {
+            "header checksum mismatch: the header is damaged".into()
+        }));
+    }
+    let stated_len = le_u64(header, 24);
+    if stated_len != file_len {
         return Err(corrupt(format!(
             "{file_len} bytes but the header says {stated_len}: the file is truncated or has trailing data"
         )));
     }
-    let mut bytes = Vec::with_capacity(file_len as usize);
-    bytes.extend_from_slice(&header);
-    file.take(file_len.saturating_sub(HEADER_LEN as u64))
-        .read_to_end(&mut bytes)
-        .map_err(io)?;
-    Ok(bytes)
+    Ok((le_u32(header, 12) as usize, le_u64(header, 16)))
 }
 
 /// Write a package atomically: a temporary file beside it, then a rename. Replaces only a
@@ -515,7 +692,9 @@ mod tests {
         let to_manifest = dir.path().join("link.vw");
         std::os::unix::fs::symlink(&manifest, &to_manifest).expect("link");
         for input in [manifest.clone(), dir.path().to_path_buf(), to_manifest] {
-            let err = write(&input, &sample()).expect_err("not a package").to_string();
+            let err = write(&input, &sample())
+                .expect_err("not a package")
+                .to_string();
             assert!(err.contains("exists and is not a world package"), "{err}");
         }
         assert_eq!(

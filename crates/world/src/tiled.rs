@@ -1,14 +1,16 @@
 //! Tiled worlds (`docs/world-format.md`, "Tiled worlds"): an index (`<name>.vwi`, JSON) over
 //! tile packages that `vworld build --tiles G --tile K` wrote one job each. Opened through
 //! [`crate::World::open`], an index reads as the one world its tiles make: the index's
-//! metadata (the whole world's) over every tile's sections, validated as one package would be.
+//! metadata (the whole world's) over every tile's sections, validated as one package would be,
+//! each tile read (and checked against the CRC-32 the index holds) when first needed.
 
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
 use crate::metadata::Metadata;
-use crate::package::{self, PackageError, Section};
+use crate::package::PackageError;
+use crate::section_files::SectionFiles;
 
 /// The `format` of a tile index.
 pub const INDEX_FORMAT: &str = "vanspr-world-tiles/1";
@@ -42,10 +44,12 @@ pub fn is_index(bytes: &[u8]) -> bool {
     bytes.iter().find(|b| !b.is_ascii_whitespace()) == Some(&b'{')
 }
 
-/// The sections of the world an index at `path` describes: its metadata, then every tile's
-/// sections but their own metadata and tile marks. Refuses, naming the file, an index that is
-/// not one, a missing tile, and a tile whose bytes are not those the index was written with.
-pub fn sections(path: &Path, text: &[u8]) -> Result<Vec<Section>, PackageError> {
+/// The world an index at `path` describes: its metadata, and the sections of every tile but
+/// their own metadata and tile marks, opened for reading (each tile's index read, its
+/// sections not yet). Refuses, naming the file, an index that is not one, a missing tile, and
+/// two tiles holding one section; a tile whose bytes are not those the index was written with
+/// is refused when it is first read.
+pub fn open(path: &Path, text: &[u8]) -> Result<(Vec<u8>, SectionFiles), PackageError> {
     let corrupt = |path: &Path, message: String| PackageError::Corrupt {
         path: path.to_path_buf(),
         message,
@@ -66,11 +70,8 @@ pub fn sections(path: &Path, text: &[u8]) -> Result<Vec<Section>, PackageError> 
     }
     let metadata =
         serde_json::to_vec(&index.metadata).map_err(|e| corrupt(path, format!("metadata: {e}")))?;
-    let mut all = vec![Section {
-        name: "metadata".into(),
-        bytes: metadata,
-    }];
     let dir = path.parent().unwrap_or(Path::new("."));
+    let mut tiles = Vec::with_capacity(index.tiles.len());
     for tile in &index.tiles {
         let plain_name = Path::new(&tile.file)
             .file_name()
@@ -84,25 +85,8 @@ pub fn sections(path: &Path, text: &[u8]) -> Result<Vec<Section>, PackageError> 
                 ),
             ));
         }
-        let file = dir.join(&tile.file);
-        let bytes = vanspr_files::read_regular(&file).map_err(|source| PackageError::Io {
-            path: file.clone(),
-            source,
-        })?;
-        if crc32fast::hash(&bytes) != tile.crc32 {
-            return Err(corrupt(
-                &file,
-                format!(
-                    "not the tile {} indexes (CRC-32 differs): rebuild its tiles and index together",
-                    path.display()
-                ),
-            ));
-        }
-        all.extend(
-            package::decode(&file, &bytes)?
-                .into_iter()
-                .filter(|s| s.name != "metadata" && s.name != TILE_SECTION),
-        );
+        tiles.push((dir.join(&tile.file), tile.crc32));
     }
-    Ok(all)
+    let files = SectionFiles::tiles(path, tiles, &["metadata", TILE_SECTION])?;
+    Ok((metadata, files))
 }

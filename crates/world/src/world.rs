@@ -2,10 +2,14 @@
 
 use std::path::Path;
 
+use std::sync::Arc;
+
 use crate::imagery::{layer_levels, levels_per_tile, tile_layer, LayerTiles, Raster};
+use crate::imagery_store::{Imagery, DEFAULT_IMAGERY_BUDGET_BYTES};
 use crate::map_index::MapLevel;
 use crate::metadata::{ImageryLayer, LayerSource, LodInfo, Metadata, MAX_IMAGERY_LAYERS};
 use crate::package::{self, PackageError, SectionRef, Sections};
+use crate::section_files::SectionFiles;
 
 /// One level of the terrain: f32 NED offsets from the level's centre, and counter-clockwise
 /// triangles.
@@ -44,8 +48,9 @@ pub struct World {
     /// Each terrain tile's mesh, in the order of `metadata.terrain`.
     pub tiles: Vec<TerrainMesh>,
     /// Each imagery layer's tiles (in the order of `metadata.imagery_layers`), each tile's
-    /// levels finest first as (luma, coverage).
-    pub imagery: Vec<LayerTiles>,
+    /// levels finest first as (luma, coverage): paged from the package as they are needed
+    /// where the world was opened from a file.
+    pub imagery: Imagery,
     /// Each object's mesh (f32 NED offsets from its base centre, triangles outward).
     pub objects: Vec<TerrainMesh>,
     /// Each object's texture, where it has one (in the order of `objects`).
@@ -162,10 +167,17 @@ impl World {
         flat
     }
 
-    /// Open and validate a package: checksums, metadata, and every mesh's sizes and indices,
-    /// every imagery tile's and every object texture's.
-    /// A tile index (`<name>.vwi`, `crate::tiled`) opens as the world its tiles make.
+    /// Open and validate a package ([`World::open_with`] with the default options).
     pub fn open(path: &Path) -> Result<Self, PackageError> {
+        Self::open_with(path, &OpenOptions::default())
+    }
+
+    /// Open and validate a package: its header and index, its metadata, every mesh's sizes
+    /// and indices and every object texture's, read and checked now; its imagery tiles' sizes
+    /// checked against the index now, and their bytes read (and checked against their
+    /// CRC-32s) when first needed, within `options`' budget.
+    /// A tile index (`<name>.vwi`, `crate::tiled`) opens as the world its tiles make.
+    pub fn open_with(path: &Path, options: &OpenOptions) -> Result<Self, PackageError> {
         vanspr_files::require_regular(path).map_err(|source| PackageError::Io {
             path: path.to_path_buf(),
             source,
@@ -174,37 +186,57 @@ impl World {
         let head = std::fs::File::open(path)
             .and_then(|mut f| std::io::Read::read(&mut f, &mut start))
             .unwrap_or(0);
-        if crate::tiled::is_index(&start[..head]) {
+        let (files, index_metadata) = if crate::tiled::is_index(&start[..head]) {
             let text = std::fs::read(path).map_err(|source| PackageError::Io {
                 path: path.to_path_buf(),
                 source,
             })?;
-            let sections = crate::tiled::sections(path, &text)?;
-            let borrowed = Sections::new(
-                sections
-                    .iter()
-                    .map(|s| SectionRef {
-                        name: &s.name,
-                        bytes: &s.bytes,
-                    })
-                    .collect(),
-            )
-            .map_err(|name| PackageError::Corrupt {
-                path: path.to_path_buf(),
-                message: format!("section {name:?} comes from two tiles"),
-            })?;
-            return Self::from_sections(path, borrowed);
-        }
-        let bytes = package::read_bytes(path)?;
-        Self::from_sections(path, package::index(path, &bytes)?)
+            let (metadata, files) = crate::tiled::open(path, &text)?;
+            (files, Some(metadata))
+        } else {
+            (SectionFiles::package(path)?, None)
+        };
+        let files = Arc::new(files);
+        let eager: Vec<(&str, _)> = files
+            .names()
+            .into_iter()
+            .filter(|(name, _)| !is_imagery_tile_section(name))
+            .collect();
+        let bytes = files.read(&eager.iter().map(|(_, at)| *at).collect::<Vec<_>>())?;
+        let mut refs: Vec<SectionRef> = index_metadata
+            .iter()
+            .map(|m| SectionRef {
+                name: "metadata",
+                bytes: m,
+            })
+            .collect();
+        refs.extend(eager.iter().enumerate().map(|(k, (name, _))| SectionRef {
+            name,
+            bytes: bytes.get(k),
+        }));
+        let sections = Sections::new(refs).map_err(|name| PackageError::Corrupt {
+            path: path.to_path_buf(),
+            message: format!("section {name:?} appears twice"),
+        })?;
+        Self::from_sections(
+            path,
+            sections,
+            Some((files.clone(), options.imagery_budget_bytes)),
+        )
     }
 
     /// [`World::open`] on package bytes already in memory, read from `path` (named in errors).
     pub fn from_bytes(path: &Path, bytes: &[u8]) -> Result<Self, PackageError> {
-        Self::from_sections(path, package::index(path, bytes)?)
+        Self::from_sections(path, package::index(path, bytes)?, None)
     }
 
-    fn from_sections(path: &Path, sections: Sections) -> Result<Self, PackageError> {
+    /// The world of `sections`; its imagery tiles paged from `paged`'s files within its budget
+    /// where given, else read from `sections`.
+    fn from_sections(
+        path: &Path,
+        sections: Sections,
+        paged: Option<(Arc<SectionFiles>, usize)>,
+    ) -> Result<Self, PackageError> {
         let package = Contents {
             path,
             sections,
@@ -229,7 +261,7 @@ impl World {
             Some(v1) if metadata.format_version == 1 => {
                 let (layer, layer_tiles) = package.version_1_imagery(v1)?;
                 metadata.imagery_layers = vec![layer];
-                vec![layer_tiles]
+                Imagery::resident(vec![layer_tiles])
             }
             Some(_) => {
                 return Err(package.corrupt(format!(
@@ -237,7 +269,17 @@ impl World {
                     metadata.format_version
                 )))
             }
-            None => package.imagery_layers(&metadata.imagery_layers)?,
+            None => {
+                package.check_imagery_layers(&metadata.imagery_layers)?;
+                match paged {
+                    Some((files, budget)) => {
+                        Imagery::paged(files, &metadata.imagery_layers, budget, |why| {
+                            package.corrupt(why)
+                        })?
+                    }
+                    None => Imagery::resident(package.imagery_layers(&metadata.imagery_layers)?),
+                }
+            }
         };
         let objects = tiles.split_off(metadata.terrain.len());
         let object_textures = package.object_textures(&metadata, &objects)?;
@@ -251,6 +293,28 @@ impl World {
             map_index,
         })
     }
+}
+
+/// How a world is opened.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct OpenOptions {
+    /// The most bytes of imagery tiles kept in memory at once
+    /// ([`DEFAULT_IMAGERY_BUDGET_BYTES`] by default).
+    pub imagery_budget_bytes: usize,
+}
+
+impl Default for OpenOptions {
+    fn default() -> Self {
+        Self {
+            imagery_budget_bytes: DEFAULT_IMAGERY_BUDGET_BYTES,
+        }
+    }
+}
+
+/// Whether `name` is one of a tiled imagery layer's sections (`imagery/<layer>/<tile>/<level>/
+/// gray|coverage`), which are paged; a version-1 package's untiled `imagery/<level>/...` is not.
+fn is_imagery_tile_section(name: &str) -> bool {
+    name.starts_with("imagery/") && name.split('/').count() == 5
 }
 
 /// A package's sections as read, found by name (a package of a million objects has
@@ -432,9 +496,9 @@ impl Contents<'_, '_> {
         Ok((layer, tiles))
     }
 
-    /// Every tile's pyramid of every imagery layer, each level of its stated size.
-    fn imagery_layers(&self, layers: &[ImageryLayer]) -> Result<Vec<LayerTiles>, PackageError> {
-        let mut imagery = Vec::new();
+    /// Every imagery layer's tiling as its metadata states it: tiles of a power-of-two side,
+    /// as many as the format takes, with a level for each halving.
+    fn check_imagery_layers(&self, layers: &[ImageryLayer]) -> Result<(), PackageError> {
         for (index, layer) in layers.iter().enumerate() {
             let side = layer.tile_texels;
             let count = layer.tiles[0] * layer.tiles[1];
@@ -448,6 +512,17 @@ impl Contents<'_, '_> {
                     layer.levels.len()
                 )));
             }
+        }
+        Ok(())
+    }
+
+    /// Every tile's pyramid of every imagery layer (tilings checked), each level of its
+    /// stated size.
+    fn imagery_layers(&self, layers: &[ImageryLayer]) -> Result<Vec<LayerTiles>, PackageError> {
+        let mut imagery = Vec::new();
+        for (index, layer) in layers.iter().enumerate() {
+            let side = layer.tile_texels;
+            let count = layer.tiles[0] * layer.tiles[1];
             let mut tiles = Vec::with_capacity(count);
             for tile in 0..count {
                 let mut levels = Vec::new();
@@ -622,7 +697,7 @@ mod tests {
         let world = World {
             metadata: m,
             tiles: vec![mesh([-1.5, 3.0, 7.0]), mesh([2.0, -6.0, 0.5])],
-            imagery: vec![],
+            imagery: Imagery::resident(vec![]),
             objects: vec![mesh([0.0, -10.0, -20.0])],
             object_textures: vec![None],
             map_index: vec![],
@@ -684,7 +759,8 @@ mod tests {
         assert_eq!(layer.levels, vec![(1.0, 0.75)]);
         assert_eq!(layer.sources[0].source, source());
         assert_eq!((layer.sources[0].crc32, layer.sources[0].texels), (7, 3));
-        let image = crate::imagery::untile(&world.imagery[0], 16, 1, 2, 2);
+        let image =
+            crate::imagery::untile(&world.imagery.layer(0).expect("in memory"), 16, 1, 2, 2);
         assert_eq!(
             (image.gray, image.coverage),
             (vec![1, 2, 3, 4], vec![255, 255, 255, 0])
@@ -715,7 +791,10 @@ mod tests {
         let err = open(&package_bytes(&sections, 3))
             .expect_err("a far vertex")
             .to_string();
-        assert!(err.contains("terrain 0: the vertex [0.0, 100000.0, 0.0]"), "{err}");
+        assert!(
+            err.contains("terrain 0: the vertex [0.0, 100000.0, 0.0]"),
+            "{err}"
+        );
         assert!(err.contains("outside its tile's extent"), "{err}");
     }
 
@@ -759,5 +838,119 @@ mod tests {
         assert!(err.contains("imagery layers"), "{err}");
         let err = with_layers(1, false).expect_err("no texels").to_string();
         assert!(err.contains("imagery/0/0/0 has no gray section"), "{err}");
+    }
+
+    /// A world of one layer of `columns` tiles of 16 texels (one level each), tile t's luma t.
+    fn tiled_imagery_package(columns: usize) -> Vec<u8> {
+        let mut m = metadata(crate::package::FORMAT_VERSION);
+        m.imagery_layers = vec![ImageryLayer {
+            north_m: 0.0,
+            west_m: 0.0,
+            texel_m: 1.0,
+            size: [16 * columns, 16],
+            tile_texels: 16,
+            tiles: [columns, 1],
+            levels: vec![(1.0, 1.0)],
+            sources: vec![],
+        }];
+        let mut sections = vec![Section {
+            name: "metadata".into(),
+            bytes: serde_json::to_vec(&m).expect("json"),
+        }];
+        sections.extend(terrain_sections());
+        for t in 0..columns {
+            sections.push(Section {
+                name: format!("imagery/0/{t}/0/gray"),
+                bytes: vec![t as u8; 256],
+            });
+            sections.push(Section {
+                name: format!("imagery/0/{t}/0/coverage"),
+                bytes: vec![255; 256],
+            });
+        }
+        package_bytes(&sections, crate::package::FORMAT_VERSION)
+    }
+
+    /// Paged within a budget of two tiles, a world's tiles read as the package holds them,
+    /// the least recently used dropped first, and never more than the budget held.
+    #[test]
+    fn imagery_pages_within_its_budget_least_recently_used_first() {
+        let bytes = tiled_imagery_package(6);
+        let dir = tempfile::tempdir().expect("dir");
+        let path = dir.path().join("w.vw");
+        std::fs::write(&path, &bytes).expect("write");
+        let one_tile = 2 * 256;
+        let paged = World::open_with(
+            &path,
+            &OpenOptions {
+                imagery_budget_bytes: 2 * one_tile,
+            },
+        )
+        .expect("open");
+        let resident = World::from_bytes(&path, &bytes).expect("in memory");
+        assert_eq!(
+            paged.imagery.paging_stats().reads,
+            0,
+            "nothing read at open"
+        );
+        for t in [0, 1, 0, 2, 0, 3] {
+            let tile = paged.imagery.tile(0, t).expect("readable").expect("a tile");
+            assert_eq!(tile[0].0, vec![t as u8; 256]);
+        }
+        // 0 and 1 read, 0 held, 2 read in place of 1, 0 held, 3 in place of 2.
+        let stats = paged.imagery.paging_stats();
+        assert_eq!((stats.reads, stats.evictions), (4, 2), "{stats:?}");
+        assert!(stats.peak_bytes <= 2 * one_tile, "{stats:?}");
+        assert_eq!(paged.imagery.tile(0, 6).expect("no error"), None);
+        assert_eq!(
+            paged.imagery, resident.imagery,
+            "the same texels paged and in memory"
+        );
+        assert_eq!(paged, resident);
+    }
+
+    /// A damaged imagery tile does not stop the world opening (its size is checked, its bytes
+    /// are not read); reading it is refused naming the file and the section, and the other
+    /// tiles read. Damaged terrain is refused at open.
+    #[test]
+    fn a_damaged_imagery_tile_is_refused_when_read_naming_it() {
+        let mut bytes = tiled_imagery_package(3);
+        let dir = tempfile::tempdir().expect("dir");
+        let path = dir.path().join("w.vw");
+        std::fs::write(&path, &bytes).expect("write");
+        let offset = crate::package::PackageFile::open(&path)
+            .expect("intact")
+            .entries()
+            .iter()
+            .find(|e| e.name == "imagery/0/1/0/gray")
+            .expect("there")
+            .offset as usize;
+        bytes[offset + 7] ^= 0x10;
+        std::fs::write(&path, &bytes).expect("write");
+        let world = World::open(&path).expect("opens: the tile is not read yet");
+        let err = world.imagery.tile(0, 1).expect_err("damaged").to_string();
+        assert!(err.contains("w.vw"), "{err}");
+        assert!(
+            err.contains("imagery/0/1/0/gray") && err.contains("checksum"),
+            "{err}"
+        );
+        assert!(world.imagery.tile(0, 2).expect("intact").is_some());
+
+        let mut bytes = tiled_imagery_package(3);
+        std::fs::write(&path, &bytes).expect("write");
+        let terrain = crate::package::PackageFile::open(&path)
+            .expect("intact")
+            .entries()
+            .iter()
+            .find(|e| e.name == "terrain/0/vertices")
+            .expect("there")
+            .offset as usize;
+        bytes[terrain] ^= 1;
+        std::fs::write(&path, &bytes).expect("write");
+        let err = World::open(&path).expect_err("damaged terrain").to_string();
+        assert!(
+            err.contains("terrain/0/vertices") && err.contains("checksum"),
+            "{err}"
+        );
     }
 }

@@ -1,0 +1,247 @@
+//! A world's imagery tiles, where most of a large world's bytes are: in memory (a world built
+//! or changed in memory, a version-1 package), or paged in from the package's files as they
+//! are needed and kept within a memory budget, the least recently used tile out first.
+//! A paged tile's sections are checked against their CRC-32s when it is read.
+
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+
+use crate::imagery::LayerTiles;
+use crate::metadata::ImageryLayer;
+use crate::package::PackageError;
+use crate::section_files::{SectionAt, SectionFiles};
+
+/// One imagery tile's levels, finest first, as (luma, coverage).
+pub type TileLevels = Vec<(Vec<u8>, Vec<u8>)>;
+
+/// The memory a paged world keeps its imagery tiles in unless told otherwise, bytes: 512 MiB,
+/// a quarter of a 2 GiB companion computer (a Raspberry Pi or a Jetson Nano class board),
+/// leaving the rest to the renderer, the filter and the autopilot's own processes.
+pub const DEFAULT_IMAGERY_BUDGET_BYTES: usize = 512 << 20;
+
+/// A world's imagery tiles, by layer and tile (row-major over the layer's grid).
+#[derive(Clone, Debug)]
+pub struct Imagery {
+    tiles_per_layer: Vec<usize>,
+    backing: Backing,
+}
+
+#[derive(Clone, Debug)]
+enum Backing {
+    Resident(Vec<Vec<Arc<TileLevels>>>),
+    Paged(Arc<Pager>),
+}
+
+/// Paged tiles: where each tile's sections are, and the tiles read so far.
+#[derive(Debug)]
+struct Pager {
+    files: Arc<SectionFiles>,
+    /// Each layer's tiles' sections, gray then coverage for each level finest first.
+    sections: Vec<Vec<Vec<SectionAt>>>,
+    budget_bytes: usize,
+    cache: Mutex<Cache>,
+}
+
+#[derive(Debug, Default)]
+struct Cache {
+    tiles: HashMap<(usize, usize), (Arc<TileLevels>, u64)>,
+    bytes: usize,
+    clock: u64,
+    stats: PagingStats,
+}
+
+/// What paging has done so far, for benchmarks and tests.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct PagingStats {
+    /// Tiles read from the files.
+    pub reads: usize,
+    /// Tiles dropped to stay within the budget.
+    pub evictions: usize,
+    /// The most bytes of tiles held at once.
+    pub peak_bytes: usize,
+}
+
+fn tile_bytes(tile: &TileLevels) -> usize {
+    tile.iter().map(|(g, c)| g.len() + c.len()).sum()
+}
+
+impl Imagery {
+    /// Layers held in memory.
+    pub fn resident(layers: Vec<LayerTiles>) -> Self {
+        Self {
+            tiles_per_layer: layers.iter().map(Vec::len).collect(),
+            backing: Backing::Resident(
+                layers
+                    .into_iter()
+                    .map(|tiles| tiles.into_iter().map(Arc::new).collect())
+                    .collect(),
+            ),
+        }
+    }
+
+    /// The tiles of `layers` paged from `files`, within `budget_bytes`. Refuses, naming
+    /// `files`' package, a tile section missing or of a size its layer does not state.
+    pub(crate) fn paged(
+        files: Arc<SectionFiles>,
+        layers: &[ImageryLayer],
+        budget_bytes: usize,
+        corrupt: impl Fn(String) -> PackageError,
+    ) -> Result<Self, PackageError> {
+        // The imagery's sections by name, found in one pass over the index.
+        let mut imagery: HashMap<&str, SectionAt> = HashMap::new();
+        for (name, at) in files.names() {
+            if name.starts_with("imagery/") && imagery.insert(name, at).is_some() {
+                return Err(corrupt(format!("section {name:?} appears twice in the index")));
+            }
+        }
+        let mut sections = Vec::with_capacity(layers.len());
+        for (index, layer) in layers.iter().enumerate() {
+            let side = layer.tile_texels;
+            let count = layer.tiles[0] * layer.tiles[1];
+            let mut tiles = Vec::with_capacity(count);
+            for tile in 0..count {
+                let mut parts = Vec::with_capacity(2 * layer.levels.len());
+                for k in 0..layer.levels.len() {
+                    let prefix = format!("imagery/{index}/{tile}/{k}");
+                    let texels = ((side >> k) * (side >> k)) as u64;
+                    for part in ["gray", "coverage"] {
+                        let at = *imagery
+                            .get(format!("{prefix}/{part}").as_str())
+                            .ok_or_else(|| corrupt(format!("{prefix} has no {part} section")))?;
+                        if files.len_of(at) != texels {
+                            return Err(corrupt(format!(
+                                "{prefix}/{part}: {} bytes for {texels} texels",
+                                files.len_of(at)
+                            )));
+                        }
+                        parts.push(at);
+                    }
+                }
+                tiles.push(parts);
+            }
+            sections.push(tiles);
+        }
+        Ok(Self {
+            tiles_per_layer: sections.iter().map(Vec::len).collect(),
+            backing: Backing::Paged(Arc::new(Pager {
+                files,
+                sections,
+                budget_bytes,
+                cache: Mutex::new(Cache::default()),
+            })),
+        })
+    }
+
+    /// How many layers.
+    pub fn len(&self) -> usize {
+        self.tiles_per_layer.len()
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.tiles_per_layer.is_empty()
+    }
+
+    /// How many tiles layer `layer` has (0 beyond the last layer).
+    pub fn tile_count(&self, layer: usize) -> usize {
+        self.tiles_per_layer.get(layer).copied().unwrap_or(0)
+    }
+
+    /// Tile `tile` of layer `layer`, read from the files if it is not held (and a tile least
+    /// recently used dropped where the budget needs it). None where there is no such tile; an
+    /// error, naming the file, where its bytes are damaged.
+    pub fn tile(&self, layer: usize, tile: usize) -> Result<Option<Arc<TileLevels>>, PackageError> {
+        match &self.backing {
+            Backing::Resident(layers) => Ok(layers.get(layer).and_then(|t| t.get(tile)).cloned()),
+            Backing::Paged(pager) => pager.tile(layer, tile),
+        }
+    }
+
+    /// Every tile of layer `layer`, read (for the simulator and tools that change or export a
+    /// whole layer; a flight reads tiles one at a time).
+    pub fn layer(&self, layer: usize) -> Result<LayerTiles, PackageError> {
+        (0..self.tile_count(layer))
+            .map(|t| {
+                Ok(self
+                    .tile(layer, t)?
+                    .map(|t| (*t).clone())
+                    .unwrap_or_default())
+            })
+            .collect()
+    }
+
+    /// Every layer, read.
+    pub fn layers(&self) -> Result<Vec<LayerTiles>, PackageError> {
+        (0..self.len()).map(|k| self.layer(k)).collect()
+    }
+
+    /// What paging has done (all zero for imagery in memory).
+    pub fn paging_stats(&self) -> PagingStats {
+        match &self.backing {
+            Backing::Resident(_) => PagingStats::default(),
+            Backing::Paged(pager) => pager.lock().stats,
+        }
+    }
+}
+
+impl PartialEq for Imagery {
+    /// The same tiles, texel for texel (paged tiles read to compare; unreadable ones differ).
+    fn eq(&self, other: &Self) -> bool {
+        self.tiles_per_layer == other.tiles_per_layer
+            && matches!((self.layers(), other.layers()), (Ok(a), Ok(b)) if a == b)
+    }
+}
+
+impl Pager {
+    fn lock(&self) -> std::sync::MutexGuard<'_, Cache> {
+        // A panic while the cache was held leaves it consistent (every step below completes
+        // or changes nothing), so a poisoned lock is taken as it is.
+        self.cache.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    fn tile(&self, layer: usize, tile: usize) -> Result<Option<Arc<TileLevels>>, PackageError> {
+        let Some(places) = self.sections.get(layer).and_then(|t| t.get(tile)) else {
+            return Ok(None);
+        };
+        {
+            let mut cache = self.lock();
+            cache.clock += 1;
+            let now = cache.clock;
+            if let Some((held, used)) = cache.tiles.get_mut(&(layer, tile)) {
+                *used = now;
+                return Ok(Some(held.clone()));
+            }
+        }
+        let bytes = self.files.read(places)?;
+        let levels: TileLevels = (0..bytes.len() / 2)
+            .map(|k| (bytes.get(2 * k).to_vec(), bytes.get(2 * k + 1).to_vec()))
+            .collect();
+        let levels = Arc::new(levels);
+        let mut cache = self.lock();
+        let size = tile_bytes(&levels);
+        cache.clock += 1;
+        let now = cache.clock;
+        if let Some((old, _)) = cache.tiles.insert((layer, tile), (levels.clone(), now)) {
+            cache.bytes -= tile_bytes(&old);
+        }
+        cache.bytes += size;
+        cache.stats.reads += 1;
+        while cache.bytes > self.budget_bytes && cache.tiles.len() > 1 {
+            let Some(oldest) = cache
+                .tiles
+                .iter()
+                .filter(|(key, _)| **key != (layer, tile))
+                .min_by_key(|(_, (_, used))| *used)
+                .map(|(key, _)| *key)
+            else {
+                break;
+            };
+            if let Some((dropped, _)) = cache.tiles.remove(&oldest) {
+                cache.bytes -= tile_bytes(&dropped);
+                cache.stats.evictions += 1;
+            }
+        }
+        cache.stats.peak_bytes = cache.stats.peak_bytes.max(cache.bytes);
+        Ok(Some(levels))
+    }
+}

@@ -1,0 +1,263 @@
+//! The files a world's sections are read from, by random access: one package, or the tile
+//! packages of a tiled world's index (`crate::tiled`). Each section is checked against its
+//! CRC-32 as it is read; a tile package is also checked, whole, against the CRC-32 its index
+//! holds the first time one of its sections is read, so tiles of different builds are never
+//! mixed, and a tile nothing reads is never read at all.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use crate::package::{PackageError, PackageFile, SectionBytes};
+
+/// Where a section is: which file, and its place in that file's index.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct SectionAt {
+    file: usize,
+    position: usize,
+}
+
+#[derive(Debug)]
+struct SourceFile {
+    package: PackageFile,
+    /// The whole file's CRC-32 as the tile index states it, with the index's path.
+    stated: Option<(u32, PathBuf)>,
+    /// Whether the whole file matched `stated`, once checked.
+    matched: OnceLock<Result<(), String>>,
+}
+
+/// A world's section files, opened: their indices read, their sections not yet.
+#[derive(Debug)]
+pub struct SectionFiles {
+    files: Vec<SourceFile>,
+    /// Where each section is, for tiles (one package finds its own by name).
+    by_name: Option<HashMap<String, SectionAt, foldhash::fast::FixedState>>,
+}
+
+impl SectionFiles {
+    /// One package's sections.
+    pub fn package(path: &Path) -> Result<Self, PackageError> {
+        Ok(Self {
+            files: vec![SourceFile {
+                package: PackageFile::open(path)?,
+                stated: None,
+                matched: OnceLock::new(),
+            }],
+            by_name: None,
+        })
+    }
+
+    /// The sections of the tile packages `tiles` (each with the CRC-32 of its whole file as
+    /// the index at `index_path` states it) but those `skip` names: every name in one tile
+    /// only.
+    pub fn tiles(
+        index_path: &Path,
+        tiles: Vec<(PathBuf, u32)>,
+        skip: &[&str],
+    ) -> Result<Self, PackageError> {
+        let mut files = Vec::with_capacity(tiles.len());
+        let mut by_name: HashMap<String, SectionAt, foldhash::fast::FixedState> =
+            HashMap::default();
+        for (file, (path, crc32)) in tiles.into_iter().enumerate() {
+            // A tile that does not open as a package is most likely one rewritten since the
+            // index was: said so where its bytes are not those indexed.
+            let package = PackageFile::open(&path).map_err(|e| match file_crc32(&path) {
+                Ok(crc) if crc != crc32 => not_indexed(&path, index_path),
+                _ => e,
+            })?;
+            for (position, entry) in package.entries().iter().enumerate() {
+                if skip.contains(&entry.name.as_str()) {
+                    continue;
+                }
+                if by_name
+                    .insert(entry.name.clone(), SectionAt { file, position })
+                    .is_some()
+                {
+                    return Err(PackageError::Corrupt {
+                        path: index_path.to_path_buf(),
+                        message: format!("section {:?} comes from two tiles", entry.name),
+                    });
+                }
+            }
+            files.push(SourceFile {
+                package,
+                stated: Some((crc32, index_path.to_path_buf())),
+                matched: OnceLock::new(),
+            });
+        }
+        Ok(Self {
+            files,
+            by_name: Some(by_name),
+        })
+    }
+
+    /// Where the section `name` is.
+    pub fn find(&self, name: &str) -> Option<SectionAt> {
+        match &self.by_name {
+            Some(by_name) => by_name.get(name).copied(),
+            // One package's sections are looked up by name only for a few (a world's imagery
+            // tiles are found through `names`), so it keeps no map of a million names.
+            None => self.files[0]
+                .package
+                .entries()
+                .iter()
+                .position(|e| e.name == name)
+                .map(|position| SectionAt { file: 0, position }),
+        }
+    }
+
+    /// The length of the section at `at`, bytes, from its index (nothing read).
+    pub fn len_of(&self, at: SectionAt) -> u64 {
+        self.files[at.file].package.entries()[at.position].len
+    }
+
+    /// Every section's name and place, in file then index order.
+    pub fn names(&self) -> Vec<(&str, SectionAt)> {
+        match &self.by_name {
+            Some(by_name) => {
+                let mut all: Vec<(&str, SectionAt)> =
+                    by_name.iter().map(|(n, at)| (n.as_str(), *at)).collect();
+                all.sort_by_key(|(_, at)| (at.file, at.position));
+                all
+            }
+            None => self.files[0]
+                .package
+                .entries()
+                .iter()
+                .enumerate()
+                .map(|(position, e)| (e.name.as_str(), SectionAt { file: 0, position }))
+                .collect(),
+        }
+    }
+
+    /// The sections at `places`, in that order, each checked against its CRC-32 (and each file
+    /// they come from against its stated CRC-32, the first time).
+    pub fn read(&self, places: &[SectionAt]) -> Result<SectionBytes, PackageError> {
+        let mut out = SectionBytes::with_room(places.len());
+        let mut by_file: Vec<Vec<usize>> = vec![Vec::new(); self.files.len()];
+        for (k, at) in places.iter().enumerate() {
+            by_file[at.file].push(k);
+        }
+        for (file, wanted) in by_file.iter().enumerate().filter(|(_, w)| !w.is_empty()) {
+            let source = &self.files[file];
+            self.check_whole(source)?;
+            let positions: Vec<usize> = wanted.iter().map(|&k| places[k].position).collect();
+            out.place(source.package.read_sections(&positions)?, wanted);
+        }
+        Ok(out)
+    }
+
+    /// Check a tile package against the CRC-32 its index states, once: read through, a
+    /// megabyte at a time.
+    fn check_whole(&self, source: &SourceFile) -> Result<(), PackageError> {
+        let Some((stated, index_path)) = &source.stated else {
+            return Ok(());
+        };
+        let path = source.package.path();
+        let matched = source.matched.get_or_init(|| {
+            let crc = file_crc32(path).map_err(|e| format!("cannot be read: {e}"))?;
+            if crc == *stated {
+                Ok(())
+            } else {
+                Err(not_indexed_message(index_path))
+            }
+        });
+        matched.clone().map_err(|message| PackageError::Corrupt {
+            path: path.to_path_buf(),
+            message,
+        })
+    }
+}
+
+fn not_indexed_message(index_path: &Path) -> String {
+    format!(
+        "not the tile {} indexes (CRC-32 differs): rebuild its tiles and index together",
+        index_path.display()
+    )
+}
+
+fn not_indexed(path: &Path, index_path: &Path) -> PackageError {
+    PackageError::Corrupt {
+        path: path.to_path_buf(),
+        message: not_indexed_message(index_path),
+    }
+}
+
+fn file_crc32(path: &Path) -> std::io::Result<u32> {
+    use std::io::Read;
+    let mut file = std::fs::File::open(path)?;
+    let mut hasher = crc32fast::Hasher::new();
+    let mut buffer = vec![0u8; 1 << 20];
+    loop {
+        let n = file.read(&mut buffer)?;
+        if n == 0 {
+            return Ok(hasher.finalize());
+        }
+        hasher.update(&buffer[..n]);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::package::{write, Section};
+
+    /// A tile is read, and checked whole against its stated CRC-32, only when one of its
+    /// sections is: a tile of another build beside the index is refused then, naming it, and
+    /// the intact tile reads on.
+    #[test]
+    fn a_tile_is_checked_against_its_index_when_first_read() {
+        let dir = tempfile::tempdir().expect("dir");
+        let section = |name: &str, byte: u8| Section {
+            name: name.into(),
+            bytes: vec![byte; 32],
+        };
+        let (a, b) = (
+            dir.path().join("w.tile-000.vw"),
+            dir.path().join("w.tile-001.vw"),
+        );
+        write(
+            &a,
+            &[section("metadata", 0), section("terrain/0/vertices", 1)],
+        )
+        .expect("a");
+        write(
+            &b,
+            &[section("metadata", 0), section("imagery/0/0/0/gray", 2)],
+        )
+        .expect("b");
+        let crc = |p: &Path| crc32fast::hash(&std::fs::read(p).expect("tile"));
+        let index = dir.path().join("w.vwi");
+        let files = SectionFiles::tiles(
+            &index,
+            vec![(a.clone(), crc(&a)), (b.clone(), crc(&b) ^ 1)],
+            &["metadata"],
+        )
+        .expect("opens: no tile is read whole yet");
+        assert_eq!(
+            files.find("metadata"),
+            None,
+            "the tiles' own metadata is skipped"
+        );
+        let terrain = files.find("terrain/0/vertices").expect("in tile 0");
+        assert_eq!(files.read(&[terrain]).expect("intact").get(0), [1; 32]);
+        let gray = files.find("imagery/0/0/0/gray").expect("in tile 1");
+        assert_eq!(files.len_of(gray), 32, "its size known unread");
+        let err = files.read(&[gray]).expect_err("another build").to_string();
+        assert!(
+            err.contains("w.tile-001.vw") && err.contains("CRC-32 differs"),
+            "{err}"
+        );
+        assert!(err.contains("w.vwi"), "{err}");
+        assert!(files.read(&[terrain]).is_ok(), "tile 0 still reads");
+
+        let twice = SectionFiles::tiles(
+            &index,
+            vec![(a.clone(), crc(&a)), (a.clone(), crc(&a))],
+            &["metadata"],
+        )
+        .expect_err("one section in two tiles")
+        .to_string();
+        assert!(twice.contains("comes from two tiles"), "{twice}");
+    }
+}
