@@ -5,19 +5,22 @@
 //!   conventions.
 //! - [`lod`]: frustum culling and screen-space-error level-of-detail selection.
 //! - [`renderer`]: the world resident on the device, N poses per call, read back.
+//! - `imagery_gpu`: the imagery on the device within a memory budget, a large layer as a
+//!   window around the views over a coarser whole.
 //! - [`view`]: a view's gray, camera-frame depth, labels and pixel classes.
 //!
 //! It runs on a GPU's Vulkan driver when there is one and on Mesa lavapipe (Vulkan on the
 //! CPU, installed by `scripts/setup.sh`) otherwise.
 #![deny(missing_docs)]
 
+mod imagery_gpu;
 pub mod lod;
 pub mod pose;
 pub mod renderer;
 pub mod view;
 
 pub use pose::{BodyPose, ViewPose};
-pub use renderer::{RenderOptions, Renderer};
+pub use renderer::{ImageryOnDevice, RenderOptions, Renderer};
 pub use view::{PixelClass, View};
 
 /// Why a view could not be rendered.

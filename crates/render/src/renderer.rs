@@ -17,6 +17,7 @@ use vanspr_world::metadata::MAX_IMAGERY_LAYERS;
 use vanspr_world::World;
 use wgpu::util::DeviceExt;
 
+use crate::imagery_gpu::{DeviceImagery, ShaderLayer};
 use crate::lod::TileTree;
 use crate::pose::ViewPose;
 use crate::view::{View, LABEL_FIRST_OBJECT};
@@ -35,6 +36,10 @@ pub struct RenderOptions {
     /// Lambert-shade the terrain toward the sun, normalised so that flat ground keeps its
     /// texture's brightness: the simulator's truth frames, whose sun differs from the ortho's.
     pub shade_terrain: bool,
+    /// The most device memory the imagery textures take, bytes: a layer larger than its
+    /// share, or than the adapter's largest texture, is held as a window around the views
+    /// and a coarser whole (`crate::imagery_gpu`).
+    pub imagery_budget_bytes: usize,
 }
 
 impl Default for RenderOptions {
@@ -44,6 +49,7 @@ impl Default for RenderOptions {
             near_m: 0.5,
             sun_toward_ned: SUN_TOWARD_NED,
             shade_terrain: false,
+            imagery_budget_bytes: vanspr_world::imagery_store::DEFAULT_IMAGERY_BUDGET_BYTES,
         }
     }
 }
@@ -74,7 +80,9 @@ struct DrawUniform {
     sun: [f32; 4],
     label: [u32; 4],
     eye: [f32; 4],
-    _pad: [f32; 12],
+    inset_u: [f32; MAX_IMAGERY_LAYERS],
+    inset_v: [f32; MAX_IMAGERY_LAYERS],
+    _pad: [f32; 4],
 }
 
 const SLOT_BYTES: u64 = 256;
@@ -94,6 +102,17 @@ struct Targets {
     readback: wgpu::Buffer,
 }
 
+/// What of the world's imagery the device holds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ImageryOnDevice {
+    /// Bytes of imagery textures.
+    pub bytes: usize,
+    /// Tiles uploaded into windows since the renderer was made.
+    pub window_uploads: usize,
+    /// Layers held as a window and a coarser whole.
+    pub windowed_layers: usize,
+}
+
 /// A world resident on a device, ready to render views of it.
 pub struct Renderer {
     device: wgpu::Device,
@@ -104,13 +123,13 @@ pub struct Renderer {
     uniforms: wgpu::Buffer,
     uniform_group: wgpu::BindGroup,
     imagery_group: wgpu::BindGroup,
+    imagery: DeviceImagery,
     tiles: Vec<GpuMesh>,
     objects: Vec<GpuObject>,
     textured_pipeline: wgpu::RenderPipeline,
     tree: TileTree,
-    /// Each imagery layer's georeference, finest first: (north_m, west_m, width_m, height_m)
-    /// of its finest level.
-    imagery_frames: Vec<(f64, f64, f64, f64)>,
+    /// The shader's imagery layers as placed for the views being drawn, finest first.
+    shader_layers: Vec<ShaderLayer>,
     camera: Camera,
     options: RenderOptions,
     targets: Option<Targets>,
@@ -432,9 +451,22 @@ impl Renderer {
                 limits.max_texture_dimension_2d
             )));
         }
-        let pipelines = Pipelines::new(&device, world.imagery.len());
-        let (imagery_group, imagery_frames) =
-            upload_imagery(&device, &queue, &pipelines.imagery_layout, world, &limits)?;
+        let layers = &world.metadata.imagery_layers;
+        if layers.len() > MAX_IMAGERY_LAYERS || world.imagery.len() != layers.len() {
+            return Err(RenderError::Size(format!(
+                "{} imagery layers; this renderer nests at most {MAX_IMAGERY_LAYERS}",
+                layers.len()
+            )));
+        }
+        let plans = crate::imagery_gpu::plan(
+            layers,
+            limits.max_texture_dimension_2d as usize,
+            options.imagery_budget_bytes,
+        )?;
+        let imagery = DeviceImagery::new(&device, &queue, layers, &world.imagery, &plans)?;
+        let pipelines = Pipelines::new(&device, imagery.views.len());
+        let imagery_group = imagery_bind_group(&device, &pipelines.imagery_layout, &imagery.views);
+        let shader_layers = imagery.shader_layers();
         let (tiles, objects) = upload_meshes(
             &device,
             &queue,
@@ -454,10 +486,11 @@ impl Renderer {
             uniforms,
             uniform_group,
             imagery_group,
+            imagery,
             tiles,
             objects,
             tree,
-            imagery_frames,
+            shader_layers,
             camera: camera.ideal(),
             options,
             targets: None,
@@ -472,6 +505,15 @@ impl Renderer {
     /// The ideal camera the views are drawn through.
     pub fn camera(&self) -> &Camera {
         &self.camera
+    }
+
+    /// The imagery on the device: its bytes, and the tiles uploaded into windows so far.
+    pub fn imagery_on_device(&self) -> ImageryOnDevice {
+        ImageryOnDevice {
+            bytes: self.imagery.device_bytes,
+            window_uploads: self.imagery.window_uploads,
+            windowed_layers: self.imagery.windowed_layers(),
+        }
     }
 
     /// The tiles `pose` would draw (LOD selection and culling), for diagnostics.
@@ -499,6 +541,15 @@ impl Renderer {
                 "{layers} poses in one call; this adapter takes at most {max_layers}"
             )));
         }
+        // Windows move to the views' mean eye, over the ground they see.
+        let centre = poses
+            .iter()
+            .fold([0.0, 0.0], |s, p| {
+                [s[0] + p.eye_local_m.x, s[1] + p.eye_local_m.y]
+            })
+            .map(|s| s / poses.len() as f64);
+        self.imagery.place_windows(&self.queue, centre)?;
+        self.shader_layers = self.imagery.shader_layers();
         let [width, height] = self.camera.size;
         if self.targets.as_ref().is_none_or(|t| t.layers != layers) {
             self.targets = Some(make_targets(&self.device, width, height, layers));
@@ -672,6 +723,15 @@ impl Renderer {
         let sun_local = DVec3::from(self.options.sun_toward_ned).normalize();
         let flat_shade = 0.45 + 0.55 * (-sun_local.z).max(0.0);
         let shade_terrain = if self.options.shade_terrain { 1.0 } else { 0.0 };
+        let (mut inset_u, mut inset_v) = ([0.0; MAX_IMAGERY_LAYERS], [0.0; MAX_IMAGERY_LAYERS]);
+        for (k, layer) in self
+            .shader_layers
+            .iter()
+            .enumerate()
+            .take(MAX_IMAGERY_LAYERS)
+        {
+            [inset_u[k], inset_v[k]] = layer.inset;
+        }
         let draw = |mesh: &GpuMesh,
                     appearance: [f32; 4],
                     uv: [[f32; 4]; MAX_IMAGERY_LAYERS],
@@ -693,15 +753,22 @@ impl Renderer {
                 sun: sun_local.as_vec3().extend(0.0).to_array(),
                 label: [label, 0, 0, 0],
                 eye: eye.as_vec3().extend(0.0).to_array(),
-                _pad: [0.0; 12],
+                inset_u,
+                inset_v,
+                _pad: [0.0; 4],
             }
         };
         let tiles = tiles.iter().map(|&i| {
             let mesh = &self.tiles[i];
             // A missing layer's coordinates stay outside [0, 1]: nothing of it shows.
             let mut uv = [[-1.0, -1.0, 0.0, 0.0]; MAX_IMAGERY_LAYERS];
-            for (slot, (north_m, west_m, width_m, height_m)) in
-                uv.iter_mut().zip(&self.imagery_frames)
+            for (
+                slot,
+                ShaderLayer {
+                    frame: (north_m, west_m, width_m, height_m),
+                    ..
+                },
+            ) in uv.iter_mut().zip(&self.shader_layers)
             {
                 *slot = [
                     ((mesh.center_local_m.y - west_m) / width_m) as f32,
@@ -925,7 +992,6 @@ fn upload_object_texture(
     Ok((uv, group))
 }
 
-type LayerFrame = (f64, f64, f64, f64);
 
 /// The shader for a world of `layers` imagery layers: a binding and a lookup for each,
 /// written into `shader.wgsl` at its two marked lines. One sample gives a layer's luma (r)
@@ -940,7 +1006,7 @@ fn shader_source(layers: usize) -> String {
         .rev()
         .map(|k| {
             format!(
-                "        let uv{k} = layer_uv({k}u, in.mesh_m);\n        let texel{k} = textureSample(layer{k}, trilinear, uv{k});\n        if (shows(uv{k}, texel{k}.g)) {{ luma = texel{k}.r; inside = true; }}\n"
+                "        let uv{k} = layer_uv({k}u, in.mesh_m);\n        let texel{k} = textureSample(layer{k}, trilinear, uv{k});\n        if (shows({k}u, uv{k}, texel{k}.g)) {{ luma = texel{k}.r; inside = true; }}\n"
             )
         })
         .collect();
@@ -952,77 +1018,13 @@ fn shader_source(layers: usize) -> String {
         )
 }
 
-/// Every imagery layer as one texture of luma (r) and coverage (g), in one bind group with
-/// the sampler, and each layer's frame: its tile grid's extent.
-///
-/// A layer's tiles are packed side by side into one texture as they lie on the ground, each
-/// tile's level k at k's offsets: tiles are aligned powers of two, so the packed level k is
-/// the layer's level k, with no bleeding between tiles, and filtering is seamless across their
-/// borders. (Texture arrays would lift the device's size limit from a layer, but Mesa's
-/// software rasterizer samples them at half the speed, measured: 32 against 23 ms a view.)
-/// An imagery layer the device can hold: packed within its largest texture, its tiles' levels
-/// halving as a mip chain does.
-fn check_layer(
-    k: usize,
-    info: &vanspr_world::metadata::ImageryLayer,
-    tile_count: usize,
-    max_side: u32,
-) -> Result<(), RenderError> {
-    let side = info.tile_texels as u32;
-    let [columns, rows] = info.tiles;
-    let (width, height) = (columns as u32 * side, rows as u32 * side);
-    if width > max_side || height > max_side {
-        return Err(RenderError::Size(format!(
-            "imagery layer {k} packs to {width}x{height} texels; this adapter takes at most {} a side (choose a larger gsd_m)",
-            max_side
-        )));
-    }
-    if tile_count != columns * rows || tile_count == 0 {
-        return Err(RenderError::Size(format!(
-            "imagery layer {k}: {tile_count} tiles for a {columns} x {rows} grid"
-        )));
-    }
-    Ok(())
-}
-
-/// Whether an imagery tile's levels halve as a mip chain of `levels` levels from `side` does.
-fn is_mip_chain(tile: &vanspr_world::TileLevels, side: usize, levels: usize) -> bool {
-    tile.len() == levels
-        && tile.iter().enumerate().all(|(level, (g, c))| {
-            let n = (side >> level).max(1);
-            g.len() == n * n && c.len() == n * n
-        })
-}
-
-fn upload_imagery(
+/// The imagery bind group: the shader layers' textures at bindings 0.., the trilinear sampler
+/// at binding 8.
+fn imagery_bind_group(
     device: &wgpu::Device,
-    queue: &wgpu::Queue,
     layout: &wgpu::BindGroupLayout,
-    world: &World,
-    limits: &wgpu::Limits,
-) -> Result<(wgpu::BindGroup, Vec<LayerFrame>), RenderError> {
-    let layers = &world.metadata.imagery_layers;
-    if layers.len() > MAX_IMAGERY_LAYERS || world.imagery.len() != layers.len() {
-        return Err(RenderError::Size(format!(
-            "{} imagery layers; this renderer nests at most {MAX_IMAGERY_LAYERS}",
-            layers.len()
-        )));
-    }
-    let mut views = Vec::new();
-    let mut frames = Vec::new();
-    for (k, info) in layers.iter().enumerate() {
-        let side = info.tile_texels as u32;
-        let [columns, rows] = info.tiles;
-        check_layer(k, info, world.imagery.tile_count(k), limits.max_texture_dimension_2d)?;
-        views.push(packed_tiles(device, queue, k, info, &world.imagery)?);
-        let extent_m = side as f64 * info.texel_m;
-        frames.push((
-            info.north_m,
-            info.west_m,
-            columns as f64 * extent_m,
-            rows as f64 * extent_m,
-        ));
-    }
+    views: &[wgpu::TextureView],
+) -> wgpu::BindGroup {
     let sampler = device.create_sampler(&wgpu::SamplerDescriptor {
         label: Some("trilinear"),
         mag_filter: wgpu::FilterMode::Linear,
@@ -1042,84 +1044,11 @@ fn upload_imagery(
         binding: 2 * MAX_IMAGERY_LAYERS as u32,
         resource: wgpu::BindingResource::Sampler(&sampler),
     });
-    let group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+    device.create_bind_group(&wgpu::BindGroupDescriptor {
         label: Some("imagery"),
         layout,
         entries: &entries,
-    });
-    Ok((group, frames))
-}
-
-/// One RG8 texture (luma, coverage) of layer `k`'s tiles (each its levels finest first, level
-/// j of side `side >> j`), every tile's level j interleaved and written at its place in mip j.
-/// Tiles are read from `imagery` one at a time, so a paged world holds one at a time here.
-fn packed_tiles(
-    device: &wgpu::Device,
-    queue: &wgpu::Queue,
-    k: usize,
-    info: &vanspr_world::metadata::ImageryLayer,
-    imagery: &vanspr_world::Imagery,
-) -> Result<wgpu::TextureView, RenderError> {
-    let side = info.tile_texels as u32;
-    let [columns, rows] = info.tiles;
-    let levels = info.levels.len() as u32;
-    let texture = device.create_texture(&wgpu::TextureDescriptor {
-        label: Some("imagery layer"),
-        size: wgpu::Extent3d {
-            width: columns as u32 * side,
-            height: rows as u32 * side,
-            depth_or_array_layers: 1,
-        },
-        mip_level_count: levels,
-        sample_count: 1,
-        dimension: wgpu::TextureDimension::D2,
-        format: wgpu::TextureFormat::Rg8Unorm,
-        usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
-        view_formats: &[],
-    });
-    for index in 0..columns * rows {
-        let tile = imagery
-            .tile(k, index)?
-            .filter(|t| is_mip_chain(t, side as usize, levels as usize))
-            .ok_or_else(|| {
-                RenderError::Size(format!(
-                    "imagery layer {k}: tile {index}'s levels do not halve as a mip chain does"
-                ))
-            })?;
-        let (column, row) = ((index % columns) as u32, (index / columns) as u32);
-        for (j, (luma, coverage)) in tile.iter().enumerate() {
-            let n = (side >> j).max(1);
-            let texels: Vec<u8> = luma
-                .iter()
-                .zip(coverage)
-                .flat_map(|(&l, &c)| [l, c])
-                .collect();
-            queue.write_texture(
-                wgpu::TexelCopyTextureInfo {
-                    texture: &texture,
-                    mip_level: j as u32,
-                    origin: wgpu::Origin3d {
-                        x: column * n,
-                        y: row * n,
-                        z: 0,
-                    },
-                    aspect: wgpu::TextureAspect::All,
-                },
-                &texels,
-                wgpu::TexelCopyBufferLayout {
-                    offset: 0,
-                    bytes_per_row: Some(2 * n),
-                    rows_per_image: Some(n),
-                },
-                wgpu::Extent3d {
-                    width: n,
-                    height: n,
-                    depth_or_array_layers: 1,
-                },
-            );
-        }
-    }
-    Ok(texture.create_view(&Default::default()))
+    })
 }
 
 /// An R8 texture whose mips are `levels` (width, height, texels), finest first.

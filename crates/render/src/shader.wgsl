@@ -15,6 +15,10 @@ struct Draw {
     label: vec4<u32>,
     // The eye in mesh coordinates (to turn normals toward it).
     eye: vec4<f32>,
+    // Each imagery layer shows only where u is in [inset_u[k], 1 - inset_u[k]] and v likewise:
+    // 0 for a layer held whole, a window's margin for a window (renderer's imagery_gpu.rs).
+    inset_u: vec4<f32>,
+    inset_v: vec4<f32>,
 };
 
 @group(0) @binding(0) var<uniform> draw: Draw;
@@ -49,8 +53,9 @@ fn layer_uv(k: u32, mesh_m: vec3<f32>) -> vec2<f32> {
     return f.xy + vec2<f32>(mesh_m.y * f.z, -mesh_m.x * f.w);
 }
 
-fn shows(uv: vec2<f32>, covered: f32) -> bool {
-    return all(uv >= vec2<f32>(0.0)) && all(uv <= vec2<f32>(1.0)) && covered > 0.5;
+fn shows(k: u32, uv: vec2<f32>, covered: f32) -> bool {
+    let inset = vec2<f32>(draw.inset_u[k], draw.inset_v[k]);
+    return all(uv >= inset) && all(uv <= vec2<f32>(1.0) - inset) && covered > 0.5;
 }
 
 @fragment

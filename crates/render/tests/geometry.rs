@@ -495,3 +495,122 @@ fn a_textured_object_shows_its_texture_where_its_coordinates_put_it() {
         "the ground beside the board"
     );
 }
+
+/// A layer of 6 x 4 tiles of 64 texels (0.5 m), each tile's pyramid as vworld makes it, over
+/// a pattern with detail at every scale that runs across the tile borders.
+fn patterned_layer(north_m: f64, west_m: f64) -> (ImageryLayer, LayerTiles) {
+    let (side, columns, rows) = (64usize, 6usize, 4usize);
+    let (width, height) = (columns * side, rows * side);
+    let gray = |x: usize, y: usize| -> u8 {
+        let (xf, yf) = (x as f64, y as f64);
+        (128.0
+            + 60.0 * (xf * 0.37).sin() * (yf * 0.23).cos()
+            + 50.0 * ((xf + 2.0 * yf) * 0.05).sin())
+        .round() as u8
+    };
+    let image = Raster {
+        width,
+        height,
+        gray: (0..width * height)
+            .map(|i| gray(i % width, i / width))
+            .collect(),
+        coverage: vec![255; width * height],
+    };
+    let mut tiles = Vec::new();
+    for row in 0..rows {
+        for column in 0..columns {
+            let mut level = Raster {
+                width: side,
+                height: side,
+                gray: (0..side * side)
+                    .map(|i| image.gray[(row * side + i / side) * width + column * side + i % side])
+                    .collect(),
+                coverage: vec![255; side * side],
+            };
+            let mut levels = vec![(level.gray.clone(), level.coverage.clone())];
+            while level.width > vanspr_world::imagery::SMALLEST_LEVEL_TEXELS {
+                level = vanspr_world::imagery::downsample(&level);
+                levels.push((level.gray.clone(), level.coverage.clone()));
+            }
+            tiles.push(levels);
+        }
+    }
+    let levels = layer_levels(&tiles, width, height, GSD_M);
+    let (mut info, _) = layer(north_m, west_m, GSD_M, image);
+    info.tile_texels = side;
+    info.tiles = [columns, rows];
+    info.levels = levels;
+    (info, tiles)
+}
+
+/// A layer larger than its share of the device memory is held as a window of tiles around the
+/// views over a coarser whole: near the views it renders as the layer held whole does (within
+/// one gray level where the texture coordinates round differently in the window's frame),
+/// across tile borders with no seam, and the window follows the views.
+#[test]
+fn a_windowed_layer_renders_as_the_whole_layer_does_across_tile_borders() {
+    let mut world = marker_world([0.0, 0.0], 200.0, 0.0, [0.0, 0.0]);
+    let (info, tiles) = patterned_layer(64.0, -96.0);
+    world.metadata.imagery_layers = vec![info];
+    world.imagery = vanspr_world::Imagery::resident(vec![tiles]);
+    let mut whole = renderer(&world);
+    let mut windowed = Renderer::new(
+        &world,
+        &camera(),
+        RenderOptions {
+            imagery_budget_bytes: 150_000,
+            ..RenderOptions::default()
+        },
+    )
+    .expect("renderer");
+    assert_eq!(whole.imagery_on_device().windowed_layers, 0);
+    let held = windowed.imagery_on_device();
+    assert_eq!(held.windowed_layers, 1);
+    assert!(held.bytes <= 150_000, "{held:?}");
+    // Nadir from 20 m over tile corners (tiles are 32 m), north then south-east of the origin,
+    // and a view tilted 20 degrees; image right east.
+    let nadir = Matrix3::new(0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0);
+    let tilt = Rotation3::from_axis_angle(&Vector3::y_axis(), 20f64.to_radians());
+    let poses = [
+        ViewPose {
+            eye_local_m: Vector3::new(0.0, -32.0, -20.0),
+            rot_cam_to_local: nadir,
+        },
+        ViewPose {
+            eye_local_m: Vector3::new(-32.0, 32.0, -20.0),
+            rot_cam_to_local: nadir,
+        },
+        ViewPose {
+            eye_local_m: Vector3::new(0.0, 0.0, -18.0),
+            rot_cam_to_local: tilt.matrix() * nadir,
+        },
+    ];
+    let mut uploads = Vec::new();
+    for pose in poses {
+        let a = whole.render(&[pose]).expect("whole").remove(0);
+        let b = windowed.render(&[pose]).expect("windowed").remove(0);
+        uploads.push(windowed.imagery_on_device().window_uploads);
+        let imagery = (0..a.gray.len()).filter(|&i| a.label[i] == 1).count();
+        assert!(imagery > a.gray.len() / 2, "the views see the imagery");
+        let differing: Vec<i32> = (0..a.gray.len())
+            .filter(|&i| a.label[i] == 1)
+            .map(|i| (i32::from(a.gray[i]) - i32::from(b.gray[i])).abs())
+            .filter(|d| *d > 0)
+            .collect();
+        assert!(
+            differing.iter().all(|d| *d <= 1),
+            "{pose:?}: a pixel {} gray levels off",
+            differing.iter().max().unwrap_or(&0)
+        );
+        assert!(
+            differing.len() * 1000 < imagery,
+            "{pose:?}: {} of {imagery} pixels differ",
+            differing.len()
+        );
+        assert_eq!(a.label, b.label);
+    }
+    assert!(
+        uploads[0] == 4 && uploads[1] > uploads[0],
+        "the window moved: {uploads:?}"
+    );
+}

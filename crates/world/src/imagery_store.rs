@@ -91,7 +91,9 @@ impl Imagery {
         let mut imagery: HashMap<&str, SectionAt> = HashMap::new();
         for (name, at) in files.names() {
             if name.starts_with("imagery/") && imagery.insert(name, at).is_some() {
-                return Err(corrupt(format!("section {name:?} appears twice in the index")));
+                return Err(corrupt(format!(
+                    "section {name:?} appears twice in the index"
+                )));
             }
         }
         let mut sections = Vec::with_capacity(layers.len());
@@ -173,6 +175,14 @@ impl Imagery {
     /// Every layer, read.
     pub fn layers(&self) -> Result<Vec<LayerTiles>, PackageError> {
         (0..self.len()).map(|k| self.layer(k)).collect()
+    }
+
+    /// The memory budget paged tiles are kept within, bytes (None for imagery in memory).
+    pub fn budget_bytes(&self) -> Option<usize> {
+        match &self.backing {
+            Backing::Resident(_) => None,
+            Backing::Paged(pager) => Some(pager.budget_bytes),
+        }
     }
 
     /// What paging has done (all zero for imagery in memory).

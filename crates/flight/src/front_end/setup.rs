@@ -150,7 +150,15 @@ impl<'a> VisionSetup<'a> {
         let origin = Geodetic::from_degrees(o[0], o[1], o[2]);
         let renderer = clock
             .time("start renderer", || {
-                Renderer::new(world, &camera.ideal(), RenderOptions::default())
+                // The device holds the imagery within the budget the world was opened with.
+                let options = RenderOptions {
+                    imagery_budget_bytes: world
+                        .imagery
+                        .budget_bytes()
+                        .unwrap_or(RenderOptions::default().imagery_budget_bytes),
+                    ..RenderOptions::default()
+                };
+                Renderer::new(world, &camera.ideal(), options)
             })
             .map_err(FlightError::Renderer)?;
         let match_options = match_options(options);
