@@ -12,7 +12,7 @@ const VANSPR: &str = "target/release/vanspr";
 const WORLD: &str = "build/range.vw";
 const RUNS: &str = "build/bench-live";
 
-fn run(program: &str, args: &[&str]) -> Result<()> {
+pub(crate) fn run(program: &str, args: &[&str]) -> Result<()> {
     let out = Command::new(program)
         .args(args)
         .output()
@@ -27,10 +27,30 @@ fn run(program: &str, args: &[&str]) -> Result<()> {
     Ok(())
 }
 
-fn summary(dir: &Path) -> Result<serde_json::Value> {
+pub(crate) fn summary(dir: &Path) -> Result<serde_json::Value> {
     let path = dir.join("summary.json");
     let text = std::fs::read_to_string(&path).with_context(|| path.display().to_string())?;
     Ok(serde_json::from_str(&text)?)
+}
+
+/// The demo's run (seed-replica's tower-00) simulated into `dir` where it is missing: its log.
+pub(crate) fn demo_run(dir: &str) -> Result<String> {
+    let log = format!("{dir}/tower-00");
+    if !Path::new(&log).join("run.toml").exists() {
+        run(
+            VANSPR,
+            &[
+                "sim",
+                "scenarios/seed-replica.toml",
+                "--run",
+                "tower-00",
+                "--out",
+                dir,
+                "--quiet",
+            ],
+        )?;
+    }
+    Ok(log)
 }
 
 /// Build the range world and simulate the demo's run where they are missing, then fly both.
@@ -41,21 +61,7 @@ pub fn run_live() -> Result<serde_json::Value> {
             &["build", "worlds/range/range.toml", "-o", WORLD],
         )?;
     }
-    let log = format!("{RUNS}/tower-00");
-    if !Path::new(&log).join("run.toml").exists() {
-        run(
-            VANSPR,
-            &[
-                "sim",
-                "scenarios/seed-replica.toml",
-                "--run",
-                "tower-00",
-                "--out",
-                RUNS,
-                "--quiet",
-            ],
-        )?;
-    }
+    let log = demo_run(RUNS)?;
     let (replay, live) = (format!("{RUNS}/replay"), format!("{RUNS}/live"));
     run(
         VANSPR,

@@ -20,6 +20,7 @@ mod front_ends;
 mod live;
 mod lost;
 mod package_open;
+mod scale;
 mod straight_calibrated;
 mod straight_points;
 mod suite;
@@ -588,6 +589,17 @@ fn inertial_costs() -> serde_json::Value {
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
+    // `vanspr-bench scale`: flights over worlds held whole, within a budget, tiled and windowed.
+    if args.get(1).map(String::as_str) == Some("scale") {
+        match scale::run_scale() {
+            Ok(v) => write_results("scale_flights", v),
+            Err(e) => {
+                eprintln!("vanspr-bench: {e:#}");
+                std::process::exit(1);
+            }
+        }
+        return;
+    }
     // `vanspr-bench meshing`: only the terrain meshing beside hmm.
     if args.get(1).map(String::as_str) == Some("meshing") {
         write_results("meshing", meshing());

@@ -10,8 +10,10 @@
 //! (its tiles read from the world and uploaded) when the views move off its middle, and the
 //! whole layer from a coarser level down, which shows where the window does not reach. The
 //! window shows only inside a margin as wide as half the texel of its coarsest level, so every
-//! fragment it shows filters the texels the whole layer has there: its pixels are those of the
-//! layer uploaded whole, up to the rounding of the texture coordinates in another frame. A
+//! fragment it shows filters the texels the whole layer has there, and its texture coordinates
+//! are the whole layer's scaled and shifted: where the layer's and the window's tiles a side
+//! are powers of two (a 16 x 16 layer in a 2 x 2 or 4 x 4 window) that is exact in f32 and its
+//! pixels are those of the layer uploaded whole; otherwise within rounding (a gray level). A
 //! texture array of resident tiles would need the neighbours' texels copied into each tile's
 //! border for seamless filtering, and Mesa's software rasterizer samples arrays at half the
 //! speed (measured: 32 against 23 ms a view).
@@ -23,11 +25,15 @@ use crate::RenderError;
 
 /// A shader layer's georeference and where it shows: (north_m, west_m, width_m, height_m) of
 /// its texture's finest level, and the fraction of its width and height inside each edge
-/// where it does not show.
+/// where it does not show. A window's texture coordinates are its coarse whole's (the next
+/// layer's) scaled and shifted, `uv x [su, sv] - [ou, ov]` in `from_next`: where the layer's
+/// and the window's tiles a side are powers of two, both are exact in f32, so the window's
+/// texels are sampled at exactly the whole layer's positions, and its pixels are the same.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub(crate) struct ShaderLayer {
     pub frame: (f64, f64, f64, f64),
     pub inset: [f32; 2],
+    pub from_next: Option<[f32; 4]>,
 }
 
 /// How a layer goes on the device.
@@ -80,7 +86,7 @@ pub(crate) fn plan(
                 "imagery layer {k}: a window of {} x {} tiles of {side} texels needs {} MiB, more than a layer's share of the memory budget ({} MiB); raise --world-memory-mb",
                 window[0],
                 window[1],
-                window[0] * window[1] * tile >> 20,
+                (window[0] * window[1] * tile) >> 20,
                 share >> 20
             )));
         }
@@ -366,6 +372,7 @@ impl DeviceImagery {
                     layer.tiles[1] as f64 * extent_m,
                 ),
                 inset: [0.0, 0.0],
+                from_next: None,
             };
             if let Plan::Windowed { tiles, .. } = plan {
                 let Some(window) = windows.next() else { break };
@@ -383,6 +390,12 @@ impl DeviceImagery {
                         Some(_) => texels.map(|t| (window.margin_texels / t) as f32),
                         None => [1.0, 1.0],
                     },
+                    from_next: Some([
+                        (layer.tiles[0] as f64 / tiles[0] as f64) as f32,
+                        (layer.tiles[1] as f64 / tiles[1] as f64) as f32,
+                        (c0 as f64 / tiles[0] as f64) as f32,
+                        (r0 as f64 / tiles[1] as f64) as f32,
+                    ]),
                 });
             }
             out.push(whole);

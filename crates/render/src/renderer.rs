@@ -130,6 +130,8 @@ pub struct Renderer {
     tree: TileTree,
     /// The shader's imagery layers as placed for the views being drawn, finest first.
     shader_layers: Vec<ShaderLayer>,
+    /// The terrain's mean local down, metres: the ground the imagery windows are placed on.
+    ground_down_m: f64,
     camera: Camera,
     options: RenderOptions,
     targets: Option<Targets>,
@@ -223,10 +225,11 @@ fn bind_group_layouts(device: &wgpu::Device, imagery_layers: usize) -> [wgpu::Bi
 }
 
 impl Pipelines {
-    fn new(device: &wgpu::Device, imagery_layers: usize) -> Self {
+    fn new(device: &wgpu::Device, windows: &[bool]) -> Self {
+        let imagery_layers = windows.len();
         let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("vanspr-render"),
-            source: wgpu::ShaderSource::Wgsl(shader_source(imagery_layers).into()),
+            source: wgpu::ShaderSource::Wgsl(shader_source(windows).into()),
         });
         let [draw_layout, imagery_layout, object_texture_layout] =
             bind_group_layouts(device, imagery_layers);
@@ -464,9 +467,13 @@ impl Renderer {
             options.imagery_budget_bytes,
         )?;
         let imagery = DeviceImagery::new(&device, &queue, layers, &world.imagery, &plans)?;
-        let pipelines = Pipelines::new(&device, imagery.views.len());
-        let imagery_group = imagery_bind_group(&device, &pipelines.imagery_layout, &imagery.views);
         let shader_layers = imagery.shader_layers();
+        let windows: Vec<bool> = shader_layers
+            .iter()
+            .map(|l| l.from_next.is_some())
+            .collect();
+        let pipelines = Pipelines::new(&device, &windows);
+        let imagery_group = imagery_bind_group(&device, &pipelines.imagery_layout, &imagery.views);
         let (tiles, objects) = upload_meshes(
             &device,
             &queue,
@@ -491,6 +498,13 @@ impl Renderer {
             objects,
             tree,
             shader_layers,
+            ground_down_m: world
+                .metadata
+                .terrain
+                .iter()
+                .map(|t| t.center_ned_m[2])
+                .sum::<f64>()
+                / world.metadata.terrain.len().max(1) as f64,
             camera: camera.ideal(),
             options,
             targets: None,
@@ -541,12 +555,23 @@ impl Renderer {
                 "{layers} poses in one call; this adapter takes at most {max_layers}"
             )));
         }
-        // Windows move to the views' mean eye, over the ground they see.
+        // Windows move to where the views' optical axes meet the ground (taken level at the
+        // terrain's mean height): under the eye for a nadir view, ahead of it for an oblique
+        // one, no further than ten heights.
         let centre = poses
             .iter()
-            .fold([0.0, 0.0], |s, p| {
-                [s[0] + p.eye_local_m.x, s[1] + p.eye_local_m.y]
+            .map(|p| {
+                let forward = p.rot_cam_to_local * Vector3::z();
+                let height_m = (self.ground_down_m - p.eye_local_m.z).max(0.0);
+                let reach_m = if forward.z > 0.1 {
+                    (height_m / forward.z).min(10.0 * height_m)
+                } else {
+                    10.0 * height_m
+                };
+                let ground = p.eye_local_m + forward * reach_m;
+                [ground.x, ground.y]
             })
+            .fold([0.0, 0.0], |s, g| [s[0] + g[0], s[1] + g[1]])
             .map(|s| s / poses.len() as f64);
         self.imagery.place_windows(&self.queue, centre)?;
         self.shader_layers = self.imagery.shader_layers();
@@ -766,10 +791,15 @@ impl Renderer {
                 slot,
                 ShaderLayer {
                     frame: (north_m, west_m, width_m, height_m),
+                    from_next,
                     ..
                 },
             ) in uv.iter_mut().zip(&self.shader_layers)
             {
+                if let Some(scale_shift) = from_next {
+                    *slot = *scale_shift;
+                    continue;
+                }
                 *slot = [
                     ((mesh.center_local_m.y - west_m) / width_m) as f32,
                     ((north_m - mesh.center_local_m.x) / height_m) as f32,
@@ -992,21 +1022,26 @@ fn upload_object_texture(
     Ok((uv, group))
 }
 
-
-/// The shader for a world of `layers` imagery layers: a binding and a lookup for each,
-/// written into `shader.wgsl` at its two marked lines. One sample gives a layer's luma (r)
-/// and coverage (g): Mesa's software rasterizer pays per sample, and two R8 samples a layer
-/// cost measurably more than one RG8 sample.
-fn shader_source(layers: usize) -> String {
-    let layers = layers.min(MAX_IMAGERY_LAYERS);
+/// The shader for imagery layers, `windows` saying which are windows: a binding and a lookup
+/// for each, written into `shader.wgsl` at its two marked lines. One sample gives a layer's
+/// luma (r) and coverage (g): Mesa's software rasterizer pays per sample, and two R8 samples a
+/// layer cost measurably more than one RG8 sample. A window's coordinates are its coarse
+/// whole's, the next layer's (looked up before it), scaled and shifted (`imagery_gpu.rs`).
+fn shader_source(windows: &[bool]) -> String {
+    let layers = windows.len().min(MAX_IMAGERY_LAYERS);
     let bindings: String = (0..layers)
         .map(|k| format!("@group(1) @binding({k}) var layer{k}: texture_2d<f32>;\n"))
         .collect();
     let lookups: String = (0..layers)
         .rev()
         .map(|k| {
+            let uv = if windows[k] && k + 1 < layers {
+                format!("uv{} * draw.uv[{k}].xy - draw.uv[{k}].zw", k + 1)
+            } else {
+                format!("layer_uv({k}u, in.mesh_m)")
+            };
             format!(
-                "        let uv{k} = layer_uv({k}u, in.mesh_m);\n        let texel{k} = textureSample(layer{k}, trilinear, uv{k});\n        if (shows({k}u, uv{k}, texel{k}.g)) {{ luma = texel{k}.r; inside = true; }}\n"
+                "        let uv{k} = {uv};\n        let texel{k} = textureSample(layer{k}, trilinear, uv{k});\n        if (shows({k}u, uv{k}, texel{k}.g)) {{ luma = texel{k}.r; inside = true; }}\n"
             )
         })
         .collect();

@@ -496,10 +496,10 @@ fn a_textured_object_shows_its_texture_where_its_coordinates_put_it() {
     );
 }
 
-/// A layer of 6 x 4 tiles of 64 texels (0.5 m), each tile's pyramid as vworld makes it, over
-/// a pattern with detail at every scale that runs across the tile borders.
-fn patterned_layer(north_m: f64, west_m: f64) -> (ImageryLayer, LayerTiles) {
-    let (side, columns, rows) = (64usize, 6usize, 4usize);
+/// A layer of `columns` x 4 tiles of 64 texels (0.5 m), each tile's pyramid as vworld makes it,
+/// over a pattern with detail at every scale that runs across the tile borders.
+fn patterned_layer(north_m: f64, west_m: f64, columns: usize) -> (ImageryLayer, LayerTiles) {
+    let (side, rows) = (64usize, 4usize);
     let (width, height) = (columns * side, rows * side);
     let gray = |x: usize, y: usize| -> u8 {
         let (xf, yf) = (x as f64, y as f64);
@@ -544,13 +544,20 @@ fn patterned_layer(north_m: f64, west_m: f64) -> (ImageryLayer, LayerTiles) {
 }
 
 /// A layer larger than its share of the device memory is held as a window of tiles around the
-/// views over a coarser whole: near the views it renders as the layer held whole does (within
-/// one gray level where the texture coordinates round differently in the window's frame),
-/// across tile borders with no seam, and the window follows the views.
+/// views over a coarser whole: near the views it renders as the layer held whole does, across
+/// tile borders with no seam, and the window follows the views. With 8 x 4 tiles in a window of
+/// 2 x 2 (powers of two) the texture coordinates are exact and the pixels the same; with 6 x 4
+/// they round in the window's frame, within a gray level.
 #[test]
 fn a_windowed_layer_renders_as_the_whole_layer_does_across_tile_borders() {
+    for (columns, most_differing) in [(8, 0), (6, 1)] {
+        windowed_renders_as_whole(columns, most_differing);
+    }
+}
+
+fn windowed_renders_as_whole(columns: usize, most_differing: i32) {
     let mut world = marker_world([0.0, 0.0], 200.0, 0.0, [0.0, 0.0]);
-    let (info, tiles) = patterned_layer(64.0, -96.0);
+    let (info, tiles) = patterned_layer(64.0, -96.0, columns);
     world.metadata.imagery_layers = vec![info];
     world.imagery = vanspr_world::Imagery::resident(vec![tiles]);
     let mut whole = renderer(&world);
@@ -598,8 +605,9 @@ fn a_windowed_layer_renders_as_the_whole_layer_does_across_tile_borders() {
             .filter(|d| *d > 0)
             .collect();
         assert!(
-            differing.iter().all(|d| *d <= 1),
-            "{pose:?}: a pixel {} gray levels off",
+            differing.iter().all(|d| *d <= most_differing),
+            "{columns} columns, {pose:?}: {} pixels differ, one by {} gray levels",
+            differing.len(),
             differing.iter().max().unwrap_or(&0)
         );
         assert!(

@@ -1,0 +1,125 @@
+//! `make bench-scale`, its flights: the demo run (seed-replica's tower-00) flown side by side in
+//! one session over the range world held whole, within a small memory budget, and built as 16
+//! tile jobs; and over the range world with its inset at 0.25 m (4 x 4 tiles of 2,048 texels,
+//! 179 MiB of device textures whole) held whole and as a window of 2 x 2 tiles over a coarser
+//! whole. Peak resident memory, real-time factor and endgame of each, the median of three
+//! interleaved rounds, and whether each `nav.csv` is the same bytes as its world's held whole.
+
+use std::path::Path;
+
+use anyhow::Result;
+use serde_json::json;
+
+use crate::live::{demo_run, run, summary};
+
+const VANSPR: &str = "target/release/vanspr";
+const VWORLD: &str = "target/release/vworld";
+const DIR: &str = "build/bench-scale";
+
+/// The range world's manifest with its 1 m inset resampled at 0.25 m, written beside the
+/// bench's outputs (two folders deep, as `worlds/range`, so its source paths hold).
+fn fine_manifest() -> Result<String> {
+    let text = std::fs::read_to_string("worlds/range/range.toml")?;
+    let fine = text
+        .replacen("name = \"range\"", "name = \"range-fine\"", 1)
+        .replacen("gsd_m = 1.0", "gsd_m = 0.25", 1);
+    anyhow::ensure!(
+        fine != text,
+        "worlds/range/range.toml has no 1 m layer to refine"
+    );
+    let path = format!("{DIR}/range-fine.toml");
+    std::fs::write(&path, fine)?;
+    Ok(path)
+}
+
+/// Build the worlds and simulate the run, then fly every variant three times, interleaved.
+pub fn run_scale() -> Result<serde_json::Value> {
+    std::fs::create_dir_all(DIR)?;
+    let range = format!("{DIR}/range.vw");
+    run(
+        VWORLD,
+        &["build", "worlds/range/range.toml", "-o", &range, "--quiet"],
+    )?;
+    let tiles = format!("{DIR}/range-tiles");
+    run(
+        VWORLD,
+        &[
+            "build",
+            "worlds/range/range.toml",
+            "--tiles",
+            "4",
+            "-o",
+            &tiles,
+            "--quiet",
+        ],
+    )?;
+    let fine = format!("{DIR}/range-fine.vw");
+    run(
+        VWORLD,
+        &["build", &fine_manifest()?, "-o", &fine, "--quiet"],
+    )?;
+    let log = demo_run(DIR)?;
+    let index = format!("{tiles}/range.vwi");
+    // (name, world, --world-memory-mb, the variant whose nav.csv it is compared with)
+    let variants: [(&str, &str, &str, &str); 5] = [
+        ("range whole", &range, "512", "range whole"),
+        ("range in 24 MiB", &range, "24", "range whole"),
+        ("range as 16 tiles", &index, "512", "range whole"),
+        ("fine whole", &fine, "512", "fine whole"),
+        ("fine windowed in 200 MiB", &fine, "200", "fine whole"),
+    ];
+    let out = |k: usize, round: usize| format!("{DIR}/flown-{k}-{round}");
+    let mut rows: Vec<Vec<serde_json::Value>> = vec![Vec::new(); variants.len()];
+    for round in 0..3 {
+        for (k, (_, world, mb, _)) in variants.iter().enumerate() {
+            let dir = out(k, round);
+            let _ = std::fs::remove_dir_all(&dir);
+            run(
+                VANSPR,
+                &[
+                    "fly",
+                    "--log",
+                    &log,
+                    "--world",
+                    world,
+                    "--world-memory-mb",
+                    mb,
+                    "--out",
+                    &dir,
+                    "--quiet",
+                ],
+            )?;
+            rows[k].push(summary(Path::new(&dir))?);
+        }
+    }
+    println!();
+    println!("Flights over worlds held whole, within a budget, as tiles and windowed (tower-00, median of 3 interleaved)");
+    println!(
+        "  {:<26} {:>9} {:>10} {:>10} {:>12} {:>12} {:>10}",
+        "world", "budget MB", "peak MiB", "RTF", "endgame h m", "endgame v m", "same nav"
+    );
+    let median = |v: Vec<f64>| crate::median(v);
+    let mut results = Vec::new();
+    for (k, (name, world, mb, reference)) in variants.iter().enumerate() {
+        let field = |f: &dyn Fn(&serde_json::Value) -> Option<f64>| -> f64 {
+            median(rows[k].iter().filter_map(f).collect())
+        };
+        let peak = field(&|s| s["peak_memory_mib"].as_f64());
+        let rtf = field(&|s| s["real_time_factor"].as_f64());
+        let horizontal = field(&|s| s["endgame"]["horizontal_m"].as_f64());
+        let vertical = field(&|s| s["endgame"]["vertical_m"].as_f64());
+        let base = variants.iter().position(|v| v.0 == *reference).unwrap_or(k);
+        let nav = |k: usize| std::fs::read(format!("{}/nav.csv", out(k, 0)));
+        let same = matches!((nav(k), nav(base)), (Ok(a), Ok(b)) if a == b);
+        println!(
+            "  {name:<26} {mb:>9} {peak:>10.1} {rtf:>10.2} {horizontal:>12.3} {vertical:>12.3} {:>10}",
+            if same { "yes" } else { "no" }
+        );
+        results.push(json!({
+            "world": name, "package": world, "world_memory_mb": mb, "peak_memory_mib": peak,
+            "real_time_factor": rtf, "endgame_horizontal_m": horizontal, "endgame_vertical_m": vertical,
+            "same_nav_as": reference, "same_nav": same,
+        }));
+    }
+    Ok(serde_json::Value::Array(results))
+}
