@@ -176,6 +176,56 @@ fn the_mesh_is_delaunay_as_spade_triangulates_its_vertices() {
     );
 }
 
+/// Any box of an image's texels, resampled alone (reading only the pixels it needs), is that
+/// box of the whole image's texels, byte for byte: what lets a tile job resample its own tiles.
+#[test]
+fn a_box_of_texels_resampled_alone_is_that_box_of_the_whole() {
+    let dsm = crate::ingest::read_geotiff_elevation(
+        &tiles("napa-naip-lidar-1m/dsm_min.tif"),
+        VerticalDatum::Wgs84Ellipsoid,
+    )
+    .expect("geotiff");
+    let (lat, lon) = dsm.post_position_deg(dsm.height / 2, dsm.width / 2);
+    let frame = vanspr_geodesy::LocalTangentFrame::new(vanspr_geodesy::Geodetic::from_degrees(
+        lat, lon, 0.0,
+    ));
+    let source = crate::ingest::ImagerySource::open(
+        &tiles("napa-naip-lidar-1m/naip.tif"),
+        None,
+        &frame,
+        [-300.0, -300.0, 300.0, 300.0],
+        0.7,
+    )
+    .expect("naip");
+    let [width, height] = source.size;
+    assert!(width > 200 && height > 200, "{width} x {height}");
+    let whole = source.resample(&frame, 0..height, 0..width).expect("whole");
+    assert!(whole.coverage.iter().filter(|c| **c == 255).count() > width * height / 2);
+    // Boxes that start and end between the coordinates' lattice points, on the image's edges
+    // and inside it.
+    for (rows, columns) in [
+        (37..201, 13..150),
+        (0..9, 0..width),
+        (height - 5..height, 3..4),
+    ] {
+        let part = source
+            .resample(&frame, rows.clone(), columns.clone())
+            .expect("part");
+        assert_eq!((part.width, part.height), (columns.len(), rows.len()));
+        for (k, r) in rows.clone().enumerate() {
+            let from = r * width + columns.start;
+            let to = k * columns.len();
+            let n = columns.len();
+            assert_eq!(part.gray[to..to + n], whole.gray[from..from + n], "row {r}");
+            assert_eq!(
+                part.coverage[to..to + n],
+                whole.coverage[from..from + n],
+                "row {r}"
+            );
+        }
+    }
+}
+
 #[test]
 fn damaged_files_are_refused_with_the_reason() {
     let dir = std::env::temp_dir().join(format!("vworld-ingest-{}", std::process::id()));

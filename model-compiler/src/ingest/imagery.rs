@@ -22,31 +22,35 @@ use super::IngestError;
 /// count is checked when the layer is tiled).
 pub const MAX_TEXELS_PER_SIDE: usize = 32_768;
 
-/// The image's Rec. 601 luma (band 1 alone when it has fewer than three), None at nodata;
-/// row-major, the dataset's size.
-fn read_luma(path: &Path, dataset: &gdal::Dataset) -> Result<Vec<Option<f64>>, IngestError> {
+/// The image's Rec. 601 luma (band 1 alone when it has fewer than three), None at nodata, over
+/// the pixel window at `(x0, y0)` of `(w, h)`, row-major.
+fn read_luma(
+    path: &Path,
+    dataset: &gdal::Dataset,
+    (x0, y0): (usize, usize),
+    (w, h): (usize, usize),
+) -> Result<Vec<Option<f64>>, IngestError> {
     let bands = dataset.raster_count();
-    let band1 = dataset
+    let read = |b: usize, what: &str| -> Result<Vec<f64>, IngestError> {
+        Ok(dataset
+            .rasterband(b)
+            .and_then(|band| band.read_as::<f64>((x0 as isize, y0 as isize), (w, h), (w, h), None))
+            .map_err(|e| gdal_error(path, what, e))?
+            .into_shape_and_vec()
+            .1)
+    };
+    let nodata = dataset
         .rasterband(1)
-        .map_err(|e| gdal_error(path, "no band 1", e))?;
-    let nodata = band1.no_data_value();
-    let ((iw, ih), first) = band1
-        .read_band_as::<f64>()
-        .map_err(|e| gdal_error(path, "cannot read band 1", e))?
-        .into_shape_and_vec();
+        .map_err(|e| gdal_error(path, "no band 1", e))?
+        .no_data_value();
+    let first = read(1, "cannot read band 1")?;
     Ok(if bands >= 3 {
-        let mut rgb = vec![first];
-        for b in 2..=3 {
-            rgb.push(
-                dataset
-                    .rasterband(b)
-                    .and_then(|band| band.read_band_as::<f64>())
-                    .map_err(|e| gdal_error(path, "cannot read a colour band", e))?
-                    .into_shape_and_vec()
-                    .1,
-            );
-        }
-        (0..iw * ih)
+        let rgb = [
+            first,
+            read(2, "cannot read a colour band")?,
+            read(3, "cannot read a colour band")?,
+        ];
+        (0..w * h)
             .map(|i| {
                 (Some(rgb[0][i]) != nodata)
                     .then(|| 0.299 * rgb[0][i] + 0.587 * rgb[1][i] + 0.114 * rgb[2][i])
@@ -73,62 +77,151 @@ pub fn resample_imagery(
     extent_ne_m: [f64; 4],
     gsd_m: f64,
 ) -> Result<(Raster, [f64; 4], DatumOperation), IngestError> {
-    let raster = open_north_up(path, CrsFrom::RasterOrManifest(crs))?;
-    let (dataset, gt) = (&raster.dataset, raster.geotransform);
-    let to_image = wgs84_transform(path, &raster.srs, false)?;
-    let to_wgs84 = wgs84_transform(path, &raster.srs, true)?;
-    let (iw, ih) = dataset.raster_size();
-    let extent_ne_m = clip_to_footprint(path, frame, &to_wgs84, &gt, (iw, ih), extent_ne_m, gsd_m)?;
-    let [n0, e0, n1, e1] = extent_ne_m;
-    let width = ((e1 - e0) / gsd_m).round().max(1.0) as usize;
-    let height = ((n1 - n0) / gsd_m).round().max(1.0) as usize;
-    if width > MAX_TEXELS_PER_SIDE || height > MAX_TEXELS_PER_SIDE {
-        return Err(IngestError::format(path, format!("{width}x{height} texels at {gsd_m} m: more than {MAX_TEXELS_PER_SIDE} a side; choose a larger gsd_m")));
-    }
-
-    let luma = read_luma(path, dataset)?;
-    let (xs, ys) = image_coordinates(path, frame, &to_image, [n1, e0], gsd_m, width, height)?;
-    let sample = |x: f64, y: f64| -> Option<f64> {
-        let (px, py) = ((x - gt[0]) / gt[1] - 0.5, (y - gt[3]) / gt[5] - 0.5);
-        let (c0, r0) = (px.floor(), py.floor());
-        if c0 < 0.0 || r0 < 0.0 || c0 + 1.0 >= iw as f64 || r0 + 1.0 >= ih as f64 {
-            return None;
-        }
-        let (c0, r0, fx, fy) = (c0 as usize, r0 as usize, px - c0, py - r0);
-        let at = |r: usize, c: usize| luma[r * iw + c];
-        let (a, b, c, d) = (
-            at(r0, c0)?,
-            at(r0, c0 + 1)?,
-            at(r0 + 1, c0)?,
-            at(r0 + 1, c0 + 1)?,
-        );
-        Some((a * (1.0 - fx) + b * fx) * (1.0 - fy) + (c * (1.0 - fx) + d * fx) * fy)
-    };
-    let samples: Vec<Option<f64>> = xs.iter().zip(&ys).map(|(x, y)| sample(*x, *y)).collect();
-    if samples.iter().all(|s| s.is_none()) {
+    let source = ImagerySource::open(path, crs, frame, extent_ne_m, gsd_m)?;
+    let [width, height] = source.size;
+    let image = source.resample(frame, 0..height, 0..width)?;
+    if image.coverage.iter().all(|c| *c == 0) {
         return Err(IngestError::format(
             path,
             "the image does not overlap the terrain",
         ));
     }
-    let gray = samples
-        .iter()
-        .map(|s| s.map_or(0, |v| v.round().clamp(0.0, 255.0) as u8))
-        .collect();
-    let coverage = samples
-        .iter()
-        .map(|s| if s.is_some() { 255 } else { 0 })
-        .collect();
-    Ok((
-        Raster {
+    Ok((image, source.covered_ne_m, source.operation))
+}
+
+/// An image opened for resampling onto the local grid: the box of texels it can cover, and
+/// any box of them resampled on demand, reading only the pixels those texels need, so a tile
+/// job reads its own window of a source, and its texels are those the whole image gives.
+pub struct ImagerySource {
+    path: std::path::PathBuf,
+    raster: super::gdal_io::GeoRaster,
+    to_image: gdal::spatial_ref::CoordTransform,
+    gsd_m: f64,
+    /// The box it covers [min north, min east, max north, max east], on the grid anchored at
+    /// the extent's north-west corner.
+    pub covered_ne_m: [f64; 4],
+    /// That box's texels [across, down].
+    pub size: [usize; 2],
+    /// The operation its coordinates take to WGS-84.
+    pub operation: DatumOperation,
+}
+
+impl ImagerySource {
+    /// Open the image at `path` (in `crs` when it carries none) for texels of `gsd_m` over the
+    /// part of `extent_ne_m` of `frame` it covers; refused, naming it, where that is more than
+    /// [`MAX_TEXELS_PER_SIDE`] a side or nothing.
+    pub fn open(
+        path: &Path,
+        crs: Option<&str>,
+        frame: &LocalTangentFrame,
+        extent_ne_m: [f64; 4],
+        gsd_m: f64,
+    ) -> Result<Self, IngestError> {
+        let raster = open_north_up(path, CrsFrom::RasterOrManifest(crs))?;
+        let to_image = wgs84_transform(path, &raster.srs, false)?;
+        let to_wgs84 = wgs84_transform(path, &raster.srs, true)?;
+        let covered_ne_m = clip_to_footprint(
+            path,
+            frame,
+            &to_wgs84,
+            &raster.geotransform,
+            raster.dataset.raster_size(),
+            extent_ne_m,
+            gsd_m,
+        )?;
+        let [n0, e0, n1, e1] = covered_ne_m;
+        let width = ((e1 - e0) / gsd_m).round().max(1.0) as usize;
+        let height = ((n1 - n0) / gsd_m).round().max(1.0) as usize;
+        if width > MAX_TEXELS_PER_SIDE || height > MAX_TEXELS_PER_SIDE {
+            return Err(IngestError::format(path, format!("{width}x{height} texels at {gsd_m} m: more than {MAX_TEXELS_PER_SIDE} a side; choose a larger gsd_m")));
+        }
+        let operation = operation_of(&raster, &to_wgs84);
+        Ok(Self {
+            path: path.to_path_buf(),
+            raster,
+            to_image,
+            gsd_m,
+            covered_ne_m,
+            size: [width, height],
+            operation,
+        })
+    }
+
+    /// Texels `rows` x `columns` of its box (row 0 north) resampled: each texel centre taken
+    /// into the image (bilinear between pixel centres), uncovered where any of its four pixels
+    /// is nodata or outside the image.
+    pub fn resample(
+        &self,
+        frame: &LocalTangentFrame,
+        rows: std::ops::Range<usize>,
+        columns: std::ops::Range<usize>,
+    ) -> Result<Raster, IngestError> {
+        let path = self.path.as_path();
+        let (dataset, gt) = (&self.raster.dataset, self.raster.geotransform);
+        let (iw, ih) = dataset.raster_size();
+        let [_, e0, n1, _] = self.covered_ne_m;
+        let (width, height) = (columns.len(), rows.len());
+        let (xs, ys) = image_coordinates(
+            path,
+            frame,
+            &self.to_image,
+            [n1, e0],
+            self.gsd_m,
+            self.size,
+            rows,
+            columns,
+        )?;
+        let pixel = |x: f64, y: f64| ((x - gt[0]) / gt[1] - 0.5, (y - gt[3]) / gt[5] - 0.5);
+        // The pixels the texels' bilinear samples need, and only those.
+        let (mut c_lo, mut r_lo, mut c_hi, mut r_hi) = (
+            f64::INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NEG_INFINITY,
+        );
+        for (x, y) in xs.iter().zip(&ys) {
+            let (px, py) = pixel(*x, *y);
+            (c_lo, c_hi, r_lo, r_hi) = (c_lo.min(px), c_hi.max(px), r_lo.min(py), r_hi.max(py));
+        }
+        let clamp = |v: f64, n: usize| v.clamp(0.0, n.saturating_sub(1) as f64) as usize;
+        let (wx0, wy0) = (clamp(c_lo.floor(), iw), clamp(r_lo.floor(), ih));
+        let (wx1, wy1) = (clamp(c_hi.floor() + 1.0, iw), clamp(r_hi.floor() + 1.0, ih));
+        let (ww, wh) = (wx1 - wx0 + 1, wy1 - wy0 + 1);
+        let luma = if xs.is_empty() || c_lo > c_hi {
+            Vec::new()
+        } else {
+            read_luma(path, dataset, (wx0, wy0), (ww, wh))?
+        };
+        let sample = |x: f64, y: f64| -> Option<f64> {
+            let (px, py) = pixel(x, y);
+            let (c0, r0) = (px.floor(), py.floor());
+            if !(c0.is_finite() && r0.is_finite()) || c0 < 0.0 || r0 < 0.0 || c0 + 1.0 >= iw as f64 || r0 + 1.0 >= ih as f64 {
+                return None;
+            }
+            let (c0, r0, fx, fy) = (c0 as usize, r0 as usize, px - c0, py - r0);
+            let at = |r: usize, c: usize| luma[(r - wy0) * ww + (c - wx0)];
+            let (a, b, c, d) = (
+                at(r0, c0)?,
+                at(r0, c0 + 1)?,
+                at(r0 + 1, c0)?,
+                at(r0 + 1, c0 + 1)?,
+            );
+            Some((a * (1.0 - fx) + b * fx) * (1.0 - fy) + (c * (1.0 - fx) + d * fx) * fy)
+        };
+        let samples: Vec<Option<f64>> = xs.iter().zip(&ys).map(|(x, y)| sample(*x, *y)).collect();
+        Ok(Raster {
             width,
             height,
-            gray,
-            coverage,
-        },
-        extent_ne_m,
-        operation_of(&raster, &to_wgs84),
-    ))
+            gray: samples
+                .iter()
+                .map(|s| s.map_or(0, |v| v.round().clamp(0.0, 255.0) as u8))
+                .collect(),
+            coverage: samples
+                .iter()
+                .map(|s| if s.is_some() { 255 } else { 0 })
+                .collect(),
+        })
+    }
 }
 
 /// A mosaic, the box it covers, and the texels each source gave.
@@ -197,17 +290,25 @@ pub fn mosaic(pieces: &[(Raster, [f64; 4])], gsd_m: f64) -> Result<Mosaic, (usiz
 /// transformed: over 8 texels a map projection is linear to far below a millimetre.
 const LATTICE: usize = 8;
 
-/// Each texel centre's coordinates in the image's CRS. PROJ transforms a lattice of every
-/// 8th texel (and the last row and column); the texels between are bilinear in it.
+/// Each texel centre's coordinates in the image's CRS, for texels `rows` x `columns` of a box
+/// of `[width, height]` texels from `north_west_m`. PROJ transforms a lattice of every 8th
+/// texel of the whole box (and its last row and column); the texels between are bilinear in
+/// it. Only the lattice points the asked texels lie between are transformed, so any part of
+/// the box gets the coordinates the whole box gives it.
+#[allow(clippy::too_many_arguments)]
 fn image_coordinates(
     path: &Path,
     frame: &LocalTangentFrame,
     to_image: &gdal::spatial_ref::CoordTransform,
     north_west_m: [f64; 2],
     gsd_m: f64,
-    width: usize,
-    height: usize,
+    [width, height]: [usize; 2],
+    rows: std::ops::Range<usize>,
+    columns: std::ops::Range<usize>,
 ) -> Result<(Vec<f64>, Vec<f64>), IngestError> {
+    if rows.is_empty() || columns.is_empty() {
+        return Ok((Vec::new(), Vec::new()));
+    }
     let knots = |n: usize| -> Vec<usize> {
         let mut k: Vec<usize> = (0..n).step_by(LATTICE).collect();
         if k.last() != Some(&(n - 1)) {
@@ -215,23 +316,6 @@ fn image_coordinates(
         }
         k
     };
-    let (rows, cols) = (knots(height), knots(width));
-    let (mut lx, mut ly): (Vec<f64>, Vec<f64>) = rows
-        .iter()
-        .flat_map(|&r| cols.iter().map(move |&c| (r, c)))
-        .map(|(r, c)| {
-            let g = frame.geodetic_of(&nalgebra::Vector3::new(
-                north_west_m[0] - (r as f64 + 0.5) * gsd_m,
-                north_west_m[1] + (c as f64 + 0.5) * gsd_m,
-                0.0,
-            ));
-            (g.lon_deg(), g.lat_deg())
-        })
-        .unzip();
-    let mut zs = vec![0.0; lx.len()];
-    to_image
-        .transform_coords(&mut lx, &mut ly, &mut zs)
-        .map_err(|e| gdal_error(path, "PROJ could not transform the texels into its CRS", e))?;
     let segment = |knots: &[usize], i: usize| -> (usize, f64) {
         let k = knots
             .partition_point(|&x| x <= i)
@@ -247,15 +331,41 @@ fn image_coordinates(
             },
         )
     };
-    let nc = cols.len();
-    let mut xs = Vec::with_capacity(width * height);
-    let mut ys = Vec::with_capacity(width * height);
-    for r in 0..height {
-        let (kr, fr) = segment(&rows, r);
-        let kr1 = (kr + 1).min(rows.len() - 1);
-        for c in 0..width {
-            let (kc, fc) = segment(&cols, c);
-            let kc1 = (kc + 1).min(nc - 1);
+    let (row_knots, col_knots) = (knots(height), knots(width));
+    // The lattice's rows and columns the asked texels lie between.
+    let span = |knots: &[usize], range: &std::ops::Range<usize>| {
+        let first = segment(knots, range.start).0;
+        let last = (segment(knots, range.end - 1).0 + 1).min(knots.len() - 1);
+        first..last + 1
+    };
+    let (kr_span, kc_span) = (span(&row_knots, &rows), span(&col_knots, &columns));
+    let (mut lx, mut ly): (Vec<f64>, Vec<f64>) = row_knots[kr_span.clone()]
+        .iter()
+        .flat_map(|&r| col_knots[kc_span.clone()].iter().map(move |&c| (r, c)))
+        .map(|(r, c)| {
+            let g = frame.geodetic_of(&nalgebra::Vector3::new(
+                north_west_m[0] - (r as f64 + 0.5) * gsd_m,
+                north_west_m[1] + (c as f64 + 0.5) * gsd_m,
+                0.0,
+            ));
+            (g.lon_deg(), g.lat_deg())
+        })
+        .unzip();
+    let mut zs = vec![0.0; lx.len()];
+    to_image
+        .transform_coords(&mut lx, &mut ly, &mut zs)
+        .map_err(|e| gdal_error(path, "PROJ could not transform the texels into its CRS", e))?;
+    let nc = kc_span.len();
+    let mut xs = Vec::with_capacity(rows.len() * columns.len());
+    let mut ys = Vec::with_capacity(rows.len() * columns.len());
+    for r in rows {
+        let (kr, fr) = segment(&row_knots, r);
+        let kr1 = (kr + 1).min(row_knots.len() - 1);
+        let (kr, kr1) = (kr - kr_span.start, kr1 - kr_span.start);
+        for c in columns.clone() {
+            let (kc, fc) = segment(&col_knots, c);
+            let kc1 = (kc + 1).min(col_knots.len() - 1);
+            let (kc, kc1) = (kc - kc_span.start, kc1 - kc_span.start);
             let blend = |v: &[f64]| {
                 let top = v[kr * nc + kc] * (1.0 - fc) + v[kr * nc + kc1] * fc;
                 let bottom = v[kr1 * nc + kc] * (1.0 - fc) + v[kr1 * nc + kc1] * fc;
