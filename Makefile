@@ -70,9 +70,10 @@ bench-lost: build
 	$(CARGO) run $(BUILD) -q -p vanspr-bench -- lost
 
 # Worlds at scale: the demo run flown over the range world held whole, within a small memory
-# budget, as 16 tile jobs, and with its inset at 0.25 m held whole and windowed (docs/scale.md;
-# about 5 minutes here); then how long a package of 30,000 and of 1,000,000 objects takes to
-# open (the sample range world's objects multiplied; about 20 s, 3.6 GB of memory at the peak).
+# budget, as 16 tile jobs, and with its inset at 0.25 m held whole, windowed and as 16 tile
+# jobs, then tile jobs' peak memory and time (docs/scale.md; about 2 minutes here); then how
+# long a package of 30,000 and of 1,000,000 objects takes to open (the sample range world's
+# objects multiplied; about 20 s, 3.6 GB of memory at the peak).
 bench-scale: build
 	$(CARGO) run $(BUILD) -q -p vanspr-bench -- scale
 	$(CARGO) run $(BUILD) -q -p vanspr-bench -- package-open 30000 1000000

@@ -71,7 +71,9 @@ fn object_geometry(dir: &Path, spec: &ObjectSpec) -> Result<ObjectGeometry, Buil
         {
             let path = dir.join(file);
             let imported = import_mesh(&path).map_err(|e| e.for_object(&spec.name))?;
-            let crc = crc32fast::hash(&vanspr_files::read_regular(&path).map_err(BuildError::read(&path))?);
+            let crc = crc32fast::hash(
+                &vanspr_files::read_regular(&path).map_err(BuildError::read(&path))?,
+            );
             Ok(ObjectGeometry {
                 mesh: imported.mesh,
                 uv: imported.uv,
@@ -445,6 +447,20 @@ pub struct Built {
     pub report: BuildReport,
     /// Each listed terrain tile's index among the whole world's.
     pub terrain_indices: Vec<usize>,
+    /// A tile job's share of each imagery layer's counts, which the index adds up into the
+    /// whole world's metadata (empty for a whole build).
+    pub imagery_counts: Vec<LayerCounts>,
+}
+
+/// What of an imagery layer a tile job's own tiles hold: covered texels at each level, and
+/// the texels each source gave, which its metadata's `levels` and `sources` state for the
+/// whole layer.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct LayerCounts {
+    /// Covered texels at each level, finest first.
+    pub covered: Vec<usize>,
+    /// Texels each source gave the mosaic, in the layer's order of sources.
+    pub given: Vec<usize>,
 }
 
 /// Build `manifest_path` whole (`share` None) or only one tile job's share of it
@@ -455,7 +471,8 @@ pub fn build_share(
     share: Option<&crate::share::Share>,
     on_step: &mut dyn FnMut(&str),
 ) -> Result<Built, BuildError> {
-    let text = vanspr_files::read_regular_to_string(manifest_path).map_err(BuildError::read(manifest_path))?;
+    let text = vanspr_files::read_regular_to_string(manifest_path)
+        .map_err(BuildError::read(manifest_path))?;
     let manifest = checked_manifest(&text).map_err(|e| e.in_manifest(manifest_path))?;
     let dir = manifest_path.parent().unwrap_or(Path::new("."));
     let source = &manifest.elevation[0];
@@ -480,7 +497,7 @@ pub fn build_share(
         &mut sections,
         on_step,
     )?;
-    let (imagery_layers, layer_images) = imagery_layers(
+    let (imagery_layers, layer_images, imagery_counts) = imagery_layers(
         dir,
         &manifest.imagery,
         &frame,
@@ -502,6 +519,8 @@ pub fn build_share(
     }
     let elevation_info = source_info(dir, source, crc, &field)?;
     let mut map_index = Vec::new();
+    // Every tile job but the first resamples only its own imagery tiles and leaves the map
+    // index (which needs each layer whole) to the first.
     for (index, (layer, image)) in imagery_layers.iter().zip(&layer_images).enumerate() {
         let ce90_m = layer
             .sources
@@ -553,6 +572,7 @@ pub fn build_share(
         sections,
         report,
         terrain_indices,
+        imagery_counts,
     })
 }
 
@@ -694,7 +714,9 @@ fn to_ellipsoidal_heights(
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
-    let crc = crc32fast::hash(&vanspr_files::read_regular(grid.path()).map_err(BuildError::read(grid.path()))?);
+    let crc = crc32fast::hash(
+        &vanspr_files::read_regular(grid.path()).map_err(BuildError::read(grid.path()))?,
+    );
     Ok(Some((name, crc)))
 }
 
@@ -952,9 +974,7 @@ fn imagery_layer(
             resample_imagery(&path, source.crs.as_deref(), frame, extent_ne_m, gsd_m)?;
         pieces.push((image, covered));
         operations.push(to_wgs84);
-        checksums.push(crc32fast::hash(
-            &vanspr_files::read_regular(&path).map_err(BuildError::read(&path))?,
-        ));
+        checksums.push(crate::ingest::file_crc32(&path).map_err(BuildError::read(&path))?);
     }
     let (image, covered, given) = mosaic(&pieces, gsd_m).map_err(|(w, h)| {
         BuildError::Invalid(format!("the {gsd_m} m imagery layer spans {w}x{h} texels: more than {MAX_TEXELS_PER_SIDE} a side; choose a larger gsd_m or sources closer together"))
@@ -995,6 +1015,9 @@ fn imagery_layer(
 /// The imagery sources as layers, finest first: sources of one `gsd_m` are resampled onto one
 /// grid and mosaicked (the earlier listed wins where they overlap), each layer is cut into
 /// tiles with their own pyramids, pushed as `imagery/<layer>/<tile>/<level>/gray|coverage`.
+/// A tile job resamples only the tiles it owns, reading only their windows of the sources,
+/// and returns their counts; the first job also resamples each layer whole, for the map index
+/// (the whole layers are returned for it; none for the other jobs).
 fn imagery_layers(
     dir: &Path,
     sources: &[ImagerySource],
@@ -1003,7 +1026,7 @@ fn imagery_layers(
     share: Option<&crate::share::Share>,
     sections: &mut Vec<Section>,
     on_step: &mut dyn FnMut(&str),
-) -> Result<(Vec<ImageryLayer>, Vec<Raster>), BuildError> {
+) -> Result<(Vec<ImageryLayer>, Vec<Raster>, Vec<LayerCounts>), BuildError> {
     let mut sizes: Vec<f64> = Vec::new();
     for source in sources {
         if !sizes.contains(&source.gsd_m) {
@@ -1017,28 +1040,177 @@ fn imagery_layers(
             sizes.len()
         )));
     }
-    let (mut layers, mut images) = (Vec::new(), Vec::new());
+    let (mut layers, mut images, mut counts) = (Vec::new(), Vec::new(), Vec::new());
     for (index, gsd_m) in sizes.into_iter().enumerate() {
         let members: Vec<&ImagerySource> = sources.iter().filter(|s| s.gsd_m == gsd_m).collect();
-        let (layer, tiles, image) =
-            imagery_layer(dir, &members, frame, extent_ne_m, gsd_m, on_step)?;
-        images.push(image);
-        for (t, levels) in tiles.into_iter().enumerate() {
-            if share.is_some_and(|s| !s.owns_imagery(layer.tiles, t)) {
+        let Some(share) = share else {
+            let (layer, tiles, image) =
+                imagery_layer(dir, &members, frame, extent_ne_m, gsd_m, on_step)?;
+            images.push(image);
+            push_imagery_tiles(sections, index, tiles.into_iter().enumerate());
+            layers.push(layer);
+            continue;
+        };
+        let (layer, owned, layer_counts) =
+            imagery_layer_share(dir, &members, frame, extent_ne_m, gsd_m, share, on_step)?;
+        if share.owns_map_index() {
+            let (whole, _, image) =
+                imagery_layer(dir, &members, frame, extent_ne_m, gsd_m, on_step)?;
+            if whole.tiles != layer.tiles || whole.size != layer.size {
+                return Err(BuildError::Invalid(format!(
+                    "imagery layer {index}: the tile job's grid {:?} of {:?} texels is not the whole layer's {:?} of {:?}",
+                    layer.tiles, layer.size, whole.tiles, whole.size
+                )));
+            }
+            images.push(image);
+        }
+        push_imagery_tiles(sections, index, owned.into_iter());
+        layers.push(layer);
+        counts.push(layer_counts);
+    }
+    Ok((layers, images, counts))
+}
+
+/// Push tiles (index, levels) of imagery layer `index` as sections.
+fn push_imagery_tiles(
+    sections: &mut Vec<Section>,
+    index: usize,
+    tiles: impl Iterator<Item = (usize, Vec<(Vec<u8>, Vec<u8>)>)>,
+) {
+    for (t, levels) in tiles {
+        for (k, (gray, coverage)) in levels.into_iter().enumerate() {
+            sections.push(Section {
+                name: format!("imagery/{index}/{t}/{k}/gray"),
+                bytes: gray,
+            });
+            sections.push(Section {
+                name: format!("imagery/{index}/{t}/{k}/coverage"),
+                bytes: coverage,
+            });
+        }
+    }
+}
+
+/// One layer as a tile job builds it: the layer's grid from its sources' footprints alone,
+/// then each tile the job owns resampled from the sources' windows over it and mosaicked as
+/// the whole layer is (the earlier source wins), with its pyramid. The layer's metadata with
+/// its coverage and its sources' texels left to the index (zero here), the owned tiles, and
+/// their counts.
+fn imagery_layer_share(
+    dir: &Path,
+    members: &[&ImagerySource],
+    frame: &LocalTangentFrame,
+    extent_ne_m: [f64; 4],
+    gsd_m: f64,
+    share: &crate::share::Share,
+    on_step: &mut dyn FnMut(&str),
+) -> Result<
+    (
+        ImageryLayer,
+        Vec<(usize, Vec<(Vec<u8>, Vec<u8>)>)>,
+        LayerCounts,
+    ),
+    BuildError,
+> {
+    let mut opened = Vec::new();
+    let mut checksums = Vec::new();
+    for source in members {
+        let path = dir.join(&source.path);
+        check_source_file(&path)?;
+        opened.push(crate::ingest::ImagerySource::open(
+            &path,
+            source.crs.as_deref(),
+            frame,
+            extent_ne_m,
+            gsd_m,
+        )?);
+        checksums.push(crate::ingest::file_crc32(&path).map_err(BuildError::read(&path))?);
+    }
+    let boxes: Vec<[f64; 4]> = opened.iter().map(|o| o.covered_ne_m).collect();
+    let (union, [width, height]) = crate::ingest::union_grid(&boxes, gsd_m).map_err(|(w, h)| {
+        BuildError::Invalid(format!("the {gsd_m} m imagery layer spans {w}x{h} texels: more than {MAX_TEXELS_PER_SIDE} a side; choose a larger gsd_m or sources closer together"))
+    })?;
+    let (side, grid) = vanspr_world::imagery::tiling(width, height).ok_or_else(|| {
+        BuildError::Invalid(format!(
+            "the {gsd_m} m imagery layer of {width}x{height} texels needs more than {} tiles of {}; choose a larger gsd_m",
+            vanspr_world::imagery::MAX_TILES_PER_LAYER,
+            vanspr_world::imagery::MAX_TILE_TEXELS
+        ))
+    })?;
+    let levels = vanspr_world::imagery::levels_per_tile(side);
+    let mut counts = LayerCounts {
+        covered: vec![0; levels],
+        given: vec![0; opened.len()],
+    };
+    let mut owned = Vec::new();
+    for t in (0..grid[0] * grid[1]).filter(|&t| share.owns_imagery(grid, t)) {
+        on_step(&format!("resampling imagery tile {t} at {gsd_m} m"));
+        let (row0, col0) = ((t / grid[0]) * side, (t % grid[0]) * side);
+        let mut finest = Raster {
+            width: side,
+            height: side,
+            gray: vec![0; side * side],
+            coverage: vec![0; side * side],
+        };
+        for (i, (source, b)) in opened.iter().zip(&boxes).enumerate() {
+            // The source's box on the layer's grid, as the mosaic places it.
+            let (top, left) = crate::ingest::place_on_grid(union, *b, gsd_m);
+            let [w, h] = source.size;
+            let rows = row0.max(top)..(row0 + side).min(top + h).min(height);
+            let columns = col0.max(left)..(col0 + side).min(left + w).min(width);
+            if rows.is_empty() || columns.is_empty() {
                 continue;
             }
-            for (k, (gray, coverage)) in levels.into_iter().enumerate() {
-                sections.push(Section {
-                    name: format!("imagery/{index}/{t}/{k}/gray"),
-                    bytes: gray,
-                });
-                sections.push(Section {
-                    name: format!("imagery/{index}/{t}/{k}/coverage"),
-                    bytes: coverage,
-                });
+            let piece = source.resample(
+                frame,
+                rows.start - top..rows.end - top,
+                columns.start - left..columns.end - left,
+            )?;
+            for (pr, r) in rows.clone().enumerate() {
+                for (pc, c) in columns.clone().enumerate() {
+                    let (from, to) = (pr * piece.width + pc, (r - row0) * side + (c - col0));
+                    if piece.coverage[from] == 255 && finest.coverage[to] == 0 {
+                        finest.gray[to] = piece.gray[from];
+                        finest.coverage[to] = 255;
+                        counts.given[i] += 1;
+                    }
+                }
             }
         }
-        layers.push(layer);
+        let mut pyramid = vec![finest];
+        while pyramid.len() < levels {
+            let next = vanspr_world::imagery::downsample(pyramid.last().expect("a level"));
+            pyramid.push(next);
+        }
+        for (k, level) in pyramid.iter().enumerate() {
+            counts.covered[k] += level.coverage.iter().filter(|c| **c == 255).count();
+        }
+        owned.push((
+            t,
+            pyramid.into_iter().map(|l| (l.gray, l.coverage)).collect(),
+        ));
     }
-    Ok((layers, images))
+    let layer = ImageryLayer {
+        north_m: union[2],
+        west_m: union[1],
+        texel_m: gsd_m,
+        size: [width, height],
+        tile_texels: side,
+        tiles: grid,
+        levels: (0..levels)
+            .map(|k| (gsd_m * 2f64.powi(k as i32), 0.0))
+            .collect(),
+        sources: members
+            .iter()
+            .zip(checksums)
+            .zip(&opened)
+            .map(|((source, crc32), o)| LayerSource {
+                source: (*source).clone(),
+                crc32,
+                texels: 0,
+                to_wgs84: Some(o.operation.clone()),
+            })
+            .collect(),
+    };
+    Ok((layer, owned, counts))
 }

@@ -5,12 +5,13 @@
 //! A tile job builds the whole world's sections that its cell owns, named as the whole build
 //! names them: the terrain tiles (level 0, one tile, to cell 0; a tile of a level with p tiles
 //! a side to cell (row x grid / p, column x grid / p)), the imagery tiles (likewise over each
-//! layer's tile grid) and the objects (object i to cell i mod grid^2). The terrain meshing,
-//! most of a large world's work, is split so; every job still resamples each imagery layer
-//! whole (a layer is one grid, and its texels depend on none but their own position, so this
-//! is work repeated, not a difference) and keeps its own tiles of it. The index, written once
-//! every tile is built, holds the whole world's metadata and each tile package's CRC-32, so
-//! tiles of different builds are never mixed.
+//! layer's tile grid) and the objects (object i to cell i mod grid^2). The terrain meshing is
+//! split so, and each job resamples only its own imagery tiles, from the sources' windows over
+//! them (a texel depends on none but its own position). What only the whole layer gives (each
+//! level's coverage, each source's texels) each job counts over its own tiles; the index,
+//! written once every tile is built, adds the counts up into the whole world's metadata, takes
+//! the map index from tile 0 (which resamples each layer whole for it), and holds each tile
+//! package's CRC-32, so tiles of different builds are never mixed.
 
 use std::path::{Path, PathBuf};
 
@@ -22,16 +23,34 @@ use crate::share::Share;
 use crate::BuildError;
 
 /// The `format` of a tile package's `tile` section.
-pub const TILE_FORMAT: &str = "vanspr-world-tile/1";
+pub const TILE_FORMAT: &str = "vanspr-world-tile/2";
 
-/// A tile package's own section (`tile`): which tile it is and the whole-world index of each
-/// terrain tile its metadata lists.
+/// A tile package's own section (`tile`): which tile it is, the whole-world index of each
+/// terrain tile its metadata lists, and its share of each imagery layer's counts (its
+/// metadata states the whole layer's coverage and sources' texels as zero: the index adds the
+/// tiles' counts up).
 #[derive(Debug, Serialize, Deserialize)]
 struct TileSection {
     format: String,
     grid: usize,
     tile: usize,
     terrain_indices: Vec<usize>,
+    imagery_counts: Vec<crate::build::LayerCounts>,
+}
+
+/// `metadata` without what only the whole world gives and the index fills in: each imagery
+/// level's coverage, each source's texels, and the map index (which the first tile builds).
+fn without_whole_world_figures(mut metadata: Metadata) -> Metadata {
+    for layer in &mut metadata.imagery_layers {
+        for level in &mut layer.levels {
+            level.1 = 0.0;
+        }
+        for source in &mut layer.sources {
+            source.texels = 0;
+        }
+    }
+    metadata.map_index.clear();
+    metadata
 }
 
 /// Where tile `tile` of the world `name` is written in `dir`.
@@ -53,6 +72,7 @@ pub fn build_tile(
         grid: share.grid,
         tile: share.tile,
         terrain_indices: built.terrain_indices,
+        imagery_counts: built.imagery_counts,
     };
     let mut sections = vec![Section {
         name: vanspr_world::tiled::TILE_SECTION.into(),
@@ -81,6 +101,7 @@ fn metadata_of(sections: &[Section]) -> Result<Metadata, BuildError> {
 /// terrain tiles missing or built twice.
 pub fn write_index(dir: &Path, name: &str, grid: usize) -> Result<PathBuf, BuildError> {
     let mut whole: Option<Metadata> = None;
+    let mut imagery_counts: Vec<crate::build::LayerCounts> = Vec::new();
     let mut terrain = Vec::new();
     let mut tiles = Vec::new();
     for k in 0..grid * grid {
@@ -118,9 +139,35 @@ pub fn write_index(dir: &Path, name: &str, grid: usize) -> Result<PathBuf, Build
                 .into_iter()
                 .zip(metadata.terrain.drain(..)),
         );
+        if tile.imagery_counts.len() != metadata.imagery_layers.len()
+            || tile
+                .imagery_counts
+                .iter()
+                .zip(&metadata.imagery_layers)
+                .any(|(c, l)| c.covered.len() != l.levels.len() || c.given.len() != l.sources.len())
+        {
+            return Err(BuildError::Invalid(format!(
+                "{}: its imagery counts do not fit its layers",
+                path.display()
+            )));
+        }
+        for (sum, counts) in imagery_counts.iter_mut().zip(&tile.imagery_counts) {
+            for (s, c) in sum.covered.iter_mut().zip(&counts.covered) {
+                *s += c;
+            }
+            for (s, c) in sum.given.iter_mut().zip(&counts.given) {
+                *s += c;
+            }
+        }
         match &whole {
-            None => whole = Some(metadata),
-            Some(first) if *first != metadata => {
+            None => {
+                imagery_counts = tile.imagery_counts.clone();
+                whole = Some(metadata)
+            }
+            Some(first)
+                if without_whole_world_figures(first.clone())
+                    != without_whole_world_figures(metadata) =>
+            {
                 return Err(BuildError::Invalid(format!(
                     "{}: built from another manifest or sources than tile 0",
                     path.display()
@@ -149,6 +196,17 @@ pub fn write_index(dir: &Path, name: &str, grid: usize) -> Result<PathBuf, Build
         )));
     }
     metadata.terrain = terrain.into_iter().map(|(_, lod)| lod).collect();
+    // The whole layers' coverage and sources' texels: the tiles' counts added up (each texel
+    // is one tile's), as the whole build counts them.
+    for (layer, counts) in metadata.imagery_layers.iter_mut().zip(&imagery_counts) {
+        let [width, height] = layer.size;
+        for (k, (level, covered)) in layer.levels.iter_mut().zip(&counts.covered).enumerate() {
+            level.1 = vanspr_world::imagery::covered_fraction(*covered, width, height, k);
+        }
+        for (source, given) in layer.sources.iter_mut().zip(&counts.given) {
+            source.texels = *given;
+        }
+    }
     let index = vanspr_world::tiled::TileIndex {
         format: vanspr_world::tiled::INDEX_FORMAT.into(),
         grid,

@@ -32,6 +32,55 @@ fn fine_manifest() -> Result<String> {
     Ok(path)
 }
 
+/// Peak memory (MiB) and time (s) of one `vworld` tile job, through GNU time; None where it is
+/// not installed.
+fn tile_job(manifest: &str, tile: usize, out: &str) -> Result<Option<(f64, f64)>> {
+    let time = Path::new("/usr/bin/time");
+    if !time.exists() {
+        return Ok(None);
+    }
+    let output = std::process::Command::new(time)
+        .args(["-f", "%M %e", VWORLD, "build", manifest, "--tiles", "4"])
+        .args(["--tile", &tile.to_string(), "-o", out, "--quiet"])
+        .output()?;
+    anyhow::ensure!(
+        output.status.success(),
+        "tile job {tile} of {manifest} failed"
+    );
+    let text = String::from_utf8_lossy(&output.stderr);
+    let mut fields = text.lines().last().unwrap_or("").split_whitespace();
+    let kib: f64 = fields.next().unwrap_or("").parse()?;
+    let seconds: f64 = fields.next().unwrap_or("").parse()?;
+    Ok(Some((kib / 1024.0, seconds)))
+}
+
+/// Tile jobs 0 (which also builds the map index, from each layer whole) and 5 of 16 of the
+/// range world and of its 0.25 m variant (16 times the imagery texels).
+fn tile_jobs(fine: &str) -> Result<serde_json::Value> {
+    println!();
+    println!("Tile jobs of 16 (GNU time's peak resident memory and wall time)");
+    println!(
+        "  {:<12} {:>5} {:>10} {:>8}",
+        "world", "tile", "peak MiB", "time s"
+    );
+    let mut rows = Vec::new();
+    for (name, manifest) in [("range", "worlds/range/range.toml"), ("range-fine", fine)] {
+        for tile in [5, 0] {
+            let Some((mib, seconds)) =
+                tile_job(manifest, tile, &format!("{DIR}/tile-jobs-{name}"))?
+            else {
+                println!(
+                    "  /usr/bin/time is not installed (Debian's time): tile jobs not measured"
+                );
+                return Ok(serde_json::Value::Null);
+            };
+            println!("  {name:<12} {tile:>5} {mib:>10.0} {seconds:>8.2}");
+            rows.push(json!({ "world": name, "tile": tile, "peak_mib": mib, "time_s": seconds }));
+        }
+    }
+    Ok(serde_json::Value::Array(rows))
+}
+
 /// Build the worlds and simulate the run, then fly every variant three times, interleaved.
 pub fn run_scale() -> Result<serde_json::Value> {
     std::fs::create_dir_all(DIR)?;
@@ -54,19 +103,39 @@ pub fn run_scale() -> Result<serde_json::Value> {
         ],
     )?;
     let fine = format!("{DIR}/range-fine.vw");
+    let fine_tiles = format!("{DIR}/range-fine-tiles");
+    run(
+        VWORLD,
+        &[
+            "build",
+            &fine_manifest()?,
+            "--tiles",
+            "4",
+            "-o",
+            &fine_tiles,
+            "--quiet",
+        ],
+    )?;
     run(
         VWORLD,
         &["build", &fine_manifest()?, "-o", &fine, "--quiet"],
     )?;
     let log = demo_run(DIR)?;
     let index = format!("{tiles}/range.vwi");
+    let fine_index = format!("{fine_tiles}/range-fine.vwi");
     // (name, world, --world-memory-mb, the variant whose nav.csv it is compared with)
-    let variants: [(&str, &str, &str, &str); 5] = [
+    let variants: [(&str, &str, &str, &str); 6] = [
         ("range whole", &range, "512", "range whole"),
         ("range in 24 MiB", &range, "24", "range whole"),
         ("range as 16 tiles", &index, "512", "range whole"),
         ("fine whole", &fine, "512", "fine whole"),
         ("fine windowed in 200 MiB", &fine, "200", "fine whole"),
+        (
+            "fine as 16 tiles, windowed",
+            &fine_index,
+            "200",
+            "fine whole",
+        ),
     ];
     let out = |k: usize, round: usize| format!("{DIR}/flown-{k}-{round}");
     let mut rows: Vec<Vec<serde_json::Value>> = vec![Vec::new(); variants.len()];
@@ -121,5 +190,6 @@ pub fn run_scale() -> Result<serde_json::Value> {
             "same_nav_as": reference, "same_nav": same,
         }));
     }
-    Ok(serde_json::Value::Array(results))
+    let jobs = tile_jobs(&fine_manifest()?)?;
+    Ok(json!({ "flights": results, "tile_jobs": jobs }))
 }

@@ -290,6 +290,13 @@ fn overlay(target: &mut Raster, target_at: [f64; 3], finer: &Raster, finer_at: [
     }
 }
 
+/// The fraction of an image of `width` x `height` texels (at the finest level) that `covered`
+/// texels of level `level` cover: a level's area is a quarter of the one finer.
+pub fn covered_fraction(covered: usize, width: usize, height: usize, level: usize) -> f64 {
+    let area = ((width * height) as f64 / 4f64.powi(level as i32)).max(1.0);
+    (covered as f64 / area).min(1.0)
+}
+
 /// Each level's covered fraction of the image's area (`width` x `height` texels at the finest
 /// level, a quarter of it a level coarser).
 fn covered_fractions(tiles: &LayerTiles, width: usize, height: usize) -> Vec<f64> {
@@ -300,8 +307,7 @@ fn covered_fractions(tiles: &LayerTiles, width: usize, height: usize) -> Vec<f64
                 .iter()
                 .map(|t| t[k].1.iter().filter(|c| **c == 255).count())
                 .sum();
-            let area = ((width * height) as f64 / 4f64.powi(k as i32)).max(1.0);
-            (covered as f64 / area).min(1.0)
+            covered_fraction(covered, width, height, k)
         })
         .collect()
 }

@@ -34,9 +34,30 @@ pub(crate) enum CrsFrom<'a> {
 /// pixels, WMS and the like fetch from the network, PDS labels point anywhere: a source
 /// brings in its own pixels, and only those.
 const SELF_CONTAINED_RASTER_FORMATS: [&str; 24] = [
-    "GTiff", "COG", "PNG", "JPEG", "JP2OpenJPEG", "JPEG2000", "JP2ECW", "ECW", "MrSID",
-    "JP2MrSID", "DTED", "SRTMHGT", "HFA", "NITF", "AAIGrid", "USGSDEM", "GPKG", "WEBP", "BMP",
-    "GIF", "BT", "GSBG", "GS7BG", "EHdr",
+    "GTiff",
+    "COG",
+    "PNG",
+    "JPEG",
+    "JP2OpenJPEG",
+    "JPEG2000",
+    "JP2ECW",
+    "ECW",
+    "MrSID",
+    "JP2MrSID",
+    "DTED",
+    "SRTMHGT",
+    "HFA",
+    "NITF",
+    "AAIGrid",
+    "USGSDEM",
+    "GPKG",
+    "WEBP",
+    "BMP",
+    "GIF",
+    "BT",
+    "GSBG",
+    "GS7BG",
+    "EHdr",
 ];
 
 /// Open `path` as a north-up georeferenced raster, or say why it is not one.

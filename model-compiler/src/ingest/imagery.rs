@@ -195,7 +195,12 @@ impl ImagerySource {
         let sample = |x: f64, y: f64| -> Option<f64> {
             let (px, py) = pixel(x, y);
             let (c0, r0) = (px.floor(), py.floor());
-            if !(c0.is_finite() && r0.is_finite()) || c0 < 0.0 || r0 < 0.0 || c0 + 1.0 >= iw as f64 || r0 + 1.0 >= ih as f64 {
+            if !(c0.is_finite() && r0.is_finite())
+                || c0 < 0.0
+                || r0 < 0.0
+                || c0 + 1.0 >= iw as f64
+                || r0 + 1.0 >= ih as f64
+            {
                 return None;
             }
             let (c0, r0, fx, fy) = (c0 as usize, r0 as usize, px - c0, py - r0);
@@ -224,23 +229,21 @@ impl ImagerySource {
     }
 }
 
-/// A mosaic, the box it covers, and the texels each source gave.
-pub type Mosaic = (Raster, [f64; 4], Vec<usize>);
-
-/// Sources of one texel size, each resampled onto the same grid with the box it covers
-/// [min north, min east, max north, max east], pasted onto the union of their boxes: where
-/// two overlap the earlier one's covered texels are kept. Returns the mosaic, its box, and
-/// how many texels each source gave; None when the union is wider than
-/// [`MAX_TEXELS_PER_SIDE`] (its size is returned instead).
-pub fn mosaic(pieces: &[(Raster, [f64; 4])], gsd_m: f64) -> Result<Mosaic, (usize, usize)> {
-    let union = pieces.iter().fold(
+/// The union of boxes [min north, min east, max north, max east] on one texel grid of
+/// `gsd_m`, and its texels [across, down]; its size instead where it is wider than
+/// [`MAX_TEXELS_PER_SIDE`].
+pub fn union_grid(
+    boxes: &[[f64; 4]],
+    gsd_m: f64,
+) -> Result<([f64; 4], [usize; 2]), (usize, usize)> {
+    let union = boxes.iter().fold(
         [
             f64::INFINITY,
             f64::INFINITY,
             f64::NEG_INFINITY,
             f64::NEG_INFINITY,
         ],
-        |u, (_, b)| {
+        |u, b| {
             [
                 u[0].min(b[0]),
                 u[1].min(b[1]),
@@ -254,13 +257,51 @@ pub fn mosaic(pieces: &[(Raster, [f64; 4])], gsd_m: f64) -> Result<Mosaic, (usiz
     if width > MAX_TEXELS_PER_SIDE || height > MAX_TEXELS_PER_SIDE {
         return Err((width, height));
     }
+    Ok((union, [width, height]))
+}
+
+/// Where box `b` starts on the grid of `union` (row, column of its north-west texel).
+pub fn place_on_grid(union: [f64; 4], b: [f64; 4], gsd_m: f64) -> (usize, usize) {
+    // Boxes are whole texels of one grid; rounding only removes float noise.
+    (
+        ((union[2] - b[2]) / gsd_m).round() as usize,
+        ((b[1] - union[1]) / gsd_m).round() as usize,
+    )
+}
+
+/// The CRC-32 of a file, read through a megabyte at a time (a source may be larger than
+/// memory).
+pub fn file_crc32(path: &Path) -> std::io::Result<u32> {
+    use std::io::Read;
+    vanspr_files::require_regular(path)?;
+    let mut file = std::fs::File::open(path)?;
+    let mut hasher = crc32fast::Hasher::new();
+    let mut buffer = vec![0u8; 1 << 20];
+    loop {
+        let n = file.read(&mut buffer)?;
+        if n == 0 {
+            return Ok(hasher.finalize());
+        }
+        hasher.update(&buffer[..n]);
+    }
+}
+
+/// A mosaic, the box it covers, and the texels each source gave.
+pub type Mosaic = (Raster, [f64; 4], Vec<usize>);
+
+/// Sources of one texel size, each resampled onto the same grid with the box it covers
+/// [min north, min east, max north, max east], pasted onto the union of their boxes: where
+/// two overlap the earlier one's covered texels are kept. Returns the mosaic, its box, and
+/// how many texels each source gave; None when the union is wider than
+/// [`MAX_TEXELS_PER_SIDE`] (its size is returned instead).
+pub fn mosaic(pieces: &[(Raster, [f64; 4])], gsd_m: f64) -> Result<Mosaic, (usize, usize)> {
+    let boxes: Vec<[f64; 4]> = pieces.iter().map(|(_, b)| *b).collect();
+    let (union, [width, height]) = union_grid(&boxes, gsd_m)?;
     let mut gray = vec![0u8; width * height];
     let mut coverage = vec![0u8; width * height];
     let mut given = Vec::with_capacity(pieces.len());
     for (piece, b) in pieces {
-        // Boxes are whole texels of one grid; rounding only removes float noise.
-        let row0 = ((union[2] - b[2]) / gsd_m).round() as usize;
-        let col0 = ((b[1] - union[1]) / gsd_m).round() as usize;
+        let (row0, col0) = place_on_grid(union, *b, gsd_m);
         let mut count = 0;
         for r in 0..piece.height.min(height.saturating_sub(row0)) {
             for c in 0..piece.width.min(width.saturating_sub(col0)) {

@@ -16,7 +16,10 @@ pub use dted::read_dted;
 pub use exr_grid::{read_exr_elevation, GridGeoreference};
 pub use geoid::GeoidGrid;
 pub use hgt::read_hgt;
-pub use imagery::{mosaic, resample_imagery, ImagerySource, MAX_TEXELS_PER_SIDE};
+pub use imagery::{
+    file_crc32, mosaic, place_on_grid, resample_imagery, union_grid, ImagerySource,
+    MAX_TEXELS_PER_SIDE,
+};
 pub use raster::read_geotiff_elevation;
 
 /// The vertical datum an input's heights are given in.
