@@ -497,7 +497,11 @@ pub fn build_share(
         &mut sections,
         on_step,
     )?;
-    let (imagery_layers, layer_images, imagery_counts) = imagery_layers(
+    let LayersBuilt {
+        layers: imagery_layers,
+        whole: layer_images,
+        counts: imagery_counts,
+    } = imagery_layers(
         dir,
         &manifest.imagery,
         &frame,
@@ -974,7 +978,7 @@ fn imagery_layer(
             resample_imagery(&path, source.crs.as_deref(), frame, extent_ne_m, gsd_m)?;
         pieces.push((image, covered));
         operations.push(to_wgs84);
-        checksums.push(crate::ingest::file_crc32(&path).map_err(BuildError::read(&path))?);
+        checksums.push(vanspr_files::crc32_of_regular(&path).map_err(BuildError::read(&path))?);
     }
     let (image, covered, given) = mosaic(&pieces, gsd_m).map_err(|(w, h)| {
         BuildError::Invalid(format!("the {gsd_m} m imagery layer spans {w}x{h} texels: more than {MAX_TEXELS_PER_SIDE} a side; choose a larger gsd_m or sources closer together"))
@@ -1026,7 +1030,7 @@ fn imagery_layers(
     share: Option<&crate::share::Share>,
     sections: &mut Vec<Section>,
     on_step: &mut dyn FnMut(&str),
-) -> Result<(Vec<ImageryLayer>, Vec<Raster>, Vec<LayerCounts>), BuildError> {
+) -> Result<LayersBuilt, BuildError> {
     let mut sizes: Vec<f64> = Vec::new();
     for source in sources {
         if !sizes.contains(&source.gsd_m) {
@@ -1051,8 +1055,11 @@ fn imagery_layers(
             layers.push(layer);
             continue;
         };
-        let (layer, owned, layer_counts) =
-            imagery_layer_share(dir, &members, frame, extent_ne_m, gsd_m, share, on_step)?;
+        let LayerShare {
+            layer,
+            owned,
+            counts: layer_counts,
+        } = imagery_layer_share(dir, &members, frame, extent_ne_m, gsd_m, share, on_step)?;
         if share.owns_map_index() {
             let (whole, _, image) =
                 imagery_layer(dir, &members, frame, extent_ne_m, gsd_m, on_step)?;
@@ -1068,14 +1075,34 @@ fn imagery_layers(
         layers.push(layer);
         counts.push(layer_counts);
     }
-    Ok((layers, images, counts))
+    Ok(LayersBuilt {
+        layers,
+        whole: images,
+        counts,
+    })
+}
+
+/// The imagery layers a build made: their metadata, each layer whole where the build needs it
+/// for the map index (a whole build and tile 0), and a tile job's counts over its own tiles.
+struct LayersBuilt {
+    layers: Vec<ImageryLayer>,
+    whole: Vec<Raster>,
+    counts: Vec<LayerCounts>,
+}
+
+/// A tile job's share of one layer: the layer's metadata (its whole-layer figures zero), its
+/// own tiles (index, levels), and their counts.
+struct LayerShare {
+    layer: ImageryLayer,
+    owned: Vec<(usize, vanspr_world::TileLevels)>,
+    counts: LayerCounts,
 }
 
 /// Push tiles (index, levels) of imagery layer `index` as sections.
 fn push_imagery_tiles(
     sections: &mut Vec<Section>,
     index: usize,
-    tiles: impl Iterator<Item = (usize, Vec<(Vec<u8>, Vec<u8>)>)>,
+    tiles: impl Iterator<Item = (usize, vanspr_world::TileLevels)>,
 ) {
     for (t, levels) in tiles {
         for (k, (gray, coverage)) in levels.into_iter().enumerate() {
@@ -1104,14 +1131,7 @@ fn imagery_layer_share(
     gsd_m: f64,
     share: &crate::share::Share,
     on_step: &mut dyn FnMut(&str),
-) -> Result<
-    (
-        ImageryLayer,
-        Vec<(usize, Vec<(Vec<u8>, Vec<u8>)>)>,
-        LayerCounts,
-    ),
-    BuildError,
-> {
+) -> Result<LayerShare, BuildError> {
     let mut opened = Vec::new();
     let mut checksums = Vec::new();
     for source in members {
@@ -1124,7 +1144,7 @@ fn imagery_layer_share(
             extent_ne_m,
             gsd_m,
         )?);
-        checksums.push(crate::ingest::file_crc32(&path).map_err(BuildError::read(&path))?);
+        checksums.push(vanspr_files::crc32_of_regular(&path).map_err(BuildError::read(&path))?);
     }
     let boxes: Vec<[f64; 4]> = opened.iter().map(|o| o.covered_ne_m).collect();
     let (union, [width, height]) = crate::ingest::union_grid(&boxes, gsd_m).map_err(|(w, h)| {
@@ -1212,5 +1232,9 @@ fn imagery_layer_share(
             })
             .collect(),
     };
-    Ok((layer, owned, counts))
+    Ok(LayerShare {
+        layer,
+        owned,
+        counts,
+    })
 }

@@ -625,6 +625,53 @@ fn the_pira_conex_world_builds_as_the_usage_says() {
     assert_eq!(sizes, vec![1.0, 5.0]);
 }
 
+/// A layer of 2 x 2 imagery tiles (the Napa NAIP at 8 cm) built as 2 x 2 tile jobs, each job
+/// resampling only its own imagery tile from the source's window over it: the index's world is
+/// the world built whole, texel for texel, with the whole layer's coverage at every level and
+/// the source's texels added up from the tiles' counts.
+#[test]
+fn a_layer_split_across_tile_jobs_is_the_whole_layer() {
+    let dir = tempfile::tempdir().expect("dir");
+    let text = std::fs::read_to_string(repo("worlds/napa/block.toml")).expect("manifest");
+    let tiles_dir = repo("tiles");
+    let fine = text
+        .replace("../../tiles", tiles_dir.to_str().expect("utf-8"))
+        .replacen("gsd_m = 1.0", "gsd_m = 0.08", 1);
+    assert_ne!(fine, text);
+    let manifest = dir.path().join("fine.toml");
+    std::fs::write(&manifest, fine).expect("manifest");
+    let manifest = manifest.to_str().expect("utf-8");
+    let whole = dir.path().join("whole.vw");
+    let tiles = dir.path().join("tiles");
+    let b = vworld(&[
+        "build",
+        manifest,
+        "-o",
+        whole.to_str().expect("utf-8"),
+        "--quiet",
+    ]);
+    assert!(b.status.success(), "{}", stderr(&b));
+    let t = vworld(&[
+        "build",
+        manifest,
+        "--tiles",
+        "2",
+        "-o",
+        tiles.to_str().expect("utf-8"),
+        "--quiet",
+    ]);
+    assert!(t.status.success(), "{}", stderr(&t));
+    let built = vanspr_world::World::open(&whole).expect("the whole opens");
+    assert_eq!(
+        built.metadata.imagery_layers[0].tiles,
+        [2, 2],
+        "four imagery tiles"
+    );
+    let tiled = vanspr_world::World::open(&tiles.join("napa-block.vwi")).expect("the index");
+    assert_eq!(tiled.metadata, built.metadata);
+    assert!(tiled == built, "the tiled world differs from the whole");
+}
+
 /// The napa block (two levels, imagery, two objects) built as 2 x 2 tile jobs and indexed
 /// opens as the same world as built whole: every mesh, imagery tile and object, and the
 /// metadata. A tile alone is refused as not a world, a tile changed after indexing is refused

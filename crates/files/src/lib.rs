@@ -66,7 +66,9 @@ pub fn read_regular_at_most(path: &Path, most_bytes: u64) -> std::io::Result<Vec
     if size > most_bytes {
         return Err(std::io::Error::new(
             std::io::ErrorKind::InvalidData,
-            format!("{size} bytes, more than the {most_bytes} such a file can hold: refused unread"),
+            format!(
+                "{size} bytes, more than the {most_bytes} such a file can hold: refused unread"
+            ),
         ));
     }
     use std::io::Read;
@@ -87,6 +89,23 @@ pub fn read_regular_at_most(path: &Path, most_bytes: u64) -> std::io::Result<Vec
 pub fn read_regular_to_string(path: &Path) -> std::io::Result<String> {
     require_regular(path)?;
     std::fs::read_to_string(path)
+}
+
+/// The CRC-32 of the regular file `path` ([`require_regular`] first), read through a megabyte
+/// at a time: a file may be larger than memory.
+pub fn crc32_of_regular(path: &Path) -> std::io::Result<u32> {
+    use std::io::Read;
+    require_regular(path)?;
+    let mut file = std::fs::File::open(path)?;
+    let mut hasher = crc32fast::Hasher::new();
+    let mut buffer = vec![0u8; 1 << 20];
+    loop {
+        let n = file.read(&mut buffer)?;
+        if n == 0 {
+            return Ok(hasher.finalize());
+        }
+        hasher.update(&buffer[..n]);
+    }
 }
 
 /// Write `contents` to `path` atomically: a temporary file in the same folder, then a rename,

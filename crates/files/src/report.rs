@@ -10,7 +10,9 @@ const LINE_CHARS: usize = 300;
 
 /// The first `most_chars` characters of `text`, where it holds more.
 fn head(text: &str, most_chars: usize) -> Option<&str> {
-    text.char_indices().nth(most_chars).map(|(at, _)| &text[..at])
+    text.char_indices()
+        .nth(most_chars)
+        .map(|(at, _)| &text[..at])
 }
 
 /// `text` cut to `most_chars` characters, saying how long it was (`what` names the text:
@@ -62,7 +64,10 @@ mod tests {
     fn a_long_line_is_cut_and_says_so() {
         let line = "[".repeat(200_000);
         let shown = cut(&line, LINE_CHARS, "line");
-        assert!(shown.len() < 400 && shown.ends_with("(line cut: 200000 bytes in all)"), "{shown}");
+        assert!(
+            shown.len() < 400 && shown.ends_with("(line cut: 200000 bytes in all)"),
+            "{shown}"
+        );
         assert_eq!(cut("short", LINE_CHARS, "line"), "short");
     }
 }

@@ -61,10 +61,13 @@ impl SectionFiles {
         for (file, (path, crc32)) in tiles.into_iter().enumerate() {
             // A tile that does not open as a package is most likely one rewritten since the
             // index was: said so where its bytes are not those indexed.
-            let package = PackageFile::open(&path).map_err(|e| match file_crc32(&path) {
-                Ok(crc) if crc != crc32 => not_indexed(&path, index_path),
-                _ => e,
-            })?;
+            let package =
+                PackageFile::open(&path).map_err(|e| {
+                    match vanspr_files::crc32_of_regular(&path) {
+                        Ok(crc) if crc != crc32 => not_indexed(&path, index_path),
+                        _ => e,
+                    }
+                })?;
             for (position, entry) in package.entries().iter().enumerate() {
                 if skip.contains(&entry.name.as_str()) {
                     continue;
@@ -155,7 +158,8 @@ impl SectionFiles {
         };
         let path = source.package.path();
         let matched = source.matched.get_or_init(|| {
-            let crc = file_crc32(path).map_err(|e| format!("cannot be read: {e}"))?;
+            let crc =
+                vanspr_files::crc32_of_regular(path).map_err(|e| format!("cannot be read: {e}"))?;
             if crc == *stated {
                 Ok(())
             } else {
@@ -180,20 +184,6 @@ fn not_indexed(path: &Path, index_path: &Path) -> PackageError {
     PackageError::Corrupt {
         path: path.to_path_buf(),
         message: not_indexed_message(index_path),
-    }
-}
-
-fn file_crc32(path: &Path) -> std::io::Result<u32> {
-    use std::io::Read;
-    let mut file = std::fs::File::open(path)?;
-    let mut hasher = crc32fast::Hasher::new();
-    let mut buffer = vec![0u8; 1 << 20];
-    loop {
-        let n = file.read(&mut buffer)?;
-        if n == 0 {
-            return Ok(hasher.finalize());
-        }
-        hasher.update(&buffer[..n]);
     }
 }
 

@@ -269,23 +269,6 @@ pub fn place_on_grid(union: [f64; 4], b: [f64; 4], gsd_m: f64) -> (usize, usize)
     )
 }
 
-/// The CRC-32 of a file, read through a megabyte at a time (a source may be larger than
-/// memory).
-pub fn file_crc32(path: &Path) -> std::io::Result<u32> {
-    use std::io::Read;
-    vanspr_files::require_regular(path)?;
-    let mut file = std::fs::File::open(path)?;
-    let mut hasher = crc32fast::Hasher::new();
-    let mut buffer = vec![0u8; 1 << 20];
-    loop {
-        let n = file.read(&mut buffer)?;
-        if n == 0 {
-            return Ok(hasher.finalize());
-        }
-        hasher.update(&buffer[..n]);
-    }
-}
-
 /// A mosaic, the box it covers, and the texels each source gave.
 pub type Mosaic = (Raster, [f64; 4], Vec<usize>);
 
