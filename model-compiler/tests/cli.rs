@@ -625,6 +625,20 @@ fn the_pira_conex_world_builds_as_the_usage_says() {
     assert_eq!(sizes, vec![1.0, 5.0]);
 }
 
+/// `manifest` built whole into `dir/whole.vw`: that package, and `dir/tiles` for its tile jobs.
+fn build_whole(manifest: &str, dir: &Path) -> (PathBuf, PathBuf) {
+    let whole = dir.join("whole.vw");
+    let b = vworld(&[
+        "build",
+        manifest,
+        "-o",
+        whole.to_str().expect("utf-8"),
+        "--quiet",
+    ]);
+    assert!(b.status.success(), "{}", stderr(&b));
+    (whole, dir.join("tiles"))
+}
+
 /// A layer of 2 x 2 imagery tiles (the Napa NAIP at 8 cm) built as 2 x 2 tile jobs, each job
 /// resampling only its own imagery tile from the source's window over it: the index's world is
 /// the world built whole, texel for texel, with the whole layer's coverage at every level and
@@ -641,16 +655,7 @@ fn a_layer_split_across_tile_jobs_is_the_whole_layer() {
     let manifest = dir.path().join("fine.toml");
     std::fs::write(&manifest, fine).expect("manifest");
     let manifest = manifest.to_str().expect("utf-8");
-    let whole = dir.path().join("whole.vw");
-    let tiles = dir.path().join("tiles");
-    let b = vworld(&[
-        "build",
-        manifest,
-        "-o",
-        whole.to_str().expect("utf-8"),
-        "--quiet",
-    ]);
-    assert!(b.status.success(), "{}", stderr(&b));
+    let (whole, tiles) = build_whole(manifest, dir.path());
     let t = vworld(&[
         "build",
         manifest,
@@ -681,17 +686,8 @@ fn a_world_built_as_tile_jobs_opens_as_the_world_built_whole() {
     let dir = tempfile::tempdir().expect("dir");
     let manifest = repo("worlds/napa/block.toml");
     let manifest = manifest.to_str().expect("utf-8");
-    let whole = dir.path().join("whole.vw");
-    let tiles = dir.path().join("tiles");
+    let (whole, tiles) = build_whole(manifest, dir.path());
     let tiles_s = tiles.to_str().expect("utf-8");
-    let b = vworld(&[
-        "build",
-        manifest,
-        "-o",
-        whole.to_str().expect("utf-8"),
-        "--quiet",
-    ]);
-    assert!(b.status.success(), "{}", stderr(&b));
     for k in ["3", "1", "0", "2"] {
         let t = vworld(&[
             "build", manifest, "--tiles", "2", "--tile", k, "-o", tiles_s, "--quiet",
