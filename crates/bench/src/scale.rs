@@ -84,11 +84,15 @@ fn tile_jobs(fine: &str) -> Result<serde_json::Value> {
 /// Build the worlds and simulate the run, then fly every variant three times, interleaved.
 pub fn run_scale() -> Result<serde_json::Value> {
     std::fs::create_dir_all(DIR)?;
-    let range = format!("{DIR}/range.vw");
+    // The world the run is simulated over (seed-replica's `world`) and flown over, rebuilt,
+    // and the run simulated afresh over it.
+    let range = "build/range.vw".to_string();
     run(
         VWORLD,
         &["build", "worlds/range/range.toml", "-o", &range, "--quiet"],
     )?;
+    let _ = std::fs::remove_dir_all(format!("{DIR}/tower-00"));
+
     let tiles = format!("{DIR}/range-tiles");
     run(
         VWORLD,
