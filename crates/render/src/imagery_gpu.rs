@@ -403,3 +403,72 @@ impl DeviceImagery {
         out
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn layer(tile_texels: usize, tiles: [usize; 2]) -> ImageryLayer {
+        ImageryLayer {
+            north_m: 0.0,
+            west_m: 0.0,
+            texel_m: 1.0,
+            size: [tiles[0] * tile_texels, tiles[1] * tile_texels],
+            tile_texels,
+            tiles,
+            levels: vec![(1.0, 1.0); vanspr_world::imagery::levels_per_tile(tile_texels)],
+            sources: vec![],
+        }
+    }
+
+    /// A layer within its share and the adapter's side stays whole; a larger one is windowed
+    /// with the most tiles its half share holds and the first coarse level its other half
+    /// holds; one whose smallest window does not fit is refused with the budget to raise, and
+    /// so are more textures than the shader nests (three layers whole and one windowed, within
+    /// 400 MiB: a share of 100 MiB each).
+    #[test]
+    fn layers_are_whole_or_windowed_as_the_budget_and_the_adapter_allow() {
+        let mib = 1 << 20;
+        // 16 x 16 tiles of 2,048: 1,365 MiB whole.
+        let big = layer(2048, [16, 16]);
+        assert_eq!(
+            plan(&[big.clone()], 16_384, 4096 * mib).expect("fits"),
+            [Plan::Windowed {
+                tiles: [8, 8],
+                coarse_level: 1,
+            }],
+            "32,768 texels a side: wider than the adapter"
+        );
+        // 512 MiB: 256 for the window (22 tiles of 10.7 MiB: 4 x 4), 256 for the coarse whole
+        // (level 2: 8,192 a side, 171 MiB).
+        assert_eq!(
+            plan(&[big.clone()], 16_384, 512 * mib).expect("fits"),
+            [Plan::Windowed {
+                tiles: [4, 4],
+                coarse_level: 2,
+            }]
+        );
+        let small = layer(2048, [1, 1]);
+        assert_eq!(
+            plan(&[small.clone()], 16_384, 512 * mib).expect("fits"),
+            [Plan::Whole]
+        );
+        let err = plan(&[big], 16_384, 20 * mib)
+            .expect_err("too small")
+            .to_string();
+        assert!(err.contains("raise --world-memory-mb"), "{err}");
+        let err = plan(
+            &[
+                small.clone(),
+                small.clone(),
+                small.clone(),
+                layer(2048, [4, 4]),
+            ],
+            16_384,
+            400 * mib,
+        )
+        .expect_err("five textures")
+        .to_string();
+        assert!(err.contains("nests at most 4"), "{err}");
+    }
+}
