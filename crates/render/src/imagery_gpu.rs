@@ -432,7 +432,7 @@ mod tests {
         // 16 x 16 tiles of 2,048: 1,365 MiB whole.
         let big = layer(2048, [16, 16]);
         assert_eq!(
-            plan(&[big.clone()], 16_384, 4096 * mib).expect("fits"),
+            plan(std::slice::from_ref(&big), 16_384, 4096 * mib).expect("fits"),
             [Plan::Windowed {
                 tiles: [8, 8],
                 coarse_level: 1,
@@ -442,7 +442,7 @@ mod tests {
         // 512 MiB: 256 for the window (22 tiles of 10.7 MiB: 4 x 4), 256 for the coarse whole
         // (level 2: 8,192 a side, 171 MiB).
         assert_eq!(
-            plan(&[big.clone()], 16_384, 512 * mib).expect("fits"),
+            plan(std::slice::from_ref(&big), 16_384, 512 * mib).expect("fits"),
             [Plan::Windowed {
                 tiles: [4, 4],
                 coarse_level: 2,
@@ -450,7 +450,7 @@ mod tests {
         );
         let small = layer(2048, [1, 1]);
         assert_eq!(
-            plan(&[small.clone()], 16_384, 512 * mib).expect("fits"),
+            plan(std::slice::from_ref(&small), 16_384, 512 * mib).expect("fits"),
             [Plan::Whole]
         );
         let err = plan(&[big], 16_384, 20 * mib)
