@@ -1186,29 +1186,17 @@ fn imagery_layer_share(
                 rows.start - top..rows.end - top,
                 columns.start - left..columns.end - left,
             )?;
-            for (pr, r) in rows.clone().enumerate() {
-                for (pc, c) in columns.clone().enumerate() {
-                    let (from, to) = (pr * piece.width + pc, (r - row0) * side + (c - col0));
-                    if piece.coverage[from] == 255 && finest.coverage[to] == 0 {
-                        finest.gray[to] = piece.gray[from];
-                        finest.coverage[to] = 255;
-                        counts.given[i] += 1;
-                    }
-                }
-            }
+            counts.given[i] += crate::ingest::paste_uncovered(
+                &mut finest,
+                (rows.start - row0, columns.start - col0),
+                &piece,
+            );
         }
-        let mut pyramid = vec![finest];
-        while pyramid.len() < levels {
-            let next = vanspr_world::imagery::downsample(pyramid.last().expect("a level"));
-            pyramid.push(next);
+        let pyramid = vanspr_world::imagery::tile_pyramid(finest);
+        for (k, (_, coverage)) in pyramid.iter().enumerate() {
+            counts.covered[k] += coverage.iter().filter(|c| **c == 255).count();
         }
-        for (k, level) in pyramid.iter().enumerate() {
-            counts.covered[k] += level.coverage.iter().filter(|c| **c == 255).count();
-        }
-        owned.push((
-            t,
-            pyramid.into_iter().map(|l| (l.gray, l.coverage)).collect(),
-        ));
+        owned.push((t, pyramid));
     }
     let layer = ImageryLayer {
         north_m: union[2],

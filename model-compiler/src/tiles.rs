@@ -101,6 +101,7 @@ fn metadata_of(sections: &[Section]) -> Result<Metadata, BuildError> {
 /// terrain tiles missing or built twice.
 pub fn write_index(dir: &Path, name: &str, grid: usize) -> Result<PathBuf, BuildError> {
     let mut whole: Option<Metadata> = None;
+    let mut first_agreed: Option<Metadata> = None;
     let mut imagery_counts: Vec<crate::build::LayerCounts> = Vec::new();
     let mut terrain = Vec::new();
     let mut tiles = Vec::new();
@@ -151,29 +152,33 @@ pub fn write_index(dir: &Path, name: &str, grid: usize) -> Result<PathBuf, Build
                 path.display()
             )));
         }
-        for (sum, counts) in imagery_counts.iter_mut().zip(&tile.imagery_counts) {
-            for (s, c) in sum.covered.iter_mut().zip(&counts.covered) {
-                *s += c;
-            }
-            for (s, c) in sum.given.iter_mut().zip(&counts.given) {
-                *s += c;
-            }
-        }
-        match &whole {
+        // Tiles agree on all but what the index fills in; tile 0's metadata (with its map
+        // index) is the whole's.
+        let agreed = without_whole_world_figures(metadata.clone());
+        match &first_agreed {
             None => {
-                imagery_counts = tile.imagery_counts.clone();
-                whole = Some(metadata)
+                first_agreed = Some(agreed);
+                whole = Some(metadata);
             }
-            Some(first)
-                if without_whole_world_figures(first.clone())
-                    != without_whole_world_figures(metadata) =>
-            {
+            Some(first) if *first != agreed => {
                 return Err(BuildError::Invalid(format!(
                     "{}: built from another manifest or sources than tile 0",
                     path.display()
                 )))
             }
             Some(_) => {}
+        }
+        if imagery_counts.is_empty() {
+            imagery_counts = tile.imagery_counts;
+        } else {
+            for (sum, counts) in imagery_counts.iter_mut().zip(&tile.imagery_counts) {
+                for (s, c) in sum.covered.iter_mut().zip(&counts.covered) {
+                    *s += c;
+                }
+                for (s, c) in sum.given.iter_mut().zip(&counts.given) {
+                    *s += c;
+                }
+            }
         }
         tiles.push(vanspr_world::tiled::TileFile {
             file: path

@@ -33,6 +33,15 @@ pub(crate) fn summary(dir: &Path) -> Result<serde_json::Value> {
     Ok(serde_json::from_str(&text)?)
 }
 
+/// `vanspr fly` of the log at `log` over `world` into `out`, quietly, with `extra` options.
+pub(crate) fn fly(log: &str, world: &str, out: &str, extra: &[&str]) -> Result<()> {
+    let mut args = vec![
+        "fly", "--log", log, "--world", world, "--out", out, "--quiet",
+    ];
+    args.extend_from_slice(extra);
+    run(VANSPR, &args)
+}
+
 /// The demo's run (seed-replica's tower-00) simulated into `dir` where it is missing: its log.
 pub(crate) fn demo_run(dir: &str) -> Result<String> {
     let log = format!("{dir}/tower-00");
@@ -63,26 +72,8 @@ pub fn run_live() -> Result<serde_json::Value> {
     }
     let log = demo_run(RUNS)?;
     let (replay, live) = (format!("{RUNS}/replay"), format!("{RUNS}/live"));
-    run(
-        VANSPR,
-        &[
-            "fly", "--log", &log, "--world", WORLD, "--out", &replay, "--quiet",
-        ],
-    )?;
-    run(
-        VANSPR,
-        &[
-            "fly",
-            "--log",
-            &log,
-            "--world",
-            WORLD,
-            "--out",
-            &live,
-            "--quiet",
-            "--realtime",
-        ],
-    )?;
+    fly(&log, WORLD, &replay, &[])?;
+    fly(&log, WORLD, &live, &["--realtime"])?;
     let (r, l) = (summary(Path::new(&replay))?, summary(Path::new(&live))?);
     let same = std::fs::read(Path::new(&replay).join("nav.csv"))?
         == std::fs::read(Path::new(&live).join("nav.csv"))?;

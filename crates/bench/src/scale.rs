@@ -10,9 +10,8 @@ use std::path::Path;
 use anyhow::Result;
 use serde_json::json;
 
-use crate::live::{demo_run, run, summary};
+use crate::live::{demo_run, fly, run, summary};
 
-const VANSPR: &str = "target/release/vanspr";
 const VWORLD: &str = "target/release/vworld";
 const DIR: &str = "build/bench-scale";
 
@@ -147,21 +146,7 @@ pub fn run_scale() -> Result<serde_json::Value> {
         for (k, (_, world, mb, _)) in variants.iter().enumerate() {
             let dir = out(k, round);
             let _ = std::fs::remove_dir_all(&dir);
-            run(
-                VANSPR,
-                &[
-                    "fly",
-                    "--log",
-                    &log,
-                    "--world",
-                    world,
-                    "--world-memory-mb",
-                    mb,
-                    "--out",
-                    &dir,
-                    "--quiet",
-                ],
-            )?;
+            fly(&log, world, &dir, &["--world-memory-mb", mb])?;
             rows[k].push(summary(Path::new(&dir))?);
         }
     }

@@ -519,7 +519,7 @@ fn patterned_layer(north_m: f64, west_m: f64, columns: usize) -> (ImageryLayer, 
     let mut tiles = Vec::new();
     for row in 0..rows {
         for column in 0..columns {
-            let mut level = Raster {
+            let level = Raster {
                 width: side,
                 height: side,
                 gray: (0..side * side)
@@ -527,12 +527,7 @@ fn patterned_layer(north_m: f64, west_m: f64, columns: usize) -> (ImageryLayer, 
                     .collect(),
                 coverage: vec![255; side * side],
             };
-            let mut levels = vec![(level.gray.clone(), level.coverage.clone())];
-            while level.width > vanspr_world::imagery::SMALLEST_LEVEL_TEXELS {
-                level = vanspr_world::imagery::downsample(&level);
-                levels.push((level.gray.clone(), level.coverage.clone()));
-            }
-            tiles.push(levels);
+            tiles.push(vanspr_world::imagery::tile_pyramid(level));
         }
     }
     let levels = layer_levels(&tiles, width, height, GSD_M);

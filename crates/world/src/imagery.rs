@@ -102,15 +102,25 @@ pub fn tile_layer(image: &Raster) -> Option<(usize, [usize; 2], LayerTiles)> {
                 finest.gray[to..to + n].copy_from_slice(&image.gray[from..from + n]);
                 finest.coverage[to..to + n].copy_from_slice(&image.coverage[from..from + n]);
             }
-            let mut levels = vec![finest];
-            while levels.len() < levels_per_tile(side) {
-                let next = downsample(levels.last()?);
-                levels.push(next);
-            }
-            tiles.push(levels.into_iter().map(|l| (l.gray, l.coverage)).collect());
+            tiles.push(tile_pyramid(finest));
         }
     }
     Some((side, [columns, rows], tiles))
+}
+
+/// A tile's levels, finest first as (luma, coverage), from its finest level (square, of a
+/// power-of-two side) down to [`SMALLEST_LEVEL_TEXELS`].
+pub fn tile_pyramid(finest: Raster) -> Vec<(Vec<u8>, Vec<u8>)> {
+    let levels = levels_per_tile(finest.width);
+    let mut pyramid = Vec::with_capacity(levels);
+    let mut level = finest;
+    while pyramid.len() + 1 < levels {
+        let next = downsample(&level);
+        pyramid.push((level.gray, level.coverage));
+        level = next;
+    }
+    pyramid.push((level.gray, level.coverage));
+    pyramid
 }
 
 /// The finest level of a tiled layer as one image of `width` x `height` texels.

@@ -30,7 +30,7 @@ struct SourceFile {
 #[derive(Debug)]
 pub struct SectionFiles {
     files: Vec<SourceFile>,
-    /// Where each section is, for tiles (one package finds its own by name).
+    /// Where each section is, for tiles (one package's are its own index).
     by_name: Option<HashMap<String, SectionAt, foldhash::fast::FixedState>>,
 }
 
@@ -92,21 +92,6 @@ impl SectionFiles {
             files,
             by_name: Some(by_name),
         })
-    }
-
-    /// Where the section `name` is.
-    pub fn find(&self, name: &str) -> Option<SectionAt> {
-        match &self.by_name {
-            Some(by_name) => by_name.get(name).copied(),
-            // One package's sections are looked up by name only for a few (a world's imagery
-            // tiles are found through `names`), so it keeps no map of a million names.
-            None => self.files[0]
-                .package
-                .entries()
-                .iter()
-                .position(|e| e.name == name)
-                .map(|position| SectionAt { file: 0, position }),
-        }
     }
 
     /// The length of the section at `at`, bytes, from its index (nothing read).
@@ -195,6 +180,14 @@ mod tests {
     /// A tile is read, and checked whole against its stated CRC-32, only when one of its
     /// sections is: a tile of another build beside the index is refused then, naming it, and
     /// the intact tile reads on.
+    fn find(files: &SectionFiles, name: &str) -> Option<SectionAt> {
+        files
+            .names()
+            .into_iter()
+            .find(|(n, _)| *n == name)
+            .map(|(_, at)| at)
+    }
+
     #[test]
     fn a_tile_is_checked_against_its_index_when_first_read() {
         let dir = tempfile::tempdir().expect("dir");
@@ -225,13 +218,13 @@ mod tests {
         )
         .expect("opens: no tile is read whole yet");
         assert_eq!(
-            files.find("metadata"),
+            find(&files, "metadata"),
             None,
             "the tiles' own metadata is skipped"
         );
-        let terrain = files.find("terrain/0/vertices").expect("in tile 0");
+        let terrain = find(&files, "terrain/0/vertices").expect("in tile 0");
         assert_eq!(files.read(&[terrain]).expect("intact").get(0), [1; 32]);
-        let gray = files.find("imagery/0/0/0/gray").expect("in tile 1");
+        let gray = find(&files, "imagery/0/0/0/gray").expect("in tile 1");
         assert_eq!(files.len_of(gray), 32, "its size known unread");
         let err = files.read(&[gray]).expect_err("another build").to_string();
         assert!(

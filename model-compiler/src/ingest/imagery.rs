@@ -280,34 +280,35 @@ pub type Mosaic = (Raster, [f64; 4], Vec<usize>);
 pub fn mosaic(pieces: &[(Raster, [f64; 4])], gsd_m: f64) -> Result<Mosaic, (usize, usize)> {
     let boxes: Vec<[f64; 4]> = pieces.iter().map(|(_, b)| *b).collect();
     let (union, [width, height]) = union_grid(&boxes, gsd_m)?;
-    let mut gray = vec![0u8; width * height];
-    let mut coverage = vec![0u8; width * height];
-    let mut given = Vec::with_capacity(pieces.len());
-    for (piece, b) in pieces {
-        let (row0, col0) = place_on_grid(union, *b, gsd_m);
-        let mut count = 0;
-        for r in 0..piece.height.min(height.saturating_sub(row0)) {
-            for c in 0..piece.width.min(width.saturating_sub(col0)) {
-                let (from, to) = (r * piece.width + c, (row0 + r) * width + col0 + c);
-                if piece.coverage[from] == 255 && coverage[to] == 0 {
-                    gray[to] = piece.gray[from];
-                    coverage[to] = 255;
-                    count += 1;
-                }
+    let mut image = Raster {
+        width,
+        height,
+        gray: vec![0; width * height],
+        coverage: vec![0; width * height],
+    };
+    let given = pieces
+        .iter()
+        .map(|(piece, b)| paste_uncovered(&mut image, place_on_grid(union, *b, gsd_m), piece))
+        .collect();
+    Ok((image, union, given))
+}
+
+/// Paste `piece` onto `target` with its north-west texel at (`row0`, `col0`), clipped to
+/// `target`: its covered texels where `target` has none yet (an earlier source wins). How
+/// many it gave.
+pub fn paste_uncovered(target: &mut Raster, (row0, col0): (usize, usize), piece: &Raster) -> usize {
+    let mut count = 0;
+    for r in 0..piece.height.min(target.height.saturating_sub(row0)) {
+        for c in 0..piece.width.min(target.width.saturating_sub(col0)) {
+            let (from, to) = (r * piece.width + c, (row0 + r) * target.width + col0 + c);
+            if piece.coverage[from] == 255 && target.coverage[to] == 0 {
+                target.gray[to] = piece.gray[from];
+                target.coverage[to] = 255;
+                count += 1;
             }
         }
-        given.push(count);
     }
-    Ok((
-        Raster {
-            width,
-            height,
-            gray,
-            coverage,
-        },
-        union,
-        given,
-    ))
+    count
 }
 
 /// Texels between lattice points whose image coordinates are interpolated rather than

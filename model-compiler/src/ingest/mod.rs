@@ -17,7 +17,7 @@ pub use exr_grid::{read_exr_elevation, GridGeoreference};
 pub use geoid::GeoidGrid;
 pub use hgt::read_hgt;
 pub use imagery::{
-    mosaic, place_on_grid, resample_imagery, union_grid, ImagerySource,
+    mosaic, paste_uncovered, place_on_grid, resample_imagery, union_grid, ImagerySource,
     MAX_TEXELS_PER_SIDE,
 };
 pub use raster::read_geotiff_elevation;
