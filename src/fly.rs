@@ -272,7 +272,7 @@ pub fn run(args: &FlyArgs) -> Result<()> {
         log: args.log.clone(),
         world: args.world.clone(),
         world_open: vanspr_world::OpenOptions {
-            imagery_budget_bytes: (args.world_memory_mb as usize) << 20,
+            memory_budget_bytes: (args.world_memory_mb as usize) << 20,
         },
         thesis_flat: args.thesis_flat,
         aiding,

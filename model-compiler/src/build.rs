@@ -497,9 +497,14 @@ pub fn build_share(
         &mut sections,
         on_step,
     )?;
+    let mut index = crate::map_index::IndexDescription::new(
+        &field,
+        &frame,
+        source.le90_m.unwrap_or(SRTM_LE90_M),
+        manifest.map_index,
+    );
     let LayersBuilt {
         layers: imagery_layers,
-        whole: layer_images,
         counts: imagery_counts,
     } = imagery_layers(
         dir,
@@ -507,6 +512,7 @@ pub fn build_share(
         &frame,
         terrain.level_0_extent_ne_m,
         share,
+        &mut index,
         &mut sections,
         on_step,
     )?;
@@ -522,36 +528,18 @@ pub fn build_share(
         }
     }
     let elevation_info = source_info(dir, source, crc, &field)?;
-    let mut map_index = Vec::new();
-    // Every tile job but the first resamples only its own imagery tiles and leaves the map
-    // index (which needs each layer whole) to the first.
-    for (index, (layer, image)) in imagery_layers.iter().zip(&layer_images).enumerate() {
-        let ce90_m = layer
-            .sources
-            .iter()
-            .map(|s| s.source.ce90_m.unwrap_or(DEFAULT_IMAGERY_CE90_M))
-            .fold(0.0, f64::max);
-        map_index.extend(crate::map_index::describe_layer(
-            index,
-            layer,
-            image,
-            &field,
-            &frame,
-            ce90_m,
-            elevation_info.le90_m,
-            &manifest.map_index,
-            on_step,
-        )?);
-    }
-    // The index is small beside the imagery: the first tile job keeps all of it.
-    if share.is_none_or(|s| s.owns_map_index()) {
-        for (k, level) in map_index.iter().enumerate() {
-            sections.extend(level.sections(k));
-        }
-    }
+    // Each job describes the map index's chunks over its own imagery tiles.
+    let (map_index, map_sections) = index.finish();
+    sections.extend(map_sections);
+    // The lowest version that holds the world: 4 only for a map index in chunks.
+    let format_version = if map_index.iter().any(|l| l.chunk_count() > 1) {
+        vanspr_world::package::FORMAT_VERSION
+    } else {
+        3
+    };
     let (lods, terrain_indices, report) = (terrain.lods, terrain.indices, terrain.report);
     let metadata = Metadata {
-        format_version: vanspr_world::package::FORMAT_VERSION,
+        format_version,
         name: manifest.name.clone(),
         origin: [origin.lat_deg(), origin.lon_deg(), origin.h_m],
         terrain: lods,
@@ -560,7 +548,7 @@ pub fn build_share(
         imagery: None,
         imagery_layers,
         objects,
-        map_index: map_index.into_iter().map(|level| level.info).collect(),
+        map_index,
         manifest: text,
     };
     let json = serde_json::to_vec_pretty(&metadata)
@@ -1020,14 +1008,16 @@ fn imagery_layer(
 /// grid and mosaicked (the earlier listed wins where they overlap), each layer is cut into
 /// tiles with their own pyramids, pushed as `imagery/<layer>/<tile>/<level>/gray|coverage`.
 /// A tile job resamples only the tiles it owns, reading only their windows of the sources,
-/// and returns their counts; the first job also resamples each layer whole, for the map index
-/// (the whole layers are returned for it; none for the other jobs).
+/// and returns their counts. Each tile made is described into `index`, from its texels and
+/// the margin around them.
+#[allow(clippy::too_many_arguments)]
 fn imagery_layers(
     dir: &Path,
     sources: &[ImagerySource],
     frame: &LocalTangentFrame,
     extent_ne_m: [f64; 4],
     share: Option<&crate::share::Share>,
+    index: &mut crate::map_index::IndexDescription,
     sections: &mut Vec<Section>,
     on_step: &mut dyn FnMut(&str),
 ) -> Result<LayersBuilt, BuildError> {
@@ -1044,14 +1034,19 @@ fn imagery_layers(
             sizes.len()
         )));
     }
-    let (mut layers, mut images, mut counts) = (Vec::new(), Vec::new(), Vec::new());
-    for (index, gsd_m) in sizes.into_iter().enumerate() {
+    let (mut layers, mut counts) = (Vec::new(), Vec::new());
+    for (layer_index, gsd_m) in sizes.into_iter().enumerate() {
         let members: Vec<&ImagerySource> = sources.iter().filter(|s| s.gsd_m == gsd_m).collect();
         let Some(share) = share else {
             let (layer, tiles, image) =
                 imagery_layer(dir, &members, frame, extent_ne_m, gsd_m, on_step)?;
-            images.push(image);
-            push_imagery_tiles(sections, index, tiles.into_iter().enumerate());
+            if index.start_layer(layer_index, &layer, worst_ce90_m(&layer)) {
+                for t in 0..tiles.len() {
+                    let [rows, columns] = crate::map_index::chunk_box(&layer, t);
+                    index.describe(&layer, t, &crop(&image, rows, columns), on_step)?;
+                }
+            }
+            push_imagery_tiles(sections, layer_index, tiles.into_iter().enumerate());
             layers.push(layer);
             continue;
         };
@@ -1059,34 +1054,54 @@ fn imagery_layers(
             layer,
             owned,
             counts: layer_counts,
-        } = imagery_layer_share(dir, &members, frame, extent_ne_m, gsd_m, share, on_step)?;
-        if share.owns_map_index() {
-            let (whole, _, image) =
-                imagery_layer(dir, &members, frame, extent_ne_m, gsd_m, on_step)?;
-            if whole.tiles != layer.tiles || whole.size != layer.size {
-                return Err(BuildError::Invalid(format!(
-                    "imagery layer {index}: the tile job's grid {:?} of {:?} texels is not the whole layer's {:?} of {:?}",
-                    layer.tiles, layer.size, whole.tiles, whole.size
-                )));
-            }
-            images.push(image);
-        }
-        push_imagery_tiles(sections, index, owned.into_iter());
+        } = imagery_layer_share(
+            dir,
+            &members,
+            frame,
+            extent_ne_m,
+            (layer_index, gsd_m),
+            share,
+            index,
+            on_step,
+        )?;
+        push_imagery_tiles(sections, layer_index, owned.into_iter());
         layers.push(layer);
         counts.push(layer_counts);
     }
-    Ok(LayersBuilt {
-        layers,
-        whole: images,
-        counts,
-    })
+    Ok(LayersBuilt { layers, counts })
 }
 
-/// The imagery layers a build made: their metadata, each layer whole where the build needs it
-/// for the map index (a whole build and tile 0), and a tile job's counts over its own tiles.
+/// The worst CE90 a layer's sources state (or the default where one states none), metres.
+fn worst_ce90_m(layer: &ImageryLayer) -> f64 {
+    layer
+        .sources
+        .iter()
+        .map(|s| s.source.ce90_m.unwrap_or(DEFAULT_IMAGERY_CE90_M))
+        .fold(0.0, f64::max)
+}
+
+/// Texels `rows` x `columns` of `image`.
+fn crop(image: &Raster, rows: std::ops::Range<usize>, columns: std::ops::Range<usize>) -> Raster {
+    let mut out = Raster {
+        width: columns.len(),
+        height: rows.len(),
+        gray: Vec::with_capacity(rows.len() * columns.len()),
+        coverage: Vec::with_capacity(rows.len() * columns.len()),
+    };
+    for r in rows {
+        let row = r * image.width;
+        out.gray
+            .extend_from_slice(&image.gray[row + columns.start..row + columns.end]);
+        out.coverage
+            .extend_from_slice(&image.coverage[row + columns.start..row + columns.end]);
+    }
+    out
+}
+
+/// The imagery layers a build made: their metadata, and a tile job's counts over its own
+/// tiles.
 struct LayersBuilt {
     layers: Vec<ImageryLayer>,
-    whole: Vec<Raster>,
     counts: Vec<LayerCounts>,
 }
 
@@ -1118,18 +1133,21 @@ fn push_imagery_tiles(
     }
 }
 
-/// One layer as a tile job builds it: the layer's grid from its sources' footprints alone,
-/// then each tile the job owns resampled from the sources' windows over it and mosaicked as
-/// the whole layer is (the earlier source wins), with its pyramid. The layer's metadata with
-/// its coverage and its sources' texels left to the index (zero here), the owned tiles, and
-/// their counts.
+/// One layer (`layer_index`, of texel `gsd_m`) as a tile job builds it: the layer's grid from
+/// its sources' footprints alone, then each tile the job owns resampled from the sources'
+/// windows over it, with the margin the map index describes it with, and mosaicked as the
+/// whole layer is (the earlier source wins), with its pyramid; each described into `index`.
+/// The layer's metadata with its coverage and its sources' texels left to the index (zero
+/// here), the owned tiles, and their counts.
+#[allow(clippy::too_many_arguments)]
 fn imagery_layer_share(
     dir: &Path,
     members: &[&ImagerySource],
     frame: &LocalTangentFrame,
     extent_ne_m: [f64; 4],
-    gsd_m: f64,
+    (layer_index, gsd_m): (usize, f64),
     share: &crate::share::Share,
+    index: &mut crate::map_index::IndexDescription,
     on_step: &mut dyn FnMut(&str),
 ) -> Result<LayerShare, BuildError> {
     let mut opened = Vec::new();
@@ -1158,46 +1176,6 @@ fn imagery_layer_share(
         ))
     })?;
     let levels = vanspr_world::imagery::levels_per_tile(side);
-    let mut counts = LayerCounts {
-        covered: vec![0; levels],
-        given: vec![0; opened.len()],
-    };
-    let mut owned = Vec::new();
-    for t in (0..grid[0] * grid[1]).filter(|&t| share.owns_imagery(grid, t)) {
-        on_step(&format!("resampling imagery tile {t} at {gsd_m} m"));
-        let (row0, col0) = ((t / grid[0]) * side, (t % grid[0]) * side);
-        let mut finest = Raster {
-            width: side,
-            height: side,
-            gray: vec![0; side * side],
-            coverage: vec![0; side * side],
-        };
-        for (i, (source, b)) in opened.iter().zip(&boxes).enumerate() {
-            // The source's box on the layer's grid, as the mosaic places it.
-            let (top, left) = crate::ingest::place_on_grid(union, *b, gsd_m);
-            let [w, h] = source.size;
-            let rows = row0.max(top)..(row0 + side).min(top + h).min(height);
-            let columns = col0.max(left)..(col0 + side).min(left + w).min(width);
-            if rows.is_empty() || columns.is_empty() {
-                continue;
-            }
-            let piece = source.resample(
-                frame,
-                rows.start - top..rows.end - top,
-                columns.start - left..columns.end - left,
-            )?;
-            counts.given[i] += crate::ingest::paste_uncovered(
-                &mut finest,
-                (rows.start - row0, columns.start - col0),
-                &piece,
-            );
-        }
-        let pyramid = vanspr_world::imagery::tile_pyramid(finest);
-        for (k, (_, coverage)) in pyramid.iter().enumerate() {
-            counts.covered[k] += coverage.iter().filter(|c| **c == 255).count();
-        }
-        owned.push((t, pyramid));
-    }
     let layer = ImageryLayer {
         north_m: union[2],
         west_m: union[1],
@@ -1220,6 +1198,82 @@ fn imagery_layer_share(
             })
             .collect(),
     };
+    let described = index.start_layer(layer_index, &layer, worst_ce90_m(&layer));
+    let mut counts = LayerCounts {
+        covered: vec![0; levels],
+        given: vec![0; opened.len()],
+    };
+    let mut owned = Vec::new();
+    for t in (0..grid[0] * grid[1]).filter(|&t| share.owns_imagery(grid, t)) {
+        on_step(&format!("resampling imagery tile {t} at {gsd_m} m"));
+        let (row0, col0) = ((t / grid[0]) * side, (t % grid[0]) * side);
+        let core = [
+            row0..(row0 + side).min(height),
+            col0..(col0 + side).min(width),
+        ];
+        let [box_rows, box_columns] = if described {
+            crate::map_index::chunk_box(&layer, t)
+        } else {
+            core.clone()
+        };
+        let blank = |width: usize, height: usize| Raster {
+            width,
+            height,
+            gray: vec![0; width * height],
+            coverage: vec![0; width * height],
+        };
+        let mut finest = blank(side, side);
+        let mut around = blank(box_columns.len(), box_rows.len());
+        for (i, (source, b)) in opened.iter().zip(&boxes).enumerate() {
+            // The source's box on the layer's grid, as the mosaic places it.
+            let (top, left) = crate::ingest::place_on_grid(union, *b, gsd_m);
+            let [w, h] = source.size;
+            let rows = box_rows.start.max(top)..box_rows.end.min(top + h);
+            let columns = box_columns.start.max(left)..box_columns.end.min(left + w);
+            if rows.is_empty() || columns.is_empty() {
+                continue;
+            }
+            let piece = source.resample(
+                frame,
+                rows.start - top..rows.end - top,
+                columns.start - left..columns.end - left,
+            )?;
+            crate::ingest::paste_uncovered(
+                &mut around,
+                (
+                    rows.start - box_rows.start,
+                    columns.start - box_columns.start,
+                ),
+                &piece,
+            );
+            // Its part within the tile, counted as the whole layer counts it.
+            let (in_rows, in_columns) = (
+                rows.start.max(core[0].start)..rows.end.min(core[0].end),
+                columns.start.max(core[1].start)..columns.end.min(core[1].end),
+            );
+            if in_rows.is_empty() || in_columns.is_empty() {
+                continue;
+            }
+            let inside = crop(
+                &piece,
+                in_rows.start - rows.start..in_rows.end - rows.start,
+                in_columns.start - columns.start..in_columns.end - columns.start,
+            );
+            counts.given[i] += crate::ingest::paste_uncovered(
+                &mut finest,
+                (in_rows.start - row0, in_columns.start - col0),
+                &inside,
+            );
+        }
+        if described {
+            index.describe(&layer, t, &around, on_step)?;
+        }
+        let pyramid = vanspr_world::imagery::tile_pyramid(finest);
+        for (k, (_, coverage)) in pyramid.iter().enumerate() {
+            counts.covered[k] += coverage.iter().filter(|c| **c == 255).count();
+        }
+        owned.push((t, pyramid));
+    }
     Ok(LayerShare {
         layer,
         owned,

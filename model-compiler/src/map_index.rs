@@ -1,6 +1,8 @@
 //! The map index a lost aircraft searches (`vanspr_world::map_index`): SIFT features of each
 //! imagery layer at its finest texel and a few coarser ones (the scales a camera sees from a
-//! few hundred metres to a few kilometres), each placed on the terrain.
+//! few hundred metres to a few kilometres), each placed on the terrain. Each imagery tile is
+//! described on its own, from its texels and a margin around them, so that a tile job
+//! describes its own tiles and no job needs a layer whole.
 //!
 //! SIFT through `vanspr-vision` (OpenCV), the runtime's own detector, so that the index's
 //! descriptors and a rectified frame's are computed the same way.
@@ -10,8 +12,9 @@ use vanspr_geodesy::LocalTangentFrame;
 use vanspr_vision::rectify::square_eroded;
 use vanspr_vision::Sift;
 use vanspr_world::imagery::{downsample, Raster};
-use vanspr_world::map_index::{MapFeature, MapIndexLevel, MapLevel, DESCRIPTOR_BYTES};
+use vanspr_world::map_index::{MapChunk, MapFeature, MapIndexLevel, DESCRIPTOR_BYTES};
 use vanspr_world::metadata::ImageryLayer;
+use vanspr_world::package::Section;
 
 use crate::error::BuildError;
 use crate::ingest::Heightfield;
@@ -52,36 +55,124 @@ const MIN_SIDE: usize = 64;
 const CE90_PER_SIGMA: f64 = 2.146;
 const LE90_PER_SIGMA: f64 = 1.645;
 
-/// The index levels of one imagery layer (`layer_index`, its finest mosaic `image`): SIFT at
-/// `options.levels` pyramid levels, each feature's point on `field`'s terrain in `frame`.
-/// `ce90_m` is the layer's worst stated source accuracy, `le90_m` the elevation's.
-#[allow(clippy::too_many_arguments)]
-pub fn describe_layer(
+/// How far a chunk's image reaches beyond its imagery tile, level-0 texels: SIFT's support at
+/// the index's coarsest levels (a multiple of every level's 2 x 2 block, so that the box
+/// downsamples on the whole layer's blocks).
+pub const MARGIN_TEXELS: usize = 128;
+
+/// The levels one imagery layer (`layer_index`) is described at: each its pyramid level and its
+/// entry, counts zero. `ce90_m` is the layer's worst stated source accuracy, `le90_m` the
+/// elevation's. A level is described in chunks, one per imagery tile.
+pub fn level_entries(
     layer_index: usize,
     layer: &ImageryLayer,
-    image: &Raster,
-    field: &Heightfield,
-    frame: &LocalTangentFrame,
     ce90_m: f64,
     le90_m: f64,
     options: &MapIndexOptions,
-    on_step: &mut dyn FnMut(&str),
-) -> Result<Vec<MapLevel>, BuildError> {
-    let mut sift =
-        Sift::new(0, 0).map_err(|e| BuildError::Invalid(format!("the map index's SIFT: {e}")))?;
-    let mut level_image = image.clone();
-    let mut levels = Vec::new();
+) -> Vec<(usize, MapIndexLevel)> {
+    let side = layer.tile_texels;
+    let chunked = layer.tiles[0] * layer.tiles[1] > 1;
+    let mut entries = Vec::new();
     for k in 0..options.levels {
-        if k > 0 {
-            level_image = downsample(&level_image);
-        }
-        let (w, h) = (level_image.width, level_image.height);
-        if w < MIN_SIDE || h < MIN_SIDE {
+        let (w, h) = (level_side(layer.size[0], k), level_side(layer.size[1], k));
+        if w < MIN_SIDE || h < MIN_SIDE || (side >> k) == 0 {
             break;
         }
         let texel_m = layer.level_texel_m(k);
+        // A cell lies in one chunk: at most a chunk's side.
+        let cell_texels = (CELL_TEXELS as usize).min(side >> k);
+        let cell_m = cell_texels as f64 * texel_m;
+        entries.push((
+            k,
+            MapIndexLevel {
+                layer: layer_index,
+                texel_m,
+                features: 0,
+                north_m: layer.north_m,
+                west_m: layer.west_m,
+                cell_m,
+                cells: [
+                    ((w as f64 * texel_m) / cell_m).ceil() as usize,
+                    ((h as f64 * texel_m) / cell_m).ceil() as usize,
+                ],
+                sigma_h_m: (0.5 * texel_m).hypot(ce90_m / CE90_PER_SIGMA),
+                sigma_v_m: le90_m / LE90_PER_SIGMA,
+                chunks: if chunked { layer.tiles } else { [1, 1] },
+                chunk_cells: if chunked {
+                    (side >> k) / cell_texels
+                } else {
+                    0
+                },
+                chunk_features: if chunked {
+                    vec![0; layer.tiles[0] * layer.tiles[1]]
+                } else {
+                    vec![]
+                },
+            },
+        ));
+    }
+    entries
+}
+
+/// The side of pyramid level `k` of an image `side` texels a side (as `downsample` halves).
+fn level_side(side: usize, k: usize) -> usize {
+    (0..k).fold(side, |s, _| (s / 2).max(1))
+}
+
+/// The level-0 texels, rows then columns, that chunk `tile` of `layer` is described from: its
+/// imagery tile and `MARGIN_TEXELS` around it, within the layer.
+pub fn chunk_box(layer: &ImageryLayer, tile: usize) -> [std::ops::Range<usize>; 2] {
+    let side = layer.tile_texels;
+    let (row0, col0) = (
+        (tile / layer.tiles[0]) * side,
+        (tile % layer.tiles[0]) * side,
+    );
+    let span = |start: usize, n: usize| {
+        start.saturating_sub(MARGIN_TEXELS)..(start + side + MARGIN_TEXELS).min(n)
+    };
+    [span(row0, layer.size[1]), span(col0, layer.size[0])]
+}
+
+/// Chunk `tile` of each level in `entries` of one imagery layer, described from `image`, the
+/// layer's texels over `chunk_box(layer, tile)`: SIFT at each level's pyramid level over the
+/// box, the strongest few of each bucket of the layer's grid kept where they fall in the
+/// chunk's cells, each placed on `field`'s terrain in `frame`.
+#[allow(clippy::too_many_arguments)]
+pub fn describe_chunk(
+    layer: &ImageryLayer,
+    entries: &[(usize, MapIndexLevel)],
+    tile: usize,
+    image: &Raster,
+    field: &Heightfield,
+    frame: &LocalTangentFrame,
+    sift: &mut Sift,
+    on_step: &mut dyn FnMut(&str),
+) -> Result<Vec<MapChunk>, BuildError> {
+    let [rows, columns] = chunk_box(layer, tile);
+    if image.width != columns.len() || image.height != rows.len() {
+        return Err(BuildError::Invalid(format!(
+            "the map index's chunk {tile}: an image of {}x{} texels for a box of {}x{}",
+            image.width,
+            image.height,
+            columns.len(),
+            rows.len()
+        )));
+    }
+    let mut level_image = image.clone();
+    let mut chunks = Vec::new();
+    let mut at = 0;
+    for (k, info) in entries {
+        while at < *k {
+            level_image = downsample(&level_image);
+            at += 1;
+        }
+        let (w, h) = (level_image.width, level_image.height);
+        // The box's north-west texel on the level's grid (the box starts on a 2^k block).
+        let (top, left) = (rows.start >> k, columns.start >> k);
+        let texel_m = layer.level_texel_m(*k);
         on_step(&format!(
-            "map index: SIFT of layer {layer_index} at {texel_m} m"
+            "map index: SIFT of layer {} tile {tile} at {texel_m} m",
+            info.layer
         ));
         let covered: Vec<bool> = level_image.coverage.iter().map(|c| *c == 255).collect();
         let mask = square_eroded(&covered, w, h, EDGE_TEXELS);
@@ -91,15 +182,14 @@ pub fn describe_layer(
         let bytes = found
             .descriptor_bytes()
             .map_err(|e| BuildError::Invalid(format!("the map index's SIFT: {e}")))?;
-        // The strongest few of each bucket, in a deterministic order.
+        // The strongest few of each bucket of the layer's grid, in a deterministic order.
         let mut order: Vec<usize> = (0..found.keypoints.len()).collect();
         let bucket = |i: usize| {
             let px = found.keypoints[i].px;
-            let (bx, by) = (
-                (px.x.max(0.0) as usize) / BUCKET_TEXELS,
-                (px.y.max(0.0) as usize) / BUCKET_TEXELS,
-            );
-            by * w.div_ceil(BUCKET_TEXELS) + bx
+            (
+                (top as f64 + px.y).max(0.0) as usize / BUCKET_TEXELS,
+                (left as f64 + px.x).max(0.0) as usize / BUCKET_TEXELS,
+            )
         };
         order.sort_by(|&a, &b| {
             let (ka, kb) = (&found.keypoints[a], &found.keypoints[b]);
@@ -109,8 +199,9 @@ pub fn describe_layer(
                 .then(ka.px.x.total_cmp(&kb.px.x))
                 .then(ka.px.y.total_cmp(&kb.px.y))
         });
+        let grid = info.chunk_grid(if info.chunk_count() == 1 { 0 } else { tile });
         let mut kept = Vec::new();
-        let mut last = (usize::MAX, 0);
+        let mut last = ((usize::MAX, usize::MAX), 0);
         for i in order {
             let b = bucket(i);
             last = if b == last.0 { (b, last.1 + 1) } else { (b, 1) };
@@ -119,8 +210,8 @@ pub fn describe_layer(
             }
             let kp = &found.keypoints[i];
             // Pixel centres are at integer coordinates; texel x spans [x - 0.5, x + 0.5].
-            let north = layer.north_m - (kp.px.y + 0.5) * texel_m;
-            let east = layer.west_m + (kp.px.x + 0.5) * texel_m;
+            let north = layer.north_m - (top as f64 + kp.px.y + 0.5) * texel_m;
+            let east = layer.west_m + (left as f64 + kp.px.x + 0.5) * texel_m;
             let on_ground = frame.geodetic_of(&nalgebra::Vector3::new(north, east, 0.0));
             let Some(h) = field.height_at(on_ground.lat_deg(), on_ground.lon_deg()) else {
                 continue;
@@ -141,22 +232,108 @@ pub fn describe_layer(
                 descriptor,
             ));
         }
-        let cell_m = CELL_TEXELS * texel_m;
-        let info = MapIndexLevel {
-            layer: layer_index,
-            texel_m,
-            features: 0,
-            north_m: layer.north_m,
-            west_m: layer.west_m,
-            cell_m,
-            cells: [
-                ((w as f64 * texel_m) / cell_m).ceil() as usize,
-                ((h as f64 * texel_m) / cell_m).ceil() as usize,
-            ],
-            sigma_h_m: (0.5 * texel_m).hypot(ce90_m / CE90_PER_SIGMA),
-            sigma_v_m: le90_m / LE90_PER_SIGMA,
-        };
-        levels.push(MapLevel::new(info, kept));
+        // Features of the margin fall outside the chunk's cells and are dropped here: they
+        // are the neighbouring chunk's.
+        chunks.push(MapChunk::new(grid, kept));
     }
-    Ok(levels)
+    Ok(chunks)
+}
+
+/// The SIFT the map index describes with.
+pub fn sift() -> Result<Sift, BuildError> {
+    Sift::new(0, 0).map_err(|e| BuildError::Invalid(format!("the map index's SIFT: {e}")))
+}
+
+/// The map index of a build, described chunk by chunk as its imagery tiles are made: every
+/// chunk of a whole build, a tile job's own.
+pub struct IndexDescription<'a> {
+    field: &'a Heightfield,
+    frame: &'a LocalTangentFrame,
+    le90_m: f64,
+    options: MapIndexOptions,
+    sift: Option<Sift>,
+    /// Each layer's levels, and the chunks described of each (tile, chunk).
+    layers: Vec<(Vec<(usize, MapIndexLevel)>, Vec<Vec<(usize, MapChunk)>>)>,
+}
+
+impl<'a> IndexDescription<'a> {
+    /// An index of `field`'s terrain in `frame` (its stated LE90 `le90_m`), at `options`.
+    pub fn new(
+        field: &'a Heightfield,
+        frame: &'a LocalTangentFrame,
+        le90_m: f64,
+        options: MapIndexOptions,
+    ) -> Self {
+        Self {
+            field,
+            frame,
+            le90_m,
+            options,
+            sift: None,
+            layers: Vec::new(),
+        }
+    }
+
+    /// Start imagery layer `layer_index` (the next one): its levels from its metadata, `ce90_m`
+    /// its worst stated source accuracy. Whether it is described at all.
+    pub fn start_layer(&mut self, layer_index: usize, layer: &ImageryLayer, ce90_m: f64) -> bool {
+        let entries = level_entries(layer_index, layer, ce90_m, self.le90_m, &self.options);
+        let chunks = vec![Vec::new(); entries.len()];
+        self.layers.push((entries, chunks));
+        !self.layers[layer_index].0.is_empty()
+    }
+
+    /// Describe chunk `tile` of the current layer from `image`, its texels over
+    /// `chunk_box(layer, tile)`.
+    pub fn describe(
+        &mut self,
+        layer: &ImageryLayer,
+        tile: usize,
+        image: &Raster,
+        on_step: &mut dyn FnMut(&str),
+    ) -> Result<(), BuildError> {
+        let Some((entries, chunks)) = self.layers.last_mut() else {
+            return Err(BuildError::Invalid(
+                "the map index: a chunk before its layer".into(),
+            ));
+        };
+        if entries.is_empty() {
+            return Ok(());
+        }
+        if self.sift.is_none() {
+            self.sift = Some(sift()?);
+        }
+        let Some(sift) = self.sift.as_mut() else {
+            return Err(BuildError::Invalid("the map index's SIFT".into()));
+        };
+        let described = describe_chunk(
+            layer, entries, tile, image, self.field, self.frame, sift, on_step,
+        )?;
+        for (level, chunk) in chunks.iter_mut().zip(described) {
+            level.push((tile, chunk));
+        }
+        Ok(())
+    }
+
+    /// The levels in the package's order (layer by layer, finest first), each entry's counts
+    /// over the chunks described, and those chunks' sections.
+    pub fn finish(self) -> (Vec<MapIndexLevel>, Vec<Section>) {
+        let (mut levels, mut sections) = (Vec::new(), Vec::new());
+        for (entries, chunks) in self.layers {
+            for ((_, mut info), described) in entries.into_iter().zip(chunks) {
+                let k = levels.len();
+                for (tile, chunk) in &described {
+                    info.features += chunk.features.len();
+                    if let Some(count) = info.chunk_features.get_mut(*tile) {
+                        *count = chunk.features.len();
+                    }
+                }
+                for (tile, chunk) in &described {
+                    sections.extend(chunk.sections(&info, k, *tile));
+                }
+                levels.push(info);
+            }
+        }
+        (levels, sections)
+    }
 }

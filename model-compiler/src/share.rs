@@ -1,5 +1,6 @@
-//! One tile job's share of a world: which terrain tiles, imagery tiles, objects and map
-//! index it builds and keeps (`crate::tiles` writes and indexes the tiles).
+//! One tile job's share of a world: which terrain tiles, imagery tiles (and the map-index
+//! chunks over them) and objects it builds and keeps (`crate::tiles` writes and indexes the
+//! tiles).
 
 use crate::BuildError;
 
@@ -39,11 +40,6 @@ impl Share {
     pub fn owns_imagery(&self, tiles: [usize; 2], index: usize) -> bool {
         let columns = tiles[0].max(1);
         self.cell(tiles, [index % columns, index / columns]) == self.tile
-    }
-
-    /// Whether this share keeps the map index (all of it: it is small beside the imagery).
-    pub fn owns_map_index(&self) -> bool {
-        self.tile == 0
     }
 
     /// Whether this share keeps object `index`.

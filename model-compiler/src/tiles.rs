@@ -7,11 +7,12 @@
 //! a side to cell (row x grid / p, column x grid / p)), the imagery tiles (likewise over each
 //! layer's tile grid) and the objects (object i to cell i mod grid^2). The terrain meshing is
 //! split so, and each job resamples only its own imagery tiles, from the sources' windows over
-//! them (a texel depends on none but its own position). What only the whole layer gives (each
-//! level's coverage, each source's texels) each job counts over its own tiles; the index,
-//! written once every tile is built, adds the counts up into the whole world's metadata, takes
-//! the map index from tile 0 (which resamples each layer whole for it), and holds each tile
-//! package's CRC-32, so tiles of different builds are never mixed.
+//! them (a texel depends on none but its own position), and describes the map index's chunks
+//! over its own imagery tiles. What only the whole world gives (each level's coverage, each
+//! source's texels, each map-index chunk's features) each job counts over its own tiles; the
+//! index, written once every tile is built, adds the counts up into the whole world's
+//! metadata, and holds each tile package's CRC-32, so tiles of different builds are never
+//! mixed.
 
 use std::path::{Path, PathBuf};
 
@@ -39,7 +40,7 @@ struct TileSection {
 }
 
 /// `metadata` without what only the whole world gives and the index fills in: each imagery
-/// level's coverage, each source's texels, and the map index (which the first tile builds).
+/// level's coverage, each source's texels, and each map-index level's feature counts.
 fn without_whole_world_figures(mut metadata: Metadata) -> Metadata {
     for layer in &mut metadata.imagery_layers {
         for level in &mut layer.levels {
@@ -49,7 +50,10 @@ fn without_whole_world_figures(mut metadata: Metadata) -> Metadata {
             source.texels = 0;
         }
     }
-    metadata.map_index.clear();
+    for level in &mut metadata.map_index {
+        level.features = 0;
+        level.chunk_features.iter_mut().for_each(|n| *n = 0);
+    }
     metadata
 }
 
@@ -103,6 +107,8 @@ pub fn write_index(dir: &Path, name: &str, grid: usize) -> Result<PathBuf, Build
     let mut whole: Option<Metadata> = None;
     let mut first_agreed: Option<Metadata> = None;
     let mut imagery_counts: Vec<crate::build::LayerCounts> = Vec::new();
+    // Each map-index level's features and its chunks', added up over the tiles.
+    let mut map_counts: Vec<(usize, Vec<usize>)> = Vec::new();
     let mut terrain = Vec::new();
     let mut tiles = Vec::new();
     for k in 0..grid * grid {
@@ -152,8 +158,20 @@ pub fn write_index(dir: &Path, name: &str, grid: usize) -> Result<PathBuf, Build
                 path.display()
             )));
         }
-        // Tiles agree on all but what the index fills in; tile 0's metadata (with its map
-        // index) is the whole's.
+        if map_counts.is_empty() {
+            map_counts = metadata
+                .map_index
+                .iter()
+                .map(|l| (0, vec![0; l.chunk_features.len()]))
+                .collect();
+        }
+        for ((sum, chunks), level) in map_counts.iter_mut().zip(&metadata.map_index) {
+            *sum += level.features;
+            for (s, c) in chunks.iter_mut().zip(&level.chunk_features) {
+                *s += c;
+            }
+        }
+        // Tiles agree on all but what the index fills in.
         let agreed = without_whole_world_figures(metadata.clone());
         match &first_agreed {
             None => {
@@ -211,6 +229,10 @@ pub fn write_index(dir: &Path, name: &str, grid: usize) -> Result<PathBuf, Build
         for (source, given) in layer.sources.iter_mut().zip(&counts.given) {
             source.texels = *given;
         }
+    }
+    for (level, (features, chunks)) in metadata.map_index.iter_mut().zip(map_counts) {
+        level.features = features;
+        level.chunk_features = chunks;
     }
     let index = vanspr_world::tiled::TileIndex {
         format: vanspr_world::tiled::INDEX_FORMAT.into(),

@@ -149,7 +149,10 @@ fn first_frames_over(
                 };
                 seen += 1;
                 for (count, set) in over.iter_mut().zip(&sets) {
-                    *count += usize::from(set.iter().any(|i| !i.in_area([n, e, n, e]).is_empty()));
+                    *count += usize::from(
+                        set.iter()
+                            .any(|i| i.in_area([n, e, n, e]).is_ok_and(|f| !f.is_empty())),
+                    );
                 }
             }
         }

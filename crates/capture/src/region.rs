@@ -219,26 +219,31 @@ pub(crate) fn index_features(
     let mut point_sigma_m = Vec::new();
     let mut systematic = (0.0f64, 0.0f64);
     for level in levels {
-        let ids = level.in_area(area);
+        let found = level
+            .in_area(area)
+            .map_err(|e| Unsearched::IndexUnreadable(e.to_string()))?;
         let localization = 0.5 * level.info.texel_m;
         let sys_h = (level.info.sigma_h_m.powi(2) - localization.powi(2))
             .max(0.0)
             .sqrt();
-        if !ids.is_empty() {
+        if !found.is_empty() {
             systematic = (
                 systematic.0.max(sys_h),
                 systematic.1.max(level.info.sigma_v_m),
             );
         }
-        for i in ids {
-            let f = &level.features[i];
+        for (chunk, i) in found
+            .iter()
+            .flat_map(|(chunk, ids)| ids.iter().map(move |&i| (chunk, i)))
+        {
+            let f = &chunk.features[i];
             keypoints.push(Keypoint {
                 px: Vector2::new(f64::from(f.point_ned_m[1]), f64::from(f.point_ned_m[0])),
                 octave: 0,
                 size_px: f64::from(f.size_m),
                 response: f64::from(f.response),
             });
-            bytes.extend_from_slice(level.descriptor(i));
+            bytes.extend_from_slice(chunk.descriptor(i));
             points.push(Vector3::from(f.point_ned_m.map(f64::from)));
             point_sigma_m.push(localization.max(0.1 * f64::from(f.size_m)));
         }

@@ -23,6 +23,9 @@ pub enum Unsearched {
     },
     /// The index's descriptors do not load.
     DescriptorsUnreadable,
+    /// A chunk of the index under the region could not be read from the package (the error
+    /// names the file and what is wrong).
+    IndexUnreadable(String),
     /// SIFT failed on the rectified frame.
     SiftFailed,
     /// Matching against the index failed.
@@ -44,6 +47,7 @@ impl fmt::Display for Unsearched {
                 extent_m[0], extent_m[1]
             ),
             Self::DescriptorsUnreadable => f.write_str("the index's descriptors do not load"),
+            Self::IndexUnreadable(why) => write!(f, "the map index under the region: {why}"),
             Self::SiftFailed => f.write_str("SIFT failed on the rectified frame"),
             Self::MatchingFailed(why) => write!(f, "matching failed: {why}"),
         }

@@ -49,7 +49,7 @@ impl Default for RenderOptions {
             near_m: 0.5,
             sun_toward_ned: SUN_TOWARD_NED,
             shade_terrain: false,
-            imagery_budget_bytes: vanspr_world::imagery_store::DEFAULT_IMAGERY_BUDGET_BYTES,
+            imagery_budget_bytes: vanspr_world::page_cache::DEFAULT_WORLD_MEMORY_BYTES,
         }
     }
 }

@@ -4,20 +4,17 @@
 //! A paged tile's sections are checked against their CRC-32s when it is read.
 
 use std::collections::HashMap;
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 
 use crate::imagery::LayerTiles;
 use crate::metadata::ImageryLayer;
 use crate::package::PackageError;
+pub use crate::page_cache::PagingStats;
+use crate::page_cache::{PageCache, PageKey};
 use crate::section_files::{SectionAt, SectionFiles};
 
 /// One imagery tile's levels, finest first, as (luma, coverage).
 pub type TileLevels = Vec<(Vec<u8>, Vec<u8>)>;
-
-/// The memory a paged world keeps its imagery tiles in unless told otherwise, bytes: 512 MiB,
-/// a quarter of a 2 GiB companion computer (a Raspberry Pi or a Jetson Nano class board),
-/// leaving the rest to the renderer, the filter and the autopilot's own processes.
-pub const DEFAULT_IMAGERY_BUDGET_BYTES: usize = 512 << 20;
 
 /// A world's imagery tiles, by layer and tile (row-major over the layer's grid).
 #[derive(Clone, Debug)]
@@ -32,33 +29,13 @@ enum Backing {
     Paged(Arc<Pager>),
 }
 
-/// Paged tiles: where each tile's sections are, and the tiles read so far.
+/// Paged tiles: where each tile's sections are, and the world's page cache.
 #[derive(Debug)]
 struct Pager {
     files: Arc<SectionFiles>,
     /// Each layer's tiles' sections, gray then coverage for each level finest first.
     sections: Vec<Vec<Vec<SectionAt>>>,
-    budget_bytes: usize,
-    cache: Mutex<Cache>,
-}
-
-#[derive(Debug, Default)]
-struct Cache {
-    tiles: HashMap<(usize, usize), (Arc<TileLevels>, u64)>,
-    bytes: usize,
-    clock: u64,
-    stats: PagingStats,
-}
-
-/// What paging has done so far, for benchmarks and tests.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct PagingStats {
-    /// Tiles read from the files.
-    pub reads: usize,
-    /// Tiles dropped to stay within the budget.
-    pub evictions: usize,
-    /// The most bytes of tiles held at once.
-    pub peak_bytes: usize,
+    cache: Arc<PageCache>,
 }
 
 fn tile_bytes(tile: &TileLevels) -> usize {
@@ -79,12 +56,12 @@ impl Imagery {
         }
     }
 
-    /// The tiles of `layers` paged from `files`, within `budget_bytes`. Refuses, naming
-    /// `files`' package, a tile section missing or of a size its layer does not state.
+    /// The tiles of `layers` paged from `files` into `cache`. Refuses, naming `files`'
+    /// package, a tile section missing or of a size its layer does not state.
     pub(crate) fn paged(
         files: Arc<SectionFiles>,
         layers: &[ImageryLayer],
-        budget_bytes: usize,
+        cache: Arc<PageCache>,
         corrupt: impl Fn(String) -> PackageError,
     ) -> Result<Self, PackageError> {
         // The imagery's sections by name, found in one pass over the index.
@@ -128,8 +105,7 @@ impl Imagery {
             backing: Backing::Paged(Arc::new(Pager {
                 files,
                 sections,
-                budget_bytes,
-                cache: Mutex::new(Cache::default()),
+                cache,
             })),
         })
     }
@@ -181,15 +157,16 @@ impl Imagery {
     pub fn budget_bytes(&self) -> Option<usize> {
         match &self.backing {
             Backing::Resident(_) => None,
-            Backing::Paged(pager) => Some(pager.budget_bytes),
+            Backing::Paged(pager) => Some(pager.cache.budget_bytes()),
         }
     }
 
-    /// What paging has done (all zero for imagery in memory).
+    /// What paging has done, for the imagery and the map index that share the world's
+    /// page cache (all zero for imagery in memory).
     pub fn paging_stats(&self) -> PagingStats {
         match &self.backing {
             Backing::Resident(_) => PagingStats::default(),
-            Backing::Paged(pager) => pager.lock().stats,
+            Backing::Paged(pager) => pager.cache.stats(),
         }
     }
 }
@@ -203,55 +180,19 @@ impl PartialEq for Imagery {
 }
 
 impl Pager {
-    fn lock(&self) -> std::sync::MutexGuard<'_, Cache> {
-        // A panic while the cache was held leaves it consistent (every step below completes
-        // or changes nothing), so a poisoned lock is taken as it is.
-        self.cache.lock().unwrap_or_else(|p| p.into_inner())
-    }
-
     fn tile(&self, layer: usize, tile: usize) -> Result<Option<Arc<TileLevels>>, PackageError> {
         let Some(places) = self.sections.get(layer).and_then(|t| t.get(tile)) else {
             return Ok(None);
         };
-        {
-            let mut cache = self.lock();
-            cache.clock += 1;
-            let now = cache.clock;
-            if let Some((held, used)) = cache.tiles.get_mut(&(layer, tile)) {
-                *used = now;
-                return Ok(Some(held.clone()));
-            }
-        }
-        let bytes = self.files.read(places)?;
-        let levels: TileLevels = (0..bytes.len() / 2)
-            .map(|k| (bytes.get(2 * k).to_vec(), bytes.get(2 * k + 1).to_vec()))
-            .collect();
-        let levels = Arc::new(levels);
-        let mut cache = self.lock();
-        let size = tile_bytes(&levels);
-        cache.clock += 1;
-        let now = cache.clock;
-        if let Some((old, _)) = cache.tiles.insert((layer, tile), (levels.clone(), now)) {
-            cache.bytes -= tile_bytes(&old);
-        }
-        cache.bytes += size;
-        cache.stats.reads += 1;
-        while cache.bytes > self.budget_bytes && cache.tiles.len() > 1 {
-            let Some(oldest) = cache
-                .tiles
-                .iter()
-                .filter(|(key, _)| **key != (layer, tile))
-                .min_by_key(|(_, (_, used))| *used)
-                .map(|(key, _)| *key)
-            else {
-                break;
-            };
-            if let Some((dropped, _)) = cache.tiles.remove(&oldest) {
-                cache.bytes -= tile_bytes(&dropped);
-                cache.stats.evictions += 1;
-            }
-        }
-        cache.stats.peak_bytes = cache.stats.peak_bytes.max(cache.bytes);
-        Ok(Some(levels))
+        self.cache
+            .get(PageKey::ImageryTile(layer, tile), || {
+                let bytes = self.files.read(places)?;
+                let levels: TileLevels = (0..bytes.len() / 2)
+                    .map(|k| (bytes.get(2 * k).to_vec(), bytes.get(2 * k + 1).to_vec()))
+                    .collect();
+                let size = tile_bytes(&levels);
+                Ok((levels, size))
+            })
+            .map(Some)
     }
 }

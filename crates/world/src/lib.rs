@@ -6,6 +6,8 @@
 //! - [`imagery`]: imagery layers cut into tiles, each with its own pyramid.
 //! - [`imagery_store`]: a world's imagery tiles, in memory or paged from its files within a
 //!   memory budget.
+//! - [`page_cache`]: what a world pages in (imagery tiles, map-index chunks), held within one
+//!   memory budget.
 //! - [`section_files`]: a package's or a tiled world's sections read by random access, each
 //!   checked as it is read.
 //! - [`metadata`]: the metadata section's types.
@@ -19,6 +21,7 @@ pub mod map_index;
 mod meaning;
 pub mod metadata;
 pub mod package;
+pub mod page_cache;
 pub mod section_files;
 pub mod tiled;
 pub mod world;

@@ -1,22 +1,32 @@
-//! The map index (format version 3): features of the orthoimagery, each with its 3D point on
-//! the terrain, bucketed on a grid of cells so that a region can be searched without the
-//! rest. It is what a lost aircraft matches its rectified frames against (global capture).
+//! The map index: features of the orthoimagery, each with its 3D point on the terrain,
+//! bucketed on a grid of cells so that a region can be searched without the rest. It is what a
+//! lost aircraft matches its rectified frames against (global capture).
 //!
-//! A level holds one imagery layer's features at one texel size. Sections (level k, in the
-//! order of `metadata.map_index`):
-//! - `map_index/<k>/features`: per feature five f32, north, east, down (local frame metres,
-//!   the terrain's height under it), SIFT support diameter (metres), detector response;
-//! - `map_index/<k>/descriptors`: per feature 128 u8, its SIFT descriptor;
-//! - `map_index/<k>/cells`: u32, `columns x rows + 1` starts: the features of cell c (row-major
-//!   from the north-west) are `starts[c]..starts[c + 1]`.
+//! A level holds one imagery layer's features at one texel size, in chunks: one per imagery
+//! tile of its layer (format version 4; a level of one chunk is stored as format version 3
+//! stored every level), each chunk over its tile's cells. A chunk is read, and checked, when a
+//! search first reaches its cells, and kept in the world's page cache. Sections (level k, in the
+//! order of `metadata.map_index`; chunk c row-major over the layer's tile grid, the `<c>/` left
+//! out where the level has one chunk):
+//! - `map_index/<k>/<c>/features`: per feature five f32, north, east, down (local frame
+//!   metres, the terrain's height under it), SIFT support diameter (metres), detector response;
+//! - `map_index/<k>/<c>/descriptors`: per feature 128 u8, its SIFT descriptor;
+//! - `map_index/<k>/<c>/cells`: u32, `columns x rows + 1` starts over the chunk's own cells:
+//!   the features of its cell i (row-major from its north-west) are `starts[i]..starts[i + 1]`.
+
+use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
-use crate::package::Section;
+use crate::package::{PackageError, Section};
+use crate::page_cache::{PageCache, PageKey};
+use crate::section_files::{SectionAt, SectionFiles};
 
 /// Bytes of one feature's descriptor.
 pub const DESCRIPTOR_BYTES: usize = 128;
 const FEATURE_BYTES: usize = 20;
+/// The most cells a level's grid may have.
+const MOST_CELLS: usize = 1 << 26;
 
 /// A level's entry in the metadata.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -41,6 +51,183 @@ pub struct MapIndexLevel {
     pub sigma_h_m: f64,
     /// 1-sigma vertical error of a feature's point, metres: the elevation's stated LE90.
     pub sigma_v_m: f64,
+    /// Chunk columns and rows (the layer's imagery tiles); [1, 1] where absent.
+    #[serde(default = "one_chunk", skip_serializing_if = "is_one_chunk")]
+    pub chunks: [usize; 2],
+    /// Cells a side of a chunk; absent for one chunk (which holds every cell).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub chunk_cells: usize,
+    /// Each chunk's features, row-major; absent for one chunk (which holds them all).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub chunk_features: Vec<usize>,
+}
+
+fn one_chunk() -> [usize; 2] {
+    [1, 1]
+}
+
+fn is_one_chunk(chunks: &[usize; 2]) -> bool {
+    *chunks == [1, 1]
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
+}
+
+/// The place of one chunk's cells: its grid's top-left corner, cell side and cells.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CellGrid {
+    /// Local north of the top edge, metres.
+    pub north_m: f64,
+    /// Local east of the left edge, metres.
+    pub west_m: f64,
+    /// Side of a cell, metres.
+    pub cell_m: f64,
+    /// Columns and rows.
+    pub cells: [usize; 2],
+}
+
+impl CellGrid {
+    /// The cell (row-major index) of a point, or None outside the grid.
+    fn cell_of(&self, north_m: f64, east_m: f64) -> Option<usize> {
+        let row = ((self.north_m - north_m) / self.cell_m).floor();
+        let col = ((east_m - self.west_m) / self.cell_m).floor();
+        let [columns, rows] = self.cells;
+        (row >= 0.0 && col >= 0.0 && (row as usize) < rows && (col as usize) < columns)
+            .then(|| row as usize * columns + col as usize)
+    }
+
+    /// The cells' (first row, last row, first column, last column) that meet the box [min
+    /// north, min east, max north, max east], or None where it misses the grid.
+    fn cells_meeting(&self, [n0, e0, n1, e1]: [f64; 4]) -> Option<[usize; 4]> {
+        let [columns, rows] = self.cells;
+        if columns == 0
+            || rows == 0
+            || n1 < self.north_m - rows as f64 * self.cell_m
+            || n0 > self.north_m
+            || e1 < self.west_m
+            || e0 > self.west_m + columns as f64 * self.cell_m
+        {
+            return None;
+        }
+        let clamp = |x: f64, n: usize| x.floor().clamp(0.0, n as f64 - 1.0) as usize;
+        Some([
+            clamp((self.north_m - n1) / self.cell_m, rows),
+            clamp((self.north_m - n0) / self.cell_m, rows),
+            clamp((e0 - self.west_m) / self.cell_m, columns),
+            clamp((e1 - self.west_m) / self.cell_m, columns),
+        ])
+    }
+}
+
+impl MapIndexLevel {
+    /// How many chunks.
+    pub fn chunk_count(&self) -> usize {
+        self.chunks[0] * self.chunks[1]
+    }
+
+    /// Cells a side of a chunk.
+    fn cells_per_chunk(&self) -> usize {
+        if self.chunk_count() == 1 {
+            self.cells[0].max(self.cells[1])
+        } else {
+            self.chunk_cells
+        }
+    }
+
+    /// The whole level's cells, as one grid.
+    pub fn grid(&self) -> CellGrid {
+        CellGrid {
+            north_m: self.north_m,
+            west_m: self.west_m,
+            cell_m: self.cell_m,
+            cells: self.cells,
+        }
+    }
+
+    /// Chunk `c`'s cells: its part of the level's grid (the last row and column of chunks
+    /// hold what is left).
+    pub fn chunk_grid(&self, c: usize) -> CellGrid {
+        let side = self.cells_per_chunk();
+        let (row, col) = (c / self.chunks[0], c % self.chunks[0]);
+        let left = |n: usize, i: usize| n.saturating_sub(i * side).min(side);
+        CellGrid {
+            north_m: self.north_m - (row * side) as f64 * self.cell_m,
+            west_m: self.west_m + (col * side) as f64 * self.cell_m,
+            cell_m: self.cell_m,
+            cells: [left(self.cells[0], col), left(self.cells[1], row)],
+        }
+    }
+
+    /// Chunk `c`'s features.
+    pub fn features_of_chunk(&self, c: usize) -> usize {
+        if self.chunk_count() == 1 {
+            self.features
+        } else {
+            self.chunk_features.get(c).copied().unwrap_or(0)
+        }
+    }
+
+    /// The name of chunk `c`'s section `part` in level `k`.
+    pub fn section_name(&self, k: usize, c: usize, part: &str) -> String {
+        if self.chunk_count() == 1 {
+            format!("map_index/{k}/{part}")
+        } else {
+            format!("map_index/{k}/{c}/{part}")
+        }
+    }
+
+    /// Whether this entry can describe a level: its figures finite and positive, its grid and
+    /// chunks within bounds, and its chunks' features adding up to its own.
+    pub fn check(&self, k: usize) -> Result<(), String> {
+        let sane = self.texel_m > 0.0
+            && self.cell_m > 0.0
+            && self.sigma_h_m >= 0.0
+            && self.sigma_v_m >= 0.0
+            && self.north_m.is_finite()
+            && self.west_m.is_finite();
+        if !sane {
+            return Err(format!(
+                "map index level {k}: texel {} m, cell {} m, sigmas {} / {} m, grid at {} N {} E",
+                self.texel_m,
+                self.cell_m,
+                self.sigma_h_m,
+                self.sigma_v_m,
+                self.north_m,
+                self.west_m
+            ));
+        }
+        self.cells[0]
+            .checked_mul(self.cells[1])
+            .filter(|c| *c <= MOST_CELLS)
+            .ok_or_else(|| format!("map index level {k}: {:?} cells", self.cells))?;
+        let chunks = self.chunks[0].checked_mul(self.chunks[1]).unwrap_or(0);
+        if chunks == 0 || chunks > crate::imagery::MAX_TILES_PER_LAYER {
+            return Err(format!("map index level {k}: {:?} chunks", self.chunks));
+        }
+        if chunks > 1 {
+            let side = self.chunk_cells;
+            // The chunks cover the cells (a last row or column may hold none: a tile of a few
+            // texels has no cells at a coarse level).
+            if side == 0
+                || self.cells[0] > self.chunks[0] * side
+                || self.cells[1] > self.chunks[1] * side
+                || self.chunks[0] > self.cells[0].div_ceil(side) + 1
+                || self.chunks[1] > self.cells[1].div_ceil(side) + 1
+                || self.chunk_features.len() != chunks
+                || self.chunk_features.iter().sum::<usize>() != self.features
+            {
+                return Err(format!(
+                    "map index level {k}: {:?} chunks of {side} cells a side with {} feature counts do not make its {:?} cells and {} features",
+                    self.chunks,
+                    self.chunk_features.len(),
+                    self.cells,
+                    self.features
+                ));
+            }
+        }
+        Ok(())
+    }
 }
 
 /// One feature: its point and scale.
@@ -54,11 +241,11 @@ pub struct MapFeature {
     pub response: f32,
 }
 
-/// One level: its entry, features in cell order, their descriptors and the cell starts.
+/// One chunk: its features in cell order, their descriptors and its cells' starts.
 #[derive(Clone, Debug, PartialEq)]
-pub struct MapLevel {
-    /// The metadata entry.
-    pub info: MapIndexLevel,
+pub struct MapChunk {
+    /// Its cells.
+    pub grid: CellGrid,
     /// The features, cell by cell.
     pub features: Vec<MapFeature>,
     /// Their descriptors, `DESCRIPTOR_BYTES` each, in the same order.
@@ -66,34 +253,20 @@ pub struct MapLevel {
     starts: Vec<u32>,
 }
 
-impl MapIndexLevel {
-    /// The cell (row-major index) of a point, or None outside the grid.
-    fn cell_of(&self, north_m: f64, east_m: f64) -> Option<usize> {
-        let row = ((self.north_m - north_m) / self.cell_m).floor();
-        let col = ((east_m - self.west_m) / self.cell_m).floor();
-        let [columns, rows] = self.cells;
-        (row >= 0.0 && col >= 0.0 && (row as usize) < rows && (col as usize) < columns)
-            .then(|| row as usize * columns + col as usize)
-    }
-}
-
-impl MapLevel {
-    /// A level from features in any order (with their descriptors): sorted into cells of
-    /// `info`'s grid; features outside the grid are dropped. `info.features` is set here.
-    pub fn new(
-        mut info: MapIndexLevel,
-        features: Vec<(MapFeature, [u8; DESCRIPTOR_BYTES])>,
-    ) -> Self {
+impl MapChunk {
+    /// A chunk from features in any order (with their descriptors): sorted into `grid`'s
+    /// cells; features outside it are dropped.
+    pub fn new(grid: CellGrid, features: Vec<(MapFeature, [u8; DESCRIPTOR_BYTES])>) -> Self {
         let mut keyed: Vec<(usize, MapFeature, [u8; DESCRIPTOR_BYTES])> = features
             .into_iter()
             .filter_map(|(f, d)| {
                 let [n, e, _] = f.point_ned_m.map(f64::from);
-                info.cell_of(n, e).map(|c| (c, f, d))
+                grid.cell_of(n, e).map(|c| (c, f, d))
             })
             .collect();
         // Stable: within a cell the features keep the order they came in (deterministic).
         keyed.sort_by_key(|(c, _, _)| *c);
-        let cells = info.cells[0] * info.cells[1];
+        let cells = grid.cells[0] * grid.cells[1];
         let mut starts = vec![0u32; cells + 1];
         for (c, _, _) in &keyed {
             starts[c + 1] += 1;
@@ -101,9 +274,8 @@ impl MapLevel {
         for c in 0..cells {
             starts[c + 1] += starts[c];
         }
-        info.features = keyed.len();
         Self {
-            info,
+            grid,
             features: keyed.iter().map(|(_, f, _)| *f).collect(),
             descriptors: keyed.iter().flat_map(|(_, _, d)| *d).collect(),
             starts,
@@ -113,28 +285,10 @@ impl MapLevel {
     /// The indices of the features in the cells that meet the box [min north, min east,
     /// max north, max east] (metres): every feature inside it, and some around it.
     pub fn in_area(&self, area_ne_m: [f64; 4]) -> Vec<usize> {
-        let info = &self.info;
-        let [columns, rows] = info.cells;
-        if columns == 0 || rows == 0 {
+        let Some([row0, row1, col0, col1]) = self.grid.cells_meeting(area_ne_m) else {
             return vec![];
-        }
-        let clamp = |x: f64, n: usize| x.floor().clamp(0.0, n as f64 - 1.0) as usize;
-        let [n0, e0, n1, e1] = area_ne_m;
-        if n1 < info.north_m - rows as f64 * info.cell_m
-            || n0 > info.north_m
-            || e1 < info.west_m
-            || e0 > info.west_m + columns as f64 * info.cell_m
-        {
-            return vec![];
-        }
-        let (row0, row1) = (
-            clamp((info.north_m - n1) / info.cell_m, rows),
-            clamp((info.north_m - n0) / info.cell_m, rows),
-        );
-        let (col0, col1) = (
-            clamp((e0 - info.west_m) / info.cell_m, columns),
-            clamp((e1 - info.west_m) / info.cell_m, columns),
-        );
+        };
+        let columns = self.grid.cells[0];
         let mut out = Vec::new();
         for row in row0..=row1 {
             let (a, b) = (row * columns + col0, row * columns + col1 + 1);
@@ -148,8 +302,13 @@ impl MapLevel {
         &self.descriptors[i * DESCRIPTOR_BYTES..(i + 1) * DESCRIPTOR_BYTES]
     }
 
-    /// The level's sections, as level `k` of the package.
-    pub fn sections(&self, k: usize) -> Vec<Section> {
+    /// Bytes held.
+    fn bytes(&self) -> usize {
+        self.features.len() * FEATURE_BYTES + self.descriptors.len() + 4 * self.starts.len()
+    }
+
+    /// The chunk's sections, as chunk `c` of level `k` of `info`.
+    pub fn sections(&self, info: &MapIndexLevel, k: usize, c: usize) -> Vec<Section> {
         let features = self
             .features
             .iter()
@@ -161,57 +320,43 @@ impl MapLevel {
             .collect();
         vec![
             Section {
-                name: format!("map_index/{k}/features"),
+                name: info.section_name(k, c, "features"),
                 bytes: features,
             },
             Section {
-                name: format!("map_index/{k}/descriptors"),
+                name: info.section_name(k, c, "descriptors"),
                 bytes: self.descriptors.clone(),
             },
             Section {
-                name: format!("map_index/{k}/cells"),
+                name: info.section_name(k, c, "cells"),
                 bytes: self.starts.iter().flat_map(|s| s.to_le_bytes()).collect(),
             },
         ]
     }
 
-    /// Level `k` from its sections' bytes, checked against its entry: sizes, finite values,
-    /// cell starts that count up to the features, and each feature inside its own cell.
+    /// Chunk `c` of level `k` (entry `info`, checked) from its sections' bytes: sizes, finite
+    /// values, cell starts that count up to the features, and each feature inside its own
+    /// cell.
     pub fn decode(
         info: &MapIndexLevel,
         k: usize,
-        features: &[u8],
-        descriptors: &[u8],
-        cells: &[u8],
+        c: usize,
+        [features, descriptors, cells]: [&[u8]; 3],
     ) -> Result<Self, String> {
-        let n = info.features;
-        let cell_count = info.cells[0]
-            .checked_mul(info.cells[1])
-            .filter(|c| *c <= 1 << 24)
-            .ok_or_else(|| format!("map index level {k}: {:?} cells", info.cells))?;
-        let sane = info.texel_m > 0.0
-            && info.cell_m > 0.0
-            && info.sigma_h_m >= 0.0
-            && info.sigma_v_m >= 0.0
-            && info.north_m.is_finite()
-            && info.west_m.is_finite();
-        if !sane {
-            return Err(format!(
-                "map index level {k}: texel {} m, cell {} m, sigmas {} / {} m, grid at {} N {} E",
-                info.texel_m,
-                info.cell_m,
-                info.sigma_h_m,
-                info.sigma_v_m,
-                info.north_m,
-                info.west_m
-            ));
-        }
+        let grid = info.chunk_grid(c);
+        let n = info.features_of_chunk(c);
+        let cell_count = grid.cells[0] * grid.cells[1];
+        let name = if info.chunk_count() == 1 {
+            format!("map index level {k}")
+        } else {
+            format!("map index level {k} chunk {c}")
+        };
         if features.len() != n * FEATURE_BYTES
             || descriptors.len() != n * DESCRIPTOR_BYTES
             || cells.len() != (cell_count + 1) * 4
         {
             return Err(format!(
-                "map index level {k}: {} feature, {} descriptor and {} cell bytes for {n} features in {cell_count} cells",
+                "{name}: {} feature, {} descriptor and {} cell bytes for {n} features in {cell_count} cells",
                 features.len(),
                 descriptors.len(),
                 cells.len()
@@ -235,27 +380,168 @@ impl MapLevel {
             || starts.windows(2).any(|w| w[0] > w[1])
         {
             return Err(format!(
-                "map index level {k}: the cell starts do not count up from 0 to its {n} features"
+                "{name}: the cell starts do not count up from 0 to its {n} features"
             ));
         }
-        for c in 0..cell_count {
-            let (first, end) = (starts[c] as usize, starts[c + 1] as usize);
+        for cell in 0..cell_count {
+            let (first, end) = (starts[cell] as usize, starts[cell + 1] as usize);
             for (i, p) in parsed.iter().enumerate().take(end).skip(first) {
                 let [north, east, down] = p.point_ned_m.map(f64::from);
                 if !(down.is_finite() && p.size_m.is_finite() && p.response.is_finite())
-                    || info.cell_of(north, east) != Some(c)
+                    || grid.cell_of(north, east) != Some(cell)
                 {
                     return Err(format!(
-                        "map index level {k}: feature {i} ({north} N, {east} E, {down} D) is not a finite point of its cell {c}"
+                        "{name}: feature {i} ({north} N, {east} E, {down} D) is not a finite point of its cell {cell}"
                     ));
                 }
             }
         }
         Ok(Self {
-            info: info.clone(),
+            grid,
             features: parsed,
             descriptors: descriptors.to_vec(),
             starts,
+        })
+    }
+}
+
+/// One level: its entry and its chunks, held in memory or paged from the package's files.
+#[derive(Clone, Debug)]
+pub struct MapLevel {
+    /// The metadata entry.
+    pub info: MapIndexLevel,
+    chunks: Chunks,
+}
+
+#[derive(Clone, Debug)]
+enum Chunks {
+    Resident(Vec<Arc<MapChunk>>),
+    Paged(Arc<ChunkPager>),
+}
+
+/// Where a paged level's chunks are: its index in the metadata, each chunk's three sections.
+#[derive(Debug)]
+struct ChunkPager {
+    level: usize,
+    files: Arc<SectionFiles>,
+    sections: Vec<[SectionAt; 3]>,
+    cache: Arc<PageCache>,
+}
+
+impl PartialEq for MapLevel {
+    /// The same entry and chunks (paged chunks read to compare; unreadable ones differ).
+    fn eq(&self, other: &Self) -> bool {
+        self.info == other.info
+            && (0..self.info.chunk_count())
+                .all(|c| matches!((self.chunk(c), other.chunk(c)), (Ok(a), Ok(b)) if a == b))
+    }
+}
+
+impl MapLevel {
+    /// A level from its chunks (row-major over `info.chunks`): the entry's feature counts set
+    /// from them.
+    pub fn new(mut info: MapIndexLevel, chunks: Vec<MapChunk>) -> Self {
+        info.features = chunks.iter().map(|c| c.features.len()).sum();
+        info.chunk_features = if chunks.len() > 1 {
+            chunks.iter().map(|c| c.features.len()).collect()
+        } else {
+            vec![]
+        };
+        Self {
+            info,
+            chunks: Chunks::Resident(chunks.into_iter().map(Arc::new).collect()),
+        }
+    }
+
+    /// Level `k` of entry `info` (checked), its chunks' sections found among `files` by name
+    /// and read, each checked, when a search first reaches them, held in `cache`.
+    pub(crate) fn paged(
+        info: &MapIndexLevel,
+        k: usize,
+        files: Arc<SectionFiles>,
+        find: &dyn Fn(&str) -> Option<SectionAt>,
+        cache: Arc<PageCache>,
+    ) -> Result<Self, String> {
+        let mut sections = Vec::with_capacity(info.chunk_count());
+        for c in 0..info.chunk_count() {
+            let at = |part: &str| {
+                find(&info.section_name(k, c, part))
+                    .ok_or_else(|| format!("{} is missing", info.section_name(k, c, part)))
+            };
+            sections.push([at("features")?, at("descriptors")?, at("cells")?]);
+        }
+        Ok(Self {
+            info: info.clone(),
+            chunks: Chunks::Paged(Arc::new(ChunkPager {
+                level: k,
+                files,
+                sections,
+                cache,
+            })),
+        })
+    }
+
+    /// Chunk `c`, read and checked if it is not held.
+    pub fn chunk(&self, c: usize) -> Result<Arc<MapChunk>, PackageError> {
+        match &self.chunks {
+            Chunks::Resident(chunks) => {
+                chunks.get(c).cloned().ok_or_else(|| PackageError::Corrupt {
+                    path: std::path::PathBuf::new(),
+                    message: format!("map index chunk {c} of {}", chunks.len()),
+                })
+            }
+            Chunks::Paged(pager) => pager.chunk(&self.info, c),
+        }
+    }
+
+    /// The features in the cells that meet the box [min north, min east, max north, max east]
+    /// (metres), by chunk: every feature inside it, and some around it. Reads the chunks it
+    /// reaches that are not held; an error, naming the file, where one is damaged.
+    pub fn in_area(
+        &self,
+        area_ne_m: [f64; 4],
+    ) -> Result<Vec<(Arc<MapChunk>, Vec<usize>)>, PackageError> {
+        let info = &self.info;
+        let mut out = Vec::new();
+        // The chunks whose cells meet the box: the box's cells on the whole grid, by chunk.
+        let Some([row0, row1, col0, col1]) = info.grid().cells_meeting(area_ne_m) else {
+            return Ok(out);
+        };
+        let side = info.cells_per_chunk().max(1);
+        for chunk_row in row0 / side..=row1 / side {
+            for chunk_col in col0 / side..=col1 / side {
+                let c = chunk_row * info.chunks[0] + chunk_col;
+                if info.features_of_chunk(c) == 0 {
+                    continue;
+                }
+                let chunk = self.chunk(c)?;
+                let ids = chunk.in_area(area_ne_m);
+                if !ids.is_empty() {
+                    out.push((chunk, ids));
+                }
+            }
+        }
+        Ok(out)
+    }
+}
+
+impl ChunkPager {
+    fn chunk(&self, info: &MapIndexLevel, c: usize) -> Result<Arc<MapChunk>, PackageError> {
+        let places = self.sections.get(c).ok_or_else(|| PackageError::Corrupt {
+            path: std::path::PathBuf::new(),
+            message: format!("map index level {} has no chunk {c}", self.level),
+        })?;
+        self.cache.get(PageKey::MapChunk(self.level, c), || {
+            let bytes = self.files.read(places)?;
+            let chunk = MapChunk::decode(
+                info,
+                self.level,
+                c,
+                [bytes.get(0), bytes.get(1), bytes.get(2)],
+            )
+            .map_err(|why| self.files.corrupt(places[0], why))?;
+            let size = chunk.bytes();
+            Ok((chunk, size))
         })
     }
 }
@@ -264,6 +550,7 @@ impl MapLevel {
 mod tests {
     use super::*;
 
+    /// A 4 x 4 grid of 50 m cells in 2 x 2 chunks of 2 x 2 cells.
     fn info() -> MapIndexLevel {
         MapIndexLevel {
             layer: 0,
@@ -275,6 +562,9 @@ mod tests {
             cells: [4, 4],
             sigma_h_m: 1.5,
             sigma_v_m: 3.0,
+            chunks: [2, 2],
+            chunk_cells: 2,
+            chunk_features: vec![0; 4],
         }
     }
 
@@ -289,66 +579,112 @@ mod tests {
         )
     }
 
-    /// A feature is found by any box that contains it and by no box whose cells miss it; one
-    /// outside the grid is dropped; the sections read back to the same level.
-    #[test]
-    fn features_are_found_by_area_and_survive_their_sections() {
-        let level = MapLevel::new(
-            info(),
-            vec![
-                feature(90.0, -90.0, 1), // cell 0
-                feature(-90.0, 90.0, 2), // cell 15
-                feature(10.0, 10.0, 3),  // row 1, column 2: cell 6
-                feature(500.0, 0.0, 4),  // off the grid
-                feature(95.0, -60.0, 5), // cell 0
-            ],
-        );
-        assert_eq!(level.info.features, 4);
-        let tags = |ids: Vec<usize>| {
-            let mut t: Vec<u8> = ids.iter().map(|&i| level.descriptor(i)[0]).collect();
-            t.sort();
-            t
-        };
-        assert_eq!(tags(level.in_area([80.0, -95.0, 99.0, -55.0])), vec![1, 5]);
-        assert_eq!(tags(level.in_area([0.0, 0.0, 20.0, 20.0])), vec![3]);
-        assert_eq!(
-            tags(level.in_area([-1e4, -1e4, 1e4, 1e4])),
-            vec![1, 2, 3, 5]
-        );
-        assert!(level.in_area([200.0, 200.0, 300.0, 300.0]).is_empty());
-        let sections = level.sections(0);
-        let back = MapLevel::decode(
-            &level.info,
-            0,
-            &sections[0].bytes,
-            &sections[1].bytes,
-            &sections[2].bytes,
-        )
-        .expect("reads back");
-        assert_eq!(back, level);
+    /// The level of `info()` with features spread over its chunks (each given to every chunk:
+    /// a chunk keeps only those in its cells).
+    fn level() -> MapLevel {
+        let info = info();
+        let all = vec![
+            feature(90.0, -90.0, 1), // chunk 0, its cell 0
+            feature(-90.0, 90.0, 2), // chunk 3, its cell 3
+            feature(10.0, 10.0, 3),  // chunk 1 (row 1, column 2 of the grid): its cell 2
+            feature(500.0, 0.0, 4),  // off the grid
+            feature(95.0, -60.0, 5), // chunk 0, its cell 0
+        ];
+        let chunks = (0..4)
+            .map(|c| MapChunk::new(info.chunk_grid(c), all.clone()))
+            .collect();
+        MapLevel::new(info, chunks)
     }
 
-    /// A feature moved out of its cell, a cell count that does not add up, or a short
-    /// section is refused by what it is.
+    fn tags(found: Vec<(Arc<MapChunk>, Vec<usize>)>) -> Vec<u8> {
+        let mut t: Vec<u8> = found
+            .iter()
+            .flat_map(|(chunk, ids)| ids.iter().map(|&i| chunk.descriptor(i)[0]))
+            .collect();
+        t.sort();
+        t
+    }
+
+    /// A feature is found by any box that contains it and by no box whose cells miss it,
+    /// whichever chunk holds it; one outside the grid is dropped; the counts add up by chunk;
+    /// each chunk's sections read back to the same chunk.
+    #[test]
+    fn features_are_found_by_area_across_chunks_and_survive_their_sections() {
+        let level = level();
+        assert_eq!(level.info.features, 4);
+        assert_eq!(level.info.chunk_features, vec![2, 1, 0, 1]);
+        level.info.check(0).expect("a consistent entry");
+        let found = |area| tags(level.in_area(area).expect("resident"));
+        assert_eq!(found([80.0, -95.0, 99.0, -55.0]), vec![1, 5]);
+        assert_eq!(found([0.0, 0.0, 20.0, 20.0]), vec![3]);
+        assert_eq!(found([-1e4, -1e4, 1e4, 1e4]), vec![1, 2, 3, 5]);
+        // A box across the four chunks' corner finds what each holds there.
+        assert_eq!(found([-95.0, -95.0, 95.0, 95.0]), vec![1, 2, 3, 5]);
+        assert!(found([200.0, 200.0, 300.0, 300.0]).is_empty());
+        for c in 0..4 {
+            let chunk = level.chunk(c).expect("resident");
+            let s = chunk.sections(&level.info, 7, c);
+            assert_eq!(s[0].name, format!("map_index/7/{c}/features"));
+            let back = MapChunk::decode(&level.info, 7, c, [&s[0].bytes, &s[1].bytes, &s[2].bytes])
+                .expect("reads back");
+            assert_eq!(back, *chunk);
+        }
+    }
+
+    /// A level of one chunk is named and counted as a level was before chunks: its sections
+    /// `map_index/<k>/<part>`, no chunk fields in its entry.
+    #[test]
+    fn a_level_of_one_chunk_is_stored_as_before_chunks() {
+        let mut info = info();
+        info.chunks = [1, 1];
+        info.chunk_cells = 0;
+        info.chunk_features = vec![];
+        let chunk = MapChunk::new(info.chunk_grid(0), vec![feature(90.0, -90.0, 1)]);
+        assert_eq!(chunk.grid, info.grid());
+        let level = MapLevel::new(info, vec![chunk]);
+        assert_eq!(level.info.features, 1);
+        let json = serde_json::to_string(&level.info).expect("serializes");
+        assert!(!json.contains("chunk"), "{json}");
+        let chunk = level.chunk(0).expect("resident");
+        let names: Vec<String> = chunk
+            .sections(&level.info, 2, 0)
+            .into_iter()
+            .map(|s| s.name)
+            .collect();
+        assert_eq!(
+            names,
+            [
+                "map_index/2/features",
+                "map_index/2/descriptors",
+                "map_index/2/cells"
+            ]
+        );
+    }
+
+    /// A feature moved out of its cell, a cell count that does not add up, a short section,
+    /// or chunk counts that do not add up to the level's are refused by what they are.
     #[test]
     fn a_damaged_level_is_refused() {
-        let level = MapLevel::new(
-            info(),
-            vec![feature(90.0, -90.0, 1), feature(10.0, 10.0, 3)],
-        );
-        let s = level.sections(2);
+        let level = level();
+        let chunk = level.chunk(0).expect("resident");
+        let s = chunk.sections(&level.info, 2, 0);
+        let decode = |f: &[u8], d: &[u8], c: &[u8]| MapChunk::decode(&level.info, 2, 0, [f, d, c]);
         let mut moved = s[0].bytes.clone();
         moved[0..4].copy_from_slice(&(-90.0f32).to_le_bytes());
-        let err = MapLevel::decode(&level.info, 2, &moved, &s[1].bytes, &s[2].bytes)
-            .expect_err("refused");
+        let err = decode(&moved, &s[1].bytes, &s[2].bytes).expect_err("refused");
         assert!(err.contains("not a finite point of its cell"), "{err}");
         let mut cells = s[2].bytes.clone();
         cells[4..8].copy_from_slice(&7u32.to_le_bytes());
-        let err = MapLevel::decode(&level.info, 2, &s[0].bytes, &s[1].bytes, &cells)
-            .expect_err("refused");
+        let err = decode(&s[0].bytes, &s[1].bytes, &cells).expect_err("refused");
         assert!(err.contains("cell starts"), "{err}");
-        let err = MapLevel::decode(&level.info, 2, &s[0].bytes, &s[1].bytes[1..], &s[2].bytes)
-            .expect_err("refused");
-        assert!(err.contains("map index level 2"), "{err}");
+        let err = decode(&s[0].bytes, &s[1].bytes[1..], &s[2].bytes).expect_err("refused");
+        assert!(err.contains("map index level 2 chunk 0"), "{err}");
+        let mut info = level.info.clone();
+        info.chunk_features[1] += 1;
+        let err = info.check(3).expect_err("refused");
+        assert!(err.contains("map index level 3"), "{err}");
+        let mut info = level.info.clone();
+        info.chunks = [1, 2];
+        assert!(info.check(0).is_err(), "chunks that do not cover the cells");
     }
 }

@@ -10,8 +10,13 @@ use std::path::{Path, PathBuf};
 
 /// The first 8 bytes of every package.
 pub const MAGIC: &[u8; 8] = b"VANSPRVW";
-/// The format version this code writes and reads.
-pub const FORMAT_VERSION: u32 = 3;
+/// The newest format version this code writes and reads. Version 4 stores a map-index level in
+/// chunks, one per imagery tile (`crate::map_index`); a package without such a level is written
+/// as version 3, which it is, so that a world that did not change is the same bytes.
+pub const FORMAT_VERSION: u32 = 4;
+/// The version the header states: its layout and the section index's, unchanged since version
+/// 3. What the sections hold is the metadata's `format_version`.
+pub const HEADER_VERSION: u32 = 3;
 
 const HEADER_LEN: usize = 64;
 const INDEX_ENTRY_LEN: usize = 64;
@@ -105,7 +110,7 @@ pub fn encode(sections: &[Section]) -> Result<Vec<u8>, SectionNameError> {
     let file_len = out.len() as u64;
     let mut header = [0u8; HEADER_LEN];
     header[..8].copy_from_slice(MAGIC);
-    header[8..12].copy_from_slice(&FORMAT_VERSION.to_le_bytes());
+    header[8..12].copy_from_slice(&HEADER_VERSION.to_le_bytes());
     header[12..16].copy_from_slice(&(entries.len() as u32).to_le_bytes());
     header[16..24].copy_from_slice(&index_offset.to_le_bytes());
     header[24..32].copy_from_slice(&file_len.to_le_bytes());
@@ -644,7 +649,7 @@ mod tests {
             .to_string();
         assert!(
             err.contains("the header is damaged")
-                && err.contains(&format!("reads {}", FORMAT_VERSION + 256)),
+                && err.contains(&format!("reads {}", HEADER_VERSION + 256)),
             "{err}"
         );
         assert!(decode(

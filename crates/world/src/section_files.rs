@@ -99,6 +99,14 @@ impl SectionFiles {
         self.files[at.file].package.entries()[at.position].len
     }
 
+    /// The error that the section at `at` is damaged as `message` says, naming its file.
+    pub fn corrupt(&self, at: SectionAt, message: String) -> PackageError {
+        PackageError::Corrupt {
+            path: self.files[at.file].package.path().to_path_buf(),
+            message,
+        }
+    }
+
     /// Every section's name and place, in file then index order.
     pub fn names(&self) -> Vec<(&str, SectionAt)> {
         match &self.by_name {

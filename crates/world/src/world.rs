@@ -5,10 +5,11 @@ use std::path::Path;
 use std::sync::Arc;
 
 use crate::imagery::{layer_levels, levels_per_tile, tile_layer, LayerTiles, Raster};
-use crate::imagery_store::{Imagery, DEFAULT_IMAGERY_BUDGET_BYTES};
-use crate::map_index::MapLevel;
+use crate::imagery_store::Imagery;
+use crate::map_index::{MapChunk, MapLevel};
 use crate::metadata::{ImageryLayer, LayerSource, LodInfo, Metadata, MAX_IMAGERY_LAYERS};
 use crate::package::{self, PackageError, SectionRef, Sections};
+use crate::page_cache::{PageCache, DEFAULT_WORLD_MEMORY_BYTES};
 use crate::section_files::SectionFiles;
 
 /// One level of the terrain: f32 NED offsets from the level's centre, and counter-clockwise
@@ -200,7 +201,7 @@ impl World {
         let eager: Vec<(&str, _)> = files
             .names()
             .into_iter()
-            .filter(|(name, _)| !is_imagery_tile_section(name))
+            .filter(|(name, _)| !is_paged_section(name))
             .collect();
         let bytes = files.read(&eager.iter().map(|(_, at)| *at).collect::<Vec<_>>())?;
         let mut refs: Vec<SectionRef> = index_metadata
@@ -221,7 +222,7 @@ impl World {
         Self::from_sections(
             path,
             sections,
-            Some((files.clone(), options.imagery_budget_bytes)),
+            Some((files.clone(), options.memory_budget_bytes)),
         )
     }
 
@@ -230,8 +231,8 @@ impl World {
         Self::from_sections(path, package::index(path, bytes)?, None)
     }
 
-    /// The world of `sections`; its imagery tiles paged from `paged`'s files within its budget
-    /// where given, else read from `sections`.
+    /// The world of `sections`; its imagery tiles and map-index chunks paged from `paged`'s
+    /// files within its budget where given, else read from `sections`.
     fn from_sections(
         path: &Path,
         sections: Sections,
@@ -257,6 +258,8 @@ impl World {
                 metadata.imagery_layers.len()
             )));
         }
+        // One cache for what is paged, imagery and map index alike: one memory budget.
+        let paged = paged.map(|(files, budget)| (files, Arc::new(PageCache::new(budget))));
         let imagery = match metadata.imagery.take() {
             Some(v1) if metadata.format_version == 1 => {
                 let (layer, layer_tiles) = package.version_1_imagery(v1)?;
@@ -271,19 +274,20 @@ impl World {
             }
             None => {
                 package.check_imagery_layers(&metadata.imagery_layers)?;
-                match paged {
-                    Some((files, budget)) => {
-                        Imagery::paged(files, &metadata.imagery_layers, budget, |why| {
-                            package.corrupt(why)
-                        })?
-                    }
+                match &paged {
+                    Some((files, cache)) => Imagery::paged(
+                        files.clone(),
+                        &metadata.imagery_layers,
+                        cache.clone(),
+                        |why| package.corrupt(why),
+                    )?,
                     None => Imagery::resident(package.imagery_layers(&metadata.imagery_layers)?),
                 }
             }
         };
         let objects = tiles.split_off(metadata.terrain.len());
         let object_textures = package.object_textures(&metadata, &objects)?;
-        let map_index = package.map_index(&metadata)?;
+        let map_index = package.map_index(&metadata, paged.as_ref())?;
         Ok(Self {
             metadata,
             tiles,
@@ -298,23 +302,24 @@ impl World {
 /// How a world is opened.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct OpenOptions {
-    /// The most bytes of imagery tiles kept in memory at once
-    /// ([`DEFAULT_IMAGERY_BUDGET_BYTES`] by default).
-    pub imagery_budget_bytes: usize,
+    /// The most bytes of imagery tiles and map-index chunks kept in memory at once
+    /// ([`DEFAULT_WORLD_MEMORY_BYTES`] by default).
+    pub memory_budget_bytes: usize,
 }
 
 impl Default for OpenOptions {
     fn default() -> Self {
         Self {
-            imagery_budget_bytes: DEFAULT_IMAGERY_BUDGET_BYTES,
+            memory_budget_bytes: DEFAULT_WORLD_MEMORY_BYTES,
         }
     }
 }
 
-/// Whether `name` is one of a tiled imagery layer's sections (`imagery/<layer>/<tile>/<level>/
-/// gray|coverage`), which are paged; a version-1 package's untiled `imagery/<level>/...` is not.
-fn is_imagery_tile_section(name: &str) -> bool {
-    name.starts_with("imagery/") && name.split('/').count() == 5
+/// Whether `name` is a section read only when it is needed: a tiled imagery layer's
+/// (`imagery/<layer>/<tile>/<level>/gray|coverage`; a version-1 package's untiled
+/// `imagery/<level>/...` is read at open) or the map index's.
+fn is_paged_section(name: &str) -> bool {
+    (name.starts_with("imagery/") && name.split('/').count() == 5) || name.starts_with("map_index/")
 }
 
 /// A package's sections as read, found by name (a package of a million objects has
@@ -345,26 +350,63 @@ impl Contents<'_, '_> {
         Ok(self.sections.at(k).bytes)
     }
 
-    /// The map index's levels, each checked against its metadata entry.
-    fn map_index(&self, metadata: &Metadata) -> Result<Vec<MapLevel>, PackageError> {
+    /// The map index's levels, each entry checked; their chunks paged from `paged`'s files
+    /// into its cache (their sections found, not read) where given, else read from the
+    /// sections and checked.
+    fn map_index(
+        &self,
+        metadata: &Metadata,
+        paged: Option<&(Arc<SectionFiles>, Arc<PageCache>)>,
+    ) -> Result<Vec<MapLevel>, PackageError> {
+        for (k, info) in metadata.map_index.iter().enumerate() {
+            info.check(k).map_err(|why| self.corrupt(why))?;
+            if info.chunk_count() > 1 && metadata.format_version < 4 {
+                return Err(self.corrupt(format!(
+                    "map index level {k} is in {} chunks, which format version {} does not have",
+                    info.chunk_count(),
+                    metadata.format_version
+                )));
+            }
+        }
+        if let Some((files, cache)) = paged {
+            let places: std::collections::HashMap<&str, crate::section_files::SectionAt> = files
+                .names()
+                .into_iter()
+                .filter(|(name, _)| name.starts_with("map_index/"))
+                .collect();
+            let find = |name: &str| places.get(name).copied();
+            return metadata
+                .map_index
+                .iter()
+                .enumerate()
+                .map(|(k, info)| {
+                    MapLevel::paged(info, k, files.clone(), &find, cache.clone())
+                        .map_err(|why| self.corrupt(why))
+                })
+                .collect();
+        }
         metadata
             .map_index
             .iter()
             .enumerate()
             .map(|(k, info)| {
-                let part = |what: &str| {
-                    self.get(&format!("map_index/{k}/{what}"), || {
-                        format!("map index level {k} has no {what} section")
+                let chunks = (0..info.chunk_count())
+                    .map(|c| {
+                        let part = |what: &str| {
+                            let name = info.section_name(k, c, what);
+                            self.get(&name, || format!("{name} is missing"))
+                        };
+                        MapChunk::decode(
+                            info,
+                            k,
+                            c,
+                            [part("features")?, part("descriptors")?, part("cells")?],
+                        )
+                        .map_err(|why| self.corrupt(why))
                     })
-                };
-                MapLevel::decode(
-                    info,
-                    k,
-                    part("features")?,
-                    part("descriptors")?,
-                    part("cells")?,
-                )
-                .map_err(|why| self.corrupt(why))
+                    .collect::<Result<Vec<_>, _>>()?;
+                let level = MapLevel::new(info.clone(), chunks);
+                Ok(level)
             })
             .collect()
     }
@@ -883,7 +925,7 @@ mod tests {
         let paged = World::open_with(
             &path,
             &OpenOptions {
-                imagery_budget_bytes: 2 * one_tile,
+                memory_budget_bytes: 2 * one_tile,
             },
         )
         .expect("open");
@@ -952,5 +994,107 @@ mod tests {
             err.contains("terrain/0/vertices") && err.contains("checksum"),
             "{err}"
         );
+    }
+
+    /// A package whose map index is one level of three chunks (16 m cells, one a chunk) over
+    /// the imagery of `tiled_imagery_package(3)`, one feature in each chunk, at `version`.
+    fn chunked_index_package(version: u32) -> Vec<u8> {
+        use crate::map_index::{MapChunk, MapFeature, MapIndexLevel};
+        let info = MapIndexLevel {
+            layer: 0,
+            texel_m: 1.0,
+            features: 0,
+            north_m: 0.0,
+            west_m: 0.0,
+            cell_m: 16.0,
+            cells: [3, 1],
+            sigma_h_m: 1.0,
+            sigma_v_m: 1.0,
+            chunks: [3, 1],
+            chunk_cells: 1,
+            chunk_features: vec![0; 3],
+        };
+        let chunks: Vec<MapChunk> = (0..3)
+            .map(|c| {
+                let feature = MapFeature {
+                    point_ned_m: [-8.0, 16.0 * c as f32 + 8.0, 0.0],
+                    size_m: 2.0,
+                    response: 0.1,
+                };
+                MapChunk::new(info.chunk_grid(c), vec![(feature, [c as u8; 128])])
+            })
+            .collect();
+        let level = MapLevel::new(info, chunks);
+        let mut sections =
+            crate::package::decode(Path::new("w.vw"), &tiled_imagery_package(3)).expect("decodes");
+        let mut m: Metadata = serde_json::from_slice(&sections[0].bytes).expect("metadata");
+        m.format_version = version;
+        m.map_index = vec![level.info.clone()];
+        sections[0].bytes = serde_json::to_vec(&m).expect("json");
+        for c in 0..3 {
+            sections.extend(
+                level
+                    .chunk(c)
+                    .expect("resident")
+                    .sections(&level.info, 0, c),
+            );
+        }
+        package_bytes(&sections, version)
+    }
+
+    /// A map index in chunks is not read at open; a search reads the chunks its area reaches
+    /// and no other; a damaged chunk is refused when read, naming the file and the section; a
+    /// version-3 package cannot hold chunks.
+    #[test]
+    fn map_index_chunks_are_read_as_searches_reach_them() {
+        let mut bytes = chunked_index_package(crate::package::FORMAT_VERSION);
+        let dir = tempfile::tempdir().expect("dir");
+        let path = dir.path().join("w.vw");
+        std::fs::write(&path, &bytes).expect("write");
+        let world = World::open(&path).expect("opens");
+        assert_eq!(
+            world.imagery.paging_stats().reads,
+            0,
+            "nothing read at open"
+        );
+        let level = &world.map_index[0];
+        let found = level.in_area([-10.0, 20.0, -6.0, 28.0]).expect("intact");
+        assert_eq!(found.len(), 1);
+        assert_eq!(
+            found[0].0.descriptor(found[0].1[0])[0],
+            1,
+            "chunk 1's feature"
+        );
+        assert_eq!(world.imagery.paging_stats().reads, 1, "one chunk read");
+        let all = level.in_area([-16.0, 0.0, 0.0, 48.0]).expect("intact");
+        assert_eq!(all.iter().map(|(_, ids)| ids.len()).sum::<usize>(), 3);
+
+        let offset = crate::package::PackageFile::open(&path)
+            .expect("intact")
+            .entries()
+            .iter()
+            .find(|e| e.name == "map_index/0/2/descriptors")
+            .expect("there")
+            .offset as usize;
+        bytes[offset + 3] ^= 0x40;
+        std::fs::write(&path, &bytes).expect("write");
+        let world = World::open(&path).expect("opens: the chunk is not read yet");
+        let level = &world.map_index[0];
+        assert!(
+            level.in_area([-10.0, 0.0, -6.0, 10.0]).is_ok(),
+            "chunk 0 reads"
+        );
+        let err = level
+            .in_area([-10.0, 40.0, -6.0, 44.0])
+            .expect_err("damaged")
+            .to_string();
+        assert!(
+            err.contains("w.vw") && err.contains("map_index/0/2/descriptors"),
+            "{err}"
+        );
+
+        std::fs::write(&path, chunked_index_package(3)).expect("write");
+        let err = World::open(&path).expect_err("version 3").to_string();
+        assert!(err.contains("format version 3 does not have"), "{err}");
     }
 }
