@@ -9,7 +9,7 @@ use vanspr_geodesy::{Geodetic, LocalTangentFrame};
 use crate::error::BuildError;
 use crate::ingest::{
     mosaic, raster_operation_to_wgs84, read_dted, read_geotiff_elevation, read_hgt,
-    resample_imagery, Heightfield, VerticalDatum, MAX_TEXELS_PER_SIDE,
+    resample_imagery, Heightfield, VerticalDatum, MAX_TEXELS_PER_SIDE, MAX_WHOLE_TEXELS_PER_SIDE,
 };
 use crate::mesh_import::{import_mesh, ObjectMesh};
 use crate::photo_texture::{photo_texture, DEFAULT_TEXTURE_PX};
@@ -969,7 +969,7 @@ fn imagery_layer(
         checksums.push(vanspr_files::crc32_of_regular(&path).map_err(BuildError::read(&path))?);
     }
     let (image, covered, given) = mosaic(&pieces, gsd_m).map_err(|(w, h)| {
-        BuildError::Invalid(format!("the {gsd_m} m imagery layer spans {w}x{h} texels: more than {MAX_TEXELS_PER_SIDE} a side; choose a larger gsd_m or sources closer together"))
+        BuildError::Invalid(format!("the {gsd_m} m imagery layer spans {w}x{h} texels: more than the {MAX_WHOLE_TEXELS_PER_SIDE} a side a whole build resamples at once; build the world as tile jobs (vworld build --tiles), choose a larger gsd_m, or sources closer together"))
     })?;
     let (tile_texels, grid, tiles) = tile_layer(&image).ok_or_else(|| {
         BuildError::Invalid(format!(
@@ -1165,7 +1165,7 @@ fn imagery_layer_share(
         checksums.push(vanspr_files::crc32_of_regular(&path).map_err(BuildError::read(&path))?);
     }
     let boxes: Vec<[f64; 4]> = opened.iter().map(|o| o.covered_ne_m).collect();
-    let (union, [width, height]) = crate::ingest::union_grid(&boxes, gsd_m).map_err(|(w, h)| {
+    let (union, [width, height]) = crate::ingest::union_grid(&boxes, gsd_m, MAX_TEXELS_PER_SIDE).map_err(|(w, h)| {
         BuildError::Invalid(format!("the {gsd_m} m imagery layer spans {w}x{h} texels: more than {MAX_TEXELS_PER_SIDE} a side; choose a larger gsd_m or sources closer together"))
     })?;
     let (side, grid) = vanspr_world::imagery::tiling(width, height).ok_or_else(|| {

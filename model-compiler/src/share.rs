@@ -4,6 +4,9 @@
 
 use crate::BuildError;
 
+/// The most tile jobs a side: one job an imagery tile for the largest layer (64 x 64 tiles).
+pub const MAX_GRID: usize = 64;
+
 /// One tile job's share of a world.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Share {
@@ -16,9 +19,9 @@ pub struct Share {
 impl Share {
     /// Tile `tile` of a `grid` x `grid` split, or why not.
     pub fn new(grid: usize, tile: usize) -> Result<Self, BuildError> {
-        if grid == 0 || grid > 16 || tile >= grid * grid {
+        if grid == 0 || grid > MAX_GRID || tile >= grid * grid {
             return Err(BuildError::Invalid(format!(
-                "tile {tile} of a {grid} x {grid} grid: the grid takes 1 to 16 tiles a side, and tiles 0 to grid^2 - 1"
+                "tile {tile} of a {grid} x {grid} grid: the grid takes 1 to {MAX_GRID} tiles a side, and tiles 0 to grid^2 - 1"
             )));
         }
         Ok(Self { grid, tile })
@@ -36,10 +39,12 @@ impl Share {
     }
 
     /// Whether this share keeps imagery tile `index` (row-major) of a layer of `tiles`
-    /// [columns, rows].
+    /// [columns, rows]: the tiles in row-major order, shared out evenly over the jobs in theirs
+    /// (a square layer of as many tiles a side as the grid gives job k tile k; a corridor's
+    /// single row of tiles is spread over every job, not one row of them).
     pub fn owns_imagery(&self, tiles: [usize; 2], index: usize) -> bool {
-        let columns = tiles[0].max(1);
-        self.cell(tiles, [index % columns, index / columns]) == self.tile
+        let count = (tiles[0] * tiles[1]).max(1);
+        index * self.grid * self.grid / count == self.tile
     }
 
     /// Whether this share keeps object `index`.

@@ -204,6 +204,7 @@ pub fn write_index(dir: &Path, name: &str, grid: usize) -> Result<PathBuf, Build
                 .map(|n| n.to_string_lossy().into_owned())
                 .unwrap_or_default(),
             crc32: crc32fast::hash(&bytes),
+            index_crc32: Some(vanspr_world::package::PackageFile::open(&path)?.index_crc32()),
         });
     }
     let mut metadata = whole.ok_or_else(|| BuildError::Invalid("no tiles".into()))?;
@@ -272,7 +273,7 @@ mod tests {
                     }
                 }
             }
-            for tiles in [[1, 1], [3, 2], [16, 16], [5, 9]] {
+            for tiles in [[1, 1], [3, 2], [16, 16], [5, 9], [47, 1]] {
                 for index in 0..tiles[0] * tiles[1] {
                     assert_eq!(owners(&|s| s.owns_imagery(tiles, index)), 1);
                 }
@@ -289,5 +290,12 @@ mod tests {
             .collect();
         assert_eq!(owned, [(1, 2)]);
         assert!(Share::new(4, 16).is_err() && Share::new(0, 0).is_err());
+        // A corridor's one row of 47 imagery tiles over 7 x 7 jobs: a job a tile, not 7 jobs
+        // of 7 tiles.
+        let jobs: Vec<Share> = (0..49).map(|k| Share::new(7, k).expect("share")).collect();
+        let owner = |t: usize| jobs.iter().position(|s| s.owns_imagery([47, 1], t));
+        let owners: std::collections::BTreeSet<_> = (0..47).map(owner).collect();
+        assert_eq!(owners.len(), 47);
+        assert!(Share::new(64, 4095).is_ok() && Share::new(65, 0).is_err());
     }
 }

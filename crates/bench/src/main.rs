@@ -15,6 +15,7 @@ const REPETITIONS: usize = 7;
 /// The suite `make bench` flies (its front ends side by side among them).
 const SEED_REPLICA: &str = "scenarios/seed-replica.toml";
 
+mod area_worlds;
 mod faults;
 mod front_ends;
 mod live;
@@ -627,6 +628,21 @@ fn main() {
             Err(e) => {
                 eprintln!("vanspr-bench: straight-points: {e:#}");
                 std::process::exit(2);
+            }
+        }
+        return;
+    }
+    // `vanspr-bench scale-areas`: worlds of 4, 64 and 1,024 km^2 built as tile jobs and flown.
+    if args.get(1).map(String::as_str) == Some("scale-areas") {
+        let result = std::fs::create_dir_all("build/bench-scale")
+            .map_err(anyhow::Error::from)
+            .and_then(|_| live::demo_run("build/bench-scale"))
+            .and_then(|log| area_worlds::run_areas(&log));
+        match result {
+            Ok(v) => write_results("scale_areas", v),
+            Err(e) => {
+                eprintln!("vanspr-bench: {e:#}");
+                std::process::exit(1);
             }
         }
         return;

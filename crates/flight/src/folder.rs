@@ -393,6 +393,9 @@ fn run_summary(
     if let Some(e) = free_endgame {
         summary["free_inertial_endgame"] = e.json();
     }
+    if !output.world_memory.is_null() {
+        summary["world_memory"] = output.world_memory.clone();
+    }
     if let Some(floor) = endgame_floor(log, output) {
         summary["endgame_floor"] = floor;
     }

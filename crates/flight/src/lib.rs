@@ -144,7 +144,7 @@ pub fn fly_vision(
     let capture = vanspr_capture::GlobalCapture::new(world, &viewer.camera);
     let diagnostics = diagnostics_dir.map(|dir| Diagnostics::new(dir, log, camera_stream));
     let front_end = FrontEnd::new(viewer, options, diagnostics, clock.clone(), capture)?;
-    let source = VisionSource::new(frames, front_end, stamps);
+    let source = VisionSource::new(frames, front_end, stamps, world);
     let mut strategy = TightStrategy::new(
         log,
         options,

@@ -43,6 +43,11 @@ pub trait ObservationSource {
     fn observe(&mut self, stamp_ns: i64, filter: &Ukf) -> FrameObservations;
     /// Pass over the frame stamped `stamp_ns` unobserved (a live run dropped it).
     fn skip(&mut self, _stamp_ns: i64) {}
+    /// What of the world it holds in memory and on the device, for `summary.json` (null
+    /// where it renders nothing).
+    fn world_memory(&self) -> serde_json::Value {
+        serde_json::Value::Null
+    }
 }
 
 /// The filter's mean pose, position covariance and largest attitude sigma.

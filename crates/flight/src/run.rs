@@ -43,6 +43,11 @@ pub trait UpdateStrategy {
     fn update_options(&self) -> serde_json::Value {
         serde_json::Value::Null
     }
+    /// What of the world it holds in memory and on the device, for `summary.json` (null
+    /// where it renders nothing).
+    fn world_memory(&self) -> serde_json::Value {
+        serde_json::Value::Null
+    }
     /// The clock its own stages (rendering, matching) are timed on, which the loop's stages
     /// join; None: the loop times its own alone.
     fn clock(&self) -> Option<&StageClock> {
@@ -126,6 +131,8 @@ pub struct RunOutput {
     pub priors: AugmentedPriors,
     /// Where the time went, by stage.
     pub stages: BTreeMap<String, StageTotal>,
+    /// What of the world the run held in memory and on the device (null without vision).
+    pub world_memory: serde_json::Value,
     /// What the barometer did, where the run used it.
     pub baro: Option<crate::baro::BaroSummary>,
     /// What became of each scheduled frame, in a live run.
@@ -308,6 +315,7 @@ pub fn fly(
         update_options: strategy.update_options(),
         priors,
         stages: clock.totals(),
+        world_memory: strategy.world_memory(),
         live_frames: live.map(|l| l.frames),
         imu_stream_failure: options.imu_feed.as_ref().and_then(|f| f.0.failure()),
     })

@@ -7,6 +7,7 @@ use vanspr_runlog::solution::UpdateRow;
 use vanspr_runlog::{LandmarkAccuracy, LandmarkObservation, RunLog};
 use vanspr_ukf::{AugmentedPriors, StateLayout, Ukf};
 use vanspr_updater::{CameraRig, LandmarkUpdateOptions, LandmarkUpdater, MapStates};
+use vanspr_world::World;
 
 use crate::frames::FrameReader;
 use crate::front_end::FrontEnd;
@@ -90,15 +91,22 @@ pub struct VisionSource<'a> {
     frames: FrameReader,
     front_end: FrontEnd<'a>,
     stamps: Vec<i64>,
+    world: &'a World,
 }
 
 impl<'a> VisionSource<'a> {
-    /// The scheduled `frames` at `stamps`, matched by `front_end`.
-    pub fn new(frames: FrameReader, front_end: FrontEnd<'a>, stamps: Vec<i64>) -> Self {
+    /// The scheduled `frames` at `stamps`, matched by `front_end` against `world`.
+    pub fn new(
+        frames: FrameReader,
+        front_end: FrontEnd<'a>,
+        stamps: Vec<i64>,
+        world: &'a World,
+    ) -> Self {
         Self {
             frames,
             front_end,
             stamps,
+            world,
         }
     }
 }
@@ -125,6 +133,20 @@ impl ObservationSource for VisionSource<'_> {
     fn skip(&mut self, stamp_ns: i64) {
         // The reader reads every scheduled frame in order: the dropped one is taken off it.
         let _ = self.frames.next(stamp_ns);
+    }
+
+    fn world_memory(&self) -> serde_json::Value {
+        let paging = self.world.imagery.paging_stats();
+        let device = self.front_end.imagery_on_device();
+        serde_json::json!({
+            "budget_mib": self.world.imagery.budget_bytes().map(|b| b as f64 / 1048576.0),
+            "pages_read": paging.reads,
+            "pages_dropped": paging.evictions,
+            "peak_paged_mib": paging.peak_bytes as f64 / 1048576.0,
+            "device_imagery_mib": device.bytes as f64 / 1048576.0,
+            "device_window_uploads": device.window_uploads,
+            "device_windowed_layers": device.windowed_layers,
+        })
     }
 }
 
@@ -376,6 +398,10 @@ impl UpdateStrategy for TightStrategy<'_> {
 
     fn clock(&self) -> Option<&StageClock> {
         Some(&self.clock)
+    }
+
+    fn world_memory(&self) -> serde_json::Value {
+        self.source.world_memory()
     }
 
     fn update_options(&self) -> serde_json::Value {

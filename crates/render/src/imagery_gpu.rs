@@ -71,16 +71,14 @@ pub(crate) fn plan(
             plans.push(Plan::Whole);
             continue;
         }
-        // Half the share to the window (the most tiles a side that fit it, at least two where
-        // the layer has two), half to the coarse whole.
+        // The window: 2 x 2 tiles (fewer where the layer has fewer), which hold the ground
+        // at least half a tile around the views' ground point wherever it is; the coarse whole:
+        // the first level no wider than the window. Both as the views need them, not as the
+        // budget allows, so that the device holds the same for a world of any size; each
+        // within half the layer's share.
         let tile = rg8_bytes(side, side);
         let fits = |w: usize, h: usize| w * h * tile <= share / 2 && w.max(h) * side <= max_side;
-        let most = columns.max(rows);
-        let mut w = most.min(2);
-        while w < most && fits((w + 1).min(columns), (w + 1).min(rows)) {
-            w += 1;
-        }
-        let window = [w.min(columns), w.min(rows)];
+        let window = [columns.min(2), rows.min(2)];
         if !fits(window[0], window[1]) {
             return Err(RenderError::Size(format!(
                 "imagery layer {k}: a window of {} x {} tiles of {side} texels needs {} MiB, more than a layer's share of the memory budget ({} MiB); raise --world-memory-mb",
@@ -91,10 +89,11 @@ pub(crate) fn plan(
             )));
         }
         let levels = layer.levels.len();
+        let window_side = window[0].max(window[1]) * side;
         let coarse_level = (1..levels)
             .find(|&l| {
                 let [w, h] = [whole[0] >> l, whole[1] >> l];
-                w.max(h) <= max_side && rg8_bytes(w, h) <= share / 2
+                w.max(h) <= max_side.min(window_side) && rg8_bytes(w, h) <= share / 2
             })
             .unwrap_or(levels - 1);
         plans.push(Plan::Windowed {
@@ -184,6 +183,17 @@ fn write_tile(
     }
 }
 
+/// Submit the uploads written so far and wait for them: each tile's staging copy is freed
+/// before the next tile's is made, so uploading a layer takes one tile of host memory beyond
+/// the textures, not a layer's (which a software device would hold twice at its peak).
+fn flush_uploads(device: &wgpu::Device, queue: &wgpu::Queue) -> Result<(), RenderError> {
+    queue.submit([]);
+    device
+        .poll(wgpu::PollType::wait_indefinitely())
+        .map(|_| ())
+        .map_err(|e| RenderError::Device(format!("uploading imagery: {e}")))
+}
+
 fn rg8_texture(
     device: &wgpu::Device,
     label: &str,
@@ -207,22 +217,28 @@ fn rg8_texture(
     })
 }
 
-/// Layer `k`'s tile `index`, checked to halve as a mip chain of the layer's levels does.
+/// Layer `k`'s tile `index` from level `first_level` on, read for the upload (not kept in the
+/// world's memory), checked to halve as a mip chain of the layer's levels does.
 fn checked_tile(
     imagery: &Imagery,
     layer: &ImageryLayer,
     k: usize,
     index: usize,
+    first_level: usize,
 ) -> Result<std::sync::Arc<TileLevels>, RenderError> {
     let (side, levels) = (layer.tile_texels, layer.levels.len());
     imagery
-        .tile(k, index)?
+        .read_levels(k, index, first_level)?
         .filter(|tile| {
             tile.len() == levels
-                && tile.iter().enumerate().all(|(level, (g, c))| {
-                    let n = (side >> level).max(1);
-                    g.len() == n * n && c.len() == n * n
-                })
+                && tile
+                    .iter()
+                    .enumerate()
+                    .skip(first_level)
+                    .all(|(level, (g, c))| {
+                        let n = (side >> level).max(1);
+                        g.len() == n * n && c.len() == n * n
+                    })
         })
         .ok_or_else(|| {
             RenderError::Size(format!(
@@ -293,9 +309,10 @@ impl DeviceImagery {
             );
             device_bytes += rg8_bytes(width as usize, height as usize);
             for index in 0..columns * rows {
-                let tile = checked_tile(imagery, layer, k, index)?;
+                let tile = checked_tile(imagery, layer, k, index, first_level)?;
                 let place = [(index % columns) as u32, (index / columns) as u32];
                 write_tile(queue, &texture, &tile, side, place, first_level);
+                flush_uploads(device, queue)?;
             }
             views.push(texture.create_view(&Default::default()));
         }
@@ -319,6 +336,7 @@ impl DeviceImagery {
     /// uploading its tiles where it moves.
     pub fn place_windows(
         &mut self,
+        device: &wgpu::Device,
         queue: &wgpu::Queue,
         centre_ne_m: [f64; 2],
     ) -> Result<(), RenderError> {
@@ -340,7 +358,7 @@ impl DeviceImagery {
             for row in 0..window.tiles[1] {
                 for column in 0..window.tiles[0] {
                     let index = (origin[1] + row) * layer.tiles[0] + origin[0] + column;
-                    let tile = checked_tile(&self.imagery, layer, window.layer, index)?;
+                    let tile = checked_tile(&self.imagery, layer, window.layer, index, 0)?;
                     write_tile(
                         queue,
                         &window.texture,
@@ -349,6 +367,7 @@ impl DeviceImagery {
                         [column as u32, row as u32],
                         0,
                     );
+                    flush_uploads(device, queue)?;
                     self.window_uploads += 1;
                 }
             }
@@ -422,30 +441,43 @@ mod tests {
     }
 
     /// A layer within its share and the adapter's side stays whole; a larger one is windowed
-    /// with the most tiles its half share holds and the first coarse level its other half
-    /// holds; one whose smallest window does not fit is refused with the budget to raise, and
+    /// with 2 x 2 tiles and the first coarse level no wider than the window, whatever the
+    /// budget beyond it; one whose window does not fit is refused with the budget to raise, and
     /// so are more textures than the shader nests (three layers whole and one windowed, within
     /// 400 MiB: a share of 100 MiB each).
     #[test]
     fn layers_are_whole_or_windowed_as_the_budget_and_the_adapter_allow() {
         let mib = 1 << 20;
-        // 16 x 16 tiles of 2,048: 1,365 MiB whole.
+        // 16 x 16 tiles of 2,048: 1,365 MiB whole, wider than the adapter. A window of 2 x 2
+        // (4,096 a side, 43 MiB) over level 3 (4,096 a side, 43 MiB), in a large budget or in
+        // a share just over both.
         let big = layer(2048, [16, 16]);
+        for budget in [4096, 512, 90] {
+            assert_eq!(
+                plan(std::slice::from_ref(&big), 16_384, budget * mib).expect("fits"),
+                [Plan::Windowed {
+                    tiles: [2, 2],
+                    coarse_level: 3,
+                }],
+                "{budget} MiB"
+            );
+        }
+        // 4 x 4 tiles (171 MiB whole) in a share of 100 MiB: the window over level 1, 4,096 a
+        // side.
         assert_eq!(
-            plan(std::slice::from_ref(&big), 16_384, 4096 * mib).expect("fits"),
+            plan(&[layer(2048, [4, 4])], 16_384, 100 * mib).expect("fits"),
             [Plan::Windowed {
-                tiles: [8, 8],
+                tiles: [2, 2],
                 coarse_level: 1,
-            }],
-            "32,768 texels a side: wider than the adapter"
+            }]
         );
-        // 512 MiB: 256 for the window (22 tiles of 10.7 MiB: 4 x 4), 256 for the coarse whole
-        // (level 2: 8,192 a side, 171 MiB).
+        // A corridor of 47 x 1 tiles, 96,256 texels long: a window of 2 x 1 over level 5
+        // (3,008 texels long).
         assert_eq!(
-            plan(std::slice::from_ref(&big), 16_384, 512 * mib).expect("fits"),
+            plan(&[layer(2048, [47, 1])], 16_384, 512 * mib).expect("fits"),
             [Plan::Windowed {
-                tiles: [4, 4],
-                coarse_level: 2,
+                tiles: [2, 1],
+                coarse_level: 5,
             }]
         );
         let small = layer(2048, [1, 1]);

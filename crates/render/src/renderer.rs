@@ -573,7 +573,8 @@ impl Renderer {
             })
             .fold([0.0, 0.0], |s, g| [s[0] + g[0], s[1] + g[1]])
             .map(|s| s / poses.len() as f64);
-        self.imagery.place_windows(&self.queue, centre)?;
+        self.imagery
+            .place_windows(&self.device, &self.queue, centre)?;
         self.shader_layers = self.imagery.shader_layers();
         let [width, height] = self.camera.size;
         if self.targets.as_ref().is_none_or(|t| t.layers != layers) {

@@ -10,8 +10,9 @@ use crate::metadata::ImageryLayer;
 
 /// The largest tile side, texels (a layer of more tiles than one is cut on this grid).
 pub const MAX_TILE_TEXELS: usize = 2048;
-/// The most tiles a layer takes (the array layers every wgpu device offers).
-pub const MAX_TILES_PER_LAYER: usize = 256;
+/// The most tiles a layer takes: 64 x 64 of the largest side (the renderer holds a layer larger
+/// than its budget as a window over a coarser whole, so no texture grows with it).
+pub const MAX_TILES_PER_LAYER: usize = 4096;
 /// Pyramids stop at this side, texels.
 pub const SMALLEST_LEVEL_TEXELS: usize = 16;
 
@@ -361,7 +362,13 @@ mod tests {
         assert_eq!(tiling(1705, 2000), Some((2048, [1, 1])));
         assert_eq!(tiling(5000, 2049), Some((2048, [3, 2])));
         assert_eq!(tiling(3, 2), Some((16, [1, 1])));
-        assert_eq!(tiling(2048 * 17, 2048 * 16), None, "272 tiles");
+        assert_eq!(
+            tiling(96_000, 2_000),
+            Some((2048, [47, 1])),
+            "a corridor of 96 km at 1 m"
+        );
+        assert_eq!(tiling(2048 * 64, 2048 * 64), Some((2048, [64, 64])));
+        assert_eq!(tiling(2048 * 65, 2048 * 64), None, "4,160 tiles");
         assert_eq!(levels_per_tile(2048), 8, "2048 down to 16");
         assert_eq!(levels_per_tile(16), 1);
     }

@@ -135,6 +135,22 @@ impl Imagery {
         }
     }
 
+    /// Tile `tile` of layer `layer` from level `first_level` on (the levels before it empty),
+    /// for a copy made elsewhere (the renderer's, on the device): the held tile where it is
+    /// held, else read from the files (only those levels' sections) and not kept, so that
+    /// uploading a world does not fill the memory budget with tiles the device already holds.
+    pub fn read_levels(
+        &self,
+        layer: usize,
+        tile: usize,
+        first_level: usize,
+    ) -> Result<Option<Arc<TileLevels>>, PackageError> {
+        match &self.backing {
+            Backing::Resident(layers) => Ok(layers.get(layer).and_then(|t| t.get(tile)).cloned()),
+            Backing::Paged(pager) => pager.read_levels(layer, tile, first_level),
+        }
+    }
+
     /// Every tile of layer `layer`, read (for the simulator and tools that change or export a
     /// whole layer; a flight reads tiles one at a time).
     pub fn layer(&self, layer: usize) -> Result<LayerTiles, PackageError> {
@@ -180,6 +196,33 @@ impl PartialEq for Imagery {
 }
 
 impl Pager {
+    fn read_levels(
+        &self,
+        layer: usize,
+        tile: usize,
+        first_level: usize,
+    ) -> Result<Option<Arc<TileLevels>>, PackageError> {
+        let Some(places) = self.sections.get(layer).and_then(|t| t.get(tile)) else {
+            return Ok(None);
+        };
+        if let Some(held) = self
+            .cache
+            .held::<TileLevels>(PageKey::ImageryTile(layer, tile))
+        {
+            return Ok(Some(held));
+        }
+        let skipped = (2 * first_level).min(places.len());
+        let bytes = self.files.read(&places[skipped..])?;
+        let levels: TileLevels = (0..skipped / 2)
+            .map(|_| (Vec::new(), Vec::new()))
+            .chain(
+                (0..bytes.len() / 2)
+                    .map(|k| (bytes.get(2 * k).to_vec(), bytes.get(2 * k + 1).to_vec())),
+            )
+            .collect();
+        Ok(Some(Arc::new(levels)))
+    }
+
     fn tile(&self, layer: usize, tile: usize) -> Result<Option<Arc<TileLevels>>, PackageError> {
         let Some(places) = self.sections.get(layer).and_then(|t| t.get(tile)) else {
             return Ok(None);

@@ -309,6 +309,7 @@ pub struct PackageFile {
     path: PathBuf,
     file: std::fs::File,
     entries: Vec<IndexEntry>,
+    index_crc32: u32,
 }
 
 /// Sections closer than this in the file are read in one call: the gap costs less to read
@@ -369,7 +370,15 @@ impl PackageFile {
             path: path.to_path_buf(),
             file,
             entries,
+            index_crc32: le_u32(&header, 32),
         })
+    }
+
+    /// The CRC-32 of its section index, as its header states it (and as the index was checked
+    /// against): it covers every section's name, place, length and CRC-32, so two packages
+    /// with the same one hold the same sections (sections being checked as they are read).
+    pub fn index_crc32(&self) -> u32 {
+        self.index_crc32
     }
 
     /// The file.

@@ -80,6 +80,16 @@ impl PageCache {
         self.held.lock().unwrap_or_else(|p| p.into_inner())
     }
 
+    /// The page `key` where it is held (made the most recently used), else None.
+    pub(crate) fn held<T: Any + Send + Sync>(&self, key: PageKey) -> Option<Arc<T>> {
+        let mut held = self.lock();
+        held.clock += 1;
+        let now = held.clock;
+        let (page, _, used) = held.pages.get_mut(&key)?;
+        *used = now;
+        page.clone().downcast::<T>().ok()
+    }
+
     /// The page `key`, read by `read` (which also says its size in bytes) if it is not held;
     /// pages least recently used are dropped until the held bytes are within the budget (the
     /// page just asked for is always kept). The read runs without the lock, so readers of
@@ -89,16 +99,8 @@ impl PageCache {
         key: PageKey,
         read: impl FnOnce() -> Result<(T, usize), PackageError>,
     ) -> Result<Arc<T>, PackageError> {
-        {
-            let mut held = self.lock();
-            held.clock += 1;
-            let now = held.clock;
-            if let Some((page, _, used)) = held.pages.get_mut(&key) {
-                *used = now;
-                if let Ok(page) = page.clone().downcast::<T>() {
-                    return Ok(page);
-                }
-            }
+        if let Some(page) = self.held(key) {
+            return Ok(page);
         }
         let (value, size) = read()?;
         let page = Arc::new(value);

@@ -47,18 +47,19 @@ impl SectionFiles {
         })
     }
 
-    /// The sections of the tile packages `tiles` (each with the CRC-32 of its whole file as
-    /// the index at `index_path` states it) but those `skip` names: every name in one tile
-    /// only.
+    /// The sections of the tile packages `tiles` (each with the CRC-32 of its whole file, and
+    /// of its section index where given, as the index at `index_path` states them) but those
+    /// `skip` names: every name in one tile only. A tile whose section index is stated is
+    /// checked against it now; one whose is not, whole, when first read.
     pub fn tiles(
         index_path: &Path,
-        tiles: Vec<(PathBuf, u32)>,
+        tiles: Vec<(PathBuf, u32, Option<u32>)>,
         skip: &[&str],
     ) -> Result<Self, PackageError> {
         let mut files = Vec::with_capacity(tiles.len());
         let mut by_name: HashMap<String, SectionAt, foldhash::fast::FixedState> =
             HashMap::default();
-        for (file, (path, crc32)) in tiles.into_iter().enumerate() {
+        for (file, (path, crc32, index_crc32)) in tiles.into_iter().enumerate() {
             // A tile that does not open as a package is most likely one rewritten since the
             // index was: said so where its bytes are not those indexed.
             let package =
@@ -68,6 +69,9 @@ impl SectionFiles {
                         _ => e,
                     }
                 })?;
+            if index_crc32.is_some_and(|stated| stated != package.index_crc32()) {
+                return Err(not_indexed(&path, index_path));
+            }
             for (position, entry) in package.entries().iter().enumerate() {
                 if skip.contains(&entry.name.as_str()) {
                     continue;
@@ -84,7 +88,9 @@ impl SectionFiles {
             }
             files.push(SourceFile {
                 package,
-                stated: Some((crc32, index_path.to_path_buf())),
+                stated: index_crc32
+                    .is_none()
+                    .then(|| (crc32, index_path.to_path_buf())),
                 matched: OnceLock::new(),
             });
         }
@@ -221,7 +227,7 @@ mod tests {
         let index = dir.path().join("w.vwi");
         let files = SectionFiles::tiles(
             &index,
-            vec![(a.clone(), crc(&a)), (b.clone(), crc(&b) ^ 1)],
+            vec![(a.clone(), crc(&a), None), (b.clone(), crc(&b) ^ 1, None)],
             &["metadata"],
         )
         .expect("opens: no tile is read whole yet");
@@ -244,11 +250,26 @@ mod tests {
 
         let twice = SectionFiles::tiles(
             &index,
-            vec![(a.clone(), crc(&a)), (a.clone(), crc(&a))],
+            vec![(a.clone(), crc(&a), None), (a.clone(), crc(&a), None)],
             &["metadata"],
         )
         .expect_err("one section in two tiles")
         .to_string();
         assert!(twice.contains("comes from two tiles"), "{twice}");
+
+        // With its section index's CRC-32 stated, a tile is checked at open, unread.
+        let index_crc = |p: &Path| PackageFile::open(p).expect("tile").index_crc32();
+        let stated = |p: &Path, flip: u32| (p.to_path_buf(), 0, Some(index_crc(p) ^ flip));
+        let files = SectionFiles::tiles(&index, vec![stated(&a, 0), stated(&b, 0)], &["metadata"])
+            .expect("both as indexed");
+        let gray = find(&files, "imagery/0/0/0/gray").expect("in tile 1");
+        assert_eq!(files.read(&[gray]).expect("intact").get(0), [2; 32]);
+        let err = SectionFiles::tiles(&index, vec![stated(&a, 0), stated(&b, 1)], &["metadata"])
+            .expect_err("another build")
+            .to_string();
+        assert!(
+            err.contains("w.tile-001.vw") && err.contains("CRC-32 differs"),
+            "{err}"
+        );
     }
 }

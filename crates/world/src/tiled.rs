@@ -37,6 +37,11 @@ pub struct TileFile {
     pub file: String,
     /// CRC-32 of the whole file, as the index was written.
     pub crc32: u32,
+    /// CRC-32 of its section index, as its header states it: checked when the world opens,
+    /// instead of reading the whole file when it is first read (absent in older indexes,
+    /// whose tiles are read whole then).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub index_crc32: Option<u32>,
 }
 
 /// Whether `bytes` (a file's start) is a tile index rather than a package.
@@ -85,7 +90,7 @@ pub fn open(path: &Path, text: &[u8]) -> Result<(Vec<u8>, SectionFiles), Package
                 ),
             ));
         }
-        tiles.push((dir.join(&tile.file), tile.crc32));
+        tiles.push((dir.join(&tile.file), tile.crc32, tile.index_crc32));
     }
     let files = SectionFiles::tiles(path, tiles, &["metadata", TILE_SECTION])?;
     Ok((metadata, files))

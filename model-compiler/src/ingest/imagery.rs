@@ -18,9 +18,13 @@ use super::datum::operation_of;
 use super::gdal_io::{gdal_error, open_north_up, wgs84_transform, CrsFrom};
 use super::IngestError;
 
-/// The largest image a layer takes, texels a side (16 tiles of the largest side; the tile
-/// count is checked when the layer is tiled).
-pub const MAX_TEXELS_PER_SIDE: usize = 32_768;
+/// The largest image a layer takes, texels a side (64 tiles of the largest side, 131 km at
+/// 1 m: a corridor flight's map; the tile count is checked when the layer is tiled).
+pub const MAX_TEXELS_PER_SIDE: usize = 131_072;
+/// The largest layer a whole build resamples at once, texels a side: the resampler holds
+/// about 34 bytes a texel, so 32,768 x 32,768 takes 35 GB. A larger layer is built as tile
+/// jobs, each resampling its own tiles.
+pub const MAX_WHOLE_TEXELS_PER_SIDE: usize = 32_768;
 
 /// The image's Rec. 601 luma (band 1 alone when it has fewer than three), None at nodata, over
 /// the pixel window at `(x0, y0)` of `(w, h)`, row-major.
@@ -79,6 +83,9 @@ pub fn resample_imagery(
 ) -> Result<(Raster, [f64; 4], DatumOperation), IngestError> {
     let source = ImagerySource::open(path, crs, frame, extent_ne_m, gsd_m)?;
     let [width, height] = source.size;
+    if width > MAX_WHOLE_TEXELS_PER_SIDE || height > MAX_WHOLE_TEXELS_PER_SIDE {
+        return Err(IngestError::format(path, format!("{width}x{height} texels at {gsd_m} m: more than the {MAX_WHOLE_TEXELS_PER_SIDE} a side a whole build resamples at once; build the world as tile jobs (vworld build --tiles), or choose a larger gsd_m")));
+    }
     let image = source.resample(frame, 0..height, 0..width)?;
     if image.coverage.iter().all(|c| *c == 0) {
         return Err(IngestError::format(
@@ -231,10 +238,11 @@ impl ImagerySource {
 
 /// The union of boxes [min north, min east, max north, max east] on one texel grid of
 /// `gsd_m`, and its texels [across, down]; its size instead where it is wider than
-/// [`MAX_TEXELS_PER_SIDE`].
+/// `max_side` texels.
 pub fn union_grid(
     boxes: &[[f64; 4]],
     gsd_m: f64,
+    max_side: usize,
 ) -> Result<([f64; 4], [usize; 2]), (usize, usize)> {
     let union = boxes.iter().fold(
         [
@@ -254,7 +262,7 @@ pub fn union_grid(
     );
     let width = ((union[3] - union[1]) / gsd_m).round().max(1.0) as usize;
     let height = ((union[2] - union[0]) / gsd_m).round().max(1.0) as usize;
-    if width > MAX_TEXELS_PER_SIDE || height > MAX_TEXELS_PER_SIDE {
+    if width > max_side || height > max_side {
         return Err((width, height));
     }
     Ok((union, [width, height]))
@@ -275,11 +283,11 @@ pub type Mosaic = (Raster, [f64; 4], Vec<usize>);
 /// Sources of one texel size, each resampled onto the same grid with the box it covers
 /// [min north, min east, max north, max east], pasted onto the union of their boxes: where
 /// two overlap the earlier one's covered texels are kept. Returns the mosaic, its box, and
-/// how many texels each source gave; None when the union is wider than
-/// [`MAX_TEXELS_PER_SIDE`] (its size is returned instead).
+/// how many texels each source gave; None when the union is wider than a whole build takes,
+/// [`MAX_WHOLE_TEXELS_PER_SIDE`] (its size is returned instead).
 pub fn mosaic(pieces: &[(Raster, [f64; 4])], gsd_m: f64) -> Result<Mosaic, (usize, usize)> {
     let boxes: Vec<[f64; 4]> = pieces.iter().map(|(_, b)| *b).collect();
-    let (union, [width, height]) = union_grid(&boxes, gsd_m)?;
+    let (union, [width, height]) = union_grid(&boxes, gsd_m, MAX_WHOLE_TEXELS_PER_SIDE)?;
     let mut image = Raster {
         width,
         height,
@@ -511,14 +519,14 @@ mod tests {
 
     #[test]
     fn a_mosaic_wider_than_a_package_takes_is_refused_with_its_size() {
-        let far = MAX_TEXELS_PER_SIDE as f64 * 2.0;
+        let far = MAX_WHOLE_TEXELS_PER_SIDE as f64 * 2.0;
         let pieces = [
             (level(1, 1, 0, &[true]), [0.0, 0.0, 2.0, 2.0]),
             (level(1, 1, 0, &[true]), [0.0, far, 2.0, far + 2.0]),
         ];
         assert_eq!(
             mosaic(&pieces, 2.0).map(|_| ()),
-            Err((MAX_TEXELS_PER_SIDE + 1, 1))
+            Err((MAX_WHOLE_TEXELS_PER_SIDE + 1, 1))
         );
     }
 }

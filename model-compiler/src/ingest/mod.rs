@@ -18,7 +18,7 @@ pub use geoid::GeoidGrid;
 pub use hgt::read_hgt;
 pub use imagery::{
     mosaic, paste_uncovered, place_on_grid, resample_imagery, union_grid, ImagerySource,
-    MAX_TEXELS_PER_SIDE,
+    MAX_TEXELS_PER_SIDE, MAX_WHOLE_TEXELS_PER_SIDE,
 };
 pub use raster::read_geotiff_elevation;
 

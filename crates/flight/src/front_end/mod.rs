@@ -312,6 +312,11 @@ impl<'a> FrontEnd<'a> {
         }
     }
 
+    /// The imagery its renderer holds on the device.
+    pub fn imagery_on_device(&self) -> vanspr_render::ImageryOnDevice {
+        self.viewer.renderer.imagery_on_device()
+    }
+
     /// Whether the next frame can be tracked from this one (it matched).
     pub fn has_track_source(&self) -> bool {
         self.tracks.is_some()
