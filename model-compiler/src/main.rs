@@ -322,13 +322,18 @@ fn info(package: &Path, json: bool) -> Result<()> {
     for (k, level) in m.map_index.iter().enumerate() {
         writeln!(
             stdout,
-            "  map index   level {k}: layer {} at {} m texels, {} features in {} x {} cells of {} m; points 1-sigma {:.1} m horizontal, {:.1} m vertical",
+            "  map index   level {k}: layer {} at {} m texels, {} features in {} x {} cells of {} m{}; points 1-sigma {:.1} m horizontal, {:.1} m vertical",
             level.layer,
             level.texel_m,
             level.features,
             level.cells[0],
             level.cells[1],
             level.cell_m,
+            if level.chunk_count() > 1 {
+                format!(" ({} x {} chunks, one an imagery tile)", level.chunks[0], level.chunks[1])
+            } else {
+                String::new()
+            },
             level.sigma_h_m,
             level.sigma_v_m
         )?;
