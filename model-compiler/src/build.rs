@@ -531,8 +531,13 @@ pub fn build_share(
     // Each job describes the map index's chunks over its own imagery tiles.
     let (map_index, map_sections) = index.finish();
     sections.extend(map_sections);
-    // The lowest version that holds the world: 4 only for a map index in chunks.
-    let format_version = if map_index.iter().any(|l| l.chunk_count() > 1) {
+    // The lowest version that holds the world: 4 only for a map index in chunks or a layer
+    // of more tiles than version 3 took.
+    let format_version = if map_index.iter().any(|l| l.chunk_count() > 1)
+        || imagery_layers
+            .iter()
+            .any(|l| l.tiles[0] * l.tiles[1] > VERSION_3_MOST_TILES)
+    {
         vanspr_world::package::FORMAT_VERSION
     } else {
         3
@@ -941,6 +946,9 @@ pub fn build_package(manifest: &Path, package: &Path) -> Result<vanspr_world::Wo
     vanspr_world::package::write(package, &sections)?;
     Ok(vanspr_world::World::open(package)?)
 }
+
+/// The most tiles a layer of format version 3 holds.
+const VERSION_3_MOST_TILES: usize = 256;
 
 /// One layer: its sources of one `gsd_m` resampled onto one grid, mosaicked (the earlier
 /// listed wins) and cut into tiles with their pyramids.
