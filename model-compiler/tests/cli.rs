@@ -677,6 +677,35 @@ fn a_layer_split_across_tile_jobs_is_the_whole_layer() {
     assert!(tiled == built, "the tiled world differs from the whole");
 }
 
+/// A layer longer than a whole build resamples at once (the Napa NAIP at 4 mm: over 40,000
+/// texels a side) is refused by the whole build, naming tile jobs, before it is resampled.
+#[test]
+fn a_whole_build_refuses_a_layer_it_cannot_hold_naming_tile_jobs() {
+    let dir = tempfile::tempdir().expect("dir");
+    let text = std::fs::read_to_string(repo("worlds/napa/block.toml")).expect("manifest");
+    let tiles_dir = repo("tiles");
+    let fine = text
+        .replace("../../tiles", tiles_dir.to_str().expect("utf-8"))
+        .replacen("gsd_m = 1.0", "gsd_m = 0.004", 1);
+    let manifest = dir.path().join("huge.toml");
+    std::fs::write(&manifest, fine).expect("manifest");
+    let out = dir.path().join("huge.vw");
+    let b = vworld(&[
+        "build",
+        manifest.to_str().expect("utf-8"),
+        "-o",
+        out.to_str().expect("utf-8"),
+        "--quiet",
+    ]);
+    assert!(!b.status.success(), "a 40,000-texel layer built whole");
+    let err = stderr(&b);
+    assert!(
+        err.contains("naip.tif") && err.contains("--tiles") && err.contains("32768"),
+        "{err}"
+    );
+    assert!(!out.exists(), "nothing written");
+}
+
 /// The napa block (two levels, imagery, two objects) built as 2 x 2 tile jobs and indexed
 /// opens as the same world as built whole: every mesh, imagery tile and object, and the
 /// metadata. A tile alone is refused as not a world, a tile changed after indexing is refused
