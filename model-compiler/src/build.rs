@@ -979,15 +979,8 @@ fn imagery_layer(
     let (image, covered, given) = mosaic(&pieces, gsd_m).map_err(|(w, h)| {
         BuildError::Invalid(format!("the {gsd_m} m imagery layer spans {w}x{h} texels: more than the {MAX_WHOLE_TEXELS_PER_SIDE} a side a whole build resamples at once; build the world as tile jobs (vworld build --tiles), choose a larger gsd_m, or sources closer together"))
     })?;
-    let (tile_texels, grid, tiles) = tile_layer(&image).ok_or_else(|| {
-        BuildError::Invalid(format!(
-            "the {gsd_m} m imagery layer of {}x{} texels needs more than {} tiles of {}; choose a larger gsd_m",
-            image.width,
-            image.height,
-            vanspr_world::imagery::MAX_TILES_PER_LAYER,
-            vanspr_world::imagery::MAX_TILE_TEXELS
-        ))
-    })?;
+    let (tile_texels, grid, tiles) =
+        tile_layer(&image).ok_or_else(|| too_many_tiles(gsd_m, image.width, image.height))?;
     let layer = ImageryLayer {
         north_m: covered[2],
         west_m: covered[1],
@@ -1051,7 +1044,12 @@ fn imagery_layers(
             if index.start_layer(layer_index, &layer, worst_ce90_m(&layer)) {
                 for t in 0..tiles.len() {
                     let [rows, columns] = crate::map_index::chunk_box(&layer, t);
-                    index.describe(&layer, t, &crop(&image, rows, columns), on_step)?;
+                    let around = vanspr_world::imagery::cut(
+                        &image,
+                        [rows.start, columns.start],
+                        [columns.len(), rows.len()],
+                    );
+                    index.describe(&layer, t, &around, on_step)?;
                 }
             }
             push_imagery_tiles(sections, layer_index, tiles.into_iter().enumerate());
@@ -1079,6 +1077,16 @@ fn imagery_layers(
     Ok(LayersBuilt { layers, counts })
 }
 
+/// The error for a layer of `width` x `height` texels of `gsd_m` that takes more tiles than a
+/// layer may.
+fn too_many_tiles(gsd_m: f64, width: usize, height: usize) -> BuildError {
+    BuildError::Invalid(format!(
+        "the {gsd_m} m imagery layer of {width}x{height} texels needs more than {} tiles of {}; choose a larger gsd_m",
+        vanspr_world::imagery::MAX_TILES_PER_LAYER,
+        vanspr_world::imagery::MAX_TILE_TEXELS
+    ))
+}
+
 /// The worst CE90 a layer's sources state (or the default where one states none), metres.
 fn worst_ce90_m(layer: &ImageryLayer) -> f64 {
     layer
@@ -1086,24 +1094,6 @@ fn worst_ce90_m(layer: &ImageryLayer) -> f64 {
         .iter()
         .map(|s| s.source.ce90_m.unwrap_or(DEFAULT_IMAGERY_CE90_M))
         .fold(0.0, f64::max)
-}
-
-/// Texels `rows` x `columns` of `image`.
-fn crop(image: &Raster, rows: std::ops::Range<usize>, columns: std::ops::Range<usize>) -> Raster {
-    let mut out = Raster {
-        width: columns.len(),
-        height: rows.len(),
-        gray: Vec::with_capacity(rows.len() * columns.len()),
-        coverage: Vec::with_capacity(rows.len() * columns.len()),
-    };
-    for r in rows {
-        let row = r * image.width;
-        out.gray
-            .extend_from_slice(&image.gray[row + columns.start..row + columns.end]);
-        out.coverage
-            .extend_from_slice(&image.coverage[row + columns.start..row + columns.end]);
-    }
-    out
 }
 
 /// The imagery layers a build made: their metadata, and a tile job's counts over its own
@@ -1176,13 +1166,8 @@ fn imagery_layer_share(
     let (union, [width, height]) = crate::ingest::union_grid(&boxes, gsd_m, MAX_TEXELS_PER_SIDE).map_err(|(w, h)| {
         BuildError::Invalid(format!("the {gsd_m} m imagery layer spans {w}x{h} texels: more than {MAX_TEXELS_PER_SIDE} a side; choose a larger gsd_m or sources closer together"))
     })?;
-    let (side, grid) = vanspr_world::imagery::tiling(width, height).ok_or_else(|| {
-        BuildError::Invalid(format!(
-            "the {gsd_m} m imagery layer of {width}x{height} texels needs more than {} tiles of {}; choose a larger gsd_m",
-            vanspr_world::imagery::MAX_TILES_PER_LAYER,
-            vanspr_world::imagery::MAX_TILE_TEXELS
-        ))
-    })?;
+    let (side, grid) = vanspr_world::imagery::tiling(width, height)
+        .ok_or_else(|| too_many_tiles(gsd_m, width, height))?;
     let levels = vanspr_world::imagery::levels_per_tile(side);
     let layer = ImageryLayer {
         north_m: union[2],
@@ -1224,14 +1209,27 @@ fn imagery_layer_share(
         } else {
             core.clone()
         };
-        let blank = |width: usize, height: usize| Raster {
-            width,
-            height,
-            gray: vec![0; width * height],
-            coverage: vec![0; width * height],
+        let (box_width, box_height) = (box_columns.len(), box_rows.len());
+        let mut around = Raster {
+            width: box_width,
+            height: box_height,
+            gray: vec![0; box_width * box_height],
+            coverage: vec![0; box_width * box_height],
         };
-        let mut finest = blank(side, side);
-        let mut around = blank(box_columns.len(), box_rows.len());
+        // The tile within the box: each source's texels there are counted as the whole layer
+        // counts them, the texels it newly covers (an earlier source wins).
+        let tile_in_box = [row0 - box_rows.start, col0 - box_columns.start];
+        let covered_in_tile = |r: &Raster| {
+            (tile_in_box[0]..tile_in_box[0] + core[0].len())
+                .map(|row| {
+                    let start = row * r.width + tile_in_box[1];
+                    r.coverage[start..start + core[1].len()]
+                        .iter()
+                        .filter(|c| **c == 255)
+                        .count()
+                })
+                .sum::<usize>()
+        };
         for (i, (source, b)) in opened.iter().zip(&boxes).enumerate() {
             // The source's box on the layer's grid, as the mosaic places it.
             let (top, left) = crate::ingest::place_on_grid(union, *b, gsd_m);
@@ -1246,6 +1244,7 @@ fn imagery_layer_share(
                 rows.start - top..rows.end - top,
                 columns.start - left..columns.end - left,
             )?;
+            let before = covered_in_tile(&around);
             crate::ingest::paste_uncovered(
                 &mut around,
                 (
@@ -1254,25 +1253,9 @@ fn imagery_layer_share(
                 ),
                 &piece,
             );
-            // Its part within the tile, counted as the whole layer counts it.
-            let (in_rows, in_columns) = (
-                rows.start.max(core[0].start)..rows.end.min(core[0].end),
-                columns.start.max(core[1].start)..columns.end.min(core[1].end),
-            );
-            if in_rows.is_empty() || in_columns.is_empty() {
-                continue;
-            }
-            let inside = crop(
-                &piece,
-                in_rows.start - rows.start..in_rows.end - rows.start,
-                in_columns.start - columns.start..in_columns.end - columns.start,
-            );
-            counts.given[i] += crate::ingest::paste_uncovered(
-                &mut finest,
-                (in_rows.start - row0, in_columns.start - col0),
-                &inside,
-            );
+            counts.given[i] += covered_in_tile(&around) - before;
         }
+        let finest = vanspr_world::imagery::cut(&around, tile_in_box, [side, side]);
         if described {
             index.describe(&layer, t, &around, on_step)?;
         }

@@ -96,7 +96,29 @@ fn metadata_of(sections: &[Section]) -> Result<Metadata, BuildError> {
         .find(|s| s.name == "metadata")
         .map(|s| s.bytes.as_slice())
         .ok_or_else(|| BuildError::Invalid("a build without metadata".into()))?;
+    parse_metadata(bytes)
+}
+
+fn parse_metadata(bytes: &[u8]) -> Result<Metadata, BuildError> {
     serde_json::from_slice(bytes).map_err(|e| BuildError::Invalid(format!("metadata: {e}")))
+}
+
+/// Tile package `path`'s `tile` and `metadata` sections, read alone (a tile's imagery is most
+/// of its bytes, and the index needs none of it), and the package, opened.
+fn tile_sections(
+    path: &Path,
+) -> Result<(TileSection, Metadata, vanspr_world::package::PackageFile), BuildError> {
+    let package = vanspr_world::package::PackageFile::open(path)?;
+    let position = |name: &str| package.entries().iter().position(|e| e.name == name);
+    let not_a_tile = || BuildError::Invalid(format!("{}: not a tile package", path.display()));
+    let places = [
+        position(vanspr_world::tiled::TILE_SECTION).ok_or_else(not_a_tile)?,
+        position("metadata").ok_or_else(not_a_tile)?,
+    ];
+    let bytes = package.read_sections(&places)?;
+    let tile: TileSection = serde_json::from_slice(bytes.get(0)).map_err(|_| not_a_tile())?;
+    let metadata = parse_metadata(bytes.get(1))?;
+    Ok((tile, metadata, package))
 }
 
 /// Assemble the index of the `grid` x `grid` tiles of world `name` in `dir` into
@@ -113,15 +135,7 @@ pub fn write_index(dir: &Path, name: &str, grid: usize) -> Result<PathBuf, Build
     let mut tiles = Vec::new();
     for k in 0..grid * grid {
         let path = tile_path(dir, name, k);
-        let bytes = vanspr_files::read_regular(&path).map_err(BuildError::read(&path))?;
-        let sections = vanspr_world::package::decode(&path, &bytes)?;
-        let tile: TileSection = sections
-            .iter()
-            .find(|s| s.name == vanspr_world::tiled::TILE_SECTION)
-            .and_then(|s| serde_json::from_slice(&s.bytes).ok())
-            .ok_or_else(|| {
-                BuildError::Invalid(format!("{}: not a tile package", path.display()))
-            })?;
+        let (tile, mut metadata, package) = tile_sections(&path)?;
         if tile.format != TILE_FORMAT || tile.grid != grid || tile.tile != k {
             return Err(BuildError::Invalid(format!(
                 "{}: tile {} of a {} x {} grid ({}), expected tile {k} of {grid} x {grid}",
@@ -132,7 +146,6 @@ pub fn write_index(dir: &Path, name: &str, grid: usize) -> Result<PathBuf, Build
                 tile.format
             )));
         }
-        let mut metadata = metadata_of(&sections)?;
         if metadata.terrain.len() != tile.terrain_indices.len() {
             return Err(BuildError::Invalid(format!(
                 "{}: {} terrain tiles listed, {} indexed",
@@ -203,8 +216,8 @@ pub fn write_index(dir: &Path, name: &str, grid: usize) -> Result<PathBuf, Build
                 .file_name()
                 .map(|n| n.to_string_lossy().into_owned())
                 .unwrap_or_default(),
-            crc32: crc32fast::hash(&bytes),
-            index_crc32: Some(vanspr_world::package::PackageFile::open(&path)?.index_crc32()),
+            crc32: vanspr_files::crc32_of_regular(&path).map_err(BuildError::read(&path))?,
+            index_crc32: Some(package.index_crc32()),
         });
     }
     let mut metadata = whole.ok_or_else(|| BuildError::Invalid("no tiles".into()))?;

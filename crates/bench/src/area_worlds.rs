@@ -14,10 +14,7 @@ use anyhow::{Context, Result};
 use serde_json::json;
 
 use crate::live::{fly, summary};
-
-const VWORLD: &str = "target/release/vworld";
-/// Two folders deep, as `worlds/range`, so that the range manifest's `../../tiles` paths hold.
-const DIR: &str = "build/bench-scale";
+use crate::scale::{timed_vworld, DIR};
 
 /// The base image's size (pixels), pixel (m) and north-west corner (UTM 32N), as GDAL reads
 /// `tiles/nd-naip-5m/base.tif`; checked against the file before it is used.
@@ -163,25 +160,6 @@ fn area_world(name: &str, area: BoxKm) -> Result<AreaWorld> {
     })
 }
 
-/// Peak memory (MiB) and wall time (s) of one command through GNU time.
-fn timed(args: &[&str]) -> Result<(f64, f64)> {
-    let output = std::process::Command::new("/usr/bin/time")
-        .args(["-f", "%M %e", VWORLD])
-        .args(args)
-        .output()
-        .context("/usr/bin/time (Debian's time package)")?;
-    anyhow::ensure!(
-        output.status.success(),
-        "vworld {args:?} failed: {}",
-        String::from_utf8_lossy(&output.stderr)
-    );
-    let text = String::from_utf8_lossy(&output.stderr);
-    let mut fields = text.lines().last().unwrap_or("").split_whitespace();
-    let kib: f64 = fields.next().unwrap_or("").parse()?;
-    let seconds: f64 = fields.next().unwrap_or("").parse()?;
-    Ok((kib / 1024.0, seconds))
-}
-
 /// Every tile job of `world`, two at a time (the machine's two cores), then its index: the
 /// jobs' largest peak memory and their total time, and the index's time.
 fn build_as_tiles(world: &AreaWorld, out: &str) -> Result<(f64, f64, f64, f64)> {
@@ -197,7 +175,7 @@ fn build_as_tiles(world: &AreaWorld, out: &str) -> Result<(f64, f64, f64, f64)> 
                     break;
                 }
                 let tile = k.to_string();
-                let r = timed(&[
+                let r = timed_vworld(&[
                     "build",
                     &world.manifest,
                     "--tiles",
@@ -221,7 +199,7 @@ fn build_as_tiles(world: &AreaWorld, out: &str) -> Result<(f64, f64, f64, f64)> 
         total += s;
         largest_time = largest_time.max(s);
     }
-    let (_, index_s) = timed(&[
+    let (_, index_s) = timed_vworld(&[
         "build",
         &world.manifest,
         "--tiles",
@@ -262,7 +240,7 @@ pub fn run_areas(log: &str) -> Result<serde_json::Value> {
             .whole_fits
             .then(|| {
                 let path = format!("{DIR}/{}.vw", world.name);
-                timed(&["build", &world.manifest, "-o", &path, "--quiet"]).map(|t| (path, t))
+                timed_vworld(&["build", &world.manifest, "-o", &path, "--quiet"]).map(|t| (path, t))
             })
             .transpose()?;
         let km2 = world.area_km2;

@@ -7,13 +7,15 @@
 
 use std::path::Path;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use serde_json::json;
 
 use crate::live::{demo_run, fly, run, summary};
 
-const VWORLD: &str = "target/release/vworld";
-const DIR: &str = "build/bench-scale";
+pub(crate) const VWORLD: &str = "target/release/vworld";
+/// Two folders deep, as `worlds/range`, so that the range manifest's `../../tiles` paths hold
+/// in the manifests the bench writes here.
+pub(crate) const DIR: &str = "build/bench-scale";
 
 /// The range world's manifest with its 1 m inset resampled at 0.25 m, written beside the
 /// bench's outputs (two folders deep, as `worlds/range`, so its source paths hold).
@@ -31,26 +33,36 @@ fn fine_manifest() -> Result<String> {
     Ok(path)
 }
 
-/// Peak memory (MiB) and time (s) of one `vworld` tile job, through GNU time; None where it is
-/// not installed.
-fn tile_job(manifest: &str, tile: usize, out: &str) -> Result<Option<(f64, f64)>> {
-    let time = Path::new("/usr/bin/time");
-    if !time.exists() {
-        return Ok(None);
-    }
-    let output = std::process::Command::new(time)
-        .args(["-f", "%M %e", VWORLD, "build", manifest, "--tiles", "4"])
-        .args(["--tile", &tile.to_string(), "-o", out, "--quiet"])
-        .output()?;
+/// Peak memory (MiB) and wall time (s) of `vworld args`, through GNU time.
+pub(crate) fn timed_vworld(args: &[&str]) -> Result<(f64, f64)> {
+    let output = std::process::Command::new("/usr/bin/time")
+        .args(["-f", "%M %e", VWORLD])
+        .args(args)
+        .output()
+        .context("/usr/bin/time (Debian's time package)")?;
     anyhow::ensure!(
         output.status.success(),
-        "tile job {tile} of {manifest} failed"
+        "vworld {args:?} failed: {}",
+        String::from_utf8_lossy(&output.stderr)
     );
     let text = String::from_utf8_lossy(&output.stderr);
     let mut fields = text.lines().last().unwrap_or("").split_whitespace();
     let kib: f64 = fields.next().unwrap_or("").parse()?;
     let seconds: f64 = fields.next().unwrap_or("").parse()?;
-    Ok(Some((kib / 1024.0, seconds)))
+    Ok((kib / 1024.0, seconds))
+}
+
+/// Peak memory (MiB) and time (s) of one `vworld` tile job of 16; None where GNU time is not
+/// installed.
+fn tile_job(manifest: &str, tile: usize, out: &str) -> Result<Option<(f64, f64)>> {
+    if !Path::new("/usr/bin/time").exists() {
+        return Ok(None);
+    }
+    let tile = tile.to_string();
+    let args = [
+        "build", manifest, "--tiles", "4", "--tile", &tile, "-o", out, "--quiet",
+    ];
+    timed_vworld(&args).map(Some)
 }
 
 /// Tile jobs 0 (which also builds the map index, from each layer whole) and 5 of 16 of the

@@ -76,20 +76,19 @@ pub(crate) fn plan(
         // the first level no wider than the window. Both as the views need them, not as the
         // budget allows, so that the device holds the same for a world of any size; each
         // within half the layer's share.
-        let tile = rg8_bytes(side, side);
-        let fits = |w: usize, h: usize| w * h * tile <= share / 2 && w.max(h) * side <= max_side;
         let window = [columns.min(2), rows.min(2)];
-        if !fits(window[0], window[1]) {
+        let window_bytes = window[0] * window[1] * rg8_bytes(side, side);
+        let window_side = window[0].max(window[1]) * side;
+        if window_bytes > share / 2 || window_side > max_side {
             return Err(RenderError::Size(format!(
                 "imagery layer {k}: a window of {} x {} tiles of {side} texels needs {} MiB, more than a layer's share of the memory budget ({} MiB); raise --world-memory-mb",
                 window[0],
                 window[1],
-                (window[0] * window[1] * tile) >> 20,
+                window_bytes >> 20,
                 share >> 20
             )));
         }
         let levels = layer.levels.len();
-        let window_side = window[0].max(window[1]) * side;
         let coarse_level = (1..levels)
             .find(|&l| {
                 let [w, h] = [whole[0] >> l, whole[1] >> l];

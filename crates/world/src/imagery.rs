@@ -79,33 +79,34 @@ pub fn downsample(level: &Raster) -> Raster {
     }
 }
 
+/// The `width` x `height` texels of `image` from its texel (`row0`, `column0`) on; texels
+/// beyond the image are uncovered.
+pub fn cut(image: &Raster, [row0, column0]: [usize; 2], [width, height]: [usize; 2]) -> Raster {
+    let mut out = Raster {
+        width,
+        height,
+        gray: vec![0; width * height],
+        coverage: vec![0; width * height],
+    };
+    let n = width.min(image.width.saturating_sub(column0));
+    for r in 0..height.min(image.height.saturating_sub(row0)) {
+        let (from, to) = ((row0 + r) * image.width + column0, r * width);
+        out.gray[to..to + n].copy_from_slice(&image.gray[from..from + n]);
+        out.coverage[to..to + n].copy_from_slice(&image.coverage[from..from + n]);
+    }
+    out
+}
+
 /// Cut `image` into the tiles of [`tiling`] (texels beyond the image uncovered) and give each
 /// its pyramid. Returns the tile side, the grid and the tiles; None when too many tiles.
 pub fn tile_layer(image: &Raster) -> Option<(usize, [usize; 2], LayerTiles)> {
     let (side, [columns, rows]) = tiling(image.width, image.height)?;
-    let mut tiles = Vec::with_capacity(columns * rows);
-    for row in 0..rows {
-        for column in 0..columns {
-            let mut finest = Raster {
-                width: side,
-                height: side,
-                gray: vec![0; side * side],
-                coverage: vec![0; side * side],
-            };
-            for r in 0..side {
-                let y = row * side + r;
-                if y >= image.height {
-                    break;
-                }
-                let x0 = column * side;
-                let n = side.min(image.width.saturating_sub(x0));
-                let (from, to) = (y * image.width + x0, r * side);
-                finest.gray[to..to + n].copy_from_slice(&image.gray[from..from + n]);
-                finest.coverage[to..to + n].copy_from_slice(&image.coverage[from..from + n]);
-            }
-            tiles.push(tile_pyramid(finest));
-        }
-    }
+    let tiles = (0..rows * columns)
+        .map(|t| {
+            let at = [(t / columns) * side, (t % columns) * side];
+            tile_pyramid(cut(image, at, [side, side]))
+        })
+        .collect();
     Some((side, [columns, rows], tiles))
 }
 

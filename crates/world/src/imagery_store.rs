@@ -3,7 +3,6 @@
 //! are needed and kept within a memory budget, the least recently used tile out first.
 //! A paged tile's sections are checked against their CRC-32s when it is read.
 
-use std::collections::HashMap;
 use std::sync::Arc;
 
 use crate::imagery::LayerTiles;
@@ -57,22 +56,15 @@ impl Imagery {
     }
 
     /// The tiles of `layers` paged from `files` into `cache`. Refuses, naming `files`'
-    /// package, a tile section missing or of a size its layer does not state.
+    /// package, a tile section missing or of a size its layer does not state; `find` gives a
+    /// paged section's place by name.
     pub(crate) fn paged(
         files: Arc<SectionFiles>,
         layers: &[ImageryLayer],
         cache: Arc<PageCache>,
+        find: &dyn Fn(&str) -> Option<SectionAt>,
         corrupt: impl Fn(String) -> PackageError,
     ) -> Result<Self, PackageError> {
-        // The imagery's sections by name, found in one pass over the index.
-        let mut imagery: HashMap<&str, SectionAt> = HashMap::new();
-        for (name, at) in files.names() {
-            if name.starts_with("imagery/") && imagery.insert(name, at).is_some() {
-                return Err(corrupt(format!(
-                    "section {name:?} appears twice in the index"
-                )));
-            }
-        }
         let mut sections = Vec::with_capacity(layers.len());
         for (index, layer) in layers.iter().enumerate() {
             let side = layer.tile_texels;
@@ -84,8 +76,7 @@ impl Imagery {
                     let prefix = format!("imagery/{index}/{tile}/{k}");
                     let texels = ((side >> k) * (side >> k)) as u64;
                     for part in ["gray", "coverage"] {
-                        let at = *imagery
-                            .get(format!("{prefix}/{part}").as_str())
+                        let at = find(&format!("{prefix}/{part}"))
                             .ok_or_else(|| corrupt(format!("{prefix} has no {part} section")))?;
                         if files.len_of(at) != texels {
                             return Err(corrupt(format!(

@@ -1,5 +1,6 @@
 //! Reading a package back as a world: the metadata and each level's mesh, validated.
 
+use std::collections::HashMap;
 use std::path::Path;
 
 use std::sync::Arc;
@@ -10,7 +11,7 @@ use crate::map_index::{MapChunk, MapLevel};
 use crate::metadata::{ImageryLayer, LayerSource, LodInfo, Metadata, MAX_IMAGERY_LAYERS};
 use crate::package::{self, PackageError, SectionRef, Sections};
 use crate::page_cache::{PageCache, DEFAULT_WORLD_MEMORY_BYTES};
-use crate::section_files::SectionFiles;
+use crate::section_files::{SectionAt, SectionFiles};
 
 /// One level of the terrain: f32 NED offsets from the level's centre, and counter-clockwise
 /// triangles.
@@ -198,11 +199,19 @@ impl World {
             (SectionFiles::package(path)?, None)
         };
         let files = Arc::new(files);
-        let eager: Vec<(&str, _)> = files
-            .names()
-            .into_iter()
-            .filter(|(name, _)| !is_paged_section(name))
-            .collect();
+        // One pass over the names: those read now, and those paged, by name.
+        let mut eager: Vec<(&str, SectionAt)> = Vec::new();
+        let mut places: HashMap<&str, SectionAt> = HashMap::new();
+        for (name, at) in files.names() {
+            if !is_paged_section(name) {
+                eager.push((name, at));
+            } else if places.insert(name, at).is_some() {
+                return Err(PackageError::Corrupt {
+                    path: path.to_path_buf(),
+                    message: format!("section {name:?} appears twice in the index"),
+                });
+            }
+        }
         let bytes = files.read(&eager.iter().map(|(_, at)| *at).collect::<Vec<_>>())?;
         let mut refs: Vec<SectionRef> = index_metadata
             .iter()
@@ -222,7 +231,11 @@ impl World {
         Self::from_sections(
             path,
             sections,
-            Some((files.clone(), options.memory_budget_bytes)),
+            Some(PagedFrom {
+                files: files.clone(),
+                places: &places,
+                budget_bytes: options.memory_budget_bytes,
+            }),
         )
     }
 
@@ -236,7 +249,7 @@ impl World {
     fn from_sections(
         path: &Path,
         sections: Sections,
-        paged: Option<(Arc<SectionFiles>, usize)>,
+        paged: Option<PagedFrom>,
     ) -> Result<Self, PackageError> {
         let package = Contents {
             path,
@@ -259,7 +272,9 @@ impl World {
             )));
         }
         // One cache for what is paged, imagery and map index alike: one memory budget.
-        let paged = paged.map(|(files, budget)| (files, Arc::new(PageCache::new(budget))));
+        let cache = paged
+            .as_ref()
+            .map(|p| Arc::new(PageCache::new(p.budget_bytes)));
         let imagery = match metadata.imagery.take() {
             Some(v1) if metadata.format_version == 1 => {
                 let (layer, layer_tiles) = package.version_1_imagery(v1)?;
@@ -274,20 +289,21 @@ impl World {
             }
             None => {
                 package.check_imagery_layers(&metadata.imagery_layers)?;
-                match &paged {
-                    Some((files, cache)) => Imagery::paged(
-                        files.clone(),
+                match (&paged, &cache) {
+                    (Some(p), Some(cache)) => Imagery::paged(
+                        p.files.clone(),
                         &metadata.imagery_layers,
                         cache.clone(),
+                        &|name| p.find(name),
                         |why| package.corrupt(why),
                     )?,
-                    None => Imagery::resident(package.imagery_layers(&metadata.imagery_layers)?),
+                    _ => Imagery::resident(package.imagery_layers(&metadata.imagery_layers)?),
                 }
             }
         };
         let objects = tiles.split_off(metadata.terrain.len());
         let object_textures = package.object_textures(&metadata, &objects)?;
-        let map_index = package.map_index(&metadata, paged.as_ref())?;
+        let map_index = package.map_index(&metadata, paged.as_ref().zip(cache.as_ref()))?;
         Ok(Self {
             metadata,
             tiles,
@@ -296,6 +312,21 @@ impl World {
             object_textures,
             map_index,
         })
+    }
+}
+
+/// Where a world opened from files pages from: its files, the paged sections' places by name
+/// (found in the one pass over the names that also picks what is read at open), and the
+/// memory budget.
+struct PagedFrom<'a> {
+    files: Arc<SectionFiles>,
+    places: &'a HashMap<&'a str, SectionAt>,
+    budget_bytes: usize,
+}
+
+impl PagedFrom<'_> {
+    fn find(&self, name: &str) -> Option<SectionAt> {
+        self.places.get(name).copied()
     }
 }
 
@@ -356,7 +387,7 @@ impl Contents<'_, '_> {
     fn map_index(
         &self,
         metadata: &Metadata,
-        paged: Option<&(Arc<SectionFiles>, Arc<PageCache>)>,
+        paged: Option<(&PagedFrom, &Arc<PageCache>)>,
     ) -> Result<Vec<MapLevel>, PackageError> {
         for (k, info) in metadata.map_index.iter().enumerate() {
             info.check(k).map_err(|why| self.corrupt(why))?;
@@ -368,20 +399,20 @@ impl Contents<'_, '_> {
                 )));
             }
         }
-        if let Some((files, cache)) = paged {
-            let places: std::collections::HashMap<&str, crate::section_files::SectionAt> = files
-                .names()
-                .into_iter()
-                .filter(|(name, _)| name.starts_with("map_index/"))
-                .collect();
-            let find = |name: &str| places.get(name).copied();
+        if let Some((paged, cache)) = paged {
             return metadata
                 .map_index
                 .iter()
                 .enumerate()
                 .map(|(k, info)| {
-                    MapLevel::paged(info, k, files.clone(), &find, cache.clone())
-                        .map_err(|why| self.corrupt(why))
+                    MapLevel::paged(
+                        info,
+                        k,
+                        paged.files.clone(),
+                        &|name| paged.find(name),
+                        cache.clone(),
+                    )
+                    .map_err(|why| self.corrupt(why))
                 })
                 .collect();
         }
