@@ -4,9 +4,7 @@
 use std::io::IsTerminal;
 
 use anyhow::{Context, Result};
-use vanspr_sim::{
-    simulate_run, simulate_run_with_frames, FrameSimSpec, Scenario, Suite, SUITE_FORMAT,
-};
+use vanspr_sim::{simulate_run, simulate_run_with_frames, Scenario, Suite, SUITE_FORMAT};
 
 use crate::flags::SimArgs;
 
@@ -61,7 +59,7 @@ fn suite(args: &SimArgs, text: &str) -> Result<()> {
     let runs = suite
         .runs(&world)
         .with_context(|| format!("the suite {} cannot be flown", args.scenario.display()))?;
-    let frames = FrameSimSpec::frozen();
+    let frames = suite.frame_spec();
     let selected = Suite::select(&runs, args.run.as_deref(), &args.scenario)?;
     let bar = if args.quiet || !std::io::stderr().is_terminal() {
         indicatif::ProgressBar::hidden()

@@ -11,10 +11,11 @@ use crate::ingest::{
     mosaic, raster_operation_to_wgs84, read_dted, read_geotiff_elevation, read_hgt,
     resample_imagery, Heightfield, VerticalDatum, MAX_TEXELS_PER_SIDE, MAX_WHOLE_TEXELS_PER_SIDE,
 };
+use crate::lattice::{GridAnchor, TerrainTiling};
 use crate::mesh_import::{import_mesh, ObjectMesh};
 use crate::photo_texture::{photo_texture, DEFAULT_TEXTURE_PX};
 use crate::simplify::simplify;
-use vanspr_world::imagery::{layer_levels, tile_layer, Raster};
+use vanspr_world::imagery::{layer_levels, tile_layer, Raster, MAX_TILE_TEXELS};
 use vanspr_world::metadata::{
     ImageryLayer, ImagerySource, LayerSource, LodInfo, Metadata, ObjectInfo, ObjectSpec,
     SourceInfo, MAX_IMAGERY_LAYERS,
@@ -51,6 +52,9 @@ pub struct Manifest {
     /// The map index for global capture (default: three pyramid levels of each layer).
     #[serde(default)]
     pub map_index: crate::map_index::MapIndexOptions,
+    /// Where texels, imagery tiles and terrain tiles lie (default: the world's own grids).
+    #[serde(default)]
+    pub grid: crate::lattice::GridOptions,
 }
 
 /// An object's geometry as the package takes it.
@@ -321,6 +325,7 @@ pub fn checked_manifest(text: &str) -> Result<Manifest, BuildError> {
     if m.elevation.len() != 1 {
         return Err(BuildError::Invalid(format!("{} [[elevation]] sources; manifest version 1 takes exactly one (mosaics come with imagery)", m.elevation.len())));
     }
+    m.grid.check(m.origin.is_some())?;
     let lods = &m.terrain.lod_max_error_m;
     if lods.is_empty()
         || lods.iter().any(|e| !(e.is_finite() && *e > 0.0))
@@ -489,10 +494,11 @@ pub fn build_share(
         });
     let frame = LocalTangentFrame::new(origin);
     let mut sections = Vec::new();
+    let tiling = TerrainTiling::new(&manifest.grid, &field, [origin.lat_deg(), origin.lon_deg()]);
     let terrain = terrain_levels(
         &field,
         &frame,
-        &manifest.terrain.lod_max_error_m,
+        (&manifest.terrain.lod_max_error_m, tiling),
         share,
         &mut sections,
         on_step,
@@ -510,7 +516,7 @@ pub fn build_share(
         dir,
         &manifest.imagery,
         &frame,
-        terrain.level_0_extent_ne_m,
+        (terrain.level_0_extent_ne_m, manifest.grid.anchor),
         share,
         &mut index,
         &mut sections,
@@ -582,14 +588,14 @@ struct Terrain {
     level_0_extent_ne_m: [f64; 4],
 }
 
-/// Every level of detail's tiles (those `share` owns, or all), meshed to its bound and pushed
-/// as sections; each tile's entry for the metadata, and the report's triangles and worst
-/// error per level. Level 0 (one tile) is meshed by every share, since its extent places the
-/// imagery.
+/// Every level of detail's tiles (those `share` owns, or all), cut as `tiling` cuts them,
+/// meshed to its bound and pushed as sections; each tile's entry for the metadata, and the
+/// report's triangles and worst error per level. Level 0 is meshed whole by every share,
+/// since its extent places the imagery.
 fn terrain_levels(
     field: &Heightfield,
     frame: &LocalTangentFrame,
-    bounds_m: &[f64],
+    (bounds_m, tiling): (&[f64], TerrainTiling),
     share: Option<&crate::share::Share>,
     sections: &mut Vec<Section>,
     on_step: &mut dyn FnMut(&str),
@@ -604,21 +610,24 @@ fn terrain_levels(
         },
         level_0_extent_ne_m: [0.0; 4],
     };
+    let mut level_0 = Vec::new();
     let mut first_of_level = 0;
     for (level, bound) in bounds_m.iter().enumerate() {
         on_step(&format!("meshing terrain level {level} to {bound} m"));
         let (mut level_triangles, mut level_error) = (0usize, 0.0f64);
-        let per_side = tiles_per_side(field, level);
-        let owns =
-            |row: usize, col: usize| share.is_none_or(|s| s.owns_terrain(per_side, row, col));
-        let meshed = mesh_level(field, level, *bound, &|row, col| {
+        let cuts = tiling.level(field, level, bounds_m.len());
+        let [columns, rows] = cuts.tiles();
+        let owns = |row: usize, col: usize| {
+            share.is_none_or(|s| s.owns_terrain([columns, rows], row, col))
+        };
+        let meshed = mesh_level(field, &cuts, *bound, &|row, col| {
             level == 0 || owns(row, col)
         })?;
         if share.is_some()
             && level > 0
             && meshed.len()
-                != (0..per_side * per_side)
-                    .filter(|k| owns(k / per_side, k % per_side))
+                != (0..columns * rows)
+                    .filter(|k| owns(k / columns, k % columns))
                     .count()
         {
             return Err(BuildError::Invalid(format!(
@@ -628,7 +637,7 @@ fn terrain_levels(
         for (row, col, piece, tin) in meshed {
             let index = match share {
                 None => terrain.lods.len(),
-                Some(_) => first_of_level + row * per_side + col,
+                Some(_) => first_of_level + row * columns + col,
             };
             let tile = TerrainTile {
                 piece: &piece,
@@ -640,8 +649,7 @@ fn terrain_levels(
             let mut pushed = Vec::new();
             let lod = push_terrain_tile(&mut pushed, index, frame, tile, tin);
             if level == 0 {
-                terrain.level_0_extent_ne_m =
-                    vanspr_world::metadata::level_0_extent_ne_m(std::slice::from_ref(&lod));
+                level_0.push(lod.clone());
             }
             if !owns(row, col) {
                 continue;
@@ -652,10 +660,11 @@ fn terrain_levels(
             terrain.lods.push(lod);
             terrain.indices.push(index);
         }
-        first_of_level += per_side * per_side;
+        first_of_level += columns * rows;
         terrain.report.triangles.push(level_triangles);
         terrain.report.max_error_m.push(level_error);
     }
+    terrain.level_0_extent_ne_m = vanspr_world::metadata::level_0_extent_ne_m(&level_0);
     Ok(terrain)
 }
 
@@ -717,27 +726,19 @@ fn to_ellipsoidal_heights(
     Ok(Some((name, crc)))
 }
 
-/// How many tiles a side level `level` has: 2^level, none narrower than 33 posts.
-fn tiles_per_side(field: &Heightfield, level: usize) -> usize {
-    (1usize << level.min(16))
-        .min((field.width.min(field.height) - 1) / 32)
-        .max(1)
-}
-
-/// Level `level`'s tiles (those `keep` keeps, by row and column), each meshed to `bound`: level k splits the grid into 2^k x 2^k
-/// tiles sharing their border posts, none narrower than 33 posts. Tiles are independent:
-/// they are meshed on every core, then returned in tile order (row, then column), so the
-/// package does not depend on the scheduling.
+/// Level tiles as `cuts` cuts them (those `keep` keeps, by row and column), each meshed to
+/// `bound`; neighbours share their border posts. Tiles are independent: they are meshed on
+/// every core, then returned in tile order (row, then column), so the package does not
+/// depend on the scheduling.
 fn mesh_level(
     field: &Heightfield,
-    level: usize,
+    cuts: &crate::lattice::LevelTiling,
     bound: f64,
     keep: &(dyn Fn(usize, usize) -> bool + Sync),
 ) -> Result<Vec<(usize, usize, Heightfield, crate::simplify::Tin)>, BuildError> {
-    let per_side = tiles_per_side(field, level);
-    let cut = |n: usize, i: usize| i * (n - 1) / per_side;
-    let tiles: Vec<(usize, usize)> = (0..per_side)
-        .flat_map(|row| (0..per_side).map(move |col| (row, col)))
+    let [columns, rows] = cuts.tiles();
+    let tiles: Vec<(usize, usize)> = (0..rows)
+        .flat_map(|row| (0..columns).map(move |col| (row, col)))
         .filter(|&(row, col)| keep(row, col))
         .collect();
     if tiles.is_empty() {
@@ -755,13 +756,8 @@ fn mesh_level(
                     chunk
                         .iter()
                         .filter_map(|&(row, col)| {
-                            let (r0, r1, c0, c1) = (
-                                cut(field.height, row),
-                                cut(field.height, row + 1),
-                                cut(field.width, col),
-                                cut(field.width, col + 1),
-                            );
-                            let piece = field.crop(r0, c0, r1 - r0 + 1, c1 - c0 + 1)?;
+                            let [r0, c0, height, width] = cuts.posts(row, col);
+                            let piece = field.crop(r0, c0, height, width)?;
                             let tin = simplify(&piece, bound);
                             Some((row, col, piece, tin))
                         })
@@ -956,10 +952,11 @@ fn imagery_layer(
     dir: &Path,
     members: &[&ImagerySource],
     frame: &LocalTangentFrame,
-    extent_ne_m: [f64; 4],
+    (extent_ne_m, anchor): ([f64; 4], GridAnchor),
     gsd_m: f64,
     on_step: &mut dyn FnMut(&str),
 ) -> Result<(ImageryLayer, vanspr_world::imagery::LayerTiles, Raster), BuildError> {
+    let extent_ne_m = crate::lattice::imagery_extent(anchor, extent_ne_m, gsd_m);
     let mut pieces = Vec::new();
     let mut checksums = Vec::new();
     let mut operations = Vec::new();
@@ -976,7 +973,8 @@ fn imagery_layer(
         operations.push(to_wgs84);
         checksums.push(vanspr_files::crc32_of_regular(&path).map_err(BuildError::read(&path))?);
     }
-    let (image, covered, given) = mosaic(&pieces, gsd_m).map_err(|(w, h)| {
+    let grow = |b| crate::lattice::layer_box(anchor, b, gsd_m, MAX_TILE_TEXELS);
+    let (image, covered, given) = mosaic(&pieces, gsd_m, &grow).map_err(|(w, h)| {
         BuildError::Invalid(format!("the {gsd_m} m imagery layer spans {w}x{h} texels: more than the {MAX_WHOLE_TEXELS_PER_SIDE} a side a whole build resamples at once; build the world as tile jobs (vworld build --tiles), choose a larger gsd_m, or sources closer together"))
     })?;
     let (tile_texels, grid, tiles) =
@@ -1016,7 +1014,7 @@ fn imagery_layers(
     dir: &Path,
     sources: &[ImagerySource],
     frame: &LocalTangentFrame,
-    extent_ne_m: [f64; 4],
+    extent_ne_m: ([f64; 4], GridAnchor),
     share: Option<&crate::share::Share>,
     index: &mut crate::map_index::IndexDescription,
     sections: &mut Vec<Section>,
@@ -1142,12 +1140,13 @@ fn imagery_layer_share(
     dir: &Path,
     members: &[&ImagerySource],
     frame: &LocalTangentFrame,
-    extent_ne_m: [f64; 4],
+    (extent_ne_m, anchor): ([f64; 4], GridAnchor),
     (layer_index, gsd_m): (usize, f64),
     share: &crate::share::Share,
     index: &mut crate::map_index::IndexDescription,
     on_step: &mut dyn FnMut(&str),
 ) -> Result<LayerShare, BuildError> {
+    let extent_ne_m = crate::lattice::imagery_extent(anchor, extent_ne_m, gsd_m);
     let mut opened = Vec::new();
     let mut checksums = Vec::new();
     for source in members {
@@ -1163,7 +1162,10 @@ fn imagery_layer_share(
         checksums.push(vanspr_files::crc32_of_regular(&path).map_err(BuildError::read(&path))?);
     }
     let boxes: Vec<[f64; 4]> = opened.iter().map(|o| o.covered_ne_m).collect();
-    let (union, [width, height]) = crate::ingest::union_grid(&boxes, gsd_m, MAX_TEXELS_PER_SIDE).map_err(|(w, h)| {
+    let (union, [width, height]) = crate::ingest::union_grid(&boxes, gsd_m, MAX_TEXELS_PER_SIDE, &|b| {
+        crate::lattice::layer_box(anchor, b, gsd_m, MAX_TILE_TEXELS)
+    })
+    .map_err(|(w, h)| {
         BuildError::Invalid(format!("the {gsd_m} m imagery layer spans {w}x{h} texels: more than {MAX_TEXELS_PER_SIDE} a side; choose a larger gsd_m or sources closer together"))
     })?;
     let (side, grid) = vanspr_world::imagery::tiling(width, height)

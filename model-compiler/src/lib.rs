@@ -14,6 +14,7 @@ pub mod build;
 mod error;
 pub mod gltf_export;
 pub mod ingest;
+pub mod lattice;
 pub mod map_index;
 pub mod mesh_import;
 pub mod objects;

@@ -33,9 +33,10 @@ impl Share {
         row.min(self.grid - 1) * self.grid + col.min(self.grid - 1)
     }
 
-    /// Whether this share builds terrain tile (`row`, `col`) of a level `per_side` tiles a side.
-    pub fn owns_terrain(&self, per_side: usize, row: usize, col: usize) -> bool {
-        self.cell([per_side, per_side], [col, row]) == self.tile
+    /// Whether this share builds terrain tile (`row`, `col`) of a level of `tiles` [columns,
+    /// rows].
+    pub fn owns_terrain(&self, tiles: [usize; 2], row: usize, col: usize) -> bool {
+        self.cell(tiles, [col, row]) == self.tile
     }
 
     /// Whether this share keeps imagery tile `index` (row-major) of a layer of `tiles`

@@ -281,7 +281,7 @@ mod tests {
             for per_side in [1, 2, 3, 4, 8, 16] {
                 for row in 0..per_side {
                     for col in 0..per_side {
-                        let n = owners(&|s| s.owns_terrain(per_side, row, col));
+                        let n = owners(&|s| s.owns_terrain([per_side, per_side], row, col));
                         assert_eq!(n, 1, "grid {grid}, level of {per_side}: ({row}, {col})");
                     }
                 }
@@ -299,7 +299,7 @@ mod tests {
         let share = Share::new(4, 6).expect("share");
         let owned: Vec<(usize, usize)> = (0..4)
             .flat_map(|r| (0..4).map(move |c| (r, c)))
-            .filter(|&(r, c)| share.owns_terrain(4, r, c))
+            .filter(|&(r, c)| share.owns_terrain([4, 4], r, c))
             .collect();
         assert_eq!(owned, [(1, 2)]);
         assert!(Share::new(4, 16).is_err() && Share::new(0, 0).is_err());

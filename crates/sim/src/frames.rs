@@ -147,13 +147,14 @@ impl FrameSimSpec {
     /// into bench results and suite caches.
     pub fn describe(&self) -> String {
         format!(
-            "revision {SIMULATION_REVISION}|{:?}|{:?}|{:?}|{:?}|{:?}|{:?}|shadows {}",
+            "revision {SIMULATION_REVISION}|{:?}|{:?}|{:?}|{:?}|{:?}|{:?}|{:?}|shadows {}",
             self.world,
             self.image,
             self.sun_elevation_deg,
             self.latency,
             self.rig.camera,
             self.rig.misalignment_rad,
+            self.rig.nominal_mount,
             self.cast_shadows
         )
     }

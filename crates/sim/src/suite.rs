@@ -61,6 +61,10 @@ pub struct Suite {
     /// A barometer on every run (`[baro]`), if any.
     #[serde(default)]
     pub baro: Option<crate::baro::BaroSimSpec>,
+    /// The camera's depression below the nose, degrees (default the thesis's 12.5, whose
+    /// field reaches the horizon in level flight; a steeper camera sees a bounded footprint).
+    #[serde(default)]
+    pub camera_depression_deg: Option<f64>,
     /// The sites.
     pub site: Vec<SiteSpec>,
 }
@@ -172,6 +176,16 @@ impl Suite {
         Ok(selected)
     }
 
+    /// The frozen frame defaults with this suite's camera mount.
+    pub fn frame_spec(&self) -> FrameSimSpec {
+        let mut frames = FrameSimSpec::frozen();
+        if let Some(depression_deg) = self.camera_depression_deg {
+            frames.rig.nominal_mount.rot_s_to_b =
+                crate::rig::forward_camera_rotation(depression_deg);
+        }
+        frames
+    }
+
     /// `suite.json` beside the runs in `out`: their names and the hash of the frozen
     /// difficulty defaults `frames`.
     pub fn write_index(
@@ -215,6 +229,14 @@ impl Suite {
                     "a suite has exactly one of [approach] and [cruise]".into(),
                 ))
             }
+        }
+        if suite
+            .camera_depression_deg
+            .is_some_and(|d| !(0.0..=90.0).contains(&d))
+        {
+            return Err(SimError::Invalid(
+                "camera_depression_deg must lie in [0, 90] degrees below the nose".into(),
+            ));
         }
         if suite.site.is_empty() || suite.headings_deg.is_empty() {
             return Err(SimError::Invalid(

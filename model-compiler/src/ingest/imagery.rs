@@ -237,12 +237,13 @@ impl ImagerySource {
 }
 
 /// The union of boxes [min north, min east, max north, max east] on one texel grid of
-/// `gsd_m`, and its texels [across, down]; its size instead where it is wider than
-/// `max_side` texels.
+/// `gsd_m`, as `grow` places it (`crate::lattice::layer_box`), and its texels [across, down];
+/// its size instead where it is wider than `max_side` texels.
 pub fn union_grid(
     boxes: &[[f64; 4]],
     gsd_m: f64,
     max_side: usize,
+    grow: &dyn Fn([f64; 4]) -> [f64; 4],
 ) -> Result<([f64; 4], [usize; 2]), (usize, usize)> {
     let union = boxes.iter().fold(
         [
@@ -260,6 +261,7 @@ pub fn union_grid(
             ]
         },
     );
+    let union = grow(union);
     let width = ((union[3] - union[1]) / gsd_m).round().max(1.0) as usize;
     let height = ((union[2] - union[0]) / gsd_m).round().max(1.0) as usize;
     if width > max_side || height > max_side {
@@ -281,13 +283,18 @@ pub fn place_on_grid(union: [f64; 4], b: [f64; 4], gsd_m: f64) -> (usize, usize)
 pub type Mosaic = (Raster, [f64; 4], Vec<usize>);
 
 /// Sources of one texel size, each resampled onto the same grid with the box it covers
-/// [min north, min east, max north, max east], pasted onto the union of their boxes: where
+/// [min north, min east, max north, max east], pasted onto the union of their boxes (as
+/// `grow` places it; texels it adds uncovered): where
 /// two overlap the earlier one's covered texels are kept. Returns the mosaic, its box, and
 /// how many texels each source gave; None when the union is wider than a whole build takes,
 /// [`MAX_WHOLE_TEXELS_PER_SIDE`] (its size is returned instead).
-pub fn mosaic(pieces: &[(Raster, [f64; 4])], gsd_m: f64) -> Result<Mosaic, (usize, usize)> {
+pub fn mosaic(
+    pieces: &[(Raster, [f64; 4])],
+    gsd_m: f64,
+    grow: &dyn Fn([f64; 4]) -> [f64; 4],
+) -> Result<Mosaic, (usize, usize)> {
     let boxes: Vec<[f64; 4]> = pieces.iter().map(|(_, b)| *b).collect();
-    let (union, [width, height]) = union_grid(&boxes, gsd_m, MAX_WHOLE_TEXELS_PER_SIDE)?;
+    let (union, [width, height]) = union_grid(&boxes, gsd_m, MAX_WHOLE_TEXELS_PER_SIDE, grow)?;
     let mut image = Raster {
         width,
         height,
@@ -505,7 +512,7 @@ mod tests {
             level(2, 2, 20, &[true, true, true, false]),
             [0.0, 2.0, 4.0, 6.0],
         );
-        let (m, union, given) = mosaic(&[first, second], 2.0).expect("small");
+        let (m, union, given) = mosaic(&[first, second], 2.0, &|b| b).expect("small");
         assert_eq!(union, [0.0, 0.0, 6.0, 6.0]);
         assert_eq!((m.width, m.height), (3, 3));
         assert_eq!(m.gray, vec![10, 10, 0, 10, 10, 20, 0, 20, 0]);
@@ -525,7 +532,7 @@ mod tests {
             (level(1, 1, 0, &[true]), [0.0, far, 2.0, far + 2.0]),
         ];
         assert_eq!(
-            mosaic(&pieces, 2.0).map(|_| ()),
+            mosaic(&pieces, 2.0, &|b| b).map(|_| ()),
             Err((MAX_WHOLE_TEXELS_PER_SIDE + 1, 1))
         );
     }
