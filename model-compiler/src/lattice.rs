@@ -327,11 +327,7 @@ mod tests {
             terrain_tile_intervals: None,
         };
         assert!(origin.check(true).is_ok());
-        assert!(origin
-            .check(false)
-            .unwrap_err()
-            .to_string()
-            .contains("[origin]"));
+        assert!(matches!(origin.check(false), Err(e) if e.to_string().contains("[origin]")));
         let stray = GridOptions {
             anchor: GridAnchor::Terrain,
             terrain_tile_intervals: Some(16),

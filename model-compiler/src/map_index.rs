@@ -253,8 +253,11 @@ pub struct IndexDescription<'a> {
     options: MapIndexOptions,
     sift: Option<Sift>,
     /// Each layer's levels, and the chunks described of each (tile, chunk).
-    layers: Vec<(Vec<(usize, MapIndexLevel)>, Vec<Vec<(usize, MapChunk)>>)>,
+    layers: Vec<LayerDescription>,
 }
+
+/// A layer's described levels (level, entry), and each level's chunks (tile, chunk).
+type LayerDescription = (Vec<(usize, MapIndexLevel)>, Vec<Vec<(usize, MapChunk)>>);
 
 impl<'a> IndexDescription<'a> {
     /// An index of `field`'s terrain in `frame` (its stated LE90 `le90_m`), at `options`.

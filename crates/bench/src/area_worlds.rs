@@ -136,8 +136,11 @@ fn area_world(name: &str, area: BoxKm) -> Result<AreaWorld> {
         .status()
         .context("gdal_translate (GDAL's gdal-bin)")?;
     anyhow::ensure!(status.success(), "gdal_translate {vrt} failed");
+    // Texels, imagery tiles and terrain tiles on the origin's lattices, so that every world
+    // holds the same ones where it has them; terrain tiles of 16 posts (1.5 km), so that even
+    // the 2 km world's crop holds the four around the origin whole.
     let changed = text
-        .replacen("name = \"range\"", &format!("name = \"{name}\"\n\n[origin]\nlat_deg = 0.31\nlon_deg = 6.715\nh_m = 98.26220703125"), 1)
+        .replacen("name = \"range\"", &format!("name = \"{name}\"\n\n[origin]\nlat_deg = 0.31\nlon_deg = 6.715\nh_m = 98.26220703125\n\n[grid]\nanchor = \"origin\"\nterrain_tile_intervals = 16"), 1)
         .replacen("crop = [753, 783, 151, 151]", &crop, 1)
         .replacen("path = \"../../tiles/nd-naip-5m/base.tif\"\ngsd_m = 5.0", &format!("path = \"{tif}\"\ngsd_m = 1.0"), 1);
     anyhow::ensure!(
@@ -148,9 +151,14 @@ fn area_world(name: &str, area: BoxKm) -> Result<AreaWorld> {
     );
     let manifest = format!("{DIR}/{name}.toml");
     std::fs::write(&manifest, changed)?;
-    // One tile job an imagery tile (of 2,048 texels of 1 m), rounded up to a square grid.
+    // One tile job an imagery tile (of 2,048 texels of 1 m, whole tiles from the origin),
+    // rounded up to a square grid.
     let [w_km, h_km] = area.size_km();
-    let tiles = ((w_km * 1000) as usize).div_ceil(2048) * ((h_km * 1000) as usize).div_ceil(2048);
+    let tiles_between = |from_km: i64, to_km: i64| {
+        ((to_km * 1000) as f64 / 2048.0).ceil() as i64
+            - ((from_km * 1000) as f64 / 2048.0).floor() as i64
+    };
+    let tiles = (tiles_between(west, east) * tiles_between(south, north)) as usize;
     Ok(AreaWorld {
         name,
         manifest,
@@ -212,9 +220,9 @@ fn build_as_tiles(world: &AreaWorld, out: &str) -> Result<(f64, f64, f64, f64)> 
     Ok((peak, total, largest_time, index_s))
 }
 
-/// Build the three worlds, fly `log` over each (median of three interleaved rounds), and
-/// print and return the table.
-pub fn run_areas(log: &str) -> Result<serde_json::Value> {
+/// Build the worlds, fly each of `logs` over each (median of three interleaved rounds), and
+/// print and return the tables.
+pub fn run_areas(logs: &[&str]) -> Result<serde_json::Value> {
     let base = std::process::Command::new("gdalinfo")
         .arg("tiles/nd-naip-5m/base.tif")
         .output()
@@ -274,7 +282,22 @@ pub fn run_areas(log: &str) -> Result<serde_json::Value> {
         index(&worlds[1]),
         "100",
     ));
-    let out = |k: usize, round: usize| format!("{DIR}/area-flown-{k}-{round}");
+    let mut flights = Vec::new();
+    for (r, log) in logs.iter().enumerate() {
+        flights.push(fly_areas(log, r, &variants)?);
+    }
+    Ok(json!({ "builds": built, "flights": flights }))
+}
+
+/// Fly `log` (the bench's run `r`) over every variant (name, world, --world-memory-mb), three
+/// interleaved rounds, and print and return the table: medians, and whether each flight's
+/// `nav.csv` is byte for byte that over the 4 km^2 and the 64 km^2 world.
+fn fly_areas(
+    log: &str,
+    r: usize,
+    variants: &[(String, String, &str)],
+) -> Result<serde_json::Value> {
+    let out = |k: usize, round: usize| format!("{DIR}/area-flown-{r}-{k}-{round}");
     let mut rows: Vec<Vec<serde_json::Value>> = vec![Vec::new(); variants.len()];
     for round in 0..3 {
         for (k, (_, world, mb)) in variants.iter().enumerate() {
@@ -284,10 +307,14 @@ pub fn run_areas(log: &str) -> Result<serde_json::Value> {
             rows[k].push(summary(Path::new(&dir))?);
         }
     }
+    let run = Path::new(log)
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
     println!();
-    println!("Flights over worlds by area, each as its tile jobs' index (tower-00, median of 3 interleaved; ratios to the 4 km^2 world)");
+    println!("Flights of {run} over worlds by area, each as its tile jobs' index (median of 3 interleaved; ratios to the 4 km^2 world)");
     println!(
-        "  {:<22} {:>6} {:>9} {:>7} {:>9} {:>6} {:>7} {:>11} {:>11} {:>6} {:>6}",
+        "  {:<22} {:>6} {:>9} {:>7} {:>9} {:>6} {:>7} {:>11} {:>11} {:>6} {:>6} {:>6}",
         "world",
         "budget",
         "peak MiB",
@@ -297,6 +324,7 @@ pub fn run_areas(log: &str) -> Result<serde_json::Value> {
         "x 4km2",
         "endgame h m",
         "endgame v m",
+        "frames",
         "nav=4",
         "nav=64"
     );
@@ -313,24 +341,28 @@ pub fn run_areas(log: &str) -> Result<serde_json::Value> {
         let vertical = field(k, &|s| s["endgame"]["vertical_m"].as_f64());
         let device = field(k, &|s| s["world_memory"]["device_imagery_mib"].as_f64());
         let paged = field(k, &|s| s["world_memory"]["peak_paged_mib"].as_f64());
+        let used = field(k, &|s| s["frames_used"].as_f64());
+        let offered = field(k, &|s| s["frames_offered"].as_f64());
         let yes = |b: bool| if b { "yes" } else { "no" };
         println!(
-            "  {name:<22} {mb:>6} {:>9.0} {:>7.2} {device:>9.0} {:>6.2} {:>7.2} {horizontal:>11.3} {vertical:>11.3} {:>6} {:>6}",
+            "  {name:<22} {mb:>6} {:>9.0} {:>7.2} {device:>9.0} {:>6.2} {:>7.2} {horizontal:>11.3} {vertical:>11.3} {:>6} {:>6} {:>6}",
             peak(k),
             peak(k) / peak(0),
             rtf(k),
             rtf(0) / rtf(k),
+            format!("{used:.0}/{offered:.0}"),
             yes(same(k, 0)),
             yes(same(k, 1))
         );
         flights.push(json!({
-            "world": name, "package": world, "world_memory_mb": mb,
+            "run": run, "world": name, "package": world, "world_memory_mb": mb,
             "peak_memory_mib": peak(k), "peak_memory_vs_4km2": peak(k) / peak(0),
             "device_imagery_mib": device, "peak_paged_mib": paged,
             "real_time_factor": rtf(k), "time_vs_4km2": rtf(0) / rtf(k),
             "endgame_horizontal_m": horizontal, "endgame_vertical_m": vertical,
+            "frames_used": used, "frames_offered": offered,
             "same_nav_as_4km2": same(k, 0), "same_nav_as_64km2": same(k, 1),
         }));
     }
-    Ok(json!({ "builds": built, "flights": flights }))
+    Ok(json!(flights))
 }

@@ -44,19 +44,16 @@ pub(crate) fn fly(log: &str, world: &str, out: &str, extra: &[&str]) -> Result<(
 
 /// The demo's run (seed-replica's tower-00) simulated into `dir` where it is missing: its log.
 pub(crate) fn demo_run(dir: &str) -> Result<String> {
-    let log = format!("{dir}/tower-00");
+    suite_run("scenarios/seed-replica.toml", "tower-00", dir)
+}
+
+/// Run `name` of the suite `scenario` simulated into `dir` where it is missing: its log.
+pub(crate) fn suite_run(scenario: &str, name: &str, dir: &str) -> Result<String> {
+    let log = format!("{dir}/{name}");
     if !Path::new(&log).join("run.toml").exists() {
         run(
             VANSPR,
-            &[
-                "sim",
-                "scenarios/seed-replica.toml",
-                "--run",
-                "tower-00",
-                "--out",
-                dir,
-                "--quiet",
-            ],
+            &["sim", scenario, "--run", name, "--out", dir, "--quiet"],
         )?;
     }
     Ok(log)

@@ -636,8 +636,15 @@ fn main() {
     if args.get(1).map(String::as_str) == Some("scale-areas") {
         let result = std::fs::create_dir_all("build/bench-scale")
             .map_err(anyhow::Error::from)
-            .and_then(|_| live::demo_run("build/bench-scale"))
-            .and_then(|log| area_worlds::run_areas(&log));
+            .and_then(|_| {
+                let footprint = live::suite_run(
+                    "scenarios/footprint-cruise.toml",
+                    "north-00",
+                    "build/bench-scale",
+                )?;
+                let horizon = live::demo_run("build/bench-scale")?;
+                area_worlds::run_areas(&[&footprint, &horizon])
+            });
         match result {
             Ok(v) => write_results("scale_areas", v),
             Err(e) => {

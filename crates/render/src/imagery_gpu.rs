@@ -29,11 +29,26 @@ use crate::RenderError;
 /// layer's) scaled and shifted, `uv x [su, sv] - [ou, ov]` in `from_next`: where the layer's
 /// and the window's tiles a side are powers of two, both are exact in f32, so the window's
 /// texels are sampled at exactly the whole layer's positions, and its pixels are the same.
+///
+/// A layer whose tiles lie on the origin's lattice (a world built with `[grid] anchor =
+/// "origin"`) is looked up through coordinates exact in f32 instead (`exact_texel_m`, and no
+/// `from_next`): each draw gives an integer texel of the texture near it and the offset of its
+/// centre from that texel, the shader adds its fragments' offsets quantized to 1/256 texel, so
+/// every texture of the layer, whole, windowed or coarse, of a world of any extent, is
+/// sampled at the same texel positions, and the same ground renders the same pixels.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub(crate) struct ShaderLayer {
     pub frame: (f64, f64, f64, f64),
     pub inset: [f32; 2],
     pub from_next: Option<[f32; 4]>,
+    pub exact_texel_m: Option<f64>,
+}
+
+/// Whether `layer`'s tiles lie at whole tiles north and east of the origin.
+fn on_origin_lattice(layer: &ImageryLayer) -> bool {
+    let tile_m = layer.tile_texels as f64 * layer.texel_m;
+    let whole = |v: f64| ((v / tile_m) - (v / tile_m).round()).abs() < 1e-9;
+    whole(layer.north_m) && whole(layer.west_m)
 }
 
 /// How a layer goes on the device.
@@ -382,6 +397,7 @@ impl DeviceImagery {
         let mut out = Vec::new();
         for (layer, plan) in self.layers.iter().zip(&self.plans) {
             let extent_m = layer.tile_texels as f64 * layer.texel_m;
+            let exact_texel_m = on_origin_lattice(layer).then_some(layer.texel_m);
             let whole = ShaderLayer {
                 frame: (
                     layer.north_m,
@@ -391,6 +407,7 @@ impl DeviceImagery {
                 ),
                 inset: [0.0, 0.0],
                 from_next: None,
+                exact_texel_m,
             };
             if let Plan::Windowed { tiles, .. } = plan {
                 let Some(window) = windows.next() else { break };
@@ -408,12 +425,15 @@ impl DeviceImagery {
                         Some(_) => texels.map(|t| (window.margin_texels / t) as f32),
                         None => [1.0, 1.0],
                     },
-                    from_next: Some([
-                        (layer.tiles[0] as f64 / tiles[0] as f64) as f32,
-                        (layer.tiles[1] as f64 / tiles[1] as f64) as f32,
-                        (c0 as f64 / tiles[0] as f64) as f32,
-                        (r0 as f64 / tiles[1] as f64) as f32,
-                    ]),
+                    from_next: exact_texel_m.is_none().then(|| {
+                        [
+                            (layer.tiles[0] as f64 / tiles[0] as f64) as f32,
+                            (layer.tiles[1] as f64 / tiles[1] as f64) as f32,
+                            (c0 as f64 / tiles[0] as f64) as f32,
+                            (r0 as f64 / tiles[1] as f64) as f32,
+                        ]
+                    }),
+                    exact_texel_m,
                 });
             }
             out.push(whole);

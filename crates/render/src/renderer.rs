@@ -69,7 +69,7 @@ struct GpuObject {
     texture: Option<(wgpu::Buffer, wgpu::BindGroup)>,
 }
 
-/// The uniform block of one draw (`shader.wgsl`'s `Draw`), padded to a 256-byte slot.
+/// The uniform block of one draw (`shader.wgsl`'s `Draw`), padded to a 512-byte slot.
 #[repr(C)]
 #[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
 struct DrawUniform {
@@ -82,10 +82,11 @@ struct DrawUniform {
     eye: [f32; 4],
     inset_u: [f32; MAX_IMAGERY_LAYERS],
     inset_v: [f32; MAX_IMAGERY_LAYERS],
-    _pad: [f32; 4],
+    uv_scale: [[f32; 4]; MAX_IMAGERY_LAYERS],
+    _pad: [[f32; 4]; 13],
 }
 
-const SLOT_BYTES: u64 = 256;
+const SLOT_BYTES: u64 = 512;
 const GRAY_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R8Unorm;
 const Z_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R32Float;
 const LABEL_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R32Uint;
@@ -225,11 +226,11 @@ fn bind_group_layouts(device: &wgpu::Device, imagery_layers: usize) -> [wgpu::Bi
 }
 
 impl Pipelines {
-    fn new(device: &wgpu::Device, windows: &[bool]) -> Self {
-        let imagery_layers = windows.len();
+    fn new(device: &wgpu::Device, layers: &[ShaderLayer]) -> Self {
+        let imagery_layers = layers.len();
         let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some("vanspr-render"),
-            source: wgpu::ShaderSource::Wgsl(shader_source(windows).into()),
+            source: wgpu::ShaderSource::Wgsl(shader_source(layers).into()),
         });
         let [draw_layout, imagery_layout, object_texture_layout] =
             bind_group_layouts(device, imagery_layers);
@@ -468,11 +469,7 @@ impl Renderer {
         )?;
         let imagery = DeviceImagery::new(&device, &queue, layers, &world.imagery, &plans)?;
         let shader_layers = imagery.shader_layers();
-        let windows: Vec<bool> = shader_layers
-            .iter()
-            .map(|l| l.from_next.is_some())
-            .collect();
-        let pipelines = Pipelines::new(&device, &windows);
+        let pipelines = Pipelines::new(&device, &shader_layers);
         let imagery_group = imagery_bind_group(&device, &pipelines.imagery_layout, &imagery.views);
         let (tiles, objects) = upload_meshes(
             &device,
@@ -758,10 +755,7 @@ impl Renderer {
         {
             [inset_u[k], inset_v[k]] = layer.inset;
         }
-        let draw = |mesh: &GpuMesh,
-                    appearance: [f32; 4],
-                    uv: [[f32; 4]; MAX_IMAGERY_LAYERS],
-                    label: u32| {
+        let draw = |mesh: &GpuMesh, appearance: [f32; 4], (uv, uv_scale): UvFrames, label: u32| {
             let center = dvec3(&mesh.center_local_m);
             let eye = eye_local - center;
             let t = rot_local_to_cam * (center - eye_local);
@@ -781,22 +775,30 @@ impl Renderer {
                 eye: eye.as_vec3().extend(0.0).to_array(),
                 inset_u,
                 inset_v,
-                _pad: [0.0; 4],
+                uv_scale,
+                _pad: [[0.0; 4]; 13],
             }
         };
         let tiles = tiles.iter().map(|&i| {
             let mesh = &self.tiles[i];
             // A missing layer's coordinates stay outside [0, 1]: nothing of it shows.
             let mut uv = [[-1.0, -1.0, 0.0, 0.0]; MAX_IMAGERY_LAYERS];
-            for (
-                slot,
-                ShaderLayer {
+            let mut uv_scale = [[0.0; 4]; MAX_IMAGERY_LAYERS];
+            for ((slot, scale), layer) in uv
+                .iter_mut()
+                .zip(uv_scale.iter_mut())
+                .zip(&self.shader_layers)
+            {
+                let ShaderLayer {
                     frame: (north_m, west_m, width_m, height_m),
                     from_next,
+                    exact_texel_m,
                     ..
-                },
-            ) in uv.iter_mut().zip(&self.shader_layers)
-            {
+                } = layer;
+                if let Some(texel_m) = exact_texel_m {
+                    (*slot, *scale) = exact_uv_frame(layer, *texel_m, &mesh.center_local_m);
+                    continue;
+                }
                 if let Some(scale_shift) = from_next {
                     *slot = *scale_shift;
                     continue;
@@ -808,18 +810,60 @@ impl Renderer {
                     (1.0 / height_m) as f32,
                 ];
             }
-            draw(mesh, [0.0, 1.0, shade_terrain, flat_shade as f32], uv, 0)
+            draw(
+                mesh,
+                [0.0, 1.0, shade_terrain, flat_shade as f32],
+                (uv, uv_scale),
+                0,
+            )
         });
         let objects = self.objects.iter().enumerate().map(|(k, object)| {
             draw(
                 &object.mesh,
                 [object.gray, 0.0, 0.0, 0.0],
-                [[-1.0; 4]; MAX_IMAGERY_LAYERS],
+                (
+                    [[-1.0; 4]; MAX_IMAGERY_LAYERS],
+                    [[0.0; 4]; MAX_IMAGERY_LAYERS],
+                ),
                 LABEL_FIRST_OBJECT + k as u32,
             )
         });
         tiles.chain(objects).collect()
     }
+}
+
+/// A draw's texture-coordinate frames, one a layer (`shader.wgsl`'s `Draw.uv`, `uv_scale`).
+type UvFrames = (
+    [[f32; 4]; MAX_IMAGERY_LAYERS],
+    [[f32; 4]; MAX_IMAGERY_LAYERS],
+);
+
+/// An exactly looked-up layer's frame for a mesh centred at `center_local_m` (local NED):
+/// the centre's offset from the integer texel below it (quantized to 1/65,536 texel, so that
+/// textures of one lattice give it the same bits), that texel, and the scales from metres to
+/// texels and from texels to the texture's coordinates.
+fn exact_uv_frame(
+    layer: &ShaderLayer,
+    texel_m: f64,
+    center_local_m: &Vector3<f64>,
+) -> ([f32; 4], [f32; 4]) {
+    let (north_m, west_m, width_m, height_m) = layer.frame;
+    let split = |texels: f64| {
+        let quantized = (texels * 65_536.0).round() / 65_536.0;
+        let whole = quantized.floor();
+        (quantized - whole, whole)
+    };
+    let (fu, iu) = split((center_local_m.y - west_m) / texel_m);
+    let (fv, iv) = split((north_m - center_local_m.x) / texel_m);
+    (
+        [fu as f32, fv as f32, iu as f32, iv as f32],
+        [
+            (1.0 / texel_m) as f32,
+            (texel_m / width_m) as f32,
+            (texel_m / height_m) as f32,
+            0.0,
+        ],
+    )
 }
 
 /// The clip-space projection of camera-frame points (module docs): ideal pinhole, half-pixel
@@ -1028,15 +1072,18 @@ fn upload_object_texture(
 /// luma (r) and coverage (g): Mesa's software rasterizer pays per sample, and two R8 samples a
 /// layer cost measurably more than one RG8 sample. A window's coordinates are its coarse
 /// whole's, the next layer's (looked up before it), scaled and shifted (`imagery_gpu.rs`).
-fn shader_source(windows: &[bool]) -> String {
-    let layers = windows.len().min(MAX_IMAGERY_LAYERS);
+fn shader_source(shader_layers: &[ShaderLayer]) -> String {
+    let layers = shader_layers.len().min(MAX_IMAGERY_LAYERS);
     let bindings: String = (0..layers)
         .map(|k| format!("@group(1) @binding({k}) var layer{k}: texture_2d<f32>;\n"))
         .collect();
     let lookups: String = (0..layers)
         .rev()
         .map(|k| {
-            let uv = if windows[k] && k + 1 < layers {
+            let layer = &shader_layers[k];
+            let uv = if layer.exact_texel_m.is_some() {
+                format!("exact_uv({k}u, in.mesh_m)")
+            } else if layer.from_next.is_some() && k + 1 < layers {
                 format!("uv{} * draw.uv[{k}].xy - draw.uv[{k}].zw", k + 1)
             } else {
                 format!("layer_uv({k}u, in.mesh_m)")

@@ -19,6 +19,9 @@ struct Draw {
     // 0 for a layer held whole, a window's margin for a window (renderer's imagery_gpu.rs).
     inset_u: vec4<f32>,
     inset_v: vec4<f32>,
+    // For a layer looked up exactly (`exact_uv`): metres to texels, and texels to its
+    // texture's coordinates across and down.
+    uv_scale: array<vec4<f32>, 4>,
 };
 
 @group(0) @binding(0) var<uniform> draw: Draw;
@@ -51,6 +54,17 @@ struct FragmentOut {
 fn layer_uv(k: u32, mesh_m: vec3<f32>) -> vec2<f32> {
     let f = draw.uv[k];
     return f.xy + vec2<f32>(mesh_m.y * f.z, -mesh_m.x * f.w);
+}
+
+// Layer k's coordinates exact in f32, for a layer on the origin's lattice (imagery_gpu.rs):
+// draw.uv[k] is the draw centre's offset from an integer texel (xy) and that texel (zw); the
+// fragment's offset, quantized to 1/256 texel, added to it is exact below 65,536 texels, and
+// a power-of-two texture's scale keeps it exact, whatever the texture's place and size.
+fn exact_uv(k: u32, mesh_m: vec3<f32>) -> vec2<f32> {
+    let f = draw.uv[k];
+    let s = draw.uv_scale[k];
+    let texels = f.xy + vec2<f32>(mesh_m.y, -mesh_m.x) * s.x;
+    return (f.zw + floor(texels * 256.0 + 0.5) / 256.0) * s.yz;
 }
 
 fn shows(k: u32, uv: vec2<f32>, covered: f32) -> bool {

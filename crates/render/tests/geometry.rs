@@ -499,10 +499,20 @@ fn a_textured_object_shows_its_texture_where_its_coordinates_put_it() {
 /// A layer of `columns` x 4 tiles of 64 texels (0.5 m), each tile's pyramid as vworld makes it,
 /// over a pattern with detail at every scale that runs across the tile borders.
 fn patterned_layer(north_m: f64, west_m: f64, columns: usize) -> (ImageryLayer, LayerTiles) {
+    patterned_layer_from(north_m, west_m, columns, 0)
+}
+
+/// [`patterned_layer`] over the pattern from its texel column `first_column` on.
+fn patterned_layer_from(
+    north_m: f64,
+    west_m: f64,
+    columns: usize,
+    first_column: usize,
+) -> (ImageryLayer, LayerTiles) {
     let (side, rows) = (64usize, 4usize);
     let (width, height) = (columns * side, rows * side);
     let gray = |x: usize, y: usize| -> u8 {
-        let (xf, yf) = (x as f64, y as f64);
+        let (xf, yf) = ((x + first_column) as f64, y as f64);
         (128.0
             + 60.0 * (xf * 0.37).sin() * (yf * 0.23).cos()
             + 50.0 * ((xf + 2.0 * yf) * 0.05).sin())
@@ -616,4 +626,68 @@ fn windowed_renders_as_whole(columns: usize, most_differing: i32) {
         uploads[0] == 4 && uploads[1] > uploads[0],
         "the window moved: {uploads:?}"
     );
+}
+
+/// A layer whose tiles lie on the origin's lattice (`[grid] anchor = "origin"`) renders the same
+/// pixels over the same ground from a world of 2 x 4 tiles held whole and from one of 8 x 4
+/// tiles around it, held whole or as a window: its texture coordinates are exact in f32
+/// whatever the texture's place and size (in each texture's own frame they round differently:
+/// about one pixel in a thousand a gray level apart, measured, enough to change a flight).
+#[test]
+fn a_layer_on_the_origin_lattice_renders_the_same_pixels_from_a_small_world_and_a_large_one() {
+    let world_of = |(info, tiles): (ImageryLayer, LayerTiles)| {
+        let mut world = marker_world([0.0, 0.0], 200.0, 0.0, [0.0, 0.0]);
+        world.metadata.imagery_layers = vec![info];
+        world.imagery = vanspr_world::Imagery::resident(vec![tiles]);
+        world
+    };
+    // Tiles of 32 m: the small world's (2 x 4 from 32 m west) are columns 3 and 4 of the large
+    // one's (8 x 4 from 128 m west), texel column 192 of its pattern on.
+    let small = world_of(patterned_layer_from(64.0, -32.0, 2, 192));
+    let large = world_of(patterned_layer_from(64.0, -128.0, 8, 0));
+    let nadir = Matrix3::new(0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0);
+    let tilt = Rotation3::from_axis_angle(&Vector3::y_axis(), 20f64.to_radians());
+    let poses = [
+        ViewPose {
+            eye_local_m: Vector3::new(0.3, 0.7, -20.0),
+            rot_cam_to_local: nadir,
+        },
+        ViewPose {
+            eye_local_m: Vector3::new(-31.0, 9.1, -14.0),
+            rot_cam_to_local: tilt.matrix() * nadir,
+        },
+    ];
+    let windowed = |world: &World| {
+        Renderer::new(
+            world,
+            &camera(),
+            RenderOptions {
+                imagery_budget_bytes: 150_000,
+                ..RenderOptions::default()
+            },
+        )
+        .expect("renderer")
+    };
+    let (mut a, mut b, mut c) = (renderer(&small), renderer(&large), windowed(&large));
+    assert_eq!(c.imagery_on_device().windowed_layers, 1);
+    for pose in poses {
+        let views = [&mut a, &mut b, &mut c].map(|r| r.render(&[pose]).expect("render").remove(0));
+        let imagery = (0..views[0].gray.len())
+            .filter(|&i| views[0].label[i] == 1)
+            .count();
+        assert_eq!(
+            imagery,
+            views[0].gray.len(),
+            "{pose:?}: the small world's imagery fills the view"
+        );
+        for (name, view) in [("whole", &views[1]), ("windowed", &views[2])] {
+            let differing = (0..view.gray.len())
+                .filter(|&i| view.gray[i] != views[0].gray[i])
+                .count();
+            assert_eq!(
+                differing, 0,
+                "{pose:?}: {differing} pixels of the large world {name} differ"
+            );
+        }
+    }
 }

@@ -437,6 +437,9 @@ impl PartialEq for MapLevel {
     }
 }
 
+/// A chunk and the indices of its features a search found.
+pub type ChunkFeatures = (Arc<MapChunk>, Vec<usize>);
+
 impl MapLevel {
     /// A level from its chunks (row-major over `info.chunks`): the entry's feature counts set
     /// from them.
@@ -497,10 +500,7 @@ impl MapLevel {
     /// The features in the cells that meet the box [min north, min east, max north, max east]
     /// (metres), by chunk: every feature inside it, and some around it. Reads the chunks it
     /// reaches that are not held; an error, naming the file, where one is damaged.
-    pub fn in_area(
-        &self,
-        area_ne_m: [f64; 4],
-    ) -> Result<Vec<(Arc<MapChunk>, Vec<usize>)>, PackageError> {
+    pub fn in_area(&self, area_ne_m: [f64; 4]) -> Result<Vec<ChunkFeatures>, PackageError> {
         let info = &self.info;
         let mut out = Vec::new();
         // The chunks whose cells meet the box: the box's cells on the whole grid, by chunk.
@@ -596,7 +596,7 @@ mod tests {
         MapLevel::new(info, chunks)
     }
 
-    fn tags(found: Vec<(Arc<MapChunk>, Vec<usize>)>) -> Vec<u8> {
+    fn tags(found: Vec<ChunkFeatures>) -> Vec<u8> {
         let mut t: Vec<u8> = found
             .iter()
             .flat_map(|(chunk, ids)| ids.iter().map(|&i| chunk.descriptor(i)[0]))
