@@ -804,3 +804,75 @@ fn a_layer_wider_than_a_tile_is_cut_into_tiles_that_keep_its_texels() {
         assert_eq!(tile[1], (next.gray, next.coverage));
     }
 }
+
+/// Two builds of the range world around one stated origin with `[grid] anchor = "origin"`, from
+/// DTED crops of 151 and 191 posts, hold the same imagery tiles, byte for byte, and the same
+/// terrain tile wherever the smaller crop has one whole (every finest tile not cut by its edge):
+/// their lattices are fixed to the origin, not to each crop's corner.
+#[test]
+fn worlds_of_two_extents_around_one_origin_share_their_tiles_on_its_lattice() {
+    use std::collections::HashMap;
+    let dir = tempfile::tempdir().expect("dir");
+    let range = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../worlds/range/range.toml");
+    let text = std::fs::read_to_string(&range)
+        .expect("manifest")
+        .replace("../../tiles/", &format!("{}/", tiles("").display()))
+        .replacen(
+            "name = \"range\"",
+            "name = \"range\"\n\n[origin]\nlat_deg = 0.31\nlon_deg = 6.715\nh_m = 98.0\n\n[grid]\nanchor = \"origin\"\nterrain_tile_intervals = 16",
+            1,
+        );
+    assert!(text.contains("crop = [753, 783, 151, 151]"));
+    let sections = |name: &str, crop: &str| {
+        let path = dir.path().join(name);
+        std::fs::write(&path, text.replace("crop = [753, 783, 151, 151]", crop)).expect("write");
+        let (sections, _) = crate::build::build(&path, &mut |_| {}).expect("build");
+        let metadata: vanspr_world::metadata::Metadata =
+            serde_json::from_slice(&sections[0].bytes).expect("metadata");
+        let bytes: HashMap<String, Vec<u8>> =
+            sections.into_iter().map(|s| (s.name, s.bytes)).collect();
+        (metadata, bytes)
+    };
+    let (small, small_bytes) = sections("small.toml", "crop = [753, 783, 151, 151]");
+    let (large, large_bytes) = sections("large.toml", "crop = [733, 763, 191, 191]");
+    assert_eq!(small.imagery_layers.len(), 2);
+    for (a, b) in small.imagery_layers.iter().zip(&large.imagery_layers) {
+        assert_eq!(
+            (a.north_m, a.west_m, a.size, a.tiles),
+            (b.north_m, b.west_m, b.size, b.tiles)
+        );
+        let tile_m = a.tile_texels as f64 * a.texel_m;
+        assert_eq!(a.west_m % tile_m, 0.0, "whole tiles from the origin");
+    }
+    let imagery: Vec<&String> = small_bytes
+        .keys()
+        .filter(|n| n.starts_with("imagery/"))
+        .collect();
+    assert!(imagery.len() > 40, "{} imagery sections", imagery.len());
+    for name in imagery {
+        assert!(small_bytes[name] == large_bytes[name], "{name} differs");
+    }
+    // The small crop's finest tiles: 16-post blocks from the origin's post (75 posts into
+    // the crop), cut at 11 and 139 posts by its edges, so 8 x 8 whole ones.
+    let finest = |m: &vanspr_world::metadata::Metadata| m.terrain.iter().map(|t| t.level).max();
+    let level = finest(&small).expect("terrain");
+    assert_eq!(finest(&large), Some(level));
+    let mesh = |bytes: &HashMap<String, Vec<u8>>, index: usize| {
+        (
+            bytes[&format!("terrain/{index}/vertices")].clone(),
+            bytes[&format!("terrain/{index}/triangles")].clone(),
+        )
+    };
+    let large_meshes: Vec<_> = (0..large.terrain.len())
+        .filter(|&i| large.terrain[i].level == level)
+        .map(|i| (large.terrain[i].center_ned_m, mesh(&large_bytes, i)))
+        .collect();
+    let shared = (0..small.terrain.len())
+        .filter(|&i| small.terrain[i].level == level)
+        .filter(|&i| {
+            let (center, own) = (small.terrain[i].center_ned_m, mesh(&small_bytes, i));
+            large_meshes.iter().any(|(c, m)| *c == center && *m == own)
+        })
+        .count();
+    assert_eq!(shared, 64, "finest tiles the two worlds share");
+}

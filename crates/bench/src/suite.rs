@@ -182,7 +182,7 @@ pub(crate) fn simulate_suite(options: &SuiteOptions) -> anyhow::Result<SuiteLogs
     let world_bytes = std::fs::read(&world_path)
         .with_context(|| format!("{} (make bench builds it)", world_path.display()))?;
     let world = vanspr_world::World::open(&world_path)?;
-    let difficulty = vanspr_sim::FrameSimSpec::frozen().describe();
+    let difficulty = suite.frame_spec().describe();
     let difficulty_hash = format!("{:08x}", crc32fast::hash(difficulty.as_bytes()));
     let key = format!(
         "{:08x}",

@@ -456,3 +456,42 @@ fn write_run_with_frames(
     run.log.write(out).map_err(SimError::Log)?;
     Ok((run, frame_run))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rig::CameraRig;
+
+    const CRUISE: &str = "format = \"vanspr-suite/1\"\nname = \"t\"\nseed = 1\nworld = \"w.vw\"\nheadings_deg = [0.0]\n\n[cruise]\nagl_ft = 1000.0\nduration_s = 18.0\nend_standoff_m = 300.0\n\n[[site]]\nname = \"s\"\nnorth_m = 0.0\neast_m = 0.0\naxis_deg = 0.0\n";
+
+    #[test]
+    fn a_suite_mounts_its_camera_at_its_depression_and_the_thesis_one_by_default() {
+        let thesis = Suite::from_toml(CRUISE).expect("valid").frame_spec();
+        assert_eq!(thesis.rig.nominal_mount, CameraRig::thesis().nominal_mount);
+        let text = CRUISE.replace(
+            "headings_deg = [0.0]\n",
+            "headings_deg = [0.0]\ncamera_depression_deg = 50.0\n",
+        );
+        let steep = Suite::from_toml(&text).expect("valid").frame_spec();
+        // The optical axis (camera z) in body axes: 50 degrees below the nose, in the
+        // body's x-z plane (z down).
+        let axis = steep.rig.nominal_mount.rot_s_to_b * Vector3::z();
+        let (cos, sin) = (50f64.to_radians().cos(), 50f64.to_radians().sin());
+        assert!(
+            (axis - Vector3::new(cos, 0.0, sin)).norm() < 1e-12,
+            "{axis}"
+        );
+        assert_ne!(
+            thesis.describe(),
+            steep.describe(),
+            "the mount is in the difficulty hash"
+        );
+        let wrong = CRUISE.replace(
+            "headings_deg = [0.0]\n",
+            "headings_deg = [0.0]\ncamera_depression_deg = 95.0\n",
+        );
+        assert!(
+            matches!(Suite::from_toml(&wrong), Err(e) if e.to_string().contains("camera_depression_deg"))
+        );
+    }
+}
