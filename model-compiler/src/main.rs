@@ -393,9 +393,14 @@ fn write_imagery(out: &mut impl Write, m: &vanspr_world::metadata::Metadata) -> 
         let [w, h] = layer.size;
         let [columns, rows] = layer.tiles;
         let side = layer.tile_texels;
+        let lattice = if layer.on_origin_lattice() {
+            " on the origin's lattice"
+        } else {
+            ""
+        };
         writeln!(
             out,
-            "  imagery {k}   {w}x{h} texels in {columns}x{rows} tiles of {side}; {}",
+            "  imagery {k}   {w}x{h} texels in {columns}x{rows} tiles of {side}{lattice}; {}",
             levels.join(", ")
         )?;
         for s in &layer.sources {

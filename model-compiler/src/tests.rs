@@ -841,8 +841,7 @@ fn worlds_of_two_extents_around_one_origin_share_their_tiles_on_its_lattice() {
             (a.north_m, a.west_m, a.size, a.tiles),
             (b.north_m, b.west_m, b.size, b.tiles)
         );
-        let tile_m = a.tile_texels as f64 * a.texel_m;
-        assert_eq!(a.west_m % tile_m, 0.0, "whole tiles from the origin");
+        assert!(a.on_origin_lattice(), "whole tiles from the origin: {a:?}");
     }
     let imagery: Vec<&String> = small_bytes
         .keys()

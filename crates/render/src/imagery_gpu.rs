@@ -44,13 +44,6 @@ pub(crate) struct ShaderLayer {
     pub exact_texel_m: Option<f64>,
 }
 
-/// Whether `layer`'s tiles lie at whole tiles north and east of the origin.
-fn on_origin_lattice(layer: &ImageryLayer) -> bool {
-    let tile_m = layer.tile_texels as f64 * layer.texel_m;
-    let whole = |v: f64| ((v / tile_m) - (v / tile_m).round()).abs() < 1e-9;
-    whole(layer.north_m) && whole(layer.west_m)
-}
-
 /// How a layer goes on the device.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(crate) enum Plan {
@@ -397,7 +390,7 @@ impl DeviceImagery {
         let mut out = Vec::new();
         for (layer, plan) in self.layers.iter().zip(&self.plans) {
             let extent_m = layer.tile_texels as f64 * layer.texel_m;
-            let exact_texel_m = on_origin_lattice(layer).then_some(layer.texel_m);
+            let exact_texel_m = layer.on_origin_lattice().then_some(layer.texel_m);
             let whole = ShaderLayer {
                 frame: (
                     layer.north_m,

@@ -205,6 +205,15 @@ impl ImageryLayer {
     pub fn level_texel_m(&self, level: usize) -> f64 {
         self.texel_m * (1u64 << level) as f64
     }
+
+    /// Whether its tiles lie at whole tiles north and east of the origin (as `vworld`'s
+    /// `[grid] anchor = "origin"` puts them), so that the same ground is the same texels in
+    /// every world of that lattice.
+    pub fn on_origin_lattice(&self) -> bool {
+        let tile_m = self.tile_texels as f64 * self.texel_m;
+        let whole = |v: f64| ((v / tile_m) - (v / tile_m).round()).abs() < 1e-9;
+        whole(self.north_m) && whole(self.west_m)
+    }
 }
 
 /// One source of an imagery layer.
