@@ -18,3 +18,4 @@ mod util;
 mod vision_brighton;
 mod vision_loop;
 mod vision_synthetic_match;
+mod world_paging;

@@ -12,7 +12,7 @@ use crate::BuildError;
 
 /// Encode level `lod` of `world` (all its tiles, skirts included) as GLB bytes.
 pub fn export_glb(world: &World, lod: usize) -> Result<Vec<u8>, BuildError> {
-    let tiles: Vec<_> = world.level(lod).collect();
+    let tiles = world.level(lod)?;
     if tiles.is_empty() {
         let levels = world
             .metadata

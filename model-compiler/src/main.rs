@@ -429,7 +429,13 @@ fn export(package: &Path, gltf: &Path, lod: usize) -> Result<()> {
     let bytes = vworld::gltf_export::export_glb(&world, lod)
         .with_context(|| format!("cannot export {}", package.display()))?;
     vanspr_files::write_atomically(gltf, &bytes)?;
-    let triangles: usize = world.level(lod).map(|(info, _)| info.triangles).sum();
+    let triangles: usize = world
+        .metadata
+        .terrain
+        .iter()
+        .filter(|t| t.level == lod)
+        .map(|t| t.triangles)
+        .sum();
     println!(
         "level {lod} written to {} ({triangles} triangles, skirts included)",
         gltf.display()

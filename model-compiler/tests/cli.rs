@@ -81,8 +81,9 @@ fn a_built_package_reads_back_with_its_levels_and_georeference() {
     ));
     let post = Geodetic::from_degrees(1.0 - 780.0 / 1200.0, 6.0 + 640.0 / 1200.0, 0.0);
     for level in 0..2 {
-        let nearest = world
-            .level(level)
+        let tiles = world.level(level).expect("readable");
+        let nearest = tiles
+            .iter()
             .flat_map(|(info, mesh)| mesh.vertices.iter().map(move |v| (info.center_ned_m, *v)))
             .map(|(c, v)| {
                 frame.geodetic_of(&nalgebra::Vector3::new(
@@ -249,10 +250,11 @@ fn an_exported_level_imports_as_gltf() {
     let reader = primitive.reader(|b| Some(&buffers[b.index()]));
     let positions: Vec<[f32; 3]> = reader.read_positions().expect("positions").collect();
     let indices: Vec<u32> = reader.read_indices().expect("indices").into_u32().collect();
-    let vertices: usize = world.level(1).map(|(_, m)| m.vertices.len()).sum();
-    let triangles: usize = world.level(1).map(|(_, m)| m.triangles.len()).sum();
+    let tiles = world.level(1).expect("readable");
+    let vertices: usize = tiles.iter().map(|(_, m)| m.vertices.len()).sum();
+    let triangles: usize = tiles.iter().map(|(_, m)| m.triangles.len()).sum();
     assert_eq!((positions.len(), indices.len()), (vertices, triangles * 3));
-    let (_, first) = world.level(1).next().expect("a tile");
+    let (_, first) = tiles.first().expect("a tile");
     assert_eq!(
         positions[0],
         [

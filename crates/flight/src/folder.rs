@@ -272,7 +272,7 @@ fn fly_aided(
             vanspr_world::World::open_with(&path, &request.world_open)
         })?;
         Ok(match request.thesis_flat {
-            true => (path, world.flattened()),
+            true => (path, world.flattened()?),
             false => (path, world),
         })
     };

@@ -138,6 +138,7 @@ impl ObservationSource for VisionSource<'_> {
     fn world_memory(&self) -> serde_json::Value {
         let paging = self.world.imagery.paging_stats();
         let device = self.front_end.imagery_on_device();
+        let terrain = self.front_end.terrain_on_device();
         serde_json::json!({
             "budget_mib": self.world.imagery.budget_bytes().map(|b| b as f64 / 1048576.0),
             "pages_read": paging.reads,
@@ -146,6 +147,9 @@ impl ObservationSource for VisionSource<'_> {
             "device_imagery_mib": device.bytes as f64 / 1048576.0,
             "device_window_uploads": device.window_uploads,
             "device_windowed_layers": device.windowed_layers,
+            "device_terrain_mib": terrain.bytes as f64 / 1048576.0,
+            "device_terrain_peak_mib": terrain.peak_bytes as f64 / 1048576.0,
+            "device_terrain_uploads": terrain.uploads,
         })
     }
 }

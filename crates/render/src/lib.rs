@@ -4,9 +4,10 @@
 //! - [`pose`]: camera poses in the package's local frame, and from body poses in the run-log
 //!   conventions.
 //! - [`lod`]: frustum culling and screen-space-error level-of-detail selection.
-//! - [`renderer`]: the world resident on the device, N poses per call, read back.
+//! - [`renderer`]: the world on the device as the views need it, N poses per call, read back.
 //! - `imagery_gpu`: the imagery on the device within a memory budget, a large layer as a
 //!   window around the views over a coarser whole.
+//! - `terrain_gpu`: the terrain tiles the views draw on the device, within a budget.
 //! - [`view`]: a view's gray, camera-frame depth, labels and pixel classes.
 //!
 //! It runs on a GPU's Vulkan driver when there is one and on Mesa lavapipe (Vulkan on the
@@ -17,10 +18,12 @@ mod imagery_gpu;
 pub mod lod;
 pub mod pose;
 pub mod renderer;
+mod terrain_gpu;
 pub mod view;
 
 pub use pose::{BodyPose, ViewPose};
 pub use renderer::{ImageryOnDevice, RenderOptions, Renderer};
+pub use terrain_gpu::TerrainOnDevice;
 pub use view::{PixelClass, View};
 
 /// Why a view could not be rendered.

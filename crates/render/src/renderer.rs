@@ -20,6 +20,7 @@ use wgpu::util::DeviceExt;
 use crate::imagery_gpu::{DeviceImagery, ShaderLayer};
 use crate::lod::TileTree;
 use crate::pose::ViewPose;
+use crate::terrain_gpu::{DeviceTerrain, GpuMesh, TerrainOnDevice};
 use crate::view::{View, LABEL_FIRST_OBJECT};
 use crate::RenderError;
 
@@ -40,7 +41,15 @@ pub struct RenderOptions {
     /// share, or than the adapter's largest texture, is held as a window around the views
     /// and a coarser whole (`crate::imagery_gpu`).
     pub imagery_budget_bytes: usize,
+    /// The most device memory the terrain's meshes take, bytes, beyond those of the views
+    /// being drawn: tiles are uploaded as views first draw them and the least recently drawn
+    /// dropped (`crate::terrain_gpu`).
+    pub terrain_budget_bytes: usize,
 }
+
+/// The renderer's default terrain budget on the device: 64 MiB, a tenth of a small companion
+/// computer's share for the world (`vanspr_world::page_cache::DEFAULT_WORLD_MEMORY_BYTES`).
+pub const DEFAULT_TERRAIN_BUDGET_BYTES: usize = 64 << 20;
 
 impl Default for RenderOptions {
     fn default() -> Self {
@@ -50,15 +59,9 @@ impl Default for RenderOptions {
             sun_toward_ned: SUN_TOWARD_NED,
             shade_terrain: false,
             imagery_budget_bytes: vanspr_world::page_cache::DEFAULT_WORLD_MEMORY_BYTES,
+            terrain_budget_bytes: DEFAULT_TERRAIN_BUDGET_BYTES,
         }
     }
-}
-
-struct GpuMesh {
-    vertices: wgpu::Buffer,
-    indices: wgpu::Buffer,
-    index_count: u32,
-    center_local_m: Vector3<f64>,
 }
 
 /// An object on the device: its mesh, its constant gray, and for a textured object its
@@ -125,7 +128,7 @@ pub struct Renderer {
     uniform_group: wgpu::BindGroup,
     imagery_group: wgpu::BindGroup,
     imagery: DeviceImagery,
-    tiles: Vec<GpuMesh>,
+    terrain: DeviceTerrain,
     objects: Vec<GpuObject>,
     textured_pipeline: wgpu::RenderPipeline,
     tree: TileTree,
@@ -329,36 +332,15 @@ fn pipeline(
     })
 }
 
-/// The world's terrain tiles and objects as vertex and index buffers, with each textured
-/// object's uv buffer and texture.
-fn upload_meshes(
+/// The world's objects as vertex and index buffers, with each textured object's uv buffer
+/// and texture.
+fn upload_objects(
     device: &wgpu::Device,
     queue: &wgpu::Queue,
     object_texture_layout: &wgpu::BindGroupLayout,
     world: &World,
     max_texture_side: u32,
-) -> Result<(Vec<GpuMesh>, Vec<GpuObject>), RenderError> {
-    let upload = |label: &str, mesh: &vanspr_world::TerrainMesh, center: [f64; 3]| GpuMesh {
-        vertices: device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some(label),
-            contents: bytemuck::cast_slice(&mesh.vertices),
-            usage: wgpu::BufferUsages::VERTEX,
-        }),
-        indices: device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some(label),
-            contents: bytemuck::cast_slice(&mesh.triangles),
-            usage: wgpu::BufferUsages::INDEX,
-        }),
-        index_count: (mesh.triangles.len() * 3) as u32,
-        center_local_m: Vector3::from(center),
-    };
-    let tiles = world
-        .metadata
-        .terrain
-        .iter()
-        .zip(&world.tiles)
-        .map(|(info, mesh)| upload("tile", mesh, info.center_ned_m))
-        .collect();
+) -> Result<Vec<GpuObject>, RenderError> {
     let mut objects = Vec::new();
     for (k, (info, mesh)) in world
         .metadata
@@ -379,12 +361,12 @@ fn upload_meshes(
             None => None,
         };
         objects.push(GpuObject {
-            mesh: upload("object", mesh, info.center_ned_m),
+            mesh: GpuMesh::upload(device, "object", mesh, info.center_ned_m),
             gray: info.spec.gray.unwrap_or(128) as f32 / 255.0,
             texture,
         });
     }
-    Ok((tiles, objects))
+    Ok(objects)
 }
 
 /// Copy every layer of the gray, z and label targets into the readback buffer.
@@ -471,14 +453,19 @@ impl Renderer {
         let shader_layers = imagery.shader_layers();
         let pipelines = Pipelines::new(&device, &shader_layers);
         let imagery_group = imagery_bind_group(&device, &pipelines.imagery_layout, &imagery.views);
-        let (tiles, objects) = upload_meshes(
+        let objects = upload_objects(
             &device,
             &queue,
             &pipelines.object_texture_layout,
             world,
             limits.max_texture_dimension_2d,
         )?;
-        let tree = TileTree::new(&world.metadata.terrain, &world.tiles);
+        let tree = TileTree::new(&world.metadata.terrain);
+        let terrain = DeviceTerrain::new(
+            world.tiles.clone(),
+            &world.metadata.terrain,
+            options.terrain_budget_bytes,
+        );
         let (uniforms, uniform_group) = uniform_buffer(&device, &pipelines.draw_layout, 64);
         Ok(Self {
             device,
@@ -491,7 +478,7 @@ impl Renderer {
             uniform_group,
             imagery_group,
             imagery,
-            tiles,
+            terrain,
             objects,
             tree,
             shader_layers,
@@ -527,10 +514,19 @@ impl Renderer {
         }
     }
 
+    /// The terrain on the device: bytes held now and at most, and tiles uploaded.
+    pub fn terrain_on_device(&self) -> TerrainOnDevice {
+        self.terrain.on_device()
+    }
+
     /// The tiles `pose` would draw (LOD selection and culling), for diagnostics.
-    pub fn tiles_for(&self, pose: &ViewPose) -> Vec<usize> {
-        self.tree
-            .select(pose, &self.camera, self.options.max_error_px)
+    pub fn tiles_for(&self, pose: &ViewPose) -> Result<Vec<usize>, RenderError> {
+        Ok(self.tree.select(
+            pose,
+            &self.camera,
+            self.options.max_error_px,
+            self.terrain.tiles(),
+        )?)
     }
 
     /// Render every pose in one submission: each pose's tiles and draw uniforms, one pass a
@@ -577,7 +573,7 @@ impl Renderer {
         if self.targets.as_ref().is_none_or(|t| t.layers != layers) {
             self.targets = Some(make_targets(&self.device, width, height, layers));
         }
-        let (selections, draws_per_pose) = self.upload_draws(poses);
+        let (selections, draws_per_pose) = self.upload_draws(poses)?;
         let targets = self.targets.as_ref().expect("targets were made above");
         let mut encoder = self
             .device
@@ -593,14 +589,23 @@ impl Renderer {
 
     /// Each pose's tiles, chosen once, and its draws' uniforms written to the uniform buffer
     /// (grown when too small); the draws follow the same list.
-    fn upload_draws(&mut self, poses: &[ViewPose]) -> (Vec<Vec<usize>>, Vec<Vec<DrawUniform>>) {
+    /// The tiles are put on the device before the draws are composed.
+    fn upload_draws(&mut self, poses: &[ViewPose]) -> Result<DrawsPerPose, RenderError> {
         let selections: Vec<Vec<usize>> = poses
             .iter()
             .map(|pose| {
-                self.tree
-                    .select(pose, &self.camera, self.options.max_error_px)
+                self.tree.select(
+                    pose,
+                    &self.camera,
+                    self.options.max_error_px,
+                    self.terrain.tiles(),
+                )
             })
-            .collect();
+            .collect::<Result<_, _>>()?;
+        let mut needed: Vec<usize> = selections.iter().flatten().copied().collect();
+        needed.sort_unstable();
+        needed.dedup();
+        self.terrain.hold(&self.device, &needed)?;
         let draws_per_pose: Vec<Vec<DrawUniform>> = poses
             .iter()
             .zip(&selections)
@@ -616,7 +621,7 @@ impl Renderer {
             self.queue
                 .write_buffer(&self.uniforms, 0, bytemuck::cast_slice(&all));
         }
-        (selections, draws_per_pose)
+        Ok((selections, draws_per_pose))
     }
 
     /// One render pass a pose, into its layer of the targets.
@@ -731,7 +736,10 @@ impl Renderer {
         &self,
         tiles: &[usize],
     ) -> Vec<(&GpuMesh, Option<&(wgpu::Buffer, wgpu::BindGroup)>)> {
-        let tiles = tiles.iter().map(|&i| (&self.tiles[i], None));
+        let tiles = tiles
+            .iter()
+            .filter_map(|&i| self.terrain.get(i))
+            .map(|mesh| (mesh, None));
         tiles
             .chain(self.objects.iter().map(|o| (&o.mesh, o.texture.as_ref())))
             .collect()
@@ -779,44 +787,46 @@ impl Renderer {
                 _pad: [[0.0; 4]; 13],
             }
         };
-        let tiles = tiles.iter().map(|&i| {
-            let mesh = &self.tiles[i];
-            // A missing layer's coordinates stay outside [0, 1]: nothing of it shows.
-            let mut uv = [[-1.0, -1.0, 0.0, 0.0]; MAX_IMAGERY_LAYERS];
-            let mut uv_scale = [[0.0; 4]; MAX_IMAGERY_LAYERS];
-            for ((slot, scale), layer) in uv
-                .iter_mut()
-                .zip(uv_scale.iter_mut())
-                .zip(&self.shader_layers)
-            {
-                let ShaderLayer {
-                    frame: (north_m, west_m, width_m, height_m),
-                    from_next,
-                    exact_texel_m,
-                    ..
-                } = layer;
-                if let Some(texel_m) = exact_texel_m {
-                    (*slot, *scale) = exact_uv_frame(layer, *texel_m, &mesh.center_local_m);
-                    continue;
+        let tiles = tiles
+            .iter()
+            .filter_map(|&i| self.terrain.get(i))
+            .map(|mesh| {
+                // A missing layer's coordinates stay outside [0, 1]: nothing of it shows.
+                let mut uv = [[-1.0, -1.0, 0.0, 0.0]; MAX_IMAGERY_LAYERS];
+                let mut uv_scale = [[0.0; 4]; MAX_IMAGERY_LAYERS];
+                for ((slot, scale), layer) in uv
+                    .iter_mut()
+                    .zip(uv_scale.iter_mut())
+                    .zip(&self.shader_layers)
+                {
+                    let ShaderLayer {
+                        frame: (north_m, west_m, width_m, height_m),
+                        from_next,
+                        exact_texel_m,
+                        ..
+                    } = layer;
+                    if let Some(texel_m) = exact_texel_m {
+                        (*slot, *scale) = exact_uv_frame(layer, *texel_m, &mesh.center_local_m);
+                        continue;
+                    }
+                    if let Some(scale_shift) = from_next {
+                        *slot = *scale_shift;
+                        continue;
+                    }
+                    *slot = [
+                        ((mesh.center_local_m.y - west_m) / width_m) as f32,
+                        ((north_m - mesh.center_local_m.x) / height_m) as f32,
+                        (1.0 / width_m) as f32,
+                        (1.0 / height_m) as f32,
+                    ];
                 }
-                if let Some(scale_shift) = from_next {
-                    *slot = *scale_shift;
-                    continue;
-                }
-                *slot = [
-                    ((mesh.center_local_m.y - west_m) / width_m) as f32,
-                    ((north_m - mesh.center_local_m.x) / height_m) as f32,
-                    (1.0 / width_m) as f32,
-                    (1.0 / height_m) as f32,
-                ];
-            }
-            draw(
-                mesh,
-                [0.0, 1.0, shade_terrain, flat_shade as f32],
-                (uv, uv_scale),
-                0,
-            )
-        });
+                draw(
+                    mesh,
+                    [0.0, 1.0, shade_terrain, flat_shade as f32],
+                    (uv, uv_scale),
+                    0,
+                )
+            });
         let objects = self.objects.iter().enumerate().map(|(k, object)| {
             draw(
                 &object.mesh,
@@ -831,6 +841,9 @@ impl Renderer {
         tiles.chain(objects).collect()
     }
 }
+
+/// Each pose's tiles, and its draws' uniforms.
+type DrawsPerPose = (Vec<Vec<usize>>, Vec<Vec<DrawUniform>>);
 
 /// A draw's texture-coordinate frames, one a layer (`shader.wgsl`'s `Draw.uv`, `uv_scale`).
 type UvFrames = (

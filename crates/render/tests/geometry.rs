@@ -76,7 +76,7 @@ fn marker_world(center_ne: [f64; 2], half_m: f64, down_m: f64, marker_ne: [f64; 
     };
     World {
         metadata,
-        tiles: vec![mesh],
+        tiles: vanspr_world::TerrainTiles::resident(vec![mesh]),
         imagery: vanspr_world::Imagery::resident(vec![tiles]),
         objects: vec![],
         object_textures: vec![],

@@ -267,8 +267,9 @@ pub fn truth_world(
     let bias_down = |n: f64, e: f64| {
         -(bias0 + variation * 0.5 * ((k * n + phase_n).sin() + (k * e + phase_e).sin()))
     };
-    for (info, mesh) in truth.metadata.terrain.iter().zip(truth.tiles.iter_mut()) {
-        for v in &mut mesh.vertices {
+    let meshes = truth.tiles.make_resident()?;
+    for (info, mesh) in truth.metadata.terrain.iter().zip(meshes.iter_mut()) {
+        for v in &mut std::sync::Arc::make_mut(mesh).vertices {
             v[2] += bias_down(
                 info.center_ned_m[0] + v[0] as f64,
                 info.center_ned_m[1] + v[1] as f64,
@@ -293,7 +294,7 @@ pub fn truth_world(
         // is what it was before the relief existed: the relief's effect can be measured alone.
         let mut relief_rng = rng.clone();
         relief_rng.set_stream(RELIEF_STREAM);
-        add_sub_grid_relief(&mut truth, &errors.relief, relief_rng.next_u64());
+        add_sub_grid_relief(&mut truth, &errors.relief, relief_rng.next_u64())?;
     }
     let draw = TruthDraw {
         dem_bias_m: bias0,
@@ -307,7 +308,11 @@ pub fn truth_world(
 
 /// Add the relief below the model's grid to the truth's terrain, over the imagery (and 200 m
 /// beyond), with the objects' sites graded flat.
-fn add_sub_grid_relief(truth: &mut World, relief: &SubGridRelief, seed: u64) {
+fn add_sub_grid_relief(
+    truth: &mut World,
+    relief: &SubGridRelief,
+    seed: u64,
+) -> Result<(), vanspr_world::PackageError> {
     const BEYOND_IMAGERY_M: f64 = 200.0;
     // Split the finest model tiles into grids of about 600 m: small enough to cull.
     const TRUTH_TILE_M: f64 = 600.0;
@@ -328,7 +333,7 @@ fn add_sub_grid_relief(truth: &mut World, relief: &SubGridRelief, seed: u64) {
         extent[3] = extent[3].max(layer.west_m + w + BEYOND_IMAGERY_M);
     }
     if !(extent[0] < extent[2] && extent[1] < extent[3]) {
-        return;
+        return Ok(());
     }
     let field = ReliefField::generate(relief, extent, seed);
     // Each object's site: its centre and the radius of its footprint.
@@ -365,7 +370,8 @@ fn add_sub_grid_relief(truth: &mut World, relief: &SubGridRelief, seed: u64) {
         .map(|t| (t.extent_ne_m[2] - t.extent_ne_m[0]).max(t.extent_ne_m[3] - t.extent_ne_m[1]))
         .unwrap_or(TRUTH_TILE_M);
     let split = ((finest_tile_m / TRUTH_TILE_M).round() as usize).max(1);
-    crate::truth_terrain::add_relief_levels(truth, &relief, extent, split);
+    crate::truth_terrain::add_relief_levels(truth, &relief, extent, split)?;
+    Ok(())
 }
 
 /// The supersampled ideal canvas that covers the whole distorted image, and for every

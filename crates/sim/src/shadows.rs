@@ -197,7 +197,7 @@ mod tests {
     fn cube_world() -> World {
         let mut world = World {
             metadata: vanspr_world::Metadata::empty("cube"),
-            tiles: vec![],
+            tiles: vanspr_world::TerrainTiles::resident(vec![]),
             imagery: vanspr_world::Imagery::resident(vec![]),
             objects: vec![],
             object_textures: vec![],

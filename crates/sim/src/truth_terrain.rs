@@ -226,10 +226,11 @@ pub fn add_relief_levels(
     relief: &Relief,
     dense_extent_ne_m: [f64; 4],
     split: usize,
-) -> f64 {
+) -> Result<f64, vanspr_world::PackageError> {
     let Some(finest) = world.metadata.terrain.iter().map(|t| t.level).max() else {
-        return 0.0;
+        return Ok(0.0);
     };
+    let meshes = world.tiles.make_resident()?;
     let parents: Vec<usize> = (0..world.metadata.terrain.len())
         .filter(|&i| world.metadata.terrain[i].level == finest)
         .collect();
@@ -238,7 +239,7 @@ pub fn add_relief_levels(
     let mut largest_relief_m: f64 = 0.0;
     let mut added = Vec::new();
     for &p in &parents {
-        let parent = (&world.metadata.terrain[p], &world.tiles[p]);
+        let parent = (&world.metadata.terrain[p], &*meshes[p]);
         let [n0, e0, n1, e1] = parent.0.extent_ne_m;
         for a in 0..split {
             for b in 0..split {
@@ -285,9 +286,9 @@ pub fn add_relief_levels(
     }
     for (info, mesh) in added {
         world.metadata.terrain.push(info);
-        world.tiles.push(mesh);
+        meshes.push(std::sync::Arc::new(mesh));
     }
-    largest_relief_m
+    Ok(largest_relief_m)
 }
 
 #[cfg(test)]
@@ -352,7 +353,7 @@ mod tests {
                 terrain: vec![info],
                 ..vanspr_world::Metadata::empty("plane")
             },
-            tiles: vec![mesh],
+            tiles: vanspr_world::TerrainTiles::resident(vec![mesh]),
             imagery: vanspr_world::Imagery::resident(vec![]),
             objects: vec![],
             object_textures: vec![],
@@ -381,13 +382,15 @@ mod tests {
             weight: &weight,
         };
         // Imagery over the east half only.
-        let largest = add_relief_levels(&mut world, &relief, [-100.0, 10.0, 700.0, 700.0], 2);
+        let largest = add_relief_levels(&mut world, &relief, [-100.0, 10.0, 700.0, 700.0], 2)
+            .expect("resident");
+        let meshes = world.tiles.all().expect("resident");
         let level = |l: usize| {
             world
                 .metadata
                 .terrain
                 .iter()
-                .zip(&world.tiles)
+                .zip(&meshes)
                 .filter(move |(i, _)| i.level == l)
         };
         assert_eq!(level(1).count(), 4, "coarse grids");
@@ -446,7 +449,7 @@ mod tests {
 
         // The renderer's tree puts each dense grid under its coarse one, and those under the
         // model's tile.
-        let tree = TileTree::new(&world.metadata.terrain, &world.tiles);
+        let tree = TileTree::new(&world.metadata.terrain);
         assert_eq!(tree.nodes[0].children.len(), 4);
         for (i, info) in world
             .metadata

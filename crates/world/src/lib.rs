@@ -10,6 +10,8 @@
 //!   memory budget.
 //! - [`section_files`]: a package's or a tiled world's sections read by random access, each
 //!   checked as it is read.
+//! - [`terrain_store`]: a world's terrain meshes, in memory or paged from its files within
+//!   the same budget.
 //! - [`metadata`]: the metadata section's types.
 //! - [`world`]: a package read back and validated as meshes, imagery and objects.
 //! - [`tiled`]: an index over tile packages, opened as the one world they make.
@@ -23,10 +25,12 @@ pub mod metadata;
 pub mod package;
 pub mod page_cache;
 pub mod section_files;
+pub mod terrain_store;
 pub mod tiled;
 pub mod world;
 
 pub use imagery_store::{Imagery, TileLevels};
 pub use metadata::Metadata;
 pub use package::PackageError;
+pub use terrain_store::TerrainTiles;
 pub use world::{barycentric_ne, ObjectTexture, OpenOptions, TerrainMesh, World};

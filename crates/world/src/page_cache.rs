@@ -1,6 +1,6 @@
-//! The memory a paged world keeps what it has read in: imagery tiles and map-index chunks,
-//! read from the package as they are needed and held within one budget, the least recently
-//! used out first. One cache for both, so that `--world-memory-mb` bounds the world's bytes
+//! The memory a paged world keeps what it has read in: imagery tiles, map-index chunks and
+//! terrain meshes, read from the package as they are needed and held within one budget, the
+//! least recently used out first. One cache for all, so that `--world-memory-mb` bounds the world's bytes
 //! in memory whatever the flight asks for.
 
 use std::any::Any;
@@ -9,23 +9,25 @@ use std::sync::{Arc, Mutex};
 
 use crate::package::PackageError;
 
-/// The memory a paged world keeps its imagery tiles and map-index chunks in unless told
-/// otherwise, bytes: 512 MiB, a quarter of a 2 GiB companion computer (a Raspberry Pi or a
-/// Jetson Nano class board), leaving the rest to the renderer, the filter and the autopilot's
-/// own processes.
+/// The memory a paged world keeps its imagery tiles, map-index chunks and terrain meshes in
+/// unless told otherwise, bytes: 512 MiB, a quarter of a 2 GiB companion computer (a Raspberry
+/// Pi or a Jetson Nano class board), leaving the rest to the renderer, the filter and the
+/// autopilot's own processes.
 pub const DEFAULT_WORLD_MEMORY_BYTES: usize = 512 << 20;
 
-/// What is paged: an imagery tile (layer, tile) or a map-index chunk (level, chunk).
+/// What is paged: an imagery tile (layer, tile), a map-index chunk (level, chunk) or a
+/// terrain tile's mesh.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub(crate) enum PageKey {
     ImageryTile(usize, usize),
     MapChunk(usize, usize),
+    TerrainTile(usize),
 }
 
 /// What paging has done so far, for benchmarks and tests.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct PagingStats {
-    /// Pages (imagery tiles and map-index chunks) read from the files.
+    /// Pages (imagery tiles, map-index chunks and terrain meshes) read from the files.
     pub reads: usize,
     /// Pages dropped to stay within the budget.
     pub evictions: usize,

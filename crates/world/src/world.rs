@@ -12,10 +12,11 @@ use crate::metadata::{ImageryLayer, LayerSource, LodInfo, Metadata, MAX_IMAGERY_
 use crate::package::{self, PackageError, SectionRef, Sections};
 use crate::page_cache::{PageCache, DEFAULT_WORLD_MEMORY_BYTES};
 use crate::section_files::{SectionAt, SectionFiles};
+use crate::terrain_store::TerrainTiles;
 
 /// One level of the terrain: f32 NED offsets from the level's centre, and counter-clockwise
 /// triangles.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq)]
 pub struct TerrainMesh {
     /// Vertex positions.
     pub vertices: Vec<[f32; 3]>,
@@ -47,8 +48,9 @@ pub fn barycentric_ne(
 pub struct World {
     /// The metadata section.
     pub metadata: Metadata,
-    /// Each terrain tile's mesh, in the order of `metadata.terrain`.
-    pub tiles: Vec<TerrainMesh>,
+    /// Each terrain tile's mesh, in the order of `metadata.terrain`: paged from the package
+    /// as the views need them where the world was opened from a file.
+    pub tiles: TerrainTiles,
     /// Each imagery layer's tiles (in the order of `metadata.imagery_layers`), each tile's
     /// levels finest first as (luma, coverage): paged from the package as they are needed
     /// where the world was opened from a file.
@@ -75,55 +77,37 @@ pub struct ObjectTexture {
     pub gray: Vec<u8>,
 }
 
-/// How far a terrain vertex may lie above or below its tile's centre, metres: more than
-/// Earth's relief from the Mariana Trench to Everest.
-const MOST_RELIEF_M: f32 = 20_000.0;
-/// How far an object's vertex may lie from its base, metres.
-const MOST_OBJECT_REACH_M: f32 = 5_000.0;
-/// How far outside its tile's extent a terrain vertex may lie, metres: f32 rounding of the
-/// offsets, with room to spare.
-const EXTENT_SLACK_M: f64 = 1.0;
-
-/// Whether an offset vertex lies where its mesh can: inside its terrain tile's extent (and
-/// within [`MOST_RELIEF_M`] vertically), or within [`MOST_OBJECT_REACH_M`] of its object's base.
-fn within_bounds(vertex: &[f32; 3], tile: Option<&LodInfo>) -> bool {
-    match tile {
-        Some(info) => {
-            let [s, w, n, e] = info.extent_ne_m;
-            let north = info.center_ned_m[0] + f64::from(vertex[0]);
-            let east = info.center_ned_m[1] + f64::from(vertex[1]);
-            (s - EXTENT_SLACK_M..=n + EXTENT_SLACK_M).contains(&north)
-                && (w - EXTENT_SLACK_M..=e + EXTENT_SLACK_M).contains(&east)
-                && vertex[2].abs() <= MOST_RELIEF_M
-        }
-        None => vertex.iter().all(|x| x.abs() <= MOST_OBJECT_REACH_M),
-    }
-}
-
 impl World {
-    /// The tiles of one level: (metadata, mesh) pairs.
-    pub fn level(&self, level: usize) -> impl Iterator<Item = (&LodInfo, &TerrainMesh)> {
-        self.metadata
-            .terrain
-            .iter()
-            .zip(&self.tiles)
-            .filter(move |(info, _)| info.level == level)
+    /// The tiles of one level, read: (metadata, mesh) pairs.
+    pub fn level(&self, level: usize) -> Result<Vec<(&LodInfo, Arc<TerrainMesh>)>, PackageError> {
+        let mut out = Vec::new();
+        for (k, info) in self.metadata.terrain.iter().enumerate() {
+            if info.level == level {
+                out.push((info, self.tiles.mesh(k)?.unwrap_or_default()));
+            }
+        }
+        Ok(out)
     }
 
     /// The terrain's local down coordinate at local north/east (metres), from the finest level
-    /// (skirts excluded); None off the terrain.
+    /// (skirts excluded); None off the terrain, and where the tile there cannot be read (the
+    /// renderer, which reads every tile its views draw, refuses a damaged one with its error).
     pub fn terrain_down_at(&self, north_m: f64, east_m: f64) -> Option<f64> {
         let finest = self.metadata.terrain.iter().map(|t| t.level).max()?;
-        for (info, mesh) in self.level(finest) {
+        for (index, info) in self.metadata.terrain.iter().enumerate() {
             let [n0, e0, n1, e1] = info.extent_ne_m;
-            if !(n0..=n1).contains(&north_m) || !(e0..=e1).contains(&east_m) {
+            if info.level != finest || !(n0..=n1).contains(&north_m) || !(e0..=e1).contains(&east_m)
+            {
                 continue;
             }
+            let Ok(Some(mesh)) = self.tiles.mesh(index) else {
+                continue;
+            };
             let (pn, pe) = (
                 north_m - info.center_ned_m[0],
                 east_m - info.center_ned_m[1],
             );
-            let surface = mesh.triangles.len() - info.skirt_triangles;
+            let surface = mesh.triangles.len().saturating_sub(info.skirt_triangles);
             for t in &mesh.triangles[..surface] {
                 let [a, b, c] = t.map(|i| mesh.vertices[i as usize].map(f64::from));
                 let Some([l0, l1, l2]) = barycentric_ne(&a, &b, &c, pn, pe) else {
@@ -140,14 +124,17 @@ impl World {
     /// The thesis's world (its 3.3.2): the imagery draped on flat ground at one constant
     /// elevation, the terrain's at the origin (or its mean where the origin is off it), and no
     /// objects. `vanspr fly --thesis-flat` flies against it, to show the constant-elevation
-    /// error that the elevation data remove.
-    pub fn flattened(&self) -> World {
+    /// error that the elevation data remove. Reads every terrain tile (an error names a
+    /// damaged one).
+    pub fn flattened(&self) -> Result<World, PackageError> {
+        let mut flat = self.clone();
+        let meshes = flat.tiles.make_resident()?;
         let origin_down = self.terrain_down_at(0.0, 0.0).unwrap_or_else(|| {
             let (sum, count) = self
                 .metadata
                 .terrain
                 .iter()
-                .zip(&self.tiles)
+                .zip(meshes.iter())
                 .flat_map(|(info, mesh)| {
                     mesh.vertices
                         .iter()
@@ -156,17 +143,16 @@ impl World {
                 .fold((0.0, 0usize), |(s, n), d| (s + d, n + 1));
             sum / count.max(1) as f64
         });
-        let mut flat = self.clone();
-        for (info, mesh) in flat.metadata.terrain.iter().zip(&mut flat.tiles) {
+        for (info, mesh) in self.metadata.terrain.iter().zip(meshes.iter_mut()) {
             let down = (origin_down - info.center_ned_m[2]) as f32;
-            for v in &mut mesh.vertices {
+            for v in &mut Arc::make_mut(mesh).vertices {
                 v[2] = down;
             }
         }
         flat.objects.clear();
         flat.object_textures.clear();
         flat.metadata.objects.clear();
-        flat
+        Ok(flat)
     }
 
     /// Open and validate a package ([`World::open_with`] with the default options).
@@ -174,10 +160,10 @@ impl World {
         Self::open_with(path, &OpenOptions::default())
     }
 
-    /// Open and validate a package: its header and index, its metadata, every mesh's sizes
-    /// and indices and every object texture's, read and checked now; its imagery tiles' sizes
-    /// checked against the index now, and their bytes read (and checked against their
-    /// CRC-32s) when first needed, within `options`' budget.
+    /// Open and validate a package: its header and index, its metadata, every object's mesh
+    /// and texture, read and checked now; its imagery tiles', map-index chunks' and terrain
+    /// meshes' sizes checked against the index now, and their bytes read (and checked) when
+    /// first needed, within `options`' budget.
     /// A tile index (`<name>.vwi`, `crate::tiled`) opens as the world its tiles make.
     pub fn open_with(path: &Path, options: &OpenOptions) -> Result<Self, PackageError> {
         vanspr_files::require_regular(path).map_err(|source| PackageError::Io {
@@ -244,8 +230,8 @@ impl World {
         Self::from_sections(path, package::index(path, bytes)?, None)
     }
 
-    /// The world of `sections`; its imagery tiles and map-index chunks paged from `paged`'s
-    /// files within its budget where given, else read from `sections`.
+    /// The world of `sections`; its imagery tiles, map-index chunks and terrain meshes paged
+    /// from `paged`'s files within its budget where given, else read from `sections`.
     fn from_sections(
         path: &Path,
         sections: Sections,
@@ -264,7 +250,7 @@ impl World {
         let mut metadata: Metadata = serde_json::from_slice(meta_bytes)
             .map_err(|e| package.corrupt(format!("metadata: {e}")))?;
         crate::meaning::check(&metadata).map_err(|why| package.corrupt(why))?;
-        let mut tiles = package.meshes(&metadata)?;
+        let mut tiles = package.meshes(&metadata, paged.is_none())?;
         if metadata.imagery_layers.len() > MAX_IMAGERY_LAYERS {
             return Err(package.corrupt(format!(
                 "{} imagery layers; the format nests at most {MAX_IMAGERY_LAYERS}",
@@ -301,12 +287,27 @@ impl World {
                 }
             }
         };
-        let objects = tiles.split_off(metadata.terrain.len());
+        let (terrain, objects) = match (&paged, &cache) {
+            (Some(p), Some(cache)) => (
+                TerrainTiles::paged(
+                    p.files.clone(),
+                    &metadata.terrain,
+                    cache.clone(),
+                    &|name| p.find(name),
+                    |why| package.corrupt(why),
+                )?,
+                tiles,
+            ),
+            _ => {
+                let objects = tiles.split_off(metadata.terrain.len());
+                (TerrainTiles::resident(tiles), objects)
+            }
+        };
         let object_textures = package.object_textures(&metadata, &objects)?;
         let map_index = package.map_index(&metadata, paged.as_ref().zip(cache.as_ref()))?;
         Ok(Self {
             metadata,
-            tiles,
+            tiles: terrain,
             imagery,
             objects,
             object_textures,
@@ -333,8 +334,8 @@ impl PagedFrom<'_> {
 /// How a world is opened.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct OpenOptions {
-    /// The most bytes of imagery tiles and map-index chunks kept in memory at once
-    /// ([`DEFAULT_WORLD_MEMORY_BYTES`] by default).
+    /// The most bytes of imagery tiles, map-index chunks and terrain meshes kept in memory at
+    /// once ([`DEFAULT_WORLD_MEMORY_BYTES`] by default).
     pub memory_budget_bytes: usize,
 }
 
@@ -348,9 +349,11 @@ impl Default for OpenOptions {
 
 /// Whether `name` is a section read only when it is needed: a tiled imagery layer's
 /// (`imagery/<layer>/<tile>/<level>/gray|coverage`; a version-1 package's untiled
-/// `imagery/<level>/...` is read at open) or the map index's.
+/// `imagery/<level>/...` is read at open), the map index's or a terrain tile's.
 fn is_paged_section(name: &str) -> bool {
-    (name.starts_with("imagery/") && name.split('/').count() == 5) || name.starts_with("map_index/")
+    (name.starts_with("imagery/") && name.split('/').count() == 5)
+        || name.starts_with("map_index/")
+        || name.starts_with("terrain/")
 }
 
 /// A package's sections as read, found by name (a package of a million objects has
@@ -442,76 +445,43 @@ impl Contents<'_, '_> {
             .collect()
     }
 
-    /// The terrain levels' meshes, then the objects', each checked against the metadata's
-    /// counts, its indices in range and its vertices finite.
-    fn meshes(&self, metadata: &Metadata) -> Result<Vec<TerrainMesh>, PackageError> {
-        let meshes = metadata
+    /// The terrain levels' meshes (where `with_terrain`), then the objects', each checked
+    /// against the metadata's counts, its indices in range and its vertices finite.
+    fn meshes(
+        &self,
+        metadata: &Metadata,
+        with_terrain: bool,
+    ) -> Result<Vec<TerrainMesh>, PackageError> {
+        let terrain = metadata
             .terrain
             .iter()
-            .map(|t| ("terrain", t.vertices, t.triangles, Some(t)))
-            .chain(
-                metadata
-                    .objects
-                    .iter()
-                    .map(|o| ("object", o.vertices, o.triangles, None)),
-            );
-        let mut counters = std::collections::BTreeMap::new();
+            .enumerate()
+            .filter(|_| with_terrain)
+            .map(|(k, t)| ("terrain", k, t.vertices, t.triangles, Some(t)));
+        let objects = metadata
+            .objects
+            .iter()
+            .enumerate()
+            .map(|(k, o)| ("object", k, o.vertices, o.triangles, None));
         let mut tiles = Vec::with_capacity(metadata.terrain.len() + metadata.objects.len());
         // One name buffer for all: a million objects are two million names.
         let mut name = String::new();
-        for (kind, vertex_count, triangle_count, tile) in meshes {
+        for (kind, index, vertex_count, triangle_count, tile) in terrain.chain(objects) {
             use std::fmt::Write;
-            let counter = counters.entry(kind).or_insert(0usize);
-            let level = *counter;
-            *counter += 1;
             name.clear();
-            let _ = write!(name, "{kind}/{level}/vertices");
-            let v = self.get(&name, || format!("{kind} {level} has no vertices"))?;
+            let _ = write!(name, "{kind}/{index}/vertices");
+            let v = self.get(&name, || format!("{kind} {index} has no vertices"))?;
             name.clear();
-            let _ = write!(name, "{kind}/{level}/triangles");
-            let t = self.get(&name, || format!("{kind} {level} has no triangles"))?;
-            if v.len() != vertex_count * 12 || t.len() != triangle_count * 12 {
-                return Err(self.corrupt(format!("{kind} {level}: {} vertex and {} triangle bytes for {vertex_count} vertices and {triangle_count} triangles", v.len(), t.len())));
-            }
-            let f = |c: &[u8]| f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
-            let u = |c: &[u8]| u32::from_le_bytes([c[0], c[1], c[2], c[3]]);
-            let vertices: Vec<[f32; 3]> = v
-                .chunks_exact(12)
-                .map(|c| [f(&c[0..4]), f(&c[4..8]), f(&c[8..12])])
-                .collect();
-            let triangles: Vec<[u32; 3]> = t
-                .chunks_exact(12)
-                .map(|c| [u(&c[0..4]), u(&c[4..8]), u(&c[8..12])])
-                .collect();
-            if let Some(bad) = triangles
-                .iter()
-                .flatten()
-                .find(|i| **i as usize >= vertices.len())
-            {
-                return Err(self.corrupt(format!(
-                    "{kind} {level}: triangle index {bad} beyond {} vertices",
-                    vertices.len()
-                )));
-            }
-            if vertices.iter().flatten().any(|x| !x.is_finite()) {
-                return Err(self.corrupt(format!("{kind} {level}: a vertex is not finite")));
-            }
-            if let Some(far) = vertices.iter().find(|v| !within_bounds(v, tile)) {
-                return Err(self.corrupt(format!(
-                    "{kind} {level}: the vertex {far:?} m (from its centre) lies {}: the mesh is damaged or not this world's",
-                    match tile {
-                        Some(t) => format!(
-                            "outside its tile's extent {:?} m or further than {MOST_RELIEF_M} m up or down",
-                            t.extent_ne_m
-                        ),
-                        None => format!("further than {MOST_OBJECT_REACH_M} m from the object's base"),
-                    }
-                )));
-            }
-            tiles.push(TerrainMesh {
-                vertices,
-                triangles,
-            });
+            let _ = write!(name, "{kind}/{index}/triangles");
+            let t = self.get(&name, || format!("{kind} {index} has no triangles"))?;
+            let mesh = crate::terrain_store::decode_mesh(
+                (kind, index),
+                [v, t],
+                [vertex_count, triangle_count],
+                tile,
+            )
+            .map_err(|why| self.corrupt(why))?;
+            tiles.push(mesh);
         }
         Ok(tiles)
     }
@@ -769,15 +739,16 @@ mod tests {
         };
         let world = World {
             metadata: m,
-            tiles: vec![mesh([-1.5, 3.0, 7.0]), mesh([2.0, -6.0, 0.5])],
+            tiles: TerrainTiles::resident(vec![mesh([-1.5, 3.0, 7.0]), mesh([2.0, -6.0, 0.5])]),
             imagery: Imagery::resident(vec![]),
             objects: vec![mesh([0.0, -10.0, -20.0])],
             object_textures: vec![None],
             map_index: vec![],
         };
         assert_eq!(world.terrain_down_at(0.0, 0.0), Some(-5.5));
-        let flat = world.flattened();
-        for (info, tile) in flat.metadata.terrain.iter().zip(&flat.tiles) {
+        let flat = world.flattened().expect("resident");
+        let tiles = flat.tiles.all().expect("resident");
+        for (info, tile) in flat.metadata.terrain.iter().zip(&tiles) {
             for v in &tile.vertices {
                 assert_eq!(info.center_ned_m[2] + f64::from(v[2]), -5.5);
             }
@@ -861,14 +832,25 @@ mod tests {
             },
             triangles,
         ];
-        let err = open(&package_bytes(&sections, 3))
+        // Opened from a file, the mesh is read, and refused, when it is first needed; read
+        // whole from bytes, at open.
+        let dir = tempfile::tempdir().expect("dir");
+        let path = dir.path().join("w.vw");
+        let bytes = package_bytes(&sections, 3);
+        std::fs::write(&path, &bytes).expect("write");
+        let world = World::open(&path).expect("meshes are read as they are needed");
+        let read = world.tiles.mesh(0).expect_err("a far vertex").to_string();
+        let whole = World::from_bytes(&path, &bytes)
             .expect_err("a far vertex")
             .to_string();
-        assert!(
-            err.contains("terrain 0: the vertex [0.0, 100000.0, 0.0]"),
-            "{err}"
-        );
-        assert!(err.contains("outside its tile's extent"), "{err}");
+        for err in [read, whole] {
+            assert!(
+                err.contains("terrain 0: the vertex [0.0, 100000.0, 0.0]"),
+                "{err}"
+            );
+            assert!(err.contains("outside its tile's extent"), "{err}");
+            assert!(err.contains("w.vw"), "{err}");
+        }
     }
 
     #[test]
@@ -1020,7 +1002,8 @@ mod tests {
             .offset as usize;
         bytes[terrain] ^= 1;
         std::fs::write(&path, &bytes).expect("write");
-        let err = World::open(&path).expect_err("damaged terrain").to_string();
+        let world = World::open(&path).expect("terrain is read as it is needed");
+        let err = world.tiles.mesh(0).expect_err("damaged terrain").to_string();
         assert!(
             err.contains("terrain/0/vertices") && err.contains("checksum"),
             "{err}"

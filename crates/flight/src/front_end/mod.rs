@@ -317,6 +317,11 @@ impl<'a> FrontEnd<'a> {
         self.viewer.renderer.imagery_on_device()
     }
 
+    /// What the renderer holds of the terrain on its device.
+    pub fn terrain_on_device(&self) -> vanspr_render::TerrainOnDevice {
+        self.viewer.renderer.terrain_on_device()
+    }
+
     /// Whether the next frame can be tracked from this one (it matched).
     pub fn has_track_source(&self) -> bool {
         self.tracks.is_some()
