@@ -325,9 +325,9 @@ pub struct FlyArgs {
     #[arg(long)]
     pub world: Option<PathBuf>,
     /// The most memory the world's imagery tiles, map-index chunks and terrain meshes take at
-    /// once, MiB (and the renderer's imagery on the device): they are read from the package as
-    /// the views and searches need them, the least recently used dropped first. The default
-    /// suits a 2 GiB companion computer.
+    /// once, MiB (and the renderer's imagery on the device, with its terrain within an eighth
+    /// more): they are read from the package as the views and searches need them, the least
+    /// recently used dropped first. The default suits a 2 GiB companion computer.
     #[arg(long, value_name = "MB", default_value_t = (vanspr_world::page_cache::DEFAULT_WORLD_MEMORY_BYTES >> 20) as u64, value_parser = clap::value_parser!(u64).range(1..=1 << 24))]
     pub world_memory_mb: u64,
     /// How the camera aids the solution (with `--mode aided`). Default: `tight` with

@@ -294,6 +294,8 @@ fn info_json(m: &vanspr_world::metadata::Metadata) -> Result<serde_json::Value> 
 
 fn info(package: &Path, json: bool) -> Result<()> {
     let world = vanspr_world::World::open(package)?;
+    // What a flight pages in as it needs it, info reads whole: it vouches for every checksum.
+    world.check_every_page()?;
     let m = &world.metadata;
     let mut stdout = std::io::stdout().lock();
     if json {

@@ -47,8 +47,9 @@ pub struct RenderOptions {
     pub terrain_budget_bytes: usize,
 }
 
-/// The renderer's default terrain budget on the device: 64 MiB, a tenth of a small companion
-/// computer's share for the world (`vanspr_world::page_cache::DEFAULT_WORLD_MEMORY_BYTES`).
+/// The renderer's default terrain budget on the device: 64 MiB, an eighth of the world's
+/// default memory budget (`vanspr_world::page_cache::DEFAULT_WORLD_MEMORY_BYTES`), as a flight
+/// sizes it from its own.
 pub const DEFAULT_TERRAIN_BUDGET_BYTES: usize = 64 << 20;
 
 impl Default for RenderOptions {

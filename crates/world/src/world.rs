@@ -78,6 +78,26 @@ pub struct ObjectTexture {
 }
 
 impl World {
+    /// Read and check everything paged, one page at a time: every terrain mesh, imagery tile
+    /// and map-index chunk, each against its CRC-32s and what the metadata states (for a tool
+    /// that vouches for a whole package, as `vworld info` does; a flight reads what it needs).
+    pub fn check_every_page(&self) -> Result<(), PackageError> {
+        for k in 0..self.tiles.len() {
+            self.tiles.mesh(k)?;
+        }
+        for layer in 0..self.imagery.len() {
+            for tile in 0..self.imagery.tile_count(layer) {
+                self.imagery.read_levels(layer, tile, 0)?;
+            }
+        }
+        for level in &self.map_index {
+            for c in 0..level.info.chunk_count() {
+                level.chunk(c)?;
+            }
+        }
+        Ok(())
+    }
+
     /// The tiles of one level, read: (metadata, mesh) pairs.
     pub fn level(&self, level: usize) -> Result<Vec<(&LodInfo, Arc<TerrainMesh>)>, PackageError> {
         let mut out = Vec::new();
@@ -1003,7 +1023,11 @@ mod tests {
         bytes[terrain] ^= 1;
         std::fs::write(&path, &bytes).expect("write");
         let world = World::open(&path).expect("terrain is read as it is needed");
-        let err = world.tiles.mesh(0).expect_err("damaged terrain").to_string();
+        let err = world
+            .tiles
+            .mesh(0)
+            .expect_err("damaged terrain")
+            .to_string();
         assert!(
             err.contains("terrain/0/vertices") && err.contains("checksum"),
             "{err}"

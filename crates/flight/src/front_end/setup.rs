@@ -150,12 +150,16 @@ impl<'a> VisionSetup<'a> {
         let origin = Geodetic::from_degrees(o[0], o[1], o[2]);
         let renderer = clock
             .time("start renderer", || {
-                // The device holds the imagery within the budget the world was opened with.
+                // The device holds the imagery within the budget the world was opened with,
+                // and the terrain beyond the views' tiles within an eighth of it (64 MiB of
+                // the default 512).
+                let budget = world
+                    .imagery
+                    .budget_bytes()
+                    .unwrap_or(RenderOptions::default().imagery_budget_bytes);
                 let options = RenderOptions {
-                    imagery_budget_bytes: world
-                        .imagery
-                        .budget_bytes()
-                        .unwrap_or(RenderOptions::default().imagery_budget_bytes),
+                    imagery_budget_bytes: budget,
+                    terrain_budget_bytes: budget / 8,
                     ..RenderOptions::default()
                 };
                 Renderer::new(world, &camera.ideal(), options)
