@@ -762,3 +762,50 @@ fn a_world_built_as_tile_jobs_opens_as_the_world_built_whole() {
         stderr(&i)
     );
 }
+
+/// A world on the origin's lattices (`[grid] anchor = "origin"`, terrain tiles of 16 posts over
+/// the Napa lidar's projected grid) built as 2 x 2 tile jobs opens as the world built whole:
+/// each job builds the terrain tiles of its share of every level's lattice, however many
+/// columns and rows that level has.
+#[test]
+fn a_world_on_the_origin_lattice_built_as_tile_jobs_opens_as_the_world_built_whole() {
+    let dir = tempfile::tempdir().expect("dir");
+    let text = std::fs::read_to_string(repo("worlds/napa/block.toml"))
+        .expect("manifest")
+        .replace("../../tiles/", &format!("{}/", repo("tiles").display()))
+        .replace("format = \"vworld-manifest/1\"", "format = \"vworld-manifest/2\"")
+        .replacen(
+            "name = \"napa-block\"",
+            "name = \"napa-block\"\n\n[origin]\nlat_deg = 38.293\nlon_deg = -122.3095\nh_m = 18.0\n\n[grid]\nanchor = \"origin\"\nterrain_tile_intervals = 16",
+            1,
+        );
+    let manifest = dir.path().join("lattice.toml");
+    std::fs::write(&manifest, text).expect("write");
+    let manifest = manifest.to_str().expect("utf-8");
+    let (whole, tiles) = build_whole(manifest, dir.path());
+    let tiles_s = tiles.to_str().expect("utf-8");
+    for k in ["2", "0", "3", "1"] {
+        let t = vworld(&[
+            "build", manifest, "--tiles", "2", "--tile", k, "-o", tiles_s, "--quiet",
+        ]);
+        assert!(t.status.success(), "{}", stderr(&t));
+    }
+    let i = vworld(&[
+        "build", manifest, "--tiles", "2", "--index", "-o", tiles_s, "--quiet",
+    ]);
+    assert!(i.status.success(), "{}", stderr(&i));
+    let tiled = vanspr_world::World::open(&tiles.join("napa-block.vwi")).expect("the index opens");
+    let built = vanspr_world::World::open(&whole).expect("the whole opens");
+    let level_0 = built
+        .metadata
+        .terrain
+        .iter()
+        .filter(|t| t.level == 0)
+        .count();
+    assert!(
+        level_0 > 1,
+        "level 0 is {level_0} lattice blocks, not one tile"
+    );
+    assert!(built.metadata.imagery_layers[0].on_origin_lattice());
+    assert!(tiled == built, "the tiled world differs from the whole");
+}
