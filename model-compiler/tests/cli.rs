@@ -628,6 +628,20 @@ fn the_pira_conex_world_builds_as_the_usage_says() {
 }
 
 /// `manifest` built whole into `dir/whole.vw`: that package, and `dir/tiles` for its tile jobs.
+/// `manifest`'s 2 x 2 tile jobs into `tiles`, in the order `jobs` lists them, then the index.
+fn build_tile_jobs(manifest: &str, tiles: &str, jobs: &[&str]) {
+    for k in jobs {
+        let t = vworld(&[
+            "build", manifest, "--tiles", "2", "--tile", k, "-o", tiles, "--quiet",
+        ]);
+        assert!(t.status.success(), "{}", stderr(&t));
+    }
+    let i = vworld(&[
+        "build", manifest, "--tiles", "2", "--index", "-o", tiles, "--quiet",
+    ]);
+    assert!(i.status.success(), "{}", stderr(&i));
+}
+
 fn build_whole(manifest: &str, dir: &Path) -> (PathBuf, PathBuf) {
     let whole = dir.join("whole.vw");
     let b = vworld(&[
@@ -719,16 +733,7 @@ fn a_world_built_as_tile_jobs_opens_as_the_world_built_whole() {
     let manifest = manifest.to_str().expect("utf-8");
     let (whole, tiles) = build_whole(manifest, dir.path());
     let tiles_s = tiles.to_str().expect("utf-8");
-    for k in ["3", "1", "0", "2"] {
-        let t = vworld(&[
-            "build", manifest, "--tiles", "2", "--tile", k, "-o", tiles_s, "--quiet",
-        ]);
-        assert!(t.status.success(), "{}", stderr(&t));
-    }
-    let i = vworld(&[
-        "build", manifest, "--tiles", "2", "--index", "-o", tiles_s, "--quiet",
-    ]);
-    assert!(i.status.success(), "{}", stderr(&i));
+    build_tile_jobs(manifest, tiles_s, &["3", "1", "0", "2"]);
     let index = tiles.join("napa-block.vwi");
     let tiled = vanspr_world::World::open(&index).expect("the index opens");
     let built = vanspr_world::World::open(&whole).expect("the whole opens");
@@ -783,17 +788,11 @@ fn a_world_on_the_origin_lattice_built_as_tile_jobs_opens_as_the_world_built_who
     std::fs::write(&manifest, text).expect("write");
     let manifest = manifest.to_str().expect("utf-8");
     let (whole, tiles) = build_whole(manifest, dir.path());
-    let tiles_s = tiles.to_str().expect("utf-8");
-    for k in ["2", "0", "3", "1"] {
-        let t = vworld(&[
-            "build", manifest, "--tiles", "2", "--tile", k, "-o", tiles_s, "--quiet",
-        ]);
-        assert!(t.status.success(), "{}", stderr(&t));
-    }
-    let i = vworld(&[
-        "build", manifest, "--tiles", "2", "--index", "-o", tiles_s, "--quiet",
-    ]);
-    assert!(i.status.success(), "{}", stderr(&i));
+    build_tile_jobs(
+        manifest,
+        tiles.to_str().expect("utf-8"),
+        &["2", "0", "3", "1"],
+    );
     let tiled = vanspr_world::World::open(&tiles.join("napa-block.vwi")).expect("the index opens");
     let built = vanspr_world::World::open(&whole).expect("the whole opens");
     let level_0 = built
