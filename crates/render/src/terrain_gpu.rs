@@ -95,7 +95,7 @@ impl DeviceTerrain {
     pub fn hold(&mut self, device: &wgpu::Device, needed: &[usize]) -> Result<(), RenderError> {
         self.clock += 1;
         for &i in needed {
-            let Some(slot) = self.held.get_mut(i) else {
+            let (Some(slot), Some(&center)) = (self.held.get_mut(i), self.centers.get(i)) else {
                 continue;
             };
             match slot {
@@ -104,7 +104,7 @@ impl DeviceTerrain {
                     let mesh: Arc<TerrainMesh> = self.tiles.mesh(i)?.unwrap_or_default();
                     let bytes = mesh_bytes(&mesh);
                     *slot = Some((
-                        GpuMesh::upload(device, "tile", &mesh, self.centers[i]),
+                        GpuMesh::upload(device, "tile", &mesh, center),
                         bytes,
                         self.clock,
                     ));
