@@ -11,11 +11,11 @@ use crate::ingest::{
     mosaic, raster_operation_to_wgs84, read_dted, read_geotiff_elevation, read_hgt,
     resample_imagery, Heightfield, VerticalDatum, MAX_TEXELS_PER_SIDE, MAX_WHOLE_TEXELS_PER_SIDE,
 };
-use crate::lattice::{GridAnchor, TerrainTiling};
+use crate::lattice::{GridAnchor, LayerGrid, TerrainTiling};
 use crate::mesh_import::{import_mesh, ObjectMesh};
 use crate::photo_texture::{photo_texture, DEFAULT_TEXTURE_PX};
 use crate::simplify::simplify;
-use vanspr_world::imagery::{layer_levels, tile_layer, Raster, MAX_TILE_TEXELS};
+use vanspr_world::imagery::{layer_levels, tile_layer, Raster};
 use vanspr_world::metadata::{
     ImageryLayer, ImagerySource, LayerSource, LodInfo, Metadata, ObjectInfo, ObjectSpec,
     SourceInfo, MAX_IMAGERY_LAYERS,
@@ -952,11 +952,10 @@ fn imagery_layer(
     dir: &Path,
     members: &[&ImagerySource],
     frame: &LocalTangentFrame,
-    (extent_ne_m, anchor): ([f64; 4], GridAnchor),
+    grid: &LayerGrid,
     gsd_m: f64,
     on_step: &mut dyn FnMut(&str),
 ) -> Result<(ImageryLayer, vanspr_world::imagery::LayerTiles, Raster), BuildError> {
-    let extent_ne_m = crate::lattice::imagery_extent(anchor, extent_ne_m, gsd_m);
     let mut pieces = Vec::new();
     let mut checksums = Vec::new();
     let mut operations = Vec::new();
@@ -967,14 +966,18 @@ fn imagery_layer(
         ));
         let path = dir.join(&source.path);
         check_source_file(&path)?;
-        let (image, covered, to_wgs84) =
-            resample_imagery(&path, source.crs.as_deref(), frame, extent_ne_m, gsd_m)?;
+        let (image, covered, to_wgs84) = resample_imagery(
+            &path,
+            source.crs.as_deref(),
+            frame,
+            grid.extent_ne_m(),
+            gsd_m,
+        )?;
         pieces.push((image, covered));
         operations.push(to_wgs84);
         checksums.push(vanspr_files::crc32_of_regular(&path).map_err(BuildError::read(&path))?);
     }
-    let grow = |b| crate::lattice::layer_box(anchor, b, gsd_m, MAX_TILE_TEXELS);
-    let (image, covered, given) = mosaic(&pieces, gsd_m, &grow).map_err(|(w, h)| {
+    let (image, covered, given) = mosaic(&pieces, gsd_m, &|b| grid.grow(b)).map_err(|(w, h)| {
         BuildError::Invalid(format!("the {gsd_m} m imagery layer spans {w}x{h} texels: more than the {MAX_WHOLE_TEXELS_PER_SIDE} a side a whole build resamples at once; build the world as tile jobs (vworld build --tiles), choose a larger gsd_m, or sources closer together"))
     })?;
     let (tile_texels, grid, tiles) =
@@ -1014,7 +1017,7 @@ fn imagery_layers(
     dir: &Path,
     sources: &[ImagerySource],
     frame: &LocalTangentFrame,
-    extent_ne_m: ([f64; 4], GridAnchor),
+    (extent_ne_m, anchor): ([f64; 4], GridAnchor),
     share: Option<&crate::share::Share>,
     index: &mut crate::map_index::IndexDescription,
     sections: &mut Vec<Section>,
@@ -1036,9 +1039,9 @@ fn imagery_layers(
     let (mut layers, mut counts) = (Vec::new(), Vec::new());
     for (layer_index, gsd_m) in sizes.into_iter().enumerate() {
         let members: Vec<&ImagerySource> = sources.iter().filter(|s| s.gsd_m == gsd_m).collect();
+        let grid = LayerGrid::new(anchor, extent_ne_m, gsd_m);
         let Some(share) = share else {
-            let (layer, tiles, image) =
-                imagery_layer(dir, &members, frame, extent_ne_m, gsd_m, on_step)?;
+            let (layer, tiles, image) = imagery_layer(dir, &members, frame, &grid, gsd_m, on_step)?;
             if index.start_layer(layer_index, &layer, worst_ce90_m(&layer)) {
                 for t in 0..tiles.len() {
                     let [rows, columns] = crate::map_index::chunk_box(&layer, t);
@@ -1062,7 +1065,7 @@ fn imagery_layers(
             dir,
             &members,
             frame,
-            extent_ne_m,
+            &grid,
             (layer_index, gsd_m),
             share,
             index,
@@ -1140,13 +1143,12 @@ fn imagery_layer_share(
     dir: &Path,
     members: &[&ImagerySource],
     frame: &LocalTangentFrame,
-    (extent_ne_m, anchor): ([f64; 4], GridAnchor),
+    grid: &LayerGrid,
     (layer_index, gsd_m): (usize, f64),
     share: &crate::share::Share,
     index: &mut crate::map_index::IndexDescription,
     on_step: &mut dyn FnMut(&str),
 ) -> Result<LayerShare, BuildError> {
-    let extent_ne_m = crate::lattice::imagery_extent(anchor, extent_ne_m, gsd_m);
     let mut opened = Vec::new();
     let mut checksums = Vec::new();
     for source in members {
@@ -1156,15 +1158,13 @@ fn imagery_layer_share(
             &path,
             source.crs.as_deref(),
             frame,
-            extent_ne_m,
+            grid.extent_ne_m(),
             gsd_m,
         )?);
         checksums.push(vanspr_files::crc32_of_regular(&path).map_err(BuildError::read(&path))?);
     }
     let boxes: Vec<[f64; 4]> = opened.iter().map(|o| o.covered_ne_m).collect();
-    let (union, [width, height]) = crate::ingest::union_grid(&boxes, gsd_m, MAX_TEXELS_PER_SIDE, &|b| {
-        crate::lattice::layer_box(anchor, b, gsd_m, MAX_TILE_TEXELS)
-    })
+    let (union, [width, height]) = crate::ingest::union_grid(&boxes, gsd_m, MAX_TEXELS_PER_SIDE, &|b| grid.grow(b))
     .map_err(|(w, h)| {
         BuildError::Invalid(format!("the {gsd_m} m imagery layer spans {w}x{h} texels: more than {MAX_TEXELS_PER_SIDE} a side; choose a larger gsd_m or sources closer together"))
     })?;

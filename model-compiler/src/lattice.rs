@@ -170,11 +170,47 @@ fn nearest_post(field: &Heightfield, [lat, lon]: [f64; 2]) -> [i64; 2] {
     }
 }
 
+/// Where one imagery layer's texels lie: the box its sources are resampled within, and how
+/// the union of what they cover is grown to the layer's box, both as the anchor says.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LayerGrid {
+    anchor: GridAnchor,
+    texel_m: f64,
+    extent_ne_m: [f64; 4],
+}
+
+impl LayerGrid {
+    /// The grid of a layer of `texel_m` texels over the terrain's `extent_ne_m`.
+    pub fn new(anchor: GridAnchor, extent_ne_m: [f64; 4], texel_m: f64) -> Self {
+        Self {
+            anchor,
+            texel_m,
+            extent_ne_m: imagery_extent(anchor, extent_ne_m, texel_m),
+        }
+    }
+
+    /// The box its sources are resampled within, its north-west corner on its texel grid.
+    pub fn extent_ne_m(&self) -> [f64; 4] {
+        self.extent_ne_m
+    }
+
+    /// The layer's box from the union of its sources' boxes (`layer_box`, tiles of the most
+    /// texels a tile takes).
+    pub fn grow(&self, covered_ne_m: [f64; 4]) -> [f64; 4] {
+        layer_box(
+            self.anchor,
+            covered_ne_m,
+            self.texel_m,
+            vanspr_world::imagery::MAX_TILE_TEXELS,
+        )
+    }
+}
+
 /// The box [min north, min east, max north, max east] imagery of `texel_m` may take within
 /// `extent_ne_m`, its north-west corner on the lattice its anchor gives: the extent's own
 /// corner, or whole texels north and east of the origin (outward, so the box still holds the
 /// extent).
-pub fn imagery_extent(anchor: GridAnchor, extent_ne_m: [f64; 4], texel_m: f64) -> [f64; 4] {
+fn imagery_extent(anchor: GridAnchor, extent_ne_m: [f64; 4], texel_m: f64) -> [f64; 4] {
     match anchor {
         GridAnchor::Terrain => extent_ne_m,
         GridAnchor::Origin => {
@@ -191,7 +227,7 @@ pub fn imagery_extent(anchor: GridAnchor, extent_ne_m: [f64; 4], texel_m: f64) -
 
 /// A layer's box of `texel_m` texels as its anchor places its tiles: as it is (tiles from its
 /// own north-west corner), or grown to whole tiles of `tile_texels` on the origin's lattice.
-pub fn layer_box(
+fn layer_box(
     anchor: GridAnchor,
     covered_ne_m: [f64; 4],
     texel_m: f64,

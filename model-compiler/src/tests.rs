@@ -13,6 +13,17 @@ fn tiles(path: &str) -> PathBuf {
         .join(path)
 }
 
+/// The sample manifest at `path` (from the repository's root), its sources named by absolute
+/// paths into `tiles/`, so that it builds from any folder.
+fn sample_manifest(path: &str) -> String {
+    let file = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("..")
+        .join(path);
+    std::fs::read_to_string(file)
+        .expect("manifest")
+        .replace("../../tiles/", &format!("{}/", tiles("").display()))
+}
+
 fn synthetic(width: usize, height: usize, f: impl Fn(f64, f64) -> f64) -> Heightfield {
     let heights_m = (0..height)
         .flat_map(|r| (0..width).map(move |c| (r, c)))
@@ -606,10 +617,7 @@ fn a_measured_obj_object_is_placed_on_the_terrain() {
         "v 0 0 0\nv 4 0 0\nv 0 0 -2\nv 0 3 0\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n",
     )
     .expect("obj");
-    let block = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../worlds/napa/block.toml");
-    let text = std::fs::read_to_string(&block)
-        .expect("manifest")
-        .replace("../../tiles/", &format!("{}/", tiles("").display()));
+    let text = sample_manifest("worlds/napa/block.toml");
     let object = "\n[[object]]\nname = \"tetra\"\nshape = \"mesh\"\nmesh = \"tetra.obj\"\nlat_deg = 38.2931\nlon_deg = -122.3093\nheading_deg = 90.0\n";
     let manifest = dir.path().join("m.toml");
     std::fs::write(&manifest, format!("{text}{object}")).expect("write");
@@ -695,10 +703,7 @@ fn a_textured_obj_object_carries_its_texture_into_the_package() {
     })
     .save(dir.path().join("photo.png"))
     .expect("photo");
-    let block = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../worlds/napa/block.toml");
-    let text = std::fs::read_to_string(&block)
-        .expect("manifest")
-        .replace("../../tiles/", &format!("{}/", tiles("").display()));
+    let text = sample_manifest("worlds/napa/block.toml");
     let object = "\n[[object]]\nname = \"tetra\"\nshape = \"mesh\"\nmesh = \"tetra.obj\"\ntexture = \"photo.png\"\ntexture_px = 50\nlat_deg = 38.2931\nlon_deg = -122.3093\n";
     let manifest = dir.path().join("m.toml");
     std::fs::write(&manifest, format!("{text}{object}")).expect("write");
@@ -752,9 +757,7 @@ fn a_textured_obj_object_carries_its_texture_into_the_package() {
 fn a_layer_wider_than_a_tile_is_cut_into_tiles_that_keep_its_texels() {
     let dir = tempfile::tempdir().expect("dir");
     let block = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../worlds/napa/block.toml");
-    let text = std::fs::read_to_string(&block)
-        .expect("manifest")
-        .replace("../../tiles/", &format!("{}/", tiles("").display()));
+    let text = sample_manifest("worlds/napa/block.toml");
     let fine = dir.path().join("fine.toml");
     std::fs::write(&fine, text.replace("gsd_m = 1.0", "gsd_m = 0.08")).expect("write");
     let coarse = crate::build::build_package(&block, &dir.path().join("c.vw")).expect("1 m");
@@ -813,11 +816,7 @@ fn a_layer_wider_than_a_tile_is_cut_into_tiles_that_keep_its_texels() {
 fn worlds_of_two_extents_around_one_origin_share_their_tiles_on_its_lattice() {
     use std::collections::HashMap;
     let dir = tempfile::tempdir().expect("dir");
-    let range = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../worlds/range/range.toml");
-    let text = std::fs::read_to_string(&range)
-        .expect("manifest")
-        .replace("../../tiles/", &format!("{}/", tiles("").display()))
-        .replacen(
+    let text = sample_manifest("worlds/range/range.toml").replacen(
             "name = \"range\"",
             "name = \"range\"\n\n[origin]\nlat_deg = 0.31\nlon_deg = 6.715\nh_m = 98.0\n\n[grid]\nanchor = \"origin\"\nterrain_tile_intervals = 16",
             1,

@@ -16,6 +16,14 @@ fn repo(path: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(path)
 }
 
+/// The sample manifest at `path` (from the repository's root), its sources named by absolute
+/// paths into `tiles/`, so that it builds from any folder.
+fn sample_manifest(path: &str) -> String {
+    std::fs::read_to_string(repo(path))
+        .expect("manifest")
+        .replace("../../tiles", &repo("tiles").display().to_string())
+}
+
 fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
@@ -423,9 +431,7 @@ fn objects_are_placed_on_the_terrain_or_at_their_height() {
 fn objects_off_the_terrain_or_degenerate_are_refused() {
     let dir = tempfile::tempdir().expect("dir");
     let run = |object: &str| {
-        let text = std::fs::read_to_string(repo("worlds/napa/block.toml"))
-            .expect("manifest")
-            .replace("../../tiles", &repo("tiles").display().to_string());
+        let text = sample_manifest("worlds/napa/block.toml");
         let cut = text.find("[[object]]").expect("objects");
         let path = dir.path().join("bad.toml");
         std::fs::write(&path, format!("{}{object}", &text[..cut])).expect("write");
@@ -479,9 +485,7 @@ fn a_jpeg_with_a_world_file_takes_its_crs_from_the_manifest() {
         .expect("gdal_translate (gdal-bin) runs");
     assert!(status.success() && dir.path().join("naip.wld").is_file());
     let _ = std::fs::remove_file(dir.path().join("naip.jpg.aux.xml"));
-    let base = std::fs::read_to_string(repo("worlds/napa/block.toml"))
-        .expect("manifest")
-        .replace("../../tiles", &repo("tiles").display().to_string());
+    let base = sample_manifest("worlds/napa/block.toml");
     let cut = base.find("[[object]]").expect("objects");
     let with_jpeg = base[..cut].replace(
         &repo("tiles/napa-naip-lidar-1m/naip.tif")
@@ -662,11 +666,8 @@ fn build_whole(manifest: &str, dir: &Path) -> (PathBuf, PathBuf) {
 #[test]
 fn a_layer_split_across_tile_jobs_is_the_whole_layer() {
     let dir = tempfile::tempdir().expect("dir");
-    let text = std::fs::read_to_string(repo("worlds/napa/block.toml")).expect("manifest");
-    let tiles_dir = repo("tiles");
-    let fine = text
-        .replace("../../tiles", tiles_dir.to_str().expect("utf-8"))
-        .replacen("gsd_m = 1.0", "gsd_m = 0.08", 1);
+    let text = sample_manifest("worlds/napa/block.toml");
+    let fine = text.replacen("gsd_m = 1.0", "gsd_m = 0.08", 1);
     assert_ne!(fine, text);
     let manifest = dir.path().join("fine.toml");
     std::fs::write(&manifest, fine).expect("manifest");
@@ -698,11 +699,8 @@ fn a_layer_split_across_tile_jobs_is_the_whole_layer() {
 #[test]
 fn a_whole_build_refuses_a_layer_it_cannot_hold_naming_tile_jobs() {
     let dir = tempfile::tempdir().expect("dir");
-    let text = std::fs::read_to_string(repo("worlds/napa/block.toml")).expect("manifest");
-    let tiles_dir = repo("tiles");
-    let fine = text
-        .replace("../../tiles", tiles_dir.to_str().expect("utf-8"))
-        .replacen("gsd_m = 1.0", "gsd_m = 0.004", 1);
+    let fine =
+        sample_manifest("worlds/napa/block.toml").replacen("gsd_m = 1.0", "gsd_m = 0.004", 1);
     let manifest = dir.path().join("huge.toml");
     std::fs::write(&manifest, fine).expect("manifest");
     let out = dir.path().join("huge.vw");
@@ -775,9 +773,7 @@ fn a_world_built_as_tile_jobs_opens_as_the_world_built_whole() {
 #[test]
 fn a_world_on_the_origin_lattice_built_as_tile_jobs_opens_as_the_world_built_whole() {
     let dir = tempfile::tempdir().expect("dir");
-    let text = std::fs::read_to_string(repo("worlds/napa/block.toml"))
-        .expect("manifest")
-        .replace("../../tiles/", &format!("{}/", repo("tiles").display()))
+    let text = sample_manifest("worlds/napa/block.toml")
         .replace("format = \"vworld-manifest/1\"", "format = \"vworld-manifest/2\"")
         .replacen(
             "name = \"napa-block\"",

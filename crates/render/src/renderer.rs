@@ -793,38 +793,22 @@ impl Renderer {
             .filter_map(|&i| self.terrain.get(i))
             .map(|mesh| {
                 // A missing layer's coordinates stay outside [0, 1]: nothing of it shows.
-                let mut uv = [[-1.0, -1.0, 0.0, 0.0]; MAX_IMAGERY_LAYERS];
-                let mut uv_scale = [[0.0; 4]; MAX_IMAGERY_LAYERS];
-                for ((slot, scale), layer) in uv
-                    .iter_mut()
-                    .zip(uv_scale.iter_mut())
-                    .zip(&self.shader_layers)
+                let mut frames: UvFrames = (
+                    [[-1.0, -1.0, 0.0, 0.0]; MAX_IMAGERY_LAYERS],
+                    [[0.0; 4]; MAX_IMAGERY_LAYERS],
+                );
+                for (k, layer) in self
+                    .shader_layers
+                    .iter()
+                    .enumerate()
+                    .take(MAX_IMAGERY_LAYERS)
                 {
-                    let ShaderLayer {
-                        frame: (north_m, west_m, width_m, height_m),
-                        from_next,
-                        exact_texel_m,
-                        ..
-                    } = layer;
-                    if let Some(texel_m) = exact_texel_m {
-                        (*slot, *scale) = exact_uv_frame(layer, *texel_m, &mesh.center_local_m);
-                        continue;
-                    }
-                    if let Some(scale_shift) = from_next {
-                        *slot = *scale_shift;
-                        continue;
-                    }
-                    *slot = [
-                        ((mesh.center_local_m.y - west_m) / width_m) as f32,
-                        ((north_m - mesh.center_local_m.x) / height_m) as f32,
-                        (1.0 / width_m) as f32,
-                        (1.0 / height_m) as f32,
-                    ];
+                    (frames.0[k], frames.1[k]) = layer_uv_frame(layer, &mesh.center_local_m);
                 }
                 draw(
                     mesh,
                     [0.0, 1.0, shade_terrain, flat_shade as f32],
-                    (uv, uv_scale),
+                    frames,
                     0,
                 )
             });
@@ -851,6 +835,28 @@ type UvFrames = (
     [[f32; 4]; MAX_IMAGERY_LAYERS],
     [[f32; 4]; MAX_IMAGERY_LAYERS],
 );
+
+/// A layer's texture-coordinate frame for a mesh centred at `center_local_m` (local NED), and
+/// its scales (used by the exact lookup only): exact for a layer on the origin's lattice, its
+/// coarse whole's scaled and shifted for a window, else the texture's own frame.
+fn layer_uv_frame(layer: &ShaderLayer, center_local_m: &Vector3<f64>) -> ([f32; 4], [f32; 4]) {
+    if let Some(texel_m) = layer.exact_texel_m {
+        return exact_uv_frame(layer, texel_m, center_local_m);
+    }
+    if let Some(scale_shift) = layer.from_next {
+        return (scale_shift, [0.0; 4]);
+    }
+    let (north_m, west_m, width_m, height_m) = layer.frame;
+    (
+        [
+            ((center_local_m.y - west_m) / width_m) as f32,
+            ((north_m - center_local_m.x) / height_m) as f32,
+            (1.0 / width_m) as f32,
+            (1.0 / height_m) as f32,
+        ],
+        [0.0; 4],
+    )
+}
 
 /// An exactly looked-up layer's frame for a mesh centred at `center_local_m` (local NED):
 /// the centre's offset from the integer texel below it (quantized to 1/65,536 texel, so that

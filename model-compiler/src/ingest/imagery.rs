@@ -237,8 +237,8 @@ impl ImagerySource {
 }
 
 /// The union of boxes [min north, min east, max north, max east] on one texel grid of
-/// `gsd_m`, as `grow` places it (`crate::lattice::layer_box`), and its texels [across, down];
-/// its size instead where it is wider than `max_side` texels.
+/// `gsd_m`, as `grow` places it (`crate::lattice::LayerGrid::grow`), and its texels [across,
+/// down]; its size instead where it is wider than `max_side` texels.
 pub fn union_grid(
     boxes: &[[f64; 4]],
     gsd_m: f64,
