@@ -7,9 +7,11 @@ use serde::{Deserialize, Serialize};
 use vanspr_geodesy::{Geodetic, LocalTangentFrame};
 
 use crate::error::BuildError;
+use crate::ground::Ground;
 use crate::ingest::{
-    mosaic, raster_operation_to_wgs84, read_dted, read_geotiff_elevation, read_hgt,
-    resample_imagery, Heightfield, VerticalDatum, MAX_TEXELS_PER_SIDE, MAX_WHOLE_TEXELS_PER_SIDE,
+    mosaic, raster_operation_to_wgs84, read_dted, read_hgt, resample_imagery, ElevationGrid,
+    GeoidGrid, Heightfield, RasterElevation, VerticalDatum, MAX_TEXELS_PER_SIDE,
+    MAX_WHOLE_TEXELS_PER_SIDE,
 };
 use crate::lattice::{GridAnchor, LayerGrid, TerrainTiling};
 use crate::mesh_import::{import_mesh, ObjectMesh};
@@ -223,6 +225,9 @@ pub struct BuildReport {
     pub max_error_m: Vec<f64>,
     /// Voids filled in the elevation.
     pub voids_filled: usize,
+    /// The elevation grid's posts, and how many of the source's posts were read (margins
+    /// included): a tile job on the origin's lattice reads its windows alone.
+    pub elevation_posts: [usize; 2],
 }
 
 /// Every number of the manifest finite: TOML allows `nan` and `inf`, which would build a package
@@ -364,10 +369,12 @@ fn check_source_file(path: &Path) -> Result<(), BuildError> {
     }
 }
 
+/// The manifest's elevation source as the grid the world reads (its crop), and the file's
+/// CRC-32 (read in a stream: a job's memory does not hold the file).
 fn read_elevation(
     manifest_dir: &Path,
     source: &ElevationSource,
-) -> Result<(Heightfield, u32), BuildError> {
+) -> Result<(ElevationGrid, u32), BuildError> {
     let path = manifest_dir.join(&source.path);
     check_source_file(&path)?;
     let datum = match source.vertical_datum.as_str() {
@@ -392,7 +399,14 @@ fn read_elevation(
         }
         "dted" => read_dted(&path),
         "hgt" => read_hgt(&path),
-        "geotiff" => read_geotiff_elevation(&path, datum),
+        "geotiff" => {
+            let mut raster = RasterElevation::open(&path, datum)?;
+            if let Some(crop) = source.crop {
+                raster.crop(crop)?;
+            }
+            let crc = vanspr_files::crc32_of_regular(&path).map_err(BuildError::read(&path))?;
+            return Ok((ElevationGrid::Raster(raster), crc));
+        }
         "exr" if source.le90_m.is_none() => {
             return Err(BuildError::Invalid(format!(
                 "{}: an EXR grid's vertical accuracy cannot be guessed; state le90_m",
@@ -414,7 +428,8 @@ fn read_elevation(
             )))
         }
     }?;
-    let crc = crc32fast::hash(&vanspr_files::read_regular(&path).map_err(BuildError::read(&path))?);
+    let crc = vanspr_files::crc32_of_regular(&path).map_err(BuildError::read(&path))?;
+    let file_posts = field.width * field.height;
     let field = match source.crop {
         Some([r, c, rows, cols]) => field.crop(r, c, rows, cols).ok_or_else(|| {
             BuildError::source(
@@ -429,7 +444,7 @@ fn read_elevation(
         })?,
         None => field,
     };
-    Ok((field, crc))
+    Ok((ElevationGrid::held(field, file_posts), crc))
 }
 
 /// Compile the manifest at `manifest_path` into package sections, telling `on_step` what
@@ -482,29 +497,63 @@ pub fn build_share(
     let dir = manifest_path.parent().unwrap_or(Path::new("."));
     let source = &manifest.elevation[0];
     on_step(&format!("reading {}", source.path.display()));
-    let (mut field, crc) = read_elevation(dir, source)?;
-    let geoid = to_ellipsoidal_heights(&mut field, on_step)?;
-    let origin = manifest
-        .origin
-        .map(|o| Geodetic::from_degrees(o.lat_deg, o.lon_deg, o.h_m))
-        .unwrap_or_else(|| {
-            let (row, col) = (field.height / 2, field.width / 2);
-            let (lat, lon) = field.post_position_deg(row, col);
-            Geodetic::from_degrees(lat, lon, field.at(row, col) as f64)
-        });
+    let source_path = dir.join(&source.path);
+    let (grid, crc) = read_elevation(dir, source)?;
+    let on_lattice = manifest.grid.anchor == GridAnchor::Origin;
+    // A tile job on the origin's lattice reads only the windows of posts its own pieces
+    // need; anywhere else the level-0 mesh, which every piece's imagery is placed by, needs
+    // the whole grid.
+    let (ground, geoid) = if on_lattice && share.is_some() {
+        let geoid = geoid_of(grid.datum(), on_step)?;
+        let info = geoid.as_ref().map(|(_, name, crc)| (name.clone(), *crc));
+        (
+            Ground::windows(&source_path, grid, geoid.map(|(g, _, _)| g)),
+            info,
+        )
+    } else {
+        let mut field = grid.whole()?;
+        let geoid = to_ellipsoidal_heights(&mut field, on_step)?;
+        (Ground::whole(&source_path, grid, field), geoid)
+    };
+    let origin = match manifest.origin {
+        Some(o) => Geodetic::from_degrees(o.lat_deg, o.lon_deg, o.h_m),
+        None => ground.middle_post()?,
+    };
     let frame = LocalTangentFrame::new(origin);
     let mut sections = Vec::new();
-    let tiling = TerrainTiling::new(&manifest.grid, &field, [origin.lat_deg(), origin.lon_deg()]);
-    let terrain = terrain_levels(
-        &field,
-        &frame,
-        (&manifest.terrain.lod_max_error_m, tiling),
-        share,
-        &mut sections,
-        on_step,
-    )?;
+    let tiling = TerrainTiling::new(
+        &manifest.grid,
+        ground.nearest_post(origin.lat_deg(), origin.lon_deg())?,
+    );
+    let bounds_m = &manifest.terrain.lod_max_error_m;
+    let terrain_posts = match share {
+        Some(share) if ground.by_window() => {
+            share.terrain_posts(&tiling, ground.grid_posts(), bounds_m.len())
+        }
+        _ => Some([0, 0, ground.grid_posts()[1], ground.grid_posts()[0]]),
+    };
+    let voids_filled = voids_of_share(&ground, &tiling, bounds_m.len(), share)?;
+    let mut terrain = match terrain_posts {
+        Some(posts) => terrain_levels(
+            &*ground.window(posts)?,
+            &frame,
+            (bounds_m, tiling),
+            share,
+            !on_lattice,
+            &mut sections,
+            on_step,
+        )?,
+        None => Terrain::empty(bounds_m.len()),
+    };
+    terrain.report.voids_filled = voids_filled;
+    // On the lattice the terrain's extent is its border posts', which a job reads alone;
+    // otherwise it is the level-0 mesh's.
+    let extent_ne_m = match on_lattice {
+        true => ground.border_extent_ne_m(&frame)?,
+        false => terrain.level_0_extent_ne_m,
+    };
     let mut index = crate::map_index::IndexDescription::new(
-        &field,
+        &ground,
         &frame,
         source.le90_m.unwrap_or(SRTM_LE90_M),
         manifest.map_index,
@@ -516,7 +565,7 @@ pub fn build_share(
         dir,
         &manifest.imagery,
         &frame,
-        (terrain.level_0_extent_ne_m, manifest.grid.anchor),
+        (extent_ne_m, manifest.grid.anchor),
         share,
         &mut index,
         &mut sections,
@@ -528,12 +577,19 @@ pub fn build_share(
         // Every share places every object (its metadata lists them all); only the owner
         // keeps its sections.
         let mut placed = Vec::new();
-        objects.push(place_object(dir, spec, &field, &frame, index, &mut placed)?);
+        objects.push(place_object(
+            dir,
+            spec,
+            &ground,
+            &frame,
+            index,
+            &mut placed,
+        )?);
         if share.is_none_or(|s| s.owns_object(index)) {
             sections.extend(placed);
         }
     }
-    let elevation_info = source_info(dir, source, crc, &field)?;
+    let elevation_info = source_info(dir, source, crc, ground.grid_posts(), voids_filled)?;
     // Each job describes the map index's chunks over its own imagery tiles.
     let (map_index, map_sections) = index.finish();
     sections.extend(map_sections);
@@ -548,7 +604,11 @@ pub fn build_share(
     } else {
         3
     };
-    let (lods, terrain_indices, report) = (terrain.lods, terrain.indices, terrain.report);
+    let (lods, terrain_indices, mut report) = (terrain.lods, terrain.indices, terrain.report);
+    report.elevation_posts = [
+        ground.grid_posts()[0] * ground.grid_posts()[1],
+        ground.posts_read(),
+    ];
     let metadata = Metadata {
         format_version,
         name: manifest.name.clone(),
@@ -580,7 +640,7 @@ pub fn build_share(
 }
 
 /// The terrain a build made: its tiles' metadata entries and their indices in the whole
-/// world, the report, and level 0's extent (which places the imagery).
+/// world, the report, and level 0's extent (which places the imagery off the lattice).
 struct Terrain {
     lods: Vec<LodInfo>,
     indices: Vec<usize>,
@@ -588,40 +648,50 @@ struct Terrain {
     level_0_extent_ne_m: [f64; 4],
 }
 
+impl Terrain {
+    /// A share's terrain that owns no tile, of `levels` levels.
+    fn empty(levels: usize) -> Self {
+        Self {
+            lods: Vec::new(),
+            indices: Vec::new(),
+            report: BuildReport {
+                triangles: vec![0; levels],
+                max_error_m: vec![0.0; levels],
+                voids_filled: 0,
+                elevation_posts: [0, 0],
+            },
+            level_0_extent_ne_m: [0.0; 4],
+        }
+    }
+}
+
 /// Every level of detail's tiles (those `share` owns, or all), cut as `tiling` cuts them,
-/// meshed to its bound and pushed as sections; each tile's entry for the metadata, and the
-/// report's triangles and worst error per level. Level 0 is meshed whole by every share,
-/// since its extent places the imagery.
+/// meshed to its bound from `field` (the grid, or a window of it holding those tiles) and
+/// pushed as sections; each tile's entry for the metadata, and the report's triangles and
+/// worst error per level. Where level 0 places the imagery (`level_0_places_imagery`),
+/// every share meshes it whole for its extent.
 fn terrain_levels(
     field: &Heightfield,
     frame: &LocalTangentFrame,
     (bounds_m, tiling): (&[f64], TerrainTiling),
     share: Option<&crate::share::Share>,
+    level_0_places_imagery: bool,
     sections: &mut Vec<Section>,
     on_step: &mut dyn FnMut(&str),
 ) -> Result<Terrain, BuildError> {
-    let mut terrain = Terrain {
-        lods: Vec::new(),
-        indices: Vec::new(),
-        report: BuildReport {
-            triangles: vec![],
-            max_error_m: vec![],
-            voids_filled: field.voids_filled,
-        },
-        level_0_extent_ne_m: [0.0; 4],
-    };
+    let mut terrain = Terrain::empty(0);
     let mut level_0 = Vec::new();
     let mut first_of_level = 0;
     for (level, bound) in bounds_m.iter().enumerate() {
         on_step(&format!("meshing terrain level {level} to {bound} m"));
         let (mut level_triangles, mut level_error) = (0usize, 0.0f64);
-        let cuts = tiling.level(field, level, bounds_m.len());
+        let cuts = tiling.level(field.grid_posts, level, bounds_m.len());
         let [columns, rows] = cuts.tiles();
         let owns = |row: usize, col: usize| {
             share.is_none_or(|s| s.owns_terrain([columns, rows], row, col))
         };
         let meshed = mesh_level(field, &cuts, *bound, &|row, col| {
-            level == 0 || owns(row, col)
+            (level == 0 && level_0_places_imagery) || owns(row, col)
         })?;
         if share.is_some()
             && level > 0
@@ -674,15 +744,16 @@ fn source_info(
     dir: &Path,
     source: &ElevationSource,
     crc: u32,
-    field: &Heightfield,
+    [width, height]: [usize; 2],
+    voids_filled: usize,
 ) -> Result<SourceInfo, BuildError> {
     Ok(SourceInfo {
         path: source.path.display().to_string(),
         kind: source.kind.clone(),
         vertical_datum: source.vertical_datum.clone(),
         crc32: crc,
-        posts: [field.width, field.height],
-        voids_filled: field.voids_filled,
+        posts: [width, height],
+        voids_filled,
         le90_m: source.le90_m.unwrap_or(SRTM_LE90_M),
         ce90_m: source.ce90_m.unwrap_or(SRTM_CE90_M),
         to_wgs84: match source.kind.as_str() {
@@ -706,24 +777,54 @@ fn to_ellipsoidal_heights(
     field: &mut Heightfield,
     on_step: &mut dyn FnMut(&str),
 ) -> Result<Option<(String, u32)>, BuildError> {
-    if field.datum == VerticalDatum::Wgs84Ellipsoid {
+    let Some((grid, name, crc)) = geoid_of(field.datum, on_step)? else {
+        return Ok(None);
+    };
+    field.to_ellipsoidal(&grid);
+    Ok(Some((name, crc)))
+}
+
+/// The geoid grid of a geoid datum, with its file name and CRC-32 for the metadata; None for
+/// ellipsoidal heights.
+fn geoid_of(
+    datum: VerticalDatum,
+    on_step: &mut dyn FnMut(&str),
+) -> Result<Option<(GeoidGrid, String, u32)>, BuildError> {
+    if datum == VerticalDatum::Wgs84Ellipsoid {
         return Ok(None);
     }
-    on_step(&format!(
-        "converting {:?} heights to the ellipsoid",
-        field.datum
-    ));
-    let grid = crate::ingest::geoid::grid_for_datum(field.datum)?;
-    field.to_ellipsoidal(&grid);
+    on_step(&format!("converting {datum:?} heights to the ellipsoid"));
+    let grid = crate::ingest::geoid::grid_for_datum(datum)?;
     let name = grid
         .path()
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
-    let crc = crc32fast::hash(
-        &vanspr_files::read_regular(grid.path()).map_err(BuildError::read(grid.path()))?,
-    );
-    Ok(Some((name, crc)))
+    let crc = vanspr_files::crc32_of_regular(grid.path()).map_err(BuildError::read(grid.path()))?;
+    Ok(Some((grid, name, crc)))
+}
+
+/// The voids a build's metadata counts as its own: a whole build's, or a tile job's share,
+/// which the index adds up: a grid read by window counts its voids over the posts of the
+/// finest terrain tiles the job owns (they partition the grid); a grid read whole, whose
+/// count is its file's, gives it all to tile 0.
+fn voids_of_share(
+    ground: &Ground,
+    tiling: &TerrainTiling,
+    levels: usize,
+    share: Option<&crate::share::Share>,
+) -> Result<usize, BuildError> {
+    let whole = ground.whole_voids();
+    match (share, whole) {
+        (None, _) => Ok(whole.unwrap_or(0)),
+        (Some(share), Some(count)) => Ok(if share.tile == 0 { count } else { 0 }),
+        (Some(share), None) => {
+            match share.finest_posts_owned(tiling, ground.grid_posts(), levels) {
+                Some(posts) => ground.void_count(posts),
+                None => Ok(0),
+            }
+        }
+    }
 }
 
 /// Level tiles as `cuts` cuts them (those `keep` keeps, by row and column), each meshed to
@@ -757,7 +858,13 @@ fn mesh_level(
                         .iter()
                         .filter_map(|&(row, col)| {
                             let [r0, c0, height, width] = cuts.posts(row, col);
-                            let piece = field.crop(r0, c0, height, width)?;
+                            let [first_row, first_col] = field.first_post;
+                            let piece = field.crop(
+                                r0.checked_sub(first_row)?,
+                                c0.checked_sub(first_col)?,
+                                height,
+                                width,
+                            )?;
                             let tin = simplify(&piece, bound);
                             Some((row, col, piece, tin))
                         })
@@ -848,13 +955,15 @@ fn push_terrain_tile(
 /// The object's base height (WGS-84 ellipsoidal): as stated, or the terrain's under it plus
 /// `above_terrain_m` (zero when neither is given). An object must stand on the world's terrain
 /// either way: one outside it (a typed latitude) would be placed kilometres off every view.
-fn object_base_h_m(spec: &ObjectSpec, field: &Heightfield) -> Result<f64, BuildError> {
-    let ground = field.height_at(spec.lat_deg, spec.lon_deg).ok_or_else(|| {
-        BuildError::Invalid(format!(
-            "object {:?} at ({}, {}) lies outside the terrain",
-            spec.name, spec.lat_deg, spec.lon_deg
-        ))
-    })?;
+fn object_base_h_m(spec: &ObjectSpec, ground: &Ground) -> Result<f64, BuildError> {
+    let ground = ground
+        .height_at(spec.lat_deg, spec.lon_deg)?
+        .ok_or_else(|| {
+            BuildError::Invalid(format!(
+                "object {:?} at ({}, {}) lies outside the terrain",
+                spec.name, spec.lat_deg, spec.lon_deg
+            ))
+        })?;
     Ok(match (spec.base_h_m, spec.above_terrain_m) {
         (Some(_), Some(_)) => {
             return Err(BuildError::Invalid(format!(
@@ -879,7 +988,7 @@ fn object_base_h_m(spec: &ObjectSpec, field: &Heightfield) -> Result<f64, BuildE
 fn place_object(
     dir: &Path,
     spec: &ObjectSpec,
-    field: &Heightfield,
+    ground: &Ground,
     frame: &LocalTangentFrame,
     index: usize,
     sections: &mut Vec<Section>,
@@ -887,7 +996,7 @@ fn place_object(
     let geometry = object_geometry(dir, spec)?;
     let texture = object_texture(dir, spec, geometry.uv.as_ref())?;
     let (vertices, triangles) = &geometry.mesh;
-    let base_h_m = object_base_h_m(spec, field)?;
+    let base_h_m = object_base_h_m(spec, ground)?;
     let base = frame.ned_of(&Geodetic::from_degrees(
         spec.lat_deg,
         spec.lon_deg,

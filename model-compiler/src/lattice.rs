@@ -11,7 +11,6 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::ingest::Heightfield;
 use crate::BuildError;
 
 /// The finest terrain level's tiles on the origin's lattice, post intervals a side, by default.
@@ -93,13 +92,13 @@ pub enum TerrainTiling {
 }
 
 impl TerrainTiling {
-    /// The tiling `options` asks of `field`, whose lattice (if any) runs through the post
-    /// nearest `origin_deg` (latitude, longitude).
-    pub fn new(options: &GridOptions, field: &Heightfield, origin_deg: [f64; 2]) -> Self {
+    /// The tiling `options` asks of a grid whose post nearest the origin is
+    /// `origin_post` (row, column; outside the grid where the origin is).
+    pub fn new(options: &GridOptions, origin_post: [i64; 2]) -> Self {
         match options.anchor {
             GridAnchor::Terrain => Self::Halving,
             GridAnchor::Origin => Self::Lattice {
-                anchor: nearest_post(field, origin_deg),
+                anchor: origin_post,
                 finest_intervals: options
                     .terrain_tile_intervals
                     .unwrap_or(DEFAULT_TERRAIN_TILE_INTERVALS),
@@ -107,17 +106,18 @@ impl TerrainTiling {
         }
     }
 
-    /// Level `level`'s tiles (of `levels`, 0 the coarsest) over `field`.
-    pub fn level(&self, field: &Heightfield, level: usize, levels: usize) -> LevelTiling {
+    /// Level `level`'s tiles (of `levels`, 0 the coarsest) over a grid of `[width, height]`
+    /// posts.
+    pub fn level(&self, [width, height]: [usize; 2], level: usize, levels: usize) -> LevelTiling {
         match *self {
             Self::Halving => {
                 let per_side = (1usize << level.min(16))
-                    .min((field.width.min(field.height) - 1) / 32)
+                    .min((width.min(height) - 1) / 32)
                     .max(1);
                 let cuts = |n: usize| (0..=per_side).map(|i| i * (n - 1) / per_side).collect();
                 LevelTiling {
-                    row_cuts: cuts(field.height),
-                    column_cuts: cuts(field.width),
+                    row_cuts: cuts(height),
+                    column_cuts: cuts(width),
                 }
             }
             Self::Lattice {
@@ -127,8 +127,8 @@ impl TerrainTiling {
                 let doublings = (levels - 1 - level.min(levels - 1)).min(20) as u32;
                 let block = finest_intervals as i64 * 2i64.pow(doublings);
                 LevelTiling {
-                    row_cuts: lattice_cuts(field.height, anchor[0], block),
-                    column_cuts: lattice_cuts(field.width, anchor[1], block),
+                    row_cuts: lattice_cuts(height, anchor[0], block),
+                    column_cuts: lattice_cuts(width, anchor[1], block),
                 }
             }
         }
@@ -148,26 +148,6 @@ fn lattice_cuts(posts: usize, anchor: i64, block: i64) -> Vec<usize> {
     }
     cuts.push(last.max(1) as usize);
     cuts
-}
-
-/// The post (row, column) nearest `[lat, lon]` degrees, outside the grid where it lies outside.
-fn nearest_post(field: &Heightfield, [lat, lon]: [f64; 2]) -> [i64; 2] {
-    match &field.positions_deg {
-        None => [
-            ((field.north_lat_deg - lat) / field.lat_spacing_deg).round() as i64,
-            ((lon - field.west_lon_deg) / field.lon_spacing_deg).round() as i64,
-        ],
-        // A projected grid's posts are not a regular latitude/longitude lattice: the nearest
-        // by angle (cos-latitude weighted), which is one post of the grid.
-        Some(positions) => {
-            let cos = lat.to_radians().cos();
-            let distance = |p: &[f64; 2]| (p[0] - lat).powi(2) + ((p[1] - lon) * cos).powi(2);
-            let k = (0..positions.len())
-                .min_by(|&a, &b| distance(&positions[a]).total_cmp(&distance(&positions[b])))
-                .unwrap_or(0);
-            [(k / field.width) as i64, (k % field.width) as i64]
-        }
-    }
 }
 
 /// Where one imagery layer's texels lie: the box its sources are resampled within, and how
@@ -256,7 +236,7 @@ fn layer_box(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ingest::VerticalDatum;
+    use crate::ingest::{Heightfield, VerticalDatum};
 
     fn field(width: usize, height: usize) -> Heightfield {
         Heightfield {
@@ -270,6 +250,8 @@ mod tests {
             datum: VerticalDatum::Wgs84Ellipsoid,
             voids_filled: 0,
             positions_deg: None,
+            first_post: [0, 0],
+            grid_posts: [width, height],
         }
     }
 
@@ -297,7 +279,13 @@ mod tests {
         let mut large = field(121, 121);
         large.north_lat_deg = 1.03;
         large.west_lon_deg = 6.97; // anchor (80, 80)
-        let tiling = |f: &Heightfield| TerrainTiling::new(&options, f, origin);
+        let tiling = |f: &Heightfield| {
+            let grid = crate::ingest::ElevationGrid::held(f.clone(), 0);
+            let [row, col] = grid
+                .post_of(origin[0], origin[1])
+                .expect("a grid of latitudes");
+            TerrainTiling::new(&options, [row.round() as i64, col.round() as i64])
+        };
         assert_eq!(
             tiling(&small),
             TerrainTiling::Lattice {
@@ -307,8 +295,8 @@ mod tests {
         );
         for level in 0..3 {
             let (a, b) = (
-                tiling(&small).level(&small, level, 3),
-                tiling(&large).level(&large, level, 3),
+                tiling(&small).level(small.grid_posts, level, 3),
+                tiling(&large).level(large.grid_posts, level, 3),
             );
             let block = 8 << (2 - level);
             // Every whole block of the small grid is a block of the large one, 30 posts on.
@@ -317,23 +305,23 @@ mod tests {
             }
         }
         assert_eq!(
-            tiling(&small).level(&small, 2, 3).row_cuts,
+            tiling(&small).level(small.grid_posts, 2, 3).row_cuts,
             vec![0, 2, 10, 18, 26, 34, 40]
         );
     }
 
     #[test]
     fn halving_tiles_are_todays_two_to_the_k_a_side() {
-        let f = field(129, 129);
+        let f = field(129, 129).grid_posts;
         let t = TerrainTiling::Halving;
-        assert_eq!(t.level(&f, 0, 3).row_cuts, vec![0, 128]);
-        assert_eq!(t.level(&f, 2, 3).column_cuts, vec![0, 32, 64, 96, 128]);
+        assert_eq!(t.level(f, 0, 3).row_cuts, vec![0, 128]);
+        assert_eq!(t.level(f, 2, 3).column_cuts, vec![0, 32, 64, 96, 128]);
         assert_eq!(
-            t.level(&f, 3, 4).tiles(),
+            t.level(f, 3, 4).tiles(),
             [4, 4],
             "none narrower than 33 posts"
         );
-        assert_eq!(t.level(&f, 2, 3).posts(1, 2), [32, 64, 33, 33]);
+        assert_eq!(t.level(f, 2, 3).posts(1, 2), [32, 64, 33, 33]);
     }
 
     #[test]

@@ -13,6 +13,7 @@
 pub mod build;
 mod error;
 pub mod gltf_export;
+pub mod ground;
 pub mod ingest;
 pub mod lattice;
 pub mod map_index;

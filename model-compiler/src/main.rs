@@ -203,10 +203,15 @@ fn build_tiled(
     };
     for k in &tiles {
         let share = vworld::share::Share::new(grid, *k)?;
-        let path = vworld::tiles::build_tile(manifest, share, &dir, &mut |_| {})
+        let (path, report) = vworld::tiles::build_tile(manifest, share, &dir, &mut |_| {})
             .with_context(|| format!("cannot build tile {k} of {}", manifest.display()))?;
         if !quiet {
-            println!("built tile {k} of {}: {}", grid * grid, path.display());
+            let [posts, read] = report.elevation_posts;
+            println!(
+                "built tile {k} of {}: {} (read {read} posts of the {posts}-post elevation grid's source)",
+                grid * grid,
+                path.display()
+            );
         }
     }
     if tile.is_none() {

@@ -133,6 +133,18 @@ pub fn chunk_box(layer: &ImageryLayer, tile: usize) -> [std::ops::Range<usize>; 
     [span(row0, layer.size[1]), span(col0, layer.size[0])]
 }
 
+/// The box [south, west, north, east] metres of `chunk_box(layer, tile)`.
+fn chunk_box_ne_m(layer: &ImageryLayer, tile: usize) -> [f64; 4] {
+    let [rows, columns] = chunk_box(layer, tile);
+    let texel_m = layer.level_texel_m(0);
+    [
+        layer.north_m - rows.end as f64 * texel_m,
+        layer.west_m + columns.start as f64 * texel_m,
+        layer.north_m - rows.start as f64 * texel_m,
+        layer.west_m + columns.end as f64 * texel_m,
+    ]
+}
+
 /// Chunk `tile` of each level in `entries` of one imagery layer, described from `image`, the
 /// layer's texels over `chunk_box(layer, tile)`: SIFT at each level's pyramid level over the
 /// box, the strongest few of each bucket of the layer's grid kept where they fall in the
@@ -247,7 +259,7 @@ pub fn sift() -> Result<Sift, BuildError> {
 /// The map index of a build, described chunk by chunk as its imagery tiles are made: every
 /// chunk of a whole build, a tile job's own.
 pub struct IndexDescription<'a> {
-    field: &'a Heightfield,
+    ground: &'a crate::ground::Ground,
     frame: &'a LocalTangentFrame,
     le90_m: f64,
     options: MapIndexOptions,
@@ -260,15 +272,15 @@ pub struct IndexDescription<'a> {
 type LayerDescription = (Vec<(usize, MapIndexLevel)>, Vec<Vec<(usize, MapChunk)>>);
 
 impl<'a> IndexDescription<'a> {
-    /// An index of `field`'s terrain in `frame` (its stated LE90 `le90_m`), at `options`.
+    /// An index of `ground`'s terrain in `frame` (its stated LE90 `le90_m`), at `options`.
     pub fn new(
-        field: &'a Heightfield,
+        ground: &'a crate::ground::Ground,
         frame: &'a LocalTangentFrame,
         le90_m: f64,
         options: MapIndexOptions,
     ) -> Self {
         Self {
-            field,
+            ground,
             frame,
             le90_m,
             options,
@@ -309,8 +321,11 @@ impl<'a> IndexDescription<'a> {
         let Some(sift) = self.sift.as_mut() else {
             return Err(BuildError::Invalid("the map index's SIFT".into()));
         };
+        let heights = self
+            .ground
+            .under_box(self.frame, chunk_box_ne_m(layer, tile))?;
         let described = describe_chunk(
-            layer, entries, tile, image, self.field, self.frame, sift, on_step,
+            layer, entries, tile, image, &heights, self.frame, sift, on_step,
         )?;
         for (level, chunk) in chunks.iter_mut().zip(described) {
             level.push((tile, chunk));

@@ -2,6 +2,7 @@
 //! chunks over them) and objects it builds and keeps (`crate::tiles` writes and indexes the
 //! tiles).
 
+use crate::lattice::TerrainTiling;
 use crate::BuildError;
 
 /// The most tile jobs a side: one job an imagery tile for the largest layer (64 x 64 tiles).
@@ -27,16 +28,73 @@ impl Share {
         Ok(Self { grid, tile })
     }
 
+    /// The cell, along one axis, of tile `k` of `tiles` along it.
+    fn axis_cell(&self, k: usize, tiles: usize) -> usize {
+        (k * self.grid / tiles.max(1)).min(self.grid - 1)
+    }
+
     fn cell(&self, per_side: [usize; 2], at: [usize; 2]) -> usize {
-        let row = at[1] * self.grid / per_side[1].max(1);
-        let col = at[0] * self.grid / per_side[0].max(1);
-        row.min(self.grid - 1) * self.grid + col.min(self.grid - 1)
+        self.axis_cell(at[1], per_side[1]) * self.grid + self.axis_cell(at[0], per_side[0])
     }
 
     /// Whether this share builds terrain tile (`row`, `col`) of a level of `tiles` [columns,
     /// rows].
     pub fn owns_terrain(&self, tiles: [usize; 2], row: usize, col: usize) -> bool {
         self.cell(tiles, [col, row]) == self.tile
+    }
+
+    /// The posts [first row, first column, rows, columns] that hold every terrain tile this
+    /// share builds, at each of `levels` levels `tiling` cuts a grid of `grid_posts` [across,
+    /// down] into; None when it builds none.
+    pub fn terrain_posts(
+        &self,
+        tiling: &TerrainTiling,
+        grid_posts: [usize; 2],
+        levels: usize,
+    ) -> Option<[usize; 4]> {
+        let mut bounds: Option<[usize; 4]> = None;
+        for level in 0..levels {
+            let cuts = tiling.level(grid_posts, level, levels);
+            let [columns, rows] = cuts.tiles();
+            for (row, col) in (0..rows).flat_map(|r| (0..columns).map(move |c| (r, c))) {
+                if !self.owns_terrain([columns, rows], row, col) {
+                    continue;
+                }
+                let [r0, c0, h, w] = cuts.posts(row, col);
+                let [r1, c1] = [r0 + h, c0 + w];
+                bounds = Some(match bounds {
+                    None => [r0, c0, r1, c1],
+                    Some(b) => [b[0].min(r0), b[1].min(c0), b[2].max(r1), b[3].max(c1)],
+                });
+            }
+        }
+        bounds.map(|[r0, c0, r1, c1]| [r0, c0, r1 - r0, c1 - c0])
+    }
+
+    /// The posts this share counts as its own: those of the finest-level terrain tiles it
+    /// builds, each tile holding its north and west border posts (and the grid's last row
+    /// and column, its south and east ones), so the shares' posts partition the grid. A
+    /// rectangle [first row, first column, rows, columns]; None when it builds no such tile.
+    pub fn finest_posts_owned(
+        &self,
+        tiling: &TerrainTiling,
+        grid_posts: [usize; 2],
+        levels: usize,
+    ) -> Option<[usize; 4]> {
+        let levels = levels.max(1);
+        let cuts = tiling.level(grid_posts, levels - 1, levels);
+        let [columns, rows] = cuts.tiles();
+        // The tiles of this share's cell along one axis, then their posts.
+        let posts = |cuts: &[usize], tiles: usize, cell: usize| {
+            let mut mine = (0..tiles).filter(|&k| self.axis_cell(k, tiles) == cell);
+            let first = mine.next()?;
+            let last = mine.next_back().unwrap_or(first);
+            let end = cuts[last + 1] + usize::from(last + 1 == tiles);
+            Some((cuts[first], end - cuts[first]))
+        };
+        let (r0, h) = posts(&cuts.row_cuts, rows, self.tile / self.grid)?;
+        let (c0, w) = posts(&cuts.column_cuts, columns, self.tile % self.grid)?;
+        Some([r0, c0, h, w])
     }
 
     /// Whether this share keeps imagery tile `index` (row-major) of a layer of `tiles`

@@ -40,6 +40,8 @@ fn synthetic(width: usize, height: usize, f: impl Fn(f64, f64) -> f64) -> Height
         datum: VerticalDatum::Wgs84Ellipsoid,
         voids_filled: 0,
         positions_deg: None,
+        first_post: [0, 0],
+        grid_posts: [width, height],
     }
 }
 
@@ -873,4 +875,113 @@ fn worlds_of_two_extents_around_one_origin_share_their_tiles_on_its_lattice() {
         })
         .count();
     assert_eq!(shared, 64, "finest tiles the two worlds share");
+}
+
+/// A window of the Napa lidar DSM (29 % of its posts are voids, some in blocks of tens of
+/// posts) read alone is the whole raster's: the same heights to the bit (its voids filled as
+/// the whole raster fills them), positions and void count; and `post_of` finds each post
+/// back. Windows on the raster's edges, across its voids, of one row, and of a crop.
+#[test]
+fn a_raster_window_is_the_whole_rasters_posts() {
+    use crate::ingest::{read_geotiff_elevation, RasterElevation};
+    let path = tiles("napa-naip-lidar-1m/dsm_min.tif");
+    let datum = VerticalDatum::Wgs84Ellipsoid;
+    let whole = read_geotiff_elevation(&path, datum).expect("the DSM");
+    assert_eq!([whole.width, whole.height], [184, 211]);
+    assert!(whole.voids_filled > 10_000);
+    let raster = RasterElevation::open(&path, datum).expect("opens");
+    let same = |window: &Heightfield, of: &Heightfield, [r0, c0, rows, cols]: [usize; 4]| {
+        let expected = of.window(r0, c0, rows, cols).expect("inside");
+        assert_eq!(window.first_post, [r0, c0]);
+        let bits = |f: &Heightfield| f.heights_m.iter().map(|h| h.to_bits()).collect::<Vec<_>>();
+        assert_eq!(
+            bits(window),
+            bits(&expected),
+            "heights of {:?}",
+            [r0, c0, rows, cols]
+        );
+        assert_eq!(window.positions_deg, expected.positions_deg);
+    };
+    let mut rereads = 0;
+    for w in [
+        [0, 0, 20, 30],
+        [50, 60, 40, 40],
+        [100, 10, 111, 50],
+        [0, 150, 211, 34],
+        [30, 30, 1, 100],
+        [120, 90, 16, 16],
+    ] {
+        let before = raster.posts_read();
+        let window = raster.window(w).expect("a window");
+        rereads += usize::from(raster.posts_read() - before > (w[2] + 32) * (w[3] + 32));
+        same(&window, &whole, w);
+        assert_eq!(window.voids_filled, raster.void_count(w).expect("voids"));
+        for (k, [lat, lon]) in window
+            .positions_deg
+            .iter()
+            .flatten()
+            .enumerate()
+            .step_by(37)
+        {
+            let [row, col] = raster.post_of(*lat, *lon).expect("on the grid");
+            let (r, c) = (w[0] + k / w[3], w[1] + k % w[3]);
+            assert!((row - r as f64).abs() < 1e-6 && (col - c as f64).abs() < 1e-6);
+        }
+    }
+    assert!(
+        rereads > 0,
+        "some window needed a wider margin for its voids"
+    );
+    // A crop reads the raster's posts from its corner, its voids filled from beyond it.
+    let mut cropped = RasterElevation::open(&path, datum).expect("opens");
+    cropped.crop([40, 30, 150, 120]).expect("crop");
+    assert_eq!(cropped.grid_posts(), [120, 150]);
+    let window = cropped.window([10, 20, 60, 50]).expect("a window");
+    let expected = whole.window(50, 50, 60, 50).expect("inside");
+    assert_eq!(window.heights_m, expected.heights_m);
+    assert_eq!(window.positions_deg, expected.positions_deg);
+    assert!(
+        cropped.window([100, 0, 51, 10]).is_err(),
+        "outside the crop"
+    );
+}
+
+/// The nearest post of a projected grid, found by walking towards it, is the one a search of
+/// every post finds, for points over the Napa and Brighton DSMs (UTM grids), between their
+/// posts and up to six spacings off their edges; and the walk finds it for nearly all.
+#[test]
+fn the_nearest_post_of_a_projected_grid_is_the_exhaustive_searchs() {
+    use crate::ingest::{nearest_by_search, read_geotiff_elevation, walked_nearest};
+    for file in [
+        "napa-naip-lidar-1m/dsm_min.tif",
+        "brighton-beach-20cm/brighton_dsm_20cm.tif",
+    ] {
+        let field =
+            read_geotiff_elevation(&tiles(file), VerticalDatum::Wgs84Ellipsoid).expect("DSM");
+        let positions = field.positions_deg.as_ref().expect("projected");
+        let (nw, se) = (positions[0], positions[positions.len() - 1]);
+        let (mut compared, mut walked) = (0, 0);
+        for i in (-6..=(field.height as i64 + 6)).step_by(3) {
+            for j in (-6..=(field.width as i64 + 6)).step_by(7) {
+                let t = |k: i64, n: usize| (k as f64 + 0.37) / (n - 1) as f64;
+                let at = [
+                    nw[0] + t(i, field.height) * (se[0] - nw[0]),
+                    nw[1] + t(j, field.width) * (se[1] - nw[1]),
+                ];
+                let searched = nearest_by_search(positions, at).expect("posts");
+                if let Some(found) = walked_nearest(positions, field.width, at) {
+                    assert_eq!(found, searched, "{file} at {at:?}");
+                    walked += 1;
+                }
+                let expected = (searched.1 <= 1.5 * field.lat_spacing_deg)
+                    .then(|| field.heights_m[searched.0] as f64);
+                assert_eq!(field.height_at(at[0], at[1]), expected, "{file} at {at:?}");
+                compared += 1;
+            }
+        }
+        assert!(
+            compared > 1000 && walked * 100 >= compared * 95,
+            "{walked} of {compared} walked"
+        );
+    }
 }

@@ -24,12 +24,12 @@ use crate::share::Share;
 use crate::BuildError;
 
 /// The `format` of a tile package's `tile` section.
-pub const TILE_FORMAT: &str = "vanspr-world-tile/2";
+pub const TILE_FORMAT: &str = "vanspr-world-tile/3";
 
 /// A tile package's own section (`tile`): which tile it is, the whole-world index of each
-/// terrain tile its metadata lists, and its share of each imagery layer's counts (its
-/// metadata states the whole layer's coverage and sources' texels as zero: the index adds the
-/// tiles' counts up).
+/// terrain tile its metadata lists, and its share of each imagery layer's counts and of the
+/// elevation's filled voids (its metadata states the whole layer's coverage, sources' texels
+/// and voids as zero: the index adds the tiles' counts up).
 #[derive(Debug, Serialize, Deserialize)]
 struct TileSection {
     format: String,
@@ -37,11 +37,16 @@ struct TileSection {
     tile: usize,
     terrain_indices: Vec<usize>,
     imagery_counts: Vec<crate::build::LayerCounts>,
+    voids_filled: usize,
 }
 
 /// `metadata` without what only the whole world gives and the index fills in: each imagery
-/// level's coverage, each source's texels, and each map-index level's feature counts.
+/// level's coverage, each source's texels, each map-index level's feature counts, and the
+/// elevation's filled voids.
 fn without_whole_world_figures(mut metadata: Metadata) -> Metadata {
+    for source in &mut metadata.sources {
+        source.voids_filled = 0;
+    }
     for layer in &mut metadata.imagery_layers {
         for level in &mut layer.levels {
             level.1 = 0.0;
@@ -62,13 +67,14 @@ pub fn tile_path(dir: &Path, name: &str, tile: usize) -> PathBuf {
     dir.join(format!("{name}.tile-{tile:03}.vw"))
 }
 
-/// Build `share` of `manifest` into its tile package in `dir` (atomically); its path.
+/// Build `share` of `manifest` into its tile package in `dir` (atomically); its path, and
+/// the job's report.
 pub fn build_tile(
     manifest: &Path,
     share: Share,
     dir: &Path,
     on_step: &mut dyn FnMut(&str),
-) -> Result<PathBuf, BuildError> {
+) -> Result<(PathBuf, crate::build::BuildReport), BuildError> {
     let built = crate::build::build_share(manifest, Some(&share), on_step)?;
     let name = metadata_of(&built.sections)?.name;
     let tile = TileSection {
@@ -77,6 +83,7 @@ pub fn build_tile(
         tile: share.tile,
         terrain_indices: built.terrain_indices,
         imagery_counts: built.imagery_counts,
+        voids_filled: built.report.voids_filled,
     };
     let mut sections = vec![Section {
         name: vanspr_world::tiled::TILE_SECTION.into(),
@@ -87,7 +94,7 @@ pub fn build_tile(
     let path = tile_path(dir, &name, share.tile);
     std::fs::create_dir_all(dir).map_err(BuildError::read(dir))?;
     vanspr_world::package::write(&path, &sections)?;
-    Ok(path)
+    Ok((path, built.report))
 }
 
 fn metadata_of(sections: &[Section]) -> Result<Metadata, BuildError> {
@@ -133,6 +140,7 @@ pub fn write_index(dir: &Path, name: &str, grid: usize) -> Result<PathBuf, Build
     let mut map_counts: Vec<(usize, Vec<usize>)> = Vec::new();
     let mut terrain = Vec::new();
     let mut tiles = Vec::new();
+    let mut voids_filled = 0;
     for k in 0..grid * grid {
         let path = tile_path(dir, name, k);
         let (tile, mut metadata, package) = tile_sections(&path)?;
@@ -154,6 +162,7 @@ pub fn write_index(dir: &Path, name: &str, grid: usize) -> Result<PathBuf, Build
                 tile.terrain_indices.len()
             )));
         }
+        voids_filled += tile.voids_filled;
         terrain.extend(
             tile.terrain_indices
                 .into_iter()
@@ -244,6 +253,9 @@ pub fn write_index(dir: &Path, name: &str, grid: usize) -> Result<PathBuf, Build
             source.texels = *given;
         }
     }
+    if let Some(source) = metadata.sources.first_mut() {
+        source.voids_filled = voids_filled;
+    }
     for (level, (features, chunks)) in metadata.map_index.iter_mut().zip(map_counts) {
         level.features = features;
         level.chunk_features = chunks;
@@ -310,5 +322,36 @@ mod tests {
         let owners: std::collections::BTreeSet<_> = (0..47).map(owner).collect();
         assert_eq!(owners.len(), 47);
         assert!(Share::new(64, 4095).is_ok() && Share::new(65, 0).is_err());
+    }
+
+    /// The posts each share counts as its own (its voids) partition the grid, and lie in the
+    /// posts it reads for its terrain; on lattices and halvings, grids of 1 to 5 a side.
+    #[test]
+    fn the_shares_own_posts_partition_the_grid() {
+        use crate::lattice::TerrainTiling;
+        let lattice = TerrainTiling::Lattice {
+            anchor: [7, -3],
+            finest_intervals: 8,
+        };
+        for (tiling, posts) in [(lattice, [101, 77]), (TerrainTiling::Halving, [129, 129])] {
+            for grid in 1..=5 {
+                let mut count = vec![0; posts[0] * posts[1]];
+                for k in 0..grid * grid {
+                    let share = Share::new(grid, k).expect("share");
+                    let Some([r0, c0, rows, cols]) = share.finest_posts_owned(&tiling, posts, 3)
+                    else {
+                        continue;
+                    };
+                    let [tr, tc, th, tw] = share.terrain_posts(&tiling, posts, 3).expect("tiles");
+                    assert!(tr <= r0 && tc <= c0 && r0 + rows <= tr + th && c0 + cols <= tc + tw);
+                    for r in r0..r0 + rows {
+                        for c in c0..c0 + cols {
+                            count[r * posts[0] + c] += 1;
+                        }
+                    }
+                }
+                assert!(count.iter().all(|&n| n == 1), "grid {grid} over {posts:?}");
+            }
+        }
     }
 }

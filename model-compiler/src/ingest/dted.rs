@@ -148,6 +148,8 @@ pub fn read_dted(path: &Path) -> Result<Heightfield, IngestError> {
         datum: VerticalDatum::Egm96,
         voids_filled,
         positions_deg: None,
+        first_post: [0, 0],
+        grid_posts: [columns, rows],
     })
 }
 

@@ -83,6 +83,8 @@ pub fn read_exr_elevation(
         datum,
         voids_filled,
         positions_deg: None,
+        first_post: [0, 0],
+        grid_posts: [width, height],
     })
 }
 

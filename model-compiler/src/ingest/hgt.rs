@@ -67,6 +67,8 @@ pub fn read_hgt(path: &Path) -> Result<Heightfield, IngestError> {
         datum: VerticalDatum::Egm96,
         voids_filled,
         positions_deg: None,
+        first_post: [0, 0],
+        grid_posts: [side, side],
     })
 }
 

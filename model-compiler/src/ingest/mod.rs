@@ -2,6 +2,7 @@
 
 mod datum;
 mod dted;
+mod elevation;
 mod exr_grid;
 mod gdal_io;
 pub(crate) mod geoid;
@@ -13,6 +14,7 @@ use std::path::{Path, PathBuf};
 
 pub use datum::raster_operation_to_wgs84;
 pub use dted::read_dted;
+pub use elevation::ElevationGrid;
 pub use exr_grid::{read_exr_elevation, GridGeoreference};
 pub use geoid::GeoidGrid;
 pub use hgt::read_hgt;
@@ -20,7 +22,7 @@ pub use imagery::{
     mosaic, paste_uncovered, place_on_grid, resample_imagery, union_grid, ImagerySource,
     MAX_TEXELS_PER_SIDE, MAX_WHOLE_TEXELS_PER_SIDE,
 };
-pub use raster::read_geotiff_elevation;
+pub use raster::{read_geotiff_elevation, RasterElevation};
 
 /// The vertical datum an input's heights are given in.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -39,6 +41,11 @@ pub enum VerticalDatum {
 /// (`north_lat_deg` − row · `lat_spacing_deg`, `west_lon_deg` + col · `lon_spacing_deg`)
 /// (posts are points, not cells).
 ///
+/// A field may be a window of a larger grid (`first_post` and `grid_posts`): its post (row,
+/// col) is then the grid's (first row + row, first column + col), placed by the grid's
+/// corner and spacing, so a window's positions and interpolated heights are the whole
+/// grid's, to the bit.
+///
 /// # Units
 /// Heights metres in `datum`; angles degrees.
 #[derive(Clone, Debug, PartialEq)]
@@ -49,11 +56,12 @@ pub struct Heightfield {
     pub height: usize,
     /// Heights, row-major from the north-west post.
     pub heights_m: Vec<f32>,
-    /// Latitude of row 0.
+    /// Latitude of the grid's row 0.
     pub north_lat_deg: f64,
-    /// Longitude of column 0.
+    /// Longitude of the grid's column 0.
     pub west_lon_deg: f64,
-    /// Spacing between rows.
+    /// Spacing between rows; on a projected grid, the angular distance between the grid's
+    /// first two posts (how far the nearest post may lie).
     pub lat_spacing_deg: f64,
     /// Spacing between columns.
     pub lon_spacing_deg: f64,
@@ -62,8 +70,13 @@ pub struct Heightfield {
     /// How many posts were voids, filled by interpolation.
     pub voids_filled: usize,
     /// Latitude and longitude of every post, degrees, row-major, when the grid is not regular
-    /// in latitude and longitude (a projected CRS); the spacing fields are then unused.
+    /// in latitude and longitude (a projected CRS); the corner and `lon_spacing_deg` are then
+    /// unused.
     pub positions_deg: Option<Vec<[f64; 2]>>,
+    /// The grid post (row, column) this field's post (0, 0) is: [0, 0] unless a window.
+    pub first_post: [usize; 2],
+    /// The whole grid's posts [across, down]: the field's own unless a window.
+    pub grid_posts: [usize; 2],
 }
 
 impl Heightfield {
@@ -80,8 +93,8 @@ impl Heightfield {
                 (lat, lon)
             }
             None => (
-                self.north_lat_deg - row as f64 * self.lat_spacing_deg,
-                self.west_lon_deg + col as f64 * self.lon_spacing_deg,
+                self.north_lat_deg - (self.first_post[0] + row) as f64 * self.lat_spacing_deg,
+                self.west_lon_deg + (self.first_post[1] + col) as f64 * self.lon_spacing_deg,
             ),
         }
     }
@@ -129,73 +142,185 @@ impl Heightfield {
     }
 
     /// The terrain height at a latitude and longitude: bilinear between the four surrounding
-    /// posts on a latitude-longitude grid, the nearest post's on a projected one; None outside.
+    /// posts on a latitude-longitude grid, the nearest post's on a projected one; None outside
+    /// the grid, or outside this window of it.
     pub fn height_at(&self, lat_deg: f64, lon_deg: f64) -> Option<f64> {
         match &self.positions_deg {
             None => {
+                let [grid_width, grid_height] = self.grid_posts;
                 let row = (self.north_lat_deg - lat_deg) / self.lat_spacing_deg;
                 let col = (lon_deg - self.west_lon_deg) / self.lon_spacing_deg;
-                if !(0.0..=(self.height - 1) as f64).contains(&row)
-                    || !(0.0..=(self.width - 1) as f64).contains(&col)
+                if !(0.0..=(grid_height - 1) as f64).contains(&row)
+                    || !(0.0..=(grid_width - 1) as f64).contains(&col)
                 {
                     return None;
                 }
                 let (r0, c0) = (
-                    (row.floor() as usize).min(self.height - 2),
-                    (col.floor() as usize).min(self.width - 2),
+                    (row.floor() as usize).min(grid_height - 2),
+                    (col.floor() as usize).min(grid_width - 2),
                 );
                 let (fr, fc) = (row - r0 as f64, col - c0 as f64);
+                let [first_row, first_col] = self.first_post;
+                let (r, c) = (r0.checked_sub(first_row)?, c0.checked_sub(first_col)?);
+                if r + 1 >= self.height || c + 1 >= self.width {
+                    return None;
+                }
                 let h = |r: usize, c: usize| self.at(r, c) as f64;
                 Some(
-                    (h(r0, c0) * (1.0 - fc) + h(r0, c0 + 1) * fc) * (1.0 - fr)
-                        + (h(r0 + 1, c0) * (1.0 - fc) + h(r0 + 1, c0 + 1) * fc) * fr,
+                    (h(r, c) * (1.0 - fc) + h(r, c + 1) * fc) * (1.0 - fr)
+                        + (h(r + 1, c) * (1.0 - fc) + h(r + 1, c + 1) * fc) * fr,
                 )
             }
             Some(positions) => {
-                let spacing = {
-                    let [a, b] = [positions[0], positions[1]];
-                    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
-                };
-                let (i, d) = positions
-                    .iter()
-                    .enumerate()
-                    .map(|(i, p)| {
-                        (
-                            i,
-                            ((p[0] - lat_deg).powi(2)
-                                + ((p[1] - lon_deg) * lat_deg.to_radians().cos()).powi(2))
-                            .sqrt(),
-                        )
-                    })
-                    .min_by(|a, b| a.1.total_cmp(&b.1))?;
-                (d <= 1.5 * spacing).then(|| self.heights_m[i] as f64)
+                let (i, d) = nearest_projected_post(positions, self.width, [lat_deg, lon_deg])?;
+                (d <= 1.5 * self.lat_spacing_deg).then(|| self.heights_m[i] as f64)
             }
         }
     }
 
-    /// The sub-grid of `rows` x `cols` posts from (row0, col0).
-    pub fn crop(&self, row0: usize, col0: usize, rows: usize, cols: usize) -> Option<Heightfield> {
-        if row0 + rows > self.height || col0 + cols > self.width || rows < 2 || cols < 2 {
+    /// The window of `rows` x `cols` posts from this field's (row0, col0), placed as this
+    /// field's posts are: the same positions and heights, the grid's corner kept. One row or
+    /// column is a window too (a border strip).
+    pub fn window(
+        &self,
+        row0: usize,
+        col0: usize,
+        rows: usize,
+        cols: usize,
+    ) -> Option<Heightfield> {
+        if rows == 0 || cols == 0 || row0 + rows > self.height || col0 + cols > self.width {
             return None;
         }
-        let posts: Vec<(usize, usize)> = (row0..row0 + rows)
-            .flat_map(|r| (col0..col0 + cols).map(move |c| (r, c)))
-            .collect();
-        let heights_m = posts.iter().map(|(r, c)| self.at(*r, *c)).collect();
-        let positions_deg = self
-            .positions_deg
-            .as_ref()
-            .map(|p| posts.iter().map(|(r, c)| p[r * self.width + c]).collect());
+        let posts =
+            || (row0..row0 + rows).flat_map(move |r| (col0..col0 + cols).map(move |c| (r, c)));
         Some(Heightfield {
             width: cols,
             height: rows,
-            heights_m,
-            positions_deg,
-            north_lat_deg: self.north_lat_deg - row0 as f64 * self.lat_spacing_deg,
-            west_lon_deg: self.west_lon_deg + col0 as f64 * self.lon_spacing_deg,
-            ..self.clone()
+            heights_m: posts().map(|(r, c)| self.at(r, c)).collect(),
+            north_lat_deg: self.north_lat_deg,
+            west_lon_deg: self.west_lon_deg,
+            lat_spacing_deg: self.lat_spacing_deg,
+            lon_spacing_deg: self.lon_spacing_deg,
+            datum: self.datum,
+            voids_filled: self.voids_filled,
+            positions_deg: self
+                .positions_deg
+                .as_ref()
+                .map(|p| posts().map(|(r, c)| p[r * self.width + c]).collect()),
+            first_post: [self.first_post[0] + row0, self.first_post[1] + col0],
+            grid_posts: self.grid_posts,
         })
     }
+
+    /// The sub-grid of `rows` x `cols` posts from (row0, col0), as a grid of its own.
+    pub fn crop(&self, row0: usize, col0: usize, rows: usize, cols: usize) -> Option<Heightfield> {
+        if rows < 2 || cols < 2 {
+            return None;
+        }
+        let mut piece = self.window(row0, col0, rows, cols)?;
+        piece.north_lat_deg =
+            self.north_lat_deg - (self.first_post[0] + row0) as f64 * self.lat_spacing_deg;
+        piece.west_lon_deg =
+            self.west_lon_deg + (self.first_post[1] + col0) as f64 * self.lon_spacing_deg;
+        piece.first_post = [0, 0];
+        piece.grid_posts = [cols, rows];
+        Some(piece)
+    }
+}
+
+/// The distance by angle (longitude shrunk by the cosine of `at`'s latitude) from `at` to
+/// each of `positions`, the nearest (the first in their order among equals) and its
+/// distance; None for no positions.
+pub(crate) fn nearest_by_search(positions: &[[f64; 2]], at: [f64; 2]) -> Option<(usize, f64)> {
+    let cos = at[0].to_radians().cos();
+    positions
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            (
+                i,
+                ((p[0] - at[0]).powi(2) + ((p[1] - at[1]) * cos).powi(2)).sqrt(),
+            )
+        })
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+}
+
+/// `nearest_by_search` over a projected grid's posts (`width` a row), without visiting them
+/// all where `walked_nearest` finds it; every post is searched where it does not.
+fn nearest_projected_post(
+    positions: &[[f64; 2]],
+    width: usize,
+    at: [f64; 2],
+) -> Option<(usize, f64)> {
+    walked_nearest(positions, width, at).or_else(|| nearest_by_search(positions, at))
+}
+
+/// The nearest of a projected grid's posts to `at` as `nearest_by_search` finds it, found by
+/// walking: the posts are a smooth image of a regular grid, so Newton steps on the local grid
+/// directions walk to the post under `at` (clamped to the grid), and the nearest lies among
+/// the posts around it. None where the walk does not settle, or the nearest found lies on
+/// the rim of the posts searched (a nearer one may lie beyond).
+pub(crate) fn walked_nearest(
+    positions: &[[f64; 2]],
+    width: usize,
+    at: [f64; 2],
+) -> Option<(usize, f64)> {
+    const AROUND: usize = 3;
+    let height = positions.len() / width.max(1);
+    if width < 2 || height < 2 {
+        return None;
+    }
+    let cos = at[0].to_radians().cos();
+    let post = |r: usize, c: usize| positions[r * width + c];
+    let (mut row, mut col) = (height / 2, width / 2);
+    let mut settled = false;
+    for _ in 0..64 {
+        let (r, c) = (row.min(height - 2), col.min(width - 2));
+        let (p, east, south) = (post(r, c), post(r, c + 1), post(r + 1, c));
+        let along = [east[0] - p[0], (east[1] - p[1]) * cos];
+        let down = [south[0] - p[0], (south[1] - p[1]) * cos];
+        let to = [at[0] - p[0], (at[1] - p[1]) * cos];
+        let det = along[0] * down[1] - along[1] * down[0];
+        if det == 0.0 || !det.is_finite() {
+            break;
+        }
+        let dc = (to[0] * down[1] - to[1] * down[0]) / det;
+        let dr = (along[0] * to[1] - along[1] * to[0]) / det;
+        let next = |from: usize, step: f64, n: usize| {
+            (from as f64 + step).round().clamp(0.0, (n - 1) as f64) as usize
+        };
+        let (next_row, next_col) = (next(r, dr, height), next(c, dc, width));
+        if (next_row, next_col) == (row, col) {
+            settled = true;
+            break;
+        }
+        (row, col) = (next_row, next_col);
+    }
+    if !settled {
+        return None;
+    }
+    let rows = row.saturating_sub(AROUND)..(row + AROUND + 1).min(height);
+    let cols = col.saturating_sub(AROUND)..(col + AROUND + 1).min(width);
+    let distance = |i: usize| {
+        let p = positions[i];
+        ((p[0] - at[0]).powi(2) + ((p[1] - at[1]) * cos).powi(2)).sqrt()
+    };
+    let (mut best, mut best_d) = (usize::MAX, f64::INFINITY);
+    for r in rows.clone() {
+        for c in cols.clone() {
+            let i = r * width + c;
+            let d = distance(i);
+            if d < best_d || (d == best_d && i < best) {
+                (best, best_d) = (i, d);
+            }
+        }
+    }
+    let (r, c) = (best / width, best % width);
+    let on_rim = (r == rows.start && r > 0)
+        || (r + 1 == rows.end && r + 1 < height)
+        || (c == cols.start && c > 0)
+        || (c + 1 == cols.end && c + 1 < width);
+    (!on_rim).then_some((best, best_d))
 }
 
 /// Why an elevation file could not be read.
@@ -236,13 +361,37 @@ pub(crate) fn fill_voids(
     height: usize,
     posts: Vec<Option<f32>>,
 ) -> Option<(Vec<f32>, usize)> {
+    fill_voids_in_passes(width, height, posts).map(|f| (f.heights_m, f.voids))
+}
+
+/// Posts with their voids filled, and the pass that filled each.
+pub(crate) struct Filled {
+    /// The heights, row-major.
+    pub heights_m: Vec<f32>,
+    /// How many posts were voids.
+    pub voids: usize,
+    /// The pass of `fill_voids` that filled each post: 0 for a post that was known. A post
+    /// filled at pass k depends on no post further than k posts from it, which is what lets
+    /// a window of a grid be filled as the whole grid fills it.
+    pub passes: Vec<u32>,
+}
+
+/// `fill_voids`, saying which pass filled each post.
+pub(crate) fn fill_voids_in_passes(
+    width: usize,
+    height: usize,
+    posts: Vec<Option<f32>>,
+) -> Option<Filled> {
     let voids = posts.iter().filter(|p| p.is_none()).count();
     if voids == posts.len() {
         return None;
     }
     let mut known = posts;
+    let mut passes = vec![0u32; known.len()];
     let mut remaining = voids;
+    let mut pass = 0;
     while remaining > 0 {
+        pass += 1;
         let snapshot = known.clone();
         for row in 0..height {
             for col in 0..width {
@@ -268,12 +417,17 @@ pub(crate) fn fill_voids(
                 }
                 if n > 0 {
                     known[row * width + col] = Some((sum / n as f64) as f32);
+                    passes[row * width + col] = pass;
                     remaining -= 1;
                 }
             }
         }
     }
-    Some((known.into_iter().map(|h| h.unwrap_or(0.0)).collect(), voids))
+    Some(Filled {
+        heights_m: known.into_iter().map(|h| h.unwrap_or(0.0)).collect(),
+        voids,
+        passes,
+    })
 }
 
 #[cfg(test)]
