@@ -521,10 +521,9 @@ pub fn build_share(
     };
     let frame = LocalTangentFrame::new(origin);
     let mut sections = Vec::new();
-    let tiling = TerrainTiling::new(
-        &manifest.grid,
-        ground.nearest_post(origin.lat_deg(), origin.lon_deg())?,
-    );
+    let tiling = TerrainTiling::new(&manifest.grid, || {
+        ground.nearest_post(origin.lat_deg(), origin.lon_deg())
+    })?;
     let bounds_m = &manifest.terrain.lod_max_error_m;
     let terrain_posts = match share {
         Some(share) if ground.by_window() => {
@@ -589,7 +588,9 @@ pub fn build_share(
             sections.extend(placed);
         }
     }
-    let elevation_info = source_info(dir, source, crc, ground.grid_posts(), voids_filled)?;
+    // A tile states no voids: its share is in its tile section, which the index adds up.
+    let stated_voids = if share.is_some() { 0 } else { voids_filled };
+    let elevation_info = source_info(dir, source, crc, ground.grid_posts(), stated_voids)?;
     // Each job describes the map index's chunks over its own imagery tiles.
     let (map_index, map_sections) = index.finish();
     sections.extend(map_sections);

@@ -92,18 +92,21 @@ pub enum TerrainTiling {
 }
 
 impl TerrainTiling {
-    /// The tiling `options` asks of a grid whose post nearest the origin is
-    /// `origin_post` (row, column; outside the grid where the origin is).
-    pub fn new(options: &GridOptions, origin_post: [i64; 2]) -> Self {
-        match options.anchor {
+    /// The tiling `options` asks of a grid whose post nearest the origin `origin_post` gives
+    /// (row, column; outside the grid where the origin is), asked only for the lattice.
+    pub fn new(
+        options: &GridOptions,
+        origin_post: impl FnOnce() -> Result<[i64; 2], BuildError>,
+    ) -> Result<Self, BuildError> {
+        Ok(match options.anchor {
             GridAnchor::Terrain => Self::Halving,
             GridAnchor::Origin => Self::Lattice {
-                anchor: origin_post,
+                anchor: origin_post()?,
                 finest_intervals: options
                     .terrain_tile_intervals
                     .unwrap_or(DEFAULT_TERRAIN_TILE_INTERVALS),
             },
-        }
+        })
     }
 
     /// Level `level`'s tiles (of `levels`, 0 the coarsest) over a grid of `[width, height]`
@@ -284,7 +287,8 @@ mod tests {
             let [row, col] = grid
                 .post_of(origin[0], origin[1])
                 .expect("a grid of latitudes");
-            TerrainTiling::new(&options, [row.round() as i64, col.round() as i64])
+            TerrainTiling::new(&options, || Ok([row.round() as i64, col.round() as i64]))
+                .expect("a tiling")
         };
         assert_eq!(
             tiling(&small),

@@ -631,7 +631,6 @@ fn the_pira_conex_world_builds_as_the_usage_says() {
     assert_eq!(sizes, vec![1.0, 5.0]);
 }
 
-/// `manifest` built whole into `dir/whole.vw`: that package, and `dir/tiles` for its tile jobs.
 /// `manifest`'s 2 x 2 tile jobs into `tiles`, in the order `jobs` lists them, then the index.
 fn build_tile_jobs(manifest: &str, tiles: &str, jobs: &[&str]) {
     for k in jobs {
@@ -646,6 +645,7 @@ fn build_tile_jobs(manifest: &str, tiles: &str, jobs: &[&str]) {
     assert!(i.status.success(), "{}", stderr(&i));
 }
 
+/// `manifest` built whole into `dir/whole.vw`: that package, and `dir/tiles` for its tile jobs.
 fn build_whole(manifest: &str, dir: &Path) -> (PathBuf, PathBuf) {
     let whole = dir.join("whole.vw");
     let b = vworld(&[
@@ -803,4 +803,25 @@ fn a_world_on_the_origin_lattice_built_as_tile_jobs_opens_as_the_world_built_who
     );
     assert!(built.metadata.imagery_layers[0].on_origin_lattice());
     assert!(tiled == built, "the tiled world differs from the whole");
+    assert!(built.metadata.sources[0].voids_filled > 10_000);
+    // A job reads its windows of the lidar grid alone: job 5 of 4 x 4 (no imagery tile of
+    // its own) well under half of it, margins for the voids included.
+    let job = vworld(&[
+        "build",
+        manifest,
+        "--tiles",
+        "4",
+        "--tile",
+        "5",
+        "-o",
+        dir.path().join("tiles-4").to_str().expect("utf-8"),
+    ]);
+    assert!(job.status.success(), "{}", stderr(&job));
+    let said = String::from_utf8_lossy(&job.stdout).into_owned();
+    let read: usize = said
+        .split_once("(read ")
+        .and_then(|(_, rest)| rest.split_whitespace().next()?.parse().ok())
+        .unwrap_or_else(|| panic!("no posts read in {said:?}"));
+    assert!(said.contains(&format!("of the {}-post", 184 * 211)), "{said}");
+    assert!(read * 2 < 184 * 211, "{said}");
 }

@@ -28,13 +28,32 @@ const POST_M: f64 = 92.6;
 
 /// A world of 1 m imagery over a box of the range's relief: its name, manifest, area and tile
 /// jobs a side.
-struct AreaWorld {
-    name: String,
-    manifest: String,
+pub(crate) struct AreaWorld {
+    pub(crate) name: String,
+    pub(crate) manifest: String,
     area_km2: f64,
-    jobs_a_side: usize,
+    pub(crate) jobs_a_side: usize,
     /// Whether a whole build fits this machine (the resampler holds about 34 bytes a texel).
     whole_fits: bool,
+    area: BoxKm,
+}
+
+impl AreaWorld {
+    /// The box [west, south, east, north] in UTM 32N metres of its imagery and 1 km beyond.
+    fn relief_box_utm_m(&self) -> [f64; 4] {
+        let [west_km, east_km, south_km, north_km] = self.area.0;
+        let centre = [
+            BASE_NORTH_WEST[0] + (BASE_PX[0] / 2) as f64 * BASE_PIXEL_M,
+            BASE_NORTH_WEST[1] - (BASE_PX[1] / 2) as f64 * BASE_PIXEL_M,
+        ];
+        let km = |k: i64| k as f64 * 1000.0;
+        [
+            centre[0] + km(west_km - 1),
+            centre[1] + km(south_km - 1),
+            centre[0] + km(east_km + 1),
+            centre[1] + km(north_km + 1),
+        ]
+    }
 }
 
 /// A box of whole kilometres around the base image's centre: west, east, south, north.
@@ -165,6 +184,7 @@ fn area_world(name: &str, area: BoxKm) -> Result<AreaWorld> {
         area_km2: (w_km * h_km) as f64,
         jobs_a_side: (tiles as f64).sqrt().ceil() as usize,
         whole_fits: w_km.max(h_km) <= 8,
+        area,
     })
 }
 
@@ -270,6 +290,10 @@ pub fn run_areas(logs: &[&str]) -> Result<serde_json::Value> {
             "whole_s_per_km2": whole.as_ref().map(|(_, (_, s))| s / km2),
         }));
     }
+    let by_window = crate::elevation_windows::run(&[
+        (&worlds[1], worlds[1].relief_box_utm_m()),
+        (&worlds[2], worlds[2].relief_box_utm_m()),
+    ])?;
     // (name, world, --world-memory-mb): each world as its tile jobs' index, and the 64 km^2
     // world in a budget that windows it, to compare with it whole.
     let index = |w: &AreaWorld| format!("{DIR}/{0}-tiles/{0}.vwi", w.name);
@@ -286,7 +310,7 @@ pub fn run_areas(logs: &[&str]) -> Result<serde_json::Value> {
     for (r, log) in logs.iter().enumerate() {
         flights.push(fly_areas(log, r, &variants)?);
     }
-    Ok(json!({ "builds": built, "flights": flights }))
+    Ok(json!({ "builds": built, "elevation_by_window": by_window, "flights": flights }))
 }
 
 /// Fly `log` (the bench's run `r`) over every variant (name, world, --world-memory-mb), three

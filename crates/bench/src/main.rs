@@ -16,6 +16,7 @@ const REPETITIONS: usize = 7;
 const SEED_REPLICA: &str = "scenarios/seed-replica.toml";
 
 mod area_worlds;
+mod elevation_windows;
 mod faults;
 mod front_ends;
 mod live;

@@ -35,6 +35,11 @@ fn fine_manifest() -> Result<String> {
 
 /// Peak memory (MiB) and wall time (s) of `vworld args`, through GNU time.
 pub(crate) fn timed_vworld(args: &[&str]) -> Result<(f64, f64)> {
+    timed_vworld_output(args).map(|(mib, s, _)| (mib, s))
+}
+
+/// Peak memory (MiB), wall time (s) and standard output of `vworld args`, through GNU time.
+pub(crate) fn timed_vworld_output(args: &[&str]) -> Result<(f64, f64, String)> {
     let output = std::process::Command::new("/usr/bin/time")
         .args(["-f", "%M %e", VWORLD])
         .args(args)
@@ -49,7 +54,11 @@ pub(crate) fn timed_vworld(args: &[&str]) -> Result<(f64, f64)> {
     let mut fields = text.lines().last().unwrap_or("").split_whitespace();
     let kib: f64 = fields.next().unwrap_or("").parse()?;
     let seconds: f64 = fields.next().unwrap_or("").parse()?;
-    Ok((kib / 1024.0, seconds))
+    Ok((
+        kib / 1024.0,
+        seconds,
+        String::from_utf8_lossy(&output.stdout).into_owned(),
+    ))
 }
 
 /// Peak memory (MiB) and time (s) of one `vworld` tile job of 16; None where GNU time is not
