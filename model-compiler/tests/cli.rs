@@ -822,6 +822,9 @@ fn a_world_on_the_origin_lattice_built_as_tile_jobs_opens_as_the_world_built_who
         .split_once("(read ")
         .and_then(|(_, rest)| rest.split_whitespace().next()?.parse().ok())
         .unwrap_or_else(|| panic!("no posts read in {said:?}"));
-    assert!(said.contains(&format!("of the {}-post", 184 * 211)), "{said}");
+    assert!(
+        said.contains(&format!("of the {}-post", 184 * 211)),
+        "{said}"
+    );
     assert!(read * 2 < 184 * 211, "{said}");
 }
