@@ -73,8 +73,9 @@ bench-lost: build
 # budget, as 16 tile jobs, and with its inset at 0.25 m held whole, windowed and as 16 tile
 # jobs, then tile jobs' peak memory and time (docs/scale.md; about 2 minutes here); worlds of
 # 4, 64 and 1,024 km^2 of 1 m imagery and a 96 km corridor on the origin's lattices, built as
-# tile jobs and flown by scenarios/footprint-cruise.toml's run and the demo run (about
-# 6 minutes, 5 GB of disk in build/bench-scale); then how long a package of 30,000 and of
+# tile jobs and flown by scenarios/footprint-cruise.toml's run and the demo run, and again
+# over a 10 m GeoTIFF relief read by window (about 8 minutes, 8 GB of disk in
+# build/bench-scale); then how long a package of 30,000 and of
 # 1,000,000 objects takes to open (the sample range world's objects multiplied; about 20 s,
 # 3.6 GB of memory at the peak).
 bench-scale: build

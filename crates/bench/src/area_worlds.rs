@@ -28,6 +28,7 @@ const POST_M: f64 = 92.6;
 
 /// A world of 1 m imagery over a box of the range's relief: its name, manifest, area and tile
 /// jobs a side.
+#[derive(Clone)]
 pub(crate) struct AreaWorld {
     pub(crate) name: String,
     pub(crate) manifest: String,
@@ -39,6 +40,15 @@ pub(crate) struct AreaWorld {
 }
 
 impl AreaWorld {
+    /// The same world built from another manifest, `name` in it.
+    pub(crate) fn with_manifest(&self, name: String, manifest: String) -> Self {
+        Self {
+            name,
+            manifest,
+            ..self.clone()
+        }
+    }
+
     /// The box [west, south, east, north] in UTM 32N metres of its imagery and 1 km beyond.
     fn relief_box_utm_m(&self) -> [f64; 4] {
         let [west_km, east_km, south_km, north_km] = self.area.0;
@@ -190,7 +200,7 @@ fn area_world(name: &str, area: BoxKm) -> Result<AreaWorld> {
 
 /// Every tile job of `world`, two at a time (the machine's two cores), then its index: the
 /// jobs' largest peak memory and their total time, and the index's time.
-fn build_as_tiles(world: &AreaWorld, out: &str) -> Result<(f64, f64, f64, f64)> {
+pub(crate) fn build_as_tiles(world: &AreaWorld, out: &str) -> Result<(f64, f64, f64, f64)> {
     let grid = world.jobs_a_side.to_string();
     let jobs = world.jobs_a_side * world.jobs_a_side;
     let next = std::sync::atomic::AtomicUsize::new(0);
@@ -290,10 +300,10 @@ pub fn run_areas(logs: &[&str]) -> Result<serde_json::Value> {
             "whole_s_per_km2": whole.as_ref().map(|(_, (_, s))| s / km2),
         }));
     }
-    let by_window = crate::elevation_windows::run(&[
-        (&worlds[1], worlds[1].relief_box_utm_m()),
-        (&worlds[2], worlds[2].relief_box_utm_m()),
-    ])?;
+    let by_window = crate::elevation_windows::run(
+        &[0, 1, 2].map(|k| (&worlds[k], worlds[k].relief_box_utm_m())),
+        logs[0],
+    )?;
     // (name, world, --world-memory-mb): each world as its tile jobs' index, and the 64 km^2
     // world in a budget that windows it, to compare with it whole.
     let index = |w: &AreaWorld| format!("{DIR}/{0}-tiles/{0}.vwi", w.name);
