@@ -1,15 +1,16 @@
 //! The elevation posts a build reads, in WGS-84 ellipsoidal heights: the whole grid, or for a
-//! tile job on the origin's lattice only the windows its own terrain tiles, map-index chunks,
-//! objects and the grid's border need. Every window is placed and filled as the whole grid
-//! is (`Heightfield::first_post`, `RasterElevation::window`), so what a job computes from its
-//! windows is what the whole build computes there.
+//! tile job on the origin's lattice only the windows its own terrain tiles, map-index chunks
+//! and objects need (the grid's border, the terrain's extent there, takes its georeference
+//! alone). Every window is placed and filled as the whole grid is (`Heightfield::first_post`,
+//! `RasterElevation::window`), so what a job computes from its windows is what the whole build
+//! computes there.
 
 use std::borrow::Cow;
 use std::path::{Path, PathBuf};
 
 use vanspr_geodesy::{Geodetic, LocalTangentFrame};
 
-use crate::ingest::{ElevationGrid, GeoidGrid, Heightfield, VerticalDatum};
+use crate::ingest::{ElevationGrid, GeoidGrid, Heightfield};
 use crate::BuildError;
 
 /// Posts around a point its height is read from: bilinear interpolation takes the posts on
@@ -48,8 +49,7 @@ impl Ground {
         }
     }
 
-    /// `grid` (the source at `path`, of `datum`) read by window, with `geoid` for a geoid
-    /// datum.
+    /// `grid` (the source at `path`) read by window, with `geoid` for a geoid datum.
     pub fn windows(path: &Path, grid: ElevationGrid, geoid: Option<GeoidGrid>) -> Self {
         Self {
             path: path.to_path_buf(),
@@ -72,11 +72,6 @@ impl Ground {
     /// How many of the source's posts were read.
     pub fn posts_read(&self) -> usize {
         self.grid.posts_read()
-    }
-
-    /// The source's grid.
-    pub fn grid(&self) -> &ElevationGrid {
-        &self.grid
     }
 
     /// The posts `[row0, col0, rows, cols]` of the grid, as a window of it.
@@ -237,10 +232,5 @@ impl Ground {
             Reading::Whole(field) => Some(field.voids_filled),
             Reading::Windows(_) => self.grid.held_voids(),
         }
-    }
-
-    /// The datum the source's heights are in.
-    pub fn source_datum(&self) -> VerticalDatum {
-        self.grid.datum()
     }
 }
