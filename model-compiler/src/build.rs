@@ -388,7 +388,8 @@ fn read_elevation(
             )))
         }
     };
-    let field = match source.kind.as_str() {
+    let held = |field| held_grid(field, source.crop, &path);
+    let grid = match source.kind.as_str() {
         "dted" | "hgt" if datum != VerticalDatum::Egm96 => {
             return Err(BuildError::Invalid(format!(
                 "{}: {} heights are EGM96, but vertical_datum says {:?}",
@@ -397,15 +398,14 @@ fn read_elevation(
                 source.vertical_datum
             )))
         }
-        "dted" => read_dted(&path),
-        "hgt" => read_hgt(&path),
+        "dted" => held(read_dted(&path)?)?,
+        "hgt" => held(read_hgt(&path)?)?,
         "geotiff" => {
             let mut raster = RasterElevation::open(&path, datum)?;
             if let Some(crop) = source.crop {
                 raster.crop(crop)?;
             }
-            let crc = vanspr_files::crc32_of_regular(&path).map_err(BuildError::read(&path))?;
-            return Ok((ElevationGrid::Raster(raster), crc));
+            ElevationGrid::Raster(raster)
         }
         "exr" if source.le90_m.is_none() => {
             return Err(BuildError::Invalid(format!(
@@ -414,7 +414,7 @@ fn read_elevation(
             )))
         }
         "exr" => match &source.grid {
-            Some(grid) => crate::ingest::read_exr_elevation(&path, grid, datum),
+            Some(grid) => held(crate::ingest::read_exr_elevation(&path, grid, datum)?)?,
             None => {
                 return Err(BuildError::Invalid(format!(
                     "{}: an EXR grid carries no georeference; give [elevation.grid] with north_lat_deg, west_lon_deg, lat_spacing_deg and lon_spacing_deg",
@@ -427,13 +427,23 @@ fn read_elevation(
                 "elevation kind {other:?} is not known; use \"dted\", \"hgt\", \"geotiff\" or \"exr\""
             )))
         }
-    }?;
+    };
     let crc = vanspr_files::crc32_of_regular(&path).map_err(BuildError::read(&path))?;
+    Ok((grid, crc))
+}
+
+/// A grid read whole at open, cut to the manifest's `crop` (first row, first column, rows,
+/// columns) where it states one.
+fn held_grid(
+    field: Heightfield,
+    crop: Option<[usize; 4]>,
+    path: &Path,
+) -> Result<ElevationGrid, BuildError> {
     let file_posts = field.width * field.height;
-    let field = match source.crop {
+    let field = match crop {
         Some([r, c, rows, cols]) => field.crop(r, c, rows, cols).ok_or_else(|| {
             BuildError::source(
-                &path,
+                path,
                 format!(
                     "crop {:?} does not fit the {}x{} grid",
                     [r, c, rows, cols],
@@ -444,7 +454,7 @@ fn read_elevation(
         })?,
         None => field,
     };
-    Ok((ElevationGrid::held(field, file_posts), crc))
+    Ok(ElevationGrid::held(field, file_posts))
 }
 
 /// Compile the manifest at `manifest_path` into package sections, telling `on_step` what
@@ -511,9 +521,9 @@ pub fn build_share(
             info,
         )
     } else {
-        let mut field = grid.whole()?;
-        let geoid = to_ellipsoidal_heights(&mut field, on_step)?;
-        (Ground::whole(&source_path, grid, field), geoid)
+        let mut whole = grid.into_whole()?;
+        let geoid = to_ellipsoidal_heights(&mut whole.field, on_step)?;
+        (Ground::whole(&source_path, whole), geoid)
     };
     let origin = match manifest.origin {
         Some(o) => Geodetic::from_degrees(o.lat_deg, o.lon_deg, o.h_m),
@@ -694,13 +704,11 @@ fn terrain_levels(
         let meshed = mesh_level(field, &cuts, *bound, &|row, col| {
             (level == 0 && level_0_places_imagery) || owns(row, col)
         })?;
-        if share.is_some()
-            && level > 0
-            && meshed.len()
-                != (0..columns * rows)
-                    .filter(|k| owns(k / columns, k % columns))
-                    .count()
-        {
+        // Every tile a share owns is meshed (from the window that holds it), at every level.
+        let owned = (0..columns * rows)
+            .filter(|k| owns(k / columns, k % columns))
+            .count();
+        if share.is_some() && meshed.iter().filter(|(r, c, ..)| owns(*r, *c)).count() != owned {
             return Err(BuildError::Invalid(format!(
                 "terrain level {level} lost a tile: this world cannot be built in tiles"
             )));

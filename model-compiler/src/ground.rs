@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 
 use vanspr_geodesy::{Geodetic, LocalTangentFrame};
 
-use crate::ingest::{ElevationGrid, GeoidGrid, Heightfield};
+use crate::ingest::{outside_the_grid, ElevationGrid, GeoidGrid, Heightfield, WholeGrid};
 use crate::BuildError;
 
 /// Posts around a point its height is read from: bilinear interpolation takes the posts on
@@ -26,25 +26,27 @@ fn reach_posts(field_is_projected: bool, lat_deg: f64) -> usize {
 /// The posts of one build.
 pub struct Ground {
     path: PathBuf,
-    grid: ElevationGrid,
     projected: bool,
     reading: Reading,
 }
 
 enum Reading {
-    /// The whole grid, read once.
-    Whole(Heightfield),
-    /// Windows read when asked for, each converted with the geoid of the source's datum.
-    Windows(Option<GeoidGrid>),
+    /// The whole grid, read once (and, for a raster, the raster, which places points on it).
+    Whole(WholeGrid),
+    /// Windows of `grid` read when asked for, each converted with the geoid of the source's
+    /// datum.
+    Windows {
+        grid: ElevationGrid,
+        geoid: Option<GeoidGrid>,
+    },
 }
 
 impl Ground {
-    /// The whole of `grid` (the source at `path`), already ellipsoidal as `whole`.
-    pub fn whole(path: &Path, grid: ElevationGrid, whole: Heightfield) -> Self {
+    /// The whole grid (the source at `path`), its field already ellipsoidal.
+    pub fn whole(path: &Path, whole: WholeGrid) -> Self {
         Self {
             path: path.to_path_buf(),
-            projected: whole.positions_deg.is_some(),
-            grid,
+            projected: whole.field.positions_deg.is_some(),
             reading: Reading::Whole(whole),
         }
     }
@@ -54,43 +56,54 @@ impl Ground {
         Self {
             path: path.to_path_buf(),
             projected: matches!(grid, ElevationGrid::Raster(_)),
-            grid,
-            reading: Reading::Windows(geoid),
+            reading: Reading::Windows { grid, geoid },
         }
     }
 
     /// The grid's posts [across, down].
     pub fn grid_posts(&self) -> [usize; 2] {
-        self.grid.grid_posts()
+        match &self.reading {
+            Reading::Whole(whole) => [whole.field.width, whole.field.height],
+            Reading::Windows { grid, .. } => grid.grid_posts(),
+        }
     }
 
     /// The grid read by window (rather than whole).
     pub fn by_window(&self) -> bool {
-        matches!(self.reading, Reading::Windows(_))
+        matches!(self.reading, Reading::Windows { .. })
     }
 
     /// How many of the source's posts were read.
     pub fn posts_read(&self) -> usize {
-        self.grid.posts_read()
+        match &self.reading {
+            Reading::Whole(whole) => whole.posts_read,
+            Reading::Windows { grid, .. } => grid.posts_read(),
+        }
+    }
+
+    /// Where (`lat_deg`, `lon_deg`) falls on the grid: fractional (row, column).
+    fn post_of(&self, lat_deg: f64, lon_deg: f64) -> Result<[f64; 2], BuildError> {
+        Ok(match &self.reading {
+            Reading::Whole(whole) => whole.post_of(lat_deg, lon_deg)?,
+            Reading::Windows { grid, .. } => grid.post_of(lat_deg, lon_deg)?,
+        })
     }
 
     /// The posts `[row0, col0, rows, cols]` of the grid, as a window of it.
     pub fn window(&self, window: [usize; 4]) -> Result<Cow<'_, Heightfield>, BuildError> {
         let [row0, col0, rows, cols] = window;
         match &self.reading {
-            Reading::Whole(field)
+            Reading::Whole(WholeGrid { field, .. })
                 if [row0, col0, rows, cols] == [0, 0, field.height, field.width] =>
             {
                 Ok(Cow::Borrowed(field))
             }
-            Reading::Whole(field) => field
+            Reading::Whole(WholeGrid { field, .. }) => field
                 .window(row0, col0, rows, cols)
                 .map(Cow::Owned)
-                .ok_or_else(|| {
-                    BuildError::source(&self.path, format!("posts {window:?} lie outside its grid"))
-                }),
-            Reading::Windows(geoid) => {
-                let mut field = self.grid.window(&self.path, window)?;
+                .ok_or_else(|| outside_the_grid(&self.path, window, field.grid_posts).into()),
+            Reading::Windows { grid, geoid } => {
+                let mut field = grid.window(&self.path, window)?;
                 if let Some(geoid) = geoid {
                     field.to_ellipsoidal(geoid);
                 }
@@ -118,9 +131,9 @@ impl Ground {
     /// over the whole grid; None outside it.
     pub fn height_at(&self, lat_deg: f64, lon_deg: f64) -> Result<Option<f64>, BuildError> {
         match &self.reading {
-            Reading::Whole(field) => Ok(field.height_at(lat_deg, lon_deg)),
-            Reading::Windows(_) => {
-                let at = self.grid.post_of(lat_deg, lon_deg)?;
+            Reading::Whole(whole) => Ok(whole.field.height_at(lat_deg, lon_deg)),
+            Reading::Windows { .. } => {
+                let at = self.post_of(lat_deg, lon_deg)?;
                 let reach = reach_posts(self.projected, lat_deg);
                 match self.posts_around(at, at, reach) {
                     Some(window) => Ok(self.window(window)?.height_at(lat_deg, lon_deg)),
@@ -137,15 +150,14 @@ impl Ground {
         frame: &LocalTangentFrame,
         box_ne_m: [f64; 4],
     ) -> Result<Cow<'_, Heightfield>, BuildError> {
-        let Reading::Windows(_) = &self.reading else {
-            return self.window([0, 0, self.grid_posts()[1], self.grid_posts()[0]]);
-        };
+        if let Reading::Whole(whole) = &self.reading {
+            return Ok(Cow::Borrowed(&whole.field));
+        }
         let [south, west, north, east] = box_ne_m;
         // The box's edges are curves on the grid: sampled densely enough that the bow between
         // samples stays far inside the reach.
         const SAMPLES: usize = 32;
         let (mut low, mut high) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
-        let mut lat_deg = 0.0f64;
         for k in 0..=SAMPLES {
             let t = k as f64 / SAMPLES as f64;
             for (n, e) in [
@@ -155,15 +167,19 @@ impl Ground {
                 (north, west + t * (east - west)),
             ] {
                 let p = frame.geodetic_of(&nalgebra::Vector3::new(n, e, 0.0));
-                let at = self.grid.post_of(p.lat_deg(), p.lon_deg())?;
-                lat_deg = p.lat_deg();
+                let at = self.post_of(p.lat_deg(), p.lon_deg())?;
                 for i in 0..2 {
                     low[i] = low[i].min(at[i]);
                     high[i] = high[i].max(at[i]);
                 }
             }
         }
-        let reach = reach_posts(self.projected, lat_deg) + 1;
+        let centre = frame.geodetic_of(&nalgebra::Vector3::new(
+            (south + north) / 2.0,
+            (west + east) / 2.0,
+            0.0,
+        ));
+        let reach = reach_posts(self.projected, centre.lat_deg()) + 1;
         match self.posts_around(low, high, reach) {
             Some(window) => self.window(window),
             // The box lies off the grid: one post, whose heights answer None there.
@@ -183,7 +199,7 @@ impl Ground {
     /// The grid's post nearest (`lat_deg`, `lon_deg`): (row, column), outside the grid where
     /// the point is.
     pub fn nearest_post(&self, lat_deg: f64, lon_deg: f64) -> Result<[i64; 2], BuildError> {
-        let [row, col] = self.grid.post_of(lat_deg, lon_deg)?;
+        let [row, col] = self.post_of(lat_deg, lon_deg)?;
         Ok([row.round() as i64, col.round() as i64])
     }
 
@@ -206,7 +222,14 @@ impl Ground {
             [0, 0, height, 1],
             [0, width - 1, height, 1],
         ] {
-            for [lat, lon] in self.grid.positions_deg(&self.path, strip)? {
+            let positions = match &self.reading {
+                Reading::Whole(whole) => whole
+                    .field
+                    .positions_in(strip)
+                    .ok_or_else(|| outside_the_grid(&self.path, strip, [width, height]))?,
+                Reading::Windows { grid, .. } => grid.positions_deg(&self.path, strip)?,
+            };
+            for [lat, lon] in positions {
                 let p = frame.ned_of(&Geodetic::from_degrees(lat, lon, h_m));
                 extent = [
                     extent[0].min(p.x),
@@ -220,17 +243,20 @@ impl Ground {
     }
 
     /// How many of the grid's posts `[row0, col0, rows, cols]` were voids, for a raster
-    /// read by window (a grid read whole counts its file's voids, `whole_voids`: zero here).
+    /// read by window (a grid read whole counts its voids once, `whole_voids`: zero here).
     pub fn void_count(&self, window: [usize; 4]) -> Result<usize, BuildError> {
-        Ok(self.grid.void_count(window)?.unwrap_or(0))
+        match &self.reading {
+            Reading::Windows { grid, .. } => Ok(grid.void_count(window)?.unwrap_or(0)),
+            Reading::Whole(_) => Ok(0),
+        }
     }
 
     /// The voids the whole grid's reading filled: over the file for a source read whole,
-    /// over the grid for a raster read whole; None while read by window.
+    /// over the grid for a raster read whole; None for a raster read by window.
     pub fn whole_voids(&self) -> Option<usize> {
         match &self.reading {
-            Reading::Whole(field) => Some(field.voids_filled),
-            Reading::Windows(_) => self.grid.held_voids(),
+            Reading::Whole(whole) => Some(whole.field.voids_filled),
+            Reading::Windows { grid, .. } => grid.held_voids(),
         }
     }
 }

@@ -283,10 +283,7 @@ mod tests {
         large.north_lat_deg = 1.03;
         large.west_lon_deg = 6.97; // anchor (80, 80)
         let tiling = |f: &Heightfield| {
-            let grid = crate::ingest::ElevationGrid::held(f.clone(), 0);
-            let [row, col] = grid
-                .post_of(origin[0], origin[1])
-                .expect("a grid of latitudes");
+            let [row, col] = f.grid_post_of(origin[0], origin[1]);
             TerrainTiling::new(&options, || Ok([row.round() as i64, col.round() as i64]))
                 .expect("a tiling")
         };

@@ -22,6 +22,41 @@ pub enum ElevationGrid {
     Raster(RasterElevation),
 }
 
+/// A grid read whole: its field, the raster it was read from (which places points on it), and
+/// how many of the source's posts the reading took.
+pub struct WholeGrid {
+    /// The grid, its voids filled.
+    pub field: Heightfield,
+    /// The raster, for a grid GDAL read; None for one read whole at open.
+    pub raster: Option<RasterElevation>,
+    /// The source's posts read, margins included.
+    pub posts_read: usize,
+}
+
+impl WholeGrid {
+    /// Where (`lat_deg`, `lon_deg`) falls on the grid: fractional (row, column), outside
+    /// 0..posts where it lies outside.
+    pub fn post_of(&self, lat_deg: f64, lon_deg: f64) -> Result<[f64; 2], IngestError> {
+        match &self.raster {
+            Some(raster) => raster.post_of(lat_deg, lon_deg),
+            None => Ok(self.field.grid_post_of(lat_deg, lon_deg)),
+        }
+    }
+}
+
+/// Why posts `window` [first row, first column, rows, columns] are not in the grid of
+/// `[width, height]` posts of the source at `path`.
+pub(crate) fn outside_the_grid(
+    path: &Path,
+    window: [usize; 4],
+    [width, height]: [usize; 2],
+) -> IngestError {
+    IngestError::format(
+        path,
+        format!("posts {window:?} lie outside its {height}x{width} grid"),
+    )
+}
+
 impl ElevationGrid {
     /// A grid read whole, the `file_posts` posts of its file.
     pub fn held(field: Heightfield, file_posts: usize) -> Self {
@@ -50,27 +85,30 @@ impl ElevationGrid {
         match self {
             Self::Held { field, .. } => {
                 let [row0, col0, rows, cols] = window;
-                field.window(row0, col0, rows, cols).ok_or_else(|| {
-                    IngestError::format(
-                        path,
-                        format!(
-                            "posts {window:?} lie outside its {}x{} grid",
-                            field.height, field.width
-                        ),
-                    )
-                })
+                field
+                    .window(row0, col0, rows, cols)
+                    .ok_or_else(|| outside_the_grid(path, window, field.grid_posts))
             }
             Self::Raster(raster) => raster.window(window),
         }
     }
 
     /// The whole grid, its voids filled.
-    pub fn whole(&self) -> Result<Heightfield, IngestError> {
+    pub fn into_whole(self) -> Result<WholeGrid, IngestError> {
         match self {
-            Self::Held { field, .. } => Ok(field.clone()),
+            Self::Held { field, file_posts } => Ok(WholeGrid {
+                field,
+                raster: None,
+                posts_read: file_posts,
+            }),
             Self::Raster(raster) => {
                 let [width, height] = raster.grid_posts();
-                raster.window([0, 0, height, width])
+                let field = raster.window([0, 0, height, width])?;
+                Ok(WholeGrid {
+                    field,
+                    posts_read: raster.posts_read(),
+                    raster: Some(raster),
+                })
             }
         }
     }
@@ -82,27 +120,10 @@ impl ElevationGrid {
         path: &Path,
         window: [usize; 4],
     ) -> Result<Vec<[f64; 2]>, IngestError> {
-        let [row0, col0, rows, cols] = window;
         match self {
-            Self::Held { field, .. } => {
-                if rows == 0 || cols == 0 || row0 + rows > field.height || col0 + cols > field.width
-                {
-                    return Err(IngestError::format(
-                        path,
-                        format!(
-                            "posts {window:?} lie outside its {}x{} grid",
-                            field.height, field.width
-                        ),
-                    ));
-                }
-                Ok((row0..row0 + rows)
-                    .flat_map(|r| (col0..col0 + cols).map(move |c| (r, c)))
-                    .map(|(r, c)| {
-                        let (lat, lon) = field.post_position_deg(r, c);
-                        [lat, lon]
-                    })
-                    .collect())
-            }
+            Self::Held { field, .. } => field
+                .positions_in(window)
+                .ok_or_else(|| outside_the_grid(path, window, field.grid_posts)),
             Self::Raster(raster) => raster.window_positions_deg(window),
         }
     }
@@ -111,10 +132,7 @@ impl ElevationGrid {
     /// 0..posts where it lies outside.
     pub fn post_of(&self, lat_deg: f64, lon_deg: f64) -> Result<[f64; 2], IngestError> {
         match self {
-            Self::Held { field, .. } => Ok([
-                (field.north_lat_deg - lat_deg) / field.lat_spacing_deg,
-                (lon_deg - field.west_lon_deg) / field.lon_spacing_deg,
-            ]),
+            Self::Held { field, .. } => Ok(field.grid_post_of(lat_deg, lon_deg)),
             Self::Raster(raster) => raster.post_of(lat_deg, lon_deg),
         }
     }

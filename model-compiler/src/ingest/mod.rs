@@ -14,7 +14,8 @@ use std::path::{Path, PathBuf};
 
 pub use datum::raster_operation_to_wgs84;
 pub use dted::read_dted;
-pub use elevation::ElevationGrid;
+pub(crate) use elevation::outside_the_grid;
+pub use elevation::{ElevationGrid, WholeGrid};
 pub use exr_grid::{read_exr_elevation, GridGeoreference};
 pub use geoid::GeoidGrid;
 pub use hgt::read_hgt;
@@ -148,8 +149,7 @@ impl Heightfield {
         match &self.positions_deg {
             None => {
                 let [grid_width, grid_height] = self.grid_posts;
-                let row = (self.north_lat_deg - lat_deg) / self.lat_spacing_deg;
-                let col = (lon_deg - self.west_lon_deg) / self.lon_spacing_deg;
+                let [row, col] = self.grid_post_of(lat_deg, lon_deg);
                 if !(0.0..=(grid_height - 1) as f64).contains(&row)
                     || !(0.0..=(grid_width - 1) as f64).contains(&col)
                 {
@@ -178,6 +178,39 @@ impl Heightfield {
         }
     }
 
+    /// Whether posts `[row0, col0, rows, cols]` (at least one) are all this field's.
+    fn holds(&self, [row0, col0, rows, cols]: [usize; 4]) -> bool {
+        rows > 0 && cols > 0 && row0 + rows <= self.height && col0 + cols <= self.width
+    }
+
+    /// Where (`lat_deg`, `lon_deg`) falls on a latitude-longitude grid: fractional (row,
+    /// column) of the whole grid, outside 0..posts where it lies outside. (A projected grid's
+    /// points are placed by its raster, `RasterElevation::post_of`.)
+    pub fn grid_post_of(&self, lat_deg: f64, lon_deg: f64) -> [f64; 2] {
+        [
+            (self.north_lat_deg - lat_deg) / self.lat_spacing_deg,
+            (lon_deg - self.west_lon_deg) / self.lon_spacing_deg,
+        ]
+    }
+
+    /// The latitude and longitude of this field's posts `[row0, col0, rows, cols]`,
+    /// row-major; None where they are not all in it.
+    pub fn positions_in(&self, window: [usize; 4]) -> Option<Vec<[f64; 2]>> {
+        if !self.holds(window) {
+            return None;
+        }
+        let [row0, col0, rows, cols] = window;
+        let posts = (row0..row0 + rows).flat_map(|r| (col0..col0 + cols).map(move |c| (r, c)));
+        Some(
+            posts
+                .map(|(r, c)| {
+                    let (lat, lon) = self.post_position_deg(r, c);
+                    [lat, lon]
+                })
+                .collect(),
+        )
+    }
+
     /// The window of `rows` x `cols` posts from this field's (row0, col0), placed as this
     /// field's posts are: the same positions and heights, the grid's corner kept. One row or
     /// column is a window too (a border strip).
@@ -188,7 +221,7 @@ impl Heightfield {
         rows: usize,
         cols: usize,
     ) -> Option<Heightfield> {
-        if rows == 0 || cols == 0 || row0 + rows > self.height || col0 + cols > self.width {
+        if !self.holds([row0, col0, rows, cols]) {
             return None;
         }
         let posts =
@@ -236,13 +269,14 @@ pub(crate) fn nearest_by_search(positions: &[[f64; 2]], at: [f64; 2]) -> Option<
     positions
         .iter()
         .enumerate()
-        .map(|(i, p)| {
-            (
-                i,
-                ((p[0] - at[0]).powi(2) + ((p[1] - at[1]) * cos).powi(2)).sqrt(),
-            )
-        })
+        .map(|(i, p)| (i, angular_distance(*p, at, cos)))
         .min_by(|a, b| a.1.total_cmp(&b.1))
+}
+
+/// The distance by angle from `p` to `at`, degrees, longitude shrunk by `cos` (the cosine of
+/// `at`'s latitude).
+fn angular_distance(p: [f64; 2], at: [f64; 2], cos: f64) -> f64 {
+    ((p[0] - at[0]).powi(2) + ((p[1] - at[1]) * cos).powi(2)).sqrt()
 }
 
 /// `nearest_by_search` over a projected grid's posts (`width` a row), without visiting them
@@ -301,15 +335,11 @@ pub(crate) fn walked_nearest(
     }
     let rows = row.saturating_sub(AROUND)..(row + AROUND + 1).min(height);
     let cols = col.saturating_sub(AROUND)..(col + AROUND + 1).min(width);
-    let distance = |i: usize| {
-        let p = positions[i];
-        ((p[0] - at[0]).powi(2) + ((p[1] - at[1]) * cos).powi(2)).sqrt()
-    };
     let (mut best, mut best_d) = (usize::MAX, f64::INFINITY);
     for r in rows.clone() {
         for c in cols.clone() {
             let i = r * width + c;
-            let d = distance(i);
+            let d = angular_distance(positions[i], at, cos);
             if d < best_d || (d == best_d && i < best) {
                 (best, best_d) = (i, d);
             }
